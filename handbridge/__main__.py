@@ -1,0 +1,7 @@
+"""``python -m handbridge`` runs the CLI."""
+
+import sys
+
+from handbridge.cli import main
+
+sys.exit(main())

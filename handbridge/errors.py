@@ -1,0 +1,85 @@
+"""The one error root of handbridge and its stage-specific subclasses.
+
+Every error a user can cause (bad file, bad name, bad array) is a `HandbridgeError`
+whose message names the bad value and, where there is a finite set, the valid choices.
+Losing the hand is a state (a `HandObservation` with no hand), never an exception.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class HandbridgeError(Exception):
+    """Root of every error raised on purpose by handbridge."""
+
+
+class ConfigError(HandbridgeError, ValueError):
+    """A configuration value or a command-line option is invalid."""
+
+
+class CalibrationError(HandbridgeError, ValueError):
+    """A stereo rig or camera calibration file or value is invalid."""
+
+
+class HandModelError(HandbridgeError, ValueError):
+    """A human hand model, pose or keypoint array is invalid."""
+
+
+class RenderError(HandbridgeError):
+    """The synthetic renderer cannot do what was asked (bad sequence, no output dir...)."""
+
+
+class GLBackendError(RenderError):
+    """No offscreen OpenGL backend works on this machine."""
+
+
+class VisionError(HandbridgeError, ValueError):
+    """An image or tracker input is invalid (wrong size, type, channels)."""
+
+
+class RobotModelError(HandbridgeError):
+    """A robot hand model cannot be found, loaded or compiled."""
+
+
+class RetargetConfigError(HandbridgeError, ValueError):
+    """A retargeting config names something the robot does not have, or is malformed."""
+
+
+class SimulationError(HandbridgeError):
+    """The simulation cannot be built or stepped."""
+
+
+class SourceError(HandbridgeError):
+    """A frame source (camera, video, folder, recording) cannot be opened or read."""
+
+
+class RecordingError(HandbridgeError):
+    """A capture file cannot be written or read back."""
+
+
+class BridgeError(HandbridgeError):
+    """The network bridge cannot start, or a message is invalid."""
+
+
+def choices(valid: Iterable[object]) -> str:
+    """Format a set of valid values for an error message: ``'a', 'b', 'c'``."""
+    return ", ".join(repr(v) for v in sorted(valid, key=str))
+
+
+__all__ = [
+    "BridgeError",
+    "CalibrationError",
+    "ConfigError",
+    "GLBackendError",
+    "HandModelError",
+    "HandbridgeError",
+    "RecordingError",
+    "RenderError",
+    "RetargetConfigError",
+    "RobotModelError",
+    "SimulationError",
+    "SourceError",
+    "VisionError",
+    "choices",
+]

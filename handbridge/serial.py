@@ -1,0 +1,62 @@
+"""Lossless conversion of numpy arrays to JSON-able records and back.
+
+The value types that cross stage boundaries (`StereoFrame` metadata, `HandObservation`,
+`HandPose`, `RobotCommand`, `SimState`) serialise through these helpers, so a recording
+replays bit-exactly: an array becomes ``{"dtype", "shape", "b64"}`` with its raw
+little-endian bytes in base64.
+"""
+
+from __future__ import annotations
+
+import base64
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from handbridge.errors import RecordingError
+
+_DTYPES = ("bool", "uint8", "uint16", "int32", "int64", "float32", "float64")
+
+
+def array_to_record(array: ArrayLike) -> dict[str, Any]:
+    """An array as a JSON-able dict that `array_from_record` turns back bit-exactly."""
+    a = np.asarray(array)
+    if a.dtype.name not in _DTYPES:
+        raise RecordingError(f"cannot record dtype {a.dtype.name!r}; valid: {', '.join(_DTYPES)}")
+    a = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))
+    return {
+        "dtype": a.dtype.name,
+        "shape": list(a.shape),
+        "b64": base64.b64encode(a.tobytes()).decode("ascii"),
+    }
+
+
+def array_from_record(record: Any) -> np.ndarray:
+    """The array stored by `array_to_record`; validates the record first.
+
+    Raises:
+        RecordingError: when the record is not a well-formed array record.
+    """
+    if not isinstance(record, dict) or set(record) != {"dtype", "shape", "b64"}:
+        raise RecordingError(f"not an array record (want keys dtype, shape, b64): {record!r:.80}")
+    dtype, shape, b64 = record["dtype"], record["shape"], record["b64"]
+    if dtype not in _DTYPES:
+        raise RecordingError(f"array record has dtype {dtype!r}; valid: {', '.join(_DTYPES)}")
+    if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
+        raise RecordingError(f"array record has a bad shape {shape!r}")
+    try:
+        raw = base64.b64decode(b64, validate=True)
+    except (ValueError, TypeError) as exc:
+        raise RecordingError(f"array record has bad base64 data: {exc}") from None
+    dt = np.dtype(dtype).newbyteorder("<")
+    count = int(np.prod(shape, dtype=np.int64))
+    if len(raw) != count * dt.itemsize:
+        raise RecordingError(
+            f"array record holds {len(raw)} bytes, shape {shape} of {dtype} needs "
+            f"{count * dt.itemsize}"
+        )
+    return np.frombuffer(raw, dtype=dt).astype(np.dtype(dtype)).reshape(shape)
+
+
+__all__ = ["array_from_record", "array_to_record"]

@@ -1,0 +1,48 @@
+"""Test-suite set-up: headless GL backend, hermetic robot models, shared data paths."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from handbridge.glbackend import select_gl_backend
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED = REPO.parent / "shared"
+
+# Robot models come from ../shared/menagerie (no network in tests), the GL backend is
+# chosen before anything imports mujoco.
+if (SHARED / "menagerie").is_dir():
+    os.environ.setdefault("MENAGERIE_ROOT", str(SHARED / "menagerie"))
+select_gl_backend()
+
+
+def shared_path(*parts: str) -> Path:
+    """A path under ../shared, skipping the test (with the reason) when it is absent."""
+    path = SHARED.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"optional resource missing: ../shared/{'/'.join(parts)} (not on this machine)")
+    return path
+
+
+def require_menagerie() -> Path:
+    """The robot model tree, skipping (with the reason) when there is none."""
+    root = os.environ.get("MENAGERIE_ROOT")
+    if not root or not Path(root).is_dir():
+        pytest.skip("optional resource missing: MENAGERIE_ROOT (robot models) is not set")
+    return Path(root)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded generator; tests never use the global RNG."""
+    return np.random.default_rng(20070615)
+
+
+@pytest.fixture
+def real_keypoints() -> np.ndarray:
+    """The 621 real MediaPipe keypoint frames, (621, 21, 3) [m], from ../shared/data."""
+    return np.load(shared_path("data", "human_hand_keypoints_right.npy"), allow_pickle=False)
