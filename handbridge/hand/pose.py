@@ -1,0 +1,156 @@
+"""`HandPose`: the output of the human hand IK (wrist pose + named joint angles)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from handbridge.errors import HandModelError, choices
+from handbridge.hand.joints import FINGERS, JOINT_INDEX, JOINT_NAMES, SIDES, Side
+from handbridge.serial import array_from_record, array_to_record
+
+RIGID_TOLERANCE = 1e-6
+"""How far from orthonormal (max abs entry of R^T R - I) a wrist rotation may be."""
+
+
+def check_rigid_transform(matrix: ArrayLike, what: str = "transform") -> np.ndarray:
+    """A (4, 4) rigid transform as float64, or `HandModelError` naming what is wrong.
+
+    Checks shape, finiteness, a proper orthonormal rotation (det +1, within
+    `RIGID_TOLERANCE`) and the last row (0, 0, 0, 1).
+    """
+    m = np.array(matrix, dtype=np.float64)
+    if m.shape != (4, 4):
+        raise HandModelError(f"{what} must be a (4, 4) matrix, got shape {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise HandModelError(f"{what} has non-finite entries")
+    if np.max(np.abs(m[3] - (0.0, 0.0, 0.0, 1.0))) > RIGID_TOLERANCE:
+        raise HandModelError(f"{what} last row must be (0, 0, 0, 1), got {m[3].tolist()}")
+    r = m[:3, :3]
+    err = float(np.max(np.abs(r.T @ r - np.eye(3))))
+    if err > RIGID_TOLERANCE or np.linalg.det(r) < 0.0:
+        raise HandModelError(
+            f"{what} rotation is not a proper rotation (|R^T R - I| = {err:.2e}, "
+            f"det = {np.linalg.det(r):.3f})"
+        )
+    return m
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class HandPose:
+    """One hand configuration: where the hand is and how its joints are bent.
+
+    Attributes:
+        side: ``"right"`` or ``"left"``.
+        wrist_pose: (4, 4) ``hand_to_ref``: maps hand-frame coordinates [m] into the
+            reference frame (the left camera frame for tracked poses, the world for
+            rendered ones). The hand frame: origin at the wrist keypoint, +z toward the
+            middle-finger MCP, +y across the palm toward the index/thumb side, x = y × z
+            (the palm normal, volar side, for a right hand; a left hand is the mirror
+            x -> -x, so there +x is the back of the hand).
+        angles: (20,) joint angles [rad] in `JOINT_NAMES` order.
+        residuals: (5,) per finger, the distance [m] from the asked-for fingertip to the
+            model's fingertip (0 for an exact solution or a pose made by hand).
+        clamped: (5,) per finger, True when the asked-for tip was unreachable or needed a
+            joint beyond its range, so the joints were clamped to the limits.
+    """
+
+    side: Side
+    wrist_pose: np.ndarray
+    angles: np.ndarray
+    residuals: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    clamped: np.ndarray = field(default_factory=lambda: np.zeros(5, dtype=bool))
+
+    def __post_init__(self) -> None:
+        if self.side not in SIDES:
+            raise HandModelError(f"side must be one of {choices(SIDES)}, got {self.side!r}")
+        wrist = check_rigid_transform(self.wrist_pose, "HandPose.wrist_pose")
+        angles = np.array(self.angles, dtype=np.float64)
+        if angles.shape != (20,):
+            raise HandModelError(f"HandPose.angles must have shape (20,), got {angles.shape}")
+        if not np.all(np.isfinite(angles)):
+            bad = [JOINT_NAMES[i] for i in np.flatnonzero(~np.isfinite(angles))]
+            raise HandModelError(f"HandPose.angles are not finite for joints {bad}")
+        residuals = np.array(self.residuals, dtype=np.float64)
+        if residuals.shape != (5,):
+            raise HandModelError(f"HandPose.residuals must have shape (5,), got {residuals.shape}")
+        clamped = np.array(self.clamped, dtype=bool)
+        if clamped.shape != (5,):
+            raise HandModelError(f"HandPose.clamped must have shape (5,), got {clamped.shape}")
+        object.__setattr__(self, "wrist_pose", _readonly(wrist))
+        object.__setattr__(self, "angles", _readonly(angles))
+        object.__setattr__(self, "residuals", _readonly(residuals))
+        object.__setattr__(self, "clamped", _readonly(clamped))
+
+    def angle(self, name: str) -> float:
+        """The angle [rad] of the joint called `name` (one of `JOINT_NAMES`)."""
+        try:
+            return float(self.angles[JOINT_INDEX[name]])
+        except KeyError:
+            raise HandModelError(f"unknown joint {name!r}; valid: {choices(JOINT_NAMES)}") from None
+
+    def as_dict(self) -> dict[str, float]:
+        """Joint name -> angle [rad], in `JOINT_NAMES` order."""
+        return {name: float(a) for name, a in zip(JOINT_NAMES, self.angles, strict=True)}
+
+    def finger_angles(self, finger: str) -> np.ndarray:
+        """(4,) the angles [rad] of one finger: abduction, flexion, middle, coupled joint."""
+        if finger not in FINGERS:
+            raise HandModelError(f"unknown finger {finger!r}; valid: {choices(FINGERS)}")
+        f = FINGERS.index(finger)
+        return self.angles[4 * f : 4 * f + 4].copy()
+
+    def with_wrist_pose(self, wrist_pose: ArrayLike) -> HandPose:
+        """The same joint angles with another wrist pose (4, 4) ``hand_to_ref``."""
+        return HandPose(self.side, np.asarray(wrist_pose), self.angles, self.residuals,
+                        self.clamped)  # fmt: skip
+
+    @property
+    def residual(self) -> float:
+        """The largest fingertip residual [m]."""
+        return float(np.max(self.residuals))
+
+    def to_record(self) -> dict[str, Any]:
+        """A JSON-able dict; `HandPose.from_record` restores it bit-exactly."""
+        return {
+            "type": "HandPose",
+            "side": self.side,
+            "wrist_pose": array_to_record(self.wrist_pose),
+            "angles": array_to_record(self.angles),
+            "joint_names": list(JOINT_NAMES),
+            "residuals": array_to_record(self.residuals),
+            "clamped": array_to_record(self.clamped),
+        }
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> HandPose:
+        """The pose stored by `to_record`; raises `HandModelError` on a malformed record."""
+        if not isinstance(record, dict) or record.get("type") != "HandPose":
+            raise HandModelError(f"not a HandPose record: {record!r:.80}")
+        names = record.get("joint_names")
+        if names is not None and tuple(names) != JOINT_NAMES:
+            raise HandModelError(
+                "HandPose record has other joint names than this version "
+                f"({len(names)} names, first {names[:2]})"
+            )
+        try:
+            return cls(
+                side=record["side"],
+                wrist_pose=array_from_record(record["wrist_pose"]),
+                angles=array_from_record(record["angles"]),
+                residuals=array_from_record(record["residuals"]),
+                clamped=array_from_record(record["clamped"]),
+            )
+        except KeyError as exc:
+            raise HandModelError(f"HandPose record lacks the key {exc.args[0]!r}") from None
+
+
+__all__ = ["RIGID_TOLERANCE", "HandPose", "check_rigid_transform"]
