@@ -1,31 +1,71 @@
-"""Input and output: frame sources, capture recording and export, the network bridge."""
+"""Input and output: frame sources, capture recording and export, the network bridge, safety.
 
+Heavy dependencies (OpenCV, mcap, pyzmq, h5py) are imported inside the functions that
+use them, so importing this package is cheap.
+"""
+
+from handbridge.io.bridge import (
+    BRIDGE_VERSION,
+    DEFAULT_ENDPOINT,
+    KINDS,
+    BridgeMessage,
+    BridgeStats,
+    CurveKeys,
+    Publisher,
+    Subscriber,
+    make_keys,
+    parse_endpoint,
+)
+from handbridge.io.recorder import (
+    CAPTURE_VERSION,
+    CaptureConfig,
+    CaptureMessage,
+    CaptureReader,
+    CaptureSummary,
+    CaptureWriter,
+)
+from handbridge.io.safety import SafeTarget, SafetyConfig, TeleopSafety
 from handbridge.io.sources import (
     IMAGE_SUFFIXES,
-    SOURCE_KINDS,
     CameraSource,
     CameraSyncStats,
     CaptureLike,
     FakeCapture,
     FrameSource,
     ImageFolderSource,
-    ImagePair,
     RecordingSource,
     VideoSource,
     open_source,
 )
 
 __all__ = [
+    "BRIDGE_VERSION",
+    "CAPTURE_VERSION",
+    "DEFAULT_ENDPOINT",
     "IMAGE_SUFFIXES",
-    "SOURCE_KINDS",
+    "KINDS",
+    "BridgeMessage",
+    "BridgeStats",
     "CameraSource",
     "CameraSyncStats",
+    "CaptureConfig",
     "CaptureLike",
+    "CaptureMessage",
+    "CaptureReader",
+    "CaptureSummary",
+    "CaptureWriter",
+    "CurveKeys",
     "FakeCapture",
     "FrameSource",
     "ImageFolderSource",
-    "ImagePair",
+    "Publisher",
     "RecordingSource",
+    "SafeTarget",
+    "SafetyConfig",
+    "Subscriber",
+    "TeleopSafety",
     "VideoSource",
+    "make_keys",
     "open_source",
+    "parse_endpoint",
 ]
