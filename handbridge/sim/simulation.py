@@ -1,0 +1,559 @@
+"""`HandSimulation`: a robot hand in a MuJoCo scene, its position actuators tracking commands.
+
+The robot's spec is attached (``MjSpec.attach``, names prefixed ``robot/``) at the scene's
+``hand_mount`` site or at a given mount pose, with its own actuators, tendons and contact
+exclusions. `step` maps a `RobotCommand`'s joint targets BY NAME onto the actuators
+(joint actuators take their joint's target times the gear; tendon actuators take the
+tendon's length at the target, e.g. Shadow's ``*FJ0`` take J1 + J2), runs the physics for
+one frame (several substeps of at most 2 ms, i.e. >= 500 Hz), and reports a `SimState`
+with the robot-object contacts (forces from ``mj_contactForce``) and GraspIt's grasp
+quality of those contacts.
+
+Units: m, rad, s, N. World frame: z up (see `handbridge.sim.scenes`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from handbridge.errors import SimulationError, choices
+from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality
+from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
+from handbridge.sim.state import SimState
+
+ROBOT_PREFIX = "robot/"
+"""Prefix of every robot name inside the simulation model."""
+
+MAX_TIMESTEP = 0.002
+"""Largest physics timestep [s] allowed: physics runs at >= 500 Hz."""
+
+
+_ROBOT_OPTIONS = (
+    "cone",
+    "impratio",
+    "integrator",
+    "solver",
+    "iterations",
+    "ls_iterations",
+    "tolerance",
+    "noslip_iterations",
+    "jacobian",
+)
+
+
+class _Robot(Protocol):
+    """What the simulation needs of a `handbridge.retarget.RobotHand`."""
+
+    name: str
+    spec: mujoco.MjSpec
+    joint_names: tuple[str, ...]
+
+
+class _Command(Protocol):
+    """What the simulation needs of a `handbridge.retarget.RobotCommand`."""
+
+    robot: str
+    joint_names: Sequence[str]
+    q: np.ndarray
+    index: int
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Settings of a `HandSimulation`.
+
+    Attributes:
+        timestep: physics timestep [s]; at most `MAX_TIMESTEP` (>= 500 Hz).
+        frame_time: simulated time per `step` call [s]; rounded to whole substeps.
+        mount: (4, 4) hand_to_world pose of the robot's model frame; None: the scene's
+            ``hand_mount`` site.
+        object_pose: (7,) initial object position [m] + quaternion (w, x, y, z) in the
+            world; None: where the scene spawns it.
+        gravity_compensation: cancel gravity on the robot's bodies (as a real hand's
+            controller does), so the position servos track without a gravity sag.
+        quality: compute the grasp quality every frame (it costs ~10-50 ms with many
+            contacts); when False, epsilon and volume are NaN.
+        mu: friction coefficient for the grasp quality; None: each contact's own
+            (MuJoCo's sliding friction of the geom pair).
+        torsion: soft-finger torsional friction for the quality [m]; 0 = GraspIt's hard
+            point contacts.
+        contact_margin: contacts up to this distance apart [m] count for the quality.
+        merge_distance: contacts of one robot geom within this grid cell size [m] are
+            merged into one (MuJoCo reports up to 8 per box pair) before the quality.
+    """
+
+    timestep: float = MAX_TIMESTEP
+    frame_time: float = 1.0 / 30.0
+    mount: tuple[tuple[float, ...], ...] | None = None
+    object_pose: tuple[float, ...] | None = None
+    gravity_compensation: bool = True
+    quality: bool = True
+    mu: float | None = None
+    torsion: float = 0.0
+    contact_margin: float = 1e-3
+    merge_distance: float = 5e-3
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.timestep) and 0 < self.timestep <= MAX_TIMESTEP):
+            raise SimulationError(
+                f"timestep must be in (0, {MAX_TIMESTEP}] s (physics >= 500 Hz); got "
+                f"{self.timestep}"
+            )
+        if not (math.isfinite(self.frame_time) and self.frame_time >= self.timestep):
+            raise SimulationError(
+                f"frame_time must be >= timestep ({self.timestep} s); got {self.frame_time}"
+            )
+        if self.mount is not None:
+            m = np.asarray(self.mount, dtype=float)
+            if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+                raise SimulationError(f"mount must be a finite (4, 4) pose; got shape {m.shape}")
+            r = m[:3, :3]
+            if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+                raise SimulationError("mount's rotation block is not a rotation matrix")
+            object.__setattr__(self, "mount", tuple(map(tuple, m.tolist())))
+        if self.object_pose is not None:
+            p = np.asarray(self.object_pose, dtype=float)
+            if p.shape != (7,) or not np.all(np.isfinite(p)) or np.linalg.norm(p[3:]) < 1e-9:
+                raise SimulationError(
+                    f"object_pose must be (7,): position + non-zero quaternion; got {p.shape}"
+                )
+            object.__setattr__(self, "object_pose", tuple(p.tolist()))
+        if self.mu is not None and not (math.isfinite(self.mu) and self.mu >= 0):
+            raise SimulationError(f"mu must be >= 0 or None; got {self.mu}")
+        for name in ("torsion", "contact_margin", "merge_distance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise SimulationError(f"{name} must be a finite number >= 0; got {value}")
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per frame."""
+        return max(1, round(self.frame_time / self.timestep))
+
+
+def _quat_from_matrix(r: np.ndarray) -> np.ndarray:
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(r, dtype=float).reshape(9))
+    return quat
+
+
+class HandSimulation:
+    """A robot hand (fixed base) and optionally one free object in a MuJoCo scene.
+
+    Args:
+        robot: a `handbridge.retarget.RobotHand` (anything with ``name``, ``spec`` and
+            ``joint_names``); its spec is copied, never changed.
+        scene: a name in `handbridge.sim.scenes.SCENES` or a path to an MJCF file.
+        config: a `SimConfig`; the defaults: 2 ms steps, 1/30 s frames.
+
+    Raises:
+        SimulationError: unknown scene (the valid ones are listed), a scene without a
+            ``hand_mount`` site and no mount pose, or a model that does not compile.
+    """
+
+    def __init__(
+        self,
+        robot: _Robot,
+        scene: str | os.PathLike[str] = "empty",
+        config: SimConfig | None = None,
+    ) -> None:
+        self.robot = robot
+        self.scene = os.fspath(scene)
+        self.config = config or SimConfig()
+        cfg = self.config
+        spec = load_scene(scene)
+        spec.option.timestep = cfg.timestep
+        if cfg.mount is not None:
+            mount = np.asarray(cfg.mount)
+            pos, quat = mount[:3, 3], _quat_from_matrix(mount[:3, :3])
+        else:
+            names = [s.name for s in spec.sites]
+            if HAND_MOUNT_SITE not in names:
+                raise SimulationError(
+                    f"scene {self.scene!r} has no {HAND_MOUNT_SITE!r} site and no mount pose "
+                    f"was given; its sites: {choices(names) or 'none'}"
+                )
+            site = spec.site(HAND_MOUNT_SITE)
+            if site.parent.name != "world":
+                raise SimulationError(f"site {HAND_MOUNT_SITE!r} must be a child of the world")
+            pos, quat = np.array(site.pos), np.array(site.quat)
+        child = robot.spec.copy()
+        # The robot's solver settings are tuned for it: the scene adopts them (attach keeps
+        # the parent's and warns otherwise); the timestep stays the configured one.
+        for opt in _ROBOT_OPTIONS:
+            setattr(spec.option, opt, getattr(child.option, opt))
+        for key in list(child.keys):  # keyframes sized for the robot alone would not fit
+            child.delete(key)
+        frame = spec.worldbody.add_frame(pos=pos, quat=quat)
+        spec.attach(child, prefix=ROBOT_PREFIX, frame=frame)
+        if cfg.gravity_compensation:
+            for body in spec.bodies:
+                if body.name.startswith(ROBOT_PREFIX):
+                    body.gravcomp = 1.0
+        try:
+            self.model = spec.compile()
+        except ValueError as exc:
+            raise SimulationError(
+                f"robot {robot.name!r} in scene {self.scene!r} does not compile: {exc}"
+            ) from None
+        self._spec = spec
+        self.data = mujoco.MjData(self.model)
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._index = 0
+        self._setup_robot()
+        self._setup_object()
+        self.reset()
+
+    # ----------------------------------------------------------------- set-up
+    def _setup_robot(self) -> None:
+        m, robot = self.model, self.robot
+        self.joint_names: tuple[str, ...] = tuple(robot.joint_names)
+        ids = np.array([m.joint(ROBOT_PREFIX + n).id for n in self.joint_names], dtype=int)
+        self._jnt_ids = ids
+        self._qadr = m.jnt_qposadr[ids].copy()
+        self._vadr = m.jnt_dofadr[ids].copy()
+        lim = m.jnt_range[ids].copy()
+        lim[~m.jnt_limited[ids].astype(bool)] = (-np.inf, np.inf)
+        self.limits = lim
+        col = {int(j): i for i, j in enumerate(ids)}
+        # ctrl = A @ q_target: the actuator length at the target joint positions.
+        act = [a for a in range(m.nu) if m.actuator(a).name.startswith(ROBOT_PREFIX)]
+        self._act_ids = np.array(act, dtype=int)
+        a_mat = np.zeros((len(act), len(ids)))
+        for row, a in enumerate(act):
+            gear = float(m.actuator_gear[a, 0])
+            trn, target = int(m.actuator_trntype[a]), int(m.actuator_trnid[a, 0])
+            if trn == mujoco.mjtTrn.mjTRN_JOINT and target in col:
+                a_mat[row, col[target]] = gear
+            elif trn == mujoco.mjtTrn.mjTRN_TENDON:
+                adr, num = m.tendon_adr[target], m.tendon_num[target]
+                for w in range(adr, adr + num):
+                    if m.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT or m.wrap_objid[w] not in col:
+                        raise SimulationError(
+                            f"actuator {m.actuator(a).name!r} drives a tendon that is not a "
+                            "fixed tendon of the robot's joints; only joint and fixed-tendon "
+                            "position actuators are supported"
+                        )
+                    a_mat[row, col[int(m.wrap_objid[w])]] += gear * float(m.wrap_prm[w])
+            else:
+                raise SimulationError(
+                    f"actuator {m.actuator(a).name!r} has a transmission this simulation "
+                    "does not map (only joints and fixed tendons)"
+                )
+        self._act_map = a_mat
+        lo = np.where(
+            m.actuator_ctrllimited[act].astype(bool), m.actuator_ctrlrange[act, 0], -np.inf
+        )
+        hi = np.where(
+            m.actuator_ctrllimited[act].astype(bool), m.actuator_ctrlrange[act, 1], np.inf
+        )
+        self._ctrl_lo, self._ctrl_hi = lo, hi
+        body_is_robot = np.array(
+            [m.body(b).name.startswith(ROBOT_PREFIX) for b in range(m.nbody)], dtype=bool
+        )
+        self._robot_geom = body_is_robot[m.geom_bodyid]
+        self._cmd_cache: dict[tuple[str, ...], np.ndarray] = {}
+
+    def _setup_object(self) -> None:
+        m = self.model
+        free = [
+            j
+            for j in range(m.njnt)
+            if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
+            and not m.joint(j).name.startswith(ROBOT_PREFIX)
+        ]
+        self._object_body = int(m.jnt_bodyid[free[0]]) if free else -1
+        self._object_qadr = int(m.jnt_qposadr[free[0]]) if free else -1
+        if self._object_body < 0:
+            self._object_geom = np.zeros(m.ngeom, dtype=bool)
+            self.object_radius = 0.0
+            return
+        # The object's subtree (a body and its children).
+        in_obj = np.zeros(m.nbody, dtype=bool)
+        for b in range(m.nbody):
+            p = b
+            while p > 0 and p != self._object_body:
+                p = m.body_parentid[p]
+            in_obj[b] = p == self._object_body
+        self._object_geom = in_obj[m.geom_bodyid]
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        com = d.xipos[self._object_body]
+        gid = np.flatnonzero(self._object_geom)
+        # GraspIt's torque scale: the object's maximum radius about its centre of mass.
+        reach = np.linalg.norm(d.geom_xpos[gid] - com, axis=1) + m.geom_rbound[gid]
+        self.object_radius = float(np.max(reach))
+
+    # ----------------------------------------------------------------- control
+    def reset(self) -> SimState:
+        """Back to time 0: robot at its reference pose clipped into limits, held there."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        q0 = np.clip(m.qpos0[self._qadr], self.limits[:, 0], self.limits[:, 1])
+        d.qpos[self._qadr] = q0
+        if self.config.object_pose is not None and self._object_qadr >= 0:
+            pose = np.asarray(self.config.object_pose)
+            d.qpos[self._object_qadr : self._object_qadr + 3] = pose[:3]
+            d.qpos[self._object_qadr + 3 : self._object_qadr + 7] = pose[3:] / np.linalg.norm(
+                pose[3:]
+            )
+        self._targets = np.full(len(self.joint_names), np.nan)
+        d.ctrl[self._act_ids] = np.clip(self._act_map @ q0, self._ctrl_lo, self._ctrl_hi)
+        self._index = 0
+        mujoco.mj_forward(m, d)
+        return self.state()
+
+    def _columns(self, names: tuple[str, ...]) -> np.ndarray:
+        cols = self._cmd_cache.get(names)
+        if cols is None:
+            lookup = {n: i for i, n in enumerate(self.joint_names)}
+            unknown = [n for n in names if n not in lookup]
+            if unknown:
+                raise SimulationError(
+                    f"command names joints the {self.robot.name} robot does not have: "
+                    f"{choices(unknown)}; valid: {', '.join(self.joint_names)}"
+                )
+            if len(set(names)) != len(names):
+                raise SimulationError(f"command names a joint twice: {names}")
+            cols = np.array([lookup[n] for n in names], dtype=int)
+            self._cmd_cache[names] = cols
+        return cols
+
+    def set_targets(self, targets: Mapping[str, float] | _Command) -> None:
+        """Set joint targets [rad] by name without stepping (joints not named keep theirs).
+
+        Raises:
+            SimulationError: a command for another robot, unknown or repeated joint
+                names, a length mismatch, or non-finite targets.
+        """
+        if isinstance(targets, Mapping):
+            names = tuple(str(k) for k in targets)
+            q = np.array([float(v) for v in targets.values()], dtype=float)
+        else:
+            if str(targets.robot) != self.robot.name:
+                raise SimulationError(
+                    f"command is for robot {targets.robot!r}, this simulation runs "
+                    f"{self.robot.name!r}"
+                )
+            names = tuple(targets.joint_names)
+            q = np.asarray(targets.q, dtype=float).reshape(-1)
+            if len(q) != len(names):
+                raise SimulationError(f"command has {len(q)} targets for {len(names)} joint names")
+        cols = self._columns(names)
+        if not np.all(np.isfinite(q)):
+            bad = [n for n, v in zip(names, q, strict=True) if not np.isfinite(v)]
+            raise SimulationError(f"non-finite joint targets for {choices(bad)}")
+        self._targets[cols] = q
+        full = np.where(np.isnan(self._targets), self.data.qpos[self._qadr], self._targets)
+        self.data.ctrl[self._act_ids] = np.clip(self._act_map @ full, self._ctrl_lo, self._ctrl_hi)
+
+    def step(self, command: Mapping[str, float] | _Command | None = None) -> SimState:
+        """Apply a command (None keeps the current targets) and simulate one frame.
+
+        Args:
+            command: a `RobotCommand` for this robot, or a {joint name: target [rad]} map.
+
+        Returns:
+            The state at the end of the frame.
+        """
+        if command is not None:
+            self.set_targets(command)
+        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
+        if not np.all(np.isfinite(self.data.qpos)):
+            raise SimulationError(
+                f"simulation diverged at t = {self.data.time:.3f} s (NaN in qpos); "
+                "try a smaller timestep"
+            )
+        index = getattr(command, "index", None)
+        self._index = int(index) if index is not None else self._index + 1
+        return self.state()
+
+    # ----------------------------------------------------------------- state
+    def contacts(self) -> dict[str, Any]:
+        """The robot-object contacts now: positions, inward normals, forces on the object
+        [N], distances [m], robot geom ids, friction, all in the world frame."""
+        m, d = self.model, self.data
+        n = d.ncon
+        empty = {
+            "positions": np.zeros((0, 3)),
+            "normals": np.zeros((0, 3)),
+            "forces": np.zeros((0, 3)),
+            "distances": np.zeros(0),
+            "robot_geoms": np.zeros(0, dtype=int),
+            "friction": np.zeros(0),
+        }
+        if n == 0 or self._object_body < 0:
+            return empty
+        geom = d.contact.geom[:n]
+        g1, g2 = geom[:, 0], geom[:, 1]
+        obj2 = self._robot_geom[g1] & self._object_geom[g2]
+        obj1 = self._object_geom[g1] & self._robot_geom[g2]
+        sel = np.flatnonzero(obj1 | obj2)
+        if len(sel) == 0:
+            return empty
+        frames = d.contact.frame[sel].reshape(-1, 3, 3)  # rows: normal (geom1 -> geom2), t1, t2
+        local = np.zeros((len(sel), 6))
+        for row, c in enumerate(sel):
+            mujoco.mj_contactForce(m, d, int(c), local[row])
+        # The force in the contact frame acts on geom2; flip where the object is geom1.
+        sign = np.where(obj2[sel], 1.0, -1.0)[:, None]
+        forces = sign * np.einsum("ki,kij->kj", local[:, :3], frames)
+        return {
+            "positions": d.contact.pos[sel].copy(),
+            "normals": sign * frames[:, 0, :],
+            "forces": forces,
+            "distances": d.contact.dist[sel].copy(),
+            "robot_geoms": np.where(obj2[sel], g1[sel], g2[sel]),
+            "friction": d.contact.friction[sel, 0].copy(),
+        }
+
+    def _quality(self, c: Mapping[str, np.ndarray]) -> GraspQuality:
+        cfg = self.config
+        keep = c["distances"] <= cfg.contact_margin
+        if not np.any(keep):
+            return NO_CLOSURE
+        pos, nrm = c["positions"][keep], c["normals"][keep]
+        mu = np.full(len(pos), cfg.mu) if cfg.mu is not None else c["friction"][keep]
+        if cfg.merge_distance > 0:
+            cell = np.floor(pos / cfg.merge_distance).astype(np.int64)
+            key = np.column_stack([c["robot_geoms"][keep], cell])
+            _, inv = np.unique(key, axis=0, return_inverse=True)
+            inv = inv.reshape(-1)
+            count = np.bincount(inv).astype(float)
+            pos = np.stack([np.bincount(inv, pos[:, i]) for i in range(3)], 1) / count[:, None]
+            nsum = np.stack([np.bincount(inv, nrm[:, i]) for i in range(3)], 1)
+            norms = np.linalg.norm(nsum, axis=1)
+            ok = norms > 1e-9
+            nrm = nsum[ok] / norms[ok, None]
+            pos = pos[ok]
+            mu = (np.bincount(inv, mu) / count)[ok]
+        center = self.data.xipos[self._object_body]
+        return grasp_quality(pos, nrm, mu, center, self.object_radius, torsion=cfg.torsion)
+
+    def state(self) -> SimState:
+        """The current `SimState` (contacts and grasp quality included)."""
+        d = self.data
+        c = self.contacts()
+        if self.config.quality:
+            q = self._quality(c)
+            eps, vol, closure = q.epsilon, q.volume, q.force_closure
+        else:
+            eps, vol, closure = math.nan, math.nan, False
+        pose = (
+            d.qpos[self._object_qadr : self._object_qadr + 7].copy()
+            if self._object_qadr >= 0
+            else np.zeros(0)
+        )
+        names = [self.model.body(int(b)).name for b in self.model.geom_bodyid[c["robot_geoms"]]]
+        return SimState(
+            time=float(d.time),
+            index=self._index,
+            robot=self.robot.name,
+            joint_names=self.joint_names,
+            qpos=d.qpos[self._qadr],
+            qvel=d.qvel[self._vadr],
+            targets=self._targets,
+            object_pose=pose,
+            contact_positions=c["positions"],
+            contact_normals=c["normals"],
+            contact_forces=c["forces"],
+            contact_distances=c["distances"],
+            contact_bodies=tuple(n.removeprefix(ROBOT_PREFIX) for n in names),
+            grasp_epsilon=eps,
+            grasp_volume=vol,
+            force_closure=closure,
+        )
+
+    @property
+    def camera_names(self) -> tuple[str, ...]:
+        """The scene's (and robot's) named cameras."""
+        return tuple(self.model.camera(i).name for i in range(self.model.ncam))
+
+    # ----------------------------------------------------------------- rendering
+    def render(self, width: int = 640, height: int = 480, camera: str | None = None) -> np.ndarray:
+        """An RGB image of the current state, (height, width, 3) uint8.
+
+        Offscreen with `mujoco.Renderer` (shadows and reflections off, no multisampling:
+        fast in software GL). The GL backend must be chosen before ``mujoco`` is imported
+        (`handbridge.glbackend.select_gl_backend`).
+
+        Args:
+            width, height: image size [px].
+            camera: a named scene camera (see `camera_names`); None: a free camera looking
+                at the hand.
+
+        Raises:
+            SimulationError: unknown camera (the valid ones are listed), a bad size.
+        """
+        if int(width) != width or int(height) != height or width < 1 or height < 1:
+            raise SimulationError(f"image size must be positive integers; got {width}x{height}")
+        width, height = int(width), int(height)
+        m = self.model
+        if camera is not None and camera not in self.camera_names:
+            raise SimulationError(
+                f"unknown camera {camera!r}; valid: {choices(self.camera_names) or 'none'} "
+                "(or None for a free camera)"
+            )
+        renderer = self._renderers.get((width, height))
+        if renderer is None:
+            m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
+            m.vis.global_.offheight = max(m.vis.global_.offheight, height)
+            m.vis.quality.offsamples = 0
+            try:
+                renderer = mujoco.Renderer(m, height, width)
+            except Exception as exc:  # MuJoCo raises FatalError / RuntimeError without GL
+                raise SimulationError(
+                    f"cannot create an offscreen renderer ({exc}); call "
+                    "handbridge.glbackend.select_gl_backend() before importing mujoco"
+                ) from None
+            flags = renderer.scene.flags
+            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+            self._renderers[(width, height)] = renderer
+        if camera is None:
+            cam = mujoco.MjvCamera()
+            mujoco.mjv_defaultFreeCamera(m, cam)
+            root = self.data.xpos[self._robot_root()]
+            cam.lookat[:] = root
+            cam.distance = 0.5
+            cam.azimuth, cam.elevation = 150.0, -25.0
+            renderer.update_scene(self.data, camera=cam)
+        else:
+            renderer.update_scene(self.data, camera=camera)
+        return renderer.render().copy()
+
+    def _robot_root(self) -> int:
+        bodies = np.flatnonzero(self._robot_geom)
+        return int(self.model.geom_bodyid[bodies[0]]) if len(bodies) else 0
+
+    def close(self) -> None:
+        """Release the renderers (safe to call twice)."""
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
+
+    def __enter__(self) -> HandSimulation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def mount_from_pose(position: ArrayLike, rotation: ArrayLike) -> tuple[tuple[float, ...], ...]:
+    """A `SimConfig.mount` from a position [m] (3,) and a rotation matrix (3, 3)."""
+    t = np.eye(4)
+    t[:3, :3] = np.asarray(rotation, dtype=float)
+    t[:3, 3] = np.asarray(position, dtype=float)
+    return tuple(map(tuple, t.tolist()))
+
+
+__all__ = ["MAX_TIMESTEP", "ROBOT_PREFIX", "HandSimulation", "SimConfig", "mount_from_pose"]
