@@ -37,17 +37,20 @@ _MIDDLE_MCP_Z: Final = 1.0 - sum(BUCHHOLZ_1992["middle"][1:])
 
 PALM_LAYOUT: Final[dict[str, tuple[float, float, float]]] = {
     # Model choice (Buchholz et al. give segment lengths, not a palm layout):
-    # - finger MCPs in the palm plane x = 0; their z follows the metacarpal-length
-    #   differences of BUCHHOLZ_1992 relative to the middle finger (carpometacarpal joints
-    #   of fingers 2-5 taken on one line across the palm);
+    # - the index and middle MCPs span the plane x = 0 (this is what fixes the hand
+    #   frame's y axis, as in ../shared/data); the ring and little MCPs lie a little volar
+    #   of it, the transverse metacarpal arch of a relaxed hand (the 4th and 5th
+    #   carpometacarpal joints flex);
+    # - MCP z follows the metacarpal-length differences of BUCHHOLZ_1992 relative to the
+    #   middle finger (carpometacarpal joints of fingers 2-5 taken on one line);
     # - lateral MCP spacing about 0.1 hand length (a finger's breadth at the knuckle);
     # - the thumb CMC radial and distal of the wrist and a little volar of the palm plane
     #   (the thenar eminence), near where MediaPipe places it.
     "thumb": (0.04, 0.15, 0.13),
     "index": (0.0, 0.12, _MIDDLE_MCP_Z + (0.374 - 0.373)),
     "middle": (0.0, 0.0, _MIDDLE_MCP_Z),
-    "ring": (0.0, -0.10, _MIDDLE_MCP_Z - (0.373 - 0.336)),
-    "little": (0.0, -0.19, _MIDDLE_MCP_Z - (0.373 - 0.295)),
+    "ring": (0.03, -0.10, _MIDDLE_MCP_Z - (0.373 - 0.336)),
+    "little": (0.06, -0.19, _MIDDLE_MCP_Z - (0.373 - 0.295)),
 }
 """Finger base (thumb CMC, MCPs) positions in the right-hand frame, as fractions of hand
 length: (x volar, y toward the thumb, z toward the middle MCP)."""

@@ -62,8 +62,8 @@ class FingerIK(NamedTuple):
     Attributes:
         angles: (..., 4) abd, A (MCP flexion), B (PIP), C = K B (DIP) [rad].
         residuals: (...,) distance [m] from the asked-for tip to the solution's tip.
-        clamped: (...,) True where the tip was out of reach by more than
-            `CLAMP_TOLERANCE`.
+        clamped: (...,) True where a joint had to be held at a limit (the tip out of
+            reach within the ranges) and the tip missed by more than `CLAMP_TOLERANCE`.
         joint_clamped: (..., 4) True where a joint was held at a limit because the
             unclamped solution lay beyond it (the coupled joint follows the PIP).
     """
@@ -357,6 +357,7 @@ def solve_fingers(
     couplings: ArrayLike,
     limits: ArrayLike,
     previous: ArrayLike | None = None,
+    plane_points: ArrayLike | None = None,
 ) -> FingerIK:
     """Joint angles of fingers whose tips are given in their own base frames.
 
@@ -369,6 +370,11 @@ def solve_fingers(
         previous: optional (N, F, 4) previous angles [rad]; among equally good
             solutions (the sign of B when the PIP range holds both, the abduction when
             the tip lies on the abduction axis) the one nearest it is taken.
+        plane_points: optional (N, F, P, 3) more points of each finger [m] (e.g. the
+            PIP and DIP keypoints) in its base frame. The abduction is then the plane
+            through the abduction axis that best fits them and the tip (least squares),
+            not the tip's angle alone: better conditioned when a curled tip comes near
+            the axis. The planar solution still uses the tip.
 
     Returns:
         A `FingerIK` with (N, F, ...) arrays.
@@ -388,10 +394,24 @@ def solve_fingers(
 
     # Abduction: the tip's angle about x_f, in (-pi/2, pi/2] (a tip behind the base,
     # lz < 0, is a curled finger, not one turned by 180 deg).
-    sgn = np.where(lz < 0.0, -1.0, 1.0)
-    abd_raw = np.arctan2(sgn * ly, sgn * lz)
     scale = np.sum(ln, axis=-1)  # (F,) finger length, for a relative degeneracy test
-    on_axis = np.hypot(ly, lz) <= 1e-12 * scale
+    if plane_points is None:
+        sgn = np.where(lz < 0.0, -1.0, 1.0)
+        abd_raw = np.arctan2(sgn * ly, sgn * lz)
+        on_axis = np.hypot(ly, lz) <= 1e-12 * scale
+    else:
+        # Best line through the origin of the (z, y) projections: principal axis of
+        # their second moments, angle in (-pi/2, pi/2].
+        extra = np.asarray(plane_points, dtype=np.float64)
+        if extra.ndim != 4 or extra.shape[:2] != (n, nf) or extra.shape[3] != 3:
+            raise HandModelError(f"plane_points must have shape (N, F, P, 3), got {extra.shape}")
+        pts = np.concatenate([extra, p[:, :, None, :]], axis=2)
+        zz = np.sum(pts[..., 2] ** 2, axis=-1)
+        yy = np.sum(pts[..., 1] ** 2, axis=-1)
+        zy = np.sum(pts[..., 2] * pts[..., 1], axis=-1)
+        abd_raw = 0.5 * np.arctan2(2.0 * zy, zz - yy)
+        abd_raw = np.where(abd_raw <= -0.5 * np.pi, abd_raw + np.pi, abd_raw)
+        on_axis = zz + yy <= (1e-12 * scale) ** 2
     fallback = prev[..., 0] if prev is not None else np.zeros_like(abd_raw)
     abd_raw = np.where(on_axis, fallback, abd_raw)
     abd = np.clip(abd_raw, lim[:, 0, 0], lim[:, 0, 1])
@@ -443,7 +463,8 @@ def solve_fingers(
     angles = np.stack([abd, flex, pip, dip], axis=-1)
     residuals = np.linalg.norm(finger_tips(angles, ln) - p, axis=-1)
     joint_clamped = np.stack([abd_clamped, flex_clamped, b_clamped, b_clamped], axis=-1)
-    return FingerIK(angles, residuals, residuals > CLAMP_TOLERANCE, joint_clamped)
+    clamped = np.any(joint_clamped, axis=-1) & (residuals > CLAMP_TOLERANCE)
+    return FingerIK(angles, residuals, clamped, joint_clamped)
 
 
 __all__ = [

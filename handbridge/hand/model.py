@@ -43,7 +43,6 @@ from handbridge.hand.joints import (
     JOINT_NAMES,
     PALM_INDICES,
     SIDES,
-    TIP_INDICES,
     Side,
 )
 from handbridge.hand.palm import fit_rigid_batch
@@ -373,8 +372,9 @@ class HandModel:
             local = local * _MIRROR
         med = np.median(local, axis=0)  # (6, 3): wrist, thumb CMC, index..little MCP
         med = med - med[0]
+        # The hand frame as in ../shared/data: z to the middle MCP, the index MCP in y-z.
         z = _unit(med[3])
-        y = _unit((med[2] - med[5]) - np.dot(med[2] - med[5], z) * z)
+        y = _unit(med[2] - np.dot(med[2], z) * z)
         frame = np.column_stack([np.cross(y, z), y, z])
         bases = med[1:] @ frame
         return HandModel.build(
@@ -512,13 +512,25 @@ class HandModel:
 
     # --- inverse kinematics ---------------------------------------------------------
 
-    def _solve_hand_frame(self, tips_hand: np.ndarray, previous: np.ndarray | None) -> FingerIK:
-        """Solve with tips (N, 5, 3) already in this side's hand frame."""
-        t = tips_hand * _MIRROR if self.side == "left" else tips_hand
-        local = np.einsum("fji,nfj->nfi", self._rotations, t - self.right_base_positions)
+    def _to_finger_frames(self, points_hand: np.ndarray) -> np.ndarray:
+        """(N, 5, P, 3) points in this side's hand frame -> each finger's base frame."""
+        t = points_hand * _MIRROR if self.side == "left" else points_hand
+        return np.einsum(
+            "fji,nfpj->nfpi", self._rotations, t - self.right_base_positions[None, :, None]
+        )
+
+    def _solve_hand_frame(
+        self,
+        tips_hand: np.ndarray,
+        previous: np.ndarray | None,
+        plane_hand: np.ndarray | None = None,
+    ) -> FingerIK:
+        """Solve with tips (N, 5, 3) (and plane points (N, 5, P, 3)) in the hand frame."""
+        local = self._to_finger_frames(tips_hand[:, :, None])[:, :, 0]
+        plane = None if plane_hand is None else self._to_finger_frames(plane_hand)
         prev = None if previous is None else previous.reshape(-1, 5, 4)
         return solve_fingers(local, self.link_lengths, self.couplings,
-                             self.limits.reshape(5, 4, 2), prev)  # fmt: skip
+                             self.limits.reshape(5, 4, 2), prev, plane)  # fmt: skip
 
     def inverse_batch(
         self, tips: ArrayLike, palm_poses: ArrayLike, previous: ArrayLike | None = None
@@ -596,35 +608,48 @@ class HandModel:
         return self.palm_pose_from_keypoints_batch(kp[None])[0]
 
     def inverse_keypoints_batch(
-        self, keypoints: ArrayLike, previous: ArrayLike | None = None
+        self,
+        keypoints: ArrayLike,
+        previous: ArrayLike | None = None,
+        finger_plane: bool = True,
     ) -> KeypointIK:
         """IK for keypoint sets: palm pose from wrist + bases, angles from the tips.
 
         Args:
             keypoints: (N, 21, 3) [m], finite.
             previous: optional (N, 20) angles [rad] to pick the nearest root.
+            finger_plane: take each finger's abduction from the plane that best fits
+                its middle keypoints and tip (see `solve_fingers`), not from the tip
+                alone; the flexion angles come from the tip either way (eq. 4.11).
         """
         kp = check_keypoints(keypoints)
         if not np.all(np.isfinite(kp)):
             raise HandModelError("keypoints have non-finite values")
         palm = self.palm_pose_from_keypoints_batch(kp)
-        tips = kp[:, TIP_INDICES]
-        tips_hand = np.einsum("nji,nfj->nfi", palm[:, :3, :3], tips - palm[:, None, :3, 3])
+        hand = np.einsum("nji,nkj->nki", palm[:, :3, :3], kp - palm[:, None, :3, 3])
+        chains = np.array(FINGER_KEYPOINTS)
+        tips_hand = hand[:, chains[:, 3]]
+        plane_hand = hand[:, chains[:, 1:3]] if finger_plane else None
         prev = None if previous is None else np.asarray(previous, dtype=np.float64)
-        sol = self._solve_hand_frame(tips_hand, prev)
+        sol = self._solve_hand_frame(tips_hand, prev, plane_hand)
         n = kp.shape[0]
         return KeypointIK(palm, sol.angles.reshape(n, 20), sol.residuals, sol.clamped,
                           sol.joint_clamped.reshape(n, 20))  # fmt: skip
 
-    def inverse_keypoints(self, keypoints: ArrayLike, previous: HandPose | None = None) -> HandPose:
-        """The pose for one (21, 3) keypoint set [m] (palm pose from wrist + bases)."""
+    def inverse_keypoints(
+        self, keypoints: ArrayLike, previous: HandPose | None = None, finger_plane: bool = True
+    ) -> HandPose:
+        """The pose for one (21, 3) keypoint set [m] (palm pose from wrist + bases).
+
+        See `inverse_keypoints_batch` for `finger_plane`.
+        """
         kp = np.asarray(keypoints, dtype=np.float64)
         if kp.shape != (21, 3):
             raise HandModelError(f"keypoints must have shape (21, 3), got {kp.shape}")
         if previous is not None:
             self._check_side(previous.side)
         res = self.inverse_keypoints_batch(
-            kp[None], None if previous is None else previous.angles[None]
+            kp[None], None if previous is None else previous.angles[None], finger_plane
         )
         return HandPose(
             self.side, res.palm_poses[0], res.angles[0], res.residuals[0], res.clamped[0]
