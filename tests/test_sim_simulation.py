@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -16,15 +16,11 @@ S = math.sqrt(0.5)
 LYING_ALONG_Y = (S, -S, 0.0, 0.0)  # quaternion turning the cylinder's axis from z to y
 
 
-@dataclass(frozen=True)
-class Command:
-    """Stand-in with the fields of `handbridge.retarget.RobotCommand` that the sim reads."""
+def command(robot: str, joint_names: tuple[str, ...], q: np.ndarray, index: int = 0):
+    """A `RobotCommand` as a retargeter would send it."""
+    from handbridge.retarget.command import RobotCommand
 
-    robot: str
-    joint_names: tuple[str, ...]
-    q: np.ndarray
-    index: int = 0
-    extra: dict = field(default_factory=dict)
+    return RobotCommand(robot, tuple(joint_names), q, np.zeros(4), math.inf, True, index=index)
 
 
 def load(name: str, side: str = "right"):
@@ -70,8 +66,8 @@ def test_allegro_tracks_a_commanded_pose_within_degrees_in_under_a_second(allegr
     sim = HandSimulation(allegro, "empty")
     for _ in range(3):
         q = random_targets(sim, rng)
-        command = Command("wonik_allegro", sim.joint_names, q)
-        sim.step(command)
+        cmd = command("wonik_allegro", sim.joint_names, q)
+        sim.step(cmd)
         for _ in range(int(0.8 / sim.config.frame_time)):
             state = sim.step()
         err = np.degrees(np.abs(state.qpos - q))
@@ -122,11 +118,19 @@ def test_left_allegro_maps_by_name_not_by_index():
 def test_bad_commands_raise_clear_errors(allegro):
     sim = HandSimulation(allegro, "empty")
     with pytest.raises(SimulationError, match=r"for robot 'shadow_hand'.*'wonik_allegro'"):
-        sim.step(Command("shadow_hand", ("ffj0",), np.zeros(1)))
+        sim.step(command("shadow_hand", ("ffj0",), np.zeros(1)))
+    # Retarget config names are recognised: the right config, not the left or another robot.
+    assert sim.step(command("allegro_right", ("ffj1",), np.ones(1), index=41)).index == 41
+    for other in ("allegro_left", "shadow_right"):
+        with pytest.raises(SimulationError, match=rf"for robot '{other}'.*accepted names"):
+            sim.step(command(other, ("ffj0",), np.zeros(1)))
+    named = HandSimulation(allegro, "empty", robot_name="my_allegro")
+    named.step(command("my_allegro", ("ffj0",), np.zeros(1)))
     with pytest.raises(SimulationError, match=r"does not have: 'rh_FFJ3'; valid: ffj0, ffj1"):
-        sim.step(Command("wonik_allegro", ("ffj0", "rh_FFJ3"), np.zeros(2)))
+        sim.step(command("wonik_allegro", ("ffj0", "rh_FFJ3"), np.zeros(2)))
     with pytest.raises(SimulationError, match="2 targets for 1 joint names"):
-        sim.step(Command("wonik_allegro", ("ffj0",), np.zeros(2)))
+        # (RobotCommand itself refuses this; the sim checks any command-like object.)
+        sim.step(SimpleNamespace(robot="wonik_allegro", joint_names=("ffj0",), q=np.zeros(2)))
     with pytest.raises(SimulationError, match="non-finite joint targets for 'ffj1'"):
         sim.step({"ffj0": 0.0, "ffj1": math.nan})
     with pytest.raises(SimulationError, match=r"unknown scene 'moon'; valid: .*'cube'"):

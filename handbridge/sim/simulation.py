@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.errors import SimulationError, choices
+from handbridge.errors import HandbridgeError, SimulationError, choices
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.state import SimState
@@ -53,6 +53,7 @@ class _Robot(Protocol):
     """What the simulation needs of a `handbridge.retarget.RobotHand`."""
 
     name: str
+    side: str
     spec: mujoco.MjSpec
     joint_names: tuple[str, ...]
 
@@ -153,6 +154,9 @@ class HandSimulation:
             ``joint_names``); its spec is copied, never changed.
         scene: a name in `handbridge.sim.scenes.SCENES` or a path to an MJCF file.
         config: a `SimConfig`; the defaults: 2 ms steps, 1/30 s frames.
+        robot_name: another name commands for this robot may carry (`RobotCommand.robot`
+            is the retarget config's name, e.g. ``allegro_right``; shipped config names
+            are recognised without it).
 
     Raises:
         SimulationError: unknown scene (the valid ones are listed), a scene without a
@@ -164,8 +168,12 @@ class HandSimulation:
         robot: _Robot,
         scene: str | os.PathLike[str] = "empty",
         config: SimConfig | None = None,
+        robot_name: str | None = None,
     ) -> None:
         self.robot = robot
+        self._names: dict[str, bool] = {robot.name: True}
+        if robot_name is not None:
+            self._names[robot_name] = True
         self.scene = os.fspath(scene)
         self.config = config or SimConfig()
         cfg = self.config
@@ -327,6 +335,31 @@ class HandSimulation:
             self._cmd_cache[names] = cols
         return cols
 
+    def _accepts(self, name: str) -> bool:
+        """Whether a command naming robot ``name`` is meant for this robot.
+
+        Accepted: the robot's own name, the ``robot_name`` given at construction, and the
+        name of a shipped retarget config (``allegro_right``) that loads this Menagerie
+        model on this side (what `RobotCommand.robot` carries).
+        """
+        known = self._names.get(name)
+        if known is None:
+            known = False
+            try:
+                from handbridge.retarget.config import load_config, shipped_configs
+
+                path = shipped_configs().get(name)
+                if path is not None:
+                    cfg = load_config(path)
+                    known = (cfg.robot.menagerie, cfg.robot.side) == (
+                        self.robot.name,
+                        getattr(self.robot, "side", cfg.robot.side),
+                    )
+            except HandbridgeError:
+                known = False
+            self._names[name] = known
+        return known
+
     def set_targets(self, targets: Mapping[str, float] | _Command) -> None:
         """Set joint targets [rad] by name without stepping (joints not named keep theirs).
 
@@ -338,10 +371,11 @@ class HandSimulation:
             names = tuple(str(k) for k in targets)
             q = np.array([float(v) for v in targets.values()], dtype=float)
         else:
-            if str(targets.robot) != self.robot.name:
+            if not self._accepts(str(targets.robot)):
                 raise SimulationError(
                     f"command is for robot {targets.robot!r}, this simulation runs "
-                    f"{self.robot.name!r}"
+                    f"{self.robot.name!r} ({self.robot.side}); accepted names: "
+                    f"{choices(n for n, ok in self._names.items() if ok)}"
                 )
             names = tuple(targets.joint_names)
             q = np.asarray(targets.q, dtype=float).reshape(-1)
