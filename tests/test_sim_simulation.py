@@ -106,6 +106,7 @@ def test_shadow_tendon_actuators_take_j1_plus_j2_and_track(rng):
 def test_left_allegro_maps_by_name_not_by_index():
     # In the Menagerie left Allegro hand, qpos order differs from actuator order.
     robot = load("wonik_allegro", "left")
+    assert robot.model.actuator_trnid[0, 0] != 0  # the premise: actuator 0 is not joint 0
     sim = HandSimulation(robot, "empty")
     state = sim.step({"ffj1": 1.0, "rfj1": 0.2})
     for _ in range(20):
@@ -196,3 +197,25 @@ def test_render_offscreen(allegro):
             SimulationError, match=r"unknown camera 'back'; valid: 'front', 'side', 'top'"
         ):
             sim.render(160, 120, camera="back")
+
+
+@pytest.mark.parametrize(
+    ("name", "side"),
+    [
+        ("wonik_allegro", "right"),
+        ("wonik_allegro", "left"),
+        ("shadow_hand", "right"),
+        ("shadow_hand", "left"),
+        ("leap_hand", "right"),
+    ],
+)
+def test_every_hand_builds_and_steps_in_every_scene(name, side):
+    from handbridge.sim import SCENES
+
+    robot = load(name, side)
+    for scene in SCENES:
+        sim = HandSimulation(robot, scene, SimConfig(quality=False))
+        assert sim.joint_names == robot.joint_names
+        state = sim.step(dict(zip(sim.joint_names, sim.limits.mean(axis=1), strict=True)))
+        assert np.all(np.isfinite(state.qpos))
+        assert state.object_pose.shape == ((7,) if SCENES[scene].object_file else (0,))

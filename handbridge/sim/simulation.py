@@ -9,6 +9,10 @@ one frame (several substeps of at most 2 ms, i.e. >= 500 Hz), and reports a `Sim
 with the robot-object contacts (forces from ``mj_contactForce``) and GraspIt's grasp
 quality of those contacts.
 
+Shadow's coupled fingers: one actuator drives J1 + J2 through a fixed tendon, so only their
+sum is controlled; how it splits between J1 and J2 is left to the model's passive dynamics
+(as on the real hand), and may differ from the split in the command.
+
 Units: m, rad, s, N. World frame: z up (see `handbridge.sim.scenes`).
 """
 
