@@ -50,7 +50,8 @@ class CameraIntrinsics:
     """Intrinsic calibration of one camera.
 
     Attributes:
-        K: (3, 3) camera matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` [px].
+        K: (3, 3) camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` [px] (no skew,
+            as in OpenCV's model).
         dist: (k,) distortion coefficients in OpenCV order, k in `DIST_LENGTHS`
             (empty: no distortion).
         width: image width [px].
@@ -82,6 +83,11 @@ class CameraIntrinsics:
                 f"camera matrix K must be upper triangular with last row [0, 0, 1]; "
                 f"got {K.tolist()}"
             )
+        if abs(K[0, 1]) > 1e-9 * K[0, 0]:
+            raise CalibrationError(
+                f"camera matrix K has skew K[0, 1] = {K[0, 1]:g}; OpenCV's camera model "
+                f"(and so this one) has none: want 0"
+            )
         dist = np.asarray(self.dist, dtype=np.float64).reshape(-1)
         if dist.size not in DIST_LENGTHS:
             raise CalibrationError(
@@ -95,7 +101,7 @@ class CameraIntrinsics:
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
                 raise CalibrationError(f"image {name} must be a positive integer; got {value!r}")
         K = K.copy()
-        K[1, 0] = K[2, 0] = K[2, 1] = 0.0
+        K[0, 1] = K[1, 0] = K[2, 0] = K[2, 1] = 0.0
         K[2, 2] = 1.0
         object.__setattr__(self, "K", _readonly(K))
         if not np.any(dist):
@@ -155,15 +161,8 @@ class CameraIntrinsics:
     @property
     def K_inv(self) -> np.ndarray:
         """(3, 3) inverse camera matrix [1/px]."""
-        fx, s, cx = self.K[0]
-        fy, cy = self.K[1, 1], self.K[1, 2]
-        return np.array(
-            [
-                [1.0 / fx, -s / (fx * fy), (s * cy - cx * fy) / (fx * fy)],
-                [0.0, 1.0 / fy, -cy / fy],
-                [0.0, 0.0, 1.0],
-            ]
-        )
+        fx, fy, cx, cy = self.fx, self.fy, self.cx, self.cy
+        return np.array([[1.0 / fx, 0.0, -cx / fx], [0.0, 1.0 / fy, -cy / fy], [0.0, 0.0, 1.0]])
 
     @property
     def fov_deg(self) -> tuple[float, float]:
@@ -213,7 +212,7 @@ class CameraIntrinsics:
         """
         p = self.distort_normalized(xy) if distort else as_points(xy, 2, "xy")
         K = self.K
-        u = K[0, 0] * p[:, 0] + K[0, 1] * p[:, 1] + K[0, 2]
+        u = K[0, 0] * p[:, 0] + K[0, 2]
         v = K[1, 1] * p[:, 1] + K[1, 2]
         return np.stack([u, v], axis=1)
 
@@ -233,7 +232,7 @@ class CameraIntrinsics:
         p = as_points(uv, 2, "uv")
         Ki = self.K_inv
         xd = np.stack(
-            [Ki[0, 0] * p[:, 0] + Ki[0, 1] * p[:, 1] + Ki[0, 2], Ki[1, 1] * p[:, 1] + Ki[1, 2]],
+            [Ki[0, 0] * p[:, 0] + Ki[0, 2], Ki[1, 1] * p[:, 1] + Ki[1, 2]],
             axis=1,
         )
         if not undistort or not self.has_distortion or len(p) == 0:
@@ -386,7 +385,6 @@ class CameraIntrinsics:
             "fy": self.fy,
             "cx": self.cx,
             "cy": self.cy,
-            "skew": float(self.K[0, 1]),
             "dist": self.dist.tolist(),
             "fov_deg": list(self.fov_deg),
         }

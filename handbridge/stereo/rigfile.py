@@ -63,21 +63,22 @@ def load_opencv(path: str | Path) -> StereoRig:
     import cv2
 
     p = _existing(path)
+    if _looks_like_ros(p):
+        raise CalibrationError(
+            f"{p}: this is a ROS camera_info file (one camera); read a pair with "
+            f"StereoRig.from_ros(left_yaml, right_yaml)"
+        )
     try:
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:
-        raise CalibrationError(f"{p}: not a readable OpenCV FileStorage file ({exc})") from None
+        cause = exc.__cause__ or exc
+        reason = str(cause).strip().splitlines()[-1] if str(cause).strip() else type(cause).__name__
+        raise CalibrationError(f"{p}: not a readable OpenCV FileStorage file ({reason})") from None
     try:
         if not fs.isOpened():
             raise CalibrationError(f"{p}: OpenCV cannot open it as FileStorage")
-        keys = set(fs.root().keys())
-        if "camera_matrix" in keys:
-            raise CalibrationError(
-                f"{p}: this is a ROS camera_info file (one camera); read a pair with "
-                f"StereoRig.from_ros(left_yaml, right_yaml)"
-            )
 
-        def matrix(names: tuple[str, ...], shapes: tuple[tuple[int, ...], ...]) -> np.ndarray:
+        def node_matrix(names: tuple[str, ...]) -> tuple[str, np.ndarray]:
             for name in names:
                 node = fs.getNode(name)
                 if not node.empty():
@@ -87,10 +88,19 @@ def load_opencv(path: str | Path) -> StereoRig:
                     f"{p}: missing key {names[0]!r} (a rig file needs "
                     f"{', '.join(REQUIRED_KEYS)} and image_width/image_height or imageSize)"
                 )
-            m = node.mat()
+            try:
+                m = node.mat() if node.isMap() else None
+            except cv2.error:
+                m = None
             if m is None:
-                raise CalibrationError(f"{p}: key {name!r} is not a matrix")
-            m = np.asarray(m, dtype=np.float64)
+                raise CalibrationError(
+                    f"{p}: key {name!r} is not a matrix (want an !!opencv-matrix of numbers; "
+                    f"NaN/inf are written .Nan/.Inf)"
+                )
+            return name, np.asarray(m, dtype=np.float64)
+
+        def matrix(names: tuple[str, ...], shapes: tuple[tuple[int, ...], ...]) -> np.ndarray:
+            name, m = node_matrix(names)
             if m.shape not in shapes:
                 want = " or ".join(str(s) for s in shapes)
                 raise CalibrationError(f"{p}: {name} has shape {m.shape}; want {want}")
@@ -98,22 +108,16 @@ def load_opencv(path: str | Path) -> StereoRig:
                 raise CalibrationError(f"{p}: {name} is not finite (NaN or inf): {m.tolist()}")
             return m
 
-        def dist(name: str) -> np.ndarray:
-            node = fs.getNode(name)
-            if node.empty():
-                raise CalibrationError(f"{p}: missing key {name!r}")
-            m = node.mat()
-            if m is None:
-                raise CalibrationError(f"{p}: key {name!r} is not a matrix")
-            m = np.asarray(m, dtype=np.float64)
+        def dist(names: tuple[str, ...]) -> np.ndarray:
+            name, m = node_matrix(names)
             if m.ndim != 2 or min(m.shape) > 1:
                 raise CalibrationError(f"{p}: {name} has shape {m.shape}; want (1, k) or (k, 1)")
             return m.reshape(-1)
 
         K1 = matrix(("K1", "M1", "cameraMatrix1"), ((3, 3),))
-        D1 = dist("D1") if not fs.getNode("D1").empty() else dist("distCoeffs1")
+        D1 = dist(("D1", "distCoeffs1"))
         K2 = matrix(("K2", "M2", "cameraMatrix2"), ((3, 3),))
-        D2 = dist("D2") if not fs.getNode("D2").empty() else dist("distCoeffs2")
+        D2 = dist(("D2", "distCoeffs2"))
         R = matrix(("R",), ((3, 3),))
         T = matrix(("T",), ((3, 1), (1, 3), (3,)))
         size_left = _opencv_size(fs, p, "")
@@ -150,6 +154,22 @@ def _opencv_size(
     if not (np.isfinite(w) and np.isfinite(h) and w == int(w) and h == int(h) and w > 0 < h):
         raise CalibrationError(f"{p}: image size must be positive integers; got {w!r} x {h!r}")
     return int(w), int(h)
+
+
+def _looks_like_ros(p: Path) -> bool:
+    """A YAML mapping with ROS camera_info keys (OpenCV cannot parse PyYAML's output)."""
+    if p.suffix.lower() not in (".yaml", ".yml"):
+        return False
+    import yaml
+
+    try:
+        text = p.read_text()
+        if text.startswith("%YAML"):
+            return False
+        doc = yaml.safe_load(text)
+    except (yaml.YAMLError, UnicodeDecodeError):
+        return False
+    return isinstance(doc, dict) and "camera_matrix" in doc
 
 
 def _dist5(d: np.ndarray) -> np.ndarray:
