@@ -219,3 +219,44 @@ def test_every_hand_builds_and_steps_in_every_scene(name, side):
         state = sim.step(dict(zip(sim.joint_names, sim.limits.mean(axis=1), strict=True)))
         assert np.all(np.isfinite(state.qpos))
         assert state.object_pose.shape == ((7,) if SCENES[scene].object_file else (0,))
+
+
+FINGER_NO_ACTUATORS = """
+<mujoco model="finger">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="base">
+      <geom type="box" size="0.02 0.02 0.01" mass="0.1"/>
+      <body name="proximal" pos="0 0 0.01">
+        <joint name="mcp" axis="0 1 0" range="-0.2 1.5"/>
+        <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.008" mass="0.02"/>
+        <body name="distal" pos="0 0 0.04">
+          <joint name="dip" axis="0 1 0" range="0 1.5"/>
+          <geom type="capsule" fromto="0 0 0 0 0 0.03" size="0.007" mass="0.01"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <equality><joint joint1="dip" joint2="mcp" polycoef="0 0.5 0 0 0"/></equality>
+</mujoco>
+"""
+
+
+def test_joints_without_actuators_get_position_servos(tmp_path):
+    # Models imported from URDF have no actuators: each free joint gets a servo; a joint
+    # slaved by an equality does not (it follows its master).
+    from handbridge.retarget import RobotHand
+    from handbridge.sim.simulation import undriven_joints
+
+    path = tmp_path / "finger.xml"
+    path.write_text(FINGER_NO_ACTUATORS)
+    robot = RobotHand.from_file(path)
+    assert undriven_joints(robot.model, robot.joint_names) == ("mcp",)
+    sim = HandSimulation(robot, "empty")
+    assert sim.model.nu == 1
+    sim.step({"mcp": 1.0})
+    for _ in range(20):
+        state = sim.step()
+    assert state.joint("mcp") == pytest.approx(1.0, abs=math.radians(2))
+    assert state.joint("dip") == pytest.approx(0.5, abs=math.radians(2))
+    assert HandSimulation(robot, "empty", SimConfig(fallback_kp=None)).model.nu == 0

@@ -20,6 +20,7 @@ from handbridge.sim.simulation import (
     HandSimulation,
     SimConfig,
     mount_from_pose,
+    undriven_joints,
 )
 from handbridge.sim.state import SimState
 
@@ -38,5 +39,6 @@ __all__ = [
     "load_scene",
     "mount_from_pose",
     "scenes_dir",
+    "undriven_joints",
     "wrench_space_quality",
 ]

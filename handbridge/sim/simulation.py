@@ -59,6 +59,7 @@ class _Robot(Protocol):
     name: str
     side: str
     spec: mujoco.MjSpec
+    model: mujoco.MjModel
     joint_names: tuple[str, ...]
 
 
@@ -90,6 +91,9 @@ class SimConfig:
             (MuJoCo's sliding friction of the geom pair).
         torsion: soft-finger torsional friction for the quality [m]; 0 = GraspIt's hard
             point contacts.
+        fallback_kp: stiffness [N m/rad or N/m] of the position actuator (critically
+            damped) added to each joint that no actuator, tendon actuator or joint
+            equality drives (models imported from URDF have none); None: add none.
         contact_margin: contacts up to this distance apart [m] count for the quality.
         merge_distance: contacts of one robot geom within this grid cell size [m] are
             merged into one (MuJoCo reports up to 8 per box pair) before the quality.
@@ -103,6 +107,7 @@ class SimConfig:
     quality: bool = True
     mu: float | None = None
     torsion: float = 0.0
+    fallback_kp: float | None = 2.0
     contact_margin: float = 1e-3
     merge_distance: float = 5e-3
 
@@ -131,6 +136,10 @@ class SimConfig:
                     f"object_pose must be (7,): position + non-zero quaternion; got {p.shape}"
                 )
             object.__setattr__(self, "object_pose", tuple(p.tolist()))
+        if self.fallback_kp is not None and not (
+            math.isfinite(self.fallback_kp) and self.fallback_kp > 0
+        ):
+            raise SimulationError(f"fallback_kp must be > 0 or None; got {self.fallback_kp}")
         if self.mu is not None and not (math.isfinite(self.mu) and self.mu >= 0):
             raise SimulationError(f"mu must be >= 0 or None; got {self.mu}")
         for name in ("torsion", "contact_margin", "merge_distance"):
@@ -142,6 +151,27 @@ class SimConfig:
     def substeps(self) -> int:
         """Physics steps per frame."""
         return max(1, round(self.frame_time / self.timestep))
+
+
+def undriven_joints(model: mujoco.MjModel, joint_names: Sequence[str]) -> tuple[str, ...]:
+    """The joints among ``joint_names`` that no actuator moves, directly or through a
+    tendon, and that no joint equality slaves to another joint."""
+    driven: set[int] = set()
+    for a in range(model.nu):
+        trn, target = int(model.actuator_trntype[a]), int(model.actuator_trnid[a, 0])
+        if trn == mujoco.mjtTrn.mjTRN_JOINT:
+            driven.add(target)
+        elif trn == mujoco.mjtTrn.mjTRN_TENDON:
+            adr, num = model.tendon_adr[target], model.tendon_num[target]
+            driven.update(
+                int(model.wrap_objid[w])
+                for w in range(adr, adr + num)
+                if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_JOINT
+            )
+    for e in range(model.neq):
+        if model.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT:
+            driven.add(int(model.eq_obj1id[e]))
+    return tuple(n for n in joint_names if model.joint(n).id not in driven)
 
 
 def _quat_from_matrix(r: np.ndarray) -> np.ndarray:
@@ -204,6 +234,11 @@ class HandSimulation:
             setattr(spec.option, opt, getattr(child.option, opt))
         for key in list(child.keys):  # keyframes sized for the robot alone would not fit
             child.delete(key)
+        if cfg.fallback_kp is not None:
+            for joint in undriven_joints(robot.model, robot.joint_names):
+                act = child.add_actuator(name=f"handbridge_{joint}", target=joint)
+                act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+                act.set_to_position(kp=cfg.fallback_kp, dampratio=1.0, inheritrange=True)
         frame = spec.worldbody.add_frame(pos=pos, quat=quat)
         spec.attach(child, prefix=ROBOT_PREFIX, frame=frame)
         if cfg.gravity_compensation:
@@ -594,4 +629,11 @@ def mount_from_pose(position: ArrayLike, rotation: ArrayLike) -> tuple[tuple[flo
     return tuple(map(tuple, t.tolist()))
 
 
-__all__ = ["MAX_TIMESTEP", "ROBOT_PREFIX", "HandSimulation", "SimConfig", "mount_from_pose"]
+__all__ = [
+    "MAX_TIMESTEP",
+    "ROBOT_PREFIX",
+    "HandSimulation",
+    "SimConfig",
+    "mount_from_pose",
+    "undriven_joints",
+]
