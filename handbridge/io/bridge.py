@@ -61,10 +61,10 @@ MAX_BYTES = 1 << 20
 """Default cap on one received message [bytes]."""
 
 KIND_TYPES: dict[str, tuple[str, str] | None] = {
-    "pose": ("handbridge.hand", "HandPose"),
-    "observation": ("handbridge.vision", "HandObservation"),
-    "command": ("handbridge.retarget", "RobotCommand"),
-    "state": ("handbridge.sim", "SimState"),
+    "pose": ("handbridge.hand.pose", "HandPose"),
+    "observation": ("handbridge.vision.observation", "HandObservation"),
+    "command": ("handbridge.retarget.command", "RobotCommand"),
+    "state": ("handbridge.sim.state", "SimState"),
     "heartbeat": None,
 }
 """Message kinds and the value type (module, class) whose ``from_record`` decodes the body."""

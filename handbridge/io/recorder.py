@@ -68,10 +68,10 @@ TOPIC_STATE = "/sim/state"
 TOPIC_FRAME = "/pipeline/frame"
 
 VALUE_TOPICS: dict[str, tuple[str, str]] = {
-    TOPIC_OBSERVATION: ("handbridge.vision", "HandObservation"),
-    TOPIC_POSE: ("handbridge.hand", "HandPose"),
-    TOPIC_COMMAND: ("handbridge.retarget", "RobotCommand"),
-    TOPIC_STATE: ("handbridge.sim", "SimState"),
+    TOPIC_OBSERVATION: ("handbridge.vision.observation", "HandObservation"),
+    TOPIC_POSE: ("handbridge.hand.pose", "HandPose"),
+    TOPIC_COMMAND: ("handbridge.retarget.command", "RobotCommand"),
+    TOPIC_STATE: ("handbridge.sim.state", "SimState"),
 }
 """Topics holding a boundary value type: (module, class) whose ``from_record`` decodes it."""
 
@@ -677,8 +677,8 @@ class CaptureReader:
 
     # -- values
 
-    def values(self, topic: str) -> Iterator[Any]:
-        """The value objects on a value topic (`VALUE_TOPICS`), decoded by ``from_record``."""
+    def decoded(self, topic: str) -> Iterator[tuple[CaptureMessage, Any]]:
+        """(message, value) pairs of a value topic (`VALUE_TOPICS`), via ``from_record``."""
         import importlib
 
         if topic not in VALUE_TOPICS:
@@ -694,9 +694,16 @@ class CaptureReader:
             ) from None
         for message in self.messages([topic]):
             try:
-                yield cls.from_record(message.record)
+                value = cls.from_record(message.record)
             except (HandbridgeError, KeyError, TypeError, ValueError) as exc:
                 self._reject(topic, message.sequence, f"{class_name}.from_record failed: {exc}")
+                continue
+            yield message, value
+
+    def values(self, topic: str) -> Iterator[Any]:
+        """The value objects on a value topic (`VALUE_TOPICS`), decoded by ``from_record``."""
+        for _, value in self.decoded(topic):
+            yield value
 
     def commands(self) -> Iterator[Any]:
         """The recorded `RobotCommand`s."""

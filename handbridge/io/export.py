@@ -1,0 +1,258 @@
+"""Captures to a robot-learning dataset: robomimic-style HDF5.
+
+Layout (one file, any number of captures, one group per demonstration)::
+
+    data/                       attrs: total (samples), env_args (JSON), format, version
+      demo_0/                   attrs: num_samples, capture (file name), truncated
+        actions     (n, nq)     robot joint targets [rad], `robot/joint_names` order
+        rewards     (n,)        zeros (demonstrations carry no reward)
+        dones       (n,)        1 at the last sample
+        timestamps  (n,)        frame time [s]
+        frame_index (n,)        frame index in the capture
+        obs/
+          human_wrist_pose  (n, 4, 4)  hand_to_left-camera [m] (NaN where no hand)
+          human_joint_angles (n, 20)   [rad], `hand/joint_names` order (NaN where no hand)
+          fingertips        (n, 5, 3)  tracked tips, left camera frame [m] (NaN unseen)
+          fingertips_seen   (n, 5)     bool
+          hand_valid        (n,)       bool: a pose exists for this sample
+          command_held      (n,)       bool: the command was held (tracking lost)
+          robot_qpos        (n, nq)    simulated joint positions [rad] (if recorded)
+      demo_1/ ...
+    robot/                      attrs: name, side, source
+      joint_names, limits (nq, 2), model_xml (the MJCF of the robot, as text)
+    hand/
+      joint_names
+
+Samples are the frames that have a robot command; poses and observations are joined to
+them by frame index. The robot model is looked up by the name recorded in the capture
+among the known Menagerie hands (never as a path read from the file), or given by the
+caller.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from handbridge.errors import HandbridgeError, RecordingError
+from handbridge.io.recorder import (
+    TOPIC_COMMAND,
+    TOPIC_OBSERVATION,
+    TOPIC_POSE,
+    TOPIC_STATE,
+    CaptureReader,
+)
+
+log = logging.getLogger(__name__)
+
+EXPORT_FORMAT = "handbridge-robomimic"
+EXPORT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DemoArrays:
+    """One demonstration, as arrays (see the module docstring for shapes and units)."""
+
+    actions: np.ndarray
+    timestamps: np.ndarray
+    frame_index: np.ndarray
+    obs: dict[str, np.ndarray]
+    joint_names: tuple[str, ...]
+    robot: str
+    side: str
+    truncated: str | None
+
+
+@dataclass(frozen=True)
+class ExportSummary:
+    """What `export_hdf5` wrote."""
+
+    path: Path
+    demos: int
+    samples: int
+    robot: str
+    truncated: tuple[str, ...]
+    """Captures that were cut short (exported up to where they end)."""
+
+
+def _nan(shape: tuple[int, ...]) -> np.ndarray:
+    return np.full(shape, np.nan)
+
+
+def demo_from_capture(path: str | Path) -> DemoArrays:
+    """Read one capture into the arrays of a demonstration.
+
+    Raises:
+        RecordingError: the capture has no robot commands, or commands of several robots.
+    """
+    reader = CaptureReader(path)
+    pairs = list(reader.decoded(TOPIC_COMMAND))
+    truncated = reader.truncated
+    commands = [value for _, value in pairs]
+    if not commands:
+        raise RecordingError(f"capture {str(path)!r} holds no robot commands; nothing to export")
+    names = tuple(commands[0].joint_names)
+    robots = {c.robot for c in commands}
+    if len(robots) != 1 or any(tuple(c.joint_names) != names for c in commands):
+        raise RecordingError(
+            f"capture {str(path)!r} mixes robots or joint orders ({sorted(robots)}); "
+            "export one robot per dataset"
+        )
+    index = np.array([message.sequence for message, _ in pairs], dtype=np.int64)
+    row = {int(i): k for k, i in enumerate(index)}
+    n = len(commands)
+    actions = np.stack([np.asarray(c.q, dtype=np.float64) for c in commands])
+    held = np.array([bool(c.held) for c in commands])
+    timestamps = np.array([message.t for message, _ in pairs])
+    wrist, angles, valid = _nan((n, 4, 4)), _nan((n, 20)), np.zeros(n, bool)
+    for message, pose in reader.decoded(TOPIC_POSE):
+        k = row.get(message.sequence)
+        if k is not None:
+            wrist[k], angles[k], valid[k] = pose.wrist_pose, pose.angles, True
+    tips, seen = _nan((n, 5, 3)), np.zeros((n, 5), bool)
+    for message, obs in reader.decoded(TOPIC_OBSERVATION):
+        k = row.get(message.sequence)
+        if k is not None and obs.has_hand:
+            tips[k], seen[k] = obs.tips, obs.tips_seen
+    obs_arrays = {
+        "human_wrist_pose": wrist,
+        "human_joint_angles": angles,
+        "fingertips": tips,
+        "fingertips_seen": seen,
+        "hand_valid": valid,
+        "command_held": held,
+    }
+    qpos = _nan((n, len(names)))
+    any_state = False
+    for message, state in reader.decoded(TOPIC_STATE):
+        k = row.get(message.sequence)
+        if k is not None:
+            qpos[k] = _qpos_by_name(state, names)
+            any_state = True
+    if any_state:
+        obs_arrays["robot_qpos"] = qpos
+    side = reader.metadata.get("side", "right")
+    return DemoArrays(
+        actions=actions,
+        timestamps=timestamps,
+        frame_index=index,
+        obs=obs_arrays,
+        joint_names=names,
+        robot=next(iter(robots)),
+        side=side,
+        truncated=truncated,
+    )
+
+
+def _qpos_by_name(state: Any, names: tuple[str, ...]) -> np.ndarray:
+    by_name = dict(zip(state.joint_names, np.asarray(state.qpos, dtype=float), strict=False))
+    return np.array([by_name.get(name, np.nan) for name in names])
+
+
+def _robot_group(h5: Any, robot: str, side: str, joint_names: Sequence[str]) -> None:
+    import h5py
+
+    group = h5.create_group("robot")
+    group.attrs["name"] = robot
+    group.attrs["side"] = side
+    group.create_dataset("joint_names", data=np.array(joint_names, dtype=h5py.string_dtype()))
+    try:
+        from handbridge.retarget import RobotHand
+
+        hand = RobotHand.load(robot, side)  # type: ignore[arg-type]
+    except HandbridgeError as exc:
+        log.warning("robot model %r not stored in the dataset: %s", robot, exc)
+        group.attrs["source"] = ""
+        return
+    group.attrs["source"] = hand.source
+    group.create_dataset("limits", data=np.asarray(hand.limits, dtype=np.float64))
+    group.create_dataset("model_xml", data=hand.spec.to_xml(), dtype=h5py.string_dtype())
+
+
+def export_hdf5(
+    captures: Sequence[str | Path], out: str | Path, *, overwrite: bool = False
+) -> ExportSummary:
+    """Write captures as a robomimic-style HDF5 dataset (layout in the module docstring).
+
+    Args:
+        captures: ``.mcap`` captures, one demonstration each, all of one robot.
+        out: the ``.hdf5`` file to write.
+        overwrite: replace an existing file.
+
+    Raises:
+        RecordingError: no captures, an existing output, captures of different robots or
+            joint orders, a capture without commands.
+    """
+    import h5py
+
+    out = Path(out)
+    if not captures:
+        raise RecordingError("no captures given to export")
+    if out.exists() and not overwrite:
+        raise RecordingError(
+            f"dataset {str(out)!r} already exists; choose another name or overwrite"
+        )
+    demos = [demo_from_capture(c) for c in captures]
+    first = demos[0]
+    for path, demo in zip(captures, demos, strict=True):
+        if (demo.robot, demo.joint_names) != (first.robot, first.joint_names):
+            raise RecordingError(
+                f"capture {str(path)!r} is of robot {demo.robot!r} with {len(demo.joint_names)} "
+                f"joints, the first of {first.robot!r} with {len(first.joint_names)}; a "
+                "dataset holds one robot"
+            )
+    from handbridge.hand import JOINT_NAMES
+
+    tmp = out.with_name(out.name + ".part")
+    with h5py.File(tmp, "w") as h5:
+        data = h5.create_group("data")
+        total = 0
+        for k, (path, demo) in enumerate(zip(captures, demos, strict=True)):
+            g = data.create_group(f"demo_{k}")
+            n = len(demo.actions)
+            g.attrs["num_samples"] = n
+            g.attrs["capture"] = Path(path).name
+            g.attrs["truncated"] = demo.truncated or ""
+            g.create_dataset("actions", data=demo.actions)
+            g.create_dataset("rewards", data=np.zeros(n))
+            dones = np.zeros(n, dtype=np.int64)
+            dones[-1] = 1
+            g.create_dataset("dones", data=dones)
+            g.create_dataset("timestamps", data=demo.timestamps)
+            g.create_dataset("frame_index", data=demo.frame_index)
+            obs = g.create_group("obs")
+            for key, value in demo.obs.items():
+                obs.create_dataset(key, data=value)
+            total += n
+        data.attrs["total"] = total
+        data.attrs["format"] = EXPORT_FORMAT
+        data.attrs["version"] = EXPORT_VERSION
+        data.attrs["env_args"] = json.dumps(
+            {
+                "env_name": f"handbridge-{first.robot}",
+                "type": "handbridge",
+                "env_kwargs": {"robot": first.robot, "side": first.side},
+            }
+        )
+        _robot_group(h5, first.robot, first.side, first.joint_names)
+        hand = h5.create_group("hand")
+        hand.create_dataset("joint_names", data=np.array(JOINT_NAMES, dtype=h5py.string_dtype()))
+    tmp.replace(out)
+    truncated = tuple(str(c) for c, d in zip(captures, demos, strict=True) if d.truncated)
+    return ExportSummary(out, len(demos), total, first.robot, truncated)
+
+
+__all__ = [
+    "EXPORT_FORMAT",
+    "EXPORT_VERSION",
+    "DemoArrays",
+    "ExportSummary",
+    "demo_from_capture",
+    "export_hdf5",
+]
