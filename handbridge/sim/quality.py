@@ -174,7 +174,11 @@ def wrench_space_quality(wrenches: ArrayLike, tolerance: float = CLOSURE_TOLERAN
     try:
         hull = ConvexHull(w)
     except QhullError:
-        return NO_CLOSURE
+        # Precision trouble on a nearly flat set: joggled input gives a close answer.
+        try:
+            hull = ConvexHull(w, qhull_options="QJ")
+        except QhullError:
+            return NO_CLOSURE
     # Facets: normal . x + offset <= 0 inside, unit normals; -offset = distance of the origin.
     epsilon = float(np.min(-hull.equations[:, -1]))
     if epsilon <= tolerance:
