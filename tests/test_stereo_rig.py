@@ -65,8 +65,10 @@ def test_projected_points_satisfy_the_epipolar_constraint(
     il, ir = rig.undistort(ul, ur)
     hl = np.c_[il, np.ones(len(il))]
     hr = np.c_[ir, np.ones(len(ir))]
-    # x_R^T F x_L = 0 (F has unit norm: the residual is ~ px^2 * 1e-...)
-    assert np.abs(np.einsum("ij,jk,ik->i", hr, rig.fundamental, hl)).max() < 1e-12
+    # x_R^T F x_L = 0, relative to |x_R| |F| |x_L| (F has unit norm)
+    residual = np.einsum("ij,jk,ik->i", hr, rig.fundamental, hl)
+    scale = np.linalg.norm(hr, axis=1) * np.linalg.norm(hl, axis=1)
+    assert np.abs(residual / scale).max() < 1e-15
     # the same in normalised coordinates with E
     xl = np.c_[X[:, :2] / X[:, 2:], np.ones(len(X))]
     Xr = rig.to_right(X)

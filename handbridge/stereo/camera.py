@@ -22,7 +22,7 @@ DIST_LENGTHS: tuple[int, ...] = (0, 4, 5, 8, 12)
 """Supported numbers of distortion coefficients (OpenCV's, without the tilted sensor)."""
 
 _UNDISTORT_ITERATIONS = 20
-_UNDISTORT_TOL = 1e-13  # normalised image units; ~1e-10 px for f ~ 1000 px
+_UNDISTORT_TOL = 5e-13  # normalised image units; ~5e-10 px for f ~ 1000 px
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -248,23 +248,30 @@ class CameraIntrinsics:
         return self._newton_undistort(xd, np.asarray(start, dtype=np.float64))
 
     def _newton_undistort(self, xd: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """Solve distort(x) = xd for x by Newton steps with a finite-difference Jacobian."""
+        """Solve distort(x) = xd for x by Newton steps with a finite-difference Jacobian.
+
+        Only points not yet converged are iterated (usually none: OpenCV's start is
+        within ~1e-13 already).
+        """
         x = np.where(np.isfinite(x), x, xd)
         h = 1e-7
         ex = np.array([h, 0.0])
         ey = np.array([0.0, h])
-        for _ in range(_UNDISTORT_ITERATIONS):
-            r = self.distort_normalized(x) - xd  # (N, 2)
-            if np.max(np.abs(r), initial=0.0) < _UNDISTORT_TOL:
-                break
-            jx = (self.distort_normalized(x + ex) - self.distort_normalized(x - ex)) / (2 * h)
-            jy = (self.distort_normalized(x + ey) - self.distort_normalized(x - ey)) / (2 * h)
-            det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
-            det = np.where(np.abs(det) > 1e-12, det, np.nan)
-            dx = (jy[:, 1] * r[:, 0] - jy[:, 0] * r[:, 1]) / det
-            dy = (-jx[:, 1] * r[:, 0] + jx[:, 0] * r[:, 1]) / det
-            x = x - np.stack([dx, dy], axis=1)
         r = self.distort_normalized(x) - xd
+        for _ in range(_UNDISTORT_ITERATIONS):
+            todo = np.flatnonzero(~(np.max(np.abs(r), axis=1) < _UNDISTORT_TOL))
+            if todo.size == 0:
+                break
+            xt, rt = x[todo], r[todo]
+            jx = (self.distort_normalized(xt + ex) - self.distort_normalized(xt - ex)) / (2 * h)
+            jy = (self.distort_normalized(xt + ey) - self.distort_normalized(xt - ey)) / (2 * h)
+            det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                det = np.where(np.abs(det) > 1e-12, det, np.nan)
+                dx = (jy[:, 1] * rt[:, 0] - jy[:, 0] * rt[:, 1]) / det
+                dy = (-jx[:, 1] * rt[:, 0] + jx[:, 0] * rt[:, 1]) / det
+            x[todo] = xt - np.stack([dx, dy], axis=1)
+            r[todo] = self.distort_normalized(x[todo]) - xd[todo]
         bad = ~(np.max(np.abs(r), axis=1) < 1e-9)
         x[bad] = np.nan
         return x

@@ -17,8 +17,8 @@ from handbridge.stereo.camera import as_points
 
 TriangulationMethod = Literal["optimal", "linear", "midpoint"]
 """``optimal``: Hartley-Sturm optimal correction (Lindstrom's iteration) of the pixels,
-then the exact ray intersection; ``linear``: homogeneous DLT (SVD); ``midpoint``: middle
-of the shortest segment between the two viewing rays."""
+then the exact ray intersection; ``linear``: the DLT equations solved in least squares;
+``midpoint``: middle of the shortest segment between the two viewing rays."""
 
 TRIANGULATION_METHODS: tuple[str, ...] = ("optimal", "linear", "midpoint")
 
@@ -41,7 +41,13 @@ def _pair(xl: ArrayLike, xr: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
 
 
 def triangulate_linear(xl: ArrayLike, xr: ArrayLike, R: ArrayLike, T: ArrayLike) -> np.ndarray:
-    """Homogeneous linear (DLT) triangulation with ``P_L = [I|0]``, ``P_R = [R|T]``.
+    """Linear (DLT) triangulation with ``P_L = [I|0]``, ``P_R = [R|T]``.
+
+    Each pair gives the four DLT equations ``x P3 - P1 = 0``, ``y P3 - P2 = 0`` per
+    view; with the point's last coordinate fixed to 1 (Hartley & Zisserman's
+    inhomogeneous linear method, exact for noise-free data) their least-squares
+    solution is one 3x3 normal system per point, solved in closed form for all points
+    at once (much faster than a batched SVD).
 
     Args:
         xl: (N, 2) normalised left coordinates [1].
@@ -50,25 +56,31 @@ def triangulate_linear(xl: ArrayLike, xr: ArrayLike, R: ArrayLike, T: ArrayLike)
         T: (3,) translation left -> right [m].
 
     Returns:
-        (N, 3) points in the left camera frame [m]; NaN for points at infinity.
+        (N, 3) points in the left camera frame [m]; NaN for parallel rays (points at
+        infinity).
     """
     a, b = _pair(xl, xr)
     P = np.concatenate([np.asarray(R, dtype=np.float64), np.reshape(T, (3, 1))], axis=1)
     n = len(a)
-    A = np.zeros((n, 4, 4))
+    A = np.zeros((n, 4, 4))  # rows: the four equations, columns: X, Y, Z, 1
     A[:, 0, 0] = -1.0
     A[:, 0, 2] = a[:, 0]
     A[:, 1, 1] = -1.0
     A[:, 1, 2] = a[:, 1]
     A[:, 2] = b[:, 0:1] * P[2] - P[0]
     A[:, 3] = b[:, 1:2] * P[2] - P[1]
-    if n == 0:
-        return np.zeros((0, 3))
-    _, _, vh = np.linalg.svd(A)
-    h = vh[:, -1, :]  # (N, 4) null vector
+    M = np.einsum("nki,nkj->nij", A[:, :, :3], A[:, :, :3])  # (N, 3, 3) normal matrix
+    rhs = -np.einsum("nki,nk->ni", A[:, :, :3], A[:, :, 3])  # (N, 3)
+    # closed-form 3x3 solve (Cramer via the adjugate)
+    c0 = np.cross(M[:, 1], M[:, 2])
+    c1 = np.cross(M[:, 2], M[:, 0])
+    c2 = np.cross(M[:, 0], M[:, 1])
+    det = np.einsum("ni,ni->n", M[:, 0], c0)
+    scale = np.einsum("nij,nij->n", M, M) ** 1.5
     with np.errstate(divide="ignore", invalid="ignore"):
-        w = np.where(np.abs(h[:, 3]) > 1e-15 * np.abs(h).max(axis=1), h[:, 3], np.nan)
-        return h[:, :3] / w[:, None]
+        det = np.where(np.abs(det) > 1e-14 * scale, det, np.nan)
+        adj = np.stack([c0, c1, c2], axis=2)  # inverse = adj / det (M symmetric)
+        return np.einsum("nij,nj->ni", adj, rhs) / det[:, None]
 
 
 def triangulate_midpoint(xl: ArrayLike, xr: ArrayLike, R: ArrayLike, T: ArrayLike) -> np.ndarray:
