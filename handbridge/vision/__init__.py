@@ -1,1 +1,79 @@
-"""vision stage."""
+"""Perception: skin colour, hand blobs and tracking, contours, fingertips, stereo contour
+matching (DTW / ICP), triangulation, palm pose and 3D filtering, wired by `HandTracker`.
+
+Units: pixels for image quantities, metres for 3D ones (left camera frame, OpenCV axes),
+seconds for time. The tracker never imports the renderer (it must not see ground truth).
+"""
+
+from handbridge.vision.blobs import Blob, ellipse_from_moments, find_blobs
+from handbridge.vision.contours import extract_contour, resample_closed, signed_area
+from handbridge.vision.filters import FilterConfig, PointFilter
+from handbridge.vision.fingertips import (
+    FingertipConfig,
+    TipCandidates,
+    detect_fingertips,
+    fit_circles,
+    k_curvature,
+    order_five,
+)
+from handbridge.vision.matching import (
+    METHODS,
+    ContourMatch,
+    MatchConfig,
+    match_contours,
+    match_dtw,
+    match_icp,
+)
+from handbridge.vision.observation import FLAGS, HandObservation, ViewData
+from handbridge.vision.palm import PalmConfig, PalmEstimate, estimate_palm
+from handbridge.vision.skin import (
+    AdaptiveSkin,
+    SkinConfig,
+    SkinModel,
+    default_model_path,
+    hysteresis,
+    precision_recall,
+)
+from handbridge.vision.tracker import HandTracker, TrackerConfig, check_image
+from handbridge.vision.tracking import StereoBlobTracker, TrackingConfig, stereo_pairs
+
+__all__ = [
+    "FLAGS",
+    "METHODS",
+    "AdaptiveSkin",
+    "Blob",
+    "ContourMatch",
+    "FilterConfig",
+    "FingertipConfig",
+    "HandObservation",
+    "HandTracker",
+    "MatchConfig",
+    "PalmConfig",
+    "PalmEstimate",
+    "PointFilter",
+    "SkinConfig",
+    "SkinModel",
+    "StereoBlobTracker",
+    "TipCandidates",
+    "TrackerConfig",
+    "TrackingConfig",
+    "ViewData",
+    "check_image",
+    "default_model_path",
+    "detect_fingertips",
+    "ellipse_from_moments",
+    "estimate_palm",
+    "extract_contour",
+    "find_blobs",
+    "fit_circles",
+    "hysteresis",
+    "k_curvature",
+    "match_contours",
+    "match_dtw",
+    "match_icp",
+    "order_five",
+    "precision_recall",
+    "resample_closed",
+    "signed_area",
+    "stereo_pairs",
+]

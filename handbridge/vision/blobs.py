@@ -1,0 +1,103 @@
+"""Hand hypotheses: connected skin blobs as ellipses from second-order moments (thesis 4.2).
+
+A blob's ellipse has the blob's centroid, orientation and the semi-axes of the uniform
+ellipse with the same second moments (a = 2 sqrt(lambda_1), b = 2 sqrt(lambda_2) of the
+covariance of the pixel coordinates). Pixel coordinates use OpenCV's integer-pixel-centre
+convention [px].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Blob:
+    """One connected skin region.
+
+    Attributes:
+        area: pixel count [px^2] (in full-resolution pixels).
+        centroid: (u, v) [px].
+        a: semi-major axis [px].
+        b: semi-minor axis [px].
+        angle: direction of the major axis [rad], from +u toward +v, in (-pi/2, pi/2].
+        bbox: (u0, v0, width, height) [px] bounding box, full resolution.
+        label: label of the blob in the labelled image it came from.
+    """
+
+    area: float
+    centroid: tuple[float, float]
+    a: float
+    b: float
+    angle: float
+    bbox: tuple[int, int, int, int]
+    label: int
+
+    @property
+    def ellipse(self) -> np.ndarray:
+        """(5,) u, v, a, b, angle as stored in `ViewData.ellipse`."""
+        return np.array([self.centroid[0], self.centroid[1], self.a, self.b, self.angle])
+
+    def touches_border(self, width: int, height: int, margin: int = 2) -> bool:
+        """Whether the bounding box reaches within ``margin`` px of the image border."""
+        u0, v0, w, h = self.bbox
+        return u0 <= margin or v0 <= margin or u0 + w >= width - margin or v0 + h >= height - margin
+
+
+def ellipse_from_moments(m00: float, m10: float, m01: float, mu20: float, mu02: float, mu11: float
+                         ) -> tuple[tuple[float, float], float, float, float]:
+    """Centroid, semi-axes a >= b and angle [rad] from raw/central image moments."""
+    cu, cv = m10 / m00, m01 / m00
+    c20, c02, c11 = mu20 / m00, mu02 / m00, mu11 / m00
+    half_tr = 0.5 * (c20 + c02)
+    disc = np.sqrt(max(0.25 * (c20 - c02) ** 2 + c11**2, 0.0))
+    l1, l2 = half_tr + disc, max(half_tr - disc, 0.0)
+    angle = 0.5 * np.arctan2(2.0 * c11, c20 - c02)
+    return (float(cu), float(cv)), float(2.0 * np.sqrt(l1)), float(2.0 * np.sqrt(l2)), float(angle)
+
+
+def find_blobs(mask: np.ndarray, min_area: float, scale: float = 1.0, max_blobs: int = 8
+               ) -> list[Blob]:
+    """Connected components of a mask as ellipses, largest first.
+
+    Args:
+        mask: (h, w) bool or uint8 skin mask, possibly downsampled.
+        min_area: smallest blob kept [px^2, full-resolution pixels].
+        scale: full-resolution pixels per mask pixel (2 for a half-size mask); centroids,
+            axes and boxes are returned in full-resolution pixels.
+        max_blobs: at most this many blobs (the largest).
+    """
+    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return []
+    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * scale * scale
+    order = np.argsort(-areas)
+    out: list[Blob] = []
+    for k in order[:max_blobs]:
+        if areas[k] < min_area:
+            break
+        lab = int(k) + 1
+        x, y, w, h = (int(v) for v in stats[lab, :4])
+        sub = (labels[y : y + h, x : x + w] == lab).astype(np.uint8)
+        mo = cv2.moments(sub, binaryImage=True)
+        (cu, cv), a, b, ang = ellipse_from_moments(
+            mo["m00"], mo["m10"], mo["m01"], mo["mu20"], mo["mu02"], mo["mu11"]
+        )
+        # pixel centre of a downsampled pixel k is at scale*k + (scale-1)/2 in full res
+        off = 0.5 * (scale - 1.0)
+        out.append(
+            Blob(
+                area=float(areas[k]),
+                centroid=((cu + x) * scale + off, (cv + y) * scale + off),
+                a=a * scale,
+                b=b * scale,
+                angle=ang,
+                bbox=(int(x * scale), int(y * scale), int(np.ceil(w * scale)), int(np.ceil(h * scale))),
+                label=lab,
+            )
+        )
+    return out

@@ -1,0 +1,233 @@
+"""Fingertips on a hand contour: multi-scale k-curvature, convex maxima, circle fits (5.3).
+
+For every contour point p_i and several arc distances k, the k-curvature is the cosine
+of the angle between p_{i-k} - p_i and p_{i+k} - p_i (1 for a needle, -1 for a straight
+line). As in the thesis, the *least* sharp scale counts (the minimum over k), so a tip
+must be sharp at every scale. Candidates are convex local maxima above a threshold; the
+best five are kept. Each candidate's position is refined by a circle fit to the contour
+arc around it (a fingertip silhouette is the outline of a sphere): the circle's centre is
+the projection of the tip sphere's centre, which, unlike the extreme contour point, is
+the same 3D point in both cameras.
+
+Contours follow `contours` conventions (positive signed area, uniform arc spacing).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.ndimage import maximum_filter1d
+
+from handbridge.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class FingertipConfig:
+    """Settings of the fingertip detector (lengths relative to the tip radius in px).
+
+    Attributes:
+        scales: k distances as multiples of the expected tip radius r [px].
+        min_sharpness: smallest k-curvature (cosine) of a candidate; 0.5 = 60 deg.
+        min_separation: least arc distance between two candidates, multiples of r.
+        fit_half_arc: half arc length of the circle fit, multiples of r.
+        axis_scale: arc distance (multiples of r) of the two points whose midpoint marks
+            the finger axis behind the tip.
+        max_tips: at most this many candidates (five fingers).
+    """
+
+    scales: tuple[float, ...] = (3.0, 4.0, 5.0)
+    min_sharpness: float = 0.3
+    min_separation: float = 3.0
+    fit_half_arc: float = 1.25
+    axis_scale: float = 4.0
+    max_tips: int = 5
+
+    def __post_init__(self) -> None:
+        if not self.scales or min(self.scales) <= 0:
+            raise ConfigError(f"fingertip scales must be positive, got {self.scales}")
+        if not -1.0 <= self.min_sharpness <= 1.0:
+            raise ConfigError(f"fingertip min_sharpness must be in [-1, 1], got {self.min_sharpness}")
+        if self.min_separation <= 0 or self.fit_half_arc <= 0 or self.axis_scale <= 0:
+            raise ConfigError("fingertip min_separation, fit_half_arc, axis_scale must be > 0")
+        if not 1 <= self.max_tips <= 10:
+            raise ConfigError(f"fingertip max_tips must be in 1..10, got {self.max_tips}")
+
+
+class TipCandidates(NamedTuple):
+    """Fingertip candidates of one contour, in contour order.
+
+    Attributes:
+        index: (K,) contour indices of the curvature maxima.
+        sharpness: (K,) k-curvature (cosine, min over scales).
+        centre: (K, 2) [px] fitted tip-circle centres.
+        radius: (K,) [px] fitted radii.
+        apex: (K, 2) [px] the tip's extreme point: centre + radius * axis direction.
+        direction: (K, 2) unit finger axis directions (base toward tip) in the image.
+    """
+
+    index: np.ndarray
+    sharpness: np.ndarray
+    centre: np.ndarray
+    radius: np.ndarray
+    apex: np.ndarray
+    direction: np.ndarray
+
+    @classmethod
+    def empty(cls) -> TipCandidates:
+        """No candidates."""
+        z = np.zeros((0, 2))
+        return cls(np.zeros(0, int), np.zeros(0), z, np.zeros(0), z, z)
+
+    def take(self, sel: ArrayLike) -> TipCandidates:
+        """The candidates at positions ``sel``."""
+        s = np.asarray(sel, dtype=int)
+        return TipCandidates(*(np.asarray(f)[s] for f in self))
+
+
+def k_curvature(contour: ArrayLike, ks: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Multi-scale k-curvature of a closed contour.
+
+    Args:
+        contour: (N, 2) [px] positively oriented closed contour.
+        ks: (S,) integer offsets in samples.
+    Returns:
+        sharpness (N,) min over scales of cos(angle(p_{i-k} - p_i, p_{i+k} - p_i)), and
+        convex (N,) bool (left turn at every scale).
+    """
+    p = np.asarray(contour, dtype=np.float64)
+    n = len(p)
+    k = np.asarray(ks, dtype=int).reshape(-1, 1)
+    i = np.arange(n)
+    a = p[(i - k) % n] - p  # (S, N, 2)
+    b = p[(i + k) % n] - p
+    cos = np.einsum("snd,snd->sn", a, b) / np.maximum(
+        np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2), 1e-12
+    )
+    cross = -(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])  # (p_i - p_{i-k}) x (p_{i+k} - p_i)
+    return cos.min(axis=0), (cross > 0).all(axis=0)
+
+
+def fit_circles(
+    points: np.ndarray, weights: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Algebraic (Kasa) circle fit of K point sets at once.
+
+    Args:
+        points: (K, L, 2) [px].
+        weights: (K, L) non-negative weights (0 leaves a point out); all 1 when None.
+    Returns:
+        centres (K, 2) and radii (K,) [px].
+    """
+    wt = np.ones(points.shape[:2]) if weights is None else np.asarray(weights, dtype=np.float64)
+    sw = np.maximum(wt.sum(axis=1, keepdims=True), 1e-12)
+    mean = (points * wt[..., None]).sum(axis=1, keepdims=True) / sw[..., None]
+    q = points - mean
+    x, y = q[..., 0], q[..., 1]
+    z = x * x + y * y
+    wx, wy = wt * x, wt * y
+    a = np.stack(
+        [
+            np.stack([(wx * x).sum(1), (wx * y).sum(1), wx.sum(1)], -1),
+            np.stack([(wx * y).sum(1), (wy * y).sum(1), wy.sum(1)], -1),
+            np.stack([wx.sum(1), wy.sum(1), sw[:, 0]], -1),
+        ],
+        axis=1,
+    )
+    rhs = np.stack([(wx * z).sum(1), (wy * z).sum(1), (wt * z).sum(1)], -1)
+    a = a + np.eye(3) * 1e-9
+    sol = np.linalg.solve(a, rhs[..., None])[..., 0]
+    c = 0.5 * sol[:, :2]
+    r = np.sqrt(np.maximum(sol[:, 2] + (c * c).sum(1), 0.0))
+    return c + mean[:, 0, :], r
+
+
+def detect_fingertips(
+    contour: ArrayLike,
+    tip_radius_px: float,
+    step: float = 1.0,
+    config: FingertipConfig | None = None,
+) -> TipCandidates:
+    """Fingertip candidates of a hand contour, best `max_tips`, returned in contour order.
+
+    Args:
+        contour: (N, 2) [px] positively oriented, arc spacing ``step`` px.
+        tip_radius_px: expected radius of a fingertip in the image [px].
+        step: arc spacing of the contour [px].
+        config: detector settings.
+    """
+    cfg = config or FingertipConfig()
+    p = np.asarray(contour, dtype=np.float64)
+    n = len(p)
+    r = max(float(tip_radius_px), 1.0) / step  # radius in samples
+    ks = np.unique(np.maximum(np.round(np.asarray(cfg.scales) * r), 2).astype(int))
+    if n < 4 * int(ks.max()) + 4:
+        return TipCandidates.empty()
+    sharp, convex = k_curvature(p, ks)
+    score = np.where(convex, sharp, -2.0)
+    sep = max(int(round(cfg.min_separation * r)), 3)
+    peak = (score >= maximum_filter1d(score, size=2 * sep + 1, mode="wrap")) & (
+        score >= cfg.min_sharpness
+    )
+    idx = np.flatnonzero(peak)
+    if len(idx) == 0:
+        return TipCandidates.empty()
+    # plateaus give neighbouring peaks: keep the best, greedily, at least sep apart
+    idx = idx[np.argsort(-score[idx], kind="stable")]
+    keep: list[int] = []
+    for i in idx.tolist():
+        if all(min(abs(i - j), n - abs(i - j)) > sep for j in keep):
+            keep.append(i)
+        if len(keep) == cfg.max_tips:
+            break
+    sel = np.sort(np.asarray(keep, dtype=int))
+    # circle fit on the tip arc, centred on the curvature maximum: a first fit on
+    # +-r, then one on +-fit_half_arc times each tip's own fitted radius (thin fingers
+    # have a shorter cap arc than the expected radius suggests)
+    h = max(int(round(cfg.fit_half_arc * r * 1.6)), 3)
+    offs = np.arange(-h, h + 1)[None, :]
+    win = (sel[:, None] + offs) % n
+    pts = p[win]
+    first = np.abs(offs) <= max(r, 2.0)
+    centre, radius = fit_circles(pts, np.broadcast_to(first, pts.shape[:2]).astype(float))
+    half = np.clip(cfg.fit_half_arc * radius / step, 2.0, h)
+    centre, radius = fit_circles(pts, (np.abs(offs) <= half[:, None]).astype(float))
+    ka = max(int(round(cfg.axis_scale * r)), h + 1)
+    axis_pt = 0.5 * (p[(sel - ka) % n] + p[(sel + ka) % n])
+    d = p[sel] - axis_pt
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    apex = centre + radius[:, None] * d
+    return TipCandidates(sel, sharp[sel], centre, radius, apex, d)
+
+
+def arc_gaps(index: ArrayLike, n: int) -> np.ndarray:
+    """Cyclic gaps (K,) [samples] from each sorted contour index to the next one."""
+    i = np.asarray(index, dtype=int)
+    return (np.roll(i, -1) - i) % n
+
+
+def order_five(index: ArrayLike, n: int) -> np.ndarray | None:
+    """Identities of five tips in contour order, from the gaps along the contour.
+
+    The largest cyclic gap lies between the little finger and the thumb (around the
+    palm); of its two ends, the thumb is the one whose other gap (to the index) is the
+    larger, since the thumb-index valley is deeper than the ring-little one.
+
+    Args:
+        index: (5,) sorted contour indices of five tips; n: contour length.
+    Returns:
+        (5,) positions into ``index`` in FINGERS order (thumb, index, middle, ring,
+        little), or None when not five tips.
+    """
+    i = np.asarray(index, dtype=int)
+    if len(i) != 5:
+        return None
+    g = arc_gaps(i, n)
+    big = int(np.argmax(g))  # gap from tip `big` to tip `big+1`
+    seq = np.roll(np.arange(5), -(big + 1))  # starts right after the big gap
+    # seq[0] and seq[4] bound the big gap; gap(seq0->seq1) vs gap(seq3->seq4)
+    first = g[seq[0]]
+    last = g[seq[3]]
+    return seq if first > last else seq[::-1].copy()

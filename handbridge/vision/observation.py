@@ -1,0 +1,238 @@
+"""`HandObservation`: what perception measured of one hand in one stereo pair.
+
+All 3D values are in the left camera frame (OpenCV axes: x right, y down, z forward) in
+metres; all 2D values are pixels in OpenCV's integer-pixel-centre convention.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from handbridge.errors import RecordingError, VisionError
+from handbridge.serial import array_from_record, array_to_record
+
+Side = Literal["right", "left"]
+SIDES: tuple[str, ...] = ("right", "left")
+
+#: Flags an observation may carry (why it is degraded or empty).
+FLAGS: tuple[str, ...] = (
+    "no_hand",  # no hand found in one or both images
+    "two_hands",  # more than one hand-sized blob: the tracked one is kept, or none
+    "leaving_view",  # the hand touches the image border: tips there are not trusted
+    "missing_frame",  # one camera's image is missing (or too late): nothing measured
+    "predicted",  # some values are Kalman predictions, not measurements
+    "palm_unreliable",  # the palm orientation could not be measured this frame
+    "new_track",  # the track started this frame
+)
+
+
+def _f64(a: ArrayLike, shape: tuple[int, ...], name: str) -> np.ndarray:
+    arr = np.array(a, dtype=np.float64)
+    if arr.shape != shape:
+        raise VisionError(f"HandObservation.{name} must have shape {shape}, got {arr.shape}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class ViewData:
+    """Per-image 2D measurements of one view, for overlays and diagnostics.
+
+    Attributes:
+        contour: (N, 2) [px] the hand contour (counter-clockwise in the image), maybe empty.
+        tips: (5, 2) [px] fingertip centres in FINGERS order (NaN where not seen).
+        tips_seen: (5,) bool.
+        ellipse: (5,) centre u, v [px], semi-axes a >= b [px], angle [rad] of the major
+            axis from +u toward +v; NaN when there is no hand.
+    """
+
+    contour: np.ndarray
+    tips: np.ndarray
+    tips_seen: np.ndarray
+    ellipse: np.ndarray
+
+    def __post_init__(self) -> None:
+        c = np.array(self.contour, dtype=np.float64).reshape(-1, 2)
+        c.setflags(write=False)
+        object.__setattr__(self, "contour", c)
+        object.__setattr__(self, "tips", _f64(self.tips, (5, 2), "views.tips"))
+        seen = np.array(self.tips_seen, dtype=bool).reshape(5)
+        seen.setflags(write=False)
+        object.__setattr__(self, "tips_seen", seen)
+        object.__setattr__(self, "ellipse", _f64(self.ellipse, (5,), "views.ellipse"))
+
+    @classmethod
+    def empty(cls) -> ViewData:
+        """A view with nothing measured."""
+        return cls(np.zeros((0, 2)), np.full((5, 2), np.nan), np.zeros(5, bool), np.full(5, np.nan))
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able dict (lossless)."""
+        return {
+            "contour": array_to_record(self.contour),
+            "tips": array_to_record(self.tips),
+            "tips_seen": array_to_record(self.tips_seen),
+            "ellipse": array_to_record(self.ellipse),
+        }
+
+    @classmethod
+    def from_record(cls, d: dict[str, Any]) -> ViewData:
+        """Inverse of `to_record`."""
+        try:
+            return cls(*(array_from_record(d[k]) for k in ("contour", "tips", "tips_seen", "ellipse")))
+        except (KeyError, TypeError) as exc:
+            raise RecordingError(f"bad ViewData record: missing {exc}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class HandObservation:
+    """One hand as measured in one stereo pair.
+
+    Attributes:
+        index: frame index of the source.
+        timestamp: time of the pair [s].
+        has_hand: whether a hand was measured (or predicted through a short gap).
+        track_id: stable id of the hand track (-1 when there is no hand).
+        side: "right" or "left" (the tracker's configured or estimated handedness).
+        tips: (5, 3) [m] fingertip keypoints in the left camera frame, FINGERS order
+            (thumb, index, middle, ring, little); a tip not seen this frame holds its
+            Kalman prediction (NaN if it was never seen).
+        tips_seen: (5,) bool, tip measured in both images this frame.
+        tips_confidence: (5,) in [0, 1].
+        palm_pose: (4, 4) hand_to_left-camera transform (the hand frame of `HandPose`),
+            NaN when there is no hand.
+        palm_confidence: in [0, 1]; 0 when the palm orientation is only predicted.
+        contour3d: (M, 3) [m] triangulated contour points (may be empty).
+        views: (left, right) per-image 2D data.
+        flags: tuple of names from `FLAGS`.
+        timings: stage name -> seconds spent this frame [s].
+    """
+
+    index: int
+    timestamp: float
+    has_hand: bool
+    track_id: int
+    side: Side
+    tips: np.ndarray
+    tips_seen: np.ndarray
+    tips_confidence: np.ndarray
+    palm_pose: np.ndarray
+    palm_confidence: float = 0.0
+    contour3d: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    views: tuple[ViewData, ViewData] = field(default_factory=lambda: (ViewData.empty(), ViewData.empty()))
+    flags: tuple[str, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.side not in SIDES:
+            raise VisionError(f"HandObservation.side {self.side!r} invalid; valid: 'left', 'right'")
+        bad = [f for f in self.flags if f not in FLAGS]
+        if bad:
+            raise VisionError(f"unknown observation flag(s) {bad}; valid: {', '.join(FLAGS)}")
+        object.__setattr__(self, "index", int(self.index))
+        object.__setattr__(self, "timestamp", float(self.timestamp))
+        object.__setattr__(self, "has_hand", bool(self.has_hand))
+        object.__setattr__(self, "track_id", int(self.track_id))
+        object.__setattr__(self, "tips", _f64(self.tips, (5, 3), "tips"))
+        seen = np.array(self.tips_seen, dtype=bool)
+        if seen.shape != (5,):
+            raise VisionError(f"HandObservation.tips_seen must have shape (5,), got {seen.shape}")
+        seen.setflags(write=False)
+        object.__setattr__(self, "tips_seen", seen)
+        object.__setattr__(
+            self, "tips_confidence", _f64(self.tips_confidence, (5,), "tips_confidence")
+        )
+        object.__setattr__(self, "palm_pose", _f64(self.palm_pose, (4, 4), "palm_pose"))
+        object.__setattr__(self, "palm_confidence", float(self.palm_confidence))
+        c3 = np.array(self.contour3d, dtype=np.float64).reshape(-1, 3)
+        c3.setflags(write=False)
+        object.__setattr__(self, "contour3d", c3)
+        if len(self.views) != 2:
+            raise VisionError(f"HandObservation.views must be (left, right), got {len(self.views)}")
+        object.__setattr__(self, "views", tuple(self.views))
+        object.__setattr__(self, "flags", tuple(self.flags))
+        object.__setattr__(self, "timings", {str(k): float(v) for k, v in self.timings.items()})
+
+    @classmethod
+    def no_hand(
+        cls,
+        index: int,
+        timestamp: float,
+        side: Side = "right",
+        flags: tuple[str, ...] = ("no_hand",),
+        timings: dict[str, float] | None = None,
+    ) -> HandObservation:
+        """An observation saying that no hand was measured in this pair."""
+        return cls(
+            index=index,
+            timestamp=timestamp,
+            has_hand=False,
+            track_id=-1,
+            side=side,
+            tips=np.full((5, 3), np.nan),
+            tips_seen=np.zeros(5, bool),
+            tips_confidence=np.zeros(5),
+            palm_pose=np.full((4, 4), np.nan),
+            flags=flags,
+            timings=timings or {},
+        )
+
+    @property
+    def all_tips_seen(self) -> bool:
+        """True when the five tips were measured this frame."""
+        return bool(self.has_hand and self.tips_seen.all())
+
+    @property
+    def palm_position(self) -> np.ndarray:
+        """(3,) [m] origin of the hand frame (the wrist) in the left camera frame."""
+        return self.palm_pose[:3, 3].copy()
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able dict; `from_record` restores it bit-exactly."""
+        return {
+            "index": self.index,
+            "timestamp": self.timestamp,
+            "has_hand": self.has_hand,
+            "track_id": self.track_id,
+            "side": self.side,
+            "tips": array_to_record(self.tips),
+            "tips_seen": array_to_record(self.tips_seen),
+            "tips_confidence": array_to_record(self.tips_confidence),
+            "palm_pose": array_to_record(self.palm_pose),
+            "palm_confidence": self.palm_confidence,
+            "contour3d": array_to_record(self.contour3d),
+            "views": [v.to_record() for v in self.views],
+            "flags": list(self.flags),
+            "timings": dict(self.timings),
+        }
+
+    @classmethod
+    def from_record(cls, d: dict[str, Any]) -> HandObservation:
+        """Inverse of `to_record`.
+
+        Raises:
+            RecordingError: when a key is missing or malformed.
+        """
+        try:
+            return cls(
+                index=d["index"],
+                timestamp=d["timestamp"],
+                has_hand=d["has_hand"],
+                track_id=d["track_id"],
+                side=d["side"],
+                tips=array_from_record(d["tips"]),
+                tips_seen=array_from_record(d["tips_seen"]),
+                tips_confidence=array_from_record(d["tips_confidence"]),
+                palm_pose=array_from_record(d["palm_pose"]),
+                palm_confidence=d["palm_confidence"],
+                contour3d=array_from_record(d["contour3d"]),
+                views=(ViewData.from_record(d["views"][0]), ViewData.from_record(d["views"][1])),
+                flags=tuple(d["flags"]),
+                timings=d["timings"],
+            )
+        except (KeyError, TypeError, IndexError) as exc:
+            raise RecordingError(f"bad HandObservation record: {exc!r}") from None

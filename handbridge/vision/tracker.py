@@ -1,0 +1,543 @@
+"""`HandTracker`: a stereo pair in, a `HandObservation` out.
+
+Per frame: skin probability and hysteresis at half resolution to find hand blobs in each
+image; blob tracking in time and between the cameras; in each image, the hand's region
+at full resolution, its sub-pixel contour resampled to a fixed number of points,
+fingertip candidates (k-curvature, circle fits); stereo contour matching (DTW or ICP)
+and triangulation of the contour; fingertips from the triangulated tip-circle centres
+plus the tip radius along the finger; identities (thumb..little) from the contour order
+or from the filtered 3D tips; the palm pose; Kalman filtering in 3D; and online skin
+adaptation from the segmented hand.
+
+The tracker never reads ``frame.truth``. Bad images raise `VisionError`; losing the hand
+(or a missing image) gives an observation without a hand, flagged, never an exception.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from handbridge.errors import ConfigError, VisionError
+from handbridge.hand import HandModel
+from handbridge.stereo import StereoFrame, StereoRig
+from handbridge.vision.blobs import Blob, find_blobs
+from handbridge.vision.contours import extract_contour
+from handbridge.vision.filters import FilterConfig, PointFilter, frame_from_points, frame_points
+from handbridge.vision.fingertips import FingertipConfig, TipCandidates, detect_fingertips, order_five
+from handbridge.vision.matching import MatchConfig, match_contours, resample_count
+from handbridge.vision.observation import HandObservation, ViewData
+from handbridge.vision.palm import PalmConfig, estimate_palm
+from handbridge.vision.skin import AdaptiveSkin, SkinConfig, SkinModel, hysteresis
+from handbridge.vision.tracking import StereoBlobTracker, TrackingConfig
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Settings of the whole tracker.
+
+    Attributes:
+        method: stereo contour matching, "dtw" or "icp".
+        side: handedness of the tracked hand, "right" or "left".
+        hand_length: [m] of the tracked hand (scales the hand model and the geometry).
+        contour_points: samples of each hand contour (matched with DTW/ICP).
+        min_hand_area: smallest hand blob [px^2, full resolution].
+        roi_margin: [px] added around the hand blob for the full-resolution pass.
+        border_margin: [px]; tips closer to the border are not trusted.
+        max_skew: [s] larger left/right capture time differences count as a missing frame.
+        filter_tips: run the 3D Kalman filter on tips and palm.
+        adapt: online skin adaptation.
+        tip_link_tolerance: [contour samples] between a left tip's matched right point
+            and a right tip, to call them the same tip.
+        max_tip_jump: [m] a tip measured further from its prediction is not identified
+            by prediction.
+    """
+
+    method: Literal["dtw", "icp"] = "dtw"
+    side: Literal["right", "left"] = "right"
+    hand_length: float = 0.18
+    contour_points: int = 400
+    min_hand_area: float = 1500.0
+    roi_margin: int = 12
+    border_margin: int = 3
+    max_skew: float = 0.02
+    filter_tips: bool = True
+    adapt: bool = True
+    tip_link_tolerance: int = 12
+    max_tip_jump: float = 0.03
+    skin: SkinConfig = field(default_factory=SkinConfig)
+    fingertips: FingertipConfig = field(default_factory=FingertipConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    filters: FilterConfig = field(default_factory=FilterConfig)
+    palm: PalmConfig = field(default_factory=PalmConfig)
+
+    def __post_init__(self) -> None:
+        if self.method not in ("dtw", "icp"):
+            raise ConfigError(f"tracker method {self.method!r} unknown; valid: 'dtw', 'icp'")
+        if self.side not in ("right", "left"):
+            raise ConfigError(f"tracker side {self.side!r} unknown; valid: 'left', 'right'")
+        if not 0.1 <= self.hand_length <= 0.3:
+            raise ConfigError(f"hand_length {self.hand_length} m out of range 0.1..0.3")
+        if not 64 <= self.contour_points <= 4000:
+            raise ConfigError(f"contour_points must be in 64..4000, got {self.contour_points}")
+        if self.min_hand_area <= 0 or self.roi_margin < 0 or self.border_margin < 0:
+            raise ConfigError("min_hand_area > 0, roi_margin >= 0, border_margin >= 0 needed")
+
+
+@dataclass
+class _View:
+    """One image's per-frame results."""
+
+    blob: Blob | None = None
+    mask: np.ndarray | None = None  # ROI mask
+    origin: tuple[int, int] = (0, 0)
+    contour: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    tips: TipCandidates = field(default_factory=TipCandidates.empty)
+    leaving: bool = False
+
+
+def check_image(image: object, rig_size: tuple[int, int], name: str) -> np.ndarray:
+    """Validate one camera image against the rig; returns it as an ndarray.
+
+    Raises:
+        VisionError: naming the problem (not an array, empty, grayscale, BGRA, dtype,
+            non-finite values, size different from the rig's).
+    """
+    if not isinstance(image, np.ndarray):
+        raise VisionError(f"{name} image must be a numpy array, got {type(image).__name__}")
+    if image.size == 0:
+        raise VisionError(f"{name} image is empty (shape {image.shape})")
+    if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
+        raise VisionError(f"{name} image is grayscale {image.shape}; the tracker needs (H, W, 3) BGR")
+    if image.ndim != 3 or image.shape[2] != 3:
+        what = "BGRA" if image.ndim == 3 and image.shape[2] == 4 else f"shape {image.shape}"
+        raise VisionError(f"{name} image is {what}; the tracker needs (H, W, 3) BGR uint8")
+    if image.dtype != np.uint8:
+        if np.issubdtype(image.dtype, np.floating) and not np.isfinite(image).all():
+            raise VisionError(f"{name} image holds NaN or infinite values")
+        raise VisionError(f"{name} image has dtype {image.dtype}; the tracker needs uint8")
+    w, h = rig_size
+    if image.shape[:2] != (h, w):
+        raise VisionError(
+            f"{name} image is {image.shape[1]}x{image.shape[0]} but the rig's {name} camera "
+            f"is {w}x{h}"
+        )
+    return image
+
+
+class HandTracker:
+    """Stereo hand tracker (one hand). ``observe(frame) -> HandObservation``.
+
+    Args:
+        rig: the calibrated stereo rig of the images.
+        config: settings.
+        skin: skin model (the shipped default when None).
+        model: human hand model for the geometry (default for ``config.side`` and
+            ``config.hand_length`` when None).
+    """
+
+    def __init__(
+        self,
+        rig: StereoRig,
+        config: TrackerConfig | None = None,
+        skin: SkinModel | None = None,
+        model: HandModel | None = None,
+    ) -> None:
+        self.rig = rig
+        self.config = cfg = config or TrackerConfig()
+        self.model = model or HandModel.default(side=cfg.side, hand_length=cfg.hand_length)
+        base = skin or SkinModel.default()
+        self.skin = (AdaptiveSkin(base, cfg.skin), AdaptiveSkin(base, cfg.skin))
+        self.blobs = StereoBlobTracker(cfg.tracking)
+        self.match_config = MatchConfig(method=cfg.method)
+        self.tip_filter = PointFilter(5, cfg.filters)
+        self.palm_filter = PointFilter(3, cfg.filters)
+        self._palm_prev: np.ndarray | None = None
+        self._F = np.asarray(rig.fundamental, dtype=np.float64)
+        self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
+        self._tip_radii = np.asarray(self.model.finger_radii, dtype=np.float64)
+        self._kernels: dict[int, np.ndarray] = {}
+
+    def reset(self) -> None:
+        """Forget the track, the filters and the skin adaptation."""
+        self.blobs.reset()
+        self.tip_filter.reset()
+        self.palm_filter.reset()
+        self._palm_prev = None
+        for s in self.skin:
+            s.reset()
+
+    # ------------------------------------------------------------------------ per view
+    def _blobs(self, k: int, image: np.ndarray) -> list[Blob]:
+        small = np.ascontiguousarray(image[::2, ::2])
+        prob = self.skin[k].probability(small)
+        cfg = self.config.skin
+        mask = hysteresis(prob, cfg.t_max, cfg.t_min)
+        return find_blobs(mask, self.config.min_hand_area, scale=2.0)
+
+    def _region(self, k: int, image: np.ndarray, blob: Blob, depth: float) -> _View:
+        cfg = self.config
+        h, w = image.shape[:2]
+        u0, v0, bw, bh = blob.bbox
+        m = cfg.roi_margin
+        x0, y0 = max(u0 - m, 0), max(v0 - m, 0)
+        x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
+        roi = image[y0:y1, x0:x1]
+        prob = self.skin[k].probability(roi)
+        mask = hysteresis(prob, cfg.skin.t_max, cfg.skin.t_min)
+        # keep the component under the blob: the largest one in the ROI
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+        if n <= 1:
+            return _View(blob=blob)
+        big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        hand = lab == big
+        contour = extract_contour(hand, offset=(x0, y0), step=1.0)
+        view = _View(blob=blob, mask=hand, origin=(x0, y0))
+        if len(contour) < 32:
+            return view
+        contour = resample_count(contour, cfg.contour_points)
+        perim = float(np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T).sum())
+        step = perim / len(contour)
+        f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
+        r_px = f * float(self._tip_radii.max()) / max(depth, 0.05)
+        view.contour = contour
+        view.tips = detect_fingertips(contour, r_px, step, cfg.fingertips)
+        view.leaving = blob.touches_border(w, h, cfg.border_margin)
+        if cfg.adapt:
+            self._adapt(k, roi, hand)
+        return view
+
+    def _adapt(self, k: int, roi: np.ndarray, hand: np.ndarray) -> None:
+        ker = self._kernel(3)
+        inner = cv2.erode(hand.astype(np.uint8), ker, iterations=2).astype(bool)
+        outer = ~cv2.dilate(hand.astype(np.uint8), ker, iterations=3).astype(bool)
+        self.skin[k].update(roi, inner, outer)
+
+    def _kernel(self, radius: int) -> np.ndarray:
+        ker = self._kernels.get(radius)
+        if ker is None:
+            ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+            self._kernels[radius] = ker
+        return ker
+
+    def _palm_rim(self, view: _View, depth: float, k: int) -> np.ndarray:
+        """(N,) bool: contour samples on the palm (fingers cut away by an opening)."""
+        if view.mask is None or len(view.contour) == 0:
+            return np.zeros(len(view.contour), bool)
+        f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
+        # fingers are at most ~2 tip radii wide: an opening twice that wide removes them
+        rad = max(int(round(2.2 * f * float(self._tip_radii.max()) / max(depth, 0.05))), 2)
+        small = view.mask[::2, ::2].astype(np.uint8)
+        rs = max(rad // 2, 1)
+        palm = cv2.morphologyEx(small, cv2.MORPH_OPEN, self._kernel(rs))
+        palm = cv2.dilate(palm, self._kernel(1))
+        c = view.contour
+        uv = ((c - np.asarray(view.origin)) / 2.0).round().astype(int)
+        hh, ww = palm.shape
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < ww) & (uv[:, 1] >= 0) & (uv[:, 1] < hh)
+        on = np.zeros(len(c), bool)
+        on[ok] = palm[uv[ok, 1], uv[ok, 0]] > 0
+        return on
+
+    # ---------------------------------------------------------------------- per frame
+    def observe(self, frame: StereoFrame) -> HandObservation:
+        """Measure the hand in one stereo pair (see the module docstring)."""
+        t_start = time.perf_counter()
+        timings: dict[str, float] = {}
+        cfg = self.config
+        side = cfg.side
+        t = float(frame.timestamp)
+        idx = int(frame.index)
+        left_missing = frame.left is None or (isinstance(frame.left, np.ndarray) and frame.left.size == 0 and frame.right is not None and getattr(frame.right, "size", 0) > 0)
+        right_missing = frame.right is None
+        if frame.left is None and frame.right is None:
+            raise VisionError("stereo frame has neither a left nor a right image")
+        if left_missing and frame.left is None or right_missing:
+            self.tip_filter.predict(t)
+            self.palm_filter.predict(t)
+            return HandObservation.no_hand(idx, t, side, ("no_hand", "missing_frame"), timings)
+        left = check_image(frame.left, self._sizes[0], "left")
+        right = check_image(frame.right, self._sizes[1], "right")
+        if abs(float(frame.t_right) - float(frame.t_left)) > cfg.max_skew:
+            self.tip_filter.predict(t)
+            self.palm_filter.predict(t)
+            return HandObservation.no_hand(idx, t, side, ("no_hand", "missing_frame"), timings)
+
+        t0 = time.perf_counter()
+        bl = self._blobs(0, left)
+        br = self._blobs(1, right)
+        timings["skin_blobs"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        pair, new_track, several = self.blobs.step(bl, br, t, self._F)
+        timings["tracking"] = time.perf_counter() - t0
+        flags: list[str] = []
+        if several:
+            flags.append("two_hands")
+        if pair is None or self.blobs.track is None:
+            self.tip_filter.predict(t)
+            self.palm_filter.predict(t)
+            if self.blobs.track is None:
+                self.tip_filter.reset()
+                self.palm_filter.reset()
+                self._palm_prev = None
+            timings["total"] = time.perf_counter() - t_start
+            return HandObservation.no_hand(idx, t, side, ("no_hand", *flags), timings)
+        if new_track:
+            flags.append("new_track")
+            self.tip_filter.reset()
+            self.palm_filter.reset()
+            self._palm_prev = None
+        blob_l, blob_r = bl[pair[0]], br[pair[1]]
+        c3 = self.rig.triangulate(np.array([blob_l.centroid]), np.array([blob_r.centroid]))[0]
+        depth = float(c3[2]) if np.isfinite(c3[2]) and c3[2] > 0.05 else 0.5
+
+        t0 = time.perf_counter()
+        vl = self._region(0, left, blob_l, depth)
+        vr = self._region(1, right, blob_r, depth)
+        timings["contours_tips"] = time.perf_counter() - t0
+        if vl.leaving or vr.leaving:
+            flags.append("leaving_view")
+        if len(vl.contour) == 0 or len(vr.contour) == 0:
+            timings["total"] = time.perf_counter() - t_start
+            return HandObservation.no_hand(idx, t, side, ("no_hand", *flags), timings)
+
+        t0 = time.perf_counter()
+        match = match_contours(vl.contour, vr.contour, self._F, self.match_config)
+        timings["matching"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        good = match.valid
+        contour3d = np.zeros((0, 3))
+        if good.sum() >= 8:
+            contour3d = self.rig.triangulate(match.left[good], match.right[good])
+        tips3d, seen, tips_l, tips_r = self._tips(vl, vr, match, depth)
+        timings["triangulation"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        tips3d, seen = self._identify(tips3d, seen, vl, tips_l, tips_r, t)
+        # palm rim: matched left samples on the palm, with valid 3D
+        rim_mask = self._palm_rim(vl, depth, 0)[match.left_index[good]] if good.sum() else np.zeros(0, bool)
+        rim = contour3d[rim_mask] if len(contour3d) else np.zeros((0, 3))
+        known = seen | self.tip_filter.initialised
+        tips_for_palm = np.where(seen[:, None], tips3d, self.tip_filter.x)
+        palm = estimate_palm(
+            tips_for_palm, known, rim, self.model.hand_length, self._palm_prev, cfg.palm
+        )
+        timings["palm"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        out_tips, out_seen, conf, palm_pose, palm_conf = self._filter(tips3d, seen, palm, t, flags)
+        timings["filter"] = time.perf_counter() - t0
+        timings["total"] = time.perf_counter() - t_start
+        if "leaving_view" in flags:
+            palm_conf = min(palm_conf, 0.3)
+        views = (self._view_data(vl, tips_l, seen), self._view_data(vr, tips_r, seen))
+        return HandObservation(
+            index=idx,
+            timestamp=t,
+            has_hand=bool(np.isfinite(palm_pose).all()),
+            track_id=self.blobs.track.track_id if self.blobs.track else -1,
+            side=side,
+            tips=out_tips,
+            tips_seen=out_seen,
+            tips_confidence=conf,
+            palm_pose=palm_pose,
+            palm_confidence=palm_conf,
+            contour3d=contour3d,
+            views=views,
+            flags=tuple(dict.fromkeys(flags)),
+            timings=timings,
+        )
+
+    # ---------------------------------------------------------------------- tips
+    def _tips(
+        self, vl: _View, vr: _View, match: object, depth: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Link left and right tip candidates and triangulate them.
+
+        Returns (K, 3) tips, (K,) bool valid, (K,) left and (K,) right candidate indices,
+        K = number of left candidates (unordered identities).
+        """
+        from handbridge.vision.matching import ContourMatch
+
+        assert isinstance(match, ContourMatch)  # internal type narrowing
+        tl, tr = vl.tips, vr.tips
+        k = len(tl.index)
+        out = np.full((k, 3), np.nan)
+        valid = np.zeros(k, bool)
+        link_r = np.full(k, -1)
+        if k == 0 or len(tr.index) == 0:
+            return out, valid, np.arange(k), link_r
+        n = len(vr.contour)
+        # via the contour correspondence: left tip sample -> matched right sample
+        if len(match.left_index):
+            pos = np.searchsorted(np.sort(match.left_index), tl.index)
+            order = np.argsort(match.left_index)
+            li_sorted = match.left_index[order]
+            ri_sorted = match.right_index[order]
+            pos = np.clip(pos, 0, len(li_sorted) - 1)
+            prev = np.clip(pos - 1, 0, len(li_sorted) - 1)
+            take = np.where(
+                np.abs(li_sorted[pos] - tl.index) <= np.abs(li_sorted[prev] - tl.index), pos, prev
+            )
+            jr = ri_sorted[take]
+            d = np.abs(jr[:, None] - tr.index[None, :])
+            d = np.minimum(d, n - d).astype(float)
+        else:
+            d = np.full((k, len(tr.index)), 1e9)
+        # and the epipolar distance of the circle centres as a second opinion
+        ep = np.abs(
+            np.einsum("kd,md->km", _lines(self._F, tl.centre)[:, :2], tr.centre)
+            + _lines(self._F, tl.centre)[:, 2:3]
+        )
+        cost = np.where(
+            (d <= self.config.tip_link_tolerance) & (ep <= 4.0), d + ep, 1e9
+        )
+        rows, cols = linear_sum_assignment(cost)
+        for r, c in zip(rows, cols, strict=True):
+            if cost[r, c] < 1e9:
+                link_r[r] = c
+        ok = link_r >= 0
+        if not ok.any():
+            return out, valid, np.arange(k), link_r
+        il = np.flatnonzero(ok)
+        ir = link_r[ok]
+        centres = self.rig.triangulate(tl.centre[il], tr.centre[ir])
+        # finger axis behind the tip, in 3D, for the tip radius direction
+        axis_l = tl.centre[il] - tl.direction[il] * 3.0 * tl.radius[il, None]
+        axis_r = tr.centre[ir] - tr.direction[ir] * 3.0 * tr.radius[ir, None]
+        axes = self.rig.triangulate(axis_l, axis_r)
+        d3 = centres - axes
+        d3 /= np.maximum(np.linalg.norm(d3, axis=1, keepdims=True), 1e-9)
+        out[il] = centres + d3 * float(np.mean(self._tip_radii[1:]))
+        out[il, :] = np.where(np.isfinite(out[il]), out[il], np.nan)
+        valid[il] = np.isfinite(out[il]).all(axis=1)
+        # tips at the image border are cut: do not trust them
+        for view, sel in ((vl, il), (vr, ir)):
+            h, w = self._sizes[0][1], self._sizes[0][0]
+            c = view.tips.apex[sel]
+            mrg = self.config.border_margin + 2
+            bad = (c[:, 0] < mrg) | (c[:, 1] < mrg) | (c[:, 0] > w - 1 - mrg) | (c[:, 1] > h - 1 - mrg)
+            valid[il[bad]] = False
+        # the depth must agree with the hand's
+        valid &= np.abs(np.nan_to_num(out[:, 2], nan=-1.0) - depth) < 0.25
+        return out, valid, np.arange(k), link_r
+
+    def _identify(
+        self,
+        tips3d: np.ndarray,
+        valid: np.ndarray,
+        vl: _View,
+        tips_l: np.ndarray,
+        tips_r: np.ndarray,
+        t: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Put the measured tips in FINGERS order: (5, 3) and (5,) seen."""
+        out = np.full((5, 3), np.nan)
+        seen = np.zeros(5, bool)
+        pred = self.tip_filter.predict(t) if self.config.filter_tips else self.tip_filter.x.copy()
+        have_pred = self.tip_filter.initialised
+        k = len(tips3d)
+        five = order_five(vl.tips.index, len(vl.contour)) if k == 5 else None
+        if five is not None and valid[five].sum() >= 4:
+            out[:] = tips3d[five]
+            seen[:] = valid[five]
+            self._tip_ids_l = five
+            self._tip_ids_r = tips_r[five]
+            self._tip_identity = "order"
+            return self._swap_if_needed(out, seen)
+        # fewer tips: identities from the predicted (filtered) 3D tips
+        use = np.flatnonzero(valid)
+        self._tip_ids_l = np.full(5, -1)
+        self._tip_ids_r = np.full(5, -1)
+        if len(use) == 0 or not have_pred.any():
+            return out, seen
+        p = np.where(have_pred[:, None], pred, 1e3)
+        d = np.linalg.norm(tips3d[use][:, None, :] - p[None, :, :], axis=2)
+        cost = np.where(d <= self.config.max_tip_jump, d, 1e9)
+        rows, cols = linear_sum_assignment(cost)
+        for r, c in zip(rows, cols, strict=True):
+            if cost[r, c] < 1e9:
+                out[c] = tips3d[use[r]]
+                seen[c] = True
+                self._tip_ids_l[c] = use[r]
+                self._tip_ids_r[c] = tips_r[use[r]]
+        return out, seen
+
+    def _swap_if_needed(self, tips: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The contour order gives thumb..little or its reverse only by the gap rule; the
+        filtered tips break the tie when the gap rule disagrees with them."""
+        if not self.tip_filter.initialised.all():
+            return tips, seen
+        pred = self.tip_filter.x
+        fwd = np.nansum(np.linalg.norm(tips - pred, axis=1)[seen])
+        rev = np.nansum(np.linalg.norm(tips[::-1] - pred, axis=1)[seen[::-1]])
+        if rev < 0.5 * fwd:
+            self._tip_ids_l = self._tip_ids_l[::-1]
+            self._tip_ids_r = self._tip_ids_r[::-1]
+            return tips[::-1].copy(), seen[::-1].copy()
+        return tips, seen
+
+    def _filter(
+        self, tips: np.ndarray, seen: np.ndarray, palm: object, t: float, flags: list[str]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        from handbridge.vision.palm import PalmEstimate
+
+        assert isinstance(palm, PalmEstimate)  # internal type narrowing
+        cfg = self.config
+        conf = np.where(seen, 1.0, 0.0)
+        if cfg.filter_tips:
+            accepted = self.tip_filter.update(tips, seen)
+            out = self.tip_filter.x.copy()
+            conf = np.where(accepted, 1.0, np.where(self.tip_filter.initialised, 0.3, 0.0))
+            seen = accepted
+        else:
+            out = tips.copy()
+        if not seen.all():
+            flags.append("predicted")
+        length = 0.5 * cfg.hand_length
+        self.palm_filter.predict(t)
+        if palm.valid:
+            pts = frame_points(palm.pose, length)
+            if cfg.filter_tips:
+                acc = self.palm_filter.update(pts, np.ones(3, bool))
+                if acc.all():
+                    pose = frame_from_points(self.palm_filter.x)
+                else:
+                    pose = palm.pose
+                    self.palm_filter.reset()
+                    self.palm_filter.time = t
+                    self.palm_filter.update(pts, np.ones(3, bool))
+            else:
+                pose = palm.pose
+            self._palm_prev = pose
+            return out, seen, conf, pose, float(palm.confidence)
+        flags.append("palm_unreliable")
+        if self.palm_filter.initialised.all():
+            pose = frame_from_points(self.palm_filter.x)
+            self._palm_prev = pose
+            return out, seen, conf, pose, 0.0
+        return out, seen, conf, np.full((4, 4), np.nan), 0.0
+
+    def _view_data(self, view: _View, tip_idx: np.ndarray, seen: np.ndarray) -> ViewData:
+        tips = np.full((5, 2), np.nan)
+        ids = getattr(self, "_tip_ids_l", np.full(5, -1))
+        ell = view.blob.ellipse if view.blob is not None else np.full(5, np.nan)
+        if view is not None and len(view.tips.index):
+            for f in range(5):
+                i = int(ids[f]) if f < len(ids) else -1
+                if 0 <= i < len(view.tips.index):
+                    tips[f] = view.tips.apex[i]
+        return ViewData(view.contour, tips, np.isfinite(tips).all(axis=1) & seen, ell)
+
+
+def _lines(f: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    from handbridge.vision.matching import epipolar_lines
+
+    return epipolar_lines(f, pts)
