@@ -1,1 +1,62 @@
-"""render stage."""
+"""Synthetic stereo rendering with exact ground truth.
+
+The human hand model as MuJoCo geometry (`HandGeometry`), a scene with the rig's two
+cameras (`Scene`, camera conversion in `handbridge.render.camera` only), scripted
+sequences (`make_motion`), sensor effects (`SensorEffects`), offscreen rendering
+(`StereoRenderer`) and per-frame ground truth (`GroundTruth`), put together as a frame
+source (`SyntheticSource`). Units: metres, radians, seconds, pixels.
+"""
+
+from handbridge.render.camera import (
+    OPENCV_TO_MUJOCO_CAMERA,
+    DistortionWarp,
+    MujocoCamera,
+    mujoco_camera,
+    rig_cameras,
+)
+from handbridge.render.effects import EffectsState, SensorEffects
+from handbridge.render.hand_mjcf import SKIN_TONES, HandGeometry, parse_skin_tone
+from handbridge.render.renderer import PixelRect, StereoRenderer, TruthImages
+from handbridge.render.scene import (
+    BACKGROUNDS,
+    OBJECT_KINDS,
+    Scene,
+    SceneConfig,
+    SceneObject,
+)
+from handbridge.render.sequences import OBJECT_FOR, SEQUENCES, Motion, MotionSample, make_motion
+from handbridge.render.source import SyntheticConfig, SyntheticSource, load_rig
+from handbridge.render.truth import NPZ_KEYS, GroundTruth, load_groundtruth, save_groundtruth
+
+__all__ = [
+    "BACKGROUNDS",
+    "NPZ_KEYS",
+    "OBJECT_FOR",
+    "OBJECT_KINDS",
+    "OPENCV_TO_MUJOCO_CAMERA",
+    "SEQUENCES",
+    "SKIN_TONES",
+    "DistortionWarp",
+    "EffectsState",
+    "GroundTruth",
+    "HandGeometry",
+    "Motion",
+    "MotionSample",
+    "MujocoCamera",
+    "PixelRect",
+    "Scene",
+    "SceneConfig",
+    "SceneObject",
+    "SensorEffects",
+    "StereoRenderer",
+    "SyntheticConfig",
+    "SyntheticSource",
+    "TruthImages",
+    "load_groundtruth",
+    "load_rig",
+    "make_motion",
+    "mujoco_camera",
+    "parse_skin_tone",
+    "rig_cameras",
+    "save_groundtruth",
+]

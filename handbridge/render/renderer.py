@@ -1,0 +1,283 @@
+"""Offscreen rendering of the two rig cameras: colour, depth and segmentation labels.
+
+One OpenGL context and one MuJoCo render context serve both cameras (built on the same
+primitives as `mujoco.Renderer`: `mujoco.GLContext`, `mujoco.MjrContext`), because on a
+software rasteriser every context and every extra pass costs:
+
+- colour pass: lights, no shadows, reflections, skybox or multisampling
+  (``offsamples=0`` in the scene), read straight into a reused buffer and flipped and
+  swapped to BGR by OpenCV in one pass;
+- truth pass: the foreground groups only (hand, objects), flat segmentation colours,
+  colour and depth read together in one ``mjr_readPixels``, optionally only inside a
+  rectangle around the hand (see `scene` for why the background can be left out).
+
+Depth is metres along the optical axis (the OpenCV camera z). Labels follow
+``SceneLayout.geom_labels`` (0 = nothing of interest). Close the renderer (``with``) to
+free the GL context; OSMesa complains at exit otherwise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from types import TracebackType
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from handbridge.errors import GLBackendError, RenderError
+from handbridge.render.scene import BACKGROUND_GROUP, HAND_GROUP, OBJECT_GROUP
+
+if TYPE_CHECKING:
+    from handbridge.render.camera import DistortionWarp
+    from handbridge.render.scene import Scene
+
+
+class PixelRect(NamedTuple):
+    """An image rectangle in OpenCV pixel indices: columns x0:x1, rows y0:y1."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+    @property
+    def width(self) -> int:
+        """Columns [px]."""
+        return self.x1 - self.x0
+
+    @property
+    def height(self) -> int:
+        """Rows [px]."""
+        return self.y1 - self.y0
+
+
+class TruthImages(NamedTuple):
+    """Foreground labels and depth of one camera inside ``rect`` (full image if None).
+
+    Attributes:
+        labels: (h, w) int32 label per pixel (0 = background).
+        depth: (h, w) float32 depth [m] along the optical axis (far plane where empty).
+        rect: the region they cover in the full image.
+    """
+
+    labels: np.ndarray
+    depth: np.ndarray
+    rect: PixelRect
+
+
+class StereoRenderer:
+    """Renders a `Scene`'s cameras offscreen, reusing one GL context and its buffers.
+
+    Args:
+        scene: the compiled scene (its model must not change afterwards).
+        warps: optional per-camera `DistortionWarp` (for rigs with lens distortion).
+
+    Raises:
+        GLBackendError: when no OpenGL context can be made (names MUJOCO_GL choices).
+    """
+
+    def __init__(
+        self, scene: Scene, warps: tuple[DistortionWarp | None, ...] | None = None
+    ) -> None:
+        import mujoco
+
+        self._mj = mujoco
+        self.scene = scene
+        model = scene.model
+        self._cams = scene.layout.cameras
+        self._cam_ids = [
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, c.name) for c in self._cams
+        ]
+        self._warps = warps or (None,) * len(self._cams)
+        width = max(c.width for c in self._cams)
+        height = max(c.height for c in self._cams)
+        self._gl = None
+        self._ctx = None
+        try:
+            self._gl = mujoco.GLContext(width, height)
+            self._gl.make_current()
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        except Exception as exc:  # mujoco raises FatalError / RuntimeError / AttributeError
+            self.close()
+            from handbridge.glbackend import BACKENDS, DEBIAN_PACKAGES
+
+            hint = "; ".join(
+                f"MUJOCO_GL={b}: apt-get install {p}" for b, p in DEBIAN_PACKAGES.items()
+            )
+            raise GLBackendError(
+                f"cannot create an offscreen OpenGL context ({type(exc).__name__}: {exc}); "
+                f"valid MUJOCO_GL backends: {', '.join(BACKENDS)} ({hint})"
+            ) from None
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scn = mujoco.MjvScene(model, maxgeom=max(100, 2 * model.ngeom + 10))
+        self._cam = mujoco.MjvCamera()
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._opt_rgb = mujoco.MjvOption()
+        self._opt_truth = mujoco.MjvOption()
+        for opt, groups in (
+            (self._opt_rgb, (HAND_GROUP, OBJECT_GROUP, BACKGROUND_GROUP)),
+            (self._opt_truth, (HAND_GROUP, OBJECT_GROUP)),
+        ):
+            opt.geomgroup[:] = 0
+            for g in groups:
+                opt.geomgroup[g] = 1
+        self._pert = mujoco.MjvPerturb()
+        near = model.vis.map.znear * model.stat.extent
+        far = model.vis.map.zfar * model.stat.extent
+        self._near, self._far = float(near), float(far)
+        self._raw = [np.empty((c.height, c.width, 3), dtype=np.uint8) for c in self._cams]
+        self._labels = scene.layout.geom_labels
+
+    # ------------------------------------------------------------------ lifecycle
+    def close(self) -> None:
+        """Free the render and GL contexts (idempotent)."""
+        if self._ctx is not None:
+            if self._gl is not None:
+                self._gl.make_current()
+            self._ctx.free()
+            self._ctx = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None
+
+    def __enter__(self) -> StereoRenderer:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):  # interpreter shutdown: nothing left to free
+            self.close()
+
+    # ------------------------------------------------------------------ passes
+    def _check_open(self) -> None:
+        if self._ctx is None:
+            raise RenderError("the renderer is closed")
+
+    def _update(self, cam: int, truth: bool, everything: bool = False) -> None:
+        mj = self._mj
+        self._cam.fixedcamid = self._cam_ids[cam]
+        opt = self._opt_truth if truth and not everything else self._opt_rgb
+        mj.mjv_updateScene(
+            self.scene.model, self.scene.data, opt, self._pert, self._cam,
+            mj.mjtCatBit.mjCAT_ALL, self._scn,
+        )  # fmt: skip
+        flags = self._scn.flags
+        flags[mj.mjtRndFlag.mjRND_SHADOW] = 0
+        flags[mj.mjtRndFlag.mjRND_REFLECTION] = 0
+        flags[mj.mjtRndFlag.mjRND_SKYBOX] = 0
+        flags[mj.mjtRndFlag.mjRND_HAZE] = 0
+        flags[mj.mjtRndFlag.mjRND_SEGMENT] = int(truth)
+        flags[mj.mjtRndFlag.mjRND_IDCOLOR] = int(truth)
+
+    def rgb(self, cam: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Colour image of camera ``cam`` (0 left, 1 right): (H, W, 3) uint8 BGR.
+
+        Uses the scene's current state (call ``scene.forward()`` after posing).
+        """
+        self._check_open()
+        mj = self._mj
+        c = self._cams[cam]
+        self._update(cam, truth=False)
+        rect = mj.MjrRect(0, 0, c.width, c.height)
+        mj.mjr_render(rect, self._scn, self._ctx)
+        raw = self._raw[cam]
+        mj.mjr_readPixels(raw, None, rect, self._ctx)
+        import cv2
+
+        if out is None:
+            out = np.empty((c.height, c.width, 3), dtype=np.uint8)
+        cv2.flip(raw, 0, dst=raw)
+        cv2.cvtColor(raw, cv2.COLOR_RGB2BGR, dst=out)
+        warp = self._warps[cam]
+        if warp is not None:
+            out[:] = warp.apply(out)
+        return out
+
+    def truth(self, cam: int, rect: PixelRect | None = None) -> TruthImages:
+        """Foreground labels and depth of camera ``cam`` (inside ``rect`` if given).
+
+        ``rect`` is ignored for a camera with lens distortion (the warp needs the whole
+        image).
+        """
+        self._check_open()
+        mj = self._mj
+        c = self._cams[cam]
+        warp = self._warps[cam]
+        if rect is None or warp is not None:
+            rect = PixelRect(0, 0, c.width, c.height)
+        rect = PixelRect(
+            max(0, rect.x0), max(0, rect.y0), min(c.width, rect.x1), min(c.height, rect.y1)
+        )
+        if rect.width <= 0 or rect.height <= 0:
+            empty = np.zeros((0, 0), dtype=np.int32)
+            return TruthImages(empty, np.zeros((0, 0), dtype=np.float32), rect)
+        self._update(cam, truth=True)
+        full = mj.MjrRect(0, 0, c.width, c.height)
+        mj.mjr_render(full, self._scn, self._ctx)
+        # GL rows count from the bottom.
+        gl_rect = mj.MjrRect(rect.x0, c.height - rect.y1, rect.width, rect.height)
+        raw = np.empty((rect.height, rect.width, 3), dtype=np.uint8)
+        zbuf = np.empty((rect.height, rect.width), dtype=np.float32)
+        mj.mjr_readPixels(raw, zbuf, gl_rect, self._ctx)
+        raw = raw[::-1]
+        zbuf = zbuf[::-1]
+        code = (
+            raw[..., 0].astype(np.int32)
+            | (raw[..., 1].astype(np.int32) << 8)
+            | (raw[..., 2].astype(np.int32) << 16)
+        )
+        lut = self._segment_lut()
+        labels = lut[np.minimum(code, len(lut) - 1)]
+        # ZEROFAR depth map: 1 at the near plane, 0 at the far plane.
+        n, f = self._near, self._far
+        depth = (n * f / (zbuf.astype(np.float64) * (f - n) + n)).astype(np.float32)
+        if warp is not None:
+            labels = warp.apply(labels, nearest=True)
+            depth = warp.apply(depth, nearest=True)
+        return TruthImages(labels, depth, rect)
+
+    def _segment_lut(self) -> np.ndarray:
+        """Label of each segmentation colour code (code = scene geom index + 1)."""
+        mj = self._mj
+        ngeom = self._scn.ngeom
+        lut = np.zeros(ngeom + 2, dtype=np.int32)
+        for i in range(ngeom):
+            g = self._scn.geoms[i]
+            if g.segid >= 0 and g.objtype == mj.mjtObj.mjOBJ_GEOM and g.objid >= 0:
+                lut[g.segid + 1] = self._labels[g.objid]
+        return lut
+
+    def segmentation(self, cam: int) -> np.ndarray:
+        """Full-scene labels of camera ``cam`` (all groups, background included): (H, W).
+
+        Slower than `truth`; used to check that the foreground-only pass is exact.
+        """
+        self._check_open()
+        mj = self._mj
+        c = self._cams[cam]
+        self._update(cam, truth=True, everything=True)
+        rect = mj.MjrRect(0, 0, c.width, c.height)
+        mj.mjr_render(rect, self._scn, self._ctx)
+        raw = np.empty((c.height, c.width, 3), dtype=np.uint8)
+        mj.mjr_readPixels(raw, None, rect, self._ctx)
+        raw = raw[::-1]
+        code = (
+            raw[..., 0].astype(np.int32)
+            | (raw[..., 1].astype(np.int32) << 8)
+            | (raw[..., 2].astype(np.int32) << 16)
+        )
+        lut = self._segment_lut()
+        labels = lut[np.minimum(code, len(lut) - 1)]
+        warp = self._warps[cam]
+        return warp.apply(labels, nearest=True) if warp is not None else labels
+
+
+__all__ = ["PixelRect", "StereoRenderer", "TruthImages"]

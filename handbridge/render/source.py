@@ -1,0 +1,439 @@
+"""`SyntheticSource`: rendered stereo frames with exact ground truth, as a frame source.
+
+    from handbridge.render import SyntheticConfig, SyntheticSource
+
+    with SyntheticSource(SyntheticConfig(sequence="pinch_grasp", frames=30)) as source:
+        for frame in source:            # StereoFrame, BGR images, per-camera times
+            truth = frame.truth         # GroundTruth (pose, keypoints, uv, visibility, masks)
+
+The tracker must be given ``frame.without_truth()`` or simply never read ``truth``.
+Units: metres, radians, seconds, pixels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Final
+
+import numpy as np
+
+from handbridge.errors import CalibrationError, ConfigError, RenderError, choices
+from handbridge.hand import SIDES, HandModel, HandPose, Side
+from handbridge.render.camera import DistortionWarp
+from handbridge.render.effects import EffectsState, SensorEffects, average_images
+from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
+from handbridge.render.scene import (
+    BACKGROUNDS,
+    DEFAULT_LEFT_TO_WORLD,
+    HAND_GROUP,
+    OBJECT_GROUP,
+    Background,
+    Scene,
+    SceneConfig,
+)
+from handbridge.render.sequences import OBJECT_FOR, SEQUENCES, Motion, make_motion
+from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth, visibility
+from handbridge.stereo import StereoFrame, StereoRig, default_rig
+
+if TYPE_CHECKING:
+    from handbridge.render.renderer import StereoRenderer
+
+HAND_LENGTH_RANGE: Final = (0.12, 0.25)
+"""Accepted hand lengths [m] (the issue asks 0.15-0.21 to work; a margin either side)."""
+TIP_PROBE_DEPTH: Final = 0.5
+"""Fraction of the tip radius inside the tip at which a fingertip's visibility is tested."""
+
+
+@dataclass(frozen=True)
+class SyntheticConfig:
+    """What to render.
+
+    Attributes:
+        sequence: one of `SEQUENCES`.
+        frames: number of frames (before drops), >= 1.
+        fps: frame rate [1/s] (15 as in the thesis).
+        with_object: perform the action with its object (see `OBJECT_FOR`).
+        side: ``"right"`` or ``"left"`` hand.
+        hand_length: wrist to middle fingertip [m].
+        skin_tone: preset name (see `SKIN_TONES`), ``"#rrggbb"`` or ``"r,g,b"``.
+        background: ``"plain"``, ``"clutter"`` or ``"distractor"``.
+        effects: sensor effects (noise, blur, drift, drops, time offset).
+        seed: seeds the random sequence, the clutter layout and the effects.
+        masks: render hand masks (and visibility from them); without, visibility comes
+            from ray casting against the same geometry and masks are None (faster).
+        start_time: time of frame 0 [s].
+        left_to_world: (4, 4) pose of the left camera in the world.
+        clutter_items: number of clutter geoms for ``"clutter"``.
+    """
+
+    sequence: str = "waving"
+    frames: int = 30
+    fps: float = 15.0
+    with_object: bool = False
+    side: Side = "right"
+    hand_length: float = 0.18
+    skin_tone: str | tuple[float, float, float] = "medium"
+    background: Background = "plain"
+    effects: SensorEffects = field(default_factory=SensorEffects)
+    seed: int = 0
+    masks: bool = True
+    start_time: float = 0.0
+    left_to_world: np.ndarray = field(default_factory=lambda: DEFAULT_LEFT_TO_WORLD.copy())
+    clutter_items: int = 24
+
+    def __post_init__(self) -> None:
+        if self.sequence not in SEQUENCES:
+            raise ConfigError(f"unknown sequence {self.sequence!r}; valid: {choices(SEQUENCES)}")
+        if self.with_object and self.sequence not in OBJECT_FOR:
+            raise ConfigError(
+                f"sequence {self.sequence!r} has no object variant; with an object: "
+                f"{choices(OBJECT_FOR)}"
+            )
+        if isinstance(self.frames, bool) or not isinstance(self.frames, int | np.integer):
+            raise ConfigError(f"frames must be an integer >= 1; got {self.frames!r}")
+        if self.frames <= 0:
+            raise ConfigError(f"frames must be >= 1; got {self.frames}")
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise ConfigError(f"fps must be > 0; got {self.fps!r}")
+        if self.side not in SIDES:
+            raise ConfigError(f"unknown side {self.side!r}; valid: {choices(SIDES)}")
+        lo, hi = HAND_LENGTH_RANGE
+        if not (np.isfinite(self.hand_length) and lo <= self.hand_length <= hi):
+            raise ConfigError(f"hand_length must be in [{lo}, {hi}] m; got {self.hand_length!r}")
+        parse_skin_tone(self.skin_tone)
+        if self.background not in BACKGROUNDS:
+            raise ConfigError(
+                f"unknown background {self.background!r}; valid: {choices(BACKGROUNDS)}"
+            )
+        if not isinstance(self.effects, SensorEffects):
+            raise ConfigError(f"effects must be a SensorEffects; got {type(self.effects).__name__}")
+        if not np.isfinite(self.start_time):
+            raise ConfigError(f"start_time must be finite; got {self.start_time!r}")
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-able description (for ``meta.json``)."""
+        e = self.effects
+        return {
+            "sequence": self.sequence,
+            "frames": int(self.frames),
+            "fps": float(self.fps),
+            "with_object": self.with_object,
+            "side": self.side,
+            "hand_length": float(self.hand_length),
+            "skin_tone": list(parse_skin_tone(self.skin_tone)),
+            "background": self.background,
+            "seed": int(self.seed),
+            "masks": self.masks,
+            "start_time": float(self.start_time),
+            "left_to_world": np.asarray(self.left_to_world).tolist(),
+            "clutter_items": int(self.clutter_items),
+            "effects": {k: getattr(e, k) for k in e.__dataclass_fields__},
+        }
+
+
+def load_rig(rig: StereoRig | str | Path | None) -> StereoRig:
+    """The rig itself, one read from a file, or the default rig for None.
+
+    Raises:
+        CalibrationError: when the file cannot be read (names the path).
+    """
+    if rig is None:
+        return default_rig()
+    if isinstance(rig, StereoRig):
+        return rig
+    path = Path(rig)
+    if not path.is_file():
+        raise CalibrationError(f"rig file {str(path)!r} does not exist or is not a file")
+    return StereoRig.load(path)
+
+
+class SyntheticSource:
+    """Rendered stereo frames with ground truth; iterate for `StereoFrame` s.
+
+    Args:
+        config: what to render (defaults: waving, 30 frames at 15 fps).
+        rig: the stereo rig (a `StereoRig`, a rig file, or None for the default rig).
+        **overrides: fields of `SyntheticConfig` replacing those of ``config``.
+
+    The GL context is made on first use and freed by `close` (or ``with``). Dropped
+    frames are skipped (their index is missing); ``len()`` counts delivered frames.
+    """
+
+    def __init__(
+        self,
+        config: SyntheticConfig | None = None,
+        rig: StereoRig | str | Path | None = None,
+        **overrides: Any,
+    ) -> None:
+        if overrides:
+            import dataclasses
+
+            unknown = set(overrides) - set(SyntheticConfig.__dataclass_fields__)
+            if unknown:
+                raise ConfigError(
+                    f"unknown SyntheticConfig field(s) {sorted(unknown)}; valid: "
+                    f"{choices(SyntheticConfig.__dataclass_fields__)}"
+                )
+            config = dataclasses.replace(config or SyntheticConfig(), **overrides)
+        self.config = config = config or SyntheticConfig()
+        self.rig = load_rig(rig)
+        self.hand_model = HandModel.default(side=config.side, hand_length=config.hand_length)
+        self.geometry = HandGeometry.from_model(self.hand_model, config.skin_tone)
+        seeds = np.random.SeedSequence(config.seed).spawn(3)
+        duration = config.start_time + config.frames / config.fps + 1.0
+        self.motion: Motion = make_motion(
+            config.sequence,
+            self.hand_model,
+            config.with_object,
+            rng=np.random.default_rng(seeds[0]),
+            right_camera_centre=self.rig.right_center,
+            left_to_world=config.left_to_world,
+            duration=duration,
+        )
+        objects = () if self.motion.scene_object is None else (self.motion.scene_object,)
+        self.scene = Scene.build(
+            self.rig,
+            self.geometry,
+            SceneConfig(
+                background=config.background,
+                clutter_items=config.clutter_items,
+                left_to_world=config.left_to_world,
+            ),
+            objects=objects,
+            rng=np.random.default_rng(seeds[1]),
+        )
+        self._effects = EffectsState(config.effects, np.random.default_rng(seeds[2]))
+        i = np.arange(config.frames)
+        self.times_left = config.start_time + i / config.fps
+        self.times_right = self.times_left + config.effects.time_offset
+        self.dropped = self._effects.dropped(config.frames)
+        self.world_to_left = np.linalg.inv(np.asarray(config.left_to_world, dtype=np.float64))
+        self.world_to_right = self.rig.left_to_right @ self.world_to_left
+        self._renderer: StereoRenderer | None = None
+        self._posed: tuple[float, np.ndarray, Any] | None = None
+        self._incident, self._slack = self._visibility_tables()
+        self._warps = tuple(
+            DistortionWarp(cam) if cam.has_distortion else None
+            for cam in (self.rig.left, self.rig.right)
+        )
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def renderer(self) -> StereoRenderer:
+        """The offscreen renderer (made on first use)."""
+        if self._renderer is None:
+            from handbridge.render.renderer import StereoRenderer
+
+            self._renderer = StereoRenderer(self.scene, self._warps)
+        return self._renderer
+
+    def close(self) -> None:
+        """Free the GL context (idempotent)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> SyntheticSource:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def __len__(self) -> int:
+        return int(np.count_nonzero(~self.dropped))
+
+    def __iter__(self) -> Iterator[StereoFrame]:
+        for index in np.flatnonzero(~self.dropped):
+            yield self.render_frame(int(index))
+
+    @property
+    def indices(self) -> np.ndarray:
+        """Frame numbers that will be delivered (dropped ones left out)."""
+        return np.flatnonzero(~self.dropped)
+
+    # ------------------------------------------------------------------ frames
+    def _visibility_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        names = self.geometry.geom_names()
+        label_of = {n: i + 1 for i, n in enumerate(names)}
+        incident = np.zeros((21, len(names) + 1), dtype=bool)
+        for k, geoms in enumerate(self.geometry.incident_geoms()):
+            incident[k, [label_of[g] for g in geoms]] = True
+        return incident, self.geometry.keypoint_depth_slack()
+
+    def _pose_at(self, t: float) -> tuple[np.ndarray, Any]:
+        """Pose the scene at time ``t`` [s] (cached); returns world keypoints and the sample."""
+        if self._posed is not None and self._posed[0] == t:
+            return self._posed[1], self._posed[2]
+        sample = self.motion.sample([t])
+        wrist, angles = sample.wrist_poses[0], sample.angles[0]
+        kp = np.asarray(self.hand_model.forward_batch(wrist[None], angles[None])[0])
+        pos, quat = self.geometry.mocap_poses(kp, wrist)
+        self.scene.set_hand(pos, quat)
+        if self.scene.layout.object_mocap.size:
+            obj = None if sample.object_poses is None else sample.object_poses[0]
+            self.scene.set_object(0, obj)
+        self.scene.forward()
+        self._posed = (t, kp, sample)
+        return kp, sample
+
+    def _hand_rect(self, cam: int, kp_cam: np.ndarray, wrist_cam: np.ndarray) -> Any:
+        """Pixel rectangle holding the hand's image in camera ``cam`` (pinhole)."""
+        from handbridge.render.renderer import PixelRect
+
+        intr = self.rig.left if cam == 0 else self.rig.right
+        outline = self.geometry.palm_points() @ wrist_cam[:3, :3].T + wrist_cam[:3, 3]
+        pts = np.vstack([kp_cam, outline])
+        if np.any(pts[:, 2] <= 0.01):
+            return None
+        uv = pts[:, :2] / pts[:, 2:3] * (intr.fx, intr.fy) + (intr.cx, intr.cy)
+        r = max(self.geometry.palm_half_thickness, max(s.radius for s in self.geometry.segments))
+        margin = r * max(intr.fx, intr.fy) / float(pts[:, 2].min()) + 3.0
+        lo = np.floor(uv.min(axis=0) - margin).astype(int)
+        hi = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
+        return PixelRect(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+
+    def _probes(self, keypoints: np.ndarray) -> np.ndarray:
+        """(21, 3) points tested for visibility: the keypoints, tips moved inside.
+
+        A tip lies on the surface, often right on the silhouette, where its own pixel
+        is as likely background as hand; its visibility (is it hidden?) is judged at
+        `TIP_PROBE_DEPTH` of its radius inside the tip sphere instead.
+        """
+        probe = np.array(keypoints, dtype=np.float64)
+        tips = np.array([4, 8, 12, 16, 20])
+        d = probe[tips] - probe[tips - 1]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        probe[tips] -= TIP_PROBE_DEPTH * self._slack[tips, None] * d
+        return probe
+
+    def _ray_visibility(self, kp_world: np.ndarray, cam: int) -> np.ndarray:
+        """(21,) visibility by casting rays from the camera centre to each keypoint."""
+        import mujoco
+
+        model, data = self.scene.model, self.scene.data
+        w2c = self.world_to_left if cam == 0 else self.world_to_right
+        c2w = np.linalg.inv(w2c)
+        centre = c2w[:3, 3].copy()
+        target = self._probes(kp_world)
+        vec = target - centre
+        dist_kp = np.linalg.norm(vec, axis=1)
+        vec = vec / dist_kp[:, None]
+        groups = np.zeros(6, dtype=np.uint8)
+        groups[[HAND_GROUP, OBJECT_GROUP]] = 1
+        geomid = np.full(21, -1, dtype=np.int32)
+        dist = np.full(21, -1.0)
+        mujoco.mj_multiRay(model, data, centre, vec.ravel(), groups, 1, -1, geomid, dist,
+                           None, 21, 100.0)  # fmt: skip
+        labels = np.where(geomid >= 0, self.scene.layout.geom_labels[np.maximum(geomid, 0)], 0)
+        ok_label = self._incident[np.arange(21), np.clip(labels, 0, self._incident.shape[1] - 1)]
+        ok_depth = dist >= dist_kp - self._slack - VISIBILITY_TOLERANCE
+        kp_cam = kp_world @ w2c[:3, :3].T + w2c[:3, 3]
+        intr = self.rig.left if cam == 0 else self.rig.right
+        uv = intr.project(kp_cam)
+        in_img = np.all(np.isfinite(uv), axis=1)
+        in_img[in_img] = intr.in_image(uv[in_img])
+        return np.asarray((geomid >= 0) & (labels > 0) & ok_label & ok_depth & in_img)
+
+    def render_frame(self, index: int) -> StereoFrame:
+        """Render frame ``index`` (0-based; dropped frames can still be asked for)."""
+        cfg = self.config
+        if not 0 <= index < cfg.frames:
+            raise RenderError(f"frame index {index} outside [0, {cfg.frames})")
+        renderer = self.renderer
+        offsets = cfg.effects.exposure_offsets()
+        t_cam = (float(self.times_left[index]), float(self.times_right[index]))
+        n_hand = len(self.geometry.geom_names())
+        images: list[np.ndarray] = []
+        kp_at: list[np.ndarray] = []
+        samples = []
+        vis: list[np.ndarray] = []
+        masks: list[np.ndarray | None] = []
+        for cam, w2c, intr in (
+            (0, self.world_to_left, self.rig.left),
+            (1, self.world_to_right, self.rig.right),
+        ):
+            subs = []
+            for dt in offsets:
+                self._pose_at(t_cam[cam] + float(dt))
+                subs.append(renderer.rgb(cam))
+            images.append(self._effects.apply(average_images(subs), t_cam[cam], cam))
+            kp_world, sample = self._pose_at(t_cam[cam])
+            kp_at.append(kp_world)
+            samples.append(sample)
+            kp_cam = kp_world @ w2c[:3, :3].T + w2c[:3, 3]
+            if not cfg.masks:
+                masks.append(None)
+                vis.append(self._ray_visibility(kp_world, cam))
+                continue
+            rect = self._hand_rect(cam, kp_cam, w2c @ sample.wrist_poses[0])
+            shot = renderer.truth(cam, rect)
+            mask = np.zeros((intr.height, intr.width), dtype=bool)
+            r = shot.rect
+            if shot.labels.size:
+                mask[r.y0 : r.y1, r.x0 : r.x1] = (shot.labels >= 1) & (shot.labels <= n_hand)
+            masks.append(mask)
+            probe = self._probes(kp_cam)
+            vis.append(
+                visibility(intr.project(probe), probe[:, 2], shot.labels, shot.depth,
+                           (r.x0, r.y0), self._incident, self._slack, (intr.width, intr.height))
+            )  # fmt: skip
+        kp_left = kp_at[0] @ self.world_to_left[:3, :3].T + self.world_to_left[:3, 3]
+        kp_right = kp_at[1] @ self.world_to_right[:3, :3].T + self.world_to_right[:3, 3]
+        left = samples[0]
+        truth = GroundTruth(
+            index=index,
+            pose=HandPose(cfg.side, left.wrist_poses[0], left.angles[0]),
+            keypoints_world=kp_at[0],
+            keypoints_left=kp_left,
+            keypoints_right=kp_right,
+            uv_left=self.rig.left.project(kp_left),
+            uv_right=self.rig.right.project(kp_right),
+            visible_left=vis[0],
+            visible_right=vis[1],
+            mask_left=masks[0],
+            mask_right=masks[1],
+            world_to_left=self.world_to_left.copy(),
+            t_left=t_cam[0],
+            t_right=t_cam[1],
+            object_pose=None if left.object_poses is None else left.object_poses[0],
+            sequence=cfg.sequence,
+        )
+        return StereoFrame(images[0], images[1], t_cam[0], t_cam[1], index, truth)
+
+    def metadata(self) -> dict[str, Any]:
+        """JSON-able description of the render (config, rig, objects, versions)."""
+        import mujoco
+
+        import handbridge
+
+        obj = self.motion.scene_object
+        return {
+            "config": self.config.summary(),
+            "rig": self.rig.summary(),
+            "rig_record": self.rig.to_record(),
+            "hand": {
+                "side": self.hand_model.side,
+                "hand_length": self.hand_model.hand_length,
+                "finger_radii": self.hand_model.finger_radii.tolist(),
+                "palm_half_thickness": self.hand_model.palm_half_thickness,
+            },
+            "object": None if obj is None else {"kind": obj.kind, "size": list(obj.size)},
+            "frames_delivered": len(self),
+            "dropped": np.flatnonzero(self.dropped).tolist(),
+            "versions": {
+                "handbridge": getattr(handbridge, "__version__", "unknown"),
+                "mujoco": mujoco.__version__,
+                "numpy": np.__version__,
+            },
+        }
+
+
+__all__ = ["HAND_LENGTH_RANGE", "SyntheticConfig", "SyntheticSource", "load_rig"]

@@ -1,0 +1,258 @@
+"""Ground truth of a rendered stereo frame, and its ``groundtruth.npz`` file layout.
+
+Everything is exact by construction: the keypoints come from the hand model's forward
+kinematics of the very pose that posed the rendered geometry, pixel positions from
+`StereoRig.project` of the very rig the cameras were built from, visibility and masks
+from the rendered segmentation and depth.
+
+Visibility of keypoint k in a camera: its projection lies in the image, the surface seen
+at that pixel belongs to a hand geom bounding k (``HandGeometry.incident_geoms``), and it
+lies no more than the local flesh radius (+ `VISIBILITY_TOLERANCE`) in front of k. So a
+keypoint hidden by another finger, by the palm or by an object is not visible, nor is a
+joint seen end-on behind its own finger.
+
+Frames: ``world`` (the scene, z-up), ``left``/``right`` (the cameras, OpenCV axes).
+Units: metres, pixels, seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Final
+
+import numpy as np
+
+from handbridge.errors import RecordingError
+from handbridge.hand import HandPose
+from handbridge.serial import array_from_record, array_to_record
+
+VISIBILITY_TOLERANCE: Final = 0.004
+"""Extra depth slack [m] for visibility (pixel footprint, depth-buffer quantisation)."""
+
+
+@dataclass(frozen=True, eq=False)
+class GroundTruth:
+    """What was rendered in one stereo frame.
+
+    Attributes:
+        index: frame number in the sequence (dropped frames keep their number).
+        pose: the hand pose, ``wrist_pose`` = hand_to_world, at the left capture time.
+        keypoints_world: (21, 3) keypoints in the world [m] (left capture time).
+        keypoints_left: (21, 3) in the left camera frame [m] (the tracker's frame).
+        keypoints_right: (21, 3) in the right camera frame [m], at the right capture time.
+        uv_left: (21, 2) projections in the left image [px].
+        uv_right: (21, 2) projections in the right image [px] (right capture time).
+        visible_left: (21,) bool, seen in the left image (see the module doc).
+        visible_right: (21,) bool, seen in the right image.
+        mask_left: (H, W) bool hand mask of the left image, or None (masks off).
+        mask_right: (H, W) bool hand mask of the right image, or None.
+        world_to_left: (4, 4) world -> left camera.
+        t_left: left capture time [s] (mid-exposure).
+        t_right: right capture time [s].
+        object_pose: (4, 4) object_to_world, or None without an object.
+        sequence: the sequence name.
+    """
+
+    index: int
+    pose: HandPose
+    keypoints_world: np.ndarray
+    keypoints_left: np.ndarray
+    keypoints_right: np.ndarray
+    uv_left: np.ndarray
+    uv_right: np.ndarray
+    visible_left: np.ndarray
+    visible_right: np.ndarray
+    mask_left: np.ndarray | None
+    mask_right: np.ndarray | None
+    world_to_left: np.ndarray
+    t_left: float
+    t_right: float
+    object_pose: np.ndarray | None
+    sequence: str
+
+    @property
+    def wrist_pose_left(self) -> np.ndarray:
+        """(4, 4) hand_to_left: the wrist pose in the left camera frame."""
+        return np.asarray(self.world_to_left @ self.pose.wrist_pose)
+
+    @property
+    def pose_left(self) -> HandPose:
+        """The pose with its wrist in the left camera frame (what the tracker estimates)."""
+        return self.pose.with_wrist_pose(self.wrist_pose_left)
+
+    @property
+    def tips_left(self) -> np.ndarray:
+        """(5, 3) fingertips in the left camera frame [m], thumb..little."""
+        return np.asarray(self.keypoints_left[[4, 8, 12, 16, 20]])
+
+    _ARRAYS: ClassVar[tuple[str, ...]] = (
+        "keypoints_world", "keypoints_left", "keypoints_right", "uv_left", "uv_right",
+        "visible_left", "visible_right", "world_to_left",
+    )  # fmt: skip
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able record (arrays bit-exact; masks included when present)."""
+        rec: dict[str, Any] = {
+            "index": self.index,
+            "pose": self.pose.to_record(),
+            "t_left": self.t_left,
+            "t_right": self.t_right,
+            "sequence": self.sequence,
+        }
+        for name in self._ARRAYS:
+            rec[name] = array_to_record(getattr(self, name))
+        for name in ("mask_left", "mask_right", "object_pose"):
+            value = getattr(self, name)
+            rec[name] = None if value is None else array_to_record(value)
+        return rec
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> GroundTruth:
+        """The inverse of `to_record`."""
+        try:
+            kwargs: dict[str, Any] = {name: array_from_record(record[name]) for name in cls._ARRAYS}
+            for name in ("mask_left", "mask_right", "object_pose"):
+                value = record[name]
+                kwargs[name] = None if value is None else array_from_record(value)
+            return cls(
+                index=int(record["index"]),
+                pose=HandPose.from_record(record["pose"]),
+                t_left=float(record["t_left"]),
+                t_right=float(record["t_right"]),
+                sequence=str(record["sequence"]),
+                **kwargs,
+            )
+        except (KeyError, TypeError) as exc:
+            raise RecordingError(f"not a GroundTruth record: missing or bad {exc}") from None
+
+
+def visibility(
+    uv: np.ndarray,
+    depth_kp: np.ndarray,
+    labels: np.ndarray,
+    depth: np.ndarray,
+    origin: tuple[int, int],
+    incident: np.ndarray,
+    slack: np.ndarray,
+    size: tuple[int, int],
+) -> np.ndarray:
+    """(21,) bool visibility of keypoints from rendered labels and depth.
+
+    Args:
+        uv: (21, 2) keypoint pixels [px].
+        depth_kp: (21,) keypoint depths along the optical axis [m].
+        labels: (h, w) labels of a rectangle of the image starting at ``origin``.
+        depth: (h, w) rendered depth [m] of the same rectangle.
+        origin: (x0, y0) of the rectangle in the image [px].
+        incident: (21, n_labels) bool, which labels bound each keypoint.
+        slack: (21,) flesh radius in front of each keypoint [m].
+        size: (width, height) of the image [px].
+    """
+    px = np.rint(uv).astype(np.int64)
+    finite = np.all(np.isfinite(uv), axis=1)
+    px[~finite] = -1
+    x = px[:, 0] - origin[0]
+    y = px[:, 1] - origin[1]
+    h, w = labels.shape
+    inside = finite & (x >= 0) & (y >= 0) & (x < w) & (y < h)
+    inside &= (px[:, 0] < size[0]) & (px[:, 1] < size[1]) & (depth_kp > 0)
+    xi = np.where(inside, x, 0)
+    yi = np.where(inside, y, 0)
+    if h == 0 or w == 0:
+        return np.zeros(len(uv), dtype=bool)
+    seen_label = labels[yi, xi]
+    seen_depth = depth[yi, xi].astype(np.float64)
+    ok_label = incident[np.arange(len(uv)), np.clip(seen_label, 0, incident.shape[1] - 1)]
+    ok_depth = seen_depth >= depth_kp - slack - VISIBILITY_TOLERANCE
+    return np.asarray(inside & ok_label & ok_depth & (seen_label > 0))
+
+
+NPZ_KEYS: Final[dict[str, str]] = {
+    "frame_index": "(T,) int64 frame numbers (gaps where frames were dropped)",
+    "timestamps_left": "(T,) [s] left capture times (mid-exposure)",
+    "timestamps_right": "(T,) [s] right capture times",
+    "keypoints_world": "(T, 21, 3) [m] world frame (z-up), at the left capture time",
+    "keypoints_left": "(T, 21, 3) [m] left camera frame, OpenCV axes (the tracker's frame)",
+    "keypoints_right": "(T, 21, 3) [m] right camera frame, at the right capture time",
+    "uv_left": "(T, 21, 2) [px] left image",
+    "uv_right": "(T, 21, 2) [px] right image",
+    "visible_left": "(T, 21) bool keypoint visible in the left image",
+    "visible_right": "(T, 21) bool keypoint visible in the right image",
+    "joint_angles": "(T, 20) [rad] in joint_names order",
+    "joint_names": "(20,) str",
+    "keypoint_names": "(21,) str",
+    "wrist_pose": "(T, 4, 4) hand_to_world (HandPose.wrist_pose of the rendered pose)",
+    "wrist_pose_left": "(T, 4, 4) hand_to_left camera",
+    "world_to_left": "(4, 4) world -> left camera",
+    "object_pose": "(T, 4, 4) object_to_world (NaN without an object)",
+    "mask_left": "(T, H, W) bool hand mask of the left image (only with masks)",
+    "mask_right": "(T, H, W) bool hand mask of the right image (only with masks)",
+}
+"""Keys of ``groundtruth.npz`` and their shapes and units."""
+
+
+def stack_truth(truths: list[GroundTruth]) -> dict[str, np.ndarray]:
+    """The arrays of `NPZ_KEYS` for a list of frames (T = len(truths) >= 1)."""
+    from handbridge.hand import JOINT_NAMES, KEYPOINT_NAMES
+
+    if not truths:
+        raise RecordingError("no frames to stack")
+    out: dict[str, np.ndarray] = {
+        "frame_index": np.array([g.index for g in truths], dtype=np.int64),
+        "timestamps_left": np.array([g.t_left for g in truths]),
+        "timestamps_right": np.array([g.t_right for g in truths]),
+        "joint_angles": np.stack([g.pose.angles for g in truths]),
+        "joint_names": np.array(JOINT_NAMES),
+        "keypoint_names": np.array(KEYPOINT_NAMES),
+        "wrist_pose": np.stack([g.pose.wrist_pose for g in truths]),
+        "wrist_pose_left": np.stack([g.wrist_pose_left for g in truths]),
+        "world_to_left": truths[0].world_to_left,
+        "object_pose": np.stack(
+            [np.full((4, 4), np.nan) if g.object_pose is None else g.object_pose for g in truths]
+        ),
+    }
+    for name in (
+        "keypoints_world", "keypoints_left", "keypoints_right", "uv_left", "uv_right",
+        "visible_left", "visible_right",
+    ):  # fmt: skip
+        out[name] = np.stack([getattr(g, name) for g in truths])
+    if all(g.mask_left is not None and g.mask_right is not None for g in truths):
+        out["mask_left"] = np.stack([g.mask_left for g in truths])  # type: ignore[misc]
+        out["mask_right"] = np.stack([g.mask_right for g in truths])  # type: ignore[misc]
+    return out
+
+
+def save_groundtruth(path: str | Path, truths: list[GroundTruth]) -> Path:
+    """Write ``groundtruth.npz`` (compressed) for a list of frames; returns the path."""
+    p = Path(path)
+    np.savez_compressed(p, **stack_truth(truths))  # type: ignore[arg-type]
+    return p
+
+
+def load_groundtruth(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of a ``groundtruth.npz`` (no pickles).
+
+    Raises:
+        RecordingError: when the file cannot be read or lacks a required key.
+    """
+    try:
+        with np.load(Path(path), allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError) as exc:
+        raise RecordingError(f"cannot read ground truth {str(path)!r}: {exc}") from None
+    missing = [k for k in NPZ_KEYS if not k.startswith("mask") and k not in arrays]
+    if missing:
+        raise RecordingError(f"ground truth {str(path)!r} lacks keys {missing}")
+    return arrays
+
+
+__all__ = [
+    "NPZ_KEYS",
+    "VISIBILITY_TOLERANCE",
+    "GroundTruth",
+    "load_groundtruth",
+    "save_groundtruth",
+    "stack_truth",
+    "visibility",
+]
