@@ -1,10 +1,469 @@
-"""CLI subcommands of this stage (being written; registers nothing yet)."""
+"""CLI of the vision stage: ``skin train``, ``track`` and ``eval``.
+
+``eval`` renders the thesis's sequences (chapter 6) with `handbridge.render`, tracks them
+with `handbridge.vision.HandTracker` (which never sees the ground truth) and scores the
+result against the renderer's exact ground truth. The command modules may import the
+renderer; the vision package may not.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+from handbridge.errors import ConfigError, choices
+
+TRAIN_TONES = ("light", "fair", "medium", "tan", "brown", "dark")
+TRAIN_BACKGROUNDS = ("plain", "clutter")
+EVAL_SEQUENCES: tuple[tuple[str, bool], ...] = (
+    ("waving", False),
+    ("rotating", False),
+    ("rotating", True),
+    ("pushing", False),
+    ("pushing", True),
+    ("pinch_grasp", False),
+    ("pinch_grasp", True),
+    ("power_grasp", False),
+    ("power_grasp", True),
+    ("moving_object", False),
+    ("moving_object", True),
+)
+"""The thesis's six actions with and without object (waving without only)."""
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
-    """Add this stage's subcommands to the handbridge parser."""
+    """Add ``skin``, ``track`` and ``eval`` to the handbridge parser."""
+    skin = sub.add_parser(
+        "skin",
+        help="skin colour model: train the histogram classifier",
+        epilog="example: handbridge skin train --out models/skin_default.npz",
+    )
+    skin_sub = skin.add_subparsers(dest="skin_command", metavar="SKIN_COMMAND")
+    train = skin_sub.add_parser(
+        "train",
+        help="count skin / non-skin colour histograms from labelled images",
+        epilog=(
+            "examples:\n  handbridge skin train --out models/skin_default.npz\n"
+            "  handbridge skin train --images imgs/ --masks masks/ --out my_skin.npz"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    train.add_argument("--out", type=Path, default=Path("models/skin_default.npz"))
+    train.add_argument("--images", type=Path, help="folder of BGR images (instead of renders)")
+    train.add_argument("--masks", type=Path, help="folder of masks, same file names (non-zero = skin)")
+    train.add_argument("--frames", type=int, default=4, help="rendered frames per condition")
+    train.add_argument("--seed", type=int, default=7)
+    train.add_argument("--json", action="store_true", help="print the summary as JSON")
+    train.set_defaults(func=_skin_train)
+    skin.set_defaults(func=lambda a: (skin.print_help(), 2)[1])
+
+    track = sub.add_parser(
+        "track",
+        help="track a hand in stereo images or videos, write poses.npz",
+        epilog="example: handbridge track --left run/left --right run/right "
+        "--calib calib/default.yaml --out poses.npz",
+    )
+    track.add_argument("--left", type=Path, required=True, help="left image folder or video")
+    track.add_argument("--right", type=Path, required=True, help="right image folder or video")
+    track.add_argument("--calib", type=Path, required=True, help="stereo rig file (OpenCV YAML)")
+    track.add_argument("--method", choices=("dtw", "icp"), default="dtw")
+    track.add_argument("--side", choices=("right", "left"), default="right")
+    track.add_argument("--hand-length", type=float, default=0.18, help="[m]")
+    track.add_argument("--skin", type=Path, help="skin model .npz (default: the shipped one)")
+    track.add_argument("--fps", type=float, default=15.0, help="frame rate of image folders")
+    track.add_argument("--out", type=Path, required=True, help="output poses.npz")
+    track.add_argument("--json", action="store_true", help="print a JSON summary")
+    track.set_defaults(func=_track)
+
+    ev = sub.add_parser(
+        "eval",
+        help="render the thesis sequences, track them and score against ground truth",
+        epilog="example: handbridge eval --sequences waving,power_grasp --method both",
+    )
+    ev.add_argument("--sequences", default="all", help="'all' or comma list, e.g. power_grasp,"
+                    "power_grasp+object")
+    ev.add_argument("--method", choices=("dtw", "icp", "both"), default="both")
+    ev.add_argument("--rig", type=Path, help="rig file (default: calib/default.yaml rig)")
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--frames", type=int, default=30, help="frames per sequence")
+    ev.add_argument("--background", choices=("plain", "clutter", "distractor"), default="plain")
+    ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
+    ev.add_argument("--json", action="store_true", help="print the results as JSON")
+    ev.set_defaults(func=_eval)
+
+
+# ---------------------------------------------------------------------------- skin
+def _read_folder_pairs(images: Path, masks: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    import cv2
+
+    from handbridge.errors import SourceError
+
+    if not images.is_dir() or not masks.is_dir():
+        raise SourceError(f"--images {str(images)!r} and --masks {str(masks)!r} must be folders")
+    exts = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+    out = []
+    for p in sorted(q for q in images.iterdir() if q.suffix.lower() in exts):
+        mp = next((masks / (p.stem + e) for e in (p.suffix, ".png") if (masks / (p.stem + e)).is_file()), None)
+        if mp is None:
+            raise SourceError(f"no mask for image {p.name!r} in {str(masks)!r}")
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        m = cv2.imread(str(mp), cv2.IMREAD_GRAYSCALE)
+        if img is None or m is None:
+            raise SourceError(f"cannot read {p.name!r} or its mask")
+        out.append((img, m > 0))
+    if not out:
+        raise SourceError(f"no images in {str(images)!r}")
+    return out
+
+
+def render_training_samples(frames: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Labelled (image, hand mask) pairs rendered across skin tones, backgrounds, drift."""
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.render.effects import SensorEffects
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+
+    samples: list[tuple[np.ndarray, np.ndarray]] = []
+    k = 0
+    for tone in TRAIN_TONES:
+        for bg in TRAIN_BACKGROUNDS:
+            k += 1
+            eff = SensorEffects(noise_sigma=2.0, drift=0.15, white_balance_drift=0.06,
+                                drift_period=frames / 15.0 * 2)
+            cfg = SyntheticConfig(sequence="random", frames=frames, skin_tone=tone,
+                                  background=bg, effects=eff, seed=seed * 1000 + k)
+            with SyntheticSource(cfg) as src:
+                for fr in src:
+                    t = fr.truth
+                    samples.append((fr.left, np.asarray(t.mask_left)))
+                    samples.append((fr.right, np.asarray(t.mask_right)))
+    return samples
+
+
+def _skin_train(args: argparse.Namespace) -> int:
+    from handbridge.vision.skin import SkinModel, precision_recall
+
+    if args.frames < 1:
+        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    if (args.images is None) != (args.masks is None):
+        raise ConfigError("--images and --masks go together")
+    if args.images is not None:
+        samples = _read_folder_pairs(args.images, args.masks)
+        source = f"{len(samples)} labelled images from {args.images}"
+    else:
+        samples = render_training_samples(args.frames, args.seed)
+        source = (f"{len(samples)} rendered images: {len(TRAIN_TONES)} skin tones x "
+                  f"{len(TRAIN_BACKGROUNDS)} backgrounds, sequence 'random', seed {args.seed}")
+    model = SkinModel.train(samples)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    model.save(args.out)
+    pr = np.array([precision_recall(model.segment(img), m) for img, m in samples])
+    summary = {"out": str(args.out), "source": source, "prior": model.prior,
+               "bins": list(model.bins), "train_precision": float(pr[:, 0].mean()),
+               "train_recall": float(pr[:, 1].mean())}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        for k, v in summary.items():
+            print(f"{k:>16}: {v}")
+    return 0
+
+
+# --------------------------------------------------------------------------- track
+def _open_source(left: Path, right: Path, fps: float) -> Any:
+    from handbridge.io.sources import ImageFolderSource, VideoSource
+
+    if left.is_dir():
+        return ImageFolderSource(left, right, fps=fps)
+    return VideoSource(left, right)
+
+
+def observations_to_arrays(observations: list[Any], poses: list[Any], model: Any) -> dict[str, np.ndarray]:
+    """Stack observations (and their IK poses) into the ``poses.npz`` arrays."""
+    from handbridge.hand import JOINT_NAMES
+
+    t = len(observations)
+    out: dict[str, np.ndarray] = {
+        "index": np.array([o.index for o in observations], np.int64),
+        "timestamps": np.array([o.timestamp for o in observations]),
+        "has_hand": np.array([o.has_hand for o in observations], bool),
+        "tips_left": np.stack([o.tips for o in observations]) if t else np.zeros((0, 5, 3)),
+        "tips_seen": np.stack([o.tips_seen for o in observations]) if t else np.zeros((0, 5), bool),
+        "tips_confidence": np.stack([o.tips_confidence for o in observations]) if t else np.zeros((0, 5)),
+        "wrist_pose": np.stack([o.palm_pose for o in observations]) if t else np.zeros((0, 4, 4)),
+        "palm_confidence": np.array([o.palm_confidence for o in observations]),
+        "joint_angles": np.full((t, len(JOINT_NAMES)), np.nan),
+        "joint_names": np.array(JOINT_NAMES),
+        "keypoints_left": np.full((t, 21, 3), np.nan),
+        "ik_residuals": np.full((t, 5), np.nan),
+        "time_perception": np.array([o.timings.get("total", np.nan) for o in observations]),
+    }
+    for i, p in enumerate(poses):
+        if p is None:
+            continue
+        out["joint_angles"][i] = p.angles
+        out["keypoints_left"][i] = model.forward(p)
+        out["ik_residuals"][i] = p.residuals
+    return out
+
+
+def solve_pose(model: Any, obs: Any, previous: Any = None) -> Any:
+    """The IK pose of an observation, or None without a hand / palm pose / tips."""
+    if not obs.has_hand or not np.isfinite(obs.palm_pose).all() or not np.isfinite(obs.tips).all():
+        return None
+    return model.inverse(obs.tips, obs.palm_pose, previous)
+
+
+def _track(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from handbridge.stereo import StereoRig
+    from handbridge.vision import HandTracker, SkinModel, TrackerConfig
+
+    rig = StereoRig.load(args.calib)
+    skin = SkinModel.load(args.skin) if args.skin else None
+    cfg = TrackerConfig(method=args.method, side=args.side, hand_length=args.hand_length)
+    tracker = HandTracker(rig, cfg, skin=skin)
+    observations, poses = [], []
+    prev = None
+    with _open_source(args.left, args.right, args.fps) as source:
+        for frame in tqdm(source, desc="track", unit="frame", disable=args.json, file=sys.stderr):
+            obs = tracker.observe(frame.without_truth())
+            pose = solve_pose(tracker.model, obs, prev)
+            prev = pose or prev
+            observations.append(obs)
+            poses.append(pose)
+    arrays = observations_to_arrays(observations, poses, tracker.model)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(args.out, **arrays)
+    n = len(observations)
+    summary = {
+        "frames": n,
+        "frames_with_hand": int(arrays["has_hand"].sum()),
+        "all_tips_seen": int(arrays["tips_seen"].all(axis=1).sum()),
+        "median_perception_ms": float(np.nanmedian(arrays["time_perception"]) * 1e3) if n else None,
+        "method": args.method,
+        "out": str(args.out),
+    }
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        for k, v in summary.items():
+            print(f"{k:>22}: {v}")
+    return 0
+
+
+# ---------------------------------------------------------------------------- eval
+def rotation_error_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle [deg] of the rotation between two (3, 3) rotations."""
+    r = a.T @ b
+    return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def evaluate_sequence(
+    sequence: str,
+    with_object: bool,
+    method: str,
+    rig: Any,
+    seed: int,
+    frames: int,
+    background: str = "plain",
+    effects: Any = None,
+) -> dict[str, Any]:
+    """Render, track and score one sequence; a dict of the chapter-6 metrics."""
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+    from handbridge.vision import HandTracker, TrackerConfig
+
+    kw: dict[str, Any] = {}
+    if effects is not None:
+        kw["effects"] = effects
+    cfg = SyntheticConfig(sequence=sequence, frames=frames, with_object=with_object,
+                          background=background, seed=seed, **kw)
+    tracker = HandTracker(rig, TrackerConfig(method=method, side=cfg.side, hand_length=cfg.hand_length))
+    model = tracker.model
+    tip_err: list[np.ndarray] = []
+    lost_tips = 0
+    visible_tips = 0
+    palm_err: list[float] = []
+    pos_err: list[float] = []
+    joint_err: list[np.ndarray] = []
+    lost_frames = 0
+    times: list[float] = []
+    stages: dict[str, list[float]] = {}
+    prev = None
+    with SyntheticSource(cfg, rig=rig) as src:
+        for fr in src:
+            truth = fr.truth
+            obs = tracker.observe(fr.without_truth())
+            times.append(obs.timings.get("total", np.nan))
+            for k, v in obs.timings.items():
+                stages.setdefault(k, []).append(v)
+            vis = truth.visible_left[[4, 8, 12, 16, 20]] & truth.visible_right[[4, 8, 12, 16, 20]]
+            visible_tips += int(vis.sum())
+            if not obs.has_hand:
+                lost_frames += 1
+                lost_tips += int(vis.sum())
+                continue
+            gt_tips = truth.tips_left
+            seen = obs.tips_seen
+            lost_tips += int((vis & ~seen).sum())
+            if seen.any():
+                tip_err.append(obs.tips[seen] - gt_tips[seen])
+            gt_pose = truth.wrist_pose_left
+            if np.isfinite(obs.palm_pose).all():
+                palm_err.append(rotation_error_deg(obs.palm_pose[:3, :3], gt_pose[:3, :3]))
+                pos_err.append(float(np.linalg.norm(obs.palm_pose[:3, 3] - gt_pose[:3, 3])))
+            pose = solve_pose(model, obs, prev)
+            prev = pose or prev
+            if pose is not None and seen.all():
+                joint_err.append(np.abs(pose.angles - truth.pose.angles))
+    e = np.concatenate(tip_err) if tip_err else np.zeros((0, 3))
+    d = np.linalg.norm(e, axis=1)
+    je = np.concatenate(joint_err) if joint_err else np.zeros(0)
+
+    def q(a: np.ndarray | list[float], p: float, scale: float = 1.0) -> float | None:
+        a = np.asarray(a, dtype=float)
+        return float(np.percentile(a, p) * scale) if a.size else None
+
+    return {
+        "sequence": sequence + ("+object" if with_object else ""),
+        "method": method,
+        "frames": len(times),
+        "tip_median_mm": q(d, 50, 1e3),
+        "tip_p90_mm": q(d, 90, 1e3),
+        "tip_x_mm": q(np.abs(e[:, 0]), 50, 1e3),
+        "tip_y_mm": q(np.abs(e[:, 1]), 50, 1e3),
+        "tip_z_mm": q(np.abs(e[:, 2]), 50, 1e3),
+        "tips_measured": int(len(d)),
+        "tips_lost": int(lost_tips),
+        "tips_visible": int(visible_tips),
+        "palm_deg_median": q(palm_err, 50),
+        "palm_pos_mm_median": q(pos_err, 50, 1e3),
+        "joint_deg_median": q(np.degrees(je), 50),
+        "all_five_frames": len(joint_err),
+        "frames_lost": int(lost_frames),
+        "time_ms_median": q(times, 50, 1e3),
+        "stages_ms_median": {k: float(np.median(v) * 1e3) for k, v in stages.items()},
+    }
+
+
+def evaluate_skin(rig: Any, seed: int, frames: int) -> list[dict[str, Any]]:
+    """Skin precision/recall on plain, cluttered and illumination-drift renders.
+
+    The tracker runs on each sequence (so its skin model adapts); after each frame its
+    current (adapted) model segments the whole left image, scored against the mask.
+    ``drift (no adaptation)`` runs the same drift sequence with adaptation off.
+    """
+    from handbridge.render.effects import SensorEffects
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+    from handbridge.vision import HandTracker, TrackerConfig
+    from handbridge.vision.skin import precision_recall
+
+    drift = SensorEffects(drift=0.35, white_balance_drift=0.15, drift_period=frames / 15.0 * 2)
+    cases = (
+        ("plain", "plain", SensorEffects(), True),
+        ("clutter", "clutter", SensorEffects(), True),
+        ("distractor", "distractor", SensorEffects(), True),
+        ("drift + adaptation", "clutter", drift, True),
+        ("drift, no adaptation", "clutter", drift, False),
+    )
+    rows = []
+    for k, (name, bg, eff, adapt) in enumerate(cases):
+        tones = ("light", "medium", "dark")
+        pr = []
+        for j, tone in enumerate(tones):
+            cfg = SyntheticConfig(sequence="waving", frames=frames, background=bg, effects=eff,
+                                  skin_tone=tone, seed=seed + 100 * k + j)
+            tracker = HandTracker(rig, TrackerConfig(adapt=adapt))
+            with SyntheticSource(cfg, rig=rig) as src:
+                for fr in src:
+                    tracker.observe(fr.without_truth())
+                    seg = tracker.skin[0].segment(fr.left)
+                    pr.append(precision_recall(seg, np.asarray(fr.truth.mask_left)))
+        a = np.array(pr)
+        rows.append({"condition": name, "precision": float(a[:, 0].mean()),
+                     "recall": float(a[:, 1].mean()), "frames": len(a),
+                     "precision_min": float(a[:, 0].min()), "recall_min": float(a[:, 1].min())})
+    return rows
+
+
+def _parse_sequences(text: str) -> list[tuple[str, bool]]:
+    if text == "all":
+        return list(EVAL_SEQUENCES)
+    valid = {s + ("+object" if o else ""): (s, o) for s, o in EVAL_SEQUENCES}
+    out = []
+    for part in (p.strip() for p in text.split(",") if p.strip()):
+        if part not in valid:
+            raise ConfigError(f"unknown sequence {part!r}; valid: 'all', {choices(valid)}")
+        out.append(valid[part])
+    if not out:
+        raise ConfigError("--sequences is empty; valid: 'all' or a comma list")
+    return out
+
+
+def _fmt(v: Any, nd: int = 1) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    """The evaluation table as fixed-width text."""
+    cols = [("sequence", "sequence", 20), ("method", "meth", 5), ("tip_median_mm", "tip50", 6),
+            ("tip_p90_mm", "tip90", 6), ("tip_x_mm", "x", 5), ("tip_y_mm", "y", 5),
+            ("tip_z_mm", "z", 5), ("tips_lost", "lost", 5), ("tips_visible", "vis", 5),
+            ("palm_deg_median", "palm°", 6), ("palm_pos_mm_median", "wrist", 6),
+            ("joint_deg_median", "joint°", 6), ("all_five_frames", "5seen", 5),
+            ("frames_lost", "flost", 5), ("frames", "n", 4), ("time_ms_median", "ms", 6)]
+    head = " ".join(f"{h:>{w}}" for _, h, w in cols)
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(" ".join(f"{_fmt(r.get(k)):>{w}}" for k, _, w in cols))
+    return "\n".join(lines)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.render.source import load_rig
+
+    if args.frames < 1:
+        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    seqs = _parse_sequences(args.sequences)
+    methods = ("dtw", "icp") if args.method == "both" else (args.method,)
+    rig = load_rig(args.rig)
+    rows = []
+    for s, o in seqs:
+        for m in methods:
+            rows.append(evaluate_sequence(s, o, m, rig, args.seed, args.frames, args.background))
+            if not args.json:
+                print(format_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
+    skin_rows = [] if args.no_skin else evaluate_skin(rig, args.seed, min(args.frames, 20))
+    if args.json:
+        print(json.dumps({"sequences": rows, "skin": skin_rows}, indent=2))
+        return 0
+    print(format_table(rows))
+    print("\nunits: tip errors [mm] (x, y, z: median |error| per axis, left camera frame), "
+          "palm orientation and joint angles [deg] (medians; joints on frames with all five "
+          "tips seen), wrist position [mm], time [ms] per stereo pair (median)")
+    st = {}
+    for r in rows:
+        for k, v in r["stages_ms_median"].items():
+            st.setdefault(k, []).append(v)
+    print("per-stage median [ms]: " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in st.items()))
+    if skin_rows:
+        print("\nskin segmentation (left images, mean over frames and three skin tones)")
+        print(f"{'condition':>22} {'precision':>9} {'recall':>7} {'p_min':>6} {'r_min':>6} {'n':>4}")
+        for r in skin_rows:
+            print(f"{r['condition']:>22} {r['precision']:9.3f} {r['recall']:7.3f} "
+                  f"{r['precision_min']:6.3f} {r['recall_min']:6.3f} {r['frames']:4d}")
+    return 0
