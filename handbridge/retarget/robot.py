@@ -295,23 +295,27 @@ class RobotHand:
             jid = self.model.joint(jname).id
             axis = self.model.jnt_axis[jid].copy()
             anchor = self.model.jnt_pos[jid].copy()
-            bquat = np.array(body.quat, dtype=float)
-            bquat /= np.linalg.norm(bquat)
-            brot = np.empty(9)
-            mujoco.mju_quat2Mat(brot, bquat)
-            brot = brot.reshape(3, 3)
             v = float(value) - float(self.model.qpos0[self.model.jnt_qposadr[jid]])
-            if int(self.model.jnt_type[jid]) == int(mujoco.mjtJoint.mjJNT_HINGE):
-                jq = _quat_axis_angle(axis, v)
-                jrot = np.empty(9)
-                mujoco.mju_quat2Mat(jrot, jq)
-                shift = anchor - jrot.reshape(3, 3) @ anchor
-                newq = np.empty(4)
-                mujoco.mju_mulQuat(newq, bquat, jq)
-                body.pos = np.array(body.pos) + brot @ shift
-                body.quat = newq
-            else:
-                body.pos = np.array(body.pos) + brot @ (axis * v)
+            if v != 0.0:
+                # The body's pose is read from the compiled model (orientation already
+                # resolved from euler/axisangle), so the spec gets an explicit quat.
+                bid = self.model.jnt_bodyid[jid]
+                bquat = self.model.body_quat[bid].copy()
+                bmat = np.empty(9)
+                mujoco.mju_quat2Mat(bmat, bquat)
+                brot = bmat.reshape(3, 3)
+                if int(self.model.jnt_type[jid]) == int(mujoco.mjtJoint.mjJNT_HINGE):
+                    jq = _quat_axis_angle(axis, v)
+                    jmat = np.empty(9)
+                    mujoco.mju_quat2Mat(jmat, jq)
+                    shift = anchor - jmat.reshape(3, 3) @ anchor
+                    newq = np.empty(4)
+                    mujoco.mju_mulQuat(newq, bquat, jq)
+                    body.pos = self.model.body_pos[bid] + brot @ shift
+                    body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+                    body.quat = newq
+                else:
+                    body.pos = self.model.body_pos[bid] + brot @ (axis * v)
             spec.delete(joint)
         return RobotHand(spec, name=self.name, side=self.side, source=f"{self.source} (frozen)")
 

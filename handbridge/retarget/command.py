@@ -1,0 +1,137 @@
+"""`RobotCommand`: what a retargeter produces for one frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from handbridge.errors import RetargetConfigError
+from handbridge.serial import array_from_record, array_to_record
+
+FLAGS: tuple[str, ...] = (
+    "held",
+    "unreachable",
+    "clipped",
+    "backoff",
+    "restarted",
+    "stalled",
+)
+"""Flags a command may carry: ``held`` (input invalid: last valid command held),
+``unreachable`` (a tip is further than the success tolerance: best effort), ``clipped``
+(the solver's output left the joint limits and was clipped), ``backoff`` (the output
+penetrated deeper than the tolerance and was moved back toward the last safe command),
+``restarted`` (the IK stalled and was restarted from the neutral pose), ``stalled`` (it
+stalled and the restart did not help)."""
+
+
+@dataclass(frozen=True)
+class RobotCommand:
+    """Joint targets for one frame, with how well and how safely they were found.
+
+    Attributes:
+        robot: Config name of the robot (``allegro_right``).
+        joint_names: Robot joint names, the order of ``q``.
+        q: (n,) [rad] joint targets (inside the joint limits, always).
+        tip_errors: (k,) [m] distance of each robot fingertip to its scaled human target
+            (the gripper: opening error), in the config's finger order.
+        min_distance: [m] smallest distance between guarded geom pairs (negative:
+            penetration depth); ``inf`` when no pair is within the checked range.
+        success: Every tip within the success tolerance, and the input valid.
+        held: The input was invalid (NaN / missing keypoints): this is the last valid
+            command, held.
+        time: [s] wall time the retargeter spent on this frame.
+        index: Frame index (-1 when unknown).
+        penetration: [m] deepest penetration between any robot geoms that may collide
+            (0 when none), as MuJoCo's collision detection measures it.
+        flags: Names from `FLAGS` that apply to this frame.
+    """
+
+    robot: str
+    joint_names: tuple[str, ...]
+    q: np.ndarray
+    tip_errors: np.ndarray
+    min_distance: float
+    success: bool
+    held: bool = False
+    time: float = 0.0
+    index: int = -1
+    penetration: float = 0.0
+    flags: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        q = np.asarray(self.q, dtype=float).reshape(-1)
+        if q.shape[0] != len(self.joint_names):
+            raise RetargetConfigError(
+                f"RobotCommand: q has {q.shape[0]} values for {len(self.joint_names)} joints"
+            )
+        unknown = [f for f in self.flags if f not in FLAGS]
+        if unknown:
+            raise RetargetConfigError(f"RobotCommand: unknown flag {unknown[0]!r}; valid: {FLAGS}")
+        q.setflags(write=False)
+        tips = np.asarray(self.tip_errors, dtype=float).reshape(-1)
+        tips.setflags(write=False)
+        object.__setattr__(self, "q", q)
+        object.__setattr__(self, "tip_errors", tips)
+        object.__setattr__(self, "joint_names", tuple(self.joint_names))
+        object.__setattr__(self, "flags", tuple(self.flags))
+
+    def as_dict(self) -> dict[str, float]:
+        """Joint targets by name [rad]."""
+        return dict(zip(self.joint_names, self.q.tolist(), strict=True))
+
+    def position(self, joint: str) -> float:
+        """Target of one joint [rad] (raises listing the joints)."""
+        try:
+            return float(self.q[self.joint_names.index(joint)])
+        except ValueError:
+            raise RetargetConfigError(
+                f"joint {joint!r} is not in this command; joints: {self.joint_names}"
+            ) from None
+
+    def to_record(self) -> dict[str, Any]:
+        """A JSON-able record; `from_record` restores it bit-exactly."""
+        return {
+            "type": "RobotCommand",
+            "robot": self.robot,
+            "joint_names": list(self.joint_names),
+            "q": array_to_record(self.q),
+            "tip_errors": array_to_record(self.tip_errors),
+            "min_distance": array_to_record(np.float64(self.min_distance)),
+            "success": bool(self.success),
+            "held": bool(self.held),
+            "time": array_to_record(np.float64(self.time)),
+            "index": int(self.index),
+            "penetration": array_to_record(np.float64(self.penetration)),
+            "flags": list(self.flags),
+        }
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> RobotCommand:
+        """Inverse of `to_record`."""
+        return cls(
+            robot=str(record["robot"]),
+            joint_names=tuple(record["joint_names"]),
+            q=array_from_record(record["q"]),
+            tip_errors=array_from_record(record["tip_errors"]),
+            min_distance=float(array_from_record(record["min_distance"])),
+            success=bool(record["success"]),
+            held=bool(record["held"]),
+            time=float(array_from_record(record["time"])),
+            index=int(record["index"]),
+            penetration=float(array_from_record(record["penetration"])),
+            flags=tuple(record.get("flags", ())),
+        )
+
+    @staticmethod
+    def check_q(q: ArrayLike, n: int) -> np.ndarray:
+        """(n,) float array from ``q`` or a `RetargetConfigError` naming the shape."""
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (n,):
+            raise RetargetConfigError(f"expected q of shape ({n},), got {arr.shape}")
+        return arr
+
+
+__all__ = ["FLAGS", "RobotCommand"]
