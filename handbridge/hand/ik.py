@@ -41,7 +41,9 @@ Nothing returns NaN for a finite input.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import bisect
+import math
+from collections.abc import Callable, Sequence
 from typing import Final, NamedTuple
 
 import numpy as np
@@ -53,6 +55,7 @@ CLAMP_TOLERANCE: Final = 1e-9
 """A fingertip further than this [m] from the model's reachable set is flagged clamped."""
 
 _NEWTON_MAX_ITER: Final = 60
+_NEWTON_STEP_TOL: Final = 1e-7
 _TWO_PI: Final = 2.0 * np.pi
 
 
@@ -142,12 +145,15 @@ def _bracketed_newton(
     hi: np.ndarray,
     x0: np.ndarray,
     rows: np.ndarray,
+    g_floor: np.ndarray,
 ) -> np.ndarray:
     """Root of an increasing function on [lo, hi] (a sign change is guaranteed).
 
-    ``fn(x, rows) -> (g, dg)`` evaluates at the subset ``rows`` of the batch. Newton
-    steps that leave the bracket are replaced by bisection; converged entries drop out
-    of the working set, so the loop runs over iterations, never over elements.
+    ``fn(x, rows) -> (g, dg)`` evaluates at the subset ``rows`` of the batch; an entry
+    is converged when its step is below an ulp or ``|g|`` is down to ``g_floor`` (the
+    rounding level of g). Newton steps that leave the bracket are replaced by
+    bisection; converged entries drop out of the working set, so the loop runs over
+    iterations, never over elements.
     """
     x = x0.copy()
     lo = lo.copy()
@@ -160,13 +166,20 @@ def _bracketed_newton(
         ha = np.where(g > 0.0, xa, hi[active])
         with np.errstate(divide="ignore", invalid="ignore"):
             xn = xa - g / dg
-        outside = ~((xn > la) & (xn < ha))
+        # Closed bracket: a converged step below one ulp leaves xn on the bracket end.
+        outside = ~((xn >= la) & (xn <= ha))
         xn = np.where(outside, 0.5 * (la + ha), xn)
         step = np.abs(xn - xa)
         x[active] = xn
         lo[active] = la
         hi[active] = ha
-        done = (step <= 4e-16 * np.maximum(np.abs(xn), 1e-300)) | (g == 0.0) | (ha - la <= 0.0)
+        # Quadratic convergence: after a Newton step below 1e-7 the error is ~1e-14, and
+        # every caller ends with a polish step on the trigonometric form (`_polish`).
+        done = (
+            (~outside & (step <= _NEWTON_STEP_TOL * np.maximum(np.abs(xn), 1e-300)))
+            | (np.abs(g) <= g_floor[active])
+            | (ha - la <= 0.0)
+        )
         active = active[~done]
         if active.size == 0:
             break
@@ -252,7 +265,9 @@ def _pip_quintic(rhs: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray,
     with np.errstate(divide="ignore", invalid="ignore"):
         x0 = x_lo - g_lo * (x_hi - x_lo) / (g_hi - g_lo)
     x0 = np.where(np.isfinite(x0), np.clip(x0, x_lo, x_hi), 0.5 * (x_lo + x_hi))
-    x = _bracketed_newton(poly, x_lo, x_hi, x0, rows)
+    # One more Newton step after |g| reaches this floor moves x by far less than 1e-12.
+    floor = 4e-16 * (np.abs(c5) + np.abs(c3) + np.abs(c2) + np.abs(c1) + np.abs(c0))
+    x = _bracketed_newton(poly, x_lo, x_hi, x0, rows, floor)
     return 3.0 * np.arccos(np.clip(x, -1.0, 1.0))
 
 
@@ -279,8 +294,25 @@ def _pip_general(rhs: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray,
     with np.errstate(divide="ignore", invalid="ignore"):
         t0 = t_lo - g_lo * (t_hi - t_lo) / (g_hi - g_lo)
     t0 = np.where(np.isfinite(t0), np.clip(t0, t_lo, t_hi), 0.5 * (t_lo + t_hi))
-    t = _bracketed_newton(fn, t_lo, t_hi, t0, rows)
+    floor = 4e-16 * (a * c + a * b + b * c + np.abs(rhs))
+    t = _bracketed_newton(fn, t_lo, t_hi, t0, rows, floor)
     return np.sqrt(np.maximum(t, 0.0))
+
+
+def _polish(beta: np.ndarray, rhs: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray,
+            k: float) -> np.ndarray:  # fmt: skip
+    """One Newton step on eq. 4.11 itself in ``t = B^2``.
+
+    The polynomial roots are found in ``x = cos(B / q)``, where the rounding of the
+    coefficients limits |B| to ~1e-14 / B; the trigonometric form in ``t`` is as well
+    conditioned as the data (~1e-16 / B), so one step recovers the difference.
+    """
+    kk = 1.0 + k
+    g = reach_rhs(beta, a, b, c, k) - rhs
+    dg = -0.5 * (a * c * kk * kk * np.sinc(kk * beta / np.pi) + a * b * np.sinc(beta / np.pi)
+                 + b * c * k * k * np.sinc(k * beta / np.pi))  # fmt: skip
+    t = beta * beta - g / dg
+    return np.where(t >= 0.0, np.sqrt(np.maximum(t, 0.0)), beta)
 
 
 def coupling_method(coupling: float) -> str:
@@ -294,8 +326,15 @@ def coupling_method(coupling: float) -> str:
     return "numeric"
 
 
-def pip_from_reach(rhs: ArrayLike, links: ArrayLike, coupling: float, lo: ArrayLike,
-                   hi: ArrayLike) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def pip_from_reach(
+    rhs: ArrayLike,
+    links: ArrayLike,
+    coupling: float,
+    lo: ArrayLike,
+    hi: ArrayLike,
+    f_lo: ArrayLike | None = None,
+    f_hi: ArrayLike | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Solve eq. 4.11 for ``|B|`` within ``[lo, hi]`` (0 <= lo < hi), batched.
 
     Args:
@@ -303,6 +342,8 @@ def pip_from_reach(rhs: ArrayLike, links: ArrayLike, coupling: float, lo: ArrayL
         links: (M, 3) link lengths a, b, c [m].
         coupling: K in [0, 1], the same for the whole batch.
         lo, hi: (M,) range of ``|B|`` [rad].
+        f_lo, f_hi: optional (M,) eq. 4.11's right side at ``lo`` and ``hi`` (constants
+            of the model: pass them to save the work).
 
     Returns:
         ``(beta, clamped)``: (M,) ``|B|`` [rad] in ``[lo, hi]`` and (M,) whether the reach
@@ -313,8 +354,9 @@ def pip_from_reach(rhs: ArrayLike, links: ArrayLike, coupling: float, lo: ArrayL
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     a, b, c = ln[..., 0], ln[..., 1], ln[..., 2]
-    f_lo = reach_rhs(lo, a, b, c, coupling)  # the longest reach
-    f_hi = reach_rhs(hi, a, b, c, coupling)  # the shortest reach
+    # The right side at the ends: the longest and the shortest reach in range.
+    f_lo = reach_rhs(lo, a, b, c, coupling) if f_lo is None else np.asarray(f_lo)
+    f_hi = reach_rhs(hi, a, b, c, coupling) if f_hi is None else np.asarray(f_hi)
     too_far = rhs >= f_lo
     too_near = rhs <= f_hi
     beta = np.where(too_far, lo, hi)
@@ -330,6 +372,7 @@ def pip_from_reach(rhs: ArrayLike, links: ArrayLike, coupling: float, lo: ArrayL
             sol = _pip_quintic(*args)
         else:
             sol = _pip_general(*args, k=coupling)
+        sol = _polish(sol, *args[:4], k=coupling)
         beta[inner] = np.clip(sol, lo[inner], hi[inner])
     clamped = (rhs > f_lo) | (rhs < f_hi)
     return beta, clamped
@@ -341,6 +384,13 @@ def pip_from_reach(rhs: ArrayLike, links: ArrayLike, coupling: float, lo: ArrayL
 def _wrap(angle: np.ndarray) -> np.ndarray:
     """Angles [rad] wrapped into [-pi, pi)."""
     return (angle + np.pi) % _TWO_PI - np.pi
+
+
+def _wrap_difference(angle: np.ndarray) -> np.ndarray:
+    """A difference of two angles in [-pi, pi] (so within (-2 pi, 2 pi)) wrapped to [-pi, pi]."""
+    return np.where(
+        angle > np.pi, angle - _TWO_PI, np.where(angle < -np.pi, angle + _TWO_PI, angle)
+    )
 
 
 def _clamp_circular(angle: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -418,11 +468,11 @@ def solve_fingers(
     abd_clamped = (abd_raw < lim[:, 0, 0]) | (abd_raw > lim[:, 0, 1])
 
     # The tip in the (possibly clamped) finger plane: nearest point of that plane.
+    s_abd, c_abd = np.sin(abd), np.cos(abd)
     u_x = lx
-    u_z = ly * np.sin(abd) + lz * np.cos(abd)
-    r2 = u_x * u_x + u_z * u_z
+    u_z = ly * s_abd + lz * c_abd
     a, b, c = ln[:, 0], ln[:, 1], ln[:, 2]
-    rhs = 0.5 * (r2 - (a * a + b * b + c * c))
+    rhs = 0.5 * (u_x * u_x + u_z * u_z - (a * a + b * b + c * c))
 
     # |B| range from the signed PIP range, and which signs it allows.
     b_lo, b_hi = lim[:, 2, 0], lim[:, 2, 1]
@@ -434,47 +484,321 @@ def solve_fingers(
     for k in np.unique(ks):  # one pass per distinct coupling (usually one), not per hand
         cols = np.flatnonzero(ks == k)
         sel = (slice(None), cols)
+        shape = (n, cols.size)
         bb, cc = pip_from_reach(
             rhs[sel].ravel(),
-            np.broadcast_to(ln[cols], (n, cols.size, 3)).reshape(-1, 3),
+            np.broadcast_to(ln[cols], (*shape, 3)).reshape(-1, 3),
             float(k),
-            np.broadcast_to(m_lo[cols], (n, cols.size)).ravel(),
-            np.broadcast_to(m_hi[cols], (n, cols.size)).ravel(),
+            np.broadcast_to(m_lo[cols], shape).ravel(),
+            np.broadcast_to(m_hi[cols], shape).ravel(),
+            f_lo=np.broadcast_to(
+                reach_rhs(m_lo[cols], a[cols], b[cols], c[cols], k), shape
+            ).ravel(),
+            f_hi=np.broadcast_to(
+                reach_rhs(m_hi[cols], a[cols], b[cols], c[cols], k), shape
+            ).ravel(),
         )
-        beta[sel] = bb.reshape(n, cols.size)
-        b_clamped[sel] = cc.reshape(n, cols.size)
-    pos_ok = (beta >= b_lo) & (beta <= b_hi)
-    neg_ok = (-beta >= b_lo) & (-beta <= b_hi)
-    if prev is not None:
-        prefer_neg = np.abs(-beta - prev[..., 2]) < np.abs(beta - prev[..., 2])
+        beta[sel] = bb.reshape(shape)
+        b_clamped[sel] = cc.reshape(shape)
+    if np.any(straddles | (b_hi <= 0.0)):
+        pos_ok = (beta >= b_lo) & (beta <= b_hi)
+        neg_ok = (-beta >= b_lo) & (-beta <= b_hi)
+        if prev is not None:
+            prefer_neg = np.abs(-beta - prev[..., 2]) < np.abs(beta - prev[..., 2])
+        else:
+            prefer_neg = np.zeros_like(pos_ok)
+        pip = np.where(neg_ok & (~pos_ok | prefer_neg), -beta, beta)
     else:
-        prefer_neg = np.zeros_like(pos_ok)
-    use_neg = neg_ok & (~pos_ok | prefer_neg)
-    pip = np.where(use_neg, -beta, beta)
+        pip = beta
     dip = ks * pip
 
     # MCP flexion: the tip's polar angle in the plane minus the bend the chain adds.
-    w_z = a + b * np.cos(pip) + c * np.cos(pip + dip)
-    w_x = b * np.sin(pip) + c * np.sin(pip + dip)
-    flex_raw = _wrap(np.arctan2(u_x, u_z) - np.arctan2(w_x, w_z))
+    s_b, c_b = np.sin(pip), np.cos(pip)
+    s_bc, c_bc = np.sin(pip + dip), np.cos(pip + dip)
+    w_z = a + b * c_b + c * c_bc
+    w_x = b * s_b + c * s_bc
+    flex_raw = _wrap_difference(np.arctan2(u_x, u_z) - np.arctan2(w_x, w_z))
     flex = _clamp_circular(flex_raw, lim[:, 1, 0], lim[:, 1, 1])
     flex_clamped = flex != flex_raw
 
+    # The model's tip for these angles (rotating the bent chain by the flexion).
+    s_a, c_a = np.sin(flex), np.cos(flex)
+    t_z = c_a * w_z - s_a * w_x
+    t_x = s_a * w_z + c_a * w_x
+    dx, dy, dz = t_x - lx, t_z * s_abd - ly, t_z * c_abd - lz
+    residuals = np.sqrt(dx * dx + dy * dy + dz * dz)
     angles = np.stack([abd, flex, pip, dip], axis=-1)
-    residuals = np.linalg.norm(finger_tips(angles, ln) - p, axis=-1)
     joint_clamped = np.stack([abd_clamped, flex_clamped, b_clamped, b_clamped], axis=-1)
     clamped = np.any(joint_clamped, axis=-1) & (residuals > CLAMP_TOLERANCE)
     return FingerIK(angles, residuals, clamped, joint_clamped)
 
 
+# --- the single-hand path: the same solution in plain floats --------------------------------
+#
+# For one hand, numpy's per-call overhead (~1 us per operation on tiny arrays) dominates
+# the batch path; this is the same algorithm on Python floats (tests check that both
+# agree to 1e-12). `FingerConstants` holds what depends on the model only.
+
+
+class FingerConstants(NamedTuple):
+    """Per-finger constants of the scalar solver (see `finger_constants`)."""
+
+    a: float
+    b: float
+    c: float
+    k: float
+    method: str
+    abd_lo: float
+    abd_hi: float
+    flex_lo: float
+    flex_hi: float
+    pip_lo: float
+    pip_hi: float
+    m_lo: float
+    m_hi: float
+    f_lo: float
+    f_hi: float
+    sum_sq: float
+    axis_eps: float
+    table_p: tuple[float, ...] = ()
+    table_x: tuple[float, ...] = ()
+
+
+def finger_constants(links: ArrayLike, couplings: ArrayLike, limits: ArrayLike) -> tuple[
+    FingerConstants, ...
+]:  # fmt: skip
+    """The scalar solver's constants for (F, 3) links, (F,) couplings, (F, 4, 2) limits."""
+    ln = np.asarray(links, dtype=np.float64)
+    ks = np.asarray(couplings, dtype=np.float64)
+    lim = np.asarray(limits, dtype=np.float64)
+    out = []
+    for f in range(ln.shape[0]):
+        a, b, c = (float(v) for v in ln[f])
+        k = float(ks[f])
+        b_lo, b_hi = float(lim[f, 2, 0]), float(lim[f, 2, 1])
+        m_lo = 0.0 if (b_lo < 0.0 < b_hi) else min(abs(b_lo), abs(b_hi))
+        m_hi = max(abs(b_lo), abs(b_hi))
+        table_p: tuple[float, ...] = ()
+        table_x: tuple[float, ...] = ()
+        if coupling_method(k) == "quintic":
+            # Start table for the quintic: its rhs-free part P(x) at 33 x in the bracket
+            # (increasing), so a lookup + linear interpolation starts Newton ~1e-5 away.
+            xs = np.linspace(math.cos(m_hi / 3.0), math.cos(m_lo / 3.0), 33)
+            ps = ((16 * a * c * xs**2 + 4 * a * b - 20 * a * c) * xs + 2 * b * c) * xs**2 + (
+                5 * a * c - 3 * a * b
+            ) * xs
+            table_p, table_x = tuple(ps.tolist()), tuple(xs.tolist())
+        out.append(
+            FingerConstants(
+                a, b, c, k, coupling_method(k),
+                float(lim[f, 0, 0]), float(lim[f, 0, 1]),
+                float(lim[f, 1, 0]), float(lim[f, 1, 1]),
+                b_lo, b_hi, m_lo, m_hi,
+                float(reach_rhs(m_lo, a, b, c, k)), float(reach_rhs(m_hi, a, b, c, k)),
+                a * a + b * b + c * c, 1e-12 * (a + b + c), table_p, table_x,
+            )
+        )  # fmt: skip
+    return tuple(out)
+
+
+def _rhs_scalar(beta: float, a: float, b: float, c: float, k: float) -> float:
+    return a * c * math.cos((1.0 + k) * beta) + a * b * math.cos(beta) + b * c * math.cos(k * beta)
+
+
+def _sinc(u: float) -> float:
+    return 1.0 - u * u / 6.0 if abs(u) < 1e-4 else math.sin(u) / u
+
+
+def _dg_dt_scalar(beta: float, a: float, b: float, c: float, k: float) -> float:
+    kk = 1.0 + k
+    return -0.5 * (a * c * kk * kk * _sinc(kk * beta) + a * b * _sinc(beta)
+                   + b * c * k * k * _sinc(k * beta))  # fmt: skip
+
+
+def _newton_scalar(
+    fn: Callable[[float], tuple[float, float]], lo: float, hi: float, floor: float
+) -> float:
+    """`_bracketed_newton` for one increasing function of a float."""
+    g_lo, _ = fn(lo)
+    g_hi, _ = fn(hi)
+    x = lo - g_lo * (hi - lo) / (g_hi - g_lo) if g_hi != g_lo else 0.5 * (lo + hi)
+    x = min(max(x, lo), hi)
+    for _ in range(_NEWTON_MAX_ITER):
+        g, dg = fn(x)
+        if g < 0.0:
+            lo = x
+        elif g > 0.0:
+            hi = x
+        xn = x - g / dg if dg != 0.0 else math.nan
+        newton = lo <= xn <= hi
+        if not newton:
+            xn = 0.5 * (lo + hi)
+        step = abs(xn - x)
+        x = xn
+        if (newton and step <= _NEWTON_STEP_TOL * max(abs(x), 1e-300)) or abs(g) <= floor:
+            break
+        if hi - lo <= 0.0:
+            break
+    return x
+
+
+def _pip_scalar(rhs: float, fc: FingerConstants) -> float:
+    """`pip_from_reach` for one finger whose reach lies strictly inside the range."""
+    a, b, c, k = fc.a, fc.b, fc.c, fc.k
+    if fc.method == "quadratic":
+        p = a * b + b * c
+        q0 = a * c + rhs
+        x = 2.0 * q0 / (p + math.sqrt(max(p * p + 8.0 * a * c * q0, 0.0)))
+        beta = math.acos(min(max(x, -1.0), 1.0))
+    elif fc.method == "cubic":
+        c3, c2, c1, c0 = 4.0 * a * c, 2.0 * a * b, b * c - 3.0 * a * c, -(a * b + rhs)
+        e2, e1, e0 = c2 / c3, c1 / c3, c0 / c3
+        shift = e2 / 3.0
+        p = e1 - e2 * e2 / 3.0
+        q = 2.0 * e2**3 / 27.0 - e2 * e1 / 3.0 + e0
+        disc = (q / 2.0) ** 2 + (p / 3.0) ** 3
+        x_lo, x_hi = math.cos(fc.m_hi / 2.0), math.cos(fc.m_lo / 2.0)
+        if disc >= 0.0:
+            sq = math.sqrt(disc)
+            cands = [math.cbrt(-q / 2.0 + sq) + math.cbrt(-q / 2.0 - sq) - shift]
+        else:
+            m = 2.0 * math.sqrt(-p / 3.0)
+            phi = math.acos(min(max(3.0 * q / (p * m), -1.0), 1.0))
+            cands = [m * math.cos(phi / 3.0 - _TWO_PI * i / 3.0) - shift for i in range(3)]
+        x = float(min(cands, key=lambda v: max(x_lo - v, 0.0) + max(v - x_hi, 0.0)))
+        g = ((c3 * x + c2) * x + c1) * x + c0
+        dg = (3.0 * c3 * x + 2.0 * c2) * x + c1
+        if dg != 0.0 and abs(g / dg) < 1e-6:
+            x -= g / dg
+        beta = 2.0 * math.acos(min(max(x, -1.0), 1.0))
+    elif fc.method == "quintic":
+        c5, c3, c2 = 16.0 * a * c, 4.0 * a * b - 20.0 * a * c, 2.0 * b * c
+        c1, c0 = 5.0 * a * c - 3.0 * a * b, -(b * c + rhs)
+
+        floor = 4e-16 * (abs(c5) + abs(c3) + abs(c2) + abs(c1) + abs(c0))
+        # `_newton_scalar` written out (this is the hot loop of the single-hand path).
+        tp, tx = fc.table_p, fc.table_x
+        j = min(max(bisect.bisect_left(tp, b * c + rhs), 1), len(tp) - 1)
+        lo, hi = tx[j - 1], tx[j]
+        x = lo + (b * c + rhs - tp[j - 1]) * (hi - lo) / (tp[j] - tp[j - 1])
+        # The bracket of the table cell (the root lies in it as P increases).
+        if not lo <= x <= hi:
+            lo, hi = tx[0], tx[-1]
+            x = 0.5 * (lo + hi)
+        for _ in range(_NEWTON_MAX_ITER):
+            x2 = x * x
+            g = (((c5 * x2 + c3) * x + c2) * x + c1) * x + c0
+            if g < 0.0:
+                lo = x
+            elif g > 0.0:
+                hi = x
+            if abs(g) <= floor:
+                break
+            dg = ((5.0 * c5 * x2 + 3.0 * c3) * x + 2.0 * c2) * x + c1
+            xn = x - g / dg if dg != 0.0 else lo - 1.0
+            if lo <= xn <= hi:
+                step = xn - x
+                x = xn
+                if -_NEWTON_STEP_TOL <= step <= _NEWTON_STEP_TOL:
+                    break
+            else:
+                x = 0.5 * (lo + hi)
+                if hi - lo <= 0.0:
+                    break
+        beta = 3.0 * math.acos(min(max(x, -1.0), 1.0))
+    else:
+
+        def fn(t: float) -> tuple[float, float]:
+            bt = math.sqrt(max(t, 0.0))
+            return rhs - _rhs_scalar(bt, a, b, c, k), -_dg_dt_scalar(bt, a, b, c, k)
+
+        floor = 4e-16 * (a * c + a * b + b * c + abs(rhs))
+        beta = math.sqrt(max(_newton_scalar(fn, fc.m_lo**2, fc.m_hi**2, floor), 0.0))
+    # The polish step of `_polish`, written out.
+    kk = 1.0 + k
+    u1, u2, u3 = kk * beta, beta, k * beta
+    g = a * c * math.cos(u1) + a * b * math.cos(u2) + b * c * math.cos(u3) - rhs
+    if beta > 1e-4:
+        dg = (
+            -0.5
+            * (a * c * kk * math.sin(u1) + a * b * math.sin(u2) + b * c * k * math.sin(u3))
+            / beta
+        )
+    else:
+        dg = _dg_dt_scalar(beta, a, b, c, k)
+    t = beta * beta - g / dg
+    if t >= 0.0:
+        beta = math.sqrt(t)
+    if beta < fc.m_lo:
+        return fc.m_lo
+    return fc.m_hi if beta > fc.m_hi else beta
+
+
+def _wrap_scalar(angle: float) -> float:
+    return (angle + math.pi) % _TWO_PI - math.pi
+
+
+def solve_finger_scalar(
+    lx: float, ly: float, lz: float, fc: FingerConstants, prev: Sequence[float] | None = None
+) -> tuple[float, float, float, float, float, bool]:
+    """`solve_fingers` for one finger (tip-only abduction) on floats.
+
+    Returns:
+        ``(abd, flex, pip, dip, residual, clamped)`` [rad, m].
+    """
+    sgn = -1.0 if lz < 0.0 else 1.0
+    if math.hypot(ly, lz) <= fc.axis_eps:
+        abd_raw = prev[0] if prev is not None else 0.0
+    else:
+        abd_raw = math.atan2(sgn * ly, sgn * lz)
+    abd = min(max(abd_raw, fc.abd_lo), fc.abd_hi)
+    jc = abd != abd_raw
+    sa, ca = math.sin(abd), math.cos(abd)
+    u_x = lx
+    u_z = ly * sa + lz * ca
+    rhs = 0.5 * (u_x * u_x + u_z * u_z - fc.sum_sq)
+    if rhs >= fc.f_lo:
+        beta = fc.m_lo
+        jc = jc or rhs > fc.f_lo
+    elif rhs <= fc.f_hi:
+        beta = fc.m_hi
+        jc = jc or rhs < fc.f_hi
+    else:
+        beta = _pip_scalar(rhs, fc)
+    pos_ok = fc.pip_lo <= beta <= fc.pip_hi
+    neg_ok = fc.pip_lo <= -beta <= fc.pip_hi
+    prefer_neg = prev is not None and abs(-beta - prev[2]) < abs(beta - prev[2])
+    pip = -beta if (neg_ok and (not pos_ok or prefer_neg)) else beta
+    dip = fc.k * pip
+    a, b, c = fc.a, fc.b, fc.c
+    w_z = a + b * math.cos(pip) + c * math.cos(pip + dip)
+    w_x = b * math.sin(pip) + c * math.sin(pip + dip)
+    flex = _wrap_scalar(math.atan2(u_x, u_z) - math.atan2(w_x, w_z))
+    if not (fc.flex_lo <= flex <= fc.flex_hi):
+        to_lo = abs(_wrap_scalar(flex - fc.flex_lo))
+        to_hi = abs(_wrap_scalar(flex - fc.flex_hi))
+        flex = fc.flex_lo if to_lo <= to_hi else fc.flex_hi
+        jc = True
+    # Forward kinematics of the result, for the residual.
+    p1, p2, p3 = flex, flex + pip, flex + pip + dip
+    tz = a * math.cos(p1) + b * math.cos(p2) + c * math.cos(p3)
+    tx = a * math.sin(p1) + b * math.sin(p2) + c * math.sin(p3)
+    dx, dy, dz = tx - lx, tz * sa - ly, tz * ca - lz
+    residual = math.sqrt(dx * dx + dy * dy + dz * dz)
+    return abd, flex, pip, dip, residual, jc and residual > CLAMP_TOLERANCE
+
+
 __all__ = [
     "CLAMP_TOLERANCE",
+    "FingerConstants",
     "FingerIK",
     "check_monotone_reach",
     "coupling_method",
+    "finger_constants",
     "finger_points",
     "finger_tips",
     "pip_from_reach",
     "reach_rhs",
+    "solve_finger_scalar",
     "solve_fingers",
 ]

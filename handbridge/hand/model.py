@@ -34,7 +34,15 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import HandModelError, choices
 from handbridge.hand import anthropometry
-from handbridge.hand.ik import FingerIK, check_monotone_reach, finger_points, solve_fingers
+from handbridge.hand.ik import (
+    FingerConstants,
+    FingerIK,
+    check_monotone_reach,
+    finger_constants,
+    finger_points,
+    solve_finger_scalar,
+    solve_fingers,
+)
 from handbridge.hand.joints import (
     BONES,
     FINGER_KEYPOINTS,
@@ -159,6 +167,9 @@ class HandModel:
     finger_radii: np.ndarray
     palm_half_thickness: float
     _rotations: np.ndarray = field(init=False, repr=False)
+    _scalar: tuple[tuple[tuple[float, ...], tuple[float, ...], FingerConstants], ...] = field(
+        init=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         if self.side not in SIDES:
@@ -212,8 +223,20 @@ class HandModel:
         for f in range(5):
             b_max = float(np.max(np.abs(self.limits[4 * f + 2])))
             check_monotone_reach(self.link_lengths[f], float(self.couplings[f]), b_max)
-        object.__setattr__(self, "_rotations",
-                           _readonly(finger_base_rotations(self.right_base_positions)))  # fmt: skip
+        rotations = finger_base_rotations(self.right_base_positions)
+        object.__setattr__(self, "_rotations", _readonly(rotations))
+        constants = finger_constants(
+            self.link_lengths, self.couplings, self.limits.reshape(5, 4, 2)
+        )
+        object.__setattr__(
+            self,
+            "_scalar",
+            tuple(
+                (tuple(self.right_base_positions[f].tolist()),
+                 tuple(rotations[f].ravel().tolist()), constants[f])
+                for f in range(5)
+            ),
+        )  # fmt: skip
 
     # --- construction ----------------------------------------------------------------
 
@@ -514,10 +537,28 @@ class HandModel:
 
     def _to_finger_frames(self, points_hand: np.ndarray) -> np.ndarray:
         """(N, 5, P, 3) points in this side's hand frame -> each finger's base frame."""
-        t = points_hand * _MIRROR if self.side == "left" else points_hand
-        return np.einsum(
-            "fji,nfpj->nfpi", self._rotations, t - self.right_base_positions[None, :, None]
-        )
+        v = points_hand - (self.right_base_positions * self.mirror_sign)[None, :, None]
+        if self.side == "left":
+            v[..., 0] *= -1.0
+        # local = R_f^T v, written out: numpy's einsum/matmul are slow on 3x3 blocks.
+        r = self._rotations[None, :, None]  # (1, 5, 1, 3, 3)
+        v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
+        out = np.empty_like(v)
+        for i in range(3):
+            out[..., i] = v0 * r[..., 0, i] + v1 * r[..., 1, i] + v2 * r[..., 2, i]
+        return out
+
+    @staticmethod
+    def _to_hand_frame(points: np.ndarray, palm_poses: np.ndarray) -> np.ndarray:
+        """(N, P, 3) reference-frame points -> hand frame, R^T (p - t) for (N, 4, 4) poses."""
+        d = points - palm_poses[:, None, :3, 3]
+        r = palm_poses[:, None, :3, :3]  # (N, 1, 3, 3)
+        out = np.empty_like(d)
+        for i in range(3):
+            out[..., i] = (
+                d[..., 0] * r[..., 0, i] + d[..., 1] * r[..., 1, i] + d[..., 2] * r[..., 2, i]
+            )
+        return out
 
     def _solve_hand_frame(
         self,
@@ -561,8 +602,7 @@ class HandModel:
             prev = np.asarray(previous, dtype=np.float64)
             if prev.shape != (p.shape[0], 20):
                 raise HandModelError(f"previous must have shape (N, 20), got {prev.shape}")
-        tips_hand = np.einsum("nji,nfj->nfi", w[:, :3, :3], p - w[:, None, :3, 3])
-        sol = self._solve_hand_frame(tips_hand, prev)
+        sol = self._solve_hand_frame(self._to_hand_frame(p, w), prev)
         n = p.shape[0]
         return IKBatch(sol.angles.reshape(n, 20), sol.residuals, sol.clamped)
 
@@ -583,12 +623,38 @@ class HandModel:
         if p.shape != (5, 3):
             raise HandModelError(f"tips must have shape (5, 3), got {p.shape}")
         w = check_rigid_transform(palm_pose, "palm_pose")
+        if not np.isfinite(p).all():
+            raise HandModelError("inverse: tips have non-finite values (mask lost tips first)")
+        tips_l = p.tolist()
         prev = None
         if previous is not None:
             self._check_side(previous.side)
-            prev = previous.angles[None]
-        res = self.inverse_batch(p[None], w[None], prev)
-        return HandPose(self.side, w, res.angles[0], res.residuals[0], res.clamped[0])
+            prev = previous.angles.tolist()
+        # The same solution as `inverse_batch`, on floats (one hand: no numpy overhead).
+        wl = w.tolist()
+        r0, r1, r2 = wl[0], wl[1], wl[2]
+        mirror = -1.0 if self.side == "left" else 1.0
+        angles: list[float] = []
+        residuals: list[float] = []
+        clamped: list[bool] = []
+        for f, (base, rf, fc) in enumerate(self._scalar):
+            d0, d1, d2 = (tips_l[f][0] - r0[3], tips_l[f][1] - r1[3], tips_l[f][2] - r2[3])
+            # hand = R^T (tip - t), mirrored for a left hand, minus the finger base
+            v0 = mirror * (r0[0] * d0 + r1[0] * d1 + r2[0] * d2) - base[0]
+            v1 = r0[1] * d0 + r1[1] * d1 + r2[1] * d2 - base[1]
+            v2 = r0[2] * d0 + r1[2] * d1 + r2[2] * d2 - base[2]
+            # local = R_f^T v (rf is R_f row-major)
+            lx = rf[0] * v0 + rf[3] * v1 + rf[6] * v2
+            ly = rf[1] * v0 + rf[4] * v1 + rf[7] * v2
+            lz = rf[2] * v0 + rf[5] * v1 + rf[8] * v2
+            sol = solve_finger_scalar(
+                lx, ly, lz, fc, None if prev is None else prev[4 * f : 4 * f + 4]
+            )
+            angles.extend(sol[:4])
+            residuals.append(sol[4])
+            clamped.append(sol[5])
+        return HandPose._trusted(self.side, w, np.array(angles), np.array(residuals),
+                                 np.array(clamped, dtype=bool))  # fmt: skip
 
     def palm_pose_from_keypoints_batch(self, keypoints: ArrayLike) -> np.ndarray:
         """(N, 4, 4) ``hand_to_ref`` fitted to the wrist and finger bases (Kabsch).
@@ -626,7 +692,7 @@ class HandModel:
         if not np.all(np.isfinite(kp)):
             raise HandModelError("keypoints have non-finite values")
         palm = self.palm_pose_from_keypoints_batch(kp)
-        hand = np.einsum("nji,nkj->nki", palm[:, :3, :3], kp - palm[:, None, :3, 3])
+        hand = self._to_hand_frame(kp, palm)
         chains = np.array(FINGER_KEYPOINTS)
         tips_hand = hand[:, chains[:, 3]]
         plane_hand = hand[:, chains[:, 1:3]] if finger_plane else None

@@ -17,24 +17,33 @@ RIGID_TOLERANCE = 1e-6
 
 
 def check_rigid_transform(matrix: ArrayLike, what: str = "transform") -> np.ndarray:
-    """A (4, 4) rigid transform as float64, or `HandModelError` naming what is wrong.
+    """A (4, 4) rigid transform as a float64 copy, or `HandModelError` naming what is wrong.
 
     Checks shape, finiteness, a proper orthonormal rotation (det +1, within
-    `RIGID_TOLERANCE`) and the last row (0, 0, 0, 1).
+    `RIGID_TOLERANCE`) and the last row (0, 0, 0, 1). Runs on Python floats: it sits on
+    the single-hand IK path, where numpy's per-call overhead would dominate.
     """
     m = np.array(matrix, dtype=np.float64)
     if m.shape != (4, 4):
         raise HandModelError(f"{what} must be a (4, 4) matrix, got shape {m.shape}")
-    if not np.all(np.isfinite(m)):
+    if not np.isfinite(m).all():
         raise HandModelError(f"{what} has non-finite entries")
-    if np.max(np.abs(m[3] - (0.0, 0.0, 0.0, 1.0))) > RIGID_TOLERANCE:
-        raise HandModelError(f"{what} last row must be (0, 0, 0, 1), got {m[3].tolist()}")
-    r = m[:3, :3]
-    err = float(np.max(np.abs(r.T @ r - np.eye(3))))
-    if err > RIGID_TOLERANCE or np.linalg.det(r) < 0.0:
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = m.tolist()
+    if max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0)) > RIGID_TOLERANCE:
+        raise HandModelError(f"{what} last row must be (0, 0, 0, 1), got {last}")
+    # R^T R - I, entry by entry (columns (a, d, g), (b, e, h), (c, f, i)).
+    err = max(
+        abs(a * a + d * d + g * g - 1.0),
+        abs(b * b + e * e + h * h - 1.0),
+        abs(c * c + f * f + i * i - 1.0),
+        abs(a * b + d * e + g * h),
+        abs(a * c + d * f + g * i),
+        abs(b * c + e * f + h * i),
+    )
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if err > RIGID_TOLERANCE or det < 0.0:
         raise HandModelError(
-            f"{what} rotation is not a proper rotation (|R^T R - I| = {err:.2e}, "
-            f"det = {np.linalg.det(r):.3f})"
+            f"{what} rotation is not a proper rotation (|R^T R - I| = {err:.2e}, det = {det:.3f})"
         )
     return m
 
@@ -89,6 +98,28 @@ class HandPose:
         object.__setattr__(self, "angles", _readonly(angles))
         object.__setattr__(self, "residuals", _readonly(residuals))
         object.__setattr__(self, "clamped", _readonly(clamped))
+
+    @classmethod
+    def _trusted(
+        cls,
+        side: Side,
+        wrist_pose: np.ndarray,
+        angles: np.ndarray,
+        residuals: np.ndarray,
+        clamped: np.ndarray,
+    ) -> HandPose:
+        """A pose from values the IK made and already checked (skips ``__post_init__``).
+
+        Arrays must be fresh float64 (bool for `clamped`) arrays of the right shapes;
+        they are made read-only here.
+        """
+        pose = object.__new__(cls)
+        object.__setattr__(pose, "side", side)
+        object.__setattr__(pose, "wrist_pose", _readonly(wrist_pose))
+        object.__setattr__(pose, "angles", _readonly(angles))
+        object.__setattr__(pose, "residuals", _readonly(residuals))
+        object.__setattr__(pose, "clamped", _readonly(clamped))
+        return pose
 
     def angle(self, name: str) -> float:
         """The angle [rad] of the joint called `name` (one of `JOINT_NAMES`)."""
