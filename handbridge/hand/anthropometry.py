@@ -55,6 +55,14 @@ PALM_LAYOUT: Final[dict[str, tuple[float, float, float]]] = {
 """Finger base (thumb CMC, MCPs) positions in the right-hand frame, as fractions of hand
 length: (x volar, y toward the thumb, z toward the middle MCP)."""
 
+METACARPAL_CONVERGENCE: Final = 0.35
+"""How far proximal of the wrist [hand lengths] the axes of metacarpals 2-5 meet.
+
+Model choice: the metacarpal bases on the carpus are about half as far apart as their
+heads, so their axes meet roughly one metacarpal length proximal of the carpometacarpal
+row, about a third of a hand length proximal of the wrist. The extended finger at zero
+abduction continues that axis, which fans the fingers out slightly."""
+
 FINGERTIP_RADIUS: Final[dict[str, float]] = {
     # Model choice: half the breadth of the distal phalanx of an adult hand (about 16-20
     # mm for the thumb, 14-17 mm for the fingers at hand length 0.18-0.19 m).
@@ -144,6 +152,7 @@ __all__ = [
     "DEFAULT_HAND_LENGTH",
     "FINGERTIP_RADIUS",
     "JOINT_RANGES_DEG",
+    "METACARPAL_CONVERGENCE",
     "PALM_HALF_THICKNESS",
     "PALM_LAYOUT",
     "base_positions",

@@ -12,8 +12,9 @@ joints (`handbridge.hand.ik` has the frames and equations):
 
 - index..little: ``<f>_mcp_abd`` about the palm normal (positive toward the thumb side,
   +y), ``<f>_mcp_flex``, ``<f>_pip`` and ``<f>_dip`` (positive toward the palm, +x;
-  ``dip = K * pip``). At zero the finger is straight and continues the line from the
-  wrist to its MCP.
+  ``dip = K * pip``). At zero the finger is straight and continues its metacarpal: the
+  line through the MCP from the point where the metacarpal axes meet, proximal of the
+  wrist (the fingers fan out slightly, the middle finger along +z).
 - thumb (thesis Fig. 4.5): the base is the CMC; the links are the metacarpal (CMC->MCP),
   proximal (MCP->IP) and distal (IP->tip) phalanges. The first axis (``thumb_cmc_abd``)
   is fixed, parallel to the line from the thumb base to the opposite palm corner (the
@@ -105,15 +106,19 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def finger_base_rotations(right_base_positions: ArrayLike) -> np.ndarray:
+def finger_base_rotations(right_base_positions: ArrayLike, hand_length: float) -> np.ndarray:
     """(5, 3, 3) rotations ``finger_base_to_hand`` (columns x_f, y_f, z_f), right hand.
 
-    Fingers: x_f is the palm normal +x, z_f the wrist->MCP direction in the palm plane.
-    Thumb: x_f points from the thumb CMC to the little-finger MCP (the opposite palm
-    corner, thesis Fig. 4.5), z_f = x_f × (+x) lies in the palm plane, radial-distal.
+    Fingers: x_f is the palm normal +x; z_f, the straight finger at zero abduction,
+    points along the line from the metacarpal convergence point (on -z,
+    `anthropometry.METACARPAL_CONVERGENCE` hand lengths proximal of the wrist) through
+    the MCP, in the palm plane. Thumb: x_f points from the thumb CMC to the little-finger
+    MCP (the opposite palm corner, thesis Fig. 4.5), z_f = x_f × (+x) lies in the palm
+    plane, radial-distal.
     """
     p = np.asarray(right_base_positions, dtype=np.float64)
     ex = np.array([1.0, 0.0, 0.0])
+    apex = np.array([0.0, 0.0, -anthropometry.METACARPAL_CONVERGENCE * hand_length])
     out = np.empty((5, 3, 3))
     for f in range(5):
         if f == 0:
@@ -121,7 +126,8 @@ def finger_base_rotations(right_base_positions: ArrayLike) -> np.ndarray:
             z = _unit(np.cross(x, ex))
         else:
             x = ex
-            z = _unit(p[f] - np.dot(p[f], ex) * ex)
+            d = p[f] - apex
+            z = _unit(d - np.dot(d, ex) * ex)
         y = np.cross(z, x)
         out[f] = np.column_stack([x, y, z])
     return out
@@ -223,7 +229,7 @@ class HandModel:
         for f in range(5):
             b_max = float(np.max(np.abs(self.limits[4 * f + 2])))
             check_monotone_reach(self.link_lengths[f], float(self.couplings[f]), b_max)
-        rotations = finger_base_rotations(self.right_base_positions)
+        rotations = finger_base_rotations(self.right_base_positions, self.hand_length)
         object.__setattr__(self, "_rotations", _readonly(rotations))
         constants = finger_constants(
             self.link_lengths, self.couplings, self.limits.reshape(5, 4, 2)
