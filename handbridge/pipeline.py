@@ -8,7 +8,7 @@ Every stage is a plain object behind a small `Protocol`, so any of them can be s
 | source | `handbridge.io.sources.FrameSource` | iteration | `StereoFrame` |
 | tracker | `Tracker` | ``observe(frame)`` | `HandObservation` |
 | human IK | `PoseSolver` | ``solve(observation)`` | `HandPose` or None |
-| retargeter | `Retargeter` | ``retarget(keypoints (21, 3), hand frame [m])`` | `RobotCommand` |
+| retargeter | `Retargeter` | ``retarget(keypoints (21, 3) or None, t, index)`` | `RobotCommand` |
 | safety | `handbridge.io.safety.TeleopSafety` | ``step(q or None, t)`` | safe targets |
 | simulation | `Simulator` | ``step(command)`` | `SimState` |
 | sinks | `Sink` | ``consume(result)`` | (recorder, bridge, video, scorer...) |
@@ -75,8 +75,11 @@ class PoseSolver(Protocol):
 class Retargeter(Protocol):
     """Human keypoints (hand frame) to robot joint targets."""
 
-    def retarget(self, keypoints: np.ndarray) -> Any:
-        """The `RobotCommand` for (21, 3) keypoints [m] in the hand frame."""
+    def retarget(
+        self, keypoints: np.ndarray | None, t: float | None = None, index: int | None = None
+    ) -> Any:
+        """The `RobotCommand` for (21, 3) keypoints [m] in the hand frame at time ``t``
+        [s] of frame ``index``; None means no hand: the last valid command, held."""
         ...
 
 
@@ -113,7 +116,8 @@ class FrameResult:
         frame: the input pair (with the renderer's ground truth, if any).
         observation: the tracker's `HandObservation`.
         pose: the `HandPose`, None without a hand.
-        raw_command: the retargeter's `RobotCommand` before safety, None without a pose.
+        raw_command: the retargeter's `RobotCommand` before safety (``held`` without a
+            pose: the retargeter holds its last valid command).
         command: the command sent to the robot (after safety), None before the first
             command ever (the robot then keeps its start pose).
         state: the `SimState`, None without a simulation.
@@ -280,6 +284,18 @@ class HandIK:
 # --------------------------------------------------------------------------- pipeline
 
 
+def _revised(command: Any, q: np.ndarray, held: bool, index: int) -> Any:
+    """A copy of a command with new targets, held flag and index (flags kept in step)."""
+    changes: dict[str, Any] = {"q": q, "held": held, "index": index}
+    flags = getattr(command, "flags", None)
+    if flags is not None:
+        rest = tuple(f for f in flags if f != "held")
+        changes["flags"] = (*rest, "held") if held else rest
+    if held:
+        changes["success"] = False
+    return dataclasses.replace(command, **changes)
+
+
 class Pipeline:
     """Wires the stages and runs them frame by frame (see the module docstring).
 
@@ -357,7 +373,7 @@ class Pipeline:
             return None, "neutral"
         if self.safety_config is None:
             if raw is None or raw.held:
-                return dataclasses.replace(template, held=True, index=index), "holding"
+                return _revised(template, template.q, True, index), "holding"
             return raw, "tracking"
         if self._safety is None:
             self._safety = self._make_safety(template)
@@ -367,10 +383,7 @@ class Pipeline:
         out = self._safety.step(raw.q if valid else None, t)
         if valid and not out.limited and np.array_equal(out.q, raw.q):
             return raw, out.mode
-        return (
-            dataclasses.replace(template, q=out.q, held=out.mode != "tracking", index=index),
-            out.mode,
-        )
+        return _revised(template, out.q, out.mode != "tracking", index), out.mode
 
     def step(self, frame: StereoFrame, arrival: float, wait: float = 0.0) -> FrameResult:
         """Run every stage on one frame that arrived at ``arrival`` (perf_counter) [s]."""
@@ -381,11 +394,8 @@ class Pipeline:
         t1 = clock()
         pose = self.ik.solve(observation)
         t2 = clock()
-        raw = None
-        if pose is not None:
-            raw = self.retargeter.retarget(self._keypoints(pose))
-            if getattr(raw, "index", frame.index) != frame.index:
-                raw = dataclasses.replace(raw, index=frame.index)
+        keypoints = self._keypoints(pose) if pose is not None else None
+        raw = self.retargeter.retarget(keypoints, frame.timestamp, frame.index)
         t3 = clock()
         command, mode = self._apply_safety(raw, frame.timestamp, frame.index)
         t4 = clock()
@@ -542,7 +552,230 @@ class PublisherSink:
         self.publisher.close()
 
 
+# --------------------------------------------------------------------------- scoring
+
+
+class TruthScorer:
+    """Scores every stage against the renderer's ground truth (a sink).
+
+    Per frame with ``frame.truth`` (a `handbridge.render.GroundTruth`): fingertip error of
+    the observation [m] (tips measured this frame, and all tips), palm position [m] and
+    orientation [rad] errors, joint angle error of the pose [rad] (mean absolute over the
+    20 joints), keypoint error of the recovered skeleton [m] (mean over 21), and the
+    retargeter's fingertip error [m]. Values go to fixed-size buffers (`StageTimes`).
+    """
+
+    METRICS: tuple[str, ...] = (
+        "tip_error_seen",
+        "tip_error_all",
+        "palm_position",
+        "palm_rotation",
+        "joint_angles",
+        "keypoints",
+        "robot_tips",
+    )
+
+    def __init__(self, ik: Any, capacity: int = 8192):
+        self.ik = ik
+        self.values = StageTimes(capacity)
+        self.frames = 0
+        self.detected = 0
+
+    def consume(self, result: FrameResult) -> None:
+        truth = result.frame.truth
+        if truth is None:
+            return
+        self.frames += 1
+        obs, pose, add = result.observation, result.pose, self.values.add
+        if obs is not None and obs.has_hand:
+            self.detected += 1
+            err = np.linalg.norm(np.asarray(obs.tips) - np.asarray(truth.tips_left), axis=1)
+            seen = np.asarray(obs.tips_seen, dtype=bool) & np.isfinite(err)
+            for e in err[seen]:
+                add("tip_error_seen", float(e))
+            for e in err[np.isfinite(err)]:
+                add("tip_error_all", float(e))
+            palm = np.asarray(obs.palm_pose, dtype=float)
+            true_palm = np.asarray(truth.wrist_pose_left, dtype=float)
+            if np.isfinite(palm).all():
+                add("palm_position", float(np.linalg.norm(palm[:3, 3] - true_palm[:3, 3])))
+                r = palm[:3, :3].T @ true_palm[:3, :3]
+                add("palm_rotation", float(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
+        if pose is not None:
+            add("joint_angles", float(np.mean(np.abs(pose.angles - truth.pose.angles))))
+            kp = np.asarray(self.ik.model(pose.side).forward(pose))
+            add("keypoints", float(np.mean(np.linalg.norm(kp - truth.keypoints_left, axis=1))))
+        command = result.raw_command
+        if command is not None and not command.held:
+            for e in np.asarray(command.tip_errors, dtype=float):
+                if np.isfinite(e):
+                    add("robot_tips", float(e))
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def summary(self) -> dict[str, StageSummary]:
+        """Metric -> median, p95, mean over the scored frames (tips: over tips)."""
+        return {m: self.values.summary(m) for m in self.METRICS if m in self.values.stages()}
+
+
 # --------------------------------------------------------------------------- building
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Which stages the default loop is built from (all by name, validated by the stages).
+
+    Attributes:
+        robot: robot name of a shipped retarget config (``allegro``, ``shadow``, ``leap``,
+            ``robotiq_2f85``; see `handbridge.retarget.config.known_robots`).
+        side: ``"right"`` or ``"left"`` hand (human and robot).
+        method: stereo contour matching of the tracker, ``"dtw"`` or ``"icp"``.
+        retarget: retargeting method (``"fingertip"``, ``"joint_map"``, ``"gripper"``);
+            None: the robot config's default.
+        scene: simulation scene name (see `handbridge.sim.SCENES`).
+        hand_length: the human hand's length, wrist to middle fingertip [m].
+        simulate: build the MuJoCo simulation.
+        safety: teleoperation safety limits; None turns the filter off.
+    """
+
+    robot: str = "allegro"
+    side: str = "right"
+    method: str = "dtw"
+    retarget: str | None = None
+    scene: str = "empty"
+    hand_length: float = 0.18
+    simulate: bool = True
+    safety: SafetyConfig | None = field(default_factory=SafetyConfig)
+
+    def __post_init__(self) -> None:
+        if self.side not in ("right", "left"):
+            raise ConfigError(f"side {self.side!r} unknown; valid: 'left', 'right'")
+        if self.method not in ("dtw", "icp"):
+            raise ConfigError(f"method {self.method!r} unknown; valid: 'dtw', 'icp'")
+        if not (math.isfinite(self.hand_length) and 0.1 <= self.hand_length <= 0.3):
+            raise ConfigError(f"hand_length must be in [0.1, 0.3] m, got {self.hand_length!r}")
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
+        out = dataclasses.asdict(self)
+        return out
+
+    @classmethod
+    def from_record(cls, record: Any) -> LoopConfig:
+        """Inverse of `to_record`; validates types and values (names by the stages later).
+
+        Raises:
+            ConfigError: not a loop record, unknown keys, wrong types.
+        """
+        if not isinstance(record, dict):
+            raise ConfigError(f"loop config must be a JSON object, got {type(record).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(record) - known)
+        if unknown:
+            raise ConfigError(f"loop config has unknown keys {unknown}; valid: {sorted(known)}")
+        data = dict(record)
+        for key in ("robot", "side", "method", "scene"):
+            if key in data and not isinstance(data[key], str):
+                raise ConfigError(f"loop config {key} must be a string, got {data[key]!r}")
+        if data.get("retarget") is not None and not isinstance(data["retarget"], str):
+            raise ConfigError(f"loop config retarget must be a string, got {data['retarget']!r}")
+        safety = data.get("safety")
+        if safety is not None:
+            if not isinstance(safety, dict) or not set(safety) <= {
+                f.name for f in dataclasses.fields(SafetyConfig)
+            }:
+                raise ConfigError(f"loop config safety is malformed: {safety!r:.80}")
+            if not all(isinstance(v, int | float) for v in safety.values()):
+                raise ConfigError("loop config safety values must be numbers")
+            data["safety"] = SafetyConfig(**safety)
+        if "hand_length" in data:
+            data["hand_length"] = float(data["hand_length"])
+        if "simulate" in data:
+            data["simulate"] = bool(data["simulate"])
+        return cls(**data)
+
+
+class Loop:
+    """The default stages, built by `build_loop`; `pipeline` wires them to a source.
+
+    Attributes:
+        config: what was built.
+        rig: the `StereoRig` of the cameras.
+        hand_model: the human `HandModel` (tracker geometry and IK).
+        tracker: `handbridge.vision.HandTracker`.
+        ik: `HandIK`.
+        retarget_config: the robot's `RetargetConfig`.
+        robot: the `RobotHand`.
+        retargeter: the retargeter.
+        simulation: the `HandSimulation`, or None.
+    """
+
+    def __init__(self, config: LoopConfig, rig: Any = None):
+        self.config = config
+        if rig is None:
+            rig = require("handbridge.stereo", "default_rig", "stereo")()
+        self.rig = rig
+        hand_model_cls = require("handbridge.hand", "HandModel", "hand")
+        self.hand_model = hand_model_cls.default(side=config.side, hand_length=config.hand_length)
+        tracker_cls = require("handbridge.vision.tracker", "HandTracker", "vision")
+        tracker_config = require("handbridge.vision.tracker", "TrackerConfig", "vision")
+        self.tracker = tracker_cls(
+            rig,
+            tracker_config(method=config.method, side=config.side, hand_length=config.hand_length),
+            model=self.hand_model,
+        )
+        self.ik = HandIK(self.hand_model)
+        config_for = require("handbridge.retarget.config", "config_for", "retarget")
+        build_retargeter = require("handbridge.retarget.retargeter", "build_retargeter", "retarget")
+        self.retarget_config = config_for(config.robot, config.side)
+        self.robot = self.retarget_config.build_robot()
+        self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
+        self.simulation: Any = None
+        if config.simulate:
+            simulation_cls = require("handbridge.sim", "HandSimulation", "sim")
+            self.simulation = simulation_cls(self.robot, config.scene)
+
+    def pipeline(
+        self, source: Iterable[StereoFrame], sinks: Sequence[Sink] = (), **kw: Any
+    ) -> Pipeline:
+        """A `Pipeline` of these stages on ``source``."""
+        return Pipeline(
+            source,
+            self.tracker,
+            self.ik,
+            self.retargeter,
+            self.simulation,
+            sinks,
+            safety=self.config.safety,
+            robot=self.robot,
+            **kw,
+        )
+
+    def metadata(self) -> dict[str, Any]:
+        """What a capture stores to rebuild this loop: robot, side, loop config, rig."""
+        return {
+            "robot": self.retarget_config.name,
+            "robot_model": getattr(self.retarget_config.robot, "menagerie", None) or "",
+            "side": self.config.side,
+            "loop": self.config.to_record(),
+            "rig": self.rig.to_record(),
+        }
+
+    def close(self) -> None:
+        """Release the simulation's renderers."""
+        if self.simulation is not None:
+            self.simulation.close()
+
+
+def build_loop(config: LoopConfig | None = None, rig: Any = None) -> Loop:
+    """Build the default stages (tracker, IK, retargeter, simulation) for ``config``.
+
+    Raises:
+        StageMissingError: a stage's code is not installed (names the stage).
+        HandbridgeError: a bad robot, side, method or scene (the stage names the valid ones).
+    """
+    return Loop(config or LoopConfig(), rig)
 
 
 def require(module: str, name: str, stage: str) -> Any:
@@ -560,6 +793,8 @@ __all__ = [
     "CaptureSink",
     "FrameResult",
     "HandIK",
+    "Loop",
+    "LoopConfig",
     "Pipeline",
     "PipelineReport",
     "PoseSolver",
@@ -571,5 +806,7 @@ __all__ = [
     "StageSummary",
     "StageTimes",
     "Tracker",
+    "TruthScorer",
+    "build_loop",
     "require",
 ]

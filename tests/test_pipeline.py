@@ -91,10 +91,17 @@ class BytesTracker:
 class TipRetargeter:
     """q_i = a smooth function of the index fingertip, deliberately beyond the limits."""
 
-    def retarget(self, keypoints: np.ndarray) -> RobotCommand:
+    def __init__(self) -> None:
+        self.last = np.array([0.0, 0.0, 0.5, 0.0])
+
+    def retarget(self, keypoints: np.ndarray | None, t: float, index: int) -> RobotCommand:
+        if keypoints is None:
+            return RobotCommand(
+                "fake", JOINTS, self.last, np.zeros(4), np.inf, False, True, index=index
+            )
         tip = keypoints[8]
-        q = np.array([tip[0] * 20, tip[1] * 20, tip[2] * 10 - 1.0, np.sum(tip) * 5])
-        return RobotCommand("fake", JOINTS, q, np.zeros(4), np.inf, True)
+        self.last = np.array([tip[0] * 20, tip[1] * 20, tip[2] * 10 - 1.0, np.sum(tip) * 5])
+        return RobotCommand("fake", JOINTS, self.last, np.zeros(4), np.inf, True, index=index)
 
 
 class FakeRobot:
@@ -179,7 +186,7 @@ def test_safety_holds_eases_and_rate_limits_on_loss() -> None:
     assert modes[40:49] == ["holding"] * 9
     assert "easing" in modes[40:110] and modes[109] == "neutral"
     assert np.allclose(results[109].command.q, FakeRobot().neutral())
-    assert results[45].command.held and results[45].raw_command is None
+    assert results[45].command.held and results[45].raw_command.held
     assert modes[110] == "tracking" and not results[110].command.held
     report_pipe = _pipeline([f for f, _ in world], safety=cfg)
     report = report_pipe.run_all()

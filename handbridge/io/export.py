@@ -24,9 +24,8 @@ Layout (one file, any number of captures, one group per demonstration)::
       joint_names
 
 Samples are the frames that have a robot command; poses and observations are joined to
-them by frame index. The robot model is looked up by the name recorded in the capture
-among the known Menagerie hands (never as a path read from the file), or given by the
-caller.
+them by frame index. The robot model is looked up by the robot (config) name recorded in
+the commands among the shipped retarget configs, never as a path read from the file.
 """
 
 from __future__ import annotations
@@ -163,9 +162,14 @@ def _robot_group(h5: Any, robot: str, side: str, joint_names: Sequence[str]) -> 
     group.attrs["side"] = side
     group.create_dataset("joint_names", data=np.array(joint_names, dtype=h5py.string_dtype()))
     try:
-        from handbridge.retarget import RobotHand
+        from handbridge.retarget.config import load_config, shipped_configs
 
-        hand = RobotHand.load(robot, side)  # type: ignore[arg-type]
+        configs = shipped_configs()
+        if robot not in configs:  # a name from the capture, looked up, never a path
+            raise RecordingError(
+                f"robot {robot!r} has no shipped config; known: {', '.join(sorted(configs))}"
+            )
+        hand = load_config(configs[robot]).build_robot()
     except HandbridgeError as exc:
         log.warning("robot model %r not stored in the dataset: %s", robot, exc)
         group.attrs["source"] = ""
