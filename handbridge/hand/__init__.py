@@ -4,6 +4,7 @@ closed-form inverse kinematics of every finger, and `HandPose`, the value it pro
 Uses nothing of the other stages.
 """
 
+from handbridge.hand.config import HandModelConfig, load_hand_config
 from handbridge.hand.ik import CLAMP_TOLERANCE, FingerIK, finger_tips, pip_from_reach, solve_fingers
 from handbridge.hand.joints import (
     BASE_INDICES,
@@ -39,11 +40,13 @@ __all__ = [
     "FingerIK",
     "FitMode",
     "HandModel",
+    "HandModelConfig",
     "HandPose",
     "IKBatch",
     "KeypointIK",
     "Side",
     "finger_tips",
+    "load_hand_config",
     "pip_from_reach",
     "solve_fingers",
 ]

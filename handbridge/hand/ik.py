@@ -56,6 +56,7 @@ CLAMP_TOLERANCE: Final = 1e-9
 
 _NEWTON_MAX_ITER: Final = 60
 _NEWTON_STEP_TOL: Final = 1e-7
+_STRAIGHT_ULPS: Final = 8.0
 _TWO_PI: Final = 2.0 * np.pi
 
 
@@ -357,7 +358,9 @@ def pip_from_reach(
     # The right side at the ends: the longest and the shortest reach in range.
     f_lo = reach_rhs(lo, a, b, c, coupling) if f_lo is None else np.asarray(f_lo)
     f_hi = reach_rhs(hi, a, b, c, coupling) if f_hi is None else np.asarray(f_hi)
-    too_far = rhs >= f_lo
+    # Within rounding of the straight finger's reach, the finger is straight: near B = 0
+    # the reach is flat in B, so an ulp of r^2 would otherwise read as ~1e-8 rad of PIP.
+    too_far = rhs >= f_lo - _STRAIGHT_ULPS * np.finfo(float).eps * (a * b + a * c + b * c)
     too_near = rhs <= f_hi
     beta = np.where(too_far, lo, hi)
     inner = np.flatnonzero(~(too_far | too_near))
@@ -560,6 +563,7 @@ class FingerConstants(NamedTuple):
     f_hi: float
     sum_sq: float
     axis_eps: float
+    straight_tol: float = 0.0
     table_p: tuple[float, ...] = ()
     table_x: tuple[float, ...] = ()
 
@@ -595,7 +599,9 @@ def finger_constants(links: ArrayLike, couplings: ArrayLike, limits: ArrayLike) 
                 float(lim[f, 1, 0]), float(lim[f, 1, 1]),
                 b_lo, b_hi, m_lo, m_hi,
                 float(reach_rhs(m_lo, a, b, c, k)), float(reach_rhs(m_hi, a, b, c, k)),
-                a * a + b * b + c * c, 1e-12 * (a + b + c), table_p, table_x,
+                a * a + b * b + c * c, 1e-12 * (a + b + c),
+                _STRAIGHT_ULPS * float(np.finfo(float).eps) * (a * b + a * c + b * c),
+                table_p, table_x,
             )
         )  # fmt: skip
     return tuple(out)
@@ -757,7 +763,7 @@ def solve_finger_scalar(
     u_x = lx
     u_z = ly * sa + lz * ca
     rhs = 0.5 * (u_x * u_x + u_z * u_z - fc.sum_sq)
-    if rhs >= fc.f_lo:
+    if rhs >= fc.f_lo - fc.straight_tol:
         beta = fc.m_lo
         jc = jc or rhs > fc.f_lo
     elif rhs <= fc.f_hi:

@@ -1,0 +1,168 @@
+"""Closed-form IK of the hand: round trips, root choice, clamping, mirror, real data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+from test_hand_model import random_rigid
+
+from handbridge.errors import HandModelError
+from handbridge.hand import FINGERS, JOINT_NAMES, TIP_INDICES, HandModel, HandPose
+from handbridge.hand.ik import coupling_method, pip_from_reach, reach_rhs
+from handbridge.hand.joints import JOINT_INDEX
+
+TIPS = list(TIP_INDICES)
+
+
+@pytest.mark.parametrize(
+    ("coupling", "method", "angle_tol"),
+    [(1.0, "quadratic", 1e-8), (0.5, "cubic", 1e-8), (2.0 / 3.0, "quintic", 1e-6),
+     (0.6, "numeric", 1e-6)],
+)  # fmt: skip
+def test_fk_ik_fk_round_trip(
+    coupling: float, method: str, angle_tol: float, rng: np.random.Generator
+) -> None:
+    model = HandModel.default(coupling=coupling)
+    assert coupling_method(coupling) == method
+    n = 10_000
+    wrist = random_rigid(rng, n)
+    q = model.random_angles(rng, n)
+    kp = model.forward_batch(wrist, q)
+    res = model.inverse_batch(kp[:, TIPS], wrist)
+    assert np.max(np.abs(res.angles - q)) < angle_tol
+    assert np.max(np.abs(model.forward_batch(wrist, res.angles)[:, TIPS] - kp[:, TIPS])) < 1e-6
+    assert np.max(res.residuals) < 1e-9 and not res.clamped.any()
+
+
+@pytest.mark.parametrize("coupling", [1.0, 0.5, 2.0 / 3.0, 0.6, 0.0])
+def test_pip_from_reach_matches_brentq(coupling: float, rng: np.random.Generator) -> None:
+    links = np.array([[0.047, 0.026, 0.018]] * 300)
+    a, b, c = links.T
+    beta = rng.uniform(0.0, 1.8, 300)
+    rhs = reach_rhs(beta, a, b, c, coupling)
+    got, clamped = pip_from_reach(rhs, links, coupling, np.zeros(300), np.full(300, 1.83))
+    ref = [
+        brentq(lambda t, r=r: reach_rhs(t, 0.047, 0.026, 0.018, coupling) - r, 0.0, 1.83,
+               xtol=1e-15)
+        for r in rhs
+    ]  # fmt: skip
+    assert np.max(np.abs(got - ref)) < 1e-9
+    assert np.max(np.abs(got - beta)) < 1e-9 and not clamped.any()
+
+
+@pytest.mark.parametrize("coupling", [1.0, 0.5, 2.0 / 3.0, 0.6])
+def test_single_hand_path_matches_batch(coupling: float, rng: np.random.Generator) -> None:
+    model = HandModel.default(coupling=coupling)
+    wrist = random_rigid(rng, 300)
+    # Reachable tips, and points anywhere around the hand (mostly out of reach).
+    tips = model.forward_batch(wrist, model.random_angles(rng, 300))[:, TIPS]
+    tips[150:] = wrist[150:, None, :3, 3] + rng.uniform(-0.25, 0.25, size=(150, 5, 3))
+    batch = model.inverse_batch(tips, wrist)
+    for i in range(300):
+        one = model.inverse(tips[i], wrist[i])
+        assert np.allclose(one.angles, batch.angles[i], rtol=0, atol=1e-11)
+        assert np.allclose(one.residuals, batch.residuals[i], rtol=0, atol=1e-12)
+        assert np.array_equal(one.clamped, batch.clamped[i])
+    assert batch.clamped[150:].mean() > 0.5
+
+
+def test_unreachable_tip_is_clamped_to_the_nearest_point() -> None:
+    model = HandModel.default()
+    # Straight out along the middle finger, 3 cm beyond the tip: the straight finger.
+    tips = model.forward_hand(np.clip(np.zeros(20), *model.limits.T))[TIPS]
+    tips[2, 2] += 0.03
+    pose = model.inverse(tips, np.eye(4))
+    assert pose.clamped.tolist() == [False, False, True, False, False]
+    assert pose.residuals[2] == pytest.approx(0.03, abs=1e-12)
+    assert pose.angle("middle_pip") == 0.0
+    assert not model.violations(pose.angles).any()
+
+
+def test_no_nan_for_degenerate_or_wild_tips(rng: np.random.Generator) -> None:
+    model = HandModel.default()
+    tips = np.concatenate(
+        [
+            np.tile(model.base_positions, (1, 1, 1)),  # every tip at its finger base
+            rng.normal(scale=1.0, size=(200, 5, 3)),  # anywhere, metres away
+            np.zeros((1, 5, 3)),  # all at the wrist
+        ]
+    )
+    res = model.inverse_batch(tips, np.tile(np.eye(4), (tips.shape[0], 1, 1)))
+    assert np.all(np.isfinite(res.angles)) and np.all(np.isfinite(res.residuals))
+    assert not model.violations(res.angles).any()
+    # A tip at its base is as near as the curled finger can get: clamped.
+    assert res.clamped[0].all()
+    with pytest.raises(HandModelError, match="non-finite"):
+        model.inverse(np.full((5, 3), np.nan), np.eye(4))
+    with pytest.raises(HandModelError, match=r"tips must have shape \(5, 3\)"):
+        model.inverse(np.zeros((4, 3)), np.eye(4))
+    with pytest.raises(HandModelError, match="palm_pose rotation is not a proper rotation"):
+        model.inverse(tips[1], np.diag([1.0, -1.0, 1.0, 1.0]))
+
+
+def test_previous_solution_picks_the_root_sign(rng: np.random.Generator) -> None:
+    # With a PIP range on both sides of 0, B and -B reach the same distance.
+    ranges = {"index_pip": (-0.5, 1.8)}
+    model = HandModel.default(coupling=1.0, joint_ranges=ranges)
+    q = np.clip(np.zeros(20), *model.limits.T)
+    q[JOINT_INDEX["index_mcp_flex"]] = 0.3
+    q[JOINT_INDEX["index_pip"]], q[JOINT_INDEX["index_dip"]] = -0.3, -0.3
+    pose = HandPose("right", np.eye(4), q)
+    tips = model.forward(pose)[TIPS]
+    plain = model.inverse(tips, np.eye(4))
+    assert plain.angle("index_pip") == pytest.approx(0.3, abs=1e-9)  # the flexed root
+    assert plain.residuals[1] < 1e-12  # ... which reaches the tip as well
+    near = model.inverse(tips, np.eye(4), previous=pose)
+    assert near.angle("index_pip") == pytest.approx(-0.3, abs=1e-9)
+    assert np.allclose(near.angles, q, atol=1e-9)
+    batch = model.inverse_batch(tips[None], np.eye(4)[None], previous=q[None])
+    assert np.allclose(batch.angles[0], q, atol=1e-9)
+
+
+def test_inverse_keypoints_recovers_palm_and_angles(rng: np.random.Generator) -> None:
+    model = HandModel.default()
+    wrist = random_rigid(rng, 200)
+    q = model.random_angles(rng, 200)
+    kp = model.forward_batch(wrist, q)
+    for finger_plane in (True, False):
+        res = model.inverse_keypoints_batch(kp, finger_plane=finger_plane)
+        assert np.allclose(res.palm_poses, wrist, atol=1e-12)
+        assert np.max(np.abs(res.angles - q)) < 1e-8
+    one = model.inverse_keypoints(kp[3])
+    assert np.allclose(one.wrist_pose, wrist[3], atol=1e-12)
+    assert np.allclose(one.angles, q[3], atol=1e-8)
+
+
+def test_left_hand_mirror_round_trip(rng: np.random.Generator) -> None:
+    right, left = HandModel.default(), HandModel.default(side="left")
+    wrist = random_rigid(rng, 500)
+    q = left.random_angles(rng, 500)
+    kp_left = left.forward_batch(wrist, q)
+    res = left.inverse_keypoints_batch(kp_left)
+    assert np.allclose(res.palm_poses, wrist, atol=1e-12)
+    assert np.max(np.abs(res.angles - q)) < 1e-8
+    # The left keypoints are the right ones mirrored in the hand frame: mirroring them
+    # back gives the right hand the same angles.
+    hand_left = left.forward_hand(q)
+    res_r = right.inverse_keypoints_batch(hand_left * [-1.0, 1.0, 1.0])
+    assert np.max(np.abs(res_r.angles - q)) < 1e-8
+    one = left.inverse(kp_left[0][TIPS], wrist[0])
+    assert one.side == "left" and np.allclose(one.angles, q[0], atol=1e-8)
+
+
+@pytest.mark.parametrize("finger_plane", [True, False])
+def test_real_keypoints_within_ranges(real_keypoints: np.ndarray, finger_plane: bool) -> None:
+    model = HandModel.default().fit(real_keypoints, "segments")
+    res = model.inverse_keypoints_batch(real_keypoints, finger_plane=finger_plane)
+    assert res.angles.shape == (621, 20) and res.residuals.shape == (621, 5)
+    assert np.all(np.isfinite(res.angles)) and np.all(np.isfinite(res.residuals))
+    assert not model.violations(res.angles).any(), "every frame inside the joint ranges"
+    # MediaPipe's monocular estimates are noisy and of other proportions than any rigid
+    # model; measured (segments fit, finger plane): median 1.4-5.3 mm, p95 11-46 mm.
+    median = np.median(res.residuals, axis=0)
+    assert np.all(median < 0.008), dict(zip(FINGERS, median, strict=True))
+    assert np.median(res.residuals[:, 1:3]) < 0.003  # index and middle
+    # A clamped tip is one that needed a joint at its limit.
+    assert np.all(res.joint_clamped.reshape(-1, 5, 4).any(-1)[res.clamped])
+    assert JOINT_NAMES[JOINT_INDEX["ring_pip"]] == "ring_pip"
