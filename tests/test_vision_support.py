@@ -15,8 +15,16 @@ from handbridge.hand import BONES, TIP_INDICES, HandModel
 from handbridge.stereo import StereoFrame, StereoRig, default_rig
 
 SKIN_TONES_BGR = ((120, 150, 215), (95, 125, 185), (70, 95, 150), (150, 180, 230))
-NONSKIN_BGR = ((200, 120, 40), (60, 160, 60), (160, 160, 40), (180, 60, 150), (90, 90, 90),
-               (230, 230, 230), (30, 30, 30), (200, 200, 120))
+NONSKIN_BGR = (
+    (200, 120, 40),
+    (60, 160, 60),
+    (160, 160, 40),
+    (180, 60, 150),
+    (90, 90, 90),
+    (230, 230, 230),
+    (30, 30, 30),
+    (200, 200, 120),
+)
 
 
 def background(rng: np.random.Generator, h: int, w: int, kind: str = "plain") -> np.ndarray:
@@ -79,8 +87,13 @@ def draw_hand(
     return m
 
 
-def hand_pose_facing(model: HandModel, depth: float = 0.55, angles: np.ndarray | None = None,
-                     offset: tuple[float, float] = (0.0, 0.0), roll: float = 0.0) -> np.ndarray:
+def hand_pose_facing(
+    model: HandModel,
+    depth: float = 0.55,
+    angles: np.ndarray | None = None,
+    offset: tuple[float, float] = (0.0, 0.0),
+    roll: float = 0.0,
+) -> np.ndarray:
     """A wrist pose (4, 4) in the left camera frame: palm toward the camera, fingers up."""
     # hand z (fingers) -> camera -y (up); the palm (volar) side faces the camera
     z = np.array([0.0, -1.0, 0.0])
@@ -123,7 +136,9 @@ def render_pair(
 def test_render_pair_draws_the_hand_where_it_projects(rng: np.random.Generator) -> None:
     rig = default_rig()
     model = HandModel.default()
-    frame, kp, (ml, mr) = render_pair(rig, model, hand_pose_facing(model), model.neutral_pose().angles, rng)
+    frame, kp, (ml, mr) = render_pair(
+        rig, model, hand_pose_facing(model), model.neutral_pose().angles, rng
+    )
     uvl, uvr = rig.project(kp)
     for uv, m in ((uvl, ml), (uvr, mr)):
         r = np.round(uv).astype(int)

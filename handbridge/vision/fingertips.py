@@ -15,7 +15,7 @@ Contours follow `contours` conventions (positive signed area, uniform arc spacin
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -36,6 +36,7 @@ class FingertipConfig:
         axis_scale: arc distance (multiples of r) of the two points whose midpoint marks
             the finger axis behind the tip.
         max_tips: at most this many candidates (five fingers).
+        combine: how scales combine in the k-curvature ("min" as in the thesis, or "max").
     """
 
     scales: tuple[float, ...] = (3.0, 4.0, 5.0)
@@ -44,6 +45,7 @@ class FingertipConfig:
     fit_half_arc: float = 1.25
     axis_scale: float = 4.0
     max_tips: int = 5
+    combine: Literal["min", "max"] = "min"
 
     def __post_init__(self) -> None:
         if not self.scales or min(self.scales) <= 0:
@@ -87,15 +89,20 @@ class TipCandidates(NamedTuple):
         return TipCandidates(*(np.asarray(f)[s] for f in self))
 
 
-def k_curvature(contour: ArrayLike, ks: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+def k_curvature(
+    contour: ArrayLike, ks: ArrayLike, combine: Literal["min", "max"] = "min"
+) -> tuple[np.ndarray, np.ndarray]:
     """Multi-scale k-curvature of a closed contour.
 
     Args:
         contour: (N, 2) [px] positively oriented closed contour.
         ks: (S,) integer offsets in samples.
+        combine: "min": the least sharp scale counts and a point must be convex at every
+            scale (the thesis); "max": the sharpest convex scale counts (finds tips of
+            fingers that touch their neighbours, whose valleys are shallow).
     Returns:
-        sharpness (N,) min over scales of cos(angle(p_{i-k} - p_i, p_{i+k} - p_i)), and
-        convex (N,) bool (left turn at every scale).
+        sharpness (N,) cos(angle(p_{i-k} - p_i, p_{i+k} - p_i)) combined over scales,
+        and convex (N,) bool.
     """
     p = np.asarray(contour, dtype=np.float64)
     n = len(p)
@@ -107,7 +114,10 @@ def k_curvature(contour: ArrayLike, ks: ArrayLike) -> tuple[np.ndarray, np.ndarr
         np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2), 1e-12
     )
     cross = -(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])  # (p_i - p_{i-k}) x (p_{i+k} - p_i)
-    return cos.min(axis=0), (cross > 0).all(axis=0)
+    if combine == "min":
+        return cos.min(axis=0), (cross > 0).all(axis=0)
+    c = np.where(cross > 0, cos, -1.0)
+    return c.max(axis=0), (cross > 0).any(axis=0)
 
 
 def fit_circles(
@@ -165,7 +175,7 @@ def detect_fingertips(
     ks = np.unique(np.maximum(np.round(np.asarray(cfg.scales) * r), 2).astype(int))
     if n < 4 * int(ks.max()) + 4:
         return TipCandidates.empty()
-    sharp, convex = k_curvature(p, ks)
+    sharp, convex = k_curvature(p, ks, cfg.combine)
     score = np.where(convex, sharp, -2.0)
     sep = max(int(round(cfg.min_separation * r)), 3)
     peak = (score >= maximum_filter1d(score, size=2 * sep + 1, mode="wrap")) & (

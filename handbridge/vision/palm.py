@@ -35,13 +35,17 @@ class PalmConfig:
 
     Attributes:
         rim_centroid: (3,) centroid of the palm rim in the hand frame, in units of the
-            hand length (x, y, z); from the hand model's palm outline (calibrated on
-            synthetic renders of the ``random`` sequence, never on evaluated ones).
+            hand length (x, y, z). Measured once on renders of an open hand facing the
+            cameras (the ``waving`` sequence, 10 frames): the mean offset between the
+            rim centroid and the true wrist, expressed in the true hand frame.
+        contour_centroid: (3,) centroid of the whole hand contour in the hand frame, in
+            hand lengths (used by the coarse frame when the palm cannot be measured).
         min_rim_points: fewest rim points for an orientation measurement.
         min_tip_spread: least index-little tip distance [m] to measure y from the tips.
     """
 
-    rim_centroid: tuple[float, float, float] = (0.0, -0.02, 0.25)
+    rim_centroid: tuple[float, float, float] = (0.025, -0.034, 0.184)
+    contour_centroid: tuple[float, float, float] = (0.0, 0.0, 0.5)
     min_rim_points: int = 20
     min_tip_spread: float = 0.025
 
@@ -97,6 +101,7 @@ def estimate_palm(
     hand_length: float,
     previous: np.ndarray | None = None,
     config: PalmConfig | None = None,
+    tip_line: ArrayLike | None = None,
 ) -> PalmEstimate:
     """The palm pose from fingertips and the triangulated palm rim.
 
@@ -107,6 +112,9 @@ def estimate_palm(
         hand_length: [m] of the tracked hand.
         previous: (4, 4) last palm pose, for the sign of z and as a fallback.
         config: geometry.
+        tip_line: (3,) the direction `knuckle_direction` gives for the model's own tips
+            in the hand frame (open hand); its tilt out of y is removed from the
+            measured direction. None keeps the measured direction.
     """
     cfg = config or PalmConfig()
     t = np.asarray(tips, dtype=np.float64)
@@ -129,16 +137,25 @@ def estimate_palm(
     q = r - centre
     cov = q.T @ q / len(q)
     if y is None:
-        if previous is not None and np.isfinite(previous).all():
-            y = previous[:3, 1].copy()
-            confidence = 0.3
-        else:
-            return PalmEstimate(nan, 0.0, False)
-    # least-spread direction of the rim in the plane normal to y
-    basis = np.linalg.svd(np.eye(3) - np.outer(y, y))[0][:, :2]  # (3, 2) orthonormal
-    c2 = basis.T @ cov @ basis
-    w, v = np.linalg.eigh(c2)
-    x = _unit(basis @ v[:, 0])
+        return PalmEstimate(nan, 0.0, False)
+    # least-spread direction of the rim in the plane normal to y; then undo the tilt of
+    # the tip line (fingers differ in length) with the model's tip line, and repeat
+    u = y
+    for _ in range(2):
+        basis = np.linalg.svd(np.eye(3) - np.outer(y, y))[0][:, :2]  # (3, 2) orthonormal
+        w, v = np.linalg.eigh(basis.T @ cov @ basis)
+        x = _unit(basis @ v[:, 0])
+        if tip_line is None:
+            break
+        d0 = np.asarray(tip_line, dtype=np.float64)
+        phi = float(np.arctan2(d0[2], d0[1]))
+        up = _unit(u - x * float(u @ x))
+        # orient x so that z = x cross y points toward the fingers before the correction
+        z0 = np.cross(x, up)
+        fingers0 = t[1:5][known[1:5]]
+        if len(fingers0) and float(np.mean((fingers0 - centre) @ z0)) < 0:
+            x = -x
+        y = _unit(np.cos(phi) * up - np.sin(phi) * np.cross(x, up))
     elong = float(np.sqrt(max(w[1], 0.0) / max(w[0], 1e-12)))
     if elong < 1.3:
         confidence *= 0.5
@@ -154,3 +171,114 @@ def estimate_palm(
     pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, y, z
     pose[:3, 3] = centre - pose[:3, :3] @ (np.asarray(cfg.rim_centroid) * hand_length)
     return PalmEstimate(pose, confidence, True)
+
+
+class CoarseFrame(NamedTuple):
+    """A first hand frame from the whole triangulated contour (see `coarse_frame`).
+
+    Attributes:
+        rotation: (3, 3) columns x, y, z of the hand frame in the camera frame.
+        centre: (3,) [m] centroid of the contour points.
+        thumb: index into the given tips of the thumb, or -1 when none stands out.
+    """
+
+    rotation: np.ndarray
+    centre: np.ndarray
+    thumb: int
+
+
+def coarse_frame(
+    contour3d: ArrayLike, tips: ArrayLike, side: str, hand_length: float
+) -> CoarseFrame | None:
+    """Hand axes from the 3D contour's principal axes and unordered fingertips.
+
+    The hand is longest along z (wrist to fingers) and thinnest along x (palm normal):
+    the contour's first and last principal axes. z points toward the fingertips; the
+    thumb, when one tip lies clearly proximal (small z) and to the side of the others,
+    marks +y; otherwise the palm is assumed to face the camera (x toward the camera for
+    a right hand, away from it for a left one).
+
+    Args:
+        contour3d: (M, 3) [m] triangulated hand contour.
+        tips: (K, 3) [m] fingertips, unordered (NaN rows ignored).
+        side: "right" or "left".
+        hand_length: [m].
+    """
+    c = np.asarray(contour3d, dtype=np.float64).reshape(-1, 3)
+    c = c[np.isfinite(c).all(axis=1)]
+    t = np.asarray(tips, dtype=np.float64).reshape(-1, 3)
+    ok = np.isfinite(t).all(axis=1)
+    if len(c) < 20 or not ok.any():
+        return None
+    centre = np.median(c, axis=0)
+    d = np.linalg.norm(c - centre, axis=1)
+    c = c[d <= 3.0 * np.median(d) + 1e-6]
+    centre = c.mean(axis=0)
+    w, v = np.linalg.eigh(np.cov((c - centre).T))
+    z, x = v[:, 2], v[:, 0]
+    tt = t[ok]
+    if float(np.mean((tt - centre) @ z)) < 0:
+        z = -z
+    y = np.cross(z, x)
+    thumb = -1
+    if len(tt) >= 2:
+        along = (tt - centre) @ z
+        across = (tt - centre) @ y
+        k = int(np.argmin(along))
+        rest = np.delete(np.arange(len(tt)), k)
+        gap = float(along[rest].min() - along[k])
+        if gap > 0.15 * hand_length:
+            thumb = int(np.flatnonzero(ok)[k])
+            if across[k] < float(np.mean(across[rest])):
+                y = -y
+    if thumb < 0:
+        # palm toward the camera: the palm (volar) normal points to the camera centre
+        volar = np.cross(y, z) * (1.0 if side == "right" else -1.0)
+        if float(volar @ (-centre)) < 0:
+            y = -y
+    x = np.cross(y, z)
+    return CoarseFrame(np.column_stack([x, y, z]), centre, thumb)
+
+
+def identify_by_frame(
+    tips: ArrayLike, frame: CoarseFrame, base_y: ArrayLike
+) -> np.ndarray:
+    """Finger identities of unordered tips from their y coordinate in a hand frame.
+
+    Fingers flex in planes normal to the hand's y axis, so a tip's y is close to its
+    finger base's. The thumb (if `frame.thumb` >= 0) is fixed; the other tips are given
+    the order-preserving choice of fingers (index..little) whose base y values, shifted
+    by the best common offset, fit the tips' y best.
+
+    Args:
+        tips: (K, 3) [m]; base_y: (5,) [m] the base (MCP) y of each finger, FINGERS order.
+    Returns:
+        (K,) finger index 0..4 per tip, or -1.
+    """
+    from itertools import combinations
+
+    t = np.asarray(tips, dtype=np.float64).reshape(-1, 3)
+    by = np.asarray(base_y, dtype=np.float64)
+    out = np.full(len(t), -1)
+    ok = np.isfinite(t).all(axis=1)
+    if frame.thumb >= 0:
+        out[frame.thumb] = 0
+        ok[frame.thumb] = False
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
+        return out
+    idx = idx[: 4]
+    y = (t[idx] - frame.centre) @ frame.rotation[:, 1]
+    order = np.argsort(-y)  # index side (+y) first
+    ys = y[order]
+    best, best_cost = None, np.inf
+    for combo in combinations(range(1, 5), len(ys)):
+        b = by[list(combo)]
+        # common offset, pulled toward 0 (the contour centre lies near the middle finger)
+        off = float(np.sum(ys - b) / (len(ys) + 1))
+        cost = float(np.sum((ys - b - off) ** 2) + off**2)
+        if cost < best_cost:
+            best, best_cost = combo, cost
+    if best is not None:
+        out[idx[order]] = np.asarray(best)
+    return out

@@ -32,7 +32,15 @@ from handbridge.vision.filters import FilterConfig, PointFilter, frame_from_poin
 from handbridge.vision.fingertips import FingertipConfig, TipCandidates, detect_fingertips, order_five
 from handbridge.vision.matching import MatchConfig, match_contours, resample_count
 from handbridge.vision.observation import HandObservation, ViewData
-from handbridge.vision.palm import PalmConfig, estimate_palm
+from handbridge.vision.palm import (
+    CoarseFrame,
+    PalmConfig,
+    PalmEstimate,
+    coarse_frame,
+    estimate_palm,
+    identify_by_frame,
+    knuckle_direction,
+)
 from handbridge.vision.skin import AdaptiveSkin, SkinConfig, SkinModel, hysteresis
 from handbridge.vision.tracking import StereoBlobTracker, TrackingConfig
 
@@ -162,6 +170,11 @@ class HandTracker:
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._tip_radii = np.asarray(self.model.finger_radii, dtype=np.float64)
         self._kernels: dict[int, np.ndarray] = {}
+        self._base_y = np.asarray(self.model.base_positions, dtype=np.float64)[:, 1]
+        kp = self.model.forward(self.model.neutral_pose())  # hand frame (identity wrist)
+        self._tip_line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
+        self._tip_ids_l = np.full(5, -1)
+        self._tip_ids_r = np.full(5, -1)
 
     def reset(self) -> None:
         """Forget the track, the filters and the skin adaptation."""
@@ -320,15 +333,24 @@ class HandTracker:
         timings["triangulation"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
-        tips3d, seen = self._identify(tips3d, seen, vl, tips_l, tips_r, t)
+        tips3d, seen, coarse = self._identify(tips3d, seen, vl, tips_l, tips_r, t, contour3d)
         # palm rim: matched left samples on the palm, with valid 3D
         rim_mask = self._palm_rim(vl, depth, 0)[match.left_index[good]] if good.sum() else np.zeros(0, bool)
         rim = contour3d[rim_mask] if len(contour3d) else np.zeros((0, 3))
         known = seen | self.tip_filter.initialised
         tips_for_palm = np.where(seen[:, None], tips3d, self.tip_filter.x)
         palm = estimate_palm(
-            tips_for_palm, known, rim, self.model.hand_length, self._palm_prev, cfg.palm
+            tips_for_palm, known, rim, self.model.hand_length, self._palm_prev, cfg.palm,
+            self._tip_line,
         )
+        if not palm.valid and coarse is not None:
+            pose = np.eye(4)
+            pose[:3, :3] = coarse.rotation
+            pose[:3, 3] = coarse.centre - coarse.rotation @ (
+                np.asarray(cfg.palm.contour_centroid) * self.model.hand_length
+            )
+            palm = PalmEstimate(pose, 0.2, True)
+            flags.append("palm_unreliable")
         timings["palm"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -437,8 +459,10 @@ class HandTracker:
         tips_l: np.ndarray,
         tips_r: np.ndarray,
         t: float,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Put the measured tips in FINGERS order: (5, 3) and (5,) seen."""
+        contour3d: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, CoarseFrame | None]:
+        """Put the measured tips in FINGERS order: (5, 3), (5,) seen, and the coarse
+        frame when it was needed."""
         out = np.full((5, 3), np.nan)
         seen = np.zeros(5, bool)
         pred = self.tip_filter.predict(t) if self.config.filter_tips else self.tip_filter.x.copy()
@@ -451,13 +475,27 @@ class HandTracker:
             self._tip_ids_l = five
             self._tip_ids_r = tips_r[five]
             self._tip_identity = "order"
-            return self._swap_if_needed(out, seen)
+            o, sn = self._swap_if_needed(out, seen)
+            return o, sn, None
         # fewer tips: identities from the predicted (filtered) 3D tips
         use = np.flatnonzero(valid)
         self._tip_ids_l = np.full(5, -1)
         self._tip_ids_r = np.full(5, -1)
-        if len(use) == 0 or not have_pred.any():
-            return out, seen
+        coarse = coarse_frame(contour3d, tips3d[use], self.config.side, self.model.hand_length)
+        if len(use) == 0:
+            return out, seen, coarse
+        if not have_pred.any():
+            # identities from the coarse frame only when the thumb anchors them
+            if coarse is None or coarse.thumb < 0 or len(use) < 3:
+                return out, seen, coarse
+            ids = identify_by_frame(tips3d[use], coarse, self._base_y)
+            for r, c in enumerate(ids.tolist()):
+                if c >= 0 and not seen[c]:
+                    out[c] = tips3d[use[r]]
+                    seen[c] = True
+                    self._tip_ids_l[c] = use[r]
+                    self._tip_ids_r[c] = tips_r[use[r]]
+            return out, seen, coarse
         p = np.where(have_pred[:, None], pred, 1e3)
         d = np.linalg.norm(tips3d[use][:, None, :] - p[None, :, :], axis=2)
         cost = np.where(d <= self.config.max_tip_jump, d, 1e9)
@@ -468,7 +506,7 @@ class HandTracker:
                 seen[c] = True
                 self._tip_ids_l[c] = use[r]
                 self._tip_ids_r[c] = tips_r[use[r]]
-        return out, seen
+        return out, seen, coarse
 
     def _swap_if_needed(self, tips: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The contour order gives thumb..little or its reverse only by the gap rule; the

@@ -1,0 +1,160 @@
+"""HandTracker end to end on drawn stereo pairs: accuracy, identities, bad input, loss."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_vision_fingertips import spread_angles
+from test_vision_support import SKIN_TONES_BGR, draw_hand, hand_pose_facing, render_pair
+
+from handbridge.errors import ConfigError, VisionError
+from handbridge.hand import TIP_INDICES, HandModel
+from handbridge.stereo import StereoFrame, default_rig
+from handbridge.vision import HandTracker, SkinModel, TrackerConfig
+
+
+@pytest.fixture(scope="module")
+def skin() -> SkinModel:
+    """A skin model trained on drawn hands (the shipped one is trained on renders)."""
+    rng = np.random.default_rng(1)
+    rig = default_rig()
+    model = HandModel.default()
+    samples = []
+    for i in range(6):
+        fr, _, (ml, mr) = render_pair(
+            rig,
+            model,
+            hand_pose_facing(model, offset=(0.02 * (i - 3), 0.0)),
+            spread_angles(model),
+            rng,
+            bg=("plain", "clutter")[i % 2],
+            colour=SKIN_TONES_BGR[i % len(SKIN_TONES_BGR)],
+        )
+        samples += [(fr.left, ml), (fr.right, mr)]
+    return SkinModel.train(samples)
+
+
+def _sequence(
+    rng: np.random.Generator, n: int, bg: str = "clutter"
+) -> list[tuple[StereoFrame, np.ndarray]]:
+    rig = default_rig()
+    model = HandModel.default()
+    out = []
+    for i in range(n):
+        pose = hand_pose_facing(model, offset=(0.004 * i, -0.002 * i))
+        fr, kp, _ = render_pair(
+            rig, model, pose, spread_angles(model), rng, bg=bg, index=i, t=i / 15
+        )
+        out.append((fr, kp))
+    return out
+
+
+@pytest.mark.parametrize("method", ["dtw", "icp"])
+def test_tracks_five_tips_and_the_palm(
+    rng: np.random.Generator, skin: SkinModel, method: str
+) -> None:
+    tracker = HandTracker(default_rig(), TrackerConfig(method=method), skin=skin)
+    errs, seen_all = [], []
+    obs = None
+    for fr, kp in _sequence(rng, 5):
+        obs = tracker.observe(fr)
+        assert obs.has_hand
+        seen_all.append(obs.all_tips_seen)
+        errs.append(np.linalg.norm(obs.tips - kp[list(TIP_INDICES)], axis=1))
+    assert obs is not None and all(seen_all)
+    e = np.concatenate(errs)
+    assert np.median(e) < 5e-3, e
+    assert obs.track_id == 0 and obs.side == "right"
+    # the palm pose serves the IK: the model's own inverse accepts it
+    pose = tracker.model.inverse(obs.tips, obs.palm_pose)
+    assert np.isfinite(pose.angles).all()
+    assert set(obs.timings) >= {"skin_blobs", "matching", "palm", "total"}
+
+
+def test_no_hand_gives_a_no_hand_observation(rng: np.random.Generator, skin: SkinModel) -> None:
+    tracker = HandTracker(default_rig(), skin=skin)
+    img = np.full((480, 640, 3), (150, 120, 100), np.uint8)
+    obs = tracker.observe(StereoFrame(img, img.copy(), 0.0, 0.0, 0))
+    assert not obs.has_hand and "no_hand" in obs.flags and np.isnan(obs.palm_pose).all()
+
+
+def test_bad_images_raise_vision_errors(skin: SkinModel) -> None:
+    tracker = HandTracker(default_rig(), skin=skin)
+    good = np.zeros((480, 640, 3), np.uint8)
+    cases = [
+        (np.zeros((240, 320, 3), np.uint8), "320x240 but the rig's left camera is 640x480"),
+        (np.zeros((480, 640), np.uint8), "grayscale"),
+        (np.zeros((480, 640, 4), np.uint8), "BGRA"),
+        (np.zeros((0, 0, 3), np.uint8), "empty"),
+        (np.full((480, 640, 3), np.nan), "NaN"),
+        (np.zeros((480, 640, 3), np.float32), "dtype float32"),
+        ("left.png", "numpy array"),
+    ]
+    for bad, msg in cases:
+        with pytest.raises(VisionError, match=msg):
+            tracker.observe(StereoFrame(bad, good, 0.0, 0.0, 0))  # type: ignore[arg-type]
+    with pytest.raises(VisionError, match="neither"):
+        tracker.observe(StereoFrame(None, None, 0.0, 0.0, 0))  # type: ignore[arg-type]
+
+
+def test_missing_right_image_is_flagged_not_a_crash(
+    rng: np.random.Generator, skin: SkinModel
+) -> None:
+    tracker = HandTracker(default_rig(), skin=skin)
+    seq = _sequence(rng, 3)
+    tracker.observe(seq[0][0])
+    fr = seq[1][0]
+    obs = tracker.observe(StereoFrame(fr.left, None, fr.t_left, fr.t_right, 1))  # type: ignore[arg-type]
+    assert not obs.has_hand and "missing_frame" in obs.flags
+    obs = tracker.observe(seq[2][0])  # and the track goes on
+    assert obs.has_hand and obs.track_id == 0
+
+
+def test_two_hands_are_flagged(rng: np.random.Generator, skin: SkinModel) -> None:
+    rig = default_rig()
+    model = HandModel.default()
+    fr, _, _ = render_pair(
+        rig, model, hand_pose_facing(model, offset=(-0.12, 0)), spread_angles(model), rng
+    )
+    # a second hand further right in both images
+    pose2 = hand_pose_facing(model, offset=(0.1, 0.0))
+    from handbridge.hand import HandPose
+
+    kp2 = model.forward(
+        HandPose("right", pose2, spread_angles(model), np.zeros(5), np.zeros(5, bool))
+    )
+    draw_hand(fr.left, kp2, rig.left.K, model, SKIN_TONES_BGR[0])
+    draw_hand(fr.right, kp2 @ rig.R.T + rig.T, rig.right.K, model, SKIN_TONES_BGR[0])
+    obs = HandTracker(rig, skin=skin).observe(fr)
+    assert "two_hands" in obs.flags
+
+
+def test_hand_leaving_the_view_is_flagged(rng: np.random.Generator, skin: SkinModel) -> None:
+    rig = default_rig()
+    model = HandModel.default()
+    tracker = HandTracker(rig, skin=skin)
+    flags = []
+    for i, dx in enumerate(np.arange(0.0, 0.56, 0.04)):
+        fr, kp, _ = render_pair(
+            rig,
+            model,
+            hand_pose_facing(model, offset=(dx, 0)),
+            spread_angles(model),
+            rng,
+            index=i,
+            t=i / 15,
+        )
+        obs = tracker.observe(fr)
+        flags.append(obs.flags)
+        if obs.has_hand and "leaving_view" not in obs.flags:
+            err = np.linalg.norm(obs.tips - kp[list(TIP_INDICES)], axis=1)[obs.tips_seen]
+            assert (err < 0.02).all()
+    assert any("leaving_view" in f for f in flags)
+    assert "no_hand" in flags[-1]
+
+
+def test_config_is_validated() -> None:
+    with pytest.raises(ConfigError, match="'dtw', 'icp'"):
+        TrackerConfig(method="orb")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="'left', 'right'"):
+        TrackerConfig(side="both")  # type: ignore[arg-type]
