@@ -122,7 +122,8 @@ class FrameResult:
             command ever (the robot then keeps its start pose).
         state: the `SimState`, None without a simulation.
         safety: what the safety filter did ("tracking", "holding", "easing", "neutral").
-        timings: stage -> seconds this frame [s] (keys from `STAGES` plus ``wait``).
+        timings: stage -> seconds this frame [s] (keys from `STAGES` plus ``wait``;
+            ``sim`` only with a simulator).
         latency: frame arrival to robot command [s].
     """
 
@@ -404,7 +405,9 @@ class Pipeline:
         if self.simulator is not None:
             state = self.simulator.step(command.as_dict() if command is not None else None)
         t5 = clock()
-        timings.update(track=t1 - t0, ik=t2 - t1, retarget=t3 - t2, safety=t4 - t3, sim=t5 - t4)
+        timings.update(track=t1 - t0, ik=t2 - t1, retarget=t3 - t2, safety=t4 - t3)
+        if self.simulator is not None:
+            timings["sim"] = t5 - t4
         result = FrameResult(frame, observation, pose, raw, command, state, mode, timings, latency)
         for sink in self.sinks:
             sink.consume(result)

@@ -195,7 +195,9 @@ _PUBLISHER = textwrap.dedent(
 
 def test_two_processes_over_loopback() -> None:
     url = f"tcp://127.0.0.1:{_free_port()}"
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])
+    )
     proc = subprocess.Popen(
         [sys.executable, "-c", _PUBLISHER, url], stdout=subprocess.PIPE, text=True, env=env
     )

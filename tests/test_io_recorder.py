@@ -231,7 +231,9 @@ _KILLED_WRITER = textwrap.dedent(
 
 def test_capture_killed_with_sigkill_reads_back(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])
+    )
     proc = subprocess.Popen(
         [sys.executable, "-c", _KILLED_WRITER, str(path)],
         stdout=subprocess.PIPE,

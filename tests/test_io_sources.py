@@ -17,6 +17,7 @@ from handbridge.io.sources import (
     VideoSource,
     open_source,
 )
+from handbridge.stereo.frame import StereoFrame
 
 
 def _image(value: int, w: int = 32, h: int = 24) -> np.ndarray:
@@ -287,6 +288,20 @@ def test_camera_unsynchronisable_and_open_errors() -> None:
         CameraSource(
             0, 1, sync_threshold=-1.0, capture_factory=lambda d: FakeCapture([_image(0)], [0.0])
         )
+
+
+def test_playback_cameras_need_pairing_and_end_cleanly() -> None:
+    from handbridge.io.sources import PlaybackCameras
+
+    frames = [StereoFrame(_image(i), _image(100 + i), i / 15, i / 15, i) for i in range(6)]
+    cams = PlaybackCameras(frames, 15.0, (32, 24))
+    source = CameraSource(0, 1, timestamps="device", capture_factory=cams.capture)
+    got = list(source)
+    assert [int(f.left[0, 0, 0]) for f in got] == list(range(6))
+    assert [int(f.right[0, 0, 0]) for f in got] == [100 + i for i in range(6)]
+    assert source.stats.dropped_right == 1  # the stale first right frame
+    assert all(f.skew == pytest.approx(0.003) for f in got)
+    assert "stopped delivering" in (source.end_reason or "")
 
 
 def test_real_camera_that_does_not_exist() -> None:

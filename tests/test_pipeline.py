@@ -162,6 +162,7 @@ def test_stages_run_in_order_and_are_timed() -> None:
     model = HandModel.default()
     for r, (_, truth) in zip(results, world, strict=True):
         assert set(r.timings) == {"wait", "track", "ik", "retarget", "safety", "sim", "sinks"}
+        assert r.timings["sim"] >= 0
         assert all(v >= 0 for v in r.timings.values()) and r.latency > 0
         if r.pose is not None:
             # exact tips and palm: the IK recovers the fingertips (closed form)

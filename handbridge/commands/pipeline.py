@@ -96,77 +96,6 @@ def _check_frames(frames: int | None) -> None:
         raise ConfigError(f"--frames must be >= 1, got {frames}")
 
 
-class _RenderedCameras:
-    """Two fake cameras playing a rendered sequence, like two free-running cameras.
-
-    The right camera delivers one stale frame first and lags the left by 3 ms, so the
-    timestamp pairing of `CameraSource` has to drop a frame; when the sequence ends both
-    cameras "disconnect".
-    """
-
-    def __init__(self, source: Any):
-        self.source = source
-        self.frames = iter(source)
-        self.current: Any = None
-        self.fps = float(source.config.fps)
-
-    def capture(self, device: int | str) -> Any:
-        return _RenderedCapture(self, 0 if int(device) == 0 else 1)
-
-
-class _RenderedCapture:
-    def __init__(self, cameras: _RenderedCameras, side: int):
-        self.cameras, self.side = cameras, side
-        self.stale = side == 1
-        self.image: Any = None
-        self.t = 0.0
-        self.open = True
-
-    def isOpened(self) -> bool:
-        return self.open
-
-    def grab(self) -> bool:
-        cams = self.cameras
-        if self.side == 0:
-            cams.current = next(cams.frames, None)
-            frame = cams.current
-            if frame is None:
-                return False
-            self.image, self.t = frame.left, frame.t_left
-            return True
-        frame = cams.current
-        if frame is None:
-            return False
-        if self.stale:
-            self.stale = False
-            self.image, self.t = frame.right, frame.t_right - 1.0 / cams.fps
-            return True
-        self.image, self.t = frame.right, frame.t_right + 0.003
-        return True
-
-    def retrieve(self) -> tuple[bool, Any]:
-        return (self.image is not None), (None if self.image is None else self.image.copy())
-
-    def get(self, prop: int) -> float:
-        import cv2
-
-        rig = self.cameras.source.rig
-        cam = rig.left if self.side == 0 else rig.right
-        if prop == cv2.CAP_PROP_FRAME_WIDTH:
-            return float(cam.width)
-        if prop == cv2.CAP_PROP_FRAME_HEIGHT:
-            return float(cam.height)
-        if prop == cv2.CAP_PROP_POS_MSEC:
-            return self.t * 1e3
-        return 0.0
-
-    def set(self, prop: int, value: float) -> bool:
-        return False
-
-    def release(self) -> None:
-        self.open = False
-
-
 def _synthetic(args: argparse.Namespace, rig: Any, sequence: str, frames: int) -> Any:
     from handbridge.pipeline import require
 
@@ -185,7 +114,7 @@ def _synthetic(args: argparse.Namespace, rig: Any, sequence: str, frames: int) -
 
 def _open_input(args: argparse.Namespace, rig: Any) -> Any:
     """The frame source the command-line options ask for."""
-    from handbridge.io.sources import CameraSource, open_source
+    from handbridge.io.sources import CameraSource, PlaybackCameras, open_source
 
     chosen = [bool(args.inputs), bool(args.synthetic), bool(args.camera), args.fake_camera]
     if sum(chosen) != 1:
@@ -197,7 +126,10 @@ def _open_input(args: argparse.Namespace, rig: Any) -> Any:
     if args.synthetic:
         return _synthetic(args, rig, args.synthetic, frames or DEMO_FRAMES)
     if args.fake_camera:
-        cameras = _RenderedCameras(_synthetic(args, rig, "waving", frames or 45))
+        synthetic = _synthetic(args, rig, "waving", frames or 45)
+        cameras = PlaybackCameras(
+            synthetic, synthetic.config.fps, (rig.left.width, rig.left.height)
+        )
         return CameraSource(
             0,
             1,
@@ -332,6 +264,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     _source_options(t)
     t.add_argument("--record", type=Path, default=None, help="also capture to this .mcap")
+    t.add_argument("--images", choices=("png", "jpeg", "none"), default="png")
     t.add_argument("--video", type=Path, default=None, help="video when there is no viewer")
     t.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -572,6 +505,14 @@ def _run_loop(args: argparse.Namespace, loop: Any, source: Any, sinks: list[Any]
     return pipe.report()
 
 
+def _capture(args: argparse.Namespace) -> Any:
+    from handbridge.io.recorder import CaptureConfig
+
+    return CaptureConfig(
+        image_format="jpeg" if args.images == "jpeg" else "png", images=args.images != "none"
+    )
+
+
 def _teleop(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
@@ -599,7 +540,7 @@ def _teleop(args: argparse.Namespace) -> int:
             composer = DemoComposer(loop.rig, loop.ik, (480, 360), _robot_render(loop))
             sinks.append(VideoSink(video, composer, fps=30.0))
         if args.record is not None:
-            sinks.append(CaptureSink(CaptureWriter(args.record, loop.metadata())))
+            sinks.append(CaptureSink(CaptureWriter(args.record, loop.metadata(), _capture(args))))
     except BaseException:
         for sink in sinks:
             sink.close()
@@ -621,7 +562,7 @@ def _record(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    from handbridge.io.recorder import CaptureConfig, CaptureReader, CaptureWriter
+    from handbridge.io.recorder import CaptureReader, CaptureWriter
     from handbridge.pipeline import CaptureSink, build_loop
 
     _check_frames(args.frames)
@@ -635,9 +576,7 @@ def _record(args: argparse.Namespace) -> int:
     except BaseException:
         source.close()
         raise
-    config = CaptureConfig(
-        image_format="jpeg" if args.images == "jpeg" else "png", images=args.images != "none"
-    )
+    config = _capture(args)
     meta = loop.metadata()
     meta["source"] = (
         args.synthetic

@@ -492,7 +492,10 @@ class Subscriber:
 
     def _drop(self, reason: str, detail: str) -> None:
         self._dropped[reason] += 1
-        log.warning("bridge: dropped a message (%s): %s", reason, detail)
+        n = self._dropped[reason]
+        # The first few of each reason are warned about, then only every 1000th.
+        level = logging.WARNING if n <= 3 or n % 1000 == 0 else logging.DEBUG
+        log.log(level, "bridge: dropped a message (%s, %d so far): %s", reason, n, detail)
 
     def _validate(self, frames: list[bytes], received: float) -> BridgeMessage | None:
         size = sum(len(f) for f in frames)

@@ -23,7 +23,7 @@ import logging
 import math
 import re
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -615,6 +615,101 @@ class FakeCapture:
         self._opened = False
 
 
+class PlaybackCameras:
+    """Two stand-in cameras playing stereo frames like two free-running cameras.
+
+    For ``handbridge teleop --fake-camera``, the examples and tests: hand
+    ``capture_factory=cams.capture`` and ``timestamps="device"`` to a `CameraSource`.
+    Each left grab takes the next frame; the right camera first delivers one stale frame
+    (one period early) and then lags the left by ``lag`` [s], so the pairing has to drop
+    a frame; when the frames run out both cameras "disconnect" (grab fails).
+
+    Args:
+        frames: iterable of `StereoFrame`s (consumed lazily: one frame in memory).
+        fps: frame rate [Hz] (sets the stale frame's time).
+        size: (width, height) [px] the cameras report.
+        lag: right camera delay [s].
+    """
+
+    def __init__(
+        self,
+        frames: Iterable[StereoFrame],
+        fps: float,
+        size: tuple[int, int],
+        lag: float = 0.003,
+    ):
+        self._source = frames
+        self._frames = iter(frames)
+        self.current: StereoFrame | None = None
+        self.fps = _check_fps(fps)
+        self.size = (int(size[0]), int(size[1]))
+        self.lag = float(lag)
+
+    def capture(self, device: int | str) -> CaptureLike:
+        """The capture of device 0 (left) or anything else (right)."""
+        return _PlaybackCapture(self, 0 if str(device) == "0" else 1)
+
+    def _next(self) -> StereoFrame | None:
+        self.current = next(self._frames, None)
+        return self.current
+
+    def close(self) -> None:
+        """Close the frame source if it can be closed (called when the left is released)."""
+        close = getattr(self._source, "close", None)
+        if callable(close):
+            close()
+
+
+class _PlaybackCapture:
+    def __init__(self, cameras: PlaybackCameras, side: int):
+        self.cameras, self.side = cameras, side
+        self.stale = side == 1
+        self.image: np.ndarray | None = None
+        self.t = 0.0
+        self.opened = True
+
+    def isOpened(self) -> bool:
+        return self.opened
+
+    def grab(self) -> bool:
+        cams = self.cameras
+        frame = cams._next() if self.side == 0 else cams.current
+        if frame is None or not self.opened:
+            return False
+        if self.side == 0:
+            self.image, self.t = frame.left, frame.t_left
+        elif self.stale:
+            self.stale = False
+            self.image, self.t = frame.right, frame.t_right - 1.0 / cams.fps
+        else:
+            self.image, self.t = frame.right, frame.t_right + cams.lag
+        return True
+
+    def retrieve(self) -> tuple[bool, Any]:
+        if self.image is None:
+            return False, None
+        return True, self.image.copy()
+
+    def get(self, prop: int) -> float:
+        import cv2
+
+        if prop == cv2.CAP_PROP_FRAME_WIDTH:
+            return float(self.cameras.size[0])
+        if prop == cv2.CAP_PROP_FRAME_HEIGHT:
+            return float(self.cameras.size[1])
+        if prop == cv2.CAP_PROP_POS_MSEC:
+            return self.t * 1e3
+        return 0.0
+
+    def set(self, prop: int, value: float) -> bool:
+        return False
+
+    def release(self) -> None:
+        if self.opened and self.side == 0:
+            self.cameras.close()
+        self.opened = False
+
+
 # --------------------------------------------------------------------------- recordings
 
 
@@ -723,6 +818,7 @@ __all__ = [
     "FrameSource",
     "ImageFolderSource",
     "ImagePair",
+    "PlaybackCameras",
     "RecordingSource",
     "VideoSource",
     "open_source",
