@@ -166,3 +166,17 @@ def test_real_keypoints_within_ranges(real_keypoints: np.ndarray, finger_plane: 
     # A clamped tip is one that needed a joint at its limit.
     assert np.all(res.joint_clamped.reshape(-1, 5, 4).any(-1)[res.clamped])
     assert JOINT_NAMES[JOINT_INDEX["ring_pip"]] == "ring_pip"
+
+
+@pytest.mark.parametrize("finger_plane", [True, False])
+def test_single_keypoint_path_matches_batch(real_keypoints: np.ndarray, finger_plane: bool) -> None:
+    for side in ("right", "left"):
+        model = HandModel.default(side=side).fit(real_keypoints, "segments")
+        kp = real_keypoints[::7] * ([-1.0, 1.0, 1.0] if side == "left" else 1.0)
+        batch = model.inverse_keypoints_batch(kp, finger_plane=finger_plane)
+        for i in range(kp.shape[0]):
+            one = model.inverse_keypoints(kp[i], finger_plane=finger_plane)
+            assert np.allclose(one.wrist_pose, batch.palm_poses[i], atol=1e-14)
+            assert np.allclose(one.angles, batch.angles[i], rtol=0, atol=1e-10)
+            assert np.allclose(one.residuals, batch.residuals[i], rtol=0, atol=1e-12)
+            assert np.array_equal(one.clamped, batch.clamped[i])

@@ -650,7 +650,7 @@ def _newton_scalar(
 
 def _pip_scalar(rhs: float, fc: FingerConstants) -> float:
     """`pip_from_reach` for one finger whose reach lies strictly inside the range."""
-    a, b, c, k = fc.a, fc.b, fc.c, fc.k
+    a, b, c, k = fc[0], fc[1], fc[2], fc[3]
     if fc.method == "quadratic":
         p = a * b + b * c
         q0 = a * c + rhs
@@ -745,50 +745,77 @@ def _wrap_scalar(angle: float) -> float:
 
 
 def solve_finger_scalar(
-    lx: float, ly: float, lz: float, fc: FingerConstants, prev: Sequence[float] | None = None
+    lx: float,
+    ly: float,
+    lz: float,
+    fc: FingerConstants,
+    prev: Sequence[float] | None = None,
+    abd_raw: float | None = None,
 ) -> tuple[float, float, float, float, float, bool]:
-    """`solve_fingers` for one finger (tip-only abduction) on floats.
+    """`solve_fingers` for one finger on floats.
+
+    Args:
+        lx, ly, lz: the tip [m] in the finger base frame.
+        fc: the finger's constants (`finger_constants`).
+        prev: optional previous (abd, flex, pip, dip) [rad].
+        abd_raw: the abduction [rad] before clamping when the caller has it from the
+            finger's plane; by default it is the tip's angle about the axis.
 
     Returns:
         ``(abd, flex, pip, dip, residual, clamped)`` [rad, m].
     """
-    sgn = -1.0 if lz < 0.0 else 1.0
-    if math.hypot(ly, lz) <= fc.axis_eps:
+    (a, b, c, k, _, abd_lo, abd_hi, flex_lo, flex_hi, pip_lo, pip_hi, m_lo, m_hi, f_lo, f_hi,
+     sum_sq, axis_eps, straight_tol, _, _) = fc  # fmt: skip
+    if abd_raw is not None:
+        pass
+    elif ly * ly + lz * lz <= axis_eps * axis_eps:
         abd_raw = prev[0] if prev is not None else 0.0
+    elif lz < 0.0:
+        abd_raw = math.atan2(-ly, -lz)
     else:
-        abd_raw = math.atan2(sgn * ly, sgn * lz)
-    abd = min(max(abd_raw, fc.abd_lo), fc.abd_hi)
-    jc = abd != abd_raw
+        abd_raw = math.atan2(ly, lz)
+    jc = False
+    abd = abd_raw
+    if abd < abd_lo:
+        abd, jc = abd_lo, True
+    elif abd > abd_hi:
+        abd, jc = abd_hi, True
     sa, ca = math.sin(abd), math.cos(abd)
     u_x = lx
     u_z = ly * sa + lz * ca
-    rhs = 0.5 * (u_x * u_x + u_z * u_z - fc.sum_sq)
-    if rhs >= fc.f_lo - fc.straight_tol:
-        beta = fc.m_lo
-        jc = jc or rhs > fc.f_lo
-    elif rhs <= fc.f_hi:
-        beta = fc.m_hi
-        jc = jc or rhs < fc.f_hi
+    rhs = 0.5 * (u_x * u_x + u_z * u_z - sum_sq)
+    if rhs >= f_lo - straight_tol:
+        beta = m_lo
+        jc = jc or rhs > f_lo
+    elif rhs <= f_hi:
+        beta = m_hi
+        jc = jc or rhs < f_hi
     else:
         beta = _pip_scalar(rhs, fc)
-    pos_ok = fc.pip_lo <= beta <= fc.pip_hi
-    neg_ok = fc.pip_lo <= -beta <= fc.pip_hi
-    prefer_neg = prev is not None and abs(-beta - prev[2]) < abs(beta - prev[2])
-    pip = -beta if (neg_ok and (not pos_ok or prefer_neg)) else beta
-    dip = fc.k * pip
-    a, b, c = fc.a, fc.b, fc.c
-    w_z = a + b * math.cos(pip) + c * math.cos(pip + dip)
-    w_x = b * math.sin(pip) + c * math.sin(pip + dip)
-    flex = _wrap_scalar(math.atan2(u_x, u_z) - math.atan2(w_x, w_z))
-    if not (fc.flex_lo <= flex <= fc.flex_hi):
-        to_lo = abs(_wrap_scalar(flex - fc.flex_lo))
-        to_hi = abs(_wrap_scalar(flex - fc.flex_hi))
-        flex = fc.flex_lo if to_lo <= to_hi else fc.flex_hi
+    pip = beta
+    if pip_lo <= -beta <= pip_hi and (
+        not (pip_lo <= beta <= pip_hi)
+        or (prev is not None and abs(-beta - prev[2]) < abs(beta - prev[2]))
+    ):
+        pip = -beta
+    dip = k * pip
+    cb, sb, cbc, sbc = math.cos(pip), math.sin(pip), math.cos(pip + dip), math.sin(pip + dip)
+    w_z = a + b * cb + c * cbc
+    w_x = b * sb + c * sbc
+    flex = math.atan2(u_x, u_z) - math.atan2(w_x, w_z)
+    if flex > math.pi:
+        flex -= _TWO_PI
+    elif flex < -math.pi:
+        flex += _TWO_PI
+    if not (flex_lo <= flex <= flex_hi):
+        to_lo = abs(_wrap_scalar(flex - flex_lo))
+        to_hi = abs(_wrap_scalar(flex - flex_hi))
+        flex = flex_lo if to_lo <= to_hi else flex_hi
         jc = True
-    # Forward kinematics of the result, for the residual.
-    p1, p2, p3 = flex, flex + pip, flex + pip + dip
-    tz = a * math.cos(p1) + b * math.cos(p2) + c * math.cos(p3)
-    tx = a * math.sin(p1) + b * math.sin(p2) + c * math.sin(p3)
+    # Forward kinematics of the result (the bent chain turned by the flexion).
+    s_a, c_a = math.sin(flex), math.cos(flex)
+    tz = c_a * w_z - s_a * w_x
+    tx = s_a * w_z + c_a * w_x
     dx, dy, dz = tx - lx, tz * sa - ly, tz * ca - lz
     residual = math.sqrt(dx * dx + dy * dy + dz * dz)
     return abd, flex, pip, dip, residual, jc and residual > CLAMP_TOLERANCE

@@ -26,6 +26,7 @@ joints (`handbridge.hand.ik` has the frames and equations):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
@@ -631,35 +632,63 @@ class HandModel:
         w = check_rigid_transform(palm_pose, "palm_pose")
         if not np.isfinite(p).all():
             raise HandModelError("inverse: tips have non-finite values (mask lost tips first)")
-        tips_l = p.tolist()
         prev = None
         if previous is not None:
             self._check_side(previous.side)
             prev = previous.angles.tolist()
-        # The same solution as `inverse_batch`, on floats (one hand: no numpy overhead).
-        wl = w.tolist()
+        return self._solve_scalar(w, [[tip] for tip in p.tolist()], prev, plane=False)
+
+    def _solve_scalar(
+        self,
+        palm: np.ndarray,
+        fingers: list[list[list[float]]],
+        prev: list[float] | None,
+        plane: bool,
+    ) -> HandPose:
+        """The same solution as the batch path, on floats, for one hand.
+
+        Args:
+            palm: (4, 4) checked ``hand_to_ref``.
+            fingers: per finger, points [m] in the reference frame, the tip last (with
+                ``plane``, the points before it join the abduction fit).
+            prev: previous 20 angles [rad] or None.
+            plane: abduction from the finger's plane (see `solve_fingers`).
+        """
+        wl = palm.tolist()
         r0, r1, r2 = wl[0], wl[1], wl[2]
         mirror = -1.0 if self.side == "left" else 1.0
         angles: list[float] = []
         residuals: list[float] = []
         clamped: list[bool] = []
         for f, (base, rf, fc) in enumerate(self._scalar):
-            d0, d1, d2 = (tips_l[f][0] - r0[3], tips_l[f][1] - r1[3], tips_l[f][2] - r2[3])
-            # hand = R^T (tip - t), mirrored for a left hand, minus the finger base
-            v0 = mirror * (r0[0] * d0 + r1[0] * d1 + r2[0] * d2) - base[0]
-            v1 = r0[1] * d0 + r1[1] * d1 + r2[1] * d2 - base[1]
-            v2 = r0[2] * d0 + r1[2] * d1 + r2[2] * d2 - base[2]
-            # local = R_f^T v (rf is R_f row-major)
-            lx = rf[0] * v0 + rf[3] * v1 + rf[6] * v2
-            ly = rf[1] * v0 + rf[4] * v1 + rf[7] * v2
-            lz = rf[2] * v0 + rf[5] * v1 + rf[8] * v2
-            sol = solve_finger_scalar(
-                lx, ly, lz, fc, None if prev is None else prev[4 * f : 4 * f + 4]
-            )
+            local = []
+            for x, y, z in fingers[f]:
+                d0, d1, d2 = x - r0[3], y - r1[3], z - r2[3]
+                # hand = R^T (p - t), mirrored for a left hand, minus the finger base
+                v0 = mirror * (r0[0] * d0 + r1[0] * d1 + r2[0] * d2) - base[0]
+                v1 = r0[1] * d0 + r1[1] * d1 + r2[1] * d2 - base[1]
+                v2 = r0[2] * d0 + r1[2] * d1 + r2[2] * d2 - base[2]
+                # local = R_f^T v (rf is R_f row-major)
+                local.append((rf[0] * v0 + rf[3] * v1 + rf[6] * v2,
+                              rf[1] * v0 + rf[4] * v1 + rf[7] * v2,
+                              rf[2] * v0 + rf[5] * v1 + rf[8] * v2))  # fmt: skip
+            prev_f = None if prev is None else prev[4 * f : 4 * f + 4]
+            abd_raw = None
+            if plane:
+                zz = sum(q[2] * q[2] for q in local)
+                yy = sum(q[1] * q[1] for q in local)
+                zy = sum(q[2] * q[1] for q in local)
+                if zz + yy <= fc.axis_eps * fc.axis_eps:
+                    abd_raw = prev_f[0] if prev_f is not None else 0.0
+                else:
+                    abd_raw = 0.5 * math.atan2(2.0 * zy, zz - yy)
+                    if abd_raw <= -0.5 * math.pi:
+                        abd_raw += math.pi
+            sol = solve_finger_scalar(*local[-1], fc, prev_f, abd_raw)
             angles.extend(sol[:4])
             residuals.append(sol[4])
             clamped.append(sol[5])
-        return HandPose._trusted(self.side, w, np.array(angles), np.array(residuals),
+        return HandPose._trusted(self.side, palm, np.array(angles), np.array(residuals),
                                  np.array(clamped, dtype=bool))  # fmt: skip
 
     def palm_pose_from_keypoints_batch(self, keypoints: ArrayLike) -> np.ndarray:
@@ -718,14 +747,17 @@ class HandModel:
         kp = np.asarray(keypoints, dtype=np.float64)
         if kp.shape != (21, 3):
             raise HandModelError(f"keypoints must have shape (21, 3), got {kp.shape}")
+        if not np.isfinite(kp).all():
+            raise HandModelError("keypoints have non-finite values")
+        prev = None
         if previous is not None:
             self._check_side(previous.side)
-        res = self.inverse_keypoints_batch(
-            kp[None], None if previous is None else previous.angles[None], finger_plane
-        )
-        return HandPose(
-            self.side, res.palm_poses[0], res.angles[0], res.residuals[0], res.clamped[0]
-        )
+            prev = previous.angles.tolist()
+        palm = self.palm_pose_from_keypoints_batch(kp[None])[0]
+        pts = kp.tolist()
+        fingers = [[pts[i] for i in (chain[1:] if finger_plane else chain[3:])]
+                   for chain in FINGER_KEYPOINTS]  # fmt: skip
+        return self._solve_scalar(palm, fingers, prev, plane=finger_plane)
 
 
 def _model_bone_lengths(model: HandModel) -> np.ndarray:

@@ -1,0 +1,169 @@
+"""Speed of the closed-form human hand IK (thesis eq. 4.11), batched and for one hand.
+
+    python benchmarks/bench_ik.py [--hands 100000] [--repeats 7] [--single 3000]
+
+Prints one table: per case the median and p95 time of a call, the throughput in hands/s,
+the ratio against the baseline (a numerical IK with scipy.optimize.least_squares, one
+hand at a time, run in this same process) and the worst angle error against the poses
+the tips were made from. Goals (issue 2): >= 100,000 hands/s batched and <= 50 us for one
+hand on a 2-core machine. Timings on a machine shared with other work are pessimistic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import resource
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from handbridge.hand import TIP_INDICES, HandModel
+from handbridge.hand.ik import finger_tips
+
+TIPS = list(TIP_INDICES)
+
+
+def random_rigid(rng: np.random.Generator, n: int) -> np.ndarray:
+    q, r = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    q = q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
+    q[np.linalg.det(q) < 0, :, 0] *= -1.0
+    out = np.tile(np.eye(4), (n, 1, 1))
+    out[:, :3, :3] = q
+    out[:, :3, 3] = rng.normal(scale=0.5, size=(n, 3))
+    return out
+
+
+def timed(fn: Callable[[], object], repeats: int) -> np.ndarray:
+    """Seconds per call over `repeats` calls (after one warm-up call)."""
+    fn()
+    out = np.empty(repeats)
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out[i] = time.perf_counter() - t0
+    return out
+
+
+def scipy_inverse(model: HandModel, tips: np.ndarray, palm: np.ndarray) -> np.ndarray:
+    """Baseline: per finger, least squares on (abd, flex, pip) with dip = K pip, bounded."""
+    local = model._to_finger_frames(model._to_hand_frame(tips[None], palm[None])[:, :, None])
+    angles = np.zeros(20)
+    for f in range(5):
+        lo, hi = model.limits[4 * f : 4 * f + 3].T
+        k, links, target = model.couplings[f], model.link_lengths[f], local[0, f, 0]
+
+        def resid(x: np.ndarray, k: float = k, links: np.ndarray = links,
+                  target: np.ndarray = target) -> np.ndarray:  # fmt: skip
+            return finger_tips(np.array([x[0], x[1], x[2], k * x[2]]), links) - target
+
+        x0 = np.clip(np.array([0.0, 0.3, 0.5]), lo, hi)
+        sol = least_squares(resid, x0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        angles[4 * f : 4 * f + 3] = sol.x
+        angles[4 * f + 3] = k * sol.x[2]
+    return angles
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--hands", type=int, default=100_000, help="batch size")
+    parser.add_argument("--repeats", type=int, default=7, help="timed batch calls per case")
+    parser.add_argument("--single", type=int, default=3000, help="timed single-hand calls")
+    parser.add_argument("--baseline", type=int, default=100, help="hands for the scipy baseline")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(2007)
+    n = args.hands
+    rows: list[tuple[str, np.ndarray, int, float]] = []  # name, seconds/call, hands/call, err
+
+    # Baseline first: numerical least squares, one hand at a time.
+    model = HandModel.default(coupling=2.0 / 3.0)
+    wb = random_rigid(rng, args.baseline)
+    qb = model.random_angles(rng, args.baseline)
+    tb = model.forward_batch(wb, qb)[:, TIPS]
+    times, errs = [], []
+    for i in range(args.baseline):
+        t0 = time.perf_counter()
+        ang = scipy_inverse(model, tb[i], wb[i])
+        times.append(time.perf_counter() - t0)
+        errs.append(np.max(np.abs(ang - qb[i])))
+    base = np.array(times)
+    rows.append(("scipy least_squares, 1 hand (baseline)", base, 1, float(np.max(errs))))
+
+    for k, label in ((1.0, "K=1 quadratic"), (0.5, "K=1/2 cubic"), (2.0 / 3.0, "K=2/3 quintic"),
+                     (0.6, "K=0.6 numeric")):  # fmt: skip
+        m = HandModel.default(coupling=k)
+        w = random_rigid(rng, n)
+        q = m.random_angles(rng, n)
+        tips = m.forward_batch(w, q)[:, TIPS]
+        res = m.inverse_batch(tips, w)
+        err = float(np.max(np.abs(res.angles - q)))
+        rows.append((f"batch {n} hands, {label}", timed(lambda m=m, t=tips, w=w: m.inverse_batch(t, w),
+                                                        args.repeats), n, err))  # fmt: skip
+
+    w = random_rigid(rng, n)
+    q = model.random_angles(rng, n)
+    kp = model.forward_batch(w, q)
+    err = float(np.max(np.abs(model.inverse_keypoints_batch(kp).angles - q)))
+    rows.append((f"batch {n} keypoint sets (Kabsch palm + IK)",
+                 timed(lambda: model.inverse_keypoints_batch(kp), args.repeats), n, err))  # fmt: skip
+
+    idx = rng.integers(0, n, size=args.single)
+    tips = model.forward_batch(w, q)[:, TIPS]
+    single_tips = [tips[i].copy() for i in idx]
+    single_w = [w[i].copy() for i in idx]
+    err = max(float(np.max(np.abs(model.inverse(single_tips[j], single_w[j]).angles - q[i])))
+              for j, i in enumerate(idx[:200]))  # fmt: skip
+    it = iter(range(10**9))
+
+    def one() -> None:
+        j = next(it) % args.single
+        model.inverse(single_tips[j], single_w[j])
+
+    rows.append(("1 hand, model.inverse -> HandPose", timed(one, args.single), 1, err))
+
+    def one_batch() -> None:
+        j = next(it) % args.single
+        model.inverse_batch(single_tips[j][None], single_w[j][None])
+
+    rows.append(("1 hand, inverse_batch with N = 1", timed(one_batch, args.single // 3), 1, err))
+
+    base_rate = 1.0 / float(np.median(base))
+    print(f"bench_ik: python {platform.python_version()}, numpy {np.__version__}, "
+          f"{platform.machine()}, cpu count {len(__import__('os').sched_getaffinity(0))}")  # fmt: skip
+    head = f"{'case':<46} {'median':>11} {'p95':>11} {'hands/s':>12} {'vs base':>9} {'max err rad':>12}"
+    print(head)
+    print("-" * len(head))
+    for name, secs, hands, e in rows:
+        med, p95 = float(np.median(secs)), float(np.percentile(secs, 95))
+        rate = hands / med
+        print(f"{name:<46} {_fmt(med):>11} {_fmt(p95):>11} {rate:>12,.0f} "
+              f"{rate / base_rate:>8.0f}x {e:>12.1e}")  # fmt: skip
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    print(
+        f"peak RSS: {peak / 1024:.0f} MiB"
+        if sys.platform != "darwin"
+        else f"peak RSS: {peak >> 20} MiB"
+    )
+    batch_rate = n / float(np.median(rows[3][1]))
+    single_us = float(np.median(rows[-2][1])) * 1e6
+    print(
+        f"goals: batched K=2/3 {batch_rate:,.0f} hands/s (goal >= 100,000): "
+        f"{'met' if batch_rate >= 1e5 else 'NOT met'}; single hand {single_us:.1f} us "
+        f"(goal <= 50 us): {'met' if single_us <= 50 else 'NOT met'}"
+    )
+    return 0
+
+
+def _fmt(seconds: float) -> str:
+    if seconds >= 1e-1:
+        return f"{seconds:.3f} s"
+    if seconds >= 1e-4:
+        return f"{seconds * 1e3:.2f} ms"
+    return f"{seconds * 1e6:.1f} us"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
