@@ -99,12 +99,12 @@ class RobotCommand:
             "joint_names": list(self.joint_names),
             "q": array_to_record(self.q),
             "tip_errors": array_to_record(self.tip_errors),
-            "min_distance": array_to_record(np.float64(self.min_distance)),
+            "min_distance": array_to_record(np.array([self.min_distance], dtype=np.float64)),
             "success": bool(self.success),
             "held": bool(self.held),
-            "time": array_to_record(np.float64(self.time)),
+            "time": array_to_record(np.array([self.time], dtype=np.float64)),
             "index": int(self.index),
-            "penetration": array_to_record(np.float64(self.penetration)),
+            "penetration": array_to_record(np.array([self.penetration], dtype=np.float64)),
             "flags": list(self.flags),
         }
 
@@ -116,12 +116,12 @@ class RobotCommand:
             joint_names=tuple(record["joint_names"]),
             q=array_from_record(record["q"]),
             tip_errors=array_from_record(record["tip_errors"]),
-            min_distance=float(array_from_record(record["min_distance"])),
+            min_distance=float(array_from_record(record["min_distance"])[0]),
             success=bool(record["success"]),
             held=bool(record["held"]),
-            time=float(array_from_record(record["time"])),
+            time=float(array_from_record(record["time"])[0]),
             index=int(record["index"]),
-            penetration=float(array_from_record(record["penetration"])),
+            penetration=float(array_from_record(record["penetration"])[0]),
             flags=tuple(record.get("flags", ())),
         )
 

@@ -232,12 +232,15 @@ class CollisionGuard:
         min_distance: [m] distance the IK keeps between guarded geoms.
         detection_distance: [m] distance at which a pair becomes active.
         gain: Approach speed factor in (0, 1].
+        all_pairs: Also guard every other geom pair MuJoCo may let collide (for hands
+            whose phalanges touch the palm or neighbouring knuckles, the LEAP hand).
     """
 
     pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
     min_distance: float = 0.002
     detection_distance: float = 0.01
     gain: float = 0.85
+    all_pairs: bool = False
 
     def __post_init__(self) -> None:
         _positive(self.min_distance, "collision.min_distance", allow_zero=True)
@@ -262,6 +265,8 @@ class IKSettings:
             keep it small (1e-3): 1e-2 biases the tips by ~2 mm.
         damping: Levenberg-Marquardt damping of the QP.
         velocity_limit: [rad/s] joint speed limit for teleoperation, or None for none.
+        max_step: [rad] largest joint change of one IK iteration (a trust region: the
+            collision limit is linearised and fails on larger steps), always applied.
         rate: [Hz] frame rate assumed when no timestamps are given.
         converge_tolerance: [m] stop iterating once every tip is this close.
         stall_error: [m] a tip error above this with a step below `stall_step` is a stall.
@@ -277,9 +282,10 @@ class IKSettings:
     posture_cost: float = 1e-3
     damping: float = 1e-6
     velocity_limit: float | None = 12.0
+    max_step: float = 0.12
     rate: float = 30.0
     converge_tolerance: float = 5e-4
-    stall_error: float = 0.01
+    stall_error: float = 0.003
     stall_step: float = 1e-3
     restart_iterations: int = 20
     success_tolerance: float = 0.01
@@ -291,7 +297,7 @@ class IKSettings:
                 f"ik.max_iterations must be >= 1 and ik.restart_iterations >= 0, got "
                 f"{self.max_iterations!r}, {self.restart_iterations!r}"
             )
-        for name in ("position_cost", "rate", "converge_tolerance", "stall_error"):
+        for name in ("position_cost", "rate", "converge_tolerance", "stall_error", "max_step"):
             _positive(getattr(self, name), f"ik.{name}")
         for name in ("posture_cost", "damping", "stall_step", "success_tolerance"):
             _positive(getattr(self, name), f"ik.{name}", allow_zero=True)
@@ -504,7 +510,7 @@ class RetargetConfig:
     def validate(self, robot: RobotHand) -> None:
         """Check every name of the config against ``robot``; the error lists what exists."""
         joints = set(robot.joint_names)
-        bodies = set(robot.body_names)
+        bodies = set(robot.body_names) | {"world"}
         sites = set(robot.site_names)
 
         def need(kind: str, name: str, valid: set[str], where: str) -> None:

@@ -7,8 +7,9 @@ the config are equality constraints, and the QP (daqp) respects `ConfigurationLi
 `CollisionAvoidanceLimit` between fingertips and phalanges, and a `VelocityLimit` for
 teleoperation. At most ``ik.max_iterations`` iterations run per frame (fewer once every tip
 is within ``ik.converge_tolerance``). When the IK stalls (a tip far off while the joints
-barely move, typically pinned at a limit), it restarts from the neutral pose and keeps the
-better result. Joints in ``freeze`` (the Shadow wrist) are welded out of the IK model.
+barely move, typically pinned at a limit), the stalled fingers restart from the neutral
+pose (then from mid-range) and the best result is kept. Joints in ``freeze`` (the Shadow
+wrist) are welded out of the IK model.
 Units: m, rad, s.
 """
 
@@ -119,6 +120,13 @@ class FingertipRetargeter(Retargeter):
         self.tasks: list[mink.Task] = [self.tip_task, self.posture]
         pairs = [(self._geoms(a), self._geoms(b)) for a, b in config.collision.pairs]
         pairs = [(a, b) for a, b in pairs if a and b]
+        if config.collision.all_pairs:
+            listed = {tuple(sorted((x, y))) for a, b in pairs for x in a for y in b}
+            pairs += [
+                ([int(g1)], [int(g2)])
+                for g1, g2 in self.ik_robot.collision_pairs()
+                if (int(g1), int(g2)) not in listed
+            ]
         self._conf_limit = mink.ConfigurationLimit(m)
         self.limits_offline: list[mink.Limit] = [self._conf_limit]
         self._collision_limit: mink.CollisionAvoidanceLimit | None = None
@@ -140,6 +148,12 @@ class FingertipRetargeter(Retargeter):
             self.constraints.append(JointCouplingTask(m, config.couplings))
         self._dt = 1.0 / (ik.rate * ik.max_iterations)
         self._cooldown = 0
+        self._tip_chains = self._chains(self._ik_sites)
+        lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
+        mid = self._q0_ik.copy()
+        limited = m.jnt_limited.astype(bool)
+        mid[m.jnt_qposadr[limited]] = 0.5 * (lo + hi)[limited]
+        self._mid_ik = mid
         self._targets_world = np.zeros((len(self._ik_sites), 3))
         dof = m.jnt_dofadr[np.arange(m.njnt)]
         self._lim_dof = dof
@@ -152,6 +166,18 @@ class FingertipRetargeter(Retargeter):
             np.full(m.nv, float(ik.velocity_limit)) if ik.velocity_limit is not None else None
         )
         self.configuration.update(self._q0_ik)
+
+    def _chains(self, sites: np.ndarray) -> np.ndarray:
+        """(k, nq) bool: the qpos entries that move each site (its body's ancestors)."""
+        m = self.ik_robot.model
+        out = np.zeros((len(sites), m.nq), dtype=bool)
+        for i, site in enumerate(sites):
+            b = int(m.site_bodyid[site])
+            while b > 0:
+                for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+                    out[i, m.jnt_qposadr[j]] = True
+                b = int(m.body_parentid[b])
+        return out
 
     def _geoms(self, bodies: tuple[str, ...]) -> list[int]:
         m = self.ik_robot.model
@@ -172,7 +198,8 @@ class FingertipRetargeter(Retargeter):
         return np.asarray(np.linalg.norm(pos - self._targets_world, axis=1))
 
     def _iterate(self, n: int, limits: list[mink.Limit]) -> tuple[np.ndarray, float]:
-        """Run up to ``n`` IK iterations; returns (tip errors, size of the last step)."""
+        """Run up to ``n`` IK iterations; returns (tip errors, size of the last step [rad],
+        0 when the last iteration made no progress)."""
         ik = self.config.ik
         conf = self.configuration
         err = self._tip_error_ik()
@@ -187,6 +214,7 @@ class FingertipRetargeter(Retargeter):
             progress = float(np.max(err - new_err))
             err = new_err
             if progress < PROGRESS_TOLERANCE:  # best effort reached (unreachable target)
+                step = 0.0
                 break
         return err, step
 
@@ -222,9 +250,11 @@ class FingertipRetargeter(Retargeter):
         upper = np.full(m.nv, 1e30)
         lower[self._lim_dof] = np.maximum(gain * (self._lim_lower - q), -1e30)
         upper[self._lim_dof] = np.minimum(gain * (self._lim_upper - q), 1e30)
+        step: float | np.ndarray = ik.max_step
         if teleop and self._vmax is not None:
-            lower = np.maximum(lower, -self._vmax * dt)
-            upper = np.minimum(upper, self._vmax * dt)
+            step = np.minimum(step, self._vmax * dt)
+        lower = np.maximum(lower, -step)
+        upper = np.minimum(upper, step)
         rows, ups = [], []
         if self._collision_limit is not None:
             cons = self._collision_limit.compute_qp_inequalities(conf, dt)
@@ -262,28 +292,36 @@ class FingertipRetargeter(Retargeter):
         except mink.NoSolutionFound:
             err, step = self._tip_error_ik(), 0.0
         self._cooldown = max(0, self._cooldown - 1)
+        stalled = err > ik.stall_error
         if (
-            err.max() > ik.stall_error
+            stalled.any()
             and step < ik.stall_step
             and ik.restart_iterations > 0
             and self._cooldown == 0
         ):
-            warm_q = conf.q.copy()
-            warm_err = err
-            conf.update(self._q0_ik)
-            try:
-                err2, _ = self._iterate(ik.restart_iterations, self.limits_offline)
-            except mink.NoSolutionFound:
-                err2 = np.full_like(err, np.inf)
-            self._cooldown = RESTART_COOLDOWN
-            if err2.max() < warm_err.max() - 1e-4:
-                flags = ("restarted",)
-            else:
-                conf.update(warm_q)
-                flags = ("stalled",)
+            flags = self._restart(stalled, err)
         q = self.neutral.copy()
         q[self._ik_idx] = conf.q[self._ik_qadr]
         return q, flags
+
+    def _restart(self, stalled: np.ndarray, err: np.ndarray) -> tuple[str, ...]:
+        """Re-solve the stalled fingers from the neutral pose, then from mid-range (their
+        joints only; the other fingers keep their solution); keep the best result."""
+        conf = self.configuration
+        warm_q = conf.q.copy()
+        best_q, best = warm_q, float(err.sum())
+        mask = self._tip_chains[stalled].any(axis=0)
+        for seed in (self._q0_ik, self._mid_ik):
+            conf.update(np.where(mask, seed, warm_q))
+            try:
+                err2, _ = self._iterate(self.config.ik.restart_iterations, self.limits_offline)
+            except mink.NoSolutionFound:
+                continue
+            if float(err2.sum()) < best - PROGRESS_TOLERANCE:
+                best_q, best = conf.q.copy(), float(err2.sum())
+        self._cooldown = RESTART_COOLDOWN
+        conf.update(best_q)
+        return ("restarted",) if best_q is not warm_q else ("stalled",)
 
     def _after_safety(self, q: np.ndarray) -> None:
         qi = self._q0_ik.copy()

@@ -52,6 +52,8 @@ class Retargeter(abc.ABC):
         self._palm_id = self.robot.body_id(palm)
         self._tip_kp = config.tip_keypoints
         pairs = guarded_geom_pairs(self.robot, config.collision.pairs)
+        if config.collision.all_pairs:
+            pairs = np.unique(np.vstack([pairs, self.robot.collision_pairs()]), axis=0)
         self.guard = SafetyGuard(self.robot, config.safety, pairs)
         self._filter = make_filter(config.filter)
         self._frozen_idx = self.robot.joint_indices([n for n, _ in config.freeze])

@@ -244,6 +244,10 @@ class RobotHand:
             spec = mujoco.MjSpec.from_file(str(p))
         except ValueError as exc:
             raise RobotModelError(_explain_compile_error(source, exc)) from None
+        if suffix == ".urdf":
+            # URDF inertias are often slightly non-physical; MuJoCo refuses them unless asked
+            # to balance them (kinematics and collisions are unaffected).
+            spec.compiler.balanceinertia = True
         hand = cls(spec, name=name or p.stem, side=side, source=source)
         return hand.with_sites(sites) if sites else hand
 

@@ -77,6 +77,7 @@ class SafetyGuard:
         self._pair_rsum = rb[self.guarded_pairs[:, 0]] + rb[self.guarded_pairs[:, 1]]
         self._fromto = np.empty(6)
         self._evaluated: np.ndarray | None = None
+        self._chain = self._joint_chains()
         neutral = robot.neutral()
         depth = self.penetration(neutral)
         if depth > settings.penetration_tolerance:
@@ -85,6 +86,17 @@ class SafetyGuard:
                 f"(> {settings.penetration_tolerance * 1e3:.2f} mm); no safe fallback exists"
             )
         self.neutral = neutral
+
+    def _joint_chains(self) -> np.ndarray:
+        """(nbody, n) bool: which joints move each body (its ancestors' joints)."""
+        m = self.model
+        index = {int(j): i for i, j in enumerate(self.robot._joint_ids)}
+        chain = np.zeros((m.nbody, self.robot.n_joints), dtype=bool)
+        for b in range(1, m.nbody):
+            chain[b] = chain[m.body_parentid[b]]
+            for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+                chain[b, index[j]] = True
+        return chain
 
     def _kinematics(self, q: np.ndarray) -> None:
         self.robot.qpos_from_q(q, self.data.qpos)
@@ -117,19 +129,39 @@ class SafetyGuard:
         if depth <= tol:
             return SafetyResult(qc, clipped, False, depth, 1.0)
         qs = np.clip(np.asarray(q_safe, dtype=float), self.lower, self.upper)
-        lo, hi = 0.0, 1.0
-        for _ in range(self.settings.backoff_steps):
-            mid = 0.5 * (lo + hi)
-            if self.penetration(qs + mid * (qc - qs)) <= tol:
-                lo = mid
-            else:
-                hi = mid
-        out = qs + lo * (qc - qs)
-        depth = self.penetration(out)
-        if depth > tol:  # the "safe" command was not safe after all (new model / data)
-            out = self.neutral.copy()
+        # First move back only the joints that carry the penetrating bodies: the other
+        # fingers keep their new targets. If that is not enough, move back every joint.
+        mask = self._joints_in_contact(tol)
+        for m in (mask, np.ones_like(mask)):
+            if not m.any():
+                continue
+            if self.penetration(np.where(m, qs, qc)) > tol:
+                continue  # even fully backed off, these joints cannot fix it
+            lo, hi = 0.0, 1.0
+            for _ in range(self.settings.backoff_steps):
+                mid = 0.5 * (lo + hi)
+                if self.penetration(np.where(m, qs + mid * (qc - qs), qc)) <= tol:
+                    lo = mid
+                else:
+                    hi = mid
+            out = np.where(m, qs + lo * (qc - qs), qc)
             depth = self.penetration(out)
-        return SafetyResult(out, clipped, True, depth, lo)
+            if depth <= tol:
+                return SafetyResult(out, clipped, True, depth, lo)
+        out = self.neutral.copy()  # the "safe" command was not safe (new model or data)
+        return SafetyResult(out, clipped, True, self.penetration(out), 0.0)
+
+    def _joints_in_contact(self, tol: float) -> np.ndarray:
+        """(n,) bool: joints on the kinematic chains of bodies in the current contacts
+        deeper than ``tol`` (of the last `penetration` call)."""
+        d, m = self.data, self.model
+        mask = np.zeros(self.robot.n_joints, dtype=bool)
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist < -tol:
+                mask |= self._chain[m.geom_bodyid[c.geom1]]
+                mask |= self._chain[m.geom_bodyid[c.geom2]]
+        return mask
 
     def site_positions(self, q: ArrayLike, site_ids: np.ndarray, body_id: int) -> np.ndarray:
         """(k, 3) [m] sites at ``q`` in the frame of body ``body_id`` (reuses the last

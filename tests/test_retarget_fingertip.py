@@ -1,0 +1,265 @@
+"""Fingertip retargeting: round trips, real data guarantees, bad input, QP equivalence."""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import cache
+
+import mink
+import mujoco
+import numpy as np
+import pytest
+from conftest import require_menagerie
+
+from handbridge.hand.joints import BASE_INDICES, FINGERS
+from handbridge.retarget import (
+    FingertipRetargeter,
+    RetargetConfig,
+    build_retargeter,
+    config_for,
+    summarize,
+)
+from handbridge.retarget.fingertip import FingertipPositionTask
+
+HANDS = [
+    ("allegro", "right"),
+    ("allegro", "left"),
+    ("shadow", "right"),
+    ("shadow", "left"),
+    ("leap", "right"),
+]
+
+
+@cache
+def _config(robot: str, side: str) -> RetargetConfig:
+    require_menagerie()
+    return config_for(robot, side)  # type: ignore[arg-type]
+
+
+def offline(config: RetargetConfig) -> RetargetConfig:
+    """Converge fully on each frame: many iterations, no teleoperation speed limit."""
+    ik = dataclasses.replace(
+        config.ik, max_iterations=300, velocity_limit=None, converge_tolerance=1e-4
+    )
+    return config.replace(ik=ik)
+
+
+def _template_keypoints() -> np.ndarray:
+    """A plausible open right hand (hand frame) whose bases anchor the finger scaling."""
+    kp = np.zeros((21, 3))
+    bases = {
+        1: (0.01, 0.03, 0.03),
+        5: (0, 0.026, 0.095),
+        9: (0, 0, 0.097),
+        13: (0.01, -0.02, 0.09),
+        17: (0.017, -0.036, 0.075),
+    }
+    for i, b in bases.items():
+        for j in range(4):
+            kp[i + j] = np.array(b) + np.array([0.005 * j, 0, 0.022 * j])
+    return kp
+
+
+def _random_reachable_pose(retargeter: FingertipRetargeter, rng: np.random.Generator) -> np.ndarray:
+    """A random pose inside the limits, couplings applied, no contact, guarded geoms at least
+    1 mm beyond the IK clearance."""
+    robot, cfg = retargeter.robot, retargeter.config
+    for _ in range(500):
+        q = robot.random_q(rng, margin=0.05)
+        q[retargeter._frozen_idx] = retargeter._frozen_val
+        for c in cfg.couplings:
+            a, b = robot.joint_indices([c.joint, c.follows])
+            q[a] = np.clip(c.ratio * q[b] + c.offset, *robot.limits[a])
+        clear = retargeter.guard.penetration(q) == 0 and retargeter.guard.data.ncon == 0
+        if clear and retargeter.guard.min_distance(q) >= cfg.collision.min_distance + 0.001:
+            return q
+    raise AssertionError("no collision-free random pose found")
+
+
+@pytest.mark.parametrize(("robot", "side"), HANDS)
+def test_round_trip_random_pose(robot: str, side: str, rng: np.random.Generator) -> None:
+    """Random robot pose -> its fingertips -> human keypoints -> retarget -> tips <= 2 mm."""
+    cfg = offline(_config(robot, side))
+    retargeter = build_retargeter(cfg)
+    assert isinstance(retargeter, FingertipRetargeter)
+    template = _template_keypoints()
+    if side == "left":
+        template[:, 0] *= -1
+    fingers = cfg.fingers
+    bases = template[[BASE_INDICES[FINGERS.index(f)] for f in fingers]]
+    worst = []
+    for _ in range(3):
+        q_true = _random_reachable_pose(retargeter, rng)
+        tips = retargeter.guard.site_positions(q_true, retargeter._site_ids, retargeter._palm_id)
+        kp = template.copy()
+        hand_tips = cfg.scaling.fingertips_to_hand(tips, bases, fingers)
+        for f, tip in zip(fingers, hand_tips, strict=True):
+            kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
+        np.testing.assert_allclose(retargeter.targets(kp), tips, atol=1e-12)
+        retargeter.reset()
+        cmd = retargeter.retarget(kp)
+        worst.append(cmd.tip_errors.max())
+        assert cmd.penetration <= 1e-3
+    assert max(worst) <= 2e-3, f"tip errors {np.round(np.array(worst) * 1e3, 2)} mm"
+
+
+@pytest.mark.parametrize("robot", ["allegro", "shadow", "leap"])
+def test_real_data_guarantees(robot: str, real_keypoints: np.ndarray) -> None:
+    """All 621 real frames: no limit violation, no penetration > 1 mm; errors reported."""
+    cfg = _config(robot, "right")
+    retargeter = build_retargeter(cfg)
+    commands = retargeter.retarget_sequence(real_keypoints)
+    s = summarize(commands, retargeter.robot.limits, 1e-3, cfg.fingers)
+    print(
+        f"{robot}: tip error median {s['tip_error_mm']['median']:.2f} mm, "
+        f"p95 {s['tip_error_mm']['p95']:.2f} mm, time median {s['time_ms']['median']:.3f} ms"
+    )
+    assert s["frames"] == 621
+    assert s["limit_violations"] == 0
+    assert s["penetration_frames"] == 0
+    assert np.isfinite(s["tip_error_mm"]["median"])
+    # Joints that are coupled in the config stay coupled (Shadow J1 = J2).
+    for c in cfg.couplings:
+        a, b = retargeter.robot.joint_indices([c.joint, c.follows])
+        q = np.array([cmd.q for cmd in commands if "backoff" not in cmd.flags])
+        assert np.max(np.abs(q[:, a] - c.ratio * q[:, b] - c.offset)) < 1e-6 or np.any(
+            np.isclose(q[:, a], retargeter.robot.limits[a]).any()
+        )
+
+
+@pytest.fixture(scope="module")
+def allegro() -> FingertipRetargeter:
+    r = build_retargeter(_config("allegro", "right"))
+    assert isinstance(r, FingertipRetargeter)
+    return r
+
+
+def test_nan_and_missing_keypoints_hold_last_valid(
+    allegro: FingertipRetargeter, real_keypoints: np.ndarray
+) -> None:
+    allegro.reset()
+    first = allegro.retarget(real_keypoints[0])
+    assert not first.held
+    bad = real_keypoints[1].copy()
+    bad[8] = np.nan
+    held = allegro.retarget(bad)
+    assert held.held and "held" in held.flags and not held.success
+    np.testing.assert_array_equal(held.q, first.q)
+    none = allegro.retarget(None)
+    assert none.held
+    np.testing.assert_array_equal(none.q, first.q)
+    allegro.reset()
+    cold = allegro.retarget(np.full((21, 3), np.nan))
+    assert cold.held
+    np.testing.assert_array_equal(cold.q, allegro.neutral)
+    with pytest.raises(Exception, match=r"shape \(21, 3\)"):
+        allegro.retarget(np.zeros((20, 3)))
+
+
+def test_unreachable_targets_best_effort(allegro: FingertipRetargeter) -> None:
+    allegro.reset()
+    kp = _template_keypoints()
+    kp[[4, 8, 12, 16]] += np.array([0.0, 0.0, 1.0])  # a metre beyond the hand
+    for _ in range(5):
+        cmd = allegro.retarget(kp)
+    assert not cmd.success and "unreachable" in cmd.flags and not cmd.held
+    lo, hi = allegro.robot.limits.T
+    assert np.all((cmd.q >= lo) & (cmd.q <= hi))
+    assert cmd.penetration <= 1e-3
+    assert np.all(cmd.tip_errors > 0.5)
+
+
+def test_velocity_limit_bounds_each_frame(allegro: FingertipRetargeter) -> None:
+    allegro.reset()
+    kp = _template_keypoints()
+    kp[[8, 12, 16]] += np.array([0.06, 0.0, -0.06])  # curl the fingers: a big jump
+    cmd = allegro.retarget(kp)
+    vmax = allegro.config.ik.velocity_limit
+    assert vmax is not None
+    step = np.abs(cmd.q - allegro.neutral).max()
+    assert step <= vmax / allegro.config.ik.rate + 1e-9
+
+
+def test_position_task_matches_frame_task(
+    allegro: FingertipRetargeter, rng: np.random.Generator
+) -> None:
+    conf = allegro.configuration
+    model = allegro.ik_robot.model
+    conf.update(allegro.ik_robot.qpos_from_q(allegro.ik_robot.random_q(rng)))
+    task = FingertipPositionTask(model, allegro._ik_sites[:1], 1.0)
+    target = conf.data.site_xpos[allegro._ik_sites[0]] + [0.01, -0.02, 0.005]
+    task.set_targets(target[None])
+    frame = mink.FrameTask(allegro.config.tip_sites[0], "site", 1.0, 0.0)
+    frame.set_target(
+        mink.SE3.from_rotation_and_translation(
+            mink.SO3.from_matrix(conf.data.site_xmat[allegro._ik_sites[0]].reshape(3, 3)), target
+        )
+    )
+    # mink's frame error is in the site frame and of opposite sign (target minus frame,
+    # with Jacobian -J): the same QP. Rotate ours into the site frame to compare.
+    rot = conf.data.site_xmat[allegro._ik_sites[0]].reshape(3, 3)
+    np.testing.assert_allclose(
+        -rot.T @ task.compute_error(conf), frame.compute_error(conf)[:3], atol=1e-9
+    )
+    np.testing.assert_allclose(
+        -rot.T @ task.compute_jacobian(conf), frame.compute_jacobian(conf)[:3], atol=1e-6
+    )
+
+
+def test_direct_daqp_qp_equals_mink_solve_ik(
+    allegro: FingertipRetargeter, real_keypoints: np.ndarray
+) -> None:
+    """The hand-assembled QP (box bounds) has the same solution as mink.solve_ik with
+    ConfigurationLimit, CollisionAvoidanceLimit and VelocityLimit through qpsolvers (with
+    the trust region wider than the velocity limit, so that both have the same bounds)."""
+    cfg = allegro.config
+    r = FingertipRetargeter(cfg.replace(ik=dataclasses.replace(cfg.ik, max_step=1.0)))
+    for kp in real_keypoints[:20]:
+        r.retarget(kp)
+    targets = r.targets(real_keypoints[20])
+    r.tip_task.set_targets(r._palm_pos + targets @ r._palm_rot.T)
+    fast = r._velocity(r.limits, teleop=True)
+    reference = mink.solve_ik(
+        r.configuration, r.tasks, r._dt, "daqp", damping=cfg.ik.damping, limits=r.limits
+    )
+    np.testing.assert_allclose(fast, reference, atol=1e-6 * max(1.0, np.abs(reference).max()))
+
+
+def test_restart_from_neutral_when_stalled(allegro: FingertipRetargeter) -> None:
+    """Warm start curled at the limits, targets at the neutral pose's tips: counted as a
+    stall (stall_step made huge), the restart from neutral reaches the targets at once."""
+    cfg = allegro.config
+    r = FingertipRetargeter(cfg.replace(ik=dataclasses.replace(cfg.ik, stall_step=10.0)))
+    tips = r.guard.site_positions(r.neutral, r._site_ids, r._palm_id)
+    kp = _template_keypoints()
+    bases = kp[[BASE_INDICES[FINGERS.index(f)] for f in cfg.fingers]]
+    for f, tip in zip(
+        cfg.fingers, cfg.scaling.fingertips_to_hand(tips, bases, cfg.fingers), strict=True
+    ):
+        kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
+    curled = r.guard.enforce(r.robot.limits[:, 1], r.neutral).q
+    r._last_safe = curled
+    r._after_safety(curled)
+    cmd = r.retarget(kp)
+    assert "restarted" in cmd.flags
+    assert cmd.tip_errors.max() < 1e-3
+
+
+def test_timing_recorded(allegro: FingertipRetargeter, real_keypoints: np.ndarray) -> None:
+    allegro.reset()
+    cmds = allegro.retarget_sequence(real_keypoints[:30])
+    assert all(c.time > 0 for c in cmds)
+    assert [c.index for c in cmds] == list(range(30))
+    assert all(np.isfinite(c.min_distance) for c in cmds)
+
+
+def test_penetration_matches_mj_forward(allegro: FingertipRetargeter) -> None:
+    m = allegro.robot.model
+    data = mujoco.MjData(m)
+    rng = np.random.default_rng(1)
+    for _ in range(40):
+        q = allegro.robot.random_q(rng)
+        allegro.robot.qpos_from_q(q, data.qpos)
+        mujoco.mj_forward(m, data)
+        ref = max(0.0, -min(data.contact.dist[: data.ncon], default=0.0))
+        assert allegro.guard.penetration(q) == pytest.approx(ref, abs=1e-12)
