@@ -1,10 +1,214 @@
-"""CLI subcommands of this stage (being written; registers nothing yet)."""
+"""``handbridge render``: synthetic stereo sequences with exact ground truth, to files.
+
+Writes ``DIR/left/%06d.png`` and ``DIR/right/%06d.png`` (or ``DIR/left.mp4`` and
+``DIR/right.mp4`` with ``--video``), ``DIR/groundtruth.npz`` and ``DIR/meta.json``. The
+output is assembled in a hidden sibling folder and renamed to DIR only when complete, so
+an interrupted or failed render never leaves anything that looks finished.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
 from typing import Any
+
+from handbridge.errors import RenderError
+
+EXAMPLE = """examples:
+  handbridge render --sequence pinch_grasp --object --frames 45 --out renders/pinch
+  handbridge render --sequence random --frames 300 --side left --hand-length 0.16 \\
+      --background clutter --noise 3 --rig calib/default.yaml --video --out renders/rnd
+sequences: waving rotating pushing pinch_grasp power_grasp moving_object random
+backgrounds: plain clutter distractor; skin tones: light fair medium tan brown dark,
+'#rrggbb' or 'r,g,b' in [0, 1]"""
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
-    """Add this stage's subcommands to the handbridge parser."""
+    """Add ``render`` to the handbridge parser."""
+    p = sub.add_parser(
+        "render",
+        help="render a synthetic stereo sequence with exact ground truth",
+        description=(
+            "Render a scripted hand sequence with the rig's two cameras (MuJoCo, offscreen) "
+            "and write the images, groundtruth.npz (keypoints, uv, visibility, joint "
+            "angles, wrist poses, masks) and meta.json."
+        ),
+        epilog=EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--sequence", required=True, metavar="NAME", help="the action to render")
+    p.add_argument("--frames", required=True, type=int, metavar="N", help="number of frames")
+    p.add_argument("--fps", type=float, default=15.0, help="frame rate (default: %(default)s)")
+    p.add_argument("--rig", metavar="FILE", help="stereo rig file (default: the default rig)")
+    p.add_argument(
+        "--hand-length", type=float, default=0.18, metavar="M", help="hand length [m] (0.18)"
+    )
+    p.add_argument("--side", default="right", metavar="right|left", help="which hand (right)")
+    p.add_argument("--skin-tone", default="medium", metavar="TONE", help="skin tone (medium)")
+    p.add_argument(
+        "--background", default="plain", metavar="KIND", help="plain|clutter|distractor (plain)"
+    )
+    p.add_argument(
+        "--object",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="perform the action with its object (not for waving, random)",
+    )
+    p.add_argument(
+        "--noise", type=float, default=0.0, metavar="SIGMA", help="pixel noise [grey levels]"
+    )
+    p.add_argument("--blur", type=int, default=0, metavar="S", help="motion-blur sub-frames")
+    p.add_argument("--drift", type=float, default=0.0, help="illumination drift amplitude")
+    p.add_argument("--wb-drift", type=float, default=0.0, help="white-balance drift amplitude")
+    p.add_argument("--drop-rate", type=float, default=0.0, help="probability a pair is dropped")
+    p.add_argument(
+        "--time-offset", type=float, default=0.0, metavar="S", help="right minus left time [s]"
+    )
+    p.add_argument("--no-masks", action="store_true", help="skip hand masks (faster)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    p.add_argument("--video", action="store_true", help="write left.mp4/right.mp4, not PNGs")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.set_defaults(func=_render)
+
+
+def _staging_dir(out: Path, overwrite: bool) -> Path:
+    """A fresh hidden sibling of ``out`` to assemble the render in."""
+    if out.exists() and not out.is_dir():
+        raise RenderError(f"output {str(out)!r} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise RenderError(f"output folder {str(out)!r} is not empty; pass --overwrite")
+    parent = out.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=parent))
+    except OSError as exc:
+        raise RenderError(
+            f"output folder {str(out)!r} is not writable ({exc.strerror or exc})"
+        ) from None
+
+
+def _publish(staging: Path, out: Path) -> None:
+    """Move the finished render into place (an existing DIR is replaced)."""
+    old = None
+    if out.exists():
+        old = out.parent / f".{out.name}.old-{os.getpid()}"
+        out.rename(old)
+    staging.rename(out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _render(args: argparse.Namespace) -> int:
+    from handbridge.glbackend import select_gl_backend
+
+    backend = select_gl_backend()
+
+    import cv2
+    import numpy as np
+    from tqdm import tqdm
+
+    from handbridge.render.effects import SensorEffects
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+    from handbridge.render.truth import NPZ_KEYS, GroundTruth, save_groundtruth
+
+    config = SyntheticConfig(
+        sequence=args.sequence,
+        frames=args.frames,
+        fps=args.fps,
+        with_object=args.object,
+        side=args.side,
+        hand_length=args.hand_length,
+        skin_tone=args.skin_tone,
+        background=args.background,
+        effects=SensorEffects(
+            noise_sigma=args.noise,
+            motion_blur_samples=args.blur,
+            drift=args.drift,
+            white_balance_drift=args.wb_drift,
+            drop_rate=args.drop_rate,
+            time_offset=args.time_offset,
+        ),
+        seed=args.seed,
+        masks=not args.no_masks,
+    )
+    out = Path(args.out)
+    source = SyntheticSource(config, rig=args.rig)
+    staging = _staging_dir(out, args.overwrite)
+    try:
+        truths: list[GroundTruth] = []
+        writers: list[Any] = []
+        rig = source.rig
+        if args.video:
+            fourcc = cv2.VideoWriter.fourcc(*"mp4v")
+            for name, cam in (("left", rig.left), ("right", rig.right)):
+                w = cv2.VideoWriter(
+                    str(staging / f"{name}.mp4"), fourcc, args.fps, (cam.width, cam.height)
+                )
+                if not w.isOpened():
+                    raise RenderError(f"cannot open an MP4 writer for {name}.mp4 (OpenCV/FFmpeg)")
+                writers.append(w)
+        else:
+            (staging / "left").mkdir()
+            (staging / "right").mkdir()
+        png = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+        with (
+            source,
+            tqdm(
+                total=len(source),
+                unit="frame",
+                desc=f"render {config.sequence}",
+                disable=args.no_progress,
+                file=sys.stderr,
+            ) as bar,
+        ):
+            for frame in source:
+                if writers:
+                    writers[0].write(frame.left)
+                    writers[1].write(frame.right)
+                else:
+                    for name, image in (("left", frame.left), ("right", frame.right)):
+                        path = staging / name / f"{frame.index:06d}.png"
+                        if not cv2.imwrite(str(path), image, png):
+                            raise RenderError(f"cannot write {path}")
+                truths.append(frame.truth)
+                bar.update(1)
+        for w in writers:
+            w.release()
+        if not truths:
+            raise RenderError("every frame was dropped (lower --drop-rate); nothing to write")
+        save_groundtruth(staging / "groundtruth.npz", truths)
+        meta = source.metadata()
+        meta["gl_backend"] = backend
+        meta["images"] = "video" if args.video else "png"
+        meta["npz_keys"] = {
+            k: v for k, v in NPZ_KEYS.items() if config.masks or not k.startswith("mask")
+        }
+        (staging / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+        _publish(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    summary = {
+        "out": str(out),
+        "frames": len(truths),
+        "dropped": int(np.count_nonzero(source.dropped)),
+        "sequence": config.sequence,
+        "object": None if source.motion.scene_object is None else source.motion.scene_object.kind,
+        "images": "video" if args.video else "png",
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"wrote {summary['frames']} stereo frames of {config.sequence!r} to {out} "
+            f"({summary['images']}, groundtruth.npz, meta.json)"
+        )
+    return 0

@@ -183,6 +183,9 @@ def rig_cameras(
 ) -> tuple[MujocoCamera, MujocoCamera]:
     """The rig's two cameras as MuJoCo cameras, the left camera at ``left_to_world``.
 
+    A camera with lens distortion becomes the pinhole camera of `render_intrinsics`
+    (its render is warped to the distorted image by `DistortionWarp`).
+
     Args:
         rig: the stereo rig (intrinsics, ``X_right = R X_left + T``).
         left_to_world: (4, 4) pose of the left OpenCV camera frame in the world [m].
@@ -190,9 +193,11 @@ def rig_cameras(
     """
     l2w = _check_pose(left_to_world, "left_to_world")
     r2w = right_to_world(l2w, rig.left_to_right)
+    kl, wl, hl, _ = render_intrinsics(rig.left)
+    kr, wr, hr, _ = render_intrinsics(rig.right)
     return (
-        mujoco_camera(names[0], rig.left.K, rig.left.width, rig.left.height, l2w),
-        mujoco_camera(names[1], rig.right.K, rig.right.width, rig.right.height, r2w),
+        mujoco_camera(names[0], kl, wl, hl, l2w),
+        mujoco_camera(names[1], kr, wr, hr, r2w),
     )
 
 
@@ -204,24 +209,68 @@ def opencv_pose_of_mujoco_camera(cam_xpos: ArrayLike, cam_xmat: ArrayLike) -> np
     return T
 
 
+MAX_RENDER_GROWTH = 2.0
+"""Largest factor by which a distorted camera's pinhole render may exceed its image."""
+
+
+def render_intrinsics(intrinsics: CameraIntrinsics) -> tuple[np.ndarray, int, int, tuple[int, int]]:
+    """The pinhole camera MuJoCo renders for a (possibly distorted) camera.
+
+    Without distortion it is the camera itself. With distortion the undistorted image
+    covers a different region than the image (barrel distortion sees more), so the
+    render is a pinhole camera with the same focal lengths over the bounding box of the
+    undistorted image border, at most `MAX_RENDER_GROWTH` times the image.
+
+    Returns:
+        ``(K (3, 3), width, height, (x0, y0))``: the render's intrinsics and size, and
+        the render's pixel (0, 0) in the ideal pixel coordinates of the camera's K.
+    """
+    K = np.array(intrinsics.K, dtype=np.float64)
+    w, h = intrinsics.width, intrinsics.height
+    if not intrinsics.has_distortion:
+        return K, w, h, (0, 0)
+    xs = np.arange(w, dtype=np.float64)
+    ys = np.arange(h, dtype=np.float64)
+    border = np.vstack(
+        [
+            np.column_stack([xs, np.full(w, -0.5)]),
+            np.column_stack([xs, np.full(w, h - 0.5)]),
+            np.column_stack([np.full(h, -0.5), ys]),
+            np.column_stack([np.full(h, w - 0.5), ys]),
+        ]
+    )
+    ideal = intrinsics.undistort_points(border)
+    ideal = ideal[np.all(np.isfinite(ideal), axis=1)]
+    lo = np.floor(ideal.min(axis=0)) - 1
+    hi = np.ceil(ideal.max(axis=0)) + 1
+    grow = (MAX_RENDER_GROWTH - 1.0) / 2.0
+    lo = np.minimum(np.maximum(lo, (-grow * w, -grow * h)), 0.0)
+    hi = np.maximum(np.minimum(hi, ((1 + grow) * w, (1 + grow) * h)), (w - 1, h - 1))
+    x0, y0 = int(lo[0]), int(lo[1])
+    K[0, 2] -= x0
+    K[1, 2] -= y0
+    return K, int(hi[0]) - x0 + 1, int(hi[1]) - y0 + 1, (x0, y0)
+
+
 class DistortionWarp:
     """Resampling of a pinhole render into the image of a camera with lens distortion.
 
-    MuJoCo renders an ideal pinhole image with the camera's K. For every pixel of the
-    distorted output image this holds where it falls in that pinhole image (the
-    undistorted pixel), so ``cv2.remap`` makes the distorted image in one call. Built
-    once per camera; `None`-free: a camera without distortion needs no warp.
+    MuJoCo renders an ideal pinhole image (see `render_intrinsics`). For every pixel of
+    the distorted output image this holds where it falls in that render, so
+    ``cv2.remap`` makes the distorted image in one call. Built once per camera; a camera
+    without distortion needs none.
     """
 
     def __init__(self, intrinsics: CameraIntrinsics) -> None:
         import cv2
 
         w, h = intrinsics.width, intrinsics.height
+        _, _, _, (x0, y0) = render_intrinsics(intrinsics)
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         uv = np.stack([u.ravel(), v.ravel()], axis=1)
         ideal = intrinsics.undistort_points(uv).reshape(h, w, 2)
-        self.map_x = np.ascontiguousarray(ideal[..., 0], dtype=np.float32)
-        self.map_y = np.ascontiguousarray(ideal[..., 1], dtype=np.float32)
+        self.map_x = np.ascontiguousarray(ideal[..., 0] - x0, dtype=np.float32)
+        self.map_y = np.ascontiguousarray(ideal[..., 1] - y0, dtype=np.float32)
         self._cv2 = cv2
 
     def apply(self, image: np.ndarray, nearest: bool = False) -> np.ndarray:
@@ -242,6 +291,7 @@ __all__ = [
     "mujoco_camera",
     "opencv_pose_of_mujoco_camera",
     "quat_from_matrix",
+    "render_intrinsics",
     "rig_cameras",
     "right_to_world",
 ]

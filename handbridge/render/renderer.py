@@ -28,7 +28,6 @@ from handbridge.errors import GLBackendError, RenderError
 from handbridge.render.scene import BACKGROUND_GROUP, HAND_GROUP, OBJECT_GROUP
 
 if TYPE_CHECKING:
-    from handbridge.render.camera import DistortionWarp
     from handbridge.render.scene import Scene
 
 
@@ -69,17 +68,18 @@ class StereoRenderer:
     """Renders a `Scene`'s cameras offscreen, reusing one GL context and its buffers.
 
     Args:
-        scene: the compiled scene (its model must not change afterwards).
-        warps: optional per-camera `DistortionWarp` (for rigs with lens distortion).
+        scene: the compiled scene (its model must not change afterwards). Cameras of
+            its rig with lens distortion are rendered as pinhole images and warped
+            (`DistortionWarp`), so every output is in the rig's own pixels.
 
     Raises:
         GLBackendError: when no OpenGL context can be made (names MUJOCO_GL choices).
     """
 
-    def __init__(
-        self, scene: Scene, warps: tuple[DistortionWarp | None, ...] | None = None
-    ) -> None:
+    def __init__(self, scene: Scene) -> None:
         import mujoco
+
+        from handbridge.render.camera import DistortionWarp
 
         self._mj = mujoco
         self.scene = scene
@@ -88,7 +88,10 @@ class StereoRenderer:
         self._cam_ids = [
             mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, c.name) for c in self._cams
         ]
-        self._warps = warps or (None,) * len(self._cams)
+        self._warps = tuple(
+            DistortionWarp(c) if c.has_distortion else None
+            for c in (scene.rig.left, scene.rig.right)
+        )
         width = max(c.width for c in self._cams)
         height = max(c.height for c in self._cams)
         self._gl = None
@@ -180,6 +183,9 @@ class StereoRenderer:
     def rgb(self, cam: int, out: np.ndarray | None = None) -> np.ndarray:
         """Colour image of camera ``cam`` (0 left, 1 right): (H, W, 3) uint8 BGR.
 
+        ``out`` (the image's shape) is filled and returned when given, except for a
+        camera with lens distortion (a new array then).
+
         Uses the scene's current state (call ``scene.forward()`` after posing).
         """
         self._check_open()
@@ -192,13 +198,13 @@ class StereoRenderer:
         mj.mjr_readPixels(raw, None, rect, self._ctx)
         import cv2
 
-        if out is None:
-            out = np.empty((c.height, c.width, 3), dtype=np.uint8)
         cv2.flip(raw, 0, dst=raw)
-        cv2.cvtColor(raw, cv2.COLOR_RGB2BGR, dst=out)
         warp = self._warps[cam]
         if warp is not None:
-            out[:] = warp.apply(out)
+            return warp.apply(cv2.cvtColor(raw, cv2.COLOR_RGB2BGR))
+        if out is None:
+            out = np.empty((c.height, c.width, 3), dtype=np.uint8)
+        cv2.cvtColor(raw, cv2.COLOR_RGB2BGR, dst=out)
         return out
 
     def truth(self, cam: int, rect: PixelRect | None = None) -> TruthImages:
@@ -220,13 +226,13 @@ class StereoRenderer:
             empty = np.zeros((0, 0), dtype=np.int32)
             return TruthImages(empty, np.zeros((0, 0), dtype=np.float32), rect)
         self._update(cam, truth=True)
-        full = mj.MjrRect(0, 0, c.width, c.height)
-        mj.mjr_render(full, self._scn, self._ctx)
-        # GL rows count from the bottom.
-        gl_rect = mj.MjrRect(rect.x0, c.height - rect.y1, rect.width, rect.height)
+        self._crop_frustum(rect, c.width, c.height)
+        # Only the rectangle is rasterised: the frustum is cut to it, the viewport shrunk.
+        view = mj.MjrRect(0, 0, rect.width, rect.height)
+        mj.mjr_render(view, self._scn, self._ctx)
         raw = np.empty((rect.height, rect.width, 3), dtype=np.uint8)
         zbuf = np.empty((rect.height, rect.width), dtype=np.float32)
-        mj.mjr_readPixels(raw, zbuf, gl_rect, self._ctx)
+        mj.mjr_readPixels(raw, zbuf, view, self._ctx)
         raw = raw[::-1]
         zbuf = zbuf[::-1]
         code = (
@@ -243,6 +249,25 @@ class StereoRenderer:
             labels = warp.apply(labels, nearest=True)
             depth = warp.apply(depth, nearest=True)
         return TruthImages(labels, depth, rect)
+
+    def _crop_frustum(self, rect: PixelRect, width: int, height: int) -> None:
+        """Cut the scene cameras' frustum to the pixels of ``rect`` (exact sub-image).
+
+        Pixel column i spans [i, i + 1) of the near-plane width, row 0 is the top.
+        """
+        if (rect.x0, rect.y0, rect.x1, rect.y1) == (0, 0, width, height):
+            return
+        for i in range(2):
+            g = self._scn.camera[i]
+            left = g.frustum_center - g.frustum_width
+            span_x = 2.0 * g.frustum_width
+            top, span_y = g.frustum_top, g.frustum_top - g.frustum_bottom
+            new_left = left + span_x * rect.x0 / width
+            new_right = left + span_x * rect.x1 / width
+            g.frustum_center = 0.5 * (new_left + new_right)
+            g.frustum_width = 0.5 * (new_right - new_left)
+            g.frustum_top = top - span_y * rect.y0 / height
+            g.frustum_bottom = top - span_y * rect.y1 / height
 
     def _segment_lut(self) -> np.ndarray:
         """Label of each segmentation colour code (code = scene geom index + 1)."""

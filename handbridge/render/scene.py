@@ -319,7 +319,7 @@ def scene_xml(
         '<mujoco model="handbridge_synthetic_stereo">',
         '<compiler angle="radian"/>',
         "<visual>",
-        '<quality offsamples="0" shadowsize="0" numslices="20" numstacks="10" numquads="1"/>',
+        '<quality offsamples="0" shadowsize="0" numslices="12" numstacks="6" numquads="1"/>',
         f'<global offwidth="{width}" offheight="{height}"/>',
         '<map znear="0.01" zfar="20"/>',
         '<headlight active="0" ambient="0 0 0" diffuse="0 0 0" specular="0 0 0"/>',
@@ -414,9 +414,12 @@ class Scene:
     markers with `set_markers`, then render (see `StereoRenderer`).
     """
 
-    def __init__(self, model: mujoco.MjModel, layout: SceneLayout, xml: str) -> None:
+    def __init__(
+        self, model: mujoco.MjModel, layout: SceneLayout, xml: str, rig: StereoRig
+    ) -> None:
         import mujoco
 
+        self.rig = rig
         self.model = model
         self.data = mujoco.MjData(model)
         self.layout = layout
@@ -441,7 +444,7 @@ class Scene:
         xml = scene_xml(rig, hand, config, objects, markers, marker_radius, rng)
         cams = rig_cameras(rig, config.left_to_world)
         model, layout = compile_scene(xml, hand, len(objects), markers, cams)
-        return cls(model, layout, xml)
+        return cls(model, layout, xml, rig)
 
     def set_hand(self, pos: np.ndarray, quat: np.ndarray) -> None:
         """Pose the 16 hand mocap bodies: ``pos (16, 3) [m]``, ``quat (16, 4)``."""

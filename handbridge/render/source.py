@@ -22,7 +22,6 @@ import numpy as np
 
 from handbridge.errors import CalibrationError, ConfigError, RenderError, choices
 from handbridge.hand import SIDES, HandModel, HandPose, Side
-from handbridge.render.camera import DistortionWarp
 from handbridge.render.effects import EffectsState, SensorEffects, average_images
 from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
 from handbridge.render.scene import (
@@ -215,10 +214,6 @@ class SyntheticSource:
         self._renderer: StereoRenderer | None = None
         self._posed: tuple[float, np.ndarray, Any] | None = None
         self._incident, self._slack = self._visibility_tables()
-        self._warps = tuple(
-            DistortionWarp(cam) if cam.has_distortion else None
-            for cam in (self.rig.left, self.rig.right)
-        )
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -227,7 +222,7 @@ class SyntheticSource:
         if self._renderer is None:
             from handbridge.render.renderer import StereoRenderer
 
-            self._renderer = StereoRenderer(self.scene, self._warps)
+            self._renderer = StereoRenderer(self.scene)
         return self._renderer
 
     def close(self) -> None:
