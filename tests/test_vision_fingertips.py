@@ -58,14 +58,14 @@ def test_k_curvature_is_high_at_a_needle_and_low_on_a_line() -> None:
 def test_five_tips_found_with_identities(rng: np.random.Generator) -> None:
     rig = default_rig()
     model = HandModel.default()
-    frame, kp, (mask, _) = render_pair(
+    _frame, kp, (mask, _) = render_pair(
         rig, model, hand_pose_facing(model), spread_angles(model), rng
     )
     contour = extract_contour(mask, step=1.0)
     r_px = rig.left.fx * float(model.finger_radii.max()) / 0.55
     tips = detect_fingertips(contour, r_px, 1.0)
-    assert len(tips.index) == 5
-    ids = order_five(tips.index, len(contour))
+    assert len(tips.samples) == 5
+    ids = order_five(tips.samples, len(contour))
     assert ids is not None
     # circle centres are the tip spheres' centres: one radius behind the tip keypoint
     uv, _ = rig.project(kp)

@@ -12,11 +12,11 @@ from handbridge.vision.contours import resample_closed, signed_area
 from handbridge.vision.matching import (
     MatchConfig,
     dtw_band,
+    epipolar_lines,
     match_contours,
     middle_points,
     resample_count,
     select_start,
-    epipolar_lines,
 )
 
 

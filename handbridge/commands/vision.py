@@ -55,7 +55,9 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     train.add_argument("--out", type=Path, default=Path("models/skin_default.npz"))
     train.add_argument("--images", type=Path, help="folder of BGR images (instead of renders)")
-    train.add_argument("--masks", type=Path, help="folder of masks, same file names (non-zero = skin)")
+    train.add_argument(
+        "--masks", type=Path, help="folder of masks, same file names (non-zero = skin)"
+    )
     train.add_argument("--frames", type=int, default=4, help="rendered frames per condition")
     train.add_argument("--seed", type=int, default=7)
     train.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -85,8 +87,11 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         help="render the thesis sequences, track them and score against ground truth",
         epilog="example: handbridge eval --sequences waving,power_grasp --method both",
     )
-    ev.add_argument("--sequences", default="all", help="'all' or comma list, e.g. power_grasp,"
-                    "power_grasp+object")
+    ev.add_argument(
+        "--sequences",
+        default="all",
+        help="'all' or comma list, e.g. power_grasp,power_grasp+object",
+    )
     ev.add_argument("--method", choices=("dtw", "icp", "both"), default="both")
     ev.add_argument("--rig", type=Path, help="rig file (default: calib/default.yaml rig)")
     ev.add_argument("--seed", type=int, default=0)
@@ -108,7 +113,10 @@ def _read_folder_pairs(images: Path, masks: Path) -> list[tuple[np.ndarray, np.n
     exts = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
     out = []
     for p in sorted(q for q in images.iterdir() if q.suffix.lower() in exts):
-        mp = next((masks / (p.stem + e) for e in (p.suffix, ".png") if (masks / (p.stem + e)).is_file()), None)
+        mp = next(
+            (masks / (p.stem + e) for e in (p.suffix, ".png") if (masks / (p.stem + e)).is_file()),
+            None,
+        )
         if mp is None:
             raise SourceError(f"no mask for image {p.name!r} in {str(masks)!r}")
         img = cv2.imread(str(p), cv2.IMREAD_COLOR)
@@ -134,13 +142,23 @@ def render_training_samples(frames: int, seed: int) -> list[tuple[np.ndarray, np
     for tone in TRAIN_TONES:
         for bg in TRAIN_BACKGROUNDS:
             k += 1
-            eff = SensorEffects(noise_sigma=2.0, drift=0.15, white_balance_drift=0.06,
-                                drift_period=frames / 15.0 * 2)
-            cfg = SyntheticConfig(sequence="random", frames=frames, skin_tone=tone,
-                                  background=bg, effects=eff, seed=seed * 1000 + k)
+            eff = SensorEffects(
+                noise_sigma=2.0,
+                drift=0.15,
+                white_balance_drift=0.06,
+                drift_period=frames / 15.0 * 2,
+            )
+            cfg = SyntheticConfig(
+                sequence="random",
+                frames=frames,
+                skin_tone=tone,
+                background=bg,  # type: ignore[arg-type]
+                effects=eff,
+                seed=seed * 1000 + k,
+            )
             with SyntheticSource(cfg) as src:
                 for fr in src:
-                    t = fr.truth
+                    t: Any = fr.truth
                     samples.append((fr.left, np.asarray(t.mask_left)))
                     samples.append((fr.right, np.asarray(t.mask_right)))
     return samples
@@ -158,15 +176,22 @@ def _skin_train(args: argparse.Namespace) -> int:
         source = f"{len(samples)} labelled images from {args.images}"
     else:
         samples = render_training_samples(args.frames, args.seed)
-        source = (f"{len(samples)} rendered images: {len(TRAIN_TONES)} skin tones x "
-                  f"{len(TRAIN_BACKGROUNDS)} backgrounds, sequence 'random', seed {args.seed}")
+        source = (
+            f"{len(samples)} rendered images: {len(TRAIN_TONES)} skin tones x "
+            f"{len(TRAIN_BACKGROUNDS)} backgrounds, sequence 'random', seed {args.seed}"
+        )
     model = SkinModel.train(samples)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     model.save(args.out)
     pr = np.array([precision_recall(model.segment(img), m) for img, m in samples])
-    summary = {"out": str(args.out), "source": source, "prior": model.prior,
-               "bins": list(model.bins), "train_precision": float(pr[:, 0].mean()),
-               "train_recall": float(pr[:, 1].mean())}
+    summary = {
+        "out": str(args.out),
+        "source": source,
+        "prior": model.prior,
+        "bins": list(model.bins),
+        "train_precision": float(pr[:, 0].mean()),
+        "train_recall": float(pr[:, 1].mean()),
+    }
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -184,7 +209,9 @@ def _open_source(left: Path, right: Path, fps: float) -> Any:
     return VideoSource(left, right)
 
 
-def observations_to_arrays(observations: list[Any], poses: list[Any], model: Any) -> dict[str, np.ndarray]:
+def observations_to_arrays(
+    observations: list[Any], poses: list[Any], model: Any
+) -> dict[str, np.ndarray]:
     """Stack observations (and their IK poses) into the ``poses.npz`` arrays."""
     from handbridge.hand import JOINT_NAMES
 
@@ -195,7 +222,9 @@ def observations_to_arrays(observations: list[Any], poses: list[Any], model: Any
         "has_hand": np.array([o.has_hand for o in observations], bool),
         "tips_left": np.stack([o.tips for o in observations]) if t else np.zeros((0, 5, 3)),
         "tips_seen": np.stack([o.tips_seen for o in observations]) if t else np.zeros((0, 5), bool),
-        "tips_confidence": np.stack([o.tips_confidence for o in observations]) if t else np.zeros((0, 5)),
+        "tips_confidence": np.stack([o.tips_confidence for o in observations])
+        if t
+        else np.zeros((0, 5)),
         "wrist_pose": np.stack([o.palm_pose for o in observations]) if t else np.zeros((0, 4, 4)),
         "palm_confidence": np.array([o.palm_confidence for o in observations]),
         "joint_angles": np.full((t, len(JOINT_NAMES)), np.nan),
@@ -241,7 +270,7 @@ def _track(args: argparse.Namespace) -> int:
             poses.append(pose)
     arrays = observations_to_arrays(observations, poses, tracker.model)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(args.out, **arrays)
+    np.savez_compressed(args.out, **arrays)  # type: ignore[arg-type]
     n = len(observations)
     summary = {
         "frames": n,
@@ -283,9 +312,18 @@ def evaluate_sequence(
     kw: dict[str, Any] = {}
     if effects is not None:
         kw["effects"] = effects
-    cfg = SyntheticConfig(sequence=sequence, frames=frames, with_object=with_object,
-                          background=background, seed=seed, **kw)
-    tracker = HandTracker(rig, TrackerConfig(method=method, side=cfg.side, hand_length=cfg.hand_length))
+    cfg = SyntheticConfig(
+        sequence=sequence,
+        frames=frames,
+        with_object=with_object,
+        background=background,  # type: ignore[arg-type]
+        seed=seed,
+        **kw,
+    )
+    tracker = HandTracker(
+        rig,
+        TrackerConfig(method=method, side=cfg.side, hand_length=cfg.hand_length),  # type: ignore[arg-type]
+    )
     model = tracker.model
     tip_err: list[np.ndarray] = []
     lost_tips = 0
@@ -299,7 +337,7 @@ def evaluate_sequence(
     prev = None
     with SyntheticSource(cfg, rig=rig) as src:
         for fr in src:
-            truth = fr.truth
+            truth: Any = fr.truth
             obs = tracker.observe(fr.without_truth())
             times.append(obs.timings.get("total", np.nan))
             for k, v in obs.timings.items():
@@ -340,7 +378,7 @@ def evaluate_sequence(
         "tip_x_mm": q(np.abs(e[:, 0]), 50, 1e3),
         "tip_y_mm": q(np.abs(e[:, 1]), 50, 1e3),
         "tip_z_mm": q(np.abs(e[:, 2]), 50, 1e3),
-        "tips_measured": int(len(d)),
+        "tips_measured": len(d),
         "tips_lost": int(lost_tips),
         "tips_visible": int(visible_tips),
         "palm_deg_median": q(palm_err, 50),
@@ -378,18 +416,32 @@ def evaluate_skin(rig: Any, seed: int, frames: int) -> list[dict[str, Any]]:
         tones = ("light", "medium", "dark")
         pr = []
         for j, tone in enumerate(tones):
-            cfg = SyntheticConfig(sequence="waving", frames=frames, background=bg, effects=eff,
-                                  skin_tone=tone, seed=seed + 100 * k + j)
+            cfg = SyntheticConfig(
+                sequence="waving",
+                frames=frames,
+                background=bg,  # type: ignore[arg-type]
+                effects=eff,
+                skin_tone=tone,
+                seed=seed + 100 * k + j,
+            )
             tracker = HandTracker(rig, TrackerConfig(adapt=adapt))
             with SyntheticSource(cfg, rig=rig) as src:
                 for fr in src:
                     tracker.observe(fr.without_truth())
                     seg = tracker.skin[0].segment(fr.left)
-                    pr.append(precision_recall(seg, np.asarray(fr.truth.mask_left)))
+                    truth: Any = fr.truth
+                    pr.append(precision_recall(seg, np.asarray(truth.mask_left)))
         a = np.array(pr)
-        rows.append({"condition": name, "precision": float(a[:, 0].mean()),
-                     "recall": float(a[:, 1].mean()), "frames": len(a),
-                     "precision_min": float(a[:, 0].min()), "recall_min": float(a[:, 1].min())})
+        rows.append(
+            {
+                "condition": name,
+                "precision": float(a[:, 0].mean()),
+                "recall": float(a[:, 1].mean()),
+                "frames": len(a),
+                "precision_min": float(a[:, 0].min()),
+                "recall_min": float(a[:, 1].min()),
+            }
+        )
     return rows
 
 
@@ -417,12 +469,24 @@ def _fmt(v: Any, nd: int = 1) -> str:
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     """The evaluation table as fixed-width text."""
-    cols = [("sequence", "sequence", 20), ("method", "meth", 5), ("tip_median_mm", "tip50", 6),
-            ("tip_p90_mm", "tip90", 6), ("tip_x_mm", "x", 5), ("tip_y_mm", "y", 5),
-            ("tip_z_mm", "z", 5), ("tips_lost", "lost", 5), ("tips_visible", "vis", 5),
-            ("palm_deg_median", "palm°", 6), ("palm_pos_mm_median", "wrist", 6),
-            ("joint_deg_median", "joint°", 6), ("all_five_frames", "5seen", 5),
-            ("frames_lost", "flost", 5), ("frames", "n", 4), ("time_ms_median", "ms", 6)]
+    cols = [
+        ("sequence", "sequence", 20),
+        ("method", "meth", 5),
+        ("tip_median_mm", "tip50", 6),
+        ("tip_p90_mm", "tip90", 6),
+        ("tip_x_mm", "x", 5),
+        ("tip_y_mm", "y", 5),
+        ("tip_z_mm", "z", 5),
+        ("tips_lost", "lost", 5),
+        ("tips_visible", "vis", 5),
+        ("palm_deg_median", "palm°", 6),
+        ("palm_pos_mm_median", "wrist", 6),
+        ("joint_deg_median", "joint°", 6),
+        ("all_five_frames", "5seen", 5),
+        ("frames_lost", "flost", 5),
+        ("frames", "n", 4),
+        ("time_ms_median", "ms", 6),
+    ]
     head = " ".join(f"{h:>{w}}" for _, h, w in cols)
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -452,18 +516,24 @@ def _eval(args: argparse.Namespace) -> int:
         print(json.dumps({"sequences": rows, "skin": skin_rows}, indent=2))
         return 0
     print(format_table(rows))
-    print("\nunits: tip errors [mm] (x, y, z: median |error| per axis, left camera frame), "
-          "palm orientation and joint angles [deg] (medians; joints on frames with all five "
-          "tips seen), wrist position [mm], time [ms] per stereo pair (median)")
-    st = {}
+    print(
+        "\nunits: tip errors [mm] (x, y, z: median |error| per axis, left camera frame), "
+        "palm orientation and joint angles [deg] (medians; joints on frames with all five "
+        "tips seen), wrist position [mm], time [ms] per stereo pair (median)"
+    )
+    st: dict[str, list[float]] = {}
     for r in rows:
         for k, v in r["stages_ms_median"].items():
             st.setdefault(k, []).append(v)
     print("per-stage median [ms]: " + ", ".join(f"{k} {np.median(v):.2f}" for k, v in st.items()))
     if skin_rows:
         print("\nskin segmentation (left images, mean over frames and three skin tones)")
-        print(f"{'condition':>22} {'precision':>9} {'recall':>7} {'p_min':>6} {'r_min':>6} {'n':>4}")
+        print(
+            f"{'condition':>22} {'precision':>9} {'recall':>7} {'p_min':>6} {'r_min':>6} {'n':>4}"
+        )
         for r in skin_rows:
-            print(f"{r['condition']:>22} {r['precision']:9.3f} {r['recall']:7.3f} "
-                  f"{r['precision_min']:6.3f} {r['recall_min']:6.3f} {r['frames']:4d}")
+            print(
+                f"{r['condition']:>22} {r['precision']:9.3f} {r['recall']:7.3f} "
+                f"{r['precision_min']:6.3f} {r['recall_min']:6.3f} {r['frames']:4d}"
+            )
     return 0

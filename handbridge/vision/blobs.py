@@ -47,8 +47,9 @@ class Blob:
         return u0 <= margin or v0 <= margin or u0 + w >= width - margin or v0 + h >= height - margin
 
 
-def ellipse_from_moments(m00: float, m10: float, m01: float, mu20: float, mu02: float, mu11: float
-                         ) -> tuple[tuple[float, float], float, float, float]:
+def ellipse_from_moments(
+    m00: float, m10: float, m01: float, mu20: float, mu02: float, mu11: float
+) -> tuple[tuple[float, float], float, float, float]:
     """Centroid, semi-axes a >= b and angle [rad] from raw/central image moments."""
     cu, cv = m10 / m00, m01 / m00
     c20, c02, c11 = mu20 / m00, mu02 / m00, mu11 / m00
@@ -59,8 +60,71 @@ def ellipse_from_moments(m00: float, m10: float, m01: float, mu20: float, mu02: 
     return (float(cu), float(cv)), float(2.0 * np.sqrt(l1)), float(2.0 * np.sqrt(l2)), float(angle)
 
 
-def find_blobs(mask: np.ndarray, min_area: float, scale: float = 1.0, max_blobs: int = 8
-               ) -> list[Blob]:
+def seeded_components(
+    prob: np.ndarray, low: int, high: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hysteresis as connected components: (labels, stats, seeded (n,) bool).
+
+    Components of ``prob >= low`` (8-connected) that hold a pixel ``>= high``.
+    """
+    _, lowm = cv2.threshold(prob, low - 1, 1, cv2.THRESH_BINARY)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(lowm, connectivity=8)
+    seeded = np.zeros(n, bool)
+    for k in range(1, n):
+        x, y, w, h = (int(v) for v in stats[k, :4])
+        sub = prob[y : y + h, x : x + w]
+        if int(sub.max()) >= high and int(sub[labels[y : y + h, x : x + w] == k].max()) >= high:
+            seeded[k] = True
+    return labels, stats, seeded
+
+
+def blobs_from_components(
+    labels: np.ndarray,
+    stats: np.ndarray,
+    keep: np.ndarray,
+    min_area: float,
+    scale: float = 1.0,
+    max_blobs: int = 8,
+) -> list[Blob]:
+    """Ellipses of the labelled components flagged in ``keep`` (see `find_blobs`)."""
+    n = len(stats)
+    if n <= 1:
+        return []
+    areas = stats[:, cv2.CC_STAT_AREA].astype(np.float64) * scale * scale
+    ok = keep & (areas >= min_area)
+    ok[0] = False
+    order = np.flatnonzero(ok)[np.argsort(-areas[ok])][:max_blobs]
+    out: list[Blob] = []
+    off = 0.5 * (scale - 1.0)  # pixel k of a downsampled image is at scale*k + off
+    for lab in order.tolist():
+        x, y, w, h = (int(v) for v in stats[lab, :4])
+        sub = (labels[y : y + h, x : x + w] == lab).astype(np.uint8)
+        mo = cv2.moments(sub, binaryImage=True)
+        (cu, cv), a, b, ang = ellipse_from_moments(
+            mo["m00"], mo["m10"], mo["m01"], mo["mu20"], mo["mu02"], mo["mu11"]
+        )
+        out.append(
+            Blob(
+                area=float(areas[lab]),
+                centroid=((cu + x) * scale + off, (cv + y) * scale + off),
+                a=a * scale,
+                b=b * scale,
+                angle=ang,
+                bbox=(
+                    int(x * scale),
+                    int(y * scale),
+                    int(np.ceil(w * scale)),
+                    int(np.ceil(h * scale)),
+                ),
+                label=lab,
+            )
+        )
+    return out
+
+
+def find_blobs(
+    mask: np.ndarray, min_area: float, scale: float = 1.0, max_blobs: int = 8
+) -> list[Blob]:
     """Connected components of a mask as ellipses, largest first.
 
     Args:
@@ -71,33 +135,7 @@ def find_blobs(mask: np.ndarray, min_area: float, scale: float = 1.0, max_blobs:
         max_blobs: at most this many blobs (the largest).
     """
     m = np.ascontiguousarray(mask, dtype=np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
-    if n <= 1:
-        return []
-    areas = stats[1:, cv2.CC_STAT_AREA].astype(np.float64) * scale * scale
-    order = np.argsort(-areas)
-    out: list[Blob] = []
-    for k in order[:max_blobs]:
-        if areas[k] < min_area:
-            break
-        lab = int(k) + 1
-        x, y, w, h = (int(v) for v in stats[lab, :4])
-        sub = (labels[y : y + h, x : x + w] == lab).astype(np.uint8)
-        mo = cv2.moments(sub, binaryImage=True)
-        (cu, cv), a, b, ang = ellipse_from_moments(
-            mo["m00"], mo["m10"], mo["m01"], mo["mu20"], mo["mu02"], mo["mu11"]
-        )
-        # pixel centre of a downsampled pixel k is at scale*k + (scale-1)/2 in full res
-        off = 0.5 * (scale - 1.0)
-        out.append(
-            Blob(
-                area=float(areas[k]),
-                centroid=((cu + x) * scale + off, (cv + y) * scale + off),
-                a=a * scale,
-                b=b * scale,
-                angle=ang,
-                bbox=(int(x * scale), int(y * scale), int(np.ceil(w * scale)), int(np.ceil(h * scale))),
-                label=lab,
-            )
-        )
-    return out
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    return blobs_from_components(
+        labels, stats, np.ones(len(stats), bool), min_area, scale, max_blobs
+    )

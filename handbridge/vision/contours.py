@@ -46,7 +46,7 @@ def resample_closed(points: ArrayLike, step: float) -> np.ndarray:
     seg = np.hypot(*np.diff(q, axis=0).T)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     total = s[-1]
-    m = max(int(round(total / step)), 3)
+    m = max(int(np.rint(total / step)), 3)
     t = np.arange(m) * (total / m)
     return np.column_stack([np.interp(t, s, q[:, 0]), np.interp(t, s, q[:, 1])])
 

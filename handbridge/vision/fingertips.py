@@ -51,7 +51,9 @@ class FingertipConfig:
         if not self.scales or min(self.scales) <= 0:
             raise ConfigError(f"fingertip scales must be positive, got {self.scales}")
         if not -1.0 <= self.min_sharpness <= 1.0:
-            raise ConfigError(f"fingertip min_sharpness must be in [-1, 1], got {self.min_sharpness}")
+            raise ConfigError(
+                f"fingertip min_sharpness must be in [-1, 1], got {self.min_sharpness}"
+            )
         if self.min_separation <= 0 or self.fit_half_arc <= 0 or self.axis_scale <= 0:
             raise ConfigError("fingertip min_separation, fit_half_arc, axis_scale must be > 0")
         if not 1 <= self.max_tips <= 10:
@@ -62,7 +64,7 @@ class TipCandidates(NamedTuple):
     """Fingertip candidates of one contour, in contour order.
 
     Attributes:
-        index: (K,) contour indices of the curvature maxima.
+        samples: (K,) contour indices of the curvature maxima.
         sharpness: (K,) k-curvature (cosine, min over scales).
         centre: (K, 2) [px] fitted tip-circle centres.
         radius: (K,) [px] fitted radii.
@@ -70,7 +72,7 @@ class TipCandidates(NamedTuple):
         direction: (K, 2) unit finger axis directions (base toward tip) in the image.
     """
 
-    index: np.ndarray
+    samples: np.ndarray
     sharpness: np.ndarray
     centre: np.ndarray
     radius: np.ndarray
@@ -177,7 +179,7 @@ def detect_fingertips(
         return TipCandidates.empty()
     sharp, convex = k_curvature(p, ks, cfg.combine)
     score = np.where(convex, sharp, -2.0)
-    sep = max(int(round(cfg.min_separation * r)), 3)
+    sep = max(int(np.rint(cfg.min_separation * r)), 3)
     peak = (score >= maximum_filter1d(score, size=2 * sep + 1, mode="wrap")) & (
         score >= cfg.min_sharpness
     )
@@ -196,7 +198,7 @@ def detect_fingertips(
     # circle fit on the tip arc, centred on the curvature maximum: a first fit on
     # +-r, then one on +-fit_half_arc times each tip's own fitted radius (thin fingers
     # have a shorter cap arc than the expected radius suggests)
-    h = max(int(round(cfg.fit_half_arc * r * 1.6)), 3)
+    h = max(int(np.rint(cfg.fit_half_arc * r * 1.6)), 3)
     offs = np.arange(-h, h + 1)[None, :]
     win = (sel[:, None] + offs) % n
     pts = p[win]
@@ -204,7 +206,7 @@ def detect_fingertips(
     centre, radius = fit_circles(pts, np.broadcast_to(first, pts.shape[:2]).astype(float))
     half = np.clip(cfg.fit_half_arc * radius / step, 2.0, h)
     centre, radius = fit_circles(pts, (np.abs(offs) <= half[:, None]).astype(float))
-    ka = max(int(round(cfg.axis_scale * r)), h + 1)
+    ka = max(int(np.rint(cfg.axis_scale * r)), h + 1)
     axis_pt = 0.5 * (p[(sel - ka) % n] + p[(sel + ka) % n])
     d = p[sel] - axis_pt
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)

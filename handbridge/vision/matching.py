@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike
 from numpy.lib.stride_tricks import sliding_window_view
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from handbridge.errors import ConfigError, VisionError
@@ -64,7 +64,9 @@ class MatchConfig:
         if self.method not in METHODS:
             raise ConfigError(f"matching method {self.method!r} unknown; valid: 'dtw', 'icp'")
         if not 0.0 < self.band <= 1.0 or self.min_band < 1:
-            raise ConfigError(f"DTW band must be in (0, 1] and min_band >= 1, got {self.band}, {self.min_band}")
+            raise ConfigError(
+                f"DTW band must be in (0, 1] and min_band >= 1, got {self.band}, {self.min_band}"
+            )
         if self.cost_cap <= 0 or self.max_residual <= 0:
             raise ConfigError("cost_cap and max_residual must be > 0 [px]")
         if self.start_candidates < 1 or self.icp_iterations < 1 or not 0 < self.icp_keep <= 1:
@@ -311,7 +313,7 @@ def match_dtw(
     # rotate both sequences to start at the starting pair; close the loop at the end
     li = (np.arange(n) + i0) % n
     rj = (np.arange(n) + j0) % n
-    half = max(int(round(cfg.band * n)), cfg.min_band)
+    half = max(int(np.rint(cfg.band * n)), cfg.min_band)
     half = min(half, n - 1)
     ln = lines[li]
     rr = rp[rj]

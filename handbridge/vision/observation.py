@@ -83,7 +83,9 @@ class ViewData:
     def from_record(cls, d: dict[str, Any]) -> ViewData:
         """Inverse of `to_record`."""
         try:
-            return cls(*(array_from_record(d[k]) for k in ("contour", "tips", "tips_seen", "ellipse")))
+            return cls(
+                *(array_from_record(d[k]) for k in ("contour", "tips", "tips_seen", "ellipse"))
+            )
         except (KeyError, TypeError) as exc:
             raise RecordingError(f"bad ViewData record: missing {exc}") from None
 
@@ -123,7 +125,9 @@ class HandObservation:
     palm_pose: np.ndarray
     palm_confidence: float = 0.0
     contour3d: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    views: tuple[ViewData, ViewData] = field(default_factory=lambda: (ViewData.empty(), ViewData.empty()))
+    views: tuple[ViewData, ViewData] = field(
+        default_factory=lambda: (ViewData.empty(), ViewData.empty())
+    )
     flags: tuple[str, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
 

@@ -51,7 +51,9 @@ class PalmConfig:
 
     def __post_init__(self) -> None:
         if len(self.rim_centroid) != 3 or not np.all(np.isfinite(self.rim_centroid)):
-            raise ConfigError(f"palm rim_centroid must be 3 finite numbers, got {self.rim_centroid}")
+            raise ConfigError(
+                f"palm rim_centroid must be 3 finite numbers, got {self.rim_centroid}"
+            )
         if self.min_rim_points < 3 or self.min_tip_spread <= 0:
             raise ConfigError("palm min_rim_points >= 3 and min_tip_spread > 0 needed")
 
@@ -131,9 +133,8 @@ def estimate_palm(
     centre = r.mean(axis=0)
     y = knuckle_direction(t, known)
     confidence = 1.0
-    if y is not None and known[1] and known[4]:
-        if np.linalg.norm(t[1] - t[4]) < cfg.min_tip_spread:
-            confidence = 0.5
+    if y is not None and known[1] and known[4] and np.linalg.norm(t[1] - t[4]) < cfg.min_tip_spread:
+        confidence = 0.5
     q = r - centre
     cov = q.T @ q / len(q)
     if y is None:
@@ -214,7 +215,7 @@ def coarse_frame(
     d = np.linalg.norm(c - centre, axis=1)
     c = c[d <= 3.0 * np.median(d) + 1e-6]
     centre = c.mean(axis=0)
-    w, v = np.linalg.eigh(np.cov((c - centre).T))
+    _w, v = np.linalg.eigh(np.cov((c - centre).T))
     z, x = v[:, 2], v[:, 0]
     tt = t[ok]
     if float(np.mean((tt - centre) @ z)) < 0:
@@ -240,9 +241,7 @@ def coarse_frame(
     return CoarseFrame(np.column_stack([x, y, z]), centre, thumb)
 
 
-def identify_by_frame(
-    tips: ArrayLike, frame: CoarseFrame, base_y: ArrayLike
-) -> np.ndarray:
+def identify_by_frame(tips: ArrayLike, frame: CoarseFrame, base_y: ArrayLike) -> np.ndarray:
     """Finger identities of unordered tips from their y coordinate in a hand frame.
 
     Fingers flex in planes normal to the hand's y axis, so a tip's y is close to its
@@ -260,14 +259,14 @@ def identify_by_frame(
     t = np.asarray(tips, dtype=np.float64).reshape(-1, 3)
     by = np.asarray(base_y, dtype=np.float64)
     out = np.full(len(t), -1)
-    ok = np.isfinite(t).all(axis=1)
+    ok = np.array(np.isfinite(t).all(axis=1), dtype=bool)
     if frame.thumb >= 0:
         out[frame.thumb] = 0
         ok[frame.thumb] = False
     idx = np.flatnonzero(ok)
     if len(idx) == 0:
         return out
-    idx = idx[: 4]
+    idx = idx[:4]
     y = (t[idx] - frame.centre) @ frame.rotation[:, 1]
     order = np.argsort(-y)  # index side (+y) first
     ys = y[order]

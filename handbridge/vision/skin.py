@@ -68,7 +68,7 @@ class SkinConfig:
 
 
 def _to_space(image: np.ndarray, space: str) -> np.ndarray:
-    return cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_BGR2YCrCb)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2YCrCb)
 
 
 def _check_bgr(image: np.ndarray, what: str = "image") -> np.ndarray:
@@ -100,13 +100,13 @@ class SkinModel:
 
     def __post_init__(self) -> None:
         if self.colour_space not in COLOUR_SPACES:
-            raise ConfigError(
-                f"skin colour space {self.colour_space!r} unknown; valid: 'ycrcb'"
-            )
+            raise ConfigError(f"skin colour space {self.colour_space!r} unknown; valid: 'ycrcb'")
         s = np.array(self.skin_hist, dtype=np.float64)
         n = np.array(self.nonskin_hist, dtype=np.float64)
         if s.ndim != 2 or s.shape != n.shape or min(s.shape) < 1:
-            raise ConfigError(f"skin histograms must be two equal 2-D arrays, got {s.shape}, {n.shape}")
+            raise ConfigError(
+                f"skin histograms must be two equal 2-D arrays, got {s.shape}, {n.shape}"
+            )
         if not (np.isfinite(s).all() and np.isfinite(n).all()) or s.min() < 0 or n.min() < 0:
             raise ConfigError("skin histograms must be finite and non-negative")
         if s.sum() <= 0 or n.sum() <= 0:
@@ -152,7 +152,9 @@ class SkinModel:
             img = _check_bgr(np.asarray(image), "training image")
             m = np.asarray(mask).astype(bool)
             if m.shape != img.shape[:2]:
-                raise VisionError(f"training mask shape {m.shape} differs from image {img.shape[:2]}")
+                raise VisionError(
+                    f"training mask shape {m.shape} differs from image {img.shape[:2]}"
+                )
             sp = _to_space(img, colour_space)
             s += _hist(sp, m.astype(np.uint8), bins)
             n += _hist(sp, (~m).astype(np.uint8), bins)
@@ -188,11 +190,15 @@ class SkinModel:
                 version = int(z["version"])
                 if version != _FORMAT_VERSION:
                     raise VisionError(
-                        f"skin model {str(p)!r} has format version {version}; valid: {_FORMAT_VERSION}"
+                        f"skin model {str(p)!r} has format version {version}; "
+                        f"valid: {_FORMAT_VERSION}"
                     )
-                return cls(
-                    z["skin_hist"], z["nonskin_hist"], str(z["colour_space"]), float(z["prior"])  # type: ignore[arg-type]
-                )
+                space = str(z["colour_space"])
+                if space != "ycrcb":
+                    raise VisionError(
+                        f"skin model {str(p)!r} has colour space {space!r}; valid: 'ycrcb'"
+                    )
+                return cls(z["skin_hist"], z["nonskin_hist"], "ycrcb", float(z["prior"]))
         except (KeyError, ValueError, OSError) as exc:
             if isinstance(exc, VisionError):
                 raise
@@ -242,8 +248,7 @@ def bayes_lut(skin: np.ndarray, nonskin: np.ndarray, prior: float) -> np.ndarray
 
 def back_project(space_img: np.ndarray, lut: np.ndarray) -> np.ndarray:
     """Apply a (b_cr, b_cb) float32 0..255 table to a YCrCb uint8 image -> (H, W) uint8."""
-    img = np.ascontiguousarray(space_img)
-    return cv2.calcBackProject([img], _CHANNELS, lut, [0, 256, 0, 256], 1.0)
+    return cv2.calcBackProject([space_img], _CHANNELS, lut, [0, 256, 0, 256], 1.0)
 
 
 def hysteresis(prob: np.ndarray, t_max: float, t_min: float) -> np.ndarray:

@@ -26,10 +26,15 @@ from scipy.optimize import linear_sum_assignment
 from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel
 from handbridge.stereo import StereoFrame, StereoRig
-from handbridge.vision.blobs import Blob, find_blobs
+from handbridge.vision.blobs import Blob, blobs_from_components, seeded_components
 from handbridge.vision.contours import extract_contour
 from handbridge.vision.filters import FilterConfig, PointFilter, frame_from_points, frame_points
-from handbridge.vision.fingertips import FingertipConfig, TipCandidates, detect_fingertips, order_five
+from handbridge.vision.fingertips import (
+    FingertipConfig,
+    TipCandidates,
+    detect_fingertips,
+    order_five,
+)
 from handbridge.vision.matching import MatchConfig, match_contours, resample_count
 from handbridge.vision.observation import HandObservation, ViewData
 from handbridge.vision.palm import (
@@ -41,7 +46,7 @@ from handbridge.vision.palm import (
     identify_by_frame,
     knuckle_direction,
 )
-from handbridge.vision.skin import AdaptiveSkin, SkinConfig, SkinModel, hysteresis
+from handbridge.vision.skin import AdaptiveSkin, SkinConfig, SkinModel
 from handbridge.vision.tracking import StereoBlobTracker, TrackingConfig
 
 
@@ -121,7 +126,9 @@ def check_image(image: object, rig_size: tuple[int, int], name: str) -> np.ndarr
     if image.size == 0:
         raise VisionError(f"{name} image is empty (shape {image.shape})")
     if image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 1):
-        raise VisionError(f"{name} image is grayscale {image.shape}; the tracker needs (H, W, 3) BGR")
+        raise VisionError(
+            f"{name} image is grayscale {image.shape}; the tracker needs (H, W, 3) BGR"
+        )
     if image.ndim != 3 or image.shape[2] != 3:
         what = "BGRA" if image.ndim == 3 and image.shape[2] == 4 else f"shape {image.shape}"
         raise VisionError(f"{name} image is {what}; the tracker needs (H, W, 3) BGR uint8")
@@ -170,6 +177,8 @@ class HandTracker:
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._tip_radii = np.asarray(self.model.finger_radii, dtype=np.float64)
         self._kernels: dict[int, np.ndarray] = {}
+        self._lo = int(np.ceil(cfg.skin.t_min * 255.0))
+        self._hi = int(np.ceil(cfg.skin.t_max * 255.0))
         self._base_y = np.asarray(self.model.base_positions, dtype=np.float64)[:, 1]
         kp = self.model.forward(self.model.neutral_pose())  # hand frame (identity wrist)
         self._tip_line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
@@ -187,11 +196,11 @@ class HandTracker:
 
     # ------------------------------------------------------------------------ per view
     def _blobs(self, k: int, image: np.ndarray) -> list[Blob]:
-        small = np.ascontiguousarray(image[::2, ::2])
+        h, w = image.shape[:2]
+        small = cv2.resize(image, (w // 2, h // 2), interpolation=cv2.INTER_NEAREST)
         prob = self.skin[k].probability(small)
-        cfg = self.config.skin
-        mask = hysteresis(prob, cfg.t_max, cfg.t_min)
-        return find_blobs(mask, self.config.min_hand_area, scale=2.0)
+        labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
+        return blobs_from_components(labels, stats, seeded, self.config.min_hand_area, scale=2.0)
 
     def _region(self, k: int, image: np.ndarray, blob: Blob, depth: float) -> _View:
         cfg = self.config
@@ -202,13 +211,13 @@ class HandTracker:
         x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
         roi = image[y0:y1, x0:x1]
         prob = self.skin[k].probability(roi)
-        mask = hysteresis(prob, cfg.skin.t_max, cfg.skin.t_min)
-        # keep the component under the blob: the largest one in the ROI
-        n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-        if n <= 1:
+        # the hand: the largest seeded (hysteresis) component in the region
+        lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
+        seeded[0] = False
+        if not seeded.any():
             return _View(blob=blob)
-        big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        hand = lab == big
+        areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], -1)
+        hand = lab == int(np.argmax(areas))
         contour = extract_contour(hand, offset=(x0, y0), step=1.0)
         view = _View(blob=blob, mask=hand, origin=(x0, y0))
         if len(contour) < 32:
@@ -244,7 +253,7 @@ class HandTracker:
             return np.zeros(len(view.contour), bool)
         f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
         # fingers are at most ~2 tip radii wide: an opening twice that wide removes them
-        rad = max(int(round(2.2 * f * float(self._tip_radii.max()) / max(depth, 0.05))), 2)
+        rad = max(int(np.rint(2.2 * f * float(self._tip_radii.max()) / max(depth, 0.05))), 2)
         small = view.mask[::2, ::2].astype(np.uint8)
         rs = max(rad // 2, 1)
         palm = cv2.morphologyEx(small, cv2.MORPH_OPEN, self._kernel(rs))
@@ -266,11 +275,16 @@ class HandTracker:
         side = cfg.side
         t = float(frame.timestamp)
         idx = int(frame.index)
-        left_missing = frame.left is None or (isinstance(frame.left, np.ndarray) and frame.left.size == 0 and frame.right is not None and getattr(frame.right, "size", 0) > 0)
+        left_missing = frame.left is None or (
+            isinstance(frame.left, np.ndarray)
+            and frame.left.size == 0
+            and frame.right is not None
+            and getattr(frame.right, "size", 0) > 0
+        )
         right_missing = frame.right is None
         if frame.left is None and frame.right is None:
             raise VisionError("stereo frame has neither a left nor a right image")
-        if left_missing and frame.left is None or right_missing:
+        if (left_missing and frame.left is None) or right_missing:
             self.tip_filter.predict(t)
             self.palm_filter.predict(t)
             return HandObservation.no_hand(idx, t, side, ("no_hand", "missing_frame"), timings)
@@ -335,12 +349,21 @@ class HandTracker:
         t0 = time.perf_counter()
         tips3d, seen, coarse = self._identify(tips3d, seen, vl, tips_l, tips_r, t, contour3d)
         # palm rim: matched left samples on the palm, with valid 3D
-        rim_mask = self._palm_rim(vl, depth, 0)[match.left_index[good]] if good.sum() else np.zeros(0, bool)
+        rim_mask = (
+            self._palm_rim(vl, depth, 0)[match.left_index[good]]
+            if good.sum()
+            else np.zeros(0, bool)
+        )
         rim = contour3d[rim_mask] if len(contour3d) else np.zeros((0, 3))
         known = seen | self.tip_filter.initialised
         tips_for_palm = np.where(seen[:, None], tips3d, self.tip_filter.x)
         palm = estimate_palm(
-            tips_for_palm, known, rim, self.model.hand_length, self._palm_prev, cfg.palm,
+            tips_for_palm,
+            known,
+            rim,
+            self.model.hand_length,
+            self._palm_prev,
+            cfg.palm,
             self._tip_line,
         )
         if not palm.valid and coarse is not None:
@@ -390,37 +413,37 @@ class HandTracker:
 
         assert isinstance(match, ContourMatch)  # internal type narrowing
         tl, tr = vl.tips, vr.tips
-        k = len(tl.index)
+        k = len(tl.samples)
         out = np.full((k, 3), np.nan)
         valid = np.zeros(k, bool)
         link_r = np.full(k, -1)
-        if k == 0 or len(tr.index) == 0:
+        if k == 0 or len(tr.samples) == 0:
             return out, valid, np.arange(k), link_r
         n = len(vr.contour)
         # via the contour correspondence: left tip sample -> matched right sample
         if len(match.left_index):
-            pos = np.searchsorted(np.sort(match.left_index), tl.index)
+            pos = np.searchsorted(np.sort(match.left_index), tl.samples)
             order = np.argsort(match.left_index)
             li_sorted = match.left_index[order]
             ri_sorted = match.right_index[order]
             pos = np.clip(pos, 0, len(li_sorted) - 1)
             prev = np.clip(pos - 1, 0, len(li_sorted) - 1)
             take = np.where(
-                np.abs(li_sorted[pos] - tl.index) <= np.abs(li_sorted[prev] - tl.index), pos, prev
+                np.abs(li_sorted[pos] - tl.samples) <= np.abs(li_sorted[prev] - tl.samples),
+                pos,
+                prev,
             )
             jr = ri_sorted[take]
-            d = np.abs(jr[:, None] - tr.index[None, :])
+            d = np.abs(jr[:, None] - tr.samples[None, :])
             d = np.minimum(d, n - d).astype(float)
         else:
-            d = np.full((k, len(tr.index)), 1e9)
+            d = np.full((k, len(tr.samples)), 1e9)
         # and the epipolar distance of the circle centres as a second opinion
         ep = np.abs(
             np.einsum("kd,md->km", _lines(self._F, tl.centre)[:, :2], tr.centre)
             + _lines(self._F, tl.centre)[:, 2:3]
         )
-        cost = np.where(
-            (d <= self.config.tip_link_tolerance) & (ep <= 4.0), d + ep, 1e9
-        )
+        cost = np.where((d <= self.config.tip_link_tolerance) & (ep <= 4.0), d + ep, 1e9)
         rows, cols = linear_sum_assignment(cost)
         for r, c in zip(rows, cols, strict=True):
             if cost[r, c] < 1e9:
@@ -445,7 +468,12 @@ class HandTracker:
             h, w = self._sizes[0][1], self._sizes[0][0]
             c = view.tips.apex[sel]
             mrg = self.config.border_margin + 2
-            bad = (c[:, 0] < mrg) | (c[:, 1] < mrg) | (c[:, 0] > w - 1 - mrg) | (c[:, 1] > h - 1 - mrg)
+            bad = (
+                (c[:, 0] < mrg)
+                | (c[:, 1] < mrg)
+                | (c[:, 0] > w - 1 - mrg)
+                | (c[:, 1] > h - 1 - mrg)
+            )
             valid[il[bad]] = False
         # the depth must agree with the hand's
         valid &= np.abs(np.nan_to_num(out[:, 2], nan=-1.0) - depth) < 0.25
@@ -468,7 +496,7 @@ class HandTracker:
         pred = self.tip_filter.predict(t) if self.config.filter_tips else self.tip_filter.x.copy()
         have_pred = self.tip_filter.initialised
         k = len(tips3d)
-        five = order_five(vl.tips.index, len(vl.contour)) if k == 5 else None
+        five = order_five(vl.tips.samples, len(vl.contour)) if k == 5 else None
         if five is not None and valid[five].sum() >= 4:
             out[:] = tips3d[five]
             seen[:] = valid[five]
@@ -567,10 +595,10 @@ class HandTracker:
         tips = np.full((5, 2), np.nan)
         ids = getattr(self, "_tip_ids_l", np.full(5, -1))
         ell = view.blob.ellipse if view.blob is not None else np.full(5, np.nan)
-        if view is not None and len(view.tips.index):
+        if view is not None and len(view.tips.samples):
             for f in range(5):
                 i = int(ids[f]) if f < len(ids) else -1
-                if 0 <= i < len(view.tips.index):
+                if 0 <= i < len(view.tips.samples):
                     tips[f] = view.tips.apex[i]
         return ViewData(view.contour, tips, np.isfinite(tips).all(axis=1) & seen, ell)
 

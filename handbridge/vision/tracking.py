@@ -66,7 +66,9 @@ def stereo_pairs(
     bad = (d > config.max_epipolar) | (ratio > config.max_area_ratio)
     cost = np.where(bad, 1e9, d + 5.0 * (ratio - 1.0))
     rows, cols = linear_sum_assignment(cost)
-    out = [(int(i), int(j), float(d[i, j])) for i, j in zip(rows, cols, strict=True) if not bad[i, j]]
+    out = [
+        (int(i), int(j), float(d[i, j])) for i, j in zip(rows, cols, strict=True) if not bad[i, j]
+    ]
     return sorted(out, key=lambda p: p[2])
 
 
