@@ -2,9 +2,9 @@
 
 Runs, in one process on the default rig (640x480):
 
-- baseline: `mujoco.Renderer` used the plain way (default quality settings, one
-  ``update_scene`` + ``render`` per camera) on the same hand + clutter scene with
-  MuJoCo's default visual quality (multisampling, shadows on);
+- baseline: `mujoco.Renderer` used the plain way (``mj_forward``, then one
+  ``update_scene`` + ``render`` per camera) on the same hand + clutter scene, and (few
+  frames) on that scene with MuJoCo's default visual quality (multisampling, shadows);
 - rgb: `StereoRenderer` colour images only (hand + clutter);
 - source, no masks: `SyntheticSource` frames with ground truth, visibility by ray casting;
 - source, masks: `SyntheticSource` frames with hand masks and visibility from the
@@ -52,33 +52,40 @@ def main() -> None:
     rows: list[tuple[str, list[float]]] = []
     base = SyntheticConfig(sequence="random", frames=n + 10, background="clutter", seed=1)
 
-    # Baseline: the same scene with MuJoCo's default visual quality and mujoco.Renderer.
+    # Baselines: mujoco.Renderer used the plain way (update_scene + render per camera,
+    # mj_forward) on the same scene, and on the scene with MuJoCo's default visual quality.
     with SyntheticSource(base) as src:
-        xml = src.scene.xml.replace(
-            '<quality offsamples="0" shadowsize="0" numslices="20" numstacks="10" numquads="1"/>',
-            "",
-        ).replace('castshadow="false"', 'castshadow="true"')
-        model = mujoco.MjModel.from_xml_string(xml)
-        data = mujoco.MjData(model)
         motion, geo = src.motion, src.geometry
         samples = motion.sample(np.arange(n + 10) / base.fps)
         kps = motion.keypoints(samples)
-        hand_ids = [
-            int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)])
-            for b in ["hand/palm"] + [f"hand/{s.name}" for s in geo.segments]
-        ]
-        with mujoco.Renderer(model, 480, 640) as r:
+        default_quality = src.scene.xml.replace(
+            '<quality offsamples="0" shadowsize="0" numslices="12" numstacks="6" numquads="1"/>',
+            "",
+        ).replace('castshadow="false"', 'castshadow="true"')
+        for label, xml, count in (
+            ("baseline: mujoco.Renderer, same scene", src.scene.xml, n),
+            ("mujoco.Renderer, default quality", default_quality, max(5, n // 10)),
+        ):
+            model = mujoco.MjModel.from_xml_string(xml)
+            data = mujoco.MjData(model)
+            hand_ids = [
+                int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b)])
+                for b in ["hand/palm"] + [f"hand/{s.name}" for s in geo.segments]
+            ]
+            with mujoco.Renderer(model, 480, 640) as r:
 
-            def baseline(i: int) -> None:
-                pos, quat = geo.mocap_poses(kps[i], samples.wrist_poses[i])
-                data.mocap_pos[hand_ids] = pos
-                data.mocap_quat[hand_ids] = quat
-                mujoco.mj_forward(model, data)
-                for cam in ("left", "right"):
-                    r.update_scene(data, cam)
-                    r.render()
+                def baseline(
+                    i: int, r: mujoco.Renderer = r, model=model, data=data, ids=hand_ids
+                ) -> None:
+                    pos, quat = geo.mocap_poses(kps[i], samples.wrist_poses[i])
+                    data.mocap_pos[ids] = pos
+                    data.mocap_quat[ids] = quat
+                    mujoco.mj_forward(model, data)
+                    for cam in ("left", "right"):
+                        r.update_scene(data, cam)
+                        r.render()
 
-            rows.append(("baseline mujoco.Renderer, default quality", _time(baseline, n)))
+                rows.append((label, _time(baseline, count, warmup=2)))
 
         renderer = StereoRenderer(src.scene)
         try:

@@ -178,6 +178,8 @@ def _render(args: argparse.Namespace) -> int:
                         path = staging / name / f"{frame.index:06d}.png"
                         if not cv2.imwrite(str(path), image, png):
                             raise RenderError(f"cannot write {path}")
+                if not isinstance(frame.truth, GroundTruth):
+                    raise RenderError(f"frame {frame.index} carries no ground truth")
                 truths.append(frame.truth)
                 bar.update(1)
         for w in writers:
