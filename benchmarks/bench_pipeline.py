@@ -1,0 +1,135 @@
+"""End-to-end latency of the loop and its memory over thousands of frames.
+
+Plain script: ``python benchmarks/bench_pipeline.py [--frames N] [--memory-frames M]``.
+
+Latency is measured from the moment a frame arrives (the source hands it over) to the
+moment its robot command exists (tracker + human IK + retargeter + safety), at 640x480,
+over a rendered sequence; the goal is <= 15 ms p95. The simulation and sinks run after
+the command and are timed separately. The baseline, run in the same process on the same
+frames, is the tracker alone: the ratio says what the rest of the chain costs on top.
+
+Memory: the full loop (with simulation) runs over ``--memory-frames`` frames (the
+rendered frames played forward and back, so the motion stays continuous); the resident
+set size is sampled every few hundred frames and must stay flat; the peak RSS is
+printed. Timings on a machine shared with other work are pessimistic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MENAGERIE_ROOT", str(ROOT.parent / "shared" / "menagerie"))
+
+from handbridge.glbackend import select_gl_backend  # noqa: E402
+
+select_gl_backend()
+
+from handbridge.pipeline import LoopConfig, build_loop  # noqa: E402
+from handbridge.render.source import SyntheticSource  # noqa: E402
+from handbridge.stereo.frame import StereoFrame  # noqa: E402
+
+
+def rss_mb() -> float:
+    """Current resident set size [MiB] (Linux /proc)."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def ping_pong(frames: list[StereoFrame], n: int, fps: float) -> Iterator[StereoFrame]:
+    """n frames: the rendered ones forward, backward, forward... with rising times."""
+    order = list(range(len(frames))) + list(range(len(frames) - 2, 0, -1))
+    for i in range(n):
+        f = frames[order[i % len(order)]]
+        yield StereoFrame(f.left, f.right, i / fps, i / fps, i)
+
+
+def stats_ms(values: np.ndarray) -> tuple[float, float]:
+    v = np.asarray(values) * 1e3
+    return float(np.median(v)), float(np.percentile(v, 95))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sequence", default="waving")
+    parser.add_argument("--frames", type=int, default=90, help="rendered frames (latency)")
+    parser.add_argument("--memory-frames", type=int, default=3000)
+    parser.add_argument("--method", choices=("dtw", "icp"), default="dtw")
+    args = parser.parse_args()
+
+    source = SyntheticSource(sequence=args.sequence, frames=args.frames, masks=False)
+    frames = [f.without_truth() for f in source]
+    fps = source.config.fps
+    source.close()
+    w, h = frames[0].left.shape[1], frames[0].left.shape[0]
+
+    # Baseline: the tracker alone, same frames, same process.
+    loop = build_loop(LoopConfig(method=args.method, simulate=False), source.rig)
+    tracker_only = []
+    for f in frames:
+        t0 = time.perf_counter()
+        loop.tracker.observe(f)
+        tracker_only.append(time.perf_counter() - t0)
+
+    # The chain frame -> command (fresh stages: the tracker starts a new track).
+    loop = build_loop(LoopConfig(method=args.method), source.rig)
+    pipe = loop.pipeline(ping_pong(frames, len(frames), fps))
+    latencies = np.array([r.latency for r in pipe.run()])
+    report = pipe.report()
+    loop.close()
+
+    lat_med, lat_p95 = stats_ms(latencies)
+    base_med, base_p95 = stats_ms(np.asarray(tracker_only))
+    print(
+        f"end-to-end latency, frame arrival -> robot command, {w}x{h}, {len(frames)} frames, "
+        f"method {args.method}"
+    )
+    print(f"{'':<28} {'median ms':>10} {'p95 ms':>10} {'ratio':>7}")
+    print(f"{'tracker alone (baseline)':<28} {base_med:>10.2f} {base_p95:>10.2f} {1.0:>7.2f}")
+    for s in report.stages:
+        if s.stage in ("wait", "sinks"):
+            continue
+        print(f"{'  ' + s.stage:<28} {s.median * 1e3:>10.2f} {s.p95 * 1e3:>10.2f}")
+    print(f"{'latency (chain)':<28} {lat_med:>10.2f} {lat_p95:>10.2f} {lat_p95 / base_p95:>7.2f}")
+    goal = "meets" if lat_p95 <= 15.0 else "MISSES"
+    print(f"goal p95 <= 15 ms: {goal} ({lat_p95:.2f} ms)")
+
+    # Memory over many frames, full loop with simulation.
+    loop = build_loop(LoopConfig(method=args.method), source.rig)
+    pipe = loop.pipeline(ping_pong(frames, args.memory_frames, fps))
+    checkpoints: list[tuple[int, float]] = []
+    t0 = time.perf_counter()
+    for r in pipe.run():
+        if r.index % 500 == 0 or r.index == args.memory_frames - 1:
+            checkpoints.append((r.index + 1, rss_mb()))
+    wall = time.perf_counter() - t0
+    loop.close()
+    print()
+    print(f"memory over {args.memory_frames} frames (full loop with simulation, {wall:.0f} s)")
+    print(f"{'frames':>8} {'RSS MiB':>9}")
+    for n, mb in checkpoints:
+        print(f"{n:>8} {mb:>9.1f}")
+    growth = checkpoints[-1][1] - checkpoints[1][1] if len(checkpoints) > 2 else float("nan")
+    print(f"RSS growth after the first 500 frames: {growth:+.1f} MiB")
+    print(
+        f"peak RSS: {peak_rss_mb():.0f} MiB (includes the {len(frames)} rendered frames held "
+        f"for the run, {len(frames) * 2 * w * h * 3 / 2**20:.0f} MiB)"
+    )
+
+
+if __name__ == "__main__":
+    main()
