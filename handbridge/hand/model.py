@@ -504,7 +504,7 @@ class HandModel:
             raise HandModelError(f"angles must have shape (20,) or (N, 20), got {q.shape}")
         n = q.shape[0]
         pts = finger_points(q.reshape(n, 5, 4), self.link_lengths)  # (N, 5, 3, 3)
-        hand = np.einsum("fij,nfkj->nfki", self._rotations, pts)
+        hand = np.matmul(pts, self._rotations.transpose(0, 2, 1)[None])  # R_f p per point
         hand += self.right_base_positions[None, :, None, :]
         kp = np.empty((n, 21, 3))
         kp[:, 0] = 0.0
@@ -525,7 +525,7 @@ class HandModel:
                 f"{w.shape} and {q.shape}"
             )
         kp = self.forward_hand(q)
-        return np.einsum("nij,nkj->nki", w[:, :3, :3], kp) + w[:, None, :3, 3]
+        return np.matmul(kp, w[:, :3, :3].transpose(0, 2, 1)) + w[:, None, :3, 3]
 
     def forward(self, pose: HandPose) -> np.ndarray:
         """(21, 3) keypoints [m] of `pose` in its reference frame (``pose.wrist_pose``)."""
@@ -547,25 +547,14 @@ class HandModel:
         v = points_hand - (self.right_base_positions * self.mirror_sign)[None, :, None]
         if self.side == "left":
             v[..., 0] *= -1.0
-        # local = R_f^T v, written out: numpy's einsum/matmul are slow on 3x3 blocks.
-        r = self._rotations[None, :, None]  # (1, 5, 1, 3, 3)
-        v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
-        out = np.empty_like(v)
-        for i in range(3):
-            out[..., i] = v0 * r[..., 0, i] + v1 * r[..., 1, i] + v2 * r[..., 2, i]
-        return out
+        # local = R_f^T v for row vectors: v @ R_f (batched matmul; einsum is slow here).
+        return np.matmul(v, self._rotations[None])
 
     @staticmethod
     def _to_hand_frame(points: np.ndarray, palm_poses: np.ndarray) -> np.ndarray:
         """(N, P, 3) reference-frame points -> hand frame, R^T (p - t) for (N, 4, 4) poses."""
-        d = points - palm_poses[:, None, :3, 3]
-        r = palm_poses[:, None, :3, :3]  # (N, 1, 3, 3)
-        out = np.empty_like(d)
-        for i in range(3):
-            out[..., i] = (
-                d[..., 0] * r[..., 0, i] + d[..., 1] * r[..., 1, i] + d[..., 2] * r[..., 2, i]
-            )
-        return out
+        # Row vectors times R is R^T applied to each point (batched matmul, fast here).
+        return np.matmul(points - palm_poses[:, None, :3, 3], palm_poses[:, :3, :3])
 
     def _solve_hand_frame(
         self,
