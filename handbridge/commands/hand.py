@@ -20,6 +20,9 @@ frames with a non-finite value are skipped (valid = false in the output). Withou
 The .npz holds angles (T, 20) [rad], joint_names, residuals (T, 5) [m], clamped (T, 5),
 joint_clamped (T, 20), palm_poses (T, 4, 4) hand_to_ref, valid (T,), and the model's
 hand_length [m], link_lengths (5, 3) [m], base_positions (5, 3) [m] and limits (20, 2).
+In the summary, range_violations counts per joint the frames whose unclamped solution lay
+beyond the joint's range (the joint was held at the limit); angles_outside_limits checks
+the returned angles (always 0).
 """
 
 _MODEL_EXAMPLE = """\
