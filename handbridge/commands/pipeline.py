@@ -83,6 +83,20 @@ def _loop_config(args: argparse.Namespace, simulate: bool | None = None) -> Any:
     )
 
 
+def _local_models() -> None:
+    """Use the checkout's ``../shared/menagerie`` robot models when no tree is configured.
+
+    Robot models otherwise download on first use (`mujoco_menagerie`); a checkout that
+    sits next to the shared resources (as in CI) then runs offline. ``MENAGERIE_ROOT``
+    set by the user always wins.
+    """
+    if os.environ.get("MENAGERIE_ROOT"):
+        return
+    local = Path(__file__).resolve().parents[3] / "shared" / "menagerie"
+    if local.is_dir():
+        os.environ["MENAGERIE_ROOT"] = str(local)
+
+
 def _rig(args: argparse.Namespace) -> Any:
     from handbridge.stereo import StereoRig, default_rig
 
@@ -388,6 +402,7 @@ def _demo(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
+    _local_models()
     from handbridge.io.video import DemoComposer, VideoSink, count_video_frames
     from handbridge.pipeline import TruthScorer, build_loop
 
@@ -517,6 +532,7 @@ def _teleop(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
+    _local_models()
     from handbridge.io.recorder import CaptureWriter
     from handbridge.io.video import DemoComposer, VideoSink
     from handbridge.pipeline import CaptureSink, build_loop
@@ -562,6 +578,7 @@ def _record(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
+    _local_models()
     from handbridge.io.recorder import CaptureReader, CaptureWriter
     from handbridge.pipeline import CaptureSink, build_loop
 
@@ -635,6 +652,7 @@ def _replay(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
+    _local_models()
     import numpy as np
 
     from handbridge.io.recorder import TOPIC_COMMAND, TOPIC_STATE, CaptureReader
@@ -736,6 +754,7 @@ def _replay(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     from handbridge.io.export import export_hdf5
 
+    _local_models()
     summary = export_hdf5(args.captures, args.out, overwrite=args.overwrite)
     if args.json:
         print(
@@ -773,6 +792,7 @@ def _serve(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
+    _local_models()
     from handbridge.pipeline import PublisherSink, build_loop
 
     _check_frames(args.frames)
@@ -826,6 +846,7 @@ def _sim(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
+    _local_models()
     import numpy as np
 
     from handbridge.io.bridge import Subscriber
