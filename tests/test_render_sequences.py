@@ -9,17 +9,17 @@ from handbridge.errors import ConfigError
 from handbridge.hand import HandModel
 from handbridge.render import OBJECT_FOR, SEQUENCES, make_motion
 from handbridge.render.scene import DEFAULT_LEFT_TO_WORLD
-from handbridge.render.sequences import pinch_ball, power_cylinder
+from handbridge.render.sequences import DEPTH_RANGE, pinch_ball, power_cylinder
 
 VARIANTS = [(name, False) for name in SEQUENCES] + [(name, True) for name in OBJECT_FOR]
 
 
 @pytest.mark.parametrize(("name", "with_object"), VARIANTS)
-@pytest.mark.parametrize("side", ["right", "left"])
+@pytest.mark.parametrize(("side", "length"), [("right", 0.21), ("left", 0.15)])
 def test_every_sequence_is_smooth_in_range_and_in_front(
-    name: str, with_object: bool, side: str
+    name: str, with_object: bool, side: str, length: float
 ) -> None:
-    model = HandModel.default(side=side)
+    model = HandModel.default(side=side, hand_length=length)
     motion = make_motion(name, model, with_object, rng=np.random.default_rng(5), duration=8.0)
     t = np.arange(0.0, 8.0, 1.0 / 60.0)
     s = motion.sample(t)
@@ -28,7 +28,10 @@ def test_every_sequence_is_smooth_in_range_and_in_front(
     kp = motion.keypoints(s)
     w2l = np.linalg.inv(DEFAULT_LEFT_TO_WORLD)
     depth = (kp @ w2l[:3, :3].T + w2l[:3, 3])[..., 2]
-    assert depth.min() > 0.38 and depth.max() < 0.72, (depth.min(), depth.max())
+    assert depth.min() >= DEPTH_RANGE[0] and depth.max() <= DEPTH_RANGE[1], (
+        depth.min(),
+        depth.max(),
+    )
     # Smooth: at 60 Hz no keypoint jumps more than 2.5 cm and no joint more than 0.1 rad.
     assert np.linalg.norm(np.diff(kp, axis=0), axis=-1).max() < 0.025
     assert np.abs(np.diff(s.angles, axis=0)).max() < 0.1

@@ -56,6 +56,9 @@ PERIOD: Final[dict[str, float]] = {
 }
 """Period [s] of each scripted action (they loop smoothly)."""
 
+DEPTH_RANGE: Final = (0.4, 0.7)
+"""Depth [m] along the left optical axis within which every keypoint stays."""
+
 RANDOM_KEYFRAME_INTERVAL: Final = 0.8
 """Seconds between the random sequence's keyframes."""
 
@@ -562,6 +565,12 @@ def _random(c: _Context) -> tuple[MotionFn, SceneObject | None]:
     rv *= (rng.uniform(0.0, 0.6, size=n) / np.linalg.norm(rv, axis=1))[:, None]
     R_key = exp_so3(rv) @ R0
     p_key = c.centre + rng.uniform(-1, 1, size=(n, 3)) * (0.07, 0.05, 0.06)
+    # Keep every keyframe's keypoints within DEPTH_RANGE (shrunk 2 cm for the blends).
+    lo, hi = DEPTH_RANGE[0] + 0.02, DEPTH_RANGE[1] - 0.02
+    for _ in range(3):
+        wrist = _poses(R_key, c.wrist_at(R_key, p_key))
+        z = c.model.forward_batch(wrist, q_key)[..., 2]
+        p_key[:, 2] += np.maximum(lo - z.min(axis=1), 0.0) - np.maximum(z.max(axis=1) - hi, 0.0)
     dt = RANDOM_KEYFRAME_INTERVAL
 
     def fn(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, None]:
@@ -591,6 +600,7 @@ def log_so3(R: np.ndarray) -> np.ndarray:
 
 
 __all__ = [
+    "DEPTH_RANGE",
     "OBJECT_FOR",
     "PERIOD",
     "SEQUENCES",
