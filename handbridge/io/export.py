@@ -193,8 +193,6 @@ def export_hdf5(
         RecordingError: no captures, an existing output, captures of different robots or
             joint orders, a capture without commands.
     """
-    import h5py
-
     out = Path(out)
     if not captures:
         raise RecordingError("no captures given to export")
@@ -214,6 +212,26 @@ def export_hdf5(
     from handbridge.hand import JOINT_NAMES
 
     tmp = out.with_name(out.name + ".part")
+    try:
+        _write(tmp, captures, demos, JOINT_NAMES)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    tmp.replace(out)
+    total = sum(len(d.actions) for d in demos)
+    truncated = tuple(str(c) for c, d in zip(captures, demos, strict=True) if d.truncated)
+    return ExportSummary(out, len(demos), total, first.robot, truncated)
+
+
+def _write(
+    tmp: Path,
+    captures: Sequence[str | Path],
+    demos: Sequence[DemoArrays],
+    hand_joint_names: Sequence[str],
+) -> None:
+    import h5py
+
+    first = demos[0]
     with h5py.File(tmp, "w") as h5:
         data = h5.create_group("data")
         total = 0
@@ -246,10 +264,9 @@ def export_hdf5(
         )
         _robot_group(h5, first.robot, first.side, first.joint_names)
         hand = h5.create_group("hand")
-        hand.create_dataset("joint_names", data=np.array(JOINT_NAMES, dtype=h5py.string_dtype()))
-    tmp.replace(out)
-    truncated = tuple(str(c) for c, d in zip(captures, demos, strict=True) if d.truncated)
-    return ExportSummary(out, len(demos), total, first.robot, truncated)
+        hand.create_dataset(
+            "joint_names", data=np.array(hand_joint_names, dtype=h5py.string_dtype())
+        )
 
 
 __all__ = [
