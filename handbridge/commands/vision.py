@@ -332,6 +332,7 @@ def evaluate_sequence(
     pos_err: list[float] = []
     joint_err: list[np.ndarray] = []
     lost_frames = 0
+    palm_unreliable = 0
     times: list[float] = []
     stages: dict[str, list[float]] = {}
     prev = None
@@ -354,7 +355,9 @@ def evaluate_sequence(
             if seen.any():
                 tip_err.append(obs.tips[seen] - gt_tips[seen])
             gt_pose = truth.wrist_pose_left
-            if np.isfinite(obs.palm_pose).all():
+            if "palm_unreliable" in obs.flags or obs.palm_confidence < 0.5:
+                palm_unreliable += 1
+            elif np.isfinite(obs.palm_pose).all():
                 palm_err.append(rotation_error_deg(obs.palm_pose[:3, :3], gt_pose[:3, :3]))
                 pos_err.append(float(np.linalg.norm(obs.palm_pose[:3, 3] - gt_pose[:3, 3])))
             pose = solve_pose(model, obs, prev)
@@ -383,6 +386,7 @@ def evaluate_sequence(
         "tips_visible": int(visible_tips),
         "palm_deg_median": q(palm_err, 50),
         "palm_pos_mm_median": q(pos_err, 50, 1e3),
+        "palm_unreliable_frames": int(palm_unreliable),
         "joint_deg_median": q(np.degrees(je), 50),
         "all_five_frames": len(joint_err),
         "frames_lost": int(lost_frames),
@@ -481,6 +485,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         ("tips_visible", "vis", 5),
         ("palm_deg_median", "palm°", 6),
         ("palm_pos_mm_median", "wrist", 6),
+        ("palm_unreliable_frames", "p?", 3),
         ("joint_deg_median", "joint°", 6),
         ("all_five_frames", "5seen", 5),
         ("frames_lost", "flost", 5),
@@ -518,8 +523,9 @@ def _eval(args: argparse.Namespace) -> int:
     print(format_table(rows))
     print(
         "\nunits: tip errors [mm] (x, y, z: median |error| per axis, left camera frame), "
-        "palm orientation and joint angles [deg] (medians; joints on frames with all five "
-        "tips seen), wrist position [mm], time [ms] per stereo pair (median)"
+        "palm orientation and joint angles [deg] (medians; palm and wrist on frames with a "
+        "reliable palm, p? = frames whose palm was only coarse or predicted; joints on frames "
+        "with all five tips seen), wrist position [mm], time [ms] per stereo pair (median)"
     )
     st: dict[str, list[float]] = {}
     for r in rows:

@@ -40,12 +40,16 @@ class PalmConfig:
             rim centroid and the true wrist, expressed in the true hand frame.
         contour_centroid: (3,) centroid of the whole hand contour in the hand frame, in
             hand lengths (used by the coarse frame when the palm cannot be measured).
+        wrist_edge: z of the rim's wrist end (3rd percentile of the rim along z) in the
+            hand frame, in hand lengths (measured like rim_centroid: the palm solid reaches
+            below the wrist keypoint); None places the wrist from the centroid only.
         min_rim_points: fewest rim points for an orientation measurement.
         min_tip_spread: least index-little tip distance [m] to measure y from the tips.
     """
 
     rim_centroid: tuple[float, float, float] = (0.025, -0.034, 0.184)
     contour_centroid: tuple[float, float, float] = (0.0, 0.0, 0.5)
+    wrist_edge: float | None = -0.088
     min_rim_points: int = 20
     min_tip_spread: float = 0.025
 
@@ -171,6 +175,12 @@ def estimate_palm(
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, y, z
     pose[:3, 3] = centre - pose[:3, :3] @ (np.asarray(cfg.rim_centroid) * hand_length)
+    if cfg.wrist_edge is not None:
+        # along z, the wrist end of the rim is a better anchor than its centroid: curled
+        # fingers and the thumb move the centroid, not the wrist edge
+        zr = (r - pose[:3, 3]) @ z
+        edge = float(np.percentile(zr, 3.0))
+        pose[:3, 3] += z * (edge - cfg.wrist_edge * hand_length)
     return PalmEstimate(pose, confidence, True)
 
 

@@ -65,6 +65,8 @@ class TrackerConfig:
         max_skew: [s] larger left/right capture time differences count as a missing frame.
         filter_tips: run the 3D Kalman filter on tips and palm.
         adapt: online skin adaptation.
+        detect_scale: hand blobs are detected in images downsampled by this factor.
+        adapt_every: the skin model adapts on every n-th frame.
         tip_link_tolerance: [contour samples] between a left tip's matched right point
             and a right tip, to call them the same tip.
         max_tip_jump: [m] a tip measured further from its prediction is not identified
@@ -74,7 +76,7 @@ class TrackerConfig:
     method: Literal["dtw", "icp"] = "dtw"
     side: Literal["right", "left"] = "right"
     hand_length: float = 0.18
-    contour_points: int = 400
+    contour_points: int = 320
     min_hand_area: float = 1500.0
     roi_margin: int = 12
     border_margin: int = 3
@@ -82,6 +84,8 @@ class TrackerConfig:
     filter_tips: bool = True
     adapt: bool = True
     tip_link_tolerance: int = 12
+    detect_scale: int = 4
+    adapt_every: int = 2
     max_tip_jump: float = 0.03
     skin: SkinConfig = field(default_factory=SkinConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
@@ -98,6 +102,11 @@ class TrackerConfig:
             raise ConfigError(f"hand_length {self.hand_length} m out of range 0.1..0.3")
         if not 64 <= self.contour_points <= 4000:
             raise ConfigError(f"contour_points must be in 64..4000, got {self.contour_points}")
+        if self.detect_scale not in (1, 2, 4) or self.adapt_every < 1:
+            raise ConfigError(
+                f"detect_scale must be 1, 2 or 4 and adapt_every >= 1, got "
+                f"{self.detect_scale}, {self.adapt_every}"
+            )
         if self.min_hand_area <= 0 or self.roi_margin < 0 or self.border_margin < 0:
             raise ConfigError("min_hand_area > 0, roi_margin >= 0, border_margin >= 0 needed")
 
@@ -177,6 +186,7 @@ class HandTracker:
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._tip_radii = np.asarray(self.model.finger_radii, dtype=np.float64)
         self._kernels: dict[int, np.ndarray] = {}
+        self._frames = 0
         self._lo = int(np.ceil(cfg.skin.t_min * 255.0))
         self._hi = int(np.ceil(cfg.skin.t_max * 255.0))
         self._base_y = np.asarray(self.model.base_positions, dtype=np.float64)[:, 1]
@@ -197,10 +207,13 @@ class HandTracker:
     # ------------------------------------------------------------------------ per view
     def _blobs(self, k: int, image: np.ndarray) -> list[Blob]:
         h, w = image.shape[:2]
-        small = cv2.resize(image, (w // 2, h // 2), interpolation=cv2.INTER_NEAREST)
+        d = self.config.detect_scale
+        small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
         prob = self.skin[k].probability(small)
         labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
-        return blobs_from_components(labels, stats, seeded, self.config.min_hand_area, scale=2.0)
+        return blobs_from_components(
+            labels, stats, seeded, self.config.min_hand_area, scale=float(d)
+        )
 
     def _region(self, k: int, image: np.ndarray, blob: Blob, depth: float) -> _View:
         cfg = self.config
@@ -230,7 +243,7 @@ class HandTracker:
         view.contour = contour
         view.tips = detect_fingertips(contour, r_px, step, cfg.fingertips)
         view.leaving = blob.touches_border(w, h, cfg.border_margin)
-        if cfg.adapt:
+        if cfg.adapt and self._frames % cfg.adapt_every == 0:
             self._adapt(k, roi, hand)
         return view
 
@@ -270,6 +283,7 @@ class HandTracker:
     def observe(self, frame: StereoFrame) -> HandObservation:
         """Measure the hand in one stereo pair (see the module docstring)."""
         t_start = time.perf_counter()
+        self._frames += 1
         timings: dict[str, float] = {}
         cfg = self.config
         side = cfg.side
@@ -342,7 +356,8 @@ class HandTracker:
         good = match.valid
         contour3d = np.zeros((0, 3))
         if good.sum() >= 8:
-            contour3d = self.rig.triangulate(match.left[good], match.right[good])
+            # matched points lie on each other's epipolar lines: the midpoint is optimal
+            contour3d = self.rig.triangulate(match.left[good], match.right[good], "midpoint")
         tips3d, seen, tips_l, tips_r = self._tips(vl, vr, match, depth)
         timings["triangulation"] = time.perf_counter() - t0
 
