@@ -204,13 +204,13 @@ class DemoComposer:
     def _label(self, image: np.ndarray, text: str) -> None:
         import cv2
 
-        cv2.putText(image, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(
-            image, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA
-        )
+        font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.5
+        (tw, th), base = cv2.getTextSize(text, font, scale, 1)
+        cv2.rectangle(image, (4, 4), (12 + tw, 12 + th + base), (0, 0, 0), -1)
+        cv2.putText(image, text, (8, 8 + th), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
 
     def _skeleton_panel(self, recovered: np.ndarray | None, truth: np.ndarray | None) -> np.ndarray:
-        """Front (x, y) and top (x, z) orthographic views, 4 px per mm... scaled to fit."""
+        """Front (x, y) and top (x, z) orthographic views in the left camera frame."""
         import cv2
 
         w, h = self.panel
@@ -232,7 +232,12 @@ class DemoComposer:
                 segments = [p[self._bones[k]] for k in range(len(self._bones))]
                 cv2.polylines(image, segments, False, color, 2, cv2.LINE_AA)
         cv2.line(image, (w // 2, 0), (w // 2, h), (80, 80, 80), 1)
-        self._label(image, "skeleton: recovered (green), truth (grey); front | top")
+        self._label(image, "skeleton (green) vs truth (grey)")
+        for x, text in ((8, "front (x, y)"), (w // 2 + 8, "top (x, z)")):
+            cv2.putText(
+                image, text, (x, h - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (200, 200, 200), 1,
+                cv2.LINE_AA,
+            )  # fmt: skip
         return image
 
     # -- the frame
