@@ -25,10 +25,21 @@ def _contour_distance(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 
 def _mask_distance(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Distance [px] from points to the nearest mask pixel (0 inside)."""
-    dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 5)
-    px = np.rint(uv).astype(int)
-    return dist[px[:, 1], px[:, 0]]
+    """Distance [px] from points to the mask's area (union of its pixel squares; 0 inside).
+
+    Pixel (r, c) covers [c - 0.5, c + 0.5] x [r - 0.5, r + 0.5] (OpenCV pixel centres).
+    """
+    ys, xs = np.nonzero(mask)
+    centres = np.stack([xs, ys], axis=1).astype(np.float64)
+    out = np.empty(len(uv))
+    for i, p in enumerate(np.asarray(uv, dtype=np.float64)):
+        near = centres[np.abs(centres - p).max(axis=1) < 4.0]
+        if near.size == 0:
+            out[i] = np.inf
+            continue
+        gap = np.maximum(np.abs(near - p) - 0.5, 0.0)
+        out[i] = np.linalg.norm(gap, axis=1).min()
+    return out
 
 
 @pytest.mark.parametrize(
@@ -45,7 +56,7 @@ def test_visible_tips_lie_in_the_hand_mask(sequence: str, obj: bool, side: str) 
         background="clutter",
         seed=3,
     )
-    checked = 0
+    checked = strict = 0
     for frame in frames:
         g = frame.truth
         assert isinstance(g, GroundTruth)
@@ -56,13 +67,16 @@ def test_visible_tips_lie_in_the_hand_mask(sequence: str, obj: bool, side: str) 
             assert mask is not None and mask.any()
             tips = np.array(TIP_INDICES)[vis[list(TIP_INDICES)]]
             if tips.size:
-                # A tip is the most distal surface point: inside the mask or on its
-                # boundary pixel row (the keypoint itself may sit on the silhouette).
-                assert np.all(_mask_distance(mask, uv[tips]) <= 1.0), (frame.index, tips)
+                # A tip is the most distal surface point, often right on the silhouette:
+                # it lies inside the rasterised mask's area to within half a pixel.
+                assert np.all(_mask_distance(mask, uv[tips]) <= 0.5), (frame.index, tips)
+                px = np.rint(uv[tips]).astype(int)
+                strict += int(mask[px[:, 1], px[:, 0]].sum())
                 checked += tips.size
-            # Every visible keypoint is at a hand pixel or next to one.
-            assert np.all(_mask_distance(mask, uv[vis]) <= 1.0)
+            # Every visible keypoint lies in the mask (to within half a pixel).
+            assert np.all(_mask_distance(mask, uv[vis]) <= 0.5)
     assert checked > 20
+    assert strict / checked > 0.7  # most tips' own pixel is a hand pixel
 
 
 def test_extended_finger_tips_lie_on_the_mask_contour() -> None:
@@ -126,7 +140,7 @@ def test_left_hands_and_sizes_carry_correct_truth(side: str, length: float) -> N
             # Middle finger extended length ~ hand length; depth in the workspace.
             assert g.keypoints_left[:, 2].min() > 0.35 and g.keypoints_left[:, 2].max() < 0.75
             assert g.mask_left.sum() > 500 and g.mask_right.sum() > 500
-            assert np.mean(_mask_distance(g.mask_left, g.uv_left[g.visible_left]) <= 1.0) == 1.0
+            assert np.all(_mask_distance(g.mask_left, g.uv_left[g.visible_left]) <= 0.5)
     # A left hand is the mirror: its thumb is on the other side of the middle finger.
     hand_frame = np.linalg.inv(g.pose.wrist_pose)
     kp_h = g.keypoints_world @ hand_frame[:3, :3].T + hand_frame[:3, 3]
