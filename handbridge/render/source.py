@@ -214,6 +214,10 @@ class SyntheticSource:
         self._renderer: StereoRenderer | None = None
         self._posed: tuple[float, np.ndarray, Any] | None = None
         self._incident, self._slack = self._visibility_tables()
+        self._palm_outline = self.geometry.palm_points()
+        self._n_hand = len(self.geometry.geom_names())
+        r = max(self.geometry.palm_half_thickness, *(s.radius for s in self.geometry.segments))
+        self._max_radius = float(r)
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -284,13 +288,12 @@ class SyntheticSource:
         from handbridge.render.renderer import PixelRect
 
         intr = self.rig.left if cam == 0 else self.rig.right
-        outline = self.geometry.palm_points() @ wrist_cam[:3, :3].T + wrist_cam[:3, 3]
+        outline = self._palm_outline @ wrist_cam[:3, :3].T + wrist_cam[:3, 3]
         pts = np.vstack([kp_cam, outline])
         if np.any(pts[:, 2] <= 0.01):
             return None
         uv = pts[:, :2] / pts[:, 2:3] * (intr.fx, intr.fy) + (intr.cx, intr.cy)
-        r = max(self.geometry.palm_half_thickness, max(s.radius for s in self.geometry.segments))
-        margin = r * max(intr.fx, intr.fy) / float(pts[:, 2].min()) + 3.0
+        margin = self._max_radius * max(intr.fx, intr.fy) / float(pts[:, 2].min()) + 3.0
         lo = np.floor(uv.min(axis=0) - margin).astype(int)
         hi = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
         return PixelRect(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
@@ -345,7 +348,7 @@ class SyntheticSource:
         renderer = self.renderer
         offsets = cfg.effects.exposure_offsets()
         t_cam = (float(self.times_left[index]), float(self.times_right[index]))
-        n_hand = len(self.geometry.geom_names())
+        n_hand = self._n_hand
         images: list[np.ndarray] = []
         kp_at: list[np.ndarray] = []
         samples = []
