@@ -105,10 +105,15 @@ class FingertipRetargeter(Retargeter):
         self._ik_idx = self.robot.joint_indices(self.ik_robot.joint_names)
         self._ik_qadr = self.ik_robot.qpos_adr
         self.configuration = mink.Configuration(m)
-        data = self.configuration.data
-        palm = self.ik_robot.body_id(config.palm_body or m.body(1).name)
-        self._palm_pos = data.xpos[palm].copy()
-        self._palm_rot = data.xmat[palm].reshape(3, 3).copy()
+        # The palm is fixed in the IK model (frozen joints are welded, and may be merged
+        # away with the palm by MuJoCo's static-body fusing): take its pose from the full
+        # model at the neutral pose; both models share the world frame.
+        full = mujoco.MjData(self.robot.model)
+        self.robot.qpos_from_q(self.neutral, full.qpos)
+        mujoco.mj_kinematics(self.robot.model, full)
+        palm = self.robot.body_id(config.palm_body or self.robot.model.body(1).name)
+        self._palm_pos = full.xpos[palm].copy()
+        self._palm_rot = full.xmat[palm].reshape(3, 3).copy()
         self._ik_sites = np.array([self.ik_robot.site_id(s) for s in config.tip_sites], int)
         self.tip_task = FingertipPositionTask(m, self._ik_sites, ik.position_cost)
         self.posture = mink.PostureTask(m, cost=ik.posture_cost)

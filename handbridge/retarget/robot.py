@@ -321,7 +321,52 @@ class RobotHand:
                 else:
                     body.pos = self.model.body_pos[bid] + brot @ (axis * v)
             spec.delete(joint)
+        # A welded body must stay a body (its name is looked up); MuJoCo would merge it
+        # into its parent when static bodies are fused (the default for URDF).
+        spec.compiler.fusestatic = False
         return RobotHand(spec, name=self.name, side=self.side, source=f"{self.source} (frozen)")
+
+    def finger_bodies(self, sites: Sequence[str]) -> list[tuple[str, ...]]:
+        """For each site (a fingertip), the bodies of its finger: its body and the
+        ancestors not shared with any other site's chain (the palm and above are shared)."""
+        m = self.model
+        chains = []
+        for s in sites:
+            b = int(m.site_bodyid[self.site_id(s)])
+            chain = []
+            while b > 0:
+                chain.append(b)
+                b = int(m.body_parentid[b])
+            chains.append(chain)
+        out = []
+        for i, chain in enumerate(chains):
+            others = {b for j, c in enumerate(chains) if j != i for b in c}
+            out.append(tuple(m.body(b).name for b in chain if b not in others))
+        return out
+
+    def exclude_resting_contacts(self, q: ArrayLike | None = None) -> tuple[RobotHand, int]:
+        """A copy that excludes from collision every body pair already in contact at pose
+        ``q`` (n,) [rad] (default: neutral), and how many pairs it excluded.
+
+        URDF collision meshes of neighbouring links often overlap at rest (MuJoCo only
+        filters parent and child); like an SRDF's disabled collisions, this keeps such
+        model artefacts out of the penetration checks.
+        """
+        data = mujoco.MjData(self.model)
+        self.qpos_from_q(self.neutral() if q is None else q, data.qpos)
+        mujoco.mj_forward(self.model, data)
+        m = self.model
+        pairs = {
+            tuple(sorted((int(m.geom_bodyid[c.geom1]), int(m.geom_bodyid[c.geom2]))))
+            for c in (data.contact[i] for i in range(data.ncon))
+        }
+        if not pairs:
+            return self, 0
+        spec = self.spec.copy()
+        for b1, b2 in sorted(pairs):
+            spec.add_exclude(bodyname1=m.body(b1).name, bodyname2=m.body(b2).name)
+        hand = RobotHand(spec, name=self.name, side=self.side, source=self.source)
+        return hand, len(pairs)
 
     # ----------------------------------------------------------------- reading the model
     def _read_actuators(self) -> tuple[ActuatorInfo, ...]:

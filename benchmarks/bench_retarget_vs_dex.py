@@ -1,0 +1,217 @@
+"""handbridge fingertip retargeting side by side with dex-retargeting's vector retargeting.
+
+Same frames (the 621 real frames of ../shared/data), same robot models (the dex-urdf URDFs
+of ../shared/peers, loaded by MuJoCo for handbridge and by pinocchio for dex-retargeting),
+same scaling (dex's stock teleop scaling factor, wrist/palm-origin vectors, no filters),
+in one process on one core. For both methods the fingertip error is dex's own objective,
+|p_tip(q) - p_origin(q) - scale * v_human| [mm], evaluated by MuJoCo forward kinematics
+on the same model; penetration is measured by MuJoCo's collision detection on the same
+model (body pairs already in contact at the zero pose, URDF mesh artefacts, excluded for
+both). Runs only when ``dex_retargeting`` is importable (it also needs torch and six).
+
+    python benchmarks/bench_retarget_vs_dex.py [IK_ITERATIONS_PER_FRAME (default 2)]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import resource
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED = REPO.parent / "shared"
+URDF_DIR = SHARED / "peers" / "dex-urdf"
+DATA = SHARED / "data" / "human_hand_keypoints_right.npy"
+FINGER_OF_TIP = {4: "thumb", 8: "index", 12: "middle", 16: "ring", 20: "little"}
+ROBOTS = {  # dex config, URDF, joints handbridge freezes, guard every pair (as shipped)
+    "allegro": ("allegro_hand_right.yml", "allegro_hand/allegro_hand_right.urdf", (), False),
+    "shadow": (
+        "shadow_hand_right.yml",
+        "shadow_hand/shadow_hand_right.urdf",
+        ("WRJ1", "WRJ2"),
+        False,
+    ),
+    "leap": ("leap_hand_right.yml", "leap_hand/leap_hand_right.urdf", (), True),
+}
+
+
+def main() -> int:
+    try:
+        import dex_retargeting
+        import torch
+        from dex_retargeting.retargeting_config import RetargetingConfig
+    except ImportError as exc:
+        print(
+            "bench_retarget_vs_dex: dex-retargeting is not importable here "
+            f"({exc}); install it with `pip install dex-retargeting torch six` to run this "
+            "comparison (it is not a handbridge dependency)."
+        )
+        return 0
+    if not URDF_DIR.is_dir() or not DATA.is_file():
+        print(f"bench_retarget_vs_dex: needs {URDF_DIR} and {DATA}")
+        return 0
+    warnings.filterwarnings("ignore")
+    torch.set_num_threads(1)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    import yourdfpy
+
+    from handbridge.retarget import build_retargeter, config_from_dict
+    from handbridge.retarget.robot import RobotHand, SiteSpec, urdf_fixed_links
+
+    keypoints = np.load(DATA, allow_pickle=False)
+    RetargetingConfig.set_default_urdf_dir(str(URDF_DIR))
+    cfg_dir = Path(dex_retargeting.__file__).parent / "configs" / "teleop"
+    rows = []
+    iterations = int(sys.argv[1]) if len(sys.argv) > 1 else 2
+    for robot, (yml, urdf_rel, freeze, all_pairs) in ROBOTS.items():
+        urdf = URDF_DIR / urdf_rel
+        dex_cfg = RetargetingConfig.load_from_file(cfg_dir / yml, override={"low_pass_alpha": -1})
+        dex = dex_cfg.build()
+        origin_idx, task_idx = (np.asarray(a) for a in dex_cfg.target_link_human_indices)
+        origins, tasks = dex_cfg.target_origin_link_names, dex_cfg.target_task_link_names
+        scale = float(dex_cfg.scaling_factor)
+        tips = [(i, n) for i, n in zip(task_idx, tasks, strict=True) if i in FINGER_OF_TIP]
+        origin = origins[0]
+
+        fixed = urdf_fixed_links(urdf)
+        hand = RobotHand.from_file(urdf, name=f"{robot}_urdf")
+        hand, excluded = hand.exclude_resting_contacts()
+        sites = [
+            SiteSpec(f"tip_{FINGER_OF_TIP[i]}", fixed[n].parent, fixed[n].pos) for i, n in tips
+        ]
+        hand = hand.with_sites(sites)
+        # Guard like the shipped configs: each finger's links against the other fingers'
+        # links, and the fingertips against the palm.
+        groups = hand.finger_bodies([site.name for site in sites])
+        pairs = [[list(a), [b for g in groups[i + 1 :] for b in g]] for i, a in enumerate(groups)]
+        pairs = [p for p in pairs if p[1]]
+        shared = hand.model.body(int(hand.model.body_parentid[hand.body_id(groups[0][-1])])).name
+        if shared != "world":
+            pairs.append([[g[0] for g in groups], [shared]])
+        body_names = set(hand.body_names)
+        if origin in body_names:
+            palm, offset = origin, np.zeros(3)
+        else:  # a fixed link, merged into its parent (the root is MuJoCo's world)
+            link = fixed.get(origin)
+            palm = link.parent if link and link.parent in body_names else "world"
+            offset = np.array(link.pos) if link else np.zeros(3)
+        ud = yourdfpy.URDF.load(str(urdf), build_scene_graph=True, load_meshes=False)
+        rot_root_palm = ud.get_transform(palm if palm != "world" else ud.base_link, ud.base_link)
+        rotation = rot_root_palm[:3, :3].T  # human vectors are in the root frame
+        config = config_from_dict(
+            {
+                "name": f"{robot}_urdf",
+                "robot": {"file": str(urdf)},
+                "palm_body": palm,
+                "fingertips": {
+                    FINGER_OF_TIP[i]: {"site": f"tip_{FINGER_OF_TIP[i]}"} for i, _ in tips
+                },
+                "scaling": {
+                    "scale": scale,
+                    "rotation": rotation.tolist(),
+                    "translation": offset.tolist(),
+                },
+                "freeze": {j: 0.0 for j in freeze},
+                "collision": {"pairs": pairs, "all_pairs": all_pairs},
+                "ik": {"max_iterations": iterations},
+            }
+        )
+        mine = build_retargeter(config, "fingertip", robot=hand)
+        tip_kp = np.array([i for i, _ in tips])
+        site_ids = np.array([hand.site_id(f"tip_{FINGER_OF_TIP[i]}") for i in tip_kp])
+        import mujoco
+
+        data = mujoco.MjData(hand.model)
+        palm_id = hand.body_id(palm)
+
+        def objective_error(
+            q: np.ndarray,
+            v: np.ndarray,
+            hand: RobotHand = hand,
+            data: mujoco.MjData = data,
+            palm_id: int = palm_id,
+            offset: np.ndarray = offset,
+            site_ids: np.ndarray = site_ids,
+            scale: float = scale,
+        ) -> np.ndarray:
+            """[m] dex's objective per tip: |p_tip - p_origin - scale * v|."""
+            hand.qpos_from_q(q, data.qpos)
+            mujoco.mj_kinematics(hand.model, data)
+            rot = data.xmat[palm_id].reshape(3, 3)
+            org = data.xpos[palm_id] + rot @ offset
+            return np.linalg.norm(data.site_xpos[site_ids] - org - scale * v, axis=1)
+
+        dex_names = list(dex.joint_names)
+        to_mine = hand.joint_indices(dex_names)
+        results = {}
+        for method in ("dex-retargeting vector", "handbridge fingertip"):
+            times, errs, pens, viol = [], [], [], 0
+            for k in keypoints:
+                v = k[tip_kp] - k[0]
+                if method.startswith("dex"):
+                    ref = k[task_idx] - k[origin_idx]
+                    t0 = time.perf_counter()
+                    qd = dex.retarget(ref)
+                    times.append(time.perf_counter() - t0)
+                    q = mine.neutral.copy()
+                    q[to_mine] = qd
+                else:
+                    cmd = mine.retarget(k)
+                    times.append(cmd.time)
+                    q = cmd.q
+                lo, hi = hand.limits.T
+                # 1e-6 rad: dex-retargeting works in float32 and lands on the limits
+                # with round-off; only real violations count.
+                viol += int(np.any((q < lo - 1e-6) | (q > hi + 1e-6)))
+                errs.append(objective_error(q, v))
+                pens.append(mine.guard.penetration(q))
+            results[method] = (np.array(times) * 1e3, np.array(errs) * 1e3, np.array(pens), viol)
+        base_t = np.median(results["dex-retargeting vector"][0])
+        for method, (t, e, p, viol) in results.items():
+            rows.append(
+                (
+                    robot,
+                    method,
+                    np.median(t),
+                    np.percentile(t, 95),
+                    base_t / np.median(t),
+                    np.median(e),
+                    np.percentile(e, 95),
+                    int((p > 1e-3).sum()),
+                    viol,
+                    excluded,
+                )
+            )
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(
+        f"621 real frames, one core, no filters, handbridge {iterations} IK iterations/frame; "
+        "error = dex's objective on the tips [mm]"
+    )
+    head = (
+        f"{'robot':8s} {'method':24s} {'t med ms':>9s} {'t p95':>7s} {'speedup':>8s} "
+        f"{'err med':>8s} {'err p95':>8s} {'pen>1mm':>8s} {'lim viol':>8s} {'excl':>5s}"
+    )
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(
+            f"{r[0]:8s} {r[1]:24s} {r[2]:9.3f} {r[3]:7.2f} {r[4]:7.1f}x {r[5]:8.2f} "
+            f"{r[6]:8.2f} {r[7]:8d} {r[8]:8d} {r[9]:5d}"
+        )
+    print(f"peak RSS: {rss:.0f} MiB   (speedup: dex median time / this median time)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
