@@ -12,6 +12,7 @@ hand on a 2-core machine. Timings on a machine shared with other work are pessim
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import resource
 import sys
@@ -37,14 +38,26 @@ def random_rigid(rng: np.random.Generator, n: int) -> np.ndarray:
     return out
 
 
+CPU_TIMES: dict[int, np.ndarray] = {}
+
+
 def timed(fn: Callable[[], object], repeats: int) -> np.ndarray:
-    """Seconds per call over `repeats` calls (after one warm-up call)."""
+    """Wall seconds per call over `repeats` calls (after one warm-up call).
+
+    The process CPU time of each call is kept too (`CPU_TIMES`, keyed by the id of the
+    returned array): on a machine shared with other work, wall time includes waiting
+    for a core, CPU time does not.
+    """
     fn()
     out = np.empty(repeats)
+    cpu = np.empty(repeats)
     for i in range(repeats):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         fn()
         out[i] = time.perf_counter() - t0
+        cpu[i] = time.process_time() - c0
+    CPU_TIMES[id(out)] = cpu
     return out
 
 
@@ -100,15 +113,15 @@ def main(argv: list[str] | None = None) -> int:
         tips = m.forward_batch(w, q)[:, TIPS]
         res = m.inverse_batch(tips, w)
         err = float(np.max(np.abs(res.angles - q)))
-        rows.append((f"batch {n} hands, {label}", timed(lambda m=m, t=tips, w=w: m.inverse_batch(t, w),
-                                                        args.repeats), n, err))  # fmt: skip
+        secs = timed(lambda m=m, t=tips, w=w: m.inverse_batch(t, w), args.repeats)
+        rows.append((f"batch {n} hands, {label}", secs, n, err))
 
     w = random_rigid(rng, n)
     q = model.random_angles(rng, n)
     kp = model.forward_batch(w, q)
     err = float(np.max(np.abs(model.inverse_keypoints_batch(kp).angles - q)))
-    rows.append((f"batch {n} keypoint sets (Kabsch palm + IK)",
-                 timed(lambda: model.inverse_keypoints_batch(kp), args.repeats), n, err))  # fmt: skip
+    secs = timed(lambda: model.inverse_keypoints_batch(kp), args.repeats)
+    rows.append((f"batch {n} keypoint sets (Kabsch palm + IK)", secs, n, err))
 
     idx = rng.integers(0, n, size=args.single)
     tips = model.forward_batch(w, q)[:, TIPS]
@@ -131,28 +144,41 @@ def main(argv: list[str] | None = None) -> int:
     rows.append(("1 hand, inverse_batch with N = 1", timed(one_batch, args.single // 3), 1, err))
 
     base_rate = 1.0 / float(np.median(base))
-    print(f"bench_ik: python {platform.python_version()}, numpy {np.__version__}, "
-          f"{platform.machine()}, cpu count {len(__import__('os').sched_getaffinity(0))}")  # fmt: skip
-    head = f"{'case':<46} {'median':>11} {'p95':>11} {'hands/s':>12} {'vs base':>9} {'max err rad':>12}"
+    load = os.getloadavg()[0]
+    cores = len(os.sched_getaffinity(0))
+    print(
+        f"bench_ik: python {platform.python_version()}, numpy {np.__version__}, "
+        f"{platform.machine()}, {cores} cores, load average {load:.2f}"
+    )
+    head = (
+        f"{'case':<46} {'median':>10} {'p95':>10} {'cpu med':>10} {'hands/s':>11} "
+        f"{'vs base':>8} {'max err':>8}"
+    )
     print(head)
     print("-" * len(head))
     for name, secs, hands, e in rows:
         med, p95 = float(np.median(secs)), float(np.percentile(secs, 95))
+        cpu = CPU_TIMES.get(id(secs))
+        cpu_med = _fmt(float(np.median(cpu))) if cpu is not None else "-"
         rate = hands / med
-        print(f"{name:<46} {_fmt(med):>11} {_fmt(p95):>11} {rate:>12,.0f} "
-              f"{rate / base_rate:>8.0f}x {e:>12.1e}")  # fmt: skip
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        print(
+            f"{name:<46} {_fmt(med):>10} {_fmt(p95):>10} {cpu_med:>10} {rate:>11,.0f} "
+            f"{rate / base_rate:>7.0f}x {e:>8.1e}"
+        )
     print(
-        f"peak RSS: {peak / 1024:.0f} MiB"
-        if sys.platform != "darwin"
-        else f"peak RSS: {peak >> 20} MiB"
+        "median/p95: wall time per call; cpu med: process CPU time per call; hands/s and "
+        "'vs base' from the wall median; max err: worst angle error [rad]"
     )
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    print(f"peak RSS: {peak / 1024:.0f} MiB")
     batch_rate = n / float(np.median(rows[3][1]))
     single_us = float(np.median(rows[-2][1])) * 1e6
+    single_cpu_us = float(np.median(CPU_TIMES[id(rows[-2][1])])) * 1e6
     print(
         f"goals: batched K=2/3 {batch_rate:,.0f} hands/s (goal >= 100,000): "
-        f"{'met' if batch_rate >= 1e5 else 'NOT met'}; single hand {single_us:.1f} us "
-        f"(goal <= 50 us): {'met' if single_us <= 50 else 'NOT met'}"
+        f"{'met' if batch_rate >= 1e5 else 'NOT met'}; one hand {single_us:.1f} us wall, "
+        f"{single_cpu_us:.1f} us CPU (goal <= 50 us): {'met' if single_us <= 50 else 'NOT met'}"
+        + (" (machine loaded: timings pessimistic)" if load > 1.5 else "")
     )
     return 0
 
