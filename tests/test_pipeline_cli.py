@@ -142,6 +142,10 @@ def test_teleop_fake_camera_until_it_disconnects(
     assert "source ended: the left camera 0 stopped delivering" in text
     assert count_video_frames(video) == 45
     assert CaptureReader(cap).summary.counts["/robot/command"] == 45
+    # The capture (PNG images, paired camera times) replays bit for bit.
+    assert main(["replay", str(cap), "--json", "--quiet"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["exact"] and result["compared"] == 45
 
 
 def test_bad_inputs_give_clear_messages(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from handbridge.errors import ConfigError, RecordingError, SourceError
+from handbridge.errors import ConfigError, HandbridgeError, RecordingError, SourceError
 
 DEMO_FRAMES = 90
 """Frames of the default demo (6 s at 15 fps)."""
@@ -860,7 +860,7 @@ def _sim(args: argparse.Namespace) -> int:
     simulation = simulation_cls(robot, args.scene)
     writer = None
     subscriber = Subscriber(args.connect, kinds=("command", "heartbeat"), keys=args.keys)
-    applied = 0
+    applied = rejected = 0
     steps: list[float] = []
     try:
         if args.video is not None:
@@ -885,12 +885,10 @@ def _sim(args: argparse.Namespace) -> int:
             t0 = time.perf_counter()
             try:
                 simulation.step(message.value)
-            except Exception as exc:  # a valid message for another robot: count, go on
-                from handbridge.errors import HandbridgeError
-
-                if not isinstance(exc, HandbridgeError):
-                    raise
-                print(f"dropped a command: {exc}", file=sys.stderr)
+            except HandbridgeError as exc:  # valid, but not for this robot: count, go on
+                rejected += 1
+                if rejected == 1:
+                    print(f"rejected a command: {exc}", file=sys.stderr)
                 continue
             steps.append(time.perf_counter() - t0)
             if len(steps) > 10_000:
@@ -910,6 +908,7 @@ def _sim(args: argparse.Namespace) -> int:
         "received": stats.received,
         "accepted": stats.accepted,
         "applied": applied,
+        "rejected": rejected,
         "dropped": stats.dropped,
         "latency_p50_ms": stats.latency_p50 * 1e3,
         "latency_p95_ms": stats.latency_p95 * 1e3,
@@ -919,6 +918,8 @@ def _sim(args: argparse.Namespace) -> int:
         print(json.dumps(_safe_json(out)))
     else:
         print(f"applied {applied} commands ({stats.accepted} valid messages of {stats.received})")
+        if rejected:
+            print(f"rejected {rejected} commands the simulation cannot run (another robot?)")
         dropped = ", ".join(f"{k} {v}" for k, v in sorted(stats.dropped.items())) or "none"
         print(f"dropped: {dropped}")
         print(
