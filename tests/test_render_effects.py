@@ -73,3 +73,17 @@ def test_motion_blur_averages_the_exposure() -> None:
 def test_bad_effects_are_refused(field: str, value: float) -> None:
     with pytest.raises(ConfigError, match=field):
         SensorEffects(**{field: value})
+
+
+def test_source_config_is_validated() -> None:
+    with pytest.raises(ConfigError, match="unknown SyntheticConfig field"):
+        SyntheticSource(sequense="waving")
+    with pytest.raises(ConfigError, match=r"hand_length must be in \[0.12, 0.25\]"):
+        SyntheticConfig(hand_length=0.5)
+    with pytest.raises(ConfigError, match="fps must be > 0"):
+        SyntheticConfig(fps=0.0)
+    with pytest.raises(ConfigError, match="frames must be an integer"):
+        SyntheticConfig(frames=2.5)  # type: ignore[arg-type]
+    source = SyntheticSource(sequence="pushing", with_object=True, frames=2, masks=False)
+    assert source.config.sequence == "pushing" and len(source) == 2
+    source.close()
