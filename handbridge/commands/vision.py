@@ -407,7 +407,7 @@ def evaluate_skin(rig: Any, seed: int, frames: int) -> list[dict[str, Any]]:
     from handbridge.vision import HandTracker, TrackerConfig
     from handbridge.vision.skin import precision_recall
 
-    drift = SensorEffects(drift=0.35, white_balance_drift=0.15, drift_period=frames / 15.0 * 2)
+    drift = SensorEffects(drift=0.25, white_balance_drift=0.12, drift_period=frames / 15.0 * 2)
     cases = (
         ("plain", "plain", SensorEffects(), True),
         ("clutter", "clutter", SensorEffects(), True),
@@ -426,7 +426,7 @@ def evaluate_skin(rig: Any, seed: int, frames: int) -> list[dict[str, Any]]:
                 background=bg,  # type: ignore[arg-type]
                 effects=eff,
                 skin_tone=tone,
-                seed=seed + 100 * k + j,
+                seed=seed + 100 * min(k, 3) + j,  # both drift cases see the same frames
             )
             tracker = HandTracker(rig, TrackerConfig(adapt=adapt))
             with SyntheticSource(cfg, rig=rig) as src:

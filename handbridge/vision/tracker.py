@@ -121,6 +121,7 @@ class _View:
     contour: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     tips: TipCandidates = field(default_factory=TipCandidates.empty)
     leaving: bool = False
+    roi: np.ndarray | None = None  # the image region the mask covers
 
 
 def check_image(image: object, rig_size: tuple[int, int], name: str) -> np.ndarray:
@@ -243,13 +244,17 @@ class HandTracker:
         view.contour = contour
         view.tips = detect_fingertips(contour, r_px, step, cfg.fingertips)
         view.leaving = blob.touches_border(w, h, cfg.border_margin)
-        if cfg.adapt and self._frames % cfg.adapt_every == 0:
-            self._adapt(k, roi, hand)
+        view.roi = roi
         return view
 
     def _adapt(self, k: int, roi: np.ndarray, hand: np.ndarray) -> None:
         ker = self._kernel(3)
-        inner = cv2.erode(hand.astype(np.uint8), ker, iterations=2).astype(bool)
+        # the hand's filled outline: washed-out patches inside it are skin too
+        m8 = hand.astype(np.uint8)
+        cs, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        if cs:
+            cv2.drawContours(m8, [max(cs, key=cv2.contourArea)], -1, 1, -1)
+        inner = cv2.erode(m8, ker, iterations=2).astype(bool)
         outer = ~cv2.dilate(hand.astype(np.uint8), ker, iterations=3).astype(bool)
         self.skin[k].update(roi, inner, outer)
 
@@ -398,6 +403,16 @@ class HandTracker:
         if "leaving_view" in flags:
             palm_conf = min(palm_conf, 0.3)
         views = (self._view_data(vl, tips_l, seen), self._view_data(vr, tips_r, seen))
+        good = palm_conf >= 0.5 and "leaving_view" not in flags and int(out_seen.sum()) >= 3
+        if cfg.adapt and good and self._frames % cfg.adapt_every == 0:
+            # learn colours only from a confidently tracked hand (a wrong region learnt
+            # as skin would spread)
+            t0 = time.perf_counter()
+            for k, v in ((0, vl), (1, vr)):
+                if v.roi is not None and v.mask is not None:
+                    self._adapt(k, v.roi, v.mask)
+            timings["adapt"] = time.perf_counter() - t0
+            timings["total"] = time.perf_counter() - t_start
         return HandObservation(
             index=idx,
             timestamp=t,
