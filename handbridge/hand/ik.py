@@ -566,6 +566,7 @@ class FingerConstants(NamedTuple):
     straight_tol: float = 0.0
     table_p: tuple[float, ...] = ()
     table_x: tuple[float, ...] = ()
+    quintic: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def finger_constants(links: ArrayLike, couplings: ArrayLike, limits: ArrayLike) -> tuple[
@@ -584,6 +585,8 @@ def finger_constants(links: ArrayLike, couplings: ArrayLike, limits: ArrayLike) 
         m_hi = max(abs(b_lo), abs(b_hi))
         table_p: tuple[float, ...] = ()
         table_x: tuple[float, ...] = ()
+        c5, c3, c2, c1 = 16 * a * c, 4 * a * b - 20 * a * c, 2 * b * c, 5 * a * c - 3 * a * b
+        quintic = (c5, c3, c2, c1, abs(c5) + abs(c3) + abs(c2) + abs(c1))
         if coupling_method(k) == "quintic":
             # Start table for the quintic: its rhs-free part P(x) at 33 x in the bracket
             # (increasing), so a lookup + linear interpolation starts Newton ~1e-5 away.
@@ -601,7 +604,7 @@ def finger_constants(links: ArrayLike, couplings: ArrayLike, limits: ArrayLike) 
                 float(reach_rhs(m_lo, a, b, c, k)), float(reach_rhs(m_hi, a, b, c, k)),
                 a * a + b * b + c * c, 1e-12 * (a + b + c),
                 _STRAIGHT_ULPS * float(np.finfo(float).eps) * (a * b + a * c + b * c),
-                table_p, table_x,
+                table_p, table_x, quintic,
             )
         )  # fmt: skip
     return tuple(out)
@@ -678,15 +681,15 @@ def _pip_scalar(rhs: float, fc: FingerConstants) -> float:
             x -= g / dg
         beta = 2.0 * math.acos(min(max(x, -1.0), 1.0))
     elif fc.method == "quintic":
-        c5, c3, c2 = 16.0 * a * c, 4.0 * a * b - 20.0 * a * c, 2.0 * b * c
-        c1, c0 = 5.0 * a * c - 3.0 * a * b, -(b * c + rhs)
-
-        floor = 4e-16 * (abs(c5) + abs(c3) + abs(c2) + abs(c1) + abs(c0))
+        c5, c3, c2, c1, c_sum = fc.quintic
+        target = b * c + rhs
+        c0 = -target
+        floor = 4e-16 * (c_sum + abs(c0))
         # `_newton_scalar` written out (this is the hot loop of the single-hand path).
         tp, tx = fc.table_p, fc.table_x
-        j = min(max(bisect.bisect_left(tp, b * c + rhs), 1), len(tp) - 1)
+        j = min(max(bisect.bisect_left(tp, target), 1), len(tp) - 1)
         lo, hi = tx[j - 1], tx[j]
-        x = lo + (b * c + rhs - tp[j - 1]) * (hi - lo) / (tp[j] - tp[j - 1])
+        x = lo + (target - tp[j - 1]) * (hi - lo) / (tp[j] - tp[j - 1])
         # The bracket of the table cell (the root lies in it as P increases).
         if not lo <= x <= hi:
             lo, hi = tx[0], tx[-1]
@@ -765,7 +768,7 @@ def solve_finger_scalar(
         ``(abd, flex, pip, dip, residual, clamped)`` [rad, m].
     """
     (a, b, c, k, _, abd_lo, abd_hi, flex_lo, flex_hi, pip_lo, pip_hi, m_lo, m_hi, f_lo, f_hi,
-     sum_sq, axis_eps, straight_tol, _, _) = fc  # fmt: skip
+     sum_sq, axis_eps, straight_tol, _, _, _) = fc  # fmt: skip
     if abd_raw is not None:
         pass
     elif ly * ly + lz * lz <= axis_eps * axis_eps:

@@ -650,7 +650,7 @@ class HandModel:
         residuals: list[float] = []
         clamped: list[bool] = []
         for f, (base, rf, fc) in enumerate(self._scalar):
-            local = []
+            local: list[tuple[float, float, float]] = []
             for x, y, z in fingers[f]:
                 d0, d1, d2 = x - r0[3], y - r1[3], z - r2[3]
                 # hand = R^T (p - t), mirrored for a left hand, minus the finger base
