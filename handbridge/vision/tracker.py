@@ -403,8 +403,8 @@ class HandTracker:
         if "leaving_view" in flags:
             palm_conf = min(palm_conf, 0.3)
         views = (self._view_data(vl, tips_l, seen), self._view_data(vr, tips_r, seen))
-        good = palm_conf >= 0.5 and "leaving_view" not in flags and int(out_seen.sum()) >= 3
-        if cfg.adapt and good and self._frames % cfg.adapt_every == 0:
+        confident = palm_conf >= 0.5 and "leaving_view" not in flags and int(out_seen.sum()) >= 3
+        if cfg.adapt and confident and self._frames % cfg.adapt_every == 0:
             # learn colours only from a confidently tracked hand (a wrong region learnt
             # as skin would spread)
             t0 = time.perf_counter()
