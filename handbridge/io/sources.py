@@ -416,6 +416,9 @@ class CameraSource(_SourceBase):
             tests and ``--fake-camera`` pass a fake.
         clock: the host clock [s] (default `time.monotonic`).
         max_frames: stop after this many pairs (``None``: until a camera stops).
+        buffer_size: frames the driver may queue per camera (``CAP_PROP_BUFFERSIZE``);
+            1 keeps frames fresh when the loop runs slower than the cameras (ignored by
+            backends that do not support it).
 
     Raises:
         SourceError: a camera that cannot be opened, cameras of different sizes.
@@ -434,6 +437,7 @@ class CameraSource(_SourceBase):
         capture_factory: CaptureFactory | None = None,
         clock: Callable[[], float] = time.monotonic,
         max_frames: int | None = None,
+        buffer_size: int | None = 1,
     ):
         super().__init__()
         import cv2
@@ -470,6 +474,8 @@ class CameraSource(_SourceBase):
                     capture.set(cv2.CAP_PROP_FRAME_WIDTH, width)
                 if height is not None:
                     capture.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+                if buffer_size is not None:
+                    capture.set(cv2.CAP_PROP_BUFFERSIZE, buffer_size)
                 self._captures.append(capture)
             sizes = [
                 (int(c.get(cv2.CAP_PROP_FRAME_WIDTH)), int(c.get(cv2.CAP_PROP_FRAME_HEIGHT)))
