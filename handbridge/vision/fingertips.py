@@ -37,6 +37,9 @@ class FingertipConfig:
             the finger axis behind the tip.
         max_tips: at most this many candidates (five fingers).
         combine: how scales combine in the k-curvature ("min" as in the thesis, or "max").
+        touching_sharpness: when fewer than `max_tips` are found, a second pass accepts
+            points whose sharpest convex scale reaches this (None: no second pass).
+        touching_separation: least arc distance of second-pass tips, multiples of r.
     """
 
     scales: tuple[float, ...] = (3.0, 4.0, 5.0)
@@ -46,6 +49,8 @@ class FingertipConfig:
     axis_scale: float = 4.0
     max_tips: int = 5
     combine: Literal["min", "max"] = "min"
+    touching_sharpness: float | None = 0.7
+    touching_separation: float = 1.8
 
     def __post_init__(self) -> None:
         if not self.scales or min(self.scales) <= 0:
@@ -184,8 +189,6 @@ def detect_fingertips(
         score >= cfg.min_sharpness
     )
     idx = np.flatnonzero(peak)
-    if len(idx) == 0:
-        return TipCandidates.empty()
     # plateaus give neighbouring peaks: keep the best, greedily, at least sep apart
     idx = idx[np.argsort(-score[idx], kind="stable")]
     keep: list[int] = []
@@ -194,6 +197,24 @@ def detect_fingertips(
             keep.append(i)
         if len(keep) == cfg.max_tips:
             break
+    if len(keep) < cfg.max_tips and cfg.touching_sharpness is not None:
+        # fingers that touch their neighbours have shallow valleys, and the largest
+        # scale then spans two fingers: accept tips that are sharp at their best scale
+        # (stricter threshold, closer spacing)
+        sharp2, _ = k_curvature(p, ks, "max")
+        sep2 = max(int(np.rint(cfg.touching_separation * r)), 3)
+        peak2 = (sharp2 >= maximum_filter1d(sharp2, size=2 * sep2 + 1, mode="wrap")) & (
+            sharp2 >= cfg.touching_sharpness
+        )
+        idx2 = np.flatnonzero(peak2)
+        for i in idx2[np.argsort(-sharp2[idx2], kind="stable")].tolist():
+            if all(min(abs(i - j), n - abs(i - j)) > sep2 for j in keep):
+                keep.append(i)
+                sharp[i] = sharp2[i]
+            if len(keep) == cfg.max_tips:
+                break
+    if not keep:
+        return TipCandidates.empty()
     sel = np.sort(np.asarray(keep, dtype=int))
     # circle fit on the tip arc, centred on the curvature maximum: a first fit on
     # +-r, then one on +-fit_half_arc times each tip's own fitted radius (thin fingers
