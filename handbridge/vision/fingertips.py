@@ -111,6 +111,12 @@ def k_curvature(
         sharpness (N,) cos(angle(p_{i-k} - p_i, p_{i+k} - p_i)) combined over scales,
         and convex (N,) bool.
     """
+    cos, cross = _per_scale(contour, ks)
+    return _combine(cos, cross, combine)
+
+
+def _per_scale(contour: ArrayLike, ks: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(S, N) cosines and turn cross products of the k-vectors at every scale."""
     p = np.asarray(contour, dtype=np.float64)
     n = len(p)
     k = np.asarray(ks, dtype=int).reshape(-1, 1)
@@ -121,6 +127,10 @@ def k_curvature(
         np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2), 1e-12
     )
     cross = -(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])  # (p_i - p_{i-k}) x (p_{i+k} - p_i)
+    return cos, cross
+
+
+def _combine(cos: np.ndarray, cross: np.ndarray, combine: str) -> tuple[np.ndarray, np.ndarray]:
     if combine == "min":
         return cos.min(axis=0), (cross > 0).all(axis=0)
     c = np.where(cross > 0, cos, -1.0)
@@ -182,7 +192,8 @@ def detect_fingertips(
     ks = np.unique(np.maximum(np.round(np.asarray(cfg.scales) * r), 2).astype(int))
     if n < 4 * int(ks.max()) + 4:
         return TipCandidates.empty()
-    sharp, convex = k_curvature(p, ks, cfg.combine)
+    cos, cross = _per_scale(p, ks)
+    sharp, convex = _combine(cos, cross, cfg.combine)
     score = np.where(convex, sharp, -2.0)
     sep = max(int(np.rint(cfg.min_separation * r)), 3)
     peak = (score >= maximum_filter1d(score, size=2 * sep + 1, mode="wrap")) & (
@@ -201,7 +212,7 @@ def detect_fingertips(
         # fingers that touch their neighbours have shallow valleys, and the largest
         # scale then spans two fingers: accept tips that are sharp at their best scale
         # (stricter threshold, closer spacing)
-        sharp2, _ = k_curvature(p, ks, "max")
+        sharp2, _ = _combine(cos, cross, "max")
         sep2 = max(int(np.rint(cfg.touching_separation * r)), 3)
         peak2 = (sharp2 >= maximum_filter1d(sharp2, size=2 * sep2 + 1, mode="wrap")) & (
             sharp2 >= cfg.touching_sharpness

@@ -85,7 +85,7 @@ class TrackerConfig:
     adapt: bool = True
     tip_link_tolerance: int = 12
     detect_scale: int = 4
-    adapt_every: int = 2
+    adapt_every: int = 3
     max_tip_jump: float = 0.03
     skin: SkinConfig = field(default_factory=SkinConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
@@ -340,7 +340,9 @@ class HandTracker:
             self.palm_filter.reset()
             self._palm_prev = None
         blob_l, blob_r = bl[pair[0]], br[pair[1]]
-        c3 = self.rig.triangulate(np.array([blob_l.centroid]), np.array([blob_r.centroid]))[0]
+        c3 = self.rig.triangulate(
+            np.array([blob_l.centroid]), np.array([blob_r.centroid]), "midpoint"
+        )[0]
         depth = float(c3[2]) if np.isfinite(c3[2]) and c3[2] > 0.05 else 0.5
 
         t0 = time.perf_counter()
@@ -483,11 +485,14 @@ class HandTracker:
             return out, valid, np.arange(k), link_r
         il = np.flatnonzero(ok)
         ir = link_r[ok]
-        centres = self.rig.triangulate(tl.centre[il], tr.centre[ir])
-        # finger axis behind the tip, in 3D, for the tip radius direction
+        # tip-sphere centres and, behind them, points on the finger axes (for the
+        # direction along which the tip radius is added), in one triangulation
         axis_l = tl.centre[il] - tl.direction[il] * 3.0 * tl.radius[il, None]
         axis_r = tr.centre[ir] - tr.direction[ir] * 3.0 * tr.radius[ir, None]
-        axes = self.rig.triangulate(axis_l, axis_r)
+        both = self.rig.triangulate(
+            np.vstack([tl.centre[il], axis_l]), np.vstack([tr.centre[ir], axis_r])
+        )
+        centres, axes = both[: len(il)], both[len(il) :]
         d3 = centres - axes
         d3 /= np.maximum(np.linalg.norm(d3, axis=1, keepdims=True), 1e-9)
         out[il] = centres + d3 * float(np.mean(self._tip_radii[1:]))
