@@ -132,9 +132,9 @@ def _per_scale(contour: ArrayLike, ks: ArrayLike) -> tuple[np.ndarray, np.ndarra
 
 def _combine(cos: np.ndarray, cross: np.ndarray, combine: str) -> tuple[np.ndarray, np.ndarray]:
     if combine == "min":
-        return cos.min(axis=0), (cross > 0).all(axis=0)
+        return cos.min(axis=0), np.asarray((cross > 0).all(axis=0))
     c = np.where(cross > 0, cos, -1.0)
-    return c.max(axis=0), (cross > 0).any(axis=0)
+    return c.max(axis=0), np.asarray((cross > 0).any(axis=0))
 
 
 def fit_circles(
