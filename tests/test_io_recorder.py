@@ -78,6 +78,29 @@ def test_round_trip_is_bit_exact(tmp_path: Path, rng: np.random.Generator) -> No
     assert summary.counts[TOPIC_COMMAND] == 5 and summary.counts[TOPIC_LEFT_IMAGE] == 5
 
 
+def test_zstd_images_are_lossless_and_bad_data_is_caught(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
+    from handbridge.io.recorder import decode_image, encode_image
+
+    image = rng.integers(0, 255, (30, 40, 3), dtype=np.uint8)
+    path = tmp_path / "z.mcap"
+    with CaptureWriter(path, config=CaptureConfig("zstd")) as w:
+        w.write_frame(StereoFrame(image, image[::-1].copy(), 0.5, 0.5, 3))
+    (frame,) = list(RecordingSource(path))
+    assert np.array_equal(frame.left, image) and np.array_equal(frame.right, image[::-1])
+    data = encode_image(image, "zstd")
+    assert decode_image(data, "zstd", 40, 30) is not None
+    assert decode_image(data, "zstd", 40, 29) is None, "size must match the data"
+    assert decode_image(data[:-5], "zstd", 40, 30) is None
+    assert decode_image(data, "zstd", 100_000, 30) is None, "bounded decompression"
+    with (
+        CaptureWriter(tmp_path / "g.mcap") as w,
+        pytest.raises(RecordingError, match=r"want \(H, W, 3\) uint8"),
+    ):
+        w.write_frame(StereoFrame(image[..., 0], image[..., 0], 0.0, 0.0, 0))
+
+
 def test_jpeg_images_are_small_and_close(tmp_path: Path) -> None:
     path = tmp_path / "j.mcap"
     image = np.zeros((48, 64, 3), np.uint8)
@@ -181,7 +204,9 @@ def test_writer_refuses_to_lose_data(tmp_path: Path) -> None:
             w.write_record(TOPIC_FRAME, {"index": object()}, 0.0, 0)
     with pytest.raises(RecordingError, match="is closed"):
         w.write_record(TOPIC_FRAME, {"index": 0}, 0.0, 0)
-    with pytest.raises(ConfigError, match=r"image_format 'gif' unknown; valid: 'jpeg', 'png'"):
+    with pytest.raises(
+        ConfigError, match=r"image_format 'gif' unknown; valid: 'jpeg', 'png', 'zstd'"
+    ):
         CaptureConfig("gif")  # type: ignore[arg-type]
 
 

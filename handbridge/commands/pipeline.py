@@ -278,7 +278,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     _source_options(t)
     t.add_argument("--record", type=Path, default=None, help="also capture to this .mcap")
-    t.add_argument("--images", choices=("png", "jpeg", "none"), default="png")
+    t.add_argument(
+        "--images",
+        choices=("zstd", "png", "jpeg", "none"),
+        default="zstd",
+        help="camera image encoding: zstd (lossless, fast), png (lossless), jpeg (lossy)",
+    )
     t.add_argument("--video", type=Path, default=None, help="video when there is no viewer")
     t.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -291,15 +296,20 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         description=(
             "Runs the loop on a source and records everything to an MCAP capture with "
             "JSON-schema channels, flushed in chunks so a killed capture keeps what was "
-            "flushed. PNG images (the default) let `handbridge replay` reproduce the "
-            "commands bit for bit."
+            "flushed. Lossless images (zstd, the default, or png) let `handbridge replay` "
+            "reproduce the commands bit for bit."
         ),
         epilog="example: handbridge record --synthetic pinch_grasp --frames 60 --out pinch.mcap",
         formatter_class=raw,
     )
     _source_options(r)
     r.add_argument("--out", type=Path, required=True, help="capture file (.mcap)")
-    r.add_argument("--images", choices=("png", "jpeg", "none"), default="png")
+    r.add_argument(
+        "--images",
+        choices=("zstd", "png", "jpeg", "none"),
+        default="zstd",
+        help="camera image encoding: zstd (lossless, fast), png (lossless), jpeg (lossy)",
+    )
     r.add_argument("--overwrite", action="store_true", help="replace an existing capture")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     _loop_options(r)
@@ -311,7 +321,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         description=(
             "Rebuilds the recorded loop (robot, method, safety, rig) and runs it on the "
             "capture's images; every robot command must equal the recorded one bit for bit "
-            "(lossless PNG captures). Captures without images replay their commands into "
+            "(lossless zstd/png captures). Captures without images replay their commands into "
             "the simulation and compare the simulated states."
         ),
         epilog="example: handbridge replay pinch.mcap --video replay.mp4",
@@ -523,9 +533,8 @@ def _run_loop(args: argparse.Namespace, loop: Any, source: Any, sinks: list[Any]
 def _capture(args: argparse.Namespace) -> Any:
     from handbridge.io.recorder import CaptureConfig
 
-    return CaptureConfig(
-        image_format="jpeg" if args.images == "jpeg" else "png", images=args.images != "none"
-    )
+    fmt = "zstd" if args.images == "none" else args.images
+    return CaptureConfig(image_format=fmt, images=args.images != "none")
 
 
 def _teleop(args: argparse.Namespace) -> int:
@@ -742,7 +751,7 @@ def _replay(args: argparse.Namespace) -> int:
             + ("" if exact else f"; max |diff| {max_dq:.3g}")
         )
         if fmt == "jpeg":
-            print("  note: JPEG captures are lossy; record with --images png to replay exactly")
+            print("  note: JPEG captures are lossy; record with --images zstd to replay exactly")
         if summary.truncated:
             print(f"  note: {summary.truncated}")
     return 0 if exact else 1

@@ -3,8 +3,10 @@
 A capture is one MCAP file (https://mcap.dev) whose messages are JSON documents, each
 channel described by a JSON schema (``jsonschema`` encoding), so that generic tools
 (Foxglove, the ``mcap`` CLI) can read it too. Images follow foxglove.CompressedImage's
-field names (``format`` jpeg/png, ``data`` base64, ``timestamp`` {sec, nsec},
-``frame_id``) plus ``index`` and ``t`` [s].
+field names (``format`` zstd/png/jpeg, ``data`` base64, ``timestamp`` {sec, nsec},
+``frame_id``) plus ``index``, ``t`` [s], ``width`` and ``height`` [px]; "zstd" (raw BGR
+bytes, zstd-compressed: lossless and ~40x faster than PNG on camera images) is this
+project's own, "png" and "jpeg" open in any viewer.
 
 | topic | message | ``log_time`` |
 |---|---|---|
@@ -75,9 +77,14 @@ VALUE_TOPICS: dict[str, tuple[str, str]] = {
 }
 """Topics holding a boundary value type: (module, class) whose ``from_record`` decodes it."""
 
-ImageFormat = Literal["jpeg", "png"]
+ImageFormat = Literal["zstd", "png", "jpeg"]
 Compression = Literal["zstd", "lz4", "none"]
-IMAGE_FORMATS: tuple[str, ...] = ("jpeg", "png")
+IMAGE_FORMATS: tuple[str, ...] = ("zstd", "png", "jpeg")
+"""Camera image encodings: "zstd" (raw BGR bytes, zstd level 1: lossless and fast, ~1 ms a
+640x480 image, handbridge-specific), "png" (lossless, standard, 5-50 ms), "jpeg" (lossy,
+small, standard; replays approximately)."""
+MAX_IMAGE_SIDE = 8192
+"""Largest image width or height [px] the reader accepts (bounds decompression)."""
 COMPRESSIONS: tuple[str, ...] = ("zstd", "lz4", "none")
 
 MAX_RECORD_BYTES = 256 * 2**20
@@ -111,6 +118,8 @@ IMAGE_SCHEMA: dict[str, Any] = {
         "data": {"type": "string", "contentEncoding": "base64"},
         "index": {"type": "integer", "minimum": 0, "description": "frame index"},
         "t": {"type": "number", "description": "capture time [s]"},
+        "width": {"type": "integer", "description": "[px], for the zstd format"},
+        "height": {"type": "integer", "description": "[px], for the zstd format"},
     },
     "required": ["timestamp", "frame_id", "format", "data", "index", "t"],
 }
@@ -202,6 +211,50 @@ def _check_property(spec: Mapping[str, Any], value: Any) -> str | None:
     return None
 
 
+def encode_image(image: np.ndarray, image_format: str, jpeg_quality: int = 90) -> bytes:
+    """(H, W, 3) uint8 BGR image -> bytes in ``image_format`` (see `IMAGE_FORMATS`)."""
+    if image_format == "zstd":
+        import zstandard
+
+        return bytes(zstandard.ZstdCompressor(level=1).compress(image.tobytes()))
+    import cv2
+
+    if image_format == "png":
+        ok, encoded = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    elif image_format == "jpeg":
+        ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+    else:
+        raise RecordingError(
+            f"image format {image_format!r} unknown; valid: {choices(IMAGE_FORMATS)}"
+        )
+    if not ok:
+        raise RecordingError(f"OpenCV cannot encode a {image.shape} image as {image_format}")
+    return bytes(encoded.tobytes())
+
+
+def decode_image(data: bytes, image_format: str, width: int, height: int) -> np.ndarray | None:
+    """Bytes from `encode_image` -> (H, W, 3) uint8 BGR, or None if they do not decode."""
+    if image_format == "zstd":
+        import zstandard
+
+        if not (0 < width <= MAX_IMAGE_SIDE and 0 < height <= MAX_IMAGE_SIDE):
+            return None
+        size = width * height * 3
+        try:
+            raw = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        except zstandard.ZstdError:
+            return None
+        if len(raw) != size:
+            return None
+        return np.frombuffer(raw, np.uint8).reshape(height, width, 3).copy()
+    import cv2
+
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if image is None or (width and (image.shape[1], image.shape[0]) != (width, height)):
+        return None
+    return np.ascontiguousarray(image)
+
+
 class _DirectStream:
     """A write-through file for the MCAP writer: every write reaches the OS at once.
 
@@ -239,8 +292,8 @@ class _DirectStream:
 class CaptureConfig:
     """How a capture is written."""
 
-    image_format: ImageFormat = "jpeg"
-    """Camera image compression: "jpeg" (small, lossy) or "png" (lossless)."""
+    image_format: ImageFormat = "zstd"
+    """Camera image encoding, one of `IMAGE_FORMATS` (lossless "zstd" by default)."""
     jpeg_quality: int = 90
     """JPEG quality, 1..100."""
     chunk_size: int = 1 << 20
@@ -399,29 +452,27 @@ class CaptureWriter:
         """Write both camera images of a frame, compressed, at their capture times."""
         if not self.config.images:
             return
-        import cv2
-
-        ext = ".jpg" if self.config.image_format == "jpeg" else ".png"
-        params = (
-            [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality]
-            if self.config.image_format == "jpeg"
-            else [cv2.IMWRITE_PNG_COMPRESSION, 1]
-        )
         for side, image, t, topic in (
             ("left", frame.left, frame.t_left, TOPIC_LEFT_IMAGE),
             ("right", frame.right, frame.t_right, TOPIC_RIGHT_IMAGE),
         ):
-            ok, encoded = cv2.imencode(ext, np.asarray(image), params)
-            if not ok:
-                raise RecordingError(f"cannot encode the {side} image of frame {frame.index}")
+            array = np.ascontiguousarray(image, dtype=np.uint8)
+            if array.ndim != 3 or array.shape[2] != 3:
+                raise RecordingError(
+                    f"the {side} image of frame {frame.index} has shape {array.shape}; "
+                    "want (H, W, 3) uint8"
+                )
+            data = encode_image(array, self.config.image_format, self.config.jpeg_quality)
             ns = _time_ns(t, f"{side} image")
-            record = {
+            record: dict[str, Any] = {
                 "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
                 "frame_id": side,
                 "format": self.config.image_format,
-                "data": base64.b64encode(encoded.tobytes()).decode("ascii"),
+                "data": base64.b64encode(data).decode("ascii"),
                 "index": int(frame.index),
                 "t": float(t),
+                "width": int(array.shape[1]),
+                "height": int(array.shape[0]),
             }
             self.write_record(topic, record, t, frame.index)
 
@@ -727,8 +778,6 @@ class CaptureReader:
         A left image waits for the right one of the same frame; an unpaired image (the
         other side lost) is skipped and counted in `invalid`.
         """
-        import cv2
-
         pending: CaptureMessage | None = None
         for message in self.messages([TOPIC_LEFT_IMAGE, TOPIC_RIGHT_IMAGE]):
             side = message.record["frame_id"]
@@ -747,8 +796,9 @@ class CaptureReader:
                     raw = base64.b64decode(m.record["data"], validate=True)
                 except ValueError:
                     raw = b""
-                image = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
-                images.append(image)
+                rec = m.record
+                width, height = int(rec.get("width", 0)), int(rec.get("height", 0))
+                images.append(decode_image(raw, rec["format"], width, height))
             pending_left = pending
             pending = None
             if images[0] is None or images[1] is None:
@@ -801,6 +851,7 @@ __all__ = [
     "COMPRESSIONS",
     "IMAGE_FORMATS",
     "IMAGE_SCHEMA",
+    "MAX_IMAGE_SIDE",
     "MAX_RECORD_BYTES",
     "SUPPORTED_VERSIONS",
     "TOPIC_COMMAND",
@@ -816,6 +867,8 @@ __all__ = [
     "CaptureReader",
     "CaptureSummary",
     "CaptureWriter",
+    "decode_image",
+    "encode_image",
     "schema_for_record",
     "validate_record",
 ]
