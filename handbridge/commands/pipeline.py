@@ -533,7 +533,7 @@ def _run_loop(args: argparse.Namespace, loop: Any, source: Any, sinks: list[Any]
 def _capture(args: argparse.Namespace) -> Any:
     from handbridge.io.recorder import CaptureConfig
 
-    fmt = "zstd" if args.images == "none" else args.images
+    fmt: Any = "zstd" if args.images == "none" else args.images  # argparse checked it
     return CaptureConfig(image_format=fmt, images=args.images != "none")
 
 
