@@ -263,3 +263,28 @@ def test_penetration_matches_mj_forward(allegro: FingertipRetargeter) -> None:
         mujoco.mj_forward(m, data)
         ref = max(0.0, -min(data.contact.dist[: data.ncon], default=0.0))
         assert allegro.guard.penetration(q) == pytest.approx(ref, abs=1e-12)
+
+
+def test_box_filtered_collision_limit_equals_mink(rng: np.random.Generator) -> None:
+    """The tighter broad phase drops only pairs that produce no constraint."""
+    r = build_retargeter(_config("leap", "right"))
+    assert isinstance(r, FingertipRetargeter)
+    lim = r._collision_limit
+    assert lim is not None
+    ref = mink.CollisionAvoidanceLimit(
+        lim.model,
+        [([a], [b]) for a, b in lim.geom_id_pairs],
+        gain=lim.gain,
+        minimum_distance_from_collisions=lim.minimum_distance_from_collisions,
+        collision_detection_distance=lim.collision_detection_distance,
+    )
+    conf = r.configuration
+    active = 0
+    for _ in range(30):
+        conf.update(r.ik_robot.qpos_from_q(r.ik_robot.random_q(rng)))
+        a = lim.compute_qp_inequalities(conf, 0.01)
+        b = ref.compute_qp_inequalities(conf, 0.01)
+        np.testing.assert_array_equal(a.h, b.h)
+        np.testing.assert_array_equal(a.G, b.G)
+        active += int(np.isfinite(a.h).sum())
+    assert active > 0

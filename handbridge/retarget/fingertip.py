@@ -60,6 +60,37 @@ class JointCouplingTask(mink.Task):
         return self._jac
 
 
+class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
+    """mink's `CollisionAvoidanceLimit` with a tighter broad phase: after mink's bounding-
+    sphere test, pairs whose world-aligned bounding boxes (from each geom's local AABB,
+    ``model.geom_aabb``) are farther apart than the detection distance on some axis are
+    dropped too. Both boxes enclose their geoms, so no pair that could produce a
+    constraint is dropped; the constraint is unchanged, the per-pair distance queries
+    (the cost of an IK step on hands with many close boxes or meshes) are fewer.
+    """
+
+    def __init__(self, model: mujoco.MjModel, *args: object, **kwargs: object) -> None:
+        super().__init__(model, *args, **kwargs)  # type: ignore[arg-type]
+        pairs = np.array(self.geom_id_pairs, dtype=int).reshape(-1, 2)
+        self._g1, self._g2 = pairs[:, 0], pairs[:, 1]
+        self._aabb_c = model.geom_aabb[:, :3].copy()
+        self._aabb_h = model.geom_aabb[:, 3:].copy()
+
+    def _broadphase_survivors(self, data: mujoco.MjData) -> np.ndarray:
+        idx = np.asarray(super()._broadphase_survivors(data), dtype=int)
+        if idx.size == 0:
+            return idx
+        g1, g2 = self._g1[idx], self._g2[idx]
+        r1 = data.geom_xmat[g1].reshape(-1, 3, 3)
+        r2 = data.geom_xmat[g2].reshape(-1, 3, 3)
+        c1 = data.geom_xpos[g1] + np.einsum("nij,nj->ni", r1, self._aabb_c[g1])
+        c2 = data.geom_xpos[g2] + np.einsum("nij,nj->ni", r2, self._aabb_c[g2])
+        h1 = np.einsum("nij,nj->ni", np.abs(r1), self._aabb_h[g1])
+        h2 = np.einsum("nij,nj->ni", np.abs(r2), self._aabb_h[g2])
+        apart = np.abs(c1 - c2) - h1 - h2 > self.collision_detection_distance
+        return idx[~apart.any(axis=1)]
+
+
 class FingertipPositionTask(mink.Task):
     """Positions of k sites in the world frame, stacked: error (3k,) [m] = p - target,
     Jacobian (3k, nv) from ``mj_jacSite``. Equivalent to k mink `FrameTask`s with zero
@@ -134,9 +165,9 @@ class FingertipRetargeter(Retargeter):
             ]
         self._conf_limit = mink.ConfigurationLimit(m)
         self.limits_offline: list[mink.Limit] = [self._conf_limit]
-        self._collision_limit: mink.CollisionAvoidanceLimit | None = None
+        self._collision_limit: BoxFilteredCollisionLimit | None = None
         if pairs:
-            self._collision_limit = mink.CollisionAvoidanceLimit(
+            self._collision_limit = BoxFilteredCollisionLimit(
                 m,
                 pairs,
                 gain=config.collision.gain,
@@ -335,4 +366,9 @@ class FingertipRetargeter(Retargeter):
             self.configuration.update(qi)
 
 
-__all__ = ["FingertipPositionTask", "FingertipRetargeter", "JointCouplingTask"]
+__all__ = [
+    "BoxFilteredCollisionLimit",
+    "FingertipPositionTask",
+    "FingertipRetargeter",
+    "JointCouplingTask",
+]
