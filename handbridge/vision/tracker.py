@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from handbridge.errors import ConfigError, VisionError
+from handbridge.errors import ConfigError, HandbridgeError, VisionError
 from handbridge.hand import HandModel
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.blobs import Blob, blobs_from_components, seeded_components
@@ -65,6 +65,7 @@ class TrackerConfig:
         max_skew: [s] larger left/right capture time differences count as a missing frame.
         filter_tips: run the 3D Kalman filter on tips and palm.
         adapt: online skin adaptation.
+        palm_refine: re-estimate the palm once with the tip-line tilt of its own IK pose.
         detect_scale: hand blobs are detected in images downsampled by this factor.
         adapt_every: the skin model adapts on every n-th frame.
         tip_link_tolerance: [contour samples] between a left tip's matched right point
@@ -84,6 +85,7 @@ class TrackerConfig:
     filter_tips: bool = True
     adapt: bool = True
     tip_link_tolerance: int = 12
+    palm_refine: bool = True
     detect_scale: int = 4
     adapt_every: int = 3
     max_tip_jump: float = 0.03
@@ -271,7 +273,7 @@ class HandTracker:
             return np.zeros(len(view.contour), bool)
         f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
         # fingers are at most ~2 tip radii wide: an opening twice that wide removes them
-        rad = max(int(np.rint(2.2 * f * float(self._tip_radii.max()) / max(depth, 0.05))), 2)
+        rad = max(int(np.rint(1.4 * f * float(self._tip_radii.max()) / max(depth, 0.05))), 2)
         small = view.mask[::2, ::2].astype(np.uint8)
         rs = max(rad // 2, 1)
         palm = cv2.morphologyEx(small, cv2.MORPH_OPEN, self._kernel(rs))
@@ -388,6 +390,26 @@ class HandTracker:
             cfg.palm,
             self._tip_line,
         )
+        if palm.valid and cfg.palm_refine and known[1:].all():
+            # the tip line's tilt depends on the flexion: re-estimate it from the IK of
+            # this first palm pose, then the palm again
+            try:
+                ik = self.model.inverse(tips_for_palm, palm.pose)
+                kp = self.model.forward_hand(ik.angles)
+                line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
+                again = estimate_palm(
+                    tips_for_palm,
+                    known,
+                    rim,
+                    self.model.hand_length,
+                    self._palm_prev,
+                    cfg.palm,
+                    line,
+                )
+                if again.valid:
+                    palm = again
+            except HandbridgeError:
+                pass
         if not palm.valid and coarse is not None:
             pose = np.eye(4)
             pose[:3, :3] = coarse.rotation
