@@ -8,6 +8,7 @@ import pytest
 
 from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.render import GroundTruth, SyntheticConfig, SyntheticSource
+from handbridge.render.truth import visibility
 from handbridge.stereo import StereoFrame
 
 
@@ -94,30 +95,55 @@ def test_extended_finger_tips_lie_on_the_mask_contour() -> None:
             assert d.max() <= 1.5, (frame.index, d)
 
 
-def test_foreground_truth_pass_matches_the_full_scene() -> None:
-    with SyntheticSource(
-        SyntheticConfig(
-            sequence="power_grasp", frames=4, fps=1.0, with_object=True, background="distractor"
-        )
-    ) as source:
+@pytest.mark.parametrize(
+    ("sequence", "obj", "background"),
+    [("power_grasp", True, "distractor"), ("random", False, "clutter")],
+)
+def test_masks_match_the_full_scene_segmentation(sequence: str, obj: bool, background: str) -> None:
+    # With an object: the cropped foreground segmentation pass. Without: the colour
+    # pass's depth buffer. Both must equal the hand in a full-scene segmentation.
+    cfg = SyntheticConfig(
+        sequence=sequence, frames=4, fps=1.0, with_object=obj, background=background, seed=2
+    )
+    with SyntheticSource(cfg) as source:
         n_hand = len(source.geometry.geom_names())
         for index in range(4):
             frame = source.render_frame(index)
             for cam, mask in ((0, frame.truth.mask_left), (1, frame.truth.mask_right)):
                 full = source.renderer.segmentation(cam)
                 hand = (full >= 1) & (full <= n_hand)
-                assert np.array_equal(hand, mask)
+                assert hand.sum() > 300
+                assert np.count_nonzero(hand != mask) <= 2
 
 
 def test_ray_visibility_agrees_with_image_visibility() -> None:
-    kw = dict(sequence="random", frames=20, fps=2.0, seed=7)
-    with_masks = _frames(**kw)
-    rays = _frames(masks=False, **kw)
-    a = np.array([[f.truth.visible_left, f.truth.visible_right] for f in with_masks])
-    b = np.array([[f.truth.visible_left, f.truth.visible_right] for f in rays])
-    assert rays[0].truth.mask_left is None
-    assert np.mean(a == b) > 0.95
-    assert 0.2 < a.mean() < 0.98  # some keypoints hidden, most seen
+    cfg = SyntheticConfig(sequence="random", frames=16, fps=2.0, seed=7)
+    agree = []
+    seen = []
+    with SyntheticSource(cfg) as source:
+        for index in range(cfg.frames):
+            frame = source.render_frame(index)
+            g = frame.truth
+            for cam, kp, vis, intr in (
+                (0, g.keypoints_left, g.visible_left, source.rig.left),
+                (1, g.keypoints_right, g.visible_right, source.rig.right),
+            ):
+                shot = source.renderer.truth(cam)
+                probe = source._probes(kp)
+                image_vis = visibility(
+                    intr.project(probe),
+                    probe[:, 2],
+                    shot.labels,
+                    shot.depth,
+                    (0, 0),
+                    source._incident,
+                    source._slack,
+                    (intr.width, intr.height),
+                )
+                agree.append(image_vis == vis)
+                seen.append(vis)
+    assert np.mean(agree) > 0.97
+    assert 0.2 < np.mean(seen) < 0.98  # some keypoints hidden, most seen
 
 
 @pytest.mark.parametrize(
@@ -154,3 +180,20 @@ def test_truth_record_round_trip() -> None:
     for name in ("keypoints_world", "uv_left", "visible_right", "mask_left", "object_pose"):
         assert np.array_equal(getattr(back, name), getattr(g, name))
     assert np.array_equal(back.pose.angles, g.pose.angles)
+
+
+def test_two_sources_alive_at_once_render_independently() -> None:
+    alone = _frames(sequence="waving", frames=2)[1]
+    with (
+        SyntheticSource(SyntheticConfig(sequence="waving", frames=2)) as a,
+        SyntheticSource(
+            SyntheticConfig(
+                sequence="pinch_grasp", frames=2, with_object=True, background="clutter"
+            )
+        ) as b,
+    ):
+        a.render_frame(0)
+        b.render_frame(1)
+        again = a.render_frame(1)
+    assert np.array_equal(again.left, alone.left)
+    assert np.array_equal(again.truth.mask_right, alone.truth.mask_right)

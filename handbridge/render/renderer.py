@@ -131,6 +131,7 @@ class StereoRenderer:
         self._near, self._far = float(near), float(far)
         self._raw = [np.empty((c.height, c.width, 3), dtype=np.uint8) for c in self._cams]
         self._labels = scene.layout.geom_labels
+        self._lut_cache: dict[tuple[int, int, int], np.ndarray] = {}
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
@@ -160,9 +161,16 @@ class StereoRenderer:
             self.close()
 
     # ------------------------------------------------------------------ passes
+    def distorted(self, cam: int) -> bool:
+        """Whether camera ``cam`` has lens distortion (its render is warped)."""
+        return self._warps[cam] is not None
+
     def _check_open(self) -> None:
         if self._ctx is None:
             raise RenderError("the renderer is closed")
+        if self._gl is not None:
+            # Several renderers may live at once; each pass renders in its own context.
+            self._gl.make_current()
 
     def _update(self, cam: int, truth: bool, everything: bool = False) -> None:
         mj = self._mj
@@ -188,24 +196,55 @@ class StereoRenderer:
 
         Uses the scene's current state (call ``scene.forward()`` after posing).
         """
+        return self.rgb_depth(cam, None, out)[0]
+
+    def rgb_depth(
+        self, cam: int, rect: PixelRect | None, out: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray | None, PixelRect | None]:
+        """Colour image and, inside ``rect``, the depth [m] of the same render.
+
+        The depth comes from the colour pass's own depth buffer (no second pass), so it
+        is the full scene's nearest surface. Returns ``(image, depth (h, w) float32 or
+        None, the clipped rect or None)``; ``rect`` is None or for a distorted camera
+        gives no depth.
+        """
         self._check_open()
         mj = self._mj
         c = self._cams[cam]
         self._update(cam, truth=False)
-        rect = mj.MjrRect(0, 0, c.width, c.height)
-        mj.mjr_render(rect, self._scn, self._ctx)
+        full = mj.MjrRect(0, 0, c.width, c.height)
+        mj.mjr_render(full, self._scn, self._ctx)
         raw = self._raw[cam]
-        mj.mjr_readPixels(raw, None, rect, self._ctx)
+        mj.mjr_readPixels(raw, None, full, self._ctx)
+        depth = None
+        warp = self._warps[cam]
+        if rect is not None and warp is None:
+            rect = self._clip(rect, c.width, c.height)
+            if rect.width > 0 and rect.height > 0:
+                zbuf = np.empty((rect.height, rect.width), dtype=np.float32)
+                gl_rect = mj.MjrRect(rect.x0, c.height - rect.y1, rect.width, rect.height)
+                mj.mjr_readPixels(None, zbuf, gl_rect, self._ctx)
+                depth = self._metres(zbuf[::-1])
         import cv2
 
         cv2.flip(raw, 0, dst=raw)
-        warp = self._warps[cam]
         if warp is not None:
-            return warp.apply(cv2.cvtColor(raw, cv2.COLOR_RGB2BGR))
+            return warp.apply(cv2.cvtColor(raw, cv2.COLOR_RGB2BGR)), None, None
         if out is None:
             out = np.empty((c.height, c.width, 3), dtype=np.uint8)
         cv2.cvtColor(raw, cv2.COLOR_RGB2BGR, dst=out)
-        return out
+        return out, depth, rect if depth is not None else None
+
+    @staticmethod
+    def _clip(rect: PixelRect, width: int, height: int) -> PixelRect:
+        return PixelRect(
+            max(0, rect.x0), max(0, rect.y0), min(width, rect.x1), min(height, rect.y1)
+        )
+
+    def _metres(self, zbuf: np.ndarray) -> np.ndarray:
+        """Depth [m] along the optical axis from a ZEROFAR depth buffer (1 near, 0 far)."""
+        n, f = self._near, self._far
+        return (n * f / (zbuf.astype(np.float64) * (f - n) + n)).astype(np.float32)
 
     def truth(self, cam: int, rect: PixelRect | None = None) -> TruthImages:
         """Foreground labels and depth of camera ``cam`` (inside ``rect`` if given).
@@ -219,9 +258,7 @@ class StereoRenderer:
         warp = self._warps[cam]
         if rect is None or warp is not None:
             rect = PixelRect(0, 0, c.width, c.height)
-        rect = PixelRect(
-            max(0, rect.x0), max(0, rect.y0), min(c.width, rect.x1), min(c.height, rect.y1)
-        )
+        rect = self._clip(rect, c.width, c.height)
         if rect.width <= 0 or rect.height <= 0:
             empty = np.zeros((0, 0), dtype=np.int32)
             return TruthImages(empty, np.zeros((0, 0), dtype=np.float32), rect)
@@ -235,16 +272,8 @@ class StereoRenderer:
         mj.mjr_readPixels(raw, zbuf, view, self._ctx)
         raw = raw[::-1]
         zbuf = zbuf[::-1]
-        code = (
-            raw[..., 0].astype(np.int32)
-            | (raw[..., 1].astype(np.int32) << 8)
-            | (raw[..., 2].astype(np.int32) << 16)
-        )
-        lut = self._segment_lut()
-        labels = lut[np.minimum(code, len(lut) - 1)]
-        # ZEROFAR depth map: 1 at the near plane, 0 at the far plane.
-        n, f = self._near, self._far
-        depth = (n * f / (zbuf.astype(np.float64) * (f - n) + n)).astype(np.float32)
+        labels = self._decode(raw)
+        depth = self._metres(zbuf)
         if warp is not None:
             labels = warp.apply(labels, nearest=True)
             depth = warp.apply(depth, nearest=True)
@@ -269,15 +298,38 @@ class StereoRenderer:
             g.frustum_top = top - span_y * rect.y0 / height
             g.frustum_bottom = top - span_y * rect.y1 / height
 
+    def _decode(self, raw: np.ndarray) -> np.ndarray:
+        """Labels of a segmentation image (colour = scene geom index + 1, 24-bit RGB)."""
+        lut = self._segment_lut()
+        if len(lut) <= 256:
+            # Fewer than 255 geoms drawn: the index is all in the red byte.
+            return np.asarray(lut[raw[..., 0]])
+        code = (
+            raw[..., 0].astype(np.int32)
+            | (raw[..., 1].astype(np.int32) << 8)
+            | (raw[..., 2].astype(np.int32) << 16)
+        )
+        return np.asarray(lut[np.minimum(code, len(lut) - 1)])
+
     def _segment_lut(self) -> np.ndarray:
-        """Label of each segmentation colour code (code = scene geom index + 1)."""
+        """Label of each segmentation colour code (code = scene geom index + 1).
+
+        Cached per scene layout: for a fixed model and option set `mjv_updateScene`
+        adds the same geoms in the same order every frame.
+        """
         mj = self._mj
         ngeom = self._scn.ngeom
-        lut = np.zeros(ngeom + 2, dtype=np.int32)
+        key = (ngeom, self._scn.geoms[0].objid if ngeom else -1,
+               self._scn.geoms[ngeom - 1].objid if ngeom else -1)  # fmt: skip
+        cached = self._lut_cache.get(key)
+        if cached is not None:
+            return cached
+        lut = np.zeros(256 if ngeom < 255 else ngeom + 2, dtype=np.int32)
         for i in range(ngeom):
             g = self._scn.geoms[i]
             if g.segid >= 0 and g.objtype == mj.mjtObj.mjOBJ_GEOM and g.objid >= 0:
                 lut[g.segid + 1] = self._labels[g.objid]
+        self._lut_cache[key] = lut
         return lut
 
     def segmentation(self, cam: int) -> np.ndarray:
@@ -293,14 +345,7 @@ class StereoRenderer:
         mj.mjr_render(rect, self._scn, self._ctx)
         raw = np.empty((c.height, c.width, 3), dtype=np.uint8)
         mj.mjr_readPixels(raw, None, rect, self._ctx)
-        raw = raw[::-1]
-        code = (
-            raw[..., 0].astype(np.int32)
-            | (raw[..., 1].astype(np.int32) << 8)
-            | (raw[..., 2].astype(np.int32) << 16)
-        )
-        lut = self._segment_lut()
-        labels = lut[np.minimum(code, len(lut) - 1)]
+        labels = self._decode(raw[::-1])
         warp = self._warps[cam]
         return warp.apply(labels, nearest=True) if warp is not None else labels
 

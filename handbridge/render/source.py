@@ -25,6 +25,7 @@ from handbridge.hand import SIDES, HandModel, HandPose, Side
 from handbridge.render.effects import EffectsState, SensorEffects, average_images
 from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
 from handbridge.render.scene import (
+    BACKGROUND_MIN_DEPTH,
     BACKGROUNDS,
     DEFAULT_LEFT_TO_WORLD,
     HAND_GROUP,
@@ -34,7 +35,7 @@ from handbridge.render.scene import (
     SceneConfig,
 )
 from handbridge.render.sequences import OBJECT_FOR, SEQUENCES, Motion, make_motion
-from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth, visibility
+from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth
 from handbridge.stereo import StereoFrame, StereoRig, default_rig
 
 if TYPE_CHECKING:
@@ -42,6 +43,9 @@ if TYPE_CHECKING:
 
 HAND_LENGTH_RANGE: Final = (0.12, 0.25)
 """Accepted hand lengths [m] (the issue asks 0.15-0.21 to work; a margin either side)."""
+FOREGROUND_DEPTH: Final = BACKGROUND_MIN_DEPTH - 0.01
+"""Depth [m] below which a pixel of a scene without objects shows the hand."""
+
 TIP_PROBE_DEPTH: Final = 0.5
 """Fraction of the tip radius inside the tip at which a fingertip's visibility is tested."""
 
@@ -61,8 +65,11 @@ class SyntheticConfig:
         background: ``"plain"``, ``"clutter"`` or ``"distractor"``.
         effects: sensor effects (noise, blur, drift, drops, time offset).
         seed: seeds the random sequence, the clutter layout and the effects.
-        masks: render hand masks (and visibility from them); without, visibility comes
-            from ray casting against the same geometry and masks are None (faster).
+        masks: make per-pixel hand masks (else ``mask_*`` are None). Without objects
+            and blur they come from the colour pass's own depth buffer (everything
+            nearer than `FOREGROUND_DEPTH` is hand); otherwise from a segmentation pass
+            of the foreground cut to the hand's rectangle. Visibility never needs them:
+            it is ray cast against the same geometry.
         start_time: time of frame 0 [s].
         left_to_world: (4, 4) pose of the left camera in the world.
         clutter_items: number of clutter geoms for ``"clutter"``.
@@ -347,6 +354,7 @@ class SyntheticSource:
             raise RenderError(f"frame index {index} outside [0, {cfg.frames})")
         renderer = self.renderer
         offsets = cfg.effects.exposure_offsets()
+        blurred = cfg.effects.blurred
         t_cam = (float(self.times_left[index]), float(self.times_right[index]))
         n_hand = self._n_hand
         images: list[np.ndarray] = []
@@ -354,35 +362,41 @@ class SyntheticSource:
         samples = []
         vis: list[np.ndarray] = []
         masks: list[np.ndarray | None] = []
+        # Hand masks straight from the colour pass's depth buffer when nothing but the
+        # hand is nearer than the background (no object) and the image is one render.
+        depth_masks = cfg.masks and not self.scene.layout.object_mocap.size and not blurred
         for cam, w2c, intr in (
             (0, self.world_to_left, self.rig.left),
             (1, self.world_to_right, self.rig.right),
         ):
-            subs = []
-            for dt in offsets:
-                self._pose_at(t_cam[cam] + float(dt))
-                subs.append(renderer.rgb(cam))
-            images.append(self._effects.apply(average_images(subs), t_cam[cam], cam))
             kp_world, sample = self._pose_at(t_cam[cam])
             kp_at.append(kp_world)
             samples.append(sample)
             kp_cam = kp_world @ w2c[:3, :3].T + w2c[:3, 3]
-            if not cfg.masks:
-                masks.append(None)
-                vis.append(self._ray_visibility(kp_world, cam))
-                continue
-            rect = self._hand_rect(cam, kp_cam, w2c @ sample.wrist_poses[0])
-            shot = renderer.truth(cam, rect)
-            mask = np.zeros((intr.height, intr.width), dtype=bool)
-            r = shot.rect
-            if shot.labels.size:
-                mask[r.y0 : r.y1, r.x0 : r.x1] = (shot.labels >= 1) & (shot.labels <= n_hand)
+            rect = self._hand_rect(cam, kp_cam, w2c @ sample.wrist_poses[0]) if cfg.masks else None
+            mask = None
+            if depth_masks and rect is not None and not renderer.distorted(cam):
+                image, depth, r = renderer.rgb_depth(cam, rect)
+                mask = np.zeros((intr.height, intr.width), dtype=bool)
+                if depth is not None and r is not None:
+                    mask[r.y0 : r.y1, r.x0 : r.x1] = depth < FOREGROUND_DEPTH
+            else:
+                subs = []
+                for dt in offsets:
+                    self._pose_at(t_cam[cam] + float(dt))
+                    subs.append(renderer.rgb(cam))
+                image = average_images(subs)
+                if cfg.masks:
+                    self._pose_at(t_cam[cam])
+                    shot = renderer.truth(cam, rect)
+                    mask = np.zeros((intr.height, intr.width), dtype=bool)
+                    r = shot.rect
+                    if shot.labels.size:
+                        hand = (shot.labels >= 1) & (shot.labels <= n_hand)
+                        mask[r.y0 : r.y1, r.x0 : r.x1] = hand
+            images.append(self._effects.apply(image, t_cam[cam], cam))
             masks.append(mask)
-            probe = self._probes(kp_cam)
-            vis.append(
-                visibility(intr.project(probe), probe[:, 2], shot.labels, shot.depth,
-                           (r.x0, r.y0), self._incident, self._slack, (intr.width, intr.height))
-            )  # fmt: skip
+            vis.append(self._ray_visibility(kp_world, cam))
         kp_left = kp_at[0] @ self.world_to_left[:3, :3].T + self.world_to_left[:3, 3]
         kp_right = kp_at[1] @ self.world_to_right[:3, :3].T + self.world_to_right[:3, 3]
         left = samples[0]

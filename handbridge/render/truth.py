@@ -2,14 +2,17 @@
 
 Everything is exact by construction: the keypoints come from the hand model's forward
 kinematics of the very pose that posed the rendered geometry, pixel positions from
-`StereoRig.project` of the very rig the cameras were built from, visibility and masks
-from the rendered segmentation and depth.
+`StereoRig.project` of the very rig the cameras were built from, masks from the rendered
+images.
 
-Visibility of keypoint k in a camera: its projection lies in the image, the surface seen
-at that pixel belongs to a hand geom bounding k (``HandGeometry.incident_geoms``), and it
-lies no more than the local flesh radius (+ `VISIBILITY_TOLERANCE`) in front of k. So a
-keypoint hidden by another finger, by the palm or by an object is not visible, nor is a
-joint seen end-on behind its own finger.
+Visibility of keypoint k in a camera (exact, independent of pixels): k projects into the
+image, and the ray from the camera centre to k first meets a hand geom bounding k
+(``HandGeometry.incident_geoms``) no more than the local flesh radius
+(+ `VISIBILITY_TOLERANCE`) in front of k. A fingertip lies on the surface, often on the
+silhouette, so it is tested half its radius inside the tip. So a keypoint hidden by
+another finger, by the palm or by an object is not visible, nor is a joint seen end-on
+behind its own finger. `visibility` is the same test on rendered labels and depth (used
+to cross-check the two).
 
 Frames: ``world`` (the scene, z-up), ``left``/``right`` (the cameras, OpenCV axes).
 Units: metres, pixels, seconds.
@@ -137,7 +140,8 @@ def visibility(
     slack: np.ndarray,
     size: tuple[int, int],
 ) -> np.ndarray:
-    """(21,) bool visibility of keypoints from rendered labels and depth.
+    """(21,) bool visibility of keypoints from rendered labels and depth (the image-space
+    twin of the ray test `SyntheticSource` uses; see the module doc).
 
     Args:
         uv: (21, 2) keypoint pixels [px].
