@@ -115,3 +115,20 @@ def test_resample_keeps_the_curve() -> None:
 def test_bad_config_names_valid_methods() -> None:
     with pytest.raises(ConfigError, match="'dtw', 'icp'"):
         MatchConfig(method="sift")  # type: ignore[arg-type]
+
+
+def test_two_sided_dtw_finds_a_path_as_cheap_as_the_one_sided(rng: np.random.Generator) -> None:
+    from handbridge.vision import matching as m
+
+    n, h = 121, 9
+    cost = rng.random((n, 2 * h + 1))
+    cost[:h, :h][m._corner(h)] = m._BIG
+    cost[n - h :, h + 1 :][m._corner(h)[::-1, ::-1]] = m._BIG
+    acc = m._accumulate(cost[:, None, :])[:, 0, :]
+    best = acc[-1, h]  # the one-sided optimum at (N-1, N-1)
+    rows, cols = dtw_band(cost)
+    k = cols - rows + h
+    assert rows[0] == 0 and cols[0] == 0 and rows[-1] == n - 1 and cols[-1] == n - 1
+    assert (np.diff(rows) >= 0).all() and (np.diff(cols) >= 0).all()
+    assert np.diff(rows).max() <= 1 and np.diff(cols).max() <= 1
+    np.testing.assert_allclose(cost[rows, k].sum(), best, rtol=1e-12)

@@ -184,6 +184,11 @@ def dtw_band(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k + 1 of the previous row and the horizontal one from k - 1 of the same row. Cells
     with j outside 0..N-1 must hold a large cost (see ``_BIG``).
 
+    The accumulated cost is computed from both ends at once (the reversed problem is
+    the same DTW on ``cost[::-1, ::-1]``), two rows per vectorised step, and the two
+    halves meet in the middle row at the cell where forward plus backward cost is least;
+    this halves the number of Python-level steps.
+
     Args:
         cost: (N, W) node costs, W odd.
     Returns:
@@ -191,24 +196,57 @@ def dtw_band(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     n, w = cost.shape
     h = (w - 1) // 2
-    s = np.cumsum(cost, axis=1)  # running sums per row
+    if n < 4:
+        acc = _accumulate(cost[:, None, :])[:, 0, :]
+        return _path(_backtrack(acc, h, h), h)
+    mid = n // 2
+    nb = n - mid  # backward rows: original rows n-1 .. mid
+    rows = max(mid + 1, nb)
+    both = np.stack([cost[:rows], cost[::-1, ::-1][:rows]], axis=1)  # (rows, 2, W)
+    acc = _accumulate(both)
+    fwd, bwd = acc[: mid + 1, 0, :], acc[:nb, 1, :]
+    meet = fwd[mid, :w] + bwd[nb - 1, :w][::-1] - cost[mid]
+    k = int(np.argmin(meet))
+    r1, k1 = _backtrack(fwd, h, k)
+    r2, k2 = _backtrack(bwd, h, 2 * h - k)
+    # map the backward half back: i = n-1-i', k = 2h-k'; it runs (mid, k) -> (n-1, h)
+    r2 = (n - 1 - r2)[::-1]
+    k2 = (2 * h - k2)[::-1]
+    rr = np.concatenate([r1, r2[1:]])
+    kk = np.concatenate([k1, k2[1:]])
+    return rr, rr + kk - h
+
+
+def _accumulate(cost: np.ndarray) -> np.ndarray:
+    """Accumulated DTW cost of B stacked skewed bands (R, B, W) -> (R, B, W + 1)."""
+    n, nb, w = cost.shape
+    h = (w - 1) // 2
+    s = np.cumsum(cost, axis=2)  # running sums per row
     s_prev = s - cost  # S[k-1]
-    acc = np.full((n, w + 1), np.inf)  # column w stays +inf (no vertical step from there)
-    acc[0, h:w] = np.cumsum(cost[0, h:])  # first row: horizontal steps from (0, 0)
-    acc[0, :h] = _BIG * n
-    tmp = np.empty(w)
+    acc = np.full((n, nb, w + 1), np.inf)  # column w stays +inf (no vertical step there)
+    acc[0, :, h:w] = np.cumsum(cost[0, :, h:], axis=1)  # first row: horizontal from (0, 0)
+    acc[0, :, :h] = _BIG * n
+    tmp = np.empty((nb, w))
     minimum, subtract, add, cummin = np.minimum, np.subtract, np.add, np.minimum.accumulate
-    diag_v, up_v = acc[:-1, :w], acc[:-1, 1:]
-    for d, u, q, ss, o in zip(diag_v, up_v, s_prev[1:], s[1:], acc[1:, :w], strict=True):
+    diag_v, up_v = acc[:-1, :, :w], acc[:-1, :, 1:]
+    for d, u, q, ss, o in zip(diag_v, up_v, s_prev[1:], s[1:], acc[1:, :, :w], strict=True):
         minimum(d, u, out=tmp)
         subtract(tmp, q, out=tmp)
-        cummin(tmp, out=tmp)
+        cummin(tmp, axis=1, out=tmp)
         add(tmp, ss, out=o)
-    return _backtrack(acc, h)
+    return acc
 
 
-def _backtrack(acc: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray]:
-    """Walk the best predecessors back from (N-1, N-1); pointers found vectorised."""
+def _path(rk: tuple[np.ndarray, np.ndarray], h: int) -> tuple[np.ndarray, np.ndarray]:
+    r, k = rk
+    return r, r + k - h
+
+
+def _backtrack(acc: np.ndarray, h: int, k_end: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and band columns of the best path from (0, h) to (last row, k_end).
+
+    Pointers are found vectorised; only the walk itself is a loop (P steps).
+    """
     n, w1 = acc.shape
     w = w1 - 1
     inf_row = np.full((1, w1), np.inf)
@@ -220,24 +258,25 @@ def _backtrack(acc: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray]:
     code_a = (up < diag).astype(np.uint8)
     code_a[left < best] = 2
     code = code_a.tobytes()
-    i, k = n - 1, h
+    i, k = n - 1, k_end
     rows = [i]
     ks = [k]
     while i > 0 or k != h:
-        c = code[i * w + k] if i > 0 else 2
+        c = code[i * w + k] if i > 0 else (2 if k > h else 3)
         if c == 0:
             i -= 1
         elif c == 1:
             i -= 1
             k += 1
-        else:
+        elif c == 2:
             k -= 1
+        else:
+            raise VisionError("DTW backtrack reached row 0 left of the start (corrupt costs)")
         if k < 0 or k >= w:
             raise VisionError("DTW backtrack left the band (corrupt cost matrix)")
         rows.append(i)
         ks.append(k)
-    r = np.asarray(rows[::-1])
-    return r, r + np.asarray(ks[::-1]) - h
+    return np.asarray(rows[::-1]), np.asarray(ks[::-1])
 
 
 def middle_points(rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
