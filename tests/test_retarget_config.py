@@ -134,3 +134,14 @@ def test_scaling_round_trip(rng: np.random.Generator) -> None:
         HandScaling(rotation=((1, 0, 0), (0, 2, 0), (0, 0, 1)))
     with pytest.raises(RetargetConfigError, match="scale must be > 0"):
         HandScaling(scale=0)
+
+
+def test_retargeter_targets_match_the_config_scaling(real_keypoints: np.ndarray) -> None:
+    require_menagerie()
+    for name in ("shadow_right", "allegro_left"):
+        config = load_config(shipped_configs()[name])
+        r = build_retargeter(config)
+        for kp in real_keypoints[::100]:
+            np.testing.assert_allclose(
+                r.targets(kp), config.scaling.fingertip_targets(kp, config.fingers), atol=1e-15
+            )

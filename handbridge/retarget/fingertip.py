@@ -24,6 +24,7 @@ from handbridge.errors import RetargetConfigError
 from handbridge.retarget.config import CouplingSpec, RetargetConfig
 from handbridge.retarget.retargeter import Retargeter
 from handbridge.retarget.robot import RobotHand
+from handbridge.retarget.safety import boxes_within
 
 PROGRESS_TOLERANCE = 1e-4
 """[m] an iteration that improves no tip by more than this ends the frame's iterations."""
@@ -73,22 +74,15 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
         super().__init__(model, *args, **kwargs)  # type: ignore[arg-type]
         pairs = np.array(self.geom_id_pairs, dtype=int).reshape(-1, 2)
         self._g1, self._g2 = pairs[:, 0], pairs[:, 1]
-        self._aabb_c = model.geom_aabb[:, :3].copy()
-        self._aabb_h = model.geom_aabb[:, 3:].copy()
 
     def _broadphase_survivors(self, data: mujoco.MjData) -> np.ndarray:
         idx = np.asarray(super()._broadphase_survivors(data), dtype=int)
         if idx.size == 0:
             return idx
-        g1, g2 = self._g1[idx], self._g2[idx]
-        r1 = data.geom_xmat[g1].reshape(-1, 3, 3)
-        r2 = data.geom_xmat[g2].reshape(-1, 3, 3)
-        c1 = data.geom_xpos[g1] + np.einsum("nij,nj->ni", r1, self._aabb_c[g1])
-        c2 = data.geom_xpos[g2] + np.einsum("nij,nj->ni", r2, self._aabb_c[g2])
-        h1 = np.einsum("nij,nj->ni", np.abs(r1), self._aabb_h[g1])
-        h2 = np.einsum("nij,nj->ni", np.abs(r2), self._aabb_h[g2])
-        apart = np.abs(c1 - c2) - h1 - h2 > self.collision_detection_distance
-        return idx[~apart.any(axis=1)]
+        near = boxes_within(
+            self.model, data, self._g1[idx], self._g2[idx], self.collision_detection_distance
+        )
+        return idx[near]
 
 
 class FingertipPositionTask(mink.Task):

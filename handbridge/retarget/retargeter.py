@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import HandModelError, RetargetConfigError, choices
+from handbridge.hand.joints import BASE_INDICES, FINGERS
 from handbridge.retarget.command import RobotCommand
 from handbridge.retarget.config import Method, RetargetConfig
 from handbridge.retarget.filters import make_filter
@@ -51,6 +52,11 @@ class Retargeter(abc.ABC):
         palm = config.palm_body or self.robot.model.body(1).name
         self._palm_id = self.robot.body_id(palm)
         self._tip_kp = config.tip_keypoints
+        self._base_kp = np.array([BASE_INDICES[FINGERS.index(f)] for f in config.fingers], int)
+        self._finger_factors = config.scaling.finger_factors(config.fingers)[:, None]
+        self._hand_scale = config.scaling.scale
+        self._rot_t = config.scaling.matrix.T.copy()
+        self._shift = np.array(config.scaling.translation)
         pairs = guarded_geom_pairs(self.robot, config.collision.pairs)
         if config.collision.all_pairs:
             pairs = np.unique(np.vstack([pairs, self.robot.collision_pairs()]), axis=0)
@@ -96,7 +102,10 @@ class Retargeter(abc.ABC):
     def targets(self, keypoints: ArrayLike) -> np.ndarray:
         """(k, 3) [m] the scaled fingertip targets in the robot palm frame, in config
         finger order, from (21, 3) [m] hand-frame keypoints (no filtering)."""
-        return self.config.scaling.fingertip_targets(keypoints, self.config.fingers)
+        kp = np.asarray(keypoints, dtype=float)
+        tips, bases = kp[self._tip_kp], kp[self._base_kp]
+        p = bases + self._finger_factors * (tips - bases)  # == HandScaling.fingertip_targets
+        return np.asarray(self._hand_scale * p @ self._rot_t + self._shift)
 
     def retarget(
         self, keypoints: ArrayLike | None, t: float | None = None, index: int | None = None

@@ -21,7 +21,7 @@ from handbridge.errors import RetargetConfigError
 from handbridge.retarget.config import SafetySettings
 from handbridge.retarget.robot import RobotHand
 
-DISTANCE_RANGE = 0.01
+DISTANCE_RANGE = 0.005
 """[m] guarded-pair distances are measured up to this; farther pairs report it (capped)."""
 
 CLIP_REPORT = 1e-9
@@ -184,13 +184,31 @@ class SafetyGuard:
         xpos = self.data.geom_xpos
         g1, g2 = self.guarded_pairs[:, 0], self.guarded_pairs[:, 1]
         gap = np.linalg.norm(xpos[g1] - xpos[g2], axis=1) - self._pair_rsum
+        near = np.flatnonzero(gap < DISTANCE_RANGE)
+        near = near[boxes_within(self.model, self.data, g1[near], g2[near], DISTANCE_RANGE)]
         best = DISTANCE_RANGE
-        for i in np.flatnonzero(gap < DISTANCE_RANGE):
+        for i in near:
             d = mujoco.mj_geomDistance(
                 self.model, self.data, int(g1[i]), int(g2[i]), DISTANCE_RANGE, self._fromto
             )
             best = min(best, float(d))
         return best
+
+
+def boxes_within(
+    model: mujoco.MjModel, data: mujoco.MjData, g1: np.ndarray, g2: np.ndarray, margin: float
+) -> np.ndarray:
+    """(P,) bool: whether the world-aligned bounding boxes of geoms ``g1[i]`` and ``g2[i]``
+    (from each geom's local AABB) are within ``margin`` [m] of each other on every axis, a
+    conservative test: pairs it rejects are farther apart than ``margin``."""
+    r1 = data.geom_xmat[g1].reshape(-1, 3, 3)
+    r2 = data.geom_xmat[g2].reshape(-1, 3, 3)
+    aabb = model.geom_aabb
+    c1 = data.geom_xpos[g1] + np.einsum("nij,nj->ni", r1, aabb[g1, :3])
+    c2 = data.geom_xpos[g2] + np.einsum("nij,nj->ni", r2, aabb[g2, :3])
+    h1 = np.einsum("nij,nj->ni", np.abs(r1), aabb[g1, 3:])
+    h2 = np.einsum("nij,nj->ni", np.abs(r2), aabb[g2, 3:])
+    return np.asarray(np.all(np.abs(c1 - c2) - h1 - h2 <= margin, axis=1))
 
 
 def guarded_geom_pairs(
@@ -216,4 +234,10 @@ def guarded_geom_pairs(
     return np.array(sorted(out), dtype=int).reshape(-1, 2)
 
 
-__all__ = ["DISTANCE_RANGE", "SafetyGuard", "SafetyResult", "guarded_geom_pairs"]
+__all__ = [
+    "DISTANCE_RANGE",
+    "SafetyGuard",
+    "SafetyResult",
+    "boxes_within",
+    "guarded_geom_pairs",
+]
