@@ -131,4 +131,4 @@ def test_two_sided_dtw_finds_a_path_as_cheap_as_the_one_sided(rng: np.random.Gen
     assert rows[0] == 0 and cols[0] == 0 and rows[-1] == n - 1 and cols[-1] == n - 1
     assert (np.diff(rows) >= 0).all() and (np.diff(cols) >= 0).all()
     assert np.diff(rows).max() <= 1 and np.diff(cols).max() <= 1
-    np.testing.assert_allclose(cost[rows, k].sum(), best, rtol=1e-12)
+    np.testing.assert_allclose(cost[rows, k].sum(), best, rtol=1e-9)  # sums pass _BIG cells
