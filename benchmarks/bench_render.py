@@ -133,8 +133,8 @@ def main() -> None:
         f"synthetic stereo render, 640x480 x2, hand + clutter, MUJOCO_GL={backend}, "
         f"{n} frames per case, interleaved in chunks of {CHUNK}"
     )
-    head = f"{'case':44s} {'median ms':>9s} {'p95 ms':>7s} {'pairs/s':>8s} {'best':>6s} {'vs base':>7s}"
-    print(head)
+    cols = ("median ms", 9), ("p95 ms", 7), ("pairs/s", 8), ("best", 6), ("vs base", 7)
+    print(f"{'case':44s} " + " ".join(f"{name:>{width}s}" for name, width in cols))
     rows = [(label, ts, ch) for (label, _), ts, ch in zip(cases, times, chunks, strict=True)]
     rows.append(("mujoco.Renderer, default quality (10 frames)", slow_times, slow_times))
     for label, ts, ch in rows:
