@@ -14,6 +14,8 @@ import os
 import shutil
 import sys
 import tempfile
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -159,7 +161,17 @@ def _render(args: argparse.Namespace) -> int:
             (staging / "left").mkdir()
             (staging / "right").mkdir()
         png = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+        pending: deque[tuple[Path, Future[bool]]] = deque()
+
+        def drain(keep: int) -> None:
+            while len(pending) > keep:
+                path, done = pending.popleft()
+                if not done.result():
+                    raise RenderError(f"cannot write {path}")
+
+        # PNG encoding (which releases the GIL) overlaps with rendering the next frame.
         with (
+            ThreadPoolExecutor(max_workers=2) as pool,
             source,
             tqdm(
                 total=len(source),
@@ -176,12 +188,13 @@ def _render(args: argparse.Namespace) -> int:
                 else:
                     for name, image in (("left", frame.left), ("right", frame.right)):
                         path = staging / name / f"{frame.index:06d}.png"
-                        if not cv2.imwrite(str(path), image, png):
-                            raise RenderError(f"cannot write {path}")
+                        pending.append((path, pool.submit(cv2.imwrite, str(path), image, png)))
+                    drain(keep=8)
                 if not isinstance(frame.truth, GroundTruth):
                     raise RenderError(f"frame {frame.index} carries no ground truth")
                 truths.append(frame.truth)
                 bar.update(1)
+            drain(keep=0)
         for w in writers:
             w.release()
         if not truths:
