@@ -39,7 +39,7 @@ from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth
 from handbridge.stereo import StereoFrame, StereoRig, default_rig
 
 if TYPE_CHECKING:
-    from handbridge.render.renderer import StereoRenderer
+    from handbridge.render.renderer import PixelRect, StereoRenderer
 
 HAND_LENGTH_RANGE: Final = (0.12, 0.25)
 """Accepted hand lengths [m] (the issue asks 0.15-0.21 to work; a margin either side)."""
@@ -290,7 +290,7 @@ class SyntheticSource:
         self._posed = (t, kp, sample)
         return kp, sample
 
-    def _hand_rect(self, cam: int, kp_cam: np.ndarray, wrist_cam: np.ndarray) -> Any:
+    def _hand_rect(self, cam: int, kp_cam: np.ndarray, wrist_cam: np.ndarray) -> PixelRect | None:
         """Pixel rectangle holding the hand's image in camera ``cam`` (pinhole)."""
         from handbridge.render.renderer import PixelRect
 
