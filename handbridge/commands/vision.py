@@ -95,7 +95,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--method", choices=("dtw", "icp", "both"), default="both")
     ev.add_argument("--rig", type=Path, help="rig file (default: calib/default.yaml rig)")
     ev.add_argument("--seed", type=int, default=0)
-    ev.add_argument("--frames", type=int, default=30, help="frames per sequence")
+    ev.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        help="frames per sequence (default: one full period of the action at 15 fps)",
+    )
     ev.add_argument("--background", choices=("plain", "clutter", "distractor"), default="plain")
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -512,18 +517,21 @@ def _eval(args: argparse.Namespace) -> int:
     select_gl_backend()
     from handbridge.render.source import load_rig
 
-    if args.frames < 1:
+    if args.frames is not None and args.frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    from handbridge.render.sequences import PERIOD
+
     seqs = _parse_sequences(args.sequences)
     methods = ("dtw", "icp") if args.method == "both" else (args.method,)
     rig = load_rig(args.rig)
     rows = []
     for s, o in seqs:
         for m in methods:
-            rows.append(evaluate_sequence(s, o, m, rig, args.seed, args.frames, args.background))
+            n = args.frames or int(round(PERIOD.get(s, 4.0) * 15.0))
+            rows.append(evaluate_sequence(s, o, m, rig, args.seed, n, args.background))
             if not args.json:
                 print(format_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
-    skin_rows = [] if args.no_skin else evaluate_skin(rig, args.seed, min(args.frames, 20))
+    skin_rows = [] if args.no_skin else evaluate_skin(rig, args.seed, min(args.frames or 20, 20))
     if args.json:
         print(json.dumps({"sequences": rows, "skin": skin_rows}, indent=2))
         return 0

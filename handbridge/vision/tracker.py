@@ -65,7 +65,9 @@ class TrackerConfig:
         max_skew: [s] larger left/right capture time differences count as a missing frame.
         filter_tips: run the 3D Kalman filter on tips and palm.
         adapt: online skin adaptation.
-        palm_refine: re-estimate the palm once with the tip-line tilt of its own IK pose.
+        palm_refine: re-estimate the palm once with the tip-line tilt of its own IK pose,
+            when the fingers are flexed (mean MCP/PIP flexion of index..little above
+            ``palm_refine_flexion`` [rad]); an open hand keeps the neutral tip line.
         detect_scale: hand blobs are detected in images downsampled by this factor.
         adapt_every: the skin model adapts on every n-th frame.
         tip_link_tolerance: [contour samples] between a left tip's matched right point
@@ -85,7 +87,8 @@ class TrackerConfig:
     filter_tips: bool = True
     adapt: bool = True
     tip_link_tolerance: int = 12
-    palm_refine: bool = True
+    palm_refine: bool = False
+    palm_refine_flexion: float = 0.25
     detect_scale: int = 4
     adapt_every: int = 3
     max_tip_jump: float = 0.03
@@ -193,6 +196,15 @@ class HandTracker:
         self._lo = int(np.ceil(cfg.skin.t_min * 255.0))
         self._hi = int(np.ceil(cfg.skin.t_max * 255.0))
         self._base_y = np.asarray(self.model.base_positions, dtype=np.float64)[:, 1]
+        from handbridge.hand import JOINT_NAMES
+
+        self._flex_idx = np.array(
+            [
+                JOINT_NAMES.index(f"{f}_{j}")
+                for f in ("index", "middle", "ring", "little")
+                for j in ("mcp_flex", "pip")
+            ]
+        )
         kp = self.model.forward(self.model.neutral_pose())  # hand frame (identity wrist)
         self._tip_line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
         self._tip_ids_l = np.full(5, -1)
@@ -395,6 +407,9 @@ class HandTracker:
             # this first palm pose, then the palm again
             try:
                 ik = self.model.inverse(tips_for_palm, palm.pose)
+                flexed = float(np.mean(ik.angles[self._flex_idx]))
+                if flexed < cfg.palm_refine_flexion:
+                    raise HandbridgeError("open hand: the neutral tip line holds")
                 kp = self.model.forward_hand(ik.angles)
                 line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
                 again = estimate_palm(
