@@ -527,7 +527,7 @@ def _eval(args: argparse.Namespace) -> int:
     rows = []
     for s, o in seqs:
         for m in methods:
-            n = args.frames or int(round(PERIOD.get(s, 4.0) * 15.0))
+            n = args.frames or round(PERIOD.get(s, 4.0) * 15.0)
             rows.append(evaluate_sequence(s, o, m, rig, args.seed, n, args.background))
             if not args.json:
                 print(format_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
