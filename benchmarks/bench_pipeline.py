@@ -98,6 +98,7 @@ def main() -> None:
         f"end-to-end latency, frame arrival -> robot command, {w}x{h}, {len(frames)} frames, "
         f"method {args.method}"
     )
+    print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print(f"{'':<28} {'median ms':>10} {'p95 ms':>10} {'ratio':>7}")
     print(f"{'tracker alone (baseline)':<28} {base_med:>10.2f} {base_p95:>10.2f} {1.0:>7.2f}")
     for s in report.stages:
@@ -108,6 +109,9 @@ def main() -> None:
     goal = "meets" if lat_p95 <= 15.0 else "MISSES"
     print(f"goal p95 <= 15 ms: {goal} ({lat_p95:.2f} ms)")
 
+    if args.memory_frames <= 0:
+        print(f"peak RSS: {peak_rss_mb():.0f} MiB")
+        return
     # Memory over many frames, full loop with simulation.
     loop = build_loop(LoopConfig(method=args.method), source.rig)
     pipe = loop.pipeline(ping_pong(frames, args.memory_frames, fps))
