@@ -154,29 +154,34 @@ def main() -> int:
 
         dex_names = list(dex.joint_names)
         to_mine = hand.joint_indices(dex_names)
-        results = {}
-        for method in ("dex-retargeting vector", "handbridge fingertip"):
-            times, errs, pens, viol = [], [], [], 0
-            for k in keypoints:
-                v = k[tip_kp] - k[0]
-                if method.startswith("dex"):
-                    ref = k[task_idx] - k[origin_idx]
-                    t0 = time.perf_counter()
-                    qd = dex.retarget(ref)
-                    times.append(time.perf_counter() - t0)
-                    q = mine.neutral.copy()
-                    q[to_mine] = qd
-                else:
-                    cmd = mine.retarget(k)
-                    times.append(cmd.time)
-                    q = cmd.q
-                lo, hi = hand.limits.T
-                # 1e-6 rad: dex-retargeting works in float32 and lands on the limits
-                # with round-off; only real violations count.
-                viol += int(np.any((q < lo - 1e-6) | (q > hi + 1e-6)))
-                errs.append(objective_error(q, v))
-                pens.append(mine.guard.penetration(q))
-            results[method] = (np.array(times) * 1e3, np.array(errs) * 1e3, np.array(pens), viol)
+        methods = ("dex-retargeting vector", "handbridge fingertip")
+        acc: dict[str, dict[str, list]] = {m: {"t": [], "e": [], "p": [], "v": []} for m in methods}
+        lo, hi = hand.limits.T
+        for k in keypoints:  # interleaved, so that both see the same machine load
+            v = k[tip_kp] - k[0]
+            ref = k[task_idx] - k[origin_idx]
+            t0 = time.perf_counter()
+            qd = dex.retarget(ref)
+            t_dex = time.perf_counter() - t0
+            q_dex = mine.neutral.copy()
+            q_dex[to_mine] = qd
+            cmd = mine.retarget(k)
+            for method, q, t in ((methods[0], q_dex, t_dex), (methods[1], cmd.q, cmd.time)):
+                acc[method]["t"].append(t)
+                acc[method]["e"].append(objective_error(q, v))
+                acc[method]["p"].append(mine.guard.penetration(q))
+                # Beyond 1e-6 rad (float round-off): dex-retargeting lands ~1 mrad outside
+                # some URDF limits (it works in float32 with its own copy of the limits).
+                acc[method]["v"].append(bool(np.any((q < lo - 1e-6) | (q > hi + 1e-6))))
+        results = {
+            m: (
+                np.array(a["t"]) * 1e3,
+                np.array(a["e"]) * 1e3,
+                np.array(a["p"]),
+                int(np.sum(a["v"])),
+            )
+            for m, a in acc.items()
+        }
         base_t = np.median(results["dex-retargeting vector"][0])
         for method, (t, e, p, viol) in results.items():
             rows.append(

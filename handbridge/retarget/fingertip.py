@@ -185,16 +185,15 @@ class FingertipRetargeter(Retargeter):
         mid[m.jnt_qposadr[limited]] = 0.5 * (lo + hi)[limited]
         self._mid_ik = mid
         self._targets_world = np.zeros((len(self._ik_sites), 3))
-        dof = m.jnt_dofadr[np.arange(m.njnt)]
-        self._lim_dof = dof
-        self._lim_lower = m.jnt_range[:, 0].copy()
-        self._lim_upper = m.jnt_range[:, 1].copy()
-        unlimited = ~m.jnt_limited.astype(bool)
-        self._lim_lower[unlimited] = -np.inf
-        self._lim_upper[unlimited] = np.inf
-        self._vmax = (
-            np.full(m.nv, float(ik.velocity_limit)) if ik.velocity_limit is not None else None
-        )
+        limited = m.jnt_limited.astype(bool)
+        self._dof_lower = np.full(m.nv, -1e30)
+        self._dof_upper = np.full(m.nv, 1e30)
+        dof = m.jnt_dofadr[limited]
+        self._dof_lower[dof] = m.jnt_range[limited, 0]
+        self._dof_upper[dof] = m.jnt_range[limited, 1]
+        self._step_teleop = ik.max_step
+        if ik.velocity_limit is not None:
+            self._step_teleop = min(ik.max_step, ik.velocity_limit * self._dt)
         self.configuration.update(self._q0_ik)
 
     def _chains(self, sites: np.ndarray) -> np.ndarray:
@@ -266,25 +265,21 @@ class FingertipRetargeter(Retargeter):
                 limits=limits,
                 constraints=self.constraints or None,
             )
-        m = conf.model
+        nv = conf.model.nv
         dt = self._dt
-        w, e, mu = self.tip_task.compute_qp_residual(conf)
-        hess = w.T @ w
-        grad = -(e @ w)
-        q = conf.data.qpos
+        jac = self.tip_task.compute_jacobian(conf)
+        err = self.tip_task.compute_error(conf)
+        c2 = ik.position_cost**2
+        hess = c2 * (jac.T @ jac)
+        grad = c2 * (err @ jac)
+        q = conf.data.qpos  # hinge/slide joints only: qpos and dof indices coincide
         cp2 = ik.posture_cost**2
-        hess.flat[:: m.nv + 1] += cp2 + ik.damping + mu
-        grad += cp2 * (q - self._q0_ik)  # posture task toward neutral (hinge/slide: nq == nv)
+        hess.flat[:: nv + 1] += cp2 + ik.damping
+        grad += cp2 * (q - self._q0_ik)  # posture task toward neutral
+        step = self._step_teleop if teleop else ik.max_step
         gain = self._conf_limit.gain
-        lower = np.full(m.nv, -1e30)
-        upper = np.full(m.nv, 1e30)
-        lower[self._lim_dof] = np.maximum(gain * (self._lim_lower - q), -1e30)
-        upper[self._lim_dof] = np.minimum(gain * (self._lim_upper - q), 1e30)
-        step: float | np.ndarray = ik.max_step
-        if teleop and self._vmax is not None:
-            step = np.minimum(step, self._vmax * dt)
-        lower = np.maximum(lower, -step)
-        upper = np.minimum(upper, step)
+        lower = np.maximum(gain * (self._dof_lower - q), -step)
+        upper = np.minimum(gain * (self._dof_upper - q), step)
         rows, ups = [], []
         if self._collision_limit is not None:
             cons = self._collision_limit.compute_qp_inequalities(conf, dt)
@@ -297,12 +292,12 @@ class FingertipRetargeter(Retargeter):
             rows.append(task.compute_jacobian(conf))
             ups.append(-task.gain * task.compute_error(conf))
         ntot = sum(len(u) for u in ups)
-        a_tot = np.vstack(rows) if rows else np.zeros((0, m.nv))
+        a_tot = np.vstack(rows) if rows else np.zeros((0, nv))
         b_upper = np.concatenate([upper, *ups])
         b_lower = np.concatenate([lower, np.full(ntot, -1e30)])
-        b_lower[m.nv + mineq :] = b_upper[m.nv + mineq :]
-        sense = np.zeros(m.nv + ntot, dtype=np.intc)
-        sense[m.nv + mineq :] = 5  # equality rows
+        b_lower[nv + mineq :] = b_upper[nv + mineq :]
+        sense = np.zeros(nv + ntot, dtype=np.intc)
+        sense[nv + mineq :] = 5  # equality rows
         x, _, exitflag, _ = daqp.solve(hess, grad, a_tot, b_upper, b_lower, sense)
         if exitflag <= 0:
             raise mink.NoSolutionFound("daqp")

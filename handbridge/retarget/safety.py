@@ -24,6 +24,9 @@ from handbridge.retarget.robot import RobotHand
 DISTANCE_RANGE = 0.005
 """[m] guarded-pair distances are measured up to this; farther pairs report it (capped)."""
 
+BOX_TEST_MIN_PAIRS = 24
+"""Fewer candidate pairs than this skip the bounding-box pre-test (`boxes_within`)."""
+
 CLIP_REPORT = 1e-9
 """[rad] clipping by less than this (solver round-off) is done but not flagged."""
 
@@ -201,13 +204,15 @@ def boxes_within(
     """(P,) bool: whether the world-aligned bounding boxes of geoms ``g1[i]`` and ``g2[i]``
     (from each geom's local AABB) are within ``margin`` [m] of each other on every axis, a
     conservative test: pairs it rejects are farther apart than ``margin``."""
+    if len(g1) < BOX_TEST_MIN_PAIRS:  # the test costs more than the queries it saves
+        return np.ones(len(g1), dtype=bool)
     r1 = data.geom_xmat[g1].reshape(-1, 3, 3)
     r2 = data.geom_xmat[g2].reshape(-1, 3, 3)
     aabb = model.geom_aabb
-    c1 = data.geom_xpos[g1] + np.einsum("nij,nj->ni", r1, aabb[g1, :3])
-    c2 = data.geom_xpos[g2] + np.einsum("nij,nj->ni", r2, aabb[g2, :3])
-    h1 = np.einsum("nij,nj->ni", np.abs(r1), aabb[g1, 3:])
-    h2 = np.einsum("nij,nj->ni", np.abs(r2), aabb[g2, 3:])
+    c1 = data.geom_xpos[g1] + (r1 @ aabb[g1, :3, None])[..., 0]
+    c2 = data.geom_xpos[g2] + (r2 @ aabb[g2, :3, None])[..., 0]
+    h1 = (np.abs(r1) @ aabb[g1, 3:, None])[..., 0]
+    h2 = (np.abs(r2) @ aabb[g2, 3:, None])[..., 0]
     return np.asarray(np.all(np.abs(c1 - c2) - h1 - h2 <= margin, axis=1))
 
 
