@@ -48,7 +48,7 @@ class SkinConfig:
     """
 
     t_max: float = 0.6
-    t_min: float = 0.3
+    t_min: float = 0.15
     adapt_rate: float = 0.2
     adapt_weight: float = 0.5
     min_adapt_pixels: int = 200
