@@ -62,6 +62,12 @@ def test_tracks_five_tips_and_the_palm(
         seen_all.append(obs.all_tips_seen)
         errs.append(np.linalg.norm(obs.tips - kp[list(TIP_INDICES)], axis=1))
     assert obs is not None and all(seen_all)
+    # the overlay data: each view's tips sit on the projections of the true tips
+    uvl, uvr = default_rig().project(kp[list(TIP_INDICES)])
+    for view, uv in zip(obs.views, (uvl, uvr), strict=True):
+        assert view.tips_seen.all()
+        assert np.linalg.norm(view.tips - uv, axis=1).max() < 3.0
+        assert len(view.contour) > 100 and np.isfinite(view.ellipse).all()
     e = np.concatenate(errs)
     assert np.median(e) < 5e-3, e
     assert obs.track_id == 0 and obs.side == "right"

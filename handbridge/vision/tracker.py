@@ -35,7 +35,7 @@ from handbridge.vision.fingertips import (
     detect_fingertips,
     order_five,
 )
-from handbridge.vision.matching import MatchConfig, match_contours, resample_count
+from handbridge.vision.matching import ContourMatch, MatchConfig, match_contours, resample_count
 from handbridge.vision.observation import HandObservation, ViewData
 from handbridge.vision.palm import (
     CoarseFrame,
@@ -308,16 +308,9 @@ class HandTracker:
         side = cfg.side
         t = float(frame.timestamp)
         idx = int(frame.index)
-        left_missing = frame.left is None or (
-            isinstance(frame.left, np.ndarray)
-            and frame.left.size == 0
-            and frame.right is not None
-            and getattr(frame.right, "size", 0) > 0
-        )
-        right_missing = frame.right is None
         if frame.left is None and frame.right is None:
             raise VisionError("stereo frame has neither a left nor a right image")
-        if (left_missing and frame.left is None) or right_missing:
+        if frame.left is None or frame.right is None:  # one camera's image did not come
             self.tip_filter.predict(t)
             self.palm_filter.predict(t)
             return HandObservation.no_hand(idx, t, side, ("no_hand", "missing_frame"), timings)
@@ -441,7 +434,10 @@ class HandTracker:
         timings["total"] = time.perf_counter() - t_start
         if "leaving_view" in flags:
             palm_conf = min(palm_conf, 0.3)
-        views = (self._view_data(vl, tips_l, seen), self._view_data(vr, tips_r, seen))
+        views = (
+            self._view_data(vl, self._tip_ids_l, out_seen),
+            self._view_data(vr, self._tip_ids_r, out_seen),
+        )
         confident = palm_conf >= 0.5 and "leaving_view" not in flags and int(out_seen.sum()) >= 3
         if cfg.adapt and confident and self._frames % cfg.adapt_every == 0:
             # learn colours only from a confidently tracked hand (a wrong region learnt
@@ -471,16 +467,13 @@ class HandTracker:
 
     # ---------------------------------------------------------------------- tips
     def _tips(
-        self, vl: _View, vr: _View, match: object, depth: float
+        self, vl: _View, vr: _View, match: ContourMatch, depth: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Link left and right tip candidates and triangulate them.
 
         Returns (K, 3) tips, (K,) bool valid, (K,) left and (K,) right candidate indices,
         K = number of left candidates (unordered identities).
         """
-        from handbridge.vision.matching import ContourMatch
-
-        assert isinstance(match, ContourMatch)  # internal type narrowing
         tl, tr = vl.tips, vr.tips
         k = len(tl.samples)
         out = np.full((k, 3), np.nan)
@@ -536,8 +529,7 @@ class HandTracker:
         out[il, :] = np.where(np.isfinite(out[il]), out[il], np.nan)
         valid[il] = np.isfinite(out[il]).all(axis=1)
         # tips at the image border are cut: do not trust them
-        for view, sel in ((vl, il), (vr, ir)):
-            h, w = self._sizes[0][1], self._sizes[0][0]
+        for (w, h), view, sel in ((self._sizes[0], vl, il), (self._sizes[1], vr, ir)):
             c = view.tips.apex[sel]
             mrg = self.config.border_margin + 2
             bad = (
@@ -623,11 +615,8 @@ class HandTracker:
         return tips, seen
 
     def _filter(
-        self, tips: np.ndarray, seen: np.ndarray, palm: object, t: float, flags: list[str]
+        self, tips: np.ndarray, seen: np.ndarray, palm: PalmEstimate, t: float, flags: list[str]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-        from handbridge.vision.palm import PalmEstimate
-
-        assert isinstance(palm, PalmEstimate)  # internal type narrowing
         cfg = self.config
         conf = np.where(seen, 1.0, 0.0)
         if cfg.filter_tips:
@@ -663,15 +652,15 @@ class HandTracker:
             return out, seen, conf, pose, 0.0
         return out, seen, conf, np.full((4, 4), np.nan), 0.0
 
-    def _view_data(self, view: _View, tip_idx: np.ndarray, seen: np.ndarray) -> ViewData:
+    @staticmethod
+    def _view_data(view: _View, ids: np.ndarray, seen: np.ndarray) -> ViewData:
+        """2D data of one view; ``ids`` (5,) is each finger's candidate index in it."""
         tips = np.full((5, 2), np.nan)
-        ids = getattr(self, "_tip_ids_l", np.full(5, -1))
         ell = view.blob.ellipse if view.blob is not None else np.full(5, np.nan)
-        if view is not None and len(view.tips.samples):
-            for f in range(5):
-                i = int(ids[f]) if f < len(ids) else -1
-                if 0 <= i < len(view.tips.samples):
-                    tips[f] = view.tips.apex[i]
+        n = len(view.tips.samples)
+        for f, i in enumerate(np.asarray(ids, dtype=int).tolist()):
+            if 0 <= i < n:
+                tips[f] = view.tips.apex[i]
         return ViewData(view.contour, tips, np.isfinite(tips).all(axis=1) & seen, ell)
 
 
