@@ -66,7 +66,7 @@ def main() -> int:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     import yourdfpy
 
-    from handbridge.retarget import build_retargeter, config_from_dict
+    from handbridge.retarget import build_retargeter, config_for, config_from_dict
     from handbridge.retarget.robot import RobotHand, SiteSpec, urdf_fixed_links
 
     keypoints = np.load(DATA, allow_pickle=False)
@@ -109,6 +109,7 @@ def main() -> int:
         ud = yourdfpy.URDF.load(str(urdf), build_scene_graph=True, load_meshes=False)
         rot_root_palm = ud.get_transform(palm if palm != "world" else ud.base_link, ud.base_link)
         rotation = rot_root_palm[:3, :3].T  # human vectors are in the root frame
+        shipped = config_for(robot, "right")  # collision settings as in the shipped config
         config = config_from_dict(
             {
                 "name": f"{robot}_urdf",
@@ -123,11 +124,16 @@ def main() -> int:
                     "translation": offset.tolist(),
                 },
                 "freeze": {j: 0.0 for j in freeze},
-                "collision": {"pairs": pairs, "all_pairs": all_pairs},
+                "collision": {
+                    "pairs": pairs,
+                    "all_pairs": all_pairs,
+                    "min_distance": shipped.collision.min_distance,
+                    "detection_distance": shipped.collision.detection_distance,
+                },
                 "ik": {"max_iterations": iterations},
             }
         )
-        mine = build_retargeter(config, "fingertip", robot=hand)
+        mine = build_retargeter(config, "fingertip", robot=hand)  # IK settings as shipped
         tip_kp = np.array([i for i, _ in tips])
         site_ids = np.array([hand.site_id(f"tip_{FINGER_OF_TIP[i]}") for i in tip_kp])
         import mujoco

@@ -206,14 +206,13 @@ def boxes_within(
     conservative test: pairs it rejects are farther apart than ``margin``."""
     if len(g1) < BOX_TEST_MIN_PAIRS:  # the test costs more than the queries it saves
         return np.ones(len(g1), dtype=bool)
-    r1 = data.geom_xmat[g1].reshape(-1, 3, 3)
-    r2 = data.geom_xmat[g2].reshape(-1, 3, 3)
+    # World-aligned boxes of every geom once (few geoms, many pairs), then gather.
+    rot = data.geom_xmat.reshape(-1, 3, 3)
     aabb = model.geom_aabb
-    c1 = data.geom_xpos[g1] + (r1 @ aabb[g1, :3, None])[..., 0]
-    c2 = data.geom_xpos[g2] + (r2 @ aabb[g2, :3, None])[..., 0]
-    h1 = (np.abs(r1) @ aabb[g1, 3:, None])[..., 0]
-    h2 = (np.abs(r2) @ aabb[g2, 3:, None])[..., 0]
-    return np.asarray(np.all(np.abs(c1 - c2) - h1 - h2 <= margin, axis=1))
+    center = data.geom_xpos + np.einsum("nij,nj->ni", rot, aabb[:, :3])
+    half = np.einsum("nij,nj->ni", np.abs(rot), aabb[:, 3:])
+    gap = np.abs(center[g1] - center[g2]) - half[g1] - half[g2]
+    return np.asarray(np.all(gap <= margin, axis=1))
 
 
 def guarded_geom_pairs(
