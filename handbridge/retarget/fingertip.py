@@ -67,7 +67,9 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
     ``model.geom_aabb``) are farther apart than the detection distance on some axis are
     dropped too. Both boxes enclose their geoms, so no pair that could produce a
     constraint is dropped; the constraint is unchanged, the per-pair distance queries
-    (the cost of an IK step on hands with many close boxes or meshes) are fewer.
+    (the cost of an IK step on hands with many close boxes or meshes) are fewer. It
+    extends mink 1.3's broad-phase hook (``_broadphase_survivors``); a test checks that
+    the constraint equals mink's own.
     """
 
     def __init__(self, model: mujoco.MjModel, *args: object, **kwargs: object) -> None:
