@@ -65,6 +65,8 @@ class TrackerConfig:
         max_skew: [s] larger left/right capture time differences count as a missing frame.
         filter_tips: run the 3D Kalman filter on tips and palm.
         adapt: online skin adaptation.
+        coarse_identities: name fingertips from the coarse (contour principal axes) frame
+            when no five-tip frame has started the identities yet.
         palm_refine: re-estimate the palm once with the tip-line tilt of its own IK pose,
             when the fingers are flexed (mean MCP/PIP flexion of index..little above
             ``palm_refine_flexion`` [rad]); an open hand keeps the neutral tip line.
@@ -87,6 +89,7 @@ class TrackerConfig:
     filter_tips: bool = True
     adapt: bool = True
     tip_link_tolerance: int = 12
+    coarse_identities: bool = False
     palm_refine: bool = False
     palm_refine_flexion: float = 0.25
     detect_scale: int = 4
@@ -195,7 +198,10 @@ class HandTracker:
         self._frames = 0
         self._lo = int(np.ceil(cfg.skin.t_min * 255.0))
         self._hi = int(np.ceil(cfg.skin.t_max * 255.0))
+        kp = self.model.forward(self.model.neutral_pose())  # hand frame (identity wrist)
         self._base_y = np.asarray(self.model.base_positions, dtype=np.float64)[:, 1]
+        self._base_hand = np.asarray(self.model.base_positions, dtype=np.float64)  # (5, 3)
+        self._reach = np.linalg.norm(kp[[4, 8, 12, 16, 20]] - self._base_hand, axis=1)
         from handbridge.hand import JOINT_NAMES
 
         self._flex_idx = np.array(
@@ -205,7 +211,6 @@ class HandTracker:
                 for j in ("mcp_flex", "pip")
             ]
         )
-        kp = self.model.forward(self.model.neutral_pose())  # hand frame (identity wrist)
         self._tip_line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
         self._tip_ids_l = np.full(5, -1)
         self._tip_ids_r = np.full(5, -1)
@@ -429,6 +434,8 @@ class HandTracker:
         timings["palm"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
+        if palm.valid and palm.confidence >= 0.5:
+            seen = seen & self._reachable(tips3d, palm.pose)
         out_tips, out_seen, conf, palm_pose, palm_conf = self._filter(tips3d, seen, palm, t, flags)
         timings["filter"] = time.perf_counter() - t0
         timings["total"] = time.perf_counter() - t_start
@@ -577,8 +584,14 @@ class HandTracker:
         if len(use) == 0:
             return out, seen, coarse
         if not have_pred.any():
-            # identities from the coarse frame only when the thumb anchors them
-            if coarse is None or coarse.thumb < 0 or len(use) < 3:
+            # identities from the coarse frame only when asked, and when the thumb
+            # anchors them (off by default: on occluded hands it names wrong points)
+            if (
+                not self.config.coarse_identities
+                or coarse is None
+                or coarse.thumb < 0
+                or len(use) < 3
+            ):
                 return out, seen, coarse
             ids = identify_by_frame(tips3d[use], coarse, self._base_y)
             for r, c in enumerate(ids.tolist()):
@@ -599,6 +612,12 @@ class HandTracker:
                 self._tip_ids_l[c] = use[r]
                 self._tip_ids_r[c] = tips_r[use[r]]
         return out, seen, coarse
+
+    def _reachable(self, tips: np.ndarray, palm_pose: np.ndarray) -> np.ndarray:
+        """(5,) bool: each tip within its finger's reach of its base (plausibility)."""
+        base = palm_pose[:3, :3] @ self._base_hand.T + palm_pose[:3, 3:4]  # (3, 5)
+        d = np.linalg.norm(tips - base.T, axis=1)
+        return np.nan_to_num(d, nan=np.inf) <= 1.35 * self._reach  # gross errors only
 
     def _swap_if_needed(self, tips: np.ndarray, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The contour order gives thumb..little or its reverse only by the gap rule; the
