@@ -527,7 +527,7 @@ class HandTracker:
         axis_l = tl.centre[il] - tl.direction[il] * 3.0 * tl.radius[il, None]
         axis_r = tr.centre[ir] - tr.direction[ir] * 3.0 * tr.radius[ir, None]
         both = self.rig.triangulate(
-            np.vstack([tl.centre[il], axis_l]), np.vstack([tr.centre[ir], axis_r])
+            np.vstack([tl.centre[il], axis_l]), np.vstack([tr.centre[ir], axis_r]), "midpoint"
         )
         centres, axes = both[: len(il)], both[len(il) :]
         d3 = centres - axes
