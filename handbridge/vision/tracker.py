@@ -403,26 +403,7 @@ class HandTracker:
         if palm.valid and cfg.palm_refine and known[1:].all():
             # the tip line's tilt depends on the flexion: re-estimate it from the IK of
             # this first palm pose, then the palm again
-            try:
-                ik = self.model.inverse(tips_for_palm, palm.pose)
-                flexed = float(np.mean(ik.angles[self._flex_idx]))
-                if flexed < cfg.palm_refine_flexion:
-                    raise HandbridgeError("open hand: the neutral tip line holds")
-                kp = self.model.forward_hand(ik.angles)
-                line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
-                again = estimate_palm(
-                    tips_for_palm,
-                    known,
-                    rim,
-                    self.model.hand_length,
-                    self._palm_prev,
-                    cfg.palm,
-                    line,
-                )
-                if again.valid:
-                    palm = again
-            except HandbridgeError:
-                pass
+            palm = self._refine_palm(palm, tips_for_palm, known, rim)
         if not palm.valid and coarse is not None:
             pose = np.eye(4)
             pose[:3, :3] = coarse.rotation
@@ -440,7 +421,9 @@ class HandTracker:
         timings["filter"] = time.perf_counter() - t0
         timings["total"] = time.perf_counter() - t_start
         if "leaving_view" in flags:
-            palm_conf = min(palm_conf, 0.3)
+            palm_conf = min(palm_conf, 0.3)  # a cut silhouette: the palm is not trusted
+            if "palm_unreliable" not in flags:
+                flags.append("palm_unreliable")
         views = (
             self._view_data(vl, self._tip_ids_l, out_seen),
             self._view_data(vr, self._tip_ids_r, out_seen),
@@ -613,6 +596,24 @@ class HandTracker:
                 self._tip_ids_r[c] = tips_r[use[r]]
         return out, seen, coarse
 
+    def _refine_palm(
+        self, palm: PalmEstimate, tips: np.ndarray, known: np.ndarray, rim: np.ndarray
+    ) -> PalmEstimate:
+        """The palm again, with the tip-line tilt of its own IK pose (flexed fingers)."""
+        cfg = self.config
+        try:
+            ik = self.model.inverse(tips, palm.pose)
+        except HandbridgeError:
+            return palm
+        if float(np.mean(ik.angles[self._flex_idx])) < cfg.palm_refine_flexion:
+            return palm  # an open hand: the neutral tip line holds
+        kp = self.model.forward_hand(ik.angles)
+        line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
+        again = estimate_palm(
+            tips, known, rim, self.model.hand_length, self._palm_prev, cfg.palm, line
+        )
+        return again if again.valid else palm
+
     def _reachable(self, tips: np.ndarray, palm_pose: np.ndarray) -> np.ndarray:
         """(5,) bool: each tip within its finger's reach of its base (plausibility)."""
         base = palm_pose[:3, :3] @ self._base_hand.T + palm_pose[:3, 3:4]  # (3, 5)
@@ -649,6 +650,9 @@ class HandTracker:
             flags.append("predicted")
         length = 0.5 * cfg.hand_length
         self.palm_filter.predict(t)
+        if palm.valid and palm.confidence < 0.5 and self.palm_filter.initialised.all():
+            # a coarse palm does not overwrite a filtered measured one: predict instead
+            palm = PalmEstimate(palm.pose, 0.0, False)
         if palm.valid:
             pts = frame_points(palm.pose, length)
             if cfg.filter_tips:
@@ -664,7 +668,8 @@ class HandTracker:
                 pose = palm.pose
             self._palm_prev = pose
             return out, seen, conf, pose, float(palm.confidence)
-        flags.append("palm_unreliable")
+        if "palm_unreliable" not in flags:
+            flags.append("palm_unreliable")
         if self.palm_filter.initialised.all():
             pose = frame_from_points(self.palm_filter.x)
             self._palm_prev = pose
