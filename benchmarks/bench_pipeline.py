@@ -67,6 +67,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sequence", default="waving")
     parser.add_argument("--frames", type=int, default=90, help="rendered frames (latency)")
+    parser.add_argument("--latency-frames", type=int, default=300, help="frames timed")
     parser.add_argument("--memory-frames", type=int, default=3000)
     parser.add_argument("--method", choices=("dtw", "icp"), default="dtw")
     args = parser.parse_args()
@@ -87,7 +88,7 @@ def main() -> None:
 
     # The chain frame -> command (fresh stages: the tracker starts a new track).
     loop = build_loop(LoopConfig(method=args.method), source.rig)
-    pipe = loop.pipeline(ping_pong(frames, len(frames), fps))
+    pipe = loop.pipeline(ping_pong(frames, args.latency_frames, fps))
     latencies = np.array([r.latency for r in pipe.run()])
     report = pipe.report()
     loop.close()
@@ -95,8 +96,8 @@ def main() -> None:
     lat_med, lat_p95 = stats_ms(latencies)
     base_med, base_p95 = stats_ms(np.asarray(tracker_only))
     print(
-        f"end-to-end latency, frame arrival -> robot command, {w}x{h}, {len(frames)} frames, "
-        f"method {args.method}"
+        f"end-to-end latency, frame arrival -> robot command, {w}x{h}, {args.latency_frames} "
+        f"frames ({len(frames)} rendered, played forward and back), method {args.method}"
     )
     print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print(f"{'':<28} {'median ms':>10} {'p95 ms':>10} {'ratio':>7}")
@@ -106,6 +107,10 @@ def main() -> None:
             continue
         print(f"{'  ' + s.stage:<28} {s.median * 1e3:>10.2f} {s.p95 * 1e3:>10.2f}")
     print(f"{'latency (chain)':<28} {lat_med:>10.2f} {lat_p95:>10.2f} {lat_p95 / base_p95:>7.2f}")
+    warm = int(fps)  # the first second: the track starts, the robot IK leaves neutral
+    steady_med, steady_p95 = stats_ms(latencies[warm:])
+    label = f"  after the first {warm} frames"
+    print(f"{label:<28} {steady_med:>10.2f} {steady_p95:>10.2f} {steady_p95 / base_p95:>7.2f}")
     goal = "meets" if lat_p95 <= 15.0 else "MISSES"
     print(f"goal p95 <= 15 ms: {goal} ({lat_p95:.2f} ms)")
 
