@@ -16,6 +16,7 @@ import sys
 import time
 
 from handbridge.glbackend import select_gl_backend
+from handbridge.pipeline import use_checkout_models
 
 
 def free_port() -> int:
@@ -30,6 +31,7 @@ def main() -> None:
     args = parser.parse_args()
 
     select_gl_backend()
+    use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
     from handbridge.io.bridge import Publisher
     from handbridge.pipeline import LoopConfig, PublisherSink, build_loop
     from handbridge.render.source import SyntheticSource

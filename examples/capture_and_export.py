@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 from handbridge.glbackend import select_gl_backend
+from handbridge.pipeline import use_checkout_models
 
 
 def main() -> None:
@@ -23,6 +24,7 @@ def main() -> None:
     args = parser.parse_args()
 
     select_gl_backend()
+    use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
     import h5py
 
     from handbridge.io.export import export_hdf5

@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 
 from handbridge.glbackend import select_gl_backend
+from handbridge.pipeline import use_checkout_models
 
 
 def main() -> None:
@@ -25,6 +26,7 @@ def main() -> None:
     args = parser.parse_args()
 
     select_gl_backend()
+    use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
     from handbridge.io.safety import SafetyConfig
     from handbridge.io.sources import CameraSource, PlaybackCameras
     from handbridge.pipeline import LoopConfig, build_loop

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 from handbridge.glbackend import select_gl_backend
+from handbridge.pipeline import use_checkout_models
 
 
 def main() -> None:
@@ -20,6 +21,7 @@ def main() -> None:
     args = parser.parse_args()
 
     select_gl_backend()  # before anything imports mujoco
+    use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
     from handbridge.pipeline import LoopConfig, TruthScorer, build_loop
     from handbridge.render.source import SyntheticSource
 

@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 
 from handbridge.glbackend import select_gl_backend
+from handbridge.pipeline import use_checkout_models
 
 
 def render_clip(folder: Path, frames: int) -> Path:
@@ -42,6 +43,7 @@ def main() -> None:
     args = parser.parse_args()
 
     select_gl_backend()
+    use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
     from handbridge.io.sources import VideoSource
     from handbridge.pipeline import LoopConfig, build_loop
     from handbridge.stereo import StereoRig

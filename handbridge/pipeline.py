@@ -29,9 +29,11 @@ import dataclasses
 import importlib
 import logging
 import math
+import os
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -781,6 +783,26 @@ def build_loop(config: LoopConfig | None = None, rig: Any = None) -> Loop:
     return Loop(config or LoopConfig(), rig)
 
 
+def use_checkout_models() -> Path | None:
+    """Point ``MENAGERIE_ROOT`` at the checkout's ``../shared/menagerie`` if it is unset.
+
+    Robot models otherwise download on first use (`mujoco_menagerie`); a checkout beside
+    the shared resources (CI, this project's machines) then runs offline. Entry points
+    (the CLI, examples, benchmarks) call it; the library never does on its own.
+
+    Returns:
+        The robot model tree in use, or None when none is set or found.
+    """
+    current = os.environ.get("MENAGERIE_ROOT")
+    if current:
+        return Path(current)
+    local = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
+    if local.is_dir():
+        os.environ["MENAGERIE_ROOT"] = str(local)
+        return local
+    return None
+
+
 def require(module: str, name: str, stage: str) -> Any:
     """``module.name``, or `StageMissingError` saying which stage is not available."""
     try:
@@ -812,4 +834,5 @@ __all__ = [
     "TruthScorer",
     "build_loop",
     "require",
+    "use_checkout_models",
 ]

@@ -84,17 +84,9 @@ def _loop_config(args: argparse.Namespace, simulate: bool | None = None) -> Any:
 
 
 def _local_models() -> None:
-    """Use the checkout's ``../shared/menagerie`` robot models when no tree is configured.
+    from handbridge.pipeline import use_checkout_models
 
-    Robot models otherwise download on first use (`mujoco_menagerie`); a checkout that
-    sits next to the shared resources (as in CI) then runs offline. ``MENAGERIE_ROOT``
-    set by the user always wins.
-    """
-    if os.environ.get("MENAGERIE_ROOT"):
-        return
-    local = Path(__file__).resolve().parents[3] / "shared" / "menagerie"
-    if local.is_dir():
-        os.environ["MENAGERIE_ROOT"] = str(local)
+    use_checkout_models()
 
 
 def _rig(args: argparse.Namespace) -> Any:
