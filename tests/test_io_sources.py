@@ -304,6 +304,23 @@ def test_playback_cameras_need_pairing_and_end_cleanly() -> None:
     assert "stopped delivering" in (source.end_reason or "")
 
 
+def test_auto_timestamps_prefer_the_device_clock() -> None:
+    t = [1.0 + i / 30 for i in range(5)]
+    caps = iter([FakeCapture([_image(0)], t), FakeCapture([_image(1)], [x + 0.002 for x in t])])
+    source = CameraSource(0, 1, capture_factory=lambda d: next(caps), clock=_Clock())
+    frames = list(source)
+    assert source.timestamps == "device" and frames[2].t_left == pytest.approx(t[2])
+
+    class NoClock(FakeCapture):
+        def get(self, prop: int) -> float:
+            return 0.0 if prop == cv2.CAP_PROP_POS_MSEC else super().get(prop)
+
+    clock = _Clock()
+    caps2 = iter([NoClock([_image(0)], t, clock.set), NoClock([_image(1)], t, clock.set)])
+    source = CameraSource(0, 1, capture_factory=lambda d: next(caps2), clock=clock)
+    assert len(list(source)) == 5 and source.timestamps == "host"
+
+
 def test_real_camera_that_does_not_exist() -> None:
     with pytest.raises(SourceError, match="cannot open the left camera"):
         CameraSource("/nonexistent/video-device-xyz", "/nonexistent/other")

@@ -40,7 +40,7 @@ IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".ti
 """Image file types `ImageFolderSource` reads (case-insensitive)."""
 
 VideoLayout = Literal["pair", "side_by_side"]
-TimestampMode = Literal["host", "device"]
+TimestampMode = Literal["auto", "host", "device"]
 
 
 @runtime_checkable
@@ -410,8 +410,11 @@ class CameraSource(_SourceBase):
         sync_threshold: largest accepted |t_right - t_left| [s].
         max_drops: drops in a row before giving up.
         width, height: requested capture size [px] (``None`` keeps the camera's).
-        timestamps: "host": the monotonic clock when ``grab()`` returned; "device": the
-            capture's own ``CAP_PROP_POS_MSEC`` (the driver's buffer time on V4L2).
+        timestamps: "device": the capture's own ``CAP_PROP_POS_MSEC`` (on V4L2 the
+            driver's buffer time, taken when the frame was captured); "host": the
+            monotonic clock when ``grab()`` returned (only as good as the grabs are
+            prompt); "auto" (default): "device" if both cameras report a positive time
+            on their first grab, else "host".
         capture_factory: makes a capture from a device (default `cv2.VideoCapture`);
             tests and ``--fake-camera`` pass a fake.
         clock: the host clock [s] (default `time.monotonic`).
@@ -433,7 +436,7 @@ class CameraSource(_SourceBase):
         max_drops: int = 30,
         width: int | None = None,
         height: int | None = None,
-        timestamps: TimestampMode = "host",
+        timestamps: TimestampMode = "auto",
         capture_factory: CaptureFactory | None = None,
         clock: Callable[[], float] = time.monotonic,
         max_frames: int | None = None,
@@ -446,10 +449,9 @@ class CameraSource(_SourceBase):
             raise ConfigError(f"sync_threshold must be a positive time [s], got {sync_threshold!r}")
         if max_drops < 0:
             raise ConfigError(f"max_drops must be >= 0, got {max_drops!r}")
-        if timestamps not in ("host", "device"):
-            raise ConfigError(
-                f"timestamps {timestamps!r} unknown; valid: {choices(('host', 'device'))}"
-            )
+        modes = ("auto", "host", "device")
+        if timestamps not in modes:
+            raise ConfigError(f"timestamps {timestamps!r} unknown; valid: {choices(modes)}")
         self.sync_threshold = float(sync_threshold)
         self.max_drops = int(max_drops)
         self.timestamps: TimestampMode = timestamps
@@ -459,6 +461,7 @@ class CameraSource(_SourceBase):
         self.devices = (left, right)
         self._captures: list[CaptureLike] = []
         self._dropped = [0, 0]
+        self._auto: list[float | None] = [None, None]
         self._pairs = 0
         self._max_skew = 0.0
         try:
@@ -508,9 +511,21 @@ class CameraSource(_SourceBase):
 
         if not self._captures[i].grab():
             return None
-        if self.timestamps == "device":
-            return float(self._captures[i].get(cv2.CAP_PROP_POS_MSEC)) / 1000.0
-        return float(self._clock())
+        host = float(self._clock())
+        if self.timestamps == "host":
+            return host
+        device = float(self._captures[i].get(cv2.CAP_PROP_POS_MSEC)) / 1000.0
+        if self.timestamps == "auto":
+            self._auto[i] = device
+            return host
+        return device
+
+    def _resolve_auto(self, times: list[float | None]) -> list[float | None]:
+        """Decide "auto" on the first pair: device times if both cameras report them."""
+        device = all(t is not None and t > 0 for t in self._auto)
+        self.timestamps = "device" if device else "host"
+        log.info("camera timestamps: %s", self.timestamps)
+        return list(self._auto) if device else times
 
     def __iter__(self) -> Iterator[StereoFrame]:
         names = ("left", "right")
@@ -518,6 +533,8 @@ class CameraSource(_SourceBase):
             if self.max_frames is not None and self._pairs >= self.max_frames:
                 return
             times = [self._grab(0), self._grab(1)]
+            if self.timestamps == "auto" and None not in times:
+                times = self._resolve_auto(times)
             drops = 0
             while True:
                 lost = [i for i in (0, 1) if times[i] is None]
