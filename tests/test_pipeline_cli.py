@@ -176,8 +176,8 @@ def test_serve_and_sim_in_two_processes(capsys: pytest.CaptureFixture[str]) -> N
     )
     server = subprocess.Popen(
         [
-            sys.executable, "-m", "handbridge", "serve", "--synthetic", "waving", "--frames", "40",
-            "--port", str(port), "--realtime", "--wait", "1.0", "--quiet", "--json",
+            sys.executable, "-m", "handbridge", "serve", "--synthetic", "waving", "--frames", "60",
+            "--port", str(port), "--realtime", "--wait", "2.0", "--quiet", "--json",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
