@@ -19,7 +19,9 @@ def signed_area(points: ArrayLike) -> float:
     """Shoelace signed area [px^2] of a closed polyline (N, 2)."""
     p = np.asarray(points, dtype=np.float64)
     x, y = p[:, 0], p[:, 1]
-    return float(0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    return float(
+        0.5 * (np.dot(x[:-1], y[1:]) - np.dot(y[:-1], x[1:]) + x[-1] * y[0] - y[-1] * x[0])
+    )
 
 
 def largest_contour(mask: np.ndarray) -> np.ndarray:
@@ -69,7 +71,10 @@ def smooth_closed(points: ArrayLike, sigma: float) -> np.ndarray:
 def normals(points: ArrayLike) -> np.ndarray:
     """(N, 2) unit outward normals of a positively oriented closed polyline."""
     p = np.asarray(points, dtype=np.float64)
-    t = np.roll(p, -1, axis=0) - np.roll(p, 1, axis=0)
+    t = np.empty_like(p)  # central differences, wrapped (np.roll is slow on small arrays)
+    t[1:-1] = p[2:] - p[:-2]
+    t[0] = p[1] - p[-1]
+    t[-1] = p[0] - p[-2]
     n = np.column_stack([t[:, 1], -t[:, 0]])  # hand on the left -> outward is right of t
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 

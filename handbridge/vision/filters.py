@@ -137,7 +137,7 @@ def frame_from_points(points: np.ndarray) -> np.ndarray:
     y = py - o
     y = y - z * float(y @ z)
     y = y / max(float(np.linalg.norm(y)), 1e-12)
-    x = np.cross(y, z)
+    x = np.array([y[1] * z[2] - y[2] * z[1], y[2] * z[0] - y[0] * z[2], y[0] * z[1] - y[1] * z[0]])
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, y, z, o
     return pose

@@ -150,20 +150,13 @@ def fit_circles(
     """
     wt = np.ones(points.shape[:2]) if weights is None else np.asarray(weights, dtype=np.float64)
     sw = np.maximum(wt.sum(axis=1, keepdims=True), 1e-12)
-    mean = (points * wt[..., None]).sum(axis=1, keepdims=True) / sw[..., None]
+    mean = np.einsum("kl,kld->kd", wt, points)[:, None, :] / sw[..., None]
     q = points - mean
-    x, y = q[..., 0], q[..., 1]
-    z = x * x + y * y
-    wx, wy = wt * x, wt * y
-    a = np.stack(
-        [
-            np.stack([(wx * x).sum(1), (wx * y).sum(1), wx.sum(1)], -1),
-            np.stack([(wx * y).sum(1), (wy * y).sum(1), wy.sum(1)], -1),
-            np.stack([wx.sum(1), wy.sum(1), sw[:, 0]], -1),
-        ],
-        axis=1,
-    )
-    rhs = np.stack([(wx * z).sum(1), (wy * z).sum(1), (wt * z).sum(1)], -1)
+    d = np.concatenate([q, np.ones((*q.shape[:2], 1))], axis=2)  # (K, L, 3): x, y, 1
+    wd = d * wt[..., None]
+    z = (q * q).sum(axis=2)
+    a = np.einsum("kli,klj->kij", wd, d)  # weighted normal equations of x^2+y^2 = ...
+    rhs = np.einsum("kli,kl->ki", wd, z)
     a = a + np.eye(3) * 1e-9
     sol = np.linalg.solve(a, rhs[..., None])[..., 0]
     c = 0.5 * sol[:, :2]

@@ -114,7 +114,9 @@ def signed_distances(lines: np.ndarray, right: np.ndarray) -> np.ndarray:
 
 
 def _tangents(p: np.ndarray) -> np.ndarray:
-    t = np.roll(p, -2, axis=0) - np.roll(p, 2, axis=0)
+    n = len(p)
+    i = np.arange(n)
+    t = p[(i + 2) % n] - p[(i - 2) % n]
     return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
 
 

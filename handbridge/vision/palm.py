@@ -77,7 +77,14 @@ class PalmEstimate(NamedTuple):
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    return v / max(float(np.linalg.norm(v)), 1e-12)
+    return v / max(float(np.sqrt(v @ v)), 1e-12)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross is slow for single vectors)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def knuckle_direction(tips: np.ndarray, known: np.ndarray) -> np.ndarray | None:
@@ -156,15 +163,15 @@ def estimate_palm(
         phi = float(np.arctan2(d0[2], d0[1]))
         up = _unit(u - x * float(u @ x))
         # orient x so that z = x cross y points toward the fingers before the correction
-        z0 = np.cross(x, up)
+        z0 = _cross(x, up)
         fingers0 = t[1:5][known[1:5]]
         if len(fingers0) and float(np.mean((fingers0 - centre) @ z0)) < 0:
             x = -x
-        y = _unit(np.cos(phi) * up - np.sin(phi) * np.cross(x, up))
+        y = _unit(np.cos(phi) * up - np.sin(phi) * _cross(x, up))
     elong = float(np.sqrt(max(w[1], 0.0) / max(w[0], 1e-12)))
     if elong < 1.3:
         confidence *= 0.5
-    z = np.cross(x, y)
+    z = _cross(x, y)
     # the fingers lie on the +z side of the rim centre
     fingers = t[1:5][known[1:5]]
     score = float(np.mean((fingers - centre) @ z)) if len(fingers) else 0.0
@@ -230,7 +237,7 @@ def coarse_frame(
     tt = t[ok]
     if float(np.mean((tt - centre) @ z)) < 0:
         z = -z
-    y = np.cross(z, x)
+    y = _cross(z, x)
     thumb = -1
     if len(tt) >= 2:
         along = (tt - centre) @ z
@@ -244,10 +251,10 @@ def coarse_frame(
                 y = -y
     if thumb < 0:
         # palm toward the camera: the palm (volar) normal points to the camera centre
-        volar = np.cross(y, z) * (1.0 if side == "right" else -1.0)
+        volar = _cross(y, z) * (1.0 if side == "right" else -1.0)
         if float(volar @ (-centre)) < 0:
             y = -y
-    x = np.cross(y, z)
+    x = _cross(y, z)
     return CoarseFrame(np.column_stack([x, y, z]), centre, thumb)
 
 
