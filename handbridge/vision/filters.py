@@ -28,7 +28,8 @@ class FilterConfig:
         gate: measurements further than this many standard deviations from the
             prediction are rejected (outliers).
         max_gap: a point not measured for longer than this [s] is reset on its next
-            measurement.
+            measurement, and meanwhile held still (its velocity is dropped: a constant
+            velocity extrapolated over a long gap runs far away from the hand).
     """
 
     accel_std: float = 8.0
@@ -82,6 +83,9 @@ class PointFilter:
             q = self.config.accel_std**2
             f = np.array([[1.0, dt], [0.0, 1.0]])
             qm = q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+            stale = (t - self.last) > self.config.max_gap
+            if stale.any():
+                self.v[stale] = 0.0  # unmeasured for long: hold the position
             self.x = self.x + self.v * dt
             self.P = f @ self.P @ f.T + qm
         return self.x.copy()
