@@ -31,7 +31,9 @@ def test_all_names_exist(name: str) -> None:
 
 
 def test_every_error_derives_from_the_root() -> None:
-    classes = [c for _, c in inspect.getmembers(errors, inspect.isclass) if issubclass(c, Exception)]
+    classes = [
+        c for _, c in inspect.getmembers(errors, inspect.isclass) if issubclass(c, Exception)
+    ]
     assert len(classes) > 5
     for cls in classes:
         assert issubclass(cls, errors.HandbridgeError), cls
