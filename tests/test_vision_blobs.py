@@ -8,7 +8,7 @@ import pytest
 
 import handbridge.vision as vision
 from handbridge.errors import RecordingError, VisionError
-from handbridge.vision.blobs import find_blobs
+from handbridge.vision.blobs import find_blobs, seeded_components
 from handbridge.vision.contours import extract_contour, signed_area
 from handbridge.vision.observation import HandObservation, ViewData
 
@@ -23,6 +23,19 @@ def test_ellipse_recovered_from_moments() -> None:
     np.testing.assert_allclose(b.centroid, (150, 120), atol=0.5)
     assert abs(b.a - 60) < 1.5 and abs(b.b - 25) < 1.5
     assert abs(np.degrees(b.angle) - 30) < 1.0
+
+
+def test_seeded_components_is_hysteresis(rng: np.random.Generator) -> None:
+    """A component is seeded iff it holds a pixel >= high (checked per component)."""
+    noise = rng.random((120, 160)).astype(np.float32)
+    prob = cv2.GaussianBlur(noise, (0, 0), 2.0)
+    prob = cv2.normalize(prob, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    for low, high in ((90, 200), (120, 160), (150, 151)):
+        labels, stats, seeded = seeded_components(prob, low, high)
+        assert len(seeded) == len(stats) and not seeded[0]
+        want = [bool(prob[labels == k].max() >= high) for k in range(1, len(stats))]
+        assert seeded[1:].tolist() == want
+        assert len(stats) > 2 and any(want) and not all(want)
 
 
 def test_half_resolution_blobs_are_in_full_resolution_pixels() -> None:

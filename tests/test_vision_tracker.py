@@ -164,3 +164,31 @@ def test_config_is_validated() -> None:
         TrackerConfig(method="orb")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="'left', 'right'"):
         TrackerConfig(side="both")  # type: ignore[arg-type]
+
+
+def test_stale_predictions_do_not_name_candidates(skin: SkinModel) -> None:
+    """Only a fresh prediction (measured within the filter's max_gap) names a tip
+    candidate near it; a tip held where it was lost long ago does not."""
+    from handbridge.vision.tracker import _View
+
+    tips0 = np.array(
+        [
+            [0.05, 0.06, 0.55],
+            [0.0, 0.03, 0.65],
+            [0.0, 0.0, 0.66],
+            [0.0, -0.02, 0.65],
+            [0.0, -0.04, 0.62],
+        ]
+    )
+    view = _View(contour=np.zeros((320, 2)))
+    cand = tips0[[1]] + 0.01
+    for t, named in ((2.0, [False] * 5), (0.3, [False, True, False, False, False])):
+        tr = HandTracker(default_rig(), skin=skin)
+        tr.tip_filter.predict(0.0)
+        tr.tip_filter.update(tips0, np.ones(5, bool))
+        out, ok, _ = tr._identify(
+            cand, np.ones(1, bool), view, np.zeros(1, int), np.zeros(1, int), t, np.zeros((0, 3))
+        )
+        assert ok.tolist() == named
+        if any(named):
+            np.testing.assert_allclose(out[1], cand[0])

@@ -68,13 +68,18 @@ def seeded_components(
     Components of ``prob >= low`` (8-connected) that hold a pixel ``>= high``.
     """
     _, lowm = cv2.threshold(prob, low - 1, 1, cv2.THRESH_BINARY)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(lowm, connectivity=8)
+    h, w = lowm.shape[:2]
+    # 16-bit labels are much faster; an h x w image has at most ceil(h/2) ceil(w/2)
+    # 8-connected components, so they cannot overflow below that size
+    small = ((h + 1) // 2) * ((w + 1) // 2) < 65535
+    ltype = cv2.CV_16U if small else cv2.CV_32S
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(lowm, connectivity=8, ltype=ltype)
     seeded = np.zeros(n, bool)
-    for k in range(1, n):
-        x, y, w, h = (int(v) for v in stats[k, :4])
-        sub = prob[y : y + h, x : x + w]
-        if int(sub.max()) >= high and int(sub[labels[y : y + h, x : x + w] == k].max()) >= high:
-            seeded[k] = True
+    if n > 1:
+        # the labels under certain-skin pixels (no loop over components)
+        _, certain = cv2.threshold(prob, high - 1, 1, cv2.THRESH_BINARY)
+        seeded[labels[certain.view(bool)]] = True
+        seeded[0] = False
     return labels, stats, seeded
 
 

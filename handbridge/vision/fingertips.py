@@ -119,14 +119,28 @@ def _per_scale(contour: ArrayLike, ks: ArrayLike) -> tuple[np.ndarray, np.ndarra
     """(S, N) cosines and turn cross products of the k-vectors at every scale."""
     p = np.asarray(contour, dtype=np.float64)
     n = len(p)
-    k = np.asarray(ks, dtype=int).reshape(-1, 1)
-    i = np.arange(n)
-    a = p[(i - k) % n] - p  # (S, N, 2)
-    b = p[(i + k) % n] - p
-    cos = np.einsum("snd,snd->sn", a, b) / np.maximum(
-        np.linalg.norm(a, axis=2) * np.linalg.norm(b, axis=2), 1e-12
-    )
-    cross = -(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])  # (p_i - p_{i-k}) x (p_{i+k} - p_i)
+    kk = [int(v) % n for v in np.asarray(ks, dtype=int).ravel()]
+    big = max(kk) if kk else 0
+    # wrapped copy: p_{i-k} and p_{i+k} are slices of it (no modulo gathers)
+    pad = np.concatenate([p[n - big :], p, p[:big]]) if big else p
+    x, y = p[:, 0], p[:, 1]
+    s_count = len(kk)
+    ax = np.empty((s_count, n))
+    ay = np.empty((s_count, n))
+    bx = np.empty((s_count, n))
+    by = np.empty((s_count, n))
+    for j, k in enumerate(kk):
+        ax[j] = pad[big - k : big - k + n, 0]
+        ay[j] = pad[big - k : big - k + n, 1]
+        bx[j] = pad[big + k : big + k + n, 0]
+        by[j] = pad[big + k : big + k + n, 1]
+    ax -= x
+    ay -= y
+    bx -= x
+    by -= y
+    norm = np.sqrt((ax * ax + ay * ay) * (bx * bx + by * by))
+    cos = (ax * bx + ay * by) / np.maximum(norm, 1e-12)
+    cross = ay * bx - ax * by  # (p_i - p_{i-k}) x (p_{i+k} - p_i)
     return cos, cross
 
 
@@ -149,18 +163,29 @@ def fit_circles(
         centres (K, 2) and radii (K,) [px].
     """
     wt = np.ones(points.shape[:2]) if weights is None else np.asarray(weights, dtype=np.float64)
-    sw = np.maximum(wt.sum(axis=1, keepdims=True), 1e-12)
-    mean = np.einsum("kl,kld->kd", wt, points)[:, None, :] / sw[..., None]
-    q = points - mean
-    d = np.concatenate([q, np.ones((*q.shape[:2], 1))], axis=2)  # (K, L, 3): x, y, 1
-    wd = d * wt[..., None]
-    z = (q * q).sum(axis=2)
-    a = np.einsum("kli,klj->kij", wd, d)  # weighted normal equations of x^2+y^2 = ...
-    rhs = np.einsum("kli,kl->ki", wd, z)
-    a = a + np.eye(3) * 1e-9
-    sol = np.linalg.solve(a, rhs[..., None])[..., 0]
-    c = 0.5 * sol[:, :2]
-    r = np.sqrt(np.maximum(sol[:, 2] + (c * c).sum(1), 0.0))
+    sw = np.maximum(wt.sum(axis=1), 1e-12)
+    px, py = points[..., 0], points[..., 1]
+    mx = (wt * px).sum(axis=1) / sw
+    my = (wt * py).sum(axis=1) / sw
+    qx = px - mx[:, None]
+    qy = py - my[:, None]
+    z = qx * qx + qy * qy
+    # x^2 + y^2 = A x + B y + C in centred coordinates: the weighted normal equations
+    # decouple (sum w qx = sum w qy = 0), a 2x2 system for (A, B) and C = mean z
+    wx, wy = wt * qx, wt * qy
+    sxx = (wx * qx).sum(axis=1) + 1e-9
+    syy = (wy * qy).sum(axis=1) + 1e-9
+    sxy = (wx * qy).sum(axis=1)
+    rx = (wx * z).sum(axis=1)
+    ry = (wy * z).sum(axis=1)
+    det = sxx * syy - sxy * sxy
+    det = np.where(np.abs(det) < 1e-18, 1e-18, det)
+    a = (syy * rx - sxy * ry) / det
+    b = (sxx * ry - sxy * rx) / det
+    cc = (wt * z).sum(axis=1) / sw
+    c = np.column_stack([0.5 * a, 0.5 * b])
+    r = np.sqrt(np.maximum(cc + (c * c).sum(axis=1), 0.0))
+    mean = np.column_stack([mx, my])[:, None, :]
     return c + mean[:, 0, :], r
 
 

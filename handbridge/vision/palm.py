@@ -87,6 +87,45 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+def _median(a: np.ndarray) -> np.ndarray:
+    """Median along axis 0 (as np.median, with less overhead for small arrays)."""
+    n = len(a)
+    h = n // 2
+    if n % 2:
+        return np.partition(a, h, axis=0)[h]
+    part = np.partition(a, (h - 1, h), axis=0)
+    return 0.5 * (part[h - 1] + part[h])
+
+
+def _percentile(a: np.ndarray, q: float) -> float:
+    """The ``q``-th percentile of a 1-D array, linear interpolation (np.percentile's
+    default), with less overhead for small arrays."""
+    pos = q / 100.0 * (len(a) - 1)
+    lo = int(np.floor(pos))
+    hi = min(lo + 1, len(a) - 1)
+    part = np.partition(a, (lo, hi))
+    frac = pos - lo
+    return float(part[lo] + (part[hi] - part[lo]) * frac)
+
+
+def _plane_basis(n: np.ndarray) -> np.ndarray:
+    """(3, 2) orthonormal basis of the plane normal to the unit vector ``n``."""
+    e = np.zeros(3)
+    e[int(np.argmin(np.abs(n)))] = 1.0
+    b1 = _unit(_cross(n, e))
+    return np.column_stack([b1, _cross(n, b1)])
+
+
+def _minor_axis(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending, (2,)) of a symmetric 2x2 matrix and the unit eigenvector
+    of the smaller one (closed form)."""
+    a, b, c = float(m[0, 0]), float(0.5 * (m[0, 1] + m[1, 0])), float(m[1, 1])
+    half = 0.5 * (a + c)
+    disc = float(np.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0)))
+    theta = 0.5 * float(np.arctan2(2.0 * b, a - c)) + 0.5 * np.pi  # minor axis angle
+    return np.array([half - disc, half + disc]), np.array([np.cos(theta), np.sin(theta)])
+
+
 def knuckle_direction(tips: np.ndarray, known: np.ndarray) -> np.ndarray | None:
     """Unit y from the non-thumb tips (FINGERS order rows 1..4), or None.
 
@@ -137,26 +176,27 @@ def estimate_palm(
     nan = np.full((4, 4), np.nan)
     if len(r) < cfg.min_rim_points:
         return PalmEstimate(nan, 0.0, False)
-    centre = np.median(r, axis=0)
-    # robust: drop rim points far from the centre (mismatches)
-    dist = np.linalg.norm(r - centre, axis=1)
-    r = r[dist <= max(3.0 * np.median(dist), 1e-3)]
-    centre = r.mean(axis=0)
     y = knuckle_direction(t, known)
+    if y is None:
+        return PalmEstimate(nan, 0.0, False)
+    centre = _median(r)
+    # robust: drop rim points far from the centre (mismatches)
+    q = r - centre
+    dist = np.sqrt(np.einsum("nd,nd->n", q, q))
+    r = r[dist <= max(3.0 * float(_median(dist)), 1e-3)]
+    centre = r.mean(axis=0)
     confidence = 1.0
-    if y is not None and known[1] and known[4] and np.linalg.norm(t[1] - t[4]) < cfg.min_tip_spread:
+    if known[1] and known[4] and np.linalg.norm(t[1] - t[4]) < cfg.min_tip_spread:
         confidence = 0.5
     q = r - centre
     cov = q.T @ q / len(q)
-    if y is None:
-        return PalmEstimate(nan, 0.0, False)
     # least-spread direction of the rim in the plane normal to y; then undo the tilt of
     # the tip line (fingers differ in length) with the model's tip line, and repeat
     u = y
     for _ in range(2):
-        basis = np.linalg.svd(np.eye(3) - np.outer(y, y))[0][:, :2]  # (3, 2) orthonormal
-        w, v = np.linalg.eigh(basis.T @ cov @ basis)
-        x = _unit(basis @ v[:, 0])
+        basis = _plane_basis(y)  # (3, 2) orthonormal, normal to y
+        w, v0 = _minor_axis(basis.T @ cov @ basis)
+        x = _unit(basis @ v0)
         if tip_line is None:
             break
         d0 = np.asarray(tip_line, dtype=np.float64)
@@ -186,7 +226,7 @@ def estimate_palm(
         # along z, the wrist end of the rim is a better anchor than its centroid: curled
         # fingers and the thumb move the centroid, not the wrist edge
         zr = (r - pose[:3, 3]) @ z
-        edge = float(np.percentile(zr, 3.0))
+        edge = _percentile(zr, 3.0)
         pose[:3, 3] += z * (edge - cfg.wrist_edge * hand_length)
     return PalmEstimate(pose, confidence, True)
 

@@ -548,7 +548,12 @@ class HandTracker:
         out = np.full((5, 3), np.nan)
         seen = np.zeros(5, bool)
         pred = self.tip_filter.predict(t) if self.config.filter_tips else self.tip_filter.x.copy()
-        have_pred = self.tip_filter.initialised
+        # identities by prediction only from fresh predictions (measured within the
+        # filter's max_gap): a tip held where it was lost long ago would capture
+        # whatever candidate comes near it (a neighbouring finger of a turned hand)
+        have_pred = self.tip_filter.initialised & (
+            t - self.tip_filter.last <= self.config.filters.max_gap
+        )
         k = len(tips3d)
         five = order_five(vl.tips.samples, len(vl.contour)) if k == 5 else None
         if five is not None and valid[five].sum() >= 4:
