@@ -373,11 +373,9 @@ class HandTracker:
 
         t0 = time.perf_counter()
         good = match.valid
-        contour3d = np.zeros((0, 3))
-        if good.sum() >= 8:
-            # matched points lie on each other's epipolar lines: the midpoint is optimal
-            contour3d = self.rig.triangulate(match.left[good], match.right[good], "midpoint")
-        tips3d, seen, tips_l, tips_r = self._tips(vl, vr, match, depth)
+        # matched points lie on each other's epipolar lines: the midpoint is optimal
+        pairs = (match.left[good], match.right[good]) if good.sum() >= 8 else None
+        tips3d, seen, tips_l, tips_r, contour3d = self._tips(vl, vr, match, depth, pairs)
         timings["triangulation"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -457,20 +455,37 @@ class HandTracker:
 
     # ---------------------------------------------------------------------- tips
     def _tips(
-        self, vl: _View, vr: _View, match: ContourMatch, depth: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        self,
+        vl: _View,
+        vr: _View,
+        match: ContourMatch,
+        depth: float,
+        pairs: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Link left and right tip candidates and triangulate them.
 
+        ``pairs`` (left (M, 2), right (M, 2) [px]) are matched contour points,
+        triangulated in the same call (one call costs less than two).
+
         Returns (K, 3) tips, (K,) bool valid, (K,) left and (K,) right candidate indices,
-        K = number of left candidates (unordered identities).
+        K = number of left candidates (unordered identities), and the (M, 3) [m]
+        triangulated contour points ((0, 3) without ``pairs``).
         """
         tl, tr = vl.tips, vr.tips
         k = len(tl.samples)
         out = np.full((k, 3), np.nan)
         valid = np.zeros(k, bool)
         link_r = np.full(k, -1)
+        pl = pairs[0] if pairs is not None else np.zeros((0, 2))
+        pr = pairs[1] if pairs is not None else np.zeros((0, 2))
+
+        def contour_only() -> np.ndarray:
+            if len(pl) == 0:
+                return np.zeros((0, 3))
+            return self.rig.triangulate(pl, pr, "midpoint")
+
         if k == 0 or len(tr.samples) == 0:
-            return out, valid, np.arange(k), link_r
+            return out, valid, np.arange(k), link_r, contour_only()
         n = len(vr.contour)
         # via the contour correspondence: left tip sample -> matched right sample
         if len(match.left_index):
@@ -502,7 +517,7 @@ class HandTracker:
                 link_r[r] = c
         ok = link_r >= 0
         if not ok.any():
-            return out, valid, np.arange(k), link_r
+            return out, valid, np.arange(k), link_r, contour_only()
         il = np.flatnonzero(ok)
         ir = link_r[ok]
         # tip-sphere centres and, behind them, points on the finger axes (for the
@@ -510,9 +525,12 @@ class HandTracker:
         axis_l = tl.centre[il] - tl.direction[il] * 3.0 * tl.radius[il, None]
         axis_r = tr.centre[ir] - tr.direction[ir] * 3.0 * tr.radius[ir, None]
         both = self.rig.triangulate(
-            np.vstack([tl.centre[il], axis_l]), np.vstack([tr.centre[ir], axis_r]), "midpoint"
+            np.vstack([tl.centre[il], axis_l, pl]),
+            np.vstack([tr.centre[ir], axis_r, pr]),
+            "midpoint",
         )
-        centres, axes = both[: len(il)], both[len(il) :]
+        m = len(il)
+        centres, axes, contour3d = both[:m], both[m : 2 * m], both[2 * m :]
         d3 = centres - axes
         d3 /= np.maximum(np.linalg.norm(d3, axis=1, keepdims=True), 1e-9)
         out[il] = centres + d3 * float(np.mean(self._tip_radii[1:]))
@@ -531,7 +549,7 @@ class HandTracker:
             valid[il[bad]] = False
         # the depth must agree with the hand's
         valid &= np.abs(np.nan_to_num(out[:, 2], nan=-1.0) - depth) < 0.25
-        return out, valid, np.arange(k), link_r
+        return out, valid, np.arange(k), link_r, contour3d
 
     def _identify(
         self,
