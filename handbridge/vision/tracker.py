@@ -75,7 +75,9 @@ class TrackerConfig:
         tip_link_tolerance: [contour samples] between a left tip's matched right point
             and a right tip, to call them the same tip.
         max_tip_jump: [m] a tip measured further from its prediction is not identified
-            by prediction.
+            by prediction; only predictions of tips measured within the filter's
+            ``max_gap`` name candidates (an older one is re-acquired from a five-tip
+            frame).
     """
 
     method: Literal["dtw", "icp"] = "dtw"
