@@ -80,6 +80,9 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     track.add_argument("--fps", type=float, default=15.0, help="frame rate of image folders")
     track.add_argument("--out", type=Path, required=True, help="output poses.npz")
     track.add_argument("--json", action="store_true", help="print a JSON summary")
+    track.add_argument(
+        "--model-fit", action="store_true", help="opt-in silhouette model fit (see eval)"
+    )
     track.set_defaults(func=_track)
 
     ev = sub.add_parser(
@@ -103,6 +106,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     ev.add_argument("--background", choices=("plain", "clutter", "distractor"), default="plain")
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
+    ev.add_argument(
+        "--model-fit",
+        action="store_true",
+        help="opt-in: fill unmeasured tips / unreliable palms by fitting the hand model to "
+        "both silhouettes (TrackerConfig.model_fit)",
+    )
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
     ev.set_defaults(func=_eval)
 
@@ -269,7 +278,12 @@ def _track(args: argparse.Namespace) -> int:
 
     rig = StereoRig.load(args.calib)
     skin = SkinModel.load(args.skin) if args.skin else None
-    cfg = TrackerConfig(method=args.method, side=args.side, hand_length=args.hand_length)
+    cfg = TrackerConfig(
+        method=args.method,
+        side=args.side,
+        hand_length=args.hand_length,
+        model_fit=args.model_fit,
+    )
     tracker = HandTracker(rig, cfg, skin=skin)
     observations, poses = [], []
     prev = None
@@ -316,8 +330,12 @@ def evaluate_sequence(
     frames: int,
     background: str = "plain",
     effects: Any = None,
+    model_fit: bool = False,
 ) -> dict[str, Any]:
-    """Render, track and score one sequence; a dict of the chapter-6 metrics."""
+    """Render, track and score one sequence; a dict of the chapter-6 metrics.
+
+    ``model_fit`` turns on the tracker's opt-in silhouette model fit.
+    """
     from handbridge.render.source import SyntheticConfig, SyntheticSource
     from handbridge.vision import HandTracker, TrackerConfig
 
@@ -334,7 +352,12 @@ def evaluate_sequence(
     )
     tracker = HandTracker(
         rig,
-        TrackerConfig(method=method, side=cfg.side, hand_length=cfg.hand_length),  # type: ignore[arg-type]
+        TrackerConfig(
+            method=method,  # type: ignore[arg-type]
+            side=cfg.side,
+            hand_length=cfg.hand_length,
+            model_fit=model_fit,
+        ),
     )
     model = tracker.model
     tip_err: list[np.ndarray] = []
@@ -528,7 +551,11 @@ def _eval(args: argparse.Namespace) -> int:
     for s, o in seqs:
         for m in methods:
             n = args.frames or round(PERIOD.get(s, 4.0) * 15.0)
-            rows.append(evaluate_sequence(s, o, m, rig, args.seed, n, args.background))
+            rows.append(
+                evaluate_sequence(
+                    s, o, m, rig, args.seed, n, args.background, model_fit=args.model_fit
+                )
+            )
             if not args.json:
                 print(format_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
     skin_rows = [] if args.no_skin else evaluate_skin(rig, args.seed, min(args.frames or 20, 20))

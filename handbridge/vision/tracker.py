@@ -24,7 +24,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from handbridge.errors import ConfigError, HandbridgeError, VisionError
-from handbridge.hand import HandModel
+from handbridge.hand import HandModel, HandPose
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.blobs import Blob, blobs_from_components, seeded_components
 from handbridge.vision.contours import extract_contour
@@ -36,6 +36,12 @@ from handbridge.vision.fingertips import (
     order_five,
 )
 from handbridge.vision.matching import ContourMatch, MatchConfig, match_contours, resample_count
+from handbridge.vision.model_fit import (
+    MODEL_FIT_CONFIDENCE,
+    ModelFitConfig,
+    SilhouetteFitter,
+    prepare_silhouette,
+)
 from handbridge.vision.observation import HandObservation, ViewData
 from handbridge.vision.palm import (
     CoarseFrame,
@@ -78,6 +84,10 @@ class TrackerConfig:
             by prediction; only predictions of tips measured within the filter's
             ``max_gap`` name candidates (an older one is re-acquired from a five-tip
             frame).
+        model_fit: opt-in: when some tips are not measured or the palm is unreliable,
+            fit the capsule hand model to both silhouettes (`handbridge.vision.model_fit`)
+            and fill those tips (and the palm) from the fit, with confidence
+            `MODEL_FIT_CONFIDENCE`; timing key ``"model_fit"``.
     """
 
     method: Literal["dtw", "icp"] = "dtw"
@@ -102,6 +112,8 @@ class TrackerConfig:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     filters: FilterConfig = field(default_factory=FilterConfig)
     palm: PalmConfig = field(default_factory=PalmConfig)
+    model_fit: bool = False
+    fit: ModelFitConfig = field(default_factory=ModelFitConfig)
 
     def __post_init__(self) -> None:
         if self.method not in ("dtw", "icp"):
@@ -216,9 +228,13 @@ class HandTracker:
         self._tip_line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
         self._tip_ids_l = np.full(5, -1)
         self._tip_ids_r = np.full(5, -1)
+        self._fitter = SilhouetteFitter(rig, self.model, cfg.fit) if cfg.model_fit else None
+        self._fit_prev: HandPose | None = None
+        self._fit_time = -np.inf
 
     def reset(self) -> None:
         """Forget the track, the filters and the skin adaptation."""
+        self._fit_prev = None
         self.blobs.reset()
         self.tip_filter.reset()
         self.palm_filter.reset()
@@ -346,6 +362,7 @@ class HandTracker:
                 self.tip_filter.reset()
                 self.palm_filter.reset()
                 self._palm_prev = None
+                self._fit_prev = None
             timings["total"] = time.perf_counter() - t_start
             return HandObservation.no_hand(idx, t, side, ("no_hand", *flags), timings)
         if new_track:
@@ -353,6 +370,7 @@ class HandTracker:
             self.tip_filter.reset()
             self.palm_filter.reset()
             self._palm_prev = None
+            self._fit_prev = None
         blob_l, blob_r = bl[pair[0]], br[pair[1]]
         c3 = self.rig.triangulate(
             np.array([blob_l.centroid]), np.array([blob_r.centroid]), "midpoint"
@@ -424,6 +442,13 @@ class HandTracker:
             palm_conf = min(palm_conf, 0.3)  # a cut silhouette: the palm is not trusted
             if "palm_unreliable" not in flags:
                 flags.append("palm_unreliable")
+        if self._fitter is not None and "leaving_view" not in flags:
+            t0 = time.perf_counter()
+            out_tips, out_seen, conf, palm_pose, palm_conf = self._model_fit(
+                vl, vr, t, out_tips, out_seen, conf, palm_pose, palm_conf, flags
+            )
+            timings["model_fit"] = time.perf_counter() - t0
+            timings["total"] = time.perf_counter() - t_start
         views = (
             self._view_data(vl, self._tip_ids_l, out_seen),
             self._view_data(vr, self._tip_ids_r, out_seen),
@@ -454,6 +479,59 @@ class HandTracker:
             flags=tuple(dict.fromkeys(flags)),
             timings=timings,
         )
+
+    # ---------------------------------------------------------------------- model fit
+    def _model_fit(
+        self,
+        vl: _View,
+        vr: _View,
+        t: float,
+        tips: np.ndarray,
+        seen: np.ndarray,
+        conf: np.ndarray,
+        palm_pose: np.ndarray,
+        palm_conf: float,
+        flags: list[str],
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """Fill unmeasured tips (and an unreliable palm) from the silhouette model fit."""
+        fitter = self._fitter
+        palm_bad = palm_conf < 0.5 or "palm_unreliable" in flags
+        if fitter is None or (seen.all() and not palm_bad):
+            return tips, seen, conf, palm_pose, palm_conf
+        if vl.mask is None or vr.mask is None or len(vl.contour) < 8 or len(vr.contour) < 8:
+            return tips, seen, conf, palm_pose, palm_conf
+        warm = self._fit_prev is not None and t - self._fit_time <= self.config.filters.max_gap
+        if warm and self._fit_prev is not None:
+            init = self._fit_prev
+        elif np.isfinite(palm_pose).all():
+            init = HandPose(side=self.config.side, wrist_pose=palm_pose, angles=np.zeros(20))
+            warm = False
+        else:
+            return tips, seen, conf, palm_pose, palm_conf
+        n = self.config.fit.contour_samples
+        views = (
+            prepare_silhouette(vl.mask, vl.origin, vl.contour, n),
+            prepare_silhouette(vr.mask, vr.origin, vr.contour, n),
+        )
+        measured = seen & (conf >= 1.0)
+        fit = fitter.fit(views, init, warm=warm, tips=tips, tips_seen=measured)
+        if not fit.accepted:
+            self._fit_prev = None
+            return tips, seen, conf, palm_pose, palm_conf
+        self._fit_prev = fit.pose
+        self._fit_time = t
+        fill = ~seen
+        tips = np.where(fill[:, None], fit.tips, tips)
+        conf = np.where(fill, MODEL_FIT_CONFIDENCE, conf)
+        seen = seen | fill
+        if palm_bad:
+            palm_pose = fit.pose.wrist_pose.copy()
+            palm_conf = MODEL_FIT_CONFIDENCE
+            if "palm_unreliable" in flags:
+                flags.remove("palm_unreliable")
+        if seen.all() and "predicted" in flags:
+            flags.remove("predicted")
+        return tips, seen, conf, palm_pose, palm_conf
 
     # ---------------------------------------------------------------------- tips
     def _tips(

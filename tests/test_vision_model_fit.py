@@ -1,0 +1,142 @@
+"""Silhouette model fit: signed distances, convergence on drawn silhouettes, tracker use."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from handbridge.errors import ConfigError, VisionError
+from handbridge.hand import TIP_INDICES, HandModel, HandPose
+from handbridge.stereo import default_rig
+from handbridge.vision import TrackerConfig
+from handbridge.vision.model_fit import (
+    MODEL_FIT_CONFIDENCE,
+    ModelFitConfig,
+    SilhouetteFitter,
+    prepare_silhouette,
+    sample_sdf,
+)
+
+
+def _square(n: int = 40) -> np.ndarray:
+    m = np.zeros((n, n), bool)
+    m[10:30, 10:30] = True
+    return m
+
+
+def test_signed_distance_is_positive_inside_negative_outside() -> None:
+    m = _square()
+    contour = np.array([[10, 10], [29, 10], [29, 29], [10, 29]] * 4, float) + 100.0
+    sil = prepare_silhouette(m, (100, 100), contour, samples=16)
+    v = sample_sdf(sil, np.array([[119.5, 119.5], [100.0 + 5, 100.0 + 20], [100.0 - 30, 120.0]]))
+    assert v[0] > 8.0  # centre of a 20 px square: ~10 px inside
+    assert -6.5 < v[1] < -3.5  # 5 px left of the square
+    assert v[2] < -35.0  # outside the region: continues with the distance to it
+    assert len(sil.contour) == 16
+    # bilinear: continuous between pixels
+    a, b = sample_sdf(sil, np.array([[115.0, 119.0], [115.5, 119.0]]))
+    assert abs(a - b) < 1.0
+
+
+def test_bad_silhouettes_and_configs_raise() -> None:
+    with pytest.raises(VisionError, match="non-empty 2D mask"):
+        prepare_silhouette(np.zeros((5, 5), bool), (0, 0), np.zeros((10, 2)))
+    with pytest.raises(VisionError, match="contour"):
+        prepare_silhouette(_square(), (0, 0), np.zeros((3, 2)))
+    with pytest.raises(ConfigError, match="max_nfev"):
+        ModelFitConfig(max_nfev=0)
+    with pytest.raises(ConfigError, match="angle_sigma"):
+        ModelFitConfig(angle_sigma=0.0)
+    fitter = SilhouetteFitter(default_rig(), HandModel.default())
+    left = HandPose(side="left", wrist_pose=np.eye(4), angles=np.zeros(20))
+    sil = prepare_silhouette(_square(), (0, 0), np.zeros((10, 2)))
+    with pytest.raises(VisionError, match="'left' hand"):
+        fitter.fit((sil, sil), left)
+
+
+def _pose(model: HandModel) -> HandPose:
+    """A loosely closed hand, palm toward the cameras, 0.5 m away (left camera frame)."""
+    q = np.zeros(20)
+    for f in range(1, 5):
+        q[4 * f + 1] = 0.6
+        q[4 * f + 2] = 0.9
+        q[4 * f + 3] = model.couplings[f] * 0.9
+    q[1] = 0.3
+    w = np.eye(4)
+    # hand x (palm normal) toward the cameras, z (fingers) up in the image
+    w[:3, :3] = np.column_stack([(0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0)])
+    w[:3, 3] = (0.06, 0.08, 0.5)
+    return HandPose(side="right", wrist_pose=w, angles=q)
+
+
+def _draw(fitter: SilhouetteFitter, pose: HandPose) -> tuple:
+    """Silhouettes of the capsule model drawn with OpenCV in both images."""
+    rig = fitter.rig
+    kp = fitter.model.forward(pose)[None]
+    segs, radii, _, _ = fitter.geometry.primitives(kp)
+    ends = segs[0].reshape(-1, 3)
+    out = []
+    for k in range(2):
+        uv = rig.project(ends)[k].reshape(-1, 2, 2)
+        z = (ends if k == 0 else rig.to_right(ends))[:, 2].reshape(-1, 2)
+        f = rig.left.fx if k == 0 else rig.right.fx
+        m = np.zeros((rig.left.height, rig.left.width), np.uint8)
+        for (a, b), r, zz in zip(uv, radii, z, strict=True):
+            rp = round(float(f * r / zz.mean()))
+            pa, pb = tuple(int(v) for v in np.rint(a)), tuple(int(v) for v in np.rint(b))
+            cv2.line(m, pa, pb, 1, 2 * rp + 1)
+            cv2.circle(m, pa, rp, 1, -1)
+            cv2.circle(m, pb, rp, 1, -1)
+        palm = np.rint(rig.project(kp[0, [5, 9, 13, 17, 0]])[k]).astype(np.int32)
+        cv2.fillPoly(m, [palm], 1)
+        cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        c = max(cs, key=len)[:, 0].astype(float)
+        out.append(prepare_silhouette(m > 0, (0, 0), c, 64))
+    return tuple(out)
+
+
+def test_fit_recovers_a_drawn_hand_from_a_perturbed_start() -> None:
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model, ModelFitConfig(max_nfev=12))
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    w = truth.wrist_pose.copy()
+    w[:3, 3] += (0.008, -0.006, 0.01)
+    c, s = np.cos(0.12), np.sin(0.12)
+    w[:3, :3] = w[:3, :3] @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    start = HandPose(side="right", wrist_pose=w, angles=truth.angles * 0.7)
+    fit = fitter.fit(views, start, warm=True)
+    tips_true = model.forward(truth)[list(TIP_INDICES)]
+    err0 = np.linalg.norm(model.forward(start)[list(TIP_INDICES)] - tips_true, axis=1)
+    err = np.linalg.norm(fit.tips - tips_true, axis=1)
+    assert fit.accepted and fit.rms_px < 1.5
+    assert np.median(err) < 0.4 * np.median(err0)
+    assert np.median(err) < 0.006
+    assert np.linalg.norm(fit.pose.wrist_pose[:3, 3] - truth.wrist_pose[:3, 3]) < 0.008
+
+
+def test_tracker_fills_unmeasured_tips_from_the_fit() -> None:
+    pytest.importorskip("mujoco")
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+    from handbridge.vision import HandTracker
+
+    rig = default_rig()
+    cfg = SyntheticConfig(sequence="pushing", frames=4, seed=0)
+    base = TrackerConfig(side=cfg.side, hand_length=cfg.hand_length)
+    on = HandTracker(rig, TrackerConfig(side=cfg.side, hand_length=cfg.hand_length, model_fit=True))
+    off = HandTracker(rig, base)
+    errs = []
+    with SyntheticSource(cfg, rig=rig) as src:
+        for fr in src:
+            a = off.observe(fr.without_truth())
+            b = on.observe(fr.without_truth())
+            assert not a.tips_seen.any()  # fingers together: nothing measured without it
+            assert b.tips_seen.all()
+            assert np.allclose(b.tips_confidence, MODEL_FIT_CONFIDENCE)
+            assert "model_fit" in b.timings
+            errs.append(np.linalg.norm(b.tips - fr.truth.tips_left, axis=1))
+    assert np.median(np.concatenate(errs[1:])) < 0.005
