@@ -125,18 +125,24 @@ def test_tracker_fills_unmeasured_tips_from_the_fit() -> None:
     from handbridge.vision import HandTracker
 
     rig = default_rig()
-    cfg = SyntheticConfig(sequence="pushing", frames=4, seed=0)
+    cfg = SyntheticConfig(sequence="pushing", frames=6, seed=0)
     base = TrackerConfig(side=cfg.side, hand_length=cfg.hand_length)
     on = HandTracker(rig, TrackerConfig(side=cfg.side, hand_length=cfg.hand_length, model_fit=True))
     off = HandTracker(rig, base)
     errs = []
+    filled = 0
     with SyntheticSource(cfg, rig=rig) as src:
         for fr in src:
             a = off.observe(fr.without_truth())
             b = on.observe(fr.without_truth())
             assert not a.tips_seen.any()  # fingers together: nothing measured without it
-            assert b.tips_seen.all()
-            assert np.allclose(b.tips_confidence, MODEL_FIT_CONFIDENCE)
             assert "model_fit" in b.timings
-            errs.append(np.linalg.norm(b.tips - fr.truth.tips_left, axis=1))
-    assert np.median(np.concatenate(errs[1:])) < 0.005
+            if b.tips_seen.all():
+                filled += 1
+                assert np.allclose(b.tips_confidence, MODEL_FIT_CONFIDENCE)
+                assert "palm_unreliable" not in b.flags
+                errs.append(np.linalg.norm(b.tips - fr.truth.tips_left, axis=1))
+            else:  # a rejected fit adds nothing
+                assert not b.tips_seen.any()
+    assert filled >= 4
+    assert np.median(np.concatenate(errs)) < 0.005

@@ -71,10 +71,15 @@ class ModelFitConfig:
         max_rms_px: a fit whose rms silhouette residual exceeds this is rejected.
         restart_rms_px: a warm-started fit worse than this is retried from the generic
             postures (as without a previous fit) and the better fit kept.
+        search_rms_px: a warm fit worse than this tries, finger by finger, a grid of
+            flexion (and for the thumb abduction) values with the rest of the hand kept,
+            one batched evaluation; the better variants are combined and refined.
+        cold_wait: frames to wait after a rejected cold fit before trying cold again
+            (a cold fit costs ``8 * first_nfev`` evaluations).
     """
 
     max_nfev: int = 6
-    first_nfev: int = 12
+    first_nfev: int = 8
     contour_samples: int = 64
     axis_samples: int = 3
     inside_margin: float = 0.5
@@ -84,8 +89,10 @@ class ModelFitConfig:
     rotation_sigma: float = 0.5
     translation_sigma: float = 0.05
     tip_sigma: float = 0.004
-    max_rms_px: float = 4.0
+    max_rms_px: float = 1.0
     restart_rms_px: float = 0.6
+    cold_wait: int = 5
+    search_rms_px: float = 0.25
 
     def __post_init__(self) -> None:
         if self.max_nfev < 1 or self.first_nfev < 1:
@@ -417,8 +424,22 @@ class SilhouetteFitter:
             starts = [(r0, q) for r0 in (w0[:3, :3], w0[:3, :3] @ flip) for q in self.hypotheses()]
             cold, n = self._run(starts, w0, q_init, views, tp, ts, cfg.first_nfev)
             nfev += n
+            if cold is not None and cold[0] > cfg.search_rms_px:  # refine the winner longer
+                _, xc, rc = cold
+                wc, qc = self._pose(xc[None], rc)
+                more, n = self._run(
+                    [(wc[0, :3, :3], qc[0])], wc[0], q_init, views, tp, ts, 3 * cfg.first_nfev
+                )
+                nfev += n
+                if more is not None and more[0] < cold[0]:
+                    cold = more
             if cold is not None and (best is None or cold[0] < best[0]):
                 best = cold
+        if best is not None and best[0] > cfg.search_rms_px:
+            found, n = self._finger_search(best, w0, q_init, views, tp, ts)
+            nfev += n
+            if found is not None and found[0] < best[0]:
+                best = found
         if best is None:  # pragma: no cover - there is always a start
             raise VisionError("model fit had no starting pose")
         cost, x, r0 = best
@@ -433,6 +454,60 @@ class SilhouetteFitter:
         kp = self.model.forward(pose)
         ok = bool(np.isfinite(kp).all() and cost <= cfg.max_rms_px)
         return FitResult(pose, kp, kp[_TIPS].copy(), cost, ok, nfev)
+
+    def _variants(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per finger: the free-angle columns and a grid of values for them."""
+        out = []
+        for f in range(5):
+            cols = np.array([1, 2]) if f else np.array([0, 1, 2])
+            lo, hi = self._lo[3 * f + cols], self._hi[3 * f + cols]
+            axes = [
+                np.linspace(a + 0.1 * (b - a), b - 0.1 * (b - a), 3 if f else 5)
+                for a, b in zip(lo, hi, strict=True)
+            ]
+            grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(cols))
+            out.append((6 + 3 * f + cols, grid))
+        return out
+
+    def _finger_search(
+        self,
+        best: tuple[float, np.ndarray, np.ndarray],
+        w0: np.ndarray,
+        q_init: np.ndarray,
+        views: tuple[Silhouette, Silhouette],
+        tp: np.ndarray,
+        ts: np.ndarray,
+    ) -> tuple[tuple[float, np.ndarray, np.ndarray] | None, int]:
+        """Grid values finger by finger around a fit, the winners combined and refined."""
+        _, x, r0 = best
+        variants = self._variants()
+        xs = [x[None]]
+        for cols, grid in variants:
+            v = np.repeat(x[None], len(grid), axis=0)
+            v[:, cols] = grid
+            xs.append(v)
+        xb = np.concatenate(xs)
+        prior = x.copy()
+        rr = self.residuals(xb, r0, views, prior, tp, ts)
+        n_sil = rr.shape[1] - 21 - 3 * int(ts.sum())
+        cost = np.sum(np.square(rr[:, :n_sil]), axis=1)
+        x_new = x.copy()
+        k = 1
+        changed = False
+        for cols, grid in variants:
+            j = int(np.argmin(cost[k : k + len(grid)]))
+            if cost[k + j] < cost[0]:
+                x_new[cols] = grid[j]
+                changed = True
+            k += len(grid)
+        if not changed:
+            return None, 1
+        q = self.angles_from_free(x_new[None, 6:])[0]
+        w = np.eye(4)
+        w[:3, :3] = r0 @ _rodrigues(x_new[None, :3])[0]
+        w[:3, 3] = x_new[3:6]
+        found, n = self._run([(w[:3, :3], q)], w, q, views, tp, ts, self.config.max_nfev)
+        return found, n + 1
 
     def _run(
         self,

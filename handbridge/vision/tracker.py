@@ -231,6 +231,7 @@ class HandTracker:
         self._fitter = SilhouetteFitter(rig, self.model, cfg.fit) if cfg.model_fit else None
         self._fit_prev: HandPose | None = None
         self._fit_time = -np.inf
+        self._fit_wait = 0
 
     def reset(self) -> None:
         """Forget the track, the filters and the skin adaptation."""
@@ -508,6 +509,9 @@ class HandTracker:
             warm = False
         else:
             return tips, seen, conf, palm_pose, palm_conf
+        if not warm and self._fit_wait > 0:  # the last cold fit failed: wait a few frames
+            self._fit_wait -= 1
+            return tips, seen, conf, palm_pose, palm_conf
         n = self.config.fit.contour_samples
         views = (
             prepare_silhouette(vl.mask, vl.origin, vl.contour, n),
@@ -516,7 +520,11 @@ class HandTracker:
         measured = seen & (conf >= 1.0)
         fit = fitter.fit(views, init, warm=warm, tips=tips, tips_seen=measured)
         if not fit.accepted:
-            self._fit_prev = None
+            # a near miss seeds the next frame's fit (not output); a clear miss waits
+            near = np.isfinite(fit.rms_px) and fit.rms_px <= 2.0 * self.config.fit.max_rms_px
+            self._fit_prev = fit.pose if near else None
+            self._fit_time = t
+            self._fit_wait = 0 if near else self.config.fit.cold_wait
             return tips, seen, conf, palm_pose, palm_conf
         self._fit_prev = fit.pose
         self._fit_time = t
