@@ -68,7 +68,10 @@ class ModelFitConfig:
         angle_sigma: [rad] prior toward the initial (previous) joint angles.
         rotation_sigma: [rad], translation_sigma: [m] prior toward the initial wrist pose.
         tip_sigma: [m] of the residual to a measured 3D tip.
-        max_rms_px: a fit whose rms silhouette residual exceeds this is rejected.
+        max_rms_px: a fit whose rms silhouette residual exceeds this is rejected (good
+            fits on clean silhouettes reach 0.1-0.2 px; wrong local minima 0.3-2 px).
+        seed_rms_px: a rejected fit up to this rms still warm-starts the next frame
+            (it is not output).
         restart_rms_px: a warm-started fit worse than this is retried from the generic
             postures (as without a previous fit) and the better fit kept.
         search_rms_px: a warm fit worse than this tries, finger by finger, a grid of
@@ -89,7 +92,8 @@ class ModelFitConfig:
     rotation_sigma: float = 0.5
     translation_sigma: float = 0.05
     tip_sigma: float = 0.004
-    max_rms_px: float = 1.0
+    max_rms_px: float = 0.5
+    seed_rms_px: float = 2.0
     restart_rms_px: float = 0.6
     cold_wait: int = 5
     search_rms_px: float = 0.25
@@ -107,8 +111,11 @@ class ModelFitConfig:
         for name in ("angle_sigma", "rotation_sigma", "translation_sigma", "tip_sigma"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.max_rms_px <= 0.0 or self.inside_margin < 0.0:
-            raise ConfigError("max_rms_px > 0 and inside_margin >= 0 needed")
+        if self.max_rms_px <= 0.0 or self.seed_rms_px <= 0.0 or self.inside_margin < 0.0:
+            raise ConfigError(
+                f"max_rms_px > 0, seed_rms_px > 0 and inside_margin >= 0 needed, got "
+                f"{self.max_rms_px}, {self.seed_rms_px}, {self.inside_margin}"
+            )
 
 
 class Silhouette(NamedTuple):
@@ -357,18 +364,22 @@ class SilhouetteFitter:
             sd = sample_sdf(sil, uv_p)
             out.append(cfg.inside_weight * np.maximum(cfg.inside_margin * rp - sd, 0.0))
             # contour points to the projected capsules
-            ends = uv[b * n_p :].reshape(b, s, 2, 2)
-            re = f * radii[None, :, None] / zz[b * n_p :].reshape(b, s, 2)
+            # (float32 about the contour's centre: ample for px, half the memory traffic)
+            o = sil.contour.mean(axis=0)
+            ends = np.nan_to_num((uv[b * n_p :] - o).reshape(b, s, 2, 2), nan=1e4)
+            ends = ends.astype(np.float32)
+            cont = (sil.contour - o).astype(np.float32)
+            re = (f * radii[None, :, None] / zz[b * n_p :].reshape(b, s, 2)).astype(np.float32)
             ax, ay = ends[:, None, :, 0, 0], ends[:, None, :, 0, 1]  # (B, 1, S)
             bx = ends[:, None, :, 1, 0] - ax
             by = ends[:, None, :, 1, 1] - ay
-            cx = sil.contour[None, :, 0, None] - ax  # (B, C, S)
-            cy = sil.contour[None, :, 1, None] - ay
-            den = np.maximum(bx * bx + by * by, 1e-9)
+            cx = cont[None, :, 0, None] - ax  # (B, C, S)
+            cy = cont[None, :, 1, None] - ay
+            den = np.maximum(bx * bx + by * by, np.float32(1e-9))
             tt = np.clip((cx * bx + cy * by) / den, 0.0, 1.0)
             d = np.sqrt(np.square(cx - tt * bx) + np.square(cy - tt * by))
             rr = re[:, None, :, 0] + (re[:, None, :, 1] - re[:, None, :, 0]) * tt
-            dc = np.nan_to_num(np.min(d - rr, axis=2), nan=1e3)
+            dc = np.nan_to_num(np.min(d - rr, axis=2).astype(np.float64), nan=1e3)
             out.append(cfg.contour_weight * dc)
         pr = (x - prior) / np.concatenate(
             [

@@ -521,7 +521,7 @@ class HandTracker:
         fit = fitter.fit(views, init, warm=warm, tips=tips, tips_seen=measured)
         if not fit.accepted:
             # a near miss seeds the next frame's fit (not output); a clear miss waits
-            near = np.isfinite(fit.rms_px) and fit.rms_px <= 2.0 * self.config.fit.max_rms_px
+            near = bool(fit.rms_px <= self.config.fit.seed_rms_px)
             self._fit_prev = fit.pose if near else None
             self._fit_time = t
             self._fit_wait = 0 if near else self.config.fit.cold_wait
