@@ -48,6 +48,8 @@ def test_bad_silhouettes_and_configs_raise() -> None:
         ModelFitConfig(max_nfev=0)
     with pytest.raises(ConfigError, match="angle_sigma"):
         ModelFitConfig(angle_sigma=0.0)
+    with pytest.raises(ConfigError, match="model_fit_mode 'always' unknown"):
+        TrackerConfig(model_fit=True, model_fit_mode="always")  # type: ignore[arg-type]
     fitter = SilhouetteFitter(default_rig(), HandModel.default())
     left = HandPose(side="left", wrist_pose=np.eye(4), angles=np.zeros(20))
     sil = prepare_silhouette(_square(), (0, 0), np.zeros((10, 2)))

@@ -81,7 +81,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     track.add_argument("--out", type=Path, required=True, help="output poses.npz")
     track.add_argument("--json", action="store_true", help="print a JSON summary")
     track.add_argument(
-        "--model-fit", action="store_true", help="opt-in silhouette model fit (see eval)"
+        "--model-fit",
+        nargs="?",
+        const="replace",
+        default=None,
+        choices=("fill", "palm", "replace"),
+        help="opt-in silhouette model fit, MODE as in eval (default 'replace')",
     )
     track.set_defaults(func=_track)
 
@@ -108,9 +113,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
     ev.add_argument(
         "--model-fit",
-        action="store_true",
-        help="opt-in: fill unmeasured tips / unreliable palms by fitting the hand model to "
-        "both silhouettes (TrackerConfig.model_fit)",
+        nargs="?",
+        const="replace",
+        default=None,
+        choices=("fill", "palm", "replace"),
+        help="opt-in: fit the hand model to both silhouettes (TrackerConfig.model_fit); "
+        "MODE 'replace' (default: tips and palm from the fit every frame), 'fill' (only "
+        "unmeasured tips and unreliable palms), 'palm' (fill, and the palm from the fit)",
     )
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
     ev.set_defaults(func=_eval)
@@ -282,7 +291,8 @@ def _track(args: argparse.Namespace) -> int:
         method=args.method,
         side=args.side,
         hand_length=args.hand_length,
-        model_fit=args.model_fit,
+        model_fit=args.model_fit is not None,
+        model_fit_mode=args.model_fit or "replace",
     )
     tracker = HandTracker(rig, cfg, skin=skin)
     observations, poses = [], []
@@ -330,11 +340,12 @@ def evaluate_sequence(
     frames: int,
     background: str = "plain",
     effects: Any = None,
-    model_fit: bool = False,
+    model_fit: str | None = None,
 ) -> dict[str, Any]:
     """Render, track and score one sequence; a dict of the chapter-6 metrics.
 
-    ``model_fit`` turns on the tracker's opt-in silhouette model fit.
+    ``model_fit`` (None, "fill", "palm" or "replace") turns on the tracker's opt-in
+    silhouette model fit in that mode.
     """
     from handbridge.render.source import SyntheticConfig, SyntheticSource
     from handbridge.vision import HandTracker, TrackerConfig
@@ -356,7 +367,8 @@ def evaluate_sequence(
             method=method,  # type: ignore[arg-type]
             side=cfg.side,
             hand_length=cfg.hand_length,
-            model_fit=model_fit,
+            model_fit=model_fit is not None,
+            model_fit_mode=model_fit or "replace",  # type: ignore[arg-type]
         ),
     )
     model = tracker.model

@@ -88,6 +88,10 @@ class TrackerConfig:
             fit the capsule hand model to both silhouettes (`handbridge.vision.model_fit`)
             and fill those tips (and the palm) from the fit, with confidence
             `MODEL_FIT_CONFIDENCE`; timing key ``"model_fit"``.
+        model_fit_mode: with ``model_fit``: "fill" (fit only when a tip is unmeasured or
+            the palm unreliable; fill those), "palm" (as "fill", and an accepted fit also
+            replaces a measured palm), "replace" (fit every frame, measured tips as
+            anchors; all tips and the palm from the fit).
     """
 
     method: Literal["dtw", "icp"] = "dtw"
@@ -113,6 +117,7 @@ class TrackerConfig:
     filters: FilterConfig = field(default_factory=FilterConfig)
     palm: PalmConfig = field(default_factory=PalmConfig)
     model_fit: bool = False
+    model_fit_mode: Literal["fill", "palm", "replace"] = "replace"
     fit: ModelFitConfig = field(default_factory=ModelFitConfig)
 
     def __post_init__(self) -> None:
@@ -124,6 +129,10 @@ class TrackerConfig:
             raise ConfigError(f"hand_length {self.hand_length} m out of range 0.1..0.3")
         if not 64 <= self.contour_points <= 4000:
             raise ConfigError(f"contour_points must be in 64..4000, got {self.contour_points}")
+        if self.model_fit_mode not in ("fill", "palm", "replace"):
+            raise ConfigError(
+                f"model_fit_mode {self.model_fit_mode!r} unknown; valid: 'fill', 'palm', 'replace'"
+            )
         if self.detect_scale not in (1, 2, 4) or self.adapt_every < 1:
             raise ConfigError(
                 f"detect_scale must be 1, 2 or 4 and adapt_every >= 1, got "
@@ -232,6 +241,7 @@ class HandTracker:
         self._fit_prev: HandPose | None = None
         self._fit_time = -np.inf
         self._fit_wait = 0
+        self._fit_fails = 0
 
     def reset(self) -> None:
         """Forget the track, the filters and the skin adaptation."""
@@ -497,7 +507,8 @@ class HandTracker:
         """Fill unmeasured tips (and an unreliable palm) from the silhouette model fit."""
         fitter = self._fitter
         palm_bad = palm_conf < 0.5 or "palm_unreliable" in flags
-        if fitter is None or (seen.all() and not palm_bad):
+        mode = self.config.model_fit_mode
+        if fitter is None or (seen.all() and not palm_bad and mode != "replace"):
             return tips, seen, conf, palm_pose, palm_conf
         if vl.mask is None or vr.mask is None or len(vl.contour) < 8 or len(vr.contour) < 8:
             return tips, seen, conf, palm_pose, palm_conf
@@ -520,19 +531,22 @@ class HandTracker:
         measured = seen & (conf >= 1.0)
         fit = fitter.fit(views, init, warm=warm, tips=tips, tips_seen=measured)
         if not fit.accepted:
-            # a near miss seeds the next frame's fit (not output); a clear miss waits
-            near = bool(fit.rms_px <= self.config.fit.seed_rms_px)
+            # a first near miss seeds the next frame's fit (not output); a clear miss or
+            # a second one in a row waits (cold fits are costly)
+            self._fit_fails += 1
+            near = bool(fit.rms_px <= self.config.fit.seed_rms_px) and self._fit_fails < 2
             self._fit_prev = fit.pose if near else None
             self._fit_time = t
             self._fit_wait = 0 if near else self.config.fit.cold_wait
             return tips, seen, conf, palm_pose, palm_conf
+        self._fit_fails = 0
         self._fit_prev = fit.pose
         self._fit_time = t
-        fill = ~seen
+        fill = np.ones(5, bool) if mode == "replace" else ~seen
         tips = np.where(fill[:, None], fit.tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, conf)
         seen = seen | fill
-        if palm_bad:
+        if palm_bad or mode != "fill":
             palm_pose = fit.pose.wrist_pose.copy()
             palm_conf = MODEL_FIT_CONFIDENCE
             if "palm_unreliable" in flags:
