@@ -148,3 +148,27 @@ def test_tracker_fills_unmeasured_tips_from_the_fit() -> None:
                 assert not b.tips_seen.any()
     assert filled >= 4
     assert np.median(np.concatenate(errs)) < 0.005
+
+
+def test_finger_search_recovers_a_thumb_started_far_off() -> None:
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model)
+    base = _pose(model)
+    q = base.angles.copy()
+    q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
+    truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
+    views = _draw(fitter, truth)
+    q0 = q.copy()
+    q0[:4] = 0.0
+    start = HandPose(side="right", wrist_pose=truth.wrist_pose, angles=q0)
+    thumb_true = model.forward(truth)[4]
+    off = np.linalg.norm(model.forward(start)[4] - thumb_true)
+    fit = fitter.fit(views, start, warm=True)
+    assert off > 0.03  # the start is far off
+    assert np.linalg.norm(fit.tips[0] - thumb_true) < 0.006
+    assert fit.rms_px < 1.0  # drawn silhouettes are coarser than rendered ones
+    # without the search (and the cold restart) the local fit stays in the wrong valley
+    plain = SilhouetteFitter(
+        default_rig(), model, ModelFitConfig(search_rms_px=100.0, restart_rms_px=100.0)
+    ).fit(views, start, warm=True)
+    assert np.linalg.norm(plain.tips[0] - thumb_true) > 0.015
