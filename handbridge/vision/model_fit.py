@@ -15,7 +15,12 @@ the previous frame's fit) so that, in each image,
   minus the capsule's projected radius, signed),
 
 plus weak priors toward the initial (previous) pose and, where the tracker measured some
-tips, 3D residuals to those tips. The capsule geometry follows the hand model (the same
+tips, 3D residuals to those tips. The Jacobian is forward differences, all 21
+perturbations in one batched evaluation. A warm fit still above ``search_rms_px`` tries a
+grid of angles finger by finger (one batched evaluation; fixes e.g. a thumb caught on the
+wrong side); above ``restart_rms_px`` a cold fit from four generic postures, each also with
+the palm turned half about its long axis, follows (costly: several hundred ms). Fits above
+``max_rms_px`` are rejected (nothing output). The capsule geometry follows the hand model (the same
 keypoints, ``finger_radii``, ``palm_half_thickness``); segment radii use the renderer's
 documented ratios as plain numbers (the vision stage never imports the renderer).
 
