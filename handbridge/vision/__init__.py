@@ -24,6 +24,12 @@ from handbridge.vision.matching import (
     match_dtw,
     match_icp,
 )
+from handbridge.vision.model_fit import (
+    MODEL_FIT_CONFIDENCE,
+    FitResult,
+    ModelFitConfig,
+    SilhouetteFitter,
+)
 from handbridge.vision.observation import FLAGS, HandObservation, ViewData
 from handbridge.vision.palm import PalmConfig, PalmEstimate, estimate_palm
 from handbridge.vision.skin import (
@@ -40,17 +46,21 @@ from handbridge.vision.tracking import StereoBlobTracker, TrackingConfig, stereo
 __all__ = [
     "FLAGS",
     "METHODS",
+    "MODEL_FIT_CONFIDENCE",
     "AdaptiveSkin",
     "Blob",
     "ContourMatch",
     "FilterConfig",
     "FingertipConfig",
+    "FitResult",
     "HandObservation",
     "HandTracker",
     "MatchConfig",
+    "ModelFitConfig",
     "PalmConfig",
     "PalmEstimate",
     "PointFilter",
+    "SilhouetteFitter",
     "SkinConfig",
     "SkinModel",
     "StereoBlobTracker",

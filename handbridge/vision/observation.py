@@ -27,6 +27,7 @@ FLAGS: tuple[str, ...] = (
     "predicted",  # some values are Kalman predictions, not measurements
     "palm_unreliable",  # the palm orientation could not be measured this frame
     "new_track",  # the track started this frame
+    "model_fitted",  # some tips or the palm come from the silhouette model fit
 )
 
 

@@ -546,6 +546,8 @@ class HandTracker:
         tips = np.where(fill[:, None], fit.tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, conf)
         seen = seen | fill
+        if fill.any() or palm_bad or mode != "fill":
+            flags.append("model_fitted")
         if palm_bad or mode != "fill":
             palm_pose = fit.pose.wrist_pose.copy()
             palm_conf = MODEL_FIT_CONFIDENCE
