@@ -19,14 +19,13 @@ it runs. Each stage is timed per frame with `time.perf_counter` [s]; the latency
 frame is from the moment the source delivered it to the moment its robot command (after
 safety) exists.
 
-`build_stages` builds the default stages by name; a stage whose code is missing raises
-`StageMissingError` naming it, never a stand-in.
+`build_loop` builds the default stages by name; a stage object that lacks its method
+raises `StageMissingError` naming it, never a stand-in.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import logging
 import math
 import os
@@ -34,15 +33,21 @@ import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
 from handbridge.errors import ConfigError
+from handbridge.hand.joints import Side
 from handbridge.io.safety import SafetyConfig, SafetyMode, TeleopSafety
 from handbridge.stereo.frame import StereoFrame
 
 log = logging.getLogger(__name__)
+
+MatchMethod = Literal["dtw", "icp"]
+"""Stereo contour matching of the tracker (`handbridge.vision.matching.Method`)."""
+RetargetMethod = Literal["fingertip", "joint_map", "gripper"]
+"""Retargeting methods (`handbridge.retarget.config.Method`)."""
 
 STAGES: tuple[str, ...] = ("track", "ik", "retarget", "safety", "sim", "sinks")
 """Timed stages, in order (``wait`` is the time spent waiting for the source)."""
@@ -645,9 +650,9 @@ class LoopConfig:
     """
 
     robot: str = "allegro"
-    side: str = "right"
-    method: str = "dtw"
-    retarget: str | None = None
+    side: Side = "right"
+    method: MatchMethod = "dtw"
+    retarget: RetargetMethod | None = None
     scene: str = "empty"
     hand_length: float = 0.18
     simulate: bool = True
@@ -717,29 +722,30 @@ class Loop:
     """
 
     def __init__(self, config: LoopConfig, rig: Any = None):
+        # Stage imports are local: importing the pipeline stays cheap (no mujoco, cv2).
+        from handbridge.hand import HandModel
+        from handbridge.retarget.config import config_for
+        from handbridge.retarget.retargeter import build_retargeter
+        from handbridge.stereo import default_rig
+        from handbridge.vision.tracker import HandTracker, TrackerConfig
+
         self.config = config
-        if rig is None:
-            rig = require("handbridge.stereo", "default_rig", "stereo")()
-        self.rig = rig
-        hand_model_cls = require("handbridge.hand", "HandModel", "hand")
-        self.hand_model = hand_model_cls.default(side=config.side, hand_length=config.hand_length)
-        tracker_cls = require("handbridge.vision.tracker", "HandTracker", "vision")
-        tracker_config = require("handbridge.vision.tracker", "TrackerConfig", "vision")
-        self.tracker = tracker_cls(
-            rig,
-            tracker_config(method=config.method, side=config.side, hand_length=config.hand_length),
+        self.rig = default_rig() if rig is None else rig
+        self.hand_model = HandModel.default(side=config.side, hand_length=config.hand_length)
+        self.tracker = HandTracker(
+            self.rig,
+            TrackerConfig(method=config.method, side=config.side, hand_length=config.hand_length),
             model=self.hand_model,
         )
         self.ik = HandIK(self.hand_model)
-        config_for = require("handbridge.retarget.config", "config_for", "retarget")
-        build_retargeter = require("handbridge.retarget.retargeter", "build_retargeter", "retarget")
         self.retarget_config = config_for(config.robot, config.side)
         self.robot = self.retarget_config.build_robot()
         self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
         self.simulation: Any = None
         if config.simulate:
-            simulation_cls = require("handbridge.sim", "HandSimulation", "sim")
-            self.simulation = simulation_cls(self.robot, config.scene)
+            from handbridge.sim import HandSimulation
+
+            self.simulation = HandSimulation(self.robot, config.scene)
 
     def pipeline(
         self, source: Iterable[StereoFrame], sinks: Sequence[Sink] = (), **kw: Any
@@ -803,16 +809,6 @@ def use_checkout_models() -> Path | None:
     return None
 
 
-def require(module: str, name: str, stage: str) -> Any:
-    """``module.name``, or `StageMissingError` saying which stage is not available."""
-    try:
-        return getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError) as exc:
-        raise StageMissingError(
-            f"the {stage} stage is not available: {module}.{name} cannot be imported ({exc})"
-        ) from None
-
-
 __all__ = [
     "STAGES",
     "CaptureSink",
@@ -833,6 +829,5 @@ __all__ = [
     "Tracker",
     "TruthScorer",
     "build_loop",
-    "require",
     "use_checkout_models",
 ]

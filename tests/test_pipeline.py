@@ -28,7 +28,6 @@ from handbridge.pipeline import (
     Pipeline,
     StageMissingError,
     StageTimes,
-    require,
 )
 from handbridge.retarget.command import RobotCommand
 from handbridge.serial import array_to_record
@@ -296,10 +295,6 @@ def test_stage_times_ring_buffer_and_missing_stages() -> None:
     assert times.summary("x").frames == 10
     with pytest.raises(StageMissingError, match="tracker stage object has no observe"):
         Pipeline([], object(), HandIK(HandModel.default()), TipRetargeter())  # type: ignore[arg-type]
-    with pytest.raises(
-        StageMissingError, match=r"the vision stage is not available: handbridge\.nope"
-    ):
-        require("handbridge.nope", "Thing", "vision")
     with pytest.raises(ConfigError, match="needs the robot"):
         Pipeline([], BytesTracker(), HandIK(HandModel.default()), TipRetargeter())
     assert isinstance(FrameResult, type)

@@ -103,10 +103,9 @@ def _check_frames(frames: int | None) -> None:
 
 
 def _synthetic(args: argparse.Namespace, rig: Any, sequence: str, frames: int) -> Any:
-    from handbridge.pipeline import require
+    from handbridge.render.source import SyntheticSource
 
-    source_cls = require("handbridge.render.source", "SyntheticSource", "render")
-    return source_cls(
+    return SyntheticSource(
         rig=rig,
         sequence=sequence,
         frames=frames,
@@ -851,14 +850,13 @@ def _sim(args: argparse.Namespace) -> int:
     import numpy as np
 
     from handbridge.io.bridge import Subscriber
-    from handbridge.pipeline import require
+    from handbridge.retarget.config import config_for
+    from handbridge.sim import HandSimulation
 
     _check_frames(args.frames)
-    config_for = require("handbridge.retarget.config", "config_for", "retarget")
-    simulation_cls = require("handbridge.sim", "HandSimulation", "sim")
     config = config_for(args.robot, args.side)
     robot = config.build_robot()
-    simulation = simulation_cls(robot, args.scene)
+    simulation = HandSimulation(robot, args.scene)
     writer = None
     subscriber = Subscriber(args.connect, kinds=("command", "heartbeat"), keys=args.keys)
     applied = rejected = 0

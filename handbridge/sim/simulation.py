@@ -56,11 +56,16 @@ _ROBOT_OPTIONS = (
 class _Robot(Protocol):
     """What the simulation needs of a `handbridge.retarget.RobotHand`."""
 
-    name: str
-    side: str
-    spec: mujoco.MjSpec
-    model: mujoco.MjModel
-    joint_names: tuple[str, ...]
+    @property
+    def name(self) -> str: ...
+    @property
+    def side(self) -> str: ...
+    @property
+    def spec(self) -> mujoco.MjSpec: ...
+    @property
+    def model(self) -> mujoco.MjModel: ...
+    @property
+    def joint_names(self) -> tuple[str, ...]: ...
 
 
 class _Command(Protocol):
