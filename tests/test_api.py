@@ -41,3 +41,17 @@ def test_every_error_derives_from_the_root() -> None:
 
 def test_choices_formats_sorted_reprs() -> None:
     assert errors.choices(["b", "a"]) == "'a', 'b'"
+
+
+def test_closeable_closes_on_exit() -> None:
+    from handbridge.closing import Closeable
+
+    class Thing(Closeable):
+        closed = 0
+
+        def close(self) -> None:
+            self.closed += 1
+
+    with Thing() as thing:
+        assert thing.closed == 0
+    assert thing.closed == 1

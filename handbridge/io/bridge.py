@@ -42,12 +42,12 @@ from collections import Counter, deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
-from typing import Any, Self
+from typing import Any
 from urllib.parse import urlsplit
 
 import numpy as np
 
+from handbridge.closing import Closeable
 from handbridge.errors import BridgeError, ConfigError, HandbridgeError, choices
 
 log = logging.getLogger(__name__)
@@ -325,7 +325,7 @@ def _check_exposure(endpoint: Endpoint, keys: object | None, what: str) -> None:
         )
 
 
-class Publisher:
+class Publisher(Closeable):
     """Publishes messages on an endpoint it binds.
 
     Args:
@@ -402,19 +402,8 @@ class Publisher:
             self._sock.close()
             self._sock = None  # type: ignore[assignment]
 
-    def __enter__(self) -> Self:
-        return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-
-class Subscriber:
+class Subscriber(Closeable):
     """Receives, validates and decodes messages from a publisher.
 
     Args:
@@ -585,17 +574,6 @@ class Subscriber:
         if self._sock is not None:
             self._sock.close()
             self._sock = None  # type: ignore[assignment]
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 __all__ = [

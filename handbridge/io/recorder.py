@@ -46,11 +46,11 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
-from typing import Any, BinaryIO, Literal, Self
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
 
+from handbridge.closing import Closeable
 from handbridge.errors import ConfigError, HandbridgeError, RecordingError, choices
 from handbridge.stereo.frame import StereoFrame
 
@@ -330,7 +330,7 @@ def _time_ns(t: float, what: str) -> int:
     return round(t * 1e9)
 
 
-class CaptureWriter:
+class CaptureWriter(Closeable):
     """Writes a capture file (see the module docstring for its layout).
 
     Args:
@@ -494,17 +494,6 @@ class CaptureWriter:
         finally:
             self._stream.close()
 
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
 
 # --------------------------------------------------------------------------- reading
 
@@ -555,7 +544,7 @@ class CaptureSummary:
         return max(0.0, self.end - self.start)
 
 
-class CaptureReader:
+class CaptureReader(Closeable):
     """Reads and validates a capture, tolerating a file cut short by a crash.
 
     Reading is sequential and holds one chunk in memory at a time. A file without its
@@ -597,17 +586,6 @@ class CaptureReader:
 
     def close(self) -> None:
         """Nothing stays open between reads; kept for symmetry with sources."""
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # -- low level
 

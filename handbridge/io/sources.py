@@ -26,11 +26,11 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
-from typing import Any, Literal, Protocol, Self, runtime_checkable
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from handbridge.closing import Closeable
 from handbridge.errors import ConfigError, SourceError, choices
 from handbridge.stereo.frame import StereoFrame
 
@@ -56,7 +56,7 @@ class FrameSource(Protocol):
         ...
 
 
-class _SourceBase:
+class _SourceBase(Closeable):
     """Context-manager plumbing and the end-of-stream reason shared by all sources."""
 
     end_reason: str | None
@@ -69,17 +69,6 @@ class _SourceBase:
     def close(self) -> None:
         """Release files and devices; idempotent."""
         self._closed = True
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def _stop(self, reason: str) -> None:
         self.end_reason = reason

@@ -19,11 +19,11 @@ free the GL context; OSMesa complains at exit otherwise.
 from __future__ import annotations
 
 import contextlib
-from types import TracebackType
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from handbridge.closing import Closeable
 from handbridge.errors import GLBackendError, RenderError
 from handbridge.render.scene import BACKGROUND_GROUP, HAND_GROUP, OBJECT_GROUP
 
@@ -64,7 +64,7 @@ class TruthImages(NamedTuple):
     rect: PixelRect
 
 
-class StereoRenderer:
+class StereoRenderer(Closeable):
     """Renders a `Scene`'s cameras offscreen, reusing one GL context and its buffers.
 
     Args:
@@ -144,17 +144,6 @@ class StereoRenderer:
         if self._gl is not None:
             self._gl.free()
             self._gl = None
-
-    def __enter__(self) -> StereoRenderer:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # interpreter shutdown: nothing left to free

@@ -15,11 +15,11 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
 from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
+from handbridge.closing import Closeable
 from handbridge.errors import CalibrationError, ConfigError, RenderError, choices
 from handbridge.hand import SIDES, HandModel, HandPose, Side
 from handbridge.render.effects import EffectsState, SensorEffects, average_images
@@ -156,7 +156,7 @@ def load_rig(rig: StereoRig | str | Path | None) -> StereoRig:
     return StereoRig.load(path)
 
 
-class SyntheticSource:
+class SyntheticSource(Closeable):
     """Rendered stereo frames with ground truth; iterate for `StereoFrame` s.
 
     Args:
@@ -241,17 +241,6 @@ class SyntheticSource:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-    def __enter__(self) -> SyntheticSource:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def __len__(self) -> int:
         return int(np.count_nonzero(~self.dropped))

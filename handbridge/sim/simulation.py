@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
+from handbridge.closing import Closeable
 from handbridge.errors import HandbridgeError, SimulationError, choices
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
@@ -185,7 +186,7 @@ def _quat_from_matrix(r: np.ndarray) -> np.ndarray:
     return quat
 
 
-class HandSimulation:
+class HandSimulation(Closeable):
     """A robot hand (fixed base) and optionally one free object in a MuJoCo scene.
 
     Args:
@@ -618,12 +619,6 @@ class HandSimulation:
         for r in self._renderers.values():
             r.close()
         self._renderers.clear()
-
-    def __enter__(self) -> HandSimulation:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def mount_from_pose(position: ArrayLike, rotation: ArrayLike) -> tuple[tuple[float, ...], ...]:
