@@ -24,7 +24,8 @@ def array_to_record(array: ArrayLike) -> dict[str, Any]:
     a = np.asarray(array)
     if a.dtype.name not in _DTYPES:
         raise RecordingError(f"cannot record dtype {a.dtype.name!r}; valid: {', '.join(_DTYPES)}")
-    a = np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))
+    # astype keeps 0-d arrays 0-d (np.ascontiguousarray would make them (1,)).
+    a = a.astype(a.dtype.newbyteorder("<"), order="C", copy=False)
     return {
         "dtype": a.dtype.name,
         "shape": list(a.shape),

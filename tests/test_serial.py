@@ -27,6 +27,13 @@ def test_nan_and_empty_survive() -> None:
     assert array_from_record(array_to_record(np.zeros((0, 3)))).shape == (0, 3)
 
 
+def test_zero_dimensional_arrays_keep_their_shape() -> None:
+    for value in (np.float64(1.5), np.array(True), np.array(7, dtype=np.int64)):
+        back = array_from_record(array_to_record(value))
+        assert back.shape == ()
+        assert back.tobytes() == np.asarray(value).tobytes()
+
+
 def test_unsupported_dtype_is_named() -> None:
     with pytest.raises(RecordingError, match="complex128"):
         array_to_record(np.zeros(2, dtype=complex))
