@@ -22,20 +22,10 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import least_squares
 
-from handbridge.hand import TIP_INDICES, HandModel
+from handbridge.hand import TIP_INDICES, HandModel, random_rigid_transforms
 from handbridge.hand.ik import finger_tips
 
 TIPS = list(TIP_INDICES)
-
-
-def random_rigid(rng: np.random.Generator, n: int) -> np.ndarray:
-    q, r = np.linalg.qr(rng.normal(size=(n, 3, 3)))
-    q = q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
-    q[np.linalg.det(q) < 0, :, 0] *= -1.0
-    out = np.tile(np.eye(4), (n, 1, 1))
-    out[:, :3, :3] = q
-    out[:, :3, 3] = rng.normal(scale=0.5, size=(n, 3))
-    return out
 
 
 CPU_TIMES: dict[int, np.ndarray] = {}
@@ -93,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
 
     # Baseline first: numerical least squares, one hand at a time.
     model = HandModel.default(coupling=2.0 / 3.0)
-    wb = random_rigid(rng, args.baseline)
+    wb = random_rigid_transforms(rng, args.baseline)
     qb = model.random_angles(rng, args.baseline)
     tb = model.forward_batch(wb, qb)[:, TIPS]
     times, errs = [], []
@@ -108,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     for k, label in ((1.0, "K=1 quadratic"), (0.5, "K=1/2 cubic"), (2.0 / 3.0, "K=2/3 quintic"),
                      (0.6, "K=0.6 numeric")):  # fmt: skip
         m = HandModel.default(coupling=k)
-        w = random_rigid(rng, n)
+        w = random_rigid_transforms(rng, n)
         q = m.random_angles(rng, n)
         tips = m.forward_batch(w, q)[:, TIPS]
         res = m.inverse_batch(tips, w)
@@ -116,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         secs = timed(lambda m=m, t=tips, w=w: m.inverse_batch(t, w), args.repeats)
         rows.append((f"batch {n} hands, {label}", secs, n, err))
 
-    w = random_rigid(rng, n)
+    w = random_rigid_transforms(rng, n)
     q = model.random_angles(rng, n)
     kp = model.forward_batch(w, q)
     err = float(np.max(np.abs(model.inverse_keypoints_batch(kp).angles - q)))

@@ -7,10 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_hand_model import random_rigid
 
 from handbridge.cli import main
-from handbridge.hand import FINGERS, JOINT_NAMES, HandModel
+from handbridge.hand import FINGERS, JOINT_NAMES, HandModel, random_rigid_transforms
 
 
 def test_ik_json_summary_on_real_keypoints(
@@ -42,7 +41,7 @@ def test_ik_recovers_synthetic_angles_and_skips_bad_frames(
 ) -> None:
     model = HandModel.default(side="left", hand_length=0.2, coupling=0.5)
     q = model.random_angles(rng, 40)
-    kp = model.forward_batch(random_rigid(rng, 40), q)
+    kp = model.forward_batch(random_rigid_transforms(rng, 40), q)
     kp[7, 3] = np.nan  # a frame without a hand
     src = tmp_path / "kp.npy"
     np.save(src, kp)

@@ -5,10 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.optimize import brentq
-from test_hand_model import random_rigid
 
 from handbridge.errors import HandModelError
-from handbridge.hand import FINGERS, JOINT_NAMES, TIP_INDICES, HandModel, HandPose
+from handbridge.hand import (
+    FINGERS,
+    JOINT_NAMES,
+    TIP_INDICES,
+    HandModel,
+    HandPose,
+    random_rigid_transforms,
+)
 from handbridge.hand.ik import coupling_method, pip_from_reach, reach_rhs
 from handbridge.hand.joints import JOINT_INDEX
 
@@ -26,7 +32,7 @@ def test_fk_ik_fk_round_trip(
     model = HandModel.default(coupling=coupling)
     assert coupling_method(coupling) == method
     n = 10_000
-    wrist = random_rigid(rng, n)
+    wrist = random_rigid_transforms(rng, n)
     q = model.random_angles(rng, n)
     kp = model.forward_batch(wrist, q)
     res = model.inverse_batch(kp[:, TIPS], wrist)
@@ -54,7 +60,7 @@ def test_pip_from_reach_matches_brentq(coupling: float, rng: np.random.Generator
 @pytest.mark.parametrize("coupling", [1.0, 0.5, 2.0 / 3.0, 0.6])
 def test_single_hand_path_matches_batch(coupling: float, rng: np.random.Generator) -> None:
     model = HandModel.default(coupling=coupling)
-    wrist = random_rigid(rng, 300)
+    wrist = random_rigid_transforms(rng, 300)
     # Reachable tips, and points anywhere around the hand (mostly out of reach).
     tips = model.forward_batch(wrist, model.random_angles(rng, 300))[:, TIPS]
     tips[150:] = wrist[150:, None, :3, 3] + rng.uniform(-0.25, 0.25, size=(150, 5, 3))
@@ -122,7 +128,7 @@ def test_previous_solution_picks_the_root_sign(rng: np.random.Generator) -> None
 
 def test_inverse_keypoints_recovers_palm_and_angles(rng: np.random.Generator) -> None:
     model = HandModel.default()
-    wrist = random_rigid(rng, 200)
+    wrist = random_rigid_transforms(rng, 200)
     q = model.random_angles(rng, 200)
     kp = model.forward_batch(wrist, q)
     for finger_plane in (True, False):
@@ -136,7 +142,7 @@ def test_inverse_keypoints_recovers_palm_and_angles(rng: np.random.Generator) ->
 
 def test_left_hand_mirror_round_trip(rng: np.random.Generator) -> None:
     right, left = HandModel.default(), HandModel.default(side="left")
-    wrist = random_rigid(rng, 500)
+    wrist = random_rigid_transforms(rng, 500)
     q = left.random_angles(rng, 500)
     kp_left = left.forward_batch(wrist, q)
     res = left.inverse_keypoints_batch(kp_left)

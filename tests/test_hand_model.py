@@ -16,21 +16,11 @@ from handbridge.hand import (
     HandModelConfig,
     HandPose,
     load_hand_config,
+    random_rigid_transforms,
 )
 from handbridge.hand.joints import JOINT_INDEX
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-def random_rigid(rng: np.random.Generator, n: int) -> np.ndarray:
-    """(n, 4, 4) random rigid transforms (rotation from QR, translation ~0.5 m)."""
-    q, r = np.linalg.qr(rng.normal(size=(n, 3, 3)))
-    q = q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
-    q[np.linalg.det(q) < 0, :, 0] *= -1.0
-    out = np.tile(np.eye(4), (n, 1, 1))
-    out[:, :3, :3] = q
-    out[:, :3, 3] = rng.normal(scale=0.5, size=(n, 3))
-    return out
 
 
 def _with(model: HandModel, **angles: float) -> np.ndarray:
@@ -85,7 +75,7 @@ def test_keypoints_look_like_the_real_data(real_keypoints: np.ndarray) -> None:
 
 def test_forward_batch_matches_forward_and_bones_keep_length(rng: np.random.Generator) -> None:
     model = HandModel.default()
-    w = random_rigid(rng, 50)
+    w = random_rigid_transforms(rng, 50)
     q = model.random_angles(rng, 50)
     kp = model.forward_batch(w, q)
     for i in (0, 17, 49):
@@ -135,7 +125,7 @@ def test_scaled_scales_every_length(rng: np.random.Generator) -> None:
 
 def test_fit_scale_recovers_hand_length(rng: np.random.Generator) -> None:
     truth = HandModel.default(hand_length=0.205)
-    kp = truth.forward_batch(random_rigid(rng, 30), truth.random_angles(rng, 30))
+    kp = truth.forward_batch(random_rigid_transforms(rng, 30), truth.random_angles(rng, 30))
     fitted = HandModel.default(hand_length=0.16).fit(kp, "scale")
     assert fitted.hand_length == pytest.approx(0.205, rel=1e-12)
 
@@ -146,7 +136,7 @@ def test_fit_segments_recovers_geometry(rng: np.random.Generator) -> None:
     bases[1, 0] = 0.0  # the index MCP spans the frame's y-z plane (hand frame definition)
     bases[2, :2] = 0.0  # the middle MCP on +z
     truth = HandModel.build(link_lengths=links, base_positions=bases)
-    kp = truth.forward_batch(random_rigid(rng, 25), truth.random_angles(rng, 25))
+    kp = truth.forward_batch(random_rigid_transforms(rng, 25), truth.random_angles(rng, 25))
     fitted = HandModel.default().fit(kp, "segments")
     assert np.allclose(fitted.link_lengths, links, atol=1e-12)
     assert np.allclose(fitted.right_base_positions, bases, atol=1e-12)

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-from test_hand_model import random_rigid
 
+from handbridge.hand import random_rigid_transforms
 from handbridge.hand.palm import fit_rigid_batch, polar_rotation
 
 
@@ -23,14 +23,14 @@ def _svd_reference(m: np.ndarray, o: np.ndarray) -> np.ndarray:
 
 def test_exact_points_give_the_transform(rng: np.random.Generator) -> None:
     m = rng.normal(scale=0.05, size=(6, 3))
-    truth = random_rigid(rng, 500)
+    truth = random_rigid_transforms(rng, 500)
     o = np.einsum("nij,mj->nmi", truth[:, :3, :3], m) + truth[:, None, :3, 3]
     assert np.allclose(fit_rigid_batch(m, o), truth, atol=1e-12)
 
 
 def test_noisy_and_mirrored_points_match_svd(rng: np.random.Generator) -> None:
     m = rng.normal(scale=0.05, size=(6, 3))
-    truth = random_rigid(rng, 300)
+    truth = random_rigid_transforms(rng, 300)
     o = np.einsum("nij,mj->nmi", truth[:, :3, :3], m) + truth[:, None, :3, 3]
     o = o + rng.normal(scale=0.01, size=o.shape)
     o[:50] *= [-1.0, 1.0, 1.0]  # mirror images: the polar factor is improper, SVD path
@@ -42,5 +42,5 @@ def test_noisy_and_mirrored_points_match_svd(rng: np.random.Generator) -> None:
 
 
 def test_polar_rotation_of_rotations_is_identity_map(rng: np.random.Generator) -> None:
-    r = random_rigid(rng, 100)[:, :3, :3]
+    r = random_rigid_transforms(rng, 100)[:, :3, :3]
     assert np.allclose(polar_rotation(r * 3.0), r, atol=1e-14)

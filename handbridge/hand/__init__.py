@@ -21,7 +21,7 @@ from handbridge.hand.joints import (
     Side,
 )
 from handbridge.hand.model import FIT_MODES, FitMode, HandModel, IKBatch, KeypointIK
-from handbridge.hand.pose import HandPose
+from handbridge.hand.pose import HandPose, random_rigid_transforms
 
 __all__ = [
     "BASE_INDICES",
@@ -48,5 +48,6 @@ __all__ = [
     "finger_tips",
     "load_hand_config",
     "pip_from_reach",
+    "random_rigid_transforms",
     "solve_fingers",
 ]

@@ -184,4 +184,24 @@ class HandPose:
             raise HandModelError(f"HandPose record lacks the key {exc.args[0]!r}") from None
 
 
-__all__ = ["RIGID_TOLERANCE", "HandPose", "check_rigid_transform"]
+def random_rigid_transforms(
+    rng: np.random.Generator, n: int, translation_std: float = 0.5
+) -> np.ndarray:
+    """(n, 4, 4) random rigid transforms: rotations uniform on SO(3), translations normal.
+
+    Args:
+        rng: the generator to draw from.
+        n: how many transforms.
+        translation_std: standard deviation of each translation component [m].
+    """
+    q, r = np.linalg.qr(rng.normal(size=(n, 3, 3)))
+    # Fix QR's sign freedom so the rotation is Haar-uniform, then make det = +1.
+    q = q * np.sign(np.diagonal(r, axis1=1, axis2=2))[:, None, :]
+    q[np.linalg.det(q) < 0, :, 0] *= -1.0
+    out = np.tile(np.eye(4), (n, 1, 1))
+    out[:, :3, :3] = q
+    out[:, :3, 3] = rng.normal(scale=translation_std, size=(n, 3))
+    return out
+
+
+__all__ = ["RIGID_TOLERANCE", "HandPose", "check_rigid_transform", "random_rigid_transforms"]
