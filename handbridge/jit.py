@@ -1,0 +1,31 @@
+"""Compiled per-frame kernels: one place that decides how handbridge uses numba.
+
+The hot loops that numpy cannot vectorise well (dynamic-time-warping recursions, the
+single-hand closed-form IK, per-pixel contour work) are written as plain Python functions
+over scalars and arrays and compiled with :func:`njit`. Compiled code is cached on disk
+next to the module (``cache=True``), so only the first process after an install pays the
+compile time; the kernels release the GIL so a caller's threads may overlap them.
+
+Setting the environment variable ``NUMBA_DISABLE_JIT=1`` runs every kernel as plain
+Python (slow, but useful in a debugger); results are the same.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def njit(func: F) -> F:
+    """Compile ``func`` in numba's nopython mode, cached on disk, GIL released.
+
+    Functions without a source file (defined in ``exec``'d code) are compiled uncached.
+    """
+    cache = not func.__code__.co_filename.startswith("<")
+        "<"
+    )
+    return cast(F, numba.njit(cache=cache, nogil=True)(func))
