@@ -26,6 +26,4 @@ def njit(func: F) -> F:
     Functions without a source file (defined in ``exec``'d code) are compiled uncached.
     """
     cache = not func.__code__.co_filename.startswith("<")
-        "<"
-    )
     return cast(F, numba.njit(cache=cache, nogil=True)(func))
