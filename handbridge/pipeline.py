@@ -108,7 +108,12 @@ class Sink(Protocol):
         ...
 
     def close(self) -> None:
-        """Finish (flush files, close sockets); idempotent."""
+        """Finish (flush files, close sockets); idempotent.
+
+        A sink may also have a ``stop_reason`` attribute: once it is a string (a viewer
+        window closed by the user, say), `Pipeline.run` ends after that frame and the
+        report's ``end_reason`` gives it.
+        """
         ...
 
 
@@ -360,6 +365,7 @@ class Pipeline:
         self._hand_frames = 0
         self._tracked_commands = 0
         self._frames = 0
+        self._stop_reason: str | None = None
 
     def _keypoints(self, pose: Any) -> np.ndarray:
         model = self.ik.model(pose.side) if hasattr(self.ik, "model") else None
@@ -448,6 +454,12 @@ class Pipeline:
                     break
                 arrival = time.perf_counter()
                 yield self.step(frame, arrival, arrival - t_wait)
+                self._stop_reason = next(
+                    (r for r in (getattr(k, "stop_reason", None) for k in self.sinks) if r),
+                    None,
+                )
+                if self._stop_reason is not None:
+                    break
         finally:
             self._wall = time.perf_counter() - self._start
             self.close()
@@ -486,7 +498,7 @@ class Pipeline:
             stages=stages,
             latency=self.times.summary("latency"),
             wall_time=getattr(self, "_wall", time.perf_counter() - getattr(self, "_start", 0.0)),
-            end_reason=getattr(self.source, "end_reason", None),
+            end_reason=self._stop_reason or getattr(self.source, "end_reason", None),
             source_stats=stats,
         )
 

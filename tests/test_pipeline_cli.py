@@ -206,3 +206,64 @@ def test_serve_and_sim_in_two_processes(capsys: pytest.CaptureFixture[str]) -> N
     assert stats["applied"] == 15 and stats["dropped"] == {}
     assert 0 <= stats["latency_p95_ms"] < 200
     assert json.loads(out.strip().splitlines()[-1])["sent"] >= 15
+
+
+class _FakeViewer:
+    """Stands in for `mujoco.viewer`'s passive handle: open for ``frames`` syncs."""
+
+    def __init__(self, model: object, data: object, frames: int):
+        self.model, self.data, self.frames = model, data, frames
+        self.times: list[float] = []
+        self.closed = False
+
+    def is_running(self) -> bool:
+        return len(self.times) < self.frames and not self.closed
+
+    def sync(self) -> None:
+        self.times.append(float(self.data.time))  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_teleop_viewer_follows_the_simulation_until_its_window_closes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import mujoco
+
+    import handbridge.io.viewer as viewer_module
+
+    opened: list[_FakeViewer] = []
+
+    def launch(model: object, data: object) -> _FakeViewer:
+        assert isinstance(model, mujoco.MjModel) and isinstance(data, mujoco.MjData)
+        opened.append(_FakeViewer(model, data, frames=12))
+        return opened[-1]
+
+    monkeypatch.setattr(viewer_module, "_launch_passive", launch)
+    cap = tmp_path / "t.mcap"
+    code = main(["teleop", "--fake-camera", "--viewer", "on", "--record", str(cap), "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    (view,) = opened
+    # one sync per frame while the window was open, each after the simulation stepped
+    assert len(view.times) == 12 and np.all(np.diff(view.times) > 0)
+    assert view.closed
+    assert "source ended: the viewer window was closed" in text
+    # the frame that saw the closed window was still recorded; nothing is lost
+    assert CaptureReader(cap).summary.counts["/robot/command"] == 13
+
+
+def test_teleop_viewer_that_cannot_open_says_how_to_run_without(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import handbridge.io.viewer as viewer_module
+
+    def launch(model: object, data: object) -> None:
+        raise RuntimeError("could not initialize GLFW")
+
+    monkeypatch.setattr(viewer_module, "_launch_passive", launch)
+    assert main(["teleop", "--fake-camera", "--viewer", "on", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "cannot open the MuJoCo viewer (could not initialize GLFW)" in err
+    assert "--viewer off" in err

@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Iterator
@@ -486,26 +485,6 @@ def _robot_render(loop: Any) -> Any:
     return RenderThread(loop.simulation.render, loop.simulation.close)
 
 
-def _has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-class _ViewerSink:
-    """Keeps a passive `mujoco.viewer` in step with the simulation."""
-
-    def __init__(self, simulation: Any):
-        import mujoco.viewer
-
-        self.viewer = mujoco.viewer.launch_passive(simulation.model, simulation.data)
-
-    def consume(self, result: Any) -> None:
-        if self.viewer.is_running():
-            self.viewer.sync()
-
-    def close(self) -> None:
-        self.viewer.close()
-
-
 def _run_loop(args: argparse.Namespace, loop: Any, source: Any, sinks: list[Any], desc: str) -> Any:
     pipe = loop.pipeline(source, sinks)
     total = args.frames or (len(source) if hasattr(source, "__len__") else None)
@@ -535,6 +514,7 @@ def _teleop(args: argparse.Namespace) -> int:
     _local_models()
     from handbridge.io.recorder import CaptureWriter
     from handbridge.io.video import DemoComposer, VideoSink
+    from handbridge.io.viewer import ViewerSink, has_display
     from handbridge.pipeline import CaptureSink, build_loop
 
     _check_frames(args.frames)
@@ -547,10 +527,10 @@ def _teleop(args: argparse.Namespace) -> int:
         source.close()
         raise
     sinks: list[Any] = []
-    viewer = args.viewer == "on" or (args.viewer == "auto" and _has_display())
+    viewer = args.viewer == "on" or (args.viewer == "auto" and has_display())
     try:
         if viewer:
-            sinks.append(_ViewerSink(loop.simulation))
+            sinks.append(ViewerSink(loop.simulation))
         else:
             video = args.video or Path("teleop.mp4")
             composer = DemoComposer(loop.rig, loop.ik, (480, 360), _robot_render(loop))
