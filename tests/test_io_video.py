@@ -82,3 +82,52 @@ def test_bad_sizes_and_paths(tmp_path: Path) -> None:
     with pytest.raises(RecordingError, match="does not exist"):
         VideoSink(tmp_path / "no" / "v.mp4", composer)
     assert count_video_frames(tmp_path / "missing.mp4") == 0
+
+
+def test_threaded_sink_keeps_each_frames_robot_panel_in_order(tmp_path: Path) -> None:
+    """The robot panel is taken at consume time (that frame's simulation state), even
+    though composing and encoding happen later in the writer thread."""
+    state = {"level": 0}
+
+    def robot(w: int, h: int) -> np.ndarray:
+        return np.full((h, w, 3), state["level"], np.uint8)
+
+    composer = DemoComposer(default_rig(), HandIK(HandModel.default()), (160, 120), robot)
+    out = tmp_path / "order.mp4"
+    sink = VideoSink(out, composer, fps=15, queue_size=2)
+    levels = [30 * i for i in range(8)]
+    for i, level in enumerate(levels):
+        state["level"] = level  # the "simulation" moves on right after each frame
+        sink.consume(_result(i, True))
+    sink.close()
+    assert sink.frames == len(levels)
+    import cv2
+
+    capture = cv2.VideoCapture(str(out))
+    seen = []
+    while True:
+        ok, image = capture.read()
+        if not ok:
+            break
+        seen.append(float(image[130:230, 170:310].mean()))  # inside the robot panel
+    capture.release()
+    # lossy mp4v and the panel's label shift the grey levels a little; the order stays
+    assert len(seen) == len(levels) and np.all(np.diff(seen) > 15), seen
+
+
+def test_a_failing_writer_is_reported_not_lost(tmp_path: Path) -> None:
+    composer = DemoComposer(default_rig(), HandIK(HandModel.default()), (160, 120))
+
+    def broken(result: object, robot_rgb: object = None) -> np.ndarray:
+        raise ValueError("no ink")
+
+    composer.compose = broken  # type: ignore[method-assign]
+    sink = VideoSink(tmp_path / "x.mp4", composer)
+    sink.consume(_result(0, True))
+    with pytest.raises(RecordingError, match=r"writing the video .* failed: no ink"):
+        for i in range(1, 20):  # raised by a later consume, or at the latest by close
+            sink.consume(_result(i, True))
+        sink.close()
+    sink.close()
+    with pytest.raises(ConfigError, match="queue_size must be >= 1"):
+        VideoSink(tmp_path / "y.mp4", composer, queue_size=0)

@@ -16,6 +16,8 @@ the end that the file reads back with the number of frames written.
 from __future__ import annotations
 
 import logging
+import queue
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -242,8 +244,22 @@ class DemoComposer:
 
     # -- the frame
 
-    def compose(self, result: Any) -> np.ndarray:
-        """The (H, W, 3) uint8 BGR video frame of one `FrameResult`."""
+    def robot_image(self) -> np.ndarray | None:
+        """The robot panel as it is now, (H, W, 3) uint8 RGB, or None without a renderer.
+
+        It shows the simulation's current state, so call it before the simulation steps
+        on (`VideoSink` does so on the frame thread, then composes in its writer thread).
+        """
+        if self.robot_render is None:
+            return None
+        return self.robot_render(*self.panel)
+
+    def compose(self, result: Any, robot_rgb: np.ndarray | None = None) -> np.ndarray:
+        """The (H, W, 3) uint8 BGR video frame of one `FrameResult`.
+
+        ``robot_rgb`` is the robot panel taken by `robot_image` at that frame; None
+        renders it now (or leaves it blank without a renderer).
+        """
         import cv2
 
         frame, obs, pose = result.frame, result.observation, result.pose
@@ -264,8 +280,8 @@ class DemoComposer:
         self._label(left, f"left  #{result.index}  {result.safety}")
         self._label(right, f"right  latency {result.latency * 1e3:.1f} ms")
         skeleton = self._skeleton_panel(recovered, truth)
-        if self.robot_render is not None:
-            rgb = self.robot_render(*self.panel)
+        rgb = robot_rgb if robot_rgb is not None else self.robot_image()
+        if rgb is not None:
             robot = np.ascontiguousarray(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         else:
             robot = np.zeros((self.panel[1], self.panel[0], 3), np.uint8)
@@ -282,18 +298,38 @@ class DemoComposer:
 class VideoSink:
     """Writes composed frames of every result to an MP4 file (``mp4v``).
 
+    The robot panel is rendered on the frame thread (it must show that frame's
+    simulation state); drawing the overlays and encoding run in a writer thread of
+    their own, behind a bounded queue (``queue_size`` frames: memory stays flat, and a
+    writer that falls behind slows the loop instead of piling up frames). OpenCV
+    releases the GIL while it draws and encodes, so on two cores the video costs the
+    loop little more than the robot render. An error in the writer thread is raised by
+    the next `consume` or by `close`.
+
     Args:
         path: the ``.mp4`` to write (replaced if it exists).
         composer: makes each frame (`DemoComposer`).
         fps: frame rate of the file [Hz].
+        threaded: False composes and writes on the caller's thread.
+        queue_size: frames waiting for the writer thread at most.
 
     Raises:
         RecordingError: the folder does not exist or OpenCV cannot open the writer.
     """
 
-    def __init__(self, path: str | Path, composer: DemoComposer, fps: float = 15.0):
+    def __init__(
+        self,
+        path: str | Path,
+        composer: DemoComposer,
+        fps: float = 15.0,
+        *,
+        threaded: bool = True,
+        queue_size: int = 4,
+    ):
         import cv2
 
+        if queue_size < 1:
+            raise ConfigError(f"queue_size must be >= 1, got {queue_size!r}")
         self.path = Path(path)
         if not self.path.parent.is_dir():
             raise RecordingError(f"folder {str(self.path.parent)!r} for the video does not exist")
@@ -304,17 +340,57 @@ class VideoSink:
         if not self._writer.isOpened():
             raise RecordingError(f"OpenCV cannot write an mp4v video to {str(self.path)!r}")
         self.frames = 0
+        self._error: BaseException | None = None
+        self._queue: queue.Queue[tuple[Any, np.ndarray | None] | None] | None = None
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._queue = queue.Queue(maxsize=queue_size)
+            self._thread = threading.Thread(target=self._work, name="video-writer", daemon=True)
+            self._thread.start()
 
-    def consume(self, result: Any) -> None:
-        image = self.composer.compose(result)
-        self._writer.write(image)
+    def _write(self, result: Any, robot: np.ndarray | None) -> None:
+        self._writer.write(self.composer.compose(result, robot))
         self.frames += 1
 
+    def _work(self) -> None:
+        assert self._queue is not None
+        while (item := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._write(*item)
+                except BaseException as exc:  # kept, raised on the frame thread
+                    self._error = exc
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise RecordingError(f"writing the video {str(self.path)!r} failed: {error}") from error
+
+    def consume(self, result: Any) -> None:
+        """Render this frame's robot panel now; compose and encode it (in the writer)."""
+        self._raise()
+        if self._writer is None:
+            raise RecordingError(f"the video {str(self.path)!r} is closed")
+        robot = self.composer.robot_image()
+        if self._queue is None:
+            self._write(result, robot)
+        else:
+            self._queue.put((result, robot))
+
     def close(self) -> None:
-        if self._writer is not None:
+        """Write the frames still queued, close the file and the composer; idempotent."""
+        if self._writer is None:
+            return
+        try:
+            if self._thread is not None and self._queue is not None:
+                self._queue.put(None)
+                self._thread.join()
+                self._thread = None
+        finally:
             self._writer.release()
             self._writer = None
             self.composer.close()
+        self._raise()
 
 
 def count_video_frames(path: str | Path) -> int:
