@@ -21,15 +21,16 @@ its closest right point under the final transform.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from handbridge.errors import ConfigError, VisionError
+from handbridge.jit import njit
 
 Method = Literal["dtw", "icp"]
 METHODS: tuple[str, ...] = ("dtw", "icp")
@@ -113,13 +114,6 @@ def signed_distances(lines: np.ndarray, right: np.ndarray) -> np.ndarray:
     return lines[:, :2] @ right.T + lines[:, 2:3]
 
 
-def _tangents(p: np.ndarray) -> np.ndarray:
-    n = len(p)
-    i = np.arange(n)
-    t = p[(i + 2) % n] - p[(i - 2) % n]
-    return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
-
-
 def _extreme_start(left: np.ndarray, right: np.ndarray, lines: np.ndarray) -> tuple[int, int]:
     """Fallback start: the two contours' extreme points across the epipolar lines.
 
@@ -144,35 +138,192 @@ def select_start(
     epipolar line crosses the right contour exactly twice with crossings at least a
     ``min_separation`` px apart, and picks the one whose two crossings differ most in
     tangent direction relative to the left tangent; j is the crossing whose tangent
-    agrees with the left tangent.
+    agrees with the left tangent (of the two samples around it, the closer to the line).
+
+    Args:
+        left: (N, 2) [px] left contour; right: (M, 2) [px] right contour.
+        lines: (N, 3) right epipolar lines of the left points (a^2 + b^2 = 1).
+        candidates: left points tried.
+        min_separation: [px] least distance between the two crossings.
     """
-    n, m = len(left), len(right)
-    rows = np.unique(np.linspace(0, n - 1, min(candidates, n)).astype(int))
-    d = signed_distances(lines[rows], right)  # (C, M)
-    s = d >= 0
-    change = s != np.roll(s, -1, axis=1)  # crossing between j and j+1
-    count = change.sum(axis=1)
-    ok = count == 2
-    if not ok.any():
-        return _extreme_start(left, right, lines)
-    rows, d, change = rows[ok], d[ok], change[ok]
-    # the two crossing positions per row (first and last True)
-    j1 = np.argmax(change, axis=1)
-    j2 = m - 1 - np.argmax(change[:, ::-1], axis=1)
-    far = np.linalg.norm(right[j1] - right[j2], axis=1) >= min_separation
-    if not far.any():
-        return _extreme_start(left, right, lines)
-    rows, j1, j2, d = rows[far], j1[far], j2[far], d[far]
-    tl = _tangents(left)[rows]
-    tr = _tangents(right)
-    c1 = np.einsum("kd,kd->k", tl, tr[j1])
-    c2 = np.einsum("kd,kd->k", tl, tr[j2])
-    best = int(np.argmax(np.abs(c1 - c2)))
-    i = int(rows[best])
-    j = int(j1[best] if c1[best] > c2[best] else j2[best])
-    # the crossing lies between j and j+1: take the closer of the two
-    dj = d[best, [j, (j + 1) % m]]
-    return i, (j if abs(dj[0]) <= abs(dj[1]) else (j + 1) % m)
+    lp = np.ascontiguousarray(left, dtype=np.float64)
+    rp = np.ascontiguousarray(right, dtype=np.float64)
+    ln = np.ascontiguousarray(lines, dtype=np.float64)
+    i, j, found = _start_kernel(lp, rp, ln, _candidate_rows(len(lp), candidates), min_separation)
+    if not found:
+        return _extreme_start(lp, rp, ln)
+    return int(i), int(j)
+
+
+@functools.lru_cache(maxsize=16)
+def _candidate_rows(n: int, candidates: int) -> np.ndarray:
+    """(C,) left indices spread evenly along an N-point contour (read-only, cached)."""
+    rows = np.unique(np.linspace(0, n - 1, min(candidates, n)).astype(np.int64))
+    rows.setflags(write=False)
+    return rows
+
+
+@njit
+def _band_cost(
+    lines: np.ndarray, right: np.ndarray, i0: int, j0: int, half: int, cap: float
+) -> np.ndarray:
+    """(N, 2 half + 1) skewed DTW band of epipolar distances, rotated to the start pair.
+
+    Cell (i, k) is left point (i0 + i) mod N against right point (j0 + i + k - half)
+    mod N: ``|a u + b v + c|`` clipped at ``cap`` [px]. Cells whose column falls off the
+    matrix corners (the upper-left and lower-right triangles) hold ``_BIG``.
+    """
+    n = len(right)
+    w = 2 * half + 1
+    cost = np.empty((n, w))
+    for i in range(n):
+        li = (i + i0) % n
+        a, b, c = lines[li, 0], lines[li, 1], lines[li, 2]
+        j = (j0 + i - half) % n  # column k = 0; then one step per k, wrapped
+        for k in range(w):
+            v = abs(a * right[j, 0] + b * right[j, 1] + c)
+            cost[i, k] = v if v < cap else cap
+            j = j + 1 if j + 1 < n else 0
+    for i in range(half):
+        for k in range(half - i):
+            cost[i, k] = _BIG
+    for ii in range(half):
+        for kk in range(max(half - 1 - ii, 0), half):
+            cost[n - half + ii, half + 1 + kk] = _BIG
+    return cost
+
+
+@njit
+def _middle_points_kernel(rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one pairs from a non-decreasing path (see `middle_points`)."""
+    p = len(rows)
+    r = np.empty(p, np.int64)
+    c = np.empty(p, np.int64)
+    m = 0
+    start = 0
+    for q in range(1, p + 1):  # each run of equal rows -> the middle of its columns
+        if q == p or rows[q] != rows[start]:
+            r[m] = rows[start]
+            c[m] = cols[(start + q - 1) // 2]
+            m += 1
+            start = q
+    out_r = np.empty(m, np.int64)
+    out_c = np.empty(m, np.int64)
+    k = 0
+    start = 0
+    for q in range(1, m + 1):  # each run of rows sharing a column -> its middle row
+        if q == m or c[q] != c[start]:
+            mid = (start + q - 1) // 2
+            out_r[k] = r[mid]
+            out_c[k] = c[mid]
+            k += 1
+            start = q
+    return out_r[:k], out_c[:k]
+
+
+@njit
+def _sign(x: float) -> float:
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+@njit
+def _refine_kernel(
+    lines: np.ndarray, right: np.ndarray, j: np.ndarray, reach: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Right samples moved onto their epipolar lines (see `refine_on_epipolar`)."""
+    m = len(right)
+    k_count = len(j)
+    out = np.empty((k_count, 2))
+    res = np.empty(k_count)
+    nseg = 2 * reach
+    for q in range(k_count):
+        a, b, c = lines[q, 0], lines[q, 1], lines[q, 2]
+        best_seg = -1
+        best_rank = np.inf
+        for s in range(nseg):
+            p0 = (j[q] - reach + s) % m
+            p1 = (j[q] - reach + s + 1) % m
+            d0 = (right[p0, 0] * a + right[p0, 1] * b) + c
+            d1 = (right[p1, 0] * a + right[p1, 1] * b) + c
+            if d0 == 0 or _sign(d0) != _sign(d1):
+                rank = abs(s - (reach - 0.5))
+                if rank < best_rank:
+                    best_rank = rank
+                    best_seg = s
+        if best_seg < 0:
+            p0 = j[q] % m
+            x, y = right[p0, 0], right[p0, 1]
+        else:
+            p0 = (j[q] - reach + best_seg) % m
+            p1 = (j[q] - reach + best_seg + 1) % m
+            d0 = (right[p0, 0] * a + right[p0, 1] * b) + c
+            d1 = (right[p1, 0] * a + right[p1, 1] * b) + c
+            den = d0 - d1
+            t = d0 / (den if den != 0 else 1.0)
+            t = min(max(t, 0.0), 1.0)
+            x = right[p0, 0] + t * (right[p1, 0] - right[p0, 0])
+            y = right[p0, 1] + t * (right[p1, 1] - right[p0, 1])
+        out[q, 0], out[q, 1] = x, y
+        res[q] = abs((x * a + y * b) + c)
+    return out, res
+
+
+@njit
+def _start_kernel(
+    left: np.ndarray, right: np.ndarray, lines: np.ndarray, rows: np.ndarray, min_sep: float
+) -> tuple[int, int, int]:
+    """The thesis start pair (see `select_start`): (i, j, found); found 0 = no line
+    qualified (the caller falls back to the extreme points)."""
+    m = len(right)
+    n = len(left)
+    d = np.empty(m)
+    best = -1.0
+    bi, bj = -1, -1
+    for r in rows:
+        a, b, c = lines[r, 0], lines[r, 1], lines[r, 2]
+        for j in range(m):
+            d[j] = (a * right[j, 0] + b * right[j, 1]) + c
+        count = 0
+        j1, j2 = -1, -1
+        above = d[0] >= 0
+        for j in range(m):
+            nxt = d[j + 1] >= 0 if j + 1 < m else d[0] >= 0
+            if above != nxt:  # crossing between j and j+1
+                count += 1
+                if j1 < 0:
+                    j1 = j
+                j2 = j
+            above = nxt
+        if count != 2:
+            continue
+        dx = right[j1, 0] - right[j2, 0]
+        dy = right[j1, 1] - right[j2, 1]
+        if not np.sqrt(dx * dx + dy * dy) >= min_sep:
+            continue
+        tl = _tangent(left, r, n)
+        t1 = _tangent(right, j1, m)
+        t2 = _tangent(right, j2, m)
+        c1 = tl[0] * t1[0] + tl[1] * t1[1]
+        c2 = tl[0] * t2[0] + tl[1] * t2[1]
+        score = abs(c1 - c2)
+        if bi < 0 or score > best:
+            best = score
+            bi = r
+            jj = j1 if c1 > c2 else j2
+            # the crossing lies between jj and jj+1: take the closer of the two
+            bj = jj if abs(d[jj]) <= abs(d[(jj + 1) % m]) else (jj + 1) % m
+    if bi < 0:
+        return 0, 0, 0
+    return bi, bj, 1
+
+
+@njit
+def _tangent(p: np.ndarray, i: int, n: int) -> tuple[float, float]:
+    """Unit central-difference tangent p[i+2] - p[i-2] of a closed polyline."""
+    tx = p[(i + 2) % n, 0] - p[(i - 2) % n, 0]
+    ty = p[(i + 2) % n, 1] - p[(i - 2) % n, 1]
+    nrm = max(np.sqrt(tx * tx + ty * ty), 1e-12)
+    return tx / nrm, ty / nrm
 
 
 _BIG = 1.0e6  # cost of a band cell outside the matrix (finite, so sums stay exact)
@@ -186,85 +337,100 @@ def dtw_band(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k + 1 of the previous row and the horizontal one from k - 1 of the same row. Cells
     with j outside 0..N-1 must hold a large cost (see ``_BIG``).
 
-    The accumulated cost is computed from both ends at once (the reversed problem is
-    the same DTW on ``cost[::-1, ::-1]``), two rows per vectorised step, and the two
-    halves meet in the middle row at the cell where forward plus backward cost is least;
-    this halves the number of Python-level steps.
+    The accumulated cost is computed from both ends (the reversed problem is the same
+    DTW on ``cost[::-1, ::-1]``) and the two halves meet in the middle row at the cell
+    where forward plus backward cost is least. Compiled (`_dtw_band_kernel`).
 
     Args:
         cost: (N, W) node costs, W odd.
     Returns:
         path rows i and columns j (P,), both non-decreasing, (0, 0) to (N-1, N-1).
+    Raises:
+        VisionError: when the cost matrix is corrupt (the backtrack leaves the band).
     """
-    n, w = cost.shape
-    h = (w - 1) // 2
-    if n < 4:
-        acc = _accumulate(cost[:, None, :])[:, 0, :]
-        return _path(_backtrack(acc, h, h), h)
-    mid = n // 2
-    nb = n - mid  # backward rows: original rows n-1 .. mid
-    rows = max(mid + 1, nb)
-    both = np.stack([cost[:rows], cost[::-1, ::-1][:rows]], axis=1)  # (rows, 2, W)
-    acc = _accumulate(both)
-    fwd, bwd = acc[: mid + 1, 0, :], acc[:nb, 1, :]
-    meet = fwd[mid, :w] + bwd[nb - 1, :w][::-1] - cost[mid]
-    k = int(np.argmin(meet))
-    r1, k1 = _backtrack(fwd, h, k)
-    r2, k2 = _backtrack(bwd, h, 2 * h - k)
-    # map the backward half back: i = n-1-i', k = 2h-k'; it runs (mid, k) -> (n-1, h)
-    r2 = (n - 1 - r2)[::-1]
-    k2 = (2 * h - k2)[::-1]
-    rr = np.concatenate([r1, r2[1:]])
-    kk = np.concatenate([k1, k2[1:]])
-    return rr, rr + kk - h
+    c = np.ascontiguousarray(cost, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] % 2 != 1 or len(c) == 0:
+        raise VisionError(f"DTW band cost must be (N, W) with N >= 1 and W odd, got {c.shape}")
+    rows, cols, status = _dtw_band_kernel(c)
+    _check_status(status)
+    return rows, cols
 
 
-def _accumulate(cost: np.ndarray) -> np.ndarray:
-    """Accumulated DTW cost of B stacked skewed bands (R, B, W) -> (R, B, W + 1)."""
-    n, nb, w = cost.shape
-    h = (w - 1) // 2
-    s = np.cumsum(cost, axis=2)  # running sums per row
-    s_prev = s - cost  # S[k-1]
-    acc = np.full((n, nb, w + 1), np.inf)  # column w stays +inf (no vertical step there)
-    acc[0, :, h:w] = np.cumsum(cost[0, :, h:], axis=1)  # first row: horizontal from (0, 0)
-    acc[0, :, :h] = _BIG * n
-    tmp = np.empty((nb, w))
-    minimum, subtract, add, cummin = np.minimum, np.subtract, np.add, np.minimum.accumulate
-    diag_v, up_v = acc[:-1, :, :w], acc[:-1, :, 1:]
-    for d, u, q, ss, o in zip(diag_v, up_v, s_prev[1:], s[1:], acc[1:, :, :w], strict=True):
-        minimum(d, u, out=tmp)
-        subtract(tmp, q, out=tmp)
-        cummin(tmp, axis=1, out=tmp)
-        add(tmp, ss, out=o)
-    return acc
+def _check_status(status: int) -> None:
+    if status == 1:
+        raise VisionError("DTW backtrack reached row 0 left of the start (corrupt costs)")
+    if status == 2:
+        raise VisionError("DTW backtrack left the band (corrupt cost matrix)")
 
 
-def _path(rk: tuple[np.ndarray, np.ndarray], h: int) -> tuple[np.ndarray, np.ndarray]:
-    r, k = rk
-    return r, r + k - h
+@njit
+def _accumulate_band(cost: np.ndarray, rows: int, fill: float, acc: np.ndarray) -> None:
+    """Accumulated DTW cost of the first ``rows`` rows of a skewed band, in place.
 
+    ``acc`` (>= rows, W + 1): column W stays +inf (no vertical step there); the cells of
+    row 0 left of the start hold ``fill``. Row by row with S the running sum of the
+    row's costs, D[i, k] = S[k] + min_{q <= k} (min(D[i-1, q], D[i-1, q+1]) - S[q-1]),
+    evaluated in exactly the order of the former vectorised numpy recurrence (running
+    sum, then ``S - cost``, minimum, running minimum, add), so the sums are bit-equal.
 
-def _backtrack(acc: np.ndarray, h: int, k_end: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rows and band columns of the best path from (0, h) to (last row, k_end).
-
-    Pointers are found vectorised; only the walk itself is a loop (P steps).
+    Args:
+        cost: (N, W) skewed band costs, W odd.
+        rows: rows to accumulate (<= N).
+        fill: accumulated cost of the unreachable first-row cells.
+        acc: (>= rows, W + 1) output.
     """
-    n, w1 = acc.shape
-    w = w1 - 1
-    inf_row = np.full((1, w1), np.inf)
-    prev = np.vstack([inf_row, acc[:-1]])
-    left = np.hstack([np.full((n, 1), np.inf), acc[:, : w - 1]])
-    # 0: diagonal, 1: vertical, 2: horizontal (ties prefer the diagonal step)
-    diag, up = prev[:, :w], prev[:, 1:]
-    best = np.minimum(diag, up)
-    code_a = (up < diag).astype(np.uint8)
-    code_a[left < best] = 2
-    code = code_a.tobytes()
-    i, k = n - 1, k_end
-    rows = [i]
-    ks = [k]
+    w = cost.shape[1]
+    h = (w - 1) // 2
+    s = np.empty(w)
+    for k in range(w + 1):
+        acc[0, k] = np.inf
+    for k in range(h):
+        acc[0, k] = fill
+    run = 0.0
+    for k in range(h, w):
+        run = cost[0, k] if k == h else run + cost[0, k]
+        acc[0, k] = run
+    for i in range(1, rows):
+        run = 0.0
+        for k in range(w):
+            run = cost[i, k] if k == 0 else run + cost[i, k]
+            s[k] = run
+        low = np.inf
+        for k in range(w):
+            a = acc[i - 1, k]
+            b = acc[i - 1, k + 1]
+            v = (a if a <= b else b) - (s[k] - cost[i, k])
+            if k == 0 or v < low:
+                low = v
+            acc[i, k] = low + s[k]
+        acc[i, w] = np.inf
+
+
+@njit
+def _walk_back(
+    acc: np.ndarray, last: int, h: int, k_end: int, out_r: np.ndarray, out_k: np.ndarray
+) -> int:
+    """Best path from (last, k_end) back to (0, h) through ``acc`` (skewed band).
+
+    Writes rows and band columns from the end to the start into ``out_r`` / ``out_k``;
+    returns the number of cells, or -1 (row 0 left of the start) / -2 (left the band)
+    for corrupt costs. Ties prefer the diagonal step, then the vertical one.
+    """
+    w = acc.shape[1] - 1
+    i, k = last, k_end
+    out_r[0], out_k[0] = i, k
+    p = 1
     while i > 0 or k != h:
-        c = code[i * w + k] if i > 0 else (2 if k > h else 3)
+        if i > 0:
+            diag = acc[i - 1, k]
+            up = acc[i - 1, k + 1]
+            left = acc[i, k - 1] if k > 0 else np.inf
+            best = diag if diag <= up else up
+            c = 1 if up < diag else 0
+            if left < best:
+                c = 2
+        else:
+            c = 2 if k > h else 3
         if c == 0:
             i -= 1
         elif c == 1:
@@ -273,32 +439,84 @@ def _backtrack(acc: np.ndarray, h: int, k_end: int) -> tuple[np.ndarray, np.ndar
         elif c == 2:
             k -= 1
         else:
-            raise VisionError("DTW backtrack reached row 0 left of the start (corrupt costs)")
-        if k < 0 or k >= w:
-            raise VisionError("DTW backtrack left the band (corrupt cost matrix)")
-        rows.append(i)
-        ks.append(k)
-    return np.asarray(rows[::-1]), np.asarray(ks[::-1])
+            return -1
+        if k < 0 or k >= w or p >= len(out_r):
+            return -2
+        out_r[p], out_k[p] = i, k
+        p += 1
+    return p
+
+
+@njit
+def _dtw_band_kernel(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Two-sided banded DTW (see `dtw_band`): (rows, cols, status 0 / 1 / 2)."""
+    n, w = cost.shape
+    h = (w - 1) // 2
+    cap = 2 * n + w + 2  # a path has at most 2N - 1 cells; margin for corrupt costs
+    buf_r = np.empty(cap, np.int64)
+    buf_k = np.empty(cap, np.int64)
+    empty = np.zeros(0, np.int64)
+    if n < 4:
+        acc = np.empty((n, w + 1))
+        _accumulate_band(cost, n, _BIG * n, acc)
+        p = _walk_back(acc, n - 1, h, h, buf_r, buf_k)
+        if p < 0:
+            return empty, empty, -p
+        rr = buf_r[:p][::-1].copy()
+        return rr, rr + buf_k[:p][::-1] - h, 0
+    mid = n // 2
+    nb = n - mid  # backward rows: original rows n-1 .. mid
+    fill = _BIG * max(mid + 1, nb)
+    rev = cost[::-1, ::-1].copy()
+    fwd = np.empty((mid + 1, w + 1))
+    bwd = np.empty((nb, w + 1))
+    _accumulate_band(cost, mid + 1, fill, fwd)
+    _accumulate_band(rev, nb, fill, bwd)
+    k = 0
+    low = np.inf
+    for q in range(w):
+        v = fwd[mid, q] + bwd[nb - 1, w - 1 - q] - cost[mid, q]
+        if q == 0 or v < low:
+            low = v
+            k = q
+    p1 = _walk_back(fwd, mid, h, k, buf_r, buf_k)
+    if p1 < 0:
+        return empty, empty, -p1
+    r1 = buf_r[:p1][::-1].copy()
+    k1 = buf_k[:p1][::-1].copy()
+    p2 = _walk_back(bwd, nb - 1, h, 2 * h - k, buf_r, buf_k)
+    if p2 < 0:
+        return empty, empty, -p2
+    # the backward half runs (n-1, h) .. (mid, k) in reversed coordinates: map it back
+    total = p1 + p2 - 1
+    rows = np.empty(total, np.int64)
+    cols = np.empty(total, np.int64)
+    for q in range(p1):
+        rows[q] = r1[q]
+        cols[q] = r1[q] + k1[q] - h
+    for q in range(1, p2):
+        i = n - 1 - buf_r[q]
+        rows[p1 - 1 + q] = i
+        cols[p1 - 1 + q] = i + (2 * h - buf_k[q]) - h
+    return rows, cols, 0
 
 
 def middle_points(rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One-to-one pairs from a warping path: a point matched to several gets the middle.
+
+    Each run of path cells sharing a row keeps the middle of its columns; then each run
+    sharing a column keeps its middle row.
 
     Args:
         rows, cols: (P,) non-decreasing path.
     Returns:
         (K,) left rows and right columns, strictly increasing.
     """
-    # each row -> middle of its run of columns
-    starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
-    ends = np.r_[starts[1:], len(rows)] - 1
-    r = rows[starts]
-    c = cols[(starts + ends) // 2]
-    # each column (run of rows sharing it) -> middle row
-    starts = np.flatnonzero(np.r_[True, c[1:] != c[:-1]])
-    ends = np.r_[starts[1:], len(c)] - 1
-    mid = (starts + ends) // 2
-    return r[mid], c[mid]
+    r = np.ascontiguousarray(rows, dtype=np.int64)
+    c = np.ascontiguousarray(cols, dtype=np.int64)
+    if r.shape != c.shape or r.ndim != 1:
+        raise VisionError(f"path rows {r.shape} and cols {c.shape} must be equal 1-D arrays")
+    return _middle_points_kernel(r, c)
 
 
 def refine_on_epipolar(
@@ -309,32 +527,20 @@ def refine_on_epipolar(
     For pair k with line ``lines[k]`` and right sample ``j[k]``, the polyline segments
     within ``reach`` samples of j are searched for a sign change of the signed distance;
     the crossing nearest to j is interpolated linearly. Without a crossing the sample
-    itself is kept.
+    itself is kept. Compiled (`_refine_kernel`).
 
+    Args:
+        lines: (K, 3) right-image lines (a^2 + b^2 = 1); right: (M, 2) [px] contour;
+        j: (K,) sample index matched to each line; reach: [samples] searched each side.
     Returns:
         (K, 2) [px] refined right points and (K,) [px] their epipolar distances.
     """
-    m = len(right)
-    offs = np.arange(-reach, reach + 1)
-    idx = (j[:, None] + offs[None, :]) % m  # (K, 2r+1)
-    pts = right[idx]  # (K, 2r+1, 2)
-    d = np.einsum("kpd,kd->kp", pts, lines[:, :2]) + lines[:, 2:3]
-    a, b = d[:, :-1], d[:, 1:]
-    cross = (a == 0) | (np.sign(a) != np.sign(b))
-    # prefer the segment nearest to j: rank by |segment centre - j|
-    rank = np.abs(np.arange(2 * reach) - (reach - 0.5))
-    score = np.where(cross, rank[None, :], np.inf)
-    seg = np.argmin(score, axis=1)
-    has = np.isfinite(score[np.arange(len(j)), seg])
-    ka = np.arange(len(j))
-    da, db = a[ka, seg], b[ka, seg]
-    t = np.where(has, da / np.where(da - db == 0, 1.0, da - db), 0.0)
-    t = np.clip(t, 0.0, 1.0)
-    p0 = pts[ka, seg]
-    p1 = pts[ka, seg + 1]
-    out = np.where(has[:, None], p0 + t[:, None] * (p1 - p0), pts[:, reach])
-    res = np.abs(np.einsum("kd,kd->k", out, lines[:, :2]) + lines[:, 2])
-    return out, res
+    return _refine_kernel(
+        np.ascontiguousarray(lines, dtype=np.float64),
+        np.ascontiguousarray(right, dtype=np.float64),
+        np.ascontiguousarray(j, dtype=np.int64),
+        int(reach),
+    )
 
 
 def match_dtw(
@@ -342,8 +548,8 @@ def match_dtw(
 ) -> ContourMatch:
     """Thesis DTW matching of two closed contours (see module docstring)."""
     cfg = config or MatchConfig(method="dtw")
-    lp = np.asarray(left, dtype=np.float64)
-    rp = np.asarray(right, dtype=np.float64)
+    lp = _contour(left, "left")
+    rp = _contour(right, "right")
     n = len(lp)
     if n < 8 or len(rp) < 8:
         return ContourMatch.empty()
@@ -351,34 +557,27 @@ def match_dtw(
         rp = resample_count(rp, n)
     lines = epipolar_lines(fundamental, lp)
     i0, j0 = select_start(lp, rp, lines, cfg.start_candidates)
-    # rotate both sequences to start at the starting pair; close the loop at the end
-    li = (np.arange(n) + i0) % n
-    rj = (np.arange(n) + j0) % n
+    # both sequences rotated to start at the starting pair; the loop closes at the end
     half = max(int(np.rint(cfg.band * n)), cfg.min_band)
     half = min(half, n - 1)
-    ln = lines[li]
-    rr = rp[rj]
-    rr_pad = np.concatenate([rr[n - half :], rr, rr[:half]])  # wrapped cells get _BIG below
-    win = sliding_window_view(rr_pad, 2 * half + 1, axis=0)  # (N, 2, W) view
-    c = np.abs(ln[:, 0:1] * win[:, 0, :] + ln[:, 1:2] * win[:, 1, :] + ln[:, 2:3])
-    np.minimum(c, cfg.cost_cap, out=c)
-    # cells with column j = i + k - half outside 0..N-1 (upper-left and lower-right corners)
-    c[:half, :half][_corner(half)] = _BIG
-    c[n - half :, half + 1 :][_corner(half)[::-1, ::-1]] = _BIG
-    cost = c
-    prow, pcol = dtw_band(cost)
-    r, cc = middle_points(prow, pcol)
-    il = li[r]
-    jr = rj[cc]
-    refined, res = refine_on_epipolar(lines[il], rp, jr)
+    cost = _band_cost(lines, rp, i0, j0, half, cfg.cost_cap)
+    prow, pcol, status = _dtw_band_kernel(cost)
+    _check_status(status)
+    r, cc = _middle_points_kernel(prow, pcol)
+    il = (r + i0) % n
+    jr = (cc + j0) % n
+    refined, res = _refine_kernel(lines[il], rp, jr, 2)
     return ContourMatch(il, jr, lp[il], refined, res, res <= cfg.max_residual)
 
 
-def _corner(half: int) -> np.ndarray:
-    """(half, half) bool: cell (i, k) of the first band rows has column i + k - half < 0."""
-    i = np.arange(half)[:, None]
-    k = np.arange(half)[None, :]
-    return i + k - half < 0
+def _contour(points: ArrayLike, name: str) -> np.ndarray:
+    """(N, 2) float64 C-contiguous contour; `VisionError` for another shape or NaN."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise VisionError(f"{name} contour must be (N, 2) [px], got shape {p.shape}")
+    if not np.isfinite(p).all():
+        raise VisionError(f"{name} contour holds NaN or infinite points")
+    return p
 
 
 def resample_count(points: ArrayLike, count: int) -> np.ndarray:
