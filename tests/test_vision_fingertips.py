@@ -93,3 +93,95 @@ def test_config_is_validated() -> None:
         FingertipConfig(scales=())
     with pytest.raises(ConfigError, match="min_sharpness"):
         FingertipConfig(min_sharpness=3.0)
+
+
+# ------------------------------------------------------------------------------------------
+# The former vectorised numpy detector, the reference of the compiled kernels: the same
+# candidates (indices, sharpness bit for bit), circle fits equal to rounding (the kernels
+# sum sequentially, numpy pairwise).
+
+
+def _ref_per_scale(p: np.ndarray, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n = len(p)
+    a = np.stack([p[(np.arange(n) - k) % n] - p for k in ks])  # (S, N, 2)
+    b = np.stack([p[(np.arange(n) + k) % n] - p for k in ks])
+    norm = np.sqrt((a[..., 0] ** 2 + a[..., 1] ** 2) * (b[..., 0] ** 2 + b[..., 1] ** 2))
+    cos = (a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]) / np.maximum(norm, 1e-12)
+    return cos, a[..., 1] * b[..., 0] - a[..., 0] * b[..., 1]
+
+
+def _ref_fit_circles(pts: np.ndarray, wt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    sw = np.maximum(wt.sum(axis=1), 1e-12)
+    m = np.stack([(wt * pts[..., 0]).sum(axis=1), (wt * pts[..., 1]).sum(axis=1)], 1) / sw[:, None]
+    q = pts - m[:, None, :]
+    z = (q**2).sum(axis=2)
+    sxx = (wt * q[..., 0] ** 2).sum(axis=1) + 1e-9
+    syy = (wt * q[..., 1] ** 2).sum(axis=1) + 1e-9
+    sxy = (wt * q[..., 0] * q[..., 1]).sum(axis=1)
+    rx, ry = (wt * q[..., 0] * z).sum(axis=1), (wt * q[..., 1] * z).sum(axis=1)
+    det = sxx * syy - sxy**2
+    c = 0.5 * np.stack([syy * rx - sxy * ry, sxx * ry - sxy * rx], axis=1) / det[:, None]
+    r = np.sqrt(np.maximum((wt * z).sum(axis=1) / sw + (c**2).sum(axis=1), 0.0))
+    return c + m, r
+
+
+def _ref_detect(p: np.ndarray, r_px: float) -> tuple[np.ndarray, ...]:
+    from scipy.ndimage import maximum_filter1d
+
+    cfg = FingertipConfig()
+    n = len(p)
+    r = max(r_px, 1.0)
+    ks = np.unique(np.maximum(np.round(np.asarray(cfg.scales) * r), 2).astype(int))
+    cos, cross = _ref_per_scale(p, ks)
+    sharp = cos.min(axis=0)
+    score = np.where((cross > 0).all(axis=0), sharp, -2.0)
+    sharp2 = np.where(cross > 0, cos, -1.0).max(axis=0)
+    keep: list[int] = []
+    passes = ((score, cfg.min_separation, cfg.min_sharpness), (sharp2, 1.8, 0.7))
+    for s, sep_r, thr in passes:
+        sep = max(int(np.rint(sep_r * r)), 3)
+        peak = (s >= maximum_filter1d(s, size=2 * sep + 1, mode="wrap")) & (s >= thr)
+        idx = np.flatnonzero(peak)
+        for i in idx[np.argsort(-s[idx], kind="stable")].tolist():
+            if len(keep) < 5 and all(min(abs(i - j), n - abs(i - j)) > sep for j in keep):
+                keep.append(i)
+                sharp[i] = s[i]
+    sel = np.sort(keep)
+    h = max(int(np.rint(cfg.fit_half_arc * r * 1.6)), 3)
+    offs = np.arange(-h, h + 1)[None, :]
+    pts = p[(sel[:, None] + offs) % n]
+    first = np.broadcast_to(np.abs(offs) <= max(r, 2.0), pts.shape[:2]).astype(float)
+    _, radius = _ref_fit_circles(pts, first)
+    half = np.clip(cfg.fit_half_arc * radius, 2.0, h)
+    centre, radius = _ref_fit_circles(pts, (np.abs(offs) <= half[:, None]).astype(float))
+    ka = max(int(np.rint(cfg.axis_scale * r)), h + 1)
+    d = p[sel] - 0.5 * (p[(sel - ka) % n] + p[(sel + ka) % n])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return sel, sharp[sel], centre, radius, centre + radius[:, None] * d, d
+
+
+@pytest.mark.parametrize("r_px", [5.0, 8.0, 11.0])
+def test_compiled_detector_equals_the_numpy_reference(
+    rng: np.random.Generator, r_px: float
+) -> None:
+    rig = default_rig()
+    model = HandModel.default()
+    _frame, _kp, (mask, _) = render_pair(
+        rig, model, hand_pose_facing(model), spread_angles(model), rng
+    )
+    contour = extract_contour(mask, step=1.0)
+    got = detect_fingertips(contour, r_px, 1.0)
+    want = _ref_detect(contour, r_px)
+    assert len(got.samples) >= 3
+    np.testing.assert_array_equal(got.samples, want[0])
+    np.testing.assert_array_equal(got.sharpness, want[1])
+    for a, b in zip(got[2:], want[2:], strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    ks = np.array([7, 12, 20])
+    for a, b in zip(k_curvature(contour, ks), _ref_k_curvature(contour, ks), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def _ref_k_curvature(p: np.ndarray, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    cos, cross = _ref_per_scale(p, ks)
+    return cos.min(axis=0), (cross > 0).all(axis=0)

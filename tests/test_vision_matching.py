@@ -325,3 +325,17 @@ def test_dtw_rejects_non_finite_contours() -> None:
         match_contours(left, bad, rig.fundamental)
     with pytest.raises(VisionError, match=r"must be \(N, 2\)"):
         match_contours(left[:, :1], right, rig.fundamental)
+
+
+def test_compiled_resampling_equals_numpy_interpolation(rng: np.random.Generator) -> None:
+    t = np.sort(rng.random(90)) * 2 * np.pi
+    p = np.column_stack([200 + 80 * np.cos(t), 150 + 50 * np.sin(t)]) + rng.normal(0, 2, (90, 2))
+    q = np.vstack([p, p[:1]])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
+    at = np.arange(320) * (s[-1] / 320)
+    want = np.column_stack([np.interp(at, s, q[:, 0]), np.interp(at, s, q[:, 1])])
+    np.testing.assert_array_equal(resample_count(p, 320), want)
+    m = int(np.rint(s[-1] / 1.5))
+    at = np.arange(m) * (s[-1] / m)
+    want = np.column_stack([np.interp(at, s, q[:, 0]), np.interp(at, s, q[:, 1])])
+    np.testing.assert_array_equal(resample_closed(p, 1.5), want)

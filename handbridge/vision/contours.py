@@ -14,6 +14,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
+from handbridge.errors import VisionError
+from handbridge.jit import njit
+
 
 def signed_area(points: ArrayLike) -> float:
     """Shoelace signed area [px^2] of a closed polyline (N, 2)."""
@@ -41,42 +44,115 @@ def largest_contour(mask: np.ndarray) -> np.ndarray:
 
 def resample_closed(points: ArrayLike, step: float) -> np.ndarray:
     """Points every ``step`` px of arc length along a closed polyline (M, 2)."""
-    p = np.asarray(points, dtype=np.float64)
+    p = np.ascontiguousarray(points, dtype=np.float64)
     if len(p) < 3:
         return p.copy()
-    q = np.vstack([p, p[:1]])
-    seg = np.hypot(*np.diff(q, axis=0).T)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    total = s[-1]
-    m = max(int(np.rint(total / step)), 3)
+    return _resample_kernel(p, 0, float(step))
+
+
+def resample_count_closed(points: ArrayLike, count: int) -> np.ndarray:
+    """``count`` points at equal arc length along a closed polyline, from its first point.
+
+    Args:
+        points: (N, 2) [px] closed polyline (N >= 2, consecutive points distinct).
+        count: output points (>= 1).
+    """
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    if len(p) < 2 or count < 1:
+        raise VisionError(
+            f"resampling needs >= 2 points and count >= 1, got {len(p)} points, count {count}"
+        )
+    return _resample_kernel(p, int(count), 0.0)
+
+
+@njit
+def _resample_kernel(p: np.ndarray, count: int, step: float) -> np.ndarray:
+    """Equal-arc-length samples of a closed polyline (N, 2) [px], from its first point:
+    ``count`` of them, or (count <= 0) about one every ``step`` px (at least 3)."""
+    n = len(p)
+    q = np.empty((n + 1, 2))
+    q[:n] = p
+    q[n] = p[0]
+    seg = np.hypot(q[1:, 0] - q[:-1, 0], q[1:, 1] - q[:-1, 1])
+    s = np.empty(n + 1)
+    s[0] = 0.0
+    s[1:] = np.cumsum(seg)
+    total = s[n]
+    m = count if count > 0 else max(int(np.rint(total / step)), 3)
     t = np.arange(m) * (total / m)
-    return np.column_stack([np.interp(t, s, q[:, 0]), np.interp(t, s, q[:, 1])])
+    out = np.empty((m, 2))
+    out[:, 0] = np.interp(t, s, q[:, 0])
+    out[:, 1] = np.interp(t, s, q[:, 1])
+    return out
 
 
 def smooth_closed(points: ArrayLike, sigma: float) -> np.ndarray:
     """Gaussian smoothing of a closed polyline along its index, sigma in samples."""
-    p = np.asarray(points, dtype=np.float64)
+    p = np.ascontiguousarray(points, dtype=np.float64)
     if sigma <= 0 or len(p) < 5:
         return p.copy()
+    return _smooth_kernel(p, float(sigma))
+
+
+@njit
+def _smooth_kernel(p: np.ndarray, sigma: float) -> np.ndarray:
+    """Closed-polyline Gaussian smoothing (N >= 5 points, sigma > 0 [samples]); the
+    kernel is cut at 3 sigma (and at half the length)."""
+    n = len(p)
     r = max(int(np.ceil(3 * sigma)), 1)
-    r = min(r, (len(p) - 1) // 2)
+    r = min(r, (n - 1) // 2)
     k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
     k /= k.sum()
-    pad = np.vstack([p[-r:], p, p[:r]])
-    return np.column_stack(
-        [np.convolve(pad[:, 0], k, mode="valid"), np.convolve(pad[:, 1], k, mode="valid")]
-    )
+    out = np.empty((n, 2))
+    for i in range(n):
+        x = 0.0
+        y = 0.0
+        for o in range(-r, r + 1):
+            j = i + o
+            j = j + n if j < 0 else (j - n if j >= n else j)
+            x += k[o + r] * p[j, 0]
+            y += k[o + r] * p[j, 1]
+        out[i, 0] = x
+        out[i, 1] = y
+    return out
 
 
 def normals(points: ArrayLike) -> np.ndarray:
     """(N, 2) unit outward normals of a positively oriented closed polyline."""
-    p = np.asarray(points, dtype=np.float64)
-    t = np.empty_like(p)  # central differences, wrapped (np.roll is slow on small arrays)
-    t[1:-1] = p[2:] - p[:-2]
-    t[0] = p[1] - p[-1]
-    t[-1] = p[0] - p[-2]
-    n = np.column_stack([t[:, 1], -t[:, 0]])  # hand on the left -> outward is right of t
-    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    return _normals_kernel(np.ascontiguousarray(points, dtype=np.float64))
+
+
+@njit
+def _normals_kernel(p: np.ndarray) -> np.ndarray:
+    """Unit outward normals (N, 2) from wrapped central differences: the hand lies on
+    the left of the tangent t, so outward is its right, (t_y, -t_x)."""
+    n = len(p)
+    out = np.empty((n, 2))
+    for i in range(n):
+        a = i - 1 if i > 0 else n - 1
+        b = i + 1 if i + 1 < n else 0
+        tx = p[b, 0] - p[a, 0]
+        ty = p[b, 1] - p[a, 1]
+        nrm = max(np.sqrt(ty * ty + tx * tx), 1e-12)
+        out[i, 0] = ty / nrm
+        out[i, 1] = -tx / nrm
+    return out
+
+
+@njit
+def _subpixel_kernel(
+    chain: np.ndarray, step: float, sigma: float, outward: float, u0: float, v0: float
+) -> np.ndarray:
+    """Boundary-pixel chain (N >= 8, 2) -> resampled every ``step`` px, smoothed
+    (``sigma`` [samples]), moved ``outward`` px along the normals, offset by (u0, v0)."""
+    c = _resample_kernel(chain, 0, step)
+    if sigma > 0 and len(c) >= 5:
+        c = _smooth_kernel(c, sigma)
+    if outward != 0.0:
+        c = c + outward * _normals_kernel(c)
+    c[:, 0] += u0
+    c[:, 1] += v0
+    return c
 
 
 def extract_contour(
@@ -102,10 +178,6 @@ def extract_contour(
     c = largest_contour(mask)
     if len(c) < 8:
         return np.zeros((0, 2))
-    c = resample_closed(c, step)
-    c = smooth_closed(c, sigma / step)
-    if outward:
-        c = c + outward * normals(c)
-    c[:, 0] += offset[0]
-    c[:, 1] += offset[1]
-    return c
+    return _subpixel_kernel(
+        c, float(step), float(sigma) / float(step), float(outward), offset[0], offset[1]
+    )

@@ -19,9 +19,9 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.ndimage import maximum_filter1d
 
 from handbridge.errors import ConfigError
+from handbridge.jit import njit
 
 
 @dataclass(frozen=True)
@@ -111,44 +111,161 @@ def k_curvature(
         sharpness (N,) cos(angle(p_{i-k} - p_i, p_{i+k} - p_i)) combined over scales,
         and convex (N,) bool.
     """
+    if np.asarray(ks).size == 0:
+        raise ConfigError("k_curvature needs at least one offset k, got none")
     cos, cross = _per_scale(contour, ks)
     return _combine(cos, cross, combine)
 
 
 def _per_scale(contour: ArrayLike, ks: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(S, N) cosines and turn cross products of the k-vectors at every scale."""
-    p = np.asarray(contour, dtype=np.float64)
+    p = np.ascontiguousarray(contour, dtype=np.float64)
     n = len(p)
-    kk = [int(v) % n for v in np.asarray(ks, dtype=int).ravel()]
-    big = max(kk) if kk else 0
-    # wrapped copy: p_{i-k} and p_{i+k} are slices of it (no modulo gathers)
-    pad = np.concatenate([p[n - big :], p, p[:big]]) if big else p
-    x, y = p[:, 0], p[:, 1]
-    s_count = len(kk)
-    ax = np.empty((s_count, n))
-    ay = np.empty((s_count, n))
-    bx = np.empty((s_count, n))
-    by = np.empty((s_count, n))
-    for j, k in enumerate(kk):
-        ax[j] = pad[big - k : big - k + n, 0]
-        ay[j] = pad[big - k : big - k + n, 1]
-        bx[j] = pad[big + k : big + k + n, 0]
-        by[j] = pad[big + k : big + k + n, 1]
-    ax -= x
-    ay -= y
-    bx -= x
-    by -= y
-    norm = np.sqrt((ax * ax + ay * ay) * (bx * bx + by * by))
-    cos = (ax * bx + ay * by) / np.maximum(norm, 1e-12)
-    cross = ay * bx - ax * by  # (p_i - p_{i-k}) x (p_{i+k} - p_i)
+    kk = np.array([int(v) % n for v in np.asarray(ks, dtype=int).ravel()], dtype=np.int64)
+    return _per_scale_kernel(p, kk)
+
+
+@njit
+def _per_scale_kernel(p: np.ndarray, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """k-vectors a = p_{i-k} - p_i, b = p_{i+k} - p_i of a closed contour (N, 2) [px]
+    for every offset in ``ks`` (S,): cos(a, b) and the turn a_y b_x - a_x b_y, (S, N)."""
+    n = len(p)
+    s_count = len(ks)
+    cos = np.empty((s_count, n))
+    cross = np.empty((s_count, n))
+    for j in range(s_count):
+        k = ks[j]
+        for i in range(n):
+            lo = i - k if i >= k else i - k + n
+            hi = i + k if i + k < n else i + k - n
+            ax = p[lo, 0] - p[i, 0]
+            ay = p[lo, 1] - p[i, 1]
+            bx = p[hi, 0] - p[i, 0]
+            by = p[hi, 1] - p[i, 1]
+            norm = np.sqrt((ax * ax + ay * ay) * (bx * bx + by * by))
+            cos[j, i] = (ax * bx + ay * by) / max(norm, 1e-12)
+            cross[j, i] = ay * bx - ax * by  # (p_i - p_{i-k}) x (p_{i+k} - p_i)
     return cos, cross
 
 
 def _combine(cos: np.ndarray, cross: np.ndarray, combine: str) -> tuple[np.ndarray, np.ndarray]:
-    if combine == "min":
-        return cos.min(axis=0), np.asarray((cross > 0).all(axis=0))
-    c = np.where(cross > 0, cos, -1.0)
-    return c.max(axis=0), np.asarray((cross > 0).any(axis=0))
+    return _combine_kernel(cos, cross, combine == "min")
+
+
+@njit
+def _combine_kernel(
+    cos: np.ndarray, cross: np.ndarray, use_min: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sharpness (N,) and convexity (N,) over scales: the least sharp scale, convex at
+    every scale (``use_min``), or the sharpest convex scale, convex at any scale."""
+    s_count, n = cos.shape
+    sharp = np.empty(n)
+    convex = np.empty(n, np.bool_)
+    for i in range(n):
+        if use_min:
+            v = cos[0, i]
+            ok = cross[0, i] > 0
+            for j in range(1, s_count):
+                v = min(v, cos[j, i])
+                ok = ok and cross[j, i] > 0
+        else:
+            v = cos[0, i] if cross[0, i] > 0 else -1.0
+            ok = cross[0, i] > 0
+            for j in range(1, s_count):
+                v = max(v, cos[j, i] if cross[j, i] > 0 else -1.0)
+                ok = ok or cross[j, i] > 0
+        sharp[i] = v
+        convex[i] = ok
+    return sharp, convex
+
+
+@njit
+def _peaks_by_score(score: np.ndarray, sep: int, threshold: float) -> np.ndarray:
+    """Indices of the cyclic local maxima (window +-sep) of ``score`` at or above
+    ``threshold``, best first (ties in index order)."""
+    n = len(score)
+    idx = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        v = score[i]
+        if v < threshold:
+            continue
+        top = v
+        for o in range(-sep, sep + 1):
+            top = max(top, score[(i + o) % n])
+        if v >= top:
+            idx[m] = i
+            m += 1
+    idx = idx[:m]
+    return idx[np.argsort(-score[idx], kind="mergesort")]
+
+
+@njit
+def _keep_apart(idx: np.ndarray, keep: np.ndarray, count: int, sep: int, n: int, most: int) -> int:
+    """Greedily append to ``keep[:count]`` the indices of ``idx`` (in order) more than
+    ``sep`` samples (cyclic) from every kept one, up to ``most``; returns the count."""
+    for i in idx:
+        if count >= most:
+            break
+        ok = True
+        for q in range(count):
+            d = abs(i - keep[q])
+            if min(d, n - d) <= sep:
+                ok = False
+                break
+        if ok:
+            keep[count] = i
+            count += 1
+    return count
+
+
+@njit
+def _fit_circles_kernel(points: np.ndarray, wt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted Kasa circle fits of (K, L, 2) point sets: centres (K, 2), radii (K,)."""
+    k_count, length = wt.shape
+    centres = np.empty((k_count, 2))
+    radii = np.empty(k_count)
+    for q in range(k_count):
+        sw = 0.0
+        mx = 0.0
+        my = 0.0
+        for t in range(length):
+            sw += wt[q, t]
+            mx += wt[q, t] * points[q, t, 0]
+            my += wt[q, t] * points[q, t, 1]
+        sw = max(sw, 1e-12)
+        mx /= sw
+        my /= sw
+        sxx = 0.0
+        syy = 0.0
+        sxy = 0.0
+        rx = 0.0
+        ry = 0.0
+        zz = 0.0
+        for t in range(length):
+            qx = points[q, t, 0] - mx
+            qy = points[q, t, 1] - my
+            z = qx * qx + qy * qy
+            wx = wt[q, t] * qx
+            wy = wt[q, t] * qy
+            sxx += wx * qx
+            syy += wy * qy
+            sxy += wx * qy
+            rx += wx * z
+            ry += wy * z
+            zz += wt[q, t] * z
+        sxx += 1e-9
+        syy += 1e-9
+        det = sxx * syy - sxy * sxy
+        if abs(det) < 1e-18:
+            det = 1e-18
+        a = (syy * rx - sxy * ry) / det
+        b = (sxx * ry - sxy * rx) / det
+        cx, cy = 0.5 * a, 0.5 * b
+        radii[q] = np.sqrt(max(zz / sw + (cx * cx + cy * cy), 0.0))
+        centres[q, 0] = cx + mx
+        centres[q, 1] = cy + my
+    return centres, radii
 
 
 def fit_circles(
@@ -156,37 +273,68 @@ def fit_circles(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Algebraic (Kasa) circle fit of K point sets at once.
 
+    In centred coordinates, x^2 + y^2 = A x + B y + C: the weighted normal equations
+    decouple (sum w qx = sum w qy = 0) into a 2x2 system for (A, B) and C = mean z.
+    Compiled (`_fit_circles_kernel`).
+
     Args:
         points: (K, L, 2) [px].
         weights: (K, L) non-negative weights (0 leaves a point out); all 1 when None.
     Returns:
         centres (K, 2) and radii (K,) [px].
     """
-    wt = np.ones(points.shape[:2]) if weights is None else np.asarray(weights, dtype=np.float64)
-    sw = np.maximum(wt.sum(axis=1), 1e-12)
-    px, py = points[..., 0], points[..., 1]
-    mx = (wt * px).sum(axis=1) / sw
-    my = (wt * py).sum(axis=1) / sw
-    qx = px - mx[:, None]
-    qy = py - my[:, None]
-    z = qx * qx + qy * qy
-    # x^2 + y^2 = A x + B y + C in centred coordinates: the weighted normal equations
-    # decouple (sum w qx = sum w qy = 0), a 2x2 system for (A, B) and C = mean z
-    wx, wy = wt * qx, wt * qy
-    sxx = (wx * qx).sum(axis=1) + 1e-9
-    syy = (wy * qy).sum(axis=1) + 1e-9
-    sxy = (wx * qy).sum(axis=1)
-    rx = (wx * z).sum(axis=1)
-    ry = (wy * z).sum(axis=1)
-    det = sxx * syy - sxy * sxy
-    det = np.where(np.abs(det) < 1e-18, 1e-18, det)
-    a = (syy * rx - sxy * ry) / det
-    b = (sxx * ry - sxy * rx) / det
-    cc = (wt * z).sum(axis=1) / sw
-    c = np.column_stack([0.5 * a, 0.5 * b])
-    r = np.sqrt(np.maximum(cc + (c * c).sum(axis=1), 0.0))
-    mean = np.column_stack([mx, my])[:, None, :]
-    return c + mean[:, 0, :], r
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    wt = (
+        np.ones(pts.shape[:2])
+        if weights is None
+        else np.ascontiguousarray(np.broadcast_to(weights, pts.shape[:2]), dtype=np.float64)
+    )
+    return _fit_circles_kernel(pts, wt)
+
+
+@njit
+def _tip_geometry(
+    p: np.ndarray, sel: np.ndarray, r: float, step: float, half_arc: float, h: int, ka: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Circle fits, apexes and axis directions of the tips at contour samples ``sel``.
+
+    A first fit on the arc within +-max(r, 2) samples of each tip, then one on
+    +-``half_arc`` times its own fitted radius (at most ``h`` samples); the finger axis
+    runs from the midpoint of the samples ``ka`` before and after the tip to the tip.
+    Returns centres (K, 2), radii (K,), apexes (K, 2), directions (K, 2).
+    """
+    n = len(p)
+    k_count = len(sel)
+    length = 2 * h + 1
+    pts = np.empty((k_count, length, 2))
+    wt = np.empty((k_count, length))
+    first = max(r, 2.0)
+    for q in range(k_count):
+        for t in range(length):
+            j = (sel[q] + t - h) % n
+            pts[q, t, 0] = p[j, 0]
+            pts[q, t, 1] = p[j, 1]
+            wt[q, t] = 1.0 if abs(t - h) <= first else 0.0
+    centre, radius = _fit_circles_kernel(pts, wt)
+    for q in range(k_count):
+        half = min(max(half_arc * radius[q] / step, 2.0), float(h))
+        for t in range(length):
+            wt[q, t] = 1.0 if abs(t - h) <= half else 0.0
+    centre, radius = _fit_circles_kernel(pts, wt)
+    apex = np.empty((k_count, 2))
+    direction = np.empty((k_count, 2))
+    for q in range(k_count):
+        i = sel[q]
+        lo = (i - ka) % n
+        hi = (i + ka) % n
+        dx = p[i, 0] - 0.5 * (p[lo, 0] + p[hi, 0])
+        dy = p[i, 1] - 0.5 * (p[lo, 1] + p[hi, 1])
+        nrm = max(np.sqrt(dx * dx + dy * dy), 1e-12)
+        direction[q, 0] = dx / nrm
+        direction[q, 1] = dy / nrm
+        apex[q, 0] = centre[q, 0] + radius[q] * direction[q, 0]
+        apex[q, 1] = centre[q, 1] + radius[q] * direction[q, 1]
+    return centre, radius, apex, direction
 
 
 def detect_fingertips(
@@ -197,6 +345,14 @@ def detect_fingertips(
 ) -> TipCandidates:
     """Fingertip candidates of a hand contour, best `max_tips`, returned in contour order.
 
+    Peaks of the combined k-curvature at least ``min_separation`` r apart are kept
+    greedily, best first; fingers that touch their neighbours have shallow valleys (the
+    largest scale then spans two fingers), so when fewer than ``max_tips`` are found a
+    second pass accepts tips sharp at their best scale (stricter threshold, closer
+    spacing). Each tip is refined by circle fits on its cap arc, centred on the
+    curvature maximum: a first fit on +-r, then one on +-``fit_half_arc`` times the tip's
+    own fitted radius (thin fingers have a shorter cap arc than r suggests).
+
     Args:
         contour: (N, 2) [px] positively oriented, arc spacing ``step`` px.
         tip_radius_px: expected radius of a fingertip in the image [px].
@@ -204,63 +360,40 @@ def detect_fingertips(
         config: detector settings.
     """
     cfg = config or FingertipConfig()
-    p = np.asarray(contour, dtype=np.float64)
+    p = np.ascontiguousarray(contour, dtype=np.float64)
     n = len(p)
     r = max(float(tip_radius_px), 1.0) / step  # radius in samples
-    ks = np.unique(np.maximum(np.round(np.asarray(cfg.scales) * r), 2).astype(int))
+    ks = np.unique(np.maximum(np.round(np.asarray(cfg.scales) * r), 2).astype(np.int64))
     if n < 4 * int(ks.max()) + 4:
         return TipCandidates.empty()
-    cos, cross = _per_scale(p, ks)
-    sharp, convex = _combine(cos, cross, cfg.combine)
+    cos, cross = _per_scale_kernel(p, ks % n)
+    sharp, convex = _combine_kernel(cos, cross, cfg.combine == "min")
     score = np.where(convex, sharp, -2.0)
     sep = max(int(np.rint(cfg.min_separation * r)), 3)
-    peak = (score >= maximum_filter1d(score, size=2 * sep + 1, mode="wrap")) & (
-        score >= cfg.min_sharpness
+    keep = np.empty(cfg.max_tips, np.int64)
+    count = _keep_apart(
+        _peaks_by_score(score, sep, cfg.min_sharpness), keep, 0, sep, n, cfg.max_tips
     )
-    idx = np.flatnonzero(peak)
-    # plateaus give neighbouring peaks: keep the best, greedily, at least sep apart
-    idx = idx[np.argsort(-score[idx], kind="stable")]
-    keep: list[int] = []
-    for i in idx.tolist():
-        if all(min(abs(i - j), n - abs(i - j)) > sep for j in keep):
-            keep.append(i)
-        if len(keep) == cfg.max_tips:
-            break
-    if len(keep) < cfg.max_tips and cfg.touching_sharpness is not None:
-        # fingers that touch their neighbours have shallow valleys, and the largest
-        # scale then spans two fingers: accept tips that are sharp at their best scale
-        # (stricter threshold, closer spacing)
-        sharp2, _ = _combine(cos, cross, "max")
+    if count < cfg.max_tips and cfg.touching_sharpness is not None:
+        sharp2, _ = _combine_kernel(cos, cross, False)
         sep2 = max(int(np.rint(cfg.touching_separation * r)), 3)
-        peak2 = (sharp2 >= maximum_filter1d(sharp2, size=2 * sep2 + 1, mode="wrap")) & (
-            sharp2 >= cfg.touching_sharpness
+        first = count
+        count = _keep_apart(
+            _peaks_by_score(sharp2, sep2, cfg.touching_sharpness),
+            keep,
+            count,
+            sep2,
+            n,
+            cfg.max_tips,
         )
-        idx2 = np.flatnonzero(peak2)
-        for i in idx2[np.argsort(-sharp2[idx2], kind="stable")].tolist():
-            if all(min(abs(i - j), n - abs(i - j)) > sep2 for j in keep):
-                keep.append(i)
-                sharp[i] = sharp2[i]
-            if len(keep) == cfg.max_tips:
-                break
-    if not keep:
+        added = keep[first:count]
+        sharp[added] = sharp2[added]
+    if count == 0:
         return TipCandidates.empty()
-    sel = np.sort(np.asarray(keep, dtype=int))
-    # circle fit on the tip arc, centred on the curvature maximum: a first fit on
-    # +-r, then one on +-fit_half_arc times each tip's own fitted radius (thin fingers
-    # have a shorter cap arc than the expected radius suggests)
+    sel = np.sort(keep[:count])
     h = max(int(np.rint(cfg.fit_half_arc * r * 1.6)), 3)
-    offs = np.arange(-h, h + 1)[None, :]
-    win = (sel[:, None] + offs) % n
-    pts = p[win]
-    first = np.abs(offs) <= max(r, 2.0)
-    centre, radius = fit_circles(pts, np.broadcast_to(first, pts.shape[:2]).astype(float))
-    half = np.clip(cfg.fit_half_arc * radius / step, 2.0, h)
-    centre, radius = fit_circles(pts, (np.abs(offs) <= half[:, None]).astype(float))
     ka = max(int(np.rint(cfg.axis_scale * r)), h + 1)
-    axis_pt = 0.5 * (p[(sel - ka) % n] + p[(sel + ka) % n])
-    d = p[sel] - axis_pt
-    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    apex = centre + radius[:, None] * d
+    centre, radius, apex, d = _tip_geometry(p, sel, r, step, cfg.fit_half_arc, h, ka)
     return TipCandidates(sel, sharp[sel], centre, radius, apex, d)
 
 

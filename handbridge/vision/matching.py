@@ -31,6 +31,7 @@ from scipy.spatial import cKDTree
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.jit import njit
+from handbridge.vision.contours import resample_count_closed
 
 Method = Literal["dtw", "icp"]
 METHODS: tuple[str, ...] = ("dtw", "icp")
@@ -581,12 +582,9 @@ def _contour(points: ArrayLike, name: str) -> np.ndarray:
 
 
 def resample_count(points: ArrayLike, count: int) -> np.ndarray:
-    """``count`` points at equal arc length along a closed polyline, from its first point."""
-    p = np.asarray(points, dtype=np.float64)
-    q = np.vstack([p, p[:1]])
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
-    t = np.arange(count) * (s[-1] / count)
-    return np.column_stack([np.interp(t, s, q[:, 0]), np.interp(t, s, q[:, 1])])
+    """``count`` points at equal arc length along a closed polyline, from its first point
+    (see `handbridge.vision.contours.resample_count_closed`)."""
+    return resample_count_closed(points, count)
 
 
 def _moments(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
