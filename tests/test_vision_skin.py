@@ -126,3 +126,26 @@ def test_bad_inputs_raise(tmp_path: Path) -> None:
     with pytest.raises(VisionError, match=r"\(H, W, 3\) uint8"):
         SkinModel.train([(np.zeros((4, 4), np.uint8), np.zeros((4, 4), bool))])
     assert NONSKIN_BGR
+
+
+def test_smoothing_fills_an_unseen_bin_between_skin_bins() -> None:
+    skin = np.zeros((64, 64))
+    skin[36, 30] = skin[38, 30] = skin[37, 29] = skin[37, 31] = 500.0  # ring around (37, 30)
+    nonskin = np.zeros((64, 64))
+    nonskin[10:20, 10:20] = 1000.0  # far away in chroma
+    raw = SkinModel(skin, nonskin, prior=0.3, smooth=0.0)
+    smoothed = SkinModel(skin, nonskin, prior=0.3, smooth=0.7)
+    assert raw.lut[37, 30] == 0.0  # never seen: not skin
+    assert smoothed.lut[37, 30] > 0.9 * 255  # surrounded by skin: skin
+    assert smoothed.lut[15, 15] < 0.01 * 255  # the non-skin block stays non-skin
+    with pytest.raises(ConfigError, match="smooth"):
+        SkinModel(skin, nonskin, smooth=-1.0)
+
+
+def test_smoothing_survives_save_and_load(tmp_path: Path, rng: np.random.Generator) -> None:
+    model = _model(rng)
+    sharp = SkinModel(model.skin_hist, model.nonskin_hist, prior=model.prior, smooth=0.0)
+    sharp.save(tmp_path / "sharp.npz")
+    back = SkinModel.load(tmp_path / "sharp.npz")
+    assert back.smooth == 0.0
+    np.testing.assert_array_equal(back.lut, sharp.lut)

@@ -10,8 +10,11 @@ followed.
 
 Histograms are two-dimensional, over the chroma channels (Cr, Cb) of YCrCb, each
 quantised to ``bins``; leaving luma out makes the model insensitive to brightness
-(shading, exposure), and the adaptation handles white-balance drift. Probabilities in
-images are uint8, 0..255 for P in 0..1.
+(shading, exposure), and the adaptation handles white-balance drift. Both histograms are
+smoothed in chroma (``SkinModel.smooth`` bins) before Bayes' rule: a training set of a
+few renders per skin tone leaves empty bins between skin bins, and a colour next to skin
+colours is likely skin (under a drift, the hand's colours move into such bins before the
+adaptation has seen them). Probabilities in images are uint8, 0..255 for P in 0..1.
 """
 
 from __future__ import annotations
@@ -41,7 +44,9 @@ class SkinConfig:
         t_max: P(skin) at or above which a pixel is certainly skin (hysteresis high).
         t_min: P(skin) at or above which a pixel is skin when connected to a certain one.
         adapt_rate: weight of the newest frame in the running histogram of recent frames
-            (exponential forgetting, 0 disables adaptation).
+            (exponential forgetting, 0 disables adaptation). High, so that a drift is
+            followed within a few adaptation steps (the tracker adapts only on confidently
+            tracked frames, every few frames).
         adapt_weight: weight of the recent-frames histogram against the offline one in the
             blended model (0 = offline only, 1 = recent only).
         min_adapt_pixels: a frame with fewer segmented skin pixels does not adapt.
@@ -49,8 +54,8 @@ class SkinConfig:
 
     t_max: float = 0.6
     t_min: float = 0.15
-    adapt_rate: float = 0.2
-    adapt_weight: float = 0.5
+    adapt_rate: float = 0.5
+    adapt_weight: float = 0.8
     min_adapt_pixels: int = 200
 
     def __post_init__(self) -> None:
@@ -90,12 +95,15 @@ class SkinModel:
         nonskin_hist: (b_cr, b_cb) float64 counts of the other pixels.
         colour_space: "ycrcb" (axes Cr, Cb).
         prior: P(skin) used in Bayes' rule; by default the fraction in the training set.
+        smooth: Gaussian smoothing of both histograms over the chroma bins before Bayes'
+            rule, sigma [bins] (0: none).
     """
 
     skin_hist: np.ndarray
     nonskin_hist: np.ndarray
     colour_space: ColourSpace = "ycrcb"
     prior: float = 0.2
+    smooth: float = 0.7
     lut: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -113,11 +121,13 @@ class SkinModel:
             raise ConfigError("skin histograms must each hold at least one sample")
         if not 0.0 < self.prior < 1.0:
             raise ConfigError(f"skin prior must be in (0, 1), got {self.prior}")
+        if not 0.0 <= self.smooth <= 4.0:
+            raise ConfigError(f"skin smooth must be in [0, 4] bins, got {self.smooth}")
         for a in (s, n):
             a.setflags(write=False)
         object.__setattr__(self, "skin_hist", s)
         object.__setattr__(self, "nonskin_hist", n)
-        object.__setattr__(self, "lut", bayes_lut(s, n, self.prior))
+        object.__setattr__(self, "lut", bayes_lut(s, n, self.prior, self.smooth))
 
     @property
     def bins(self) -> tuple[int, int]:
@@ -173,6 +183,7 @@ class SkinModel:
             nonskin_hist=self.nonskin_hist,
             colour_space=np.array(self.colour_space),
             prior=np.float64(self.prior),
+            smooth=np.float64(self.smooth),
         )
 
     @classmethod
@@ -198,7 +209,9 @@ class SkinModel:
                     raise VisionError(
                         f"skin model {str(p)!r} has colour space {space!r}; valid: 'ycrcb'"
                     )
-                return cls(z["skin_hist"], z["nonskin_hist"], "ycrcb", float(z["prior"]))
+                # files written before the smoothing existed get the default
+                smooth = float(z["smooth"]) if "smooth" in z.files else cls.smooth
+                return cls(z["skin_hist"], z["nonskin_hist"], "ycrcb", float(z["prior"]), smooth)
         except (KeyError, ValueError, OSError) as exc:
             if isinstance(exc, VisionError):
                 raise
@@ -231,12 +244,20 @@ def _hist(space_img: np.ndarray, mask: np.ndarray, bins: tuple[int, ...]) -> np.
     return h.astype(np.float64)
 
 
-def bayes_lut(skin: np.ndarray, nonskin: np.ndarray, prior: float) -> np.ndarray:
+def bayes_lut(
+    skin: np.ndarray, nonskin: np.ndarray, prior: float, smooth: float = 0.0
+) -> np.ndarray:
     """P(skin | colour) per bin, float32 scaled to 0..255, from two count histograms.
 
-    Empty bins of both histograms get P = 0 (colours never seen are not skin); a small
-    Laplace term avoids certainty from a handful of samples.
+    Both histograms are first smoothed over the bins with a Gaussian of sigma ``smooth``
+    [bins] (0: none; mass beyond the table's edge is lost). Bins empty in both (after
+    smoothing) get P = 0 (colours never seen are not skin); a small Laplace term avoids
+    certainty from a handful of samples.
     """
+    if smooth > 0:
+        size = 2 * int(np.ceil(2.0 * smooth)) + 1
+        skin = cv2.GaussianBlur(skin, (size, size), smooth, borderType=cv2.BORDER_CONSTANT)
+        nonskin = cv2.GaussianBlur(nonskin, (size, size), smooth, borderType=cv2.BORDER_CONSTANT)
     ps = skin / max(skin.sum(), 1e-12)
     pn = nonskin / max(nonskin.sum(), 1e-12)
     eps = 0.5 / max(nonskin.sum(), 1.0)
@@ -330,7 +351,7 @@ class AdaptiveSkin:
         s = (1 - w) * m.skin_hist / m.skin_hist.sum() + w * self._skin_recent
         n = (1 - w) * m.nonskin_hist / m.nonskin_hist.sum() + w * self._non_recent
         # counts scale for the Laplace term: keep the offline sample size
-        self.lut = bayes_lut(s * m.skin_hist.sum(), n * m.nonskin_hist.sum(), m.prior)
+        self.lut = bayes_lut(s * m.skin_hist.sum(), n * m.nonskin_hist.sum(), m.prior, m.smooth)
 
 
 def precision_recall(predicted: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
