@@ -73,6 +73,70 @@ def test_single_hand_path_matches_batch(coupling: float, rng: np.random.Generato
     assert batch.clamped[150:].mean() > 0.5
 
 
+@pytest.mark.parametrize(("coupling", "side"), [(1.0, "right"), (0.5, "left"), (2.0 / 3.0, "right"),
+                                             (2.0 / 3.0, "left"), (0.6, "right")])  # fmt: skip
+def test_compiled_single_hand_matches_batch_with_previous(
+    coupling: float, side: str, rng: np.random.Generator
+) -> None:
+    # PIP ranges on both sides of 0: the previous pose picks the sign of B.
+    ranges = {f"{f}_pip": (-0.6, 1.8) for f in FINGERS[1:]} | {"thumb_mcp": (-0.4, 1.0)}
+    model = HandModel.default(side=side, coupling=coupling, joint_ranges=ranges)  # type: ignore[arg-type]
+    n = 240
+    wrist = random_rigid_transforms(rng, n)
+    q = model.random_angles(rng, n)
+    tips = model.forward_batch(wrist, q)[:, TIPS]
+    # Out of reach: anywhere around the hand.
+    tips[80:160] = wrist[80:160, None, :3, 3] + rng.uniform(-0.25, 0.25, size=(80, 5, 3))
+    # On the abduction axis x_f through the finger base: the abduction comes from previous.
+    frames = model.finger_frames
+    on_axis = frames[:, :3, 3] + rng.uniform(0.01, 0.05, (80, 5, 1)) * frames[:, :3, 0]
+    tips[160:] = np.einsum("nij,nfj->nfi", wrist[160:, :3, :3], on_axis) + wrist[160:, None, :3, 3]
+    prev = model.random_angles(rng, n)
+    prev[:, 2::4] *= rng.choice([-1.0, 1.0], size=(n, 5))  # either sign of B
+    batch = model.inverse_batch(tips, wrist, previous=prev)
+    plain = model.inverse_batch(tips, wrist)
+    for i in range(n):
+        one = model.inverse(tips[i], wrist[i], previous=HandPose(side, np.eye(4), prev[i]))  # type: ignore[arg-type]
+        assert np.allclose(one.angles, batch.angles[i], rtol=0, atol=1e-11)
+        assert np.allclose(one.residuals, batch.residuals[i], rtol=0, atol=1e-12)
+        assert np.array_equal(one.clamped, batch.clamped[i])
+        bare = model.inverse(tips[i], wrist[i])
+        assert np.allclose(bare.angles, plain.angles[i], rtol=0, atol=1e-11)
+    # The cases were exercised: both PIP signs, clamped tips, abduction taken from previous.
+    pips = batch.angles[:160, 2::4]
+    assert (pips < -1e-3).any() and (pips > 1e-3).any()
+    assert batch.clamped[80:160].mean() > 0.5
+    abd = batch.angles[160:, 0::4]
+    lim = model.limits[0::4]
+    assert np.allclose(abd, np.clip(prev[160:, 0::4], lim[:, 0], lim[:, 1]), atol=1e-12)
+
+
+def test_single_hand_result_is_read_only_and_checked(rng: np.random.Generator) -> None:
+    model = HandModel.default()
+    wrist = random_rigid_transforms(rng, 1)[0]
+    tips = model.forward(HandPose("right", wrist, model.random_angles(rng, 1)[0]))[TIPS]
+    # Any memory layout of the inputs gives the same pose.
+    pose = model.inverse(np.asfortranarray(tips), np.asfortranarray(wrist))
+    assert np.array_equal(pose.angles, model.inverse(tips.copy(), wrist.copy()).angles)
+    for a in (pose.wrist_pose, pose.angles, pose.residuals, pose.clamped):
+        assert not a.flags.writeable
+    assert pose.wrist_pose is not wrist and np.array_equal(pose.wrist_pose, wrist)
+    assert pose.angles.shape == (20,) and pose.residuals.shape == (5,)
+    assert pose.clamped.dtype == bool and pose.clamped.shape == (5,)
+    bad = {
+        "has non-finite entries": np.where(np.eye(4) > 0, np.inf, 0.0),
+        r"last row must be \(0, 0, 0, 1\)": np.vstack([np.eye(4)[:3], [0.0, 0.0, 1e-3, 1.0]]),
+        "rotation is not a proper rotation": np.diag([1.0, 1.0, 1.001, 1.0]),
+    }
+    for message, palm in bad.items():
+        with pytest.raises(HandModelError, match=f"palm_pose {message}"):
+            model.inverse(tips, palm)
+    with pytest.raises(HandModelError, match=r"palm_pose must be a \(4, 4\) matrix"):
+        model.inverse(tips, np.eye(3))
+    with pytest.raises(HandModelError, match="a 'left' pose given to a 'right' hand model"):
+        model.inverse(tips, wrist, previous=HandPose("left", np.eye(4), np.zeros(20)))
+
+
 def test_unreachable_tip_is_clamped_to_the_nearest_point() -> None:
     model = HandModel.default()
     # Straight out along the middle finger, 3 cm beyond the tip: the straight finger.

@@ -26,7 +26,6 @@ joints (`handbridge.hand.ik` has the frames and equations):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
@@ -37,13 +36,17 @@ from numpy.typing import ArrayLike
 from handbridge.errors import HandModelError, choices
 from handbridge.hand import anthropometry
 from handbridge.hand.ik import (
-    FingerConstants,
+    FINGER_PLANE,
+    LEFT_HAND,
+    SOLVE_BAD_PALM,
+    SOLVE_OK,
+    USE_PREVIOUS,
     FingerIK,
     check_monotone_reach,
-    finger_constants,
     finger_points,
-    solve_finger_scalar,
+    finger_table,
     solve_fingers,
+    solve_hand,
 )
 from handbridge.hand.joints import (
     BONES,
@@ -56,7 +59,7 @@ from handbridge.hand.joints import (
     Side,
 )
 from handbridge.hand.palm import fit_rigid_batch
-from handbridge.hand.pose import HandPose, check_rigid_transform
+from handbridge.hand.pose import HandPose, raise_not_rigid
 
 FitMode = Literal["scale", "segments"]
 FIT_MODES: tuple[FitMode, ...] = ("scale", "segments")
@@ -64,6 +67,7 @@ FIT_MODES: tuple[FitMode, ...] = ("scale", "segments")
 _MIRROR = np.array([-1.0, 1.0, 1.0])
 _PIP_ROWS = np.array([4 * f + 2 for f in range(5)])
 _DIP_ROWS = _PIP_ROWS + 1
+_CHAINS = np.array(FINGER_KEYPOINTS)  # (5, 4) keypoint indices, base to tip
 
 
 class IKBatch(NamedTuple):
@@ -174,9 +178,7 @@ class HandModel:
     finger_radii: np.ndarray
     palm_half_thickness: float
     _rotations: np.ndarray = field(init=False, repr=False)
-    _scalar: tuple[tuple[tuple[float, ...], tuple[float, ...], FingerConstants], ...] = field(
-        init=False, repr=False
-    )
+    _table: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.side not in SIDES:
@@ -232,18 +234,9 @@ class HandModel:
             check_monotone_reach(self.link_lengths[f], float(self.couplings[f]), b_max)
         rotations = finger_base_rotations(self.right_base_positions, self.hand_length)
         object.__setattr__(self, "_rotations", _readonly(rotations))
-        constants = finger_constants(
-            self.link_lengths, self.couplings, self.limits.reshape(5, 4, 2)
-        )
-        object.__setattr__(
-            self,
-            "_scalar",
-            tuple(
-                (tuple(self.right_base_positions[f].tolist()),
-                 tuple(rotations[f].ravel().tolist()), constants[f])
-                for f in range(5)
-            ),
-        )  # fmt: skip
+        table = finger_table(self.link_lengths, self.couplings, self.limits.reshape(5, 4, 2),
+                             self.right_base_positions, rotations)  # fmt: skip
+        object.__setattr__(self, "_table", table)
 
     # --- construction ----------------------------------------------------------------
 
@@ -508,9 +501,8 @@ class HandModel:
         hand += self.right_base_positions[None, :, None, :]
         kp = np.empty((n, 21, 3))
         kp[:, 0] = 0.0
-        chains = np.array(FINGER_KEYPOINTS)
-        kp[:, chains[:, 0]] = self.right_base_positions
-        kp[:, chains[:, 1:].ravel()] = hand.reshape(n, 15, 3)
+        kp[:, _CHAINS[:, 0]] = self.right_base_positions
+        kp[:, _CHAINS[:, 1:].ravel()] = hand.reshape(n, 15, 3)
         if self.side == "left":
             kp *= _MIRROR
         return kp[0] if single else kp
@@ -615,70 +607,49 @@ class HandModel:
         Returns:
             A `HandPose` with ``wrist_pose = palm_pose``, residuals and clamped flags.
         """
-        p = np.asarray(tips, dtype=np.float64)
+        # C order, as `solve_hand` is compiled for it (another layout compiles anew).
+        p = np.ascontiguousarray(tips, dtype=np.float64)
         if p.shape != (5, 3):
             raise HandModelError(f"tips must have shape (5, 3), got {p.shape}")
-        w = check_rigid_transform(palm_pose, "palm_pose")
-        if not np.isfinite(p).all():
-            raise HandModelError("inverse: tips have non-finite values (mask lost tips first)")
-        prev = None
-        if previous is not None:
-            self._check_side(previous.side)
-            prev = previous.angles.tolist()
-        return self._solve_scalar(w, [[tip] for tip in p.tolist()], prev, plane=False)
+        w = np.array(palm_pose, dtype=np.float64, order="C")  # a copy: the pose keeps it
+        if w.shape != (4, 4):
+            raise HandModelError(f"palm_pose must be a (4, 4) matrix, got shape {w.shape}")
+        return self._solve_one(p.reshape(5, 1, 3), w, previous, False, "palm_pose")
 
-    def _solve_scalar(
+    def _solve_one(
         self,
+        points: np.ndarray,
         palm: np.ndarray,
-        fingers: list[list[list[float]]],
-        prev: list[float] | None,
+        previous: HandPose | None,
         plane: bool,
+        palm_what: str,
     ) -> HandPose:
-        """The same solution as the batch path, on floats, for one hand.
+        """The same solution as the batch path, compiled, for one hand (`solve_hand`).
 
         Args:
-            palm: (4, 4) checked ``hand_to_ref``.
-            fingers: per finger, points [m] in the reference frame, the tip last (with
-                ``plane``, the points before it join the abduction fit).
-            prev: previous 20 angles [rad] or None.
+            points: (5, P, 3) float64 per finger, points [m] in the reference frame, the
+                tip last (with ``plane``, all of them join the abduction fit).
+            palm: (4, 4) float64 ``hand_to_ref``, owned by the result (checked here).
+            previous: an earlier pose or None.
             plane: abduction from the finger's plane (see `solve_fingers`).
+            palm_what: how an error message names ``palm``.
         """
-        wl = palm.tolist()
-        r0, r1, r2 = wl[0], wl[1], wl[2]
-        mirror = -1.0 if self.side == "left" else 1.0
-        angles: list[float] = []
-        residuals: list[float] = []
-        clamped: list[bool] = []
-        for f, (base, rf, fc) in enumerate(self._scalar):
-            local: list[tuple[float, float, float]] = []
-            for x, y, z in fingers[f]:
-                d0, d1, d2 = x - r0[3], y - r1[3], z - r2[3]
-                # hand = R^T (p - t), mirrored for a left hand, minus the finger base
-                v0 = mirror * (r0[0] * d0 + r1[0] * d1 + r2[0] * d2) - base[0]
-                v1 = r0[1] * d0 + r1[1] * d1 + r2[1] * d2 - base[1]
-                v2 = r0[2] * d0 + r1[2] * d1 + r2[2] * d2 - base[2]
-                # local = R_f^T v (rf is R_f row-major)
-                local.append((rf[0] * v0 + rf[3] * v1 + rf[6] * v2,
-                              rf[1] * v0 + rf[4] * v1 + rf[7] * v2,
-                              rf[2] * v0 + rf[5] * v1 + rf[8] * v2))  # fmt: skip
-            prev_f = None if prev is None else prev[4 * f : 4 * f + 4]
-            abd_raw = None
-            if plane:
-                zz = sum(q[2] * q[2] for q in local)
-                yy = sum(q[1] * q[1] for q in local)
-                zy = sum(q[2] * q[1] for q in local)
-                if zz + yy <= fc.axis_eps * fc.axis_eps:
-                    abd_raw = prev_f[0] if prev_f is not None else 0.0
-                else:
-                    abd_raw = 0.5 * math.atan2(2.0 * zy, zz - yy)
-                    if abd_raw <= -0.5 * math.pi:
-                        abd_raw += math.pi
-            sol = solve_finger_scalar(*local[-1], fc, prev_f, abd_raw)
-            angles.extend(sol[:4])
-            residuals.append(sol[4])
-            clamped.append(sol[5])
-        return HandPose._trusted(self.side, palm, np.array(angles), np.array(residuals),
-                                 np.array(clamped, dtype=bool))  # fmt: skip
+        out = np.empty(25)  # angles, then residuals
+        clamped = np.empty(5, dtype=np.bool_)
+        flags = (LEFT_HAND if self.side == "left" else 0) | (FINGER_PLANE if plane else 0)
+        # Without a previous pose the kernel reads no previous angles: pass any (20+,)
+        # float array. A writable copy otherwise (numba is slower on read-only arrays).
+        prev = out
+        if previous is not None:
+            self._check_side(previous.side)
+            prev = np.array(previous.angles, dtype=np.float64)
+            flags |= USE_PREVIOUS
+        status = solve_hand(points, palm, prev, flags, self._table, out, clamped)
+        if status != SOLVE_OK:
+            if status == SOLVE_BAD_PALM:
+                raise_not_rigid(palm, palm_what)
+            raise HandModelError("inverse: tips have non-finite values (mask lost tips first)")
+        return HandPose._trusted(self.side, palm, out[:20], out[20:], clamped)
 
     def palm_pose_from_keypoints_batch(self, keypoints: ArrayLike) -> np.ndarray:
         """(N, 4, 4) ``hand_to_ref`` fitted to the wrist and finger bases (Kabsch).
@@ -717,9 +688,8 @@ class HandModel:
             raise HandModelError("keypoints have non-finite values")
         palm = self.palm_pose_from_keypoints_batch(kp)
         hand = self._to_hand_frame(kp, palm)
-        chains = np.array(FINGER_KEYPOINTS)
-        tips_hand = hand[:, chains[:, 3]]
-        plane_hand = hand[:, chains[:, 1:3]] if finger_plane else None
+        tips_hand = hand[:, _CHAINS[:, 3]]
+        plane_hand = hand[:, _CHAINS[:, 1:3]] if finger_plane else None
         prev = None if previous is None else np.asarray(previous, dtype=np.float64)
         sol = self._solve_hand_frame(tips_hand, prev, plane_hand)
         n = kp.shape[0]
@@ -738,15 +708,9 @@ class HandModel:
             raise HandModelError(f"keypoints must have shape (21, 3), got {kp.shape}")
         if not np.isfinite(kp).all():
             raise HandModelError("keypoints have non-finite values")
-        prev = None
-        if previous is not None:
-            self._check_side(previous.side)
-            prev = previous.angles.tolist()
         palm = self.palm_pose_from_keypoints_batch(kp[None])[0]
-        pts = kp.tolist()
-        fingers = [[pts[i] for i in (chain[1:] if finger_plane else chain[3:])]
-                   for chain in FINGER_KEYPOINTS]  # fmt: skip
-        return self._solve_scalar(palm, fingers, prev, plane=finger_plane)
+        points = kp[_CHAINS[:, 1:] if finger_plane else _CHAINS[:, 3:]]  # (5, P, 3)
+        return self._solve_one(points, palm, previous, finger_plane, "palm pose")
 
 
 def _model_bone_lengths(model: HandModel) -> np.ndarray:

@@ -2,35 +2,43 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Final, NoReturn
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import HandModelError, choices
 from handbridge.hand.joints import FINGERS, JOINT_INDEX, JOINT_NAMES, SIDES, Side
+from handbridge.jit import njit
 from handbridge.serial import array_from_record, array_to_record
 
-RIGID_TOLERANCE = 1e-6
+RIGID_TOLERANCE: Final = 1e-6
 """How far from orthonormal (max abs entry of R^T R - I) a wrist rotation may be."""
 
 
-def check_rigid_transform(matrix: ArrayLike, what: str = "transform") -> np.ndarray:
-    """A (4, 4) rigid transform as a float64 copy, or `HandModelError` naming what is wrong.
+@njit
+def is_rigid(m: np.ndarray) -> bool:
+    """Whether the (4, 4) float64 `m` is a finite proper rigid transform (compiled).
 
-    Checks shape, finiteness, a proper orthonormal rotation (det +1, within
-    `RIGID_TOLERANCE`) and the last row (0, 0, 0, 1). Runs on Python floats: it sits on
-    the single-hand IK path, where numpy's per-call overhead would dominate.
+    Finite entries, the last row (0, 0, 0, 1) and ``R^T R = I`` within `RIGID_TOLERANCE`,
+    ``det R > 0``. `check_rigid_transform` names what is wrong when this is False.
     """
-    m = np.array(matrix, dtype=np.float64)
-    if m.shape != (4, 4):
-        raise HandModelError(f"{what} must be a (4, 4) matrix, got shape {m.shape}")
-    if not np.isfinite(m).all():
-        raise HandModelError(f"{what} has non-finite entries")
-    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = m.tolist()
-    if max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0)) > RIGID_TOLERANCE:
-        raise HandModelError(f"{what} last row must be (0, 0, 0, 1), got {last}")
+    for i in range(4):
+        for j in range(4):
+            if not math.isfinite(m[i, j]):
+                return False
+    last = max(abs(m[3, 0]), abs(m[3, 1]), abs(m[3, 2]), abs(m[3, 3] - 1.0))
+    err, det = _rotation_error(m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2],
+                               m[2, 0], m[2, 1], m[2, 2])  # fmt: skip
+    return last <= RIGID_TOLERANCE and err <= RIGID_TOLERANCE and det >= 0.0
+
+
+@njit
+def _rotation_error(a: float, b: float, c: float, d: float, e: float, f: float, g: float,
+                    h: float, i: float) -> tuple[float, float]:  # fmt: skip
+    """``(max |R^T R - I|, det R)`` of the row-major 3x3 ``R = (a b c; d e f; g h i)``."""
     # R^T R - I, entry by entry (columns (a, d, g), (b, e, h), (c, f, i)).
     err = max(
         abs(a * a + d * d + g * g - 1.0),
@@ -41,11 +49,35 @@ def check_rigid_transform(matrix: ArrayLike, what: str = "transform") -> np.ndar
         abs(b * c + e * f + h * i),
     )
     det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-    if err > RIGID_TOLERANCE or det < 0.0:
-        raise HandModelError(
-            f"{what} rotation is not a proper rotation (|R^T R - I| = {err:.2e}, det = {det:.3f})"
-        )
-    return m
+    return err, det
+
+
+def check_rigid_transform(matrix: ArrayLike, what: str = "transform") -> np.ndarray:
+    """A (4, 4) rigid transform as a float64 copy, or `HandModelError` naming what is wrong.
+
+    Checks shape, finiteness, a proper orthonormal rotation (det +1, within
+    `RIGID_TOLERANCE`) and the last row (0, 0, 0, 1) with the compiled `is_rigid`: it
+    sits on the single-hand IK path, where numpy's per-call overhead would dominate.
+    """
+    m = np.array(matrix, dtype=np.float64, order="C")
+    if m.shape != (4, 4):
+        raise HandModelError(f"{what} must be a (4, 4) matrix, got shape {m.shape}")
+    if is_rigid(m):
+        return m
+    raise_not_rigid(m, what)
+
+
+def raise_not_rigid(m: np.ndarray, what: str) -> NoReturn:
+    """Raise the `HandModelError` that says why the (4, 4) `m` fails `is_rigid`."""
+    if not np.isfinite(m).all():
+        raise HandModelError(f"{what} has non-finite entries")
+    last = m[3].tolist()
+    if max(abs(last[0]), abs(last[1]), abs(last[2]), abs(last[3] - 1.0)) > RIGID_TOLERANCE:
+        raise HandModelError(f"{what} last row must be (0, 0, 0, 1), got {last}")
+    err, det = _rotation_error(*m[:3, :3].ravel().tolist())
+    raise HandModelError(
+        f"{what} rotation is not a proper rotation (|R^T R - I| = {err:.2e}, det = {det:.3f})"
+    )
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -113,12 +145,15 @@ class HandPose:
         Arrays must be fresh float64 (bool for `clamped`) arrays of the right shapes;
         they are made read-only here.
         """
+        wrist_pose.setflags(write=False)
+        angles.setflags(write=False)
+        residuals.setflags(write=False)
+        clamped.setflags(write=False)
         pose = object.__new__(cls)
-        object.__setattr__(pose, "side", side)
-        object.__setattr__(pose, "wrist_pose", _readonly(wrist_pose))
-        object.__setattr__(pose, "angles", _readonly(angles))
-        object.__setattr__(pose, "residuals", _readonly(residuals))
-        object.__setattr__(pose, "clamped", _readonly(clamped))
+        # Fill the instance dict directly: the frozen dataclass's __setattr__ refuses,
+        # and object.__setattr__ per field costs a microsecond on the single-hand path.
+        pose.__dict__.update(side=side, wrist_pose=wrist_pose, angles=angles,
+                             residuals=residuals, clamped=clamped)  # fmt: skip
         return pose
 
     def angle(self, name: str) -> float:
@@ -204,4 +239,11 @@ def random_rigid_transforms(
     return out
 
 
-__all__ = ["RIGID_TOLERANCE", "HandPose", "check_rigid_transform", "random_rigid_transforms"]
+__all__ = [
+    "RIGID_TOLERANCE",
+    "HandPose",
+    "check_rigid_transform",
+    "is_rigid",
+    "raise_not_rigid",
+    "random_rigid_transforms",
+]
