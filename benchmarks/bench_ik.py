@@ -7,6 +7,8 @@ the ratio against the baseline (a numerical IK with scipy.optimize.least_squares
 hand at a time, run in this same process) and the worst angle error against the poses
 the tips were made from. Goals (issue 2): >= 100,000 hands/s batched and <= 50 us for one
 hand on a 2-core machine. Timings on a machine shared with other work are pessimistic.
+The single-hand path is compiled with numba; its first call (compile, or load from the
+disk cache) is made and reported before any timing.
 """
 
 from __future__ import annotations
@@ -117,6 +119,11 @@ def main(argv: list[str] | None = None) -> int:
     tips = model.forward_batch(w, q)[:, TIPS]
     single_tips = [tips[i].copy() for i in idx]
     single_w = [w[i].copy() for i in idx]
+    # The single-hand path is compiled (numba): its first call compiles it, or loads it
+    # from the disk cache; that happens here, before anything is timed.
+    t0 = time.perf_counter()
+    model.inverse(single_tips[0], single_w[0])
+    jit_warmup = time.perf_counter() - t0
     err = max(float(np.max(np.abs(model.inverse(single_tips[j], single_w[j]).angles - q[i])))
               for j, i in enumerate(idx[:200]))  # fmt: skip
     it = iter(range(10**9))
@@ -161,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
     print(f"peak RSS: {peak / 1024:.0f} MiB")
+    print(f"single-hand kernel warm-up (compile or disk-cache load, not timed): {jit_warmup:.2f} s")
     batch_rate = n / float(np.median(rows[3][1]))
     single_us = float(np.median(rows[-2][1])) * 1e6
     single_cpu_us = float(np.median(CPU_TIMES[id(rows[-2][1])])) * 1e6
