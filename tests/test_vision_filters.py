@@ -65,3 +65,72 @@ def test_frame_points_round_trip() -> None:
 def test_filter_config_validated() -> None:
     with pytest.raises(ConfigError, match="max_gap"):
         FilterConfig(max_gap=0.0)
+
+
+class _RefFilter:
+    """The former numpy constant-velocity filter (reference of the compiled kernels)."""
+
+    def __init__(self, count: int, cfg: FilterConfig) -> None:
+        self.cfg = cfg
+        self.x = np.full((count, 3), np.nan)
+        self.v = np.zeros((count, 3))
+        self.P = np.tile(np.eye(2), (count, 1, 1))
+        self.last = np.full(count, -np.inf)
+        self.time: float | None = None
+
+    def predict(self, t: float) -> np.ndarray:
+        if self.time is None:
+            self.time = t
+            return self.x.copy()
+        dt = max(t - self.time, 0.0)
+        self.time = t
+        if dt > 0:
+            f = np.array([[1.0, dt], [0.0, 1.0]])
+            qm = self.cfg.accel_std**2 * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+            self.v[(t - self.last) > self.cfg.max_gap] = 0.0
+            self.x = self.x + self.v * dt
+            self.P = f @ self.P @ f.T + qm
+        return self.x.copy()
+
+    def update(self, z: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        cfg = self.cfg
+        m = mask & np.isfinite(z).all(axis=1)
+        t = self.time if self.time is not None else 0.0
+        init = np.isfinite(self.x).all(axis=1)
+        fresh = m & (~init | (t - self.last > cfg.max_gap))
+        r = cfg.meas_std**2
+        self.x[fresh], self.v[fresh] = z[fresh], 0.0
+        self.P[fresh] = np.array([[r, 0.0], [0.0, 1.0]])
+        upd = np.flatnonzero(m & ~fresh)
+        accepted = fresh.copy()
+        s = self.P[upd, 0, 0] + r
+        innov = z[upd] - self.x[upd]
+        ok = (innov**2).sum(axis=1) / s <= cfg.gate**2 * 3
+        idx = upd[ok]
+        k = self.P[idx, :, 0] / s[ok][:, None]
+        self.x[idx] += k[:, 0:1] * innov[ok]
+        self.v[idx] += k[:, 1:2] * innov[ok]
+        self.P[idx] = self.P[idx] - k[:, :, None] * self.P[idx][:, 0:1, :]
+        accepted[idx] = True
+        self.last[accepted] = t
+        return accepted
+
+
+def test_compiled_filter_equals_the_numpy_reference(rng: np.random.Generator) -> None:
+    cfg = FilterConfig(max_gap=0.2)
+    got, ref = PointFilter(5, cfg), _RefFilter(5, cfg)
+    truth = rng.normal(0, 0.05, (5, 3)) + np.array([0.0, 0.0, 0.5])
+    t = 0.0
+    for step in range(60):
+        t += 1 / 15 if step % 11 else 0.4  # now and then a gap longer than max_gap
+        truth += rng.normal(0, 0.004, (5, 3))
+        z = truth + rng.normal(0, 0.002, (5, 3))
+        z[rng.random(5) < 0.1] += 0.2  # outliers, rejected by the gate
+        z[rng.random(5) < 0.1] = np.nan
+        mask = rng.random(5) < 0.8
+        np.testing.assert_allclose(got.predict(t), ref.predict(t), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(got.update(z, mask), ref.update(z, mask))
+        np.testing.assert_allclose(got.x, ref.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got.v, ref.v, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(got.P, ref.P, rtol=1e-9, atol=1e-15)
+        np.testing.assert_array_equal(got.last, ref.last)

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import CalibrationError, choices
+from handbridge.jit import njit
 from handbridge.stereo.camera import as_points
 
 TriangulationMethod = Literal["optimal", "linear", "midpoint"]
@@ -98,21 +99,45 @@ def triangulate_midpoint(xl: ArrayLike, xr: ArrayLike, R: ArrayLike, T: ArrayLik
         (N, 3) points in the left camera frame [m]; NaN for parallel rays.
     """
     a, b = _pair(xl, xr)
-    Rm = np.asarray(R, dtype=np.float64)
-    C = -Rm.T @ np.reshape(np.asarray(T, dtype=np.float64), 3)  # right centre, left frame
-    dL = np.concatenate([a, np.ones((len(a), 1))], axis=1)
-    dR = np.concatenate([b, np.ones((len(b), 1))], axis=1) @ Rm  # rows: R^T (x, y, 1)
-    aa = np.einsum("ij,ij->i", dL, dL)
-    bb = np.einsum("ij,ij->i", dL, dR)
-    cc = np.einsum("ij,ij->i", dR, dR)
-    dd = dL @ C
-    ee = dR @ C
-    det = bb * bb - aa * cc
-    with np.errstate(divide="ignore", invalid="ignore"):
-        det = np.where(np.abs(det) > 1e-18 * aa * cc, det, np.nan)
+    Rm = np.ascontiguousarray(R, dtype=np.float64)
+    Tv = np.ascontiguousarray(np.reshape(np.asarray(T, dtype=np.float64), 3))
+    return _midpoint_kernel(np.ascontiguousarray(a), np.ascontiguousarray(b), Rm, Tv)
+
+
+@njit
+def _midpoint_kernel(a: np.ndarray, b: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Midpoints (N, 3) [m] of the common perpendiculars of the rays through normalised
+    left points ``a`` (N, 2) and right points ``b`` (N, 2); rig ``X_R = R X_L + T``.
+
+    Left ray s dL from the left centre, right ray C + t dR with C = -R^T T and
+    dR = R^T (x, y, 1); s and t solve the 2x2 normal equations. NaN for parallel rays.
+    """
+    n = len(a)
+    out = np.empty((n, 3))
+    c0 = -(R[0, 0] * T[0] + R[1, 0] * T[1] + R[2, 0] * T[2])  # right centre, left frame
+    c1 = -(R[0, 1] * T[0] + R[1, 1] * T[1] + R[2, 1] * T[2])
+    c2 = -(R[0, 2] * T[0] + R[1, 2] * T[1] + R[2, 2] * T[2])
+    for i in range(n):
+        l0, l1 = a[i, 0], a[i, 1]
+        bx, by = b[i, 0], b[i, 1]
+        r0 = bx * R[0, 0] + by * R[1, 0] + R[2, 0]
+        r1 = bx * R[0, 1] + by * R[1, 1] + R[2, 1]
+        r2 = bx * R[0, 2] + by * R[1, 2] + R[2, 2]
+        aa = l0 * l0 + l1 * l1 + 1.0
+        bb = l0 * r0 + l1 * r1 + r2
+        cc = r0 * r0 + r1 * r1 + r2 * r2
+        dd = l0 * c0 + l1 * c1 + c2
+        ee = r0 * c0 + r1 * c1 + r2 * c2
+        det = bb * bb - aa * cc
+        if not abs(det) > 1e-18 * aa * cc:
+            out[i, 0] = out[i, 1] = out[i, 2] = np.nan
+            continue
         s = (bb * ee - cc * dd) / det
         t = (aa * ee - bb * dd) / det
-    return 0.5 * (s[:, None] * dL + C + t[:, None] * dR)
+        out[i, 0] = 0.5 * (s * l0 + c0 + t * r0)
+        out[i, 1] = 0.5 * (s * l1 + c1 + t * r1)
+        out[i, 2] = 0.5 * (s + c2 + t * r2)
+    return out
 
 
 __all__ = [

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from handbridge.jit import njit
+
 
 @dataclass(frozen=True)
 class Blob:
@@ -74,13 +76,23 @@ def seeded_components(
     small = ((h + 1) // 2) * ((w + 1) // 2) < 65535
     ltype = cv2.CV_16U if small else cv2.CV_32S
     n, labels, stats, _ = cv2.connectedComponentsWithStats(lowm, connectivity=8, ltype=ltype)
-    seeded = np.zeros(n, bool)
-    if n > 1:
-        # the labels under certain-skin pixels (no loop over components)
-        _, certain = cv2.threshold(prob, high - 1, 1, cv2.THRESH_BINARY)
-        seeded[labels[certain.view(bool)]] = True
-        seeded[0] = False
-    return labels, stats, seeded
+    if n <= 1:
+        return labels, stats, np.zeros(n, bool)
+    return labels, stats, _seeded_labels(prob, labels, n, high)
+
+
+@njit
+def _seeded_labels(prob: np.ndarray, labels: np.ndarray, n: int, high: int) -> np.ndarray:
+    """(n,) bool: the labels found under pixels with ``prob >= high`` (label 0, the
+    background, never)."""
+    seeded = np.zeros(n, np.bool_)
+    h, w = prob.shape
+    for i in range(h):
+        for j in range(w):
+            if prob[i, j] >= high:
+                seeded[labels[i, j]] = True
+    seeded[0] = False
+    return seeded
 
 
 def blobs_from_components(

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError
+from handbridge.jit import njit
 
 
 @dataclass(frozen=True)
@@ -73,21 +74,18 @@ class PointFilter:
         self.time = None
 
     def predict(self, t: float) -> np.ndarray:
-        """Advance to time ``t`` [s]; returns the (P, 3) predicted positions."""
+        """Advance to time ``t`` [s]; returns the (P, 3) predicted positions.
+
+        Points unmeasured for longer than ``max_gap`` are held (velocity dropped).
+        """
         if self.time is None:
             self.time = t
             return self.x.copy()
         dt = max(t - self.time, 0.0)
         self.time = t
         if dt > 0:
-            q = self.config.accel_std**2
-            f = np.array([[1.0, dt], [0.0, 1.0]])
-            qm = q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
-            stale = (t - self.last) > self.config.max_gap
-            if stale.any():
-                self.v[stale] = 0.0  # unmeasured for long: hold the position
-            self.x = self.x + self.v * dt
-            self.P = f @ self.P @ f.T + qm
+            cfg = self.config
+            _predict_kernel(self.x, self.v, self.P, self.last, t, dt, cfg.accel_std, cfg.max_gap)
         return self.x.copy()
 
     def update(self, z: ArrayLike, mask: ArrayLike) -> np.ndarray:
@@ -97,34 +95,100 @@ class PointFilter:
         (P,) bool of accepted measurements.
         """
         cfg = self.config
-        zz = np.asarray(z, dtype=np.float64)
-        m = np.asarray(mask, dtype=bool) & np.isfinite(zz).all(axis=1)
+        zz = np.ascontiguousarray(z, dtype=np.float64).reshape(self.count, 3)
+        m = np.ascontiguousarray(mask, dtype=np.bool_).reshape(self.count)
         t = self.time if self.time is not None else 0.0
-        fresh = m & (~self.initialised | (t - self.last > cfg.max_gap))
-        r = cfg.meas_std**2
-        if fresh.any():
-            self.x[fresh] = zz[fresh]
-            self.v[fresh] = 0.0
-            self.P[fresh] = np.array([[r, 0.0], [0.0, 1.0]])
-        upd = m & ~fresh
-        accepted = fresh.copy()
-        if upd.any():
-            s = self.P[upd, 0, 0] + r  # innovation variance per axis
-            innov = zz[upd] - self.x[upd]
-            d2 = (innov**2).sum(axis=1) / s
-            ok = d2 <= (cfg.gate**2) * 3
-            idx = np.flatnonzero(upd)[ok]
-            if len(idx):
-                s_ok = s[ok]
-                k = self.P[idx, :, 0] / s_ok[:, None]  # (n, 2) gain
-                inn = innov[ok]
-                self.x[idx] += k[:, 0:1] * inn
-                self.v[idx] += k[:, 1:2] * inn
-                p = self.P[idx]
-                self.P[idx] = p - k[:, :, None] * p[:, 0:1, :]
-                accepted[idx] = True
-        self.last[accepted] = t
-        return accepted
+        return _update_kernel(
+            self.x, self.v, self.P, self.last, zz, m, t, cfg.meas_std**2, cfg.gate, cfg.max_gap
+        )
+
+
+@njit
+def _predict_kernel(
+    x: np.ndarray,
+    v: np.ndarray,
+    P: np.ndarray,
+    last: np.ndarray,
+    t: float,
+    dt: float,
+    accel_std: float,
+    max_gap: float,
+) -> None:
+    """Constant-velocity prediction by ``dt`` [s] > 0, in place: x += v dt,
+    P = F P F^T + Q (white acceleration ``accel_std`` [m/s^2]); points unmeasured for
+    more than ``max_gap`` [s] at time ``t`` lose their velocity first."""
+    q = accel_std**2
+    q00, q01, q11 = q * dt**4 / 4, q * dt**3 / 2, q * dt**2
+    for i in range(len(x)):
+        if (t - last[i]) > max_gap:
+            v[i, 0] = v[i, 1] = v[i, 2] = 0.0
+        for a in range(3):
+            x[i, a] = x[i, a] + v[i, a] * dt
+        p00, p01, p10, p11 = P[i, 0, 0], P[i, 0, 1], P[i, 1, 0], P[i, 1, 1]
+        # F P F^T with F = [[1, dt], [0, 1]]
+        a00 = p00 + dt * p10
+        a01 = p01 + dt * p11
+        P[i, 0, 0] = a00 + a01 * dt + q00
+        P[i, 0, 1] = a01 + q01
+        P[i, 1, 0] = p10 + dt * p11 + q01
+        P[i, 1, 1] = p11 + q11
+
+
+@njit
+def _update_kernel(
+    x: np.ndarray,
+    v: np.ndarray,
+    P: np.ndarray,
+    last: np.ndarray,
+    z: np.ndarray,
+    mask: np.ndarray,
+    t: float,
+    r: float,
+    gate: float,
+    max_gap: float,
+) -> np.ndarray:
+    """Kalman update in place with measurements ``z`` (P, 3) [m] where ``mask``; returns
+    the (P,) accepted ones. A point without a state, or unmeasured for more than
+    ``max_gap`` [s], restarts at its measurement (variance ``r`` [m^2]); the others are
+    updated when their innovation is within ``gate`` standard deviations (per axis, the
+    squared distance against 3 gate^2)."""
+    n = len(x)
+    accepted = np.zeros(n, np.bool_)
+    for i in range(n):
+        if not mask[i] or not (
+            np.isfinite(z[i, 0]) and np.isfinite(z[i, 1]) and np.isfinite(z[i, 2])
+        ):
+            continue
+        init = np.isfinite(x[i, 0]) and np.isfinite(x[i, 1]) and np.isfinite(x[i, 2])
+        if not init or t - last[i] > max_gap:
+            for a in range(3):
+                x[i, a] = z[i, a]
+                v[i, a] = 0.0
+            P[i, 0, 0], P[i, 0, 1], P[i, 1, 0], P[i, 1, 1] = r, 0.0, 0.0, 1.0
+            accepted[i] = True
+            continue
+        s = P[i, 0, 0] + r  # innovation variance per axis
+        d2 = 0.0
+        for a in range(3):
+            d2 += (z[i, a] - x[i, a]) ** 2
+        if not d2 / s <= (gate**2) * 3:
+            continue
+        k0 = P[i, 0, 0] / s
+        k1 = P[i, 1, 0] / s
+        for a in range(3):
+            inn = z[i, a] - x[i, a]
+            x[i, a] += k0 * inn
+            v[i, a] += k1 * inn
+        p00, p01 = P[i, 0, 0], P[i, 0, 1]
+        P[i, 0, 0] = p00 - k0 * p00
+        P[i, 0, 1] = p01 - k0 * p01
+        P[i, 1, 0] = P[i, 1, 0] - k1 * p00
+        P[i, 1, 1] = P[i, 1, 1] - k1 * p01
+        accepted[i] = True
+    for i in range(n):
+        if accepted[i]:
+            last[i] = t
+    return accepted
 
 
 def frame_points(pose: np.ndarray, length: float) -> np.ndarray:
