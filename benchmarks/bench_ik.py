@@ -7,8 +7,9 @@ the ratio against the baseline (a numerical IK with scipy.optimize.least_squares
 hand at a time, run in this same process) and the worst angle error against the poses
 the tips were made from. Goals (issue 2): >= 100,000 hands/s batched and <= 50 us for one
 hand on a 2-core machine. Timings on a machine shared with other work are pessimistic.
-The single-hand path is compiled with numba; its first call (compile, or load from the
-disk cache) is made and reported before any timing.
+`inverse` and `inverse_batch` are compiled with numba: their first calls (compile, or load
+from the disk cache) are made and reported before any timing; one row times the numpy
+`solve_fingers` path for comparison.
 """
 
 from __future__ import annotations
@@ -97,6 +98,13 @@ def main(argv: list[str] | None = None) -> int:
     base = np.array(times)
     rows.append(("scipy least_squares, 1 hand (baseline)", base, 1, float(np.max(errs))))
 
+    # The IK is compiled (numba): the first calls compile it, or load it from the disk
+    # cache; that happens here, before anything is timed.
+    t0 = time.perf_counter()
+    model.inverse_batch(tb[:2], wb[:2])
+    model.inverse(tb[0], wb[0])
+    jit_warmup = time.perf_counter() - t0
+
     for k, label in ((1.0, "K=1 quadratic"), (0.5, "K=1/2 cubic"), (2.0 / 3.0, "K=2/3 quintic"),
                      (0.6, "K=0.6 numeric")):  # fmt: skip
         m = HandModel.default(coupling=k)
@@ -108,8 +116,19 @@ def main(argv: list[str] | None = None) -> int:
         secs = timed(lambda m=m, t=tips, w=w: m.inverse_batch(t, w), args.repeats)
         rows.append((f"batch {n} hands, {label}", secs, n, err))
 
+    # The same solution in numpy (`solve_fingers`), the path the compiled one replaced.
     w = random_rigid_transforms(rng, n)
     q = model.random_angles(rng, n)
+    tips = model.forward_batch(w, q)[:, TIPS]
+
+    def numpy_batch() -> np.ndarray:
+        sol = model._solve_hand_frame(model._to_hand_frame(tips, w), None)
+        return sol.angles.reshape(-1, 20)
+
+    err = float(np.max(np.abs(numpy_batch() - q)))
+    secs = timed(numpy_batch, args.repeats)
+    rows.append((f"batch {n} hands, K=2/3 numpy solve_fingers", secs, n, err))
+
     kp = model.forward_batch(w, q)
     err = float(np.max(np.abs(model.inverse_keypoints_batch(kp).angles - q)))
     secs = timed(lambda: model.inverse_keypoints_batch(kp), args.repeats)
@@ -119,11 +138,6 @@ def main(argv: list[str] | None = None) -> int:
     tips = model.forward_batch(w, q)[:, TIPS]
     single_tips = [tips[i].copy() for i in idx]
     single_w = [w[i].copy() for i in idx]
-    # The single-hand path is compiled (numba): its first call compiles it, or loads it
-    # from the disk cache; that happens here, before anything is timed.
-    t0 = time.perf_counter()
-    model.inverse(single_tips[0], single_w[0])
-    jit_warmup = time.perf_counter() - t0
     err = max(float(np.max(np.abs(model.inverse(single_tips[j], single_w[j]).angles - q[i])))
               for j, i in enumerate(idx[:200]))  # fmt: skip
     it = iter(range(10**9))
@@ -168,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
     print(f"peak RSS: {peak / 1024:.0f} MiB")
-    print(f"single-hand kernel warm-up (compile or disk-cache load, not timed): {jit_warmup:.2f} s")
+    print(f"compiled IK warm-up (compile or disk-cache load, not timed): {jit_warmup:.2f} s")
     batch_rate = n / float(np.median(rows[3][1]))
     single_us = float(np.median(rows[-2][1])) * 1e6
     single_cpu_us = float(np.median(CPU_TIMES[id(rows[-2][1])])) * 1e6

@@ -17,8 +17,17 @@ from handbridge.hand import (
 )
 from handbridge.hand.ik import coupling_method, pip_from_reach, reach_rhs
 from handbridge.hand.joints import JOINT_INDEX
+from handbridge.hand.model import IKBatch
 
 TIPS = list(TIP_INDICES)
+
+
+def numpy_inverse(
+    model: HandModel, tips: np.ndarray, wrist: np.ndarray, previous: np.ndarray | None = None
+) -> IKBatch:
+    """The reference: the vectorised numpy solution (`solve_fingers`) of `inverse_batch`."""
+    sol = model._solve_hand_frame(model._to_hand_frame(tips, wrist), previous)
+    return IKBatch(sol.angles.reshape(-1, 20), sol.residuals, sol.clamped)
 
 
 @pytest.mark.parametrize(
@@ -35,10 +44,11 @@ def test_fk_ik_fk_round_trip(
     wrist = random_rigid_transforms(rng, n)
     q = model.random_angles(rng, n)
     kp = model.forward_batch(wrist, q)
-    res = model.inverse_batch(kp[:, TIPS], wrist)
-    assert np.max(np.abs(res.angles - q)) < angle_tol
-    assert np.max(np.abs(model.forward_batch(wrist, res.angles)[:, TIPS] - kp[:, TIPS])) < 1e-6
-    assert np.max(res.residuals) < 1e-9 and not res.clamped.any()
+    for res in (model.inverse_batch(kp[:, TIPS], wrist), numpy_inverse(model, kp[:, TIPS], wrist)):
+        assert np.max(np.abs(res.angles - q)) < angle_tol
+        tips = model.forward_batch(wrist, res.angles)[:, TIPS]
+        assert np.max(np.abs(tips - kp[:, TIPS])) < 1e-6
+        assert np.max(res.residuals) < 1e-9 and not res.clamped.any()
 
 
 @pytest.mark.parametrize("coupling", [1.0, 0.5, 2.0 / 3.0, 0.6, 0.0])
@@ -58,13 +68,17 @@ def test_pip_from_reach_matches_brentq(coupling: float, rng: np.random.Generator
 
 
 @pytest.mark.parametrize("coupling", [1.0, 0.5, 2.0 / 3.0, 0.6])
-def test_single_hand_path_matches_batch(coupling: float, rng: np.random.Generator) -> None:
+def test_compiled_paths_match_numpy(coupling: float, rng: np.random.Generator) -> None:
     model = HandModel.default(coupling=coupling)
     wrist = random_rigid_transforms(rng, 300)
     # Reachable tips, and points anywhere around the hand (mostly out of reach).
     tips = model.forward_batch(wrist, model.random_angles(rng, 300))[:, TIPS]
     tips[150:] = wrist[150:, None, :3, 3] + rng.uniform(-0.25, 0.25, size=(150, 5, 3))
-    batch = model.inverse_batch(tips, wrist)
+    batch = numpy_inverse(model, tips, wrist)
+    compiled = model.inverse_batch(tips, wrist)
+    assert np.allclose(compiled.angles, batch.angles, rtol=0, atol=1e-11)
+    assert np.allclose(compiled.residuals, batch.residuals, rtol=0, atol=1e-12)
+    assert np.array_equal(compiled.clamped, batch.clamped)
     for i in range(300):
         one = model.inverse(tips[i], wrist[i])
         assert np.allclose(one.angles, batch.angles[i], rtol=0, atol=1e-11)
@@ -75,7 +89,7 @@ def test_single_hand_path_matches_batch(coupling: float, rng: np.random.Generato
 
 @pytest.mark.parametrize(("coupling", "side"), [(1.0, "right"), (0.5, "left"), (2.0 / 3.0, "right"),
                                              (2.0 / 3.0, "left"), (0.6, "right")])  # fmt: skip
-def test_compiled_single_hand_matches_batch_with_previous(
+def test_compiled_paths_match_numpy_with_previous(
     coupling: float, side: str, rng: np.random.Generator
 ) -> None:
     # PIP ranges on both sides of 0: the previous pose picks the sign of B.
@@ -93,8 +107,12 @@ def test_compiled_single_hand_matches_batch_with_previous(
     tips[160:] = np.einsum("nij,nfj->nfi", wrist[160:, :3, :3], on_axis) + wrist[160:, None, :3, 3]
     prev = model.random_angles(rng, n)
     prev[:, 2::4] *= rng.choice([-1.0, 1.0], size=(n, 5))  # either sign of B
-    batch = model.inverse_batch(tips, wrist, previous=prev)
-    plain = model.inverse_batch(tips, wrist)
+    batch = numpy_inverse(model, tips, wrist, prev)
+    plain = numpy_inverse(model, tips, wrist)
+    compiled = model.inverse_batch(tips, wrist, previous=prev)
+    assert np.allclose(compiled.angles, batch.angles, rtol=0, atol=1e-11)
+    assert np.allclose(compiled.residuals, batch.residuals, rtol=0, atol=1e-12)
+    assert np.array_equal(compiled.clamped, batch.clamped)
     for i in range(n):
         one = model.inverse(tips[i], wrist[i], previous=HandPose(side, np.eye(4), prev[i]))  # type: ignore[arg-type]
         assert np.allclose(one.angles, batch.angles[i], rtol=0, atol=1e-11)

@@ -818,12 +818,11 @@ def _wrap_one(angle: float) -> float:
 
 @njit
 def _solve_finger(lx: float, ly: float, lz: float, abd_raw: float, row: np.ndarray,
-                  previous: np.ndarray, use_previous: bool, f: int, out: np.ndarray,
-                  clamped: np.ndarray) -> None:  # fmt: skip
+                  previous: np.ndarray, use_previous: bool, f: int, angles: np.ndarray,
+                  residuals: np.ndarray, clamped: np.ndarray) -> None:  # fmt: skip
     """`solve_fingers` for finger `f` of one hand, the tip (lx, ly, lz) [m] in its base frame.
 
-    Writes the angles to ``out[4 f : 4 f + 4]``, the residual to ``out[20 + f]`` and the
-    clamped flag to ``clamped[f]`` (see `solve_hand`).
+    Writes ``angles[4 f : 4 f + 4]`` [rad], ``residuals[f]`` [m] and ``clamped[f]``.
     """
     a, b, c, k = row[_A], row[_B], row[_C], row[_K]
     jc = False
@@ -873,51 +872,20 @@ def _solve_finger(lx: float, ly: float, lz: float, abd_raw: float, row: np.ndarr
     tx = s_a * w_z + c_a * w_x
     dx, dy, dz = tx - lx, tz * sa - ly, tz * ca - lz
     residual = math.sqrt(dx * dx + dy * dy + dz * dz)
-    out[4 * f] = abd
-    out[4 * f + 1] = flex
-    out[4 * f + 2] = pip
-    out[4 * f + 3] = dip
-    out[20 + f] = residual
+    angles[4 * f] = abd
+    angles[4 * f + 1] = flex
+    angles[4 * f + 2] = pip
+    angles[4 * f + 3] = dip
+    residuals[f] = residual
     clamped[f] = jc and residual > CLAMP_TOLERANCE
 
 
 @njit
-def solve_hand(
-    points: np.ndarray,
-    palm: np.ndarray,
-    previous: np.ndarray,
-    flags: int,
-    table: np.ndarray,
-    out: np.ndarray,
-    clamped: np.ndarray,
-) -> int:
-    """The whole IK of one hand (compiled): `solve_fingers` for its five fingers.
-
-    Args:
-        points: (5, P, 3) per finger, points [m] in the reference frame, the tip last
-            (with `plane`, all P join the abduction fit; without, only the tip is used).
-        palm: (4, 4) ``hand_to_ref``; checked with `is_rigid`.
-        previous: (20,) previous angles [rad], read only with `USE_PREVIOUS`.
-        flags: an OR of `USE_PREVIOUS` (among equivalent roots take the one nearest
-            `previous`), `LEFT_HAND` (the mirror of the right) and `FINGER_PLANE`
-            (abduction from the plane through the abduction axis that best fits the
-            points, see `solve_fingers`, not from the tip alone).
-        table: (5, `TABLE_COLUMNS`) the model's `finger_table`.
-        out: (25,) written: the joint angles [rad] in `JOINT_NAMES` order, then the five
-            tip residuals [m].
-        clamped: (5,) bool, written: tips out of reach (clamped to the nearest reachable).
-
-    Returns:
-        `SOLVE_OK`, or `SOLVE_BAD_PALM` / `SOLVE_BAD_POINTS` (then nothing is written).
-    """
-    if not is_rigid(palm):
-        return SOLVE_BAD_PALM
+def _solve_hand_points(points: np.ndarray, palm: np.ndarray, previous: np.ndarray, flags: int,
+                       table: np.ndarray, angles: np.ndarray, residuals: np.ndarray,
+                       clamped: np.ndarray) -> None:  # fmt: skip
+    """`solve_hand` without the checks: writes (20,) angles, (5,) residuals and clamped."""
     n_pts = points.shape[1]
-    for f in range(5):
-        for j in range(n_pts):
-            for i in range(3):
-                if not math.isfinite(points[f, j, i]):
-                    return SOLVE_BAD_POINTS
     use_previous = (flags & USE_PREVIOUS) != 0
     plane = (flags & FINGER_PLANE) != 0
     mirror = -1.0 if (flags & LEFT_HAND) != 0 else 1.0
@@ -955,8 +923,76 @@ def solve_hand(
             abd_raw = math.atan2(-ly, -lz)
         else:
             abd_raw = math.atan2(ly, lz)
-        _solve_finger(lx, ly, lz, abd_raw, row, previous, use_previous, f, out, clamped)
+        _solve_finger(lx, ly, lz, abd_raw, row, previous, use_previous, f, angles, residuals,
+                      clamped)  # fmt: skip
+
+
+@njit
+def solve_hand(
+    points: np.ndarray,
+    palm: np.ndarray,
+    previous: np.ndarray,
+    flags: int,
+    table: np.ndarray,
+    out: np.ndarray,
+    clamped: np.ndarray,
+) -> int:
+    """The whole IK of one hand (compiled): `solve_fingers` for its five fingers.
+
+    Args:
+        points: (5, P, 3) per finger, points [m] in the reference frame, the tip last
+            (with `FINGER_PLANE`, all P join the abduction fit; else only the tip counts).
+        palm: (4, 4) ``hand_to_ref``; checked with `is_rigid`.
+        previous: (20,) previous angles [rad], read only with `USE_PREVIOUS`.
+        flags: an OR of `USE_PREVIOUS` (among equivalent roots take the one nearest
+            `previous`), `LEFT_HAND` (the mirror of the right) and `FINGER_PLANE`
+            (abduction from the plane through the abduction axis that best fits the
+            points, see `solve_fingers`, not from the tip alone).
+        table: (5, `TABLE_COLUMNS`) the model's `finger_table`.
+        out: (25,) written: the joint angles [rad] in `JOINT_NAMES` order, then the five
+            tip residuals [m].
+        clamped: (5,) bool, written: tips out of reach (clamped to the nearest reachable).
+
+    Returns:
+        `SOLVE_OK`, or `SOLVE_BAD_PALM` / `SOLVE_BAD_POINTS` (then nothing is written).
+    """
+    if not is_rigid(palm):
+        return SOLVE_BAD_PALM
+    for v in points.ravel():
+        if not math.isfinite(v):
+            return SOLVE_BAD_POINTS
+    _solve_hand_points(points, palm, previous, flags, table, out[:20], out[20:25], clamped)
     return SOLVE_OK
+
+
+@njit
+def solve_hands(
+    points: np.ndarray,
+    palms: np.ndarray,
+    previous: np.ndarray,
+    flags: int,
+    table: np.ndarray,
+    angles: np.ndarray,
+    residuals: np.ndarray,
+    clamped: np.ndarray,
+) -> None:
+    """`solve_hand` for N hands in one compiled loop (no checks: the caller's job).
+
+    Args:
+        points: (N, 5, P, 3) points [m] in the reference frame, the tip last.
+        palms: (N, 4, 4) ``hand_to_ref``, taken as rigid.
+        previous: (N, 20) previous angles [rad], read only with `USE_PREVIOUS`.
+        flags: as for `solve_hand`.
+        table: (5, `TABLE_COLUMNS`) the model's `finger_table`.
+        angles: (N, 20) written [rad].
+        residuals: (N, 5) written [m].
+        clamped: (N, 5) bool, written.
+    """
+    use_previous = (flags & USE_PREVIOUS) != 0
+    for i in range(points.shape[0]):
+        prev = previous[i] if use_previous else previous[0]
+        _solve_hand_points(points[i], palms[i], prev, flags, table, angles[i], residuals[i],
+                           clamped[i])  # fmt: skip
 
 
 __all__ = [
@@ -978,4 +1014,5 @@ __all__ = [
     "reach_rhs",
     "solve_fingers",
     "solve_hand",
+    "solve_hands",
 ]

@@ -47,6 +47,7 @@ from handbridge.hand.ik import (
     finger_table,
     solve_fingers,
     solve_hand,
+    solve_hands,
 )
 from handbridge.hand.joints import (
     BONES,
@@ -564,7 +565,10 @@ class HandModel:
     def inverse_batch(
         self, tips: ArrayLike, palm_poses: ArrayLike, previous: ArrayLike | None = None
     ) -> IKBatch:
-        """Joint angles from fingertips and palm poses, batched (no loop over hands).
+        """Joint angles from fingertips and palm poses, batched (one compiled loop).
+
+        The compiled `solve_hands`; `solve_fingers` is the same solution in numpy (the
+        tests hold them together; `inverse_keypoints_batch` uses it).
 
         Args:
             tips: (N, 5, 3) fingertips [m] in the reference frame, `FINGERS` order.
@@ -574,8 +578,9 @@ class HandModel:
         Returns:
             `IKBatch` (angles (N, 20), residuals (N, 5) [m], clamped (N, 5)).
         """
-        p = np.asarray(tips, dtype=np.float64)
-        w = np.asarray(palm_poses, dtype=np.float64)
+        # C order, as `solve_hands` is compiled for it (another layout compiles anew).
+        p = np.ascontiguousarray(tips, dtype=np.float64)
+        w = np.ascontiguousarray(palm_poses, dtype=np.float64)
         if p.ndim != 3 or p.shape[1:] != (5, 3) or w.shape != (p.shape[0], 4, 4):
             raise HandModelError(
                 f"inverse_batch wants tips (N, 5, 3) and palm_poses (N, 4, 4), got "
@@ -585,14 +590,20 @@ class HandModel:
             raise HandModelError(
                 "inverse_batch: tips have non-finite values (mask lost tips first)"
             )
-        prev = None
-        if previous is not None:
-            prev = np.asarray(previous, dtype=np.float64)
-            if prev.shape != (p.shape[0], 20):
-                raise HandModelError(f"previous must have shape (N, 20), got {prev.shape}")
-        sol = self._solve_hand_frame(self._to_hand_frame(p, w), prev)
         n = p.shape[0]
-        return IKBatch(sol.angles.reshape(n, 20), sol.residuals, sol.clamped)
+        flags = LEFT_HAND if self.side == "left" else 0
+        prev = np.zeros((1, 20))  # not read without USE_PREVIOUS
+        if previous is not None:
+            prev = np.ascontiguousarray(previous, dtype=np.float64)
+            if prev.shape != (n, 20):
+                raise HandModelError(f"previous must have shape (N, 20), got {prev.shape}")
+            flags |= USE_PREVIOUS
+        angles = np.empty((n, 20))
+        residuals = np.empty((n, 5))
+        clamped = np.empty((n, 5), dtype=np.bool_)
+        solve_hands(p.reshape(n, 5, 1, 3), w, prev, flags, self._table, angles, residuals,
+                    clamped)  # fmt: skip
+        return IKBatch(angles, residuals, clamped)
 
     def inverse(
         self, tips: ArrayLike, palm_pose: ArrayLike, previous: HandPose | None = None
