@@ -1,6 +1,7 @@
 """Grasp wrench space, epsilon and volume against analytic values and an independent
 brute-force facet enumeration (every 6-subset of wrenches spanning a supporting hyperplane),
-which shares no code with the qhull-based implementation."""
+which shares no code with the qhull-based implementation; the expanding-polytope epsilon
+(``volume=False``) against both and against the full hull on random grasps."""
 
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ import pytest
 
 from handbridge.errors import SimulationError
 from handbridge.sim.quality import (
+    EPA_TOLERANCE,
     NO_CLOSURE,
     contact_wrenches,
+    epsilon_search,
     grasp_quality,
     tangent_bases,
     wrench_space_quality,
@@ -55,6 +58,9 @@ def test_cross_polytope_analytic():
     assert q.force_closure
     assert q.epsilon == pytest.approx(1 / math.sqrt(6), rel=1e-9)
     assert q.volume == pytest.approx(2**6 / math.factorial(6), rel=1e-9)
+    fast = wrench_space_quality(w, volume=False)
+    assert fast.force_closure and math.isnan(fast.volume)
+    assert fast.epsilon == pytest.approx(1 / math.sqrt(6), rel=1e-12)
 
 
 def test_shifted_hypercube_analytic():
@@ -63,8 +69,13 @@ def test_shifted_hypercube_analytic():
     q = wrench_space_quality(w)
     assert q.epsilon == pytest.approx(0.5, rel=1e-9)
     assert q.volume == pytest.approx(64.0, rel=1e-9)
+    assert wrench_space_quality(w, volume=False).epsilon == pytest.approx(0.5, rel=1e-12)
     # Shifted by more than the half-width, the origin leaves the hull: no closure.
-    assert wrench_space_quality(corners + np.array([0, 0, 0, 1.2, 0, 0])) == NO_CLOSURE
+    outside = corners + np.array([0, 0, 0, 1.2, 0, 0])
+    assert wrench_space_quality(outside) == NO_CLOSURE
+    assert wrench_space_quality(outside, volume=False) == NO_CLOSURE
+    # The search still measures how far outside: the nearest facet is 0.2 beyond.
+    assert epsilon_search(outside).epsilon == pytest.approx(-0.2, rel=1e-12)
 
 
 def test_single_contact_wrenches_analytic():
@@ -102,6 +113,8 @@ def test_two_opposing_point_contacts_on_box_have_no_closure():
     np.testing.assert_allclose(w[:, 3], 0.0, atol=1e-15)  # no torque about x at all
     assert np.linalg.matrix_rank(w) == 5
     assert grasp_quality(pts, nrm, 0.5, [0, 0, 0], a) == NO_CLOSURE
+    assert grasp_quality(pts, nrm, 0.5, [0, 0, 0], a, volume=False) == NO_CLOSURE
+    assert epsilon_search(w).status == "flat"
 
 
 @pytest.mark.parametrize("mu", [0.3, 0.8])
@@ -114,6 +127,9 @@ def test_two_opposing_soft_contacts_on_box_match_brute_force(mu):
     eps, _ = brute_force_quality(w)
     assert q.force_closure
     assert q.epsilon == pytest.approx(eps, rel=1e-7)
+    fast = grasp_quality(pts, nrm, mu, [0, 0, 0], a, torsion=torsion, volume=False)
+    assert fast.force_closure
+    assert fast.epsilon == pytest.approx(q.epsilon, rel=1e-10)
     # Analytic bound: the wrench -e_x direction (pull +x / push -x) is resisted only by
     # the second contact's unit normal force, so epsilon <= 1; torsion bounds it by
     # torsion / a about the x axis.
@@ -135,9 +151,13 @@ def test_fingers_on_sphere_match_brute_force(name, directions):
     eps, _ = brute_force_quality(contact_wrenches(pts, nrm, 0.5, [0, 0, 0], 0.04))
     assert q.force_closure, name
     assert q.epsilon == pytest.approx(eps, rel=1e-7)
+    assert grasp_quality(pts, nrm, 0.5, [0, 0, 0], 0.04, volume=False).epsilon == pytest.approx(
+        q.epsilon, rel=1e-10
+    )
     # On a sphere the normal forces pass through the centre: frictionless fingers have
     # no torque at all, so no closure, whatever their number.
     assert grasp_quality(pts, nrm, 0.0, [0, 0, 0], 0.04) == NO_CLOSURE
+    assert grasp_quality(pts, nrm, 0.0, [0, 0, 0], 0.04, volume=False) == NO_CLOSURE
 
 
 def test_four_fingers_beat_three_on_sphere():
@@ -168,9 +188,65 @@ def test_no_closure_cases():
     top = np.array([[x, y, 0.025] for x in (-0.02, 0.02) for y in (-0.02, 0.02)])
     down = np.tile([0.0, 0.0, -1.0], (4, 1))
     assert grasp_quality(top, down, 0.8, [0, 0, 0], 0.035) == NO_CLOSURE
+    assert grasp_quality(top, down, 0.8, [0, 0, 0], 0.035, volume=False) == NO_CLOSURE
     # No contacts, one contact.
     assert grasp_quality(np.zeros((0, 3)), np.zeros((0, 3)), 0.5, [0, 0, 0], 0.03) == NO_CLOSURE
     assert grasp_quality([[0, 0, 0.03]], [[0, 0, -1]], 0.5, [0, 0, 0], 0.03) == NO_CLOSURE
+
+
+def random_grasp(rng: np.random.Generator, k: int) -> np.ndarray:
+    """Edge wrenches of k contacts on a sphere, a cylinder or a box, with random friction
+    (some of them in force closure, some not)."""
+    shape = rng.integers(3)
+    if shape == 0:  # sphere: points on the surface, normals to the centre
+        d = rng.normal(size=(k, 3))
+        pts, nrm = sphere_contacts(d, 0.04)
+    elif shape == 1:  # cylinder along z: radial normals
+        t = rng.uniform(0, 2 * np.pi, k)
+        pts = np.column_stack([0.03 * np.cos(t), 0.03 * np.sin(t), rng.uniform(-0.05, 0.05, k)])
+        nrm = -np.column_stack([np.cos(t), np.sin(t), np.zeros(k)])
+    else:  # box: points on random faces, the face normals (exactly parallel normals)
+        axis, side = rng.integers(3, size=k), rng.choice([-1.0, 1.0], size=k)
+        pts = rng.uniform(-0.02, 0.02, size=(k, 3))
+        pts[np.arange(k), axis] = 0.025 * side
+        nrm = np.zeros((k, 3))
+        nrm[np.arange(k), axis] = -side
+    mu = rng.uniform(0.2, 1.0, k)
+    torsion = float(rng.choice([0.0, 0.004]))
+    return contact_wrenches(pts, nrm, mu, [0, 0, 0], 0.05, torsion=torsion)
+
+
+def test_expanding_polytope_matches_the_hull_on_random_grasps(rng):
+    closures = 0
+    for trial in range(60):
+        w = random_grasp(rng, int(rng.integers(2, 9)))
+        hull, fast = wrench_space_quality(w), wrench_space_quality(w, volume=False)
+        assert fast.force_closure == hull.force_closure, trial
+        assert fast.epsilon == pytest.approx(hull.epsilon, rel=1e-9, abs=1e-12), trial
+        closures += hull.force_closure
+        search = epsilon_search(w)
+        if search.status == "ok" and hull.force_closure:
+            assert search.epsilon <= hull.epsilon + 1e-12 <= search.upper + 2e-12
+            assert search.upper - search.epsilon <= EPA_TOLERANCE * np.abs(w).max()
+    assert 10 <= closures <= 50  # both outcomes are exercised
+
+
+def test_expanding_polytope_with_repeated_wrenches(rng):
+    # MuJoCo reports one patch several times: duplicate and near-duplicate contacts.
+    three = np.array([[np.cos(t), np.sin(t), 0.2] for t in 2 * np.pi * np.arange(3) / 3])
+    p, n = sphere_contacts(three, 0.04)
+    w = contact_wrenches(p, n, 0.5, [0, 0, 0], 0.04)
+    twice = np.concatenate([w, w, w + rng.normal(scale=1e-13, size=w.shape)])
+    ref = wrench_space_quality(w)
+    assert ref.force_closure
+    assert wrench_space_quality(twice, volume=False).epsilon == pytest.approx(ref.epsilon, rel=1e-9)
+
+
+def test_epsilon_search_rejects_bad_input():
+    with pytest.raises(SimulationError, match=r"7\.\.4095 finite wrenches; got 3"):
+        epsilon_search(np.eye(6)[:3])
+    with pytest.raises(SimulationError, match=r"\(m, 6\)"):
+        epsilon_search(np.zeros((10, 5)))
 
 
 def test_length_scaling_is_unit_free():
