@@ -20,11 +20,14 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
+import dataclasses
 import resource
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -45,11 +48,111 @@ ROBOTS = {  # dex config, URDF, joints handbridge freezes, guard every pair (as 
 }
 
 
+class Pair(NamedTuple):
+    """One robot set up for both libraries (see `setup`)."""
+
+    dex: Any  # dex_retargeting SeqRetargeting
+    mine: Any  # handbridge FingertipRetargeter
+    tip_kp: np.ndarray  # (k,) human tip keypoint indices
+    task_idx: np.ndarray  # dex's task keypoints
+    origin_idx: np.ndarray  # dex's origin keypoints
+    to_mine: np.ndarray  # dex joint order -> handbridge joint order
+    error: Callable[[np.ndarray, np.ndarray], np.ndarray]  # (q, v) -> (k,) [m]
+    excluded: int  # body pairs in contact at the zero pose, excluded for both
+
+
+def setup(robot: str, iterations: int = 2, **ik: Any) -> Pair:
+    """Both retargeters of ``robot`` (a key of `ROBOTS`) on the same URDF, same scaling.
+
+    ``ik`` overrides handbridge IK settings (for experiments; the benchmark ships none).
+    """
+    import dex_retargeting
+    import mujoco
+    import yourdfpy
+    from dex_retargeting.retargeting_config import RetargetingConfig
+
+    from handbridge.retarget import build_retargeter, config_for, config_from_dict
+    from handbridge.retarget.robot import RobotHand, SiteSpec, urdf_fixed_links
+
+    RetargetingConfig.set_default_urdf_dir(str(URDF_DIR))
+    cfg_dir = Path(dex_retargeting.__file__).parent / "configs" / "teleop"
+    yml, urdf_rel, freeze, all_pairs = ROBOTS[robot]
+    urdf = URDF_DIR / urdf_rel
+    dex_cfg = RetargetingConfig.load_from_file(cfg_dir / yml, override={"low_pass_alpha": -1})
+    dex = dex_cfg.build()
+    origin_idx, task_idx = (np.asarray(a) for a in dex_cfg.target_link_human_indices)
+    origins, tasks = dex_cfg.target_origin_link_names, dex_cfg.target_task_link_names
+    scale = float(dex_cfg.scaling_factor)
+    tips = [(i, n) for i, n in zip(task_idx, tasks, strict=True) if i in FINGER_OF_TIP]
+    origin = origins[0]
+
+    fixed = urdf_fixed_links(urdf)
+    hand = RobotHand.from_file(urdf, name=f"{robot}_urdf")
+    hand, excluded = hand.exclude_resting_contacts()
+    sites = [SiteSpec(f"tip_{FINGER_OF_TIP[i]}", fixed[n].parent, fixed[n].pos) for i, n in tips]
+    hand = hand.with_sites(sites)
+    # Guard like the shipped configs: each finger's links against the other fingers'
+    # links, and the fingertips against the palm.
+    groups = hand.finger_bodies([site.name for site in sites])
+    pairs = [[list(a), [b for g in groups[i + 1 :] for b in g]] for i, a in enumerate(groups)]
+    pairs = [p for p in pairs if p[1]]
+    shared = hand.model.body(int(hand.model.body_parentid[hand.body_id(groups[0][-1])])).name
+    if shared != "world":
+        pairs.append([[g[0] for g in groups], [shared]])
+    body_names = set(hand.body_names)
+    if origin in body_names:
+        palm, offset = origin, np.zeros(3)
+    else:  # a fixed link, merged into its parent (the root is MuJoCo's world)
+        link = fixed.get(origin)
+        palm = link.parent if link and link.parent in body_names else "world"
+        offset = np.array(link.pos) if link else np.zeros(3)
+    ud = yourdfpy.URDF.load(str(urdf), build_scene_graph=True, load_meshes=False)
+    rot_root_palm = ud.get_transform(palm if palm != "world" else ud.base_link, ud.base_link)
+    rotation = rot_root_palm[:3, :3].T  # human vectors are in the root frame
+    shipped = config_for(robot, "right")  # collision settings as in the shipped config
+    config = config_from_dict(
+        {
+            "name": f"{robot}_urdf",
+            "robot": {"file": str(urdf)},
+            "palm_body": palm,
+            "fingertips": {FINGER_OF_TIP[i]: {"site": f"tip_{FINGER_OF_TIP[i]}"} for i, _ in tips},
+            "scaling": {
+                "scale": scale,
+                "rotation": rotation.tolist(),
+                "translation": offset.tolist(),
+            },
+            "freeze": {j: 0.0 for j in freeze},
+            "collision": {
+                "pairs": pairs,
+                "all_pairs": all_pairs,
+                "min_distance": shipped.collision.min_distance,
+                "detection_distance": shipped.collision.detection_distance,
+            },
+            "ik": {**dataclasses.asdict(shipped.ik), "max_iterations": iterations, **ik},
+        }
+    )
+    mine = build_retargeter(config, "fingertip", robot=hand)  # IK settings as shipped
+    tip_kp = np.array([i for i, _ in tips])
+    site_ids = np.array([hand.site_id(f"tip_{FINGER_OF_TIP[i]}") for i in tip_kp])
+    data = mujoco.MjData(hand.model)
+    palm_id = hand.body_id(palm)
+
+    def objective_error(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """[m] dex's objective per tip: |p_tip - p_origin - scale * v|."""
+        hand.qpos_from_q(q, data.qpos)
+        mujoco.mj_kinematics(hand.model, data)
+        rot = data.xmat[palm_id].reshape(3, 3)
+        org = data.xpos[palm_id] + rot @ offset
+        return np.asarray(np.linalg.norm(data.site_xpos[site_ids] - org - scale * v, axis=1))
+
+    to_mine = hand.joint_indices(list(dex.joint_names))
+    return Pair(dex, mine, tip_kp, task_idx, origin_idx, to_mine, objective_error, excluded)
+
+
 def main() -> int:
     try:
-        import dex_retargeting
+        import dex_retargeting  # noqa: F401
         import torch
-        from dex_retargeting.retargeting_config import RetargetingConfig
     except ImportError as exc:
         print(
             "bench_retarget_vs_dex: dex-retargeting is not importable here "
@@ -64,117 +167,34 @@ def main() -> int:
     torch.set_num_threads(1)
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    import yourdfpy
-
-    from handbridge.retarget import build_retargeter, config_for, config_from_dict
-    from handbridge.retarget.robot import RobotHand, SiteSpec, urdf_fixed_links
 
     keypoints = np.load(DATA, allow_pickle=False)
-    RetargetingConfig.set_default_urdf_dir(str(URDF_DIR))
-    cfg_dir = Path(dex_retargeting.__file__).parent / "configs" / "teleop"
     rows = []
     iterations = int(sys.argv[1]) if len(sys.argv) > 1 else 2
-    for robot, (yml, urdf_rel, freeze, all_pairs) in ROBOTS.items():
-        urdf = URDF_DIR / urdf_rel
-        dex_cfg = RetargetingConfig.load_from_file(cfg_dir / yml, override={"low_pass_alpha": -1})
-        dex = dex_cfg.build()
-        origin_idx, task_idx = (np.asarray(a) for a in dex_cfg.target_link_human_indices)
-        origins, tasks = dex_cfg.target_origin_link_names, dex_cfg.target_task_link_names
-        scale = float(dex_cfg.scaling_factor)
-        tips = [(i, n) for i, n in zip(task_idx, tasks, strict=True) if i in FINGER_OF_TIP]
-        origin = origins[0]
-
-        fixed = urdf_fixed_links(urdf)
-        hand = RobotHand.from_file(urdf, name=f"{robot}_urdf")
-        hand, excluded = hand.exclude_resting_contacts()
-        sites = [
-            SiteSpec(f"tip_{FINGER_OF_TIP[i]}", fixed[n].parent, fixed[n].pos) for i, n in tips
-        ]
-        hand = hand.with_sites(sites)
-        # Guard like the shipped configs: each finger's links against the other fingers'
-        # links, and the fingertips against the palm.
-        groups = hand.finger_bodies([site.name for site in sites])
-        pairs = [[list(a), [b for g in groups[i + 1 :] for b in g]] for i, a in enumerate(groups)]
-        pairs = [p for p in pairs if p[1]]
-        shared = hand.model.body(int(hand.model.body_parentid[hand.body_id(groups[0][-1])])).name
-        if shared != "world":
-            pairs.append([[g[0] for g in groups], [shared]])
-        body_names = set(hand.body_names)
-        if origin in body_names:
-            palm, offset = origin, np.zeros(3)
-        else:  # a fixed link, merged into its parent (the root is MuJoCo's world)
-            link = fixed.get(origin)
-            palm = link.parent if link and link.parent in body_names else "world"
-            offset = np.array(link.pos) if link else np.zeros(3)
-        ud = yourdfpy.URDF.load(str(urdf), build_scene_graph=True, load_meshes=False)
-        rot_root_palm = ud.get_transform(palm if palm != "world" else ud.base_link, ud.base_link)
-        rotation = rot_root_palm[:3, :3].T  # human vectors are in the root frame
-        shipped = config_for(robot, "right")  # collision settings as in the shipped config
-        config = config_from_dict(
-            {
-                "name": f"{robot}_urdf",
-                "robot": {"file": str(urdf)},
-                "palm_body": palm,
-                "fingertips": {
-                    FINGER_OF_TIP[i]: {"site": f"tip_{FINGER_OF_TIP[i]}"} for i, _ in tips
-                },
-                "scaling": {
-                    "scale": scale,
-                    "rotation": rotation.tolist(),
-                    "translation": offset.tolist(),
-                },
-                "freeze": {j: 0.0 for j in freeze},
-                "collision": {
-                    "pairs": pairs,
-                    "all_pairs": all_pairs,
-                    "min_distance": shipped.collision.min_distance,
-                    "detection_distance": shipped.collision.detection_distance,
-                },
-                "ik": {"max_iterations": iterations},
-            }
-        )
-        mine = build_retargeter(config, "fingertip", robot=hand)  # IK settings as shipped
-        tip_kp = np.array([i for i, _ in tips])
-        site_ids = np.array([hand.site_id(f"tip_{FINGER_OF_TIP[i]}") for i in tip_kp])
-        import mujoco
-
-        data = mujoco.MjData(hand.model)
-        palm_id = hand.body_id(palm)
-
-        def objective_error(
-            q: np.ndarray,
-            v: np.ndarray,
-            hand: RobotHand = hand,
-            data: mujoco.MjData = data,
-            palm_id: int = palm_id,
-            offset: np.ndarray = offset,
-            site_ids: np.ndarray = site_ids,
-            scale: float = scale,
-        ) -> np.ndarray:
-            """[m] dex's objective per tip: |p_tip - p_origin - scale * v|."""
-            hand.qpos_from_q(q, data.qpos)
-            mujoco.mj_kinematics(hand.model, data)
-            rot = data.xmat[palm_id].reshape(3, 3)
-            org = data.xpos[palm_id] + rot @ offset
-            return np.linalg.norm(data.site_xpos[site_ids] - org - scale * v, axis=1)
-
-        dex_names = list(dex.joint_names)
-        to_mine = hand.joint_indices(dex_names)
-        methods = ("dex-retargeting vector", "handbridge fingertip")
+    methods = ("dex-retargeting vector", "handbridge fingertip")
+    for robot in ROBOTS:
+        pair = setup(robot, iterations)
+        dex, mine = pair.dex, pair.mine
+        lo, hi = mine.robot.limits.T
+        # Warm up both (compiled kernels, caches), then start over.
+        for k in keypoints[:20]:
+            dex.retarget(k[pair.task_idx] - k[pair.origin_idx])
+            mine.retarget(k)
+        dex.reset()
+        mine.reset()
         acc: dict[str, dict[str, list]] = {m: {"t": [], "e": [], "p": [], "v": []} for m in methods}
-        lo, hi = hand.limits.T
         for k in keypoints:  # interleaved, so that both see the same machine load
-            v = k[tip_kp] - k[0]
-            ref = k[task_idx] - k[origin_idx]
+            v = k[pair.tip_kp] - k[0]
+            ref = k[pair.task_idx] - k[pair.origin_idx]
             t0 = time.perf_counter()
             qd = dex.retarget(ref)
             t_dex = time.perf_counter() - t0
             q_dex = mine.neutral.copy()
-            q_dex[to_mine] = qd
+            q_dex[pair.to_mine] = qd
             cmd = mine.retarget(k)
             for method, q, t in ((methods[0], q_dex, t_dex), (methods[1], cmd.q, cmd.time)):
                 acc[method]["t"].append(t)
-                acc[method]["e"].append(objective_error(q, v))
+                acc[method]["e"].append(pair.error(q, v))
                 acc[method]["p"].append(mine.guard.penetration(q))
                 # Beyond 1e-6 rad (float round-off): dex-retargeting lands ~1 mrad outside
                 # some URDF limits (it works in float32 with its own copy of the limits).
@@ -201,7 +221,7 @@ def main() -> int:
                     np.percentile(e, 95),
                     int((p > 1e-3).sum()),
                     viol,
-                    excluded,
+                    pair.excluded,
                 )
             )
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

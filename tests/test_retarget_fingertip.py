@@ -210,19 +210,38 @@ def test_direct_daqp_qp_equals_mink_solve_ik(
     allegro: FingertipRetargeter, real_keypoints: np.ndarray
 ) -> None:
     """The hand-assembled QP (box bounds) has the same solution as mink.solve_ik with
-    ConfigurationLimit, CollisionAvoidanceLimit and VelocityLimit through qpsolvers (with
-    the trust region wider than the velocity limit, so that both have the same bounds)."""
+    ConfigurationLimit and CollisionAvoidanceLimit through qpsolvers. mink's collision
+    bound is per unit velocity (divided by dt); with dt = 1 it is the step bound of ours.
+    The trust region is made wide, so that both have the same bounds."""
     cfg = allegro.config
-    r = FingertipRetargeter(cfg.replace(ik=dataclasses.replace(cfg.ik, max_step=1.0)))
+    r = FingertipRetargeter(cfg.replace(ik=dataclasses.replace(cfg.ik, max_step=10.0)))
     for kp in real_keypoints[:20]:
         r.retarget(kp)
     targets = r.targets(real_keypoints[20])
-    r.tip_task.set_targets(r._palm_pos + targets @ r._palm_rot.T)
-    fast = r._velocity(r.limits, teleop=True)
+    world = r._palm_pos + targets @ r._palm_rot.T
+    r.tip_task.set_targets(world)
+    r._targets_world = world
+    fast = r._displacement(r._dof_lower, r._dof_upper)
     reference = mink.solve_ik(
-        r.configuration, r.tasks, r._dt, "daqp", damping=cfg.ik.damping, limits=r.limits
+        r.configuration, r.tasks, 1.0, "daqp", damping=cfg.ik.damping, limits=r.limits_offline
     )
     np.testing.assert_allclose(fast, reference, atol=1e-6 * max(1.0, np.abs(reference).max()))
+
+
+def test_restart_not_repeated_for_the_same_unreachable_target(
+    allegro: FingertipRetargeter,
+) -> None:
+    """A restart that finds nothing better is not tried again while the target stays put
+    (an unreachable target stalls on every frame; the cooldown alone would allow one
+    every 30 frames): once a restart has found nothing, there are no more."""
+    allegro.reset()
+    kp = _template_keypoints()
+    kp[[4, 8, 12, 16]] += np.array([0.0, 0.0, 1.0])  # a metre beyond the hand
+    flags = [allegro.retarget(kp).flags for _ in range(200)]
+    tries = [i for i, f in enumerate(flags) if ("restarted" in f) or ("stalled" in f)]
+    assert 0 < len(tries) <= 2, tries
+    assert "stalled" in flags[tries[-1]]  # the last one found nothing better
+    assert np.all(np.isfinite(allegro._failed[allegro._tip_error_ik() > 0.01]))
 
 
 def test_restart_from_neutral_when_stalled(allegro: FingertipRetargeter) -> None:
@@ -273,18 +292,32 @@ def test_box_filtered_collision_limit_equals_mink(rng: np.random.Generator) -> N
     assert lim is not None
     ref = mink.CollisionAvoidanceLimit(
         lim.model,
-        [([a], [b]) for a, b in lim.geom_id_pairs],
+        [],
         gain=lim.gain,
         minimum_distance_from_collisions=lim.minimum_distance_from_collisions,
         collision_detection_distance=lim.collision_detection_distance,
+        broadphase=False,
     )
+    # The same pairs (mink's own filter would drop the children of a world-welded palm,
+    # which MuJoCo does collide; ours follows MuJoCo), every one queried.
+    ref.geom_id_pairs = list(lim.geom_id_pairs)
+    ref.max_num_contacts = len(ref.geom_id_pairs)
+    allowed = {tuple(p) for p in r.ik_robot.collision_pairs().tolist()}
+    assert set(lim.geom_id_pairs) <= allowed
     conf = r.configuration
+    dt = 0.01
     active = 0
     for _ in range(30):
         conf.update(r.ik_robot.qpos_from_q(r.ik_robot.random_q(rng)))
-        a = lim.compute_qp_inequalities(conf, 0.01)
-        b = ref.compute_qp_inequalities(conf, 0.01)
+        a = lim.compute_qp_inequalities(conf, dt)
+        b = ref.compute_qp_inequalities(conf, dt)
         np.testing.assert_array_equal(a.h, b.h)
         np.testing.assert_array_equal(a.G, b.G)
-        active += int(np.isfinite(a.h).sum())
+        # The compiled active rows are mink's finite rows, in the pairs' order.
+        rows, dist = lim.active_rows(conf.data)
+        finite = np.isfinite(b.h)
+        np.testing.assert_allclose(rows, b.G[finite], atol=1e-12)
+        bound = lim.gain * np.maximum(dist - lim.minimum_distance_from_collisions, 0.0) / dt
+        np.testing.assert_allclose(bound, b.h[finite], rtol=1e-12, atol=1e-12)
+        active += int(finite.sum())
     assert active > 0

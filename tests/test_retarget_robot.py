@@ -186,3 +186,48 @@ def test_collision_pairs_follow_mujoco_filters() -> None:
             assert (min(c.geom1, c.geom2), max(c.geom1, c.geom2)) in pairs
             seen += 1
     assert seen > 0
+
+
+def test_collision_pairs_keep_children_of_the_world() -> None:
+    """MuJoCo's parent filter spares bodies welded to the world: a fixed palm and its
+    child finger do collide, so they are a pair (and MuJoCo reports their contact)."""
+    xml = """
+    <mujoco><worldbody>
+      <body name="palm"><geom name="palm" type="box" size="0.04 0.04 0.01"/>
+        <body name="finger" pos="0 0 0.015"><joint name="j" type="hinge" axis="1 0 0"/>
+          <geom name="finger" type="capsule" fromto="0 0 0 0 0 0.05" size="0.008"/>
+        </body>
+      </body>
+    </worldbody></mujoco>"""
+    hand = RobotHand(mujoco.MjSpec.from_string(xml), name="t", side="right", source="inline")
+    m = hand.model
+    pairs = {tuple(p) for p in hand.collision_pairs().tolist()}
+    assert (m.geom("palm").id, m.geom("finger").id) in pairs
+    data = mujoco.MjData(m)
+    mujoco.mj_forward(m, data)
+    assert data.ncon > 0
+
+
+def test_pair_filter_keeps_every_close_pair(rng: np.random.Generator) -> None:
+    """The compiled broad phase (spheres, body spheres, oriented boxes) drops only pairs
+    farther apart than the margin: checked against MuJoCo's distance on every pair."""
+    from handbridge.retarget.safety import PairFilter
+
+    require_menagerie()
+    hand = RobotHand.load("leap_hand")
+    m = hand.model
+    pairs = hand.collision_pairs()
+    filt = PairFilter(m, pairs)
+    data = mujoco.MjData(m)
+    fromto = np.empty(6)
+    close = dropped = 0
+    for _ in range(10):
+        hand.qpos_from_q(hand.random_q(rng), data.qpos)
+        mujoco.mj_kinematics(m, data)
+        near = set(filt.near(data, 0.006).tolist())
+        for i, (a, b) in enumerate(pairs):
+            if mujoco.mj_geomDistance(m, data, int(a), int(b), 0.05, fromto) < 0.006:
+                close += 1
+                assert i in near
+        dropped += len(pairs) - len(near)
+    assert close > 0 and dropped > 0

@@ -19,18 +19,73 @@ import daqp
 import mink
 import mujoco
 import numpy as np
+from mink.limits.collision_avoidance_limit import compute_contact_normal_jacobian
 
 from handbridge.errors import RetargetConfigError
+from handbridge.jit import njit
 from handbridge.retarget.config import CouplingSpec, RetargetConfig
 from handbridge.retarget.retargeter import Retargeter
 from handbridge.retarget.robot import RobotHand
-from handbridge.retarget.safety import boxes_within
+from handbridge.retarget.safety import PairFilter
 
 PROGRESS_TOLERANCE = 1e-4
 """[m] an iteration that improves no tip by more than this ends the frame's iterations."""
 
-RESTART_COOLDOWN = 10
-"""Frames to wait after a restart before the next one (unreachable targets stall often)."""
+RESTART_COOLDOWN = 30
+"""Frames to wait after a restart before the next one (unreachable targets stall often; a
+restart costs ~10x a frame, so at most one a second at 30 Hz keeps it out of the p95)."""
+
+RESTART_MOVE = 0.01
+"""[m] a finger whose restart found nothing better is not restarted again until its target
+has moved this far from where it was then (an unreachable target stalls every frame)."""
+
+
+@njit
+def _pair_rows(
+    fromto: np.ndarray,
+    dist: np.ndarray,
+    body1: np.ndarray,
+    body2: np.ndarray,
+    chain: np.ndarray,
+    jnt_type: np.ndarray,
+    jnt_dof: np.ndarray,
+    xaxis: np.ndarray,
+    xanchor: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """mink's collision rows for hinge and slide joints, all pairs at once: for pair ``r``
+    with nearest points ``fromto[r]`` (6,) [m] (on ``body1[r]``, then on ``body2[r]``),
+    ``out[r]`` (nv,) = -sign(dist) * n . (J2 - J1), n the unit vector from the first point
+    to the second ((1, 0, 0) when they coincide, as ``mju_normalize3``), J the point
+    Jacobians from the joint axes ``xaxis`` and anchors ``xanchor`` (njnt, 3) of the
+    joints ``chain`` (nbody, njnt) bool says move each body. ``out`` must be zeroed."""
+    for r in range(fromto.shape[0]):
+        n0 = fromto[r, 3] - fromto[r, 0]
+        n1 = fromto[r, 4] - fromto[r, 1]
+        n2 = fromto[r, 5] - fromto[r, 2]
+        norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if norm < 1e-15:
+            n0, n1, n2 = 1.0, 0.0, 0.0
+        else:
+            n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
+        sign = -1.0 if dist[r] >= 0 else 1.0
+        for j in range(chain.shape[1]):
+            for side in range(2):
+                body = body2[r] if side == 1 else body1[r]
+                if not chain[body, j]:
+                    continue
+                a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
+                if jnt_type[j] == 3:  # hinge: axis x (point - anchor)
+                    p0 = fromto[r, 3 * side] - xanchor[j, 0]
+                    p1 = fromto[r, 3 * side + 1] - xanchor[j, 1]
+                    p2 = fromto[r, 3 * side + 2] - xanchor[j, 2]
+                    v0 = a1 * p2 - a2 * p1
+                    v1 = a2 * p0 - a0 * p2
+                    v2 = a0 * p1 - a1 * p0
+                else:  # slide: the axis
+                    v0, v1, v2 = a0, a1, a2
+                val = n0 * v0 + n1 * v1 + n2 * v2
+                out[r, jnt_dof[j]] += sign * (val if side == 1 else -val)
 
 
 class JointCouplingTask(mink.Task):
@@ -62,29 +117,108 @@ class JointCouplingTask(mink.Task):
 
 
 class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
-    """mink's `CollisionAvoidanceLimit` with a tighter broad phase: after mink's bounding-
-    sphere test, pairs whose world-aligned bounding boxes (from each geom's local AABB,
-    ``model.geom_aabb``) are farther apart than the detection distance on some axis are
-    dropped too. Both boxes enclose their geoms, so no pair that could produce a
-    constraint is dropped; the constraint is unchanged, the per-pair distance queries
-    (the cost of an IK step on hands with many close boxes or meshes) are fewer. It
-    extends mink 1.3's broad-phase hook (``_broadphase_survivors``); a test checks that
-    the constraint equals mink's own.
+    """mink's `CollisionAvoidanceLimit` with a tighter, compiled broad phase
+    (`handbridge.retarget.safety.PairFilter`: bounding spheres, as mink's, and world-
+    aligned bounding boxes from each geom's local AABB, ``model.geom_aabb``). Both tests
+    are conservative, so no pair that could produce a constraint is dropped; the
+    constraint is unchanged, the per-pair distance queries (the cost of an IK step on hands
+    with many close boxes or meshes) are fewer. It extends mink 1.3's broad-phase hook
+    (``_broadphase_survivors``); a test checks that the constraint equals mink's own.
+    `active_rows` gives only the active rows (what the direct daqp path uses).
     """
 
-    def __init__(self, model: mujoco.MjModel, *args: object, **kwargs: object) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        *args: object,
+        allowed: np.ndarray | None = None,
+        **kwargs: object,
+    ) -> None:
+        # allowed: (A, 2) geom id pairs that may collide (`RobotHand.collision_pairs`, by
+        # MuJoCo's own filters); when given, it replaces mink's filters (which drop the
+        # children of a palm welded to the world, pairs MuJoCo does collide).
+        self._allowed = (
+            None if allowed is None else {tuple(p) for p in np.asarray(allowed).tolist()}
+        )
         super().__init__(model, *args, **kwargs)  # type: ignore[arg-type]
         pairs = np.array(self.geom_id_pairs, dtype=int).reshape(-1, 2)
-        self._g1, self._g2 = pairs[:, 0], pairs[:, 1]
+        self._filter = PairFilter(model, pairs)
+        self._bodies = model.geom_bodyid[pairs].astype(int)  # (P, 2)
+        self._fromtos = np.zeros((len(pairs), 6))
+        self._dists = np.zeros(len(pairs))
+        self._active = np.zeros(len(pairs), dtype=np.int64)
+        # Which joints move each body (its ancestors'), for the compiled rows.
+        chain = np.zeros((model.nbody, model.njnt), dtype=np.bool_)
+        for b in range(1, model.nbody):
+            chain[b] = chain[model.body_parentid[b]]
+            chain[b, model.body_jntadr[b] : model.body_jntadr[b] + model.body_jntnum[b]] = True
+        self._chain = chain
+        self._jnt_type = model.jnt_type.astype(np.int64)
+        self._jnt_dof = model.jnt_dofadr.astype(np.int64)
+        hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
+        self._hinge_only = bool(np.all((model.jnt_type == hinge) | (model.jnt_type == slide)))
+
+    def _construct_geom_id_pairs(self, geom_pairs: object) -> list[tuple[int, int]]:
+        if self._allowed is None:
+            return list(super()._construct_geom_id_pairs(geom_pairs))
+        out = set()
+        for group_a, group_b in self._collision_pairs_to_geom_id_pairs(geom_pairs):  # type: ignore[arg-type]
+            for a in group_a:
+                for b in group_b:
+                    key = (min(a, b), max(a, b))
+                    if key in self._allowed:
+                        out.add(key)
+        return sorted(out)
 
     def _broadphase_survivors(self, data: mujoco.MjData) -> np.ndarray:
-        idx = np.asarray(super()._broadphase_survivors(data), dtype=int)
-        if idx.size == 0:
-            return idx
-        near = boxes_within(
-            self.model, data, self._g1[idx], self._g2[idx], self.collision_detection_distance
-        )
-        return idx[near]
+        return self._filter.near(data, self.collision_detection_distance)
+
+    def active_rows(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs within the detection distance at ``data``'s pose (after
+        ``mj_kinematics`` and ``mj_comPos``): (r, nv) rows ``G`` such that ``G @ dq`` is the
+        rate at which each pair closes [m per unit dq], and (r,) their distances [m]
+        (negative: penetrating). mink's constraint is ``G v <= gain * (d - d_min) / dt``."""
+        model = self.model
+        distmax = self.collision_detection_distance
+        near = self._broadphase_survivors(data)
+        g1, g2 = self._filter.g1, self._filter.g2
+        fromto, dist = self._fromtos, self._dists
+        n = 0
+        for idx in near:
+            d = mujoco.mj_geomDistance(model, data, int(g1[idx]), int(g2[idx]), distmax, fromto[n])
+            if abs(d - distmax) >= 1e-12:
+                dist[n] = d
+                self._active[n] = idx
+                n += 1
+        act = self._active[:n]
+        rows = np.zeros((n, model.nv))
+        if self._hinge_only:
+            _pair_rows(
+                fromto[:n],
+                dist[:n],
+                self._bodies[act, 0],
+                self._bodies[act, 1],
+                self._chain,
+                self._jnt_type,
+                self._jnt_dof,
+                data.xaxis,
+                data.xanchor,
+                rows,
+            )
+        else:  # mink's own per-pair Jacobians (ball or free joints)
+            for r in range(n):
+                row = compute_contact_normal_jacobian(
+                    model,
+                    data,
+                    int(g1[act[r]]),
+                    int(g2[act[r]]),
+                    fromto[r],
+                    self._normal,
+                    self._jac1,
+                    self._jac2,
+                )
+                rows[r] = -row if dist[r] >= 0 else row
+        return rows, dist[:n].copy()
 
 
 class FingertipPositionTask(mink.Task):
@@ -169,6 +303,7 @@ class FingertipRetargeter(Retargeter):
                 gain=config.collision.gain,
                 minimum_distance_from_collisions=config.collision.min_distance,
                 collision_detection_distance=config.collision.detection_distance,
+                allowed=self.ik_robot.collision_pairs(),
             )
             self.limits_offline.append(self._collision_limit)
         self.limits = list(self.limits_offline)
@@ -180,6 +315,7 @@ class FingertipRetargeter(Retargeter):
             self.constraints.append(JointCouplingTask(m, config.couplings))
         self._dt = 1.0 / (ik.rate * ik.max_iterations)
         self._cooldown = 0
+        self._failed = np.full((len(self._ik_sites), 3), np.nan)
         self._tip_chains = self._chains(self._ik_sites)
         lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
         mid = self._q0_ik.copy()
@@ -193,9 +329,6 @@ class FingertipRetargeter(Retargeter):
         dof = m.jnt_dofadr[limited]
         self._dof_lower[dof] = m.jnt_range[limited, 0]
         self._dof_upper[dof] = m.jnt_range[limited, 1]
-        self._step_teleop = ik.max_step
-        if ik.velocity_limit is not None:
-            self._step_teleop = min(ik.max_step, ik.velocity_limit * self._dt)
         self.configuration.update(self._q0_ik)
 
     def _chains(self, sites: np.ndarray) -> np.ndarray:
@@ -223,72 +356,106 @@ class FingertipRetargeter(Retargeter):
         if hasattr(self, "configuration"):
             self.configuration.update(self._q0_ik)
             self._cooldown = 0
+            self._failed.fill(np.nan)
 
     def _tip_error_ik(self) -> np.ndarray:
         pos = self.configuration.data.site_xpos[self._ik_sites]
         return np.asarray(np.linalg.norm(pos - self._targets_world, axis=1))
 
-    def _iterate(self, n: int, limits: list[mink.Limit]) -> tuple[np.ndarray, float]:
-        """Run up to ``n`` IK iterations; returns (tip errors, size of the last step [rad],
-        0 when the last iteration made no progress)."""
+    def _set_q(self, qpos: np.ndarray) -> None:
+        """Move the IK model to ``qpos`` (what the QP linearises needs: kinematics, and the
+        subtree centres of mass that ``mj_jac`` uses)."""
+        d = self.configuration.data
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.configuration.model, d)
+        mujoco.mj_comPos(self.configuration.model, d)
+
+    def _iterate(self, n: int, teleop: bool) -> tuple[np.ndarray, float]:
+        """Run up to ``n`` IK iterations from the current configuration; returns (tip
+        errors [m], size of the last step [rad], 0 when the last iteration made no
+        progress). With ``teleop``, the joints stay within ``velocity_limit / rate`` of
+        where the frame started. An iteration that makes the summed tip error worse is
+        undone, and ends the frame's iterations."""
         ik = self.config.ik
         conf = self.configuration
+        qpos = conf.data.qpos
+        if teleop and ik.velocity_limit is not None:
+            reach = ik.velocity_limit / ik.rate
+            box = (qpos - reach, qpos + reach)
+        else:
+            box = (self._dof_lower, self._dof_upper)
         err = self._tip_error_ik()
         step = 0.0
         for _ in range(n):
             if err.max() <= ik.converge_tolerance:
                 break
-            v = self._velocity(limits, teleop=limits is self.limits)
-            conf.integrate_inplace(v, self._dt)
-            step = float(np.max(np.abs(v))) * self._dt
+            q_before = qpos.copy()
+            if ik.solver == "daqp":
+                dq = self._displacement(box[0], box[1])
+                self._set_q(q_before + dq)
+            else:
+                limits = self.limits if teleop else self.limits_offline
+                v = self._velocity(limits)
+                conf.integrate_inplace(v, self._dt)
+                dq = v * self._dt
             new_err = self._tip_error_ik()
+            if new_err.sum() > err.sum() + PROGRESS_TOLERANCE:  # overshoot: undo, stop
+                self._set_q(q_before)
+                return err, 0.0
+            step = float(np.max(np.abs(dq)))
             progress = float(np.max(err - new_err))
             err = new_err
             if progress < PROGRESS_TOLERANCE:  # best effort reached (unreachable target)
-                step = 0.0
-                break
+                return err, 0.0
         return err, step
 
-    def _velocity(self, limits: list[mink.Limit], teleop: bool) -> np.ndarray:
-        """One IK step [rad/s]. With daqp, the QP is assembled here from the same mink
-        tasks and limits, with the configuration and velocity limits passed as daqp's
-        native box bounds (the same inequalities as mink's `ConfigurationLimit` and
-        `VelocityLimit`, which qpsolvers would stack as 2n general rows); other solvers go
-        through `mink.solve_ik`."""
+    def _velocity(self, limits: list[mink.Limit]) -> np.ndarray:
+        """One IK step [rad/s] through `mink.solve_ik` (solvers other than daqp)."""
+        ik = self.config.ik
+        return mink.solve_ik(
+            self.configuration,
+            self.tasks,
+            self._dt,
+            ik.solver,
+            damping=ik.damping,
+            limits=limits,
+            constraints=self.constraints or None,
+        )
+
+    def _displacement(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """One IK step dq (nv,) [rad] with daqp, assembled here from the same tasks as
+        `mink.solve_ik` (tip positions, posture, damping): the joint limits (approached at
+        the `ConfigurationLimit` gain), the trust region ``max_step`` and the frame's
+        bounds ``lo <= q + dq <= hi`` are daqp's native box bounds; the collision rows keep
+        each guarded pair from closing by more than ``gain * (d - min_distance)`` (none
+        once within ``min_distance``), mink's velocity damper on the step itself (mink's
+        `CollisionAvoidanceLimit` bounds ``gain * (d - d_min) / dt`` per unit velocity);
+        the couplings are equality rows."""
         ik = self.config.ik
         conf = self.configuration
-        if ik.solver != "daqp":
-            return mink.solve_ik(
-                conf,
-                self.tasks,
-                self._dt,
-                ik.solver,
-                damping=ik.damping,
-                limits=limits,
-                constraints=self.constraints or None,
-            )
+        d = conf.data
         nv = conf.model.nv
-        dt = self._dt
-        jac = self.tip_task.compute_jacobian(conf)
-        err = self.tip_task.compute_error(conf)
+        jac = self.tip_task.compute_jacobian(conf)  # (3k, nv)
+        err = (d.site_xpos[self._ik_sites] - self._targets_world).reshape(-1)
         c2 = ik.position_cost**2
         hess = c2 * (jac.T @ jac)
         grad = c2 * (err @ jac)
-        q = conf.data.qpos  # hinge/slide joints only: qpos and dof indices coincide
+        q = d.qpos  # hinge/slide joints only: qpos and dof indices coincide
         cp2 = ik.posture_cost**2
         hess.flat[:: nv + 1] += cp2 + ik.damping
         grad += cp2 * (q - self._q0_ik)  # posture task toward neutral
-        step = self._step_teleop if teleop else ik.max_step
         gain = self._conf_limit.gain
-        lower = np.maximum(gain * (self._dof_lower - q), -step)
-        upper = np.minimum(gain * (self._dof_upper - q), step)
+        lower = np.maximum(np.maximum(gain * (self._dof_lower - q), -ik.max_step), lo - q)
+        upper = np.minimum(np.minimum(gain * (self._dof_upper - q), ik.max_step), hi - q)
+        lower = np.minimum(lower, 0.0)  # q itself is always feasible (a box may lag q)
+        upper = np.maximum(upper, 0.0)
         rows, ups = [], []
         if self._collision_limit is not None:
-            cons = self._collision_limit.compute_qp_inequalities(conf, dt)
-            if not cons.inactive and cons.G is not None and cons.h is not None:
-                finite = np.isfinite(cons.h)
-                rows.append(cons.G[finite])
-                ups.append(cons.h[finite])
+            g_rows, dist = self._collision_limit.active_rows(d)
+            if len(dist):
+                lim = self._collision_limit
+                rows.append(g_rows)
+                ups.append(lim.gain * np.maximum(dist - lim.minimum_distance_from_collisions, 0))
         mineq = sum(len(u) for u in ups)
         for task in self.constraints:
             rows.append(task.compute_jacobian(conf))
@@ -303,7 +470,7 @@ class FingertipRetargeter(Retargeter):
         x, _, exitflag, _ = daqp.solve(hess, grad, a_tot, b_upper, b_lower, sense)
         if exitflag <= 0:
             raise mink.NoSolutionFound("daqp")
-        return np.asarray(x) / dt
+        return np.asarray(x)
 
     def _solve(
         self, targets: np.ndarray, keypoints: np.ndarray
@@ -315,11 +482,14 @@ class FingertipRetargeter(Retargeter):
         conf = self.configuration
         flags: tuple[str, ...] = ()
         try:
-            err, step = self._iterate(ik.max_iterations, self.limits)
+            err, step = self._iterate(ik.max_iterations, teleop=True)
         except mink.NoSolutionFound:
             err, step = self._tip_error_ik(), 0.0
         self._cooldown = max(0, self._cooldown - 1)
         stalled = err > ik.stall_error
+        # A finger whose restart failed for a target near this one is not retried.
+        moved = np.linalg.norm(world - self._failed, axis=1)
+        stalled &= ~(moved <= RESTART_MOVE)
         if (
             stalled.any()
             and step < ik.stall_step
@@ -328,26 +498,31 @@ class FingertipRetargeter(Retargeter):
         ):
             flags = self._restart(stalled, err)
         q = self.neutral.copy()
-        q[self._ik_idx] = conf.q[self._ik_qadr]
+        q[self._ik_idx] = conf.data.qpos[self._ik_qadr]
         return q, flags
 
     def _restart(self, stalled: np.ndarray, err: np.ndarray) -> tuple[str, ...]:
         """Re-solve the stalled fingers from the neutral pose, then from mid-range (their
-        joints only; the other fingers keep their solution); keep the best result."""
+        joints only; the other fingers keep their solution); keep the best result, the
+        warm start unless a restart lowers the summed tip error. Fingers that no restart
+        improved remember their target (`RESTART_MOVE`)."""
         conf = self.configuration
-        warm_q = conf.q.copy()
-        best_q, best = warm_q, float(err.sum())
+        warm_q = conf.q
+        best_q, best_err = warm_q, err
         mask = self._tip_chains[stalled].any(axis=0)
         for seed in (self._q0_ik, self._mid_ik):
-            conf.update(np.where(mask, seed, warm_q))
+            self._set_q(np.where(mask, seed, warm_q))
             try:
-                err2, _ = self._iterate(self.config.ik.restart_iterations, self.limits_offline)
+                err2, _ = self._iterate(self.config.ik.restart_iterations, teleop=False)
             except mink.NoSolutionFound:
                 continue
-            if float(err2.sum()) < best - PROGRESS_TOLERANCE:
-                best_q, best = conf.q.copy(), float(err2.sum())
+            if float(err2.sum()) < float(best_err.sum()) - PROGRESS_TOLERANCE:
+                best_q, best_err = conf.q, err2
         self._cooldown = RESTART_COOLDOWN
-        conf.update(best_q)
+        self._set_q(best_q)
+        improved = best_err < err - PROGRESS_TOLERANCE
+        self._failed[stalled & ~improved] = self._targets_world[stalled & ~improved]
+        self._failed[improved] = np.nan
         return ("restarted",) if best_q is not warm_q else ("stalled",)
 
     def _after_safety(self, q: np.ndarray) -> None:

@@ -528,8 +528,8 @@ class RobotHand:
 
     def collision_pairs(self) -> np.ndarray:
         """(P, 2) geom id pairs that may collide by MuJoCo's own rules: contype/conaffinity,
-        not the same body, not parent and child (unless the model disables that filter),
-        not excluded."""
+        not welded together, not parent and child (unless the model disables that filter,
+        or one of them is welded to the world), not excluded."""
         m = self.model
         geoms = np.flatnonzero((m.geom_contype != 0) | (m.geom_conaffinity != 0))
         excluded = {int(s) for s in m.exclude_signature[: m.nexclude]}
@@ -546,9 +546,16 @@ class RobotHand:
                     or m.geom_contype[g2] & m.geom_conaffinity[g1]
                 ):
                     continue
-                if filter_parent and (
-                    w1 == int(m.body_weldid[m.body_parentid[w2]])
-                    or w2 == int(m.body_weldid[m.body_parentid[w1]])
+                # MuJoCo's parent filter spares the world: a body welded to it (a fixed
+                # palm) still collides with its children.
+                if (
+                    filter_parent
+                    and w1 != 0
+                    and w2 != 0
+                    and (
+                        w1 == int(m.body_weldid[m.body_parentid[w2]])
+                        or w2 == int(m.body_weldid[m.body_parentid[w1]])
+                    )
                 ):
                     continue
                 lo, hi = min(b1, b2), max(b1, b2)

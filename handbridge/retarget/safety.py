@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import RetargetConfigError
+from handbridge.jit import njit
 from handbridge.retarget.config import SafetySettings
 from handbridge.retarget.robot import RobotHand
 
@@ -76,8 +77,7 @@ class SafetyGuard:
         self.upper = robot.limits[:, 1].copy()
         pairs = np.zeros((0, 2), int) if guarded_pairs is None else np.asarray(guarded_pairs, int)
         self.guarded_pairs = pairs.reshape(-1, 2)
-        rb = self.model.geom_rbound
-        self._pair_rsum = rb[self.guarded_pairs[:, 0]] + rb[self.guarded_pairs[:, 1]]
+        self._pair_filter = PairFilter(self.model, self.guarded_pairs)
         self._fromto = np.empty(6)
         self._evaluated: np.ndarray | None = None
         self._chain = self._joint_chains()
@@ -184,11 +184,8 @@ class SafetyGuard:
         qa = np.asarray(q, dtype=float)
         if self._evaluated is None or not np.array_equal(self._evaluated, qa):
             self._kinematics(qa)
-        xpos = self.data.geom_xpos
-        g1, g2 = self.guarded_pairs[:, 0], self.guarded_pairs[:, 1]
-        gap = np.linalg.norm(xpos[g1] - xpos[g2], axis=1) - self._pair_rsum
-        near = np.flatnonzero(gap < DISTANCE_RANGE)
-        near = near[boxes_within(self.model, self.data, g1[near], g2[near], DISTANCE_RANGE)]
+        near = self._pair_filter.near(self.data, DISTANCE_RANGE)
+        g1, g2 = self._pair_filter.g1, self._pair_filter.g2
         best = DISTANCE_RANGE
         for i in near:
             d = mujoco.mj_geomDistance(
@@ -213,6 +210,172 @@ def boxes_within(
     half = np.einsum("nij,nj->ni", np.abs(rot), aabb[:, 3:])
     gap = np.abs(center[g1] - center[g2]) - half[g1] - half[g2]
     return np.asarray(np.all(gap <= margin, axis=1))
+
+
+@njit
+def _near_pairs(
+    xpos: np.ndarray,
+    xmat: np.ndarray,
+    body_center: np.ndarray,
+    body_radius: np.ndarray,
+    aabb: np.ndarray,
+    rbound: np.ndarray,
+    group_bodies: np.ndarray,
+    group_start: np.ndarray,
+    g1: np.ndarray,
+    g2: np.ndarray,
+    index: np.ndarray,
+    margin: float,
+    out: np.ndarray,
+) -> int:
+    """Broad phase over geom pairs: writes into ``out`` the indices ``index[i]`` of the
+    pairs (``g1[i]``, ``g2[i]``) that may be within ``margin`` [m]; returns how many.
+
+    The pairs come grouped by body pair: group ``k`` is pairs ``group_start[k]`` to
+    ``group_start[k + 1]``, between bodies ``group_bodies[k]`` (2,). A group is skipped
+    when the bodies' spheres (world centre ``body_center`` (B, 3) [m], radius
+    ``body_radius`` (B,) [m]: every geom of the body inside) are farther apart than
+    ``margin``; a pair, when the geoms' bounding spheres (``rbound``; skipped when either
+    is 0, unbounded) are, or when their oriented
+    bounding boxes (each geom's local AABB ``aabb`` (G, 6) at pose ``xpos`` (G, 3) [m],
+    ``xmat`` (G, 9)) are separated by more than ``margin`` along a world axis or one of
+    the 15 axes of the separating-axis test. Every test is conservative: a pair left out
+    is farther apart than ``margin``."""
+    ng = xpos.shape[0]
+    center = np.empty((ng, 3))
+    rot = xmat.reshape(ng, 3, 3)
+    half = aabb[:, 3:]
+    axes = np.empty((18, 3))
+    for g in range(ng):
+        for r in range(3):
+            c = xpos[g, r]
+            for k in range(3):
+                c += rot[g, r, k] * aabb[g, k]
+            center[g, r] = c
+    n = 0
+    for grp in range(group_bodies.shape[0]):
+        ba = group_bodies[grp, 0]
+        bb = group_bodies[grp, 1]
+        dx = body_center[ba, 0] - body_center[bb, 0]
+        dy = body_center[ba, 1] - body_center[bb, 1]
+        dz = body_center[ba, 2] - body_center[bb, 2]
+        reach = body_radius[ba] + body_radius[bb] + margin
+        if dx * dx + dy * dy + dz * dz > reach * reach:
+            continue
+        for i in range(group_start[grp], group_start[grp + 1]):
+            a = g1[i]
+            b = g2[i]
+            if rbound[a] > 0.0 and rbound[b] > 0.0:
+                dx = xpos[a, 0] - xpos[b, 0]
+                dy = xpos[a, 1] - xpos[b, 1]
+                dz = xpos[a, 2] - xpos[b, 2]
+                reach = rbound[a] + rbound[b] + margin
+                if dx * dx + dy * dy + dz * dz > reach * reach:
+                    continue
+            # Candidate axes: the world axes, both boxes' face normals, the cross products
+            # of their edges; a gap along a unit axis is a lower bound of the distance.
+            for k in range(3):
+                axes[k, 0] = 1.0 if k == 0 else 0.0
+                axes[k, 1] = 1.0 if k == 1 else 0.0
+                axes[k, 2] = 1.0 if k == 2 else 0.0
+                for r in range(3):
+                    axes[3 + k, r] = rot[a, r, k]
+                    axes[6 + k, r] = rot[b, r, k]
+            for u in range(3):
+                for v in range(3):
+                    row = 9 + 3 * u + v
+                    axes[row, 0] = rot[a, 1, u] * rot[b, 2, v] - rot[a, 2, u] * rot[b, 1, v]
+                    axes[row, 1] = rot[a, 2, u] * rot[b, 0, v] - rot[a, 0, u] * rot[b, 2, v]
+                    axes[row, 2] = rot[a, 0, u] * rot[b, 1, v] - rot[a, 1, u] * rot[b, 0, v]
+            far = False
+            for k in range(18):
+                x, y, z = axes[k, 0], axes[k, 1], axes[k, 2]
+                norm = np.sqrt(x * x + y * y + z * z)
+                if norm < 1e-9:  # parallel edges: no axis
+                    continue
+                gap = abs(
+                    x * (center[b, 0] - center[a, 0])
+                    + y * (center[b, 1] - center[a, 1])
+                    + z * (center[b, 2] - center[a, 2])
+                )
+                for e in range(3):
+                    gap -= half[a, e] * abs(x * rot[a, 0, e] + y * rot[a, 1, e] + z * rot[a, 2, e])
+                    gap -= half[b, e] * abs(x * rot[b, 0, e] + y * rot[b, 1, e] + z * rot[b, 2, e])
+                if gap > margin * norm:
+                    far = True
+                    break
+            if not far:
+                out[n] = index[i]
+                n += 1
+    return n
+
+
+class PairFilter:
+    """A fixed list of geom pairs and the conservative broad phase `_near_pairs` over it.
+
+    Args:
+        model: The model the geom ids belong to.
+        pairs: (P, 2) geom ids.
+    """
+
+    def __init__(self, model: mujoco.MjModel, pairs: np.ndarray) -> None:
+        p = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        self.model = model
+        self.g1 = np.ascontiguousarray(p[:, 0])
+        self.g2 = np.ascontiguousarray(p[:, 1])
+        bodies = model.geom_bodyid[p].astype(np.int64).reshape(-1, 2)
+        order = np.lexsort((bodies[:, 1], bodies[:, 0]))
+        self._index = order.astype(np.int64)
+        self._g1s = np.ascontiguousarray(self.g1[order])
+        self._g2s = np.ascontiguousarray(self.g2[order])
+        sb = bodies[order]
+        new = np.ones(len(sb), dtype=bool)
+        if len(sb):
+            new[1:] = np.any(sb[1:] != sb[:-1], axis=1)
+        starts = np.flatnonzero(new)
+        self._group_bodies = np.ascontiguousarray(sb[starts]).reshape(-1, 2)
+        self._group_start = np.append(starts, len(sb)).astype(np.int64)
+        # A sphere about the middle of each body's geoms that holds all their bounding
+        # spheres (body frame: centre ``_body_local``).
+        rb = model.geom_rbound
+        nb = model.nbody
+        local = np.zeros((nb, 3))
+        count = np.zeros(nb)
+        np.add.at(local, model.geom_bodyid, model.geom_pos)
+        np.add.at(count, model.geom_bodyid, 1.0)
+        local /= np.maximum(count, 1.0)[:, None]
+        reach = np.linalg.norm(model.geom_pos - local[model.geom_bodyid], axis=1) + rb
+        reach[rb <= 0] = np.inf  # unbounded geoms (planes, height fields)
+        radius = np.zeros(nb)
+        np.maximum.at(radius, model.geom_bodyid, reach)
+        self._body_local = local
+        self._body_radius = radius
+        self._aabb = np.ascontiguousarray(model.geom_aabb, dtype=float)
+        self._rbound = np.ascontiguousarray(rb, dtype=float)
+        self._out = np.empty(len(p), dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.g1)
+
+    def near(self, data: mujoco.MjData, margin: float) -> np.ndarray:
+        """(S,) indices of the pairs that may be within ``margin`` [m] at ``data``'s pose
+        (after ``mj_kinematics``), ascending; every pair closer than that is among them."""
+        n = _near_pairs(
+            data.geom_xpos,
+            data.geom_xmat,
+            data.xpos + np.einsum("bij,bj->bi", data.xmat.reshape(-1, 3, 3), self._body_local),
+            self._body_radius,
+            self._aabb,
+            self._rbound,
+            self._group_bodies,
+            self._group_start,
+            self._g1s,
+            self._g2s,
+            self._index,
+            float(margin),
+            self._out,
+        )
+        return np.sort(self._out[:n])
 
 
 def guarded_geom_pairs(
@@ -240,6 +403,7 @@ def guarded_geom_pairs(
 
 __all__ = [
     "DISTANCE_RANGE",
+    "PairFilter",
     "SafetyGuard",
     "SafetyResult",
     "boxes_within",

@@ -24,6 +24,7 @@ scaling:  # p_palm = rotation @ (scale * p_hand) + translation
     index: 1.056
     middle: 0.905
     ring: 1.04
+    thumb: 0.7  # fitted, as allegro_right.yaml (the thumb sits lower than the human CMC maps to)
 joint_map:  # q[robot] = scale * angle[human] + offset, clamped (signs from the model)
   - {human: thumb_cmc_flex, robot: thj0, scale: 1.0, offset: 0.263}
   - {human: thumb_cmc_abd, robot: thj1, scale: 1.0, offset: 0.0}
@@ -50,7 +51,7 @@ collision:  # body groups kept apart by the IK (fingertips vs phalanges)
     - [[rf_proximal, rf_medial, rf_distal, rf_tip], [th_proximal, th_medial, th_distal, th_tip]]
     - [[th_tip, th_distal, th_medial, ff_tip, mf_tip, rf_tip], [palm]]
 ik:
-  max_iterations: 2
+  max_iterations: 4
   posture_cost: 0.001
   velocity_limit: 12.0
   rate: 30.0

@@ -24,6 +24,7 @@ scaling:  # p_palm = rotation @ (scale * p_hand) + translation
     index: 1.056
     middle: 0.905
     ring: 1.04
+    thumb: 0.85  # robot thumb, first joint to tip, over the scaled human CMC-to-tip chain
 joint_map:  # q[robot] = scale * angle[human] + offset, clamped (signs from the model)
   - {human: thumb_cmc_abd, robot: th_cmc, scale: 1.0, offset: 0.0}
   - {human: thumb_cmc_flex, robot: th_axl, scale: -1.0, offset: 0.0}
@@ -54,7 +55,7 @@ collision:  # body groups kept apart by the IK (fingertips vs phalanges)
     - [[mf_bs], [mf_md, mf_ds]]
     - [[rf_bs], [rf_md, rf_ds]]
 ik:
-  max_iterations: 2
+  max_iterations: 4
   posture_cost: 0.001
   velocity_limit: 12.0
   rate: 30.0

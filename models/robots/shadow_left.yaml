@@ -65,7 +65,7 @@ collision:  # body groups kept apart by the IK (fingertips vs phalanges)
     - [[lh_lfproximal, lh_lfmiddle, lh_lfdistal], [lh_thproximal, lh_thmiddle, lh_thdistal]]
     - [[lh_thdistal, lh_thmiddle], [lh_palm, lh_lfmetacarpal]]
 ik:
-  max_iterations: 2
+  max_iterations: 4
   posture_cost: 0.001
   velocity_limit: 12.0
   rate: 30.0

@@ -65,7 +65,7 @@ collision:  # body groups kept apart by the IK (fingertips vs phalanges)
     - [[rh_lfproximal, rh_lfmiddle, rh_lfdistal], [rh_thproximal, rh_thmiddle, rh_thdistal]]
     - [[rh_thdistal, rh_thmiddle], [rh_palm, rh_lfmetacarpal]]
 ik:
-  max_iterations: 2
+  max_iterations: 4
   posture_cost: 0.001
   velocity_limit: 12.0
   rate: 30.0
