@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError
+from handbridge.jit import njit
 
 
 @dataclass(frozen=True)
@@ -76,54 +77,11 @@ class PalmEstimate(NamedTuple):
     valid: bool
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / max(float(np.sqrt(v @ v)), 1e-12)
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of two 3-vectors (np.cross is slow for single vectors)."""
     return np.array(
         [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
     )
-
-
-def _median(a: np.ndarray) -> np.ndarray:
-    """Median along axis 0 (as np.median, with less overhead for small arrays)."""
-    n = len(a)
-    h = n // 2
-    if n % 2:
-        return np.partition(a, h, axis=0)[h]
-    part = np.partition(a, (h - 1, h), axis=0)
-    return 0.5 * (part[h - 1] + part[h])
-
-
-def _percentile(a: np.ndarray, q: float) -> float:
-    """The ``q``-th percentile of a 1-D array, linear interpolation (np.percentile's
-    default), with less overhead for small arrays."""
-    pos = q / 100.0 * (len(a) - 1)
-    lo = int(np.floor(pos))
-    hi = min(lo + 1, len(a) - 1)
-    part = np.partition(a, (lo, hi))
-    frac = pos - lo
-    return float(part[lo] + (part[hi] - part[lo]) * frac)
-
-
-def _plane_basis(n: np.ndarray) -> np.ndarray:
-    """(3, 2) orthonormal basis of the plane normal to the unit vector ``n``."""
-    e = np.zeros(3)
-    e[int(np.argmin(np.abs(n)))] = 1.0
-    b1 = _unit(_cross(n, e))
-    return np.column_stack([b1, _cross(n, b1)])
-
-
-def _minor_axis(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigenvalues (ascending, (2,)) of a symmetric 2x2 matrix and the unit eigenvector
-    of the smaller one (closed form)."""
-    a, b, c = float(m[0, 0]), float(0.5 * (m[0, 1] + m[1, 0])), float(m[1, 1])
-    half = 0.5 * (a + c)
-    disc = float(np.sqrt(max(0.25 * (a - c) ** 2 + b * b, 0.0)))
-    theta = 0.5 * float(np.arctan2(2.0 * b, a - c)) + 0.5 * np.pi  # minor axis angle
-    return np.array([half - disc, half + disc]), np.array([np.cos(theta), np.sin(theta)])
 
 
 def knuckle_direction(tips: np.ndarray, known: np.ndarray) -> np.ndarray | None:
@@ -132,18 +90,196 @@ def knuckle_direction(tips: np.ndarray, known: np.ndarray) -> np.ndarray | None:
     A least-squares line through the known tips with their finger order as the
     parameter (index = +1.5 ... little = -1.5).
     """
-    k = known[1:5]
-    if k.sum() < 2:
-        return None
-    p = tips[1:5][k]
-    s = np.array([1.5, 0.5, -0.5, -1.5])[k]
-    s = s - s.mean()
-    if float(s @ s) <= 0:
-        return None
-    d = (s[:, None] * (p - p.mean(axis=0))).sum(axis=0) / float(s @ s)
-    if not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-6:
-        return None
-    return _unit(d)
+    t = np.ascontiguousarray(tips, dtype=np.float64).reshape(5, 3)
+    d = _knuckle_kernel(t, np.ascontiguousarray(known, dtype=np.bool_).reshape(5))
+    return d if np.isfinite(d).all() else None
+
+
+@njit
+def _dot3(a: np.ndarray, b: np.ndarray) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit
+def _unit3(v: np.ndarray) -> np.ndarray:
+    return v / max(np.sqrt(_dot3(v, v)), 1e-12)
+
+
+@njit
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@njit
+def _knuckle_kernel(tips: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """`knuckle_direction` compiled: the unit direction, or NaN (3,) when undefined."""
+    nan = np.full(3, np.nan)
+    order = np.array([1.5, 0.5, -0.5, -1.5])
+    cnt = 0
+    s_mean = 0.0
+    p_mean = np.zeros(3)
+    for f in range(4):
+        if known[f + 1]:
+            cnt += 1
+            s_mean += order[f]
+            p_mean += tips[f + 1]
+    if cnt < 2:
+        return nan
+    s_mean /= cnt
+    p_mean /= cnt
+    ss = 0.0
+    d = np.zeros(3)
+    for f in range(4):
+        if known[f + 1]:
+            sc = order[f] - s_mean
+            ss += sc * sc
+            d += sc * (tips[f + 1] - p_mean)
+    if ss <= 0:
+        return nan
+    d /= ss
+    if not (np.isfinite(d[0]) and np.isfinite(d[1]) and np.isfinite(d[2])):
+        return nan
+    if np.sqrt(_dot3(d, d)) < 1e-6:
+        return nan
+    return _unit3(d)
+
+
+@njit
+def _median_rows(a: np.ndarray) -> np.ndarray:
+    """Per-column median (3,) of (K, 3) rows (K >= 1)."""
+    n = len(a)
+    h = n // 2
+    out = np.empty(3)
+    for c in range(3):
+        col = np.sort(a[:, c].copy())
+        out[c] = col[h] if n % 2 else 0.5 * (col[h - 1] + col[h])
+    return out
+
+
+@njit
+def _percentile_sorted(v: np.ndarray, q: float) -> float:
+    """The ``q``-th percentile of a 1-D array, linear interpolation (np.percentile's)."""
+    a = np.sort(v)
+    pos = q / 100.0 * (len(a) - 1)
+    lo = int(np.floor(pos))
+    hi = min(lo + 1, len(a) - 1)
+    return a[lo] + (a[hi] - a[lo]) * (pos - lo)
+
+
+@njit
+def _palm_kernel(
+    t: np.ndarray,
+    known: np.ndarray,
+    rim: np.ndarray,
+    hand_length: float,
+    previous: np.ndarray,
+    rim_centroid: np.ndarray,
+    wrist_edge: float,
+    min_rim_points: int,
+    min_tip_spread: float,
+    tip_line: np.ndarray,
+) -> tuple[np.ndarray, float, bool]:
+    """`estimate_palm` compiled; NaN ``previous`` / ``tip_line`` / ``wrist_edge`` mean
+    none. Rows of ``t`` not finite must be cleared from ``known`` by the caller."""
+    nan_pose = np.full((4, 4), np.nan)
+    keep = np.empty(len(rim), np.bool_)
+    for i in range(len(rim)):
+        keep[i] = np.isfinite(rim[i, 0]) and np.isfinite(rim[i, 1]) and np.isfinite(rim[i, 2])
+    r = rim[keep]
+    if len(r) < min_rim_points:
+        return nan_pose, 0.0, False
+    y = _knuckle_kernel(t, known)
+    if not np.isfinite(y[0]):
+        return nan_pose, 0.0, False
+    centre = _median_rows(r)
+    dist = np.empty(len(r))
+    for i in range(len(r)):
+        q = r[i] - centre
+        dist[i] = np.sqrt(_dot3(q, q))
+    # robust: drop rim points far from the centre (mismatches)
+    r = r[dist <= max(3.0 * np.median(dist), 1e-3)]
+    centre = np.zeros(3)
+    for i in range(len(r)):
+        centre += r[i]
+    centre /= len(r)
+    confidence = 1.0
+    if known[1] and known[4]:
+        dd = t[1] - t[4]
+        if np.sqrt(_dot3(dd, dd)) < min_tip_spread:
+            confidence = 0.5
+    cov = np.zeros((3, 3))
+    for i in range(len(r)):
+        q = r[i] - centre
+        for a in range(3):
+            for b in range(3):
+                cov[a, b] += q[a] * q[b]
+    cov /= len(r)
+    nf = 0
+    for f in range(1, 5):
+        nf += known[f]
+    u = y.copy()
+    x = np.zeros(3)
+    w0 = w1 = 0.0
+    for _ in range(2):
+        # least-spread direction of the rim in the plane normal to y
+        e = np.zeros(3)
+        e[np.argmin(np.abs(y))] = 1.0
+        b1 = _unit3(_cross3(y, e))
+        b2 = _cross3(y, b1)
+        cb1 = cov @ b1
+        cb2 = cov @ b2
+        m00, m01, m11 = _dot3(b1, cb1), 0.5 * (_dot3(b1, cb2) + _dot3(b2, cb1)), _dot3(b2, cb2)
+        half = 0.5 * (m00 + m11)
+        disc = np.sqrt(max(0.25 * (m00 - m11) ** 2 + m01 * m01, 0.0))
+        w0, w1 = half - disc, half + disc
+        theta = 0.5 * np.arctan2(2.0 * m01, m00 - m11) + 0.5 * np.pi  # minor axis angle
+        x = _unit3(b1 * np.cos(theta) + b2 * np.sin(theta))
+        if not np.isfinite(tip_line[0]):
+            break
+        # undo the tilt of the tip line (fingers differ in length) with the model's
+        phi = np.arctan2(tip_line[2], tip_line[1])
+        up = _unit3(u - x * _dot3(u, x))
+        z0 = _cross3(x, up)
+        if nf:
+            acc = 0.0
+            for f in range(1, 5):
+                if known[f]:
+                    acc += _dot3(t[f] - centre, z0)
+            if acc / nf < 0:  # z = x cross y toward the fingers before the correction
+                x = -x
+        y = _unit3(np.cos(phi) * up - np.sin(phi) * _cross3(x, up))
+    elong = np.sqrt(max(w1, 0.0) / max(w0, 1e-12))
+    if elong < 1.3:
+        confidence *= 0.5
+    z = _cross3(x, y)
+    # the fingers lie on the +z side of the rim centre
+    score = 0.0
+    if nf:
+        for f in range(1, 5):
+            if known[f]:
+                score += _dot3(t[f] - centre, z)
+        score /= nf
+    if np.isfinite(previous).all() and abs(score) < 0.01:
+        score = previous[0, 2] * z[0] + previous[1, 2] * z[1] + previous[2, 2] * z[2]
+    if score < 0:
+        x, z = -x, -z
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, y, z
+    off = rim_centroid * hand_length  # the rim centroid in the hand frame [m]
+    pose[:3, 3] = centre - (x * off[0] + y * off[1] + z * off[2])
+    if np.isfinite(wrist_edge):
+        # along z, the wrist end of the rim is a better anchor than its centroid: curled
+        # fingers and the thumb move the centroid, not the wrist edge
+        zr = np.empty(len(r))
+        for i in range(len(r)):
+            zr[i] = _dot3(r[i] - pose[:3, 3], z)
+        edge = _percentile_sorted(zr, 3.0)
+        pose[:3, 3] += z * (edge - wrist_edge * hand_length)
+    return pose, confidence, True
 
 
 def estimate_palm(
@@ -157,6 +293,10 @@ def estimate_palm(
 ) -> PalmEstimate:
     """The palm pose from fingertips and the triangulated palm rim.
 
+    y from the tip line, x the rim's least-spread direction normal to y, z = x cross y
+    toward the fingers (see the module docstring); with ``tip_line`` the tilt of the
+    model's tip line is removed and x found again. Compiled (`_palm_kernel`).
+
     Args:
         tips: (5, 3) [m] fingertips in the camera frame, FINGERS order (NaN unknown).
         tips_known: (5,) bool, rows of ``tips`` that may be used (measured or predicted).
@@ -169,66 +309,25 @@ def estimate_palm(
             measured direction. None keeps the measured direction.
     """
     cfg = config or PalmConfig()
-    t = np.asarray(tips, dtype=np.float64)
-    known = np.asarray(tips_known, dtype=bool) & np.isfinite(t).all(axis=1)
-    r = np.asarray(rim, dtype=np.float64).reshape(-1, 3)
-    r = r[np.isfinite(r).all(axis=1)]
-    nan = np.full((4, 4), np.nan)
-    if len(r) < cfg.min_rim_points:
-        return PalmEstimate(nan, 0.0, False)
-    y = knuckle_direction(t, known)
-    if y is None:
-        return PalmEstimate(nan, 0.0, False)
-    centre = _median(r)
-    # robust: drop rim points far from the centre (mismatches)
-    q = r - centre
-    dist = np.sqrt(np.einsum("nd,nd->n", q, q))
-    r = r[dist <= max(3.0 * float(_median(dist)), 1e-3)]
-    centre = r.mean(axis=0)
-    confidence = 1.0
-    if known[1] and known[4] and np.linalg.norm(t[1] - t[4]) < cfg.min_tip_spread:
-        confidence = 0.5
-    q = r - centre
-    cov = q.T @ q / len(q)
-    # least-spread direction of the rim in the plane normal to y; then undo the tilt of
-    # the tip line (fingers differ in length) with the model's tip line, and repeat
-    u = y
-    for _ in range(2):
-        basis = _plane_basis(y)  # (3, 2) orthonormal, normal to y
-        w, v0 = _minor_axis(basis.T @ cov @ basis)
-        x = _unit(basis @ v0)
-        if tip_line is None:
-            break
-        d0 = np.asarray(tip_line, dtype=np.float64)
-        phi = float(np.arctan2(d0[2], d0[1]))
-        up = _unit(u - x * float(u @ x))
-        # orient x so that z = x cross y points toward the fingers before the correction
-        z0 = _cross(x, up)
-        fingers0 = t[1:5][known[1:5]]
-        if len(fingers0) and float(np.mean((fingers0 - centre) @ z0)) < 0:
-            x = -x
-        y = _unit(np.cos(phi) * up - np.sin(phi) * _cross(x, up))
-    elong = float(np.sqrt(max(w[1], 0.0) / max(w[0], 1e-12)))
-    if elong < 1.3:
-        confidence *= 0.5
-    z = _cross(x, y)
-    # the fingers lie on the +z side of the rim centre
-    fingers = t[1:5][known[1:5]]
-    score = float(np.mean((fingers - centre) @ z)) if len(fingers) else 0.0
-    if previous is not None and np.isfinite(previous).all() and abs(score) < 0.01:
-        score = float(previous[:3, 2] @ z)
-    if score < 0:
-        x, z = -x, -z
-    pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, y, z
-    pose[:3, 3] = centre - pose[:3, :3] @ (np.asarray(cfg.rim_centroid) * hand_length)
-    if cfg.wrist_edge is not None:
-        # along z, the wrist end of the rim is a better anchor than its centroid: curled
-        # fingers and the thumb move the centroid, not the wrist edge
-        zr = (r - pose[:3, 3]) @ z
-        edge = _percentile(zr, 3.0)
-        pose[:3, 3] += z * (edge - cfg.wrist_edge * hand_length)
-    return PalmEstimate(pose, confidence, True)
+    t = np.ascontiguousarray(tips, dtype=np.float64).reshape(5, 3)
+    known = np.asarray(tips_known, dtype=bool).reshape(5) & np.isfinite(t).all(axis=1)
+    r = np.ascontiguousarray(rim, dtype=np.float64).reshape(-1, 3)
+    prev = np.full((4, 4), np.nan) if previous is None else np.asarray(previous, np.float64)
+    line = np.full(3, np.nan) if tip_line is None else np.asarray(tip_line, np.float64)
+    edge = np.nan if cfg.wrist_edge is None else float(cfg.wrist_edge)
+    pose, conf, valid = _palm_kernel(
+        t,
+        np.ascontiguousarray(known),
+        r,
+        float(hand_length),
+        np.ascontiguousarray(prev, dtype=np.float64).reshape(4, 4),
+        np.asarray(cfg.rim_centroid, dtype=np.float64),
+        edge,
+        int(cfg.min_rim_points),
+        float(cfg.min_tip_spread),
+        np.ascontiguousarray(line, dtype=np.float64).reshape(3),
+    )
+    return PalmEstimate(pose, float(conf), bool(valid))
 
 
 class CoarseFrame(NamedTuple):
