@@ -128,9 +128,12 @@ def test_tracker_fills_unmeasured_tips_from_the_fit() -> None:
 
     rig = default_rig()
     cfg = SyntheticConfig(sequence="pushing", frames=6, seed=0)
-    base = TrackerConfig(side=cfg.side, hand_length=cfg.hand_length)
-    on = HandTracker(rig, TrackerConfig(side=cfg.side, hand_length=cfg.hand_length, model_fit=True))
-    off = HandTracker(rig, base)
+    on_cfg = TrackerConfig(side=cfg.side, hand_length=cfg.hand_length)
+    assert on_cfg.model_fit and on_cfg.model_fit_mode == "replace"  # the default
+    on = HandTracker(rig, on_cfg)
+    off = HandTracker(
+        rig, TrackerConfig(side=cfg.side, hand_length=cfg.hand_length, model_fit=False)
+    )
     errs = []
     filled = 0
     with SyntheticSource(cfg, rig=rig) as src:
@@ -159,7 +162,7 @@ def test_finger_search_recovers_a_thumb_started_far_off() -> None:
     truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
     views = _draw(fitter, truth)
     q0 = q.copy()
-    q0[:4] = 0.0
+    q0[:4] = (1.2, 1.0, 1.0, model.couplings[0] * 1.0)  # the thumb across the palm
     start = HandPose(side="right", wrist_pose=truth.wrist_pose, angles=q0)
     thumb_true = model.forward(truth)[4]
     off = np.linalg.norm(model.forward(start)[4] - thumb_true)
@@ -172,3 +175,84 @@ def test_finger_search_recovers_a_thumb_started_far_off() -> None:
         default_rig(), model, ModelFitConfig(search_rms_px=100.0, restart_rms_px=100.0)
     ).fit(views, start, warm=True)
     assert np.linalg.norm(plain.tips[0] - thumb_true) > 0.015
+
+
+def test_compiled_residuals_and_jacobian_match_the_numpy_reference() -> None:
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model)
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    w = truth.wrist_pose
+    from handbridge.vision.model_fit import _FREE
+
+    x = np.concatenate(
+        [[0.01, -0.02, 0.03], w[:3, 3] + (0.003, 0.0, 0.002), truth.angles[_FREE] * 0.8]
+    )
+    prior = x + 0.01
+    tips = model.forward(truth)[list(TIP_INDICES)] + 0.002
+    seen = np.array([True, False, True, False, False])
+    res, jac = fitter.residuals_jacobian(x, w[:3, :3], views, prior, tips, seen)
+    ref = fitter.residuals(x[None], w[:3, :3], views, prior, tips, seen)[0]
+    n = len(res) - 15
+    tip_rows = n + np.array([0, 1, 2, 6, 7, 8])
+    assert np.allclose(res[:n], ref[:n], atol=1e-9)
+    assert np.allclose(res[tip_rows], ref[n:], atol=1e-9)
+    assert np.all(res[n + 3 : n + 6] == 0.0)
+    # the Jacobian against central differences of the reference
+    h = 1e-6
+    num = np.zeros((len(ref), 21))
+    for j in range(21):
+        e = np.zeros(21)
+        e[j] = h
+        rp = fitter.residuals((x + e)[None], w[:3, :3], views, prior, tips, seen)[0]
+        rm = fitter.residuals((x - e)[None], w[:3, :3], views, prior, tips, seen)[0]
+        num[:, j] = (rp - rm) / (2 * h)
+    ana = np.vstack([jac[:n], jac[tip_rows]])
+    scale = np.abs(num).max(axis=1) + 1e-3
+    # contour rows leave out the radius taper's dependence on the closest-point
+    # parameter (a few percent); everything else is exact to rounding
+    assert np.all(np.abs(ana - num).max(axis=1) / scale < 0.06)
+    assert np.median(np.abs(ana - num).max(axis=1) / scale) < 1e-4
+
+
+def test_occluder_relaxes_the_inside_term_and_drops_its_contour() -> None:
+    m = _square()
+    occ = np.zeros_like(m)
+    occ[10:30, 30:38] = True  # an object right of the square
+    contour = np.array(
+        [[x, 10.0] for x in range(10, 30)]
+        + [[29.0, y] for y in range(10, 30)]
+        + [[x, 29.0] for x in range(29, 9, -1)]
+        + [[10.0, y] for y in range(29, 9, -1)]
+    )
+    plain = prepare_silhouette(m, (0, 0), contour, samples=200)
+    sil = prepare_silhouette(m, (0, 0), contour, samples=200, occluder=occ)
+    assert len(plain.contour) == 80
+    assert len(sil.contour) < 80 and not np.any(sil.contour[:, 0] >= 27)  # right edge gone
+    p = np.array([[33.0, 20.0]])  # inside the occluder: no longer outside
+    assert sample_sdf(plain, p)[0] < -3.0 and sample_sdf(sil, p)[0] > 0.0
+    with pytest.raises(VisionError, match="occluder mask"):
+        prepare_silhouette(m, (0, 0), contour, occluder=np.zeros((3, 3), bool))
+
+
+def test_warm_fit_is_cheap_and_a_cold_fit_is_bounded() -> None:
+    model = HandModel.default()
+    # drawn silhouettes fit to ~0.4 px: search and restart only above 1 px here
+    fitter = SilhouetteFitter(
+        default_rig(), model, ModelFitConfig(search_rms_px=1.0, restart_rms_px=1.0)
+    )
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    fitter.fit(views, truth, warm=True)  # compile
+    warm = fitter.fit(views, truth, warm=True)
+    assert warm.accepted and warm.nfev <= 4 * (fitter.config.max_nfev + 1)
+    far = truth.wrist_pose.copy()
+    far[:3, 3] += (0.02, 0.0, 0.0)
+    cold = fitter.fit(
+        views, HandPose(side="right", wrist_pose=far, angles=np.zeros(20)), warm=False
+    )
+    cfg = fitter.config
+    bound = (
+        8 * 4 + 4 * (cfg.cold_keep * cfg.first_nfev + 2 * cfg.first_nfev + 2 * cfg.max_nfev) + 200
+    )
+    assert cold.nfev <= bound

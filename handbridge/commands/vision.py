@@ -80,14 +80,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     track.add_argument("--fps", type=float, default=15.0, help="frame rate of image folders")
     track.add_argument("--out", type=Path, required=True, help="output poses.npz")
     track.add_argument("--json", action="store_true", help="print a JSON summary")
-    track.add_argument(
-        "--model-fit",
-        nargs="?",
-        const="replace",
-        default=None,
-        choices=("fill", "palm", "replace"),
-        help="opt-in silhouette model fit, MODE as in eval (default 'replace')",
-    )
+    _model_fit_arguments(track)
     track.set_defaults(func=_track)
 
     ev = sub.add_parser(
@@ -111,18 +104,32 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     ev.add_argument("--background", choices=("plain", "clutter", "distractor"), default="plain")
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
-    ev.add_argument(
+    _model_fit_arguments(ev)
+    ev.add_argument("--json", action="store_true", help="print the results as JSON")
+    ev.set_defaults(func=_eval)
+
+
+def _model_fit_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--model-fit [MODE]`` and ``--no-model-fit`` (both write ``model_fit``)."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
         "--model-fit",
         nargs="?",
         const="replace",
-        default=None,
+        default="replace",
         choices=("fill", "palm", "replace"),
-        help="opt-in: fit the hand model to both silhouettes (TrackerConfig.model_fit); "
-        "MODE 'replace' (default: tips and palm from the fit every frame), 'fill' (only "
+        metavar="MODE",
+        help="silhouette model fit (TrackerConfig.model_fit, on by default), MODE "
+        "'replace' (default: tips and palm from the fit every frame), 'fill' (only "
         "unmeasured tips and unreliable palms), 'palm' (fill, and the palm from the fit)",
     )
-    ev.add_argument("--json", action="store_true", help="print the results as JSON")
-    ev.set_defaults(func=_eval)
+    group.add_argument(
+        "--no-model-fit",
+        dest="model_fit",
+        action="store_const",
+        const=None,
+        help="turn the model fit off: the contour-curvature tracker alone",
+    )
 
 
 # ---------------------------------------------------------------------------- skin
@@ -340,12 +347,12 @@ def evaluate_sequence(
     frames: int,
     background: str = "plain",
     effects: Any = None,
-    model_fit: str | None = None,
+    model_fit: str | None = "replace",
 ) -> dict[str, Any]:
     """Render, track and score one sequence; a dict of the chapter-6 metrics.
 
-    ``model_fit`` (None, "fill", "palm" or "replace") turns on the tracker's opt-in
-    silhouette model fit in that mode.
+    ``model_fit`` ("fill", "palm" or "replace", the default) is the tracker's silhouette
+    model fit mode; None turns the fit off.
     """
     from handbridge.render.source import SyntheticConfig, SyntheticSource
     from handbridge.vision import HandTracker, TrackerConfig

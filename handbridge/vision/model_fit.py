@@ -4,25 +4,35 @@ Where the contour-curvature tracker measures no fingertips (fingers touching, a 
 hand seen edge-on), the hand model can still be fitted to what both cameras see. The fit
 optimises the wrist pose (hand_to_left, 6 DOF) and 15 free joint angles (per finger
 abduction, flexion and the middle joint; the distal joint follows the model's coupling)
-with ``scipy.optimize.least_squares`` (a few trust-region iterations, warm-started from
-the previous frame's fit) so that, in each image,
+so that, in each image,
 
 - points along every projected bone axis and on the palm lie inside the hand mask, at
   least ``inside_margin`` of their projected radius from its edge (residual: the signed
-  distance transform of the mask sampled bilinearly at the projected point, one-sided),
+  distance transform of the mask sampled bilinearly at the projected point, one-sided;
+  pixels marked as a possible occluder count as inside, so a finger hidden behind an
+  object is not pushed out of it),
 - every (sub-sampled) silhouette contour point lies on the projected surface of some
   primitive (residual: min over the projected capsules of the point-to-segment distance
-  minus the capsule's projected radius, signed),
+  minus the capsule's projected radius, signed; contour points on an occluder's edge
+  are left out),
 
-plus weak priors toward the initial (previous) pose and, where the tracker measured some
-tips, 3D residuals to those tips. The Jacobian is forward differences, all 21
-perturbations in one batched evaluation. A warm fit still above ``search_rms_px`` tries a
-grid of angles finger by finger (one batched evaluation; fixes e.g. a thumb caught on the
-wrong side); above ``restart_rms_px`` a cold fit from four generic postures, each also with
-the palm turned half about its long axis, follows (costly: several hundred ms). Fits above
-``max_rms_px`` are rejected (nothing output). The capsule geometry follows the hand model (the same
-keypoints, ``finger_radii``, ``palm_half_thickness``); segment radii use the renderer's
-documented ratios as plain numbers (the vision stage never imports the renderer).
+plus weak priors toward the initial (predicted) pose and, where the tracker measured some
+tips, 3D residuals to those tips. The silhouette residuals take a Cauchy loss
+(``loss_scale_px``) so that a stretch of contour the model cannot explain (an object
+edge, a skin-coloured background patch) does not drag the whole hand.
+
+The solver is a small Levenberg-Marquardt with box bounds on the angles, compiled with
+numba (`handbridge.jit.njit`): one kernel returns the residuals and their Jacobian
+(analytic in the image terms, forward differences of the cheap model geometry), so a
+warm-started fit of ``max_nfev`` iterations costs well under a millisecond. A warm fit
+still above ``search_rms_px`` tries a grid of angles finger by finger (fixes e.g. a thumb
+caught on the wrong side); above ``restart_rms_px`` a cold fit from four generic
+postures, each also with the palm turned half about its long axis, follows (bounded:
+``8 * first_nfev + 2 * first_nfev`` iterations, a few milliseconds). Fits above
+``max_rms_px`` are rejected (nothing output). The capsule geometry follows the hand model
+(the same keypoints, ``finger_radii``, ``palm_half_thickness``); segment radii use the
+renderer's documented ratios as plain numbers (the vision stage never imports the
+renderer).
 
 Fitted tips are estimates, not measurements: the tracker reports them with
 `MODEL_FIT_CONFIDENCE` (measured tips have 1.0, Kalman-held ones 0.3) and a timing key
@@ -32,15 +42,15 @@ Fitted tips are estimates, not measurements: the tracker reports them with
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import least_squares
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel, HandPose
+from handbridge.jit import njit
 from handbridge.stereo import StereoRig
 
 MODEL_FIT_CONFIDENCE: float = 0.5
@@ -63,8 +73,8 @@ class ModelFitConfig:
     """Settings of the silhouette fit.
 
     Attributes:
-        max_nfev: least-squares function evaluations per fit (warm-started frames).
-        first_nfev: evaluations per hypothesis when no previous fit exists.
+        max_nfev: Levenberg-Marquardt iterations (Jacobians) per warm-started fit.
+        first_nfev: iterations per hypothesis of a cold fit (no usable previous fit).
         contour_samples: silhouette contour points per view used as residuals.
         axis_samples: points per finger capsule axis for the inside-the-mask term.
         inside_margin: an axis point should lie this fraction of its projected radius
@@ -83,11 +93,15 @@ class ModelFitConfig:
             flexion (and for the thumb abduction) values with the rest of the hand kept,
             one batched evaluation; the better variants are combined and refined.
         cold_wait: frames to wait after a rejected cold fit before trying cold again
-            (a cold fit costs ``8 * first_nfev`` evaluations).
+            (a cold fit costs ``(cold_keep + 2) * first_nfev`` iterations).
+        loss_scale_px: [px] scale of the Cauchy loss on the silhouette residuals
+            (0: plain least squares).
+        cold_keep: a cold fit refines this many of its starts (those of lowest
+            starting cost), which bounds its cost.
     """
 
-    max_nfev: int = 6
-    first_nfev: int = 8
+    max_nfev: int = 8
+    first_nfev: int = 10
     contour_samples: int = 64
     axis_samples: int = 3
     inside_margin: float = 0.5
@@ -102,6 +116,8 @@ class ModelFitConfig:
     restart_rms_px: float = 0.6
     cold_wait: int = 5
     search_rms_px: float = 0.25
+    loss_scale_px: float = 0.0
+    cold_keep: int = 4
 
     def __post_init__(self) -> None:
         if self.max_nfev < 1 or self.first_nfev < 1:
@@ -116,6 +132,8 @@ class ModelFitConfig:
         for name in ("angle_sigma", "rotation_sigma", "translation_sigma", "tip_sigma"):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.loss_scale_px < 0.0:
+            raise ConfigError(f"loss_scale_px must be >= 0, got {self.loss_scale_px}")
         if self.max_rms_px <= 0.0 or self.seed_rms_px <= 0.0 or self.inside_margin < 0.0:
             raise ConfigError(
                 f"max_rms_px > 0, seed_rms_px > 0 and inside_margin >= 0 needed, got "
@@ -158,7 +176,12 @@ class FitResult(NamedTuple):
 
 
 def prepare_silhouette(
-    mask: ArrayLike, origin: ArrayLike, contour: ArrayLike, samples: int = 64
+    mask: ArrayLike,
+    origin: ArrayLike,
+    contour: ArrayLike,
+    samples: int = 64,
+    occluder: ArrayLike | None = None,
+    occluder_margin: int = 3,
 ) -> Silhouette:
     """A view's signed distance transform and contour samples.
 
@@ -167,6 +190,11 @@ def prepare_silhouette(
         origin: (u, v) [px] of the region's top-left pixel in the image.
         contour: (N, 2) [px] the hand contour in image pixels (closed, ordered).
         samples: contour points kept (evenly spaced by index).
+        occluder: (h, w) bool pixels that may hide the hand (non-skin foreground), or
+            None. They count as inside for the signed distance (a model part behind
+            them is not pushed out), and contour points within ``occluder_margin`` [px]
+            of them are dropped (that edge is the occluder's, not the hand's); at least
+            8 contour points are kept.
     """
     m = np.asarray(mask)
     c = np.asarray(contour, dtype=np.float64)
@@ -174,13 +202,29 @@ def prepare_silhouette(
         raise VisionError(f"silhouette mask must be a non-empty 2D mask, got shape {m.shape}")
     if c.ndim != 2 or c.shape[1] != 2 or len(c) < 8:
         raise VisionError(f"silhouette contour must be (N >= 8, 2), got {c.shape}")
+    o = np.asarray(origin, dtype=np.float64).reshape(2)
     m8 = (m > 0).astype(np.uint8)
+    if occluder is not None:
+        occ = np.asarray(occluder, dtype=bool)
+        if occ.shape != m.shape:
+            raise VisionError(f"occluder mask {occ.shape} differs from the hand mask {m.shape}")
+        if occ.any():
+            k = 2 * occluder_margin + 1
+            near = cv2.dilate(occ.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+            uv = np.rint(c - o).astype(np.intp)
+            h, w = m.shape
+            ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+            hit = np.zeros(len(c), bool)
+            hit[ok] = near[uv[ok, 1], uv[ok, 0]]
+            if (~hit).sum() >= 8:
+                c = c[~hit]
+            m8 = m8 | occ.astype(np.uint8)
     m8 = np.pad(m8, 1)  # the region's border counts as outside
     inside = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
     outside = cv2.distanceTransform(1 - m8, cv2.DIST_L2, 5)
     sdf = (inside - outside)[1:-1, 1:-1].astype(np.float64)
     idx = np.linspace(0, len(c), min(samples, len(c)), endpoint=False).astype(int)
-    return Silhouette(sdf, np.asarray(origin, dtype=np.float64).reshape(2), c[idx])
+    return Silhouette(sdf, o, np.ascontiguousarray(c[idx]))
 
 
 def sample_sdf(sil: Silhouette, uv: np.ndarray) -> np.ndarray:
@@ -291,6 +335,617 @@ class _Geometry:
         return segs, radii, pts, r_p
 
 
+# ---------------------------------------------------------------------------- kernels
+# Layout of the model points (``_points``): the 2 ends of every capsule (S capsules:
+# 15 finger, 12 palm, 1 thenar), then the inside samples (15 * axis_samples along the
+# finger axes, the 7 palm outline points, the 6 rim-to-centre midpoints), then the five
+# fingertips. Geometry constants travel as ``geo`` (see `SilhouetteFitter._geo`).
+_N_SEG = 28
+_PALM_RIM = np.array([[0, 1], [1, 2], [2, 3], [3, 5], [5, 4], [4, 0]])
+
+
+@njit
+def _rotation(x: np.ndarray, r0: np.ndarray) -> np.ndarray:
+    """(3, 3) ``r0 @ exp([x[:3]]_x)`` (rotation vector ``x[:3]`` relative to ``r0``)."""
+    th = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+    e = np.eye(3)
+    if th >= 1e-12:
+        kx, ky, kz = x[0] / th, x[1] / th, x[2] / th
+        s, c = np.sin(th), 1.0 - np.cos(th)
+        e[0, 0] = 1.0 - c * (ky * ky + kz * kz)
+        e[0, 1] = -s * kz + c * kx * ky
+        e[0, 2] = s * ky + c * kx * kz
+        e[1, 0] = s * kz + c * kx * ky
+        e[1, 1] = 1.0 - c * (kx * kx + kz * kz)
+        e[1, 2] = -s * kx + c * ky * kz
+        e[2, 0] = -s * ky + c * kx * kz
+        e[2, 1] = s * kx + c * ky * kz
+        e[2, 2] = 1.0 - c * (kx * kx + ky * ky)
+    return r0 @ e
+
+
+@njit
+def _hand_points(
+    x: np.ndarray,
+    links: np.ndarray,
+    rots: np.ndarray,
+    bases: np.ndarray,
+    coup: np.ndarray,
+    mirror: float,
+    tip_r: np.ndarray,
+    u: np.ndarray,
+    finger: int,
+    out: np.ndarray,
+) -> None:
+    """Model points (see the layout above) [m] in the hand frame.
+
+    Args:
+        x: (21,) parameters; only the 15 free angles ``x[6:]`` [rad] are used.
+        links: (5, 3) [m]; rots: (5, 3, 3) finger base rotations; bases: (5, 3) [m]
+            finger bases of the right hand; coup: (5,) distal couplings; mirror: -1.0 for
+            a left hand, else 1.0; tip_r: (5,) [m] tip radii; u: (A,) axis sample
+            positions in [0, 1].
+        finger: -1 writes every point; 0..4 only the points that move with that finger.
+        out: (2 * 28 + 15 * A + 13 + 5, 3) written in place.
+    """
+    kp = np.empty((21, 3))
+    kp[0, :] = 0.0
+    for f in range(5):
+        abd = x[6 + 3 * f]
+        phi = 0.0
+        pz = 0.0
+        px = 0.0
+        kp[1 + 4 * f, :] = bases[f]
+        sa, ca = np.sin(abd), np.cos(abd)
+        for j in range(3):
+            phi += x[7 + 3 * f + j] if j < 2 else x[8 + 3 * f] * coup[f]
+            pz += links[f, j] * np.cos(phi)
+            px += links[f, j] * np.sin(phi)
+            p1, p2 = pz * sa, pz * ca
+            for d in range(3):
+                kp[2 + 4 * f + j, d] = (
+                    rots[f, d, 0] * px + rots[f, d, 1] * p1 + rots[f, d, 2] * p2 + bases[f, d]
+                )
+    for k in range(21):
+        kp[k, 0] *= mirror
+    n_u = len(u)
+    ins = 2 * _N_SEG
+    for f in range(5):
+        if finger >= 0 and f != finger:
+            continue
+        for j in range(3):
+            s = 3 * f + j
+            for d in range(3):
+                out[2 * s, d] = kp[1 + 4 * f + j, d]
+                out[2 * s + 1, d] = kp[2 + 4 * f + j, d]
+            if j == 2:  # distal: far sphere centre at tip - r * direction
+                n = 0.0
+                for d in range(3):
+                    n += (out[2 * s + 1, d] - out[2 * s, d]) ** 2
+                n = max(np.sqrt(n), 1e-9)
+                for d in range(3):
+                    out[2 * s + 1, d] -= (kp[4 + 4 * f, d] - kp[3 + 4 * f, d]) / n * tip_r[f]
+            for i in range(n_u):
+                for d in range(3):
+                    out[ins + s * n_u + i, d] = (
+                        out[2 * s, d] * (1.0 - u[i]) + out[2 * s + 1, d] * u[i]
+                    )
+        for d in range(3):
+            out[ins + 15 * n_u + 13 + f, d] = kp[4 + 4 * f, d]
+    if finger >= 0:
+        return
+    # palm outline: 4 MCPs, wrist toward index, wrist toward little, centre
+    ol = np.empty((7, 3))
+    for d in range(3):
+        ol[0, d] = kp[5, d]
+        ol[1, d] = kp[9, d]
+        ol[2, d] = kp[13, d]
+        ol[3, d] = kp[17, d]
+        ac = kp[5, d] - kp[17, d]
+        ol[4, d] = kp[0, d] + 0.42 * ac
+        ol[5, d] = kp[0, d] - 0.38 * ac
+        ol[6, d] = (ol[0, d] + ol[1, d] + ol[2, d] + ol[3, d] + ol[4, d] + ol[5, d]) / 6.0
+    for k in range(6):
+        s = 15 + k
+        for d in range(3):
+            out[2 * s, d] = ol[_PALM_RIM[k, 0], d]
+            out[2 * s + 1, d] = ol[_PALM_RIM[k, 1], d]
+            out[2 * (21 + k), d] = ol[6, d]
+            out[2 * (21 + k) + 1, d] = ol[k, d]
+    for d in range(3):
+        out[2 * 27, d] = ol[4, d]
+        out[2 * 27 + 1, d] = kp[1, d]
+    base = ins + 15 * n_u
+    for k in range(7):
+        for d in range(3):
+            out[base + k, d] = ol[k, d]
+    for k in range(6):
+        for d in range(3):
+            out[base + 7 + k, d] = 0.5 * (ol[k, d] + ol[6, d])
+
+
+@njit
+def _model_points(
+    x: np.ndarray,
+    r0: np.ndarray,
+    links: np.ndarray,
+    rots: np.ndarray,
+    bases: np.ndarray,
+    coup: np.ndarray,
+    mirror: float,
+    tip_r: np.ndarray,
+    u: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Model points (layout above) [m] of parameters ``x`` in the left camera frame
+    (arguments as `_hand_points`, ``r0`` the (3, 3) base rotation of the wrist)."""
+    hp = np.empty_like(out)
+    _hand_points(x, links, rots, bases, coup, mirror, tip_r, u, -1, hp)
+    rw = _rotation(x, r0)
+    for k in range(len(out)):
+        for d in range(3):
+            out[k, d] = rw[d, 0] * hp[k, 0] + rw[d, 1] * hp[k, 1] + rw[d, 2] * hp[k, 2] + x[3 + d]
+
+
+@njit
+def _pixel(
+    x: float, y: float, cam: np.ndarray, dist: np.ndarray, lens: bool
+) -> tuple[float, float]:
+    """Pixel [px] of the normalised point (x, y) = (X/Z, Y/Z): OpenCV's 12-coefficient
+    distortion when ``lens``, then ``cam`` = (fx, fy, cx, cy)."""
+    if lens:
+        k1, k2, p1, p2, k3, k4 = dist[0], dist[1], dist[2], dist[3], dist[4], dist[5]
+        k5, k6, s1, s2, s3, s4 = dist[6], dist[7], dist[8], dist[9], dist[10], dist[11]
+        r2 = x * x + y * y
+        r4 = r2 * r2
+        r6 = r4 * r2
+        rad = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
+        xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
+        yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
+        x, y = xd, yd
+    return cam[0] * x + cam[2], cam[1] * y + cam[3]
+
+
+@njit
+def _project_points(
+    p: np.ndarray, cam: np.ndarray, dist: np.ndarray, rot: np.ndarray, tr: np.ndarray,
+    uv: np.ndarray, z: np.ndarray, jp: np.ndarray,
+) -> None:  # fmt: skip
+    """Pixels ``uv`` (N, 2), depths ``z`` (N,) [m] and projection Jacobians ``jp``
+    (N, 2, 3) [px/m] (with respect to the left-frame point; skipped when ``jp`` has no
+    rows) of left-frame points ``p`` (N, 3) in one camera: ``X = rot p + tr``, OpenCV's
+    12-coefficient distortion (skipped when all zero), ``cam`` = (fx, fy, cx, cy).
+    Points behind the camera get NaN pixels."""
+    lens = False
+    for k in range(12):
+        if dist[k] != 0.0:
+            lens = True
+    want = len(jp) > 0
+    for i in range(len(p)):
+        xx = rot[0, 0] * p[i, 0] + rot[0, 1] * p[i, 1] + rot[0, 2] * p[i, 2] + tr[0]
+        yy = rot[1, 0] * p[i, 0] + rot[1, 1] * p[i, 1] + rot[1, 2] * p[i, 2] + tr[1]
+        zz = rot[2, 0] * p[i, 0] + rot[2, 1] * p[i, 1] + rot[2, 2] * p[i, 2] + tr[2]
+        z[i] = zz
+        if zz <= 0.0:
+            uv[i, 0] = np.nan
+            uv[i, 1] = np.nan
+            continue
+        x = xx / zz
+        y = yy / zz
+        u0, v0 = _pixel(x, y, cam, dist, lens)
+        uv[i, 0] = u0
+        uv[i, 1] = v0
+        if not want:
+            continue
+        # d(u, v)/d(x, y) (analytic without a lens model, else forward differences)
+        if lens:
+            h = 1e-7
+            ux, vx = _pixel(x + h, y, cam, dist, lens)
+            uy, vy = _pixel(x, y + h, cam, dist, lens)
+            a00, a01 = (ux - u0) / h, (uy - u0) / h
+            a10, a11 = (vx - v0) / h, (vy - v0) / h
+        else:
+            a00, a01, a10, a11 = cam[0], 0.0, 0.0, cam[1]
+        # d(x, y)/dX_cam, then through rot
+        iz = 1.0 / zz
+        for d in range(3):
+            dx = (rot[0, d] - x * rot[2, d]) * iz
+            dy = (rot[1, d] - y * rot[2, d]) * iz
+            jp[i, 0, d] = a00 * dx + a01 * dy
+            jp[i, 1, d] = a10 * dx + a11 * dy
+
+
+@njit
+def _sdf_at(
+    sdf: np.ndarray, ox: float, oy: float, u: float, v: float
+) -> tuple[float, float, float]:
+    """Bilinear signed distance [px] at image point (u, v) and its gradient (d/du, d/dv),
+    continued outside the region as (edge value - distance to it), as `sample_sdf`."""
+    h, w = sdf.shape
+    x = u - ox
+    y = v - oy
+    if not (np.isfinite(x) and np.isfinite(y)):
+        x = -1e4
+        y = -1e4
+    xc = min(max(x, 0.0), w - 1.001)
+    yc = min(max(y, 0.0), h - 1.001)
+    x0 = int(xc)
+    y0 = int(yc)
+    fx = xc - x0
+    fy = yc - y0
+    s00 = sdf[y0, x0]
+    s01 = sdf[y0, x0 + 1]
+    s10 = sdf[y0 + 1, x0]
+    s11 = sdf[y0 + 1, x0 + 1]
+    val = s00 * (1 - fx) * (1 - fy) + s01 * fx * (1 - fy) + s10 * (1 - fx) * fy + s11 * fx * fy
+    gx = (s01 - s00) * (1 - fy) + (s11 - s10) * fy
+    gy = (s10 - s00) * (1 - fx) + (s11 - s01) * fx
+    dx = x - xc
+    dy = y - yc
+    dd = np.sqrt(dx * dx + dy * dy)
+    if dd > 0.0:
+        val -= dd
+        if dx != 0.0:
+            gx = -dx / dd
+        if dy != 0.0:
+            gy = -dy / dd
+    return val, gx, gy
+
+
+@njit
+def _finger_rows(n_u: int, f: int) -> np.ndarray:
+    """Indices of the model points that move with finger ``f`` (layout above)."""
+    out = np.empty(6 + 3 * n_u + 1, np.int64)
+    k = 0
+    for j in range(3):
+        s = 3 * f + j
+        out[k] = 2 * s
+        out[k + 1] = 2 * s + 1
+        k += 2
+        for i in range(n_u):
+            out[k] = 2 * _N_SEG + s * n_u + i
+            k += 1
+    out[k] = 2 * _N_SEG + 15 * n_u + 13 + f
+    return out
+
+
+@njit
+def _residuals_jacobian(
+    x: np.ndarray, r0: np.ndarray, prior: np.ndarray, inv_sigma: np.ndarray,
+    tips: np.ndarray, tips_w: np.ndarray, links: np.ndarray, rots: np.ndarray,
+    bases: np.ndarray, coup: np.ndarray, mirror: float, tip_r: np.ndarray, u: np.ndarray,
+    seg_r: np.ndarray, in_r: np.ndarray, cams: np.ndarray, dists: np.ndarray,
+    rot_r: np.ndarray, tr_r: np.ndarray, sdf_l: np.ndarray, sdf_r: np.ndarray,
+    origins: np.ndarray, cont_l: np.ndarray, cont_r: np.ndarray, weights: np.ndarray,
+    steps: np.ndarray, want_jac: bool, res: np.ndarray, jac: np.ndarray,
+) -> None:  # fmt: skip
+    """Residuals (M,) and, with ``want_jac``, their Jacobian (M, 21) in one pass.
+
+    Residuals, in order: per view (left, right) the inside term of every inside sample
+    (``weights[0] * max(weights[2] * projected radius - sdf, 0)`` [px]), then per view
+    every contour point's signed distance to the nearest projected capsule surface
+    (``weights[1] *`` [px]); the 21 prior terms ``(x - prior) * inv_sigma``; 15 tip terms
+    ``(tip - tips) * tips_w`` (zero weight: unmeasured).
+
+    The Jacobian is analytic in the image quantities (the signed distance's bilinear
+    gradient, the point-to-segment distance's derivative with respect to the projected
+    capsule ends and radii) chained with forward differences (``steps``, (21,)) of the
+    model geometry (the projected model points and depths; cheap and smooth: a wrist
+    parameter moves the hand-frame points rigidly, an angle moves one finger's points).
+    """
+    n_in = len(in_r)
+    n_u = len(u)
+    n_pts = 2 * _N_SEG + n_in + 5
+    hp = np.empty((n_pts, 3))
+    _hand_points(x, links, rots, bases, coup, mirror, tip_r, u, -1, hp)
+    rw = _rotation(x, r0)
+    pts = np.empty((n_pts, 3))
+    for i in range(n_pts):
+        for d in range(3):
+            pts[i, d] = rw[d, 0] * hp[i, 0] + rw[d, 1] * hp[i, 1] + rw[d, 2] * hp[i, 2] + x[3 + d]
+    cam_rot = np.empty((2, 3, 3))
+    cam_rot[0] = np.eye(3)
+    cam_rot[1] = rot_r
+    cam_tr = np.zeros((2, 3))
+    cam_tr[1] = tr_r
+    uv = np.empty((2, n_pts, 2))
+    zz = np.empty((2, n_pts))
+    jpr = np.empty((2, n_pts if want_jac else 0, 2, 3))
+    for v in range(2):
+        _project_points(pts, cams[v], dists[v], cam_rot[v], cam_tr[v], uv[v], zz[v], jpr[v])
+    # d(model point)/d(parameter) in 3D: the wrist position exactly, the rotation and each
+    # angle by forward differences (an angle moves only its finger's points)
+    dp = np.zeros((21 if want_jac else 0, n_pts, 3))
+    duv = np.zeros((21 if want_jac else 0, 2, n_pts, 2))
+    dz = np.zeros((21 if want_jac else 0, 2, n_pts))
+    if want_jac:
+        for d in range(3):
+            dp[3 + d, :, d] = 1.0
+        xp = x.copy()
+        for j in range(3):
+            xp[:] = x
+            xp[j] += steps[j]
+            rj = _rotation(xp, r0)
+            for i in range(n_pts):
+                for d in range(3):
+                    dp[j, i, d] = (
+                        (rj[d, 0] - rw[d, 0]) * hp[i, 0]
+                        + (rj[d, 1] - rw[d, 1]) * hp[i, 1]
+                        + (rj[d, 2] - rw[d, 2]) * hp[i, 2]
+                    ) / steps[j]
+        hq = hp.copy()
+        for j in range(6, 21):
+            xp[:] = x
+            xp[j] += steps[j]
+            f = (j - 6) // 3
+            _hand_points(xp, links, rots, bases, coup, mirror, tip_r, u, f, hq)
+            for i in _finger_rows(n_u, f):
+                for d in range(3):
+                    dp[j, i, d] = (
+                        rw[d, 0] * (hq[i, 0] - hp[i, 0])
+                        + rw[d, 1] * (hq[i, 1] - hp[i, 1])
+                        + rw[d, 2] * (hq[i, 2] - hp[i, 2])
+                    ) / steps[j]
+        # chain through each point's projection Jacobian
+        for v in range(2):
+            for i in range(n_pts):
+                if not np.isfinite(uv[v, i, 0]):
+                    continue
+                jp = jpr[v, i]
+                rz = cam_rot[v, 2]
+                for j in range(21):
+                    a0, a1, a2 = dp[j, i, 0], dp[j, i, 1], dp[j, i, 2]
+                    if a0 == 0.0 and a1 == 0.0 and a2 == 0.0:
+                        continue
+                    duv[j, v, i, 0] = jp[0, 0] * a0 + jp[0, 1] * a1 + jp[0, 2] * a2
+                    duv[j, v, i, 1] = jp[1, 0] * a0 + jp[1, 1] * a1 + jp[1, 2] * a2
+                    dz[j, v, i] = rz[0] * a0 + rz[1] * a1 + rz[2] * a2
+    if want_jac:
+        jac[:, :] = 0.0
+    row = 0
+    w_in, w_c, margin = weights[0], weights[1], weights[2]
+    ins0 = 2 * _N_SEG
+    for v in range(2):
+        sdf = sdf_l if v == 0 else sdf_r
+        ox, oy = origins[v, 0], origins[v, 1]
+        fl = cams[v, 0]
+        for i in range(n_in):
+            p = ins0 + i
+            z0 = max(zz[v, p], 0.05)
+            rp = fl * in_r[i] / z0
+            val, gx, gy = _sdf_at(sdf, ox, oy, uv[v, p, 0], uv[v, p, 1])
+            r = margin * rp - val
+            if r > 0.0:
+                res[row] = w_in * r
+                if want_jac and np.isfinite(uv[v, p, 0]):
+                    for j in range(21):
+                        drp = -rp / z0 * dz[j, v, p]
+                        du, dv = duv[j, v, p, 0], duv[j, v, p, 1]
+                        jac[row, j] = w_in * (margin * drp - gx * du - gy * dv)
+            else:
+                res[row] = 0.0
+            row += 1
+    sx = np.empty(_N_SEG)
+    sy = np.empty(_N_SEG)
+    sbx = np.empty(_N_SEG)
+    sby = np.empty(_N_SEG)
+    sinv = np.empty(_N_SEG)
+    sra = np.empty(_N_SEG)
+    srb = np.empty(_N_SEG)
+    sok = np.empty(_N_SEG, np.bool_)
+    for v in range(2):
+        cont = cont_l if v == 0 else cont_r
+        fl = cams[v, 0]
+        for s in range(_N_SEG):
+            ax, ay = uv[v, 2 * s, 0], uv[v, 2 * s, 1]
+            ex, ey = uv[v, 2 * s + 1, 0], uv[v, 2 * s + 1, 1]
+            sok[s] = np.isfinite(ax) and np.isfinite(ex)
+            sx[s], sy[s] = ax, ay
+            sbx[s], sby[s] = ex - ax, ey - ay
+            sinv[s] = 1.0 / max(sbx[s] * sbx[s] + sby[s] * sby[s], 1e-9)
+            sra[s] = fl * seg_r[s] / max(zz[v, 2 * s], 0.05)
+            srb[s] = fl * seg_r[s] / max(zz[v, 2 * s + 1], 0.05)
+        for c in range(len(cont)):
+            cx, cy = cont[c, 0], cont[c, 1]
+            best = 1e30
+            bs, bt = -1, 0.0
+            for s in range(_N_SEG):
+                if not sok[s]:
+                    continue
+                dx, dy = cx - sx[s], cy - sy[s]
+                t = min(max((dx * sbx[s] + dy * sby[s]) * sinv[s], 0.0), 1.0)
+                qx, qy = t * sbx[s] - dx, t * sby[s] - dy
+                rr = sra[s] + (srb[s] - sra[s]) * t
+                # |q| - rr < best  <=>  |q|^2 < (best + rr)^2 (best + rr >= 0)
+                lim = best + rr
+                if lim > 0.0 and qx * qx + qy * qy >= lim * lim:
+                    continue
+                dc = np.sqrt(qx * qx + qy * qy) - rr
+                if dc < best:
+                    best = dc
+                    bs, bt = s, t
+            if bs < 0:
+                res[row] = 1e3
+                row += 1
+                continue
+            res[row] = w_c * best
+            if want_jac:
+                qx = sx[bs] + bt * sbx[bs] - cx
+                qy = sy[bs] + bt * sby[bs] - cy
+                dd = max(np.sqrt(qx * qx + qy * qy), 1e-9)
+                bnx, bny = qx / dd, qy / dd
+                pa, pb = 2 * bs, 2 * bs + 1
+                za, zb = max(zz[v, pa], 0.05), max(zz[v, pb], 0.05)
+                ra, rb = sra[bs], srb[bs]
+                for j in range(21):
+                    dax, day = duv[j, v, pa, 0], duv[j, v, pa, 1]
+                    dbx, dby = duv[j, v, pb, 0], duv[j, v, pb, 1]
+                    dra = -ra / za * dz[j, v, pa]
+                    drb = -rb / zb * dz[j, v, pb]
+                    g = (1.0 - bt) * (bnx * dax + bny * day) + bt * (bnx * dbx + bny * dby)
+                    g -= (1.0 - bt) * dra + bt * drb
+                    jac[row, j] = w_c * g
+            row += 1
+    for j in range(21):
+        res[row] = (x[j] - prior[j]) * inv_sigma[j]
+        if want_jac:
+            jac[row, j] = inv_sigma[j]
+        row += 1
+    for f in range(5):
+        for d in range(3):
+            res[row] = (pts[n_pts - 5 + f, d] - tips[f, d]) * tips_w[f]
+            if want_jac and tips_w[f] > 0.0:
+                for j in range(21):
+                    jac[row, j] = dp[j, n_pts - 5 + f, d] * tips_w[f]
+            row += 1
+
+
+@njit
+def _solve_spd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with ``a x = b`` for a symmetric positive definite (n, n) ``a`` (Cholesky)."""
+    n = len(b)
+    ll = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i, j]
+            for k in range(j):
+                s -= ll[i, k] * ll[j, k]
+            if i == j:
+                ll[i, i] = np.sqrt(max(s, 1e-300))
+            else:
+                ll[i, j] = s / ll[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= ll[i, k] * y[k]
+        y[i] = s / ll[i, i]
+    out = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= ll[k, i] * out[k]
+        out[i] = s / ll[i, i]
+    return out
+
+
+@njit
+def _robust_cost(res: np.ndarray, n_sil: int, scale: float) -> float:
+    """Sum of the Cauchy loss ``s^2 log(1 + (r/s)^2)`` of the first ``n_sil`` residuals
+    (squares when ``scale`` <= 0) plus the squares of the rest."""
+    c = 0.0
+    for i in range(len(res)):
+        r2 = res[i] * res[i]
+        if i < n_sil and scale > 0.0:
+            c += scale * scale * np.log1p(r2 / (scale * scale))
+        else:
+            c += r2
+    return c
+
+
+@njit
+def _lm_fit(
+    x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, iters: int, loss_scale: float,
+    r0: np.ndarray, prior: np.ndarray, inv_sigma: np.ndarray, tips: np.ndarray,
+    tips_w: np.ndarray, links: np.ndarray, rots: np.ndarray, bases: np.ndarray,
+    coup: np.ndarray, mirror: float, tip_r: np.ndarray, u: np.ndarray, seg_r: np.ndarray,
+    in_r: np.ndarray, cams: np.ndarray, dists: np.ndarray, rot_r: np.ndarray,
+    tr_r: np.ndarray, sdf_l: np.ndarray, sdf_r: np.ndarray, origins: np.ndarray,
+    cont_l: np.ndarray, cont_r: np.ndarray, weights: np.ndarray, steps: np.ndarray,
+) -> tuple[np.ndarray, float, int]:  # fmt: skip
+    """Levenberg-Marquardt with box bounds (projected steps) and, for ``loss_scale`` > 0,
+    a Cauchy loss on the silhouette residuals (iteratively reweighted).
+
+    At most ``iters`` Jacobians; stops early when a step no longer lowers the cost by
+    1e-4 of it. Returns the parameters (21,), the rms [px] of the plain silhouette
+    residuals there and the number of residual evaluations.
+    """
+    n_in = len(in_r)
+    n_sil = 2 * n_in + len(cont_l) + len(cont_r)
+    m = n_sil + 21 + 15
+    res = np.empty(m)
+    jac = np.empty((m, 21))
+    res_n = np.empty(m)
+    jac_n = np.empty((m, 21))
+    x = np.minimum(np.maximum(x0, lo), hi)
+    _residuals_jacobian(x, r0, prior, inv_sigma, tips, tips_w, links, rots, bases, coup,
+                        mirror, tip_r, u, seg_r, in_r, cams, dists, rot_r, tr_r, sdf_l,
+                        sdf_r, origins, cont_l, cont_r, weights, steps, True, res, jac)  # fmt: skip
+    cost = _robust_cost(res, n_sil, loss_scale)
+    nfev = 1
+    lam = 1e-3
+    gain = 0.0
+    wts = np.ones(m)
+    for _ in range(iters):
+        if loss_scale > 0.0:
+            for i in range(n_sil):
+                wts[i] = 1.0 / (1.0 + (res[i] / loss_scale) ** 2)
+        sw = np.sqrt(wts)
+        jw = jac * sw[:, None]
+        a = jw.T @ jw
+        g = jw.T @ (res * sw)
+        improved = False
+        for _attempt in range(4):
+            aa = a.copy()
+            for p in range(21):
+                aa[p, p] += lam * (a[p, p] + 1e-9)
+            step = _solve_spd(aa, -g)
+            xn = np.minimum(np.maximum(x + step, lo), hi)
+            _residuals_jacobian(xn, r0, prior, inv_sigma, tips, tips_w, links, rots, bases,
+                                coup, mirror, tip_r, u, seg_r, in_r, cams, dists, rot_r,
+                                tr_r, sdf_l, sdf_r, origins, cont_l, cont_r, weights, steps,
+                                True, res_n, jac_n)  # fmt: skip
+            nfev += 1
+            cn = _robust_cost(res_n, n_sil, loss_scale)
+            if cn < cost:
+                improved = True
+                gain = cost - cn
+                x = xn
+                res[:] = res_n
+                jac[:, :] = jac_n
+                cost = cn
+                lam = max(lam * 0.3, 1e-7)
+                break
+            lam *= 8.0
+        if not improved or gain <= 1e-4 * cost:
+            break
+    rms = 0.0
+    for i in range(n_sil):
+        rms += res[i] * res[i]
+    return x, np.sqrt(rms / max(n_sil, 1)), nfev
+
+
+@njit
+def _silhouette_costs(
+    xs: np.ndarray, loss_scale: float, r0: np.ndarray, prior: np.ndarray,
+    inv_sigma: np.ndarray, tips: np.ndarray, tips_w: np.ndarray, links: np.ndarray,
+    rots: np.ndarray, bases: np.ndarray, coup: np.ndarray, mirror: float,
+    tip_r: np.ndarray, u: np.ndarray, seg_r: np.ndarray, in_r: np.ndarray,
+    cams: np.ndarray, dists: np.ndarray, rot_r: np.ndarray, tr_r: np.ndarray,
+    sdf_l: np.ndarray, sdf_r: np.ndarray, origins: np.ndarray, cont_l: np.ndarray,
+    cont_r: np.ndarray, weights: np.ndarray, steps: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """(B,) robust silhouette cost (see `_robust_cost`, priors and tips left out) of each
+    parameter vector in ``xs`` (B, 21)."""
+    n_in = len(in_r)
+    n_sil = 2 * n_in + len(cont_l) + len(cont_r)
+    m = n_sil + 21 + 15
+    res = np.empty(m)
+    jac = np.empty((1, 21))
+    out = np.empty(len(xs))
+    for b in range(len(xs)):
+        _residuals_jacobian(xs[b], r0, prior, inv_sigma, tips, tips_w, links, rots, bases,
+                            coup, mirror, tip_r, u, seg_r, in_r, cams, dists, rot_r, tr_r,
+                            sdf_l, sdf_r, origins, cont_l, cont_r, weights, steps, False,
+                            res, jac)  # fmt: skip
+        out[b] = _robust_cost(res[:n_sil], n_sil, loss_scale)
+    return out
+
+
+_Best = tuple[float, np.ndarray, np.ndarray]
+"""A fit: (rms_px, parameters (21,), base rotation (3, 3))."""
+
+
 class SilhouetteFitter:
     """Fit the capsule hand model to two silhouettes (see the module docstring).
 
@@ -305,13 +960,47 @@ class SilhouetteFitter:
     ) -> None:
         self.rig = rig
         self.model = model
-        self.config = config or ModelFitConfig()
-        self.geometry = _Geometry(model, self.config.axis_samples)
+        self.config = cfg = config or ModelFitConfig()
+        self.geometry = _Geometry(model, cfg.axis_samples)
         lim = np.asarray(model.limits, dtype=np.float64)
         self._lo = lim[_FREE, 0]
         self._hi = lim[_FREE, 1]
         self._k = np.asarray(model.couplings, dtype=np.float64)
         self._f = (float(rig.left.fx), float(rig.right.fx))
+        g = self.geometry
+        cams = []
+        dists = np.zeros((2, 12))
+        for i, cam in enumerate((rig.left, rig.right)):
+            cams.append((cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2]))
+            dists[i, : cam.dist.size] = cam.dist
+        self._geo = (
+            np.ascontiguousarray(model.link_lengths, dtype=np.float64),
+            np.ascontiguousarray(model._rotations, dtype=np.float64),
+            np.ascontiguousarray(model.right_base_positions, dtype=np.float64),
+            self._k.copy(),
+            -1.0 if model.side == "left" else 1.0,
+            g.tip_r.copy(),
+            g.u.copy(),
+            np.concatenate([g.finger_r, g.palm_r, [g.thenar_r]]),
+            np.concatenate([np.repeat(g.finger_r, len(g.u)), np.full(13, g.palm_r[0])]),
+            np.array(cams, dtype=np.float64),
+            dists,
+            np.ascontiguousarray(rig.R, dtype=np.float64),
+            np.ascontiguousarray(rig.T, dtype=np.float64).reshape(3),
+        )
+        self._inv_sigma = 1.0 / np.concatenate(
+            [
+                np.full(3, cfg.rotation_sigma),
+                np.full(3, cfg.translation_sigma),
+                np.full(15, cfg.angle_sigma),
+            ]
+        )
+        self._weights = np.array([cfg.inside_weight, cfg.contour_weight, cfg.inside_margin])
+        self._steps = np.concatenate([np.full(3, 1e-6), np.full(3, 1e-7), np.full(15, 1e-6)])
+        self._bounds = (
+            np.concatenate([np.full(6, -np.inf), self._lo]),
+            np.concatenate([np.full(6, np.inf), self._hi]),
+        )
 
     # ------------------------------------------------------------------ parameters
     def angles_from_free(self, qf: np.ndarray) -> np.ndarray:
@@ -348,7 +1037,11 @@ class SilhouetteFitter:
         tips: np.ndarray,
         tips_seen: np.ndarray,
     ) -> np.ndarray:
-        """(B, M) residuals of (B, 21) parameter vectors (rotvec, t, free angles)."""
+        """(B, M) residuals of (B, 21) parameter vectors (rotvec, t, free angles).
+
+        The vectorised numpy reference of the compiled kernel that the fit uses
+        (`residuals_jacobian`); same residuals, tip rows only for ``tips_seen``.
+        """
         cfg = self.config
         w, q = self._pose(x, r0)
         kp = self.model.forward_batch(w, q)  # (B, 21, 3) left camera
@@ -368,39 +1061,76 @@ class SilhouetteFitter:
             rp = f * r_pts[None, :] / zz[: b * n_p].reshape(b, n_p)
             sd = sample_sdf(sil, uv_p)
             out.append(cfg.inside_weight * np.maximum(cfg.inside_margin * rp - sd, 0.0))
-            # contour points to the projected capsules
-            # (float32 about the contour's centre: ample for px, half the memory traffic)
-            o = sil.contour.mean(axis=0)
-            ends = np.nan_to_num((uv[b * n_p :] - o).reshape(b, s, 2, 2), nan=1e4)
-            ends = ends.astype(np.float32)
-            cont = (sil.contour - o).astype(np.float32)
-            re = (f * radii[None, :, None] / zz[b * n_p :].reshape(b, s, 2)).astype(np.float32)
+        for k, (sil, uv, z) in enumerate(
+            ((views[0], uv_l, allp[:, 2]), (views[1], uv_r, xr[:, 2]))
+        ):
+            f = self._f[k]
+            zz = np.maximum(z, 0.05)
+            ends = np.nan_to_num(uv[b * n_p :].reshape(b, s, 2, 2), nan=1e4)
+            re = f * radii[None, :, None] / zz[b * n_p :].reshape(b, s, 2)
             ax, ay = ends[:, None, :, 0, 0], ends[:, None, :, 0, 1]  # (B, 1, S)
             bx = ends[:, None, :, 1, 0] - ax
             by = ends[:, None, :, 1, 1] - ay
-            cx = cont[None, :, 0, None] - ax  # (B, C, S)
-            cy = cont[None, :, 1, None] - ay
-            den = np.maximum(bx * bx + by * by, np.float32(1e-9))
+            cx = sil.contour[None, :, 0, None] - ax  # (B, C, S)
+            cy = sil.contour[None, :, 1, None] - ay
+            den = np.maximum(bx * bx + by * by, 1e-9)
             tt = np.clip((cx * bx + cy * by) / den, 0.0, 1.0)
             d = np.sqrt(np.square(cx - tt * bx) + np.square(cy - tt * by))
             rr = re[:, None, :, 0] + (re[:, None, :, 1] - re[:, None, :, 0]) * tt
-            dc = np.nan_to_num(np.min(d - rr, axis=2).astype(np.float64), nan=1e3)
-            out.append(cfg.contour_weight * dc)
-        pr = (x - prior) / np.concatenate(
-            [
-                np.full(3, cfg.rotation_sigma),
-                np.full(3, cfg.translation_sigma),
-                np.full(15, cfg.angle_sigma),
-            ]
-        )
+            out.append(cfg.contour_weight * np.min(d - rr, axis=2))
+        pr = (x - prior) * self._inv_sigma
         out.append(pr)
         if tips_seen.any():
             dt = (kp[:, _TIPS[tips_seen]] - tips[tips_seen]) / cfg.tip_sigma
             out.append(dt.reshape(b, -1))
         return np.concatenate(out, axis=1)
 
-    def _silhouette_rms(self, r: np.ndarray, n_sil: int) -> float:
-        return float(np.sqrt(np.mean(np.square(r[:n_sil]))))
+    def _kernel_args(
+        self,
+        views: tuple[Silhouette, Silhouette],
+        r0: np.ndarray,
+        prior: np.ndarray,
+        tips: np.ndarray,
+        tips_seen: np.ndarray,
+    ) -> tuple[Any, ...]:
+        """The compiled kernels' arguments after the parameters (one start)."""
+        tw = np.where(tips_seen, 1.0 / self.config.tip_sigma, 0.0)
+        tp = np.where(tips_seen[:, None], tips, 0.0)
+        links, rots, bases, coup, mirror, tip_r, u, seg_r, in_r, cams, dists, rr, tr = self._geo
+        origins = np.array([views[0].origin, views[1].origin], dtype=np.float64)
+        return (
+            np.ascontiguousarray(r0, dtype=np.float64), prior, self._inv_sigma, tp, tw,
+            links, rots, bases, coup, mirror, tip_r, u, seg_r, in_r, cams, dists, rr, tr,
+            views[0].sdf, views[1].sdf, origins, views[0].contour, views[1].contour,
+            self._weights, self._steps,
+        )  # fmt: skip
+
+    def residuals_jacobian(
+        self,
+        x: ArrayLike,
+        r0: ArrayLike,
+        views: tuple[Silhouette, Silhouette],
+        prior: ArrayLike,
+        tips: ArrayLike | None = None,
+        tips_seen: ArrayLike | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals (M,) and Jacobian (M, 21) of one parameter vector (compiled).
+
+        Rows as `residuals` except that all 15 tip rows are present (zero for tips not in
+        ``tips_seen``). ``x``: (21,) rotation vector relative to ``r0`` (3, 3), wrist
+        position [m], free angles [rad].
+        """
+        xx = np.asarray(x, dtype=np.float64).reshape(21)
+        tp = np.zeros((5, 3)) if tips is None else np.asarray(tips, dtype=np.float64)
+        ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool)
+        args = self._kernel_args(
+            views, np.asarray(r0, dtype=np.float64), np.asarray(prior, np.float64), tp, ts
+        )
+        n_sil = 2 * len(self._geo[8]) + len(views[0].contour) + len(views[1].contour)
+        res = np.empty(n_sil + 36)
+        jac = np.empty((n_sil + 36, 21))
+        _residuals_jacobian(xx, *(*args, True, res, jac))
+        return res, jac
 
     # ------------------------------------------------------------------------ fit
     def fit(
@@ -410,18 +1140,27 @@ class SilhouetteFitter:
         warm: bool = True,
         tips: ArrayLike | None = None,
         tips_seen: ArrayLike | None = None,
+        prior: HandPose | None = None,
+        cold_starts: ArrayLike | None = None,
     ) -> FitResult:
         """Fit the model to the two silhouettes.
 
         Args:
             views: left and right `Silhouette`.
-            init: starting pose (wrist_pose = hand_to_left [m]); also the prior's centre.
-            warm: True when ``init`` is the previous frame's fit (one start,
-                ``max_nfev``; retried cold when worse than ``restart_rms_px``). Cold:
-                the generic `hypotheses` postures, each also with the palm turned half
-                about its long axis, ``first_nfev`` each; the best fit is kept.
+            init: starting pose (wrist_pose = hand_to_left [m]); also the prior's centre
+                unless ``prior`` is given.
+            warm: True when ``init`` is a prediction from the previous frames' fits (one
+                start, ``max_nfev`` iterations; the finger search above
+                ``search_rms_px``, the generic postures above ``restart_rms_px``).
+                Cold: the generic `hypotheses` postures, each also with the palm turned
+                half about its long axis, ``first_nfev`` iterations each; the best fit is
+                refined and kept.
             tips: (5, 3) [m] measured tips (left camera frame), optional anchors.
             tips_seen: (5,) bool which of ``tips`` are measured.
+            prior: centre of the joint-angle prior (default ``init``).
+            cold_starts: (K, 4, 4) wrist poses for a cold fit instead of ``init``'s and
+                its half turn; each is tried with every generic posture, the
+                ``cold_keep`` best by their starting cost are refined.
         """
         cfg = self.config
         if init.side != self.model.side:
@@ -430,32 +1169,51 @@ class SilhouetteFitter:
         ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool).copy()
         ts &= np.isfinite(tp).all(axis=1)
         w0 = np.asarray(init.wrist_pose, dtype=np.float64)
-        q_init = np.asarray(init.angles, dtype=np.float64)
-        best: tuple[float, np.ndarray, np.ndarray] | None = None
+        q_init = np.asarray((prior or init).angles, dtype=np.float64)
+        best: _Best | None = None
         nfev = 0
         if warm:
-            best, nfev = self._run([(w0[:3, :3], q_init)], w0, q_init, views, tp, ts, cfg.max_nfev)
+            best, nfev = self._run(
+                [(w0[:3, :3], w0[:3, 3], np.asarray(init.angles))],
+                q_init,
+                views,
+                tp,
+                ts,
+                cfg.max_nfev,
+            )
+            if best is not None and best[0] > cfg.search_rms_px:
+                found, n = self._finger_search(best, views, tp, ts)
+                nfev += n
+                if found is not None and found[0] < best[0]:
+                    best = found
         if best is None or best[0] > cfg.restart_rms_px:
-            flip = np.diag([-1.0, -1.0, 1.0])  # half turn about the hand's long axis
-            starts = [(r0, q) for r0 in (w0[:3, :3], w0[:3, :3] @ flip) for q in self.hypotheses()]
-            cold, n = self._run(starts, w0, q_init, views, tp, ts, cfg.first_nfev)
-            nfev += n
-            if cold is not None and cold[0] > cfg.search_rms_px:  # refine the winner longer
+            if cold_starts is None:
+                flip = np.diag([-1.0, -1.0, 1.0])  # half turn about the hand's long axis
+                wf = w0.copy()
+                wf[:3, :3] = w0[:3, :3] @ flip
+                poses = np.stack([w0, wf])
+            else:
+                poses = np.asarray(cold_starts, dtype=np.float64).reshape(-1, 4, 4)
+            starts = [(p[:3, :3], p[:3, 3], q) for p in poses for q in self.hypotheses()]
+            starts = self._best_starts(starts, views, tp, ts, cfg.cold_keep)
+            cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev)
+            nfev += n + len(poses) * 4
+            if cold is not None:
                 _, xc, rc = cold
                 wc, qc = self._pose(xc[None], rc)
                 more, n = self._run(
-                    [(wc[0, :3, :3], qc[0])], wc[0], q_init, views, tp, ts, 3 * cfg.first_nfev
+                    [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], views, tp, ts, 2 * cfg.first_nfev
                 )
                 nfev += n
                 if more is not None and more[0] < cold[0]:
                     cold = more
+                if cold[0] > cfg.search_rms_px:
+                    found, n = self._finger_search(cold, views, tp, ts)
+                    nfev += n
+                    if found is not None and found[0] < cold[0]:
+                        cold = found
             if cold is not None and (best is None or cold[0] < best[0]):
                 best = cold
-        if best is not None and best[0] > cfg.search_rms_px:
-            found, n = self._finger_search(best, w0, q_init, views, tp, ts)
-            nfev += n
-            if found is not None and found[0] < best[0]:
-                best = found
         if best is None:  # pragma: no cover - there is always a start
             raise VisionError("model fit had no starting pose")
         cost, x, r0 = best
@@ -487,13 +1245,11 @@ class SilhouetteFitter:
 
     def _finger_search(
         self,
-        best: tuple[float, np.ndarray, np.ndarray],
-        w0: np.ndarray,
-        q_init: np.ndarray,
+        best: _Best,
         views: tuple[Silhouette, Silhouette],
         tp: np.ndarray,
         ts: np.ndarray,
-    ) -> tuple[tuple[float, np.ndarray, np.ndarray] | None, int]:
+    ) -> tuple[_Best | None, int]:
         """Grid values finger by finger around a fit, the winners combined and refined."""
         _, x, r0 = best
         variants = self._variants()
@@ -502,11 +1258,9 @@ class SilhouetteFitter:
             v = np.repeat(x[None], len(grid), axis=0)
             v[:, cols] = grid
             xs.append(v)
-        xb = np.concatenate(xs)
-        prior = x.copy()
-        rr = self.residuals(xb, r0, views, prior, tp, ts)
-        n_sil = rr.shape[1] - 21 - 3 * int(ts.sum())
-        cost = np.sum(np.square(rr[:, :n_sil]), axis=1)
+        xb = np.ascontiguousarray(np.concatenate(xs))
+        args = self._kernel_args(views, r0, x.copy(), tp, ts)
+        cost = _silhouette_costs(xb, self.config.loss_scale_px, *args)
         x_new = x.copy()
         k = 1
         changed = False
@@ -517,59 +1271,60 @@ class SilhouetteFitter:
                 changed = True
             k += len(grid)
         if not changed:
-            return None, 1
+            return None, len(xb)
         q = self.angles_from_free(x_new[None, 6:])[0]
         w = np.eye(4)
         w[:3, :3] = r0 @ _rodrigues(x_new[None, :3])[0]
         w[:3, 3] = x_new[3:6]
-        found, n = self._run([(w[:3, :3], q)], w, q, views, tp, ts, self.config.max_nfev)
-        return found, n + 1
+        found, n = self._run([(w[:3, :3], w[:3, 3], q)], q, views, tp, ts, self.config.max_nfev)
+        return found, n + len(xb)
+
+    def _start_vector(self, t0: np.ndarray, q0: np.ndarray) -> np.ndarray:
+        eps = 1e-6
+        return np.concatenate([np.zeros(3), t0, np.clip(q0[_FREE], self._lo + eps, self._hi - eps)])
+
+    def _best_starts(
+        self,
+        starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+        views: tuple[Silhouette, Silhouette],
+        tp: np.ndarray,
+        ts: np.ndarray,
+        keep: int,
+    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The ``keep`` starts of lowest silhouette cost (one compiled batch per base
+        rotation)."""
+        if len(starts) <= keep:
+            return starts
+        cost = np.empty(len(starts))
+        for i, (r0, t0, q0) in enumerate(starts):
+            x0 = self._start_vector(t0, q0)
+            args = self._kernel_args(views, r0, x0, tp, ts)
+            cost[i] = _silhouette_costs(x0[None], self.config.loss_scale_px, *args)[0]
+        return [starts[i] for i in np.argsort(cost)[:keep]]
 
     def _run(
         self,
-        starts: list[tuple[np.ndarray, np.ndarray]],
-        w0: np.ndarray,
+        starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
         q_init: np.ndarray,
         views: tuple[Silhouette, Silhouette],
         tp: np.ndarray,
         ts: np.ndarray,
-        max_nfev: int,
-    ) -> tuple[tuple[float, np.ndarray, np.ndarray] | None, int]:
-        """Least squares from each start; the best (rms_px, x, r0) and the evaluations."""
-        eps = 1e-6
-        lo = np.concatenate([np.full(6, -np.inf), self._lo])
-        hi = np.concatenate([np.full(6, np.inf), self._hi])
-        h = np.concatenate([np.full(3, 1e-3), np.full(3, 5e-4), np.full(15, 2e-3)])
-        scale = np.concatenate([np.full(3, 0.1), np.full(3, 0.01), np.full(15, 0.2)])
-        best: tuple[float, np.ndarray, np.ndarray] | None = None
+        iters: int,
+    ) -> tuple[_Best | None, int]:
+        """Levenberg-Marquardt from each start; the best (rms_px, x, r0) and the
+        residual evaluations."""
+        lo, hi = self._bounds
+        best: _Best | None = None
         nfev = 0
-        n_prior = 21 + 3 * int(ts.sum())
-        for r0, q0 in starts:
-            x0 = np.concatenate(
-                [np.zeros(3), w0[:3, 3], np.clip(q0[_FREE], self._lo + eps, self._hi - eps)]
-            )
+        for r0, t0, q0 in starts:
+            x0 = self._start_vector(t0, q0)
             prior = x0.copy()
             prior[6:] = np.clip(q_init[_FREE], self._lo, self._hi)
-
-            def fun(x: np.ndarray, r0: np.ndarray = r0, prior: np.ndarray = prior) -> np.ndarray:
-                return self.residuals(x[None], r0, views, prior, tp, ts)[0]
-
-            def jac(x: np.ndarray, r0: np.ndarray = r0, prior: np.ndarray = prior) -> np.ndarray:
-                # forward differences, all 21 perturbations in one batched evaluation
-                xs = np.repeat(x[None], 22, axis=0)
-                step = np.where(x + h > hi, -h, h)
-                xs[np.arange(1, 22), np.arange(21)] += step
-                rr = self.residuals(xs, r0, views, prior, tp, ts)
-                return np.asarray(((rr[1:] - rr[0]) / step[:, None]).T)
-
-            sol = least_squares(
-                fun, x0, jac=jac, bounds=(lo, hi), method="trf", max_nfev=max_nfev, x_scale=scale
-            )
-            nfev += int(sol.nfev)
-            r = sol.fun
-            cost = self._silhouette_rms(r, len(r) - n_prior)
-            if best is None or cost < best[0]:
-                best = (cost, sol.x, r0)
+            args = self._kernel_args(views, r0, prior, tp, ts)
+            x, rms, n = _lm_fit(x0, lo, hi, iters, self.config.loss_scale_px, *args)
+            nfev += int(n)
+            if np.isfinite(rms) and (best is None or rms < best[0]):
+                best = (float(rms), np.asarray(x), np.asarray(r0, dtype=np.float64))
         return best, nfev
 
 

@@ -84,14 +84,17 @@ class TrackerConfig:
             by prediction; only predictions of tips measured within the filter's
             ``max_gap`` name candidates (an older one is re-acquired from a five-tip
             frame).
-        model_fit: opt-in: when some tips are not measured or the palm is unreliable,
-            fit the capsule hand model to both silhouettes (`handbridge.vision.model_fit`)
-            and fill those tips (and the palm) from the fit, with confidence
-            `MODEL_FIT_CONFIDENCE`; timing key ``"model_fit"``.
-        model_fit_mode: with ``model_fit``: "fill" (fit only when a tip is unmeasured or
-            the palm unreliable; fill those), "palm" (as "fill", and an accepted fit also
-            replaces a measured palm), "replace" (fit every frame, measured tips as
-            anchors; all tips and the palm from the fit).
+        model_fit: (on by default) fit the capsule hand model to both silhouettes
+            (`handbridge.vision.model_fit`, compiled, warm-started from a
+            constant-velocity prediction of the last fits; about a millisecond a frame)
+            and take tips and palm from it as ``model_fit_mode`` says, with confidence
+            `MODEL_FIT_CONFIDENCE`; a fitted tip not supported by both hand masks (hidden
+            by an object) is not reported from the fit; timing key ``"model_fit"``.
+            False: the contour-curvature tracker alone.
+        model_fit_mode: with ``model_fit``: "replace" (default: fit every frame, measured
+            tips as anchors; all supported tips and the palm from the fit), "fill" (fit
+            only when a tip is unmeasured or the palm unreliable; fill those), "palm" (as
+            "fill", and an accepted fit also replaces a measured palm).
     """
 
     method: Literal["dtw", "icp"] = "dtw"
@@ -116,7 +119,7 @@ class TrackerConfig:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     filters: FilterConfig = field(default_factory=FilterConfig)
     palm: PalmConfig = field(default_factory=PalmConfig)
-    model_fit: bool = False
+    model_fit: bool = True
     model_fit_mode: Literal["fill", "palm", "replace"] = "replace"
     fit: ModelFitConfig = field(default_factory=ModelFitConfig)
 
@@ -240,6 +243,8 @@ class HandTracker:
         self._fitter = SilhouetteFitter(rig, self.model, cfg.fit) if cfg.model_fit else None
         self._fit_prev: HandPose | None = None
         self._fit_time = -np.inf
+        self._fit_older: HandPose | None = None  # the fit before (velocity)
+        self._fit_older_time = -np.inf
         self._fit_wait = 0
         self._fit_fails = 0
 
@@ -456,7 +461,7 @@ class HandTracker:
         if self._fitter is not None and "leaving_view" not in flags:
             t0 = time.perf_counter()
             out_tips, out_seen, conf, palm_pose, palm_conf = self._model_fit(
-                vl, vr, t, out_tips, out_seen, conf, palm_pose, palm_conf, flags
+                vl, vr, (left, right), t, out_tips, out_seen, conf, palm_pose, palm_conf, flags
             )
             timings["model_fit"] = time.perf_counter() - t0
             timings["total"] = time.perf_counter() - t_start
@@ -492,10 +497,116 @@ class HandTracker:
         )
 
     # ---------------------------------------------------------------------- model fit
+    def _occluder(self, image: np.ndarray, view: _View) -> np.ndarray | None:
+        """(h, w) bool: pixels of the view's region that may hide the hand, or None.
+
+        Non-skin pixels whose colour is not among the background colours (those of the
+        image border, 16 levels per channel, widened by one level) form the occluder,
+        opened so that the hand's own anti-aliased rim does not count; computed at half
+        resolution.
+        """
+        if view.roi is None or view.mask is None:
+            return None
+        border = np.concatenate(
+            [image[:3, ::4].reshape(-1, 3), image[-3:, ::4].reshape(-1, 3),
+             image[::4, :3].reshape(-1, 3), image[::4, -3:].reshape(-1, 3)]
+        )  # fmt: skip
+        q = border >> 4
+        occ = np.zeros((18, 18, 18), bool)
+        occ[q[:, 0] + 1, q[:, 1] + 1, q[:, 2] + 1] = True
+        grown = occ.copy()
+        for ax in range(3):
+            grown |= np.roll(occ, 1, axis=ax) | np.roll(occ, -1, axis=ax)
+        bg = grown[1:17, 1:17, 1:17]
+        small = view.roi[::2, ::2] >> 4
+        hand = view.mask[::2, ::2]
+        fg = ~bg[small[..., 0], small[..., 1], small[..., 2]] & ~hand
+        if not fg.any():
+            return None
+        fg8 = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, self._kernel(1))
+        if not fg8.any():
+            return None
+        h, w = view.mask.shape
+        full = np.repeat(np.repeat(fg8, 2, axis=0), 2, axis=1)[:h, :w] > 0
+        return full & ~view.mask
+
+    def _fit_prediction(self, t: float) -> tuple[HandPose, HandPose] | None:
+        """Warm start (constant-velocity prediction) and prior centre (the last fit)."""
+        prev = self._fit_prev
+        if prev is None or t - self._fit_time > self.config.filters.max_gap:
+            return None
+        older = self._fit_older
+        if older is None or self._fit_time - self._fit_older_time <= 0.0:
+            return prev, prev
+        ratio = min((t - self._fit_time) / (self._fit_time - self._fit_older_time), 2.0)
+        w0, w1 = older.wrist_pose, prev.wrist_pose
+        rel = w0[:3, :3].T @ w1[:3, :3]
+        rv, _ = cv2.Rodrigues(rel)
+        step, _ = cv2.Rodrigues(rv * ratio)
+        w = np.eye(4)
+        w[:3, :3] = w1[:3, :3] @ step
+        w[:3, 3] = w1[:3, 3] + ratio * (w1[:3, 3] - w0[:3, 3])
+        lim = np.asarray(self.model.limits, dtype=np.float64)
+        q = np.clip(prev.angles + ratio * (prev.angles - older.angles), lim[:, 0], lim[:, 1])
+        pred = HandPose(side=prev.side, wrist_pose=w, angles=q)
+        return pred, prev
+
+    def _cold_starts(self, vl: _View, vr: _View) -> np.ndarray | None:
+        """(8, 4, 4) wrist poses for a cold fit without a palm estimate, or None.
+
+        The hand's long axis along the left blob's major axis (fingers either way), the
+        palm toward the cameras, away from them or edge-on (either side), the hand's
+        contour centroid at the triangulated blob centroids.
+        """
+        if vl.blob is None or vr.blob is None:
+            return None
+        c3 = self.rig.triangulate(
+            np.array([vl.blob.centroid]), np.array([vr.blob.centroid]), "midpoint"
+        )[0]
+        if not np.isfinite(c3).all() or c3[2] <= 0.05:
+            return None
+        ang = float(vl.blob.ellipse[4])
+        axis = np.array([np.cos(ang), np.sin(ang), 0.0])
+        view = np.array([0.0, 0.0, 1.0])
+        offset = np.asarray(self.config.palm.contour_centroid) * self.model.hand_length
+        out = []
+        for z in (axis, -axis):
+            side = np.cross(z, view)
+            for x in (-view, view, side, -side):
+                r = np.column_stack([x, np.cross(z, x), z])
+                w = np.eye(4)
+                w[:3, :3] = r
+                w[:3, 3] = c3 - r @ offset
+                out.append(w)
+        return np.array(out)
+
+    def _supported(self, fit_kp: np.ndarray, views: tuple[_View, _View]) -> np.ndarray:
+        """(5,) bool: each fitted tip's tip-sphere centre falls on the hand mask (within
+        a pixel) in both images; a tip hidden by an object is not supported."""
+        d = fit_kp[[4, 8, 12, 16, 20]] - fit_kp[[3, 7, 11, 15, 19]]
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+        centres = fit_kp[[4, 8, 12, 16, 20]] - d * self._tip_radii[:, None]
+        ok = np.ones(5, bool)
+        for uv, v in zip(self.rig.project(centres), views, strict=True):
+            if v.mask is None:
+                return np.zeros(5, bool)
+            m = v.mask
+            h, w = m.shape
+            p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(int)
+            hit = np.zeros(5, bool)
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    x, y = p[:, 0] + dx, p[:, 1] + dy
+                    inb = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+                    hit[inb] |= m[y[inb], x[inb]]
+            ok &= hit
+        return ok
+
     def _model_fit(
         self,
         vl: _View,
         vr: _View,
+        images: tuple[np.ndarray, np.ndarray],
         t: float,
         tips: np.ndarray,
         seen: np.ndarray,
@@ -504,7 +615,12 @@ class HandTracker:
         palm_conf: float,
         flags: list[str],
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-        """Fill unmeasured tips (and an unreliable palm) from the silhouette model fit."""
+        """Tips and palm from the silhouette model fit (see ``TrackerConfig.model_fit``).
+
+        Warm-started from a constant-velocity prediction of the last two fits; a tip the
+        images do not support (hidden by an object) is left to the tracker (measured or
+        Kalman-held, flagged), never reported from the fit.
+        """
         fitter = self._fitter
         palm_bad = palm_conf < 0.5 or "palm_unreliable" in flags
         mode = self.config.model_fit_mode
@@ -512,37 +628,56 @@ class HandTracker:
             return tips, seen, conf, palm_pose, palm_conf
         if vl.mask is None or vr.mask is None or len(vl.contour) < 8 or len(vr.contour) < 8:
             return tips, seen, conf, palm_pose, palm_conf
-        warm = self._fit_prev is not None and t - self._fit_time <= self.config.filters.max_gap
-        if warm and self._fit_prev is not None:
-            init = self._fit_prev
+        pred = self._fit_prediction(t)
+        warm = pred is not None
+        starts = None
+        if pred is not None:
+            init, prior = pred
         elif np.isfinite(palm_pose).all():
-            init = HandPose(side=self.config.side, wrist_pose=palm_pose, angles=np.zeros(20))
-            warm = False
+            init = prior = HandPose(
+                side=self.config.side, wrist_pose=palm_pose, angles=np.zeros(20)
+            )
         else:
-            return tips, seen, conf, palm_pose, palm_conf
+            starts = self._cold_starts(vl, vr)
+            if starts is None:
+                return tips, seen, conf, palm_pose, palm_conf
+            init = prior = HandPose(
+                side=self.config.side, wrist_pose=starts[0], angles=np.zeros(20)
+            )
         if not warm and self._fit_wait > 0:  # the last cold fit failed: wait a few frames
             self._fit_wait -= 1
             return tips, seen, conf, palm_pose, palm_conf
         n = self.config.fit.contour_samples
         views = (
-            prepare_silhouette(vl.mask, vl.origin, vl.contour, n),
-            prepare_silhouette(vr.mask, vr.origin, vr.contour, n),
+            prepare_silhouette(vl.mask, vl.origin, vl.contour, n, self._occluder(images[0], vl)),
+            prepare_silhouette(vr.mask, vr.origin, vr.contour, n, self._occluder(images[1], vr)),
         )
         measured = seen & (conf >= 1.0)
-        fit = fitter.fit(views, init, warm=warm, tips=tips, tips_seen=measured)
+        fit = fitter.fit(
+            views,
+            init,
+            warm=warm,
+            tips=tips,
+            tips_seen=measured,
+            prior=prior,
+            cold_starts=starts,
+        )
         if not fit.accepted:
             # a first near miss seeds the next frame's fit (not output); a clear miss or
-            # a second one in a row waits (cold fits are costly)
+            # a second one in a row waits (cold fits cost more)
             self._fit_fails += 1
             near = bool(fit.rms_px <= self.config.fit.seed_rms_px) and self._fit_fails < 2
             self._fit_prev = fit.pose if near else None
+            self._fit_older = None
             self._fit_time = t
             self._fit_wait = 0 if near else self.config.fit.cold_wait
             return tips, seen, conf, palm_pose, palm_conf
         self._fit_fails = 0
+        self._fit_older, self._fit_older_time = self._fit_prev, self._fit_time
         self._fit_prev = fit.pose
         self._fit_time = t
-        fill = np.ones(5, bool) if mode == "replace" else ~seen
+        support = self._supported(fit.keypoints, (vl, vr))
+        fill = (np.ones(5, bool) if mode == "replace" else ~seen) & support
         tips = np.where(fill[:, None], fit.tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, conf)
         seen = seen | fill
@@ -555,6 +690,8 @@ class HandTracker:
                 flags.remove("palm_unreliable")
         if seen.all() and "predicted" in flags:
             flags.remove("predicted")
+        elif not seen.all() and "predicted" not in flags:
+            flags.append("predicted")
         return tips, seen, conf, palm_pose, palm_conf
 
     # ---------------------------------------------------------------------- tips
