@@ -18,6 +18,7 @@ from handbridge.sim.quality import (
     contact_wrenches,
     epsilon_search,
     grasp_quality,
+    merge_contacts,
     tangent_bases,
     wrench_space_quality,
 )
@@ -273,3 +274,30 @@ def test_bad_inputs_raise():
         contact_wrenches([[0, 0, 0.03]], [[0, 0, -1]], 0.5, [0, 0, 0], 0.0)
     with pytest.raises(SimulationError, match=r"\(m, 6\)"):
         wrench_space_quality(np.zeros((10, 5)))
+
+
+def test_merge_contacts_joins_repeats_of_one_patch():
+    # Body 0: four contacts of one box-box patch (2 mm apart) and one 20 mm away; body 1:
+    # one contact at the same place as body 0's patch (another finger: kept apart).
+    pts = np.array(
+        [[0, 0, 0], [0.002, 0, 0], [0, 0.002, 0], [0.002, 0.002, 0], [0.02, 0, 0], [0, 0, 0]]
+    )
+    nrm = np.tile([0.0, 0.0, -1.0], (6, 1))
+    nrm[1] = [0.0, 0.1, -1.0]
+    merged = merge_contacts(pts, nrm, [0.4, 0.6, 0.5, 0.5, 0.5, 0.9], [0, 0, 0, 0, 0, 1], 0.005)
+    np.testing.assert_array_equal(merged.counts, [4, 1, 1])
+    np.testing.assert_allclose(merged.points[0], [0.001, 0.001, 0.0])
+    np.testing.assert_allclose(np.linalg.norm(merged.normals, axis=1), 1.0)
+    assert merged.normals[0, 1] > 0  # the tilted normal counts in the mean
+    np.testing.assert_allclose(merged.mu, [0.5, 0.5, 0.9])
+    # No chaining: contacts 4 mm apart along a line, radius 5 mm -> every other one leads.
+    line = np.column_stack([0.004 * np.arange(6), np.zeros(6), np.zeros(6)])
+    assert len(merge_contacts(line, nrm, 0.5, np.zeros(6), 0.005).counts) == 3
+    # Opposite normals in one cluster cancel: dropped; radius 0 merges exact repeats only.
+    flip = merge_contacts(pts[:2], [[0, 0, 1], [0, 0, -1]], 0.5, [0, 0], 0.005)
+    assert len(flip.points) == 0
+    assert len(merge_contacts(pts, nrm, 0.5, np.zeros(6), 0.0).counts) == 5
+    with pytest.raises(SimulationError, match=r"groups must be \(6,\)"):
+        merge_contacts(pts, nrm, 0.5, [0, 1], 0.005)
+    with pytest.raises(SimulationError, match="merge radius"):
+        merge_contacts(pts, nrm, 0.5, np.zeros(6), -1.0)

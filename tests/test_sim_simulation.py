@@ -168,7 +168,12 @@ def test_scripted_closing_around_a_cylinder_reaches_force_closure(allegro):
     assert {"palm", "ff_tip", "mf_tip", "rf_tip"} <= set(state.contact_bodies)
     assert state.force_closure
     assert state.grasp_epsilon > 0.05
-    assert state.grasp_volume > 0
+    # Per frame the volume is not computed (it needs the full hull); on request it is,
+    # and the hull's epsilon equals the per-frame (expanding polytope) one.
+    assert math.isnan(state.grasp_volume)
+    full = sim.grasp_quality()
+    assert full.volume > 0
+    assert full.epsilon == pytest.approx(state.grasp_epsilon, rel=1e-9)
     # The same contacts, unmerged, give a positive epsilon too.
     raw = grasp_quality(
         state.contact_positions,
@@ -185,6 +190,25 @@ def test_quality_can_be_switched_off(allegro):
     state = sim.step()
     assert math.isnan(state.grasp_epsilon) and not state.force_closure
     assert state.object_pose.shape == (7,)
+
+
+def test_volume_per_frame_when_asked(allegro):
+    s = math.sqrt(0.5)
+    pose = (-0.02, 0, 0.643, s, -s, 0.0, 0.0)
+    closed = {"thj0": 1.4, "thj1": 0.6, "thj2": 0.8, "thj3": 0.8}
+    for f in ("ff", "mf", "rf"):
+        closed |= {f + "j0": 0.0, f + "j1": 1.2, f + "j2": 1.2, f + "j3": 1.0}
+    sims = [
+        HandSimulation(allegro, "cylinder", SimConfig(object_pose=pose, volume=v))
+        for v in (False, True)
+    ]
+    for i in range(40):
+        fast, full = (
+            sim.step({k: min(1.0, i / 30) * v for k, v in closed.items()}) for sim in sims
+        )
+    assert full.force_closure and fast.force_closure
+    assert full.grasp_volume > 0 and math.isnan(fast.grasp_volume)
+    assert full.grasp_epsilon == pytest.approx(fast.grasp_epsilon, rel=1e-9)
 
 
 def test_render_offscreen(allegro):

@@ -180,6 +180,86 @@ def contact_wrenches(
     return wrenches.reshape(-1, 6)
 
 
+class MergedContacts(NamedTuple):
+    """Contacts after merging the repeats of one patch (see `merge_contacts`).
+
+    Attributes:
+        points: (c, 3) mean contact point of each cluster [m].
+        normals: (c, 3) unit mean normal of each cluster.
+        mu: (c,) mean friction coefficient of each cluster [-].
+        counts: (c,) contacts merged into each cluster.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    mu: np.ndarray
+    counts: np.ndarray
+
+
+@njit
+def _leader_clusters(points: np.ndarray, groups: np.ndarray, radius: float) -> np.ndarray:
+    """Cluster labels (k,): each unlabelled contact in turn leads a cluster of the
+    unlabelled contacts of its group within ``radius`` [m] of it (no chaining: a line of
+    contacts along a phalanx stays several clusters)."""
+    k = len(points)
+    labels = np.full(k, -1, np.int64)
+    n = 0
+    r2 = radius * radius
+    for i in range(k):
+        if labels[i] >= 0:
+            continue
+        labels[i] = n
+        for j in range(i + 1, k):
+            if labels[j] < 0 and groups[j] == groups[i]:
+                d = 0.0
+                for a in range(3):
+                    d += (points[j, a] - points[i, a]) ** 2
+                if d <= r2:
+                    labels[j] = n
+        n += 1
+    return labels
+
+
+def merge_contacts(
+    points: ArrayLike, normals: ArrayLike, mu: ArrayLike, groups: ArrayLike, radius: float
+) -> MergedContacts:
+    """Merge the contacts MuJoCo reports several times for one patch into one each.
+
+    A geom pair can give several contacts for one touching patch (up to 4 for box-box,
+    more for meshes), and several geoms of one finger link can touch at one place; their
+    friction cones are physically one contact's. Clusters: contacts of the same group
+    (robot body) within ``radius`` of the cluster's first contact; each becomes one contact
+    at the mean point with the normalised mean normal and the mean friction. A cluster
+    whose normals cancel out (pinched between opposite faces) is dropped.
+
+    Args:
+        points: (k, 3) contact points [m].
+        normals: (k, 3) contact normals into the object.
+        mu: friction coefficients [-], scalar or (k,).
+        groups: (k,) integer group of each contact (e.g. its robot body id).
+        radius: merge radius [m]; 0 merges only exact repeats.
+
+    Returns:
+        The merged contacts.
+    """
+    p, n, m = _check_contacts(points, normals, mu)
+    g = np.asarray(groups, dtype=np.int64).reshape(-1)
+    if len(g) != len(p):
+        raise SimulationError(f"groups must be ({len(p)},), one per contact; got {len(g)}")
+    if not (math.isfinite(radius) and radius >= 0):
+        raise SimulationError(f"merge radius must be a finite number >= 0 [m]; got {radius}")
+    if len(p) == 0:
+        return MergedContacts(p, n, m, np.zeros(0, dtype=np.int64))
+    labels = _leader_clusters(np.ascontiguousarray(p), g, float(radius))
+    counts = np.bincount(labels)
+    pos = np.stack([np.bincount(labels, p[:, i]) for i in range(3)], 1) / counts[:, None]
+    nsum = np.stack([np.bincount(labels, n[:, i]) for i in range(3)], 1)
+    norms = np.linalg.norm(nsum, axis=1)
+    ok = norms > 1e-9 * counts
+    mean_mu = np.bincount(labels, m) / counts
+    return MergedContacts(pos[ok], nsum[ok] / norms[ok, None], mean_mu[ok], counts[ok])
+
+
 # ----------------------------------------------------------------- expanding polytope
 _EPA_OK, _EPA_FLAT, _EPA_FAILED, _EPA_BELOW = 0, 1, 2, 3
 _FIBONACCI = -7046029254386353131  # 2**64 / golden ratio, as a wrapping int64
@@ -707,9 +787,11 @@ __all__ = [
     "NO_CLOSURE",
     "EpsilonSearch",
     "GraspQuality",
+    "MergedContacts",
     "contact_wrenches",
     "epsilon_search",
     "grasp_quality",
+    "merge_contacts",
     "tangent_bases",
     "wrench_space_quality",
 ]

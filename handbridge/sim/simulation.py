@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike
 
 from handbridge.closing import Closeable
 from handbridge.errors import HandbridgeError, SimulationError, choices
-from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality
+from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.state import SimState
 
@@ -91,8 +91,12 @@ class SimConfig:
             world; None: where the scene spawns it.
         gravity_compensation: cancel gravity on the robot's bodies (as a real hand's
             controller does), so the position servos track without a gravity sag.
-        quality: compute the grasp quality every frame (it costs ~10-50 ms with many
-            contacts); when False, epsilon and volume are NaN.
+        quality: compute the grasp quality (epsilon, force closure) every frame (0.1-2 ms
+            for up to ~20 contacts); when False, epsilon and volume are NaN.
+        volume: also compute the volume quality every frame; it needs the full 6-D hull
+            of the grasp wrench space (10-500 ms for 4-20 contacts, too slow for a live
+            loop); when False (the default) the volume is NaN under force closure (0
+            without) and `HandSimulation.grasp_quality` gives it on request.
         mu: friction coefficient for the grasp quality; None: each contact's own
             (MuJoCo's sliding friction of the geom pair).
         torsion: soft-finger torsional friction for the quality [m]; 0 = GraspIt's hard
@@ -101,8 +105,9 @@ class SimConfig:
             damped) added to each joint that no actuator, tendon actuator or joint
             equality drives (models imported from URDF have none); None: add none.
         contact_margin: contacts up to this distance apart [m] count for the quality.
-        merge_distance: contacts of one robot geom within this grid cell size [m] are
-            merged into one (MuJoCo reports up to 8 per box pair) before the quality.
+        merge_distance: contacts of one robot body within this distance [m] of a
+            cluster's first contact are merged into one (MuJoCo reports several per geom
+            pair for one patch) before the quality; 0 merges only exact repeats.
     """
 
     timestep: float = MAX_TIMESTEP
@@ -111,6 +116,7 @@ class SimConfig:
     object_pose: tuple[float, ...] | None = None
     gravity_compensation: bool = True
     quality: bool = True
+    volume: bool = False
     mu: float | None = None
     torsion: float = 0.0
     fallback_kp: float | None = 2.0
@@ -494,35 +500,38 @@ class HandSimulation(Closeable):
             "friction": d.contact.friction[sel, 0].copy(),
         }
 
-    def _quality(self, c: Mapping[str, np.ndarray]) -> GraspQuality:
+    def _quality(self, c: Mapping[str, np.ndarray], volume: bool) -> GraspQuality:
         cfg = self.config
         keep = c["distances"] <= cfg.contact_margin
         if not np.any(keep):
             return NO_CLOSURE
         pos, nrm = c["positions"][keep], c["normals"][keep]
         mu = np.full(len(pos), cfg.mu) if cfg.mu is not None else c["friction"][keep]
-        if cfg.merge_distance > 0:
-            cell = np.floor(pos / cfg.merge_distance).astype(np.int64)
-            key = np.column_stack([c["robot_geoms"][keep], cell])
-            _, inv = np.unique(key, axis=0, return_inverse=True)
-            inv = inv.reshape(-1)
-            count = np.bincount(inv).astype(float)
-            pos = np.stack([np.bincount(inv, pos[:, i]) for i in range(3)], 1) / count[:, None]
-            nsum = np.stack([np.bincount(inv, nrm[:, i]) for i in range(3)], 1)
-            norms = np.linalg.norm(nsum, axis=1)
-            ok = norms > 1e-9
-            nrm = nsum[ok] / norms[ok, None]
-            pos = pos[ok]
-            mu = (np.bincount(inv, mu) / count)[ok]
+        bodies = self.model.geom_bodyid[c["robot_geoms"][keep]]
+        merged = merge_contacts(pos, nrm, mu, bodies, cfg.merge_distance)
         center = self.data.xipos[self._object_body]
-        return grasp_quality(pos, nrm, mu, center, self.object_radius, torsion=cfg.torsion)
+        return grasp_quality(
+            merged.points,
+            merged.normals,
+            merged.mu,
+            center,
+            self.object_radius,
+            torsion=cfg.torsion,
+            volume=volume,
+        )
+
+    def grasp_quality(self, volume: bool = True) -> GraspQuality:
+        """The grasp quality of the current contacts, the volume included by default (the
+        full hull: tens to hundreds of ms; `state` reports epsilon alone unless
+        `SimConfig.volume`)."""
+        return self._quality(self.contacts(), volume)
 
     def state(self) -> SimState:
         """The current `SimState` (contacts and grasp quality included)."""
         d = self.data
         c = self.contacts()
         if self.config.quality:
-            q = self._quality(c)
+            q = self._quality(c, self.config.volume)
             eps, vol, closure = q.epsilon, q.volume, q.force_closure
         else:
             eps, vol, closure = math.nan, math.nan, False

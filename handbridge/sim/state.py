@@ -55,7 +55,8 @@ class SimState:
         contact_bodies: (k,) the robot body of each contact.
         grasp_epsilon: GraspIt epsilon quality (Ferrari-Canny L1) of the contacts; 0
             without force closure, NaN when quality was not computed.
-        grasp_volume: GraspIt volume quality of the grasp wrench space; as above.
+        grasp_volume: GraspIt volume quality of the grasp wrench space; 0 without force
+            closure, NaN when quality or the volume (`SimConfig.volume`) was not computed.
         force_closure: whether the contacts are in force closure.
     """
 
