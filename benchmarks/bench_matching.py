@@ -1,4 +1,4 @@
-"""Stereo contour matching speed: DTW (vectorised, banded) vs the affine-ICP baseline.
+"""Stereo contour matching speed: DTW (compiled, banded) vs the affine-ICP baseline.
 
 Two 400-point contours of a bent five-lobed 3D curve seen by the default rig; each method
 is timed on the same pair in the same process. Prints median, p95, ratio vs ICP, the 3D

@@ -2,9 +2,12 @@
 
 Renders a few sequences once (the renderer is not timed), then times
 `HandTracker.observe` on every frame, single-threaded (OpenCV and BLAS limited to one
-thread), with the tracker's own per-stage timings. The ICP tracker runs on the same
-frames in the same process as the baseline. Prints median and p95 per stage, the ratio
-to the baseline, and peak RSS.
+thread), with the tracker's own per-stage timings, without the silhouette model fit (the
+contour tracker alone). The ICP tracker runs on the same frames in the same process as
+the baseline. Prints median and p95 per stage, the ratio to the baseline, the thread's
+CPU time per pair (``observe (cpu)``: less sensitive than wall time to other processes
+on a loaded machine), a last row with the model fit on (DTW), and peak RSS. Compiled
+kernels are warmed up on the first frames before timing.
 
     python benchmarks/bench_perception.py [--frames 30] [--sequences waving,pinch_grasp]
 """
@@ -47,22 +50,35 @@ def main() -> None:
             SyntheticConfig(sequence=seq, frames=args.frames, background=args.background)
         ) as src:
             frames[seq] = [f.without_truth() for f in src]
-    results: dict[str, dict[str, list[float]]] = {}
-    for method in ("icp", "dtw"):
+
+    def run(method: str, model_fit: bool, timed: bool = True) -> dict[str, list[float]]:
         stages: dict[str, list[float]] = {}
         wall: list[float] = []
+        cpu: list[float] = []
         for _seq, frs in frames.items():
-            tracker = HandTracker(rig, TrackerConfig(method=method))  # type: ignore[arg-type]
-            for fr in frs:
-                t0 = time.perf_counter()
+            cfg = TrackerConfig(method=method, model_fit=model_fit)  # type: ignore[arg-type]
+            tracker = HandTracker(rig, cfg)
+            for fr in frs if timed else frs[:3]:
+                t0, c0 = time.perf_counter(), time.thread_time()
                 obs = tracker.observe(fr)
                 wall.append(time.perf_counter() - t0)
+                cpu.append(time.thread_time() - c0)
                 for k, v in obs.timings.items():
                     stages.setdefault(k, []).append(v)
         stages["observe (wall)"] = wall
-        results[method] = stages
+        stages["observe (cpu)"] = cpu
+        return stages
+
+    for method in ("icp", "dtw"):  # warm-up: compiled kernels load, first-call costs
+        run(method, False, timed=False)
+        run(method, True, timed=False)
+    results = {method: run(method, False) for method in ("icp", "dtw")}
+    fitted = run("dtw", True)
     n = sum(len(v) for v in frames.values())
-    print(f"{n} stereo pairs 640x480 ({args.sequences}, {args.background}), one thread")
+    print(
+        f"{n} stereo pairs 640x480 ({args.sequences}, {args.background}), one thread, "
+        f"no model fit (last rows: DTW with the model fit)"
+    )
     print(
         f"{'stage':>16} {'dtw med ms':>10} {'dtw p95':>8} {'icp med ms':>10} {'icp p95':>8} "
         f"{'dtw/icp':>8}"
@@ -77,6 +93,7 @@ def main() -> None:
         "filter",
         "total",
         "observe (wall)",
+        "observe (cpu)",
     ]
     for k in order:
         d = results["dtw"].get(k)
@@ -86,6 +103,10 @@ def main() -> None:
         dm, dp = np.median(d) * 1e3, np.percentile(d, 95) * 1e3
         im, ip = np.median(i) * 1e3, np.percentile(i, 95) * 1e3
         print(f"{k:>16} {dm:10.2f} {dp:8.2f} {im:10.2f} {ip:8.2f} {dm / max(im, 1e-9):8.2f}")
+    for k, label in (("model_fit", "fit: model_fit"), ("observe (wall)", "fit: wall"),
+                     ("observe (cpu)", "fit: cpu")):  # fmt: skip
+        v = np.asarray(fitted.get(k, [np.nan])) * 1e3
+        print(f"{label:>16} {np.median(v):10.2f} {np.percentile(v, 95):8.2f}")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS: {rss:.0f} MiB")
 

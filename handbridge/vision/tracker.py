@@ -747,10 +747,8 @@ class HandTracker:
         else:
             d = np.full((k, len(tr.samples)), 1e9)
         # and the epipolar distance of the circle centres as a second opinion
-        ep = np.abs(
-            np.einsum("kd,md->km", _lines(self._F, tl.centre)[:, :2], tr.centre)
-            + _lines(self._F, tl.centre)[:, 2:3]
-        )
+        lines = _lines(self._F, tl.centre)
+        ep = np.abs(lines[:, :2] @ tr.centre.T + lines[:, 2:3])
         cost = np.where((d <= self.config.tip_link_tolerance) & (ep <= 4.0), d + ep, 1e9)
         rows, cols = linear_sum_assignment(cost)
         for r, c in zip(rows, cols, strict=True):
