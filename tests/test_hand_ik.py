@@ -181,6 +181,11 @@ def test_no_nan_for_degenerate_or_wild_tips(rng: np.random.Generator) -> None:
     assert not model.violations(res.angles).any()
     # A tip at its base is as near as the curled finger can get: clamped.
     assert res.clamped[0].all()
+    for i in range(tips.shape[0]):  # the single-hand path too
+        one = model.inverse(tips[i], np.eye(4))
+        assert np.isfinite(one.angles).all() and np.isfinite(one.residuals).all()
+        assert not model.violations(one.angles).any()
+        assert np.array_equal(one.clamped, res.clamped[i])
     with pytest.raises(HandModelError, match="non-finite"):
         model.inverse(np.full((5, 3), np.nan), np.eye(4))
     with pytest.raises(HandModelError, match=r"tips must have shape \(5, 3\)"):
