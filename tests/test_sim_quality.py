@@ -94,6 +94,35 @@ def test_single_contact_wrenches_analytic():
     np.testing.assert_allclose(np.diff(ang), np.pi / 4, atol=1e-12)
 
 
+def numpy_wrenches(p, n, mu, c, length, edges, torsion):
+    """The former numpy formulation of `contact_wrenches` (reference for the kernel)."""
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    t1, t2 = tangent_bases(n)
+    theta = 2.0 * np.pi * np.arange(edges) / edges
+    rim = np.cos(theta)[None, :, None] * t1[:, None] + np.sin(theta)[None, :, None] * t2[:, None]
+    forces = n[:, None, :] + np.asarray(mu)[:, None, None] * rim
+    torques = np.cross((p - c)[:, None, :], forces) / length
+    w = np.concatenate([forces, torques], axis=2)
+    if torsion > 0:
+        spin_t = (np.cross(p - c, n) / length)[:, None, :] + np.array([1.0, -1.0])[
+            None, :, None
+        ] * (torsion / length) * n[:, None, :]
+        spin = np.concatenate([np.broadcast_to(n[:, None, :], (len(n), 2, 3)), spin_t], axis=2)
+        w = np.concatenate([w, spin], axis=1)
+    return w.reshape(-1, 6)
+
+
+@pytest.mark.parametrize(("edges", "torsion"), [(8, 0.0), (5, 0.003)])
+def test_compiled_wrenches_equal_the_numpy_formulation(rng, edges, torsion):
+    p = rng.normal(scale=0.03, size=(9, 3))
+    n = rng.normal(size=(9, 3))
+    n[0] = [0, 0, -2.0]  # axis-aligned normals pick their helper axis by a tie
+    mu = rng.uniform(0, 1, 9)
+    c = rng.normal(scale=0.01, size=3)
+    got = contact_wrenches(p, n, mu, c, 0.04, edges=edges, torsion=torsion)
+    np.testing.assert_allclose(got, numpy_wrenches(p, n, mu, c, 0.04, edges, torsion), atol=1e-14)
+
+
 def test_tangent_bases_orthonormal(rng):
     n = rng.normal(size=(50, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)

@@ -106,7 +106,7 @@ def tangent_bases(normals: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
 def _check_contacts(
     points: ArrayLike, normals: ArrayLike, mu: ArrayLike
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    p = np.asarray(points, dtype=float)
+    p = np.ascontiguousarray(points, dtype=float)
     n = np.asarray(normals, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3 or n.shape != p.shape:
         raise SimulationError(
@@ -157,27 +157,63 @@ def contact_wrenches(
         raise SimulationError(f"friction-cone edges must be an integer >= 3; got {edges}")
     if not (np.isfinite(torsion) and torsion >= 0):
         raise SimulationError(f"torsion must be >= 0 [m]; got {torsion}")
-    t1, t2 = tangent_bases(n)
     theta = 2.0 * np.pi * np.arange(int(edges)) / int(edges)
-    # (k, e, 3): n + mu (cos t1 + sin t2), rim vectors of each cone.
-    rim = (
-        np.cos(theta)[None, :, None] * t1[:, None, :]
-        + np.sin(theta)[None, :, None] * t2[:, None, :]
-    )
-    forces = n[:, None, :] + m[:, None, None] * rim
-    torques = np.cross((p - c)[:, None, :], forces) / length
-    wrenches = np.concatenate([forces, torques], axis=2)  # (k, e, 6)
-    if torsion > 0:
-        spin = np.concatenate(
-            [
-                np.broadcast_to(n[:, None, :], (len(n), 2, 3)),
-                (np.cross(p - c, n) / length)[:, None, :]
-                + np.array([1.0, -1.0])[None, :, None] * (torsion / length) * n[:, None, :],
-            ],
-            axis=2,
-        )
-        wrenches = np.concatenate([wrenches, spin], axis=1)
-    return wrenches.reshape(-1, 6)
+    return _edge_wrenches(p, n, m, c, float(length), np.cos(theta), np.sin(theta), float(torsion))
+
+
+@njit
+def _edge_wrenches(
+    p: np.ndarray,
+    n: np.ndarray,
+    mu: np.ndarray,
+    c: np.ndarray,
+    length: float,
+    cos: np.ndarray,
+    sin: np.ndarray,
+    torsion: float,
+) -> np.ndarray:
+    """The rows of `contact_wrenches`: per contact, its ``len(cos)`` rim forces
+    n + mu (cos t1 + sin t2) with their torques about c over length, then (torsion > 0)
+    the two spin wrenches (n, ((p - c) x n +- torsion n) / length). Tangents as
+    `tangent_bases`. (k * (e [+ 2]), 6)."""
+    k, e = len(p), len(cos)
+    per = e + 2 if torsion > 0 else e
+    out = np.empty((k * per, 6))
+    t1, t2, r, f = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    for i in range(k):
+        a = 0
+        for j in range(1, 3):
+            if abs(n[i, j]) < abs(n[i, a]):
+                a = j
+        # t1 = e_a x n, normalised; t2 = n x t1
+        h = np.zeros(3)
+        h[a] = 1.0
+        t1[0] = h[1] * n[i, 2] - h[2] * n[i, 1]
+        t1[1] = h[2] * n[i, 0] - h[0] * n[i, 2]
+        t1[2] = h[0] * n[i, 1] - h[1] * n[i, 0]
+        norm = np.sqrt(t1[0] ** 2 + t1[1] ** 2 + t1[2] ** 2)
+        for d in range(3):
+            t1[d] /= norm
+        t2[0] = n[i, 1] * t1[2] - n[i, 2] * t1[1]
+        t2[1] = n[i, 2] * t1[0] - n[i, 0] * t1[2]
+        t2[2] = n[i, 0] * t1[1] - n[i, 1] * t1[0]
+        for d in range(3):
+            r[d] = p[i, d] - c[d]
+        for q in range(per):
+            row = i * per + q
+            if q < e:
+                for d in range(3):
+                    f[d] = n[i, d] + mu[i] * (cos[q] * t1[d] + sin[q] * t2[d])
+                spin = 0.0
+            else:
+                for d in range(3):
+                    f[d] = n[i, d]
+                spin = torsion if q == e else -torsion
+            out[row, 0], out[row, 1], out[row, 2] = f[0], f[1], f[2]
+            out[row, 3] = (r[1] * f[2] - r[2] * f[1] + spin * f[0]) / length
+            out[row, 4] = (r[2] * f[0] - r[0] * f[2] + spin * f[1]) / length
+            out[row, 5] = (r[0] * f[1] - r[1] * f[0] + spin * f[2]) / length
+    return out
 
 
 class MergedContacts(NamedTuple):
@@ -197,10 +233,13 @@ class MergedContacts(NamedTuple):
 
 
 @njit
-def _leader_clusters(points: np.ndarray, groups: np.ndarray, radius: float) -> np.ndarray:
-    """Cluster labels (k,): each unlabelled contact in turn leads a cluster of the
-    unlabelled contacts of its group within ``radius`` [m] of it (no chaining: a line of
-    contacts along a phalanx stays several clusters)."""
+def _merge_clusters(
+    points: np.ndarray, normals: np.ndarray, mu: np.ndarray, groups: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Leader clustering: each contact not yet taken in turn leads a cluster of the
+    untaken contacts of its group within ``radius`` [m] of it (no chaining: a line of
+    contacts along a phalanx stays several clusters). Returns per cluster the mean point
+    (c, 3), the summed normal (c, 3), the mean friction (c,) and the count (c,)."""
     k = len(points)
     labels = np.full(k, -1, np.int64)
     n = 0
@@ -217,7 +256,20 @@ def _leader_clusters(points: np.ndarray, groups: np.ndarray, radius: float) -> n
                 if d <= r2:
                     labels[j] = n
         n += 1
-    return labels
+    pos, nsum = np.zeros((n, 3)), np.zeros((n, 3))
+    mean_mu, counts = np.zeros(n), np.zeros(n, np.int64)
+    for i in range(k):
+        c = labels[i]
+        counts[c] += 1
+        mean_mu[c] += mu[i]
+        for a in range(3):
+            pos[c, a] += points[i, a]
+            nsum[c, a] += normals[i, a]
+    for c in range(n):
+        mean_mu[c] /= counts[c]
+        for a in range(3):
+            pos[c, a] /= counts[c]
+    return pos, nsum, mean_mu, counts
 
 
 def merge_contacts(
@@ -250,13 +302,9 @@ def merge_contacts(
         raise SimulationError(f"merge radius must be a finite number >= 0 [m]; got {radius}")
     if len(p) == 0:
         return MergedContacts(p, n, m, np.zeros(0, dtype=np.int64))
-    labels = _leader_clusters(np.ascontiguousarray(p), g, float(radius))
-    counts = np.bincount(labels)
-    pos = np.stack([np.bincount(labels, p[:, i]) for i in range(3)], 1) / counts[:, None]
-    nsum = np.stack([np.bincount(labels, n[:, i]) for i in range(3)], 1)
+    pos, nsum, mean_mu, counts = _merge_clusters(p, n, m, g, float(radius))
     norms = np.linalg.norm(nsum, axis=1)
     ok = norms > 1e-9 * counts
-    mean_mu = np.bincount(labels, m) / counts
     return MergedContacts(pos[ok], nsum[ok] / norms[ok, None], mean_mu[ok], counts[ok])
 
 
