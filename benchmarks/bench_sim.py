@@ -2,8 +2,9 @@
 
 Plain script: ``python benchmarks/bench_sim.py [--frames N]``. Prints tables with medians,
 p95s, a ratio against a baseline run in the same process (bare ``mujoco.mj_step`` of the
-same substeps for the step; the 4-contact hull for the quality), the real-time factor, and
-the peak RSS. Frames are 1/30 s of simulated time at a 2 ms timestep (17 substeps).
+same substeps for the step; the full 6-D hull, i.e. ``volume=True``, for the per-frame
+epsilon), the real-time factor, and the peak RSS. ``benchmarks/bench_quality.py`` has the
+detailed grasp-quality tables. Frames are 1/30 s of simulated time at a 2 ms timestep (17 substeps).
 """
 
 from __future__ import annotations
@@ -62,17 +63,24 @@ def bench_step(robot: RobotHand, scene: str, frames: int) -> tuple[float, float,
     return med, p95, med / stats(base)[0], sim.config.frame_time * 1e3 / med
 
 
-def bench_quality(reps: int, rng: np.random.Generator) -> list[tuple[int, float, float]]:
+def bench_quality(
+    reps: int, rng: np.random.Generator
+) -> list[tuple[int, float, float, float, float]]:
+    """Per k: epsilon alone (median, p95) and the full hull (median, p95) [ms]."""
     rows = []
-    for k in (4, 6, 8, 12, 16):
-        samples = []
+    grasp_quality([[0, 0, 0.04]] * 4, [[0, 0, -1]] * 4, 0.5, np.zeros(3), 0.04, volume=False)
+    for k in (4, 8, 12, 16, 20):
+        fast, full = [], []
         for _ in range(reps):
             d = rng.normal(size=(k, 3))
             d /= np.linalg.norm(d, axis=1, keepdims=True)
             t0 = time.perf_counter()
-            grasp_quality(0.04 * d, -d, 0.5, np.zeros(3), 0.04)
-            samples.append(time.perf_counter() - t0)
-        rows.append((k, *stats(samples)))
+            grasp_quality(0.04 * d, -d, 0.5, np.zeros(3), 0.04, volume=False)
+            t1 = time.perf_counter()
+            grasp_quality(0.04 * d, -d, 0.5, np.zeros(3), 0.04, volume=True)
+            fast.append(t1 - t0)
+            full.append(time.perf_counter() - t1)
+        rows.append((k, *stats(fast), *stats(full)))
     return rows
 
 
@@ -119,16 +127,18 @@ def main() -> int:
             med, p95, ratio, rt = bench_step(robot, scene, args.frames)
             print(f"{name:<15}{scene:<10}{med:>10.2f}{p95:>9.2f}{ratio:>8.2f}{rt:>10.1f}x")
 
-    print("\ngrasp_quality (8 edges per contact, 6-D hull)")
-    print(f"{'contacts':>8}{'median ms':>11}{'p95 ms':>9}{'x 4 contacts':>14}")
+    print("\ngrasp_quality on a sphere (8 edges per contact): epsilon per frame vs full hull")
+    print(
+        f"{'contacts':>8}{'eps med ms':>11}{'p95':>8}{'hull med ms':>12}{'p95':>8}{'x faster':>9}"
+    )
     rows = bench_quality(max(5, args.frames // 10), rng)
-    for k, med, p95 in rows:
-        print(f"{k:>8}{med:>11.2f}{p95:>9.2f}{med / rows[0][1]:>14.2f}")
+    for k, med, p95, hmed, hp95 in rows:
+        print(f"{k:>8}{med:>11.3f}{p95:>8.3f}{hmed:>12.2f}{hp95:>8.2f}{hmed / med:>9.0f}")
 
     med, p95, ncon, eps = bench_grasp_frame(hands["wonik_allegro"], max(10, args.frames // 3))
     print(
         f"\nAllegro holding a cylinder: {med:.2f} ms median, {p95:.2f} ms p95 per frame "
-        f"({ncon} contacts, epsilon {eps:.3f})"
+        f"({ncon} contacts, epsilon {eps:.3f}, per-frame quality on)"
     )
 
     med, p95 = bench_render(hands["wonik_allegro"], max(5, args.frames // 10))
