@@ -115,7 +115,7 @@ class ModelFitConfig:
     seed_rms_px: float = 2.0
     restart_rms_px: float = 0.6
     cold_wait: int = 5
-    search_rms_px: float = 0.25
+    search_rms_px: float = 0.3
     loss_scale_px: float = 0.0
     cold_keep: int = 4
 
@@ -182,6 +182,7 @@ def prepare_silhouette(
     samples: int = 64,
     occluder: ArrayLike | None = None,
     occluder_margin: int = 3,
+    occluder_pad: int = 32,
 ) -> Silhouette:
     """A view's signed distance transform and contour samples.
 
@@ -194,7 +195,8 @@ def prepare_silhouette(
             None. They count as inside for the signed distance (a model part behind
             them is not pushed out), and contour points within ``occluder_margin`` [px]
             of them are dropped (that edge is the occluder's, not the hand's); at least
-            8 contour points are kept.
+            8 contour points are kept. An occluder reaching the region's border is
+            continued ``occluder_pad`` [px] beyond it (the signed distance grid grows).
     """
     m = np.asarray(mask)
     c = np.asarray(contour, dtype=np.float64)
@@ -219,6 +221,12 @@ def prepare_silhouette(
             if (~hit).sum() >= 8:
                 c = c[~hit]
             m8 = m8 | occ.astype(np.uint8)
+            if occ[0].any() or occ[-1].any() or occ[:, 0].any() or occ[:, -1].any():
+                # an occluder cut by the region's border may hide the hand beyond it:
+                # continue it outward (``occluder_pad`` px) so that is not "outside"
+                pad = occluder_pad
+                m8 = np.pad(m8, pad) | np.pad(occ.astype(np.uint8), pad, mode="edge")
+                o = o - pad
     m8 = np.pad(m8, 1)  # the region's border counts as outside
     inside = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
     outside = cv2.distanceTransform(1 - m8, cv2.DIST_L2, 5)

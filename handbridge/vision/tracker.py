@@ -145,6 +145,23 @@ class TrackerConfig:
             raise ConfigError("min_hand_area > 0, roi_margin >= 0, border_margin >= 0 needed")
 
 
+def _cube_rotations() -> np.ndarray:
+    """(24, 3, 3) the rotations that map the coordinate axes onto themselves."""
+    import itertools
+
+    out = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            r = np.zeros((3, 3))
+            r[np.arange(3), perm] = signs
+            if np.linalg.det(r) > 0:
+                out.append(r)
+    return np.array(out)
+
+
+_CUBE_ROTATIONS = _cube_rotations()
+
+
 @dataclass
 class _View:
     """One image's per-frame results."""
@@ -551,34 +568,34 @@ class HandTracker:
         pred = HandPose(side=prev.side, wrist_pose=w, angles=q)
         return pred, prev
 
-    def _cold_starts(self, vl: _View, vr: _View) -> np.ndarray | None:
-        """(8, 4, 4) wrist poses for a cold fit without a palm estimate, or None.
+    def _cold_starts(self, vl: _View, vr: _View, palm_pose: np.ndarray) -> np.ndarray | None:
+        """(K, 4, 4) wrist poses for a cold fit, or None.
 
-        The hand's long axis along the left blob's major axis (fingers either way), the
-        palm toward the cameras, away from them or edge-on (either side), the hand's
-        contour centroid at the triangulated blob centroids.
+        The 24 axis-aligned orientations of a frame whose long axis follows the left
+        blob's major axis, with the hand's contour centroid at the triangulated blob
+        centroids; and, when the palm estimate is finite, it and its half turn about the
+        long axis (the fitter keeps the best few by starting cost).
         """
-        if vl.blob is None or vr.blob is None:
-            return None
-        c3 = self.rig.triangulate(
-            np.array([vl.blob.centroid]), np.array([vr.blob.centroid]), "midpoint"
-        )[0]
-        if not np.isfinite(c3).all() or c3[2] <= 0.05:
-            return None
-        ang = float(vl.blob.ellipse[4])
-        axis = np.array([np.cos(ang), np.sin(ang), 0.0])
-        view = np.array([0.0, 0.0, 1.0])
-        offset = np.asarray(self.config.palm.contour_centroid) * self.model.hand_length
         out = []
-        for z in (axis, -axis):
-            side = np.cross(z, view)
-            for x in (-view, view, side, -side):
-                r = np.column_stack([x, np.cross(z, x), z])
-                w = np.eye(4)
-                w[:3, :3] = r
-                w[:3, 3] = c3 - r @ offset
-                out.append(w)
-        return np.array(out)
+        if np.isfinite(palm_pose).all():
+            flip = np.diag([-1.0, -1.0, 1.0, 1.0])
+            out += [palm_pose, palm_pose @ flip]
+        if vl.blob is not None and vr.blob is not None:
+            c3 = self.rig.triangulate(
+                np.array([vl.blob.centroid]), np.array([vr.blob.centroid]), "midpoint"
+            )[0]
+            if np.isfinite(c3).all() and c3[2] > 0.05:
+                ang = float(vl.blob.ellipse[4])
+                z = np.array([np.cos(ang), np.sin(ang), 0.0])
+                x = np.array([0.0, 0.0, -1.0])
+                base = np.column_stack([x, np.cross(z, x), z])
+                offset = np.asarray(self.config.palm.contour_centroid) * self.model.hand_length
+                for g in _CUBE_ROTATIONS:
+                    w = np.eye(4)
+                    w[:3, :3] = base @ g
+                    w[:3, 3] = c3 - w[:3, :3] @ offset
+                    out.append(w)
+        return np.array(out) if out else None
 
     def _supported(self, fit_kp: np.ndarray, views: tuple[_View, _View]) -> np.ndarray:
         """(5,) bool: each fitted tip's tip-sphere centre falls on the hand mask (within
@@ -633,12 +650,8 @@ class HandTracker:
         starts = None
         if pred is not None:
             init, prior = pred
-        elif np.isfinite(palm_pose).all():
-            init = prior = HandPose(
-                side=self.config.side, wrist_pose=palm_pose, angles=np.zeros(20)
-            )
         else:
-            starts = self._cold_starts(vl, vr)
+            starts = self._cold_starts(vl, vr, palm_pose)
             if starts is None:
                 return tips, seen, conf, palm_pose, palm_conf
             init = prior = HandPose(
