@@ -149,20 +149,3 @@ def test_smoothing_survives_save_and_load(tmp_path: Path, rng: np.random.Generat
     back = SkinModel.load(tmp_path / "sharp.npz")
     assert back.smooth == 0.0
     np.testing.assert_array_equal(back.lut, sharp.lut)
-
-
-def test_compiled_probability_equals_opencv_on_every_colour(rng: np.random.Generator) -> None:
-    from handbridge.vision.skin import back_project
-
-    c = np.arange(1 << 24, dtype=np.uint32)
-    every = np.stack([c >> 16, (c >> 8) & 255, c & 255], axis=1).astype(np.uint8)
-    image = every.reshape(4096, 4096, 3)
-    space = cv2.cvtColor(image, cv2.COLOR_BGR2YCrCb)
-    model = SkinModel.default()
-    for lut in (model.lut, (rng.random((64, 64)) * 255).astype(np.float32)):
-        np.testing.assert_array_equal(model.probability(image, lut), back_project(space, lut))
-    roi = image[100:300:3, 50:250]  # a strided view, as the tracker's regions are
-    adaptive = AdaptiveSkin(model)
-    np.testing.assert_array_equal(
-        adaptive.probability(roi), back_project(space[100:300:3, 50:250], model.lut)
-    )

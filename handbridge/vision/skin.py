@@ -29,7 +29,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, VisionError
-from handbridge.jit import njit
 
 ColourSpace = Literal["ycrcb"]
 COLOUR_SPACES: tuple[str, ...] = ("ycrcb",)
@@ -227,7 +226,7 @@ class SkinModel:
     def probability(self, image: np.ndarray, lut: np.ndarray | None = None) -> np.ndarray:
         """P(skin | colour) of every pixel as (H, W) uint8 (255 = 1)."""
         img = _check_bgr(image)
-        return _probability_kernel(img, self.lut if lut is None else lut)
+        return back_project(_to_space(img, self.colour_space), self.lut if lut is None else lut)
 
     def segment(self, image: np.ndarray, config: SkinConfig | None = None) -> np.ndarray:
         """Skin mask (H, W) bool of a BGR image with hysteresis (no adaptation)."""
@@ -266,32 +265,6 @@ def bayes_lut(
     den = num + (pn + eps) * (1.0 - prior)
     p = np.where(den > 0, num / np.maximum(den, 1e-300), 0.0)
     return (p * 255.0).astype(np.float32)
-
-
-@njit
-def _probability_kernel(image: np.ndarray, lut: np.ndarray) -> np.ndarray:
-    """P(skin) (H, W) uint8 of a BGR uint8 image through a (b_cr, b_cb) 0..255 table.
-
-    One pass per pixel, bit-equal to OpenCV's ``cvtColor(BGR2YCrCb)`` (its 14-bit fixed
-    point: Y = 0.299 R + 0.587 G + 0.114 B, Cr = 0.713 (R - Y) + 128,
-    Cb = 0.564 (B - Y) + 128, each rounded) followed by ``calcBackProject`` over
-    [0, 256) (uniform bins, table values rounded half to even and saturated); checked
-    on all 2^24 colours in the tests.
-    """
-    h, w = image.shape[0], image.shape[1]
-    b0, b1 = lut.shape
-    out = np.empty((h, w), np.uint8)
-    for i in range(h):
-        for j in range(w):
-            b = np.int32(image[i, j, 0])
-            g = np.int32(image[i, j, 1])
-            r = np.int32(image[i, j, 2])
-            y = (b * 1868 + g * 9617 + r * 4899 + 8192) >> 14
-            cr = min(max(((r - y) * 11682 + (128 << 14) + 8192) >> 14, 0), 255)
-            cb = min(max(((b - y) * 9241 + (128 << 14) + 8192) >> 14, 0), 255)
-            v = np.rint(lut[(cr * b0) >> 8, (cb * b1) >> 8])
-            out[i, j] = np.uint8(min(max(v, 0.0), 255.0))
-    return out
 
 
 def back_project(space_img: np.ndarray, lut: np.ndarray) -> np.ndarray:
@@ -348,7 +321,7 @@ class AdaptiveSkin:
 
     def probability(self, image: np.ndarray) -> np.ndarray:
         """(H, W) uint8 P(skin) with the current (adapted) table."""
-        return _probability_kernel(_check_bgr(image), self.lut)
+        return back_project(_to_space(image, self.model.colour_space), self.lut)
 
     def segment(self, image: np.ndarray) -> np.ndarray:
         """(H, W) bool skin mask with hysteresis and the current table."""
