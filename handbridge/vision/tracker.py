@@ -597,14 +597,23 @@ class HandTracker:
                     out.append(w)
         return np.array(out) if out else None
 
-    def _supported(self, fit_kp: np.ndarray, views: tuple[_View, _View]) -> np.ndarray:
+    def _supported(
+        self,
+        fit_kp: np.ndarray,
+        views: tuple[_View, _View],
+        occluders: tuple[np.ndarray | None, np.ndarray | None],
+    ) -> np.ndarray:
         """(5,) bool: each fitted tip's tip-sphere centre falls on the hand mask (within
-        a pixel) in both images; a tip hidden by an object is not supported."""
+        a pixel) in both images and no occluder pixel lies within three tip radii of it;
+        a tip hidden by, or next to, an object is not supported (the fit cannot tell a
+        finger behind the object from one curled in front of the palm)."""
         d = fit_kp[[4, 8, 12, 16, 20]] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[[4, 8, 12, 16, 20]] - d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
-        for uv, v in zip(self.rig.project(centres), views, strict=True):
+        for k, (uv, v, occ) in enumerate(
+            zip(self.rig.project(centres), views, occluders, strict=True)
+        ):
             if v.mask is None:
                 return np.zeros(5, bool)
             m = v.mask
@@ -617,6 +626,17 @@ class HandTracker:
                     inb = (x >= 0) & (x < w) & (y >= 0) & (y < h)
                     hit[inb] |= m[y[inb], x[inb]]
             ok &= hit
+            if occ is not None:
+                f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
+                z = np.maximum(centres[:, 2], 0.05)
+                rad = np.ceil(3.0 * f * self._tip_radii / z).astype(int)
+                for i in np.flatnonzero(ok):
+                    x0, y0, r = p[i, 0], p[i, 1], rad[i]
+                    win = occ[
+                        max(y0 - r, 0) : max(y0 + r + 1, 0), max(x0 - r, 0) : max(x0 + r + 1, 0)
+                    ]
+                    if win.any():
+                        ok[i] = False
         return ok
 
     def _model_fit(
@@ -661,9 +681,10 @@ class HandTracker:
             self._fit_wait -= 1
             return tips, seen, conf, palm_pose, palm_conf
         n = self.config.fit.contour_samples
+        occ = (self._occluder(images[0], vl), self._occluder(images[1], vr))
         views = (
-            prepare_silhouette(vl.mask, vl.origin, vl.contour, n, self._occluder(images[0], vl)),
-            prepare_silhouette(vr.mask, vr.origin, vr.contour, n, self._occluder(images[1], vr)),
+            prepare_silhouette(vl.mask, vl.origin, vl.contour, n, occ[0]),
+            prepare_silhouette(vr.mask, vr.origin, vr.contour, n, occ[1]),
         )
         measured = seen & (conf >= 1.0)
         fit = fitter.fit(
@@ -689,7 +710,7 @@ class HandTracker:
         self._fit_older, self._fit_older_time = self._fit_prev, self._fit_time
         self._fit_prev = fit.pose
         self._fit_time = t
-        support = self._supported(fit.keypoints, (vl, vr))
+        support = self._supported(fit.keypoints, (vl, vr), occ)
         fill = (np.ones(5, bool) if mode == "replace" else ~seen) & support
         tips = np.where(fill[:, None], fit.tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, conf)
