@@ -7,9 +7,11 @@ in one process on one core. For both methods the fingertip error is dex's own ob
 |p_tip(q) - p_origin(q) - scale * v_human| [mm], evaluated by MuJoCo forward kinematics
 on the same model; penetration is measured by MuJoCo's collision detection on the same
 model (body pairs already in contact at the zero pose, URDF mesh artefacts, excluded for
-both). Runs only when ``dex_retargeting`` is importable (it also needs torch and six).
+both). Both move the same joints. The error is also given over the frames where neither
+output penetrates (the same frames for both: where both solve the same problem). Runs
+only when ``dex_retargeting`` is importable (it also needs torch and six).
 
-    python benchmarks/bench_retarget_vs_dex.py [IK_ITERATIONS_PER_FRAME (default 2)]
+    python benchmarks/bench_retarget_vs_dex.py [IK_ITERATIONS_PER_FRAME (default: as shipped)]
 """
 
 from __future__ import annotations
@@ -38,12 +40,10 @@ DATA = SHARED / "data" / "human_hand_keypoints_right.npy"
 FINGER_OF_TIP = {4: "thumb", 8: "index", 12: "middle", 16: "ring", 20: "little"}
 ROBOTS = {  # dex config, URDF, joints handbridge freezes, guard every pair (as shipped)
     "allegro": ("allegro_hand_right.yml", "allegro_hand/allegro_hand_right.urdf", (), False),
-    "shadow": (
-        "shadow_hand_right.yml",
-        "shadow_hand/shadow_hand_right.urdf",
-        ("WRJ1", "WRJ2"),
-        False,
-    ),
+    # No joint frozen on Shadow: dex-retargeting moves its wrist (WRJ1, WRJ2) to fit the
+    # palm-relative vectors, which are compared in the root frame; so does handbridge
+    # here (its shipped config freezes the wrist: there targets are palm-relative).
+    "shadow": ("shadow_hand_right.yml", "shadow_hand/shadow_hand_right.urdf", (), False),
     "leap": ("leap_hand_right.yml", "leap_hand/leap_hand_right.urdf", (), True),
 }
 
@@ -61,10 +61,13 @@ class Pair(NamedTuple):
     excluded: int  # body pairs in contact at the zero pose, excluded for both
 
 
-def setup(robot: str, iterations: int = 2, **ik: Any) -> Pair:
+def setup(
+    robot: str, iterations: int | None = None, freeze: tuple[str, ...] | None = None, **ik: Any
+) -> Pair:
     """Both retargeters of ``robot`` (a key of `ROBOTS`) on the same URDF, same scaling.
 
-    ``ik`` overrides handbridge IK settings (for experiments; the benchmark ships none).
+    ``freeze`` replaces the joints `ROBOTS` freezes, ``ik`` overrides handbridge IK
+    settings (for experiments; the benchmark uses neither).
     """
     import dex_retargeting
     import mujoco
@@ -76,7 +79,8 @@ def setup(robot: str, iterations: int = 2, **ik: Any) -> Pair:
 
     RetargetingConfig.set_default_urdf_dir(str(URDF_DIR))
     cfg_dir = Path(dex_retargeting.__file__).parent / "configs" / "teleop"
-    yml, urdf_rel, freeze, all_pairs = ROBOTS[robot]
+    yml, urdf_rel, frozen, all_pairs = ROBOTS[robot]
+    freeze = frozen if freeze is None else freeze
     urdf = URDF_DIR / urdf_rel
     dex_cfg = RetargetingConfig.load_from_file(cfg_dir / yml, override={"low_pass_alpha": -1})
     dex = dex_cfg.build()
@@ -128,7 +132,11 @@ def setup(robot: str, iterations: int = 2, **ik: Any) -> Pair:
                 "min_distance": shipped.collision.min_distance,
                 "detection_distance": shipped.collision.detection_distance,
             },
-            "ik": {**dataclasses.asdict(shipped.ik), "max_iterations": iterations, **ik},
+            "ik": {
+                **dataclasses.asdict(shipped.ik),
+                "max_iterations": iterations or shipped.ik.max_iterations,
+                **ik,
+            },
         }
     )
     mine = build_retargeter(config, "fingertip", robot=hand)  # IK settings as shipped
@@ -170,7 +178,7 @@ def main() -> int:
 
     keypoints = np.load(DATA, allow_pickle=False)
     rows = []
-    iterations = int(sys.argv[1]) if len(sys.argv) > 1 else 2
+    iterations = int(sys.argv[1]) if len(sys.argv) > 1 else None
     methods = ("dex-retargeting vector", "handbridge fingertip")
     for robot in ROBOTS:
         pair = setup(robot, iterations)
@@ -209,6 +217,8 @@ def main() -> int:
             for m, a in acc.items()
         }
         base_t = np.median(results["dex-retargeting vector"][0])
+        # Frames where neither output penetrates: there both solve the same problem.
+        clean = np.all([r[2] <= 1e-3 for r in results.values()], axis=0)
         for method, (t, e, p, viol) in results.items():
             rows.append(
                 (
@@ -222,25 +232,32 @@ def main() -> int:
                     int((p > 1e-3).sum()),
                     viol,
                     pair.excluded,
+                    np.median(e[clean]),
+                    int(clean.sum()),
                 )
             )
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(
-        f"621 real frames, one core, no filters, handbridge {iterations} IK iterations/frame; "
+        f"621 real frames, one core, no filters, handbridge "
+        f"{iterations or 'shipped'} IK iterations/frame; "
         "error = dex's objective on the tips [mm]"
     )
     head = (
         f"{'robot':8s} {'method':24s} {'t med ms':>9s} {'t p95':>7s} {'speedup':>8s} "
-        f"{'err med':>8s} {'err p95':>8s} {'pen>1mm':>8s} {'lim viol':>8s} {'excl':>5s}"
+        f"{'err med':>8s} {'err p95':>8s} {'pen>1mm':>8s} {'lim viol':>8s} {'excl':>5s} "
+        f"{'err med, no pen':>15s}"
     )
     print(head)
     print("-" * len(head))
     for r in rows:
         print(
             f"{r[0]:8s} {r[1]:24s} {r[2]:9.3f} {r[3]:7.2f} {r[4]:7.1f}x {r[5]:8.2f} "
-            f"{r[6]:8.2f} {r[7]:8d} {r[8]:8d} {r[9]:5d}"
+            f"{r[6]:8.2f} {r[7]:8d} {r[8]:8d} {r[9]:5d} {r[10]:8.2f} ({r[11]:3d} f)"
         )
-    print(f"peak RSS: {rss:.0f} MiB   (speedup: dex median time / this median time)")
+    print(
+        f"peak RSS: {rss:.0f} MiB   (speedup: dex median time / this median time; "
+        "'err med, no pen': over the frames where neither output penetrates > 1 mm)"
+    )
     return 0
 
 

@@ -322,6 +322,14 @@ class FingertipRetargeter(Retargeter):
         limited = m.jnt_limited.astype(bool)
         mid[m.jnt_qposadr[limited]] = 0.5 * (lo + hi)[limited]
         self._mid_ik = mid
+        # Restart seeds: the neutral pose, mid-range, and a quarter of the range from each
+        # end (curled and open fingers, thumbs turned in and out).
+        quarter = [self._q0_ik.copy(), self._q0_ik.copy()]
+        for frac, qs in zip((0.25, 0.75), quarter, strict=True):
+            qs[m.jnt_qposadr[limited]] = (lo + frac * (hi - lo))[limited]
+        self._seeds = [self._q0_ik, mid, *quarter]
+        # Fingers share no joint (a fixed palm): restarts may be kept finger by finger.
+        self._independent = bool(np.all(self._tip_chains.sum(axis=0) <= 1))
         self._targets_world = np.zeros((len(self._ik_sites), 3))
         limited = m.jnt_limited.astype(bool)
         self._dof_lower = np.full(m.nv, -1e30)
@@ -502,28 +510,35 @@ class FingertipRetargeter(Retargeter):
         return q, flags
 
     def _restart(self, stalled: np.ndarray, err: np.ndarray) -> tuple[str, ...]:
-        """Re-solve the stalled fingers from the neutral pose, then from mid-range (their
-        joints only; the other fingers keep their solution); keep the best result, the
-        warm start unless a restart lowers the summed tip error. Fingers that no restart
-        improved remember their target (`RESTART_MOVE`)."""
-        conf = self.configuration
-        warm_q = conf.q
-        best_q, best_err = warm_q, err
+        """Re-solve the stalled fingers from each of `_seeds` (their joints only; the other
+        fingers keep their solution) and keep, finger by finger when no joint is shared
+        between fingers (else for all at once, by the summed error), the result with the
+        lowest tip error: the warm start unless a restart lowers it. Fingers that no
+        restart improved remember their target (`RESTART_MOVE`)."""
+        warm_q = self.configuration.q
+        best_q, best_err = warm_q.copy(), err.copy()
         mask = self._tip_chains[stalled].any(axis=0)
-        for seed in (self._q0_ik, self._mid_ik):
+        for seed in self._seeds:
             self._set_q(np.where(mask, seed, warm_q))
             try:
                 err2, _ = self._iterate(self.config.ik.restart_iterations, teleop=False)
             except mink.NoSolutionFound:
                 continue
-            if float(err2.sum()) < float(best_err.sum()) - PROGRESS_TOLERANCE:
-                best_q, best_err = conf.q, err2
+            q2 = self.configuration.data.qpos
+            if self._independent:
+                better = stalled & (err2 < best_err - PROGRESS_TOLERANCE)
+                for i in np.flatnonzero(better):
+                    chain = self._tip_chains[i]
+                    best_q[chain] = q2[chain]
+                    best_err[i] = err2[i]
+            elif float(err2.sum()) < float(best_err.sum()) - PROGRESS_TOLERANCE:
+                best_q, best_err = q2.copy(), err2
         self._cooldown = RESTART_COOLDOWN
         self._set_q(best_q)
         improved = best_err < err - PROGRESS_TOLERANCE
         self._failed[stalled & ~improved] = self._targets_world[stalled & ~improved]
         self._failed[improved] = np.nan
-        return ("restarted",) if best_q is not warm_q else ("stalled",)
+        return ("restarted",) if improved.any() else ("stalled",)
 
     def _after_safety(self, q: np.ndarray) -> None:
         qi = self._q0_ik.copy()

@@ -55,7 +55,7 @@ collision:  # body groups kept apart by the IK (fingertips vs phalanges)
     - [[mf_bs], [mf_md, mf_ds]]
     - [[rf_bs], [rf_md, rf_ds]]
 ik:
-  max_iterations: 4
+  max_iterations: 3
   posture_cost: 0.001
   velocity_limit: 12.0
   rate: 30.0

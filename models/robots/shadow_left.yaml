@@ -26,6 +26,8 @@ scaling:  # p_palm = rotation @ (scale * p_hand) + translation
     middle: 0.905
     ring: 1.04
     little: 1.293
+    thumb: 0.85  # fitted, not a length ratio (the robot thumb is longer): full-length
+    # targets overshoot its reach (median 12 -> 2 mm on ../shared/data)
 freeze:  # joints the retargeters hold (the wrist: targets are palm-relative)
   lh_WRJ1: 0.0
   lh_WRJ2: 0.0
