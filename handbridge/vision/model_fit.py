@@ -26,9 +26,10 @@ numba (`handbridge.jit.njit`): one kernel returns the residuals and their Jacobi
 (analytic in the image terms, forward differences of the cheap model geometry), so a
 warm-started fit of ``max_nfev`` iterations costs well under a millisecond. A warm fit
 still above ``search_rms_px`` tries a grid of angles finger by finger (fixes e.g. a thumb
-caught on the wrong side); above ``restart_rms_px`` a cold fit from four generic
-postures, each also with the palm turned half about its long axis, follows (bounded:
-``8 * first_nfev + 2 * first_nfev`` iterations, a few milliseconds). Fits above
+caught on the wrong side); above ``restart_rms_px`` a cold fit follows: four generic
+postures at each given wrist pose (by default the start and its half turn about the
+hand's long axis; the tracker adds 24 orientations of the blob frame), prescreened by
+their starting cost, ``cold_keep`` refined (bounded: a few tens of milliseconds). Fits above
 ``max_rms_px`` are rejected (nothing output). The capsule geometry follows the hand model
 (the same keypoints, ``finger_radii``, ``palm_half_thickness``); segment radii use the
 renderer's documented ratios as plain numbers (the vision stage never imports the
