@@ -24,8 +24,9 @@ facet nearest the origin with the wrench farthest along that facet's normal, unt
 facet supports the whole set. Q lies inside the hull, so its nearest facet bounds epsilon
 from below; the support along the facet's normal bounds it from above; when the two meet
 (within 1e-11 of the wrench scale) the facet is the hull's nearest and its offset is the
-exact epsilon, usually after tens of added wrenches and a few hundred facets. It is the
-default when the volume is not asked for; numerical trouble falls back to the hull.
+exact epsilon, after tens of added wrenches and a few hundred (5 contacts) to a few
+thousand (20 contacts all round a sphere) facets. It is the default when the volume is not
+asked for; numerical trouble falls back to the hull.
 
 Units: points [m], normals unit, mu [-], torsion [m], length [m]; epsilon is in units of
 the (unit) normal force, volume in those units to the sixth power.
