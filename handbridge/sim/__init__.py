@@ -8,9 +8,13 @@ with the robot-object contacts and GraspIt's epsilon and volume qualities
 
 from handbridge.sim.quality import (
     NO_CLOSURE,
+    EpsilonSearch,
     GraspQuality,
+    MergedContacts,
     contact_wrenches,
+    epsilon_search,
     grasp_quality,
+    merge_contacts,
     wrench_space_quality,
 )
 from handbridge.sim.scenes import SCENES, SceneInfo, load_scene, scenes_dir
@@ -29,14 +33,18 @@ __all__ = [
     "NO_CLOSURE",
     "ROBOT_PREFIX",
     "SCENES",
+    "EpsilonSearch",
     "GraspQuality",
     "HandSimulation",
+    "MergedContacts",
     "SceneInfo",
     "SimConfig",
     "SimState",
     "contact_wrenches",
+    "epsilon_search",
     "grasp_quality",
     "load_scene",
+    "merge_contacts",
     "mount_from_pose",
     "scenes_dir",
     "undriven_joints",
