@@ -262,6 +262,7 @@ class HandTracker:
         self._fit_time = -np.inf
         self._fit_older: HandPose | None = None  # the fit before (velocity)
         self._fit_older_time = -np.inf
+        self._fit_palette: list[np.ndarray | None] = [None, None]  # background colours
         self._fit_wait = 0
         self._fit_fails = 0
 
@@ -514,38 +515,43 @@ class HandTracker:
         )
 
     # ---------------------------------------------------------------------- model fit
-    def _occluder(self, image: np.ndarray, view: _View) -> np.ndarray | None:
-        """(h, w) bool: pixels of the view's region that may hide the hand, or None.
+    def _occluder(self, k: int, image: np.ndarray, view: _View) -> np.ndarray | None:
+        """(h, w) bool: pixels of view ``k``'s region that may hide the hand, or None.
 
         Non-skin pixels whose colour is not among the background colours (those of the
-        image border, 16 levels per channel, widened by one level) form the occluder,
-        opened so that the hand's own anti-aliased rim does not count; computed at half
-        resolution.
+        image border, 16 levels per channel, widened by one level; refreshed every
+        ``adapt_every * 4`` frames) form the occluder, opened so that the hand's own
+        anti-aliased rim does not count; computed at half resolution.
         """
         if view.roi is None or view.mask is None:
             return None
-        border = np.concatenate(
-            [image[:3, ::4].reshape(-1, 3), image[-3:, ::4].reshape(-1, 3),
-             image[::4, :3].reshape(-1, 3), image[::4, -3:].reshape(-1, 3)]
-        )  # fmt: skip
-        q = border >> 4
-        occ = np.zeros((18, 18, 18), bool)
-        occ[q[:, 0] + 1, q[:, 1] + 1, q[:, 2] + 1] = True
-        grown = occ.copy()
-        for ax in range(3):
-            grown |= np.roll(occ, 1, axis=ax) | np.roll(occ, -1, axis=ax)
-        bg = grown[1:17, 1:17, 1:17]
-        small = view.roi[::2, ::2] >> 4
-        hand = view.mask[::2, ::2]
-        fg = ~bg[small[..., 0], small[..., 1], small[..., 2]] & ~hand
+        bg = self._fit_palette[k]
+        if bg is None or self._frames % (4 * self.config.adapt_every) == 0:
+            border = np.concatenate(
+                [image[:3, ::4].reshape(-1, 3), image[-3:, ::4].reshape(-1, 3),
+                 image[::4, :3].reshape(-1, 3), image[::4, -3:].reshape(-1, 3)]
+            )  # fmt: skip
+            q = border >> 4
+            occ = np.zeros((18, 18, 18), bool)
+            occ[q[:, 0] + 1, q[:, 1] + 1, q[:, 2] + 1] = True
+            grown = occ.copy()
+            for ax in range(3):
+                grown |= np.roll(occ, 1, axis=ax) | np.roll(occ, -1, axis=ax)
+            bg = np.ascontiguousarray(grown[1:17, 1:17, 1:17]).reshape(-1)
+            self._fit_palette[k] = bg
+        small = (view.roi[::2, ::2] >> 4).astype(np.intp)
+        code = (small[..., 0] << 8) | (small[..., 1] << 4) | small[..., 2]
+        fg = ~bg[code] & ~view.mask[::2, ::2]
         if not fg.any():
             return None
         fg8 = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, self._kernel(1))
         if not fg8.any():
             return None
         h, w = view.mask.shape
-        full = np.repeat(np.repeat(fg8, 2, axis=0), 2, axis=1)[:h, :w] > 0
-        return full & ~view.mask
+        full = cv2.resize(
+            fg8, (2 * fg8.shape[1], 2 * fg8.shape[0]), interpolation=cv2.INTER_NEAREST
+        )
+        return (full[:h, :w] > 0) & ~view.mask
 
     def _fit_prediction(self, t: float) -> tuple[HandPose, HandPose] | None:
         """Warm start (constant-velocity prediction) and prior centre (the last fit)."""
@@ -611,6 +617,7 @@ class HandTracker:
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[[4, 8, 12, 16, 20]] - d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
+        off = np.array([(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)])  # (9, 2)
         for k, (uv, v, occ) in enumerate(
             zip(self.rig.project(centres), views, occluders, strict=True)
         ):
@@ -619,13 +626,10 @@ class HandTracker:
             m = v.mask
             h, w = m.shape
             p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(int)
-            hit = np.zeros(5, bool)
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    x, y = p[:, 0] + dx, p[:, 1] + dy
-                    inb = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-                    hit[inb] |= m[y[inb], x[inb]]
-            ok &= hit
+            q = p[:, None, :] + off[None]  # (5, 9, 2)
+            inb = (q[..., 0] >= 0) & (q[..., 0] < w) & (q[..., 1] >= 0) & (q[..., 1] < h)
+            qc = np.where(inb[..., None], q, 0)
+            ok &= (m[qc[..., 1], qc[..., 0]] & inb).any(axis=1)
             if occ is not None:
                 f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
                 z = np.maximum(centres[:, 2], 0.05)
@@ -681,7 +685,7 @@ class HandTracker:
             self._fit_wait -= 1
             return tips, seen, conf, palm_pose, palm_conf
         n = self.config.fit.contour_samples
-        occ = (self._occluder(images[0], vl), self._occluder(images[1], vr))
+        occ = (self._occluder(0, images[0], vl), self._occluder(1, images[1], vr))
         views = (
             prepare_silhouette(vl.mask, vl.origin, vl.contour, n, occ[0]),
             prepare_silhouette(vr.mask, vr.origin, vr.contour, n, occ[1]),
