@@ -213,11 +213,53 @@ def boxes_within(
 
 
 @njit
+def _boxes_apart(
+    ca: np.ndarray,
+    ra: np.ndarray,
+    ha: np.ndarray,
+    cb: np.ndarray,
+    rb: np.ndarray,
+    hb: np.ndarray,
+    margin: float,
+) -> bool:
+    """Whether two oriented boxes (centres ``c`` (3,) [m], axes the columns of ``r``
+    (3, 3), half-sizes ``h`` (3,) [m]) are farther apart than ``margin`` [m], by the
+    separating-axis test over the world axes, both boxes' face normals and the cross
+    products of their edges (a gap along a unit axis is a lower bound of the distance;
+    the test is conservative: False does not mean they are close)."""
+    for k in range(18):
+        if k < 3:
+            x = 1.0 if k == 0 else 0.0
+            y = 1.0 if k == 1 else 0.0
+            z = 1.0 if k == 2 else 0.0
+        elif k < 6:
+            x, y, z = ra[0, k - 3], ra[1, k - 3], ra[2, k - 3]
+        elif k < 9:
+            x, y, z = rb[0, k - 6], rb[1, k - 6], rb[2, k - 6]
+        else:
+            u, v = (k - 9) // 3, (k - 9) % 3
+            x = ra[1, u] * rb[2, v] - ra[2, u] * rb[1, v]
+            y = ra[2, u] * rb[0, v] - ra[0, u] * rb[2, v]
+            z = ra[0, u] * rb[1, v] - ra[1, u] * rb[0, v]
+        norm = np.sqrt(x * x + y * y + z * z)
+        if norm < 1e-9:  # parallel edges: no axis
+            continue
+        gap = abs(x * (cb[0] - ca[0]) + y * (cb[1] - ca[1]) + z * (cb[2] - ca[2]))
+        for e in range(3):
+            gap -= ha[e] * abs(x * ra[0, e] + y * ra[1, e] + z * ra[2, e])
+            gap -= hb[e] * abs(x * rb[0, e] + y * rb[1, e] + z * rb[2, e])
+        if gap > margin * norm:
+            return True
+    return False
+
+
+@njit
 def _near_pairs(
     xpos: np.ndarray,
     xmat: np.ndarray,
-    body_center: np.ndarray,
-    body_radius: np.ndarray,
+    body_xpos: np.ndarray,
+    body_xmat: np.ndarray,
+    body_box: np.ndarray,
     aabb: np.ndarray,
     rbound: np.ndarray,
     group_bodies: np.ndarray,
@@ -233,34 +275,49 @@ def _near_pairs(
 
     The pairs come grouped by body pair: group ``k`` is pairs ``group_start[k]`` to
     ``group_start[k + 1]``, between bodies ``group_bodies[k]`` (2,). A group is skipped
-    when the bodies' spheres (world centre ``body_center`` (B, 3) [m], radius
-    ``body_radius`` (B,) [m]: every geom of the body inside) are farther apart than
-    ``margin``; a pair, when the geoms' bounding spheres (``rbound``; skipped when either
-    is 0, unbounded) are, or when their oriented
-    bounding boxes (each geom's local AABB ``aabb`` (G, 6) at pose ``xpos`` (G, 3) [m],
-    ``xmat`` (G, 9)) are separated by more than ``margin`` along a world axis or one of
-    the 15 axes of the separating-axis test. Every test is conservative: a pair left out
-    is farther apart than ``margin``."""
+    when the bodies' boxes (``body_box`` (B, 6): centre and half-sizes in the body frame,
+    holding every geom of the body; posed by ``body_xpos`` (B, 3) [m], ``body_xmat``
+    (B, 9); half-size -1 for a body with an unbounded geom: never skipped) are farther
+    apart than ``margin`` (`_boxes_apart`); a pair, when the geoms' bounding spheres
+    (``rbound``; skipped when either is 0, unbounded) are, or their oriented bounding
+    boxes (each geom's local AABB ``aabb`` (G, 6) at pose ``xpos`` (G, 3) [m], ``xmat``
+    (G, 9)) are. Every test is conservative: a pair left out is farther apart than
+    ``margin``."""
     ng = xpos.shape[0]
     center = np.empty((ng, 3))
     rot = xmat.reshape(ng, 3, 3)
-    half = aabb[:, 3:]
-    axes = np.empty((18, 3))
     for g in range(ng):
         for r in range(3):
             c = xpos[g, r]
             for k in range(3):
                 c += rot[g, r, k] * aabb[g, k]
             center[g, r] = c
+    nb = body_xpos.shape[0]
+    brot = body_xmat.reshape(nb, 3, 3)
+    bcenter = np.empty((nb, 3))
+    for bd in range(nb):
+        for r in range(3):
+            c = body_xpos[bd, r]
+            for k in range(3):
+                c += brot[bd, r, k] * body_box[bd, k]
+            bcenter[bd, r] = c
     n = 0
     for grp in range(group_bodies.shape[0]):
         ba = group_bodies[grp, 0]
         bb = group_bodies[grp, 1]
-        dx = body_center[ba, 0] - body_center[bb, 0]
-        dy = body_center[ba, 1] - body_center[bb, 1]
-        dz = body_center[ba, 2] - body_center[bb, 2]
-        reach = body_radius[ba] + body_radius[bb] + margin
-        if dx * dx + dy * dy + dz * dz > reach * reach:
+        if (
+            body_box[ba, 3] >= 0
+            and body_box[bb, 3] >= 0
+            and _boxes_apart(
+                bcenter[ba],
+                brot[ba],
+                body_box[ba, 3:],
+                bcenter[bb],
+                brot[bb],
+                body_box[bb, 3:],
+                margin,
+            )
+        ):
             continue
         for i in range(group_start[grp], group_start[grp + 1]):
             a = g1[i]
@@ -272,39 +329,9 @@ def _near_pairs(
                 reach = rbound[a] + rbound[b] + margin
                 if dx * dx + dy * dy + dz * dz > reach * reach:
                     continue
-            # Candidate axes: the world axes, both boxes' face normals, the cross products
-            # of their edges; a gap along a unit axis is a lower bound of the distance.
-            for k in range(3):
-                axes[k, 0] = 1.0 if k == 0 else 0.0
-                axes[k, 1] = 1.0 if k == 1 else 0.0
-                axes[k, 2] = 1.0 if k == 2 else 0.0
-                for r in range(3):
-                    axes[3 + k, r] = rot[a, r, k]
-                    axes[6 + k, r] = rot[b, r, k]
-            for u in range(3):
-                for v in range(3):
-                    row = 9 + 3 * u + v
-                    axes[row, 0] = rot[a, 1, u] * rot[b, 2, v] - rot[a, 2, u] * rot[b, 1, v]
-                    axes[row, 1] = rot[a, 2, u] * rot[b, 0, v] - rot[a, 0, u] * rot[b, 2, v]
-                    axes[row, 2] = rot[a, 0, u] * rot[b, 1, v] - rot[a, 1, u] * rot[b, 0, v]
-            far = False
-            for k in range(18):
-                x, y, z = axes[k, 0], axes[k, 1], axes[k, 2]
-                norm = np.sqrt(x * x + y * y + z * z)
-                if norm < 1e-9:  # parallel edges: no axis
-                    continue
-                gap = abs(
-                    x * (center[b, 0] - center[a, 0])
-                    + y * (center[b, 1] - center[a, 1])
-                    + z * (center[b, 2] - center[a, 2])
-                )
-                for e in range(3):
-                    gap -= half[a, e] * abs(x * rot[a, 0, e] + y * rot[a, 1, e] + z * rot[a, 2, e])
-                    gap -= half[b, e] * abs(x * rot[b, 0, e] + y * rot[b, 1, e] + z * rot[b, 2, e])
-                if gap > margin * norm:
-                    far = True
-                    break
-            if not far:
+            if not _boxes_apart(
+                center[a], rot[a], aabb[a, 3:], center[b], rot[b], aabb[b, 3:], margin
+            ):
                 out[n] = index[i]
                 n += 1
     return n
@@ -335,21 +362,28 @@ class PairFilter:
         starts = np.flatnonzero(new)
         self._group_bodies = np.ascontiguousarray(sb[starts]).reshape(-1, 2)
         self._group_start = np.append(starts, len(sb)).astype(np.int64)
-        # A sphere about the middle of each body's geoms that holds all their bounding
-        # spheres (body frame: centre ``_body_local``).
+        # A box about each body, in its frame, that holds every geom's oriented box.
         rb = model.geom_rbound
         nb = model.nbody
-        local = np.zeros((nb, 3))
-        count = np.zeros(nb)
-        np.add.at(local, model.geom_bodyid, model.geom_pos)
-        np.add.at(count, model.geom_bodyid, 1.0)
-        local /= np.maximum(count, 1.0)[:, None]
-        reach = np.linalg.norm(model.geom_pos - local[model.geom_bodyid], axis=1) + rb
-        reach[rb <= 0] = np.inf  # unbounded geoms (planes, height fields)
-        radius = np.zeros(nb)
-        np.maximum.at(radius, model.geom_bodyid, reach)
-        self._body_local = local
-        self._body_radius = radius
+        lo = np.full((nb, 3), np.inf)
+        hi = np.full((nb, 3), -np.inf)
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+        for g in range(model.ngeom):
+            rot = np.empty(9)
+            mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+            box = model.geom_aabb[g]
+            corners = model.geom_pos[g] + (box[:3] + signs * box[3:]) @ rot.reshape(3, 3).T
+            b = int(model.geom_bodyid[g])
+            lo[b] = np.minimum(lo[b], corners.min(axis=0))
+            hi[b] = np.maximum(hi[b], corners.max(axis=0))
+        body_box = np.zeros((nb, 6))
+        known = np.all(np.isfinite(lo), axis=1)
+        body_box[known, :3] = 0.5 * (lo + hi)[known]
+        body_box[known, 3:] = 0.5 * (hi - lo)[known]
+        unbounded = np.zeros(nb, dtype=bool)
+        unbounded[model.geom_bodyid[rb <= 0]] = True
+        body_box[unbounded | ~known, 3:] = -1.0  # never skipped by the body test
+        self._body_box = body_box
         self._aabb = np.ascontiguousarray(model.geom_aabb, dtype=float)
         self._rbound = np.ascontiguousarray(rb, dtype=float)
         self._out = np.empty(len(p), dtype=np.int64)
@@ -363,8 +397,9 @@ class PairFilter:
         n = _near_pairs(
             data.geom_xpos,
             data.geom_xmat,
-            data.xpos + np.einsum("bij,bj->bi", data.xmat.reshape(-1, 3, 3), self._body_local),
-            self._body_radius,
+            data.xpos,
+            data.xmat,
+            self._body_box,
             self._aabb,
             self._rbound,
             self._group_bodies,
