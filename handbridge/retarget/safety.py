@@ -377,9 +377,9 @@ class PairFilter:
             lo[b] = np.minimum(lo[b], corners.min(axis=0))
             hi[b] = np.maximum(hi[b], corners.max(axis=0))
         body_box = np.zeros((nb, 6))
-        known = np.all(np.isfinite(lo), axis=1)
-        body_box[known, :3] = 0.5 * (lo + hi)[known]
-        body_box[known, 3:] = 0.5 * (hi - lo)[known]
+        known = np.all(np.isfinite(lo) & np.isfinite(hi), axis=1)  # bodies with geoms
+        body_box[known, :3] = 0.5 * (lo[known] + hi[known])
+        body_box[known, 3:] = 0.5 * (hi[known] - lo[known])
         unbounded = np.zeros(nb, dtype=bool)
         unbounded[model.geom_bodyid[rb <= 0]] = True
         body_box[unbounded | ~known, 3:] = -1.0  # never skipped by the body test
