@@ -44,7 +44,7 @@ joint_map:  # q[robot] = scale * angle[human] + offset, clamped (signs from the 
   - {human: ring_dip, robot: rf_dip, scale: 1.0, offset: 0.0}
 collision:  # body groups kept apart by the IK (fingertips vs phalanges)
   min_distance: 0.002
-  detection_distance: 0.006
+  detection_distance: 0.004  # LEAP boxes sit close: 6 mm keeps ~20 pairs active per step
   all_pairs: true  # LEAP phalanges also touch the palm and neighbouring knuckles
   pairs:
     - [[if_px, if_md, if_ds], [mf_px, mf_md, mf_ds, rf_px, rf_md, rf_ds, th_px, th_ds]]
