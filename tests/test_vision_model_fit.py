@@ -256,3 +256,13 @@ def test_warm_fit_is_cheap_and_a_cold_fit_is_bounded() -> None:
         8 * 4 + 4 * (cfg.cold_keep * cfg.first_nfev + 2 * cfg.first_nfev + 2 * cfg.max_nfev) + 200
     )
     assert cold.nfev <= bound
+
+
+def test_compiled_projection_matches_the_rig() -> None:
+    rig = default_rig()
+    fitter = SilhouetteFitter(rig, HandModel.default())
+    pts = np.random.default_rng(3).normal(size=(20, 3)) * 0.1 + (0.0, 0.0, 0.5)
+    pts[0, 2] = -0.2  # behind both cameras
+    for a, b in zip(fitter.project(pts), rig.project(pts), strict=True):
+        assert np.allclose(a, b, equal_nan=True, atol=1e-9)
+    assert np.isnan(fitter.project(pts)[0][0]).all()

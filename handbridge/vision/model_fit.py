@@ -183,7 +183,7 @@ def prepare_silhouette(
     samples: int = 64,
     occluder: ArrayLike | None = None,
     occluder_margin: int = 3,
-    occluder_pad: int = 32,
+    occluder_pad: int = 24,
 ) -> Silhouette:
     """A view's signed distance transform and contour samples.
 
@@ -197,7 +197,8 @@ def prepare_silhouette(
             them is not pushed out), and contour points within ``occluder_margin`` [px]
             of them are dropped (that edge is the occluder's, not the hand's); at least
             8 contour points are kept. An occluder reaching the region's border is
-            continued ``occluder_pad`` [px] beyond it (the signed distance grid grows).
+            continued ``occluder_pad`` [px] beyond that side (the signed distance grid
+            grows).
     """
     m = np.asarray(mask)
     c = np.asarray(contour, dtype=np.float64)
@@ -222,12 +223,15 @@ def prepare_silhouette(
             if (~hit).sum() >= 8:
                 c = c[~hit]
             m8 = m8 | occ.astype(np.uint8)
-            if occ[0].any() or occ[-1].any() or occ[:, 0].any() or occ[:, -1].any():
+            sides = [occ[0].any(), occ[-1].any(), occ[:, 0].any(), occ[:, -1].any()]
+            if any(sides):
                 # an occluder cut by the region's border may hide the hand beyond it:
-                # continue it outward (``occluder_pad`` px) so that is not "outside"
-                pad = occluder_pad
-                m8 = np.pad(m8, pad) | np.pad(occ.astype(np.uint8), pad, mode="edge")
-                o = o - pad
+                # continue it outward (``occluder_pad`` px, on those sides only) so that
+                # is not "outside"
+                t, b, le, ri = (occluder_pad if x else 0 for x in sides)
+                widths = ((t, b), (le, ri))
+                m8 = np.pad(m8, widths) | np.pad(occ.astype(np.uint8), widths, mode="edge")
+                o = o - np.array([le, t], dtype=np.float64)
     m8 = np.pad(m8, 1)  # the region's border counts as outside
     inside = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
     outside = cv2.distanceTransform(1 - m8, cv2.DIST_L2, 5)
@@ -1010,6 +1014,18 @@ class SilhouetteFitter:
             np.concatenate([np.full(6, -np.inf), self._lo]),
             np.concatenate([np.full(6, np.inf), self._hi]),
         )
+
+    def project(self, points: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """Left and right pixels (N, 2) [px] of left-frame points (N, 3) [m], as
+        ``rig.project`` (compiled; NaN behind a camera)."""
+        p = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+        _, _, _, _, _, _, _, _, _, cams, dists, rr, tr = self._geo
+        out = []
+        for v, (rot, t) in enumerate(((np.eye(3), np.zeros(3)), (rr, tr))):
+            uv = np.empty((len(p), 2))
+            _project_points(p, cams[v], dists[v], rot, t, uv, np.empty(len(p)), np.empty((0, 2, 3)))
+            out.append(uv)
+        return out[0], out[1]
 
     # ------------------------------------------------------------------ parameters
     def angles_from_free(self, qf: np.ndarray) -> np.ndarray:

@@ -603,6 +603,13 @@ class HandTracker:
                     out.append(w)
         return np.array(out) if out else None
 
+    def _fitter_project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Left and right pixels (N, 2) of left-frame points (N, 3) [m] (the rig's
+        model, through the fit's compiled projection: no per-call validation)."""
+        if self._fitter is None:
+            return self.rig.project(pts)
+        return self._fitter.project(pts)
+
     def _supported(
         self,
         fit_kp: np.ndarray,
@@ -619,7 +626,7 @@ class HandTracker:
         ok = np.ones(5, bool)
         off = np.array([(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)])  # (9, 2)
         for k, (uv, v, occ) in enumerate(
-            zip(self.rig.project(centres), views, occluders, strict=True)
+            zip(self._fitter_project(centres), views, occluders, strict=True)
         ):
             if v.mask is None:
                 return np.zeros(5, bool)
