@@ -213,47 +213,6 @@ def boxes_within(
 
 
 @njit
-def _boxes_apart(
-    ca: np.ndarray,
-    ra: np.ndarray,
-    ha: np.ndarray,
-    cb: np.ndarray,
-    rb: np.ndarray,
-    hb: np.ndarray,
-    margin: float,
-) -> bool:
-    """Whether two oriented boxes (centres ``c`` (3,) [m], axes the columns of ``r``
-    (3, 3), half-sizes ``h`` (3,) [m]) are farther apart than ``margin`` [m], by the
-    separating-axis test over the world axes, both boxes' face normals and the cross
-    products of their edges (a gap along a unit axis is a lower bound of the distance;
-    the test is conservative: False does not mean they are close)."""
-    for k in range(18):
-        if k < 3:
-            x = 1.0 if k == 0 else 0.0
-            y = 1.0 if k == 1 else 0.0
-            z = 1.0 if k == 2 else 0.0
-        elif k < 6:
-            x, y, z = ra[0, k - 3], ra[1, k - 3], ra[2, k - 3]
-        elif k < 9:
-            x, y, z = rb[0, k - 6], rb[1, k - 6], rb[2, k - 6]
-        else:
-            u, v = (k - 9) // 3, (k - 9) % 3
-            x = ra[1, u] * rb[2, v] - ra[2, u] * rb[1, v]
-            y = ra[2, u] * rb[0, v] - ra[0, u] * rb[2, v]
-            z = ra[0, u] * rb[1, v] - ra[1, u] * rb[0, v]
-        norm = np.sqrt(x * x + y * y + z * z)
-        if norm < 1e-9:  # parallel edges: no axis
-            continue
-        gap = abs(x * (cb[0] - ca[0]) + y * (cb[1] - ca[1]) + z * (cb[2] - ca[2]))
-        for e in range(3):
-            gap -= ha[e] * abs(x * ra[0, e] + y * ra[1, e] + z * ra[2, e])
-            gap -= hb[e] * abs(x * rb[0, e] + y * rb[1, e] + z * rb[2, e])
-        if gap > margin * norm:
-            return True
-    return False
-
-
-@njit
 def _near_pairs(
     xpos: np.ndarray,
     xmat: np.ndarray,
@@ -278,7 +237,7 @@ def _near_pairs(
     when the bodies' boxes (``body_box`` (B, 6): centre and half-sizes in the body frame,
     holding every geom of the body; posed by ``body_xpos`` (B, 3) [m], ``body_xmat``
     (B, 9); half-size -1 for a body with an unbounded geom: never skipped) are farther
-    apart than ``margin`` (`_boxes_apart`); a pair, when the geoms' bounding spheres
+    apart than ``margin``; a pair, when the geoms' bounding spheres
     (``rbound``; skipped when either is 0, unbounded) are, or their oriented bounding
     boxes (each geom's local AABB ``aabb`` (G, 6) at pose ``xpos`` (G, 3) [m], ``xmat``
     (G, 9)) are. Every test is conservative: a pair left out is farther apart than
@@ -292,8 +251,10 @@ def _near_pairs(
             for k in range(3):
                 c += rot[g, r, k] * aabb[g, k]
             center[g, r] = c
+    half = aabb[:, 3:]
     nb = body_xpos.shape[0]
     brot = body_xmat.reshape(nb, 3, 3)
+    bhalf = body_box[:, 3:]
     bcenter = np.empty((nb, 3))
     for bd in range(nb):
         for r in range(3):
@@ -301,37 +262,74 @@ def _near_pairs(
             for k in range(3):
                 c += brot[bd, r, k] * body_box[bd, k]
             bcenter[bd, r] = c
+    # Boxes of the geoms (rows < ng) and of the bodies (rows ng + body), one table, so
+    # that one inline separating-axis test serves both (a call per test costs more).
+    box_c = np.empty((ng + nb, 3))
+    box_r = np.empty((ng + nb, 3, 3))
+    box_h = np.empty((ng + nb, 3))
+    box_c[:ng] = center
+    box_r[:ng] = rot
+    box_h[:ng] = half
+    box_c[ng:] = bcenter
+    box_r[ng:] = brot
+    box_h[ng:] = bhalf
     n = 0
     for grp in range(group_bodies.shape[0]):
         ba = group_bodies[grp, 0]
         bb = group_bodies[grp, 1]
-        if (
-            body_box[ba, 3] >= 0
-            and body_box[bb, 3] >= 0
-            and _boxes_apart(
-                bcenter[ba],
-                brot[ba],
-                body_box[ba, 3:],
-                bcenter[bb],
-                brot[bb],
-                body_box[bb, 3:],
-                margin,
-            )
-        ):
-            continue
-        for i in range(group_start[grp], group_start[grp + 1]):
-            a = g1[i]
-            b = g2[i]
-            if rbound[a] > 0.0 and rbound[b] > 0.0:
-                dx = xpos[a, 0] - xpos[b, 0]
-                dy = xpos[a, 1] - xpos[b, 1]
-                dz = xpos[a, 2] - xpos[b, 2]
-                reach = rbound[a] + rbound[b] + margin
-                if dx * dx + dy * dy + dz * dz > reach * reach:
+        bounded = body_box[ba, 3] >= 0 and body_box[bb, 3] >= 0
+        # Test -1 is the body pair (skipped when a body is unbounded); then each pair.
+        for i in range(group_start[grp] - 1, group_start[grp + 1]):
+            if i < group_start[grp]:
+                if not bounded:
                     continue
-            if not _boxes_apart(
-                center[a], rot[a], aabb[a, 3:], center[b], rot[b], aabb[b, 3:], margin
-            ):
+                p, q = ng + ba, ng + bb
+            else:
+                p, q = g1[i], g2[i]
+                if rbound[p] > 0.0 and rbound[q] > 0.0:
+                    dx = xpos[p, 0] - xpos[q, 0]
+                    dy = xpos[p, 1] - xpos[q, 1]
+                    dz = xpos[p, 2] - xpos[q, 2]
+                    reach = rbound[p] + rbound[q] + margin
+                    if dx * dx + dy * dy + dz * dz > reach * reach:
+                        continue
+            apart = False
+            for k in range(18):
+                if k < 3:
+                    x = 1.0 if k == 0 else 0.0
+                    y = 1.0 if k == 1 else 0.0
+                    z = 1.0 if k == 2 else 0.0
+                elif k < 6:
+                    x, y, z = box_r[p, 0, k - 3], box_r[p, 1, k - 3], box_r[p, 2, k - 3]
+                elif k < 9:
+                    x, y, z = box_r[q, 0, k - 6], box_r[q, 1, k - 6], box_r[q, 2, k - 6]
+                else:
+                    u, v = (k - 9) // 3, (k - 9) % 3
+                    x = box_r[p, 1, u] * box_r[q, 2, v] - box_r[p, 2, u] * box_r[q, 1, v]
+                    y = box_r[p, 2, u] * box_r[q, 0, v] - box_r[p, 0, u] * box_r[q, 2, v]
+                    z = box_r[p, 0, u] * box_r[q, 1, v] - box_r[p, 1, u] * box_r[q, 0, v]
+                norm = np.sqrt(x * x + y * y + z * z)
+                if norm < 1e-9:  # parallel edges: no axis
+                    continue
+                gap = abs(
+                    x * (box_c[q, 0] - box_c[p, 0])
+                    + y * (box_c[q, 1] - box_c[p, 1])
+                    + z * (box_c[q, 2] - box_c[p, 2])
+                )
+                for e in range(3):
+                    gap -= box_h[p, e] * abs(
+                        x * box_r[p, 0, e] + y * box_r[p, 1, e] + z * box_r[p, 2, e]
+                    )
+                    gap -= box_h[q, e] * abs(
+                        x * box_r[q, 0, e] + y * box_r[q, 1, e] + z * box_r[q, 2, e]
+                    )
+                if gap > margin * norm:
+                    apart = True
+                    break
+            if i < group_start[grp]:
+                if apart:
+                    break  # the bodies are apart: so are all their pairs
+            elif not apart:
                 out[n] = index[i]
                 n += 1
     return n
