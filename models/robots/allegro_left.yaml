@@ -51,8 +51,7 @@ collision:  # body groups kept apart by the IK (fingertips vs phalanges)
     - [[rf_proximal, rf_medial, rf_distal, rf_tip], [th_proximal, th_medial, th_distal, th_tip]]
     - [[th_tip, th_distal, th_medial, ff_tip, mf_tip, rf_tip], [palm]]
 ik:
-  max_iterations: 20  # at most; a frame stops once no tip improves by 0.1 mm
-  max_step: 0.02  # small steps: 20 of them stay in the better basin (vs 4 x 0.12 rad)
+  max_iterations: 4  # 20 x 0.02 rad steps match dex-retargeting's error exactly, but cost > 1 ms
   posture_cost: 0.001
   velocity_limit: 12.0
   rate: 30.0
