@@ -92,3 +92,21 @@ def test_observation_round_trip_and_no_hand() -> None:
 def test_public_api_names_exist() -> None:
     for name in vision.__all__:
         assert hasattr(vision, name), name
+
+
+def test_box_moments_equal_opencv_moments(rng: np.random.Generator) -> None:
+    from handbridge.vision.blobs import _box_moments
+
+    mask = np.zeros((120, 160), np.uint8)
+    for _ in range(6):
+        c = (int(rng.integers(10, 150)), int(rng.integers(10, 110)))
+        ax = (int(rng.integers(3, 25)), int(rng.integers(3, 25)))
+        cv2.ellipse(mask, c, ax, float(rng.uniform(0, 180)), 0, 360, 1, -1)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    which = np.arange(1, n)
+    got = _box_moments(labels, np.ascontiguousarray(stats[which, :4], dtype=np.int64), which)
+    for q, lab in enumerate(which):
+        x, y, w, h = stats[lab, :4]
+        mo = cv2.moments((labels[y : y + h, x : x + w] == lab).astype(np.uint8), True)
+        ref = [mo[k] for k in ("m00", "m10", "m01", "mu20", "mu02", "mu11")]
+        np.testing.assert_allclose(got[q], ref, rtol=1e-12, atol=1e-9)

@@ -149,3 +149,25 @@ def test_smoothing_survives_save_and_load(tmp_path: Path, rng: np.random.Generat
     back = SkinModel.load(tmp_path / "sharp.npz")
     assert back.smooth == 0.0
     np.testing.assert_array_equal(back.lut, sharp.lut)
+
+
+def test_masked_histograms_equal_calchist_on_ycrcb(rng: np.random.Generator) -> None:
+    from handbridge.vision.skin import _masked_hists_kernel
+
+    img = rng.integers(0, 256, (90, 70, 3), dtype=np.uint8)
+    view = img[5:80, 3:61]  # a non-contiguous region, as the tracker passes
+    inner = rng.random(view.shape[:2]) < 0.4
+    outer = rng.random(view.shape[:2]) < 0.3
+    hs, hn = _masked_hists_kernel(view, inner, outer, 64, 32)
+    ycc = cv2.cvtColor(np.ascontiguousarray(view), cv2.COLOR_BGR2YCrCb)
+    for got, m in ((hs, inner), (hn, outer)):
+        ref = cv2.calcHist([ycc], [1, 2], m.astype(np.uint8), [64, 32], [0, 256, 0, 256])
+        np.testing.assert_array_equal(got, ref)
+
+
+def test_adaptation_rejects_masks_of_another_size() -> None:
+    skin = AdaptiveSkin(SkinModel.default())
+    img = np.zeros((20, 30, 3), np.uint8)
+    ok = np.ones((20, 30), bool)
+    with pytest.raises(VisionError, match="differ from the image"):
+        skin.update(img, np.ones((21, 30), bool), ok)

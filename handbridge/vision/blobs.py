@@ -95,6 +95,48 @@ def _seeded_labels(prob: np.ndarray, labels: np.ndarray, n: int, high: int) -> n
     return seeded
 
 
+@njit
+def _box_moments(labels: np.ndarray, boxes: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """(K, 6) m00, m10, m01, mu20, mu02, mu11 of label ``which[k]`` inside its bounding
+    box ``boxes[k]`` (x, y, w, h) [px], coordinates relative to the box corner (as
+    ``cv2.moments`` of the box's binary sub-image)."""
+    out = np.zeros((len(which), 6))
+    for q in range(len(which)):
+        x0, y0, bw, bh = boxes[q, 0], boxes[q, 1], boxes[q, 2], boxes[q, 3]
+        lab = which[q]
+        m00 = 0.0
+        m10 = 0.0
+        m01 = 0.0
+        m20 = 0.0
+        m02 = 0.0
+        m11 = 0.0
+        for i in range(bh):
+            row = 0.0
+            rx = 0.0
+            rxx = 0.0
+            for j in range(bw):
+                if labels[y0 + i, x0 + j] == lab:
+                    row += 1.0
+                    rx += j
+                    rxx += j * j
+            m00 += row
+            m10 += rx
+            m01 += i * row
+            m20 += rxx
+            m02 += i * i * row
+            m11 += i * rx
+        if m00 > 0:
+            cx = m10 / m00
+            cy = m01 / m00
+            out[q, 0] = m00
+            out[q, 1] = m10
+            out[q, 2] = m01
+            out[q, 3] = m20 - cx * m10
+            out[q, 4] = m02 - cy * m01
+            out[q, 5] = m11 - cx * m01
+    return out
+
+
 def blobs_from_components(
     labels: np.ndarray,
     stats: np.ndarray,
@@ -113,13 +155,10 @@ def blobs_from_components(
     order = np.flatnonzero(ok)[np.argsort(-areas[ok])][:max_blobs]
     out: list[Blob] = []
     off = 0.5 * (scale - 1.0)  # pixel k of a downsampled image is at scale*k + off
-    for lab in order.tolist():
+    mom = _box_moments(labels, np.ascontiguousarray(stats[order, :4], dtype=np.int64), order)
+    for q, lab in enumerate(order.tolist()):
         x, y, w, h = (int(v) for v in stats[lab, :4])
-        sub = (labels[y : y + h, x : x + w] == lab).astype(np.uint8)
-        mo = cv2.moments(sub, binaryImage=True)
-        (cu, cv), a, b, ang = ellipse_from_moments(
-            mo["m00"], mo["m10"], mo["m01"], mo["mu20"], mo["mu02"], mo["mu11"]
-        )
+        (cu, cv), a, b, ang = ellipse_from_moments(*(float(v) for v in mom[q]))
         out.append(
             Blob(
                 area=float(areas[lab]),

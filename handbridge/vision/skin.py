@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, VisionError
+from handbridge.jit import njit
 
 ColourSpace = Literal["ycrcb"]
 COLOUR_SPACES: tuple[str, ...] = ("ycrcb",)
@@ -272,6 +273,38 @@ def back_project(space_img: np.ndarray, lut: np.ndarray) -> np.ndarray:
     return cv2.calcBackProject([space_img], _CHANNELS, lut, [0, 256, 0, 256], 1.0)
 
 
+@njit
+def _masked_hists_kernel(
+    image: np.ndarray, inner: np.ndarray, outer: np.ndarray, b0: int, b1: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(b0, b1) float64 chroma histograms of the pixels of a BGR uint8 image under two
+    masks (OpenCV's 14-bit fixed-point YCrCb: Y = 0.299 R + 0.587 G + 0.114 B,
+    Cr = 0.713 (R - Y) + 128, Cb = 0.564 (B - Y) + 128, each rounded; equal to ``calcHist`` on
+    ``cvtColor`` with those masks)."""
+    hs = np.zeros((b0, b1))
+    hn = np.zeros((b0, b1))
+    h, w = inner.shape
+    for i in range(h):
+        for j in range(w):
+            a = inner[i, j]
+            o = outer[i, j]
+            if not (a or o):
+                continue
+            b = int(image[i, j, 0])
+            g = int(image[i, j, 1])
+            r = int(image[i, j, 2])
+            y = (b * 1868 + g * 9617 + r * 4899 + 8192) >> 14
+            cr = min(max(((r - y) * 11682 + 2105344) >> 14, 0), 255)
+            cb = min(max(((b - y) * 9241 + 2105344) >> 14, 0), 255)
+            i0 = (cr * b0) >> 8
+            i1 = (cb * b1) >> 8
+            if a:
+                hs[i0, i1] += 1.0
+            if o:
+                hn[i0, i1] += 1.0
+    return hs, hn
+
+
 def hysteresis(prob: np.ndarray, t_max: float, t_min: float) -> np.ndarray:
     """Pixels with P >= t_max, plus those with P >= t_min connected (8-neighbour) to one.
 
@@ -334,10 +367,14 @@ class AdaptiveSkin:
             return
         if int(np.count_nonzero(skin_mask)) < cfg.min_adapt_pixels:
             return
-        space = _to_space(image, self.model.colour_space)
-        bins = self.model.bins
-        hs = _hist(space, skin_mask.astype(np.uint8), bins)
-        hn = _hist(space, nonskin_mask.astype(np.uint8), bins)
+        img = _check_bgr(image)
+        sm = np.asarray(skin_mask, dtype=bool)
+        nm = np.asarray(nonskin_mask, dtype=bool)
+        if sm.shape != img.shape[:2] or nm.shape != img.shape[:2]:
+            raise VisionError(
+                f"adaptation masks {sm.shape}, {nm.shape} differ from the image {img.shape[:2]}"
+            )
+        hs, hn = _masked_hists_kernel(img, sm, nm, *self.model.bins)
         hs /= max(hs.sum(), 1.0)
         hn /= max(hn.sum(), 1.0)
         r = cfg.adapt_rate

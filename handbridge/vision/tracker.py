@@ -488,11 +488,15 @@ class HandTracker:
             self._view_data(vr, self._tip_ids_r, out_seen),
         )
         confident = palm_conf >= 0.5 and "leaving_view" not in flags and int(out_seen.sum()) >= 3
-        if cfg.adapt and confident and self._frames % cfg.adapt_every == 0:
+        # the left view adapts on every adapt_every-th frame, the right one a frame later
+        # (with adapt_every >= 2 no frame pays for both)
+        turn = [k for k in (0, 1) if (self._frames - k) % cfg.adapt_every == 0]
+        if cfg.adapt and confident and turn:
             # learn colours only from a confidently tracked hand (a wrong region learnt
             # as skin would spread)
             t0 = time.perf_counter()
-            for k, v in ((0, vl), (1, vr)):
+            for k in turn:
+                v = vl if k == 0 else vr
                 if v.roi is not None and v.mask is not None:
                     self._adapt(k, v.roi, v.mask)
             timings["adapt"] = time.perf_counter() - t0
