@@ -339,3 +339,29 @@ def test_compiled_resampling_equals_numpy_interpolation(rng: np.random.Generator
     at = np.arange(m) * (s[-1] / m)
     want = np.column_stack([np.interp(at, s, q[:, 0]), np.interp(at, s, q[:, 1])])
     np.testing.assert_array_equal(resample_closed(p, 1.5), want)
+
+
+def test_tip_link_cost_equals_the_array_formula(rng: np.random.Generator) -> None:
+    from handbridge.vision.matching import epipolar_lines, tip_link_cost
+
+    n = 320
+    li = np.sort(rng.choice(n, 250, replace=False))
+    ri = (li + 7 + rng.integers(-2, 3, len(li))) % n
+    sl = np.sort(rng.choice(n, 5, replace=False))
+    sr = np.sort((sl[:4] + 7 + rng.integers(-20, 20, 4)) % n)
+    f = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # rectified rig
+    cl = rng.uniform(100, 300, (5, 2))
+    cr = rng.uniform(100, 300, (4, 2))
+    cr[:, 1] = cl[:4, 1] + rng.normal(0, 3, 4)
+    lines = epipolar_lines(f, cl)
+    got = tip_link_cost(li, ri, sl, sr, n, lines, cr, 12)
+    # reference: nearest matched left sample -> its right sample, cyclic distance
+    near = np.abs(li[None, :] - sl[:, None]).argmin(axis=1)
+    d = np.abs(ri[near][:, None] - sr[None, :])
+    d = np.minimum(d, n - d).astype(float)
+    ep = np.abs(lines[:, :2] @ cr.T + lines[:, 2:3])
+    want = np.where((d <= 12) & (ep <= 4.0), d + ep, 1e9)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    assert (got < 1e9).any() and (got >= 1e9).any()
+    empty = tip_link_cost(li[:0], ri[:0], sl, sr, n, lines, cr, 12)
+    assert (empty == 1e9).all()

@@ -416,13 +416,14 @@ def order_five(index: ArrayLike, n: int) -> np.ndarray | None:
         (5,) positions into ``index`` in FINGERS order (thumb, index, middle, ring,
         little), or None when not five tips.
     """
-    i = np.asarray(index, dtype=int)
+    i = [int(v) for v in np.asarray(index).reshape(-1).tolist()]
     if len(i) != 5:
         return None
-    g = arc_gaps(i, n)
-    big = int(np.argmax(g))  # gap from tip `big` to tip `big+1`
-    seq = np.roll(np.arange(5), -(big + 1))  # starts right after the big gap
+    # five numbers: plain Python is several times faster than numpy calls here
+    g = [(i[(q + 1) % 5] - i[q]) % n for q in range(5)]
+    big = g.index(max(g))  # gap from tip `big` to tip `big+1` (first maximum, as argmax)
+    seq = [(big + 1 + q) % 5 for q in range(5)]  # starts right after the big gap
     # seq[0] and seq[4] bound the big gap; gap(seq0->seq1) vs gap(seq3->seq4)
     first = g[seq[0]]
     last = g[seq[3]]
-    return seq if first > last else seq[::-1].copy()
+    return np.array(seq if first > last else seq[::-1], dtype=np.int64)

@@ -646,3 +646,76 @@ def match_contours(
     if cfg.method == "icp":
         return match_icp(left, right, fundamental, cfg)
     raise ConfigError(f"matching method {cfg.method!r} unknown; valid: 'dtw', 'icp'")
+
+
+def tip_link_cost(
+    left_index: np.ndarray,
+    right_index: np.ndarray,
+    tips_left: np.ndarray,
+    tips_right: np.ndarray,
+    n_right: int,
+    lines: np.ndarray,
+    centres_right: np.ndarray,
+    tolerance: float,
+    max_epipolar: float = 4.0,
+) -> np.ndarray:
+    """(K, L) cost of linking each left tip candidate to each right one (1e9: no link).
+
+    A left tip's contour sample is carried to the right contour through the nearest
+    matched left sample; the cost is the cyclic distance [samples] from there to the
+    right tip's sample plus the epipolar distance [px] of the right tip-circle centre
+    from the left centre's line, when the first is within ``tolerance`` and the second
+    within ``max_epipolar``.
+
+    Args:
+        left_index: (M,) matched left contour samples, sorted ascending.
+        right_index: (M,) their right samples (same order).
+        tips_left: (K,) left tip samples; tips_right: (L,) right tip samples.
+        n_right: right contour length [samples].
+        lines: (K, 3) epipolar lines of the left centres (`epipolar_lines`).
+        centres_right: (L, 2) [px] right tip-circle centres.
+        tolerance: [samples]; max_epipolar: [px].
+    """
+    return _link_cost_kernel(
+        np.ascontiguousarray(left_index, dtype=np.int64),
+        np.ascontiguousarray(right_index, dtype=np.int64),
+        np.ascontiguousarray(tips_left, dtype=np.int64),
+        np.ascontiguousarray(tips_right, dtype=np.int64),
+        int(n_right),
+        np.ascontiguousarray(lines, dtype=np.float64),
+        np.ascontiguousarray(centres_right, dtype=np.float64),
+        float(tolerance),
+        float(max_epipolar),
+    )
+
+
+@njit
+def _link_cost_kernel(
+    li: np.ndarray,
+    ri: np.ndarray,
+    sl: np.ndarray,
+    sr: np.ndarray,
+    n: int,
+    lines: np.ndarray,
+    cr: np.ndarray,
+    tol: float,
+    ep_max: float,
+) -> np.ndarray:
+    """Loop form of `tip_link_cost` (see there)."""
+    k, kr, m = len(sl), len(sr), len(li)
+    cost = np.full((k, kr), 1e9)
+    if m == 0:
+        return cost
+    for a in range(k):
+        s = sl[a]
+        pos = min(np.searchsorted(li, s), m - 1)
+        prev = max(pos - 1, 0)
+        take = pos if abs(li[pos] - s) <= abs(li[prev] - s) else prev
+        jr = ri[take]
+        for b in range(kr):
+            d = abs(jr - sr[b])
+            d = min(d, n - d)
+            ep = abs(lines[a, 0] * cr[b, 0] + lines[a, 1] * cr[b, 1] + lines[a, 2])
+            if d <= tol and ep <= ep_max:
+                cost[a, b] = d + ep
+    return cost

@@ -35,7 +35,13 @@ from handbridge.vision.fingertips import (
     detect_fingertips,
     order_five,
 )
-from handbridge.vision.matching import ContourMatch, MatchConfig, match_contours, resample_count
+from handbridge.vision.matching import (
+    ContourMatch,
+    MatchConfig,
+    match_contours,
+    resample_count,
+    tip_link_cost,
+)
 from handbridge.vision.model_fit import (
     MODEL_FIT_CONFIDENCE,
     ModelFitConfig,
@@ -777,28 +783,19 @@ class HandTracker:
         if k == 0 or len(tr.samples) == 0:
             return out, valid, np.arange(k), link_r, contour_only()
         n = len(vr.contour)
-        # via the contour correspondence: left tip sample -> matched right sample
-        if len(match.left_index):
-            pos = np.searchsorted(np.sort(match.left_index), tl.samples)
-            order = np.argsort(match.left_index)
-            li_sorted = match.left_index[order]
-            ri_sorted = match.right_index[order]
-            pos = np.clip(pos, 0, len(li_sorted) - 1)
-            prev = np.clip(pos - 1, 0, len(li_sorted) - 1)
-            take = np.where(
-                np.abs(li_sorted[pos] - tl.samples) <= np.abs(li_sorted[prev] - tl.samples),
-                pos,
-                prev,
-            )
-            jr = ri_sorted[take]
-            d = np.abs(jr[:, None] - tr.samples[None, :])
-            d = np.minimum(d, n - d).astype(float)
-        else:
-            d = np.full((k, len(tr.samples)), 1e9)
-        # and the epipolar distance of the circle centres as a second opinion
-        lines = _lines(self._F, tl.centre)
-        ep = np.abs(lines[:, :2] @ tr.centre.T + lines[:, 2:3])
-        cost = np.where((d <= self.config.tip_link_tolerance) & (ep <= 4.0), d + ep, 1e9)
+        # via the contour correspondence (left tip sample -> matched right sample) and
+        # the epipolar distance of the circle centres as a second opinion
+        order = np.argsort(match.left_index)
+        cost = tip_link_cost(
+            match.left_index[order],
+            match.right_index[order],
+            tl.samples,
+            tr.samples,
+            n,
+            _lines(self._F, tl.centre),
+            tr.centre,
+            self.config.tip_link_tolerance,
+        )
         rows, cols = linear_sum_assignment(cost)
         for r, c in zip(rows, cols, strict=True):
             if cost[r, c] < 1e9:
