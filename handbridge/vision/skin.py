@@ -339,6 +339,7 @@ class AdaptiveSkin:
         self.config = config or SkinConfig()
         self._skin_recent: np.ndarray | None = None
         self._non_recent: np.ndarray | None = None
+        self._offline: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self.lut = model.lut
 
     def reset(self) -> None:
@@ -385,10 +386,24 @@ class AdaptiveSkin:
             self._non_recent = (1 - r) * self._non_recent + r * hn
         w = cfg.adapt_weight
         m = self.model
-        s = (1 - w) * m.skin_hist / m.skin_hist.sum() + w * self._skin_recent
-        n = (1 - w) * m.nonskin_hist / m.nonskin_hist.sum() + w * self._non_recent
+        off_s, off_n, sum_s, sum_n = self._offline_terms()
+        s = off_s + w * self._skin_recent
+        n = off_n + w * self._non_recent
         # counts scale for the Laplace term: keep the offline sample size
-        self.lut = bayes_lut(s * m.skin_hist.sum(), n * m.nonskin_hist.sum(), m.prior, m.smooth)
+        self.lut = bayes_lut(s * sum_s, n * sum_n, m.prior, m.smooth)
+
+    def _offline_terms(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """The offline share of the blend, ``(1 - w) * hist / hist.sum()`` for skin and
+        non-skin, and the two sums (computed once: they do not change)."""
+        if self._offline is None:
+            m, w = self.model, self.config.adapt_weight
+            self._offline = (
+                (1 - w) * m.skin_hist / m.skin_hist.sum(),
+                (1 - w) * m.nonskin_hist / m.nonskin_hist.sum(),
+                float(m.skin_hist.sum()),
+                float(m.nonskin_hist.sum()),
+            )
+        return self._offline
 
 
 def precision_recall(predicted: np.ndarray, truth: np.ndarray) -> tuple[float, float]:

@@ -327,12 +327,13 @@ class HandTracker:
     def _adapt(self, k: int, roi: np.ndarray, hand: np.ndarray) -> None:
         ker = self._kernel(3)
         # the hand's filled outline: washed-out patches inside it are skin too
-        m8 = hand.astype(np.uint8)
+        hand8 = np.ascontiguousarray(hand).view(np.uint8)  # 0/1 bytes, no copy
+        m8 = hand8.copy()
         cs, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         if cs:
             cv2.drawContours(m8, [max(cs, key=cv2.contourArea)], -1, 1, -1)
-        inner = cv2.erode(m8, ker, iterations=2).astype(bool)
-        outer = ~cv2.dilate(hand.astype(np.uint8), ker, iterations=3).astype(bool)
+        inner = cv2.erode(m8, ker, iterations=2).view(bool)  # 0/1 bytes
+        outer = cv2.dilate(hand8, ker, iterations=3) == 0
         self.skin[k].update(roi, inner, outer)
 
     def _kernel(self, radius: int) -> np.ndarray:
