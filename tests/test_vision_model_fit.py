@@ -266,3 +266,81 @@ def test_compiled_projection_matches_the_rig() -> None:
     for a, b in zip(fitter.project(pts), rig.project(pts), strict=True):
         assert np.allclose(a, b, equal_nan=True, atol=1e-9)
     assert np.isnan(fitter.project(pts)[0][0]).all()
+
+
+def test_half_resolution_signed_distance_matches_full_resolution() -> None:
+    m = np.zeros((90, 70), bool)
+    cv2.ellipse(m.view(np.uint8), (35, 45), (22, 34), 20.0, 0, 360, 1, -1)
+    cs, _ = cv2.findContours(m.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    c = cs[0][:, 0].astype(float) + np.array([200.0, 100.0])
+    full = prepare_silhouette(m, (200, 100), c, 32)
+    half = prepare_silhouette(m, (200, 100), c, 32, scale=2)
+    assert half.scale == 2.0 and half.sdf.shape == (45, 35)
+    assert np.array_equal(full.contour, half.contour)  # the contour term stays exact
+    uv = np.random.default_rng(4).uniform((200, 100), (270, 190), (3000, 2))
+    a, b = sample_sdf(full, uv), sample_sdf(half, uv)
+    near = np.abs(a) < 8.0
+    assert near.sum() > 500
+    assert abs(np.mean(b[near] - a[near])) < 0.3  # no bias toward inside or outside
+    assert np.percentile(np.abs(b[near] - a[near]), 90) < 1.0
+    far = uv - (400.0, 0.0)  # outside the region: continued, in pixels, at both scales
+    assert np.allclose(sample_sdf(full, far), sample_sdf(half, far), atol=1.5)
+    with pytest.raises(VisionError, match="scale must be 1 or 2, got 3"):
+        prepare_silhouette(m, (0, 0), c, scale=3)
+    with pytest.raises(ConfigError, match="sdf_scale"):
+        ModelFitConfig(sdf_scale=4)
+
+
+def test_compiled_residuals_match_the_reference_at_half_resolution() -> None:
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model)
+    truth = _pose(model)
+    views = tuple(
+        prepare_silhouette(s.sdf > 0, s.origin, s.contour, 64, scale=2)
+        for s in _draw(fitter, truth)
+    )
+    from handbridge.vision.model_fit import _FREE
+
+    w = truth.wrist_pose
+    x = np.concatenate([[0.02, 0.0, -0.01], w[:3, 3] + (0.02, 0.01, 0.0), truth.angles[_FREE]])
+    res, _ = fitter.residuals_jacobian(x, w[:3, :3], views, x)
+    ref = fitter.residuals(x[None], w[:3, :3], views, x, np.zeros((5, 3)), np.zeros(5, bool))[0]
+    n = len(ref)
+    assert np.allclose(res[:n], ref, atol=1e-9)
+    assert np.any(res[: 2 * len(fitter._geo[8])] > 0.0)  # some inside rows active
+
+
+def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
+    model = HandModel.default()
+    fitter = SilhouetteFitter(
+        default_rig(), model, ModelFitConfig(cold_per_frame=2, search_rms_px=1.0)
+    )
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    rng = np.random.default_rng(7)
+    poses, angles = [], []
+    for _ in range(9):  # starts far off (turned, shifted), and the truth's neighbour
+        w = truth.wrist_pose.copy()
+        rv = rng.normal(size=3)
+        w[:3, :3] = w[:3, :3] @ cv2.Rodrigues(rv / np.linalg.norm(rv) * 1.5)[0]
+        w[:3, 3] += rng.normal(size=3) * 0.03
+        poses.append(w)
+        angles.append(np.zeros(20))
+    near = truth.wrist_pose.copy()
+    near[:3, 3] += (0.004, -0.003, 0.005)
+    poses.append(near)
+    angles.append(truth.angles * 0.8)
+    tried = np.zeros(len(poses), bool)
+    first = fitter.fit_starts(views, poses, angles)
+    assert len(first.refined) == 2 and first.fit is not None
+    tried[first.refined] = True
+    second = fitter.fit_starts(views, poses, angles, exclude=tried)
+    assert not np.any(tried[second.refined])  # the next frame goes further down
+    best = min((s.fit for s in (first, second) if s.fit is not None), key=lambda f: f.rms_px)
+    assert 9 in np.concatenate([first.refined, second.refined])  # ranked high
+    assert best.accepted
+    err = np.linalg.norm(best.tips - model.forward(truth)[list(TIP_INDICES)], axis=1)
+    assert np.median(err) < 0.006
+    assert fitter.fit_starts(views, poses, angles, exclude=np.ones(10, bool)).fit is None
+    with pytest.raises(VisionError, match="10 poses but 3 angle rows"):
+        fitter.fit_starts(views, poses, angles[:3])

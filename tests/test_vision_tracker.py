@@ -192,3 +192,36 @@ def test_stale_predictions_do_not_name_candidates(skin: SkinModel) -> None:
         assert ok.tolist() == named
         if any(named):
             np.testing.assert_allclose(out[1], cand[0])
+
+
+def test_cold_starts_have_a_fixed_layout_with_the_trackers_seeds() -> None:
+    from handbridge.hand import HandPose
+    from handbridge.vision.tracker import _View
+
+    tracker = HandTracker(default_rig(), TrackerConfig())
+    model = tracker.model
+    q = np.zeros(20)
+    q[[5, 6, 9, 10]] = 0.5
+    truth = HandPose(side="right", wrist_pose=hand_pose_facing(model, 0.5), angles=q)
+    palm = truth.wrist_pose
+    tips = model.forward(truth)[list(TIP_INDICES)]
+    empty = _View()
+    # no fit yet, no blobs: the IK seed and the palm estimate with its turns
+    poses, angles = tracker._cold_starts(empty, empty, palm, tips, 1.0)
+    k = len(poses)
+    assert poses.shape == (k, 4, 4) and angles.shape == (k, 20)
+    assert np.isnan(poses[:2]).all()  # no last fit held
+    assert np.allclose(poses[2], palm)
+    ik_tips = model.forward(HandPose(side="right", wrist_pose=poses[2], angles=angles[2]))
+    assert np.allclose(ik_tips[list(TIP_INDICES)], tips, atol=2e-3)
+    assert np.isfinite(poses[3:35]).all() and np.isnan(poses[35:]).all()  # no blobs
+    # a last accepted fit is held (fit.hold s) and seeds the first two slots
+    tracker._fit_last, tracker._fit_last_time = truth, 0.5
+    poses2, angles2 = tracker._cold_starts(empty, empty, palm, tips, 1.0)
+    assert len(poses2) == k and np.allclose(poses2[0], palm)
+    assert np.allclose(angles2[1], truth.angles)
+    later = tracker._cold_starts(empty, empty, palm, tips, 0.5 + tracker.config.fit.hold + 0.1)
+    assert later is not None and np.isnan(later[0][:2]).all()  # too old: dropped
+    # nothing known at all: no starts
+    tracker._fit_last = None
+    assert tracker._cold_starts(empty, empty, np.full((4, 4), np.nan), tips, 1.0) is None

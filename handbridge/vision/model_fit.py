@@ -26,14 +26,18 @@ numba (`handbridge.jit.njit`): one kernel returns the residuals and their Jacobi
 (analytic in the image terms, forward differences of the cheap model geometry), so a
 warm-started fit of ``max_nfev`` iterations costs well under a millisecond. A warm fit
 still above ``search_rms_px`` tries a grid of angles finger by finger (fixes e.g. a thumb
-caught on the wrong side); above ``restart_rms_px`` a cold fit follows: four generic
-postures at each given wrist pose (by default the start and its half turn about the
-hand's long axis; the tracker adds 24 orientations of the blob frame), prescreened by
-their starting cost, ``cold_keep`` refined (bounded: a few tens of milliseconds). Fits above
-``max_rms_px`` are rejected (nothing output). The capsule geometry follows the hand model
-(the same keypoints, ``finger_radii``, ``palm_half_thickness``); segment radii use the
-renderer's documented ratios as plain numbers (the vision stage never imports the
-renderer).
+caught on the wrong side); above ``restart_rms_px`` a cold retry follows: four generic
+postures at the start and at its half turn about the hand's long axis, ranked by their
+starting cost, ``cold_per_frame`` refined. Without a previous fit, `fit_starts` runs one
+step of a cold search spread over frames: the caller's starts (the tracker's: last fit,
+IK of its tips, palm estimate and turns of it, 24 orientations of the blob frame) ranked
+by their starting cost on every ``screen_stride``-th contour point, the best
+``cold_per_frame`` not yet tried refined, so that no frame spends more than ~10 ms.
+The signed distance is sampled on a half-resolution grid (``sdf_scale``), the contour
+term at full resolution. Fits above ``max_rms_px`` are rejected (nothing output). The
+capsule geometry follows the hand model (the same keypoints, ``finger_radii``,
+``palm_half_thickness``); segment radii use the renderer's documented ratios as plain
+numbers (the vision stage never imports the renderer).
 
 Fitted tips are estimates, not measurements: the tracker reports them with
 `MODEL_FIT_CONFIDENCE` (measured tips have 1.0, Kalman-held ones 0.3) and a timing key
@@ -99,6 +103,19 @@ class ModelFitConfig:
             (0: plain least squares).
         cold_keep: a cold fit refines this many of its starts (those of lowest
             starting cost), which bounds its cost.
+        cold_per_frame: starts refined per frame by a cold search spread over frames
+            (`SilhouetteFitter.fit_starts`), and by the cold retry of a failed warm fit.
+        cold_rounds: frames a spread cold search goes on (down the ranking of its
+            starts) before it waits ``cold_wait`` frames.
+        hold: [s] the tracker keeps the last accepted fit this long as a cold start
+            (its pose, and its angles at the palm estimate) after the fit is lost.
+        cold_turn: [rad] the tracker's cold starts include the palm estimate turned by
+            this about each of its axes.
+        polish_rms_px: a cold fit runs the finger search only up to this rms.
+        screen_stride: candidates (cold starts, finger grid values) are ranked on every
+            ``screen_stride``-th contour point (cheaper; refinement uses all).
+        sdf_scale: image pixels per cell of the signed distance grid (1 or 2; see
+            `prepare_silhouette`).
     """
 
     max_nfev: int = 8
@@ -119,8 +136,22 @@ class ModelFitConfig:
     search_rms_px: float = 0.3
     loss_scale_px: float = 0.0
     cold_keep: int = 4
+    cold_per_frame: int = 2
+    cold_rounds: int = 8
+    hold: float = 2.0
+    cold_turn: float = 0.5
+    screen_stride: int = 3
+    polish_rms_px: float = 1.0
+    sdf_scale: int = 2
 
     def __post_init__(self) -> None:
+        if self.cold_keep < 1 or self.cold_per_frame < 1 or self.cold_rounds < 1:
+            raise ConfigError(
+                f"cold_keep, cold_per_frame and cold_rounds must be >= 1, got "
+                f"{self.cold_keep}, {self.cold_per_frame}, {self.cold_rounds}"
+            )
+        if self.sdf_scale not in (1, 2):
+            raise ConfigError(f"sdf_scale must be 1 or 2, got {self.sdf_scale!r}")
         if self.max_nfev < 1 or self.first_nfev < 1:
             raise ConfigError(
                 f"max_nfev and first_nfev must be >= 1, got {self.max_nfev}, {self.first_nfev}"
@@ -146,14 +177,17 @@ class Silhouette(NamedTuple):
     """One view's hand silhouette prepared for the fit.
 
     Attributes:
-        sdf: (h, w) [px] signed distance to the mask edge, positive inside, of the ROI.
-        origin: (2,) [px] image position (u, v) of the ROI's top-left pixel.
+        sdf: (h, w) [px] signed distance to the mask edge, positive inside, on a grid of
+            ``scale`` image pixels per cell covering the ROI.
+        origin: (2,) [px] image position (u, v) of the centre of cell (0, 0).
         contour: (C, 2) [px] sub-sampled silhouette contour in image pixels.
+        scale: image pixels per grid cell (1: full resolution).
     """
 
     sdf: np.ndarray
     origin: np.ndarray
     contour: np.ndarray
+    scale: float = 1.0
 
 
 class FitResult(NamedTuple):
@@ -176,6 +210,18 @@ class FitResult(NamedTuple):
     nfev: int
 
 
+class ColdStep(NamedTuple):
+    """One step of a spread cold search (`SilhouetteFitter.fit_starts`).
+
+    Attributes:
+        fit: the best fit of the starts refined, or None.
+        refined: (n,) indices of the starts refined in this step.
+    """
+
+    fit: FitResult | None
+    refined: np.ndarray
+
+
 def prepare_silhouette(
     mask: ArrayLike,
     origin: ArrayLike,
@@ -184,6 +230,7 @@ def prepare_silhouette(
     occluder: ArrayLike | None = None,
     occluder_margin: int = 3,
     occluder_pad: int = 24,
+    scale: int = 1,
 ) -> Silhouette:
     """A view's signed distance transform and contour samples.
 
@@ -199,7 +246,13 @@ def prepare_silhouette(
             8 contour points are kept. An occluder reaching the region's border is
             continued ``occluder_pad`` [px] beyond that side (the signed distance grid
             grows).
+        scale: 1 or 2: the signed distance is computed on a grid of ``scale`` pixels
+            per cell (2: the mask is reduced by 2x2 blocks, a block inside when at least
+            half of it is, a quarter of the cost; the contour term stays at full
+            resolution).
     """
+    if scale not in (1, 2):
+        raise VisionError(f"silhouette scale must be 1 or 2, got {scale!r}")
     m = np.asarray(mask)
     c = np.asarray(contour, dtype=np.float64)
     if m.ndim != 2 or m.size == 0 or not m.any():
@@ -207,37 +260,57 @@ def prepare_silhouette(
     if c.ndim != 2 or c.shape[1] != 2 or len(c) < 8:
         raise VisionError(f"silhouette contour must be (N >= 8, 2), got {c.shape}")
     o = np.asarray(origin, dtype=np.float64).reshape(2)
-    m8 = (m > 0).astype(np.uint8)
+    m8: np.ndarray = np.ascontiguousarray(m > 0).view(np.uint8)
     if occluder is not None:
         occ = np.asarray(occluder, dtype=bool)
         if occ.shape != m.shape:
             raise VisionError(f"occluder mask {occ.shape} differs from the hand mask {m.shape}")
-        if occ.any():
+        occ8 = np.ascontiguousarray(occ).view(np.uint8)
+        if cv2.countNonZero(occ8):
             k = 2 * occluder_margin + 1
-            near = cv2.dilate(occ.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+            near = cv2.dilate(occ8, np.ones((k, k), np.uint8))
             uv = np.rint(c - o).astype(np.intp)
             h, w = m.shape
             ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
             hit = np.zeros(len(c), bool)
-            hit[ok] = near[uv[ok, 1], uv[ok, 0]]
+            hit[ok] = near[uv[ok, 1], uv[ok, 0]] > 0
             if (~hit).sum() >= 8:
                 c = c[~hit]
-            m8 = m8 | occ.astype(np.uint8)
-            sides = [occ[0].any(), occ[-1].any(), occ[:, 0].any(), occ[:, -1].any()]
+            m8 = cv2.bitwise_or(m8, occ8)
+            sides = [occ8[0].any(), occ8[-1].any(), occ8[:, 0].any(), occ8[:, -1].any()]
             if any(sides):
                 # an occluder cut by the region's border may hide the hand beyond it:
                 # continue it outward (``occluder_pad`` px, on those sides only) so that
                 # is not "outside"
                 t, b, le, ri = (occluder_pad if x else 0 for x in sides)
-                widths = ((t, b), (le, ri))
-                m8 = np.pad(m8, widths) | np.pad(occ.astype(np.uint8), widths, mode="edge")
+                m8 = cv2.bitwise_or(
+                    cv2.copyMakeBorder(m8, t, b, le, ri, cv2.BORDER_CONSTANT, value=0),
+                    cv2.copyMakeBorder(occ8, t, b, le, ri, cv2.BORDER_REPLICATE),
+                )
                 o = o - np.array([le, t], dtype=np.float64)
-    m8 = np.pad(m8, 1)  # the region's border counts as outside
-    inside = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
-    outside = cv2.distanceTransform(1 - m8, cv2.DIST_L2, 5)
-    sdf = (inside - outside)[1:-1, 1:-1].astype(np.float64)
+    if scale == 2:
+        # 2x2 block counts (0..4); the grid is the mean of the signed distances of the
+        # blocks at least half inside and of those more than half inside (no tie bias)
+        h, w = m8.shape
+        m4 = cv2.copyMakeBorder(m8 * 4, 0, h % 2, 0, w % 2, cv2.BORDER_CONSTANT, value=0)
+        count = cv2.resize(m4, (m4.shape[1] // 2, m4.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        o = o + 0.5  # cell (0, 0) covers pixels 0 and 1: its centre is at 0.5
+        sdf = 0.5 * (_signed_distance(count >= 2) + _signed_distance(count >= 3))
+    else:
+        sdf = _signed_distance(m8 > 0)
     idx = np.linspace(0, len(c), min(samples, len(c)), endpoint=False).astype(int)
-    return Silhouette(sdf, o, np.ascontiguousarray(c[idx]))
+    return Silhouette(
+        (sdf * float(scale)).astype(np.float64), o, np.ascontiguousarray(c[idx]), float(scale)
+    )
+
+
+def _signed_distance(inside: np.ndarray) -> np.ndarray:
+    """(h, w) float32 signed distance [cells] of a bool mask, positive inside; the
+    grid's border counts as outside."""
+    m8 = cv2.copyMakeBorder(inside.view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    d_in = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
+    d_out = cv2.distanceTransform((m8 == 0).view(np.uint8), cv2.DIST_L2, 5)
+    return np.asarray(cv2.subtract(d_in, d_out)[1:-1, 1:-1])
 
 
 def sample_sdf(sil: Silhouette, uv: np.ndarray) -> np.ndarray:
@@ -247,7 +320,8 @@ def sample_sdf(sil: Silhouette, uv: np.ndarray) -> np.ndarray:
     NaN points give a large negative value.
     """
     h, w = sil.sdf.shape
-    p = uv - sil.origin
+    sc = float(sil.scale)
+    p = (uv - sil.origin) / sc
     x = np.nan_to_num(p[..., 0], nan=-1e4)
     y = np.nan_to_num(p[..., 1], nan=-1e4)
     xc = np.clip(x, 0.0, w - 1.001)
@@ -263,7 +337,21 @@ def sample_sdf(sil: Silhouette, uv: np.ndarray) -> np.ndarray:
         + s[y0 + 1, x0] * (1 - fx) * fy
         + s[y0 + 1, x0 + 1] * fx * fy
     )
-    return np.asarray(v - np.hypot(x - xc, y - yc))
+    return np.asarray(v - sc * np.hypot(x - xc, y - yc))
+
+
+def _rotvecs(r: np.ndarray) -> np.ndarray:
+    """(B, 3, 3) rotations -> (B, 3) rotation vectors [rad] (angles up to pi)."""
+    tr = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    th = np.arccos(tr)
+    w = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+    s = np.sin(th)
+    out = w * np.where(s > 1e-6, th / np.maximum(2.0 * s, 1e-12), 0.5)[:, None]
+    near_pi = th > np.pi - 1e-3
+    for i in np.flatnonzero(near_pi):  # the axis from the symmetric part
+        rv, _ = cv2.Rodrigues(np.ascontiguousarray(r[i]))
+        out[i] = rv.reshape(3)
+    return out
 
 
 def _rodrigues(rv: np.ndarray) -> np.ndarray:
@@ -570,13 +658,14 @@ def _project_points(
 
 @njit
 def _sdf_at(
-    sdf: np.ndarray, ox: float, oy: float, u: float, v: float
+    sdf: np.ndarray, ox: float, oy: float, sc: float, u: float, v: float
 ) -> tuple[float, float, float]:
     """Bilinear signed distance [px] at image point (u, v) and its gradient (d/du, d/dv),
-    continued outside the region as (edge value - distance to it), as `sample_sdf`."""
+    continued outside the region as (edge value - distance to it), as `sample_sdf`
+    (grid of ``sc`` pixels per cell, cell (0, 0) centred at (ox, oy))."""
     h, w = sdf.shape
-    x = u - ox
-    y = v - oy
+    x = (u - ox) / sc
+    y = (v - oy) / sc
     if not (np.isfinite(x) and np.isfinite(y)):
         x = -1e4
         y = -1e4
@@ -591,13 +680,13 @@ def _sdf_at(
     s10 = sdf[y0 + 1, x0]
     s11 = sdf[y0 + 1, x0 + 1]
     val = s00 * (1 - fx) * (1 - fy) + s01 * fx * (1 - fy) + s10 * (1 - fx) * fy + s11 * fx * fy
-    gx = (s01 - s00) * (1 - fy) + (s11 - s10) * fy
-    gy = (s10 - s00) * (1 - fx) + (s11 - s01) * fx
+    gx = ((s01 - s00) * (1 - fy) + (s11 - s10) * fy) / sc
+    gy = ((s10 - s00) * (1 - fx) + (s11 - s01) * fx) / sc
     dx = x - xc
     dy = y - yc
     dd = np.sqrt(dx * dx + dy * dy)
     if dd > 0.0:
-        val -= dd
+        val -= sc * dd
         if dx != 0.0:
             gx = -dx / dd
         if dy != 0.0:
@@ -720,13 +809,13 @@ def _residuals_jacobian(
     ins0 = 2 * _N_SEG
     for v in range(2):
         sdf = sdf_l if v == 0 else sdf_r
-        ox, oy = origins[v, 0], origins[v, 1]
+        ox, oy, osc = origins[v, 0], origins[v, 1], origins[v, 2]
         fl = cams[v, 0]
         for i in range(n_in):
             p = ins0 + i
             z0 = max(zz[v, p], 0.05)
             rp = fl * in_r[i] / z0
-            val, gx, gy = _sdf_at(sdf, ox, oy, uv[v, p, 0], uv[v, p, 1])
+            val, gx, gy = _sdf_at(sdf, ox, oy, osc, uv[v, p, 0], uv[v, p, 1])
             r = margin * rp - val
             if r > 0.0:
                 res[row] = w_in * r
@@ -1014,6 +1103,7 @@ class SilhouetteFitter:
             np.concatenate([np.full(6, -np.inf), self._lo]),
             np.concatenate([np.full(6, np.inf), self._hi]),
         )
+        self._hyp = self.hypotheses()
 
     def project(self, points: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Left and right pixels (N, 2) [px] of left-frame points (N, 3) [m], as
@@ -1122,7 +1212,10 @@ class SilhouetteFitter:
         tw = np.where(tips_seen, 1.0 / self.config.tip_sigma, 0.0)
         tp = np.where(tips_seen[:, None], tips, 0.0)
         links, rots, bases, coup, mirror, tip_r, u, seg_r, in_r, cams, dists, rr, tr = self._geo
-        origins = np.array([views[0].origin, views[1].origin], dtype=np.float64)
+        origins = np.array(
+            [[*views[0].origin, views[0].scale], [*views[1].origin, views[1].scale]],
+            dtype=np.float64,
+        )  # (2, 3): cell (0, 0) centre [px], pixels per cell
         return (
             np.ascontiguousarray(r0, dtype=np.float64), prior, self._inv_sigma, tp, tw,
             links, rots, bases, coup, mirror, tip_r, u, seg_r, in_r, cams, dists, rr, tr,
@@ -1219,28 +1312,104 @@ class SilhouetteFitter:
                 poses = np.stack([w0, wf])
             else:
                 poses = np.asarray(cold_starts, dtype=np.float64).reshape(-1, 4, 4)
-            starts = [(p[:3, :3], p[:3, 3], q) for p in poses for q in self.hypotheses()]
-            starts = self._best_starts(starts, views, tp, ts, cfg.cold_keep)
+            hyp = self._hyp
+            all_p = np.repeat(poses, len(hyp), axis=0)
+            all_q = np.tile(hyp, (len(poses), 1))
+            # a warm fit that failed refines fewer starts (bounded frame time)
+            keep = cfg.cold_keep if best is None else min(cfg.cold_keep, cfg.cold_per_frame)
+            cost0 = self._start_costs(all_p, all_q, views, tp, ts)
+            order = np.argsort(cost0)[:keep]
+            starts = [(all_p[i, :3, :3], all_p[i, :3, 3], all_q[i]) for i in order]
             cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev)
-            nfev += n + len(poses) * 4
+            nfev += n + len(all_p)
             if cold is not None:
-                _, xc, rc = cold
-                wc, qc = self._pose(xc[None], rc)
-                more, n = self._run(
-                    [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], views, tp, ts, 2 * cfg.first_nfev
-                )
+                cold, n = self._polish(cold, views, tp, ts)
                 nfev += n
-                if more is not None and more[0] < cold[0]:
-                    cold = more
-                if cold[0] > cfg.search_rms_px:
-                    found, n = self._finger_search(cold, views, tp, ts)
-                    nfev += n
-                    if found is not None and found[0] < cold[0]:
-                        cold = found
             if cold is not None and (best is None or cold[0] < best[0]):
                 best = cold
         if best is None:  # pragma: no cover - there is always a start
             raise VisionError("model fit had no starting pose")
+        return self._result(best, nfev)
+
+    def fit_starts(
+        self,
+        views: tuple[Silhouette, Silhouette],
+        poses: ArrayLike,
+        angles: ArrayLike,
+        tips: ArrayLike | None = None,
+        tips_seen: ArrayLike | None = None,
+        exclude: ArrayLike | None = None,
+        refine: int | None = None,
+    ) -> ColdStep:
+        """One step of a cold search spread over frames.
+
+        Every start not in ``exclude`` is scored by its starting silhouette cost (one
+        compiled batch); the ``refine`` best (default ``cold_per_frame``) are refined
+        (``first_nfev`` iterations, the prior centred on each start), the best of them
+        polished (longer refinement, the finger search). The caller keeps the refined
+        indices and excludes them on the next frame, so successive frames go down the
+        ranking instead of repeating one costly search.
+
+        Args:
+            views: left and right `Silhouette`.
+            poses: (K, 4, 4) wrist poses (hand_to_left [m]).
+            angles: (K, 20) joint angles [rad] of each start.
+            tips, tips_seen: measured tips as anchors (see `fit`).
+            exclude: (K,) bool starts not to refine (already tried).
+            refine: starts refined in this call.
+
+        Returns:
+            `ColdStep`: the best fit (None when every start is excluded) and the indices
+            refined.
+        """
+        cfg = self.config
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+        q = np.asarray(angles, dtype=np.float64).reshape(-1, 20)
+        if len(p) != len(q):
+            raise VisionError(f"fit_starts: {len(p)} poses but {len(q)} angle rows")
+        tp = np.zeros((5, 3)) if tips is None else np.asarray(tips, dtype=np.float64)
+        ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool).copy()
+        ts &= np.isfinite(tp).all(axis=1)
+        ex = np.zeros(len(p), bool) if exclude is None else np.asarray(exclude, bool)
+        cand = np.flatnonzero(~ex & np.isfinite(p).all(axis=(1, 2)))
+        if len(cand) == 0:
+            return ColdStep(None, np.zeros(0, np.intp))
+        keep = cfg.cold_per_frame if refine is None else max(int(refine), 1)
+        cost0 = self._start_costs(p[cand], q[cand], views, tp, ts)
+        order = cand[np.argsort(cost0)[:keep]]
+        starts = [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order]
+        best, nfev = self._run(starts, None, views, tp, ts, cfg.first_nfev)
+        nfev += len(cand)
+        if best is None:
+            return ColdStep(None, order)
+        best, n = self._polish(best, views, tp, ts)
+        return ColdStep(self._result(best, nfev + n), order)
+
+    def _polish(
+        self, best: _Best, views: tuple[Silhouette, Silhouette], tp: np.ndarray, ts: np.ndarray
+    ) -> tuple[_Best, int]:
+        """A cold fit refined longer (when within ``seed_rms_px``), then the finger
+        search when between ``search_rms_px`` and ``polish_rms_px`` (a start further off
+        is not one finger away); the better fit and the evaluations spent."""
+        cfg = self.config
+        _, xc, rc = best
+        if best[0] > cfg.seed_rms_px:
+            return best, 0
+        wc, qc = self._pose(xc[None], rc)
+        more, nfev = self._run(
+            [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], views, tp, ts, 2 * cfg.first_nfev
+        )
+        if more is not None and more[0] < best[0]:
+            best = more
+        if cfg.search_rms_px < best[0] <= cfg.polish_rms_px:
+            found, n = self._finger_search(best, views, tp, ts)
+            nfev += n
+            if found is not None and found[0] < best[0]:
+                best = found
+        return best, nfev
+
+    def _result(self, best: _Best, nfev: int) -> FitResult:
+        """The `FitResult` of a fit (accepted on ``max_rms_px``)."""
         cost, x, r0 = best
         w, q = self._pose(x[None], r0)
         pose = HandPose(
@@ -1251,7 +1420,7 @@ class SilhouetteFitter:
             clamped=np.zeros(5, bool),
         )
         kp = self.model.forward(pose)
-        ok = bool(np.isfinite(kp).all() and cost <= cfg.max_rms_px)
+        ok = bool(np.isfinite(kp).all() and cost <= self.config.max_rms_px)
         return FitResult(pose, kp, kp[_TIPS].copy(), cost, ok, nfev)
 
     def _variants(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -1284,7 +1453,7 @@ class SilhouetteFitter:
             v[:, cols] = grid
             xs.append(v)
         xb = np.ascontiguousarray(np.concatenate(xs))
-        args = self._kernel_args(views, r0, x.copy(), tp, ts)
+        args = self._kernel_args(self._screening(views), r0, x.copy(), tp, ts)
         cost = _silhouette_costs(xb, self.config.loss_scale_px, *args)
         x_new = x.copy()
         k = 1
@@ -1308,43 +1477,56 @@ class SilhouetteFitter:
         eps = 1e-6
         return np.concatenate([np.zeros(3), t0, np.clip(q0[_FREE], self._lo + eps, self._hi - eps)])
 
-    def _best_starts(
+    def _screening(self, views: tuple[Silhouette, Silhouette]) -> tuple[Silhouette, Silhouette]:
+        """The views with every ``screen_stride``-th contour point, for ranking
+        candidates (starts, finger grid values) before they are refined."""
+        k = self.config.screen_stride
+        if k <= 1:
+            return views
+        return (
+            views[0]._replace(contour=np.ascontiguousarray(views[0].contour[::k])),
+            views[1]._replace(contour=np.ascontiguousarray(views[1].contour[::k])),
+        )
+
+    def _start_costs(
         self,
-        starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+        poses: np.ndarray,
+        angles: np.ndarray,
         views: tuple[Silhouette, Silhouette],
         tp: np.ndarray,
         ts: np.ndarray,
-        keep: int,
-    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """The ``keep`` starts of lowest silhouette cost (one compiled batch per base
-        rotation)."""
-        if len(starts) <= keep:
-            return starts
-        cost = np.empty(len(starts))
-        for i, (r0, t0, q0) in enumerate(starts):
-            x0 = self._start_vector(t0, q0)
-            args = self._kernel_args(views, r0, x0, tp, ts)
-            cost[i] = _silhouette_costs(x0[None], self.config.loss_scale_px, *args)[0]
-        return [starts[i] for i in np.argsort(cost)[:keep]]
+    ) -> np.ndarray:
+        """(K,) starting silhouette cost of each start (wrist pose (K, 4, 4), angles
+        (K, 20)) on the screening views, one compiled batch (rotations as rotation
+        vectors about identity)."""
+        eps = 1e-6
+        xs = np.empty((len(poses), 21))
+        xs[:, :3] = _rotvecs(poses[:, :3, :3])
+        xs[:, 3:6] = poses[:, :3, 3]
+        xs[:, 6:] = np.clip(angles[:, _FREE], self._lo + eps, self._hi - eps)
+        args = self._kernel_args(self._screening(views), np.eye(3), xs[0].copy(), tp, ts)
+        return np.asarray(_silhouette_costs(xs, self.config.loss_scale_px, *args))
 
     def _run(
         self,
         starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-        q_init: np.ndarray,
+        q_init: np.ndarray | None,
         views: tuple[Silhouette, Silhouette],
         tp: np.ndarray,
         ts: np.ndarray,
         iters: int,
     ) -> tuple[_Best | None, int]:
         """Levenberg-Marquardt from each start; the best (rms_px, x, r0) and the
-        residual evaluations."""
+        residual evaluations. The angle prior is centred on ``q_init`` (None: on each
+        start's own angles)."""
         lo, hi = self._bounds
         best: _Best | None = None
         nfev = 0
         for r0, t0, q0 in starts:
             x0 = self._start_vector(t0, q0)
             prior = x0.copy()
-            prior[6:] = np.clip(q_init[_FREE], self._lo, self._hi)
+            if q_init is not None:
+                prior[6:] = np.clip(q_init[_FREE], self._lo, self._hi)
             args = self._kernel_args(views, r0, prior, tp, ts)
             x, rms, n = _lm_fit(x0, lo, hi, iters, self.config.loss_scale_px, *args)
             nfev += int(n)
@@ -1355,6 +1537,7 @@ class SilhouetteFitter:
 
 __all__ = [
     "MODEL_FIT_CONFIDENCE",
+    "ColdStep",
     "FitResult",
     "ModelFitConfig",
     "Silhouette",

@@ -44,7 +44,9 @@ from handbridge.vision.matching import (
 )
 from handbridge.vision.model_fit import (
     MODEL_FIT_CONFIDENCE,
+    FitResult,
     ModelFitConfig,
+    Silhouette,
     SilhouetteFitter,
     prepare_silhouette,
 )
@@ -271,6 +273,12 @@ class HandTracker:
         self._fit_palette: list[np.ndarray | None] = [None, None]  # background colours
         self._fit_wait = 0
         self._fit_fails = 0
+        # the last accepted fit, held over a gap as a cold start; the spread cold search
+        self._fit_last: HandPose | None = None
+        self._fit_last_time = -np.inf
+        self._cold_tried: np.ndarray | None = None  # (K,) starts refined so far
+        self._cold_round = 0
+        self._fit_hyp = self._fitter.hypotheses() if self._fitter is not None else np.zeros((4, 20))
 
     def reset(self) -> None:
         """Forget the track, the filters and the skin adaptation."""
@@ -585,18 +593,56 @@ class HandTracker:
         pred = HandPose(side=prev.side, wrist_pose=w, angles=q)
         return pred, prev
 
-    def _cold_starts(self, vl: _View, vr: _View, palm_pose: np.ndarray) -> np.ndarray | None:
-        """(K, 4, 4) wrist poses for a cold fit, or None.
+    def _cold_starts(
+        self,
+        vl: _View,
+        vr: _View,
+        palm_pose: np.ndarray,
+        tips: np.ndarray,
+        t: float,
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Starts of a cold fit: wrist poses (K, 4, 4) and angles (K, 20), or None.
 
-        The 24 axis-aligned orientations of a frame whose long axis follows the left
-        blob's major axis, with the hand's contour centroid at the triangulated blob
-        centroids; and, when the palm estimate is finite, it and its half turn about the
-        long axis (the fitter keeps the best few by starting cost).
+        A fixed layout (a missing seed is a NaN pose, skipped by the fitter), so that a
+        search spread over frames can tell which starts it has tried: the last accepted
+        fit (held up to ``fit.hold`` s: its own pose, and its angles at the palm
+        estimate), the IK of the tracker's tips at the palm estimate, the palm estimate,
+        its half turn about the long axis and six turns of ``fit.cold_turn`` about its axes
+        with the generic postures, and the 24 axis-aligned orientations of a frame whose
+        long axis follows the left blob's major axis (the hand's contour centroid at the
+        triangulated blob centroids) with the generic postures.
         """
-        out = []
-        if np.isfinite(palm_pose).all():
-            flip = np.diag([-1.0, -1.0, 1.0, 1.0])
-            out += [palm_pose, palm_pose @ flip]
+        hyp = self._fit_hyp
+        n_h = len(hyp)
+        turns = [np.eye(3), np.diag([-1.0, -1.0, 1.0])]
+        for ax in range(3):
+            for sgn in (-1.0, 1.0):
+                rv = np.zeros(3)
+                rv[ax] = sgn * self.config.fit.cold_turn
+                turns.append(cv2.Rodrigues(rv)[0])
+        k = 3 + n_h * len(turns) + n_h * len(_CUBE_ROTATIONS)
+        poses = np.full((k, 4, 4), np.nan)
+        angles = np.zeros((k, 20))
+        palm_ok = bool(np.isfinite(palm_pose).all())
+        last = self._fit_last
+        if last is not None and 0.0 <= t - self._fit_last_time <= self.config.fit.hold:
+            poses[0], angles[0] = last.wrist_pose, last.angles
+            if palm_ok:
+                poses[1], angles[1] = palm_pose, last.angles
+        if palm_ok and np.isfinite(tips).all():
+            try:
+                ik = self.model.inverse(tips, palm_pose)
+                poses[2], angles[2] = palm_pose, ik.angles
+            except HandbridgeError:
+                pass
+        i = 3
+        for g in turns:
+            if palm_ok:
+                w = palm_pose.copy()
+                w[:3, :3] = palm_pose[:3, :3] @ g
+                poses[i : i + n_h] = w
+            angles[i : i + n_h] = hyp
+            i += n_h
         if vl.blob is not None and vr.blob is not None:
             c3 = self.rig.triangulate(
                 np.array([vl.blob.centroid]), np.array([vr.blob.centroid]), "midpoint"
@@ -611,8 +657,12 @@ class HandTracker:
                     w = np.eye(4)
                     w[:3, :3] = base @ g
                     w[:3, 3] = c3 - w[:3, :3] @ offset
-                    out.append(w)
-        return np.array(out) if out else None
+                    poses[i : i + n_h] = w
+                    angles[i : i + n_h] = hyp
+                    i += n_h
+        if not np.isfinite(poses).all(axis=(1, 2)).any():
+            return None
+        return poses, angles
 
     def _fitter_project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Left and right pixels (N, 2) of left-frame points (N, 3) [m] (the rig's
@@ -661,6 +711,39 @@ class HandTracker:
                         ok[i] = False
         return ok
 
+    def _cold_step(
+        self,
+        views: tuple[Silhouette, Silhouette],
+        starts: tuple[np.ndarray, np.ndarray],
+        tips: np.ndarray,
+        measured: np.ndarray,
+    ) -> FitResult | None:
+        """One frame of the cold search spread over frames: the ``cold_per_frame`` best
+        starts not yet tried are refined; after ``cold_rounds`` frames without an
+        accepted fit it pauses ``cold_wait`` frames and goes on down the ranking; with
+        every start tried it starts over (after the pause)."""
+        fitter = self._fitter
+        if fitter is None:
+            return None
+        poses, angles = starts
+        tried = self._cold_tried
+        if tried is None or len(tried) != len(poses):
+            tried = np.zeros(len(poses), bool)
+            self._cold_round = 0
+        step = fitter.fit_starts(views, poses, angles, tips, measured, exclude=tried)
+        tried[step.refined] = True
+        self._cold_tried = tried
+        self._cold_round += 1
+        if step.fit is None or not step.fit.accepted:
+            finite = np.isfinite(poses).all(axis=(1, 2))
+            if tried[finite].all():  # all tried: start over from the top of the ranking
+                self._cold_tried = None
+            if self._cold_round >= self.config.fit.cold_rounds or self._cold_tried is None:
+                # a pause, then on down the ranking (the top starts failed already)
+                self._cold_round = 0
+                self._fit_wait = self.config.fit.cold_wait
+        return step.fit
+
     def _model_fit(
         self,
         vl: _View,
@@ -688,47 +771,48 @@ class HandTracker:
         if vl.mask is None or vr.mask is None or len(vl.contour) < 8 or len(vr.contour) < 8:
             return tips, seen, conf, palm_pose, palm_conf
         pred = self._fit_prediction(t)
-        warm = pred is not None
         starts = None
-        if pred is not None:
-            init, prior = pred
-        else:
-            starts = self._cold_starts(vl, vr, palm_pose)
+        if pred is None:
+            if self._fit_wait > 0:  # the last cold search failed: wait a few frames
+                self._fit_wait -= 1
+                return tips, seen, conf, palm_pose, palm_conf
+            starts = self._cold_starts(vl, vr, palm_pose, tips, t)
             if starts is None:
                 return tips, seen, conf, palm_pose, palm_conf
-            init = prior = HandPose(
-                side=self.config.side, wrist_pose=starts[0], angles=np.zeros(20)
-            )
-        if not warm and self._fit_wait > 0:  # the last cold fit failed: wait a few frames
-            self._fit_wait -= 1
-            return tips, seen, conf, palm_pose, palm_conf
         n = self.config.fit.contour_samples
+        sc = self.config.fit.sdf_scale
         occ = (self._occluder(0, images[0], vl), self._occluder(1, images[1], vr))
         views = (
-            prepare_silhouette(vl.mask, vl.origin, vl.contour, n, occ[0]),
-            prepare_silhouette(vr.mask, vr.origin, vr.contour, n, occ[1]),
+            prepare_silhouette(vl.mask, vl.origin, vl.contour, n, occ[0], scale=sc),
+            prepare_silhouette(vr.mask, vr.origin, vr.contour, n, occ[1], scale=sc),
         )
         measured = seen & (conf >= 1.0)
-        fit = fitter.fit(
-            views,
-            init,
-            warm=warm,
-            tips=tips,
-            tips_seen=measured,
-            prior=prior,
-            cold_starts=starts,
-        )
-        if not fit.accepted:
+        fit: FitResult | None
+        if pred is not None:
+            fit = fitter.fit(
+                views, pred[0], warm=True, tips=tips, tips_seen=measured, prior=pred[1]
+            )
+        elif starts is not None:
+            fit = self._cold_step(views, starts, tips, measured)
+        else:  # pragma: no cover - a cold frame always has starts here
+            return tips, seen, conf, palm_pose, palm_conf
+        if fit is None or not fit.accepted:
             # a first near miss seeds the next frame's fit (not output); a clear miss or
             # a second one in a row waits (cold fits cost more)
             self._fit_fails += 1
-            near = bool(fit.rms_px <= self.config.fit.seed_rms_px) and self._fit_fails < 2
-            self._fit_prev = fit.pose if near else None
+            near = (
+                fit is not None
+                and bool(fit.rms_px <= self.config.fit.seed_rms_px)
+                and self._fit_fails < 2
+            )
+            self._fit_prev = fit.pose if near and fit is not None else None
             self._fit_older = None
             self._fit_time = t
-            self._fit_wait = 0 if near else self.config.fit.cold_wait
             return tips, seen, conf, palm_pose, palm_conf
         self._fit_fails = 0
+        self._cold_tried = None
+        self._cold_round = 0
+        self._fit_last, self._fit_last_time = fit.pose, t
         self._fit_older, self._fit_older_time = self._fit_prev, self._fit_time
         self._fit_prev = fit.pose
         self._fit_time = t
