@@ -294,11 +294,8 @@ class HandTracker:
     def _blobs(self, k: int, image: np.ndarray) -> list[Blob]:
         h, w = image.shape[:2]
         d = self.config.detect_scale
-        if h % d == 0 and w % d == 0:  # every d-th pixel, what INTER_NEAREST takes here
-            prob = self.skin[k].probability_subsampled(image, d)
-        else:
-            small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
-            prob = self.skin[k].probability(small)
+        small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
+        prob = self.skin[k].probability(small)
         labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
         return blobs_from_components(
             labels, stats, seeded, self.config.min_hand_area, scale=float(d)
