@@ -214,18 +214,27 @@ def test_direct_daqp_qp_equals_mink_solve_ik(
     bound is per unit velocity (divided by dt); with dt = 1 it is the step bound of ours.
     The trust region is made wide, so that both have the same bounds."""
     cfg = allegro.config
-    r = FingertipRetargeter(cfg.replace(ik=dataclasses.replace(cfg.ik, max_step=10.0)))
-    for kp in real_keypoints[:20]:
-        r.retarget(kp)
-    targets = r.targets(real_keypoints[20])
-    world = r._palm_pos + targets @ r._palm_rot.T
-    r.tip_task.set_targets(world)
-    r._targets_world = world
-    fast = r._displacement(r._dof_lower, r._dof_upper)
-    reference = mink.solve_ik(
-        r.configuration, r.tasks, 1.0, "daqp", damping=cfg.ik.damping, limits=r.limits_offline
-    )
-    np.testing.assert_allclose(fast, reference, atol=1e-6 * max(1.0, np.abs(reference).max()))
+    for delta in (None, 0.01):  # least squares; Huber weights (mink: per-row task costs)
+        ik = dataclasses.replace(cfg.ik, max_step=10.0, tip_loss_delta=delta)
+        r = FingertipRetargeter(cfg.replace(ik=ik))
+        for kp in real_keypoints[:20]:
+            r.retarget(kp)
+        targets = r.targets(real_keypoints[20] * 1.3)  # some tips beyond delta
+        world = r._palm_pos + targets @ r._palm_rot.T
+        r.tip_task.set_targets(world)
+        r._targets_world = world
+        r.configuration.update(r.configuration.q)  # mink's Jacobians need mj_comPos
+        fast = r._displacement(r._dof_lower, r._dof_upper)
+        dist = r._tip_error_ik()
+        if delta is not None:
+            assert dist.max() > delta  # the weights are exercised
+            weight = np.minimum(1.0, delta / dist)
+            r.tip_task.cost = np.repeat(np.sqrt(weight), 3) * cfg.ik.position_cost
+        reference = mink.solve_ik(
+            r.configuration, r.tasks, 1.0, "daqp", damping=cfg.ik.damping, limits=r.limits_offline
+        )
+        scale = max(1.0, np.abs(reference).max())
+        np.testing.assert_allclose(fast, reference, atol=1e-6 * scale)
 
 
 def test_restart_not_repeated_for_the_same_unreachable_target(
@@ -246,9 +255,11 @@ def test_restart_not_repeated_for_the_same_unreachable_target(
 
 def test_restart_from_neutral_when_stalled(allegro: FingertipRetargeter) -> None:
     """Warm start curled at the limits, targets at the neutral pose's tips: counted as a
-    stall (stall_step made huge), the restart from neutral reaches the targets at once."""
+    stall (stall_step made huge; no speed limit, else fingers moving at full speed are not
+    stalled), the restart from neutral reaches the targets at once."""
     cfg = allegro.config
-    r = FingertipRetargeter(cfg.replace(ik=dataclasses.replace(cfg.ik, stall_step=10.0)))
+    ik = dataclasses.replace(cfg.ik, stall_step=10.0, velocity_limit=None)
+    r = FingertipRetargeter(cfg.replace(ik=ik))
     tips = r.guard.site_positions(r.neutral, r._site_ids, r._palm_id)
     kp = _template_keypoints()
     bases = kp[[BASE_INDICES[FINGERS.index(f)] for f in cfg.fingers]]

@@ -275,6 +275,13 @@ class IKSettings:
         success_tolerance: [m] a tip further than this from its target is flagged
             unreachable (best effort).
         solver: QP solver name for qpsolvers.
+        tip_loss_delta: [m] tips further than this from their targets are weighted down
+            (the Huber loss of the tip distance: quadratic within, linear beyond, as
+            dex-retargeting's objective), so that one unreachable tip does not pull the
+            others off theirs; None: least squares on every tip.
+        overshoot_shrink: an iteration that makes the summed tip error worse is undone and
+            retried with the trust region ``max_step`` scaled by this (in (0, 1); the
+            retry counts against ``max_iterations``); 0: the frame's iterations end there.
     """
 
     max_iterations: int = 2
@@ -290,6 +297,8 @@ class IKSettings:
     restart_iterations: int = 20
     success_tolerance: float = 0.01
     solver: str = "daqp"
+    tip_loss_delta: float | None = None
+    overshoot_shrink: float = 0.0
 
     def __post_init__(self) -> None:
         if int(self.max_iterations) < 1 or int(self.restart_iterations) < 0:
@@ -303,6 +312,12 @@ class IKSettings:
             _positive(getattr(self, name), f"ik.{name}", allow_zero=True)
         if self.velocity_limit is not None:
             _positive(self.velocity_limit, "ik.velocity_limit")
+        if self.tip_loss_delta is not None:
+            _positive(self.tip_loss_delta, "ik.tip_loss_delta")
+        if not 0.0 <= float(self.overshoot_shrink) < 1.0:
+            raise RetargetConfigError(
+                f"ik.overshoot_shrink must be in [0, 1), got {self.overshoot_shrink!r}"
+            )
 
 
 @dataclass(frozen=True)

@@ -88,6 +88,97 @@ def _pair_rows(
                 out[r, jnt_dof[j]] += sign * (val if side == 1 else -val)
 
 
+@njit
+def _site_jacobian(
+    pos: np.ndarray,
+    body: np.ndarray,
+    chain: np.ndarray,
+    jnt_type: np.ndarray,
+    jnt_dof: np.ndarray,
+    xaxis: np.ndarray,
+    xanchor: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Point Jacobians of k points for hinge and slide joints: rows ``3 i .. 3 i + 2`` of
+    ``out`` (3k, nv) [m/rad] are d pos[i] / dq for the point ``pos[i]`` (3,) [m] fixed on
+    body ``body[i]``: axis x (point - anchor) for a hinge, the axis for a slide, over the
+    joints ``chain`` (nbody, njnt) says move the body (the same as ``mj_jacSite``, from
+    ``mj_kinematics`` alone). ``out`` must be zeroed."""
+    for i in range(pos.shape[0]):
+        b = body[i]
+        for j in range(chain.shape[1]):
+            if not chain[b, j]:
+                continue
+            a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
+            if jnt_type[j] == 3:
+                p0 = pos[i, 0] - xanchor[j, 0]
+                p1 = pos[i, 1] - xanchor[j, 1]
+                p2 = pos[i, 2] - xanchor[j, 2]
+                out[3 * i, jnt_dof[j]] = a1 * p2 - a2 * p1
+                out[3 * i + 1, jnt_dof[j]] = a2 * p0 - a0 * p2
+                out[3 * i + 2, jnt_dof[j]] = a0 * p1 - a1 * p0
+            else:
+                out[3 * i, jnt_dof[j]] = a0
+                out[3 * i + 1, jnt_dof[j]] = a1
+                out[3 * i + 2, jnt_dof[j]] = a2
+
+
+@njit
+def _qp_terms(
+    jac: np.ndarray,
+    err: np.ndarray,
+    delta: float,
+    cost2: float,
+    reg: float,
+    posture2: float,
+    q: np.ndarray,
+    q0: np.ndarray,
+    hess: np.ndarray,
+    grad: np.ndarray,
+) -> None:
+    """Gauss-Newton terms of the tip and posture tasks: ``hess`` (nv, nv) =
+    cost2 J' W J + reg I, ``grad`` (nv,) = cost2 J' W e + posture2 (q - q0), for tip
+    errors ``err`` (3k,) [m] and Jacobian ``jac`` (3k, nv) [m/rad]. W weights each tip's
+    three rows by min(1, delta / |e_i|) (the Huber loss of the tip distance, iteratively
+    reweighted: quadratic within ``delta`` [m], linear beyond); ``delta <= 0``: W = I
+    (least squares). ``reg`` is the posture cost squared plus the damping."""
+    nv = q.shape[0]
+    for a in range(nv):
+        grad[a] = posture2 * (q[a] - q0[a])
+        for b in range(nv):
+            hess[a, b] = 0.0
+        hess[a, a] = reg
+    for i in range(err.shape[0] // 3):
+        e0, e1, e2 = err[3 * i], err[3 * i + 1], err[3 * i + 2]
+        w = cost2
+        if delta > 0:
+            dist = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if dist > delta:
+                w = cost2 * delta / dist
+        for r in range(3 * i, 3 * i + 3):
+            er = w * err[r]
+            for a in range(nv):
+                ja = jac[r, a]
+                if ja == 0.0:
+                    continue
+                grad[a] += ja * er
+                wa = w * ja
+                for b in range(a, nv):
+                    hess[a, b] += wa * jac[r, b]
+    for a in range(nv):
+        for b in range(a + 1, nv):
+            hess[b, a] = hess[a, b]
+
+
+def _joint_chain(model: mujoco.MjModel) -> np.ndarray:
+    """(nbody, njnt) bool: the joints that move each body (its own and its ancestors')."""
+    chain = np.zeros((model.nbody, model.njnt), dtype=np.bool_)
+    for b in range(1, model.nbody):
+        chain[b] = chain[model.body_parentid[b]]
+        chain[b, model.body_jntadr[b] : model.body_jntadr[b] + model.body_jntnum[b]] = True
+    return chain
+
+
 class JointCouplingTask(mink.Task):
     """``q[joint] - ratio * q[follows] - offset = 0`` for each coupling (used as an equality
     constraint of the IK QP)."""
@@ -147,12 +238,7 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
         self._fromtos = np.zeros((len(pairs), 6))
         self._dists = np.zeros(len(pairs))
         self._active = np.zeros(len(pairs), dtype=np.int64)
-        # Which joints move each body (its ancestors'), for the compiled rows.
-        chain = np.zeros((model.nbody, model.njnt), dtype=np.bool_)
-        for b in range(1, model.nbody):
-            chain[b] = chain[model.body_parentid[b]]
-            chain[b, model.body_jntadr[b] : model.body_jntadr[b] + model.body_jntnum[b]] = True
-        self._chain = chain
+        self._chain = _joint_chain(model)  # for the compiled rows
         self._jnt_type = model.jnt_type.astype(np.int64)
         self._jnt_dof = model.jnt_dofadr.astype(np.int64)
         hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
@@ -338,6 +424,26 @@ class FingertipRetargeter(Retargeter):
         self._dof_lower[dof] = m.jnt_range[limited, 0]
         self._dof_upper[dof] = m.jnt_range[limited, 1]
         self.configuration.update(self._q0_ik)
+        # Compiled tip Jacobians (hinge and slide joints; else mj_jacSite) and reused QP
+        # buffers: A rows for every guarded pair and coupling, bounds for nv more.
+        self._chain = _joint_chain(m)
+        self._jnt_type = m.jnt_type.astype(np.int64)
+        self._jnt_dof = m.jnt_dofadr.astype(np.int64)
+        hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
+        self._hinge_only = bool(np.all((m.jnt_type == hinge) | (m.jnt_type == slide)))
+        self._need_com = not self._hinge_only or ik.solver != "daqp"  # mj_jac needs it
+        self._site_body = m.site_bodyid[self._ik_sites].astype(np.int64)
+        self._jac = np.zeros((3 * len(self._ik_sites), m.nv))
+        self._hess = np.zeros((m.nv, m.nv))
+        self._grad = np.zeros(m.nv)
+        rows = sum(len(task.cost) for task in self.constraints)
+        if self._collision_limit is not None:
+            rows += len(self._collision_limit.geom_id_pairs)
+        self._a_all = np.zeros((rows, m.nv))
+        self._bu = np.zeros(m.nv + rows)
+        self._bl = np.zeros(m.nv + rows)
+        self._sense = np.zeros(m.nv + rows, dtype=np.intc)
+        self._loss_delta = 0.0 if ik.tip_loss_delta is None else float(ik.tip_loss_delta)
 
     def _chains(self, sites: np.ndarray) -> np.ndarray:
         """(k, nq) bool: the qpos entries that move each site (its body's ancestors)."""
@@ -376,14 +482,18 @@ class FingertipRetargeter(Retargeter):
         d = self.configuration.data
         d.qpos[:] = qpos
         mujoco.mj_kinematics(self.configuration.model, d)
-        mujoco.mj_comPos(self.configuration.model, d)
+        if self._need_com:  # the compiled Jacobians need only the kinematics
+            mujoco.mj_comPos(self.configuration.model, d)
 
     def _iterate(self, n: int, teleop: bool) -> tuple[np.ndarray, float]:
         """Run up to ``n`` IK iterations from the current configuration; returns (tip
         errors [m], size of the last step [rad], 0 when the last iteration made no
         progress). With ``teleop``, the joints stay within ``velocity_limit / rate`` of
         where the frame started. An iteration that makes the summed tip error worse is
-        undone, and ends the frame's iterations."""
+        undone, and ends the frame's iterations, or (``ik.overshoot_shrink``) is retried
+        with a smaller trust region until that falls below 1 % of ``ik.max_step``. The
+        iterations also end once every tip is within ``ik.converge_tolerance`` or no tip
+        improves by `PROGRESS_TOLERANCE`: warm-started frames mostly need one to three."""
         ik = self.config.ik
         conf = self.configuration
         qpos = conf.data.qpos
@@ -394,12 +504,13 @@ class FingertipRetargeter(Retargeter):
             box = (self._dof_lower, self._dof_upper)
         err = self._tip_error_ik()
         step = 0.0
+        radius = ik.max_step
         for _ in range(n):
             if err.max() <= ik.converge_tolerance:
                 break
             q_before = qpos.copy()
             if ik.solver == "daqp":
-                dq = self._displacement(box[0], box[1])
+                dq = self._displacement(box[0], box[1], radius)
                 self._set_q(q_before + dq)
             else:
                 limits = self.limits if teleop else self.limits_offline
@@ -407,9 +518,14 @@ class FingertipRetargeter(Retargeter):
                 conf.integrate_inplace(v, self._dt)
                 dq = v * self._dt
             new_err = self._tip_error_ik()
-            if new_err.sum() > err.sum() + PROGRESS_TOLERANCE:  # overshoot: undo, stop
+            if new_err.sum() > err.sum() + PROGRESS_TOLERANCE:  # overshoot: undo
                 self._set_q(q_before)
-                return err, 0.0
+                if ik.overshoot_shrink == 0.0:
+                    return err, 0.0
+                radius *= ik.overshoot_shrink
+                if radius < 0.01 * ik.max_step:  # the last accepted step says if it stalled
+                    return err, step
+                continue
             step = float(np.max(np.abs(dq)))
             progress = float(np.max(err - new_err))
             err = new_err
@@ -430,52 +546,85 @@ class FingertipRetargeter(Retargeter):
             constraints=self.constraints or None,
         )
 
-    def _displacement(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    def _displacement(
+        self, lo: np.ndarray, hi: np.ndarray, radius: float | None = None
+    ) -> np.ndarray:
         """One IK step dq (nv,) [rad] with daqp, assembled here from the same tasks as
-        `mink.solve_ik` (tip positions, posture, damping): the joint limits (approached at
-        the `ConfigurationLimit` gain), the trust region ``max_step`` and the frame's
-        bounds ``lo <= q + dq <= hi`` are daqp's native box bounds; the collision rows keep
-        each guarded pair from closing by more than ``gain * (d - min_distance)`` (none
-        once within ``min_distance``), mink's velocity damper on the step itself (mink's
-        `CollisionAvoidanceLimit` bounds ``gain * (d - d_min) / dt`` per unit velocity);
-        the couplings are equality rows."""
+        `mink.solve_ik` (tip positions, posture, damping; tips further than
+        ``ik.tip_loss_delta`` weighted down, see `_qp_terms`): the joint limits (approached
+        at the `ConfigurationLimit` gain), the trust region ``radius`` [rad] (default
+        ``ik.max_step``) and the frame's bounds ``lo <= q + dq <= hi`` are daqp's native box
+        bounds; the collision rows keep each guarded pair from closing by more than
+        ``gain * (d - min_distance)`` (none once within ``min_distance``), mink's velocity
+        damper on the step itself (mink's `CollisionAvoidanceLimit` bounds
+        ``gain * (d - d_min) / dt`` per unit velocity); the couplings are equality rows.
+        Buffers are reused across calls (no per-step allocation but daqp's)."""
         ik = self.config.ik
         conf = self.configuration
         d = conf.data
         nv = conf.model.nv
-        jac = self.tip_task.compute_jacobian(conf)  # (3k, nv)
+        radius = ik.max_step if radius is None else radius
         err = (d.site_xpos[self._ik_sites] - self._targets_world).reshape(-1)
-        c2 = ik.position_cost**2
-        hess = c2 * (jac.T @ jac)
-        grad = c2 * (err @ jac)
+        if self._hinge_only:
+            jac = self._jac
+            jac.fill(0.0)
+            _site_jacobian(
+                d.site_xpos[self._ik_sites],
+                self._site_body,
+                self._chain,
+                self._jnt_type,
+                self._jnt_dof,
+                d.xaxis,
+                d.xanchor,
+                jac,
+            )
+        else:
+            jac = self.tip_task.compute_jacobian(conf)  # (3k, nv)
         q = d.qpos  # hinge/slide joints only: qpos and dof indices coincide
-        cp2 = ik.posture_cost**2
-        hess.flat[:: nv + 1] += cp2 + ik.damping
-        grad += cp2 * (q - self._q0_ik)  # posture task toward neutral
+        hess, grad = self._hess, self._grad
+        _qp_terms(
+            jac,
+            err,
+            self._loss_delta,
+            ik.position_cost**2,
+            ik.posture_cost**2 + ik.damping,
+            ik.posture_cost**2,
+            q,
+            self._q0_ik,
+            hess,
+            grad,
+        )
+        bu, bl, sense, a_all = self._bu, self._bl, self._sense, self._a_all
         gain = self._conf_limit.gain
-        lower = np.maximum(np.maximum(gain * (self._dof_lower - q), -ik.max_step), lo - q)
-        upper = np.minimum(np.minimum(gain * (self._dof_upper - q), ik.max_step), hi - q)
-        lower = np.minimum(lower, 0.0)  # q itself is always feasible (a box may lag q)
-        upper = np.maximum(upper, 0.0)
-        rows, ups = [], []
+        # q itself is always feasible (a box may lag q): lower <= 0 <= upper.
+        np.minimum(
+            np.maximum(np.maximum(gain * (self._dof_lower - q), -radius), lo - q), 0, out=bl[:nv]
+        )
+        np.maximum(
+            np.minimum(np.minimum(gain * (self._dof_upper - q), radius), hi - q), 0, out=bu[:nv]
+        )
+        m = 0
         if self._collision_limit is not None:
             g_rows, dist = self._collision_limit.active_rows(d)
-            if len(dist):
+            m = len(dist)
+            if m:
                 lim = self._collision_limit
-                rows.append(g_rows)
-                ups.append(lim.gain * np.maximum(dist - lim.minimum_distance_from_collisions, 0))
-        mineq = sum(len(u) for u in ups)
-        for task in self.constraints:
-            rows.append(task.compute_jacobian(conf))
-            ups.append(-task.gain * task.compute_error(conf))
-        ntot = sum(len(u) for u in ups)
-        a_tot = np.vstack(rows) if rows else np.zeros((0, nv))
-        b_upper = np.concatenate([upper, *ups])
-        b_lower = np.concatenate([lower, np.full(ntot, -1e30)])
-        b_lower[nv + mineq :] = b_upper[nv + mineq :]
-        sense = np.zeros(nv + ntot, dtype=np.intc)
-        sense[nv + mineq :] = 5  # equality rows
-        x, _, exitflag, _ = daqp.solve(hess, grad, a_tot, b_upper, b_lower, sense)
+                a_all[:m] = g_rows
+                bu[nv : nv + m] = lim.gain * np.maximum(
+                    dist - lim.minimum_distance_from_collisions, 0
+                )
+                bl[nv : nv + m] = -1e30
+                sense[nv : nv + m] = 0
+        for task in self.constraints:  # equality rows
+            k = len(task.cost)
+            a_all[m : m + k] = task.compute_jacobian(conf)
+            bu[nv + m : nv + m + k] = -task.gain * task.compute_error(conf)
+            bl[nv + m : nv + m + k] = bu[nv + m : nv + m + k]
+            sense[nv + m : nv + m + k] = 5
+            m += k
+        x, _, exitflag, _ = daqp.solve(
+            hess, grad, a_all[:m], bu[: nv + m], bl[: nv + m], sense[: nv + m]
+        )
         if exitflag <= 0:
             raise mink.NoSolutionFound("daqp")
         return np.asarray(x)
@@ -489,12 +638,18 @@ class FingertipRetargeter(Retargeter):
         self.tip_task.set_targets(world)
         conf = self.configuration
         flags: tuple[str, ...] = ()
+        q_start = conf.data.qpos.copy()
         try:
             err, step = self._iterate(ik.max_iterations, teleop=True)
         except mink.NoSolutionFound:
             err, step = self._tip_error_ik(), 0.0
         self._cooldown = max(0, self._cooldown - 1)
         stalled = err > ik.stall_error
+        if ik.velocity_limit is not None:
+            # A finger with a joint at the frame's speed limit is on its way, not stalled.
+            reach = ik.velocity_limit / ik.rate
+            at_box = np.abs(conf.data.qpos - q_start) >= reach - 1e-9
+            stalled &= ~(self._tip_chains & at_box).any(axis=1)
         # A finger whose restart failed for a target near this one is not retried.
         moved = np.linalg.norm(world - self._failed, axis=1)
         stalled &= ~(moved <= RESTART_MOVE)

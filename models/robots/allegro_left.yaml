@@ -51,7 +51,11 @@ collision:  # body groups kept apart by the IK (fingertips vs phalanges)
     - [[rf_proximal, rf_medial, rf_distal, rf_tip], [th_proximal, th_medial, th_distal, th_tip]]
     - [[th_tip, th_distal, th_medial, ff_tip, mf_tip, rf_tip], [palm]]
 ik:
-  max_iterations: 4  # 20 x 0.02 rad steps match dex-retargeting's error exactly, but cost > 1 ms
+  # Up to 8 iterations (most warm-started frames stop after 1-3: no tip improving by
+  # 0.1 mm); a step that overshoots is retried with a quarter of the trust region.
+  max_iterations: 8
+  overshoot_shrink: 0.25
+  tip_loss_delta: 0.02  # Huber: an unreachable tip does not pull the others off theirs
   posture_cost: 0.001
   velocity_limit: 12.0
   rate: 30.0
