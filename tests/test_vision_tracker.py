@@ -225,3 +225,25 @@ def test_cold_starts_have_a_fixed_layout_with_the_trackers_seeds() -> None:
     # nothing known at all: no starts
     tracker._fit_last = None
     assert tracker._cold_starts(empty, empty, np.full((4, 4), np.nan), tips, 1.0) is None
+
+
+def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
+    rng: np.random.Generator, skin: SkinModel
+) -> None:
+    """After reset() the tracker behaves exactly like a new one (fit state included)."""
+    frames = [fr for fr, _ in _sequence(rng, 6)]
+    first, later = frames[:3], frames[3:]
+    fresh = HandTracker(default_rig(), TrackerConfig(), skin=skin)
+    used = HandTracker(default_rig(), TrackerConfig(), skin=skin)
+    for fr in later:  # history: tracks, filters, warm and held fits, adaptation
+        used.observe(fr)
+    # (the drawn hands are not the fitted model: the fit keeps searching, cold)
+    assert used._cold_tried is not None, "the history should leave a cold search to forget"
+    used.reset()
+    assert used._fit_last is None and used._cold_tried is None and used._fit_prev is None
+    for fr in first:
+        a, b = fresh.observe(fr), used.observe(fr)
+        assert a.flags == b.flags
+        np.testing.assert_array_equal(a.tips_seen, b.tips_seen)
+        np.testing.assert_allclose(a.tips, b.tips, equal_nan=True)
+        np.testing.assert_allclose(a.palm_pose, b.palm_pose, equal_nan=True)

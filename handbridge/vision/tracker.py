@@ -266,6 +266,11 @@ class HandTracker:
         self._tip_ids_l = np.full(5, -1)
         self._tip_ids_r = np.full(5, -1)
         self._fitter = SilhouetteFitter(rig, self.model, cfg.fit) if cfg.model_fit else None
+        self._reset_fit()
+        self._fit_hyp = self._fitter.hypotheses() if self._fitter is not None else np.zeros((4, 20))
+
+    def _reset_fit(self) -> None:
+        """Forget every model-fit state: warm starts, held fit, cold-search progress."""
         self._fit_prev: HandPose | None = None
         self._fit_time = -np.inf
         self._fit_older: HandPose | None = None  # the fit before (velocity)
@@ -278,11 +283,10 @@ class HandTracker:
         self._fit_last_time = -np.inf
         self._cold_tried: np.ndarray | None = None  # (K,) starts refined so far
         self._cold_round = 0
-        self._fit_hyp = self._fitter.hypotheses() if self._fitter is not None else np.zeros((4, 20))
 
     def reset(self) -> None:
-        """Forget the track, the filters and the skin adaptation."""
-        self._fit_prev = None
+        """Forget the track, the filters, the model-fit state and the skin adaptation."""
+        self._reset_fit()
         self.blobs.reset()
         self.tip_filter.reset()
         self.palm_filter.reset()
