@@ -213,6 +213,21 @@ def boxes_within(
 
 
 @njit
+def _box_centres(pos: np.ndarray, rot: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """World centres (n, 3) [m] of n oriented boxes: frame origins ``pos`` (n, 3),
+    rotations ``rot`` (n, 3, 3), local boxes ``box`` (n, 6) = (centre, half sizes)."""
+    n = pos.shape[0]
+    out = np.empty((n, 3))
+    for g in range(n):
+        for r in range(3):
+            c = pos[g, r]
+            for k in range(3):
+                c += rot[g, r, k] * box[g, k]
+            out[g, r] = c
+    return out
+
+
+@njit
 def _near_pairs(
     xpos: np.ndarray,
     xmat: np.ndarray,
@@ -243,25 +258,13 @@ def _near_pairs(
     (G, 9)) are. Every test is conservative: a pair left out is farther apart than
     ``margin``."""
     ng = xpos.shape[0]
-    center = np.empty((ng, 3))
     rot = xmat.reshape(ng, 3, 3)
-    for g in range(ng):
-        for r in range(3):
-            c = xpos[g, r]
-            for k in range(3):
-                c += rot[g, r, k] * aabb[g, k]
-            center[g, r] = c
+    center = _box_centres(xpos, rot, aabb)
     half = aabb[:, 3:]
     nb = body_xpos.shape[0]
     brot = body_xmat.reshape(nb, 3, 3)
     bhalf = body_box[:, 3:]
-    bcenter = np.empty((nb, 3))
-    for bd in range(nb):
-        for r in range(3):
-            c = body_xpos[bd, r]
-            for k in range(3):
-                c += brot[bd, r, k] * body_box[bd, k]
-            bcenter[bd, r] = c
+    bcenter = _box_centres(body_xpos, brot, body_box)
     # Boxes of the geoms (rows < ng) and of the bodies (rows ng + body), one table, so
     # that one inline separating-axis test serves both (a call per test costs more).
     box_c = np.empty((ng + nb, 3))

@@ -333,6 +333,23 @@ def _grown(a: np.ndarray, size: int) -> np.ndarray:
 
 
 @njit
+def _orthogonalise(v: np.ndarray, basis: np.ndarray, n: int) -> float:
+    """Remove from the 6-vector ``v``, in place, its parts along the first ``n``
+    orthonormal rows of ``basis`` (Gram-Schmidt, done twice for round-off); its norm."""
+    for _ in range(2):
+        for j in range(n):
+            d = 0.0
+            for k in range(6):
+                d += v[k] * basis[j, k]
+            for k in range(6):
+                v[k] -= d * basis[j, k]
+    r = 0.0
+    for k in range(6):
+        r += v[k] * v[k]
+    return float(np.sqrt(r))
+
+
+@njit
 def _plane_through(
     w: np.ndarray, fv: np.ndarray, t: int, interior: np.ndarray, fn: np.ndarray
 ) -> tuple[float, float]:
@@ -350,17 +367,7 @@ def _plane_through(
     for i in range(6):
         for k in range(6):
             v[k] = w[fv[t, i + 1], k] - w[i0, k] if i < 5 else w[i0, k] - interior[k]
-        for _ in range(2):
-            for j in range(i):
-                d = 0.0
-                for k in range(6):
-                    d += v[k] * basis[j, k]
-                for k in range(6):
-                    v[k] -= d * basis[j, k]
-        r = 0.0
-        for k in range(6):
-            r += v[k] * v[k]
-        r = np.sqrt(r)
+        r = _orthogonalise(v, basis, i)
         smallest = min(smallest, r)
         if r == 0.0:
             return 0.0, 0.0
@@ -462,17 +469,7 @@ def _inner_radius(
             p = best if i == m else i  # the last pass recomputes the winner's residual
             for k in range(6):
                 v[k] = w[p, k] - w[chosen[0], k]
-            for _ in range(2):
-                for j in range(step):
-                    d = 0.0
-                    for k in range(6):
-                        d += v[k] * basis[j, k]
-                    for k in range(6):
-                        v[k] -= d * basis[j, k]
-            r = 0.0
-            for k in range(6):
-                r += v[k] * v[k]
-            r = np.sqrt(r)
+            r = _orthogonalise(v, basis, step)
             if i < m and r > far:
                 best, far = i, r
         if far <= flat:
