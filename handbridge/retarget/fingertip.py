@@ -238,6 +238,9 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
         self._fromtos = np.zeros((len(pairs), 6))
         self._dists = np.zeros(len(pairs))
         self._active = np.zeros(len(pairs), dtype=np.int64)
+        self._g1_list: list[int] = self._filter.g1.tolist()
+        self._g2_list: list[int] = self._filter.g2.tolist()
+        self._fromto_rows = list(self._fromtos)  # (6,) views, one per pair
         self._chain = _joint_chain(model)  # for the compiled rows
         self._jnt_type = model.jnt_type.astype(np.int64)
         self._jnt_dof = model.jnt_dofadr.astype(np.int64)
@@ -269,12 +272,16 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
         near = self._broadphase_survivors(data)
         g1, g2 = self._filter.g1, self._filter.g2
         fromto, dist = self._fromtos, self._dists
+        # Python ints and preallocated row views: the per-pair Python work, not MuJoCo's
+        # query, was most of this loop's cost.
+        g1l, g2l, rows_ft, active = self._g1_list, self._g2_list, self._fromto_rows, self._active
+        geom_distance = mujoco.mj_geomDistance
         n = 0
-        for idx in near:
-            d = mujoco.mj_geomDistance(model, data, int(g1[idx]), int(g2[idx]), distmax, fromto[n])
+        for idx in near.tolist():
+            d = geom_distance(model, data, g1l[idx], g2l[idx], distmax, rows_ft[n])
             if abs(d - distmax) >= 1e-12:
                 dist[n] = d
-                self._active[n] = idx
+                active[n] = idx
                 n += 1
         act = self._active[:n]
         rows = np.zeros((n, model.nv))

@@ -79,6 +79,8 @@ class SafetyGuard:
         self.guarded_pairs = pairs.reshape(-1, 2)
         self._pair_filter = PairFilter(self.model, self.guarded_pairs)
         self._fromto = np.empty(6)
+        self._g1_list: list[int] = self._pair_filter.g1.tolist()
+        self._g2_list: list[int] = self._pair_filter.g2.tolist()
         self._evaluated: np.ndarray | None = None
         self._chain = self._joint_chains()
         neutral = robot.neutral()
@@ -185,14 +187,15 @@ class SafetyGuard:
         if self._evaluated is None or not np.array_equal(self._evaluated, qa):
             self._kinematics(qa)
         near = self._pair_filter.near(self.data, DISTANCE_RANGE)
-        g1, g2 = self._pair_filter.g1, self._pair_filter.g2
+        g1, g2 = self._g1_list, self._g2_list
+        model, data, fromto = self.model, self.data, self._fromto
+        geom_distance = mujoco.mj_geomDistance
         best = DISTANCE_RANGE
-        for i in near:
-            d = mujoco.mj_geomDistance(
-                self.model, self.data, int(g1[i]), int(g2[i]), DISTANCE_RANGE, self._fromto
-            )
-            best = min(best, float(d))
-        return best
+        for i in near.tolist():
+            d = geom_distance(model, data, g1[i], g2[i], DISTANCE_RANGE, fromto)
+            if d < best:
+                best = d
+        return float(best)
 
 
 def boxes_within(
@@ -251,8 +254,8 @@ def _near_pairs(
     ``group_start[k + 1]``, between bodies ``group_bodies[k]`` (2,). A group is skipped
     when the bodies' boxes (``body_box`` (B, 6): centre and half-sizes in the body frame,
     holding every geom of the body; posed by ``body_xpos`` (B, 3) [m], ``body_xmat``
-    (B, 9); half-size -1 for a body with an unbounded geom: never skipped) are farther
-    apart than ``margin``; a pair, when the geoms' bounding spheres
+    (B, 9); half-size -1 for a body with an unbounded geom: never skipped), or the spheres
+    about them, are farther apart than ``margin``; a pair, when the geoms' bounding spheres
     (``rbound``; skipped when either is 0, unbounded) are, or their oriented bounding
     boxes (each geom's local AABB ``aabb`` (G, 6) at pose ``xpos`` (G, 3) [m], ``xmat``
     (G, 9)) are. Every test is conservative: a pair left out is farther apart than
@@ -265,6 +268,7 @@ def _near_pairs(
     brot = body_xmat.reshape(nb, 3, 3)
     bhalf = body_box[:, 3:]
     bcenter = _box_centres(body_xpos, brot, body_box)
+    bradius = np.sqrt(bhalf[:, 0] ** 2 + bhalf[:, 1] ** 2 + bhalf[:, 2] ** 2)
     # Boxes of the geoms (rows < ng) and of the bodies (rows ng + body), one table, so
     # that one inline separating-axis test serves both (a call per test costs more).
     box_c = np.empty((ng + nb, 3))
@@ -287,6 +291,13 @@ def _near_pairs(
                 if not bounded:
                     continue
                 p, q = ng + ba, ng + bb
+                # Spheres about the body boxes first: far bodies need no axis test.
+                dx = box_c[p, 0] - box_c[q, 0]
+                dy = box_c[p, 1] - box_c[q, 1]
+                dz = box_c[p, 2] - box_c[q, 2]
+                reach = bradius[ba] + bradius[bb] + margin
+                if dx * dx + dy * dy + dz * dz > reach * reach:
+                    break  # the bodies are apart: so are all their pairs
             else:
                 p, q = g1[i], g2[i]
                 if rbound[p] > 0.0 and rbound[q] > 0.0:
