@@ -344,3 +344,32 @@ def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
     assert fitter.fit_starts(views, poses, angles, exclude=np.ones(10, bool)).fit is None
     with pytest.raises(VisionError, match="10 poses but 3 angle rows"):
         fitter.fit_starts(views, poses, angles[:3])
+
+
+def _reference_half_sdf(m8: np.ndarray) -> np.ndarray:
+    """The half-resolution signed distance [px] as resize + two signed distances."""
+
+    def signed(inside: np.ndarray) -> np.ndarray:
+        b = cv2.copyMakeBorder(inside.view(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+        d_in = cv2.distanceTransform(b, cv2.DIST_L2, 5)
+        d_out = cv2.distanceTransform((b == 0).view(np.uint8), cv2.DIST_L2, 5)
+        return np.asarray(cv2.subtract(d_in, d_out)[1:-1, 1:-1])
+
+    h, w = m8.shape
+    m4 = cv2.copyMakeBorder(m8 * 4, 0, h % 2, 0, w % 2, cv2.BORDER_CONSTANT, value=0)
+    count = cv2.resize(m4, (m4.shape[1] // 2, m4.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    return (0.5 * (signed(count >= 2) + signed(count >= 3)) * 2.0).astype(np.float64)
+
+
+@pytest.mark.parametrize("shape", [(60, 44), (61, 45), (40, 33)])
+def test_half_resolution_block_planes_match_the_resize_reference(shape: tuple[int, int]) -> None:
+    rng = np.random.default_rng(shape[0])
+    mask = np.zeros(shape, np.uint8)
+    cv2.ellipse(
+        mask, (shape[1] // 2, shape[0] // 2), (shape[1] // 3, shape[0] // 3), 20, 0, 360, 1, -1
+    )
+    mask |= (rng.random(shape) < 0.05).astype(np.uint8)  # odd pixels and partial blocks
+    contour = np.column_stack([np.arange(10.0), np.arange(10.0)]) + 5.0
+    sil = prepare_silhouette(mask > 0, (7.0, 3.0), contour, scale=2)
+    np.testing.assert_array_equal(sil.sdf, _reference_half_sdf(mask))
+    np.testing.assert_array_equal(sil.origin, [7.5, 3.5])

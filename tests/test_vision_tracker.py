@@ -247,3 +247,38 @@ def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
         np.testing.assert_array_equal(a.tips_seen, b.tips_seen)
         np.testing.assert_allclose(a.tips, b.tips, equal_nan=True)
         np.testing.assert_allclose(a.palm_pose, b.palm_pose, equal_nan=True)
+
+
+def test_compiled_support_and_occluder_kernels_match_numpy_references() -> None:
+    from handbridge.vision.tracker import _occluder_cells, _support_view
+
+    rng = np.random.default_rng(3)
+    h, w = 41, 37
+    mask = rng.random((h, w)) < 0.5
+    occ = rng.random((h, w)) < 0.01
+    p = np.array([[0, 0], [-1, 5], [36, 40], [18, 20], [60, -3]], np.int64)
+    rad = np.array([2, 3, 1, 4, 2], np.int64)
+    # reference: 3x3 neighbourhood on the mask, then no occluder in the clipped square
+    off = np.array([(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    q = p[:, None, :] + off[None]
+    inb = (q[..., 0] >= 0) & (q[..., 0] < w) & (q[..., 1] >= 0) & (q[..., 1] < h)
+    qc = np.where(inb[..., None], q, 0)
+    want = (mask[qc[..., 1], qc[..., 0]] & inb).any(axis=1)
+    no_occ = want.copy()
+    for i in np.flatnonzero(want):
+        x0, y0, r = p[i, 0], p[i, 1], rad[i]
+        if occ[max(y0 - r, 0) : max(y0 + r + 1, 0), max(x0 - r, 0) : max(x0 + r + 1, 0)].any():
+            want[i] = False
+    got = np.ones(5, bool)
+    _support_view(p, mask, occ, True, rad, got)
+    np.testing.assert_array_equal(got, want)
+    got = np.ones(5, bool)
+    _support_view(p, mask, np.zeros((0, 0), bool), False, rad, got)
+    np.testing.assert_array_equal(got, no_occ)
+
+    roi = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    bg = rng.random(4096) < 0.5
+    small = (roi[::2, ::2] >> 4).astype(np.intp)
+    code = (small[..., 0] << 8) | (small[..., 1] << 4) | small[..., 2]
+    ref = ~bg[code] & ~mask[::2, ::2]
+    np.testing.assert_array_equal(_occluder_cells(roi, mask, bg), ref.astype(np.uint8))

@@ -260,7 +260,7 @@ def prepare_silhouette(
     if c.ndim != 2 or c.shape[1] != 2 or len(c) < 8:
         raise VisionError(f"silhouette contour must be (N >= 8, 2), got {c.shape}")
     o = np.asarray(origin, dtype=np.float64).reshape(2)
-    m8: np.ndarray = np.ascontiguousarray(m > 0).view(np.uint8)
+    m8: np.ndarray = np.ascontiguousarray(m if m.dtype == bool else m > 0).view(np.uint8)
     if occluder is not None:
         occ = np.asarray(occluder, dtype=bool)
         if occ.shape != m.shape:
@@ -290,18 +290,48 @@ def prepare_silhouette(
                 o = o - np.array([le, t], dtype=np.float64)
     if scale == 2:
         # 2x2 block counts (0..4); the grid is the mean of the signed distances of the
-        # blocks at least half inside and of those more than half inside (no tie bias)
-        h, w = m8.shape
-        m4 = cv2.copyMakeBorder(m8 * 4, 0, h % 2, 0, w % 2, cv2.BORDER_CONSTANT, value=0)
-        count = cv2.resize(m4, (m4.shape[1] // 2, m4.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        # blocks at least half inside and of those more than half inside (no tie bias),
+        # in pixels (x2: the mean's 0.5 and the scale cancel exactly)
         o = o + 0.5  # cell (0, 0) covers pixels 0 and 1: its centre is at 0.5
-        sdf = 0.5 * (_signed_distance(count >= 2) + _signed_distance(count >= 3))
+        h, w = m8.shape
+        if h % 2 or w % 2:
+            m8 = cv2.copyMakeBorder(m8, 0, h % 2, 0, w % 2, cv2.BORDER_CONSTANT, value=0)
+        planes = _block_planes(np.ascontiguousarray(m8))
+        d = [cv2.distanceTransform(planes[i], cv2.DIST_L2, 5) for i in range(4)]
+        sdf = cv2.add(cv2.subtract(d[0], d[1]), cv2.subtract(d[2], d[3]))[1:-1, 1:-1]
     else:
         sdf = _signed_distance(m8 > 0)
     idx = np.linspace(0, len(c), min(samples, len(c)), endpoint=False).astype(int)
-    return Silhouette(
-        (sdf * float(scale)).astype(np.float64), o, np.ascontiguousarray(c[idx]), float(scale)
-    )
+    return Silhouette(sdf.astype(np.float64), o, np.ascontiguousarray(c[idx]), float(scale))
+
+
+@njit
+def _block_planes(m8: np.ndarray) -> np.ndarray:
+    """(4, h/2 + 2, w/2 + 2) uint8 masks of the 2x2 blocks of ``m8`` (h, w) uint8 0/1
+    (h and w even), with a one-cell border of "outside" around each: at least two
+    pixels of the block inside, its complement, at least three inside, its complement
+    (the inputs of the distance transforms of `prepare_silhouette` at scale 2)."""
+    h, w = m8.shape
+    h2, w2 = h // 2, w // 2
+    out = np.empty((4, h2 + 2, w2 + 2), np.uint8)
+    for k in range(4):
+        v = k & 1  # the complements' border is inside (it is outside of the mask)
+        out[k, 0, :] = v
+        out[k, h2 + 1, :] = v
+        out[k, :, 0] = v
+        out[k, :, w2 + 1] = v
+    for i in range(h2):
+        r0 = m8[2 * i]
+        r1 = m8[2 * i + 1]
+        for j in range(w2):
+            n = r0[2 * j] + r0[2 * j + 1] + r1[2 * j] + r1[2 * j + 1]
+            a2 = np.uint8(n >= 2)
+            a3 = np.uint8(n >= 3)
+            out[0, i + 1, j + 1] = a2
+            out[1, i + 1, j + 1] = 1 - a2
+            out[2, i + 1, j + 1] = a3
+            out[3, i + 1, j + 1] = 1 - a3
+    return out
 
 
 def _signed_distance(inside: np.ndarray) -> np.ndarray:

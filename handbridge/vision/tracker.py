@@ -25,6 +25,7 @@ from scipy.optimize import linear_sum_assignment
 
 from handbridge.errors import ConfigError, HandbridgeError, VisionError
 from handbridge.hand import HandModel, HandPose
+from handbridge.jit import njit
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.blobs import Blob, blobs_from_components, seeded_components
 from handbridge.vision.contours import extract_contour
@@ -562,12 +563,10 @@ class HandTracker:
                 grown |= np.roll(occ, 1, axis=ax) | np.roll(occ, -1, axis=ax)
             bg = np.ascontiguousarray(grown[1:17, 1:17, 1:17]).reshape(-1)
             self._fit_palette[k] = bg
-        small = (view.roi[::2, ::2] >> 4).astype(np.intp)
-        code = (small[..., 0] << 8) | (small[..., 1] << 4) | small[..., 2]
-        fg = ~bg[code] & ~view.mask[::2, ::2]
-        if not fg.any():
+        fg = _occluder_half(view.roi, view.mask, bg)
+        if fg is None:
             return None
-        fg8 = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_OPEN, self._kernel(1))
+        fg8 = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._kernel(1))
         if not fg8.any():
             return None
         h, w = view.mask.shape
@@ -689,30 +688,17 @@ class HandTracker:
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[[4, 8, 12, 16, 20]] - d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
-        off = np.array([(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)])  # (9, 2)
+        empty = np.zeros((0, 0), bool)
         for k, (uv, v, occ) in enumerate(
             zip(self._fitter_project(centres), views, occluders, strict=True)
         ):
             if v.mask is None:
                 return np.zeros(5, bool)
-            m = v.mask
-            h, w = m.shape
-            p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(int)
-            q = p[:, None, :] + off[None]  # (5, 9, 2)
-            inb = (q[..., 0] >= 0) & (q[..., 0] < w) & (q[..., 1] >= 0) & (q[..., 1] < h)
-            qc = np.where(inb[..., None], q, 0)
-            ok &= (m[qc[..., 1], qc[..., 0]] & inb).any(axis=1)
-            if occ is not None:
-                f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
-                z = np.maximum(centres[:, 2], 0.05)
-                rad = np.ceil(3.0 * f * self._tip_radii / z).astype(int)
-                for i in np.flatnonzero(ok):
-                    x0, y0, r = p[i, 0], p[i, 1], rad[i]
-                    win = occ[
-                        max(y0 - r, 0) : max(y0 + r + 1, 0), max(x0 - r, 0) : max(x0 + r + 1, 0)
-                    ]
-                    if win.any():
-                        ok[i] = False
+            p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
+            f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
+            z = np.maximum(centres[:, 2], 0.05)
+            rad = np.ceil(3.0 * f * self._tip_radii / z).astype(np.int64)
+            _support_view(p, v.mask, empty if occ is None else occ, occ is not None, rad, ok)
         return ok
 
     def _cold_step(
@@ -1083,6 +1069,73 @@ class HandTracker:
             if 0 <= i < n:
                 tips[f] = view.tips.apex[i]
         return ViewData(view.contour, tips, np.isfinite(tips).all(axis=1) & seen, ell)
+
+
+@njit
+def _support_view(
+    p: np.ndarray, mask: np.ndarray, occ: np.ndarray, has_occ: bool, rad: np.ndarray,
+    ok: np.ndarray,
+) -> None:  # fmt: skip
+    """One view's part of `HandTracker._supported`, in place on ``ok`` (5,) bool.
+
+    ``p`` (5, 2) int64 are the tip-sphere centres in region pixels (u, v); a tip stays
+    supported when one of the 3x3 pixels around it is on ``mask`` (h, w) bool and, with
+    ``has_occ``, no pixel of ``occ`` (h, w) bool lies in the square of half-side
+    ``rad`` (5,) [px] about it (clipped to the region).
+    """
+    h, w = mask.shape
+    for i in range(len(ok)):
+        hit = False
+        for dy in range(-1, 2):
+            for dx in range(-1, 2):
+                x, y = p[i, 0] + dx, p[i, 1] + dy
+                if 0 <= x < w and 0 <= y < h and mask[y, x]:
+                    hit = True
+        ok[i] = ok[i] and hit
+    if not has_occ:
+        return
+    oh, ow = occ.shape
+    for i in range(len(ok)):
+        if not ok[i]:
+            continue
+        x0, y0, r = p[i, 0], p[i, 1], rad[i]
+        ya, yb = min(max(y0 - r, 0), oh), min(max(y0 + r + 1, 0), oh)
+        xa, xb = min(max(x0 - r, 0), ow), min(max(x0 + r + 1, 0), ow)
+        for y in range(ya, yb):
+            for x in range(xa, xb):
+                if occ[y, x]:
+                    ok[i] = False
+                    break
+            if not ok[i]:
+                break
+
+
+@njit
+def _occluder_cells(roi: np.ndarray, mask: np.ndarray, bg: np.ndarray) -> np.ndarray:
+    """(ceil(h/2), ceil(w/2)) uint8: 1 where the even-indexed pixel of ``roi`` (h, w, 3)
+    uint8 has a colour (16 levels per channel, code r*256 + g*16 + b) that ``bg``
+    (4096,) bool does not mark as background and is not on ``mask`` (h, w) bool."""
+    h, w = mask.shape
+    out = np.zeros(((h + 1) // 2, (w + 1) // 2), np.uint8)
+    for y in range(0, h, 2):
+        for x in range(0, w, 2):
+            if mask[y, x]:
+                continue
+            code = (
+                (np.int64(roi[y, x, 0]) >> 4) << 8
+                | (np.int64(roi[y, x, 1]) >> 4) << 4
+                | np.int64(roi[y, x, 2]) >> 4
+            )
+            if not bg[code]:
+                out[y // 2, x // 2] = 1
+    return out
+
+
+def _occluder_half(roi: np.ndarray, mask: np.ndarray, bg: np.ndarray) -> np.ndarray | None:
+    """Half-resolution occluder candidates of a region (see `_occluder_cells`), or None
+    when there are none."""
+    fg = _occluder_cells(roi, mask, bg)
+    return fg if cv2.countNonZero(fg) else None
 
 
 def _lines(f: np.ndarray, pts: np.ndarray) -> np.ndarray:
