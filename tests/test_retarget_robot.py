@@ -220,14 +220,51 @@ def test_pair_filter_keeps_every_close_pair(rng: np.random.Generator) -> None:
     filt = PairFilter(m, pairs)
     data = mujoco.MjData(m)
     fromto = np.empty(6)
-    close = dropped = 0
+    close = dropped = bounded = 0
     for _ in range(10):
         hand.qpos_from_q(hand.random_q(rng), data.qpos)
         mujoco.mj_kinematics(m, data)
         near = set(filt.near(data, 0.006).tolist())
+        idx, lower = filt.near_bounds(data, 0.006)
+        assert set(idx.tolist()) == near and np.all(np.diff(lower) >= 0)
+        bound = dict(zip(idx.tolist(), lower.tolist(), strict=True))
         for i, (a, b) in enumerate(pairs):
-            if mujoco.mj_geomDistance(m, data, int(a), int(b), 0.05, fromto) < 0.006:
+            dist = mujoco.mj_geomDistance(m, data, int(a), int(b), 0.05, fromto)
+            if i in bound:  # a lower bound on the distance, up to MuJoCo's tolerance
+                assert bound[i] <= dist + 1e-6
+                bounded += np.isfinite(bound[i]) and bound[i] > 0
+            if dist < 0.006:
                 close += 1
                 assert i in near
         dropped += len(pairs) - len(near)
-    assert close > 0 and dropped > 0
+    assert close > 0 and dropped > 0 and bounded > 0
+
+
+def test_min_distance_equals_every_pair(rng: np.random.Generator) -> None:
+    """`SafetyGuard.min_distance` (broad phase, nearest bound first, early stop) equals
+    MuJoCo's distance minimised over every guarded pair, capped at `DISTANCE_RANGE`."""
+    from handbridge.retarget.config import SafetySettings
+    from handbridge.retarget.safety import DISTANCE_RANGE, SafetyGuard
+
+    require_menagerie()
+    hand = RobotHand.load("leap_hand")
+    pairs = hand.collision_pairs()
+    guard = SafetyGuard(hand, SafetySettings(), pairs)
+    m = hand.model
+    data = mujoco.MjData(m)
+    fromto = np.empty(6)
+    near = 0
+    for _ in range(10):
+        q = hand.random_q(rng)
+        hand.qpos_from_q(q, data.qpos)
+        mujoco.mj_kinematics(m, data)
+        ref = min(
+            [DISTANCE_RANGE]
+            + [
+                mujoco.mj_geomDistance(m, data, int(a), int(b), DISTANCE_RANGE, fromto)
+                for a, b in pairs
+            ]
+        )
+        assert guard.min_distance(q) == pytest.approx(ref, abs=1e-9)
+        near += ref < DISTANCE_RANGE
+    assert near > 0

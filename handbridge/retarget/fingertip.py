@@ -170,6 +170,28 @@ def _qp_terms(
             hess[b, a] = hess[a, b]
 
 
+@njit
+def _step_bounds(
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    gain: float,
+    radius: float,
+    bl: np.ndarray,
+    bu: np.ndarray,
+) -> None:
+    """Box bounds of one IK step dq (nv,) [rad] into ``bl``, ``bu``: the joint limits
+    ``lower``, ``upper`` approached at ``gain``, the trust region ``radius`` [rad] and the
+    frame's box ``lo <= q + dq <= hi``; clamped so that dq = 0 (q itself) is feasible."""
+    for a in range(q.shape[0]):
+        low = max(max(gain * (lower[a] - q[a]), -radius), lo[a] - q[a])
+        up = min(min(gain * (upper[a] - q[a]), radius), hi[a] - q[a])
+        bl[a] = min(low, 0.0)
+        bu[a] = max(up, 0.0)
+
+
 def _joint_chain(model: mujoco.MjModel) -> np.ndarray:
     """(nbody, njnt) bool: the joints that move each body (its own and its ancestors')."""
     chain = np.zeros((model.nbody, model.njnt), dtype=np.bool_)
@@ -480,8 +502,8 @@ class FingertipRetargeter(Retargeter):
             self._failed.fill(np.nan)
 
     def _tip_error_ik(self) -> np.ndarray:
-        pos = self.configuration.data.site_xpos[self._ik_sites]
-        return np.asarray(np.linalg.norm(pos - self._targets_world, axis=1))
+        diff = self.configuration.data.site_xpos[self._ik_sites] - self._targets_world
+        return np.asarray(np.sqrt((diff * diff).sum(axis=1)))  # np.linalg.norm, less overhead
 
     def _set_q(self, qpos: np.ndarray) -> None:
         """Move the IK model to ``qpos`` (what the QP linearises needs: kinematics, and the
@@ -604,12 +626,7 @@ class FingertipRetargeter(Retargeter):
         bu, bl, sense, a_all = self._bu, self._bl, self._sense, self._a_all
         gain = self._conf_limit.gain
         # q itself is always feasible (a box may lag q): lower <= 0 <= upper.
-        np.minimum(
-            np.maximum(np.maximum(gain * (self._dof_lower - q), -radius), lo - q), 0, out=bl[:nv]
-        )
-        np.maximum(
-            np.minimum(np.minimum(gain * (self._dof_upper - q), radius), hi - q), 0, out=bu[:nv]
-        )
+        _step_bounds(q, self._dof_lower, self._dof_upper, lo, hi, gain, radius, bl, bu)
         m = 0
         if self._collision_limit is not None:
             g_rows, dist = self._collision_limit.active_rows(d)

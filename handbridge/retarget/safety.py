@@ -180,18 +180,23 @@ class SafetyGuard:
 
     def min_distance(self, q: ArrayLike) -> float:
         """[m] smallest distance between the guarded pairs at ``q`` (negative: penetration),
-        capped at `DISTANCE_RANGE`; pairs whose bounding spheres are farther are skipped."""
+        capped at `DISTANCE_RANGE`; pairs whose bounding spheres or boxes are farther than the
+        nearest pair found are skipped."""
         if len(self.guarded_pairs) == 0:
             return DISTANCE_RANGE
         qa = np.asarray(q, dtype=float)
         if self._evaluated is None or not np.array_equal(self._evaluated, qa):
             self._kinematics(qa)
-        near = self._pair_filter.near(self.data, DISTANCE_RANGE)
+        near, lower = self._pair_filter.near_bounds(self.data, DISTANCE_RANGE)
         g1, g2 = self._g1_list, self._g2_list
         model, data, fromto = self.model, self.data, self._fromto
         geom_distance = mujoco.mj_geomDistance
         best = DISTANCE_RANGE
-        for i in near.tolist():
+        # Nearest first by the box bound: once a bound reaches the best distance found,
+        # no later pair can be nearer.
+        for i, bound in zip(near.tolist(), lower.tolist(), strict=True):
+            if bound >= best:
+                break
             d = geom_distance(model, data, g1[i], g2[i], DISTANCE_RANGE, fromto)
             if d < best:
                 best = d
@@ -246,6 +251,7 @@ def _near_pairs(
     index: np.ndarray,
     margin: float,
     out: np.ndarray,
+    bound: np.ndarray,
 ) -> int:
     """Broad phase over geom pairs: writes into ``out`` the indices ``index[i]`` of the
     pairs (``g1[i]``, ``g2[i]``) that may be within ``margin`` [m]; returns how many.
@@ -259,7 +265,8 @@ def _near_pairs(
     (``rbound``; skipped when either is 0, unbounded) are, or their oriented bounding
     boxes (each geom's local AABB ``aabb`` (G, 6) at pose ``xpos`` (G, 3) [m], ``xmat``
     (G, 9)) are. Every test is conservative: a pair left out is farther apart than
-    ``margin``."""
+    ``margin``. ``bound[j]`` [m] receives a lower bound on the distance of survivor
+    ``out[j]`` (the widest gap between the geoms' boxes along the axes tested, or -inf)."""
     ng = xpos.shape[0]
     rot = xmat.reshape(ng, 3, 3)
     center = _box_centres(xpos, rot, aabb)
@@ -308,6 +315,7 @@ def _near_pairs(
                     if dx * dx + dy * dy + dz * dz > reach * reach:
                         continue
             apart = False
+            lower = -np.inf
             for k in range(18):
                 if k < 3:
                     x = 1.0 if k == 0 else 0.0
@@ -340,11 +348,13 @@ def _near_pairs(
                 if gap > margin * norm:
                     apart = True
                     break
+                lower = max(lower, gap / norm)
             if i < group_start[grp]:
                 if apart:
                     break  # the bodies are apart: so are all their pairs
             elif not apart:
                 out[n] = index[i]
+                bound[n] = lower
                 n += 1
     return n
 
@@ -399,6 +409,7 @@ class PairFilter:
         self._aabb = np.ascontiguousarray(model.geom_aabb, dtype=float)
         self._rbound = np.ascontiguousarray(rb, dtype=float)
         self._out = np.empty(len(p), dtype=np.int64)
+        self._bound = np.empty(len(p))
 
     def __len__(self) -> int:
         return len(self.g1)
@@ -406,6 +417,16 @@ class PairFilter:
     def near(self, data: mujoco.MjData, margin: float) -> np.ndarray:
         """(S,) indices of the pairs that may be within ``margin`` [m] at ``data``'s pose
         (after ``mj_kinematics``), ascending; every pair closer than that is among them."""
+        return np.sort(self._out[: self._broad_phase(data, margin)])
+
+    def near_bounds(self, data: mujoco.MjData, margin: float) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs of `near` nearest first by a lower bound on their distance: (S,)
+        indices and (S,) [m] those bounds (from the boxes; -inf where none)."""
+        n = self._broad_phase(data, margin)
+        order = np.argsort(self._bound[:n], kind="stable")
+        return self._out[:n][order], self._bound[:n][order]
+
+    def _broad_phase(self, data: mujoco.MjData, margin: float) -> int:
         n = _near_pairs(
             data.geom_xpos,
             data.geom_xmat,
@@ -421,8 +442,9 @@ class PairFilter:
             self._index,
             float(margin),
             self._out,
+            self._bound,
         )
-        return np.sort(self._out[:n])
+        return int(n)
 
 
 def guarded_geom_pairs(
