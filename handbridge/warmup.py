@@ -20,6 +20,7 @@ kernel is compiled with the argument types it gets in use:
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -90,7 +91,10 @@ def warm_up(frames: int = 6, workers: int = 2) -> dict[str, float]:
         from handbridge.errors import ConfigError
 
         raise ConfigError(f"need workers >= 1 and frames >= 2, got {workers}, {frames}")
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # spawned, not forked: a fork of a process that already runs threads (renderers,
+    # writers) can inherit a held lock and hang
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         futures = [pool.submit(_run, task, frames) for task in TASKS]
         return dict(f.result() for f in futures)
 
