@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import CalibrationError
+from handbridge.jit import njit
 from handbridge.serial import array_from_record, array_to_record
 
 DIST_LENGTHS: tuple[int, ...] = (0, 4, 5, 8, 12)
@@ -43,6 +44,33 @@ def as_points(points: ArrayLike, dim: int, name: str) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != dim:
         raise CalibrationError(f"{name} must have shape (N, {dim}); got {np.shape(points)}")
     return a
+
+
+@njit
+def distort_point(x: float, y: float, dist: np.ndarray) -> tuple[float, float]:
+    """OpenCV's lens model on one normalised point (x, y) = (X/Z, Y/Z) [1]: radial
+    (k1..k6, rational), tangential (p1, p2) and thin prism (s1..s4) terms, ``dist`` the
+    12 coefficients in OpenCV's order (k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4).
+    The one implementation of the model: `Camera.distort_normalized` and the compiled
+    projections (the silhouette fit's) call it."""
+    k1, k2, p1, p2, k3, k4 = dist[0], dist[1], dist[2], dist[3], dist[4], dist[5]
+    k5, k6, s1, s2, s3, s4 = dist[6], dist[7], dist[8], dist[9], dist[10], dist[11]
+    r2 = x * x + y * y
+    r4 = r2 * r2
+    r6 = r4 * r2
+    radial = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
+    return xd, yd
+
+
+@njit
+def _distort_rows(p: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """`distort_point` on every row of (N, 2) normalised points."""
+    out = np.empty_like(p)
+    for i in range(len(p)):
+        out[i, 0], out[i, 1] = distort_point(p[i, 0], p[i, 1], dist)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,15 +218,7 @@ class CameraIntrinsics:
         p = as_points(xy, 2, "xy")
         if not self.has_distortion:
             return p.copy()
-        k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4 = self._dist12()
-        x, y = p[:, 0], p[:, 1]
-        r2 = x * x + y * y
-        r4 = r2 * r2
-        r6 = r4 * r2
-        radial = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
-        return np.stack([xd, yd], axis=1)
+        return _distort_rows(np.ascontiguousarray(p, dtype=np.float64), self._dist12())
 
     def normalized_to_pixels(self, xy: ArrayLike, distort: bool = True) -> np.ndarray:
         """Pixels of normalised image points; ``distort`` applies the lens model first.

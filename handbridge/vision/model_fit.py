@@ -57,6 +57,7 @@ from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel, HandPose
 from handbridge.jit import njit
 from handbridge.stereo import StereoRig
+from handbridge.stereo.camera import distort_point
 
 MODEL_FIT_CONFIDENCE: float = 0.5
 """tips_confidence of a tip (and palm_confidence of a palm) taken from the model fit."""
@@ -625,15 +626,7 @@ def _pixel(
     """Pixel [px] of the normalised point (x, y) = (X/Z, Y/Z): OpenCV's 12-coefficient
     distortion when ``lens``, then ``cam`` = (fx, fy, cx, cy)."""
     if lens:
-        k1, k2, p1, p2, k3, k4 = dist[0], dist[1], dist[2], dist[3], dist[4], dist[5]
-        k5, k6, s1, s2, s3, s4 = dist[6], dist[7], dist[8], dist[9], dist[10], dist[11]
-        r2 = x * x + y * y
-        r4 = r2 * r2
-        r6 = r4 * r2
-        rad = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
-        xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
-        yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
-        x, y = xd, yd
+        x, y = distort_point(x, y, dist)
     return cam[0] * x + cam[2], cam[1] * y + cam[3]
 
 
