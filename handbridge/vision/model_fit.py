@@ -597,29 +597,6 @@ def _hand_points(
 
 
 @njit
-def _model_points(
-    x: np.ndarray,
-    r0: np.ndarray,
-    links: np.ndarray,
-    rots: np.ndarray,
-    bases: np.ndarray,
-    coup: np.ndarray,
-    mirror: float,
-    tip_r: np.ndarray,
-    u: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """Model points (layout above) [m] of parameters ``x`` in the left camera frame
-    (arguments as `_hand_points`, ``r0`` the (3, 3) base rotation of the wrist)."""
-    hp = np.empty_like(out)
-    _hand_points(x, links, rots, bases, coup, mirror, tip_r, u, -1, hp)
-    rw = _rotation(x, r0)
-    for k in range(len(out)):
-        for d in range(3):
-            out[k, d] = rw[d, 0] * hp[k, 0] + rw[d, 1] * hp[k, 1] + rw[d, 2] * hp[k, 2] + x[3 + d]
-
-
-@njit
 def _pixel(
     x: float, y: float, cam: np.ndarray, dist: np.ndarray, lens: bool
 ) -> tuple[float, float]:
