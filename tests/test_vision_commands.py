@@ -101,4 +101,7 @@ def test_eval_one_rendered_sequence_scores_against_truth() -> None:
     assert row["frames"] == 4 and row["frames_lost"] == 0
     assert row["tip_median_mm"] is not None and row["tip_median_mm"] < 5.0
     assert row["palm_deg_median"] is not None and row["palm_deg_median"] < 15.0
-    assert "waving" in format_table([row])
+    # predicted (not seen) tips are scored apart; a waving hand shows all of them
+    assert row["tips_predicted"] + row["tips_measured"] <= 5 * row["frames"]
+    assert (row["pred_median_mm"] is None) == (row["tips_predicted"] == 0)
+    assert "waving" in format_table([row]) and "pred50" in format_table([row])

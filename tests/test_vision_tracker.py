@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from test_vision_fingertips import spread_angles
@@ -282,3 +283,83 @@ def test_compiled_support_and_occluder_kernels_match_numpy_references() -> None:
     code = (small[..., 0] << 8) | (small[..., 1] << 4) | small[..., 2]
     ref = ~bg[code] & ~mask[::2, ::2]
     np.testing.assert_array_equal(_occluder_cells(roi, mask, bg), ref.astype(np.uint8))
+
+
+def _bar_across_the_fingers(
+    frame: StereoFrame, kp: np.ndarray, colour: tuple[int, int, int]
+) -> tuple[StereoFrame, np.ndarray]:
+    """The frame with a bar of ``colour`` drawn across the fingers between the knuckles
+    and the tips in both images (the tips stay visible beyond it), and the tips' left
+    pixels."""
+    rig = default_rig()
+    images = []
+    uv_tips = None
+    for img, (k, rot, tr) in zip(
+        (frame.left.copy(), frame.right.copy()),
+        ((rig.left.K, np.eye(3), np.zeros(3)), (rig.right.K, rig.R, rig.T)),
+        strict=True,
+    ):
+        kc = kp @ rot.T + tr
+        uv = (kc @ k.T)[:, :2] / kc[:, 2:3]
+        mid = 0.45 * uv[[5, 9, 13, 17]] + 0.55 * uv[[8, 12, 16, 20]]  # along the fingers
+        d = uv[17] - uv[5]
+        d /= np.linalg.norm(d)
+        a, b = mid[0] - 25 * d, mid[3] + 25 * d
+        cv2.line(img, tuple(int(v) for v in a), tuple(int(v) for v in b), colour, 14)
+        images.append(img)
+        if uv_tips is None:
+            uv_tips = uv[list(TIP_INDICES)]
+    assert uv_tips is not None
+    return StereoFrame(images[0], images[1], frame.t_left, frame.t_right, 0), uv_tips
+
+
+@pytest.mark.parametrize("group", [0.75, 0.0])
+def test_skin_parts_cut_off_by_an_object_join_the_fit_silhouette(
+    rng: np.random.Generator, skin: SkinModel, group: float
+) -> None:
+    """Fingertips beyond a bar of an object colour are a separate skin blob: they join
+    the hand's silhouette (not its tracked contour); grouping off leaves them out."""
+    rig = default_rig()
+    model = HandModel.default()
+    fr, kp, _ = render_pair(rig, model, hand_pose_facing(model), spread_angles(model), rng)
+    fr, uv_tips = _bar_across_the_fingers(fr, kp, (200, 120, 40))
+    tracker = HandTracker(rig, TrackerConfig(group_parts=group), skin=skin)
+    blobs = tracker._blobs(0, fr.left)
+    assert blobs
+    view = tracker._region(0, fr.left, blobs[0], float(kp[0, 2]))
+    assert view.mask is not None and view.silhouette is not None
+    x0, y0 = view.origin
+    h, w = view.silhouette.shape
+
+    def on(mask: np.ndarray) -> int:
+        n = 0
+        for u, v in np.rint(uv_tips - [x0, y0]).astype(int):
+            n += int(0 <= u < w and 0 <= v < h and mask[v, u])
+        return n
+
+    tips_on_silhouette = on(view.silhouette)
+    if group > 0.0:
+        assert view.parts and view.whole is not None
+        assert tips_on_silhouette >= 3
+        # the tracked hand alone does not reach them
+        assert on(view.mask) < tips_on_silhouette
+    else:
+        assert not view.parts and view.whole is None
+
+
+def test_skin_beside_the_hand_over_background_is_not_a_part(
+    rng: np.random.Generator, skin: SkinModel
+) -> None:
+    """A skin patch next to the hand with only background between is no part of it."""
+    rig = default_rig()
+    model = HandModel.default()
+    fr, kp, _ = render_pair(rig, model, hand_pose_facing(model), spread_angles(model), rng)
+    uv = (kp @ rig.left.K.T)[:, :2] / kp[:, 2:3]
+    u = int(uv[:, 0].max()) + 25
+    v = int(uv[:, 1].mean())
+    img = fr.left.copy()
+    cv2.circle(img, (u, v), 14, SKIN_TONES_BGR[0], -1)
+    tracker = HandTracker(rig, skin=skin)
+    blobs = tracker._blobs(0, img)
+    view = tracker._region(0, img, blobs[0], float(kp[0, 2]))
+    assert not view.parts and view.whole is None

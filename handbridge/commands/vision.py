@@ -380,6 +380,7 @@ def evaluate_sequence(
     )
     model = tracker.model
     tip_err: list[np.ndarray] = []
+    pred_err: list[np.ndarray] = []  # tips reported as predictions (not seen)
     lost_tips = 0
     visible_tips = 0
     palm_err: list[float] = []
@@ -408,6 +409,9 @@ def evaluate_sequence(
             lost_tips += int((vis & ~seen).sum())
             if seen.any():
                 tip_err.append(obs.tips[seen] - gt_tips[seen])
+            pred = ~seen & np.isfinite(obs.tips).all(axis=1)
+            if pred.any():
+                pred_err.append(obs.tips[pred] - gt_tips[pred])
             gt_pose = truth.wrist_pose_left
             if "palm_unreliable" in obs.flags or obs.palm_confidence < 0.5:
                 palm_unreliable += 1
@@ -420,6 +424,7 @@ def evaluate_sequence(
                 joint_err.append(np.abs(pose.angles - truth.pose.angles))
     e = np.concatenate(tip_err) if tip_err else np.zeros((0, 3))
     d = np.linalg.norm(e, axis=1)
+    dp = np.linalg.norm(np.concatenate(pred_err), axis=1) if pred_err else np.zeros(0)
     je = np.concatenate(joint_err) if joint_err else np.zeros(0)
 
     def q(a: np.ndarray | list[float], p: float, scale: float = 1.0) -> float | None:
@@ -436,6 +441,9 @@ def evaluate_sequence(
         "tip_y_mm": q(np.abs(e[:, 1]), 50, 1e3),
         "tip_z_mm": q(np.abs(e[:, 2]), 50, 1e3),
         "tips_measured": len(d),
+        "pred_median_mm": q(dp, 50, 1e3),
+        "pred_p90_mm": q(dp, 90, 1e3),
+        "tips_predicted": len(dp),
         "tips_lost": int(lost_tips),
         "tips_visible": int(visible_tips),
         "palm_deg_median": q(palm_err, 50),
@@ -537,6 +545,8 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         ("tip_z_mm", "z", 5),
         ("tips_lost", "lost", 5),
         ("tips_visible", "vis", 5),
+        ("pred_median_mm", "pred50", 6),
+        ("tips_predicted", "npred", 5),
         ("palm_deg_median", "palm°", 6),
         ("palm_pos_mm_median", "wrist", 6),
         ("palm_unreliable_frames", "p?", 3),
@@ -583,7 +593,8 @@ def _eval(args: argparse.Namespace) -> int:
         return 0
     print(format_table(rows))
     print(
-        "\nunits: tip errors [mm] (x, y, z: median |error| per axis, left camera frame), "
+        "\nunits: tip errors [mm] (x, y, z: median |error| per axis, left camera frame; "
+        "pred50: median error of the tips reported as predictions, not seen, npred of them), "
         "palm orientation and joint angles [deg] (medians; palm and wrist on frames with a "
         "reliable palm, p? = frames whose palm was only coarse or predicted; joints on frames "
         "with all five tips seen), wrist position [mm], time [ms] per stereo pair (median)"

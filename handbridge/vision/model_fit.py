@@ -40,7 +40,8 @@ capsule geometry follows the hand model (the same keypoints, ``finger_radii``,
 numbers (the vision stage never imports the renderer).
 
 Fitted tips are estimates, not measurements: the tracker reports them with
-`MODEL_FIT_CONFIDENCE` (measured tips have 1.0, Kalman-held ones 0.3) and a timing key
+`MODEL_FIT_CONFIDENCE` (measured tips have 1.0, Kalman-held ones 0.3; fitted tips that the
+images do not support, `MODEL_HIDDEN_CONFIDENCE`, flagged not seen) and a timing key
 ``"model_fit"``. Units: metres, radians, pixels.
 """
 
@@ -61,6 +62,10 @@ from handbridge.stereo.camera import distort_point
 
 MODEL_FIT_CONFIDENCE: float = 0.5
 """tips_confidence of a tip (and palm_confidence of a palm) taken from the model fit."""
+
+MODEL_HIDDEN_CONFIDENCE: float = 0.2
+"""tips_confidence of a fitted tip that the images do not support (hidden by an object):
+a prediction, reported with ``tips_seen`` False."""
 
 SEGMENT_RADIUS_SCALE = (1.25, 1.12, 1.0)
 """Proximal, middle, distal capsule radius as a multiple of the finger's tip radius."""
@@ -1537,6 +1542,7 @@ class SilhouetteFitter:
 
 __all__ = [
     "MODEL_FIT_CONFIDENCE",
+    "MODEL_HIDDEN_CONFIDENCE",
     "ColdStep",
     "FitResult",
     "ModelFitConfig",

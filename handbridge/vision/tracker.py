@@ -27,7 +27,11 @@ from handbridge.errors import ConfigError, HandbridgeError, VisionError
 from handbridge.hand import HandModel, HandPose
 from handbridge.jit import njit
 from handbridge.stereo import StereoFrame, StereoRig
-from handbridge.vision.blobs import Blob, blobs_from_components, seeded_components
+from handbridge.vision.blobs import (
+    Blob,
+    blobs_from_components,
+    seeded_components,
+)
 from handbridge.vision.contours import extract_contour
 from handbridge.vision.filters import FilterConfig, PointFilter, frame_from_points, frame_points
 from handbridge.vision.fingertips import (
@@ -45,6 +49,7 @@ from handbridge.vision.matching import (
 )
 from handbridge.vision.model_fit import (
     MODEL_FIT_CONFIDENCE,
+    MODEL_HIDDEN_CONFIDENCE,
     FitResult,
     ModelFitConfig,
     Silhouette,
@@ -93,12 +98,21 @@ class TrackerConfig:
             by prediction; only predictions of tips measured within the filter's
             ``max_gap`` name candidates (an older one is re-acquired from a five-tip
             frame).
+        group_parts: skin parts of one hand cut off by an object (fingers beyond a
+            held cylinder, a wrist below a box) join the hand blob's silhouette for the
+            model fit (its region grows to hold them) when their boxes are within this
+            multiple of the blob box's longer side and the pixels between them are
+            mostly neither skin nor a background colour; blob tracking, the tracked
+            contour, its tips and the palm rim use the hand blob alone. 0: off.
+        part_area: smallest part joined to a hand, as a fraction of ``min_hand_area``.
         model_fit: (on by default) fit the capsule hand model to both silhouettes
             (`handbridge.vision.model_fit`, compiled, warm-started from a
             constant-velocity prediction of the last fits; about a millisecond a frame)
             and take tips and palm from it as ``model_fit_mode`` says, with confidence
             `MODEL_FIT_CONFIDENCE`; a fitted tip not supported by both hand masks (hidden
-            by an object) is not reported from the fit; timing key ``"model_fit"``.
+            by an object) and not measured keeps the fit's predicted value, flagged not
+            seen (``tips_seen`` False, `MODEL_HIDDEN_CONFIDENCE`); timing key
+            ``"model_fit"``.
             False: the contour-curvature tracker alone.
         model_fit_mode: with ``model_fit``: "replace" (default: fit every frame, measured
             tips as anchors; all supported tips and the palm from the fit), "fill" (fit
@@ -123,6 +137,8 @@ class TrackerConfig:
     detect_scale: int = 4
     adapt_every: int = 3
     max_tip_jump: float = 0.03
+    group_parts: float = 0.75
+    part_area: float = 0.1
     skin: SkinConfig = field(default_factory=SkinConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
@@ -149,6 +165,11 @@ class TrackerConfig:
             raise ConfigError(
                 f"detect_scale must be 1, 2 or 4 and adapt_every >= 1, got "
                 f"{self.detect_scale}, {self.adapt_every}"
+            )
+        if self.group_parts < 0.0 or not 0.0 < self.part_area <= 1.0:
+            raise ConfigError(
+                f"group_parts must be >= 0 and part_area in (0, 1], got "
+                f"{self.group_parts}, {self.part_area}"
             )
         if self.min_hand_area <= 0 or self.roi_margin < 0 or self.border_margin < 0:
             raise ConfigError("min_hand_area > 0, roi_margin >= 0, border_margin >= 0 needed")
@@ -182,6 +203,16 @@ class _View:
     tips: TipCandidates = field(default_factory=TipCandidates.empty)
     leaving: bool = False
     roi: np.ndarray | None = None  # the image region the mask covers
+    # skin parts cut off the hand by an object (see ``TrackerConfig.group_parts``):
+    # their contours (full-image px) and the ROI mask of the hand with them (None: no
+    # parts, ``mask``); the tracked contour, palm rim and tips use the hand alone
+    parts: list[np.ndarray] = field(default_factory=list)
+    whole: np.ndarray | None = None
+
+    @property
+    def silhouette(self) -> np.ndarray | None:
+        """The ROI mask of the hand with its parts (the fit's silhouette)."""
+        return self.whole if self.whole is not None else self.mask
 
 
 def check_image(image: object, rig_size: tuple[int, int], name: str) -> np.ndarray:
@@ -247,6 +278,11 @@ class HandTracker:
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._tip_radii = np.asarray(self.model.finger_radii, dtype=np.float64)
         self._kernels: dict[int, np.ndarray] = {}
+        # boxes of this frame's blobs merged from parts (per view)
+        self._grouped: tuple[dict[tuple[int, int, int, int], tuple[int, int, int, int]], ...] = (
+            {},
+            {},
+        )
         self._frames = 0
         self._lo = int(np.ceil(cfg.skin.t_min * 255.0))
         self._hi = int(np.ceil(cfg.skin.t_max * 255.0))
@@ -277,6 +313,7 @@ class HandTracker:
         self._fit_older: HandPose | None = None  # the fit before (velocity)
         self._fit_older_time = -np.inf
         self._fit_palette: list[np.ndarray | None] = [None, None]  # background colours
+        self._palette_frame = [-1, -1]
         self._fit_wait = 0
         self._fit_fails = 0
         # the last accepted fit, held over a gap as a cold start; the spread cold search
@@ -297,19 +334,105 @@ class HandTracker:
 
     # ------------------------------------------------------------------------ per view
     def _blobs(self, k: int, image: np.ndarray) -> list[Blob]:
+        cfg = self.config
         h, w = image.shape[:2]
-        d = self.config.detect_scale
+        d = cfg.detect_scale
         small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
         prob = self.skin[k].probability(small)
         labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
-        return blobs_from_components(
-            labels, stats, seeded, self.config.min_hand_area, scale=float(d)
+        if cfg.group_parts <= 0.0:
+            return blobs_from_components(labels, stats, seeded, cfg.min_hand_area, scale=float(d))
+        parts = blobs_from_components(
+            labels, stats, seeded, cfg.part_area * cfg.min_hand_area, scale=float(d)
         )
+        self._grouped[k].clear()
+        blobs = [b for b in parts if b.area >= cfg.min_hand_area]
+        if len(parts) >= 2 and blobs:
+            self._group(k, image, small, prob, labels, parts)
+        return blobs
+
+    def _group(
+        self,
+        k: int,
+        image: np.ndarray,
+        small: np.ndarray,
+        prob: np.ndarray,
+        labels: np.ndarray,
+        parts: list[Blob],
+    ) -> None:
+        """Find the skin parts of each hand blob cut off by an object (see
+        ``TrackerConfig.group_parts``): ``self._grouped[k]`` maps a blob's box to the
+        box around it and its parts.
+
+        A smaller blob is a part of a larger one (of at least ``min_hand_area``) when
+        their boxes are within ``group_parts`` times the larger box's longer side and
+        the pixels between their centroids that are on neither blob are mostly an
+        object: neither skin nor a background colour.
+        """
+        cfg = self.config
+        d = float(cfg.detect_scale)
+        bg = self._palette(k, image)
+        taken = [False] * len(parts)
+        for i, big in enumerate(parts):  # largest first
+            if taken[i] or big.area < cfg.min_hand_area:
+                continue
+            taken[i] = True
+            group = [big]
+            reach = cfg.group_parts * max(big.bbox[2], big.bbox[3])
+            for j in range(i + 1, len(parts)):
+                b = parts[j]
+                if taken[j] or _box_gap(big.bbox, b.bbox) > reach:
+                    continue
+                n = 24
+                s = np.linspace(0.0, 1.0, n)[1:-1, None]
+                c0 = (np.asarray(big.centroid) - 0.5 * (d - 1.0)) / d
+                c1 = (np.asarray(b.centroid) - 0.5 * (d - 1.0)) / d
+                uv = np.rint(c0 + s * (c1 - c0)).astype(np.intp)
+                hh, ww = labels.shape
+                uv[:, 0] = np.clip(uv[:, 0], 0, ww - 1)
+                uv[:, 1] = np.clip(uv[:, 1], 0, hh - 1)
+                lab = labels[uv[:, 1], uv[:, 0]]
+                gap = (lab != big.label) & (lab != b.label)
+                if gap.sum() < 2:
+                    continue
+                px = small[uv[gap, 1], uv[gap, 0]].astype(np.int64) >> 4
+                code = px[:, 0] << 8 | px[:, 1] << 4 | px[:, 2]
+                obj = (prob[uv[gap, 1], uv[gap, 0]] < self._lo) & ~bg[code]
+                if obj.mean() >= 0.6:
+                    taken[j] = True
+                    group.append(b)
+            if len(group) > 1:
+                self._grouped[k][big.bbox] = _union_box([b.bbox for b in group])
+
+    def _palette(self, k: int, image: np.ndarray) -> np.ndarray:
+        """(4096,) bool: the background colours of view ``k`` (those of the image
+        border, 16 levels per channel, widened by one level; code r*256 + g*16 + b of the
+        channels as stored), refreshed every ``adapt_every * 4`` frames."""
+        bg = self._fit_palette[k]
+        if bg is None or (
+            self._frames % (4 * self.config.adapt_every) == 0
+            and self._palette_frame[k] != self._frames
+        ):
+            border = np.concatenate(
+                [image[:3, ::4].reshape(-1, 3), image[-3:, ::4].reshape(-1, 3),
+                 image[::4, :3].reshape(-1, 3), image[::4, -3:].reshape(-1, 3)]
+            )  # fmt: skip
+            q = border >> 4
+            occ = np.zeros((18, 18, 18), bool)
+            occ[q[:, 0] + 1, q[:, 1] + 1, q[:, 2] + 1] = True
+            grown = occ.copy()
+            for ax in range(3):
+                grown |= np.roll(occ, 1, axis=ax) | np.roll(occ, -1, axis=ax)
+            bg = np.ascontiguousarray(grown[1:17, 1:17, 1:17]).reshape(-1)
+            self._fit_palette[k] = bg
+            self._palette_frame[k] = self._frames
+        return bg
 
     def _region(self, k: int, image: np.ndarray, blob: Blob, depth: float) -> _View:
         cfg = self.config
         h, w = image.shape[:2]
-        u0, v0, bw, bh = blob.bbox
+        group = self._grouped[k].get(blob.bbox)
+        u0, v0, bw, bh = blob.bbox if group is None else group
         m = cfg.roi_margin
         x0, y0 = max(u0 - m, 0), max(v0 - m, 0)
         x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
@@ -321,9 +444,23 @@ class HandTracker:
         if not seeded.any():
             return _View(blob=blob)
         areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], -1)
-        hand = lab == int(np.argmax(areas))
+        main = int(np.argmax(areas))
+        hand = lab == main
         contour = extract_contour(hand, offset=(x0, y0), step=1.0)
-        view = _View(blob=blob, mask=hand, origin=(x0, y0))
+        parts: list[np.ndarray] = []
+        whole = None
+        if group is not None:
+            # the hand cut apart by an object: its other seeded parts join the fit's
+            # silhouette, not the tracked contour
+            for j in np.flatnonzero(areas >= cfg.part_area * cfg.min_hand_area).tolist():
+                if j == main:
+                    continue
+                part = lab == j
+                c = extract_contour(part, offset=(x0, y0), step=1.0)
+                if len(c) >= 8:
+                    parts.append(c)
+                    whole = (hand if whole is None else whole) | part
+        view = _View(blob=blob, mask=hand, origin=(x0, y0), parts=parts, whole=whole)
         if len(contour) < 32:
             return view
         contour = resample_count(contour, cfg.contour_points)
@@ -517,8 +654,9 @@ class HandTracker:
             t0 = time.perf_counter()
             for k in turn:
                 v = vl if k == 0 else vr
-                if v.roi is not None and v.mask is not None:
-                    self._adapt(k, v.roi, v.mask)
+                sil = v.silhouette
+                if v.roi is not None and sil is not None:
+                    self._adapt(k, v.roi, sil)
             timings["adapt"] = time.perf_counter() - t0
             timings["total"] = time.perf_counter() - t_start
         return HandObservation(
@@ -539,7 +677,9 @@ class HandTracker:
         )
 
     # ---------------------------------------------------------------------- model fit
-    def _occluder(self, k: int, image: np.ndarray, view: _View) -> np.ndarray | None:
+    def _occluder(
+        self, k: int, image: np.ndarray, view: _View, whole: bool = True
+    ) -> np.ndarray | None:
         """(h, w) bool: pixels of view ``k``'s region that may hide the hand, or None.
 
         Non-skin pixels whose colour is not among the background colours (those of the
@@ -547,33 +687,20 @@ class HandTracker:
         ``adapt_every * 4`` frames) form the occluder, opened so that the hand's own
         anti-aliased rim does not count; computed at half resolution.
         """
-        if view.roi is None or view.mask is None:
+        sil = view.silhouette if whole else view.mask
+        if view.roi is None or sil is None:
             return None
-        bg = self._fit_palette[k]
-        if bg is None or self._frames % (4 * self.config.adapt_every) == 0:
-            border = np.concatenate(
-                [image[:3, ::4].reshape(-1, 3), image[-3:, ::4].reshape(-1, 3),
-                 image[::4, :3].reshape(-1, 3), image[::4, -3:].reshape(-1, 3)]
-            )  # fmt: skip
-            q = border >> 4
-            occ = np.zeros((18, 18, 18), bool)
-            occ[q[:, 0] + 1, q[:, 1] + 1, q[:, 2] + 1] = True
-            grown = occ.copy()
-            for ax in range(3):
-                grown |= np.roll(occ, 1, axis=ax) | np.roll(occ, -1, axis=ax)
-            bg = np.ascontiguousarray(grown[1:17, 1:17, 1:17]).reshape(-1)
-            self._fit_palette[k] = bg
-        fg = _occluder_half(view.roi, view.mask, bg)
+        fg = _occluder_half(view.roi, sil, self._palette(k, image))
         if fg is None:
             return None
         fg8 = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._kernel(1))
         if not fg8.any():
             return None
-        h, w = view.mask.shape
+        h, w = sil.shape
         full = cv2.resize(
             fg8, (2 * fg8.shape[1], 2 * fg8.shape[0]), interpolation=cv2.INTER_NEAREST
         )
-        return (full[:h, :w] > 0) & ~view.mask
+        return (full[:h, :w] > 0) & ~sil
 
     def _fit_prediction(self, t: float) -> tuple[HandPose, HandPose] | None:
         """Warm start (constant-velocity prediction) and prior centre (the last fit)."""
@@ -692,13 +819,14 @@ class HandTracker:
         for k, (uv, v, occ) in enumerate(
             zip(self._fitter_project(centres), views, occluders, strict=True)
         ):
-            if v.mask is None:
+            sil = v.silhouette
+            if sil is None:
                 return np.zeros(5, bool)
             p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
             f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
             z = np.maximum(centres[:, 2], 0.05)
             rad = np.ceil(3.0 * f * self._tip_radii / z).astype(np.int64)
-            _support_view(p, v.mask, empty if occ is None else occ, occ is not None, rad, ok)
+            _support_view(p, sil, empty if occ is None else occ, occ is not None, rad, ok)
         return ok
 
     def _cold_step(
@@ -750,8 +878,9 @@ class HandTracker:
         """Tips and palm from the silhouette model fit (see ``TrackerConfig.model_fit``).
 
         Warm-started from a constant-velocity prediction of the last two fits; a tip the
-        images do not support (hidden by an object) is left to the tracker (measured or
-        Kalman-held, flagged), never reported from the fit.
+        images do not support (hidden by an object) is never reported as seen from the
+        fit: a measured one stays measured, an unmeasured one takes the fit's predicted
+        value, flagged not seen.
         """
         fitter = self._fitter
         palm_bad = palm_conf < 0.5 or "palm_unreliable" in flags
@@ -771,10 +900,20 @@ class HandTracker:
                 return tips, seen, conf, palm_pose, palm_conf
         n = self.config.fit.contour_samples
         sc = self.config.fit.sdf_scale
-        occ = (self._occluder(0, images[0], vl), self._occluder(1, images[1], vr))
+        # a cold search fits the hand blob alone (its parts beyond an object count as
+        # occluder): on the eval's grasps, starts from the generic postures reach an
+        # accepted fit sooner so; warm fits explain the parts too
+        whole = pred is not None
+        occ = (
+            self._occluder(0, images[0], vl, whole),
+            self._occluder(1, images[1], vr, whole),
+        )
+        ml, mr = (vl.silhouette, vr.silhouette) if whole else (vl.mask, vr.mask)
+        if ml is None or mr is None:  # pragma: no cover - checked above
+            return tips, seen, conf, palm_pose, palm_conf
         views = (
-            prepare_silhouette(vl.mask, vl.origin, vl.contour, n, occ[0], scale=sc),
-            prepare_silhouette(vr.mask, vr.origin, vr.contour, n, occ[1], scale=sc),
+            prepare_silhouette(ml, vl.origin, _outline(vl, whole), n, occ[0], scale=sc),
+            prepare_silhouette(mr, vr.origin, _outline(vr, whole), n, occ[1], scale=sc),
         )
         measured = seen & (conf >= 1.0)
         fit: FitResult | None
@@ -808,8 +947,11 @@ class HandTracker:
         self._fit_time = t
         support = self._supported(fit.keypoints, (vl, vr), occ)
         fill = (np.ones(5, bool) if mode == "replace" else ~seen) & support
-        tips = np.where(fill[:, None], fit.tips, tips)
-        conf = np.where(fill, MODEL_FIT_CONFIDENCE, conf)
+        # a tip the images do not show (hidden by the object) keeps the fit's value,
+        # which the silhouette and the occluder still bound, flagged not seen
+        hidden = ~seen & ~fill
+        tips = np.where((fill | hidden)[:, None], fit.tips, tips)
+        conf = np.where(fill, MODEL_FIT_CONFIDENCE, np.where(hidden, MODEL_HIDDEN_CONFIDENCE, conf))
         seen = seen | fill
         if fill.any() or palm_bad or mode != "fill":
             flags.append("model_fitted")
@@ -1136,6 +1278,32 @@ def _occluder_half(roi: np.ndarray, mask: np.ndarray, bg: np.ndarray) -> np.ndar
     when there are none."""
     fg = _occluder_cells(roi, mask, bg)
     return fg if cv2.countNonZero(fg) else None
+
+
+def _outline(view: _View, whole: bool = True) -> np.ndarray:
+    """(N, 2) [px] the hand's silhouette contour for the fit: the tracked contour
+    followed (with ``whole``) by those of the parts cut off by an object (each
+    closed)."""
+    if not view.parts or not whole:
+        return view.contour
+    return np.concatenate([view.contour, *view.parts])
+
+
+def _box_gap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> float:
+    """Gap [px] between two boxes (u0, v0, w, h): the larger of the horizontal and
+    vertical gaps, 0 when they overlap."""
+    gx = max(b[0] - (a[0] + a[2]), a[0] - (b[0] + b[2]), 0)
+    gy = max(b[1] - (a[1] + a[3]), a[1] - (b[1] + b[3]), 0)
+    return float(max(gx, gy))
+
+
+def _union_box(boxes: list[tuple[int, int, int, int]]) -> tuple[int, int, int, int]:
+    """The box (u0, v0, w, h) [px] around boxes (u0, v0, w, h)."""
+    u0 = min(b[0] for b in boxes)
+    v0 = min(b[1] for b in boxes)
+    u1 = max(b[0] + b[2] for b in boxes)
+    v1 = max(b[1] + b[3] for b in boxes)
+    return (u0, v0, u1 - u0, v1 - v0)
 
 
 def _lines(f: np.ndarray, pts: np.ndarray) -> np.ndarray:
