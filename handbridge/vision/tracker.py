@@ -138,7 +138,7 @@ class TrackerConfig:
     adapt_every: int = 3
     max_tip_jump: float = 0.03
     group_parts: float = 0.75
-    part_area: float = 0.1
+    part_area: float = 0.05
     skin: SkinConfig = field(default_factory=SkinConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
