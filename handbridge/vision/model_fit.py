@@ -139,7 +139,7 @@ class ModelFitConfig:
     seed_rms_px: float = 2.0
     restart_rms_px: float = 0.6
     cold_wait: int = 5
-    search_rms_px: float = 0.3
+    search_rms_px: float = 0.2
     loss_scale_px: float = 0.0
     cold_keep: int = 4
     cold_per_frame: int = 2
