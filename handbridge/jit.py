@@ -27,3 +27,11 @@ def njit(func: F) -> F:
     """
     cache = not func.__code__.co_filename.startswith("<")
     return cast(F, numba.njit(cache=cache, nogil=True)(func))
+
+
+def njit_inline(func: F) -> F:
+    """`njit`, and inlined into the compiled functions that call it: for small helpers
+    called in tight loops with many array arguments, where the call itself (argument
+    passing, reference counts) would cost more than the work."""
+    cache = not func.__code__.co_filename.startswith("<")
+    return cast(F, numba.njit(cache=cache, nogil=True, inline="always")(func))

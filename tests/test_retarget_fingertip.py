@@ -237,29 +237,54 @@ def test_direct_daqp_qp_equals_mink_solve_ik(
         np.testing.assert_allclose(fast, reference, atol=1e-6 * scale)
 
 
+def _qp_only(r: FingertipRetargeter, **ik: object) -> FingertipRetargeter:
+    """The same robot with every finger on the QP path (no finger search)."""
+    cfg = r.config
+    out = FingertipRetargeter(
+        cfg.replace(ik=dataclasses.replace(cfg.ik, finger_search=False, **ik))  # type: ignore[arg-type]
+    )
+    assert out._search is None
+    return out
+
+
 def test_restart_not_repeated_for_the_same_unreachable_target(
     allegro: FingertipRetargeter,
 ) -> None:
-    """A restart that finds nothing better is not tried again while the target stays put
-    (an unreachable target stalls on every frame; the cooldown alone would allow one
-    every 30 frames): once a restart has found nothing, there are no more."""
-    allegro.reset()
+    """QP path: a restart that finds nothing better is not tried again while the target
+    stays put (an unreachable target stalls on every frame; the cooldown alone would allow
+    one every 30 frames): once a restart has found nothing, there are no more."""
+    r = _qp_only(allegro)
     kp = _template_keypoints()
     kp[[4, 8, 12, 16]] += np.array([0.0, 0.0, 1.0])  # a metre beyond the hand
-    flags = [allegro.retarget(kp).flags for _ in range(200)]
+    flags = [r.retarget(kp).flags for _ in range(200)]
     tries = [i for i, f in enumerate(flags) if ("restarted" in f) or ("stalled" in f)]
     assert 0 < len(tries) <= 2, tries
     assert "stalled" in flags[tries[-1]]  # the last one found nothing better
-    assert np.all(np.isfinite(allegro._failed[allegro._tip_error_ik() > 0.01]))
+    assert np.all(np.isfinite(r._failed[r._tip_error_ik() > 0.01]))
+
+
+def test_search_does_not_flip_for_a_still_unreachable_target(
+    allegro: FingertipRetargeter,
+) -> None:
+    """Finger search: a target a metre beyond the hand, held still: a finger moves to a
+    better basin at most once, then stays (the hysteresis), and the output settles."""
+    assert allegro._search is not None
+    allegro.reset()
+    kp = _template_keypoints()
+    kp[[4, 8, 12, 16]] += np.array([0.0, 0.0, 1.0])
+    cmds = [allegro.retarget(kp) for _ in range(60)]
+    moves = [i for i, c in enumerate(cmds) if "restarted" in c.flags]
+    assert len(moves) <= 1, moves
+    np.testing.assert_allclose(cmds[-1].q, cmds[-2].q, atol=1e-5)
+    assert all("unreachable" in c.flags for c in cmds)
 
 
 def test_restart_from_neutral_when_stalled(allegro: FingertipRetargeter) -> None:
-    """Warm start curled at the limits, targets at the neutral pose's tips: counted as a
-    stall (stall_step made huge; no speed limit, else fingers moving at full speed are not
-    stalled), the restart from neutral reaches the targets at once."""
+    """QP path: warm start curled at the limits, targets at the neutral pose's tips:
+    counted as a stall (stall_step made huge; no speed limit, else fingers moving at full
+    speed are not stalled), the restart from neutral reaches the targets at once."""
     cfg = allegro.config
-    ik = dataclasses.replace(cfg.ik, stall_step=10.0, velocity_limit=None)
-    r = FingertipRetargeter(cfg.replace(ik=ik))
+    r = _qp_only(allegro, stall_step=10.0, velocity_limit=None)
     tips = r.guard.site_positions(r.neutral, r._site_ids, r._palm_id)
     kp = _template_keypoints()
     bases = kp[[BASE_INDICES[FINGERS.index(f)] for f in cfg.fingers]]

@@ -282,6 +282,11 @@ class IKSettings:
         overshoot_shrink: an iteration that makes the summed tip error worse is undone and
             retried with the trust region ``max_step`` scaled by this (in (0, 1); the
             retry counts against ``max_iterations``); 0: the frame's iterations end there.
+        finger_search: where the fingers share no joint (a fixed palm, hinges), solve
+            each finger on its own, compiled, with a global search over its joint box
+            (`handbridge.retarget.finger_search`); only fingers that would come closer
+            than ``collision.min_distance`` to a guarded geom take the QP. False: every
+            finger takes the QP iterations, and restarts after stalls.
     """
 
     max_iterations: int = 2
@@ -299,6 +304,7 @@ class IKSettings:
     solver: str = "daqp"
     tip_loss_delta: float | None = None
     overshoot_shrink: float = 0.0
+    finger_search: bool = True
 
     def __post_init__(self) -> None:
         if int(self.max_iterations) < 1 or int(self.restart_iterations) < 0:
@@ -314,6 +320,10 @@ class IKSettings:
             _positive(self.velocity_limit, "ik.velocity_limit")
         if self.tip_loss_delta is not None:
             _positive(self.tip_loss_delta, "ik.tip_loss_delta")
+        if not isinstance(self.finger_search, bool):
+            raise RetargetConfigError(
+                f"ik.finger_search must be true or false, got {self.finger_search!r}"
+            )
         if not 0.0 <= float(self.overshoot_shrink) < 1.0:
             raise RetargetConfigError(
                 f"ik.overshoot_shrink must be in [0, 1), got {self.overshoot_shrink!r}"

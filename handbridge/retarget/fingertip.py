@@ -10,10 +10,19 @@ is within ``ik.converge_tolerance``). When the IK stalls (a tip far off while th
 barely move, typically pinned at a limit), the stalled fingers restart from the neutral
 pose (then from mid-range) and the best result is kept. Joints in ``freeze`` (the Shadow
 wrist) are welded out of the IK model.
-Units: m, rad, s.
+
+Where the fingers share no joint (``ik.finger_search``, every shipped hand), the same
+problem without the collision rows separates into one small problem per finger, and
+`handbridge.retarget.finger_search` solves those exactly, compiled, with a global search
+over each finger's joint box in place of the stall restarts. Only the fingers that this
+would bring closer than ``collision.min_distance`` to a guarded geom (and closer than they
+were) take the QP iterations above, from the warm start, with the others in place.
+Units: m, rad.
 """
 
 from __future__ import annotations
+
+import contextlib
 
 import daqp
 import mink
@@ -24,12 +33,25 @@ from mink.limits.collision_avoidance_limit import compute_contact_normal_jacobia
 from handbridge.errors import RetargetConfigError
 from handbridge.jit import njit
 from handbridge.retarget.config import CouplingSpec, RetargetConfig
+from handbridge.retarget.finger_search import FingerSearch
 from handbridge.retarget.retargeter import Retargeter
 from handbridge.retarget.robot import RobotHand
 from handbridge.retarget.safety import PairFilter
 
 PROGRESS_TOLERANCE = 1e-4
 """[m] an iteration that improves no tip by more than this ends the frame's iterations."""
+
+SWITCH_MARGIN = 0.002
+"""[m] a finger moves to the global search's best start when that beats its warm start
+by this much (or by `SWITCH_FRACTION` of the warm start's error, whichever is more): a
+hysteresis, so that a finger between two equal minima does not flip back and forth."""
+
+SWITCH_FRACTION = 0.05
+"""See `SWITCH_MARGIN`."""
+
+CLOSER = 1e-6
+"""[m] a guarded pair is closer than before when its distance fell by more than this
+(round-off moves pairs that stay put by ~1e-9 m)."""
 
 RESTART_COOLDOWN = 30
 """Frames to wait after a restart before the next one (unreachable targets stall often; a
@@ -284,19 +306,17 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
     def _broadphase_survivors(self, data: mujoco.MjData) -> np.ndarray:
         return self._filter.near(data, self.collision_detection_distance)
 
-    def active_rows(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """The pairs within the detection distance at ``data``'s pose (after
-        ``mj_kinematics`` and ``mj_comPos``): (r, nv) rows ``G`` such that ``G @ dq`` is the
-        rate at which each pair closes [m per unit dq], and (r,) their distances [m]
-        (negative: penetrating). mink's constraint is ``G v <= gain * (d - d_min) / dt``."""
+    def _distances(self, data: mujoco.MjData) -> int:
+        """Distances of the pairs within the detection distance at ``data``'s pose, into
+        ``_dists``, their nearest points into ``_fromtos`` and their indices into
+        ``_active``; returns how many."""
         model = self.model
         distmax = self.collision_detection_distance
         near = self._broadphase_survivors(data)
-        g1, g2 = self._filter.g1, self._filter.g2
-        fromto, dist = self._fromtos, self._dists
         # Python ints and preallocated row views: the per-pair Python work, not MuJoCo's
         # query, was most of this loop's cost.
         g1l, g2l, rows_ft, active = self._g1_list, self._g2_list, self._fromto_rows, self._active
+        dist = self._dists
         geom_distance = mujoco.mj_geomDistance
         n = 0
         for idx in near.tolist():
@@ -305,6 +325,45 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
                 dist[n] = d
                 active[n] = idx
                 n += 1
+        return n
+
+    @property
+    def pair_bodies(self) -> np.ndarray:
+        """(P, 2) body ids of the guarded pairs, in `geom_id_pairs` order."""
+        return np.asarray(self._bodies)
+
+    def pairs_below(self, data: mujoco.MjData, distance: float) -> tuple[np.ndarray, np.ndarray]:
+        """The guarded pairs closer than ``distance`` [m] at ``data``'s pose (after
+        ``mj_kinematics``): (r,) their indices, ascending, and (r,) [m] their distances."""
+        near = self._filter.near(data, distance)
+        model, g1l, g2l, ft = self.model, self._g1_list, self._g2_list, self._fromtos[0]
+        geom_distance = mujoco.mj_geomDistance
+        dist = np.array(
+            [geom_distance(model, data, g1l[i], g2l[i], distance, ft) for i in near.tolist()]
+        )
+        keep = dist < distance - 1e-12 if len(dist) else np.zeros(0, dtype=bool)
+        return near[keep], dist[keep]
+
+    def distances_of(self, data: mujoco.MjData, pairs: np.ndarray) -> np.ndarray:
+        """(r,) [m] distances of the guarded ``pairs`` (indices) at ``data``'s pose, capped
+        at the detection distance."""
+        model, g1l, g2l, ft = self.model, self._g1_list, self._g2_list, self._fromtos[0]
+        cap = self.collision_detection_distance
+        geom_distance = mujoco.mj_geomDistance
+        return np.array(
+            [geom_distance(model, data, g1l[i], g2l[i], cap, ft) for i in pairs.tolist()],
+            dtype=float,
+        )
+
+    def active_rows(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs within the detection distance at ``data``'s pose (after
+        ``mj_kinematics`` and ``mj_comPos``): (r, nv) rows ``G`` such that ``G @ dq`` is the
+        rate at which each pair closes [m per unit dq], and (r,) their distances [m]
+        (negative: penetrating). mink's constraint is ``G v <= gain * (d - d_min) / dt``."""
+        model = self.model
+        g1, g2 = self._filter.g1, self._filter.g2
+        fromto, dist = self._fromtos, self._dists
+        n = self._distances(data)
         act = self._active[:n]
         rows = np.zeros((n, model.nv))
         if self._hinge_only:
@@ -473,6 +532,21 @@ class FingertipRetargeter(Retargeter):
         self._bl = np.zeros(m.nv + rows)
         self._sense = np.zeros(m.nv + rows, dtype=np.intc)
         self._loss_delta = 0.0 if ik.tip_loss_delta is None else float(ik.tip_loss_delta)
+        # The global search per finger (fingers sharing no joint; hinges only).
+        self._search: FingerSearch | None = None
+        if ik.finger_search and not FingerSearch.unsupported(m, self._tip_chains, config.couplings):
+            self._search = FingerSearch(
+                m, self._ik_sites, self._tip_chains, self._q0_ik, config.couplings
+            )
+        # The finger each body of the IK model belongs to (-1: the palm and the world).
+        self._warm_distances: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        body_joints = _joint_chain(m)
+        self._body_finger = np.full(m.nbody, -1, dtype=np.int64)
+        for b in range(m.nbody):
+            adrs = m.jnt_qposadr[body_joints[b]]
+            hit = np.flatnonzero(self._tip_chains[:, adrs].any(axis=1))
+            if len(hit):
+                self._body_finger[b] = hit[0]
 
     def _chains(self, sites: np.ndarray) -> np.ndarray:
         """(k, nq) bool: the qpos entries that move each site (its body's ancestors)."""
@@ -500,6 +574,7 @@ class FingertipRetargeter(Retargeter):
             self.configuration.update(self._q0_ik)
             self._cooldown = 0
             self._failed.fill(np.nan)
+            self._warm_distances = None
 
     def _tip_error_ik(self) -> np.ndarray:
         diff = self.configuration.data.site_xpos[self._ik_sites] - self._targets_world
@@ -662,6 +737,11 @@ class FingertipRetargeter(Retargeter):
         self.tip_task.set_targets(world)
         conf = self.configuration
         flags: tuple[str, ...] = ()
+        if self._search is not None:
+            flags = self._solve_fingers(world)
+            q = self.neutral.copy()
+            q[self._ik_idx] = conf.data.qpos[self._ik_qadr]
+            return q, flags
         q_start = conf.data.qpos.copy()
         try:
             err, step = self._iterate(ik.max_iterations, teleop=True)
@@ -678,7 +758,8 @@ class FingertipRetargeter(Retargeter):
         moved = np.linalg.norm(world - self._failed, axis=1)
         stalled &= ~(moved <= RESTART_MOVE)
         if (
-            stalled.any()
+            self._search is None
+            and stalled.any()
             and step < ik.stall_step
             and ik.restart_iterations > 0
             and self._cooldown == 0
@@ -687,6 +768,78 @@ class FingertipRetargeter(Retargeter):
         q = self.neutral.copy()
         q[self._ik_idx] = conf.data.qpos[self._ik_qadr]
         return q, flags
+
+    def _solve_fingers(self, world: np.ndarray) -> tuple[str, ...]:
+        """One frame for fingers that share no joint: each finger's own optimum from the
+        compiled search (`FingerSearch.solve`: the warm basin within the frame's reach,
+        or a better basin, a restart). A finger that this brings closer to a guarded geom
+        than ``collision.min_distance`` (and closer than it was) tries its basin's optimum
+        beyond the frame's reach (the way round an obstacle may be blocked within it: a
+        restart), and failing that goes back to the warm start and takes the constrained
+        QP iterations (`_iterate`) from there, with the other fingers in place. Returns
+        ``("restarted",)`` when a finger moved to another basin or beyond its reach."""
+        assert self._search is not None
+        ik = self.config.ik
+        qpos = self.configuration.data.qpos
+        warm = qpos.copy()
+        reach = np.inf if ik.velocity_limit is None else ik.velocity_limit / ik.rate
+        z, err, moved, jump, jump_err = self._search.solve(
+            warm,
+            world,
+            reach,
+            ik.posture_cost,
+            margin=SWITCH_MARGIN,
+            fraction=SWITCH_FRACTION,
+        )
+        q_try = warm.copy()
+        self._search.write(z, q_try)
+        self._set_q(q_try)
+        restarted = moved.copy()
+        close = self._closer_fingers(warm, q_try)
+        # Blocked fingers whose basin's optimum beyond reach is much better try it.
+        gain = jump_err < err - np.maximum(SWITCH_MARGIN, SWITCH_FRACTION * err)
+        if (close & gain).any():
+            self._search.write(jump, q_try, close & gain)
+            self._set_q(q_try)
+            still = self._closer_fingers(warm, q_try) & close
+            restarted |= close & ~still
+            close = still
+        if close.any():
+            chain = self._tip_chains[close].any(axis=0)
+            q_try[chain] = warm[chain]
+            self._set_q(q_try)
+            self._warm_distances = None
+            with contextlib.suppress(mink.NoSolutionFound):
+                self._iterate(ik.max_iterations, teleop=True)
+        return ("restarted",) if bool(np.any(restarted & ~close)) else ()
+
+    def _closer_fingers(self, warm: np.ndarray, now: np.ndarray) -> np.ndarray:
+        """(F,) bool: the fingers in a guarded pair closer than ``collision.min_distance``
+        at the IK model's current pose ``now`` and closer than at ``warm`` (those already
+        that close may stay). Remembers those pairs at ``now``, for a call from there."""
+        close = np.zeros(len(self._ik_sites), dtype=bool)
+        lim = self._collision_limit
+        if lim is None:
+            return close
+        data = self.configuration.data
+        limit = lim.minimum_distance_from_collisions
+        idx, after = lim.pairs_below(data, limit)
+        cache = self._warm_distances
+        self._warm_distances = (now.copy(), idx, after)
+        if len(idx) == 0:
+            return close
+        if cache is not None and np.array_equal(cache[0], warm):
+            # Pairs not listed at warm were not this close.
+            known = dict(zip(cache[1].tolist(), cache[2].tolist(), strict=True))
+            before = np.array([known.get(i, limit) for i in idx.tolist()])
+        else:
+            self._set_q(warm)
+            before = lim.distances_of(data, idx)
+            self._set_q(now)
+        closer = after < before - CLOSER
+        fingers = self._body_finger[lim.pair_bodies[idx[closer]].ravel()]
+        close[fingers[fingers >= 0]] = True
+        return close
 
     def _restart(self, stalled: np.ndarray, err: np.ndarray) -> tuple[str, ...]:
         """Re-solve the stalled fingers from each of `_seeds` (their joints only; the other

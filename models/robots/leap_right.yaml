@@ -43,7 +43,7 @@ joint_map:  # q[robot] = scale * angle[human] + offset, clamped (signs from the 
   - {human: ring_pip, robot: rf_pip, scale: 1.0, offset: 0.0}
   - {human: ring_dip, robot: rf_dip, scale: 1.0, offset: 0.0}
 collision:  # body groups kept apart by the IK (fingertips vs phalanges)
-  min_distance: 0.002
+  min_distance: 0.001  # clearance kept between guarded pairs (LEAP's boxes sit close)
   detection_distance: 0.004  # LEAP boxes sit close: 6 mm keeps ~20 pairs active per step
   all_pairs: true  # LEAP phalanges also touch the palm and neighbouring knuckles
   pairs:
