@@ -215,7 +215,10 @@ def test_cold_starts_have_a_fixed_layout_with_the_trackers_seeds() -> None:
     assert np.allclose(poses[2], palm)
     ik_tips = model.forward(HandPose(side="right", wrist_pose=poses[2], angles=angles[2]))
     assert np.allclose(ik_tips[list(TIP_INDICES)], tips, atol=2e-3)
-    assert np.isfinite(poses[3:35]).all() and np.isnan(poses[35:]).all()  # no blobs
+    # the palm estimate, its three half turns and six small turns, four postures each
+    assert np.isfinite(poses[3:43]).all() and np.isnan(poses[43:]).all()  # no blobs
+    flip = poses[3 + 4 * 3]  # the half turn about the short x axis: the long axis reversed
+    assert np.allclose(flip[:3, :3], palm[:3, :3] @ np.diag([1.0, -1.0, -1.0]))
     # a last accepted fit is held (fit.hold s) and seeds the first two slots
     tracker._fit_last, tracker._fit_last_time = truth, 0.5
     poses2, angles2 = tracker._cold_starts(empty, empty, palm, tips, 1.0)
@@ -363,3 +366,28 @@ def test_skin_beside_the_hand_over_background_is_not_a_part(
     blobs = tracker._blobs(0, img)
     view = tracker._region(0, img, blobs[0], float(kp[0, 2]))
     assert not view.parts and view.whole is None
+
+
+def test_cold_search_retries_a_start_after_cold_retry_frames() -> None:
+    """A start refined without success is excluded for ``fit.cold_retry`` frames only."""
+    from handbridge.vision.model_fit import ColdStep, ModelFitConfig
+
+    cfg = TrackerConfig(fit=ModelFitConfig(cold_retry=3, cold_rounds=100, cold_per_frame=1))
+    tracker = HandTracker(default_rig(), cfg)
+    fitter = tracker._fitter
+    assert fitter is not None
+    poses = np.tile(np.eye(4), (4, 1, 1))
+    angles = np.zeros((4, 20))
+    excluded = []
+
+    def fake_fit_starts(views, p, q, tips, seen, exclude=None, refine=None):  # type: ignore[no-untyped-def]
+        ex = np.asarray(exclude, bool)
+        excluded.append(ex.copy())
+        return ColdStep(None, np.flatnonzero(~ex)[:1])  # "refines" the first eligible
+
+    fitter.fit_starts = fake_fit_starts  # type: ignore[method-assign]
+    for _ in range(5):
+        tracker._frames += 1
+        tracker._cold_step(None, (poses, angles), np.zeros((5, 3)), np.zeros(5, bool))  # type: ignore[arg-type]
+    first = [int(np.flatnonzero(~e)[0]) for e in excluded]
+    assert first == [0, 1, 2, 0, 1]  # start 0 is eligible again 3 frames after its try

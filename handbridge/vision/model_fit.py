@@ -113,10 +113,15 @@ class ModelFitConfig:
             (`SilhouetteFitter.fit_starts`), and by the cold retry of a failed warm fit.
         cold_rounds: frames a spread cold search goes on (down the ranking of its
             starts) before it waits ``cold_wait`` frames.
+        cold_retry: frames after which a start the spread cold search refined without
+            success may be refined again (the tracker's search; the hand has moved).
         hold: [s] the tracker keeps the last accepted fit this long as a cold start
             (its pose, and its angles at the palm estimate) after the fit is lost.
         cold_turn: [rad] the tracker's cold starts include the palm estimate turned by
             this about each of its axes.
+        cold_recentre: [m] a palm estimate whose hand centre lies further than this from
+            the triangulated blob centroids (a palm held from older frames) seeds the
+            cold starts with its orientation only, moved to the blob.
         polish_rms_px: a cold fit runs the finger search only up to this rms.
         screen_stride: candidates (cold starts, finger grid values) are ranked on every
             ``screen_stride``-th contour point (cheaper; refinement uses all).
@@ -144,13 +149,20 @@ class ModelFitConfig:
     cold_keep: int = 4
     cold_per_frame: int = 2
     cold_rounds: int = 8
+    cold_retry: int = 10
     hold: float = 2.0
     cold_turn: float = 0.5
+    cold_recentre: float = 0.03
     screen_stride: int = 3
     polish_rms_px: float = 1.0
     sdf_scale: int = 2
 
     def __post_init__(self) -> None:
+        if self.cold_retry < 1 or self.cold_recentre <= 0.0:
+            raise ConfigError(
+                f"cold_retry must be >= 1 and cold_recentre > 0, got {self.cold_retry}, "
+                f"{self.cold_recentre}"
+            )
         if self.cold_keep < 1 or self.cold_per_frame < 1 or self.cold_rounds < 1:
             raise ConfigError(
                 f"cold_keep, cold_per_frame and cold_rounds must be >= 1, got "

@@ -319,7 +319,7 @@ class HandTracker:
         # the last accepted fit, held over a gap as a cold start; the spread cold search
         self._fit_last: HandPose | None = None
         self._fit_last_time = -np.inf
-        self._cold_tried: np.ndarray | None = None  # (K,) starts refined so far
+        self._cold_tried: np.ndarray | None = None  # (K,) frame of each start's try
         self._cold_round = 0
 
     def reset(self) -> None:
@@ -737,14 +737,20 @@ class HandTracker:
         search spread over frames can tell which starts it has tried: the last accepted
         fit (held up to ``fit.hold`` s: its own pose, and its angles at the palm
         estimate), the IK of the tracker's tips at the palm estimate, the palm estimate,
-        its half turn about the long axis and six turns of ``fit.cold_turn`` about its axes
-        with the generic postures, and the 24 axis-aligned orientations of a frame whose
-        long axis follows the left blob's major axis (the hand's contour centroid at the
-        triangulated blob centroids) with the generic postures.
+        its half turns about its three axes and six turns of ``fit.cold_turn`` about them
+        with the generic postures (a turned estimate whose hand contour centroid lies
+        more than ``fit.cold_recentre`` from the triangulated blob centroids is moved
+        there), and the 24 axis-aligned orientations of a frame whose long axis follows
+        the left blob's major axis (the hand's contour centroid at the triangulated blob
+        centroids) with the generic postures.
         """
         hyp = self._fit_hyp
         n_h = len(hyp)
+        # the palm estimate, its half turns about each of its axes (a coarse frame's
+        # axes may come with the wrong signs: the long axis reversed puts the wrist at
+        # the fingers), small turns about them
         turns = [np.eye(3), np.diag([-1.0, -1.0, 1.0])]
+        turns += [np.diag([-1.0, 1.0, -1.0]), np.diag([1.0, -1.0, -1.0])]
         for ax in range(3):
             for sgn in (-1.0, 1.0):
                 rv = np.zeros(3)
@@ -765,31 +771,41 @@ class HandTracker:
                 poses[2], angles[2] = palm_pose, ik.angles
             except HandbridgeError:
                 pass
+        c3 = None
+        if vl.blob is not None and vr.blob is not None:
+            c3 = self.rig.triangulate(
+                np.array([vl.blob.centroid]), np.array([vr.blob.centroid]), "midpoint"
+            )[0]
+            if not (np.isfinite(c3).all() and c3[2] > 0.05):
+                c3 = None
+        offset = np.asarray(self.config.palm.contour_centroid) * self.model.hand_length
         i = 3
         for g in turns:
             if palm_ok:
                 w = palm_pose.copy()
                 w[:3, :3] = palm_pose[:3, :3] @ g
+                if c3 is not None and np.linalg.norm(w[:3, 3] + w[:3, :3] @ offset - c3) > (
+                    self.config.fit.cold_recentre
+                ):
+                    # the hand's contour centroid away from the blobs' (a half turn about
+                    # a short axis moves it a hand length; a palm held from older frames
+                    # lags): the turned orientation, moved to the blobs
+                    w[:3, 3] = c3 - w[:3, :3] @ offset
                 poses[i : i + n_h] = w
             angles[i : i + n_h] = hyp
             i += n_h
-        if vl.blob is not None and vr.blob is not None:
-            c3 = self.rig.triangulate(
-                np.array([vl.blob.centroid]), np.array([vr.blob.centroid]), "midpoint"
-            )[0]
-            if np.isfinite(c3).all() and c3[2] > 0.05:
-                ang = float(vl.blob.ellipse[4])
-                z = np.array([np.cos(ang), np.sin(ang), 0.0])
-                x = np.array([0.0, 0.0, -1.0])
-                base = np.column_stack([x, np.cross(z, x), z])
-                offset = np.asarray(self.config.palm.contour_centroid) * self.model.hand_length
-                for g in _CUBE_ROTATIONS:
-                    w = np.eye(4)
-                    w[:3, :3] = base @ g
-                    w[:3, 3] = c3 - w[:3, :3] @ offset
-                    poses[i : i + n_h] = w
-                    angles[i : i + n_h] = hyp
-                    i += n_h
+        if c3 is not None and vl.blob is not None:
+            ang = float(vl.blob.ellipse[4])
+            z = np.array([np.cos(ang), np.sin(ang), 0.0])
+            x = np.array([0.0, 0.0, -1.0])
+            base = np.column_stack([x, np.cross(z, x), z])
+            for g in _CUBE_ROTATIONS:
+                w = np.eye(4)
+                w[:3, :3] = base @ g
+                w[:3, 3] = c3 - w[:3, :3] @ offset
+                poses[i : i + n_h] = w
+                angles[i : i + n_h] = hyp
+                i += n_h
         if not np.isfinite(poses).all(axis=(1, 2)).any():
             return None
         return poses, angles
@@ -837,24 +853,27 @@ class HandTracker:
         measured: np.ndarray,
     ) -> FitResult | None:
         """One frame of the cold search spread over frames: the ``cold_per_frame`` best
-        starts not yet tried are refined; after ``cold_rounds`` frames without an
-        accepted fit it pauses ``cold_wait`` frames and goes on down the ranking; with
-        every start tried it starts over (after the pause)."""
+        starts not tried in the last ``cold_retry`` frames are refined (the hand moves:
+        a start that failed some frames ago may hold now); after ``cold_rounds`` frames
+        without an accepted fit it pauses ``cold_wait`` frames and goes on down the
+        ranking; with every start recently tried it starts over (after the pause)."""
         fitter = self._fitter
         if fitter is None:
             return None
         poses, angles = starts
-        tried = self._cold_tried
+        tried = self._cold_tried  # (K,) frame each start was last refined
         if tried is None or len(tried) != len(poses):
-            tried = np.zeros(len(poses), bool)
+            tried = np.full(len(poses), -(2**62), np.int64)
             self._cold_round = 0
-        step = fitter.fit_starts(views, poses, angles, tips, measured, exclude=tried)
-        tried[step.refined] = True
+        recent = self._frames - tried < self.config.fit.cold_retry
+        step = fitter.fit_starts(views, poses, angles, tips, measured, exclude=recent)
+        tried[step.refined] = self._frames
+        recent[step.refined] = True
         self._cold_tried = tried
         self._cold_round += 1
         if step.fit is None or not step.fit.accepted:
             finite = np.isfinite(poses).all(axis=(1, 2))
-            if tried[finite].all():  # all tried: start over from the top of the ranking
+            if recent[finite].all():  # all tried: start over from the top of the ranking
                 self._cold_tried = None
             if self._cold_round >= self.config.fit.cold_rounds or self._cold_tried is None:
                 # a pause, then on down the ranking (the top starts failed already)
