@@ -287,6 +287,16 @@ def _near_pairs(
     box_c[ng:] = bcenter
     box_r[ng:] = brot
     box_h[ng:] = bhalf
+    # Half extents of every box along the world axes (its world-aligned bounding box):
+    # the first three separating axes, tested for every pair, cost two flops each.
+    box_e = np.empty((ng + nb, 3))
+    for r in range(ng + nb):
+        for i in range(3):
+            box_e[r, i] = (
+                box_h[r, 0] * abs(box_r[r, i, 0])
+                + box_h[r, 1] * abs(box_r[r, i, 1])
+                + box_h[r, 2] * abs(box_r[r, i, 2])
+            )
     n = 0
     for grp in range(group_bodies.shape[0]):
         ba = group_bodies[grp, 0]
@@ -316,12 +326,14 @@ def _near_pairs(
                         continue
             apart = False
             lower = -np.inf
-            for k in range(18):
-                if k < 3:
-                    x = 1.0 if k == 0 else 0.0
-                    y = 1.0 if k == 1 else 0.0
-                    z = 1.0 if k == 2 else 0.0
-                elif k < 6:
+            for k in range(3):  # the world axes
+                gap = abs(box_c[q, k] - box_c[p, k]) - box_e[p, k] - box_e[q, k]
+                if gap > margin:
+                    apart = True
+                    break
+                lower = max(lower, gap)
+            for k in range(3 if not apart else 18, 18):
+                if k < 6:
                     x, y, z = box_r[p, 0, k - 3], box_r[p, 1, k - 3], box_r[p, 2, k - 3]
                 elif k < 9:
                     x, y, z = box_r[q, 0, k - 6], box_r[q, 1, k - 6], box_r[q, 2, k - 6]
