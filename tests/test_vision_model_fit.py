@@ -11,7 +11,9 @@ from handbridge.hand import TIP_INDICES, HandModel, HandPose
 from handbridge.stereo import default_rig
 from handbridge.vision import TrackerConfig
 from handbridge.vision.model_fit import (
+    _FREE,
     MODEL_FIT_CONFIDENCE,
+    FitResult,
     ModelFitConfig,
     SilhouetteFitter,
     prepare_silhouette,
@@ -373,3 +375,56 @@ def test_half_resolution_block_planes_match_the_resize_reference(shape: tuple[in
     sil = prepare_silhouette(mask > 0, (7.0, 3.0), contour, scale=2)
     np.testing.assert_array_equal(sil.sdf, _reference_half_sdf(mask))
     np.testing.assert_array_equal(sil.origin, [7.5, 3.5])
+
+
+def _surface_points(fitter: SilhouetteFitter, pose: HandPose) -> np.ndarray:
+    """(N, 3) [m] points on the capsule surface of ``pose`` facing the left camera."""
+    kp = fitter.model.forward(pose)[None]
+    segs, radii, _, _ = fitter.geometry.primitives(kp)
+    out = []
+    for (a, b), r in zip(segs[0], radii, strict=True):
+        axis = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
+        for u in np.linspace(0.1, 0.9, 5):
+            p = a + u * (b - a)
+            d = -p - np.dot(-p, axis) * axis  # toward the camera, across the axis
+            out.append(p + r * d / np.linalg.norm(d))
+    pts = np.array(out)
+    # those on the outer surface (not inside a neighbouring capsule)
+    return pts[np.abs(fitter.surface_distance(kp[0], pts)) < 1e-6]
+
+
+def test_partial_fit_takes_the_palm_and_the_fingers_that_fit() -> None:
+    """A hand with one finger off is a partial fit without that finger; the same
+    outline explained by a hand turned about its long axis fails on the depth."""
+    model = HandModel.default()
+    # drawn capsules (rounded radii, a polygon palm) leave ~1 px: looser bounds
+    cfg = ModelFitConfig(partial_rms_px=5.0, partial_palm_rms_px=1.5, part_rms_px=1.3)
+    fitter = SilhouetteFitter(default_rig(), model, cfg)
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    points = _surface_points(fitter, truth)
+    assert len(points) > 32
+
+    def judged(pose: HandPose):  # type: ignore[no-untyped-def]
+        kp = model.forward(pose)
+        x = np.concatenate([np.zeros(3), pose.wrist_pose[:3, 3], pose.angles[_FREE]])
+        res, _ = fitter.residuals_jacobian(x, pose.wrist_pose[:3, :3], views, x)
+        n_sil = len(res) - 36
+        rms = float(np.sqrt(np.mean(res[:n_sil] ** 2)))
+        fit = FitResult(pose, kp, kp[list(TIP_INDICES)], rms, False, 0)
+        return fit, fitter.partial(fit, views, points)
+
+    fit, part = judged(truth)
+    assert part.accepted and part.depth < 1e-4 and part.fingers[1:].all()
+    q = truth.angles.copy()
+    q[[5, 6, 7]] = (-0.3, 0.0, 0.0)  # the index straightened
+    fit, part = judged(HandPose(side="right", wrist_pose=truth.wrist_pose, angles=q))
+    assert fit.rms_px > fitter.config.max_rms_px
+    assert part.accepted and not part.fingers[1] and part.fingers[2:].any()
+    w = truth.wrist_pose.copy()
+    w[:3, :3] = w[:3, :3] @ np.diag([-1.0, -1.0, 1.0])  # palm away: the outline mirrored
+    fit, part = judged(HandPose(side="right", wrist_pose=w, angles=truth.angles))
+    assert not part.accepted and part.depth > fitter.config.partial_depth
+    assert not part.fingers.any()
+    # no triangulated contour: nothing vouches for the depth
+    assert not fitter.partial(fit, views, np.zeros((0, 3))).accepted

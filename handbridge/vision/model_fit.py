@@ -34,7 +34,11 @@ IK of its tips, palm estimate and turns of it, 24 orientations of the blob frame
 by their starting cost on every ``screen_stride``-th contour point, the best
 ``cold_per_frame`` not yet tried refined, so that no frame spends more than ~10 ms.
 The signed distance is sampled on a half-resolution grid (``sdf_scale``), the contour
-term at full resolution. Fits above ``max_rms_px`` are rejected (nothing output). The
+term at full resolution. Fits above ``max_rms_px`` are rejected (nothing output) unless
+they pass as partial fits of a hand partly hidden by an object (`SilhouetteFitter.partial`:
+rms within ``partial_rms_px``, the palm's contour points fitted, the triangulated contour
+on the model's surface): then only the palm and the fingers whose own contour points fit
+are used. The
 capsule geometry follows the hand model (the same keypoints, ``finger_radii``,
 ``palm_half_thickness``); segment radii use the renderer's documented ratios as plain
 numbers (the vision stage never imports the renderer).
@@ -127,6 +131,17 @@ class ModelFitConfig:
             ``screen_stride``-th contour point (cheaper; refinement uses all).
         sdf_scale: image pixels per cell of the signed distance grid (1 or 2; see
             `prepare_silhouette`).
+        partial_rms_px: a fit rejected on ``max_rms_px`` but within this rms may still
+            count as a partial fit (`SilhouetteFitter.partial`): a hand partly hidden by
+            an object, whose palm fits and some fingers do not (0: never).
+        partial_palm_rms_px: a partial fit's palm contour residuals must be within
+            this rms [px] in both views.
+        partial_depth: [m] the median distance of the triangulated contour points to
+            the fitted model's surface must be within this (a mirrored or turned hand
+            can fit the outlines about as well, not their depth).
+        part_rms_px, part_points: a partial fit's finger counts as fitted when at least
+            ``part_points`` contour points of each view are nearest to it and their
+            rms is within ``part_rms_px``.
     """
 
     max_nfev: int = 8
@@ -156,12 +171,30 @@ class ModelFitConfig:
     screen_stride: int = 3
     polish_rms_px: float = 1.0
     sdf_scale: int = 2
+    partial_rms_px: float = 1.0
+    partial_palm_rms_px: float = 0.7
+    partial_depth: float = 0.001
+    part_rms_px: float = 0.5
+    part_points: int = 3
 
     def __post_init__(self) -> None:
         if self.cold_retry < 1 or self.cold_recentre <= 0.0:
             raise ConfigError(
                 f"cold_retry must be >= 1 and cold_recentre > 0, got {self.cold_retry}, "
                 f"{self.cold_recentre}"
+            )
+        if not (
+            self.partial_rms_px >= 0.0
+            and self.partial_palm_rms_px > 0.0
+            and self.partial_depth > 0.0
+            and self.part_rms_px > 0.0
+            and self.part_points >= 1
+        ):
+            raise ConfigError(
+                f"partial_rms_px >= 0, partial_palm_rms_px > 0, partial_depth > 0, "
+                f"part_rms_px > 0 and part_points >= 1 needed, got {self.partial_rms_px}, "
+                f"{self.partial_palm_rms_px}, {self.partial_depth}, {self.part_rms_px}, "
+                f"{self.part_points}"
             )
         if self.cold_keep < 1 or self.cold_per_frame < 1 or self.cold_rounds < 1:
             raise ConfigError(
@@ -238,6 +271,24 @@ class ColdStep(NamedTuple):
 
     fit: FitResult | None
     refined: np.ndarray
+
+
+class PartialFit(NamedTuple):
+    """The verdict on a fit rejected on its rms (`SilhouetteFitter.partial`).
+
+    Attributes:
+        accepted: the palm and the depth agree: the pose may be used (the palm, and
+            the fingers in ``fingers``).
+        fingers: (5,) bool fingers (FINGERS order) whose contour points fit.
+        palm_rms_px: (2,) [px] rms of the palm's contour residuals per view.
+        depth: [m] median distance of the triangulated contour points to the model's
+            surface (inf without points).
+    """
+
+    accepted: bool
+    fingers: np.ndarray
+    palm_rms_px: np.ndarray
+    depth: float
 
 
 def prepare_silhouette(
@@ -1425,6 +1476,93 @@ class SilhouetteFitter:
                 best = found
         return best, nfev
 
+    def part_residuals(
+        self, keypoints: ArrayLike, views: tuple[Silhouette, Silhouette]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Contour residuals by hand part: (6, 2) rms [px] and (6, 2) counts of the
+        contour points of each view (columns left, right) whose nearest projected
+        primitive belongs to each part (rows: thumb..little, palm with thenar).
+
+        Each contour point's residual is its signed distance to the nearest capsule
+        surface, as in the fit (NaN rms where a part has no point).
+
+        Args:
+            keypoints: (21, 3) [m] the hand's keypoints (left camera frame).
+            views: left and right `Silhouette`.
+        """
+        kp = np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
+        segs, radii, _, _ = self.geometry.primitives(kp)
+        ends = segs.reshape(-1, 3)
+        part = np.where(np.arange(len(radii)) < 15, np.arange(len(radii)) // 3, 5)
+        rms = np.full((6, 2), np.nan)
+        count = np.zeros((6, 2), np.intp)
+        for v, (uv, sil) in enumerate(zip(self.project(ends), views, strict=True)):
+            z = ends[:, 2] if v == 0 else ends @ self.rig.R[2] + float(self.rig.T.reshape(3)[2])
+            re = self._f[v] * radii[:, None] / np.maximum(z.reshape(-1, 2), 0.05)  # (S, 2)
+            uv = np.nan_to_num(uv.reshape(-1, 2, 2), nan=1e4)
+            a = uv[None, :, 0]  # (1, S, 2)
+            b = uv[None, :, 1] - a
+            d = sil.contour[:, None] - a  # (C, S, 2)
+            t = np.clip((d * b).sum(-1) / np.maximum((b * b).sum(-1), 1e-9), 0.0, 1.0)
+            q = np.linalg.norm(d - t[..., None] * b, axis=-1)
+            q -= re[None, :, 0] + (re[None, :, 1] - re[None, :, 0]) * t
+            near = np.argmin(q, axis=1)
+            r = q[np.arange(len(q)), near]
+            for g in range(6):
+                m = part[near] == g
+                count[g, v] = int(m.sum())
+                if count[g, v]:
+                    rms[g, v] = float(np.sqrt(np.mean(r[m] ** 2)))
+        return rms, count
+
+    def surface_distance(self, keypoints: ArrayLike, points: ArrayLike) -> np.ndarray:
+        """(N,) [m] distance of each 3D point (N, 3) (left camera frame) to the surface
+        of the hand model at ``keypoints`` (21, 3) [m] (nearest capsule; negative
+        inside; NaN points give NaN)."""
+        kp = np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        segs, radii, _, _ = self.geometry.primitives(kp)
+        a = segs[0, :, 0]  # (S, 3)
+        b = segs[0, :, 1] - a
+        d = p[:, None] - a[None]  # (N, S, 3)
+        t = np.clip((d * b).sum(-1) / np.maximum((b * b).sum(-1), 1e-12), 0.0, 1.0)
+        dist = np.linalg.norm(d - t[..., None] * b, axis=-1) - radii[None]
+        return np.asarray(dist.min(axis=1))
+
+    def partial(
+        self, fit: FitResult, views: tuple[Silhouette, Silhouette], points: ArrayLike
+    ) -> PartialFit:
+        """Judge a fit rejected on ``max_rms_px`` as a partial fit of a hand partly
+        hidden by an object (see ``ModelFitConfig.partial_rms_px``).
+
+        Accepted when its rms is within ``partial_rms_px``, the palm's contour residuals
+        within ``partial_palm_rms_px`` in both views (at least 8 points each) and the
+        median distance of ``points`` (N, 3) [m], the triangulated contour (at least
+        32 finite), to the model's surface within ``partial_depth``; ``fingers`` names
+        the fingers whose own contour points fit (``part_rms_px``, ``part_points``).
+        """
+        cfg = self.config
+        rms, count = self.part_residuals(fit.keypoints, views)
+        fingers = (count[:5].min(axis=1) >= cfg.part_points) & (
+            np.nan_to_num(rms[:5], nan=np.inf).max(axis=1) <= cfg.part_rms_px
+        )
+        palm = rms[5]
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        p = p[np.isfinite(p).all(axis=1)]
+        depth = (
+            float(np.median(np.abs(self.surface_distance(fit.keypoints, p))))
+            if len(p) >= 32
+            else np.inf
+        )
+        ok = bool(
+            np.isfinite(fit.keypoints).all()
+            and fit.rms_px <= cfg.partial_rms_px
+            and count[5].min() >= 8
+            and np.nan_to_num(palm, nan=np.inf).max() <= cfg.partial_palm_rms_px
+            and depth <= cfg.partial_depth
+        )
+        return PartialFit(ok, fingers & ok, palm, depth)
+
     def _result(self, best: _Best, nfev: int) -> FitResult:
         """The `FitResult` of a fit (accepted on ``max_rms_px``)."""
         cost, x, r0 = best
@@ -1558,6 +1696,7 @@ __all__ = [
     "ColdStep",
     "FitResult",
     "ModelFitConfig",
+    "PartialFit",
     "Silhouette",
     "SilhouetteFitter",
     "prepare_silhouette",

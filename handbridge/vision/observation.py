@@ -28,6 +28,7 @@ FLAGS: tuple[str, ...] = (
     "palm_unreliable",  # the palm orientation could not be measured this frame
     "new_track",  # the track started this frame
     "model_fitted",  # some tips or the palm come from the silhouette model fit
+    "model_partial",  # ... from a partial fit (a hand partly hidden by an object)
 )
 
 

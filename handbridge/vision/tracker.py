@@ -636,7 +636,17 @@ class HandTracker:
         if self._fitter is not None and "leaving_view" not in flags:
             t0 = time.perf_counter()
             out_tips, out_seen, conf, palm_pose, palm_conf = self._model_fit(
-                vl, vr, (left, right), t, out_tips, out_seen, conf, palm_pose, palm_conf, flags
+                vl,
+                vr,
+                (left, right),
+                t,
+                out_tips,
+                out_seen,
+                conf,
+                palm_pose,
+                palm_conf,
+                flags,
+                contour3d,
             )
             timings["model_fit"] = time.perf_counter() - t0
             timings["total"] = time.perf_counter() - t_start
@@ -893,13 +903,17 @@ class HandTracker:
         palm_pose: np.ndarray,
         palm_conf: float,
         flags: list[str],
+        contour3d: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """Tips and palm from the silhouette model fit (see ``TrackerConfig.model_fit``).
 
         Warm-started from a constant-velocity prediction of the last two fits; a tip the
         images do not support (hidden by an object) is never reported as seen from the
         fit: a measured one stays measured, an unmeasured one takes the fit's predicted
-        value, flagged not seen.
+        value, flagged not seen. A fit rejected on its rms may pass as a partial fit
+        (`SilhouetteFitter.partial`, checked against ``contour3d`` (M, 3) [m], the
+        triangulated contour): it fills only unmeasured tips of its fitted fingers and
+        an unreliable palm, flagged ``"model_partial"``.
         """
         fitter = self._fitter
         palm_bad = palm_conf < 0.5 or "palm_unreliable" in flags
@@ -944,7 +958,11 @@ class HandTracker:
             fit = self._cold_step(views, starts, tips, measured)
         else:  # pragma: no cover - a cold frame always has starts here
             return tips, seen, conf, palm_pose, palm_conf
-        if fit is None or not fit.accepted:
+        part = None
+        if fit is not None and not fit.accepted and fit.rms_px <= self.config.fit.partial_rms_px:
+            part = fitter.partial(fit, views, contour3d)
+        partial = part is not None and part.accepted
+        if fit is None or not (fit.accepted or partial):
             # a first near miss seeds the next frame's fit (not output); a clear miss or
             # a second one in a row waits (cold fits cost more)
             self._fit_fails += 1
@@ -958,6 +976,7 @@ class HandTracker:
             self._fit_time = t
             return tips, seen, conf, palm_pose, palm_conf
         self._fit_fails = 0
+        self._fit_wait = 0
         self._cold_tried = None
         self._cold_round = 0
         self._fit_last, self._fit_last_time = fit.pose, t
@@ -965,6 +984,12 @@ class HandTracker:
         self._fit_prev = fit.pose
         self._fit_time = t
         support = self._supported(fit.keypoints, (vl, vr), occ)
+        if part is not None and partial:
+            # a partial fit (a hand partly hidden): only its fitted fingers, only where
+            # the tracker measured nothing; its palm only for an unreliable one
+            support &= part.fingers
+            mode = "fill"
+            flags.append("model_partial")
         fill = (np.ones(5, bool) if mode == "replace" else ~seen) & support
         # a tip the images do not show (hidden by the object) keeps the fit's value,
         # which the silhouette and the occluder still bound, flagged not seen
