@@ -391,3 +391,25 @@ def test_cold_search_retries_a_start_after_cold_retry_frames() -> None:
         tracker._cold_step(None, (poses, angles), np.zeros((5, 3)), np.zeros(5, bool))  # type: ignore[arg-type]
     first = [int(np.flatnonzero(~e)[0]) for e in excluded]
     assert first == [0, 1, 2, 0, 1]  # start 0 is eligible again 3 frames after its try
+
+
+def test_merged_blob_has_the_moments_of_the_union() -> None:
+    """Two disjoint blobs merged as one: the ellipse and box of the union's pixels."""
+    from handbridge.vision.blobs import find_blobs
+    from handbridge.vision.tracker import _merge_blobs
+
+    m = np.zeros((120, 160), np.uint8)
+    cv2.ellipse(m, (50, 40), (30, 12), 20.0, 0, 360, 255, -1)
+    cv2.rectangle(m, (90, 70), (130, 100), 255, -1)
+    parts = find_blobs(m, min_area=50)
+    assert len(parts) == 2
+    union = _merge_blobs(parts)
+    ys, xs = np.nonzero(m)
+    assert union.area == pytest.approx(len(xs))
+    assert np.allclose(union.centroid, (xs.mean(), ys.mean()), atol=1e-6)
+    lam = np.linalg.eigvalsh(np.cov(np.stack([xs, ys]), bias=True))
+    assert union.a == pytest.approx(2.0 * np.sqrt(lam[1]), rel=1e-6)
+    assert union.b == pytest.approx(2.0 * np.sqrt(lam[0]), rel=1e-6)
+    u0, v0, w, h = union.bbox
+    assert u0 <= xs.min() and v0 <= ys.min() and u0 + w > xs.max() and v0 + h > ys.max()
+    assert union.label == parts[0].label

@@ -30,6 +30,7 @@ from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.blobs import (
     Blob,
     blobs_from_components,
+    ellipse_from_moments,
     seeded_components,
 )
 from handbridge.vision.contours import extract_contour
@@ -102,8 +103,11 @@ class TrackerConfig:
             held cylinder, a wrist below a box) join the hand blob's silhouette for the
             model fit (its region grows to hold them) when their boxes are within this
             multiple of the blob box's longer side and the pixels between them are
-            mostly neither skin nor a background colour; blob tracking, the tracked
-            contour, its tips and the palm rim use the hand blob alone. 0: off.
+            mostly neither skin nor a background colour; the tracked contour, its tips
+            and the palm rim use the hand blob alone. 0: off.
+        merge_parts: parts whose area is at least this fraction of the hand blob's (a
+            hand cut into comparable pieces, e.g. behind a box) also merge with it into
+            one blob for tracking and stereo association (the union's moments).
         part_area: smallest part joined to a hand, as a fraction of ``min_hand_area``.
         model_fit: (on by default) fit the capsule hand model to both silhouettes
             (`handbridge.vision.model_fit`, compiled, warm-started from a
@@ -138,6 +142,7 @@ class TrackerConfig:
     adapt_every: int = 3
     max_tip_jump: float = 0.03
     group_parts: float = 0.75
+    merge_parts: float = 0.3
     part_area: float = 0.05
     skin: SkinConfig = field(default_factory=SkinConfig)
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
@@ -166,10 +171,10 @@ class TrackerConfig:
                 f"detect_scale must be 1, 2 or 4 and adapt_every >= 1, got "
                 f"{self.detect_scale}, {self.adapt_every}"
             )
-        if self.group_parts < 0.0 or not 0.0 < self.part_area <= 1.0:
+        if self.group_parts < 0.0 or not 0.0 < self.part_area <= 1.0 or self.merge_parts < 0.0:
             raise ConfigError(
-                f"group_parts must be >= 0 and part_area in (0, 1], got "
-                f"{self.group_parts}, {self.part_area}"
+                f"group_parts >= 0, part_area in (0, 1] and merge_parts >= 0 needed, got "
+                f"{self.group_parts}, {self.part_area}, {self.merge_parts}"
             )
         if self.min_hand_area <= 0 or self.roi_margin < 0 or self.border_margin < 0:
             raise ConfigError("min_hand_area > 0, roi_margin >= 0, border_margin >= 0 needed")
@@ -348,7 +353,12 @@ class HandTracker:
         self._grouped[k].clear()
         blobs = [b for b in parts if b.area >= cfg.min_hand_area]
         if len(parts) >= 2 and blobs:
-            self._group(k, image, small, prob, labels, parts)
+            merged = self._group(k, image, small, prob, labels, parts)
+            if merged:
+                # a hand cut into comparable pieces is one blob for tracking
+                absorbed = {id(x) for g in merged.values() for x in g[1:]}
+                blobs = [merged[id(b)][0] if id(b) in merged else b for b in blobs]
+                blobs = [b for b in blobs if id(b) not in absorbed]
         return blobs
 
     def _group(
@@ -359,7 +369,7 @@ class HandTracker:
         prob: np.ndarray,
         labels: np.ndarray,
         parts: list[Blob],
-    ) -> None:
+    ) -> dict[int, tuple[Blob, ...]]:
         """Find the skin parts of each hand blob cut off by an object (see
         ``TrackerConfig.group_parts``): ``self._grouped[k]`` maps a blob's box to the
         box around it and its parts.
@@ -367,12 +377,15 @@ class HandTracker:
         A smaller blob is a part of a larger one (of at least ``min_hand_area``) when
         their boxes are within ``group_parts`` times the larger box's longer side and
         the pixels between their centroids that are on neither blob are mostly an
-        object: neither skin nor a background colour.
+        object: neither skin nor a background colour. Returns, by ``id`` of a hand
+        blob with parts of at least ``merge_parts`` of its area, the merged blob
+        followed by the parts it absorbed.
         """
         cfg = self.config
         d = float(cfg.detect_scale)
         bg = self._palette(k, image)
         taken = [False] * len(parts)
+        out: dict[int, tuple[Blob, ...]] = {}
         for i, big in enumerate(parts):  # largest first
             if taken[i] or big.area < cfg.min_hand_area:
                 continue
@@ -402,7 +415,13 @@ class HandTracker:
                     taken[j] = True
                     group.append(b)
             if len(group) > 1:
-                self._grouped[k][big.bbox] = _union_box([b.bbox for b in group])
+                box = _union_box([b.bbox for b in group])
+                self._grouped[k][big.bbox] = box
+                if sum(b.area for b in group[1:]) >= cfg.merge_parts * big.area:
+                    m = _merge_blobs(group)
+                    self._grouped[k][m.bbox] = box
+                    out[id(big)] = (m, *group[1:])
+        return out
 
     def _palette(self, k: int, image: np.ndarray) -> np.ndarray:
         """(4096,) bool: the background colours of view ``k`` (those of the image
@@ -1348,6 +1367,24 @@ def _union_box(boxes: list[tuple[int, int, int, int]]) -> tuple[int, int, int, i
     u1 = max(b[0] + b[2] for b in boxes)
     v1 = max(b[1] + b[3] for b in boxes)
     return (u0, v0, u1 - u0, v1 - v0)
+
+
+def _merge_blobs(blobs: list[Blob]) -> Blob:
+    """One blob with the pixel moments of the union of ``blobs`` (disjoint pixels),
+    the box around them all and the first blob's label."""
+    area = sum(b.area for b in blobs)
+    c = np.sum([np.asarray(b.centroid) * b.area for b in blobs], axis=0) / area  # (2,)
+    cov = np.zeros((2, 2))
+    for b in blobs:
+        ca, sa = np.cos(b.angle), np.sin(b.angle)
+        r = np.array([[ca, -sa], [sa, ca]])
+        own = r @ np.diag([(0.5 * b.a) ** 2, (0.5 * b.b) ** 2]) @ r.T  # a = 2 sqrt(l1)
+        dc = np.asarray(b.centroid) - c
+        cov += b.area * (own + np.outer(dc, dc))
+    (cu, cv), a, bb, ang = ellipse_from_moments(
+        area, area * c[0], area * c[1], cov[0, 0], cov[1, 1], cov[0, 1]
+    )
+    return Blob(area, (cu, cv), a, bb, ang, _union_box([b.bbox for b in blobs]), blobs[0].label)
 
 
 def _lines(f: np.ndarray, pts: np.ndarray) -> np.ndarray:
