@@ -39,6 +39,15 @@ NEAREST = 3
 REFINE_ITERATIONS = 12
 """Levenberg-Marquardt iterations of one refinement (at most)."""
 
+START_SLACK = 0.005
+"""[m] for a target out of reach (the warm basin's error above `START_SLACK_FROM`), a
+table entry that starts further than this beyond the basin's error is not refined: on
+the real frames, none of those led to a better basin, and they were most of the cost."""
+
+START_SLACK_FROM = 0.02
+"""[m] see `START_SLACK`; nearer a reachable target the grid is too coarse to judge an
+entry by its start."""
+
 EXPLORE_ITERATIONS = 4
 """Iterations of the first look at a table entry (see `EXPLORE_SLACK`)."""
 
@@ -385,6 +394,8 @@ def _solve_fingers(
             near[i] = s
         bar = basin - max(margin, fraction * basin)  # what a move must beat
         for i in range(k):
+            if basin > START_SLACK_FROM and np.sqrt(near_d[i]) > basin + START_SLACK:
+                break  # this entry, and the later ones, start far worse than the basin
             zm[:] = table_z[near[i], :m]
             # A short look first: most entries lead nowhere better; the promising ones
             # are refined to the end.

@@ -22,8 +22,6 @@ Units: m, rad.
 
 from __future__ import annotations
 
-import contextlib
-
 import daqp
 import mink
 import mujoco
@@ -731,24 +729,29 @@ class FingertipRetargeter(Retargeter):
     def _solve(
         self, targets: np.ndarray, keypoints: np.ndarray
     ) -> tuple[np.ndarray, tuple[str, ...]]:
-        ik = self.config.ik
         world = self._palm_pos + targets @ self._palm_rot.T
         self._targets_world = world
         self.tip_task.set_targets(world)
         conf = self.configuration
-        flags: tuple[str, ...] = ()
-        if self._search is not None:
-            flags = self._solve_fingers(world)
-            q = self.neutral.copy()
-            q[self._ik_idx] = conf.data.qpos[self._ik_qadr]
-            return q, flags
+        self._cooldown = max(0, self._cooldown - 1)
+        flags = self._solve_fingers(world) if self._search is not None else self._qp_frame(world)
+        q = self.neutral.copy()
+        q[self._ik_idx] = conf.data.qpos[self._ik_qadr]
+        return q, flags
+
+    def _qp_frame(self, world: np.ndarray, fingers: np.ndarray | None = None) -> tuple[str, ...]:
+        """The QP iterations of one frame from the current configuration, then, when some
+        of the ``fingers`` (F,) bool (default all) stalled, their restart (`_restart`)."""
+        ik = self.config.ik
+        conf = self.configuration
         q_start = conf.data.qpos.copy()
         try:
             err, step = self._iterate(ik.max_iterations, teleop=True)
         except mink.NoSolutionFound:
             err, step = self._tip_error_ik(), 0.0
-        self._cooldown = max(0, self._cooldown - 1)
         stalled = err > ik.stall_error
+        if fingers is not None:
+            stalled &= fingers
         if ik.velocity_limit is not None:
             # A finger with a joint at the frame's speed limit is on its way, not stalled.
             reach = ik.velocity_limit / ik.rate
@@ -758,16 +761,13 @@ class FingertipRetargeter(Retargeter):
         moved = np.linalg.norm(world - self._failed, axis=1)
         stalled &= ~(moved <= RESTART_MOVE)
         if (
-            self._search is None
-            and stalled.any()
+            stalled.any()
             and step < ik.stall_step
             and ik.restart_iterations > 0
             and self._cooldown == 0
         ):
-            flags = self._restart(stalled, err)
-        q = self.neutral.copy()
-        q[self._ik_idx] = conf.data.qpos[self._ik_qadr]
-        return q, flags
+            return self._restart(stalled, err)
+        return ()
 
     def _solve_fingers(self, world: np.ndarray) -> tuple[str, ...]:
         """One frame for fingers that share no joint: each finger's own optimum from the
@@ -809,8 +809,10 @@ class FingertipRetargeter(Retargeter):
             q_try[chain] = warm[chain]
             self._set_q(q_try)
             self._warm_distances = None
-            with contextlib.suppress(mink.NoSolutionFound):
-                self._iterate(ik.max_iterations, teleop=True)
+            flags = self._qp_frame(world, close)
+            if bool(np.any(restarted & ~close)) and "restarted" not in flags:
+                flags = ("restarted", *flags)
+            return flags
         return ("restarted",) if bool(np.any(restarted & ~close)) else ()
 
     def _closer_fingers(self, warm: np.ndarray, now: np.ndarray) -> np.ndarray:
