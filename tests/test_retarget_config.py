@@ -92,6 +92,8 @@ def test_schema_errors() -> None:
         config_from_dict({**raw, "fingertips": {"pinky": {"site": "x"}}})
     with pytest.raises(RetargetConfigError, match=r"ik: unknown key 'iters'"):
         config_from_dict({**raw, "ik": {"iters": 3}})
+    with pytest.raises(RetargetConfigError, match=r"ik.finger_search must be true or false"):
+        config_from_dict({**raw, "ik": {"finger_search": "yes"}})
     with pytest.raises(RetargetConfigError, match=r"filter.kind 'kalman'.*'one_euro'"):
         config_from_dict({**raw, "filter": {"kind": "kalman"}})
     with pytest.raises(RetargetConfigError, match="exactly one of"):

@@ -304,13 +304,15 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
     def _broadphase_survivors(self, data: mujoco.MjData) -> np.ndarray:
         return self._filter.near(data, self.collision_detection_distance)
 
-    def _distances(self, data: mujoco.MjData) -> int:
-        """Distances of the pairs within the detection distance at ``data``'s pose, into
-        ``_dists``, their nearest points into ``_fromtos`` and their indices into
-        ``_active``; returns how many."""
+    def _distances(self, data: mujoco.MjData, pairs: np.ndarray | None = None) -> int:
+        """Distances of the pairs within the detection distance at ``data``'s pose (only
+        those ``pairs`` (P,) bool marks, when given), into ``_dists``, their nearest
+        points into ``_fromtos`` and their indices into ``_active``; returns how many."""
         model = self.model
         distmax = self.collision_detection_distance
         near = self._broadphase_survivors(data)
+        if pairs is not None:
+            near = near[pairs[near]]
         # Python ints and preallocated row views: the per-pair Python work, not MuJoCo's
         # query, was most of this loop's cost.
         g1l, g2l, rows_ft, active = self._g1_list, self._g2_list, self._fromto_rows, self._active
@@ -353,15 +355,18 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
             dtype=float,
         )
 
-    def active_rows(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+    def active_rows(
+        self, data: mujoco.MjData, pairs: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The pairs within the detection distance at ``data``'s pose (after
-        ``mj_kinematics`` and ``mj_comPos``): (r, nv) rows ``G`` such that ``G @ dq`` is the
-        rate at which each pair closes [m per unit dq], and (r,) their distances [m]
-        (negative: penetrating). mink's constraint is ``G v <= gain * (d - d_min) / dt``."""
+        ``mj_kinematics`` and ``mj_comPos``; only those ``pairs`` (P,) bool marks, when
+        given): (r, nv) rows ``G`` such that ``G @ dq`` is the rate at which each pair
+        closes [m per unit dq], and (r,) their distances [m] (negative: penetrating).
+        mink's constraint is ``G v <= gain * (d - d_min) / dt``."""
         model = self.model
         g1, g2 = self._filter.g1, self._filter.g2
         fromto, dist = self._fromtos, self._dists
-        n = self._distances(data)
+        n = self._distances(data, pairs)
         act = self._active[:n]
         rows = np.zeros((n, model.nv))
         if self._hinge_only:
@@ -538,6 +543,7 @@ class FingertipRetargeter(Retargeter):
             )
         # The finger each body of the IK model belongs to (-1: the palm and the world).
         self._warm_distances: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._qp_fingers: np.ndarray | None = None  # the QP moves only these (F,) bool
         body_joints = _joint_chain(m)
         self._body_finger = np.full(m.nbody, -1, dtype=np.int64)
         for b in range(m.nbody):
@@ -545,6 +551,11 @@ class FingertipRetargeter(Retargeter):
             hit = np.flatnonzero(self._tip_chains[:, adrs].any(axis=1))
             if len(hit):
                 self._body_finger[b] = hit[0]
+        self._pair_fingers = (
+            np.zeros((0, 2), dtype=np.int64)
+            if self._collision_limit is None
+            else self._body_finger[self._collision_limit.pair_bodies]
+        )
 
     def _chains(self, sites: np.ndarray) -> np.ndarray:
         """(k, nq) bool: the qpos entries that move each site (its body's ancestors)."""
@@ -700,9 +711,18 @@ class FingertipRetargeter(Retargeter):
         gain = self._conf_limit.gain
         # q itself is always feasible (a box may lag q): lower <= 0 <= upper.
         _step_bounds(q, self._dof_lower, self._dof_upper, lo, hi, gain, radius, bl, bu)
+        pairs = None
+        if self._qp_fingers is not None:  # the other fingers hold still
+            held = ~self._tip_chains[self._qp_fingers].any(axis=0)
+            bl[:nv][held] = 0.0
+            bu[:nv][held] = 0.0
+            if self._collision_limit is not None:
+                pf = self._pair_fingers
+                moving = np.append(self._qp_fingers, False)  # finger -1: the palm
+                pairs = moving[pf[:, 0]] | moving[pf[:, 1]]
         m = 0
         if self._collision_limit is not None:
-            g_rows, dist = self._collision_limit.active_rows(d)
+            g_rows, dist = self._collision_limit.active_rows(d, pairs)
             m = len(dist)
             if m:
                 lim = self._collision_limit
@@ -809,7 +829,11 @@ class FingertipRetargeter(Retargeter):
             q_try[chain] = warm[chain]
             self._set_q(q_try)
             self._warm_distances = None
-            flags = self._qp_frame(world, close)
+            self._qp_fingers = close
+            try:
+                flags = self._qp_frame(world, close)
+            finally:
+                self._qp_fingers = None
             if bool(np.any(restarted & ~close)) and "restarted" not in flags:
                 flags = ("restarted", *flags)
             return flags
