@@ -26,8 +26,10 @@ from handbridge.vision.matching import (
 )
 from handbridge.vision.model_fit import (
     MODEL_FIT_CONFIDENCE,
+    MODEL_HIDDEN_CONFIDENCE,
     FitResult,
     ModelFitConfig,
+    PartialFit,
     SilhouetteFitter,
 )
 from handbridge.vision.observation import FLAGS, HandObservation, ViewData
@@ -47,6 +49,7 @@ __all__ = [
     "FLAGS",
     "METHODS",
     "MODEL_FIT_CONFIDENCE",
+    "MODEL_HIDDEN_CONFIDENCE",
     "AdaptiveSkin",
     "Blob",
     "ContourMatch",
@@ -59,6 +62,7 @@ __all__ = [
     "ModelFitConfig",
     "PalmConfig",
     "PalmEstimate",
+    "PartialFit",
     "PointFilter",
     "SilhouetteFitter",
     "SkinConfig",
