@@ -164,18 +164,16 @@ def _refine(
     posture2: float,
     z: np.ndarray,
     iterations: int,
-    vec: np.ndarray,
-    mat: np.ndarray,
-    free: np.ndarray,
-    idx: np.ndarray,
-    work: np.ndarray,
+    scratch: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
 ) -> float:
     """Minimise |tip(z) - target|^2 + posture2 |q(z) - q0|^2 over the box ``lo <= z <=
     hi`` from ``z`` (m,), in place: Levenberg-Marquardt steps on the free parameters (a
-    parameter at a bound whose descent points outward is held), clipped into the box, kept
-    only when they lower the cost. Returns the tip error [m] at the final ``z``. Scratch,
-    so that nothing is allocated here (it runs many times a frame): ``vec`` (3, m),
-    ``mat`` (5, max(3, m), max(3, m + 1)), ``free`` (m,) bool, ``idx`` (m,) int, ``work`` (n, 6)."""
+    parameter at a bound whose descent points outward is held), shortened to stay in the
+    box (clipped into it when that leaves too little), kept only when they lower the cost. Returns the tip error [m] at the final ``z``. Scratch,
+    so that nothing is allocated here (it runs many times a frame): ``scratch`` = (``vec``
+    (3, m), ``mat`` (5, max(3, m), max(3, m + 1)), ``free`` (m,) bool, ``idx`` (m,) int,
+    ``work`` (n, 6))."""
+    vec, mat, free, idx, work = scratch
     m = z.shape[0]
     pos, pos_t = mat[0, 0, :3], mat[0, 1, :3]
     jac, jac_t = mat[1, :3, :m], mat[2, :3, :m]
@@ -346,25 +344,10 @@ def _solve_fingers(
         nj = n_joint[f]
         kf, pf, p0f, tf = kin[f], param[f], p0[f], targets[f]
         lof, hif = lo[f, :m], hi[f, :m]
-        zm, vm = z[:m], vec[:, :m]
+        zm = z[:m]
+        scratch = (vec[:, :m], mat, free[:m], idx[:m], work)
         zm[:] = warm[f, :m]
-        basin = _refine(
-            kf,
-            pf,
-            p0f,
-            nj,
-            lof,
-            hif,
-            tf,
-            posture2,
-            zm,
-            REFINE_ITERATIONS,
-            vm,
-            mat,
-            free[:m],
-            idx[:m],
-            work,
-        )
+        basin = _refine(kf, pf, p0f, nj, lof, hif, tf, posture2, zm, REFINE_ITERATIONS, scratch)
         best = basin
         out[f, :m] = zm
         moved[f] = False
@@ -399,42 +382,10 @@ def _solve_fingers(
             zm[:] = table_z[near[i], :m]
             # A short look first: most entries lead nowhere better; the promising ones
             # are refined to the end.
-            e = _refine(
-                kf,
-                pf,
-                p0f,
-                nj,
-                lof,
-                hif,
-                tf,
-                posture2,
-                zm,
-                EXPLORE_ITERATIONS,
-                vm,
-                mat,
-                free[:m],
-                idx[:m],
-                work,
-            )
+            e = _refine(kf, pf, p0f, nj, lof, hif, tf, posture2, zm, EXPLORE_ITERATIONS, scratch)
             if e >= bar + EXPLORE_SLACK:
                 continue
-            e = _refine(
-                kf,
-                pf,
-                p0f,
-                nj,
-                lof,
-                hif,
-                tf,
-                posture2,
-                zm,
-                REFINE_ITERATIONS,
-                vm,
-                mat,
-                free[:m],
-                idx[:m],
-                work,
-            )
+            e = _refine(kf, pf, p0f, nj, lof, hif, tf, posture2, zm, REFINE_ITERATIONS, scratch)
             if e < best:
                 best = e
                 if e < bar:
@@ -462,11 +413,7 @@ def _solve_fingers(
                 posture2,
                 zm,
                 REFINE_ITERATIONS,
-                vm,
-                mat,
-                free[:m],
-                idx[:m],
-                work,
+                scratch,
             )
             out[f, :m] = zm
 
