@@ -13,13 +13,14 @@ kernel is compiled with the argument types it gets in use:
   triangulation, palm, Kalman filters, the silhouette model fit) on rendered frames of
   a grasp, where the fit runs cold and warm;
 - ``robot``: the closed-form hand IK (one hand and batched), the fingertip retargeter
-  with its collision checks on each shipped right-hand robot, the simulation and the
-  grasp-quality search.
+  (its per-finger search and its QP) with its collision checks on each shipped right-hand
+  robot, the simulation and the grasp-quality search.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import multiprocessing
 import sys
 import time
@@ -69,6 +70,14 @@ def _robot(frames: int) -> float:
             if loop.simulation is not None:
                 loop.simulation.step(command.as_dict())
         loop.close()
+    # The QP path on every finger (the finger search hands it only fingers that come too
+    # close, which random poses may not): its compiled Jacobian, QP terms and bounds.
+    from handbridge.retarget import build_retargeter, config_for
+
+    cfg = config_for("allegro", "right")
+    qp = build_retargeter(cfg.replace(ik=dataclasses.replace(cfg.ik, finger_search=False)))
+    for k, pose in enumerate(poses[:5]):
+        qp.retarget(np.asarray(model.forward_hand(pose.angles)), k / 30)
     from handbridge.sim.quality import grasp_quality, merge_contacts
 
     # contacts all round a ball (force closure): merging, cones and the epsilon search
