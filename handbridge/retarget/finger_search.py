@@ -169,10 +169,11 @@ def _refine(
     """Minimise |tip(z) - target|^2 + posture2 |q(z) - q0|^2 over the box ``lo <= z <=
     hi`` from ``z`` (m,), in place: Levenberg-Marquardt steps on the free parameters (a
     parameter at a bound whose descent points outward is held), shortened to stay in the
-    box (clipped into it when that leaves too little), kept only when they lower the cost. Returns the tip error [m] at the final ``z``. Scratch,
-    so that nothing is allocated here (it runs many times a frame): ``scratch`` = (``vec``
-    (3, m), ``mat`` (5, max(3, m), max(3, m + 1)), ``free`` (m,) bool, ``idx`` (m,) int,
-    ``work`` (n, 6))."""
+    box (clipped into it when that leaves too little), kept only when they lower the
+    cost. Returns the tip error [m] at the final ``z``. Scratch, so that nothing is
+    allocated here (it runs many times a frame): ``scratch`` = (``vec`` (3, m), ``mat``
+    (5, max(3, m), max(3, m + 1)), ``free`` (m,) bool, ``idx`` (m,) int, ``work`` (n, 6)).
+    """
     vec, mat, free, idx, work = scratch
     m = z.shape[0]
     pos, pos_t = mat[0, 0, :3], mat[0, 1, :3]
