@@ -543,8 +543,9 @@ class FingertipRetargeter(Retargeter):
             )
         # The finger each body of the IK model belongs to (-1: the palm and the world).
         self._warm_distances: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._qp_fingers: np.ndarray | None = None  # the QP moves only these (F,) bool
-        body_joints = _joint_chain(m)
+        # While set: (nv,) bool dofs the QP holds, (P,) bool guarded pairs it queries.
+        self._qp_scope: tuple[np.ndarray, np.ndarray] | None = None
+        body_joints = self._chain  # (nbody, njnt): the joints that move each body
         self._body_finger = np.full(m.nbody, -1, dtype=np.int64)
         for b in range(m.nbody):
             adrs = m.jnt_qposadr[body_joints[b]]
@@ -712,14 +713,10 @@ class FingertipRetargeter(Retargeter):
         # q itself is always feasible (a box may lag q): lower <= 0 <= upper.
         _step_bounds(q, self._dof_lower, self._dof_upper, lo, hi, gain, radius, bl, bu)
         pairs = None
-        if self._qp_fingers is not None:  # the other fingers hold still
-            held = ~self._tip_chains[self._qp_fingers].any(axis=0)
+        if self._qp_scope is not None:  # the other fingers hold still
+            held, pairs = self._qp_scope
             bl[:nv][held] = 0.0
             bu[:nv][held] = 0.0
-            if self._collision_limit is not None:
-                pf = self._pair_fingers
-                moving = np.append(self._qp_fingers, False)  # finger -1: the palm
-                pairs = moving[pf[:, 0]] | moving[pf[:, 1]]
         m = 0
         if self._collision_limit is not None:
             g_rows, dist = self._collision_limit.active_rows(d, pairs)
@@ -829,11 +826,14 @@ class FingertipRetargeter(Retargeter):
             q_try[chain] = warm[chain]
             self._set_q(q_try)
             self._warm_distances = None
-            self._qp_fingers = close
+            # The QP moves only these fingers, and queries only their pairs.
+            moving = np.append(close, False)  # finger -1: the palm
+            pf = self._pair_fingers
+            self._qp_scope = (~chain, moving[pf[:, 0]] | moving[pf[:, 1]])
             try:
                 flags = self._qp_frame(world, close)
             finally:
-                self._qp_fingers = None
+                self._qp_scope = None
             if bool(np.any(restarted & ~close)) and "restarted" not in flags:
                 flags = ("restarted", *flags)
             return flags

@@ -332,35 +332,36 @@ def _near_pairs(
                     apart = True
                     break
                 lower = max(lower, gap)
-            for k in range(3 if not apart else 18, 18):
-                if k < 6:
-                    x, y, z = box_r[p, 0, k - 3], box_r[p, 1, k - 3], box_r[p, 2, k - 3]
-                elif k < 9:
-                    x, y, z = box_r[q, 0, k - 6], box_r[q, 1, k - 6], box_r[q, 2, k - 6]
-                else:
-                    u, v = (k - 9) // 3, (k - 9) % 3
-                    x = box_r[p, 1, u] * box_r[q, 2, v] - box_r[p, 2, u] * box_r[q, 1, v]
-                    y = box_r[p, 2, u] * box_r[q, 0, v] - box_r[p, 0, u] * box_r[q, 2, v]
-                    z = box_r[p, 0, u] * box_r[q, 1, v] - box_r[p, 1, u] * box_r[q, 0, v]
-                norm = np.sqrt(x * x + y * y + z * z)
-                if norm < 1e-9:  # parallel edges: no axis
-                    continue
-                gap = abs(
-                    x * (box_c[q, 0] - box_c[p, 0])
-                    + y * (box_c[q, 1] - box_c[p, 1])
-                    + z * (box_c[q, 2] - box_c[p, 2])
-                )
-                for e in range(3):
-                    gap -= box_h[p, e] * abs(
-                        x * box_r[p, 0, e] + y * box_r[p, 1, e] + z * box_r[p, 2, e]
+            if not apart:
+                for k in range(3, 18):  # the boxes' axes and their cross products
+                    if k < 6:
+                        x, y, z = box_r[p, 0, k - 3], box_r[p, 1, k - 3], box_r[p, 2, k - 3]
+                    elif k < 9:
+                        x, y, z = box_r[q, 0, k - 6], box_r[q, 1, k - 6], box_r[q, 2, k - 6]
+                    else:
+                        u, v = (k - 9) // 3, (k - 9) % 3
+                        x = box_r[p, 1, u] * box_r[q, 2, v] - box_r[p, 2, u] * box_r[q, 1, v]
+                        y = box_r[p, 2, u] * box_r[q, 0, v] - box_r[p, 0, u] * box_r[q, 2, v]
+                        z = box_r[p, 0, u] * box_r[q, 1, v] - box_r[p, 1, u] * box_r[q, 0, v]
+                    norm = np.sqrt(x * x + y * y + z * z)
+                    if norm < 1e-9:  # parallel edges: no axis
+                        continue
+                    gap = abs(
+                        x * (box_c[q, 0] - box_c[p, 0])
+                        + y * (box_c[q, 1] - box_c[p, 1])
+                        + z * (box_c[q, 2] - box_c[p, 2])
                     )
-                    gap -= box_h[q, e] * abs(
-                        x * box_r[q, 0, e] + y * box_r[q, 1, e] + z * box_r[q, 2, e]
-                    )
-                if gap > margin * norm:
-                    apart = True
-                    break
-                lower = max(lower, gap / norm)
+                    for e in range(3):
+                        gap -= box_h[p, e] * abs(
+                            x * box_r[p, 0, e] + y * box_r[p, 1, e] + z * box_r[p, 2, e]
+                        )
+                        gap -= box_h[q, e] * abs(
+                            x * box_r[q, 0, e] + y * box_r[q, 1, e] + z * box_r[q, 2, e]
+                        )
+                    if gap > margin * norm:
+                        apart = True
+                        break
+                    lower = max(lower, gap / norm)
             if i < group_start[grp]:
                 if apart:
                     break  # the bodies are apart: so are all their pairs

@@ -70,6 +70,9 @@ from handbridge.vision.palm import (
 from handbridge.vision.skin import AdaptiveSkin, SkinConfig, SkinModel
 from handbridge.vision.tracking import StereoBlobTracker, TrackingConfig
 
+_GAP_STEPS = np.linspace(0.0, 1.0, 24)[1:-1, None]
+"""Fractions of the way between two blob centroids sampled to judge the pixels between."""
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -396,8 +399,7 @@ class HandTracker:
                 b = parts[j]
                 if taken[j] or _box_gap(big.bbox, b.bbox) > reach:
                     continue
-                n = 24
-                s = np.linspace(0.0, 1.0, n)[1:-1, None]
+                s = _GAP_STEPS
                 c0 = (np.asarray(big.centroid) - 0.5 * (d - 1.0)) / d
                 c1 = (np.asarray(b.centroid) - 0.5 * (d - 1.0)) / d
                 uv = np.rint(c0 + s * (c1 - c0)).astype(np.intp)
