@@ -313,6 +313,17 @@ class HandTracker:
         self._fitter = SilhouetteFitter(rig, self.model, cfg.fit) if cfg.model_fit else None
         self._reset_fit()
         self._fit_hyp = self._fitter.hypotheses() if self._fitter is not None else np.zeros((4, 20))
+        # Turns of the palm estimate for cold starts: none, its half turns about each of
+        # its axes (a coarse frame's axes may come with the wrong signs: the long axis
+        # reversed puts the wrist at the fingers), small turns about them.
+        turns = [np.eye(3), np.diag([-1.0, -1.0, 1.0])]
+        turns += [np.diag([-1.0, 1.0, -1.0]), np.diag([1.0, -1.0, -1.0])]
+        for ax in range(3):
+            for sgn in (-1.0, 1.0):
+                rv = np.zeros(3)
+                rv[ax] = sgn * self.config.fit.cold_turn
+                turns.append(cv2.Rodrigues(rv)[0])
+        self._cold_turns = turns
 
     def _reset_fit(self) -> None:
         """Forget every model-fit state: warm starts, held fit, cold-search progress."""
@@ -777,16 +788,7 @@ class HandTracker:
         """
         hyp = self._fit_hyp
         n_h = len(hyp)
-        # the palm estimate, its half turns about each of its axes (a coarse frame's
-        # axes may come with the wrong signs: the long axis reversed puts the wrist at
-        # the fingers), small turns about them
-        turns = [np.eye(3), np.diag([-1.0, -1.0, 1.0])]
-        turns += [np.diag([-1.0, 1.0, -1.0]), np.diag([1.0, -1.0, -1.0])]
-        for ax in range(3):
-            for sgn in (-1.0, 1.0):
-                rv = np.zeros(3)
-                rv[ax] = sgn * self.config.fit.cold_turn
-                turns.append(cv2.Rodrigues(rv)[0])
+        turns = self._cold_turns
         k = 3 + n_h * len(turns) + n_h * len(_CUBE_ROTATIONS)
         poses = np.full((k, 4, 4), np.nan)
         angles = np.zeros((k, 20))
