@@ -74,8 +74,9 @@ def _pose(model: HandModel) -> HandPose:
     return HandPose(side="right", wrist_pose=w, angles=q)
 
 
-def _draw(fitter: SilhouetteFitter, pose: HandPose) -> tuple:
-    """Silhouettes of the capsule model drawn with OpenCV in both images."""
+def _draw(fitter: SilhouetteFitter, pose: HandPose, samples: int = 64) -> tuple:
+    """Silhouettes of the capsule model drawn with OpenCV in both images (``samples``
+    contour points kept)."""
     rig = fitter.rig
     kp = fitter.model.forward(pose)[None]
     segs, radii, _, _ = fitter.geometry.primitives(kp)
@@ -96,7 +97,7 @@ def _draw(fitter: SilhouetteFitter, pose: HandPose) -> tuple:
         cv2.fillPoly(m, [palm], 1)
         cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         c = max(cs, key=len)[:, 0].astype(float)
-        out.append(prepare_silhouette(m > 0, (0, 0), c, 64))
+        out.append(prepare_silhouette(m > 0, (0, 0), c, samples))
     return tuple(out)
 
 
@@ -428,3 +429,83 @@ def test_partial_fit_takes_the_palm_and_the_fingers_that_fit() -> None:
     assert not part.fingers.any()
     # no triangulated contour: nothing vouches for the depth
     assert not fitter.partial(fit, views, np.zeros((0, 3))).accepted
+
+
+def test_generic_postures_include_an_opposed_thumb_and_their_centres_follow_the_palm() -> None:
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model)
+    hyp = fitter.hypotheses()
+    lim = model.limits
+    assert hyp.shape == (7, 20)
+    assert ((hyp >= lim[:, 0] - 1e-12) & (hyp <= lim[:, 1] + 1e-12)).all()
+    np.testing.assert_allclose(hyp[:, 3::4], hyp[:, 2::4] * model.couplings, atol=1e-12)
+    # the last three: the flexed ones with the thumb abducted toward the palm
+    np.testing.assert_allclose(hyp[4:, 4:], hyp[1:4, 4:])
+    assert (hyp[4:, 0] > hyp[:4, 0].max() + 0.3).all()
+    centres = fitter.centre_offsets(hyp)
+    assert centres.shape == (7, 3)
+    # hand frame: z from the wrist toward the fingers (middle knuckle at 0.44 hand
+    # lengths); the silhouette centre lies on the palm, nearer the wrist as the
+    # fingers close
+    z = centres[:, 2] / model.hand_length
+    assert ((z > 0.2) & (z < 0.45)).all()
+    assert z[0] > z[1] > z[2] > z[3]
+    assert (np.abs(centres[:, 1]) < 0.01).all()  # across the palm: near its middle
+
+
+def test_tip_evidence_needs_the_outline_and_an_agreeing_depth() -> None:
+    """A fingertip counts as seen beside an object when it forms the outline; one curled
+    in front of the palm does not, nor one that the triangulated contour contradicts."""
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model)
+    q = np.zeros(20)
+    q[[13, 14, 15, 17, 18, 19]] = (1.5, 1.7, 1.1, 1.5, 1.7, 1.1)  # ring and little curled
+    truth = HandPose(side="right", wrist_pose=_pose(model).wrist_pose, angles=q)
+    views = _draw(fitter, truth, samples=100000)
+    outlines = (views[0].contour, views[1].contour)
+    kp = model.forward(truth)
+    points = _surface_points(fitter, truth)
+    seen = fitter.tip_evidence(kp, outlines, points)
+    assert seen[1:3].all() and not seen[3:].any()
+    # the index tip's contour triangulated 6 mm deeper than the fitted tip
+    near, _ = fitter.surface_nearest(kp, points)
+    off = points.copy()
+    off[near == 5] += (0.0, 0.0, 0.006)
+    assert (near == 5).sum() >= 3
+    seen_off = fitter.tip_evidence(kp, outlines, off)
+    assert not seen_off[1] and seen_off[2]
+    # no outline in a view (all of it the object's edge): nothing is seen
+    assert not fitter.tip_evidence(kp, (outlines[0], np.zeros((0, 2))), points).any()
+
+
+def test_nearest_primitives_and_surface_nearest_agree_with_the_distances() -> None:
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model)
+    truth = _pose(model)
+    kp = model.forward(truth)
+    points = _surface_points(fitter, truth)
+    near, d = fitter.surface_nearest(kp, points)
+    np.testing.assert_allclose(d, fitter.surface_distance(kp, points))
+    assert np.abs(d).max() < 1e-6 and near.min() >= 0 and near.max() < 28
+    views = _draw(fitter, truth)
+    idx, r = fitter.nearest_primitives(kp, views[0].contour, 0)
+    rms, count = fitter.part_residuals(kp, views)
+    assert count[:, 0].sum() == len(views[0].contour)
+    palm = idx >= 15  # part_residuals groups the same nearest primitives
+    assert count[5, 0] == palm.sum()
+    assert rms[5, 0] == pytest.approx(np.sqrt(np.mean(r[palm] ** 2)))
+    assert np.median(np.abs(r)) < 1.5  # the drawn outline lies on the projected model
+    assert (idx >= 0).all() and (idx < 28).all()
+
+
+def test_new_fit_settings_are_validated() -> None:
+    for bad in (
+        {"support_px": 0.0},
+        {"support_points": 0},
+        {"support_depth": -1.0},
+        {"anchor_gate": 0.0},
+        {"cold_rolls": 2},
+        {"cold_tip_sigma": 0.0},
+    ):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            ModelFitConfig(**bad)  # type: ignore[arg-type]

@@ -215,9 +215,11 @@ def test_cold_starts_have_a_fixed_layout_with_the_trackers_seeds() -> None:
     assert np.allclose(poses[2], palm)
     ik_tips = model.forward(HandPose(side="right", wrist_pose=poses[2], angles=angles[2]))
     assert np.allclose(ik_tips[list(TIP_INDICES)], tips, atol=2e-3)
-    # the palm estimate, its three half turns and six small turns, four postures each
-    assert np.isfinite(poses[3:43]).all() and np.isnan(poses[43:]).all()  # no blobs
-    flip = poses[3 + 4 * 3]  # the half turn about the short x axis: the long axis reversed
+    # the palm estimate, its three half turns and six small turns, every posture each
+    n_h = len(tracker._fit_hyp)
+    end = 3 + 10 * n_h
+    assert np.isfinite(poses[3:end]).all() and np.isnan(poses[end:]).all()  # no blobs
+    flip = poses[3 + n_h * 3]  # the half turn about the short x axis: the long axis reversed
     assert np.allclose(flip[:3, :3], palm[:3, :3] @ np.diag([1.0, -1.0, -1.0]))
     # a last accepted fit is held (fit.hold s) and seeds the first two slots
     tracker._fit_last, tracker._fit_last_time = truth, 0.5
@@ -229,6 +231,55 @@ def test_cold_starts_have_a_fixed_layout_with_the_trackers_seeds() -> None:
     # nothing known at all: no starts
     tracker._fit_last = None
     assert tracker._cold_starts(empty, empty, np.full((4, 4), np.nan), tips, 1.0) is None
+
+
+def test_blob_rotations_turn_about_the_long_axis_both_ways() -> None:
+    from handbridge.vision.tracker import _blob_rotations
+
+    g = _blob_rotations(12)
+    assert g.shape == (12 * 2 + 16, 3, 3)
+    np.testing.assert_allclose(
+        g @ g.transpose(0, 2, 1), np.broadcast_to(np.eye(3), g.shape), atol=1e-12
+    )
+    np.testing.assert_allclose(np.linalg.det(g), 1.0)
+    # rolls keep the long axis, the flipped ones reverse it, the rest leave it
+    np.testing.assert_allclose(g[:12, :, 2], np.tile([0.0, 0.0, 1.0], (12, 1)), atol=1e-12)
+    np.testing.assert_allclose(g[12:24, :, 2], np.tile([0.0, 0.0, -1.0], (12, 1)), atol=1e-12)
+    assert (np.abs(g[24:, 2, 2]) < 1e-12).all()
+    flat = np.round(g.reshape(len(g), 9), 9)
+    assert len(np.unique(flat, axis=0)) == len(g)
+
+
+def test_cold_starts_from_the_blobs_put_each_postures_centre_at_the_blobs() -> None:
+    from handbridge.vision.blobs import Blob
+    from handbridge.vision.tracker import _View
+
+    rig = default_rig()
+    tracker = HandTracker(rig, TrackerConfig())
+    centre = np.array([0.03, -0.02, 0.55])
+    uv_l, uv_r = rig.project(centre[None])
+    views = [
+        _View(
+            blob=Blob(900.0, (float(uv[0, 0]), float(uv[0, 1])), 40.0, 20.0, 0.4, (0, 0, 9, 9), 1)
+        )
+        for uv in (uv_l, uv_r)
+    ]
+    starts = tracker._cold_starts(
+        views[0], views[1], np.full((4, 4), np.nan), np.zeros((5, 3)), 1.0
+    )
+    assert starts is not None
+    poses, angles = starts
+    n_h = len(tracker._fit_hyp)
+    first = 3 + 10 * n_h
+    assert np.isnan(poses[:first]).all()  # no palm estimate, no held fit
+    blob = poses[first:]
+    assert len(blob) == n_h * len(tracker._blob_turns) and np.isfinite(blob).all()
+    centres = tracker._fitter.centre_offsets(angles[first:])
+    at = blob[:, :3, 3] + np.einsum("kij,kj->ki", blob[:, :3, :3], centres)
+    np.testing.assert_allclose(at, np.broadcast_to(centre, at.shape), atol=1e-3)
+    # the long axis along the blob's major axis (0.4 rad in the image), both ways
+    z = blob[::n_h, :3, 2][:24]
+    np.testing.assert_allclose(np.abs(z @ [np.cos(0.4), np.sin(0.4), 0.0]), 1.0, atol=1e-9)
 
 
 def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
@@ -254,31 +305,25 @@ def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
 
 
 def test_compiled_support_and_occluder_kernels_match_numpy_references() -> None:
-    from handbridge.vision.tracker import _occluder_cells, _support_view
+    from handbridge.vision.tracker import _occluder_cells, _on_mask
 
     rng = np.random.default_rng(3)
     h, w = 41, 37
     mask = rng.random((h, w)) < 0.5
-    occ = rng.random((h, w)) < 0.01
     p = np.array([[0, 0], [-1, 5], [36, 40], [18, 20], [60, -3]], np.int64)
-    rad = np.array([2, 3, 1, 4, 2], np.int64)
-    # reference: 3x3 neighbourhood on the mask, then no occluder in the clipped square
+    # reference: some pixel of the 3x3 neighbourhood (inside the region) on the mask
     off = np.array([(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
     q = p[:, None, :] + off[None]
     inb = (q[..., 0] >= 0) & (q[..., 0] < w) & (q[..., 1] >= 0) & (q[..., 1] < h)
     qc = np.where(inb[..., None], q, 0)
     want = (mask[qc[..., 1], qc[..., 0]] & inb).any(axis=1)
-    no_occ = want.copy()
-    for i in np.flatnonzero(want):
-        x0, y0, r = p[i, 0], p[i, 1], rad[i]
-        if occ[max(y0 - r, 0) : max(y0 + r + 1, 0), max(x0 - r, 0) : max(x0 + r + 1, 0)].any():
-            want[i] = False
+    assert want.any() and not want.all()
     got = np.ones(5, bool)
-    _support_view(p, mask, occ, True, rad, got)
+    _on_mask(p, mask, got)
     np.testing.assert_array_equal(got, want)
-    got = np.ones(5, bool)
-    _support_view(p, mask, np.zeros((0, 0), bool), False, rad, got)
-    np.testing.assert_array_equal(got, no_occ)
+    got = np.array([False, True, True, True, True])
+    _on_mask(p, mask, got)
+    np.testing.assert_array_equal(got, want & [False, True, True, True, True])
 
     roi = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
     bg = rng.random(4096) < 0.5

@@ -17,7 +17,9 @@ so that, in each image,
   are left out),
 
 plus weak priors toward the initial (predicted) pose and, where the tracker measured some
-tips, 3D residuals to those tips. The silhouette residuals take a Cauchy loss
+tips, 3D residuals to those tips (``tip_sigma`` in a warm fit, where the tracker keeps
+only tips within ``anchor_gate`` of the prediction; the stronger ``cold_tip_sigma`` in
+a cold search, where they guide the generic postures). The silhouette residuals take a Cauchy loss
 (``loss_scale_px``) so that a stretch of contour the model cannot explain (an object
 edge, a skin-coloured background patch) does not drag the whole hand.
 
@@ -26,19 +28,24 @@ numba (`handbridge.jit.njit`): one kernel returns the residuals and their Jacobi
 (analytic in the image terms, forward differences of the cheap model geometry), so a
 warm-started fit of ``max_nfev`` iterations costs well under a millisecond. A warm fit
 still above ``search_rms_px`` tries a grid of angles finger by finger (fixes e.g. a thumb
-caught on the wrong side); above ``restart_rms_px`` a cold retry follows: four generic
-postures at the start and at its half turn about the hand's long axis, ranked by their
-starting cost, ``cold_per_frame`` refined. Without a previous fit, `fit_starts` runs one
-step of a cold search spread over frames: the caller's starts (the tracker's: last fit,
-IK of its tips, palm estimate and turns of it, 24 orientations of the blob frame) ranked
-by their starting cost on every ``screen_stride``-th contour point, the best
-``cold_per_frame`` not yet tried refined, so that no frame spends more than ~10 ms.
+caught on the wrong side); above ``restart_rms_px`` a cold retry follows: the generic
+postures (`SilhouetteFitter.hypotheses`: four flexions, three of them also with the
+thumb opposed) at the start and at its half turn about the hand's long axis, ranked by
+their starting cost, ``cold_per_frame`` refined. Without a previous fit, `fit_starts`
+runs one step of a cold search spread over frames: the caller's starts (the tracker's:
+last fit, IK of its tips, palm estimate and turns of it, ``cold_rolls`` turns about the
+blob's long axis both ways and the other axis-aligned orientations of the blob frame,
+each posture's silhouette centre, `SilhouetteFitter.centre_offsets`, at the
+triangulated blob centroids) ranked by their starting cost on every
+``screen_stride``-th contour point, the best ``cold_per_frame`` not yet tried refined,
+so that no frame spends more than ~15 ms.
 The signed distance is sampled on a half-resolution grid (``sdf_scale``), the contour
 term at full resolution. Fits above ``max_rms_px`` are rejected (nothing output) unless
 they pass as partial fits of a hand partly hidden by an object (`SilhouetteFitter.partial`:
 rms within ``partial_rms_px``, the palm's contour points fitted, the triangulated contour
 on the model's surface): then only the palm and the fingers whose own contour points fit
-are used. The
+are used. Beside an object a fitted tip counts as seen only where it forms the hand's
+own outline and the triangulated contour agrees (`SilhouetteFitter.tip_evidence`). The
 capsule geometry follows the hand model (the same keypoints, ``finger_radii``,
 ``palm_half_thickness``); segment radii use the renderer's documented ratios as plain
 numbers (the vision stage never imports the renderer).
@@ -97,7 +104,11 @@ class ModelFitConfig:
         inside_weight, contour_weight: residual weights (both terms in px).
         angle_sigma: [rad] prior toward the initial (previous) joint angles.
         rotation_sigma: [rad], translation_sigma: [m] prior toward the initial wrist pose.
-        tip_sigma: [m] of the residual to a measured 3D tip.
+        tip_sigma: [m] of the residual to a measured 3D tip in a warm-started fit (the
+            prediction is close: the silhouette decides, a contour tip on a knuckle
+            does not pull the finger).
+        cold_tip_sigma: [m] the same in a cold fit (the measured tips guide the search
+            from generic postures toward the hand's).
         max_rms_px: a fit whose rms silhouette residual exceeds this is rejected (good
             fits on clean silhouettes reach 0.1-0.2 px; wrong local minima 0.3-2 px).
         seed_rms_px: a rejected fit up to this rms still warm-starts the next frame
@@ -123,6 +134,8 @@ class ModelFitConfig:
             (its pose, and its angles at the palm estimate) after the fit is lost.
         cold_turn: [rad] the tracker's cold starts include the palm estimate turned by
             this about each of its axes.
+        cold_rolls: the tracker's cold starts from the blob turn the hand this many
+            times (evenly) about the blob's long axis, both ways along it.
         cold_recentre: [m] a palm estimate whose hand centre lies further than this from
             the triangulated blob centroids (a palm held from older frames) seeds the
             cold starts with its orientation only, moved to the blob.
@@ -142,6 +155,13 @@ class ModelFitConfig:
         part_rms_px, part_points: a partial fit's finger counts as fitted when at least
             ``part_points`` contour points of each view are nearest to it and their
             rms is within ``part_rms_px``.
+        support_px, support_points, support_depth: a fitted tip next to an object
+            counts as seen only where it forms the hand's outline: ``support_points``
+            outline points within ``support_px`` [px] of it in both views, and the
+            triangulated contour near it within ``support_depth`` [m] of its surface
+            (`SilhouetteFitter.tip_evidence`).
+        anchor_gate: [m] a warm-started fit takes a measured tip as an anchor only
+            within this of the predicted tip (a contour tip on a knuckle is left out).
     """
 
     max_nfev: int = 8
@@ -154,7 +174,9 @@ class ModelFitConfig:
     angle_sigma: float = 0.6
     rotation_sigma: float = 0.5
     translation_sigma: float = 0.05
-    tip_sigma: float = 0.004
+    tip_sigma: float = 0.01
+    cold_tip_sigma: float = 0.004
+    anchor_gate: float = 0.003
     max_rms_px: float = 0.5
     seed_rms_px: float = 2.0
     restart_rms_px: float = 0.6
@@ -162,11 +184,12 @@ class ModelFitConfig:
     search_rms_px: float = 0.2
     loss_scale_px: float = 0.0
     cold_keep: int = 4
-    cold_per_frame: int = 2
+    cold_per_frame: int = 4
     cold_rounds: int = 8
     cold_retry: int = 10
     hold: float = 2.0
     cold_turn: float = 0.5
+    cold_rolls: int = 12
     cold_recentre: float = 0.03
     screen_stride: int = 3
     polish_rms_px: float = 1.0
@@ -176,8 +199,24 @@ class ModelFitConfig:
     partial_depth: float = 0.001
     part_rms_px: float = 0.5
     part_points: int = 3
+    support_px: float = 1.0
+    support_points: int = 2
+    support_depth: float = 0.003
 
     def __post_init__(self) -> None:
+        if not (
+            self.support_px > 0.0
+            and self.support_points >= 1
+            and self.support_depth > 0.0
+            and self.anchor_gate > 0.0
+        ):
+            raise ConfigError(
+                f"support_px > 0, support_points >= 1, support_depth > 0 and anchor_gate "
+                f"> 0 needed, got {self.support_px}, {self.support_points}, "
+                f"{self.support_depth}, {self.anchor_gate}"
+            )
+        if self.cold_rolls < 4:
+            raise ConfigError(f"cold_rolls must be >= 4, got {self.cold_rolls}")
         if self.cold_retry < 1 or self.cold_recentre <= 0.0:
             raise ConfigError(
                 f"cold_retry must be >= 1 and cold_recentre > 0, got {self.cold_retry}, "
@@ -212,7 +251,13 @@ class ModelFitConfig:
                 f"contour_samples >= 8 and axis_samples >= 2 needed, got "
                 f"{self.contour_samples}, {self.axis_samples}"
             )
-        for name in ("angle_sigma", "rotation_sigma", "translation_sigma", "tip_sigma"):
+        for name in (
+            "angle_sigma",
+            "rotation_sigma",
+            "translation_sigma",
+            "tip_sigma",
+            "cold_tip_sigma",
+        ):
             if not getattr(self, name) > 0.0:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.loss_scale_px < 0.0:
@@ -291,6 +336,23 @@ class PartialFit(NamedTuple):
     depth: float
 
 
+def off_occluder(
+    contour: np.ndarray, origin: ArrayLike, occluder: np.ndarray, margin: int = 3
+) -> np.ndarray:
+    """(N,) bool: the contour points (N, 2) [px, image] further than ``margin`` [px]
+    from every pixel of ``occluder`` (h, w) bool (the region's, top-left pixel at
+    ``origin``): the hand's own edge, not an object's. Points outside the region count
+    as off it."""
+    k = 2 * margin + 1
+    near = cv2.dilate(np.ascontiguousarray(occluder).view(np.uint8), np.ones((k, k), np.uint8))
+    uv = np.rint(contour - np.asarray(origin, dtype=np.float64).reshape(2)).astype(np.intp)
+    h, w = near.shape
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    hit = np.zeros(len(contour), bool)
+    hit[ok] = near[uv[ok, 1], uv[ok, 0]] > 0
+    return ~hit
+
+
 def prepare_silhouette(
     mask: ArrayLike,
     origin: ArrayLike,
@@ -336,15 +398,9 @@ def prepare_silhouette(
             raise VisionError(f"occluder mask {occ.shape} differs from the hand mask {m.shape}")
         occ8 = np.ascontiguousarray(occ).view(np.uint8)
         if cv2.countNonZero(occ8):
-            k = 2 * occluder_margin + 1
-            near = cv2.dilate(occ8, np.ones((k, k), np.uint8))
-            uv = np.rint(c - o).astype(np.intp)
-            h, w = m.shape
-            ok = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-            hit = np.zeros(len(c), bool)
-            hit[ok] = near[uv[ok, 1], uv[ok, 0]] > 0
-            if (~hit).sum() >= 8:
-                c = c[~hit]
+            keep = off_occluder(c, o, occ, occluder_margin)
+            if keep.sum() >= 8:
+                c = c[keep]
             m8 = cv2.bitwise_or(m8, occ8)
             sides = [occ8[0].any(), occ8[-1].any(), occ8[:, 0].any(), occ8[:, -1].any()]
             if any(sides):
@@ -1194,15 +1250,42 @@ class SilhouetteFitter:
         return q
 
     def hypotheses(self) -> np.ndarray:
-        """(4, 20) generic starting postures: open, slightly, half and fully flexed."""
+        """(7, 20) generic starting postures: the fingers open, slightly, half and fully
+        flexed with the thumb at rest, and the three flexed ones with the thumb opposed
+        (abducted toward the palm, as in a pinch or a grasp)."""
         flex = np.array([4 * f + j for f in range(1, 5) for j in (1, 2)])
         sel = np.isin(_FREE, flex)
         out = []
         for s in (0.0, 0.25, 0.5, 0.8):
             qf = np.clip(np.zeros(15), self._lo, self._hi)
             qf[sel] = np.clip(s * self._hi[sel], self._lo[sel], self._hi[sel])
-            out.append(self.angles_from_free(qf[None])[0])
-        return np.array(out)
+            out.append(qf)
+        for qf in out[1:4]:
+            qo = qf.copy()
+            # thumb (cmc_abd, cmc_flex, mcp): 60 % of the abduction range, a little
+            # flexion at the base and the mcp (fractions of their ranges)
+            qo[:3] = self._lo[:3] + np.array([0.6, 0.5, 0.25]) * (self._hi[:3] - self._lo[:3])
+            out.append(qo)
+        return self.angles_from_free(np.array(out))
+
+    def centre_offsets(self, angles: ArrayLike) -> np.ndarray:
+        """(K, 3) [m] the centre of the model's silhouette in the hand frame for each
+        posture (K, 20) [rad]: the mean of points along every capsule, weighted by the
+        capsule's outline area (2 r L + pi r^2). A cold start puts it at the triangulated
+        blob centroids (the blob's centre lies near the palm, not at the fingers)."""
+        q = np.asarray(angles, dtype=np.float64).reshape(-1, 20)
+        kp = np.stack(
+            [
+                self.model.forward(HandPose(side=self.model.side, wrist_pose=np.eye(4), angles=a))
+                for a in q
+            ]
+        )
+        segs, radii, _, _ = self.geometry.primitives(kp)
+        u = np.linspace(0.1, 0.9, 5)[None, None, :, None]
+        pts = segs[:, :, None, 0] * (1.0 - u) + segs[:, :, None, 1] * u  # (K, S, 5, 3)
+        length = np.linalg.norm(segs[:, :, 1] - segs[:, :, 0], axis=2)  # (K, S)
+        w = 2.0 * radii[None] * length + np.pi * radii[None] ** 2
+        return np.asarray((pts.mean(axis=2) * w[..., None]).sum(axis=1) / w.sum(axis=1)[:, None])
 
     def _pose(self, x: np.ndarray, r0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         w = np.tile(np.eye(4), (len(x), 1, 1))
@@ -1275,9 +1358,12 @@ class SilhouetteFitter:
         prior: np.ndarray,
         tips: np.ndarray,
         tips_seen: np.ndarray,
+        tip_sigma: float | None = None,
     ) -> tuple[Any, ...]:
-        """The compiled kernels' arguments after the parameters (one start)."""
-        tw = np.where(tips_seen, 1.0 / self.config.tip_sigma, 0.0)
+        """The compiled kernels' arguments after the parameters (one start); measured
+        tips weigh 1 / ``tip_sigma`` (default ``config.tip_sigma``)."""
+        sigma = self.config.tip_sigma if tip_sigma is None else tip_sigma
+        tw = np.where(tips_seen, 1.0 / sigma, 0.0)
         tp = np.where(tips_seen[:, None], tips, 0.0)
         links, rots, bases, coup, mirror, tip_r, u, seg_r, in_r, cams, dists, rr, tr = self._geo
         origins = np.array(
@@ -1388,7 +1474,7 @@ class SilhouetteFitter:
             cost0 = self._start_costs(all_p, all_q, views, tp, ts)
             order = np.argsort(cost0)[:keep]
             starts = [(all_p[i, :3, :3], all_p[i, :3, 3], all_q[i]) for i in order]
-            cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev)
+            cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev, cfg.cold_tip_sigma)
             nfev += n + len(all_p)
             if cold is not None:
                 cold, n = self._polish(cold, views, tp, ts)
@@ -1446,7 +1532,7 @@ class SilhouetteFitter:
         cost0 = self._start_costs(p[cand], q[cand], views, tp, ts)
         order = cand[np.argsort(cost0)[:keep]]
         starts = [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order]
-        best, nfev = self._run(starts, None, views, tp, ts, cfg.first_nfev)
+        best, nfev = self._run(starts, None, views, tp, ts, cfg.first_nfev, cfg.cold_tip_sigma)
         nfev += len(cand)
         if best is None:
             return ColdStep(None, order)
@@ -1490,24 +1576,11 @@ class SilhouetteFitter:
             keypoints: (21, 3) [m] the hand's keypoints (left camera frame).
             views: left and right `Silhouette`.
         """
-        kp = np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
-        segs, radii, _, _ = self.geometry.primitives(kp)
-        ends = segs.reshape(-1, 3)
-        part = np.where(np.arange(len(radii)) < 15, np.arange(len(radii)) // 3, 5)
+        part = np.where(np.arange(_N_SEG) < 15, np.arange(_N_SEG) // 3, 5)
         rms = np.full((6, 2), np.nan)
         count = np.zeros((6, 2), np.intp)
-        for v, (uv, sil) in enumerate(zip(self.project(ends), views, strict=True)):
-            z = ends[:, 2] if v == 0 else ends @ self.rig.R[2] + float(self.rig.T.reshape(3)[2])
-            re = self._f[v] * radii[:, None] / np.maximum(z.reshape(-1, 2), 0.05)  # (S, 2)
-            uv = np.nan_to_num(uv.reshape(-1, 2, 2), nan=1e4)
-            a = uv[None, :, 0]  # (1, S, 2)
-            b = uv[None, :, 1] - a
-            d = sil.contour[:, None] - a  # (C, S, 2)
-            t = np.clip((d * b).sum(-1) / np.maximum((b * b).sum(-1), 1e-9), 0.0, 1.0)
-            q = np.linalg.norm(d - t[..., None] * b, axis=-1)
-            q -= re[None, :, 0] + (re[None, :, 1] - re[None, :, 0]) * t
-            near = np.argmin(q, axis=1)
-            r = q[np.arange(len(q)), near]
+        for v, sil in enumerate(views):
+            near, r = self.nearest_primitives(keypoints, sil.contour, v)
             for g in range(6):
                 m = part[near] == g
                 count[g, v] = int(m.sum())
@@ -1515,10 +1588,87 @@ class SilhouetteFitter:
                     rms[g, v] = float(np.sqrt(np.mean(r[m] ** 2)))
         return rms, count
 
+    def nearest_primitives(
+        self, keypoints: ArrayLike, points: ArrayLike, view: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """For image points (N, 2) [px] of view ``view`` (0 left, 1 right): the index
+        (N,) of the nearest projected primitive of the hand at ``keypoints`` (21, 3) [m]
+        (0..14: finger capsules, thumb first, proximal to distal; then the palm's) and
+        the signed distance (N,) [px] to its projected surface (negative inside)."""
+        kp = np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
+        c = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        segs, radii, _, _ = self.geometry.primitives(kp)
+        ends = segs.reshape(-1, 3)
+        uv = self.project(ends)[view]
+        z = ends[:, 2] if view == 0 else ends @ self.rig.R[2] + float(self.rig.T.reshape(3)[2])
+        re = self._f[view] * radii[:, None] / np.maximum(z.reshape(-1, 2), 0.05)  # (S, 2)
+        uv = np.nan_to_num(uv.reshape(-1, 2, 2), nan=1e4)
+        a = uv[None, :, 0]  # (1, S, 2)
+        b = uv[None, :, 1] - a
+        d = c[:, None] - a  # (N, S, 2)
+        t = np.clip((d * b).sum(-1) / np.maximum((b * b).sum(-1), 1e-9), 0.0, 1.0)
+        q = np.linalg.norm(d - t[..., None] * b, axis=-1)
+        q -= re[None, :, 0] + (re[None, :, 1] - re[None, :, 0]) * t
+        near = np.argmin(q, axis=1)
+        return near, q[np.arange(len(q)), near]
+
+    def tip_evidence(
+        self,
+        keypoints: ArrayLike,
+        outlines: tuple[np.ndarray, np.ndarray],
+        points: ArrayLike,
+    ) -> np.ndarray:
+        """(5,) bool: which fitted tips the images show, for a hand beside an object.
+
+        A tip counts as seen when, in both views, at least ``support_points`` points of
+        the hand's own outline ``outlines`` ((N, 2) [px] per view, the object's edge
+        left out) lie within ``support_px`` of its distal capsule's projected surface
+        and nearest to it (the tip forms the outline: a fingertip curled in front of
+        the palm or behind the object does not), and the triangulated contour
+        ``points`` (M, 3) [m] does not contradict it: where at least three points lie
+        nearest to that capsule (within 1 cm), their median distance to its surface is
+        within ``support_depth``.
+
+        Args:
+            keypoints: (21, 3) [m] the fitted hand's keypoints (left camera frame).
+            outlines: left and right outline points [px].
+            points: (M, 3) [m] triangulated contour points (NaN rows ignored).
+        """
+        cfg = self.config
+        distal = 3 * np.arange(5) + 2
+        ok = np.ones(5, bool)
+        for v, c in enumerate(outlines):
+            if len(c) == 0:
+                return np.zeros(5, bool)
+            near, r = self.nearest_primitives(keypoints, c, v)
+            hit = np.abs(r) <= cfg.support_px
+            ok &= (hit[:, None] & (near[:, None] == distal[None])).sum(axis=0) >= (
+                cfg.support_points
+            )
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        p = p[np.isfinite(p).all(axis=1)]
+        if len(p):
+            near, d = self.surface_nearest(keypoints, p)
+            close = np.abs(d) < 0.01
+            for f in range(5):
+                sel = close & (near == distal[f])
+                if sel.sum() >= 3 and np.median(np.abs(d[sel])) > cfg.support_depth:
+                    ok[f] = False
+        return ok
+
     def surface_distance(self, keypoints: ArrayLike, points: ArrayLike) -> np.ndarray:
         """(N,) [m] distance of each 3D point (N, 3) (left camera frame) to the surface
         of the hand model at ``keypoints`` (21, 3) [m] (nearest capsule; negative
         inside; NaN points give NaN)."""
+        return self.surface_nearest(keypoints, points)[1]
+
+    def surface_nearest(
+        self, keypoints: ArrayLike, points: ArrayLike
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """For 3D points (N, 3) [m] (left camera frame): the index (N,) of the nearest
+        capsule of the hand at ``keypoints`` (21, 3) [m] (numbered as in
+        `nearest_primitives`) and the distance (N,) [m] to its surface (negative
+        inside)."""
         kp = np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         segs, radii, _, _ = self.geometry.primitives(kp)
@@ -1527,7 +1677,8 @@ class SilhouetteFitter:
         d = p[:, None] - a[None]  # (N, S, 3)
         t = np.clip((d * b).sum(-1) / np.maximum((b * b).sum(-1), 1e-12), 0.0, 1.0)
         dist = np.linalg.norm(d - t[..., None] * b, axis=-1) - radii[None]
-        return np.asarray(dist.min(axis=1))
+        near = np.argmin(dist, axis=1) if len(p) else np.zeros(0, np.intp)
+        return near, np.asarray(dist[np.arange(len(p)), near])
 
     def partial(
         self, fit: FitResult, views: tuple[Silhouette, Silhouette], points: ArrayLike
@@ -1670,10 +1821,11 @@ class SilhouetteFitter:
         tp: np.ndarray,
         ts: np.ndarray,
         iters: int,
+        tip_sigma: float | None = None,
     ) -> tuple[_Best | None, int]:
         """Levenberg-Marquardt from each start; the best (rms_px, x, r0) and the
         residual evaluations. The angle prior is centred on ``q_init`` (None: on each
-        start's own angles)."""
+        start's own angles); measured tips weigh as in `_kernel_args`."""
         lo, hi = self._bounds
         best: _Best | None = None
         nfev = 0
@@ -1682,7 +1834,7 @@ class SilhouetteFitter:
             prior = x0.copy()
             if q_init is not None:
                 prior[6:] = np.clip(q_init[_FREE], self._lo, self._hi)
-            args = self._kernel_args(views, r0, prior, tp, ts)
+            args = self._kernel_args(views, r0, prior, tp, ts, tip_sigma)
             x, rms, n = _lm_fit(x0, lo, hi, iters, self.config.loss_scale_px, *args)
             nfev += int(n)
             if np.isfinite(rms) and (best is None or rms < best[0]):

@@ -55,6 +55,7 @@ from handbridge.vision.model_fit import (
     ModelFitConfig,
     Silhouette,
     SilhouetteFitter,
+    off_occluder,
     prepare_silhouette,
 )
 from handbridge.vision.observation import HandObservation, ViewData
@@ -117,8 +118,10 @@ class TrackerConfig:
             constant-velocity prediction of the last fits; about a millisecond a frame)
             and take tips and palm from it as ``model_fit_mode`` says, with confidence
             `MODEL_FIT_CONFIDENCE`; a fitted tip not supported by both hand masks (hidden
-            by an object) and not measured keeps the fit's predicted value, flagged not
-            seen (``tips_seen`` False, `MODEL_HIDDEN_CONFIDENCE`); timing key
+            by an object), or beside an object not forming the hand's outline
+            (`SilhouetteFitter.tip_evidence`), and not measured keeps the fit's
+            predicted value, flagged not seen (``tips_seen`` False,
+            `MODEL_HIDDEN_CONFIDENCE`); timing key
             ``"model_fit"``.
             False: the contour-curvature tracker alone.
         model_fit_mode: with ``model_fit``: "replace" (default: fit every frame, measured
@@ -198,6 +201,22 @@ def _cube_rotations() -> np.ndarray:
 
 
 _CUBE_ROTATIONS = _cube_rotations()
+
+
+def _blob_rotations(rolls: int) -> np.ndarray:
+    """(2 rolls + 16, 3, 3) orientations of a cold start relative to a blob frame (long
+    axis z along the blob's major axis, x toward the cameras): ``rolls`` turns about
+    z, also with z reversed (the forearm rotates the hand about its long axis), then the
+    16 axis-aligned orientations whose long axis leaves the major axis (a hand seen end
+    on, or across)."""
+    out = []
+    for flip in (np.eye(3), np.diag([1.0, -1.0, -1.0])):
+        for k in range(rolls):
+            a = 2.0 * np.pi * k / rolls
+            c, s = np.cos(a), np.sin(a)
+            out.append(flip @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+    out += [g for g in _CUBE_ROTATIONS if abs(g[2, 2]) < 0.5]
+    return np.array(out)
 
 
 @dataclass
@@ -313,6 +332,11 @@ class HandTracker:
         self._fitter = SilhouetteFitter(rig, self.model, cfg.fit) if cfg.model_fit else None
         self._reset_fit()
         self._fit_hyp = self._fitter.hypotheses() if self._fitter is not None else np.zeros((4, 20))
+        # each posture's silhouette centre (hand frame): where a cold start meets the blobs
+        self._fit_centres = (
+            self._fitter.centre_offsets(self._fit_hyp) if self._fitter is not None else None
+        )
+        self._blob_turns = _blob_rotations(cfg.fit.cold_rolls)
         # Turns of the palm estimate for cold starts: none, its half turns about each of
         # its axes (a coarse frame's axes may come with the wrong signs: the long axis
         # reversed puts the wrist at the fingers), small turns about them.
@@ -780,16 +804,18 @@ class HandTracker:
         fit (held up to ``fit.hold`` s: its own pose, and its angles at the palm
         estimate), the IK of the tracker's tips at the palm estimate, the palm estimate,
         its half turns about its three axes and six turns of ``fit.cold_turn`` about them
-        with the generic postures (a turned estimate whose hand contour centroid lies
-        more than ``fit.cold_recentre`` from the triangulated blob centroids is moved
-        there), and the 24 axis-aligned orientations of a frame whose long axis follows
-        the left blob's major axis (the hand's contour centroid at the triangulated blob
-        centroids) with the generic postures.
+        with the generic postures (a turned estimate whose posture's silhouette centre
+        lies more than ``fit.cold_recentre`` from the triangulated blob centroids is
+        moved there), and the orientations of a frame whose long axis follows the left
+        blob's major axis (`_blob_rotations`: ``fit.cold_rolls`` turns about it both
+        ways, and the axis-aligned ones across it) with the generic postures, each
+        posture's silhouette centre (`SilhouetteFitter.centre_offsets`) at the
+        triangulated blob centroids.
         """
         hyp = self._fit_hyp
         n_h = len(hyp)
         turns = self._cold_turns
-        k = 3 + n_h * len(turns) + n_h * len(_CUBE_ROTATIONS)
+        k = 3 + n_h * len(turns) + n_h * len(self._blob_turns)
         poses = np.full((k, 4, 4), np.nan)
         angles = np.zeros((k, 20))
         palm_ok = bool(np.isfinite(palm_pose).all())
@@ -811,19 +837,22 @@ class HandTracker:
             )[0]
             if not (np.isfinite(c3).all() and c3[2] > 0.05):
                 c3 = None
-        offset = np.asarray(self.config.palm.contour_centroid) * self.model.hand_length
+        centres = self._fit_centres  # (n_h, 3) each posture's silhouette centre
+        if centres is None:  # pragma: no cover - no fitter, no cold starts
+            return None
         i = 3
         for g in turns:
             if palm_ok:
-                w = palm_pose.copy()
-                w[:3, :3] = palm_pose[:3, :3] @ g
-                if c3 is not None and np.linalg.norm(w[:3, 3] + w[:3, :3] @ offset - c3) > (
-                    self.config.fit.cold_recentre
-                ):
-                    # the hand's contour centroid away from the blobs' (a half turn about
-                    # a short axis moves it a hand length; a palm held from older frames
-                    # lags): the turned orientation, moved to the blobs
-                    w[:3, 3] = c3 - w[:3, :3] @ offset
+                r = palm_pose[:3, :3] @ g
+                w = np.tile(palm_pose, (n_h, 1, 1))
+                w[:, :3, :3] = r
+                if c3 is not None:
+                    # a posture's centre away from the blobs' (a half turn about a short
+                    # axis moves it a hand length; a palm held from older frames lags):
+                    # the turned orientation, moved to the blobs
+                    off = w[:, :3, 3] + centres @ r.T - c3
+                    far = np.linalg.norm(off, axis=1) > self.config.fit.cold_recentre
+                    w[far, :3, 3] = c3 - centres[far] @ r.T
                 poses[i : i + n_h] = w
             angles[i : i + n_h] = hyp
             i += n_h
@@ -832,11 +861,11 @@ class HandTracker:
             z = np.array([np.cos(ang), np.sin(ang), 0.0])
             x = np.array([0.0, 0.0, -1.0])
             base = np.column_stack([x, np.cross(z, x), z])
-            for g in _CUBE_ROTATIONS:
-                w = np.eye(4)
-                w[:3, :3] = base @ g
-                w[:3, 3] = c3 - w[:3, :3] @ offset
-                poses[i : i + n_h] = w
+            for g in self._blob_turns:
+                r = base @ g
+                poses[i : i + n_h] = np.eye(4)
+                poses[i : i + n_h, :3, :3] = r
+                poses[i : i + n_h, :3, 3] = c3 - centres @ r.T
                 angles[i : i + n_h] = hyp
                 i += n_h
         if not np.isfinite(poses).all(axis=(1, 2)).any():
@@ -850,33 +879,41 @@ class HandTracker:
             return self.rig.project(pts)
         return self._fitter.project(pts)
 
-    def _supported(
-        self,
-        fit_kp: np.ndarray,
-        views: tuple[_View, _View],
-        occluders: tuple[np.ndarray | None, np.ndarray | None],
-    ) -> np.ndarray:
+    def _supported(self, fit_kp: np.ndarray, views: tuple[_View, _View]) -> np.ndarray:
         """(5,) bool: each fitted tip's tip-sphere centre falls on the hand mask (within
-        a pixel) in both images and no occluder pixel lies within three tip radii of it;
-        a tip hidden by, or next to, an object is not supported (the fit cannot tell a
-        finger behind the object from one curled in front of the palm)."""
+        a pixel) in both images (a tip hidden by an object is not supported); beside an
+        object `_tip_evidence` decides too."""
         d = fit_kp[[4, 8, 12, 16, 20]] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[[4, 8, 12, 16, 20]] - d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
-        empty = np.zeros((0, 0), bool)
-        for k, (uv, v, occ) in enumerate(
-            zip(self._fitter_project(centres), views, occluders, strict=True)
-        ):
+        for uv, v in zip(self._fitter_project(centres), views, strict=True):
             sil = v.silhouette
             if sil is None:
                 return np.zeros(5, bool)
             p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
-            f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
-            z = np.maximum(centres[:, 2], 0.05)
-            rad = np.ceil(3.0 * f * self._tip_radii / z).astype(np.int64)
-            _support_view(p, sil, empty if occ is None else occ, occ is not None, rad, ok)
+            _on_mask(p, sil, ok)
         return ok
+
+    def _tip_evidence(
+        self,
+        fit_kp: np.ndarray,
+        views: tuple[_View, _View],
+        occluders: tuple[np.ndarray | None, np.ndarray | None],
+        contour3d: np.ndarray,
+    ) -> np.ndarray:
+        """(5,) bool: with an object in either view, which fitted tips form the hand's
+        own outline and agree with the triangulated contour
+        (`SilhouetteFitter.tip_evidence`; the fit cannot tell a finger behind the
+        object from one curled in front of the palm, the outline can); all True
+        without an object."""
+        if self._fitter is None or (occluders[0] is None and occluders[1] is None):
+            return np.ones(5, bool)
+        outlines = []
+        for v, occ in zip(views, occluders, strict=True):
+            c = _outline(v, True)
+            outlines.append(c if occ is None else c[off_occluder(c, v.origin, occ)])
+        return self._fitter.tip_evidence(fit_kp, (outlines[0], outlines[1]), contour3d)
 
     def _cold_step(
         self,
@@ -974,6 +1011,9 @@ class HandTracker:
         measured = seen & (conf >= 1.0)
         fit: FitResult | None
         if pred is not None:
+            if measured.any():  # anchors only where they agree with the prediction
+                expect = self.model.forward(pred[0])[[4, 8, 12, 16, 20]]
+                measured &= np.linalg.norm(tips - expect, axis=1) <= self.config.fit.anchor_gate
             fit = fitter.fit(
                 views, pred[0], warm=True, tips=tips, tips_seen=measured, prior=pred[1]
             )
@@ -1006,7 +1046,9 @@ class HandTracker:
         self._fit_older, self._fit_older_time = self._fit_prev, self._fit_time
         self._fit_prev = fit.pose
         self._fit_time = t
-        support = self._supported(fit.keypoints, (vl, vr), occ)
+        support = self._supported(fit.keypoints, (vl, vr)) & self._tip_evidence(
+            fit.keypoints, (vl, vr), occ, contour3d
+        )
         if part is not None and partial:
             # a partial fit (a hand partly hidden): only its fitted fingers, only where
             # the tracker measured nothing; its palm only for an unreliable one
@@ -1281,17 +1323,10 @@ class HandTracker:
 
 
 @njit
-def _support_view(
-    p: np.ndarray, mask: np.ndarray, occ: np.ndarray, has_occ: bool, rad: np.ndarray,
-    ok: np.ndarray,
-) -> None:  # fmt: skip
-    """One view's part of `HandTracker._supported`, in place on ``ok`` (5,) bool.
-
-    ``p`` (5, 2) int64 are the tip-sphere centres in region pixels (u, v); a tip stays
-    supported when one of the 3x3 pixels around it is on ``mask`` (h, w) bool and, with
-    ``has_occ``, no pixel of ``occ`` (h, w) bool lies in the square of half-side
-    ``rad`` (5,) [px] about it (clipped to the region).
-    """
+def _on_mask(p: np.ndarray, mask: np.ndarray, ok: np.ndarray) -> None:
+    """One view's part of `HandTracker._supported`, in place on ``ok`` (5,) bool: a tip
+    stays supported when one of the 3x3 pixels around its tip-sphere centre ``p``
+    (5, 2) int64 (region pixels, u, v) is on ``mask`` (h, w) bool."""
     h, w = mask.shape
     for i in range(len(ok)):
         hit = False
@@ -1301,22 +1336,6 @@ def _support_view(
                 if 0 <= x < w and 0 <= y < h and mask[y, x]:
                     hit = True
         ok[i] = ok[i] and hit
-    if not has_occ:
-        return
-    oh, ow = occ.shape
-    for i in range(len(ok)):
-        if not ok[i]:
-            continue
-        x0, y0, r = p[i, 0], p[i, 1], rad[i]
-        ya, yb = min(max(y0 - r, 0), oh), min(max(y0 + r + 1, 0), oh)
-        xa, xb = min(max(x0 - r, 0), ow), min(max(x0 + r + 1, 0), ow)
-        for y in range(ya, yb):
-            for x in range(xa, xb):
-                if occ[y, x]:
-                    ok[i] = False
-                    break
-            if not ok[i]:
-                break
 
 
 @njit
