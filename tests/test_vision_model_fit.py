@@ -461,21 +461,22 @@ def test_tip_evidence_needs_the_outline_and_an_agreeing_depth() -> None:
     q = np.zeros(20)
     q[[13, 14, 15, 17, 18, 19]] = (1.5, 1.7, 1.1, 1.5, 1.7, 1.1)  # ring and little curled
     truth = HandPose(side="right", wrist_pose=_pose(model).wrist_pose, angles=q)
-    views = _draw(fitter, truth, samples=100000)
-    outlines = (views[0].contour, views[1].contour)
+    views = _draw(fitter, truth)
+    assert all(len(v.outline) > 4 * len(v.contour) for v in views)  # all kept
     kp = model.forward(truth)
     points = _surface_points(fitter, truth)
-    seen = fitter.tip_evidence(kp, outlines, points)
+    seen = fitter.tip_evidence(kp, views, points)
     assert seen[1:3].all() and not seen[3:].any()
     # the index tip's contour triangulated 6 mm deeper than the fitted tip
     near, _ = fitter.surface_nearest(kp, points)
     off = points.copy()
     off[near == 5] += (0.0, 0.0, 0.006)
     assert (near == 5).sum() >= 3
-    seen_off = fitter.tip_evidence(kp, outlines, off)
+    seen_off = fitter.tip_evidence(kp, views, off)
     assert not seen_off[1] and seen_off[2]
     # no outline in a view (all of it the object's edge): nothing is seen
-    assert not fitter.tip_evidence(kp, (outlines[0], np.zeros((0, 2))), points).any()
+    cut = (views[0], views[1]._replace(outline=np.zeros((0, 2))))
+    assert not fitter.tip_evidence(kp, cut, points).any()
 
 
 def test_nearest_primitives_and_surface_nearest_agree_with_the_distances() -> None:
@@ -509,3 +510,32 @@ def test_new_fit_settings_are_validated() -> None:
     ):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             ModelFitConfig(**bad)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_compiled_nearest_capsule_matches_the_numpy_reference(dim: int) -> None:
+    from handbridge.vision.model_fit import _nearest_capsules
+
+    rng = np.random.default_rng(dim)
+    p = rng.normal(size=(50, dim))
+    p[7] = np.nan
+    a, b = rng.normal(size=(9, dim)), rng.normal(size=(9, dim))
+    b[3] = a[3]  # a sphere
+    ra, rb = rng.uniform(0.05, 0.3, 9), rng.uniform(0.05, 0.3, 9)
+    d = p[:, None] - a[None]
+    e = b - a
+    t = np.clip((d * e).sum(-1) / np.maximum((e * e).sum(-1), 1e-12), 0.0, 1.0)
+    q = np.linalg.norm(d - t[..., None] * e, axis=-1) - (ra + (rb - ra) * t)
+    near, dist = _nearest_capsules(p, a, b, ra, rb, np.zeros((0, dim)), np.zeros(0))
+    ok = np.isfinite(p).all(axis=1)
+    np.testing.assert_array_equal(near[ok], np.argmin(q[ok], axis=1))
+    np.testing.assert_allclose(dist[ok], q[ok].min(axis=1), atol=1e-12)
+    assert np.isnan(dist[~ok]).all()
+    # searched only near the given centres: the same answers there, none elsewhere
+    centres, reach = p[:2], np.array([0.8, 0.5])
+    near2, dist2 = _nearest_capsules(p, a, b, ra, rb, centres, reach)
+    close = ok & (np.linalg.norm(p[:, None] - centres[None], axis=-1) <= reach).any(axis=1)
+    assert 2 <= close.sum() < ok.sum()
+    np.testing.assert_array_equal(near2[close], near[close])
+    np.testing.assert_allclose(dist2[close], dist[close])
+    assert (near2[~close] == -1).all() and np.isnan(dist2[~close]).all()

@@ -278,12 +278,15 @@ class Silhouette(NamedTuple):
         origin: (2,) [px] image position (u, v) of the centre of cell (0, 0).
         contour: (C, 2) [px] sub-sampled silhouette contour in image pixels.
         scale: image pixels per grid cell (1: full resolution).
+        outline: (N, 2) [px] every contour point off the occluder (the hand's own edge,
+            not sub-sampled), or None (not kept).
     """
 
     sdf: np.ndarray
     origin: np.ndarray
     contour: np.ndarray
     scale: float = 1.0
+    outline: np.ndarray | None = None
 
 
 class FitResult(NamedTuple):
@@ -391,6 +394,7 @@ def prepare_silhouette(
     if c.ndim != 2 or c.shape[1] != 2 or len(c) < 8:
         raise VisionError(f"silhouette contour must be (N >= 8, 2), got {c.shape}")
     o = np.asarray(origin, dtype=np.float64).reshape(2)
+    outline = c
     m8: np.ndarray = np.ascontiguousarray(m if m.dtype == bool else m > 0).view(np.uint8)
     if occluder is not None:
         occ = np.asarray(occluder, dtype=bool)
@@ -399,8 +403,9 @@ def prepare_silhouette(
         occ8 = np.ascontiguousarray(occ).view(np.uint8)
         if cv2.countNonZero(occ8):
             keep = off_occluder(c, o, occ, occluder_margin)
+            outline = c[keep]
             if keep.sum() >= 8:
-                c = c[keep]
+                c = outline
             m8 = cv2.bitwise_or(m8, occ8)
             sides = [occ8[0].any(), occ8[-1].any(), occ8[:, 0].any(), occ8[:, -1].any()]
             if any(sides):
@@ -427,7 +432,9 @@ def prepare_silhouette(
     else:
         sdf = _signed_distance(m8 > 0)
     idx = np.linspace(0, len(c), min(samples, len(c)), endpoint=False).astype(int)
-    return Silhouette(sdf.astype(np.float64), o, np.ascontiguousarray(c[idx]), float(scale))
+    return Silhouette(
+        sdf.astype(np.float64), o, np.ascontiguousarray(c[idx]), float(scale), outline
+    )
 
 
 @njit
@@ -1168,6 +1175,110 @@ def _silhouette_costs(
     return out
 
 
+@njit
+def _nearest_capsules(
+    p: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    ra: np.ndarray,
+    rb: np.ndarray,
+    centres: np.ndarray,
+    reach: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """For points ``p`` (N, D) and capsules from ``a`` to ``b`` (S, D) whose radius goes
+    from ``ra`` to ``rb`` (S,) along them (D = 2: projected, D = 3: in space): the index
+    (N,) of the nearest capsule surface and the signed distance (N,) to it (negative
+    inside), in the units of ``p``; NaN for a NaN point. With ``centres`` (K, D) (K > 0),
+    only points within ``reach`` (K,) of one of them are searched (the others: index -1,
+    distance NaN)."""
+    n, s_n, dim = len(p), len(a), p.shape[1]
+    near = np.full(n, -1, np.int64)
+    dist = np.full(n, np.inf)
+    for i in range(n):
+        if len(centres):
+            inside = False
+            for c in range(len(centres)):
+                q = 0.0
+                for k in range(dim):
+                    q += (p[i, k] - centres[c, k]) ** 2
+                if q <= reach[c] * reach[c]:
+                    inside = True
+            if not inside:
+                dist[i] = np.nan
+                continue
+        for s in range(s_n):
+            bb = 0.0
+            db = 0.0
+            for k in range(dim):
+                e = b[s, k] - a[s, k]
+                bb += e * e
+                db += (p[i, k] - a[s, k]) * e
+            t = min(max(db / max(bb, 1e-12), 0.0), 1.0)
+            q = 0.0
+            for k in range(dim):
+                e = p[i, k] - a[s, k] - t * (b[s, k] - a[s, k])
+                q += e * e
+            q = np.sqrt(q) - (ra[s] + (rb[s] - ra[s]) * t)
+            if q < dist[i]:
+                dist[i] = q
+                near[i] = s
+        if not np.isfinite(dist[i]):
+            dist[i] = np.nan  # a NaN point
+    return near, dist
+
+
+@njit
+def _outline_counts(
+    c: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    ra: np.ndarray,
+    rb: np.ndarray,
+    distal: np.ndarray,
+    support_px: float,
+) -> np.ndarray:
+    """(F,) how many outline points ``c`` (N, 2) [px] lie within ``support_px`` of the
+    projected capsules ``distal`` (F,) (capsules as in `_nearest_capsules`) and nearest
+    to them; only points near those capsules' far ends are searched."""
+    f_n = len(distal)
+    centres = np.empty((f_n, 2))
+    reach = np.empty(f_n)
+    for f in range(f_n):
+        centres[f] = b[distal[f]]
+        reach[f] = 2.0 * rb[distal[f]] + support_px + 1.0
+    near, r = _nearest_capsules(c, a, b, ra, rb, centres, reach)
+    out = np.zeros(f_n, np.int64)
+    for i in range(len(c)):
+        if near[i] >= 0 and abs(r[i]) <= support_px:
+            for f in range(f_n):
+                if near[i] == distal[f]:
+                    out[f] += 1
+    return out
+
+
+@njit
+def _depth_medians(
+    p: np.ndarray, a: np.ndarray, b: np.ndarray, radii: np.ndarray, distal: np.ndarray
+) -> np.ndarray:
+    """(F,) [m] the median distance to the surface of the 3D points ``p`` (N, 3) lying
+    nearest to each capsule ``distal`` (F,) and within 1 cm of it (capsules as in
+    `_nearest_capsules`, constant radii); NaN where fewer than three."""
+    f_n = len(distal)
+    centres = np.empty((f_n, 3))
+    reach = np.empty(f_n)
+    for f in range(f_n):
+        centres[f] = b[distal[f]]
+        reach[f] = 2.0 * radii[distal[f]] + 0.01
+    near, d = _nearest_capsules(p, a, b, radii, radii, centres, reach)
+    out = np.full(f_n, np.nan)
+    for f in range(f_n):
+        sel = np.abs(d[near == distal[f]])
+        sel = sel[sel < 0.01]
+        if len(sel) >= 3:
+            out[f] = np.median(sel)
+    return out
+
+
 _Best = tuple[float, np.ndarray, np.ndarray]
 """A fit: (rms_px, parameters (21,), base rotation (3, 3))."""
 
@@ -1595,66 +1706,74 @@ class SilhouetteFitter:
         (N,) of the nearest projected primitive of the hand at ``keypoints`` (21, 3) [m]
         (0..14: finger capsules, thumb first, proximal to distal; then the palm's) and
         the signed distance (N,) [px] to its projected surface (negative inside)."""
-        kp = np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
-        c = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        segs, radii, _, _ = self.geometry.primitives(kp)
+        segs, radii, _, _ = self.geometry.primitives(
+            np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
+        )
+        c = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        caps = self._projected_capsules(segs[0], radii)[view]
+        return _nearest_capsules(c, *caps, np.zeros((0, 2)), np.zeros(0))
+
+    def _projected_capsules(
+        self, segs: np.ndarray, radii: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """Capsules (S, 2, 3) [m] of radii (S,) [m] projected into each view: their end
+        pixels (S, 2) each and end radii (S,) each [px] (`_nearest_capsules`)."""
         ends = segs.reshape(-1, 3)
-        uv = self.project(ends)[view]
-        z = ends[:, 2] if view == 0 else ends @ self.rig.R[2] + float(self.rig.T.reshape(3)[2])
-        re = self._f[view] * radii[:, None] / np.maximum(z.reshape(-1, 2), 0.05)  # (S, 2)
-        uv = np.nan_to_num(uv.reshape(-1, 2, 2), nan=1e4)
-        a = uv[None, :, 0]  # (1, S, 2)
-        b = uv[None, :, 1] - a
-        d = c[:, None] - a  # (N, S, 2)
-        t = np.clip((d * b).sum(-1) / np.maximum((b * b).sum(-1), 1e-9), 0.0, 1.0)
-        q = np.linalg.norm(d - t[..., None] * b, axis=-1)
-        q -= re[None, :, 0] + (re[None, :, 1] - re[None, :, 0]) * t
-        near = np.argmin(q, axis=1)
-        return near, q[np.arange(len(q)), near]
+        z = (ends[:, 2], ends @ self.rig.R[2] + float(self.rig.T.reshape(3)[2]))
+        out = []
+        for v, uv in enumerate(self.project(ends)):
+            uv = np.nan_to_num(uv.reshape(-1, 2, 2), nan=1e4)
+            re = self._f[v] * radii[:, None] / np.maximum(z[v].reshape(-1, 2), 0.05)  # (S, 2)
+            out.append(
+                (
+                    np.ascontiguousarray(uv[:, 0]),
+                    np.ascontiguousarray(uv[:, 1]),
+                    np.ascontiguousarray(re[:, 0]),
+                    np.ascontiguousarray(re[:, 1]),
+                )
+            )
+        return out
 
     def tip_evidence(
         self,
         keypoints: ArrayLike,
-        outlines: tuple[np.ndarray, np.ndarray],
+        views: tuple[Silhouette, Silhouette],
         points: ArrayLike,
     ) -> np.ndarray:
         """(5,) bool: which fitted tips the images show, for a hand beside an object.
 
         A tip counts as seen when, in both views, at least ``support_points`` points of
-        the hand's own outline ``outlines`` ((N, 2) [px] per view, the object's edge
-        left out) lie within ``support_px`` of its distal capsule's projected surface
-        and nearest to it (the tip forms the outline: a fingertip curled in front of
-        the palm or behind the object does not), and the triangulated contour
+        the hand's own outline (`Silhouette.outline`, the object's edge left out; the
+        sub-sampled contour where none was kept) lie within ``support_px`` of its
+        distal capsule's projected surface and nearest to it (the tip forms the
+        outline: a fingertip curled in front of the palm or behind the object does
+        not), and the triangulated contour
         ``points`` (M, 3) [m] does not contradict it: where at least three points lie
         nearest to that capsule (within 1 cm), their median distance to its surface is
         within ``support_depth``.
 
         Args:
             keypoints: (21, 3) [m] the fitted hand's keypoints (left camera frame).
-            outlines: left and right outline points [px].
+            views: left and right `Silhouette`.
             points: (M, 3) [m] triangulated contour points (NaN rows ignored).
         """
         cfg = self.config
+        segs, radii, _, _ = self.geometry.primitives(
+            np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
+        )
         distal = 3 * np.arange(5) + 2
         ok = np.ones(5, bool)
-        for v, c in enumerate(outlines):
+        for sil, caps in zip(views, self._projected_capsules(segs[0], radii), strict=True):
+            c = sil.contour if sil.outline is None else sil.outline
             if len(c) == 0:
                 return np.zeros(5, bool)
-            near, r = self.nearest_primitives(keypoints, c, v)
-            hit = np.abs(r) <= cfg.support_px
-            ok &= (hit[:, None] & (near[:, None] == distal[None])).sum(axis=0) >= (
-                cfg.support_points
-            )
+            c = np.ascontiguousarray(np.asarray(c, dtype=np.float64).reshape(-1, 2))
+            ok &= _outline_counts(c, *caps, distal, cfg.support_px) >= cfg.support_points
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        p = p[np.isfinite(p).all(axis=1)]
-        if len(p):
-            near, d = self.surface_nearest(keypoints, p)
-            close = np.abs(d) < 0.01
-            for f in range(5):
-                sel = close & (near == distal[f])
-                if sel.sum() >= 3 and np.median(np.abs(d[sel])) > cfg.support_depth:
-                    ok[f] = False
-        return ok
+        p = np.ascontiguousarray(p[np.isfinite(p).all(axis=1)])
+        a, b = np.ascontiguousarray(segs[0, :, 0]), np.ascontiguousarray(segs[0, :, 1])
+        depth = _depth_medians(p, a, b, radii, distal)
+        return ok & ~(depth > cfg.support_depth)  # NaN (too few points): no say
 
     def surface_distance(self, keypoints: ArrayLike, points: ArrayLike) -> np.ndarray:
         """(N,) [m] distance of each 3D point (N, 3) (left camera frame) to the surface
@@ -1670,15 +1789,10 @@ class SilhouetteFitter:
         `nearest_primitives`) and the distance (N,) [m] to its surface (negative
         inside)."""
         kp = np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         segs, radii, _, _ = self.geometry.primitives(kp)
-        a = segs[0, :, 0]  # (S, 3)
-        b = segs[0, :, 1] - a
-        d = p[:, None] - a[None]  # (N, S, 3)
-        t = np.clip((d * b).sum(-1) / np.maximum((b * b).sum(-1), 1e-12), 0.0, 1.0)
-        dist = np.linalg.norm(d - t[..., None] * b, axis=-1) - radii[None]
-        near = np.argmin(dist, axis=1) if len(p) else np.zeros(0, np.intp)
-        return near, np.asarray(dist[np.arange(len(p)), near])
+        a, b = np.ascontiguousarray(segs[0, :, 0]), np.ascontiguousarray(segs[0, :, 1])
+        return _nearest_capsules(p, a, b, radii, radii, np.zeros((0, 3)), np.zeros(0))
 
     def partial(
         self, fit: FitResult, views: tuple[Silhouette, Silhouette], points: ArrayLike

@@ -55,7 +55,6 @@ from handbridge.vision.model_fit import (
     ModelFitConfig,
     Silhouette,
     SilhouetteFitter,
-    off_occluder,
     prepare_silhouette,
 )
 from handbridge.vision.observation import HandObservation, ViewData
@@ -898,7 +897,7 @@ class HandTracker:
     def _tip_evidence(
         self,
         fit_kp: np.ndarray,
-        views: tuple[_View, _View],
+        views: tuple[Silhouette, Silhouette],
         occluders: tuple[np.ndarray | None, np.ndarray | None],
         contour3d: np.ndarray,
     ) -> np.ndarray:
@@ -909,11 +908,7 @@ class HandTracker:
         without an object."""
         if self._fitter is None or (occluders[0] is None and occluders[1] is None):
             return np.ones(5, bool)
-        outlines = []
-        for v, occ in zip(views, occluders, strict=True):
-            c = _outline(v, True)
-            outlines.append(c if occ is None else c[off_occluder(c, v.origin, occ)])
-        return self._fitter.tip_evidence(fit_kp, (outlines[0], outlines[1]), contour3d)
+        return self._fitter.tip_evidence(fit_kp, views, contour3d)
 
     def _cold_step(
         self,
@@ -1047,7 +1042,7 @@ class HandTracker:
         self._fit_prev = fit.pose
         self._fit_time = t
         support = self._supported(fit.keypoints, (vl, vr)) & self._tip_evidence(
-            fit.keypoints, (vl, vr), occ, contour3d
+            fit.keypoints, views, occ, contour3d
         )
         if part is not None and partial:
             # a partial fit (a hand partly hidden): only its fitted fingers, only where
