@@ -504,6 +504,7 @@ def test_new_fit_settings_are_validated() -> None:
         {"support_px": 0.0},
         {"support_points": 0},
         {"support_depth": -1.0},
+        {"support_near": -1.0},
         {"anchor_gate": 0.0},
         {"cold_rolls": 2},
         {"cold_tip_sigma": 0.0},

@@ -282,6 +282,43 @@ def test_cold_starts_from_the_blobs_put_each_postures_centre_at_the_blobs() -> N
     np.testing.assert_allclose(np.abs(z @ [np.cos(0.4), np.sin(0.4), 0.0]), 1.0, atol=1e-9)
 
 
+def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() -> None:
+    from handbridge.hand import HandPose
+    from handbridge.vision.tracker import _View
+
+    rig = default_rig()
+    tracker = HandTracker(rig, TrackerConfig())
+    model = tracker.model
+    q = np.zeros(20)
+    truth = HandPose(side="right", wrist_pose=hand_pose_facing(model, 0.5), angles=q)
+    kp = model.forward(truth)
+    h, w = rig.left.height, rig.left.width
+    views = (_View(mask=np.ones((h, w), bool)), _View(mask=np.ones((h, w), bool)))
+    ok, near = tracker._supported(kp, views, (None, None))
+    assert ok.all() and not near.any()
+    # an occluder pixel by the index tip (left image): tips within support_near tip
+    # radii of it are "next to an object"
+    uv = rig.project(kp[list(TIP_INDICES)])[0]
+    occ = np.zeros((h, w), bool)
+    x, y = np.rint(uv[1]).astype(int)
+    occ[y, x] = True
+    ok, near = tracker._supported(kp, views, (occ, None))
+    reach = (
+        tracker.config.fit.support_near
+        * rig.left.fx
+        * model.finger_radii
+        / kp[list(TIP_INDICES), 2]
+    )
+    want = np.abs(uv - uv[1]).max(axis=1) <= reach + 2.0
+    assert ok.all() and near[1]
+    np.testing.assert_array_equal(near, want)
+    # off the mask in one image: not supported
+    off = views[1].mask.copy()
+    off[:, : int(uv[:, 0].max()) + 40] = False
+    ok, _ = tracker._supported(kp, (views[0], _View(mask=off)), (None, None))
+    assert not ok.any()
+
+
 def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
     rng: np.random.Generator, skin: SkinModel
 ) -> None:
@@ -305,7 +342,7 @@ def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
 
 
 def test_compiled_support_and_occluder_kernels_match_numpy_references() -> None:
-    from handbridge.vision.tracker import _occluder_cells, _on_mask
+    from handbridge.vision.tracker import _near_occluder, _occluder_cells, _on_mask
 
     rng = np.random.default_rng(3)
     h, w = 41, 37
@@ -324,6 +361,19 @@ def test_compiled_support_and_occluder_kernels_match_numpy_references() -> None:
     got = np.array([False, True, True, True, True])
     _on_mask(p, mask, got)
     np.testing.assert_array_equal(got, want & [False, True, True, True, True])
+    # an occluder pixel in the square of half-side rad (clipped to the region)
+    occ = rng.random((h, w)) < 0.04
+    rad = np.array([2, 3, 1, 4, 2], np.int64)
+    ref = np.array(
+        [
+            occ[max(y - r, 0) : max(y + r + 1, 0), max(x - r, 0) : max(x + r + 1, 0)].any()
+            for (x, y), r in zip(p, rad, strict=True)
+        ]
+    )
+    assert ref.any() and not ref.all()
+    near = np.zeros(5, bool)
+    _near_occluder(p, occ, rad, near)
+    np.testing.assert_array_equal(near, ref)
 
     roi = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
     bg = rng.random(4096) < 0.5

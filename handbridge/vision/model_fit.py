@@ -159,7 +159,9 @@ class ModelFitConfig:
             counts as seen only where it forms the hand's outline: ``support_points``
             outline points within ``support_px`` [px] of it in both views, and the
             triangulated contour near it within ``support_depth`` [m] of its surface
-            (`SilhouetteFitter.tip_evidence`).
+            (`SilhouetteFitter.tip_evidence`). "Next to an object": an occluder pixel
+            within ``support_near`` tip radii (about a finger's length) of the tip in
+            either view (farther tips need only lie on the hand masks).
         anchor_gate: [m] a warm-started fit takes a measured tip as an anchor only
             within this of the predicted tip (a contour tip on a knuckle is left out).
     """
@@ -202,18 +204,21 @@ class ModelFitConfig:
     support_px: float = 1.0
     support_points: int = 2
     support_depth: float = 0.003
+    support_near: float = 8.0
 
     def __post_init__(self) -> None:
         if not (
             self.support_px > 0.0
             and self.support_points >= 1
             and self.support_depth > 0.0
+            and self.support_near >= 0.0
             and self.anchor_gate > 0.0
         ):
             raise ConfigError(
-                f"support_px > 0, support_points >= 1, support_depth > 0 and anchor_gate "
-                f"> 0 needed, got {self.support_px}, {self.support_points}, "
-                f"{self.support_depth}, {self.anchor_gate}"
+                f"support_px > 0, support_points >= 1, support_depth > 0, support_near "
+                f">= 0 and anchor_gate > 0 needed, got {self.support_px}, "
+                f"{self.support_points}, {self.support_depth}, {self.support_near}, "
+                f"{self.anchor_gate}"
             )
         if self.cold_rolls < 4:
             raise ConfigError(f"cold_rolls must be >= 4, got {self.cold_rolls}")

@@ -878,36 +878,45 @@ class HandTracker:
             return self.rig.project(pts)
         return self._fitter.project(pts)
 
-    def _supported(self, fit_kp: np.ndarray, views: tuple[_View, _View]) -> np.ndarray:
-        """(5,) bool: each fitted tip's tip-sphere centre falls on the hand mask (within
-        a pixel) in both images (a tip hidden by an object is not supported); beside an
-        object `_tip_evidence` decides too."""
+    def _supported(
+        self,
+        fit_kp: np.ndarray,
+        views: tuple[_View, _View],
+        occluders: tuple[np.ndarray | None, np.ndarray | None],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(5,) bool each: whether each fitted tip's tip-sphere centre falls on the hand
+        mask (within a pixel) in both images (a tip hidden by an object is not
+        supported), and whether an occluder pixel lies within ``fit.support_near`` tip
+        radii of it in either image (beside an object: `_tip_evidence` decides)."""
         d = fit_kp[[4, 8, 12, 16, 20]] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[[4, 8, 12, 16, 20]] - d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
-        for uv, v in zip(self._fitter_project(centres), views, strict=True):
+        near = np.zeros(5, bool)
+        for k, (uv, v, occ) in enumerate(
+            zip(self._fitter_project(centres), views, occluders, strict=True)
+        ):
             sil = v.silhouette
             if sil is None:
-                return np.zeros(5, bool)
+                return np.zeros(5, bool), near
             p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
             _on_mask(p, sil, ok)
-        return ok
+            if occ is not None:
+                f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
+                r_m = self.config.fit.support_near * self._tip_radii  # [m]
+                rad = np.ceil(f * r_m / np.maximum(centres[:, 2], 0.05))
+                _near_occluder(p, occ, rad.astype(np.int64), near)
+        return ok, near
 
     def _tip_evidence(
-        self,
-        fit_kp: np.ndarray,
-        views: tuple[Silhouette, Silhouette],
-        occluders: tuple[np.ndarray | None, np.ndarray | None],
-        contour3d: np.ndarray,
+        self, fit_kp: np.ndarray, views: tuple[Silhouette, Silhouette], contour3d: np.ndarray
     ) -> np.ndarray:
-        """(5,) bool: with an object in either view, which fitted tips form the hand's
-        own outline and agree with the triangulated contour
-        (`SilhouetteFitter.tip_evidence`; the fit cannot tell a finger behind the
-        object from one curled in front of the palm, the outline can); all True
-        without an object."""
-        if self._fitter is None or (occluders[0] is None and occluders[1] is None):
-            return np.ones(5, bool)
+        """(5,) bool: which fitted tips form the hand's own outline and agree with the
+        triangulated contour (`SilhouetteFitter.tip_evidence`; next to an object the
+        fit cannot tell a finger behind it from one curled in front of the palm, the
+        outline can)."""
+        if self._fitter is None:  # pragma: no cover - called with a fit only
+            return np.zeros(5, bool)
         return self._fitter.tip_evidence(fit_kp, views, contour3d)
 
     def _cold_step(
@@ -1041,9 +1050,9 @@ class HandTracker:
         self._fit_older, self._fit_older_time = self._fit_prev, self._fit_time
         self._fit_prev = fit.pose
         self._fit_time = t
-        support = self._supported(fit.keypoints, (vl, vr)) & self._tip_evidence(
-            fit.keypoints, views, occ, contour3d
-        )
+        support, beside = self._supported(fit.keypoints, (vl, vr), occ)
+        if beside.any():  # a tip next to an object: only where the outline shows it
+            support &= ~beside | self._tip_evidence(fit.keypoints, views, contour3d)
         if part is not None and partial:
             # a partial fit (a hand partly hidden): only its fitted fingers, only where
             # the tracker measured nothing; its palm only for an unreliable one
@@ -1331,6 +1340,28 @@ def _on_mask(p: np.ndarray, mask: np.ndarray, ok: np.ndarray) -> None:
                 if 0 <= x < w and 0 <= y < h and mask[y, x]:
                     hit = True
         ok[i] = ok[i] and hit
+
+
+@njit
+def _near_occluder(p: np.ndarray, occ: np.ndarray, rad: np.ndarray, near: np.ndarray) -> None:
+    """One view's occluder part of `HandTracker._supported`, in place on ``near`` (5,)
+    bool: set where a pixel of ``occ`` (h, w) bool lies in the square of half-side
+    ``rad`` (5,) [px] about the tip-sphere centre ``p`` (5, 2) int64 (region pixels;
+    the square clipped to the region)."""
+    oh, ow = occ.shape
+    for i in range(len(near)):
+        if near[i]:
+            continue
+        x0, y0, r = p[i, 0], p[i, 1], rad[i]
+        ya, yb = min(max(y0 - r, 0), oh), min(max(y0 + r + 1, 0), oh)
+        xa, xb = min(max(x0 - r, 0), ow), min(max(x0 + r + 1, 0), ow)
+        for y in range(ya, yb):
+            for x in range(xa, xb):
+                if occ[y, x]:
+                    near[i] = True
+                    break
+            if near[i]:
+                break
 
 
 @njit
