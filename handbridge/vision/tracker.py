@@ -146,7 +146,7 @@ class TrackerConfig:
     detect_scale: int = 4
     adapt_every: int = 3
     max_tip_jump: float = 0.03
-    group_parts: float = 0.75
+    group_parts: float = 1.0
     merge_parts: float = 0.3
     part_area: float = 0.05
     skin: SkinConfig = field(default_factory=SkinConfig)
