@@ -1727,7 +1727,7 @@ class SilhouetteFitter:
         z = (ends[:, 2], ends @ self.rig.R[2] + float(self.rig.T.reshape(3)[2]))
         out = []
         for v, uv in enumerate(self.project(ends)):
-            uv = np.nan_to_num(uv.reshape(-1, 2, 2), nan=1e4)
+            uv = uv.reshape(-1, 2, 2)  # a NaN capsule is never the nearest
             re = self._f[v] * radii[:, None] / np.maximum(z[v].reshape(-1, 2), 0.05)  # (S, 2)
             out.append(
                 (
