@@ -319,6 +319,29 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     assert not ok.any()
 
 
+def test_crossed_fingers_are_neighbours_whose_tips_swapped_sides() -> None:
+    from handbridge.hand import HandPose
+    from handbridge.vision.tracker import _crossed_fingers
+
+    model = HandModel.default(side="right")
+    w = hand_pose_facing(model, 0.5)
+    q = np.zeros(20)
+    kp = model.forward(HandPose(side="right", wrist_pose=w, angles=q))
+    assert not _crossed_fingers(kp, w, 0.005).any()
+    # ring abducted toward the little finger and the little finger toward the ring, as
+    # far as they go: the tips cross (the knuckles keep their order)
+    lim = model.limits
+    q[12], q[16] = lim[12, 0], lim[16, 1]
+    kp = model.forward(HandPose(side="right", wrist_pose=w, angles=q))
+    kh = (kp - w[:3, 3]) @ w[:3, :3]
+    assert (kh[16, 1] - kh[20, 1]) * (kh[13, 1] - kh[17, 1]) < 0
+    assert _crossed_fingers(kp, w, 0.005).tolist() == [False, False, False, True, True]
+    # the same for a left hand (mirrored frame)
+    left = HandModel.default(side="left")
+    kp = left.forward(HandPose(side="left", wrist_pose=w, angles=q))
+    assert _crossed_fingers(kp, w, 0.005).tolist() == [False, False, False, True, True]
+
+
 def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
     rng: np.random.Generator, skin: SkinModel
 ) -> None:

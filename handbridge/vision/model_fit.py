@@ -164,6 +164,10 @@ class ModelFitConfig:
             either view (farther tips need only lie on the hand masks).
         anchor_gate: [m] a warm-started fit takes a measured tip as an anchor only
             within this of the predicted tip (a contour tip on a knuckle is left out).
+        cross_tol: [m] the tracker reports neither tip of two neighbouring fingers
+            whose fitted tips lie across each other by more than this along the palm's
+            width (the other order than their knuckles: fingers do not cross), and
+            warm-starts them from zero abduction.
     """
 
     max_nfev: int = 8
@@ -179,6 +183,7 @@ class ModelFitConfig:
     tip_sigma: float = 0.01
     cold_tip_sigma: float = 0.004
     anchor_gate: float = 0.003
+    cross_tol: float = 0.005
     max_rms_px: float = 0.5
     seed_rms_px: float = 2.0
     restart_rms_px: float = 0.6
@@ -213,12 +218,13 @@ class ModelFitConfig:
             and self.support_depth > 0.0
             and self.support_near >= 0.0
             and self.anchor_gate > 0.0
+            and self.cross_tol >= 0.0
         ):
             raise ConfigError(
                 f"support_px > 0, support_points >= 1, support_depth > 0, support_near "
-                f">= 0 and anchor_gate > 0 needed, got {self.support_px}, "
+                f">= 0, anchor_gate > 0 and cross_tol >= 0 needed, got {self.support_px}, "
                 f"{self.support_points}, {self.support_depth}, {self.support_near}, "
-                f"{self.anchor_gate}"
+                f"{self.anchor_gate}, {self.cross_tol}"
             )
         if self.cold_rolls < 4:
             raise ConfigError(f"cold_rolls must be >= 4, got {self.cold_rolls}")

@@ -1053,6 +1053,16 @@ class HandTracker:
         support, beside = self._supported(fit.keypoints, (vl, vr), occ)
         if beside.any():  # a tip next to an object: only where the outline shows it
             support &= ~beside | self._tip_evidence(fit.keypoints, views, contour3d)
+        crossed = _crossed_fingers(fit.keypoints, fit.pose.wrist_pose, self.config.fit.cross_tol)
+        if crossed.any():
+            # neighbouring fingers swapped (e.g. ring and little around a held cylinder:
+            # the outline fits either way): neither tip is seen, and the next warm start
+            # takes their abductions at zero (the prior then pulls them apart)
+            support &= ~crossed
+            q = fit.pose.angles.copy()
+            q[4 * np.flatnonzero(crossed)] = 0.0
+            self._fit_prev = HandPose(side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q)
+            self._fit_older = None
         if part is not None and partial:
             # a partial fit (a hand partly hidden): only its fitted fingers, only where
             # the tracker measured nothing; its palm only for an unreliable one
@@ -1324,6 +1334,22 @@ class HandTracker:
             if 0 <= i < n:
                 tips[f] = view.tips.apex[i]
         return ViewData(view.contour, tips, np.isfinite(tips).all(axis=1) & seen, ell)
+
+
+def _crossed_fingers(kp: np.ndarray, wrist: np.ndarray, tol: float) -> np.ndarray:
+    """(5,) bool: the fingers (index..little; the thumb never) of keypoints ``kp``
+    (21, 3) [m] whose tip lies across a neighbour's by more than ``tol`` [m] along the
+    palm's width (hand frame y of ``wrist`` (4, 4)): in the other order than their
+    knuckles."""
+    kh = (kp - wrist[:3, 3]) @ wrist[:3, :3]
+    mcp = kh[[5, 9, 13, 17], 1]
+    tip = kh[[8, 12, 16, 20], 1]
+    out = np.zeros(5, bool)
+    for f in range(3):
+        s = np.sign(mcp[f] - mcp[f + 1])
+        if s * (tip[f] - tip[f + 1]) < -tol:
+            out[f + 1] = out[f + 2] = True
+    return out
 
 
 @njit
