@@ -507,6 +507,7 @@ def test_new_fit_settings_are_validated() -> None:
         {"support_near": -1.0},
         {"anchor_gate": 0.0},
         {"cross_tol": -0.001},
+        {"blind_synergy": "yes"},
         {"cold_rolls": 2},
         {"cold_tip_sigma": 0.0},
     ):

@@ -319,6 +319,23 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     assert not ok.any()
 
 
+def test_blind_fingers_take_the_flexion_of_the_fingers_seen() -> None:
+    from handbridge.vision.tracker import _synergy_angles
+
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-0.3, 1.2, 20)
+    blind = np.array([True, False, False, True, True])  # thumb, ring, little not observed
+    shown = np.array([False, True, True, False, False])  # index and middle seen
+    out = _synergy_angles(q, blind, shown)
+    flex = (q[5:8] + q[9:12]) / 2.0
+    for f in (3, 4):
+        assert out[4 * f] == 0.0
+        np.testing.assert_allclose(out[4 * f + 1 : 4 * f + 4], flex)
+    np.testing.assert_array_equal(out[:12], q[:12])  # the thumb and the fingers seen stay
+    # nothing seen: nothing to copy
+    np.testing.assert_array_equal(_synergy_angles(q, blind, np.zeros(5, bool)), q)
+
+
 def test_crossed_fingers_are_neighbours_whose_tips_swapped_sides() -> None:
     from handbridge.hand import HandPose
     from handbridge.vision.tracker import _crossed_fingers

@@ -168,6 +168,12 @@ class ModelFitConfig:
             whose fitted tips lie across each other by more than this along the palm's
             width (the other order than their knuckles: fingers do not cross), and
             warm-starts them from zero abduction.
+        blind_synergy: the tracker predicts a hidden finger (index..little) that no
+            contour point belongs to in either view (its pose is not observed at all,
+            e.g. behind a held cylinder) with the mean flexion of the fingers seen in
+            that frame and zero abduction (fingers close together in a grasp), not
+            with the fit's unconstrained angles; the fit itself warm-starts the next
+            frame.
     """
 
     max_nfev: int = 8
@@ -184,6 +190,7 @@ class ModelFitConfig:
     cold_tip_sigma: float = 0.004
     anchor_gate: float = 0.003
     cross_tol: float = 0.005
+    blind_synergy: bool = True
     max_rms_px: float = 0.5
     seed_rms_px: float = 2.0
     restart_rms_px: float = 0.6
@@ -219,12 +226,14 @@ class ModelFitConfig:
             and self.support_near >= 0.0
             and self.anchor_gate > 0.0
             and self.cross_tol >= 0.0
+            and isinstance(self.blind_synergy, bool)
         ):
             raise ConfigError(
                 f"support_px > 0, support_points >= 1, support_depth > 0, support_near "
-                f">= 0, anchor_gate > 0 and cross_tol >= 0 needed, got {self.support_px}, "
-                f"{self.support_points}, {self.support_depth}, {self.support_near}, "
-                f"{self.anchor_gate}, {self.cross_tol}"
+                f">= 0, anchor_gate > 0, cross_tol >= 0 and a bool blind_synergy needed, "
+                f"got {self.support_px}, {self.support_points}, {self.support_depth}, "
+                f"{self.support_near}, {self.anchor_gate}, {self.cross_tol}, "
+                f"{self.blind_synergy!r}"
             )
         if self.cold_rolls < 4:
             raise ConfigError(f"cold_rolls must be >= 4, got {self.cold_rolls}")

@@ -1073,7 +1073,18 @@ class HandTracker:
         # a tip the images do not show (hidden by the object) keeps the fit's value,
         # which the silhouette and the occluder still bound, flagged not seen
         hidden = ~seen & ~fill
-        tips = np.where((fill | hidden)[:, None], fit.tips, tips)
+        fit_tips = fit.tips
+        if self.config.fit.blind_synergy and hidden[1:].any() and support[1:].any():
+            # a hidden finger no contour point belongs to (its pose is not observed at
+            # all: behind a held object) is predicted like the fingers seen: fingers
+            # close together in a grasp; the fit itself warm-starts the next frame
+            _, count = fitter.part_residuals(fit.keypoints, views)
+            blind = hidden & (count[:5].max(axis=1) == 0)
+            if blind[1:].any():
+                q = _synergy_angles(fit.pose.angles, blind, support)
+                pose = HandPose(side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q)
+                fit_tips = self.model.forward(pose)[[4, 8, 12, 16, 20]]
+        tips = np.where((fill | hidden)[:, None], fit_tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, np.where(hidden, MODEL_HIDDEN_CONFIDENCE, conf))
         seen = seen | fill
         if fill.any() or palm_bad or mode != "fill":
@@ -1334,6 +1345,22 @@ class HandTracker:
             if 0 <= i < n:
                 tips[f] = view.tips.apex[i]
         return ViewData(view.contour, tips, np.isfinite(tips).all(axis=1) & seen, ell)
+
+
+def _synergy_angles(q: np.ndarray, blind: np.ndarray, shown: np.ndarray) -> np.ndarray:
+    """(20,) joint angles [rad] ``q`` with every ``blind`` (5,) bool finger (index..little;
+    the thumb never) given the mean flexion (mcp, pip, dip) of the ``shown`` (5,) bool
+    fingers (index..little) and zero abduction; unchanged without a shown finger."""
+    out = np.array(q, dtype=np.float64)
+    src = [f for f in range(1, 5) if shown[f]]
+    if not src:
+        return out
+    flex = np.mean([out[4 * f + 1 : 4 * f + 4] for f in src], axis=0)
+    for f in range(1, 5):
+        if blind[f]:
+            out[4 * f] = 0.0
+            out[4 * f + 1 : 4 * f + 4] = flex
+    return out
 
 
 def _crossed_fingers(kp: np.ndarray, wrist: np.ndarray, tol: float) -> np.ndarray:
