@@ -1299,6 +1299,15 @@ def _depth_medians(
     return out
 
 
+_EVERYWHERE = {d: (np.zeros((0, d)), np.zeros(0)) for d in (2, 3)}
+"""`_nearest_capsules` search centres and reaches that search every point (D = 2, 3)."""
+
+
+def _points(points: ArrayLike, dim: int) -> np.ndarray:
+    """(N, dim) float64 C-contiguous copy (or view) of ``points`` for the kernels."""
+    return np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, dim))
+
+
 _Best = tuple[float, np.ndarray, np.ndarray]
 """A fit: (rms_px, parameters (21,), base rotation (3, 3))."""
 
@@ -1710,8 +1719,9 @@ class SilhouetteFitter:
         part = np.where(np.arange(_N_SEG) < 15, np.arange(_N_SEG) // 3, 5)
         rms = np.full((6, 2), np.nan)
         count = np.zeros((6, 2), np.intp)
+        caps = self._projected_capsules(*self._capsules(keypoints))
         for v, sil in enumerate(views):
-            near, r = self.nearest_primitives(keypoints, sil.contour, v)
+            near, r = _nearest_capsules(_points(sil.contour, 2), *caps[v], *_EVERYWHERE[2])
             for g in range(6):
                 m = part[near] == g
                 count[g, v] = int(m.sum())
@@ -1726,19 +1736,24 @@ class SilhouetteFitter:
         (N,) of the nearest projected primitive of the hand at ``keypoints`` (21, 3) [m]
         (0..14: finger capsules, thumb first, proximal to distal; then the palm's) and
         the signed distance (N,) [px] to its projected surface (negative inside)."""
+        caps = self._projected_capsules(*self._capsules(keypoints))[view]
+        return _nearest_capsules(_points(points, 2), *caps, *_EVERYWHERE[2])
+
+    def _capsules(self, keypoints: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The hand's capsules at ``keypoints`` (21, 3) [m]: start and end points (S, 3)
+        each [m] and radii (S,) [m] (`_nearest_capsules`, constant radii)."""
         segs, radii, _, _ = self.geometry.primitives(
             np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
         )
-        c = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-        caps = self._projected_capsules(segs[0], radii)[view]
-        return _nearest_capsules(c, *caps, np.zeros((0, 2)), np.zeros(0))
+        return np.ascontiguousarray(segs[0, :, 0]), np.ascontiguousarray(segs[0, :, 1]), radii
 
     def _projected_capsules(
-        self, segs: np.ndarray, radii: np.ndarray
+        self, a: np.ndarray, b: np.ndarray, radii: np.ndarray
     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-        """Capsules (S, 2, 3) [m] of radii (S,) [m] projected into each view: their end
-        pixels (S, 2) each and end radii (S,) each [px] (`_nearest_capsules`)."""
-        ends = segs.reshape(-1, 3)
+        """Capsules from ``a`` to ``b`` (S, 3) [m] of radii (S,) [m] projected into each
+        view: their end pixels (S, 2) each and end radii (S,) each [px]
+        (`_nearest_capsules`)."""
+        ends = np.stack([a, b], axis=1).reshape(-1, 3)
         z = (ends[:, 2], ends @ self.rig.R[2] + float(self.rig.T.reshape(3)[2]))
         out = []
         for v, uv in enumerate(self.project(ends)):
@@ -1767,10 +1782,9 @@ class SilhouetteFitter:
         sub-sampled contour where none was kept) lie within ``support_px`` of its
         distal capsule's projected surface and nearest to it (the tip forms the
         outline: a fingertip curled in front of the palm or behind the object does
-        not), and the triangulated contour
-        ``points`` (M, 3) [m] does not contradict it: where at least three points lie
-        nearest to that capsule (within 1 cm), their median distance to its surface is
-        within ``support_depth``.
+        not), and the triangulated contour ``points`` (M, 3) [m] does not contradict
+        it: where at least three points lie nearest to that capsule (within 1 cm),
+        their median distance to its surface is within ``support_depth``.
 
         Args:
             keypoints: (21, 3) [m] the fitted hand's keypoints (left camera frame).
@@ -1778,21 +1792,17 @@ class SilhouetteFitter:
             points: (M, 3) [m] triangulated contour points (NaN rows ignored).
         """
         cfg = self.config
-        segs, radii, _, _ = self.geometry.primitives(
-            np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
-        )
+        a, b, radii = self._capsules(keypoints)
         distal = 3 * np.arange(5) + 2
         ok = np.ones(5, bool)
-        for sil, caps in zip(views, self._projected_capsules(segs[0], radii), strict=True):
+        for sil, caps in zip(views, self._projected_capsules(a, b, radii), strict=True):
             c = sil.contour if sil.outline is None else sil.outline
             if len(c) == 0:
                 return np.zeros(5, bool)
-            c = np.ascontiguousarray(np.asarray(c, dtype=np.float64).reshape(-1, 2))
-            ok &= _outline_counts(c, *caps, distal, cfg.support_px) >= cfg.support_points
+            counts = _outline_counts(_points(c, 2), *caps, distal, cfg.support_px)
+            ok &= counts >= cfg.support_points
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        p = np.ascontiguousarray(p[np.isfinite(p).all(axis=1)])
-        a, b = np.ascontiguousarray(segs[0, :, 0]), np.ascontiguousarray(segs[0, :, 1])
-        depth = _depth_medians(p, a, b, radii, distal)
+        depth = _depth_medians(_points(p[np.isfinite(p).all(axis=1)], 3), a, b, radii, distal)
         return ok & ~(depth > cfg.support_depth)  # NaN (too few points): no say
 
     def surface_distance(self, keypoints: ArrayLike, points: ArrayLike) -> np.ndarray:
@@ -1808,11 +1818,8 @@ class SilhouetteFitter:
         capsule of the hand at ``keypoints`` (21, 3) [m] (numbered as in
         `nearest_primitives`) and the distance (N,) [m] to its surface (negative
         inside)."""
-        kp = np.asarray(keypoints, dtype=np.float64).reshape(1, 21, 3)
-        p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        segs, radii, _, _ = self.geometry.primitives(kp)
-        a, b = np.ascontiguousarray(segs[0, :, 0]), np.ascontiguousarray(segs[0, :, 1])
-        return _nearest_capsules(p, a, b, radii, radii, np.zeros((0, 3)), np.zeros(0))
+        a, b, radii = self._capsules(keypoints)
+        return _nearest_capsules(_points(points, 3), a, b, radii, radii, *_EVERYWHERE[3])
 
     def partial(
         self, fit: FitResult, views: tuple[Silhouette, Silhouette], points: ArrayLike

@@ -330,11 +330,13 @@ class HandTracker:
         self._tip_ids_r = np.full(5, -1)
         self._fitter = SilhouetteFitter(rig, self.model, cfg.fit) if cfg.model_fit else None
         self._reset_fit()
-        self._fit_hyp = self._fitter.hypotheses() if self._fitter is not None else np.zeros((4, 20))
-        # each posture's silhouette centre (hand frame): where a cold start meets the blobs
-        self._fit_centres = (
-            self._fitter.centre_offsets(self._fit_hyp) if self._fitter is not None else None
-        )
+        # the generic postures of cold starts and each one's silhouette centre (hand
+        # frame: where a cold start meets the blobs); none without a fit
+        self._fit_hyp = np.zeros((0, 20))
+        self._fit_centres = np.zeros((0, 3))
+        if self._fitter is not None:
+            self._fit_hyp = self._fitter.hypotheses()
+            self._fit_centres = self._fitter.centre_offsets(self._fit_hyp)
         self._blob_turns = _blob_rotations(cfg.fit.cold_rolls)
         # Turns of the palm estimate for cold starts: none, its half turns about each of
         # its axes (a coarse frame's axes may come with the wrong signs: the long axis
@@ -837,8 +839,6 @@ class HandTracker:
             if not (np.isfinite(c3).all() and c3[2] > 0.05):
                 c3 = None
         centres = self._fit_centres  # (n_h, 3) each posture's silhouette centre
-        if centres is None:  # pragma: no cover - no fitter, no cold starts
-            return None
         i = 3
         for g in turns:
             if palm_ok:
@@ -887,7 +887,8 @@ class HandTracker:
         """(5,) bool each: whether each fitted tip's tip-sphere centre falls on the hand
         mask (within a pixel) in both images (a tip hidden by an object is not
         supported), and whether an occluder pixel lies within ``fit.support_near`` tip
-        radii of it in either image (beside an object: `_tip_evidence` decides)."""
+        radii of it in either image (beside an object: `SilhouetteFitter.tip_evidence`
+        decides)."""
         d = fit_kp[[4, 8, 12, 16, 20]] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[[4, 8, 12, 16, 20]] - d * self._tip_radii[:, None]
@@ -907,17 +908,6 @@ class HandTracker:
                 rad = np.ceil(f * r_m / np.maximum(centres[:, 2], 0.05))
                 _near_occluder(p, occ, rad.astype(np.int64), near)
         return ok, near
-
-    def _tip_evidence(
-        self, fit_kp: np.ndarray, views: tuple[Silhouette, Silhouette], contour3d: np.ndarray
-    ) -> np.ndarray:
-        """(5,) bool: which fitted tips form the hand's own outline and agree with the
-        triangulated contour (`SilhouetteFitter.tip_evidence`; next to an object the
-        fit cannot tell a finger behind it from one curled in front of the palm, the
-        outline can)."""
-        if self._fitter is None:  # pragma: no cover - called with a fit only
-            return np.zeros(5, bool)
-        return self._fitter.tip_evidence(fit_kp, views, contour3d)
 
     def _cold_step(
         self,
@@ -1052,7 +1042,9 @@ class HandTracker:
         self._fit_time = t
         support, beside = self._supported(fit.keypoints, (vl, vr), occ)
         if beside.any():  # a tip next to an object: only where the outline shows it
-            support &= ~beside | self._tip_evidence(fit.keypoints, views, contour3d)
+            # (the fit cannot tell a finger behind the object from one curled in front
+            # of the palm; the outline and the stereo depth can)
+            support &= ~beside | fitter.tip_evidence(fit.keypoints, views, contour3d)
         crossed = _crossed_fingers(fit.keypoints, fit.pose.wrist_pose, self.config.fit.cross_tol)
         if crossed.any():
             # neighbouring fingers swapped (e.g. ring and little around a held cylinder:
