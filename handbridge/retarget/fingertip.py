@@ -336,19 +336,17 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
         """The guarded pairs closer than ``distance`` [m] at ``data``'s pose (after
         ``mj_kinematics``): (r,) their indices, ascending, and (r,) [m] their distances."""
         near = self._filter.near(data, distance)
-        model, g1l, g2l, ft = self.model, self._g1_list, self._g2_list, self._fromtos[0]
-        geom_distance = mujoco.mj_geomDistance
-        dist = np.array(
-            [geom_distance(model, data, g1l[i], g2l[i], distance, ft) for i in near.tolist()]
-        )
-        keep = dist < distance - 1e-12 if len(dist) else np.zeros(0, dtype=bool)
+        dist = self.distances_of(data, near, distance)
+        keep = dist < distance - 1e-12
         return near[keep], dist[keep]
 
-    def distances_of(self, data: mujoco.MjData, pairs: np.ndarray) -> np.ndarray:
+    def distances_of(
+        self, data: mujoco.MjData, pairs: np.ndarray, cap: float | None = None
+    ) -> np.ndarray:
         """(r,) [m] distances of the guarded ``pairs`` (indices) at ``data``'s pose, capped
-        at the detection distance."""
+        at ``cap`` (default the detection distance)."""
         model, g1l, g2l, ft = self.model, self._g1_list, self._g2_list, self._fromtos[0]
-        cap = self.collision_detection_distance
+        cap = self.collision_detection_distance if cap is None else cap
         geom_distance = mujoco.mj_geomDistance
         return np.array(
             [geom_distance(model, data, g1l[i], g2l[i], cap, ft) for i in pairs.tolist()],
