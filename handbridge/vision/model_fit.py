@@ -1541,7 +1541,8 @@ class SilhouetteFitter:
         n_sil = 2 * len(self._geo[8]) + len(views[0].contour) + len(views[1].contour)
         res = np.empty(n_sil + 36)
         jac = np.empty((n_sil + 36, 21))
-        _residuals_jacobian(xx, *(*args, True, res, jac))
+        kernel_args: tuple[Any, ...] = (*args, True, res, jac)
+        _residuals_jacobian(xx, *kernel_args)
         return res, jac
 
     # ------------------------------------------------------------------------ fit

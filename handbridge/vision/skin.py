@@ -316,7 +316,8 @@ def hysteresis(prob: np.ndarray, t_max: float, t_min: float) -> np.ndarray:
     hi = int(np.ceil(t_max * 255.0))
     lo = int(np.ceil(t_min * 255.0))
     low = (prob >= lo).astype(np.uint8)
-    n, labels = cv2.connectedComponents(low, connectivity=8)
+    n, labels_mat = cv2.connectedComponents(low, connectivity=8)
+    labels = np.asarray(labels_mat, dtype=np.int32)
     if n <= 1:
         return np.zeros(prob.shape, bool)
     seeded = np.zeros(n, bool)
