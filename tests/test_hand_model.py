@@ -18,9 +18,8 @@ from handbridge.hand import (
     load_hand_config,
     random_rigid_transforms,
 )
+from handbridge.hand.config import DEFAULT_HAND_CONFIG_FILE
 from handbridge.hand.joints import JOINT_INDEX
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def _with(model: HandModel, **angles: float) -> np.ndarray:
@@ -171,7 +170,7 @@ def test_bad_models_are_rejected(kwargs: dict, message: str) -> None:
 
 
 def test_shipped_config_builds_the_default_model() -> None:
-    cfg = load_hand_config(REPO / "models" / "human_hand.yaml")
+    cfg = load_hand_config(DEFAULT_HAND_CONFIG_FILE)
     model = cfg.build()
     default = HandModel.default()
     assert model.side == default.side and model.hand_length == default.hand_length

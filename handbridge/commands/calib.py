@@ -16,8 +16,8 @@ CALIBRATE_EXAMPLE = """example:
       --board 9x6 --square 0.03 --out rig.yaml --json"""
 
 SHOW_EXAMPLE = """example:
-  handbridge calib show calib/default.yaml
-  handbridge calib show calib/thesis_800x600.yaml --json
+  handbridge calib show handbridge/data/calib/default.yaml
+  handbridge calib show handbridge/data/calib/thesis_800x600.yaml --json
   handbridge calib show left.yaml --ros-right right.yaml   (a ROS camera_info pair)"""
 
 
@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         "calib",
         help="stereo rig calibration and inspection",
         description="Stereo rig files: calibrate from chessboard pairs, show a rig.",
-        epilog="example: handbridge calib show calib/default.yaml",
+        epilog="example: handbridge calib show handbridge/data/calib/default.yaml",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     inner = group.add_subparsers(dest="calib_command", metavar="CALIB_COMMAND")

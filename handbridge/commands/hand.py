@@ -86,7 +86,10 @@ def _model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--side", choices=("right", "left"), default=None, help="default: right")
     p.add_argument("--coupling", type=float, default=None, help="K in dip = K pip (default 2/3)")
     p.add_argument(
-        "--config", type=Path, default=None, help="hand model YAML (like models/human_hand.yaml)"
+        "--config",
+        type=Path,
+        default=None,
+        help="hand model YAML (like handbridge/data/human_hand.yaml)",
     )
 
 

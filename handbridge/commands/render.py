@@ -24,7 +24,8 @@ from handbridge.errors import RenderError
 EXAMPLE = """examples:
   handbridge render --sequence pinch_grasp --object --frames 45 --out renders/pinch
   handbridge render --sequence random --frames 300 --side left --hand-length 0.16 \\
-      --background clutter --noise 3 --rig calib/default.yaml --video --out renders/rnd
+      --background clutter --noise 3 --rig handbridge/data/calib/default.yaml --video \\
+      --out renders/rnd
 sequences: waving rotating pushing pinch_grasp power_grasp moving_object random
 backgrounds: plain clutter distractor; skin tones: light fair medium tan brown dark,
 '#rrggbb' or 'r,g,b' in [0, 1]"""

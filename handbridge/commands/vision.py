@@ -41,19 +41,19 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     skin = sub.add_parser(
         "skin",
         help="skin colour model: train the histogram classifier",
-        epilog="example: handbridge skin train --out models/skin_default.npz",
+        epilog="example: handbridge skin train --out handbridge/data/skin_default.npz",
     )
     skin_sub = skin.add_subparsers(dest="skin_command", metavar="SKIN_COMMAND")
     train = skin_sub.add_parser(
         "train",
         help="count skin / non-skin colour histograms from labelled images",
         epilog=(
-            "examples:\n  handbridge skin train --out models/skin_default.npz\n"
+            "examples:\n  handbridge skin train --out handbridge/data/skin_default.npz\n"
             "  handbridge skin train --images imgs/ --masks masks/ --out my_skin.npz"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    train.add_argument("--out", type=Path, default=Path("models/skin_default.npz"))
+    train.add_argument("--out", type=Path, default=Path("handbridge/data/skin_default.npz"))
     train.add_argument("--images", type=Path, help="folder of BGR images (instead of renders)")
     train.add_argument(
         "--masks", type=Path, help="folder of masks, same file names (non-zero = skin)"
@@ -68,7 +68,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         "track",
         help="track a hand in stereo images or videos, write poses.npz",
         epilog="example: handbridge track --left run/left --right run/right "
-        "--calib calib/default.yaml --out poses.npz",
+        "--calib handbridge/data/calib/default.yaml --out poses.npz",
     )
     track.add_argument("--left", type=Path, required=True, help="left image folder or video")
     track.add_argument("--right", type=Path, required=True, help="right image folder or video")
@@ -94,7 +94,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         help="'all' or comma list, e.g. power_grasp,power_grasp+object",
     )
     ev.add_argument("--method", choices=("dtw", "icp", "both"), default="both")
-    ev.add_argument("--rig", type=Path, help="rig file (default: calib/default.yaml rig)")
+    ev.add_argument("--rig", type=Path, help="rig file (default: the shipped default rig)")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument(
         "--frames",

@@ -1,8 +1,9 @@
 """`HandModelConfig`: the human hand model's settings as data (YAML at the edge).
 
-``models/human_hand.yaml`` ships the defaults; `load_hand_config` reads such a file with
-``yaml.safe_load`` into a validated, frozen `HandModelConfig`, whose `build` makes the
-`HandModel`. Lengths in metres, angles in degrees in the file (radians everywhere else).
+``handbridge/data/human_hand.yaml`` (`DEFAULT_HAND_CONFIG_FILE`) ships the defaults;
+`load_hand_config` reads such a file with ``yaml.safe_load`` into a validated, frozen
+`HandModelConfig`, whose `build` makes the `HandModel`. Lengths in metres, angles in
+degrees in the file (radians everywhere else).
 """
 
 from __future__ import annotations
@@ -19,8 +20,12 @@ from handbridge.errors import ConfigError, HandModelError, choices
 from handbridge.hand import anthropometry
 from handbridge.hand.joints import JOINT_NAMES, SIDES, Side
 from handbridge.hand.model import HandModel
+from handbridge.resources import data_path
 
 _KEYS = ("side", "hand_length", "coupling", "joint_ranges_deg")
+
+DEFAULT_HAND_CONFIG_FILE = data_path("human_hand.yaml")
+"""The shipped hand model defaults (``handbridge/data/human_hand.yaml``, package data)."""
 
 
 @dataclass(frozen=True)
@@ -112,7 +117,7 @@ class HandModelConfig:
 
 
 def load_hand_config(path: str | Path) -> HandModelConfig:
-    """Read a hand model YAML file (see ``models/human_hand.yaml``)."""
+    """Read a hand model YAML file (see `DEFAULT_HAND_CONFIG_FILE`)."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
@@ -125,4 +130,4 @@ def load_hand_config(path: str | Path) -> HandModelConfig:
     return HandModelConfig.from_dict(data or {})
 
 
-__all__ = ["HandModelConfig", "load_hand_config"]
+__all__ = ["DEFAULT_HAND_CONFIG_FILE", "HandModelConfig", "load_hand_config"]

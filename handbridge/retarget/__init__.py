@@ -1,7 +1,7 @@
 """Retargeting: human hand keypoints -> robot hand joint targets within limits, collision-free.
 
 Robot hand models (`RobotHand`), per-robot configs (`RetargetConfig`, YAML in
-``models/robots``), retargeters behind one interface (`build_retargeter`: ``fingertip``
+``handbridge/data/robots``), retargeters behind one interface (`build_retargeter`: ``fingertip``
 with mink, ``joint_map``, ``gripper``), the safety layer that guarantees every output
 (`SafetyGuard`), jitter filters, and `RobotCommand`, the value they produce.
 """

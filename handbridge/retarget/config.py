@@ -1,6 +1,6 @@
 """Per-robot retargeting configs: frozen dataclasses and the one YAML loader.
 
-A config (``models/robots/<name>.yaml``) says which robot model to load, which human
+A config (``handbridge/data/robots/<name>.yaml``) says which robot model to load, which human
 fingertips drive which robot sites (and where to add those sites when the model has none),
 how human keypoints are scaled and placed into the robot palm frame, the joint-space map,
 the joints to freeze and couple, the geom pairs to keep apart, the IK, safety and filter
@@ -25,14 +25,15 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import RetargetConfigError, RobotModelError, choices
 from handbridge.hand.joints import BASE_INDICES, FINGERS, JOINT_NAMES, TIP_INDICES, Finger
+from handbridge.resources import data_path
 from handbridge.retarget.robot import RobotHand, Side, SiteSpec
 
 Method = Literal["fingertip", "joint_map", "gripper"]
 FilterKind = Literal["none", "lowpass", "one_euro"]
 RobotKind = Literal["hand", "gripper"]
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "models" / "robots"
-"""Folder of the shipped configs (``models/robots`` at the repository root)."""
+CONFIG_DIR = data_path("robots")
+"""Folder of the shipped configs (``handbridge/data/robots``, package data)."""
 
 
 def _floats(values: ArrayLike, n: int, what: str) -> tuple[float, ...]:
@@ -594,7 +595,7 @@ def _build(cls: type, data: Any, where: str) -> Any:
 
 
 def config_from_dict(data: Mapping[str, Any], path: str = "") -> RetargetConfig:
-    """Build a `RetargetConfig` from parsed YAML (the schema of ``models/robots/*.yaml``)."""
+    """Build a `RetargetConfig` from parsed YAML (the schema of ``data/robots/*.yaml``)."""
     where = path or "config"
     if not isinstance(data, Mapping):
         raise RetargetConfigError(f"{where}: top level must be a mapping")

@@ -1,6 +1,6 @@
 """Simulation: the robot hand in MuJoCo tracking retargeted commands, and grasp quality.
 
-`HandSimulation` attaches a `handbridge.retarget.RobotHand` into a scene from ``scenes/``
+`HandSimulation` attaches a `handbridge.retarget.RobotHand` into a scene from ``data/scenes/``
 (`SCENES`), drives its position actuators by joint name and reports a `SimState` per frame
 with the robot-object contacts and GraspIt's epsilon and volume qualities
 (`grasp_quality`).

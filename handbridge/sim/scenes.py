@@ -1,9 +1,9 @@
-"""The scene registry: MJCF scenes from ``scenes/`` that a robot hand is attached into.
+"""The scene registry: MJCF scenes from ``data/scenes/`` that a robot hand is attached into.
 
-Every scene is built on ``scenes/table.xml`` (floor, lights, cameras ``front``, ``side``,
+Every scene is built on ``data/scenes/table.xml`` (floor, lights, cameras ``front``, ``side``,
 ``top``; the table top is the plane z = 0.40 m; site ``hand_mount`` at (0, 0, 0.60) where
 a hand's root goes; site ``object_spawn`` on the table top). ``empty`` drops the table;
-object scenes attach ``scenes/objects/<name>.xml`` at ``object_spawn``. Each object file
+object scenes attach ``data/scenes/objects/<name>.xml`` at ``object_spawn``. Each object file
 holds one body named ``object`` with a free joint ``object_joint``; attached, their names
 gain the prefix ``object/``. A path to an MJCF file is a scene too: its object is its first
 free-joint body (if any), and it should have a ``hand_mount`` site unless the caller
@@ -19,6 +19,7 @@ from pathlib import Path
 import mujoco
 
 from handbridge.errors import SimulationError, choices
+from handbridge.resources import data_path
 
 OBJECT_PREFIX = "object/"
 """Prefix of every name of an attached object file (its body is ``object/object``)."""
@@ -59,9 +60,9 @@ SCENES: dict[str, SceneInfo] = {
 
 
 def scenes_dir() -> Path:
-    """The folder holding the scene MJCF files: ``$HANDBRIDGE_SCENES`` or ``<repo>/scenes``."""
+    """The folder of the scene MJCF files: ``$HANDBRIDGE_SCENES``, else the shipped ones."""
     env = os.environ.get("HANDBRIDGE_SCENES")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "scenes"
+    return Path(env) if env else data_path("scenes")
 
 
 def _from_file(path: Path) -> mujoco.MjSpec:

@@ -1,24 +1,24 @@
 """The shipped rigs: the synthetic renderer's default rig and a thesis-like 800x600 rig.
 
-`default_rig()` is the rig of ``calib/default.yaml``: two 640x480 cameras with a vertical
+`default_rig()` is the rig of ``data/calib/default.yaml``: two 640x480 cameras with a vertical
 field of view of 60 deg (f = 415.69 px), parallel optical axes (R = I), the right camera
-12 cm along the left camera's +x (T = (-0.12, 0, 0)), no distortion. The file is read when
-it is present in the source tree; otherwise (an installed package) the identical rig is
-built here, and a test keeps the two equal.
+12 cm along the left camera's +x (T = (-0.12, 0, 0)), no distortion. The file is package
+data (`handbridge.resources`); `build_default_rig()` builds the identical rig in code, and
+a test keeps the two equal.
 """
 
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
+from handbridge.resources import data_path
 from handbridge.stereo.camera import CameraIntrinsics
 from handbridge.stereo.rig import StereoRig
 
-CALIB_DIR = Path(__file__).resolve().parents[2] / "calib"
-"""The repository's ``calib/`` folder (absent in an installed wheel)."""
+CALIB_DIR = data_path("calib")
+"""The shipped rigs' folder (``handbridge/data/calib``, package data)."""
 
 DEFAULT_RIG_FILE = CALIB_DIR / "default.yaml"
 THESIS_RIG_FILE = CALIB_DIR / "thesis_800x600.yaml"
@@ -30,13 +30,13 @@ DEFAULT_BASELINE = 0.12
 
 
 def build_default_rig() -> StereoRig:
-    """The default rig built in code (what ``calib/default.yaml`` holds)."""
+    """The default rig built in code (what ``data/calib/default.yaml`` holds)."""
     cam = CameraIntrinsics.from_fovy(DEFAULT_FOVY_DEG, DEFAULT_WIDTH, DEFAULT_HEIGHT)
     return StereoRig.parallel(cam, DEFAULT_BASELINE)
 
 
 def default_rig() -> StereoRig:
-    """The default rig: ``calib/default.yaml`` if present, else `build_default_rig()`."""
+    """The default rig: ``data/calib/default.yaml`` if present, else `build_default_rig()`."""
     if DEFAULT_RIG_FILE.is_file():
         return StereoRig.load(DEFAULT_RIG_FILE)
     return build_default_rig()

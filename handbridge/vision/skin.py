@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.jit import njit
+from handbridge.resources import data_path
 
 ColourSpace = Literal["ycrcb"]
 COLOUR_SPACES: tuple[str, ...] = ("ycrcb",)
@@ -220,7 +221,7 @@ class SkinModel:
 
     @classmethod
     def default(cls) -> SkinModel:
-        """The model shipped in ``models/skin_default.npz`` (see ``handbridge skin train``)."""
+        """The shipped model ``data/skin_default.npz`` (see ``handbridge skin train``)."""
         return cls.load(default_model_path())
 
     # -- use ------------------------------------------------------------------------------
@@ -236,8 +237,8 @@ class SkinModel:
 
 
 def default_model_path() -> Path:
-    """Path of the shipped default skin model."""
-    return Path(__file__).resolve().parents[2] / "models" / "skin_default.npz"
+    """Path of the shipped default skin model (``handbridge/data/skin_default.npz``)."""
+    return data_path("skin_default.npz")
 
 
 def _hist(space_img: np.ndarray, mask: np.ndarray, bins: tuple[int, ...]) -> np.ndarray:
