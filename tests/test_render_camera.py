@@ -7,13 +7,9 @@ import pytest
 
 from handbridge.errors import RenderError
 from handbridge.render import Scene, SceneConfig, StereoRenderer, mujoco_camera, rig_cameras
-from handbridge.render.camera import (
-    OPENCV_TO_MUJOCO_CAMERA,
-    matrix_from_quat,
-    opencv_pose_of_mujoco_camera,
-    quat_from_matrix,
-)
+from handbridge.render.camera import OPENCV_TO_MUJOCO_CAMERA, opencv_pose_of_mujoco_camera
 from handbridge.stereo import CameraIntrinsics, StereoRig, default_rig
+from handbridge.transforms import matrix_from_quat, quat_from_matrix
 
 MARKERS = 10
 MARKER_RADIUS = 0.006

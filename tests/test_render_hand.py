@@ -8,9 +8,9 @@ import pytest
 from handbridge.errors import ConfigError
 from handbridge.hand import HandModel
 from handbridge.render import HandGeometry, Scene, SceneConfig, StereoRenderer, parse_skin_tone
-from handbridge.render.camera import matrix_from_quat
 from handbridge.render.hand_mjcf import quats_z_to
 from handbridge.stereo import default_rig
+from handbridge.transforms import matrix_from_quat
 
 
 def _posed_scene(side: str, rng: np.random.Generator):

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import RenderError
+from handbridge.transforms import check_transform, quat_from_matrix
 
 if TYPE_CHECKING:
     from handbridge.stereo import CameraIntrinsics, StereoRig
@@ -38,51 +39,6 @@ PIXEL_PITCH = 1e-5
 
 SKEW_TOL = 1e-9
 """Largest |K[0, 1]| [px] accepted (MuJoCo cameras have no skew)."""
-
-
-def quat_from_matrix(R: ArrayLike) -> np.ndarray:
-    """Unit quaternion (w, x, y, z), w >= 0, of a (3, 3) rotation matrix."""
-    m = np.asarray(R, dtype=np.float64)
-    q = np.empty(4)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0.0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q[:] = (0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s)
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        q[0] = (m[k, j] - m[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (m[j, i] + m[i, j]) / s
-        q[1 + k] = (m[k, i] + m[i, k]) / s
-    if q[0] < 0.0:
-        q = -q
-    return np.asarray(q / np.linalg.norm(q))
-
-
-def matrix_from_quat(q: ArrayLike) -> np.ndarray:
-    """(3, 3) rotation matrix of a quaternion (w, x, y, z) (normalised first)."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def _check_pose(matrix: ArrayLike, what: str) -> np.ndarray:
-    T = np.asarray(matrix, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise RenderError(f"{what} must be a finite (4, 4) rigid transform; got shape {T.shape}")
-    R = T[:3, :3]
-    if np.max(np.abs(R.T @ R - np.eye(3))) > 1e-6 or abs(np.linalg.det(R) - 1.0) > 1e-6:
-        raise RenderError(f"{what} has a rotation block that is not a proper rotation")
-    if np.max(np.abs(T[3] - (0.0, 0.0, 0.0, 1.0))) > 1e-12:
-        raise RenderError(f"{what} last row must be (0, 0, 0, 1); got {T[3].tolist()}")
-    return T
 
 
 @dataclass(frozen=True)
@@ -157,7 +113,7 @@ def mujoco_camera(
         raise RenderError(f"camera {name!r}: focal lengths must be > 0; got fx={fx}, fy={fy}")
     if int(width) <= 0 or int(height) <= 0:
         raise RenderError(f"camera {name!r}: image size must be > 0; got {width}x{height}")
-    pose = _check_pose(camera_to_world, f"camera {name!r} pose")
+    pose = check_transform(camera_to_world, f"camera {name!r} pose", RenderError)
     R_world_mj = pose[:3, :3] @ OPENCV_TO_MUJOCO_CAMERA
     q = quat_from_matrix(R_world_mj)
     return MujocoCamera(
@@ -191,7 +147,7 @@ def rig_cameras(
         left_to_world: (4, 4) pose of the left OpenCV camera frame in the world [m].
         names: MuJoCo names of the left and right cameras.
     """
-    l2w = _check_pose(left_to_world, "left_to_world")
+    l2w = check_transform(left_to_world, "left_to_world", RenderError)
     r2w = right_to_world(l2w, rig.left_to_right)
     kl, wl, hl, _ = render_intrinsics(rig.left)
     kr, wr, hr, _ = render_intrinsics(rig.right)
@@ -287,10 +243,8 @@ __all__ = [
     "OPENCV_TO_MUJOCO_CAMERA",
     "DistortionWarp",
     "MujocoCamera",
-    "matrix_from_quat",
     "mujoco_camera",
     "opencv_pose_of_mujoco_camera",
-    "quat_from_matrix",
     "render_intrinsics",
     "rig_cameras",
     "right_to_world",

@@ -319,7 +319,7 @@ class HandGeometry:
             ``(pos (16, 3) [m], quat (16, 4))``: the palm first, then the segments in
             `segments` order.
         """
-        from handbridge.render.camera import quat_from_matrix
+        from handbridge.transforms import quat_from_matrix
 
         kp = np.asarray(keypoints_world, dtype=np.float64)
         h2w = np.asarray(hand_to_world, dtype=np.float64)

@@ -20,7 +20,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, RenderError, choices
-from handbridge.render.camera import MujocoCamera, quat_from_matrix, rig_cameras
+from handbridge.render.camera import MujocoCamera, rig_cameras
+from handbridge.transforms import quat_from_matrix
 
 if TYPE_CHECKING:
     import mujoco

@@ -28,6 +28,12 @@ from numpy.typing import ArrayLike
 from handbridge.errors import ConfigError, choices
 from handbridge.hand import HandModel
 from handbridge.render.scene import DEFAULT_LEFT_TO_WORLD, SceneObject
+from handbridge.transforms import (
+    matrix_from_axis_angle,
+    matrix_from_rotvec,
+    rotvec_from_matrix,
+    transform_from,
+)
 
 SequenceName = Literal[
     "waving", "rotating", "pushing", "pinch_grasp", "power_grasp", "moving_object", "random"
@@ -88,36 +94,6 @@ def smoothstep(u: ArrayLike) -> np.ndarray:
 
 def _ramp(t: np.ndarray, t0: float, t1: float) -> np.ndarray:
     return smoothstep((t - t0) / (t1 - t0))
-
-
-def rot(axis: ArrayLike, angle: ArrayLike) -> np.ndarray:
-    """(..., 3, 3) rotations by ``angle`` [rad] (any shape) about the unit ``axis`` (3,)."""
-    k = np.asarray(axis, dtype=np.float64)
-    k = k / np.linalg.norm(k)
-    a = np.asarray(angle, dtype=np.float64)[..., None, None]
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.asarray(np.eye(3) + np.sin(a) * kx + (1.0 - np.cos(a)) * (kx @ kx))
-
-
-def exp_so3(rotvec: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices of (N, 3) rotation vectors [rad]."""
-    v = np.asarray(rotvec, dtype=np.float64)
-    theta = np.linalg.norm(v, axis=-1)[..., None, None]
-    k = np.zeros((*v.shape[:-1], 3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-    safe = np.where(theta > 1e-12, theta, 1.0)
-    a = np.where(theta > 1e-12, np.sin(theta) / safe, 1.0)
-    b = np.where(theta > 1e-12, (1.0 - np.cos(theta)) / safe**2, 0.5)
-    return np.asarray(np.eye(3) + a * k + b * (k @ k))
-
-
-def _poses(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    T = np.zeros((*R.shape[:-2], 4, 4))
-    T[..., :3, :3] = R
-    T[..., :3, 3] = p
-    T[..., 3, 3] = 1.0
-    return T
 
 
 def hand_orientation(side: str, fingers: ArrayLike, palm_normal: ArrayLike) -> np.ndarray:
@@ -393,7 +369,9 @@ class _Context:
     def facing(self, yaw: float = 0.0, pitch: float = 0.0) -> np.ndarray:
         """Fingers up, palm toward the cameras, turned by yaw (about image up) and pitch."""
         R0 = hand_orientation(self.side, (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
-        return np.asarray(rot((0, 1, 0), yaw) @ rot((1, 0, 0), pitch) @ R0)
+        return np.asarray(
+            matrix_from_axis_angle((0, 1, 0), yaw) @ matrix_from_axis_angle((1, 0, 0), pitch) @ R0
+        )
 
     def holding(self) -> np.ndarray:
         """Holding a cup seen from the front: index side up, fingers away and across."""
@@ -415,12 +393,12 @@ def _waving(c: _Context) -> tuple[MotionFn, SceneObject | None]:
     def fn(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, None]:
         w = 2 * np.pi * t / P
         # Side-to-side wave about the optical axis, pivoting at the wrist.
-        R = rot((0, 0, 1), 0.45 * np.sin(w)) @ R0
+        R = matrix_from_axis_angle((0, 0, 1), 0.45 * np.sin(w)) @ R0
         p = c.centre + np.outer(np.sin(w), (0.03, 0.0, 0.0)) + np.outer(np.cos(2 * w), (0, 0.01, 0))
         wrist = c.wrist_at(R, p)
         s = 0.5 + 0.5 * np.sin(2 * w)[:, None]
         q = c.post.clip((1 - s) * c.post.open + s * c.post.relaxed * 0.6)
-        return _poses(R, wrist), q, None
+        return transform_from(R, wrist), q, None
 
     return fn, None
 
@@ -439,13 +417,13 @@ def _rotating(c: _Context) -> tuple[MotionFn, SceneObject | None]:
     def fn(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         w = 2 * np.pi * t / P
         # Forearm rotation (pronation/supination) about the hand's long axis.
-        R = R0 @ rot((0, 0, 1), 1.2 * np.sin(w))
+        R = R0 @ matrix_from_axis_angle((0, 0, 1), 1.2 * np.sin(w))
         wrist = c.wrist_at(R, c.centre + np.outer(np.sin(2 * w), (0.0, 0.01, 0.0)))
-        hand = _poses(R, wrist)
+        hand = transform_from(R, wrist)
         q = np.broadcast_to(q_hold, (len(t), 20)).copy()
         objp = None
         if ball_hand is not None:
-            objp = hand @ _poses(np.eye(3), ball_hand)
+            objp = hand @ transform_from(np.eye(3), ball_hand)
         return hand, q, objp
 
     return fn, obj
@@ -477,7 +455,7 @@ def _pushing(c: _Context) -> tuple[MotionFn, SceneObject | None]:
         Rn = np.broadcast_to(R, (len(t), 3, 3))
         wrist = c.wrist_at(Rn, centre)
         q = np.broadcast_to(q_push, (len(t), 20)).copy()
-        hand = _poses(Rn, wrist)
+        hand = transform_from(Rn, wrist)
         objp = None
         if obj is not None:
             # The box starts with a face touching the palm and is pushed along with it;
@@ -485,7 +463,7 @@ def _pushing(c: _Context) -> tuple[MotionFn, SceneObject | None]:
             # loop restarts (out of contact, so the jump is never touched).
             pushed = _ramp(ph, 0.3, 2.0)
             pos = box_start + np.outer(pushed, (stroke, 0.0, 0.0))
-            objp = _poses(np.broadcast_to(box_R, (len(t), 3, 3)), pos)
+            objp = transform_from(np.broadcast_to(box_R, (len(t), 3, 3)), pos)
         return hand, q, objp
 
     return fn, obj
@@ -520,10 +498,10 @@ def _grasp(c: _Context) -> tuple[MotionFn, SceneObject | None]:
         wrist_grasp = c.wrist_at(Rn, grasp_centre)
         wrist = wrist_grasp + np.outer(1.0 - reach, approach)
         q = c.post.clip((1 - close)[:, None] * q_open + close[:, None] * q_grasp)
-        hand = _poses(Rn, wrist)
+        hand = transform_from(Rn, wrist)
         objp = None
         if c.with_object:
-            held = _poses(Rn, wrist_grasp) @ _poses(obj_R, obj_hand)
+            held = transform_from(Rn, wrist_grasp) @ transform_from(obj_R, obj_hand)
             objp = held
         return hand, q, objp
 
@@ -541,13 +519,13 @@ def _moving(c: _Context) -> tuple[MotionFn, SceneObject | None]:
 
     def fn(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         w = 2 * np.pi * t / P
-        R = rot((0, 0, 1), 0.25 * np.sin(w)) @ R0
+        R = matrix_from_axis_angle((0, 0, 1), 0.25 * np.sin(w)) @ R0
         centre = c.centre + np.column_stack(
             [0.08 * np.sin(w), 0.05 * np.sin(2 * w), 0.06 * np.sin(w + 0.8)]
         )
-        hand = _poses(R, c.wrist_at(R, centre))
+        hand = transform_from(R, c.wrist_at(R, centre))
         q = np.broadcast_to(q_grasp, (len(t), 20)).copy()
-        objp = hand @ _poses(obj_R, obj_hand) if c.with_object else None
+        objp = hand @ transform_from(obj_R, obj_hand) if c.with_object else None
         return hand, q, objp
 
     return fn, obj if c.with_object else None
@@ -563,12 +541,12 @@ def _random(c: _Context) -> tuple[MotionFn, SceneObject | None]:
     q_key = c.post.clip(mid + 0.85 * (q_key - mid))
     rv = rng.normal(size=(n, 3))
     rv *= (rng.uniform(0.0, 0.6, size=n) / np.linalg.norm(rv, axis=1))[:, None]
-    R_key = exp_so3(rv) @ R0
+    R_key = matrix_from_rotvec(rv) @ R0
     p_key = c.centre + rng.uniform(-1, 1, size=(n, 3)) * (0.07, 0.05, 0.06)
     # Keep every keyframe's keypoints within DEPTH_RANGE (shrunk 2 cm for the blends).
     lo, hi = DEPTH_RANGE[0] + 0.02, DEPTH_RANGE[1] - 0.02
     for _ in range(3):
-        wrist = _poses(R_key, c.wrist_at(R_key, p_key))
+        wrist = transform_from(R_key, c.wrist_at(R_key, p_key))
         z = c.model.forward_batch(wrist, q_key)[..., 2]
         p_key[:, 2] += np.maximum(lo - z.min(axis=1), 0.0) - np.maximum(z.max(axis=1) - hi, 0.0)
     dt = RANDOM_KEYFRAME_INTERVAL
@@ -580,23 +558,10 @@ def _random(c: _Context) -> tuple[MotionFn, SceneObject | None]:
         p = (1 - s) * p_key[k] + s * p_key[k + 1]
         Ra, Rb = R_key[k], R_key[k + 1]
         rel = np.einsum("nji,njk->nik", Ra, Rb)
-        R = Ra @ exp_so3(log_so3(rel) * s)
-        return _poses(R, c.wrist_at(R, p)), q, None
+        R = Ra @ matrix_from_rotvec(rotvec_from_matrix(rel) * s)
+        return transform_from(R, c.wrist_at(R, p)), q, None
 
     return fn, None
-
-
-def log_so3(R: np.ndarray) -> np.ndarray:
-    """(N, 3) rotation vectors [rad] of (N, 3, 3) rotations (angles below pi)."""
-    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    v = np.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
-        axis=-1,
-    )
-    sin = np.sin(theta)
-    scale = np.where(sin > 1e-9, theta / (2 * np.where(sin > 1e-9, sin, 1.0)), 0.5)
-    return np.asarray(v * scale[..., None])
 
 
 __all__ = [

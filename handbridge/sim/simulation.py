@@ -33,6 +33,7 @@ from handbridge.errors import HandbridgeError, SimulationError, choices
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.state import SimState
+from handbridge.transforms import quat_from_matrix, transform_from
 
 ROBOT_PREFIX = "robot/"
 """Prefix of every robot name inside the simulation model."""
@@ -186,12 +187,6 @@ def undriven_joints(model: mujoco.MjModel, joint_names: Sequence[str]) -> tuple[
     return tuple(n for n in joint_names if model.joint(n).id not in driven)
 
 
-def _quat_from_matrix(r: np.ndarray) -> np.ndarray:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(r, dtype=float).reshape(9))
-    return quat
-
-
 class HandSimulation(Closeable):
     """A robot hand (fixed base) and optionally one free object in a MuJoCo scene.
 
@@ -227,7 +222,7 @@ class HandSimulation(Closeable):
         spec.option.timestep = cfg.timestep
         if cfg.mount is not None:
             mount = np.asarray(cfg.mount)
-            pos, quat = mount[:3, 3], _quat_from_matrix(mount[:3, :3])
+            pos, quat = mount[:3, 3], quat_from_matrix(mount[:3, :3])
         else:
             names = [s.name for s in spec.sites]
             if HAND_MOUNT_SITE not in names:
@@ -632,10 +627,7 @@ class HandSimulation(Closeable):
 
 def mount_from_pose(position: ArrayLike, rotation: ArrayLike) -> tuple[tuple[float, ...], ...]:
     """A `SimConfig.mount` from a position [m] (3,) and a rotation matrix (3, 3)."""
-    t = np.eye(4)
-    t[:3, :3] = np.asarray(rotation, dtype=float)
-    t[:3, 3] = np.asarray(position, dtype=float)
-    return tuple(map(tuple, t.tolist()))
+    return tuple(map(tuple, transform_from(rotation, position).tolist()))
 
 
 __all__ = [

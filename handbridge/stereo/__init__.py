@@ -27,7 +27,7 @@ from handbridge.stereo.epipolar import (
 )
 from handbridge.stereo.frame import StereoFrame
 from handbridge.stereo.rectify import Rectification
-from handbridge.stereo.rig import Reprojection, StereoRig, rotation_angle_deg
+from handbridge.stereo.rig import Reprojection, StereoRig
 from handbridge.stereo.rigfile import load_opencv, load_ros, save_opencv, save_ros
 from handbridge.stereo.triangulation import (
     TRIANGULATION_METHODS,
@@ -35,6 +35,7 @@ from handbridge.stereo.triangulation import (
     triangulate_linear,
     triangulate_midpoint,
 )
+from handbridge.transforms import rotation_angle_deg
 
 __all__ = [
     "TRIANGULATION_METHODS",

@@ -24,7 +24,8 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import CalibrationError
 from handbridge.stereo.camera import CameraIntrinsics
-from handbridge.stereo.rig import StereoRig, rotation_angle_deg
+from handbridge.stereo.rig import StereoRig
+from handbridge.transforms import rotation_angle_deg
 
 log = logging.getLogger(__name__)
 

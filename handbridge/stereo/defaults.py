@@ -9,13 +9,12 @@ a test keeps the two equal.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from handbridge.resources import data_path
 from handbridge.stereo.camera import CameraIntrinsics
 from handbridge.stereo.rig import StereoRig
+from handbridge.transforms import matrix_from_euler_xyz_deg
 
 CALIB_DIR = data_path("calib")
 """The shipped rigs' folder (``handbridge/data/calib``, package data)."""
@@ -42,15 +41,6 @@ def default_rig() -> StereoRig:
     return build_default_rig()
 
 
-def _rotation_xyz(rx_deg: float, ry_deg: float, rz_deg: float) -> np.ndarray:
-    """Rotation ``Rz @ Ry @ Rx`` from angles [deg]."""
-    ax, ay, az = (math.radians(a) for a in (rx_deg, ry_deg, rz_deg))
-    Rx = np.array([[1, 0, 0], [0, math.cos(ax), -math.sin(ax)], [0, math.sin(ax), math.cos(ax)]])
-    Ry = np.array([[math.cos(ay), 0, math.sin(ay)], [0, 1, 0], [-math.sin(ay), 0, math.cos(ay)]])
-    Rz = np.array([[math.cos(az), -math.sin(az), 0], [math.sin(az), math.cos(az), 0], [0, 0, 1]])
-    return Rz @ Ry @ Rx
-
-
 def build_thesis_rig() -> StereoRig:
     """A rig like the thesis's: two 800x600 cameras on a stereo head, imperfectly aligned.
 
@@ -64,7 +54,7 @@ def build_thesis_rig() -> StereoRig:
     K2 = np.array([[818.5, 0.0, 396.9], [0.0, 817.9, 302.1], [0.0, 0.0, 1.0]])
     D1 = np.array([-0.172, 0.118, 0.0004, -0.0003, -0.021])
     D2 = np.array([-0.165, 0.109, -0.0002, 0.0005, -0.018])
-    R = _rotation_xyz(0.35, -1.5, 0.25)
+    R = matrix_from_euler_xyz_deg(0.35, -1.5, 0.25)
     C = np.array([0.16, 0.002, -0.001])  # right camera centre in the left frame [m]
     return StereoRig(
         CameraIntrinsics(K1, D1, 800, 600), CameraIntrinsics(K2, D2, 800, 600), R, -R @ C

@@ -8,7 +8,6 @@ poses are expressed in it. Cameras use OpenCV axes (x right, y down, z forward).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -26,6 +25,7 @@ from handbridge.stereo.triangulation import (
     triangulate_linear,
     triangulate_midpoint,
 )
+from handbridge.transforms import rotation_angle_deg
 
 if TYPE_CHECKING:
     from handbridge.stereo.rectify import Rectification
@@ -70,12 +70,6 @@ def check_rotation(R: ArrayLike, name: str = "R") -> np.ndarray:
             f"det = {det:.6g}; want orthonormal with det +1 within {ROTATION_TOL:g})"
         )
     return Rm
-
-
-def rotation_angle_deg(R: ArrayLike) -> float:
-    """Rotation angle of a rotation matrix [deg] (0 for the identity)."""
-    c = (float(np.trace(np.asarray(R, dtype=np.float64))) - 1.0) / 2.0
-    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
 
 
 @dataclass(frozen=True, eq=False)
@@ -431,5 +425,4 @@ __all__ = [
     "Reprojection",
     "StereoRig",
     "check_rotation",
-    "rotation_angle_deg",
 ]
