@@ -30,24 +30,29 @@ import logging
 import math
 import os
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from handbridge.errors import ConfigError
-from handbridge.hand.joints import Side
+from handbridge.errors import ConfigError, choices
+from handbridge.hand.joints import SIDES, Side
 from handbridge.io.safety import SafetyConfig, SafetyMode, TeleopSafety
+from handbridge.methods import MATCH_METHODS, MatchMethod, RetargetMethod
 from handbridge.stereo.frame import StereoFrame
 
-log = logging.getLogger(__name__)
+if TYPE_CHECKING:  # the value types only: importing the pipeline stays cheap
+    from handbridge.hand.pose import HandPose
+    from handbridge.retarget.command import RobotCommand
+    from handbridge.retarget.robot import RobotHand
+    from handbridge.sim.simulation import HandSimulation
+    from handbridge.sim.state import SimState
+    from handbridge.stereo.rig import StereoRig
+    from handbridge.vision.observation import HandObservation
 
-MatchMethod = Literal["dtw", "icp"]
-"""Stereo contour matching of the tracker (`handbridge.vision.matching.Method`)."""
-RetargetMethod = Literal["fingertip", "joint_map", "gripper"]
-"""Retargeting methods (`handbridge.retarget.config.Method`)."""
+log = logging.getLogger(__name__)
 
 STAGES: tuple[str, ...] = ("track", "ik", "retarget", "safety", "sim", "sinks")
 """Timed stages, in order (``wait`` is the time spent waiting for the source)."""
@@ -64,7 +69,7 @@ class StageMissingError(ConfigError):
 class Tracker(Protocol):
     """Perception: one stereo pair in, one hand observation out."""
 
-    def observe(self, frame: StereoFrame) -> Any:
+    def observe(self, frame: StereoFrame) -> HandObservation:
         """The `HandObservation` of this frame (``has_hand`` False when lost)."""
         ...
 
@@ -73,7 +78,7 @@ class Tracker(Protocol):
 class PoseSolver(Protocol):
     """Human IK: an observation in, a hand pose (or None without a hand) out."""
 
-    def solve(self, observation: Any) -> Any:
+    def solve(self, observation: HandObservation) -> HandPose | None:
         """The `HandPose`, or None when the observation holds no hand."""
         ...
 
@@ -84,7 +89,7 @@ class Retargeter(Protocol):
 
     def retarget(
         self, keypoints: np.ndarray | None, t: float | None = None, index: int | None = None
-    ) -> Any:
+    ) -> RobotCommand:
         """The `RobotCommand` for (21, 3) keypoints [m] in the hand frame at time ``t``
         [s] of frame ``index``; None means no hand: the last valid command, held."""
         ...
@@ -94,8 +99,9 @@ class Retargeter(Protocol):
 class Simulator(Protocol):
     """The robot (simulated or real) that executes commands."""
 
-    def step(self, command: Any) -> Any:
-        """Apply a command (None: keep the targets) and advance one frame; a `SimState`."""
+    def step(self, command: Mapping[str, float] | None) -> SimState:
+        """Apply joint targets by name [rad] (None: keep the targets) and advance one
+        frame; the `SimState` after it."""
         ...
 
 
@@ -140,11 +146,11 @@ class FrameResult:
     """
 
     frame: StereoFrame
-    observation: Any
-    pose: Any
-    raw_command: Any
-    command: Any
-    state: Any
+    observation: HandObservation
+    pose: HandPose | None
+    raw_command: RobotCommand
+    command: RobotCommand | None
+    state: SimState | None
     safety: SafetyMode
     timings: dict[str, float]
     latency: float
@@ -297,7 +303,7 @@ class HandIK:
 # --------------------------------------------------------------------------- pipeline
 
 
-def _revised(command: Any, q: np.ndarray, held: bool, index: int) -> Any:
+def _revised(command: RobotCommand, q: np.ndarray, held: bool, index: int) -> RobotCommand:
     """A copy of a command with new targets, held flag and index (flags kept in step)."""
     changes: dict[str, Any] = {"q": q, "held": held, "index": index}
     flags = getattr(command, "flags", None)
@@ -336,7 +342,7 @@ class Pipeline:
         sinks: Sequence[Sink] = (),
         *,
         safety: SafetyConfig | None = SafetyConfig(),  # noqa: B008 (frozen, immutable)
-        robot: Any = None,
+        robot: RobotHand | None = None,
         capacity: int = 8192,
     ):
         for name, stage, method in (
@@ -361,27 +367,32 @@ class Pipeline:
         self.times = StageTimes(capacity)
         self._safety: TeleopSafety | None = None
         self._safety_names: tuple[str, ...] = ()
-        self._last_command: Any = None
+        self._last_command: RobotCommand | None = None
         self._hand_frames = 0
         self._tracked_commands = 0
         self._frames = 0
         self._stop_reason: str | None = None
 
-    def _keypoints(self, pose: Any) -> np.ndarray:
+    def _keypoints(self, pose: HandPose) -> np.ndarray:
         model = self.ik.model(pose.side) if hasattr(self.ik, "model") else None
         if model is None:
             raise StageMissingError("the ik stage cannot give the hand model for keypoints")
         return np.asarray(model.forward_hand(pose.angles))
 
-    def _make_safety(self, command: Any) -> TeleopSafety:
+    def _make_safety(self, command: RobotCommand) -> TeleopSafety:
+        robot = self.robot
+        if robot is None:  # refused by __init__; kept for the type checker
+            raise ConfigError("the safety filter needs the robot (its limits and neutral pose)")
         names = tuple(command.joint_names)
-        idx = self.robot.joint_indices(names)
-        limits = np.asarray(self.robot.limits)[idx]
-        neutral = np.asarray(self.robot.neutral())[idx]
+        idx = robot.joint_indices(names)
+        limits = np.asarray(robot.limits)[idx]
+        neutral = np.asarray(robot.neutral())[idx]
         self._safety_names = names
         return TeleopSafety(limits, neutral, self.safety_config)
 
-    def _apply_safety(self, raw: Any, t: float, index: int) -> tuple[Any, SafetyMode]:
+    def _apply_safety(
+        self, raw: RobotCommand | None, t: float, index: int
+    ) -> tuple[RobotCommand | None, SafetyMode]:
         template = raw if raw is not None else self._last_command
         if template is None:
             return None, "neutral"
@@ -393,10 +404,10 @@ class Pipeline:
             self._safety = self._make_safety(template)
         if tuple(template.joint_names) != self._safety_names:
             raise ConfigError("the retargeter changed its joint names mid-run")
-        valid = raw is not None and not raw.held
-        out = self._safety.step(raw.q if valid else None, t)
-        if valid and not out.limited and np.array_equal(out.q, raw.q):
-            return raw, out.mode
+        valid = raw if raw is not None and not raw.held else None
+        out = self._safety.step(valid.q if valid is not None else None, t)
+        if valid is not None and not out.limited and np.array_equal(out.q, valid.q):
+            return valid, out.mode
         return _revised(template, out.q, out.mode != "tracking", index), out.mode
 
     def step(self, frame: StereoFrame, arrival: float, wait: float = 0.0) -> FrameResult:
@@ -671,10 +682,10 @@ class LoopConfig:
     safety: SafetyConfig | None = field(default_factory=SafetyConfig)
 
     def __post_init__(self) -> None:
-        if self.side not in ("right", "left"):
-            raise ConfigError(f"side {self.side!r} unknown; valid: 'left', 'right'")
-        if self.method not in ("dtw", "icp"):
-            raise ConfigError(f"method {self.method!r} unknown; valid: 'dtw', 'icp'")
+        if self.side not in SIDES:
+            raise ConfigError(f"side {self.side!r} unknown; valid: {choices(SIDES)}")
+        if self.method not in MATCH_METHODS:
+            raise ConfigError(f"method {self.method!r} unknown; valid: {choices(MATCH_METHODS)}")
         if not (math.isfinite(self.hand_length) and 0.1 <= self.hand_length <= 0.3):
             raise ConfigError(f"hand_length must be in [0.1, 0.3] m, got {self.hand_length!r}")
 
@@ -733,7 +744,7 @@ class Loop:
         simulation: the `HandSimulation`, or None.
     """
 
-    def __init__(self, config: LoopConfig, rig: Any = None):
+    def __init__(self, config: LoopConfig, rig: StereoRig | None = None):
         # Stage imports are local: importing the pipeline stays cheap (no mujoco, cv2).
         from handbridge.hand import HandModel
         from handbridge.retarget.config import config_for
@@ -753,7 +764,7 @@ class Loop:
         self.retarget_config = config_for(config.robot, config.side)
         self.robot = self.retarget_config.build_robot()
         self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
-        self.simulation: Any = None
+        self.simulation: HandSimulation | None = None
         if config.simulate:
             from handbridge.sim import HandSimulation
 
@@ -791,7 +802,7 @@ class Loop:
             self.simulation.close()
 
 
-def build_loop(config: LoopConfig | None = None, rig: Any = None) -> Loop:
+def build_loop(config: LoopConfig | None = None, rig: StereoRig | None = None) -> Loop:
     """Build the default stages (tracker, IK, retargeter, simulation) for ``config``.
 
     Raises:

@@ -51,7 +51,7 @@ def _perception(frames: int) -> float:
 
 
 def _robot(frames: int) -> float:
-    from handbridge.hand import HandModel, random_rigid_transforms
+    from handbridge.hand import TIP_INDICES, HandModel, random_rigid_transforms
     from handbridge.pipeline import LoopConfig, build_loop
 
     t0 = time.perf_counter()
@@ -59,7 +59,7 @@ def _robot(frames: int) -> float:
     model = HandModel.default()
     wrists = random_rigid_transforms(rng, frames)
     poses = [model.random_pose(rng, wrist) for wrist in wrists]
-    tips = np.array([model.forward(p)[[4, 8, 12, 16, 20]] for p in poses])
+    tips = np.array([model.forward(p)[list(TIP_INDICES)] for p in poses])
     for k in range(frames):  # one hand at a time, then batched
         model.inverse(tips[k], wrists[k])
     model.inverse_batch(tips, wrists)

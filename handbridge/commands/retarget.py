@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.errors import ConfigError
+from handbridge.methods import RETARGET_METHODS
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
@@ -31,7 +32,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--side", choices=("right", "left"), default="right")
     p.add_argument(
         "--method",
-        choices=("fingertip", "joint_map", "gripper"),
+        choices=RETARGET_METHODS,
         default=None,
         help="retargeter (default: the robot config's; grippers use 'gripper')",
     )

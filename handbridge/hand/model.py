@@ -33,6 +33,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from handbridge.arrays import readonly
 from handbridge.errors import HandModelError, choices
 from handbridge.hand import anthropometry
 from handbridge.hand.ik import (
@@ -101,11 +102,6 @@ class KeypointIK(NamedTuple):
     residuals: np.ndarray
     clamped: np.ndarray
     joint_clamped: np.ndarray
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -201,7 +197,7 @@ class HandModel:
                 raise HandModelError(f"HandModel.{name} must have shape {shape}, got {a.shape}")
             if not np.all(np.isfinite(a)):
                 raise HandModelError(f"HandModel.{name} has non-finite entries")
-            object.__setattr__(self, name, _readonly(a))
+            object.__setattr__(self, name, readonly(a))
         object.__setattr__(self, "hand_length", float(self.hand_length))
         object.__setattr__(self, "palm_half_thickness", float(self.palm_half_thickness))
         if np.any(self.link_lengths <= 0.0):
@@ -234,7 +230,7 @@ class HandModel:
             b_max = float(np.max(np.abs(self.limits[4 * f + 2])))
             check_monotone_reach(self.link_lengths[f], float(self.couplings[f]), b_max)
         rotations = finger_base_rotations(self.right_base_positions, self.hand_length)
-        object.__setattr__(self, "_rotations", _readonly(rotations))
+        object.__setattr__(self, "_rotations", readonly(rotations))
         table = finger_table(self.link_lengths, self.couplings, self.limits.reshape(5, 4, 2),
                              self.right_base_positions, rotations)  # fmt: skip
         object.__setattr__(self, "_table", table)

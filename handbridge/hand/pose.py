@@ -9,6 +9,7 @@ from typing import Any, Final, NoReturn
 import numpy as np
 from numpy.typing import ArrayLike
 
+from handbridge.arrays import readonly
 from handbridge.errors import HandModelError, choices
 from handbridge.hand.joints import FINGERS, JOINT_INDEX, JOINT_NAMES, SIDES, Side
 from handbridge.jit import njit
@@ -80,11 +81,6 @@ def raise_not_rigid(m: np.ndarray, what: str) -> NoReturn:
     )
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
-
-
 @dataclass(frozen=True, eq=False)
 class HandPose:
     """One hand configuration: where the hand is and how its joints are bent.
@@ -126,10 +122,10 @@ class HandPose:
         clamped = np.array(self.clamped, dtype=bool)
         if clamped.shape != (5,):
             raise HandModelError(f"HandPose.clamped must have shape (5,), got {clamped.shape}")
-        object.__setattr__(self, "wrist_pose", _readonly(wrist))
-        object.__setattr__(self, "angles", _readonly(angles))
-        object.__setattr__(self, "residuals", _readonly(residuals))
-        object.__setattr__(self, "clamped", _readonly(clamped))
+        object.__setattr__(self, "wrist_pose", readonly(wrist))
+        object.__setattr__(self, "angles", readonly(angles))
+        object.__setattr__(self, "residuals", readonly(residuals))
+        object.__setattr__(self, "clamped", readonly(clamped))
 
     @classmethod
     def _trusted(

@@ -151,12 +151,14 @@ class DemoComposer:
     def _skeleton(self, image: np.ndarray, uv: np.ndarray, s: float, color: tuple) -> None:
         import cv2
 
+        from handbridge.hand.joints import TIP_INDICES
+
         if not np.isfinite(uv).all():
             return
         p = self._points(uv, s)
         lines = [p[self._bones[k]] for k in range(len(self._bones))]
         cv2.polylines(image, lines, False, color, 2, cv2.LINE_AA)
-        for k, tip in enumerate((4, 8, 12, 16, 20)):
+        for k, tip in enumerate(TIP_INDICES):
             cv2.circle(image, tuple(int(v) for v in p[tip]), 3, FINGER_COLORS_BGR[k], -1)
 
     def _view(self, image: np.ndarray, view: Any, s: float) -> None:

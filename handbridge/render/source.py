@@ -21,7 +21,7 @@ import numpy as np
 
 from handbridge.closing import Closeable
 from handbridge.errors import CalibrationError, ConfigError, RenderError, choices
-from handbridge.hand import SIDES, HandModel, HandPose, Side
+from handbridge.hand import SIDES, TIP_INDICES, HandModel, HandPose, Side
 from handbridge.render.effects import EffectsState, SensorEffects, average_images
 from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
 from handbridge.render.scene import (
@@ -302,7 +302,7 @@ class SyntheticSource(Closeable):
         `TIP_PROBE_DEPTH` of its radius inside the tip sphere instead.
         """
         probe = np.array(keypoints, dtype=np.float64)
-        tips = np.array([4, 8, 12, 16, 20])
+        tips = np.array(TIP_INDICES)
         d = probe[tips] - probe[tips - 1]
         d /= np.linalg.norm(d, axis=1, keepdims=True)
         probe[tips] -= TIP_PROBE_DEPTH * self._slack[tips, None] * d

@@ -27,7 +27,7 @@ from typing import Any, ClassVar, Final
 import numpy as np
 
 from handbridge.errors import RecordingError
-from handbridge.hand import HandPose
+from handbridge.hand import TIP_INDICES, HandPose
 from handbridge.serial import array_from_record, array_to_record
 
 VISIBILITY_TOLERANCE: Final = 0.004
@@ -87,7 +87,7 @@ class GroundTruth:
     @property
     def tips_left(self) -> np.ndarray:
         """(5, 3) fingertips in the left camera frame [m], thumb..little."""
-        return np.asarray(self.keypoints_left[[4, 8, 12, 16, 20]])
+        return np.asarray(self.keypoints_left[list(TIP_INDICES)])
 
     _ARRAYS: ClassVar[tuple[str, ...]] = (
         "keypoints_world", "keypoints_left", "keypoints_right", "uv_left", "uv_right",

@@ -24,11 +24,12 @@ import yaml
 from numpy.typing import ArrayLike
 
 from handbridge.errors import RetargetConfigError, RobotModelError, choices
-from handbridge.hand.joints import BASE_INDICES, FINGERS, JOINT_NAMES, TIP_INDICES, Finger
+from handbridge.hand.joints import BASE_INDICES, FINGERS, JOINT_NAMES, TIP_INDICES, Finger, Side
+from handbridge.methods import RETARGET_METHODS
+from handbridge.methods import RetargetMethod as Method
 from handbridge.resources import data_path
-from handbridge.retarget.robot import RobotHand, Side, SiteSpec
+from handbridge.retarget.robot import RobotHand, SiteSpec
 
-Method = Literal["fingertip", "joint_map", "gripper"]
 FilterKind = Literal["none", "lowpass", "one_euro"]
 RobotKind = Literal["hand", "gripper"]
 
@@ -458,10 +459,10 @@ class RetargetConfig:
             raise RetargetConfigError(
                 f"kind {self.kind!r} is invalid; valid: {choices(get_args(RobotKind))}"
             )
-        if self.default_method not in get_args(Method):
+        if self.default_method not in RETARGET_METHODS:
             raise RetargetConfigError(
                 f"default_method {self.default_method!r} is invalid; "
-                f"valid: {choices(get_args(Method))}"
+                f"valid: {choices(RETARGET_METHODS)}"
             )
         fingers = [f.finger for f in self.fingertips]
         if len(set(fingers)) != len(fingers):

@@ -20,10 +20,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import HandModelError
-from handbridge.hand.joints import JOINT_NAMES
+from handbridge.hand.joints import JOINT_NAMES, Side
 from handbridge.retarget.config import RetargetConfig
 from handbridge.retarget.retargeter import Retargeter
-from handbridge.retarget.robot import RobotHand, Side
+from handbridge.retarget.robot import RobotHand
 
 _FINGER_POINTS = np.array([[5, 6, 7, 8], [9, 10, 11, 12], [13, 14, 15, 16], [17, 18, 19, 20]])
 

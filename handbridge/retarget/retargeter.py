@@ -15,7 +15,6 @@ from __future__ import annotations
 import abc
 import time
 from collections.abc import Sequence
-from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -191,7 +190,7 @@ class Retargeter(abc.ABC):
         ]
 
 
-MethodArg = Literal["fingertip", "joint_map", "gripper"] | None
+MethodArg = Method | None
 
 
 def build_retargeter(

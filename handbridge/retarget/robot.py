@@ -24,10 +24,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import RobotModelError, choices
+from handbridge.hand.joints import Side
 
 logger = logging.getLogger(__name__)
-
-Side = Literal["right", "left"]
 
 MENAGERIE_HANDS: dict[str, tuple[str, ...]] = {
     "wonik_allegro": ("right", "left"),

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from handbridge.arrays import frozen_array
 from handbridge.errors import RecordingError, SimulationError
 from handbridge.serial import array_from_record, array_to_record
 
@@ -27,11 +28,7 @@ _KEYS = frozenset(
 
 
 def _frozen(a: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
-    arr = np.array(a, dtype=np.float64)
-    if arr.shape != shape:
-        raise SimulationError(f"SimState.{name} must have shape {shape}; got {arr.shape}")
-    arr.setflags(write=False)
-    return arr
+    return frozen_array(a, shape, f"SimState.{name}", SimulationError)
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from handbridge.arrays import frozen_array
 from handbridge.errors import CalibrationError
 from handbridge.jit import njit
 from handbridge.serial import array_from_record, array_to_record
@@ -24,12 +25,6 @@ DIST_LENGTHS: tuple[int, ...] = (0, 4, 5, 8, 12)
 
 _UNDISTORT_ITERATIONS = 20
 _UNDISTORT_TOL = 5e-13  # normalised image units; ~5e-10 px for f ~ 1000 px
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=np.float64, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def as_points(points: ArrayLike, dim: int, name: str) -> np.ndarray:
@@ -131,10 +126,10 @@ class CameraIntrinsics:
         K = K.copy()
         K[0, 1] = K[1, 0] = K[2, 0] = K[2, 1] = 0.0
         K[2, 2] = 1.0
-        object.__setattr__(self, "K", _readonly(K))
+        object.__setattr__(self, "K", frozen_array(K, None, "K"))
         if not np.any(dist):
             dist = np.zeros(0)
-        object.__setattr__(self, "dist", _readonly(dist))
+        object.__setattr__(self, "dist", frozen_array(dist, None, "dist"))
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
 

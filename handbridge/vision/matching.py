@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -31,10 +31,9 @@ from scipy.spatial import cKDTree
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.jit import njit
+from handbridge.methods import MATCH_METHODS as METHODS
+from handbridge.methods import MatchMethod as Method
 from handbridge.vision.contours import resample_count_closed
-
-Method = Literal["dtw", "icp"]
-METHODS: tuple[str, ...] = ("dtw", "icp")
 
 
 @dataclass(frozen=True)

@@ -7,16 +7,15 @@ metres; all 2D values are pixels in OpenCV's integer-pixel-centre convention.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from handbridge.arrays import frozen_array
 from handbridge.errors import RecordingError, VisionError
+from handbridge.hand.joints import SIDES, Side
 from handbridge.serial import array_from_record, array_to_record
-
-Side = Literal["right", "left"]
-SIDES: tuple[str, ...] = ("right", "left")
 
 #: Flags an observation may carry (why it is degraded or empty).
 FLAGS: tuple[str, ...] = (
@@ -33,11 +32,7 @@ FLAGS: tuple[str, ...] = (
 
 
 def _f64(a: ArrayLike, shape: tuple[int, ...], name: str) -> np.ndarray:
-    arr = np.array(a, dtype=np.float64)
-    if arr.shape != shape:
-        raise VisionError(f"HandObservation.{name} must have shape {shape}, got {arr.shape}")
-    arr.setflags(write=False)
-    return arr
+    return frozen_array(a, shape, f"HandObservation.{name}", VisionError)
 
 
 @dataclass(frozen=True, eq=False)
