@@ -11,7 +11,6 @@ from handbridge.hand import TIP_INDICES, HandModel, HandPose
 from handbridge.stereo import default_rig
 from handbridge.vision import TrackerConfig
 from handbridge.vision.model_fit import (
-    _FREE,
     MODEL_FIT_CONFIDENCE,
     FitResult,
     ModelFitConfig,
@@ -19,6 +18,7 @@ from handbridge.vision.model_fit import (
     prepare_silhouette,
     sample_sdf,
 )
+from handbridge.vision.model_fit.geometry import _FREE
 
 
 def _square(n: int = 40) -> np.ndarray:
@@ -186,7 +186,7 @@ def test_compiled_residuals_and_jacobian_match_the_numpy_reference() -> None:
     truth = _pose(model)
     views = _draw(fitter, truth)
     w = truth.wrist_pose
-    from handbridge.vision.model_fit import _FREE
+    from handbridge.vision.model_fit.geometry import _FREE
 
     x = np.concatenate(
         [[0.01, -0.02, 0.03], w[:3, 3] + (0.003, 0.0, 0.002), truth.angles[_FREE] * 0.8]
@@ -302,7 +302,7 @@ def test_compiled_residuals_match_the_reference_at_half_resolution() -> None:
         prepare_silhouette(s.sdf > 0, s.origin, s.contour, 64, scale=2)
         for s in _draw(fitter, truth)
     )
-    from handbridge.vision.model_fit import _FREE
+    from handbridge.vision.model_fit.geometry import _FREE
 
     w = truth.wrist_pose
     x = np.concatenate([[0.02, 0.0, -0.01], w[:3, 3] + (0.02, 0.01, 0.0), truth.angles[_FREE]])
@@ -310,7 +310,7 @@ def test_compiled_residuals_match_the_reference_at_half_resolution() -> None:
     ref = fitter.residuals(x[None], w[:3, :3], views, x, np.zeros((5, 3)), np.zeros(5, bool))[0]
     n = len(ref)
     assert np.allclose(res[:n], ref, atol=1e-9)
-    assert np.any(res[: 2 * len(fitter._geo[8])] > 0.0)  # some inside rows active
+    assert np.any(res[: 2 * len(fitter._hand.in_r)] > 0.0)  # some inside rows active
 
 
 def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
@@ -517,7 +517,7 @@ def test_new_fit_settings_are_validated() -> None:
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_compiled_nearest_capsule_matches_the_numpy_reference(dim: int) -> None:
-    from handbridge.vision.model_fit import _nearest_capsules
+    from handbridge.vision.model_fit.geometry import _nearest_capsules
 
     rng = np.random.default_rng(dim)
     p = rng.normal(size=(50, dim))

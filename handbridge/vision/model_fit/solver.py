@@ -1,0 +1,117 @@
+"""The fit's solver: a small Levenberg-Marquardt with box bounds, compiled.
+
+Projected steps keep the angles within their limits; for ``loss_scale`` > 0 the
+silhouette residuals take a Cauchy loss (iteratively reweighted). Each iteration solves
+the damped normal equations (21 x 21) by Cholesky (`_solve_spd`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handbridge.jit import njit
+from handbridge.vision.model_fit.geometry import Cameras, CapsuleModel
+from handbridge.vision.model_fit.residuals import (
+    FitTerms,
+    FitViews,
+    _n_silhouette,
+    _residuals_jacobian,
+    _robust_cost,
+)
+
+
+@njit
+def _solve_spd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with ``a x = b`` for a symmetric positive definite (n, n) ``a`` (Cholesky)."""
+    n = len(b)
+    ll = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i, j]
+            for k in range(j):
+                s -= ll[i, k] * ll[j, k]
+            if i == j:
+                ll[i, i] = np.sqrt(max(s, 1e-300))
+            else:
+                ll[i, j] = s / ll[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= ll[i, k] * y[k]
+        y[i] = s / ll[i, i]
+    out = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= ll[k, i] * out[k]
+        out[i] = s / ll[i, i]
+    return out
+
+
+@njit
+def _lm_fit(
+    x0: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    iters: int,
+    loss_scale: float,
+    terms: FitTerms,
+    hand: CapsuleModel,
+    cameras: Cameras,
+    views: FitViews,
+) -> tuple[np.ndarray, float, int]:
+    """Levenberg-Marquardt with box bounds (projected steps) and, for ``loss_scale`` > 0,
+    a Cauchy loss on the silhouette residuals (iteratively reweighted).
+
+    At most ``iters`` Jacobians; stops early when a step no longer lowers the cost by
+    1e-4 of it. Returns the parameters (21,), the rms [px] of the plain silhouette
+    residuals there and the number of residual evaluations.
+    """
+    n_sil = _n_silhouette(hand, views)
+    m = n_sil + 21 + 15
+    res = np.empty(m)
+    jac = np.empty((m, 21))
+    res_n = np.empty(m)
+    jac_n = np.empty((m, 21))
+    x = np.minimum(np.maximum(x0, lo), hi)
+    _residuals_jacobian(x, terms, hand, cameras, views, True, res, jac)
+    cost = _robust_cost(res, n_sil, loss_scale)
+    nfev = 1
+    lam = 1e-3
+    gain = 0.0
+    wts = np.ones(m)
+    for _ in range(iters):
+        if loss_scale > 0.0:
+            for i in range(n_sil):
+                wts[i] = 1.0 / (1.0 + (res[i] / loss_scale) ** 2)
+        sw = np.sqrt(wts)
+        jw = jac * sw[:, None]
+        a = jw.T @ jw
+        g = jw.T @ (res * sw)
+        improved = False
+        for _attempt in range(4):
+            aa = a.copy()
+            for p in range(21):
+                aa[p, p] += lam * (a[p, p] + 1e-9)
+            step = _solve_spd(aa, -g)
+            xn = np.minimum(np.maximum(x + step, lo), hi)
+            _residuals_jacobian(xn, terms, hand, cameras, views, True, res_n, jac_n)
+            nfev += 1
+            cn = _robust_cost(res_n, n_sil, loss_scale)
+            if cn < cost:
+                improved = True
+                gain = cost - cn
+                x = xn
+                res[:] = res_n
+                jac[:, :] = jac_n
+                cost = cn
+                lam = max(lam * 0.3, 1e-7)
+                break
+            lam *= 8.0
+        if not improved or gain <= 1e-4 * cost:
+            break
+    rms = 0.0
+    for i in range(n_sil):
+        rms += res[i] * res[i]
+    return x, np.sqrt(rms / max(n_sil, 1)), nfev
