@@ -12,6 +12,7 @@ from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.stereo import StereoFrame, default_rig
 from handbridge.vision import HandTracker, SkinModel, TrackerConfig
+from handbridge.vision.association import StereoTips
 
 
 @pytest.fixture(scope="module")
@@ -170,7 +171,7 @@ def test_config_is_validated() -> None:
 def test_stale_predictions_do_not_name_candidates(skin: SkinModel) -> None:
     """Only a fresh prediction (measured within the filter's max_gap) names a tip
     candidate near it; a tip held where it was lost long ago does not."""
-    from handbridge.vision.tracker import _View
+    from handbridge.vision.views import View as _View
 
     tips0 = np.array(
         [
@@ -187,9 +188,8 @@ def test_stale_predictions_do_not_name_candidates(skin: SkinModel) -> None:
         tr = HandTracker(default_rig(), skin=skin)
         tr.tip_filter.predict(0.0)
         tr.tip_filter.update(tips0, np.ones(5, bool))
-        out, ok, _ = tr._identify(
-            cand, np.ones(1, bool), view, np.zeros(1, int), np.zeros(1, int), t, np.zeros((0, 3))
-        )
+        stereo = StereoTips(cand, np.ones(1, bool), np.zeros(1, int), np.zeros((0, 3)))
+        out, ok, *_ = tr._association.identify(stereo, view, t, tr.tip_filter)
         assert ok.tolist() == named
         if any(named):
             np.testing.assert_allclose(out[1], cand[0])
@@ -197,7 +197,7 @@ def test_stale_predictions_do_not_name_candidates(skin: SkinModel) -> None:
 
 def test_cold_starts_have_a_fixed_layout_with_the_trackers_seeds() -> None:
     from handbridge.hand import HandPose
-    from handbridge.vision.tracker import _View
+    from handbridge.vision.views import View as _View
 
     tracker = HandTracker(default_rig(), TrackerConfig())
     model = tracker.model
@@ -208,7 +208,7 @@ def test_cold_starts_have_a_fixed_layout_with_the_trackers_seeds() -> None:
     tips = model.forward(truth)[list(TIP_INDICES)]
     empty = _View()
     # no fit yet, no blobs: the IK seed and the palm estimate with its turns
-    poses, angles = tracker._cold_starts(empty, empty, palm, tips, 1.0)
+    poses, angles = tracker._fit.cold_starts(empty, empty, palm, tips, 1.0)
     k = len(poses)
     assert poses.shape == (k, 4, 4) and angles.shape == (k, 20)
     assert np.isnan(poses[:2]).all()  # no last fit held
@@ -216,25 +216,25 @@ def test_cold_starts_have_a_fixed_layout_with_the_trackers_seeds() -> None:
     ik_tips = model.forward(HandPose(side="right", wrist_pose=poses[2], angles=angles[2]))
     assert np.allclose(ik_tips[list(TIP_INDICES)], tips, atol=2e-3)
     # the palm estimate, its three half turns and six small turns, every posture each
-    n_h = len(tracker._fit_hyp)
+    n_h = len(tracker._fit.hyp)
     end = 3 + 10 * n_h
     assert np.isfinite(poses[3:end]).all() and np.isnan(poses[end:]).all()  # no blobs
     flip = poses[3 + n_h * 3]  # the half turn about the short x axis: the long axis reversed
     assert np.allclose(flip[:3, :3], palm[:3, :3] @ np.diag([1.0, -1.0, -1.0]))
     # a last accepted fit is held (fit.hold s) and seeds the first two slots
-    tracker._fit_last, tracker._fit_last_time = truth, 0.5
-    poses2, angles2 = tracker._cold_starts(empty, empty, palm, tips, 1.0)
+    tracker._fit.last, tracker._fit.last_time = truth, 0.5
+    poses2, angles2 = tracker._fit.cold_starts(empty, empty, palm, tips, 1.0)
     assert len(poses2) == k and np.allclose(poses2[0], palm)
     assert np.allclose(angles2[1], truth.angles)
-    later = tracker._cold_starts(empty, empty, palm, tips, 0.5 + tracker.config.fit.hold + 0.1)
+    later = tracker._fit.cold_starts(empty, empty, palm, tips, 0.5 + tracker.config.fit.hold + 0.1)
     assert later is not None and np.isnan(later[0][:2]).all()  # too old: dropped
     # nothing known at all: no starts
-    tracker._fit_last = None
-    assert tracker._cold_starts(empty, empty, np.full((4, 4), np.nan), tips, 1.0) is None
+    tracker._fit.last = None
+    assert tracker._fit.cold_starts(empty, empty, np.full((4, 4), np.nan), tips, 1.0) is None
 
 
 def test_blob_rotations_turn_about_the_long_axis_both_ways() -> None:
-    from handbridge.vision.tracker import _blob_rotations
+    from handbridge.vision.fit_driver import _blob_rotations
 
     g = _blob_rotations(12)
     assert g.shape == (12 * 2 + 16, 3, 3)
@@ -252,7 +252,7 @@ def test_blob_rotations_turn_about_the_long_axis_both_ways() -> None:
 
 def test_cold_starts_from_the_blobs_put_each_postures_centre_at_the_blobs() -> None:
     from handbridge.vision.blobs import Blob
-    from handbridge.vision.tracker import _View
+    from handbridge.vision.views import View as _View
 
     rig = default_rig()
     tracker = HandTracker(rig, TrackerConfig())
@@ -264,17 +264,17 @@ def test_cold_starts_from_the_blobs_put_each_postures_centre_at_the_blobs() -> N
         )
         for uv in (uv_l, uv_r)
     ]
-    starts = tracker._cold_starts(
+    starts = tracker._fit.cold_starts(
         views[0], views[1], np.full((4, 4), np.nan), np.zeros((5, 3)), 1.0
     )
     assert starts is not None
     poses, angles = starts
-    n_h = len(tracker._fit_hyp)
+    n_h = len(tracker._fit.hyp)
     first = 3 + 10 * n_h
     assert np.isnan(poses[:first]).all()  # no palm estimate, no held fit
     blob = poses[first:]
-    assert len(blob) == n_h * len(tracker._blob_turns) and np.isfinite(blob).all()
-    centres = tracker._fitter.centre_offsets(angles[first:])
+    assert len(blob) == n_h * len(tracker._fit.blob_turns) and np.isfinite(blob).all()
+    centres = tracker._fit.fitter.centre_offsets(angles[first:])
     at = blob[:, :3, 3] + np.einsum("kij,kj->ki", blob[:, :3, :3], centres)
     np.testing.assert_allclose(at, np.broadcast_to(centre, at.shape), atol=1e-3)
     # the long axis along the blob's major axis (0.4 rad in the image), both ways
@@ -284,7 +284,7 @@ def test_cold_starts_from_the_blobs_put_each_postures_centre_at_the_blobs() -> N
 
 def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() -> None:
     from handbridge.hand import HandPose
-    from handbridge.vision.tracker import _View
+    from handbridge.vision.views import View as _View
 
     rig = default_rig()
     tracker = HandTracker(rig, TrackerConfig())
@@ -294,7 +294,7 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     kp = model.forward(truth)
     h, w = rig.left.height, rig.left.width
     views = (_View(mask=np.ones((h, w), bool)), _View(mask=np.ones((h, w), bool)))
-    ok, near = tracker._supported(kp, views, (None, None))
+    ok, near = tracker._fit.supported(kp, views, (None, None))
     assert ok.all() and not near.any()
     # an occluder pixel by the index tip (left image): tips within support_near tip
     # radii of it are "next to an object"
@@ -302,7 +302,7 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     occ = np.zeros((h, w), bool)
     x, y = np.rint(uv[1]).astype(int)
     occ[y, x] = True
-    ok, near = tracker._supported(kp, views, (occ, None))
+    ok, near = tracker._fit.supported(kp, views, (occ, None))
     reach = (
         tracker.config.fit.support_near
         * rig.left.fx
@@ -315,12 +315,12 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     # off the mask in one image: not supported
     off = views[1].mask.copy()
     off[:, : int(uv[:, 0].max()) + 40] = False
-    ok, _ = tracker._supported(kp, (views[0], _View(mask=off)), (None, None))
+    ok, _ = tracker._fit.supported(kp, (views[0], _View(mask=off)), (None, None))
     assert not ok.any()
 
 
 def test_blind_fingers_take_the_flexion_of_the_fingers_seen() -> None:
-    from handbridge.vision.tracker import _synergy_angles
+    from handbridge.vision.fit_driver import _synergy_angles
 
     rng = np.random.default_rng(5)
     q = rng.uniform(-0.3, 1.2, 20)
@@ -338,7 +338,7 @@ def test_blind_fingers_take_the_flexion_of_the_fingers_seen() -> None:
 
 def test_crossed_fingers_are_neighbours_whose_tips_swapped_sides() -> None:
     from handbridge.hand import HandPose
-    from handbridge.vision.tracker import _crossed_fingers
+    from handbridge.vision.fit_driver import _crossed_fingers
 
     model = HandModel.default(side="right")
     w = hand_pose_facing(model, 0.5)
@@ -370,9 +370,9 @@ def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
     for fr in later:  # history: tracks, filters, warm and held fits, adaptation
         used.observe(fr)
     # (the drawn hands are not the fitted model: the fit keeps searching, cold)
-    assert used._cold_tried is not None, "the history should leave a cold search to forget"
+    assert used._fit.cold_tried is not None, "the history should leave a cold search to forget"
     used.reset()
-    assert used._fit_last is None and used._cold_tried is None and used._fit_prev is None
+    assert used._fit.last is None and used._fit.cold_tried is None and used._fit.prev is None
     for fr in first:
         a, b = fresh.observe(fr), used.observe(fr)
         assert a.flags == b.flags
@@ -382,7 +382,8 @@ def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
 
 
 def test_compiled_support_and_occluder_kernels_match_numpy_references() -> None:
-    from handbridge.vision.tracker import _near_occluder, _occluder_cells, _on_mask
+    from handbridge.vision.fit_driver import _near_occluder, _on_mask
+    from handbridge.vision.views import _occluder_cells
 
     rng = np.random.default_rng(3)
     h, w = 41, 37
@@ -462,9 +463,9 @@ def test_skin_parts_cut_off_by_an_object_join_the_fit_silhouette(
     fr, kp, _ = render_pair(rig, model, hand_pose_facing(model), spread_angles(model), rng)
     fr, uv_tips = _bar_across_the_fingers(fr, kp, (200, 120, 40))
     tracker = HandTracker(rig, TrackerConfig(group_parts=group), skin=skin)
-    blobs = tracker._blobs(0, fr.left)
+    blobs = tracker._views[0].blobs(fr.left, tracker._frames)
     assert blobs
-    view = tracker._region(0, fr.left, blobs[0], float(kp[0, 2]))
+    view = tracker._views[0].region(fr.left, blobs[0], float(kp[0, 2]))
     assert view.mask is not None and view.silhouette is not None
     x0, y0 = view.origin
     h, w = view.silhouette.shape
@@ -498,8 +499,8 @@ def test_skin_beside_the_hand_over_background_is_not_a_part(
     img = fr.left.copy()
     cv2.circle(img, (u, v), 14, SKIN_TONES_BGR[0], -1)
     tracker = HandTracker(rig, skin=skin)
-    blobs = tracker._blobs(0, img)
-    view = tracker._region(0, img, blobs[0], float(kp[0, 2]))
+    blobs = tracker._views[0].blobs(img, tracker._frames)
+    view = tracker._views[0].region(img, blobs[0], float(kp[0, 2]))
     assert not view.parts and view.whole is None
 
 
@@ -509,7 +510,7 @@ def test_cold_search_retries_a_start_after_cold_retry_frames() -> None:
 
     cfg = TrackerConfig(fit=ModelFitConfig(cold_retry=3, cold_rounds=100, cold_per_frame=1))
     tracker = HandTracker(default_rig(), cfg)
-    fitter = tracker._fitter
+    fitter = tracker._fit.fitter
     assert fitter is not None
     poses = np.tile(np.eye(4), (4, 1, 1))
     angles = np.zeros((4, 20))
@@ -523,7 +524,8 @@ def test_cold_search_retries_a_start_after_cold_retry_frames() -> None:
     fitter.fit_starts = fake_fit_starts  # type: ignore[method-assign]
     for _ in range(5):
         tracker._frames += 1
-        tracker._cold_step(None, (poses, angles), np.zeros((5, 3)), np.zeros(5, bool))  # type: ignore[arg-type]
+        frame = tracker._frames
+        tracker._fit.cold_step(None, (poses, angles), np.zeros((5, 3)), np.zeros(5, bool), frame)  # type: ignore[arg-type]
     first = [int(np.flatnonzero(~e)[0]) for e in excluded]
     assert first == [0, 1, 2, 0, 1]  # start 0 is eligible again 3 frames after its try
 
@@ -531,7 +533,7 @@ def test_cold_search_retries_a_start_after_cold_retry_frames() -> None:
 def test_merged_blob_has_the_moments_of_the_union() -> None:
     """Two disjoint blobs merged as one: the ellipse and box of the union's pixels."""
     from handbridge.vision.blobs import find_blobs
-    from handbridge.vision.tracker import _merge_blobs
+    from handbridge.vision.views import _merge_blobs
 
     m = np.zeros((120, 160), np.uint8)
     cv2.ellipse(m, (50, 40), (30, 12), 20.0, 0, 360, 255, -1)

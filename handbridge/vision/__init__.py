@@ -1,6 +1,12 @@
 """Perception: skin colour, hand blobs and tracking, contours, fingertips, stereo contour
 matching (DTW / ICP), triangulation, palm pose and 3D filtering, wired by `HandTracker`.
 
+The stages `HandTracker` composes, in a frame's order: `views` (per camera: skin, blobs,
+region, contour, fingertip candidates), `tracking` (blob tracks and stereo pairs),
+`matching` (contour correspondences), `association` (tips linked, triangulated, named),
+`estimate` (palm pose, 3D filtering: the frame's `HandEstimate`), `fit_driver` (the
+silhouette model fit of `model_fit` over frames); `tracker_config` holds the settings.
+
 Units: pixels for image quantities, metres for 3D ones (left camera frame, OpenCV axes),
 seconds for time. The tracker never imports the renderer (it must not see ground truth).
 """
@@ -42,7 +48,8 @@ from handbridge.vision.skin import (
     hysteresis,
     precision_recall,
 )
-from handbridge.vision.tracker import HandTracker, TrackerConfig, check_image
+from handbridge.vision.tracker import HandTracker, check_image
+from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.tracking import StereoBlobTracker, TrackingConfig, stereo_pairs
 
 __all__ = [

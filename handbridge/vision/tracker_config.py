@@ -1,0 +1,129 @@
+"""`TrackerConfig`: the settings of the whole tracker (`HandTracker`), with the settings
+of each stage it composes (skin, fingertips, blob tracking, filters, palm, model fit)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from handbridge.errors import ConfigError
+from handbridge.vision.filters import FilterConfig
+from handbridge.vision.fingertips import FingertipConfig
+from handbridge.vision.model_fit import ModelFitConfig
+from handbridge.vision.palm import PalmConfig
+from handbridge.vision.skin import SkinConfig
+from handbridge.vision.tracking import TrackingConfig
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Settings of the whole tracker.
+
+    Attributes:
+        method: stereo contour matching, "dtw" or "icp".
+        side: handedness of the tracked hand, "right" or "left".
+        hand_length: [m] of the tracked hand (scales the hand model and the geometry).
+        contour_points: samples of each hand contour (matched with DTW/ICP).
+        min_hand_area: smallest hand blob [px^2, full resolution].
+        roi_margin: [px] added around the hand blob for the full-resolution pass.
+        border_margin: [px]; tips closer to the border are not trusted.
+        max_skew: [s] larger left/right capture time differences count as a missing frame.
+        filter_tips: run the 3D Kalman filter on tips and palm.
+        adapt: online skin adaptation.
+        coarse_identities: name fingertips from the coarse (contour principal axes) frame
+            when no five-tip frame has started the identities yet.
+        palm_refine: re-estimate the palm once with the tip-line tilt of its own IK pose,
+            when the fingers are flexed (mean MCP/PIP flexion of index..little above
+            ``palm_refine_flexion`` [rad]); an open hand keeps the neutral tip line.
+        detect_scale: hand blobs are detected in images downsampled by this factor.
+        adapt_every: the skin model adapts on every n-th frame.
+        tip_link_tolerance: [contour samples] between a left tip's matched right point
+            and a right tip, to call them the same tip.
+        max_tip_jump: [m] a tip measured further from its prediction is not identified
+            by prediction; only predictions of tips measured within the filter's
+            ``max_gap`` name candidates (an older one is re-acquired from a five-tip
+            frame).
+        group_parts: skin parts of one hand cut off by an object (fingers beyond a
+            held cylinder, a wrist below a box) join the hand blob's silhouette for the
+            model fit (its region grows to hold them) when their boxes are within this
+            multiple of the blob box's longer side and the pixels between them are
+            mostly neither skin nor a background colour; the tracked contour, its tips
+            and the palm rim use the hand blob alone. 0: off.
+        merge_parts: parts whose area is at least this fraction of the hand blob's (a
+            hand cut into comparable pieces, e.g. behind a box) also merge with it into
+            one blob for tracking and stereo association (the union's moments).
+        part_area: smallest part joined to a hand, as a fraction of ``min_hand_area``.
+        model_fit: (on by default) fit the capsule hand model to both silhouettes
+            (`handbridge.vision.model_fit`, compiled, warm-started from a
+            constant-velocity prediction of the last fits; about a millisecond a frame)
+            and take tips and palm from it as ``model_fit_mode`` says, with confidence
+            `MODEL_FIT_CONFIDENCE`; a fitted tip not supported by both hand masks (hidden
+            by an object), or beside an object not forming the hand's outline
+            (`SilhouetteFitter.tip_evidence`), and not measured keeps the fit's
+            predicted value, flagged not seen (``tips_seen`` False,
+            `MODEL_HIDDEN_CONFIDENCE`); timing key
+            ``"model_fit"``.
+            False: the contour-curvature tracker alone.
+        model_fit_mode: with ``model_fit``: "replace" (default: fit every frame, measured
+            tips as anchors; all supported tips and the palm from the fit), "fill" (fit
+            only when a tip is unmeasured or the palm unreliable; fill those), "palm" (as
+            "fill", and an accepted fit also replaces a measured palm).
+    """
+
+    method: Literal["dtw", "icp"] = "dtw"
+    side: Literal["right", "left"] = "right"
+    hand_length: float = 0.18
+    contour_points: int = 320
+    min_hand_area: float = 1500.0
+    roi_margin: int = 12
+    border_margin: int = 3
+    max_skew: float = 0.02
+    filter_tips: bool = True
+    adapt: bool = True
+    tip_link_tolerance: int = 12
+    coarse_identities: bool = False
+    palm_refine: bool = False
+    palm_refine_flexion: float = 0.25
+    detect_scale: int = 4
+    adapt_every: int = 3
+    max_tip_jump: float = 0.03
+    group_parts: float = 1.0
+    merge_parts: float = 0.3
+    part_area: float = 0.05
+    skin: SkinConfig = field(default_factory=SkinConfig)
+    fingertips: FingertipConfig = field(default_factory=FingertipConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    filters: FilterConfig = field(default_factory=FilterConfig)
+    palm: PalmConfig = field(default_factory=PalmConfig)
+    model_fit: bool = True
+    model_fit_mode: Literal["fill", "palm", "replace"] = "replace"
+    fit: ModelFitConfig = field(default_factory=ModelFitConfig)
+
+    def __post_init__(self) -> None:
+        if self.method not in ("dtw", "icp"):
+            raise ConfigError(f"tracker method {self.method!r} unknown; valid: 'dtw', 'icp'")
+        if self.side not in ("right", "left"):
+            raise ConfigError(f"tracker side {self.side!r} unknown; valid: 'left', 'right'")
+        if not 0.1 <= self.hand_length <= 0.3:
+            raise ConfigError(f"hand_length {self.hand_length} m out of range 0.1..0.3")
+        if not 64 <= self.contour_points <= 4000:
+            raise ConfigError(f"contour_points must be in 64..4000, got {self.contour_points}")
+        if self.model_fit_mode not in ("fill", "palm", "replace"):
+            raise ConfigError(
+                f"model_fit_mode {self.model_fit_mode!r} unknown; valid: 'fill', 'palm', 'replace'"
+            )
+        if self.detect_scale not in (1, 2, 4) or self.adapt_every < 1:
+            raise ConfigError(
+                f"detect_scale must be 1, 2 or 4 and adapt_every >= 1, got "
+                f"{self.detect_scale}, {self.adapt_every}"
+            )
+        if self.group_parts < 0.0 or not 0.0 < self.part_area <= 1.0 or self.merge_parts < 0.0:
+            raise ConfigError(
+                f"group_parts >= 0, part_area in (0, 1] and merge_parts >= 0 needed, got "
+                f"{self.group_parts}, {self.part_area}, {self.merge_parts}"
+            )
+        if self.min_hand_area <= 0 or self.roi_margin < 0 or self.border_margin < 0:
+            raise ConfigError("min_hand_area > 0, roi_margin >= 0, border_margin >= 0 needed")
+
+
+__all__ = ["TrackerConfig"]

@@ -1,0 +1,417 @@
+"""Per-view processing: one camera image to the hand's region, contour and fingertip
+candidates (`ViewProcessor`, one per camera; its result a frozen `View`).
+
+In each image: skin probability and hysteresis at ``detect_scale`` to find hand blobs,
+skin parts of the hand cut off by an object grouped with it (``group_parts``); then, at
+full resolution in the hand blob's region, the hand's mask (the largest seeded skin
+component), its sub-pixel contour resampled to ``contour_points`` and the fingertip
+candidates (k-curvature, circle fits). The same processor gives the view's palm rim,
+the pixels that may hide the hand (the model fit's occluder) and adapts its skin model
+from a confidently tracked hand. Units: pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from handbridge.jit import njit
+from handbridge.vision.blobs import (
+    Blob,
+    blobs_from_components,
+    ellipse_from_moments,
+    seeded_components,
+)
+from handbridge.vision.contours import extract_contour
+from handbridge.vision.fingertips import TipCandidates, detect_fingertips
+from handbridge.vision.matching import resample_count
+from handbridge.vision.observation import ViewData
+from handbridge.vision.skin import AdaptiveSkin
+from handbridge.vision.tracker_config import TrackerConfig
+
+_GAP_STEPS = np.linspace(0.0, 1.0, 24)[1:-1, None]
+"""Fractions of the way between two blob centroids sampled to judge the pixels between."""
+
+
+@dataclass(frozen=True)
+class View:
+    """One image's per-frame results.
+
+    Attributes:
+        blob: the hand blob of this view, or None.
+        mask: (h, w) bool the hand's mask in the region, or None (no hand found there).
+        origin: (u, v) [px] of the region's top-left pixel.
+        contour: (N, 2) [px] the hand's contour (empty: too short or no hand).
+        tips: the fingertip candidates on ``contour``.
+        leaving: the blob touches the image border.
+        roi: (h, w, 3) the image region the mask covers, or None.
+        parts: contours (full-image px) of skin parts cut off the hand by an object (see
+            ``TrackerConfig.group_parts``); the tracked contour, palm rim and tips use
+            the hand alone.
+        whole: (h, w) bool the region mask of the hand with its parts (None: no parts,
+            ``mask``).
+    """
+
+    blob: Blob | None = None
+    mask: np.ndarray | None = None
+    origin: tuple[int, int] = (0, 0)
+    contour: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    tips: TipCandidates = field(default_factory=TipCandidates.empty)
+    leaving: bool = False
+    roi: np.ndarray | None = None
+    parts: list[np.ndarray] = field(default_factory=list)
+    whole: np.ndarray | None = None
+
+    @property
+    def silhouette(self) -> np.ndarray | None:
+        """The ROI mask of the hand with its parts (the fit's silhouette)."""
+        return self.whole if self.whole is not None else self.mask
+
+    def outline(self, whole: bool = True) -> np.ndarray:
+        """(N, 2) [px] the hand's silhouette contour for the fit: the tracked contour
+        followed (with ``whole``) by those of the parts cut off by an object (each
+        closed)."""
+        if not self.parts or not whole:
+            return self.contour
+        return np.concatenate([self.contour, *self.parts])
+
+    def data(self, ids: np.ndarray, seen: np.ndarray) -> ViewData:
+        """The view's 2D data for the observation; ``ids`` (5,) is each finger's
+        candidate index in this view (-1: none), ``seen`` (5,) bool the frame's tips."""
+        tips = np.full((5, 2), np.nan)
+        ell = self.blob.ellipse if self.blob is not None else np.full(5, np.nan)
+        n = len(self.tips.samples)
+        for f, i in enumerate(np.asarray(ids, dtype=int).tolist()):
+            if 0 <= i < n:
+                tips[f] = self.tips.apex[i]
+        return ViewData(self.contour, tips, np.isfinite(tips).all(axis=1) & seen, ell)
+
+
+class ViewProcessor:
+    """One camera's per-frame processing (see the module docstring).
+
+    Args:
+        config: the tracker's settings.
+        skin: this camera's adaptive skin model.
+        focal: [px] the camera's focal length (x).
+        tip_radius: [m] the hand's largest fingertip radius.
+    """
+
+    def __init__(
+        self, config: TrackerConfig, skin: AdaptiveSkin, focal: float, tip_radius: float
+    ) -> None:
+        self.config = config
+        self.skin = skin
+        self._focal = focal
+        self._tip_radius = tip_radius
+        self._lo = int(np.ceil(config.skin.t_min * 255.0))
+        self._hi = int(np.ceil(config.skin.t_max * 255.0))
+        self._kernels: dict[int, np.ndarray] = {}
+        # boxes of this frame's blobs grouped with their parts: blob box -> group box
+        self._grouped: dict[tuple[int, int, int, int], tuple[int, int, int, int]] = {}
+        self._palette: np.ndarray | None = None  # background colours
+        self._palette_frame = -1
+
+    def reset(self) -> None:
+        """Forget the skin adaptation and the background colours."""
+        self.skin.reset()
+        self._palette = None
+        self._palette_frame = -1
+
+    # ---------------------------------------------------------------------- blobs
+    def blobs(self, image: np.ndarray, frame: int) -> list[Blob]:
+        """The hand blobs of ``image`` (largest first), parts merged as configured;
+        ``frame`` numbers the tracker's frames (the background colours' refresh)."""
+        cfg = self.config
+        h, w = image.shape[:2]
+        d = cfg.detect_scale
+        small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
+        prob = self.skin.probability(small)
+        labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
+        if cfg.group_parts <= 0.0:
+            return blobs_from_components(labels, stats, seeded, cfg.min_hand_area, scale=float(d))
+        parts = blobs_from_components(
+            labels, stats, seeded, cfg.part_area * cfg.min_hand_area, scale=float(d)
+        )
+        self._grouped.clear()
+        blobs = [b for b in parts if b.area >= cfg.min_hand_area]
+        if len(parts) >= 2 and blobs:
+            merged = self._group(image, small, prob, labels, parts, frame)
+            if merged:
+                # a hand cut into comparable pieces is one blob for tracking
+                absorbed = {id(x) for g in merged.values() for x in g[1:]}
+                blobs = [merged[id(b)][0] if id(b) in merged else b for b in blobs]
+                blobs = [b for b in blobs if id(b) not in absorbed]
+        return blobs
+
+    def _group(
+        self,
+        image: np.ndarray,
+        small: np.ndarray,
+        prob: np.ndarray,
+        labels: np.ndarray,
+        parts: list[Blob],
+        frame: int,
+    ) -> dict[int, tuple[Blob, ...]]:
+        """Find the skin parts of each hand blob cut off by an object (see
+        ``TrackerConfig.group_parts``): ``self._grouped`` maps a blob's box to the box
+        around it and its parts.
+
+        A smaller blob is a part of a larger one (of at least ``min_hand_area``) when
+        their boxes are within ``group_parts`` times the larger box's longer side and
+        the pixels between their centroids that are on neither blob are mostly an
+        object: neither skin nor a background colour. Returns, by ``id`` of a hand
+        blob with parts of at least ``merge_parts`` of its area, the merged blob
+        followed by the parts it absorbed.
+        """
+        cfg = self.config
+        d = float(cfg.detect_scale)
+        bg = self.palette(image, frame)
+        taken = [False] * len(parts)
+        out: dict[int, tuple[Blob, ...]] = {}
+        for i, big in enumerate(parts):  # largest first
+            if taken[i] or big.area < cfg.min_hand_area:
+                continue
+            taken[i] = True
+            group = [big]
+            reach = cfg.group_parts * max(big.bbox[2], big.bbox[3])
+            for j in range(i + 1, len(parts)):
+                b = parts[j]
+                if taken[j] or _box_gap(big.bbox, b.bbox) > reach:
+                    continue
+                s = _GAP_STEPS
+                c0 = (np.asarray(big.centroid) - 0.5 * (d - 1.0)) / d
+                c1 = (np.asarray(b.centroid) - 0.5 * (d - 1.0)) / d
+                uv = np.rint(c0 + s * (c1 - c0)).astype(np.intp)
+                hh, ww = labels.shape
+                uv[:, 0] = np.clip(uv[:, 0], 0, ww - 1)
+                uv[:, 1] = np.clip(uv[:, 1], 0, hh - 1)
+                lab = labels[uv[:, 1], uv[:, 0]]
+                gap = (lab != big.label) & (lab != b.label)
+                if gap.sum() < 2:
+                    continue
+                px = small[uv[gap, 1], uv[gap, 0]].astype(np.int64) >> 4
+                code = px[:, 0] << 8 | px[:, 1] << 4 | px[:, 2]
+                obj = (prob[uv[gap, 1], uv[gap, 0]] < self._lo) & ~bg[code]
+                if obj.mean() >= 0.6:
+                    taken[j] = True
+                    group.append(b)
+            if len(group) > 1:
+                box = _union_box([b.bbox for b in group])
+                self._grouped[big.bbox] = box
+                if sum(b.area for b in group[1:]) >= cfg.merge_parts * big.area:
+                    m = _merge_blobs(group)
+                    self._grouped[m.bbox] = box
+                    out[id(big)] = (m, *group[1:])
+        return out
+
+    def palette(self, image: np.ndarray, frame: int) -> np.ndarray:
+        """(4096,) bool: the background colours of this view (those of the image border,
+        16 levels per channel, widened by one level; code r*256 + g*16 + b of the
+        channels as stored), refreshed every ``adapt_every * 4`` frames."""
+        bg = self._palette
+        if bg is None or (
+            frame % (4 * self.config.adapt_every) == 0 and self._palette_frame != frame
+        ):
+            border = np.concatenate(
+                [image[:3, ::4].reshape(-1, 3), image[-3:, ::4].reshape(-1, 3),
+                 image[::4, :3].reshape(-1, 3), image[::4, -3:].reshape(-1, 3)]
+            )  # fmt: skip
+            q = border >> 4
+            occ = np.zeros((18, 18, 18), bool)
+            occ[q[:, 0] + 1, q[:, 1] + 1, q[:, 2] + 1] = True
+            grown = occ.copy()
+            for ax in range(3):
+                grown |= np.roll(occ, 1, axis=ax) | np.roll(occ, -1, axis=ax)
+            bg = np.ascontiguousarray(grown[1:17, 1:17, 1:17]).reshape(-1)
+            self._palette = bg
+            self._palette_frame = frame
+        return bg
+
+    # --------------------------------------------------------------------- region
+    def region(self, image: np.ndarray, blob: Blob, depth: float) -> View:
+        """The hand in ``blob``'s region at full resolution: mask, parts, contour and
+        fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px)."""
+        cfg = self.config
+        h, w = image.shape[:2]
+        group = self._grouped.get(blob.bbox)
+        u0, v0, bw, bh = blob.bbox if group is None else group
+        m = cfg.roi_margin
+        x0, y0 = max(u0 - m, 0), max(v0 - m, 0)
+        x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
+        roi = image[y0:y1, x0:x1]
+        prob = self.skin.probability(roi)
+        # the hand: the largest seeded (hysteresis) component in the region
+        lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
+        seeded[0] = False
+        if not seeded.any():
+            return View(blob=blob)
+        areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], -1)
+        main = int(np.argmax(areas))
+        hand = lab == main
+        contour = extract_contour(hand, offset=(x0, y0), step=1.0)
+        parts: list[np.ndarray] = []
+        whole = None
+        if group is not None:
+            # the hand cut apart by an object: its other seeded parts join the fit's
+            # silhouette, not the tracked contour
+            for j in np.flatnonzero(areas >= cfg.part_area * cfg.min_hand_area).tolist():
+                if j == main:
+                    continue
+                part = lab == j
+                c = extract_contour(part, offset=(x0, y0), step=1.0)
+                if len(c) >= 8:
+                    parts.append(c)
+                    whole = (hand if whole is None else whole) | part
+        if len(contour) < 32:
+            return View(blob=blob, mask=hand, origin=(x0, y0), parts=parts, whole=whole)
+        contour = resample_count(contour, cfg.contour_points)
+        perim = float(np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T).sum())
+        step = perim / len(contour)
+        r_px = self._focal * self._tip_radius / max(depth, 0.05)
+        return View(
+            blob=blob,
+            mask=hand,
+            origin=(x0, y0),
+            contour=contour,
+            tips=detect_fingertips(contour, r_px, step, cfg.fingertips),
+            leaving=blob.touches_border(w, h, cfg.border_margin),
+            roi=roi,
+            parts=parts,
+            whole=whole,
+        )
+
+    def palm_rim(self, view: View, depth: float) -> np.ndarray:
+        """(N,) bool: contour samples on the palm (fingers cut away by an opening)."""
+        if view.mask is None or len(view.contour) == 0:
+            return np.zeros(len(view.contour), bool)
+        # fingers are at most ~2 tip radii wide: an opening twice that wide removes them
+        rad = max(int(np.rint(1.4 * self._focal * self._tip_radius / max(depth, 0.05))), 2)
+        small = view.mask[::2, ::2].astype(np.uint8)
+        rs = max(rad // 2, 1)
+        palm = cv2.morphologyEx(small, cv2.MORPH_OPEN, self._kernel(rs))
+        palm = cv2.dilate(palm, self._kernel(1))
+        c = view.contour
+        uv = ((c - np.asarray(view.origin)) / 2.0).round().astype(int)
+        hh, ww = palm.shape
+        ok = (uv[:, 0] >= 0) & (uv[:, 0] < ww) & (uv[:, 1] >= 0) & (uv[:, 1] < hh)
+        on = np.zeros(len(c), bool)
+        on[ok] = palm[uv[ok, 1], uv[ok, 0]] > 0
+        return on
+
+    def occluder(
+        self, image: np.ndarray, view: View, frame: int, whole: bool = True
+    ) -> np.ndarray | None:
+        """(h, w) bool: pixels of the view's region that may hide the hand, or None.
+
+        Non-skin pixels whose colour is not among the background colours (`palette`)
+        form the occluder, opened so that the hand's own anti-aliased rim does not
+        count; computed at half resolution. ``whole``: the hand with its parts (else the
+        hand blob alone; its parts then count as occluder).
+        """
+        sil = view.silhouette if whole else view.mask
+        if view.roi is None or sil is None:
+            return None
+        fg = _occluder_half(view.roi, sil, self.palette(image, frame))
+        if fg is None:
+            return None
+        fg8 = cv2.morphologyEx(fg, cv2.MORPH_OPEN, self._kernel(1))
+        if not fg8.any():
+            return None
+        h, w = sil.shape
+        full = cv2.resize(
+            fg8, (2 * fg8.shape[1], 2 * fg8.shape[0]), interpolation=cv2.INTER_NEAREST
+        )
+        return (full[:h, :w] > 0) & ~sil
+
+    def adapt(self, view: View) -> None:
+        """Adapt the skin model to the view's hand silhouette (its filled outline inside,
+        the pixels beyond a margin outside)."""
+        hand = view.silhouette
+        if view.roi is None or hand is None:
+            return
+        ker = self._kernel(3)
+        # the hand's filled outline: washed-out patches inside it are skin too
+        hand8 = np.ascontiguousarray(hand).view(np.uint8)  # 0/1 bytes, no copy
+        m8 = hand8.copy()
+        cs, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        if cs:
+            cv2.drawContours(m8, [max(cs, key=cv2.contourArea)], -1, 1, -1)
+        inner = cv2.erode(m8, ker, iterations=2).view(bool)  # 0/1 bytes
+        outer = cv2.dilate(hand8, ker, iterations=3) == 0
+        self.skin.update(view.roi, inner, outer)
+
+    def _kernel(self, radius: int) -> np.ndarray:
+        ker = self._kernels.get(radius)
+        if ker is None:
+            ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+            self._kernels[radius] = ker
+        return ker
+
+
+@njit
+def _occluder_cells(roi: np.ndarray, mask: np.ndarray, bg: np.ndarray) -> np.ndarray:
+    """(ceil(h/2), ceil(w/2)) uint8: 1 where the even-indexed pixel of ``roi`` (h, w, 3)
+    uint8 has a colour (16 levels per channel, code r*256 + g*16 + b) that ``bg``
+    (4096,) bool does not mark as background and is not on ``mask`` (h, w) bool."""
+    h, w = mask.shape
+    out = np.zeros(((h + 1) // 2, (w + 1) // 2), np.uint8)
+    for y in range(0, h, 2):
+        for x in range(0, w, 2):
+            if mask[y, x]:
+                continue
+            code = (
+                (np.int64(roi[y, x, 0]) >> 4) << 8
+                | (np.int64(roi[y, x, 1]) >> 4) << 4
+                | np.int64(roi[y, x, 2]) >> 4
+            )
+            if not bg[code]:
+                out[y // 2, x // 2] = 1
+    return out
+
+
+def _occluder_half(roi: np.ndarray, mask: np.ndarray, bg: np.ndarray) -> np.ndarray | None:
+    """Half-resolution occluder candidates of a region (see `_occluder_cells`), or None
+    when there are none."""
+    fg = _occluder_cells(roi, mask, bg)
+    return fg if cv2.countNonZero(fg) else None
+
+
+def _box_gap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> float:
+    """Gap [px] between two boxes (u0, v0, w, h): the larger of the horizontal and
+    vertical gaps, 0 when they overlap."""
+    gx = max(b[0] - (a[0] + a[2]), a[0] - (b[0] + b[2]), 0)
+    gy = max(b[1] - (a[1] + a[3]), a[1] - (b[1] + b[3]), 0)
+    return float(max(gx, gy))
+
+
+def _union_box(boxes: list[tuple[int, int, int, int]]) -> tuple[int, int, int, int]:
+    """The box (u0, v0, w, h) [px] around boxes (u0, v0, w, h)."""
+    u0 = min(b[0] for b in boxes)
+    v0 = min(b[1] for b in boxes)
+    u1 = max(b[0] + b[2] for b in boxes)
+    v1 = max(b[1] + b[3] for b in boxes)
+    return (u0, v0, u1 - u0, v1 - v0)
+
+
+def _merge_blobs(blobs: list[Blob]) -> Blob:
+    """One blob with the pixel moments of the union of ``blobs`` (disjoint pixels),
+    the box around them all and the first blob's label."""
+    area = sum(b.area for b in blobs)
+    c = np.sum([np.asarray(b.centroid) * b.area for b in blobs], axis=0) / area  # (2,)
+    cov = np.zeros((2, 2))
+    for b in blobs:
+        ca, sa = np.cos(b.angle), np.sin(b.angle)
+        r = np.array([[ca, -sa], [sa, ca]])
+        own = r @ np.diag([(0.5 * b.a) ** 2, (0.5 * b.b) ** 2]) @ r.T  # a = 2 sqrt(l1)
+        dc = np.asarray(b.centroid) - c
+        cov += b.area * (own + np.outer(dc, dc))
+    (cu, cv), a, bb, ang = ellipse_from_moments(
+        area, area * c[0], area * c[1], cov[0, 0], cov[1, 1], cov[0, 1]
+    )
+    return Blob(area, (cu, cv), a, bb, ang, _union_box([b.bbox for b in blobs]), blobs[0].label)
+
+
+__all__ = ["View", "ViewProcessor"]
