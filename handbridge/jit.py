@@ -2,9 +2,12 @@
 
 The hot loops that numpy cannot vectorise well (dynamic-time-warping recursions, the
 single-hand closed-form IK, per-pixel contour work) are written as plain Python functions
-over scalars and arrays and compiled with :func:`njit`. Compiled code is cached on disk
-next to the module (``cache=True``), so only the first process after an install pays the
-compile time; the kernels release the GIL so a caller's threads may overlap them.
+over scalars and arrays and compiled with :func:`njit`. Compiled code is cached on disk in
+the user cache directory (`handbridge.cache.numba_cache_dir`: ``$HANDBRIDGE_CACHE/numba``,
+else ``$XDG_CACHE_HOME/handbridge/numba`` or ``~/.cache/handbridge/numba``; a
+``NUMBA_CACHE_DIR`` the user set wins), never in the package tree, so only the first
+process after an install pays the compile time (``python -m handbridge.warmup`` pays it
+up front); the kernels release the GIL so a caller's threads may overlap them.
 
 Setting the environment variable ``NUMBA_DISABLE_JIT=1`` runs every kernel as plain
 Python (slow, but useful in a debugger); results are the same.
@@ -12,10 +15,21 @@ Python (slow, but useful in a debugger); results are the same.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
+from handbridge.cache import numba_cache_dir
+
+# numba reads NUMBA_CACHE_DIR when it is first imported, and this module is the only one
+# of handbridge that imports it: the cache goes to the user cache directory, not beside
+# the modules (inside site-packages for an installed package).
+os.environ.setdefault("NUMBA_CACHE_DIR", str(numba_cache_dir()))
+
 import numba
+
+if not numba.config.CACHE_DIR:  # numba was imported before handbridge set the variable
+    numba.config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
