@@ -28,8 +28,9 @@ os.environ.setdefault("NUMBA_CACHE_DIR", str(numba_cache_dir()))
 
 import numba
 
-if not numba.config.CACHE_DIR:  # numba was imported before handbridge set the variable
-    numba.config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
+_config: Any = numba.config  # (its settings are read from the environment, untyped)
+if not _config.CACHE_DIR:  # numba was imported before handbridge set the variable
+    _config.CACHE_DIR = os.environ["NUMBA_CACHE_DIR"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
