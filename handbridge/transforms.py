@@ -8,10 +8,11 @@ named ``<out>_from_<in>`` and accept leading batch axes where their docstring sa
 
 Not here, and why: the compiled kernels (`handbridge.hand.pose.is_rigid`, the per-finger
 chains of `handbridge.retarget.finger_search`) unroll their rotations into scalar code
-numba compiles; ``vision/model_fit.py`` still has its own rotation-vector helpers
-(``_rotvecs``, ``_rodrigues``, its compiled ``_rotation``), left for the split of that
-file under way; ``retarget/robot.py`` composes MJCF body quaternions with MuJoCo's own
-``mju_*`` functions on the spec it edits.
+numba compiles; ``vision/model_fit/geometry.py`` keeps its own rotation-vector helpers
+(``_rotvecs``, with OpenCV near pi, ``_rodrigues`` and the compiled ``_rotation``: they
+round differently from these, so folding them in is to be checked against the eval
+table); ``retarget/robot.py`` composes MJCF body quaternions with MuJoCo's own ``mju_*``
+functions on the spec it edits.
 """
 
 from __future__ import annotations

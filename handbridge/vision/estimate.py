@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from handbridge.errors import HandbridgeError
-from handbridge.hand import JOINT_NAMES, HandModel
+from handbridge.hand import JOINT_NAMES, TIP_INDICES, HandModel
 from handbridge.vision.filters import PointFilter, frame_from_points, frame_points
 from handbridge.vision.palm import CoarseFrame, PalmEstimate, estimate_palm, knuckle_direction
 from handbridge.vision.tracker_config import TrackerConfig
@@ -64,7 +64,7 @@ class PalmSolver:
         self.config = config
         kp = model.forward(model.neutral_pose())  # hand frame (identity wrist)
         self._base_hand = np.asarray(model.base_positions, dtype=np.float64)  # (5, 3)
-        self._reach = np.linalg.norm(kp[[4, 8, 12, 16, 20]] - self._base_hand, axis=1)
+        self._reach = np.linalg.norm(kp[list(TIP_INDICES)] - self._base_hand, axis=1)
         self._flex_idx = np.array(
             [
                 JOINT_NAMES.index(f"{f}_{j}")
@@ -72,7 +72,7 @@ class PalmSolver:
                 for j in ("mcp_flex", "pip")
             ]
         )
-        self._tip_line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
+        self._tip_line = knuckle_direction(kp[list(TIP_INDICES)], np.ones(5, bool))
 
     def solve(
         self, tips: np.ndarray, known: np.ndarray, rim: np.ndarray, previous: np.ndarray | None
@@ -115,7 +115,7 @@ class PalmSolver:
         if float(np.mean(ik.angles[self._flex_idx])) < cfg.palm_refine_flexion:
             return palm  # an open hand: the neutral tip line holds
         kp = self.model.forward_hand(ik.angles)
-        line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
+        line = knuckle_direction(kp[list(TIP_INDICES)], np.ones(5, bool))
         again = estimate_palm(tips, known, rim, self.model.hand_length, previous, cfg.palm, line)
         return again if again.valid else palm
 

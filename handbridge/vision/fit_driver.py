@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from handbridge.errors import HandbridgeError
-from handbridge.hand import HandModel, HandPose
+from handbridge.hand import TIP_INDICES, HandModel, HandPose
 from handbridge.jit import njit
 from handbridge.stereo import StereoRig
 from handbridge.vision.estimate import HandEstimate
@@ -274,9 +274,9 @@ class FitDriver:
         supported), and whether an occluder pixel lies within ``fit.support_near`` tip
         radii of it in either image (beside an object: `SilhouetteFitter.tip_evidence`
         decides)."""
-        d = fit_kp[[4, 8, 12, 16, 20]] - fit_kp[[3, 7, 11, 15, 19]]
+        d = fit_kp[list(TIP_INDICES)] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
-        centres = fit_kp[[4, 8, 12, 16, 20]] - d * self._tip_radii[:, None]
+        centres = fit_kp[list(TIP_INDICES)] - d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
         near = np.zeros(5, bool)
         for k, (uv, v, occ) in enumerate(
@@ -354,7 +354,7 @@ class FitDriver:
         fit: FitResult | None
         if pred is not None:
             if measured.any():  # anchors only where they agree with the prediction
-                expect = self.model.forward(pred[0])[[4, 8, 12, 16, 20]]
+                expect = self.model.forward(pred[0])[list(TIP_INDICES)]
                 measured &= np.linalg.norm(tips - expect, axis=1) <= cfg.anchor_gate
             fit = fitter.fit(
                 views, pred[0], warm=True, tips=tips, tips_seen=measured, prior=pred[1]
@@ -434,7 +434,7 @@ class FitDriver:
             if blind[1:].any():
                 q = _synergy_angles(fit.pose.angles, blind, support)
                 pose = HandPose(side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q)
-                fit_tips = self.model.forward(pose)[[4, 8, 12, 16, 20]]
+                fit_tips = self.model.forward(pose)[list(TIP_INDICES)]
         tips = np.where((fill | hidden)[:, None], fit_tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, np.where(hidden, MODEL_HIDDEN_CONFIDENCE, conf))
         seen = seen | fill

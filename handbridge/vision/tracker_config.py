@@ -6,7 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from handbridge.errors import ConfigError
+from handbridge.errors import ConfigError, choices
+from handbridge.methods import MATCH_METHODS, MatchMethod
 from handbridge.vision.filters import FilterConfig
 from handbridge.vision.fingertips import FingertipConfig
 from handbridge.vision.model_fit import ModelFitConfig
@@ -70,7 +71,7 @@ class TrackerConfig:
             "fill", and an accepted fit also replaces a measured palm).
     """
 
-    method: Literal["dtw", "icp"] = "dtw"
+    method: MatchMethod = "dtw"
     side: Literal["right", "left"] = "right"
     hand_length: float = 0.18
     contour_points: int = 320
@@ -100,8 +101,10 @@ class TrackerConfig:
     fit: ModelFitConfig = field(default_factory=ModelFitConfig)
 
     def __post_init__(self) -> None:
-        if self.method not in ("dtw", "icp"):
-            raise ConfigError(f"tracker method {self.method!r} unknown; valid: 'dtw', 'icp'")
+        if self.method not in MATCH_METHODS:
+            raise ConfigError(
+                f"tracker method {self.method!r} unknown; valid: {choices(MATCH_METHODS)}"
+            )
         if self.side not in ("right", "left"):
             raise ConfigError(f"tracker side {self.side!r} unknown; valid: 'left', 'right'")
         if not 0.1 <= self.hand_length <= 0.3:

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.hand import HandModel
+from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.jit import njit
 from handbridge.stereo import StereoRig
 from handbridge.stereo.camera import distort_point
@@ -33,7 +33,7 @@ SEGMENT_RADIUS_SCALE = (1.25, 1.12, 1.0)
 THUMB_METACARPAL_SCALE = 1.45
 """The thumb's CMC-MCP capsule (and the thenar capsule) radius / thumb tip radius."""
 
-_TIPS = np.array([4, 8, 12, 16, 20])
+_TIPS = np.array(TIP_INDICES)
 _FREE = np.array([4 * f + j for f in range(5) for j in range(3)])  # (15,) free angles
 _COUPLED = np.array([4 * f + 3 for f in range(5)])  # dip / thumb ip
 _DRIVER = np.array([4 * f + 2 for f in range(5)])  # pip / thumb mcp
