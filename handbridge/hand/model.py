@@ -36,17 +36,14 @@ from numpy.typing import ArrayLike
 from handbridge.arrays import readonly
 from handbridge.errors import HandModelError, choices
 from handbridge.hand import anthropometry
-from handbridge.hand.ik import (
+from handbridge.hand.ik import FingerIK, check_monotone_reach, finger_points, solve_fingers
+from handbridge.hand.ik_compiled import (
     FINGER_PLANE,
     LEFT_HAND,
     SOLVE_BAD_PALM,
     SOLVE_OK,
     USE_PREVIOUS,
-    FingerIK,
-    check_monotone_reach,
-    finger_points,
     finger_table,
-    solve_fingers,
     solve_hand,
     solve_hands,
 )
