@@ -65,7 +65,9 @@ def test_retarget_cli_table_and_errors(tmp_path: Path, capsys: pytest.CaptureFix
         )
         == 1
     )
-    assert "known robots: 'allegro'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unknown robot 'r2d2'; known robots:" in err
+    assert "'allegro'" in err and "'wonik_allegro'" in err and "URDF" in err
     np.save(src, np.zeros((2, 20, 3)))
     assert (
         main(
@@ -88,6 +90,15 @@ def test_robots_cli(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["robots", "--no-load", "--json"]) == 0
     listing = json.loads(capsys.readouterr().out)
     names = {(e["robot"], e["side"]) for e in listing}
-    assert {("allegro", "right"), ("shadow", "left"), ("leap", "right")} <= names
-    leap_left = next(e for e in listing if (e["robot"], e["side"]) == ("leap", "left"))
-    assert "palm_left.obj" in leap_left["error"]
+    assert {
+        ("wonik_allegro", "right"),
+        ("shadow_hand", "left"),
+        ("leap_hand", "left"),
+        ("shadow_dexee", "right"),
+        ("tetheria_aero_hand_open", "right"),
+        ("robotiq_2f85", "right"),
+    } <= names
+    by_name = {(e["robot"], e["side"]): e for e in listing}
+    assert by_name["wonik_allegro", "right"]["config"] == "allegro_right"
+    assert "allegro" in by_name["wonik_allegro", "right"]["aliases"]
+    assert by_name["leap_hand", "left"]["config"] == "derived"

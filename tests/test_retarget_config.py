@@ -112,8 +112,8 @@ def test_load_config_errors(tmp_path: Path) -> None:
 def test_config_for_errors() -> None:
     with pytest.raises(RetargetConfigError, match=r"unknown robot 'robonaut'.*'allegro'.*'shadow'"):
         config_for("robonaut")
-    with pytest.raises(RetargetConfigError, match=r"'leap' side 'left'.*palm_left\.obj"):
-        config_for("leap", "left")
+    with pytest.raises(RetargetConfigError, match=r"'leap' has no 'left' config"):
+        config_for("leap", "left")  # no shipped config: `catalog.resolve_config` derives one
     assert config_for("robotiq_2f85").kind == "gripper"
 
 

@@ -59,9 +59,13 @@ def test_side_the_model_lacks() -> None:
         RobotHand.load("robotiq_2f85", "left")
 
 
-def test_leap_left_missing_mesh_is_explained() -> None:
-    with pytest.raises(RobotModelError, match=r"missing: 'assets/palm_left\.obj'"):
-        RobotHand.load("leap_hand", "left")
+def test_leap_left_missing_mesh_is_mirrored_and_said() -> None:
+    left = RobotHand.load("leap_hand", "left")
+    assert len(left.notes) == 1
+    assert "'palm_left.obj' is missing" in left.notes[0] and "mirrored" in left.notes[0]
+    right = RobotHand.load("leap_hand", "right")
+    assert left.n_joints == right.n_joints == 16
+    assert right.notes == ()
 
 
 def test_mjcf_with_missing_mesh(tmp_path: Path) -> None:

@@ -27,7 +27,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--robot", required=True, help="robot name (see `handbridge robots`)")
+    p.add_argument(
+        "--robot",
+        required=True,
+        help="robot: a short or Menagerie name (see `handbridge robots`), an MJCF/URDF "
+        "path (a config is derived from the model) or a config YAML",
+    )
     p.add_argument("--side", choices=("right", "left"), default="right")
     p.add_argument(
         "--method",
@@ -46,13 +51,38 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
 
     r = sub.add_parser(
         "robots",
-        help="list the robot hands handbridge can retarget onto",
-        description="The robots with shipped configs: sides, joints, fingertips.",
-        epilog="example: handbridge robots --json",
+        help="list the robot hands handbridge can retarget onto; `robots init` derives a config",
+        description=(
+            "Every Menagerie hand and gripper, each side, by Menagerie name and alias: its "
+            "config (shipped and tuned, or derived from the model), joints, fingertips. "
+            "`robots init HAND --out hand.yaml` writes the config derived from a model, "
+            "commented, to edit."
+        ),
+        epilog=(
+            "examples: handbridge robots --json; handbridge robots init leap_hand --out leap.yaml"
+        ),
     )
     r.add_argument("--json", action="store_true", help="print as JSON")
-    r.add_argument("--no-load", action="store_true", help="list configs only, do not load models")
+    r.add_argument("--no-load", action="store_true", help="list names only, do not load models")
     r.set_defaults(func=_robots)
+    rsub = r.add_subparsers(dest="robots_command")
+    init = rsub.add_parser(
+        "init",
+        help="derive a retarget config from a robot model and write it (commented YAML)",
+        description=(
+            "Derive fingers, fingertip sites, thumb, finger map, palm frame, scale, guarded "
+            "collision pairs, couplings and actuators from a model and write them as a "
+            "config YAML (the schema of models/robots/*.yaml) for `retarget --robot FILE`."
+        ),
+        epilog=(
+            "example: handbridge robots init "
+            "../shared/peers/dex-urdf/leap_hand/leap_hand_right.urdf --out leap.yaml"
+        ),
+    )
+    init.add_argument("hand", help="Menagerie name or alias, or an MJCF/URDF path")
+    init.add_argument("--side", choices=("right", "left"), default="right")
+    init.add_argument("--out", type=Path, required=True, help="config YAML to write")
+    init.set_defaults(func=_robots_init)
 
 
 def _load_keypoints(args: argparse.Namespace, side: str) -> Any:
@@ -95,9 +125,10 @@ def _retarget(args: argparse.Namespace) -> int:
         select_gl_backend()
     import numpy as np
 
-    from handbridge.retarget import build_retargeter, config_for, load_config, summarize
+    from handbridge.retarget import build_retargeter, load_config, summarize
+    from handbridge.retarget.catalog import resolve_config
 
-    config = load_config(args.config) if args.config else config_for(args.robot, args.side)
+    config = load_config(args.config) if args.config else resolve_config(args.robot, args.side)
     retargeter = build_retargeter(config, args.method)
     keypoints = _load_keypoints(args, config.robot.side)
     commands = retargeter.retarget_sequence(keypoints)
@@ -154,35 +185,81 @@ def _print_summary(s: dict[str, Any]) -> None:
 
 def _robots(args: argparse.Namespace) -> int:
     from handbridge.errors import HandbridgeError
-    from handbridge.retarget import UNSUPPORTED, config_for, known_robots
+    from handbridge.retarget.catalog import catalog, resolve_config
 
     out = []
-    for robot, sides in known_robots().items():
-        for side in sides:
-            entry: dict[str, Any] = {"robot": robot, "side": side}
+    for c in catalog():
+        entry: dict[str, Any] = {
+            "robot": c.menagerie,
+            "side": c.side,
+            "aliases": list(c.aliases),
+            "config": c.shipped or "derived",
+        }
+        if not args.no_load:
             try:
-                cfg = config_for(robot, side)  # type: ignore[arg-type]
-                entry.update(config=cfg.name, display_name=cfg.display_name, kind=cfg.kind)
+                cfg = resolve_config(c.menagerie, c.side)
+                hand = cfg.build_robot()
+                entry.update(display_name=cfg.display_name, kind=cfg.kind)
                 entry["fingertips"] = {f.finger: f.site for f in cfg.fingertips}
-                if not args.no_load:
-                    hand = cfg.build_robot()
-                    entry["joints"] = list(hand.joint_names)
-                    entry["actuators"] = len(hand.actuators)
+                entry["joints"] = list(hand.joint_names)
+                entry["actuators"] = len(hand.actuators)
+                if hand.notes:
+                    entry["notes"] = list(hand.notes)
             except HandbridgeError as exc:
                 entry["error"] = str(exc)
-            out.append(entry)
-    for (robot, side), why in UNSUPPORTED.items():
-        out.append({"robot": robot, "side": side, "error": why})
+        out.append(entry)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     for e in out:
-        head = f"{e['robot']:10s} {e['side']:5s}"
+        alias = f" ({', '.join(e['aliases'])})" if e["aliases"] else ""
+        head = f"{e['robot'] + alias:36s} {e['side']:5s}"
         if "error" in e:
             print(f"{head}  unavailable: {e['error']}")
             continue
-        print(f"{head}  {e['display_name']} ({e['kind']}), config {e['config']}")
-        print(f"{'':17s} fingertips: " + ", ".join(f"{k}->{v}" for k, v in e["fingertips"].items()))
-        if "joints" in e:
-            print(f"{'':17s} {len(e['joints'])} joints: " + " ".join(e["joints"]))
+        print(f"{head}  config: {e['config']}" + (f", {e['kind']}" if "kind" in e else ""))
+        if "fingertips" in e:
+            tips = ", ".join(f"{k}->{v}" for k, v in e["fingertips"].items())
+            print(f"{'':43s} fingertips: {tips}; {len(e['joints'])} joints")
+        for note in e.get("notes", []):
+            print(f"{'':43s} note: {note}")
+    return 0
+
+
+def _robots_init(args: argparse.Namespace) -> int:
+    from pathlib import Path as _Path
+
+    from handbridge.retarget.catalog import (
+        ALIASES,
+        CONFIG_SUFFIXES,
+        MODEL_SUFFIXES,
+    )
+    from handbridge.retarget.derived_config import derived_yaml
+    from handbridge.retarget.robot import RobotHand, menagerie_hands
+
+    hand_arg: str = args.hand
+    p = _Path(hand_arg).expanduser()
+    if p.suffix.lower() in CONFIG_SUFFIXES:
+        raise ConfigError(f"robots init needs a robot model, got a config: {hand_arg}")
+    if p.suffix.lower() in MODEL_SUFFIXES or p.is_file():
+        hand = RobotHand.from_file(p, side=args.side)
+        source = {"file": str(p.resolve()), "side": args.side}
+        name = p.stem if args.side in p.stem else f"{p.stem}_{args.side}"
+    else:
+        menagerie = ALIASES.get(hand_arg, hand_arg)
+        if menagerie not in menagerie_hands():
+            from handbridge.errors import choices
+
+            valid = sorted({*menagerie_hands(), *ALIASES})
+            raise ConfigError(
+                f"unknown robot {hand_arg!r}; known robots: {choices(valid)}, or an MJCF/URDF path"
+            )
+        hand = RobotHand.load(menagerie, args.side)
+        source = {"menagerie": menagerie, "side": args.side}
+        name = f"{menagerie}_{args.side}"
+    text = derived_yaml(hand, source, name, notes=hand.notes)
+    out: _Path = args.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"wrote {out} ({name}); use it with: handbridge retarget --robot {out} ...")
     return 0

@@ -234,6 +234,9 @@ class CollisionGuard:
         gain: Approach speed factor in (0, 1].
         all_pairs: Also guard every other geom pair MuJoCo may let collide (for hands
             whose phalanges touch the palm or neighbouring knuckles, the LEAP hand).
+        exclude_resting: Exclude from collision the body pairs already in contact at the
+            neutral pose (model artefacts: overlapping URDF meshes, the DEX-EE knuckles),
+            as an SRDF's disabled collisions (`RobotHand.exclude_resting_contacts`).
     """
 
     pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
@@ -241,6 +244,7 @@ class CollisionGuard:
     detection_distance: float = 0.01
     gain: float = 0.85
     all_pairs: bool = False
+    exclude_resting: bool = False
 
     def __post_init__(self) -> None:
         _positive(self.min_distance, "collision.min_distance", allow_zero=True)
@@ -516,6 +520,8 @@ class RetargetConfig:
             if path is None:  # unreachable: RobotSource requires one of the two
                 raise RetargetConfigError(f"{self._where()}: robot has neither menagerie nor file")
             base = RobotHand.from_file(path, side=self.robot.side, name=self.name)
+        if self.collision.exclude_resting:
+            base, _ = base.exclude_resting_contacts()
         missing = sorted(b for b in bodies_needed if b not in base.body_names)
         if missing:
             raise RetargetConfigError(
@@ -685,13 +691,10 @@ def known_robots() -> dict[str, tuple[str, ...]]:
     return {k: tuple(sorted(v)) for k, v in sorted(out.items())}
 
 
-UNSUPPORTED: dict[tuple[str, str], str] = {
-    ("leap", "left"): (
-        "the Menagerie LEAP left hand does not compile: its visual mesh "
-        "'assets/palm_left.obj' is missing from the model folder"
-    ),
-}
-"""Robot/side combinations that are known not to work, with the reason."""
+UNSUPPORTED: dict[tuple[str, str], str] = {}
+"""Robot/side combinations of the shipped configs that are known not to work, with the
+reason (none: the LEAP left hand, whose palm mesh is missing here, has no shipped config;
+`handbridge.retarget.catalog` derives one from the model with the right palm mirrored)."""
 
 
 def config_for(robot: str, side: Side = "right") -> RetargetConfig:

@@ -120,9 +120,34 @@ def _explain_compile_error(source: str, exc: Exception) -> str:
     return f"robot model {source} does not compile: {msg}"
 
 
+def menagerie_hands() -> dict[str, tuple[str, ...]]:
+    """Menagerie hands and grippers with their sides: every ``end_effector`` of the
+    installed `mujoco_menagerie` registry (no download), else `MENAGERIE_HANDS`."""
+    try:
+        import mujoco_menagerie as mm
+
+        robots = mm.robots("end_effector")
+    except Exception:  # an older registry without categories
+        return dict(MENAGERIE_HANDS)
+    out: dict[str, tuple[str, ...]] = {}
+    for r in robots:
+        entries = set(r.entry_names)
+        sides = tuple(s for s in ("right", "left") if f"{s}_hand" in entries)
+        out[r.name] = sides or ("right",)
+    return out
+
+
 def _menagerie_entry(name: str, side: str) -> str:
     if name in _GRIPPER_ENTRIES:
         return _GRIPPER_ENTRIES[name]
+    try:
+        import mujoco_menagerie as mm
+
+        robot = mm.get(name)
+        if f"{side}_hand" not in set(robot.entry_names):
+            return str(robot.default_model)
+    except Exception:  # the registry says nothing better
+        pass
     return f"{side}_hand"
 
 
@@ -157,9 +182,19 @@ class RobotHand:
         jtypes = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
         self._joint_ids = np.array([j for j in range(m.njnt) if int(m.jnt_type[j]) in jtypes], int)
         if m.njnt != len(self._joint_ids):
+            kinds = {
+                int(mujoco.mjtJoint.mjJNT_FREE): "free",
+                int(mujoco.mjtJoint.mjJNT_BALL): "ball",
+            }
+            bad = [
+                f"{m.joint(j).name or f'#{j}'} ({kinds[int(m.jnt_type[j])]})"
+                for j in range(m.njnt)
+                if int(m.jnt_type[j]) in kinds
+            ]
             raise RobotModelError(
-                f"robot model {source} has free or ball joints; a robot hand needs a fixed "
-                "base with hinge and slide joints only"
+                f"robot model {source} has free or ball joints: {', '.join(bad)}; a robot "
+                "hand needs a fixed base with hinge and slide joints only (weld a floating "
+                "base, split a ball joint into hinges)"
             )
         self.joint_names: tuple[str, ...] = tuple(m.joint(j).name for j in self._joint_ids)
         self.qpos_adr = m.jnt_qposadr[self._joint_ids].copy()
@@ -170,6 +205,8 @@ class RobotHand:
         self.limits.setflags(write=False)
         self.actuators: tuple[ActuatorInfo, ...] = self._read_actuators()
         self.couplings: tuple[Coupling, ...] = self._read_couplings()
+        self.notes: tuple[str, ...] = ()
+        """How the model was obtained where it differs from its file (a substituted mesh)."""
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -187,13 +224,14 @@ class RobotHand:
         """
         import mujoco_menagerie as mm
 
-        if name not in MENAGERIE_HANDS:
+        hands = menagerie_hands()
+        if name not in hands:
             raise RobotModelError(
-                f"unknown robot hand {name!r}; known Menagerie hands: {choices(MENAGERIE_HANDS)}"
+                f"unknown robot hand {name!r}; known Menagerie hands: {choices(hands)}"
             )
-        if side not in MENAGERIE_HANDS[name]:
+        if side not in hands[name]:
             raise RobotModelError(
-                f"robot {name!r} has no side {side!r}; it comes in {choices(MENAGERIE_HANDS[name])}"
+                f"robot {name!r} has no side {side!r}; it comes in {choices(hands[name])}"
             )
         entry = _menagerie_entry(name, side)
         source = f"{name}/{entry} (Menagerie)"
@@ -207,7 +245,13 @@ class RobotHand:
             spec = mujoco.MjSpec.from_file(str(xml))
         except ValueError as exc:
             raise RobotModelError(_explain_compile_error(source, exc)) from None
+        notes: tuple[str, ...] = ()
+        try:
+            spec.copy().compile()
+        except ValueError as exc:
+            spec, notes = _mirror_missing_meshes(spec, Path(xml).parent, source, exc)
         hand = cls(spec, name=name, side=side, source=source)
+        hand.notes = notes
         return hand.with_sites(sites) if sites else hand
 
     @classmethod
@@ -271,7 +315,9 @@ class RobotHand:
                 raise RobotModelError(f"site {site.name!r} already exists in {self.source}")
             spec.body(site.body).add_site(name=site.name, pos=list(site.pos), size=[0.004, 0, 0])
             existing.add(site.name)
-        return RobotHand(spec, name=self.name, side=self.side, source=self.source)
+        hand = RobotHand(spec, name=self.name, side=self.side, source=self.source)
+        hand.notes = self.notes
+        return hand
 
     def frozen(self, values: Mapping[str, float]) -> RobotHand:
         """A kinematic copy with the named joints welded at the given values [rad or m].
@@ -571,6 +617,86 @@ class RobotHand:
         )
 
 
+def _mirror_missing_meshes(
+    spec: mujoco.MjSpec, folder: Path, source: str, exc: Exception
+) -> tuple[mujoco.MjSpec, tuple[str, ...]]:
+    """A left model whose visual-only mesh ``*left*`` is missing (the Menagerie LEAP left
+    palm) gets the right model's mesh, mirrored: the mirror axis is the one whose mesh
+    box overlaps the body's collision geometry most. Anything else missing is an error
+    naming the file (the original compile error)."""
+    meshdir = folder / (spec.meshdir or "")
+    missing = [m for m in spec.meshes if m.file and not (meshdir / m.file).is_file()]
+    swaps = [(m, m.file.replace("left", "right")) for m in missing if "left" in m.file]
+    if (
+        not missing
+        or len(swaps) != len(missing)
+        or not all((meshdir / r).is_file() for _, r in swaps)
+    ):
+        raise RobotModelError(_explain_compile_error(source, exc)) from None
+    best: tuple[float, mujoco.MjSpec, list[float]] | None = None
+    for axis in range(3):
+        scale = [1.0, 1.0, 1.0]
+        scale[axis] = -1.0
+        trial = spec.copy()
+        names = {m.name for m, _ in swaps}
+        for mesh in trial.meshes:
+            if mesh.name in names:
+                mesh.scale = [a * b for a, b in zip(mesh.scale, scale, strict=True)]
+                mesh.file = mesh.file.replace("left", "right")
+        try:
+            model = trial.copy().compile()
+        except ValueError:
+            continue
+        fit = _mesh_overlap(model, names)
+        if best is None or fit > best[0]:
+            best = (fit, trial, scale)
+    if best is None:
+        raise RobotModelError(_explain_compile_error(source, exc)) from None
+    files = ", ".join(f"{m.file!r}" for m, _ in swaps)
+    note = (
+        f"{source}: mesh {files} is missing from the model folder; built with the right "
+        f"model's mesh mirrored (scale {best[2]}, the axis that best fits the collision "
+        f"geometry: box overlap {best[0]:.2f}); collision geometry and kinematics are the "
+        "left model's own"
+    )
+    logger.info(note)
+    return best[1], (note,)
+
+
+def _mesh_overlap(model: mujoco.MjModel, meshes: set[str]) -> float:
+    """Mean overlap (intersection over union of world boxes) of the geoms using
+    ``meshes`` with their body's collision geoms, at qpos0."""
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    scores = []
+    for g in range(model.ngeom):
+        mid = int(model.geom_dataid[g])
+        if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_MESH) or mid < 0:
+            continue
+        if model.mesh(mid).name not in meshes:
+            continue
+        adr, num = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
+        pts = model.mesh_vert[adr : adr + num] @ data.geom_xmat[g].reshape(3, 3).T
+        pts = pts + data.geom_xpos[g]
+        body = int(model.geom_bodyid[g])
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for c in range(model.ngeom):
+            if int(model.geom_bodyid[c]) != body or c == g or not model.geom_contype[c]:
+                continue
+            rot = data.geom_xmat[c].reshape(3, 3)
+            centre = data.geom_xpos[c] + rot @ model.geom_aabb[c, :3]
+            ext = np.abs(rot) @ model.geom_aabb[c, 3:]
+            lo = np.minimum(lo, centre - ext)
+            hi = np.maximum(hi, centre + ext)
+        if not np.all(np.isfinite(lo)):
+            continue
+        ilo, ihi = np.maximum(lo, pts.min(0)), np.minimum(hi, pts.max(0))
+        inter = float(np.prod(np.clip(ihi - ilo, 0, None)))
+        union = float(np.prod(hi - lo) + np.prod(pts.max(0) - pts.min(0))) - inter
+        scores.append(inter / union if union > 0 else 0.0)
+    return float(np.mean(scores)) if scores else 0.0
+
+
 def _tendon_joint_names(model: mujoco.MjModel, tendon: str) -> tuple[str, ...]:
     tid = model.tendon(tendon).id
     adr, num = model.tendon_adr[tid], model.tendon_num[tid]
@@ -601,9 +727,16 @@ def _check_urdf(path: Path) -> None:
             if not (path.parent / fname).is_file() and not Path(fname).is_file():
                 missing.append(mesh.filename)
     if missing:
+        package = any(m.startswith("package://") for m in missing)
+        hint = (
+            " (package:// paths are looked up relative to the URDF's folder: copy the "
+            "package's meshes there or rewrite the paths)"
+            if package
+            else ""
+        )
         raise RobotModelError(
-            f"robot model {path}: {len(missing)} mesh file(s) it references are missing: "
-            f"{choices(sorted(set(missing))[:8])}"
+            f"robot model {path}: {len(missing)} mesh file(s) it references are missing, "
+            f"looked for under {path.parent}: {choices(sorted(set(missing))[:8])}{hint}"
         )
 
 
@@ -655,5 +788,6 @@ __all__ = [
     "FixedLink",
     "RobotHand",
     "SiteSpec",
+    "menagerie_hands",
     "urdf_fixed_links",
 ]
