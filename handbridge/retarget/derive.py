@@ -18,8 +18,9 @@ For a hand that has no hand-written config (any Menagerie hand, an MJCF or URDF 
   human +y (toward the index and thumb): the line of their bases seen along the fingers,
   pointing to the thumb; x = y x z, for a right and a (mirrored) left hand alike;
 - the scale: mean robot / human finger length (chain of joint anchors to the tip) over
-  the non-thumb fingers, per-finger factors, and the translation that puts the human MCP
-  row on the robot's finger bases (the human model at rest, `HandModel.default`);
+  the non-thumb fingers, and the translation that puts the human MCP row on the robot's
+  finger bases (the human model at rest, `HandModel.default`); per-finger length factors
+  fitted to what each robot finger reaches (`_fit_reach`);
 - the guarded collision pairs: each finger against the later fingers, non-adjacent links
   of one finger, the two distal links of every finger against the palm;
 - couplings: joint equalities (``q1 = c0 + c1 q2``; URDF ``mimic`` joints become these in
@@ -49,6 +50,16 @@ SNAP_DEGREES = 12.0
 """[deg] derived palm axes this close to the palm body's own axes are snapped to them
 (model authors align palm frames with the hand; fingers splayed at rest tilt the
 estimate: the LEAP hand's by 7 deg)."""
+
+REACH_SAMPLES = 1000
+"""Random human and robot finger poses the per-finger length factor is fitted on."""
+
+REACH_FACTORS = np.round(np.arange(0.5, 1.401, 0.025), 3)
+"""Candidate per-finger length factors (`HandScaling.finger_scales`)."""
+
+REACH_TOLERANCE = 0.002
+"""[m] a per-finger factor whose median reach distance is this close to the best one's
+counts as reaching as well (the one nearest the length ratio is taken)."""
 
 HUMAN_ORDER: tuple[Finger, ...] = ("index", "middle", "ring", "little")
 """Human fingers the non-thumb robot fingers take, from the thumb side across the palm."""
@@ -404,6 +415,16 @@ def derive_hand(robot: RobotHand) -> DerivedHand:
         order = [thumb, *others]
         humans = ["thumb", *HUMAN_ORDER[: len(others)]]
         scale, translation, finger_scales = _scaling(raw, order, humans, rotation)
+        fitted = _fit_reach(
+            robot, palm_id, raw, order, humans, rotation, scale, translation, finger_scales
+        )
+        changed = {h: (finger_scales[h], v) for h, v in fitted.items() if v != finger_scales[h]}
+        if changed:
+            notes.append(
+                "finger_scales fitted to the robot's reach (length ratio -> fitted): "
+                + ", ".join(f"{h} {a} -> {b}" for h, (a, b) in changed.items())
+            )
+        finger_scales = fitted
     fingers = []
     for i, human in zip(order, humans, strict=True):
         fb, jids, tip_b, tip_local, base, tip, length = raw[i]
@@ -461,6 +482,71 @@ def _scaling(
     human_bases = np.array([kp[BASE_INDICES[FINGERS.index(h)]] for h in rest])
     translation = robot_bases.mean(axis=0) - rotation @ (scale * human_bases.mean(axis=0))
     return scale, translation, finger_scales
+
+
+def _fit_reach(
+    robot: RobotHand,
+    palm_id: int,
+    raw: list[Any],
+    order: list[int],
+    humans: list[str],
+    rotation: np.ndarray,
+    scale: float,
+    translation: np.ndarray,
+    length_ratios: dict[str, float],
+) -> dict[str, float]:
+    """Per finger, the length factor (`HandScaling.finger_scales`) whose targets the robot
+    finger reaches best: over `REACH_SAMPLES` random human poses (the human model, within
+    its limits) and as many random poses of the robot finger (within its limits, the
+    model's joint equalities kept), the median distance from a target to the nearest
+    robot tip sample is found for each factor of `REACH_FACTORS`; of those within
+    `REACH_TOLERANCE` of the least, the one nearest the length ratio. A length ratio is right for
+    a finger whose base sits where the human's maps to; a thumb mounted lower in the palm
+    (the Allegro's) reaches a shorter one."""
+    from scipy.spatial import cKDTree
+
+    from handbridge.hand.model import HandModel
+
+    rng = np.random.default_rng(0)
+    hand = HandModel.default()
+    kp = np.array([hand.forward_hand(a) for a in hand.random_angles(rng, REACH_SAMPLES)])
+    m = robot.model
+    data = mujoco.MjData(m)
+    q0 = robot.neutral()
+    lookup = {n: i for i, n in enumerate(robot.joint_names)}
+    couplings = [c for c in robot.couplings if c.kind == "equality" and len(c.joints) == 2]
+    out: dict[str, float] = {}
+    for i, human in zip(order, humans, strict=True):
+        _, jids, tip_b, tip_local, _, _, _ = raw[i]
+        idx = [lookup[m.joint(j).name] for j in jids]
+        lo = np.where(np.isfinite(robot.limits[idx, 0]), robot.limits[idx, 0], -np.pi)
+        hi = np.where(np.isfinite(robot.limits[idx, 1]), robot.limits[idx, 1], np.pi)
+        pts = np.empty((REACH_SAMPLES, 3))
+        for s in range(REACH_SAMPLES):
+            q = q0.copy()
+            q[idx] = rng.uniform(lo, hi)
+            for c in couplings:
+                a, b = lookup.get(c.joints[0]), lookup.get(c.joints[1])
+                if a is not None and b is not None and a in idx:
+                    q[a] = np.clip(c.coefs[0] + c.coefs[1] * q[b], *robot.limits[a])
+            robot.qpos_from_q(q, data.qpos)
+            mujoco.mj_kinematics(m, data)
+            w = data.xpos[tip_b] + data.xmat[tip_b].reshape(3, 3) @ np.asarray(tip_local)
+            pts[s] = (w - data.xpos[palm_id]) @ data.xmat[palm_id].reshape(3, 3)
+        tree = cKDTree(pts)
+        f = FINGERS.index(human)
+        tip_h, base_h = kp[:, TIP_INDICES[f]], kp[:, BASE_INDICES[f]]
+        costs = []
+        for factor in REACH_FACTORS:
+            p = base_h + factor * (tip_h - base_h)
+            targets = (scale * p) @ rotation.T + translation
+            costs.append(float(np.median(tree.query(targets)[0])))
+        cost = np.array(costs)
+        # the factor nearest the length ratio that reaches about as well as the best
+        ok = np.flatnonzero(cost <= cost.min() + REACH_TOLERANCE)
+        ratio = length_ratios[human]
+        out[human] = float(REACH_FACTORS[ok[np.argmin(np.abs(REACH_FACTORS[ok] - ratio))]])
+    return out
 
 
 def _guard_pairs(
