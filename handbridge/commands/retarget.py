@@ -142,6 +142,10 @@ def _retarget(args: argparse.Namespace) -> int:
     from handbridge.retarget.summary import stack_commands
 
     arrays = stack_commands(commands)
+    if config.kind == "hand":
+        from handbridge.retarget.pinch import pinch_report
+
+        summary["pinch"] = pinch_report(retargeter.robot, config, keypoints, arrays["q"])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     arrays["joint_names"] = np.array(retargeter.joint_names)
     arrays["fingers"] = np.array(retargeter.error_labels)
@@ -181,6 +185,14 @@ def _print_summary(s: dict[str, Any]) -> None:
     )
     flags = ", ".join(f"{k} {v}" for k, v in s["flags"].items() if v)
     print(f"  success frames: {s['success_frames']}   flags: {flags or 'none'}")
+    for pair, p in s.get("pinch", {}).items():
+        if not p["frames"]:
+            print(f"  {pair}: no pinch frames (human tips within 20 mm)")
+            continue
+        print(
+            f"  {pair}: {int(p['frames'])} pinch frames, median human {p['human_mm']:.1f} mm, "
+            f"robot tips {p['robot_tips_mm']:.1f} mm, distal-link gap {p['robot_gap_mm']:.1f} mm"
+        )
 
 
 def _robots(args: argparse.Namespace) -> int:

@@ -386,6 +386,36 @@ class FilterSettings:
 
 
 @dataclass(frozen=True)
+class PinchSettings:
+    """Pinch preservation of the fingertip retargeter (`handbridge.retarget.pinch`).
+
+    Attributes:
+        enabled: Keep pinches: when the human thumb and another fingertip come within
+            ``enter``, the robot's thumb and that finger are brought together too.
+        enter: [m] human thumb-finger tip distance below which a pair pinches.
+        exit: [m] distance above which a pinching pair lets go (hysteresis, > ``enter``).
+        human_contact: [m] human tip keypoint distance when the pads touch (finger
+            thickness); the robot closes to its own pad contact at this distance, and
+            opens by ``scale`` times the human excess above it.
+    """
+
+    enabled: bool = True
+    enter: float = 0.02
+    exit: float = 0.03
+    human_contact: float = 0.012
+
+    def __post_init__(self) -> None:
+        _positive(self.enter, "pinch.enter")
+        _positive(self.human_contact, "pinch.human_contact", allow_zero=True)
+        if not self.exit > self.enter:
+            raise RetargetConfigError(
+                f"pinch.exit ({self.exit}) must exceed pinch.enter ({self.enter})"
+            )
+        if not isinstance(self.enabled, bool):
+            raise RetargetConfigError(f"pinch.enabled must be true or false, got {self.enabled!r}")
+
+
+@dataclass(frozen=True)
 class GripperSettings:
     """Pinch aperture -> parallel-gripper opening.
 
@@ -434,6 +464,7 @@ class RetargetConfig:
         safety: Output guarantees.
         filter: Optional jitter filter.
         gripper: Gripper settings (kind ``gripper`` only).
+        pinch: Pinch preservation of the fingertip retargeter.
         default_method: Retargeter used when none is asked for.
         path: The YAML file this was read from ('' if built in code).
     """
@@ -453,6 +484,7 @@ class RetargetConfig:
     safety: SafetySettings = field(default_factory=SafetySettings)
     filter: FilterSettings = field(default_factory=FilterSettings)
     gripper: GripperSettings | None = None
+    pinch: PinchSettings = field(default_factory=PinchSettings)
     default_method: Method = "fingertip"
     path: str = ""
 
@@ -581,6 +613,7 @@ _SECTIONS: dict[str, type] = {
     "safety": SafetySettings,
     "filter": FilterSettings,
     "gripper": GripperSettings,
+    "pinch": PinchSettings,
 }
 
 
@@ -733,6 +766,7 @@ __all__ = [
     "IKSettings",
     "JointMapEntry",
     "Method",
+    "PinchSettings",
     "RetargetConfig",
     "RobotSource",
     "SafetySettings",

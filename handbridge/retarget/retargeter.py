@@ -203,12 +203,12 @@ def build_retargeter(
         RetargetConfigError: Unknown method (lists the valid ones), or a method the robot
             cannot use (``gripper`` on a hand, ``fingertip`` on a gripper).
     """
-    from handbridge.retarget.fingertip import FingertipRetargeter
     from handbridge.retarget.gripper import GripperRetargeter
     from handbridge.retarget.joint_map import JointMapRetargeter
+    from handbridge.retarget.pinch import PinchFingertipRetargeter
 
     table: dict[str, type[Retargeter]] = {
-        "fingertip": FingertipRetargeter,
+        "fingertip": PinchFingertipRetargeter,
         "joint_map": JointMapRetargeter,
         "gripper": GripperRetargeter,
     }
