@@ -229,3 +229,18 @@ def test_urdf_package_paths_unresolved(tmp_path: Path) -> None:
         match=r"looked for under .*'package://my_hand/meshes/palm\.stl'.*package://",
     ):
         resolve_config(str(urdf))
+
+
+def test_tripod_thumb_takes_targets_about_its_base(rng: np.random.Generator) -> None:
+    require_menagerie()
+    config = resolve_config("shadow_dexee")
+    offsets = dict(config.scaling.finger_offsets)
+    assert set(offsets) == {"thumb"}  # the DEX-EE thumb sits across from the fingers
+    kp = rng.normal(scale=0.05, size=(21, 3))
+    targets = config.scaling.fingertip_targets(kp, config.fingers)
+    retargeter = build_retargeter(config)
+    np.testing.assert_allclose(retargeter.targets(kp), targets, atol=1e-12)
+    bases = kp[[1, 5, 9]]
+    back = config.scaling.fingertips_to_hand(targets, bases, config.fingers)
+    np.testing.assert_allclose(back, kp[[4, 8, 12]], atol=1e-12)
+    assert resolve_config("wonik_allegro", derive=True).scaling.finger_offsets == ()

@@ -114,15 +114,34 @@ class HandScaling:
             A left hand's frame is the mirror of a right hand's (x -> -x), so a left robot
             whose palm frame is not mirrored needs a reflection (det -1) here.
         translation: (3,) [m] the human wrist (hand-frame origin) in the palm frame.
+        finger_scales: Per-finger length factors about each finger's base keypoint
+            (finger -> factor, unitless; 1 where not given).
+        finger_offsets: Per-finger shifts (finger -> (3,) [m], palm frame) added to that
+            finger's targets: a thumb mounted across the palm (the DEX-EE's) takes its
+            targets about its own base.
     """
 
     scale: float = 1.0
     rotation: tuple[tuple[float, float, float], ...] = ((1.0, 0, 0), (0, 1.0, 0), (0, 0, 1.0))
     translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     finger_scales: tuple[tuple[str, float], ...] = ()
+    finger_offsets: tuple[tuple[str, tuple[float, float, float]], ...] = ()
 
     def __post_init__(self) -> None:
         _positive(self.scale, "scaling.scale")
+        fo = self.finger_offsets
+        offsets = list(fo.items()) if isinstance(fo, Mapping) else list(fo)
+        for finger, _ in offsets:
+            if finger not in FINGERS:
+                raise RetargetConfigError(
+                    f"scaling.finger_offsets: finger {finger!r} is invalid; "
+                    f"valid: {choices(FINGERS)}"
+                )
+        object.__setattr__(
+            self,
+            "finger_offsets",
+            tuple((str(f), _floats(v, 3, f"scaling.finger_offsets.{f}")) for f, v in offsets),
+        )
         fs = self.finger_scales
         items = list(fs.items()) if isinstance(fs, Mapping) else list(fs)
         for finger, factor in items:
@@ -163,6 +182,11 @@ class HandScaling:
         table = dict(self.finger_scales)
         return np.array([table.get(f, 1.0) for f in fingers])
 
+    def finger_shifts(self, fingers: Sequence[str]) -> np.ndarray:
+        """(k, 3) [m] per-finger target offsets (0 where not given), in ``fingers`` order."""
+        table = dict(self.finger_offsets)
+        return np.array([table.get(f, (0.0, 0.0, 0.0)) for f in fingers], dtype=float)
+
     def fingertip_targets(self, keypoints: ArrayLike, fingers: Sequence[str]) -> np.ndarray:
         """(..., k, 3) [m] palm-frame fingertip targets from (..., 21, 3) [m] hand-frame
         keypoints: each tip is first moved along its finger, about the finger's base
@@ -173,7 +197,7 @@ class HandScaling:
         tips = kp[..., [TIP_INDICES[i] for i in idx], :]
         bases = kp[..., [BASE_INDICES[i] for i in idx], :]
         factors = self.finger_factors(fingers)[:, None]
-        return self.apply(bases + factors * (tips - bases))
+        return self.apply(bases + factors * (tips - bases)) + self.finger_shifts(fingers)
 
     def fingertips_to_hand(
         self, targets: ArrayLike, bases: ArrayLike, fingers: Sequence[str]
@@ -182,7 +206,8 @@ class HandScaling:
         (k, 3) hand-frame base keypoints -> (k, 3) hand-frame tip keypoints."""
         b = np.asarray(bases, dtype=float)
         factors = self.finger_factors(fingers)[:, None]
-        return b + (self.invert(targets) - b) / factors
+        shifted = np.asarray(targets, dtype=float) - self.finger_shifts(fingers)
+        return b + (self.invert(shifted) - b) / factors
 
 
 @dataclass(frozen=True)
@@ -673,6 +698,8 @@ def config_from_dict(data: Mapping[str, Any], path: str = "") -> RetargetConfig:
                 section["pairs"] = _pairs(section.get("pairs", []), where)
             if key == "scaling" and isinstance(section.get("finger_scales"), Mapping):
                 section["finger_scales"] = tuple(section["finger_scales"].items())
+            if key == "scaling" and isinstance(section.get("finger_offsets"), Mapping):
+                section["finger_offsets"] = tuple(section["finger_offsets"].items())
             d[key] = _build(cls, section, f"{where}: {key}")
         elif key in d:
             del d[key]

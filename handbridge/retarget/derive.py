@@ -46,7 +46,7 @@ from handbridge.errors import RobotModelError, choices
 from handbridge.hand.joints import BASE_INDICES, FINGERS, TIP_INDICES, Finger
 from handbridge.retarget.robot import RobotHand
 
-SNAP_DEGREES = 12.0
+SNAP_DEGREES = 30.0
 """[deg] derived palm axes this close to the palm body's own axes are snapped to them
 (model authors align palm frames with the hand; fingers splayed at rest tilt the
 estimate: the LEAP hand's by 7 deg)."""
@@ -106,6 +106,7 @@ class DerivedHand:
         scale: Robot / human hand size.
         translation: (3,) [m] the human wrist in the palm frame.
         finger_scales: Per-finger length factors (see `HandScaling.finger_scales`).
+        finger_offsets: Per-finger target shifts [m] (see `HandScaling.finger_offsets`).
         freeze: Joints above the palm with the value they are held at [rad].
         couplings: (joint, follows, ratio, offset) the IK keeps.
         pairs: Guarded body-group pairs.
@@ -121,6 +122,7 @@ class DerivedHand:
     scale: float
     translation: np.ndarray
     finger_scales: dict[str, float]
+    finger_offsets: dict[str, np.ndarray]
     freeze: dict[str, float]
     couplings: tuple[tuple[str, str, float, float], ...]
     pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...]
@@ -378,6 +380,7 @@ def derive_hand(robot: RobotHand) -> DerivedHand:
         rotation = np.eye(3)
         scale, translation = 1.0, np.zeros(3)
         finger_scales: dict[str, float] = {}
+        finger_offsets: dict[str, np.ndarray] = {}
         notes.append(
             f"{len(robot.actuators)} actuator(s) for {len(chains)} chains: a parallel gripper "
             "(its two deepest chains are the jaws)"
@@ -418,13 +421,20 @@ def derive_hand(robot: RobotHand) -> DerivedHand:
         fitted = _fit_reach(
             robot, palm_id, raw, order, humans, rotation, scale, translation, finger_scales
         )
-        changed = {h: (finger_scales[h], v) for h, v in fitted.items() if v != finger_scales[h]}
+        changed = {
+            h: (finger_scales[h], v) for h, (v, _) in fitted.items() if v != finger_scales[h]
+        }
         if changed:
             notes.append(
                 "finger_scales fitted to the robot's reach (length ratio -> fitted): "
                 + ", ".join(f"{h} {a} -> {b}" for h, (a, b) in changed.items())
             )
-        finger_scales = fitted
+        finger_scales = {h: v for h, (v, _) in fitted.items()}
+        finger_offsets = {h: s for h, (_, s) in fitted.items() if np.any(s != 0)}
+        if finger_offsets:
+            notes.append(
+                "thumb targets taken about the robot thumb's base (it reaches them better)"
+            )
     fingers = []
     for i, human in zip(order, humans, strict=True):
         fb, jids, tip_b, tip_local, base, tip, length = raw[i]
@@ -451,6 +461,7 @@ def derive_hand(robot: RobotHand) -> DerivedHand:
         scale=scale,
         translation=translation,
         finger_scales=finger_scales,
+        finger_offsets=finger_offsets,
         freeze=freeze,
         couplings=_couplings(robot, fingers),
         pairs=pairs,
@@ -494,13 +505,16 @@ def _fit_reach(
     scale: float,
     translation: np.ndarray,
     length_ratios: dict[str, float],
-) -> dict[str, float]:
+) -> dict[str, tuple[float, np.ndarray]]:
     """Per finger, the length factor (`HandScaling.finger_scales`) whose targets the robot
     finger reaches best: over `REACH_SAMPLES` random human poses (the human model, within
     its limits) and as many random poses of the robot finger (within its limits, the
     model's joint equalities kept), the median distance from a target to the nearest
     robot tip sample is found for each factor of `REACH_FACTORS`; of those within
-    `REACH_TOLERANCE` of the least, the one nearest the length ratio. A length ratio is right for
+    `REACH_TOLERANCE` of the least, the one nearest the length ratio. The thumb also tries
+    its targets shifted so that the human CMC maps on the robot thumb's base (kept when
+    that reaches better by more than `REACH_TOLERANCE`: a thumb across the palm, the
+    DEX-EE's). Returns finger -> (factor, (3,) [m] shift). A length ratio is right for
     a finger whose base sits where the human's maps to; a thumb mounted lower in the palm
     (the Allegro's) reaches a shorter one."""
     from scipy.spatial import cKDTree
@@ -515,7 +529,7 @@ def _fit_reach(
     q0 = robot.neutral()
     lookup = {n: i for i, n in enumerate(robot.joint_names)}
     couplings = [c for c in robot.couplings if c.kind == "equality" and len(c.joints) == 2]
-    out: dict[str, float] = {}
+    out: dict[str, tuple[float, np.ndarray]] = {}
     for i, human in zip(order, humans, strict=True):
         _, jids, tip_b, tip_local, _, _, _ = raw[i]
         idx = [lookup[m.joint(j).name] for j in jids]
@@ -536,16 +550,26 @@ def _fit_reach(
         tree = cKDTree(pts)
         f = FINGERS.index(human)
         tip_h, base_h = kp[:, TIP_INDICES[f]], kp[:, BASE_INDICES[f]]
-        costs = []
-        for factor in REACH_FACTORS:
-            p = base_h + factor * (tip_h - base_h)
-            targets = (scale * p) @ rotation.T + translation
-            costs.append(float(np.median(tree.query(targets)[0])))
-        cost = np.array(costs)
-        # the factor nearest the length ratio that reaches about as well as the best
-        ok = np.flatnonzero(cost <= cost.min() + REACH_TOLERANCE)
-        ratio = length_ratios[human]
-        out[human] = float(REACH_FACTORS[ok[np.argmin(np.abs(REACH_FACTORS[ok] - ratio))]])
+        shifts = [np.zeros(3)]
+        if human == "thumb":  # also try the thumb's targets about the robot thumb's base
+            rest = _human_rest()[BASE_INDICES[0]]
+            shifts.append(np.asarray(raw[i][4]) - ((scale * rest) @ rotation.T + translation))
+        best: tuple[float, float, np.ndarray] | None = None
+        for shift in shifts:
+            costs = []
+            for factor in REACH_FACTORS:
+                p = base_h + factor * (tip_h - base_h)
+                targets = (scale * p) @ rotation.T + translation + shift
+                costs.append(float(np.median(tree.query(targets)[0])))
+            cost = np.array(costs)
+            # the factor nearest the length ratio that reaches about as well as the best
+            ok = np.flatnonzero(cost <= cost.min() + REACH_TOLERANCE)
+            ratio = length_ratios[human]
+            pick = ok[np.argmin(np.abs(REACH_FACTORS[ok] - ratio))]
+            if best is None or float(cost[pick]) < best[1] - REACH_TOLERANCE:
+                best = (float(REACH_FACTORS[pick]), float(cost[pick]), shift)
+        assert best is not None
+        out[human] = (best[0], best[2])
     return out
 
 

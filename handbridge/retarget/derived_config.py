@@ -132,6 +132,9 @@ def derived_yaml(
         )
         out.append("  finger_scales:  # robot finger length / (scale * human finger length)")
         out += [f"    {k}: {v}" for k, v in d.finger_scales.items()]
+        if d.finger_offsets:
+            out.append("  finger_offsets:  # [m] palm frame: targets about the robot finger's base")
+            out += [f"    {k}: {_flow([_r(x) for x in v])}" for k, v in d.finger_offsets.items()]
     if d.freeze:
         out.append("freeze:  # joints above the palm, held (the targets are palm-relative)")
         out += [f"  {_flow(k)}: {_r(v)}" for k, v in d.freeze.items()]

@@ -56,7 +56,9 @@ class Retargeter(abc.ABC):
         self._finger_factors = config.scaling.finger_factors(config.fingers)[:, None]
         self._hand_scale = config.scaling.scale
         self._rot_t = config.scaling.matrix.T.copy()
-        self._shift = np.array(config.scaling.translation)
+        self._shift = np.array(config.scaling.translation) + config.scaling.finger_shifts(
+            config.fingers
+        )  # (k, 3): the translation and each finger's offset
         pairs = guarded_geom_pairs(self.robot, config.collision.pairs)
         if config.collision.all_pairs:
             pairs = np.unique(np.vstack([pairs, self.robot.collision_pairs()]), axis=0)
