@@ -33,6 +33,11 @@ IK_DEFAULTS: dict[str, Any] = {
 }
 """IK settings of a derived hand config (those of the shipped Allegro config)."""
 
+DENSE_PAIRS = 1000
+"""A model with more collidable geom pairs than this (many small boxes close together: the
+LEAP hand's 1621) gets the shipped LEAP config's cheaper guard: 1 mm clearance, 4 mm
+detection, 3 IK iterations (the per-iteration cost grows with the pairs in range)."""
+
 
 def _flow(value: Any) -> str:
     """One YAML flow value (JSON is YAML)."""
@@ -143,12 +148,20 @@ def derived_yaml(
         for joint, follows, ratio, offset in d.couplings:
             c = {"joint": joint, "follows": follows, "ratio": _r(ratio), "offset": _r(offset)}
             out.append(f"  - {_flow(c)}")
+    n_pairs = len(robot.collision_pairs())
+    dense = n_pairs > DENSE_PAIRS
     out += [
         "collision:  # body groups the IK keeps apart: fingers against later fingers,",
         "  # non-adjacent links of a finger, the distal links against the palm",
-        "  min_distance: 0.002",
-        "  detection_distance: 0.01",
     ]
+    if dense:
+        out += [
+            f"  # {n_pairs} collidable geom pairs: the LEAP config's cheaper guard",
+            "  min_distance: 0.001",
+            "  detection_distance: 0.004",
+        ]
+    else:
+        out += ["  min_distance: 0.002", "  detection_distance: 0.01"]
     if resting:
         out.append(
             f"  exclude_resting: true  # {resting} body pair(s) already touch at the neutral "
@@ -158,7 +171,8 @@ def derived_yaml(
     out += [f"    - {_flow([list(a), list(b)])}" for a, b in d.pairs]
     if d.kind != "gripper":
         out.append("ik:")
-        out += [f"  {k}: {_flow(v)}" for k, v in IK_DEFAULTS.items()]
+        ik = {**IK_DEFAULTS, "max_iterations": 3} if dense else IK_DEFAULTS
+        out += [f"  {k}: {_flow(v)}" for k, v in ik.items()]
     out += [
         "safety:",
         "  penetration_tolerance: 0.001",
@@ -187,6 +201,7 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> float:
 
 
 __all__ = [
+    "DENSE_PAIRS",
     "IK_DEFAULTS",
     "SITE_PREFIX",
     "angle_between",
