@@ -72,7 +72,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         description=(
             "Derive fingers, fingertip sites, thumb, finger map, palm frame, scale, guarded "
             "collision pairs, couplings and actuators from a model and write them as a "
-            "config YAML (the schema of models/robots/*.yaml) for `retarget --robot FILE`."
+            "config YAML (the schema of handbridge/data/robots/*.yaml) for `retarget --robot FILE`."
         ),
         epilog=(
             "example: handbridge robots init "

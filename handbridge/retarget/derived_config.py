@@ -1,7 +1,7 @@
 """A derived hand (`handbridge.retarget.derive`) written as a commented retarget config.
 
 `derived_yaml` writes the YAML that ``handbridge robots init`` saves for a user to edit
-(the schema of ``models/robots/*.yaml``, every finding commented); `derived_config` reads
+(the schema of ``handbridge/data/robots/*.yaml``, every finding commented); `derived_config` reads
 that same text back into a `RetargetConfig`, so that what ``retarget --robot`` uses for a
 hand without a config is exactly what ``robots init`` would write. Units: m, rad.
 """
@@ -88,7 +88,8 @@ def derived_yaml(
     out: list[str] = [
         f"# {display_name or name}: retargeting config derived from the model's kinematics and",
         "# geometry at its neutral pose by `handbridge robots init`. Units: m, rad, s, Hz.",
-        "# Check the finger map and the fingertip sites, then tune (see models/robots/*.yaml).",
+        "# Check the finger map and the fingertip sites, then tune (as the shipped configs in",
+        "# handbridge/data/robots/*.yaml are).",
     ]
     out += [f"# note: {n}" for n in (*notes, *d.notes)]
     out += [
