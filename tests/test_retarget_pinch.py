@@ -94,3 +94,20 @@ def test_tip_radius_of_allegro_capsule() -> None:
 def test_pinch_settings_are_checked() -> None:
     with pytest.raises(RetargetConfigError, match=r"pinch.exit \(0.01\) must exceed"):
         PinchSettings(enter=0.02, exit=0.01)
+
+
+def test_pinch_on_a_derived_urdf_config() -> None:
+    from conftest import shared_path
+
+    from handbridge.retarget.catalog import resolve_config
+
+    urdf = shared_path("peers", "dex-urdf", "allegro_hand", "allegro_hand_right.urdf")
+    config = resolve_config(str(urdf))
+    retargeter = build_retargeter(config)
+    kp = pinch_approach("index")
+    commands = retargeter.retarget_sequence(kp)
+    q = np.array([c.q for c in commands])
+    pinch = _human(kp, "index") < config.pinch.enter
+    gaps = finger_gaps(retargeter.robot, config, q, "index")
+    assert np.median(gaps[pinch]) <= 0.005
+    assert max(c.penetration for c in commands) <= config.safety.penetration_tolerance

@@ -186,11 +186,19 @@ def _body_geom_points(m: mujoco.MjModel, b: int) -> list[np.ndarray]:
 def _tip_point(
     m: mujoco.MjModel, b: int, data: mujoco.MjData, anchors: list[np.ndarray], source: str
 ) -> np.ndarray:
-    """(3,) [m] world fingertip of distal body ``b``: along the finger's last link (the
-    last two joint anchors; the last anchor to the geometry for a one-joint finger), the
-    geom that reaches furthest, and on it the centre of its rounded end: the far end moved
-    back by the geom's half-width across the link, centred across it (the pad centre, as
-    the shipped configs place their sites)."""
+    """(3,) [m] world fingertip of distal body ``b`` (see `tip_geometry`)."""
+    return tip_geometry(m, b, data, anchors, source)[0]
+
+
+def tip_geometry(
+    m: mujoco.MjModel, b: int, data: mujoco.MjData, anchors: list[np.ndarray], source: str
+) -> tuple[np.ndarray, float]:
+    """The fingertip of distal body ``b`` at ``data``'s pose: along the finger's last link
+    (the last two joint anchors ``anchors`` (world); the last anchor to the geometry for a
+    one-joint finger), the geom that reaches furthest, and on it the centre of its rounded
+    end: the far end moved back by the geom's half-width across the link, centred across
+    it (the pad centre, as the shipped configs place their sites). Returns that point (3,)
+    [m], world, and the half-width [m] (the pad radius)."""
     brot = data.xmat[b].reshape(3, 3)
     bpos = data.xpos[b]
     per_geom = [p @ brot.T + bpos for p in _body_geom_points(m, b)]
@@ -213,7 +221,7 @@ def _tip_point(
     c1, c2 = 0.5 * (a1.max() + a1.min()), 0.5 * (a2.max() + a2.min())
     half = 0.5 * min(float(a1.max() - a1.min()), float(a2.max() - a2.min()))
     along = max(far - half, float((pts @ d).min()))
-    return np.asarray(c1 * e1 + c2 * e2 + along * d)
+    return np.asarray(c1 * e1 + c2 * e2 + along * d), half
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -621,4 +629,10 @@ def _couplings(
     return tuple(c for c in out if c[0] not in followed)
 
 
-__all__ = ["SNAP_DEGREES", "DerivedHand", "FingerChain", "derive_hand"]
+__all__ = [
+    "SNAP_DEGREES",
+    "DerivedHand",
+    "FingerChain",
+    "derive_hand",
+    "tip_geometry",
+]

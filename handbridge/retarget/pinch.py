@@ -7,12 +7,15 @@ hysteresis: a pair pinches once the human tips come within ``pinch.enter`` and l
 beyond ``pinch.exit``. The fingers are solved independently (`FingerSearch`), so the pair
 term is a change of the two targets, in the robot's pinch frame: after the frame's
 ordinary solve, each pinching pair's targets are put on the line through the two tips
-the robot reached, about their midpoint (a point both reach), apart by the robot's pad
-contact distance (the two tip-site radii, from ray casts on the distal geometry), a
-`CLEARANCE`, and ``scale`` times the human gap beyond ``pinch.human_contact``; the frame
-is solved once more from there. The collision guard keeps the pads from penetrating; MuJoCo's geom
-distance between the distal links (`finger_gaps`) measures what was reached. An open
-hand (no pair within ``enter``) is solved as before. Units: m.
+the robot reached (for a pair that pinched the frame before, the tips it ended with
+then: a finger that cannot reach the midpoint draws it its way over the frames), about
+their midpoint, apart by the robot's pad contact distance (the two pad radii, half-widths
+of the distal geometry, at first), a `CLEARANCE`, and ``scale`` times the human gap
+beyond ``pinch.human_contact``; the frame is solved once more from there. The gap MuJoCo
+then measures between the two distal links (geom distance) corrects the separation aimed
+at in the next frame (fingertip sites sit at the pad centre in one model, at the very tip
+in another). The collision guard keeps the pads from penetrating; `finger_gaps` measures
+what was reached. An open hand (no pair within ``enter``) is solved as before. Units: m.
 """
 
 from __future__ import annotations
@@ -22,16 +25,21 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from handbridge.errors import RobotModelError
 from handbridge.hand.joints import FINGERS, TIP_INDICES
 from handbridge.retarget.config import RetargetConfig
+from handbridge.retarget.derive import tip_geometry
 from handbridge.retarget.fingertip import FingertipRetargeter
 from handbridge.retarget.robot import RobotHand
 
+GAP_CAP = 0.1
+"""[m] geom distances are measured up to this."""
+
+SEP_MAX = 0.2
+"""[m] the largest site separation a pinch aims at."""
+
 CLEARANCE = 0.002
 """[m] the least gap a pinch aims the pads at (at least ``collision.min_distance``)."""
-
-RAY_START = 0.2
-"""[m] tip radii are ray cast from this far out along the finger, back to the site."""
 
 
 def distal_bodies(robot: RobotHand, site: str) -> list[int]:
@@ -56,34 +64,27 @@ def _collision_geoms(m: mujoco.MjModel, bodies: Sequence[int]) -> list[int]:
 
 
 def tip_radius(robot: RobotHand, site: str, q: np.ndarray | None = None) -> float:
-    """[m] distance from fingertip ``site`` to its distal link's surface along the finger
-    (the last joint anchor to the site, outward): the pad radius about the site."""
+    """[m] the pad radius of fingertip ``site``: the half-width across the finger's last
+    link of the furthest-reaching geom of the site's body (`derive.tip_geometry`), at pose
+    ``q`` (default: neutral)."""
     m = robot.model
     data = mujoco.MjData(m)
     robot.qpos_from_q(robot.neutral() if q is None else q, data.qpos)
     mujoco.mj_kinematics(m, data)
-    sid = robot.site_id(site)
-    bodies = distal_bodies(robot, site)
-    jb = bodies[-1]
-    p = data.site_xpos[sid].copy()
-    anchor = data.xanchor[int(m.body_jntadr[jb])] if m.body_jntnum[jb] else data.xpos[jb]
-    d = p - anchor
-    if np.linalg.norm(d) < 1e-9:
+    body = int(m.site_bodyid[robot.site_id(site)])
+    anchors: list[np.ndarray] = []
+    b = body
+    while b > 0 and len(anchors) < 2:
+        if m.body_jntnum[b]:
+            last = int(m.body_jntadr[b] + m.body_jntnum[b] - 1)
+            anchors.insert(0, data.xanchor[last].copy())
+        b = int(m.body_parentid[b])
+    if not anchors:
         return 0.0
-    d = d / np.linalg.norm(d)
-    start = p + RAY_START * d
-    back = -d
-    hits = []
-    for g in _collision_geoms(m, bodies):
-        if int(m.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_MESH):
-            t = mujoco.mj_rayMesh(m, data, g, start, back)
-        else:
-            t = mujoco.mju_rayGeom(
-                data.geom_xpos[g], data.geom_xmat[g], m.geom_size[g], start, back, m.geom_type[g]
-            )
-        if t >= 0:
-            hits.append(float(t))
-    return max(0.0, RAY_START - min(hits)) if hits else 0.0
+    try:
+        return float(tip_geometry(m, body, data, anchors, robot.source)[1])
+    except RobotModelError:  # no geometry on the site's body
+        return 0.0
 
 
 def finger_gaps(
@@ -126,12 +127,35 @@ class PinchFingertipRetargeter(FingertipRetargeter):
         self._radius = np.array(radii)
         # The pads are aimed this far apart (the guard's own clearance: the QP keeps it).
         self._clearance = max(config.collision.min_distance, CLEARANCE)
+        # Per pair: the site separation aimed at, corrected each frame by the gap MuJoCo
+        # measures between the distal links (site conventions differ between models).
+        self._sep = np.full(len(others), np.nan)
+        m = self.ik_robot.model
+        sites = config.tip_sites
+        self._distal_geoms = [_collision_geoms(m, distal_bodies(self.ik_robot, s)) for s in sites]
         self.active = np.zeros(len(others), dtype=bool)
+        self._pinched: np.ndarray | None = None  # (k, 3) [m] tips after the last pinch solve
 
     def _reset_solver(self) -> None:
         super()._reset_solver()
         if hasattr(self, "active"):
             self.active[:] = False
+            self._pinched = None
+            self._sep[:] = np.nan
+
+    def _gap(self, a: int, b: int) -> float:
+        """[m] MuJoCo geom distance between fingers ``a`` and ``b``'s distal links at the
+        IK model's current pose."""
+        m, d = self.ik_robot.model, self.configuration.data
+        fromto = np.zeros(6)
+        return min(
+            (
+                mujoco.mj_geomDistance(m, d, g1, g2, GAP_CAP, fromto)
+                for g1 in self._distal_geoms[a]
+                for g2 in self._distal_geoms[b]
+            ),
+            default=GAP_CAP,
+        )
 
     def human_distances(self, keypoints: np.ndarray) -> np.ndarray:
         """(P,) [m] human thumb-to-finger tip distances of one (21, 3) frame."""
@@ -147,8 +171,11 @@ class PinchFingertipRetargeter(FingertipRetargeter):
         if not settings.enabled or self._thumb < 0 or not len(self._pair_idx):
             return q, flags
         dh = self.human_distances(keypoints)
+        was = self.active.copy()
         self.active = np.where(self.active, dh <= settings.exit, dh < settings.enter)
         if not self.active.any():
+            self._pinched = None
+            self._sep[:] = np.nan
             return q, flags
         # The tips reached, in the palm frame (the IK model sits at the solution).
         world = self.configuration.data.site_xpos[self._ik_sites]
@@ -158,18 +185,31 @@ class PinchFingertipRetargeter(FingertipRetargeter):
         thumb_targets = []
         for k in np.flatnonzero(self.active):
             f = int(self._pair_idx[k])
-            mid = 0.5 * (reached[t] + reached[f])
+            # A pair that pinched last frame meets about where its tips ended up then: a
+            # finger that cannot reach the midpoint pulls it its way, frame by frame.
+            held = self._pinched if was[k] and self._pinched is not None else reached
+            mid = 0.5 * (held[t] + held[f])
             u = reached[f] - reached[t]
             if np.linalg.norm(u) < 1e-6:
                 u = targets[f] - targets[t]
             u = u / max(float(np.linalg.norm(u)), 1e-9)
             excess = max(0.0, float(dh[k]) - settings.human_contact)
-            sep = self._radius[t] + self._radius[f] + self._clearance
-            sep += self.config.scaling.scale * excess
+            wanted = self._clearance + self.config.scaling.scale * excess
+            if not was[k] or not np.isfinite(self._sep[k]):
+                self._sep[k] = self._radius[t] + self._radius[f] + wanted
+            sep = float(self._sep[k])
             adjusted[f] = mid + 0.5 * sep * u
             thumb_targets.append(mid - 0.5 * sep * u)
         adjusted[t] = np.mean(thumb_targets, axis=0)
         q2, flags2 = super()._solve(adjusted, keypoints)
+        world = self.configuration.data.site_xpos[self._ik_sites]
+        self._pinched = (world - self._palm_pos) @ self._palm_rot
+        for k in np.flatnonzero(self.active):  # the gap reached corrects the next frame's aim
+            f = int(self._pair_idx[k])
+            excess = max(0.0, float(dh[k]) - settings.human_contact)
+            wanted = self._clearance + self.config.scaling.scale * excess
+            gap = self._gap(t, f)
+            self._sep[k] = float(np.clip(self._sep[k] - (gap - wanted), 0.0, SEP_MAX))
         return q2, tuple(dict.fromkeys((*flags, *flags2)))
 
 
