@@ -33,10 +33,20 @@ IK_DEFAULTS: dict[str, Any] = {
 }
 """IK settings of a derived hand config (those of the shipped Allegro config)."""
 
+DENSE_IK: dict[str, Any] = {
+    "max_iterations": 3,
+    "posture_cost": 0.001,
+    "velocity_limit": 12.0,
+    "rate": 30.0,
+    "success_tolerance": 0.01,
+}
+"""IK settings of a derived config with dense geometry (those of the shipped LEAP config)."""
+
 DENSE_PAIRS = 1000
 """A model with more collidable geom pairs than this (many small boxes close together: the
 LEAP hand's 1621) gets the shipped LEAP config's cheaper guard: 1 mm clearance, 4 mm
-detection, 3 IK iterations (the per-iteration cost grows with the pairs in range)."""
+detection, its IK settings (`DENSE_IK`; the per-iteration cost grows with the pairs in
+range)."""
 
 
 def _flow(value: Any) -> str:
@@ -172,7 +182,7 @@ def derived_yaml(
     out += [f"    - {_flow([list(a), list(b)])}" for a, b in d.pairs]
     if d.kind != "gripper":
         out.append("ik:")
-        ik = {**IK_DEFAULTS, "max_iterations": 3} if dense else IK_DEFAULTS
+        ik = DENSE_IK if dense else IK_DEFAULTS
         out += [f"  {k}: {_flow(v)}" for k, v in ik.items()]
     out += [
         "safety:",
@@ -202,6 +212,7 @@ def angle_between(a: np.ndarray, b: np.ndarray) -> float:
 
 
 __all__ = [
+    "DENSE_IK",
     "DENSE_PAIRS",
     "IK_DEFAULTS",
     "SITE_PREFIX",
