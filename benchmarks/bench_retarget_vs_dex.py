@@ -11,6 +11,14 @@ both). Both move the same joints. The error is also given over the frames where 
 output penetrates (the same frames for both: where both solve the same problem). Runs
 only when ``dex_retargeting`` is importable (it also needs torch and six).
 
+Then pinches, against dex-retargeting's DexPilot mode (its ``*_dexpilot.yml`` teleop
+configs, on the same URDFs): exact synthetic approaches from the open hand to thumb-index
+and thumb-middle pinches made with the human model
+(`handbridge.retarget.pinch_poses`), both fed the same keypoints; the gap between the
+thumb's and the finger's distal links (MuJoCo geom distance on the same model, median
+over the frames where the human tips are within 2 cm), the deepest penetration between
+any robot geoms, and the time per frame, in one run.
+
     python benchmarks/bench_retarget_vs_dex.py [IK_ITERATIONS_PER_FRAME (default: as shipped)]
 """
 
@@ -258,7 +266,68 @@ def main() -> int:
         f"peak RSS: {rss:.0f} MiB   (speedup: dex median time / this median time; "
         "'err med, no pen': over the frames where neither output penetrates > 1 mm)"
     )
+    pinch_vs_dexpilot()
     return 0
+
+
+def pinch_vs_dexpilot() -> None:
+    """Synthetic pinch approaches: handbridge fingertip (pinches kept) vs DexPilot."""
+    import dex_retargeting
+    from dex_retargeting.retargeting_config import RetargetingConfig
+
+    from handbridge.retarget.pinch import finger_gaps
+    from handbridge.retarget.pinch_poses import pinch_approach
+
+    cfg_dir = Path(dex_retargeting.__file__).parent / "configs" / "teleop"
+    approaches = {f: pinch_approach(f) for f in ("index", "middle")}
+    print(
+        "\npinch approaches (human model, open hand -> pads touching, 40 frames each); gap = "
+        "MuJoCo geom distance thumb / finger distal links, median over human tips < 20 mm"
+    )
+    head = (
+        f"{'robot':8s} {'method':24s} {'gap idx mm':>10s} {'gap mid mm':>10s} "
+        f"{'pen mm':>7s} {'t med ms':>9s}"
+    )
+    print(head)
+    print("-" * len(head))
+    for robot in ROBOTS:
+        pair = setup(robot)
+        mine = pair.mine
+        yml = ROBOTS[robot][0].replace(".yml", "_dexpilot.yml")
+        dex_cfg = RetargetingConfig.load_from_file(cfg_dir / yml, override={"low_pass_alpha": -1})
+        dex = dex_cfg.build()
+        idx = dex.optimizer.target_link_human_indices
+        origin, task = idx[0], idx[1]
+        to_mine = mine.robot.joint_indices(list(dex.joint_names))
+        out: dict[str, dict[str, Any]] = {}
+        for method in ("dex-retargeting DexPilot", "handbridge fingertip"):
+            gaps, pen, times = [], 0.0, []
+            for finger, kp in approaches.items():
+                dex.reset()
+                mine.reset()
+                qs = []
+                for k in kp:
+                    if method.startswith("dex"):
+                        t0 = time.perf_counter()
+                        qd = dex.retarget(k[task] - k[origin])
+                        times.append(time.perf_counter() - t0)
+                        q = mine.neutral.copy()
+                        q[to_mine] = qd
+                    else:
+                        cmd = mine.retarget(k)
+                        times.append(cmd.time)
+                        q = cmd.q
+                    qs.append(q)
+                    pen = max(pen, mine.guard.penetration(q))
+                tip = 8 if finger == "index" else 12
+                sel = np.linalg.norm(kp[:, 4] - kp[:, tip], axis=1) < 0.02
+                g = finger_gaps(mine.robot, mine.config, np.array(qs)[sel], finger)
+                gaps.append(float(np.median(g)))
+            out[method] = {"gaps": gaps, "pen": pen, "t": float(np.median(times))}
+            print(
+                f"{robot:8s} {method:24s} {gaps[0] * 1000:10.1f} {gaps[1] * 1000:10.1f} "
+                f"{pen * 1000:7.2f} {out[method]['t'] * 1000:9.3f}"
+            )
 
 
 if __name__ == "__main__":
