@@ -38,7 +38,6 @@ ALIASES: dict[str, str] = {
     "leap": "leap_hand",
     "dexee": "shadow_dexee",
     "aero": "tetheria_aero_hand_open",
-    "robotiq_2f85_v4": "robotiq_2f85_v4",
     "2f85_v4": "robotiq_2f85_v4",
     "2f85": "robotiq_2f85",
     "umi": "umi_gripper",
