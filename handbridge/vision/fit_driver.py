@@ -124,6 +124,11 @@ class FitDriver:
         self.cold_tried: np.ndarray | None = None  # (K,) frame of each start's try
         self.cold_round = 0
 
+    def forget_warm_start(self) -> None:
+        """A new hand track (or none): the next fit does not start from the last one
+        (the held fit and the cold search stay)."""
+        self.prev = None
+
     # -------------------------------------------------------------------- starts
     def prediction(self, t: float) -> tuple[HandPose, HandPose] | None:
         """Warm start (constant-velocity prediction) and prior centre (the last fit)."""

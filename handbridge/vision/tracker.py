@@ -124,7 +124,7 @@ class HandTracker:
         """A new hand track (or none): the filters and the fit's warm start go."""
         self._filter.reset()
         if self._fit is not None:
-            self._fit.prev = None
+            self._fit.forget_warm_start()
 
     def observe(self, frame: StereoFrame) -> HandObservation:
         """Measure the hand in one stereo pair (see the module docstring)."""
