@@ -14,6 +14,7 @@ PACKAGES = [
     "handbridge.stereo",
     "handbridge.hand",
     "handbridge.vision",
+    "handbridge.vision.model_fit",
     "handbridge.render",
     "handbridge.retarget",
     "handbridge.sim",
