@@ -115,15 +115,34 @@ class HandScaling:
             A left hand's frame is the mirror of a right hand's (x -> -x), so a left robot
             whose palm frame is not mirrored needs a reflection (det -1) here.
         translation: (3,) [m] the human wrist (hand-frame origin) in the palm frame.
+        finger_scales: Per-finger length factors about each finger's base keypoint
+            (finger -> factor, unitless; 1 where not given).
+        finger_offsets: Per-finger shifts (finger -> (3,) [m], palm frame) added to that
+            finger's targets: a thumb mounted across the palm (the DEX-EE's) takes its
+            targets about its own base.
     """
 
     scale: float = 1.0
     rotation: tuple[tuple[float, float, float], ...] = ((1.0, 0, 0), (0, 1.0, 0), (0, 0, 1.0))
     translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     finger_scales: tuple[tuple[str, float], ...] = ()
+    finger_offsets: tuple[tuple[str, tuple[float, float, float]], ...] = ()
 
     def __post_init__(self) -> None:
         _positive(self.scale, "scaling.scale")
+        fo = self.finger_offsets
+        offsets = list(fo.items()) if isinstance(fo, Mapping) else list(fo)
+        for finger, _ in offsets:
+            if finger not in FINGERS:
+                raise RetargetConfigError(
+                    f"scaling.finger_offsets: finger {finger!r} is invalid; "
+                    f"valid: {choices(FINGERS)}"
+                )
+        object.__setattr__(
+            self,
+            "finger_offsets",
+            tuple((str(f), _floats(v, 3, f"scaling.finger_offsets.{f}")) for f, v in offsets),
+        )
         fs = self.finger_scales
         items = list(fs.items()) if isinstance(fs, Mapping) else list(fs)
         for finger, factor in items:
@@ -164,6 +183,11 @@ class HandScaling:
         table = dict(self.finger_scales)
         return np.array([table.get(f, 1.0) for f in fingers])
 
+    def finger_shifts(self, fingers: Sequence[str]) -> np.ndarray:
+        """(k, 3) [m] per-finger target offsets (0 where not given), in ``fingers`` order."""
+        table = dict(self.finger_offsets)
+        return np.array([table.get(f, (0.0, 0.0, 0.0)) for f in fingers], dtype=float)
+
     def fingertip_targets(self, keypoints: ArrayLike, fingers: Sequence[str]) -> np.ndarray:
         """(..., k, 3) [m] palm-frame fingertip targets from (..., 21, 3) [m] hand-frame
         keypoints: each tip is first moved along its finger, about the finger's base
@@ -174,7 +198,7 @@ class HandScaling:
         tips = kp[..., [TIP_INDICES[i] for i in idx], :]
         bases = kp[..., [BASE_INDICES[i] for i in idx], :]
         factors = self.finger_factors(fingers)[:, None]
-        return self.apply(bases + factors * (tips - bases))
+        return self.apply(bases + factors * (tips - bases)) + self.finger_shifts(fingers)
 
     def fingertips_to_hand(
         self, targets: ArrayLike, bases: ArrayLike, fingers: Sequence[str]
@@ -183,7 +207,8 @@ class HandScaling:
         (k, 3) hand-frame base keypoints -> (k, 3) hand-frame tip keypoints."""
         b = np.asarray(bases, dtype=float)
         factors = self.finger_factors(fingers)[:, None]
-        return b + (self.invert(targets) - b) / factors
+        shifted = np.asarray(targets, dtype=float) - self.finger_shifts(fingers)
+        return b + (self.invert(shifted) - b) / factors
 
 
 @dataclass(frozen=True)
@@ -235,6 +260,9 @@ class CollisionGuard:
         gain: Approach speed factor in (0, 1].
         all_pairs: Also guard every other geom pair MuJoCo may let collide (for hands
             whose phalanges touch the palm or neighbouring knuckles, the LEAP hand).
+        exclude_resting: Exclude from collision the body pairs already in contact at the
+            neutral pose (model artefacts: overlapping URDF meshes, the DEX-EE knuckles),
+            as an SRDF's disabled collisions (`RobotHand.exclude_resting_contacts`).
     """
 
     pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
@@ -242,6 +270,7 @@ class CollisionGuard:
     detection_distance: float = 0.01
     gain: float = 0.85
     all_pairs: bool = False
+    exclude_resting: bool = False
 
     def __post_init__(self) -> None:
         _positive(self.min_distance, "collision.min_distance", allow_zero=True)
@@ -383,6 +412,36 @@ class FilterSettings:
 
 
 @dataclass(frozen=True)
+class PinchSettings:
+    """Pinch preservation of the fingertip retargeter (`handbridge.retarget.pinch`).
+
+    Attributes:
+        enabled: Keep pinches: when the human thumb and another fingertip come within
+            ``enter``, the robot's thumb and that finger are brought together too.
+        enter: [m] human thumb-finger tip distance below which a pair pinches.
+        exit: [m] distance above which a pinching pair lets go (hysteresis, > ``enter``).
+        human_contact: [m] human tip keypoint distance when the pads touch (finger
+            thickness); the robot closes to its own pad contact at this distance, and
+            opens by ``scale`` times the human excess above it.
+    """
+
+    enabled: bool = True
+    enter: float = 0.02
+    exit: float = 0.03
+    human_contact: float = 0.012
+
+    def __post_init__(self) -> None:
+        _positive(self.enter, "pinch.enter")
+        _positive(self.human_contact, "pinch.human_contact", allow_zero=True)
+        if not self.exit > self.enter:
+            raise RetargetConfigError(
+                f"pinch.exit ({self.exit}) must exceed pinch.enter ({self.enter})"
+            )
+        if not isinstance(self.enabled, bool):
+            raise RetargetConfigError(f"pinch.enabled must be true or false, got {self.enabled!r}")
+
+
+@dataclass(frozen=True)
 class GripperSettings:
     """Pinch aperture -> parallel-gripper opening.
 
@@ -431,6 +490,7 @@ class RetargetConfig:
         safety: Output guarantees.
         filter: Optional jitter filter.
         gripper: Gripper settings (kind ``gripper`` only).
+        pinch: Pinch preservation of the fingertip retargeter.
         default_method: Retargeter used when none is asked for.
         path: The YAML file this was read from ('' if built in code).
     """
@@ -450,6 +510,7 @@ class RetargetConfig:
     safety: SafetySettings = field(default_factory=SafetySettings)
     filter: FilterSettings = field(default_factory=FilterSettings)
     gripper: GripperSettings | None = None
+    pinch: PinchSettings = field(default_factory=PinchSettings)
     default_method: Method = "fingertip"
     path: str = ""
 
@@ -517,6 +578,8 @@ class RetargetConfig:
             if path is None:  # unreachable: RobotSource requires one of the two
                 raise RetargetConfigError(f"{self._where()}: robot has neither menagerie nor file")
             base = RobotHand.from_file(path, side=self.robot.side, name=self.name)
+        if self.collision.exclude_resting:
+            base, _ = base.exclude_resting_contacts()
         missing = sorted(b for b in bodies_needed if b not in base.body_names)
         if missing:
             raise RetargetConfigError(
@@ -576,6 +639,7 @@ _SECTIONS: dict[str, type] = {
     "safety": SafetySettings,
     "filter": FilterSettings,
     "gripper": GripperSettings,
+    "pinch": PinchSettings,
 }
 
 
@@ -635,6 +699,8 @@ def config_from_dict(data: Mapping[str, Any], path: str = "") -> RetargetConfig:
                 section["pairs"] = _pairs(section.get("pairs", []), where)
             if key == "scaling" and isinstance(section.get("finger_scales"), Mapping):
                 section["finger_scales"] = tuple(section["finger_scales"].items())
+            if key == "scaling" and isinstance(section.get("finger_offsets"), Mapping):
+                section["finger_offsets"] = tuple(section["finger_offsets"].items())
             d[key] = _build(cls, section, f"{where}: {key}")
         elif key in d:
             del d[key]
@@ -686,13 +752,10 @@ def known_robots() -> dict[str, tuple[str, ...]]:
     return {k: tuple(sorted(v)) for k, v in sorted(out.items())}
 
 
-UNSUPPORTED: dict[tuple[str, str], str] = {
-    ("leap", "left"): (
-        "the Menagerie LEAP left hand does not compile: its visual mesh "
-        "'assets/palm_left.obj' is missing from the model folder"
-    ),
-}
-"""Robot/side combinations that are known not to work, with the reason."""
+UNSUPPORTED: dict[tuple[str, str], str] = {}
+"""Robot/side combinations of the shipped configs that are known not to work, with the
+reason (none: the LEAP left hand, whose palm mesh is missing here, has no shipped config;
+`handbridge.retarget.catalog` derives one from the model with the right palm mirrored)."""
 
 
 def config_for(robot: str, side: Side = "right") -> RetargetConfig:
@@ -731,6 +794,7 @@ __all__ = [
     "IKSettings",
     "JointMapEntry",
     "Method",
+    "PinchSettings",
     "RetargetConfig",
     "RobotSource",
     "SafetySettings",
