@@ -1,0 +1,262 @@
+"""MediaPipe Hands as a `KeypointDetector`: its palm-detection and hand-landmark TFLite
+models (from the mediapipe 0.10.21 wheel, see `models`) run on CPU by LiteRT.
+
+Per image: the palm detector on the letterboxed image (192x192) finds palms; each palm's
+box, turned so that the wrist-to-middle-MCP direction points up and enlarged (x2.6,
+shifted toward the fingers), is cropped (224x224) and given to the landmark model, which
+returns 21 keypoints, a presence score and the handedness. With a ``hint`` (the hand's
+keypoints in an earlier frame, or the tracked hand's projection) the palm detector is
+skipped: the crop is taken around the hint (x2.0), and the whole image is searched only
+when no hand is present there. Pixel coordinates follow OpenCV (integer pixel centres).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import cv2
+import numpy as np
+
+from handbridge.errors import ConfigError
+from handbridge.hand.joints import Side
+from handbridge.vision.detector.base import N_KEYPOINTS, Detection, box_of
+from handbridge.vision.detector.models import (
+    INSTALL_HINT,
+    LANDMARK_MODEL,
+    PALM_MODEL,
+    DetectorUnavailable,
+    model_path,
+)
+from handbridge.vision.detector.palm import INPUT_SIZE, PalmDecodeConfig, decode_palms
+
+LANDMARK_SIZE = 224
+"""Landmark model input side [px]."""
+# Landmarks the tracking crop is measured on (wrist, thumb base, the MCPs and PIPs): the
+# fingertips move too much between frames to centre a crop on.
+_TRACK_SUBSET = np.array([0, 1, 2, 3, 5, 6, 9, 10, 13, 14, 17, 18])
+
+
+@dataclass(frozen=True)
+class MediaPipeConfig:
+    """Settings of the MediaPipe backend.
+
+    Attributes:
+        min_palm_score: palms below this score are ignored.
+        min_presence: a landmark crop whose hand-presence score is below this holds no hand.
+        max_hands: at most this many palms are refined into hands per image.
+        palm_scale: crop side as a multiple of the palm box's longer side.
+        palm_shift: crop centre shift along the hand's axis, in palm-box heights
+            (negative: toward the fingers).
+        track_scale: crop side as a multiple of a hint's rotated keypoint box.
+        track_shift: as `palm_shift`, for crops around a hint.
+        num_threads: LiteRT interpreter threads.
+    """
+
+    min_palm_score: float = 0.5
+    min_presence: float = 0.5
+    max_hands: int = 2
+    palm_scale: float = 2.6
+    palm_shift: float = -0.5
+    track_scale: float = 2.0
+    track_shift: float = -0.1
+    num_threads: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("min_palm_score", "min_presence"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(f"MediaPipeConfig.{name} must be in [0, 1], got {v!r}")
+        if self.max_hands < 1:
+            raise ConfigError(f"MediaPipeConfig.max_hands must be >= 1, got {self.max_hands}")
+        if self.palm_scale <= 0 or self.track_scale <= 0:
+            raise ConfigError("MediaPipeConfig.palm_scale and track_scale must be > 0")
+        if self.num_threads < 1:
+            raise ConfigError(f"MediaPipeConfig.num_threads must be >= 1, got {self.num_threads}")
+
+
+class Roi(NamedTuple):
+    """A square, turned crop of the image.
+
+    Attributes:
+        center: (2,) [px] centre, continuous coordinates (pixel edges at integers).
+        side: side length [px].
+        rotation: [rad] turn of the crop's up axis from the image's, clockwise on screen.
+    """
+
+    center: np.ndarray
+    side: float
+    rotation: float
+
+
+def _wrap(angle: float) -> float:
+    return float(angle - 2 * np.pi * np.floor((angle + np.pi) / (2 * np.pi)))
+
+
+def _rotation(start: np.ndarray, end: np.ndarray) -> float:
+    """Turn that brings the image direction start -> end to the crop's up axis."""
+    return _wrap(0.5 * np.pi - np.arctan2(-(end[1] - start[1]), end[0] - start[0]))
+
+
+def _rot(r: float) -> np.ndarray:
+    c, s = np.cos(r), np.sin(r)
+    return np.array([[c, -s], [s, c]])
+
+
+def _transform(
+    center: np.ndarray, size: np.ndarray, rotation: float, scale: float, shift_y: float
+) -> Roi:
+    """Shift a turned box along its own up axis and make it a square, scaled."""
+    shift = _rot(rotation) @ np.array([0.0, size[1] * shift_y])
+    return Roi(center + shift, float(max(size[0], size[1]) * scale), rotation)
+
+
+def roi_from_keypoints(keypoints: np.ndarray, scale: float, shift_y: float) -> Roi:
+    """The crop around a hand's (21, 2) keypoints [px, OpenCV centres] for the next frame."""
+    kp = np.asarray(keypoints, np.float64)[_TRACK_SUBSET] + 0.5
+    mid = 0.5 * (0.5 * (kp[4] + kp[8]) + kp[6])  # PIP-level centre of the hand
+    r = _rotation(kp[0], mid)
+    # Box of the keypoints in the crop's turned axes, about their axis-aligned centre.
+    c0 = 0.5 * (kp.min(axis=0) + kp.max(axis=0))
+    local = (kp - c0) @ _rot(r)  # rows: R(-r) @ p
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    center = c0 + _rot(r) @ (0.5 * (lo + hi))
+    return _transform(center, hi - lo, r, scale, shift_y)
+
+
+def image_from_crop(roi: Roi, n: int) -> np.ndarray:
+    """(2, 3) affine map from crop pixels (continuous, [0, n]) to image continuous pixels."""
+    a = _rot(roi.rotation) * (roi.side / n)
+    t = roi.center - a @ np.array([0.5 * n, 0.5 * n])
+    return np.hstack([a, t[:, None]])
+
+
+def _sigmoid_if_logit(x: float) -> float:
+    return x if 0.0 <= x <= 1.0 else float(1.0 / (1.0 + np.exp(-x)))
+
+
+class MediaPipeDetector:
+    """MediaPipe Hands' two models, run on CPU by LiteRT.
+
+    Raises:
+        DetectorUnavailable: when ``ai-edge-litert`` or the model files are not installed
+            (the message says how to install them).
+    """
+
+    name = "mediapipe"
+
+    def __init__(self, config: MediaPipeConfig | None = None) -> None:
+        self.config = config or MediaPipeConfig()
+        try:
+            from ai_edge_litert.interpreter import Interpreter
+        except ImportError:
+            raise DetectorUnavailable(
+                f"the MediaPipe detector needs 'ai-edge-litert'; {INSTALL_HINT}"
+            ) from None
+        self._palm = Interpreter(
+            model_path=str(model_path(PALM_MODEL)), num_threads=self.config.num_threads
+        )
+        self._landmark = Interpreter(
+            model_path=str(model_path(LANDMARK_MODEL)), num_threads=self.config.num_threads
+        )
+        self._palm.allocate_tensors()
+        self._landmark.allocate_tensors()
+        self._palm_in = self._palm.get_input_details()[0]["index"]
+        self._palm_out = [d["index"] for d in self._palm.get_output_details()]
+        self._lm_in = self._landmark.get_input_details()[0]["index"]
+        self._lm_out = [d["index"] for d in self._landmark.get_output_details()]
+        self._decode = PalmDecodeConfig(min_score=self.config.min_palm_score)
+
+    # ------------------------------------------------------------------ stages
+    def palms(self, rgb: np.ndarray) -> list[Roi]:
+        """Landmark crops of the palms found in a whole RGB image, best first."""
+        h, w = rgb.shape[:2]
+        scale = INPUT_SIZE / max(h, w)
+        rw, rh = round(w * scale), round(h * scale)
+        pad = np.array([(INPUT_SIZE - rw) // 2, (INPUT_SIZE - rh) // 2])
+        canvas = np.zeros((INPUT_SIZE, INPUT_SIZE, 3), np.float32)
+        small = cv2.resize(rgb, (rw, rh), interpolation=cv2.INTER_AREA)
+        canvas[pad[1] : pad[1] + rh, pad[0] : pad[0] + rw] = small.astype(np.float32) / 255.0
+        self._palm.set_tensor(self._palm_in, canvas[None])
+        self._palm.invoke()
+        outs = [self._palm.get_tensor(i)[0] for i in self._palm_out]
+        raw_boxes, raw_scores = (
+            (outs[0], outs[1]) if outs[0].shape[-1] == 18 else (outs[1], outs[0])
+        )
+        found = decode_palms(raw_boxes, raw_scores, self._decode)
+        rois = []
+        for c, sz, kp in zip(found.centers, found.sizes, found.keypoints, strict=True):
+            cen = (c * INPUT_SIZE - pad) / scale
+            size = sz * INPUT_SIZE / scale
+            kpi = (kp * INPUT_SIZE - pad) / scale
+            r = _rotation(kpi[0], kpi[2])
+            rois.append(_transform(cen, size, r, self.config.palm_scale, self.config.palm_shift))
+            if len(rois) >= self.config.max_hands:
+                break
+        return rois
+
+    def landmarks(self, rgb: np.ndarray, roi: Roi) -> Detection | None:
+        """The hand in one crop of an RGB image, or None when none is present."""
+        n = LANDMARK_SIZE
+        a = image_from_crop(roi, n)
+        # cv2 maps destination pixel centres (i) to source pixel centres: shift both by
+        # half a pixel between continuous and centre coordinates.
+        m = a.copy()
+        m[:, 2] += a[:, :2] @ np.array([0.5, 0.5]) - 0.5
+        crop = cv2.warpAffine(
+            rgb,
+            m,
+            (n, n),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(0, 0, 0),
+        )
+        self._landmark.set_tensor(self._lm_in, (crop.astype(np.float32) / 255.0)[None])
+        self._landmark.invoke()
+        outs = [np.asarray(self._landmark.get_tensor(i)).reshape(-1) for i in self._lm_out]
+        lm = next(o for o in outs if o.size == 3 * N_KEYPOINTS)  # image landmarks come first
+        scalars = [float(o[0]) for o in outs if o.size == 1]
+        presence = _sigmoid_if_logit(scalars[0])
+        right_score = _sigmoid_if_logit(scalars[1])
+        if presence < self.config.min_presence:
+            return None
+        uv = lm.reshape(N_KEYPOINTS, 3)[:, :2]
+        img = uv @ a[:, :2].T + a[:, 2] - 0.5  # continuous -> OpenCV pixel centres
+        # Checked on renders of either side: above 0.5 is a right hand in an unmirrored
+        # camera image.
+        side: Side = "right" if right_score > 0.5 else "left"
+        side_score = right_score if side == "right" else 1.0 - right_score
+        return Detection(
+            keypoints=img,
+            confidence=np.full(N_KEYPOINTS, presence),
+            side=side,
+            side_score=side_score,
+            score=presence,
+            box=box_of(img),
+        )
+
+    # ------------------------------------------------------------------ protocol
+    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
+        """Hands in a (H, W, 3) uint8 BGR image; around ``hint`` first when given."""
+        rgb = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_BGR2RGB)
+        if hint is not None:
+            roi = roi_from_keypoints(
+                hint.keypoints, self.config.track_scale, self.config.track_shift
+            )
+            det = self.landmarks(rgb, roi)
+            if det is not None:
+                return [det]
+        out = []
+        for roi in self.palms(rgb):
+            det = self.landmarks(rgb, roi)
+            if det is not None:
+                out.append(det)
+        return out
+
+    def close(self) -> None:
+        """Drop the interpreters."""
+        self._palm = self._landmark = None
+
+    def info(self) -> dict[str, Any]:
+        """What runs (for logs)."""
+        return {"backend": self.name, "threads": self.config.num_threads}

@@ -1,0 +1,67 @@
+"""The MediaPipe backend on renders: it finds the hand in each view, says its side, and
+its keypoints lie near the true projections. Skipped (saying why) when the ``[vision]``
+extra or its model files are not installed."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from handbridge.vision.detector import missing_models
+
+if importlib.util.find_spec("ai_edge_litert") is None:
+    pytest.skip(
+        "optional resource missing: ai-edge-litert (the [vision] extra)", allow_module_level=True
+    )
+if missing_models():
+    pytest.skip(
+        f"optional resource missing: detector model files {missing_models()} "
+        "(python -m handbridge.vision.detector.models install)",
+        allow_module_level=True,
+    )
+
+from handbridge.glbackend import select_gl_backend
+from handbridge.render.source import SyntheticConfig, SyntheticSource
+from handbridge.stereo import default_rig
+from handbridge.vision.detector import make_detector, pair_detections
+
+
+@pytest.fixture(scope="module")
+def detector():  # type: ignore[no-untyped-def]
+    det = make_detector("mediapipe")
+    assert det is not None
+    yield det
+    det.close()
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_finds_the_rendered_hand_in_both_views(detector, side: str) -> None:  # type: ignore[no-untyped-def]
+    select_gl_backend()
+    rig = default_rig()
+    cfg = SyntheticConfig(sequence="rotating", frames=2, side=side, seed=5)  # type: ignore[arg-type]
+    with SyntheticSource(cfg, rig=rig) as src:
+        frames = list(src)
+    for fr in frames:
+        left, right = detector.detect(fr.left), detector.detect(fr.right)
+        assert left and right
+        assert left[0].side == side and right[0].side == side
+        err = np.linalg.norm(left[0].keypoints - fr.truth.uv_left, axis=1)
+        assert np.median(err) < 8.0, err
+        # From a hint (last view's keypoints) the crop alone finds it again.
+        again = detector.detect(fr.left, hint=left[0])
+        assert (
+            again and np.median(np.linalg.norm(again[0].keypoints - fr.truth.uv_left, axis=1)) < 8.0
+        )
+        pair = pair_detections(rig, left, right, side=side)  # type: ignore[arg-type]
+        assert pair.reason == "paired" and pair.detection is not None
+        tips = pair.detection.keypoints[[4, 8, 12, 16, 20]]
+        err3 = np.linalg.norm(tips - fr.truth.keypoints_left[[4, 8, 12, 16, 20]], axis=1)
+        assert np.median(err3) < 0.03, err3
+
+
+def test_no_hand_in_a_blank_image(detector) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 40, size=(480, 640, 3), dtype=np.uint8)
+    assert detector.detect(img) == []
