@@ -1,0 +1,256 @@
+"""Our tracker against MediaPipe Hands run on each camera and triangulated, same frames.
+
+Sequences the tests do not use (seeds 9101+): handbridge renders at hand lengths 0.15-0.22
+m, both sides, clutter and plain backgrounds, grasped objects; and a hand model that is
+not ours (`capsule_hand`: capsules between the real keypoints of
+``../shared/data/human_hand_keypoints_right.npy``, a convex palm, a sleeve, a moving
+wrist; a benchmark input only). The tracker runs with its defaults and is never told the
+hand's size (its side is given, as a user's config says which hand).
+
+Per sequence and runner it prints: ``vis%`` the fraction of fingertips visible in both
+views (ground truth) that are reported this frame (ours: a measured value, from the
+contour, the fit or the detector; MediaPipe: a triangulated tip), the median and p90 3D
+error of all reported tips [mm], the median of the tips the contour tracker reports as
+seen (``seen50``; for MediaPipe, its error on those same tips), the palm (wrist) error
+[mm], and the wall time per stereo pair [ms] (median; this process, so ratios between
+runners are comparable, absolute figures depend on the machine's load). Then, per
+sequence, the issue's goals for the fused tracker against MediaPipe-stereo.
+
+    python benchmarks/bench_vs_mediapipe.py [--frames 30] [--runners contour,fused,mediapipe]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+TIPS = np.array([4, 8, 12, 16, 20])
+
+
+# name -> renderer fields (hand sizes 0.15-0.22 m, both sides, backgrounds, objects).
+def _seq(
+    sequence: str, side: str, length: float, background: str, seed: int, obj: bool
+) -> dict[str, Any]:
+    return dict(
+        sequence=sequence,
+        side=side,
+        hand_length=length,
+        background=background,
+        seed=seed,
+        with_object=obj,
+    )
+
+
+SEQUENCES: dict[str, dict[str, Any]] = {
+    "waving-R15-clutter": _seq("waving", "right", 0.15, "clutter", 9101, False),
+    "pinch+obj-L21-clutter": _seq("pinch_grasp", "left", 0.21, "clutter", 9102, True),
+    "power+obj-R18-plain": _seq("power_grasp", "right", 0.18, "plain", 9103, True),
+    "rotating-L22-clutter": _seq("rotating", "left", 0.22, "clutter", 9104, False),
+    "random-R17-clutter": _seq("random", "right", 0.17, "clutter", 9105, False),
+    "moving+obj-L16-plain": _seq("moving_object", "left", 0.16, "plain", 9106, True),
+}
+CAPSULE = "capsule-real-R19-clutter"
+
+
+@dataclass
+class Score:
+    """Accumulated per-runner results of one sequence."""
+
+    visible: int = 0
+    visible_reported: int = 0
+    err: list[float] = field(default_factory=list)
+    seen_err: list[float] = field(default_factory=list)
+    palm: list[float] = field(default_factory=list)
+    ms: list[float] = field(default_factory=list)
+    sources: dict[str, int] = field(default_factory=dict)
+
+    def row(self) -> tuple[float, ...]:
+        e = np.array(self.err) * 1e3
+        s = np.array(self.seen_err) * 1e3
+        p = np.array(self.palm) * 1e3
+        pct = 100.0 * self.visible_reported / self.visible if self.visible else np.nan
+        med = lambda a: float(np.median(a)) if len(a) else np.nan  # noqa: E731
+        p90 = float(np.percentile(e, 90)) if len(e) else np.nan
+        return pct, med(e), p90, med(s), med(p), med(self.ms)
+
+
+def _frames(name: str, n: int, rig: Any) -> list[tuple[Any, Any]]:
+    """(frame without truth, truth) pairs of one sequence."""
+    if name == CAPSULE:
+        from capsule_hand import CapsuleHandSource
+
+        return list(CapsuleHandSource(rig, frames=n, stride=5, background="clutter"))
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+
+    with SyntheticSource(SyntheticConfig(frames=n, **SEQUENCES[name]), rig=rig) as src:
+        return [(f.without_truth(), f.truth) for f in src]
+
+
+def _side(name: str) -> str:
+    return "right" if name == CAPSULE else str(SEQUENCES[name]["side"])
+
+
+class MediaPipeStereo:
+    """The peer: MediaPipe per view (crop tracking from the last frame) + triangulation."""
+
+    def __init__(self, rig: Any, side: str, detector: Any) -> None:
+        self.rig, self.side, self.det = rig, side, detector
+        self.last: list[Any] = [None, None]
+        self.wrist: np.ndarray | None = None
+
+    def observe(self, frame: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        from handbridge.vision.detector import pair_detections
+
+        views = [
+            self.det.detect(img, hint)
+            for img, hint in zip((frame.left, frame.right), self.last, strict=True)
+        ]
+        res = pair_detections(self.rig, views[0], views[1], near=self.wrist, side=self.side)  # type: ignore[arg-type]
+        if res.detection is None:
+            self.last = [v[0] if v else None for v in views]
+            return np.full((5, 3), np.nan), np.zeros(5, bool), np.full(3, np.nan)
+        d = res.detection
+        self.last = [d.left, d.right]
+        self.wrist = d.wrist
+        return d.keypoints[TIPS], d.valid[TIPS], d.keypoints[0]
+
+
+def _tracker_step(
+    tracker: Any, frame: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    obs = tracker.observe(frame)
+    if not obs.has_hand:
+        return (
+            np.full((5, 3), np.nan),
+            np.zeros(5, bool),
+            np.zeros(5, bool),
+            np.full(3, np.nan),
+            ["none"] * 5,
+        )
+    sources = list(getattr(obs, "tips_source", ("contour",) * 5))
+    if hasattr(obs, "tips_source"):
+        reported = np.array([s in ("contour", "fit", "detector") for s in sources])
+    else:
+        reported = obs.tips_seen.copy()
+        sources = ["contour" if s else "predicted" for s in obs.tips_seen]
+    return obs.tips, reported, obs.tips_seen.copy(), obs.palm_position, sources
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--sequences", default=",".join([*SEQUENCES, CAPSULE]))
+    ap.add_argument("--runners", default="contour,fused,mediapipe")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.stereo import default_rig
+    from handbridge.vision import HandTracker, TrackerConfig
+    from handbridge.vision.detector import make_detector
+
+    rig = default_rig()
+    runners = args.runners.split(",")
+    bad = set(runners) - {"contour", "fused", "mediapipe"}
+    names = args.sequences.split(",")
+    unknown = set(names) - {*SEQUENCES, CAPSULE}
+    if bad or unknown or args.frames < 5:
+        raise SystemExit(
+            f"bad --runners {sorted(bad)} / --sequences {sorted(unknown)} / --frames {args.frames}"
+        )
+    detector = make_detector("mediapipe") if {"fused", "mediapipe"} & set(runners) else None
+
+    def make(runner: str, side: str) -> Any:
+        if runner == "mediapipe":
+            return MediaPipeStereo(rig, side, detector)
+        cfg = TrackerConfig(side=side)  # type: ignore[arg-type]
+        if runner == "fused":
+            return HandTracker(rig, cfg, detector=detector)  # type: ignore[call-arg]
+        return HandTracker(rig, cfg)
+
+    # Warm-up: compiled kernels load, first-call costs (not scored).
+    warm = _frames(names[0], 5, rig)
+    for runner in runners:
+        r = make(runner, _side(names[0]))
+        for f, _ in warm:
+            r.observe(f)
+    results: dict[str, dict[str, Score]] = {}
+    for name in names:
+        frames = _frames(name, args.frames, rig)
+        side = _side(name)
+        insts = {r: make(r, side) for r in runners}
+        scores = {r: Score() for r in runners}
+        for frame, truth in frames:
+            vis = truth.visible_left[TIPS] & truth.visible_right[TIPS]
+            true_tips = truth.keypoints_left[TIPS]
+            seen_contour = None
+            for runner in runners:
+                sc = scores[runner]
+                t0 = time.perf_counter()
+                if runner == "mediapipe":
+                    tips, reported, wrist = insts[runner].observe(frame)
+                    seen, sources = reported, ["detector"] * 5
+                else:
+                    tips, reported, seen, wrist, sources = _tracker_step(insts[runner], frame)
+                sc.ms.append((time.perf_counter() - t0) * 1e3)
+                if runner == "contour":
+                    seen_contour = seen
+                err = np.linalg.norm(tips - true_tips, axis=1)
+                sc.visible += int(vis.sum())
+                sc.visible_reported += int((vis & reported).sum())
+                sc.err.extend(err[reported].tolist())
+                own_seen = (
+                    seen_contour if runner == "mediapipe" and seen_contour is not None else seen
+                )
+                sc.seen_err.extend(err[own_seen & np.isfinite(err)].tolist())
+                if np.isfinite(wrist).all():
+                    sc.palm.append(float(np.linalg.norm(wrist - truth.keypoints_left[0])))
+                for s, rep in zip(sources, reported, strict=True):
+                    if rep:
+                        sc.sources[s] = sc.sources.get(s, 0) + 1
+        results[name] = scores
+        n_vis = scores[runners[0]].visible
+        print(f"\n{name}: {len(frames)} frames, {n_vis} tips visible in both views")
+        cols = ("vis%", "err50", "err90", "seen50", "palm50", "ms")
+        print(f"{'runner':>10} " + " ".join(f"{c:>6}" for c in cols) + "  sources")
+        for runner in runners:
+            pct, e50, e90, s50, p50, ms = scores[runner].row()
+            src = " ".join(f"{k}:{v}" for k, v in sorted(scores[runner].sources.items()))
+            vals = f"{pct:6.1f} {e50:6.2f} {e90:6.2f} {s50:6.2f} {p50:6.2f} {ms:6.1f}"
+            print(f"{runner:>10} {vals}  {src}")
+        sys.stdout.flush()
+    if {"mediapipe"} <= set(runners):
+        ours = "fused" if "fused" in runners else "contour"
+        print(
+            f"\ngoals ({ours} vs mediapipe): vis% >= 98, err50 <= mp/2, err90 <= mp, "
+            "seen50 <= 2.5 mm"
+        )
+        for name, scores in results.items():
+            pct, e50, e90, s50, _, _ = scores[ours].row()
+            _, m50, m90, _, _, _ = scores["mediapipe"].row()
+            checks = (pct >= 98.0, e50 <= 0.5 * m50, e90 <= m90, s50 <= 2.5)
+            marks = " ".join("ok " if c else "NO " for c in checks)
+            figs = f"{pct:.1f}%, {e50:.2f} vs {m50:.2f}, {e90:.2f} vs {m90:.2f}, {s50:.2f}"
+            print(f"{name:>26}  {marks}  ({figs})")
+    print("units: tip and palm errors [mm], time [ms] per stereo pair")
+
+
+if __name__ == "__main__":
+    main()
