@@ -12,11 +12,13 @@ views (ground truth) that are reported this frame (ours: a measured value, from 
 contour, the fit or the detector; MediaPipe: a triangulated tip), the median and p90 3D
 error of all reported tips [mm], the median of the tips the contour tracker reports as
 seen (``seen50``; for MediaPipe, its error on those same tips), the palm (wrist) error
-[mm], and the wall time per stereo pair [ms] (median; this process, so ratios between
-runners are comparable, absolute figures depend on the machine's load). Then, per
-sequence, the issue's goals for the fused tracker against MediaPipe-stereo.
+[mm], the wall time per stereo pair [ms] (median; this process, so ratios between
+runners are comparable, absolute figures depend on the machine's load), and for the
+fused tracker the detector's time on the frames it ran (``det ms``, median) and on how
+many frames it ran (``runs``). Then, per sequence, the issue's goals for the fused
+tracker against MediaPipe-stereo.
 
-    python benchmarks/bench_vs_mediapipe.py [--frames 30] [--runners contour,fused,mediapipe]
+    python -m benchmarks.bench_vs_mediapipe [--frames 30] [--runners contour,fused,mediapipe]
 """
 
 from __future__ import annotations
@@ -76,6 +78,7 @@ class Score:
     seen_err: list[float] = field(default_factory=list)
     palm: list[float] = field(default_factory=list)
     ms: list[float] = field(default_factory=list)
+    det_ms: list[float] = field(default_factory=list)
     sources: dict[str, int] = field(default_factory=dict)
 
     def row(self) -> tuple[float, ...]:
@@ -85,7 +88,7 @@ class Score:
         pct = 100.0 * self.visible_reported / self.visible if self.visible else np.nan
         med = lambda a: float(np.median(a)) if len(a) else np.nan  # noqa: E731
         p90 = float(np.percentile(e, 90)) if len(e) else np.nan
-        return pct, med(e), p90, med(s), med(p), med(self.ms)
+        return pct, med(e), p90, med(s), med(p), med(self.ms), med(self.det_ms)
 
 
 def _frames(name: str, n: int, rig: Any) -> list[tuple[Any, Any]]:
@@ -130,9 +133,11 @@ class MediaPipeStereo:
 
 
 def _tracker_step(
-    tracker: Any, frame: Any
+    tracker: Any, frame: Any, det_ms: list[float]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
     obs = tracker.observe(frame)
+    if "detector" in obs.timings and obs.timings["detector"] > 1e-4:  # it ran
+        det_ms.append(obs.timings["detector"] * 1e3)
     if not obs.has_hand:
         return (
             np.full((5, 3), np.nan),
@@ -208,7 +213,9 @@ def main() -> None:
                     tips, reported, wrist = insts[runner].observe(frame)
                     seen, sources = reported, ["detector"] * 5
                 else:
-                    tips, reported, seen, wrist, sources = _tracker_step(insts[runner], frame)
+                    tips, reported, seen, wrist, sources = _tracker_step(
+                        insts[runner], frame, sc.det_ms
+                    )
                 sc.ms.append((time.perf_counter() - t0) * 1e3)
                 if runner == "contour":
                     seen_contour = seen
@@ -228,12 +235,14 @@ def main() -> None:
         results[name] = scores
         n_vis = scores[runners[0]].visible
         print(f"\n{name}: {len(frames)} frames, {n_vis} tips visible in both views")
-        cols = ("vis%", "err50", "err90", "seen50", "palm50", "ms")
+        cols = ("vis%", "err50", "err90", "seen50", "palm50", "ms", "det ms", "runs")
         print(f"{'runner':>10} " + " ".join(f"{c:>6}" for c in cols) + "  sources")
         for runner in runners:
-            pct, e50, e90, s50, p50, ms = scores[runner].row()
+            pct, e50, e90, s50, p50, ms, dms = scores[runner].row()
+            runs = len(scores[runner].det_ms)
             src = " ".join(f"{k}:{v}" for k, v in sorted(scores[runner].sources.items()))
             vals = f"{pct:6.1f} {e50:6.2f} {e90:6.2f} {s50:6.2f} {p50:6.2f} {ms:6.1f}"
+            vals += f" {dms:6.1f} {runs:6d}"
             print(f"{runner:>10} {vals}  {src}")
         sys.stdout.flush()
     if {"mediapipe"} <= set(runners):
@@ -243,8 +252,8 @@ def main() -> None:
             "seen50 <= 2.5 mm"
         )
         for name, scores in results.items():
-            pct, e50, e90, s50, _, _ = scores[ours].row()
-            _, m50, m90, _, _, _ = scores["mediapipe"].row()
+            pct, e50, e90, s50, *_ = scores[ours].row()
+            _, m50, m90, *_ = scores["mediapipe"].row()
             checks = (pct >= 98.0, e50 <= 0.5 * m50, e90 <= m90, s50 <= 2.5)
             marks = " ".join("ok " if c else "NO " for c in checks)
             figs = f"{pct:.1f}%, {e50:.2f} vs {m50:.2f}, {e90:.2f} vs {m90:.2f}, {s50:.2f}"

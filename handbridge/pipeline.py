@@ -659,6 +659,9 @@ class LoopConfig:
         hand_length: the human hand's length, wrist to middle fingertip [m].
         simulate: build the MuJoCo simulation.
         safety: teleoperation safety limits; None turns the filter off.
+        detector: the learned keypoint detector fused with the tracker: ``"auto"`` (when
+            installed), ``"mediapipe"`` (required) or ``"none"`` (the default here, so a
+            capture recorded before the detector existed replays as it was recorded).
     """
 
     robot: str = "allegro"
@@ -669,8 +672,12 @@ class LoopConfig:
     hand_length: float = 0.18
     simulate: bool = True
     safety: SafetyConfig | None = field(default_factory=SafetyConfig)
+    detector: str = "none"
 
     def __post_init__(self) -> None:
+        from handbridge.vision.detector.factory import check_detector_name
+
+        check_detector_name(self.detector)
         if self.side not in ("right", "left"):
             raise ConfigError(f"side {self.side!r} unknown; valid: 'left', 'right'")
         if self.method not in ("dtw", "icp"):
@@ -697,7 +704,7 @@ class LoopConfig:
         if unknown:
             raise ConfigError(f"loop config has unknown keys {unknown}; valid: {sorted(known)}")
         data = dict(record)
-        for key in ("robot", "side", "method", "scene"):
+        for key in ("robot", "side", "method", "scene", "detector"):
             if key in data and not isinstance(data[key], str):
                 raise ConfigError(f"loop config {key} must be a string, got {data[key]!r}")
         if data.get("retarget") is not None and not isinstance(data["retarget"], str):
@@ -739,6 +746,7 @@ class Loop:
         from handbridge.retarget.config import config_for
         from handbridge.retarget.retargeter import build_retargeter
         from handbridge.stereo import default_rig
+        from handbridge.vision.detector import make_detector
         from handbridge.vision.tracker import HandTracker, TrackerConfig
 
         self.config = config
@@ -748,6 +756,7 @@ class Loop:
             self.rig,
             TrackerConfig(method=config.method, side=config.side, hand_length=config.hand_length),
             model=self.hand_model,
+            detector=make_detector(config.detector),
         )
         self.ik = HandIK(self.hand_model)
         self.retarget_config = config_for(config.robot, config.side)

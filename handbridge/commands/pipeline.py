@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from handbridge.commands.vision import detector_argument
 from handbridge.errors import ConfigError, HandbridgeError, RecordingError, SourceError
 
 DEMO_FRAMES = 90
@@ -42,6 +43,7 @@ def _loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
         "--max-velocity", type=float, default=3.0, help="safety: joint speed limit [rad/s]"
     )
     p.add_argument("--no-safety", action="store_true", help="turn the safety filter off")
+    detector_argument(p)
     if simulate:
         p.add_argument("--no-sim", action="store_true", help="do not simulate the robot")
 
@@ -79,6 +81,7 @@ def _loop_config(args: argparse.Namespace, simulate: bool | None = None) -> Any:
         hand_length=args.hand_length,
         simulate=sim,
         safety=None if args.no_safety else SafetyConfig(max_velocity=args.max_velocity),
+        detector=args.detector,
     )
 
 

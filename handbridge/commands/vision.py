@@ -81,6 +81,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     track.add_argument("--out", type=Path, required=True, help="output poses.npz")
     track.add_argument("--json", action="store_true", help="print a JSON summary")
     _model_fit_arguments(track)
+    detector_argument(track)
     track.set_defaults(func=_track)
 
     ev = sub.add_parser(
@@ -105,8 +106,23 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--background", choices=("plain", "clutter", "distractor"), default="plain")
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
     _model_fit_arguments(ev)
+    detector_argument(ev)
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
     ev.set_defaults(func=_eval)
+
+
+def detector_argument(parser: argparse.ArgumentParser) -> None:
+    """``--detector auto|mediapipe|none`` (writes ``detector``)."""
+    from handbridge.vision.detector.factory import DETECTORS
+
+    parser.add_argument(
+        "--detector",
+        choices=DETECTORS,
+        default="auto",
+        help="learned keypoint detector fused with the tracker: 'auto' (MediaPipe Hands "
+        "when the [vision] extra and its models are installed, else none), 'mediapipe' "
+        "(required), 'none' (the contour tracker and model fit alone)",
+    )
 
 
 def _model_fit_arguments(parser: argparse.ArgumentParser) -> None:
@@ -269,6 +285,7 @@ def observations_to_arrays(
         "keypoints_left": np.full((t, 21, 3), np.nan),
         "ik_residuals": np.full((t, 5), np.nan),
         "time_perception": np.array([o.timings.get("total", np.nan) for o in observations]),
+        "tips_source": np.array([o.tips_source for o in observations], dtype="U9").reshape(t, 5),
     }
     for i, p in enumerate(poses):
         if p is None:
@@ -291,7 +308,9 @@ def _track(args: argparse.Namespace) -> int:
 
     from handbridge.stereo import StereoRig
     from handbridge.vision import HandTracker, SkinModel, TrackerConfig
+    from handbridge.vision.detector import make_detector
 
+    detector = make_detector(args.detector)
     rig = StereoRig.load(args.calib)
     skin = SkinModel.load(args.skin) if args.skin else None
     cfg = TrackerConfig(
@@ -301,7 +320,7 @@ def _track(args: argparse.Namespace) -> int:
         model_fit=args.model_fit is not None,
         model_fit_mode=args.model_fit or "replace",
     )
-    tracker = HandTracker(rig, cfg, skin=skin)
+    tracker = HandTracker(rig, cfg, skin=skin, detector=detector)
     observations, poses = [], []
     prev = None
     with _open_source(args.left, args.right, args.fps) as source:
@@ -348,14 +367,17 @@ def evaluate_sequence(
     background: str = "plain",
     effects: Any = None,
     model_fit: str | None = "replace",
+    detector: Any = None,
 ) -> dict[str, Any]:
     """Render, track and score one sequence; a dict of the chapter-6 metrics.
 
     ``model_fit`` ("fill", "palm" or "replace", the default) is the tracker's silhouette
-    model fit mode; None turns the fit off.
+    model fit mode; None turns the fit off. ``detector``: a keypoint detector fused with
+    the tracker (`handbridge.vision.detector.make_detector`), or None.
     """
     from handbridge.render.source import SyntheticConfig, SyntheticSource
     from handbridge.vision import HandTracker, TrackerConfig
+    from handbridge.vision.observation import MEASURED_SOURCES
 
     kw: dict[str, Any] = {}
     if effects is not None:
@@ -377,8 +399,12 @@ def evaluate_sequence(
             model_fit=model_fit is not None,
             model_fit_mode=model_fit or "replace",  # type: ignore[arg-type]
         ),
+        detector=detector,
     )
     model = tracker.model
+    reported_tips = 0
+    sources: dict[str, int] = {}
+    det_err: list[np.ndarray] = []
     tip_err: list[np.ndarray] = []
     pred_err: list[np.ndarray] = []  # tips reported as predictions (not seen)
     lost_tips = 0
@@ -407,9 +433,16 @@ def evaluate_sequence(
             gt_tips = truth.tips_left
             seen = obs.tips_seen
             lost_tips += int((vis & ~seen).sum())
+            reported = np.array([x in MEASURED_SOURCES for x in obs.tips_source])
+            reported_tips += int((vis & reported).sum())
+            for x in obs.tips_source:
+                sources[x] = sources.get(x, 0) + 1
+            by_det = np.array([x == "detector" for x in obs.tips_source])
+            if by_det.any():
+                det_err.append(obs.tips[by_det] - gt_tips[by_det])
             if seen.any():
                 tip_err.append(obs.tips[seen] - gt_tips[seen])
-            pred = ~seen & np.isfinite(obs.tips).all(axis=1)
+            pred = ~seen & ~by_det & np.isfinite(obs.tips).all(axis=1)
             if pred.any():
                 pred_err.append(obs.tips[pred] - gt_tips[pred])
             gt_pose = truth.wrist_pose_left
@@ -426,6 +459,7 @@ def evaluate_sequence(
     d = np.linalg.norm(e, axis=1)
     dp = np.linalg.norm(np.concatenate(pred_err), axis=1) if pred_err else np.zeros(0)
     je = np.concatenate(joint_err) if joint_err else np.zeros(0)
+    dd = np.linalg.norm(np.concatenate(det_err), axis=1) if det_err else np.zeros(0)
 
     def q(a: np.ndarray | list[float], p: float, scale: float = 1.0) -> float | None:
         a = np.asarray(a, dtype=float)
@@ -446,6 +480,11 @@ def evaluate_sequence(
         "tips_predicted": len(dp),
         "tips_lost": int(lost_tips),
         "tips_visible": int(visible_tips),
+        "tips_reported": int(reported_tips),
+        "reported_pct": 100.0 * reported_tips / visible_tips if visible_tips else None,
+        "det_median_mm": q(dd, 50, 1e3),
+        "tips_detector": len(dd),
+        "tip_sources": sources,
         "palm_deg_median": q(palm_err, 50),
         "palm_pos_mm_median": q(pos_err, 50, 1e3),
         "palm_unreliable_frames": int(palm_unreliable),
@@ -547,6 +586,9 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         ("tips_visible", "vis", 5),
         ("pred_median_mm", "pred50", 6),
         ("tips_predicted", "npred", 5),
+        ("reported_pct", "rep%", 5),
+        ("det_median_mm", "det50", 6),
+        ("tips_detector", "ndet", 5),
         ("palm_deg_median", "palm°", 6),
         ("palm_pos_mm_median", "wrist", 6),
         ("palm_unreliable_frames", "p?", 3),
@@ -572,9 +614,11 @@ def _eval(args: argparse.Namespace) -> int:
     if args.frames is not None and args.frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {args.frames}")
     from handbridge.render.sequences import PERIOD
+    from handbridge.vision.detector import make_detector
 
     seqs = _parse_sequences(args.sequences)
     methods = ("dtw", "icp") if args.method == "both" else (args.method,)
+    detector = make_detector(args.detector)
     rig = load_rig(args.rig)
     rows = []
     for s, o in seqs:
@@ -582,7 +626,15 @@ def _eval(args: argparse.Namespace) -> int:
             n = args.frames or round(PERIOD.get(s, 4.0) * 15.0)
             rows.append(
                 evaluate_sequence(
-                    s, o, m, rig, args.seed, n, args.background, model_fit=args.model_fit
+                    s,
+                    o,
+                    m,
+                    rig,
+                    args.seed,
+                    n,
+                    args.background,
+                    model_fit=args.model_fit,
+                    detector=detector,
                 )
             )
             if not args.json:
@@ -594,7 +646,9 @@ def _eval(args: argparse.Namespace) -> int:
     print(format_table(rows))
     print(
         "\nunits: tip errors [mm] (x, y, z: median |error| per axis, left camera frame; "
-        "pred50: median error of the tips reported as predictions, not seen, npred of them), "
+        "pred50: median error of the tips reported as predictions, not seen, npred of them; "
+        "rep%: visible tips reported by the contour, the fit or the detector; det50: median "
+        "error of the tips whose value comes from the detector, ndet of them), "
         "palm orientation and joint angles [deg] (medians; palm and wrist on frames with a "
         "reliable palm, p? = frames whose palm was only coarse or predicted; joints on frames "
         "with all five tips seen), wrist position [mm], time [ms] per stereo pair (median)"

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -35,6 +36,9 @@ from handbridge.vision.model_fit import (
 )
 from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.views import View, ViewProcessor
+
+if TYPE_CHECKING:
+    from handbridge.vision.detector.fusion import DetectedHand
 
 
 def _cube_rotations() -> np.ndarray:
@@ -304,9 +308,14 @@ class FitDriver:
         contour3d: np.ndarray,
         t: float,
         frame: int,
+        detected: DetectedHand | None = None,
     ) -> HandEstimate:
         """The frame's estimate with tips and palm from the silhouette model fit (see
         ``TrackerConfig.model_fit``).
+
+        With ``detected`` (the keypoint detector's hand this frame) a cold start is
+        seeded from its pose (the spread cold search runs only when that fit fails),
+        and detected tips the contour does not measure are anchors (`DetectedHand`).
 
         Warm-started from a constant-velocity prediction of the last two fits; a tip the
         images do not support (hidden by an object) is never reported as seen from the
@@ -327,7 +336,8 @@ class FitDriver:
             return est
         pred = self.prediction(t)
         starts = None
-        if pred is None:
+        seed = detected.seed if detected is not None and pred is None else None
+        if pred is None and seed is None:
             if self.wait > 0:  # the last cold search failed: wait a few frames
                 self.wait -= 1
                 return est
@@ -353,12 +363,27 @@ class FitDriver:
         measured = seen & (conf >= 1.0)
         fit: FitResult | None
         if pred is not None:
+            expect = self.model.forward(pred[0])[[4, 8, 12, 16, 20]]
             if measured.any():  # anchors only where they agree with the prediction
-                expect = self.model.forward(pred[0])[[4, 8, 12, 16, 20]]
                 measured &= np.linalg.norm(tips - expect, axis=1) <= cfg.anchor_gate
+            anchor, anchored = tips, measured
+            if detected is not None:  # detected tips where the contour measured none
+                anchor, anchored = detected.anchors(tips, measured, expect)
             fit = fitter.fit(
-                views, pred[0], warm=True, tips=tips, tips_seen=measured, prior=pred[1]
+                views, pred[0], warm=True, tips=anchor, tips_seen=anchored, prior=pred[1]
             )
+        elif seed is not None and detected is not None:
+            # a cold start seeded by the detection: one warm fit from its pose; the
+            # spread cold search only when that fails
+            anchor, anchored = detected.anchors(tips, measured, None)
+            fit = fitter.fit(views, seed, warm=True, tips=anchor, tips_seen=anchored, prior=seed)
+            if not fit.accepted and self.wait == 0:
+                starts = self.cold_starts(vl, vr, est.palm_pose, tips, t)
+                cold = (
+                    None if starts is None else self.cold_step(views, starts, tips, measured, frame)
+                )
+                if cold is not None and cold.rms_px < fit.rms_px:
+                    fit = cold
         elif starts is not None:
             fit = self.cold_step(views, starts, tips, measured, frame)
         else:  # pragma: no cover - a cold frame always has starts here

@@ -29,7 +29,24 @@ FLAGS: tuple[str, ...] = (
     "new_track",  # the track started this frame
     "model_fitted",  # some tips or the palm come from the silhouette model fit
     "model_partial",  # ... from a partial fit (a hand partly hidden by an object)
+    "detected",  # the keypoint detector ran this frame and found the hand in both views
 )
+
+#: Where a tip's value comes from: measured on the contour, from the silhouette model
+#: fit, from the keypoint detector (triangulated, or the fit anchored to it), a
+#: prediction (Kalman or the fit's value for a tip the images do not show), or nothing.
+TIP_SOURCES: tuple[str, ...] = ("contour", "fit", "detector", "predicted", "none")
+#: The sources of a tip measured this frame (reported, not predicted).
+MEASURED_SOURCES: tuple[str, ...] = ("contour", "fit", "detector")
+
+
+def default_sources(tips: np.ndarray, seen: np.ndarray) -> tuple[str, ...]:
+    """Sources for code that does not say: seen -> contour, finite -> predicted, else none."""
+    finite = np.isfinite(tips).all(axis=1)
+    return tuple(
+        "contour" if s else ("predicted" if f else "none")
+        for s, f in zip(seen, finite, strict=True)
+    )
 
 
 def _f64(a: ArrayLike, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -105,7 +122,9 @@ class HandObservation:
         tips: (5, 3) [m] fingertip keypoints in the left camera frame, FINGERS order
             (thumb, index, middle, ring, little); a tip not seen this frame holds its
             Kalman prediction (NaN if it was never seen).
-        tips_seen: (5,) bool, tip measured in both images this frame.
+        tips_seen: (5,) bool, tip measured in both images this frame by the contour or
+            the silhouette model fit (a tip whose value comes from the keypoint detector
+            stays False: its source says ``"detector"``).
         tips_confidence: (5,) in [0, 1].
         palm_pose: (4, 4) hand_to_left-camera transform (the hand frame of `HandPose`),
             NaN when there is no hand.
@@ -114,6 +133,8 @@ class HandObservation:
         views: (left, right) per-image 2D data.
         flags: tuple of names from `FLAGS`.
         timings: stage name -> seconds spent this frame [s].
+        tips_source: per tip, one of `TIP_SOURCES` (derived from ``tips_seen`` when not
+            given: ``contour`` for a seen tip, ``predicted`` for another finite one).
     """
 
     index: int
@@ -132,6 +153,7 @@ class HandObservation:
     )
     flags: tuple[str, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
+    tips_source: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.side not in SIDES:
@@ -162,6 +184,13 @@ class HandObservation:
         object.__setattr__(self, "views", tuple(self.views))
         object.__setattr__(self, "flags", tuple(self.flags))
         object.__setattr__(self, "timings", {str(k): float(v) for k, v in self.timings.items()})
+        src = tuple(self.tips_source) or default_sources(self.tips, self.tips_seen)
+        bad_src = [x for x in src if x not in TIP_SOURCES]
+        if len(src) != 5 or bad_src:
+            raise VisionError(
+                f"HandObservation.tips_source must be 5 of {', '.join(TIP_SOURCES)}; got {src}"
+            )
+        object.__setattr__(self, "tips_source", src)
 
     @classmethod
     def no_hand(
@@ -214,6 +243,7 @@ class HandObservation:
             "views": [v.to_record() for v in self.views],
             "flags": list(self.flags),
             "timings": dict(self.timings),
+            "tips_source": list(self.tips_source),
         }
 
     @classmethod
@@ -239,6 +269,7 @@ class HandObservation:
                 views=(ViewData.from_record(d["views"][0]), ViewData.from_record(d["views"][1])),
                 flags=tuple(d["flags"]),
                 timings=d["timings"],
+                tips_source=tuple(d.get("tips_source", ())),
             )
         except (KeyError, TypeError, IndexError) as exc:
             raise RecordingError(f"bad HandObservation record: {exc!r}") from None

@@ -12,8 +12,12 @@ A frame's path through the stages, in the order `HandTracker.observe` runs them:
 5. identities (thumb..little) from the contour order or from the filtered 3D tips;
 6. the palm pose (`estimate.PalmSolver`) and Kalman filtering in 3D
    (`estimate.HandFilter`), giving the frame's frozen `estimate.HandEstimate`;
-7. the silhouette model fit (`fit_driver.FitDriver`), which refines that estimate;
-8. online skin adaptation from the segmented hand.
+7. with a keypoint detector, where it pays (`detector.fusion.DetectorFusion`): both
+   views' hands found, paired and triangulated, a seed and anchors for the fit;
+8. the silhouette model fit (`fit_driver.FitDriver`), which refines that estimate; each
+   tip's source named, tips neither the contour nor the fit supports filled from the
+   detection;
+9. online skin adaptation from the segmented hand.
 
 The tracker never reads ``frame.truth``. Bad images raise `VisionError`; losing the hand
 (or a missing image) gives an observation without a hand, flagged, never an exception.
@@ -30,6 +34,8 @@ from handbridge.errors import VisionError
 from handbridge.hand import HandModel
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.association import TipAssociation
+from handbridge.vision.detector.base import KeypointDetector
+from handbridge.vision.detector.fusion import DetectedHand, DetectorFusion, FusionConfig
 from handbridge.vision.estimate import HandFilter, PalmSolver
 from handbridge.vision.fit_driver import FitDriver
 from handbridge.vision.matching import MatchConfig, match_contours
@@ -80,6 +86,9 @@ class HandTracker:
         skin: skin model (the shipped default when None).
         model: human hand model for the geometry (default for ``config.side`` and
             ``config.hand_length`` when None).
+        detector: a learned keypoint detector to fuse (`handbridge.vision.detector`), or
+            None for the contour tracker and the model fit alone.
+        fusion: when the detector runs and how its keypoints count.
     """
 
     def __init__(
@@ -88,6 +97,8 @@ class HandTracker:
         config: TrackerConfig | None = None,
         skin: SkinModel | None = None,
         model: HandModel | None = None,
+        detector: KeypointDetector | None = None,
+        fusion: FusionConfig | None = None,
     ) -> None:
         self.rig = rig
         self.config = cfg = config or TrackerConfig()
@@ -107,6 +118,9 @@ class HandTracker:
         self.tip_filter = self._filter.tips  # the tips' and the palm's Kalman filters
         self.palm_filter = self._filter.palm
         self._fit = FitDriver(rig, self.model, cfg, self._views) if cfg.model_fit else None
+        self._fusion = (
+            None if detector is None else DetectorFusion(rig, detector, self.model, fusion)
+        )
         self._F = np.asarray(rig.fundamental, dtype=np.float64)
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._frames = 0
@@ -117,6 +131,8 @@ class HandTracker:
             self._fit.reset()
         self.blobs.reset()
         self._filter.reset()
+        if self._fusion is not None:
+            self._fusion.reset()
         for view in self._views:
             view.reset()
 
@@ -223,14 +239,42 @@ class HandTracker:
             if "palm_unreliable" not in est.flags:
                 est = est.flagged("palm_unreliable")
 
-        # 7. the silhouette model fit refines the estimate
+        # 7. the keypoint detector, where it pays
+        detected = None
+        if self._fusion is not None:
+            t0 = time.perf_counter()
+            detected = self._detect(left, right, t)
+            if detected is not None:
+                est = est.flagged("detected")
+            timings["detector"] = time.perf_counter() - t0
+
+        # 8. the silhouette model fit refines the estimate; each tip's source
+        seen_before = est.seen
         if self._fit is not None and not leaving:
             t0 = time.perf_counter()
-            est = self._fit.update(est, vl, vr, (left, right), contour3d, t, self._frames)
+            est = self._fit.update(est, vl, vr, (left, right), contour3d, t, self._frames, detected)
             timings["model_fit"] = time.perf_counter() - t0
-            timings["total"] = time.perf_counter() - t_start
+        finite = np.isfinite(est.tips).all(axis=1)
+        sources = tuple(
+            "contour" if s and b else "fit" if s else "predicted" if f else "none"
+            for s, b, f in zip(est.seen, seen_before, finite, strict=True)
+        )
+        if self._fusion is not None:
+            fitted = est.tips if "model_fitted" in est.flags else None
+            res = self._fusion.resolve(
+                None if detected is None else detected.detection,
+                est.tips,
+                est.seen,
+                est.confidence,
+                sources,
+                fitted,
+                contour3d,
+            )
+            est = replace(est, tips=res.tips, confidence=res.confidence)
+            sources = res.source
+        timings["total"] = time.perf_counter() - t_start
 
-        # 8. skin adaptation, from a confidently tracked hand only (a wrong region
+        # 9. skin adaptation, from a confidently tracked hand only (a wrong region
         # learnt as skin would spread); the left view adapts on every adapt_every-th
         # frame, the right one a frame later (with adapt_every >= 2 no frame pays both)
         confident = est.palm_confidence >= 0.5 and not leaving and int(est.seen.sum()) >= 3
@@ -256,7 +300,25 @@ class HandTracker:
             views=(vl.data(ids.left, est.seen), vr.data(ids.right, est.seen)),
             flags=tuple(dict.fromkeys(est.flags)),
             timings=timings,
+            tips_source=sources,
         )
+
+    def _detect(self, left: np.ndarray, right: np.ndarray, t: float) -> DetectedHand | None:
+        """This frame's detection, when the detector's schedule asks for one; the crop
+        follows the fit's prediction (or its last fit, held over a gap)."""
+        if self._fusion is None:
+            return None
+        pred = None if self._fit is None else self._fit.prediction(t)
+        tracked = None
+        if pred is not None:
+            tracked = self.model.forward(pred[0])
+        elif (
+            self._fit is not None
+            and self._fit.last is not None
+            and t - self._fit.last_time <= self.config.fit.hold
+        ):
+            tracked = self.model.forward(self._fit.last)
+        return self._fusion.step(left, right, self.config.side, self._frames, pred is None, tracked)
 
 
 __all__ = ["HandTracker", "TrackerConfig", "check_image"]

@@ -1,0 +1,211 @@
+"""Fusion of detections with the tracker: schedule, crops, seeds, anchors, filling, and
+the tracker with a fake detector (garbage, one view only, two hands). No backend needed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handbridge.errors import ConfigError
+from handbridge.hand import HandModel
+from handbridge.stereo import default_rig
+from handbridge.vision.detector import Detection, detection_from_keypoints, pair_detections
+from handbridge.vision.detector.fusion import (
+    DETECTOR_CONFIDENCE,
+    DetectedHand,
+    DetectorFusion,
+    FusionConfig,
+)
+
+TIPS = [4, 8, 12, 16, 20]
+
+
+def _pose(seed: int = 0, offset: tuple[float, float, float] = (0.0, 0.0, 0.5)):  # type: ignore[no-untyped-def]
+    model = HandModel.default(side="right", hand_length=0.18)
+    pose = model.random_pose(np.random.default_rng(seed))
+    w = np.eye(4)
+    w[:3, :3] = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]]).T
+    w[:3, 3] = offset
+    pose = pose.with_wrist_pose(w)
+    return model, pose, model.forward(pose)
+
+
+class ProjectingDetector:
+    """Detects given 3D hands by projecting them (one camera per call, left first)."""
+
+    name = "projecting"
+
+    def __init__(self, hands: list[np.ndarray], views: tuple[bool, bool] = (True, True)) -> None:
+        self.rig = default_rig()
+        self.hands = hands
+        self.views = views
+        self.calls = 0
+        self.hints: list[Detection | None] = []
+
+    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
+        cam = self.calls % 2
+        self.calls += 1
+        self.hints.append(hint)
+        if not self.views[cam]:
+            return []
+        return [detection_from_keypoints(self.rig.project(h)[cam], "right") for h in self.hands]
+
+    def close(self) -> None:
+        pass
+
+
+def _images() -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640, 3), np.uint8)
+
+
+def test_schedule_runs_on_cold_starts_few_tips_and_every_kth_frame() -> None:
+    model, _, kp = _pose()
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model, FusionConfig(every=4))
+    fusion.note_seen(5)
+    assert fusion.wants(1, cold=True)
+    assert not fusion.wants(1, cold=False)
+    assert fusion.wants(8, cold=False)
+    fusion.note_seen(3)
+    assert fusion.wants(9, cold=False)
+    with pytest.raises(ConfigError, match="every must be >= 1, got 0"):
+        FusionConfig(every=0)
+
+
+def test_detect_crops_around_the_tracked_hand_then_its_last_detection() -> None:
+    model, _, kp = _pose()
+    det = ProjectingDetector([kp])
+    fusion = DetectorFusion(default_rig(), det, model)
+    fusion.wants(1, cold=False)
+    res = fusion.detect(*_images(), "right", tracked=kp + 0.005)
+    assert res.detection is not None
+    np.testing.assert_allclose(res.detection.keypoints, kp, atol=1e-6)
+    uv_l = default_rig().project(kp + 0.005)[0]
+    assert det.hints[0] is not None
+    np.testing.assert_allclose(det.hints[0].keypoints, uv_l)  # the tracked hand's projection
+    fusion.wants(2, cold=False)
+    fusion.detect(*_images(), "right", tracked=kp + 0.005)
+    assert det.hints[2] is res.detection.left  # the last frame's detection of that view
+
+
+def test_a_hand_in_one_view_gives_no_detection() -> None:
+    model, _, kp = _pose()
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp], (True, False)), model)
+    fusion.wants(1, cold=True)
+    res = fusion.detect(*_images(), "right")
+    assert res.detection is None and res.reason == "one_view"
+
+
+def test_a_cold_start_is_seeded_with_the_detected_pose() -> None:
+    model, pose, kp = _pose(seed=3)
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model)
+    hand = fusion.step(*_images(), "right", frame=1, cold=True, tracked=None)
+    assert hand is not None and hand.seed is not None
+    seed = hand.seed
+    np.testing.assert_allclose(seed.wrist_pose, pose.wrist_pose, atol=1e-6)
+    np.testing.assert_allclose(model.forward(seed)[TIPS], kp[TIPS], atol=1e-3)
+
+
+def test_anchors_only_unmeasured_tips_near_the_prediction() -> None:
+    _, _, kp = _pose()
+    det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
+    assert det is not None
+    hand = DetectedHand(det, None, FusionConfig().anchor_gate)
+    tips = kp[TIPS] + 0.001
+    measured = np.array([True, True, False, False, False])
+    expect = kp[TIPS].copy()
+    expect[4] += 0.1  # the little finger predicted far away: its detection is no anchor
+    anchor, anchored = hand.anchors(tips, measured, expect)
+    assert anchored.tolist() == [True, True, True, True, False]
+    np.testing.assert_allclose(anchor[:2], tips[:2])  # measured tips stay the contour's
+    np.testing.assert_allclose(anchor[2:4], kp[[12, 16]], atol=1e-9)
+
+
+def test_resolve_fills_unseen_tips_and_names_the_source() -> None:
+    model, _, kp = _pose()
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model)
+    det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
+    tips = np.full((5, 3), np.nan)
+    tips[:2] = kp[[4, 8]]
+    seen = np.array([True, True, False, False, False])
+    src = ("contour", "fit", "none", "predicted", "predicted")
+    res = fusion.resolve(det, tips, seen, np.array([1.0, 0.5, 0, 0.2, 0.2]), src, None)
+    assert res.source == ("contour", "fit", "detector", "detector", "detector")
+    np.testing.assert_allclose(res.tips, kp[TIPS], atol=1e-9)
+    assert res.confidence[2] == DETECTOR_CONFIDENCE
+    # An accepted fit far from a detected tip: the fit's silhouette wins, tip not filled.
+    fitted = kp[TIPS].copy()
+    fitted[3] += 0.05
+    res = fusion.resolve(det, tips, seen, np.zeros(5), src, fitted)
+    assert res.source[3] == "predicted" and res.source[2] == "detector"
+    # No detection: nothing changes.
+    res = fusion.resolve(None, tips, seen, np.zeros(5), src, None)
+    assert res.source == src
+
+
+def _views(kp: np.ndarray) -> tuple[Detection, Detection]:
+    uv_l, uv_r = default_rig().project(kp)
+    return detection_from_keypoints(uv_l, "right"), detection_from_keypoints(uv_r, "right")
+
+
+def test_two_hands_keep_the_tracked_one() -> None:
+    model, _, a = _pose(seed=1, offset=(-0.1, 0.0, 0.5))
+    _, _, b = _pose(seed=2, offset=(0.12, 0.04, 0.55))
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([a, b]), model)
+    res = fusion.detect(*_images(), "right", tracked=b + 0.01)
+    assert res.detection is not None and res.candidates >= 2
+    np.testing.assert_allclose(res.detection.keypoints, b, atol=1e-6)
+
+
+class GarbageDetector:
+    """A broken backend: NaN keypoints, then keypoints far outside the image."""
+
+    name = "garbage"
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
+        self.calls += 1
+        bad = np.full((21, 2), np.nan) if self.calls % 2 else np.full((21, 2), 1e6)
+        return [Detection(bad, np.ones(21), "right", 1.0, 1.0, np.zeros(4))]
+
+    def close(self) -> None:
+        pass
+
+
+def test_tracker_with_garbage_detector_tracks_as_without() -> None:
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.render.source import SyntheticSource
+    from handbridge.vision import HandTracker, TrackerConfig
+
+    rig = default_rig()
+    with SyntheticSource(rig=rig, sequence="waving", frames=4, seed=21) as src:
+        frames = [f.without_truth() for f in src]
+    plain = HandTracker(rig, TrackerConfig())
+    garbage = GarbageDetector()
+    fused = HandTracker(rig, TrackerConfig(), detector=garbage)
+    for f in frames:
+        a, b = plain.observe(f), fused.observe(f)
+        np.testing.assert_allclose(a.tips, b.tips, equal_nan=True)
+        assert "detected" not in b.flags
+        assert "detector" not in b.tips_source
+    assert garbage.calls >= 2  # it ran (cold start), and all it gave was dropped
+
+
+def test_filled_tip_moves_to_the_most_distal_contour_point_near_it() -> None:
+    model, _, kp = _pose()
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model)
+    det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
+    assert det is not None
+    u = kp[12] - kp[11]
+    u /= np.linalg.norm(u)
+    # The middle finger's outline behind its tip (and a far point of another finger).
+    contour = np.array([kp[12] - 0.002 * u, kp[12] - 0.006 * u, kp[12] + 0.03 * u, kp[8]])
+    seen = np.zeros(5, bool)
+    src = ("predicted",) * 5
+    res = fusion.resolve(det, np.full((5, 3), np.nan), seen, np.zeros(5), src, None, contour)
+    np.testing.assert_allclose(res.tips[2], kp[12] - 0.002 * u, atol=1e-9)
+    np.testing.assert_allclose(res.tips[1], kp[8], atol=1e-9)
+    np.testing.assert_allclose(res.tips[3], kp[16], atol=1e-9)  # no contour near: detected
