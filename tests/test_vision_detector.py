@@ -5,6 +5,8 @@ These use no backend (a fake detector and projected model keypoints) and always 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -126,7 +128,7 @@ def test_factory_without_models_falls_back_or_says_how(
 ) -> None:
     monkeypatch.setenv("HANDBRIDGE_CACHE", str(tmp_path))  # an empty cache: no model files
     assert make_detector("auto") is None
-    with pytest.raises(DetectorUnavailable, match=r"models install"):
+    with pytest.raises(DetectorUnavailable, match=r"handbridge.vision.detector install"):
         make_detector("mediapipe")
 
 
@@ -217,3 +219,22 @@ def test_stereo_config_names_bad_values() -> None:
 
     with pytest.raises(ConfigError, match="max_epipolar must be > 0 px, got -1"):
         StereoDetectionConfig(max_epipolar=-1)
+
+
+def test_model_install_checks_the_wheel(tmp_path: Path) -> None:
+    import zipfile
+
+    from handbridge.vision.detector.models import MODEL_FILES, install_from_wheel
+
+    wrong = tmp_path / "mediapipe-0.10.21-x.whl"
+    with zipfile.ZipFile(wrong, "w") as zf:
+        for m in MODEL_FILES:
+            zf.writestr(m.member, b"not the model")
+    with pytest.raises(DetectorUnavailable, match="checksum differs"):
+        install_from_wheel(wrong, tmp_path / "cache")
+    assert not list((tmp_path / "cache").glob("*.tflite"))
+    empty = tmp_path / "mediapipe-0.10.30-x.whl"
+    with zipfile.ZipFile(empty, "w") as zf:
+        zf.writestr("mediapipe/__init__.py", b"")
+    with pytest.raises(DetectorUnavailable, match="later wheels do not bundle the models"):
+        install_from_wheel(empty, tmp_path / "cache")

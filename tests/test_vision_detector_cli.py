@@ -47,7 +47,7 @@ def test_track_without_the_detector_installed(
     args = ["track", "--left", str(left), "--right", str(right), "--calib", str(rig)]
     out = tmp_path / "p.npz"
     assert main([*args, "--out", str(out), "--detector", "mediapipe"]) == 1
-    assert "models install" in capsys.readouterr().err
+    assert "python -m handbridge.vision.detector install" in capsys.readouterr().err
     assert not out.exists()
     # auto: the contour tracker alone, and the run succeeds
     assert main([*args, "--out", str(out), "--detector", "auto", "--json"]) == 0

@@ -18,7 +18,7 @@ if importlib.util.find_spec("ai_edge_litert") is None:
 if missing_models():
     pytest.skip(
         f"optional resource missing: detector model files {missing_models()} "
-        "(python -m handbridge.vision.detector.models install)",
+        "(python -m handbridge.vision.detector install)",
         allow_module_level=True,
     )
 

@@ -3,7 +3,7 @@
 `make_detector("auto" | "mediapipe" | "none")` gives a `KeypointDetector` (or None);
 `pair_detections` pairs the two views' hands and triangulates their 21 keypoints with a
 per-keypoint 3D uncertainty. The MediaPipe backend needs the ``[vision]`` extra and its
-model files (``python -m handbridge.vision.detector.models install``); without them
+model files (``python -m handbridge.vision.detector install``); without them
 ``auto`` gives None and the contour tracker runs alone. Heavy modules (the LiteRT
 runtime) load only when a detector is made.
 """

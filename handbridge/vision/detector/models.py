@@ -8,15 +8,14 @@ wheel (downloaded from the package registry with ``pip download``, or read from 
 already on disk) into the user cache, checked against their SHA-256, and run by the
 LiteRT interpreter (``ai-edge-litert``). Nothing is downloaded at run time::
 
-    python -m handbridge.vision.detector.models install [--wheel mediapipe-0.10.21-...whl]
-    python -m handbridge.vision.detector.models status
+    python -m handbridge.vision.detector install [--wheel mediapipe-0.10.21-...whl]
+    python -m handbridge.vision.detector status
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
-import os
 import shutil
 import subprocess
 import sys
@@ -26,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
+from handbridge.cache import cache_root
 from handbridge.errors import HandbridgeError
 
 MEDIAPIPE_VERSION: Final = "0.10.21"
@@ -61,7 +61,7 @@ MODEL_FILES: Final = (PALM_MODEL, LANDMARK_MODEL)
 
 INSTALL_HINT: Final = (
     "install the detector with: pip install 'handbridge[vision]' -c constraints.txt && "
-    "python -m handbridge.vision.detector.models install"
+    "python -m handbridge.vision.detector install"
 )
 
 
@@ -70,13 +70,8 @@ class DetectorUnavailable(HandbridgeError):
 
 
 def cache_dir() -> Path:
-    """Folder of the model files: ``$HANDBRIDGE_CACHE``, else the XDG user cache."""
-    root = os.environ.get("HANDBRIDGE_CACHE")
-    if root:
-        base = Path(root)
-    else:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "handbridge"
-    return base / f"mediapipe-{MEDIAPIPE_VERSION}"
+    """Folder of the model files, in handbridge's user cache (`handbridge.cache`)."""
+    return cache_root() / f"mediapipe-{MEDIAPIPE_VERSION}"
 
 
 def _sha256(path: Path) -> str:
@@ -170,12 +165,12 @@ def download_wheel(folder: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m handbridge.vision.detector.models install|status``."""
+    """``python -m handbridge.vision.detector install|status``."""
     ap = argparse.ArgumentParser(
-        prog="python -m handbridge.vision.detector.models",
+        prog="python -m handbridge.vision.detector",
         description="Install the MediaPipe Hands model files into the user cache "
         "(set-up time only; handbridge never downloads at run time).",
-        epilog="example: python -m handbridge.vision.detector.models install",
+        epilog="example: python -m handbridge.vision.detector install",
     )
     ap.add_argument("action", choices=("install", "status"))
     ap.add_argument("--wheel", type=Path, help="a mediapipe 0.10.21 wheel already on disk")
@@ -197,7 +192,3 @@ def main(argv: list[str] | None = None) -> int:
     for p in paths:
         print(f"installed {p}")
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
