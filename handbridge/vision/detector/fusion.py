@@ -1,23 +1,24 @@
 """Fusion of the keypoint detector with the contour tracker and the silhouette model fit.
 
-The tracker asks this stage, once per frame, whether the detector should run
-(`DetectorFusion.wants`: on a cold start or after a loss, when fewer than
-``min_seen`` tips are measured, and on every ``every``-th frame), and if so for the
-stereo detection (`detect`): each view is searched around its last detection, else
-around the tracked hand's projection (a crop: the palm detector is skipped), else
-whole; the views' hands are paired and triangulated (`pair_detections`). The tracker
-then uses the detection three ways:
+Once per frame the tracker calls `DetectorFusion.step`: the detector runs when it pays
+(`wants`: on a cold start or after a loss, when the last frame measured fewer than
+``min_seen`` tips, and on every ``every``-th frame); each view is searched around its
+last detection, else around the tracked hand's projection (a crop: the palm detector is
+skipped), else whole; the views' hands are paired and triangulated (`pair_detections`).
+The detection (`DetectedHand`) is used three ways:
 
 - seed: on a cold start the fit starts from the detection's pose (`start_pose`, the
   hand model's IK of the 21 keypoints) instead of the blind cold search;
 - anchors: tips the contour does not measure are anchored (softly, as the fit's other
   measured tips) to the detected tips within ``anchor_gate`` of the prediction
-  (`anchors`); where the contour measures a tip, the contour and the fit decide;
+  (`DetectedHand.anchors`); where the contour measures a tip, the contour and the fit
+  decide;
 - fill: a tip that neither the contour nor the fit's silhouette supports takes the
-  detected value (the fit's, when an accepted fit was anchored to it), with source
-  ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`).
+  detected value, moved onto its own finger's triangulated outline when one lies within
+  ``refine_radius``, or the accepted fit's value when that agrees (``fill_gate``), with
+  source ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`).
 
-Every tip leaves with a source from `TIP_SOURCES`.
+Every tip leaves with a source from `TIP_SOURCES` (`handbridge.vision.observation`).
 """
 
 from __future__ import annotations
