@@ -135,8 +135,10 @@ class MediaPipeStereo:
 def _tracker_step(
     tracker: Any, frame: Any, det_ms: list[float]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    fusion = getattr(tracker, "fusion", None)
+    runs = fusion.runs if fusion is not None else 0
     obs = tracker.observe(frame)
-    if "detector" in obs.timings and obs.timings["detector"] > 1e-4:  # it ran
+    if fusion is not None and fusion.runs > runs:  # the detector ran on this frame
         det_ms.append(obs.timings["detector"] * 1e3)
     if not obs.has_hand:
         return (
@@ -162,6 +164,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--sequences", default=",".join([*SEQUENCES, CAPSULE]))
     ap.add_argument("--runners", default="contour,fused,mediapipe")
+    ap.add_argument(
+        "--oracle-length",
+        action="store_true",
+        help="tell the tracker the true hand length (what a perfect hand-size estimate "
+        "would give; not the acceptance setting, where the size is never given)",
+    )
     args = ap.parse_args()
     cv2.setNumThreads(1)
     from handbridge.glbackend import select_gl_backend
@@ -182,10 +190,12 @@ def main() -> None:
         )
     detector = make_detector("mediapipe") if {"fused", "mediapipe"} & set(runners) else None
 
-    def make(runner: str, side: str) -> Any:
+    def make(runner: str, side: str, length: float | None = None) -> Any:
         if runner == "mediapipe":
             return MediaPipeStereo(rig, side, detector)
         cfg = TrackerConfig(side=side)  # type: ignore[arg-type]
+        if args.oracle_length and length is not None:
+            cfg = TrackerConfig(side=side, hand_length=length)  # type: ignore[arg-type]
         if runner == "fused":
             return HandTracker(rig, cfg, detector=detector)  # type: ignore[call-arg]
         return HandTracker(rig, cfg)
@@ -200,7 +210,8 @@ def main() -> None:
     for name in names:
         frames = _frames(name, args.frames, rig)
         side = _side(name)
-        insts = {r: make(r, side) for r in runners}
+        length = 0.19 if name == CAPSULE else float(SEQUENCES[name]["hand_length"])
+        insts = {r: make(r, side, length) for r in runners}
         scores = {r: Score() for r in runners}
         for frame, truth in frames:
             vis = truth.visible_left[TIPS] & truth.visible_right[TIPS]

@@ -118,7 +118,8 @@ class HandTracker:
         self.tip_filter = self._filter.tips  # the tips' and the palm's Kalman filters
         self.palm_filter = self._filter.palm
         self._fit = FitDriver(rig, self.model, cfg, self._views) if cfg.model_fit else None
-        self._fusion = (
+        # the detector's stage (None without a detector); its ``runs`` counts its runs
+        self.fusion = (
             None if detector is None else DetectorFusion(rig, detector, self.model, fusion)
         )
         self._F = np.asarray(rig.fundamental, dtype=np.float64)
@@ -131,8 +132,8 @@ class HandTracker:
             self._fit.reset()
         self.blobs.reset()
         self._filter.reset()
-        if self._fusion is not None:
-            self._fusion.reset()
+        if self.fusion is not None:
+            self.fusion.reset()
         for view in self._views:
             view.reset()
 
@@ -241,7 +242,7 @@ class HandTracker:
 
         # 7. the keypoint detector, where it pays
         detected = None
-        if self._fusion is not None:
+        if self.fusion is not None:
             t0 = time.perf_counter()
             detected = self._detect(left, right, t)
             if detected is not None:
@@ -259,9 +260,9 @@ class HandTracker:
             "contour" if s and b else "fit" if s else "predicted" if f else "none"
             for s, b, f in zip(est.seen, seen_before, finite, strict=True)
         )
-        if self._fusion is not None:
+        if self.fusion is not None:
             fitted = est.tips if "model_fitted" in est.flags else None
-            res = self._fusion.resolve(
+            res = self.fusion.resolve(
                 None if detected is None else detected.detection,
                 est.tips,
                 est.seen,
@@ -306,7 +307,7 @@ class HandTracker:
     def _detect(self, left: np.ndarray, right: np.ndarray, t: float) -> DetectedHand | None:
         """This frame's detection, when the detector's schedule asks for one; the crop
         follows the fit's prediction (or its last fit, held over a gap)."""
-        if self._fusion is None:
+        if self.fusion is None:
             return None
         pred = None if self._fit is None else self._fit.prediction(t)
         tracked = None
@@ -318,7 +319,7 @@ class HandTracker:
             and t - self._fit.last_time <= self.config.fit.hold
         ):
             tracked = self.model.forward(self._fit.last)
-        return self._fusion.step(left, right, self.config.side, self._frames, pred is None, tracked)
+        return self.fusion.step(left, right, self.config.side, self._frames, pred is None, tracked)
 
 
 __all__ = ["HandTracker", "TrackerConfig", "check_image"]
