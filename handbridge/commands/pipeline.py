@@ -326,18 +326,34 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
 
     e = sub.add_parser(
         "export",
-        help="captures -> robomimic-style HDF5 dataset (actions = robot joint targets)",
+        help="captures -> a LeRobot v3 dataset or robomimic-style HDF5 (actions = joint targets)",
         description=(
-            "One HDF5 group per capture (data/demo_N) with actions (robot joint targets "
-            "[rad]), obs (human wrist pose, joint angles, fingertips), timestamps, and the "
-            "robot's joint names, limits and MJCF model."
+            "robomimic (the default): one HDF5 group per capture (data/demo_N) with actions "
+            "(robot joint targets [rad]), obs (human wrist pose, joint angles, fingertips), "
+            "timestamps, and the robot's joint names, limits and MJCF model.\n"
+            "lerobot: a LeRobot dataset v3.0 folder, one episode per capture: parquet data "
+            "(observation.state = human hand pose and fingertips, action = robot joint "
+            "targets), both cameras as MP4 videos, meta/info.json, stats, tasks, episodes; "
+            "--append adds episodes to an existing dataset of the same robot."
         ),
-        epilog="example: handbridge export take1.mcap take2.mcap --out demos.hdf5",
+        epilog=(
+            "examples:\n"
+            "  handbridge export take1.mcap take2.mcap --out demos.hdf5\n"
+            "  handbridge export take*.mcap --format lerobot --out demos_lerobot\n"
+            "  handbridge export take3.mcap --format lerobot --append --out demos_lerobot"
+        ),
         formatter_class=raw,
     )
     e.add_argument("captures", type=Path, nargs="+", help="capture files (.mcap)")
-    e.add_argument("--out", type=Path, required=True, help="dataset file (.hdf5)")
+    e.add_argument(
+        "--out", type=Path, required=True, help="dataset file (.hdf5) or folder (lerobot)"
+    )
+    e.add_argument("--format", choices=("robomimic", "lerobot"), default="robomimic")
     e.add_argument("--overwrite", action="store_true")
+    e.add_argument("--append", action="store_true", help="lerobot: add to an existing dataset")
+    e.add_argument("--task", default=None, help="lerobot: task description of the episodes")
+    e.add_argument("--fps", type=int, default=None, help="lerobot: frames/s (default: captures')")
+    e.add_argument("--no-videos", action="store_true", help="lerobot: no camera videos")
     e.add_argument("--json", action="store_true", help="print the summary as JSON")
     e.set_defaults(func=_export)
 
@@ -735,6 +751,13 @@ def _export(args: argparse.Namespace) -> int:
     from handbridge.io.export import export_hdf5
 
     _local_models()
+    if args.format == "lerobot":
+        return _export_lerobot(args)
+    for flag in ("append", "task", "fps", "no_videos"):
+        if getattr(args, flag) not in (None, False):
+            raise ConfigError(
+                f"--{flag.replace('_', '-')} applies to --format lerobot, not robomimic"
+            )
     summary = export_hdf5(args.captures, args.out, overwrite=args.overwrite)
     if args.json:
         print(
@@ -755,6 +778,40 @@ def _export(args: argparse.Namespace) -> int:
         )
         for path in summary.truncated:
             print(f"  note: {path} was cut short; exported up to its last complete chunk")
+    return 0
+
+
+def _export_lerobot(args: argparse.Namespace) -> int:
+    from handbridge.io.lerobot import LeRobotConfig, export_lerobot
+
+    config = LeRobotConfig(fps=args.fps, task=args.task, videos=not args.no_videos)
+    summary = export_lerobot(
+        args.captures, args.out, append=args.append, overwrite=args.overwrite, config=config
+    )
+    result = {
+        "path": str(summary.path),
+        "format": "lerobot v3.0",
+        "episodes_added": summary.episodes,
+        "frames_added": summary.frames,
+        "total_episodes": summary.total_episodes,
+        "total_frames": summary.total_frames,
+        "robot": summary.robot,
+        "fps": summary.fps,
+        "features": list(summary.features),
+        "truncated": list(summary.truncated),
+    }
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    verb = "appended to" if summary.appended else "wrote"
+    print(
+        f"{verb} {summary.path} (LeRobot v3.0): {summary.episodes} episodes, "
+        f"{summary.frames} frames; now {summary.total_episodes} episodes, "
+        f"{summary.total_frames} frames at {summary.fps} fps, robot {summary.robot}"
+    )
+    print(f"  features: {', '.join(summary.features)}")
+    for path in summary.truncated:
+        print(f"  note: {path} was cut short; exported up to its last complete chunk")
     return 0
 
 
