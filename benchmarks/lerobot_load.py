@@ -1,10 +1,18 @@
 """Load a `handbridge export --format lerobot` dataset with LeRobot's own dataset class.
 
-Runs in a separate environment that has ``lerobot`` (it needs torch), not handbridge:
+Runs in a separate environment that has ``lerobot`` (it needs torch), not handbridge.
+What worked on the 2-core development machine (Python 3.11; lerobot >= 0.5 needs 3.12,
+0.4.4 reads format v3.0; its pins are older than the torch wheels on disk, hence
+``--no-deps``; torchcodec needs FFmpeg's shared libraries, Debian's libavcodec59 ...):
 
-    python3 -m venv /tmp/venv-lerobot
-    /tmp/venv-lerobot/bin/pip install torch torchvision && \\
-        /tmp/venv-lerobot/bin/pip install 'lerobot[dataset]'
+    python3 -m venv /tmp/venv-lerobot && P=/tmp/venv-lerobot/bin/pip
+    $P install torch==2.14.1 torchvision==0.29.1 'torchcodec==0.14.*'
+    $P install --no-deps lerobot==0.4.4
+    $P install 'numpy<2.3' 'datasets>=4,<5' 'pandas<3' 'av>=15,<16' 'huggingface-hub<0.36' \
+        draccus==0.10.0 accelerate einops jsonlines 'packaging<26' termcolor gymnasium \
+        deepdiff safetensors 'opencv-python-headless<4.13' 'Pillow<13'
+    apt-get install libavcodec59 libavformat59 libavutil57 libswscale6 libswresample4 \
+        libavdevice59 libavfilter8
     handbridge export take*.mcap --format lerobot --out /tmp/demos
     /tmp/venv-lerobot/bin/python benchmarks/lerobot_load.py /tmp/demos
 
@@ -25,7 +33,7 @@ from pathlib import Path
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("root", type=Path, help="dataset folder")
-    parser.add_argument("--backend", default="pyav", help="LeRobot video backend")
+    parser.add_argument("--backend", default="torchcodec", help="LeRobot video backend")
     args = parser.parse_args()
 
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
