@@ -69,7 +69,10 @@ def test_layout_and_values(tmp_path: Path) -> None:
 def test_truncated_capture_exports_its_flushed_part(tmp_path: Path) -> None:
     _capture(tmp_path / "a.mcap", 12)
     data = (tmp_path / "a.mcap").read_bytes()
-    (tmp_path / "cut.mcap").write_bytes(data[: len(data) // 2])
+    # Cut in the middle of the data section (the summary after it repeats the schemas).
+    footer = data[-8 - 29 :]  # opcode, length, summary_start, summary_offset_start, crc
+    summary_start = int.from_bytes(footer[9:17], "little")
+    (tmp_path / "cut.mcap").write_bytes(data[: summary_start // 2])
     summary = export_hdf5([tmp_path / "cut.mcap"], tmp_path / "d.hdf5")
     assert summary.truncated and 0 < summary.samples < 12
     with h5py.File(tmp_path / "d.hdf5") as f:

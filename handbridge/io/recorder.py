@@ -306,6 +306,9 @@ class CaptureConfig:
     """fsync after each closed chunk (survives power loss, not only a killed process)."""
     images: bool = True
     """Record camera images at all."""
+    foxglove: bool = True
+    """Also write Foxglove-schema channels (`handbridge.io.foxglove`): images, camera
+    calibration, transforms, the hand and robot fingertips as a 3D scene."""
 
     def __post_init__(self) -> None:
         if self.image_format not in IMAGE_FORMATS:
@@ -392,17 +395,25 @@ class CaptureWriter(Closeable):
         self._last_flush = self._clock()
         self._closed = False
         self._stream.flush()
+        self._foxglove: Any = None
+        if self.config.foxglove:
+            from handbridge.io.foxglove import FoxgloveChannels
+
+            self._foxglove = FoxgloveChannels(info, self.config.jpeg_quality)
 
     # -- channels
 
     def _channel(self, topic: str, sample: Mapping[str, Any]) -> int:
         channel = self._channels.get(topic)
         if channel is None:
-            schema = (
-                IMAGE_SCHEMA
-                if topic in (TOPIC_LEFT_IMAGE, TOPIC_RIGHT_IMAGE)
-                else schema_for_record(f"handbridge{topic.replace('/', '.')}", sample)
-            )
+            from handbridge.io.foxglove import FOXGLOVE_TOPICS, foxglove_schema
+
+            if topic in FOXGLOVE_TOPICS:
+                schema = foxglove_schema(FOXGLOVE_TOPICS[topic])
+            elif topic in (TOPIC_LEFT_IMAGE, TOPIC_RIGHT_IMAGE):
+                schema = IMAGE_SCHEMA
+            else:
+                schema = schema_for_record(f"handbridge{topic.replace('/', '.')}", sample)
             schema_id = self._writer.register_schema(
                 name=str(schema["title"]),
                 encoding="jsonschema",
@@ -447,6 +458,9 @@ class CaptureWriter(Closeable):
                 f"{type(value).__name__} has no to_record(); cannot write it on {topic}"
             )
         self.write_record(topic, to_record(), t, index)
+        if self._foxglove is not None:
+            for fg_topic, record in self._foxglove.value(topic, value, t):
+                self.write_record(fg_topic, record, t, index)
 
     def write_frame(self, frame: StereoFrame) -> None:
         """Write both camera images of a frame, compressed, at their capture times."""
@@ -475,6 +489,11 @@ class CaptureWriter(Closeable):
                 "height": int(array.shape[0]),
             }
             self.write_record(topic, record, t, frame.index)
+            if self._foxglove is not None:
+                for fg_topic, fg_record in self._foxglove.frame(
+                    side, t, array, data, self.config.image_format
+                ):
+                    self.write_record(fg_topic, fg_record, t, frame.index)
 
     def flush(self) -> None:
         """Close the chunk in progress and hand it to the OS (fsync if configured)."""
