@@ -106,6 +106,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
     _model_fit_arguments(ev)
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
+    ev.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also write PNG plots and an HTML page (the [report] extra: matplotlib)",
+    )
     ev.set_defaults(func=_eval)
 
 
@@ -348,11 +355,14 @@ def evaluate_sequence(
     background: str = "plain",
     effects: Any = None,
     model_fit: str | None = "replace",
+    samples: list[np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Render, track and score one sequence; a dict of the chapter-6 metrics.
 
     ``model_fit`` ("fill", "palm" or "replace", the default) is the tracker's silhouette
-    model fit mode; None turns the fit off.
+    model fit mode; None turns the fit off. ``samples``, when given, receives one (5, 3)
+    array per frame: each measured tip's error [m] (left camera frame), NaN where the
+    tip was not measured (the plots of `handbridge.vision.report`).
     """
     from handbridge.render.source import SyntheticConfig, SyntheticSource
     from handbridge.vision import HandTracker, TrackerConfig
@@ -400,6 +410,9 @@ def evaluate_sequence(
                 stages.setdefault(k, []).append(v)
             vis = truth.visible_left[[4, 8, 12, 16, 20]] & truth.visible_right[[4, 8, 12, 16, 20]]
             visible_tips += int(vis.sum())
+            if samples is not None:
+                measured = obs.has_hand & obs.tips_seen
+                samples.append(np.where(measured[:, None], obs.tips - truth.tips_left, np.nan))
             if not obs.has_hand:
                 lost_frames += 1
                 lost_tips += int(vis.sum())
@@ -571,23 +584,45 @@ def _eval(args: argparse.Namespace) -> int:
 
     if args.frames is not None and args.frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    if args.report is not None:
+        from handbridge.vision.report import require_matplotlib
+
+        require_matplotlib()  # before any work
     from handbridge.render.sequences import PERIOD
 
     seqs = _parse_sequences(args.sequences)
     methods = ("dtw", "icp") if args.method == "both" else (args.method,)
     rig = load_rig(args.rig)
     rows = []
+    errors: dict[tuple[str, str], np.ndarray] = {}
     for s, o in seqs:
         for m in methods:
             n = args.frames or round(PERIOD.get(s, 4.0) * 15.0)
+            samples: list[np.ndarray] = []
             rows.append(
                 evaluate_sequence(
-                    s, o, m, rig, args.seed, n, args.background, model_fit=args.model_fit
+                    s,
+                    o,
+                    m,
+                    rig,
+                    args.seed,
+                    n,
+                    args.background,
+                    model_fit=args.model_fit,
+                    samples=samples,
                 )
+            )
+            errors[(rows[-1]["sequence"], m)] = (
+                np.stack(samples) if samples else np.zeros((0, 5, 3))
             )
             if not args.json:
                 print(format_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
     skin_rows = [] if args.no_skin else evaluate_skin(rig, args.seed, min(args.frames or 20, 20))
+    if args.report is not None:
+        from handbridge.vision.report import write_report
+
+        page = write_report(args.report, rows, errors, format_table(rows))
+        print(f"report: {page}", file=sys.stderr)
     if args.json:
         print(json.dumps({"sequences": rows, "skin": skin_rows}, indent=2))
         return 0
