@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "vision",
     "retarget",
     "pipeline",
+    "batch",
 )
 """Modules of `handbridge.commands`, in the order their subcommands appear in --help."""
 

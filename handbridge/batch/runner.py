@@ -1,0 +1,340 @@
+"""Many independent items on Ray (a local instance by default, or a cluster by address).
+
+`run_batch` plans the outputs (an item whose output exists is skipped: a rerun after a
+crash or a SIGKILL does only what is missing), then runs each remaining item as one Ray
+task (`handbridge.batch.tasks.run_item`: one CPU, no retries, the worker reused) and
+collects the results as they finish. A failing item comes back with its error; the
+others go on. Without Ray installed the same tasks run one after the other in this
+process, and the result says so.
+
+A local instance is always a new one (never another user's cluster found running) and
+talks over 127.0.0.1 only. Its workers import handbridge from the same place as the
+driver and get its robot-model and GL settings (``MENAGERIE_ROOT``, ``MUJOCO_GL``) and
+one numba thread each; on a cluster, handbridge must be installed on its nodes.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import statistics
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from handbridge.batch.tasks import OPS, ItemResult, TaskOptions, output_path, run_item
+from handbridge.errors import ConfigError, HandbridgeError
+
+Engine = Literal["ray", "in-process"]
+CONNECT_TIMEOUT = 3.0
+"""Seconds to wait for a cluster address to accept a connection before giving up [s]."""
+FORWARDED_ENV: tuple[str, ...] = ("MENAGERIE_ROOT", "MUJOCO_GL", "NUMBA_CACHE_DIR")
+
+
+class BatchError(HandbridgeError):
+    """A batch cannot start (bad op, duplicate outputs, Ray unreachable or missing)."""
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    """How a batch runs."""
+
+    workers: int = 2
+    """Parallel tasks (CPUs of the local Ray instance; on a cluster, tasks in flight)."""
+    address: str | None = None
+    """Ray cluster address (``HOST:PORT`` of its head, ``ray://HOST:PORT`` or ``auto``);
+    None: start a local instance for this batch and stop it afterwards."""
+    engine: Engine | None = None
+    """Force "ray" or "in-process"; None: Ray when it is installed."""
+    memory_mb: int = 2048
+    """Memory each task reserves on Ray's scheduler [MiB] (no more tasks than fit)."""
+    options: TaskOptions = field(default_factory=TaskOptions)
+    """Settings of the tasks themselves."""
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise ConfigError(f"workers must be >= 1, got {self.workers!r}")
+        if self.engine not in (None, "ray", "in-process"):
+            raise ConfigError(f"engine {self.engine!r} unknown; valid: 'ray', 'in-process'")
+        if self.memory_mb < 64:
+            raise ConfigError(f"memory_mb must be >= 64 MiB, got {self.memory_mb!r}")
+
+
+@dataclass(frozen=True)
+class BatchReport:
+    """What a batch did."""
+
+    op: str
+    engine: str
+    """"ray (local, N CPUs)", "ray (ADDRESS)" or "in-process (Ray not installed)"."""
+    results: tuple[ItemResult, ...]
+    wall: float
+    """Seconds from the first task submitted to the last result [s]."""
+    startup: float
+    """Seconds spent starting or joining Ray [s]."""
+
+    def count(self, status: str) -> int:
+        """Items with this status ("done", "skipped", "failed")."""
+        return sum(r.status == status for r in self.results)
+
+    @property
+    def frames(self) -> int:
+        """Frames processed by the items done now."""
+        return sum(r.frames for r in self.results if r.status == "done")
+
+    @property
+    def fps(self) -> float:
+        """Frames per second of wall time [1/s]."""
+        return self.frames / self.wall if self.wall > 0 else 0.0
+
+    def table(self) -> str:
+        """The summary table printed after a batch."""
+        seconds = sorted(r.seconds for r in self.results if r.status != "skipped")
+        median = statistics.median(seconds) if seconds else 0.0
+        p95 = seconds[min(len(seconds) - 1, round(0.95 * (len(seconds) - 1)))] if seconds else 0.0
+        workers = {r.worker for r in self.results if r.status != "skipped"}
+        rss = [r.peak_rss_mb for r in self.results if r.status != "skipped"]
+        lines = [
+            f"batch {self.op} on {self.engine}",
+            f"  {'items':>6} {'done':>5} {'skipped':>7} {'failed':>6} {'frames':>7} "
+            f"{'wall s':>7} {'frames/s':>8} {'item s median':>13} {'p95':>6} {'workers':>7} "
+            f"{'peak RSS MiB':>12}",
+            f"  {len(self.results):>6} {self.count('done'):>5} {self.count('skipped'):>7} "
+            f"{self.count('failed'):>6} {self.frames:>7} {self.wall:>7.1f} {self.fps:>8.2f} "
+            f"{median:>13.2f} {p95:>6.2f} {len(workers):>7} {max(rss, default=0.0):>12.0f}",
+        ]
+        for r in self.results:
+            if r.status == "failed":
+                lines.append(f"  failed: {r.item}: {r.error}")
+        return "\n".join(lines)
+
+
+def _check_reachable(address: str) -> None:
+    if address == "auto":
+        return
+    target = address.removeprefix("ray://")
+    host, sep, port = target.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise BatchError(f"Ray address {address!r} must be HOST:PORT (or ray://HOST:PORT, auto)")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT):
+            pass
+    except OSError as exc:
+        raise BatchError(
+            f"cannot reach a Ray cluster at {address!r} ({exc.strerror or exc}); start one "
+            "with `ray start --head`, or leave out --address for a local instance"
+        ) from None
+
+
+def plan(op: str, items: Sequence[str | Path], out_dir: str | Path) -> list[tuple[str, Path]]:
+    """(item, output) pairs; refuses an unknown op or two items with one output."""
+    if op not in OPS:
+        raise BatchError(f"batch op {op!r} unknown; valid: {', '.join(OPS)}")
+    if not items:
+        raise BatchError("no items given")
+    seen: dict[Path, str] = {}
+    pairs = []
+    for item in items:
+        out = output_path(op, item, out_dir)
+        if out in seen:
+            raise BatchError(
+                f"items {seen[out]!r} and {str(item)!r} would both write {str(out)!r}; "
+                "rename one or run them in separate batches"
+            )
+        seen[out] = str(item)
+        pairs.append((str(item), out))
+    return pairs
+
+
+LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+"""Set to 0 before Ray is imported, Ray keeps its own traffic on 127.0.0.1 (otherwise it
+replaces a loopback address by the machine's network address)."""
+
+
+def _is_loopback(address: str | None) -> bool:
+    if address is None:
+        return True
+    host = address.removeprefix("ray://").rpartition(":")[0].strip("[]")
+    return host in ("127.0.0.1", "localhost", "::1")
+
+
+def _ray(loopback: bool) -> Any:
+    if loopback and "ray" not in sys.modules:
+        os.environ.setdefault(LOOPBACK_ENV, "0")
+    try:
+        import ray
+    except ImportError:
+        return None
+    return ray
+
+
+def _worker_env() -> dict[str, str]:
+    import handbridge
+
+    root = str(Path(handbridge.__file__).resolve().parent.parent)
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)
+    env = {"PYTHONPATH": path, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    env.update({k: os.environ[k] for k in FORWARDED_ENV if k in os.environ})
+    return env
+
+
+def run_batch(
+    op: str,
+    items: Sequence[str | Path],
+    out_dir: str | Path,
+    config: BatchConfig | None = None,
+    progress: Callable[[ItemResult], None] | None = None,
+) -> BatchReport:
+    """Run ``op`` on every item whose output under ``out_dir`` is missing.
+
+    Args:
+        op: one of `OPS`.
+        items: inputs (captures, pose files), one task each.
+        out_dir: output folder (created).
+        config: workers, Ray address, engine.
+        progress: called with each result as it arrives (skipped items first).
+
+    Raises:
+        BatchError: unknown op, no items, two items with one output, an unreachable
+            address (within `CONNECT_TIMEOUT` seconds), Ray asked for but missing.
+    """
+    config = config or BatchConfig()
+    pairs = plan(op, items, out_dir)
+    ray = _ray(_is_loopback(config.address)) if config.engine != "in-process" else None
+    if config.engine == "ray" and ray is None:
+        raise BatchError(
+            "engine 'ray' asked for, but Ray is not installed: pip install 'handbridge[batch]'"
+        )
+    if config.address is not None:
+        if ray is None:
+            raise BatchError(
+                f"--address {config.address!r} needs Ray, which is not installed: "
+                "pip install 'handbridge[batch]'"
+            )
+        _check_reachable(config.address)
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    results: list[ItemResult] = []
+    todo = []
+    for item, out in pairs:
+        if out.exists():
+            result = ItemResult(item, str(out), "skipped")
+            results.append(result)
+            if progress:
+                progress(result)
+        else:
+            for stale in out.parent.glob(f".{out.name}.part-*"):  # left by a killed run
+                if stale.is_dir():
+                    shutil.rmtree(stale, ignore_errors=True)
+                else:
+                    stale.unlink(missing_ok=True)
+            todo.append(item)
+    if ray is None:
+        engine = "in-process (Ray not installed)" if config.engine is None else "in-process"
+        start = time.perf_counter()
+        for result in _in_process(op, todo, str(out_dir), config.options):
+            results.append(result)
+            if progress:
+                progress(result)
+        return BatchReport(op, engine, tuple(results), time.perf_counter() - start, 0.0)
+    t0 = time.perf_counter()
+    started_here = not ray.is_initialized()
+    if started_here:
+        _init_ray(ray, config)
+    engine = f"ray ({config.address})" if config.address else f"ray (local, {config.workers} CPUs)"
+    startup = time.perf_counter() - t0
+    start = time.perf_counter()
+    try:
+        for result in _on_ray(ray, op, todo, str(out_dir), config):
+            results.append(result)
+            if progress:
+                progress(result)
+    finally:
+        if started_here:
+            ray.shutdown()
+    return BatchReport(op, engine, tuple(results), time.perf_counter() - start, startup)
+
+
+def _in_process(
+    op: str, items: Sequence[str], out_dir: str, options: TaskOptions
+) -> Iterator[ItemResult]:
+    for item in items:
+        yield run_item(op, item, out_dir, options)
+
+
+def _init_ray(ray: Any, config: BatchConfig) -> None:
+    runtime_env = {"env_vars": _worker_env()}
+    kwargs: dict[str, Any] = {
+        "runtime_env": runtime_env,
+        "include_dashboard": False,
+        "log_to_driver": False,
+        "logging_level": "ERROR",
+        "configure_logging": True,
+    }
+    if config.address is None:  # "local": a new instance, never a cluster found running
+        kwargs.update(address="local", num_cpus=config.workers, object_store_memory=256 * 2**20)
+    else:
+        kwargs["address"] = config.address
+    try:
+        ray.init(**kwargs)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise BatchError(f"Ray did not start ({type(exc).__name__}: {exc})") from None
+    deadline = time.monotonic() + 30.0
+    while ray.cluster_resources().get("CPU", 0) < 1:  # a head whose node is still joining
+        if time.monotonic() > deadline:
+            ray.shutdown()
+            raise BatchError(f"the Ray cluster at {config.address!r} has no CPU to run tasks on")
+        time.sleep(0.2)
+
+
+def _on_ray(
+    ray: Any, op: str, items: Sequence[str], out_dir: str, config: BatchConfig
+) -> Iterator[ItemResult]:
+    task = ray.remote(num_cpus=1, max_retries=0, memory=config.memory_mb * 2**20)(run_item)
+    pending: dict[Any, str] = {}
+    queue = list(items)
+    while queue or pending:
+        while queue and len(pending) < config.workers:  # bounded: at most `workers` in flight
+            item = queue.pop(0)
+            pending[task.remote(op, item, out_dir, config.options)] = item
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            item = pending.pop(ref)
+            try:
+                yield ray.get(ref)
+            except Exception as exc:  # the worker died (killed, out of memory)
+                out = output_path(op, item, out_dir)
+                message = f"the worker running it died ({type(exc).__name__}: {exc})"
+                yield ItemResult(item, str(out), "failed", error=message.splitlines()[0])
+
+
+def progress_printer(total: int, quiet: bool = False) -> Callable[[ItemResult], None]:
+    """A progress callback: a tqdm bar on stderr (or nothing when ``quiet``)."""
+    if quiet:
+        return lambda result: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="item", file=sys.stderr)
+
+    def update(result: ItemResult) -> None:
+        bar.update(1)
+        bar.set_postfix_str(f"{result.status} {Path(result.item).name}")
+        if bar.n >= total:
+            bar.close()
+
+    return update
+
+
+__all__ = [
+    "CONNECT_TIMEOUT",
+    "BatchConfig",
+    "BatchError",
+    "BatchReport",
+    "Engine",
+    "plan",
+    "progress_printer",
+    "run_batch",
+]

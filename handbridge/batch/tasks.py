@@ -1,0 +1,315 @@
+"""One batch item: the work of one operation on one input, written atomically.
+
+Every task reads one item, computes, and writes one output (a file or a folder) under a
+temporary name that is renamed into place only when complete, so a killed run leaves no
+half output and a rerun can trust any output it finds. Tasks are independent and
+deterministic: the same item gives the same output bytes in any process.
+
+Ops (item -> output ``OUT/<stem><suffix>``):
+
+- ``track``: a capture with camera images -> ``.poses.npz``, the arrays of
+  ``handbridge track`` (without its wall-time column);
+- ``retarget``: a ``poses.npz`` (``joint_angles``) or keypoints ``.npy`` (N, 21, 3) ->
+  ``.q.npz``, joint targets as ``handbridge retarget`` writes them (without wall times);
+- ``export``: a capture -> ``.lerobot/``, a one-episode LeRobot v3.0 dataset;
+- ``replay``: a capture -> ``.replay.json``, the commands re-computed from its images
+  against the recorded ones (the item fails unless they match bit for bit).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import resource
+import shutil
+import time
+import zipfile
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from handbridge.errors import ConfigError, HandbridgeError, RecordingError
+
+Op = Literal["track", "retarget", "export", "replay"]
+OPS: tuple[str, ...] = ("track", "retarget", "export", "replay")
+SUFFIXES: dict[str, str] = {
+    "track": ".poses.npz",
+    "retarget": ".q.npz",
+    "export": ".lerobot",
+    "replay": ".replay.json",
+}
+"""What each op appends to the item's stem to name its output."""
+
+
+@dataclass(frozen=True)
+class TaskOptions:
+    """Settings shared by every item of a batch."""
+
+    robot: str = "allegro"
+    """retarget: robot of a shipped config (``allegro``, ``shadow``, ``leap``, ...)."""
+    side: str = "right"
+    """retarget: hand side, ``"right"`` or ``"left"``."""
+
+
+@dataclass(frozen=True)
+class ItemResult:
+    """What one item did."""
+
+    item: str
+    output: str
+    status: Literal["done", "skipped", "failed"]
+    frames: int = 0
+    seconds: float = 0.0
+    """Wall time of the task in its worker [s]."""
+    error: str = ""
+    """The failure, as the user would read it (no traceback)."""
+    worker: int = 0
+    """Process id of the worker that ran it."""
+    peak_rss_mb: float = 0.0
+    """Peak resident memory of that worker after the task [MiB]."""
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able dict."""
+        return asdict(self)
+
+
+def output_path(op: str, item: str | Path, out_dir: str | Path) -> Path:
+    """Where ``op`` writes the output of ``item``."""
+    if op not in SUFFIXES:
+        raise ConfigError(f"batch op {op!r} unknown; valid: {', '.join(OPS)}")
+    name = Path(item).name
+    for suffix in (".mcap", ".npz", ".npy"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+            break
+    if name.endswith(".poses"):
+        name = name[: -len(".poses")]
+    return Path(out_dir) / (name + SUFFIXES[op])
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    """An ``.npz`` with fixed entry dates, so equal arrays give equal bytes."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for key, value in arrays.items():
+            buffer = io.BytesIO()
+            np.lib.format.write_array(buffer, np.asanyarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, buffer.getvalue())
+
+
+def _temporary(final: Path) -> Path:
+    return final.with_name(f".{final.name}.part-{os.getpid()}")
+
+
+def _publish(tmp: Path, final: Path) -> None:
+    if final.exists():  # another run finished it meanwhile: keep the first
+        if tmp.is_dir():
+            shutil.rmtree(tmp)
+        else:
+            tmp.unlink()
+        return
+    tmp.rename(final)
+
+
+# --------------------------------------------------------------------------- ops
+
+
+def _loop_from_capture(reader: Any) -> Any:
+    import dataclasses
+
+    from handbridge.pipeline import LoopConfig, build_loop
+    from handbridge.stereo import StereoRig
+
+    try:
+        loop_record = json.loads(reader.metadata["loop"])
+        rig = StereoRig.from_record(json.loads(reader.metadata["rig"]))
+    except (KeyError, ValueError) as exc:
+        raise RecordingError(
+            f"capture {str(reader.path)!r} does not say how it was made (loop/rig metadata: "
+            f"{exc}); record it with `handbridge record`"
+        ) from None
+    config = dataclasses.replace(LoopConfig.from_record(loop_record), simulate=False)
+    return build_loop(config, rig)
+
+
+def _track(item: Path, tmp: Path) -> int:
+    from handbridge.commands.vision import observations_to_arrays, solve_pose
+    from handbridge.io.recorder import CaptureReader
+    from handbridge.io.sources import RecordingSource
+
+    reader = CaptureReader(item)
+    loop = _loop_from_capture(reader)
+    observations, poses = [], []
+    prev = None
+    try:
+        with RecordingSource(item) as source:
+            for frame in source:
+                obs = loop.tracker.observe(frame.without_truth())
+                pose = solve_pose(loop.hand_model, obs, prev)
+                prev = pose or prev
+                observations.append(obs)
+                poses.append(pose)
+    finally:
+        loop.close()
+    arrays = observations_to_arrays(observations, poses, loop.hand_model)
+    arrays.pop("time_perception")  # wall time differs run to run; the output must not
+    write_npz(tmp, arrays)
+    return len(observations)
+
+
+def _retarget(item: Path, tmp: Path, options: TaskOptions) -> int:
+    from handbridge.hand import HandModel
+    from handbridge.retarget import build_retargeter, config_for
+    from handbridge.retarget.summary import stack_commands
+
+    try:
+        data = np.load(item, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise RecordingError(f"{str(item)!r} is not a numpy file: {exc}") from None
+    if isinstance(data, np.lib.npyio.NpzFile):
+        with data:
+            arrays = {k: data[k] for k in data.files}
+    else:
+        arrays = {"": np.asarray(data)}
+    if "" in arrays:
+        keypoints = np.asarray(arrays[""], dtype=float)
+    elif "joint_angles" in arrays or "angles" in arrays:
+        angles = np.asarray(arrays.get("joint_angles", arrays.get("angles")), dtype=float)
+        if angles.ndim != 2 or angles.shape[1] != 20:
+            raise RecordingError(f"{str(item)!r}: joint angles must be (N, 20), got {angles.shape}")
+        model = HandModel.default(side="left" if options.side == "left" else "right")
+        keypoints = model.forward_batch(np.repeat(np.eye(4)[None], len(angles), 0), angles)
+    else:
+        raise RecordingError(
+            f"{str(item)!r} holds neither keypoints (N, 21, 3) nor joint_angles; has "
+            f"{sorted(arrays)}"
+        )
+    if keypoints.ndim != 3 or keypoints.shape[1:] != (21, 3):
+        raise RecordingError(f"{str(item)!r}: keypoints must be (N, 21, 3), got {keypoints.shape}")
+    config = config_for(options.robot, options.side)  # type: ignore[arg-type]
+    retargeter = build_retargeter(config)
+    commands = retargeter.retarget_sequence(keypoints)
+    out = stack_commands(commands)
+    out.pop("time", None)  # wall time differs run to run; the output must not
+    out["joint_names"] = np.array(retargeter.joint_names)
+    out["fingers"] = np.array(retargeter.error_labels)
+    write_npz(tmp, out)
+    return len(commands)
+
+
+def _export(item: Path, tmp: Path) -> int:
+    from handbridge.io.lerobot import export_lerobot
+
+    summary = export_lerobot([item], tmp)
+    return summary.frames
+
+
+def _same_command(a: Any, b: Any) -> bool:
+    return (
+        a.q.dtype == b.q.dtype
+        and a.q.tobytes() == b.q.tobytes()
+        and bool(a.held) == bool(b.held)
+        and int(a.index) == int(b.index)
+    )
+
+
+def _replay(item: Path, tmp: Path) -> tuple[int, str]:
+    from handbridge.io.recorder import TOPIC_COMMAND, CaptureReader
+    from handbridge.io.sources import RecordingSource
+
+    reader = CaptureReader(item)
+    recorded = iter(reader.decoded(TOPIC_COMMAND))
+    loop = _loop_from_capture(reader)
+    compared = matched = 0
+    first_bad: int | None = None
+    try:
+        for result in loop.pipeline(RecordingSource(item)).run():
+            if result.command is None:
+                continue
+            step = next(recorded, None)
+            if step is None:
+                break
+            compared += 1
+            if _same_command(step[1], result.command):
+                matched += 1
+            elif first_bad is None:
+                first_bad = int(step[1].index)
+    finally:
+        loop.close()
+    record = {
+        "capture": item.name,
+        "compared": compared,
+        "matched": matched,
+        "exact": compared > 0 and matched == compared,
+        "first_mismatch_index": first_bad,
+        "truncated": reader.truncated,
+    }
+    tmp.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+    problem = "" if record["exact"] else f"{matched}/{compared} commands reproduced bit-exactly"
+    return compared, problem
+
+
+def run_item(op: str, item: str, out_dir: str, options: TaskOptions | None = None) -> ItemResult:
+    """Run ``op`` on ``item``, writing its output under ``out_dir``; never raises for the
+    item's own errors (they come back in `ItemResult.error`)."""
+    options = options or TaskOptions()
+    final = output_path(op, item, out_dir)
+    start = time.perf_counter()
+    path = Path(item)
+    tmp = _temporary(final)
+    problem = ""
+    frames = 0
+    try:
+        if not path.exists():
+            raise RecordingError(f"item {item!r} does not exist")
+        if op != "retarget" and not path.is_file():
+            raise RecordingError(f"item {item!r} is not a capture file (.mcap)")
+        if op == "track":
+            frames = _track(path, tmp)
+        elif op == "retarget":
+            frames = _retarget(path, tmp, options)
+        elif op == "export":
+            frames = _export(path, tmp)
+        else:
+            frames, problem = _replay(path, tmp)
+        _publish(tmp, final)
+    except (HandbridgeError, OSError, ValueError, KeyError) as exc:
+        problem = (
+            f"{type(exc).__name__}: {exc}" if not isinstance(exc, HandbridgeError) else str(exc)
+        )
+    finally:
+        if tmp.is_dir():
+            shutil.rmtree(tmp, ignore_errors=True)
+        elif tmp.exists():
+            tmp.unlink()
+    return ItemResult(
+        item=str(item),
+        output=str(final),
+        status="failed" if problem else "done",
+        frames=frames,
+        seconds=time.perf_counter() - start,
+        error=problem,
+        worker=os.getpid(),
+        peak_rss_mb=_peak_rss_mb(),
+    )
+
+
+__all__ = [
+    "OPS",
+    "SUFFIXES",
+    "ItemResult",
+    "Op",
+    "TaskOptions",
+    "output_path",
+    "run_item",
+    "write_npz",
+]
