@@ -80,14 +80,18 @@ def main() -> int:
           f"{os.getloadavg()[0]:.1f} (shared machine)")  # fmt: skip
     print(f"{'workers':>7} {'engine':<22} {'wall s':>7} {'start s':>7} {'items/s':>7} "
           f"{'frames/s':>8} {'item med s':>10} {'item p95 s':>10} {'failed':>6}  peak RSS MiB "
-          "per worker (first task -> last task)")  # fmt: skip
+          "per worker (after tasks 1, ..., last)")  # fmt: skip
     for workers, (report, _) in runs.items():
         times = sorted(r.seconds for r in report.results)
         p95 = times[min(len(times) - 1, round(0.95 * (len(times) - 1)))]
         rss: dict[int, list[float]] = {}
         for r in report.results:
             rss.setdefault(r.worker, []).append(r.peak_rss_mb)
-        memory = ", ".join(f"{v[0]:.0f} -> {v[-1]:.0f} ({len(v)} tasks)" for v in rss.values())
+        steps = [v[:: max(1, len(v) // 4)] + v[-1:] for v in rss.values()]
+        memory = ", ".join(
+            " -> ".join(f"{x:.0f}" for x in step) + f" ({len(v)} tasks)"
+            for step, v in zip(steps, rss.values(), strict=True)
+        )
         print(f"{workers:>7} {report.engine:<22} {report.wall:>7.1f} {report.startup:>7.1f} "
               f"{len(report.results) / report.wall:>7.3f} {report.fps:>8.2f} "
               f"{statistics.median(times):>10.2f} {p95:>10.2f} {report.count('failed'):>6}  "

@@ -244,6 +244,8 @@ def run_batch(
     started_here = not ray.is_initialized()
     if started_here:
         _init_ray(ray, config)
+    if todo:
+        _warm_up(ray, min(config.workers, len(todo)))
     engine = f"ray ({config.address})" if config.address else f"ray (local, {config.workers} CPUs)"
     startup = time.perf_counter() - t0
     start = time.perf_counter()
@@ -288,6 +290,23 @@ def _init_ray(ray: Any, config: BatchConfig) -> None:
             ray.shutdown()
             raise BatchError(f"the Ray cluster at {config.address!r} has no CPU to run tasks on")
         time.sleep(0.2)
+
+
+def _import_stages() -> int:
+    """Import what every task needs (stages, compiled kernels from the disk cache)."""
+    import handbridge.pipeline
+    import handbridge.retarget.retargeter
+    import handbridge.vision.tracker  # noqa: F401
+
+    time.sleep(0.5)  # hold the CPU so that the next warm-up lands on another worker
+    return os.getpid()
+
+
+def _warm_up(ray: Any, workers: int) -> None:
+    """Start ``workers`` worker processes and import the stages in each (counted as
+    start-up, not as the batch's wall time)."""
+    task = ray.remote(num_cpus=1, max_retries=0)(_import_stages)
+    ray.get([task.remote() for _ in range(workers)])
 
 
 def _on_ray(
