@@ -32,7 +32,13 @@ from handbridge.errors import ConfigError, HandbridgeError
 Engine = Literal["ray", "in-process"]
 CONNECT_TIMEOUT = 3.0
 """Seconds to wait for a cluster address to accept a connection before giving up [s]."""
-FORWARDED_ENV: tuple[str, ...] = ("MENAGERIE_ROOT", "MUJOCO_GL", "NUMBA_CACHE_DIR")
+FORWARDED_ENV: tuple[str, ...] = (
+    "MENAGERIE_ROOT",
+    "MUJOCO_GL",
+    "NUMBA_CACHE_DIR",
+    "HANDBRIDGE_CACHE",
+    "XDG_CACHE_HOME",
+)
 
 
 class BatchError(HandbridgeError):
