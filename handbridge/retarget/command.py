@@ -47,6 +47,9 @@ class RobotCommand:
         penetration: [m] deepest penetration between any robot geoms that may collide
             (0 when none), as MuJoCo's collision detection measures it.
         flags: Names from `FLAGS` that apply to this frame.
+        base_pose: (7,) where the robot's root (its model frame) should be: position [m]
+            + quaternion (w, x, y, z) in the simulation's world (the mapped human wrist,
+            after the wrist safety); (0,) when the base is not commanded (a fixed hand).
     """
 
     robot: str
@@ -60,6 +63,7 @@ class RobotCommand:
     index: int = -1
     penetration: float = 0.0
     flags: tuple[str, ...] = field(default=())
+    base_pose: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         q = np.asarray(self.q, dtype=float).reshape(-1)
@@ -71,6 +75,16 @@ class RobotCommand:
         if unknown:
             raise RetargetConfigError(f"RobotCommand: unknown flag {unknown[0]!r}; valid: {FLAGS}")
         q.setflags(write=False)
+        base = np.array(self.base_pose, dtype=float).reshape(-1)
+        if base.shape not in ((0,), (7,)) or not np.all(np.isfinite(base)):
+            raise RetargetConfigError(
+                f"RobotCommand: base_pose must be (7,) finite position + quaternion or (0,); "
+                f"got shape {base.shape}"
+            )
+        if base.size and abs(float(np.linalg.norm(base[3:])) - 1.0) > 1e-6:
+            raise RetargetConfigError("RobotCommand: base_pose quaternion is not unit length")
+        base.setflags(write=False)
+        object.__setattr__(self, "base_pose", base)
         tips = np.asarray(self.tip_errors, dtype=float).reshape(-1)
         tips.setflags(write=False)
         object.__setattr__(self, "q", q)
@@ -106,6 +120,7 @@ class RobotCommand:
             "index": int(self.index),
             "penetration": array_to_record(np.array([self.penetration], dtype=np.float64)),
             "flags": list(self.flags),
+            "base_pose": array_to_record(self.base_pose),
         }
 
     @classmethod
@@ -123,6 +138,9 @@ class RobotCommand:
             index=int(record["index"]),
             penetration=float(array_from_record(record["penetration"])[0]),
             flags=tuple(record.get("flags", ())),
+            base_pose=(
+                array_from_record(record["base_pose"]) if "base_pose" in record else np.zeros(0)
+            ),
         )
 
     @staticmethod

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import mujoco
@@ -30,6 +30,19 @@ from numpy.typing import ArrayLike
 
 from handbridge.closing import Closeable
 from handbridge.errors import HandbridgeError, SimulationError, choices
+from handbridge.sim.base import (
+    TARGET_BODY,
+    BaseMode,
+    FloatingBaseConfig,
+    PosePath,
+    add_floating_base,
+    check_base_mode,
+    check_root_pose,
+    free_joints,
+    matrix_from_pose7,
+    pose7_from_matrix,
+    scene_has_free_body,
+)
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.state import SimState
@@ -108,6 +121,10 @@ class SimConfig:
         merge_distance: contacts of one robot body within this distance [m] of a
             cluster's first contact are merged into one (MuJoCo reports several per geom
             pair for one patch) before the quality; 0 merges only exact repeats.
+        base: ``"fixed"`` (bolted to the mount), ``"floating"`` (the root on a soft weld
+            to a target pose, `HandSimulation.set_base_target`; see
+            `handbridge.sim.base`) or ``"auto"``: floating in scenes with an object.
+        floating: the weld's softness when floating.
     """
 
     timestep: float = MAX_TIMESTEP
@@ -122,8 +139,15 @@ class SimConfig:
     fallback_kp: float | None = 2.0
     contact_margin: float = 1e-3
     merge_distance: float = 5e-3
+    base: BaseMode = "auto"
+    floating: FloatingBaseConfig = field(default_factory=FloatingBaseConfig)
 
     def __post_init__(self) -> None:
+        check_base_mode(self.base)
+        if not isinstance(self.floating, FloatingBaseConfig):
+            raise SimulationError(
+                f"floating must be a FloatingBaseConfig; got {type(self.floating).__name__}"
+            )
         if not (math.isfinite(self.timestep) and 0 < self.timestep <= MAX_TIMESTEP):
             raise SimulationError(
                 f"timestep must be in (0, {MAX_TIMESTEP}] s (physics >= 500 Hz); got "
@@ -246,12 +270,22 @@ class HandSimulation(Closeable):
             setattr(spec.option, opt, getattr(child.option, opt))
         for key in list(child.keys):  # keyframes sized for the robot alone would not fit
             child.delete(key)
+        self.floating = cfg.base == "floating" or (cfg.base == "auto" and scene_has_free_body(spec))
+        if self.floating and free_joints(robot.model):
+            raise SimulationError(
+                f"robot {robot.name!r} already has a free joint "
+                f"({choices(free_joints(robot.model))}); a floating base needs a hand whose "
+                "root is fixed in its model: remove the free joint or use base='fixed'"
+            )
         if cfg.fallback_kp is not None:
             for joint in undriven_joints(robot.model, robot.joint_names):
                 act = child.add_actuator(name=f"handbridge_{joint}", target=joint)
                 act.trntype = mujoco.mjtTrn.mjTRN_JOINT
                 act.set_to_position(kp=cfg.fallback_kp, dampratio=1.0, inheritrange=True)
-        frame = spec.worldbody.add_frame(pos=pos, quat=quat)
+        if self.floating:
+            frame = add_floating_base(spec, pos, quat, ROBOT_PREFIX, cfg.floating)
+        else:
+            frame = spec.worldbody.add_frame(pos=pos, quat=quat)
         spec.attach(child, prefix=ROBOT_PREFIX, frame=frame)
         if cfg.gravity_compensation:
             for body in spec.bodies:
@@ -267,8 +301,10 @@ class HandSimulation(Closeable):
         self.data = mujoco.MjData(self.model)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._index = 0
+        self._mount = np.concatenate([pos, quat / np.linalg.norm(quat)])
         self._setup_robot()
         self._setup_object()
+        self._setup_base()
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -351,6 +387,44 @@ class HandSimulation(Closeable):
         reach = np.linalg.norm(d.geom_xpos[gid] - com, axis=1) + m.geom_rbound[gid]
         self.object_radius = float(np.max(reach))
 
+    def _setup_base(self) -> None:
+        m = self.model
+        if not self.floating:
+            self._mocap = -1
+            return
+        self._mocap = int(m.body_mocapid[m.body(TARGET_BODY).id])
+        self._base_body = int(m.body(ROBOT_PREFIX + "handbridge_base").id)
+
+    # ----------------------------------------------------------------- base
+    def set_base_target(self, root_to_world: ArrayLike) -> None:
+        """Where the floating root should go: a (4, 4) ``root_to_world`` pose [m] of the
+        robot's model frame; the next `step` moves the weld's target there smoothly.
+
+        Raises:
+            SimulationError: a fixed base, or not a rigid (4, 4) pose.
+        """
+        if not self.floating:
+            raise SimulationError(
+                f"the {self.robot.name} hand in scene {self.scene!r} has a fixed base; "
+                "build the simulation with SimConfig(base='floating') to move it"
+            )
+        self._base_goal = pose7_from_matrix(check_root_pose(root_to_world))
+
+    def base_pose(self) -> np.ndarray:
+        """(7,) the robot root's pose now, position [m] + quaternion (w, x, y, z), world;
+        the mount for a fixed base."""
+        if not self.floating:
+            return self._mount.copy()
+        d = self.data
+        return np.concatenate([d.xpos[self._base_body], d.xquat[self._base_body]])
+
+    def base_target(self) -> np.ndarray:
+        """(7,) where the weld pulls the root to now (the mount for a fixed base)."""
+        if not self.floating:
+            return self._mount.copy()
+        d = self.data
+        return np.concatenate([d.mocap_pos[self._mocap], d.mocap_quat[self._mocap]])
+
     # ----------------------------------------------------------------- control
     def reset(self) -> SimState:
         """Back to time 0: robot at its reference pose clipped into limits, held there."""
@@ -367,6 +441,10 @@ class HandSimulation(Closeable):
         self._targets = np.full(len(self.joint_names), np.nan)
         d.ctrl[self._act_ids] = np.clip(self._act_map @ q0, self._ctrl_lo, self._ctrl_hi)
         self._index = 0
+        self._base_goal = self._mount.copy()
+        if self.floating:
+            d.mocap_pos[self._mocap] = self._mount[:3]
+            d.mocap_quat[self._mocap] = self._mount[3:]
         mujoco.mj_forward(m, d)
         return self.state()
 
@@ -451,7 +529,18 @@ class HandSimulation(Closeable):
         """
         if command is not None:
             self.set_targets(command)
-        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
+            base = getattr(command, "base_pose", None)
+            if base is not None and np.size(base) and self.floating:
+                self.set_base_target(matrix_from_pose7(base))
+        n = self.config.substeps
+        if self.floating and not np.array_equal(self._base_goal, self.base_target()):
+            path = PosePath(self.base_target(), self._base_goal)
+            pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
+            for k in range(n):  # the target moves in steps, the weld never sees a jump
+                path.at((k + 1) / n, pos, quat)
+                mujoco.mj_step(self.model, self.data)
+        else:
+            mujoco.mj_step(self.model, self.data, nstep=n)
         if not np.all(np.isfinite(self.data.qpos)):
             raise SimulationError(
                 f"simulation diverged at t = {self.data.time:.3f} s (NaN in qpos); "
@@ -558,6 +647,8 @@ class HandSimulation(Closeable):
             grasp_epsilon=eps,
             grasp_volume=vol,
             force_closure=closure,
+            base_pose=self.base_pose() if self.floating else np.zeros(0),
+            base_target=self.base_target() if self.floating else np.zeros(0),
         )
 
     @property

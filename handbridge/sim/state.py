@@ -20,10 +20,13 @@ _ARRAYS = (
     "contact_forces",
     "contact_distances",
 )
+_OPTIONAL = ("base_pose", "base_target")
+"""Arrays a record may lack (captures made before the floating base)."""
 _SCALARS = ("time", "grasp_epsilon", "grasp_volume")
 _KEYS = frozenset(
     (*_ARRAYS, *_SCALARS, "index", "robot", "joint_names", "contact_bodies", "force_closure")
 )
+_ALL_KEYS = _KEYS | frozenset(_OPTIONAL)
 
 
 def _frozen(a: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -58,6 +61,9 @@ class SimState:
         grasp_volume: GraspIt volume quality of the grasp wrench space; 0 without force
             closure, NaN when quality or the volume (`SimConfig.volume`) was not computed.
         force_closure: whether the contacts are in force closure.
+        base_pose: (7,) the robot root's pose, position [m] + quaternion (w, x, y, z) in
+            the world, for a floating base; (0,) for a fixed one.
+        base_target: (7,) where the floating base's weld pulls the root; (0,) if fixed.
     """
 
     time: float
@@ -76,6 +82,8 @@ class SimState:
     grasp_epsilon: float = 0.0
     grasp_volume: float = 0.0
     force_closure: bool = False
+    base_pose: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    base_target: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         names = tuple(str(n) for n in self.joint_names)
@@ -94,6 +102,9 @@ class SimState:
             put(self, name, _frozen(getattr(self, name), (n,), name))
         pose = np.asarray(self.object_pose)
         put(self, "object_pose", _frozen(pose, (7,) if pose.size else (0,), "object_pose"))
+        for name in _OPTIONAL:
+            value = np.asarray(getattr(self, name))
+            put(self, name, _frozen(value, (7,) if value.size else (0,), name))
         for name in ("contact_positions", "contact_normals", "contact_forces"):
             put(self, name, _frozen(getattr(self, name), (k, 3), name))
         put(self, "contact_distances", _frozen(self.contact_distances, (k,), "contact_distances"))
@@ -118,7 +129,9 @@ class SimState:
 
     def to_record(self) -> dict[str, Any]:
         """A JSON-able dict that `from_record` turns back bit-exactly."""
-        rec: dict[str, Any] = {name: array_to_record(getattr(self, name)) for name in _ARRAYS}
+        rec: dict[str, Any] = {
+            name: array_to_record(getattr(self, name)) for name in (*_ARRAYS, *_OPTIONAL)
+        }
         rec.update({name: getattr(self, name) for name in _SCALARS})
         rec.update(
             index=self.index,
@@ -136,10 +149,17 @@ class SimState:
         Raises:
             RecordingError: when the record lacks or adds keys or holds bad values.
         """
-        if not isinstance(record, dict) or set(record) != _KEYS:
+        if not isinstance(record, dict) or not (_KEYS <= set(record) <= _ALL_KEYS):
             got = sorted(record) if isinstance(record, dict) else type(record).__name__
-            raise RecordingError(f"not a SimState record: want keys {sorted(_KEYS)}, got {got}")
-        arrays = {name: array_from_record(record[name]) for name in _ARRAYS}
+            raise RecordingError(
+                f"not a SimState record: want keys {sorted(_KEYS)} (optional: "
+                f"{list(_OPTIONAL)}), got {got}"
+            )
+        arrays = {
+            name: array_from_record(record[name])
+            for name in (*_ARRAYS, *_OPTIONAL)
+            if name in record
+        }
         try:
             return cls(
                 time=float(record["time"]),
