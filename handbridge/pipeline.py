@@ -39,7 +39,13 @@ import numpy as np
 
 from handbridge.errors import ConfigError
 from handbridge.hand.joints import Side
-from handbridge.io.safety import SafetyConfig, SafetyMode, TeleopSafety
+from handbridge.io.safety import (
+    SafetyConfig,
+    SafetyMode,
+    TeleopSafety,
+    WristDrive,
+    pose7,
+)
 from handbridge.stereo.frame import StereoFrame
 
 log = logging.getLogger(__name__)
@@ -137,6 +143,8 @@ class FrameResult:
         timings: stage -> seconds this frame [s] (keys from `STAGES` plus ``wait``;
             ``sim`` only with a simulator).
         latency: frame arrival to robot command [s].
+        wrist: the wrist safety's `SafeWrist` (the robot root's pose and mode), None
+            without a floating base driven by the wrist.
     """
 
     frame: StereoFrame
@@ -148,6 +156,7 @@ class FrameResult:
     safety: SafetyMode
     timings: dict[str, float]
     latency: float
+    wrist: Any = None
 
     @property
     def index(self) -> int:
@@ -324,6 +333,9 @@ class Pipeline:
         robot: the `RobotHand` (limits and neutral pose for the safety filter); needed
             when ``safety`` is given.
         capacity: frames of stage times kept for the report.
+        wrist: a `handbridge.io.safety.WristFollower`: the human wrist drives the robot's
+            floating base (its pose joins the command as ``base_pose``, timed with the
+            safety stage); None: the base is not commanded.
     """
 
     def __init__(
@@ -338,6 +350,7 @@ class Pipeline:
         safety: SafetyConfig | None = SafetyConfig(),  # noqa: B008 (frozen, immutable)
         robot: Any = None,
         capacity: int = 8192,
+        wrist: Any = None,
     ):
         for name, stage, method in (
             ("tracker", tracker, "observe"),
@@ -358,6 +371,7 @@ class Pipeline:
         self.sinks = tuple(sinks)
         self.safety_config = safety
         self.robot = robot
+        self.wrist = wrist
         self.times = StageTimes(capacity)
         self._safety: TeleopSafety | None = None
         self._safety_names: tuple[str, ...] = ()
@@ -412,16 +426,24 @@ class Pipeline:
         raw = self.retargeter.retarget(keypoints, frame.timestamp, frame.index)
         t3 = clock()
         command, mode = self._apply_safety(raw, frame.timestamp, frame.index)
+        wrist = None
+        if self.wrist is not None and command is not None:
+            wrist = self.wrist.step(None if pose is None else pose.wrist_pose, frame.timestamp)
+            command = dataclasses.replace(command, base_pose=pose7(wrist.pose))
         t4 = clock()
         latency = t4 - arrival
         state = None
         if self.simulator is not None:
+            if wrist is not None:
+                self.simulator.set_base_target(wrist.pose)  # type: ignore[attr-defined]
             state = self.simulator.step(command.as_dict() if command is not None else None)
         t5 = clock()
         timings.update(track=t1 - t0, ik=t2 - t1, retarget=t3 - t2, safety=t4 - t3)
         if self.simulator is not None:
             timings["sim"] = t5 - t4
-        result = FrameResult(frame, observation, pose, raw, command, state, mode, timings, latency)
+        result = FrameResult(
+            frame, observation, pose, raw, command, state, mode, timings, latency, wrist
+        )
         for sink in self.sinks:
             sink.consume(result)
         timings["sinks"] = clock() - t5
@@ -538,6 +560,7 @@ class CaptureSink:
                 "t": t,
                 "has_hand": result.pose is not None,
                 "safety": result.safety,
+                "wrist": None if result.wrist is None else result.wrist.mode,
                 "latency": result.latency,
                 "timings": dict(result.timings),
             },
@@ -659,6 +682,12 @@ class LoopConfig:
         hand_length: the human hand's length, wrist to middle fingertip [m].
         simulate: build the MuJoCo simulation.
         safety: teleoperation safety limits; None turns the filter off.
+        base: the robot base, ``"auto"`` (floating in scenes with an object), ``"fixed"``
+            or ``"floating"`` (`handbridge.sim.SimConfig.base`).
+        wrist: how the human wrist drives a floating base (map, limits, clutch).
+        object_pose: (7,) the object's start pose in the simulation (position [m] +
+            quaternion); None: the scene's.
+        frame_time: simulated time per frame [s]; None: the simulation's default (1/30).
     """
 
     robot: str = "allegro"
@@ -669,8 +698,14 @@ class LoopConfig:
     hand_length: float = 0.18
     simulate: bool = True
     safety: SafetyConfig | None = field(default_factory=SafetyConfig)
+    base: str = "auto"
+    wrist: WristDrive = field(default_factory=WristDrive)
+    object_pose: tuple[float, ...] | None = None
+    frame_time: float | None = None
 
     def __post_init__(self) -> None:
+        if self.base not in ("auto", "fixed", "floating"):
+            raise ConfigError(f"base {self.base!r} unknown; valid: 'auto', 'fixed', 'floating'")
         if self.side not in ("right", "left"):
             raise ConfigError(f"side {self.side!r} unknown; valid: 'left', 'right'")
         if self.method not in ("dtw", "icp"):
@@ -681,6 +716,7 @@ class LoopConfig:
     def to_record(self) -> dict[str, Any]:
         """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
         out = dataclasses.asdict(self)
+        out["wrist"] = self.wrist.to_record()
         return out
 
     @classmethod
@@ -713,6 +749,10 @@ class LoopConfig:
             data["safety"] = SafetyConfig(**safety)
         if "hand_length" in data:
             data["hand_length"] = float(data["hand_length"])
+        if "wrist" in data:
+            data["wrist"] = WristDrive.from_record(data["wrist"])
+        if data.get("object_pose") is not None:
+            data["object_pose"] = tuple(float(v) for v in data["object_pose"])
         if "simulate" in data:
             data["simulate"] = bool(data["simulate"])
         return cls(**data)
@@ -754,10 +794,28 @@ class Loop:
         self.robot = self.retarget_config.build_robot()
         self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
         self.simulation: Any = None
+        self.wrist: Any = None
         if config.simulate:
-            from handbridge.sim import HandSimulation
+            from handbridge.sim import HandSimulation, SimConfig
 
-            self.simulation = HandSimulation(self.robot, config.scene)
+            sim = SimConfig(base=config.base, object_pose=config.object_pose)  # type: ignore[arg-type]
+            if config.frame_time is not None:
+                sim = dataclasses.replace(sim, frame_time=config.frame_time)
+            self.simulation = HandSimulation(self.robot, config.scene, sim)
+            if self.simulation.floating and config.wrist.follow:
+                self.wrist = self.wrist_follower(self.simulation.base_pose())
+
+    def wrist_follower(self, start: Any) -> Any:
+        """A `WristFollower` for this robot starting at ``start`` ((7,) or (4, 4) root pose)."""
+        from handbridge.io.safety import WristFollower
+        from handbridge.retarget.workspace import wrist_mapper
+        from handbridge.sim.base import matrix_from_pose7
+
+        pose = np.asarray(start, dtype=float)
+        pose = matrix_from_pose7(pose) if pose.shape == (7,) else pose
+        mapper = wrist_mapper(self.config.wrist.workspace, self.retarget_config, self.robot)
+        drive = self.config.wrist
+        return WristFollower(mapper, pose, drive.limits, drive.clutch)
 
     def pipeline(
         self, source: Iterable[StereoFrame], sinks: Sequence[Sink] = (), **kw: Any
@@ -772,6 +830,7 @@ class Loop:
             sinks,
             safety=self.config.safety,
             robot=self.robot,
+            wrist=self.wrist,
             **kw,
         )
 

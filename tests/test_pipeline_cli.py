@@ -237,8 +237,9 @@ def test_teleop_viewer_follows_the_simulation_until_its_window_closes(
 
     opened: list[_FakeViewer] = []
 
-    def launch(model: object, data: object) -> _FakeViewer:
+    def launch(model: object, data: object, on_key: object = None) -> _FakeViewer:
         assert isinstance(model, mujoco.MjModel) and isinstance(data, mujoco.MjData)
+        assert callable(on_key)  # the clutch key of the floating base
         opened.append(_FakeViewer(model, data, frames=12))
         return opened[-1]
 
@@ -261,7 +262,7 @@ def test_teleop_viewer_that_cannot_open_says_how_to_run_without(
 ) -> None:
     import handbridge.io.viewer as viewer_module
 
-    def launch(model: object, data: object) -> None:
+    def launch(model: object, data: object, on_key: object = None) -> None:
         raise RuntimeError("could not initialize GLFW")
 
     monkeypatch.setattr(viewer_module, "_launch_passive", launch)

@@ -42,6 +42,26 @@ def _loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
         "--max-velocity", type=float, default=3.0, help="safety: joint speed limit [rad/s]"
     )
     p.add_argument("--no-safety", action="store_true", help="turn the safety filter off")
+    p.add_argument(
+        "--base",
+        choices=("auto", "fixed", "floating"),
+        default="auto",
+        help="robot base: floating follows the human wrist (auto: floating in object scenes)",
+    )
+    p.add_argument(
+        "--clutch",
+        action="append",
+        default=[],
+        metavar="START:END",
+        help="scripted clutch [s of frame time]: the robot holds still, then re-centres "
+        "(repeatable)",
+    )
+    p.add_argument(
+        "--workspace-scale",
+        type=float,
+        default=None,
+        help="robot metres per human metre of wrist motion (default: the robot's hand scale)",
+    )
     if simulate:
         p.add_argument("--no-sim", action="store_true", help="do not simulate the robot")
 
@@ -65,12 +85,39 @@ def _source_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sync-ms", type=float, default=10.0, help="camera pairing threshold [ms]")
 
 
-def _loop_config(args: argparse.Namespace, simulate: bool | None = None) -> Any:
+def _clutch_spans(texts: list[str]) -> tuple[tuple[float, float], ...]:
+    spans = []
+    for text in texts:
+        try:
+            a, b = (float(v) for v in text.split(":"))
+        except ValueError:
+            raise ConfigError(
+                f"--clutch {text!r} must be START:END in seconds, e.g. 2.0:3.5"
+            ) from None
+        spans.append((a, b))
+    return tuple(spans)
+
+
+def _wrist_drive(args: argparse.Namespace) -> Any:
+    from handbridge.io.safety import WristDrive
+    from handbridge.retarget.workspace import WorkspaceMap
+
+    scale = getattr(args, "workspace_scale", None)
+    return WristDrive(
+        workspace=None if scale is None else WorkspaceMap(scale=scale),
+        clutch=_clutch_spans(getattr(args, "clutch", [])),
+    )
+
+
+def _loop_config(args: argparse.Namespace, simulate: bool | None = None, **kw: Any) -> Any:
     from handbridge.io.safety import SafetyConfig
     from handbridge.pipeline import LoopConfig
 
     sim = (not getattr(args, "no_sim", False)) if simulate is None else simulate
     return LoopConfig(
+        base=getattr(args, "base", "auto"),
+        wrist=_wrist_drive(args),
+        **kw,
         robot=args.robot,
         side=args.side,
         method=args.method,
@@ -101,10 +148,13 @@ def _check_frames(frames: int | None) -> None:
         raise ConfigError(f"--frames must be >= 1, got {frames}")
 
 
-def _synthetic(args: argparse.Namespace, rig: Any, sequence: str, frames: int) -> Any:
+def _synthetic(
+    args: argparse.Namespace, rig: Any, sequence: str, frames: int, pick: Any = None
+) -> Any:
     from handbridge.render.source import SyntheticSource
 
     return SyntheticSource(
+        pick=pick,
         rig=rig,
         sequence=sequence,
         frames=frames,
@@ -237,13 +287,27 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "the simulated robot, and prints accuracy against ground truth and speed per "
             "stage. No arguments needed."
         ),
-        epilog="example: handbridge demo --sequence pinch_grasp --robot allegro --method icp",
+        epilog=(
+            "examples:\n  handbridge demo --sequence pinch_grasp --robot allegro --method icp\n"
+            "  handbridge demo --sequence pick_and_lift --object mug --robot shadow --json"
+        ),
         formatter_class=raw,
     )
     p.add_argument(
         "--sequence", default="waving", help="synthetic sequence (waving, pinch_grasp, ...)"
     )
-    p.add_argument("--frames", type=int, default=DEMO_FRAMES, help="frames to render")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        help=f"frames to render (default {DEMO_FRAMES}; pick_and_lift: the whole 9 s)",
+    )
+    p.add_argument(
+        "--object",
+        choices=("cube", "cylinder", "sphere", "mug"),
+        default=None,
+        help="the object of --sequence pick_and_lift (on the table of the robot's scene)",
+    )
     p.add_argument("--with-object", action="store_true", help="the sequence's object variant")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic sequence")
     p.add_argument("--out", type=Path, default=Path("demo.mp4"), help="video to write")
@@ -278,7 +342,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     t.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     _loop_options(t, simulate=False)
-    t.set_defaults(func=_teleop)
+    t.set_defaults(func=_teleop, base="floating")  # teleop moves the hand by default
 
     r = sub.add_parser(
         "record",
@@ -398,22 +462,89 @@ def _panel(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _pick_setup(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """The pick script and the loop settings of ``--sequence pick_and_lift``: the human's
+    table is the robot's mapped back by the workspace map, the robot's object starts where
+    the human's maps to, and simulated time runs at the sequence's frame rate."""
+    import numpy as np
+
+    from handbridge.render.pick import PickScript
+    from handbridge.retarget.config import config_for
+    from handbridge.retarget.workspace import WorkspaceMap
+    from handbridge.sim.scenes import OBJECT_SPAWN_SITE, load_scene
+
+    if args.sequence != "pick_and_lift":
+        if args.object is not None:
+            raise ConfigError(f"--object goes with --sequence pick_and_lift, not {args.sequence!r}")
+        return None, {}
+    if args.object is None:
+        raise ConfigError(
+            "--sequence pick_and_lift needs --object: 'cube', 'cylinder', 'mug', 'sphere'"
+        )
+    ws = _wrist_drive(args).workspace or WorkspaceMap()
+    if ws.scale is None:
+        ws = ws.with_scale(config_for(args.robot, args.side).scaling.scale)
+    spec = load_scene(args.object)
+    table = np.eye(4)
+    table[:3, 3] = spec.site(OBJECT_SPAWN_SITE).pos
+    scale = float(config_for(args.robot, args.side).scaling.scale if ws.scale is None else ws.scale)
+    script = PickScript(args.object, scale, tuple(map(tuple, ws.pose_to_left(table))))
+    return script, {"scene": args.object, "workspace": ws}
+
+
+def _object_start(source: Any, workspace: Any) -> tuple[float, ...]:
+    """(7,) the robot object's start pose: the human's mapped by the workspace map."""
+    from handbridge.io.safety import pose7
+
+    first = source.motion.sample([0.0]).object_poses[0]
+    return tuple(pose7(workspace.pose(source.world_to_left @ first)).tolist())
+
+
 def _demo(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
     _local_models()
     from handbridge.io.video import DemoComposer, VideoSink, count_video_frames
     from handbridge.pipeline import TruthScorer, build_loop
+    from handbridge.render.pick import PICK_PERIOD
 
+    pick, extra = _pick_setup(args)
+    fps = 15.0
+    if args.frames is None:
+        args.frames = DEMO_FRAMES if pick is None else math.ceil(PICK_PERIOD * fps)
     _check_frames(args.frames)
     start = time.perf_counter()
     panel = _panel(args.panel)
-    loop = build_loop(_loop_config(args, simulate=True))
+    config = _loop_config(args, simulate=True)
+    if pick is not None:
+        args.scene = extra["scene"]
+        config = _loop_config(args, simulate=True)
+    source = _synthetic(args, None, args.sequence, args.frames, pick)
+    if pick is not None:
+        wrist = dataclasses.replace(config.wrist, workspace=extra["workspace"])
+        config = dataclasses.replace(
+            config,
+            wrist=wrist,
+            object_pose=_object_start(source, extra["workspace"]),
+            frame_time=1.0 / source.config.fps,
+        )
     try:
-        source = _synthetic(args, loop.rig, args.sequence, args.frames)
+        loop = build_loop(config, source.rig)
+    except BaseException:
+        source.close()
+        raise
+    picks = None
+    try:
         scorer = TruthScorer(loop.ik)
         sinks: list[Any] = [scorer]
+        if pick is not None and loop.wrist is not None:
+            from handbridge.sim.pick import PickScorer
+
+            picks = PickScorer(loop.simulation, loop.wrist.mapper)
+            sinks.append(picks)
         video = None
         if not args.no_video:
             composer = DemoComposer(loop.rig, loop.ik, panel, _robot_render(loop))
@@ -441,6 +572,8 @@ def _demo(args: argparse.Namespace) -> int:
             detection_rate=scorer.detected / max(scorer.frames, 1),
             accuracy={k: {"median": v.median, "p95": v.p95} for k, v in accuracy.items()},
         )
+        if picks is not None:
+            out.update(picks.summary().as_dict(), object=args.object, seed=args.seed)
         print(json.dumps(_safe_json(out), indent=2))
         return 0
     units = {
@@ -462,6 +595,15 @@ def _demo(args: argparse.Namespace) -> int:
         if key in accuracy:
             a = accuracy[key]
             print(f"{label:<28} {a.median * k:>8.2f} {a.p95 * k:>8.2f}  {unit}")
+    if picks is not None:
+        p = picks.summary()
+        print(
+            f"pick {args.object}: lifted {'yes' if p.lifted else 'no'}, "
+            f"{p.object_lift_m * 100:.1f} cm for >= 1 s, epsilon median "
+            f"{p.grasp_epsilon_median:.3f}; wrist following {p.wrist_error_mm:.1f} mm / "
+            f"{p.wrist_error_deg:.2f} deg (median, out of contact); vs the true wrist "
+            f"{p.wrist_truth_error_mm:.1f} mm / {p.wrist_truth_error_deg:.2f} deg"
+        )
     print()
     _print_speed(report)
     if video is not None:
@@ -530,7 +672,7 @@ def _teleop(args: argparse.Namespace) -> int:
     viewer = args.viewer == "on" or (args.viewer == "auto" and has_display())
     try:
         if viewer:
-            sinks.append(ViewerSink(loop.simulation))
+            sinks.append(ViewerSink(loop.simulation, clutch=loop.wrist))
         else:
             video = args.video or Path("teleop.mp4")
             composer = DemoComposer(loop.rig, loop.ik, (480, 360), _robot_render(loop))
@@ -687,6 +829,10 @@ def _replay(args: argparse.Namespace) -> int:
                 )
             states = iter(reader.decoded(TOPIC_STATE))
             for _, command in recorded:
+                if command.base_pose.size and simulation.floating:
+                    from handbridge.sim.base import matrix_from_pose7
+
+                    simulation.set_base_target(matrix_from_pose7(command.base_pose))
                 state = simulation.step(command.as_dict())
                 item = next(states, None)
                 if item is None:

@@ -12,19 +12,29 @@ limit:
 - tracking again: the new command is approached from wherever the robot is, at the
   velocity limit (no jump).
 
-Units: rad (or m for slide joints), s, rad/s.
+`WristSafety` does the same for the robot's root pose (the floating base): the mapped
+wrist target is clamped into a workspace box and approached within speed and
+acceleration limits (linear and angular), and held where it is when tracking is lost.
+`WristFollower` puts the workspace map (`handbridge.retarget.workspace.WristMapper`), its
+clutch and `WristSafety` together: human wrist in, safe root pose out.
+
+Units: rad (or m for slide joints), m, s, rad/s, m/s, m/s^2, rad/s^2.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError
+
+if TYPE_CHECKING:
+    from handbridge.retarget.workspace import WristMapper
 
 SafetyMode = Literal["tracking", "holding", "easing", "neutral"]
 
@@ -153,4 +163,335 @@ class TeleopSafety:
         return SafeTarget(self._q.copy(), mode, limited)
 
 
-__all__ = ["SafeTarget", "SafetyConfig", "SafetyMode", "TeleopSafety"]
+# --------------------------------------------------------------------------- wrist
+
+WristMode = Literal["tracking", "holding", "clutched"]
+"""``tracking`` the mapped wrist, ``holding`` the last pose (tracking lost), ``clutched``
+(the clutch is engaged: the robot stays, the human may move)."""
+
+
+@dataclass(frozen=True)
+class WristSafetyConfig:
+    """Limits on the robot root's motion (`WristSafety`)."""
+
+    max_speed: float = 0.5
+    """Largest root speed [m/s]."""
+    max_angular_speed: float = 3.0
+    """Largest root turn rate [rad/s]."""
+    max_acceleration: float = 4.0
+    """Largest change of the root's velocity [m/s^2] (also how fast it stops)."""
+    max_angular_acceleration: float = 30.0
+    """Largest change of the root's turn rate [rad/s^2]."""
+    box_min: tuple[float, float, float] = (-0.5, -0.5, 0.35)
+    """(3,) [m] lower corner of the box the root stays in (world; the table top is 0.40)."""
+    box_max: tuple[float, float, float] = (0.5, 0.5, 1.1)
+    """(3,) [m] upper corner of that box."""
+    max_dt: float = 0.2
+    """Largest time step [s] credited to the limits (a stalled loop permits no jump)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "max_speed",
+            "max_angular_speed",
+            "max_acceleration",
+            "max_angular_acceleration",
+            "max_dt",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"wrist safety {name} must be > 0, got {value!r}")
+        lo = np.asarray(self.box_min, dtype=float)
+        hi = np.asarray(self.box_max, dtype=float)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo) & np.isfinite(hi)):
+            raise ConfigError("wrist safety box_min and box_max must be 3 finite numbers [m]")
+        if np.any(lo >= hi):
+            raise ConfigError(
+                f"wrist safety box_min {lo.tolist()} must be below box_max {hi.tolist()} on "
+                "every axis"
+            )
+        object.__setattr__(self, "box_min", tuple(lo.tolist()))
+        object.__setattr__(self, "box_max", tuple(hi.tolist()))
+
+
+class SafeWrist(NamedTuple):
+    """One output of `WristSafety.step`."""
+
+    pose: np.ndarray
+    """(4, 4) the root_to_world pose to command [m]."""
+    mode: WristMode
+    """What the filter did this frame."""
+    limited: bool
+    """Whether a speed or acceleration limit cut the motion this frame."""
+    boxed: bool
+    """Whether the target lay outside the workspace box and was clamped into it."""
+
+
+def quat_from_rotation(r: np.ndarray) -> np.ndarray:
+    """(4,) unit quaternion (w, x, y, z), w >= 0, of a (3, 3) rotation (Shepperd's
+    method: well conditioned at every angle, a half turn included)."""
+    t = float(np.trace(r))
+    k = int(np.argmax([t, r[0, 0], r[1, 1], r[2, 2]]))
+    if k == 0:
+        w = math.sqrt(1.0 + t) / 2.0
+        v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / (4.0 * w)
+    else:
+        i = k - 1
+        j, m = (i + 1) % 3, (i + 2) % 3
+        v = np.empty(3)
+        v[i] = math.sqrt(max(1.0 + r[i, i] - r[j, j] - r[m, m], 0.0)) / 2.0
+        w = (r[m, j] - r[j, m]) / (4.0 * v[i])
+        v[j] = (r[j, i] + r[i, j]) / (4.0 * v[i])
+        v[m] = (r[m, i] + r[i, m]) / (4.0 * v[i])
+    if w < 0:
+        w, v = -w, -v
+    q = np.array([w, *v])
+    return np.asarray(q / np.linalg.norm(q))
+
+
+def pose7(pose: ArrayLike) -> np.ndarray:
+    """(7,) position [m] + quaternion (w, x, y, z) of a (4, 4) pose."""
+    m = np.asarray(pose, dtype=float)
+    return np.concatenate([m[:3, 3], quat_from_rotation(m[:3, :3])])
+
+
+def _rotvec(r: np.ndarray) -> np.ndarray:
+    """(3,) rotation vector [rad] of a (3, 3) rotation (angles up to pi)."""
+    q = quat_from_rotation(r)
+    s = float(np.linalg.norm(q[1:]))
+    if s < 1e-12:
+        return np.zeros(3)
+    return np.asarray(q[1:] * (2.0 * math.atan2(s, q[0]) / s))
+
+
+def _exp(w: np.ndarray) -> np.ndarray:
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = w / theta
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.asarray(np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * (kx @ kx))
+
+
+def _limited(
+    velocity: np.ndarray, gap: np.ndarray, dt: float, v_max: float, a_max: float
+) -> tuple[np.ndarray, bool]:
+    """The next velocity toward a goal ``gap`` away, at most ``v_max`` and changing by at
+    most ``a_max`` dt, slow enough to stop at the goal at ``a_max``; and whether a limit
+    acted."""
+    d = float(np.linalg.norm(gap))
+    want = gap / dt if dt > 0 else np.zeros(3)
+    cap = min(v_max, math.sqrt(2.0 * a_max * d))
+    speed = float(np.linalg.norm(want))
+    limited = speed > cap + 1e-12
+    if limited:
+        want = want * (cap / speed)
+    change = want - velocity
+    step = a_max * dt
+    norm = float(np.linalg.norm(change))
+    if norm > step + 1e-12:
+        change = change * (step / norm)
+        limited = True
+    return velocity + change, limited
+
+
+class WristSafety:
+    """Box-clamp and speed/acceleration-limit the root pose; hold it on tracking loss.
+
+    Args:
+        start: (4, 4) root_to_world pose the robot is at.
+        config: the limits.
+    """
+
+    def __init__(self, start: ArrayLike, config: WristSafetyConfig | None = None) -> None:
+        self.config = config or WristSafetyConfig()
+        self.reset(start)
+
+    def reset(self, pose: ArrayLike) -> None:
+        """Forget the motion; the root is at ``pose`` (4, 4), at rest."""
+        from handbridge.retarget.workspace import check_rigid
+
+        m = check_rigid(pose, "wrist start pose")
+        self._pos = m[:3, 3].copy()
+        self._rot = m[:3, :3].copy()
+        self._vel = np.zeros(3)
+        self._omega = np.zeros(3)
+        self._t: float | None = None
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(4, 4) the last output."""
+        out = np.eye(4)
+        out[:3, :3] = self._rot
+        out[:3, 3] = self._pos
+        return out
+
+    def step(self, target: ArrayLike | None, t: float, mode: WristMode = "tracking") -> SafeWrist:
+        """Move toward ``target`` (4, 4) (None: hold where it is) within the limits.
+
+        Args:
+            target: the mapped root_to_world pose, or None to hold (tracking lost, or
+                clutched).
+            t: frame time [s], non-decreasing.
+            mode: what to report when ``target`` is given (`WristFollower` passes its
+                mode; with None, ``holding`` unless ``clutched``).
+        """
+        cfg = self.config
+        dt = 0.0 if self._t is None else min(max(t - self._t, 0.0), cfg.max_dt)
+        self._t = t
+        boxed = False
+        if target is None:
+            goal_p, goal_r = self._pos, self._rot
+            mode = "clutched" if mode == "clutched" else "holding"
+        else:
+            m = np.asarray(target, dtype=float)
+            goal_p = np.clip(m[:3, 3], cfg.box_min, cfg.box_max)
+            boxed = bool(np.any(goal_p != m[:3, 3]))
+            goal_r = m[:3, :3]
+        if dt <= 0.0:  # the first frame (or a repeated time): nothing may move yet
+            return SafeWrist(self.pose, mode, target is not None, boxed)
+        self._vel, lim_v = _limited(
+            self._vel, goal_p - self._pos, dt, cfg.max_speed, cfg.max_acceleration
+        )
+        self._pos = np.clip(self._pos + self._vel * dt, cfg.box_min, cfg.box_max)
+        turn = _rotvec(goal_r @ self._rot.T)  # world-frame rotation still to make
+        self._omega, lim_w = _limited(
+            self._omega, turn, dt, cfg.max_angular_speed, cfg.max_angular_acceleration
+        )
+        self._rot = _exp(self._omega * dt) @ self._rot
+        u, _, vt = np.linalg.svd(self._rot)  # keep it a rotation despite round-off
+        self._rot = u @ vt
+        return SafeWrist(self.pose, mode, lim_v or lim_w, boxed)
+
+
+@dataclass(frozen=True)
+class WristDrive:
+    """How the loop drives a floating robot base from the human wrist."""
+
+    follow: bool = True
+    """Drive the base from the wrist; False: the base stays at its mount."""
+    workspace: Any = None
+    """The `handbridge.retarget.workspace.WorkspaceMap`; None: the default map."""
+    limits: WristSafetyConfig = field(default_factory=WristSafetyConfig)
+    """Speed, acceleration and workspace-box limits."""
+    clutch: tuple[tuple[float, float], ...] = ()
+    """Scripted clutch: (start, end) frame times [s] during which the robot holds still
+    while the human moves; at each end the map re-centres (scripted runs, tests)."""
+
+    def __post_init__(self) -> None:
+        spans = []
+        for span in self.clutch:
+            a, b = (float(v) for v in span)
+            if not (math.isfinite(a) and math.isfinite(b) and a < b):
+                raise ConfigError(f"clutch span must be START < END [s]; got {span!r}")
+            spans.append((a, b))
+        object.__setattr__(self, "clutch", tuple(spans))
+        if not isinstance(self.limits, WristSafetyConfig):
+            raise ConfigError(f"wrist limits must be a WristSafetyConfig; got {self.limits!r}")
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able dict (`from_record` inverts it)."""
+        ws = self.workspace
+        return {
+            "follow": self.follow,
+            "workspace": None if ws is None else dataclasses.asdict(ws),
+            "limits": dataclasses.asdict(self.limits),
+            "clutch": [list(s) for s in self.clutch],
+        }
+
+    @classmethod
+    def from_record(cls, record: Any) -> WristDrive:
+        """Inverse of `to_record`.
+
+        Raises:
+            ConfigError: not such a record, unknown keys or bad values.
+        """
+        from handbridge.retarget.workspace import WorkspaceMap
+
+        if not isinstance(record, dict) or not set(record) <= {
+            "follow",
+            "workspace",
+            "limits",
+            "clutch",
+        }:
+            raise ConfigError(f"wrist drive record is malformed: {record!r:.80}")
+        try:
+            ws = record.get("workspace")
+            return cls(
+                follow=bool(record.get("follow", True)),
+                workspace=None if ws is None else WorkspaceMap(**ws),
+                limits=WristSafetyConfig(**record.get("limits", {})),
+                clutch=tuple(tuple(s) for s in record.get("clutch", ())),
+            )
+        except TypeError as exc:
+            raise ConfigError(f"wrist drive record is malformed: {exc}") from None
+
+
+class WristFollower:
+    """The human wrist drives the robot root: map, clutch, limits (see the module docstring).
+
+    Args:
+        mapper: the workspace map and root offset (`WristMapper`).
+        start: (4, 4) root_to_world where the robot root is now.
+        config: the wrist limits.
+    """
+
+    def __init__(
+        self,
+        mapper: WristMapper,
+        start: ArrayLike,
+        config: WristSafetyConfig | None = None,
+        schedule: tuple[tuple[float, float], ...] = (),
+    ) -> None:
+        self.mapper = mapper
+        self.safety = WristSafety(start, config)
+        self.schedule = WristDrive(clutch=schedule).clutch
+        self._clutched = False
+        self._engaged = False
+        self._recentre = False
+
+    @property
+    def clutched(self) -> bool:
+        """Whether the clutch is engaged (the robot root holds still)."""
+        return self._clutched
+
+    def clutch(self, engaged: bool) -> None:
+        """Engage (the robot stays while the human moves) or release the clutch; on
+        release the map is re-centred at the next tracked wrist, so the robot goes on
+        from where it is."""
+        self._clutched = bool(engaged)
+
+    def recentre(self) -> None:
+        """Re-centre at the next tracked wrist without moving the robot (a clutch press
+        and release in one)."""
+        self._recentre = True
+
+    def step(self, hand_to_left: ArrayLike | None, t: float) -> SafeWrist:
+        """The safe root pose for this frame's human wrist (None: tracking lost)."""
+        engaged = self._clutched or any(a <= t < b for a, b in self.schedule)
+        if self._engaged and not engaged:
+            self._recentre = True
+        self._engaged = engaged
+        if engaged:
+            return self.safety.step(None, t, "clutched")
+        if hand_to_left is None or not np.all(np.isfinite(hand_to_left)):
+            return self.safety.step(None, t)
+        if self._recentre:
+            self.mapper.recentre(hand_to_left, self.safety.pose)
+            self._recentre = False
+        return self.safety.step(self.mapper.target(hand_to_left), t)
+
+
+__all__ = [
+    "SafeTarget",
+    "SafeWrist",
+    "SafetyConfig",
+    "SafetyMode",
+    "TeleopSafety",
+    "WristDrive",
+    "WristFollower",
+    "WristMode",
+    "WristSafety",
+    "WristSafetyConfig",
+    "pose7",
+    "quat_from_rotation",
+]

@@ -22,10 +22,15 @@ def has_display() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def _launch_passive(model: Any, data: Any) -> Any:
+CLUTCH_KEY = 96
+"""GLFW key code of the clutch key in the viewer: the backtick/grave key, which the
+MuJoCo viewer itself does not use."""
+
+
+def _launch_passive(model: Any, data: Any, on_key: Callable[[int], None] | None = None) -> Any:
     import mujoco.viewer
 
-    return mujoco.viewer.launch_passive(model, data)
+    return mujoco.viewer.launch_passive(model, data, key_callback=on_key)
 
 
 class ViewerSink(Closeable):
@@ -35,15 +40,30 @@ class ViewerSink(Closeable):
         simulation: has ``model`` and ``data`` (MuJoCo ``MjModel`` / ``MjData``).
         launch: opens the viewer, ``(model, data) -> handle`` with ``is_running()``,
             ``sync()`` and ``close()``; `mujoco.viewer.launch_passive` by default.
+        clutch: toggled by `CLUTCH_KEY` in the viewer (``clutch(engaged)``, e.g. a
+            `handbridge.io.safety.WristFollower`): while engaged the robot hand stays
+            and the human may move; on release the workspace re-centres.
 
     Raises:
         SimulationError: the viewer cannot open (no display, no OpenGL window system);
             the message says how to run without it.
     """
 
-    def __init__(self, simulation: Any, launch: Callable[[Any, Any], Any] | None = None):
+    def __init__(
+        self,
+        simulation: Any,
+        launch: Callable[[Any, Any], Any] | None = None,
+        clutch: Any = None,
+    ):
+        self.clutch = clutch
         try:
-            self.viewer: Any = (launch or _launch_passive)(simulation.model, simulation.data)
+            if launch is not None:
+                self.viewer: Any = launch(simulation.model, simulation.data)
+            else:
+                m, d = simulation.model, simulation.data
+                self.viewer = (
+                    _launch_passive(m, d, self.key) if clutch is not None else _launch_passive(m, d)
+                )
         except Exception as exc:  # GLFW / display errors surface as several types
             raise SimulationError(
                 f"cannot open the MuJoCo viewer ({exc}); run with --viewer off to write a "
@@ -51,6 +71,11 @@ class ViewerSink(Closeable):
             ) from exc
         self.frames = 0
         self.stop_reason: str | None = None
+
+    def key(self, keycode: int) -> None:
+        """The viewer's key callback: `CLUTCH_KEY` toggles the clutch."""
+        if keycode == CLUTCH_KEY and self.clutch is not None:
+            self.clutch.clutch(not self.clutch.clutched)
 
     def consume(self, result: Any) -> None:
         """Show this frame's simulation state; note a closed window as the stop reason."""

@@ -31,7 +31,7 @@ if TYPE_CHECKING:
 Background = Literal["plain", "clutter", "distractor"]
 BACKGROUNDS: Final[tuple[str, ...]] = get_args(Background)
 
-ObjectKind = Literal["cylinder", "ball", "box"]
+ObjectKind = Literal["cylinder", "ball", "box", "mug"]
 OBJECT_KINDS: Final[tuple[str, ...]] = get_args(ObjectKind)
 
 HAND_GROUP: Final = 0
@@ -73,7 +73,16 @@ _OBJECT_RGB: Final[dict[str, tuple[float, float, float]]] = {
     "cylinder": (0.15, 0.35, 0.80),
     "ball": (0.15, 0.65, 0.30),
     "box": (0.25, 0.55, 0.75),
+    "mug": (0.30, 0.45, 0.80),
 }
+
+MUG_HANDLE: Final = (
+    ((0.95, 0.0, 1.60), (1.55, 0.0, 1.47)),
+    ((1.55, 0.0, 1.47), (1.55, 0.0, 0.58)),
+    ((1.55, 0.0, 0.58), (0.95, 0.0, 0.44)),
+)
+"""The mug's handle: three capsules from-to, in units of (radius, -, half height) from the
+bottom centre, as in ``scenes/objects/mug.xml``; capsule radius 0.125 x the radius."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +91,9 @@ class SceneObject:
 
     Attributes:
         kind: ``"cylinder"`` (a cup: size = (radius, half height)), ``"ball"`` (size =
-            (radius,)) or ``"box"`` (size = half extents (3,)).
+            (radius,)), ``"box"`` (size = half extents (3,)) or ``"mug"`` (a solid
+            cylinder with a handle along +x, size = (radius, half height), its frame at
+            the bottom centre).
         size: MuJoCo geom size [m].
         rgb: colour in [0, 1] (not a skin tone).
     """
@@ -94,14 +105,37 @@ class SceneObject:
     def __post_init__(self) -> None:
         if self.kind not in OBJECT_KINDS:
             raise ConfigError(f"unknown object kind {self.kind!r}; valid: {choices(OBJECT_KINDS)}")
-        want = {"cylinder": 2, "ball": 1, "box": 3}[self.kind]
+        want = {"cylinder": 2, "ball": 1, "box": 3, "mug": 2}[self.kind]
         if len(self.size) != want or not all(s > 0 for s in self.size):
             raise ConfigError(f"{self.kind} needs {want} positive size values [m]; got {self.size}")
 
     @property
     def mujoco_type(self) -> str:
         """The MJCF geom type."""
-        return {"cylinder": "cylinder", "ball": "sphere", "box": "box"}[self.kind]
+        return {"cylinder": "cylinder", "ball": "sphere", "box": "box", "mug": "cylinder"}[
+            self.kind
+        ]
+
+    def mjcf_geoms(self, name: str, material: str, group: int) -> str:
+        """The object's geoms (names ``name``, then ``name/handle<k>`` for the mug)."""
+        common = f'material="{material}" group="{group}" contype="0" conaffinity="0"'
+        if self.kind != "mug":
+            return (
+                f'<geom name="{name}" type="{self.mujoco_type}" size="{_fmt(self.size)}" {common}/>'
+            )
+        r, h = self.size
+        parts = [
+            f'<geom name="{name}" type="cylinder" size="{_fmt(self.size)}" '
+            f'pos="0 0 {h:.9g}" {common}/>'
+        ]
+        scale = np.array([r, 1.0, h])
+        for k, (a, b) in enumerate(MUG_HANDLE):
+            ends = np.concatenate([np.multiply(a, scale), np.multiply(b, scale)])
+            parts.append(
+                f'<geom name="{name}/handle{k}" type="capsule" size="{0.125 * r:.9g}" '
+                f'fromto="{_fmt(ends)}" {common}/>'
+            )
+        return "".join(parts)
 
 
 @dataclass(frozen=True)
@@ -349,8 +383,7 @@ def scene_xml(
     for i, obj in enumerate(objects):
         parts.append(
             f'<body name="obj/{i}" mocap="true" pos="0 0 -10">'
-            f'<geom name="obj/{i}" type="{obj.mujoco_type}" size="{_fmt(obj.size)}" '
-            f'material="obj/{i}" group="{OBJECT_GROUP}" contype="0" conaffinity="0"/></body>'
+            f"{obj.mjcf_geoms(f'obj/{i}', f'obj/{i}', OBJECT_GROUP)}</body>"
         )
     for i in range(markers):
         parts.append(
@@ -388,7 +421,8 @@ def compile_scene(
     object_label = len(hand_geoms) + 1
     marker_label = object_label + 1
     for i in range(n_objects):
-        labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obj/{i}")] = object_label
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj/{i}")
+        labels[model.geom_bodyid == body] = object_label  # the mug's handle too
     for i in range(markers):
         labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"marker/{i}")] = marker_label + i
     hand_bodies = (

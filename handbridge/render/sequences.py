@@ -20,7 +20,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Final, Literal, NamedTuple, get_args
+from typing import TYPE_CHECKING, Final, Literal, NamedTuple, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -29,8 +29,18 @@ from handbridge.errors import ConfigError, choices
 from handbridge.hand import HandModel
 from handbridge.render.scene import DEFAULT_LEFT_TO_WORLD, SceneObject
 
+if TYPE_CHECKING:
+    from handbridge.render.pick import PickScript
+
 SequenceName = Literal[
-    "waving", "rotating", "pushing", "pinch_grasp", "power_grasp", "moving_object", "random"
+    "waving",
+    "rotating",
+    "pushing",
+    "pinch_grasp",
+    "power_grasp",
+    "moving_object",
+    "random",
+    "pick_and_lift",
 ]
 SEQUENCES: Final[tuple[str, ...]] = get_args(SequenceName)
 
@@ -53,6 +63,7 @@ PERIOD: Final[dict[str, float]] = {
     "pinch_grasp": 5.0,
     "power_grasp": 5.0,
     "moving_object": 6.0,
+    "pick_and_lift": 9.0,
 }
 """Period [s] of each scripted action (they loop smoothly)."""
 
@@ -332,6 +343,7 @@ def make_motion(
     right_camera_centre: ArrayLike = (0.12, 0.0, 0.0),
     left_to_world: ArrayLike = DEFAULT_LEFT_TO_WORLD,
     duration: float = 10.0,
+    pick: PickScript | None = None,
 ) -> Motion:
     """The motion called ``name`` for ``model``.
 
@@ -343,12 +355,28 @@ def make_motion(
         right_camera_centre: (3,) right camera centre in the left camera frame [m].
         left_to_world: (4, 4) left camera pose in the world.
         duration: how long ``random`` must be defined [s] (keyframes are drawn for it).
+        pick: the object and table of ``pick_and_lift`` (`handbridge.render.pick`); it
+            always has its object, and ``rng`` varies its place.
 
     Raises:
-        ConfigError: unknown name, or an object asked for an action without one.
+        ConfigError: unknown name, or an object asked for an action without one, or
+            ``pick_and_lift`` without its script.
     """
     if name not in SEQUENCES:
         raise ConfigError(f"unknown sequence {name!r}; valid: {choices(SEQUENCES)}")
+    if name == "pick_and_lift":
+        if pick is None:
+            raise ConfigError(
+                "sequence 'pick_and_lift' needs a PickScript (the object and the table)"
+            )
+        from handbridge.render.pick import make_pick
+
+        gen = rng if rng is not None else np.random.default_rng(0)
+        fn_pick, obj_pick = make_pick(model, Postures(model), pick, gen)
+        return Motion(
+            name, model, obj_pick, np.array(left_to_world, dtype=np.float64), PERIOD[name],
+            fn_pick,
+        )  # fmt: skip
     if with_object and name not in OBJECT_FOR:
         raise ConfigError(
             f"sequence {name!r} has no object variant; with an object: {choices(OBJECT_FOR)}"

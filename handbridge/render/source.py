@@ -24,6 +24,7 @@ from handbridge.errors import CalibrationError, ConfigError, RenderError, choice
 from handbridge.hand import SIDES, HandModel, HandPose, Side
 from handbridge.render.effects import EffectsState, SensorEffects, average_images
 from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
+from handbridge.render.pick import PickScript
 from handbridge.render.scene import (
     BACKGROUND_MIN_DEPTH,
     BACKGROUNDS,
@@ -73,6 +74,7 @@ class SyntheticConfig:
         start_time: time of frame 0 [s].
         left_to_world: (4, 4) pose of the left camera in the world.
         clutter_items: number of clutter geoms for ``"clutter"``.
+        pick: the object and table of ``pick_and_lift`` (`handbridge.render.pick`).
     """
 
     sequence: str = "waving"
@@ -89,8 +91,14 @@ class SyntheticConfig:
     start_time: float = 0.0
     left_to_world: np.ndarray = field(default_factory=lambda: DEFAULT_LEFT_TO_WORLD.copy())
     clutter_items: int = 24
+    pick: PickScript | None = None
 
     def __post_init__(self) -> None:
+        if (self.sequence == "pick_and_lift") != (self.pick is not None):
+            raise ConfigError(
+                "a pick script goes with sequence 'pick_and_lift' and only with it; got "
+                f"sequence {self.sequence!r} and pick {self.pick!r:.60}"
+            )
         if self.sequence not in SEQUENCES:
             raise ConfigError(f"unknown sequence {self.sequence!r}; valid: {choices(SEQUENCES)}")
         if self.with_object and self.sequence not in OBJECT_FOR:
@@ -136,6 +144,13 @@ class SyntheticConfig:
             "start_time": float(self.start_time),
             "left_to_world": np.asarray(self.left_to_world).tolist(),
             "clutter_items": int(self.clutter_items),
+            "pick": None
+            if self.pick is None
+            else {
+                "object": self.pick.object,
+                "scale": self.pick.scale,
+                "table_to_left": [list(r) for r in self.pick.table_to_left],
+            },
             "effects": {k: getattr(e, k) for k in e.__dataclass_fields__},
         }
 
@@ -198,6 +213,7 @@ class SyntheticSource(Closeable):
             right_camera_centre=self.rig.right_center,
             left_to_world=config.left_to_world,
             duration=duration,
+            pick=config.pick,
         )
         objects = () if self.motion.scene_object is None else (self.motion.scene_object,)
         self.scene = Scene.build(

@@ -589,6 +589,32 @@ class HandSimulation(Closeable):
             "friction": d.contact.friction[sel, 0].copy(),
         }
 
+    def penetrations(self) -> dict[str, float]:
+        """The deepest penetration now [m] (0 when none) between the robot and the object,
+        the robot and the rest of the scene (table, floor), and the object and the rest;
+        ``robot_touching`` is 1.0 when any robot geom touches anything (contact distance
+        <= 0), else 0.0."""
+        d = self.data
+        out = {"robot_object": 0.0, "robot_scene": 0.0, "object_scene": 0.0, "robot_touching": 0.0}
+        n = d.ncon
+        if n == 0:
+            return out
+        geom = d.contact.geom[:n]
+        depth = -d.contact.dist[:n]
+        robot = self._robot_geom[geom]  # (n, 2)
+        obj = self._object_geom[geom]
+        kinds = {
+            "robot_object": (robot[:, 0] & obj[:, 1]) | (obj[:, 0] & robot[:, 1]),
+            "robot_scene": robot.any(axis=1) & ~obj.any(axis=1) & ~robot.all(axis=1),
+            "object_scene": obj.any(axis=1) & ~robot.any(axis=1) & ~obj.all(axis=1),
+        }
+        for key, sel in kinds.items():
+            if np.any(sel):
+                out[key] = float(max(0.0, np.max(depth[sel])))
+        touching = robot.any(axis=1) & ~robot.all(axis=1) & (depth >= 0)
+        out["robot_touching"] = float(np.any(touching))
+        return out
+
     def _quality(self, c: Mapping[str, np.ndarray], volume: bool) -> GraspQuality:
         cfg = self.config
         keep = c["distances"] <= cfg.contact_margin
@@ -652,6 +678,16 @@ class HandSimulation(Closeable):
         )
 
     @property
+    def robot_geoms(self) -> np.ndarray:
+        """(ngeom,) bool: the robot's geoms."""
+        return self._robot_geom
+
+    @property
+    def object_geoms(self) -> np.ndarray:
+        """(ngeom,) bool: the object's geoms."""
+        return self._object_geom
+
+    @property
     def camera_names(self) -> tuple[str, ...]:
         """The scene's (and robot's) named cameras."""
         return tuple(self.model.camera(i).name for i in range(self.model.ncam))
@@ -701,18 +737,34 @@ class HandSimulation(Closeable):
         if camera is None:
             cam = mujoco.MjvCamera()
             mujoco.mjv_defaultFreeCamera(m, cam)
-            root = self.data.xpos[self._robot_root()]
-            cam.lookat[:] = root
-            cam.distance = 0.5
+            cam.lookat[:], cam.distance = self._framing()
             cam.azimuth, cam.elevation = 150.0, -25.0
             renderer.update_scene(self.data, camera=cam)
         else:
             renderer.update_scene(self.data, camera=camera)
         return renderer.render().copy()
 
-    def _robot_root(self) -> int:
-        bodies = np.flatnonzero(self._robot_geom)
-        return int(self.model.geom_bodyid[bodies[0]]) if len(bodies) else 0
+    def _framing(self) -> tuple[np.ndarray, float]:
+        """Where the free camera looks and from how far [m]: at the fingers (the geoms
+        that the hand's joints move; not a forearm) and the object, all in view."""
+        m, d = self.model, self.data
+        if not hasattr(self, "_finger_geoms"):
+            moved = np.zeros(m.nbody, dtype=bool)
+            moved[m.jnt_bodyid[self._jnt_ids]] = True
+            for b in range(1, m.nbody):  # parents come first
+                moved[b] |= moved[m.body_parentid[b]]
+            fingers = np.flatnonzero(self._robot_geom & moved[m.geom_bodyid])
+            self._finger_geoms = fingers if fingers.size else np.flatnonzero(self._robot_geom)
+        points = d.geom_xpos[self._finger_geoms]
+        if self._object_body >= 0:
+            points = np.vstack([points, d.xipos[self._object_body][None]])
+        if not len(points):
+            return np.zeros(3), 0.5
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.04
+        fovy = math.radians(float(m.vis.global_.fovy))
+        return centre, max(0.25, radius / math.sin(0.5 * fovy))
 
     def close(self) -> None:
         """Release the renderers (safe to call twice)."""

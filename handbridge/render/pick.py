@@ -1,0 +1,322 @@
+"""The pick-and-lift sequence: the hand reaches an object on a table, grasps it, lifts it.
+
+The object rests on a (virtual, not drawn) table whose frame the caller gives in the left
+camera frame (`PickScript.table_to_left`: origin on the table top under the object, +z up,
++y away from the cameras), in human metres: the robot's object (``scenes/objects``) shrunk
+by `PickScript.scale`, so that the robot's scene, mapped by the workspace map, holds the
+real object at the same place. The grasp depends on the object (`GRASP_FOR`):
+
+- ``power`` (cylinder, mug): a side grasp, index side up, the fingers wrapped round the
+  upright body (the posture's fitted cylinder, `power_cylinder`, a little smaller than the
+  object, so the fingers press on it);
+- ``pinch`` (cube, sphere): palm down, thumb and index opposed across the object's middle
+  (their line horizontal), the other fingers curled, clear of the table.
+
+Timeline (`PICK_PERIOD` = 9 s): still (0.8 s), reach (1.6 s), close (0.8 s), lift
+`LIFT_HEIGHT` (1.2 s), hold (1.5 s), lower (1.2 s), open (0.6 s), back (1.2 s). The object
+moves with the hand from the end of the close to the start of the open. A seeded
+generator varies the object's place on the table (+-1.5 cm) and the approach (+-0.15 rad).
+
+Units: metres, radians, seconds. Poses: (N, 4, 4) in the left camera frame.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Final, Literal, NamedTuple, get_args
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from handbridge.errors import ConfigError, choices
+from handbridge.render.scene import SceneObject
+
+if TYPE_CHECKING:
+    from handbridge.hand import HandModel
+    from handbridge.render.sequences import Postures
+
+PickObject = Literal["cube", "cylinder", "sphere", "mug"]
+PICK_OBJECTS: Final[tuple[str, ...]] = get_args(PickObject)
+
+GraspKind = Literal["power", "pinch"]
+
+GRASP_FOR: Final[dict[str, GraspKind]] = {
+    "cube": "pinch",
+    "sphere": "pinch",
+    "cylinder": "power",
+    "mug": "power",
+}
+"""The grasp each object is picked with."""
+
+
+class ObjectShape(NamedTuple):
+    """A robot-world object of ``scenes/objects`` (a test checks these against the files).
+
+    Attributes:
+        kind: the render kind (`SceneObject.kind`).
+        size: the render size [m] (box: half extents; cylinder/mug: radius, half height;
+            ball: radius).
+        rest_height: height [m] of the body frame above the table top when it rests.
+        radius: half the width the grasp closes on [m].
+    """
+
+    kind: str
+    size: tuple[float, ...]
+    rest_height: float
+    radius: float
+
+
+OBJECT_SHAPES: Final[dict[str, ObjectShape]] = {
+    "cube": ObjectShape("box", (0.025, 0.025, 0.025), 0.025, 0.025),
+    "cylinder": ObjectShape("cylinder", (0.03, 0.06), 0.06, 0.03),
+    "sphere": ObjectShape("ball", (0.035,), 0.035, 0.035),
+    "mug": ObjectShape("mug", (0.04, 0.045), 0.0, 0.04),
+}
+"""The objects of ``scenes/objects/*.xml`` (body frame: the cube's, cylinder's and
+sphere's centre, the mug's bottom face centre; the mug's handle along its +x)."""
+
+PICK_PERIOD: Final = 9.0
+"""Length of the pick sequence [s]."""
+
+LIFT_HEIGHT: Final = 0.10
+"""How high the human lifts the object [m] (human metres)."""
+
+SQUEEZE: Final = 0.4
+"""How far the closed fingers reach into the object, as a fraction of its radius (a real
+grasp presses; the robot's position servos need a target inside the object to grip)."""
+
+_T = {"still": 0.8, "reach": 2.4, "close": 3.2, "lift": 4.4, "hold": 5.9, "lower": 7.1,
+      "open": 7.7, "back": 8.9}  # fmt: skip
+"""End time [s] of each phase."""
+
+
+@dataclass(frozen=True)
+class PickScript:
+    """What the pick sequence needs from its caller.
+
+    Attributes:
+        object: one of `PICK_OBJECTS`.
+        scale: robot metres per human metre (the workspace map's scale, > 0); the human's
+            object is the robot's shrunk by it.
+        table_to_left: (4, 4) the table frame in the left camera frame (rigid; origin on
+            the table top where the object rests, +z up) [m].
+    """
+
+    object: PickObject
+    scale: float
+    table_to_left: tuple[tuple[float, ...], ...]
+
+    def __post_init__(self) -> None:
+        if self.object not in PICK_OBJECTS:
+            raise ConfigError(
+                f"unknown pick object {self.object!r}; valid: {choices(PICK_OBJECTS)}"
+            )
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise ConfigError(f"pick scale must be > 0; got {self.scale}")
+        m = np.asarray(self.table_to_left, dtype=float)
+        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+            raise ConfigError(f"table_to_left must be a finite (4, 4) pose; got {m.shape}")
+        r = m[:3, :3]
+        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+            raise ConfigError("table_to_left is not a rigid transform")
+        object.__setattr__(self, "table_to_left", tuple(map(tuple, m.tolist())))
+
+    @property
+    def shape(self) -> ObjectShape:
+        """The robot-world object."""
+        return OBJECT_SHAPES[self.object]
+
+    def scene_object(self) -> SceneObject:
+        """The human-world (shrunk) object to render."""
+        s = self.shape
+        return SceneObject(s.kind, tuple(v / self.scale for v in s.size))  # type: ignore[arg-type]
+
+
+def _pose(r: np.ndarray, p: ArrayLike) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = r
+    out[:3, 3] = p
+    return out
+
+
+def _turn(axis: ArrayLike, angle: float) -> np.ndarray:
+    from handbridge.render.sequences import rot
+
+    return np.asarray(rot(axis, angle))
+
+
+def _power(model: HandModel, post: Postures, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(20,) a power grasp of an upright cylinder of ``radius`` [m] (its axis along the
+    hand's y) and (3,) a point of that axis in the hand frame.
+
+    The axis lies against the palm (the palm slab touching the cylinder), between the palm
+    centre and the finger bases; each finger is then curled (a blend from the open hand to
+    the fist) just until its nearest phalanx touches the cylinder, the thumb closes round
+    the other side as in `Postures.cup`.
+    """
+    kp0 = model.forward_hand(post.open)
+    sgn = 1.0 if model.side == "right" else -1.0
+    bases = kp0[[5, 9, 13, 17]]
+    axis = np.array(
+        [
+            sgn * (model.palm_half_thickness + radius),
+            float(np.mean(bases[:, 1])),
+            0.95 * float(np.mean(bases[:, 2])),
+        ]
+    )
+    q = post.cup.copy()
+    u = np.linspace(0.0, 1.0, 9)[:, None]
+    for f in range(1, 5):
+        cols = slice(4 * f, 4 * f + 4)
+        chain = [1 + 4 * f + i for i in range(4)]
+        want = radius + model.finger_radii[f]
+        for c in np.linspace(0.0, 1.0, 41):
+            trial = q.copy()
+            trial[cols] = (1.0 - c) * post.open[cols] + c * post.fist[cols]
+            trial = post.clip(trial)
+            kp = model.forward_hand(trial)[chain]
+            pts = np.vstack([a + u * (b - a) for a, b in itertools.pairwise(kp)])
+            if np.min(np.linalg.norm((pts - axis)[:, [0, 2]], axis=1)) <= want:
+                break
+        q = trial
+    return post.clip(q), axis
+
+
+def forward_of(yaw: float) -> np.ndarray:
+    """(3,) the horizontal direction away from the cameras, turned by ``yaw`` [rad]."""
+    return np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+
+
+def _pinch_orientation(
+    model: HandModel, q: np.ndarray, ball: np.ndarray, yaw: float, rest: float
+) -> tuple[np.ndarray, float]:
+    """(3, 3) hand_to_table with the fingers pointing down (and a little forward), the
+    thumb-index line horizontal, the palm toward the cameras, every keypoint clear of the
+    table with the grasp centre ``ball`` (3,) (hand frame) at height ``rest`` [m]; and the
+    height [m] the grasp centre needs for that clearance (``rest`` when the best
+    orientation has it)."""
+    kp = model.forward_hand(q)  # (21, 3) hand frame
+    up = np.array([0.0, 0.0, 1.0])
+    forward = forward_of(yaw)
+    thumb, index = kp[4], kp[8]
+    best: tuple[float, np.ndarray] | None = None
+    for pitch in np.radians(np.arange(30.0, 90.0, 5.0)):
+        fingers = math.cos(pitch) * forward - math.sin(pitch) * up
+        for roll in np.radians(np.arange(0.0, 360.0, 3.0)):
+            # hand z along the fingers; roll the palm about them
+            side = np.cross(fingers, up)
+            side /= np.linalg.norm(side)
+            down = np.cross(side, fingers)
+            x = math.cos(roll) * side + math.sin(roll) * down
+            r = np.column_stack([x, np.cross(fingers, x), fingers])
+            if np.linalg.det(r) < 0:
+                continue
+            opposition = r @ (index - thumb)
+            palm = r[:, 0] if model.side == "right" else -r[:, 0]
+            level = abs(opposition[2]) / np.linalg.norm(opposition)
+            toward = float(palm @ forward)  # < 0: the palm faces the cameras
+            low = float(np.min((kp - ball) @ r.T[:, 2]))  # lowest keypoint below the ball
+            clear = rest - float(np.max(model.finger_radii)) - 0.003
+            cost = level + 0.3 * toward + max(0.0, -low - clear) * 30.0
+            if best is None or cost < best[0]:
+                best = (cost, r)
+    if best is None:
+        raise ConfigError("no palm-down pinch orientation found")
+    r = best[1]
+    radii = float(np.max(model.finger_radii))
+    lowest = float(np.min((kp - ball) @ r.T[:, 2]))
+    return r, max(rest, -lowest + radii + 0.003)
+
+
+def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.random.Generator):
+    """The pick motion's function ``t (N,) -> (hand_to_left (N, 4, 4), angles (N, 20),
+    object_to_left (N, 4, 4))`` and its `SceneObject`."""
+    from handbridge.render.sequences import hand_orientation, pinch_ball, smoothstep
+
+    shape = script.shape
+    s = script.scale
+    radius = shape.radius / s  # human metres
+    rest = shape.rest_height / s
+    table = np.asarray(script.table_to_left, dtype=float)
+    up = np.array([0.0, 0.0, 1.0])
+    spot = np.array([*rng.uniform(-0.015, 0.015, size=2), 0.0])
+    yaw = float(rng.uniform(-0.15, 0.15))
+    grasp = GRASP_FOR[script.object]
+    obj_r = np.eye(3)
+    if grasp == "power":
+        q_grasp, axis_point = _power(model, post, radius * (1.0 - SQUEEZE))
+        sgn = 1.0 if model.side == "right" else -1.0
+        fingers = _turn(up, yaw) @ np.array([-0.55 * sgn, 0.82, 0.0])
+        fingers /= np.linalg.norm(fingers)
+        r_hand = hand_orientation(model.side, fingers, sgn * np.cross(up, fingers))
+        height = 2.0 * shape.size[1] / s  # the body's height
+        kp = model.forward_hand(q_grasp)
+        below = float(np.max((axis_point - kp) @ r_hand.T[:, 2]))  # lowest point below
+        bottom = rest - (shape.size[1] / s if script.object != "mug" else 0.0)
+        grip = bottom + min(max(0.55 * height, below + 0.012), height - 0.008)
+        wrist_grasp = spot + up * grip - r_hand @ axis_point
+        palm_normal = r_hand[:, 0] * (1.0 if model.side == "right" else -1.0)
+        approach = -palm_normal * 0.07 + up * 0.04
+        if script.object == "mug":  # the handle toward the wrist, clear of the fingers
+            handle = -r_hand[:, 2]
+            handle[2] = 0.0
+            handle /= np.linalg.norm(handle)
+            obj_r = np.column_stack([handle, np.cross(up, handle), up])
+    else:
+        q_grasp = post.pinch(gap=2.0 * radius * (1.0 - SQUEEZE))
+        ball, _ = pinch_ball(model, q_grasp)
+        r_hand, height = _pinch_orientation(model, q_grasp, ball, yaw, rest)
+        # (height > rest only where no orientation clears the table: the tips then meet
+        # above the object's middle)
+        wrist_grasp = spot + up * height - r_hand @ ball
+        kp = model.forward_hand(q_grasp)
+        opposition = r_hand @ (kp[8] - kp[4])
+        opposition[2] = 0.0
+        opposition /= np.linalg.norm(opposition)
+        obj_r = np.column_stack([opposition, np.cross(up, opposition), up])
+        approach = up * 0.07 - forward_of(yaw) * 0.03
+    obj_rest = _pose(obj_r, spot + up * rest)
+    # Reach and let go half closed: an open hand's spread fingers would sweep the table
+    # (in a pinch the other three fingers stay curled; thumb and index open).
+    q_open = post.clip(0.55 * post.open + 0.45 * q_grasp)
+    if grasp == "pinch":
+        q_open[8:] = q_grasp[8:]
+    T = _T
+
+    def ramp(t: np.ndarray, a: float, b: float) -> np.ndarray:
+        return smoothstep((t - a) / (b - a))
+
+    def fn(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ph = np.clip(t, 0.0, PICK_PERIOD)
+        reach = ramp(ph, T["still"], T["reach"]) - ramp(ph, T["open"], T["back"])
+        close = ramp(ph, T["reach"], T["close"]) - ramp(ph, T["lower"], T["open"])
+        lift = LIFT_HEIGHT * (ramp(ph, T["close"], T["lift"]) - ramp(ph, T["hold"], T["lower"]))
+        n = len(t)
+        wrist = wrist_grasp + np.outer(1.0 - reach, approach) + np.outer(lift, up)
+        hand_table = np.zeros((n, 4, 4))
+        hand_table[:, :3, :3] = r_hand
+        hand_table[:, :3, 3] = wrist
+        hand_table[:, 3, 3] = 1.0
+        q = post.clip((1.0 - close)[:, None] * q_open + close[:, None] * q_grasp)
+        obj = np.broadcast_to(obj_rest, (n, 4, 4)).copy()
+        obj[:, :3, 3] += np.outer(lift, up)
+        return table @ hand_table, q, table @ obj
+
+    return fn, script.scene_object()
+
+
+__all__ = [
+    "GRASP_FOR",
+    "LIFT_HEIGHT",
+    "OBJECT_SHAPES",
+    "PICK_OBJECTS",
+    "PICK_PERIOD",
+    "SQUEEZE",
+    "GraspKind",
+    "ObjectShape",
+    "PickObject",
+    "PickScript",
+    "make_pick",
+]

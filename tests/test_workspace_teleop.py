@@ -1,0 +1,56 @@
+"""Teleoperation moves the robot hand: the tracked wrist drives the floating base."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import require_menagerie
+
+from handbridge.cli import main
+
+
+def test_teleop_fake_camera_moves_the_hand(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    require_menagerie()
+    from handbridge.io.recorder import TOPIC_COMMAND, TOPIC_STATE, CaptureReader
+
+    cap = tmp_path / "t.mcap"
+    argv = ["teleop", "--fake-camera", "--frames", "14", "--viewer", "off", "--quiet"]
+    argv += ["--video", str(tmp_path / "t.mp4"), "--record", str(cap), "--images", "none"]
+    code = main(argv)
+    text = capsys.readouterr().out
+    assert code == 0, text
+    reader = CaptureReader(cap)
+    commands = [c for _, c in reader.decoded(TOPIC_COMMAND)]
+    states = [s for _, s in reader.decoded(TOPIC_STATE)]
+    assert len(commands) >= 10
+    base = np.array([c.base_pose for c in commands])
+    assert base.shape == (len(commands), 7)
+    # The waving hand moves the root target (and the simulated root) by centimetres.
+    assert np.ptp(base[:, :3], axis=0).max() > 0.01
+    root = np.array([s.base_pose for s in states])
+    assert np.ptp(root[:, :3], axis=0).max() > 0.01
+    # The mapped wrist starts the hand above the table centre.
+    assert np.linalg.norm(base[-1, :2]) < 0.15 and 0.45 < base[-1, 2] < 0.8
+
+
+def test_teleop_with_a_fixed_base_keeps_it_still(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+):
+    require_menagerie()
+    from handbridge.io.recorder import TOPIC_COMMAND, CaptureReader
+
+    cap = tmp_path / "f.mcap"
+    argv = ["teleop", "--fake-camera", "--frames", "4", "--viewer", "off", "--quiet"]
+    argv += ["--video", str(tmp_path / "f.mp4"), "--record", str(cap), "--base", "fixed"]
+    assert main([*argv, "--images", "none"]) == 0, capsys.readouterr().out
+    commands = [c for _, c in CaptureReader(cap).decoded(TOPIC_COMMAND)]
+    assert commands and all(c.base_pose.size == 0 for c in commands)
+
+
+def test_bad_clutch_option_is_a_clear_error(capsys: pytest.CaptureFixture[str]):
+    require_menagerie()
+    code = main(["teleop", "--fake-camera", "--clutch", "2", "--viewer", "off", "--quiet"])
+    assert code != 0
+    assert "--clutch '2' must be START:END in seconds" in capsys.readouterr().err
