@@ -102,7 +102,7 @@ class _TruthFeed:
 
 def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -> dict:
     """One pick run; its scores and timings."""
-    from handbridge.commands.pipeline import _object_start, _pick_setup
+    from handbridge.commands.pipeline import _object_start, _pick_setup, _place_robot
     from handbridge.pipeline import Pipeline
     from handbridge.render.source import SyntheticSource
     from handbridge.sim.pick import PickScorer
@@ -124,6 +124,7 @@ def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -
     )
     config = dataclasses.replace(config, wrist=dataclasses.replace(config.wrist, workspace=ws))
     loop = build_loop(config, source.rig)
+    _place_robot(loop, source)
     scorer = PickScorer(loop.simulation, loop.wrist.mapper)
     sinks: list[Any] = [scorer]
     if video is not None:

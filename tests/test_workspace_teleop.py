@@ -33,6 +33,21 @@ def test_teleop_fake_camera_moves_the_hand(tmp_path: Path, capsys: pytest.Captur
     assert np.ptp(root[:, :3], axis=0).max() > 0.01
     # The mapped wrist starts the hand above the table centre.
     assert np.linalg.norm(base[-1, :2]) < 0.15 and 0.45 < base[-1, 2] < 0.8
+    # The dataset's actions are the wrist's 6 DoF, then the joint targets.
+    import h5py
+
+    from handbridge.io.export import BASE_ACTIONS, export_hdf5
+
+    out = tmp_path / "d.hdf5"
+    export_hdf5([cap], out)
+    with h5py.File(out, "r") as h5:
+        actions = h5["data/demo_0/actions"][()]
+        names = [n.decode() for n in h5["robot/action_names"][()]]
+    assert names[:6] == list(BASE_ACTIONS) and names[6:] == list(commands[0].joint_names)
+    np.testing.assert_allclose(actions[:, :3], base[:, :3])
+    np.testing.assert_allclose(actions[:, 6:], np.array([c.q for c in commands]))
+    angle = np.linalg.norm(actions[:, 3:6], axis=1)
+    np.testing.assert_allclose(np.cos(angle / 2), np.abs(base[:, 3]), atol=1e-9)
 
 
 def test_teleop_with_a_fixed_base_keeps_it_still(

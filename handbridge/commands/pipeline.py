@@ -492,6 +492,18 @@ def _pick_setup(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     return script, {"scene": args.object, "workspace": ws}
 
 
+def _place_robot(loop: Any, source: Any) -> None:
+    """Start the floating robot hand where the human's first wrist pose maps (the
+    scenario's start, like the object's place; from then on only the tracked wrist moves
+    it)."""
+    if loop.wrist is None:
+        return
+    first = source.motion.sample([0.0]).wrist_poses[0]
+    root = loop.wrist.mapper.target(source.world_to_left @ first)
+    loop.simulation.reset(base=root)
+    loop.wrist.safety.reset(root)
+
+
 def _object_start(source: Any, workspace: Any) -> tuple[float, ...]:
     """(7,) the robot object's start pose: the human's mapped by the workspace map."""
     from handbridge.io.safety import pose7
@@ -538,6 +550,8 @@ def _demo(args: argparse.Namespace) -> int:
         raise
     picks = None
     try:
+        if pick is not None:
+            _place_robot(loop, source)
         scorer = TruthScorer(loop.ik)
         sinks: list[Any] = [scorer]
         if pick is not None and loop.wrist is not None:

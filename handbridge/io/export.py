@@ -4,7 +4,10 @@ Layout (one file, any number of captures, one group per demonstration)::
 
     data/                       attrs: total (samples), env_args (JSON), format, version
       demo_0/                   attrs: num_samples, capture (file name), truncated
-        actions     (n, nq)     robot joint targets [rad], `robot/joint_names` order
+        actions     (n, na)     robot targets, `robot/action_names` order: with a floating
+                                base the root pose first (position [m] x y z and rotation
+                                vector [rad] rx ry rz, world frame), then the joint
+                                targets [rad] in `robot/joint_names` order
         rewards     (n,)        zeros (demonstrations carry no reward)
         dones       (n,)        1 at the last sample
         timestamps  (n,)        frame time [s]
@@ -19,7 +22,7 @@ Layout (one file, any number of captures, one group per demonstration)::
           robot_qpos        (n, nq)    simulated joint positions [rad] (if recorded)
       demo_1/ ...
     robot/                      attrs: name, side, source
-      joint_names, limits (nq, 2), model_xml (the MJCF of the robot, as text)
+      joint_names, action_names, limits (nq, 2), model_xml (the MJCF, as text)
     hand/
       joint_names
 
@@ -66,6 +69,21 @@ class DemoArrays:
     robot: str
     side: str
     truncated: str | None
+    action_names: tuple[str, ...] = ()
+    """Names of the action columns (empty: the joint names)."""
+
+
+BASE_ACTIONS: tuple[str, ...] = ("base_x", "base_y", "base_z", "base_rx", "base_ry", "base_rz")
+"""The floating base's action columns: root position [m] and rotation vector [rad]."""
+
+
+def base_actions(poses: np.ndarray) -> np.ndarray:
+    """(n, 6) position + rotation vector of (n, 7) position + quaternion (w, x, y, z)."""
+    q = poses[:, 3:] * np.where(poses[:, 3:4] < 0, -1.0, 1.0)  # w >= 0: angles <= pi
+    s = np.linalg.norm(q[:, 1:], axis=1)
+    angle = 2.0 * np.arctan2(s, q[:, 0])
+    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return np.hstack([poses[:, :3], q[:, 1:] * scale[:, None]])
 
 
 @dataclass(frozen=True)
@@ -107,6 +125,11 @@ def demo_from_capture(path: str | Path) -> DemoArrays:
     row = {int(i): k for k, i in enumerate(index)}
     n = len(commands)
     actions = np.stack([np.asarray(c.q, dtype=np.float64) for c in commands])
+    action_names: tuple[str, ...] = names
+    if all(c.base_pose.size == 7 for c in commands):  # a floating base: wrist 6-DoF first
+        base = np.stack([np.asarray(c.base_pose, dtype=np.float64) for c in commands])
+        actions = np.hstack([base_actions(base), actions])
+        action_names = (*BASE_ACTIONS, *names)
     held = np.array([bool(c.held) for c in commands])
     timestamps = np.array([message.t for message, _ in pairs])
     wrist, angles, valid = _nan((n, 4, 4)), _nan((n, 20)), np.zeros(n, bool)
@@ -146,6 +169,7 @@ def demo_from_capture(path: str | Path) -> DemoArrays:
         robot=next(iter(robots)),
         side=side,
         truncated=truncated,
+        action_names=action_names,
     )
 
 
@@ -203,7 +227,11 @@ def export_hdf5(
     demos = [demo_from_capture(c) for c in captures]
     first = demos[0]
     for path, demo in zip(captures, demos, strict=True):
-        if (demo.robot, demo.joint_names) != (first.robot, first.joint_names):
+        if (demo.robot, demo.joint_names, demo.action_names) != (
+            first.robot,
+            first.joint_names,
+            first.action_names,
+        ):
             raise RecordingError(
                 f"capture {str(path)!r} is of robot {demo.robot!r} with {len(demo.joint_names)} "
                 f"joints, the first of {first.robot!r} with {len(first.joint_names)}; a "
@@ -263,6 +291,10 @@ def _write(
             }
         )
         _robot_group(h5, first.robot, first.side, first.joint_names)
+        h5["robot"].create_dataset(
+            "action_names",
+            data=np.array(first.action_names or first.joint_names, dtype=h5py.string_dtype()),
+        )
         hand = h5.create_group("hand")
         hand.create_dataset(
             "joint_names", data=np.array(hand_joint_names, dtype=h5py.string_dtype())
@@ -270,10 +302,12 @@ def _write(
 
 
 __all__ = [
+    "BASE_ACTIONS",
     "EXPORT_FORMAT",
     "EXPORT_VERSION",
     "DemoArrays",
     "ExportSummary",
+    "base_actions",
     "demo_from_capture",
     "export_hdf5",
 ]

@@ -22,7 +22,6 @@ Units: metres, radians, seconds. Poses: (N, 4, 4) in the left camera frame.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Final, Literal, NamedTuple, get_args
@@ -147,41 +146,62 @@ def _turn(axis: ArrayLike, angle: float) -> np.ndarray:
     return np.asarray(rot(axis, angle))
 
 
-def _power(model: HandModel, post: Postures, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def _power(
+    model: HandModel, post: Postures, radius: float, squeeze: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(20,) a power grasp of an upright cylinder of ``radius`` [m] (its axis along the
-    hand's y) and (3,) a point of that axis in the hand frame.
+    hand's y), the fingertips ``squeeze`` x radius inside it, and (3,) a point of that
+    axis in the hand frame.
 
-    The axis lies against the palm (the palm slab touching the cylinder), between the palm
-    centre and the finger bases; each finger is then curled (a blend from the open hand to
-    the fist) just until its nearest phalanx touches the cylinder, the thumb closes round
-    the other side as in `Postures.cup`.
+    The axis lies in front of the palm (the cylinder a tenth of its radius clear of the
+    palm slab: a robot palm is thicker than the scaled human one), near the finger bases;
+    each finger is curled (a blend from the open hand to a tight fist) just until its
+    fingertip reaches the squeezed cylinder (a robot hand follows the fingertips), and the
+    thumb's (cmc_flex, mcp) are chosen so that its tip reaches it on the other side.
     """
     kp0 = model.forward_hand(post.open)
     sgn = 1.0 if model.side == "right" else -1.0
     bases = kp0[[5, 9, 13, 17]]
     axis = np.array(
         [
-            sgn * (model.palm_half_thickness + radius),
+            sgn * (model.palm_half_thickness + 1.1 * radius),
             float(np.mean(bases[:, 1])),
-            0.95 * float(np.mean(bases[:, 2])),
+            0.85 * float(np.mean(bases[:, 2])),
         ]
     )
     q = post.cup.copy()
-    u = np.linspace(0.0, 1.0, 9)[:, None]
+    radii = model.finger_radii
+    tight = np.minimum(post.hi, 1.6 * post.fist)  # a fist curled further, within range
     for f in range(1, 5):
         cols = slice(4 * f, 4 * f + 4)
         chain = [1 + 4 * f + i for i in range(4)]
-        want = radius + model.finger_radii[f]
+        want = radius * (1.0 - squeeze) + model.finger_radii[f]
         for c in np.linspace(0.0, 1.0, 41):
             trial = q.copy()
-            trial[cols] = (1.0 - c) * post.open[cols] + c * post.fist[cols]
+            trial[cols] = (1.0 - c) * post.open[cols] + c * tight[cols]
             trial = post.clip(trial)
             kp = model.forward_hand(trial)[chain]
-            pts = np.vstack([a + u * (b - a) for a, b in itertools.pairwise(kp)])
-            if np.min(np.linalg.norm((pts - axis)[:, [0, 2]], axis=1)) <= want:
+            # the tip sphere's centre: a robot follows the fingertips, not the phalanges
+            tip = kp[-1] - (kp[-1] - kp[-2]) / np.linalg.norm(kp[-1] - kp[-2]) * radii[f]
+            if np.linalg.norm((tip - axis)[[0, 2]]) <= want:
                 break
         q = trial
-    return post.clip(q), axis
+    # The thumb closes on the other side: (cmc_flex, mcp) whose tip reaches the cylinder.
+    want = radius * (1.0 - squeeze) + radii[0]
+    best: tuple[float, np.ndarray] | None = None
+    for flex in np.linspace(post.lo[1], post.hi[1], 15):
+        for mcp in np.linspace(post.lo[2], post.hi[2], 15):
+            trial = q.copy()
+            trial[1], trial[2] = flex, mcp
+            trial = post.clip(trial)
+            kp = model.forward_hand(trial)
+            tip = kp[4] - (kp[4] - kp[3]) / np.linalg.norm(kp[4] - kp[3]) * radii[0]
+            err = abs(float(np.linalg.norm((tip - axis)[[0, 2]])) - want)
+            err += 0.5 * abs(float(tip[1] - axis[1]) + 0.01)  # at the fingers' height
+            if best is None or err < best[0]:
+                best = (err, trial)
+    assert best is not None
+    return post.clip(best[1]), axis
 
 
 def forward_of(yaw: float) -> np.ndarray:
@@ -246,7 +266,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
     grasp = GRASP_FOR[script.object]
     obj_r = np.eye(3)
     if grasp == "power":
-        q_grasp, axis_point = _power(model, post, radius * (1.0 - SQUEEZE))
+        q_grasp, axis_point = _power(model, post, radius, SQUEEZE)
         sgn = 1.0 if model.side == "right" else -1.0
         fingers = _turn(up, yaw) @ np.array([-0.55 * sgn, 0.82, 0.0])
         fingers /= np.linalg.norm(fingers)

@@ -53,6 +53,9 @@ ROBOT_PREFIX = "robot/"
 MAX_TIMESTEP = 0.002
 """Largest physics timestep [s] allowed: physics runs at >= 500 Hz."""
 
+BASE_SUBSTEPS = 4
+"""Physics steps between moves of a floating base's target within a frame."""
+
 
 _ROBOT_OPTIONS = (
     "cone",
@@ -426,8 +429,17 @@ class HandSimulation(Closeable):
         return np.concatenate([d.mocap_pos[self._mocap], d.mocap_quat[self._mocap]])
 
     # ----------------------------------------------------------------- control
-    def reset(self) -> SimState:
-        """Back to time 0: robot at its reference pose clipped into limits, held there."""
+    def reset(self, base: ArrayLike | None = None) -> SimState:
+        """Back to time 0: robot at its reference pose clipped into limits, held there.
+
+        Args:
+            base: (4, 4) root_to_world where a floating base starts (and its target);
+                None: the mount. A scenario's start, not a move: nothing is simulated.
+        """
+        if base is not None:
+            if not self.floating:
+                raise SimulationError("a fixed base cannot be placed; it stays at its mount")
+            self._mount = pose7_from_matrix(check_root_pose(base))
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         q0 = np.clip(m.qpos0[self._qadr], self.limits[:, 0], self.limits[:, 1])
@@ -445,6 +457,8 @@ class HandSimulation(Closeable):
         if self.floating:
             d.mocap_pos[self._mocap] = self._mount[:3]
             d.mocap_quat[self._mocap] = self._mount[3:]
+            adr = m.jnt_qposadr[m.body_jntadr[self._base_body]]
+            d.qpos[adr : adr + 7] = self._mount
         mujoco.mj_forward(m, d)
         return self.state()
 
@@ -536,9 +550,14 @@ class HandSimulation(Closeable):
         if self.floating and not np.array_equal(self._base_goal, self.base_target()):
             path = PosePath(self.base_target(), self._base_goal)
             pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
-            for k in range(n):  # the target moves in steps, the weld never sees a jump
-                path.at((k + 1) / n, pos, quat)
-                mujoco.mj_step(self.model, self.data)
+            # The target moves in steps of BASE_SUBSTEPS physics steps (8 ms): the weld
+            # never sees a frame's jump, and the loop stays a few calls per frame.
+            done = 0
+            while done < n:
+                chunk = min(BASE_SUBSTEPS, n - done)
+                done += chunk
+                path.at(done / n, pos, quat)
+                mujoco.mj_step(self.model, self.data, nstep=chunk)
         else:
             mujoco.mj_step(self.model, self.data, nstep=n)
         if not np.all(np.isfinite(self.data.qpos)):

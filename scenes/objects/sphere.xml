@@ -4,7 +4,8 @@
     <body name="object" pos="0 0 0.035">
       <freejoint name="object_joint"/>
       <geom name="sphere" type="sphere" size="0.035" mass="0.12" rgba="0.3 0.75 0.35 1"
-            friction="1.0 0.005 0.0001"/>
+            friction="1.0 0.005 0.0001"
+            solref="0.004 1"/>
     </body>
   </worldbody>
 </mujoco>
