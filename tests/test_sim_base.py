@@ -135,6 +135,11 @@ def test_a_robot_with_a_free_joint_is_refused(tmp_path):
         HandSimulation(robot, "cube")  # type: ignore[arg-type]
 
 
+def test_an_object_pose_needs_a_scene_with_an_object(allegro):
+    with pytest.raises(SimulationError, match=r"scene 'table' has no object .* 'cube', 'cylinder'"):
+        HandSimulation(allegro, "table", SimConfig(object_pose=(0, 0, 0.45, 1, 0, 0, 0)))
+
+
 def test_bad_base_poses_and_weld_settings_raise():
     with pytest.raises(SimulationError, match="base timeconst must be > 0"):
         FloatingBaseConfig(timeconst=0.0)

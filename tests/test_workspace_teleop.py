@@ -69,3 +69,31 @@ def test_bad_clutch_option_is_a_clear_error(capsys: pytest.CaptureFixture[str]):
     code = main(["teleop", "--fake-camera", "--clutch", "2", "--viewer", "off", "--quiet"])
     assert code != 0
     assert "--clutch '2' must be START:END in seconds" in capsys.readouterr().err
+
+
+def test_demo_pick_and_lift_reports_the_pick(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
+    require_menagerie()
+    import json
+
+    argv = ["demo", "--sequence", "pick_and_lift", "--object", "mug", "--robot", "allegro"]
+    code = main([*argv, "--seed", "4", "--frames", "12", "--no-video", "--json", "--quiet"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    summary = json.loads(out)
+    for key in ("lifted", "object_lift_m", "grasp_epsilon_median", "wrist_error_mm"):
+        assert key in summary
+    assert summary["lifted"] is False  # 12 frames: still reaching
+    assert summary["frames"] == 12 and summary["object"] == "mug"
+    # Out of contact, the root follows the mapped tracked wrist closely.
+    assert summary["wrist_error_mm"] < 5.0 and summary["wrist_error_deg"] < 3.0
+    assert summary["max_penetration_mm"]["object_scene"] < 1.0
+
+
+def test_demo_pick_bad_requests(capsys: pytest.CaptureFixture[str]):
+    assert main(["demo", "--sequence", "pick_and_lift", "--no-video", "--quiet"]) != 0
+    assert "--sequence pick_and_lift needs --object" in capsys.readouterr().err
+    assert main(["demo", "--object", "cube", "--no-video", "--quiet"]) != 0
+    assert "--object goes with --sequence pick_and_lift, not 'waving'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # argparse lists the objects
+        main(["demo", "--sequence", "pick_and_lift", "--object", "bottle"])
+    assert "invalid choice: 'bottle' (choose from 'cube', 'cylinder'" in capsys.readouterr().err

@@ -307,6 +307,14 @@ class HandSimulation(Closeable):
         self._mount = np.concatenate([pos, quat / np.linalg.norm(quat)])
         self._setup_robot()
         self._setup_object()
+        if cfg.object_pose is not None and self._object_body < 0:
+            from handbridge.sim.scenes import SCENES
+
+            with_object = [n for n, info in SCENES.items() if info.object_file]
+            raise SimulationError(
+                f"scene {self.scene!r} has no object to place at object_pose; scenes with "
+                f"one: {choices(with_object)} (or an MJCF file with a free body)"
+            )
         self._setup_base()
         self.reset()
 
