@@ -159,7 +159,7 @@ def test_pick_and_lift_reaches_grasps_lifts_and_puts_down(obj: str, side: str, l
 
 
 def test_the_pick_objects_are_the_simulation_scenes_objects():
-    # The render's object table duplicates scenes/objects/*.xml: this keeps them equal.
+    # The render's object table duplicates data/scenes/objects/*.xml: this keeps them equal.
     import mujoco
 
     from handbridge.render.pick import OBJECT_SHAPES

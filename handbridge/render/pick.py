@@ -2,15 +2,16 @@
 
 The object rests on a (virtual, not drawn) table whose frame the caller gives in the left
 camera frame (`PickScript.table_to_left`: origin on the table top under the object, +z up,
-+y away from the cameras), in human metres: the robot's object (``scenes/objects``) shrunk
-by `PickScript.scale`, so that the robot's scene, mapped by the workspace map, holds the
-real object at the same place. The grasp depends on the object (`GRASP_FOR`):
++y away from the cameras), in human metres: the robot's object
+(``handbridge/data/scenes/objects``) shrunk by `PickScript.scale`, so that the robot's
+scene, mapped by the workspace map, holds the real object at the same place. The grasp
+depends on the object (`GRASP_FOR`):
 
-- ``power`` (cylinder, mug): a side grasp, index side up, the fingers wrapped round the
-  upright body (the posture's fitted cylinder, `power_cylinder`, a little smaller than the
-  object, so the fingers press on it);
-- ``pinch`` (cube, sphere): palm down, thumb and index opposed across the object's middle
-  (their line horizontal), the other fingers curled, clear of the table.
+- ``power`` (cylinder, mug): a side grasp, index side up, the body in front of the palm,
+  each fingertip (and the thumb's, on the other side) curled until it reaches `SQUEEZE`
+  of the radius inside the body (the robot's position servos grip by pressing);
+- ``pinch`` (cube, sphere): fingers down, palm toward the cameras, thumb and index opposed
+  across the object's middle (their line horizontal), the other fingers curled.
 
 Timeline (`PICK_PERIOD` = 9 s): still (0.8 s), reach (1.6 s), close (0.8 s), lift
 `LIFT_HEIGHT` (1.2 s), hold (1.5 s), lower (1.2 s), open (0.6 s), back (1.2 s). The object
@@ -51,7 +52,7 @@ GRASP_FOR: Final[dict[str, GraspKind]] = {
 
 
 class ObjectShape(NamedTuple):
-    """A robot-world object of ``scenes/objects`` (a test checks these against the files).
+    """A robot-world object of ``handbridge/data/scenes/objects`` (a test checks them).
 
     Attributes:
         kind: the render kind (`SceneObject.kind`).
@@ -73,7 +74,7 @@ OBJECT_SHAPES: Final[dict[str, ObjectShape]] = {
     "sphere": ObjectShape("ball", (0.035,), 0.035, 0.035),
     "mug": ObjectShape("mug", (0.04, 0.045), 0.0, 0.04),
 }
-"""The objects of ``scenes/objects/*.xml`` (body frame: the cube's, cylinder's and
+"""The objects of ``data/scenes/objects/*.xml`` (body frame: the cube's, cylinder's and
 sphere's centre, the mug's bottom face centre; the mug's handle along its +x)."""
 
 PICK_PERIOD: Final = 9.0
