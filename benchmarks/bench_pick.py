@@ -149,8 +149,9 @@ def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -
 
 
 def latency(robot: str, frames: int = 120) -> dict[str, float]:
-    """Median cost [s] per frame of the wrist stage and of a simulation frame, with and
-    without the floating base, timed in one process (interleaved)."""
+    """Median cost [s] per frame of the wrist stage (it adds to the frame -> command
+    latency) and of a simulation frame with and without the floating base (it comes after
+    the command), timed in one process, interleaved."""
     from handbridge.io.safety import WristFollower
     from handbridge.retarget.config import config_for
     from handbridge.retarget.workspace import wrist_mapper
@@ -195,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--modes", default="closed,truth")
     p.add_argument("--snapshots", type=Path, default=None, help="folder for robot pictures")
     p.add_argument("--json", type=Path, default=None, help="write every row as JSON here")
+    p.add_argument("--latency-only", action="store_true", help="only the latency table")
     args = p.parse_args(argv)
     use_checkout_models()
     rows = []
@@ -204,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{'pen r-o':>8}{'r-tab':>6}{'o-tab':>6}{'held':>5}{'s':>6}"
     )
     print(header)
-    for mode in args.modes.split(","):
+    for mode in [] if args.latency_only else args.modes.split(","):
         for robot in args.robots.split(","):
             for obj in args.objects.split(","):
                 for k in range(args.seeds):
@@ -226,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
                         flush=True,
                     )
     print()
-    for mode in args.modes.split(","):
+    for mode in [] if args.latency_only else args.modes.split(","):
         sel = [r for r in rows if r["mode"] == mode]
         lifted = sum(r["lifted"] for r in sel)
         wrist = [r["wrist_error_mm"] for r in sel if math.isfinite(r["wrist_error_mm"])]
