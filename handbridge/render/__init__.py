@@ -16,6 +16,7 @@ from handbridge.render.camera import (
 )
 from handbridge.render.effects import EffectsState, SensorEffects
 from handbridge.render.hand_mjcf import SKIN_TONES, HandGeometry, parse_skin_tone
+from handbridge.render.pick import PICK_OBJECTS, PickScript
 from handbridge.render.renderer import PixelRect, StereoRenderer, TruthImages
 from handbridge.render.scene import (
     BACKGROUNDS,
@@ -34,6 +35,7 @@ __all__ = [
     "OBJECT_FOR",
     "OBJECT_KINDS",
     "OPENCV_TO_MUJOCO_CAMERA",
+    "PICK_OBJECTS",
     "SEQUENCES",
     "SKIN_TONES",
     "DistortionWarp",
@@ -43,6 +45,7 @@ __all__ = [
     "Motion",
     "MotionSample",
     "MujocoCamera",
+    "PickScript",
     "PixelRect",
     "Scene",
     "SceneConfig",

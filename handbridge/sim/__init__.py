@@ -6,6 +6,8 @@ with the robot-object contacts and GraspIt's epsilon and volume qualities
 (`grasp_quality`).
 """
 
+from handbridge.sim.base import BASE_MODES, FloatingBaseConfig
+from handbridge.sim.pick import PickScorer, PickSummary
 from handbridge.sim.quality import (
     NO_CLOSURE,
     EpsilonSearch,
@@ -29,14 +31,18 @@ from handbridge.sim.simulation import (
 from handbridge.sim.state import SimState
 
 __all__ = [
+    "BASE_MODES",
     "MAX_TIMESTEP",
     "NO_CLOSURE",
     "ROBOT_PREFIX",
     "SCENES",
     "EpsilonSearch",
+    "FloatingBaseConfig",
     "GraspQuality",
     "HandSimulation",
     "MergedContacts",
+    "PickScorer",
+    "PickSummary",
     "SceneInfo",
     "SimConfig",
     "SimState",
