@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import mujoco
@@ -30,6 +30,19 @@ from numpy.typing import ArrayLike
 
 from handbridge.closing import Closeable
 from handbridge.errors import HandbridgeError, SimulationError, choices
+from handbridge.sim.base import (
+    TARGET_BODY,
+    BaseMode,
+    FloatingBaseConfig,
+    PosePath,
+    add_floating_base,
+    check_base_mode,
+    check_root_pose,
+    free_joints,
+    matrix_from_pose7,
+    pose7_from_matrix,
+    scene_has_free_body,
+)
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.state import SimState
@@ -39,6 +52,9 @@ ROBOT_PREFIX = "robot/"
 
 MAX_TIMESTEP = 0.002
 """Largest physics timestep [s] allowed: physics runs at >= 500 Hz."""
+
+BASE_SUBSTEPS = 4
+"""Physics steps between moves of a floating base's target within a frame."""
 
 
 _ROBOT_OPTIONS = (
@@ -108,6 +124,10 @@ class SimConfig:
         merge_distance: contacts of one robot body within this distance [m] of a
             cluster's first contact are merged into one (MuJoCo reports several per geom
             pair for one patch) before the quality; 0 merges only exact repeats.
+        base: ``"fixed"`` (bolted to the mount), ``"floating"`` (the root on a soft weld
+            to a target pose, `HandSimulation.set_base_target`; see
+            `handbridge.sim.base`) or ``"auto"``: floating in scenes with an object.
+        floating: the weld's softness when floating.
     """
 
     timestep: float = MAX_TIMESTEP
@@ -122,8 +142,15 @@ class SimConfig:
     fallback_kp: float | None = 2.0
     contact_margin: float = 1e-3
     merge_distance: float = 5e-3
+    base: BaseMode = "auto"
+    floating: FloatingBaseConfig = field(default_factory=FloatingBaseConfig)
 
     def __post_init__(self) -> None:
+        check_base_mode(self.base)
+        if not isinstance(self.floating, FloatingBaseConfig):
+            raise SimulationError(
+                f"floating must be a FloatingBaseConfig; got {type(self.floating).__name__}"
+            )
         if not (math.isfinite(self.timestep) and 0 < self.timestep <= MAX_TIMESTEP):
             raise SimulationError(
                 f"timestep must be in (0, {MAX_TIMESTEP}] s (physics >= 500 Hz); got "
@@ -246,12 +273,22 @@ class HandSimulation(Closeable):
             setattr(spec.option, opt, getattr(child.option, opt))
         for key in list(child.keys):  # keyframes sized for the robot alone would not fit
             child.delete(key)
+        self.floating = cfg.base == "floating" or (cfg.base == "auto" and scene_has_free_body(spec))
+        if self.floating and free_joints(robot.model):
+            raise SimulationError(
+                f"robot {robot.name!r} already has a free joint "
+                f"({choices(free_joints(robot.model))}); a floating base needs a hand whose "
+                "root is fixed in its model: remove the free joint or use base='fixed'"
+            )
         if cfg.fallback_kp is not None:
             for joint in undriven_joints(robot.model, robot.joint_names):
                 act = child.add_actuator(name=f"handbridge_{joint}", target=joint)
                 act.trntype = mujoco.mjtTrn.mjTRN_JOINT
                 act.set_to_position(kp=cfg.fallback_kp, dampratio=1.0, inheritrange=True)
-        frame = spec.worldbody.add_frame(pos=pos, quat=quat)
+        if self.floating:
+            frame = add_floating_base(spec, pos, quat, ROBOT_PREFIX, cfg.floating)
+        else:
+            frame = spec.worldbody.add_frame(pos=pos, quat=quat)
         spec.attach(child, prefix=ROBOT_PREFIX, frame=frame)
         if cfg.gravity_compensation:
             for body in spec.bodies:
@@ -267,8 +304,18 @@ class HandSimulation(Closeable):
         self.data = mujoco.MjData(self.model)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._index = 0
+        self._mount = np.concatenate([pos, quat / np.linalg.norm(quat)])
         self._setup_robot()
         self._setup_object()
+        if cfg.object_pose is not None and self._object_body < 0:
+            from handbridge.sim.scenes import SCENES
+
+            with_object = [n for n, info in SCENES.items() if info.object_file]
+            raise SimulationError(
+                f"scene {self.scene!r} has no object to place at object_pose; scenes with "
+                f"one: {choices(with_object)} (or an MJCF file with a free body)"
+            )
+        self._setup_base()
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -351,9 +398,56 @@ class HandSimulation(Closeable):
         reach = np.linalg.norm(d.geom_xpos[gid] - com, axis=1) + m.geom_rbound[gid]
         self.object_radius = float(np.max(reach))
 
+    def _setup_base(self) -> None:
+        m = self.model
+        if not self.floating:
+            self._mocap = -1
+            return
+        self._mocap = int(m.body_mocapid[m.body(TARGET_BODY).id])
+        self._base_body = int(m.body(ROBOT_PREFIX + "handbridge_base").id)
+
+    # ----------------------------------------------------------------- base
+    def set_base_target(self, root_to_world: ArrayLike) -> None:
+        """Where the floating root should go: a (4, 4) ``root_to_world`` pose [m] of the
+        robot's model frame; the next `step` moves the weld's target there smoothly.
+
+        Raises:
+            SimulationError: a fixed base, or not a rigid (4, 4) pose.
+        """
+        if not self.floating:
+            raise SimulationError(
+                f"the {self.robot.name} hand in scene {self.scene!r} has a fixed base; "
+                "build the simulation with SimConfig(base='floating') to move it"
+            )
+        self._base_goal = pose7_from_matrix(check_root_pose(root_to_world))
+
+    def base_pose(self) -> np.ndarray:
+        """(7,) the robot root's pose now, position [m] + quaternion (w, x, y, z), world;
+        the mount for a fixed base."""
+        if not self.floating:
+            return self._mount.copy()
+        d = self.data
+        return np.concatenate([d.xpos[self._base_body], d.xquat[self._base_body]])
+
+    def base_target(self) -> np.ndarray:
+        """(7,) where the weld pulls the root to now (the mount for a fixed base)."""
+        if not self.floating:
+            return self._mount.copy()
+        d = self.data
+        return np.concatenate([d.mocap_pos[self._mocap], d.mocap_quat[self._mocap]])
+
     # ----------------------------------------------------------------- control
-    def reset(self) -> SimState:
-        """Back to time 0: robot at its reference pose clipped into limits, held there."""
+    def reset(self, base: ArrayLike | None = None) -> SimState:
+        """Back to time 0: robot at its reference pose clipped into limits, held there.
+
+        Args:
+            base: (4, 4) root_to_world where a floating base starts (and its target);
+                None: the mount. A scenario's start, not a move: nothing is simulated.
+        """
+        if base is not None:
+            if not self.floating:
+                raise SimulationError("a fixed base cannot be placed; it stays at its mount")
+            self._mount = pose7_from_matrix(check_root_pose(base))
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         q0 = np.clip(m.qpos0[self._qadr], self.limits[:, 0], self.limits[:, 1])
@@ -367,6 +461,12 @@ class HandSimulation(Closeable):
         self._targets = np.full(len(self.joint_names), np.nan)
         d.ctrl[self._act_ids] = np.clip(self._act_map @ q0, self._ctrl_lo, self._ctrl_hi)
         self._index = 0
+        self._base_goal = self._mount.copy()
+        if self.floating:
+            d.mocap_pos[self._mocap] = self._mount[:3]
+            d.mocap_quat[self._mocap] = self._mount[3:]
+            adr = m.jnt_qposadr[m.body_jntadr[self._base_body]]
+            d.qpos[adr : adr + 7] = self._mount
         mujoco.mj_forward(m, d)
         return self.state()
 
@@ -451,7 +551,23 @@ class HandSimulation(Closeable):
         """
         if command is not None:
             self.set_targets(command)
-        mujoco.mj_step(self.model, self.data, nstep=self.config.substeps)
+            base = getattr(command, "base_pose", None)
+            if base is not None and np.size(base) and self.floating:
+                self.set_base_target(matrix_from_pose7(base))
+        n = self.config.substeps
+        if self.floating and not np.array_equal(self._base_goal, self.base_target()):
+            path = PosePath(self.base_target(), self._base_goal)
+            pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
+            # The target moves in steps of BASE_SUBSTEPS physics steps (8 ms): the weld
+            # never sees a frame's jump, and the loop stays a few calls per frame.
+            done = 0
+            while done < n:
+                chunk = min(BASE_SUBSTEPS, n - done)
+                done += chunk
+                path.at(done / n, pos, quat)
+                mujoco.mj_step(self.model, self.data, nstep=chunk)
+        else:
+            mujoco.mj_step(self.model, self.data, nstep=n)
         if not np.all(np.isfinite(self.data.qpos)):
             raise SimulationError(
                 f"simulation diverged at t = {self.data.time:.3f} s (NaN in qpos); "
@@ -499,6 +615,32 @@ class HandSimulation(Closeable):
             "robot_geoms": np.where(obj2[sel], g1[sel], g2[sel]),
             "friction": d.contact.friction[sel, 0].copy(),
         }
+
+    def penetrations(self) -> dict[str, float]:
+        """The deepest penetration now [m] (0 when none) between the robot and the object,
+        the robot and the rest of the scene (table, floor), and the object and the rest;
+        ``robot_touching`` is 1.0 when any robot geom touches anything (contact distance
+        <= 0), else 0.0."""
+        d = self.data
+        out = {"robot_object": 0.0, "robot_scene": 0.0, "object_scene": 0.0, "robot_touching": 0.0}
+        n = d.ncon
+        if n == 0:
+            return out
+        geom = d.contact.geom[:n]
+        depth = -d.contact.dist[:n]
+        robot = self._robot_geom[geom]  # (n, 2)
+        obj = self._object_geom[geom]
+        kinds = {
+            "robot_object": (robot[:, 0] & obj[:, 1]) | (obj[:, 0] & robot[:, 1]),
+            "robot_scene": robot.any(axis=1) & ~obj.any(axis=1) & ~robot.all(axis=1),
+            "object_scene": obj.any(axis=1) & ~robot.any(axis=1) & ~obj.all(axis=1),
+        }
+        for key, sel in kinds.items():
+            if np.any(sel):
+                out[key] = float(max(0.0, np.max(depth[sel])))
+        touching = robot.any(axis=1) & ~robot.all(axis=1) & (depth >= 0)
+        out["robot_touching"] = float(np.any(touching))
+        return out
 
     def _quality(self, c: Mapping[str, np.ndarray], volume: bool) -> GraspQuality:
         cfg = self.config
@@ -558,7 +700,19 @@ class HandSimulation(Closeable):
             grasp_epsilon=eps,
             grasp_volume=vol,
             force_closure=closure,
+            base_pose=self.base_pose() if self.floating else np.zeros(0),
+            base_target=self.base_target() if self.floating else np.zeros(0),
         )
+
+    @property
+    def robot_geoms(self) -> np.ndarray:
+        """(ngeom,) bool: the robot's geoms."""
+        return self._robot_geom
+
+    @property
+    def object_geoms(self) -> np.ndarray:
+        """(ngeom,) bool: the object's geoms."""
+        return self._object_geom
 
     @property
     def camera_names(self) -> tuple[str, ...]:
@@ -610,18 +764,34 @@ class HandSimulation(Closeable):
         if camera is None:
             cam = mujoco.MjvCamera()
             mujoco.mjv_defaultFreeCamera(m, cam)
-            root = self.data.xpos[self._robot_root()]
-            cam.lookat[:] = root
-            cam.distance = 0.5
+            cam.lookat[:], cam.distance = self._framing()
             cam.azimuth, cam.elevation = 150.0, -25.0
             renderer.update_scene(self.data, camera=cam)
         else:
             renderer.update_scene(self.data, camera=camera)
         return renderer.render().copy()
 
-    def _robot_root(self) -> int:
-        bodies = np.flatnonzero(self._robot_geom)
-        return int(self.model.geom_bodyid[bodies[0]]) if len(bodies) else 0
+    def _framing(self) -> tuple[np.ndarray, float]:
+        """Where the free camera looks and from how far [m]: at the fingers (the geoms
+        that the hand's joints move; not a forearm) and the object, all in view."""
+        m, d = self.model, self.data
+        if not hasattr(self, "_finger_geoms"):
+            moved = np.zeros(m.nbody, dtype=bool)
+            moved[m.jnt_bodyid[self._jnt_ids]] = True
+            for b in range(1, m.nbody):  # parents come first
+                moved[b] |= moved[m.body_parentid[b]]
+            fingers = np.flatnonzero(self._robot_geom & moved[m.geom_bodyid])
+            self._finger_geoms = fingers if fingers.size else np.flatnonzero(self._robot_geom)
+        points = d.geom_xpos[self._finger_geoms]
+        if self._object_body >= 0:
+            points = np.vstack([points, d.xipos[self._object_body][None]])
+        if not len(points):
+            return np.zeros(3), 0.5
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        radius = 0.5 * float(np.linalg.norm(hi - lo)) + 0.04
+        fovy = math.radians(float(m.vis.global_.fovy))
+        return centre, max(0.25, radius / math.sin(0.5 * fovy))
 
     def close(self) -> None:
         """Release the renderers (safe to call twice)."""
