@@ -266,7 +266,7 @@ class CapsuleHandSource:
         h2w = self.left_to_world @ self.hand_to_left[i]
         kp = self.kp_hand[i] @ h2w[:3, :3].T + h2w[:3, 3]
         palm_to_world = h2w @ _kabsch(self.mean_palm, self.kp_hand[i][PALM])
-        from handbridge.render.camera import quat_from_matrix
+        from handbridge.transforms import quat_from_matrix
 
         data.mocap_pos[self.palm_mocap] = palm_to_world[:3, 3]
         data.mocap_quat[self.palm_mocap] = quat_from_matrix(palm_to_world[:3, :3])
