@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from handbridge.errors import ConfigError, choices
+from handbridge.hand.joints import Side
 from handbridge.methods import MATCH_METHODS, MatchMethod
 from handbridge.vision.filters import FilterConfig
 from handbridge.vision.fingertips import FingertipConfig
@@ -72,7 +73,7 @@ class TrackerConfig:
     """
 
     method: MatchMethod = "dtw"
-    side: Literal["right", "left"] = "right"
+    side: Side = "right"
     hand_length: float = 0.18
     contour_points: int = 320
     min_hand_area: float = 1500.0
