@@ -26,6 +26,10 @@ class HandModelError(HandbridgeError, ValueError):
     """A human hand model, pose or keypoint array is invalid."""
 
 
+class HandProfileError(HandModelError):
+    """A user's hand profile file or value is invalid (size, proportions, side)."""
+
+
 class RenderError(HandbridgeError):
     """The synthetic renderer cannot do what was asked (bad sequence, no output dir...)."""
 
@@ -73,6 +77,7 @@ __all__ = [
     "ConfigError",
     "GLBackendError",
     "HandModelError",
+    "HandProfileError",
     "HandbridgeError",
     "RecordingError",
     "RenderError",

@@ -41,6 +41,7 @@ from handbridge.vision.fingertips import (
     detect_fingertips,
     order_five,
 )
+from handbridge.vision.hand_size import HandSizeConfig, HandSizeEstimator
 from handbridge.vision.matching import (
     ContourMatch,
     MatchConfig,
@@ -127,6 +128,12 @@ class TrackerConfig:
             tips as anchors; all supported tips and the palm from the fit), "fill" (fit
             only when a tip is unmeasured or the palm unreliable; fill those), "palm" (as
             "fill", and an accepted fit also replaces a measured palm).
+        estimate_size: measure the hand's length online from the model fit
+            (`handbridge.vision.hand_size`, settings ``size``) starting from
+            ``hand_length`` (or the given model's), and track with the hand model
+            rescaled to it when the estimate moves (with hysteresis); timing key
+            ``"hand_size"``. Needs ``model_fit``.
+        size: settings of the online size estimate.
     """
 
     method: Literal["dtw", "icp"] = "dtw"
@@ -157,6 +164,8 @@ class TrackerConfig:
     model_fit: bool = True
     model_fit_mode: Literal["fill", "palm", "replace"] = "replace"
     fit: ModelFitConfig = field(default_factory=ModelFitConfig)
+    estimate_size: bool = False
+    size: HandSizeConfig = field(default_factory=HandSizeConfig)
 
     def __post_init__(self) -> None:
         if self.method not in ("dtw", "icp"):
@@ -165,6 +174,8 @@ class TrackerConfig:
             raise ConfigError(f"tracker side {self.side!r} unknown; valid: 'left', 'right'")
         if not 0.1 <= self.hand_length <= 0.3:
             raise ConfigError(f"hand_length {self.hand_length} m out of range 0.1..0.3")
+        if self.estimate_size and not self.model_fit:
+            raise ConfigError("estimate_size needs model_fit (the size is measured by the fit)")
         if not 64 <= self.contour_points <= 4000:
             raise ConfigError(f"contour_points must be in 64..4000, got {self.contour_points}")
         if self.model_fit_mode not in ("fill", "palm", "replace"):
@@ -292,7 +303,6 @@ class HandTracker:
     ) -> None:
         self.rig = rig
         self.config = cfg = config or TrackerConfig()
-        self.model = model or HandModel.default(side=cfg.side, hand_length=cfg.hand_length)
         base = skin or SkinModel.default()
         self.skin = (AdaptiveSkin(base, cfg.skin), AdaptiveSkin(base, cfg.skin))
         self.blobs = StereoBlobTracker(cfg.tracking)
@@ -302,7 +312,6 @@ class HandTracker:
         self._palm_prev: np.ndarray | None = None
         self._F = np.asarray(rig.fundamental, dtype=np.float64)
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
-        self._tip_radii = np.asarray(self.model.finger_radii, dtype=np.float64)
         self._kernels: dict[int, np.ndarray] = {}
         # boxes of this frame's blobs merged from parts (per view)
         self._grouped: tuple[dict[tuple[int, int, int, int], tuple[int, int, int, int]], ...] = (
@@ -312,10 +321,6 @@ class HandTracker:
         self._frames = 0
         self._lo = int(np.ceil(cfg.skin.t_min * 255.0))
         self._hi = int(np.ceil(cfg.skin.t_max * 255.0))
-        kp = self.model.forward(self.model.neutral_pose())  # hand frame (identity wrist)
-        self._base_y = np.asarray(self.model.base_positions, dtype=np.float64)[:, 1]
-        self._base_hand = np.asarray(self.model.base_positions, dtype=np.float64)  # (5, 3)
-        self._reach = np.linalg.norm(kp[[4, 8, 12, 16, 20]] - self._base_hand, axis=1)
         from handbridge.hand import JOINT_NAMES
 
         self._flex_idx = np.array(
@@ -325,18 +330,14 @@ class HandTracker:
                 for j in ("mcp_flex", "pip")
             ]
         )
-        self._tip_line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
         self._tip_ids_l = np.full(5, -1)
         self._tip_ids_r = np.full(5, -1)
-        self._fitter = SilhouetteFitter(rig, self.model, cfg.fit) if cfg.model_fit else None
+        self.set_model(model or HandModel.default(side=cfg.side, hand_length=cfg.hand_length))
         self._reset_fit()
-        # the generic postures of cold starts and each one's silhouette centre (hand
-        # frame: where a cold start meets the blobs); none without a fit
-        self._fit_hyp = np.zeros((0, 20))
-        self._fit_centres = np.zeros((0, 3))
-        if self._fitter is not None:
-            self._fit_hyp = self._fitter.hypotheses()
-            self._fit_centres = self._fitter.centre_offsets(self._fit_hyp)
+        self.sizer = (
+            HandSizeEstimator(rig, self.model, cfg.size, cfg.fit) if cfg.estimate_size else None
+        )
+        self._size_offer: tuple[tuple[Silhouette, Silhouette], FitResult] | None = None
         self._blob_turns = _blob_rotations(cfg.fit.cold_rolls)
         # Turns of the palm estimate for cold starts: none, its half turns about each of
         # its axes (a coarse frame's axes may come with the wrong signs: the long axis
@@ -349,6 +350,47 @@ class HandTracker:
                 rv[ax] = sgn * self.config.fit.cold_turn
                 turns.append(cv2.Rodrigues(rv)[0])
         self._cold_turns = turns
+
+    def set_model(self, model: HandModel) -> None:
+        """Track with ``model`` from now on (e.g. rescaled to the hand's measured size):
+        the model's geometry and the fitter are rebuilt; the track, the filters and the
+        fit's warm start are kept.
+
+        Raises:
+            ConfigError: the model is of the other side.
+        """
+        if model.side != self.config.side:
+            raise ConfigError(
+                f"hand model is a {model.side!r} hand, the tracker tracks a "
+                f"{self.config.side!r} one"
+            )
+        self.model = model
+        self._tip_radii = np.asarray(model.finger_radii, dtype=np.float64)
+        kp = model.forward(model.neutral_pose())  # hand frame (identity wrist)
+        self._base_y = np.asarray(model.base_positions, dtype=np.float64)[:, 1]
+        self._base_hand = np.asarray(model.base_positions, dtype=np.float64)  # (5, 3)
+        self._reach = np.linalg.norm(kp[[4, 8, 12, 16, 20]] - self._base_hand, axis=1)
+        self._tip_line = knuckle_direction(kp[[4, 8, 12, 16, 20]], np.ones(5, bool))
+        cfg = self.config
+        self._fitter = SilhouetteFitter(self.rig, model, cfg.fit) if cfg.model_fit else None
+        # the generic postures of cold starts and each one's silhouette centre (hand
+        # frame: where a cold start meets the blobs); none without a fit
+        self._fit_hyp = np.zeros((0, 20))
+        self._fit_centres = np.zeros((0, 3))
+        if self._fitter is not None:
+            self._fit_hyp = self._fitter.hypotheses()
+            self._fit_centres = self._fitter.centre_offsets(self._fit_hyp)
+
+    def _update_size(self) -> None:
+        """Offer this frame's fit to the size estimate; rescale the model when it moved
+        (see ``TrackerConfig.estimate_size``)."""
+        offer, self._size_offer = self._size_offer, None
+        if self.sizer is None or offer is None:
+            return
+        self.sizer.offer(*offer)
+        length = self.sizer.rescale(self.model.hand_length)
+        if length is not None:
+            self.set_model(self.model.scaled(length))
 
     def _reset_fit(self) -> None:
         """Forget every model-fit state: warm starts, held fit, cold-search progress."""
@@ -706,6 +748,10 @@ class HandTracker:
                 contour3d,
             )
             timings["model_fit"] = time.perf_counter() - t0
+            if self.sizer is not None:
+                t0 = time.perf_counter()
+                self._update_size()
+                timings["hand_size"] = time.perf_counter() - t0
             timings["total"] = time.perf_counter() - t_start
         views = (
             self._view_data(vl, self._tip_ids_l, out_seen),
@@ -1015,6 +1061,8 @@ class HandTracker:
             fit = self._cold_step(views, starts, tips, measured)
         else:  # pragma: no cover - a cold frame always has starts here
             return tips, seen, conf, palm_pose, palm_conf
+        if self.sizer is not None and fit is not None:
+            self._size_offer = (views, fit)
         part = None
         if fit is not None and not fit.accepted and fit.rms_px <= self.config.fit.partial_rms_px:
             part = fitter.partial(fit, views, contour3d)

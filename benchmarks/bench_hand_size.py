@@ -1,0 +1,149 @@
+"""Unknown hand size: tracking without the hand length, and ``hand calibrate``'s error.
+
+Renders hands of 0.15, 0.18 and 0.22 m, right and left, with our renderer (sequences,
+backgrounds and seeds the tests and the estimator's tuning did not use: clutter
+backgrounds, pixel noise, seeds from 300), and tracks each sequence three ways on the
+same frames, in one process: told the true length (the baseline), not told it (the
+online estimate, `TrackerConfig.estimate_size`, starting from 0.18 m), and told the
+default 0.18 m with no estimate (today's ``track`` without ``--hand-length``). Prints the
+median tip error of the seen tips of each [mm], the ratio estimate / true length (goal
+<= 1.3), the estimate it ended with, and what the estimate cost per frame. Then
+`calibrate_profile` (``handbridge hand calibrate``) on a 2-second open-hand clip (60
+frames at 30 fps, waving) per size and side: the recovered length and its error (goal
+within 3 %).
+
+    PYTHONPATH=. python benchmarks/bench_hand_size.py [--frames 30] [--sequences ...]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import time
+from typing import Any
+
+import cv2
+import numpy as np
+
+SIZES = (0.15, 0.18, 0.22)
+SIDES = ("right", "left")
+
+
+def _render(cfg: Any, rig: Any) -> list[Any]:
+    from handbridge.render.source import SyntheticSource
+
+    with SyntheticSource(cfg, rig=rig) as src:
+        return list(src)
+
+
+def _track(frames: list[Any], rig: Any, cfg: Any) -> tuple[np.ndarray, float, float]:
+    """Seen-tip errors (N,) [m], the final model length [m], median hand_size [s]."""
+    from handbridge.vision import HandTracker
+
+    tracker = HandTracker(rig, cfg)
+    errs: list[np.ndarray] = []
+    size_t: list[float] = []
+    for fr in frames:
+        obs = tracker.observe(fr.without_truth())
+        size_t.append(obs.timings.get("hand_size", 0.0))
+        if not obs.has_hand or not obs.tips_seen.any():
+            continue
+        seen = obs.tips_seen
+        errs.append(np.linalg.norm(obs.tips[seen] - fr.truth.tips_left[seen], axis=1))
+    e = np.concatenate(errs) if errs else np.full(1, np.nan)
+    return e, tracker.model.hand_length, float(np.mean(size_t))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--frames", type=int, default=30, help="frames per tracked sequence")
+    ap.add_argument("--sequences", default="rotating,pushing,pinch_grasp")
+    ap.add_argument("--seed", type=int, default=300)
+    ap.add_argument("--no-calibrate", action="store_true")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.render.effects import SensorEffects
+    from handbridge.render.source import SyntheticConfig
+    from handbridge.stereo import default_rig
+    from handbridge.vision import TrackerConfig
+    from handbridge.vision.hand_size import calibrate_profile
+
+    rig = default_rig()
+    noise = SensorEffects(noise_sigma=2.0)
+    print(
+        f"tracking: {args.frames} frames per sequence, clutter, noise 2; median seen-tip "
+        "error [mm]; estimate starts at 0.18 m"
+    )
+    print(
+        f"{'sequence':<12} {'side':<5} {'L m':>5} {'true':>6} {'estim':>6} {'ratio':>6} "
+        f"{'0.18':>6} {'est. L m':>8} {'est ms/fr':>9}"
+    )
+    ratios = []
+    seed = args.seed
+    for seq in args.sequences.split(","):
+        for side in SIDES:
+            for length in SIZES:
+                seed += 1
+                cfg = SyntheticConfig(
+                    sequence=seq, frames=args.frames, side=side, hand_length=length,  # type: ignore[arg-type]
+                    background="clutter", effects=noise, seed=seed,
+                )  # fmt: skip
+                frames = _render(cfg, rig)
+                true_e, _, _ = _track(frames, rig, TrackerConfig(side=side, hand_length=length))  # type: ignore[arg-type]
+                est_e, est_l, est_t = _track(
+                    frames,
+                    rig,
+                    TrackerConfig(side=side, estimate_size=True),  # type: ignore[arg-type]
+                )
+                def_e, _, _ = _track(frames, rig, TrackerConfig(side=side))  # type: ignore[arg-type]
+                t, e, d = (float(np.nanmedian(x)) * 1e3 for x in (true_e, est_e, def_e))
+                ratios.append(e / t)
+                print(
+                    f"{seq:<12} {side:<5} {length:5.2f} {t:6.2f} {e:6.2f} {e / t:6.2f} "
+                    f"{d:6.2f} {est_l:8.4f} {est_t * 1e3:9.2f}"
+                )
+    r = np.asarray(ratios)
+    print(
+        f"ratio estimate / true length: median {np.median(r):.2f}, max {r.max():.2f} "
+        f"(goal <= 1.3 on every row: {'met' if r.max() <= 1.3 else 'NOT met'})"
+    )
+    if args.no_calibrate:
+        return
+    print("\ncalibration: 60 frames (2 s at 30 fps), waving, clutter, noise 2")
+    print(
+        f"{'side':<5} {'L m':>5} {'measured':>9} {'error %':>8} {'spread mm':>9} "
+        f"{'frames':>6} {'s':>6}"
+    )
+    worst = 0.0
+    for side in SIDES:
+        for length in SIZES:
+            seed += 1
+            cfg = SyntheticConfig(
+                sequence="waving", frames=60, fps=30.0, side=side, hand_length=length,  # type: ignore[arg-type]
+                background="clutter", effects=noise, seed=seed,
+            )  # fmt: skip
+            frames = _render(cfg, rig)
+            t0 = time.perf_counter()
+            cal = calibrate_profile(frames, rig, side)  # type: ignore[arg-type]
+            dt = time.perf_counter() - t0
+            p = cal.profile
+            err = (p.hand_length / length - 1.0) * 100.0
+            worst = max(worst, abs(err))
+            print(
+                f"{side:<5} {length:5.2f} {p.hand_length:9.4f} {err:8.2f} {p.spread * 1e3:9.2f} "
+                f"{p.frames:6d} {dt:6.1f}"
+            )
+    print(f"worst calibration error {worst:.2f} % (goal 3 %: {'met' if worst <= 3 else 'NOT met'})")
+
+
+if __name__ == "__main__":
+    main()

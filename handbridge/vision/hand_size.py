@@ -1,0 +1,397 @@
+"""`HandSizeEstimator`: the tracked hand's length measured online from the model fit.
+
+The silhouette model fit (`handbridge.vision.model_fit`) explains both hand silhouettes
+with a capsule hand of one size. At the wrong size it cannot: an open hand's fingers are
+too long or too short for the outline, and the stereo pair fixes the depth, so the
+hand cannot simply move nearer or further instead. Around a fit of the tracked hand,
+the estimator refits the same two silhouettes with the hand model scaled to a few
+lengths (a 1-D search: ``points`` lengths spanning +-``refine_span`` of the current
+estimate; the first search, and one after a search whose best length lay at its edge,
+spans +-``search_span`` and is followed by a fine one around its best length; each
+fit warm-started from the tracker's pose, no restarts), takes the length of least rms
+silhouette residual (a parabola through the best grid point and its neighbours, in log
+length), and keeps the median of the last ``memory`` such per-frame measurements: a
+few frames give the size, later frames (every ``every``-th) refine it slowly, and the
+state stays bounded.
+
+The tracker asks `rescale` after each update: a new length only when the estimate has
+moved more than ``hysteresis`` (relative) from the model it tracks with, so the hand
+model is rebuilt rarely. `calibrate_profile` runs the same estimate on every frame of
+a short clip and returns a `HandProfile`. The finger proportions are kept from the
+starting model (a profile's ``finger_scales``), not measured. Units: metres, pixels.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict, deque
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from handbridge.errors import ConfigError, VisionError
+from handbridge.hand import HandModel, HandPose, Side
+from handbridge.hand.profile import HAND_LENGTH_RANGE, HandProfile
+from handbridge.stereo import StereoFrame, StereoRig
+from handbridge.vision.model_fit import FitResult, ModelFitConfig, Silhouette, SilhouetteFitter
+
+if TYPE_CHECKING:
+    from handbridge.vision.tracker import TrackerConfig
+
+SIZE_RANGE = HAND_LENGTH_RANGE
+"""Hand lengths [m] the estimator may search (those a `HandProfile` accepts)."""
+
+_FLEX = np.array([4 * f + j for f in range(1, 5) for j in (1, 2)])
+"""Rows of the MCP and PIP flexion of index..little in `JOINT_NAMES` order."""
+
+_CACHE = 48
+"""Scaled fitters kept (each is a few ms to build; lengths are rounded to 0.1 mm)."""
+
+
+@dataclass(frozen=True)
+class HandSizeConfig:
+    """Settings of the online hand-size estimate.
+
+    Attributes:
+        points: lengths per search (odd, >= 3), evenly spaced in relative size.
+        search_span: relative half-width of the first search, and of one after a
+            search whose best length lay at its edge (0.2: +-20 % of the estimate);
+            each is followed by a search of ``refine_span`` around its best length.
+        refine_span: relative half-width of the other searches.
+        min_frames: frames measured before the estimate counts as known (until then
+            every offered fit is measured, with the wider span).
+        every: once known, every ``every``-th offered fit is measured.
+        memory: per-frame measurements kept (their median is the estimate).
+        hysteresis: the tracker's hand model is rebuilt when the estimate differs from
+            its length by more than this fraction (0.005: 0.5 %).
+        jump: before ``min_frames``, a difference above this fraction rebuilds the
+            model at once (a model far off fits the hand badly or not at all).
+        max_rms_px: [px] a frame whose best size still leaves this rms silhouette
+            residual is not measured (the hand's pose is not explained).
+        refits: warm fits per length (the pose adapts to the new size).
+        offer_rms_px: [px] before the size is known, fits of the tracker up to this rms
+            are measured (afterwards only accepted ones).
+        max_flexion: [rad] a frame whose fitted fingers (index..little) are flexed more
+            than this on average (MCP and PIP) is not measured: bent fingers can take
+            up a wrong length, open ones cannot.
+    """
+
+    points: int = 5
+    search_span: float = 0.2
+    refine_span: float = 0.04
+    min_frames: int = 5
+    every: int = 25
+    memory: int = 60
+    hysteresis: float = 0.005
+    jump: float = 0.04
+    max_rms_px: float = 0.5
+    refits: int = 2
+    offer_rms_px: float = 5.0
+    max_flexion: float = 0.4
+
+    def __post_init__(self) -> None:
+        if self.points < 3 or self.points % 2 == 0:
+            raise ConfigError(f"points must be odd and >= 3, got {self.points}")
+        if not 0.0 < self.refine_span <= self.search_span <= 0.5:
+            raise ConfigError(
+                f"0 < refine_span <= search_span <= 0.5 needed, got {self.refine_span}, "
+                f"{self.search_span}"
+            )
+        if self.min_frames < 1 or self.every < 1 or self.memory < self.min_frames:
+            raise ConfigError(
+                f"min_frames >= 1, every >= 1 and memory >= min_frames needed, got "
+                f"{self.min_frames}, {self.every}, {self.memory}"
+            )
+        if not 0.0 <= self.hysteresis < self.jump:
+            raise ConfigError(f"0 <= hysteresis < jump needed, got {self.hysteresis}, {self.jump}")
+        if not (self.max_rms_px > 0.0 and self.offer_rms_px > 0.0 and self.refits >= 1):
+            raise ConfigError(
+                f"max_rms_px > 0, offer_rms_px > 0 and refits >= 1 needed, got "
+                f"{self.max_rms_px}, {self.offer_rms_px}, {self.refits}"
+            )
+        if not self.max_flexion > 0.0:
+            raise ConfigError(f"max_flexion must be > 0 [rad], got {self.max_flexion}")
+
+
+class SizeSample(NamedTuple):
+    """One frame's size measurement.
+
+    Attributes:
+        hand_length: [m] the length of least silhouette residual.
+        rms_px: (P,) [px] rms silhouette residual at each searched length.
+        lengths: (P,) [m] the searched lengths.
+        interior: the least residual lay inside the grid (False: at its edge, the
+            length is the edge's, a step toward the size).
+        pose: the fit at the grid length nearest ``hand_length``.
+    """
+
+    hand_length: float
+    rms_px: np.ndarray
+    lengths: np.ndarray
+    interior: bool
+    pose: HandPose
+
+
+class HandSizeEstimator:
+    """Online hand length from silhouette fits (see the module docstring).
+
+    Args:
+        rig: the stereo rig of the silhouettes.
+        model: the hand model the tracker starts with (its proportions are kept; its
+            length is the first estimate).
+        config: estimate settings.
+        fit: the tracker's fit settings (the searches fit without restarts).
+    """
+
+    def __init__(
+        self,
+        rig: StereoRig,
+        model: HandModel,
+        config: HandSizeConfig | None = None,
+        fit: ModelFitConfig | None = None,
+    ) -> None:
+        self.rig = rig
+        self.config = config or HandSizeConfig()
+        self._base = model
+        self._fit_config = replace(
+            fit or ModelFitConfig(), restart_rms_px=np.inf, search_rms_px=np.inf
+        )
+        self._fitters: OrderedDict[float, SilhouetteFitter] = OrderedDict()
+        self._samples: deque[float] = deque(maxlen=self.config.memory)
+        self._offered = 0
+        self._last = -(2**62)
+        self._edge = False  # the last search's best length lay at its edge
+        self._model_length = float(model.hand_length)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def hand_length(self) -> float:
+        """[m] the current estimate (the starting model's length before any sample)."""
+        if not self._samples:
+            return self._model_length
+        return float(np.median(np.asarray(self._samples)))
+
+    @property
+    def samples(self) -> int:
+        """Per-frame measurements held (at most ``config.memory``)."""
+        return len(self._samples)
+
+    @property
+    def known(self) -> bool:
+        """At least ``config.min_frames`` frames measured."""
+        return len(self._samples) >= self.config.min_frames
+
+    @property
+    def spread(self) -> float:
+        """[m] median absolute deviation of the held measurements (0 without any)."""
+        if not self._samples:
+            return 0.0
+        s = np.asarray(self._samples)
+        return float(np.median(np.abs(s - np.median(s))))
+
+    def lengths(self) -> np.ndarray:
+        """(S,) [m] the held per-frame measurements, oldest first."""
+        return np.asarray(self._samples, dtype=np.float64)
+
+    def reset(self) -> None:
+        """Forget every measurement (the fitters stay cached)."""
+        self._samples.clear()
+        self._offered = 0
+        self._last = -(2**62)
+        self._edge = False
+
+    def wants(self) -> bool:
+        """Whether the next offered fit will be measured (the schedule, see the config)."""
+        return not self.known or self._offered - self._last >= self.config.every
+
+    # ------------------------------------------------------------------ measuring
+    def _fitter(self, length: float) -> SilhouetteFitter:
+        key = round(length, 4)
+        f = self._fitters.get(key)
+        if f is None:
+            f = SilhouetteFitter(self.rig, self._base.scaled(key), self._fit_config)
+            self._fitters[key] = f
+            if len(self._fitters) > _CACHE:
+                self._fitters.popitem(last=False)
+        else:
+            self._fitters.move_to_end(key)
+        return f
+
+    def grid(self, centre: float | None = None, fine: bool = True) -> np.ndarray:
+        """(P,) [m] the lengths a search around ``centre`` [m] (default: the estimate)
+        tries, rounded to 0.1 mm: +-``refine_span`` when ``fine``, else
+        +-``search_span``."""
+        cfg = self.config
+        span = cfg.refine_span if fine else cfg.search_span
+        rel = np.linspace(-span, span, cfg.points)
+        lo, hi = SIZE_RANGE
+        c = self.hand_length if centre is None else centre
+        return np.unique(np.clip(np.round(c * (1.0 + rel), 4), lo, hi))
+
+    def _flexion(self, pose: HandPose) -> float:
+        """[rad] mean MCP and PIP flexion of index..little."""
+        return float(np.mean(np.asarray(pose.angles)[_FLEX]))
+
+    def measure(
+        self, views: tuple[Silhouette, Silhouette], pose: HandPose, lengths: np.ndarray
+    ) -> SizeSample:
+        """The length of least silhouette residual among ``lengths`` (P,) [m].
+
+        Each length's model is fitted to ``views`` warm from ``pose`` (the tracker's fit,
+        wrist pose hand_to_left), ``config.refits`` times.
+        """
+        rms = np.empty(len(lengths))
+        poses: list[HandPose] = []
+        for i, length in enumerate(lengths):
+            fitter = self._fitter(float(length))
+            p = pose
+            r = None
+            for _ in range(self.config.refits):
+                r = fitter.fit(views, p, warm=True)
+                p = r.pose
+            rms[i] = r.rms_px if r is not None else np.inf
+            poses.append(p)
+        rms = np.where(np.isfinite(rms), rms, np.inf)
+        i = int(np.argmin(rms))
+        interior = 0 < i < len(lengths) - 1
+        best = float(lengths[i])
+        if interior:
+            x = np.log(lengths[i - 1 : i + 2])
+            c = np.square(rms[i - 1 : i + 2])
+            a, b, _ = np.polyfit(x - x[1], c, 2)
+            if a > 0.0:
+                best = float(np.exp(x[1] + np.clip(-b / (2.0 * a), x[0] - x[1], x[2] - x[1])))
+        return SizeSample(best, rms, np.asarray(lengths, dtype=np.float64), interior, poses[i])
+
+    def offer(self, views: tuple[Silhouette, Silhouette], fit: FitResult) -> SizeSample | None:
+        """Offer one frame's fit (the silhouettes and the tracker's fit of them).
+
+        Before the size is `known` a fit up to ``config.offer_rms_px`` counts (a model
+        of the wrong size fits badly), afterwards only an accepted one. Measured when
+        the schedule wants it (`wants`); the sample is kept when its best length
+        explains the silhouettes (rms within ``config.max_rms_px``) with the fingers
+        open (``config.max_flexion``). Returns the sample, or None when the frame was
+        not measured or not kept.
+        """
+        if not (fit.accepted or (not self.known and fit.rms_px <= self.config.offer_rms_px)):
+            return None
+        pose = fit.pose
+        self._offered += 1
+        if not self.wants():
+            return None
+        self._last = self._offered
+        wide = not self._samples or self._edge
+        sample = self.measure(views, pose, self.grid(fine=not wide))
+        if wide:  # the wide search, then the fine one around its best length
+            sample = self.measure(views, sample.pose, self.grid(sample.hand_length, fine=True))
+        self._edge = not sample.interior
+        if not float(np.min(sample.rms_px)) <= self.config.max_rms_px:
+            return None
+        if self._flexion(sample.pose) > self.config.max_flexion:
+            return None
+        self._samples.append(sample.hand_length)
+        return sample
+
+    def rescale(self, model_length: float) -> float | None:
+        """The length the tracker should rebuild its model with, or None (hysteresis).
+
+        Args:
+            model_length: [m] the length of the model the tracker tracks with now.
+        """
+        if not self._samples:
+            return None
+        est = self.hand_length
+        off = abs(est / model_length - 1.0)
+        limit = self.config.hysteresis if self.known else self.config.jump
+        if off <= limit:
+            return None
+        self._model_length = est
+        return est
+
+
+CALIBRATION: HandSizeConfig = HandSizeConfig(every=1, memory=900)
+"""`calibrate_profile`'s settings: every usable frame measured, up to 900 kept."""
+
+
+class Calibration(NamedTuple):
+    """What `calibrate_profile` measured.
+
+    Attributes:
+        profile: the hand's profile (hand length, spread, frames used).
+        frames: stereo pairs read.
+        frames_with_hand: pairs in which the tracker found the hand.
+        lengths: (S,) [m] the per-frame measurements (S = ``profile.frames``).
+    """
+
+    profile: HandProfile
+    frames: int
+    frames_with_hand: int
+    lengths: np.ndarray
+
+
+def calibrate_profile(
+    frames: Iterable[StereoFrame],
+    rig: StereoRig,
+    side: Side = "right",
+    start: HandProfile | None = None,
+    config: HandSizeConfig = CALIBRATION,
+    tracker: TrackerConfig | None = None,
+) -> Calibration:
+    """Measure a hand's profile from a short clip of it held open before the cameras.
+
+    The clip is tracked with the online estimate on (`HandTracker` with
+    ``estimate_size``), every usable frame measured; the profile's hand length is the
+    median of the measurements, its spread their median absolute deviation.
+
+    Args:
+        frames: stereo pairs (their ``truth``, if any, is dropped before tracking).
+        rig: the calibrated stereo rig of the frames.
+        side: which hand the clip shows.
+        start: the profile to start from (default: the anthropometric 0.18 m hand);
+            its finger proportions are kept.
+        config: the estimate's settings.
+        tracker: other tracker settings (its ``side``, ``estimate_size`` and ``size``
+            are replaced).
+
+    Raises:
+        VisionError: no frame gave a measurement (the hand not found, or never open).
+    """
+    from handbridge.vision.tracker import HandTracker, TrackerConfig
+
+    base = start or HandProfile(side=side)
+    if base.side != side:
+        base = replace(base, side=side)
+    cfg = replace(tracker or TrackerConfig(), side=side, estimate_size=True, size=config)
+    tr = HandTracker(rig, cfg, model=base.model())
+    n = found = 0
+    for frame in frames:
+        obs = tr.observe(frame.without_truth())
+        n += 1
+        found += int(obs.has_hand)
+    sizer = tr.sizer
+    if sizer is None or sizer.samples == 0:
+        raise VisionError(
+            f"no frame of the clip gave a hand-size measurement ({n} stereo pairs, the "
+            f"hand found in {found}): show the open {side} hand, fingers apart, to both "
+            "cameras"
+        )
+    lengths = sizer.lengths()
+    profile = replace(
+        base,
+        hand_length=float(np.clip(sizer.hand_length, *SIZE_RANGE)),
+        spread=sizer.spread,
+        frames=len(lengths),
+    )
+    return Calibration(profile, n, found, lengths)
+
+
+__all__ = [
+    "CALIBRATION",
+    "SIZE_RANGE",
+    "Calibration",
+    "HandSizeConfig",
+    "HandSizeEstimator",
+    "SizeSample",
+    "calibrate_profile",
+]
