@@ -7,7 +7,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 _IK_EXAMPLE = """\
 example:
@@ -28,6 +28,20 @@ the returned angles (always 0).
 _MODEL_EXAMPLE = """\
 example:
   handbridge hand model --hand-length 0.19 --json
+  handbridge hand model --hand-profile my_hand.yaml
+"""
+
+_CALIBRATE_EXAMPLE = """\
+example:
+  handbridge hand calibrate --left run/left --right run/right \\
+      --calib calib/default.yaml --out my_hand.yaml
+
+Hold the open hand, fingers apart, before both cameras for about two seconds (60 frames
+at 30 fps); turning it a little helps. The hand's length is measured on every frame by
+refitting the silhouette model fit at a few scales (handbridge.vision.hand_size); the
+profile holds the median, its spread (median absolute deviation) and the frames used.
+Use it with `handbridge track --hand-profile my_hand.yaml` (also teleop, demo, record,
+serve). Without a profile or --hand-length those commands measure the size online.
 """
 
 
@@ -77,9 +91,94 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _model_options(model)
-    model.add_argument("--hand-length", type=float, help="hand length [m] (default 0.18)")
+    msize = model.add_mutually_exclusive_group()
+    msize.add_argument("--hand-length", type=float, help="hand length [m] (default 0.18)")
+    msize.add_argument(
+        "--hand-profile", type=Path, metavar="YAML", help="a profile from `hand calibrate`"
+    )
     model.add_argument("--json", action="store_true", help="print as JSON")
     model.set_defaults(func=_model)
+
+    cal = hsub.add_parser(
+        "calibrate",
+        help="measure the user's hand profile (size) from a short open-hand clip",
+        description="Measure a hand profile (hand length) from a stereo clip of the open "
+        "hand, for --hand-profile.",
+        epilog=_CALIBRATE_EXAMPLE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    cal.add_argument("--left", type=Path, required=True, help="left image folder or video")
+    cal.add_argument("--right", type=Path, required=True, help="right image folder or video")
+    cal.add_argument("--calib", type=Path, required=True, help="stereo rig file (OpenCV YAML)")
+    cal.add_argument("--out", type=Path, required=True, help="profile to write (.yaml)")
+    cal.add_argument("--side", choices=("right", "left"), default="right")
+    cal.add_argument("--fps", type=float, default=30.0, help="frame rate of image folders")
+    cal.add_argument("--skin", type=Path, help="skin model .npz (default: the shipped one)")
+    cal.add_argument("--json", action="store_true", help="print the result as JSON")
+    cal.set_defaults(func=_calibrate)
+
+
+class HandSize(NamedTuple):
+    """What ``--hand-length`` / ``--hand-profile`` ask for.
+
+    Attributes:
+        hand_length: [m] the starting (or fixed) hand length.
+        model: the profile's `HandModel`, or None (the anthropometric one).
+        estimate: measure the size online (neither option given).
+        profile: the profile file, or None.
+    """
+
+    hand_length: float
+    model: Any
+    estimate: bool
+    profile: Path | None
+
+
+def add_hand_size_options(p: argparse.ArgumentParser) -> None:
+    """``--hand-length M`` and ``--hand-profile YAML`` (exclusive); neither: measured."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--hand-length",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the hand's length [m], wrist to middle fingertip (default: measured online)",
+    )
+    g.add_argument(
+        "--hand-profile",
+        type=Path,
+        default=None,
+        metavar="YAML",
+        help="the hand's profile, from `handbridge hand calibrate`",
+    )
+
+
+def hand_size(args: argparse.Namespace, side: str) -> HandSize:
+    """Read ``--hand-length`` / ``--hand-profile`` (validated, before any work).
+
+    Raises:
+        HandProfileError: a bad length, or a profile that cannot be read.
+    """
+    from dataclasses import replace
+
+    from handbridge.errors import HandProfileError
+    from handbridge.hand import anthropometry
+    from handbridge.hand.profile import HandProfile, load_profile
+
+    path = getattr(args, "hand_profile", None)
+    length = getattr(args, "hand_length", None)
+    if path is not None:
+        prof = load_profile(path)
+        if prof.side != side:  # a user's other hand: the mirror image, the same size
+            prof = replace(prof, side=side)  # type: ignore[arg-type]
+        return HandSize(prof.hand_length, prof.model(), False, Path(path))
+    if length is not None:
+        try:
+            HandProfile(hand_length=length)
+        except HandProfileError as exc:
+            raise HandProfileError(f"--hand-length: {exc}") from None
+        return HandSize(float(length), None, False, None)
+    return HandSize(anthropometry.DEFAULT_HAND_LENGTH, None, True, None)
 
 
 def _model_options(p: argparse.ArgumentParser) -> None:
@@ -96,11 +195,23 @@ def _no_subcommand(parser: argparse.ArgumentParser) -> int:
 
 
 def _base_model(args: argparse.Namespace) -> Any:
+    import math
     from dataclasses import replace
 
     from handbridge.hand.config import HandModelConfig, load_hand_config
 
     cfg = load_hand_config(args.config) if args.config is not None else HandModelConfig()
+    if getattr(args, "hand_profile", None) is not None:
+        from handbridge.hand.profile import load_profile
+
+        prof = load_profile(args.hand_profile)
+        side = args.side or prof.side
+        if prof.side != side:
+            prof = replace(prof, side=side)
+        ks = cfg.coupling if args.coupling is None else args.coupling
+        ranges = {n: (math.radians(lo), math.radians(hi))
+                  for n, (lo, hi) in cfg.joint_ranges_deg.items()}  # fmt: skip
+        return prof.model(coupling=ks, joint_ranges=ranges)
     changes: dict[str, Any] = {}
     if args.side is not None:
         changes["side"] = args.side
@@ -240,4 +351,53 @@ def _model(args: argparse.Namespace) -> int:
     for i, n in enumerate(JOINT_NAMES):
         lo, hi = np.rad2deg(model.limits[i])
         print(f"  {n:<16} [{lo:7.1f}, {hi:7.1f}] deg")
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from handbridge.commands.vision import open_stereo_source
+    from handbridge.errors import HandProfileError
+    from handbridge.hand.profile import save_profile
+    from handbridge.stereo import StereoRig
+    from handbridge.vision import SkinModel
+    from handbridge.vision.hand_size import calibrate_profile
+    from handbridge.vision.tracker import TrackerConfig
+
+    if args.out.suffix.lower() not in (".yaml", ".yml"):
+        raise HandProfileError(
+            f"--out {str(args.out)!r}: a hand profile is a YAML file; valid suffixes: "
+            "'.yaml', '.yml'"
+        )
+    if args.out.is_dir():
+        raise HandProfileError(f"--out {str(args.out)!r} is a folder, not a file")
+    rig = StereoRig.load(args.calib)
+    skin = SkinModel.load(args.skin) if args.skin else None
+    t0 = time.perf_counter()
+    with open_stereo_source(args.left, args.right, args.fps) as source:
+        frames = tqdm(source, desc="calibrate", unit="frame", disable=args.json, file=sys.stderr)
+        cal = calibrate_profile(frames, rig, args.side, tracker=TrackerConfig(), skin=skin)
+    seconds = time.perf_counter() - t0
+    save_profile(cal.profile, args.out)
+    p = cal.profile
+    summary = {
+        "out": str(args.out),
+        "side": p.side,
+        "hand_length_m": p.hand_length,
+        "spread_m": p.spread,
+        "frames_measured": p.frames,
+        "frames": cal.frames,
+        "frames_with_hand": cal.frames_with_hand,
+        "seconds": round(seconds, 3),
+    }
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return 0
+    print(
+        f"{p.side} hand, hand length {p.hand_length * 1e3:.1f} mm (spread "
+        f"{p.spread * 1e3:.2f} mm over {p.frames} of {cal.frames} frames, hand found in "
+        f"{cal.frames_with_hand}); wrote {args.out}"
+    )
     return 0

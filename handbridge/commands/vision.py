@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from handbridge.commands.hand import add_hand_size_options, hand_size
 from handbridge.errors import ConfigError, choices
 
 TRAIN_TONES = ("light", "fair", "medium", "tan", "brown", "dark")
@@ -75,7 +76,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     track.add_argument("--calib", type=Path, required=True, help="stereo rig file (OpenCV YAML)")
     track.add_argument("--method", choices=("dtw", "icp"), default="dtw")
     track.add_argument("--side", choices=("right", "left"), default="right")
-    track.add_argument("--hand-length", type=float, default=0.18, help="[m]")
+    add_hand_size_options(track)
     track.add_argument("--skin", type=Path, help="skin model .npz (default: the shipped one)")
     track.add_argument("--fps", type=float, default=15.0, help="frame rate of image folders")
     track.add_argument("--out", type=Path, required=True, help="output poses.npz")
@@ -231,7 +232,8 @@ def _skin_train(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- track
-def _open_source(left: Path, right: Path, fps: float) -> Any:
+def open_stereo_source(left: Path, right: Path, fps: float) -> Any:
+    """The frame source of ``--left``/``--right``: two image folders or two videos."""
     from handbridge.io.sources import ImageFolderSource, VideoSource
 
     if left.is_dir():
@@ -292,19 +294,26 @@ def _track(args: argparse.Namespace) -> int:
     from handbridge.stereo import StereoRig
     from handbridge.vision import HandTracker, SkinModel, TrackerConfig
 
+    size = hand_size(args, args.side)
+    if size.estimate and args.model_fit is None:
+        raise ConfigError(
+            "--no-model-fit cannot measure the hand's size: give --hand-length or "
+            "--hand-profile, or keep the model fit"
+        )
     rig = StereoRig.load(args.calib)
     skin = SkinModel.load(args.skin) if args.skin else None
     cfg = TrackerConfig(
         method=args.method,
         side=args.side,
-        hand_length=args.hand_length,
+        hand_length=size.hand_length,
         model_fit=args.model_fit is not None,
         model_fit_mode=args.model_fit or "replace",
+        estimate_size=size.estimate,
     )
-    tracker = HandTracker(rig, cfg, skin=skin)
+    tracker = HandTracker(rig, cfg, skin=skin, model=size.model)
     observations, poses = [], []
     prev = None
-    with _open_source(args.left, args.right, args.fps) as source:
+    with open_stereo_source(args.left, args.right, args.fps) as source:
         for frame in tqdm(source, desc="track", unit="frame", disable=args.json, file=sys.stderr):
             obs = tracker.observe(frame.without_truth())
             pose = solve_pose(tracker.model, obs, prev)
@@ -320,6 +329,8 @@ def _track(args: argparse.Namespace) -> int:
         "frames_with_hand": int(arrays["has_hand"].sum()),
         "all_tips_seen": int(arrays["tips_seen"].all(axis=1).sum()),
         "median_perception_ms": float(np.nanmedian(arrays["time_perception"]) * 1e3) if n else None,
+        "hand_length_m": tracker.model.hand_length,
+        "hand_size": "measured" if size.estimate else "profile" if size.profile else "given",
         "method": args.method,
         "out": str(args.out),
     }

@@ -22,6 +22,7 @@ from handbridge.hand.joints import (
 )
 from handbridge.hand.model import FIT_MODES, FitMode, HandModel, IKBatch, KeypointIK
 from handbridge.hand.pose import HandPose, random_rigid_transforms
+from handbridge.hand.profile import HandProfile, load_profile, save_profile
 
 __all__ = [
     "BASE_INDICES",
@@ -42,12 +43,15 @@ __all__ = [
     "HandModel",
     "HandModelConfig",
     "HandPose",
+    "HandProfile",
     "IKBatch",
     "KeypointIK",
     "Side",
     "finger_tips",
     "load_hand_config",
+    "load_profile",
     "pip_from_reach",
     "random_rigid_transforms",
+    "save_profile",
     "solve_fingers",
 ]

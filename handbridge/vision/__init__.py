@@ -16,6 +16,7 @@ from handbridge.vision.fingertips import (
     k_curvature,
     order_five,
 )
+from handbridge.vision.hand_size import HandSizeConfig, HandSizeEstimator, calibrate_profile
 from handbridge.vision.matching import (
     METHODS,
     ContourMatch,
@@ -57,6 +58,8 @@ __all__ = [
     "FingertipConfig",
     "FitResult",
     "HandObservation",
+    "HandSizeConfig",
+    "HandSizeEstimator",
     "HandTracker",
     "MatchConfig",
     "ModelFitConfig",
@@ -72,6 +75,7 @@ __all__ = [
     "TrackerConfig",
     "TrackingConfig",
     "ViewData",
+    "calibrate_profile",
     "check_image",
     "default_model_path",
     "detect_fingertips",

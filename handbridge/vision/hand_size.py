@@ -37,6 +37,7 @@ from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.model_fit import FitResult, ModelFitConfig, Silhouette, SilhouetteFitter
 
 if TYPE_CHECKING:
+    from handbridge.vision.skin import SkinModel
     from handbridge.vision.tracker import TrackerConfig
 
 SIZE_RANGE = HAND_LENGTH_RANGE
@@ -337,6 +338,7 @@ def calibrate_profile(
     start: HandProfile | None = None,
     config: HandSizeConfig = CALIBRATION,
     tracker: TrackerConfig | None = None,
+    skin: SkinModel | None = None,
 ) -> Calibration:
     """Measure a hand's profile from a short clip of it held open before the cameras.
 
@@ -353,6 +355,7 @@ def calibrate_profile(
         config: the estimate's settings.
         tracker: other tracker settings (its ``side``, ``estimate_size`` and ``size``
             are replaced).
+        skin: the tracker's skin model (default: the shipped one).
 
     Raises:
         VisionError: no frame gave a measurement (the hand not found, or never open).
@@ -363,7 +366,7 @@ def calibrate_profile(
     if base.side != side:
         base = replace(base, side=side)
     cfg = replace(tracker or TrackerConfig(), side=side, estimate_size=True, size=config)
-    tr = HandTracker(rig, cfg, model=base.model())
+    tr = HandTracker(rig, cfg, skin=skin, model=base.model())
     n = found = 0
     for frame in frames:
         obs = tr.observe(frame.without_truth())

@@ -1,0 +1,102 @@
+"""The online hand-size estimate (`handbridge.vision.hand_size`) on rendered hands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handbridge.errors import ConfigError, VisionError
+from handbridge.hand import HandModel
+from handbridge.hand.profile import HandProfile
+from handbridge.render.source import SyntheticConfig, SyntheticSource
+from handbridge.stereo import StereoFrame, default_rig
+from handbridge.vision import HandTracker, TrackerConfig
+from handbridge.vision.hand_size import HandSizeConfig, HandSizeEstimator, calibrate_profile
+
+
+def _frames(length: float, side: str, n: int, seed: int) -> list[StereoFrame]:
+    cfg = SyntheticConfig(
+        sequence="waving",
+        frames=n,
+        side=side,
+        hand_length=length,
+        seed=seed,
+        masks=False,  # type: ignore[arg-type]
+    )
+    with SyntheticSource(cfg) as src:
+        return list(src)
+
+
+def test_tracker_converges_to_the_hands_length_with_bounded_state() -> None:
+    frames = _frames(0.205, "right", 10, seed=21)
+    size = HandSizeConfig(min_frames=2, memory=3, every=1)
+    tracker = HandTracker(default_rig(), TrackerConfig(estimate_size=True, size=size))
+    assert tracker.model.hand_length == pytest.approx(0.18)
+    lengths = []
+    for fr in frames:
+        obs = tracker.observe(fr.without_truth())
+        lengths.append(tracker.model.hand_length)
+        assert "hand_size" in obs.timings
+    sizer = tracker.sizer
+    assert sizer is not None and sizer.known
+    assert sizer.samples == 3  # memory bounds the state
+    # started 12 % off; the estimate and the model it tracks with end within 1 %
+    assert abs(sizer.hand_length / 0.205 - 1.0) < 0.01
+    assert abs(tracker.model.hand_length / 0.205 - 1.0) < 0.01
+    # rebuilt rarely: a jump at the start, at most a couple of refinements
+    assert len(set(lengths)) <= 4
+
+
+def test_calibrate_profile_measures_a_left_hand_and_keeps_proportions() -> None:
+    frames = _frames(0.16, "left", 8, seed=22)
+    start = HandProfile(side="right", finger_scales=(1.0, 1.02, 1.0, 1.0, 1.0))
+    cal = calibrate_profile(frames, default_rig(), "left", start=start)
+    p = cal.profile
+    assert p.side == "left" and p.finger_scales == start.finger_scales
+    assert abs(p.hand_length / 0.16 - 1.0) < 0.03
+    assert cal.frames == 8 and 1 <= p.frames == len(cal.lengths) <= 8
+    assert p.spread == pytest.approx(float(np.median(np.abs(cal.lengths - np.median(cal.lengths)))))
+
+
+def test_calibrate_without_a_hand_says_so() -> None:
+    rig = default_rig()
+    blank = np.full((rig.left.height, rig.left.width, 3), 90, np.uint8)
+    frames = [StereoFrame(blank, blank.copy(), i / 30.0, i / 30.0, i) for i in range(3)]
+    with pytest.raises(VisionError, match=r"no frame .* \(3 stereo pairs, the hand found in 0\)"):
+        calibrate_profile(frames, rig, "right")
+
+
+def test_estimator_before_any_sample_and_rescale_hysteresis() -> None:
+    model = HandModel.default(hand_length=0.19)
+    est = HandSizeEstimator(default_rig(), model)
+    assert est.hand_length == 0.19 and est.samples == 0 and est.spread == 0.0
+    assert est.rescale(0.19) is None and est.wants()
+    grid = est.grid()
+    assert len(grid) == 5 and grid[0] < 0.19 < grid[-1]
+    assert est.grid(fine=False)[0] == pytest.approx(0.19 * 0.8)
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"points": 4}, "points must be odd"),
+        ({"refine_span": 0.3, "search_span": 0.2}, "refine_span <= search_span"),
+        ({"memory": 2, "min_frames": 5}, "memory >= min_frames"),
+        ({"hysteresis": 0.1, "jump": 0.05}, "hysteresis < jump"),
+        ({"refits": 0}, "refits >= 1"),
+        ({"max_flexion": 0.0}, "max_flexion must be > 0"),
+    ],
+)
+def test_size_config_validation(kw: dict[str, float], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        HandSizeConfig(**kw)  # type: ignore[arg-type]
+
+
+def test_tracker_rejects_estimate_without_fit_and_models_of_the_other_side() -> None:
+    with pytest.raises(ConfigError, match="estimate_size needs model_fit"):
+        TrackerConfig(estimate_size=True, model_fit=False)
+    tracker = HandTracker(default_rig(), TrackerConfig(model_fit=False))
+    with pytest.raises(ConfigError, match="'left' hand, the tracker tracks a 'right'"):
+        tracker.set_model(HandModel.default(side="left"))
+    tracker.set_model(HandModel.default(hand_length=0.2))
+    assert tracker.model.hand_length == 0.2
