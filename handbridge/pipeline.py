@@ -267,6 +267,14 @@ class HandIK:
         """Forget the previous poses."""
         self._previous.clear()
 
+    def set_model(self, model: Any) -> None:
+        """Solve with ``model`` (e.g. the tracker's, rescaled to the measured hand) from
+        now on; the previous poses are kept (they pick IK roots)."""
+        if self._models.get(model.side) is model:
+            return
+        other = "left" if model.side == "right" else "right"
+        self._models = {model.side: model, other: model.mirror()}
+
     def model(self, side: str) -> Any:
         """The hand model used for a side."""
         return self._models[side]
@@ -406,6 +414,9 @@ class Pipeline:
         t0 = clock()
         observation = self.tracker.observe(frame.without_truth())
         t1 = clock()
+        tracked = getattr(self.tracker, "model", None)
+        if tracked is not None and hasattr(self.ik, "set_model"):
+            self.ik.set_model(tracked)  # the tracker may rescale its model to the hand
         pose = self.ik.solve(observation)
         t2 = clock()
         keypoints = self._keypoints(pose) if pose is not None else None
@@ -656,7 +667,13 @@ class LoopConfig:
         retarget: retargeting method (``"fingertip"``, ``"joint_map"``, ``"gripper"``);
             None: the robot config's default.
         scene: simulation scene name (see `handbridge.sim.SCENES`).
-        hand_length: the human hand's length, wrist to middle fingertip [m].
+        hand_length: the human hand's length, wrist to middle fingertip [m] (with
+            ``estimate_size``: where the online estimate starts).
+        finger_scales: (5,) the hand's per-finger link-length factors (thumb..little,
+            `handbridge.hand.HandProfile.finger_scales`; 1: the anthropometric model).
+        estimate_size: measure the hand's length online and track with it
+            (`handbridge.vision.TrackerConfig.estimate_size`); the IK follows the
+            tracker's model.
         simulate: build the MuJoCo simulation.
         safety: teleoperation safety limits; None turns the filter off.
     """
@@ -669,6 +686,8 @@ class LoopConfig:
     hand_length: float = 0.18
     simulate: bool = True
     safety: SafetyConfig | None = field(default_factory=SafetyConfig)
+    finger_scales: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
+    estimate_size: bool = False
 
     def __post_init__(self) -> None:
         if self.side not in ("right", "left"):
@@ -677,6 +696,19 @@ class LoopConfig:
             raise ConfigError(f"method {self.method!r} unknown; valid: 'dtw', 'icp'")
         if not (math.isfinite(self.hand_length) and 0.1 <= self.hand_length <= 0.3):
             raise ConfigError(f"hand_length must be in [0.1, 0.3] m, got {self.hand_length!r}")
+        self.profile()  # validates finger_scales
+        if not isinstance(self.estimate_size, bool):
+            raise ConfigError(f"estimate_size must be a bool, got {self.estimate_size!r}")
+
+    def profile(self) -> Any:
+        """The human hand's `HandProfile` (side, hand length, finger scales)."""
+        from handbridge.hand.profile import HandProfile
+
+        return HandProfile(
+            side=self.side,
+            hand_length=self.hand_length,
+            finger_scales=tuple(self.finger_scales),  # type: ignore[arg-type]
+        )
 
     def to_record(self) -> dict[str, Any]:
         """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
@@ -715,6 +747,13 @@ class LoopConfig:
             data["hand_length"] = float(data["hand_length"])
         if "simulate" in data:
             data["simulate"] = bool(data["simulate"])
+        if "estimate_size" in data:
+            data["estimate_size"] = bool(data["estimate_size"])
+        if "finger_scales" in data:
+            scales = data["finger_scales"]
+            if not isinstance(scales, list | tuple):
+                raise ConfigError(f"loop config finger_scales must be a list, got {scales!r}")
+            data["finger_scales"] = tuple(scales)
         return cls(**data)
 
 
@@ -743,10 +782,15 @@ class Loop:
 
         self.config = config
         self.rig = default_rig() if rig is None else rig
-        self.hand_model = HandModel.default(side=config.side, hand_length=config.hand_length)
+        self.hand_model: HandModel = config.profile().model()
         self.tracker = HandTracker(
             self.rig,
-            TrackerConfig(method=config.method, side=config.side, hand_length=config.hand_length),
+            TrackerConfig(
+                method=config.method,
+                side=config.side,
+                hand_length=config.hand_length,
+                estimate_size=config.estimate_size,
+            ),
             model=self.hand_model,
         )
         self.ik = HandIK(self.hand_model)

@@ -126,12 +126,14 @@ class HandSize(NamedTuple):
         model: the profile's `HandModel`, or None (the anthropometric one).
         estimate: measure the size online (neither option given).
         profile: the profile file, or None.
+        finger_scales: (5,) the profile's per-finger link factors (ones without one).
     """
 
     hand_length: float
     model: Any
     estimate: bool
     profile: Path | None
+    finger_scales: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
 
 
 def add_hand_size_options(p: argparse.ArgumentParser) -> None:
@@ -171,7 +173,7 @@ def hand_size(args: argparse.Namespace, side: str) -> HandSize:
         prof = load_profile(path)
         if prof.side != side:  # a user's other hand: the mirror image, the same size
             prof = replace(prof, side=side)  # type: ignore[arg-type]
-        return HandSize(prof.hand_length, prof.model(), False, Path(path))
+        return HandSize(prof.hand_length, prof.model(), False, Path(path), prof.finger_scales)
     if length is not None:
         try:
             HandProfile(hand_length=length)

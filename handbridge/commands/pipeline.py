@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from handbridge.commands.hand import add_hand_size_options, hand_size
 from handbridge.errors import ConfigError, HandbridgeError, RecordingError, SourceError
 
 DEMO_FRAMES = 90
@@ -37,7 +38,7 @@ def _loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
         help="retargeting method (default: the robot config's)",
     )
     p.add_argument("--scene", default="empty", help="simulation scene (see handbridge.sim)")
-    p.add_argument("--hand-length", type=float, default=0.18, help="human hand length [m]")
+    add_hand_size_options(p)
     p.add_argument(
         "--max-velocity", type=float, default=3.0, help="safety: joint speed limit [rad/s]"
     )
@@ -70,13 +71,16 @@ def _loop_config(args: argparse.Namespace, simulate: bool | None = None) -> Any:
     from handbridge.pipeline import LoopConfig
 
     sim = (not getattr(args, "no_sim", False)) if simulate is None else simulate
+    size = hand_size(args, args.side)
     return LoopConfig(
         robot=args.robot,
         side=args.side,
         method=args.method,
         retarget=args.retarget,
         scene=args.scene,
-        hand_length=args.hand_length,
+        hand_length=size.hand_length,
+        finger_scales=size.finger_scales,
+        estimate_size=size.estimate,
         simulate=sim,
         safety=None if args.no_safety else SafetyConfig(max_velocity=args.max_velocity),
     )
@@ -102,14 +106,16 @@ def _check_frames(frames: int | None) -> None:
 
 
 def _synthetic(args: argparse.Namespace, rig: Any, sequence: str, frames: int) -> Any:
-    from handbridge.render.source import SyntheticSource
+    import numpy as np
+
+    from handbridge.render.source import HAND_LENGTH_RANGE, SyntheticSource
 
     return SyntheticSource(
         rig=rig,
         sequence=sequence,
         frames=frames,
         side=args.side,
-        hand_length=args.hand_length,
+        hand_length=float(np.clip(hand_size(args, args.side).hand_length, *HAND_LENGTH_RANGE)),
         with_object=bool(getattr(args, "with_object", False)),
         seed=int(getattr(args, "seed", 0)),
         masks=False,
