@@ -38,7 +38,7 @@ from handbridge.vision.model_fit import FitResult, ModelFitConfig, Silhouette, S
 
 if TYPE_CHECKING:
     from handbridge.vision.skin import SkinModel
-    from handbridge.vision.tracker import TrackerConfig
+    from handbridge.vision.tracker_config import TrackerConfig
 
 SIZE_RANGE = HAND_LENGTH_RANGE
 """Hand lengths [m] the estimator may search (those a `HandProfile` accepts)."""
@@ -360,7 +360,8 @@ def calibrate_profile(
     Raises:
         VisionError: no frame gave a measurement (the hand not found, or never open).
     """
-    from handbridge.vision.tracker import HandTracker, TrackerConfig
+    from handbridge.vision.tracker import HandTracker
+    from handbridge.vision.tracker_config import TrackerConfig
 
     base = start or HandProfile(side=side)
     if base.side != side:
