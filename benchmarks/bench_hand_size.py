@@ -7,7 +7,9 @@ same frames, in one process: told the true length (the baseline), not told it (t
 online estimate, `TrackerConfig.estimate_size`, starting from 0.18 m), and told the
 default 0.18 m with no estimate (today's ``track`` without ``--hand-length``). Prints the
 median tip error of the seen tips of each [mm], the ratio estimate / true length (goal
-<= 1.3), the estimate it ended with, and what the estimate cost per frame. Then
+<= 1.3), the estimate it ended with, and the observe time with and without the
+estimate (median, p95, mean over all tracked frames; timings on a shared machine are
+noisy, compare within one run only). Then
 `calibrate_profile` (``handbridge hand calibrate``) on a 2-second open-hand clip (60
 frames at 30 fps, waving) per size and side: the recovered length and its error (goal
 within 3 %).
@@ -40,22 +42,23 @@ def _render(cfg: Any, rig: Any) -> list[Any]:
         return list(src)
 
 
-def _track(frames: list[Any], rig: Any, cfg: Any) -> tuple[np.ndarray, float, float]:
-    """Seen-tip errors (N,) [m], the final model length [m], median hand_size [s]."""
+def _track(frames: list[Any], rig: Any, cfg: Any) -> tuple[np.ndarray, float, np.ndarray]:
+    """Seen-tip errors (N,) [m], the final model length [m], observe times (T,) [s]."""
     from handbridge.vision import HandTracker
 
     tracker = HandTracker(rig, cfg)
     errs: list[np.ndarray] = []
-    size_t: list[float] = []
+    times: list[float] = []
     for fr in frames:
+        t0 = time.perf_counter()
         obs = tracker.observe(fr.without_truth())
-        size_t.append(obs.timings.get("hand_size", 0.0))
+        times.append(time.perf_counter() - t0)
         if not obs.has_hand or not obs.tips_seen.any():
             continue
         seen = obs.tips_seen
         errs.append(np.linalg.norm(obs.tips[seen] - fr.truth.tips_left[seen], axis=1))
     e = np.concatenate(errs) if errs else np.full(1, np.nan)
-    return e, tracker.model.hand_length, float(np.mean(size_t))
+    return e, tracker.model.hand_length, np.asarray(times)
 
 
 def main() -> None:
@@ -85,9 +88,11 @@ def main() -> None:
     )
     print(
         f"{'sequence':<12} {'side':<5} {'L m':>5} {'true':>6} {'estim':>6} {'ratio':>6} "
-        f"{'0.18':>6} {'est. L m':>8} {'est ms/fr':>9}"
+        f"{'0.18':>6} {'est. L m':>8}"
     )
     ratios = []
+    t_true: list[np.ndarray] = []
+    t_est: list[np.ndarray] = []
     seed = args.seed
     for seq in args.sequences.split(","):
         for side in SIDES:
@@ -98,8 +103,8 @@ def main() -> None:
                     background="clutter", effects=noise, seed=seed,
                 )  # fmt: skip
                 frames = _render(cfg, rig)
-                true_e, _, _ = _track(frames, rig, TrackerConfig(side=side, hand_length=length))  # type: ignore[arg-type]
-                est_e, est_l, est_t = _track(
+                true_e, _, tt = _track(frames, rig, TrackerConfig(side=side, hand_length=length))  # type: ignore[arg-type]
+                est_e, est_l, te = _track(
                     frames,
                     rig,
                     TrackerConfig(side=side, estimate_size=True),  # type: ignore[arg-type]
@@ -107,11 +112,19 @@ def main() -> None:
                 def_e, _, _ = _track(frames, rig, TrackerConfig(side=side))  # type: ignore[arg-type]
                 t, e, d = (float(np.nanmedian(x)) * 1e3 for x in (true_e, est_e, def_e))
                 ratios.append(e / t)
+                t_true.append(tt)
+                t_est.append(te)
                 print(
                     f"{seq:<12} {side:<5} {length:5.2f} {t:6.2f} {e:6.2f} {e / t:6.2f} "
-                    f"{d:6.2f} {est_l:8.4f} {est_t * 1e3:9.2f}"
+                    f"{d:6.2f} {est_l:8.4f}"
                 )
     r = np.asarray(ratios)
+    for label, ts in (("true length", t_true), ("estimated", t_est)):
+        v = np.concatenate(ts) * 1e3
+        print(
+            f"observe ms, {label:<11}: median {np.median(v):6.2f}  p95 "
+            f"{np.percentile(v, 95):6.2f}  mean {np.mean(v):6.2f} (same frames, same process)"
+        )
     print(
         f"ratio estimate / true length: median {np.median(r):.2f}, max {r.max():.2f} "
         f"(goal <= 1.3 on every row: {'met' if r.max() <= 1.3 else 'NOT met'})"
