@@ -90,6 +90,10 @@ def main() -> None:
         f"{'sequence':<12} {'side':<5} {'L m':>5} {'true':>6} {'estim':>6} {'ratio':>6} "
         f"{'0.18':>6} {'est. L m':>8}"
     )
+    # warm-up: the compiled kernels load on first use (not timed, not scored)
+    warm = _render(SyntheticConfig(sequence="waving", frames=3, seed=args.seed), rig)
+    _track(warm, rig, TrackerConfig())
+    _track(warm, rig, TrackerConfig(estimate_size=True))
     ratios = []
     t_true: list[np.ndarray] = []
     t_est: list[np.ndarray] = []

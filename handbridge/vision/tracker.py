@@ -144,10 +144,14 @@ class HandTracker:
         offer = self._fit.last_fit if self._fit is not None else None
         if self.sizer is None or offer is None:
             return
-        self.sizer.offer(*offer)
+        sample = self.sizer.offer(*offer)
         length = self.sizer.rescale(self.model.hand_length)
         if length is not None:
             self.set_model(self.model.scaled(length))
+            if sample is not None and self._fit is not None:
+                # the next frame starts from this frame's fit at about the new size (a
+                # pose fitted at the old size sits the palm off by the difference)
+                self._fit.prev, self._fit.older = sample.pose, None
 
     def reset(self) -> None:
         """Forget the track, the filters, the model-fit state and the skin adaptation."""
