@@ -72,7 +72,7 @@ def test_estimator_before_any_sample_and_rescale_hysteresis() -> None:
     assert est.hand_length == 0.19 and est.samples == 0 and est.spread == 0.0
     assert est.rescale(0.19) is None and est.wants()
     grid = est.grid()
-    assert len(grid) == 5 and grid[0] < 0.19 < grid[-1]
+    assert len(grid) == 7 and grid[0] < 0.19 < grid[-1]
     assert est.grid(fine=False)[0] == pytest.approx(0.19 * 0.8)
 
 
@@ -85,6 +85,7 @@ def test_estimator_before_any_sample_and_rescale_hysteresis() -> None:
         ({"hysteresis": 0.1, "jump": 0.05}, "hysteresis < jump"),
         ({"refits": 0}, "refits >= 1"),
         ({"max_flexion": 0.0}, "max_flexion must be > 0"),
+        ({"depth_points": -1}, "depth_points must be >= 0"),
     ],
 )
 def test_size_config_validation(kw: dict[str, float], match: str) -> None:

@@ -91,7 +91,8 @@ class FitDriver:
         self._views = views
         self.set_model(model)
         # this frame's fit and the silhouettes it explains, or None (see `update`)
-        self.last_fit: tuple[tuple[Silhouette, Silhouette], FitResult] | None = None
+        # and the triangulated contour (M, 3) [m]
+        self.last_fit: tuple[tuple[Silhouette, Silhouette], FitResult, np.ndarray] | None = None
         self.blob_turns = _blob_rotations(config.fit.cold_rolls)
         # Turns of the palm estimate for cold starts: none, its half turns about each of
         # its axes (a coarse frame's axes may come with the wrong signs: the long axis
@@ -372,7 +373,7 @@ class FitDriver:
         else:  # pragma: no cover - a cold frame always has starts here
             return est
         if fit is not None:
-            self.last_fit = (views, fit)
+            self.last_fit = (views, fit, contour3d)
         part = None
         if fit is not None and not fit.accepted and fit.rms_px <= cfg.partial_rms_px:
             part = fitter.partial(fit, views, contour3d)

@@ -9,10 +9,12 @@ lengths (a 1-D search: ``points`` lengths spanning +-``refine_span`` of the curr
 estimate; the first search, and one after a search whose best length lay at its edge,
 spans +-``search_span`` and is followed by a fine one around its best length; each
 fit warm-started from the tracker's pose, no restarts), takes the length of least rms
-silhouette residual (a parabola through the best grid point and its neighbours, in log
-length), and keeps the median of the last ``memory`` such per-frame measurements: a
-few frames give the size, later frames (every ``every``-th) refine it slowly, and the
-state stays bounded.
+silhouette residual or, with enough triangulated contour points, the length that puts
+the stereo contour nearest the fitted model's surface (the silhouette rms alone reads a
+hand seen from the side a few tenths of a percent small); a parabola through the best
+grid point and its neighbours, in log length, refines it. It keeps the median of the
+last ``memory`` such per-frame measurements: a few frames give the size, later frames
+(every ``every``-th) refine it slowly, and the state stays bounded.
 
 The tracker asks `rescale` after each update: a new length only when the estimate has
 moved more than ``hysteresis`` (relative) from the model it tracks with, so the hand
@@ -73,14 +75,18 @@ class HandSizeConfig:
         refits: warm fits per length (the pose adapts to the new size).
         offer_rms_px: [px] before the size is known, fits of the tracker up to this rms
             are measured (afterwards only accepted ones).
+        depth_points: triangulated contour points a frame needs for its size to be
+            chosen by the stereo depth (the contour nearest the model's surface; the
+            silhouette rms alone is biased by a few tenths of a percent on hands seen
+            from the side); 0: by the silhouette rms always.
         max_flexion: [rad] a frame whose fitted fingers (index..little) are flexed more
             than this on average (MCP and PIP) is not measured: bent fingers can take
             up a wrong length, open ones cannot.
     """
 
-    points: int = 5
+    points: int = 7
     search_span: float = 0.2
-    refine_span: float = 0.04
+    refine_span: float = 0.03
     min_frames: int = 5
     every: int = 25
     memory: int = 60
@@ -89,6 +95,7 @@ class HandSizeConfig:
     max_rms_px: float = 0.5
     refits: int = 2
     offer_rms_px: float = 5.0
+    depth_points: int = 30
     max_flexion: float = 0.4
 
     def __post_init__(self) -> None:
@@ -111,6 +118,8 @@ class HandSizeConfig:
                 f"max_rms_px > 0, offer_rms_px > 0 and refits >= 1 needed, got "
                 f"{self.max_rms_px}, {self.offer_rms_px}, {self.refits}"
             )
+        if self.depth_points < 0:
+            raise ConfigError(f"depth_points must be >= 0, got {self.depth_points}")
         if not self.max_flexion > 0.0:
             raise ConfigError(f"max_flexion must be > 0 [rad], got {self.max_flexion}")
 
@@ -121,6 +130,8 @@ class SizeSample(NamedTuple):
     Attributes:
         hand_length: [m] the length of least silhouette residual.
         rms_px: (P,) [px] rms silhouette residual at each searched length.
+        depth: (P,) [m] median distance of the triangulated contour to the fitted
+            model's surface at each length (NaN: not used, too few points).
         lengths: (P,) [m] the searched lengths.
         interior: the least residual lay inside the grid (False: at its edge, the
             length is the edge's, a step toward the size).
@@ -129,6 +140,7 @@ class SizeSample(NamedTuple):
 
     hand_length: float
     rms_px: np.ndarray
+    depth: np.ndarray
     lengths: np.ndarray
     interior: bool
     pose: HandPose
@@ -235,38 +247,61 @@ class HandSizeEstimator:
         return float(np.mean(np.asarray(pose.angles)[_FLEX]))
 
     def measure(
-        self, views: tuple[Silhouette, Silhouette], pose: HandPose, lengths: np.ndarray
+        self,
+        views: tuple[Silhouette, Silhouette],
+        pose: HandPose,
+        lengths: np.ndarray,
+        points: np.ndarray | None = None,
     ) -> SizeSample:
-        """The length of least silhouette residual among ``lengths`` (P,) [m].
+        """The best length among ``lengths`` (P,) [m].
 
         Each length's model is fitted to ``views`` warm from ``pose`` (the tracker's fit,
-        wrist pose hand_to_left), ``config.refits`` times.
+        wrist pose hand_to_left), ``config.refits`` times. With at least
+        ``config.depth_points`` finite triangulated contour points ``points`` (M, 3)
+        [m] (left camera frame), the best length puts them nearest the fitted model's
+        surface (median distance); otherwise it leaves the least rms silhouette residual.
         """
-        rms = np.empty(len(lengths))
+        rms = np.full(len(lengths), np.inf)
+        depth = np.full(len(lengths), np.nan)
+        pts = np.zeros((0, 3)) if points is None else np.asarray(points, dtype=np.float64)
+        pts = (
+            pts[np.isfinite(pts).all(axis=1)]
+            if pts.ndim == 2 and pts.shape[1:] == (3,)
+            else pts[:0]
+        )
+        use_depth = self.config.depth_points > 0 and len(pts) >= self.config.depth_points
         poses: list[HandPose] = []
         for i, length in enumerate(lengths):
             fitter = self._fitter(float(length))
             p = pose
-            r = None
             for _ in range(self.config.refits):
                 r = fitter.fit(views, p, warm=True)
                 p = r.pose
-            rms[i] = r.rms_px if r is not None else np.inf
+            rms[i] = r.rms_px if np.isfinite(r.rms_px) else np.inf
+            if use_depth:
+                depth[i] = float(np.median(np.abs(fitter.surface_distance(r.keypoints, pts))))
             poses.append(p)
-        rms = np.where(np.isfinite(rms), rms, np.inf)
-        i = int(np.argmin(rms))
+        score = np.where(np.isfinite(depth), depth, np.inf) if use_depth else rms
+        i = int(np.argmin(score))
         interior = 0 < i < len(lengths) - 1
         best = float(lengths[i])
-        if interior:
+        if interior and np.isfinite(score[i - 1 : i + 2]).all():
             x = np.log(lengths[i - 1 : i + 2])
-            c = np.square(rms[i - 1 : i + 2])
+            c = np.square(score[i - 1 : i + 2])
             a, b, _ = np.polyfit(x - x[1], c, 2)
             if a > 0.0:
                 best = float(np.exp(x[1] + np.clip(-b / (2.0 * a), x[0] - x[1], x[2] - x[1])))
-        return SizeSample(best, rms, np.asarray(lengths, dtype=np.float64), interior, poses[i])
+        grid = np.asarray(lengths, dtype=np.float64)
+        return SizeSample(best, rms, depth, grid, interior, poses[i])
 
-    def offer(self, views: tuple[Silhouette, Silhouette], fit: FitResult) -> SizeSample | None:
-        """Offer one frame's fit (the silhouettes and the tracker's fit of them).
+    def offer(
+        self,
+        views: tuple[Silhouette, Silhouette],
+        fit: FitResult,
+        points: np.ndarray | None = None,
+    ) -> SizeSample | None:
+        """Offer one frame's fit (the silhouettes, the tracker's fit of them and the
+        triangulated contour (M, 3) [m], see `measure`).
 
         Before the size is `known` a fit up to ``config.offer_rms_px`` counts (a model
         of the wrong size fits badly), afterwards only an accepted one. Measured when
@@ -283,9 +318,10 @@ class HandSizeEstimator:
             return None
         self._last = self._offered
         wide = not self._samples or self._edge
-        sample = self.measure(views, pose, self.grid(fine=not wide))
+        sample = self.measure(views, pose, self.grid(fine=not wide), points)
         if wide:  # the wide search, then the fine one around its best length
-            sample = self.measure(views, sample.pose, self.grid(sample.hand_length, fine=True))
+            fine = self.grid(sample.hand_length, fine=True)
+            sample = self.measure(views, sample.pose, fine, points)
         self._edge = not sample.interior
         if not float(np.min(sample.rms_px)) <= self.config.max_rms_px:
             return None
