@@ -1,15 +1,16 @@
 """Unknown hand size: tracking without the hand length, and ``hand calibrate``'s error.
 
-Renders hands of 0.15, 0.18 and 0.22 m, right and left, with our renderer (sequences,
-backgrounds and seeds the tests and the estimator's tuning did not use: clutter
-backgrounds, pixel noise, seeds from 300), and tracks each sequence three ways on the
-same frames, in one process: told the true length (the baseline), not told it (the
-online estimate, `TrackerConfig.estimate_size`, starting from 0.18 m), and told the
-default 0.18 m with no estimate (today's ``track`` without ``--hand-length``). Prints the
-median tip error of the seen tips of each [mm], the ratio estimate / true length (goal
-<= 1.3), the estimate it ended with, and the observe time with and without the
-estimate (median, p95, mean over all tracked frames; timings on a shared machine are
-noisy, compare within one run only). Then
+Renders hands of 0.15, 0.18 and 0.22 m, right and left, with our renderer on clutter
+backgrounds with pixel noise, seeds from 500 (clutter layout and noise that neither the
+tests nor the estimator's design used: it was designed on waving and on seeds 301-324 of
+rotating, pushing, pinch and power grasp; moving_object was not looked at), and tracks
+each sequence three ways on the same frames, in one process: told the true length (the
+baseline), not told it (the online estimate, `TrackerConfig.estimate_size`, starting
+from 0.18 m), and told the default 0.18 m with no estimate (today's ``track`` without
+``--hand-length``). Prints the median tip error of the seen tips of each [mm], the
+ratio estimate / true length (goal <= 1.3), the estimate it ended with, and the
+observe time with and without the estimate (median, p95, mean over all tracked frames;
+timings on a shared machine are noisy, compare within one run only). Then
 `calibrate_profile` (``handbridge hand calibrate``) on a 2-second open-hand clip (60
 frames at 30 fps, waving) per size and side: the recovered length and its error (goal
 within 3 %).
@@ -66,8 +67,8 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--frames", type=int, default=30, help="frames per tracked sequence")
-    ap.add_argument("--sequences", default="rotating,pushing,pinch_grasp")
-    ap.add_argument("--seed", type=int, default=300)
+    ap.add_argument("--sequences", default="rotating,pushing,pinch_grasp,power_grasp,moving_object")
+    ap.add_argument("--seed", type=int, default=500)
     ap.add_argument("--no-calibrate", action="store_true")
     args = ap.parse_args()
     cv2.setNumThreads(1)
