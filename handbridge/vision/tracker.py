@@ -154,7 +154,9 @@ class HandTracker:
                 self._fit.prev, self._fit.older = sample.pose, None
 
     def reset(self) -> None:
-        """Forget the track, the filters, the model-fit state and the skin adaptation."""
+        """Forget the track, the filters, the model-fit state and the skin adaptation
+        (the hand-size estimate is kept: it is the user's hand, not the track's;
+        ``sizer.reset()`` forgets it)."""
         if self._fit is not None:
             self._fit.reset()
         self.blobs.reset()
