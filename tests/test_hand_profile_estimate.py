@@ -27,9 +27,10 @@ def _frames(length: float, side: str, n: int, seed: int) -> list[StereoFrame]:
         return list(src)
 
 
-def test_tracker_converges_to_the_hands_length_with_bounded_state() -> None:
+@pytest.mark.parametrize("depth_points", [0, 30])
+def test_tracker_converges_to_the_hands_length_with_bounded_state(depth_points: int) -> None:
     frames = _frames(0.205, "right", 10, seed=21)
-    size = HandSizeConfig(min_frames=2, memory=3, every=1)
+    size = HandSizeConfig(min_frames=2, memory=3, every=1, depth_points=depth_points)
     tracker = HandTracker(default_rig(), TrackerConfig(estimate_size=True, size=size))
     assert tracker.model.hand_length == pytest.approx(0.18)
     lengths = []
@@ -72,7 +73,7 @@ def test_estimator_before_any_sample_and_rescale_hysteresis() -> None:
     assert est.hand_length == 0.19 and est.samples == 0 and est.spread == 0.0
     assert est.rescale(0.19) is None and est.wants()
     grid = est.grid()
-    assert len(grid) == 7 and grid[0] < 0.19 < grid[-1]
+    assert len(grid) == 5 and grid[0] < 0.19 < grid[-1]
     assert est.grid(fine=False)[0] == pytest.approx(0.19 * 0.8)
 
 

@@ -9,9 +9,8 @@ lengths (a 1-D search: ``points`` lengths spanning +-``refine_span`` of the curr
 estimate; the first search, and one after a search whose best length lay at its edge,
 spans +-``search_span`` and is followed by a fine one around its best length; each
 fit warm-started from the tracker's pose, no restarts), takes the length of least rms
-silhouette residual or, with enough triangulated contour points, the length that puts
-the stereo contour nearest the fitted model's surface (the silhouette rms alone reads a
-hand seen from the side a few tenths of a percent small); a parabola through the best
+silhouette residual (optionally, ``depth_points``, the length that puts the
+triangulated contour nearest the fitted model's surface); a parabola through the best
 grid point and its neighbours, in log length, refines it. It keeps the median of the
 last ``memory`` such per-frame measurements: a few frames give the size, later frames
 (every ``every``-th) refine it slowly, and the state stays bounded.
@@ -75,18 +74,20 @@ class HandSizeConfig:
         refits: warm fits per length (the pose adapts to the new size).
         offer_rms_px: [px] before the size is known, fits of the tracker up to this rms
             are measured (afterwards only accepted ones).
-        depth_points: triangulated contour points a frame needs for its size to be
-            chosen by the stereo depth (the contour nearest the model's surface; the
-            silhouette rms alone is biased by a few tenths of a percent on hands seen
-            from the side); 0: by the silhouette rms always.
+        depth_points: with at least this many triangulated contour points (> 0), a
+            frame's size is chosen by the stereo depth (the contour nearest the model's
+            surface) instead of the silhouette rms; 0 (default): the rms always. The
+            rms reads hands seen from the side (a power grasp) 0.5-1 % small; the depth
+            (3-point parabola on a 1 % grid) read bench_hand_size's hands 0.3-0.5 %
+            large and tracked worse there, so it is off.
         max_flexion: [rad] a frame whose fitted fingers (index..little) are flexed more
             than this on average (MCP and PIP) is not measured: bent fingers can take
             up a wrong length, open ones cannot.
     """
 
-    points: int = 7
+    points: int = 5
     search_span: float = 0.2
-    refine_span: float = 0.03
+    refine_span: float = 0.04
     min_frames: int = 5
     every: int = 25
     memory: int = 60
@@ -95,7 +96,7 @@ class HandSizeConfig:
     max_rms_px: float = 0.5
     refits: int = 2
     offer_rms_px: float = 5.0
-    depth_points: int = 30
+    depth_points: int = 0
     max_flexion: float = 0.4
 
     def __post_init__(self) -> None:
