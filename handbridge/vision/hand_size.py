@@ -80,9 +80,10 @@ class HandSizeConfig:
             rms reads hands seen from the side (a power grasp) 0.5-1 % small; the depth
             (3-point parabola on a 1 % grid) read bench_hand_size's hands 0.3-0.5 %
             large and tracked worse there, so it is off.
-        max_flexion: [rad] a frame whose fitted fingers (index..little) are flexed more
-            than this on average (MCP and PIP) is not measured: bent fingers can take
-            up a wrong length, open ones cannot.
+        max_flexion: [rad] once the size is known, a frame whose fitted fingers
+            (index..little) are flexed more than this on average (MCP and PIP) is not
+            measured: bent fingers can take up a wrong length, open ones cannot (before,
+            every frame counts: a hand that never opens is still measured).
     """
 
     points: int = 5
@@ -307,9 +308,9 @@ class HandSizeEstimator:
         Before the size is `known` a fit up to ``config.offer_rms_px`` counts (a model
         of the wrong size fits badly), afterwards only an accepted one. Measured when
         the schedule wants it (`wants`); the sample is kept when its best length
-        explains the silhouettes (rms within ``config.max_rms_px``) with the fingers
-        open (``config.max_flexion``). Returns the sample, or None when the frame was
-        not measured or not kept.
+        explains the silhouettes (rms within ``config.max_rms_px``) and, once the size
+        is known, the fingers are open (``config.max_flexion``). Returns the sample, or
+        None when the frame was not measured or not kept.
         """
         if not (fit.accepted or (not self.known and fit.rms_px <= self.config.offer_rms_px)):
             return None
@@ -326,8 +327,8 @@ class HandSizeEstimator:
         self._edge = not sample.interior
         if not float(np.min(sample.rms_px)) <= self.config.max_rms_px:
             return None
-        if self._flexion(sample.pose) > self.config.max_flexion:
-            return None
+        if self.known and self._flexion(sample.pose) > self.config.max_flexion:
+            return None  # once known, only open hands refine it
         self._samples.append(sample.hand_length)
         return sample
 
