@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands.hand import add_hand_size_options, hand_size
+from handbridge.commands.vision import detector_argument
 from handbridge.errors import ConfigError, HandbridgeError, RecordingError, SourceError
 
 DEMO_FRAMES = 90
@@ -43,6 +44,27 @@ def _loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
         "--max-velocity", type=float, default=3.0, help="safety: joint speed limit [rad/s]"
     )
     p.add_argument("--no-safety", action="store_true", help="turn the safety filter off")
+    detector_argument(p)
+    p.add_argument(
+        "--base",
+        choices=("auto", "fixed", "floating"),
+        default="auto",
+        help="robot base: floating follows the human wrist (auto: floating in object scenes)",
+    )
+    p.add_argument(
+        "--clutch",
+        action="append",
+        default=[],
+        metavar="START:END",
+        help="scripted clutch [s of frame time]: the robot holds still, then re-centres "
+        "(repeatable)",
+    )
+    p.add_argument(
+        "--workspace-scale",
+        type=float,
+        default=None,
+        help="robot metres per human metre of wrist motion (default: the robot's hand scale)",
+    )
     if simulate:
         p.add_argument("--no-sim", action="store_true", help="do not simulate the robot")
 
@@ -66,13 +88,40 @@ def _source_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sync-ms", type=float, default=10.0, help="camera pairing threshold [ms]")
 
 
-def _loop_config(args: argparse.Namespace, simulate: bool | None = None) -> Any:
+def _clutch_spans(texts: list[str]) -> tuple[tuple[float, float], ...]:
+    spans = []
+    for text in texts:
+        try:
+            a, b = (float(v) for v in text.split(":"))
+        except ValueError:
+            raise ConfigError(
+                f"--clutch {text!r} must be START:END in seconds, e.g. 2.0:3.5"
+            ) from None
+        spans.append((a, b))
+    return tuple(spans)
+
+
+def _wrist_drive(args: argparse.Namespace) -> Any:
+    from handbridge.io.safety import WristDrive
+    from handbridge.retarget.workspace import WorkspaceMap
+
+    scale = getattr(args, "workspace_scale", None)
+    return WristDrive(
+        workspace=None if scale is None else WorkspaceMap(scale=scale),
+        clutch=_clutch_spans(getattr(args, "clutch", [])),
+    )
+
+
+def _loop_config(args: argparse.Namespace, simulate: bool | None = None, **kw: Any) -> Any:
     from handbridge.io.safety import SafetyConfig
     from handbridge.pipeline import LoopConfig
 
     sim = (not getattr(args, "no_sim", False)) if simulate is None else simulate
     size = hand_size(args, args.side)
     return LoopConfig(
+        base=getattr(args, "base", "auto"),
+        wrist=_wrist_drive(args),
+        **kw,
         robot=args.robot,
         side=args.side,
         method=args.method,
@@ -83,6 +132,7 @@ def _loop_config(args: argparse.Namespace, simulate: bool | None = None) -> Any:
         estimate_size=size.estimate,
         simulate=sim,
         safety=None if args.no_safety else SafetyConfig(max_velocity=args.max_velocity),
+        detector=args.detector,
     )
 
 
@@ -105,12 +155,15 @@ def _check_frames(frames: int | None) -> None:
         raise ConfigError(f"--frames must be >= 1, got {frames}")
 
 
-def _synthetic(args: argparse.Namespace, rig: Any, sequence: str, frames: int) -> Any:
+def _synthetic(
+    args: argparse.Namespace, rig: Any, sequence: str, frames: int, pick: Any = None
+) -> Any:
     import numpy as np
 
     from handbridge.render.source import HAND_LENGTH_RANGE, SyntheticSource
 
     return SyntheticSource(
+        pick=pick,
         rig=rig,
         sequence=sequence,
         frames=frames,
@@ -243,13 +296,27 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "the simulated robot, and prints accuracy against ground truth and speed per "
             "stage. No arguments needed."
         ),
-        epilog="example: handbridge demo --sequence pinch_grasp --robot allegro --method icp",
+        epilog=(
+            "examples:\n  handbridge demo --sequence pinch_grasp --robot allegro --method icp\n"
+            "  handbridge demo --sequence pick_and_lift --object mug --robot shadow --json"
+        ),
         formatter_class=raw,
     )
     p.add_argument(
         "--sequence", default="waving", help="synthetic sequence (waving, pinch_grasp, ...)"
     )
-    p.add_argument("--frames", type=int, default=DEMO_FRAMES, help="frames to render")
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        help=f"frames to render (default {DEMO_FRAMES}; pick_and_lift: the whole 9 s)",
+    )
+    p.add_argument(
+        "--object",
+        choices=("cube", "cylinder", "sphere", "mug"),
+        default=None,
+        help="the object of --sequence pick_and_lift (on the table of the robot's scene)",
+    )
     p.add_argument("--with-object", action="store_true", help="the sequence's object variant")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic sequence")
     p.add_argument("--out", type=Path, default=Path("demo.mp4"), help="video to write")
@@ -284,7 +351,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     t.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     _loop_options(t, simulate=False)
-    t.set_defaults(func=_teleop)
+    t.set_defaults(func=_teleop, base="floating")  # teleop moves the hand by default
 
     r = sub.add_parser(
         "record",
@@ -332,18 +399,34 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
 
     e = sub.add_parser(
         "export",
-        help="captures -> robomimic-style HDF5 dataset (actions = robot joint targets)",
+        help="captures -> a LeRobot v3 dataset or robomimic-style HDF5 (actions = joint targets)",
         description=(
-            "One HDF5 group per capture (data/demo_N) with actions (robot joint targets "
-            "[rad]), obs (human wrist pose, joint angles, fingertips), timestamps, and the "
-            "robot's joint names, limits and MJCF model."
+            "robomimic (the default): one HDF5 group per capture (data/demo_N) with actions "
+            "(robot joint targets [rad]), obs (human wrist pose, joint angles, fingertips), "
+            "timestamps, and the robot's joint names, limits and MJCF model.\n"
+            "lerobot: a LeRobot dataset v3.0 folder, one episode per capture: parquet data "
+            "(observation.state = human hand pose and fingertips, action = robot joint "
+            "targets), both cameras as MP4 videos, meta/info.json, stats, tasks, episodes; "
+            "--append adds episodes to an existing dataset of the same robot."
         ),
-        epilog="example: handbridge export take1.mcap take2.mcap --out demos.hdf5",
+        epilog=(
+            "examples:\n"
+            "  handbridge export take1.mcap take2.mcap --out demos.hdf5\n"
+            "  handbridge export take*.mcap --format lerobot --out demos_lerobot\n"
+            "  handbridge export take3.mcap --format lerobot --append --out demos_lerobot"
+        ),
         formatter_class=raw,
     )
     e.add_argument("captures", type=Path, nargs="+", help="capture files (.mcap)")
-    e.add_argument("--out", type=Path, required=True, help="dataset file (.hdf5)")
+    e.add_argument(
+        "--out", type=Path, required=True, help="dataset file (.hdf5) or folder (lerobot)"
+    )
+    e.add_argument("--format", choices=("robomimic", "lerobot"), default="robomimic")
     e.add_argument("--overwrite", action="store_true")
+    e.add_argument("--append", action="store_true", help="lerobot: add to an existing dataset")
+    e.add_argument("--task", default=None, help="lerobot: task description of the episodes")
+    e.add_argument("--fps", type=int, default=None, help="lerobot: frames/s (default: captures')")
+    e.add_argument("--no-videos", action="store_true", help="lerobot: no camera videos")
     e.add_argument("--json", action="store_true", help="print the summary as JSON")
     e.set_defaults(func=_export)
 
@@ -404,22 +487,103 @@ def _panel(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _pick_setup(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """The pick script and the loop settings of ``--sequence pick_and_lift``: the human's
+    table is the robot's mapped back by the workspace map, the robot's object starts where
+    the human's maps to, and simulated time runs at the sequence's frame rate."""
+    import numpy as np
+
+    from handbridge.render.pick import PickScript
+    from handbridge.retarget.config import config_for
+    from handbridge.retarget.workspace import WorkspaceMap
+    from handbridge.sim.scenes import OBJECT_SPAWN_SITE, load_scene
+
+    if args.sequence != "pick_and_lift":
+        if args.object is not None:
+            raise ConfigError(f"--object goes with --sequence pick_and_lift, not {args.sequence!r}")
+        return None, {}
+    if args.object is None:
+        raise ConfigError(
+            "--sequence pick_and_lift needs --object: 'cube', 'cylinder', 'mug', 'sphere'"
+        )
+    ws = _wrist_drive(args).workspace or WorkspaceMap()
+    if ws.scale is None:
+        ws = ws.with_scale(config_for(args.robot, args.side).scaling.scale)
+    spec = load_scene(args.object)
+    table = np.eye(4)
+    table[:3, 3] = spec.site(OBJECT_SPAWN_SITE).pos
+    scale = float(config_for(args.robot, args.side).scaling.scale if ws.scale is None else ws.scale)
+    script = PickScript(args.object, scale, tuple(map(tuple, ws.pose_to_left(table))))
+    return script, {"scene": args.object, "workspace": ws}
+
+
+def _place_robot(loop: Any, source: Any) -> None:
+    """Start the floating robot hand where the human's first wrist pose maps (the
+    scenario's start, like the object's place; from then on only the tracked wrist moves
+    it)."""
+    if loop.wrist is None:
+        return
+    first = source.motion.sample([0.0]).wrist_poses[0]
+    root = loop.wrist.mapper.target(source.world_to_left @ first)
+    loop.simulation.reset(base=root)
+    loop.wrist.safety.reset(root)
+
+
+def _object_start(source: Any, workspace: Any) -> tuple[float, ...]:
+    """(7,) the robot object's start pose: the human's mapped by the workspace map."""
+    from handbridge.io.safety import pose7
+
+    first = source.motion.sample([0.0]).object_poses[0]
+    return tuple(pose7(workspace.pose(source.world_to_left @ first)).tolist())
+
+
 def _demo(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
     _local_models()
     from handbridge.io.video import DemoComposer, VideoSink, count_video_frames
     from handbridge.pipeline import TruthScorer, build_loop
+    from handbridge.render.pick import PICK_PERIOD
 
+    pick, extra = _pick_setup(args)
+    fps = 15.0
+    if args.frames is None:
+        args.frames = DEMO_FRAMES if pick is None else math.ceil(PICK_PERIOD * fps)
     _check_frames(args.frames)
     start = time.perf_counter()
     panel = _panel(args.panel)
-    loop = build_loop(_loop_config(args, simulate=True))
+    config = _loop_config(args, simulate=True)
+    if pick is not None:
+        args.scene = extra["scene"]
+        config = _loop_config(args, simulate=True)
+    source = _synthetic(args, None, args.sequence, args.frames, pick)
+    if pick is not None:
+        wrist = dataclasses.replace(config.wrist, workspace=extra["workspace"])
+        config = dataclasses.replace(
+            config,
+            wrist=wrist,
+            object_pose=_object_start(source, extra["workspace"]),
+            frame_time=1.0 / source.config.fps,
+        )
     try:
-        source = _synthetic(args, loop.rig, args.sequence, args.frames)
+        loop = build_loop(config, source.rig)
+    except BaseException:
+        source.close()
+        raise
+    picks = None
+    try:
+        if pick is not None:
+            _place_robot(loop, source)
         scorer = TruthScorer(loop.ik)
         sinks: list[Any] = [scorer]
+        if pick is not None and loop.wrist is not None:
+            from handbridge.sim.pick import PickScorer
+
+            picks = PickScorer(loop.simulation, loop.wrist.mapper)
+            sinks.append(picks)
         video = None
         if not args.no_video:
             composer = DemoComposer(loop.rig, loop.ik, panel, _robot_render(loop))
@@ -447,6 +611,8 @@ def _demo(args: argparse.Namespace) -> int:
             detection_rate=scorer.detected / max(scorer.frames, 1),
             accuracy={k: {"median": v.median, "p95": v.p95} for k, v in accuracy.items()},
         )
+        if picks is not None:
+            out.update(picks.summary().as_dict(), object=args.object, seed=args.seed)
         print(json.dumps(_safe_json(out), indent=2))
         return 0
     units = {
@@ -468,6 +634,15 @@ def _demo(args: argparse.Namespace) -> int:
         if key in accuracy:
             a = accuracy[key]
             print(f"{label:<28} {a.median * k:>8.2f} {a.p95 * k:>8.2f}  {unit}")
+    if picks is not None:
+        p = picks.summary()
+        print(
+            f"pick {args.object}: lifted {'yes' if p.lifted else 'no'}, "
+            f"{p.object_lift_m * 100:.1f} cm for >= 1 s, epsilon median "
+            f"{p.grasp_epsilon_median:.3f}; wrist following {p.wrist_error_mm:.1f} mm / "
+            f"{p.wrist_error_deg:.2f} deg (median, out of contact); vs the true wrist "
+            f"{p.wrist_truth_error_mm:.1f} mm / {p.wrist_truth_error_deg:.2f} deg"
+        )
     print()
     _print_speed(report)
     if video is not None:
@@ -536,7 +711,7 @@ def _teleop(args: argparse.Namespace) -> int:
     viewer = args.viewer == "on" or (args.viewer == "auto" and has_display())
     try:
         if viewer:
-            sinks.append(ViewerSink(loop.simulation))
+            sinks.append(ViewerSink(loop.simulation, clutch=loop.wrist))
         else:
             video = args.video or Path("teleop.mp4")
             composer = DemoComposer(loop.rig, loop.ik, (480, 360), _robot_render(loop))
@@ -693,6 +868,10 @@ def _replay(args: argparse.Namespace) -> int:
                 )
             states = iter(reader.decoded(TOPIC_STATE))
             for _, command in recorded:
+                if command.base_pose.size and simulation.floating:
+                    from handbridge.sim.base import matrix_from_pose7
+
+                    simulation.set_base_target(matrix_from_pose7(command.base_pose))
                 state = simulation.step(command.as_dict())
                 item = next(states, None)
                 if item is None:
@@ -741,6 +920,13 @@ def _export(args: argparse.Namespace) -> int:
     from handbridge.io.export import export_hdf5
 
     _local_models()
+    if args.format == "lerobot":
+        return _export_lerobot(args)
+    for flag in ("append", "task", "fps", "no_videos"):
+        if getattr(args, flag) not in (None, False):
+            raise ConfigError(
+                f"--{flag.replace('_', '-')} applies to --format lerobot, not robomimic"
+            )
     summary = export_hdf5(args.captures, args.out, overwrite=args.overwrite)
     if args.json:
         print(
@@ -761,6 +947,40 @@ def _export(args: argparse.Namespace) -> int:
         )
         for path in summary.truncated:
             print(f"  note: {path} was cut short; exported up to its last complete chunk")
+    return 0
+
+
+def _export_lerobot(args: argparse.Namespace) -> int:
+    from handbridge.io.lerobot import LeRobotConfig, export_lerobot
+
+    config = LeRobotConfig(fps=args.fps, task=args.task, videos=not args.no_videos)
+    summary = export_lerobot(
+        args.captures, args.out, append=args.append, overwrite=args.overwrite, config=config
+    )
+    result = {
+        "path": str(summary.path),
+        "format": "lerobot v3.0",
+        "episodes_added": summary.episodes,
+        "frames_added": summary.frames,
+        "total_episodes": summary.total_episodes,
+        "total_frames": summary.total_frames,
+        "robot": summary.robot,
+        "fps": summary.fps,
+        "features": list(summary.features),
+        "truncated": list(summary.truncated),
+    }
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    verb = "appended to" if summary.appended else "wrote"
+    print(
+        f"{verb} {summary.path} (LeRobot v3.0): {summary.episodes} episodes, "
+        f"{summary.frames} frames; now {summary.total_episodes} episodes, "
+        f"{summary.total_frames} frames at {summary.fps} fps, robot {summary.robot}"
+    )
+    print(f"  features: {', '.join(summary.features)}")
+    for path in summary.truncated:
+        print(f"  note: {path} was cut short; exported up to its last complete chunk")
     return 0
 
 
