@@ -114,6 +114,10 @@ class ViewProcessor:
         self._palette: np.ndarray | None = None  # background colours
         self._palette_frame = -1
 
+    def set_tip_radius(self, tip_radius: float) -> None:
+        """Use ``tip_radius`` [m] from now on (the tracker's hand model was rescaled)."""
+        self._tip_radius = float(tip_radius)
+
     def reset(self) -> None:
         """Forget the skin adaptation and the background colours."""
         self.skin.reset()
