@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from handbridge.commands.hand import add_hand_size_options, hand_size
 from handbridge.commands.vision import detector_argument
 from handbridge.errors import ConfigError, HandbridgeError, RecordingError, SourceError
 
@@ -38,7 +39,7 @@ def _loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
         help="retargeting method (default: the robot config's)",
     )
     p.add_argument("--scene", default="empty", help="simulation scene (see handbridge.sim)")
-    p.add_argument("--hand-length", type=float, default=0.18, help="human hand length [m]")
+    add_hand_size_options(p)
     p.add_argument(
         "--max-velocity", type=float, default=3.0, help="safety: joint speed limit [rad/s]"
     )
@@ -116,6 +117,7 @@ def _loop_config(args: argparse.Namespace, simulate: bool | None = None, **kw: A
     from handbridge.pipeline import LoopConfig
 
     sim = (not getattr(args, "no_sim", False)) if simulate is None else simulate
+    size = hand_size(args, args.side)
     return LoopConfig(
         base=getattr(args, "base", "auto"),
         wrist=_wrist_drive(args),
@@ -125,7 +127,9 @@ def _loop_config(args: argparse.Namespace, simulate: bool | None = None, **kw: A
         method=args.method,
         retarget=args.retarget,
         scene=args.scene,
-        hand_length=args.hand_length,
+        hand_length=size.hand_length,
+        finger_scales=size.finger_scales,
+        estimate_size=size.estimate,
         simulate=sim,
         safety=None if args.no_safety else SafetyConfig(max_velocity=args.max_velocity),
         detector=args.detector,
@@ -154,7 +158,9 @@ def _check_frames(frames: int | None) -> None:
 def _synthetic(
     args: argparse.Namespace, rig: Any, sequence: str, frames: int, pick: Any = None
 ) -> Any:
-    from handbridge.render.source import SyntheticSource
+    import numpy as np
+
+    from handbridge.render.source import HAND_LENGTH_RANGE, SyntheticSource
 
     return SyntheticSource(
         pick=pick,
@@ -162,7 +168,7 @@ def _synthetic(
         sequence=sequence,
         frames=frames,
         side=args.side,
-        hand_length=args.hand_length,
+        hand_length=float(np.clip(hand_size(args, args.side).hand_length, *HAND_LENGTH_RANGE)),
         with_object=bool(getattr(args, "with_object", False)),
         seed=int(getattr(args, "seed", 0)),
         masks=False,
