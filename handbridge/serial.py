@@ -9,6 +9,7 @@ little-endian bytes in base64.
 from __future__ import annotations
 
 import base64
+import math
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,10 @@ from numpy.typing import ArrayLike
 from handbridge.errors import RecordingError
 
 _DTYPES = ("bool", "uint8", "uint16", "int32", "int64", "float32", "float64")
+MAX_NDIM = 8
+"""Most dimensions an array record may have."""
+MAX_ELEMENTS = 1 << 31
+"""Most values an array record may hold (a shape like ``[2**70]`` is refused)."""
 
 
 def array_to_record(array: ArrayLike) -> dict[str, Any]:
@@ -44,8 +49,19 @@ def array_from_record(record: Any) -> np.ndarray:
     dtype, shape, b64 = record["dtype"], record["shape"], record["b64"]
     if dtype not in _DTYPES:
         raise RecordingError(f"array record has dtype {dtype!r}; valid: {', '.join(_DTYPES)}")
-    if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
-        raise RecordingError(f"array record has a bad shape {shape!r}")
+    if (
+        not isinstance(shape, list)
+        or len(shape) > MAX_NDIM
+        or not all(
+            isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= MAX_ELEMENTS
+            for n in shape
+        )
+    ):
+        raise RecordingError(f"array record has a bad shape {shape!r:.80}")
+    if math.prod(shape) > MAX_ELEMENTS:  # exact Python ints: no int64 overflow
+        raise RecordingError(f"array record of shape {shape} holds more than {MAX_ELEMENTS} values")
+    if not isinstance(b64, str):
+        raise RecordingError(f"array record has b64 of type {type(b64).__name__}, want a string")
     try:
         raw = base64.b64decode(b64, validate=True)
     except (ValueError, TypeError) as exc:

@@ -15,7 +15,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from handbridge.errors import ConfigError, HandbridgeError, RecordingError, SourceError
+from handbridge.errors import (
+    BridgeError,
+    ConfigError,
+    HandbridgeError,
+    RecordingError,
+    SourceError,
+)
 
 DEMO_FRAMES = 90
 """Frames of the default demo (6 s at 15 fps)."""
@@ -800,14 +806,26 @@ def _serve(args: argparse.Namespace) -> int:
     report = _run_loop(args, loop, paced, [PublisherSink(publisher)], "serve")
     if hasattr(source, "close"):
         source.close()
+    failures = publisher.auth_failures
+    publisher.close()
     if args.json:
         out = _report_json(report)
         out["sent"] = publisher.sent
+        out["auth_failures"] = failures
         print(json.dumps(_safe_json(out)))
     else:
         _print_speed(report)
         print(f"published {publisher.sent} messages")
+    if failures:
+        print(_auth_failed("this publisher's subscribers", failures), file=sys.stderr)
     return 0
+
+
+def _auth_failed(peer: str, failures: dict[str, int]) -> str:
+    from handbridge.io.bridge import HANDSHAKE_FAILURES
+
+    why = "; ".join(f"{n}x {HANDSHAKE_FAILURES.get(k, k)}" for k, n in sorted(failures.items()))
+    return f"authentication with {peer} failed: {why}"
 
 
 def _paced(source: Any, fps: float) -> Iterator[Any]:
@@ -834,6 +852,8 @@ def _sim(args: argparse.Namespace) -> int:
     from handbridge.sim import HandSimulation
 
     _check_frames(args.frames)
+    if not (math.isfinite(args.idle) and 0 < args.idle <= 86400):
+        raise ConfigError(f"--idle must be a number of seconds in (0, 86400], got {args.idle}")
     config = config_for(args.robot, args.side)
     robot = config.build_robot()
     simulation = HandSimulation(robot, args.scene)
@@ -854,6 +874,9 @@ def _sim(args: argparse.Namespace) -> int:
         last = time.monotonic()
         while args.frames is None or applied < args.frames:
             message = subscriber.receive(timeout=0.2)
+            failures = subscriber.auth_failures
+            if failures and subscriber.accepted == 0:
+                raise BridgeError(_auth_failed(args.connect, failures))
             if message is None:
                 if time.monotonic() - last > args.idle:
                     break
@@ -889,6 +912,8 @@ def _sim(args: argparse.Namespace) -> int:
         "applied": applied,
         "rejected": rejected,
         "dropped": stats.dropped,
+        "reconnects": stats.reconnects,
+        "auth_failures": stats.auth_failures,
         "latency_p50_ms": stats.latency_p50 * 1e3,
         "latency_p95_ms": stats.latency_p95 * 1e3,
         "sim_step_median_ms": float(np.median(steps)) * 1e3 if steps else math.nan,
@@ -901,6 +926,8 @@ def _sim(args: argparse.Namespace) -> int:
             print(f"rejected {rejected} commands the simulation cannot run (another robot?)")
         dropped = ", ".join(f"{k} {v}" for k, v in sorted(stats.dropped.items())) or "none"
         print(f"dropped: {dropped}")
+        if stats.reconnects:
+            print(f"reconnected {stats.reconnects} times (the publisher's link was dropped)")
         print(
             f"latency publish->receive: median {_ms(stats.latency_p50)} ms, "
             f"p95 {_ms(stats.latency_p95)} ms"

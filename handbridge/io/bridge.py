@@ -22,25 +22,31 @@ Safety:
     start (`BridgeError`). With keys, the publisher is a CURVE server that accepts only
     the client public keys in its ``authorized/`` folder (ZAP), and every byte is
     encrypted. `make_keys` creates a matching server/client set.
-  - Every received message is size-capped (``max_bytes``; libzmq itself drops the
-    connection of a peer that sends more than 4x that) and validated (frame count, topic,
-    JSON, envelope keys and types, version, the body's ``from_record``) before use; a bad
-    one is dropped and counted by reason in `BridgeStats.dropped`, never raised.
+  - Every socket has a libzmq message-size cap (``ZMQ_MAXMSGSIZE``) in the direction it
+    receives: a subscriber twice ``max_bytes``, a publisher `SUBSCRIPTION_MAX_BYTES` (what it
+    receives are subscriptions). libzmq drops the connection of a peer that sends more;
+    the subscriber then reconnects by itself and counts the message as "oversize".
+  - Every received message goes through `decode_message`, which cannot raise: size, frame
+    count, topic, strict bounded JSON (nesting depth, value count, finite numbers,
+    integers within +-2**53), envelope keys and types, version, the body's
+    ``from_record``; a bad one is dropped and counted by reason in `BridgeStats.dropped`.
+  - Failed handshakes (CURVE keys missing or wrong) are seen by a socket monitor on both
+    sides, logged, and counted (`BridgeStats.auth_failures`, `Publisher.auth_failures`).
   - Send and receive queues are bounded (high-water marks): a slow subscriber loses old
     messages instead of growing memory.
 """
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import ipaddress
-import json
 import logging
 import math
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
@@ -48,31 +54,30 @@ from urllib.parse import urlsplit
 import numpy as np
 
 from handbridge.closing import Closeable
-from handbridge.errors import BridgeError, ConfigError, HandbridgeError, choices
+from handbridge.errors import BridgeError, ConfigError, choices
+from handbridge.io.bridge_messages import (
+    BRIDGE_VERSION,
+    DROP_REASONS,
+    KIND_TYPES,
+    KINDS,
+    MAX_BYTES,
+    TOPIC_PREFIX,
+    BridgeMessage,
+    Decoder,
+    Dropped,
+    MessageLimits,
+    decode_message,
+    encode_message,
+)
 
 log = logging.getLogger(__name__)
 
-BRIDGE_VERSION = 1
-"""Version of the message envelope; a message of another version is dropped and counted."""
 DEFAULT_PORT = 5556
 DEFAULT_ENDPOINT = f"tcp://127.0.0.1:{DEFAULT_PORT}"
-TOPIC_PREFIX = "hb."
-MAX_BYTES = 1 << 20
-"""Default cap on one received message [bytes]."""
-
-KIND_TYPES: dict[str, tuple[str, str] | None] = {
-    "pose": ("handbridge.hand.pose", "HandPose"),
-    "observation": ("handbridge.vision.observation", "HandObservation"),
-    "command": ("handbridge.retarget.command", "RobotCommand"),
-    "state": ("handbridge.sim.state", "SimState"),
-    "heartbeat": None,
-}
-"""Message kinds and the value type (module, class) whose ``from_record`` decodes the body."""
-KINDS: tuple[str, ...] = tuple(KIND_TYPES)
 TRANSPORTS: tuple[str, ...] = ("tcp", "ipc", "inproc")
-_ENVELOPE_KEYS = frozenset({"v", "kind", "seq", "t", "sent", "body"})
-
-Decoder = Callable[[dict[str, Any]], Any]
+SUBSCRIPTION_MAX_BYTES = 4096
+"""Cap on one message a publisher receives (a subscription: a topic prefix) [bytes]; a peer
+sending more is disconnected by libzmq (no 50 MB subscription frames)."""
 
 
 # --------------------------------------------------------------------------- endpoints
@@ -219,63 +224,26 @@ def make_keys(folder: str | Path) -> tuple[Path, Path]:
 
 
 @dataclass(frozen=True)
-class BridgeMessage:
-    """A received, validated message."""
-
-    kind: str
-    seq: int
-    """Frame index."""
-    t: float
-    """Frame time on the sender's clock [s]."""
-    sent: float
-    """Wall-clock send time [s]."""
-    received: float
-    """Wall-clock receive time [s]."""
-    body: dict[str, Any]
-    value: Any
-    """The decoded value (e.g. a `RobotCommand`), None for heartbeats."""
-
-    @property
-    def latency(self) -> float:
-        """received - sent [s]."""
-        return self.received - self.sent
-
-
-@dataclass(frozen=True)
 class BridgeStats:
     """What a subscriber received so far."""
 
     received: int
     accepted: int
     dropped: dict[str, int]
-    """Dropped messages by reason ("oversize", "frames", "topic", "json", "envelope",
-    "version", "kind", "body")."""
+    """Dropped messages by reason (`DROP_REASONS`); "oversize" also counts the messages
+    over the cap that made libzmq drop the connection (the subscriber reconnects)."""
     latency_p50: float
     """Median latency of the last (up to 10000) accepted messages [s] (nan if none)."""
     latency_p95: float
+    reconnects: int = 0
+    """Times the subscriber reconnected after the publisher's connection was dropped."""
+    auth_failures: dict[str, int] = field(default_factory=dict)
+    """Failed handshakes with the publisher, by cause (see `HANDSHAKE_FAILURES`)."""
 
     @property
     def dropped_total(self) -> int:
         """All dropped messages."""
         return sum(self.dropped.values())
-
-
-def encode_message(kind: str, body: Mapping[str, Any], t: float, seq: int) -> list[bytes]:
-    """The two frames of a message (topic, JSON envelope); see the module docstring."""
-    if kind not in KIND_TYPES:
-        raise BridgeError(f"message kind {kind!r} unknown; valid: {choices(KINDS)}")
-    envelope = {
-        "v": BRIDGE_VERSION,
-        "kind": kind,
-        "seq": int(seq),
-        "t": float(t),
-        "sent": time.time(),
-        "body": dict(body),
-    }
-    return [
-        f"{TOPIC_PREFIX}{kind}".encode("ascii"),
-        json.dumps(envelope, separators=(",", ":")).encode(),
-    ]
 
 
 def _default_decoder(kind: str) -> Decoder | None:
@@ -295,8 +263,82 @@ def _default_decoder(kind: str) -> Decoder | None:
     return decoder
 
 
+# Handshake failures a socket monitor reports, as a person would want to read them.
+HANDSHAKE_FAILURES: dict[str, str] = {
+    "refused": "the publisher refused this client's key (not in its authorized/ folder)",
+    "mechanism": "one side uses CURVE keys and the other none (give --keys on both sides)",
+    "crypto": "CURVE decryption failed (the client holds another server public key)",
+    "handshake": "the handshake failed (a wrong server key, or not a handbridge peer)",
+}
+"""Causes of a failed handshake (keys of `BridgeStats.auth_failures`) and what they mean."""
+
+
+_RECONNECT_IVL_MS = 100
+"""libzmq's reconnect interval of a subscriber [ms]."""
+_RETRY_GRACE = 0.5
+"""A dropped link libzmq has not retried within this [s] is one it will never retry."""
+
+
+class _Monitor:
+    """A libzmq socket monitor read without blocking: connection and handshake events."""
+
+    def __init__(self, socket: Any):
+        import zmq
+
+        self._zmq = zmq
+        self.socket = socket.get_monitor_socket(
+            zmq.EVENT_CONNECTED
+            | zmq.EVENT_DISCONNECTED
+            | zmq.EVENT_CONNECT_RETRIED
+            | zmq.EVENT_HANDSHAKE_SUCCEEDED
+            | zmq.EVENT_HANDSHAKE_FAILED_AUTH
+            | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
+            | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+        )
+
+    def events(self) -> list[tuple[str, int]]:
+        """Events since the last call: (name, value) with names as in ``zmq.Event``."""
+        from zmq.utils.monitor import recv_monitor_message
+
+        zmq = self._zmq
+        out: list[tuple[str, int]] = []
+        while len(out) < 1000:
+            try:
+                event = recv_monitor_message(self.socket, flags=zmq.NOBLOCK)
+            except zmq.Again:
+                break
+            except zmq.ZMQError:
+                break
+            try:
+                name = zmq.Event(event["event"]).name or str(event["event"])
+            except ValueError:
+                name = str(event["event"])
+            out.append((name, int(event["value"])))
+        return out
+
+    @staticmethod
+    def failure(name: str, value: int) -> str | None:
+        """The `HANDSHAKE_FAILURES` cause of an event, or None if it is not a failure."""
+        import zmq
+
+        if name == "HANDSHAKE_FAILED_AUTH":
+            return "refused"
+        if name == "HANDSHAKE_FAILED_PROTOCOL":
+            if value == zmq.PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH:
+                return "mechanism"
+            if value == zmq.PROTOCOL_ERROR_ZMTP_CRYPTOGRAPHIC:
+                return "crypto"
+            return "handshake"
+        if name == "HANDSHAKE_FAILED_NO_DETAIL":
+            return "handshake"
+        return None
+
+    def close(self) -> None:
+        self.socket.close(0)
+
+
 class _Socket:
-    """Context, socket, authenticator; closed together."""
+    """Context, socket, its monitor and authenticator; closed together."""
 
     def __init__(self, socket_type: int, endpoint: Endpoint):
         import zmq
@@ -305,12 +347,16 @@ class _Socket:
         self.context = zmq.Context()
         self.socket = self.context.socket(socket_type)
         self.socket.setsockopt(zmq.LINGER, 0)
+        self.monitor = _Monitor(self.socket)
         self.auth: Any = None
 
     def close(self) -> None:
         if self.auth is not None:
             self.auth.stop()
             self.auth = None
+        with contextlib.suppress(Exception):  # already closed or never monitored
+            self.socket.disable_monitor()
+        self.monitor.close()
         self.socket.close(0)
         self.context.term()
 
@@ -323,6 +369,12 @@ def _check_exposure(endpoint: Endpoint, keys: object | None, what: str) -> None:
             "--make-keys DIR, then --keys DIR/server and --keys DIR/client), or use "
             f"{DEFAULT_ENDPOINT}"
         )
+
+
+def _warn_auth(side: str, cause: str, n: int) -> None:
+    level = logging.WARNING if n <= 3 or n % 100 == 0 else logging.DEBUG
+    log.log(level, "bridge %s: a peer failed authentication (%d so far): %s", side, n,
+            HANDSHAKE_FAILURES[cause])  # fmt: skip
 
 
 class Publisher(Closeable):
@@ -354,6 +406,8 @@ class Publisher(Closeable):
         socket = self._sock.socket
         try:
             socket.setsockopt(zmq.SNDHWM, hwm)
+            # What a publisher receives are subscriptions (topic prefixes): tiny.
+            socket.setsockopt(zmq.MAXMSGSIZE, SUBSCRIPTION_MAX_BYTES)
             if curve is not None:
                 from zmq.auth.thread import ThreadAuthenticator
 
@@ -380,6 +434,27 @@ class Publisher(Closeable):
             raise
         self.sent = 0
         self.curve = curve is not None
+        self._auth_failures: Counter[str] = Counter()
+        self.subscribers = 0
+        """Subscribers that completed the handshake so far."""
+
+    @property
+    def auth_failures(self) -> dict[str, int]:
+        """Peers that failed the handshake, by cause (`HANDSHAKE_FAILURES`)."""
+        self.poll_events()
+        return dict(self._auth_failures)
+
+    def poll_events(self) -> None:
+        """Read the socket monitor: count handshakes, warn about failed ones."""
+        if self._sock is None:
+            return
+        for name, value in self._sock.monitor.events():
+            if name == "HANDSHAKE_SUCCEEDED":
+                self.subscribers += 1
+            cause = _Monitor.failure(name, value)
+            if cause is not None:
+                self._auth_failures[cause] += 1
+                _warn_auth("publisher", cause, self._auth_failures[cause])
 
     def publish(self, kind: str, value: Any, t: float, seq: int) -> None:
         """Send a value (its ``to_record()``) or a record dict as a message of ``kind``."""
@@ -389,6 +464,7 @@ class Publisher(Closeable):
         if not isinstance(body, Mapping):
             raise BridgeError(f"cannot publish {type(value).__name__}: not a record or value type")
         frames = encode_message(kind, body, t, seq)
+        self.poll_events()
         try:
             self._sock.socket.send_multipart(frames, flags=zmq.NOBLOCK)
         except zmq.Again:  # the queue is full: drop (bounded memory), say so once in a while
@@ -399,12 +475,18 @@ class Publisher(Closeable):
     def close(self) -> None:
         """Close the socket; idempotent."""
         if self._sock is not None:
+            self.poll_events()
             self._sock.close()
             self._sock = None  # type: ignore[assignment]
 
 
 class Subscriber(Closeable):
     """Receives, validates and decodes messages from a publisher.
+
+    A message over ``max_bytes`` makes libzmq drop the connection; the subscriber then
+    reconnects by itself and counts the message as "oversize" (libzmq alone would stay
+    disconnected for good). Failed handshakes (CURVE keys missing or wrong) are counted in
+    `BridgeStats.auth_failures` and logged.
 
     Args:
         endpoint: the publisher's endpoint to connect to.
@@ -429,43 +511,70 @@ class Subscriber(Closeable):
         decoders: Mapping[str, Decoder | None] | None = None,
         hwm: int = 100,
     ):
-        import zmq
-
         self.endpoint = parse_endpoint(endpoint)
         self.kinds = tuple(KINDS if kinds is None else kinds)
         unknown = [k for k in self.kinds if k not in KIND_TYPES]
         if unknown:
             raise BridgeError(f"message kinds {unknown} unknown; valid: {choices(KINDS)}")
-        if max_bytes < 64:
-            raise ConfigError(f"max_bytes must be >= 64, got {max_bytes!r}")
-        curve = CurveKeys.load(keys, "client") if isinstance(keys, str | Path) else keys
+        if not isinstance(max_bytes, int) or not 64 <= max_bytes <= 1 << 30:
+            raise ConfigError(f"max_bytes must be an integer in [64, 2**30], got {max_bytes!r}")
+        self._curve = curve = (
+            CurveKeys.load(keys, "client") if isinstance(keys, str | Path) else keys
+        )
         _check_exposure(self.endpoint, curve, "subscribe to")
         self.max_bytes = int(max_bytes)
+        self.limits = MessageLimits(max_bytes=self.max_bytes)
+        self._hwm = int(hwm)
         self._decoders: dict[str, Decoder | None] = {}
         for kind in self.kinds:
             if decoders is not None and kind in decoders:
                 self._decoders[kind] = decoders[kind]
             else:
                 self._decoders[kind] = _default_decoder(kind)
-        self._sock = _Socket(zmq.SUB, self.endpoint)
-        socket = self._sock.socket
+        self._sock = self._open()
+        self._received = 0
+        self._accepted = 0
+        self._dropped: Counter[str] = Counter()
+        self._auth_failures: Counter[str] = Counter()
+        self._reconnects = 0
+        self._dropped_link = False
+        self._dropped_at = 0.0
+        self._retried = False
+        self._latencies: deque[float] = deque(maxlen=10_000)
+
+    def _open(self) -> _Socket:
+        import zmq
+
+        sock = _Socket(zmq.SUB, self.endpoint)
+        socket = sock.socket
         try:
-            socket.setsockopt(zmq.RCVHWM, hwm)
-            socket.setsockopt(zmq.MAXMSGSIZE, 4 * self.max_bytes)
-            if curve is not None:
-                socket.curve_secretkey = curve.secret
-                socket.curve_publickey = curve.public
-                socket.curve_serverkey = curve.server_public
+            socket.setsockopt(zmq.RCVHWM, self._hwm)
+            socket.setsockopt(zmq.RECONNECT_IVL, _RECONNECT_IVL_MS)
+            # libzmq drops the connection of a peer sending a frame over this (we then
+            # reconnect); a message between the cap and this is dropped and counted here
+            # without losing the messages queued behind it.
+            socket.setsockopt(zmq.MAXMSGSIZE, 2 * self.max_bytes)
+            if self._curve is not None:
+                socket.curve_secretkey = self._curve.secret
+                socket.curve_publickey = self._curve.public
+                socket.curve_serverkey = self._curve.server_public
             # Subscribe to the whole prefix so that malformed topics are seen and counted.
             socket.setsockopt(zmq.SUBSCRIBE, TOPIC_PREFIX.encode())
             socket.connect(self.endpoint.url)
         except zmq.ZMQError as exc:
-            self._sock.close()
+            sock.close()
             raise BridgeError(f"cannot connect to {self.endpoint.url!r}: {exc}") from None
-        self._received = 0
-        self._accepted = 0
-        self._dropped: Counter[str] = Counter()
-        self._latencies: deque[float] = deque(maxlen=10_000)
+        return sock
+
+    @property
+    def auth_failures(self) -> dict[str, int]:
+        """Failed handshakes with the publisher so far, by cause (`HANDSHAKE_FAILURES`)."""
+        return dict(self._auth_failures)
+
+    @property
+    def accepted(self) -> int:
+        """Valid messages received so far."""
+        return self._accepted
 
     @property
     def stats(self) -> BridgeStats:
@@ -477,6 +586,8 @@ class Subscriber(Closeable):
             dropped=dict(self._dropped),
             latency_p50=float(np.median(lat)) if lat.size else math.nan,
             latency_p95=float(np.percentile(lat, 95)) if lat.size else math.nan,
+            reconnects=self._reconnects,
+            auth_failures=dict(self._auth_failures),
         )
 
     def _drop(self, reason: str, detail: str) -> None:
@@ -486,61 +597,52 @@ class Subscriber(Closeable):
         level = logging.WARNING if n <= 3 or n % 1000 == 0 else logging.DEBUG
         log.log(level, "bridge: dropped a message (%s, %d so far): %s", reason, n, detail)
 
-    def _validate(self, frames: list[bytes], received: float) -> BridgeMessage | None:
-        size = sum(len(f) for f in frames)
-        if size > self.max_bytes:
-            self._drop("oversize", f"{size} bytes > cap {self.max_bytes}")
-            return None
-        if len(frames) != 2:
-            self._drop("frames", f"{len(frames)} frames, want 2 (topic, envelope)")
-            return None
-        topic = frames[0].decode("ascii", errors="replace")
-        kind = topic[len(TOPIC_PREFIX) :]
-        if not topic.startswith(TOPIC_PREFIX) or kind not in KIND_TYPES:
-            self._drop("topic", f"topic {topic[:40]!r}")
-            return None
-        if kind not in self._decoders:
-            return None  # a valid kind this subscriber did not ask for
-        try:
-            envelope = json.loads(frames[1])
-        except (ValueError, UnicodeDecodeError) as exc:
-            self._drop("json", str(exc)[:80])
-            return None
-        if not isinstance(envelope, dict) or set(envelope) != _ENVELOPE_KEYS:
-            keys = sorted(envelope) if isinstance(envelope, dict) else type(envelope).__name__
-            self._drop("envelope", f"keys {keys}, want {sorted(_ENVELOPE_KEYS)}")
-            return None
-        if envelope["v"] != BRIDGE_VERSION:
-            self._drop("version", f"version {envelope['v']!r}, this side speaks {BRIDGE_VERSION}")
-            return None
-        if envelope["kind"] != kind:
-            self._drop("kind", f"envelope kind {envelope['kind']!r} on topic {topic!r}")
-            return None
-        seq, t, sent, body = envelope["seq"], envelope["t"], envelope["sent"], envelope["body"]
+    def _poll_events(self) -> None:
+        """Follow the connection: reconnect after a dropped link, count failed handshakes."""
+        for name, value in self._sock.monitor.events():
+            cause = _Monitor.failure(name, value)
+            if cause is not None:
+                self._auth_failures[cause] += 1
+                _warn_auth("subscriber", cause, self._auth_failures[cause])
+                self._dropped_link = False
+            elif name == "DISCONNECTED":
+                self._dropped_link = True
+                self._dropped_at = time.monotonic()
+                self._retried = False
+            elif name == "CONNECT_RETRIED":
+                self._retried = True
+            elif name == "HANDSHAKE_SUCCEEDED" and self._dropped_link:
+                # Back to a live publisher without libzmq retrying: it was our reconnect
+                # after libzmq cut a message over MAXMSGSIZE (or a malformed frame).
+                self._dropped_link = False
         if (
-            not isinstance(seq, int)
-            or isinstance(seq, bool)
-            or seq < 0
-            or not all(
-                isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-                for x in (t, sent)
-            )
-            or not isinstance(body, dict)
+            self._dropped_link
+            and not self._retried
+            and not self._auth_failures
+            and time.monotonic() - self._dropped_at > _RETRY_GRACE
         ):
-            self._drop("envelope", "seq/t/sent/body of the wrong type")
-            return None
-        decoder = self._decoders[kind]
-        value = None
-        if decoder is not None:
-            try:
-                value = decoder(body)
-            except (HandbridgeError, KeyError, TypeError, ValueError, IndexError) as exc:
-                self._drop("body", f"{kind} body does not decode: {str(exc)[:120]}")
-                return None
-        elif body:
-            self._drop("body", f"{kind} message with a non-empty body")
-            return None
-        return BridgeMessage(kind, seq, float(t), float(sent), received, body, value)
+            # libzmq does not reconnect after a protocol error (a message over
+            # MAXMSGSIZE): do it here, and count the message. A publisher that went away
+            # is retried by libzmq itself within its reconnect interval (CONNECT_RETRIED)
+            # and left to it.
+            self._reconnect()
+
+    def _reconnect(self) -> None:
+        import zmq
+
+        socket = self._sock.socket
+        with contextlib.suppress(zmq.ZMQError):  # libzmq may have forgotten the endpoint
+            socket.disconnect(self.endpoint.url)
+        try:
+            socket.connect(self.endpoint.url)
+        except zmq.ZMQError as exc:
+            log.warning("bridge: cannot reconnect to %s: %s", self.endpoint.url, exc)
+            return
+        self._dropped_link = False
+        self._reconnects += 1
+        self._drop(
+            "oversize", "libzmq dropped the connection (a message over the cap?); reconnected"
+        )
 
     def receive(self, timeout: float = 1.0) -> BridgeMessage | None:
         """The next valid message, waiting up to ``timeout`` [s]; None if none came.
@@ -552,17 +654,24 @@ class Subscriber(Closeable):
         deadline = time.monotonic() + max(0.0, timeout)
         socket = self._sock.socket
         while True:
+            self._poll_events()
             remaining = deadline - time.monotonic()
-            if not socket.poll(max(0, int(remaining * 1000)), zmq.POLLIN):
-                return None
+            # Wake up at least every 50 ms to follow the connection's events.
+            if not socket.poll(max(0, min(50, int(remaining * 1000))), zmq.POLLIN):
+                if time.monotonic() >= deadline:
+                    self._poll_events()
+                    return None
+                continue
             while True:
                 try:
                     frames = socket.recv_multipart(flags=zmq.NOBLOCK)
                 except zmq.Again:
                     break
                 self._received += 1
-                message = self._validate(frames, time.time())
-                if message is not None:
+                message = decode_message(frames, self._decoders, self.limits, time.time())
+                if isinstance(message, Dropped):
+                    self._drop(message.reason, message.detail)
+                elif message is not None:
                     self._accepted += 1
                     self._latencies.append(message.latency)
                     return message
@@ -580,16 +689,22 @@ __all__ = [
     "BRIDGE_VERSION",
     "DEFAULT_ENDPOINT",
     "DEFAULT_PORT",
+    "DROP_REASONS",
+    "HANDSHAKE_FAILURES",
     "KINDS",
     "KIND_TYPES",
     "MAX_BYTES",
+    "SUBSCRIPTION_MAX_BYTES",
     "TRANSPORTS",
     "BridgeMessage",
     "BridgeStats",
     "CurveKeys",
+    "Dropped",
     "Endpoint",
+    "MessageLimits",
     "Publisher",
     "Subscriber",
+    "decode_message",
     "encode_message",
     "make_keys",
     "parse_endpoint",

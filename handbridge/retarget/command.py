@@ -27,6 +27,25 @@ penetrated deeper than the tolerance and was moved back toward the last safe com
 stalled and the restart did not help)."""
 
 
+_RECORD_KEYS = frozenset(
+    {"robot", "joint_names", "q", "tip_errors", "min_distance", "success", "held", "time",
+     "index", "penetration"}
+)  # fmt: skip
+
+
+def _float_array(record: Any, key: str) -> np.ndarray:
+    """A float array record (``RecordingError`` -> `RetargetConfigError`)."""
+    from handbridge.errors import RecordingError
+
+    try:
+        array = array_from_record(record)
+    except RecordingError as exc:
+        raise RetargetConfigError(f"RobotCommand record: {key}: {exc}") from None
+    if array.dtype.kind != "f":
+        raise RetargetConfigError(f"RobotCommand record: {key} has dtype {array.dtype}, want float")
+    return array
+
+
 @dataclass(frozen=True)
 class RobotCommand:
     """Joint targets for one frame, with how well and how safely they were found.
@@ -110,19 +129,53 @@ class RobotCommand:
 
     @classmethod
     def from_record(cls, record: dict[str, Any]) -> RobotCommand:
-        """Inverse of `to_record`."""
+        """Inverse of `to_record`; checks every field's type (records may come from a peer).
+
+        Raises:
+            RetargetConfigError: a missing key, a field of the wrong type or shape.
+        """
+        if not isinstance(record, dict):
+            raise RetargetConfigError(f"not a RobotCommand record: {type(record).__name__}")
+        missing = sorted(_RECORD_KEYS - set(record))
+        if missing:
+            raise RetargetConfigError(f"RobotCommand record lacks {missing}")
+        names, flags = record["joint_names"], record.get("flags", [])
+        if not isinstance(record["robot"], str):
+            raise RetargetConfigError("RobotCommand record: robot must be a string")
+        for key, items in (("joint_names", names), ("flags", flags)):
+            if not isinstance(items, list) or not all(isinstance(n, str) for n in items):
+                raise RetargetConfigError(f"RobotCommand record: {key} must be a list of strings")
+        if len(set(names)) != len(names):
+            raise RetargetConfigError("RobotCommand record: joint_names repeat a name")
+        for key in ("success", "held"):
+            if not isinstance(record[key], bool):
+                raise RetargetConfigError(f"RobotCommand record: {key} must be true or false")
+        index = record["index"]
+        if not isinstance(index, int) or isinstance(index, bool) or not -1 <= index < 2**53:
+            raise RetargetConfigError(
+                f"RobotCommand record: index {index!r:.24} is not a frame index"
+            )
+        q = _float_array(record["q"], "q")
+        if q.shape != (len(names),):
+            raise RetargetConfigError(
+                f"RobotCommand record: q has shape {q.shape} for {len(names)} joint names"
+            )
+        scalars = {k: _float_array(record[k], k) for k in ("min_distance", "time", "penetration")}
+        for key, value in scalars.items():
+            if value.shape != (1,):
+                raise RetargetConfigError(f"RobotCommand record: {key} must hold one value")
         return cls(
-            robot=str(record["robot"]),
-            joint_names=tuple(record["joint_names"]),
-            q=array_from_record(record["q"]),
-            tip_errors=array_from_record(record["tip_errors"]),
-            min_distance=float(array_from_record(record["min_distance"])[0]),
-            success=bool(record["success"]),
-            held=bool(record["held"]),
-            time=float(array_from_record(record["time"])[0]),
-            index=int(record["index"]),
-            penetration=float(array_from_record(record["penetration"])[0]),
-            flags=tuple(record.get("flags", ())),
+            robot=record["robot"],
+            joint_names=tuple(names),
+            q=q,
+            tip_errors=_float_array(record["tip_errors"], "tip_errors").reshape(-1),
+            min_distance=float(scalars["min_distance"][0]),
+            success=record["success"],
+            held=record["held"],
+            time=float(scalars["time"][0]),
+            index=index,
+            penetration=float(scalars["penetration"][0]),
+            flags=tuple(flags),
         )
 
     @staticmethod
