@@ -53,8 +53,7 @@ def array_from_record(record: Any) -> np.ndarray:
         not isinstance(shape, list)
         or len(shape) > MAX_NDIM
         or not all(
-            isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= MAX_ELEMENTS
-            for n in shape
+            isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= MAX_ELEMENTS for n in shape
         )
     ):
         raise RecordingError(f"array record has a bad shape {shape!r:.80}")

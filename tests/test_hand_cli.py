@@ -62,10 +62,10 @@ def test_ik_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.npy"
     np.save(bad, np.zeros((3, 20, 3)))
     assert main(["hand", "ik", "--keypoints", str(bad), "--out", str(tmp_path / "o.npz")]) == 1
-    assert "shape (21, 3) or (N, 21, 3)" in capsys.readouterr().err
+    assert "must have shape (N, 21, 3) or (21, 3)" in capsys.readouterr().err
     missing = tmp_path / "missing.npy"
     assert main(["hand", "ik", "--keypoints", str(missing), "--out", str(tmp_path / "o.npz")]) == 1
-    assert "cannot read keypoints" in capsys.readouterr().err
+    assert "keypoints file" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["hand", "ik", "--keypoints", str(bad), "--out", "o.npz", "--fit", "bones"])
 

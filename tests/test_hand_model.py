@@ -162,7 +162,7 @@ def test_fit_rejects_bad_input() -> None:
         ({"joint_ranges": {"index_mcp_abd": (-1.7, 0.3)}}, r"abduction limits"),
         ({"joint_ranges": {"index_pip": (0.0, 3.0)}, "coupling": 1.0}, "stops shrinking"),
         ({"side": "both"}, "side must be one of"),
-        ({"hand_length": 0.0}, "positive length"),
+        ({"hand_length": 0.0}, r"hand_length must be a length in \[0.1, 0.3\] m"),
     ],
 )
 def test_bad_models_are_rejected(kwargs: dict, message: str) -> None:

@@ -32,10 +32,12 @@ def test_retarget_cli_json(
         assert data["tip_errors"].shape[1] == 5
 
 
-def test_retarget_cli_table_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_retarget_cli_table_and_errors(
+    tmp_path: Path, real_keypoints: np.ndarray, capsys: pytest.CaptureFixture[str]
+) -> None:
     require_menagerie()
     src = tmp_path / "kp.npy"
-    np.save(src, np.zeros((2, 21, 3)))
+    np.save(src, real_keypoints[:2])  # (all-zero keypoints are refused as no hand)
     assert (
         main(
             [
@@ -81,7 +83,7 @@ def test_retarget_cli_table_and_errors(tmp_path: Path, capsys: pytest.CaptureFix
         )
         == 1
     )
-    assert "expected shape (N, 21, 3)" in capsys.readouterr().err
+    assert "must have shape (N, 21, 3)" in capsys.readouterr().err
 
 
 def test_robots_cli(capsys: pytest.CaptureFixture[str]) -> None:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -114,19 +112,16 @@ def _base_model(args: argparse.Namespace) -> Any:
 def _ik(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from handbridge.errors import ConfigError
+    from handbridge.arrays import load_array
     from handbridge.hand import FINGERS, JOINT_NAMES
-    from handbridge.hand.model import check_keypoints
+    from handbridge.hand.keypoint_checks import check_hand_keypoints
+    from handbridge.outputs import atomic_output, check_output, json_text
 
-    try:
-        raw = np.load(args.keypoints, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"cannot read keypoints {str(args.keypoints)!r}: {exc}") from None
-    kp = check_keypoints(raw, f"keypoints in {str(args.keypoints)!r}")
-    valid = np.all(np.isfinite(kp), axis=(1, 2))
-    if not np.any(valid):
-        raise ConfigError(f"{str(args.keypoints)!r} has no frame with finite keypoints")
+    out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
+    kp = load_array(args.keypoints, "keypoints", tail=(21, 3), npz_keys=("keypoints",))
     model = _base_model(args)
+    check = check_hand_keypoints(kp, f"keypoints in {str(args.keypoints)!r}", model.side)
+    valid = check.usable
     fit = None
     if args.hand_length is None:
         fit = args.fit
@@ -143,28 +138,28 @@ def _ik(args: argparse.Namespace) -> int:
     palm = np.full((t, 4, 4), np.nan)
     angles[valid], residuals[valid], clamped[valid] = res.angles, res.residuals, res.clamped
     joint_clamped[valid], palm[valid] = res.joint_clamped, res.palm_poses
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(
-        args.out,
-        angles=angles,
-        joint_names=np.array(JOINT_NAMES),
-        residuals=residuals,
-        clamped=clamped,
-        joint_clamped=joint_clamped,
-        palm_poses=palm,
-        valid=valid,
-        side=np.array(model.side),
-        hand_length=np.array(model.hand_length),
-        link_lengths=model.link_lengths,
-        base_positions=model.base_positions,
-        limits=model.limits,
-    )
+    with atomic_output(out) as tmp:
+        np.savez(
+            tmp,
+            angles=angles,
+            joint_names=np.array(JOINT_NAMES),
+            residuals=residuals,
+            clamped=clamped,
+            joint_clamped=joint_clamped,
+            palm_poses=palm,
+            valid=valid,
+            side=np.array(model.side),
+            hand_length=np.array(model.hand_length),
+            link_lengths=model.link_lengths,
+            base_positions=model.base_positions,
+            limits=model.limits,
+        )
 
     outside = model.violations(res.angles)
     r_mm = res.residuals * 1e3
     summary = {
         "keypoints": str(args.keypoints),
-        "out": str(args.out),
+        "out": str(out),
         "frames": int(t),
         "valid_frames": int(valid.sum()),
         "side": model.side,
@@ -186,10 +181,11 @@ def _ik(args: argparse.Namespace) -> int:
         },
         "angles_outside_limits": int(outside.sum()),
         "solve_s": round(solve_s, 6),
+        "handedness": check.handedness,
+        "side_mismatch": check.side_mismatch,
     }
     if args.json:
-        json.dump(summary, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        print(json_text(summary, indent=2))
         return 0
     print(
         f"{summary['valid_frames']}/{t} frames, {model.side} hand, hand length "
@@ -207,7 +203,9 @@ def _ik(args: argparse.Namespace) -> int:
         "joints held at a limit (frames): "
         + (", ".join(f"{k} {v}" for k, v in held.items()) or "none")
     )
-    print(f"angles outside limits: {summary['angles_outside_limits']}; wrote {args.out}")
+    print(f"angles outside limits: {summary['angles_outside_limits']}; wrote {out}")
+    if check.side_mismatch:
+        print(f"warning: the keypoints look like a {check.handedness} hand, not {model.side}")
     return 0
 
 
@@ -228,8 +226,9 @@ def _model(args: argparse.Namespace) -> int:
         },
     }
     if args.json:
-        json.dump(info, sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        from handbridge.outputs import json_text
+
+        print(json_text(info, indent=2))
         return 0
     print(f"{model.side} hand, hand length {model.hand_length * 1e3:.1f} mm")
     print(f"{'finger':<8} {'links mm':>22} {'base (x, y, z) mm':>24}")

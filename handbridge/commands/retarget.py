@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
-
-from handbridge.errors import ConfigError
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
@@ -38,7 +35,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--config", type=Path, default=None, help="a retarget config YAML instead")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--keypoints", type=Path, help="(N, 21, 3) [m] keypoints, .npy")
-    src.add_argument("--poses", type=Path, help="hand poses .npz with 'angles' (N, 20) [rad]")
+    src.add_argument(
+        "--poses",
+        type=Path,
+        help="hand poses .npz with 'joint_angles' (as `handbridge track` writes) or 'angles' "
+        "(as `hand ik` writes), (N, 20) [rad]; NaN rows are frames without a hand",
+    )
     p.add_argument("--out", type=Path, required=True, help="output .npz")
     p.add_argument("--render", type=Path, default=None, help="also render the robot to .mp4")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -56,40 +58,41 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
 
 
 def _load_keypoints(args: argparse.Namespace, side: str) -> Any:
+    """(N, 21, 3) keypoints [m] and their `KeypointCheck`; frames no IK can use are NaN."""
     import numpy as np
+
+    from handbridge.arrays import load_array
+    from handbridge.hand.keypoint_checks import check_hand_keypoints
 
     if args.keypoints is not None:
         path: Path = args.keypoints
-        if not path.is_file():
-            raise ConfigError(f"keypoints file not found: {path}")
-        try:
-            kp = np.load(path, allow_pickle=False)
-        except ValueError as exc:
-            raise ConfigError(f"cannot read keypoints {path}: {exc}") from None
-        kp = np.asarray(kp, dtype=float)
-        if kp.shape == (21, 3):
-            kp = kp[None]
-        if kp.ndim != 3 or kp.shape[1:] != (21, 3):
-            raise ConfigError(f"keypoints {path}: expected shape (N, 21, 3), got {kp.shape}")
-        return kp
-    path = args.poses
-    if not path.is_file():
-        raise ConfigError(f"poses file not found: {path}")
-    with np.load(path, allow_pickle=False) as data:
-        if "angles" not in data:
-            raise ConfigError(f"poses {path}: needs an 'angles' (N, 20) array; has {list(data)}")
-        angles = np.asarray(data["angles"], dtype=float)
-    if angles.ndim != 2 or angles.shape[1] != 20:
-        raise ConfigError(f"poses {path}: 'angles' must be (N, 20), got {angles.shape}")
-    from handbridge.hand.model import HandModel
+        kp = load_array(path, "keypoints", tail=(21, 3), npz_keys=("keypoints",))
+        check = check_hand_keypoints(kp, f"keypoints in {str(path)!r}", side)
+    else:
+        path = args.poses
+        angles = load_array(
+            path, "poses", tail=(20,), npz_keys=("joint_angles", "angles"), allow_single=False
+        )
+        from handbridge.hand.model import HandModel
 
-    model = HandModel.default(side="left" if side == "left" else "right")
-    wrists = np.repeat(np.eye(4)[None], len(angles), axis=0)
-    return model.forward_batch(wrists, angles)
+        model = HandModel.default(side="left" if side == "left" else "right")
+        wrists = np.repeat(np.eye(4)[None], len(angles), axis=0)
+        with np.errstate(invalid="ignore"):
+            kp = model.forward_batch(wrists, np.where(np.isfinite(angles), angles, 0.0))
+        kp[~np.all(np.isfinite(angles), axis=1)] = np.nan  # a frame without a hand
+        check = check_hand_keypoints(kp, f"poses in {str(path)!r}")
+    kp = kp.copy()
+    kp[~check.usable] = np.nan  # held by the retargeter, flagged
+    return kp, check
 
 
 def _retarget(args: argparse.Namespace) -> int:
+    from handbridge.outputs import atomic_output, check_output, json_text
+
+    out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
+    video = None
     if args.render is not None:  # the GL backend must be chosen before mujoco is imported
+        video = check_output(args.render, "--render", suffixes=(".mp4",))
         from handbridge.glbackend import select_gl_backend
 
         select_gl_backend()
@@ -98,8 +101,8 @@ def _retarget(args: argparse.Namespace) -> int:
     from handbridge.retarget import build_retargeter, config_for, load_config, summarize
 
     config = load_config(args.config) if args.config else config_for(args.robot, args.side)
+    keypoints, check = _load_keypoints(args, config.robot.side)
     retargeter = build_retargeter(config, args.method)
-    keypoints = _load_keypoints(args, config.robot.side)
     commands = retargeter.retarget_sequence(keypoints)
     summary = summarize(
         commands,
@@ -111,20 +114,29 @@ def _retarget(args: argparse.Namespace) -> int:
     from handbridge.retarget.summary import stack_commands
 
     arrays = stack_commands(commands)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     arrays["joint_names"] = np.array(retargeter.joint_names)
     arrays["fingers"] = np.array(retargeter.error_labels)
-    np.savez(args.out, allow_pickle=False, **arrays)
-    if args.render is not None:
-        from handbridge.retarget.render import render_commands
+    summary["handedness"] = check.handedness
+    summary["side_mismatch"] = check.side_mismatch
+    summary["unusable_frames"] = int((~check.usable).sum())
+    with atomic_output(out) as tmp:
+        np.savez(tmp, allow_pickle=False, **arrays)
+        if video is not None:
+            from handbridge.retarget.render import render_commands
 
-        render_commands(retargeter.robot, arrays["q"], args.render, config.palm_body)
-        summary["render"] = str(args.render)
-    summary["out"] = str(args.out)
+            with atomic_output(video) as tmp_video:
+                render_commands(retargeter.robot, arrays["q"], tmp_video, config.palm_body)
+            summary["render"] = str(video)
+    summary["out"] = str(out)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
     else:
         _print_summary(summary)
+        if check.side_mismatch:
+            print(
+                f"  warning: the keypoints look like a {check.handedness} hand, the robot "
+                f"is {config.robot.side}"
+            )
     return 0
 
 
@@ -174,7 +186,9 @@ def _robots(args: argparse.Namespace) -> int:
     for (robot, side), why in UNSUPPORTED.items():
         out.append({"robot": robot, "side": side, "error": why})
     if args.json:
-        print(json.dumps(out, indent=2))
+        from handbridge.outputs import json_text
+
+        print(json_text(out, indent=2))
         return 0
     for e in out:
         head = f"{e['robot']:10s} {e['side']:5s}"

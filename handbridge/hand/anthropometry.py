@@ -29,6 +29,9 @@ Other fingers: metacarpal, proximal, middle, distal phalanx.
 """
 
 DEFAULT_HAND_LENGTH: Final = 0.18
+HAND_LENGTH_RANGE: Final = (0.1, 0.3)
+"""Plausible hand lengths, wrist to the extended middle fingertip [m] (children to the
+largest adults); a model or keypoints outside are refused as wrong units."""
 """Hand length [m] of the default model (a mid-sized adult hand)."""
 
 # The middle MCP sits on +z at hand length minus the middle finger's three phalanges, so
@@ -151,6 +154,7 @@ __all__ = [
     "BUCHHOLZ_1992",
     "DEFAULT_HAND_LENGTH",
     "FINGERTIP_RADIUS",
+    "HAND_LENGTH_RANGE",
     "JOINT_RANGES_DEG",
     "METACARPAL_CONVERGENCE",
     "PALM_HALF_THICKNESS",

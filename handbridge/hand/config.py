@@ -43,9 +43,14 @@ class HandModelConfig:
     def __post_init__(self) -> None:
         if self.side not in SIDES:
             raise ConfigError(f"hand side must be one of {choices(SIDES)}, got {self.side!r}")
-        if not (isinstance(self.hand_length, int | float) and self.hand_length > 0.0):
+        lo, hi = anthropometry.HAND_LENGTH_RANGE
+        if not (
+            isinstance(self.hand_length, int | float)
+            and not isinstance(self.hand_length, bool)
+            and lo <= self.hand_length <= hi
+        ):
             raise ConfigError(
-                f"hand_length must be a positive length [m], got {self.hand_length!r}"
+                f"hand_length must be a length in [{lo}, {hi}] m, got {self.hand_length!r}"
             )
         ks = self.coupling if isinstance(self.coupling, tuple) else (self.coupling,)
         if len(ks) not in (1, 5) or not all(

@@ -141,7 +141,10 @@ def finger_base_rotations(right_base_positions: ArrayLike, hand_length: float) -
 
 def check_keypoints(keypoints: ArrayLike, what: str = "keypoints") -> np.ndarray:
     """Keypoints as float64 (N, 21, 3) (a (21, 3) set becomes N = 1), or `HandModelError`."""
-    kp = np.asarray(keypoints, dtype=np.float64)
+    raw = np.asarray(keypoints)
+    if raw.dtype.names is not None or raw.dtype.kind not in "biuf":
+        raise HandModelError(f"{what} must be real numbers [m], got dtype {raw.dtype}")
+    kp = raw.astype(np.float64)
     if kp.ndim == 2:
         kp = kp[None]
     if kp.ndim != 3 or kp.shape[1:] != (21, 3):
@@ -271,7 +274,18 @@ class HandModel:
         bases = np.asarray(base_positions, dtype=np.float64)
         if hand_length is None:
             hand_length = float(np.linalg.norm(bases[2]) + np.sum(links[2]))
-        ks = np.broadcast_to(np.asarray(coupling, dtype=np.float64), (5,)).copy()
+        try:
+            ks = np.asarray(coupling, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise HandModelError(
+                f"coupling must be numbers in [0, 1], got {coupling!r:.60}"
+            ) from None
+        if ks.shape not in ((), (1,), (5,)):
+            raise HandModelError(
+                f"coupling must be one number or five (thumb..little) in [0, 1], got "
+                f"{np.asarray(coupling).tolist()!r:.80}"
+            )
+        ks = np.broadcast_to(ks.reshape(-1), (5,)).copy()
         ranges = anthropometry.joint_ranges()
         if joint_ranges is not None:
             unknown = set(joint_ranges) - set(JOINT_NAMES)
@@ -316,8 +330,11 @@ class HandModel:
             coupling: K (``dip = K pip``, thumb ``ip = K mcp``), one value or five.
             joint_ranges: optional overrides, name -> (lower, upper) [rad].
         """
-        if not (np.isfinite(hand_length) and hand_length > 0.0):
-            raise HandModelError(f"hand_length must be a positive length [m], got {hand_length}")
+        lo, hi = anthropometry.HAND_LENGTH_RANGE
+        if not (isinstance(hand_length, int | float) and lo <= hand_length <= hi):
+            raise HandModelError(
+                f"hand_length must be a length in [{lo}, {hi}] m, got {hand_length!r}"
+            )
         return cls.build(
             side=side,
             link_lengths=anthropometry.segment_lengths(hand_length),
@@ -522,6 +539,11 @@ class HandModel:
 
     def forward(self, pose: HandPose) -> np.ndarray:
         """(21, 3) keypoints [m] of `pose` in its reference frame (``pose.wrist_pose``)."""
+        if not isinstance(pose, HandPose):
+            raise HandModelError(
+                f"forward takes a HandPose, got {type(pose).__name__}; for joint angles "
+                "use forward_hand(angles) or forward_batch(wrist_poses, angles)"
+            )
         self._check_side(pose.side)
         kp = self.forward_hand(pose.angles)
         r, t = pose.wrist_pose[:3, :3], pose.wrist_pose[:3, 3]
