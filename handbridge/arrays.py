@@ -102,6 +102,7 @@ def load_array(
     tail: Sequence[int],
     npz_keys: Sequence[str] = (),
     allow_single: bool = True,
+    any_single_key: bool = True,
 ) -> np.ndarray:
     """A float64 (N, *tail) array from an ``.npy``, or from an ``.npz`` holding one of
     ``npz_keys`` (the first present) or a single array.
@@ -113,6 +114,7 @@ def load_array(
         npz_keys: keys accepted in an ``.npz``, in order of preference; empty: an
             ``.npz`` is refused (the option wants an ``.npy``).
         allow_single: accept one frame of shape ``tail`` as N = 1.
+        any_single_key: accept an ``.npz`` whose only array has another name.
 
     Raises:
         ConfigError: see the module docstring.
@@ -134,7 +136,7 @@ def load_array(
             with np.load(path, allow_pickle=False) as data:
                 keys = list(data.keys())
                 key = next((k for k in npz_keys if k in keys), None)
-                if key is None and len(keys) == 1:
+                if key is None and len(keys) == 1 and any_single_key:
                     key = keys[0]
                 if key is None:
                     raise ConfigError(

@@ -12,7 +12,10 @@ import importlib
 import logging
 import os
 import sys
+import traceback
+import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 from handbridge.errors import HandbridgeError
 
@@ -25,6 +28,12 @@ COMMAND_MODULES: tuple[str, ...] = (
     "pipeline",
 )
 """Modules of `handbridge.commands`, in the order their subcommands appear in --help."""
+EXIT_ERROR = 1
+"""Exit code of a refused input or a failed run (a `HandbridgeError`: one line)."""
+EXIT_USAGE = 2
+"""Exit code of a command line argparse rejects (and of no subcommand)."""
+EXIT_INTERNAL = 3
+"""Exit code of an unexpected exception (a bug): one "internal error" line."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,12 +65,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help()
-        return 2
+        return EXIT_USAGE
     try:
-        code = func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning
+            code = func(args)
     except HandbridgeError as exc:
-        print(f"handbridge {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        print(f"handbridge {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_ERROR
+    except MemoryError:
+        print(
+            f"handbridge {args.command}: error: out of memory (ask for less: fewer frames, a "
+            "smaller input)",
+            file=sys.stderr,
+        )
+        return EXIT_ERROR
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
@@ -70,7 +88,41 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except Exception as exc:  # a bug, not bad input: one line, its own exit code
+        where = _origin(exc)
+        print(
+            f"handbridge {args.command}: internal error: {type(exc).__name__}: "
+            f"{_one_line(exc)}{where} (please report it; -v shows the traceback)",
+            file=sys.stderr,
+        )
+        if args.verbose:
+            traceback.print_exc()
+        return EXIT_INTERNAL
     return int(code or 0)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text[:2000] + ("..." if len(text) > 2000 else "")
+
+
+def _origin(exc: BaseException) -> str:
+    frames = traceback.extract_tb(exc.__traceback__)
+    if not frames:
+        return ""
+    last = frames[-1]
+    return f" at {Path(last.filename).name}:{last.lineno}"
+
+
+def _one_line_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: object = None,
+    line: str | None = None,
+) -> None:
+    print(f"warning: {' '.join(str(message).split())}", file=sys.stderr)
 
 
 if __name__ == "__main__":  # pragma: no cover

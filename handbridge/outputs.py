@@ -81,7 +81,9 @@ def check_output(
             raise ConfigError(f"{what} {str(p)!r} already exists; use --overwrite to replace it")
     parent = _nearest_existing(p)
     if not parent.is_dir():
-        raise ConfigError(f"{what} {str(p)!r}: {str(parent)!r} is a file, not a folder")
+        raise ConfigError(
+            f"{what} {str(p)!r} is not writable: {str(parent)!r} is a file, not a folder"
+        )
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ConfigError(f"{what} {str(p)!r}: folder {str(parent)!r} is not writable")
     return p
@@ -102,15 +104,21 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     while not missing.exists():
         made.append(missing)
         missing = missing.parent
-    parent.mkdir(parents=True, exist_ok=True)
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create the folder of {str(target)!r}: {exc.strerror}") from None
     tmp = parent / f".{target.stem}.{uuid.uuid4().hex[:8]}.partial{target.suffix}"
     try:
-        yield tmp
-        if not tmp.exists():
-            raise ConfigError(f"nothing was written to {str(target)!r}")
-        if target.is_dir() and tmp.is_dir():
-            shutil.rmtree(target)
-        os.replace(tmp, target)
+        try:
+            yield tmp
+            if not tmp.exists():
+                raise ConfigError(f"nothing was written to {str(target)!r}")
+            if target.is_dir() and tmp.is_dir():
+                shutil.rmtree(target)
+            os.replace(tmp, target)
+        except OSError as exc:  # the disk, not the program: one line
+            raise ConfigError(f"cannot write {str(target)!r}: {exc.strerror or exc}") from None
     except BaseException:
         if tmp.is_dir():
             shutil.rmtree(tmp, ignore_errors=True)

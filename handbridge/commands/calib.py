@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
@@ -87,15 +86,20 @@ def _calibrate(args: argparse.Namespace) -> int:
         raise CalibrationError("--left-glob needs --right-glob")
     if args.pairs is not None and args.right_glob is not None:
         raise CalibrationError("--right-glob goes with --left-glob, not with --pairs")
+    from handbridge.outputs import atomic_output, check_output, json_text
+    from handbridge.stereo.rigfile import FILESTORAGE_SUFFIXES
+
+    out = check_output(args.out, "--out", suffixes=FILESTORAGE_SUFFIXES)
     board = Chessboard.parse(args.board, args.square)
     pairs = pair_files(args.pairs, args.left_glob, args.right_glob)
     result = calibrate_stereo(pairs, board)
-    out = result.rig.save(args.out)
+    with atomic_output(out) as tmp:
+        result.rig.save(tmp)
     if args.json:
         summary = result.summary()
         summary["out"] = str(out)
         summary["rig"] = result.rig.summary()
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
         return 0
     rig = result.rig
     print(f"pairs: {len(pairs)} given, {len(result.used)} used, {len(result.rejected)} rejected")
@@ -122,8 +126,10 @@ def _show(args: argparse.Namespace) -> int:
     rig = StereoRig.from_ros(path, args.ros_right) if args.ros_right else StereoRig.load(path)
     summary = rig.summary()
     if args.json:
+        from handbridge.outputs import json_text
+
         summary["file"] = str(path)
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
         return 0
     print(f"rig {path}")
     _print_rig(summary)

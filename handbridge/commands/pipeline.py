@@ -22,9 +22,12 @@ from handbridge.errors import (
     RecordingError,
     SourceError,
 )
+from handbridge.outputs import check_output, json_text
 
 DEMO_FRAMES = 90
 """Frames of the default demo (6 s at 15 fps)."""
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
+"""Video file suffixes the OpenCV writers produce."""
 
 
 # --------------------------------------------------------------------------- options
@@ -215,17 +218,6 @@ def _report_json(report: Any) -> dict[str, Any]:
     }
 
 
-def _safe_json(value: Any) -> Any:
-    """NaN/inf -> None so the output is strict JSON."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _safe_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_safe_json(v) for v in value]
-    return value
-
-
 # --------------------------------------------------------------------------- register
 
 
@@ -413,6 +405,8 @@ def _demo(args: argparse.Namespace) -> int:
     from handbridge.pipeline import TruthScorer, build_loop
 
     _check_frames(args.frames)
+    if not args.no_video:
+        check_output(args.out, "--out", suffixes=VIDEO_SUFFIXES)
     start = time.perf_counter()
     panel = _panel(args.panel)
     loop = build_loop(_loop_config(args, simulate=True))
@@ -447,7 +441,7 @@ def _demo(args: argparse.Namespace) -> int:
             detection_rate=scorer.detected / max(scorer.frames, 1),
             accuracy={k: {"median": v.median, "p95": v.p95} for k, v in accuracy.items()},
         )
-        print(json.dumps(_safe_json(out), indent=2))
+        print(json_text(out, indent=2))
         return 0
     units = {
         "tip_error_seen": ("fingertips seen (3D)", "mm", 1e3),
@@ -524,6 +518,10 @@ def _teleop(args: argparse.Namespace) -> int:
     from handbridge.pipeline import CaptureSink, build_loop
 
     _check_frames(args.frames)
+    if args.video is not None:
+        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
+    if args.record is not None:
+        check_output(args.record, "--record", suffixes=(".mcap",), overwrite=False)
     rig = _rig(args)
     source = _open_input(args, rig)
     try:
@@ -571,6 +569,7 @@ def _record(args: argparse.Namespace) -> int:
     _check_frames(args.frames)
     if args.out.exists() and not args.overwrite:
         raise RecordingError(f"capture {str(args.out)!r} already exists; use --overwrite")
+    check_output(args.out, "--out", suffixes=(".mcap",))
     rig = _rig(args)
     source = _open_input(args, rig)
     try:
@@ -615,12 +614,12 @@ def _capture_loop(reader: Any, simulate: bool) -> Any:
     try:
         loop_record = json.loads(meta["loop"])
         rig = StereoRig.from_record(json.loads(meta["rig"]))
-    except (KeyError, ValueError) as exc:
+        config = dataclasses.replace(LoopConfig.from_record(loop_record), simulate=simulate)
+    except (KeyError, ValueError, TypeError, AttributeError, HandbridgeError) as exc:
         raise RecordingError(
             f"capture {str(reader.path)!r} does not say how it was made (loop/rig metadata: "
             f"{exc}); record it with `handbridge record`"
         ) from None
-    config = dataclasses.replace(LoopConfig.from_record(loop_record), simulate=simulate)
     return build_loop(config, rig)
 
 
@@ -645,6 +644,8 @@ def _replay(args: argparse.Namespace) -> int:
     from handbridge.io.sources import RecordingSource
     from handbridge.io.video import DemoComposer, VideoSink
 
+    if args.video is not None:
+        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
     reader = CaptureReader(args.capture)
     summary = reader.summary
     recorded = iter(reader.decoded(TOPIC_COMMAND))
@@ -720,7 +721,7 @@ def _replay(args: argparse.Namespace) -> int:
         "truncated": summary.truncated,
     }
     if args.json:
-        print(json.dumps(_safe_json(result), indent=2))
+        print(json_text(result, indent=2))
     else:
         print(f"replay {args.capture}: {what}")
         print(
@@ -741,10 +742,11 @@ def _export(args: argparse.Namespace) -> int:
     from handbridge.io.export import export_hdf5
 
     _local_models()
+    check_output(args.out, "--out", suffixes=(".hdf5", ".h5"), overwrite=args.overwrite)
     summary = export_hdf5(args.captures, args.out, overwrite=args.overwrite)
     if args.json:
         print(
-            json.dumps(
+            json_text(
                 {
                     "path": str(summary.path),
                     "demos": summary.demos,
@@ -812,7 +814,7 @@ def _serve(args: argparse.Namespace) -> int:
         out = _report_json(report)
         out["sent"] = publisher.sent
         out["auth_failures"] = failures
-        print(json.dumps(_safe_json(out)))
+        print(json_text(out))
     else:
         _print_speed(report)
         print(f"published {publisher.sent} messages")
@@ -854,6 +856,8 @@ def _sim(args: argparse.Namespace) -> int:
     _check_frames(args.frames)
     if not (math.isfinite(args.idle) and 0 < args.idle <= 86400):
         raise ConfigError(f"--idle must be a number of seconds in (0, 86400], got {args.idle}")
+    if args.video is not None:
+        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
     config = config_for(args.robot, args.side)
     robot = config.build_robot()
     simulation = HandSimulation(robot, args.scene)
@@ -919,7 +923,7 @@ def _sim(args: argparse.Namespace) -> int:
         "sim_step_median_ms": float(np.median(steps)) * 1e3 if steps else math.nan,
     }
     if args.json:
-        print(json.dumps(_safe_json(out)))
+        print(json_text(out))
     else:
         print(f"applied {applied} commands ({stats.accepted} valid messages of {stats.received})")
         if rejected:

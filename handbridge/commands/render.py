@@ -9,7 +9,6 @@ an interrupted or failed render never leaves anything that looks finished.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -117,10 +116,12 @@ def _render(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
+    from handbridge.outputs import check_output, json_text
     from handbridge.render.effects import SensorEffects
     from handbridge.render.source import SyntheticConfig, SyntheticSource
-    from handbridge.render.truth import NPZ_KEYS, GroundTruth, save_groundtruth
+    from handbridge.render.truth import NPZ_KEYS, GroundTruth, GroundTruthWriter
 
+    out = check_output(args.out, "--out", folder=True)
     config = SyntheticConfig(
         sequence=args.sequence,
         frames=args.frames,
@@ -141,11 +142,10 @@ def _render(args: argparse.Namespace) -> int:
         seed=args.seed,
         masks=not args.no_masks,
     )
-    out = Path(args.out)
     source = SyntheticSource(config, rig=args.rig)
     staging = _staging_dir(out, args.overwrite)
     try:
-        truths: list[GroundTruth] = []
+        truths = GroundTruthWriter(staging)  # masks streamed to disk, not held
         writers: list[Any] = []
         rig = source.rig
         if args.video:
@@ -192,21 +192,21 @@ def _render(args: argparse.Namespace) -> int:
                     drain(keep=8)
                 if not isinstance(frame.truth, GroundTruth):
                     raise RenderError(f"frame {frame.index} carries no ground truth")
-                truths.append(frame.truth)
+                truths.add(frame.truth)
                 bar.update(1)
             drain(keep=0)
         for w in writers:
             w.release()
-        if not truths:
+        if not len(truths):
             raise RenderError("every frame was dropped (lower --drop-rate); nothing to write")
-        save_groundtruth(staging / "groundtruth.npz", truths)
+        truths.write(staging / "groundtruth.npz")
         meta = source.metadata()
         meta["gl_backend"] = backend
         meta["images"] = "video" if args.video else "png"
         meta["npz_keys"] = {
             k: v for k, v in NPZ_KEYS.items() if config.masks or not k.startswith("mask")
         }
-        (staging / "meta.json").write_text(json.dumps(meta, indent=2) + "\n")
+        (staging / "meta.json").write_text(json_text(meta, indent=2) + "\n")
         _publish(staging, out)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
@@ -220,7 +220,7 @@ def _render(args: argparse.Namespace) -> int:
         "images": "video" if args.video else "png",
     }
     if args.json:
-        print(json.dumps(summary))
+        print(json_text(summary))
     else:
         print(
             f"wrote {summary['frames']} stereo frames of {config.sequence!r} to {out} "

@@ -71,7 +71,12 @@ def _load_keypoints(args: argparse.Namespace, side: str) -> Any:
     else:
         path = args.poses
         angles = load_array(
-            path, "poses", tail=(20,), npz_keys=("joint_angles", "angles"), allow_single=False
+            path,
+            "poses",
+            tail=(20,),
+            npz_keys=("joint_angles", "angles"),
+            allow_single=False,
+            any_single_key=False,  # a robot's q.npz is not a human pose file
         )
         from handbridge.hand.model import HandModel
 

@@ -9,7 +9,6 @@ renderer; the vision package may not.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -195,10 +194,12 @@ def render_training_samples(frames: int, seed: int) -> list[tuple[np.ndarray, np
 
 
 def _skin_train(args: argparse.Namespace) -> int:
+    from handbridge.outputs import atomic_output, check_output, json_text
     from handbridge.vision.skin import SkinModel, precision_recall
 
     if args.frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     if (args.images is None) != (args.masks is None):
         raise ConfigError("--images and --masks go together")
     if args.images is not None:
@@ -211,11 +212,11 @@ def _skin_train(args: argparse.Namespace) -> int:
             f"{len(TRAIN_BACKGROUNDS)} backgrounds, sequence 'random', seed {args.seed}"
         )
     model = SkinModel.train(samples)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    model.save(args.out)
+    with atomic_output(out) as tmp:
+        model.save(tmp)
     pr = np.array([precision_recall(model.segment(img), m) for img, m in samples])
     summary = {
-        "out": str(args.out),
+        "out": str(out),
         "source": source,
         "prior": model.prior,
         "bins": list(model.bins),
@@ -223,7 +224,7 @@ def _skin_train(args: argparse.Namespace) -> int:
         "train_recall": float(pr[:, 1].mean()),
     }
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
     else:
         for k, v in summary.items():
             print(f"{k:>16}: {v}")
@@ -289,9 +290,11 @@ def solve_pose(model: Any, obs: Any, previous: Any = None) -> Any:
 def _track(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from handbridge.outputs import atomic_output, check_output, json_text
     from handbridge.stereo import StereoRig
     from handbridge.vision import HandTracker, SkinModel, TrackerConfig
 
+    out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     rig = StereoRig.load(args.calib)
     skin = SkinModel.load(args.skin) if args.skin else None
     cfg = TrackerConfig(
@@ -312,8 +315,8 @@ def _track(args: argparse.Namespace) -> int:
             observations.append(obs)
             poses.append(pose)
     arrays = observations_to_arrays(observations, poses, tracker.model)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(args.out, **arrays)  # type: ignore[arg-type]
+    with atomic_output(out) as tmp:
+        np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
     n = len(observations)
     summary = {
         "frames": n,
@@ -321,10 +324,10 @@ def _track(args: argparse.Namespace) -> int:
         "all_tips_seen": int(arrays["tips_seen"].all(axis=1).sum()),
         "median_perception_ms": float(np.nanmedian(arrays["time_perception"]) * 1e3) if n else None,
         "method": args.method,
-        "out": str(args.out),
+        "out": str(out),
     }
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
     else:
         for k, v in summary.items():
             print(f"{k:>22}: {v}")
@@ -589,7 +592,9 @@ def _eval(args: argparse.Namespace) -> int:
                 print(format_table(rows[-1:]).splitlines()[-1], file=sys.stderr, flush=True)
     skin_rows = [] if args.no_skin else evaluate_skin(rig, args.seed, min(args.frames or 20, 20))
     if args.json:
-        print(json.dumps({"sequences": rows, "skin": skin_rows}, indent=2))
+        from handbridge.outputs import json_text
+
+        print(json_text({"sequences": rows, "skin": skin_rows}, indent=2))
         return 0
     print(format_table(rows))
     print(

@@ -42,6 +42,9 @@ if TYPE_CHECKING:
     from handbridge.render.renderer import PixelRect, StereoRenderer
 
 HAND_LENGTH_RANGE: Final = (0.12, 0.25)
+MAX_FRAMES: Final = 100_000
+"""Most frames one synthetic sequence may have (1.9 h at 15 fps; per-frame times and
+ground truth are held in memory, a few kB a frame)."""
 """Accepted hand lengths [m] (the issue asks 0.15-0.21 to work; a margin either side)."""
 FOREGROUND_DEPTH: Final = BACKGROUND_MIN_DEPTH - 0.01
 """Depth [m] below which a pixel of a scene without objects shows the hand."""
@@ -102,6 +105,11 @@ class SyntheticConfig:
             raise ConfigError(f"frames must be an integer >= 1; got {self.frames!r}")
         if self.frames <= 0:
             raise ConfigError(f"frames must be >= 1; got {self.frames}")
+        if self.frames > MAX_FRAMES:
+            raise ConfigError(
+                f"frames must be <= {MAX_FRAMES} (about 2 hours at 15 fps); got "
+                f"{self.frames}: render a longer sequence in parts"
+            )
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise ConfigError(f"fps must be > 0; got {self.fps!r}")
         if self.side not in SIDES:
@@ -437,4 +445,4 @@ class SyntheticSource(Closeable):
         }
 
 
-__all__ = ["HAND_LENGTH_RANGE", "SyntheticConfig", "SyntheticSource", "load_rig"]
+__all__ = ["HAND_LENGTH_RANGE", "MAX_FRAMES", "SyntheticConfig", "SyntheticSource", "load_rig"]

@@ -234,6 +234,94 @@ def save_groundtruth(path: str | Path, truths: list[GroundTruth]) -> Path:
     return p
 
 
+class GroundTruthWriter:
+    """Collects frames for ``groundtruth.npz`` with bounded memory: masks go to disk.
+
+    Each frame's masks ((H, W) bool, 0.3 MB each at 640x480) are appended to raw files
+    in ``folder`` as they come; only the small per-frame values stay in memory. `write`
+    streams the masks into the archive in chunks, so memory does not grow with the
+    number of frames by more than a few kB a frame.
+
+    Args:
+        folder: a scratch folder (the render's staging folder); the raw files are
+            removed by `write` and `close`.
+    """
+
+    _CHUNK = 64
+    """Frames per chunk when copying masks into the archive."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        self._truths: list[GroundTruth] = []
+        self._files: dict[str, Any] = {}
+        self._shape: tuple[int, int] | None = None
+        self._masks = True
+
+    def __len__(self) -> int:
+        return len(self._truths)
+
+    def add(self, truth: GroundTruth) -> None:
+        """Keep one frame (its masks on disk)."""
+        import dataclasses
+
+        masks = {"mask_left": truth.mask_left, "mask_right": truth.mask_right}
+        if any(m is None for m in masks.values()):
+            self._masks = False
+        elif self._masks:
+            for name, mask in masks.items():
+                m = np.ascontiguousarray(mask, dtype=bool)
+                if self._shape is None:
+                    self._shape = (int(m.shape[0]), int(m.shape[1]))
+                if m.shape != self._shape:
+                    raise RecordingError(
+                        f"{name} of frame {truth.index} is {m.shape}, not {self._shape}"
+                    )
+                if name not in self._files:
+                    self._files[name] = (self.folder / f".{name}.raw").open("wb")
+                self._files[name].write(m.tobytes())
+        self._truths.append(dataclasses.replace(truth, mask_left=None, mask_right=None))
+
+    def write(self, path: str | Path) -> Path:
+        """Write ``groundtruth.npz`` (compressed) of the frames added; returns the path."""
+        import zipfile
+
+        p = Path(path)
+        arrays = stack_truth(self._truths)
+        try:
+            with zipfile.ZipFile(p, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+                for name, array in arrays.items():
+                    with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                        np.lib.format.write_array(f, np.asanyarray(array), allow_pickle=False)
+                if self._masks and self._shape is not None:
+                    for name in ("mask_left", "mask_right"):
+                        self._copy_masks(zf, name)
+        finally:
+            self.close()
+        return p
+
+    def _copy_masks(self, zf: Any, name: str) -> None:
+        raw = self._files.pop(name)
+        raw.close()
+        if self._shape is None:  # never set: no mask was written
+            return
+        shape = (len(self._truths), *self._shape)
+        frame_bytes = self._shape[0] * self._shape[1]
+        header = {"descr": np.lib.format.dtype_to_descr(np.dtype(bool)),
+                  "fortran_order": False, "shape": shape}  # fmt: skip
+        with zf.open(f"{name}.npy", "w", force_zip64=True) as f, Path(raw.name).open("rb") as src:
+            np.lib.format.write_array_header_2_0(f, header)
+            while chunk := src.read(frame_bytes * self._CHUNK):
+                f.write(chunk)
+        Path(raw.name).unlink(missing_ok=True)
+
+    def close(self) -> None:
+        """Close and remove the raw mask files (idempotent)."""
+        for raw in self._files.values():
+            raw.close()
+            Path(raw.name).unlink(missing_ok=True)
+        self._files.clear()
+
+
 def load_groundtruth(path: str | Path) -> dict[str, np.ndarray]:
     """The arrays of a ``groundtruth.npz`` (no pickles).
 
@@ -255,6 +343,7 @@ __all__ = [
     "NPZ_KEYS",
     "VISIBILITY_TOLERANCE",
     "GroundTruth",
+    "GroundTruthWriter",
     "load_groundtruth",
     "save_groundtruth",
     "stack_truth",

@@ -73,6 +73,13 @@ def _distort_rows(p: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return out
 
 
+IMAGE_SIZE_RANGE: tuple[int, int] = (8, 32768)
+"""Plausible image width and height [px]."""
+FOCAL_RANGE: tuple[float, float] = (0.02, 100.0)
+"""Plausible focal length, as a multiple of the larger image side (fields of view of about
+178 to 0.6 degrees)."""
+
+
 @dataclass(frozen=True, eq=False)
 class CameraIntrinsics:
     """Intrinsic calibration of one camera.
@@ -128,6 +135,23 @@ class CameraIntrinsics:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value <= 0:
                 raise CalibrationError(f"image {name} must be a positive integer; got {value!r}")
+            lo, hi = IMAGE_SIZE_RANGE
+            if not lo <= value <= hi:
+                raise CalibrationError(f"image {name} {value} px is implausible; want {lo}-{hi} px")
+        side = max(int(self.width), int(self.height))
+        lo_f, hi_f = FOCAL_RANGE
+        for name, f in (("fx", K[0, 0]), ("fy", K[1, 1])):
+            if not lo_f * side <= f <= hi_f * side:
+                raise CalibrationError(
+                    f"focal length {name} = {f:.6g} px is implausible for a {self.width}x"
+                    f"{self.height} image; want {lo_f * side:.4g}-{hi_f * side:.4g} px "
+                    f"({lo_f}-{hi_f} x the larger image side)"
+                )
+        for name, c, n in (("cx", K[0, 2], self.width), ("cy", K[1, 2], self.height)):
+            if not -n <= c <= 2 * n:
+                raise CalibrationError(
+                    f"principal point {name} = {c:.6g} px lies far outside the {n} px image"
+                )
         K = K.copy()
         K[0, 1] = K[1, 0] = K[2, 0] = K[2, 1] = 0.0
         K[2, 2] = 1.0
@@ -423,4 +447,4 @@ class CameraIntrinsics:
         )
 
 
-__all__ = ["DIST_LENGTHS", "CameraIntrinsics", "as_points"]
+__all__ = ["DIST_LENGTHS", "FOCAL_RANGE", "IMAGE_SIZE_RANGE", "CameraIntrinsics", "as_points"]

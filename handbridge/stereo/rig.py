@@ -9,6 +9,7 @@ poses are expressed in it. Cameras use OpenCV axes (x right, y down, z forward).
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -35,6 +36,8 @@ ROTATION_TOL = 1e-6
 
 MIN_BASELINE = 1e-6
 """Smallest accepted baseline [m]; below it depth is undefined."""
+MAX_BASELINE = 10.0
+"""Largest plausible distance between the two camera centres [m]."""
 
 
 class Reprojection(NamedTuple):
@@ -112,6 +115,11 @@ class StereoRig:
         if not np.all(np.isfinite(T)):
             raise CalibrationError(f"T is not finite: {T.tolist()}")
         b = float(np.linalg.norm(T))
+        if not b <= MAX_BASELINE:
+            raise CalibrationError(
+                f"baseline |T| = {b:.3g} m is implausible (want <= {MAX_BASELINE:g} m); is T "
+                "in metres? (T = " + ", ".join(f"{v:.3g}" for v in T) + ")"
+            )
         if b < MIN_BASELINE:
             raise CalibrationError(
                 f"zero baseline: |T| = {b:.3g} m (want > {MIN_BASELINE:g} m); the two camera "
@@ -287,12 +295,31 @@ class StereoRig:
             il, ir = epipolar.optimal_correction(self.fundamental, il, ir)
             xl = self.left.pixels_to_normalized(il, undistort=False)
             xr = self.right.pixels_to_normalized(ir, undistort=False)
-            return triangulate_midpoint(xl, xr, self.R, self.T)
-        xl = self.left.pixels_to_normalized(pl)
-        xr = self.right.pixels_to_normalized(pr)
-        if m == "linear":
-            return triangulate_linear(xl, xr, self.R, self.T)
-        return triangulate_midpoint(xl, xr, self.R, self.T)
+            X = triangulate_midpoint(xl, xr, self.R, self.T)
+        else:
+            xl = self.left.pixels_to_normalized(pl)
+            xr = self.right.pixels_to_normalized(pr)
+            tri = triangulate_linear if m == "linear" else triangulate_midpoint
+            X = tri(xl, xr, self.R, self.T)
+        behind = self.behind_cameras(X)
+        finite = int(np.isfinite(X).all(axis=1).sum())
+        if behind.any() and 2 * int(behind.sum()) > finite:
+            # Most points behind the cameras is no outlier: the views are swapped.
+            warnings.warn(
+                f"{int(behind.sum())} of {finite} triangulated points lie behind a camera: "
+                "are the left and right pixels swapped (or the rig's T reversed)? "
+                "rig.behind_cameras(X) flags each point",
+                stacklevel=2,
+            )
+        return X
+
+    def behind_cameras(self, X_left: ArrayLike) -> np.ndarray:
+        """(N,) bool: finite points [m, left frame] at depth <= 0 in either camera."""
+        X = as_points(X_left, 3, "X_left")
+        z_right = X @ self.R[2] + self.T[2]
+        with np.errstate(invalid="ignore"):
+            result: np.ndarray = np.isfinite(X).all(axis=1) & ((X[:, 2] <= 0) | (z_right <= 0))
+        return result
 
     def reprojection_error(
         self, X_left: ArrayLike, uv_left: ArrayLike, uv_right: ArrayLike
@@ -397,13 +424,28 @@ class StereoRig:
 
     @classmethod
     def from_record(cls, record: dict[str, Any]) -> StereoRig:
-        """Inverse of `to_record`."""
-        return cls(
-            CameraIntrinsics.from_record(record["left"]),
-            CameraIntrinsics.from_record(record["right"]),
-            array_from_record(record["R"]),
-            array_from_record(record["T"]),
-        )
+        """Inverse of `to_record`.
+
+        Raises:
+            CalibrationError: a record that is not a rig (missing keys, wrong types).
+        """
+        from handbridge.errors import RecordingError
+
+        if not isinstance(record, dict):
+            raise CalibrationError(f"rig record is a {type(record).__name__}, not a mapping")
+        try:
+            return cls(
+                CameraIntrinsics.from_record(record["left"]),
+                CameraIntrinsics.from_record(record["right"]),
+                array_from_record(record["R"]),
+                array_from_record(record["T"]),
+            )
+        except CalibrationError:
+            raise
+        except KeyError as exc:
+            raise CalibrationError(f"rig record lacks the key {exc.args[0]!r}") from None
+        except (TypeError, ValueError, AttributeError, IndexError, RecordingError) as exc:
+            raise CalibrationError(f"malformed rig record: {exc}") from None
 
     def summary(self) -> dict[str, Any]:
         """Plain-number description (what ``handbridge calib show --json`` prints)."""

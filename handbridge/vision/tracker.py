@@ -263,6 +263,15 @@ def check_image(image: object, rig_size: tuple[int, int], name: str) -> np.ndarr
         if np.issubdtype(image.dtype, np.floating) and not np.isfinite(image).all():
             raise VisionError(f"{name} image holds NaN or infinite values")
         raise VisionError(f"{name} image has dtype {image.dtype}; the tracker needs uint8")
+    sample = image[::16, ::16]  # a grayscale picture stored as BGR (B = G = R): no colour
+    if (
+        sample.max() > sample.min()
+        and np.array_equal(sample[..., 0], sample[..., 1])
+        and np.array_equal(sample[..., 1], sample[..., 2])
+    ):
+        raise VisionError(
+            f"{name} image is grayscale (B = G = R everywhere); skin segmentation needs colour"
+        )
     w, h = rig_size
     if image.shape[:2] != (h, w):
         raise VisionError(
