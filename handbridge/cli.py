@@ -2,7 +2,8 @@
 
 Each group of subcommands lives in one module of `handbridge.commands` with a
 ``register(subparsers)`` function; this module only assembles them and maps errors to
-exit codes.
+exit codes: a `HandbridgeError` is one line and `EXIT_ERROR`, an unexpected exception one
+"internal error" line and `EXIT_INTERNAL` (distinct from argparse's usage errors, 2).
 """
 
 from __future__ import annotations

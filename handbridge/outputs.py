@@ -65,6 +65,8 @@ def check_output(
     p = Path(path)
     if str(path) == "" or p.name in ("", ".", ".."):
         raise ConfigError(f"{what} {str(path)!r} is not a file name")
+    if p.exists() and not p.is_dir() and not p.is_file():  # a device, a FIFO: never replaced
+        raise ConfigError(f"{what} {str(p)!r} is not a regular file; give a file name")
     if add_suffix is not None and p.suffix.lower() not in suffixes:
         p = p.with_name(p.name + add_suffix)
     if suffixes and not folder and p.suffix.lower() not in suffixes:
@@ -77,6 +79,8 @@ def check_output(
             raise ConfigError(f"{what} {str(p)!r} is a folder; give a file name")
         if not p.is_dir() and folder:
             raise ConfigError(f"{what} {str(p)!r} is a file; give a folder name")
+        if not p.is_dir() and not p.is_file():  # a device, a FIFO: never replaced
+            raise ConfigError(f"{what} {str(p)!r} is not a regular file; give a file name")
         if not overwrite:
             raise ConfigError(f"{what} {str(p)!r} already exists; use --overwrite to replace it")
     parent = _nearest_existing(p)

@@ -478,6 +478,8 @@ class HandModel:
         """(n, 20) angles [rad] uniform within the ranges, coupled joints = K × leader."""
         if not isinstance(rng, np.random.Generator):
             raise HandModelError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+            raise HandModelError(f"n must be a count >= 0, got {n!r}")
         q = rng.uniform(self.limits[:, 0], self.limits[:, 1], size=(n, 20))
         q[:, _DIP_ROWS] = q[:, _PIP_ROWS] * self.couplings
         return q

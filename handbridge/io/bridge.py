@@ -112,7 +112,14 @@ def parse_endpoint(url: str) -> Endpoint:
     Raises:
         BridgeError: another transport, a missing or bad port.
     """
-    parts = urlsplit(url)
+    if not isinstance(url, str):
+        raise BridgeError(f"endpoint must be a string like {DEFAULT_ENDPOINT}, got {url!r:.40}")
+    try:
+        parts = urlsplit(url)
+    except ValueError as exc:
+        raise BridgeError(
+            f"endpoint {url!r} is not a URL ({exc}); e.g. {DEFAULT_ENDPOINT}"
+        ) from None
     if parts.scheme not in TRANSPORTS:
         raise BridgeError(
             f"endpoint {url!r} has transport {parts.scheme!r}; valid: {choices(TRANSPORTS)} "
@@ -207,16 +214,21 @@ def make_keys(folder: str | Path) -> tuple[Path, Path]:
 
     root = Path(folder)
     server, client = root / "server", root / "client"
+    if root.exists() and not root.is_dir():
+        raise BridgeError(f"{str(root)!r} is a file; give a folder for the keys")
     if server.exists() or client.exists():
         raise BridgeError(f"{str(root)!r} already holds keys; refusing to overwrite them")
-    (server / "authorized").mkdir(parents=True)
-    client.mkdir(parents=True)
-    zmq.auth.create_certificates(server, "server")
-    zmq.auth.create_certificates(client, "client")
-    shutil.copy(server / "server.key", client / "server.key")
-    shutil.copy(client / "client.key", server / "authorized" / "client.key")
-    (server / "server.key_secret").chmod(0o600)
-    (client / "client.key_secret").chmod(0o600)
+    try:
+        (server / "authorized").mkdir(parents=True)
+        client.mkdir(parents=True)
+        zmq.auth.create_certificates(server, "server")
+        zmq.auth.create_certificates(client, "client")
+        shutil.copy(server / "server.key", client / "server.key")
+        shutil.copy(client / "client.key", server / "authorized" / "client.key")
+        (server / "server.key_secret").chmod(0o600)
+        (client / "client.key_secret").chmod(0o600)
+    except OSError as exc:
+        raise BridgeError(f"cannot create keys in {str(root)!r}: {exc.strerror or exc}") from None
     return server, client
 
 
