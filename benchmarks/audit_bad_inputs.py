@@ -38,7 +38,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
-RIG = ROOT / "calib" / "default.yaml"
+RIG = ROOT / "handbridge" / "data" / "calib" / "default.yaml"
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from handbridge.io.bridge import Dropped, MessageLimits, decode_message, encode_
 from handbridge.retarget.command import RobotCommand
 
 REPO = Path(__file__).resolve().parent.parent
-RIG = REPO / "calib" / "default.yaml"
+RIG = REPO / "handbridge" / "data" / "calib" / "default.yaml"
 
 
 def _rig_text(**replace: str) -> str:
@@ -73,6 +73,13 @@ def d(tmp_path_factory: pytest.TempPathFactory) -> Path:
     np.savez(root / "poses_complex.npz", joint_angles=np.zeros((3, 20), complex))
     np.savez(root / "poses_empty.npz", joint_angles=np.zeros((0, 20)))
     (root / "file").write_text("a file where a folder is wanted")
+    from handbridge.hand import HandModel
+
+    model = HandModel.default()
+    track_like = np.stack([model.random_angles(np.random.default_rng(1), 1)[0] for _ in range(4)])
+    track_like[2] = np.nan  # a frame without a hand, as `track` writes it
+    np.savez(root / "poses_from_track.npz", joint_angles=track_like,
+             joint_names=np.array(["x"] * 20), has_hand=np.array([1, 1, 0, 1], bool))  # fmt: skip
     rigs = {
         "rig_T_huge.yaml": _rig_text(**{r"-0\.12, 0\., 0\.": "-1e300, 0., 0."}),
         "rig_T_km.yaml": _rig_text(**{r"-0\.12, 0\., 0\.": "-120., 0., 0."}),
@@ -283,6 +290,8 @@ HANDLED: list[tuple[str, str, str]] = [
     ("ik-left-as-right", "hand ik --keypoints {d}/left.npy --out {d}/h.npz --json",
      "look like a left hand"),
     ("ik-npz-keypoints", "hand ik --keypoints {d}/kp.npz --out {d}/h.npz --json", ""),
+    ("track-to-retarget", "retarget --robot allegro --poses {d}/poses_from_track.npz --out "
+     "{d}/h.npz --json", ""),
 ]  # fmt: skip
 
 
@@ -322,6 +331,9 @@ def test_handled_input_is_flagged(
     summary = json.loads(captured.out)
     assert needle in captured.err
     assert summary["side_mismatch"] == bool(needle)
+    if "poses_from_track" in argv:  # the documented track -> retarget --poses workflow
+        assert summary["frames"] == 4 and summary["unusable_frames"] == 1
+        assert summary["flags"]["held"] >= 1
 
 
 def test_nothing_is_left_behind_by_a_failed_command(d: Path) -> None:
