@@ -11,7 +11,9 @@ bad JSON, another version, a bad topic, an envelope with an extra key, a message
 size cap). Every valid command is "applied": decoded into a `RobotCommand` whose q must
 equal, bit for bit, the q the publisher sent for that sequence number.
 
-Prints the achieved rate, the subscriber's resident set size every 5 s (must stay flat),
+Prints the achieved rate, the subscriber's resident set size every 5 s (flat while it keeps
+up; a starved subscriber's backlog waits in libzmq's queue, bounded by its HWM, and the
+messages still queued are printed beside it),
 the valid commands sent / applied (must be equal) and the malformed messages sent /
 counted per reason (must be equal). Exits 1 if any of these does not hold.
 """
@@ -134,6 +136,7 @@ def run(seconds: float, rate: float, bad_every: int) -> dict:
     names = tuple(f"j{i}" for i in range(16))
     applied = mismatched = 0
     rss: list[tuple[float, float]] = []
+    behind: list[int] = []  # messages sent but not yet received at each RSS sample
     try:
         url = proc.stdout.readline().strip()
         with Subscriber(
@@ -150,6 +153,7 @@ def run(seconds: float, rate: float, bad_every: int) -> dict:
                 now = time.monotonic() - start
                 if now - last_sample >= 5.0:
                     rss.append((now, rss_mb()))
+                    behind.append(int(min(now, seconds) * rate) - sub.stats.received)
                     last_sample = now
                 if message is None:
                     if now > seconds and (idle_since is None or now - idle_since > 1.0):
@@ -187,6 +191,7 @@ def run(seconds: float, rate: float, bad_every: int) -> dict:
         "received": stats.received,
         "rss_mb": [[round(t, 1), round(m, 1)] for t, m in rss],
         "rss_growth_mb": round(rss[-1][1] - rss[min(1, len(rss) - 1)][1], 1),
+        "behind": behind,
         "ok": applied == sent["valid"] and mismatched == 0 and stats.dropped == malformed_sent,
     }
 
@@ -221,7 +226,12 @@ def main() -> int:
         "subscriber RSS [MiB] over time [s]: "
         + ", ".join(f"{t:.0f}s {m:.1f}" for t, m in result["rss_mb"])
     )
+    print(
+        "messages queued, not yet received, at those times: "
+        + ", ".join(map(str, result["behind"]))
+    )
     print(f"RSS growth after the first sample: {result['rss_growth_mb']:+.1f} MiB")
+    print("(a subscriber that falls behind holds the backlog in libzmq's queue, up to its HWM)")
     print("OK" if result["ok"] else "FAILED: counts differ")
     return 0 if result["ok"] else 1
 

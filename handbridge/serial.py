@@ -66,7 +66,7 @@ def array_from_record(record: Any) -> np.ndarray:
     except (ValueError, TypeError) as exc:
         raise RecordingError(f"array record has bad base64 data: {exc}") from None
     dt = np.dtype(dtype).newbyteorder("<")
-    count = int(np.prod(shape, dtype=np.int64))
+    count = math.prod(shape)
     if len(raw) != count * dt.itemsize:
         raise RecordingError(
             f"array record holds {len(raw)} bytes, shape {shape} of {dtype} needs "

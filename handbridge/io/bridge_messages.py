@@ -173,8 +173,12 @@ def _constant(text: str) -> Any:
     raise _NumberError(f"{text} is not JSON")
 
 
-def _nesting(data: bytes) -> int:
-    """Deepest array/object nesting of a JSON text, strings ignored (vectorised)."""
+def _nesting(data: bytes, limit: int) -> int:
+    """Deepest array/object nesting of a JSON text, strings ignored (vectorised); a text
+    with at most ``limit`` opening brackets is at most that deep, and is not scanned."""
+    opening = data.count(b"[") + data.count(b"{")
+    if opening <= limit:
+        return opening
     structure = _STRING.sub(b'""', data)
     if not structure:
         return 0
@@ -199,7 +203,7 @@ def _count_values(value: Any, limit: int) -> int:
 def parse_json(data: bytes, limits: MessageLimits) -> Any | Dropped:
     """Strict, bounded JSON: the value, or a `Dropped` saying why not. Never raises."""
     try:
-        depth = _nesting(data)
+        depth = _nesting(data, limits.max_depth)
         if depth > limits.max_depth:
             return Dropped("depth", f"JSON nested {depth} deep > {limits.max_depth}")
         value = json.loads(
@@ -212,7 +216,9 @@ def parse_json(data: bytes, limits: MessageLimits) -> Any | Dropped:
         return Dropped("number", str(exc))
     except (ValueError, UnicodeDecodeError, RecursionError) as exc:
         return Dropped("json", str(exc)[:80])
-    if _count_values(value, limits.max_values) > limits.max_values:
+    # Every value but a container's first follows a comma: a cheap upper bound first.
+    bound = data.count(b",") + data.count(b"[") + data.count(b"{") + 1
+    if bound > limits.max_values and _count_values(value, limits.max_values) > limits.max_values:
         return Dropped("depth", f"more than {limits.max_values} JSON values")
     return value
 
