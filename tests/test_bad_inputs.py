@@ -526,3 +526,18 @@ def test_swapped_views_are_flagged() -> None:
     with pytest.warns(UserWarning, match="swapped"):
         back = rig.triangulate(uv_right, uv_left)
     assert rig.behind_cameras(back).all()
+
+
+def test_an_unexpected_exception_is_one_internal_error_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import handbridge.commands.hand as hand_commands
+
+    def boom(args: Any) -> int:
+        raise RuntimeError("a bug\nover two lines")
+
+    monkeypatch.setattr(hand_commands, "_model", boom)
+    assert main(["hand", "model"]) == EXIT_INTERNAL
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "internal error: RuntimeError: a bug over two lines" in err
+    assert "Traceback" not in err
