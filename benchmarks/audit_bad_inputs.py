@@ -180,8 +180,11 @@ def _bridge_snippet(body: str) -> str:
         + textwrap.dedent(
             """
         time.sleep(0.3)
-        ok = wait_good()
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:  # read everything queued (good ones sent before)
+            sub.receive(timeout=0.05)
         stats = sub.stats
+        ok = wait_good()
         print("alive" if ok else "DEAD", "dropped", stats.dropped, "reconnects", stats.reconnects)
         sub.close(); raw.close(0); ctx.term()
         raise SystemExit(0 if ok else 5)
@@ -350,7 +353,7 @@ def cases() -> list[Case]:
         Case("bridge-1000-random", _bridge_snippet("import os\nfor _ in range(1000): raw.send_multipart([b'hb.command', os.urandom(200)])\n"), "handled", "alive"),
         Case("bridge-3MB", _bridge_snippet("raw.send_multipart([b'hb.command', b' ' * (3 << 20)])\n"), "handled", "'oversize': 1"),
         Case("bridge-depth-17", _bridge_snippet("raw.send_multipart([b'hb.command', json.dumps(dict(env, body={'x': [[[[[[[[[[[[[[[[[1]]]]]]]]]]]]]]]]]})).encode()])\n"), "handled", "'depth': 1"),
-        Case("bridge-200k-values", _bridge_snippet("raw.send_multipart([b'hb.command', json.dumps(dict(env, body={'x': [0] * 20000})).encode()])\n"), "handled", "alive"),
+        Case("bridge-20k-values", _bridge_snippet("raw.send_multipart([b'hb.command', json.dumps(dict(env, body={'x': [0] * 20000})).encode()])\n"), "handled", "alive"),
         Case("bridge-dup-keys", _bridge_snippet("raw.send_multipart([b'hb.command', good[1][:-1] + b',\"v\":2}'])\n"), "handled", "alive"),
         Case("bridge-surrogates", _bridge_snippet("raw.send_multipart([b'hb.command', good[1].replace(b'\"t\"', b'\"\\\\ud800\"')])\n"), "handled", "'envelope': 1"),
         Case("bridge-nul", _bridge_snippet("raw.send_multipart([b'hb.command', b'\\x00' * 100])\n"), "handled", "'json': 1"),
