@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from handbridge.errors import ConfigError
+
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``retarget`` and ``robots`` to the handbridge parser."""
@@ -78,6 +80,12 @@ def _load_keypoints(args: argparse.Namespace, side: str) -> Any:
             allow_single=False,
             any_single_key=False,  # a robot's q.npz is not a human pose file
         )
+        finite = angles[np.isfinite(angles)]
+        if finite.size and np.abs(finite).max() > 2 * np.pi:
+            raise ConfigError(
+                f"poses in {str(path)!r}: joint angles reach {np.abs(finite).max():.4g}, beyond "
+                "2 pi; they must be radians (degrees? multiply by pi/180)"
+            )
         from handbridge.hand.model import HandModel
 
         model = HandModel.default(side="left" if side == "left" else "right")

@@ -7,6 +7,8 @@ geometry (no frame convention), so they hold in any reference frame:
 - **Units**: the length of the middle finger's chain (wrist -> MCP -> PIP -> DIP -> tip,
   pose-independent) must lie in `HAND_LENGTH_RANGE` [m] (median over frames); a hand of
   150 "metres" is named as millimetres, one of 15 as centimetres.
+- **Glitches**: a frame whose hand is more than `MAX_LENGTH_RATIO` longer or shorter than
+  the median is not usable.
 - **Degenerate frames**: a frame whose palm triangle (wrist, index MCP, little MCP) has
   almost no area (all points equal, collinear) cannot give a palm frame; such frames,
   like frames with a NaN, are not usable.
@@ -29,6 +31,8 @@ from handbridge.hand.anthropometry import HAND_LENGTH_RANGE
 
 MIN_PALM_AREA = 0.02
 """Smallest palm triangle area, as a fraction of the squared hand length."""
+MAX_LENGTH_RATIO = 1.5
+"""Frames whose hand length differs from the median by more than this factor are not used."""
 HANDEDNESS_MIN = 0.08
 """Smallest |median handedness score| (a fraction of the hand length) that decides."""
 _MIDDLE_CHAIN = (0, 9, 10, 11, 12)
@@ -114,6 +118,9 @@ def check_hand_keypoints(
             "MCPs coincide or lie on a line); these are not hand keypoints"
         )
     length = float(np.median(lengths[usable]))
+    # A frame whose hand is far longer or shorter than the others' is a glitch, not a hand.
+    with np.errstate(invalid="ignore"):
+        usable &= np.abs(np.log(lengths / length)) <= np.log(MAX_LENGTH_RATIO)
     lo, hi = HAND_LENGTH_RANGE
     if not lo <= length <= hi:
         raise HandModelError(
@@ -138,6 +145,7 @@ def check_hand_keypoints(
 __all__ = [
     "HANDEDNESS_MIN",
     "HAND_LENGTH_RANGE",
+    "MAX_LENGTH_RATIO",
     "MIN_PALM_AREA",
     "KeypointCheck",
     "chain_lengths",
