@@ -240,7 +240,7 @@ def cases() -> list[Case]:
         Case("rt-4d", rt + "4d.npy", needle="(10, 21, 3, 1)"),
         Case("rt-truncated", rt + "truncated.npy", needle="truncated.npy"),
         Case("rt-method-bogus", rt + "good.npy --method magic", needle="invalid choice"),
-        Case("rt-leap-left", "retarget --robot leap --side left --out {d}/q.npz --keypoints {d}/good.npy", needle="leap"),
+        Case("rt-right-kp-left-robot", "retarget --robot leap --side left --out {d}/q.npz --keypoints {d}/good.npy", "handled", "look like a right hand"),
         Case("rt-config-tags", "retarget --robot allegro --config {d}/tags.yaml --out {d}/q.npz --keypoints {d}/good.npy", needle="tags.yaml"),
         Case("rt-config-list", "retarget --robot allegro --config {d}/list.yaml --out {d}/q.npz --keypoints {d}/good.npy", needle="list.yaml"),
         Case("rt-poses-ik-out", rtp + "ik_out.npz --json", "handled"),
@@ -410,8 +410,13 @@ def run_case(case: Case, d: Path, timeout: float) -> dict:
     except subprocess.TimeoutExpired:
         return {"id": case.id, "expect": case.expect, "outcome": "HANG", "rc": None, "line": ""}
     out, err = done.stdout, done.stderr
-    # Progress bars and FFmpeg's own log lines ("[mov,mp4 @ 0x...] ...") are not ours.
-    lines = [ln for ln in err.splitlines() if ln.strip() and "%|" not in ln and ln[:1] != "["]
+    # Progress bars, FFmpeg's own log lines ("[mov,mp4 @ 0x...] ...") and TensorFlow Lite's
+    # start-up line (the MediaPipe detector) are not handbridge's.
+    lines = [
+        ln
+        for ln in err.splitlines()
+        if ln.strip() and "%|" not in ln and ln[:1] != "[" and not ln.startswith("INFO: Created")
+    ]
     last = lines[-1] if lines else (out.strip().splitlines() or [""])[-1]
     if "Traceback" in err or "internal error" in err:
         outcome = "TRACEBACK"
