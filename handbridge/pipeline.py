@@ -39,7 +39,13 @@ import numpy as np
 
 from handbridge.errors import ConfigError
 from handbridge.hand.joints import Side
-from handbridge.io.safety import SafetyConfig, SafetyMode, TeleopSafety
+from handbridge.io.safety import (
+    SafetyConfig,
+    SafetyMode,
+    TeleopSafety,
+    WristDrive,
+    pose7,
+)
 from handbridge.stereo.frame import StereoFrame
 
 log = logging.getLogger(__name__)
@@ -137,6 +143,8 @@ class FrameResult:
         timings: stage -> seconds this frame [s] (keys from `STAGES` plus ``wait``;
             ``sim`` only with a simulator).
         latency: frame arrival to robot command [s].
+        wrist: the wrist safety's `SafeWrist` (the robot root's pose and mode), None
+            without a floating base driven by the wrist.
     """
 
     frame: StereoFrame
@@ -148,6 +156,7 @@ class FrameResult:
     safety: SafetyMode
     timings: dict[str, float]
     latency: float
+    wrist: Any = None
 
     @property
     def index(self) -> int:
@@ -267,6 +276,14 @@ class HandIK:
         """Forget the previous poses."""
         self._previous.clear()
 
+    def set_model(self, model: Any) -> None:
+        """Solve with ``model`` (e.g. the tracker's, rescaled to the measured hand) from
+        now on; the previous poses are kept (they pick IK roots)."""
+        if self._models.get(model.side) is model:
+            return
+        other = "left" if model.side == "right" else "right"
+        self._models = {model.side: model, other: model.mirror()}
+
     def model(self, side: str) -> Any:
         """The hand model used for a side."""
         return self._models[side]
@@ -324,6 +341,9 @@ class Pipeline:
         robot: the `RobotHand` (limits and neutral pose for the safety filter); needed
             when ``safety`` is given.
         capacity: frames of stage times kept for the report.
+        wrist: a `handbridge.io.safety.WristFollower`: the human wrist drives the robot's
+            floating base (its pose joins the command as ``base_pose``, timed with the
+            safety stage); None: the base is not commanded.
     """
 
     def __init__(
@@ -338,6 +358,7 @@ class Pipeline:
         safety: SafetyConfig | None = SafetyConfig(),  # noqa: B008 (frozen, immutable)
         robot: Any = None,
         capacity: int = 8192,
+        wrist: Any = None,
     ):
         for name, stage, method in (
             ("tracker", tracker, "observe"),
@@ -358,6 +379,7 @@ class Pipeline:
         self.sinks = tuple(sinks)
         self.safety_config = safety
         self.robot = robot
+        self.wrist = wrist
         self.times = StageTimes(capacity)
         self._safety: TeleopSafety | None = None
         self._safety_names: tuple[str, ...] = ()
@@ -406,22 +428,33 @@ class Pipeline:
         t0 = clock()
         observation = self.tracker.observe(frame.without_truth())
         t1 = clock()
+        tracked = getattr(self.tracker, "model", None)
+        if tracked is not None and hasattr(self.ik, "set_model"):
+            self.ik.set_model(tracked)  # the tracker may rescale its model to the hand
         pose = self.ik.solve(observation)
         t2 = clock()
         keypoints = self._keypoints(pose) if pose is not None else None
         raw = self.retargeter.retarget(keypoints, frame.timestamp, frame.index)
         t3 = clock()
         command, mode = self._apply_safety(raw, frame.timestamp, frame.index)
+        wrist = None
+        if self.wrist is not None and command is not None:
+            wrist = self.wrist.step(None if pose is None else pose.wrist_pose, frame.timestamp)
+            command = dataclasses.replace(command, base_pose=pose7(wrist.pose))
         t4 = clock()
         latency = t4 - arrival
         state = None
         if self.simulator is not None:
+            if wrist is not None:
+                self.simulator.set_base_target(wrist.pose)  # type: ignore[attr-defined]
             state = self.simulator.step(command.as_dict() if command is not None else None)
         t5 = clock()
         timings.update(track=t1 - t0, ik=t2 - t1, retarget=t3 - t2, safety=t4 - t3)
         if self.simulator is not None:
             timings["sim"] = t5 - t4
-        result = FrameResult(frame, observation, pose, raw, command, state, mode, timings, latency)
+        result = FrameResult(
+            frame, observation, pose, raw, command, state, mode, timings, latency, wrist
+        )
         for sink in self.sinks:
             sink.consume(result)
         timings["sinks"] = clock() - t5
@@ -538,6 +571,7 @@ class CaptureSink:
                 "t": t,
                 "has_hand": result.pose is not None,
                 "safety": result.safety,
+                "wrist": None if result.wrist is None else result.wrist.mode,
                 "latency": result.latency,
                 "timings": dict(result.timings),
             },
@@ -656,12 +690,24 @@ class LoopConfig:
         retarget: retargeting method (``"fingertip"``, ``"joint_map"``, ``"gripper"``);
             None: the robot config's default.
         scene: simulation scene name (see `handbridge.sim.SCENES`).
-        hand_length: the human hand's length, wrist to middle fingertip [m].
+        hand_length: the human hand's length, wrist to middle fingertip [m] (with
+            ``estimate_size``: where the online estimate starts).
+        finger_scales: (5,) the hand's per-finger link-length factors (thumb..little,
+            `handbridge.hand.HandProfile.finger_scales`; 1: the anthropometric model).
+        estimate_size: measure the hand's length online and track with it
+            (`handbridge.vision.TrackerConfig.estimate_size`); the IK follows the
+            tracker's model.
         simulate: build the MuJoCo simulation.
         safety: teleoperation safety limits; None turns the filter off.
         detector: the learned keypoint detector fused with the tracker: ``"auto"`` (when
             installed), ``"mediapipe"`` (required) or ``"none"`` (the default here, so a
             capture recorded before the detector existed replays as it was recorded).
+        base: the robot base, ``"auto"`` (floating in scenes with an object), ``"fixed"``
+            or ``"floating"`` (`handbridge.sim.SimConfig.base`).
+        wrist: how the human wrist drives a floating base (map, limits, clutch).
+        object_pose: (7,) the object's start pose in the simulation (position [m] +
+            quaternion); None: the scene's.
+        frame_time: simulated time per frame [s]; None: the simulation's default (1/30).
     """
 
     robot: str = "allegro"
@@ -673,21 +719,43 @@ class LoopConfig:
     simulate: bool = True
     safety: SafetyConfig | None = field(default_factory=SafetyConfig)
     detector: str = "none"
+    base: str = "auto"
+    wrist: WristDrive = field(default_factory=WristDrive)
+    object_pose: tuple[float, ...] | None = None
+    frame_time: float | None = None
+    finger_scales: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
+    estimate_size: bool = False
 
     def __post_init__(self) -> None:
         from handbridge.vision.detector.factory import check_detector_name
 
         check_detector_name(self.detector)
+        if self.base not in ("auto", "fixed", "floating"):
+            raise ConfigError(f"base {self.base!r} unknown; valid: 'auto', 'fixed', 'floating'")
         if self.side not in ("right", "left"):
             raise ConfigError(f"side {self.side!r} unknown; valid: 'left', 'right'")
         if self.method not in ("dtw", "icp"):
             raise ConfigError(f"method {self.method!r} unknown; valid: 'dtw', 'icp'")
         if not (math.isfinite(self.hand_length) and 0.1 <= self.hand_length <= 0.3):
             raise ConfigError(f"hand_length must be in [0.1, 0.3] m, got {self.hand_length!r}")
+        self.profile()  # validates finger_scales
+        if not isinstance(self.estimate_size, bool):
+            raise ConfigError(f"estimate_size must be a bool, got {self.estimate_size!r}")
+
+    def profile(self) -> Any:
+        """The human hand's `HandProfile` (side, hand length, finger scales)."""
+        from handbridge.hand.profile import HandProfile
+
+        return HandProfile(
+            side=self.side,
+            hand_length=self.hand_length,
+            finger_scales=tuple(self.finger_scales),  # type: ignore[arg-type]
+        )
 
     def to_record(self) -> dict[str, Any]:
         """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
         out = dataclasses.asdict(self)
+        out["wrist"] = self.wrist.to_record()
         return out
 
     @classmethod
@@ -720,8 +788,19 @@ class LoopConfig:
             data["safety"] = SafetyConfig(**safety)
         if "hand_length" in data:
             data["hand_length"] = float(data["hand_length"])
+        if "wrist" in data:
+            data["wrist"] = WristDrive.from_record(data["wrist"])
+        if data.get("object_pose") is not None:
+            data["object_pose"] = tuple(float(v) for v in data["object_pose"])
         if "simulate" in data:
             data["simulate"] = bool(data["simulate"])
+        if "estimate_size" in data:
+            data["estimate_size"] = bool(data["estimate_size"])
+        if "finger_scales" in data:
+            scales = data["finger_scales"]
+            if not isinstance(scales, list | tuple):
+                raise ConfigError(f"loop config finger_scales must be a list, got {scales!r}")
+            data["finger_scales"] = tuple(scales)
         return cls(**data)
 
 
@@ -751,10 +830,15 @@ class Loop:
 
         self.config = config
         self.rig = default_rig() if rig is None else rig
-        self.hand_model = HandModel.default(side=config.side, hand_length=config.hand_length)
+        self.hand_model: HandModel = config.profile().model()
         self.tracker = HandTracker(
             self.rig,
-            TrackerConfig(method=config.method, side=config.side, hand_length=config.hand_length),
+            TrackerConfig(
+                method=config.method,
+                side=config.side,
+                hand_length=config.hand_length,
+                estimate_size=config.estimate_size,
+            ),
             model=self.hand_model,
             detector=make_detector(config.detector),
         )
@@ -763,10 +847,28 @@ class Loop:
         self.robot = self.retarget_config.build_robot()
         self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
         self.simulation: Any = None
+        self.wrist: Any = None
         if config.simulate:
-            from handbridge.sim import HandSimulation
+            from handbridge.sim import HandSimulation, SimConfig
 
-            self.simulation = HandSimulation(self.robot, config.scene)
+            sim = SimConfig(base=config.base, object_pose=config.object_pose)  # type: ignore[arg-type]
+            if config.frame_time is not None:
+                sim = dataclasses.replace(sim, frame_time=config.frame_time)
+            self.simulation = HandSimulation(self.robot, config.scene, sim)
+            if self.simulation.floating and config.wrist.follow:
+                self.wrist = self.wrist_follower(self.simulation.base_pose())
+
+    def wrist_follower(self, start: Any) -> Any:
+        """A `WristFollower` for this robot starting at ``start`` ((7,) or (4, 4) root pose)."""
+        from handbridge.io.safety import WristFollower
+        from handbridge.retarget.workspace import wrist_mapper
+        from handbridge.sim.base import matrix_from_pose7
+
+        pose = np.asarray(start, dtype=float)
+        pose = matrix_from_pose7(pose) if pose.shape == (7,) else pose
+        mapper = wrist_mapper(self.config.wrist.workspace, self.retarget_config, self.robot)
+        drive = self.config.wrist
+        return WristFollower(mapper, pose, drive.limits, drive.clutch)
 
     def pipeline(
         self, source: Iterable[StereoFrame], sinks: Sequence[Sink] = (), **kw: Any
@@ -781,6 +883,7 @@ class Loop:
             sinks,
             safety=self.config.safety,
             robot=self.robot,
+            wrist=self.wrist,
             **kw,
         )
 

@@ -91,15 +91,12 @@ class FitDriver:
         views: tuple[ViewProcessor, ViewProcessor],
     ) -> None:
         self.rig = rig
-        self.model = model
         self.config = config
-        self.fitter = SilhouetteFitter(rig, model, config.fit)
         self._views = views
-        self._tip_radii = np.asarray(model.finger_radii, dtype=np.float64)
-        # the generic postures of cold starts and each one's silhouette centre (hand
-        # frame: where a cold start meets the blobs)
-        self.hyp = self.fitter.hypotheses()
-        self.centres = self.fitter.centre_offsets(self.hyp)
+        self.set_model(model)
+        # this frame's fit and the silhouettes it explains, or None (see `update`)
+        # and the triangulated contour (M, 3) [m]
+        self.last_fit: tuple[tuple[Silhouette, Silhouette], FitResult, np.ndarray] | None = None
         self.blob_turns = _blob_rotations(config.fit.cold_rolls)
         # Turns of the palm estimate for cold starts: none, its half turns about each of
         # its axes (a coarse frame's axes may come with the wrong signs: the long axis
@@ -113,6 +110,17 @@ class FitDriver:
                 turns.append(cv2.Rodrigues(rv)[0])
         self.cold_turns = turns
         self.reset()
+
+    def set_model(self, model: HandModel) -> None:
+        """Fit ``model`` from now on (e.g. rescaled to the measured hand); the warm
+        starts and the cold-search state are kept."""
+        self.model = model
+        self.fitter = SilhouetteFitter(self.rig, model, self.config.fit)
+        self._tip_radii = np.asarray(model.finger_radii, dtype=np.float64)
+        # the generic postures of cold starts and each one's silhouette centre (hand
+        # frame: where a cold start meets the blobs)
+        self.hyp = self.fitter.hypotheses()
+        self.centres = self.fitter.centre_offsets(self.hyp)
 
     def reset(self) -> None:
         """Forget every model-fit state: warm starts, held fit, cold-search progress."""
@@ -332,6 +340,7 @@ class FitDriver:
         """
         fitter = self.fitter
         cfg = self.config.fit
+        self.last_fit = None
         tips, seen, conf = est.tips, est.seen, est.confidence
         palm_bad = est.palm_confidence < 0.5 or "palm_unreliable" in est.flags
         mode = self.config.model_fit_mode
@@ -393,6 +402,8 @@ class FitDriver:
             fit = self.cold_step(views, starts, tips, measured, frame)
         else:  # pragma: no cover - a cold frame always has starts here
             return est
+        if fit is not None:
+            self.last_fit = (views, fit, contour3d)
         part = None
         if fit is not None and not fit.accepted and fit.rms_px <= cfg.partial_rms_px:
             part = fitter.partial(fit, views, contour3d)

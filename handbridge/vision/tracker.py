@@ -16,7 +16,8 @@ A frame's path through the stages, in the order `HandTracker.observe` runs them:
    views' hands found, paired and triangulated, a seed and anchors for the fit;
 8. the silhouette model fit (`fit_driver.FitDriver`), which refines that estimate; each
    tip's source named, tips neither the contour nor the fit supports filled from the
-   detection;
+   detection; with ``estimate_size``, the hand's length measured on that fit
+   (`hand_size.HandSizeEstimator`; the stages' model rescaled when it moves);
 9. online skin adaptation from the segmented hand.
 
 The tracker never reads ``frame.truth``. Bad images raise `VisionError`; losing the hand
@@ -30,7 +31,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from handbridge.errors import VisionError
+from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.association import TipAssociation
@@ -38,6 +39,7 @@ from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.detector.fusion import DetectedHand, DetectorFusion, FusionConfig
 from handbridge.vision.estimate import HandFilter, PalmSolver
 from handbridge.vision.fit_driver import FitDriver
+from handbridge.vision.hand_size import HandSizeEstimator
 from handbridge.vision.matching import MatchConfig, match_contours
 from handbridge.vision.observation import HandObservation
 from handbridge.vision.skin import AdaptiveSkin, SkinModel
@@ -111,7 +113,8 @@ class HandTracker:
     ) -> None:
         self.rig = rig
         self.config = cfg = config or TrackerConfig()
-        self.model = model or HandModel.default(side=cfg.side, hand_length=cfg.hand_length)
+        model = model or HandModel.default(side=cfg.side, hand_length=cfg.hand_length)
+        self.model = model
         base = skin or SkinModel.default()
         self.skin = (AdaptiveSkin(base, cfg.skin), AdaptiveSkin(base, cfg.skin))
         tip_radius = float(np.asarray(self.model.finger_radii, dtype=np.float64).max())
@@ -134,9 +137,51 @@ class HandTracker:
         self._F = np.asarray(rig.fundamental, dtype=np.float64)
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._frames = 0
+        self.sizer = HandSizeEstimator(rig, model, cfg.size, cfg.fit) if cfg.estimate_size else None
+
+    def set_model(self, model: HandModel) -> None:
+        """Track with ``model`` from now on (e.g. rescaled to the hand's measured size):
+        every stage's geometry and the fitter are rebuilt; the track, the filters and
+        the fit's warm start are kept.
+
+        Raises:
+            ConfigError: the model is of the other side.
+        """
+        if model.side != self.config.side:
+            raise ConfigError(
+                f"hand model is a {model.side!r} hand, the tracker tracks a "
+                f"{self.config.side!r} one"
+            )
+        self.model = model
+        tip_radius = float(np.asarray(model.finger_radii, dtype=np.float64).max())
+        for view in self._views:
+            view.set_tip_radius(tip_radius)
+        self._association = TipAssociation(self.rig, model, self.config)
+        self._palm = PalmSolver(model, self.config)
+        if self._fit is not None:
+            self._fit.set_model(model)
+        if self.fusion is not None:
+            self.fusion.model = model  # its seeds: the detection's IK on this model
+
+    def _update_size(self) -> None:
+        """Offer this frame's fit to the size estimate; rescale the model when it moved
+        (see ``TrackerConfig.estimate_size``)."""
+        offer = self._fit.last_fit if self._fit is not None else None
+        if self.sizer is None or offer is None:
+            return
+        sample = self.sizer.offer(*offer)
+        length = self.sizer.rescale(self.model.hand_length)
+        if length is not None:
+            self.set_model(self.model.scaled(length))
+            if sample is not None and self._fit is not None:
+                # the next frame starts from this frame's fit at about the new size (a
+                # pose fitted at the old size sits the palm off by the difference)
+                self._fit.prev, self._fit.older = sample.pose, None
 
     def reset(self) -> None:
-        """Forget the track, the filters, the model-fit state and the skin adaptation."""
+        """Forget the track, the filters, the model-fit state and the skin adaptation
+        (the hand-size estimate is kept: it is the user's hand, not the track's;
+        ``sizer.reset()`` forgets it)."""
         if self._fit is not None:
             self._fit.reset()
         self.blobs.reset()
@@ -264,6 +309,10 @@ class HandTracker:
             t0 = time.perf_counter()
             est = self._fit.update(est, vl, vr, (left, right), contour3d, t, self._frames, detected)
             timings["model_fit"] = time.perf_counter() - t0
+            if self.sizer is not None:  # the hand's size, measured on this frame's fit
+                t0 = time.perf_counter()
+                self._update_size()
+                timings["hand_size"] = time.perf_counter() - t0
         finite = np.isfinite(est.tips).all(axis=1)
         sources = tuple(
             "contour" if s and b else "fit" if s else "predicted" if f else "none"

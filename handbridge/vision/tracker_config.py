@@ -9,6 +9,7 @@ from typing import Literal
 from handbridge.errors import ConfigError
 from handbridge.vision.filters import FilterConfig
 from handbridge.vision.fingertips import FingertipConfig
+from handbridge.vision.hand_size import HandSizeConfig
 from handbridge.vision.model_fit import ModelFitConfig
 from handbridge.vision.palm import PalmConfig
 from handbridge.vision.skin import SkinConfig
@@ -68,6 +69,12 @@ class TrackerConfig:
             tips as anchors; all supported tips and the palm from the fit), "fill" (fit
             only when a tip is unmeasured or the palm unreliable; fill those), "palm" (as
             "fill", and an accepted fit also replaces a measured palm).
+        estimate_size: measure the hand's length online from the model fit
+            (`handbridge.vision.hand_size`, settings ``size``) starting from
+            ``hand_length`` (or the given model's), and track with the hand model
+            rescaled to it when the estimate moves (with hysteresis); timing key
+            ``"hand_size"``. Needs ``model_fit``.
+        size: settings of the online size estimate.
     """
 
     method: Literal["dtw", "icp"] = "dtw"
@@ -98,6 +105,8 @@ class TrackerConfig:
     model_fit: bool = True
     model_fit_mode: Literal["fill", "palm", "replace"] = "replace"
     fit: ModelFitConfig = field(default_factory=ModelFitConfig)
+    estimate_size: bool = False
+    size: HandSizeConfig = field(default_factory=HandSizeConfig)
 
     def __post_init__(self) -> None:
         if self.method not in ("dtw", "icp"):
@@ -106,6 +115,8 @@ class TrackerConfig:
             raise ConfigError(f"tracker side {self.side!r} unknown; valid: 'left', 'right'")
         if not 0.1 <= self.hand_length <= 0.3:
             raise ConfigError(f"hand_length {self.hand_length} m out of range 0.1..0.3")
+        if self.estimate_size and not self.model_fit:
+            raise ConfigError("estimate_size needs model_fit (the size is measured by the fit)")
         if not 64 <= self.contour_points <= 4000:
             raise ConfigError(f"contour_points must be in 64..4000, got {self.contour_points}")
         if self.model_fit_mode not in ("fill", "palm", "replace"):
