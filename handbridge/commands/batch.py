@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
@@ -80,7 +79,9 @@ def _batch(args: argparse.Namespace) -> int:
             "frames_per_s": report.fps,
             "results": [r.to_record() for r in report.results],
         }
-        print(json.dumps(record, indent=2))
+        from handbridge.outputs import json_text
+
+        print(json_text(record, indent=2))
     else:
         if report.engine.startswith("in-process (Ray"):
             print("note: Ray is not installed; ran the items in this process, one after another")
