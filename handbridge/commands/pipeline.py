@@ -17,10 +17,19 @@ from typing import Any
 
 from handbridge.commands.hand import add_hand_size_options, hand_size
 from handbridge.commands.vision import detector_argument
-from handbridge.errors import ConfigError, HandbridgeError, RecordingError, SourceError
+from handbridge.errors import (
+    BridgeError,
+    ConfigError,
+    HandbridgeError,
+    RecordingError,
+    SourceError,
+)
+from handbridge.outputs import check_output, json_text
 
 DEMO_FRAMES = 90
 """Frames of the default demo (6 s at 15 fps)."""
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
+"""Video file suffixes the OpenCV writers produce."""
 
 
 # --------------------------------------------------------------------------- options
@@ -266,17 +275,6 @@ def _report_json(report: Any) -> dict[str, Any]:
         "end_reason": report.end_reason,
         "source": {k: v for k, v in dataclasses.asdict(report).get("source_stats", {}).items()},
     }
-
-
-def _safe_json(value: Any) -> Any:
-    """NaN/inf -> None so the output is strict JSON."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _safe_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_safe_json(v) for v in value]
-    return value
 
 
 # --------------------------------------------------------------------------- register
@@ -553,6 +551,8 @@ def _demo(args: argparse.Namespace) -> int:
     if args.frames is None:
         args.frames = DEMO_FRAMES if pick is None else math.ceil(PICK_PERIOD * fps)
     _check_frames(args.frames)
+    if not args.no_video:
+        check_output(args.out, "--out", suffixes=VIDEO_SUFFIXES)
     start = time.perf_counter()
     panel = _panel(args.panel)
     config = _loop_config(args, simulate=True)
@@ -613,7 +613,7 @@ def _demo(args: argparse.Namespace) -> int:
         )
         if picks is not None:
             out.update(picks.summary().as_dict(), object=args.object, seed=args.seed)
-        print(json.dumps(_safe_json(out), indent=2))
+        print(json_text(out, indent=2))
         return 0
     units = {
         "tip_error_seen": ("fingertips seen (3D)", "mm", 1e3),
@@ -699,6 +699,10 @@ def _teleop(args: argparse.Namespace) -> int:
     from handbridge.pipeline import CaptureSink, build_loop
 
     _check_frames(args.frames)
+    if args.video is not None:
+        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
+    if args.record is not None:
+        check_output(args.record, "--record", suffixes=(".mcap",), overwrite=False)
     rig = _rig(args)
     source = _open_input(args, rig)
     try:
@@ -746,6 +750,7 @@ def _record(args: argparse.Namespace) -> int:
     _check_frames(args.frames)
     if args.out.exists() and not args.overwrite:
         raise RecordingError(f"capture {str(args.out)!r} already exists; use --overwrite")
+    check_output(args.out, "--out", suffixes=(".mcap",))
     rig = _rig(args)
     source = _open_input(args, rig)
     try:
@@ -790,12 +795,12 @@ def _capture_loop(reader: Any, simulate: bool) -> Any:
     try:
         loop_record = json.loads(meta["loop"])
         rig = StereoRig.from_record(json.loads(meta["rig"]))
-    except (KeyError, ValueError) as exc:
+        config = dataclasses.replace(LoopConfig.from_record(loop_record), simulate=simulate)
+    except (KeyError, ValueError, TypeError, AttributeError, HandbridgeError) as exc:
         raise RecordingError(
             f"capture {str(reader.path)!r} does not say how it was made (loop/rig metadata: "
             f"{exc}); record it with `handbridge record`"
         ) from None
-    config = dataclasses.replace(LoopConfig.from_record(loop_record), simulate=simulate)
     return build_loop(config, rig)
 
 
@@ -820,6 +825,8 @@ def _replay(args: argparse.Namespace) -> int:
     from handbridge.io.sources import RecordingSource
     from handbridge.io.video import DemoComposer, VideoSink
 
+    if args.video is not None:
+        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
     reader = CaptureReader(args.capture)
     summary = reader.summary
     recorded = iter(reader.decoded(TOPIC_COMMAND))
@@ -899,7 +906,7 @@ def _replay(args: argparse.Namespace) -> int:
         "truncated": summary.truncated,
     }
     if args.json:
-        print(json.dumps(_safe_json(result), indent=2))
+        print(json_text(result, indent=2))
     else:
         print(f"replay {args.capture}: {what}")
         print(
@@ -927,10 +934,11 @@ def _export(args: argparse.Namespace) -> int:
             raise ConfigError(
                 f"--{flag.replace('_', '-')} applies to --format lerobot, not robomimic"
             )
+    check_output(args.out, "--out", suffixes=(".hdf5", ".h5"), overwrite=args.overwrite)
     summary = export_hdf5(args.captures, args.out, overwrite=args.overwrite)
     if args.json:
         print(
-            json.dumps(
+            json_text(
                 {
                     "path": str(summary.path),
                     "demos": summary.demos,
@@ -953,6 +961,7 @@ def _export(args: argparse.Namespace) -> int:
 def _export_lerobot(args: argparse.Namespace) -> int:
     from handbridge.io.lerobot import LeRobotConfig, export_lerobot
 
+    check_output(args.out, "--out", folder=True)
     config = LeRobotConfig(fps=args.fps, task=args.task, videos=not args.no_videos)
     summary = export_lerobot(
         args.captures, args.out, append=args.append, overwrite=args.overwrite, config=config
@@ -970,7 +979,7 @@ def _export_lerobot(args: argparse.Namespace) -> int:
         "truncated": list(summary.truncated),
     }
     if args.json:
-        print(json.dumps(result))
+        print(json_text(result))
         return 0
     verb = "appended to" if summary.appended else "wrote"
     print(
@@ -1026,14 +1035,26 @@ def _serve(args: argparse.Namespace) -> int:
     report = _run_loop(args, loop, paced, [PublisherSink(publisher)], "serve")
     if hasattr(source, "close"):
         source.close()
+    failures = publisher.auth_failures
+    publisher.close()
     if args.json:
         out = _report_json(report)
         out["sent"] = publisher.sent
-        print(json.dumps(_safe_json(out)))
+        out["auth_failures"] = failures
+        print(json_text(out))
     else:
         _print_speed(report)
         print(f"published {publisher.sent} messages")
+    if failures:
+        print(_auth_failed("this publisher's subscribers", failures), file=sys.stderr)
     return 0
+
+
+def _auth_failed(peer: str, failures: dict[str, int]) -> str:
+    from handbridge.io.bridge import HANDSHAKE_FAILURES
+
+    why = "; ".join(f"{n}x {HANDSHAKE_FAILURES.get(k, k)}" for k, n in sorted(failures.items()))
+    return f"authentication with {peer} failed: {why}"
 
 
 def _paced(source: Any, fps: float) -> Iterator[Any]:
@@ -1060,6 +1081,10 @@ def _sim(args: argparse.Namespace) -> int:
     from handbridge.sim import HandSimulation
 
     _check_frames(args.frames)
+    if not (math.isfinite(args.idle) and 0 < args.idle <= 86400):
+        raise ConfigError(f"--idle must be a number of seconds in (0, 86400], got {args.idle}")
+    if args.video is not None:
+        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
     config = config_for(args.robot, args.side)
     robot = config.build_robot()
     simulation = HandSimulation(robot, args.scene)
@@ -1080,6 +1105,9 @@ def _sim(args: argparse.Namespace) -> int:
         last = time.monotonic()
         while args.frames is None or applied < args.frames:
             message = subscriber.receive(timeout=0.2)
+            failures = subscriber.auth_failures
+            if failures and subscriber.accepted == 0:
+                raise BridgeError(_auth_failed(args.connect, failures))
             if message is None:
                 if time.monotonic() - last > args.idle:
                     break
@@ -1115,18 +1143,22 @@ def _sim(args: argparse.Namespace) -> int:
         "applied": applied,
         "rejected": rejected,
         "dropped": stats.dropped,
+        "reconnects": stats.reconnects,
+        "auth_failures": stats.auth_failures,
         "latency_p50_ms": stats.latency_p50 * 1e3,
         "latency_p95_ms": stats.latency_p95 * 1e3,
         "sim_step_median_ms": float(np.median(steps)) * 1e3 if steps else math.nan,
     }
     if args.json:
-        print(json.dumps(_safe_json(out)))
+        print(json_text(out))
     else:
         print(f"applied {applied} commands ({stats.accepted} valid messages of {stats.received})")
         if rejected:
             print(f"rejected {rejected} commands the simulation cannot run (another robot?)")
         dropped = ", ".join(f"{k} {v}" for k, v in sorted(stats.dropped.items())) or "none"
         print(f"dropped: {dropped}")
+        if stats.reconnects:
+            print(f"reconnected {stats.reconnects} times (the publisher's link was dropped)")
         print(
             f"latency publish->receive: median {_ms(stats.latency_p50)} ms, "
             f"p95 {_ms(stats.latency_p95)} ms"

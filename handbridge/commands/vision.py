@@ -9,7 +9,6 @@ renderer; the vision package may not.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -219,10 +218,12 @@ def render_training_samples(frames: int, seed: int) -> list[tuple[np.ndarray, np
 
 
 def _skin_train(args: argparse.Namespace) -> int:
+    from handbridge.outputs import atomic_output, check_output, json_text
     from handbridge.vision.skin import SkinModel, precision_recall
 
     if args.frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     if (args.images is None) != (args.masks is None):
         raise ConfigError("--images and --masks go together")
     if args.images is not None:
@@ -235,11 +236,11 @@ def _skin_train(args: argparse.Namespace) -> int:
             f"{len(TRAIN_BACKGROUNDS)} backgrounds, sequence 'random', seed {args.seed}"
         )
     model = SkinModel.train(samples)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    model.save(args.out)
+    with atomic_output(out) as tmp:
+        model.save(tmp)
     pr = np.array([precision_recall(model.segment(img), m) for img, m in samples])
     summary = {
-        "out": str(args.out),
+        "out": str(out),
         "source": source,
         "prior": model.prior,
         "bins": list(model.bins),
@@ -247,7 +248,7 @@ def _skin_train(args: argparse.Namespace) -> int:
         "train_recall": float(pr[:, 1].mean()),
     }
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
     else:
         for k, v in summary.items():
             print(f"{k:>16}: {v}")
@@ -315,10 +316,12 @@ def solve_pose(model: Any, obs: Any, previous: Any = None) -> Any:
 def _track(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from handbridge.outputs import atomic_output, check_output, json_text
     from handbridge.stereo import StereoRig
     from handbridge.vision import HandTracker, SkinModel, TrackerConfig
     from handbridge.vision.detector import make_detector
 
+    out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     size = hand_size(args, args.side)
     if size.estimate and args.model_fit is None:
         raise ConfigError(
@@ -347,8 +350,8 @@ def _track(args: argparse.Namespace) -> int:
             observations.append(obs)
             poses.append(pose)
     arrays = observations_to_arrays(observations, poses, tracker.model)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(args.out, **arrays)  # type: ignore[arg-type]
+    with atomic_output(out) as tmp:
+        np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
     n = len(observations)
     summary = {
         "frames": n,
@@ -358,10 +361,10 @@ def _track(args: argparse.Namespace) -> int:
         "hand_length_m": tracker.model.hand_length,
         "hand_size": "measured" if size.estimate else "profile" if size.profile else "given",
         "method": args.method,
-        "out": str(args.out),
+        "out": str(out),
     }
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json_text(summary, indent=2))
     else:
         for k, v in summary.items():
             print(f"{k:>22}: {v}")
@@ -642,6 +645,9 @@ def _eval(args: argparse.Namespace) -> int:
         from handbridge.vision.report import require_matplotlib
 
         require_matplotlib()  # before any work
+        from handbridge.outputs import check_output
+
+        check_output(args.report, "--report", folder=True)
     from handbridge.render.sequences import PERIOD
     from handbridge.vision.detector import make_detector
 
@@ -681,7 +687,9 @@ def _eval(args: argparse.Namespace) -> int:
         page = write_report(args.report, rows, errors, format_table(rows))
         print(f"report: {page}", file=sys.stderr)
     if args.json:
-        print(json.dumps({"sequences": rows, "skin": skin_rows}, indent=2))
+        from handbridge.outputs import json_text
+
+        print(json_text({"sequences": rows, "skin": skin_rows}, indent=2))
         return 0
     print(format_table(rows))
     print(

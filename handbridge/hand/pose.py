@@ -9,10 +9,10 @@ from typing import Any, Final, NoReturn
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.arrays import readonly
 from handbridge.errors import HandModelError, choices
 from handbridge.hand.joints import FINGERS, JOINT_INDEX, JOINT_NAMES, SIDES, Side
 from handbridge.jit import njit
+from handbridge.readonly import readonly
 from handbridge.serial import array_from_record, array_to_record
 
 RIGID_TOLERANCE: Final = 1e-6

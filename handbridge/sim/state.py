@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from handbridge.arrays import frozen_array
 from handbridge.errors import RecordingError, SimulationError
+from handbridge.readonly import frozen_array
 from handbridge.serial import array_from_record, array_to_record
 
 _ARRAYS = (

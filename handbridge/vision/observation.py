@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.arrays import frozen_array
 from handbridge.errors import RecordingError, VisionError
 from handbridge.hand.joints import SIDES, Side
+from handbridge.readonly import frozen_array
 from handbridge.serial import array_from_record, array_to_record
 
 #: Flags an observation may carry (why it is degraded or empty).
