@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike
 from handbridge.errors import HandModelError, choices
 from handbridge.hand.joints import FINGERS, JOINT_INDEX, JOINT_NAMES, SIDES, Side
 from handbridge.jit import njit
+from handbridge.readonly import readonly
 from handbridge.serial import array_from_record, array_to_record
 
 RIGID_TOLERANCE: Final = 1e-6
@@ -80,11 +81,6 @@ def raise_not_rigid(m: np.ndarray, what: str) -> NoReturn:
     )
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
-
-
 @dataclass(frozen=True, eq=False)
 class HandPose:
     """One hand configuration: where the hand is and how its joints are bent.
@@ -126,10 +122,10 @@ class HandPose:
         clamped = np.array(self.clamped, dtype=bool)
         if clamped.shape != (5,):
             raise HandModelError(f"HandPose.clamped must have shape (5,), got {clamped.shape}")
-        object.__setattr__(self, "wrist_pose", _readonly(wrist))
-        object.__setattr__(self, "angles", _readonly(angles))
-        object.__setattr__(self, "residuals", _readonly(residuals))
-        object.__setattr__(self, "clamped", _readonly(clamped))
+        object.__setattr__(self, "wrist_pose", readonly(wrist))
+        object.__setattr__(self, "angles", readonly(angles))
+        object.__setattr__(self, "residuals", readonly(residuals))
+        object.__setattr__(self, "clamped", readonly(clamped))
 
     @classmethod
     def _trusted(

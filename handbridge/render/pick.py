@@ -142,9 +142,9 @@ def _pose(r: np.ndarray, p: ArrayLike) -> np.ndarray:
 
 
 def _turn(axis: ArrayLike, angle: float) -> np.ndarray:
-    from handbridge.render.sequences import rot
+    from handbridge.transforms import matrix_from_axis_angle
 
-    return np.asarray(rot(axis, angle))
+    return np.asarray(matrix_from_axis_angle(axis, angle))
 
 
 def _power(

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from handbridge.errors import RecordingError, SimulationError
+from handbridge.readonly import frozen_array
 from handbridge.serial import array_from_record, array_to_record
 
 _ARRAYS = (
@@ -30,11 +31,7 @@ _ALL_KEYS = _KEYS | frozenset(_OPTIONAL)
 
 
 def _frozen(a: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
-    arr = np.array(a, dtype=np.float64)
-    if arr.shape != shape:
-        raise SimulationError(f"SimState.{name} must have shape {shape}; got {arr.shape}")
-    arr.setflags(write=False)
-    return arr
+    return frozen_array(a, shape, f"SimState.{name}", SimulationError)
 
 
 @dataclass(frozen=True, eq=False)

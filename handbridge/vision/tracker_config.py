@@ -6,7 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from handbridge.errors import ConfigError
+from handbridge.errors import ConfigError, choices
+from handbridge.hand.joints import Side
+from handbridge.methods import MATCH_METHODS, MatchMethod
 from handbridge.vision.filters import FilterConfig
 from handbridge.vision.fingertips import FingertipConfig
 from handbridge.vision.hand_size import HandSizeConfig
@@ -77,8 +79,8 @@ class TrackerConfig:
         size: settings of the online size estimate.
     """
 
-    method: Literal["dtw", "icp"] = "dtw"
-    side: Literal["right", "left"] = "right"
+    method: MatchMethod = "dtw"
+    side: Side = "right"
     hand_length: float = 0.18
     contour_points: int = 320
     min_hand_area: float = 1500.0
@@ -109,8 +111,10 @@ class TrackerConfig:
     size: HandSizeConfig = field(default_factory=HandSizeConfig)
 
     def __post_init__(self) -> None:
-        if self.method not in ("dtw", "icp"):
-            raise ConfigError(f"tracker method {self.method!r} unknown; valid: 'dtw', 'icp'")
+        if self.method not in MATCH_METHODS:
+            raise ConfigError(
+                f"tracker method {self.method!r} unknown; valid: {choices(MATCH_METHODS)}"
+            )
         if self.side not in ("right", "left"):
             raise ConfigError(f"tracker side {self.side!r} unknown; valid: 'left', 'right'")
         if not 0.1 <= self.hand_length <= 0.3:
