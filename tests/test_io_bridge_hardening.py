@@ -217,7 +217,10 @@ def test_curve_failures_are_reported_by_both_sides(tmp_path: Path) -> None:
     with Publisher("tcp://127.0.0.1:0", keys=server) as pub:
         with Subscriber(pub.url, kinds=("command",)) as sub:  # no keys at all
             assert _wait(sub, lambda: pub.publish("command", _command(), 0, 1), 1.0) is None
-            assert sub.stats.auth_failures.get("mechanism", 0) >= 1
+            # libzmq reports a keyless client either as a mechanism mismatch or as a
+            # failed handshake, depending on where in the handshake it notices.
+            seen = sub.stats.auth_failures
+            assert seen.get("mechanism", 0) + seen.get("handshake", 0) >= 1, seen
         with Subscriber(pub.url, kinds=("command",), keys=other_client) as sub:  # unknown key
             assert _wait(sub, lambda: pub.publish("command", _command(), 0, 1), 1.0) is None
             assert sub.stats.auth_failures.get("refused", 0) >= 1

@@ -280,7 +280,7 @@ HANDSHAKE_FAILURES: dict[str, str] = {
     "refused": "the publisher refused this client's key (not in its authorized/ folder)",
     "mechanism": "one side uses CURVE keys and the other none (give --keys on both sides)",
     "crypto": "CURVE decryption failed (the client holds another server public key)",
-    "handshake": "the handshake failed (a wrong server key, or not a handbridge peer)",
+    "handshake": "the handshake failed (CURVE keys missing or wrong, or not a handbridge peer)",
 }
 """Causes of a failed handshake (keys of `BridgeStats.auth_failures`) and what they mean."""
 
