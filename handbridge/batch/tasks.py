@@ -213,15 +213,6 @@ def _export(item: Path, tmp: Path) -> int:
     return summary.frames
 
 
-def _same_command(a: Any, b: Any) -> bool:
-    return (
-        a.q.dtype == b.q.dtype
-        and a.q.tobytes() == b.q.tobytes()
-        and bool(a.held) == bool(b.held)
-        and int(a.index) == int(b.index)
-    )
-
-
 def _replay(item: Path, tmp: Path) -> tuple[int, str]:
     from handbridge.io.recorder import TOPIC_COMMAND, CaptureReader
     from handbridge.io.sources import RecordingSource
@@ -239,7 +230,7 @@ def _replay(item: Path, tmp: Path) -> tuple[int, str]:
             if step is None:
                 break
             compared += 1
-            if _same_command(step[1], result.command):
+            if step[1].replays(result.command):
                 matched += 1
             elif first_bad is None:
                 first_bad = int(step[1].index)

@@ -804,16 +804,6 @@ def _capture_loop(reader: Any, simulate: bool) -> Any:
     return build_loop(config, rig)
 
 
-def _same_command(a: Any, b: Any) -> bool:
-    return (
-        a.q.dtype == b.q.dtype
-        and a.q.tobytes() == b.q.tobytes()
-        and bool(a.held) == bool(b.held)
-        and int(a.index) == int(b.index)
-        and tuple(a.joint_names) == tuple(b.joint_names)
-    )
-
-
 def _replay(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
@@ -859,7 +849,7 @@ def _replay(args: argparse.Namespace) -> int:
                     break
                 _, want = item
                 compared += 1
-                if _same_command(want, result.command):
+                if want.replays(result.command):
                     matched += 1
                 else:
                     first_bad = want.index if first_bad is None else first_bad

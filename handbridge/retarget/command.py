@@ -124,6 +124,17 @@ class RobotCommand:
                 f"joint {joint!r} is not in this command; joints: {self.joint_names}"
             ) from None
 
+    def replays(self, other: RobotCommand) -> bool:
+        """Whether ``other`` is this command bit for bit where a replay must match it: the
+        joint targets (dtype and bytes), the joint names, the hold flag and the frame index."""
+        return (
+            self.q.dtype == other.q.dtype
+            and self.q.tobytes() == other.q.tobytes()
+            and bool(self.held) == bool(other.held)
+            and int(self.index) == int(other.index)
+            and tuple(self.joint_names) == tuple(other.joint_names)
+        )
+
     def to_record(self) -> dict[str, Any]:
         """A JSON-able record; `from_record` restores it bit-exactly."""
         return {
