@@ -48,7 +48,8 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         "train",
         help="count skin / non-skin colour histograms from labelled images",
         epilog=(
-            "examples:\n  handbridge skin train --out handbridge/data/skin_default.npz\n"
+            "examples:\n  handbridge skin train --out handbridge/data/skin_default.npz \\\n"
+            "      --video ../shared/data/human_hand_video.mp4 --video-weight 0.1\n"
             "  handbridge skin train --images imgs/ --masks masks/ --out my_skin.npz"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -57,6 +58,25 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     train.add_argument("--images", type=Path, help="folder of BGR images (instead of renders)")
     train.add_argument(
         "--masks", type=Path, help="folder of masks, same file names (non-zero = skin)"
+    )
+    train.add_argument(
+        "--video",
+        type=Path,
+        help="a real hand video: its frames, labelled by the keypoint detector (skin on the "
+        "palm and fingers, non-skin well outside the hand), join the renders (needs the "
+        "detector: python -m handbridge.vision.detector install)",
+    )
+    train.add_argument(
+        "--video-split",
+        default="even",
+        help="which video frames train ('even', 'odd', 'first', 'second' half, 'all'); "
+        "the others are held out and scored",
+    )
+    train.add_argument(
+        "--video-weight",
+        type=float,
+        default=0.1,
+        help="share of the histograms' mass from the video's frames (0..1)",
     )
     train.add_argument("--frames", type=int, default=4, help="rendered frames per condition")
     train.add_argument("--seed", type=int, default=7)
@@ -226,6 +246,7 @@ def _skin_train(args: argparse.Namespace) -> int:
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     if (args.images is None) != (args.masks is None):
         raise ConfigError("--images and --masks go together")
+    real = _real_frames(args) if args.video is not None else None
     if args.images is not None:
         samples = _read_folder_pairs(args.images, args.masks)
         source = f"{len(samples)} labelled images from {args.images}"
@@ -236,9 +257,28 @@ def _skin_train(args: argparse.Namespace) -> int:
             f"{len(TRAIN_BACKGROUNDS)} backgrounds, sequence 'random', seed {args.seed}"
         )
     model = SkinModel.train(samples)
+    pr = np.array([precision_recall(model.segment(img), m) for img, m in samples])
+    summary: dict[str, Any] = {}
+    if real is not None:
+        from handbridge.vision.skin_real import blend, count_video, score_frames
+
+        detector, train_idx, held = real
+        counts = count_video(args.video, detector, train_idx, model.bins)
+        model = blend(model, counts, args.video_weight)
+        source += (
+            f"; {counts.frames} frames of {args.video} ({args.video_split} split, "
+            f"{counts.missed} without a detected hand), weight {args.video_weight}"
+        )
+        if len(held):
+            from handbridge.vision.skin_real import label_frames
+
+            score = score_frames([model], list(label_frames(args.video, detector, held)))[0]
+            summary["heldout_frames"] = score.frames
+            summary["heldout_precision"] = score.precision
+            summary["heldout_recall"] = score.recall
+        pr = np.array([precision_recall(model.segment(img), m) for img, m in samples])
     with atomic_output(out) as tmp:
         model.save(tmp)
-    pr = np.array([precision_recall(model.segment(img), m) for img, m in samples])
     summary = {
         "out": str(out),
         "source": source,
@@ -246,6 +286,7 @@ def _skin_train(args: argparse.Namespace) -> int:
         "bins": list(model.bins),
         "train_precision": float(pr[:, 0].mean()),
         "train_recall": float(pr[:, 1].mean()),
+        **summary,
     }
     if args.json:
         print(json_text(summary, indent=2))
@@ -253,6 +294,24 @@ def _skin_train(args: argparse.Namespace) -> int:
         for k, v in summary.items():
             print(f"{k:>16}: {v}")
     return 0
+
+
+def _real_frames(args: argparse.Namespace) -> tuple[Any, np.ndarray, np.ndarray]:
+    """``skin train --video``: checked before any work; the detector and the video's
+    training and held-out frame numbers."""
+    from handbridge.errors import SourceError
+    from handbridge.vision.detector import make_detector
+    from handbridge.vision.skin_real import SPLITS, split_frames, video_frame_count
+
+    if args.video_split not in SPLITS:
+        raise ConfigError(f"--video-split {args.video_split!r} unknown; valid: {choices(SPLITS)}")
+    if not 0.0 <= args.video_weight <= 1.0:
+        raise ConfigError(f"--video-weight must be in [0, 1], got {args.video_weight}")
+    if not args.video.is_file():
+        raise SourceError(f"--video {str(args.video)!r} does not exist")
+    detector = make_detector("mediapipe")
+    train_idx, held = split_frames(video_frame_count(args.video), args.video_split)
+    return detector, train_idx, held
 
 
 # --------------------------------------------------------------------------- track
@@ -524,8 +583,9 @@ def evaluate_sequence(
     }
 
 
-def evaluate_skin(rig: Any, seed: int, frames: int) -> list[dict[str, Any]]:
-    """Skin precision/recall on plain, cluttered and illumination-drift renders.
+def evaluate_skin(rig: Any, seed: int, frames: int, skin: Any = None) -> list[dict[str, Any]]:
+    """Skin precision/recall on plain, cluttered and illumination-drift renders, of the
+    shipped skin model (or ``skin``, a `SkinModel`).
 
     The tracker runs on each sequence (so its skin model adapts); after each frame its
     current (adapted) model segments the whole left image, scored against the mask.
@@ -557,7 +617,7 @@ def evaluate_skin(rig: Any, seed: int, frames: int) -> list[dict[str, Any]]:
                 skin_tone=tone,
                 seed=seed + 100 * min(k, 3) + j,  # both drift cases see the same frames
             )
-            tracker = HandTracker(rig, TrackerConfig(adapt=adapt))
+            tracker = HandTracker(rig, TrackerConfig(adapt=adapt), skin=skin)
             with SyntheticSource(cfg, rig=rig) as src:
                 for fr in src:
                     tracker.observe(fr.without_truth())

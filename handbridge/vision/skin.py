@@ -241,6 +241,16 @@ def default_model_path() -> Path:
     return data_path("skin_default.npz")
 
 
+def chroma_histogram(image: np.ndarray, mask: np.ndarray, bins: tuple[int, int]) -> np.ndarray:
+    """(b_cr, b_cb) float64 counts of the (Cr, Cb) chroma of the pixels of a BGR uint8
+    image under an (H, W) bool mask (the histograms `SkinModel.train` counts)."""
+    img = _check_bgr(image)
+    m = np.asarray(mask, bool)
+    if m.shape != img.shape[:2]:
+        raise VisionError(f"histogram mask shape {m.shape} differs from image {img.shape[:2]}")
+    return _hist(_to_space(img, "ycrcb"), m.view(np.uint8), bins)
+
+
 def _hist(space_img: np.ndarray, mask: np.ndarray, bins: tuple[int, ...]) -> np.ndarray:
     h = cv2.calcHist([space_img], _CHANNELS, mask, [int(b) for b in bins], [0, 256, 0, 256])
     return h.astype(np.float64)

@@ -39,6 +39,7 @@ from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.detector.fusion import DetectedHand, DetectorFusion, FusionConfig
 from handbridge.vision.estimate import HandFilter, PalmSolver
 from handbridge.vision.fit_driver import FitDriver
+from handbridge.vision.hand_region import HandRegion, RegionGate
 from handbridge.vision.hand_size import HandSizeEstimator
 from handbridge.vision.matching import MatchConfig, match_contours
 from handbridge.vision.observation import HandObservation
@@ -134,6 +135,8 @@ class HandTracker:
         self.fusion = (
             None if detector is None else DetectorFusion(rig, detector, self.model, fusion)
         )
+        # each view's hand region gating its skin (``TrackerConfig.gate``), or None
+        self.gate = None if detector is None or cfg.gate is None else RegionGate(cfg.gate)
         self._F = np.asarray(rig.fundamental, dtype=np.float64)
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._frames = 0
@@ -188,6 +191,8 @@ class HandTracker:
         self._filter.reset()
         if self.fusion is not None:
             self.fusion.reset()
+        if self.gate is not None:
+            self.gate.reset()
         for view in self._views:
             view.reset()
 
@@ -219,8 +224,9 @@ class HandTracker:
 
         # 1-2. hand blobs in each image, tracked in time and paired between the cameras
         t0 = time.perf_counter()
-        bl = self._views[0].blobs(left, self._frames)
-        br = self._views[1].blobs(right, self._frames)
+        gl, gr = self._regions(t)
+        bl = self._views[0].blobs(left, self._frames, gl)
+        br = self._views[1].blobs(right, self._frames, gr)
         timings["skin_blobs"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         pair, new_track, several = self.blobs.step(bl, br, t, self._F)
@@ -243,8 +249,8 @@ class HandTracker:
 
         # 3. the hand's region, contour and fingertip candidates in each image
         t0 = time.perf_counter()
-        vl = self._views[0].region(left, blob_l, depth)
-        vr = self._views[1].region(right, blob_r, depth)
+        vl = self._views[0].region(left, blob_l, depth, gl)
+        vr = self._views[1].region(right, blob_r, depth, gr)
         timings["contours_tips"] = time.perf_counter() - t0
         if vl.leaving or vr.leaving:
             flags = (*flags, "leaving_view")
@@ -301,6 +307,9 @@ class HandTracker:
             detected = self._detect(left, right, t)
             if detected is not None:
                 est = est.flagged("detected")
+                if self.gate is not None:
+                    for k, d in enumerate((detected.detection.left, detected.detection.right)):
+                        self.gate.note_detection(k, d.keypoints, self._frames)
             timings["detector"] = time.perf_counter() - t0
 
         # 8. the silhouette model fit refines the estimate; each tip's source
@@ -361,6 +370,20 @@ class HandTracker:
             timings=timings,
             tips_source=sources,
         )
+
+    def _regions(self, t: float) -> tuple[HandRegion | None, HandRegion | None]:
+        """This frame's hand region of each view (``TrackerConfig.gate``), or Nones: the
+        detector's recent keypoints, else the fit's predicted hand projected."""
+        gate = self.gate
+        if gate is None:
+            return None, None
+        n = self._frames
+        if not (gate.fresh(0, n) and gate.fresh(1, n)):
+            pred = None if self._fit is None else self._fit.prediction(t)
+            uv = (None, None) if pred is None else self.rig.project(self.model.forward(pred[0]))
+            for k in (0, 1):
+                gate.note_tracked(k, uv[k])
+        return gate.region(0, n), gate.region(1, n)
 
     def _detect(self, left: np.ndarray, right: np.ndarray, t: float) -> DetectedHand | None:
         """This frame's detection, when the detector's schedule asks for one; the crop

@@ -11,6 +11,7 @@ from handbridge.hand.joints import Side
 from handbridge.methods import MATCH_METHODS, MatchMethod
 from handbridge.vision.filters import FilterConfig
 from handbridge.vision.fingertips import FingertipConfig
+from handbridge.vision.hand_region import HandRegionConfig
 from handbridge.vision.hand_size import HandSizeConfig
 from handbridge.vision.model_fit import ModelFitConfig
 from handbridge.vision.palm import PalmConfig
@@ -77,6 +78,11 @@ class TrackerConfig:
             rescaled to it when the estimate moves (with hysteresis); timing key
             ``"hand_size"``. Needs ``model_fit``.
         size: settings of the online size estimate.
+        gate: with a keypoint detector fused (on by default): skin counts only in the
+            hand's region of each view (`handbridge.vision.hand_region`: the detector's
+            last keypoints, else the tracked hand's projection; dilated, cut at the
+            wrist), so the forearm and skin-coloured surroundings leave the hand's
+            blob. None: off. No effect without a detector.
     """
 
     method: MatchMethod = "dtw"
@@ -109,6 +115,7 @@ class TrackerConfig:
     fit: ModelFitConfig = field(default_factory=ModelFitConfig)
     estimate_size: bool = False
     size: HandSizeConfig = field(default_factory=HandSizeConfig)
+    gate: HandRegionConfig | None = field(default_factory=HandRegionConfig)
 
     def __post_init__(self) -> None:
         if self.method not in MATCH_METHODS:

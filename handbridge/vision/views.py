@@ -26,6 +26,7 @@ from handbridge.vision.blobs import (
 )
 from handbridge.vision.contours import extract_contour
 from handbridge.vision.fingertips import TipCandidates, detect_fingertips
+from handbridge.vision.hand_region import HandRegion
 from handbridge.vision.matching import resample_count
 from handbridge.vision.observation import ViewData
 from handbridge.vision.skin import AdaptiveSkin
@@ -52,6 +53,8 @@ class View:
             the hand alone.
         whole: (h, w) bool the region mask of the hand with its parts (None: no parts,
             ``mask``).
+        gate: the hand region that gated the skin (`handbridge.vision.hand_region`), or
+            None (ungated).
     """
 
     blob: Blob | None = None
@@ -63,6 +66,7 @@ class View:
     roi: np.ndarray | None = None
     parts: list[np.ndarray] = field(default_factory=list)
     whole: np.ndarray | None = None
+    gate: HandRegion | None = None
 
     @property
     def silhouette(self) -> np.ndarray | None:
@@ -125,14 +129,17 @@ class ViewProcessor:
         self._palette_frame = -1
 
     # ---------------------------------------------------------------------- blobs
-    def blobs(self, image: np.ndarray, frame: int) -> list[Blob]:
+    def blobs(self, image: np.ndarray, frame: int, gate: HandRegion | None = None) -> list[Blob]:
         """The hand blobs of ``image`` (largest first), parts merged as configured;
-        ``frame`` numbers the tracker's frames (the background colours' refresh)."""
+        ``frame`` numbers the tracker's frames (the background colours' refresh); with a
+        ``gate``, skin outside that hand region does not count."""
         cfg = self.config
         h, w = image.shape[:2]
         d = cfg.detect_scale
         small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
         prob = self.skin.probability(small)
+        if gate is not None:
+            prob[~gate.mask(prob.shape, (0, 0), float(d))] = 0
         labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
         if cfg.group_parts <= 0.0:
             return blobs_from_components(labels, stats, seeded, cfg.min_hand_area, scale=float(d))
@@ -235,9 +242,12 @@ class ViewProcessor:
         return bg
 
     # --------------------------------------------------------------------- region
-    def region(self, image: np.ndarray, blob: Blob, depth: float) -> View:
+    def region(
+        self, image: np.ndarray, blob: Blob, depth: float, gate: HandRegion | None = None
+    ) -> View:
         """The hand in ``blob``'s region at full resolution: mask, parts, contour and
-        fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px)."""
+        fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px); with
+        a ``gate``, skin outside that hand region does not count."""
         cfg = self.config
         h, w = image.shape[:2]
         group = self._grouped.get(blob.bbox)
@@ -247,11 +257,13 @@ class ViewProcessor:
         x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
         roi = image[y0:y1, x0:x1]
         prob = self.skin.probability(roi)
+        if gate is not None:
+            prob[~gate.mask(prob.shape, (x0, y0))] = 0
         # the hand: the largest seeded (hysteresis) component in the region
         lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
         seeded[0] = False
         if not seeded.any():
-            return View(blob=blob)
+            return View(blob=blob, gate=gate)
         areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], -1)
         main = int(np.argmax(areas))
         hand = lab == main
@@ -270,7 +282,7 @@ class ViewProcessor:
                     parts.append(c)
                     whole = (hand if whole is None else whole) | part
         if len(contour) < 32:
-            return View(blob=blob, mask=hand, origin=(x0, y0), parts=parts, whole=whole)
+            return View(blob=blob, mask=hand, origin=(x0, y0), parts=parts, whole=whole, gate=gate)
         contour = resample_count(contour, cfg.contour_points)
         perim = float(np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T).sum())
         step = perim / len(contour)
@@ -285,6 +297,7 @@ class ViewProcessor:
             roi=roi,
             parts=parts,
             whole=whole,
+            gate=gate,
         )
 
     def palm_rim(self, view: View, depth: float) -> np.ndarray:
@@ -345,6 +358,8 @@ class ViewProcessor:
             cv2.drawContours(m8, [max(cs, key=cv2.contourArea)], -1, 1, -1)
         inner = cv2.erode(m8, ker, iterations=2).view(bool)  # 0/1 bytes
         outer = cv2.dilate(hand8, ker, iterations=3) == 0
+        if view.gate is not None:  # the forearm beyond the wrist cut is skin too
+            outer &= view.gate.hand_side(hand.shape, view.origin)
         self.skin.update(view.roi, inner, outer)
 
     def _kernel(self, radius: int) -> np.ndarray:
