@@ -28,7 +28,7 @@ against the labels; ``ms ungated``/``ms gated`` the per-view stage's time per fr
 (median; gated includes building the region's mask). Timings are this process's and
 depend on the machine's load; compare them within one run.
 
-    python -m benchmarks.bench_real_images [--stride 2] [--skin my_skin.npz ...]
+    python -m benchmarks.bench_real_images [--stride 3] [--skin my_skin.npz ...]
 """
 
 from __future__ import annotations
@@ -185,7 +185,9 @@ def table(name: str, rows: dict[str, list[FrameResult]], det: dict[str, np.ndarr
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--video", type=Path, default=VIDEO)
-    ap.add_argument("--stride", type=int, default=1, help="use every n-th frame")
+    ap.add_argument(
+        "--stride", type=int, default=3, help="measure every n-th frame (odd: both splits)"
+    )
     ap.add_argument("--max-frames", type=int, default=0, help="at most this many (0: all)")
     ap.add_argument("--skin", type=Path, action="append", default=[], help="more skin models")
     ap.add_argument("--split", default="even", choices=SPLITS, help="the skin training split")
@@ -200,15 +202,28 @@ def main(argv: list[str] | None = None) -> int:
     assert detector is not None
     models = {"shipped (default)": SkinModel.default()}
     models.update({p.name: SkinModel.load(p) for p in args.skin})
-    frames = [(i, img) for i, img in read_frames(args.video, None) if i % args.stride == 0]
+    # each measured frame and the one before it (whose detection gates it)
+    wanted = [
+        (i, img)
+        for i, img in read_frames(args.video, None)
+        if i % args.stride == 0 or (i + 1) % args.stride == 0
+    ]
+    frames = [(i, img) for i, img in wanted if i % args.stride == 0]
     if args.max_frames:
         frames = frames[: args.max_frames]
+        wanted = [(i, img) for i, img in wanted if i <= frames[-1][0]]
     n_total = frames[-1][0] + 1 if frames else 0
     train, held = split_frames(max(n_total, 2), args.split)
     kps: dict[int, np.ndarray] = {}
     det: dict[str, list[float]] = {"found": [], "ms": [], "hint_found": [], "hint_ms": []}
     hint: Detection | None = None
-    for i, img in frames:
+    measured = {i for i, _ in frames}
+    for i, img in wanted:
+        if i not in measured:  # the frame before a measured one: its gate only
+            found = detector.detect(img)
+            if found:
+                kps[i] = np.asarray(found[0].keypoints)
+            continue
         t0 = time.perf_counter()
         found = detector.detect(img)
         det["ms"].append((time.perf_counter() - t0) * 1e3)
@@ -221,15 +236,13 @@ def main(argv: list[str] | None = None) -> int:
         if found:
             kps[i] = np.asarray(found[0].keypoints)
     results: dict[str, dict[int, FrameResult]] = {m: {} for m in models}
-    prev: np.ndarray | None = None
     for i, img in frames:
         kp = kps.get(i)
         if kp is None:
-            prev = None
             continue
+        prev = kps.get(i - 1, kp)  # the first frame: its own detection
         for name, model in models.items():
-            results[name][i] = measure(img, kp, kp if prev is None else prev, model, i)
-        prev = kp
+            results[name][i] = measure(img, kp, prev, model, i)
     idx = np.array([i for i, _ in frames])
     open_idx = {i for i in kps if is_open_hand(kps[i])}
     sets = {

@@ -82,6 +82,8 @@ def test_gate_prefers_a_fresh_detection_then_the_tracked_projection() -> None:
     gate = RegionGate(HandRegionConfig(max_age=2))
     det, tracked = open_hand(), open_hand((100.0, 300.0))
     assert gate.region(0, 1) is None
+    gate.note_tracked(0, tracked)  # no detection yet: the projection alone does not gate
+    assert gate.region(0, 1) is None
     gate.note_detection(0, det, frame=1)
     gate.note_tracked(0, tracked)
     assert gate.region(0, 1) is not None and gate.region(0, 1).contains(tracked[:1]).all()

@@ -210,9 +210,9 @@ class RegionGate:
     """The latest hand region of each view, for the tracker's per-view processing.
 
     The detector's keypoints of a view (`note_detection`) gate the next ``max_age``
-    frames; after that, or without a detection, the tracked hand's projected keypoints
-    (`note_tracked`, this frame's) do; without either there is no gate (the views run
-    ungated).
+    frames; after that the tracked hand's projected keypoints (`note_tracked`, this
+    frame's) do, once the detector has found the hand in that view at all; otherwise
+    there is no gate (the views run ungated, as without a detector).
 
     Args:
         config: the regions' settings.
@@ -245,8 +245,10 @@ class RegionGate:
 
     def note_tracked(self, view: int, keypoints: np.ndarray | None) -> None:
         """The tracked hand's (21, 2) [px] projected keypoints in ``view`` this frame
-        (None: no tracked hand)."""
-        self._tracked[view] = self._region(keypoints)
+        (None: no tracked hand); ignored until the detector has found the hand in that
+        view (a detector that never finds it leaves the views ungated)."""
+        found = self._detected[view] is not None
+        self._tracked[view] = self._region(keypoints) if found else None
 
     def fresh(self, view: int, frame: int) -> bool:
         """Whether the detector's keypoints gate ``view`` on tracker frame ``frame``."""
