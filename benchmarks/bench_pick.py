@@ -102,29 +102,27 @@ class _TruthFeed:
 
 def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -> dict:
     """One pick run; its scores and timings."""
-    from handbridge.commands.pipeline import _object_start, _pick_setup, _place_robot
     from handbridge.pipeline import Pipeline
     from handbridge.render.source import SyntheticSource
+    from handbridge.scenarios import object_start, pick_setup, place_robot
     from handbridge.sim.pick import PickScorer
 
-    args = argparse.Namespace(
-        sequence="pick_and_lift", object=obj, robot=robot, side="right", workspace_scale=None,
-        clutch=[],
-    )  # fmt: skip
-    script, extra = _pick_setup(args)
+    pick = pick_setup("pick_and_lift", obj, robot, "right")
+    if pick is None:  # pick_and_lift always has one; this narrows the type
+        raise RuntimeError("pick_and_lift has no pick setup")
     source = SyntheticSource(
-        sequence="pick_and_lift", frames=135, pick=script, seed=seed, masks=False
+        sequence="pick_and_lift", frames=135, pick=pick.script, seed=seed, masks=False
     )
-    ws = extra["workspace"]
+    ws = pick.workspace
     config = LoopConfig(
         robot=robot,
         scene=obj,
-        object_pose=_object_start(source, ws),
+        object_pose=object_start(source, ws),
         frame_time=1.0 / source.config.fps,
     )
     config = dataclasses.replace(config, wrist=dataclasses.replace(config.wrist, workspace=ws))
     loop = build_loop(config, source.rig)
-    _place_robot(loop, source)
+    place_robot(loop, source)
     scorer = PickScorer(loop.simulation, loop.wrist.mapper)
     sinks: list[Any] = [scorer]
     if video is not None:

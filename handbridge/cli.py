@@ -26,7 +26,10 @@ COMMAND_MODULES: tuple[str, ...] = (
     "render",
     "vision",
     "retarget",
-    "pipeline",
+    "demo",
+    "teleop",
+    "capture",
+    "bridge",
     "batch",
 )
 """Modules of `handbridge.commands`, in the order their subcommands appear in --help."""

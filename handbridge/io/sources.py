@@ -820,6 +820,18 @@ def open_source(inputs: Sequence[str | Path], *, fps: float | None = None) -> Fr
     return VideoSource(paths[0], paths[1] if len(paths) == 2 else None, fps=fps)
 
 
+def paced(frames: Iterable[StereoFrame], fps: float) -> Iterator[StereoFrame]:
+    """``frames`` no faster than ``fps`` [Hz] (a live source's pace, for a recorded one)."""
+    period = 1.0 / fps
+    next_time = time.perf_counter()
+    for frame in frames:
+        delay = next_time - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        next_time += period
+        yield frame
+
+
 __all__ = [
     "IMAGE_SUFFIXES",
     "SOURCE_KINDS",
@@ -834,4 +846,5 @@ __all__ = [
     "RecordingSource",
     "VideoSource",
     "open_source",
+    "paced",
 ]

@@ -1,0 +1,226 @@
+"""The network bridge from the command line: ``serve`` publishes, ``sim`` follows."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from handbridge.commands.loop_args import (
+    VIDEO_SUFFIXES,
+    check_frames,
+    check_source_size,
+    local_models,
+    loop_config,
+    loop_options,
+    ms,
+    open_input,
+    print_speed,
+    report_json,
+    rig_from,
+    run_loop,
+    source_options,
+)
+from handbridge.errors import ConfigError, RecordingError
+from handbridge.outputs import check_output, json_text
+
+
+def register(sub: argparse._SubParsersAction[Any]) -> None:
+    """Add ``serve`` and ``sim`` to the handbridge parser."""
+    raw = argparse.RawDescriptionHelpFormatter
+
+    s = sub.add_parser(
+        "serve",
+        help="track and publish poses and robot commands over ZeroMQ",
+        description=(
+            "Runs tracking and retargeting on a source and publishes poses and commands "
+            "(versioned JSON messages) on a ZeroMQ PUB socket. Binds to loopback unless "
+            "told otherwise; any other address needs CURVE keys (--make-keys) or it refuses."
+        ),
+        epilog="example: handbridge serve --synthetic waving --bind tcp://127.0.0.1:5556",
+        formatter_class=raw,
+    )
+    source_options(s)
+    s.add_argument("--bind", default=None, help="endpoint (default tcp://127.0.0.1:5556)")
+    s.add_argument("--port", type=int, default=None, help="port on 127.0.0.1 (shortcut)")
+    s.add_argument("--keys", type=Path, default=None, help="CURVE server key folder")
+    s.add_argument("--make-keys", type=Path, default=None, help="create a key set and exit")
+    s.add_argument("--wait", type=float, default=0.5, help="seconds to let subscribers join")
+    s.add_argument("--realtime", action="store_true", help="pace frames at the source's rate")
+    s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    loop_options(s, simulate=False)
+    s.set_defaults(func=_serve)
+
+    m = sub.add_parser(
+        "sim",
+        help="simulate a robot hand driven by commands from `handbridge serve`",
+        description=(
+            "Subscribes to a `handbridge serve` and drives the MuJoCo simulation with every "
+            "valid command; malformed messages are dropped and counted. Prints latency and "
+            "drop statistics."
+        ),
+        epilog="example: handbridge sim --connect tcp://127.0.0.1:5556 --robot allegro",
+        formatter_class=raw,
+    )
+    m.add_argument("--connect", required=True, help="publisher endpoint, tcp://HOST:PORT")
+    m.add_argument("--robot", default="allegro", help="robot (must match the server's)")
+    m.add_argument("--side", choices=("right", "left"), default="right")
+    m.add_argument("--scene", default="empty", help="simulation scene")
+    m.add_argument("--keys", type=Path, default=None, help="CURVE client key folder")
+    m.add_argument("--frames", type=int, default=None, help="stop after this many commands")
+    m.add_argument("--idle", type=float, default=5.0, help="stop after this long without data")
+    m.add_argument("--video", type=Path, default=None, help="render the robot to a video")
+    m.add_argument("--json", action="store_true", help="print the summary as JSON")
+    m.set_defaults(func=_sim)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from handbridge.io.bridge import DEFAULT_ENDPOINT, Publisher, make_keys
+
+    if args.make_keys is not None:
+        server, client = make_keys(args.make_keys)
+        print(f"server keys: {server}  (serve --keys {server})")
+        print(f"client keys: {client}  (sim --keys {client}; copy to the subscriber)")
+        return 0
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    local_models()
+    from handbridge.io.sources import paced
+    from handbridge.pipeline import PublisherSink, build_loop
+    from handbridge.remote import auth_failure_text
+
+    check_frames(args.frames)
+    if args.bind and args.port is not None:
+        raise ConfigError("give --bind or --port, not both")
+    endpoint = args.bind or (
+        f"tcp://127.0.0.1:{args.port}" if args.port is not None else DEFAULT_ENDPOINT
+    )
+    publisher = Publisher(endpoint, keys=args.keys)
+    try:
+        rig = rig_from(args)
+        source = open_input(args, rig)
+        check_source_size(source, rig)
+        loop = build_loop(loop_config(args, simulate=False), rig)
+    except BaseException:
+        publisher.close()
+        raise
+    print(f"publishing on {publisher.url}" + (" (CURVE)" if publisher.curve else ""), flush=True)
+    time.sleep(max(0.0, args.wait))
+    frames: Any = (
+        paced(source, args.fps or getattr(getattr(source, "config", None), "fps", 15.0))
+        if args.realtime
+        else source
+    )
+    report = run_loop(args, loop, frames, [PublisherSink(publisher)], "serve")
+    if hasattr(source, "close"):
+        source.close()
+    failures = publisher.auth_failures
+    publisher.close()
+    if args.json:
+        out = report_json(report)
+        out["sent"] = publisher.sent
+        out["auth_failures"] = failures
+        print(json_text(out))
+    else:
+        print_speed(report)
+        print(f"published {publisher.sent} messages")
+    if failures:
+        print(auth_failure_text("this publisher's subscribers", failures), file=sys.stderr)
+    return 0
+
+
+def _sim(args: argparse.Namespace) -> int:
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    local_models()
+    import numpy as np
+
+    from handbridge.io.bridge import Subscriber
+    from handbridge.remote import follow
+    from handbridge.retarget.config import config_for
+    from handbridge.sim import HandSimulation
+
+    check_frames(args.frames)
+    if not (math.isfinite(args.idle) and 0 < args.idle <= 86400):
+        raise ConfigError(f"--idle must be a number of seconds in (0, 86400], got {args.idle}")
+    if args.video is not None:
+        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
+    config = config_for(args.robot, args.side)
+    robot = config.build_robot()
+    simulation = HandSimulation(robot, args.scene)
+    writer = None
+    subscriber = Subscriber(args.connect, kinds=("command", "heartbeat"), keys=args.keys)
+    rejections: list[str] = []
+
+    def on_reject(exc: Exception) -> None:
+        if not rejections:
+            print(f"rejected a command: {exc}", file=sys.stderr)
+        rejections.append(str(exc))
+
+    def on_step() -> None:
+        if writer is not None:
+            writer.write(np.ascontiguousarray(simulation.render(480, 360)[:, :, ::-1]))
+
+    try:
+        if args.video is not None:
+            import cv2
+
+            writer = cv2.VideoWriter(
+                str(args.video), cv2.VideoWriter.fourcc(*"mp4v"), 30.0, (480, 360)
+            )
+            if not writer.isOpened():
+                raise RecordingError(f"cannot write a video to {str(args.video)!r}")
+        print(f"subscribed to {args.connect}; robot {config.name}", file=sys.stderr, flush=True)
+        result = follow(
+            subscriber,
+            simulation,
+            peer=args.connect,
+            frames=args.frames,
+            idle=args.idle,
+            on_step=on_step,
+            on_reject=on_reject,
+        )
+        if result.interrupted:
+            print("stopped", file=sys.stderr)
+    finally:
+        stats = subscriber.stats
+        subscriber.close()
+        if writer is not None:
+            writer.release()
+        simulation.close()
+    out = {
+        "received": stats.received,
+        "accepted": stats.accepted,
+        "applied": result.applied,
+        "rejected": result.rejected,
+        "dropped": stats.dropped,
+        "reconnects": stats.reconnects,
+        "auth_failures": stats.auth_failures,
+        "latency_p50_ms": stats.latency_p50 * 1e3,
+        "latency_p95_ms": stats.latency_p95 * 1e3,
+        "sim_step_median_ms": result.step_median * 1e3,
+    }
+    if args.json:
+        print(json_text(out))
+    else:
+        print(
+            f"applied {result.applied} commands ({stats.accepted} valid messages of "
+            f"{stats.received})"
+        )
+        if result.rejected:
+            print(f"rejected {result.rejected} commands the simulation cannot run (another robot?)")
+        dropped = ", ".join(f"{k} {v}" for k, v in sorted(stats.dropped.items())) or "none"
+        print(f"dropped: {dropped}")
+        if stats.reconnects:
+            print(f"reconnected {stats.reconnects} times (the publisher's link was dropped)")
+        print(
+            f"latency publish->receive: median {ms(stats.latency_p50)} ms, "
+            f"p95 {ms(stats.latency_p95)} ms"
+        )
+    return 0

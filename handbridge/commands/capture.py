@@ -1,0 +1,256 @@
+"""Captures from the command line: ``record``, ``replay`` and ``export``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from handbridge.commands.loop_args import (
+    VIDEO_SUFFIXES,
+    check_frames,
+    check_source_size,
+    local_models,
+    loop_config,
+    loop_options,
+    open_input,
+    progress,
+    rig_from,
+    run_loop,
+    source_options,
+)
+from handbridge.errors import ConfigError, RecordingError
+from handbridge.outputs import check_output, json_text
+
+
+def register(sub: argparse._SubParsersAction[Any]) -> None:
+    """Add ``record``, ``replay`` and ``export`` to the handbridge parser."""
+    raw = argparse.RawDescriptionHelpFormatter
+
+    r = sub.add_parser(
+        "record",
+        help="capture a run to MCAP (images, observations, poses, commands, sim state)",
+        description=(
+            "Runs the loop on a source and records everything to an MCAP capture with "
+            "JSON-schema channels, flushed in chunks so a killed capture keeps what was "
+            "flushed. Lossless images (zstd, the default, or png) let `handbridge replay` "
+            "reproduce the commands bit for bit."
+        ),
+        epilog="example: handbridge record --synthetic pinch_grasp --frames 60 --out pinch.mcap",
+        formatter_class=raw,
+    )
+    source_options(r)
+    r.add_argument("--out", type=Path, required=True, help="capture file (.mcap)")
+    r.add_argument(
+        "--images",
+        choices=("zstd", "png", "jpeg", "none"),
+        default="zstd",
+        help="camera image encoding: zstd (lossless, fast), png (lossless), jpeg (lossy)",
+    )
+    r.add_argument("--overwrite", action="store_true", help="replace an existing capture")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    loop_options(r)
+    r.set_defaults(func=_record)
+
+    rp = sub.add_parser(
+        "replay",
+        help="replay a capture: re-run the loop on its images and compare the commands",
+        description=(
+            "Rebuilds the recorded loop (robot, method, safety, rig) and runs it on the "
+            "capture's images; every robot command must equal the recorded one bit for bit "
+            "(lossless zstd/png captures). Captures without images replay their commands into "
+            "the simulation and compare the simulated states."
+        ),
+        epilog="example: handbridge replay pinch.mcap --video replay.mp4",
+        formatter_class=raw,
+    )
+    rp.add_argument("capture", type=Path, help="capture file (.mcap)")
+    rp.add_argument("--video", type=Path, default=None, help="also write a video")
+    rp.add_argument("--commands-only", action="store_true", help="skip re-tracking")
+    rp.add_argument("--json", action="store_true", help="print the result as JSON")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rp.set_defaults(func=_replay)
+
+    e = sub.add_parser(
+        "export",
+        help="captures -> a LeRobot v3 dataset or robomimic-style HDF5 (actions = joint targets)",
+        description=(
+            "robomimic (the default): one HDF5 group per capture (data/demo_N) with actions "
+            "(robot joint targets [rad]), obs (human wrist pose, joint angles, fingertips), "
+            "timestamps, and the robot's joint names, limits and MJCF model.\n"
+            "lerobot: a LeRobot dataset v3.0 folder, one episode per capture: parquet data "
+            "(observation.state = human hand pose and fingertips, action = robot joint "
+            "targets), both cameras as MP4 videos, meta/info.json, stats, tasks, episodes; "
+            "--append adds episodes to an existing dataset of the same robot."
+        ),
+        epilog=(
+            "examples:\n"
+            "  handbridge export take1.mcap take2.mcap --out demos.hdf5\n"
+            "  handbridge export take*.mcap --format lerobot --out demos_lerobot\n"
+            "  handbridge export take3.mcap --format lerobot --append --out demos_lerobot"
+        ),
+        formatter_class=raw,
+    )
+    e.add_argument("captures", type=Path, nargs="+", help="capture files (.mcap)")
+    e.add_argument(
+        "--out", type=Path, required=True, help="dataset file (.hdf5) or folder (lerobot)"
+    )
+    e.add_argument("--format", choices=("robomimic", "lerobot"), default="robomimic")
+    e.add_argument("--overwrite", action="store_true")
+    e.add_argument("--append", action="store_true", help="lerobot: add to an existing dataset")
+    e.add_argument("--task", default=None, help="lerobot: task description of the episodes")
+    e.add_argument("--fps", type=int, default=None, help="lerobot: frames/s (default: captures')")
+    e.add_argument("--no-videos", action="store_true", help="lerobot: no camera videos")
+    e.add_argument("--json", action="store_true", help="print the summary as JSON")
+    e.set_defaults(func=_export)
+
+
+def capture_config(args: argparse.Namespace) -> Any:
+    """The `CaptureConfig` of ``--images``."""
+    from handbridge.io.recorder import CaptureConfig
+
+    fmt: Any = "zstd" if args.images == "none" else args.images  # argparse checked it
+    return CaptureConfig(image_format=fmt, images=args.images != "none")
+
+
+def _record(args: argparse.Namespace) -> int:
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    local_models()
+    from handbridge.io.recorder import CaptureReader, CaptureWriter
+    from handbridge.pipeline import CaptureSink, build_loop
+
+    check_frames(args.frames)
+    if args.out.exists() and not args.overwrite:
+        raise RecordingError(f"capture {str(args.out)!r} already exists; use --overwrite")
+    check_output(args.out, "--out", suffixes=(".mcap",))
+    rig = rig_from(args)
+    source = open_input(args, rig)
+    try:
+        check_source_size(source, rig)
+        loop = build_loop(loop_config(args), rig)
+    except BaseException:
+        source.close()
+        raise
+    config = capture_config(args)
+    meta = loop.metadata()
+    meta["source"] = (
+        args.synthetic
+        or ("fake-camera" if args.fake_camera else args.camera)
+        or (" ".join(Path(i).name for i in args.inputs))
+    )
+    try:
+        writer = CaptureWriter(args.out, meta, config, overwrite=args.overwrite)
+    except BaseException:
+        source.close()
+        loop.close()
+        raise
+    report = run_loop(args, loop, source, [CaptureSink(writer)], "record")
+    summary = CaptureReader(args.out).summary
+    print(f"captured {args.out}: {report.frames} frames, {summary.image_pairs} image pairs")
+    for topic, n in sorted(summary.counts.items()):
+        print(f"  {topic:<22} {n:>6}")
+    if report.end_reason:
+        print(f"source ended: {report.end_reason}")
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    local_models()
+    from handbridge.replay import replay_capture
+
+    if args.video is not None:
+        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
+    result = replay_capture(
+        args.capture,
+        video=args.video,
+        commands_only=args.commands_only,
+        progress=lambda frames, total: progress(frames, total, "replay", args.quiet or args.json),
+    )
+    if args.json:
+        print(json_text(result.as_dict(), indent=2))
+    else:
+        print(f"replay {args.capture}: {result.what}")
+        print(
+            f"  {result.matched}/{result.compared} reproduced bit-exactly"
+            + ("" if result.exact else f"; max |diff| {result.max_abs_difference:.3g}")
+        )
+        if result.image_format == "jpeg":
+            print("  note: JPEG captures are lossy; record with --images zstd to replay exactly")
+        if result.truncated:
+            print(f"  note: {result.truncated}")
+    return 0 if result.exact else 1
+
+
+def _export(args: argparse.Namespace) -> int:
+    from handbridge.io.export import export_hdf5
+
+    local_models()
+    if args.format == "lerobot":
+        return _export_lerobot(args)
+    for flag in ("append", "task", "fps", "no_videos"):
+        if getattr(args, flag) not in (None, False):
+            raise ConfigError(
+                f"--{flag.replace('_', '-')} applies to --format lerobot, not robomimic"
+            )
+    check_output(args.out, "--out", suffixes=(".hdf5", ".h5"), overwrite=args.overwrite)
+    summary = export_hdf5(args.captures, args.out, overwrite=args.overwrite)
+    if args.json:
+        print(
+            json_text(
+                {
+                    "path": str(summary.path),
+                    "demos": summary.demos,
+                    "samples": summary.samples,
+                    "robot": summary.robot,
+                    "truncated": list(summary.truncated),
+                }
+            )
+        )
+    else:
+        print(
+            f"wrote {summary.path}: {summary.demos} demos, {summary.samples} samples, "
+            f"robot {summary.robot}"
+        )
+        for path in summary.truncated:
+            print(f"  note: {path} was cut short; exported up to its last complete chunk")
+    return 0
+
+
+def _export_lerobot(args: argparse.Namespace) -> int:
+    from handbridge.io.lerobot import LeRobotConfig, export_lerobot
+
+    check_output(args.out, "--out", folder=True)
+    config = LeRobotConfig(fps=args.fps, task=args.task, videos=not args.no_videos)
+    summary = export_lerobot(
+        args.captures, args.out, append=args.append, overwrite=args.overwrite, config=config
+    )
+    result = {
+        "path": str(summary.path),
+        "format": "lerobot v3.0",
+        "episodes_added": summary.episodes,
+        "frames_added": summary.frames,
+        "total_episodes": summary.total_episodes,
+        "total_frames": summary.total_frames,
+        "robot": summary.robot,
+        "fps": summary.fps,
+        "features": list(summary.features),
+        "truncated": list(summary.truncated),
+    }
+    if args.json:
+        print(json_text(result))
+        return 0
+    verb = "appended to" if summary.appended else "wrote"
+    print(
+        f"{verb} {summary.path} (LeRobot v3.0): {summary.episodes} episodes, "
+        f"{summary.frames} frames; now {summary.total_episodes} episodes, "
+        f"{summary.total_frames} frames at {summary.fps} fps, robot {summary.robot}"
+    )
+    print(f"  features: {', '.join(summary.features)}")
+    for path in summary.truncated:
+        print(f"  note: {path} was cut short; exported up to its last complete chunk")
+    return 0
