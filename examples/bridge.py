@@ -33,7 +33,8 @@ def main() -> None:
     select_gl_backend()
     use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
     from handbridge.io.bridge import Publisher
-    from handbridge.pipeline import LoopConfig, PublisherSink, build_loop
+    from handbridge.io.sinks import PublisherSink
+    from handbridge.pipeline import LoopConfig, build_loop
     from handbridge.render.source import SyntheticSource
 
     url = f"tcp://127.0.0.1:{free_port()}"

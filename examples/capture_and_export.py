@@ -29,7 +29,8 @@ def main() -> None:
 
     from handbridge.io.export import export_hdf5
     from handbridge.io.recorder import CaptureConfig, CaptureReader, CaptureWriter
-    from handbridge.pipeline import CaptureSink, LoopConfig, build_loop
+    from handbridge.io.sinks import CaptureSink
+    from handbridge.pipeline import LoopConfig, build_loop
     from handbridge.render.source import SyntheticSource
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -27,9 +27,9 @@ def main() -> None:
 
     select_gl_backend()
     use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
-    from handbridge.io.safety import SafetyConfig
     from handbridge.io.sources import CameraSource, PlaybackCameras
     from handbridge.pipeline import LoopConfig, build_loop
+    from handbridge.retarget.teleop_safety import SafetyConfig
     from handbridge.stereo import StereoRig, default_rig
 
     rig = StereoRig.load(args.rig) if args.rig else default_rig()

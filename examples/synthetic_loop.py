@@ -22,7 +22,8 @@ def main() -> None:
 
     select_gl_backend()  # before anything imports mujoco
     use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
-    from handbridge.pipeline import LoopConfig, TruthScorer, build_loop
+    from handbridge.io.sinks import TruthScorer
+    from handbridge.pipeline import LoopConfig, build_loop
     from handbridge.render.source import SyntheticSource
 
     loop = build_loop(LoopConfig(robot=args.robot))

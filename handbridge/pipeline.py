@@ -9,9 +9,9 @@ Every stage is a plain object behind a small `Protocol`, so any of them can be s
 | tracker | `Tracker` | ``observe(frame)`` | `HandObservation` |
 | human IK | `PoseSolver` | ``solve(observation)`` | `HandPose` or None |
 | retargeter | `Retargeter` | ``retarget(keypoints (21, 3) or None, t, index)`` | `RobotCommand` |
-| safety | `handbridge.io.safety.TeleopSafety` | ``step(q or None, t)`` | safe targets |
+| safety | `retarget.teleop_safety.TeleopSafety` | ``step(q or None, t)`` | safe targets |
 | simulation | `Simulator` | ``step(command)`` | `SimState` |
-| sinks | `Sink` | ``consume(result)`` | (recorder, bridge, video, scorer...) |
+| sinks | `Sink` | ``consume(result)`` | (`handbridge.io.sinks`, video, viewer) |
 
 `Pipeline.run` yields one `FrameResult` per frame and keeps nothing else: the stage
 timings go into fixed-size ring buffers (`StageTimes`), so memory stays flat however long
@@ -39,14 +39,14 @@ import numpy as np
 
 from handbridge.errors import ConfigError, choices
 from handbridge.hand.joints import SIDES, Side
-from handbridge.io.safety import (
+from handbridge.methods import MATCH_METHODS, MatchMethod, RetargetMethod
+from handbridge.retarget.teleop_safety import (
     SafetyConfig,
     SafetyMode,
     TeleopSafety,
     WristDrive,
     pose7,
 )
-from handbridge.methods import MATCH_METHODS, MatchMethod, RetargetMethod
 from handbridge.stereo.frame import StereoFrame
 
 if TYPE_CHECKING:  # the value types only: importing the pipeline stays cheap
@@ -256,67 +256,6 @@ class PipelineReport:
         return self.frames / self.wall_time if self.wall_time > 0 else math.nan
 
 
-# --------------------------------------------------------------------------- stages
-
-
-class HandIK:
-    """The human IK stage: `HandModel.inverse` on the observed tips and palm.
-
-    A tip not seen this frame (and never predicted: NaN) is taken from the previous pose,
-    moved with the palm; with no previous pose, from the neutral pose. The previous pose
-    also picks among equivalent IK roots, which keeps the angles continuous.
-
-    Args:
-        model: the `HandModel` (its side is used for observations of that side; the
-            mirror for the other side).
-    """
-
-    def __init__(self, model: Any):
-        self._models = {
-            model.side: model,
-            ("left" if model.side == "right" else "right"): model.mirror(),
-        }
-        self._previous: dict[str, Any] = {}
-
-    def reset(self) -> None:
-        """Forget the previous poses."""
-        self._previous.clear()
-
-    def set_model(self, model: Any) -> None:
-        """Solve with ``model`` (e.g. the tracker's, rescaled to the measured hand) from
-        now on; the previous poses are kept (they pick IK roots)."""
-        if self._models.get(model.side) is model:
-            return
-        other = "left" if model.side == "right" else "right"
-        self._models = {model.side: model, other: model.mirror()}
-
-    def model(self, side: str) -> Any:
-        """The hand model used for a side."""
-        return self._models[side]
-
-    def solve(self, observation: Any) -> Any:
-        """The `HandPose` of an observation, or None when it holds no hand."""
-        if not observation.has_hand:
-            return None
-        palm = np.asarray(observation.palm_pose, dtype=float)
-        if not np.isfinite(palm).all():
-            return None
-        side = observation.side
-        model = self._models[side]
-        tips = np.array(observation.tips, dtype=float)
-        missing = ~np.isfinite(tips).all(axis=1)
-        previous = self._previous.get(side)
-        if missing.all():
-            return None
-        if missing.any():
-            angles = previous.angles if previous is not None else model.neutral_pose().angles
-            hand_tips = model.forward_hand(angles)[[4, 8, 12, 16, 20]]
-            tips[missing] = hand_tips[missing] @ palm[:3, :3].T + palm[:3, 3]
-        pose = model.inverse(tips, palm, previous=previous)
-        self._previous[side] = pose
-        return pose
-
-
 # --------------------------------------------------------------------------- pipeline
 
 
@@ -338,7 +277,7 @@ class Pipeline:
     Args:
         source: iterable of `StereoFrame`s (closed at the end of `run` if it has close()).
         tracker: perception stage.
-        ik: human IK stage (`HandIK`).
+        ik: human IK stage (`handbridge.hand.stage.HandIK`).
         retargeter: keypoints -> `RobotCommand`.
         simulator: None to run without a simulation.
         sinks: consumers of every `FrameResult`, closed at the end of `run`.
@@ -347,8 +286,8 @@ class Pipeline:
         robot: the `RobotHand` (limits and neutral pose for the safety filter); needed
             when ``safety`` is given.
         capacity: frames of stage times kept for the report.
-        wrist: a `handbridge.io.safety.WristFollower`: the human wrist drives the robot's
-            floating base (its pose joins the command as ``base_pose``, timed with the
+        wrist: a `handbridge.retarget.teleop_safety.WristFollower`: the human wrist drives
+            the robot's floating base (its pose joins the command as ``base_pose``, timed with the
             safety stage); None: the base is not commanded.
     """
 
@@ -547,145 +486,6 @@ class Pipeline:
         )
 
 
-# --------------------------------------------------------------------------- sinks
-
-
-class CaptureSink:
-    """Writes every frame result into a capture (`handbridge.io.recorder.CaptureWriter`).
-
-    Per frame: both camera images (unless the writer's config turns them off), the
-    observation, the pose (when there is one), the command sent to the robot, the
-    simulation state, and a ``/pipeline/frame`` record of timings [s], latency [s] and
-    the safety mode. Closing the sink closes the writer (summary and footer).
-    """
-
-    def __init__(self, writer: Any):
-        self.writer = writer
-
-    def consume(self, result: FrameResult) -> None:
-        from handbridge.io import recorder as rec
-
-        w, t, i = self.writer, result.t, result.index
-        w.write_frame(result.frame)
-        if result.observation is not None:
-            w.write_value(rec.TOPIC_OBSERVATION, result.observation, t, i)
-        if result.pose is not None:
-            w.write_value(rec.TOPIC_POSE, result.pose, t, i)
-        if result.command is not None:
-            w.write_value(rec.TOPIC_COMMAND, result.command, t, i)
-        if result.state is not None:
-            w.write_value(rec.TOPIC_STATE, result.state, t, i)
-        w.write_record(
-            rec.TOPIC_FRAME,
-            {
-                "index": i,
-                "t": t,
-                "has_hand": result.pose is not None,
-                "safety": result.safety,
-                "wrist": None if result.wrist is None else result.wrist.mode,
-                "latency": result.latency,
-                "timings": dict(result.timings),
-            },
-            t,
-            i,
-        )
-
-    def close(self) -> None:
-        self.writer.close()
-
-
-class PublisherSink:
-    """Publishes poses and commands on the network bridge (`handbridge.io.bridge`).
-
-    A frame with a command publishes it (kind "command"); with a pose, the pose too; a
-    frame with neither publishes a heartbeat, so subscribers can tell a lost hand from a
-    dead link.
-    """
-
-    def __init__(self, publisher: Any, *, poses: bool = True):
-        self.publisher = publisher
-        self.poses = poses
-
-    def consume(self, result: FrameResult) -> None:
-        p, t, i = self.publisher, result.t, result.index
-        if self.poses and result.pose is not None:
-            p.publish("pose", result.pose, t, i)
-        if result.command is not None:
-            p.publish("command", result.command, t, i)
-        elif result.pose is None:
-            p.publish("heartbeat", {}, t, i)
-
-    def close(self) -> None:
-        self.publisher.close()
-
-
-# --------------------------------------------------------------------------- scoring
-
-
-class TruthScorer:
-    """Scores every stage against the renderer's ground truth (a sink).
-
-    Per frame with ``frame.truth`` (a `handbridge.render.GroundTruth`): fingertip error of
-    the observation [m] (tips measured this frame, and all tips), palm position [m] and
-    orientation [rad] errors, joint angle error of the pose [rad] (mean absolute over the
-    20 joints), keypoint error of the recovered skeleton [m] (mean over 21), and the
-    retargeter's fingertip error [m]. Values go to fixed-size buffers (`StageTimes`).
-    """
-
-    METRICS: tuple[str, ...] = (
-        "tip_error_seen",
-        "tip_error_all",
-        "palm_position",
-        "palm_rotation",
-        "joint_angles",
-        "keypoints",
-        "robot_tips",
-    )
-
-    def __init__(self, ik: Any, capacity: int = 8192):
-        self.ik = ik
-        self.values = StageTimes(capacity)
-        self.frames = 0
-        self.detected = 0
-
-    def consume(self, result: FrameResult) -> None:
-        truth = result.frame.truth
-        if truth is None:
-            return
-        self.frames += 1
-        obs, pose, add = result.observation, result.pose, self.values.add
-        if obs is not None and obs.has_hand:
-            self.detected += 1
-            err = np.linalg.norm(np.asarray(obs.tips) - np.asarray(truth.tips_left), axis=1)
-            seen = np.asarray(obs.tips_seen, dtype=bool) & np.isfinite(err)
-            for e in err[seen]:
-                add("tip_error_seen", float(e))
-            for e in err[np.isfinite(err)]:
-                add("tip_error_all", float(e))
-            palm = np.asarray(obs.palm_pose, dtype=float)
-            true_palm = np.asarray(truth.wrist_pose_left, dtype=float)
-            if np.isfinite(palm).all():
-                add("palm_position", float(np.linalg.norm(palm[:3, 3] - true_palm[:3, 3])))
-                r = palm[:3, :3].T @ true_palm[:3, :3]
-                add("palm_rotation", float(np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))))
-        if pose is not None:
-            add("joint_angles", float(np.mean(np.abs(pose.angles - truth.pose.angles))))
-            kp = np.asarray(self.ik.model(pose.side).forward(pose))
-            add("keypoints", float(np.mean(np.linalg.norm(kp - truth.keypoints_left, axis=1))))
-        command = result.raw_command
-        if command is not None and not command.held:
-            for e in np.asarray(command.tip_errors, dtype=float):
-                if np.isfinite(e):
-                    add("robot_tips", float(e))
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def summary(self) -> dict[str, StageSummary]:
-        """Metric -> median, p95, mean over the scored frames (tips: over tips)."""
-        return {m: self.values.summary(m) for m in self.METRICS if m in self.values.stages()}
-
-
 # --------------------------------------------------------------------------- building
 
 
@@ -823,7 +623,7 @@ class Loop:
         rig: the `StereoRig` of the cameras.
         hand_model: the human `HandModel` (tracker geometry and IK).
         tracker: `handbridge.vision.HandTracker`.
-        ik: `HandIK`.
+        ik: `handbridge.hand.stage.HandIK`.
         retarget_config: the robot's `RetargetConfig`.
         robot: the `RobotHand`.
         retargeter: the retargeter.
@@ -833,6 +633,7 @@ class Loop:
     def __init__(self, config: LoopConfig, rig: StereoRig | None = None):
         # Stage imports are local: importing the pipeline stays cheap (no mujoco, cv2).
         from handbridge.hand import HandModel
+        from handbridge.hand.stage import HandIK
         from handbridge.retarget.config import config_for
         from handbridge.retarget.retargeter import build_retargeter
         from handbridge.stereo import default_rig
@@ -871,7 +672,7 @@ class Loop:
 
     def wrist_follower(self, start: Any) -> Any:
         """A `WristFollower` for this robot starting at ``start`` ((7,) or (4, 4) root pose)."""
-        from handbridge.io.safety import WristFollower
+        from handbridge.retarget.teleop_safety import WristFollower
         from handbridge.retarget.workspace import wrist_mapper
         from handbridge.sim.base import matrix_from_pose7
 
@@ -946,15 +747,12 @@ def use_checkout_models() -> Path | None:
 
 __all__ = [
     "STAGES",
-    "CaptureSink",
     "FrameResult",
-    "HandIK",
     "Loop",
     "LoopConfig",
     "Pipeline",
     "PipelineReport",
     "PoseSolver",
-    "PublisherSink",
     "Retargeter",
     "Simulator",
     "Sink",
@@ -962,7 +760,6 @@ __all__ = [
     "StageSummary",
     "StageTimes",
     "Tracker",
-    "TruthScorer",
     "build_loop",
     "use_checkout_models",
 ]

@@ -87,7 +87,7 @@ def place_robot(loop: Any, source: Any) -> None:
 
 def object_start(source: Any, workspace: WorkspaceMap) -> tuple[float, ...]:
     """(7,) the robot object's start pose: the human's mapped by the workspace map."""
-    from handbridge.io.safety import pose7
+    from handbridge.retarget.teleop_safety import pose7
 
     first = source.motion.sample([0.0]).object_poses[0]
     return tuple(pose7(workspace.pose(source.world_to_left @ first)).tolist())

@@ -7,7 +7,8 @@ from conftest import require_menagerie
 
 from handbridge.errors import HandProfileError
 from handbridge.hand import HandModel
-from handbridge.pipeline import HandIK, LoopConfig, build_loop
+from handbridge.hand.stage import HandIK
+from handbridge.pipeline import LoopConfig, build_loop
 from handbridge.render.source import SyntheticSource
 
 

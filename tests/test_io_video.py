@@ -11,8 +11,8 @@ import pytest
 
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.hand import HandModel
+from handbridge.hand.stage import HandIK
 from handbridge.io.video import DemoComposer, RenderThread, VideoSink, count_video_frames
-from handbridge.pipeline import HandIK
 from handbridge.stereo import default_rig
 from handbridge.stereo.frame import StereoFrame
 

@@ -18,18 +18,18 @@ import pytest
 
 from handbridge.errors import ConfigError, SourceError
 from handbridge.hand import HandModel, HandPose
+from handbridge.hand.stage import HandIK
 from handbridge.io.recorder import CaptureConfig, CaptureReader, CaptureWriter
-from handbridge.io.safety import SafetyConfig
+from handbridge.io.sinks import CaptureSink
 from handbridge.io.sources import RecordingSource
 from handbridge.pipeline import (
-    CaptureSink,
     FrameResult,
-    HandIK,
     Pipeline,
     StageMissingError,
     StageTimes,
 )
 from handbridge.retarget.command import RobotCommand
+from handbridge.retarget.teleop_safety import SafetyConfig
 from handbridge.serial import array_to_record
 from handbridge.stereo.frame import StereoFrame
 

@@ -7,7 +7,7 @@ import pytest
 from conftest import require_menagerie
 
 from handbridge.errors import ConfigError, HandbridgeError
-from handbridge.io.safety import (
+from handbridge.retarget.teleop_safety import (
     WristDrive,
     WristFollower,
     WristSafety,

@@ -95,7 +95,7 @@ def test_bad_options_are_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 def test_eval_one_rendered_sequence_scores_against_truth() -> None:
-    from handbridge.commands.vision import evaluate_sequence, format_table
+    from handbridge.evaluation import evaluate_sequence, format_table
 
     row = evaluate_sequence("waving", False, "dtw", default_rig(), seed=0, frames=4)
     assert row["frames"] == 4 and row["frames_lost"] == 0

@@ -142,7 +142,8 @@ def _loop_from_capture(reader: Any) -> Any:
 
 
 def _track(item: Path, tmp: Path) -> int:
-    from handbridge.commands.vision import observations_to_arrays, solve_pose
+    from handbridge.hand.stage import solve_pose
+    from handbridge.io.pose_arrays import observations_to_arrays
     from handbridge.io.recorder import CaptureReader
     from handbridge.io.sources import RecordingSource
 

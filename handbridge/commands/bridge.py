@@ -90,8 +90,9 @@ def _serve(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     local_models()
+    from handbridge.io.sinks import PublisherSink
     from handbridge.io.sources import paced
-    from handbridge.pipeline import PublisherSink, build_loop
+    from handbridge.pipeline import build_loop
     from handbridge.remote import auth_failure_text
 
     check_frames(args.frames)

@@ -119,7 +119,8 @@ def _record(args: argparse.Namespace) -> int:
     select_gl_backend()
     local_models()
     from handbridge.io.recorder import CaptureReader, CaptureWriter
-    from handbridge.pipeline import CaptureSink, build_loop
+    from handbridge.io.sinks import CaptureSink
+    from handbridge.pipeline import build_loop
 
     check_frames(args.frames)
     if args.out.exists() and not args.overwrite:

@@ -85,8 +85,9 @@ def _demo(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     local_models()
+    from handbridge.io.sinks import TruthScorer
     from handbridge.io.video import DemoComposer, VideoSink, count_video_frames
-    from handbridge.pipeline import TruthScorer, build_loop
+    from handbridge.pipeline import build_loop
     from handbridge.render.pick import PICK_PERIOD
     from handbridge.scenarios import object_start, pick_setup, place_robot
 

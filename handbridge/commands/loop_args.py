@@ -104,7 +104,7 @@ def clutch_spans(texts: list[str]) -> tuple[tuple[float, float], ...]:
 
 def wrist_drive(args: argparse.Namespace) -> Any:
     """The wrist drive of ``--workspace-scale`` and ``--clutch``."""
-    from handbridge.io.safety import WristDrive
+    from handbridge.retarget.teleop_safety import WristDrive
     from handbridge.retarget.workspace import WorkspaceMap
 
     scale = getattr(args, "workspace_scale", None)
@@ -116,8 +116,8 @@ def wrist_drive(args: argparse.Namespace) -> Any:
 
 def loop_config(args: argparse.Namespace, simulate: bool | None = None, **kw: Any) -> Any:
     """The `LoopConfig` of the loop options (``kw``: further fields)."""
-    from handbridge.io.safety import SafetyConfig
     from handbridge.pipeline import LoopConfig
+    from handbridge.retarget.teleop_safety import SafetyConfig
 
     sim = (not getattr(args, "no_sim", False)) if simulate is None else simulate
     size = hand_size(args, args.side)

@@ -61,9 +61,10 @@ def _teleop(args: argparse.Namespace) -> int:
     select_gl_backend()
     local_models()
     from handbridge.io.recorder import CaptureWriter
+    from handbridge.io.sinks import CaptureSink
     from handbridge.io.video import DemoComposer, VideoSink
     from handbridge.io.viewer import ViewerSink, has_display
-    from handbridge.pipeline import CaptureSink, build_loop
+    from handbridge.pipeline import build_loop
 
     check_frames(args.frames)
     if args.video is not None:

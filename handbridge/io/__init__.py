@@ -1,4 +1,4 @@
-"""Input and output: frame sources, capture recording and export, the network bridge, safety.
+"""Input and output: frame sources, capture recording and export, the network bridge, sinks.
 
 Heavy dependencies (OpenCV, mcap, pyzmq, h5py) are imported inside the functions that
 use them, so importing this package is cheap.
@@ -24,7 +24,6 @@ from handbridge.io.recorder import (
     CaptureSummary,
     CaptureWriter,
 )
-from handbridge.io.safety import SafeTarget, SafetyConfig, TeleopSafety
 from handbridge.io.sources import (
     IMAGE_SUFFIXES,
     CameraSource,
@@ -62,10 +61,7 @@ __all__ = [
     "PlaybackCameras",
     "Publisher",
     "RecordingSource",
-    "SafeTarget",
-    "SafetyConfig",
     "Subscriber",
-    "TeleopSafety",
     "VideoSource",
     "make_keys",
     "open_source",

@@ -106,7 +106,8 @@ class DemoComposer:
 
     Args:
         rig: the `StereoRig` the tracker used (projections and epipolar lines).
-        ik: the pipeline's `HandIK` (its hand model gives the skeleton keypoints).
+        ik: the pipeline's `handbridge.hand.stage.HandIK` (its hand model gives the
+            skeleton keypoints).
         panel: (width, height) [px] of each of the four panels.
         robot_render: renders the robot panel; None leaves it blank.
     """

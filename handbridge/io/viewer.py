@@ -41,7 +41,7 @@ class ViewerSink(Closeable):
         launch: opens the viewer, ``(model, data) -> handle`` with ``is_running()``,
             ``sync()`` and ``close()``; `mujoco.viewer.launch_passive` by default.
         clutch: toggled by `CLUTCH_KEY` in the viewer (``clutch(engaged)``, e.g. a
-            `handbridge.io.safety.WristFollower`): while engaged the robot hand stays
+            `handbridge.retarget.teleop_safety.WristFollower`): while engaged the robot hand stays
             and the human may move; on release the workspace re-centres.
 
     Raises:

@@ -2,7 +2,7 @@
 DTW against ICP, and one HTML page that shows them with the table (thesis chapter 6).
 
 Input is what ``handbridge eval`` measures: per sequence and matching method, the table
-row (`handbridge.commands.vision.evaluate_sequence`) and every frame's tip errors, a
+row (`handbridge.evaluation.evaluate_sequence`) and every frame's tip errors, a
 (T, 5, 3) array [m] in the left camera frame with NaN where a tip was not measured.
 Densities pool the measured tips of every sequence; the x, y, z axes are the left
 camera's (x right, y down, z forward: depth).

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from handbridge.errors import ConfigError
-from handbridge.io.safety import SafetyConfig, TeleopSafety
+from handbridge.retarget.teleop_safety import SafetyConfig, TeleopSafety
 
 LIMITS = np.array([[-1.0, 1.0], [0.0, 2.0], [-0.5, 0.5]])
 NEUTRAL = np.array([0.0, 0.5, 0.0])
