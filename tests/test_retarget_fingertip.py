@@ -19,7 +19,7 @@ from handbridge.retarget import (
     config_for,
     summarize,
 )
-from handbridge.retarget.fingertip import FingertipPositionTask
+from handbridge.retarget.ik_tasks import FingertipPositionTask
 
 HANDS = [
     ("allegro", "right"),

@@ -17,24 +17,28 @@ problem without the collision rows separates into one small problem per finger, 
 over each finger's joint box in place of the stall restarts. Only the fingers that this
 would bring closer than ``collision.min_distance`` to a guarded geom (and closer than they
 were) take the QP iterations above, from the warm start, with the others in place.
-Units: m, rad.
+The pieces live beside this module, as in mink: the tasks (`ik_tasks`), the collision
+limit (`collision_limit`), the compiled QP kernels (`qp_kernels`); the retargeter is built
+from them by the small builders below. Units: m, rad.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import daqp
 import mink
 import mujoco
 import numpy as np
-from mink.limits.collision_avoidance_limit import compute_contact_normal_jacobian
 
 from handbridge.errors import RetargetConfigError
-from handbridge.jit import njit
-from handbridge.retarget.config import CouplingSpec, RetargetConfig
+from handbridge.retarget.collision_limit import BoxFilteredCollisionLimit
+from handbridge.retarget.config import CollisionGuard, IKSettings, RetargetConfig
 from handbridge.retarget.finger_search import FingerSearch
+from handbridge.retarget.ik_tasks import FingertipPositionTask, JointCouplingTask
+from handbridge.retarget.qp_kernels import JointLayout, qp_terms, site_jacobian, step_bounds
 from handbridge.retarget.retargeter import Retargeter
 from handbridge.retarget.robot import RobotHand
-from handbridge.retarget.safety import PairFilter
 
 PROGRESS_TOLERANCE = 1e-4
 """[m] an iteration that improves no tip by more than this ends the frame's iterations."""
@@ -60,370 +64,141 @@ RESTART_MOVE = 0.01
 has moved this far from where it was then (an unreachable target stalls every frame)."""
 
 
-@njit
-def _pair_rows(
-    fromto: np.ndarray,
-    dist: np.ndarray,
-    body1: np.ndarray,
-    body2: np.ndarray,
-    chain: np.ndarray,
-    jnt_type: np.ndarray,
-    jnt_dof: np.ndarray,
-    xaxis: np.ndarray,
-    xanchor: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """mink's collision rows for hinge and slide joints, all pairs at once: for pair ``r``
-    with nearest points ``fromto[r]`` (6,) [m] (on ``body1[r]``, then on ``body2[r]``),
-    ``out[r]`` (nv,) = -sign(dist) * n . (J2 - J1), n the unit vector from the first point
-    to the second ((1, 0, 0) when they coincide, as ``mju_normalize3``), J the point
-    Jacobians from the joint axes ``xaxis`` and anchors ``xanchor`` (njnt, 3) of the
-    joints ``chain`` (nbody, njnt) bool says move each body. ``out`` must be zeroed."""
-    for r in range(fromto.shape[0]):
-        n0 = fromto[r, 3] - fromto[r, 0]
-        n1 = fromto[r, 4] - fromto[r, 1]
-        n2 = fromto[r, 5] - fromto[r, 2]
-        norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-        if norm < 1e-15:
-            n0, n1, n2 = 1.0, 0.0, 0.0
-        else:
-            n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
-        sign = -1.0 if dist[r] >= 0 else 1.0
-        for j in range(chain.shape[1]):
-            for side in range(2):
-                body = body2[r] if side == 1 else body1[r]
-                if not chain[body, j]:
-                    continue
-                a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
-                if jnt_type[j] == 3:  # hinge: axis x (point - anchor)
-                    p0 = fromto[r, 3 * side] - xanchor[j, 0]
-                    p1 = fromto[r, 3 * side + 1] - xanchor[j, 1]
-                    p2 = fromto[r, 3 * side + 2] - xanchor[j, 2]
-                    v0 = a1 * p2 - a2 * p1
-                    v1 = a2 * p0 - a0 * p2
-                    v2 = a0 * p1 - a1 * p0
-                else:  # slide: the axis
-                    v0, v1, v2 = a0, a1, a2
-                val = n0 * v0 + n1 * v1 + n2 * v2
-                out[r, jnt_dof[j]] += sign * (val if side == 1 else -val)
+class QPBuffers(NamedTuple):
+    """The daqp problem's arrays, reused across IK steps (no per-step allocation)."""
 
+    jac: np.ndarray
+    """(3k, nv) [m/rad] the k tip points' Jacobian."""
+    hess: np.ndarray
+    """(nv, nv) the QP's Hessian."""
+    grad: np.ndarray
+    """(nv,) the QP's gradient."""
+    a_all: np.ndarray
+    """(rows, nv) constraint rows: every guarded pair, then every coupling."""
+    bu: np.ndarray
+    """(nv + rows,) upper bounds: the step's box, then the rows'."""
+    bl: np.ndarray
+    """(nv + rows,) lower bounds, as ``bu``."""
+    sense: np.ndarray
+    """(nv + rows,) intc daqp's constraint kinds (0: inequality, 5: equality)."""
 
-@njit
-def _site_jacobian(
-    pos: np.ndarray,
-    body: np.ndarray,
-    chain: np.ndarray,
-    jnt_type: np.ndarray,
-    jnt_dof: np.ndarray,
-    xaxis: np.ndarray,
-    xanchor: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """Point Jacobians of k points for hinge and slide joints: rows ``3 i .. 3 i + 2`` of
-    ``out`` (3k, nv) [m/rad] are d pos[i] / dq for the point ``pos[i]`` (3,) [m] fixed on
-    body ``body[i]``: axis x (point - anchor) for a hinge, the axis for a slide, over the
-    joints ``chain`` (nbody, njnt) says move the body (the same as ``mj_jacSite``, from
-    ``mj_kinematics`` alone). ``out`` must be zeroed."""
-    for i in range(pos.shape[0]):
-        b = body[i]
-        for j in range(chain.shape[1]):
-            if not chain[b, j]:
-                continue
-            a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
-            if jnt_type[j] == 3:
-                p0 = pos[i, 0] - xanchor[j, 0]
-                p1 = pos[i, 1] - xanchor[j, 1]
-                p2 = pos[i, 2] - xanchor[j, 2]
-                out[3 * i, jnt_dof[j]] = a1 * p2 - a2 * p1
-                out[3 * i + 1, jnt_dof[j]] = a2 * p0 - a0 * p2
-                out[3 * i + 2, jnt_dof[j]] = a0 * p1 - a1 * p0
-            else:
-                out[3 * i, jnt_dof[j]] = a0
-                out[3 * i + 1, jnt_dof[j]] = a1
-                out[3 * i + 2, jnt_dof[j]] = a2
-
-
-@njit
-def _qp_terms(
-    jac: np.ndarray,
-    err: np.ndarray,
-    delta: float,
-    cost2: float,
-    reg: float,
-    posture2: float,
-    q: np.ndarray,
-    q0: np.ndarray,
-    hess: np.ndarray,
-    grad: np.ndarray,
-) -> None:
-    """Gauss-Newton terms of the tip and posture tasks: ``hess`` (nv, nv) =
-    cost2 J' W J + reg I, ``grad`` (nv,) = cost2 J' W e + posture2 (q - q0), for tip
-    errors ``err`` (3k,) [m] and Jacobian ``jac`` (3k, nv) [m/rad]. W weights each tip's
-    three rows by min(1, delta / |e_i|) (the Huber loss of the tip distance, iteratively
-    reweighted: quadratic within ``delta`` [m], linear beyond); ``delta <= 0``: W = I
-    (least squares). ``reg`` is the posture cost squared plus the damping."""
-    nv = q.shape[0]
-    for a in range(nv):
-        grad[a] = posture2 * (q[a] - q0[a])
-        for b in range(nv):
-            hess[a, b] = 0.0
-        hess[a, a] = reg
-    for i in range(err.shape[0] // 3):
-        e0, e1, e2 = err[3 * i], err[3 * i + 1], err[3 * i + 2]
-        w = cost2
-        if delta > 0:
-            dist = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            if dist > delta:
-                w = cost2 * delta / dist
-        for r in range(3 * i, 3 * i + 3):
-            er = w * err[r]
-            for a in range(nv):
-                ja = jac[r, a]
-                if ja == 0.0:
-                    continue
-                grad[a] += ja * er
-                wa = w * ja
-                for b in range(a, nv):
-                    hess[a, b] += wa * jac[r, b]
-    for a in range(nv):
-        for b in range(a + 1, nv):
-            hess[b, a] = hess[a, b]
-
-
-@njit
-def _step_bounds(
-    q: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    gain: float,
-    radius: float,
-    bl: np.ndarray,
-    bu: np.ndarray,
-) -> None:
-    """Box bounds of one IK step dq (nv,) [rad] into ``bl``, ``bu``: the joint limits
-    ``lower``, ``upper`` approached at ``gain``, the trust region ``radius`` [rad] and the
-    frame's box ``lo <= q + dq <= hi``; clamped so that dq = 0 (q itself) is feasible."""
-    for a in range(q.shape[0]):
-        low = max(max(gain * (lower[a] - q[a]), -radius), lo[a] - q[a])
-        up = min(min(gain * (upper[a] - q[a]), radius), hi[a] - q[a])
-        bl[a] = min(low, 0.0)
-        bu[a] = max(up, 0.0)
-
-
-def _joint_chain(model: mujoco.MjModel) -> np.ndarray:
-    """(nbody, njnt) bool: the joints that move each body (its own and its ancestors')."""
-    chain = np.zeros((model.nbody, model.njnt), dtype=np.bool_)
-    for b in range(1, model.nbody):
-        chain[b] = chain[model.body_parentid[b]]
-        chain[b, model.body_jntadr[b] : model.body_jntadr[b] + model.body_jntnum[b]] = True
-    return chain
-
-
-class JointCouplingTask(mink.Task):
-    """``q[joint] - ratio * q[follows] - offset = 0`` for each coupling (used as an equality
-    constraint of the IK QP)."""
-
-    def __init__(self, model: mujoco.MjModel, couplings: tuple[CouplingSpec, ...]) -> None:
-        m = model
-        k = len(couplings)
-        super().__init__(cost=np.ones(k), gain=1.0)
-        self.k = k
-        self._qa = np.array([m.jnt_qposadr[m.joint(c.joint).id] for c in couplings], int)
-        self._qb = np.array([m.jnt_qposadr[m.joint(c.follows).id] for c in couplings], int)
-        va = np.array([m.jnt_dofadr[m.joint(c.joint).id] for c in couplings], int)
-        vb = np.array([m.jnt_dofadr[m.joint(c.follows).id] for c in couplings], int)
-        self._ratio = np.array([c.ratio for c in couplings])
-        self._offset = np.array([c.offset for c in couplings])
-        jac = np.zeros((k, m.nv))
-        jac[np.arange(k), va] = 1.0
-        jac[np.arange(k), vb] -= self._ratio
-        self._jac = jac
-
-    def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
-        q = configuration.q
-        return np.asarray(q[self._qa] - self._ratio * q[self._qb] - self._offset)
-
-    def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
-        return self._jac
-
-
-class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
-    """mink's `CollisionAvoidanceLimit` with a tighter, compiled broad phase
-    (`handbridge.retarget.safety.PairFilter`: bounding spheres, as mink's, and world-
-    aligned bounding boxes from each geom's local AABB, ``model.geom_aabb``). Both tests
-    are conservative, so no pair that could produce a constraint is dropped; the
-    constraint is unchanged, the per-pair distance queries (the cost of an IK step on hands
-    with many close boxes or meshes) are fewer. It extends mink 1.3's broad-phase hook
-    (``_broadphase_survivors``); a test checks that the constraint equals mink's own.
-    `active_rows` gives only the active rows (what the direct daqp path uses).
-    """
-
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        *args: object,
-        allowed: np.ndarray | None = None,
-        **kwargs: object,
-    ) -> None:
-        # allowed: (A, 2) geom id pairs that may collide (`RobotHand.collision_pairs`, by
-        # MuJoCo's own filters); when given, it replaces mink's filters (which drop the
-        # children of a palm welded to the world, pairs MuJoCo does collide).
-        self._allowed = (
-            None if allowed is None else {tuple(p) for p in np.asarray(allowed).tolist()}
-        )
-        super().__init__(model, *args, **kwargs)  # type: ignore[arg-type]
-        pairs = np.array(self.geom_id_pairs, dtype=int).reshape(-1, 2)
-        self._filter = PairFilter(model, pairs)
-        self._bodies = model.geom_bodyid[pairs].astype(int)  # (P, 2)
-        self._fromtos = np.zeros((len(pairs), 6))
-        self._dists = np.zeros(len(pairs))
-        self._active = np.zeros(len(pairs), dtype=np.int64)
-        self._g1_list: list[int] = self._filter.g1.tolist()
-        self._g2_list: list[int] = self._filter.g2.tolist()
-        self._fromto_rows = list(self._fromtos)  # (6,) views, one per pair
-        self._chain = _joint_chain(model)  # for the compiled rows
-        self._jnt_type = model.jnt_type.astype(np.int64)
-        self._jnt_dof = model.jnt_dofadr.astype(np.int64)
-        hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
-        self._hinge_only = bool(np.all((model.jnt_type == hinge) | (model.jnt_type == slide)))
-
-    def _construct_geom_id_pairs(self, geom_pairs: object) -> list[tuple[int, int]]:
-        if self._allowed is None:
-            return list(super()._construct_geom_id_pairs(geom_pairs))
-        out = set()
-        for group_a, group_b in self._collision_pairs_to_geom_id_pairs(geom_pairs):  # type: ignore[arg-type]
-            for a in group_a:
-                for b in group_b:
-                    key = (min(a, b), max(a, b))
-                    if key in self._allowed:
-                        out.add(key)
-        return sorted(out)
-
-    def _broadphase_survivors(self, data: mujoco.MjData) -> np.ndarray:
-        return self._filter.near(data, self.collision_detection_distance)
-
-    def _distances(self, data: mujoco.MjData, pairs: np.ndarray | None = None) -> int:
-        """Distances of the pairs within the detection distance at ``data``'s pose (only
-        those ``pairs`` (P,) bool marks, when given), into ``_dists``, their nearest
-        points into ``_fromtos`` and their indices into ``_active``; returns how many."""
-        model = self.model
-        distmax = self.collision_detection_distance
-        near = self._broadphase_survivors(data)
-        if pairs is not None:
-            near = near[pairs[near]]
-        # Python ints and preallocated row views: the per-pair Python work, not MuJoCo's
-        # query, was most of this loop's cost.
-        g1l, g2l, rows_ft, active = self._g1_list, self._g2_list, self._fromto_rows, self._active
-        dist = self._dists
-        geom_distance = mujoco.mj_geomDistance
-        n = 0
-        for idx in near.tolist():
-            d = geom_distance(model, data, g1l[idx], g2l[idx], distmax, rows_ft[n])
-            if abs(d - distmax) >= 1e-12:
-                dist[n] = d
-                active[n] = idx
-                n += 1
-        return n
-
-    @property
-    def pair_bodies(self) -> np.ndarray:
-        """(P, 2) body ids of the guarded pairs, in `geom_id_pairs` order."""
-        return np.asarray(self._bodies)
-
-    def pairs_below(self, data: mujoco.MjData, distance: float) -> tuple[np.ndarray, np.ndarray]:
-        """The guarded pairs closer than ``distance`` [m] at ``data``'s pose (after
-        ``mj_kinematics``): (r,) their indices, ascending, and (r,) [m] their distances."""
-        near = self._filter.near(data, distance)
-        dist = self.distances_of(data, near, distance)
-        keep = dist < distance - 1e-12
-        return near[keep], dist[keep]
-
-    def distances_of(
-        self, data: mujoco.MjData, pairs: np.ndarray, cap: float | None = None
-    ) -> np.ndarray:
-        """(r,) [m] distances of the guarded ``pairs`` (indices) at ``data``'s pose, capped
-        at ``cap`` (default the detection distance)."""
-        model, g1l, g2l, ft = self.model, self._g1_list, self._g2_list, self._fromtos[0]
-        cap = self.collision_detection_distance if cap is None else cap
-        geom_distance = mujoco.mj_geomDistance
-        return np.array(
-            [geom_distance(model, data, g1l[i], g2l[i], cap, ft) for i in pairs.tolist()],
-            dtype=float,
+    @classmethod
+    def allocate(cls, nv: int, tips: int, rows: int) -> QPBuffers:
+        """Zeroed buffers for ``nv`` dofs, ``tips`` tip points and ``rows`` rows."""
+        return cls(
+            jac=np.zeros((3 * tips, nv)),
+            hess=np.zeros((nv, nv)),
+            grad=np.zeros(nv),
+            a_all=np.zeros((rows, nv)),
+            bu=np.zeros(nv + rows),
+            bl=np.zeros(nv + rows),
+            sense=np.zeros(nv + rows, dtype=np.intc),
         )
 
-    def active_rows(
-        self, data: mujoco.MjData, pairs: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The pairs within the detection distance at ``data``'s pose (after
-        ``mj_kinematics`` and ``mj_comPos``; only those ``pairs`` (P,) bool marks, when
-        given): (r, nv) rows ``G`` such that ``G @ dq`` is the rate at which each pair
-        closes [m per unit dq], and (r,) their distances [m] (negative: penetrating).
-        mink's constraint is ``G v <= gain * (d - d_min) / dt``."""
-        model = self.model
-        g1, g2 = self._filter.g1, self._filter.g2
-        fromto, dist = self._fromtos, self._dists
-        n = self._distances(data, pairs)
-        act = self._active[:n]
-        rows = np.zeros((n, model.nv))
-        if self._hinge_only:
-            _pair_rows(
-                fromto[:n],
-                dist[:n],
-                self._bodies[act, 0],
-                self._bodies[act, 1],
-                self._chain,
-                self._jnt_type,
-                self._jnt_dof,
-                data.xaxis,
-                data.xanchor,
-                rows,
-            )
-        else:  # mink's own per-pair Jacobians (ball or free joints)
-            for r in range(n):
-                row = compute_contact_normal_jacobian(
-                    model,
-                    data,
-                    int(g1[act[r]]),
-                    int(g2[act[r]]),
-                    fromto[r],
-                    self._normal,
-                    self._jac1,
-                    self._jac2,
-                )
-                rows[r] = -row if dist[r] >= 0 else row
-        return rows, dist[:n].copy()
+
+def palm_pose(robot: RobotHand, q: np.ndarray, palm_body: str) -> tuple[np.ndarray, np.ndarray]:
+    """(3,) [m] position and (3, 3) rotation of the palm body (default: body 1) in the
+    world frame at joint values ``q`` of the full model.
+
+    The palm is fixed in the IK model (frozen joints are welded, and may be merged away with
+    the palm by MuJoCo's static-body fusing), so its pose comes from the full model; both
+    models share the world frame."""
+    full = mujoco.MjData(robot.model)
+    robot.qpos_from_q(q, full.qpos)
+    mujoco.mj_kinematics(robot.model, full)
+    palm = robot.body_id(palm_body or robot.model.body(1).name)
+    return full.xpos[palm].copy(), full.xmat[palm].reshape(3, 3).copy()
 
 
-class FingertipPositionTask(mink.Task):
-    """Positions of k sites in the world frame, stacked: error (3k,) [m] = p - target,
-    Jacobian (3k, nv) from ``mj_jacSite``. Equivalent to k mink `FrameTask`s with zero
-    orientation cost, at a fraction of the cost (no SE(3) logs for unused rows)."""
+def tip_chains(model: mujoco.MjModel, sites: np.ndarray) -> np.ndarray:
+    """(k, nq) bool: the qpos entries that move each site (its body's ancestors)."""
+    m = model
+    out = np.zeros((len(sites), m.nq), dtype=bool)
+    for i, site in enumerate(sites):
+        b = int(m.site_bodyid[site])
+        while b > 0:
+            for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+                out[i, m.jnt_qposadr[j]] = True
+            b = int(m.body_parentid[b])
+    return out
 
-    def __init__(self, model: mujoco.MjModel, sites: np.ndarray, cost: float) -> None:
-        k = 3 * len(sites)
-        super().__init__(cost=np.full(k, float(cost)), gain=1.0)
-        self.k = k
-        self.sites = np.asarray(sites, dtype=int)
-        self.targets = np.zeros((len(sites), 3))
-        self._jac = np.zeros((k, model.nv))
-        self._jacp = np.zeros((3, model.nv))
 
-    def set_targets(self, targets: np.ndarray) -> None:
-        """(k, 3) [m] world-frame targets of the sites."""
-        self.targets = np.array(targets, dtype=float).reshape(len(self.sites), 3)
+def _geoms(robot: RobotHand, bodies: tuple[str, ...]) -> list[int]:
+    """The colliding geoms (contype or conaffinity set) of ``bodies``."""
+    m = robot.model
+    ids = {robot.body_id(b) for b in bodies}
+    return [
+        g
+        for g in range(m.ngeom)
+        if int(m.geom_bodyid[g]) in ids and (m.geom_contype[g] or m.geom_conaffinity[g])
+    ]
 
-    def compute_error(self, configuration: mink.Configuration) -> np.ndarray:
-        pos = configuration.data.site_xpos[self.sites]
-        return np.asarray((pos - self.targets).reshape(-1))
 
-    def compute_jacobian(self, configuration: mink.Configuration) -> np.ndarray:
-        m, d = configuration.model, configuration.data
-        for i, site in enumerate(self.sites):
-            mujoco.mj_jacSite(m, d, self._jacp, None, int(site))
-            self._jac[3 * i : 3 * i + 3] = self._jacp
-        return self._jac
+def collision_limit(
+    robot: RobotHand, collision: CollisionGuard
+) -> BoxFilteredCollisionLimit | None:
+    """The collision limit of the guarded pairs of ``collision`` on the IK model
+    ``robot`` (listed body pairs, plus every pair MuJoCo may collide with ``all_pairs``);
+    None when no pair is guarded."""
+    pairs = [(_geoms(robot, a), _geoms(robot, b)) for a, b in collision.pairs]
+    pairs = [(a, b) for a, b in pairs if a and b]
+    if collision.all_pairs:
+        listed = {tuple(sorted((x, y))) for a, b in pairs for x in a for y in b}
+        pairs += [
+            ([int(g1)], [int(g2)])
+            for g1, g2 in robot.collision_pairs()
+            if (int(g1), int(g2)) not in listed
+        ]
+    if not pairs:
+        return None
+    return BoxFilteredCollisionLimit(
+        robot.model,
+        pairs,
+        gain=collision.gain,
+        minimum_distance_from_collisions=collision.min_distance,
+        collision_detection_distance=collision.detection_distance,
+        allowed=robot.collision_pairs(),
+    )
+
+
+def restart_seeds(model: mujoco.MjModel, q0: np.ndarray) -> list[np.ndarray]:
+    """(nq,) starts of a stalled finger's restart: the neutral pose ``q0``, mid-range, and
+    a quarter of the range from each end (curled and open fingers, thumbs turned in and
+    out); unlimited joints stay at ``q0``."""
+    m = model
+    lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
+    limited = m.jnt_limited.astype(bool)
+    mid = q0.copy()
+    mid[m.jnt_qposadr[limited]] = 0.5 * (lo + hi)[limited]
+    quarter = [q0.copy(), q0.copy()]
+    for frac, qs in zip((0.25, 0.75), quarter, strict=True):
+        qs[m.jnt_qposadr[limited]] = (lo + frac * (hi - lo))[limited]
+    return [q0, mid, *quarter]
+
+
+def dof_bounds(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
+    """(nv,) lower and upper joint limits per dof [rad] (+-1e30 where unlimited)."""
+    m = model
+    limited = m.jnt_limited.astype(bool)
+    lower = np.full(m.nv, -1e30)
+    upper = np.full(m.nv, 1e30)
+    dof = m.jnt_dofadr[limited]
+    lower[dof] = m.jnt_range[limited, 0]
+    upper[dof] = m.jnt_range[limited, 1]
+    return lower, upper
+
+
+def body_fingers(model: mujoco.MjModel, joints: JointLayout, chains: np.ndarray) -> np.ndarray:
+    """(nbody,) int64 the finger (row of the tip ``chains``) each body belongs to; -1: the
+    palm and the world."""
+    m = model
+    out = np.full(m.nbody, -1, dtype=np.int64)
+    for b in range(m.nbody):
+        adrs = m.jnt_qposadr[joints.chain[b]]
+        hit = np.flatnonzero(chains[:, adrs].any(axis=1))
+        if len(hit):
+            out[b] = hit[0]
+    return out
 
 
 class FingertipRetargeter(Retargeter):
@@ -441,141 +216,74 @@ class FingertipRetargeter(Retargeter):
         self._ik_idx = self.robot.joint_indices(self.ik_robot.joint_names)
         self._ik_qadr = self.ik_robot.qpos_adr
         self.configuration = mink.Configuration(m)
-        # The palm is fixed in the IK model (frozen joints are welded, and may be merged
-        # away with the palm by MuJoCo's static-body fusing): take its pose from the full
-        # model at the neutral pose; both models share the world frame.
-        full = mujoco.MjData(self.robot.model)
-        self.robot.qpos_from_q(self.neutral, full.qpos)
-        mujoco.mj_kinematics(self.robot.model, full)
-        palm = self.robot.body_id(config.palm_body or self.robot.model.body(1).name)
-        self._palm_pos = full.xpos[palm].copy()
-        self._palm_rot = full.xmat[palm].reshape(3, 3).copy()
+        self._palm_pos, self._palm_rot = palm_pose(self.robot, self.neutral, config.palm_body)
         self._ik_sites = np.array([self.ik_robot.site_id(s) for s in config.tip_sites], int)
-        self.tip_task = FingertipPositionTask(m, self._ik_sites, ik.position_cost)
-        self.posture = mink.PostureTask(m, cost=ik.posture_cost)
-        self._neutral_ik = self.neutral[self._ik_idx].copy()
-        q0 = m.qpos0.copy()
-        q0[self._ik_qadr] = self._neutral_ik
-        self.posture.set_target(q0)
-        self._q0_ik = q0
-        self.tasks: list[mink.Task] = [self.tip_task, self.posture]
-        pairs = [(self._geoms(a), self._geoms(b)) for a, b in config.collision.pairs]
-        pairs = [(a, b) for a, b in pairs if a and b]
-        if config.collision.all_pairs:
-            listed = {tuple(sorted((x, y))) for a, b in pairs for x in a for y in b}
-            pairs += [
-                ([int(g1)], [int(g2)])
-                for g1, g2 in self.ik_robot.collision_pairs()
-                if (int(g1), int(g2)) not in listed
-            ]
-        self._conf_limit = mink.ConfigurationLimit(m)
-        self.limits_offline: list[mink.Limit] = [self._conf_limit]
-        self._collision_limit: BoxFilteredCollisionLimit | None = None
-        if pairs:
-            self._collision_limit = BoxFilteredCollisionLimit(
-                m,
-                pairs,
-                gain=config.collision.gain,
-                minimum_distance_from_collisions=config.collision.min_distance,
-                collision_detection_distance=config.collision.detection_distance,
-                allowed=self.ik_robot.collision_pairs(),
-            )
-            self.limits_offline.append(self._collision_limit)
-        self.limits = list(self.limits_offline)
-        if ik.velocity_limit is not None:
-            vel = {name: ik.velocity_limit for name in self.ik_robot.joint_names}
-            self.limits.append(mink.VelocityLimit(m, vel))
-        self.constraints: list[mink.Task] = []
-        if config.couplings:
-            self.constraints.append(JointCouplingTask(m, config.couplings))
+        self._q0_ik = m.qpos0.copy()
+        self._q0_ik[self._ik_qadr] = self.neutral[self._ik_idx]
+        self._build_tasks(m, ik)
+        self._build_limits(m, config)
         self._dt = 1.0 / (ik.rate * ik.max_iterations)
         self._cooldown = 0
         self._failed = np.full((len(self._ik_sites), 3), np.nan)
-        self._tip_chains = self._chains(self._ik_sites)
-        lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
-        mid = self._q0_ik.copy()
-        limited = m.jnt_limited.astype(bool)
-        mid[m.jnt_qposadr[limited]] = 0.5 * (lo + hi)[limited]
-        self._mid_ik = mid
-        # Restart seeds: the neutral pose, mid-range, and a quarter of the range from each
-        # end (curled and open fingers, thumbs turned in and out).
-        quarter = [self._q0_ik.copy(), self._q0_ik.copy()]
-        for frac, qs in zip((0.25, 0.75), quarter, strict=True):
-            qs[m.jnt_qposadr[limited]] = (lo + frac * (hi - lo))[limited]
-        self._seeds = [self._q0_ik, mid, *quarter]
+        self._tip_chains = tip_chains(m, self._ik_sites)
+        self._seeds = restart_seeds(m, self._q0_ik)
         # Fingers share no joint (a fixed palm): restarts may be kept finger by finger.
         self._independent = bool(np.all(self._tip_chains.sum(axis=0) <= 1))
         self._targets_world = np.zeros((len(self._ik_sites), 3))
-        limited = m.jnt_limited.astype(bool)
-        self._dof_lower = np.full(m.nv, -1e30)
-        self._dof_upper = np.full(m.nv, 1e30)
-        dof = m.jnt_dofadr[limited]
-        self._dof_lower[dof] = m.jnt_range[limited, 0]
-        self._dof_upper[dof] = m.jnt_range[limited, 1]
+        self._dof_lower, self._dof_upper = dof_bounds(m)
         self.configuration.update(self._q0_ik)
-        # Compiled tip Jacobians (hinge and slide joints; else mj_jacSite) and reused QP
-        # buffers: A rows for every guarded pair and coupling, bounds for nv more.
-        self._chain = _joint_chain(m)
-        self._jnt_type = m.jnt_type.astype(np.int64)
-        self._jnt_dof = m.jnt_dofadr.astype(np.int64)
-        hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
-        self._hinge_only = bool(np.all((m.jnt_type == hinge) | (m.jnt_type == slide)))
-        self._need_com = not self._hinge_only or ik.solver != "daqp"  # mj_jac needs it
-        self._site_body = m.site_bodyid[self._ik_sites].astype(np.int64)
-        self._jac = np.zeros((3 * len(self._ik_sites), m.nv))
-        self._hess = np.zeros((m.nv, m.nv))
-        self._grad = np.zeros(m.nv)
-        rows = sum(len(task.cost) for task in self.constraints)
-        if self._collision_limit is not None:
-            rows += len(self._collision_limit.geom_id_pairs)
-        self._a_all = np.zeros((rows, m.nv))
-        self._bu = np.zeros(m.nv + rows)
-        self._bl = np.zeros(m.nv + rows)
-        self._sense = np.zeros(m.nv + rows, dtype=np.intc)
-        self._loss_delta = 0.0 if ik.tip_loss_delta is None else float(ik.tip_loss_delta)
+        self._build_qp(m, ik)
         # The global search per finger (fingers sharing no joint; hinges only).
         self._search: FingerSearch | None = None
         if ik.finger_search and not FingerSearch.unsupported(m, self._tip_chains, config.couplings):
             self._search = FingerSearch(
                 m, self._ik_sites, self._tip_chains, self._q0_ik, config.couplings
             )
-        # The finger each body of the IK model belongs to (-1: the palm and the world).
         self._warm_distances: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         # While set: (nv,) bool dofs the QP holds, (P,) bool guarded pairs it queries.
         self._qp_scope: tuple[np.ndarray, np.ndarray] | None = None
-        body_joints = self._chain  # (nbody, njnt): the joints that move each body
-        self._body_finger = np.full(m.nbody, -1, dtype=np.int64)
-        for b in range(m.nbody):
-            adrs = m.jnt_qposadr[body_joints[b]]
-            hit = np.flatnonzero(self._tip_chains[:, adrs].any(axis=1))
-            if len(hit):
-                self._body_finger[b] = hit[0]
+        self._body_finger = body_fingers(m, self._joints, self._tip_chains)
         self._pair_fingers = (
             np.zeros((0, 2), dtype=np.int64)
             if self._collision_limit is None
             else self._body_finger[self._collision_limit.pair_bodies]
         )
 
-    def _chains(self, sites: np.ndarray) -> np.ndarray:
-        """(k, nq) bool: the qpos entries that move each site (its body's ancestors)."""
-        m = self.ik_robot.model
-        out = np.zeros((len(sites), m.nq), dtype=bool)
-        for i, site in enumerate(sites):
-            b = int(m.site_bodyid[site])
-            while b > 0:
-                for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
-                    out[i, m.jnt_qposadr[j]] = True
-                b = int(m.body_parentid[b])
-        return out
+    def _build_tasks(self, m: mujoco.MjModel, ik: IKSettings) -> None:
+        """The tip positions and the posture (the QP's cost), the couplings (its equality
+        rows)."""
+        self.tip_task = FingertipPositionTask(m, self._ik_sites, ik.position_cost)
+        self.posture = mink.PostureTask(m, cost=ik.posture_cost)
+        self.posture.set_target(self._q0_ik)
+        self.tasks: list[mink.Task] = [self.tip_task, self.posture]
+        self.constraints: list[mink.Task] = []
+        if self.config.couplings:
+            self.constraints.append(JointCouplingTask(m, self.config.couplings))
 
-    def _geoms(self, bodies: tuple[str, ...]) -> list[int]:
-        m = self.ik_robot.model
-        ids = {self.ik_robot.body_id(b) for b in bodies}
-        return [
-            g
-            for g in range(m.ngeom)
-            if int(m.geom_bodyid[g]) in ids and (m.geom_contype[g] or m.geom_conaffinity[g])
-        ]
+    def _build_limits(self, m: mujoco.MjModel, config: RetargetConfig) -> None:
+        """The joint limits and the collision limit (offline), plus the velocity limit
+        (teleoperation)."""
+        self._conf_limit = mink.ConfigurationLimit(m)
+        self.limits_offline: list[mink.Limit] = [self._conf_limit]
+        self._collision_limit = collision_limit(self.ik_robot, config.collision)
+        if self._collision_limit is not None:
+            self.limits_offline.append(self._collision_limit)
+        self.limits = list(self.limits_offline)
+        if config.ik.velocity_limit is not None:
+            vel = {name: config.ik.velocity_limit for name in self.ik_robot.joint_names}
+            self.limits.append(mink.VelocityLimit(m, vel))
+
+    def _build_qp(self, m: mujoco.MjModel, ik: IKSettings) -> None:
+        """The compiled tip Jacobians' inputs (hinge and slide joints; else mj_jacSite) and
+        the reused QP buffers: A rows for every guarded pair and coupling."""
+        self._joints = JointLayout.of(m)
+        self._need_com = not self._joints.hinge_only or ik.solver != "daqp"  # mj_jac needs it
+        self._site_body = m.site_bodyid[self._ik_sites].astype(np.int64)
+        rows = sum(len(task.cost) for task in self.constraints)
+        if self._collision_limit is not None:
+            rows += len(self._collision_limit.geom_id_pairs)
+        self._qp = QPBuffers.allocate(m.nv, len(self._ik_sites), rows)
+        self._loss_delta = 0.0 if ik.tip_loss_delta is None else float(ik.tip_loss_delta)
 
     def _reset_solver(self) -> None:
         if hasattr(self, "configuration"):
@@ -677,15 +385,16 @@ class FingertipRetargeter(Retargeter):
         nv = conf.model.nv
         radius = ik.max_step if radius is None else radius
         err = (d.site_xpos[self._ik_sites] - self._targets_world).reshape(-1)
-        if self._hinge_only:
-            jac = self._jac
+        buf, joints = self._qp, self._joints
+        if joints.hinge_only:
+            jac = buf.jac
             jac.fill(0.0)
-            _site_jacobian(
+            site_jacobian(
                 d.site_xpos[self._ik_sites],
                 self._site_body,
-                self._chain,
-                self._jnt_type,
-                self._jnt_dof,
+                joints.chain,
+                joints.jnt_type,
+                joints.jnt_dof,
                 d.xaxis,
                 d.xanchor,
                 jac,
@@ -693,8 +402,8 @@ class FingertipRetargeter(Retargeter):
         else:
             jac = self.tip_task.compute_jacobian(conf)  # (3k, nv)
         q = d.qpos  # hinge/slide joints only: qpos and dof indices coincide
-        hess, grad = self._hess, self._grad
-        _qp_terms(
+        hess, grad = buf.hess, buf.grad
+        qp_terms(
             jac,
             err,
             self._loss_delta,
@@ -706,10 +415,10 @@ class FingertipRetargeter(Retargeter):
             hess,
             grad,
         )
-        bu, bl, sense, a_all = self._bu, self._bl, self._sense, self._a_all
+        bu, bl, sense, a_all = buf.bu, buf.bl, buf.sense, buf.a_all
         gain = self._conf_limit.gain
         # q itself is always feasible (a box may lag q): lower <= 0 <= upper.
-        _step_bounds(q, self._dof_lower, self._dof_upper, lo, hi, gain, radius, bl, bu)
+        step_bounds(q, self._dof_lower, self._dof_upper, lo, hi, gain, radius, bl, bu)
         pairs = None
         if self._qp_scope is not None:  # the other fingers hold still
             held, pairs = self._qp_scope
@@ -904,8 +613,12 @@ class FingertipRetargeter(Retargeter):
 
 
 __all__ = [
-    "BoxFilteredCollisionLimit",
-    "FingertipPositionTask",
     "FingertipRetargeter",
-    "JointCouplingTask",
+    "QPBuffers",
+    "body_fingers",
+    "collision_limit",
+    "dof_bounds",
+    "palm_pose",
+    "restart_seeds",
+    "tip_chains",
 ]

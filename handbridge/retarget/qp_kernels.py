@@ -1,0 +1,201 @@
+"""Compiled kernels of the fingertip IK's QP step (hinge and slide joints).
+
+What `handbridge.retarget.fingertip.FingertipRetargeter` assembles daqp's problem from,
+one IK step at a time: the tip points' Jacobians (`site_jacobian`), the Gauss-Newton
+terms of the tip and posture tasks (`qp_terms`), the step's box bounds (`step_bounds`)
+and the collision rows of the guarded pairs (`pair_rows`, used by
+`handbridge.retarget.collision_limit`). They read the joint layout from `JointLayout`.
+Units: m, rad.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from handbridge.jit import njit
+
+
+class JointLayout(NamedTuple):
+    """The joints of a MuJoCo model as the compiled kernels read them."""
+
+    chain: np.ndarray
+    """(nbody, njnt) bool: the joints that move each body (its own and its ancestors')."""
+    jnt_type: np.ndarray
+    """(njnt,) int64 ``mjtJoint`` of each joint (3: hinge, 2: slide)."""
+    jnt_dof: np.ndarray
+    """(njnt,) int64 first dof of each joint."""
+    hinge_only: bool
+    """Every joint is a hinge or a slide (the kernels handle no others)."""
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> JointLayout:
+        """The layout of ``model``."""
+        chain = np.zeros((model.nbody, model.njnt), dtype=np.bool_)
+        for b in range(1, model.nbody):
+            chain[b] = chain[model.body_parentid[b]]
+            chain[b, model.body_jntadr[b] : model.body_jntadr[b] + model.body_jntnum[b]] = True
+        hinge, slide = mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE
+        return cls(
+            chain=chain,
+            jnt_type=model.jnt_type.astype(np.int64),
+            jnt_dof=model.jnt_dofadr.astype(np.int64),
+            hinge_only=bool(np.all((model.jnt_type == hinge) | (model.jnt_type == slide))),
+        )
+
+
+@njit
+def pair_rows(
+    fromto: np.ndarray,
+    dist: np.ndarray,
+    body1: np.ndarray,
+    body2: np.ndarray,
+    chain: np.ndarray,
+    jnt_type: np.ndarray,
+    jnt_dof: np.ndarray,
+    xaxis: np.ndarray,
+    xanchor: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """mink's collision rows for hinge and slide joints, all pairs at once: for pair ``r``
+    with nearest points ``fromto[r]`` (6,) [m] (on ``body1[r]``, then on ``body2[r]``),
+    ``out[r]`` (nv,) = -sign(dist) * n . (J2 - J1), n the unit vector from the first point
+    to the second ((1, 0, 0) when they coincide, as ``mju_normalize3``), J the point
+    Jacobians from the joint axes ``xaxis`` and anchors ``xanchor`` (njnt, 3) of the
+    joints ``chain`` (nbody, njnt) bool says move each body. ``out`` must be zeroed."""
+    for r in range(fromto.shape[0]):
+        n0 = fromto[r, 3] - fromto[r, 0]
+        n1 = fromto[r, 4] - fromto[r, 1]
+        n2 = fromto[r, 5] - fromto[r, 2]
+        norm = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if norm < 1e-15:
+            n0, n1, n2 = 1.0, 0.0, 0.0
+        else:
+            n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
+        sign = -1.0 if dist[r] >= 0 else 1.0
+        for j in range(chain.shape[1]):
+            for side in range(2):
+                body = body2[r] if side == 1 else body1[r]
+                if not chain[body, j]:
+                    continue
+                a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
+                if jnt_type[j] == 3:  # hinge: axis x (point - anchor)
+                    p0 = fromto[r, 3 * side] - xanchor[j, 0]
+                    p1 = fromto[r, 3 * side + 1] - xanchor[j, 1]
+                    p2 = fromto[r, 3 * side + 2] - xanchor[j, 2]
+                    v0 = a1 * p2 - a2 * p1
+                    v1 = a2 * p0 - a0 * p2
+                    v2 = a0 * p1 - a1 * p0
+                else:  # slide: the axis
+                    v0, v1, v2 = a0, a1, a2
+                val = n0 * v0 + n1 * v1 + n2 * v2
+                out[r, jnt_dof[j]] += sign * (val if side == 1 else -val)
+
+
+@njit
+def site_jacobian(
+    pos: np.ndarray,
+    body: np.ndarray,
+    chain: np.ndarray,
+    jnt_type: np.ndarray,
+    jnt_dof: np.ndarray,
+    xaxis: np.ndarray,
+    xanchor: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Point Jacobians of k points for hinge and slide joints: rows ``3 i .. 3 i + 2`` of
+    ``out`` (3k, nv) [m/rad] are d pos[i] / dq for the point ``pos[i]`` (3,) [m] fixed on
+    body ``body[i]``: axis x (point - anchor) for a hinge, the axis for a slide, over the
+    joints ``chain`` (nbody, njnt) says move the body (the same as ``mj_jacSite``, from
+    ``mj_kinematics`` alone). ``out`` must be zeroed."""
+    for i in range(pos.shape[0]):
+        b = body[i]
+        for j in range(chain.shape[1]):
+            if not chain[b, j]:
+                continue
+            a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
+            if jnt_type[j] == 3:
+                p0 = pos[i, 0] - xanchor[j, 0]
+                p1 = pos[i, 1] - xanchor[j, 1]
+                p2 = pos[i, 2] - xanchor[j, 2]
+                out[3 * i, jnt_dof[j]] = a1 * p2 - a2 * p1
+                out[3 * i + 1, jnt_dof[j]] = a2 * p0 - a0 * p2
+                out[3 * i + 2, jnt_dof[j]] = a0 * p1 - a1 * p0
+            else:
+                out[3 * i, jnt_dof[j]] = a0
+                out[3 * i + 1, jnt_dof[j]] = a1
+                out[3 * i + 2, jnt_dof[j]] = a2
+
+
+@njit
+def qp_terms(
+    jac: np.ndarray,
+    err: np.ndarray,
+    delta: float,
+    cost2: float,
+    reg: float,
+    posture2: float,
+    q: np.ndarray,
+    q0: np.ndarray,
+    hess: np.ndarray,
+    grad: np.ndarray,
+) -> None:
+    """Gauss-Newton terms of the tip and posture tasks: ``hess`` (nv, nv) =
+    cost2 J' W J + reg I, ``grad`` (nv,) = cost2 J' W e + posture2 (q - q0), for tip
+    errors ``err`` (3k,) [m] and Jacobian ``jac`` (3k, nv) [m/rad]. W weights each tip's
+    three rows by min(1, delta / |e_i|) (the Huber loss of the tip distance, iteratively
+    reweighted: quadratic within ``delta`` [m], linear beyond); ``delta <= 0``: W = I
+    (least squares). ``reg`` is the posture cost squared plus the damping."""
+    nv = q.shape[0]
+    for a in range(nv):
+        grad[a] = posture2 * (q[a] - q0[a])
+        for b in range(nv):
+            hess[a, b] = 0.0
+        hess[a, a] = reg
+    for i in range(err.shape[0] // 3):
+        e0, e1, e2 = err[3 * i], err[3 * i + 1], err[3 * i + 2]
+        w = cost2
+        if delta > 0:
+            dist = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if dist > delta:
+                w = cost2 * delta / dist
+        for r in range(3 * i, 3 * i + 3):
+            er = w * err[r]
+            for a in range(nv):
+                ja = jac[r, a]
+                if ja == 0.0:
+                    continue
+                grad[a] += ja * er
+                wa = w * ja
+                for b in range(a, nv):
+                    hess[a, b] += wa * jac[r, b]
+    for a in range(nv):
+        for b in range(a + 1, nv):
+            hess[b, a] = hess[a, b]
+
+
+@njit
+def step_bounds(
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    gain: float,
+    radius: float,
+    bl: np.ndarray,
+    bu: np.ndarray,
+) -> None:
+    """Box bounds of one IK step dq (nv,) [rad] into ``bl``, ``bu``: the joint limits
+    ``lower``, ``upper`` approached at ``gain``, the trust region ``radius`` [rad] and the
+    frame's box ``lo <= q + dq <= hi``; clamped so that dq = 0 (q itself) is feasible."""
+    for a in range(q.shape[0]):
+        low = max(max(gain * (lower[a] - q[a]), -radius), lo[a] - q[a])
+        up = min(min(gain * (upper[a] - q[a]), radius), hi[a] - q[a])
+        bl[a] = min(low, 0.0)
+        bu[a] = max(up, 0.0)
+
+
+__all__ = ["JointLayout", "pair_rows", "qp_terms", "site_jacobian", "step_bounds"]
