@@ -150,7 +150,7 @@ def latency(robot: str, frames: int = 120) -> dict[str, float]:
     """Median cost [s] per frame of the wrist stage (it adds to the frame -> command
     latency) and of a simulation frame with and without the floating base (it comes after
     the command), timed in one process, interleaved."""
-    from handbridge.retarget.config import config_for
+    from handbridge.retarget.registry import config_for
     from handbridge.retarget.teleop_safety import WristFollower
     from handbridge.retarget.workspace import wrist_mapper
     from handbridge.sim import HandSimulation, SimConfig

@@ -128,9 +128,9 @@ def pinch_table(keypoints: np.ndarray) -> None:
     """Pinch preservation off and on (see the module docstring)."""
     from handbridge.hand.joints import TIP_INDICES
     from handbridge.retarget import build_retargeter, config_for
-    from handbridge.retarget.config import PinchSettings
     from handbridge.retarget.pinch import finger_gaps
     from handbridge.retarget.pinch_poses import pinch_approach
+    from handbridge.retarget.settings import PinchSettings
 
     tips = keypoints[:, list(TIP_INDICES[1:])]
     human = np.linalg.norm(tips - keypoints[:, 4:5], axis=2)  # (N, 4) thumb to each finger

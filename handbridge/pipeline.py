@@ -495,7 +495,7 @@ class LoopConfig:
 
     Attributes:
         robot: robot name of a shipped retarget config (``allegro``, ``shadow``, ``leap``,
-            ``robotiq_2f85``; see `handbridge.retarget.config.known_robots`).
+            ``robotiq_2f85``; see `handbridge.retarget.registry.known_robots`).
         side: ``"right"`` or ``"left"`` hand (human and robot).
         method: stereo contour matching of the tracker, ``"dtw"`` or ``"icp"``.
         retarget: retargeting method (``"fingertip"``, ``"joint_map"``, ``"gripper"``);
@@ -634,7 +634,7 @@ class Loop:
         # Stage imports are local: importing the pipeline stays cheap (no mujoco, cv2).
         from handbridge.hand import HandModel
         from handbridge.hand.stage import HandIK
-        from handbridge.retarget.config import config_for
+        from handbridge.retarget.registry import config_for
         from handbridge.retarget.retargeter import build_retargeter
         from handbridge.stereo import default_rig
         from handbridge.vision.detector import make_detector

@@ -51,7 +51,7 @@ def pick_setup(
         workspace_scale: robot metres per human metre of wrist motion (default: the
             robot's hand scale).
     """
-    from handbridge.retarget.config import config_for
+    from handbridge.retarget.registry import config_for
     from handbridge.sim.scenes import OBJECT_SPAWN_SITE, load_scene
 
     if sequence != PICK_SEQUENCE:

@@ -82,7 +82,7 @@ def test_schema_files_are_the_published_ones() -> None:
 
 def test_every_foxglove_message_validates_against_its_schema(tmp_path: Path) -> None:
     require_menagerie()
-    from handbridge.retarget.config import config_for
+    from handbridge.retarget.registry import config_for
 
     config = config_for("allegro", "right")
     joints = tuple(config.build_robot().joint_names)

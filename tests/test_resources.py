@@ -15,7 +15,7 @@ import pytest
 
 from handbridge.hand.config import DEFAULT_HAND_CONFIG_FILE
 from handbridge.resources import data_path
-from handbridge.retarget.config import CONFIG_DIR, shipped_configs
+from handbridge.retarget.registry import CONFIG_DIR, shipped_configs
 from handbridge.sim.scenes import SCENES, scenes_dir
 from handbridge.stereo.defaults import DEFAULT_RIG_FILE, THESIS_RIG_FILE
 from handbridge.vision.skin import default_model_path

@@ -9,9 +9,9 @@ from conftest import require_menagerie
 from handbridge.errors import RetargetConfigError
 from handbridge.hand.joints import FINGERS, TIP_INDICES
 from handbridge.retarget import build_retargeter, config_for
-from handbridge.retarget.config import PinchSettings
 from handbridge.retarget.pinch import PinchFingertipRetargeter, finger_gaps, tip_radius
 from handbridge.retarget.pinch_poses import PAD_GAP, pinch_approach
+from handbridge.retarget.settings import PinchSettings
 
 
 def _human(kp: np.ndarray, finger: str) -> np.ndarray:

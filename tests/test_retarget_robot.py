@@ -247,8 +247,8 @@ def test_pair_filter_keeps_every_close_pair(rng: np.random.Generator) -> None:
 def test_min_distance_equals_every_pair(rng: np.random.Generator) -> None:
     """`SafetyGuard.min_distance` (broad phase, nearest bound first, early stop) equals
     MuJoCo's distance minimised over every guarded pair, capped at `DISTANCE_RANGE`."""
-    from handbridge.retarget.config import SafetySettings
     from handbridge.retarget.safety import DISTANCE_RANGE, SafetyGuard
+    from handbridge.retarget.settings import SafetySettings
 
     require_menagerie()
     hand = RobotHand.load("leap_hand")

@@ -76,7 +76,7 @@ def test_the_robot_fingertip_targets_land_on_the_mapped_human_fingertips():
     require_menagerie()
     import mujoco
 
-    from handbridge.retarget.config import config_for
+    from handbridge.retarget.registry import config_for
     from handbridge.retarget.workspace import wrist_mapper
 
     rng = np.random.default_rng(7)

@@ -144,7 +144,7 @@ def _sim(args: argparse.Namespace) -> int:
 
     from handbridge.io.bridge import Subscriber
     from handbridge.remote import follow
-    from handbridge.retarget.config import config_for
+    from handbridge.retarget.registry import config_for
     from handbridge.sim import HandSimulation
 
     check_frames(args.frames)

@@ -186,7 +186,8 @@ def _robot_group(h5: Any, robot: str, side: str, joint_names: Sequence[str]) -> 
     group.attrs["side"] = side
     group.create_dataset("joint_names", data=np.array(joint_names, dtype=h5py.string_dtype()))
     try:
-        from handbridge.retarget.config import load_config, shipped_configs
+        from handbridge.retarget.config import load_config
+        from handbridge.retarget.registry import shipped_configs
 
         configs = shipped_configs()
         if robot not in configs:  # a name from the capture, looked up, never a path

@@ -272,7 +272,8 @@ class FoxgloveChannels:
             self._robot = False
             try:
                 from handbridge.errors import HandbridgeError
-                from handbridge.retarget.config import load_config, shipped_configs
+                from handbridge.retarget.config import load_config
+                from handbridge.retarget.registry import shipped_configs
 
                 configs = shipped_configs()
                 if self._robot_name not in configs:

@@ -12,30 +12,18 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from handbridge.retarget.command import FLAGS, RobotCommand
-    from handbridge.retarget.config import (
-        CONFIG_DIR,
-        UNSUPPORTED,
-        CollisionGuard,
-        CouplingSpec,
-        FilterSettings,
-        FingertipSpec,
-        GripperSettings,
-        HandScaling,
-        IKSettings,
-        JointMapEntry,
-        RetargetConfig,
-        RobotSource,
-        SafetySettings,
-        config_for,
-        config_from_dict,
-        known_robots,
-        load_config,
-        shipped_configs,
-    )
+    from handbridge.retarget.config import RetargetConfig, config_from_dict, load_config
     from handbridge.retarget.filters import LowPassFilter, OneEuroFilter, make_filter
     from handbridge.retarget.fingertip import FingertipRetargeter
     from handbridge.retarget.gripper import GripperRetargeter
     from handbridge.retarget.joint_map import JointMapRetargeter, human_joint_angles
+    from handbridge.retarget.registry import (
+        CONFIG_DIR,
+        UNSUPPORTED,
+        config_for,
+        known_robots,
+        shipped_configs,
+    )
     from handbridge.retarget.retargeter import Retargeter, build_retargeter
     from handbridge.retarget.robot import (
         MENAGERIE_HANDS,
@@ -47,25 +35,37 @@ if TYPE_CHECKING:
         urdf_fixed_links,
     )
     from handbridge.retarget.safety import SafetyGuard, SafetyResult
+    from handbridge.retarget.scaling import HandScaling
+    from handbridge.retarget.settings import (
+        CollisionGuard,
+        CouplingSpec,
+        FilterSettings,
+        FingertipSpec,
+        GripperSettings,
+        IKSettings,
+        JointMapEntry,
+        RobotSource,
+        SafetySettings,
+    )
     from handbridge.retarget.summary import stack_commands, summarize
     from handbridge.retarget.teleop_safety import SafeTarget, SafetyConfig, TeleopSafety
 
 _EXPORTS: dict[str, str] = {
     "ActuatorInfo": "robot",
-    "CONFIG_DIR": "config",
-    "CollisionGuard": "config",
+    "CONFIG_DIR": "registry",
+    "CollisionGuard": "settings",
     "Coupling": "robot",
-    "CouplingSpec": "config",
+    "CouplingSpec": "settings",
     "FLAGS": "command",
-    "FilterSettings": "config",
+    "FilterSettings": "settings",
     "FingertipRetargeter": "fingertip",
-    "FingertipSpec": "config",
+    "FingertipSpec": "settings",
     "FixedLink": "robot",
     "GripperRetargeter": "gripper",
-    "GripperSettings": "config",
-    "HandScaling": "config",
-    "IKSettings": "config",
-    "JointMapEntry": "config",
+    "GripperSettings": "settings",
+    "HandScaling": "scaling",
+    "IKSettings": "settings",
+    "JointMapEntry": "settings",
     "JointMapRetargeter": "joint_map",
     "LowPassFilter": "filters",
     "MENAGERIE_HANDS": "robot",
@@ -74,23 +74,23 @@ _EXPORTS: dict[str, str] = {
     "Retargeter": "retargeter",
     "RobotCommand": "command",
     "RobotHand": "robot",
-    "RobotSource": "config",
+    "RobotSource": "settings",
     "SafeTarget": "teleop_safety",
     "SafetyConfig": "teleop_safety",
     "SafetyGuard": "safety",
     "SafetyResult": "safety",
-    "SafetySettings": "config",
+    "SafetySettings": "settings",
     "SiteSpec": "robot",
     "TeleopSafety": "teleop_safety",
-    "UNSUPPORTED": "config",
+    "UNSUPPORTED": "registry",
     "build_retargeter": "retargeter",
-    "config_for": "config",
+    "config_for": "registry",
     "config_from_dict": "config",
     "human_joint_angles": "joint_map",
-    "known_robots": "config",
+    "known_robots": "registry",
     "load_config": "config",
     "make_filter": "filters",
-    "shipped_configs": "config",
+    "shipped_configs": "registry",
     "stack_commands": "summary",
     "summarize": "summary",
     "urdf_fixed_links": "robot",

@@ -2,7 +2,7 @@
 
 A robot is named by
 - a short name of a shipped, tuned config (``allegro``, ``shadow``, ``leap``,
-  ``robotiq_2f85``: `handbridge.retarget.config.known_robots`);
+  ``robotiq_2f85``: `handbridge.retarget.registry.known_robots`);
 - a Menagerie name (``wonik_allegro``, ``shadow_dexee``...: every ``end_effector`` of the
   installed `mujoco_menagerie` registry) or its short alias (`ALIASES`): the shipped
   config where there is one for that side, else one derived from the model
@@ -21,7 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from handbridge.errors import RetargetConfigError, choices
-from handbridge.retarget.config import RetargetConfig, config_for, known_robots, load_config
+from handbridge.retarget.config import RetargetConfig, load_config
+from handbridge.retarget.registry import config_for, known_robots
 from handbridge.retarget.robot import RobotHand, Side, menagerie_hands
 
 SHIPPED_FOR: dict[str, str] = {

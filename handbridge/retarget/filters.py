@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError
-from handbridge.retarget.config import FilterSettings
+from handbridge.retarget.settings import FilterSettings
 
 
 class Filter(Protocol):

@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from handbridge.jit import njit, njit_inline
-from handbridge.retarget.config import CouplingSpec
+from handbridge.retarget.settings import CouplingSpec
 
 GRID_SAMPLES = 1296
 """Table entries per finger (at most): a grid over the finger's free joints."""

@@ -33,12 +33,13 @@ import numpy as np
 
 from handbridge.errors import RetargetConfigError
 from handbridge.retarget.collision_limit import BoxFilteredCollisionLimit
-from handbridge.retarget.config import CollisionGuard, IKSettings, RetargetConfig
+from handbridge.retarget.config import RetargetConfig
 from handbridge.retarget.finger_search import FingerSearch
 from handbridge.retarget.ik_tasks import FingertipPositionTask, JointCouplingTask
 from handbridge.retarget.qp_kernels import JointLayout, qp_terms, site_jacobian, step_bounds
 from handbridge.retarget.retargeter import Retargeter
 from handbridge.retarget.robot import RobotHand
+from handbridge.retarget.settings import CollisionGuard, IKSettings
 
 PROGRESS_TOLERANCE = 1e-4
 """[m] an iteration that improves no tip by more than this ends the frame's iterations."""

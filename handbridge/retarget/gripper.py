@@ -15,9 +15,10 @@ import mujoco
 import numpy as np
 
 from handbridge.errors import RetargetConfigError
-from handbridge.retarget.config import GripperSettings, RetargetConfig
+from handbridge.retarget.config import RetargetConfig
 from handbridge.retarget.retargeter import Retargeter
 from handbridge.retarget.robot import RobotHand
+from handbridge.retarget.settings import GripperSettings
 
 SETTLE_STEPS = 400
 """Physics steps per table entry (0.8 s at the model's 2 ms step: the linkage settles)."""

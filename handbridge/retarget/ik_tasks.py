@@ -11,7 +11,7 @@ import mink
 import mujoco
 import numpy as np
 
-from handbridge.retarget.config import CouplingSpec
+from handbridge.retarget.settings import CouplingSpec
 
 
 class FingertipPositionTask(mink.Task):

@@ -19,8 +19,8 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import RetargetConfigError
 from handbridge.jit import njit
-from handbridge.retarget.config import SafetySettings
 from handbridge.retarget.robot import RobotHand
+from handbridge.retarget.settings import SafetySettings
 
 DISTANCE_RANGE = 0.005
 """[m] guarded-pair distances are measured up to this; farther pairs report it (capped)."""

@@ -492,7 +492,8 @@ class HandSimulation(Closeable):
         if known is None:
             known = False
             try:
-                from handbridge.retarget.config import load_config, shipped_configs
+                from handbridge.retarget.config import load_config
+                from handbridge.retarget.registry import shipped_configs
 
                 path = shipped_configs().get(name)
                 if path is not None:
