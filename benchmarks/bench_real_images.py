@@ -7,11 +7,12 @@ and, as the tracker's fusion runs it, with the previous frame's keypoints as a h
 (``hint%``, ``hint ms``). Its keypoints stand in for ground truth:
 
 - the hand's extent (`hand_labels.on_hand`): the keypoints' hull dilated by one finger
-  width, this frame's detection;
+  width (0.8 of the knuckle spacing), this frame's detection;
 - skin labels (`hand_labels.skin_labels`): skin on the palm polygon and along the finger
   bones, non-skin beyond three finger widths of the hull (the forearm band left out);
 - open-hand frames (`hand_labels.is_open_hand`): all five fingers straight (tip-to-base
-  distance >= 0.9 of the bones' length) and neighbouring tips >= one finger width apart.
+  distance >= 0.9 of the bones' length) and the centre lines of neighbouring fingers'
+  outer two bones >= 1.2 finger widths apart (each finger separate in the silhouette).
 
 Per skin model (the shipped one, and each ``--skin``) and frame set (all frames, the
 skin training split's frames, its held-out frames, open-hand frames) it prints: ``skin%``
@@ -19,9 +20,10 @@ the image marked skin (whole-image segmentation) and ``img on%`` the share of it
 hand; ``ungated on%`` the hand mask of the per-view stage (`views.ViewProcessor`) without
 a hand region (the blob overlapping the hand most: its best case) on the hand, and
 ``gated on%`` with the region of the previous frame's detection (`hand_region`: hull
-dilated by 1.5 finger widths, cut at the wrist), as the tracker gates; the 2D fingertips
-of the gated stage against the detector's on open-hand frames (one-to-one, pairs within
-1.5 finger widths; ``tip50``/``tip90`` [px] for the tip circles' centres, where
+dilated by ``--margin`` finger widths, cut ``--wrist-offset`` palm lengths beyond the
+wrist; by default the tracker's settings, `HandRegionConfig`), as the tracker gates; the
+2D fingertips of the gated stage against the detector's on open-hand frames (one-to-one,
+pairs within 1.5 finger widths; ``tip50``/``tip90`` [px] for the tip circles' centres, where
 MediaPipe puts its tip keypoint, ``apex50`` for the contour's extreme points, ``tips%``
 the detector's tips paired); ``P``/``R`` the whole-image skin precision and recall
 against the labels; ``ms ungated``/``ms gated`` the per-view stage's time per frame
@@ -54,7 +56,7 @@ from handbridge.vision.hand_labels import (
     on_hand,
     skin_labels,
 )
-from handbridge.vision.hand_region import HandRegion, hand_region
+from handbridge.vision.hand_region import HandRegion, HandRegionConfig, hand_region
 from handbridge.vision.skin import AdaptiveSkin
 from handbridge.vision.skin_real import SPLITS, read_frames, split_frames
 from handbridge.vision.views import View, ViewProcessor
@@ -111,10 +113,15 @@ def stage(
 
 
 def measure(
-    image: np.ndarray, kp: np.ndarray, prev: np.ndarray, skin: SkinModel, frame: int
+    image: np.ndarray,
+    kp: np.ndarray,
+    prev: np.ndarray,
+    skin: SkinModel,
+    frame: int,
+    region: HandRegionConfig | None = None,
 ) -> FrameResult:
     """One frame's figures for ``skin``: ``kp`` this frame's keypoints, ``prev`` the
-    previous frame's (the gate)."""
+    previous frame's (the gate, shaped by ``region``)."""
     r = FrameResult()
     shape = image.shape[:2]
     truth = on_hand(kp).mask(shape)
@@ -134,7 +141,7 @@ def measure(
     if views and max(overlap) > 0:
         r.ungated_on = fr[int(np.argmax(overlap))]
     t0 = time.perf_counter()
-    gate = hand_region(prev)
+    gate = hand_region(prev, region)
     _, gated = stage(image, skin, width, frame, gate)
     r.ms_gated = (time.perf_counter() - t0) * 1e3
     if gated:
@@ -191,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-frames", type=int, default=0, help="at most this many (0: all)")
     ap.add_argument("--skin", type=Path, action="append", default=[], help="more skin models")
     ap.add_argument("--split", default="even", choices=SPLITS, help="the skin training split")
+    ap.add_argument("--margin", type=float, default=HandRegionConfig().margin)
+    ap.add_argument("--wrist-offset", type=float, default=HandRegionConfig().wrist_offset)
     args = ap.parse_args(argv)
     if not args.video.is_file():
         print(f"no video at {args.video}", file=sys.stderr)
@@ -198,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.stride < 1:
         print(f"--stride must be >= 1, got {args.stride}", file=sys.stderr)
         return 2
+    region = HandRegionConfig(margin=args.margin, wrist_offset=args.wrist_offset)
     detector = make_detector("mediapipe")
     assert detector is not None
     models = {"shipped (default)": SkinModel.default()}
@@ -242,16 +252,19 @@ def main(argv: list[str] | None = None) -> int:
             continue
         prev = kps.get(i - 1, kp)  # the first frame: its own detection
         for name, model in models.items():
-            results[name][i] = measure(img, kp, prev, model, i)
+            results[name][i] = measure(img, kp, prev, model, i, region)
     idx = np.array([i for i, _ in frames])
-    open_idx = {i for i in kps if is_open_hand(kps[i])}
+    open_idx = {i for i in measured if i in kps and is_open_hand(kps[i])}
     sets = {
         f"all frames (stride {args.stride})": set(idx.tolist()),
         f"skin training frames ({args.split} split)": set(train.tolist()) & set(idx.tolist()),
         "held-out frames": set(held.tolist()) & set(idx.tolist()),
         "open-hand frames": open_idx,
     }
-    print(f"video {args.video}: {len(frames)} frames, {len(open_idx)} open-hand")
+    print(
+        f"video {args.video}: {len(frames)} frames, {len(open_idx)} open-hand; gate: hull "
+        f"+ {region.margin} finger widths, wrist cut {region.wrist_offset} palm lengths out"
+    )
     for name, members in sets.items():
         sel = np.array([i in members for i in idx])
         det_sel = {k: np.array(v)[sel] for k, v in det.items()}

@@ -42,18 +42,22 @@ class HandRegionConfig:
     Attributes:
         margin: the keypoints' convex hull is dilated by this many finger widths (the
             keypoints lie on the fingers' centre lines: half a width reaches the skin's
-            edge, the rest absorbs the keypoints' error and a frame of motion).
+            edge, the rest absorbs the keypoints' error and the motion since they were
+            measured). Tighter keeps less background (real video: 95.7 % of the gated
+            mask on the hand at 1.5, 91.3 % at 2.5) but clips the silhouette the model
+            fit needs (renders with the detector fused: 1.67 mm median tip error at 1.5
+            against 1.12 at 2.5 and 1.00 ungated, waving).
         wrist_offset: the wrist cut line lies this many palm lengths (wrist to middle
             MCP) beyond the wrist keypoint, toward the forearm (the heel of the palm
-            reaches a little past it).
+            reaches past it).
         palm_width: a finger width is at least this fraction of the palm length (the
             knuckle spacing measures it, but shrinks when the hand is seen edge on).
         max_age: [frames] the detector's keypoints gate the following frames up to this
             age (`RegionGate`); older ones give way to the tracked hand's projection.
     """
 
-    margin: float = 1.5
-    wrist_offset: float = 0.1
+    margin: float = 2.5
+    wrist_offset: float = 0.2
     palm_width: float = 0.15
     max_age: int = 2
 
