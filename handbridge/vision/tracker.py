@@ -3,7 +3,9 @@
 A frame's path through the stages, in the order `HandTracker.observe` runs them:
 
 1. per view (`views.ViewProcessor`): skin probability and hysteresis at half resolution
-   to find hand blobs in each image;
+   to find hand blobs in each image (with a detector fused, only inside each view's hand
+   region, `hand_region.RegionGate`: the detector's recent keypoints, else the tracked
+   hand's projection; also in step 3);
 2. blob tracking in time and between the cameras (`tracking.StereoBlobTracker`);
 3. per view: the hand's region at full resolution, its sub-pixel contour resampled to a
    fixed number of points, fingertip candidates (k-curvature, circle fits);
