@@ -192,3 +192,20 @@ def test_tracker_gates_its_views_only_with_a_detector(rng: np.random.Generator) 
         lowest[name] = float(obs.views[0].contour[:, 1].max())
     assert lowest["plain"] > rig.left.height - 5  # the forearm runs off the image
     assert lowest["fused"] < wrist_v + 40  # gated: cut near the wrist
+
+
+def test_a_hand_within_its_region_is_left_whole() -> None:
+    img, kp, hand = _scene()
+    img[~hand] = (90, 90, 90)  # no forearm, no desk: nothing spills out of the region
+    skin = SkinModel.train([(img, hand)])
+    cfg = TrackerConfig(adapt=False)
+    vp = ViewProcessor(cfg, AdaptiveSkin(skin, cfg.skin), 600.0, 0.009)
+    near = hand_region(kp + 30.0)  # keypoints a little off: the region's edge clips 2 %
+    assert 0 < (hand & ~near.mask(hand.shape)).sum() < 0.1 * hand.sum()
+    ungated = vp.region(img, vp.blobs(img, 1)[0], 0.5)
+    gated = vp.region(img, vp.blobs(img, 1, near)[0], 0.5, near)
+    assert gated.gate is None
+    assert gated.mask is not None and ungated.mask is not None
+    np.testing.assert_array_equal(gated.mask, ungated.mask)
+    with pytest.raises(ConfigError, match=r"spill must be in \[0, 1\), got 1.0"):
+        HandRegionConfig(spill=1.0)

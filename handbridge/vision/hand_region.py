@@ -54,12 +54,19 @@ class HandRegionConfig:
             knuckle spacing measures it, but shrinks when the hand is seen edge on).
         max_age: [frames] the detector's keypoints gate the following frames up to this
             age (`RegionGate`); older ones give way to the tracked hand's projection.
+        spill: the region gates a view only when more than this fraction of the skin
+            component it holds (most of) lies outside it: a forearm or a skin-coloured
+            surface joined to the hand (`spills`). A hand within its region is left
+            whole: the region's edge, from keypoints a frame or more old, would clip a
+            moving hand (renders, the detector fused: 1.16 mm median tip error gated
+            always against 0.98 ungated over six sequences).
     """
 
     margin: float = 2.5
     wrist_offset: float = 0.2
     palm_width: float = 0.15
     max_age: int = 2
+    spill: float = 0.1
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.margin <= 10.0:
@@ -77,6 +84,8 @@ class HandRegionConfig:
             )
         if self.max_age < 0:
             raise ConfigError(f"HandRegionConfig.max_age must be >= 0, got {self.max_age}")
+        if not 0.0 <= self.spill < 1.0:
+            raise ConfigError(f"HandRegionConfig.spill must be in [0, 1), got {self.spill}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,6 +99,7 @@ class HandRegion:
         wrist: (2,) [px] a point on the wrist cut line.
         normal: (2,) unit normal of the cut line, pointing into the hand; zeros: no cut
             (the hand seen along its own axis).
+        spill: `HandRegionConfig.spill`: when the region cuts a view's skin.
     """
 
     hull: np.ndarray
@@ -97,6 +107,7 @@ class HandRegion:
     finger_width: float
     wrist: np.ndarray
     normal: np.ndarray
+    spill: float = 0.1
 
     def box(self, size: tuple[int, int]) -> tuple[int, int, int, int]:
         """``(u0, v0, u1, v1)`` [px] integer bounds (exclusive ends) of the dilated hull
@@ -167,6 +178,22 @@ KNUCKLE_TO_FINGER: Final = 0.8
 """A finger's width as a fraction of the spacing of neighbouring knuckles (MCPs)."""
 
 
+def spills(labels: np.ndarray, areas: np.ndarray, inside: np.ndarray, spill: float) -> bool:
+    """Whether the component most inside a region spills out of it.
+
+    Args:
+        labels: (h, w) integer component labels (0: background).
+        areas: (n,) [px] each label's area.
+        inside: (h, w) bool the region's pixels.
+        spill: the fraction of that component's area outside the region above which it
+            spills (`HandRegionConfig.spill`).
+    """
+    held = np.bincount(labels[inside].ravel(), minlength=len(areas))[: len(areas)]
+    held[0] = 0
+    k = int(np.argmax(held))
+    return bool(held[k] > 0 and areas[k] - held[k] > spill * areas[k])
+
+
 def finger_width(keypoints: np.ndarray, palm_width: float = 0.15) -> float:
     """[px] the finger width of a hand's (21, 2) keypoints: `KNUCKLE_TO_FINGER` times the
     median knuckle spacing (index-middle, middle-ring, ring-little MCP), at least
@@ -207,7 +234,7 @@ def hand_region(keypoints: ArrayLike, config: HandRegionConfig | None = None) ->
         wrist = kp[WRIST] - cfg.wrist_offset * palm * normal
     for a in (hull, normal, wrist):
         a.setflags(write=False)
-    return HandRegion(hull, cfg.margin * width, width, wrist, normal)
+    return HandRegion(hull, cfg.margin * width, width, wrist, normal, cfg.spill)
 
 
 class RegionGate:
@@ -273,4 +300,5 @@ __all__ = [
     "RegionGate",
     "finger_width",
     "hand_region",
+    "spills",
 ]

@@ -26,7 +26,7 @@ from handbridge.vision.blobs import (
 )
 from handbridge.vision.contours import extract_contour
 from handbridge.vision.fingertips import TipCandidates, detect_fingertips
-from handbridge.vision.hand_region import HandRegion
+from handbridge.vision.hand_region import HandRegion, spills
 from handbridge.vision.matching import resample_count
 from handbridge.vision.observation import ViewData
 from handbridge.vision.skin import AdaptiveSkin
@@ -53,8 +53,8 @@ class View:
             the hand alone.
         whole: (h, w) bool the region mask of the hand with its parts (None: no parts,
             ``mask``).
-        gate: the hand region that gated the skin (`handbridge.vision.hand_region`), or
-            None (ungated).
+        gate: the hand region that cut the skin (`handbridge.vision.hand_region`), or
+            None (ungated, or the hand lay within its region).
     """
 
     blob: Blob | None = None
@@ -116,6 +116,7 @@ class ViewProcessor:
         # boxes of this frame's blobs grouped with their parts: blob box -> group box
         self._grouped: dict[tuple[int, int, int, int], tuple[int, int, int, int]] = {}
         self._palette: np.ndarray | None = None  # background colours
+        self._cut = False  # this frame's blobs were cut to the hand's region
         self._palette_frame = -1
 
     def set_tip_radius(self, tip_radius: float) -> None:
@@ -132,15 +133,22 @@ class ViewProcessor:
     def blobs(self, image: np.ndarray, frame: int, gate: HandRegion | None = None) -> list[Blob]:
         """The hand blobs of ``image`` (largest first), parts merged as configured;
         ``frame`` numbers the tracker's frames (the background colours' refresh); with a
-        ``gate``, skin outside that hand region does not count."""
+        ``gate``, skin outside that hand region does not count when the skin it holds
+        spills out of it (`hand_region.spills`)."""
         cfg = self.config
         h, w = image.shape[:2]
         d = cfg.detect_scale
         small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
         prob = self.skin.probability(small)
-        if gate is not None:
-            prob[~gate.mask(prob.shape, (0, 0), float(d))] = 0
         labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
+        self._cut = False
+        if gate is not None:  # cut what spills out of the hand's region
+            inside = gate.mask(prob.shape, (0, 0), float(d))
+            areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], 0)
+            if spills(labels, areas, inside, gate.spill):
+                prob[~inside] = 0
+                labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
+                self._cut = True
         if cfg.group_parts <= 0.0:
             return blobs_from_components(labels, stats, seeded, cfg.min_hand_area, scale=float(d))
         parts = blobs_from_components(
@@ -247,7 +255,9 @@ class ViewProcessor:
     ) -> View:
         """The hand in ``blob``'s region at full resolution: mask, parts, contour and
         fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px); with
-        a ``gate``, skin outside that hand region does not count."""
+        a ``gate``, skin outside that hand region does not count when the hand's skin
+        spills out of it (`hand_region.spills`) or the skin of this frame's blobs did
+        (the view's ``gate`` says whether it cut)."""
         cfg = self.config
         h, w = image.shape[:2]
         group = self._grouped.get(blob.bbox)
@@ -257,11 +267,18 @@ class ViewProcessor:
         x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
         roi = image[y0:y1, x0:x1]
         prob = self.skin.probability(roi)
-        if gate is not None:
-            prob[~gate.mask(prob.shape, (x0, y0))] = 0
         # the hand: the largest seeded (hysteresis) component in the region
         lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
         seeded[0] = False
+        if gate is not None:  # cut what spills out of the hand's region
+            inside = gate.mask(prob.shape, (x0, y0))
+            areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], 0)
+            if self._cut or spills(lab, areas, inside, gate.spill):
+                prob[~inside] = 0
+                lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
+                seeded[0] = False
+            else:
+                gate = None  # the hand lies within its region: left whole
         if not seeded.any():
             return View(blob=blob, gate=gate)
         areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], -1)
