@@ -44,9 +44,9 @@ class HandRegionConfig:
             keypoints lie on the fingers' centre lines: half a width reaches the skin's
             edge, the rest absorbs the keypoints' error and the motion since they were
             measured). Tighter keeps less background (real video: 95.7 % of the gated
-            mask on the hand at 1.5, 91.3 % at 2.5) but clips the silhouette the model
-            fit needs (renders with the detector fused: 1.67 mm median tip error at 1.5
-            against 1.12 at 2.5 and 1.00 ungated, waving).
+            mask on the hand at 1.5, 91.3 % at 2.5) but, where it cuts, clips a moving
+            hand's silhouette (a waving render cut on every frame, the detector fused:
+            1.67 mm median tip error at 1.5, 1.12 at 2.5, 1.00 uncut; see ``spill``).
         wrist_offset: the wrist cut line lies this many palm lengths (wrist to middle
             MCP) beyond the wrist keypoint, toward the forearm (the heel of the palm
             reaches past it).
