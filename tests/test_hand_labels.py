@@ -3,6 +3,7 @@ pairing, and the real-frame skin tools (`skin_real`) on a small written video.""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import cv2
@@ -141,3 +142,22 @@ def test_video_frames_split_count_blend_and_score(tmp_path: Path) -> None:
         blend(rendered, empty, 0.5)
     with pytest.raises(SourceError, match="does not exist"):
         next(read_frames(tmp_path / "missing.mp4", None))
+
+
+def test_skin_train_video_options_are_checked_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from handbridge.cli import main
+
+    out = str(tmp_path / "s.npz")
+    video = tmp_path / "v.avi"
+    _video(video, 2, open_hand((160.0, 170.0), scale=0.6))
+    cases = (
+        (["--video", str(tmp_path / "none.mp4")], "does not exist"),
+        (["--video", str(video), "--video-split", "half"], "--video-split 'half' unknown"),
+        (["--video", str(video), "--video-weight", "2"], r"--video-weight must be in \[0, 1\]"),
+    )
+    for extra, message in cases:
+        assert main(["skin", "train", "--out", out, *extra]) == 1
+        assert re.search(message, capsys.readouterr().err), message
+    assert not Path(out).exists()
