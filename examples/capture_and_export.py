@@ -27,8 +27,8 @@ def main() -> None:
     use_checkout_models()  # ../shared/menagerie when MENAGERIE_ROOT is unset
     import h5py
 
+    from handbridge.io.capture import CaptureConfig, CaptureReader, CaptureWriter
     from handbridge.io.export import export_hdf5
-    from handbridge.io.recorder import CaptureConfig, CaptureReader, CaptureWriter
     from handbridge.io.sinks import CaptureSink
     from handbridge.pipeline import LoopConfig, build_loop
     from handbridge.render.source import SyntheticSource

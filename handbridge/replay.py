@@ -110,7 +110,7 @@ def replay_capture(
     Raises:
         RecordingError: the capture is unreadable, or has neither images nor states.
     """
-    from handbridge.io.recorder import TOPIC_COMMAND, TOPIC_STATE, CaptureReader
+    from handbridge.io.capture import TOPIC_COMMAND, TOPIC_STATE, CaptureReader
 
     reader = CaptureReader(capture)
     summary = reader.summary

@@ -108,7 +108,7 @@ def d(tmp_path_factory: pytest.TempPathFactory) -> Path:
         cv2.imwrite(str(gray / side / "000000.png"), ramp)
         (root / "empty_dir" / side).mkdir(parents=True)
     (root / "not.mcap").write_bytes(b"not an mcap file at all")
-    from handbridge.io.recorder import CaptureWriter
+    from handbridge.io.capture import CaptureWriter
 
     with CaptureWriter(root / "badrig.mcap", {"rig": "[1, 2, 3]", "loop": "{}"}):
         pass

@@ -11,14 +11,14 @@ import pytest
 
 from handbridge.errors import RecordingError
 from handbridge.hand import HandModel
-from handbridge.io.export import export_hdf5
-from handbridge.io.recorder import (
+from handbridge.io.capture import (
     TOPIC_COMMAND,
     TOPIC_FRAME,
     TOPIC_POSE,
     CaptureConfig,
     CaptureWriter,
 )
+from handbridge.io.export import export_hdf5
 from handbridge.retarget.command import RobotCommand
 
 JOINTS = ("a", "b", "c")

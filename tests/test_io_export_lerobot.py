@@ -11,7 +11,7 @@ import pytest
 
 from handbridge.errors import RecordingError
 from handbridge.hand import HandModel
-from handbridge.io.recorder import (
+from handbridge.io.capture import (
     TOPIC_COMMAND,
     TOPIC_OBSERVATION,
     TOPIC_POSE,

@@ -13,9 +13,7 @@ import pytest
 from conftest import require_menagerie
 
 from handbridge.hand import HandModel
-from handbridge.io.export import demo_from_capture
-from handbridge.io.foxglove import FOXGLOVE_TOPICS, SCHEMA_NAMES, foxglove_schema
-from handbridge.io.recorder import (
+from handbridge.io.capture import (
     TOPIC_COMMAND,
     TOPIC_OBSERVATION,
     TOPIC_POSE,
@@ -23,6 +21,8 @@ from handbridge.io.recorder import (
     CaptureReader,
     CaptureWriter,
 )
+from handbridge.io.export import demo_from_capture
+from handbridge.io.foxglove import FOXGLOVE_TOPICS, SCHEMA_NAMES, foxglove_schema
 from handbridge.retarget.command import RobotCommand
 from handbridge.stereo import default_rig
 from handbridge.stereo.frame import StereoFrame

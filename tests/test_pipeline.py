@@ -19,7 +19,7 @@ import pytest
 from handbridge.errors import ConfigError, SourceError
 from handbridge.hand import HandModel, HandPose
 from handbridge.hand.stage import HandIK
-from handbridge.io.recorder import CaptureConfig, CaptureReader, CaptureWriter
+from handbridge.io.capture import CaptureConfig, CaptureReader, CaptureWriter
 from handbridge.io.sinks import CaptureSink
 from handbridge.io.sources import RecordingSource
 from handbridge.pipeline import (

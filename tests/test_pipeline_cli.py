@@ -14,7 +14,7 @@ import pytest
 from conftest import require_menagerie
 
 from handbridge.cli import main
-from handbridge.io.recorder import CaptureReader
+from handbridge.io.capture import CaptureReader
 from handbridge.io.video import count_video_frames
 
 REPO = Path(__file__).resolve().parent.parent

@@ -13,7 +13,7 @@ from handbridge.cli import main
 
 def test_teleop_fake_camera_moves_the_hand(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
     require_menagerie()
-    from handbridge.io.recorder import TOPIC_COMMAND, TOPIC_STATE, CaptureReader
+    from handbridge.io.capture import TOPIC_COMMAND, TOPIC_STATE, CaptureReader
 
     cap = tmp_path / "t.mcap"
     argv = ["teleop", "--fake-camera", "--frames", "14", "--viewer", "off", "--quiet"]
@@ -54,7 +54,7 @@ def test_teleop_with_a_fixed_base_keeps_it_still(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ):
     require_menagerie()
-    from handbridge.io.recorder import TOPIC_COMMAND, CaptureReader
+    from handbridge.io.capture import TOPIC_COMMAND, CaptureReader
 
     cap = tmp_path / "f.mcap"
     argv = ["teleop", "--fake-camera", "--frames", "4", "--viewer", "off", "--quiet"]

@@ -143,8 +143,8 @@ def _loop_from_capture(reader: Any) -> Any:
 
 def _track(item: Path, tmp: Path) -> int:
     from handbridge.hand.stage import solve_pose
+    from handbridge.io.capture import CaptureReader
     from handbridge.io.pose_arrays import observations_to_arrays
-    from handbridge.io.recorder import CaptureReader
     from handbridge.io.sources import RecordingSource
 
     reader = CaptureReader(item)
@@ -215,7 +215,7 @@ def _export(item: Path, tmp: Path) -> int:
 
 
 def _replay(item: Path, tmp: Path) -> tuple[int, str]:
-    from handbridge.io.recorder import TOPIC_COMMAND, CaptureReader
+    from handbridge.io.capture import TOPIC_COMMAND, CaptureReader
     from handbridge.io.sources import RecordingSource
 
     reader = CaptureReader(item)

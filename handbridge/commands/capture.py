@@ -107,7 +107,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
 
 def capture_config(args: argparse.Namespace) -> Any:
     """The `CaptureConfig` of ``--images``."""
-    from handbridge.io.recorder import CaptureConfig
+    from handbridge.io.capture import CaptureConfig
 
     fmt: Any = "zstd" if args.images == "none" else args.images  # argparse checked it
     return CaptureConfig(image_format=fmt, images=args.images != "none")
@@ -118,7 +118,7 @@ def _record(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     local_models()
-    from handbridge.io.recorder import CaptureReader, CaptureWriter
+    from handbridge.io.capture import CaptureReader, CaptureWriter
     from handbridge.io.sinks import CaptureSink
     from handbridge.pipeline import build_loop
 

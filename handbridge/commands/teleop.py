@@ -60,7 +60,7 @@ def _teleop(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     local_models()
-    from handbridge.io.recorder import CaptureWriter
+    from handbridge.io.capture import CaptureWriter
     from handbridge.io.sinks import CaptureSink
     from handbridge.io.video import DemoComposer, VideoSink
     from handbridge.io.viewer import ViewerSink, has_display

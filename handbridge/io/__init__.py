@@ -16,7 +16,7 @@ from handbridge.io.bridge import (
     make_keys,
     parse_endpoint,
 )
-from handbridge.io.recorder import (
+from handbridge.io.capture import (
     CAPTURE_VERSION,
     CaptureConfig,
     CaptureMessage,

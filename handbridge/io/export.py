@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from handbridge.errors import HandbridgeError, RecordingError
-from handbridge.io.recorder import (
+from handbridge.io.capture import (
     TOPIC_COMMAND,
     TOPIC_OBSERVATION,
     TOPIC_POSE,

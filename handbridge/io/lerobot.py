@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from handbridge.errors import ConfigError, RecordingError
+from handbridge.io.capture import TOPIC_LEFT_IMAGE, TOPIC_RIGHT_IMAGE, CaptureReader
 from handbridge.io.export import DemoArrays, demo_from_capture
 from handbridge.io.feature_stats import (
     ImageStats,
@@ -60,7 +61,6 @@ from handbridge.io.feature_stats import (
     stats_to_json,
     vector_stats,
 )
-from handbridge.io.recorder import TOPIC_LEFT_IMAGE, TOPIC_RIGHT_IMAGE, CaptureReader
 from handbridge.io.video_encoder import Mp4Writer, VideoConfig, require_av, stream_info
 
 CODEBASE_VERSION = "v3.0"

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 
 
 class CaptureSink:
-    """Writes every frame result into a capture (`handbridge.io.recorder.CaptureWriter`).
+    """Writes every frame result into a capture (`handbridge.io.capture.CaptureWriter`).
 
     Per frame: both camera images (unless the writer's config turns them off), the
     observation, the pose (when there is one), the command sent to the robot, the
@@ -30,7 +30,7 @@ class CaptureSink:
         self.writer = writer
 
     def consume(self, result: FrameResult) -> None:
-        from handbridge.io import recorder as rec
+        from handbridge.io import capture as rec
 
         w, t, i = self.writer, result.t, result.index
         w.write_frame(result.frame)

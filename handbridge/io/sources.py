@@ -12,7 +12,7 @@ the iteration after every good pair already delivered, so nothing captured is lo
 - `VideoSource`: two synchronised video files, or one side-by-side video.
 - `CameraSource`: two live `cv2.VideoCapture` cameras, paired by timestamp: frames of
   the earlier camera are dropped until a pair lies within a threshold.
-- `RecordingSource`: the camera images of a capture (`handbridge.io.recorder`).
+- `RecordingSource`: the camera images of a capture (`handbridge.io.capture`).
 
 The synthetic renderer's source is `handbridge.render.SyntheticSource`.
 """
@@ -726,7 +726,7 @@ class _PlaybackCapture:
 
 
 class RecordingSource(_SourceBase):
-    """The camera images of a capture file (`handbridge.io.recorder`) as `StereoFrame`s.
+    """The camera images of a capture file (`handbridge.io.capture`) as `StereoFrame`s.
 
     Frames carry the recorded per-camera times [s] and indices. A truncated capture
     yields every frame up to its last complete chunk (the reader warns how much was lost).
@@ -740,7 +740,7 @@ class RecordingSource(_SourceBase):
 
     def __init__(self, path: str | Path):
         super().__init__()
-        from handbridge.io.recorder import CaptureReader
+        from handbridge.io.capture import CaptureReader
 
         self.path = Path(path)
         self._reader = CaptureReader(self.path)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from handbridge.errors import ConfigError, RecordingError
-from handbridge.io.recorder import (
+from handbridge.io.capture import (
     TOPIC_COMMAND,
     TOPIC_FRAME,
     TOPIC_LEFT_IMAGE,
@@ -81,7 +81,7 @@ def test_round_trip_is_bit_exact(tmp_path: Path, rng: np.random.Generator) -> No
 def test_zstd_images_are_lossless_and_bad_data_is_caught(
     tmp_path: Path, rng: np.random.Generator
 ) -> None:
-    from handbridge.io.recorder import decode_image, encode_image
+    from handbridge.io.capture import decode_image, encode_image
 
     image = rng.integers(0, 255, (30, 40, 3), dtype=np.uint8)
     path = tmp_path / "z.mcap"
@@ -233,7 +233,7 @@ _KILLED_WRITER = textwrap.dedent(
     """
     import sys, time
     import numpy as np
-    from handbridge.io.recorder import CaptureWriter, CaptureConfig
+    from handbridge.io.capture import CaptureWriter, CaptureConfig
     from handbridge.stereo.frame import StereoFrame
     from handbridge.serial import array_to_record
     rng = np.random.default_rng(1)
