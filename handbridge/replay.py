@@ -35,6 +35,8 @@ class ReplayResult:
     """Commands (or simulated states) compared."""
     matched: int
     """Of those, reproduced bit-exactly."""
+    exact: bool
+    """Something was compared and all of it matched."""
     what: str
     """What was compared, in words."""
     image_format: str | None
@@ -46,24 +48,9 @@ class ReplayResult:
     truncated: str | None
     """Why the capture ends early (a killed recording), or None."""
 
-    @property
-    def exact(self) -> bool:
-        """Something was compared and all of it matched."""
-        return self.compared > 0 and self.matched == self.compared
-
     def as_dict(self) -> dict[str, Any]:
-        """The result as JSON-ready values (``exact`` included)."""
-        return {
-            "capture": self.capture,
-            "compared": self.compared,
-            "matched": self.matched,
-            "exact": self.exact,
-            "what": self.what,
-            "image_format": self.image_format,
-            "max_abs_difference": self.max_abs_difference,
-            "first_mismatch_index": self.first_mismatch_index,
-            "truncated": self.truncated,
-        }
+        """The result as JSON-ready values, in field order."""
+        return dataclasses.asdict(self)
 
 
 def loop_from_capture(reader: Any, simulate: bool) -> Loop:
@@ -138,6 +125,7 @@ def replay_capture(
         capture=str(capture),
         compared=compared,
         matched=matched,
+        exact=compared > 0 and matched == compared,
         what=what,
         image_format=fmt,
         max_abs_difference=max_dq,

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import base64
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.errors import RecordingError
+from handbridge.errors import HandbridgeError, RecordingError
 
 _DTYPES = ("bool", "uint8", "uint16", "int32", "int64", "float32", "float64")
 MAX_NDIM = 8
@@ -75,4 +76,23 @@ def array_from_record(record: Any) -> np.ndarray:
     return np.frombuffer(raw, dtype=dt).astype(np.dtype(dtype)).reshape(shape)
 
 
-__all__ = ["array_from_record", "array_to_record"]
+def record_decoder(
+    spec: tuple[str, str], what: str, error: type[HandbridgeError]
+) -> Callable[[Any], Any]:
+    """The ``from_record`` of the value type ``spec`` (module, class name), imported now.
+
+    Raises:
+        error: the type is not installed (``cannot decode <what>``, naming the type).
+    """
+    import importlib
+
+    module_name, class_name = spec
+    try:
+        cls = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError):
+        raise error(f"cannot decode {what}: {module_name}.{class_name} is not available") from None
+    decoder: Callable[[Any], Any] = cls.from_record
+    return decoder
+
+
+__all__ = ["array_from_record", "array_to_record", "record_decoder"]

@@ -9,21 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from handbridge.commands.loop_args import (
-    VIDEO_SUFFIXES,
-    check_frames,
-    check_source_size,
-    local_models,
-    loop_config,
-    loop_options,
-    ms,
-    open_input,
-    print_speed,
-    report_json,
-    rig_from,
-    run_loop,
-    source_options,
-)
+from handbridge.commands import loop_args
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
@@ -43,7 +29,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge serve --synthetic waving --bind tcp://127.0.0.1:5556",
         formatter_class=raw,
     )
-    source_options(s)
+    loop_args.source_options(s)
     s.add_argument("--bind", default=None, help="endpoint (default tcp://127.0.0.1:5556)")
     s.add_argument("--port", type=int, default=None, help="port on 127.0.0.1 (shortcut)")
     s.add_argument("--keys", type=Path, default=None, help="CURVE server key folder")
@@ -52,7 +38,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     s.add_argument("--realtime", action="store_true", help="pace frames at the source's rate")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
-    loop_options(s, simulate=False)
+    loop_args.loop_options(s, simulate=False)
     s.set_defaults(func=_serve)
 
     m = sub.add_parser(
@@ -89,13 +75,13 @@ def _serve(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    local_models()
+    loop_args.local_models()
     from handbridge.io.sinks import PublisherSink
     from handbridge.io.sources import paced
     from handbridge.pipeline import build_loop
     from handbridge.remote import auth_failure_text
 
-    check_frames(args.frames)
+    loop_args.check_frames(args.frames)
     if args.bind and args.port is not None:
         raise ConfigError("give --bind or --port, not both")
     endpoint = args.bind or (
@@ -103,10 +89,10 @@ def _serve(args: argparse.Namespace) -> int:
     )
     publisher = Publisher(endpoint, keys=args.keys)
     try:
-        rig = rig_from(args)
-        source = open_input(args, rig)
-        check_source_size(source, rig)
-        loop = build_loop(loop_config(args, simulate=False), rig)
+        rig = loop_args.rig_from(args)
+        source = loop_args.open_input(args, rig)
+        loop_args.check_source_size(source, rig)
+        loop = build_loop(loop_args.loop_config(args, simulate=False), rig)
     except BaseException:
         publisher.close()
         raise
@@ -117,18 +103,18 @@ def _serve(args: argparse.Namespace) -> int:
         if args.realtime
         else source
     )
-    report = run_loop(args, loop, frames, [PublisherSink(publisher)], "serve")
+    report = loop_args.run_loop(args, loop, frames, [PublisherSink(publisher)], "serve")
     if hasattr(source, "close"):
         source.close()
     failures = publisher.auth_failures
     publisher.close()
     if args.json:
-        out = report_json(report)
+        out = loop_args.report_json(report)
         out["sent"] = publisher.sent
         out["auth_failures"] = failures
         print(json_text(out))
     else:
-        print_speed(report)
+        loop_args.print_speed(report)
         print(f"published {publisher.sent} messages")
     if failures:
         print(auth_failure_text("this publisher's subscribers", failures), file=sys.stderr)
@@ -139,7 +125,7 @@ def _sim(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    local_models()
+    loop_args.local_models()
     import numpy as np
 
     from handbridge.io.bridge import Subscriber
@@ -147,11 +133,11 @@ def _sim(args: argparse.Namespace) -> int:
     from handbridge.retarget.registry import config_for
     from handbridge.sim import HandSimulation
 
-    check_frames(args.frames)
+    loop_args.check_frames(args.frames)
     if not (math.isfinite(args.idle) and 0 < args.idle <= 86400):
         raise ConfigError(f"--idle must be a number of seconds in (0, 86400], got {args.idle}")
     if args.video is not None:
-        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
+        check_output(args.video, "--video", suffixes=loop_args.VIDEO_SUFFIXES)
     config = config_for(args.robot, args.side)
     robot = config.build_robot()
     simulation = HandSimulation(robot, args.scene)
@@ -221,7 +207,7 @@ def _sim(args: argparse.Namespace) -> int:
         if stats.reconnects:
             print(f"reconnected {stats.reconnects} times (the publisher's link was dropped)")
         print(
-            f"latency publish->receive: median {ms(stats.latency_p50)} ms, "
-            f"p95 {ms(stats.latency_p95)} ms"
+            f"latency publish->receive: median {loop_args.ms(stats.latency_p50)} ms, "
+            f"p95 {loop_args.ms(stats.latency_p95)} ms"
         )
     return 0

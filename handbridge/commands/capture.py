@@ -6,19 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from handbridge.commands.loop_args import (
-    VIDEO_SUFFIXES,
-    check_frames,
-    check_source_size,
-    local_models,
-    loop_config,
-    loop_options,
-    open_input,
-    progress,
-    rig_from,
-    run_loop,
-    source_options,
-)
+from handbridge.commands import loop_args
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
@@ -39,17 +27,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge record --synthetic pinch_grasp --frames 60 --out pinch.mcap",
         formatter_class=raw,
     )
-    source_options(r)
+    loop_args.source_options(r)
     r.add_argument("--out", type=Path, required=True, help="capture file (.mcap)")
-    r.add_argument(
-        "--images",
-        choices=("zstd", "png", "jpeg", "none"),
-        default="zstd",
-        help="camera image encoding: zstd (lossless, fast), png (lossless), jpeg (lossy)",
-    )
+    image_option(r)
     r.add_argument("--overwrite", action="store_true", help="replace an existing capture")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
-    loop_options(r)
+    loop_args.loop_options(r)
     r.set_defaults(func=_record)
 
     rp = sub.add_parser(
@@ -105,6 +88,16 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     e.set_defaults(func=_export)
 
 
+def image_option(p: argparse.ArgumentParser) -> None:
+    """``--images``: how a capture encodes the camera images (`capture_config`)."""
+    p.add_argument(
+        "--images",
+        choices=("zstd", "png", "jpeg", "none"),
+        default="zstd",
+        help="camera image encoding: zstd (lossless, fast), png (lossless), jpeg (lossy)",
+    )
+
+
 def capture_config(args: argparse.Namespace) -> Any:
     """The `CaptureConfig` of ``--images``."""
     from handbridge.io.capture import CaptureConfig
@@ -117,20 +110,20 @@ def _record(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    local_models()
+    loop_args.local_models()
     from handbridge.io.capture import CaptureReader, CaptureWriter
     from handbridge.io.sinks import CaptureSink
     from handbridge.pipeline import build_loop
 
-    check_frames(args.frames)
+    loop_args.check_frames(args.frames)
     if args.out.exists() and not args.overwrite:
         raise RecordingError(f"capture {str(args.out)!r} already exists; use --overwrite")
     check_output(args.out, "--out", suffixes=(".mcap",))
-    rig = rig_from(args)
-    source = open_input(args, rig)
+    rig = loop_args.rig_from(args)
+    source = loop_args.open_input(args, rig)
     try:
-        check_source_size(source, rig)
-        loop = build_loop(loop_config(args), rig)
+        loop_args.check_source_size(source, rig)
+        loop = build_loop(loop_args.loop_config(args), rig)
     except BaseException:
         source.close()
         raise
@@ -147,7 +140,7 @@ def _record(args: argparse.Namespace) -> int:
         source.close()
         loop.close()
         raise
-    report = run_loop(args, loop, source, [CaptureSink(writer)], "record")
+    report = loop_args.run_loop(args, loop, source, [CaptureSink(writer)], "record")
     summary = CaptureReader(args.out).summary
     print(f"captured {args.out}: {report.frames} frames, {summary.image_pairs} image pairs")
     for topic, n in sorted(summary.counts.items()):
@@ -161,16 +154,18 @@ def _replay(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    local_models()
+    loop_args.local_models()
     from handbridge.replay import replay_capture
 
     if args.video is not None:
-        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
+        check_output(args.video, "--video", suffixes=loop_args.VIDEO_SUFFIXES)
     result = replay_capture(
         args.capture,
         video=args.video,
         commands_only=args.commands_only,
-        progress=lambda frames, total: progress(frames, total, "replay", args.quiet or args.json),
+        progress=lambda frames, total: loop_args.progress(
+            frames, total, "replay", args.quiet or args.json
+        ),
     )
     if args.json:
         print(json_text(result.as_dict(), indent=2))
@@ -190,7 +185,7 @@ def _replay(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     from handbridge.io.export import export_hdf5
 
-    local_models()
+    loop_args.local_models()
     if args.format == "lerobot":
         return _export_lerobot(args)
     for flag in ("append", "task", "fps", "no_videos"):

@@ -9,19 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from handbridge.commands.loop_args import (
-    DEMO_FRAMES,
-    VIDEO_SUFFIXES,
-    check_frames,
-    local_models,
-    loop_config,
-    loop_options,
-    print_speed,
-    progress,
-    report_json,
-    robot_render,
-    synthetic,
-)
+from handbridge.commands import loop_args
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
@@ -53,7 +41,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         "--frames",
         type=int,
         default=None,
-        help=f"frames to render (default {DEMO_FRAMES}; pick_and_lift: the whole 9 s)",
+        help=f"frames to render (default {loop_args.DEMO_FRAMES}; pick_and_lift: the whole 9 s)",
     )
     p.add_argument(
         "--object",
@@ -68,7 +56,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--no-video", action="store_true", help="do not write the video")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    loop_options(p, simulate=False)
+    loop_args.loop_options(p, simulate=False)
     p.set_defaults(func=_demo)
 
 
@@ -84,7 +72,7 @@ def _demo(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    local_models()
+    loop_args.local_models()
     from handbridge.io.sinks import TruthScorer
     from handbridge.io.video import DemoComposer, VideoSink, count_video_frames
     from handbridge.pipeline import build_loop
@@ -94,17 +82,17 @@ def _demo(args: argparse.Namespace) -> int:
     pick = pick_setup(args.sequence, args.object, args.robot, args.side, args.workspace_scale)
     fps = 15.0
     if args.frames is None:
-        args.frames = DEMO_FRAMES if pick is None else math.ceil(PICK_PERIOD * fps)
-    check_frames(args.frames)
+        args.frames = loop_args.DEMO_FRAMES if pick is None else math.ceil(PICK_PERIOD * fps)
+    loop_args.check_frames(args.frames)
     if not args.no_video:
-        check_output(args.out, "--out", suffixes=VIDEO_SUFFIXES)
+        check_output(args.out, "--out", suffixes=loop_args.VIDEO_SUFFIXES)
     start = time.perf_counter()
     panel = _panel(args.panel)
-    config = loop_config(args, simulate=True)
+    config = loop_args.loop_config(args, simulate=True)
     if pick is not None:
         args.scene = pick.scene
-        config = loop_config(args, simulate=True)
-    source = synthetic(
+        config = loop_args.loop_config(args, simulate=True)
+    source = loop_args.synthetic(
         args, None, args.sequence, args.frames, None if pick is None else pick.script
     )
     if pick is not None:
@@ -133,11 +121,11 @@ def _demo(args: argparse.Namespace) -> int:
             sinks.append(picks)
         video = None
         if not args.no_video:
-            composer = DemoComposer(loop.rig, loop.ik, panel, robot_render(loop))
+            composer = DemoComposer(loop.rig, loop.ik, panel, loop_args.robot_render(loop))
             video = VideoSink(args.out, composer, fps=source.config.fps)
             sinks.append(video)
         pipe = loop.pipeline(source, sinks)
-        for _ in progress(pipe.run(), len(source), "demo", args.quiet or args.json):
+        for _ in loop_args.progress(pipe.run(), len(source), "demo", args.quiet or args.json):
             pass
     finally:
         loop.close()
@@ -150,7 +138,7 @@ def _demo(args: argparse.Namespace) -> int:
         )
     accuracy = scorer.summary()
     if args.json:
-        out = report_json(report)
+        out = loop_args.report_json(report)
         out.update(
             video=str(args.out) if video else None,
             video_frames=written,
@@ -191,7 +179,7 @@ def _demo(args: argparse.Namespace) -> int:
             f"{p.wrist_truth_error_mm:.1f} mm / {p.wrist_truth_error_deg:.2f} deg"
         )
     print()
-    print_speed(report)
+    loop_args.print_speed(report)
     if video is not None:
         print(
             f"wrote {args.out} ({written} frames, "

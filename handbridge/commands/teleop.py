@@ -6,21 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from handbridge.commands.capture import capture_config
-from handbridge.commands.loop_args import (
-    VIDEO_SUFFIXES,
-    check_frames,
-    check_source_size,
-    local_models,
-    loop_config,
-    loop_options,
-    open_input,
-    print_speed,
-    rig_from,
-    robot_render,
-    run_loop,
-    source_options,
-)
+from handbridge.commands import loop_args
+from handbridge.commands.capture import capture_config, image_option
 from handbridge.outputs import check_output
 
 
@@ -40,18 +27,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge teleop --camera 0,1 --rig calib/mine.yaml --record take1.mcap",
         formatter_class=raw,
     )
-    source_options(t)
+    loop_args.source_options(t)
     t.add_argument("--record", type=Path, default=None, help="also capture to this .mcap")
-    t.add_argument(
-        "--images",
-        choices=("zstd", "png", "jpeg", "none"),
-        default="zstd",
-        help="camera image encoding: zstd (lossless, fast), png (lossless), jpeg (lossy)",
-    )
+    image_option(t)
     t.add_argument("--video", type=Path, default=None, help="video when there is no viewer")
     t.add_argument("--viewer", choices=("auto", "on", "off"), default="auto")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
-    loop_options(t, simulate=False)
+    loop_args.loop_options(t, simulate=False)
     t.set_defaults(func=_teleop, base="floating")  # teleop moves the hand by default
 
 
@@ -59,23 +41,23 @@ def _teleop(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    local_models()
+    loop_args.local_models()
     from handbridge.io.capture import CaptureWriter
     from handbridge.io.sinks import CaptureSink
     from handbridge.io.video import DemoComposer, VideoSink
     from handbridge.io.viewer import ViewerSink, has_display
     from handbridge.pipeline import build_loop
 
-    check_frames(args.frames)
+    loop_args.check_frames(args.frames)
     if args.video is not None:
-        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
+        check_output(args.video, "--video", suffixes=loop_args.VIDEO_SUFFIXES)
     if args.record is not None:
         check_output(args.record, "--record", suffixes=(".mcap",), overwrite=False)
-    rig = rig_from(args)
-    source = open_input(args, rig)
+    rig = loop_args.rig_from(args)
+    source = loop_args.open_input(args, rig)
     try:
-        check_source_size(source, rig)
-        loop = build_loop(loop_config(args, simulate=True), rig)
+        loop_args.check_source_size(source, rig)
+        loop = build_loop(loop_args.loop_config(args, simulate=True), rig)
     except BaseException:
         source.close()
         raise
@@ -86,7 +68,7 @@ def _teleop(args: argparse.Namespace) -> int:
             sinks.append(ViewerSink(loop.simulation, clutch=loop.wrist))
         else:
             video = args.video or Path("teleop.mp4")
-            composer = DemoComposer(loop.rig, loop.ik, (480, 360), robot_render(loop))
+            composer = DemoComposer(loop.rig, loop.ik, (480, 360), loop_args.robot_render(loop))
             sinks.append(VideoSink(video, composer, fps=30.0))
         if args.record is not None:
             sinks.append(
@@ -98,8 +80,8 @@ def _teleop(args: argparse.Namespace) -> int:
         source.close()
         loop.close()
         raise
-    report = run_loop(args, loop, source, sinks, "teleop")
-    print_speed(report)
+    report = loop_args.run_loop(args, loop, source, sinks, "teleop")
+    loop_args.print_speed(report)
     if not viewer:
         print(f"wrote {args.video or 'teleop.mp4'}")
     if args.record is not None:

@@ -191,6 +191,23 @@ def _bracketed_newton(
     return x
 
 
+def _chord_started_newton(
+    fn: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    g_floor: np.ndarray,
+) -> np.ndarray:
+    """`_bracketed_newton` on the whole batch, started where the chord through the bracket
+    ends crosses zero (regula falsi; the bracket's middle where the chord is flat)."""
+    rows = np.arange(np.size(lo))
+    g_lo, _ = fn(lo, rows)
+    g_hi, _ = fn(hi, rows)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x0 = lo - g_lo * (hi - lo) / (g_hi - g_lo)
+    x0 = np.where(np.isfinite(x0), np.clip(x0, lo, hi), 0.5 * (lo + hi))
+    return _bracketed_newton(fn, lo, hi, x0, rows, g_floor)
+
+
 def _pip_quadratic(rhs: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray,
                    lo: np.ndarray, hi: np.ndarray) -> np.ndarray:  # fmt: skip
     """K = 1: ``2ac x^2 + (ab + bc) x - (ac + rhs) = 0`` in ``x = cos B``, closed form."""
@@ -263,16 +280,9 @@ def _pip_quintic(rhs: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray,
 
     x_lo = np.cos(hi / 3.0)
     x_hi = np.cos(lo / 3.0)
-    rows = np.arange(rhs.size)
-    g_lo, _ = poly(x_lo, rows)
-    g_hi, _ = poly(x_hi, rows)
-    # Start where the chord through the bracket ends crosses zero (regula falsi).
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x0 = x_lo - g_lo * (x_hi - x_lo) / (g_hi - g_lo)
-    x0 = np.where(np.isfinite(x0), np.clip(x0, x_lo, x_hi), 0.5 * (x_lo + x_hi))
     # One more Newton step after |g| reaches this floor moves x by far less than 1e-12.
     floor = 4e-16 * (np.abs(c5) + np.abs(c3) + np.abs(c2) + np.abs(c1) + np.abs(c0))
-    x = _bracketed_newton(poly, x_lo, x_hi, x0, rows, floor)
+    x = _chord_started_newton(poly, x_lo, x_hi, floor)
     return 3.0 * np.arccos(np.clip(x, -1.0, 1.0))
 
 
@@ -293,14 +303,8 @@ def _pip_general(rhs: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray,
         return -g, -dg
 
     t_lo, t_hi = lo * lo, hi * hi
-    rows = np.arange(rhs.size)
-    g_lo, _ = fn(t_lo, rows)
-    g_hi, _ = fn(t_hi, rows)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t0 = t_lo - g_lo * (t_hi - t_lo) / (g_hi - g_lo)
-    t0 = np.where(np.isfinite(t0), np.clip(t0, t_lo, t_hi), 0.5 * (t_lo + t_hi))
     floor = 4e-16 * (a * c + a * b + b * c + np.abs(rhs))
-    t = _bracketed_newton(fn, t_lo, t_hi, t0, rows, floor)
+    t = _chord_started_newton(fn, t_lo, t_hi, floor)
     return np.sqrt(np.maximum(t, 0.0))
 
 

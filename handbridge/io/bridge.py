@@ -69,6 +69,7 @@ from handbridge.io.bridge_messages import (
     decode_message,
     encode_message,
 )
+from handbridge.serial import record_decoder
 
 log = logging.getLogger(__name__)
 
@@ -259,20 +260,10 @@ class BridgeStats:
 
 
 def _default_decoder(kind: str) -> Decoder | None:
-    import importlib
-
     spec = KIND_TYPES[kind]
     if spec is None:
         return None
-    module_name, class_name = spec
-    try:
-        cls = getattr(importlib.import_module(module_name), class_name)
-    except (ImportError, AttributeError):
-        raise BridgeError(
-            f"cannot decode {kind!r} messages: {module_name}.{class_name} is not available"
-        ) from None
-    decoder: Decoder = cls.from_record
-    return decoder
+    return record_decoder(spec, f"{kind!r} messages", BridgeError)
 
 
 # Handshake failures a socket monitor reports, as a person would want to read them.

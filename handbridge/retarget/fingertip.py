@@ -393,9 +393,7 @@ class FingertipRetargeter(Retargeter):
             site_jacobian(
                 d.site_xpos[self._ik_sites],
                 self._site_body,
-                joints.chain,
-                joints.jnt_type,
-                joints.jnt_dof,
+                joints,
                 d.xaxis,
                 d.xanchor,
                 jac,

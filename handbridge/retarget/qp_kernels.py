@@ -15,7 +15,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from handbridge.jit import njit
+from handbridge.jit import njit, njit_inline
 
 
 class JointLayout(NamedTuple):
@@ -46,15 +46,34 @@ class JointLayout(NamedTuple):
         )
 
 
+@njit_inline
+def point_velocity(
+    jnt_type: np.ndarray,
+    xaxis: np.ndarray,
+    xanchor: np.ndarray,
+    j: int,
+    x: float,
+    y: float,
+    z: float,
+) -> tuple[float, float, float]:
+    """Velocity [m/rad] (or [m/m]) of the point (x, y, z) [m] per unit motion of joint
+    ``j``: axis x (point - anchor) for a hinge (``jnt_type`` 3), the axis for a slide."""
+    a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
+    if jnt_type[j] == 3:
+        p0 = x - xanchor[j, 0]
+        p1 = y - xanchor[j, 1]
+        p2 = z - xanchor[j, 2]
+        return a1 * p2 - a2 * p1, a2 * p0 - a0 * p2, a0 * p1 - a1 * p0
+    return a0, a1, a2
+
+
 @njit
 def pair_rows(
     fromto: np.ndarray,
     dist: np.ndarray,
     body1: np.ndarray,
     body2: np.ndarray,
-    chain: np.ndarray,
-    jnt_type: np.ndarray,
-    jnt_dof: np.ndarray,
+    joints: JointLayout,
     xaxis: np.ndarray,
     xanchor: np.ndarray,
     out: np.ndarray,
@@ -64,7 +83,8 @@ def pair_rows(
     ``out[r]`` (nv,) = -sign(dist) * n . (J2 - J1), n the unit vector from the first point
     to the second ((1, 0, 0) when they coincide, as ``mju_normalize3``), J the point
     Jacobians from the joint axes ``xaxis`` and anchors ``xanchor`` (njnt, 3) of the
-    joints ``chain`` (nbody, njnt) bool says move each body. ``out`` must be zeroed."""
+    joints that move each body (``joints.chain``). ``out`` must be zeroed."""
+    chain, jnt_type, jnt_dof = joints.chain, joints.jnt_type, joints.jnt_dof
     for r in range(fromto.shape[0]):
         n0 = fromto[r, 3] - fromto[r, 0]
         n1 = fromto[r, 4] - fromto[r, 1]
@@ -80,16 +100,10 @@ def pair_rows(
                 body = body2[r] if side == 1 else body1[r]
                 if not chain[body, j]:
                     continue
-                a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
-                if jnt_type[j] == 3:  # hinge: axis x (point - anchor)
-                    p0 = fromto[r, 3 * side] - xanchor[j, 0]
-                    p1 = fromto[r, 3 * side + 1] - xanchor[j, 1]
-                    p2 = fromto[r, 3 * side + 2] - xanchor[j, 2]
-                    v0 = a1 * p2 - a2 * p1
-                    v1 = a2 * p0 - a0 * p2
-                    v2 = a0 * p1 - a1 * p0
-                else:  # slide: the axis
-                    v0, v1, v2 = a0, a1, a2
+                k = 3 * side
+                v0, v1, v2 = point_velocity(
+                    jnt_type, xaxis, xanchor, j, fromto[r, k], fromto[r, k + 1], fromto[r, k + 2]
+                )
                 val = n0 * v0 + n1 * v1 + n2 * v2
                 out[r, jnt_dof[j]] += sign * (val if side == 1 else -val)
 
@@ -98,9 +112,7 @@ def pair_rows(
 def site_jacobian(
     pos: np.ndarray,
     body: np.ndarray,
-    chain: np.ndarray,
-    jnt_type: np.ndarray,
-    jnt_dof: np.ndarray,
+    joints: JointLayout,
     xaxis: np.ndarray,
     xanchor: np.ndarray,
     out: np.ndarray,
@@ -108,25 +120,20 @@ def site_jacobian(
     """Point Jacobians of k points for hinge and slide joints: rows ``3 i .. 3 i + 2`` of
     ``out`` (3k, nv) [m/rad] are d pos[i] / dq for the point ``pos[i]`` (3,) [m] fixed on
     body ``body[i]``: axis x (point - anchor) for a hinge, the axis for a slide, over the
-    joints ``chain`` (nbody, njnt) says move the body (the same as ``mj_jacSite``, from
+    joints that move the body (``joints.chain``; the same as ``mj_jacSite``, from
     ``mj_kinematics`` alone). ``out`` must be zeroed."""
+    chain, jnt_type, jnt_dof = joints.chain, joints.jnt_type, joints.jnt_dof
     for i in range(pos.shape[0]):
         b = body[i]
         for j in range(chain.shape[1]):
             if not chain[b, j]:
                 continue
-            a0, a1, a2 = xaxis[j, 0], xaxis[j, 1], xaxis[j, 2]
-            if jnt_type[j] == 3:
-                p0 = pos[i, 0] - xanchor[j, 0]
-                p1 = pos[i, 1] - xanchor[j, 1]
-                p2 = pos[i, 2] - xanchor[j, 2]
-                out[3 * i, jnt_dof[j]] = a1 * p2 - a2 * p1
-                out[3 * i + 1, jnt_dof[j]] = a2 * p0 - a0 * p2
-                out[3 * i + 2, jnt_dof[j]] = a0 * p1 - a1 * p0
-            else:
-                out[3 * i, jnt_dof[j]] = a0
-                out[3 * i + 1, jnt_dof[j]] = a1
-                out[3 * i + 2, jnt_dof[j]] = a2
+            v0, v1, v2 = point_velocity(
+                jnt_type, xaxis, xanchor, j, pos[i, 0], pos[i, 1], pos[i, 2]
+            )
+            out[3 * i, jnt_dof[j]] = v0
+            out[3 * i + 1, jnt_dof[j]] = v1
+            out[3 * i + 2, jnt_dof[j]] = v2
 
 
 @njit

@@ -46,7 +46,7 @@ from handbridge.sim.base import (
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.state import SimState
-from handbridge.transforms import quat_from_matrix, transform_from
+from handbridge.transforms import check_transform, quat_from_matrix, transform_from
 
 ROBOT_PREFIX = "robot/"
 """Prefix of every robot name inside the simulation model."""
@@ -162,12 +162,7 @@ class SimConfig:
                 f"frame_time must be >= timestep ({self.timestep} s); got {self.frame_time}"
             )
         if self.mount is not None:
-            m = np.asarray(self.mount, dtype=float)
-            if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-                raise SimulationError(f"mount must be a finite (4, 4) pose; got shape {m.shape}")
-            r = m[:3, :3]
-            if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
-                raise SimulationError("mount's rotation block is not a rotation matrix")
+            m = check_transform(self.mount, "mount", SimulationError)
             object.__setattr__(self, "mount", tuple(map(tuple, m.tolist())))
         if self.object_pose is not None:
             p = np.asarray(self.object_pose, dtype=float)

@@ -59,12 +59,3 @@ def decode_image(data: bytes, image_format: str, width: int, height: int) -> np.
     if image is None or (width and (image.shape[1], image.shape[0]) != (width, height)):
         return None
     return np.ascontiguousarray(image)
-
-
-__all__ = [
-    "IMAGE_FORMATS",
-    "MAX_IMAGE_SIDE",
-    "ImageFormat",
-    "decode_image",
-    "encode_image",
-]

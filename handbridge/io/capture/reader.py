@@ -30,6 +30,7 @@ from handbridge.io.capture.schema import (
     VALUE_TOPICS,
     validate_record,
 )
+from handbridge.serial import record_decoder
 from handbridge.stereo.frame import StereoFrame
 
 log = logging.getLogger(__name__)
@@ -153,24 +154,16 @@ class CaptureReader(Closeable):
                         "complete chunk"
                     )
                     break
-                except (McapError, ValueError, OSError, EOFError) as exc:
+                except Exception as exc:  # also zstd/lz4/struct errors on a torn chunk
                     if count == 0:
                         raise RecordingError(
                             f"{str(self.path)!r} is not a readable MCAP file: {exc}"
                         ) from None
+                    known = isinstance(exc, McapError | ValueError | OSError | EOFError)
+                    why = f"{type(exc).__name__}: {exc}" if known else type(exc).__name__
                     self.truncated = (
                         f"capture {str(self.path)!r} is damaged after {count} records "
-                        f"({type(exc).__name__}: {exc}); read up to the last intact chunk"
-                    )
-                    break
-                except Exception as exc:  # zstd/lz4/struct errors on a torn chunk
-                    if count == 0:
-                        raise RecordingError(
-                            f"{str(self.path)!r} is not a readable MCAP file: {exc}"
-                        ) from None
-                    self.truncated = (
-                        f"capture {str(self.path)!r} is damaged after {count} records "
-                        f"({type(exc).__name__}); read up to the last intact chunk"
+                        f"({why}); read up to the last intact chunk"
                     )
                     break
                 count += 1
@@ -245,22 +238,15 @@ class CaptureReader(Closeable):
 
     def decoded(self, topic: str) -> Iterator[tuple[CaptureMessage, Any]]:
         """(message, value) pairs of a value topic (`VALUE_TOPICS`), via ``from_record``."""
-        import importlib
-
         if topic not in VALUE_TOPICS:
             raise RecordingError(
                 f"topic {topic!r} holds no value type; valid: {choices(VALUE_TOPICS)}"
             )
-        module_name, class_name = VALUE_TOPICS[topic]
-        try:
-            cls = getattr(importlib.import_module(module_name), class_name)
-        except (ImportError, AttributeError):
-            raise RecordingError(
-                f"cannot decode {topic}: {module_name}.{class_name} is not available"
-            ) from None
+        class_name = VALUE_TOPICS[topic][1]
+        from_record = record_decoder(VALUE_TOPICS[topic], topic, RecordingError)
         for message in self.messages([topic]):
             try:
-                value = cls.from_record(message.record)
+                value = from_record(message.record)
             except (HandbridgeError, KeyError, TypeError, ValueError) as exc:
                 self._reject(topic, message.sequence, f"{class_name}.from_record failed: {exc}")
                 continue
@@ -358,10 +344,3 @@ class CaptureReader(Closeable):
                 frames=len(indices),
             )
         return self._summary
-
-
-__all__ = [
-    "CaptureMessage",
-    "CaptureReader",
-    "CaptureSummary",
-]

@@ -151,22 +151,3 @@ def _check_property(spec: Mapping[str, Any], value: Any) -> str | None:
     if "enum" in spec and value not in spec["enum"]:
         return f"{value!r} is not one of {choices(spec['enum'])}"
     return None
-
-
-__all__ = [
-    "CAPTURE_FORMAT",
-    "CAPTURE_VERSION",
-    "IMAGE_SCHEMA",
-    "MAX_RECORD_BYTES",
-    "SUPPORTED_VERSIONS",
-    "TOPIC_COMMAND",
-    "TOPIC_FRAME",
-    "TOPIC_LEFT_IMAGE",
-    "TOPIC_OBSERVATION",
-    "TOPIC_POSE",
-    "TOPIC_RIGHT_IMAGE",
-    "TOPIC_STATE",
-    "VALUE_TOPICS",
-    "schema_for_record",
-    "validate_record",
-]

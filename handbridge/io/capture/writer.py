@@ -294,11 +294,3 @@ class CaptureWriter(Closeable):
             self._stream.flush()
         finally:
             self._stream.close()
-
-
-__all__ = [
-    "COMPRESSIONS",
-    "CaptureConfig",
-    "CaptureWriter",
-    "Compression",
-]
