@@ -38,9 +38,11 @@ from typing import Any
 import cv2
 import numpy as np
 
+from handbridge.hand.joints import TIP_INDICES
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-TIPS = np.array([4, 8, 12, 16, 20])
+TIPS = np.array(TIP_INDICES)
 
 
 # name -> renderer fields (hand sizes 0.15-0.22 m, both sides, backgrounds, objects).

@@ -34,7 +34,7 @@ DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 KEYPOINTS = DATA / "human_hand_keypoints_right.npy"
 PALM = np.array([0, 1, 5, 9, 13, 17])
 CHAINS = ((1, 2, 3, 4), (5, 6, 7, 8), (9, 10, 11, 12), (13, 14, 15, 16), (17, 18, 19, 20))
-TIPS = np.array([4, 8, 12, 16, 20])
+TIPS = np.array([4, 8, 12, 16, 20])  # not handbridge.hand.TIP_INDICES: this model is its own
 # Radii [m] of a 19 cm hand: thumb metacarpal, proximal, middle, distal; per finger.
 RADII = np.array(
     [

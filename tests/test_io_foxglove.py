@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import require_menagerie
 
-from handbridge.hand import HandModel
+from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.io.capture import (
     TOPIC_COMMAND,
     TOPIC_OBSERVATION,
@@ -47,7 +47,7 @@ def _capture(path: Path, robot: str, joints: tuple[str, ...], n: int = 4, **conf
                 w.write_value(TOPIC_OBSERVATION, HandObservation.no_hand(i, t), t, i)
                 continue
             pose = model.random_pose(rng)
-            tips = model.forward(pose)[[4, 8, 12, 16, 20]]
+            tips = model.forward(pose)[list(TIP_INDICES)]
             seen = np.array([True, True, False, True, True])
             obs = HandObservation(i, t, True, 0, "right", tips, seen, np.ones(5), pose.wrist_pose)
             w.write_value(TOPIC_OBSERVATION, obs, t, i)

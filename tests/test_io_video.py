@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from handbridge.errors import ConfigError, RecordingError
-from handbridge.hand import HandModel
+from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.hand.stage import HandIK
 from handbridge.io.video import DemoComposer, RenderThread, VideoSink, count_video_frames
 from handbridge.stereo import default_rig
@@ -29,8 +29,8 @@ def _result(index: int, with_hand: bool) -> SimpleNamespace:
     image = np.full((rig.left.height, rig.left.width, 3), 120, np.uint8)
     views = (
         SimpleNamespace(
-            contour=uv[[0, 4, 8, 12, 16, 20]],
-            tips=uv[[4, 8, 12, 16, 20]],
+            contour=uv[[0, *TIP_INDICES]],
+            tips=uv[list(TIP_INDICES)],
             tips_seen=np.array([True, True, False, True, True]),
             ellipse=np.array([uv[9, 0], uv[9, 1], 60.0, 30.0, 0.3]),
         )

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from handbridge.errors import ConfigError, SourceError
-from handbridge.hand import HandModel, HandPose
+from handbridge.hand import TIP_INDICES, HandModel, HandPose
 from handbridge.hand.stage import HandIK
 from handbridge.io.capture import CaptureConfig, CaptureReader, CaptureWriter
 from handbridge.io.sinks import CaptureSink
@@ -134,7 +134,7 @@ def _world(n: int, gap: range, seed: int = 3) -> list[tuple[StereoFrame, HandPos
         wrist = np.eye(4)
         wrist[:3, 3] = (0.02 * np.sin(i / 5), 0.01 * i / n, 0.5)
         pose = HandPose("right", wrist, (1 - s) * a + s * b)
-        tips = model.forward(pose)[[4, 8, 12, 16, 20]]
+        tips = model.forward(pose)[list(TIP_INDICES)]
         image = _pack(None, None) if i in gap else _pack(tips, wrist)
         out.append((StereoFrame(image, image, i / 30, i / 30, i, truth=pose), pose))
     return out
@@ -166,8 +166,8 @@ def test_stages_run_in_order_and_are_timed() -> None:
         if r.pose is not None:
             # exact tips and palm: the IK recovers the fingertips (closed form)
             assert np.allclose(
-                model.forward(r.pose)[[4, 8, 12, 16, 20]],
-                model.forward(truth)[[4, 8, 12, 16, 20]],
+                model.forward(r.pose)[list(TIP_INDICES)],
+                model.forward(truth)[list(TIP_INDICES)],
                 atol=1e-6,
             )
     assert all(r.pose is None for r in results[15:30])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from handbridge.errors import ConfigError
-from handbridge.hand import HandModel
+from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.stereo import default_rig
 from handbridge.vision.detector import Detection, detection_from_keypoints, pair_detections
 from handbridge.vision.detector.fusion import (
@@ -17,7 +17,7 @@ from handbridge.vision.detector.fusion import (
     FusionConfig,
 )
 
-TIPS = [4, 8, 12, 16, 20]
+TIPS = list(TIP_INDICES)
 
 
 def _pose(seed: int = 0, offset: tuple[float, float, float] = (0.0, 0.0, 0.5)):  # type: ignore[no-untyped-def]

@@ -23,6 +23,7 @@ if missing_models():
     )
 
 from handbridge.glbackend import select_gl_backend
+from handbridge.hand import TIP_INDICES
 from handbridge.render.source import SyntheticConfig, SyntheticSource
 from handbridge.stereo import default_rig
 from handbridge.vision.detector import make_detector, pair_detections
@@ -56,8 +57,8 @@ def test_finds_the_rendered_hand_in_both_views(detector, side: str) -> None:  # 
         )
         pair = pair_detections(rig, left, right, side=side)  # type: ignore[arg-type]
         assert pair.reason == "paired" and pair.detection is not None
-        tips = pair.detection.keypoints[[4, 8, 12, 16, 20]]
-        err3 = np.linalg.norm(tips - fr.truth.keypoints_left[[4, 8, 12, 16, 20]], axis=1)
+        tips = pair.detection.keypoints[list(TIP_INDICES)]
+        err3 = np.linalg.norm(tips - fr.truth.keypoints_left[list(TIP_INDICES)], axis=1)
         assert np.median(err3) < 0.03, err3
 
 

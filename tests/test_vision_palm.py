@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from numpy.typing import ArrayLike
 
-from handbridge.hand import HandModel
+from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.vision.palm import PalmConfig, PalmEstimate, estimate_palm, knuckle_direction
 
 # ------------------------------------------------------------------------------------------
@@ -156,7 +156,7 @@ def _scene(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray
     pose = np.eye(4)
     pose[:3, :3], pose[:3, 3] = rot, [0.02, -0.01, 0.5]
     kp = model.forward(model.neutral_pose())  # hand frame
-    tips = kp[[4, 8, 12, 16, 20]] @ rot.T + pose[:3, 3]
+    tips = kp[list(TIP_INDICES)] @ rot.T + pose[:3, 3]
     phi = rng.uniform(0, 2 * np.pi, 300)  # rim: a thin ellipse (x thin, z long) on the palm
     rim_h = np.column_stack(
         [0.004 * rng.normal(size=300), 0.04 * np.cos(phi), 0.05 * np.sin(phi) + 0.05]

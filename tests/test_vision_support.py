@@ -143,7 +143,7 @@ def test_render_pair_draws_the_hand_where_it_projects(rng: np.random.Generator) 
     for uv, m in ((uvl, ml), (uvr, mr)):
         r = np.round(uv).astype(int)
         assert m[r[:, 1], r[:, 0]].mean() > 0.8  # a few palm-edge keypoints may fall outside
-        tips = r[[4, 8, 12, 16, 20]]  # on the silhouette's edge: within a pixel of the mask
+        tips = r[list(TIP_INDICES)]  # on the silhouette's edge: within a pixel of the mask
         near = cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
         assert near[tips[:, 1], tips[:, 0]].all()
     assert frame.left.shape == (480, 640, 3)

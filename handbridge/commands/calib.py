@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from handbridge.commands.groups import command_group
 from handbridge.errors import CalibrationError
 
 CALIBRATE_EXAMPLE = """example:
@@ -22,15 +23,15 @@ SHOW_EXAMPLE = """example:
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``calib calibrate`` and ``calib show`` to the handbridge parser."""
-    group = sub.add_parser(
+    _, inner = command_group(
+        sub,
         "calib",
+        dest="calib_command",
+        metavar="CALIB_COMMAND",
         help="stereo rig calibration and inspection",
         description="Stereo rig files: calibrate from chessboard pairs, show a rig.",
         epilog="example: handbridge calib show handbridge/data/calib/default.yaml",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    inner = group.add_subparsers(dest="calib_command", metavar="CALIB_COMMAND")
-    group.set_defaults(func=lambda args: _group_help(group))
 
     cal = inner.add_parser(
         "calibrate",
@@ -72,11 +73,6 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     show.add_argument("--json", action="store_true", help="print JSON")
     show.set_defaults(func=_show)
-
-
-def _group_help(parser: argparse.ArgumentParser) -> int:
-    parser.print_help()
-    return 2
 
 
 def _calibrate(args: argparse.Namespace) -> int:

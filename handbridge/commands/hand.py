@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from handbridge.commands.groups import command_group
+
 _IK_EXAMPLE = """\
 example:
   handbridge hand ik --keypoints ../shared/data/human_hand_keypoints_right.npy \\
@@ -46,15 +48,15 @@ serve). Without a profile or --hand-length those commands measure the size onlin
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``hand ik`` and ``hand model`` to the handbridge parser."""
-    hand = sub.add_parser(
+    _, hsub = command_group(
+        sub,
         "hand",
+        dest="hand_command",
+        metavar="SUBCOMMAND",
         help="human hand model and closed-form IK",
         description="The human hand model (thesis 4.1) and its closed-form inverse kinematics.",
         epilog="example: handbridge hand ik --keypoints kp.npy --out angles.npz --json",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    hsub = hand.add_subparsers(dest="hand_command", metavar="SUBCOMMAND")
-    hand.set_defaults(func=lambda args: _no_subcommand(hand))
 
     ik = hsub.add_parser(
         "ik",
@@ -191,11 +193,6 @@ def _model_options(p: argparse.ArgumentParser) -> None:
         default=None,
         help="hand model YAML (like handbridge/data/human_hand.yaml)",
     )
-
-
-def _no_subcommand(parser: argparse.ArgumentParser) -> int:
-    parser.print_help()
-    return 2
 
 
 def _base_model(args: argparse.Namespace) -> Any:

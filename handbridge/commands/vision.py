@@ -216,7 +216,7 @@ def render_training_samples(frames: int, seed: int) -> list[tuple[np.ndarray, np
 
 
 def _skin_train(args: argparse.Namespace) -> int:
-    from handbridge.outputs import atomic_output, check_output, json_text
+    from handbridge.outputs import atomic_output, check_output
     from handbridge.vision.skin import SkinModel, precision_recall
 
     if args.frames < 1:
@@ -245,12 +245,19 @@ def _skin_train(args: argparse.Namespace) -> int:
         "train_precision": float(pr[:, 0].mean()),
         "train_recall": float(pr[:, 1].mean()),
     }
-    if args.json:
+    _print_summary(summary, args.json, 16)
+    return 0
+
+
+def _print_summary(summary: dict[str, Any], as_json: bool, width: int) -> None:
+    """A command's summary as JSON, or one right-aligned ``key: value`` line per entry."""
+    from handbridge.outputs import json_text
+
+    if as_json:
         print(json_text(summary, indent=2))
     else:
         for k, v in summary.items():
-            print(f"{k:>16}: {v}")
-    return 0
+            print(f"{k:>{width}}: {v}")
 
 
 # --------------------------------------------------------------------------- track
@@ -268,7 +275,7 @@ def _track(args: argparse.Namespace) -> int:
 
     from handbridge.hand.stage import solve_pose
     from handbridge.io.pose_arrays import observations_to_arrays
-    from handbridge.outputs import atomic_output, check_output, json_text
+    from handbridge.outputs import atomic_output, check_output
     from handbridge.stereo import StereoRig
     from handbridge.vision import HandTracker, SkinModel, TrackerConfig
     from handbridge.vision.detector import make_detector
@@ -315,11 +322,7 @@ def _track(args: argparse.Namespace) -> int:
         "method": args.method,
         "out": str(out),
     }
-    if args.json:
-        print(json_text(summary, indent=2))
-    else:
-        for k, v in summary.items():
-            print(f"{k:>22}: {v}")
+    _print_summary(summary, args.json, 22)
     return 0
 
 

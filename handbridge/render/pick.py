@@ -28,11 +28,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Final, Literal, NamedTuple, get_args
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, choices
 from handbridge.render.scene import SceneObject
-from handbridge.transforms import check_transform
+from handbridge.transforms import check_transform, matrix_from_axis_angle, transform_from
 
 if TYPE_CHECKING:
     from handbridge.hand import HandModel
@@ -128,19 +127,6 @@ class PickScript:
         """The human-world (shrunk) object to render."""
         s = self.shape
         return SceneObject(s.kind, tuple(v / self.scale for v in s.size))  # type: ignore[arg-type]
-
-
-def _pose(r: np.ndarray, p: ArrayLike) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = r
-    out[:3, 3] = p
-    return out
-
-
-def _turn(axis: ArrayLike, angle: float) -> np.ndarray:
-    from handbridge.transforms import matrix_from_axis_angle
-
-    return np.asarray(matrix_from_axis_angle(axis, angle))
 
 
 def _power(
@@ -265,7 +251,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
     if grasp == "power":
         q_grasp, axis_point = _power(model, post, radius, SQUEEZE)
         sgn = 1.0 if model.side == "right" else -1.0
-        fingers = _turn(up, yaw) @ np.array([-0.55 * sgn, 0.82, 0.0])
+        fingers = matrix_from_axis_angle(up, yaw) @ np.array([-0.55 * sgn, 0.82, 0.0])
         fingers /= np.linalg.norm(fingers)
         r_hand = hand_orientation(model.side, fingers, sgn * np.cross(up, fingers))
         height = 2.0 * shape.size[1] / s  # the body's height
@@ -294,7 +280,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
         opposition /= np.linalg.norm(opposition)
         obj_r = np.column_stack([opposition, np.cross(up, opposition), up])
         approach = up * 0.07 - forward_of(yaw) * 0.03
-    obj_rest = _pose(obj_r, spot + up * rest)
+    obj_rest = transform_from(obj_r, spot + up * rest)
     # Reach and let go half closed: an open hand's spread fingers would sweep the table
     # (in a pinch the other three fingers stay curled; thumb and index open).
     q_open = post.clip(0.55 * post.open + 0.45 * q_grasp)

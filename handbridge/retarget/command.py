@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -11,15 +11,9 @@ from numpy.typing import ArrayLike
 from handbridge.errors import RetargetConfigError
 from handbridge.serial import array_from_record, array_to_record
 
-FLAGS: tuple[str, ...] = (
-    "held",
-    "unreachable",
-    "clipped",
-    "backoff",
-    "restarted",
-    "stalled",
-)
-"""Flags a command may carry: ``held`` (input invalid: last valid command held),
+CommandFlag = Literal["held", "unreachable", "clipped", "backoff", "restarted", "stalled"]
+FLAGS: tuple[CommandFlag, ...] = get_args(CommandFlag)
+"""Flags a command may carry (`CommandFlag`): ``held`` (input invalid: last valid command held),
 ``unreachable`` (a tip is further than the success tolerance: best effort), ``clipped``
 (the solver's output left the joint limits and was clipped), ``backoff`` (the output
 penetrated deeper than the tolerance and was moved back toward the last safe command),
@@ -218,4 +212,4 @@ class RobotCommand:
         return arr
 
 
-__all__ = ["FLAGS", "RobotCommand"]
+__all__ = ["FLAGS", "CommandFlag", "RobotCommand"]

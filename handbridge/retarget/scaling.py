@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -16,6 +17,18 @@ from numpy.typing import ArrayLike
 from handbridge.errors import RetargetConfigError, choices
 from handbridge.hand.joints import BASE_INDICES, FINGERS, TIP_INDICES
 from handbridge.retarget.settings import check_floats, check_positive
+
+
+def _per_finger(values: Any, field: str) -> list[tuple[str, Any]]:
+    """(finger, value) pairs of a per-finger field (a mapping or pairs); an unknown finger
+    raises `RetargetConfigError` naming ``scaling.<field>`` and the valid fingers."""
+    items = list(values.items()) if isinstance(values, Mapping) else list(values)
+    for finger, _ in items:
+        if finger not in FINGERS:
+            raise RetargetConfigError(
+                f"scaling.{field}: finger {finger!r} is invalid; valid: {choices(FINGERS)}"
+            )
+    return items
 
 
 @dataclass(frozen=True)
@@ -44,27 +57,14 @@ class HandScaling:
 
     def __post_init__(self) -> None:
         check_positive(self.scale, "scaling.scale")
-        fo = self.finger_offsets
-        offsets = list(fo.items()) if isinstance(fo, Mapping) else list(fo)
-        for finger, _ in offsets:
-            if finger not in FINGERS:
-                raise RetargetConfigError(
-                    f"scaling.finger_offsets: finger {finger!r} is invalid; "
-                    f"valid: {choices(FINGERS)}"
-                )
+        offsets = _per_finger(self.finger_offsets, "finger_offsets")
         object.__setattr__(
             self,
             "finger_offsets",
             tuple((str(f), check_floats(v, 3, f"scaling.finger_offsets.{f}")) for f, v in offsets),
         )
-        fs = self.finger_scales
-        items = list(fs.items()) if isinstance(fs, Mapping) else list(fs)
+        items = _per_finger(self.finger_scales, "finger_scales")
         for finger, factor in items:
-            if finger not in FINGERS:
-                raise RetargetConfigError(
-                    f"scaling.finger_scales: finger {finger!r} is invalid; "
-                    f"valid: {choices(FINGERS)}"
-                )
             check_positive(factor, f"scaling.finger_scales.{finger}")
         object.__setattr__(self, "finger_scales", tuple((str(f), float(v)) for f, v in items))
         rot = np.asarray(self.rotation, dtype=float)

@@ -7,7 +7,7 @@ metres; all 2D values are pixels in OpenCV's integer-pixel-centre convention.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -17,8 +17,8 @@ from handbridge.hand.joints import SIDES, Side
 from handbridge.readonly import frozen_array
 from handbridge.serial import array_from_record, array_to_record
 
-#: Flags an observation may carry (why it is degraded or empty).
-FLAGS: tuple[str, ...] = (
+#: A flag an observation may carry (why it is degraded or empty).
+ObservationFlag = Literal[
     "no_hand",  # no hand found in one or both images
     "two_hands",  # more than one hand-sized blob: the tracked one is kept, or none
     "leaving_view",  # the hand touches the image border: tips there are not trusted
@@ -29,7 +29,9 @@ FLAGS: tuple[str, ...] = (
     "model_fitted",  # some tips or the palm come from the silhouette model fit
     "model_partial",  # ... from a partial fit (a hand partly hidden by an object)
     "detected",  # the keypoint detector ran this frame and found the hand in both views
-)
+]
+#: Every `ObservationFlag`, in that order.
+FLAGS: tuple[ObservationFlag, ...] = get_args(ObservationFlag)
 
 #: Where a tip's value comes from: measured on the contour, from the silhouette model
 #: fit, from the keypoint detector (triangulated, or the fit anchored to it), a

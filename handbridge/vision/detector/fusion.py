@@ -29,7 +29,7 @@ from typing import Final, NamedTuple
 import numpy as np
 
 from handbridge.errors import ConfigError, HandbridgeError
-from handbridge.hand import HandModel, HandPose
+from handbridge.hand import TIP_INDICES, HandModel, HandPose
 from handbridge.stereo import StereoRig
 from handbridge.vision.detector.base import (
     CheckedDetector,
@@ -45,7 +45,7 @@ from handbridge.vision.detector.stereo import (
 )
 from handbridge.vision.observation import Side
 
-TIPS: Final = np.array([4, 8, 12, 16, 20])
+TIPS: Final = np.array(TIP_INDICES)
 DETECTOR_CONFIDENCE: Final = 0.4
 """Confidence of a tip whose value comes from the detector (the contour's is 1, the
 fit's 0.5, a prediction's 0.2)."""

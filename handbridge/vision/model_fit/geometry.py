@@ -109,7 +109,10 @@ class ProjectedCapsules(NamedTuple):
 
 
 def _rotvecs(r: np.ndarray) -> np.ndarray:
-    """(B, 3, 3) rotations -> (B, 3) rotation vectors [rad] (angles up to pi)."""
+    """(B, 3, 3) rotations -> (B, 3) rotation vectors [rad] (angles up to pi).
+
+    Not `handbridge.transforms.rotvec_from_matrix`: that one serves angles below pi; this
+    one recovers the axis near pi (OpenCV's Rodrigues), which the fit's starts need."""
     tr = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
     th = np.arccos(tr)
     w = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
@@ -123,7 +126,10 @@ def _rotvecs(r: np.ndarray) -> np.ndarray:
 
 
 def _rodrigues(rv: np.ndarray) -> np.ndarray:
-    """(B, 3) rotation vectors -> (B, 3, 3)."""
+    """(B, 3) rotation vectors -> (B, 3, 3).
+
+    The same map as `handbridge.transforms.matrix_from_rotvec`, rounded differently (the
+    unit axis first); kept so that the fit's results stay bit for bit what they were."""
     th = np.linalg.norm(rv, axis=1)
     k = rv / np.maximum(th, 1e-12)[:, None]
     kx = np.zeros((len(rv), 3, 3))
@@ -248,7 +254,10 @@ _PALM_RIM = np.array([[0, 1], [1, 2], [2, 3], [3, 5], [5, 4], [4, 0]])
 
 @njit
 def _rotation(x: np.ndarray, r0: np.ndarray) -> np.ndarray:
-    """(3, 3) ``r0 @ exp([x[:3]]_x)`` (rotation vector ``x[:3]`` relative to ``r0``)."""
+    """(3, 3) ``r0 @ exp([x[:3]]_x)`` (rotation vector ``x[:3]`` relative to ``r0``).
+
+    `handbridge.transforms.matrix_from_rotvec` is the same map in numpy; this compiled
+    kernel keeps its own, written out, because the fit's compiled residuals call it."""
     th = np.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
     e = np.eye(3)
     if th >= 1e-12:
