@@ -25,11 +25,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, VisionError
+from handbridge.hand.joints import TIP_INDICES
 
 WRIST: Final = 0
 MCPS: Final = np.array([5, 9, 13, 17])
 """The four finger knuckles (index..little MCP)."""
-TIPS: Final = np.array([4, 8, 12, 16, 20])
+TIPS: Final = np.array(TIP_INDICES)
 """The five fingertips (thumb..little)."""
 MIN_FINGER_WIDTH: Final = 2.0
 """[px] a region narrower than this is refused (keypoints collapsed to a point)."""
