@@ -19,9 +19,10 @@ skin training split's frames, its held-out frames, open-hand frames) it prints: 
 the image marked skin (whole-image segmentation) and ``img on%`` the share of it on the
 hand; ``ungated on%`` the hand mask of the per-view stage (`views.ViewProcessor`) without
 a hand region (the blob overlapping the hand most: its best case) on the hand, and
-``gated on%`` with the region of the previous frame's detection (`hand_region`: hull
-dilated by ``--margin`` finger widths, cut ``--wrist-offset`` palm lengths beyond the
-wrist; by default the tracker's settings, `HandRegionConfig`), as the tracker gates; the
+``gated on%`` (mean; ``>=90%`` the frames at or above 90 %) with the region of the
+previous frame's detection (`hand_region`: hull dilated by ``--margin`` finger widths,
+cut ``--wrist-offset`` palm lengths beyond the wrist; by default the tracker's settings,
+`HandRegionConfig`), as the tracker gates; the
 2D fingertips of the gated stage against the detector's on open-hand frames (one-to-one,
 pairs within 1.5 finger widths; ``tip50``/``tip90`` [px] for the tip circles' centres, where
 MediaPipe puts its tip keypoint, ``apex50`` for the contour's extreme points, ``tips%``
@@ -163,9 +164,9 @@ def table(name: str, rows: dict[str, list[FrameResult]], det: dict[str, np.ndarr
     """One frame set's table: a row per skin model."""
     head = (
         f"{'skin model':>22} {'n':>4} {'det%':>5} {'det ms':>6} {'hint%':>5} {'hint ms':>7} "
-        f"{'skin%':>5} {'img on%':>7} {'ungated on%':>11} {'gated on%':>9} {'tip50':>5} "
-        f"{'tip90':>5} {'apex50':>6} {'tips%':>5} {'P':>5} {'R':>5} {'ms ungated':>10} "
-        f"{'ms gated':>8}"
+        f"{'skin%':>5} {'img on%':>7} {'ungated on%':>11} {'gated on%':>9} {'>=90%':>5} "
+        f"{'tip50':>5} {'tip90':>5} {'apex50':>6} {'tips%':>5} {'P':>5} {'R':>5} "
+        f"{'ms ungated':>10} {'ms gated':>8}"
     )
     lines = [f"\n{name}", head, "-" * len(head)]
     for model, res in rows.items():
@@ -176,12 +177,14 @@ def table(name: str, rows: dict[str, list[FrameResult]], det: dict[str, np.ndarr
         centre = np.concatenate([x.tips_centre for x in opened] or [np.zeros(0)])
         apex = np.concatenate([x.tips_apex for x in opened] or [np.zeros(0)])
         paired = 100.0 * np.isfinite(centre).sum() / (5 * len(opened)) if opened else np.nan
+        good = 100.0 * float(np.mean(np.nan_to_num(col["gated_on"]) >= 0.9))
         lines.append(
             f"{model:>22} {len(res):>4} {100 * det['found'].mean():5.1f} "
             f"{np.median(det['ms']):6.1f} {100 * det['hint_found'].mean():5.1f} "
             f"{np.median(det['hint_ms']):7.1f} {100 * np.nanmean(col['skin_frac']):5.1f} "
             f"{100 * np.nanmean(col['img_on']):7.1f} {100 * np.nanmean(col['ungated_on']):11.1f} "
-            f"{100 * np.nanmean(col['gated_on']):9.1f} {_q(centre, 50):5.1f} {_q(centre, 90):5.1f} "
+            f"{100 * np.nanmean(col['gated_on']):9.1f} {good:5.1f} "
+            f"{_q(centre, 50):5.1f} {_q(centre, 90):5.1f} "
             f"{_q(apex, 50):6.1f} {paired:5.1f} {np.nanmean(col['precision']):5.3f} "
             f"{np.nanmean(col['recall']):5.3f} {np.nanmedian(col['ms_ungated']):10.1f} "
             f"{np.nanmedian(col['ms_gated']):8.1f}"
