@@ -4,9 +4,25 @@ The human hand model as MuJoCo geometry (`HandGeometry`), a scene with the rig's
 cameras (`Scene`, camera conversion in `handbridge.render.camera` only), scripted
 sequences (`make_motion`), sensor effects (`SensorEffects`), offscreen rendering
 (`StereoRenderer`) and per-frame ground truth (`GroundTruth`), put together as a frame
-source (`SyntheticSource`). Units: metres, radians, seconds, pixels.
+source (`SyntheticSource`). Two hands in one scene: `BimanualSource` (sequences in
+`handbridge.render.bimanual_sequences`, hand axis 0 = the user's left hand). Units:
+metres, radians, seconds, pixels.
 """
 
+from handbridge.render.bimanual import (
+    HAND_PREFIXES,
+    BimanualConfig,
+    BimanualSource,
+    BimanualTruth,
+)
+from handbridge.render.bimanual_sequences import (
+    BIMANUAL_OBJECT,
+    BIMANUAL_SEQUENCES,
+    HAND_SIDES,
+    BimanualMotion,
+    BimanualSample,
+    make_bimanual_motion,
+)
 from handbridge.render.camera import (
     OPENCV_TO_MUJOCO_CAMERA,
     DistortionWarp,
@@ -31,6 +47,10 @@ from handbridge.render.truth import NPZ_KEYS, GroundTruth, load_groundtruth, sav
 
 __all__ = [
     "BACKGROUNDS",
+    "BIMANUAL_OBJECT",
+    "BIMANUAL_SEQUENCES",
+    "HAND_PREFIXES",
+    "HAND_SIDES",
     "NPZ_KEYS",
     "OBJECT_FOR",
     "OBJECT_KINDS",
@@ -38,6 +58,11 @@ __all__ = [
     "PICK_OBJECTS",
     "SEQUENCES",
     "SKIN_TONES",
+    "BimanualConfig",
+    "BimanualMotion",
+    "BimanualSample",
+    "BimanualSource",
+    "BimanualTruth",
     "DistortionWarp",
     "EffectsState",
     "GroundTruth",
@@ -57,6 +82,7 @@ __all__ = [
     "TruthImages",
     "load_groundtruth",
     "load_rig",
+    "make_bimanual_motion",
     "make_motion",
     "mujoco_camera",
     "parse_skin_tone",

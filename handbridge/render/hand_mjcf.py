@@ -129,6 +129,8 @@ class HandGeometry:
         palm_half_thickness: half thickness of the palm slab [m].
         rgb: skin colour, linear RGB in [0, 1].
         segments: the 15 finger segments, finger by finger, proximal first.
+        prefix: name prefix of every body, geom, mesh and material of this hand
+            (`PREFIX` for one hand; a second hand in the same scene needs its own).
     """
 
     side: str
@@ -137,8 +139,13 @@ class HandGeometry:
     palm_half_thickness: float
     rgb: tuple[float, float, float] = SKIN_TONES["medium"]
     segments: tuple[Segment, ...] = field(default=())
+    prefix: str = PREFIX
 
     def __post_init__(self) -> None:
+        if not self.prefix or not self.prefix.endswith("/") or '"' in self.prefix:
+            raise RenderError(
+                f"prefix must be a name ending in '/', like {PREFIX!r}; got {self.prefix!r}"
+            )
         kp = np.array(self.keypoints_hand, dtype=np.float64)
         radii = np.array(self.finger_radii, dtype=np.float64).reshape(-1)
         if kp.shape != (21, 3) or not np.all(np.isfinite(kp)):
@@ -172,8 +179,11 @@ class HandGeometry:
         object.__setattr__(self, "rgb", parse_skin_tone(self.rgb))
 
     @classmethod
-    def from_model(cls, model: HandModel, skin_tone: str | ArrayLike = "medium") -> HandGeometry:
-        """The geometry of ``model`` (neutral pose, radii, palm thickness) in a skin tone."""
+    def from_model(
+        cls, model: HandModel, skin_tone: str | ArrayLike = "medium", prefix: str = PREFIX
+    ) -> HandGeometry:
+        """The geometry of ``model`` (neutral pose, radii, palm thickness) in a skin tone,
+        its names starting with ``prefix``."""
         neutral = model.neutral_pose()
         identity = neutral.with_wrist_pose(np.eye(4))
         return cls(
@@ -182,6 +192,7 @@ class HandGeometry:
             finger_radii=np.asarray(model.finger_radii, dtype=np.float64),
             palm_half_thickness=float(model.palm_half_thickness),
             rgb=parse_skin_tone(skin_tone),
+            prefix=prefix,
         )
 
     # ------------------------------------------------------------------ geometry
@@ -224,8 +235,8 @@ class HandGeometry:
         vtext = " ".join(f"{v:.9g}" for v in verts.ravel())
         r, g, b = self.rgb
         return (
-            f'<mesh name="{PREFIX}palm" vertex="{vtext}"/>'
-            f'<material name="{PREFIX}skin" rgba="{r:.4f} {g:.4f} {b:.4f} 1" '
+            f'<mesh name="{self.prefix}palm" vertex="{vtext}"/>'
+            f'<material name="{self.prefix}skin" rgba="{r:.4f} {g:.4f} {b:.4f} 1" '
             f'specular="0.15" shininess="0.2"/>'
         )
 
@@ -248,30 +259,36 @@ class HandGeometry:
 
     def mjcf_bodies(self, group: int = 0) -> str:
         """``<worldbody>`` children: the palm and the 15 segment mocap bodies."""
-        common = f'material="{PREFIX}skin" group="{group}" contype="0" conaffinity="0"'
-        parts = [f'<body name="{PREFIX}palm" mocap="true">']
-        parts.append(f'<geom name="{PREFIX}palm" type="mesh" mesh="{PREFIX}palm" {common}/>')
+        common = f'material="{self.prefix}skin" group="{group}" contype="0" conaffinity="0"'
+        parts = [f'<body name="{self.prefix}palm" mocap="true">']
+        parts.append(
+            f'<geom name="{self.prefix}palm" type="mesh" mesh="{self.prefix}palm" {common}/>'
+        )
         for name, a, b, r in self._palm_capsules():
             ft = " ".join(f"{v:.9g}" for v in (*a, *b))
             parts.append(
-                f'<geom name="{PREFIX}{name}" type="capsule" size="{r:.9g}" fromto="{ft}" '
+                f'<geom name="{self.prefix}{name}" type="capsule" size="{r:.9g}" fromto="{ft}" '
                 f"{common}/>"
             )
         parts.append("</body>")
         for seg, length in zip(self.segments, self.segment_lengths, strict=True):
             span = length - seg.radius if seg.distal else length
             parts.append(
-                f'<body name="{PREFIX}{seg.name}" mocap="true">'
-                f'<geom name="{PREFIX}{seg.name}" type="capsule" '
+                f'<body name="{self.prefix}{seg.name}" mocap="true">'
+                f'<geom name="{self.prefix}{seg.name}" type="capsule" '
                 f'size="{seg.radius:.9g} {span / 2:.9g}" pos="0 0 {span / 2:.9g}" {common}/>'
                 "</body>"
             )
         return "".join(parts)
 
+    def body_names(self) -> tuple[str, ...]:
+        """The 16 mocap body names (with prefix), in `mocap_poses` order."""
+        return (f"{self.prefix}palm", *(f"{self.prefix}{s.name}" for s in self.segments))
+
     def geom_names(self) -> tuple[str, ...]:
         """Every hand geom name (with prefix), palm geoms first."""
-        palm = [f"{PREFIX}palm"] + [f"{PREFIX}{c[0]}" for c in self._palm_capsules()]
-        return tuple(palm + [f"{PREFIX}{s.name}" for s in self.segments])
+        palm = [f"{self.prefix}palm"] + [f"{self.prefix}{c[0]}" for c in self._palm_capsules()]
+        return tuple(palm + [f"{self.prefix}{s.name}" for s in self.segments])
 
     def incident_geoms(self) -> tuple[tuple[str, ...], ...]:
         """Per keypoint (21), the geoms whose surface bounds it from the camera.
@@ -279,10 +296,10 @@ class HandGeometry:
         A keypoint is visible when the surface seen at its pixel belongs to one of these
         (and lies no farther than `keypoint_depth_slack` in front of it).
         """
-        palm = tuple(n for n in self.geom_names() if n.startswith(f"{PREFIX}palm"))
+        palm = tuple(n for n in self.geom_names() if n.startswith(f"{self.prefix}palm"))
         out: list[tuple[str, ...]] = [palm]
         for f in range(5):
-            seg = [f"{PREFIX}{FINGER_NAMES[f]}_{s}" for s in (1, 2, 3)]
+            seg = [f"{self.prefix}{FINGER_NAMES[f]}_{s}" for s in (1, 2, 3)]
             out.append((*palm, seg[0]))
             out.append((seg[0], seg[1]))
             out.append((seg[1], seg[2]))

@@ -14,7 +14,7 @@ Units: metres.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Final, Literal, get_args
+from typing import TYPE_CHECKING, Final, Literal, Union, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -307,6 +307,10 @@ class SceneLayout:
             `object_label` objects, `marker_label` + i marker i.
         object_label: label of object geoms.
         marker_label: label of the first marker.
+        hand_mocaps: per hand in the scene, its (16,) mocap ids (``hand_mocap`` is the
+            first's).
+        hand_labels: per hand, its labels as ``(first, last)`` inclusive (hand i's
+            geoms follow hand i - 1's).
     """
 
     cameras: tuple[MujocoCamera, MujocoCamera]
@@ -317,11 +321,28 @@ class SceneLayout:
     geom_labels: np.ndarray
     object_label: int
     marker_label: int
+    hand_mocaps: tuple[np.ndarray, ...] = ()
+    hand_labels: tuple[tuple[int, int], ...] = ()
+
+
+Hands = Union["HandGeometry", tuple["HandGeometry", ...], None]
+"""One hand, several hands (each with its own name prefix), or none."""
+
+
+def as_hands(hand: Hands) -> tuple[HandGeometry, ...]:
+    """The hands of a `Hands` argument as a tuple (checked for distinct prefixes)."""
+    if hand is None:
+        return ()
+    hands = hand if isinstance(hand, tuple) else (hand,)
+    prefixes = [h.prefix for h in hands]
+    if len(set(prefixes)) != len(prefixes):
+        raise RenderError(f"hands in one scene need distinct name prefixes; got {prefixes}")
+    return hands
 
 
 def scene_xml(
     rig: StereoRig,
-    hand: HandGeometry | None,
+    hand: Hands,
     config: SceneConfig,
     objects: tuple[SceneObject, ...] = (),
     markers: int = 0,
@@ -332,7 +353,7 @@ def scene_xml(
 
     Args:
         rig: the stereo rig whose cameras render the scene.
-        hand: the hand geometry, or None for a scene without a hand.
+        hand: the hand geometry, a tuple of them (two hands), or None for no hand.
         config: background and lights.
         objects: grasp objects (mocap bodies, named ``obj/0``, ``obj/1``...).
         markers: number of white marker spheres (mocap ``marker/i``) for tests.
@@ -343,7 +364,8 @@ def scene_xml(
     cams = rig_cameras(rig, config.left_to_world)
     width = max(c.width for c in cams)
     height = max(c.height for c in cams)
-    skin = hand.rgb if hand is not None else (0.85, 0.64, 0.50)
+    hands = as_hands(hand)
+    skin = hands[0].rgb if hands else (0.85, 0.64, 0.50)
     bg_assets, bg_bodies = _background_xml(rig, config, rng, skin)
     l2w = config.left_to_world
     # Key light from above, behind and left of the cameras; directions in the camera frame.
@@ -362,7 +384,7 @@ def scene_xml(
         '<statistic extent="1" center="0 0 0"/>',
         "<asset>",
         bg_assets,
-        hand.mjcf_assets() if hand is not None else "",
+        "".join(h.mjcf_assets() for h in hands),
         '<material name="marker" rgba="1 1 1 1" emission="1" specular="0"/>',
         *(
             f'<material name="obj/{i}" rgba="{_fmt(obj.rgb or _OBJECT_RGB[obj.kind])} 1" '
@@ -379,7 +401,7 @@ def scene_xml(
         cams[0].mjcf(),
         cams[1].mjcf(),
         bg_bodies,
-        hand.mjcf_bodies(HAND_GROUP) if hand is not None else "",
+        "".join(h.mjcf_bodies(HAND_GROUP) for h in hands),
     ]
     for i, obj in enumerate(objects):
         parts.append(
@@ -398,7 +420,7 @@ def scene_xml(
 
 def compile_scene(
     xml: str,
-    hand: HandGeometry | None,
+    hand: Hands,
     n_objects: int,
     markers: int,
     cameras: tuple[MujocoCamera, MujocoCamera],
@@ -415,7 +437,13 @@ def compile_scene(
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
         return int(model.body_mocapid[bid])
 
-    hand_geoms = hand.geom_names() if hand is not None else ()
+    hands = as_hands(hand)
+    hand_geoms = tuple(n for h in hands for n in h.geom_names())
+    hand_labels = []
+    first = 1
+    for h in hands:
+        hand_labels.append((first, first + len(h.geom_names()) - 1))
+        first += len(h.geom_names())
     labels = np.zeros(model.ngeom, dtype=np.int32)
     for i, name in enumerate(hand_geoms):
         labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)] = i + 1
@@ -426,18 +454,18 @@ def compile_scene(
         labels[model.geom_bodyid == body] = object_label  # the mug's handle too
     for i in range(markers):
         labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"marker/{i}")] = marker_label + i
-    hand_bodies = (
-        ["hand/palm"] + [f"hand/{s.name}" for s in hand.segments] if hand is not None else []
-    )
+    mocaps = tuple(np.array([mocap_id(b) for b in h.body_names()], dtype=np.int64) for h in hands)
     layout = SceneLayout(
         cameras=cameras,
         hand_geoms=hand_geoms,
-        hand_mocap=np.array([mocap_id(b) for b in hand_bodies], dtype=np.int64),
+        hand_mocap=mocaps[0] if mocaps else np.zeros(0, dtype=np.int64),
         object_mocap=np.array([mocap_id(f"obj/{i}") for i in range(n_objects)], dtype=np.int64),
         marker_mocap=np.array([mocap_id(f"marker/{i}") for i in range(markers)], dtype=np.int64),
         geom_labels=labels,
         object_label=object_label,
         marker_label=marker_label,
+        hand_mocaps=mocaps,
+        hand_labels=tuple(hand_labels),
     )
     return model, layout
 
@@ -467,7 +495,7 @@ class Scene:
     def build(
         cls,
         rig: StereoRig,
-        hand: HandGeometry | None,
+        hand: Hands,
         config: SceneConfig | None = None,
         objects: tuple[SceneObject, ...] = (),
         markers: int = 0,
@@ -481,9 +509,9 @@ class Scene:
         model, layout = compile_scene(xml, hand, len(objects), markers, cams)
         return cls(model, layout, xml, rig)
 
-    def set_hand(self, pos: np.ndarray, quat: np.ndarray) -> None:
-        """Pose the 16 hand mocap bodies: ``pos (16, 3) [m]``, ``quat (16, 4)``."""
-        ids = self.layout.hand_mocap
+    def set_hand(self, pos: np.ndarray, quat: np.ndarray, hand: int = 0) -> None:
+        """Pose the 16 mocap bodies of hand ``hand``: ``pos (16, 3) [m]``, ``quat (16, 4)``."""
+        ids = self.layout.hand_mocap if hand == 0 else self.layout.hand_mocaps[hand]
         self.data.mocap_pos[ids] = pos
         self.data.mocap_quat[ids] = quat
 
@@ -520,11 +548,13 @@ __all__ = [
     "OBJECT_KINDS",
     "WALL_DEPTH",
     "Background",
+    "Hands",
     "ObjectKind",
     "Scene",
     "SceneConfig",
     "SceneLayout",
     "SceneObject",
+    "as_hands",
     "compile_scene",
     "scene_xml",
 ]

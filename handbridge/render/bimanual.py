@@ -1,0 +1,583 @@
+"""`BimanualSource`: rendered stereo frames of two hands with exact ground truth for both.
+
+    from handbridge.render import BimanualConfig, BimanualSource
+
+    with BimanualSource(BimanualConfig(sequence="handover", frames=30)) as source:
+        for frame in source:                  # StereoFrame, as SyntheticSource gives
+            truth = frame.truth               # BimanualTruth
+            left, right = truth.hands         # one GroundTruth per hand (hand axis)
+            truth.tips_left                   # (2, 5, 3) [m], hand 0 the user's left
+
+Both hands are in one MuJoCo scene (`HandGeometry` with its own name prefix each); each
+is posed by its own `HandPose` every frame (`handbridge.render.bimanual_sequences`).
+Ground truth per hand is a `GroundTruth` exactly as for one hand: keypoints are the FK of
+its pose, pixels the rig's projection, and visibility the same ray test, in which the
+OTHER hand and the object are occluders like any other geometry (a keypoint hidden
+behind the other hand is not visible). Masks are per hand, from one segmentation pass
+(each pixel has one label, so the masks of the two hands never overlap: where one hand
+is in front, the pixel is its).
+
+``only_hand`` renders one hand of the same bimanual motion alone (the other hand left
+out of the scene, everything else the same: motion, object, background, effects); its
+frames carry that hand's plain `GroundTruth`, as `SyntheticSource` would.
+
+Units: metres, radians, seconds, pixels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Final
+
+import numpy as np
+
+from handbridge.closing import Closeable
+from handbridge.errors import ConfigError, RenderError, choices
+from handbridge.hand import TIP_INDICES, HandModel, HandPose, Side
+from handbridge.render.bimanual_sequences import (
+    BIMANUAL_SEQUENCES,
+    HAND_SIDES,
+    BimanualMotion,
+    BimanualSample,
+    BimanualSequenceName,
+    make_bimanual_motion,
+)
+from handbridge.render.effects import EffectsState, SensorEffects, average_images
+from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
+from handbridge.render.scene import (
+    BACKGROUNDS,
+    DEFAULT_LEFT_TO_WORLD,
+    HAND_GROUP,
+    OBJECT_GROUP,
+    Background,
+    Scene,
+    SceneConfig,
+)
+from handbridge.render.sequences import SEQUENCES
+from handbridge.render.source import HAND_LENGTH_RANGE, MAX_FRAMES, TIP_PROBE_DEPTH, load_rig
+from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth
+from handbridge.stereo import StereoFrame, StereoRig
+
+if TYPE_CHECKING:
+    from handbridge.render.renderer import PixelRect, StereoRenderer
+
+HAND_PREFIXES: Final = ("hand_left/", "hand_right/")
+"""Scene name prefix of each hand's bodies and geoms (hand axis order)."""
+
+
+@dataclass(frozen=True)
+class BimanualConfig:
+    """What to render with two hands.
+
+    Attributes:
+        sequence: one of `BIMANUAL_SEQUENCES`.
+        frames: number of frames (before drops), >= 1.
+        fps: frame rate [1/s].
+        hand_lengths: wrist to middle fingertip [m] of the (left, right) hand.
+        skin_tone: both hands' skin: a preset (see `SKIN_TONES`), ``"#rrggbb"``, ``"r,g,b"``.
+        background: ``"plain"``, ``"clutter"`` or ``"distractor"``.
+        effects: sensor effects (noise, blur, drift, drops, time offset).
+        seed: seeds the motion (which hand does what, phases, places), the clutter
+            layout and the effects.
+        masks: make per-hand masks (else ``mask_*`` are None).
+        start_time: time of frame 0 [s].
+        left_to_world: (4, 4) pose of the left camera in the world.
+        clutter_items: number of clutter geoms for ``"clutter"``.
+        only_hand: None for both hands, or ``"left"``/``"right"``: render that hand of
+            the same motion alone (frames carry its single-hand `GroundTruth`).
+    """
+
+    sequence: BimanualSequenceName = "wave_and_pinch"
+    frames: int = 30
+    fps: float = 15.0
+    hand_lengths: tuple[float, float] = (0.18, 0.18)
+    skin_tone: str | tuple[float, float, float] = "medium"
+    background: Background = "plain"
+    effects: SensorEffects = field(default_factory=SensorEffects)
+    seed: int = 0
+    masks: bool = True
+    start_time: float = 0.0
+    left_to_world: np.ndarray = field(default_factory=lambda: DEFAULT_LEFT_TO_WORLD.copy())
+    clutter_items: int = 24
+    only_hand: Side | None = None
+
+    def __post_init__(self) -> None:
+        if self.sequence not in BIMANUAL_SEQUENCES:
+            hint = (
+                " (a one-hand sequence: render it with one hand)"
+                if (self.sequence in SEQUENCES)
+                else ""
+            )
+            raise ConfigError(
+                f"unknown bimanual sequence {self.sequence!r}{hint}; valid: "
+                f"{choices(BIMANUAL_SEQUENCES)}"
+            )
+        if isinstance(self.frames, bool) or not isinstance(self.frames, int | np.integer):
+            raise ConfigError(f"frames must be an integer >= 1; got {self.frames!r}")
+        if not 1 <= self.frames <= MAX_FRAMES:
+            raise ConfigError(f"frames must be in [1, {MAX_FRAMES}]; got {self.frames}")
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise ConfigError(f"fps must be > 0; got {self.fps!r}")
+        lengths = tuple(self.hand_lengths)
+        lo, hi = HAND_LENGTH_RANGE
+        if len(lengths) != 2:
+            raise ConfigError(
+                f"hand_lengths must be 2 lengths [m] (left, right); got {self.hand_lengths!r}"
+            )
+        for side, length in zip(HAND_SIDES, lengths, strict=True):
+            if not (np.isfinite(length) and lo <= length <= hi):
+                raise ConfigError(f"{side} hand length must be in [{lo}, {hi}] m; got {length!r}")
+        object.__setattr__(self, "hand_lengths", (float(lengths[0]), float(lengths[1])))
+        parse_skin_tone(self.skin_tone)
+        if self.background not in BACKGROUNDS:
+            raise ConfigError(
+                f"unknown background {self.background!r}; valid: {choices(BACKGROUNDS)}"
+            )
+        if not isinstance(self.effects, SensorEffects):
+            raise ConfigError(f"effects must be a SensorEffects; got {type(self.effects).__name__}")
+        if not np.isfinite(self.start_time):
+            raise ConfigError(f"start_time must be finite; got {self.start_time!r}")
+        if self.only_hand is not None and self.only_hand not in HAND_SIDES:
+            raise ConfigError(
+                f"only_hand must be None or one of {choices(HAND_SIDES)}; got {self.only_hand!r}"
+            )
+
+    @property
+    def hands_rendered(self) -> tuple[int, ...]:
+        """Indices on the hand axis of the hands in the scene."""
+        return (0, 1) if self.only_hand is None else (HAND_SIDES.index(self.only_hand),)
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-able description (for ``meta.json``)."""
+        e = self.effects
+        return {
+            "sequence": self.sequence,
+            "hands": 2,
+            "hand_sides": list(HAND_SIDES),
+            "only_hand": self.only_hand,
+            "frames": int(self.frames),
+            "fps": float(self.fps),
+            "hand_lengths": list(self.hand_lengths),
+            "skin_tone": list(parse_skin_tone(self.skin_tone)),
+            "background": self.background,
+            "seed": int(self.seed),
+            "masks": self.masks,
+            "start_time": float(self.start_time),
+            "left_to_world": np.asarray(self.left_to_world).tolist(),
+            "clutter_items": int(self.clutter_items),
+            "effects": {k: getattr(e, k) for k in e.__dataclass_fields__},
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class BimanualTruth:
+    """What was rendered in one stereo frame of two hands.
+
+    Attributes:
+        index: frame number in the sequence.
+        hands: one `GroundTruth` per hand, hand axis as `hand_sides` (0 = the user's
+            left hand); each with its own pose, keypoints, pixels, visibility (the other
+            hand counted as an occluder) and masks (disjoint between the hands).
+        hand_sides: ``("left", "right")``.
+    """
+
+    index: int
+    hands: tuple[GroundTruth, GroundTruth]
+    hand_sides: tuple[str, str] = HAND_SIDES
+
+    @property
+    def sequence(self) -> str:
+        """The sequence name."""
+        return self.hands[0].sequence
+
+    @property
+    def t_left(self) -> float:
+        """Left capture time [s]."""
+        return self.hands[0].t_left
+
+    @property
+    def t_right(self) -> float:
+        """Right capture time [s]."""
+        return self.hands[0].t_right
+
+    @property
+    def object_pose(self) -> np.ndarray | None:
+        """(4, 4) object_to_world, or None without an object."""
+        return self.hands[0].object_pose
+
+    def stacked(self, name: str) -> np.ndarray:
+        """A per-hand `GroundTruth` array, hand axis first (``"uv_left"`` -> (2, 21, 2))."""
+        return np.stack([np.asarray(getattr(h, name)) for h in self.hands])
+
+    @property
+    def keypoints_left(self) -> np.ndarray:
+        """(2, 21, 3) keypoints in the left camera frame [m]."""
+        return self.stacked("keypoints_left")
+
+    @property
+    def tips_left(self) -> np.ndarray:
+        """(2, 5, 3) fingertips in the left camera frame [m], thumb..little."""
+        return self.keypoints_left[:, list(TIP_INDICES)]
+
+    @property
+    def visible_left(self) -> np.ndarray:
+        """(2, 21) bool, keypoint seen in the left image."""
+        return self.stacked("visible_left")
+
+    @property
+    def visible_right(self) -> np.ndarray:
+        """(2, 21) bool, keypoint seen in the right image."""
+        return self.stacked("visible_right")
+
+
+class _HandTables:
+    """Per-hand lookup tables for visibility and hand rectangles in a scene's labels."""
+
+    def __init__(self, geometry: HandGeometry, labels: tuple[int, int], n_labels: int) -> None:
+        self.geometry = geometry
+        self.labels = labels
+        names = geometry.geom_names()
+        label_of = {n: labels[0] + i for i, n in enumerate(names)}
+        self.incident = np.zeros((21, n_labels + 1), dtype=bool)
+        for k, geoms in enumerate(geometry.incident_geoms()):
+            self.incident[k, [label_of[g] for g in geoms]] = True
+        self.slack = geometry.keypoint_depth_slack()
+        self.outline = geometry.palm_points()
+        radius = max(geometry.palm_half_thickness, *(s.radius for s in geometry.segments))
+        self.max_radius = float(radius)
+
+
+class BimanualSource(Closeable):
+    """Rendered stereo frames of two hands with ground truth; iterate for `StereoFrame` s.
+
+    Args:
+        config: what to render (default: ``wave_and_pinch``, 30 frames at 15 fps).
+        rig: the stereo rig (a `StereoRig`, a rig file, or None for the default rig).
+        **overrides: fields of `BimanualConfig` replacing those of ``config``.
+
+    ``frame.truth`` is a `BimanualTruth` (or, with ``only_hand``, that hand's
+    `GroundTruth`). The GL context is made on first use and freed by `close`.
+    """
+
+    def __init__(
+        self,
+        config: BimanualConfig | None = None,
+        rig: StereoRig | str | Path | None = None,
+        **overrides: Any,
+    ) -> None:
+        if overrides:
+            unknown = set(overrides) - set(BimanualConfig.__dataclass_fields__)
+            if unknown:
+                raise ConfigError(
+                    f"unknown BimanualConfig field(s) {sorted(unknown)}; valid: "
+                    f"{choices(BimanualConfig.__dataclass_fields__)}"
+                )
+            config = dataclasses.replace(config or BimanualConfig(), **overrides)
+        self.config = config = config or BimanualConfig()
+        self.rig = load_rig(rig)
+        self.hand_models: tuple[HandModel, HandModel] = (
+            HandModel.default(side="left", hand_length=config.hand_lengths[0]),
+            HandModel.default(side="right", hand_length=config.hand_lengths[1]),
+        )
+        self.geometries = tuple(
+            HandGeometry.from_model(m, config.skin_tone, prefix=p)
+            for m, p in zip(self.hand_models, HAND_PREFIXES, strict=True)
+        )
+        seeds = np.random.SeedSequence(config.seed).spawn(3)
+        self.motion: BimanualMotion = make_bimanual_motion(
+            config.sequence,
+            self.hand_models,
+            rng=np.random.default_rng(seeds[0]),
+            right_camera_centre=self.rig.right_center,
+            left_to_world=config.left_to_world,
+        )
+        objects = () if self.motion.scene_object is None else (self.motion.scene_object,)
+        self.rendered = config.hands_rendered
+        self.scene = Scene.build(
+            self.rig,
+            tuple(self.geometries[k] for k in self.rendered),
+            SceneConfig(
+                background=config.background,
+                clutter_items=config.clutter_items,
+                left_to_world=config.left_to_world,
+            ),
+            objects=objects,
+            rng=np.random.default_rng(seeds[1]),
+        )
+        layout = self.scene.layout
+        n_labels = int(layout.geom_labels.max(initial=0))
+        self._tables = {
+            k: _HandTables(self.geometries[k], layout.hand_labels[i], n_labels)
+            for i, k in enumerate(self.rendered)
+        }
+        self._effects = EffectsState(config.effects, np.random.default_rng(seeds[2]))
+        i = np.arange(config.frames)
+        self.times_left = config.start_time + i / config.fps
+        self.times_right = self.times_left + config.effects.time_offset
+        self.dropped = self._effects.dropped(config.frames)
+        self.world_to_left = np.linalg.inv(np.asarray(config.left_to_world, dtype=np.float64))
+        self.world_to_right = self.rig.left_to_right @ self.world_to_left
+        self._renderer: StereoRenderer | None = None
+        self._posed: tuple[float, np.ndarray, BimanualSample] | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def renderer(self) -> StereoRenderer:
+        """The offscreen renderer (made on first use)."""
+        if self._renderer is None:
+            from handbridge.render.renderer import StereoRenderer
+
+            self._renderer = StereoRenderer(self.scene)
+        return self._renderer
+
+    def close(self) -> None:
+        """Free the GL context (idempotent)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __len__(self) -> int:
+        return int(np.count_nonzero(~self.dropped))
+
+    def __iter__(self) -> Iterator[StereoFrame]:
+        for index in np.flatnonzero(~self.dropped):
+            yield self.render_frame(int(index))
+
+    @property
+    def indices(self) -> np.ndarray:
+        """Frame numbers that will be delivered (dropped ones left out)."""
+        return np.flatnonzero(~self.dropped)
+
+    @property
+    def hand_sides(self) -> tuple[str, str]:
+        """``("left", "right")``: the hand axis."""
+        return HAND_SIDES
+
+    # ------------------------------------------------------------------ posing
+    def _pose_at(self, t: float) -> tuple[np.ndarray, BimanualSample]:
+        """Pose the scene at ``t`` [s] (cached): (2, 21, 3) world keypoints, the sample."""
+        if self._posed is not None and self._posed[0] == t:
+            return self._posed[1], self._posed[2]
+        sample = self.motion.sample([t])
+        kp = self.motion.keypoints(sample)[0]  # (2, 21, 3)
+        for i, k in enumerate(self.rendered):
+            pos, quat = self.geometries[k].mocap_poses(kp[k], sample.wrist_poses[0, k])
+            self.scene.set_hand(pos, quat, hand=i)
+        if self.scene.layout.object_mocap.size:
+            obj = None if sample.object_poses is None else sample.object_poses[0]
+            self.scene.set_object(0, obj)
+        self.scene.forward()
+        self._posed = (t, kp, sample)
+        return kp, sample
+
+    def _hand_rect(
+        self, cam: int, k: int, kp_cam: np.ndarray, wrist_cam: np.ndarray
+    ) -> PixelRect | None:
+        """Pixel rectangle holding hand ``k``'s image in camera ``cam`` (pinhole)."""
+        from handbridge.render.renderer import PixelRect
+
+        tab = self._tables[k]
+        intr = self.rig.left if cam == 0 else self.rig.right
+        outline = tab.outline @ wrist_cam[:3, :3].T + wrist_cam[:3, 3]
+        pts = np.vstack([kp_cam, outline])
+        if np.any(pts[:, 2] <= 0.01):
+            return None
+        uv = pts[:, :2] / pts[:, 2:3] * (intr.fx, intr.fy) + (intr.cx, intr.cy)
+        margin = tab.max_radius * max(intr.fx, intr.fy) / float(pts[:, 2].min()) + 3.0
+        lo = np.floor(uv.min(axis=0) - margin).astype(int)
+        hi = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
+        return PixelRect(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+
+    def _ray_visibility(self, k: int, kp_world: np.ndarray, cam: int) -> np.ndarray:
+        """(21,) visibility of hand ``k``'s keypoints: rays from the camera centre, every
+        hand and object geom an occluder."""
+        import mujoco
+
+        tab = self._tables[k]
+        model, data = self.scene.model, self.scene.data
+        w2c = self.world_to_left if cam == 0 else self.world_to_right
+        centre = np.linalg.inv(w2c)[:3, 3].copy()
+        target = np.array(kp_world, dtype=np.float64)
+        tips = np.array(TIP_INDICES)
+        d = target[tips] - target[tips - 1]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        target[tips] -= TIP_PROBE_DEPTH * tab.slack[tips, None] * d
+        vec = target - centre
+        dist_kp = np.linalg.norm(vec, axis=1)
+        vec = vec / dist_kp[:, None]
+        groups = np.zeros(6, dtype=np.uint8)
+        groups[[HAND_GROUP, OBJECT_GROUP]] = 1
+        geomid = np.full(21, -1, dtype=np.int32)
+        dist = np.full(21, -1.0)
+        mujoco.mj_multiRay(model, data, centre, vec.ravel(), groups, 1, -1, geomid, dist,
+                           None, 21, 100.0)  # fmt: skip
+        labels = np.where(geomid >= 0, self.scene.layout.geom_labels[np.maximum(geomid, 0)], 0)
+        ok_label = tab.incident[np.arange(21), np.clip(labels, 0, tab.incident.shape[1] - 1)]
+        ok_depth = dist >= dist_kp - tab.slack - VISIBILITY_TOLERANCE
+        kp_cam = kp_world @ w2c[:3, :3].T + w2c[:3, 3]
+        intr = self.rig.left if cam == 0 else self.rig.right
+        uv = intr.project(kp_cam)
+        in_img = np.all(np.isfinite(uv), axis=1)
+        in_img[in_img] = intr.in_image(uv[in_img])
+        return np.asarray((geomid >= 0) & (labels > 0) & ok_label & ok_depth & in_img)
+
+    def clearance(self, t: float, distmax: float = 0.05) -> float:
+        """Smallest signed distance [m] between the two hands' surfaces at time ``t`` [s]
+        (negative: they interpenetrate by that much; ``distmax`` when farther apart).
+
+        Raises:
+            RenderError: with ``only_hand`` (one hand in the scene).
+        """
+        if len(self.rendered) != 2:
+            raise RenderError("clearance needs both hands in the scene (only_hand is set)")
+        names = [g.geom_names() for g in self.geometries]
+        return self._distance(t, names[0], names[1], distmax)
+
+    def object_clearance(self, t: float, distmax: float = 0.05) -> dict[int, float]:
+        """Per rendered hand, the smallest signed distance [m] between it and the object
+        at time ``t`` [s] (empty without an object)."""
+        import mujoco
+
+        model = self.scene.model
+        if not self.scene.layout.object_mocap.size:
+            return {}
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "obj/0")
+        obj = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, int(g))
+               for g in np.flatnonzero(model.geom_bodyid == body)]  # fmt: skip
+        return {
+            k: self._distance(t, self.geometries[k].geom_names(), tuple(obj), distmax)
+            for k in self.rendered
+        }
+
+    def _distance(self, t: float, a: tuple[str, ...], b: tuple[str, ...], distmax: float) -> float:
+        import mujoco
+
+        self._pose_at(t)
+        model, data = self.scene.model, self.scene.data
+
+        def ids(names: tuple[str, ...]) -> list[int]:
+            return [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names]
+
+        dist = [mujoco.mj_geomDistance(model, data, i, j, distmax, None)
+                for i in ids(a) for j in ids(b)]  # fmt: skip
+        return float(min(dist))
+
+    # ------------------------------------------------------------------ frames
+    def render_frame(self, index: int) -> StereoFrame:
+        """Render frame ``index`` (0-based; dropped frames can still be asked for)."""
+        from handbridge.render.renderer import PixelRect
+
+        cfg = self.config
+        if not 0 <= index < cfg.frames:
+            raise RenderError(f"frame index {index} outside [0, {cfg.frames})")
+        renderer = self.renderer
+        offsets = cfg.effects.exposure_offsets()
+        t_cam = (float(self.times_left[index]), float(self.times_right[index]))
+        images: list[np.ndarray] = []
+        kp_at: list[np.ndarray] = []
+        samples: list[BimanualSample] = []
+        vis: list[dict[int, np.ndarray]] = []
+        masks: list[dict[int, np.ndarray | None]] = []
+        for cam, w2c, intr in (
+            (0, self.world_to_left, self.rig.left),
+            (1, self.world_to_right, self.rig.right),
+        ):
+            subs = []
+            for dt in offsets:
+                self._pose_at(t_cam[cam] + float(dt))
+                subs.append(renderer.rgb(cam))
+            image = average_images(subs)
+            kp_world, sample = self._pose_at(t_cam[cam])
+            kp_at.append(kp_world)
+            samples.append(sample)
+            cam_masks: dict[int, np.ndarray | None] = dict.fromkeys(self.rendered)
+            if cfg.masks:
+                rects = []
+                for k in self.rendered:
+                    kp_cam = kp_world[k] @ w2c[:3, :3].T + w2c[:3, 3]
+                    rects.append(self._hand_rect(cam, k, kp_cam, w2c @ sample.wrist_poses[0, k]))
+                known = [r for r in rects if r is not None]
+                rect = None
+                if known and len(known) == len(rects):
+                    lo = np.min([r[:2] for r in known], axis=0)
+                    hi = np.max([r[2:] for r in known], axis=0)
+                    rect = PixelRect(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+                shot = renderer.truth(cam, rect)
+                r = shot.rect
+                for k in self.rendered:
+                    first, last = self._tables[k].labels
+                    mask = np.zeros((intr.height, intr.width), dtype=bool)
+                    if shot.labels.size:
+                        mask[r.y0 : r.y1, r.x0 : r.x1] = (shot.labels >= first) & (
+                            shot.labels <= last
+                        )
+                    cam_masks[k] = mask
+            images.append(self._effects.apply(image, t_cam[cam], cam))
+            masks.append(cam_masks)
+            vis.append({k: self._ray_visibility(k, kp_world[k], cam) for k in self.rendered})
+        left = samples[0]
+        truths: dict[int, GroundTruth] = {}
+        for k in self.rendered:
+            kp_left = kp_at[0][k] @ self.world_to_left[:3, :3].T + self.world_to_left[:3, 3]
+            kp_right = kp_at[1][k] @ self.world_to_right[:3, :3].T + self.world_to_right[:3, 3]
+            truths[k] = GroundTruth(
+                index=index,
+                pose=HandPose(HAND_SIDES[k], left.wrist_poses[0, k], left.angles[0, k]),
+                keypoints_world=kp_at[0][k],
+                keypoints_left=kp_left,
+                keypoints_right=kp_right,
+                uv_left=self.rig.left.project(kp_left),
+                uv_right=self.rig.right.project(kp_right),
+                visible_left=vis[0][k],
+                visible_right=vis[1][k],
+                mask_left=masks[0][k],
+                mask_right=masks[1][k],
+                world_to_left=self.world_to_left.copy(),
+                t_left=t_cam[0],
+                t_right=t_cam[1],
+                object_pose=None if left.object_poses is None else left.object_poses[0],
+                sequence=cfg.sequence,
+            )
+        truth: BimanualTruth | GroundTruth
+        if len(self.rendered) == 1:
+            truth = truths[self.rendered[0]]
+        else:
+            truth = BimanualTruth(index, (truths[0], truths[1]))
+        return StereoFrame(images[0], images[1], t_cam[0], t_cam[1], index, truth)
+
+    def metadata(self) -> dict[str, Any]:
+        """JSON-able description of the render (config, rig, hands, object, versions)."""
+        import mujoco
+
+        import handbridge
+
+        obj = self.motion.scene_object
+        return {
+            "config": self.config.summary(),
+            "rig": self.rig.summary(),
+            "rig_record": self.rig.to_record(),
+            "hands": [
+                {
+                    "side": m.side,
+                    "hand_length": m.hand_length,
+                    "finger_radii": m.finger_radii.tolist(),
+                    "palm_half_thickness": m.palm_half_thickness,
+                    "rendered": k in self.rendered,
+                }
+                for k, m in enumerate(self.hand_models)
+            ],
+            "object": None if obj is None else {"kind": obj.kind, "size": list(obj.size)},
+            "frames_delivered": len(self),
+            "dropped": np.flatnonzero(self.dropped).tolist(),
+            "versions": {
+                "handbridge": getattr(handbridge, "__version__", "unknown"),
+                "mujoco": mujoco.__version__,
+                "numpy": np.__version__,
+            },
+        }
+
+
+__all__ = ["HAND_PREFIXES", "BimanualConfig", "BimanualSource", "BimanualTruth"]
