@@ -195,6 +195,26 @@ NPZ_KEYS: Final[dict[str, str]] = {
 }
 """Keys of ``groundtruth.npz`` and their shapes and units."""
 
+SHARED_KEYS: Final = (
+    "frame_index", "timestamps_left", "timestamps_right", "joint_names", "keypoint_names",
+    "world_to_left", "object_pose",
+)  # fmt: skip
+"""Keys that describe the frame, not a hand: no hand axis in a file of several hands."""
+
+
+def _with_hand_axis(key: str, doc: str) -> str:
+    """``doc`` of a per-hand key with the hand axis after time: ``(T, n_hands, ...)``."""
+    return doc if key in SHARED_KEYS else doc.replace("(T, ", "(T, n_hands, ", 1)
+
+
+HANDS_NPZ_KEYS: Final[dict[str, str]] = {
+    "hand_sides": "(n_hands,) str side of each hand on the hand axis ('left', 'right')",
+    **{k: _with_hand_axis(k, v) for k, v in NPZ_KEYS.items()},
+    "tips_left": "(T, n_hands, 5, 3) [m] fingertips in the left camera frame, thumb..little",
+}
+"""Keys of a ``groundtruth.npz`` of several hands (``hand_sides`` present): every per-hand
+array of `NPZ_KEYS` gains a hand axis after time; `SHARED_KEYS` stay as they are."""
+
 
 def stack_truth(truths: list[GroundTruth]) -> dict[str, np.ndarray]:
     """The arrays of `NPZ_KEYS` for a list of frames (T = len(truths) >= 1)."""
@@ -227,6 +247,25 @@ def stack_truth(truths: list[GroundTruth]) -> dict[str, np.ndarray]:
     return out
 
 
+def stack_hands(hands: list[list[GroundTruth]], sides: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The arrays of `HANDS_NPZ_KEYS` for several hands' frames.
+
+    Args:
+        hands: per hand (hand axis order), its frames (the same frames for every hand).
+        sides: the side of each hand, e.g. ``("left", "right")``.
+    """
+    if len(hands) != len(sides) or not hands:
+        raise RecordingError(f"{len(hands)} hands' frames for sides {sides}")
+    per = [stack_truth(h) for h in hands]
+    if any(not np.array_equal(p["frame_index"], per[0]["frame_index"]) for p in per):
+        raise RecordingError("the hands' frames are not the same frames")
+    out: dict[str, np.ndarray] = {"hand_sides": np.array(sides)}
+    for key in per[0]:
+        out[key] = per[0][key] if key in SHARED_KEYS else np.stack([p[key] for p in per], 1)
+    out["tips_left"] = out["keypoints_left"][:, :, list(TIP_INDICES)]
+    return out
+
+
 def save_groundtruth(path: str | Path, truths: list[GroundTruth]) -> Path:
     """Write ``groundtruth.npz`` (compressed) for a list of frames; returns the path."""
     p = Path(path)
@@ -252,41 +291,59 @@ class GroundTruthWriter:
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
-        self._truths: list[GroundTruth] = []
+        self._truths: list[tuple[GroundTruth, ...]] = []
         self._files: dict[str, Any] = {}
-        self._shape: tuple[int, int] | None = None
+        self._shape: tuple[int, ...] | None = None
         self._masks = True
+        self._several = False
+        self.sides: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self._truths)
 
-    def add(self, truth: GroundTruth) -> None:
-        """Keep one frame (its masks on disk)."""
+    def add(self, truth: GroundTruth | tuple[GroundTruth, ...]) -> None:
+        """Keep one frame (its masks on disk): one hand's truth, or one per hand (every
+        frame the same number of hands; masks then are (n_hands, H, W) a frame)."""
         import dataclasses
 
-        masks = {"mask_left": truth.mask_left, "mask_right": truth.mask_right}
-        if any(m is None for m in masks.values()):
-            self._masks = False
-        elif self._masks:
-            for name, mask in masks.items():
-                m = np.ascontiguousarray(mask, dtype=bool)
-                if self._shape is None:
-                    self._shape = (int(m.shape[0]), int(m.shape[1]))
-                if m.shape != self._shape:
-                    raise RecordingError(
-                        f"{name} of frame {truth.index} is {m.shape}, not {self._shape}"
-                    )
-                if name not in self._files:
-                    self._files[name] = (self.folder / f".{name}.raw").open("wb")
-                self._files[name].write(m.tobytes())
-        self._truths.append(dataclasses.replace(truth, mask_left=None, mask_right=None))
+        hands = truth if isinstance(truth, tuple) else (truth,)
+        if self._truths and len(self._truths[0]) != len(hands):
+            raise RecordingError(
+                f"frame {hands[0].index} has {len(hands)} hands, earlier ones "
+                f"{len(self._truths[0])}"
+            )
+        self._several = isinstance(truth, tuple)
+        for name in ("mask_left", "mask_right"):
+            masks = [getattr(h, name) for h in hands]
+            if any(m is None for m in masks):
+                self._masks = False
+            if not self._masks:
+                continue
+            parts = [np.ascontiguousarray(m, dtype=bool) for m in masks]
+            m = parts[0] if not self._several else np.stack(parts)
+            if self._shape is None:
+                self._shape = tuple(int(n) for n in m.shape)
+            if m.shape != self._shape:
+                raise RecordingError(
+                    f"{name} of frame {hands[0].index} is {m.shape}, not {self._shape}"
+                )
+            if name not in self._files:
+                self._files[name] = (self.folder / f".{name}.raw").open("wb")
+            self._files[name].write(m.tobytes())
+        self._truths.append(
+            tuple(dataclasses.replace(h, mask_left=None, mask_right=None) for h in hands)
+        )
 
     def write(self, path: str | Path) -> Path:
         """Write ``groundtruth.npz`` (compressed) of the frames added; returns the path."""
         import zipfile
 
         p = Path(path)
-        arrays = stack_truth(self._truths)
+        if self._several:
+            sides = self.sides or tuple(h.pose.side for h in self._truths[0])
+            arrays = stack_hands([[f[k] for f in self._truths] for k in range(len(sides))], sides)
+        else:
+            arrays = stack_truth([f[0] for f in self._truths])
         try:
             with zipfile.ZipFile(p, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
                 for name, array in arrays.items():
@@ -305,7 +362,7 @@ class GroundTruthWriter:
         if self._shape is None:  # never set: no mask was written
             return
         shape = (len(self._truths), *self._shape)
-        frame_bytes = self._shape[0] * self._shape[1]
+        frame_bytes = int(np.prod(self._shape))
         header = {"descr": np.lib.format.dtype_to_descr(np.dtype(bool)),
                   "fortran_order": False, "shape": shape}  # fmt: skip
         with zf.open(f"{name}.npy", "w", force_zip64=True) as f, Path(raw.name).open("rb") as src:
@@ -323,29 +380,66 @@ class GroundTruthWriter:
 
 
 def load_groundtruth(path: str | Path) -> dict[str, np.ndarray]:
-    """The arrays of a ``groundtruth.npz`` (no pickles).
+    """The arrays of a ``groundtruth.npz`` (no pickles), one hand (`NPZ_KEYS`) or several
+    (`HANDS_NPZ_KEYS`: ``hand_sides`` present, a hand axis after time).
 
     Raises:
-        RecordingError: when the file cannot be read or lacks a required key.
+        RecordingError: when the file cannot be read, lacks a required key, or its hand
+            axis does not match ``hand_sides``.
     """
     try:
         with np.load(Path(path), allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
     except (OSError, ValueError) as exc:
         raise RecordingError(f"cannot read ground truth {str(path)!r}: {exc}") from None
-    missing = [k for k in NPZ_KEYS if not k.startswith("mask") and k not in arrays]
+    keys = HANDS_NPZ_KEYS if "hand_sides" in arrays else NPZ_KEYS
+    missing = [k for k in keys if not k.startswith("mask") and k not in arrays]
     if missing:
         raise RecordingError(f"ground truth {str(path)!r} lacks keys {missing}")
+    if "hand_sides" in arrays:
+        n = len(arrays["hand_sides"])
+        bad = [k for k in keys if k in arrays and k not in SHARED_KEYS and k != "hand_sides"
+               and (arrays[k].ndim < 2 or arrays[k].shape[1] != n)]  # fmt: skip
+        if bad:
+            raise RecordingError(
+                f"ground truth {str(path)!r} has {n} hand_sides but arrays {bad} lack that "
+                "hand axis after time"
+            )
     return arrays
 
 
+def hand_count(arrays: dict[str, np.ndarray]) -> int:
+    """Number of hands in loaded ground truth (1 for the one-hand layout)."""
+    return len(arrays["hand_sides"]) if "hand_sides" in arrays else 1
+
+
+def groundtruth_hand(arrays: dict[str, np.ndarray], hand: int) -> dict[str, np.ndarray]:
+    """One hand's arrays in the one-hand layout (`NPZ_KEYS`), from either layout.
+
+    Raises:
+        RecordingError: naming the valid hand indices.
+    """
+    n = hand_count(arrays)
+    if not 0 <= hand < n:
+        raise RecordingError(f"hand {hand} not in the ground truth; valid: 0..{n - 1}")
+    if "hand_sides" not in arrays:
+        return dict(arrays)
+    return {k: (v if k in SHARED_KEYS else v[:, hand]) for k, v in arrays.items()
+            if k in NPZ_KEYS}  # fmt: skip
+
+
 __all__ = [
+    "HANDS_NPZ_KEYS",
     "NPZ_KEYS",
+    "SHARED_KEYS",
     "VISIBILITY_TOLERANCE",
     "GroundTruth",
     "GroundTruthWriter",
+    "groundtruth_hand",
+    "hand_count",
     "load_groundtruth",
     "save_groundtruth",
+    "stack_hands",
     "stack_truth",
     "visibility",
 ]

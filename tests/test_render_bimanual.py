@@ -1,0 +1,220 @@
+"""Two hands rendered in one scene: exact ground truth per hand, the other hand as an
+occluder, disjoint masks, the same motion with one hand, the two-hand file layout."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from handbridge.errors import ConfigError, RecordingError
+from handbridge.hand import TIP_INDICES, HandModel
+from handbridge.render import (
+    BIMANUAL_OBJECT,
+    BIMANUAL_SEQUENCES,
+    HAND_SIDES,
+    BimanualConfig,
+    BimanualSource,
+    BimanualTruth,
+    GroundTruth,
+    make_bimanual_motion,
+)
+from handbridge.render.bimanual_sequences import BIMANUAL_PERIOD
+from handbridge.render.truth import (
+    HANDS_NPZ_KEYS,
+    GroundTruthWriter,
+    groundtruth_hand,
+    hand_count,
+    load_groundtruth,
+    stack_truth,
+)
+from handbridge.stereo import default_rig
+
+
+def _truths(**kw) -> tuple[BimanualSource, list[BimanualTruth]]:
+    source = BimanualSource(BimanualConfig(**kw))
+    with source:
+        out = []
+        for frame in source:
+            assert isinstance(frame.truth, BimanualTruth)
+            out.append(frame.truth)
+    return source, out
+
+
+@pytest.mark.parametrize("sequence", BIMANUAL_SEQUENCES)
+def test_truth_is_each_hands_fk_and_the_rigs_projection(sequence: str) -> None:
+    source, truths = _truths(sequence=sequence, frames=3, fps=1.3, seed=1,
+                             hand_lengths=(0.16, 0.2), masks=False)  # fmt: skip
+    rig = source.rig
+    for t in truths:
+        assert t.hand_sides == HAND_SIDES == ("left", "right")
+        for k, h in enumerate(t.hands):
+            model = source.hand_models[k]
+            assert h.pose.side == HAND_SIDES[k] == model.side
+            assert model.hand_length == (0.16, 0.2)[k]
+            np.testing.assert_allclose(h.keypoints_world, model.forward(h.pose), atol=1e-12)
+            w2l = h.world_to_left
+            np.testing.assert_allclose(
+                h.keypoints_left, h.keypoints_world @ w2l[:3, :3].T + w2l[:3, 3], atol=1e-12
+            )
+            np.testing.assert_allclose(h.uv_left, rig.left.project(h.keypoints_left), atol=1e-9)
+            np.testing.assert_allclose(h.uv_right, rig.right.project(h.keypoints_right),
+                                       atol=1e-9)  # fmt: skip
+            assert (h.object_pose is not None) == (sequence in BIMANUAL_OBJECT)
+        assert t.tips_left.shape == (2, 5, 3)
+        np.testing.assert_array_equal(t.tips_left[1], t.hands[1].tips_left)
+    # The two hands are different hands, not one drawn twice.
+    assert not np.allclose(truths[0].hands[0].keypoints_left, truths[0].hands[1].keypoints_left)
+
+
+@pytest.mark.parametrize("sequence", BIMANUAL_SEQUENCES)
+def test_both_hands_stay_in_view_and_seeds_differ(sequence: str) -> None:
+    rig = default_rig()
+    models = (HandModel.default("left", 0.16), HandModel.default("right", 0.2))
+    times = np.arange(0.0, BIMANUAL_PERIOD[sequence], 0.1)
+    kps = []
+    for seed in range(3):
+        motion = make_bimanual_motion(sequence, models, np.random.default_rng(seed),
+                                      right_camera_centre=rig.right_center)  # fmt: skip
+        kp = motion.keypoints(motion.sample(times))  # (N, 2, 21, 3) world
+        w2l = np.linalg.inv(motion.left_to_world)
+        kp_left = kp @ w2l[:3, :3].T + w2l[:3, 3]
+        assert kp_left[..., 2].min() > 0.35 and kp_left[..., 2].max() < 0.72
+        for intr, pts in ((rig.left, kp_left), (rig.right, kp_left @ rig.R.T + rig.T)):
+            uv = intr.project(pts.reshape(-1, 3))
+            assert np.all(intr.in_image(uv)), f"{sequence} seed {seed} leaves the image"
+        kps.append(kp_left)
+    for a in range(3):
+        for b in range(a + 1, 3):
+            assert np.abs(kps[a] - kps[b]).max() > 0.02, (sequence, a, b)
+
+
+def test_hands_never_interpenetrate_and_touching_touches() -> None:
+    for sequence in BIMANUAL_SEQUENCES:
+        source = BimanualSource(BimanualConfig(sequence=sequence, seed=2, hand_lengths=(0.16, 0.2)))
+        times = np.arange(0.0, BIMANUAL_PERIOD[sequence], 0.25)
+        gaps = np.array([source.clearance(float(t)) for t in times])
+        assert gaps.min() > -0.0005, f"{sequence}: hands interpenetrate by {-gaps.min():.4f} m"
+        if sequence == "touching":
+            touching = np.abs(gaps) < 0.0005
+            assert 0.15 < touching.mean() < 0.9, touching.mean()
+            assert gaps.max() > 0.03  # and they part again
+
+
+def _overlap_frames() -> tuple[list[BimanualTruth], dict[int, list[GroundTruth]]]:
+    kw = {"sequence": "crossing", "frames": 8, "fps": 2.0, "seed": 0}
+    _, both = _truths(**kw)
+    alone = {}
+    for k, side in enumerate(HAND_SIDES):
+        with BimanualSource(BimanualConfig(only_hand=side, **kw)) as source:
+            alone[k] = [f.truth for f in source]
+    return both, alone
+
+
+def test_the_other_hand_occludes_and_masks_are_disjoint() -> None:
+    both, alone = _overlap_frames()
+    overlapping = hidden = 0
+    for i, t in enumerate(both):
+        z = [float(h.keypoints_left[:, 2].mean()) for h in t.hands]
+        front, back = (0, 1) if z[0] < z[1] else (1, 0)
+        for cam in ("left", "right"):
+            m2 = [getattr(h, f"mask_{cam}") for h in t.hands]
+            m1 = [getattr(alone[k][i], f"mask_{cam}") for k in range(2)]
+            assert not np.any(m2[0] & m2[1]), "a pixel belongs to one hand"
+            covered = m1[front] & m1[back]
+            overlapping += int(covered.sum() > 200)
+            # Where the front hand is, the back hand is not seen; elsewhere it is as alone.
+            assert np.array_equal(m2[front], m1[front])
+            assert np.array_equal(m2[back], m1[back] & ~m1[front])
+            uv = getattr(t.hands[back], f"uv_{cam}")
+            vis2 = getattr(t.hands[back], f"visible_{cam}")
+            vis1 = getattr(alone[back][i], f"visible_{cam}")
+            px = np.rint(uv).astype(int)
+            behind = m1[front][px[:, 1], px[:, 0]]
+            assert not np.any(vis2 & behind), "a keypoint behind the other hand is not visible"
+            hidden += int(np.sum(vis1 & behind))
+            # Away from the front hand's silhouette, visibility is the same as alone.
+            np.testing.assert_array_equal(vis2[~behind], vis1[~behind])
+    assert overlapping >= 3, "the hands must overlap in some views"
+    assert hidden >= 10, "keypoints seen alone must be hidden by the other hand"
+
+
+def test_only_hand_is_the_same_motion_with_one_hand() -> None:
+    kw = {"sequence": "handover", "frames": 4, "fps": 1.5, "seed": 4, "background": "clutter"}
+    _, both = _truths(**kw)
+    for k, side in enumerate(HAND_SIDES):
+        with BimanualSource(BimanualConfig(only_hand=side, **kw)) as source:
+            frames = list(source)
+        assert len(source.scene.layout.hand_mocaps) == 1
+        for f, t in zip(frames, both, strict=True):
+            assert isinstance(f.truth, GroundTruth)
+            assert f.truth.pose.side == side
+            np.testing.assert_array_equal(f.truth.keypoints_left, t.hands[k].keypoints_left)
+            np.testing.assert_array_equal(f.truth.pose.angles, t.hands[k].pose.angles)
+            np.testing.assert_array_equal(f.truth.object_pose, t.hands[k].object_pose)
+
+
+def test_groundtruth_file_of_two_hands(tmp_path: Path) -> None:
+    _, truths = _truths(sequence="occlusion", frames=3, fps=2.0)
+    writer = GroundTruthWriter(tmp_path)
+    for t in truths:
+        writer.add(t.hands)
+    path = writer.write(tmp_path / "groundtruth.npz")
+    data = load_groundtruth(path)
+    assert hand_count(data) == 2 and list(data["hand_sides"]) == ["left", "right"]
+    assert set(HANDS_NPZ_KEYS) == set(data)
+    assert data["keypoints_left"].shape == (3, 2, 21, 3)
+    assert data["tips_left"].shape == (3, 2, 5, 3)
+    assert data["visible_left"].shape == (3, 2, 21)
+    assert data["joint_angles"].shape == (3, 2, 20)
+    assert data["mask_left"].shape == (3, 2, 480, 640)
+    assert data["world_to_left"].shape == (4, 4) and data["object_pose"].shape == (3, 4, 4)
+    for i, t in enumerate(truths):
+        for k in range(2):
+            np.testing.assert_array_equal(data["mask_right"][i, k], t.hands[k].mask_right)
+    np.testing.assert_array_equal(
+        data["tips_left"][:, 1], data["keypoints_left"][:, 1, TIP_INDICES]
+    )
+    one = groundtruth_hand(data, 1)
+    reference = stack_truth([dataclasses.replace(t.hands[1]) for t in truths])
+    assert set(one) == set(reference)
+    for key, value in reference.items():
+        np.testing.assert_array_equal(one[key], value, err_msg=key)
+    with pytest.raises(RecordingError, match=r"valid: 0\.\.1"):
+        groundtruth_hand(data, 2)
+    bad = dict(data)
+    bad["hand_sides"] = np.array(["left", "right", "left"])
+    np.savez(tmp_path / "bad.npz", **bad)
+    with pytest.raises(RecordingError, match="hand axis"):
+        load_groundtruth(tmp_path / "bad.npz")
+    with pytest.raises(RecordingError, match="has 1 hands"):
+        writer = GroundTruthWriter(tmp_path)
+        writer.add(truths[0].hands)
+        writer.add(truths[1].hands[0])
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"sequence": "waving"}, r"unknown bimanual sequence 'waving' \(a one-hand sequence"),
+        ({"sequence": "juggling"}, r"valid: .*handover"),
+        ({"hand_lengths": (0.18,)}, r"2 lengths"),
+        ({"hand_lengths": (0.18, 0.4)}, r"right hand length must be in"),
+        ({"only_hand": "both"}, r"only_hand must be None or one of .*left"),
+        ({"frames": 0}, r"frames must be in"),
+        ({"background": "beach"}, r"unknown background 'beach'; valid"),
+    ],
+)
+def test_bad_config_names_the_value_and_the_choices(fields: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        BimanualConfig(**fields)
+
+
+def test_motion_needs_a_left_and_a_right_hand() -> None:
+    models = (HandModel.default("right"), HandModel.default("right"))
+    with pytest.raises(ConfigError, match=r"sides \('left', 'right'\).*got \('right', 'right'\)"):
+        make_bimanual_motion("crossing", models)
+    with pytest.raises(ConfigError, match="unknown bimanual sequence"):
+        make_bimanual_motion("waving", (HandModel.default("left"), HandModel.default("right")))
