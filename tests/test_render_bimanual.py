@@ -97,6 +97,10 @@ def test_hands_never_interpenetrate_and_touching_touches() -> None:
         times = np.arange(0.0, BIMANUAL_PERIOD[sequence], 0.25)
         gaps = np.array([source.clearance(float(t)) for t in times])
         assert gaps.min() > -0.0005, f"{sequence}: hands interpenetrate by {-gaps.min():.4f} m"
+        if sequence == "handover":
+            bar = np.array([list(source.object_clearance(float(t)).values()) for t in times])
+            assert bar.min() > -0.001, f"a hand goes {-bar.min():.4f} m into the bar"
+            assert np.mean(np.abs(bar) < 0.001) > 0.3  # held: touching it
         if sequence == "touching":
             touching = np.abs(gaps) < 0.0005
             assert 0.15 < touching.mean() < 0.9, touching.mean()

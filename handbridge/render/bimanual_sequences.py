@@ -448,6 +448,55 @@ HANDOVER_GRIP_OFFSET: Final = 0.065
 """Distance [m] from the bar's centre to each hand's grip (hand centres 13 cm apart)."""
 
 
+def thumb_on_bar(
+    model: HandModel, q: np.ndarray, axis_point: np.ndarray, radius: float
+) -> np.ndarray:
+    """(20,) ``q`` with the thumb (cmc_abd, cmc_flex, mcp; ip coupled) moved to rest on a
+    bar of ``radius`` [m] whose axis runs along the hand's y through ``axis_point`` (hand
+    frame) instead of passing through it (`power_cylinder` fits index..little only).
+
+    Among a grid of thumb postures within the ranges, the one whose nearest thumb capsule
+    clears the bar by 0-1 mm and is nearest ``q``'s thumb wins (``q`` itself if it clears).
+    """
+    from handbridge.render.hand_mjcf import (
+        FINGER_CHAINS,
+        SEGMENT_RADIUS_SCALE,
+        THUMB_METACARPAL_SCALE,
+    )
+
+    post = Postures(model)
+    axes = [np.linspace(model.limits[j, 0], model.limits[j, 1], 14) for j in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    cand = np.repeat(q[None], len(grid) + 1, axis=0)
+    cand[1:, 0:3] = grid
+    cand = post.clip(cand)
+    kp = model.forward_batch(np.broadcast_to(np.eye(4), (len(cand), 4, 4)), cand)  # (M, 21, 3)
+    chain = list(FINGER_CHAINS[0])
+    r_tip = float(model.finger_radii[0])
+    radii = r_tip * np.array([THUMB_METACARPAL_SCALE, *SEGMENT_RADIUS_SCALE[1:]])
+    a = kp[:, chain[:-1]][..., [0, 2]]  # (M, 3, 2) x-z plane: the bar is a point there
+    b = kp[:, chain[1:]][..., [0, 2]]
+    bone = b - a
+    d = b - a
+    b = (
+        b
+        - (radii[None, :, None] * d / np.linalg.norm(d, axis=-1, keepdims=True))
+        * (np.arange(3) == 2)[None, :, None]
+    )  # the distal capsule ends a tip radius short of the tip
+    bone = b - a
+    p = np.asarray(axis_point)[[0, 2]]
+    u = np.clip(np.sum((p - a) * bone, -1) / np.sum(bone * bone, -1), 0.0, 1.0)
+    dist = np.linalg.norm(a + u[..., None] * bone - p, axis=-1) - radii - radius
+    clear = dist.min(axis=1)
+    if clear[0] >= 0.0:
+        return q
+    ok = (clear >= 0.0) & (clear <= 0.001)
+    if not np.any(ok):
+        ok = clear >= 0.0
+    change = np.linalg.norm(cand[:, 0:3] - q[0:3], axis=1)
+    return np.asarray(cand[int(np.argmin(np.where(ok, change, np.inf)))])
+
+
 def _handover(c: _Ctx) -> tuple[BimanualFn, SceneObject | None]:
     """A bar held across the image, hand over hand: fingers down, palms toward the
     cameras, thumbs outward; the bar lies in the curl of the fingers (`power_cylinder`)."""
@@ -463,6 +512,9 @@ def _handover(c: _Ctx) -> tuple[BimanualFn, SceneObject | None]:
             for k in range(2)]  # fmt: skip
     axis_hand = [h[0] for h in held]  # (3,) bar axis point in each hand's frame
     radius = min(h[1] for h in held)  # the smaller hand's curl touches the bar
+    q_cup = [thumb_on_bar(c.models[k], q_cup[k], axis_hand[k], radius) for k in range(2)]
+    for k in range(2):  # the open hand keeps that thumb: it clears the bar coming and going
+        q_open[k] = posts[k].clip(np.concatenate([q_cup[k][:4], q_open[k][4:]]))
     exchange = c.centre + c.jitter((0.02, 0.02, 0.02)) - np.array([0.0, 0.0, 0.03])
     R = []
     for k in range(2):
@@ -533,4 +585,5 @@ __all__ = [
     "check_models",
     "make_bimanual_motion",
     "segment_distances",
+    "thumb_on_bar",
 ]
