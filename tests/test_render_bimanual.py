@@ -29,6 +29,7 @@ from handbridge.render.truth import (
     hand_count,
     load_groundtruth,
     stack_truth,
+    visibility,
 )
 from handbridge.stereo import default_rig
 
@@ -143,6 +144,50 @@ def test_the_other_hand_occludes_and_masks_are_disjoint() -> None:
             np.testing.assert_array_equal(vis2[~behind], vis1[~behind])
     assert overlapping >= 3, "the hands must overlap in some views"
     assert hidden >= 10, "keypoints seen alone must be hidden by the other hand"
+
+
+def test_ray_visibility_agrees_with_the_rendered_labels_of_both_hands() -> None:
+    agree, seen = [], []
+    for sequence in ("crossing", "occlusion"):
+        with BimanualSource(BimanualConfig(sequence=sequence, frames=6, fps=1.7, seed=3)) as src:
+            for index in range(6):
+                t = src.render_frame(index).truth
+                assert isinstance(t, BimanualTruth)
+                for cam, intr in ((0, src.rig.left), (1, src.rig.right)):
+                    shot = src.renderer.truth(cam)
+                    for k, h in enumerate(t.hands):
+                        kp = h.keypoints_left if cam == 0 else h.keypoints_right
+                        probe = src._probes(k, kp)
+                        image_vis = visibility(
+                            intr.project(probe), probe[:, 2], shot.labels, shot.depth, (0, 0),
+                            src._tables[k].incident, src._tables[k].slack,
+                            (intr.width, intr.height),
+                        )  # fmt: skip
+                        vis = h.visible_left if cam == 0 else h.visible_right
+                        agree.append(image_vis == vis)
+                        seen.append(vis)
+    assert np.mean(agree) > 0.97
+    assert 0.2 < np.mean(seen) < 0.95  # the hands hide part of each other
+
+
+def test_effects_apply_to_two_hands() -> None:
+    from handbridge.render.effects import SensorEffects
+
+    fx = SensorEffects(noise_sigma=2.0, motion_blur_samples=3, time_offset=0.01, drop_rate=0.3)
+    with BimanualSource(BimanualConfig(sequence="crossing", frames=6, effects=fx, seed=1)) as src:
+        frames = list(src)
+        motion = src.motion
+    assert 0 < len(frames) < 6 and len(frames) == len(src)
+    for f in frames:
+        t = f.truth
+        assert isinstance(t, BimanualTruth)
+        assert t.t_right == pytest.approx(t.t_left + 0.01)
+        at_right = motion.keypoints(motion.sample([t.t_right]))[0]
+        w2r = src.world_to_right
+        for k in range(2):
+            want = at_right[k] @ w2r[:3, :3].T + w2r[:3, 3]
+            np.testing.assert_allclose(t.hands[k].keypoints_right, want, atol=1e-12)
+            assert t.hands[k].mask_left is not None and t.hands[k].mask_left.any()
 
 
 def test_only_hand_is_the_same_motion_with_one_hand() -> None:

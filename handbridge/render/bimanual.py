@@ -391,6 +391,16 @@ class BimanualSource(Closeable):
         hi = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
         return PixelRect(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
 
+    def _probes(self, k: int, keypoints: np.ndarray) -> np.ndarray:
+        """(21, 3) points tested for hand ``k``'s visibility: the keypoints, tips moved
+        `TIP_PROBE_DEPTH` of their radius inside (as `SyntheticSource` does)."""
+        probe = np.array(keypoints, dtype=np.float64)
+        tips = np.array(TIP_INDICES)
+        d = probe[tips] - probe[tips - 1]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        probe[tips] -= TIP_PROBE_DEPTH * self._tables[k].slack[tips, None] * d
+        return probe
+
     def _ray_visibility(self, k: int, kp_world: np.ndarray, cam: int) -> np.ndarray:
         """(21,) visibility of hand ``k``'s keypoints: rays from the camera centre, every
         hand and object geom an occluder."""
@@ -400,11 +410,7 @@ class BimanualSource(Closeable):
         model, data = self.scene.model, self.scene.data
         w2c = self.world_to_left if cam == 0 else self.world_to_right
         centre = np.linalg.inv(w2c)[:3, 3].copy()
-        target = np.array(kp_world, dtype=np.float64)
-        tips = np.array(TIP_INDICES)
-        d = target[tips] - target[tips - 1]
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        target[tips] -= TIP_PROBE_DEPTH * tab.slack[tips, None] * d
+        target = self._probes(k, kp_world)
         vec = target - centre
         dist_kp = np.linalg.norm(vec, axis=1)
         vec = vec / dist_kp[:, None]
