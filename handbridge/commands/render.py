@@ -18,14 +18,19 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from handbridge.errors import RenderError
+from handbridge.errors import ConfigError, RenderError
 
 EXAMPLE = """examples:
   handbridge render --sequence pinch_grasp --object --frames 45 --out renders/pinch
   handbridge render --sequence random --frames 300 --side left --hand-length 0.16 \\
       --background clutter --noise 3 --rig handbridge/data/calib/default.yaml --video \\
       --out renders/rnd
+  handbridge render --hands 2 --sequence handover --frames 150 --hand-length 0.17 0.19 \\
+      --background clutter --out renders/handover
+  handbridge render --hands 2 --only-hand right --sequence handover --frames 150 \\
+      --hand-length 0.17 0.19 --background clutter --out renders/handover_right_alone
 sequences: waving rotating pushing pinch_grasp power_grasp moving_object random
+two-hand sequences (--hands 2): wave_and_pinch handover crossing occlusion touching
 backgrounds: plain clutter distractor; skin tones: light fair medium tan brown dark,
 '#rrggbb' or 'r,g,b' in [0, 1]"""
 
@@ -48,9 +53,23 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--fps", type=float, default=15.0, help="frame rate (default: %(default)s)")
     p.add_argument("--rig", metavar="FILE", help="stereo rig file (default: the default rig)")
     p.add_argument(
-        "--hand-length", type=float, default=0.18, metavar="M", help="hand length [m] (0.18)"
+        "--hands", type=int, default=1, metavar="N", help="1 or 2 hands in the scene (1)"
     )
-    p.add_argument("--side", default="right", metavar="right|left", help="which hand (right)")
+    p.add_argument(
+        "--hand-length",
+        type=float,
+        nargs="+",
+        default=[0.18],
+        metavar="M",
+        help="hand length [m] (0.18); with --hands 2 one for both or LEFT RIGHT",
+    )
+    p.add_argument("--side", default=None, metavar="right|left", help="which hand (right)")
+    p.add_argument(
+        "--only-hand",
+        default=None,
+        metavar="left|right",
+        help="with --hands 2: render only this hand of the two-hand motion (one-hand files)",
+    )
     p.add_argument("--skin-tone", default="medium", metavar="TONE", help="skin tone (medium)")
     p.add_argument(
         "--background", default="plain", metavar="KIND", help="plain|clutter|distractor (plain)"
@@ -108,7 +127,53 @@ def _publish(staging: Path, out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
+def _check_hands(args: argparse.Namespace) -> int:
+    """The number of hands, after checking the options that go with it (before any work).
+
+    Raises:
+        ConfigError: naming the bad value and the valid ones.
+    """
+    from handbridge.render.bimanual_sequences import BIMANUAL_OBJECT, BIMANUAL_SEQUENCES, HAND_SIDES
+
+    hands = args.hands
+    if hands not in (1, 2):
+        raise ConfigError(f"--hands must be one of 1, 2; got {hands}")
+    lengths = args.hand_length
+    if hands == 1:
+        if args.sequence in BIMANUAL_SEQUENCES:
+            raise ConfigError(
+                f"sequence {args.sequence!r} is a two-hand sequence: pass --hands 2 "
+                f"(two-hand sequences: {', '.join(BIMANUAL_SEQUENCES)})"
+            )
+        if args.only_hand is not None:
+            raise ConfigError("--only-hand picks one hand of a two-hand sequence: pass --hands 2")
+        if len(lengths) != 1:
+            raise ConfigError(f"--hand-length takes one length with --hands 1; got {lengths}")
+        return 1
+    if args.side is not None:
+        raise ConfigError(
+            f"--side {args.side} is for one hand; with --hands 2 the hands are "
+            f"{', '.join(HAND_SIDES)} (hand 0 the user's left)"
+        )
+    if args.object:
+        raise ConfigError(
+            "--object is for one hand; two-hand sequences bring their own objects ("
+            + ", ".join(f"{k}: {v}" for k, v in BIMANUAL_OBJECT.items())
+            + ")"
+        )
+    if len(lengths) not in (1, 2):
+        raise ConfigError(
+            f"--hand-length takes 1 (both hands) or 2 lengths (left right); got {lengths}"
+        )
+    if args.only_hand is not None and args.only_hand not in HAND_SIDES:
+        raise ConfigError(
+            f"--only-hand must be one of {', '.join(HAND_SIDES)}; got {args.only_hand!r}"
+        )
+    return 2
+
+
 def _render(args: argparse.Namespace) -> int:
+    hands = _check_hands(args)
     from handbridge.glbackend import select_gl_backend
 
     backend = select_gl_backend()
@@ -118,35 +183,59 @@ def _render(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from handbridge.outputs import check_output, json_text
+    from handbridge.render.bimanual import BimanualConfig, BimanualSource, BimanualTruth
+    from handbridge.render.bimanual_sequences import HAND_SIDES
     from handbridge.render.effects import SensorEffects
     from handbridge.render.source import SyntheticConfig, SyntheticSource
-    from handbridge.render.truth import NPZ_KEYS, GroundTruth, GroundTruthWriter
+    from handbridge.render.truth import HANDS_NPZ_KEYS, NPZ_KEYS, GroundTruth, GroundTruthWriter
 
     out = check_output(args.out, "--out", folder=True)
-    config = SyntheticConfig(
-        sequence=args.sequence,
-        frames=args.frames,
-        fps=args.fps,
-        with_object=args.object,
-        side=args.side,
-        hand_length=args.hand_length,
-        skin_tone=args.skin_tone,
-        background=args.background,
-        effects=SensorEffects(
-            noise_sigma=args.noise,
-            motion_blur_samples=args.blur,
-            drift=args.drift,
-            white_balance_drift=args.wb_drift,
-            drop_rate=args.drop_rate,
-            time_offset=args.time_offset,
-        ),
-        seed=args.seed,
-        masks=not args.no_masks,
+    effects = SensorEffects(
+        noise_sigma=args.noise,
+        motion_blur_samples=args.blur,
+        drift=args.drift,
+        white_balance_drift=args.wb_drift,
+        drop_rate=args.drop_rate,
+        time_offset=args.time_offset,
     )
-    source = SyntheticSource(config, rig=args.rig)
+    config: SyntheticConfig | BimanualConfig
+    source: SyntheticSource | BimanualSource
+    if hands == 1:
+        config = SyntheticConfig(
+            sequence=args.sequence,
+            frames=args.frames,
+            fps=args.fps,
+            with_object=args.object,
+            side=args.side or "right",
+            hand_length=args.hand_length[0],
+            skin_tone=args.skin_tone,
+            background=args.background,
+            effects=effects,
+            seed=args.seed,
+            masks=not args.no_masks,
+        )
+        source = SyntheticSource(config, rig=args.rig)
+        npz_keys = NPZ_KEYS
+    else:
+        lengths = args.hand_length * 2 if len(args.hand_length) == 1 else args.hand_length
+        config = BimanualConfig(
+            sequence=args.sequence,
+            frames=args.frames,
+            fps=args.fps,
+            hand_lengths=tuple(lengths),
+            skin_tone=args.skin_tone,
+            background=args.background,
+            effects=effects,
+            seed=args.seed,
+            masks=not args.no_masks,
+            only_hand=args.only_hand,
+        )
+        source = BimanualSource(config, rig=args.rig)
+        npz_keys = NPZ_KEYS if args.only_hand else HANDS_NPZ_KEYS
     staging = _staging_dir(out, args.overwrite)
     try:
         truths = GroundTruthWriter(staging)  # masks streamed to disk, not held
+        truths.sides = HAND_SIDES if isinstance(source, BimanualSource) else ()
         writers: list[Any] = []
         rig = source.rig
         if args.video:
@@ -191,9 +280,12 @@ def _render(args: argparse.Namespace) -> int:
                         path = staging / name / f"{frame.index:06d}.png"
                         pending.append((path, pool.submit(cv2.imwrite, str(path), image, png)))
                     drain(keep=8)
-                if not isinstance(frame.truth, GroundTruth):
+                if isinstance(frame.truth, BimanualTruth):
+                    truths.add(frame.truth.hands)
+                elif isinstance(frame.truth, GroundTruth):
+                    truths.add(frame.truth)
+                else:
                     raise RenderError(f"frame {frame.index} carries no ground truth")
-                truths.add(frame.truth)
                 bar.update(1)
             drain(keep=0)
         for w in writers:
@@ -205,7 +297,7 @@ def _render(args: argparse.Namespace) -> int:
         meta["gl_backend"] = backend
         meta["images"] = "video" if args.video else "png"
         meta["npz_keys"] = {
-            k: v for k, v in NPZ_KEYS.items() if config.masks or not k.startswith("mask")
+            k: v for k, v in npz_keys.items() if config.masks or not k.startswith("mask")
         }
         (staging / "meta.json").write_text(json_text(meta, indent=2) + "\n")
         _publish(staging, out)
@@ -220,6 +312,8 @@ def _render(args: argparse.Namespace) -> int:
         "object": None if source.motion.scene_object is None else source.motion.scene_object.kind,
         "images": "video" if args.video else "png",
     }
+    if args.hands != 1:
+        summary["hands"] = 1 if args.only_hand else 2
     if args.json:
         print(json_text(summary))
     else:
