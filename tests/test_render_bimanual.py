@@ -142,6 +142,10 @@ def test_the_other_hand_occludes_and_masks_are_disjoint() -> None:
             hidden += int(np.sum(vis1 & behind))
             # Away from the front hand's silhouette, visibility is the same as alone.
             np.testing.assert_array_equal(vis2[~behind], vis1[~behind])
+            # What only the other hand hides is flagged as hidden by it, and nothing else.
+            by_other = getattr(t, f"hidden_by_other_{cam}")
+            assert not by_other[front].any()
+            np.testing.assert_array_equal(by_other[back], vis1 & ~vis2)
     assert overlapping >= 3, "the hands must overlap in some views"
     assert hidden >= 10, "keypoints seen alone must be hidden by the other hand"
 
@@ -209,7 +213,7 @@ def test_groundtruth_file_of_two_hands(tmp_path: Path) -> None:
     _, truths = _truths(sequence="occlusion", frames=3, fps=2.0)
     writer = GroundTruthWriter(tmp_path)
     for t in truths:
-        writer.add(t.hands)
+        writer.add(t.hands, t.extras())
     path = writer.write(tmp_path / "groundtruth.npz")
     data = load_groundtruth(path)
     assert hand_count(data) == 2 and list(data["hand_sides"]) == ["left", "right"]
@@ -220,6 +224,8 @@ def test_groundtruth_file_of_two_hands(tmp_path: Path) -> None:
     assert data["joint_angles"].shape == (3, 2, 20)
     assert data["mask_left"].shape == (3, 2, 480, 640)
     assert data["world_to_left"].shape == (4, 4) and data["object_pose"].shape == (3, 4, 4)
+    assert data["hidden_by_other_right"].shape == (3, 2, 21)
+    assert data["hidden_by_other_left"].any()  # the occlusion sequence: one hand hides some
     for i, t in enumerate(truths):
         for k in range(2):
             np.testing.assert_array_equal(data["mask_right"][i, k], t.hands[k].mask_right)

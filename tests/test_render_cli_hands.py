@@ -29,6 +29,7 @@ def test_two_hands_write_the_hand_axis_and_one_hand_alone_matches(tmp_path: Path
     assert gt["tips_left"].shape == (3, 2, 5, 3) and gt["visible_left"].shape == (3, 2, 21)
     assert gt["mask_left"].shape == (3, 2, 480, 640)
     assert not np.any(gt["mask_left"][:, 0] & gt["mask_left"][:, 1])
+    assert not np.any(gt["hidden_by_other_left"] & gt["visible_left"])
     meta = json.loads((both / "meta.json").read_text())
     assert meta["config"]["hand_lengths"] == [0.17, 0.19] and meta["config"]["hands"] == 2
     assert [h["side"] for h in meta["hands"]] == ["left", "right"]

@@ -281,7 +281,7 @@ def _render(args: argparse.Namespace) -> int:
                         pending.append((path, pool.submit(cv2.imwrite, str(path), image, png)))
                     drain(keep=8)
                 if isinstance(frame.truth, BimanualTruth):
-                    truths.add(frame.truth.hands)
+                    truths.add(frame.truth.hands, frame.truth.extras())
                 elif isinstance(frame.truth, GroundTruth):
                     truths.add(frame.truth)
                 else:

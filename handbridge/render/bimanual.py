@@ -182,11 +182,26 @@ class BimanualTruth:
             left hand); each with its own pose, keypoints, pixels, visibility (the other
             hand counted as an occluder) and masks (disjoint between the hands).
         hand_sides: ``("left", "right")``.
+        hidden_by_other_left: (2, 21) bool, keypoint hidden in the left image by the
+            other hand (the first surface on its ray is the other hand's); None if unknown.
+        hidden_by_other_right: (2, 21) bool, the same in the right image.
     """
 
     index: int
     hands: tuple[GroundTruth, GroundTruth]
     hand_sides: tuple[str, str] = HAND_SIDES
+    hidden_by_other_left: np.ndarray | None = None
+    hidden_by_other_right: np.ndarray | None = None
+
+    def extras(self) -> dict[str, np.ndarray]:
+        """The per-frame arrays beyond the hands' `GroundTruth` s, for the file
+        (`GroundTruthWriter.add`)."""
+        out = {}
+        for name in ("hidden_by_other_left", "hidden_by_other_right"):
+            value = getattr(self, name)
+            if value is not None:
+                out[name] = np.asarray(value)
+        return out
 
     @property
     def sequence(self) -> str:
@@ -401,9 +416,12 @@ class BimanualSource(Closeable):
         probe[tips] -= TIP_PROBE_DEPTH * self._tables[k].slack[tips, None] * d
         return probe
 
-    def _ray_visibility(self, k: int, kp_world: np.ndarray, cam: int) -> np.ndarray:
-        """(21,) visibility of hand ``k``'s keypoints: rays from the camera centre, every
-        hand and object geom an occluder."""
+    def _ray_visibility(
+        self, k: int, kp_world: np.ndarray, cam: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Visibility of hand ``k``'s keypoints by rays from the camera centre, every hand
+        and object geom an occluder: ``(visible (21,), hidden_by_other (21,))``, the second
+        true where the ray's first surface is the other hand's."""
         import mujoco
 
         tab = self._tables[k]
@@ -428,7 +446,12 @@ class BimanualSource(Closeable):
         uv = intr.project(kp_cam)
         in_img = np.all(np.isfinite(uv), axis=1)
         in_img[in_img] = intr.in_image(uv[in_img])
-        return np.asarray((geomid >= 0) & (labels > 0) & ok_label & ok_depth & in_img)
+        visible = (geomid >= 0) & (labels > 0) & ok_label & ok_depth & in_img
+        other = np.zeros(21, dtype=bool)
+        for j, tj in self._tables.items():
+            if j != k:
+                other |= (labels >= tj.labels[0]) & (labels <= tj.labels[1])
+        return np.asarray(visible), np.asarray(other & in_img & ~visible)
 
     def clearance(self, t: float, distmax: float = 0.05) -> float:
         """Smallest signed distance [m] between the two hands' surfaces at time ``t`` [s]
@@ -486,6 +509,7 @@ class BimanualSource(Closeable):
         kp_at: list[np.ndarray] = []
         samples: list[BimanualSample] = []
         vis: list[dict[int, np.ndarray]] = []
+        by_other: list[np.ndarray] = []
         masks: list[dict[int, np.ndarray | None]] = []
         for cam, w2c, intr in (
             (0, self.world_to_left, self.rig.left),
@@ -523,7 +547,10 @@ class BimanualSource(Closeable):
                     cam_masks[k] = mask
             images.append(self._effects.apply(image, t_cam[cam], cam))
             masks.append(cam_masks)
-            vis.append({k: self._ray_visibility(k, kp_world[k], cam) for k in self.rendered})
+            rays = {k: self._ray_visibility(k, kp_world[k], cam) for k in self.rendered}
+            vis.append({k: r[0] for k, r in rays.items()})
+            by_other.append(np.stack([rays[k][1] if k in rays else np.zeros(21, bool)
+                                      for k in range(2)]))  # fmt: skip
         left = samples[0]
         truths: dict[int, GroundTruth] = {}
         for k in self.rendered:
@@ -551,7 +578,8 @@ class BimanualSource(Closeable):
         if len(self.rendered) == 1:
             truth = truths[self.rendered[0]]
         else:
-            truth = BimanualTruth(index, (truths[0], truths[1]))
+            truth = BimanualTruth(index, (truths[0], truths[1]), HAND_SIDES,
+                                  by_other[0], by_other[1])  # fmt: skip
         return StereoFrame(images[0], images[1], t_cam[0], t_cam[1], index, truth)
 
     def metadata(self) -> dict[str, Any]:

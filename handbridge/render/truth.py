@@ -211,9 +211,15 @@ HANDS_NPZ_KEYS: Final[dict[str, str]] = {
     "hand_sides": "(n_hands,) str side of each hand on the hand axis ('left', 'right')",
     **{k: _with_hand_axis(k, v) for k, v in NPZ_KEYS.items()},
     "tips_left": "(T, n_hands, 5, 3) [m] fingertips in the left camera frame, thumb..little",
+    "hidden_by_other_left": "(T, n_hands, 21) bool keypoint hidden in the left image by "
+    "another hand (the first surface on its ray is that hand's)",
+    "hidden_by_other_right": "(T, n_hands, 21) bool the same in the right image",
 }
 """Keys of a ``groundtruth.npz`` of several hands (``hand_sides`` present): every per-hand
 array of `NPZ_KEYS` gains a hand axis after time; `SHARED_KEYS` stay as they are."""
+
+OPTIONAL_KEYS: Final = ("mask_left", "mask_right", "hidden_by_other_left", "hidden_by_other_right")
+"""Keys a ground-truth file may lack (masks off; per-frame extras not given)."""
 
 
 def stack_truth(truths: list[GroundTruth]) -> dict[str, np.ndarray]:
@@ -247,12 +253,19 @@ def stack_truth(truths: list[GroundTruth]) -> dict[str, np.ndarray]:
     return out
 
 
-def stack_hands(hands: list[list[GroundTruth]], sides: tuple[str, ...]) -> dict[str, np.ndarray]:
+def stack_hands(
+    hands: list[list[GroundTruth]],
+    sides: tuple[str, ...],
+    extras: list[dict[str, np.ndarray]] | None = None,
+) -> dict[str, np.ndarray]:
     """The arrays of `HANDS_NPZ_KEYS` for several hands' frames.
 
     Args:
         hands: per hand (hand axis order), its frames (the same frames for every hand).
         sides: the side of each hand, e.g. ``("left", "right")``.
+        extras: per frame, arrays of `HANDS_NPZ_KEYS` not in a `GroundTruth` (such as
+            ``hidden_by_other_left`` (n_hands, 21)); stacked over time when every frame
+            has them.
     """
     if len(hands) != len(sides) or not hands:
         raise RecordingError(f"{len(hands)} hands' frames for sides {sides}")
@@ -263,6 +276,12 @@ def stack_hands(hands: list[list[GroundTruth]], sides: tuple[str, ...]) -> dict[
     for key in per[0]:
         out[key] = per[0][key] if key in SHARED_KEYS else np.stack([p[key] for p in per], 1)
     out["tips_left"] = out["keypoints_left"][:, :, list(TIP_INDICES)]
+    if extras:
+        for key in extras[0]:
+            if key not in HANDS_NPZ_KEYS:
+                raise RecordingError(f"unknown extra {key!r}; valid: {sorted(HANDS_NPZ_KEYS)}")
+            if all(key in e for e in extras):
+                out[key] = np.stack([e[key] for e in extras])
     return out
 
 
@@ -296,14 +315,20 @@ class GroundTruthWriter:
         self._shape: tuple[int, ...] | None = None
         self._masks = True
         self._several = False
+        self._extras: list[dict[str, np.ndarray]] = []
         self.sides: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self._truths)
 
-    def add(self, truth: GroundTruth | tuple[GroundTruth, ...]) -> None:
+    def add(
+        self,
+        truth: GroundTruth | tuple[GroundTruth, ...],
+        extras: dict[str, np.ndarray] | None = None,
+    ) -> None:
         """Keep one frame (its masks on disk): one hand's truth, or one per hand (every
-        frame the same number of hands; masks then are (n_hands, H, W) a frame)."""
+        frame the same number of hands; masks then are (n_hands, H, W) a frame), with
+        that frame's ``extras`` for several hands (see `stack_hands`)."""
         import dataclasses
 
         hands = truth if isinstance(truth, tuple) else (truth,)
@@ -333,6 +358,7 @@ class GroundTruthWriter:
         self._truths.append(
             tuple(dataclasses.replace(h, mask_left=None, mask_right=None) for h in hands)
         )
+        self._extras.append(dict(extras or {}))
 
     def write(self, path: str | Path) -> Path:
         """Write ``groundtruth.npz`` (compressed) of the frames added; returns the path."""
@@ -341,7 +367,8 @@ class GroundTruthWriter:
         p = Path(path)
         if self._several:
             sides = self.sides or tuple(h.pose.side for h in self._truths[0])
-            arrays = stack_hands([[f[k] for f in self._truths] for k in range(len(sides))], sides)
+            per_hand = [[f[k] for f in self._truths] for k in range(len(sides))]
+            arrays = stack_hands(per_hand, sides, self._extras)
         else:
             arrays = stack_truth([f[0] for f in self._truths])
         try:
@@ -393,7 +420,7 @@ def load_groundtruth(path: str | Path) -> dict[str, np.ndarray]:
     except (OSError, ValueError) as exc:
         raise RecordingError(f"cannot read ground truth {str(path)!r}: {exc}") from None
     keys = HANDS_NPZ_KEYS if "hand_sides" in arrays else NPZ_KEYS
-    missing = [k for k in keys if not k.startswith("mask") and k not in arrays]
+    missing = [k for k in keys if k not in OPTIONAL_KEYS and k not in arrays]
     if missing:
         raise RecordingError(f"ground truth {str(path)!r} lacks keys {missing}")
     if "hand_sides" in arrays:
@@ -431,6 +458,7 @@ def groundtruth_hand(arrays: dict[str, np.ndarray], hand: int) -> dict[str, np.n
 __all__ = [
     "HANDS_NPZ_KEYS",
     "NPZ_KEYS",
+    "OPTIONAL_KEYS",
     "SHARED_KEYS",
     "VISIBILITY_TOLERANCE",
     "GroundTruth",
