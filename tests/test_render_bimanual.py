@@ -31,7 +31,7 @@ from handbridge.render.truth import (
     stack_truth,
     visibility,
 )
-from handbridge.stereo import default_rig
+from handbridge.stereo import StereoFrame, default_rig
 
 
 def _truths(**kw) -> tuple[BimanualSource, list[BimanualTruth]]:
@@ -108,20 +108,31 @@ def test_hands_never_interpenetrate_and_touching_touches() -> None:
             assert gaps.max() > 0.03  # and they part again
 
 
-def _overlap_frames() -> tuple[list[BimanualTruth], dict[int, list[GroundTruth]]]:
-    kw = {"sequence": "crossing", "frames": 8, "fps": 2.0, "seed": 0}
-    _, both = _truths(**kw)
+def _overlap_frames() -> tuple[list[StereoFrame], dict[int, list[StereoFrame]]]:
+    kw = {"sequence": "crossing", "frames": 8, "fps": 2.0, "seed": 0, "background": "clutter"}
+    with BimanualSource(BimanualConfig(**kw)) as source:
+        both = list(source)
     alone = {}
     for k, side in enumerate(HAND_SIDES):
         with BimanualSource(BimanualConfig(only_hand=side, **kw)) as source:
-            alone[k] = [f.truth for f in source]
+            alone[k] = list(source)
     return both, alone
 
 
 def test_the_other_hand_occludes_and_masks_are_disjoint() -> None:
-    both, alone = _overlap_frames()
+    frames, alone_frames = _overlap_frames()
+    alone = {k: [f.truth for f in v] for k, v in alone_frames.items()}
     overlapping = hidden = 0
-    for i, t in enumerate(both):
+    for i, frame in enumerate(frames):
+        t = frame.truth
+        assert isinstance(t, BimanualTruth)
+        # Everything but the hands is the same picture with one hand or two.
+        anywhere = t.hands[0].mask_left | t.hands[1].mask_left
+        for k in range(2):
+            anywhere |= alone[k][i].mask_left
+        same = np.all(frame.left == alone_frames[0][i].left, axis=2)
+        assert np.all(same | anywhere)
+        assert np.mean(same[~anywhere]) == 1.0
         z = [float(h.keypoints_left[:, 2].mean()) for h in t.hands]
         front, back = (0, 1) if z[0] < z[1] else (1, 0)
         for cam in ("left", "right"):
@@ -148,6 +159,23 @@ def test_the_other_hand_occludes_and_masks_are_disjoint() -> None:
             np.testing.assert_array_equal(by_other[back], vis1 & ~vis2)
     assert overlapping >= 3, "the hands must overlap in some views"
     assert hidden >= 10, "keypoints seen alone must be hidden by the other hand"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_crossing_hides_the_back_hand_and_occlusion_hides_part_of_it(seed: int) -> None:
+    most = {}
+    for sequence in ("crossing", "occlusion"):
+        period = BIMANUAL_PERIOD[sequence]
+        kw = {"sequence": sequence, "frames": 12, "fps": 12 / period, "seed": seed}
+        _, truths = _truths(masks=False, **kw)
+        by_other = np.array([t.hidden_by_other_left.sum(axis=1) for t in truths])  # (T, 2)
+        z = np.array([[h.keypoints_left[:, 2].mean() for h in t.hands] for t in truths])
+        back = int(np.argmax(z.mean(axis=0)))
+        assert not by_other[:, 1 - back].any(), "the front hand is never hidden by the back one"
+        most[sequence] = int(by_other[:, back].max())
+        assert by_other[:, back].min() == 0  # and in some frames not at all
+    assert most["crossing"] >= 10, most  # passing in front: half the back hand or more hidden
+    assert 3 <= most["occlusion"] <= 18, most  # sweeping over part of it
 
 
 def test_ray_visibility_agrees_with_the_rendered_labels_of_both_hands() -> None:
