@@ -295,6 +295,23 @@ def test_bad_config_names_the_value_and_the_choices(fields: dict, message: str) 
         BimanualConfig(**fields)
 
 
+def test_two_hands_of_one_side_on_request() -> None:
+    """For testing a tracker with two right hands: slot k moves as hand k, truth says so."""
+    kw = {"sequence": "crossing", "frames": 2, "fps": 2.0, "seed": 1, "masks": False}
+    _, normal = _truths(**kw)
+    source, same = _truths(sides=("right", "right"), **kw)
+    assert source.hand_sides == ("right", "right")
+    for a, b in zip(normal, same, strict=True):
+        assert b.hand_sides == ("right", "right") and b.hands[0].pose.side == "right"
+        fk = source.hand_models[0].forward(b.hands[0].pose)
+        np.testing.assert_allclose(b.hands[0].keypoints_world, fk, atol=1e-12)
+        # Same place (the palm centre's slot), other side: not the same keypoints.
+        np.testing.assert_array_equal(b.hands[1].keypoints_left, a.hands[1].keypoints_left)
+        assert not np.allclose(b.hands[0].keypoints_left, a.hands[0].keypoints_left)
+    with pytest.raises(ConfigError, match=r"sides must be 2 sides, each one of"):
+        BimanualConfig(sides=("right", "middle"))  # type: ignore[arg-type]
+
+
 def test_motion_needs_a_left_and_a_right_hand() -> None:
     models = (HandModel.default("right"), HandModel.default("right"))
     with pytest.raises(ConfigError, match=r"sides \('left', 'right'\).*got \('right', 'right'\)"):

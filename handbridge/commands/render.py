@@ -70,6 +70,14 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         metavar="left|right",
         help="with --hands 2: render only this hand of the two-hand motion (one-hand files)",
     )
+    p.add_argument(
+        "--hand-sides",
+        nargs=2,
+        default=None,
+        metavar=("SIDE0", "SIDE1"),
+        help="with --hands 2: the hand model in each slot (left right); e.g. right right "
+        "to test two hands of one side",
+    )
     p.add_argument("--skin-tone", default="medium", metavar="TONE", help="skin tone (medium)")
     p.add_argument(
         "--background", default="plain", metavar="KIND", help="plain|clutter|distractor (plain)"
@@ -149,6 +157,8 @@ def _check_hands(args: argparse.Namespace) -> int:
             raise ConfigError("--only-hand picks one hand of a two-hand sequence: pass --hands 2")
         if len(lengths) != 1:
             raise ConfigError(f"--hand-length takes one length with --hands 1; got {lengths}")
+        if args.hand_sides is not None:
+            raise ConfigError("--hand-sides is for two hands: pass --hands 2 (or --side)")
         return 1
     if args.side is not None:
         raise ConfigError(
@@ -165,6 +175,11 @@ def _check_hands(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"--hand-length takes 1 (both hands) or 2 lengths (left right); got {lengths}"
         )
+    for side in args.hand_sides or ():
+        if side not in HAND_SIDES:
+            raise ConfigError(
+                f"--hand-sides takes sides, each one of {', '.join(HAND_SIDES)}; got {side!r}"
+            )
     if args.only_hand is not None and args.only_hand not in HAND_SIDES:
         raise ConfigError(
             f"--only-hand must be one of {', '.join(HAND_SIDES)}; got {args.only_hand!r}"
@@ -218,6 +233,7 @@ def _render(args: argparse.Namespace) -> int:
         npz_keys = NPZ_KEYS
     else:
         lengths = args.hand_length * 2 if len(args.hand_length) == 1 else args.hand_length
+        hand_sides: Any = tuple(args.hand_sides or HAND_SIDES)
         config = BimanualConfig(
             sequence=args.sequence,
             frames=args.frames,
@@ -229,13 +245,14 @@ def _render(args: argparse.Namespace) -> int:
             seed=args.seed,
             masks=not args.no_masks,
             only_hand=args.only_hand,
+            sides=hand_sides,
         )
         source = BimanualSource(config, rig=args.rig)
         npz_keys = NPZ_KEYS if args.only_hand else HANDS_NPZ_KEYS
     staging = _staging_dir(out, args.overwrite)
     try:
         truths = GroundTruthWriter(staging)  # masks streamed to disk, not held
-        truths.sides = HAND_SIDES if isinstance(source, BimanualSource) else ()
+        truths.sides = source.hand_sides if isinstance(source, BimanualSource) else ()
         writers: list[Any] = []
         rig = source.rig
         if args.video:

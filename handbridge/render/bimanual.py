@@ -36,7 +36,7 @@ import numpy as np
 
 from handbridge.closing import Closeable
 from handbridge.errors import ConfigError, RenderError, choices
-from handbridge.hand import TIP_INDICES, HandModel, HandPose, Side
+from handbridge.hand import SIDES, TIP_INDICES, HandModel, HandPose, Side
 from handbridge.render.bimanual_sequences import (
     BIMANUAL_SEQUENCES,
     HAND_SIDES,
@@ -87,7 +87,11 @@ class BimanualConfig:
         left_to_world: (4, 4) pose of the left camera in the world.
         clutter_items: number of clutter geoms for ``"clutter"``.
         only_hand: None for both hands, or ``"left"``/``"right"``: render that hand of
-            the same motion alone (frames carry its single-hand `GroundTruth`).
+            the same motion alone (frames carry its single-hand `GroundTruth`); it names
+            the slot on the hand axis (0 ``"left"``, 1 ``"right"``).
+        sides: the side of the hand model in each slot; ``("left", "right")`` but for
+            testing what a tracker does with two hands of one side, e.g.
+            ``("right", "right")`` (slot k still moves as hand k).
     """
 
     sequence: BimanualSequenceName = "wave_and_pinch"
@@ -103,8 +107,15 @@ class BimanualConfig:
     left_to_world: np.ndarray = field(default_factory=lambda: DEFAULT_LEFT_TO_WORLD.copy())
     clutter_items: int = 24
     only_hand: Side | None = None
+    sides: tuple[Side, Side] = ("left", "right")
 
     def __post_init__(self) -> None:
+        sides = tuple(self.sides)
+        if len(sides) != 2 or any(side not in SIDES for side in sides):
+            raise ConfigError(
+                f"sides must be 2 sides, each one of {choices(SIDES)}; got {self.sides!r}"
+            )
+        object.__setattr__(self, "sides", sides)
         if self.sequence not in BIMANUAL_SEQUENCES:
             hint = (
                 " (a one-hand sequence: render it with one hand)"
@@ -156,7 +167,7 @@ class BimanualConfig:
         return {
             "sequence": self.sequence,
             "hands": 2,
-            "hand_sides": list(HAND_SIDES),
+            "hand_sides": list(self.sides),
             "only_hand": self.only_hand,
             "frames": int(self.frames),
             "fps": float(self.fps),
@@ -294,8 +305,8 @@ class BimanualSource(Closeable):
         self.config = config = config or BimanualConfig()
         self.rig = load_rig(rig)
         self.hand_models: tuple[HandModel, HandModel] = (
-            HandModel.default(side="left", hand_length=config.hand_lengths[0]),
-            HandModel.default(side="right", hand_length=config.hand_lengths[1]),
+            HandModel.default(side=config.sides[0], hand_length=config.hand_lengths[0]),
+            HandModel.default(side=config.sides[1], hand_length=config.hand_lengths[1]),
         )
         self.geometries = tuple(
             HandGeometry.from_model(m, config.skin_tone, prefix=p)
@@ -308,6 +319,7 @@ class BimanualSource(Closeable):
             rng=np.random.default_rng(seeds[0]),
             right_camera_centre=self.rig.right_center,
             left_to_world=config.left_to_world,
+            any_sides=config.sides != HAND_SIDES,
         )
         objects = () if self.motion.scene_object is None else (self.motion.scene_object,)
         self.rendered = config.hands_rendered
@@ -368,8 +380,8 @@ class BimanualSource(Closeable):
 
     @property
     def hand_sides(self) -> tuple[str, str]:
-        """``("left", "right")``: the hand axis."""
-        return HAND_SIDES
+        """The side of each hand on the hand axis: ``("left", "right")`` (`sides`)."""
+        return self.config.sides
 
     # ------------------------------------------------------------------ posing
     def _pose_at(self, t: float) -> tuple[np.ndarray, BimanualSample]:
@@ -558,7 +570,7 @@ class BimanualSource(Closeable):
             kp_right = kp_at[1][k] @ self.world_to_right[:3, :3].T + self.world_to_right[:3, 3]
             truths[k] = GroundTruth(
                 index=index,
-                pose=HandPose(HAND_SIDES[k], left.wrist_poses[0, k], left.angles[0, k]),
+                pose=HandPose(cfg.sides[k], left.wrist_poses[0, k], left.angles[0, k]),
                 keypoints_world=kp_at[0][k],
                 keypoints_left=kp_left,
                 keypoints_right=kp_right,
@@ -578,7 +590,7 @@ class BimanualSource(Closeable):
         if len(self.rendered) == 1:
             truth = truths[self.rendered[0]]
         else:
-            truth = BimanualTruth(index, (truths[0], truths[1]), HAND_SIDES,
+            truth = BimanualTruth(index, (truths[0], truths[1]), cfg.sides,
                                   by_other[0], by_other[1])  # fmt: skip
         return StereoFrame(images[0], images[1], t_cam[0], t_cam[1], index, truth)
 

@@ -142,10 +142,13 @@ class BimanualMotion:
         )
 
 
-def check_models(models: tuple[HandModel, HandModel]) -> None:
-    """Raise `ConfigError` unless ``models`` are a left and a right hand, in that order."""
+def check_models(models: tuple[HandModel, HandModel], any_sides: bool = False) -> None:
+    """Raise `ConfigError` unless ``models`` are a left and a right hand, in that order
+    (or, with ``any_sides``, two hand models of any sides)."""
     sides = tuple(m.side for m in models)
-    if sides != HAND_SIDES:
+    if len(models) != 2:
+        raise ConfigError(f"a bimanual motion needs 2 hand models; got {len(models)}")
+    if not any_sides and sides != HAND_SIDES:
         raise ConfigError(
             f"a bimanual motion needs hand models of sides {HAND_SIDES} (hand 0 the user's "
             f"left); got {sides}"
@@ -158,6 +161,7 @@ def make_bimanual_motion(
     rng: np.random.Generator | None = None,
     right_camera_centre: ArrayLike = (0.12, 0.0, 0.0),
     left_to_world: ArrayLike = DEFAULT_LEFT_TO_WORLD,
+    any_sides: bool = False,
 ) -> BimanualMotion:
     """The bimanual motion called ``name`` for the (left, right) hand ``models``.
 
@@ -167,6 +171,8 @@ def make_bimanual_motion(
         rng: generator that varies the motion (seeded default when None).
         right_camera_centre: (3,) right camera centre in the left camera frame [m].
         left_to_world: (4, 4) left camera pose in the world.
+        any_sides: accept models of any sides (e.g. two right hands, to test what a
+            tracker does with them); hand k still moves as the hand in slot k.
 
     Raises:
         ConfigError: an unknown name (lists the valid ones), or models not (left, right).
@@ -175,7 +181,7 @@ def make_bimanual_motion(
         raise ConfigError(
             f"unknown bimanual sequence {name!r}; valid: {choices(BIMANUAL_SEQUENCES)}"
         )
-    check_models(models)
+    check_models(models, any_sides)
     gen = rng if rng is not None else np.random.default_rng(0)
     ctx = _Ctx(models, workspace_centre(right_camera_centre), gen, BIMANUAL_PERIOD[name],
                np.asarray(right_camera_centre, dtype=np.float64))  # fmt: skip
