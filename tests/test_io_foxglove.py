@@ -12,10 +12,8 @@ import numpy as np
 import pytest
 from conftest import require_menagerie
 
-from handbridge.hand import HandModel
-from handbridge.io.export import demo_from_capture
-from handbridge.io.foxglove import FOXGLOVE_TOPICS, SCHEMA_NAMES, foxglove_schema
-from handbridge.io.recorder import (
+from handbridge.hand import TIP_INDICES, HandModel
+from handbridge.io.capture import (
     TOPIC_COMMAND,
     TOPIC_OBSERVATION,
     TOPIC_POSE,
@@ -23,6 +21,8 @@ from handbridge.io.recorder import (
     CaptureReader,
     CaptureWriter,
 )
+from handbridge.io.export import demo_from_capture
+from handbridge.io.foxglove import FOXGLOVE_TOPICS, SCHEMA_NAMES, foxglove_schema
 from handbridge.retarget.command import RobotCommand
 from handbridge.stereo import default_rig
 from handbridge.stereo.frame import StereoFrame
@@ -47,7 +47,7 @@ def _capture(path: Path, robot: str, joints: tuple[str, ...], n: int = 4, **conf
                 w.write_value(TOPIC_OBSERVATION, HandObservation.no_hand(i, t), t, i)
                 continue
             pose = model.random_pose(rng)
-            tips = model.forward(pose)[[4, 8, 12, 16, 20]]
+            tips = model.forward(pose)[list(TIP_INDICES)]
             seen = np.array([True, True, False, True, True])
             obs = HandObservation(i, t, True, 0, "right", tips, seen, np.ones(5), pose.wrist_pose)
             w.write_value(TOPIC_OBSERVATION, obs, t, i)
