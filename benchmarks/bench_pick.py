@@ -133,7 +133,7 @@ def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -
         feed = _TruthFeed(source)
         pipe = Pipeline(
             feed, feed, feed, loop.retargeter, loop.simulation, sinks,
-            safety=loop.config.safety, robot=loop.robot, wrist=loop.wrist,
+            safety=loop.config.safety, robot=loop.robot, wrist=loop.wrist, grasp=loop.grasp,
         )  # fmt: skip
     else:
         pipe = loop.pipeline(source, sinks)

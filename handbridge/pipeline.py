@@ -350,6 +350,9 @@ class Pipeline:
         wrist: a `handbridge.io.safety.WristFollower`: the human wrist drives the robot's
             floating base (its pose joins the command as ``base_pose``, timed with the
             safety stage); None: the base is not commanded.
+        grasp: a `handbridge.sim.grasp.GraspController` that changes the safe command's
+            finger targets while the human grasps (timed with the safety stage); None:
+            the command goes as it is.
     """
 
     def __init__(
@@ -365,6 +368,7 @@ class Pipeline:
         robot: RobotHand | None = None,
         capacity: int = 8192,
         wrist: Any = None,
+        grasp: Any = None,
     ):
         for name, stage, method in (
             ("tracker", tracker, "observe"),
@@ -386,6 +390,7 @@ class Pipeline:
         self.safety_config = safety
         self.robot = robot
         self.wrist = wrist
+        self.grasp = grasp
         self.times = StageTimes(capacity)
         self._safety: TeleopSafety | None = None
         self._safety_names: tuple[str, ...] = ()
@@ -448,6 +453,9 @@ class Pipeline:
         raw = self.retargeter.retarget(keypoints, frame.timestamp, frame.index)
         t3 = clock()
         command, mode = self._apply_safety(raw, frame.timestamp, frame.index)
+        if self.grasp is not None:
+            angles = None if pose is None else pose.angles
+            command = self.grasp.adjust(command, angles, frame.timestamp)
         wrist = None
         if self.wrist is not None and command is not None:
             wrist = self.wrist.step(None if pose is None else pose.wrist_pose, frame.timestamp)
@@ -719,6 +727,9 @@ class LoopConfig:
         object_pose: (7,) the object's start pose in the simulation (position [m] +
             quaternion); None: the scene's.
         frame_time: simulated time per frame [s]; None: the simulation's default (1/30).
+        grasp: with a floating base and an object, the grasp controller
+            (`handbridge.sim.grasp`) closes and squeezes the robot's fingers on the object
+            while the human grasps (it senses the robot's contacts and joints only).
     """
 
     robot: str = "allegro"
@@ -736,6 +747,7 @@ class LoopConfig:
     frame_time: float | None = None
     finger_scales: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
     estimate_size: bool = False
+    grasp: bool = True
 
     def __post_init__(self) -> None:
         from handbridge.vision.detector.factory import check_detector_name
@@ -807,6 +819,8 @@ class LoopConfig:
             data["simulate"] = bool(data["simulate"])
         if "estimate_size" in data:
             data["estimate_size"] = bool(data["estimate_size"])
+        if "grasp" in data:
+            data["grasp"] = bool(data["grasp"])
         if "finger_scales" in data:
             scales = data["finger_scales"]
             if not isinstance(scales, list | tuple):
@@ -859,6 +873,7 @@ class Loop:
         self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
         self.simulation: HandSimulation | None = None
         self.wrist: Any = None
+        self.grasp: Any = None
         if config.simulate:
             from handbridge.sim import HandSimulation, SimConfig
 
@@ -868,6 +883,15 @@ class Loop:
             self.simulation = HandSimulation(self.robot, config.scene, sim)
             if self.simulation.floating and config.wrist.follow:
                 self.wrist = self.wrist_follower(self.simulation.base_pose())
+            if config.grasp and self.simulation.floating and np.any(self.simulation.object_geoms):
+                from handbridge.sim.grasp import GraspController
+
+                self.grasp = GraspController(
+                    self.simulation,
+                    self.retarget_config,
+                    tuple(self.retargeter.joint_names),
+                    guard=getattr(self.retargeter, "guard", None),
+                )
 
     def wrist_follower(self, start: Any) -> Any:
         """A `WristFollower` for this robot starting at ``start`` ((7,) or (4, 4) root pose)."""
@@ -895,6 +919,7 @@ class Loop:
             safety=self.config.safety,
             robot=self.robot,
             wrist=self.wrist,
+            grasp=self.grasp,
             **kw,
         )
 

@@ -274,3 +274,68 @@ def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert (result["total_episodes"], result["total_frames"]) == (2, 8)
     assert main(["export", str(tmp_path / "a.mcap"), "--out", out + ".h5", "--append"]) == 1
     assert "--append applies to --format lerobot" in capsys.readouterr().err
+
+
+def test_a_floating_robot_root_joins_action_and_state(tmp_path: Path) -> None:
+    """A pick capture (commands with a base pose, simulated states with the root): the
+    action is the root's 6-DoF then the joints, the state ends with the simulated root
+    and joints, all named in info.json; a fixed-base capture cannot join that dataset."""
+    from handbridge.io.export import BASE_ACTIONS, base_actions
+    from handbridge.io.recorder import TOPIC_STATE
+    from handbridge.sim.state import SimState
+    from handbridge.transforms import quat_from_matrix
+
+    rng = np.random.default_rng(7)
+    model = HandModel.default()
+    n = 6
+    path = tmp_path / "pick.mcap"
+    commands, states = [], []
+    meta = {"side": "right", "source": "pick_and_lift", "robot_model": "fake_model"}
+    with CaptureWriter(path, meta, CaptureConfig(flush_interval=1e9, images=False)) as w:
+        for i in range(n):
+            t = i / 15.0
+            w.write_frame(StereoFrame(_image(i, 0), _image(i, 1), t, t, i))
+            pose = model.random_pose(rng)
+            w.write_value(TOPIC_POSE, pose, t, i)
+            obs = HandObservation(
+                i, t, True, 0, "right", rng.normal(size=(5, 3)) * 0.05, np.ones(5, bool),
+                np.ones(5), pose.wrist_pose,
+            )  # fmt: skip
+            w.write_value(TOPIC_OBSERVATION, obs, t, i)
+            quat = np.asarray(quat_from_matrix(pose.wrist_pose[:3, :3]))
+            base = np.concatenate([[0.1 * i, 0.0, 0.6], quat])
+            c = RobotCommand(
+                "fake_robot", JOINTS, rng.normal(size=4), np.zeros(2), 0.01, True, index=i,
+                base_pose=base,
+            )  # fmt: skip
+            root = np.concatenate([[0.1 * i + 0.001, 0.0, 0.6], quat])
+            s = SimState(
+                t, i, "fake_robot", JOINTS, rng.normal(size=4), np.zeros(4), c.q, base_pose=root
+            )
+            commands.append(c)
+            states.append(s)
+            w.write_value(TOPIC_COMMAND, c, t, i)
+            w.write_value(TOPIC_STATE, s, t, i)
+    out = tmp_path / "ds"
+    export_lerobot([path], out)
+    f = json.loads((out / "meta/info.json").read_text())["features"]
+    assert f["action"]["names"] == [*BASE_ACTIONS, *JOINTS]
+    assert f["action"]["shape"] == [10]
+    robot = [f"robot.{name}" for name in (*BASE_ACTIONS, *JOINTS)]
+    assert f["observation.state"]["names"] == [*state_names(), *robot] == state_names(JOINTS)
+    assert f["observation.state"]["shape"] == [42 + 10]
+    data = pq.read_table(out / "data/chunk-000/file-000.parquet")
+    action = _column(data, "action")
+    want = np.hstack([base_actions(np.stack([c.base_pose for c in commands])),
+                      np.stack([c.q for c in commands])])  # fmt: skip
+    np.testing.assert_allclose(action, want.astype(np.float32), rtol=0, atol=0)
+    state = _column(data, "observation.state")
+    np.testing.assert_allclose(
+        state[:, 42:48], base_actions(np.stack([s.base_pose for s in states])), atol=1e-6
+    )
+    np.testing.assert_allclose(state[:, 48:], np.stack([s.qpos for s in states]), atol=1e-6)
+    assert abs(float(state[1, 42]) - 0.101) < 1e-6  # the simulated root, not the target
+
+    make_capture(tmp_path / "fixed.mcap", 4)
+    with pytest.raises(RecordingError, match=r"gives feature 'observation\.state'"):
+        export_lerobot([tmp_path / "fixed.mcap"], out, append=True)

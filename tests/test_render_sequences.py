@@ -93,23 +93,29 @@ def test_bad_sequence_requests() -> None:
 # ---------------------------------------------------------------------- pick and lift
 
 
-def pick_script(obj: str, scale: float = 1.4):
+def pick_script(obj: str, scale: float = 1.4, grasp: str | None = None):
     from handbridge.render.pick import PickScript
     from handbridge.retarget.workspace import WorkspaceMap
 
     table = np.eye(4)
     table[:3, 3] = (0.0, 0.0, 0.40)
     tl = WorkspaceMap(scale=scale).pose_to_left(table)
-    return PickScript(obj, scale, tuple(map(tuple, tl)))  # type: ignore[arg-type]
+    return PickScript(obj, scale, tuple(map(tuple, tl)), grasp)  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("obj", ["cube", "cylinder", "sphere", "mug"])
+@pytest.mark.parametrize(
+    ("obj", "grasp"),
+    [("cube", None), ("cylinder", None), ("sphere", None), ("mug", None), ("cube", "pinch"),
+     ("sphere", "pinch")],
+)  # fmt: skip
 @pytest.mark.parametrize(("side", "length"), [("right", 0.18), ("left", 0.16)])
-def test_pick_and_lift_reaches_grasps_lifts_and_puts_down(obj: str, side: str, length: float):
-    from handbridge.render.pick import GRASP_FOR, LIFT_HEIGHT, PICK_PERIOD, SQUEEZE
+def test_pick_and_lift_reaches_grasps_lifts_and_puts_down(
+    obj: str, grasp: str | None, side: str, length: float
+):
+    from handbridge.render.pick import LIFT_HEIGHT, PICK_PERIOD, SQUEEZE
 
     model = HandModel.default(side=side, hand_length=length)
-    script = pick_script(obj)
+    script = pick_script(obj, grasp=grasp)
     motion = make_motion("pick_and_lift", model, rng=np.random.default_rng(3), pick=script)
     t = np.arange(0.0, PICK_PERIOD, 1.0 / 60.0)
     s = motion.sample(t)
@@ -138,7 +144,8 @@ def test_pick_and_lift_reaches_grasps_lifts_and_puts_down(obj: str, side: str, l
     tips = (l2t @ w2l)[:3, :3] @ pts.T + (l2t @ w2l)[:3, 3:4]
     centre = obj_table[k, :3, 3]
     r = script.shape.radius / script.scale
-    if GRASP_FOR[obj] == "pinch":
+    pinch = script.grasp_kind == "pinch"
+    if pinch:
         fingers = [4, 8]
         d = np.linalg.norm(tips.T[fingers] - centre, axis=1)
         radii = model.finger_radii[[0, 1]]
@@ -152,7 +159,7 @@ def test_pick_and_lift_reaches_grasps_lifts_and_puts_down(obj: str, side: str, l
         d = np.array(d)
         fingers = [0, 1, 2]
         radii = model.finger_radii[[1, 2, 3]]
-    if obj == "cube":
+    if obj == "cube" and pinch:
         d = np.abs((tips.T[fingers] - centre) @ obj_table[k, :3, 0])  # across the faces
     gap = d - radii - r  # negative: inside the object
     assert np.all(gap < 0.003) and np.all(gap > -3 * SQUEEZE * r - 0.004), gap
@@ -188,6 +195,8 @@ def test_bad_pick_requests():
         make_motion("pick_and_lift", model)
     with pytest.raises(ConfigError, match=r"unknown pick object 'bottle'; valid: 'cube'"):
         PickScript("bottle", 1.4, tuple(map(tuple, np.eye(4))))  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="unknown grasp 'hook'; valid: 'pinch', 'power'"):
+        PickScript("cube", 1.0, tuple(map(tuple, np.eye(4))), "hook")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="pick scale must be > 0"):
         PickScript("cube", 0.0, tuple(map(tuple, np.eye(4))))
     with pytest.raises(ConfigError, match="table_to_left is not a rigid"):

@@ -20,6 +20,8 @@ Layout (one file, any number of captures, one group per demonstration)::
           hand_valid        (n,)       bool: a pose exists for this sample
           command_held      (n,)       bool: the command was held (tracking lost)
           robot_qpos        (n, nq)    simulated joint positions [rad] (if recorded)
+          robot_base_pose   (n, 7)     simulated floating root, position [m] + quaternion
+                                       (w, x, y, z), world (if recorded; NaN where not)
       demo_1/ ...
     robot/                      attrs: name, side, source
       joint_names, action_names, limits (nq, 2), model_xml (the MJCF, as text)
@@ -151,14 +153,20 @@ def demo_from_capture(path: str | Path) -> DemoArrays:
         "command_held": held,
     }
     qpos = _nan((n, len(names)))
-    any_state = False
+    base_pose = _nan((n, 7))
+    any_state = any_base = False
     for message, state in reader.decoded(TOPIC_STATE):
         k = row.get(message.sequence)
         if k is not None:
             qpos[k] = _qpos_by_name(state, names)
             any_state = True
+            if state.base_pose.size == 7:
+                base_pose[k] = state.base_pose
+                any_base = True
     if any_state:
         obs_arrays["robot_qpos"] = qpos
+    if any_base:
+        obs_arrays["robot_base_pose"] = base_pose
     side = reader.metadata.get("side", "right")
     return DemoArrays(
         actions=actions,

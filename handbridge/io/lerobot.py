@@ -24,7 +24,12 @@ Features (dtype, shape: what):
   w, x, y, z with w >= 0) in the left camera frame, the 20 human joint angles [rad]
   (`JOINT_NAMES`), the 5 tracked fingertips [m] (`state_names` lists them);
 - ``observation.hand_valid``, bool: a pose exists for this frame;
-- ``action``, float32 (n,): the robot's joint targets [rad], named by robot joint;
+- ``action``, float32 (n,): the robot's joint targets [rad], named by robot joint; with a
+  floating robot root (a pick scene) first the root's target, position [m] and rotation
+  vector [rad] in the simulation's world (``base_x`` .. ``base_rz``), then the joints;
+- with a floating robot root, ``observation.state`` goes on with the simulated root
+  (``robot.base_x`` .. ``robot.base_rz``, as the action) and joint positions
+  (``robot.<joint>`` [rad]): (42 + 6 + nq,);
 - ``observation.images.left`` / ``.right``, video (H, W, 3): the camera images (RGB,
   H.264 by default);
 - ``timestamp``, float32: ``frame_index / fps`` [s] (LeRobot's clock: uniform frames);
@@ -98,13 +103,25 @@ def require_pyarrow() -> Any:
     return pq
 
 
-def state_names() -> list[str]:
-    """Names of the 42 entries of ``observation.state``, in order."""
+def state_names(robot_joints: Sequence[str] | None = None) -> list[str]:
+    """Names of the entries of ``observation.state``, in order: the 42 of the human hand,
+    then, for a capture of a floating robot hand (``robot_joints`` given), the robot's
+    root (``robot.base_x`` .. ``robot.base_rz``: position [m], rotation vector [rad],
+    world) and joint positions (``robot.<joint>`` [rad])."""
     from handbridge.hand import FINGERS, JOINT_NAMES
+    from handbridge.io.export import BASE_ACTIONS
 
     wrist = [f"wrist.{a}" for a in ("x", "y", "z", "qw", "qx", "qy", "qz")]
     tips = [f"{finger}_tip.{a}" for finger in FINGERS for a in ("x", "y", "z")]
-    return [*wrist, *JOINT_NAMES, *tips]
+    robot: list[str] = []
+    if robot_joints is not None:
+        robot = [f"robot.{n}" for n in (*BASE_ACTIONS, *robot_joints)]
+    return [*wrist, *JOINT_NAMES, *tips, *robot]
+
+
+def _robot_joints(demo: DemoArrays) -> tuple[str, ...] | None:
+    """The robot joints of the state: the demo's when it records a floating root."""
+    return demo.joint_names if "robot_base_pose" in demo.obs else None
 
 
 @dataclass(frozen=True)
@@ -190,30 +207,39 @@ def _read_episode(path: Path, config: LeRobotConfig) -> _Episode:
 
 
 def _state(demo: DemoArrays, capture: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 42) float32 state and (N,) hand_valid; gaps filled entry by entry.
+    """(N, 42) float32 state (+ 6 + nq with a floating robot root) and (N,) hand_valid;
+    gaps filled entry by entry.
 
     An entry missing in a frame (no hand, a tip never seen) holds its last value, or its
     first one before any.
     """
     from scipy.spatial.transform import Rotation
 
+    from handbridge.io.export import base_actions
+
     n = len(demo.actions)
     valid = demo.obs["hand_valid"].astype(bool)
-    state = np.full((n, 42), np.nan)
+    names = state_names(_robot_joints(demo))
+    state = np.full((n, len(names)), np.nan)
     if valid.any():
         wrist = demo.obs["human_wrist_pose"][valid]  # (V, 4, 4)
         quat = Rotation.from_matrix(wrist[:, :3, :3]).as_quat(scalar_first=True)  # (V, 4)
         quat *= np.where(quat[:, :1] < 0, -1.0, 1.0)
         tips = demo.obs["fingertips"][valid].reshape(-1, 15)
-        state[valid] = np.hstack(
+        state[valid, :42] = np.hstack(
             [wrist[:, :3, 3], quat, demo.obs["human_joint_angles"][valid], tips]
         )
-    finite = np.isfinite(state)  # (N, 42)
+    if "robot_base_pose" in demo.obs:
+        pose = demo.obs["robot_base_pose"]  # (N, 7), NaN where not recorded
+        seen = np.all(np.isfinite(pose), axis=1)
+        state[seen, 42:48] = base_actions(pose[seen])
+        state[:, 48:] = demo.obs["robot_qpos"]
+    finite = np.isfinite(state)  # (N, S)
     empty = np.flatnonzero(~finite.any(axis=0))
     if len(empty):
-        names = [state_names()[i] for i in empty[:4]]
+        missing = [names[i] for i in empty[:4]]
         raise RecordingError(
-            f"capture {str(capture)!r} never gives {names}{' ...' if len(empty) > 4 else ''} "
+            f"capture {str(capture)!r} never gives {missing}{' ...' if len(empty) > 4 else ''} "
             "(no frame with a hand pose and tracked tips); nothing to put in observation.state"
         )
     for j in range(state.shape[1]):
@@ -227,13 +253,14 @@ def _state(demo: DemoArrays, capture: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _features(
-    joint_names: Sequence[str], image_size: tuple[int, int] | None, video_info: dict[str, Any]
+    demo: DemoArrays, image_size: tuple[int, int] | None, video_info: dict[str, Any]
 ) -> dict[str, dict[str, Any]]:
-    names = state_names()
+    names = state_names(_robot_joints(demo))
+    actions = list(demo.action_names or demo.joint_names)  # a floating root's 6-DoF first
     features: dict[str, dict[str, Any]] = {
         "observation.state": {"dtype": "float32", "shape": [len(names)], "names": names},
         "observation.hand_valid": {"dtype": "bool", "shape": [1], "names": None},
-        "action": {"dtype": "float32", "shape": [len(joint_names)], "names": list(joint_names)},
+        "action": {"dtype": "float32", "shape": [len(actions)], "names": actions},
     }
     if image_size is not None:
         width, height = image_size
@@ -570,6 +597,14 @@ def export_lerobot(
                 f"{len(d.joint_names)} joints, the first of {first.demo.robot!r} with "
                 f"{len(first.demo.joint_names)}; a dataset holds one robot"
             )
+        if _features(d, None, {}) != _features(first.demo, None, {}):
+            raise RecordingError(
+                f"capture {str(episode.capture)!r} gives actions {list(d.action_names)[:3]} "
+                f"... and a robot root {_robot_joints(d) is not None}, the first capture "
+                f"{list(first.demo.action_names)[:3]} ... and "
+                f"{_robot_joints(first.demo) is not None}: a dataset holds one kind of "
+                "capture (floating robot root or fixed)"
+            )
     fps = config.fps
     if fps is None and existing is not None:
         fps = int(existing.info["fps"])
@@ -601,7 +636,7 @@ def export_lerobot(
                     f"capture {str(episode.capture)!r} has {episode.image_size} px images, "
                     f"{str(first.capture)!r} {first.image_size}; one image size per dataset"
                 )
-    features = _features(first.demo.joint_names, first.image_size if videos else None, {})
+    features = _features(first.demo, first.image_size if videos else None, {})
     for episode in episodes:
         if existing is not None:
             _check_compatible(out, existing, episode, fps, features)
@@ -640,7 +675,7 @@ def _write(
     if videos:
         video_info = _encode_videos(episodes, root, chunk, fps, config.video)
         if existing is None:
-            features = _features(episodes[0].demo.joint_names, episodes[0].image_size, video_info)
+            features = _features(episodes[0].demo, episodes[0].image_size, video_info)
         else:
             features = existing.info["features"]
     tasks = list(existing.tasks) if existing else []
@@ -696,7 +731,7 @@ def _write(
             "robot_model": meta.get("robot_model", ""),
             "side": demo.side,
             "joint_names": list(demo.joint_names),
-            "state_names": state_names(),
+            "state_names": state_names(_robot_joints(demo)),
             "episodes": [],
         }
     )

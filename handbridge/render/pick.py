@@ -7,11 +7,13 @@ camera frame (`PickScript.table_to_left`: origin on the table top under the obje
 scene, mapped by the workspace map, holds the real object at the same place. The grasp
 depends on the object (`GRASP_FOR`):
 
-- ``power`` (cylinder, mug): a side grasp, index side up, the body in front of the palm,
-  each fingertip (and the thumb's, on the other side) curled until it reaches `SQUEEZE`
-  of the radius inside the body (the robot's position servos grip by pressing);
-- ``pinch`` (cube, sphere): fingers down, palm toward the cameras, thumb and index opposed
-  across the object's middle (their line horizontal), the other fingers curled.
+- ``power`` (every object by default): a side grasp, index side up, the body in front of
+  the palm, each fingertip (and the thumb's, on the other side) curled until it reaches
+  `SQUEEZE` of the radius inside the body (the robot's position servos grip by pressing);
+- ``pinch`` (`PickScript.grasp`): fingers down, palm toward the cameras, thumb and index
+  opposed across the object's middle (their line horizontal), the other fingers curled.
+  Not the default for the cube and the ball: mapped onto Allegro, Shadow and LEAP the
+  robots' shorter thumbs land on top of the object, not across it (0 of 18 lifted).
 
 Timeline (`PICK_PERIOD` = 9 s): still (0.8 s), reach (1.6 s), close (0.8 s), lift
 `LIFT_HEIGHT` (1.2 s), hold (1.5 s), lower (1.2 s), open (0.6 s), back (1.2 s). The object
@@ -43,12 +45,12 @@ PICK_OBJECTS: Final[tuple[str, ...]] = get_args(PickObject)
 GraspKind = Literal["power", "pinch"]
 
 GRASP_FOR: Final[dict[str, GraspKind]] = {
-    "cube": "pinch",
-    "sphere": "pinch",
+    "cube": "power",
+    "sphere": "power",
     "cylinder": "power",
     "mug": "power",
 }
-"""The grasp each object is picked with."""
+"""The grasp each object is picked with by default."""
 
 
 class ObjectShape(NamedTuple):
@@ -87,6 +89,12 @@ SQUEEZE: Final = 0.4
 """How far the closed fingers reach into the object, as a fraction of its radius (a real
 grasp presses; the robot's position servos need a target inside the object to grip)."""
 
+APPROACH_RISE: Final = 0.10
+"""How far above its grasp pose the hand starts a pinch [m] (human metres; 4 cm more
+before it moves 3 cm forward):
+a robot hand starts with its fingers in its reference pose (straight, longer than the
+human's) and must clear the object until they have followed the human's."""
+
 _T = {"still": 0.8, "reach": 2.4, "close": 3.2, "lift": 4.4, "hold": 5.9, "lower": 7.1,
       "open": 7.7, "back": 8.9}  # fmt: skip
 """End time [s] of each phase."""
@@ -102,11 +110,13 @@ class PickScript:
             object is the robot's shrunk by it.
         table_to_left: (4, 4) the table frame in the left camera frame (rigid; origin on
             the table top where the object rests, +z up) [m].
+        grasp: ``"power"`` or ``"pinch"``; None: the object's (`GRASP_FOR`).
     """
 
     object: PickObject
     scale: float
     table_to_left: tuple[tuple[float, ...], ...]
+    grasp: GraspKind | None = None
 
     def __post_init__(self) -> None:
         if self.object not in PICK_OBJECTS:
@@ -122,6 +132,15 @@ class PickScript:
         if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
             raise ConfigError("table_to_left is not a rigid transform")
         object.__setattr__(self, "table_to_left", tuple(map(tuple, m.tolist())))
+        if self.grasp is not None and self.grasp not in get_args(GraspKind):
+            raise ConfigError(
+                f"unknown grasp {self.grasp!r}; valid: {choices(get_args(GraspKind))}"
+            )
+
+    @property
+    def grasp_kind(self) -> GraspKind:
+        """The grasp this script picks with."""
+        return self.grasp if self.grasp is not None else GRASP_FOR[self.object]
 
     @property
     def shape(self) -> ObjectShape:
@@ -264,7 +283,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
     up = np.array([0.0, 0.0, 1.0])
     spot = np.array([*rng.uniform(-0.015, 0.015, size=2), 0.0])
     yaw = float(rng.uniform(-0.15, 0.15))
-    grasp = GRASP_FOR[script.object]
+    grasp = script.grasp_kind
     obj_r = np.eye(3)
     if grasp == "power":
         q_grasp, axis_point = _power(model, post, radius, SQUEEZE)
@@ -272,10 +291,11 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
         fingers = _turn(up, yaw) @ np.array([-0.55 * sgn, 0.82, 0.0])
         fingers /= np.linalg.norm(fingers)
         r_hand = hand_orientation(model.side, fingers, sgn * np.cross(up, fingers))
-        height = 2.0 * shape.size[1] / s  # the body's height
+        # the body's height (the mug's frame is at its bottom, the others' at their centre)
+        height = 2.0 * (shape.size[1] if script.object == "mug" else shape.rest_height) / s
         kp = model.forward_hand(q_grasp)
         below = float(np.max((axis_point - kp) @ r_hand.T[:, 2]))  # lowest point below
-        bottom = rest - (shape.size[1] / s if script.object != "mug" else 0.0)
+        bottom = 0.0  # the table top, in the table frame
         grip = bottom + min(max(0.55 * height, below + 0.012), height - 0.008)
         wrist_grasp = spot + up * grip - r_hand @ axis_point
         palm_normal = r_hand[:, 0] * (1.0 if model.side == "right" else -1.0)
@@ -297,7 +317,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
         opposition[2] = 0.0
         opposition /= np.linalg.norm(opposition)
         obj_r = np.column_stack([opposition, np.cross(up, opposition), up])
-        approach = up * 0.07 - forward_of(yaw) * 0.03
+        approach = up * (APPROACH_RISE + 0.04) - forward_of(yaw) * 0.03
     obj_rest = _pose(obj_r, spot + up * rest)
     # Reach and let go half closed: an open hand's spread fingers would sweep the table
     # (in a pinch the other three fingers stay curled; thumb and index open).
@@ -329,6 +349,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
 
 
 __all__ = [
+    "APPROACH_RISE",
     "GRASP_FOR",
     "LIFT_HEIGHT",
     "OBJECT_SHAPES",

@@ -18,13 +18,15 @@ FLAGS: tuple[str, ...] = (
     "backoff",
     "restarted",
     "stalled",
+    "grasp",
 )
 """Flags a command may carry: ``held`` (input invalid: last valid command held),
 ``unreachable`` (a tip is further than the success tolerance: best effort), ``clipped``
 (the solver's output left the joint limits and was clipped), ``backoff`` (the output
 penetrated deeper than the tolerance and was moved back toward the last safe command),
 ``restarted`` (the IK stalled and was restarted from the neutral pose), ``stalled`` (it
-stalled and the restart did not help)."""
+stalled and the restart did not help), ``grasp`` (the grasp controller of the simulation,
+`handbridge.sim.grasp`, closed or squeezed a finger on the object)."""
 
 
 _RECORD_KEYS = frozenset(

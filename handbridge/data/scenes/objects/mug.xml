@@ -4,7 +4,7 @@
 <mujoco model="mug">
   <default>
     <default class="mug">
-      <geom density="1100" rgba="0.92 0.9 0.82 1" friction="1.0 0.005 0.0001" solref="0.004 1"/>
+      <geom density="1100" rgba="0.92 0.9 0.82 1" friction="1.0 0.005 0.0001" solref="0.004 1" condim="4" priority="1"/>
     </default>
   </default>
   <worldbody>

@@ -1,0 +1,311 @@
+"""The grasp controller: the robot closes on, and squeezes, what the human grasps.
+
+A robot hand's fingers are not the human's: mapped onto the robot, the human's fingertips
+(which press a few mm into the object they hold) become targets that can lie outside the
+object (the robot's palm and link lengths differ) or that the position servos cannot
+reach against the object. Commanded as they are, the fingers touch the object lightly or
+not at all, and it slips. `GraspController` sits between the safety filter and the
+simulation and changes the finger targets while the human grasps, per finger:
+
+- **intent** comes from the human hand only: a finger *engages* when its human flexion
+  (the sum of its three flexion angles) has risen by `GraspConfig.engage` above its
+  smallest value of the last `GraspConfig.window` seconds (the human is closing it) and
+  *releases* when it falls `GraspConfig.release` below its largest value since (the human
+  opens);
+- **sensing** is what a robot hand with fingertip and phalanx tactile sensors and joint
+  encoders has: which of the finger's links touch the object, where, along which normal,
+  and the finger's joint positions (read from the simulation; nothing of the object's
+  pose or shape is used);
+- an engaged finger **without contact** keeps closing the way the human closed it (the
+  direction its target moved over the window) at `GraspConfig.close_rate`, a guarded move
+  that stops at contact;
+- an engaged finger **in contact** squeezes: its targets become its measured joint
+  positions plus the offset at which its position servos push `GraspConfig.force` into
+  the object along the sensed contact normals (``dq = K^-1 J^T f``, K the servos'
+  stiffness);
+- a released finger's offset returns to zero at the same rate.
+
+The result stays in charge of the retargeter's guard: clipped into the joint limits and
+backed off from self-collision (`handbridge.retarget.safety`). Units: m, rad, s, N.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from handbridge.errors import SimulationError
+from handbridge.hand.joints import FINGERS, finger_joint_indices
+
+ROBOT_PREFIX = "robot/"
+"""Prefix of the robot's names in the simulation (as `handbridge.sim.simulation`)."""
+
+
+BISECTIONS = 6
+"""Halvings of a grasp offset that would make the robot penetrate itself."""
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    """Settings of the `GraspController`."""
+
+    engage: float = 0.25
+    """[rad] rise of a finger's human flexion (sum of its 3 flexion angles) over its
+    smallest value in `window` that engages it (well above the tracker's noise)."""
+    release: float = 0.2
+    """[rad] fall of the human flexion below its largest value since engaging that
+    releases the finger."""
+    window: float = 1.5
+    """[s] how far back the smallest flexion (and the closing direction) is taken."""
+    force: float = 8.0
+    """[N] the squeeze of a finger in contact, split over its contacts (a 250 g object
+    held by two opposed fingers at friction 1 needs 1.2 N each)."""
+    close_rate: float = 1.5
+    """[rad/s] how fast an engaged finger without contact keeps closing, and how fast a
+    released finger's offset returns to zero."""
+    max_offset: float = 0.8
+    """[rad] the largest change of any one joint target."""
+    margin: float = 1e-3
+    """[m] contacts up to this distance apart count as touching."""
+
+    def __post_init__(self) -> None:
+        for name in ("engage", "release", "window", "force", "close_rate", "max_offset"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise SimulationError(f"grasp {name} must be a finite number > 0; got {value!r}")
+        if not (math.isfinite(self.margin) and self.margin >= 0):
+            raise SimulationError(f"grasp margin must be >= 0 [m]; got {self.margin!r}")
+
+
+@dataclass
+class _Finger:
+    """One robot finger: its command columns, joints and links in the simulation."""
+
+    name: str
+    human: int  # index in FINGERS
+    cols: np.ndarray  # (k,) columns of the command's q
+    dofs: np.ndarray  # (k,) dof addresses in the simulation
+    qadr: np.ndarray  # (k,) qpos addresses
+    stiffness: np.ndarray  # (k,) [N m/rad] the servos' stiffness per joint
+    bodies: frozenset[int]
+    engaged: bool = False
+    peak: float = -math.inf
+    offset: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    direction: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+
+
+def _ancestors(model: mujoco.MjModel, body: int) -> list[int]:
+    out = []
+    while body > 0:
+        out.append(body)
+        body = int(model.body_parentid[body])
+    return out
+
+
+class GraspController:
+    """The grasp controller of one simulated robot hand (see the module docstring).
+
+    Args:
+        simulation: the `HandSimulation` (its model, data and contacts are the sensors).
+        config: the robot's `RetargetConfig` (fingers and their tip sites).
+        joint_names: the command's joint order.
+        guard: the retargeter's `SafetyGuard` (``enforce(q, q_safe)``), or None to clip
+            into the simulation's joint limits only.
+        settings: a `GraspConfig`.
+
+    Raises:
+        SimulationError: the simulation has no object, or a tip site is not in it.
+    """
+
+    def __init__(
+        self,
+        simulation: Any,
+        config: Any,
+        joint_names: tuple[str, ...],
+        guard: Any = None,
+        settings: GraspConfig | None = None,
+    ) -> None:
+        self.simulation = simulation
+        self.settings = settings or GraspConfig()
+        self.guard = guard
+        self.joint_names = tuple(joint_names)
+        m = simulation.model
+        if not np.any(simulation.object_geoms):
+            raise SimulationError(
+                f"the grasp controller needs an object; scene {simulation.scene!r} has none"
+            )
+        jid = {n: m.joint(ROBOT_PREFIX + n).id for n in self.joint_names}
+        # Joint stiffness of the position servos: ctrl = A q, force = kp (ctrl - length).
+        act_map = simulation._act_map  # (nact, njoints in simulation order)
+        sim_col = {n: i for i, n in enumerate(simulation.joint_names)}
+        kp = m.actuator_gainprm[simulation._act_ids, 0]
+        stiff_all = (kp[:, None] * act_map**2).sum(axis=0)
+        lim = np.array([simulation.limits[sim_col[n]] for n in self.joint_names])
+        self._lo, self._hi = lim[:, 0], lim[:, 1]
+        chains: list[tuple[str, list[int], set[int]]] = []
+        for finger, site in zip(config.fingers, config.tip_sites, strict=True):
+            try:
+                sid = m.site(ROBOT_PREFIX + site).id
+            except KeyError:
+                raise SimulationError(f"tip site {site!r} is not in the simulation") from None
+            chain = set(_ancestors(m, int(m.site_bodyid[sid])))
+            cols = [i for i, n in enumerate(self.joint_names) if int(m.jnt_bodyid[jid[n]]) in chain]
+            chains.append((finger, cols, chain))
+        counts: dict[int, int] = {}
+        for _, cols, _ in chains:
+            for c in cols:
+                counts[c] = counts.get(c, 0) + 1
+        self.fingers: list[_Finger] = []
+        for finger, cols, chain in chains:
+            own = np.array([c for c in cols if counts[c] == 1], dtype=int)  # not the wrist
+            if own.size == 0:
+                continue
+            first = min(int(m.jnt_bodyid[jid[self.joint_names[c]]]) for c in own)
+            names = [self.joint_names[c] for c in own]
+            stiff = np.array([stiff_all[sim_col[n]] for n in names])
+            self.fingers.append(
+                _Finger(
+                    name=finger,
+                    human=FINGERS.index(finger),
+                    cols=own,
+                    dofs=np.array([m.jnt_dofadr[jid[n]] for n in names], dtype=int),
+                    qadr=np.array([m.jnt_qposadr[jid[n]] for n in names], dtype=int),
+                    stiffness=np.maximum(stiff, 1e-3),
+                    bodies=frozenset(b for b in chain if b >= first),
+                    offset=np.zeros(own.size),
+                    direction=np.zeros(own.size),
+                )
+            )
+        self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._t: float | None = None
+        self._jac = np.zeros((3, m.nv))
+
+    def reset(self) -> None:
+        """Forget the history; every finger released, no offsets."""
+        self._history.clear()
+        self._t = None
+        for f in self.fingers:
+            f.engaged, f.peak = False, -math.inf
+            f.offset[:] = 0.0
+
+    @property
+    def engaged(self) -> tuple[str, ...]:
+        """The fingers engaged now."""
+        return tuple(f.name for f in self.fingers if f.engaged)
+
+    def _flexion(self, angles: np.ndarray) -> np.ndarray:
+        return np.array([float(np.sum(angles[list(finger_joint_indices(FINGERS[f.human]))[1:]]))
+                         for f in self.fingers])  # fmt: skip
+
+    def _contacts(self) -> dict[int, list[tuple[np.ndarray, np.ndarray, int]]]:
+        """Per finger (index in `fingers`): the (point, inward normal, robot body) of its
+        contacts with the object."""
+        sim = self.simulation
+        c = sim.contacts()
+        out: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}
+        if len(c["distances"]) == 0:
+            return out
+        bodies = sim.model.geom_bodyid[c["robot_geoms"]]
+        for k in np.flatnonzero(c["distances"] <= self.settings.margin):
+            for i, f in enumerate(self.fingers):
+                if int(bodies[k]) in f.bodies:
+                    out.setdefault(i, []).append(
+                        (c["positions"][k], c["normals"][k], int(bodies[k]))
+                    )
+                    break
+        return out
+
+    def _squeeze(
+        self, f: _Finger, contacts: list[tuple[np.ndarray, np.ndarray, int]]
+    ) -> np.ndarray:
+        """(k,) [rad] the target offset from the measured joints at which the finger's
+        servos press `force` into the object along the contacts' inward normals."""
+        sim = self.simulation
+        m, d = sim.model, sim.data
+        tau = np.zeros(f.dofs.size)
+        share = self.settings.force / len(contacts)
+        for point, normal, body in contacts:
+            mujoco.mj_jac(m, d, self._jac, None, point, body)
+            tau += self._jac[:, f.dofs].T @ (share * normal)
+        return np.asarray(tau / f.stiffness)
+
+    def _no_deeper(self, q: np.ndarray, q_cmd: np.ndarray) -> np.ndarray:
+        """``q`` moved back toward ``q_cmd`` (bisection) until the robot's self-penetration
+        is within the guard's tolerance, or no deeper than the command's own (the safety
+        filter's rate limits can leave a command a little inside)."""
+        guard = self.guard
+        bound = max(guard.settings.penetration_tolerance, guard.penetration(q_cmd))
+        if guard.penetration(q) <= bound:
+            return q
+        lo, hi = 0.0, 1.0
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            if guard.penetration(q_cmd + mid * (q - q_cmd)) <= bound:
+                lo = mid
+            else:
+                hi = mid
+        return np.asarray(q_cmd + lo * (q - q_cmd))
+
+    def adjust(self, command: Any, angles: np.ndarray | None, t: float) -> Any:
+        """The command with the grasp's finger targets (``command`` itself while no finger
+        is engaged or offset).
+
+        Args:
+            command: the safe `RobotCommand` of this frame (or None).
+            angles: (20,) [rad] the human joint angles of this frame, or None (lost).
+            t: [s] the frame's timestamp.
+        """
+        if command is None or tuple(command.joint_names) != self.joint_names:
+            return command
+        cfg = self.settings
+        dt = 0.0 if self._t is None else max(0.0, t - self._t)
+        self._t = t
+        q_cmd = np.asarray(command.q, dtype=float)
+        if angles is not None and not command.held:
+            flex = self._flexion(np.asarray(angles, dtype=float))
+            self._history.append((t, flex, q_cmd.copy()))
+            while self._history and self._history[0][0] < t - cfg.window:
+                self._history.popleft()
+            flexes = np.array([h[1] for h in self._history])  # (n, fingers)
+            low = np.argmin(flexes, axis=0)
+            for i, f in enumerate(self.fingers):
+                if not f.engaged and flex[i] - flexes[low[i], i] >= cfg.engage:
+                    f.engaged, f.peak = True, flex[i]
+                    step = q_cmd[f.cols] - self._history[low[i]][2][f.cols]
+                    norm = float(np.linalg.norm(step))
+                    f.direction = step / norm if norm > 1e-9 else np.zeros(f.cols.size)
+                elif f.engaged:
+                    f.peak = max(f.peak, flex[i])
+                    if flex[i] < f.peak - cfg.release:
+                        f.engaged = False
+        touching = self._contacts()
+        q = q_cmd.copy()
+        d = self.simulation.data
+        for i, f in enumerate(self.fingers):
+            if f.engaged and i in touching:
+                measured = d.qpos[f.qadr]
+                f.offset = measured + self._squeeze(f, touching[i]) - q_cmd[f.cols]
+            elif f.engaged:
+                f.offset = f.offset + cfg.close_rate * dt * f.direction
+            else:
+                norm = float(np.linalg.norm(f.offset))
+                if norm > 0:
+                    f.offset = f.offset * max(0.0, norm - cfg.close_rate * dt) / norm
+            f.offset = np.clip(f.offset, -cfg.max_offset, cfg.max_offset)
+            q[f.cols] = q_cmd[f.cols] + f.offset
+        if np.array_equal(q, q_cmd):
+            return command
+        q = np.clip(q, self._lo, self._hi)
+        if self.guard is not None:
+            q = self._no_deeper(q, q_cmd)
+        flags = tuple(dict.fromkeys((*command.flags, "grasp")))
+        return dataclasses.replace(command, q=q, flags=flags)
+
+
+__all__ = ["GraspConfig", "GraspController"]

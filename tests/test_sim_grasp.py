@@ -1,0 +1,102 @@
+"""The grasp controller: engages on the human's closing, closes a free finger further,
+lets go when the human opens, stays in the joint limits, and refuses bad settings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import require_menagerie
+
+from handbridge.errors import SimulationError
+from handbridge.hand.joints import finger_joint_indices
+from handbridge.retarget.command import RobotCommand
+from handbridge.sim.grasp import GraspConfig, GraspController
+
+
+@pytest.fixture(scope="module")
+def rig():
+    require_menagerie()
+    from handbridge.retarget.config import config_for
+    from handbridge.sim import HandSimulation
+
+    config = config_for("allegro", "right")
+    robot = config.build_robot()
+    sim = HandSimulation(robot, "cylinder")
+    far = np.eye(4)
+    far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up there
+    sim.reset(base=far)
+    return config, robot, sim
+
+
+def _command(robot, q: np.ndarray, i: int) -> RobotCommand:
+    names = tuple(robot.joint_names)
+    return RobotCommand("allegro_right", names, q, np.zeros(4), 0.01, True, index=i)
+
+
+def _angles(flex: float) -> np.ndarray:
+    """(20,) human angles: every finger's three flexion joints at ``flex`` / 3 each."""
+    a = np.zeros(20)
+    for finger in ("thumb", "index", "middle", "ring", "little"):
+        a[list(finger_joint_indices(finger))[1:]] = flex / 3.0
+    return a
+
+
+def test_a_closing_finger_engages_keeps_closing_without_contact_and_lets_go(rig):
+    config, robot, sim = rig
+    grasp = GraspController(sim, config, tuple(robot.joint_names))
+    lo, hi = np.asarray(robot.limits).T
+    q_open = np.clip(np.zeros(len(lo)), lo, hi)
+    q_half = q_open + 0.3 * (hi - q_open)
+    t, i = 0.0, 0
+    # the human closes over 0.5 s: the robot command follows to q_half
+    for k in range(16):
+        c = k / 15
+        out = grasp.adjust(_command(robot, q_open + c * (q_half - q_open), i), _angles(c), t)
+        sim.step(out)
+        t, i = t + 1 / 30, i + 1
+    assert set(grasp.engaged) == set(config.fingers)
+    assert "grasp" in out.flags
+    # holding still: no contact, so the fingers keep closing beyond the human's command
+    gains = []
+    for _ in range(10):
+        out = grasp.adjust(_command(robot, q_half, i), _angles(1.0), t)
+        sim.step(out)
+        gains.append(float(np.sum(np.abs(out.q - q_half))))
+        t, i = t + 1 / 30, i + 1
+    assert gains[-1] > gains[0] > 0
+    assert np.all(out.q >= lo - 1e-12) and np.all(out.q <= hi + 1e-12)
+    assert np.max(np.abs(out.q - q_half)) <= GraspConfig().max_offset + 1e-12
+    # the human opens: released, the offsets return to zero and the command passes as is
+    for _ in range(40):
+        cmd = _command(robot, q_open, i)
+        out = grasp.adjust(cmd, _angles(0.0), t)
+        sim.step(out)
+        t, i = t + 1 / 30, i + 1
+    assert grasp.engaged == ()
+    assert out is cmd
+
+
+def test_steady_human_angles_do_not_engage(rig):
+    config, robot, sim = rig
+    grasp = GraspController(sim, config, tuple(robot.joint_names))
+    lo, hi = np.asarray(robot.limits).T
+    q = 0.5 * (lo + hi)
+    rng = np.random.default_rng(0)
+    for k in range(60):  # tracker-like noise, 0.02 rad per joint, on a half-closed hand
+        cmd = _command(robot, q, k)
+        out = grasp.adjust(cmd, _angles(1.0) + rng.normal(0, 0.02, 20), k / 30)
+        assert out is cmd
+    assert grasp.engaged == ()
+
+
+def test_bad_settings_and_a_scene_without_an_object(rig):
+    config, robot, _ = rig
+    from handbridge.sim import HandSimulation
+
+    with pytest.raises(SimulationError, match="grasp force must be a finite number > 0; got -1"):
+        GraspConfig(force=-1.0)
+    with pytest.raises(SimulationError, match="grasp margin must be >= 0"):
+        GraspConfig(margin=-0.001)
+    empty = HandSimulation(robot, "table")
+    with pytest.raises(SimulationError, match="needs an object; scene 'table' has none"):
+        GraspController(empty, config, tuple(robot.joint_names))
