@@ -100,6 +100,13 @@ class _Finger:
     direction: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
 
+def _with(base: np.ndarray, q: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``base`` with the columns ``cols`` taken from ``q``."""
+    out = base.copy()
+    out[cols] = q[cols]
+    return out
+
+
 def _ancestors(model: mujoco.MjModel, body: int) -> list[int]:
     out = []
     while body > 0:
@@ -236,21 +243,28 @@ class GraspController:
         return np.asarray(tau / f.stiffness)
 
     def _no_deeper(self, q: np.ndarray, q_cmd: np.ndarray) -> np.ndarray:
-        """``q`` moved back toward ``q_cmd`` (bisection) until the robot's self-penetration
-        is within the guard's tolerance, or no deeper than the command's own (the safety
-        filter's rate limits can leave a command a little inside)."""
+        """``q`` with the grasp offsets of the fingers that make the robot penetrate itself
+        moved back toward ``q_cmd`` (bisection) until it is within the guard's tolerance,
+        or no deeper than the command's own (the safety filter's rate limits can leave a
+        command a little inside); the other fingers keep theirs."""
         guard = self.guard
         bound = max(guard.settings.penetration_tolerance, guard.penetration(q_cmd))
         if guard.penetration(q) <= bound:
             return q
+        cols = [f.cols for f in self.fingers if np.any(q[f.cols] != q_cmd[f.cols])]
+        alone = [c for c in cols if guard.penetration(_with(q_cmd, q, c)) > bound]
+        mask = np.zeros(q.size, dtype=bool)
+        for c in alone or cols:  # no single finger alone: they collide with each other
+            mask[c] = True
         lo, hi = 0.0, 1.0
         for _ in range(BISECTIONS):
             mid = 0.5 * (lo + hi)
-            if guard.penetration(q_cmd + mid * (q - q_cmd)) <= bound:
+            if guard.penetration(np.where(mask, q_cmd + mid * (q - q_cmd), q)) <= bound:
                 lo = mid
             else:
                 hi = mid
-        return np.asarray(q_cmd + lo * (q - q_cmd))
+        out = np.where(mask, q_cmd + lo * (q - q_cmd), q)
+        return out if guard.penetration(out) <= bound else q_cmd
 
     def adjust(self, command: Any, angles: np.ndarray | None, t: float) -> Any:
         """The command with the grasp's finger targets (``command`` itself while no finger
