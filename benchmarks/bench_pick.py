@@ -189,7 +189,7 @@ def latency(robot: str, frames: int = 120) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--robots", default="allegro,shadow,leap")
-    p.add_argument("--objects", default="cube,cylinder,sphere")
+    p.add_argument("--objects", default="cube,cylinder,sphere,mug")
     p.add_argument("--seeds", type=int, default=1, help=f"seeds {SEED0}, {SEED0 + 1}, ...")
     p.add_argument("--modes", default="closed,truth")
     p.add_argument("--snapshots", type=Path, default=None, help="folder for robot pictures")

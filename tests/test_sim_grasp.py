@@ -16,7 +16,7 @@ from handbridge.sim.grasp import GraspConfig, GraspController
 @pytest.fixture(scope="module")
 def rig():
     require_menagerie()
-    from handbridge.retarget.config import config_for
+    from handbridge.retarget.registry import config_for
     from handbridge.sim import HandSimulation
 
     config = config_for("allegro", "right")
