@@ -38,6 +38,10 @@ select_gl_backend()
 from handbridge.pipeline import LoopConfig, build_loop, use_checkout_models  # noqa: E402
 from handbridge.stereo import StereoFrame  # noqa: E402
 
+MARGIN_MM = 1.0
+"""[mm] the simulation's contact margin (`SimConfig.contact_margin`), the acceptance's
+bound on penetration."""
+
 SEED0 = 101
 """First seed of the benchmark (the tests use seeds 0-7)."""
 
@@ -231,6 +235,16 @@ def main(argv: list[str] | None = None) -> int:
         lifted = sum(r["lifted"] for r in sel)
         wrist = [r["wrist_error_mm"] for r in sel if math.isfinite(r["wrist_error_mm"])]
         deg = [r["wrist_error_deg"] for r in sel if math.isfinite(r["wrist_error_deg"])]
+        good = sum(r["lifted"] and r["grasp_epsilon_median"] > 0 for r in sel)
+        pen = {
+            k: max((r["max_penetration_mm"][k] for r in sel), default=math.nan)
+            for k in ("robot_object", "object_scene")
+        }
+        print(
+            f"{mode}: lifted with epsilon > 0 while held {good}/{len(sel)}; deepest "
+            f"penetration robot-object {pen['robot_object']:.1f} mm, object-table "
+            f"{pen['object_scene']:.1f} mm (contact margin {MARGIN_MM:.0f} mm)"
+        )
         print(
             f"{mode}: lifted {lifted}/{len(sel)} ({100 * lifted / max(len(sel), 1):.0f} %); "
             f"wrist following median of run medians {np.median(wrist):.2f} mm / "

@@ -7,6 +7,7 @@ with the robot-object contacts and GraspIt's epsilon and volume qualities
 """
 
 from handbridge.sim.base import BASE_MODES, FloatingBaseConfig
+from handbridge.sim.grasp import GraspConfig, GraspController
 from handbridge.sim.pick import PickScorer, PickSummary
 from handbridge.sim.quality import (
     NO_CLOSURE,
@@ -38,6 +39,8 @@ __all__ = [
     "SCENES",
     "EpsilonSearch",
     "FloatingBaseConfig",
+    "GraspConfig",
+    "GraspController",
     "GraspQuality",
     "HandSimulation",
     "MergedContacts",

@@ -42,10 +42,7 @@ import numpy as np
 
 from handbridge.errors import SimulationError
 from handbridge.hand.joints import FINGERS, finger_joint_indices
-
-ROBOT_PREFIX = "robot/"
-"""Prefix of the robot's names in the simulation (as `handbridge.sim.simulation`)."""
-
+from handbridge.sim.simulation import ROBOT_PREFIX
 
 BISECTIONS = 6
 """Halvings of a grasp offset that would make the robot penetrate itself."""
