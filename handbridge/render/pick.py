@@ -89,6 +89,11 @@ SQUEEZE: Final = 0.4
 """How far the closed fingers reach into the object, as a fraction of its radius (a real
 grasp presses; the robot's position servos need a target inside the object to grip)."""
 
+REACH_OPEN: Final = 0.75
+"""How open the hand reaches for a power grasp: the blend of the open hand (1) and the
+grasp (0). Opened wide, a robot's thicker fingers pass around the object with a
+tracker's few mm of error (at 0.55, 4 of 4 LEAP cylinders were knocked over closed loop)."""
+
 APPROACH_RISE: Final = 0.10
 """How far above its grasp pose the hand starts a pinch [m] (human metres; 4 cm more
 before it moves 3 cm forward):
@@ -321,8 +326,9 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
     obj_rest = _pose(obj_r, spot + up * rest)
     # Reach and let go half closed: an open hand's spread fingers would sweep the table
     # (in a pinch the other three fingers stay curled; thumb and index open).
-    q_open = post.clip(0.55 * post.open + 0.45 * q_grasp)
+    q_open = post.clip(REACH_OPEN * post.open + (1.0 - REACH_OPEN) * q_grasp)
     if grasp == "pinch":
+        q_open = post.clip(0.55 * post.open + 0.45 * q_grasp)
         q_open[8:] = q_grasp[8:]
     T = _T
 
@@ -350,6 +356,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
 
 __all__ = [
     "APPROACH_RISE",
+    "REACH_OPEN",
     "GRASP_FOR",
     "LIFT_HEIGHT",
     "OBJECT_SHAPES",
