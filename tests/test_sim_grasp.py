@@ -100,3 +100,27 @@ def test_bad_settings_and_a_scene_without_an_object(rig):
     empty = HandSimulation(robot, "table")
     with pytest.raises(SimulationError, match="needs an object; scene 'table' has none"):
         GraspController(empty, config, tuple(robot.joint_names))
+
+
+def test_the_loop_builds_the_controller_in_object_scenes_unless_turned_off():
+    require_menagerie()
+    from handbridge.pipeline import LoopConfig, build_loop
+
+    loop = build_loop(LoopConfig(robot="allegro", scene="cylinder"))
+    try:
+        assert isinstance(loop.grasp, GraspController)
+        assert loop.pipeline([]).grasp is loop.grasp
+    finally:
+        loop.close()
+    off = LoopConfig(robot="allegro", scene="cylinder", grasp=False)
+    assert LoopConfig.from_record(off.to_record()) == off
+    loop = build_loop(off)
+    try:
+        assert loop.grasp is None
+    finally:
+        loop.close()
+    loop = build_loop(LoopConfig(robot="allegro", scene="table"))  # no object: none
+    try:
+        assert loop.grasp is None
+    finally:
+        loop.close()

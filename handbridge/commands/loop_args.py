@@ -64,6 +64,12 @@ def loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
         default=None,
         help="robot metres per human metre of wrist motion (default: the robot's hand scale)",
     )
+    p.add_argument(
+        "--no-grasp",
+        action="store_true",
+        help="send the retargeted finger targets as they are: no grasp controller closing "
+        "and squeezing the robot's fingers on the object (handbridge.sim.grasp)",
+    )
     if simulate:
         p.add_argument("--no-sim", action="store_true", help="do not simulate the robot")
 
@@ -136,6 +142,7 @@ def loop_config(args: argparse.Namespace, simulate: bool | None = None, **kw: An
         simulate=sim,
         safety=None if args.no_safety else SafetyConfig(max_velocity=args.max_velocity),
         detector=args.detector,
+        grasp=not getattr(args, "no_grasp", False),
     )
 
 

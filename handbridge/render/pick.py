@@ -356,12 +356,12 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
 
 __all__ = [
     "APPROACH_RISE",
-    "REACH_OPEN",
     "GRASP_FOR",
     "LIFT_HEIGHT",
     "OBJECT_SHAPES",
     "PICK_OBJECTS",
     "PICK_PERIOD",
+    "REACH_OPEN",
     "SQUEEZE",
     "GraspKind",
     "ObjectShape",
