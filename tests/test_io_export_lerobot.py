@@ -11,7 +11,7 @@ import pytest
 
 from handbridge.errors import RecordingError
 from handbridge.hand import HandModel
-from handbridge.io.recorder import (
+from handbridge.io.capture import (
     TOPIC_COMMAND,
     TOPIC_OBSERVATION,
     TOPIC_POSE,
@@ -280,8 +280,9 @@ def test_a_floating_robot_root_joins_action_and_state(tmp_path: Path) -> None:
     """A pick capture (commands with a base pose, simulated states with the root): the
     action is the root's 6-DoF then the joints, the state ends with the simulated root
     and joints, all named in info.json; a fixed-base capture cannot join that dataset."""
+    from handbridge.io.capture import TOPIC_STATE
+
     from handbridge.io.export import BASE_ACTIONS, base_actions
-    from handbridge.io.recorder import TOPIC_STATE
     from handbridge.sim.state import SimState
     from handbridge.transforms import quat_from_matrix
 

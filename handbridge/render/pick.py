@@ -30,10 +30,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Final, Literal, NamedTuple, get_args
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, choices
 from handbridge.render.scene import SceneObject
+from handbridge.transforms import check_transform, matrix_from_axis_angle, transform_from
 
 if TYPE_CHECKING:
     from handbridge.hand import HandModel
@@ -130,12 +130,7 @@ class PickScript:
             )
         if not (math.isfinite(self.scale) and self.scale > 0):
             raise ConfigError(f"pick scale must be > 0; got {self.scale}")
-        m = np.asarray(self.table_to_left, dtype=float)
-        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-            raise ConfigError(f"table_to_left must be a finite (4, 4) pose; got {m.shape}")
-        r = m[:3, :3]
-        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
-            raise ConfigError("table_to_left is not a rigid transform")
+        m = check_transform(self.table_to_left, "table_to_left", ConfigError)
         object.__setattr__(self, "table_to_left", tuple(map(tuple, m.tolist())))
         if self.grasp is not None and self.grasp not in get_args(GraspKind):
             raise ConfigError(
@@ -156,19 +151,6 @@ class PickScript:
         """The human-world (shrunk) object to render."""
         s = self.shape
         return SceneObject(s.kind, tuple(v / self.scale for v in s.size))  # type: ignore[arg-type]
-
-
-def _pose(r: np.ndarray, p: ArrayLike) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = r
-    out[:3, 3] = p
-    return out
-
-
-def _turn(axis: ArrayLike, angle: float) -> np.ndarray:
-    from handbridge.transforms import matrix_from_axis_angle
-
-    return np.asarray(matrix_from_axis_angle(axis, angle))
 
 
 def _power(
@@ -293,7 +275,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
     if grasp == "power":
         q_grasp, axis_point = _power(model, post, radius, SQUEEZE)
         sgn = 1.0 if model.side == "right" else -1.0
-        fingers = _turn(up, yaw) @ np.array([-0.55 * sgn, 0.82, 0.0])
+        fingers = matrix_from_axis_angle(up, yaw) @ np.array([-0.55 * sgn, 0.82, 0.0])
         fingers /= np.linalg.norm(fingers)
         r_hand = hand_orientation(model.side, fingers, sgn * np.cross(up, fingers))
         # the body's height (the mug's frame is at its bottom, the others' at their centre)
@@ -323,7 +305,7 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
         opposition /= np.linalg.norm(opposition)
         obj_r = np.column_stack([opposition, np.cross(up, opposition), up])
         approach = up * (APPROACH_RISE + 0.04) - forward_of(yaw) * 0.03
-    obj_rest = _pose(obj_r, spot + up * rest)
+    obj_rest = transform_from(obj_r, spot + up * rest)
     # Reach and let go half closed: an open hand's spread fingers would sweep the table
     # (in a pinch the other three fingers stay curled; thumb and index open).
     q_open = post.clip(REACH_OPEN * post.open + (1.0 - REACH_OPEN) * q_grasp)
