@@ -281,7 +281,6 @@ def test_a_floating_robot_root_joins_action_and_state(tmp_path: Path) -> None:
     action is the root's 6-DoF then the joints, the state ends with the simulated root
     and joints, all named in info.json; a fixed-base capture cannot join that dataset."""
     from handbridge.io.capture import TOPIC_STATE
-
     from handbridge.io.export import BASE_ACTIONS, base_actions
     from handbridge.sim.state import SimState
     from handbridge.transforms import quat_from_matrix
