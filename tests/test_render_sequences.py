@@ -199,5 +199,7 @@ def test_bad_pick_requests():
         PickScript("cube", 1.0, tuple(map(tuple, np.eye(4))), "hook")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="pick scale must be > 0"):
         PickScript("cube", 0.0, tuple(map(tuple, np.eye(4))))
-    with pytest.raises(ConfigError, match="table_to_left has a rotation block that is not a proper"):
+    with pytest.raises(
+        ConfigError, match="table_to_left has a rotation block that is not a proper"
+    ):
         PickScript("cube", 1.0, tuple(map(tuple, np.diag([1.0, 2.0, 1.0, 1.0]))))
