@@ -33,7 +33,7 @@ import numpy as np
 
 from handbridge.errors import ConfigError, choices
 from handbridge.render.scene import SceneObject
-from handbridge.transforms import matrix_from_axis_angle, transform_from
+from handbridge.transforms import check_transform, matrix_from_axis_angle, transform_from
 
 if TYPE_CHECKING:
     from handbridge.hand import HandModel
@@ -130,12 +130,7 @@ class PickScript:
             )
         if not (math.isfinite(self.scale) and self.scale > 0):
             raise ConfigError(f"pick scale must be > 0; got {self.scale}")
-        m = np.asarray(self.table_to_left, dtype=float)
-        if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-            raise ConfigError(f"table_to_left must be a finite (4, 4) pose; got {m.shape}")
-        r = m[:3, :3]
-        if not np.allclose(r @ r.T, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
-            raise ConfigError("table_to_left is not a rigid transform")
+        m = check_transform(self.table_to_left, "table_to_left", ConfigError)
         object.__setattr__(self, "table_to_left", tuple(map(tuple, m.tolist())))
         if self.grasp is not None and self.grasp not in get_args(GraspKind):
             raise ConfigError(
