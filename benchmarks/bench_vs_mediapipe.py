@@ -170,6 +170,12 @@ def main() -> None:
         help="tell the tracker the true hand length (what a perfect hand-size estimate "
         "would give; not the acceptance setting, where the size is never given)",
     )
+    ap.add_argument(
+        "--no-estimate",
+        action="store_true",
+        help="track with the default 0.18 m hand and no online size estimate (what the "
+        "tracker did before the estimate)",
+    )
     args = ap.parse_args()
     cv2.setNumThreads(1)
     from handbridge.glbackend import select_gl_backend
@@ -193,7 +199,8 @@ def main() -> None:
     def make(runner: str, side: str, length: float | None = None) -> Any:
         if runner == "mediapipe":
             return MediaPipeStereo(rig, side, detector)
-        cfg = TrackerConfig(side=side)  # type: ignore[arg-type]
+        # as `track` runs without --hand-length: the size measured online
+        cfg = TrackerConfig(side=side, estimate_size=not args.no_estimate)  # type: ignore[arg-type]
         if args.oracle_length and length is not None:
             cfg = TrackerConfig(side=side, hand_length=length)  # type: ignore[arg-type]
         if runner == "fused":

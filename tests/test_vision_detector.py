@@ -56,7 +56,9 @@ class FakeDetector:
         self.outputs = list(outputs)
         self.hints: list[Detection | None] = []
 
-    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
+    def detect(
+        self, image: np.ndarray, hint: Detection | None = None, search: bool = True
+    ) -> list[Detection]:
         self.hints.append(hint)
         return self.outputs.pop(0)
 

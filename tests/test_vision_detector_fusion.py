@@ -12,6 +12,7 @@ from handbridge.stereo import default_rig
 from handbridge.vision.detector import Detection, detection_from_keypoints, pair_detections
 from handbridge.vision.detector.fusion import (
     DETECTOR_CONFIDENCE,
+    HELD_CONFIDENCE,
     DetectedHand,
     DetectorFusion,
     FusionConfig,
@@ -41,11 +42,15 @@ class ProjectingDetector:
         self.views = views
         self.calls = 0
         self.hints: list[Detection | None] = []
+        self.searches: list[bool] = []
 
-    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
+    def detect(
+        self, image: np.ndarray, hint: Detection | None = None, search: bool = True
+    ) -> list[Detection]:
         cam = self.calls % 2
         self.calls += 1
         self.hints.append(hint)
+        self.searches.append(search)
         if not self.views[cam]:
             return []
         return [detection_from_keypoints(self.rig.project(h)[cam], "right") for h in self.hands]
@@ -65,10 +70,43 @@ def test_schedule_runs_on_cold_starts_few_tips_and_every_kth_frame() -> None:
     assert fusion.wants(1, cold=True)
     assert not fusion.wants(1, cold=False)
     assert fusion.wants(8, cold=False)
-    fusion.note_seen(3)
+    fusion.note_seen(2)  # fewer than min_seen (3) tips reported
     assert fusion.wants(9, cold=False)
-    with pytest.raises(ConfigError, match="every must be >= 1, got 0"):
+    with pytest.raises(ConfigError, match="every and cold_every must be >= 1, got 0"):
         FusionConfig(every=0)
+    with pytest.raises(ConfigError, match="hold must be >= 0 frames, got -1"):
+        FusionConfig(hold=-1)
+
+
+def test_schedule_while_cold_and_after_misses() -> None:
+    model, _, kp = _pose()
+    rig = default_rig()
+    cfg = FusionConfig(every=50, cold_every=2, misses=2, miss_wait=5)
+    fusion = DetectorFusion(rig, ProjectingDetector([kp]), model, cfg)
+    fusion.note_seen(5)
+    assert fusion.wants(1, cold=True)
+    fusion.detect(*_images(), "right")
+    assert not fusion.wants(2, cold=True)  # every 2nd frame while cold
+    assert fusion.wants(3, cold=True)
+    # a detector that never finds the hand in both views: after 2 misses, every 5th frame
+    blind = DetectorFusion(rig, ProjectingDetector([kp], (True, False)), model, cfg)
+    for frame in (1, 3):
+        assert blind.wants(frame, cold=True)
+        assert blind.detect(*_images(), "right").detection is None
+    assert not blind.wants(5, cold=True) and not blind.wants(7, cold=True)
+    assert blind.wants(8, cold=True)
+
+
+def test_a_tracked_crop_that_misses_is_not_searched_whole() -> None:
+    model, _, kp = _pose()
+    det = ProjectingDetector([kp])
+    fusion = DetectorFusion(default_rig(), det, model)
+    fusion.wants(1, cold=False)
+    fusion.detect(*_images(), "right", tracked=kp)
+    assert det.searches == [False, False]  # the tracked hand's crop only
+    fusion.wants(2, cold=True)
+    fusion.detect(*_images(), "right")
+    assert det.searches[2:] == [True, True]  # lost: the whole image
 
 
 def test_detect_crops_around_the_tracked_hand_then_its_last_detection() -> None:
@@ -142,6 +180,52 @@ def test_resolve_fills_unseen_tips_and_names_the_source() -> None:
     assert res.source == src
 
 
+def test_a_detected_tip_is_held_with_the_palm_between_runs() -> None:
+    model, pose, kp = _pose()
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model, FusionConfig(hold=2))
+    det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
+    palm = np.asarray(pose.wrist_pose)
+    seen = np.array([True, True, False, False, False])
+    tips = np.where(seen[:, None], kp[TIPS], np.nan)
+    src = ("contour", "contour", "predicted", "predicted", "predicted")
+    conf = np.array([1.0, 1.0, 0.2, 0.2, 0.2])
+    fusion.wants(1, cold=False)
+    fusion.resolve(det, tips, seen, conf, src, None, None, palm)
+    # next frame, no detection: the hand moved 2 cm; the held tips move with the palm
+    moved = palm.copy()
+    moved[:3, 3] += [0.02, 0.0, 0.0]
+    fusion.wants(2, cold=False)
+    shift = np.array([0.02, 0.0, 0.0])
+    res = fusion.resolve(None, tips + shift, seen, conf, src, None, None, moved)
+    assert res.source == ("contour", "contour", "detector", "detector", "detector")
+    np.testing.assert_allclose(res.tips[2:], kp[[12, 16, 20]] + [0.02, 0.0, 0.0], atol=1e-9)
+    assert res.confidence[2] == HELD_CONFIDENCE
+    # an accepted fit far from a held tip: not filled
+    fitted = kp[TIPS] + [0.02, 0.0, 0.0]
+    fitted[3] += 0.05
+    fusion.wants(3, cold=False)
+    res = fusion.resolve(None, tips, seen, conf, src, fitted, None, moved)
+    assert res.source[3] == "predicted" and res.source[2] == "detector"
+    np.testing.assert_allclose(res.tips[2], fitted[2])  # the agreeing fit's value
+    fusion.wants(4, cold=False)  # older than hold (2 frames): nothing held
+    res = fusion.resolve(None, tips, seen, conf, src, None, None, moved)
+    assert res.source == src
+
+
+def test_detected_anchors_weigh_by_the_detections_sigma() -> None:
+    _, _, kp = _pose()
+    det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
+    assert det is not None
+    hand = DetectedHand(det, None, 0.03, sigma_scale=0.5)
+    measured = np.array([True, False, False, False, False])
+    anchored = np.array([True, True, True, False, False])
+    sigma = hand.tip_sigma(measured, anchored, 0.01)
+    assert sigma[0] == 0.01 and sigma[3] == 0.01 and sigma[4] == 0.01
+    np.testing.assert_allclose(sigma[1:3], np.maximum(0.5 * det.sigma[[8, 12]], 0.01))
+    assert (sigma[1:3] > 0.01).all()  # a 0.5 m triangulation is looser than a contour tip
+    assert (DetectedHand(det, None, 0.03).tip_sigma(measured, anchored, 0.01) == 0.01).all()
+
+
 def _views(kp: np.ndarray) -> tuple[Detection, Detection]:
     uv_l, uv_r = default_rig().project(kp)
     return detection_from_keypoints(uv_l, "right"), detection_from_keypoints(uv_r, "right")
@@ -164,7 +248,9 @@ class GarbageDetector:
     def __init__(self) -> None:
         self.calls = 0
 
-    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
+    def detect(
+        self, image: np.ndarray, hint: Detection | None = None, search: bool = True
+    ) -> list[Detection]:
         self.calls += 1
         bad = np.full((21, 2), np.nan) if self.calls % 2 else np.full((21, 2), 1e6)
         return [Detection(bad, np.ones(21), "right", 1.0, 1.0, np.zeros(4))]

@@ -380,17 +380,28 @@ class FitDriver:
             expect = self.model.forward(pred[0])[list(TIP_INDICES)]
             if measured.any():  # anchors only where they agree with the prediction
                 measured &= np.linalg.norm(tips - expect, axis=1) <= cfg.anchor_gate
-            anchor, anchored = tips, measured
-            if detected is not None:  # detected tips where the contour measured none
+            anchor, anchored, sigma = tips, measured, None
+            if detected is not None:  # detected tips where the contour measured none,
+                # weighted by the detection's own uncertainty
                 anchor, anchored = detected.anchors(tips, measured, expect)
+                sigma = detected.tip_sigma(measured, anchored, cfg.tip_sigma)
             fit = fitter.fit(
-                views, pred[0], warm=True, tips=anchor, tips_seen=anchored, prior=pred[1]
+                views,
+                pred[0],
+                warm=True,
+                tips=anchor,
+                tips_seen=anchored,
+                prior=pred[1],
+                tip_sigma=sigma,
             )
         elif seed is not None and detected is not None:
             # a cold start seeded by the detection: one warm fit from its pose; the
             # spread cold search only when that fails
             anchor, anchored = detected.anchors(tips, measured, None)
-            fit = fitter.fit(views, seed, warm=True, tips=anchor, tips_seen=anchored, prior=seed)
+            sigma = detected.tip_sigma(measured, anchored, cfg.tip_sigma)
+            fit = fitter.fit(
+                views, seed, warm=True, tips=anchor, tips_seen=anchored, prior=seed, tip_sigma=sigma
+            )
             if not fit.accepted and self.wait == 0:
                 starts = self.cold_starts(vl, vr, est.palm_pose, tips, t)
                 cold = (

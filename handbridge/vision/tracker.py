@@ -328,6 +328,7 @@ class HandTracker:
                 sources,
                 fitted,
                 contour3d,
+                est.palm_pose,
             )
             est = replace(est, tips=res.tips, confidence=res.confidence)
             sources = res.source

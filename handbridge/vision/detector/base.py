@@ -134,12 +134,16 @@ class KeypointDetector(Protocol):
 
     ``hint`` is an earlier detection of the hand in the same camera (the last frame's,
     or the tracked hand's projection): a backend may look only around it (a crop) and
-    fall back to a search of the whole image when the hand is not there.
+    fall back to a search of the whole image when the hand is not there, unless
+    ``search`` is False (a tracked hand: the whole-image search, MediaPipe's palm
+    detector, is the costly part).
     """
 
     name: str
 
-    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
+    def detect(
+        self, image: np.ndarray, hint: Detection | None = None, search: bool = True
+    ) -> list[Detection]:
         """Hands in a (H, W, 3) uint8 BGR image, best first."""
         ...
 
@@ -159,8 +163,11 @@ class CheckedDetector:
         self.name = backend.name
         self.rejected = 0
 
-    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
-        """The backend's detections in ``image``, sanitised, best (highest score) first."""
+    def detect(
+        self, image: np.ndarray, hint: Detection | None = None, search: bool = True
+    ) -> list[Detection]:
+        """The backend's detections in ``image``, sanitised, best (highest score) first
+        (``search``: see `KeypointDetector`)."""
         img = np.asarray(image)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
             raise VisionError(
@@ -168,7 +175,7 @@ class CheckedDetector:
                 f"{img.shape} dtype {img.dtype}"
             )
         out: list[Detection] = []
-        for det in self.backend.detect(img, hint):
+        for det in self.backend.detect(img, hint, search):
             ok = sanitize(det, img.shape)
             if ok is None:
                 self.rejected += 1

@@ -1,22 +1,25 @@
 """Fusion of the keypoint detector with the contour tracker and the silhouette model fit.
 
 Once per frame the tracker calls `DetectorFusion.step`: the detector runs when it pays
-(`wants`: on a cold start or after a loss, when the last frame measured fewer than
-``min_seen`` tips, and on every ``every``-th frame); each view is searched around its
+(`wants`: on every ``every``-th frame, every ``cold_every``-th while the fit has no warm
+start, when the last frame reported fewer than ``min_seen`` tips; rarely, every
+``miss_wait`` frames, while it keeps finding no hand); each view is searched around its
 last detection, else around the tracked hand's projection (a crop: the palm detector is
-skipped), else whole; the views' hands are paired and triangulated (`pair_detections`).
-The detection (`DetectedHand`) is used three ways:
+skipped, also when the crop holds no hand), else whole; the views' hands are paired and
+triangulated (`pair_detections`). The detection (`DetectedHand`) is used three ways:
 
 - seed: on a cold start the fit starts from the detection's pose (`start_pose`, the
   hand model's IK of the 21 keypoints) instead of the blind cold search;
-- anchors: tips the contour does not measure are anchored (softly, as the fit's other
-  measured tips) to the detected tips within ``anchor_gate`` of the prediction
-  (`DetectedHand.anchors`); where the contour measures a tip, the contour and the fit
-  decide;
+- anchors: tips the contour does not measure are anchored (softly, weighted by the
+  detection's own 3D sigma, `DetectedHand.tip_sigma`) to the detected tips within
+  ``anchor_gate`` of the prediction (`DetectedHand.anchors`); where the contour
+  measures a tip, the contour and the fit decide;
 - fill: a tip that neither the contour nor the fit's silhouette supports takes the
   detected value, moved onto its own finger's triangulated outline when one lies within
   ``refine_radius``, or the accepted fit's value when that agrees (``fill_gate``), with
-  source ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`).
+  source ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`); on the frames
+  between runs (up to ``hold``) the last detection's tips, moved with the palm, fill
+  the same way with `HELD_CONFIDENCE`.
 
 Every tip leaves with a source from `TIP_SOURCES` (`handbridge.vision.observation`).
 """
@@ -49,6 +52,9 @@ TIPS: Final = np.array([4, 8, 12, 16, 20])
 DETECTOR_CONFIDENCE: Final = 0.4
 """Confidence of a tip whose value comes from the detector (the contour's is 1, the
 fit's 0.5, a prediction's 0.2)."""
+HELD_CONFIDENCE: Final = 0.3
+"""Confidence of a tip filled from the last detection, up to `FusionConfig.hold` frames
+old, moved with the palm (source ``"detector"``)."""
 
 
 @dataclass(frozen=True)
@@ -57,10 +63,26 @@ class FusionConfig:
 
     Attributes:
         every: run the detector on every n-th frame even when the tracker is confident
-            (it also runs on cold starts and when tips are unmeasured); >= 1.
-        min_seen: fewer tips measured (contour or fit) than this in the last frame: run.
+            (it also runs on cold starts and when tips are unreported); >= 1.
+        cold_every: while the fit has no warm start (a cold start, a fit that keeps
+            failing) the detector runs on every n-th frame (1: every frame; its last
+            detection's tips are held between, ``hold``); >= 1.
+        min_seen: fewer tips reported (contour, fit, or a detected tip held) than this
+            in the last frame: run.
+        hold: [frames] a tip filled from a detection stays filled (moved with the palm,
+            or the fit's value where that agrees, ``fill_gate``) this many frames after
+            the detection, so that the detector need not run on every frame; 0: off.
+        miss_wait: [frames] after ``misses`` runs in a row found no hand in both views
+            (a hand the detector does not recognise, e.g. behind a held object), it
+            runs only every ``miss_wait`` frames, cold starts included, until it finds
+            one; >= 1.
+        misses: see ``miss_wait``; >= 1.
         anchor_gate: [m] a detected tip farther than this from the fit's prediction is
             not used as an anchor (the detector's occasional wrong finger).
+        anchor_sigma: the detected tips anchor the fit with the weight of a measured
+            tip of ``anchor_sigma`` times the detection's own 3D sigma
+            (`StereoDetection.sigma`, at least the fit's ``tip_sigma``); 0: the fit's
+            ``tip_sigma`` for every anchor.
         fill_gate: [m] a detected tip farther than this from an accepted fit's tip is
             not reported (the fit's silhouette contradicts it); the fit's predicted
             value is kept, flagged predicted.
@@ -72,24 +94,41 @@ class FusionConfig:
         stereo: how the views' detections are paired.
     """
 
-    every: int = 5
-    min_seen: int = 5
+    every: int = 4
+    cold_every: int = 2
+    min_seen: int = 3
+    hold: int = 4
+    miss_wait: int = 10
+    misses: int = 2
     anchor_gate: float = 0.03
+    anchor_sigma: float = 0.5
     fill_gate: float = 0.03
     crop: bool = True
     refine_radius: float = 0.012
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
 
     def __post_init__(self) -> None:
-        if self.every < 1:
-            raise ConfigError(f"FusionConfig.every must be >= 1, got {self.every}")
+        if self.every < 1 or self.cold_every < 1:
+            raise ConfigError(
+                f"FusionConfig.every and cold_every must be >= 1, got {self.every}, "
+                f"{self.cold_every}"
+            )
         if not 0 <= self.min_seen <= 5:
             raise ConfigError(f"FusionConfig.min_seen must be in 0..5, got {self.min_seen}")
+        if self.hold < 0:
+            raise ConfigError(f"FusionConfig.hold must be >= 0 frames, got {self.hold}")
+        if self.miss_wait < 1 or self.misses < 1:
+            raise ConfigError(
+                f"FusionConfig.miss_wait and misses must be >= 1, got {self.miss_wait}, "
+                f"{self.misses}"
+            )
         if not (self.anchor_gate > 0 and self.fill_gate > 0):
             raise ConfigError(
                 f"FusionConfig.anchor_gate and fill_gate must be > 0 m, got "
                 f"{self.anchor_gate}, {self.fill_gate}"
             )
+        if not self.anchor_sigma >= 0:
+            raise ConfigError(f"FusionConfig.anchor_sigma must be >= 0, got {self.anchor_sigma}")
 
 
 class DetectedHand(NamedTuple):
@@ -99,11 +138,23 @@ class DetectedHand(NamedTuple):
         detection: the triangulated detection.
         seed: its pose for the hand model (a cold start's seed), or None.
         gate: [m] `FusionConfig.anchor_gate`.
+        sigma_scale: `FusionConfig.anchor_sigma`.
     """
 
     detection: StereoDetection
     seed: HandPose | None
     gate: float
+    sigma_scale: float = 0.0
+
+    def tip_sigma(self, measured: np.ndarray, anchored: np.ndarray, base: float) -> np.ndarray:
+        """(5,) [m] the anchors' sigma in the fit: ``base`` (the fit's ``tip_sigma``)
+        for the ``measured`` (5,) bool tips, ``sigma_scale`` times the detection's own
+        sigma (at least ``base``) for the other ``anchored`` (5,) bool ones."""
+        out = np.full(5, float(base))
+        if self.sigma_scale > 0:
+            d = np.maximum(self.sigma_scale * self.detection.sigma[TIPS], base)
+            out = np.where(anchored & ~measured & np.isfinite(d), d, out)
+        return out
 
     def anchors(
         self, tips: np.ndarray, measured: np.ndarray, expect: np.ndarray | None
@@ -167,6 +218,11 @@ class DetectorFusion:
         self._last_frame = -(2**31)
         self._frame = 0
         self._seen_last = 0
+        self._misses = 0
+        self._run_frame = -(2**31)
+        # the last detection's tips in the palm frame (5, 3) [m], which of them, and
+        # its frame number (`FusionConfig.hold`)
+        self._held: tuple[np.ndarray, np.ndarray, int] | None = None
         self.runs = 0
         self.last: StereoPairing | None = None
 
@@ -175,15 +231,28 @@ class DetectorFusion:
         self._last = [None, None]
         self._last_frame = -(2**31)
         self._seen_last = 0
+        self._misses = 0
+        self._run_frame = -(2**31)
+        self._held = None
         self.last = None
 
     def wants(self, frame: int, cold: bool) -> bool:
-        """Whether the detector should run on frame number ``frame``."""
+        """Whether the detector should run on frame number ``frame``: on every
+        ``every``-th frame, on every ``cold_every``-th while ``cold`` (the fit has no
+        warm start), when the last frame reported fewer than ``min_seen`` tips; after
+        ``misses`` runs in a row without a hand in both views, only every
+        ``miss_wait`` frames."""
         self._frame = frame
-        return cold or self._seen_last < self.config.min_seen or frame % self.config.every == 0
+        cfg = self.config
+        since = frame - self._run_frame
+        if self._misses >= cfg.misses:
+            return since >= cfg.miss_wait
+        if cold:
+            return since >= cfg.cold_every
+        return self._seen_last < cfg.min_seen or frame % cfg.every == 0
 
     def note_seen(self, seen: int) -> None:
-        """Tell the schedule how many tips this frame measured without the detector."""
+        """Tell the schedule how many tips this frame reported."""
         self._seen_last = int(seen)
 
     def detect(
@@ -202,6 +271,7 @@ class DetectorFusion:
                 for the crop and to choose among several hands; None when lost.
         """
         self.runs += 1
+        self._run_frame = self._frame
         recent = self._frame - self._last_frame <= 1
         hints: list[Detection | None] = [None, None]
         near = None
@@ -214,8 +284,12 @@ class DetectorFusion:
                 ]
         if recent:
             hints = [h if last is None else last for h, last in zip(hints, self._last, strict=True)]
+        # a tracked hand's crop that holds no hand is not searched for in the whole image
+        # (the palm detector costs more than the landmarks) unless detections keep failing
+        search = near is None or self._misses >= self.config.misses
         views = [
-            self.detector.detect(img, hint) for img, hint in zip((left, right), hints, strict=True)
+            self.detector.detect(img, hint, search)
+            for img, hint in zip((left, right), hints, strict=True)
         ]
         if near is None and self.last is not None and self.last.detection is not None and recent:
             near = self.last.detection.wrist
@@ -224,8 +298,10 @@ class DetectorFusion:
         )
         if res.detection is not None:
             self._last = [res.detection.left, res.detection.right]
+            self._misses = 0
         else:
             self._last = [v[0] if v else None for v in views]
+            self._misses += 1
         self._last_frame = self._frame
         self.last = res
         return res
@@ -264,7 +340,7 @@ class DetectorFusion:
         if det is None:
             return None
         seed = self.start_pose(det, side) if cold else None
-        return DetectedHand(det, seed, self.config.anchor_gate)
+        return DetectedHand(det, seed, self.config.anchor_gate, self.config.anchor_sigma)
 
     def resolve(
         self,
@@ -275,8 +351,11 @@ class DetectorFusion:
         source: tuple[str, ...],
         fitted: np.ndarray | None,
         contour3d: np.ndarray | None = None,
+        palm_pose: np.ndarray | None = None,
     ) -> Resolved:
-        """Fill the tips neither the contour nor the fit measured from the detection.
+        """Fill the tips neither the contour nor the fit measured from the detection,
+        or, on a frame without one, from the last detection (``hold`` frames, moved
+        with the palm).
 
         Args:
             det: this frame's detection, or None.
@@ -284,12 +363,29 @@ class DetectorFusion:
             fitted: (5, 3) [m] the tips of this frame's accepted fit (anchored to the
                 detection), or None without one.
             contour3d: (M, 3) [m] the triangulated contour, for `refine_radius`.
+            palm_pose: (4, 4) this frame's palm pose (hand_to_left [m]), for the hold.
         """
-        self.note_seen(int(seen.sum()))
-        if det is None:
+        palm = (
+            None
+            if palm_pose is None or not np.isfinite(palm_pose).all()
+            else np.asarray(palm_pose, dtype=np.float64)
+        )
+        if det is not None:
+            d = np.asarray(det.keypoints[TIPS], dtype=np.float64)
+            valid = det.valid[TIPS]
+            conf_fill = DETECTOR_CONFIDENCE
+        elif (
+            self._held is not None
+            and palm is not None
+            and 0 < self._frame - self._held[2] <= self.config.hold
+        ):
+            local, valid, _ = self._held
+            d = local @ palm[:3, :3].T + palm[:3, 3]
+            conf_fill = HELD_CONFIDENCE
+        else:
+            self.note_seen(int(seen.sum()))
             return Resolved(tips, confidence, source)
-        d = det.keypoints[TIPS]
-        fill = det.valid[TIPS] & ~seen
+        fill = valid & ~seen
         value = d
         if fitted is not None:
             close = np.linalg.norm(fitted - d, axis=1) <= self.config.fill_gate
@@ -297,7 +393,7 @@ class DetectorFusion:
             value = fitted
         value = np.array(value, dtype=np.float64)
         r = self.config.refine_radius
-        if r > 0 and contour3d is not None and len(contour3d) and fill.any():
+        if det is not None and r > 0 and contour3d is not None and len(contour3d) and fill.any():
             dip = det.keypoints[TIPS - 1]
             finger = d - dip
             finger /= np.maximum(np.linalg.norm(finger, axis=1, keepdims=True), 1e-9)
@@ -310,8 +406,16 @@ class DetectorFusion:
                     if own.any():
                         value[i] = near[own][np.argmax(near[own] @ finger[i])]
         tips = np.where(fill[:, None], value, tips)
-        conf = np.where(fill, DETECTOR_CONFIDENCE, confidence)
+        conf = np.where(fill, conf_fill, confidence)
         src = tuple("detector" if f else s for f, s in zip(fill, source, strict=True))
+        self.note_seen(int((seen | fill).sum()))
+        if det is not None:
+            keep = valid & (seen | fill) & np.isfinite(tips).all(axis=1)
+            if palm is not None and keep.any():
+                local = (np.nan_to_num(tips) - palm[:3, 3]) @ palm[:3, :3]
+                self._held = (local, keep, self._frame)
+            else:
+                self._held = None
         return Resolved(tips, conf, src)
 
 

@@ -236,16 +236,20 @@ class MediaPipeDetector:
         )
 
     # ------------------------------------------------------------------ protocol
-    def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
-        """Hands in a (H, W, 3) uint8 BGR image; around ``hint`` first when given."""
+    def detect(
+        self, image: np.ndarray, hint: Detection | None = None, search: bool = True
+    ) -> list[Detection]:
+        """Hands in a (H, W, 3) uint8 BGR image; around ``hint`` first when given, the
+        whole image (the palm detector) when there is none or, with ``search``, when
+        the crop holds no hand."""
         rgb = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_BGR2RGB)
         if hint is not None:
             roi = roi_from_keypoints(
                 hint.keypoints, self.config.track_scale, self.config.track_shift
             )
             det = self.landmarks(rgb, roi)
-            if det is not None:
-                return [det]
+            if det is not None or not search:
+                return [] if det is None else [det]
         out = []
         for roi in self.palms(rgb):
             det = self.landmarks(rgb, roi)

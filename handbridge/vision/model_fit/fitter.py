@@ -252,12 +252,12 @@ class SilhouetteFitter:
         prior: np.ndarray,
         tips: np.ndarray,
         tips_seen: np.ndarray,
-        tip_sigma: float | None = None,
+        tip_sigma: float | np.ndarray | None = None,
     ) -> FitTerms:
         """The kernels' `FitTerms` of one start; measured tips weigh 1 / ``tip_sigma``
-        (default ``config.tip_sigma``)."""
+        [m] (one value or (5,) per tip; default ``config.tip_sigma``)."""
         sigma = self.config.tip_sigma if tip_sigma is None else tip_sigma
-        tw = np.where(tips_seen, 1.0 / sigma, 0.0)
+        tw = np.where(tips_seen, 1.0 / np.maximum(sigma, 1e-6), 0.0).astype(np.float64)
         tp = np.where(tips_seen[:, None], tips, 0.0)
         r0c = np.ascontiguousarray(r0, dtype=np.float64)
         return FitTerms(r0c, prior, self._inv_sigma, tp, tw, self._weights, self._steps)
@@ -299,6 +299,7 @@ class SilhouetteFitter:
         tips_seen: ArrayLike | None = None,
         prior: HandPose | None = None,
         cold_starts: ArrayLike | None = None,
+        tip_sigma: ArrayLike | None = None,
     ) -> FitResult:
         """Fit the model to the two silhouettes.
 
@@ -318,6 +319,8 @@ class SilhouetteFitter:
             cold_starts: (K, 4, 4) wrist poses for a cold fit instead of ``init``'s and
                 its half turn; each is tried with every generic posture, the
                 ``cold_keep`` best by their starting cost are refined.
+            tip_sigma: (5,) [m] per-tip sigma of the anchors in the warm fit (e.g. a
+                detector's, looser than a contour tip's); default ``config.tip_sigma``.
         """
         cfg = self.config
         if init.side != self.model.side:
@@ -325,6 +328,7 @@ class SilhouetteFitter:
         tp = np.zeros((5, 3)) if tips is None else np.asarray(tips, dtype=np.float64)
         ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool).copy()
         ts &= np.isfinite(tp).all(axis=1)
+        sig = None if tip_sigma is None else np.asarray(tip_sigma, np.float64).reshape(5)
         w0 = np.asarray(init.wrist_pose, dtype=np.float64)
         q_init = np.asarray((prior or init).angles, dtype=np.float64)
         best: _Best | None = None
@@ -337,6 +341,7 @@ class SilhouetteFitter:
                 tp,
                 ts,
                 cfg.max_nfev,
+                sig,
             )
             if best is not None and best[0] > cfg.search_rms_px:
                 found, n = self._finger_search(best, views, tp, ts)
@@ -653,7 +658,7 @@ class SilhouetteFitter:
         tp: np.ndarray,
         ts: np.ndarray,
         iters: int,
-        tip_sigma: float | None = None,
+        tip_sigma: float | np.ndarray | None = None,
     ) -> tuple[_Best | None, int]:
         """Levenberg-Marquardt from each start; the best (rms_px, x, r0) and the
         residual evaluations. The angle prior is centred on ``q_init`` (None: on each
