@@ -8,8 +8,9 @@ the baseline. Prints median and p95 per stage, the ratio to the baseline, the th
 CPU time per pair (``observe (cpu)``: less sensitive than wall time to other processes
 on a loaded machine), rows with the model fit on (DTW), and, with the keypoint detector
 installed (``--detector auto``), the tracker with the detector fused two ways: as
-scheduled (`FusionConfig`: every 4th frame, every 2nd while the fit is cold, when fewer
-than 3 tips are reported, on a crop around the tracked hand without the palm detector)
+scheduled (`FusionConfig`: every 4th frame, while the fit is cold, when a tip went
+unreported; on a crop around the tracked hand by the lite landmark model, without the
+palm detector)
 and on every frame (``FusionConfig(every=1, min_seen=5, cold_every=1, hold=0)``, the
 detector's full cost); for each the share of frames it ran on and its own time there.
 Then peak RSS. Compiled kernels and the detector are warmed up on the first frames

@@ -194,11 +194,20 @@ def main() -> None:
         raise SystemExit(
             f"bad --runners {sorted(bad)} / --sequences {sorted(unknown)} / --frames {args.frames}"
         )
-    detector = make_detector("mediapipe") if {"fused", "mediapipe"} & set(runners) else None
+    from handbridge.vision.detector.mediapipe import MediaPipeConfig
+
+    # the fused tracker's detector as `track --detector mediapipe` makes it (tracking crops
+    # by the lite landmark model); the peer runs MediaPipe's default, the full model
+    detector = make_detector("mediapipe") if "fused" in runners else None
+    peer = (
+        make_detector("mediapipe", MediaPipeConfig(track_model="full"))
+        if "mediapipe" in runners
+        else None
+    )
 
     def make(runner: str, side: str, length: float | None = None) -> Any:
         if runner == "mediapipe":
-            return MediaPipeStereo(rig, side, detector)
+            return MediaPipeStereo(rig, side, peer)
         # as `track` runs without --hand-length: the size measured online
         cfg = TrackerConfig(side=side, estimate_size=not args.no_estimate)  # type: ignore[arg-type]
         if args.oracle_length and length is not None:
@@ -267,13 +276,20 @@ def main() -> None:
         ours = "fused" if "fused" in runners else "contour"
         print(
             f"\ngoals ({ours} vs mediapipe): vis% >= 98, err50 <= mp/2, err90 <= mp, "
-            "seen50 <= 2.5 mm"
+            "seen50 <= 2.5 mm (n/a: mediapipe reported no tip)"
         )
         for name, scores in results.items():
             pct, e50, e90, s50, *_ = scores[ours].row()
             _, m50, m90, *_ = scores["mediapipe"].row()
-            checks = (pct >= 98.0, e50 <= 0.5 * m50, e90 <= m90, s50 <= 2.5)
-            marks = " ".join("ok " if c else "NO " for c in checks)
+            # a peer that reports no tip gives no figure to compare with: "n/a", not met
+            peer = np.isfinite(m50)
+            checks = (
+                pct >= 98.0,
+                e50 <= 0.5 * m50 if peer else None,
+                e90 <= m90 if peer else None,
+                s50 <= 2.5,
+            )
+            marks = " ".join("n/a" if c is None else "ok " if c else "NO " for c in checks)
             figs = f"{pct:.1f}%, {e50:.2f} vs {m50:.2f}, {e90:.2f} vs {m90:.2f}, {s50:.2f}"
             print(f"{name:>26}  {marks}  ({figs})")
     print("units: tip and palm errors [mm], time [ms] per stereo pair")

@@ -123,6 +123,10 @@ def test_detect_crops_around_the_tracked_hand_then_its_last_detection() -> None:
     fusion.wants(2, cold=False)
     fusion.detect(*_images(), "right", tracked=kp + 0.005)
     assert det.hints[2] is res.detection.left  # the last frame's detection of that view
+    fusion.wants(3, cold=False)
+    fusion.detect(*_images(), "right", tracked=kp + 0.005, warm=True)
+    assert det.hints[4] is not None and det.hints[4] is not res.detection.left
+    np.testing.assert_allclose(det.hints[4].keypoints, uv_l)  # a warm fit's crop first
 
 
 def test_a_hand_in_one_view_gives_no_detection() -> None:
@@ -192,23 +196,27 @@ def test_a_detected_tip_is_held_with_the_palm_between_runs() -> None:
     fusion.wants(1, cold=False)
     fusion.resolve(det, tips, seen, conf, src, None, None, palm)
     # next frame, no detection: the hand moved 2 cm; the held tips move with the palm
+    # and confirm the accepted fit's tips near them (only with a fit)
     moved = palm.copy()
     moved[:3, 3] += [0.02, 0.0, 0.0]
-    fusion.wants(2, cold=False)
     shift = np.array([0.02, 0.0, 0.0])
+    fusion.wants(2, cold=False)
     res = fusion.resolve(None, tips + shift, seen, conf, src, None, None, moved)
+    assert res.source == src  # no fit: nothing held
+    fitted = kp[TIPS] + shift + 0.004
+    res = fusion.resolve(None, tips + shift, seen, conf, src, fitted, None, moved)
     assert res.source == ("contour", "contour", "detector", "detector", "detector")
-    np.testing.assert_allclose(res.tips[2:], kp[[12, 16, 20]] + [0.02, 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(res.tips[2:], fitted[2:], atol=1e-9)
     assert res.confidence[2] == HELD_CONFIDENCE
     # an accepted fit far from a held tip: not filled
-    fitted = kp[TIPS] + [0.02, 0.0, 0.0]
+    fitted = kp[TIPS] + shift
     fitted[3] += 0.05
     fusion.wants(3, cold=False)
     res = fusion.resolve(None, tips, seen, conf, src, fitted, None, moved)
     assert res.source[3] == "predicted" and res.source[2] == "detector"
     np.testing.assert_allclose(res.tips[2], fitted[2])  # the agreeing fit's value
     fusion.wants(4, cold=False)  # older than hold (2 frames): nothing held
-    res = fusion.resolve(None, tips, seen, conf, src, None, None, moved)
+    res = fusion.resolve(None, tips, seen, conf, src, kp[TIPS] + shift, None, moved)
     assert res.source == src
 
 

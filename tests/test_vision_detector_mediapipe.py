@@ -65,3 +65,26 @@ def test_no_hand_in_a_blank_image(detector) -> None:  # type: ignore[no-untyped-
     rng = np.random.default_rng(3)
     img = rng.integers(0, 40, size=(480, 640, 3), dtype=np.uint8)
     assert detector.detect(img) == []
+
+
+def test_a_crop_that_misses_is_not_searched_whole_when_asked() -> None:
+    from handbridge.vision.detector import detection_from_keypoints
+
+    det = make_detector("mediapipe")
+    assert det is not None
+    select_gl_backend()
+    rig = default_rig()
+    with SyntheticSource(SyntheticConfig(sequence="waving", frames=1, seed=7), rig=rig) as src:
+        fr = next(iter(src))
+    # a hint on the empty top-left corner: the crop holds no hand
+    far = detection_from_keypoints(fr.truth.uv_left * 0.2, "right")
+    assert det.detect(fr.left, hint=far, search=False) == []
+    assert det.detect(fr.left, hint=far)  # with the whole-image search, found
+
+
+def test_track_model_is_checked() -> None:
+    from handbridge.errors import ConfigError
+    from handbridge.vision.detector.mediapipe import MediaPipeConfig
+
+    with pytest.raises(ConfigError, match="track_model 'tiny' unknown; valid: 'full', 'lite'"):
+        MediaPipeConfig(track_model="tiny")  # type: ignore[arg-type]

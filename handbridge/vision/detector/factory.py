@@ -4,11 +4,14 @@ tracker alone."""
 from __future__ import annotations
 
 import logging
-from typing import Final, Literal, get_args
+from typing import TYPE_CHECKING, Final, Literal, get_args
 
 from handbridge.errors import ConfigError, choices
 from handbridge.vision.detector.base import CheckedDetector
 from handbridge.vision.detector.models import DetectorUnavailable
+
+if TYPE_CHECKING:
+    from handbridge.vision.detector.mediapipe import MediaPipeConfig
 
 log = logging.getLogger(__name__)
 
@@ -33,11 +36,14 @@ def check_detector_name(name: str) -> DetectorName:
     return name  # type: ignore[return-value]
 
 
-def make_detector(name: str = "auto") -> CheckedDetector | None:
+def make_detector(
+    name: str = "auto", config: MediaPipeConfig | None = None
+) -> CheckedDetector | None:
     """The keypoint detector called ``name``, wrapped so that its output is sanitised.
 
     Args:
         name: one of `DETECTORS`.
+        config: the MediaPipe backend's settings (default `MediaPipeConfig()`).
 
     Returns:
         The detector, or None for ``"none"`` and for ``"auto"`` when MediaPipe is not
@@ -53,7 +59,7 @@ def make_detector(name: str = "auto") -> CheckedDetector | None:
     from handbridge.vision.detector.mediapipe import MediaPipeDetector
 
     try:
-        return CheckedDetector(MediaPipeDetector())
+        return CheckedDetector(MediaPipeDetector(config))
     except DetectorUnavailable as exc:
         if which == "mediapipe":
             raise

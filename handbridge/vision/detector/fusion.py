@@ -4,8 +4,9 @@ Once per frame the tracker calls `DetectorFusion.step`: the detector runs when i
 (`wants`: on every ``every``-th frame, every ``cold_every``-th while the fit has no warm
 start, when the last frame reported fewer than ``min_seen`` tips; rarely, every
 ``miss_wait`` frames, while it keeps finding no hand); each view is searched around its
-last detection, else around the tracked hand's projection (a crop: the palm detector is
-skipped, also when the crop holds no hand), else whole; the views' hands are paired and
+last detection (the fit's predicted hand's projection first while the fit is warm), else
+around the tracked hand's projection (a crop: the palm detector is skipped, also when the
+crop holds no hand), else whole; the views' hands are paired and
 triangulated (`pair_detections`). The detection (`DetectedHand`) is used three ways:
 
 - seed: on a cold start the fit starts from the detection's pose (`start_pose`, the
@@ -18,8 +19,8 @@ triangulated (`pair_detections`). The detection (`DetectedHand`) is used three w
   detected value, moved onto its own finger's triangulated outline when one lies within
   ``refine_radius``, or the accepted fit's value when that agrees (``fill_gate``), with
   source ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`); on the frames
-  between runs (up to ``hold``) the last detection's tips, moved with the palm, fill
-  the same way with `HELD_CONFIDENCE`.
+  between runs (up to ``hold``) with an accepted fit, the fit's tips that the last
+  detection's tips (moved with the palm) confirm, with `HELD_CONFIDENCE`.
 
 Every tip leaves with a source from `TIP_SOURCES` (`handbridge.vision.observation`).
 """
@@ -53,8 +54,8 @@ DETECTOR_CONFIDENCE: Final = 0.4
 """Confidence of a tip whose value comes from the detector (the contour's is 1, the
 fit's 0.5, a prediction's 0.2)."""
 HELD_CONFIDENCE: Final = 0.3
-"""Confidence of a tip filled from the last detection, up to `FusionConfig.hold` frames
-old, moved with the palm (source ``"detector"``)."""
+"""Confidence of an accepted fit's tip confirmed by the last detection, up to
+`FusionConfig.hold` frames old, moved with the palm (source ``"detector"``)."""
 
 
 @dataclass(frozen=True)
@@ -95,8 +96,8 @@ class FusionConfig:
     """
 
     every: int = 4
-    cold_every: int = 2
-    min_seen: int = 3
+    cold_every: int = 1
+    min_seen: int = 5
     hold: int = 4
     miss_wait: int = 10
     misses: int = 2
@@ -261,18 +262,25 @@ class DetectorFusion:
         right: np.ndarray,
         side: Side,
         tracked: np.ndarray | None = None,
+        warm: bool = False,
     ) -> StereoPairing:
         """The hand in both views this frame, triangulated.
+
+        Each view's crop: around the tracked hand's projection when ``warm``, else
+        around the view's last detection (up to ``every`` frames old), else around the
+        tracked hand's projection; without any, the whole image.
 
         Args:
             left, right: the frame's (H, W, 3) uint8 BGR images.
             side: the tracked hand's side.
             tracked: (21, 3) [m] the tracked hand's keypoints (a prediction of the fit),
                 for the crop and to choose among several hands; None when lost.
+            warm: ``tracked`` is the warm fit's prediction (a detection crop drifts off
+                a hand the fit holds; the fit's does not).
         """
         self.runs += 1
         self._run_frame = self._frame
-        recent = self._frame - self._last_frame <= 1
+        recent = self._frame - self._last_frame <= self.config.every
         hints: list[Detection | None] = [None, None]
         near = None
         if tracked is not None and np.isfinite(tracked).all():
@@ -282,7 +290,7 @@ class DetectorFusion:
                 hints = [
                     detection_from_keypoints(p, side) if np.isfinite(p).all() else None for p in uv
                 ]
-        if recent:
+        if recent and not (warm and near is not None):
             hints = [h if last is None else last for h, last in zip(hints, self._last, strict=True)]
         # a tracked hand's crop that holds no hand is not searched for in the whole image
         # (the palm detector costs more than the landmarks) unless detections keep failing
@@ -336,7 +344,7 @@ class DetectorFusion:
         """
         if not self.wants(frame, cold):
             return None
-        det = self.detect(left, right, side, tracked).detection
+        det = self.detect(left, right, side, tracked, warm=not cold).detection
         if det is None:
             return None
         seed = self.start_pose(det, side) if cold else None
@@ -354,8 +362,8 @@ class DetectorFusion:
         palm_pose: np.ndarray | None = None,
     ) -> Resolved:
         """Fill the tips neither the contour nor the fit measured from the detection,
-        or, on a frame without one, from the last detection (``hold`` frames, moved
-        with the palm).
+        or, on a frame without one but with an accepted fit, from the last detection
+        (``hold`` frames, moved with the palm): the fit's tips it confirms.
 
         Args:
             det: this frame's detection, or None.
@@ -377,6 +385,7 @@ class DetectorFusion:
         elif (
             self._held is not None
             and palm is not None
+            and fitted is not None  # a palm the fit does not hold would carry them off
             and 0 < self._frame - self._held[2] <= self.config.hold
         ):
             local, valid, _ = self._held

@@ -6,14 +6,16 @@ box, turned so that the wrist-to-middle-MCP direction points up and enlarged (x2
 shifted toward the fingers), is cropped (224x224) and given to the landmark model, which
 returns 21 keypoints, a presence score and the handedness. With a ``hint`` (the hand's
 keypoints in an earlier frame, or the tracked hand's projection) the palm detector is
-skipped: the crop is taken around the hint (x2.0), and the whole image is searched only
-when no hand is present there. Pixel coordinates follow OpenCV (integer pixel centres).
+skipped: the crop is taken around the hint (x2.0) and given to the lite landmark model
+(`MediaPipeConfig.track_model`, about half the full one's time), and the whole image is
+searched only when no hand is present there (and the caller allows it). Pixel
+coordinates follow OpenCV (integer pixel centres).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import cv2
 import numpy as np
@@ -23,6 +25,7 @@ from handbridge.hand.joints import Side
 from handbridge.vision.detector.base import N_KEYPOINTS, Detection, box_of
 from handbridge.vision.detector.models import (
     INSTALL_HINT,
+    LANDMARK_LITE_MODEL,
     LANDMARK_MODEL,
     PALM_MODEL,
     DetectorUnavailable,
@@ -50,6 +53,10 @@ class MediaPipeConfig:
             (negative: toward the fingers).
         track_scale: crop side as a multiple of a hint's rotated keypoint box.
         track_shift: as `palm_shift`, for crops around a hint.
+        track_model: the landmark model of crops around a hint (a tracked hand):
+            "lite" (about half the time of "full"; on the benchmark renders its 2D
+            tips were as close: 5.9 vs 5.7 px median) or "full"; the whole-image
+            search always uses "full".
         num_threads: LiteRT interpreter threads.
     """
 
@@ -60,6 +67,7 @@ class MediaPipeConfig:
     palm_shift: float = -0.5
     track_scale: float = 2.0
     track_shift: float = -0.1
+    track_model: Literal["full", "lite"] = "lite"
     num_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -71,6 +79,10 @@ class MediaPipeConfig:
             raise ConfigError(f"MediaPipeConfig.max_hands must be >= 1, got {self.max_hands}")
         if self.palm_scale <= 0 or self.track_scale <= 0:
             raise ConfigError("MediaPipeConfig.palm_scale and track_scale must be > 0")
+        if self.track_model not in ("full", "lite"):
+            raise ConfigError(
+                f"MediaPipeConfig.track_model {self.track_model!r} unknown; valid: 'full', 'lite'"
+            )
         if self.num_threads < 1:
             raise ConfigError(f"MediaPipeConfig.num_threads must be >= 1, got {self.num_threads}")
 
@@ -163,8 +175,22 @@ class MediaPipeDetector:
         self._landmark.allocate_tensors()
         self._palm_in = self._palm.get_input_details()[0]["index"]
         self._palm_out = [d["index"] for d in self._palm.get_output_details()]
-        self._lm_in = self._landmark.get_input_details()[0]["index"]
-        self._lm_out = [d["index"] for d in self._landmark.get_output_details()]
+        track = self._landmark
+        if self.config.track_model == "lite":
+            track = Interpreter(
+                model_path=str(model_path(LANDMARK_LITE_MODEL)),
+                num_threads=self.config.num_threads,
+            )
+            track.allocate_tensors()
+        # per landmark net (whole-image search, tracking crop): interpreter, input, outputs
+        self._nets = tuple(
+            (
+                net,
+                net.get_input_details()[0]["index"],
+                [d["index"] for d in net.get_output_details()],
+            )
+            for net in (self._landmark, track)
+        )
         self._decode = PalmDecodeConfig(min_score=self.config.min_palm_score)
 
     # ------------------------------------------------------------------ stages
@@ -195,8 +221,9 @@ class MediaPipeDetector:
                 break
         return rois
 
-    def landmarks(self, rgb: np.ndarray, roi: Roi) -> Detection | None:
-        """The hand in one crop of an RGB image, or None when none is present."""
+    def landmarks(self, rgb: np.ndarray, roi: Roi, tracking: bool = False) -> Detection | None:
+        """The hand in one crop of an RGB image, or None when none is present
+        (``tracking``: a crop around a hint, run by ``config.track_model``)."""
         n = LANDMARK_SIZE
         a = image_from_crop(roi, n)
         # cv2 maps destination pixel centres (i) to source pixel centres: shift both by
@@ -211,9 +238,10 @@ class MediaPipeDetector:
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=(0, 0, 0),
         )
-        self._landmark.set_tensor(self._lm_in, (crop.astype(np.float32) / 255.0)[None])
-        self._landmark.invoke()
-        outs = [np.asarray(self._landmark.get_tensor(i)).reshape(-1) for i in self._lm_out]
+        net, net_in, net_out = self._nets[int(tracking)]
+        net.set_tensor(net_in, (crop.astype(np.float32) / 255.0)[None])
+        net.invoke()
+        outs = [np.asarray(net.get_tensor(i)).reshape(-1) for i in net_out]
         lm = next(o for o in outs if o.size == 3 * N_KEYPOINTS)  # image landmarks come first
         scalars = [float(o[0]) for o in outs if o.size == 1]
         presence = _sigmoid_if_logit(scalars[0])
@@ -247,7 +275,7 @@ class MediaPipeDetector:
             roi = roi_from_keypoints(
                 hint.keypoints, self.config.track_scale, self.config.track_shift
             )
-            det = self.landmarks(rgb, roi)
+            det = self.landmarks(rgb, roi, tracking=True)
             if det is not None or not search:
                 return [] if det is None else [det]
         out = []
@@ -260,7 +288,12 @@ class MediaPipeDetector:
     def close(self) -> None:
         """Drop the interpreters."""
         self._palm = self._landmark = None
+        self._nets = ()
 
     def info(self) -> dict[str, Any]:
         """What runs (for logs)."""
-        return {"backend": self.name, "threads": self.config.num_threads}
+        return {
+            "backend": self.name,
+            "threads": self.config.num_threads,
+            "track_model": self.config.track_model,
+        }

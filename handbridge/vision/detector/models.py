@@ -57,7 +57,14 @@ LANDMARK_MODEL: Final = ModelFile(
     "mediapipe/modules/hand_landmark/hand_landmark_full.tflite",
     "11c272b891e1a99ab034208e23937a8008388cf11ed2a9d776ed3d01d0ba00e3",
 )
-MODEL_FILES: Final = (PALM_MODEL, LANDMARK_MODEL)
+LANDMARK_LITE_MODEL: Final = ModelFile(
+    "hand_landmark_lite.tflite",
+    "mediapipe/modules/hand_landmark/hand_landmark_lite.tflite",
+    "048edd3645c9bf7397d19a9f6e3a42957d6e414c9bea6598030a2e9b624156e6",
+)
+"""The smaller landmark model (half the full one's time), for crops around a tracked
+hand (`MediaPipeConfig.track_model`)."""
+MODEL_FILES: Final = (PALM_MODEL, LANDMARK_MODEL, LANDMARK_LITE_MODEL)
 
 INSTALL_HINT: Final = (
     "install the detector with: pip install 'handbridge[vision]' -c constraints.txt && "
