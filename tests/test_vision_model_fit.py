@@ -542,3 +542,29 @@ def test_compiled_nearest_capsule_matches_the_numpy_reference(dim: int) -> None:
     np.testing.assert_array_equal(near2[close], near[close])
     np.testing.assert_allclose(dist2[close], dist[close])
     assert (near2[~close] == -1).all() and np.isnan(dist2[~close]).all()
+
+
+def test_a_looser_tip_anchor_pulls_the_fit_less() -> None:
+    # An anchor 40 mm off the drawn index tip: at 1 mm sigma it drags the finger off the
+    # silhouette, at 100 mm (a loose detector tip) the silhouette keeps it.
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model, ModelFitConfig(max_nfev=12))
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    tips = model.forward(truth)[list(TIP_INDICES)]
+    anchor = tips.copy()
+    anchor[1] += (0.04, 0.0, 0.0)
+    only = np.array([False, True, False, False, False])
+    pulled = []
+    for sigma in (None, 0.001, 0.1):
+        fit = fitter.fit(
+            views,
+            truth,
+            warm=True,
+            tips=anchor if sigma else None,
+            tips_seen=only if sigma else None,
+            tip_sigma=np.full(5, sigma) if sigma else None,
+        )
+        pulled.append(float(np.linalg.norm(fit.tips[1] - tips[1])))
+    free, tight, loose = pulled
+    assert tight > loose + 0.005 and tight > free + 0.005, pulled

@@ -344,10 +344,12 @@ class SilhouetteFitter:
                 sig,
             )
             if best is not None and best[0] > cfg.search_rms_px:
-                found, n = self._finger_search(best, views, tp, ts)
+                found, n = self._finger_search(best, views, tp, ts, sig)
                 nfev += n
                 if found is not None and found[0] < best[0]:
                     best = found
+        # a cold restart's anchors are tighter (`cold_tip_sigma`), per-tip ones alike
+        cold_sig = cfg.cold_tip_sigma if sig is None else sig * (cfg.cold_tip_sigma / cfg.tip_sigma)
         if best is None or best[0] > cfg.restart_rms_px:
             if cold_starts is None:
                 flip = np.diag([-1.0, -1.0, 1.0])  # half turn about the hand's long axis
@@ -364,10 +366,10 @@ class SilhouetteFitter:
             cost0 = self._start_costs(all_p, all_q, views, tp, ts)
             order = np.argsort(cost0)[:keep]
             starts = [(all_p[i, :3, :3], all_p[i, :3, 3], all_q[i]) for i in order]
-            cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev, cfg.cold_tip_sigma)
+            cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev, cold_sig)
             nfev += n + len(all_p)
             if cold is not None:
-                cold, n = self._polish(cold, views, tp, ts)
+                cold, n = self._polish(cold, views, tp, ts, sig)
                 nfev += n
             if cold is not None and (best is None or cold[0] < best[0]):
                 best = cold
@@ -430,7 +432,12 @@ class SilhouetteFitter:
         return ColdStep(self._result(best, nfev + n), order)
 
     def _polish(
-        self, best: _Best, views: tuple[Silhouette, Silhouette], tp: np.ndarray, ts: np.ndarray
+        self,
+        best: _Best,
+        views: tuple[Silhouette, Silhouette],
+        tp: np.ndarray,
+        ts: np.ndarray,
+        sig: np.ndarray | None = None,
     ) -> tuple[_Best, int]:
         """A cold fit refined longer (when within ``seed_rms_px``), then the finger
         search when between ``search_rms_px`` and ``polish_rms_px`` (a start further off
@@ -441,12 +448,12 @@ class SilhouetteFitter:
             return best, 0
         wc, qc = self._pose(xc[None], rc)
         more, nfev = self._run(
-            [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], views, tp, ts, 2 * cfg.first_nfev
+            [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], views, tp, ts, 2 * cfg.first_nfev, sig
         )
         if more is not None and more[0] < best[0]:
             best = more
         if cfg.search_rms_px < best[0] <= cfg.polish_rms_px:
-            found, n = self._finger_search(best, views, tp, ts)
+            found, n = self._finger_search(best, views, tp, ts, sig)
             nfev += n
             if found is not None and found[0] < best[0]:
                 best = found
@@ -582,8 +589,10 @@ class SilhouetteFitter:
         views: tuple[Silhouette, Silhouette],
         tp: np.ndarray,
         ts: np.ndarray,
+        sig: np.ndarray | None = None,
     ) -> tuple[_Best | None, int]:
-        """Grid values finger by finger around a fit, the winners combined and refined."""
+        """Grid values finger by finger around a fit, the winners combined and refined
+        (anchors weighted by ``sig`` (5,) [m], default ``config.tip_sigma``)."""
         _, x, r0 = best
         variants = self._variants()
         xs = [x[None]]
@@ -592,7 +601,7 @@ class SilhouetteFitter:
             v[:, cols] = grid
             xs.append(v)
         xb = np.ascontiguousarray(np.concatenate(xs))
-        terms = self._terms(r0, x.copy(), tp, ts)
+        terms = self._terms(r0, x.copy(), tp, ts, sig)
         kv = fit_views(self._screening(views))
         loss = self.config.loss_scale_px
         cost = _silhouette_costs(xb, loss, terms, self._hand, self._cameras, kv)
@@ -611,7 +620,9 @@ class SilhouetteFitter:
         w = np.eye(4)
         w[:3, :3] = r0 @ _rodrigues(x_new[None, :3])[0]
         w[:3, 3] = x_new[3:6]
-        found, n = self._run([(w[:3, :3], w[:3, 3], q)], q, views, tp, ts, self.config.max_nfev)
+        found, n = self._run(
+            [(w[:3, :3], w[:3, 3], q)], q, views, tp, ts, self.config.max_nfev, sig
+        )
         return found, n + len(xb)
 
     def _start_vector(self, t0: np.ndarray, q0: np.ndarray) -> np.ndarray:
