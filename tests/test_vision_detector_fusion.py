@@ -303,3 +303,23 @@ def test_filled_tip_moves_to_the_most_distal_contour_point_near_it() -> None:
     np.testing.assert_allclose(res.tips[2], kp[12] - 0.002 * u, atol=1e-9)
     np.testing.assert_allclose(res.tips[1], kp[8], atol=1e-9)
     np.testing.assert_allclose(res.tips[3], kp[16], atol=1e-9)  # no contour near: detected
+
+
+def test_rescue_runs_once_a_frame_and_not_while_backing_off() -> None:
+    model, _, kp = _pose()
+    rig = default_rig()
+    fusion = DetectorFusion(rig, ProjectingDetector([kp]), model, FusionConfig(every=50))
+    fusion.note_seen(5)
+    assert not fusion.wants(3, cold=False)  # skipped by the schedule
+    det = fusion.rescue(*_images(), "right", None)
+    assert det is not None and fusion.runs == 1
+    assert fusion.rescue(*_images(), "right", None) is None  # once per frame
+    off = DetectorFusion(rig, ProjectingDetector([kp]), model, FusionConfig(rescue=False))
+    off.wants(3, cold=False)
+    assert off.rescue(*_images(), "right", None) is None and off.runs == 0
+    blind = DetectorFusion(rig, ProjectingDetector([kp], (True, False)), model)
+    for frame in (1, 2):
+        blind.wants(frame, cold=True)
+        blind.detect(*_images(), "right")
+    blind.wants(3, cold=False)
+    assert blind.rescue(*_images(), "right", None) is None and blind.runs == 2

@@ -313,6 +313,20 @@ class HandTracker:
                 t0 = time.perf_counter()
                 self._update_size()
                 timings["hand_size"] = time.perf_counter() - t0
+        if (
+            self.fusion is not None
+            and detected is None
+            and self._fit is not None
+            and not leaving
+            and "model_fitted" not in est.flags
+            and not est.seen.all()
+        ):  # the fit was rejected on a frame the detector skipped: run it now to fill
+            t0 = time.perf_counter()
+            rescued = self.fusion.rescue(left, right, side, self._tracked(t))
+            if rescued is not None:
+                detected = DetectedHand(rescued, None, 0.0)
+                est = est.flagged("detected")
+            timings["detector"] = timings.get("detector", 0.0) + time.perf_counter() - t0
         finite = np.isfinite(est.tips).all(axis=1)
         sources = tuple(
             "contour" if s and b else "fit" if s else "predicted" if f else "none"
@@ -369,16 +383,15 @@ class HandTracker:
         if self.fusion is None:
             return None
         pred = None if self._fit is None else self._fit.prediction(t)
-        tracked = None
-        if pred is not None:
-            tracked = self.model.forward(pred[0])
-        elif (
-            self._fit is not None
-            and self._fit.last is not None
-            and t - self._fit.last_time <= self.config.fit.hold
-        ):
-            tracked = self.model.forward(self._fit.last)
+        tracked = self.model.forward(pred[0]) if pred is not None else self._tracked(t)
         return self.fusion.step(left, right, self.config.side, self._frames, pred is None, tracked)
+
+    def _tracked(self, t: float) -> np.ndarray | None:
+        """(21, 3) [m] the last accepted fit's keypoints, held ``fit.hold`` s, or None."""
+        fit = self._fit
+        if fit is not None and fit.last is not None and t - fit.last_time <= self.config.fit.hold:
+            return self.model.forward(fit.last)
+        return None
 
 
 __all__ = ["HandTracker", "TrackerConfig", "check_image"]

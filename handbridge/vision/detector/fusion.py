@@ -78,6 +78,8 @@ class FusionConfig:
             runs only every ``miss_wait`` frames, cold starts included, until it finds
             one; >= 1.
         misses: see ``miss_wait``; >= 1.
+        rescue: on a frame the schedule skipped whose fit is then rejected, run the
+            detector after the fit to fill the tips (`DetectorFusion.rescue`).
         anchor_gate: [m] a detected tip farther than this from the fit's prediction is
             not used as an anchor (the detector's occasional wrong finger).
         anchor_sigma: the detected tips anchor the fit with the weight of a measured
@@ -101,6 +103,7 @@ class FusionConfig:
     hold: int = 4
     miss_wait: int = 10
     misses: int = 2
+    rescue: bool = True
     anchor_gate: float = 0.03
     anchor_sigma: float = 0.5
     fill_gate: float = 0.03
@@ -349,6 +352,28 @@ class DetectorFusion:
             return None
         seed = self.start_pose(det, side) if cold else None
         return DetectedHand(det, seed, self.config.anchor_gate, self.config.anchor_sigma)
+
+    def rescue(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        side: Side,
+        tracked: np.ndarray | None,
+    ) -> StereoDetection | None:
+        """A detection for a frame whose fit was just rejected, when the schedule had
+        skipped it (``rescue``; not while backing off after misses): its tips fill the
+        unreported ones (`resolve`) a frame before the next scheduled run would.
+
+        Args:
+            left, right: the frame's images.
+            side: the tracked hand's side.
+            tracked: (21, 3) [m] the tracked hand's last fitted keypoints, or None.
+        """
+        if not self.config.rescue or self._misses >= self.config.misses:
+            return None
+        if self._run_frame == self._frame:  # it ran on this frame already
+            return None
+        return self.detect(left, right, side, tracked).detection
 
     def resolve(
         self,
