@@ -76,6 +76,12 @@ def test_schedule_runs_on_cold_starts_few_tips_and_every_kth_frame() -> None:
         FusionConfig(every=0)
     with pytest.raises(ConfigError, match="hold must be >= 0 frames, got -1"):
         FusionConfig(hold=-1)
+    # a weak fit last frame (rms above weak_rms_px, still accepted): run before it fails
+    fusion.note_seen(5)
+    assert not fusion.wants(10, cold=False, fit_rms=0.3)
+    assert fusion.wants(10, cold=False, fit_rms=0.45)
+    with pytest.raises(ConfigError, match="weak_rms_px must be >= 0 px, got -1"):
+        FusionConfig(weak_rms_px=-1)
 
 
 def test_schedule_while_cold_and_after_misses() -> None:

@@ -384,7 +384,12 @@ class HandTracker:
             return None
         pred = None if self._fit is None else self._fit.prediction(t)
         tracked = self.model.forward(pred[0]) if pred is not None else self._tracked(t)
-        return self.fusion.step(left, right, self.config.side, self._frames, pred is None, tracked)
+        # the last frame's fit (`FitDriver.last_fit` until this frame's update)
+        last = None if self._fit is None else self._fit.last_fit
+        rms = float(last[1].rms_px) if last is not None and np.isfinite(last[1].rms_px) else 0.0
+        return self.fusion.step(
+            left, right, self.config.side, self._frames, pred is None, tracked, rms
+        )
 
     def _tracked(self, t: float) -> np.ndarray | None:
         """(21, 3) [m] the last accepted fit's keypoints, held ``fit.hold`` s, or None."""

@@ -80,6 +80,9 @@ class FusionConfig:
         misses: see ``miss_wait``; >= 1.
         rescue: on a frame the schedule skipped whose fit is then rejected, run the
             detector after the fit to fill the tips (`DetectorFusion.rescue`).
+        weak_rms_px: [px] the last frame's fit explained the silhouettes worse than this
+            (the fit accepts up to `ModelFitConfig.max_rms_px`, 0.5): run, so that its
+            anchors reach the fit before it fails; 0: off.
         anchor_gate: [m] a detected tip farther than this from the fit's prediction is
             not used as an anchor (the detector's occasional wrong finger).
         anchor_sigma: the detected tips anchor the fit with the weight of a measured
@@ -104,6 +107,7 @@ class FusionConfig:
     miss_wait: int = 10
     misses: int = 2
     rescue: bool = True
+    weak_rms_px: float = 0.35
     anchor_gate: float = 0.03
     anchor_sigma: float = 0.5
     fill_gate: float = 0.03
@@ -131,6 +135,8 @@ class FusionConfig:
                 f"FusionConfig.anchor_gate and fill_gate must be > 0 m, got "
                 f"{self.anchor_gate}, {self.fill_gate}"
             )
+        if not self.weak_rms_px >= 0:
+            raise ConfigError(f"FusionConfig.weak_rms_px must be >= 0 px, got {self.weak_rms_px}")
         if not self.anchor_sigma >= 0:
             raise ConfigError(f"FusionConfig.anchor_sigma must be >= 0, got {self.anchor_sigma}")
 
@@ -240,12 +246,12 @@ class DetectorFusion:
         self._held = None
         self.last = None
 
-    def wants(self, frame: int, cold: bool) -> bool:
+    def wants(self, frame: int, cold: bool, fit_rms: float = 0.0) -> bool:
         """Whether the detector should run on frame number ``frame``: on every
         ``every``-th frame, on every ``cold_every``-th while ``cold`` (the fit has no
-        warm start), when the last frame reported fewer than ``min_seen`` tips; after
-        ``misses`` runs in a row without a hand in both views, only every
-        ``miss_wait`` frames."""
+        warm start), when the last frame reported fewer than ``min_seen`` tips or its
+        fit's rms ``fit_rms`` [px] exceeded ``weak_rms_px``; after ``misses`` runs in a
+        row without a hand in both views, only every ``miss_wait`` frames."""
         self._frame = frame
         cfg = self.config
         since = frame - self._run_frame
@@ -253,6 +259,8 @@ class DetectorFusion:
             return since >= cfg.miss_wait
         if cold:
             return since >= cfg.cold_every
+        if 0 < cfg.weak_rms_px < fit_rms:
+            return True
         return self._seen_last < cfg.min_seen or frame % cfg.every == 0
 
     def note_seen(self, seen: int) -> None:
@@ -335,6 +343,7 @@ class DetectorFusion:
         frame: int,
         cold: bool,
         tracked: np.ndarray | None,
+        fit_rms: float = 0.0,
     ) -> DetectedHand | None:
         """This frame's detection for the fit, when the schedule asks for one.
 
@@ -344,8 +353,9 @@ class DetectorFusion:
             frame: the tracker's frame counter.
             cold: the fit has no warm start (a cold start or after a loss).
             tracked: (21, 3) [m] the fit's predicted keypoints, or None.
+            fit_rms: [px] the last frame's fit rms (0: none).
         """
-        if not self.wants(frame, cold):
+        if not self.wants(frame, cold, fit_rms):
             return None
         det = self.detect(left, right, side, tracked, warm=not cold).detection
         if det is None:
