@@ -240,3 +240,23 @@ def test_model_install_checks_the_wheel(tmp_path: Path) -> None:
         zf.writestr("mediapipe/__init__.py", b"")
     with pytest.raises(DetectorUnavailable, match="later wheels do not bundle the models"):
         install_from_wheel(empty, tmp_path / "cache")
+
+
+def test_a_backend_without_the_search_argument_still_works() -> None:
+    class Old:
+        name = "old"
+
+        def __init__(self) -> None:
+            self.calls = 0
+
+        def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
+            self.calls += 1
+            return []
+
+        def close(self) -> None:
+            pass
+
+    old = Old()
+    checked = CheckedDetector(old)
+    assert checked.detect(np.zeros((8, 8, 3), np.uint8), None, search=False) == []
+    assert old.calls == 1

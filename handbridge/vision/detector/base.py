@@ -10,6 +10,7 @@ image, scores outside [0, 1]) is repaired or rejected.
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final, Protocol, runtime_checkable
@@ -162,6 +163,15 @@ class CheckedDetector:
         self.backend = backend
         self.name = backend.name
         self.rejected = 0
+        # a backend written before ``search`` existed takes (image, hint) only: it always
+        # searches the whole image on a miss
+        try:
+            params = inspect.signature(backend.detect).parameters
+        except (TypeError, ValueError):
+            params = {}  # type: ignore[assignment]
+        self._takes_search = "search" in params or any(
+            p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()
+        )
 
     def detect(
         self, image: np.ndarray, hint: Detection | None = None, search: bool = True
@@ -175,7 +185,12 @@ class CheckedDetector:
                 f"{img.shape} dtype {img.dtype}"
             )
         out: list[Detection] = []
-        for det in self.backend.detect(img, hint, search):
+        found = (
+            self.backend.detect(img, hint, search=search)
+            if self._takes_search
+            else self.backend.detect(img, hint)
+        )
+        for det in found:
             ok = sanitize(det, img.shape)
             if ok is None:
                 self.rejected += 1
