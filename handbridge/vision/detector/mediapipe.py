@@ -6,10 +6,11 @@ box, turned so that the wrist-to-middle-MCP direction points up and enlarged (x2
 shifted toward the fingers), is cropped (224x224) and given to the landmark model, which
 returns 21 keypoints, a presence score and the handedness. With a ``hint`` (the hand's
 keypoints in an earlier frame, or the tracked hand's projection) the palm detector is
-skipped: the crop is taken around the hint (x2.0) and given to the lite landmark model
-(`MediaPipeConfig.track_model`, about half the full one's time), and the whole image is
-searched only when no hand is present there (and the caller allows it). Pixel
-coordinates follow OpenCV (integer pixel centres).
+skipped: the crop is taken around the hint (x2.0), and the whole image is searched
+only when no hand is present there and the caller allows it; a crop without that
+fallback (a tracked hand) runs the lite landmark model (`MediaPipeConfig.track_model`,
+about half the full one's time). Pixel coordinates follow OpenCV (integer pixel
+centres).
 """
 
 from __future__ import annotations
@@ -53,10 +54,11 @@ class MediaPipeConfig:
             (negative: toward the fingers).
         track_scale: crop side as a multiple of a hint's rotated keypoint box.
         track_shift: as `palm_shift`, for crops around a hint.
-        track_model: the landmark model of crops around a hint (a tracked hand):
-            "lite" (about half the time of "full"; on the benchmark renders its 2D
-            tips were as close: 5.9 vs 5.7 px median) or "full"; the whole-image
-            search always uses "full".
+        track_model: the landmark model of crops around a tracked hand (``detect``
+            with ``search=False``): "lite" (about half the time of "full"; on the
+            benchmark renders its 2D tips were as close, 5.9 vs 5.7 px median, but on
+            the capsule hand the fused tips' p90 rose from 24 to 36 mm) or "full";
+            the whole-image search and crops that may fall back to it use "full".
         num_threads: LiteRT interpreter threads.
     """
 
@@ -275,7 +277,9 @@ class MediaPipeDetector:
             roi = roi_from_keypoints(
                 hint.keypoints, self.config.track_scale, self.config.track_shift
             )
-            det = self.landmarks(rgb, roi, tracking=True)
+            # a tracked hand (no whole-image search wanted) is cropped for the lite model;
+            # a hint of a lost hand (its detection is used raw) for the full one
+            det = self.landmarks(rgb, roi, tracking=not search)
             if det is not None or not search:
                 return [] if det is None else [det]
         out = []
