@@ -29,6 +29,10 @@ FLAGS: tuple[str, ...] = (
     "model_fitted",  # some tips or the palm come from the silhouette model fit
     "model_partial",  # ... from a partial fit (a hand partly hidden by an object)
     "detected",  # the keypoint detector ran this frame and found the hand in both views
+    "held",  # two hands: this hand was not found; its identity is held for a while
+    "hands_merged",  # two hands: they share a skin blob in an image, which was split
+    "hand_occluded",  # two hands: some tips lie behind the other hand (not seen)
+    "side_conflict",  # two hands: the evidence calls both hands the same side
 )
 
 #: Where a tip's value comes from: measured on the contour, from the silhouette model

@@ -35,6 +35,7 @@ from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.association import TipAssociation
+from handbridge.vision.blobs import Blob
 from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.detector.fusion import DetectedHand, DetectorFusion, FusionConfig
 from handbridge.vision.estimate import HandFilter, PalmSolver
@@ -45,7 +46,7 @@ from handbridge.vision.observation import HandObservation
 from handbridge.vision.skin import AdaptiveSkin, SkinModel
 from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.tracking import StereoBlobTracker
-from handbridge.vision.views import ViewProcessor
+from handbridge.vision.views import View, ViewProcessor
 
 
 def check_image(image: object, rig_size: tuple[int, int], name: str) -> np.ndarray:
@@ -100,6 +101,9 @@ class HandTracker:
         detector: a learned keypoint detector to fuse (`handbridge.vision.detector`), or
             None for the contour tracker and the model fit alone.
         fusion: when the detector runs and how its keypoints count.
+        views: the two cameras' `ViewProcessor` to share with another tracker (two
+            hands in one image: one skin model and one blob search per camera), or None
+            for this tracker's own (built from ``skin``).
     """
 
     def __init__(
@@ -110,18 +114,25 @@ class HandTracker:
         model: HandModel | None = None,
         detector: KeypointDetector | None = None,
         fusion: FusionConfig | None = None,
+        views: tuple[ViewProcessor, ViewProcessor] | None = None,
     ) -> None:
         self.rig = rig
         self.config = cfg = config or TrackerConfig()
         model = model or HandModel.default(side=cfg.side, hand_length=cfg.hand_length)
         self.model = model
-        base = skin or SkinModel.default()
-        self.skin = (AdaptiveSkin(base, cfg.skin), AdaptiveSkin(base, cfg.skin))
         tip_radius = float(np.asarray(self.model.finger_radii, dtype=np.float64).max())
-        self._views = (
-            ViewProcessor(cfg, self.skin[0], float(rig.left.fx), tip_radius),
-            ViewProcessor(cfg, self.skin[1], float(rig.right.fx), tip_radius),
-        )
+        if views is None:
+            base = skin or SkinModel.default()
+            self.skin = (AdaptiveSkin(base, cfg.skin), AdaptiveSkin(base, cfg.skin))
+            views = (
+                ViewProcessor(cfg, self.skin[0], float(rig.left.fx), tip_radius),
+                ViewProcessor(cfg, self.skin[1], float(rig.right.fx), tip_radius),
+            )
+        else:
+            self.skin = (views[0].skin, views[1].skin)
+        self._views = views
+        # the last measured frame's views (region, mask, contour, tips), or None
+        self.last_views: tuple[View, View] | None = None
         self.blobs = StereoBlobTracker(cfg.tracking)
         self.match_config = MatchConfig(method=cfg.method)
         self._association = TipAssociation(rig, self.model, cfg)
@@ -138,6 +149,11 @@ class HandTracker:
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._frames = 0
         self.sizer = HandSizeEstimator(rig, model, cfg.size, cfg.fit) if cfg.estimate_size else None
+
+    @property
+    def views(self) -> tuple[ViewProcessor, ViewProcessor]:
+        """The two cameras' per-view processors (shareable with another tracker)."""
+        return self._views
 
     def set_model(self, model: HandModel) -> None:
         """Track with ``model`` from now on (e.g. rescaled to the hand's measured size):
@@ -235,7 +251,56 @@ class HandTracker:
         if new_track:
             flags = (*flags, "new_track")
             self._forget_track()
-        blob_l, blob_r = bl[pair[0]], br[pair[1]]
+        return self.measure(left, right, bl[pair[0]], br[pair[1]], idx, t, flags, timings, t_start)
+
+    def count_frame(self) -> None:
+        """Count one more frame (`observe` does; a caller of `measure` calls it once per
+        frame, before `measure` or `miss`)."""
+        self._frames += 1
+
+    def miss(self, t: float) -> None:
+        """A frame at ``t`` [s] without this hand (for a caller of `measure`): the
+        filters predict on; the track is kept."""
+        self._filter.predict(t)
+
+    def forget(self) -> None:
+        """This hand's track ended (for a caller of `measure`): the filters and the
+        fit's warm start go."""
+        self._forget_track()
+
+    def measure(
+        self,
+        left: np.ndarray,
+        right: np.ndarray,
+        blob_l: Blob,
+        blob_r: Blob,
+        idx: int,
+        t: float,
+        flags: tuple[str, ...] = (),
+        timings: dict[str, float] | None = None,
+        t_start: float | None = None,
+        *,
+        exclude: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
+        adapt: bool = True,
+        track_id: int | None = None,
+    ) -> HandObservation:
+        """Stages 3-9 of a frame for the hand of blobs ``blob_l``/``blob_r`` (chosen by
+        `observe`'s blob tracking, or by a caller tracking several hands).
+
+        Args:
+            left, right: the checked images.
+            blob_l, blob_r: the hand's blob in each view.
+            idx, t: the frame's index and time [s].
+            flags, timings, t_start: so far this frame (`time.perf_counter` at start).
+            exclude: per view, an (H, W) bool mask of pixels that are not this hand's
+                (another hand's), or None.
+            adapt: allow this frame's skin adaptation from this hand.
+            track_id: the observation's track id (default: the blob tracker's).
+        """
+        cfg = self.config
+        side = cfg.side
+        timings = {} if timings is None else timings
+        t_start = time.perf_counter() if t_start is None else t_start
         c3 = self.rig.triangulate(
             np.array([blob_l.centroid]), np.array([blob_r.centroid]), "midpoint"
         )[0]
@@ -243,8 +308,12 @@ class HandTracker:
 
         # 3. the hand's region, contour and fingertip candidates in each image
         t0 = time.perf_counter()
-        vl = self._views[0].region(left, blob_l, depth)
-        vr = self._views[1].region(right, blob_r, depth)
+        tip_radius = float(np.asarray(self.model.finger_radii, dtype=np.float64).max())
+        for view in self._views:  # shared views hold the last hand's radius
+            view.set_tip_radius(tip_radius)
+        vl = self._views[0].region(left, blob_l, depth, exclude[0])
+        vr = self._views[1].region(right, blob_r, depth, exclude[1])
+        self.last_views = (vl, vr)
         timings["contours_tips"] = time.perf_counter() - t0
         if vl.leaving or vr.leaving:
             flags = (*flags, "leaving_view")
@@ -338,7 +407,7 @@ class HandTracker:
         # frame, the right one a frame later (with adapt_every >= 2 no frame pays both)
         confident = est.palm_confidence >= 0.5 and not leaving and int(est.seen.sum()) >= 3
         turn = [k for k in (0, 1) if (self._frames - k) % cfg.adapt_every == 0]
-        if cfg.adapt and confident and turn:
+        if cfg.adapt and adapt and confident and turn:
             t0 = time.perf_counter()
             for k in turn:
                 self._views[k].adapt(vl if k == 0 else vr)
@@ -348,7 +417,9 @@ class HandTracker:
             index=idx,
             timestamp=t,
             has_hand=bool(np.isfinite(est.palm_pose).all()),
-            track_id=self.blobs.track.track_id if self.blobs.track else -1,
+            track_id=(self.blobs.track.track_id if self.blobs.track else -1)
+            if track_id is None
+            else track_id,
             side=side,
             tips=est.tips,
             tips_seen=est.seen,

@@ -113,6 +113,8 @@ class ViewProcessor:
         self._grouped: dict[tuple[int, int, int, int], tuple[int, int, int, int]] = {}
         self._palette: np.ndarray | None = None  # background colours
         self._palette_frame = -1
+        # the last `blobs` call's labels at detect_scale (a blob's ``label``), or None
+        self.labels: np.ndarray | None = None
 
     def set_tip_radius(self, tip_radius: float) -> None:
         """Use ``tip_radius`` [m] from now on (the tracker's hand model was rescaled)."""
@@ -134,6 +136,7 @@ class ViewProcessor:
         small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
         prob = self.skin.probability(small)
         labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
+        self.labels = labels
         if cfg.group_parts <= 0.0:
             return blobs_from_components(labels, stats, seeded, cfg.min_hand_area, scale=float(d))
         parts = blobs_from_components(
@@ -235,9 +238,12 @@ class ViewProcessor:
         return bg
 
     # --------------------------------------------------------------------- region
-    def region(self, image: np.ndarray, blob: Blob, depth: float) -> View:
+    def region(
+        self, image: np.ndarray, blob: Blob, depth: float, exclude: np.ndarray | None = None
+    ) -> View:
         """The hand in ``blob``'s region at full resolution: mask, parts, contour and
-        fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px)."""
+        fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px);
+        ``exclude`` (H, W) bool: pixels that are not this hand's (another hand's)."""
         cfg = self.config
         h, w = image.shape[:2]
         group = self._grouped.get(blob.bbox)
@@ -247,6 +253,8 @@ class ViewProcessor:
         x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
         roi = image[y0:y1, x0:x1]
         prob = self.skin.probability(roi)
+        if exclude is not None:
+            prob = np.where(exclude[y0:y1, x0:x1], 0, prob).astype(prob.dtype)
         # the hand: the largest seeded (hysteresis) component in the region
         lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
         seeded[0] = False

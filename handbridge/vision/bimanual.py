@@ -1,0 +1,505 @@
+"""`BimanualTracker`: a stereo pair in, both hands' `HandObservation` out.
+
+Per frame, in the order `BimanualTracker.observe` runs them:
+
+1. per view, the skin blobs once (the two hands share each camera's skin model and blob
+   search: `views.ViewProcessor`);
+2. where both tracked hands' predicted centres fall in one blob (hands touching or
+   overlapping in that image), the blob is shared out between them (`blob_split`): the
+   overlap goes to the hand nearer in depth;
+3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
+   the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
+   not found is held (identity kept) for ``assignment.hold`` s; a new hand takes a free
+   slot only, its side from its place in the image (``assignment.layout``);
+4. each hand measured by its own `HandTracker` (its model of its side, its filters and
+   model fit) on its blobs, the other hand's pixels excluded from its region (in the
+   model fit they count as occluder);
+5. the tips of the hand behind that lie on the front hand's mask in an image flagged not
+   seen (``hand_occluded``): never measured on the wrong hand.
+
+Hand 0 is the user's left hand, hand 1 the right. The tracker never reads
+``frame.truth``. Units: metres (left camera frame), pixels, seconds.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from handbridge.errors import ConfigError, VisionError
+from handbridge.hand import HandModel
+from handbridge.hand.joints import Side
+from handbridge.stereo import StereoFrame, StereoRig
+from handbridge.vision.blob_split import HandEllipse, full_mask, split_blob
+from handbridge.vision.blobs import Blob
+from handbridge.vision.detector.base import KeypointDetector
+from handbridge.vision.hand_assignment import (
+    HAND_SIDES,
+    AssignmentConfig,
+    Candidate,
+    HandSlot,
+    assign_hands,
+    free_candidates,
+    sides_by_layout,
+    stereo_candidates,
+)
+from handbridge.vision.observation import HandObservation
+from handbridge.vision.skin import SkinModel
+from handbridge.vision.tracker import HandTracker, check_image
+from handbridge.vision.tracker_config import TrackerConfig
+
+HAND_COUNTS: tuple[int, ...] = (1, 2)
+"""The numbers of hands the tracker follows."""
+
+
+def check_hands(hands: object) -> int:
+    """``hands`` as an int, 1 or 2.
+
+    Raises:
+        ConfigError: naming the bad value and the valid ones.
+    """
+    if isinstance(hands, bool) or not isinstance(hands, int | np.integer) or hands not in (1, 2):
+        raise ConfigError(f"hands {hands!r} not supported; valid: 1, 2")
+    return int(hands)
+
+
+@dataclass(frozen=True)
+class BimanualConfig:
+    """Settings of the two-hand tracker.
+
+    Attributes:
+        tracker: each hand's tracker settings (its ``side`` is the hand's own: hand 0
+            left, hand 1 right; ``hand_length`` applies to both unless models are given).
+        assignment: the hands' identities (gates, hold, layout).
+        merge_growth: a blob holding both hands' predicted centres is split only when
+            it is at least this multiple of the larger hand's last own blob area (else
+            one hand hides the other: the blob is the front hand's).
+        occlusion_radius: a tip of the hand behind within this many tip radii of the
+            front hand's mask in an image is not seen.
+    """
+
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    assignment: AssignmentConfig = field(default_factory=AssignmentConfig)
+    merge_growth: float = 1.15
+    occlusion_radius: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.merge_growth < 1.0:
+            raise ConfigError(f"merge_growth must be >= 1, got {self.merge_growth}")
+        if self.occlusion_radius < 0.0:
+            raise ConfigError(f"occlusion_radius must be >= 0, got {self.occlusion_radius}")
+
+
+@dataclass(frozen=True, eq=False)
+class BimanualObservation:
+    """Both hands as measured in one stereo pair.
+
+    Attributes:
+        index: frame index of the source.
+        timestamp: time of the pair [s].
+        hands: (hand 0, hand 1) observations: hand 0 the user's left hand, 1 the right.
+        sides: the side of each hand, ("left", "right").
+        flags: frame flags (``hands_merged`` when two hands shared a blob).
+        timings: stage name -> seconds spent this frame on both hands [s] (``total``).
+    """
+
+    index: int
+    timestamp: float
+    hands: tuple[HandObservation, HandObservation]
+    sides: tuple[Side, Side] = HAND_SIDES
+    flags: tuple[str, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if len(self.hands) != 2 or tuple(self.sides) != HAND_SIDES:
+            raise VisionError(
+                f"BimanualObservation needs hands for sides {HAND_SIDES}, got "
+                f"{len(self.hands)} hands, sides {tuple(self.sides)}"
+            )
+        for h, s in zip(self.hands, self.sides, strict=True):
+            if h.side != s:
+                raise VisionError(f"BimanualObservation hand of side {h.side!r} in slot {s!r}")
+        object.__setattr__(self, "hands", tuple(self.hands))
+        object.__setattr__(self, "sides", tuple(self.sides))
+        object.__setattr__(self, "flags", tuple(self.flags))
+        object.__setattr__(self, "timings", {str(k): float(v) for k, v in self.timings.items()})
+
+    def hand(self, side: Side) -> HandObservation:
+        """The observation of the ``side`` hand.
+
+        Raises:
+            VisionError: for a side other than "left" or "right".
+        """
+        if side not in HAND_SIDES:
+            raise VisionError(f"side {side!r} invalid; valid: 'left', 'right'")
+        return self.hands[HAND_SIDES.index(side)]
+
+
+class _ViewHands:
+    """One view's blobs this frame and which belongs to which hand."""
+
+    def __init__(self, blobs: list[Blob], labels: np.ndarray | None) -> None:
+        self.blobs = blobs
+        self.labels = labels
+        # blob index -> the split owner map (int8, label scale) and the hand it went to
+        self.split: dict[int, tuple[np.ndarray, int]] = {}
+
+
+class BimanualTracker:
+    """Stereo tracker of two hands. ``observe(frame) -> BimanualObservation``.
+
+    Args:
+        rig: the calibrated stereo rig of the images.
+        config: settings.
+        skin: skin model (the shipped default when None).
+        models: the left and the right hand's models (default: of ``tracker``'s
+            ``hand_length``), each of its side.
+        detector: a learned keypoint detector to fuse (one per hand's tracker), or None.
+
+    Raises:
+        ConfigError: a model of the wrong side.
+    """
+
+    def __init__(
+        self,
+        rig: StereoRig,
+        config: BimanualConfig | None = None,
+        skin: SkinModel | None = None,
+        models: tuple[HandModel | None, HandModel | None] = (None, None),
+        detector: KeypointDetector | None = None,
+    ) -> None:
+        self.rig = rig
+        self.config = cfg = config or BimanualConfig()
+        for m, s in zip(models, HAND_SIDES, strict=True):
+            if m is not None and m.side != s:
+                raise ConfigError(f"hand model for the {s} hand is a {m.side!r} hand")
+        left = HandTracker(
+            rig, replace(cfg.tracker, side="left"), skin=skin, model=models[0], detector=detector
+        )
+        right = HandTracker(
+            rig,
+            replace(cfg.tracker, side="right"),
+            model=models[1],
+            detector=detector,
+            views=left.views,
+        )
+        self.trackers: tuple[HandTracker, HandTracker] = (left, right)
+        self.slots = (HandSlot("left"), HandSlot("right"))
+        self._views = left.views
+        self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
+        self._frames = 0
+        self._next_id = 0
+        self.frames_seen = [0, 0]  # frames each hand was measured in
+
+    @property
+    def models(self) -> tuple[HandModel, HandModel]:
+        """The left and the right hand's models."""
+        return (self.trackers[0].model, self.trackers[1].model)
+
+    def reset(self) -> None:
+        """Forget both hands' tracks, filters, fits and the skin adaptation."""
+        for tr, slot in zip(self.trackers, self.slots, strict=True):
+            tr.reset()
+            slot.drop()
+
+    def observe(self, frame: StereoFrame) -> BimanualObservation:
+        """Measure both hands in one stereo pair (see the module docstring)."""
+        t_start = time.perf_counter()
+        self._frames += 1
+        for tr in self.trackers:
+            tr.count_frame()
+        t, idx = float(frame.timestamp), int(frame.index)
+        timings: dict[str, float] = {}
+        if frame.left is None and frame.right is None:
+            raise VisionError("stereo frame has neither a left nor a right image")
+        if frame.left is None or frame.right is None:
+            return self._none(idx, t, ("no_hand", "missing_frame"), timings, t_start)
+        left = check_image(frame.left, self._sizes[0], "left")
+        right = check_image(frame.right, self._sizes[1], "right")
+        if abs(float(frame.t_right) - float(frame.t_left)) > self.config.tracker.max_skew:
+            return self._none(idx, t, ("no_hand", "missing_frame"), timings, t_start)
+
+        # 1-2. blobs per view, merged hands split
+        t0 = time.perf_counter()
+        views = [
+            _ViewHands(self._views[k].blobs(img, self._frames), self._views[k].labels)
+            for k, img in enumerate((left, right))
+        ]
+        timings["skin_blobs"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        merged = any([self._split_merged(k, views[k], t) for k in (0, 1)])
+
+        # 3. candidates and the hands' identities
+        acfg = self.config.assignment
+        cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
+        chosen = list(assign_hands(self.slots, cands, t, acfg))
+        new = [False, False]
+        free_slots = [s for s in (0, 1) if not self.slots[s].tracked]
+        if free_slots:
+            min_area = 2.0 * self.config.tracker.min_hand_area
+            free = free_candidates(cands, tuple(chosen), min_area)
+            tracked = [self.slots[s] for s in (0, 1) if self.slots[s].tracked]
+            # a new hand is not a held or measured hand seen again beyond its gate
+            free = [
+                k
+                for k in free
+                if all(
+                    np.linalg.norm(cands[k].centre - s.predict(t)) > s.gate(t, acfg)
+                    for s in tracked
+                )
+            ]
+            if len(free_slots) == 2:
+                picks = free[:2]
+                order = sides_by_layout([cands[k].centre for k in picks], acfg.layout)
+                for k, s in zip(picks, order, strict=True):
+                    chosen[s], new[s] = k, True
+            elif free:
+                chosen[free_slots[0]], new[free_slots[0]] = free[0], True
+        timings["tracking"] = time.perf_counter() - t0
+
+        # 4. each hand measured on its blobs, the other hand's pixels excluded
+        obs: list[HandObservation | None] = [None, None]
+        near = self._near(views, cands, chosen)
+        for s in (0, 1):
+            slot, tr = self.slots[s], self.trackers[s]
+            if chosen[s] < 0:
+                continue
+            c = cands[chosen[s]]
+            if new[s]:
+                self._next_id += 1
+                slot.start(self._next_id - 1, c.centre, t)
+                tr.forget()
+            flags: tuple[str, ...] = ("new_track",) if new[s] else ()
+            if merged:
+                flags = (*flags, "hands_merged")
+            other = cands[chosen[1 - s]] if chosen[1 - s] >= 0 else None
+            exclude = (
+                self._exclusion(0, views[0], c.left, None if other is None else other.left),
+                self._exclusion(1, views[1], c.right, None if other is None else other.right),
+            )
+            bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
+            o = tr.measure(
+                left,
+                right,
+                bl,
+                br,
+                idx,
+                t,
+                flags,
+                {},
+                exclude=exclude,
+                adapt=not near,
+                track_id=slot.track_id,
+            )
+            obs[s] = o
+            slot.update(c.centre, t)
+            if o.has_hand:
+                slot.depth = float(o.palm_pose[2, 3])
+            # a blob holding this hand alone predicts its ellipse when the hands merge
+            slot.shapes = (
+                bl if c.left not in views[0].split else slot.shapes[0],
+                br if c.right not in views[1].split else slot.shapes[1],
+            )
+            self.frames_seen[s] += 1
+        # a hand not found: held while its hold lasts, then dropped
+        for s in (0, 1):
+            slot, tr = self.slots[s], self.trackers[s]
+            if obs[s] is not None:
+                continue
+            tr.miss(t)
+            if slot.tracked and t - slot.time > acfg.hold:
+                slot.drop()
+                tr.forget()
+            flags = ("no_hand", "held") if slot.tracked else ("no_hand",)
+            o = HandObservation.no_hand(idx, t, HAND_SIDES[s], flags, {})
+            obs[s] = replace(o, track_id=slot.track_id) if slot.tracked else o
+
+        # 5. the tips of the hand behind, where the front hand covers them
+        t0 = time.perf_counter()
+        hands = self._occlusion((obs[0], obs[1]))  # type: ignore[arg-type]
+        timings["occlusion"] = time.perf_counter() - t0
+        for h in hands:
+            for name, v in h.timings.items():
+                if name != "total":
+                    timings[name] = timings.get(name, 0.0) + v
+        timings["total"] = time.perf_counter() - t_start
+        frame_flags = ("hands_merged",) if merged else ()
+        return BimanualObservation(idx, t, hands, HAND_SIDES, frame_flags, timings)
+
+    # ------------------------------------------------------------------ helpers
+    def _none(
+        self,
+        idx: int,
+        t: float,
+        flags: tuple[str, ...],
+        timings: dict[str, float],
+        t_start: float,
+    ) -> BimanualObservation:
+        """A frame without images to measure: both hands predicted on, none measured."""
+        hands = []
+        for s in (0, 1):
+            self.trackers[s].miss(t)
+            o = HandObservation.no_hand(idx, t, HAND_SIDES[s], flags, {})
+            slot = self.slots[s]
+            hands.append(replace(o, track_id=slot.track_id) if slot.tracked else o)
+        timings["total"] = time.perf_counter() - t_start
+        return BimanualObservation(idx, t, (hands[0], hands[1]), HAND_SIDES, (), timings)
+
+    def _split_merged(self, k: int, view: _ViewHands, t: float) -> bool:
+        """Split view ``k``'s blob holding both tracked hands' predicted centres (see
+        `blob_split`); True when one was split."""
+        slots = self.slots
+        if view.labels is None or not all(
+            s.tracked and s.shapes[k] is not None and np.isfinite(s.centre).all() for s in slots
+        ):
+            return False
+        preds = np.array([s.predict(t) for s in slots])  # (2, 3)
+        uv = self.rig.project(preds)[k]  # (2, 2)
+        if not np.isfinite(uv).all():
+            return False
+        homes = []
+        for p in uv:
+            inside = [
+                j
+                for j, b in enumerate(view.blobs)
+                if HandEllipse.of_blob(b, b.centroid, 0.0).distance(
+                    np.array([p[0]]), np.array([p[1]])
+                )[0]
+                <= 1.2
+            ]
+            homes.append(inside)
+        common = [j for j in homes[0] if j in homes[1]]
+        if not common:
+            return False
+        j = common[0]
+        blob = view.blobs[j]
+        shapes = [s.shapes[k] for s in slots]
+        largest = max(float(b.area) for b in shapes if b is not None)
+        if blob.area < self.config.merge_growth * largest:
+            return False  # one hand hides the other: the blob is the front hand's
+        depth = [s.depth if np.isfinite(s.depth) else float(s.centre[2]) for s in slots]
+        ells = tuple(
+            HandEllipse.of_blob(b, uv[i], depth[i])  # type: ignore[arg-type]
+            for i, b in enumerate(shapes)
+        )
+        split = split_blob(view.labels, blob, float(self.config.tracker.detect_scale), ells)  # type: ignore[arg-type]
+        a, b = split.blobs
+        if a is None or b is None:
+            return False
+        view.blobs = [*view.blobs[:j], a, b, *view.blobs[j + 1 :]]
+        # the split blobs' indices (the ones after shift by one)
+        shifted = {(i + 1 if i > j else i): v for i, v in view.split.items()}
+        shifted[j] = (split.owner, 0)
+        shifted[j + 1] = (split.owner, 1)
+        view.split = shifted
+        return True
+
+    def _exclusion(
+        self, k: int, view: _ViewHands, mine: int, other: int | None
+    ) -> np.ndarray | None:
+        """(H, W) bool: the other hand's pixels of one view (its blob, or its share of a
+        split blob), or None when there is none."""
+        if other is None or view.labels is None:
+            return None
+        d = self.config.tracker.detect_scale
+        if other in view.split:
+            owner, who = view.split[other]
+            small = owner == who
+        else:
+            small = view.labels == view.blobs[other].label
+        if mine in view.split and other not in view.split:
+            owner, who = view.split[mine]
+            small |= owner == 1 - who
+        return full_mask(small, d, self._sizes[k])
+
+    def _near(self, views: list[_ViewHands], cands: list[Candidate], chosen: list[int]) -> bool:
+        """Whether the two hands' blobs lie within a region margin of each other in an
+        image (then neither adapts the skin model: its surround holds skin)."""
+        if chosen[0] < 0 or chosen[1] < 0:
+            return False
+        m = 2 * self.config.tracker.roi_margin
+        for k, v in enumerate(views):
+            ca, cb = cands[chosen[0]], cands[chosen[1]]
+            a = v.blobs[ca.left if k == 0 else ca.right]
+            b = v.blobs[cb.left if k == 0 else cb.right]
+            ua, va, wa, ha = a.bbox
+            ub, vb, wb, hb = b.bbox
+            if ua - m < ub + wb and ub - m < ua + wa and va - m < vb + hb and vb - m < va + ha:
+                return True
+        return False
+
+    def _occlusion(
+        self, hands: tuple[HandObservation, HandObservation]
+    ) -> tuple[HandObservation, HandObservation]:
+        """The hand behind with its tips on the front hand's mask flagged not seen."""
+        if not (hands[0].has_hand and hands[1].has_hand):
+            return hands
+        z = [float(h.palm_pose[2, 3]) for h in hands]
+        front = 0 if z[0] <= z[1] else 1
+        back = 1 - front
+        fv = self.trackers[front].last_views
+        hb = hands[back]
+        if fv is None or not hb.tips_seen.any():
+            return hands
+        radius = float(np.max(self.trackers[back].model.finger_radii))
+        uvs = self.rig.project(np.asarray(hb.tips))
+        covered = np.zeros(5, bool)
+        for k, (view, uv) in enumerate(zip(fv, uvs, strict=True)):
+            if view.mask is None:
+                continue
+            f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
+            r = f * radius * self.config.occlusion_radius / np.maximum(hb.tips[:, 2], 0.05)
+            covered |= _on_mask(view.mask, view.origin, uv, r)
+        hide = covered & hb.tips_seen
+        if not hide.any():
+            return hands
+        source = tuple("predicted" if h else s for h, s in zip(hide, hb.tips_source, strict=True))
+        out = replace(
+            hb,
+            tips_seen=hb.tips_seen & ~hide,
+            tips_confidence=np.where(hide, np.minimum(hb.tips_confidence, 0.3), hb.tips_confidence),
+            tips_source=source,
+            flags=tuple(dict.fromkeys((*hb.flags, "hand_occluded"))),
+        )
+        return (out, hands[1]) if back == 0 else (hands[0], out)
+
+    def summary(self) -> dict[str, Any]:
+        """Frames each hand was measured in, and which hands never appeared."""
+        return {
+            "frames": self._frames,
+            "frames_with_hand": dict(zip(HAND_SIDES, self.frames_seen, strict=True)),
+            "hands_never_seen": [
+                s for s, n in zip(HAND_SIDES, self.frames_seen, strict=True) if n == 0
+            ],
+        }
+
+
+def _on_mask(
+    mask: np.ndarray, origin: tuple[int, int], uv: np.ndarray, radius: np.ndarray
+) -> np.ndarray:
+    """(N,) bool: whether a pixel of ``mask`` (region at ``origin``) lies within
+    ``radius`` (N,) [px] of each point ``uv`` (N, 2) [px] (a square window)."""
+    h, w = mask.shape
+    out = np.zeros(len(uv), bool)
+    for i, (p, r) in enumerate(zip(uv, radius, strict=True)):
+        if not np.isfinite(p).all() or not np.isfinite(r):
+            continue
+        u, v = int(np.rint(p[0])) - origin[0], int(np.rint(p[1])) - origin[1]
+        ri = max(int(np.ceil(r)), 0)
+        u0, u1 = max(u - ri, 0), min(u + ri + 1, w)
+        v0, v1 = max(v - ri, 0), min(v + ri + 1, h)
+        if u0 < u1 and v0 < v1:
+            out[i] = bool(mask[v0:v1, u0:u1].any())
+    return out
+
+
+__all__ = [
+    "HAND_COUNTS",
+    "BimanualConfig",
+    "BimanualObservation",
+    "BimanualTracker",
+    "check_hands",
+]

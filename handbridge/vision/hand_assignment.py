@@ -1,0 +1,280 @@
+"""Which blobs are which hand: two hands' identities across the cameras and over time.
+
+Each frame, every left/right blob pair that could be one hand (epipolar distance, area
+ratio, a depth in range) is a `Candidate` with its triangulated centre. Each hand
+(`HandSlot`: hand 0 the user's left, hand 1 the right) predicts its centre from its last
+measured centre and velocity; `assign_hands` picks, for the hands being tracked, the
+candidates (no blob used twice) that minimise the summed distance to the predictions,
+each within the hand's gate, which grows with the time since it was last measured. A
+hand not found is held (its identity kept, its slot reserved) for ``hold`` seconds and
+only then dropped: another candidate is never given to it beyond its gate, and a new
+hand never takes a held hand's slot. Units: metres, seconds, pixels.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+
+from handbridge.errors import ConfigError, choices
+from handbridge.hand.joints import Side
+from handbridge.stereo import StereoRig
+from handbridge.vision.blobs import Blob
+from handbridge.vision.matching import epipolar_lines
+
+HAND_SIDES: tuple[Side, Side] = ("left", "right")
+"""The side of each hand slot: hand 0 is the user's left hand, hand 1 the right."""
+
+Layout = Literal["facing", "behind"]
+LAYOUTS: tuple[Layout, ...] = ("facing", "behind")
+"""Where the cameras look from: ``facing`` the user (the user's left hand appears on the
+image's right, +x of the left camera), or from ``behind`` the hands (over the shoulder
+or head-mounted: the left hand on the image's left)."""
+
+
+@dataclass(frozen=True)
+class AssignmentConfig:
+    """Settings of the two hands' identities.
+
+    Attributes:
+        gate: [m] largest distance of a candidate from a tracked hand's predicted centre.
+        gate_speed: [m/s] the gate grows by this times the time since the hand was last
+            measured (a held hand may have moved).
+        hold: [s] a hand not measured is held (identity kept) this long, then dropped.
+        max_epipolar: [px] largest centroid-to-epipolar-line distance of a candidate.
+        max_area_ratio: largest area ratio of a candidate's two blobs.
+        depth_range: (near, far) [m] of a candidate's triangulated centre.
+        layout: where the cameras look from, for the side of a hand that appears
+            alone or of two that appear together (see `LAYOUTS`).
+    """
+
+    gate: float = 0.09
+    gate_speed: float = 0.6
+    hold: float = 0.6
+    max_epipolar: float = 25.0
+    max_area_ratio: float = 3.0
+    depth_range: tuple[float, float] = (0.12, 2.5)
+    layout: Layout = "facing"
+
+    def __post_init__(self) -> None:
+        if self.gate <= 0 or self.gate_speed < 0 or self.hold < 0:
+            raise ConfigError(
+                f"assignment gate > 0, gate_speed >= 0 and hold >= 0 needed, got "
+                f"{self.gate}, {self.gate_speed}, {self.hold}"
+            )
+        if self.max_epipolar <= 0 or self.max_area_ratio < 1:
+            raise ConfigError(
+                f"assignment max_epipolar > 0 and max_area_ratio >= 1 needed, got "
+                f"{self.max_epipolar}, {self.max_area_ratio}"
+            )
+        near, far = self.depth_range
+        if not 0 < near < far:
+            raise ConfigError(f"assignment depth_range must be 0 < near < far, got {near}, {far}")
+        if self.layout not in LAYOUTS:
+            raise ConfigError(f"layout {self.layout!r} unknown; valid: {choices(LAYOUTS)}")
+
+
+class Candidate(NamedTuple):
+    """A left/right blob pair that may be one hand.
+
+    Attributes:
+        left: index of the left view's blob.
+        right: index of the right view's blob.
+        centre: (3,) [m] triangulated blob centroids, left camera frame.
+        epipolar: [px] symmetric centroid-to-epipolar-line distance.
+        area: [px^2] the two blobs' summed area.
+    """
+
+    left: int
+    right: int
+    centre: np.ndarray
+    epipolar: float
+    area: float
+
+
+def stereo_candidates(
+    left: list[Blob], right: list[Blob], rig: StereoRig, config: AssignmentConfig
+) -> list[Candidate]:
+    """Every left/right blob pair within the epipolar, area-ratio and depth limits."""
+    if not left or not right:
+        return []
+    f = np.asarray(rig.fundamental, dtype=np.float64)
+    cl = np.array([b.centroid for b in left])  # (L, 2)
+    cr = np.array([b.centroid for b in right])  # (R, 2)
+    lr = epipolar_lines(f, cl)  # lines in the right image
+    ll = epipolar_lines(f.T, cr)  # lines in the left image
+    d = 0.5 * (np.abs(lr[:, :2] @ cr.T + lr[:, 2:3]) + np.abs(ll[:, :2] @ cl.T + ll[:, 2:3]).T)
+    al = np.array([b.area for b in left])[:, None]
+    ar = np.array([b.area for b in right])[None, :]
+    ratio = np.maximum(al / ar, ar / al)
+    ii, jj = np.nonzero((d <= config.max_epipolar) & (ratio <= config.max_area_ratio))
+    if len(ii) == 0:
+        return []
+    c3 = rig.triangulate(cl[ii], cr[jj], "midpoint")  # (K, 3)
+    near, far = config.depth_range
+    out = []
+    for k, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
+        if np.isfinite(c3[k]).all() and near <= c3[k, 2] <= far:
+            out.append(Candidate(i, j, c3[k], float(d[i, j]), float(al[i, 0] + ar[0, j])))
+    return out
+
+
+@dataclass
+class HandSlot:
+    """One hand's identity over time (mutable: the assignment's state).
+
+    Attributes:
+        side: the hand's side (slot 0 "left", slot 1 "right").
+        track_id: the current track's id (-1: no track).
+        centre: (3,) [m] the last measured blob centre.
+        velocity: (3,) [m/s].
+        time: [s] when last measured.
+        started: [s] when the track started.
+        shapes: the last blob of each view that held this hand alone (its shape
+            predicts the hand's ellipse when two hands merge), or None.
+        depth: [m] the hand's last depth (its palm's, else its centre's).
+    """
+
+    side: Side
+    track_id: int = -1
+    centre: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    time: float = -np.inf
+    started: float = -np.inf
+    shapes: tuple[Blob | None, Blob | None] = (None, None)
+    depth: float = np.nan
+
+    @property
+    def tracked(self) -> bool:
+        """Whether the hand has a track (measured or held)."""
+        return self.track_id >= 0
+
+    def predict(self, t: float) -> np.ndarray:
+        """(3,) [m] the predicted centre at ``t`` [s] (velocity over at most 0.2 s)."""
+        return self.centre + self.velocity * min(max(t - self.time, 0.0), 0.2)
+
+    def gate(self, t: float, config: AssignmentConfig) -> float:
+        """[m] this hand's gate at ``t`` [s]."""
+        return config.gate + config.gate_speed * min(max(t - self.time, 0.0), config.hold)
+
+    def start(self, track_id: int, centre: np.ndarray, t: float) -> None:
+        """A new track at ``centre`` (3,) [m], time ``t`` [s]."""
+        self.track_id = track_id
+        self.centre = np.asarray(centre, np.float64).copy()
+        self.velocity = np.zeros(3)
+        self.time = self.started = t
+        self.shapes = (None, None)
+        self.depth = float(centre[2])
+
+    def update(self, centre: np.ndarray, t: float) -> None:
+        """Measured at ``centre`` (3,) [m] at ``t`` [s]."""
+        c = np.asarray(centre, np.float64)
+        dt = t - self.time
+        if 0.0 < dt <= 0.15:
+            self.velocity = 0.5 * self.velocity + 0.5 * (c - self.centre) / dt
+        else:
+            self.velocity = np.zeros(3)
+        self.centre = c.copy()
+        self.time = t
+        self.depth = float(c[2])
+
+    def drop(self) -> None:
+        """End the track."""
+        self.track_id = -1
+        self.time = -np.inf
+        self.shapes = (None, None)
+
+
+def assign_hands(
+    slots: tuple[HandSlot, HandSlot],
+    candidates: list[Candidate],
+    t: float,
+    config: AssignmentConfig,
+) -> tuple[int, int]:
+    """Candidate index of each tracked hand (-1: none), no blob used twice.
+
+    The tracked hands' candidates minimise the summed distance to their predicted
+    centres, each within its gate; a hand left without one costs its gate (so two
+    assignments are preferred to one whenever both are within their gates).
+    """
+    best = (-1, -1)
+    options: list[list[int]] = []
+    costs: list[dict[int, float]] = []
+    for s in slots:
+        opts = [-1]
+        cost: dict[int, float] = {-1: s.gate(t, config) if s.tracked else 0.0}
+        if s.tracked:
+            p = s.predict(t)
+            g = s.gate(t, config)
+            for k, c in enumerate(candidates):
+                dist = float(np.linalg.norm(c.centre - p))
+                if dist <= g:
+                    opts.append(k)
+                    cost[k] = dist
+        options.append(opts)
+        costs.append(cost)
+    best_cost = np.inf
+    for a, b in itertools.product(options[0], options[1]):
+        if a >= 0 and b >= 0:
+            ca, cb = candidates[a], candidates[b]
+            if ca.left == cb.left or ca.right == cb.right:
+                continue
+        total = costs[0][a] + costs[1][b]
+        if total < best_cost:
+            best_cost, best = total, (a, b)
+    return best
+
+
+def free_candidates(
+    candidates: list[Candidate], taken: tuple[int, ...], min_area: float
+) -> list[int]:
+    """Candidates sharing no blob with ``taken`` (indices, -1 ignored), of summed area
+    at least ``min_area`` [px^2], best first (largest, then least epipolar distance),
+    each blob in at most one."""
+    used_l = {candidates[k].left for k in taken if k >= 0}
+    used_r = {candidates[k].right for k in taken if k >= 0}
+    order = sorted(
+        range(len(candidates)), key=lambda k: (-candidates[k].area, candidates[k].epipolar)
+    )
+    out = []
+    for k in order:
+        c = candidates[k]
+        if c.left in used_l or c.right in used_r or c.area < min_area:
+            continue
+        out.append(k)
+        used_l.add(c.left)
+        used_r.add(c.right)
+    return out
+
+
+def sides_by_layout(centres: list[np.ndarray], layout: Layout) -> list[int]:
+    """The hand slot (0 left, 1 right) of each new hand by its place in the image.
+
+    Two new hands: the one further along +x (the left camera's right) is the user's
+    left hand when the cameras face the user, the right one from behind. One: by the
+    sign of its x.
+    """
+    sign = 1.0 if layout == "facing" else -1.0
+    if len(centres) >= 2:
+        xs = [sign * float(c[0]) for c in centres[:2]]
+        return [0, 1] if xs[0] >= xs[1] else [1, 0]
+    if len(centres) == 1:
+        return [0 if sign * float(centres[0][0]) >= 0.0 else 1]
+    return []
+
+
+__all__ = [
+    "HAND_SIDES",
+    "LAYOUTS",
+    "AssignmentConfig",
+    "Candidate",
+    "HandSlot",
+    "Layout",
+    "assign_hands",
+    "free_candidates",
+    "sides_by_layout",
+    "stereo_candidates",
+]

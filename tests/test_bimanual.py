@@ -1,0 +1,121 @@
+"""`BimanualTracker` on synthetic stereo blobs: identities through a crossing, a hand
+held over a short loss, a second hand that never appears, bad input."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from handbridge.errors import ConfigError, VisionError
+from handbridge.stereo import StereoFrame
+from handbridge.stereo.defaults import default_rig
+from handbridge.vision.bimanual import (
+    BimanualConfig,
+    BimanualObservation,
+    BimanualTracker,
+    check_hands,
+)
+from handbridge.vision.hand_assignment import AssignmentConfig
+from handbridge.vision.observation import HandObservation
+
+RIG = default_rig()
+SKIN = ((130, 160, 220), (100, 140, 200))
+
+
+def _frame(k: int, hands: list[tuple[float, float, float] | None]) -> StereoFrame:
+    """Frame ``k`` at 15 fps with a skin ellipse (9 x 5 cm) at each hand's centre [m],
+    the farther drawn first."""
+    w, h = RIG.left.width, RIG.left.height
+    images = []
+    for view in (0, 1):
+        img = np.full((h, w, 3), (60, 90, 40), np.uint8)
+        shown = [(p, SKIN[i]) for i, p in enumerate(hands) if p is not None]
+        for p, colour in sorted(shown, key=lambda x: -x[0][2]):
+            uv = RIG.project(np.array([p]))[view][0]
+            f = RIG.left.fx / p[2]
+            axes = (int(0.045 * f), int(0.025 * f))
+            cv2.ellipse(img, (int(uv[0]), int(uv[1])), axes, 70, 0, 360, colour, -1)
+        images.append(img)
+    t = k / 15.0
+    return StereoFrame(left=images[0], right=images[1], t_left=t, t_right=t, index=k)
+
+
+def _ids(tracker: BimanualTracker) -> tuple[int, int]:
+    return (tracker.slots[0].track_id, tracker.slots[1].track_id)
+
+
+def test_identities_kept_through_a_crossing() -> None:
+    tracker = BimanualTracker(RIG)
+    ids = None
+    for k in range(26):
+        a = (0.15 - 0.012 * k, 0.0, 0.50)  # starts at +x: the user's left (facing)
+        b = (-0.15 + 0.012 * k, 0.01, 0.56)  # behind it when they cross
+        obs = tracker.observe(_frame(k, [a, b]))
+        assert isinstance(obs, BimanualObservation)
+        assert obs.sides == ("left", "right")
+        assert [h.side for h in obs.hands] == ["left", "right"]
+        if k == 0:
+            ids = _ids(tracker)
+            assert min(ids) >= 0 and ids[0] != ids[1]
+        assert _ids(tracker) == ids, k  # the same tracks throughout
+        for slot, p in zip(tracker.slots, (a, b), strict=True):
+            if slot.time == obs.timestamp:  # measured this frame: at its own hand (the
+                # one behind by its visible part while they cross)
+                assert np.linalg.norm(slot.centre - np.array(p)) < 0.05, k
+    assert tracker.slots[0].centre[0] < -0.1 < 0.1 < tracker.slots[1].centre[0]
+
+
+def test_a_lost_hand_is_held_then_dropped_and_never_given_to_the_other() -> None:
+    cfg = BimanualConfig(assignment=AssignmentConfig(hold=0.3))
+    tracker = BimanualTracker(RIG, cfg)
+    a, b = (0.12, 0.0, 0.5), (-0.12, 0.0, 0.5)
+    tracker.observe(_frame(0, [a, b]))
+    ids = _ids(tracker)
+    for k in range(1, 4):  # the left hand is gone for 3 frames (0.2 s): held
+        obs = tracker.observe(_frame(k, [None, b]))
+        assert "held" in obs.hands[0].flags and obs.hands[0].track_id == ids[0]
+        assert _ids(tracker) == ids
+    obs = tracker.observe(_frame(4, [a, b]))
+    assert _ids(tracker) == ids and "held" not in obs.hands[0].flags
+    for k in range(5, 12):  # gone 0.47 s > hold: dropped; the right hand keeps its own
+        obs = tracker.observe(_frame(k, [None, b]))
+    assert tracker.slots[0].track_id == -1 and obs.hands[0].track_id == -1
+    assert tracker.slots[1].track_id == ids[1]
+    obs = tracker.observe(_frame(12, [a, b]))  # back: a new track, in its own slot
+    assert "new_track" in obs.hands[0].flags
+    assert tracker.slots[0].track_id not in ids and tracker.slots[1].track_id == ids[1]
+
+
+def test_a_second_hand_that_never_appears_is_reported() -> None:
+    tracker = BimanualTracker(RIG)
+    for k in range(4):
+        obs = tracker.observe(_frame(k, [None, (-0.1, 0.0, 0.5)]))
+        assert obs.hands[0].flags == ("no_hand",)
+    summary = tracker.summary()
+    assert summary["hands_never_seen"] == ["left"]
+    assert summary["frames_with_hand"] == {"left": 0, "right": 4}
+
+
+def test_hands_and_sides_are_checked() -> None:
+    assert check_hands(2) == 2 and check_hands(1) == 1
+    with pytest.raises(ConfigError, match=r"hands 3 not supported; valid: 1, 2"):
+        check_hands(3)
+    with pytest.raises(ConfigError, match="hands True"):
+        check_hands(True)
+    no = HandObservation.no_hand(0, 0.0, "right")
+    with pytest.raises(VisionError, match="side 'right' in slot 'left'"):
+        BimanualObservation(0, 0.0, (no, no))  # two hands of the same side
+    with pytest.raises(VisionError, match="valid: 'left', 'right'"):
+        BimanualObservation(0, 0.0, (HandObservation.no_hand(0, 0.0, "left"), no)).hand("up")  # type: ignore[arg-type]
+
+
+def test_missing_image_predicts_both_hands() -> None:
+    tracker = BimanualTracker(RIG)
+    tracker.observe(_frame(0, [(0.1, 0.0, 0.5), (-0.1, 0.0, 0.5)]))
+    f = _frame(1, [(0.1, 0.0, 0.5), (-0.1, 0.0, 0.5)])
+    obs = tracker.observe(
+        StereoFrame(left=f.left, right=None, t_left=f.t_left, t_right=f.t_right, index=1)
+    )
+    assert all("missing_frame" in h.flags for h in obs.hands)
+    assert [h.track_id for h in obs.hands] == list(_ids(tracker))

@@ -1,0 +1,116 @@
+"""Two hands' identities: stereo candidates, gated assignment, holding, sides."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from handbridge.errors import ConfigError
+from handbridge.stereo.defaults import default_rig
+from handbridge.vision.blobs import Blob
+from handbridge.vision.hand_assignment import (
+    AssignmentConfig,
+    Candidate,
+    HandSlot,
+    assign_hands,
+    free_candidates,
+    sides_by_layout,
+    stereo_candidates,
+)
+
+CFG = AssignmentConfig()
+
+
+def _blob(uv: np.ndarray, area: float = 6000.0) -> Blob:
+    return Blob(area, (float(uv[0]), float(uv[1])), 60.0, 30.0, 0.0, (0, 0, 10, 10), 1)
+
+
+def _cand(i: int, j: int, c: tuple[float, float, float], area: float = 1e4) -> Candidate:
+    return Candidate(i, j, np.array(c), 1.0, area)
+
+
+def test_candidates_are_the_pairs_at_a_plausible_depth() -> None:
+    rig = default_rig()
+    pts = np.array([[-0.1, 0.0, 0.5], [0.1, 0.0, 0.5]])  # side by side, same height
+    ul, ur = rig.project(pts)
+    cands = stereo_candidates([_blob(u) for u in ul], [_blob(u) for u in ur], rig, CFG)
+    pairs = {(c.left, c.right) for c in cands}
+    assert (0, 0) in pairs and (1, 1) in pairs
+    for c in cands:  # the true pairs triangulate to the points; a cross pair, elsewhere
+        if (c.left, c.right) in ((0, 0), (1, 1)):
+            assert np.allclose(c.centre, pts[c.left], atol=1e-3)
+        else:
+            assert not np.allclose(c.centre, pts[0], atol=0.05)
+            assert not np.allclose(c.centre, pts[1], atol=0.05)
+
+
+def test_assignment_follows_the_predictions_and_uses_no_blob_twice() -> None:
+    a, b = HandSlot("left"), HandSlot("right")
+    a.start(0, np.array([0.1, 0.0, 0.5]), 0.0)
+    b.start(1, np.array([-0.1, 0.0, 0.5]), 0.0)
+    cands = [
+        _cand(0, 0, (-0.09, 0.0, 0.5)),
+        _cand(1, 1, (0.11, 0.0, 0.5)),
+        _cand(0, 1, (0.0, 0.0, 0.3)),  # a cross pair sharing their blobs
+    ]
+    assert assign_hands((a, b), cands, 1 / 15, CFG) == (1, 0)
+
+
+def test_a_held_hand_is_not_given_a_far_candidate() -> None:
+    a, b = HandSlot("left"), HandSlot("right")
+    a.start(0, np.array([0.1, 0.0, 0.5]), 0.0)
+    b.start(1, np.array([-0.1, 0.0, 0.5]), 0.0)
+    # only the right hand is found: the left is held, its slot not given to it
+    cands = [_cand(0, 0, (-0.1, 0.0, 0.5))]
+    assert assign_hands((a, b), cands, 1 / 15, CFG) == (-1, 0)
+    # a lone candidate between both: the nearer hand takes it
+    cands = [_cand(0, 0, (0.03, 0.0, 0.5))]
+    assert assign_hands((a, b), cands, 1 / 15, CFG) == (0, -1)
+
+
+def test_velocity_carries_a_hand_through_a_crossing() -> None:
+    a, b = HandSlot("left"), HandSlot("right")
+    dt = 1 / 15
+    xa, xb = 0.06, -0.06
+    a.start(0, np.array([xa, 0.0, 0.5]), 0.0)
+    b.start(1, np.array([xb, 0.0, 0.55]), 0.0)
+    for k in range(1, 12):  # they move toward each other and cross at 1.8 cm/frame
+        t = k * dt
+        pa, pb = (xa - 0.018 * k, 0.0, 0.5), (xb + 0.018 * k, 0.0, 0.55)
+        cands = [_cand(0, 0, pb), _cand(1, 1, pa)]
+        got = assign_hands((a, b), cands, t, CFG)
+        assert got == (1, 0), k
+        a.update(cands[1].centre, t)
+        b.update(cands[0].centre, t)
+
+
+def test_free_candidates_share_no_blob() -> None:
+    cands = [_cand(0, 0, (0, 0, 0.5), 9e3), _cand(0, 1, (0, 0, 0.5), 1e4), _cand(1, 1, (0, 0, 1))]
+    assert free_candidates(cands, (), 0.0) == [1]  # the largest; the others share its blobs
+    assert free_candidates(cands, (0,), 0.0) == [2]
+    assert free_candidates(cands[:1] + cands[2:], (), 0.0) == [1, 0]
+    assert free_candidates(cands, (), 2e4) == []
+
+
+def test_sides_by_layout() -> None:
+    left_of_image, right_of_image = np.array([-0.1, 0, 0.5]), np.array([0.1, 0, 0.5])
+    assert sides_by_layout([left_of_image, right_of_image], "facing") == [1, 0]
+    assert sides_by_layout([left_of_image, right_of_image], "behind") == [0, 1]
+    assert sides_by_layout([right_of_image], "facing") == [0]
+
+
+def test_slot_holds_then_drops() -> None:
+    s = HandSlot("left")
+    assert not s.tracked
+    s.start(3, np.array([0.0, 0.0, 0.5]), 1.0)
+    assert s.tracked and s.gate(1.0, CFG) == pytest.approx(CFG.gate)
+    assert s.gate(2.0, CFG) == pytest.approx(CFG.gate + CFG.gate_speed * CFG.hold)
+    s.drop()
+    assert not s.tracked
+
+
+def test_bad_config_names_the_value() -> None:
+    with pytest.raises(ConfigError, match="layout 'sideways' unknown; valid: 'behind', 'facing'"):
+        AssignmentConfig(layout="sideways")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="depth_range"):
+        AssignmentConfig(depth_range=(1.0, 0.5))
