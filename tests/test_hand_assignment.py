@@ -13,7 +13,7 @@ from handbridge.vision.hand_assignment import (
     Candidate,
     HandSlot,
     assign_hands,
-    free_candidates,
+    new_hands,
     sides_by_layout,
     stereo_candidates,
 )
@@ -84,12 +84,18 @@ def test_velocity_carries_a_hand_through_a_crossing() -> None:
         b.update(cands[0].centre, t)
 
 
-def test_free_candidates_share_no_blob() -> None:
-    cands = [_cand(0, 0, (0, 0, 0.5), 9e3), _cand(0, 1, (0, 0, 0.5), 1e4), _cand(1, 1, (0, 0, 1))]
-    assert free_candidates(cands, (), 0.0) == [1]  # the largest; the others share its blobs
-    assert free_candidates(cands, (0,), 0.0) == [2]
-    assert free_candidates(cands[:1] + cands[2:], (), 0.0) == [1, 0]
-    assert free_candidates(cands, (), 2e4) == []
+def test_new_hands_pair_blobs_alike_and_share_none() -> None:
+    def cand(i: int, j: int, epi: float, ratio: float, area: float = 1e4) -> Candidate:
+        return Candidate(i, j, np.zeros(3), epi, area, ratio)
+
+    true_pairs = [cand(0, 0, 2.0, 1.05), cand(1, 1, 3.0, 1.1)]
+    cross = [cand(0, 1, 1.0, 1.8, 2e4), cand(1, 0, 40.0, 1.7)]  # larger, unlike in area
+    cands = [*cross, *true_pairs]
+    assert sorted(new_hands(cands, (), 2, 0.0)) == [2, 3]  # two hands, not the big cross
+    assert new_hands(cands, (), 1, 0.0) == [2]  # the pair most like one hand
+    assert new_hands(cands, (2,), 2, 0.0) == [3]  # no blob of a taken one
+    assert new_hands(cands, (), 2, 1.5e4) == [0]
+    assert new_hands(cands, (), 2, 1.5e4, max_ratio=1.35) == []  # one view's blob of two
 
 
 def test_sides_by_layout() -> None:
@@ -114,3 +120,19 @@ def test_bad_config_names_the_value() -> None:
         AssignmentConfig(layout="sideways")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="depth_range"):
         AssignmentConfig(depth_range=(1.0, 0.5))
+
+
+def test_a_held_hand_does_not_take_the_blob_nearer_the_other_hand() -> None:
+    front, back = HandSlot("right"), HandSlot("left")
+    back.start(0, np.array([0.08, 0.0, 0.62]), 0.0)  # hidden since t = 0: a wide gate
+    front.start(1, np.array([0.07, 0.0, 0.48]), 0.4)
+    # the front hand's blob, its centroid moved by the other hand's edge beyond the
+    # front hand's own gate: neither takes it (never the hand behind)
+    cands = [_cand(0, 0, (-0.045, 0.0, 0.48))]
+    assert back.gate(0.47, CFG) > 0.19 > 0.115 > front.gate(0.47, CFG)
+    assert assign_hands((back, front), cands, 0.47, CFG) == (-1, -1)
+    # barred: the front hand's blob is not the hidden hand's, however near
+    assert assign_hands((back, front), cands, 0.47, CFG, barred=({0}, set())) == (-1, -1)
+    cands = [_cand(0, 0, (0.075, 0.0, 0.60))]
+    assert assign_hands((back, front), cands, 0.47, CFG) == (0, -1)
+    assert assign_hands((back, front), cands, 0.47, CFG, barred=({0}, set())) == (-1, -1)

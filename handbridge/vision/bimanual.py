@@ -42,7 +42,7 @@ from handbridge.vision.hand_assignment import (
     Candidate,
     HandSlot,
     assign_hands,
-    free_candidates,
+    new_hands,
     sides_by_layout,
     stereo_candidates,
 )
@@ -79,18 +79,23 @@ class BimanualConfig:
             one hand hides the other: the blob is the front hand's).
         occlusion_radius: a tip of the hand behind within this many tip radii of the
             front hand's mask in an image is not seen.
+        side_window: [s] a track this young whose side came from its place alone
+            moves to the other slot when a second hand appears on its side.
     """
 
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     assignment: AssignmentConfig = field(default_factory=AssignmentConfig)
     merge_growth: float = 1.15
     occlusion_radius: float = 1.0
+    side_window: float = 1.0
 
     def __post_init__(self) -> None:
         if self.merge_growth < 1.0:
             raise ConfigError(f"merge_growth must be >= 1, got {self.merge_growth}")
         if self.occlusion_radius < 0.0:
             raise ConfigError(f"occlusion_radius must be >= 0, got {self.occlusion_radius}")
+        if self.side_window < 0.0:
+            raise ConfigError(f"side_window must be >= 0, got {self.side_window}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,6 +151,9 @@ class _ViewHands:
         self.labels = labels
         # blob index -> the split owner map (int8, label scale) and the hand it went to
         self.split: dict[int, tuple[np.ndarray, int]] = {}
+        # blob index -> the hand in front, for a blob holding both hands' predicted
+        # centres but not split (one hides the other: the blob is the front hand's)
+        self.front: dict[int, int] = {}
 
 
 class BimanualTracker:
@@ -235,29 +243,17 @@ class BimanualTracker:
         # 3. candidates and the hands' identities
         acfg = self.config.assignment
         cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
-        chosen = list(assign_hands(self.slots, cands, t, acfg))
+        # a blob that one hand hides the other in is the front hand's
+        barred: tuple[set[int], set[int]] = (set(), set())
+        for k, c in enumerate(cands):
+            for vh, j in ((views[0], c.left), (views[1], c.right)):
+                if j in vh.front:
+                    barred[1 - vh.front[j]].add(k)
+        chosen = list(assign_hands(self.slots, cands, t, acfg, barred))
         new = [False, False]
         free_slots = [s for s in (0, 1) if not self.slots[s].tracked]
         if free_slots:
-            min_area = 2.0 * self.config.tracker.min_hand_area
-            free = free_candidates(cands, tuple(chosen), min_area)
-            tracked = [self.slots[s] for s in (0, 1) if self.slots[s].tracked]
-            # a new hand is not a held or measured hand seen again beyond its gate
-            free = [
-                k
-                for k in free
-                if all(
-                    np.linalg.norm(cands[k].centre - s.predict(t)) > s.gate(t, acfg)
-                    for s in tracked
-                )
-            ]
-            if len(free_slots) == 2:
-                picks = free[:2]
-                order = sides_by_layout([cands[k].centre for k in picks], acfg.layout)
-                for k, s in zip(picks, order, strict=True):
-                    chosen[s], new[s] = k, True
-            elif free:
-                chosen[free_slots[0]], new[free_slots[0]] = free[0], True
+            chosen, new = self._new_hands(cands, chosen, free_slots, t)
         timings["tracking"] = time.perf_counter() - t0
 
         # 4. each hand measured on its blobs, the other hand's pixels excluded
@@ -294,8 +290,31 @@ class BimanualTracker:
                 adapt=not near,
                 track_id=slot.track_id,
             )
+            alone = c.left not in views[0].split and c.right not in views[1].split
+            # the wrist of an accepted model fit (a filtered or predicted palm drifts)
+            wrist = np.asarray(o.palm_pose[:3, 3]) if "model_fitted" in o.flags else None
+            off = (
+                o.has_hand
+                and slot.anchor is not None
+                and not new[s]
+                and bool(
+                    np.linalg.norm(o.palm_pose[:3, 3] + slot.anchor - c.centre) > 2.0 * acfg.gate
+                )
+            )
+            if off:
+                # the fit went off its blobs (a sliver of a hidden hand): not this hand
+                # this frame; its fit starts over
+                tr.forget()
+                continue
+            if alone and wrist is not None:
+                slot.anchor = c.centre - wrist
             obs[s] = o
-            slot.update(c.centre, t)
+            # the hand's centre: from its fitted wrist where it has one (a blob shared
+            # with the other hand, or cut by it, biases its centroid), else its blobs'
+            if wrist is not None and slot.anchor is not None:
+                slot.update(wrist + slot.anchor, t)
+            elif alone:
+                slot.update(c.centre, t)
             if o.has_hand:
                 slot.depth = float(o.palm_pose[2, 3])
             # a blob holding this hand alone predicts its ellipse when the hands merge
@@ -348,6 +367,65 @@ class BimanualTracker:
         timings["total"] = time.perf_counter() - t_start
         return BimanualObservation(idx, t, (hands[0], hands[1]), HAND_SIDES, (), timings)
 
+    def _new_hands(
+        self, cands: list[Candidate], chosen: list[int], free_slots: list[int], t: float
+    ) -> tuple[list[int], list[bool]]:
+        """The free slots' new hands among the candidates left (`new_hands`), each
+        beyond every tracked hand's gate (a held hand seen again is not a new one);
+        two appearing together, or one beside a hand tracked for at most
+        ``side_window`` s, take their slots by their places (`sides_by_layout`)."""
+        acfg = self.config.assignment
+        tracked = [self.slots[s] for s in (0, 1) if self.slots[s].tracked]
+        taken = [k for k in chosen if k >= 0]
+        used_l = {cands[k].left for k in taken}
+        used_r = {cands[k].right for k in taken}
+        allowed = [
+            k
+            for k, c in enumerate(cands)
+            if c.left not in used_l
+            and c.right not in used_r
+            and all(np.linalg.norm(c.centre - s.predict(t)) > s.gate(t, acfg) for s in tracked)
+        ]
+        sub = new_hands(
+            [cands[k] for k in allowed],
+            (),
+            len(free_slots),
+            2.0 * self.config.tracker.min_hand_area,
+            acfg.start_ratio,
+        )
+        picks = [allowed[i] for i in sub]
+        new = [False, False]
+        if not picks:
+            return chosen, new
+        if len(free_slots) == 2:
+            order = sides_by_layout([cands[k].centre for k in picks], acfg.layout)
+            for k, s in zip(picks, order, strict=True):
+                chosen[s], new[s] = k, True
+            return chosen, new
+        free, held = free_slots[0], 1 - free_slots[0]
+        other = self.slots[held]
+        if t - other.started <= self.config.side_window and chosen[held] >= 0:
+            # a young track's side came from its place alone: the pair decides
+            pair = [cands[chosen[held]].centre, cands[picks[0]].centre]
+            if sides_by_layout(pair, acfg.layout)[0] != held:
+                self._swap_slots()
+                chosen = [chosen[1], chosen[0]]
+                free, held = held, free
+        chosen[free], new[free] = picks[0], True
+        return chosen, new
+
+    def _swap_slots(self) -> None:
+        """Move each hand's track to the other slot (a young track's side corrected);
+        both trackers start over (their models are of the wrong side for it)."""
+        a, b = self.slots
+        names = ("track_id", "centre", "velocity", "time", "started", "shapes", "depth", "anchor")
+        for name in names:
+            va, vb = getattr(a, name), getattr(b, name)
+            setattr(a, name, vb)
+            setattr(b, name, va)
+        for tr in self.trackers:
+            tr.forget()
+
     def _split_merged(self, k: int, view: _ViewHands, t: float) -> bool:
         """Split view ``k``'s blob holding both tracked hands' predicted centres (see
         `blob_split`); True when one was split."""
@@ -378,9 +456,11 @@ class BimanualTracker:
         blob = view.blobs[j]
         shapes = [s.shapes[k] for s in slots]
         largest = max(float(b.area) for b in shapes if b is not None)
-        if blob.area < self.config.merge_growth * largest:
-            return False  # one hand hides the other: the blob is the front hand's
         depth = [s.depth if np.isfinite(s.depth) else float(s.centre[2]) for s in slots]
+        if blob.area < self.config.merge_growth * largest:
+            # one hand hides the other: the blob is the front hand's
+            view.front[j] = 0 if depth[0] <= depth[1] else 1
+            return False
         ells = tuple(
             HandEllipse.of_blob(b, uv[i], depth[i])  # type: ignore[arg-type]
             for i, b in enumerate(shapes)
@@ -404,6 +484,10 @@ class BimanualTracker:
         split blob), or None when there is none."""
         if other is None or view.labels is None:
             return None
+        reach = 2 * self.config.tracker.roi_margin
+        gap = _box_gap(view.blobs[mine].bbox, view.blobs[other].bbox)
+        if mine not in view.split and gap > reach:
+            return None  # the other hand is beyond this hand's region
         d = self.config.tracker.detect_scale
         if other in view.split:
             owner, who = view.split[other]
@@ -421,13 +505,11 @@ class BimanualTracker:
         if chosen[0] < 0 or chosen[1] < 0:
             return False
         m = 2 * self.config.tracker.roi_margin
+        ca, cb = cands[chosen[0]], cands[chosen[1]]
         for k, v in enumerate(views):
-            ca, cb = cands[chosen[0]], cands[chosen[1]]
             a = v.blobs[ca.left if k == 0 else ca.right]
             b = v.blobs[cb.left if k == 0 else cb.right]
-            ua, va, wa, ha = a.bbox
-            ub, vb, wb, hb = b.bbox
-            if ua - m < ub + wb and ub - m < ua + wa and va - m < vb + hb and vb - m < va + ha:
+            if _box_gap(a.bbox, b.bbox) <= m:
                 return True
         return False
 
@@ -475,6 +557,14 @@ class BimanualTracker:
                 s for s, n in zip(HAND_SIDES, self.frames_seen, strict=True) if n == 0
             ],
         }
+
+
+def _box_gap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> int:
+    """Gap [px] between boxes (u0, v0, w, h): the larger of the gaps along u and v, 0
+    when they overlap."""
+    gu = max(b[0] - (a[0] + a[2]), a[0] - (b[0] + b[2]), 0)
+    gv = max(b[1] - (a[1] + a[3]), a[1] - (b[1] + b[3]), 0)
+    return max(gu, gv)
 
 
 def _on_mask(

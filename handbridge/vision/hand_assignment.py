@@ -49,15 +49,19 @@ class AssignmentConfig:
         depth_range: (near, far) [m] of a candidate's triangulated centre.
         layout: where the cameras look from, for the side of a hand that appears
             alone or of two that appear together (see `LAYOUTS`).
+        start_ratio: a new hand's two blobs differ in area by at most this ratio (a
+            blob holding both hands in one view, paired with one hand's in the other,
+            starts no track).
     """
 
     gate: float = 0.09
-    gate_speed: float = 0.6
+    gate_speed: float = 0.3
     hold: float = 0.6
     max_epipolar: float = 25.0
     max_area_ratio: float = 3.0
     depth_range: tuple[float, float] = (0.12, 2.5)
     layout: Layout = "facing"
+    start_ratio: float = 1.35
 
     def __post_init__(self) -> None:
         if self.gate <= 0 or self.gate_speed < 0 or self.hold < 0:
@@ -73,6 +77,11 @@ class AssignmentConfig:
         near, far = self.depth_range
         if not 0 < near < far:
             raise ConfigError(f"assignment depth_range must be 0 < near < far, got {near}, {far}")
+        if not 1.0 <= self.start_ratio <= self.max_area_ratio:
+            raise ConfigError(
+                f"start_ratio must be in [1, max_area_ratio = {self.max_area_ratio}], got "
+                f"{self.start_ratio}"
+            )
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout {self.layout!r} unknown; valid: {choices(LAYOUTS)}")
 
@@ -86,6 +95,7 @@ class Candidate(NamedTuple):
         centre: (3,) [m] triangulated blob centroids, left camera frame.
         epipolar: [px] symmetric centroid-to-epipolar-line distance.
         area: [px^2] the two blobs' summed area.
+        ratio: the larger blob's area over the smaller's (>= 1).
     """
 
     left: int
@@ -93,6 +103,13 @@ class Candidate(NamedTuple):
     centre: np.ndarray
     epipolar: float
     area: float
+    ratio: float = 1.0
+
+    @property
+    def cost(self) -> float:
+        """[px] how unlike one hand the pair is: the epipolar distance plus 20 px per
+        unit of area ratio above 1 (a hand has about the same area in both views)."""
+        return self.epipolar + 20.0 * (self.ratio - 1.0)
 
 
 def stereo_candidates(
@@ -118,7 +135,8 @@ def stereo_candidates(
     out = []
     for k, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
         if np.isfinite(c3[k]).all() and near <= c3[k, 2] <= far:
-            out.append(Candidate(i, j, c3[k], float(d[i, j]), float(al[i, 0] + ar[0, j])))
+            area = float(al[i, 0] + ar[0, j])
+            out.append(Candidate(i, j, c3[k], float(d[i, j]), area, float(ratio[i, j])))
     return out
 
 
@@ -136,6 +154,8 @@ class HandSlot:
         shapes: the last blob of each view that held this hand alone (its shape
             predicts the hand's ellipse when two hands merge), or None.
         depth: [m] the hand's last depth (its palm's, else its centre's).
+        anchor: (3,) [m] the blob centre minus the fitted wrist, last measured with
+            the hand's blobs its own (its centre then follows the fitted wrist), or None.
     """
 
     side: Side
@@ -146,6 +166,7 @@ class HandSlot:
     started: float = -np.inf
     shapes: tuple[Blob | None, Blob | None] = (None, None)
     depth: float = np.nan
+    anchor: np.ndarray | None = None
 
     @property
     def tracked(self) -> bool:
@@ -168,6 +189,7 @@ class HandSlot:
         self.time = self.started = t
         self.shapes = (None, None)
         self.depth = float(centre[2])
+        self.anchor = None
 
     def update(self, centre: np.ndarray, t: float) -> None:
         """Measured at ``centre`` (3,) [m] at ``t`` [s]."""
@@ -186,6 +208,7 @@ class HandSlot:
         self.track_id = -1
         self.time = -np.inf
         self.shapes = (None, None)
+        self.anchor = None
 
 
 def assign_hands(
@@ -193,27 +216,39 @@ def assign_hands(
     candidates: list[Candidate],
     t: float,
     config: AssignmentConfig,
+    barred: tuple[set[int], set[int]] = (set(), set()),
 ) -> tuple[int, int]:
     """Candidate index of each tracked hand (-1: none), no blob used twice.
 
     The tracked hands' candidates minimise the summed distance to their predicted
-    centres, each within its gate; a hand left without one costs its gate (so two
+    centres, each within its gate and nearer its own prediction than the other's; a
+    hand left without one costs its gate (so two
     assignments are preferred to one whenever both are within their gates).
+    ``barred``: per hand, candidates it may not take (e.g. the blob of the hand in
+    front of it).
     """
     best = (-1, -1)
     options: list[list[int]] = []
     costs: list[dict[int, float]] = []
-    for s in slots:
+    preds = [s.predict(t) if s.tracked else None for s in slots]
+    cen = np.array([c.centre for c in candidates]).reshape(-1, 3)
+    dists = [
+        np.full(len(candidates), np.inf) if p is None else np.linalg.norm(cen - p, axis=1)
+        for p in preds
+    ]
+    for h, s in enumerate(slots):
         opts = [-1]
         cost: dict[int, float] = {-1: s.gate(t, config) if s.tracked else 0.0}
         if s.tracked:
-            p = s.predict(t)
             g = s.gate(t, config)
-            for k, c in enumerate(candidates):
-                dist = float(np.linalg.norm(c.centre - p))
-                if dist <= g:
-                    opts.append(k)
-                    cost[k] = dist
+            for k in range(len(candidates)):
+                dist = float(dists[h][k])
+                # a candidate nearer the other hand's prediction is not this hand's
+                # (a held hand's grown gate must not take the other hand's blob)
+                if k in barred[h] or dist > g or dist > float(dists[1 - h][k]):
+                    continue
+                opts.append(k)
+                cost[k] = dist
         options.append(opts)
         costs.append(cost)
     best_cost = np.inf
@@ -228,26 +263,39 @@ def assign_hands(
     return best
 
 
-def free_candidates(
-    candidates: list[Candidate], taken: tuple[int, ...], min_area: float
+def new_hands(
+    candidates: list[Candidate],
+    taken: tuple[int, ...],
+    count: int,
+    min_area: float,
+    max_ratio: float = np.inf,
 ) -> list[int]:
-    """Candidates sharing no blob with ``taken`` (indices, -1 ignored), of summed area
-    at least ``min_area`` [px^2], best first (largest, then least epipolar distance),
-    each blob in at most one."""
+    """Up to ``count`` candidates for new hands: sharing no blob with ``taken``
+    (indices, -1 ignored) nor with each other, of summed area at least ``min_area``
+    [px^2] and area ratio at most ``max_ratio``; the most of them, then the least
+    summed `Candidate.cost` (the two blobs of one hand pair best; a pair across two
+    hands is unlike in area and height)."""
     used_l = {candidates[k].left for k in taken if k >= 0}
     used_r = {candidates[k].right for k in taken if k >= 0}
-    order = sorted(
-        range(len(candidates)), key=lambda k: (-candidates[k].area, candidates[k].epipolar)
-    )
-    out = []
-    for k in order:
-        c = candidates[k]
-        if c.left in used_l or c.right in used_r or c.area < min_area:
-            continue
-        out.append(k)
-        used_l.add(c.left)
-        used_r.add(c.right)
-    return out
+    pool = [
+        k
+        for k, c in enumerate(candidates)
+        if c.left not in used_l
+        and c.right not in used_r
+        and c.area >= min_area
+        and c.ratio <= max_ratio
+    ]
+    best: list[int] = []
+    best_key = (0, 0.0)
+    for n in range(1, min(count, len(pool)) + 1):
+        for combo in itertools.combinations(pool, n):
+            cs = [candidates[k] for k in combo]
+            if len({c.left for c in cs}) < n or len({c.right for c in cs}) < n:
+                continue
+            key = (-n, sum(c.cost for c in cs))
+            if not best or key < best_key:
+                best, best_key = list(combo), key
+    return best
 
 
 def sides_by_layout(centres: list[np.ndarray], layout: Layout) -> list[int]:
@@ -274,7 +322,7 @@ __all__ = [
     "HandSlot",
     "Layout",
     "assign_hands",
-    "free_candidates",
+    "new_hands",
     "sides_by_layout",
     "stereo_candidates",
 ]

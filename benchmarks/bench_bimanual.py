@@ -1,0 +1,197 @@
+"""Two-hand tracking on bimanual renders against the same motion rendered one hand at a
+time (issue 18's acceptance): per hand, the median error of the measured fingertips,
+identity swaps, the tips hidden behind the other hand (flagged, or measured on the
+wrong hand), and the perception time of two hands against one, all in one run.
+
+    python3 -m benchmarks.bench_bimanual                   # the full table
+    python3 -m benchmarks.bench_bimanual --frames 20 --sequences crossing --cases 11/0.18:0.18/plain
+
+For each (sequence, seed, hand lengths, background) it renders the two hands together
+(`BimanualSource`) and each hand of the same motion alone (``only_hand``), tracks the
+pair with `BimanualTracker` and each single-hand render with a `HandTracker` of that
+side (the same settings), and scores against the renderer's exact truth. Seeds 11+ are
+not used by the tests. Units: millimetres, milliseconds.
+
+A swap: a hand reported (``has_hand``) whose wrist lies nearer the other hand's true
+wrist than its own and over 5 cm from its own. A hidden tip: not visible in at least one
+camera (the other hand or the object in front); "wrong" when reported seen more than
+2 cm from its own true tip and nearer another hand's tip than its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+TIPS = [4, 8, 12, 16, 20]
+
+
+@dataclass
+class Score:
+    """Accumulated scores of one hand over one or more runs."""
+
+    errors: list[float] = field(default_factory=list)  # [m] measured tips
+    frames: int = 0
+    frames_with_hand: int = 0
+    swaps: int = 0
+    hidden: int = 0
+    hidden_flagged: int = 0
+    hidden_wrong: int = 0
+    times: list[float] = field(default_factory=list)  # [s] perception per frame
+
+    def median_mm(self) -> float:
+        return float(np.median(self.errors) * 1e3) if self.errors else float("nan")
+
+
+def _score(obs: Any, own: Any, other: Any | None, s: Score) -> None:
+    """Score one hand's observation against its truth ``own`` (and the other hand's)."""
+    s.frames += 1
+    if not obs.has_hand:
+        return
+    s.frames_with_hand += 1
+    gt = own.tips_left
+    seen = np.asarray(obs.tips_seen)
+    err = np.linalg.norm(np.asarray(obs.tips) - gt, axis=1)
+    s.errors.extend(err[seen].tolist())
+    if other is not None:
+        w = np.asarray(obs.palm_pose)[:3, 3]
+        d_own = float(np.linalg.norm(w - own.wrist_pose_left[:3, 3]))
+        d_other = float(np.linalg.norm(w - other.wrist_pose_left[:3, 3]))
+        if d_other < d_own and d_own > 0.05:
+            s.swaps += 1
+        hidden = ~(own.visible_left[TIPS] & own.visible_right[TIPS])
+        s.hidden += int(hidden.sum())
+        s.hidden_flagged += int((hidden & ~seen).sum())
+        to_other = np.linalg.norm(
+            np.asarray(obs.tips)[:, None, :] - other.tips_left[None, :, :], axis=2
+        ).min(axis=1)
+        wrong = hidden & seen & (err > 0.02) & (to_other < err)
+        s.hidden_wrong += int(wrong.sum())
+
+
+def run_case(
+    sequence: str,
+    seed: int,
+    lengths: tuple[float, float],
+    background: str,
+    frames: int,
+    both: tuple[Score, Score],
+    alone: tuple[Score, Score],
+) -> None:
+    """Render and track one case, adding to ``both`` (two-hand) and ``alone`` scores."""
+    from handbridge.render import BimanualConfig as RenderConfig
+    from handbridge.render import BimanualSource
+    from handbridge.vision import HandTracker, TrackerConfig
+    from handbridge.vision.bimanual import BimanualConfig, BimanualTracker
+
+    base = dict(sequence=sequence, frames=frames, seed=seed, hand_lengths=lengths)
+    base["background"] = background
+    tracker = BimanualTracker(
+        _rig(),
+        BimanualConfig(),
+        models=(_model("left", lengths[0]), _model("right", lengths[1])),
+    )
+    with BimanualSource(RenderConfig(**base)) as src:  # type: ignore[arg-type]
+        for fr in src:
+            truth = fr.truth
+            obs = tracker.observe(fr.without_truth())
+            t = obs.timings["total"]
+            for h in (0, 1):
+                _score(obs.hands[h], truth.hands[h], truth.hands[1 - h], both[h])
+                both[h].times.append(t)
+    for h, side in enumerate(("left", "right")):
+        single = HandTracker(
+            _rig(), TrackerConfig(side=side, hand_length=lengths[h]), model=_model(side, lengths[h])
+        )
+        with BimanualSource(RenderConfig(**base, only_hand=side)) as src:  # type: ignore[arg-type]
+            for fr in src:
+                o = single.observe(fr.without_truth())
+                _score(o, fr.truth, None, alone[h])
+                alone[h].times.append(o.timings["total"])
+
+
+def _rig() -> Any:
+    from handbridge.stereo.defaults import default_rig
+
+    return default_rig()
+
+
+def _model(side: str, length: float) -> Any:
+    from handbridge.hand import HandModel
+
+    return HandModel.default(side=side, hand_length=length)  # type: ignore[arg-type]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--sequences", default="wave_and_pinch,handover,crossing,occlusion,touching")
+    ap.add_argument(
+        "--cases",
+        default="11/0.18:0.18/plain,12/0.16:0.2/clutter,13/0.2:0.17/plain",
+        help="seed/left:right lengths [m]/background, comma list (each with every sequence)",
+    )
+    ap.add_argument(
+        "--frames", type=int, default=0, help="frames per case (0: one period of the sequence)"
+    )
+    args = ap.parse_args(argv)
+    from handbridge.render.bimanual_sequences import BIMANUAL_PERIOD
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    rows = []
+    total_both = (Score(), Score())
+    total_alone = (Score(), Score())
+    t0 = time.perf_counter()
+    for seq in args.sequences.split(","):
+        frames = args.frames or round(BIMANUAL_PERIOD[seq] * 15.0)
+        for case in args.cases.split(","):
+            seed_s, ls, bg = case.split("/")
+            seed = int(seed_s)
+            a, b = (float(x) for x in ls.split(":"))
+            both = (Score(), Score())
+            alone = (Score(), Score())
+            run_case(seq, seed, (a, b), bg, frames, both, alone)
+            rows.append((seq, seed, f"{a:.2f}:{b:.2f}", bg, both, alone))
+            for h in (0, 1):
+                for tot, part in ((total_both[h], both[h]), (total_alone[h], alone[h])):
+                    for k, v in vars(part).items():
+                        setattr(tot, k, getattr(tot, k) + v)
+    head = (
+        f"{'sequence':<15}{'seed':>5}{'lengths':>11}{'bg':>8} {'hand':<6}"
+        f"{'2h med':>8}{'1h med':>8}{'ratio':>7}{'found':>7}{'swaps':>6}"
+        f"{'hidden':>7}{'flag':>6}{'wrong':>6}"
+    )
+    print(head)
+    print("-" * len(head))
+    for seq, seed, ls, bg, both, alone in [*rows, ("ALL", "", "", "", total_both, total_alone)]:
+        for h, name in enumerate(("left", "right")):
+            m2, m1 = both[h].median_mm(), alone[h].median_mm()
+            found = f"{both[h].frames_with_hand}/{both[h].frames}"
+            print(
+                f"{seq:<15}{seed!s:>5}{ls:>11}{bg:>8} {name:<6}{m2:>8.1f}{m1:>8.1f}"
+                f"{m2 / m1:>7.2f}{found:>7}{both[h].swaps:>6}{both[h].hidden:>7}"
+                f"{both[h].hidden_flagged:>6}{both[h].hidden_wrong:>6}"
+            )
+    t2 = np.array(total_both[0].times)
+    t1 = np.concatenate([total_alone[0].times, total_alone[1].times])
+    print()
+    print(f"{'perception [ms]':<28}{'median':>8}{'p95':>8}")
+    for name, ts in (("two hands (one frame)", t2), ("one hand (one frame)", t1)):
+        print(f"{name:<28}{np.median(ts) * 1e3:>8.1f}{np.percentile(ts, 95) * 1e3:>8.1f}")
+    print(
+        f"{'ratio two / one':<28}{np.median(t2) / np.median(t1):>8.2f}"
+        f"{np.percentile(t2, 95) / np.percentile(t1, 95):>8.2f}"
+    )
+    print(
+        f"\n{len(rows)} cases, {args.frames} frames each, {time.perf_counter() - t0:.0f} s; "
+        f"load {os.getloadavg()[0]:.1f}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
