@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{np.percentile(t2, 95) / np.percentile(t1, 95):>8.2f}"
     )
     print(
-        f"\n{len(rows)} cases, {args.frames} frames each, {time.perf_counter() - t0:.0f} s; "
+        f"\n{len(rows)} cases (one period each unless --frames), {time.perf_counter() - t0:.0f} s; "
         f"load {os.getloadavg()[0]:.1f}"
     )
     return 0

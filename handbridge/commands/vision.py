@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from handbridge.commands.hand import add_hand_size_options, hand_size
+from handbridge.commands.track_hands import check_hands_args, hands_argument, track_two_hands
 from handbridge.errors import ConfigError, choices
 
 TRAIN_TONES = ("light", "fair", "medium", "tan", "brown", "dark")
@@ -74,7 +75,10 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     track.add_argument("--right", type=Path, required=True, help="right image folder or video")
     track.add_argument("--calib", type=Path, required=True, help="stereo rig file (OpenCV YAML)")
     track.add_argument("--method", choices=("dtw", "icp"), default="dtw")
-    track.add_argument("--side", choices=("right", "left"), default="right")
+    track.add_argument(
+        "--side", choices=("right", "left"), default=None, help="the hand (default: right)"
+    )
+    hands_argument(track)
     add_hand_size_options(track)
     track.add_argument("--skin", type=Path, help="skin model .npz (default: the shipped one)")
     track.add_argument("--fps", type=float, default=15.0, help="frame rate of image folders")
@@ -321,6 +325,9 @@ def _track(args: argparse.Namespace) -> int:
     from handbridge.vision import HandTracker, SkinModel, TrackerConfig
     from handbridge.vision.detector import make_detector
 
+    if check_hands_args(args) == 2:
+        return track_two_hands(args)
+    args.side = args.side or "right"
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     size = hand_size(args, args.side)
     if size.estimate and args.model_fit is None:
