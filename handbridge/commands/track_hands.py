@@ -63,7 +63,7 @@ def bimanual_arrays(
 ) -> dict[str, np.ndarray]:
     """Stack `BimanualObservation` s (and each hand's IK pose or None) into the
     two-hand ``poses.npz`` arrays (see the module docstring)."""
-    from handbridge.commands.vision import observations_to_arrays
+    from handbridge.io.pose_arrays import observations_to_arrays
 
     per_hand = [
         observations_to_arrays([o.hands[h] for o in observations], [p[h] for p in poses], models[h])
@@ -87,7 +87,8 @@ def track_two_hands(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from handbridge.commands.hand import hand_size
-    from handbridge.commands.vision import open_stereo_source, solve_pose
+    from handbridge.commands.vision import open_stereo_source
+    from handbridge.hand.stage import solve_pose
     from handbridge.outputs import atomic_output, check_output, json_text
     from handbridge.stereo import StereoRig
     from handbridge.vision import SkinModel, TrackerConfig
