@@ -293,16 +293,16 @@ class BimanualTracker:
             alone = c.left not in views[0].split and c.right not in views[1].split
             # the wrist of an accepted model fit (a filtered or predicted palm drifts)
             wrist = np.asarray(o.palm_pose[:3, 3]) if "model_fitted" in o.flags else None
-            off = (
-                o.has_hand
-                and slot.anchor is not None
-                and not new[s]
-                and bool(
-                    np.linalg.norm(o.palm_pose[:3, 3] + slot.anchor - c.centre) > 2.0 * acfg.gate
+            off = False
+            if o.has_hand and slot.anchor is not None and not new[s]:
+                centre = o.palm_pose[:3, 3] + slot.anchor
+                off = bool(
+                    np.linalg.norm(centre - c.centre) > 2.0 * acfg.gate
+                    or np.linalg.norm(centre - slot.predict(t)) > slot.gate(t, acfg)
                 )
-            )
             if off:
-                # the fit went off its blobs (a sliver of a hidden hand): not this hand
+                # the hand's palm left its blobs or jumped beyond its gate (a fit to a
+                # sliver of a hidden hand, or to the other hand's blob): not this hand
                 # this frame; its fit starts over
                 tr.forget()
                 continue
