@@ -298,10 +298,10 @@ class BimanualTracker:
                 centre = o.palm_pose[:3, 3] + slot.anchor
                 off = bool(
                     np.linalg.norm(centre - c.centre) > 2.0 * acfg.gate
-                    or np.linalg.norm(centre - slot.predict(t)) > slot.gate(t, acfg)
+                    or np.linalg.norm(centre - slot.predict(t)) > slot.jump_limit(t, acfg)
                 )
             if off:
-                # the hand's palm left its blobs or jumped beyond its gate (a fit to a
+                # the hand's palm left its blobs or jumped from its prediction (a fit to a
                 # sliver of a hidden hand, or to the other hand's blob): not this hand
                 # this frame; its fit starts over
                 tr.forget()
@@ -457,16 +457,22 @@ class BimanualTracker:
         shapes = [s.shapes[k] for s in slots]
         largest = max(float(b.area) for b in shapes if b is not None)
         depth = [s.depth if np.isfinite(s.depth) else float(s.centre[2]) for s in slots]
-        if blob.area < self.config.merge_growth * largest:
-            # one hand hides the other: the blob is the front hand's
-            view.front[j] = 0 if depth[0] <= depth[1] else 1
-            return False
         ells = tuple(
             HandEllipse.of_blob(b, uv[i], depth[i])  # type: ignore[arg-type]
             for i, b in enumerate(shapes)
         )
         split = split_blob(view.labels, blob, float(self.config.tracker.detect_scale), ells)  # type: ignore[arg-type]
         a, b = split.blobs
+        if blob.area < self.config.merge_growth * largest:
+            # one hand hides the other: the blob is the front hand's, less the pixels
+            # only the hidden hand's ellipse holds (its visible edge)
+            front = 0 if depth[0] <= depth[1] else 1
+            share = split.blobs[front]
+            view.front[j] = front
+            if share is not None:
+                view.blobs = [*view.blobs[:j], share, *view.blobs[j + 1 :]]
+                view.split[j] = (split.owner, front)
+            return False
         if a is None or b is None:
             return False
         view.blobs = [*view.blobs[:j], a, b, *view.blobs[j + 1 :]]
@@ -475,6 +481,7 @@ class BimanualTracker:
         shifted[j] = (split.owner, 0)
         shifted[j + 1] = (split.owner, 1)
         view.split = shifted
+        view.front = {(i + 1 if i > j else i): v for i, v in view.front.items()}
         return True
 
     def _exclusion(
@@ -482,22 +489,23 @@ class BimanualTracker:
     ) -> np.ndarray | None:
         """(H, W) bool: the other hand's pixels of one view (its blob, or its share of a
         split blob), or None when there is none."""
-        if other is None or view.labels is None:
+        if view.labels is None:
             return None
-        reach = 2 * self.config.tracker.roi_margin
-        gap = _box_gap(view.blobs[mine].bbox, view.blobs[other].bbox)
-        if mine not in view.split and gap > reach:
-            return None  # the other hand is beyond this hand's region
-        d = self.config.tracker.detect_scale
-        if other in view.split:
+        small: np.ndarray | None = None
+        if mine in view.split:  # the other share of this hand's split blob
+            owner, who = view.split[mine]
+            small = owner == 1 - who
+        if other is not None and other in view.split and mine not in view.split:
             owner, who = view.split[other]
             small = owner == who
-        else:
-            small = view.labels == view.blobs[other].label
-        if mine in view.split and other not in view.split:
-            owner, who = view.split[mine]
-            small |= owner == 1 - who
-        return full_mask(small, d, self._sizes[k])
+        elif other is not None and other not in view.split:
+            gap = _box_gap(view.blobs[mine].bbox, view.blobs[other].bbox)
+            if gap <= 2 * self.config.tracker.roi_margin:  # within this hand's region
+                theirs = view.labels == view.blobs[other].label
+                small = theirs if small is None else small | theirs
+        if small is None or not small.any():
+            return None
+        return full_mask(small, self.config.tracker.detect_scale, self._sizes[k])
 
     def _near(self, views: list[_ViewHands], cands: list[Candidate], chosen: list[int]) -> bool:
         """Whether the two hands' blobs lie within a region margin of each other in an

@@ -47,6 +47,9 @@ class AssignmentConfig:
         max_epipolar: [px] largest centroid-to-epipolar-line distance of a candidate.
         max_area_ratio: largest area ratio of a candidate's two blobs.
         depth_range: (near, far) [m] of a candidate's triangulated centre.
+        jump: [m] a tracked hand's palm further than this from its prediction (plus
+            ``gate_speed`` times the time since it was measured) is not this hand this
+            frame (a fit to the other hand or to a sliver of a hidden one).
         layout: where the cameras look from, for the side of a hand that appears
             alone or of two that appear together (see `LAYOUTS`).
         start_ratio: a new hand's two blobs differ in area by at most this ratio (a
@@ -60,10 +63,13 @@ class AssignmentConfig:
     max_epipolar: float = 25.0
     max_area_ratio: float = 3.0
     depth_range: tuple[float, float] = (0.12, 2.5)
+    jump: float = 0.05
     layout: Layout = "facing"
     start_ratio: float = 1.35
 
     def __post_init__(self) -> None:
+        if self.jump <= 0:
+            raise ConfigError(f"assignment jump must be > 0, got {self.jump}")
         if self.gate <= 0 or self.gate_speed < 0 or self.hold < 0:
             raise ConfigError(
                 f"assignment gate > 0, gate_speed >= 0 and hold >= 0 needed, got "
@@ -180,6 +186,10 @@ class HandSlot:
     def gate(self, t: float, config: AssignmentConfig) -> float:
         """[m] this hand's gate at ``t`` [s]."""
         return config.gate + config.gate_speed * min(max(t - self.time, 0.0), config.hold)
+
+    def jump_limit(self, t: float, config: AssignmentConfig) -> float:
+        """[m] how far this hand's palm may lie from its prediction at ``t`` [s]."""
+        return config.jump + config.gate_speed * min(max(t - self.time, 0.0), config.hold)
 
     def start(self, track_id: int, centre: np.ndarray, t: float) -> None:
         """A new track at ``centre`` (3,) [m], time ``t`` [s]."""
