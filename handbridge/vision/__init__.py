@@ -11,6 +11,13 @@ Units: pixels for image quantities, metres for 3D ones (left camera frame, OpenC
 seconds for time. The tracker never imports the renderer (it must not see ground truth).
 """
 
+from handbridge.vision.bimanual import (
+    HAND_COUNTS,
+    BimanualConfig,
+    BimanualObservation,
+    BimanualTracker,
+    check_hands,
+)
 from handbridge.vision.blobs import Blob, ellipse_from_moments, find_blobs
 from handbridge.vision.contours import extract_contour, resample_closed, signed_area
 from handbridge.vision.filters import FilterConfig, PointFilter
@@ -22,6 +29,7 @@ from handbridge.vision.fingertips import (
     k_curvature,
     order_five,
 )
+from handbridge.vision.hand_assignment import HAND_SIDES, AssignmentConfig
 from handbridge.vision.hand_size import HandSizeConfig, HandSizeEstimator, calibrate_profile
 from handbridge.vision.matching import (
     METHODS,
@@ -55,10 +63,16 @@ from handbridge.vision.tracking import StereoBlobTracker, TrackingConfig, stereo
 
 __all__ = [
     "FLAGS",
+    "HAND_COUNTS",
+    "HAND_SIDES",
     "METHODS",
     "MODEL_FIT_CONFIDENCE",
     "MODEL_HIDDEN_CONFIDENCE",
     "AdaptiveSkin",
+    "AssignmentConfig",
+    "BimanualConfig",
+    "BimanualObservation",
+    "BimanualTracker",
     "Blob",
     "ContourMatch",
     "FilterConfig",
@@ -83,6 +97,7 @@ __all__ = [
     "TrackingConfig",
     "ViewData",
     "calibrate_profile",
+    "check_hands",
     "check_image",
     "default_model_path",
     "detect_fingertips",
