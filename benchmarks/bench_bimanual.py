@@ -82,12 +82,15 @@ def run_case(
     frames: int,
     both: tuple[Score, Score],
     alone: tuple[Score, Score],
+    detector: str = "none",
 ) -> None:
-    """Render and track one case, adding to ``both`` (two-hand) and ``alone`` scores."""
+    """Render and track one case, adding to ``both`` (two-hand) and ``alone`` scores
+    (``detector``: the keypoint detector of every tracker, `make_detector`'s name)."""
     from handbridge.render import BimanualConfig as RenderConfig
     from handbridge.render import BimanualSource
     from handbridge.vision import HandTracker, TrackerConfig
     from handbridge.vision.bimanual import BimanualConfig, BimanualTracker
+    from handbridge.vision.detector import make_detector
 
     base = dict(sequence=sequence, frames=frames, seed=seed, hand_lengths=lengths)
     base["background"] = background
@@ -95,6 +98,7 @@ def run_case(
         _rig(),
         BimanualConfig(),
         models=(_model("left", lengths[0]), _model("right", lengths[1])),
+        detector=make_detector(detector),
     )
     with BimanualSource(RenderConfig(**base)) as src:  # type: ignore[arg-type]
         for fr in src:
@@ -106,7 +110,10 @@ def run_case(
                 both[h].times.append(t)
     for h, side in enumerate(("left", "right")):
         single = HandTracker(
-            _rig(), TrackerConfig(side=side, hand_length=lengths[h]), model=_model(side, lengths[h])
+            _rig(),
+            TrackerConfig(side=side, hand_length=lengths[h]),
+            model=_model(side, lengths[h]),
+            detector=make_detector(detector),
         )
         with BimanualSource(RenderConfig(**base, only_hand=side)) as src:  # type: ignore[arg-type]
             for fr in src:
@@ -138,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--frames", type=int, default=0, help="frames per case (0: one period of the sequence)"
     )
+    ap.add_argument("--detector", default="none", help="keypoint detector: none, auto, ...")
     args = ap.parse_args(argv)
     from handbridge.render.bimanual_sequences import BIMANUAL_PERIOD
 
@@ -154,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
             a, b = (float(x) for x in ls.split(":"))
             both = (Score(), Score())
             alone = (Score(), Score())
-            run_case(seq, seed, (a, b), bg, frames, both, alone)
+            run_case(seq, seed, (a, b), bg, frames, both, alone, args.detector)
             rows.append((seq, seed, f"{a:.2f}:{b:.2f}", bg, both, alone))
             for h in (0, 1):
                 for tot, part in ((total_both[h], both[h]), (total_alone[h], alone[h])):
