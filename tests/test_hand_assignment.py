@@ -136,3 +136,12 @@ def test_a_held_hand_does_not_take_the_blob_nearer_the_other_hand() -> None:
     cands = [_cand(0, 0, (0.075, 0.0, 0.60))]
     assert assign_hands((back, front), cands, 0.47, CFG) == (0, -1)
     assert assign_hands((back, front), cands, 0.47, CFG, barred=({0}, set())) == (-1, -1)
+
+
+def test_a_pair_behind_the_cameras_is_dropped_quietly(recwarn: pytest.WarningsRecorder) -> None:
+    rig = default_rig()
+    pts = np.array([[-0.1, 0.0, 0.5], [0.1, 0.0, 0.5]])
+    ul, ur = rig.project(pts)
+    # the left image's left blob with the right image's right one: behind the cameras
+    cands = stereo_candidates([_blob(ul[0])], [_blob(ur[1])], rig, CFG)
+    assert cands == [] and not [w for w in recwarn if "behind" in str(w.message)]

@@ -14,6 +14,7 @@ hand never takes a held hand's slot. Units: metres, seconds, pixels.
 from __future__ import annotations
 
 import itertools
+import warnings
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -136,7 +137,11 @@ def stereo_candidates(
     ii, jj = np.nonzero((d <= config.max_epipolar) & (ratio <= config.max_area_ratio))
     if len(ii) == 0:
         return []
-    c3 = rig.triangulate(cl[ii], cr[jj], "midpoint")  # (K, 3)
+    with warnings.catch_warnings():
+        # a pair across two hands may triangulate behind the cameras: expected here,
+        # and rejected by the depth range below
+        warnings.simplefilter("ignore", UserWarning)
+        c3 = rig.triangulate(cl[ii], cr[jj], "midpoint")  # (K, 3)
     near, far = config.depth_range
     out = []
     for k, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
