@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -47,6 +47,7 @@ from handbridge.vision.hand_assignment import (
     stereo_candidates,
 )
 from handbridge.vision.observation import HandObservation
+from handbridge.vision.side_test import SideTest
 from handbridge.vision.skin import SkinModel
 from handbridge.vision.tracker import HandTracker, check_image
 from handbridge.vision.tracker_config import TrackerConfig
@@ -81,6 +82,8 @@ class BimanualConfig:
             front hand's mask in an image is not seen.
         side_window: [s] a track this young whose side came from its place alone
             moves to the other slot when a second hand appears on its side.
+        side_frames: frames of a new track measured with both sides' models before
+            its side is decided by the better fit (`side_test`); 0: by place alone.
     """
 
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -88,12 +91,15 @@ class BimanualConfig:
     merge_growth: float = 1.15
     occlusion_radius: float = 1.0
     side_window: float = 1.0
+    side_frames: int = 4
 
     def __post_init__(self) -> None:
         if self.merge_growth < 1.0:
             raise ConfigError(f"merge_growth must be >= 1, got {self.merge_growth}")
         if self.occlusion_radius < 0.0:
             raise ConfigError(f"occlusion_radius must be >= 0, got {self.occlusion_radius}")
+        if self.side_frames < 0:
+            raise ConfigError(f"side_frames must be >= 0, got {self.side_frames}")
         if self.side_window < 0.0:
             raise ConfigError(f"side_window must be >= 0, got {self.side_window}")
 
@@ -195,6 +201,13 @@ class BimanualTracker:
             views=left.views,
         )
         self.trackers: tuple[HandTracker, HandTracker] = (left, right)
+        # the other side's trackers, for the side test of new tracks
+        spares = tuple(
+            HandTracker(rig, replace(cfg.tracker, side=s), model=models[i], views=left.views)
+            for i, s in enumerate(HAND_SIDES)
+        )
+        self.sides = SideTest((spares[0], spares[1]), cfg.side_frames)
+        self.conflict = False  # the side test called both hands the same side
         self.slots = (HandSlot("left"), HandSlot("right"))
         self._views = left.views
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
@@ -217,7 +230,7 @@ class BimanualTracker:
         """Measure both hands in one stereo pair (see the module docstring)."""
         t_start = time.perf_counter()
         self._frames += 1
-        for tr in self.trackers:
+        for tr in (*self.trackers, *self.sides.spares):
             tr.count_frame()
         t, idx = float(frame.timestamp), int(frame.index)
         timings: dict[str, float] = {}
@@ -258,6 +271,7 @@ class BimanualTracker:
 
         # 4. each hand measured on its blobs, the other hand's pixels excluded
         obs: list[HandObservation | None] = [None, None]
+        spare_obs: list[HandObservation | None] = [None, None]
         near = self._near(views, cands, chosen)
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
@@ -268,6 +282,8 @@ class BimanualTracker:
                 self._next_id += 1
                 slot.start(self._next_id - 1, c.centre, t)
                 tr.forget()
+                self.sides.start(s)
+                self.conflict = False
             flags: tuple[str, ...] = ("new_track",) if new[s] else ()
             if merged:
                 flags = (*flags, "hands_merged")
@@ -290,6 +306,11 @@ class BimanualTracker:
                 adapt=not near,
                 track_id=slot.track_id,
             )
+            if self.sides.running[s]:  # the other side's model on the same blobs
+                spare_obs[s] = self.sides.spare(s).measure(
+                    left, right, bl, br, idx, t, flags, {}, exclude=exclude, adapt=False
+                )
+                self.sides.add(s, tr)
             alone = c.left not in views[0].split and c.right not in views[1].split
             # the wrist of an accepted model fit (a filtered or predicted palm drifts)
             wrist = np.asarray(o.palm_pose[:3, 3]) if "model_fitted" in o.flags else None
@@ -332,9 +353,22 @@ class BimanualTracker:
             if slot.tracked and t - slot.time > acfg.hold:
                 slot.drop()
                 tr.forget()
+                self.sides.stop(s)
             flags = ("no_hand", "held") if slot.tracked else ("no_hand",)
             o = HandObservation.no_hand(idx, t, HAND_SIDES[s], flags, {})
             obs[s] = replace(o, track_id=slot.track_id) if slot.tracked else o
+
+        # a new hand's side: the side whose model fits it better
+        if self._decide_sides():
+            obs = [obs[1], obs[0]]
+            obs = [
+                replace(o, side=HAND_SIDES[s]) if o is not None else None for s, o in enumerate(obs)
+            ]
+        if self.conflict:
+            obs = [
+                replace(o, flags=(*o.flags, "side_conflict")) if o is not None else None
+                for o in obs
+            ]
 
         # 5. the tips of the hand behind, where the front hand covers them
         t0 = time.perf_counter()
@@ -414,6 +448,36 @@ class BimanualTracker:
         chosen[free], new[free] = picks[0], True
         return chosen, new
 
+    def _decide_sides(self) -> int | Literal["swap"] | None:
+        """Act on the side tests (`side_test`): a hand of the other side moves to the
+        free slot, two hands of each other's sides swap, a hand of its own side stays;
+        one hand of each verdict on one side both is a conflict (``side_conflict``).
+        Returns the slot a hand moved to, "swap" when both swapped, else None."""
+        v = [self.sides.verdict(s) for s in (0, 1)]
+        for s in (0, 1):
+            o = 1 - s
+            if v[s] != "other":
+                if v[s] == "own":
+                    self.sides.stop(s)
+                continue
+            if not self.slots[o].tracked:  # the hand moves to its own slot
+                self._swap_slots()
+                self.trackers, self.sides.spares = _exchange(self.trackers, self.sides.spares, o)
+                self.sides.stop(0)
+                self.sides.stop(1)
+                return o
+            if v[o] == "other":  # both are the other side: they swap
+                self._swap_slots()
+                self.trackers, self.sides.spares = self.sides.spares, self.trackers
+                self.sides.stop(0)
+                self.sides.stop(1)
+                return "swap"
+            if v[o] is None and self.sides.running[o]:
+                continue  # wait for the other hand's verdict
+            self.conflict = True  # both hands fit one side best: keep them, flagged
+            self.sides.stop(s)
+        return None
+
     def _swap_slots(self) -> None:
         """Move each hand's track to the other slot (a young track's side corrected);
         both trackers start over (their models are of the wrong side for it)."""
@@ -425,6 +489,7 @@ class BimanualTracker:
             setattr(b, name, va)
         for tr in self.trackers:
             tr.forget()
+        self.frames_seen.reverse()
 
     def _split_merged(self, k: int, view: _ViewHands, t: float) -> bool:
         """Split view ``k``'s blob holding both tracked hands' predicted centres (see
@@ -565,6 +630,15 @@ class BimanualTracker:
                 s for s, n in zip(HAND_SIDES, self.frames_seen, strict=True) if n == 0
             ],
         }
+
+
+def _exchange(
+    mains: tuple[HandTracker, HandTracker], spares: tuple[HandTracker, HandTracker], k: int
+) -> tuple[tuple[HandTracker, HandTracker], tuple[HandTracker, HandTracker]]:
+    """``mains`` and ``spares`` with their trackers of slot ``k`` exchanged."""
+    m, p = list(mains), list(spares)
+    m[k], p[k] = p[k], m[k]
+    return (m[0], m[1]), (p[0], p[1])
 
 
 def _box_gap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> int:

@@ -151,6 +151,14 @@ class HandTracker:
         self.sizer = HandSizeEstimator(rig, model, cfg.size, cfg.fit) if cfg.estimate_size else None
 
     @property
+    def fit_rms(self) -> float | None:
+        """[px] rms of this frame's model fit when it was accepted, else None."""
+        last = self._fit.last_fit if self._fit is not None else None
+        if last is None or not last[1].accepted:
+            return None
+        return float(last[1].rms_px)
+
+    @property
     def views(self) -> tuple[ViewProcessor, ViewProcessor]:
         """The two cameras' per-view processors (shareable with another tracker)."""
         return self._views
