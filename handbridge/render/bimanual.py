@@ -36,7 +36,7 @@ import numpy as np
 
 from handbridge.closing import Closeable
 from handbridge.errors import ConfigError, RenderError, choices
-from handbridge.hand import TIP_INDICES, HandModel, HandPose, Side
+from handbridge.hand import SIDES, TIP_INDICES, HandModel, HandPose, Side
 from handbridge.render.bimanual_sequences import (
     BIMANUAL_SEQUENCES,
     HAND_SIDES,
@@ -87,7 +87,11 @@ class BimanualConfig:
         left_to_world: (4, 4) pose of the left camera in the world.
         clutter_items: number of clutter geoms for ``"clutter"``.
         only_hand: None for both hands, or ``"left"``/``"right"``: render that hand of
-            the same motion alone (frames carry its single-hand `GroundTruth`).
+            the same motion alone (frames carry its single-hand `GroundTruth`); it names
+            the slot on the hand axis (0 ``"left"``, 1 ``"right"``).
+        sides: the side of the hand model in each slot; ``("left", "right")`` but for
+            testing what a tracker does with two hands of one side, e.g.
+            ``("right", "right")`` (slot k still moves as hand k).
     """
 
     sequence: BimanualSequenceName = "wave_and_pinch"
@@ -103,8 +107,15 @@ class BimanualConfig:
     left_to_world: np.ndarray = field(default_factory=lambda: DEFAULT_LEFT_TO_WORLD.copy())
     clutter_items: int = 24
     only_hand: Side | None = None
+    sides: tuple[Side, Side] = ("left", "right")
 
     def __post_init__(self) -> None:
+        sides = tuple(self.sides)
+        if len(sides) != 2 or any(side not in SIDES for side in sides):
+            raise ConfigError(
+                f"sides must be 2 sides, each one of {choices(SIDES)}; got {self.sides!r}"
+            )
+        object.__setattr__(self, "sides", sides)
         if self.sequence not in BIMANUAL_SEQUENCES:
             hint = (
                 " (a one-hand sequence: render it with one hand)"
@@ -156,7 +167,7 @@ class BimanualConfig:
         return {
             "sequence": self.sequence,
             "hands": 2,
-            "hand_sides": list(HAND_SIDES),
+            "hand_sides": list(self.sides),
             "only_hand": self.only_hand,
             "frames": int(self.frames),
             "fps": float(self.fps),
@@ -182,11 +193,26 @@ class BimanualTruth:
             left hand); each with its own pose, keypoints, pixels, visibility (the other
             hand counted as an occluder) and masks (disjoint between the hands).
         hand_sides: ``("left", "right")``.
+        hidden_by_other_left: (2, 21) bool, keypoint hidden in the left image by the
+            other hand (the first surface on its ray is the other hand's); None if unknown.
+        hidden_by_other_right: (2, 21) bool, the same in the right image.
     """
 
     index: int
     hands: tuple[GroundTruth, GroundTruth]
     hand_sides: tuple[str, str] = HAND_SIDES
+    hidden_by_other_left: np.ndarray | None = None
+    hidden_by_other_right: np.ndarray | None = None
+
+    def extras(self) -> dict[str, np.ndarray]:
+        """The per-frame arrays beyond the hands' `GroundTruth` s, for the file
+        (`GroundTruthWriter.add`)."""
+        out = {}
+        for name in ("hidden_by_other_left", "hidden_by_other_right"):
+            value = getattr(self, name)
+            if value is not None:
+                out[name] = np.asarray(value)
+        return out
 
     @property
     def sequence(self) -> str:
@@ -279,8 +305,8 @@ class BimanualSource(Closeable):
         self.config = config = config or BimanualConfig()
         self.rig = load_rig(rig)
         self.hand_models: tuple[HandModel, HandModel] = (
-            HandModel.default(side="left", hand_length=config.hand_lengths[0]),
-            HandModel.default(side="right", hand_length=config.hand_lengths[1]),
+            HandModel.default(side=config.sides[0], hand_length=config.hand_lengths[0]),
+            HandModel.default(side=config.sides[1], hand_length=config.hand_lengths[1]),
         )
         self.geometries = tuple(
             HandGeometry.from_model(m, config.skin_tone, prefix=p)
@@ -293,6 +319,7 @@ class BimanualSource(Closeable):
             rng=np.random.default_rng(seeds[0]),
             right_camera_centre=self.rig.right_center,
             left_to_world=config.left_to_world,
+            any_sides=config.sides != HAND_SIDES,
         )
         objects = () if self.motion.scene_object is None else (self.motion.scene_object,)
         self.rendered = config.hands_rendered
@@ -353,8 +380,8 @@ class BimanualSource(Closeable):
 
     @property
     def hand_sides(self) -> tuple[str, str]:
-        """``("left", "right")``: the hand axis."""
-        return HAND_SIDES
+        """The side of each hand on the hand axis: ``("left", "right")`` (`sides`)."""
+        return self.config.sides
 
     # ------------------------------------------------------------------ posing
     def _pose_at(self, t: float) -> tuple[np.ndarray, BimanualSample]:
@@ -391,20 +418,29 @@ class BimanualSource(Closeable):
         hi = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
         return PixelRect(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
 
-    def _ray_visibility(self, k: int, kp_world: np.ndarray, cam: int) -> np.ndarray:
-        """(21,) visibility of hand ``k``'s keypoints: rays from the camera centre, every
-        hand and object geom an occluder."""
+    def _probes(self, k: int, keypoints: np.ndarray) -> np.ndarray:
+        """(21, 3) points tested for hand ``k``'s visibility: the keypoints, tips moved
+        `TIP_PROBE_DEPTH` of their radius inside (as `SyntheticSource` does)."""
+        probe = np.array(keypoints, dtype=np.float64)
+        tips = np.array(TIP_INDICES)
+        d = probe[tips] - probe[tips - 1]
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        probe[tips] -= TIP_PROBE_DEPTH * self._tables[k].slack[tips, None] * d
+        return probe
+
+    def _ray_visibility(
+        self, k: int, kp_world: np.ndarray, cam: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Visibility of hand ``k``'s keypoints by rays from the camera centre, every hand
+        and object geom an occluder: ``(visible (21,), hidden_by_other (21,))``, the second
+        true where the ray's first surface is the other hand's."""
         import mujoco
 
         tab = self._tables[k]
         model, data = self.scene.model, self.scene.data
         w2c = self.world_to_left if cam == 0 else self.world_to_right
         centre = np.linalg.inv(w2c)[:3, 3].copy()
-        target = np.array(kp_world, dtype=np.float64)
-        tips = np.array(TIP_INDICES)
-        d = target[tips] - target[tips - 1]
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        target[tips] -= TIP_PROBE_DEPTH * tab.slack[tips, None] * d
+        target = self._probes(k, kp_world)
         vec = target - centre
         dist_kp = np.linalg.norm(vec, axis=1)
         vec = vec / dist_kp[:, None]
@@ -422,7 +458,12 @@ class BimanualSource(Closeable):
         uv = intr.project(kp_cam)
         in_img = np.all(np.isfinite(uv), axis=1)
         in_img[in_img] = intr.in_image(uv[in_img])
-        return np.asarray((geomid >= 0) & (labels > 0) & ok_label & ok_depth & in_img)
+        visible = (geomid >= 0) & (labels > 0) & ok_label & ok_depth & in_img
+        other = np.zeros(21, dtype=bool)
+        for j, tj in self._tables.items():
+            if j != k:
+                other |= (labels >= tj.labels[0]) & (labels <= tj.labels[1])
+        return np.asarray(visible), np.asarray(other & in_img & ~visible)
 
     def clearance(self, t: float, distmax: float = 0.05) -> float:
         """Smallest signed distance [m] between the two hands' surfaces at time ``t`` [s]
@@ -480,6 +521,7 @@ class BimanualSource(Closeable):
         kp_at: list[np.ndarray] = []
         samples: list[BimanualSample] = []
         vis: list[dict[int, np.ndarray]] = []
+        by_other: list[np.ndarray] = []
         masks: list[dict[int, np.ndarray | None]] = []
         for cam, w2c, intr in (
             (0, self.world_to_left, self.rig.left),
@@ -517,7 +559,10 @@ class BimanualSource(Closeable):
                     cam_masks[k] = mask
             images.append(self._effects.apply(image, t_cam[cam], cam))
             masks.append(cam_masks)
-            vis.append({k: self._ray_visibility(k, kp_world[k], cam) for k in self.rendered})
+            rays = {k: self._ray_visibility(k, kp_world[k], cam) for k in self.rendered}
+            vis.append({k: r[0] for k, r in rays.items()})
+            by_other.append(np.stack([rays[k][1] if k in rays else np.zeros(21, bool)
+                                      for k in range(2)]))  # fmt: skip
         left = samples[0]
         truths: dict[int, GroundTruth] = {}
         for k in self.rendered:
@@ -525,7 +570,7 @@ class BimanualSource(Closeable):
             kp_right = kp_at[1][k] @ self.world_to_right[:3, :3].T + self.world_to_right[:3, 3]
             truths[k] = GroundTruth(
                 index=index,
-                pose=HandPose(HAND_SIDES[k], left.wrist_poses[0, k], left.angles[0, k]),
+                pose=HandPose(cfg.sides[k], left.wrist_poses[0, k], left.angles[0, k]),
                 keypoints_world=kp_at[0][k],
                 keypoints_left=kp_left,
                 keypoints_right=kp_right,
@@ -545,7 +590,8 @@ class BimanualSource(Closeable):
         if len(self.rendered) == 1:
             truth = truths[self.rendered[0]]
         else:
-            truth = BimanualTruth(index, (truths[0], truths[1]))
+            truth = BimanualTruth(index, (truths[0], truths[1]), cfg.sides,
+                                  by_other[0], by_other[1])  # fmt: skip
         return StereoFrame(images[0], images[1], t_cam[0], t_cam[1], index, truth)
 
     def metadata(self) -> dict[str, Any]:
