@@ -119,3 +119,21 @@ def test_missing_image_predicts_both_hands() -> None:
     )
     assert all("missing_frame" in h.flags for h in obs.hands)
     assert [h.track_id for h in obs.hands] == list(_ids(tracker))
+
+
+def test_two_right_hands_are_flagged_not_swapped() -> None:
+    """Two hands of the same side (a render of two right hands): both tracked in their
+    slots, the side test's conflict flagged (no hand moved to the other's slot)."""
+    from handbridge.render import BimanualConfig as RenderConfig
+    from handbridge.render import BimanualSource
+
+    tracker = BimanualTracker(RIG)
+    flags: list[tuple[str, ...]] = []
+    cfg = RenderConfig(sequence="wave_and_pinch", frames=8, seed=4, sides=("right", "right"))
+    with BimanualSource(cfg) as src:
+        for fr in src:
+            obs = tracker.observe(fr.without_truth())
+            flags.append(tuple(f for h in obs.hands for f in h.flags))
+            ids = _ids(tracker)
+    assert tracker.conflict and any("side_conflict" in f for f in flags[-3:])
+    assert min(ids) >= 0 and ids[0] != ids[1]
