@@ -65,6 +65,7 @@ def test_two_hands_gain_a_hand_axis_and_match_the_truth(
     assert main(_track(tmp_path, "--hands", "2")) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["hands"] == 2 and summary["hands_never_found"] == []
+    assert summary["frames_side_conflict"] == 0
     with np.load(tmp_path / "poses.npz", allow_pickle=False) as z:
         assert z["hand_sides"].tolist() == ["left", "right"]
         assert z["tips_left"].shape == (8, 2, 5, 3) and z["tips_seen"].shape == (8, 2, 5)

@@ -152,6 +152,10 @@ def track_two_hands(args: argparse.Namespace) -> int:
             for h, s in enumerate(("left", "right"))
         },
         "frames_hands_merged": int(sum("hands_merged" in o.flags for o in observations)),
+        # both hands fit one side's model best (two hands of one side?): kept, flagged
+        "frames_side_conflict": int(
+            sum(any("side_conflict" in h.flags for h in o.hands) for o in observations)
+        ),
         "median_perception_ms": float(np.nanmedian(arrays["time_perception"]) * 1e3) if n else None,
         "hand_length_m": {
             s: m.hand_length for s, m in zip(("left", "right"), tracker.models, strict=True)
