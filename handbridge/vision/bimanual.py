@@ -10,7 +10,9 @@ Per frame, in the order `BimanualTracker.observe` runs them:
 3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
    not found is held (identity kept) for ``assignment.hold`` s; a new hand takes a free
-   slot only, its side from its place in the image (``assignment.layout``);
+   slot only, its side first from its place in the image (``assignment.layout``), then,
+   after ``side_frames`` frames fitted with both sides' models, from the model that
+   fits it better (`side_test`; both hands best fitted by one side: ``side_conflict``);
 4. each hand measured by its own `HandTracker` (its model of its side, its filters and
    model fit) on its blobs, the other hand's pixels excluded from its region (in the
    model fit they count as occluder);
