@@ -11,14 +11,15 @@ from numpy.typing import ArrayLike
 from handbridge.errors import RetargetConfigError
 from handbridge.serial import array_from_record, array_to_record
 
-CommandFlag = Literal["held", "unreachable", "clipped", "backoff", "restarted", "stalled"]
+CommandFlag = Literal["held", "unreachable", "clipped", "backoff", "restarted", "stalled", "grasp"]
 FLAGS: tuple[CommandFlag, ...] = get_args(CommandFlag)
 """Flags a command may carry (`CommandFlag`): ``held`` (input invalid: last valid command held),
 ``unreachable`` (a tip is further than the success tolerance: best effort), ``clipped``
 (the solver's output left the joint limits and was clipped), ``backoff`` (the output
 penetrated deeper than the tolerance and was moved back toward the last safe command),
 ``restarted`` (the IK stalled and was restarted from the neutral pose), ``stalled`` (it
-stalled and the restart did not help)."""
+stalled and the restart did not help), ``grasp`` (the grasp controller of the simulation,
+`handbridge.sim.grasp`, closed or squeezed a finger on the object)."""
 
 
 _RECORD_KEYS = frozenset(
