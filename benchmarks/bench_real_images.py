@@ -110,7 +110,7 @@ def stage(
     blobs = vp.blobs(image, frame, gate)
     if gate is not None:
         blobs = blobs[:1]
-    return vp, [vp.region(image, b, _DEPTH, gate) for b in blobs]
+    return vp, [vp.region(image, b, _DEPTH, gate=gate) for b in blobs]
 
 
 def measure(

@@ -137,7 +137,7 @@ def test_gated_view_keeps_the_hand_and_drops_forearm_and_desk() -> None:
     ungated = vp.region(img, blob, 0.5)
     gate = hand_region(kp)
     blobs = vp.blobs(img, 1, gate)
-    gated = vp.region(img, blobs[0], 0.5, gate)
+    gated = vp.region(img, blobs[0], 0.5, gate=gate)
     assert gated.gate is gate and ungated.gate is None
     assert _on_hand(ungated, truth) < 0.5  # the desk and the forearm dominate
     assert _on_hand(gated, truth) > 0.9
@@ -203,7 +203,7 @@ def test_a_hand_within_its_region_is_left_whole() -> None:
     near = hand_region(kp + 30.0)  # keypoints a little off: the region's edge clips 2 %
     assert 0 < (hand & ~near.mask(hand.shape)).sum() < 0.1 * hand.sum()
     ungated = vp.region(img, vp.blobs(img, 1)[0], 0.5)
-    gated = vp.region(img, vp.blobs(img, 1, near)[0], 0.5, near)
+    gated = vp.region(img, vp.blobs(img, 1, near)[0], 0.5, gate=near)
     assert gated.gate is None
     assert gated.mask is not None and ungated.mask is not None
     np.testing.assert_array_equal(gated.mask, ungated.mask)

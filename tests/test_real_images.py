@@ -71,7 +71,7 @@ def _views(img: np.ndarray, kp_gate: np.ndarray, gated: bool) -> list[View]:
     vp = ViewProcessor(cfg, AdaptiveSkin(SkinModel.default(), cfg.skin), 25.0 * width, 0.01)
     gate = hand_region(kp_gate) if gated else None
     blobs = vp.blobs(img, 1, gate)
-    return [vp.region(img, b, 0.5, gate) for b in (blobs[:1] if gated else blobs)]
+    return [vp.region(img, b, 0.5, gate=gate) for b in (blobs[:1] if gated else blobs)]
 
 
 def test_gated_mask_lies_on_the_hand_and_tips_agree(

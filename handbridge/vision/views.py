@@ -118,6 +118,8 @@ class ViewProcessor:
         self._palette: np.ndarray | None = None  # background colours
         self._cut = False  # this frame's blobs were cut to the hand's region
         self._palette_frame = -1
+        # the last `blobs` call's labels at detect_scale (a blob's ``label``), or None
+        self.labels: np.ndarray | None = None
 
     def set_tip_radius(self, tip_radius: float) -> None:
         """Use ``tip_radius`` [m] from now on (the tracker's hand model was rescaled)."""
@@ -149,6 +151,7 @@ class ViewProcessor:
                 prob[~inside] = 0
                 labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
                 self._cut = True
+        self.labels = labels
         if cfg.group_parts <= 0.0:
             return blobs_from_components(labels, stats, seeded, cfg.min_hand_area, scale=float(d))
         parts = blobs_from_components(
@@ -251,10 +254,16 @@ class ViewProcessor:
 
     # --------------------------------------------------------------------- region
     def region(
-        self, image: np.ndarray, blob: Blob, depth: float, gate: HandRegion | None = None
+        self,
+        image: np.ndarray,
+        blob: Blob,
+        depth: float,
+        exclude: np.ndarray | None = None,
+        gate: HandRegion | None = None,
     ) -> View:
         """The hand in ``blob``'s region at full resolution: mask, parts, contour and
-        fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px); with
+        fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px);
+        ``exclude`` (H, W) bool: pixels that are not this hand's (another hand's); with
         a ``gate``, skin outside that hand region does not count when the hand's skin
         spills out of it (`hand_region.spills`) or the skin of this frame's blobs did
         (the view's ``gate`` says whether it cut)."""
@@ -267,6 +276,8 @@ class ViewProcessor:
         x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
         roi = image[y0:y1, x0:x1]
         prob = self.skin.probability(roi)
+        if exclude is not None:
+            prob = np.where(exclude[y0:y1, x0:x1], 0, prob).astype(prob.dtype)
         # the hand: the largest seeded (hysteresis) component in the region
         lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
         seeded[0] = False
