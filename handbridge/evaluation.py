@@ -170,8 +170,9 @@ def evaluate_sequence(
     }
 
 
-def evaluate_skin(rig: Any, seed: int, frames: int) -> list[dict[str, Any]]:
-    """Skin precision/recall on plain, cluttered and illumination-drift renders.
+def evaluate_skin(rig: Any, seed: int, frames: int, skin: Any = None) -> list[dict[str, Any]]:
+    """Skin precision/recall on plain, cluttered and illumination-drift renders, of the
+    shipped skin model (or ``skin``, a `SkinModel`).
 
     The tracker runs on each sequence (so its skin model adapts); after each frame its
     current (adapted) model segments the whole left image, scored against the mask.
@@ -203,7 +204,7 @@ def evaluate_skin(rig: Any, seed: int, frames: int) -> list[dict[str, Any]]:
                 skin_tone=tone,
                 seed=seed + 100 * min(k, 3) + j,  # both drift cases see the same frames
             )
-            tracker = HandTracker(rig, TrackerConfig(adapt=adapt))
+            tracker = HandTracker(rig, TrackerConfig(adapt=adapt), skin=skin)
             with SyntheticSource(cfg, rig=rig) as src:
                 for fr in src:
                     tracker.observe(fr.without_truth())

@@ -3,7 +3,9 @@
 A frame's path through the stages, in the order `HandTracker.observe` runs them:
 
 1. per view (`views.ViewProcessor`): skin probability and hysteresis at half resolution
-   to find hand blobs in each image;
+   to find hand blobs in each image (with a detector fused, only inside each view's hand
+   region, `hand_region.RegionGate`: the detector's recent keypoints, else the tracked
+   hand's projection; also in step 3);
 2. blob tracking in time and between the cameras (`tracking.StereoBlobTracker`);
 3. per view: the hand's region at full resolution, its sub-pixel contour resampled to a
    fixed number of points, fingertip candidates (k-curvature, circle fits);
@@ -40,6 +42,7 @@ from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.detector.fusion import DetectedHand, DetectorFusion, FusionConfig
 from handbridge.vision.estimate import HandFilter, PalmSolver
 from handbridge.vision.fit_driver import FitDriver
+from handbridge.vision.hand_region import HandRegion, RegionGate
 from handbridge.vision.hand_size import HandSizeEstimator
 from handbridge.vision.matching import MatchConfig, match_contours
 from handbridge.vision.observation import HandObservation
@@ -145,6 +148,8 @@ class HandTracker:
         self.fusion = (
             None if detector is None else DetectorFusion(rig, detector, self.model, fusion)
         )
+        # each view's hand region gating its skin (``TrackerConfig.gate``), or None
+        self.gate = None if detector is None or cfg.gate is None else RegionGate(cfg.gate)
         self._F = np.asarray(rig.fundamental, dtype=np.float64)
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._frames = 0
@@ -212,6 +217,8 @@ class HandTracker:
         self._filter.reset()
         if self.fusion is not None:
             self.fusion.reset()
+        if self.gate is not None:
+            self.gate.reset()
         for view in self._views:
             view.reset()
 
@@ -243,8 +250,9 @@ class HandTracker:
 
         # 1-2. hand blobs in each image, tracked in time and paired between the cameras
         t0 = time.perf_counter()
-        bl = self._views[0].blobs(left, self._frames)
-        br = self._views[1].blobs(right, self._frames)
+        gl, gr = self._regions(t)
+        bl = self._views[0].blobs(left, self._frames, gl)
+        br = self._views[1].blobs(right, self._frames, gr)
         timings["skin_blobs"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         pair, new_track, several = self.blobs.step(bl, br, t, self._F)
@@ -259,7 +267,9 @@ class HandTracker:
         if new_track:
             flags = (*flags, "new_track")
             self._forget_track()
-        return self.measure(left, right, bl[pair[0]], br[pair[1]], idx, t, flags, timings, t_start)
+        return self.measure(
+            left, right, bl[pair[0]], br[pair[1]], idx, t, flags, timings, t_start, gates=(gl, gr)
+        )
 
     def count_frame(self) -> None:
         """Count one more frame (`observe` does; a caller of `measure` calls it once per
@@ -289,6 +299,7 @@ class HandTracker:
         t_start: float | None = None,
         *,
         exclude: tuple[np.ndarray | None, np.ndarray | None] = (None, None),
+        gates: tuple[HandRegion | None, HandRegion | None] = (None, None),
         adapt: bool = True,
         track_id: int | None = None,
     ) -> HandObservation:
@@ -302,6 +313,8 @@ class HandTracker:
             flags, timings, t_start: so far this frame (`time.perf_counter` at start).
             exclude: per view, an (H, W) bool mask of pixels that are not this hand's
                 (another hand's), or None.
+            gates: per view, the hand region that gated this frame's blobs
+                (`TrackerConfig.gate`), or None.
             adapt: allow this frame's skin adaptation from this hand.
             track_id: the observation's track id (default: the blob tracker's).
         """
@@ -319,8 +332,8 @@ class HandTracker:
         tip_radius = float(np.asarray(self.model.finger_radii, dtype=np.float64).max())
         for view in self._views:  # shared views hold the last hand's radius
             view.set_tip_radius(tip_radius)
-        vl = self._views[0].region(left, blob_l, depth, exclude[0])
-        vr = self._views[1].region(right, blob_r, depth, exclude[1])
+        vl = self._views[0].region(left, blob_l, depth, exclude[0], gates[0])
+        vr = self._views[1].region(right, blob_r, depth, exclude[1], gates[1])
         self.last_views = (vl, vr)
         timings["contours_tips"] = time.perf_counter() - t0
         if vl.leaving or vr.leaving:
@@ -378,6 +391,9 @@ class HandTracker:
             detected = self._detect(left, right, t)
             if detected is not None:
                 est = est.flagged("detected")
+                if self.gate is not None:
+                    for k, d in enumerate((detected.detection.left, detected.detection.right)):
+                        self.gate.note_detection(k, d.keypoints, self._frames)
             timings["detector"] = time.perf_counter() - t0
 
         # 8. the silhouette model fit refines the estimate; each tip's source
@@ -455,6 +471,20 @@ class HandTracker:
             timings=timings,
             tips_source=sources,
         )
+
+    def _regions(self, t: float) -> tuple[HandRegion | None, HandRegion | None]:
+        """This frame's hand region of each view (``TrackerConfig.gate``), or Nones: the
+        detector's recent keypoints, else the fit's predicted hand projected."""
+        gate = self.gate
+        if gate is None:
+            return None, None
+        n = self._frames
+        if not (gate.fresh(0, n) and gate.fresh(1, n)):
+            pred = None if self._fit is None else self._fit.prediction(t)
+            uv = (None, None) if pred is None else self.rig.project(self.model.forward(pred[0]))
+            for k in (0, 1):
+                gate.note_tracked(k, uv[k])
+        return gate.region(0, n), gate.region(1, n)
 
     def _detect(self, left: np.ndarray, right: np.ndarray, t: float) -> DetectedHand | None:
         """This frame's detection, when the detector's schedule asks for one; the crop

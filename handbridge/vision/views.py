@@ -26,6 +26,7 @@ from handbridge.vision.blobs import (
 )
 from handbridge.vision.contours import extract_contour
 from handbridge.vision.fingertips import TipCandidates, detect_fingertips
+from handbridge.vision.hand_region import HandRegion, spills
 from handbridge.vision.matching import resample_count
 from handbridge.vision.observation import ViewData
 from handbridge.vision.skin import AdaptiveSkin
@@ -52,6 +53,8 @@ class View:
             the hand alone.
         whole: (h, w) bool the region mask of the hand with its parts (None: no parts,
             ``mask``).
+        gate: the hand region that cut the skin (`handbridge.vision.hand_region`), or
+            None (ungated, or the hand lay within its region).
     """
 
     blob: Blob | None = None
@@ -63,6 +66,7 @@ class View:
     roi: np.ndarray | None = None
     parts: list[np.ndarray] = field(default_factory=list)
     whole: np.ndarray | None = None
+    gate: HandRegion | None = None
 
     @property
     def silhouette(self) -> np.ndarray | None:
@@ -112,6 +116,7 @@ class ViewProcessor:
         # boxes of this frame's blobs grouped with their parts: blob box -> group box
         self._grouped: dict[tuple[int, int, int, int], tuple[int, int, int, int]] = {}
         self._palette: np.ndarray | None = None  # background colours
+        self._cut = False  # this frame's blobs were cut to the hand's region
         self._palette_frame = -1
         # the last `blobs` call's labels at detect_scale (a blob's ``label``), or None
         self.labels: np.ndarray | None = None
@@ -127,15 +132,25 @@ class ViewProcessor:
         self._palette_frame = -1
 
     # ---------------------------------------------------------------------- blobs
-    def blobs(self, image: np.ndarray, frame: int) -> list[Blob]:
+    def blobs(self, image: np.ndarray, frame: int, gate: HandRegion | None = None) -> list[Blob]:
         """The hand blobs of ``image`` (largest first), parts merged as configured;
-        ``frame`` numbers the tracker's frames (the background colours' refresh)."""
+        ``frame`` numbers the tracker's frames (the background colours' refresh); with a
+        ``gate``, skin outside that hand region does not count when the skin it holds
+        spills out of it (`hand_region.spills`)."""
         cfg = self.config
         h, w = image.shape[:2]
         d = cfg.detect_scale
         small = cv2.resize(image, (w // d, h // d), interpolation=cv2.INTER_NEAREST)
         prob = self.skin.probability(small)
         labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
+        self._cut = False
+        if gate is not None:  # cut what spills out of the hand's region
+            inside = gate.mask(prob.shape, (0, 0), float(d))
+            areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], 0)
+            if spills(labels, areas, inside, gate.spill):
+                prob[~inside] = 0
+                labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
+                self._cut = True
         self.labels = labels
         if cfg.group_parts <= 0.0:
             return blobs_from_components(labels, stats, seeded, cfg.min_hand_area, scale=float(d))
@@ -239,11 +254,19 @@ class ViewProcessor:
 
     # --------------------------------------------------------------------- region
     def region(
-        self, image: np.ndarray, blob: Blob, depth: float, exclude: np.ndarray | None = None
+        self,
+        image: np.ndarray,
+        blob: Blob,
+        depth: float,
+        exclude: np.ndarray | None = None,
+        gate: HandRegion | None = None,
     ) -> View:
         """The hand in ``blob``'s region at full resolution: mask, parts, contour and
         fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px);
-        ``exclude`` (H, W) bool: pixels that are not this hand's (another hand's)."""
+        ``exclude`` (H, W) bool: pixels that are not this hand's (another hand's); with
+        a ``gate``, skin outside that hand region does not count when the hand's skin
+        spills out of it (`hand_region.spills`) or the skin of this frame's blobs did
+        (the view's ``gate`` says whether it cut)."""
         cfg = self.config
         h, w = image.shape[:2]
         group = self._grouped.get(blob.bbox)
@@ -258,8 +281,17 @@ class ViewProcessor:
         # the hand: the largest seeded (hysteresis) component in the region
         lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
         seeded[0] = False
+        if gate is not None:  # cut what spills out of the hand's region
+            inside = gate.mask(prob.shape, (x0, y0))
+            areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], 0)
+            if self._cut or spills(lab, areas, inside, gate.spill):
+                prob[~inside] = 0
+                lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
+                seeded[0] = False
+            else:
+                gate = None  # the hand lies within its region: left whole
         if not seeded.any():
-            return View(blob=blob)
+            return View(blob=blob, gate=gate)
         areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], -1)
         main = int(np.argmax(areas))
         hand = lab == main
@@ -278,7 +310,7 @@ class ViewProcessor:
                     parts.append(c)
                     whole = (hand if whole is None else whole) | part
         if len(contour) < 32:
-            return View(blob=blob, mask=hand, origin=(x0, y0), parts=parts, whole=whole)
+            return View(blob=blob, mask=hand, origin=(x0, y0), parts=parts, whole=whole, gate=gate)
         contour = resample_count(contour, cfg.contour_points)
         perim = float(np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T).sum())
         step = perim / len(contour)
@@ -293,6 +325,7 @@ class ViewProcessor:
             roi=roi,
             parts=parts,
             whole=whole,
+            gate=gate,
         )
 
     def palm_rim(self, view: View, depth: float) -> np.ndarray:
@@ -353,6 +386,8 @@ class ViewProcessor:
             cv2.drawContours(m8, [max(cs, key=cv2.contourArea)], -1, 1, -1)
         inner = cv2.erode(m8, ker, iterations=2).view(bool)  # 0/1 bytes
         outer = cv2.dilate(hand8, ker, iterations=3) == 0
+        if view.gate is not None:  # the forearm beyond the wrist cut is skin too
+            outer &= view.gate.hand_side(hand.shape, view.origin)
         self.skin.update(view.roi, inner, outer)
 
     def _kernel(self, radius: int) -> np.ndarray:
