@@ -83,6 +83,19 @@ def test_derived_config_matches_shipped(short: str, menagerie: str, side: str) -
     }
 
 
+@pytest.mark.parametrize("menagerie", ["wonik_allegro", "shadow_hand", "tetheria_aero_hand_open"])
+def test_left_fitted_on_left_hands(menagerie: str) -> None:
+    """A left model that mirrors its right one gets the right one's finger factors: the
+    fit takes left-hand poses (right-hand ones curl toward the back of a left palm, and
+    every factor fell to the smallest candidates, 0.5-0.55)."""
+    require_menagerie()
+    right = resolve_config(menagerie, "right", derive=True).scaling
+    left = resolve_config(menagerie, "left", derive=True).scaling
+    assert dict(left.finger_scales) == dict(right.finger_scales)
+    assert min(dict(left.finger_scales).values()) >= 0.7
+    assert np.allclose(np.abs(left.translation), np.abs(right.translation), atol=1e-4)
+
+
 @pytest.mark.parametrize(
     ("name", "side", "kind", "fingers"),
     [

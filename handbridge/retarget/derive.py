@@ -44,7 +44,7 @@ import numpy as np
 
 from handbridge.errors import RobotModelError, choices
 from handbridge.hand.joints import BASE_INDICES, FINGERS, TIP_INDICES, Finger
-from handbridge.retarget.robot import RobotHand
+from handbridge.retarget.robot import RobotHand, Side
 
 SNAP_DEGREES = 30.0
 """[deg] derived palm axes this close to the palm body's own axes are snapped to them
@@ -425,7 +425,7 @@ def derive_hand(robot: RobotHand) -> DerivedHand:
             others = others[: len(HUMAN_ORDER)]
         order = [thumb, *others]
         humans = ["thumb", *HUMAN_ORDER[: len(others)]]
-        scale, translation, finger_scales = _scaling(raw, order, humans, rotation)
+        scale, translation, finger_scales = _scaling(raw, order, humans, rotation, robot.side)
         fitted = _fit_reach(
             robot, palm_id, raw, order, humans, rotation, scale, translation, finger_scales
         )
@@ -478,16 +478,18 @@ def derive_hand(robot: RobotHand) -> DerivedHand:
     )
 
 
-def _human_rest() -> np.ndarray:
+def _human_rest(side: Side) -> np.ndarray:
+    """(21, 3) [m] the human model at rest, in the hand frame of ``side`` (a left hand is
+    the right one mirrored, x -> -x: the keypoints a left robot is given)."""
     from handbridge.hand.model import HandModel
 
-    return np.asarray(HandModel.default().forward_hand(np.zeros(20)))
+    return np.asarray(HandModel.default(side=side).forward_hand(np.zeros(20)))
 
 
 def _scaling(
-    raw: list[Any], order: list[int], humans: list[str], rotation: np.ndarray
+    raw: list[Any], order: list[int], humans: list[str], rotation: np.ndarray, side: Side
 ) -> tuple[float, np.ndarray, dict[str, float]]:
-    kp = _human_rest()
+    kp = _human_rest(side)
     human_len = {}
     for f in humans:
         i = FINGERS.index(f)
@@ -530,7 +532,9 @@ def _fit_reach(
     from handbridge.hand.model import HandModel
 
     rng = np.random.default_rng(0)
-    hand = HandModel.default()
+    # The human hand of the robot's side: a left robot is fitted on left-hand poses (the
+    # right-hand ones curl its fingers toward the back of its palm).
+    hand = HandModel.default(side=robot.side)
     kp = np.array([hand.forward_hand(a) for a in hand.random_angles(rng, REACH_SAMPLES)])
     m = robot.model
     data = mujoco.MjData(m)
@@ -560,7 +564,7 @@ def _fit_reach(
         tip_h, base_h = kp[:, TIP_INDICES[f]], kp[:, BASE_INDICES[f]]
         shifts = [np.zeros(3)]
         if human == "thumb":  # also try the thumb's targets about the robot thumb's base
-            rest = _human_rest()[BASE_INDICES[0]]
+            rest = _human_rest(robot.side)[BASE_INDICES[0]]
             shifts.append(np.asarray(raw[i][4]) - ((scale * rest) @ rotation.T + translation))
         best: tuple[float, float, np.ndarray] | None = None
         for shift in shifts:
