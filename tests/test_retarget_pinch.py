@@ -51,19 +51,32 @@ def test_pinches_close_without_penetration(robot: str, finger: str) -> None:
     np.testing.assert_allclose(gaps[True][:first], gaps[False][:first], atol=1e-9)
 
 
-def test_open_after_pinch_opens_again() -> None:
+@pytest.mark.parametrize("robot", ["allegro", "shadow", "leap"])
+@pytest.mark.parametrize("finger", ["index", "middle"])
+def test_open_after_pinch_opens_again(robot: str, finger: str) -> None:
+    """The exact approach to the pinch (`pinch_approach`), back to the open hand, held
+    open: the open frames before the pinch and after it give the robot's open hand, as
+    with pinch preservation off."""
     require_menagerie()
-    config = config_for("allegro")
-    kp = pinch_approach("index")
+    config = config_for(robot)
+    kp = pinch_approach(finger)
     there_and_back = np.concatenate([kp, kp[::-1], np.repeat(kp[:1], 10, axis=0)])
+    human = _human(there_and_back, finger)
+    opened = np.flatnonzero(human > config.pinch.exit)  # open frames, before and after
     out = {}
     for enabled in (False, True):
         cfg = config.replace(pinch=PinchSettings(enabled=enabled))
         retargeter = build_retargeter(cfg)
-        q = np.array([c.q for c in retargeter.retarget_sequence(there_and_back)])
-        out[enabled] = finger_gaps(retargeter.robot, cfg, q[-1:], "index")[0]
-    assert out[True] > 0.02  # open again
-    assert abs(out[True] - out[False]) < 0.002
+        commands = retargeter.retarget_sequence(there_and_back)
+        q = np.array([c.q for c in commands])
+        out[enabled] = finger_gaps(retargeter.robot, cfg, q, finger)
+        assert max(c.penetration for c in commands) <= cfg.safety.penetration_tolerance
+    assert out[True][-1] > 0.02  # open again
+    assert abs(out[True][-1] - out[False][-1]) < 0.002
+    # every open frame (the human tips beyond pinch.exit) keeps the open output's gap,
+    # within 10 % (the warm start leaves the released fingers on a nearby solution for a
+    # few frames: Allegro's index 1.3-3.2 mm closer at 70-85 mm, measured)
+    np.testing.assert_allclose(out[True][opened], out[False][opened], rtol=0.1)
 
 
 def test_hysteresis() -> None:
