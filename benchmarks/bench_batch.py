@@ -1,15 +1,21 @@
 """handbridge batch on Ray: throughput with 2 workers against 1, outputs identical, memory.
 
 Records (once, cached) N short synthetic captures, then runs ``batch OP`` over them on a
-fresh local Ray instance with 1 worker and with 2, and prints per run: wall time (from
-the first task to the last result), Ray start-up, items/s, frames/s, per-item time
+fresh local Ray instance with 1 worker and with 2, ``--repeat`` times, alternating the
+order (1, 2, then 2, 1, ...) so that a change in the machine's load falls on both. Per
+run: the load average, wall time (from the first item handed out to the last result),
+start-up (Ray, and the workers' warm-up within it), items/s, frames/s, per-item time
 (median, p95) and each worker's peak RSS after its first and its last task (flat memory:
-equal); then the throughput ratio and whether the outputs are identical byte for byte.
+equal). Then per repetition the throughput ratio (wall time; and end to end, start-up
+included), where one worker's time goes (in our items vs between them: Ray's hand-over
+and the driver), and whether the outputs are identical byte for byte.
 
     python benchmarks/bench_batch.py                  # 20 captures of 4 frames, replay
-    python benchmarks/bench_batch.py --op track --items 10 --frames 6
+    python benchmarks/bench_batch.py --op track --items 10 --frames 6 --repeat 2
 
-On the shared 2-core development machine the ratio depends on what else runs there.
+On the shared 2-core development machine the ratio depends on what else runs there
+(with L other busy processes and equal shares, one worker gets 2 / (L + 1) of the cores
+and two get 4 / (L + 2)); Ray runs its workers at nice 15, below everything else there.
 """
 
 from __future__ import annotations
@@ -50,11 +56,22 @@ def tree(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in files}
 
 
+def loadavg() -> float:
+    return os.getloadavg()[0]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--op", default="replay", choices=("track", "export", "replay"))
     parser.add_argument("--items", type=int, default=20)
     parser.add_argument("--frames", type=int, default=4)
+    parser.add_argument("--repeat", type=int, default=3, help="repetitions of (1, 2) workers")
+    parser.add_argument(
+        "--worker-nice",
+        type=int,
+        default=None,
+        help="niceness of Ray's workers (a diagnostic; default Ray's own, 15)",
+    )
     default = Path(tempfile.gettempdir()) / "hb-bench-batch"
     parser.add_argument("--captures", type=Path, default=default, help="capture cache folder")
     args = parser.parse_args()
@@ -66,41 +83,66 @@ def main() -> int:
     select_gl_backend()
     use_checkout_models()
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    if args.worker_nice is not None:  # read by the raylet each local instance starts
+        os.environ["RAY_worker_niceness"] = str(args.worker_nice)  # noqa: SIM112 (Ray's name)
     t0 = time.perf_counter()
     captures = record_captures(args.captures, args.items, args.frames)
+    took = time.perf_counter() - t0
     print(f"{len(captures)} captures of {args.frames} frames in {args.captures} "
-          f"({time.perf_counter() - t0:.0f} s to record or find)")  # fmt: skip
+          f"({took:.0f} s to record or find); cpus {os.cpu_count()}; Ray workers at nice "
+          f"{15 if args.worker_nice is None else args.worker_nice}")  # fmt: skip
     out_root = Path(tempfile.mkdtemp(prefix="hb-bench-batch-out-"))
-    runs = {}
-    for workers in (1, 2):
-        out = out_root / f"w{workers}"
-        report = run_batch(args.op, captures, out, BatchConfig(workers=workers))
-        runs[workers] = (report, out)
-    print(f"\nbatch {args.op}: {len(captures)} items; cpus {os.cpu_count()}; load average "
-          f"{os.getloadavg()[0]:.1f} (shared machine)")  # fmt: skip
-    print(f"{'workers':>7} {'engine':<22} {'wall s':>7} {'start s':>7} {'items/s':>7} "
-          f"{'frames/s':>8} {'item med s':>10} {'item p95 s':>10} {'failed':>6}  peak RSS MiB "
-          "per worker (after tasks 1, ..., last)")  # fmt: skip
-    for workers, (report, _) in runs.items():
-        times = sorted(r.seconds for r in report.results)
-        p95 = times[min(len(times) - 1, round(0.95 * (len(times) - 1)))]
-        rss: dict[int, list[float]] = {}
-        for r in report.results:
-            rss.setdefault(r.worker, []).append(r.peak_rss_mb)
-        steps = [v[:: max(1, len(v) // 4)] + v[-1:] for v in rss.values()]
-        memory = ", ".join(
-            " -> ".join(f"{x:.0f}" for x in step) + f" ({len(v)} tasks)"
-            for step, v in zip(steps, rss.values(), strict=True)
-        )
-        print(f"{workers:>7} {report.engine:<22} {report.wall:>7.1f} {report.startup:>7.1f} "
-              f"{len(report.results) / report.wall:>7.3f} {report.fps:>8.2f} "
-              f"{statistics.median(times):>10.2f} {p95:>10.2f} {report.count('failed'):>6}  "
-              f"{memory}")  # fmt: skip
-    ratio = runs[2][0].fps / runs[1][0].fps if runs[1][0].fps else float("nan")
-    same = tree(runs[1][1]) == tree(runs[2][1])
-    print(f"\nthroughput ratio 2 workers / 1 worker: {ratio:.2f}x (goal >= 1.6x)")
-    print(f"outputs identical byte for byte: {same} ({len(tree(runs[1][1]))} files)")
-    return 0 if same else 1
+    print(f"\nbatch {args.op}, {len(captures)} items (load: 1-minute load average before "
+          "and after the run, shared machine)")  # fmt: skip
+    print(f"{'rep':>3} {'workers':>7} {'load':>10} {'wall s':>7} {'start s':>7} {'warm s':>6} "
+          f"{'items/s':>7} {'frames/s':>8} {'item med s':>10} {'item p95 s':>10} {'failed':>6}  "
+          "peak RSS MiB per worker (after tasks 1, ..., last)")  # fmt: skip
+    runs: list[dict[int, tuple]] = []
+    for rep in range(args.repeat):
+        runs.append({})
+        for workers in (1, 2) if rep % 2 == 0 else (2, 1):
+            out = out_root / f"r{rep}w{workers}"
+            before = loadavg()
+            report = run_batch(args.op, captures, out, BatchConfig(workers=workers))
+            load = (before, loadavg())
+            runs[rep][workers] = (report, out, load)
+            times = sorted(r.seconds for r in report.results)
+            p95 = times[min(len(times) - 1, round(0.95 * (len(times) - 1)))]
+            rss: dict[int, list[float]] = {}
+            for r in report.results:
+                rss.setdefault(r.worker, []).append(r.peak_rss_mb)
+            steps = [v[:: max(1, len(v) // 4)] + v[-1:] for v in rss.values()]
+            memory = ", ".join(
+                " -> ".join(f"{x:.0f}" for x in step) + f" ({len(v)} tasks)"
+                for step, v in zip(steps, rss.values(), strict=True)
+            )
+            print(f"{rep:>3} {workers:>7} {load[0]:>4.1f}->{load[1]:<4.1f} {report.wall:>7.1f} "
+                  f"{report.startup:>7.1f} {report.warm_up:>6.1f} "
+                  f"{len(report.results) / report.wall:>7.3f} {report.fps:>8.2f} "
+                  f"{statistics.median(times):>10.2f} {p95:>10.2f} {report.count('failed'):>6}  "
+                  f"{memory}", flush=True)  # fmt: skip
+    print(f"\n{'rep':>3} {'ratio (wall)':>12} {'end to end':>10} {'1 worker: wall s':>16} "
+          f"{'in items s':>10} {'between s':>9} {'Ray start s':>11} {'warm-up s':>9}  "
+          "identical")  # fmt: skip
+    ratios, same_all = [], True
+    reference = tree(runs[0][1][1])
+    for rep, pair in enumerate(runs):
+        (one, out1, _), (two, out2, _) = pair[1], pair[2]
+        ratio = two.fps / one.fps if one.fps else float("nan")
+        frames = one.frames
+        e2e = (frames / (two.wall + two.startup)) / (frames / (one.wall + one.startup))
+        busy = sum(r.seconds for r in one.results)
+        same = tree(out1) == reference and tree(out2) == reference
+        same_all &= same
+        ratios.append(ratio)
+        print(f"{rep:>3} {ratio:>11.2f}x {e2e:>9.2f}x {one.wall:>16.1f} "
+              f"{busy:>10.1f} {one.wall - busy:>9.1f} {one.startup - one.warm_up:>11.1f} "
+              f"{one.warm_up:>9.1f}  {same}")  # fmt: skip
+    print(f"\nthroughput ratio 2 workers / 1 worker (wall, start-up apart): median "
+          f"{statistics.median(ratios):.2f}x over {len(ratios)} repetitions, min "
+          f"{min(ratios):.2f}x, max {max(ratios):.2f}x (goal >= 1.6x)")  # fmt: skip
+    print(f"outputs identical byte for byte in every run: {same_all} ({len(reference)} files)")
+    return 0 if same_all else 1
 
 
 if __name__ == "__main__":

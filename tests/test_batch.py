@@ -199,3 +199,72 @@ def test_address_of_a_ray_head_started_here(tmp_path: Path, captures: list[Path]
             head.kill()
         _kill_session(head.pid)
     assert not _session_processes(head.pid)
+
+
+class _Ref:
+    def __init__(self, worker: _FakeWorker, index: int) -> None:
+        self.worker, self.index = worker, index
+
+
+class _FakeWorker:
+    """Runs its calls in order; a call on ``crash`` kills it, and the calls queued behind
+    fail too, until a call submitted after the driver saw the death (a restarted worker)."""
+
+    def __init__(self, crash: str) -> None:
+        self.crash = crash
+        self.calls: list[tuple[str, int]] = []  # (item, generation of the worker)
+        self.generation = 0
+        self.dead: int | None = None
+        self.run = self
+
+    def remote(self, op: str, item: str, out_dir: str, options: object) -> _Ref:
+        if self.dead is not None and self.dead == self.generation:
+            self.generation += 1  # restarted
+        self.calls.append((item, self.generation))
+        return _Ref(self, len(self.calls) - 1)
+
+    def result(self, index: int) -> object:
+        from handbridge.batch import ItemResult
+
+        item, generation = self.calls[index]
+        if self.crash in [it for it, g in self.calls[: index + 1] if g == generation]:
+            self.dead = generation  # it died on the crash item, this call or an earlier one
+            raise RuntimeError("The actor died unexpectedly")
+        return ItemResult(item, f"{item}.out", "done", frames=1)
+
+
+class _FakeRay:
+    def wait(self, refs: list[_Ref], num_returns: int = 1) -> tuple[list[_Ref], list[_Ref]]:
+        return refs[:1], refs[1:]
+
+    def get(self, ref: _Ref) -> object:
+        return ref.worker.result(ref.index)
+
+
+def test_a_worker_that_dies_fails_its_item_and_the_queued_ones_go_on() -> None:
+    from handbridge.batch.runner import QUEUE_DEPTH, _on_ray
+
+    assert QUEUE_DEPTH == 2  # item b waits behind the crashing item a
+    worker = _FakeWorker(crash="a")
+    items = ["a", "b", "c", "d"]
+    results = list(_on_ray(_FakeRay(), [worker], "replay", items, "/tmp/o", BatchConfig()))
+    status = {Path(r.item).name: r.status for r in results}
+    assert status == {"a": "failed", "b": "done", "c": "done", "d": "done"}
+    failed = next(r for r in results if r.status == "failed")
+    assert "the worker running it died (RuntimeError: The actor died" in failed.error
+    assert [item for item, _ in worker.calls].count("b") == 2  # queued behind a, run again
+
+
+def test_warm_up_writes_nothing_and_leaves_bad_items_to_their_task(
+    tmp_path: Path, captures: list[Path]
+) -> None:
+    from handbridge.batch import TaskOptions
+    from handbridge.batch.tasks import warm_up
+
+    before = sorted(p.name for p in captures[0].parent.iterdir())
+    for op in ("track", "replay", "export"):
+        assert warm_up(op, str(captures[0])) >= 0.0
+        assert warm_up(op, str(tmp_path / "missing.mcap")) >= 0.0  # no raise
+    assert warm_up("retarget", "unused", TaskOptions(robot="allegro")) > 0.0
+    assert sorted(p.name for p in captures[0].parent.iterdir()) == before
+    assert not list(tmp_path.iterdir())

@@ -1,11 +1,13 @@
 """Many independent items on Ray (a local instance by default, or a cluster by address).
 
 `run_batch` plans the outputs (an item whose output exists is skipped: a rerun after a
-crash or a SIGKILL does only what is missing), then runs each remaining item as one Ray
-task (`handbridge.batch.tasks.run_item`: one CPU, no retries, the worker reused) and
-collects the results as they finish. A failing item comes back with its error; the
-others go on. Without Ray installed the same tasks run one after the other in this
-process, and the result says so.
+crash or a SIGKILL does only what is missing), then starts ``workers`` long-lived Ray
+actors (one CPU and ``memory_mb`` each) that warm up once, before the clock starts
+(`handbridge.batch.tasks.warm_up`: imports, models, the numba kernels from the disk
+cache; 5 s of the first item's 5.4 s on this machine), streams the items to them, two at
+a time each (`run_item`, no retries), and collects the results as they finish. A
+failing item comes back with its error; the others go on. Without Ray installed the same
+tasks run one after the other in this process, and the result says so.
 
 A local instance is always a new one (never another user's cluster found running) and
 talks over 127.0.0.1 only. Its workers import handbridge from the same place as the
@@ -21,12 +23,13 @@ import socket
 import statistics
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from handbridge.batch.tasks import OPS, ItemResult, TaskOptions, output_path, run_item
+from handbridge.batch.tasks import OPS, ItemResult, TaskOptions, output_path, run_item, warm_up
 from handbridge.errors import ConfigError, HandbridgeError
 
 Engine = Literal["ray", "in-process"]
@@ -81,7 +84,9 @@ class BatchReport:
     wall: float
     """Seconds from the first task submitted to the last result [s]."""
     startup: float
-    """Seconds spent starting or joining Ray [s]."""
+    """Seconds spent starting or joining Ray and warming the workers up [s]."""
+    warm_up: float = 0.0
+    """Of ``startup``, the longest warm-up of a worker (`warm_up`) [s]."""
 
     def count(self, status: str) -> int:
         """Items with this status ("done", "skipped", "failed")."""
@@ -113,6 +118,11 @@ class BatchReport:
             f"{self.count('failed'):>6} {self.frames:>7} {self.wall:>7.1f} {self.fps:>8.2f} "
             f"{median:>13.2f} {p95:>6.2f} {len(workers):>7} {max(rss, default=0.0):>12.0f}",
         ]
+        if self.startup > 0:
+            lines.append(
+                f"  start-up {self.startup:.1f} s (Ray, and the workers' warm-up: "
+                f"{self.warm_up:.1f} s of it), not in the wall time"
+            )
         for r in self.results:
             if r.status == "failed":
                 lines.append(f"  failed: {r.item}: {r.error}")
@@ -250,20 +260,24 @@ def run_batch(
     started_here = not ray.is_initialized()
     if started_here:
         _init_ray(ray, config)
-    if todo:
-        _warm_up(ray, min(config.workers, len(todo)))
     engine = f"ray ({config.address})" if config.address else f"ray (local, {config.workers} CPUs)"
-    startup = time.perf_counter() - t0
-    start = time.perf_counter()
+    workers: list[Any] = []
+    warm = 0.0
     try:
-        for result in _on_ray(ray, op, todo, str(out_dir), config):
+        if todo:
+            workers, warm = _start_workers(ray, op, todo[0], config, len(todo))
+        startup = time.perf_counter() - t0
+        start = time.perf_counter()
+        for result in _on_ray(ray, workers, op, todo, str(out_dir), config):
             results.append(result)
             if progress:
                 progress(result)
     finally:
+        for w in workers:
+            ray.kill(w)
         if started_here:
             ray.shutdown()
-    return BatchReport(op, engine, tuple(results), time.perf_counter() - start, startup)
+    return BatchReport(op, engine, tuple(results), time.perf_counter() - start, startup, warm)
 
 
 def _in_process(
@@ -298,42 +312,108 @@ def _init_ray(ray: Any, config: BatchConfig) -> None:
         time.sleep(0.2)
 
 
-def _import_stages() -> int:
-    """Import what every task needs (stages, compiled kernels from the disk cache)."""
-    import handbridge.pipeline
-    import handbridge.retarget.retargeter
-    import handbridge.vision.tracker  # noqa: F401
+class _Worker:
+    """One batch worker, a Ray actor for the whole batch: it warms up once (`warm_up`:
+    modules, models, compiled kernels), then runs item after item, so no task pays for
+    a process, an import or a kernel load, and no item waits for a worker lease."""
 
-    time.sleep(0.5)  # hold the CPU so that the next warm-up lands on another worker
-    return os.getpid()
+    def __init__(self, op: str, warm_item: str, options: TaskOptions) -> None:
+        self._warm = warm_up(op, warm_item, options)
+
+    def ready(self) -> tuple[int, float]:
+        """(process id, seconds the warm-up took [s])."""
+        return os.getpid(), self._warm
+
+    def run(self, op: str, item: str, out_dir: str, options: TaskOptions) -> ItemResult:
+        """`run_item` in this worker."""
+        return run_item(op, item, out_dir, options)
 
 
-def _warm_up(ray: Any, workers: int) -> None:
-    """Start ``workers`` worker processes and import the stages in each (counted as
-    start-up, not as the batch's wall time)."""
-    task = ray.remote(num_cpus=1, max_retries=0)(_import_stages)
-    ray.get([task.remote() for _ in range(workers)])
+QUEUE_DEPTH = 2
+"""Items handed to a worker at a time: the next one waits in its queue while it runs one,
+so it never idles for the round trip to the driver."""
+READY_TIMEOUT = 600.0
+"""Seconds the workers may take to start and warm up before the batch gives up [s]."""
+
+
+def _start_workers(
+    ray: Any, op: str, warm_item: str, config: BatchConfig, items: int
+) -> tuple[list[Any], float]:
+    """``config.workers`` warmed-up workers (no more than the cluster's CPUs) and the
+    longest warm-up [s]; each may be restarted once per item (an item that kills its
+    worker fails, the next one goes on)."""
+    cpus = int(ray.cluster_resources().get("CPU", 1))
+    count = max(1, min(config.workers, cpus, items))
+    actor = ray.remote(_Worker).options(
+        num_cpus=1, memory=config.memory_mb * 2**20, max_restarts=items, max_task_retries=0
+    )
+    workers = [actor.remote(op, warm_item, config.options) for _ in range(count)]
+    ready, pending = ray.wait(
+        [w.ready.remote() for w in workers], num_returns=count, timeout=READY_TIMEOUT
+    )
+    if pending:
+        for w in workers:
+            ray.kill(w)
+        raise BatchError(
+            f"{len(ready)} of {count} Ray workers started within {READY_TIMEOUT:.0f} s (each "
+            f"needs 1 CPU and {config.memory_mb} MiB; the cluster has "
+            f"{ray.available_resources()}); ask for fewer --workers"
+        )
+    warm = max(seconds for _, seconds in ray.get(ready))  # a crashed warm-up raises here
+    return workers, warm
 
 
 def _on_ray(
-    ray: Any, op: str, items: Sequence[str], out_dir: str, config: BatchConfig
+    ray: Any, workers: list[Any], op: str, items: Sequence[str], out_dir: str, config: BatchConfig
 ) -> Iterator[ItemResult]:
-    task = ray.remote(num_cpus=1, max_retries=0, memory=config.memory_mb * 2**20)(run_item)
-    pending: dict[Any, str] = {}
-    queue = list(items)
-    while queue or pending:
-        while queue and len(pending) < config.workers:  # bounded: at most `workers` in flight
-            item = queue.pop(0)
-            pending[task.remote(op, item, out_dir, config.options)] = item
-        done, _ = ray.wait(list(pending), num_returns=1)
-        for ref in done:
-            item = pending.pop(ref)
-            try:
-                yield ray.get(ref)
-            except Exception as exc:  # the worker died (killed, out of memory)
-                out = output_path(op, item, out_dir)
-                message = f"the worker running it died ({type(exc).__name__}: {exc})"
-                yield ItemResult(item, str(out), "failed", error=message.splitlines()[0])
+    """Stream the items to the workers, `QUEUE_DEPTH` at a time each, and yield each
+    result as it arrives. A worker that dies fails the item it was running; the items
+    queued behind it go to the restarted worker (once)."""
+    queue = deque(items)
+    owner: dict[Any, tuple[int, str]] = {}  # result ref -> (worker, item)
+    queued: list[deque[Any]] = [deque() for _ in workers]  # per worker, in order
+    requeued: set[str] = set()
+
+    def feed(w: int) -> None:
+        while queue and len(queued[w]) < QUEUE_DEPTH:
+            item = queue.popleft()
+            ref = workers[w].run.remote(op, item, out_dir, config.options)
+            owner[ref] = (w, item)
+            queued[w].append(ref)
+
+    def died(item: str, exc: Exception) -> ItemResult:
+        message = f"the worker running it died ({type(exc).__name__}: {exc})"
+        out = output_path(op, item, out_dir)
+        return ItemResult(item, str(out), "failed", error=message.splitlines()[0])
+
+    for w in range(len(workers)):
+        feed(w)
+    while owner:
+        done, _ = ray.wait(list(owner), num_returns=1)
+        w = owner[done[0]][0]
+        try:
+            result = ray.get(done[0])
+        except Exception:  # the worker died (killed, out of memory)
+            # Its calls end in order: what finished before it died, what it died on,
+            # then the ones still queued (they never ran).
+            culprit = True
+            for ref in list(queued[w]):
+                w_item = owner.pop(ref)[1]
+                try:
+                    yield ray.get(ref)
+                except Exception as err:
+                    if culprit or w_item in requeued:
+                        yield died(w_item, err)
+                        culprit = False
+                    else:
+                        requeued.add(w_item)
+                        queue.appendleft(w_item)
+            queued[w].clear()
+        else:
+            owner.pop(done[0])
+            queued[w].remove(done[0])
+            yield result
+        feed(w)
 
 
 def progress_printer(total: int, quiet: bool = False) -> Callable[[ItemResult], None]:

@@ -28,11 +28,14 @@ import zipfile
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from handbridge.errors import ConfigError, HandbridgeError, RecordingError
+
+if TYPE_CHECKING:
+    from handbridge.hand.joints import Side
 
 Op = Literal["track", "retarget", "export", "replay"]
 OPS: tuple[str, ...] = ("track", "retarget", "export", "replay")
@@ -249,6 +252,45 @@ def _replay(item: Path, tmp: Path) -> tuple[int, str]:
     return compared, problem
 
 
+WARM_FRAMES = 2
+"""Frames of an item a worker runs its stages on before its first task (`warm_up`)."""
+
+
+def warm_up(op: str, item: str, options: TaskOptions | None = None) -> float:
+    """Load and compile what ``op`` needs in this process, once, before its first task:
+    the stages on the first `WARM_FRAMES` frames of ``item`` (track, replay: the capture's
+    own loop, whose numba kernels load from the disk cache and whose models load), the
+    retargeter of ``options`` (retarget) or the dataset writer's libraries (export).
+    Nothing is written; an item that cannot be read is left for its task to report.
+    Returns the seconds it took [s]."""
+    start = time.perf_counter()
+    options = options or TaskOptions()
+    try:
+        if op in ("track", "replay"):
+            from handbridge.io.recorder import CaptureReader
+            from handbridge.io.sources import RecordingSource
+
+            loop = _loop_from_capture(CaptureReader(Path(item)))
+            try:
+                for _ in loop.pipeline(RecordingSource(item)).run(max_frames=WARM_FRAMES):
+                    pass
+            finally:
+                loop.close()
+        elif op == "retarget":
+            from handbridge.hand import HandModel
+            from handbridge.retarget import build_retargeter, config_for
+
+            side: Side = "left" if options.side == "left" else "right"
+            rest = np.asarray(HandModel.default(side=side).forward_hand(np.zeros(20)))
+            retargeter = build_retargeter(config_for(options.robot, side))
+            retargeter.retarget_sequence(np.repeat(rest[None], WARM_FRAMES, axis=0))
+        else:
+            import handbridge.io.lerobot  # noqa: F401 (pyarrow, PyAV)
+    except (HandbridgeError, OSError, ValueError, KeyError):
+        pass  # the item's own task reports what is wrong with it
+    return time.perf_counter() - start
+
+
 def run_item(op: str, item: str, out_dir: str, options: TaskOptions | None = None) -> ItemResult:
     """Run ``op`` on ``item``, writing its output under ``out_dir``; never raises for the
     item's own errors (they come back in `ItemResult.error`)."""
@@ -297,10 +339,12 @@ def run_item(op: str, item: str, out_dir: str, options: TaskOptions | None = Non
 __all__ = [
     "OPS",
     "SUFFIXES",
+    "WARM_FRAMES",
     "ItemResult",
     "Op",
     "TaskOptions",
     "output_path",
     "run_item",
+    "warm_up",
     "write_npz",
 ]

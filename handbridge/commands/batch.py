@@ -76,6 +76,7 @@ def _batch(args: argparse.Namespace) -> int:
             "frames": report.frames,
             "wall_s": report.wall,
             "startup_s": report.startup,
+            "warm_up_s": report.warm_up,
             "frames_per_s": report.fps,
             "results": [r.to_record() for r in report.results],
         }
