@@ -17,6 +17,7 @@ one numba thread each; on a cluster, handbridge must be installed on its nodes.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import socket
@@ -287,21 +288,40 @@ def _in_process(
         yield run_item(op, item, out_dir, options)
 
 
+@contextlib.contextmanager
+def _environment(env: dict[str, str]) -> Iterator[None]:
+    """``env`` in this process's environment for the block, then as it was."""
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def _init_ray(ray: Any, config: BatchConfig) -> None:
-    runtime_env = {"env_vars": _worker_env()}
     kwargs: dict[str, Any] = {
-        "runtime_env": runtime_env,
         "include_dashboard": False,
         "log_to_driver": False,
         "logging_level": "ERROR",
         "configure_logging": True,
     }
+    env = _worker_env()
     if config.address is None:  # "local": a new instance, never a cluster found running
+        # Its raylet, started now, and the workers it starts inherit the environment: a
+        # runtime_env instead makes each worker wait for Ray's runtime-env agent (14 s
+        # more before two workers were ready here) and not take the idle ones Ray
+        # starts with the instance.
         kwargs.update(address="local", num_cpus=config.workers, object_store_memory=256 * 2**20)
     else:
-        kwargs["address"] = config.address
+        kwargs.update(address=config.address, runtime_env={"env_vars": env})
     try:
-        ray.init(**kwargs)
+        with _environment(env if config.address is None else {}):
+            ray.init(**kwargs)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         raise BatchError(f"Ray did not start ({type(exc).__name__}: {exc})") from None
     deadline = time.monotonic() + 30.0
