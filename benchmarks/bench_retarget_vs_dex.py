@@ -42,6 +42,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # this checkout's handbridge, not an installed one
 SHARED = REPO.parent / "shared"
 URDF_DIR = SHARED / "peers" / "dex-urdf"
 DATA = SHARED / "data" / "human_hand_keypoints_right.npy"

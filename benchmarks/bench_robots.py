@@ -9,6 +9,9 @@ whose output penetrates deeper than 1 mm (MuJoCo's collision detection on the ou
 `summarize`), and the human and robot thumb-index distances on the frames where the
 human tips are within 2 cm (robot: tip sites; gap: MuJoCo geom distance between the
 thumb's and the index's distal links). Targets: median <= 1 ms (<= 2 ms over 20 joints).
+Times: wall per frame (median, p95) and this thread's CPU time per frame (on the shared
+2-core machine at load 9-15 the two medians agree within 10 %: a slower run is slower
+execution, shared core and caches, rather than time spent waiting for the core).
 
 Then pinch preservation on the shipped Allegro, Shadow and LEAP, with it off (as before)
 and on, in the same process: the gap between the thumb's and the finger's distal links
@@ -31,11 +34,13 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import resource
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))  # this checkout's handbridge, not an installed one
 SHARED = REPO.parent / "shared"
 DATA = SHARED / "data" / "human_hand_keypoints_right.npy"
 MENAGERIE = SHARED / "menagerie"
@@ -84,6 +89,7 @@ def main() -> int:
     )
     head = (
         f"{'robot':44s} {'side':5s} {'cfg':7s} {'jnt':>3s} {'t med ms':>8s} {'t p95':>6s} "
+        f"{'cpu med':>7s} {'cpu p95':>7s} "
         f"{'err med':>7s} {'err p95':>7s} {'lim':>3s} {'pen>1mm':>7s} {'pinch tip mm':>12s} "
         f"{'pinch gap':>9s}"
     )
@@ -101,7 +107,11 @@ def main() -> int:
         frames = keypoints * np.array([-1.0, 1.0, 1.0]) if side == "left" else keypoints
         retargeter.retarget_sequence(frames[:30])
         retargeter.reset()
-        commands = retargeter.retarget_sequence(frames)
+        commands, cpu = [], []
+        for i, frame in enumerate(frames):  # also the CPU time (see the docstring)
+            c0 = time.thread_time()
+            commands.append(retargeter.retarget(frame, None, i))
+            cpu.append(time.thread_time() - c0)
         s = summarize(commands, retargeter.robot.limits, 1e-3, retargeter.error_labels)
         cfg = "derived" if not config.path else "shipped"
         tip = gap = float("nan")
@@ -115,6 +125,7 @@ def main() -> int:
         print(
             f"{label:44s} {side:5s} {cfg:7s} {retargeter.robot.n_joints:3d} "
             f"{s['time_ms']['median']:8.3f} {s['time_ms']['p95']:6.2f} "
+            f"{np.median(cpu) * 1000:7.3f} {np.percentile(cpu, 95) * 1000:7.2f} "
             f"{s['tip_error_mm']['median']:7.2f} {s['tip_error_mm']['p95']:7.2f} "
             f"{s['limit_violations']:3d} {s['penetration_frames']:7d} {tip:12.1f} {gap:9.1f}"
         )
