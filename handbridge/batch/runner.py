@@ -12,7 +12,8 @@ tasks run one after the other in this process, and the result says so.
 A local instance is always a new one (never another user's cluster found running) and
 talks over 127.0.0.1 only. Its workers import handbridge from the same place as the
 driver and get its robot-model and GL settings (``MENAGERIE_ROOT``, ``MUJOCO_GL``) and
-one numba thread each; on a cluster, handbridge must be installed on its nodes.
+one numba thread each; on a cluster, handbridge must be installed on its nodes. Ray runs
+its workers at nice 15: on a machine busy with other work they get what that leaves.
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ class BatchConfig:
     """How a batch runs."""
 
     workers: int = 2
-    """Parallel tasks (CPUs of the local Ray instance; on a cluster, tasks in flight)."""
+    """Worker processes (Ray actors, one CPU each: the CPUs of the local instance; on a
+    cluster, no more than it has)."""
     address: str | None = None
     """Ray cluster address (``HOST:PORT`` of its head, ``ray://HOST:PORT`` or ``auto``);
     None: start a local instance for this batch and stop it afterwards."""
