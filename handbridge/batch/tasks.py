@@ -268,7 +268,7 @@ def warm_up(op: str, item: str, options: TaskOptions | None = None) -> float:
     options = options or TaskOptions()
     try:
         if op in ("track", "replay"):
-            from handbridge.io.recorder import CaptureReader
+            from handbridge.io.capture import CaptureReader
             from handbridge.io.sources import RecordingSource
 
             loop = _loop_from_capture(CaptureReader(Path(item)))
