@@ -268,3 +268,36 @@ def test_warm_up_writes_nothing_and_leaves_bad_items_to_their_task(
     assert warm_up("retarget", "unused", TaskOptions(robot="allegro")) > 0.0
     assert sorted(p.name for p in captures[0].parent.iterdir()) == before
     assert not list(tmp_path.iterdir())
+
+
+def test_workers_whose_warm_up_crashes_are_a_clear_error() -> None:
+    from handbridge.batch.runner import _start_workers
+
+    class FakeRay:
+        killed = 0
+
+        def cluster_resources(self) -> dict[str, float]:
+            return {"CPU": 2.0}
+
+        def remote(self, *args: object) -> FakeRay:  # ray.remote, Actor.remote, .ready.remote
+            return self
+
+        def options(self, **kw: object) -> FakeRay:
+            return self
+
+        @property
+        def ready(self) -> FakeRay:
+            return self
+
+        def wait(self, refs: list[object], **kw: object) -> tuple[list[object], list[object]]:
+            return refs, []
+
+        def get(self, refs: object) -> object:
+            raise RuntimeError("The actor died\nModuleNotFoundError: No module named 'x'")
+
+        def kill(self, worker: object) -> None:
+            FakeRay.killed += 1
+
+    with pytest.raises(BatchError, match=r"workers did not start .*No module named 'x'"):
+        _start_workers(FakeRay(), "replay", "a.mcap", BatchConfig(workers=2), items=3)
+    assert FakeRay.killed == 2

@@ -381,7 +381,16 @@ def _start_workers(
             f"needs 1 CPU and {config.memory_mb} MiB; the cluster has "
             f"{ray.available_resources()}); ask for fewer --workers"
         )
-    warm = max(seconds for _, seconds in ray.get(ready))  # a crashed warm-up raises here
+    try:
+        warm = max(seconds for _, seconds in ray.get(ready))
+    except Exception as exc:  # a worker whose warm-up crashed
+        for w in workers:
+            ray.kill(w)
+        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else ""
+        raise BatchError(
+            f"the Ray workers did not start ({type(exc).__name__}: {first}); is handbridge "
+            "importable on the workers?"
+        ) from None
     return workers, warm
 
 
