@@ -38,6 +38,10 @@ select_gl_backend()
 from handbridge.pipeline import LoopConfig, build_loop, use_checkout_models  # noqa: E402
 from handbridge.stereo import StereoFrame  # noqa: E402
 
+MARGIN_MM = 1.0
+"""[mm] the simulation's contact margin (`SimConfig.contact_margin`), the acceptance's
+bound on penetration."""
+
 SEED0 = 101
 """First seed of the benchmark (the tests use seeds 0-7)."""
 
@@ -131,7 +135,7 @@ def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -
         feed = _TruthFeed(source)
         pipe = Pipeline(
             feed, feed, feed, loop.retargeter, loop.simulation, sinks,
-            safety=loop.config.safety, robot=loop.robot, wrist=loop.wrist,
+            safety=loop.config.safety, robot=loop.robot, wrist=loop.wrist, grasp=loop.grasp,
         )  # fmt: skip
     else:
         pipe = loop.pipeline(source, sinks)
@@ -189,7 +193,7 @@ def latency(robot: str, frames: int = 120) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--robots", default="allegro,shadow,leap")
-    p.add_argument("--objects", default="cube,cylinder,sphere")
+    p.add_argument("--objects", default="cube,cylinder,sphere,mug")
     p.add_argument("--seeds", type=int, default=1, help=f"seeds {SEED0}, {SEED0 + 1}, ...")
     p.add_argument("--modes", default="closed,truth")
     p.add_argument("--snapshots", type=Path, default=None, help="folder for robot pictures")
@@ -231,6 +235,16 @@ def main(argv: list[str] | None = None) -> int:
         lifted = sum(r["lifted"] for r in sel)
         wrist = [r["wrist_error_mm"] for r in sel if math.isfinite(r["wrist_error_mm"])]
         deg = [r["wrist_error_deg"] for r in sel if math.isfinite(r["wrist_error_deg"])]
+        good = sum(r["lifted"] and r["grasp_epsilon_median"] > 0 for r in sel)
+        pen = {
+            k: max((r["max_penetration_mm"][k] for r in sel), default=math.nan)
+            for k in ("robot_object", "object_scene")
+        }
+        print(
+            f"{mode}: lifted with epsilon > 0 while held {good}/{len(sel)}; deepest "
+            f"penetration robot-object {pen['robot_object']:.1f} mm, object-table "
+            f"{pen['object_scene']:.1f} mm (contact margin {MARGIN_MM:.0f} mm)"
+        )
         print(
             f"{mode}: lifted {lifted}/{len(sel)} ({100 * lifted / max(len(sel), 1):.0f} %); "
             f"wrist following median of run medians {np.median(wrist):.2f} mm / "

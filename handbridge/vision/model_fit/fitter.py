@@ -252,12 +252,12 @@ class SilhouetteFitter:
         prior: np.ndarray,
         tips: np.ndarray,
         tips_seen: np.ndarray,
-        tip_sigma: float | None = None,
+        tip_sigma: float | np.ndarray | None = None,
     ) -> FitTerms:
         """The kernels' `FitTerms` of one start; measured tips weigh 1 / ``tip_sigma``
-        (default ``config.tip_sigma``)."""
+        [m] (one value or (5,) per tip; default ``config.tip_sigma``)."""
         sigma = self.config.tip_sigma if tip_sigma is None else tip_sigma
-        tw = np.where(tips_seen, 1.0 / sigma, 0.0)
+        tw = np.where(tips_seen, 1.0 / np.maximum(sigma, 1e-6), 0.0).astype(np.float64)
         tp = np.where(tips_seen[:, None], tips, 0.0)
         r0c = np.ascontiguousarray(r0, dtype=np.float64)
         return FitTerms(r0c, prior, self._inv_sigma, tp, tw, self._weights, self._steps)
@@ -299,6 +299,7 @@ class SilhouetteFitter:
         tips_seen: ArrayLike | None = None,
         prior: HandPose | None = None,
         cold_starts: ArrayLike | None = None,
+        tip_sigma: ArrayLike | None = None,
     ) -> FitResult:
         """Fit the model to the two silhouettes.
 
@@ -318,6 +319,8 @@ class SilhouetteFitter:
             cold_starts: (K, 4, 4) wrist poses for a cold fit instead of ``init``'s and
                 its half turn; each is tried with every generic posture, the
                 ``cold_keep`` best by their starting cost are refined.
+            tip_sigma: (5,) [m] per-tip sigma of the anchors in the warm fit (e.g. a
+                detector's, looser than a contour tip's); default ``config.tip_sigma``.
         """
         cfg = self.config
         if init.side != self.model.side:
@@ -325,6 +328,7 @@ class SilhouetteFitter:
         tp = np.zeros((5, 3)) if tips is None else np.asarray(tips, dtype=np.float64)
         ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool).copy()
         ts &= np.isfinite(tp).all(axis=1)
+        sig = None if tip_sigma is None else np.asarray(tip_sigma, np.float64).reshape(5)
         w0 = np.asarray(init.wrist_pose, dtype=np.float64)
         q_init = np.asarray((prior or init).angles, dtype=np.float64)
         best: _Best | None = None
@@ -337,12 +341,15 @@ class SilhouetteFitter:
                 tp,
                 ts,
                 cfg.max_nfev,
+                sig,
             )
             if best is not None and best[0] > cfg.search_rms_px:
-                found, n = self._finger_search(best, views, tp, ts)
+                found, n = self._finger_search(best, views, tp, ts, sig)
                 nfev += n
                 if found is not None and found[0] < best[0]:
                     best = found
+        # a cold restart's anchors are tighter (`cold_tip_sigma`), per-tip ones alike
+        cold_sig = cfg.cold_tip_sigma if sig is None else sig * (cfg.cold_tip_sigma / cfg.tip_sigma)
         if best is None or best[0] > cfg.restart_rms_px:
             if cold_starts is None:
                 flip = np.diag([-1.0, -1.0, 1.0])  # half turn about the hand's long axis
@@ -359,10 +366,10 @@ class SilhouetteFitter:
             cost0 = self._start_costs(all_p, all_q, views, tp, ts)
             order = np.argsort(cost0)[:keep]
             starts = [(all_p[i, :3, :3], all_p[i, :3, 3], all_q[i]) for i in order]
-            cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev, cfg.cold_tip_sigma)
+            cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev, cold_sig)
             nfev += n + len(all_p)
             if cold is not None:
-                cold, n = self._polish(cold, views, tp, ts)
+                cold, n = self._polish(cold, views, tp, ts, sig)
                 nfev += n
             if cold is not None and (best is None or cold[0] < best[0]):
                 best = cold
@@ -425,7 +432,12 @@ class SilhouetteFitter:
         return ColdStep(self._result(best, nfev + n), order)
 
     def _polish(
-        self, best: _Best, views: tuple[Silhouette, Silhouette], tp: np.ndarray, ts: np.ndarray
+        self,
+        best: _Best,
+        views: tuple[Silhouette, Silhouette],
+        tp: np.ndarray,
+        ts: np.ndarray,
+        sig: np.ndarray | None = None,
     ) -> tuple[_Best, int]:
         """A cold fit refined longer (when within ``seed_rms_px``), then the finger
         search when between ``search_rms_px`` and ``polish_rms_px`` (a start further off
@@ -436,12 +448,12 @@ class SilhouetteFitter:
             return best, 0
         wc, qc = self._pose(xc[None], rc)
         more, nfev = self._run(
-            [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], views, tp, ts, 2 * cfg.first_nfev
+            [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], views, tp, ts, 2 * cfg.first_nfev, sig
         )
         if more is not None and more[0] < best[0]:
             best = more
         if cfg.search_rms_px < best[0] <= cfg.polish_rms_px:
-            found, n = self._finger_search(best, views, tp, ts)
+            found, n = self._finger_search(best, views, tp, ts, sig)
             nfev += n
             if found is not None and found[0] < best[0]:
                 best = found
@@ -577,8 +589,10 @@ class SilhouetteFitter:
         views: tuple[Silhouette, Silhouette],
         tp: np.ndarray,
         ts: np.ndarray,
+        sig: np.ndarray | None = None,
     ) -> tuple[_Best | None, int]:
-        """Grid values finger by finger around a fit, the winners combined and refined."""
+        """Grid values finger by finger around a fit, the winners combined and refined
+        (anchors weighted by ``sig`` (5,) [m], default ``config.tip_sigma``)."""
         _, x, r0 = best
         variants = self._variants()
         xs = [x[None]]
@@ -587,7 +601,7 @@ class SilhouetteFitter:
             v[:, cols] = grid
             xs.append(v)
         xb = np.ascontiguousarray(np.concatenate(xs))
-        terms = self._terms(r0, x.copy(), tp, ts)
+        terms = self._terms(r0, x.copy(), tp, ts, sig)
         kv = fit_views(self._screening(views))
         loss = self.config.loss_scale_px
         cost = _silhouette_costs(xb, loss, terms, self._hand, self._cameras, kv)
@@ -606,7 +620,9 @@ class SilhouetteFitter:
         w = np.eye(4)
         w[:3, :3] = r0 @ _rodrigues(x_new[None, :3])[0]
         w[:3, 3] = x_new[3:6]
-        found, n = self._run([(w[:3, :3], w[:3, 3], q)], q, views, tp, ts, self.config.max_nfev)
+        found, n = self._run(
+            [(w[:3, :3], w[:3, 3], q)], q, views, tp, ts, self.config.max_nfev, sig
+        )
         return found, n + len(xb)
 
     def _start_vector(self, t0: np.ndarray, q0: np.ndarray) -> np.ndarray:
@@ -653,7 +669,7 @@ class SilhouetteFitter:
         tp: np.ndarray,
         ts: np.ndarray,
         iters: int,
-        tip_sigma: float | None = None,
+        tip_sigma: float | np.ndarray | None = None,
     ) -> tuple[_Best | None, int]:
         """Levenberg-Marquardt from each start; the best (rms_px, x, r0) and the
         residual evaluations. The angle prior is centred on ``q_init`` (None: on each
