@@ -91,6 +91,17 @@ class Retargeter(abc.ABC):
     def _after_safety(self, q: np.ndarray) -> None:  # noqa: B027 (optional hook)
         """Tell the method the command that was actually sent (the warm start)."""
 
+    def accept(self, q: ArrayLike) -> None:
+        """A later safety stage (the pair guard of two hands) sent ``q`` (n,) [rad]
+        instead of this retargeter's last output: it becomes the last safe command (the
+        back-off target) and the warm start. ``q`` must be within the limits and free of
+        self-penetration (that stage checks it)."""
+        qa = np.array(q, dtype=float).reshape(-1)
+        if qa.shape != self._last_safe.shape:
+            raise HandModelError(f"q must have shape {self._last_safe.shape}, got {qa.shape}")
+        self._last_safe = qa
+        self._after_safety(qa)
+
     @property
     def error_labels(self) -> tuple[str, ...]:
         """What each entry of `RobotCommand.tip_errors` measures (the fingers, in order)."""

@@ -1,0 +1,284 @@
+"""The guard of a pair of robot hands: no pose that penetrates, within or between hands.
+
+Each hand's own `handbridge.retarget.safety.SafetyGuard` keeps it inside its joint limits
+and free of self-penetration in its own model frame. Two hands in one world can still run
+into each other, so `PairGuard` holds one MuJoCo model of both (each robot on a free
+joint at its root pose, names prefixed ``left/`` and ``right/``) and asks MuJoCo's own
+collision detection (``mj_kinematics`` + ``mj_collision``) for the deepest penetration of
+every geom pair the model lets collide: within the left hand, within the right hand, and
+between them. Deeper than the tolerance, the pair's command (both hands' joints and root
+poses) is moved back toward the last safe pair command by bisection, first only the
+joints of the hands in the deep contacts, then their roots too, then everything; the last
+safe command is within tolerance, so the result always is.
+
+Hands are indexed as the tracker's hand axis: 0 the user's LEFT hand, 1 the right.
+Root poses are (7,) position [m] + quaternion (w, x, y, z) of each robot's model frame in
+the world. Units: rad, m.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from handbridge.errors import RetargetConfigError, RobotModelError
+from handbridge.retarget.config import SafetySettings
+from handbridge.retarget.robot import RobotHand
+
+PAIR_SIDES: tuple[str, str] = ("left", "right")
+"""The side of each hand index (hand 0 is the user's left hand)."""
+
+PAIR_PREFIXES: tuple[str, str] = ("left/", "right/")
+"""Name prefix of each hand's robot inside a pair model."""
+
+_ROBOT_OPTIONS = ("cone", "impratio", "integrator", "solver", "jacobian")
+
+
+class PairPenetration(NamedTuple):
+    """Deepest penetrations [m] (0 when none) of a pair pose.
+
+    Attributes:
+        within: (2,) inside each hand (hand 0 left).
+        between: between the two hands.
+    """
+
+    within: np.ndarray
+    between: float
+
+    @property
+    def deepest(self) -> float:
+        """[m] the deepest of all."""
+        return float(max(float(np.max(self.within)), self.between))
+
+
+class PairSafetyResult(NamedTuple):
+    """What `PairGuard.enforce` did.
+
+    Attributes:
+        q: the two safe joint commands (n_left,), (n_right,) [rad].
+        roots: (2, 7) the safe root poses.
+        backoff: (2,) bool: the hand was moved back toward its last safe command.
+        penetration: at the safe pose.
+        alpha: fraction of the way from the last safe command to the input that was kept.
+    """
+
+    q: tuple[np.ndarray, np.ndarray]
+    roots: np.ndarray
+    backoff: np.ndarray
+    penetration: PairPenetration
+    alpha: float
+
+
+def _unit_quat(q: np.ndarray) -> np.ndarray:
+    return q / np.linalg.norm(q)
+
+
+def interpolate_roots(start: np.ndarray, end: np.ndarray, fraction: float) -> np.ndarray:
+    """(2, 7) root poses a ``fraction`` in [0, 1] of the way from ``start`` to ``end``
+    (2, 7): positions linearly, orientations by slerp (the shorter way)."""
+    out = np.empty_like(end)
+    for h in range(2):
+        out[h, :3] = start[h, :3] + fraction * (end[h, :3] - start[h, :3])
+        qa, qb = _unit_quat(start[h, 3:]), _unit_quat(end[h, 3:])
+        if float(np.dot(qa, qb)) < 0:
+            qb = -qb
+        inv, rel, vel = np.empty(4), np.empty(4), np.empty(3)
+        mujoco.mju_negQuat(inv, qa)
+        mujoco.mju_mulQuat(rel, inv, qb)
+        mujoco.mju_quat2Vel(vel, rel, 1.0)
+        quat = qa.copy()
+        mujoco.mju_quatIntegrate(quat, vel, fraction)
+        out[h, 3:] = quat
+    return out
+
+
+class PairGuard:
+    """Checks and repairs the commands of two robot hands in one world.
+
+    Args:
+        robots: the left and right `RobotHand` (each retargeter's full model).
+        settings: tolerance [m] and bisection steps.
+
+    Raises:
+        RobotModelError: a robot has an unnamed joint or the pair does not compile.
+    """
+
+    def __init__(self, robots: Sequence[RobotHand], settings: SafetySettings) -> None:
+        if len(robots) != 2:
+            raise RetargetConfigError(
+                f"a pair guard needs 2 robots (left, right), got {len(robots)}"
+            )
+        self.robots = tuple(robots)
+        self.settings = settings
+        spec = mujoco.MjSpec()
+        for robot, prefix in zip(self.robots, PAIR_PREFIXES, strict=True):
+            child = robot.spec.copy()
+            for opt in _ROBOT_OPTIONS:  # the robots' own: no attach-conflict warnings
+                setattr(spec.option, opt, getattr(child.option, opt))
+            for key in list(child.keys):  # sized for the robot alone
+                child.delete(key)
+            base = spec.worldbody.add_body(name=prefix + "root")
+            base.add_freejoint(name=prefix + "root_free")
+            spec.attach(child, prefix=prefix, frame=base.add_frame())
+        try:
+            self.model = spec.compile()
+        except ValueError as exc:
+            names = " + ".join(r.name for r in self.robots)
+            raise RobotModelError(f"the robot pair {names} does not compile: {exc}") from None
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._root_adr = [int(m.jnt_qposadr[m.joint(p + "root_free").id]) for p in PAIR_PREFIXES]
+        self._qpos_map = [
+            self._map_qpos(r, p) for r, p in zip(self.robots, PAIR_PREFIXES, strict=True)
+        ]
+        hand_of_body = np.full(m.nbody, -1, dtype=int)
+        for b in range(1, m.nbody):
+            name = m.body(b).name
+            for h, p in enumerate(PAIR_PREFIXES):
+                if name.startswith(p):
+                    hand_of_body[b] = h
+        self.geom_hand = hand_of_body[m.geom_bodyid]
+        """(ngeom,) which hand each geom belongs to (0 left, 1 right)."""
+        self.lower = [r.limits[:, 0].copy() for r in self.robots]
+        self.upper = [r.limits[:, 1].copy() for r in self.robots]
+
+    def _map_qpos(self, robot: RobotHand, prefix: str) -> np.ndarray:
+        """(nq_robot,) the pair model's qpos address of each of the robot's qpos entries."""
+        rm, m = robot.model, self.model
+        out = np.empty(rm.nq, dtype=int)
+        sizes = {
+            int(mujoco.mjtJoint.mjJNT_FREE): 7,
+            int(mujoco.mjtJoint.mjJNT_BALL): 4,
+            int(mujoco.mjtJoint.mjJNT_SLIDE): 1,
+            int(mujoco.mjtJoint.mjJNT_HINGE): 1,
+        }
+        for j in range(rm.njnt):
+            name = rm.joint(j).name
+            if not name:
+                raise RobotModelError(f"{robot.source}: joint #{j} has no name; a pair needs names")
+            a, n = int(rm.jnt_qposadr[j]), sizes[int(rm.jnt_type[j])]
+            b = int(m.jnt_qposadr[m.joint(prefix + name).id])
+            out[a : a + n] = np.arange(b, b + n)
+        return out
+
+    def _kinematics(self, q: Sequence[np.ndarray], roots: np.ndarray) -> None:
+        d = self.data
+        for h in range(2):
+            robot = self.robots[h]
+            d.qpos[self._qpos_map[h]] = robot.qpos_from_q(q[h])
+            a = self._root_adr[h]
+            d.qpos[a : a + 3] = roots[h, :3]
+            d.qpos[a + 3 : a + 7] = _unit_quat(roots[h, 3:])
+        mujoco.mj_kinematics(self.model, d)
+
+    def penetration(self, q: Sequence[ArrayLike], roots: ArrayLike) -> PairPenetration:
+        """The deepest penetrations within and between the hands at joint commands ``q``
+        (left (n_l,), right (n_r,)) [rad] and root poses ``roots`` (2, 7)."""
+        qa = [np.asarray(v, dtype=float) for v in q]
+        self._kinematics(qa, np.asarray(roots, dtype=float))
+        mujoco.mj_collision(self.model, self.data)
+        return self._depths()
+
+    def _depths(self) -> PairPenetration:
+        d, n = self.data, self.data.ncon
+        within = np.zeros(2)
+        if n == 0:
+            return PairPenetration(within, 0.0)
+        depth = np.maximum(-d.contact.dist[:n], 0.0)
+        hands = self.geom_hand[d.contact.geom[:n]]  # (n, 2)
+        same = hands[:, 0] == hands[:, 1]
+        for h in range(2):
+            sel = same & (hands[:, 0] == h)
+            if sel.any():
+                within[h] = float(depth[sel].max())
+        between = float(depth[~same].max()) if (~same).any() else 0.0
+        return PairPenetration(within, between)
+
+    def _hands_in_deep_contacts(self, tol: float) -> np.ndarray:
+        """(2,) bool: hands with a geom in a contact of the last check deeper than ``tol``."""
+        d, n = self.data, self.data.ncon
+        out = np.zeros(2, dtype=bool)
+        deep = d.contact.dist[:n] < -tol
+        for g in d.contact.geom[:n][deep].reshape(-1):
+            if self.geom_hand[g] >= 0:
+                out[self.geom_hand[g]] = True
+        return out
+
+    def within_limits(self, q: Sequence[ArrayLike]) -> bool:
+        """Whether both joint commands are inside their limits (no tolerance)."""
+        return all(
+            bool(np.all(np.asarray(v) >= lo) and np.all(np.asarray(v) <= hi))
+            for v, lo, hi in zip(q, self.lower, self.upper, strict=True)
+        )
+
+    def enforce(
+        self,
+        q: Sequence[ArrayLike],
+        roots: ArrayLike,
+        q_safe: Sequence[ArrayLike],
+        roots_safe: ArrayLike,
+    ) -> PairSafetyResult:
+        """Clip both commands into their limits and move them back toward the last safe
+        pair command (``q_safe``, ``roots_safe``: within the tolerance) until no contact,
+        within or between the hands, penetrates deeper than the tolerance.
+
+        Args:
+            q: left (n_l,) and right (n_r,) joint commands [rad].
+            roots: (2, 7) root poses.
+            q_safe, roots_safe: the last safe pair command.
+        """
+        tol = self.settings.penetration_tolerance
+        qc = [np.clip(np.asarray(v, dtype=float), lo, hi) for v, lo, hi in
+              zip(q, self.lower, self.upper, strict=True)]  # fmt: skip
+        rc = np.array(roots, dtype=float).reshape(2, 7)
+        pen = self.penetration(qc, rc)
+        if pen.deepest <= tol:
+            return PairSafetyResult((qc[0], qc[1]), rc, np.zeros(2, dtype=bool), pen, 1.0)
+        qs = [np.clip(np.asarray(v, dtype=float), lo, hi) for v, lo, hi in
+              zip(q_safe, self.lower, self.upper, strict=True)]  # fmt: skip
+        rs = np.array(roots_safe, dtype=float).reshape(2, 7)
+        hands = self._hands_in_deep_contacts(tol)
+        # Back off as little as will do: the fingers of the hands in contact, then their
+        # roots too, then both hands entirely (alpha 0 is the last safe command).
+        stages = [(hands, np.zeros(2, dtype=bool)), (hands, hands), (np.ones(2, bool),) * 2]
+        for joints, bases in stages:
+            if not joints.any() and not bases.any():
+                continue
+
+            def pose(a: float, joints: np.ndarray = joints, bases: np.ndarray = bases) -> tuple:
+                qq = [qs[h] + a * (qc[h] - qs[h]) if joints[h] else qc[h] for h in range(2)]
+                mixed = interpolate_roots(rs, rc, a)
+                rr = np.where(bases[:, None], mixed, rc)
+                return qq, rr
+
+            if self.penetration(*pose(0.0)).deepest > tol:
+                continue  # even fully backed off, these parts cannot fix it
+            lo_a, hi_a = 0.0, 1.0
+            for _ in range(self.settings.backoff_steps):
+                mid = 0.5 * (lo_a + hi_a)
+                if self.penetration(*pose(mid)).deepest <= tol:
+                    lo_a = mid
+                else:
+                    hi_a = mid
+            qq, rr = pose(lo_a)
+            pen = self.penetration(qq, rr)
+            if pen.deepest <= tol:
+                return PairSafetyResult((qq[0], qq[1]), rr, joints | bases, pen, lo_a)
+        # The "safe" command was not safe (should not happen): the last safe is returned
+        # as it is, with what it measures.
+        pen = self.penetration(qs, rs)
+        return PairSafetyResult((qs[0], qs[1]), rs, np.ones(2, dtype=bool), pen, 0.0)
+
+
+__all__ = [
+    "PAIR_PREFIXES",
+    "PAIR_SIDES",
+    "PairGuard",
+    "PairPenetration",
+    "PairSafetyResult",
+    "interpolate_roots",
+]

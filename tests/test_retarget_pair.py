@@ -1,0 +1,129 @@
+"""The robot pair: configs, bad input, the pair guard within and between hands, one hand
+lost."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import require_menagerie, shared_path
+
+from handbridge.errors import ConfigError, HandModelError, RetargetConfigError
+from handbridge.resources import data_path
+from handbridge.retarget.pair import (
+    MIRROR,
+    PairRetargeter,
+    check_hands,
+    check_pair_keypoints,
+    facing_wrists,
+    mirrored_wrists,
+    pair_configs,
+)
+from handbridge.retarget.pair_guard import PairGuard
+
+
+@pytest.fixture(scope="module")
+def allegro_pair() -> PairRetargeter:
+    require_menagerie()
+    return PairRetargeter(pair_configs("allegro"))
+
+
+@pytest.fixture(scope="module")
+def two_hands() -> np.ndarray:
+    kp = np.load(shared_path("data", "human_hand_keypoints_right.npy"))
+    return np.stack([kp @ MIRROR, kp], axis=1)
+
+
+@pytest.mark.parametrize("bad", [0, 3, "2", True, 2.0])
+def test_check_hands_names_the_valid_counts(bad: object) -> None:
+    with pytest.raises(ConfigError, match=r"--hands .* valid: 1, 2"):
+        check_hands(bad)
+    assert check_hands(2) == 2
+
+
+def test_pair_configs_sides_and_bad_pairs() -> None:
+    require_menagerie()
+    left, right = pair_configs("shadow", "allegro")
+    assert (left.robot.side, right.robot.side) == ("left", "right")
+    assert "allegro" in left.name and "shadow" in right.name
+    with pytest.raises(
+        RetargetConfigError, match="same side; robots with both sides: .*wonik_allegro"
+    ):
+        pair_configs("robotiq_2f85")
+    right_yaml = str(data_path("robots") / "allegro_right.yaml")
+    with pytest.raises(RetargetConfigError, match="two hands of the same side"):
+        pair_configs("allegro", right_yaml)
+    with pytest.raises(RetargetConfigError, match="unknown robot 'nohand'"):
+        pair_configs("allegro", "nohand")
+
+
+def test_pair_keypoints_need_a_left_and_a_right_hand(two_hands: np.ndarray) -> None:
+    assert check_pair_keypoints(two_hands[:5]).shape == (5, 2, 21, 3)
+    rights = np.stack([two_hands[:, 1], two_hands[:, 1]], axis=1)
+    with pytest.raises(HandModelError, match="both hands look like right hands"):
+        check_pair_keypoints(rights)
+    with pytest.raises(HandModelError, match="hand 0 must be the left hand"):
+        check_pair_keypoints(two_hands[:, ::-1])
+    with pytest.raises(HandModelError, match=r"\(N, 2, 21, 3\)"):
+        check_pair_keypoints(two_hands[:, 0])
+
+
+def test_mirrored_wrists_mirror_the_keypoints(two_hands: np.ndarray) -> None:
+    w = facing_wrists([0.2, 0.1])
+    for i in range(2):
+        right = two_hands[i, 1] @ w[i, 1, :3, :3].T + w[i, 1, :3, 3]
+        left = two_hands[i, 0] @ w[i, 0, :3, :3].T + w[i, 0, :3, 3]
+        plane = 0.06
+        np.testing.assert_allclose(left[:, 0], 2 * plane - right[:, 0], atol=1e-12)
+        np.testing.assert_allclose(left[:, 1:], right[:, 1:], atol=1e-12)
+        assert np.linalg.det(w[i, 0, :3, :3]) == pytest.approx(1.0)
+    assert mirrored_wrists(np.eye(4), 0.0).shape == (1, 2, 4, 4)
+
+
+def test_guard_separates_overlapping_hands(allegro_pair: PairRetargeter) -> None:
+    g = allegro_pair.guard
+    q = [r.neutral for r in allegro_pair.retargeters]
+    apart = np.array([[-0.15, 0, 0.6, 1, 0, 0, 0], [0.15, 0, 0.6, 1, 0, 0, 0]])
+    close = np.array([[0.0, 0, 0.6, 1, 0, 0, 0], [0.01, 0, 0.6, 1, 0, 0, 0]])
+    assert g.penetration(q, apart).deepest == 0.0
+    assert g.penetration(q, close).between > 0.01
+    out = g.enforce(q, close, q, apart)
+    assert out.backoff.all() and 0.0 < out.alpha < 1.0
+    # measured again by a guard of its own (another MuJoCo model of the pair)
+    other = PairGuard(g.robots, g.settings)
+    assert other.penetration(out.q, out.roots).deepest <= g.settings.penetration_tolerance
+
+
+def test_hands_pressed_together_never_penetrate(
+    allegro_pair: PairRetargeter, two_hands: np.ndarray
+) -> None:
+    n = 40
+    gaps = np.abs(np.linspace(-0.25, 0.25, n))  # in, touching, through, out again
+    wrists = facing_wrists(gaps, palms="each_other")
+    cmds = allegro_pair.retarget_sequence(two_hands[200 : 200 + n], wrists)
+    tol = allegro_pair.guard.settings.penetration_tolerance
+    other = PairGuard(allegro_pair.guard.robots, allegro_pair.guard.settings)
+    for c in cmds:
+        roots = np.stack([k.base_pose for k in c.commands])
+        pen = other.penetration([k.q for k in c.commands], roots)
+        assert pen.deepest <= tol + 1e-12
+        assert other.within_limits([k.q for k in c.commands])
+    assert sum(c.pair_backoff.any() for c in cmds) >= 5  # the guard had to act
+    assert any("backoff" in k.flags for c in cmds for k in c.commands)
+
+
+def test_one_hand_lost_holds_only_that_hand(
+    allegro_pair: PairRetargeter, two_hands: np.ndarray
+) -> None:
+    wrists = facing_wrists(np.full(12, 0.3))
+    allegro_pair.reset(wrists[0])
+    out = [allegro_pair.retarget(two_hands[i], wrists[i], None, i) for i in range(6)]
+    for i in range(6, 12):
+        w = wrists[i].copy()
+        w[1, 0, 3] += 0.01 * (i - 5)  # the right hand moves on
+        out.append(allegro_pair.retarget([None, two_hands[100 + i, 1]], [None, w[1]], None, i))
+    left = [c.commands[0] for c in out[6:]]
+    right = [c.commands[1] for c in out[6:]]
+    assert all(c.held for c in left) and not any(c.held for c in right)
+    assert all(np.array_equal(c.q, out[5].commands[0].q) for c in left)
+    assert all(np.array_equal(c.base_pose, out[5].commands[0].base_pose) for c in left)
+    assert not np.array_equal(right[-1].base_pose, out[5].commands[1].base_pose)
