@@ -46,7 +46,7 @@ def test_pair_configs_sides_and_bad_pairs() -> None:
     assert (left.robot.side, right.robot.side) == ("left", "right")
     assert "allegro" in left.name and "shadow" in right.name
     with pytest.raises(
-        RetargetConfigError, match="same side; robots with both sides: .*wonik_allegro"
+        RetargetConfigError, match=r"same side; robots with both sides: .*wonik_allegro"
     ):
         pair_configs("robotiq_2f85")
     right_yaml = str(data_path("robots") / "allegro_right.yaml")
