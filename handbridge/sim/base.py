@@ -99,6 +99,7 @@ def add_floating_base(
     quat: np.ndarray,
     prefix: str,
     config: FloatingBaseConfig,
+    target: str = TARGET_BODY,
 ) -> mujoco.MjsFrame:
     """Add the base body (free joint), its mocap target and the weld to a scene spec.
 
@@ -108,6 +109,7 @@ def add_floating_base(
         prefix: the robot's name prefix (the base's names take it, so the simulation
             counts it as the robot's and never as an object).
         config: the weld's softness.
+        target: the mocap body's name (one per floating robot).
 
     Returns:
         The frame in the base body to attach the robot spec to.
@@ -118,14 +120,14 @@ def add_floating_base(
     base.inertia = [1e-7, 1e-7, 1e-7]
     base.explicitinertial = True
     base.add_freejoint(name=prefix + BASE_JOINT)
-    spec.worldbody.add_body(name=TARGET_BODY, mocap=True, pos=pos, quat=quat)
+    spec.worldbody.add_body(name=target, mocap=True, pos=pos, quat=quat)
     weld = spec.add_equality(
         type=mujoco.mjtEq.mjEQ_WELD,
         objtype=mujoco.mjtObj.mjOBJ_BODY,
         name1=prefix + BASE_BODY,
-        name2=TARGET_BODY,
+        name2=target,
     )
-    weld.name = "handbridge_base_weld"
+    weld.name = "handbridge_base_weld" if target == TARGET_BODY else f"{target}_weld"
     data = np.zeros(len(weld.data))
     data[6] = 1.0  # relative pose: identity (anchor 0, offset 0, quaternion 1 0 0 0)
     data[10] = config.torquescale

@@ -22,7 +22,7 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import mujoco
 import numpy as np
@@ -214,6 +214,82 @@ def undriven_joints(model: mujoco.MjModel, joint_names: Sequence[str]) -> tuple[
     return tuple(n for n in joint_names if model.joint(n).id not in driven)
 
 
+class ActuatorMap(NamedTuple):
+    """How one robot's joint targets drive its actuators in a compiled scene.
+
+    Attributes:
+        joint_names: the robot's joints (without the prefix), the order of everything.
+        joint_ids: (n,) their joint ids in the scene model.
+        qpos_adr: (n,) their qpos addresses.
+        dof_adr: (n,) their dof addresses.
+        limits: (n, 2) [rad] their ranges (±inf where unlimited).
+        actuator_ids: (a,) the robot's actuators (names with the prefix).
+        ctrl_from_q: (a, n) ``ctrl = ctrl_from_q @ q``: each actuator's length at the
+            joint targets (joint gear, or the fixed tendon's coefficients).
+        ctrl_lo: (a,) lower control limits (-inf where unlimited).
+        ctrl_hi: (a,) upper control limits (inf where unlimited).
+    """
+
+    joint_names: tuple[str, ...]
+    joint_ids: np.ndarray
+    qpos_adr: np.ndarray
+    dof_adr: np.ndarray
+    limits: np.ndarray
+    actuator_ids: np.ndarray
+    ctrl_from_q: np.ndarray
+    ctrl_lo: np.ndarray
+    ctrl_hi: np.ndarray
+
+
+def actuator_map(m: mujoco.MjModel, prefix: str, joint_names: tuple[str, ...]) -> ActuatorMap:
+    """The `ActuatorMap` of the robot whose names carry ``prefix`` in scene model ``m``.
+
+    Raises:
+        SimulationError: an actuator whose transmission is not a robot joint or a fixed
+            tendon of robot joints.
+    """
+    ids = np.array([m.joint(prefix + n).id for n in joint_names], dtype=int)
+    lim = m.jnt_range[ids].copy()
+    lim[~m.jnt_limited[ids].astype(bool)] = (-np.inf, np.inf)
+    col = {int(j): i for i, j in enumerate(ids)}
+    act = [a for a in range(m.nu) if m.actuator(a).name.startswith(prefix)]
+    a_mat = np.zeros((len(act), len(ids)))
+    for row, a in enumerate(act):
+        gear = float(m.actuator_gear[a, 0])
+        trn, target = int(m.actuator_trntype[a]), int(m.actuator_trnid[a, 0])
+        if trn == mujoco.mjtTrn.mjTRN_JOINT and target in col:
+            a_mat[row, col[target]] = gear
+        elif trn == mujoco.mjtTrn.mjTRN_TENDON:
+            adr, num = m.tendon_adr[target], m.tendon_num[target]
+            for w in range(adr, adr + num):
+                if m.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT or m.wrap_objid[w] not in col:
+                    raise SimulationError(
+                        f"actuator {m.actuator(a).name!r} drives a tendon that is not a "
+                        "fixed tendon of the robot's joints; only joint and fixed-tendon "
+                        "position actuators are supported"
+                    )
+                a_mat[row, col[int(m.wrap_objid[w])]] += gear * float(m.wrap_prm[w])
+        else:
+            raise SimulationError(
+                f"actuator {m.actuator(a).name!r} has a transmission this simulation "
+                "does not map (only joints and fixed tendons)"
+            )
+    limited = m.actuator_ctrllimited[act].astype(bool)
+    lo = np.where(limited, m.actuator_ctrlrange[act, 0], -np.inf)
+    hi = np.where(limited, m.actuator_ctrlrange[act, 1], np.inf)
+    return ActuatorMap(
+        tuple(joint_names),
+        ids,
+        m.jnt_qposadr[ids].copy(),
+        m.jnt_dofadr[ids].copy(),
+        lim,
+        np.array(act, dtype=int),
+        a_mat,
+        lo,
+        hi,
+    )
+
+
 class HandSimulation(Closeable):
     """A robot hand (fixed base) and optionally one free object in a MuJoCo scene.
 
@@ -315,48 +391,16 @@ class HandSimulation(Closeable):
 
     # ----------------------------------------------------------------- set-up
     def _setup_robot(self) -> None:
-        m, robot = self.model, self.robot
-        self.joint_names: tuple[str, ...] = tuple(robot.joint_names)
-        ids = np.array([m.joint(ROBOT_PREFIX + n).id for n in self.joint_names], dtype=int)
-        self._jnt_ids = ids
-        self._qadr = m.jnt_qposadr[ids].copy()
-        self._vadr = m.jnt_dofadr[ids].copy()
-        lim = m.jnt_range[ids].copy()
-        lim[~m.jnt_limited[ids].astype(bool)] = (-np.inf, np.inf)
-        self.limits = lim
-        col = {int(j): i for i, j in enumerate(ids)}
-        # ctrl = A @ q_target: the actuator length at the target joint positions.
-        act = [a for a in range(m.nu) if m.actuator(a).name.startswith(ROBOT_PREFIX)]
-        self._act_ids = np.array(act, dtype=int)
-        a_mat = np.zeros((len(act), len(ids)))
-        for row, a in enumerate(act):
-            gear = float(m.actuator_gear[a, 0])
-            trn, target = int(m.actuator_trntype[a]), int(m.actuator_trnid[a, 0])
-            if trn == mujoco.mjtTrn.mjTRN_JOINT and target in col:
-                a_mat[row, col[target]] = gear
-            elif trn == mujoco.mjtTrn.mjTRN_TENDON:
-                adr, num = m.tendon_adr[target], m.tendon_num[target]
-                for w in range(adr, adr + num):
-                    if m.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT or m.wrap_objid[w] not in col:
-                        raise SimulationError(
-                            f"actuator {m.actuator(a).name!r} drives a tendon that is not a "
-                            "fixed tendon of the robot's joints; only joint and fixed-tendon "
-                            "position actuators are supported"
-                        )
-                    a_mat[row, col[int(m.wrap_objid[w])]] += gear * float(m.wrap_prm[w])
-            else:
-                raise SimulationError(
-                    f"actuator {m.actuator(a).name!r} has a transmission this simulation "
-                    "does not map (only joints and fixed tendons)"
-                )
-        self._act_map = a_mat
-        lo = np.where(
-            m.actuator_ctrllimited[act].astype(bool), m.actuator_ctrlrange[act, 0], -np.inf
-        )
-        hi = np.where(
-            m.actuator_ctrllimited[act].astype(bool), m.actuator_ctrlrange[act, 1], np.inf
-        )
-        self._ctrl_lo, self._ctrl_hi = lo, hi
+        m = self.model
+        drive = actuator_map(m, ROBOT_PREFIX, tuple(self.robot.joint_names))
+        self.joint_names: tuple[str, ...] = drive.joint_names
+        self._jnt_ids = drive.joint_ids
+        self._qadr = drive.qpos_adr
+        self._vadr = drive.dof_adr
+        self.limits = drive.limits
+        self._act_ids = drive.actuator_ids
+        self._act_map = drive.ctrl_from_q
+        self._ctrl_lo, self._ctrl_hi = drive.ctrl_lo, drive.ctrl_hi
         body_is_robot = np.array(
             [m.body(b).name.startswith(ROBOT_PREFIX) for b in range(m.nbody)], dtype=bool
         )
@@ -803,8 +847,10 @@ def mount_from_pose(position: ArrayLike, rotation: ArrayLike) -> tuple[tuple[flo
 __all__ = [
     "MAX_TIMESTEP",
     "ROBOT_PREFIX",
+    "ActuatorMap",
     "HandSimulation",
     "SimConfig",
+    "actuator_map",
     "mount_from_pose",
     "undriven_joints",
 ]

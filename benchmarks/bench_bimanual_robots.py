@@ -1,0 +1,164 @@
+"""Two robot hands from two human hands: safety within and between the hands, and speed.
+
+The real keypoints (621 frames of one right hand) drive the right robot; their mirror
+(x -> -x in the hand frame) drives the left robot, its wrist the mirror image of the
+right's in the plane between them (`handbridge.retarget.pair.facing_wrists`):
+
+- ``beside``: palms toward the cameras, wrists 0.25 m apart, still;
+- ``touch``: palms toward each other, the wrists sweeping from 0.30 m apart to 0 (the
+  human hands pressed into each other, the robots commanded into each other) and back.
+
+Per robot pair and placement: frames outside the joint limits, the deepest penetration
+within each hand and between the hands of the commands sent (measured by MuJoCo's
+collision detection on a model of the pair of its own, not by what the commands say),
+frames deeper than 1 mm, frames the pair guard backed off; the time of the pair's
+retargeting per frame against one right hand alone in the same process (ratio); the
+pair simulation's step (both hands on floating bases in the table scene), and retarget +
+simulate per frame (p95; the perception of two hands is not in it).
+
+    MENAGERIE_ROOT=../shared/menagerie python benchmarks/bench_bimanual_robots.py \
+        [--frames N] [--pairs allegro,shadow,leap,shadow+allegro]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+DATA = REPO.parent / "shared" / "data" / "human_hand_keypoints_right.npy"
+MENAGERIE = REPO.parent / "shared" / "menagerie"
+TOL = 1e-3
+
+
+def _stats(x: list[float]) -> tuple[float, float]:
+    a = np.asarray(x) * 1e3
+    return float(np.median(a)), float(np.percentile(a, 95))
+
+
+def run_case(pair: str, placement: str, kp2: np.ndarray, wrists: np.ndarray) -> dict:
+    from handbridge.retarget import build_retargeter
+    from handbridge.retarget.pair import PairRetargeter, pair_configs
+    from handbridge.retarget.pair_guard import PairGuard
+    from handbridge.sim import SimConfig
+    from handbridge.sim.base import matrix_from_pose7
+    from handbridge.sim.pair import PairSimulation
+
+    right, _, left = pair.partition("+")
+    configs = pair_configs(right, left or None)
+    pr = PairRetargeter(configs)
+    single = build_retargeter(configs[1])  # the baseline: the right hand alone
+    judge = PairGuard(pr.robots, configs[1].safety)  # a model of its own
+    pr.reset(wrists[0])
+    sim = PairSimulation(
+        pr.robots,
+        np.stack([matrix_from_pose7(r) for r in pr.roots]),
+        "table",
+        SimConfig(),
+        [c.name for c in configs],
+    )
+    t_pair, t_one, t_sim, t_e2e = [], [], [], []
+    within, between, limits, backoff, sim_between = [], [], 0, 0, []
+    for i in range(len(kp2)):
+        t0 = time.perf_counter()
+        single.retarget(kp2[i, 1], None, i)
+        t1 = time.perf_counter()
+        cmd = pr.retarget(kp2[i], wrists[i], None, i)
+        t2 = time.perf_counter()
+        state = sim.step(cmd)
+        t3 = time.perf_counter()
+        t_one.append(t1 - t0)
+        t_pair.append(t2 - t1)
+        t_sim.append(t3 - t2)
+        t_e2e.append(t3 - t1)
+        q = [c.q for c in cmd.commands]
+        pen = judge.penetration(q, np.stack([c.base_pose for c in cmd.commands]))
+        within.append(float(pen.within.max()))
+        between.append(pen.between)
+        limits += not judge.within_limits(q)
+        backoff += bool(cmd.pair_backoff.any())
+        sim_between.append(state.between)
+    sim.close()
+    w, b = np.asarray(within), np.asarray(between)
+    return {
+        "pair": pair,
+        "placement": placement,
+        "frames": len(kp2),
+        "limit_violations": limits,
+        "within_max_mm": float(w.max() * 1e3),
+        "within_frames_gt_1mm": int((w > TOL).sum()),
+        "between_max_mm": float(b.max() * 1e3),
+        "between_frames_gt_1mm": int((b > TOL).sum()),
+        "pair_backoff_frames": backoff,
+        "one": _stats(t_one),
+        "pair_t": _stats(t_pair),
+        "sim": _stats(t_sim),
+        "e2e": _stats(t_e2e),
+        "sim_between_max_mm": float(np.max(sim_between) * 1e3),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=None, help="first N frames (all: 621)")
+    parser.add_argument("--pairs", default="allegro,shadow,leap,shadow+allegro")
+    args = parser.parse_args()
+    if MENAGERIE.is_dir():
+        os.environ.setdefault("MENAGERIE_ROOT", str(MENAGERIE))
+    if not DATA.is_file():
+        print(f"bench_bimanual_robots: needs {DATA}")
+        return 0
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.retarget.pair import MIRROR, check_pair_keypoints, facing_wrists
+
+    kp = np.load(DATA)[: args.frames]
+    kp2 = check_pair_keypoints(np.stack([kp @ MIRROR, kp], axis=1))
+    n = len(kp2)
+    placements = {
+        "beside": facing_wrists(np.full(n, 0.25)),
+        "touch": facing_wrists(0.30 * np.abs(np.linspace(-1.0, 1.0, n)), palms="each_other"),
+    }
+    load = os.getloadavg()[0]
+    print(f"bimanual robots: {n} frames, load average {load:.1f} on {os.cpu_count()} cores")
+    rows = []
+    for pair in args.pairs.split(","):
+        for name, wrists in placements.items():
+            rows.append(run_case(pair, name, kp2, wrists))
+            r = rows[-1]
+            print(f"  done {pair} {name}", file=sys.stderr)
+    print(
+        "| pair (right+left) | placement | limit viol. | within max [mm] (>1 mm frames) | "
+        "between max [mm] (>1 mm frames) | pair back-offs | one hand med/p95 [ms] | "
+        "pair med/p95 [ms] | ratio med | sim pair med/p95 [ms] | retarget+sim p95 [ms] | "
+        "sim contact between max [mm] |"
+    )
+    print("|" + "---|" * 12)
+    for r in rows:
+        print(
+            f"| {r['pair']} | {r['placement']} | {r['limit_violations']} | "
+            f"{r['within_max_mm']:.3f} ({r['within_frames_gt_1mm']}) | "
+            f"{r['between_max_mm']:.3f} ({r['between_frames_gt_1mm']}) | "
+            f"{r['pair_backoff_frames']} | {r['one'][0]:.2f} / {r['one'][1]:.2f} | "
+            f"{r['pair_t'][0]:.2f} / {r['pair_t'][1]:.2f} | "
+            f"{r['pair_t'][0] / r['one'][0]:.2f} | {r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
+            f"{r['e2e'][1]:.2f} | {r['sim_between_max_mm']:.2f} |"
+        )
+    print(f"load average at the end {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
