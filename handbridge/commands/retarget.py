@@ -27,6 +27,10 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    p.epilog += (
+        "\n         handbridge retarget --hands 2 --robot shadow --robot-left allegro "
+        "--keypoints two_hands.npy --out pair.npz"
+    )
     p.add_argument(
         "--robot",
         required=True,
@@ -34,6 +38,25 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         "path (a config is derived from the model) or a config YAML",
     )
     p.add_argument("--side", choices=("right", "left"), default="right")
+    p.add_argument(
+        "--hands",
+        type=int,
+        default=1,
+        help="1 (default) or 2: keypoints (N, 2, 21, 3), hand 0 the left hand, onto a pair "
+        "of robot hands (--robot right, --robot-left left; collisions between them guarded)",
+    )
+    p.add_argument(
+        "--robot-left",
+        default=None,
+        help="with --hands 2: the left hand's robot (default: the left model of --robot)",
+    )
+    p.add_argument(
+        "--wrists",
+        type=Path,
+        default=None,
+        help="with --hands 2: (N, 2, 4, 4) hand_to_left wrist poses [m] placing the hands "
+        "(default: still, 0.3 m apart, palms to the cameras)",
+    )
     p.add_argument(
         "--method",
         choices=RETARGET_METHODS,
@@ -131,6 +154,15 @@ def _load_keypoints(args: argparse.Namespace, side: str) -> Any:
 
 
 def _retarget(args: argparse.Namespace) -> int:
+    from handbridge.retarget.pair import check_hands
+
+    if check_hands(args.hands) == 2:
+        from handbridge.commands.retarget_pair import retarget_pair
+
+        return retarget_pair(args)
+    for opt, value in (("--robot-left", args.robot_left), ("--wrists", args.wrists)):
+        if value is not None:
+            raise ConfigError(f"{opt} needs --hands 2 (one hand: --robot and --side)")
     from handbridge.outputs import atomic_output, check_output, json_text
 
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")

@@ -117,8 +117,9 @@ class PairGuard:
         spec = mujoco.MjSpec()
         for robot, prefix in zip(self.robots, PAIR_PREFIXES, strict=True):
             child = robot.spec.copy()
-            for opt in _ROBOT_OPTIONS:  # the robots' own: no attach-conflict warnings
-                setattr(spec.option, opt, getattr(child.option, opt))
+            for opt in _ROBOT_OPTIONS:  # one set for both: no attach-conflict warnings
+                setattr(child.option, opt, getattr(self.robots[1].spec.option, opt))
+                setattr(spec.option, opt, getattr(self.robots[1].spec.option, opt))
             for key in list(child.keys):  # sized for the robot alone
                 child.delete(key)
             base = spec.worldbody.add_body(name=prefix + "root")

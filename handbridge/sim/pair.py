@@ -83,7 +83,8 @@ class PairSimulation(Closeable):
             `PairRetargeter.roots` as matrices).
         scene: a name in `handbridge.sim.SCENES` or an MJCF path.
         config: timestep, frame time, weld softness, gravity compensation, fallback
-            actuators (its ``base`` and ``mount`` do not apply: both hands float).
+            actuators (its ``base`` and ``mount`` do not apply: both hands float). The
+            solver settings are the right robot's (one scene has one set).
         robot_names: (left, right) the names commands for each hand carry (their
             retarget configs' names); a command for another robot is refused.
 
@@ -128,6 +129,8 @@ class PairSimulation(Closeable):
             child = robot.spec.copy()
             for key in list(child.keys):
                 child.delete(key)
+            for opt in _ROBOT_OPTIONS:  # the right robot's solver settings for both
+                setattr(child.option, opt, getattr(spec.option, opt))
             if cfg.fallback_kp is not None:
                 for joint in undriven_joints(robot.model, robot.joint_names):
                     act = child.add_actuator(name=f"handbridge_{joint}", target=joint)
