@@ -286,29 +286,56 @@ class PairRetargeter:
         start = time.perf_counter()
         idx = self._frame if index is None else int(index)
         self._frame += 1
-        raw, roots = [], self._roots.copy()
+        raw = self.solve(keypoints, t, idx)
+        roots = self._roots.copy()
         from handbridge.io.safety import pose7
 
         for h in range(2):
-            kp = keypoints[h]
-            cmd = self.retargeters[h].retarget(kp, t, idx)
-            raw.append(cmd)
             w = wrists[h]
-            if not cmd.held and w is not None and np.all(np.isfinite(np.asarray(w, dtype=float))):
+            if not raw[h].held and w is not None and np.all(np.isfinite(np.asarray(w, float))):
                 roots[h] = pose7(self.mappers[h].target(w))
-        safe = self.guard.enforce([c.q for c in raw], roots, self._q, self._roots)
+        return self.secure(raw, [c.q for c in raw], roots, start)
+
+    def solve(
+        self, keypoints: Sequence[ArrayLike | None], t: float | None, index: int
+    ) -> tuple[RobotCommand, RobotCommand]:
+        """Each hand retargeted alone (its limits and self-penetration guarded): the
+        (left, right) commands, before the pair guard (a hand without keypoints: held)."""
+        return (
+            self.retargeters[0].retarget(keypoints[0], t, index),
+            self.retargeters[1].retarget(keypoints[1], t, index),
+        )
+
+    def secure(
+        self,
+        commands: Sequence[RobotCommand],
+        q: Sequence[ArrayLike],
+        roots: ArrayLike,
+        start: float | None = None,
+    ) -> PairCommand:
+        """The pair guard on what is about to be sent: joint targets ``q`` (left, right)
+        [rad] and root poses ``roots`` (2, 7) (after the teleoperation safety, in a
+        loop), moved back toward the last pair command sent where they penetrate; the
+        (left, right) ``commands`` give everything else of each hand's command.
+
+        Args:
+            start: `time.perf_counter` [s] when the frame's retargeting began (None: now).
+        """
+        t0 = time.perf_counter() if start is None else start
+        safe = self.guard.enforce(q, roots, self._q, self._roots)
         out = []
         for h in range(2):
-            q = safe.q[h]
+            qh = safe.q[h]
             if safe.backoff[h]:
-                self.retargeters[h].accept(q)
-            flags = raw[h].flags
-            if safe.backoff[h] and not np.array_equal(q, raw[h].q) and "backoff" not in flags:
+                self.retargeters[h].accept(qh)
+            flags = commands[h].flags
+            moved = not np.array_equal(qh, np.asarray(q[h], dtype=float))
+            if safe.backoff[h] and moved and "backoff" not in flags:
                 flags = (*flags, "backoff")
             out.append(
                 dataclasses.replace(
-                    raw[h],
-                    q=q,
+                    commands[h],
+                    q=qh,
                     base_pose=safe.roots[h],
                     penetration=float(safe.penetration.within[h]),
                     flags=flags,
@@ -321,8 +348,8 @@ class PairRetargeter:
             safe.penetration.between,
             safe.penetration.within,
             safe.backoff,
-            time.perf_counter() - start,
-            idx,
+            time.perf_counter() - t0,
+            commands[1].index,
         )
 
     def retarget_sequence(

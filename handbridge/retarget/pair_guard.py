@@ -256,19 +256,19 @@ class PairGuard:
                 rr = np.where(bases[:, None], mixed, rc)
                 return qq, rr
 
-            if self.penetration(*pose(0.0)).deepest > tol:
+            pen = self.penetration(*pose(0.0))
+            if pen.deepest > tol:
                 continue  # even fully backed off, these parts cannot fix it
             lo_a, hi_a = 0.0, 1.0
             for _ in range(self.settings.backoff_steps):
                 mid = 0.5 * (lo_a + hi_a)
-                if self.penetration(*pose(mid)).deepest <= tol:
-                    lo_a = mid
+                trial = self.penetration(*pose(mid))
+                if trial.deepest <= tol:
+                    lo_a, pen = mid, trial  # pen: always the measure at lo_a
                 else:
                     hi_a = mid
             qq, rr = pose(lo_a)
-            pen = self.penetration(qq, rr)
-            if pen.deepest <= tol:
-                return PairSafetyResult((qq[0], qq[1]), rr, joints | bases, pen, lo_a)
+            return PairSafetyResult((qq[0], qq[1]), rr, joints | bases, pen, lo_a)
         # The "safe" command was not safe (should not happen): the last safe is returned
         # as it is, with what it measures.
         pen = self.penetration(qs, rs)
