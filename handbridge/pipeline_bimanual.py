@@ -1,0 +1,284 @@
+"""The loop of two hands: source -> two-hand tracker -> IK per hand -> robot pair -> sim.
+
+Per frame, `BimanualPipeline.step`:
+
+1. `handbridge.vision.bimanual.BimanualTracker.observe` gives one `HandObservation` per
+   hand (hand 0 the user's LEFT hand, identities kept by the tracker);
+2. `HandIK` solves each hand that is there (its side's model);
+3. `PairRetargeter.solve` retargets each hand alone (limits, self-penetration);
+4. per hand, the teleoperation safety (`TeleopSafety`: a lost hand holds, then eases to
+   neutral, only that robot hand) and the wrist drive (`WristFollower`: speed limits,
+   workspace box) give what would be sent;
+5. `PairRetargeter.secure`: the pair guard, nothing within or between the two robot
+   hands penetrates deeper than the tolerance (MuJoCo's collision detection), moved back
+   toward the last pair command sent otherwise;
+6. `PairSimulation.step` runs both robots, and the sinks take a `BimanualResult`.
+
+Units: m, rad, s. Timings [s] per stage, latency from frame arrival to the pair command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from handbridge.errors import ConfigError
+from handbridge.io.safety import SafetyConfig, SafetyMode, TeleopSafety, WristDrive, pose7
+from handbridge.methods import MATCH_METHODS, MatchMethod, RetargetMethod
+from handbridge.pipeline import HandIK, StageSummary, StageTimes
+from handbridge.stereo.frame import StereoFrame
+
+BIMANUAL_STAGES: tuple[str, ...] = ("track", "ik", "retarget", "safety", "sim", "sinks")
+"""Timed stages (``safety`` holds the teleop safety, the wrists and the pair guard)."""
+
+
+@dataclass(frozen=True)
+class BimanualLoopConfig:
+    """Which stages the two-hand loop is built from."""
+
+    robot: str = "allegro"
+    """The right hand's robot (and the left's unless `robot_left`)."""
+    robot_left: str | None = None
+    """The left hand's robot; None: the left model of `robot`."""
+    method: MatchMethod = "dtw"
+    """Stereo contour matching of the trackers."""
+    retarget: RetargetMethod | None = None
+    """Retargeting method of both hands; None: each config's default."""
+    scene: str = "table"
+    """Simulation scene (see `handbridge.sim.SCENES`)."""
+    hand_length: float = 0.18
+    """Both human hands' length, wrist to middle fingertip [m]."""
+    simulate: bool = True
+    """Build the pair simulation."""
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    """Teleoperation safety of each hand (hold, ease, velocity limit)."""
+    wrist: WristDrive = field(default_factory=WristDrive)
+    """How each wrist drives its robot's floating base (map, limits)."""
+    frame_time: float | None = None
+    """Simulated time per frame [s]; None: 1/30 s."""
+
+    def __post_init__(self) -> None:
+        if self.method not in MATCH_METHODS:
+            raise ConfigError(f"method {self.method!r} unknown; valid: {MATCH_METHODS}")
+        if not (math.isfinite(self.hand_length) and 0.1 <= self.hand_length <= 0.3):
+            raise ConfigError(f"hand_length must be in [0.1, 0.3] m, got {self.hand_length!r}")
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able dict (stored in captures)."""
+        out = dataclasses.asdict(self)
+        out["wrist"] = self.wrist.to_record()
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class BimanualResult:
+    """Everything the loop made of one frame.
+
+    Attributes:
+        frame: the input pair (with the renderer's ground truth, if any).
+        observation: the tracker's `BimanualObservation`.
+        poses: (left, right) `HandPose` or None (that hand not there).
+        raw: (left, right) each retargeter's `RobotCommand` before the safety stages.
+        command: the `PairCommand` sent.
+        state: the `PairState`, None without a simulation.
+        safety: (left, right) what each hand's teleop safety did.
+        timings: stage -> seconds [s] (`BIMANUAL_STAGES` and ``wait``).
+        latency: frame arrival to the pair command [s].
+    """
+
+    frame: StereoFrame
+    observation: Any
+    poses: tuple[Any, Any]
+    raw: tuple[Any, Any]
+    command: Any
+    state: Any
+    safety: tuple[SafetyMode, SafetyMode]
+    timings: dict[str, float]
+    latency: float
+
+    @property
+    def index(self) -> int:
+        """The frame index."""
+        return int(self.frame.index)
+
+
+class BimanualLoop:
+    """The default two-hand stages (see the module docstring).
+
+    Attributes:
+        config, rig, tracker, ik, pair (the `PairRetargeter`), safeties (one
+        `TeleopSafety` per hand), wrists (one `WristFollower` per hand, None without a
+        simulation), simulation (the `PairSimulation` or None).
+    """
+
+    def __init__(self, config: BimanualLoopConfig, rig: Any = None) -> None:
+        from handbridge.hand import HandModel
+        from handbridge.io.safety import WristFollower
+        from handbridge.retarget.pair import PairRetargeter, facing_wrists, pair_configs
+        from handbridge.sim.base import matrix_from_pose7
+        from handbridge.stereo import default_rig
+        from handbridge.vision.bimanual import BimanualConfig, BimanualTracker
+        from handbridge.vision.tracker_config import TrackerConfig
+
+        self.config = config
+        self.rig = default_rig() if rig is None else rig
+        tracker_cfg = TrackerConfig(method=config.method, hand_length=config.hand_length)
+        self.tracker = BimanualTracker(self.rig, BimanualConfig(tracker=tracker_cfg))
+        self.ik = HandIK(HandModel.default(side="right", hand_length=config.hand_length))
+        configs = pair_configs(config.robot, config.robot_left)
+        self.pair = PairRetargeter(configs, config.retarget, config.wrist.workspace)
+        self.pair.reset(facing_wrists([0.3])[0])
+        self.safeties = tuple(
+            TeleopSafety(r.robot.limits, r.neutral, config.safety) for r in self.pair.retargeters
+        )
+        starts = np.stack([matrix_from_pose7(r) for r in self.pair.roots])
+        self.wrists: tuple[Any, Any] | None = None
+        self.simulation: Any = None
+        if config.simulate:
+            from handbridge.sim import SimConfig
+            from handbridge.sim.pair import PairSimulation
+
+            sim = SimConfig(base="floating")
+            if config.frame_time is not None:
+                sim = dataclasses.replace(sim, frame_time=config.frame_time)
+            names = [c.name for c in configs]
+            self.simulation = PairSimulation(self.pair.robots, starts, config.scene, sim, names)
+        if config.wrist.follow:
+            drive = config.wrist
+            self.wrists = (
+                WristFollower(self.pair.mappers[0], starts[0], drive.limits, drive.clutch),
+                WristFollower(self.pair.mappers[1], starts[1], drive.limits, drive.clutch),
+            )
+
+    def pipeline(
+        self, source: Iterable[StereoFrame], sinks: Sequence[Any] = ()
+    ) -> BimanualPipeline:
+        """A `BimanualPipeline` of these stages on ``source``."""
+        return BimanualPipeline(self, source, sinks)
+
+    def metadata(self) -> dict[str, Any]:
+        """What a capture stores to rebuild this loop."""
+        return {
+            "hands": 2,
+            "hand_sides": ["left", "right"],
+            "robots": [c.name for c in self.pair.configs],
+            "loop": self.config.to_record(),
+            "rig": self.rig.to_record(),
+        }
+
+    def close(self) -> None:
+        """Release the simulation's renderers."""
+        if self.simulation is not None:
+            self.simulation.close()
+
+
+class BimanualPipeline:
+    """Runs a `BimanualLoop` frame by frame on a source (see the module docstring)."""
+
+    def __init__(
+        self, loop: BimanualLoop, source: Iterable[StereoFrame], sinks: Sequence[Any] = ()
+    ) -> None:
+        self.loop = loop
+        self.source = source
+        self.sinks = tuple(sinks)
+        self.times = StageTimes()
+        self.frames = 0
+        self.hand_frames = [0, 0]
+
+    def step(self, frame: StereoFrame, arrival: float, wait: float = 0.0) -> BimanualResult:
+        """Every stage on one frame that arrived at ``arrival`` (perf_counter) [s]."""
+        loop, clock, t = self.loop, time.perf_counter, float(frame.timestamp)
+        t0 = clock()
+        obs = loop.tracker.observe(frame.without_truth())
+        t1 = clock()
+        poses = tuple(loop.ik.solve(o) for o in obs.hands)
+        keypoints = [
+            None if p is None else np.asarray(loop.ik.model(p.side).forward_hand(p.angles))
+            for p in poses
+        ]
+        t2 = clock()
+        raw = loop.pair.solve(keypoints, t, int(frame.index))
+        t3 = clock()
+        q, modes, roots = [], [], loop.pair.roots
+        for h in range(2):
+            valid = raw[h] if poses[h] is not None and not raw[h].held else None
+            out = loop.safeties[h].step(None if valid is None else valid.q, t)
+            q.append(out.q)
+            modes.append(out.mode)
+            if loop.wrists is not None:
+                wrist = None if poses[h] is None else poses[h].wrist_pose
+                roots[h] = pose7(loop.wrists[h].step(wrist, t).pose)
+        command = loop.pair.secure(raw, q, roots, t3)
+        held = [m != "tracking" for m in modes]
+        left, right = (
+            dataclasses.replace(c, held=hd, success=c.success and not hd)
+            for c, hd in zip(command.commands, held, strict=True)
+        )
+        command = dataclasses.replace(command, commands=(left, right))
+        t4 = clock()
+        state = loop.simulation.step(command) if loop.simulation is not None else None
+        t5 = clock()
+        timings = {"wait": wait, "track": t1 - t0, "ik": t2 - t1, "retarget": t3 - t2}
+        timings["safety"] = t4 - t3
+        if state is not None:
+            timings["sim"] = t5 - t4
+        result = BimanualResult(
+            frame,
+            obs,
+            (poses[0], poses[1]),
+            (raw[0], raw[1]),
+            command,
+            state,
+            (modes[0], modes[1]),
+            timings,
+            t4 - arrival,
+        )
+        for sink in self.sinks:
+            sink.consume(result)
+        timings["sinks"] = clock() - t5
+        for stage, seconds in timings.items():
+            self.times.add(stage, seconds)
+        self.times.add("latency", result.latency)
+        self.frames += 1
+        for h in range(2):
+            self.hand_frames[h] += poses[h] is not None
+        return result
+
+    def run(self, max_frames: int | None = None) -> Iterator[BimanualResult]:
+        """Run until the source ends (or ``max_frames``); sinks closed at the end."""
+        iterator = iter(self.source)
+        try:
+            while max_frames is None or self.frames < max_frames:
+                t_wait = time.perf_counter()
+                try:
+                    frame = next(iterator)
+                except StopIteration:
+                    break
+                arrival = time.perf_counter()
+                yield self.step(frame, arrival, arrival - t_wait)
+        finally:
+            for sink in self.sinks:
+                sink.close()
+            close = getattr(self.source, "close", None)
+            if callable(close):
+                close()
+
+    def summary(self) -> dict[str, StageSummary]:
+        """Stage -> median, p95, mean [s] (and ``latency``)."""
+        names = ("wait", *BIMANUAL_STAGES, "latency")
+        return {s: self.times.summary(s) for s in names if s in self.times.stages()}
+
+
+__all__ = [
+    "BIMANUAL_STAGES",
+    "BimanualLoop",
+    "BimanualLoopConfig",
+    "BimanualPipeline",
+    "BimanualResult",
+]
