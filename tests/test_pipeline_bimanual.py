@@ -1,0 +1,53 @@
+"""The two-hand loop on rendered frames: both robots driven, nothing penetrates, a hand
+that never appears only holds its own robot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import require_menagerie
+
+from handbridge.pipeline_bimanual import BimanualLoop, BimanualLoopConfig
+from handbridge.retarget.pair_guard import PairGuard
+
+
+@pytest.fixture(scope="module")
+def loop() -> BimanualLoop:
+    require_menagerie()
+    return BimanualLoop(BimanualLoopConfig(robot="allegro", scene="empty"))
+
+
+def _run(loop: BimanualLoop, frames: int, **kw: object) -> list:
+    from handbridge.render.bimanual import BimanualSource
+
+    loop.pair.reset()
+    for s in loop.safeties:
+        s.reset()
+    loop.tracker.reset()
+    source = BimanualSource(frames=frames, rig=loop.rig, **kw)
+    return list(loop.pipeline(source).run())
+
+
+def test_both_hands_drive_both_robots_safely(loop: BimanualLoop, tmp_path: Path) -> None:
+    results = _run(loop, 8, sequence="wave_and_pinch", seed=3)
+    judge = PairGuard(loop.pair.robots, loop.pair.guard.settings)
+    tol = judge.settings.penetration_tolerance
+    for r in results:
+        q = [c.q for c in r.command.commands]
+        roots = np.stack([c.base_pose for c in r.command.commands])
+        assert judge.within_limits(q)
+        assert judge.penetration(q, roots).deepest <= tol
+    tracked = [sum(r.safety[h] == "tracking" for r in results) for h in range(2)]
+    assert min(tracked) >= 4  # both hands tracked, both robots commanded
+    assert [c.robot for c in results[-1].command.commands] == ["allegro_left", "allegro_right"]
+
+
+def test_a_hand_that_never_appears_holds_only_its_robot(loop: BimanualLoop) -> None:
+    results = _run(loop, 6, sequence="wave_and_pinch", only_hand="right")
+    assert all(r.poses[0] is None and r.safety[0] != "tracking" for r in results)
+    assert all(r.command.commands[0].held for r in results)
+    left_q = [r.command.commands[0].q for r in results]
+    assert all(np.array_equal(q, left_q[0]) for q in left_q)  # the left robot stays put
+    assert sum(r.safety[1] == "tracking" for r in results) >= 3
