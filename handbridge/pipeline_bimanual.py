@@ -75,6 +75,37 @@ class BimanualLoopConfig:
         out["wrist"] = self.wrist.to_record()
         return out
 
+    @classmethod
+    def from_record(cls, record: Any) -> BimanualLoopConfig:
+        """Inverse of `to_record`.
+
+        Raises:
+            ConfigError: not such a record, unknown keys, wrong types.
+        """
+        if not isinstance(record, dict):
+            raise ConfigError(f"two-hand loop config must be a JSON object, got {record!r:.60}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(record) - known)
+        if unknown:
+            raise ConfigError(
+                f"two-hand loop config has unknown keys {unknown}; valid: {sorted(known)}"
+            )
+        data = dict(record)
+        for key in ("robot", "method", "scene"):
+            if key in data and not isinstance(data[key], str):
+                raise ConfigError(f"two-hand loop config {key} must be a string, got {data[key]!r}")
+        if "safety" in data:
+            safety = data["safety"]
+            fields = {f.name for f in dataclasses.fields(SafetyConfig)}
+            if not isinstance(safety, dict) or not set(safety) <= fields:
+                raise ConfigError(f"two-hand loop config safety is malformed: {safety!r:.80}")
+            data["safety"] = SafetyConfig(**safety)
+        if "wrist" in data:
+            data["wrist"] = WristDrive.from_record(data["wrist"])
+        if "hand_length" in data:
+            data["hand_length"] = float(data["hand_length"])
+        return cls(**data)
+
 
 @dataclass(frozen=True, eq=False)
 class BimanualResult:
