@@ -68,3 +68,23 @@ def test_a_one_hand_capture_is_not_a_pair(tmp_path: Path) -> None:
     CaptureWriter(path, {"robot": "allegro_right"}).close()
     with pytest.raises(RecordingError, match="holds one hand, not two"):
         pair_loop_from_capture(CaptureReader(path))
+
+
+def test_a_two_hand_capture_exports_to_lerobot(pair_capture: Path, tmp_path: Path) -> None:
+    pytest.importorskip("pyarrow", reason="optional resource missing: pyarrow (datasets extra)")
+    import json
+
+    import pyarrow.parquet as pq
+
+    from handbridge.io.lerobot import LeRobotConfig, export_lerobot
+
+    out = tmp_path / "ds"
+    export_lerobot([pair_capture], out, config=LeRobotConfig(fps=15, videos=False))
+    info = json.loads((out / "meta" / "info.json").read_text())
+    assert info["features"]["observation.state"]["shape"] == [84]
+    assert info["features"]["observation.hand_valid"]["shape"] == [2]
+    assert info["features"]["action"]["shape"] == [44]
+    table = pq.read_table(next((out / "data").glob("*/*.parquet")))
+    pairs = list(pair_commands(CaptureReader(pair_capture)))
+    action = np.array(table.column("action").to_pylist(), dtype=np.float32)
+    np.testing.assert_array_equal(action[:, 28:], np.array([b.q for _, b in pairs], np.float32))

@@ -41,6 +41,7 @@ pyarrow and PyAV are optional: the ``[datasets]`` extra.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from collections.abc import Sequence
@@ -98,13 +99,22 @@ def require_pyarrow() -> Any:
     return pq
 
 
-def state_names() -> list[str]:
-    """Names of the 42 entries of ``observation.state``, in order."""
+def state_names(hands: int = 1) -> list[str]:
+    """Names of the 42 entries of ``observation.state``, in order; with two hands the
+    84 of both, the left hand's first, each named ``left/...``, ``right/...``."""
     from handbridge.hand import FINGERS, JOINT_NAMES
 
     wrist = [f"wrist.{a}" for a in ("x", "y", "z", "qw", "qx", "qy", "qz")]
     tips = [f"{finger}_tip.{a}" for finger in FINGERS for a in ("x", "y", "z")]
-    return [*wrist, *JOINT_NAMES, *tips]
+    one = [*wrist, *JOINT_NAMES, *tips]
+    if hands == 1:
+        return one
+    return [f"{side}/{name}" for side in ("left", "right") for name in one]
+
+
+def _hands(demo: DemoArrays) -> int:
+    """1, or 2 for a two-hand demonstration (its per-hand arrays have a hand axis)."""
+    return 2 if demo.obs["hand_valid"].ndim == 2 else 1
 
 
 @dataclass(frozen=True)
@@ -182,8 +192,15 @@ def _image_size(reader: CaptureReader) -> tuple[int, int] | None:
 
 
 def _read_episode(path: Path, config: LeRobotConfig) -> _Episode:
-    demo = demo_from_capture(path)
+    from handbridge.io.capture_pair import is_pair_capture
+
     reader = CaptureReader(path)
+    if is_pair_capture(reader):
+        from handbridge.io.export_pair import demo_from_pair_capture
+
+        demo = demo_from_pair_capture(path)
+    else:
+        demo = demo_from_capture(path)
     meta = reader.metadata
     task = config.task or meta.get("task") or meta.get("source") or "demonstration"
     return _Episode(path, demo, task, _capture_rate(demo), _image_size(reader))
@@ -197,6 +214,13 @@ def _state(demo: DemoArrays, capture: Path) -> tuple[np.ndarray, np.ndarray]:
     """
     from scipy.spatial.transform import Rotation
 
+    if _hands(demo) == 2:  # each hand's 42 entries, the left's first; (N, 2) hand_valid
+        parts = [
+            _state(dataclasses.replace(demo, obs={k: v[:, h] for k, v in demo.obs.items()
+                                                   if k != "robot_qpos"}), capture)
+            for h in range(2)
+        ]  # fmt: skip
+        return np.hstack([p[0] for p in parts]), np.stack([p[1] for p in parts], axis=1)
     n = len(demo.actions)
     valid = demo.obs["hand_valid"].astype(bool)
     state = np.full((n, 42), np.nan)
@@ -227,12 +251,22 @@ def _state(demo: DemoArrays, capture: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _features(
-    joint_names: Sequence[str], image_size: tuple[int, int] | None, video_info: dict[str, Any]
+    joint_names: Sequence[str],
+    image_size: tuple[int, int] | None,
+    video_info: dict[str, Any],
+    demo: DemoArrays | None = None,
 ) -> dict[str, dict[str, Any]]:
-    names = state_names()
+    hands = 1 if demo is None else _hands(demo)
+    names = state_names(hands)
+    if hands == 2 and demo is not None:  # both hands' action columns (roots and joints)
+        joint_names = demo.action_names
     features: dict[str, dict[str, Any]] = {
         "observation.state": {"dtype": "float32", "shape": [len(names)], "names": names},
-        "observation.hand_valid": {"dtype": "bool", "shape": [1], "names": None},
+        "observation.hand_valid": {
+            "dtype": "bool",
+            "shape": [hands],
+            "names": None if hands == 1 else ["left", "right"],
+        },
         "action": {"dtype": "float32", "shape": [len(joint_names)], "names": list(joint_names)},
     }
     if image_size is not None:
@@ -460,7 +494,11 @@ def _data_table(
     timestamp = (frame_index / fps).astype(np.float32)
     columns = {
         "observation.state": _vector_column(state, pa.float32()),
-        "observation.hand_valid": pa.array(valid, type=pa.bool_()),
+        "observation.hand_valid": (
+            pa.array(valid, type=pa.bool_())
+            if valid.ndim == 1
+            else _vector_column(valid, pa.bool_())
+        ),
         "action": _vector_column(action, pa.float32()),
         "timestamp": pa.array(timestamp, type=pa.float32()),
         "frame_index": pa.array(frame_index, type=pa.int64()),
@@ -495,7 +533,7 @@ def _dataset_stats(root: Path, features: dict[str, Any]) -> dict[str, Stats]:
     for key in numeric:
         column = data.column(key).combine_chunks()
         if isinstance(column.type, pa.FixedSizeListType):
-            values = column.flatten().to_numpy().reshape(len(column), -1)
+            values = column.flatten().to_numpy(zero_copy_only=False).reshape(len(column), -1)
         else:
             values = column.to_numpy(zero_copy_only=False)
         out[key] = vector_stats(values)
@@ -601,7 +639,9 @@ def export_lerobot(
                     f"capture {str(episode.capture)!r} has {episode.image_size} px images, "
                     f"{str(first.capture)!r} {first.image_size}; one image size per dataset"
                 )
-    features = _features(first.demo.joint_names, first.image_size if videos else None, {})
+    features = _features(
+        first.demo.joint_names, first.image_size if videos else None, {}, first.demo
+    )
     for episode in episodes:
         if existing is not None:
             _check_compatible(out, existing, episode, fps, features)
@@ -640,7 +680,9 @@ def _write(
     if videos:
         video_info = _encode_videos(episodes, root, chunk, fps, config.video)
         if existing is None:
-            features = _features(episodes[0].demo.joint_names, episodes[0].image_size, video_info)
+            features = _features(
+                episodes[0].demo.joint_names, episodes[0].image_size, video_info, episodes[0].demo
+            )
         else:
             features = existing.info["features"]
     tasks = list(existing.tasks) if existing else []
@@ -696,7 +738,7 @@ def _write(
             "robot_model": meta.get("robot_model", ""),
             "side": demo.side,
             "joint_names": list(demo.joint_names),
-            "state_names": state_names(),
+            "state_names": state_names(_hands(demo)),
             "episodes": [],
         }
     )

@@ -1,0 +1,204 @@
+"""``--hands 2`` of ``demo``, ``record``, ``replay`` and ``export``: the two-hand loop.
+
+Each function takes the parsed options of its command (the one-hand command's, plus
+``--hands`` and ``--robot-left``) and runs `handbridge.pipeline_bimanual` instead of the
+one-hand loop: rendered two-hand sequences (``--synthetic``, one of the bimanual
+sequences) -> two-hand tracker -> IK per hand -> a pair of robot hands -> the pair
+simulation; captures with per-hand topics (`handbridge.io.capture_pair`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from handbridge.errors import ConfigError
+
+DEFAULT_SEQUENCE = "wave_and_pinch"
+
+
+def _loop(args: argparse.Namespace, simulate: bool = True) -> Any:
+    from handbridge.io.safety import SafetyConfig
+    from handbridge.pipeline_bimanual import BimanualLoop, BimanualLoopConfig
+
+    if getattr(args, "side", "right") not in (None, "right"):
+        raise ConfigError(
+            "--side does not apply with --hands 2 (hand 0 is the left hand, hand 1 the right); "
+            "name the robots with --robot (right) and --robot-left"
+        )
+    if getattr(args, "no_safety", False):
+        raise ConfigError("--no-safety is refused with --hands 2: the pair guard always runs")
+    config = BimanualLoopConfig(
+        robot=args.robot,
+        robot_left=getattr(args, "robot_left", None),
+        method=getattr(args, "method", "dtw") or "dtw",
+        retarget=getattr(args, "retarget", None),
+        scene=_scene(args),
+        hand_length=getattr(args, "hand_length", 0.18) or 0.18,
+        simulate=simulate and not getattr(args, "no_sim", False),
+        safety=SafetyConfig(),
+    )
+    return BimanualLoop(config)
+
+
+def _scene(args: argparse.Namespace) -> str:
+    scene = getattr(args, "scene", None) or "table"
+    return "table" if scene == "empty" else scene  # two floating hands want the table
+
+
+def _source(args: argparse.Namespace, loop: Any) -> Any:
+    from handbridge.render.bimanual import BimanualSource
+
+    for opt in ("video", "images", "capture_in", "camera"):
+        if getattr(args, opt, None) not in (None, False) and opt != "video":
+            raise ConfigError(
+                f"--{opt.replace('_', '-')} is not supported with --hands 2 yet; give "
+                "--synthetic SEQUENCE (a bimanual sequence)"
+            )
+    sequence = getattr(args, "synthetic", None) or DEFAULT_SEQUENCE
+    frames = getattr(args, "frames", None) or 60
+    return BimanualSource(
+        sequence=sequence,
+        frames=int(frames),
+        seed=int(getattr(args, "seed", 0) or 0),
+        rig=loop.rig,
+    )
+
+
+def _table(pipe: Any, judge: list[float], loop: Any) -> dict[str, Any]:
+    summary = pipe.summary()
+    return {
+        "frames": pipe.frames,
+        "hand_frames": {"left": pipe.hand_frames[0], "right": pipe.hand_frames[1]},
+        "robots": [c.name for c in loop.pair.configs],
+        "max_penetration_mm": round(max(judge, default=0.0) * 1e3, 4),
+        "stages_ms": {
+            k: {"median": round(s.median * 1e3, 3), "p95": round(s.p95 * 1e3, 3)}
+            for k, s in summary.items()
+        },
+    }
+
+
+def _print_table(result: dict[str, Any]) -> None:
+    print(
+        f"{' + '.join(result['robots'])}: {result['frames']} frames, hands seen: left "
+        f"{result['hand_frames']['left']}, right {result['hand_frames']['right']}; deepest "
+        f"penetration of the commands (within and between the hands) "
+        f"{result['max_penetration_mm']:.3f} mm"
+    )
+    print(f"  {'stage':10s} {'median [ms]':>12s} {'p95 [ms]':>10s}")
+    for stage, s in result["stages_ms"].items():
+        print(f"  {stage:10s} {s['median']:12.2f} {s['p95']:10.2f}")
+
+
+def _run(pipe: Any, loop: Any) -> list[float]:
+    """Run the pipeline; the deepest penetration of each frame's commands (MuJoCo)."""
+    import numpy as np
+
+    worst = []
+    for r in pipe.run():
+        q = [c.q for c in r.command.commands]
+        roots = np.stack([c.base_pose for c in r.command.commands])
+        worst.append(loop.pair.guard.penetration(q, roots).deepest)
+    return worst
+
+
+def demo_pair(args: argparse.Namespace) -> int:
+    """``demo --hands 2``: render -> track -> IK -> robot pair -> simulate -> video."""
+    from handbridge.glbackend import select_gl_backend
+    from handbridge.outputs import check_output, json_text
+
+    select_gl_backend()
+    out = None if args.no_video else check_output(args.out, "--out", suffixes=(".mp4",))
+    loop = _loop(args)
+    try:
+        source = _source(args, loop)
+        sinks = []
+        if out is not None:
+            from handbridge.io.video_pair import PairVideoSink
+
+            panel = tuple(int(v) for v in str(args.panel).lower().split("x"))
+            sinks.append(PairVideoSink(out, loop.rig, loop.simulation, source.config.fps, panel))  # type: ignore[arg-type]
+        pipe = loop.pipeline(source, sinks)
+        result = _table(pipe, _run(pipe, loop), loop)
+    finally:
+        loop.close()
+    result["video"] = None if out is None else str(out)
+    result["tracker"] = "BimanualTracker (handbridge.vision.bimanual)"
+    if args.json:
+        print(json_text(result, indent=2))
+    else:
+        _print_table(result)
+        if out is not None:
+            print(f"  video: {out} (left camera with both hands' tips | both robots)")
+    return 0
+
+
+def record_pair(args: argparse.Namespace) -> int:
+    """``record --hands 2``: the two-hand loop into a capture (per-hand topics)."""
+    from handbridge.glbackend import select_gl_backend
+    from handbridge.io.capture_pair import PairCaptureSink, open_pair_capture
+    from handbridge.outputs import json_text
+
+    select_gl_backend()
+    loop = _loop(args)
+    try:
+        source = _source(args, loop)
+        writer = open_pair_capture(args.out, loop, overwrite=bool(args.overwrite))
+        pipe = loop.pipeline(source, [PairCaptureSink(writer)])
+        result = _table(pipe, _run(pipe, loop), loop)
+    finally:
+        loop.close()
+    result["capture"] = str(args.out)
+    if getattr(args, "json", False):
+        print(json_text(result, indent=2))
+    else:
+        _print_table(result)
+        print(f"  capture: {args.out} (replay with `handbridge replay {args.out}`)")
+    return 0
+
+
+def replay_pair_capture(args: argparse.Namespace) -> int:
+    """``replay`` of a two-hand capture: re-track the images, compare every command."""
+    from handbridge.glbackend import select_gl_backend
+    from handbridge.io.capture_pair import replay_pair
+    from handbridge.outputs import json_text
+
+    select_gl_backend()
+    if getattr(args, "video", None) is not None or getattr(args, "commands_only", False):
+        raise ConfigError("--video and --commands-only are not supported for two-hand captures")
+    out = replay_pair(args.capture)
+    result = {"capture": str(args.capture), "hands": 2, **out._asdict(), "exact": out.exact}
+    if args.json:
+        print(json_text(result, indent=2))
+    else:
+        print(f"replay {args.capture}: both hands' commands re-computed from the images")
+        print(f"  {out.matched}/{out.compared} frames reproduced bit-exactly")
+    return 0 if out.exact else 1
+
+
+def export_pair(args: argparse.Namespace) -> int:
+    """``export`` of two-hand captures (robomimic HDF5, or LeRobot)."""
+    from handbridge.outputs import json_text
+
+    if args.format == "lerobot":
+        from handbridge.io.lerobot import LeRobotConfig, export_lerobot
+
+        config = LeRobotConfig(fps=args.fps, task=args.task, videos=not args.no_videos)
+        summary: Any = export_lerobot(
+            args.captures, args.out, append=args.append, overwrite=args.overwrite, config=config
+        )
+    else:
+        from handbridge.io.export_pair import export_pair_hdf5
+
+        summary = export_pair_hdf5(args.captures, args.out, overwrite=args.overwrite)
+    record = {"hands": 2, "out": str(summary.path), "robot": summary.robot}
+    if args.json:
+        print(json_text(record, indent=2))
+    else:
+        n = len(args.captures)
+        print(f"exported {n} two-hand capture(s) of {summary.robot} -> {summary.path}")
+    return 0
+
+
+__all__ = ["demo_pair", "export_pair", "record_pair", "replay_pair_capture"]
