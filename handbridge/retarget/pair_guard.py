@@ -77,23 +77,39 @@ def _unit_quat(q: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
+class RootPath:
+    """(2, 7) root poses between ``start`` and ``end`` (2, 7): positions linearly,
+    orientations by slerp (the shorter way); the rotations are found once."""
+
+    def __init__(self, start: np.ndarray, end: np.ndarray) -> None:
+        self.start = np.array(start, dtype=float)
+        self.start[:, 3:] /= np.linalg.norm(self.start[:, 3:], axis=1, keepdims=True)
+        self.delta = np.asarray(end, dtype=float)[:, :3] - self.start[:, :3]
+        self.velocity = np.empty((2, 3))  # [rad] rotation vectors, in the start frames
+        inv, rel = np.empty(4), np.empty(4)
+        for h in range(2):
+            qa, qb = self.start[h, 3:], _unit_quat(np.asarray(end, dtype=float)[h, 3:])
+            if float(np.dot(qa, qb)) < 0:
+                qb = -qb
+            mujoco.mju_negQuat(inv, qa)
+            mujoco.mju_mulQuat(rel, inv, qb)
+            mujoco.mju_quat2Vel(self.velocity[h], rel, 1.0)
+
+    def at(self, fraction: float) -> np.ndarray:
+        """(2, 7) the poses a ``fraction`` in [0, 1] of the way."""
+        out = self.start.copy()
+        out[:, :3] += fraction * self.delta
+        for h in range(2):
+            quat = out[h, 3:].copy()
+            mujoco.mju_quatIntegrate(quat, self.velocity[h], fraction)
+            out[h, 3:] = quat
+        return out
+
+
 def interpolate_roots(start: np.ndarray, end: np.ndarray, fraction: float) -> np.ndarray:
     """(2, 7) root poses a ``fraction`` in [0, 1] of the way from ``start`` to ``end``
-    (2, 7): positions linearly, orientations by slerp (the shorter way)."""
-    out = np.empty_like(end)
-    for h in range(2):
-        out[h, :3] = start[h, :3] + fraction * (end[h, :3] - start[h, :3])
-        qa, qb = _unit_quat(start[h, 3:]), _unit_quat(end[h, 3:])
-        if float(np.dot(qa, qb)) < 0:
-            qb = -qb
-        inv, rel, vel = np.empty(4), np.empty(4), np.empty(3)
-        mujoco.mju_negQuat(inv, qa)
-        mujoco.mju_mulQuat(rel, inv, qb)
-        mujoco.mju_quat2Vel(vel, rel, 1.0)
-        quat = qa.copy()
-        mujoco.mju_quatIntegrate(quat, vel, fraction)
-        out[h, 3:] = quat
-    return out
+    (2, 7) (`RootPath`)."""
+    return RootPath(start, end).at(fraction)
 
 
 class PairGuard:
@@ -184,6 +200,14 @@ class PairGuard:
         mujoco.mj_collision(self.model, self.data)
         return self._depths()
 
+    def deepest(self, q: Sequence[ArrayLike], roots: ArrayLike) -> float:
+        """[m] the deepest penetration of any kind at ``q``, ``roots`` (the model holds
+        the two hands only: every contact is within or between them)."""
+        self._kinematics([np.asarray(v, dtype=float) for v in q], np.asarray(roots, float))
+        mujoco.mj_collision(self.model, self.data)
+        n = self.data.ncon
+        return 0.0 if n == 0 else float(max(0.0, -float(self.data.contact.dist[:n].min())))
+
     def _depths(self) -> PairPenetration:
         d, n = self.data, self.data.ncon
         within = np.zeros(2)
@@ -243,6 +267,7 @@ class PairGuard:
               zip(q_safe, self.lower, self.upper, strict=True)]  # fmt: skip
         rs = np.array(roots_safe, dtype=float).reshape(2, 7)
         hands = self._hands_in_deep_contacts(tol)
+        path = RootPath(rs, rc)
         # Back off as little as will do: the fingers of the hands in contact, then their
         # roots too, then both hands entirely (alpha 0 is the last safe command).
         stages = [(hands, np.zeros(2, dtype=bool)), (hands, hands), (np.ones(2, bool),) * 2]
@@ -250,24 +275,24 @@ class PairGuard:
             if not joints.any() and not bases.any():
                 continue
 
-            def pose(a: float, joints: np.ndarray = joints, bases: np.ndarray = bases) -> tuple:
+            def pose(
+                a: float, joints: np.ndarray = joints, bases: np.ndarray = bases
+            ) -> tuple[list[np.ndarray], np.ndarray]:
                 qq = [qs[h] + a * (qc[h] - qs[h]) if joints[h] else qc[h] for h in range(2)]
-                mixed = interpolate_roots(rs, rc, a)
-                rr = np.where(bases[:, None], mixed, rc)
+                rr = np.where(bases[:, None], path.at(a), rc) if bases.any() else rc
                 return qq, rr
 
-            pen = self.penetration(*pose(0.0))
-            if pen.deepest > tol:
+            if self.deepest(*pose(0.0)) > tol:
                 continue  # even fully backed off, these parts cannot fix it
             lo_a, hi_a = 0.0, 1.0
             for _ in range(self.settings.backoff_steps):
                 mid = 0.5 * (lo_a + hi_a)
-                trial = self.penetration(*pose(mid))
-                if trial.deepest <= tol:
-                    lo_a, pen = mid, trial  # pen: always the measure at lo_a
+                if self.deepest(*pose(mid)) <= tol:
+                    lo_a = mid
                 else:
                     hi_a = mid
             qq, rr = pose(lo_a)
+            pen = self.penetration(qq, rr)  # the full report of the pose sent
             return PairSafetyResult((qq[0], qq[1]), rr, joints | bases, pen, lo_a)
         # The "safe" command was not safe (should not happen): the last safe is returned
         # as it is, with what it measures.
@@ -281,5 +306,6 @@ __all__ = [
     "PairGuard",
     "PairPenetration",
     "PairSafetyResult",
+    "RootPath",
     "interpolate_roots",
 ]
