@@ -16,8 +16,14 @@ retargeting per frame against one right hand alone in the same process (ratio); 
 pair simulation's step (both hands on floating bases in the table scene), and retarget +
 simulate per frame (p95; the perception of two hands is not in it).
 
+The second table runs the whole two-hand loop (`handbridge.pipeline_bimanual`) on
+bimanual renders (each sequence, seeds 0 and 1): frames each hand was tracked, limit
+violations and penetrations of the commands sent (judged as above), and the stage times:
+tracking, the robot side (IK + retarget + safety + pair guard), the pair simulation, and
+the latency from frame arrival to the pair command (p95).
+
     MENAGERIE_ROOT=../shared/menagerie python benchmarks/bench_bimanual_robots.py \
-        [--frames N] [--pairs allegro,shadow,leap,shadow+allegro]
+        [--frames N] [--pairs allegro,shadow,leap,shadow+allegro] [--renders FRAMES]
 """
 
 from __future__ import annotations
@@ -109,10 +115,60 @@ def run_case(pair: str, placement: str, kp2: np.ndarray, wrists: np.ndarray) -> 
     }
 
 
+def run_renders(frames: int, pair: str) -> list[dict]:
+    from handbridge.pipeline_bimanual import BimanualLoop, BimanualLoopConfig
+    from handbridge.render.bimanual import BimanualSource
+    from handbridge.render.bimanual_sequences import BIMANUAL_SEQUENCES
+    from handbridge.retarget.pair_guard import PairGuard
+
+    right, _, left = pair.partition("+")
+    loop = BimanualLoop(BimanualLoopConfig(robot=right, robot_left=left or None))
+    judge = PairGuard(loop.pair.robots, loop.pair.guard.settings)
+    rows = []
+    for sequence in BIMANUAL_SEQUENCES:
+        for seed in (0, 1):
+            loop.reset()
+            source = BimanualSource(sequence=sequence, frames=frames, seed=seed, rig=loop.rig)
+            pipe = loop.pipeline(source)
+            worst, limits, tracked = 0.0, 0, [0, 0]
+            robot_side = []
+            for r in pipe.run():
+                q = [c.q for c in r.command.commands]
+                roots = np.stack([c.base_pose for c in r.command.commands])
+                worst = max(worst, judge.penetration(q, roots).deepest)
+                limits += not judge.within_limits(q)
+                for h in range(2):
+                    tracked[h] += r.safety[h] == "tracking"
+                t = r.timings
+                robot_side.append(t["ik"] + t["retarget"] + t["safety"])
+            summ = pipe.summary()
+            rows.append(
+                {
+                    "sequence": sequence,
+                    "seed": seed,
+                    "frames": pipe.frames,
+                    "tracked": tracked,
+                    "limits": limits,
+                    "worst_mm": worst * 1e3,
+                    "track": (summ["track"].median * 1e3, summ["track"].p95 * 1e3),
+                    "robot": _stats(robot_side),
+                    "sim": (summ["sim"].median * 1e3, summ["sim"].p95 * 1e3),
+                    "latency_p95": summ["latency"].p95 * 1e3,
+                }
+            )
+            print(f"  done {sequence} seed {seed}", file=sys.stderr)
+    loop.close()
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=None, help="first N frames (all: 621)")
     parser.add_argument("--pairs", default="allegro,shadow,leap,shadow+allegro")
+    parser.add_argument(
+        "--renders", type=int, default=0, help="frames per bimanual render (0: skip them)"
+    )
+    parser.add_argument("--render-pair", default="allegro", help="robot pair on the renders")
     args = parser.parse_args()
     if MENAGERIE.is_dir():
         os.environ.setdefault("MENAGERIE_ROOT", str(MENAGERIE))
@@ -156,6 +212,25 @@ def main() -> int:
             f"{r['pair_t'][0] / r['one'][0]:.2f} | {r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
             f"{r['e2e'][1]:.2f} | {r['sim_between_max_mm']:.2f} |"
         )
+    if args.renders:
+        rows = run_renders(args.renders, args.render_pair)
+        print(
+            f"\ntwo-hand loop on bimanual renders ({args.render_pair} pair, {args.renders} frames)"
+        )
+        print(
+            "| sequence | seed | frames | tracked L/R | limit viol. | max penetration [mm] | "
+            "track med/p95 [ms] | IK+retarget+safety med/p95 [ms] | sim med/p95 [ms] | "
+            "latency p95 [ms] |"
+        )
+        print("|" + "---|" * 10)
+        for r in rows:
+            print(
+                f"| {r['sequence']} | {r['seed']} | {r['frames']} | {r['tracked'][0]}/"
+                f"{r['tracked'][1]} | {r['limits']} | {r['worst_mm']:.3f} | "
+                f"{r['track'][0]:.1f} / {r['track'][1]:.1f} | {r['robot'][0]:.2f} / "
+                f"{r['robot'][1]:.2f} | {r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
+                f"{r['latency_p95']:.1f} |"
+            )
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
 

@@ -187,6 +187,24 @@ class BimanualLoop:
                 WristFollower(self.pair.mappers[1], starts[1], drive.limits, drive.clutch),
             )
 
+    def reset(self) -> None:
+        """Back to the start: both robots at neutral, side by side (the default start),
+        tracker, safeties and wrists without history, the simulation at time 0."""
+        from handbridge.retarget.pair import facing_wrists
+        from handbridge.sim.base import matrix_from_pose7
+
+        self.pair.reset(facing_wrists([0.3])[0])
+        self.tracker.reset()
+        self.ik.reset()
+        starts = np.stack([matrix_from_pose7(r) for r in self.pair.roots])
+        for h in range(2):
+            self.safeties[h].reset()
+            if self.wrists is not None:
+                self.wrists[h].mapper.reset()
+                self.wrists[h].safety.reset(starts[h])
+        if self.simulation is not None:
+            self.simulation.reset(starts)
+
     def pipeline(
         self, source: Iterable[StereoFrame], sinks: Sequence[Any] = ()
     ) -> BimanualPipeline:

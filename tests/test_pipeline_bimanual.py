@@ -22,10 +22,7 @@ def loop() -> BimanualLoop:
 def _run(loop: BimanualLoop, frames: int, **kw: object) -> list:
     from handbridge.render.bimanual import BimanualSource
 
-    loop.pair.reset()
-    for s in loop.safeties:
-        s.reset()
-    loop.tracker.reset()
+    loop.reset()
     source = BimanualSource(frames=frames, rig=loop.rig, **kw)
     return list(loop.pipeline(source).run())
 
