@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+import numpy as np
+
 from handbridge.errors import ConfigError
 
 DEFAULT_SEQUENCE = "wave_and_pinch"
@@ -47,14 +49,30 @@ def _scene(args: argparse.Namespace) -> str:
 
 
 def _source(args: argparse.Namespace, loop: Any) -> Any:
+    """A rendered bimanual sequence (``--synthetic``, the default), live cameras
+    (``--camera L,R``) or recorded inputs (files, folders, a capture)."""
     from handbridge.render.bimanual import BimanualSource
 
-    for opt in ("video", "images", "capture_in", "camera"):
-        if getattr(args, opt, None) not in (None, False) and opt != "video":
-            raise ConfigError(
-                f"--{opt.replace('_', '-')} is not supported with --hands 2 yet; give "
-                "--synthetic SEQUENCE (a bimanual sequence)"
-            )
+    if getattr(args, "fake_camera", False):
+        raise ConfigError("--fake-camera is one hand; with --hands 2 give --synthetic SEQUENCE")
+    inputs = getattr(args, "inputs", None)
+    camera = getattr(args, "camera", None)
+    if sum(map(bool, (inputs, camera, getattr(args, "synthetic", None)))) > 1:
+        raise ConfigError("give one input: files/folders/a capture, --synthetic or --camera")
+    if camera:
+        from handbridge.io.sources import CameraSource
+
+        try:
+            left, right = (int(d) for d in camera.split(","))
+        except ValueError:
+            raise ConfigError(f"--camera {camera!r} must be L,R device indices, e.g. 0,1") from None
+        sync = getattr(args, "sync_ms", 10.0) / 1e3
+        size = (loop.rig.left.width, loop.rig.left.height)
+        return CameraSource(left, right, sync_threshold=sync, width=size[0], height=size[1])
+    if inputs:
+        from handbridge.io.sources import open_source
+
+        return open_source(inputs, fps=getattr(args, "fps", None))
     sequence = getattr(args, "synthetic", None) or DEFAULT_SEQUENCE
     frames = getattr(args, "frames", None) or 60
     return BimanualSource(
@@ -93,8 +111,6 @@ def _print_table(result: dict[str, Any]) -> None:
 
 def _run(pipe: Any, loop: Any) -> list[float]:
     """Run the pipeline; the deepest penetration of each frame's commands (MuJoCo)."""
-    import numpy as np
-
     worst = []
     for r in pipe.run():
         q = [c.q for c in r.command.commands]
@@ -131,6 +147,41 @@ def demo_pair(args: argparse.Namespace) -> int:
         _print_table(result)
         if out is not None:
             print(f"  video: {out} (left camera with both hands' tips | both robots)")
+    return 0
+
+
+def teleop_pair(args: argparse.Namespace) -> int:
+    """``teleop --hands 2``: the two-hand loop on a live (or recorded) source, to a video
+    (the interactive viewer shows one robot; with two hands the video is the view) and
+    optionally a capture (``--record``)."""
+    from handbridge.glbackend import select_gl_backend
+    from handbridge.io.video_pair import PairVideoSink
+    from handbridge.outputs import check_output
+
+    select_gl_backend()
+    if getattr(args, "viewer", "off") == "on":
+        raise ConfigError("--viewer on shows one robot; with --hands 2 use --viewer off (a video)")
+    video = check_output(args.video or "teleop.mp4", "--video", suffixes=(".mp4",))
+    loop = _loop(args)
+    try:
+        source = _source(args, loop)
+        sinks: list[Any] = [PairVideoSink(video, loop.rig, loop.simulation, 30.0)]
+        if args.record is not None:
+            from handbridge.io.capture_pair import PairCaptureSink, open_pair_capture
+
+            sinks.append(PairCaptureSink(open_pair_capture(args.record, loop)))
+        pipe = loop.pipeline(source, sinks)
+        frames = getattr(args, "frames", None)
+        worst = []
+        for r in pipe.run(frames):
+            q = [c.q for c in r.command.commands]
+            roots = np.stack([c.base_pose for c in r.command.commands])
+            worst.append(loop.pair.guard.penetration(q, roots).deepest)
+        result = _table(pipe, worst, loop)
+    finally:
+        loop.close()
+    _print_table(result)
+    print(f"wrote {video}" + (f"; captured {args.record}" if args.record is not None else ""))
     return 0
 
 
@@ -201,4 +252,4 @@ def export_pair(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["demo_pair", "export_pair", "record_pair", "replay_pair_capture"]
+__all__ = ["demo_pair", "export_pair", "record_pair", "replay_pair_capture", "teleop_pair"]
