@@ -29,9 +29,16 @@ from typing import Any
 import numpy as np
 
 from handbridge.errors import ConfigError
-from handbridge.io.safety import SafetyConfig, SafetyMode, TeleopSafety, WristDrive, pose7
+from handbridge.hand.stage import HandIK
 from handbridge.methods import MATCH_METHODS, MatchMethod, RetargetMethod
-from handbridge.pipeline import HandIK, StageSummary, StageTimes
+from handbridge.pipeline import StageSummary, StageTimes
+from handbridge.retarget.teleop_safety import (
+    SafetyConfig,
+    SafetyMode,
+    TeleopSafety,
+    WristDrive,
+    pose7,
+)
 from handbridge.stereo.frame import StereoFrame
 
 BIMANUAL_STAGES: tuple[str, ...] = ("track", "ik", "retarget", "safety", "sim", "sinks")
@@ -150,8 +157,8 @@ class BimanualLoop:
 
     def __init__(self, config: BimanualLoopConfig, rig: Any = None) -> None:
         from handbridge.hand import HandModel
-        from handbridge.io.safety import WristFollower
         from handbridge.retarget.pair import PairRetargeter, facing_wrists, pair_configs
+        from handbridge.retarget.teleop_safety import WristFollower
         from handbridge.sim.base import matrix_from_pose7
         from handbridge.stereo import default_rig
         from handbridge.vision.bimanual import BimanualConfig, BimanualTracker

@@ -20,8 +20,8 @@ DEFAULT_SEQUENCE = "wave_and_pinch"
 
 
 def _loop(args: argparse.Namespace, simulate: bool = True) -> Any:
-    from handbridge.io.safety import SafetyConfig
     from handbridge.pipeline_bimanual import BimanualLoop, BimanualLoopConfig
+    from handbridge.retarget.teleop_safety import SafetyConfig
 
     if getattr(args, "side", "right") not in (None, "right"):
         raise ConfigError(

@@ -248,7 +248,7 @@ class PairRetargeter:
         for r in self.retargeters:
             r.reset()
         w = facing_wrists([0.3])[0] if wrists is None else np.asarray(wrists, dtype=float)
-        from handbridge.io.safety import pose7
+        from handbridge.retarget.teleop_safety import pose7
 
         self._roots = np.stack([pose7(m.target(w[h])) for h, m in enumerate(self.mappers)])
         self._q = [r.neutral.copy() for r in self.retargeters]
@@ -288,7 +288,7 @@ class PairRetargeter:
         self._frame += 1
         raw = self.solve(keypoints, t, idx)
         roots = self._roots.copy()
-        from handbridge.io.safety import pose7
+        from handbridge.retarget.teleop_safety import pose7
 
         for h in range(2):
             w = wrists[h]
