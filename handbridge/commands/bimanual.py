@@ -17,6 +17,10 @@ import numpy as np
 from handbridge.errors import ConfigError
 
 DEFAULT_SEQUENCE = "wave_and_pinch"
+"""The sequence of ``--hands 2`` when none is given."""
+
+ONE_HAND_DEFAULT = "waving"
+"""``demo --sequence``'s default (one hand), replaced by `DEFAULT_SEQUENCE` with two."""
 
 
 def _loop(args: argparse.Namespace, simulate: bool = True) -> Any:
@@ -73,7 +77,9 @@ def _source(args: argparse.Namespace, loop: Any) -> Any:
         from handbridge.io.sources import open_source
 
         return open_source(inputs, fps=getattr(args, "fps", None))
-    sequence = getattr(args, "synthetic", None) or DEFAULT_SEQUENCE
+    sequence = getattr(args, "synthetic", None) or getattr(args, "sequence", None)
+    if sequence in (None, ONE_HAND_DEFAULT):  # demo's one-hand default: the two-hand one
+        sequence = DEFAULT_SEQUENCE
     frames = getattr(args, "frames", None) or 60
     return BimanualSource(
         sequence=sequence,

@@ -23,6 +23,7 @@ from handbridge.commands.loop_args import (
     rig_from,
     run_loop,
     source_options,
+    two_hands,
 )
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
@@ -80,6 +81,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
 
 def _serve(args: argparse.Namespace) -> int:
     from handbridge.io.bridge import DEFAULT_ENDPOINT, Publisher, make_keys
+
+    if two_hands(args):
+        raise ConfigError(
+            "serve --hands 2 is not supported yet: the bridge's messages carry one robot's "
+            "commands; valid: --hands 1 (or record --hands 2 and replay the capture)"
+        )
 
     if args.make_keys is not None:
         server, client = make_keys(args.make_keys)

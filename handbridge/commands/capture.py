@@ -18,6 +18,7 @@ from handbridge.commands.loop_args import (
     rig_from,
     run_loop,
     source_options,
+    two_hands,
 )
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
@@ -36,7 +37,10 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "flushed. Lossless images (zstd, the default, or png) let `handbridge replay` "
             "reproduce the commands bit for bit."
         ),
-        epilog="example: handbridge record --synthetic pinch_grasp --frames 60 --out pinch.mcap",
+        epilog=(
+            "examples: handbridge record --synthetic pinch_grasp --frames 60 --out pinch.mcap\n"
+            "  handbridge record --hands 2 --synthetic handover --frames 60 --out pair.mcap"
+        ),
         formatter_class=raw,
     )
     source_options(r)
@@ -118,6 +122,10 @@ def _record(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     local_models()
+    if two_hands(args):
+        from handbridge.commands.bimanual import record_pair
+
+        return record_pair(args)
     from handbridge.io.recorder import CaptureReader, CaptureWriter
     from handbridge.io.sinks import CaptureSink
     from handbridge.pipeline import build_loop
@@ -162,6 +170,13 @@ def _replay(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     local_models()
+    from handbridge.io.capture_pair import is_pair_capture
+    from handbridge.io.recorder import CaptureReader
+
+    if Path(args.capture).is_file() and is_pair_capture(CaptureReader(args.capture)):
+        from handbridge.commands.bimanual import replay_pair_capture
+
+        return replay_pair_capture(args)
     from handbridge.replay import replay_capture
 
     if args.video is not None:
@@ -191,6 +206,18 @@ def _export(args: argparse.Namespace) -> int:
     from handbridge.io.export import export_hdf5
 
     local_models()
+    from handbridge.io.capture_pair import is_pair_capture
+    from handbridge.io.recorder import CaptureReader
+
+    pairs = [Path(c).is_file() and is_pair_capture(CaptureReader(c)) for c in args.captures]
+    if any(pairs):
+        if not all(pairs):
+            raise RecordingError(
+                "the captures mix one-hand and two-hand recordings; a dataset holds one kind"
+            )
+        from handbridge.commands.bimanual import export_pair
+
+        return export_pair(args)
     if args.format == "lerobot":
         return _export_lerobot(args)
     for flag in ("append", "task", "fps", "no_videos"):

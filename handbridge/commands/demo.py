@@ -21,6 +21,7 @@ from handbridge.commands.loop_args import (
     report_json,
     robot_render,
     synthetic,
+    two_hands,
 )
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
@@ -42,7 +43,8 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         ),
         epilog=(
             "examples:\n  handbridge demo --sequence pinch_grasp --robot allegro --method icp\n"
-            "  handbridge demo --sequence pick_and_lift --object mug --robot shadow --json"
+            "  handbridge demo --sequence pick_and_lift --object mug --robot shadow --json\n"
+            "  handbridge demo --hands 2 --sequence handover --robot shadow --robot-left allegro"
         ),
         formatter_class=raw,
     )
@@ -85,6 +87,10 @@ def _demo(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     local_models()
+    if two_hands(args):
+        from handbridge.commands.bimanual import demo_pair
+
+        return demo_pair(args)
     from handbridge.io.sinks import TruthScorer
     from handbridge.io.video import DemoComposer, VideoSink, count_video_frames
     from handbridge.pipeline import build_loop

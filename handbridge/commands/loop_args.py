@@ -29,6 +29,18 @@ def loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
     p.add_argument("--robot", default="allegro", help="robot (see `handbridge robots`)")
     p.add_argument("--side", choices=("right", "left"), default="right", help="hand side")
     p.add_argument(
+        "--hands",
+        type=int,
+        default=1,
+        help="1 (default) or 2: both hands tracked, each driving its own robot hand "
+        "(--robot the right, --robot-left the left; hand 0 is the user's left hand)",
+    )
+    p.add_argument(
+        "--robot-left",
+        default=None,
+        help="with --hands 2: the left hand's robot (default: the left model of --robot)",
+    )
+    p.add_argument(
         "--method", choices=("dtw", "icp"), default="dtw", help="stereo contour matching"
     )
     p.add_argument(
@@ -86,6 +98,20 @@ def source_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=None, help="stop after this many frames")
     p.add_argument("--fps", type=float, default=None, help="frame rate of videos/folders [Hz]")
     p.add_argument("--sync-ms", type=float, default=10.0, help="camera pairing threshold [ms]")
+
+
+def two_hands(args: argparse.Namespace) -> bool:
+    """Whether the options ask for the two-hand loop (``--hands 2``).
+
+    Raises:
+        ConfigError: ``--hands`` other than 1 or 2, or ``--robot-left`` with one hand.
+    """
+    from handbridge.retarget.pair import check_hands
+
+    hands = check_hands(getattr(args, "hands", 1))
+    if hands == 1 and getattr(args, "robot_left", None) is not None:
+        raise ConfigError("--robot-left needs --hands 2 (one hand: --robot and --side)")
+    return hands == 2
 
 
 def clutch_spans(texts: list[str]) -> tuple[tuple[float, float], ...]:

@@ -20,6 +20,7 @@ from handbridge.commands.loop_args import (
     robot_render,
     run_loop,
     source_options,
+    two_hands,
 )
 from handbridge.outputs import check_output
 
@@ -60,6 +61,10 @@ def _teleop(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     local_models()
+    if two_hands(args):
+        from handbridge.commands.bimanual import teleop_pair
+
+        return teleop_pair(args)
     from handbridge.io.recorder import CaptureWriter
     from handbridge.io.sinks import CaptureSink
     from handbridge.io.video import DemoComposer, VideoSink
