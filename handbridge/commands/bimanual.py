@@ -77,9 +77,10 @@ def _source(args: argparse.Namespace, loop: Any) -> Any:
         from handbridge.io.sources import open_source
 
         return open_source(inputs, fps=getattr(args, "fps", None))
-    sequence = getattr(args, "synthetic", None) or getattr(args, "sequence", None)
-    if sequence in (None, ONE_HAND_DEFAULT):  # demo's one-hand default: the two-hand one
-        sequence = DEFAULT_SEQUENCE
+    sequence = getattr(args, "synthetic", None)
+    if sequence is None:  # demo's --sequence; its one-hand default becomes the two-hand one
+        demo = getattr(args, "sequence", None)
+        sequence = DEFAULT_SEQUENCE if demo in (None, ONE_HAND_DEFAULT) else demo
     frames = getattr(args, "frames", None) or 60
     return BimanualSource(
         sequence=sequence,
