@@ -11,16 +11,19 @@ right's in the plane between them (`handbridge.retarget.pair.facing_wrists`):
 Per robot pair and placement: frames outside the joint limits, the deepest penetration
 within each hand and between the hands of the commands sent (measured by MuJoCo's
 collision detection on a model of the pair of its own, not by what the commands say),
-frames deeper than 1 mm, frames the pair guard backed off; the time of the pair's
+frames deeper than 1 mm, frames the pair guard backed off; the wall time of the pair's
 retargeting per frame against one right hand alone in the same process (ratio); the
 pair simulation's step (both hands on floating bases in the table scene), and retarget +
-simulate per frame (p95; the perception of two hands is not in it).
+simulate per frame (p95; the perception of two hands is not in it); and the same as CPU
+time of the benchmark's thread (`time.thread_time`), which a loaded machine inflates
+far less than wall time.
 
 The second table runs the whole two-hand loop (`handbridge.pipeline_bimanual`) on
 bimanual renders (each sequence, seeds 0 and 1): frames each hand was tracked, limit
 violations and penetrations of the commands sent (judged as above), and the stage times:
 tracking, the robot side (IK + retarget + safety + pair guard), the pair simulation, and
-the latency from frame arrival to the pair command (p95).
+the latency from frame arrival to the pair command (p95), and the process CPU time of a
+whole frame (every stage, all threads; the source's rendering not included).
 
     MENAGERIE_ROOT=../shared/menagerie python benchmarks/bench_bimanual_robots.py \
         [--frames N] [--pairs allegro,shadow,leap,shadow+allegro] [--renders FRAMES]
@@ -75,15 +78,19 @@ def run_case(pair: str, placement: str, kp2: np.ndarray, wrists: np.ndarray) -> 
         [c.name for c in configs],
     )
     t_pair, t_one, t_sim, t_e2e = [], [], [], []
+    c_one, c_e2e = [], []  # CPU time of this thread [s]: what the load does not inflate
     within, between, limits, backoff, sim_between = [], [], 0, 0, []
+    cpu = time.thread_time
     for i in range(len(kp2)):
-        t0 = time.perf_counter()
+        t0, u0 = time.perf_counter(), cpu()
         single.retarget(kp2[i, 1], None, i)
-        t1 = time.perf_counter()
+        t1, u1 = time.perf_counter(), cpu()
         cmd = pr.retarget(kp2[i], wrists[i], None, i)
         t2 = time.perf_counter()
         state = sim.step(cmd)
-        t3 = time.perf_counter()
+        t3, u3 = time.perf_counter(), cpu()
+        c_one.append(u1 - u0)
+        c_e2e.append(u3 - u1)
         t_one.append(t1 - t0)
         t_pair.append(t2 - t1)
         t_sim.append(t3 - t2)
@@ -111,6 +118,8 @@ def run_case(pair: str, placement: str, kp2: np.ndarray, wrists: np.ndarray) -> 
         "pair_t": _stats(t_pair),
         "sim": _stats(t_sim),
         "e2e": _stats(t_e2e),
+        "cpu_one": _stats(c_one),
+        "cpu_e2e": _stats(c_e2e),
         "sim_between_max_mm": float(np.max(sim_between) * 1e3),
     }
 
@@ -131,8 +140,11 @@ def run_renders(frames: int, pair: str) -> list[dict]:
             source = BimanualSource(sequence=sequence, frames=frames, seed=seed, rig=loop.rig)
             pipe = loop.pipeline(source)
             worst, limits, tracked = 0.0, 0, [0, 0]
-            robot_side = []
-            for r in pipe.run():
+            robot_side, cpu = [], []
+            for frame in source:
+                c0 = time.process_time()
+                r = pipe.step(frame, time.perf_counter())
+                cpu.append(time.process_time() - c0)
                 q = [c.q for c in r.command.commands]
                 roots = np.stack([c.base_pose for c in r.command.commands])
                 worst = max(worst, judge.penetration(q, roots).deepest)
@@ -141,6 +153,7 @@ def run_renders(frames: int, pair: str) -> list[dict]:
                     tracked[h] += r.safety[h] == "tracking"
                 t = r.timings
                 robot_side.append(t["ik"] + t["retarget"] + t["safety"])
+            source.close()
             summ = pipe.summary()
             rows.append(
                 {
@@ -154,6 +167,7 @@ def run_renders(frames: int, pair: str) -> list[dict]:
                     "robot": _stats(robot_side),
                     "sim": (summ["sim"].median * 1e3, summ["sim"].p95 * 1e3),
                     "latency_p95": summ["latency"].p95 * 1e3,
+                    "cpu": _stats(cpu),
                 }
             )
             print(f"  done {sequence} seed {seed}", file=sys.stderr)
@@ -190,7 +204,7 @@ def main() -> int:
     load = os.getloadavg()[0]
     print(f"bimanual robots: {n} frames, load average {load:.1f} on {os.cpu_count()} cores")
     rows = []
-    for pair in args.pairs.split(","):
+    for pair in [p for p in args.pairs.split(",") if p]:  # --pairs "": renders only
         for name, wrists in placements.items():
             rows.append(run_case(pair, name, kp2, wrists))
             r = rows[-1]
@@ -199,9 +213,10 @@ def main() -> int:
         "| pair (right+left) | placement | limit viol. | within max [mm] (>1 mm frames) | "
         "between max [mm] (>1 mm frames) | pair back-offs | one hand med/p95 [ms] | "
         "pair med/p95 [ms] | ratio med | sim pair med/p95 [ms] | retarget+sim p95 [ms] | "
-        "sim contact between max [mm] |"
+        "sim contact between max [mm] | CPU one hand med/p95 [ms] | "
+        "CPU retarget+sim pair med/p95 [ms] |"
     )
-    print("|" + "---|" * 12)
+    print("|" + "---|" * 14)
     for r in rows:
         print(
             f"| {r['pair']} | {r['placement']} | {r['limit_violations']} | "
@@ -210,7 +225,9 @@ def main() -> int:
             f"{r['pair_backoff_frames']} | {r['one'][0]:.2f} / {r['one'][1]:.2f} | "
             f"{r['pair_t'][0]:.2f} / {r['pair_t'][1]:.2f} | "
             f"{r['pair_t'][0] / r['one'][0]:.2f} | {r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
-            f"{r['e2e'][1]:.2f} | {r['sim_between_max_mm']:.2f} |"
+            f"{r['e2e'][1]:.2f} | {r['sim_between_max_mm']:.2f} | "
+            f"{r['cpu_one'][0]:.2f} / {r['cpu_one'][1]:.2f} | "
+            f"{r['cpu_e2e'][0]:.2f} / {r['cpu_e2e'][1]:.2f} |"
         )
     if args.renders:
         rows = run_renders(args.renders, args.render_pair)
@@ -220,16 +237,16 @@ def main() -> int:
         print(
             "| sequence | seed | frames | tracked L/R | limit viol. | max penetration [mm] | "
             "track med/p95 [ms] | IK+retarget+safety med/p95 [ms] | sim med/p95 [ms] | "
-            "latency p95 [ms] |"
+            "latency p95 [ms] | CPU per frame med/p95 [ms] |"
         )
-        print("|" + "---|" * 10)
+        print("|" + "---|" * 11)
         for r in rows:
             print(
                 f"| {r['sequence']} | {r['seed']} | {r['frames']} | {r['tracked'][0]}/"
                 f"{r['tracked'][1]} | {r['limits']} | {r['worst_mm']:.3f} | "
                 f"{r['track'][0]:.1f} / {r['track'][1]:.1f} | {r['robot'][0]:.2f} / "
                 f"{r['robot'][1]:.2f} | {r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
-                f"{r['latency_p95']:.1f} |"
+                f"{r['latency_p95']:.1f} | {r['cpu'][0]:.1f} / {r['cpu'][1]:.1f} |"
             )
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
