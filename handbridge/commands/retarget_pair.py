@@ -48,6 +48,11 @@ def retarget_pair(args: argparse.Namespace) -> int:
             "--poses takes one hand; with --hands 2 give --keypoints (N, 2, 21, 3) [m], "
             "hand 0 the left hand"
         )
+    if args.side != "right":
+        raise ConfigError(
+            f"--side {args.side} does not apply with --hands 2 (hand 0 is the left hand, "
+            "hand 1 the right); name the robots with --robot (right) and --robot-left"
+        )
     if args.config is not None or args.render is not None:
         opt = "--config" if args.config is not None else "--render"
         raise ConfigError(
