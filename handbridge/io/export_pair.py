@@ -134,7 +134,8 @@ def demo_from_pair_capture(path: str | Path) -> DemoArrays:
 def _robot_groups(h5: Any, demo: DemoArrays, robots: Sequence[str]) -> None:
     import h5py
 
-    from handbridge.retarget.config import load_config, shipped_configs
+    from handbridge.retarget.config import load_config
+    from handbridge.retarget.registry import shipped_configs
 
     strings = h5py.string_dtype()
     group = h5.create_group("robot")

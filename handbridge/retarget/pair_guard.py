@@ -26,8 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import RetargetConfigError, RobotModelError
-from handbridge.retarget.config import SafetySettings
 from handbridge.retarget.robot import RobotHand
+from handbridge.retarget.settings import SafetySettings
 
 PAIR_SIDES: tuple[str, str] = ("left", "right")
 """The side of each hand index (hand 0 is the user's left hand)."""
