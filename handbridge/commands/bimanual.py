@@ -192,6 +192,45 @@ def teleop_pair(args: argparse.Namespace) -> int:
     return 0
 
 
+def serve_pair(args: argparse.Namespace, publisher: Any) -> int:
+    """``serve --hands 2``: the two-hand loop, both hands' commands published."""
+    import time
+
+    from handbridge.outputs import json_text
+    from handbridge.remote_pair import PairPublisherSink
+
+    try:
+        loop = _loop(args, simulate=False)
+        source = _source(args, loop)
+    except BaseException:
+        publisher.close()
+        raise
+    print(f"publishing on {publisher.url}" + (" (CURVE)" if publisher.curve else ""), flush=True)
+    time.sleep(max(0.0, args.wait))
+    sink = PairPublisherSink(publisher)
+    try:
+        pipe = loop.pipeline(source, [])
+        frames = getattr(args, "frames", None)
+        worst = []
+        for r in pipe.run(frames):
+            sink.consume(r)
+            q = [c.q for c in r.command.commands]
+            roots = np.stack([c.base_pose for c in r.command.commands])
+            worst.append(loop.pair.guard.penetration(q, roots).deepest)
+        result = _table(pipe, worst, loop)
+    finally:
+        sent = publisher.sent
+        sink.close()
+        loop.close()
+    result["sent"] = sent
+    if args.json:
+        print(json_text(result))
+    else:
+        _print_table(result)
+        print(f"published {sent} messages (both hands' commands each frame)")
+    return 0
+
+
 def record_pair(args: argparse.Namespace) -> int:
     """``record --hands 2``: the two-hand loop into a capture (per-hand topics)."""
     from handbridge.glbackend import select_gl_backend
@@ -259,4 +298,11 @@ def export_pair(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["demo_pair", "export_pair", "record_pair", "replay_pair_capture", "teleop_pair"]
+__all__ = [
+    "demo_pair",
+    "export_pair",
+    "record_pair",
+    "replay_pair_capture",
+    "serve_pair",
+    "teleop_pair",
+]

@@ -70,6 +70,14 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     m.add_argument("--connect", required=True, help="publisher endpoint, tcp://HOST:PORT")
     m.add_argument("--robot", default="allegro", help="robot (must match the server's)")
     m.add_argument("--side", choices=("right", "left"), default="right")
+    m.add_argument(
+        "--hands",
+        type=int,
+        default=1,
+        help="1 (default) or 2: follow a `serve --hands 2` with a pair of robot hands "
+        "(--robot the right, --robot-left the left)",
+    )
+    m.add_argument("--robot-left", default=None, help="with --hands 2: the left hand's robot")
     m.add_argument("--scene", default="empty", help="simulation scene")
     m.add_argument("--keys", type=Path, default=None, help="CURVE client key folder")
     m.add_argument("--frames", type=int, default=None, help="stop after this many commands")
@@ -82,12 +90,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
 def _serve(args: argparse.Namespace) -> int:
     from handbridge.io.bridge import DEFAULT_ENDPOINT, Publisher, make_keys
 
-    if two_hands(args):
-        raise ConfigError(
-            "serve --hands 2 is not supported yet: the bridge's messages carry one robot's "
-            "commands; valid: --hands 1 (or record --hands 2 and replay the capture)"
-        )
-
+    pair = two_hands(args)
     if args.make_keys is not None:
         server, client = make_keys(args.make_keys)
         print(f"server keys: {server}  (serve --keys {server})")
@@ -109,6 +112,10 @@ def _serve(args: argparse.Namespace) -> int:
         f"tcp://127.0.0.1:{args.port}" if args.port is not None else DEFAULT_ENDPOINT
     )
     publisher = Publisher(endpoint, keys=args.keys)
+    if pair:
+        from handbridge.commands.bimanual import serve_pair
+
+        return serve_pair(args, publisher)
     try:
         rig = rig_from(args)
         source = open_input(args, rig)
@@ -159,9 +166,22 @@ def _sim(args: argparse.Namespace) -> int:
         raise ConfigError(f"--idle must be a number of seconds in (0, 86400], got {args.idle}")
     if args.video is not None:
         check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
-    config = config_for(args.robot, args.side)
-    robot = config.build_robot()
-    simulation = HandSimulation(robot, args.scene)
+    simulation: Any
+    if two_hands(args):
+        from handbridge.remote_pair import PairFollower
+        from handbridge.retarget.pair import pair_configs
+
+        configs = pair_configs(args.robot, args.robot_left)
+        scene = "table" if args.scene == "empty" else args.scene
+        simulation = PairFollower(
+            [c.build_robot() for c in configs], [c.name for c in configs], scene
+        )
+        config = configs[1]
+        name = " + ".join(c.name for c in configs)
+    else:
+        config = config_for(args.robot, args.side)
+        simulation = HandSimulation(config.build_robot(), args.scene)
+        name = config.name
     writer = None
     subscriber = Subscriber(args.connect, kinds=("command", "heartbeat"), keys=args.keys)
     rejections: list[str] = []
@@ -184,7 +204,7 @@ def _sim(args: argparse.Namespace) -> int:
             )
             if not writer.isOpened():
                 raise RecordingError(f"cannot write a video to {str(args.video)!r}")
-        print(f"subscribed to {args.connect}; robot {config.name}", file=sys.stderr, flush=True)
+        print(f"subscribed to {args.connect}; robot {name}", file=sys.stderr, flush=True)
         result = follow(
             subscriber,
             simulation,

@@ -239,7 +239,11 @@ class PairSimulation(Closeable):
             for h in range(2):
                 if cmds[h] is not None:
                     self.set_targets(h, cmds[h])
-            index = getattr(command, "index", None)
+            # a PairCommand's index, else (a tuple) the right hand's or the left's command's
+            given = [c for c in cmds[::-1] if c is not None]
+            index = (
+                command.index if hasattr(command, "commands") else given[0].index if given else None
+            )
         else:
             index = None
         d, n = self.data, self.config.substeps
