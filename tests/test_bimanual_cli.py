@@ -22,7 +22,7 @@ def test_demo_two_hands_writes_a_video(tmp_path: Path, capsys: pytest.CaptureFix
     result = json.loads(capsys.readouterr().out)
     assert result["robots"] == ["allegro_left", "allegro_right"]
     assert result["max_penetration_mm"] <= 1.0
-    assert min(result["hand_frames"].values()) >= 3
+    assert min(result["hand_frames"].values()) >= 3 and result["hands_never_seen"] == []
     assert count_video_frames(out) == 6
 
 

@@ -97,6 +97,11 @@ def _table(pipe: Any, judge: list[float], loop: Any) -> dict[str, Any]:
         "hand_frames": {"left": pipe.hand_frames[0], "right": pipe.hand_frames[1]},
         "robots": [c.name for c in loop.pair.configs],
         "max_penetration_mm": round(max(judge, default=0.0) * 1e3, 4),
+        "hands_never_seen": [
+            s
+            for s, n in zip(("left", "right"), pipe.hand_frames, strict=True)
+            if n == 0 and pipe.frames
+        ],
         "stages_ms": {
             k: {"median": round(s.median * 1e3, 3), "p95": round(s.p95 * 1e3, 3)}
             for k, s in summary.items()
@@ -111,6 +116,9 @@ def _print_table(result: dict[str, Any]) -> None:
         f"penetration of the commands (within and between the hands) "
         f"{result['max_penetration_mm']:.3f} mm"
     )
+    for side, seen in result["hand_frames"].items():
+        if seen == 0 and result["frames"]:
+            print(f"  note: the {side} hand never appeared; its robot held its start pose")
     print(f"  {'stage':10s} {'median [ms]':>12s} {'p95 [ms]':>10s}")
     for stage, s in result["stages_ms"].items():
         print(f"  {stage:10s} {s['median']:12.2f} {s['p95']:10.2f}")
