@@ -270,9 +270,26 @@ def replay_pair_capture(args: argparse.Namespace) -> int:
     from handbridge.outputs import json_text
 
     select_gl_backend()
-    if getattr(args, "video", None) is not None or getattr(args, "commands_only", False):
-        raise ConfigError("--video and --commands-only are not supported for two-hand captures")
-    out = replay_pair(args.capture)
+    if getattr(args, "commands_only", False):
+        raise ConfigError(
+            "--commands-only is not supported for two-hand captures: they replay from the "
+            "recorded images"
+        )
+    sinks: tuple[Any, ...] = ()
+    video = getattr(args, "video", None)
+    if video is not None:
+        from handbridge.io.capture_pair import pair_loop_from_capture
+        from handbridge.io.recorder import CaptureReader
+        from handbridge.io.video_pair import PairVideoSink
+        from handbridge.outputs import check_output
+
+        check_output(video, "--video", suffixes=(".mp4",))
+        loop = pair_loop_from_capture(CaptureReader(args.capture), simulate=True)
+        out = replay_pair(
+            args.capture, loop=loop, sinks=(PairVideoSink(video, loop.rig, loop.simulation),)
+        )
+    else:
+        out = replay_pair(args.capture, sinks=sinks)
     result = {"capture": str(args.capture), "hands": 2, **out._asdict(), "exact": out.exact}
     if args.json:
         print(json_text(result, indent=2))

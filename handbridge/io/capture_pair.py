@@ -150,10 +150,16 @@ class PairReplay(NamedTuple):
 
 
 def replay_pair(
-    path: str | Path, sinks: tuple[Any, ...] = (), simulate: bool = False
+    path: str | Path, sinks: tuple[Any, ...] = (), simulate: bool = False, loop: Any = None
 ) -> PairReplay:
     """Run the two-hand loop again on a capture's images and compare its commands with
     the recorded ones, bit for bit.
+
+    Args:
+        path: the capture.
+        sinks: also fed every result (a video), closed at the end.
+        simulate: build the pair simulation (a video shows it).
+        loop: the loop to run (`pair_loop_from_capture`; None: built here); closed here.
 
     Raises:
         RecordingError: not a two-hand capture, or one without images.
@@ -163,7 +169,7 @@ def replay_pair(
 
     reader = CaptureReader(path)
     recorded = dict((c[1].index, c) for c in pair_commands(reader))
-    loop = pair_loop_from_capture(reader, simulate)
+    loop = pair_loop_from_capture(reader, simulate) if loop is None else loop
     compared = matched = 0
     first: int | None = None
     worst = 0.0
