@@ -9,6 +9,7 @@ import pytest
 from conftest import require_menagerie
 
 from handbridge.errors import RecordingError
+from handbridge.io.capture import CaptureReader, CaptureWriter
 from handbridge.io.capture_pair import (
     PairCaptureSink,
     open_pair_capture,
@@ -17,7 +18,6 @@ from handbridge.io.capture_pair import (
     replay_pair,
     topic,
 )
-from handbridge.io.recorder import CaptureReader, CaptureWriter
 
 
 @pytest.fixture(scope="module")

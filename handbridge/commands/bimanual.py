@@ -278,8 +278,8 @@ def replay_pair_capture(args: argparse.Namespace) -> int:
     sinks: tuple[Any, ...] = ()
     video = getattr(args, "video", None)
     if video is not None:
+        from handbridge.io.capture import CaptureReader
         from handbridge.io.capture_pair import pair_loop_from_capture
-        from handbridge.io.recorder import CaptureReader
         from handbridge.io.video_pair import PairVideoSink
         from handbridge.outputs import check_output
 

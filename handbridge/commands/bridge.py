@@ -9,22 +9,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from handbridge.commands.loop_args import (
-    VIDEO_SUFFIXES,
-    check_frames,
-    check_source_size,
-    local_models,
-    loop_config,
-    loop_options,
-    ms,
-    open_input,
-    print_speed,
-    report_json,
-    rig_from,
-    run_loop,
-    source_options,
-    two_hands,
-)
+from handbridge.commands import loop_args
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
@@ -44,7 +29,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge serve --synthetic waving --bind tcp://127.0.0.1:5556",
         formatter_class=raw,
     )
-    source_options(s)
+    loop_args.source_options(s)
     s.add_argument("--bind", default=None, help="endpoint (default tcp://127.0.0.1:5556)")
     s.add_argument("--port", type=int, default=None, help="port on 127.0.0.1 (shortcut)")
     s.add_argument("--keys", type=Path, default=None, help="CURVE server key folder")
@@ -53,7 +38,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     s.add_argument("--realtime", action="store_true", help="pace frames at the source's rate")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
-    loop_options(s, simulate=False)
+    loop_args.loop_options(s, simulate=False)
     s.set_defaults(func=_serve)
 
     m = sub.add_parser(
@@ -90,7 +75,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
 def _serve(args: argparse.Namespace) -> int:
     from handbridge.io.bridge import DEFAULT_ENDPOINT, Publisher, make_keys
 
-    pair = two_hands(args)
+    pair = loop_args.two_hands(args)
     if args.make_keys is not None:
         server, client = make_keys(args.make_keys)
         print(f"server keys: {server}  (serve --keys {server})")
@@ -99,13 +84,13 @@ def _serve(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    local_models()
+    loop_args.local_models()
     from handbridge.io.sinks import PublisherSink
     from handbridge.io.sources import paced
     from handbridge.pipeline import build_loop
     from handbridge.remote import auth_failure_text
 
-    check_frames(args.frames)
+    loop_args.check_frames(args.frames)
     if args.bind and args.port is not None:
         raise ConfigError("give --bind or --port, not both")
     endpoint = args.bind or (
@@ -117,10 +102,10 @@ def _serve(args: argparse.Namespace) -> int:
 
         return serve_pair(args, publisher)
     try:
-        rig = rig_from(args)
-        source = open_input(args, rig)
-        check_source_size(source, rig)
-        loop = build_loop(loop_config(args, simulate=False), rig)
+        rig = loop_args.rig_from(args)
+        source = loop_args.open_input(args, rig)
+        loop_args.check_source_size(source, rig)
+        loop = build_loop(loop_args.loop_config(args, simulate=False), rig)
     except BaseException:
         publisher.close()
         raise
@@ -131,18 +116,18 @@ def _serve(args: argparse.Namespace) -> int:
         if args.realtime
         else source
     )
-    report = run_loop(args, loop, frames, [PublisherSink(publisher)], "serve")
+    report = loop_args.run_loop(args, loop, frames, [PublisherSink(publisher)], "serve")
     if hasattr(source, "close"):
         source.close()
     failures = publisher.auth_failures
     publisher.close()
     if args.json:
-        out = report_json(report)
+        out = loop_args.report_json(report)
         out["sent"] = publisher.sent
         out["auth_failures"] = failures
         print(json_text(out))
     else:
-        print_speed(report)
+        loop_args.print_speed(report)
         print(f"published {publisher.sent} messages")
     if failures:
         print(auth_failure_text("this publisher's subscribers", failures), file=sys.stderr)
@@ -153,7 +138,7 @@ def _sim(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    local_models()
+    loop_args.local_models()
     import numpy as np
 
     from handbridge.io.bridge import Subscriber
@@ -161,13 +146,13 @@ def _sim(args: argparse.Namespace) -> int:
     from handbridge.retarget.registry import config_for
     from handbridge.sim import HandSimulation
 
-    check_frames(args.frames)
+    loop_args.check_frames(args.frames)
     if not (math.isfinite(args.idle) and 0 < args.idle <= 86400):
         raise ConfigError(f"--idle must be a number of seconds in (0, 86400], got {args.idle}")
     if args.video is not None:
-        check_output(args.video, "--video", suffixes=VIDEO_SUFFIXES)
+        check_output(args.video, "--video", suffixes=loop_args.VIDEO_SUFFIXES)
     simulation: Any
-    if two_hands(args):
+    if loop_args.two_hands(args):
         from handbridge.remote_pair import PairFollower
         from handbridge.retarget.pair import pair_configs
 
@@ -248,7 +233,7 @@ def _sim(args: argparse.Namespace) -> int:
         if stats.reconnects:
             print(f"reconnected {stats.reconnects} times (the publisher's link was dropped)")
         print(
-            f"latency publish->receive: median {ms(stats.latency_p50)} ms, "
-            f"p95 {ms(stats.latency_p95)} ms"
+            f"latency publish->receive: median {loop_args.ms(stats.latency_p50)} ms, "
+            f"p95 {loop_args.ms(stats.latency_p95)} ms"
         )
     return 0

@@ -1,6 +1,6 @@
 """Captures of the two-hand loop: per-hand topics, and a replay that checks every bit.
 
-A two-hand capture is an ordinary capture file (`handbridge.io.recorder`: MCAP, both
+A two-hand capture is an ordinary capture file (`handbridge.io.capture`: MCAP, both
 camera images losslessly by default) whose metadata say ``hands`` = 2, with the values of
 each hand on topics of its side (hand 0 the user's left hand)::
 
@@ -86,7 +86,7 @@ class PairCaptureSink:
 def open_pair_capture(path: str | Path, loop: Any, overwrite: bool = False, **kw: Any) -> Any:
     """A `CaptureWriter` for the two-hand ``loop`` (its metadata say how to rebuild it);
     ``kw`` are `CaptureConfig` fields."""
-    from handbridge.io.recorder import CaptureConfig, CaptureWriter
+    from handbridge.io.capture import CaptureConfig, CaptureWriter
 
     return CaptureWriter(path, loop.metadata(), CaptureConfig(**kw), overwrite=overwrite)
 
@@ -164,7 +164,7 @@ def replay_pair(
     Raises:
         RecordingError: not a two-hand capture, or one without images.
     """
-    from handbridge.io.recorder import CaptureReader
+    from handbridge.io.capture import CaptureReader
     from handbridge.io.sources import RecordingSource
 
     reader = CaptureReader(path)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from handbridge.errors import HandbridgeError, RecordingError
+from handbridge.io.capture import CaptureReader
 from handbridge.io.capture_pair import SIDES, is_pair_capture, pair_commands, topic
 from handbridge.io.export import (
     BASE_ACTIONS,
@@ -40,7 +41,6 @@ from handbridge.io.export import (
     ExportSummary,
     base_actions,
 )
-from handbridge.io.recorder import CaptureReader
 
 
 def _hand_actions(commands: Sequence[Any]) -> tuple[np.ndarray, tuple[str, ...]]:

@@ -7,7 +7,7 @@ metres; all 2D values are pixels in OpenCV's integer-pixel-centre convention.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -17,8 +17,8 @@ from handbridge.hand.joints import SIDES, Side
 from handbridge.readonly import frozen_array
 from handbridge.serial import array_from_record, array_to_record
 
-#: Flags an observation may carry (why it is degraded or empty).
-FLAGS: tuple[str, ...] = (
+#: A flag an observation may carry (why it is degraded or empty).
+ObservationFlag = Literal[
     "no_hand",  # no hand found in one or both images
     "two_hands",  # more than one hand-sized blob: the tracked one is kept, or none
     "leaving_view",  # the hand touches the image border: tips there are not trusted
@@ -33,7 +33,9 @@ FLAGS: tuple[str, ...] = (
     "hands_merged",  # two hands: they share a skin blob in an image, which was split
     "hand_occluded",  # two hands: some tips lie behind the other hand (not seen)
     "side_conflict",  # two hands: the evidence calls both hands the same side
-)
+]
+#: Every `ObservationFlag`, in that order.
+FLAGS: tuple[ObservationFlag, ...] = get_args(ObservationFlag)
 
 #: Where a tip's value comes from: measured on the contour, from the silhouette model
 #: fit, from the keypoint detector (triangulated, or the fit anchored to it), a
