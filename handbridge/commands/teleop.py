@@ -42,6 +42,10 @@ def _teleop(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     loop_args.local_models()
+    if loop_args.two_hands(args):
+        from handbridge.commands.bimanual import teleop_pair
+
+        return teleop_pair(args)
     from handbridge.io.capture import CaptureWriter
     from handbridge.io.sinks import CaptureSink
     from handbridge.io.video import DemoComposer, VideoSink

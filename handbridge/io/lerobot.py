@@ -46,6 +46,7 @@ pyarrow and PyAV are optional: the ``[datasets]`` extra.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from collections.abc import Sequence
@@ -103,16 +104,20 @@ def require_pyarrow() -> Any:
     return pq
 
 
-def state_names(robot_joints: Sequence[str] | None = None) -> list[str]:
+def state_names(robot_joints: Sequence[str] | None = None, hands: int = 1) -> list[str]:
     """Names of the entries of ``observation.state``, in order: the 42 of the human hand,
     then, for a capture of a floating robot hand (``robot_joints`` given), the robot's
     root (``robot.base_x`` .. ``robot.base_rz``: position [m], rotation vector [rad],
-    world) and joint positions (``robot.<joint>`` [rad])."""
+    world) and joint positions (``robot.<joint>`` [rad]). With two hands (``hands`` 2):
+    each hand's 42, the left hand's first, named ``left/...`` and ``right/...``."""
     from handbridge.hand import FINGERS, JOINT_NAMES
     from handbridge.io.export import BASE_ACTIONS
 
     wrist = [f"wrist.{a}" for a in ("x", "y", "z", "qw", "qx", "qy", "qz")]
     tips = [f"{finger}_tip.{a}" for finger in FINGERS for a in ("x", "y", "z")]
+    if hands == 2:
+        one = [*wrist, *JOINT_NAMES, *tips]
+        return [f"{side}/{name}" for side in ("left", "right") for name in one]
     robot: list[str] = []
     if robot_joints is not None:
         robot = [f"robot.{n}" for n in (*BASE_ACTIONS, *robot_joints)]
@@ -122,6 +127,11 @@ def state_names(robot_joints: Sequence[str] | None = None) -> list[str]:
 def _robot_joints(demo: DemoArrays) -> tuple[str, ...] | None:
     """The robot joints of the state: the demo's when it records a floating root."""
     return demo.joint_names if "robot_base_pose" in demo.obs else None
+
+
+def _hands(demo: DemoArrays) -> int:
+    """1, or 2 for a two-hand demonstration (its per-hand arrays have a hand axis)."""
+    return 2 if demo.obs["hand_valid"].ndim == 2 else 1
 
 
 @dataclass(frozen=True)
@@ -199,8 +209,15 @@ def _image_size(reader: CaptureReader) -> tuple[int, int] | None:
 
 
 def _read_episode(path: Path, config: LeRobotConfig) -> _Episode:
-    demo = demo_from_capture(path)
+    from handbridge.io.capture_pair import is_pair_capture
+
     reader = CaptureReader(path)
+    if is_pair_capture(reader):
+        from handbridge.io.export_pair import demo_from_pair_capture
+
+        demo = demo_from_pair_capture(path)
+    else:
+        demo = demo_from_capture(path)
     meta = reader.metadata
     task = config.task or meta.get("task") or meta.get("source") or "demonstration"
     return _Episode(path, demo, task, _capture_rate(demo), _image_size(reader))
@@ -215,6 +232,13 @@ def _state(demo: DemoArrays, capture: Path) -> tuple[np.ndarray, np.ndarray]:
     """
     from scipy.spatial.transform import Rotation
 
+    if _hands(demo) == 2:  # each hand's 42 entries, the left's first; (N, 2) hand_valid
+        parts = [
+            _state(dataclasses.replace(demo, obs={k: v[:, h] for k, v in demo.obs.items()
+                                                   if k != "robot_qpos"}), capture)
+            for h in range(2)
+        ]  # fmt: skip
+        return np.hstack([p[0] for p in parts]), np.stack([p[1] for p in parts], axis=1)
     from handbridge.io.export import base_actions
 
     n = len(demo.actions)
@@ -255,11 +279,16 @@ def _state(demo: DemoArrays, capture: Path) -> tuple[np.ndarray, np.ndarray]:
 def _features(
     demo: DemoArrays, image_size: tuple[int, int] | None, video_info: dict[str, Any]
 ) -> dict[str, dict[str, Any]]:
-    names = state_names(_robot_joints(demo))
+    hands = _hands(demo)
+    names = state_names(_robot_joints(demo), hands)
     actions = list(demo.action_names or demo.joint_names)  # a floating root's 6-DoF first
     features: dict[str, dict[str, Any]] = {
         "observation.state": {"dtype": "float32", "shape": [len(names)], "names": names},
-        "observation.hand_valid": {"dtype": "bool", "shape": [1], "names": None},
+        "observation.hand_valid": {
+            "dtype": "bool",
+            "shape": [hands],
+            "names": None if hands == 1 else ["left", "right"],
+        },
         "action": {"dtype": "float32", "shape": [len(actions)], "names": actions},
     }
     if image_size is not None:
@@ -487,7 +516,11 @@ def _data_table(
     timestamp = (frame_index / fps).astype(np.float32)
     columns = {
         "observation.state": _vector_column(state, pa.float32()),
-        "observation.hand_valid": pa.array(valid, type=pa.bool_()),
+        "observation.hand_valid": (
+            pa.array(valid, type=pa.bool_())
+            if valid.ndim == 1
+            else _vector_column(valid, pa.bool_())
+        ),
         "action": _vector_column(action, pa.float32()),
         "timestamp": pa.array(timestamp, type=pa.float32()),
         "frame_index": pa.array(frame_index, type=pa.int64()),
@@ -522,7 +555,7 @@ def _dataset_stats(root: Path, features: dict[str, Any]) -> dict[str, Stats]:
     for key in numeric:
         column = data.column(key).combine_chunks()
         if isinstance(column.type, pa.FixedSizeListType):
-            values = column.flatten().to_numpy().reshape(len(column), -1)
+            values = column.flatten().to_numpy(zero_copy_only=False).reshape(len(column), -1)
         else:
             values = column.to_numpy(zero_copy_only=False)
         out[key] = vector_stats(values)
@@ -731,7 +764,7 @@ def _write(
             "robot_model": meta.get("robot_model", ""),
             "side": demo.side,
             "joint_names": list(demo.joint_names),
-            "state_names": state_names(_robot_joints(demo)),
+            "state_names": state_names(_robot_joints(demo), _hands(demo)),
             "episodes": [],
         }
     )

@@ -1,0 +1,333 @@
+"""``--hands 2`` of ``demo``, ``record``, ``replay`` and ``export``: the two-hand loop.
+
+Each function takes the parsed options of its command (the one-hand command's, plus
+``--hands`` and ``--robot-left``) and runs `handbridge.pipeline_bimanual` instead of the
+one-hand loop: rendered two-hand sequences (``--synthetic``, one of the bimanual
+sequences) -> two-hand tracker -> IK per hand -> a pair of robot hands -> the pair
+simulation; captures with per-hand topics (`handbridge.io.capture_pair`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from handbridge.errors import ConfigError
+
+DEFAULT_SEQUENCE = "wave_and_pinch"
+"""The sequence of ``--hands 2`` when none is given."""
+
+ONE_HAND_DEFAULT = "waving"
+"""``demo --sequence``'s default (one hand), replaced by `DEFAULT_SEQUENCE` with two."""
+
+
+def _loop(args: argparse.Namespace, simulate: bool = True) -> Any:
+    from handbridge.pipeline_bimanual import BimanualLoop, BimanualLoopConfig
+    from handbridge.retarget.teleop_safety import SafetyConfig
+
+    if getattr(args, "side", "right") not in (None, "right"):
+        raise ConfigError(
+            "--side does not apply with --hands 2 (hand 0 is the left hand, hand 1 the right); "
+            "name the robots with --robot (right) and --robot-left"
+        )
+    if getattr(args, "no_safety", False):
+        raise ConfigError("--no-safety is refused with --hands 2: the pair guard always runs")
+    config = BimanualLoopConfig(
+        robot=args.robot,
+        robot_left=getattr(args, "robot_left", None),
+        method=getattr(args, "method", "dtw") or "dtw",
+        retarget=getattr(args, "retarget", None),
+        scene=_scene(args),
+        hand_length=getattr(args, "hand_length", 0.18) or 0.18,
+        simulate=simulate and not getattr(args, "no_sim", False),
+        safety=SafetyConfig(),
+    )
+    return BimanualLoop(config)
+
+
+def _scene(args: argparse.Namespace) -> str:
+    scene = getattr(args, "scene", None) or "table"
+    return "table" if scene == "empty" else scene  # two floating hands want the table
+
+
+def _source(args: argparse.Namespace, loop: Any) -> Any:
+    """A rendered bimanual sequence (``--synthetic``, the default), live cameras
+    (``--camera L,R``) or recorded inputs (files, folders, a capture)."""
+    from handbridge.render.bimanual import BimanualSource
+
+    if getattr(args, "fake_camera", False):
+        raise ConfigError("--fake-camera is one hand; with --hands 2 give --synthetic SEQUENCE")
+    inputs = getattr(args, "inputs", None)
+    camera = getattr(args, "camera", None)
+    if sum(map(bool, (inputs, camera, getattr(args, "synthetic", None)))) > 1:
+        raise ConfigError("give one input: files/folders/a capture, --synthetic or --camera")
+    if camera:
+        from handbridge.io.sources import CameraSource
+
+        try:
+            left, right = (int(d) for d in camera.split(","))
+        except ValueError:
+            raise ConfigError(f"--camera {camera!r} must be L,R device indices, e.g. 0,1") from None
+        sync = getattr(args, "sync_ms", 10.0) / 1e3
+        size = (loop.rig.left.width, loop.rig.left.height)
+        return CameraSource(left, right, sync_threshold=sync, width=size[0], height=size[1])
+    if inputs:
+        from handbridge.io.sources import open_source
+
+        return open_source(inputs, fps=getattr(args, "fps", None))
+    sequence = getattr(args, "synthetic", None)
+    if sequence is None:  # demo's --sequence; its one-hand default becomes the two-hand one
+        demo = getattr(args, "sequence", None)
+        sequence = DEFAULT_SEQUENCE if demo in (None, ONE_HAND_DEFAULT) else demo
+    frames = getattr(args, "frames", None) or 60
+    return BimanualSource(
+        sequence=sequence,
+        frames=int(frames),
+        seed=int(getattr(args, "seed", 0) or 0),
+        rig=loop.rig,
+    )
+
+
+def _table(pipe: Any, judge: list[float], loop: Any) -> dict[str, Any]:
+    summary = pipe.summary()
+    return {
+        "frames": pipe.frames,
+        "hand_frames": {"left": pipe.hand_frames[0], "right": pipe.hand_frames[1]},
+        "robots": [c.name for c in loop.pair.configs],
+        "max_penetration_mm": round(max(judge, default=0.0) * 1e3, 4),
+        "hands_never_seen": [
+            s
+            for s, n in zip(("left", "right"), pipe.hand_frames, strict=True)
+            if n == 0 and pipe.frames
+        ],
+        "stages_ms": {
+            k: {"median": round(s.median * 1e3, 3), "p95": round(s.p95 * 1e3, 3)}
+            for k, s in summary.items()
+        },
+    }
+
+
+def _print_table(result: dict[str, Any]) -> None:
+    print(
+        f"{' + '.join(result['robots'])}: {result['frames']} frames, hands seen: left "
+        f"{result['hand_frames']['left']}, right {result['hand_frames']['right']}; deepest "
+        f"penetration of the commands (within and between the hands) "
+        f"{result['max_penetration_mm']:.3f} mm"
+    )
+    for side, seen in result["hand_frames"].items():
+        if seen == 0 and result["frames"]:
+            print(f"  note: the {side} hand never appeared; its robot held its start pose")
+    print(f"  {'stage':10s} {'median [ms]':>12s} {'p95 [ms]':>10s}")
+    for stage, s in result["stages_ms"].items():
+        print(f"  {stage:10s} {s['median']:12.2f} {s['p95']:10.2f}")
+
+
+def _run(pipe: Any, loop: Any) -> list[float]:
+    """Run the pipeline; the deepest penetration of each frame's commands (MuJoCo)."""
+    worst = []
+    for r in pipe.run():
+        q = [c.q for c in r.command.commands]
+        roots = np.stack([c.base_pose for c in r.command.commands])
+        worst.append(loop.pair.guard.penetration(q, roots).deepest)
+    return worst
+
+
+def demo_pair(args: argparse.Namespace) -> int:
+    """``demo --hands 2``: render -> track -> IK -> robot pair -> simulate -> video."""
+    from handbridge.glbackend import select_gl_backend
+    from handbridge.outputs import check_output, json_text
+
+    select_gl_backend()
+    out = None if args.no_video else check_output(args.out, "--out", suffixes=(".mp4",))
+    loop = _loop(args)
+    try:
+        source = _source(args, loop)
+        sinks = []
+        if out is not None:
+            from handbridge.io.video_pair import PairVideoSink
+
+            panel = tuple(int(v) for v in str(args.panel).lower().split("x"))
+            sinks.append(PairVideoSink(out, loop.rig, loop.simulation, source.config.fps, panel))  # type: ignore[arg-type]
+        pipe = loop.pipeline(source, sinks)
+        result = _table(pipe, _run(pipe, loop), loop)
+    finally:
+        loop.close()
+    result["video"] = None if out is None else str(out)
+    result["tracker"] = "BimanualTracker (handbridge.vision.bimanual)"
+    if args.json:
+        print(json_text(result, indent=2))
+    else:
+        _print_table(result)
+        if out is not None:
+            print(f"  video: {out} (left camera with both hands' tips | both robots)")
+    return 0
+
+
+def teleop_pair(args: argparse.Namespace) -> int:
+    """``teleop --hands 2``: the two-hand loop on a live (or recorded) source, to a video
+    (the interactive viewer shows one robot; with two hands the video is the view) and
+    optionally a capture (``--record``)."""
+    from handbridge.glbackend import select_gl_backend
+    from handbridge.io.video_pair import PairVideoSink
+    from handbridge.outputs import check_output
+
+    select_gl_backend()
+    if getattr(args, "viewer", "off") == "on":
+        raise ConfigError("--viewer on shows one robot; with --hands 2 use --viewer off (a video)")
+    video = check_output(args.video or "teleop.mp4", "--video", suffixes=(".mp4",))
+    loop = _loop(args)
+    try:
+        source = _source(args, loop)
+        sinks: list[Any] = [PairVideoSink(video, loop.rig, loop.simulation, 30.0)]
+        if args.record is not None:
+            from handbridge.io.capture_pair import PairCaptureSink, open_pair_capture
+
+            sinks.append(PairCaptureSink(open_pair_capture(args.record, loop)))
+        pipe = loop.pipeline(source, sinks)
+        frames = getattr(args, "frames", None)
+        worst = []
+        for r in pipe.run(frames):
+            q = [c.q for c in r.command.commands]
+            roots = np.stack([c.base_pose for c in r.command.commands])
+            worst.append(loop.pair.guard.penetration(q, roots).deepest)
+        result = _table(pipe, worst, loop)
+    finally:
+        loop.close()
+    _print_table(result)
+    print(f"wrote {video}" + (f"; captured {args.record}" if args.record is not None else ""))
+    return 0
+
+
+def serve_pair(args: argparse.Namespace, publisher: Any) -> int:
+    """``serve --hands 2``: the two-hand loop, both hands' commands published."""
+    import time
+
+    from handbridge.outputs import json_text
+    from handbridge.remote_pair import PairPublisherSink
+
+    try:
+        loop = _loop(args, simulate=False)
+        source = _source(args, loop)
+    except BaseException:
+        publisher.close()
+        raise
+    print(f"publishing on {publisher.url}" + (" (CURVE)" if publisher.curve else ""), flush=True)
+    time.sleep(max(0.0, args.wait))
+    sink = PairPublisherSink(publisher)
+    try:
+        pipe = loop.pipeline(source, [])
+        frames = getattr(args, "frames", None)
+        worst = []
+        for r in pipe.run(frames):
+            sink.consume(r)
+            q = [c.q for c in r.command.commands]
+            roots = np.stack([c.base_pose for c in r.command.commands])
+            worst.append(loop.pair.guard.penetration(q, roots).deepest)
+        result = _table(pipe, worst, loop)
+    finally:
+        sent = publisher.sent
+        sink.close()
+        loop.close()
+    result["sent"] = sent
+    if args.json:
+        print(json_text(result))
+    else:
+        _print_table(result)
+        print(f"published {sent} messages (both hands' commands each frame)")
+    return 0
+
+
+def record_pair(args: argparse.Namespace) -> int:
+    """``record --hands 2``: the two-hand loop into a capture (per-hand topics)."""
+    from handbridge.glbackend import select_gl_backend
+    from handbridge.io.capture_pair import PairCaptureSink, open_pair_capture
+    from handbridge.outputs import json_text
+
+    select_gl_backend()
+    loop = _loop(args)
+    try:
+        source = _source(args, loop)
+        writer = open_pair_capture(args.out, loop, overwrite=bool(args.overwrite))
+        pipe = loop.pipeline(source, [PairCaptureSink(writer)])
+        result = _table(pipe, _run(pipe, loop), loop)
+    finally:
+        loop.close()
+    result["capture"] = str(args.out)
+    if getattr(args, "json", False):
+        print(json_text(result, indent=2))
+    else:
+        _print_table(result)
+        print(f"  capture: {args.out} (replay with `handbridge replay {args.out}`)")
+    return 0
+
+
+def replay_pair_capture(args: argparse.Namespace) -> int:
+    """``replay`` of a two-hand capture: re-track the images, compare every command."""
+    from handbridge.glbackend import select_gl_backend
+    from handbridge.io.capture_pair import replay_pair
+    from handbridge.outputs import json_text
+
+    select_gl_backend()
+    if getattr(args, "commands_only", False):
+        raise ConfigError(
+            "--commands-only is not supported for two-hand captures: they replay from the "
+            "recorded images"
+        )
+    sinks: tuple[Any, ...] = ()
+    video = getattr(args, "video", None)
+    if video is not None:
+        from handbridge.io.capture import CaptureReader
+        from handbridge.io.capture_pair import pair_loop_from_capture
+        from handbridge.io.video_pair import PairVideoSink
+        from handbridge.outputs import check_output
+
+        check_output(video, "--video", suffixes=(".mp4",))
+        loop = pair_loop_from_capture(CaptureReader(args.capture), simulate=True)
+        out = replay_pair(
+            args.capture, loop=loop, sinks=(PairVideoSink(video, loop.rig, loop.simulation),)
+        )
+    else:
+        out = replay_pair(args.capture, sinks=sinks)
+    result = {"capture": str(args.capture), "hands": 2, **out._asdict(), "exact": out.exact}
+    if args.json:
+        print(json_text(result, indent=2))
+    else:
+        print(f"replay {args.capture}: both hands' commands re-computed from the images")
+        print(f"  {out.matched}/{out.compared} frames reproduced bit-exactly")
+    return 0 if out.exact else 1
+
+
+def export_pair(args: argparse.Namespace) -> int:
+    """``export`` of two-hand captures (robomimic HDF5, or LeRobot)."""
+    from handbridge.outputs import json_text
+
+    if args.format == "lerobot":
+        from handbridge.io.lerobot import LeRobotConfig, export_lerobot
+
+        config = LeRobotConfig(fps=args.fps, task=args.task, videos=not args.no_videos)
+        summary: Any = export_lerobot(
+            args.captures, args.out, append=args.append, overwrite=args.overwrite, config=config
+        )
+    else:
+        from handbridge.io.export_pair import export_pair_hdf5
+
+        summary = export_pair_hdf5(args.captures, args.out, overwrite=args.overwrite)
+    record = {"hands": 2, "out": str(summary.path), "robot": summary.robot}
+    if args.json:
+        print(json_text(record, indent=2))
+    else:
+        n = len(args.captures)
+        print(f"exported {n} two-hand capture(s) of {summary.robot} -> {summary.path}")
+    return 0
+
+
+__all__ = [
+    "demo_pair",
+    "export_pair",
+    "record_pair",
+    "replay_pair_capture",
+    "serve_pair",
+    "teleop_pair",
+]
