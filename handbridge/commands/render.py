@@ -141,7 +141,8 @@ def _check_hands(args: argparse.Namespace) -> int:
     Raises:
         ConfigError: naming the bad value and the valid ones.
     """
-    from handbridge.render.bimanual_sequences import BIMANUAL_OBJECT, BIMANUAL_SEQUENCES, HAND_SIDES
+    from handbridge.hand.joints import HAND_SIDES
+    from handbridge.render.bimanual_sequences import BIMANUAL_OBJECT, BIMANUAL_SEQUENCES
 
     hands = args.hands
     if hands not in (1, 2):
@@ -197,9 +198,9 @@ def _render(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
+    from handbridge.hand.joints import HAND_SIDES
     from handbridge.outputs import check_output, json_text
     from handbridge.render.bimanual import BimanualConfig, BimanualSource, BimanualTruth
-    from handbridge.render.bimanual_sequences import HAND_SIDES
     from handbridge.render.effects import SensorEffects
     from handbridge.render.source import SyntheticConfig, SyntheticSource
     from handbridge.render.truth import HANDS_NPZ_KEYS, NPZ_KEYS, GroundTruth, GroundTruthWriter

@@ -26,6 +26,12 @@ Side = Literal["right", "left"]
 
 SIDES: Final[tuple[Side, ...]] = ("right", "left")
 
+HAND_SIDES: Final[tuple[Side, Side]] = ("left", "right")
+"""The side of each slot on a two-hand axis: hand 0 is the user's left hand, 1 the right."""
+
+HAND_COUNTS: Final[tuple[int, ...]] = (1, 2)
+"""How many hands a command, tracker or robot pair takes (``--hands``)."""
+
 Finger = Literal["thumb", "index", "middle", "ring", "little"]
 
 FINGERS: Final[tuple[Finger, ...]] = ("thumb", "index", "middle", "ring", "little")
@@ -105,6 +111,8 @@ __all__ = [
     "BONES",
     "FINGERS",
     "FINGER_KEYPOINTS",
+    "HAND_COUNTS",
+    "HAND_SIDES",
     "JOINTS_PER_FINGER",
     "JOINT_INDEX",
     "JOINT_NAMES",

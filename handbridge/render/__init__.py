@@ -9,6 +9,7 @@ source (`SyntheticSource`). Two hands in one scene: `BimanualSource` (sequences 
 metres, radians, seconds, pixels.
 """
 
+from handbridge.hand.joints import HAND_SIDES
 from handbridge.render.bimanual import (
     HAND_PREFIXES,
     BimanualConfig,
@@ -18,7 +19,6 @@ from handbridge.render.bimanual import (
 from handbridge.render.bimanual_sequences import (
     BIMANUAL_OBJECT,
     BIMANUAL_SEQUENCES,
-    HAND_SIDES,
     BimanualMotion,
     BimanualSample,
     make_bimanual_motion,

@@ -37,9 +37,9 @@ import numpy as np
 from handbridge.closing import Closeable
 from handbridge.errors import ConfigError, RenderError, choices
 from handbridge.hand import SIDES, TIP_INDICES, HandModel, HandPose, Side
+from handbridge.hand.joints import HAND_SIDES
 from handbridge.render.bimanual_sequences import (
     BIMANUAL_SEQUENCES,
-    HAND_SIDES,
     BimanualMotion,
     BimanualSample,
     BimanualSequenceName,

@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, choices
 from handbridge.hand import HandModel
+from handbridge.hand.joints import HAND_SIDES
 from handbridge.render.scene import DEFAULT_LEFT_TO_WORLD, SceneObject
 from handbridge.render.sequences import (
     MotionSample,
@@ -52,8 +53,6 @@ from handbridge.transforms import matrix_from_axis_angle, transform_from
 BimanualSequenceName = Literal["wave_and_pinch", "handover", "crossing", "occlusion", "touching"]
 BIMANUAL_SEQUENCES: Final[tuple[str, ...]] = get_args(BimanualSequenceName)
 
-HAND_SIDES: Final = ("left", "right")
-"""Side of each hand on the hand axis: index 0 is the user's left hand, 1 the right."""
 
 BIMANUAL_OBJECT: Final[dict[str, str]] = {"wave_and_pinch": "ball", "handover": "cylinder"}
 """The object kind of the sequences that have one (the others have none)."""
@@ -582,7 +581,6 @@ __all__ = [
     "BIMANUAL_PERIOD",
     "BIMANUAL_SEQUENCES",
     "CROSS_DEPTHS",
-    "HAND_SIDES",
     "HAND_SIGN",
     "HAND_SPREAD",
     "BimanualMotion",

@@ -29,14 +29,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, HandModelError, RetargetConfigError, choices
+from handbridge.hand.joints import HAND_COUNTS, HAND_SIDES
 from handbridge.retarget.command import RobotCommand
 from handbridge.retarget.config import Method, RetargetConfig
-from handbridge.retarget.pair_guard import PAIR_SIDES, PairGuard, PairPenetration
+from handbridge.retarget.pair_guard import PairGuard, PairPenetration
 from handbridge.retarget.retargeter import Retargeter, build_retargeter
 from handbridge.retarget.workspace import WorkspaceMap, WristMapper, root_in_hand
-
-HAND_COUNTS: tuple[int, ...] = (1, 2)
-"""How many hands a command may take (``--hands``)."""
 
 MIRROR = np.diag([-1.0, 1.0, 1.0])
 """x -> -x: a left hand is the mirror of a right one (hand frame and camera frame)."""
@@ -66,7 +64,7 @@ def pair_configs(
     from handbridge.retarget.catalog import resolve_config
     from handbridge.retarget.robot import menagerie_hands
 
-    both = sorted(n for n, s in menagerie_hands().items() if set(s) >= set(PAIR_SIDES))
+    both = sorted(n for n, s in menagerie_hands().items() if set(s) >= set(HAND_SIDES))
     out = []
     for side, name in (("left", robot_left or robot), ("right", robot)):
         try:
@@ -209,10 +207,10 @@ class PairRetargeter:
             raise RetargetConfigError(
                 f"a robot pair needs 2 configs (left, right), got {len(configs)}"
             )
-        for cfg, side in zip(configs, PAIR_SIDES, strict=True):
+        for cfg, side in zip(configs, HAND_SIDES, strict=True):
             if cfg.robot.side != side:
                 raise RetargetConfigError(
-                    f"hand {PAIR_SIDES.index(side)} of the pair must be a {side} robot; got "
+                    f"hand {HAND_SIDES.index(side)} of the pair must be a {side} robot; got "
                     f"{cfg.name!r} ({cfg.robot.side}): two hands of the same side"
                 )
         self.configs = tuple(configs)
@@ -377,7 +375,6 @@ class PairRetargeter:
 
 
 __all__ = [
-    "HAND_COUNTS",
     "MIRROR",
     "PairCommand",
     "PairRetargeter",

@@ -29,7 +29,6 @@ from handbridge.errors import RetargetConfigError, RobotModelError
 from handbridge.retarget.robot import RobotHand
 from handbridge.retarget.settings import SafetySettings
 
-PAIR_SIDES: tuple[str, str] = ("left", "right")
 """The side of each hand index (hand 0 is the user's left hand)."""
 
 PAIR_PREFIXES: tuple[str, str] = ("left/", "right/")
@@ -302,7 +301,6 @@ class PairGuard:
 
 __all__ = [
     "PAIR_PREFIXES",
-    "PAIR_SIDES",
     "PairGuard",
     "PairPenetration",
     "PairSafetyResult",

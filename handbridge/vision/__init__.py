@@ -11,8 +11,8 @@ Units: pixels for image quantities, metres for 3D ones (left camera frame, OpenC
 seconds for time. The tracker never imports the renderer (it must not see ground truth).
 """
 
+from handbridge.hand.joints import HAND_COUNTS, HAND_SIDES
 from handbridge.vision.bimanual import (
-    HAND_COUNTS,
     BimanualConfig,
     BimanualObservation,
     BimanualTracker,
@@ -29,7 +29,7 @@ from handbridge.vision.fingertips import (
     k_curvature,
     order_five,
 )
-from handbridge.vision.hand_assignment import HAND_SIDES, AssignmentConfig
+from handbridge.vision.hand_assignment import AssignmentConfig
 from handbridge.vision.hand_size import HandSizeConfig, HandSizeEstimator, calibrate_profile
 from handbridge.vision.matching import (
     METHODS,

@@ -33,13 +33,12 @@ import numpy as np
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel
-from handbridge.hand.joints import Side
+from handbridge.hand.joints import HAND_SIDES, Side
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.blob_split import HandEllipse, full_mask, split_blob
 from handbridge.vision.blobs import Blob
 from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.hand_assignment import (
-    HAND_SIDES,
     AssignmentConfig,
     Candidate,
     HandSlot,
@@ -53,9 +52,6 @@ from handbridge.vision.side_test import SideTest
 from handbridge.vision.skin import SkinModel
 from handbridge.vision.tracker import HandTracker, check_image
 from handbridge.vision.tracker_config import TrackerConfig
-
-HAND_COUNTS: tuple[int, ...] = (1, 2)
-"""The numbers of hands the tracker follows."""
 
 
 def check_hands(hands: object) -> int:
@@ -671,7 +667,6 @@ def _on_mask(
 
 
 __all__ = [
-    "HAND_COUNTS",
     "BimanualConfig",
     "BimanualObservation",
     "BimanualTracker",

@@ -26,9 +26,6 @@ from handbridge.stereo import StereoRig
 from handbridge.vision.blobs import Blob
 from handbridge.vision.matching import epipolar_lines
 
-HAND_SIDES: tuple[Side, Side] = ("left", "right")
-"""The side of each hand slot: hand 0 is the user's left hand, hand 1 the right."""
-
 Layout = Literal["facing", "behind"]
 LAYOUTS: tuple[Layout, ...] = ("facing", "behind")
 """Where the cameras look from: ``facing`` the user (the user's left hand appears on the
@@ -330,7 +327,6 @@ def sides_by_layout(centres: list[np.ndarray], layout: Layout) -> list[int]:
 
 
 __all__ = [
-    "HAND_SIDES",
     "LAYOUTS",
     "AssignmentConfig",
     "Candidate",
