@@ -26,15 +26,12 @@ Units: metres, radians, seconds, pixels.
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
-from handbridge.closing import Closeable
 from handbridge.errors import ConfigError, RenderError, choices
 from handbridge.hand import SIDES, TIP_INDICES, HandModel, HandPose, Side
 from handbridge.hand.joints import HAND_SIDES
@@ -45,24 +42,30 @@ from handbridge.render.bimanual_sequences import (
     BimanualSequenceName,
     make_bimanual_motion,
 )
-from handbridge.render.effects import EffectsState, SensorEffects, average_images
+from handbridge.render.effects import SensorEffects
+from handbridge.render.frames import (
+    FrameSource,
+    hand_rect,
+    ray_visibility,
+    tip_probes,
+    to_camera,
+    with_overrides,
+)
 from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
 from handbridge.render.scene import (
     BACKGROUNDS,
     DEFAULT_LEFT_TO_WORLD,
-    HAND_GROUP,
-    OBJECT_GROUP,
     Background,
     Scene,
     SceneConfig,
 )
 from handbridge.render.sequences import SEQUENCES
-from handbridge.render.source import HAND_LENGTH_RANGE, MAX_FRAMES, TIP_PROBE_DEPTH, load_rig
-from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth
+from handbridge.render.source import HAND_LENGTH_RANGE, MAX_FRAMES, load_rig
+from handbridge.render.truth import GroundTruth
 from handbridge.stereo import StereoFrame, StereoRig
 
 if TYPE_CHECKING:
-    from handbridge.render.renderer import PixelRect, StereoRenderer
+    from handbridge.render.renderer import PixelRect
 
 HAND_PREFIXES: Final = ("hand_left/", "hand_right/")
 """Scene name prefix of each hand's bodies and geoms (hand axis order)."""
@@ -276,7 +279,7 @@ class _HandTables:
         self.max_radius = float(radius)
 
 
-class BimanualSource(Closeable):
+class BimanualSource(FrameSource):
     """Rendered stereo frames of two hands with ground truth; iterate for `StereoFrame` s.
 
     Args:
@@ -294,15 +297,7 @@ class BimanualSource(Closeable):
         rig: StereoRig | str | Path | None = None,
         **overrides: Any,
     ) -> None:
-        if overrides:
-            unknown = set(overrides) - set(BimanualConfig.__dataclass_fields__)
-            if unknown:
-                raise ConfigError(
-                    f"unknown BimanualConfig field(s) {sorted(unknown)}; valid: "
-                    f"{choices(BimanualConfig.__dataclass_fields__)}"
-                )
-            config = dataclasses.replace(config or BimanualConfig(), **overrides)
-        self.config = config = config or BimanualConfig()
+        self.config = config = with_overrides(BimanualConfig, config, overrides)
         self.rig = load_rig(rig)
         self.hand_models: tuple[HandModel, HandModel] = (
             HandModel.default(side=config.sides[0], hand_length=config.hand_lengths[0]),
@@ -340,44 +335,17 @@ class BimanualSource(Closeable):
             k: _HandTables(self.geometries[k], layout.hand_labels[i], n_labels)
             for i, k in enumerate(self.rendered)
         }
-        self._effects = EffectsState(config.effects, np.random.default_rng(seeds[2]))
-        i = np.arange(config.frames)
-        self.times_left = config.start_time + i / config.fps
-        self.times_right = self.times_left + config.effects.time_offset
-        self.dropped = self._effects.dropped(config.frames)
-        self.world_to_left = np.linalg.inv(np.asarray(config.left_to_world, dtype=np.float64))
-        self.world_to_right = self.rig.left_to_right @ self.world_to_left
-        self._renderer: StereoRenderer | None = None
+        self._init_frames(
+            config.effects,
+            np.random.default_rng(seeds[2]),
+            config.frames,
+            config.fps,
+            config.start_time,
+            config.left_to_world,
+        )
         self._posed: tuple[float, np.ndarray, BimanualSample] | None = None
 
     # ------------------------------------------------------------------ lifecycle
-    @property
-    def renderer(self) -> StereoRenderer:
-        """The offscreen renderer (made on first use)."""
-        if self._renderer is None:
-            from handbridge.render.renderer import StereoRenderer
-
-            self._renderer = StereoRenderer(self.scene)
-        return self._renderer
-
-    def close(self) -> None:
-        """Free the GL context (idempotent)."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __len__(self) -> int:
-        return int(np.count_nonzero(~self.dropped))
-
-    def __iter__(self) -> Iterator[StereoFrame]:
-        for index in np.flatnonzero(~self.dropped):
-            yield self.render_frame(int(index))
-
-    @property
-    def indices(self) -> np.ndarray:
-        """Frame numbers that will be delivered (dropped ones left out)."""
-        return np.flatnonzero(~self.dropped)
-
     @property
     def hand_sides(self) -> tuple[str, str]:
         """The side of each hand on the hand axis: ``("left", "right")`` (`sides`)."""
@@ -404,29 +372,14 @@ class BimanualSource(Closeable):
         self, cam: int, k: int, kp_cam: np.ndarray, wrist_cam: np.ndarray
     ) -> PixelRect | None:
         """Pixel rectangle holding hand ``k``'s image in camera ``cam`` (pinhole)."""
-        from handbridge.render.renderer import PixelRect
-
         tab = self._tables[k]
         intr = self.rig.left if cam == 0 else self.rig.right
-        outline = tab.outline @ wrist_cam[:3, :3].T + wrist_cam[:3, 3]
-        pts = np.vstack([kp_cam, outline])
-        if np.any(pts[:, 2] <= 0.01):
-            return None
-        uv = pts[:, :2] / pts[:, 2:3] * (intr.fx, intr.fy) + (intr.cx, intr.cy)
-        margin = tab.max_radius * max(intr.fx, intr.fy) / float(pts[:, 2].min()) + 3.0
-        lo = np.floor(uv.min(axis=0) - margin).astype(int)
-        hi = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
-        return PixelRect(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+        return hand_rect(intr, tab.outline, tab.max_radius, kp_cam, wrist_cam)
 
     def _probes(self, k: int, keypoints: np.ndarray) -> np.ndarray:
-        """(21, 3) points tested for hand ``k``'s visibility: the keypoints, tips moved
-        `TIP_PROBE_DEPTH` of their radius inside (as `SyntheticSource` does)."""
-        probe = np.array(keypoints, dtype=np.float64)
-        tips = np.array(TIP_INDICES)
-        d = probe[tips] - probe[tips - 1]
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        probe[tips] -= TIP_PROBE_DEPTH * self._tables[k].slack[tips, None] * d
-        return probe
+        """(21, 3) points tested for hand ``k``'s visibility (`tip_probes`, as
+        `SyntheticSource` does)."""
+        return tip_probes(keypoints, self._tables[k].slack)
 
     def _ray_visibility(
         self, k: int, kp_world: np.ndarray, cam: int
@@ -434,36 +387,17 @@ class BimanualSource(Closeable):
         """Visibility of hand ``k``'s keypoints by rays from the camera centre, every hand
         and object geom an occluder: ``(visible (21,), hidden_by_other (21,))``, the second
         true where the ray's first surface is the other hand's."""
-        import mujoco
-
         tab = self._tables[k]
-        model, data = self.scene.model, self.scene.data
-        w2c = self.world_to_left if cam == 0 else self.world_to_right
-        centre = np.linalg.inv(w2c)[:3, 3].copy()
-        target = self._probes(k, kp_world)
-        vec = target - centre
-        dist_kp = np.linalg.norm(vec, axis=1)
-        vec = vec / dist_kp[:, None]
-        groups = np.zeros(6, dtype=np.uint8)
-        groups[[HAND_GROUP, OBJECT_GROUP]] = 1
-        geomid = np.full(21, -1, dtype=np.int32)
-        dist = np.full(21, -1.0)
-        mujoco.mj_multiRay(model, data, centre, vec.ravel(), groups, 1, -1, geomid, dist,
-                           None, 21, 100.0)  # fmt: skip
-        labels = np.where(geomid >= 0, self.scene.layout.geom_labels[np.maximum(geomid, 0)], 0)
-        ok_label = tab.incident[np.arange(21), np.clip(labels, 0, tab.incident.shape[1] - 1)]
-        ok_depth = dist >= dist_kp - tab.slack - VISIBILITY_TOLERANCE
-        kp_cam = kp_world @ w2c[:3, :3].T + w2c[:3, 3]
-        intr = self.rig.left if cam == 0 else self.rig.right
-        uv = intr.project(kp_cam)
-        in_img = np.all(np.isfinite(uv), axis=1)
-        in_img[in_img] = intr.in_image(uv[in_img])
-        visible = (geomid >= 0) & (labels > 0) & ok_label & ok_depth & in_img
+        w2c, intr = self._cameras()[cam][1:]
+        probes = self._probes(k, kp_world)
+        visible, labels, in_img = ray_visibility(
+            self.scene, w2c, intr, kp_world, probes, tab.incident, tab.slack
+        )
         other = np.zeros(21, dtype=bool)
         for j, tj in self._tables.items():
             if j != k:
                 other |= (labels >= tj.labels[0]) & (labels <= tj.labels[1])
-        return np.asarray(visible), np.asarray(other & in_img & ~visible)
+        return visible, np.asarray(other & in_img & ~visible)
 
     def clearance(self, t: float, distmax: float = 0.05) -> float:
         """Smallest signed distance [m] between the two hands' surfaces at time ``t`` [s]
@@ -523,15 +457,8 @@ class BimanualSource(Closeable):
         vis: list[dict[int, np.ndarray]] = []
         by_other: list[np.ndarray] = []
         masks: list[dict[int, np.ndarray | None]] = []
-        for cam, w2c, intr in (
-            (0, self.world_to_left, self.rig.left),
-            (1, self.world_to_right, self.rig.right),
-        ):
-            subs = []
-            for dt in offsets:
-                self._pose_at(t_cam[cam] + float(dt))
-                subs.append(renderer.rgb(cam))
-            image = average_images(subs)
+        for cam, w2c, intr in self._cameras():
+            image = self._exposure(cam, t_cam[cam], offsets)
             kp_world, sample = self._pose_at(t_cam[cam])
             kp_at.append(kp_world)
             samples.append(sample)
@@ -539,7 +466,7 @@ class BimanualSource(Closeable):
             if cfg.masks:
                 rects = []
                 for k in self.rendered:
-                    kp_cam = kp_world[k] @ w2c[:3, :3].T + w2c[:3, 3]
+                    kp_cam = to_camera(kp_world[k], w2c)
                     rects.append(self._hand_rect(cam, k, kp_cam, w2c @ sample.wrist_poses[0, k]))
                 known = [r for r in rects if r is not None]
                 rect = None
@@ -566,25 +493,15 @@ class BimanualSource(Closeable):
         left = samples[0]
         truths: dict[int, GroundTruth] = {}
         for k in self.rendered:
-            kp_left = kp_at[0][k] @ self.world_to_left[:3, :3].T + self.world_to_left[:3, 3]
-            kp_right = kp_at[1][k] @ self.world_to_right[:3, :3].T + self.world_to_right[:3, 3]
-            truths[k] = GroundTruth(
-                index=index,
-                pose=HandPose(cfg.sides[k], left.wrist_poses[0, k], left.angles[0, k]),
-                keypoints_world=kp_at[0][k],
-                keypoints_left=kp_left,
-                keypoints_right=kp_right,
-                uv_left=self.rig.left.project(kp_left),
-                uv_right=self.rig.right.project(kp_right),
-                visible_left=vis[0][k],
-                visible_right=vis[1][k],
-                mask_left=masks[0][k],
-                mask_right=masks[1][k],
-                world_to_left=self.world_to_left.copy(),
-                t_left=t_cam[0],
-                t_right=t_cam[1],
-                object_pose=None if left.object_poses is None else left.object_poses[0],
-                sequence=cfg.sequence,
+            truths[k] = self._ground_truth(
+                index,
+                HandPose(cfg.sides[k], left.wrist_poses[0, k], left.angles[0, k]),
+                (kp_at[0][k], kp_at[1][k]),
+                (vis[0][k], vis[1][k]),
+                (masks[0][k], masks[1][k]),
+                t_cam,
+                None if left.object_poses is None else left.object_poses[0],
+                cfg.sequence,
             )
         truth: BimanualTruth | GroundTruth
         if len(self.rendered) == 1:
@@ -596,10 +513,6 @@ class BimanualSource(Closeable):
 
     def metadata(self) -> dict[str, Any]:
         """JSON-able description of the render (config, rig, hands, object, versions)."""
-        import mujoco
-
-        import handbridge
-
         obj = self.motion.scene_object
         return {
             "config": self.config.summary(),
@@ -618,11 +531,7 @@ class BimanualSource(Closeable):
             "object": None if obj is None else {"kind": obj.kind, "size": list(obj.size)},
             "frames_delivered": len(self),
             "dropped": np.flatnonzero(self.dropped).tolist(),
-            "versions": {
-                "handbridge": getattr(handbridge, "__version__", "unknown"),
-                "mujoco": mujoco.__version__,
-                "numpy": np.__version__,
-            },
+            "versions": self._versions(),
         }
 
 

@@ -12,35 +12,38 @@ Units: metres, radians, seconds, pixels.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
-from handbridge.closing import Closeable
 from handbridge.errors import CalibrationError, ConfigError, RenderError, choices
-from handbridge.hand import SIDES, TIP_INDICES, HandModel, HandPose, Side
-from handbridge.render.effects import EffectsState, SensorEffects, average_images
+from handbridge.hand import SIDES, HandModel, HandPose, Side
+from handbridge.render.effects import SensorEffects
+from handbridge.render.frames import (
+    FrameSource,
+    hand_rect,
+    ray_visibility,
+    tip_probes,
+    to_camera,
+    with_overrides,
+)
 from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
 from handbridge.render.pick import PickScript
 from handbridge.render.scene import (
     BACKGROUND_MIN_DEPTH,
     BACKGROUNDS,
     DEFAULT_LEFT_TO_WORLD,
-    HAND_GROUP,
-    OBJECT_GROUP,
     Background,
     Scene,
     SceneConfig,
 )
 from handbridge.render.sequences import OBJECT_FOR, SEQUENCES, Motion, make_motion
-from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth
 from handbridge.stereo import StereoFrame, StereoRig, default_rig
 
 if TYPE_CHECKING:
-    from handbridge.render.renderer import PixelRect, StereoRenderer
+    from handbridge.render.renderer import PixelRect
 
 HAND_LENGTH_RANGE: Final = (0.12, 0.25)
 MAX_FRAMES: Final = 100_000
@@ -49,9 +52,6 @@ ground truth are held in memory, a few kB a frame)."""
 """Accepted hand lengths [m] (the issue asks 0.15-0.21 to work; a margin either side)."""
 FOREGROUND_DEPTH: Final = BACKGROUND_MIN_DEPTH - 0.01
 """Depth [m] below which a pixel of a scene without objects shows the hand."""
-
-TIP_PROBE_DEPTH: Final = 0.5
-"""Fraction of the tip radius inside the tip at which a fingertip's visibility is tested."""
 
 
 @dataclass(frozen=True)
@@ -179,7 +179,7 @@ def load_rig(rig: StereoRig | str | Path | None) -> StereoRig:
     return StereoRig.load(path)
 
 
-class SyntheticSource(Closeable):
+class SyntheticSource(FrameSource):
     """Rendered stereo frames with ground truth; iterate for `StereoFrame` s.
 
     Args:
@@ -197,17 +197,7 @@ class SyntheticSource(Closeable):
         rig: StereoRig | str | Path | None = None,
         **overrides: Any,
     ) -> None:
-        if overrides:
-            import dataclasses
-
-            unknown = set(overrides) - set(SyntheticConfig.__dataclass_fields__)
-            if unknown:
-                raise ConfigError(
-                    f"unknown SyntheticConfig field(s) {sorted(unknown)}; valid: "
-                    f"{choices(SyntheticConfig.__dataclass_fields__)}"
-                )
-            config = dataclasses.replace(config or SyntheticConfig(), **overrides)
-        self.config = config = config or SyntheticConfig()
+        self.config = config = with_overrides(SyntheticConfig, config, overrides)
         self.rig = load_rig(rig)
         self.hand_model = HandModel.default(side=config.side, hand_length=config.hand_length)
         self.geometry = HandGeometry.from_model(self.hand_model, config.skin_tone)
@@ -235,48 +225,20 @@ class SyntheticSource(Closeable):
             objects=objects,
             rng=np.random.default_rng(seeds[1]),
         )
-        self._effects = EffectsState(config.effects, np.random.default_rng(seeds[2]))
-        i = np.arange(config.frames)
-        self.times_left = config.start_time + i / config.fps
-        self.times_right = self.times_left + config.effects.time_offset
-        self.dropped = self._effects.dropped(config.frames)
-        self.world_to_left = np.linalg.inv(np.asarray(config.left_to_world, dtype=np.float64))
-        self.world_to_right = self.rig.left_to_right @ self.world_to_left
-        self._renderer: StereoRenderer | None = None
+        self._init_frames(
+            config.effects,
+            np.random.default_rng(seeds[2]),
+            config.frames,
+            config.fps,
+            config.start_time,
+            config.left_to_world,
+        )
         self._posed: tuple[float, np.ndarray, Any] | None = None
         self._incident, self._slack = self._visibility_tables()
         self._palm_outline = self.geometry.palm_points()
         self._n_hand = len(self.geometry.geom_names())
         r = max(self.geometry.palm_half_thickness, *(s.radius for s in self.geometry.segments))
         self._max_radius = float(r)
-
-    # ------------------------------------------------------------------ lifecycle
-    @property
-    def renderer(self) -> StereoRenderer:
-        """The offscreen renderer (made on first use)."""
-        if self._renderer is None:
-            from handbridge.render.renderer import StereoRenderer
-
-            self._renderer = StereoRenderer(self.scene)
-        return self._renderer
-
-    def close(self) -> None:
-        """Free the GL context (idempotent)."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def __len__(self) -> int:
-        return int(np.count_nonzero(~self.dropped))
-
-    def __iter__(self) -> Iterator[StereoFrame]:
-        for index in np.flatnonzero(~self.dropped):
-            yield self.render_frame(int(index))
-
-    @property
-    def indices(self) -> np.ndarray:
-        """Frame numbers that will be delivered (dropped ones left out)."""
-        return np.flatnonzero(~self.dropped)
 
     # ------------------------------------------------------------------ frames
     def _visibility_tables(self) -> tuple[np.ndarray, np.ndarray]:
@@ -305,60 +267,19 @@ class SyntheticSource(Closeable):
 
     def _hand_rect(self, cam: int, kp_cam: np.ndarray, wrist_cam: np.ndarray) -> PixelRect | None:
         """Pixel rectangle holding the hand's image in camera ``cam`` (pinhole)."""
-        from handbridge.render.renderer import PixelRect
-
         intr = self.rig.left if cam == 0 else self.rig.right
-        outline = self._palm_outline @ wrist_cam[:3, :3].T + wrist_cam[:3, 3]
-        pts = np.vstack([kp_cam, outline])
-        if np.any(pts[:, 2] <= 0.01):
-            return None
-        uv = pts[:, :2] / pts[:, 2:3] * (intr.fx, intr.fy) + (intr.cx, intr.cy)
-        margin = self._max_radius * max(intr.fx, intr.fy) / float(pts[:, 2].min()) + 3.0
-        lo = np.floor(uv.min(axis=0) - margin).astype(int)
-        hi = np.ceil(uv.max(axis=0) + margin).astype(int) + 1
-        return PixelRect(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+        return hand_rect(intr, self._palm_outline, self._max_radius, kp_cam, wrist_cam)
 
     def _probes(self, keypoints: np.ndarray) -> np.ndarray:
-        """(21, 3) points tested for visibility: the keypoints, tips moved inside.
-
-        A tip lies on the surface, often right on the silhouette, where its own pixel
-        is as likely background as hand; its visibility (is it hidden?) is judged at
-        `TIP_PROBE_DEPTH` of its radius inside the tip sphere instead.
-        """
-        probe = np.array(keypoints, dtype=np.float64)
-        tips = np.array(TIP_INDICES)
-        d = probe[tips] - probe[tips - 1]
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        probe[tips] -= TIP_PROBE_DEPTH * self._slack[tips, None] * d
-        return probe
+        """(21, 3) points tested for visibility (`tip_probes`)."""
+        return tip_probes(keypoints, self._slack)
 
     def _ray_visibility(self, kp_world: np.ndarray, cam: int) -> np.ndarray:
         """(21,) visibility by casting rays from the camera centre to each keypoint."""
-        import mujoco
-
-        model, data = self.scene.model, self.scene.data
-        w2c = self.world_to_left if cam == 0 else self.world_to_right
-        c2w = np.linalg.inv(w2c)
-        centre = c2w[:3, 3].copy()
-        target = self._probes(kp_world)
-        vec = target - centre
-        dist_kp = np.linalg.norm(vec, axis=1)
-        vec = vec / dist_kp[:, None]
-        groups = np.zeros(6, dtype=np.uint8)
-        groups[[HAND_GROUP, OBJECT_GROUP]] = 1
-        geomid = np.full(21, -1, dtype=np.int32)
-        dist = np.full(21, -1.0)
-        mujoco.mj_multiRay(model, data, centre, vec.ravel(), groups, 1, -1, geomid, dist,
-                           None, 21, 100.0)  # fmt: skip
-        labels = np.where(geomid >= 0, self.scene.layout.geom_labels[np.maximum(geomid, 0)], 0)
-        ok_label = self._incident[np.arange(21), np.clip(labels, 0, self._incident.shape[1] - 1)]
-        ok_depth = dist >= dist_kp - self._slack - VISIBILITY_TOLERANCE
-        kp_cam = kp_world @ w2c[:3, :3].T + w2c[:3, 3]
-        intr = self.rig.left if cam == 0 else self.rig.right
-        uv = intr.project(kp_cam)
-        in_img = np.all(np.isfinite(uv), axis=1)
-        in_img[in_img] = intr.in_image(uv[in_img])
-        return np.asarray((geomid >= 0) & (labels > 0) & ok_label & ok_depth & in_img)
+        w2c, intr = self._cameras()[cam][1:]
+        return ray_visibility(
+            self.scene, w2c, intr, kp_world, self._probes(kp_world), self._incident, self._slack
+        )[0]
 
     def render_frame(self, index: int) -> StereoFrame:
         """Render frame ``index`` (0-based; dropped frames can still be asked for)."""
@@ -378,14 +299,11 @@ class SyntheticSource(Closeable):
         # Hand masks straight from the colour pass's depth buffer when nothing but the
         # hand is nearer than the background (no object) and the image is one render.
         depth_masks = cfg.masks and not self.scene.layout.object_mocap.size and not blurred
-        for cam, w2c, intr in (
-            (0, self.world_to_left, self.rig.left),
-            (1, self.world_to_right, self.rig.right),
-        ):
+        for cam, w2c, intr in self._cameras():
             kp_world, sample = self._pose_at(t_cam[cam])
             kp_at.append(kp_world)
             samples.append(sample)
-            kp_cam = kp_world @ w2c[:3, :3].T + w2c[:3, 3]
+            kp_cam = to_camera(kp_world, w2c)
             rect = self._hand_rect(cam, kp_cam, w2c @ sample.wrist_poses[0]) if cfg.masks else None
             mask = None
             if depth_masks and rect is not None and not renderer.distorted(cam):
@@ -394,11 +312,7 @@ class SyntheticSource(Closeable):
                 if depth is not None and r is not None:
                     mask[r.y0 : r.y1, r.x0 : r.x1] = depth < FOREGROUND_DEPTH
             else:
-                subs = []
-                for dt in offsets:
-                    self._pose_at(t_cam[cam] + float(dt))
-                    subs.append(renderer.rgb(cam))
-                image = average_images(subs)
+                image = self._exposure(cam, t_cam[cam], offsets)
                 if cfg.masks:
                     self._pose_at(t_cam[cam])
                     shot = renderer.truth(cam, rect)
@@ -410,35 +324,21 @@ class SyntheticSource(Closeable):
             images.append(self._effects.apply(image, t_cam[cam], cam))
             masks.append(mask)
             vis.append(self._ray_visibility(kp_world, cam))
-        kp_left = kp_at[0] @ self.world_to_left[:3, :3].T + self.world_to_left[:3, 3]
-        kp_right = kp_at[1] @ self.world_to_right[:3, :3].T + self.world_to_right[:3, 3]
         left = samples[0]
-        truth = GroundTruth(
-            index=index,
-            pose=HandPose(cfg.side, left.wrist_poses[0], left.angles[0]),
-            keypoints_world=kp_at[0],
-            keypoints_left=kp_left,
-            keypoints_right=kp_right,
-            uv_left=self.rig.left.project(kp_left),
-            uv_right=self.rig.right.project(kp_right),
-            visible_left=vis[0],
-            visible_right=vis[1],
-            mask_left=masks[0],
-            mask_right=masks[1],
-            world_to_left=self.world_to_left.copy(),
-            t_left=t_cam[0],
-            t_right=t_cam[1],
-            object_pose=None if left.object_poses is None else left.object_poses[0],
-            sequence=cfg.sequence,
+        truth = self._ground_truth(
+            index,
+            HandPose(cfg.side, left.wrist_poses[0], left.angles[0]),
+            (kp_at[0], kp_at[1]),
+            (vis[0], vis[1]),
+            (masks[0], masks[1]),
+            t_cam,
+            None if left.object_poses is None else left.object_poses[0],
+            cfg.sequence,
         )
         return StereoFrame(images[0], images[1], t_cam[0], t_cam[1], index, truth)
 
     def metadata(self) -> dict[str, Any]:
         """JSON-able description of the render (config, rig, objects, versions)."""
-        import mujoco
-
-        import handbridge
-
         obj = self.motion.scene_object
         return {
             "config": self.config.summary(),
@@ -453,11 +353,7 @@ class SyntheticSource(Closeable):
             "object": None if obj is None else {"kind": obj.kind, "size": list(obj.size)},
             "frames_delivered": len(self),
             "dropped": np.flatnonzero(self.dropped).tolist(),
-            "versions": {
-                "handbridge": getattr(handbridge, "__version__", "unknown"),
-                "mujoco": mujoco.__version__,
-                "numpy": np.__version__,
-            },
+            "versions": self._versions(),
         }
 
 
