@@ -45,6 +45,7 @@ from handbridge.render.bimanual_sequences import (
 from handbridge.render.effects import SensorEffects
 from handbridge.render.frames import (
     FrameSource,
+    check_scene_fields,
     hand_rect,
     ray_visibility,
     tip_probes,
@@ -53,7 +54,6 @@ from handbridge.render.frames import (
 )
 from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
 from handbridge.render.scene import (
-    BACKGROUNDS,
     DEFAULT_LEFT_TO_WORLD,
     Background,
     Scene,
@@ -145,15 +145,7 @@ class BimanualConfig:
             if not (np.isfinite(length) and lo <= length <= hi):
                 raise ConfigError(f"{side} hand length must be in [{lo}, {hi}] m; got {length!r}")
         object.__setattr__(self, "hand_lengths", (float(lengths[0]), float(lengths[1])))
-        parse_skin_tone(self.skin_tone)
-        if self.background not in BACKGROUNDS:
-            raise ConfigError(
-                f"unknown background {self.background!r}; valid: {choices(BACKGROUNDS)}"
-            )
-        if not isinstance(self.effects, SensorEffects):
-            raise ConfigError(f"effects must be a SensorEffects; got {type(self.effects).__name__}")
-        if not np.isfinite(self.start_time):
-            raise ConfigError(f"start_time must be finite; got {self.start_time!r}")
+        check_scene_fields(self.skin_tone, self.background, self.effects, self.start_time)
         if self.only_hand is not None and self.only_hand not in HAND_SIDES:
             raise ConfigError(
                 f"only_hand must be None or one of {choices(HAND_SIDES)}; got {self.only_hand!r}"
@@ -446,11 +438,9 @@ class BimanualSource(FrameSource):
         from handbridge.render.renderer import PixelRect
 
         cfg = self.config
-        if not 0 <= index < cfg.frames:
-            raise RenderError(f"frame index {index} outside [0, {cfg.frames})")
+        t_cam = self._frame_times(index)
         renderer = self.renderer
         offsets = cfg.effects.exposure_offsets()
-        t_cam = (float(self.times_left[index]), float(self.times_right[index]))
         images: list[np.ndarray] = []
         kp_at: list[np.ndarray] = []
         samples: list[BimanualSample] = []
@@ -513,26 +503,17 @@ class BimanualSource(FrameSource):
 
     def metadata(self) -> dict[str, Any]:
         """JSON-able description of the render (config, rig, hands, object, versions)."""
-        obj = self.motion.scene_object
-        return {
-            "config": self.config.summary(),
-            "rig": self.rig.summary(),
-            "rig_record": self.rig.to_record(),
-            "hands": [
-                {
-                    "side": m.side,
-                    "hand_length": m.hand_length,
-                    "finger_radii": m.finger_radii.tolist(),
-                    "palm_half_thickness": m.palm_half_thickness,
-                    "rendered": k in self.rendered,
-                }
-                for k, m in enumerate(self.hand_models)
-            ],
-            "object": None if obj is None else {"kind": obj.kind, "size": list(obj.size)},
-            "frames_delivered": len(self),
-            "dropped": np.flatnonzero(self.dropped).tolist(),
-            "versions": self._versions(),
-        }
+        hands = [
+            {
+                "side": m.side,
+                "hand_length": m.hand_length,
+                "finger_radii": m.finger_radii.tolist(),
+                "palm_half_thickness": m.palm_half_thickness,
+                "rendered": k in self.rendered,
+            }
+            for k, m in enumerate(self.hand_models)
+        ]
+        return self._metadata(self.config.summary(), "hands", hands, self.motion.scene_object)
 
 
 __all__ = ["HAND_PREFIXES", "BimanualConfig", "BimanualSource", "BimanualTruth"]

@@ -14,15 +14,17 @@ from typing import TYPE_CHECKING, Any, Final, TypeVar
 import numpy as np
 
 from handbridge.closing import Closeable
-from handbridge.errors import ConfigError, choices
+from handbridge.errors import ConfigError, RenderError, choices
 from handbridge.hand import TIP_INDICES, HandPose
 from handbridge.render.effects import EffectsState, SensorEffects, average_images
-from handbridge.render.scene import HAND_GROUP, OBJECT_GROUP, Scene
+from handbridge.render.hand_mjcf import parse_skin_tone
+from handbridge.render.scene import BACKGROUNDS, HAND_GROUP, OBJECT_GROUP, Scene
 from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth
 from handbridge.stereo import StereoFrame, StereoRig
 
 if TYPE_CHECKING:
     from handbridge.render.renderer import PixelRect, StereoRenderer
+    from handbridge.render.scene import SceneObject
     from handbridge.stereo import CameraIntrinsics
 
 TIP_PROBE_DEPTH: Final = 0.5
@@ -46,6 +48,26 @@ def with_overrides(cls: type[C], config: C | None, overrides: dict[str, Any]) ->
             )
         config = dataclasses.replace(config or cls(), **overrides)  # type: ignore[type-var]
     return config or cls()
+
+
+def check_scene_fields(
+    skin_tone: str | tuple[float, float, float],
+    background: str,
+    effects: SensorEffects,
+    start_time: float,
+) -> None:
+    """Check the config fields every source has: skin tone, background, effects, start time.
+
+    Raises:
+        ConfigError: naming the first bad field.
+    """
+    parse_skin_tone(skin_tone)
+    if background not in BACKGROUNDS:
+        raise ConfigError(f"unknown background {background!r}; valid: {choices(BACKGROUNDS)}")
+    if not isinstance(effects, SensorEffects):
+        raise ConfigError(f"effects must be a SensorEffects; got {type(effects).__name__}")
+    if not np.isfinite(start_time):
+        raise ConfigError(f"start_time must be finite; got {start_time!r}")
 
 
 def to_camera(points: np.ndarray, world_to_cam: np.ndarray) -> np.ndarray:
@@ -198,6 +220,17 @@ class FrameSource(Closeable):
             (1, self.world_to_right, self.rig.right),
         )
 
+    def _frame_times(self, index: int) -> tuple[float, float]:
+        """(left, right) capture times [s] of frame ``index``.
+
+        Raises:
+            RenderError: when ``index`` is outside the sequence.
+        """
+        frames = len(self.times_left)
+        if not 0 <= index < frames:
+            raise RenderError(f"frame index {index} outside [0, {frames})")
+        return float(self.times_left[index]), float(self.times_right[index])
+
     def _exposure(self, cam: int, t: float, offsets: np.ndarray) -> np.ndarray:
         """Camera ``cam``'s image exposed at ``t`` [s]: the mean of renders at ``t`` plus
         each of the exposure ``offsets`` [s] (one render without blur)."""
@@ -241,22 +274,35 @@ class FrameSource(Closeable):
             sequence=sequence,
         )
 
-    def _versions(self) -> dict[str, str]:
-        """Versions of the packages that made the frames (for ``meta.json``)."""
+    def _metadata(
+        self, config: dict[str, Any], hand_key: str, hand: Any, obj: SceneObject | None
+    ) -> dict[str, Any]:
+        """JSON-able description of the render: ``config`` (the config's summary), the
+        rig, ``hand`` under ``hand_key``, the object, the drops and the versions."""
         import mujoco
 
         import handbridge
 
         return {
-            "handbridge": getattr(handbridge, "__version__", "unknown"),
-            "mujoco": mujoco.__version__,
-            "numpy": np.__version__,
+            "config": config,
+            "rig": self.rig.summary(),
+            "rig_record": self.rig.to_record(),
+            hand_key: hand,
+            "object": None if obj is None else {"kind": obj.kind, "size": list(obj.size)},
+            "frames_delivered": len(self),
+            "dropped": np.flatnonzero(self.dropped).tolist(),
+            "versions": {
+                "handbridge": getattr(handbridge, "__version__", "unknown"),
+                "mujoco": mujoco.__version__,
+                "numpy": np.__version__,
+            },
         }
 
 
 __all__ = [
     "TIP_PROBE_DEPTH",
     "FrameSource",
+    "check_scene_fields",
     "hand_rect",
     "ray_visibility",
     "tip_probes",

@@ -18,11 +18,12 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
-from handbridge.errors import CalibrationError, ConfigError, RenderError, choices
+from handbridge.errors import CalibrationError, ConfigError, choices
 from handbridge.hand import SIDES, HandModel, HandPose, Side
 from handbridge.render.effects import SensorEffects
 from handbridge.render.frames import (
     FrameSource,
+    check_scene_fields,
     hand_rect,
     ray_visibility,
     tip_probes,
@@ -33,7 +34,6 @@ from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
 from handbridge.render.pick import PickScript
 from handbridge.render.scene import (
     BACKGROUND_MIN_DEPTH,
-    BACKGROUNDS,
     DEFAULT_LEFT_TO_WORLD,
     Background,
     Scene,
@@ -125,15 +125,7 @@ class SyntheticConfig:
         lo, hi = HAND_LENGTH_RANGE
         if not (np.isfinite(self.hand_length) and lo <= self.hand_length <= hi):
             raise ConfigError(f"hand_length must be in [{lo}, {hi}] m; got {self.hand_length!r}")
-        parse_skin_tone(self.skin_tone)
-        if self.background not in BACKGROUNDS:
-            raise ConfigError(
-                f"unknown background {self.background!r}; valid: {choices(BACKGROUNDS)}"
-            )
-        if not isinstance(self.effects, SensorEffects):
-            raise ConfigError(f"effects must be a SensorEffects; got {type(self.effects).__name__}")
-        if not np.isfinite(self.start_time):
-            raise ConfigError(f"start_time must be finite; got {self.start_time!r}")
+        check_scene_fields(self.skin_tone, self.background, self.effects, self.start_time)
 
     def summary(self) -> dict[str, Any]:
         """JSON-able description (for ``meta.json``)."""
@@ -284,12 +276,10 @@ class SyntheticSource(FrameSource):
     def render_frame(self, index: int) -> StereoFrame:
         """Render frame ``index`` (0-based; dropped frames can still be asked for)."""
         cfg = self.config
-        if not 0 <= index < cfg.frames:
-            raise RenderError(f"frame index {index} outside [0, {cfg.frames})")
+        t_cam = self._frame_times(index)
         renderer = self.renderer
         offsets = cfg.effects.exposure_offsets()
         blurred = cfg.effects.blurred
-        t_cam = (float(self.times_left[index]), float(self.times_right[index]))
         n_hand = self._n_hand
         images: list[np.ndarray] = []
         kp_at: list[np.ndarray] = []
@@ -339,22 +329,14 @@ class SyntheticSource(FrameSource):
 
     def metadata(self) -> dict[str, Any]:
         """JSON-able description of the render (config, rig, objects, versions)."""
-        obj = self.motion.scene_object
-        return {
-            "config": self.config.summary(),
-            "rig": self.rig.summary(),
-            "rig_record": self.rig.to_record(),
-            "hand": {
-                "side": self.hand_model.side,
-                "hand_length": self.hand_model.hand_length,
-                "finger_radii": self.hand_model.finger_radii.tolist(),
-                "palm_half_thickness": self.hand_model.palm_half_thickness,
-            },
-            "object": None if obj is None else {"kind": obj.kind, "size": list(obj.size)},
-            "frames_delivered": len(self),
-            "dropped": np.flatnonzero(self.dropped).tolist(),
-            "versions": self._versions(),
+        model = self.hand_model
+        hand = {
+            "side": model.side,
+            "hand_length": model.hand_length,
+            "finger_radii": model.finger_radii.tolist(),
+            "palm_half_thickness": model.palm_half_thickness,
         }
+        return self._metadata(self.config.summary(), "hand", hand, self.motion.scene_object)
 
 
 __all__ = ["HAND_LENGTH_RANGE", "MAX_FRAMES", "SyntheticConfig", "SyntheticSource", "load_rig"]
