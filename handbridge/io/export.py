@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -227,12 +227,7 @@ def export_hdf5(
             joint orders, a capture without commands.
     """
     out = Path(out)
-    if not captures:
-        raise RecordingError("no captures given to export")
-    if out.exists() and not overwrite:
-        raise RecordingError(
-            f"dataset {str(out)!r} already exists; choose another name or overwrite"
-        )
+    check_export_target(captures, out, overwrite=overwrite)
     demos = [demo_from_capture(c) for c in captures]
     first = demos[0]
     for path, demo in zip(captures, demos, strict=True):
@@ -248,16 +243,76 @@ def export_hdf5(
             )
     from handbridge.hand import JOINT_NAMES
 
+    return write_export(out, captures, demos, lambda tmp: _write(tmp, captures, demos, JOINT_NAMES))
+
+
+def check_export_target(captures: Sequence[str | Path], out: Path, *, overwrite: bool) -> None:
+    """Raise `RecordingError` if there are no captures or `out` exists (not overwriting)."""
+    if not captures:
+        raise RecordingError("no captures given to export")
+    if out.exists() and not overwrite:
+        raise RecordingError(
+            f"dataset {str(out)!r} already exists; choose another name or overwrite"
+        )
+
+
+def write_export(
+    out: Path,
+    captures: Sequence[str | Path],
+    demos: Sequence[DemoArrays],
+    write: Callable[[Path], None],
+) -> ExportSummary:
+    """Run `write` on a ``.part`` file beside `out`, then move it onto `out` (removed if
+    `write` fails); the summary of the dataset."""
     tmp = out.with_name(out.name + ".part")
     try:
-        _write(tmp, captures, demos, JOINT_NAMES)
+        write(tmp)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     tmp.replace(out)
     total = sum(len(d.actions) for d in demos)
     truncated = tuple(str(c) for c, d in zip(captures, demos, strict=True) if d.truncated)
-    return ExportSummary(out, len(demos), total, first.robot, truncated)
+    return ExportSummary(out, len(demos), total, demos[0].robot, truncated)
+
+
+def write_demo_groups(
+    data: Any,
+    captures: Sequence[str | Path],
+    demos: Sequence[DemoArrays],
+    env_kwargs: dict[str, Any],
+) -> None:
+    """Write one ``demo_<k>`` group per demo into the HDF5 group `data`, then its
+    ``total``, ``format``, ``version`` and ``env_args`` (with `env_kwargs`) attributes."""
+    first = demos[0]
+    total = 0
+    for k, (path, demo) in enumerate(zip(captures, demos, strict=True)):
+        g = data.create_group(f"demo_{k}")
+        n = len(demo.actions)
+        g.attrs["num_samples"] = n
+        g.attrs["capture"] = Path(path).name
+        g.attrs["truncated"] = demo.truncated or ""
+        g.create_dataset("actions", data=demo.actions)
+        g.create_dataset("rewards", data=np.zeros(n))
+        dones = np.zeros(n, dtype=np.int64)
+        dones[-1] = 1
+        g.create_dataset("dones", data=dones)
+        g.create_dataset("timestamps", data=demo.timestamps)
+        g.create_dataset("frame_index", data=demo.frame_index)
+        obs = g.create_group("obs")
+        for key, value in demo.obs.items():
+            obs.create_dataset(key, data=value)
+        total += n
+    data.attrs["total"] = total
+    data.attrs["format"] = EXPORT_FORMAT
+    data.attrs["version"] = EXPORT_VERSION
+    data.attrs["env_args"] = json.dumps(
+        {
+            "env_name": f"handbridge-{first.robot}",
+            "type": "handbridge",
+            "env_kwargs": env_kwargs,
+        }
+    )
 
 
 def _write(
@@ -271,34 +326,7 @@ def _write(
     first = demos[0]
     with h5py.File(tmp, "w") as h5:
         data = h5.create_group("data")
-        total = 0
-        for k, (path, demo) in enumerate(zip(captures, demos, strict=True)):
-            g = data.create_group(f"demo_{k}")
-            n = len(demo.actions)
-            g.attrs["num_samples"] = n
-            g.attrs["capture"] = Path(path).name
-            g.attrs["truncated"] = demo.truncated or ""
-            g.create_dataset("actions", data=demo.actions)
-            g.create_dataset("rewards", data=np.zeros(n))
-            dones = np.zeros(n, dtype=np.int64)
-            dones[-1] = 1
-            g.create_dataset("dones", data=dones)
-            g.create_dataset("timestamps", data=demo.timestamps)
-            g.create_dataset("frame_index", data=demo.frame_index)
-            obs = g.create_group("obs")
-            for key, value in demo.obs.items():
-                obs.create_dataset(key, data=value)
-            total += n
-        data.attrs["total"] = total
-        data.attrs["format"] = EXPORT_FORMAT
-        data.attrs["version"] = EXPORT_VERSION
-        data.attrs["env_args"] = json.dumps(
-            {
-                "env_name": f"handbridge-{first.robot}",
-                "type": "handbridge",
-                "env_kwargs": {"robot": first.robot, "side": first.side},
-            }
-        )
+        write_demo_groups(data, captures, demos, {"robot": first.robot, "side": first.side})
         _robot_group(h5, first.robot, first.side, first.joint_names)
         h5["robot"].create_dataset(
             "action_names",
@@ -317,6 +345,9 @@ __all__ = [
     "DemoArrays",
     "ExportSummary",
     "base_actions",
+    "check_export_target",
     "demo_from_capture",
     "export_hdf5",
+    "write_demo_groups",
+    "write_export",
 ]

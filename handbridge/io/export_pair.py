@@ -35,11 +35,12 @@ from handbridge.io.capture import CaptureReader
 from handbridge.io.capture_pair import SIDES, is_pair_capture, pair_commands, topic
 from handbridge.io.export import (
     BASE_ACTIONS,
-    EXPORT_FORMAT,
-    EXPORT_VERSION,
     DemoArrays,
     ExportSummary,
     base_actions,
+    check_export_target,
+    write_demo_groups,
+    write_export,
 )
 
 
@@ -173,17 +174,8 @@ def export_pair_hdf5(
         RecordingError: no captures, an existing output, a one-hand capture, captures of
             different robot pairs.
     """
-    import h5py
-
-    from handbridge.hand import JOINT_NAMES
-
     out = Path(out)
-    if not captures:
-        raise RecordingError("no captures given to export")
-    if out.exists() and not overwrite:
-        raise RecordingError(
-            f"dataset {str(out)!r} already exists; choose another name or overwrite"
-        )
+    check_export_target(captures, out, overwrite=overwrite)
     demos = [demo_from_pair_capture(c) for c in captures]
     first = demos[0]
     for path, demo in zip(captures, demos, strict=True):
@@ -192,47 +184,22 @@ def export_pair_hdf5(
                 f"capture {str(path)!r} is of robot pair {demo.robot!r}, the first of "
                 f"{first.robot!r}; a dataset holds one robot pair"
             )
-    tmp = out.with_name(out.name + ".part")
-    try:
-        with h5py.File(tmp, "w") as h5:
-            data = h5.create_group("data")
-            for k, (path, demo) in enumerate(zip(captures, demos, strict=True)):
-                g = data.create_group(f"demo_{k}")
-                n = len(demo.actions)
-                g.attrs["num_samples"] = n
-                g.attrs["capture"] = Path(path).name
-                g.attrs["truncated"] = demo.truncated or ""
-                g.create_dataset("actions", data=demo.actions)
-                g.create_dataset("rewards", data=np.zeros(n))
-                dones = np.zeros(n, dtype=np.int64)
-                dones[-1] = 1
-                g.create_dataset("dones", data=dones)
-                g.create_dataset("timestamps", data=demo.timestamps)
-                g.create_dataset("frame_index", data=demo.frame_index)
-                obs = g.create_group("obs")
-                for key, value in demo.obs.items():
-                    obs.create_dataset(key, data=value)
-            data.attrs["total"] = sum(len(d.actions) for d in demos)
-            data.attrs["format"] = EXPORT_FORMAT
-            data.attrs["version"] = EXPORT_VERSION
-            data.attrs["env_args"] = json.dumps(
-                {
-                    "env_name": f"handbridge-{first.robot}",
-                    "type": "handbridge",
-                    "env_kwargs": {"robot": first.robot, "side": "both", "hands": 2},
-                }
-            )
-            _robot_groups(h5, first, first.robot.split("+"))
-            h5.create_group("hand").create_dataset(
-                "joint_names", data=np.array(JOINT_NAMES, dtype=h5py.string_dtype())
-            )
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    tmp.replace(out)
-    total = sum(len(d.actions) for d in demos)
-    truncated = tuple(str(c) for c, d in zip(captures, demos, strict=True) if d.truncated)
-    return ExportSummary(out, len(demos), total, first.robot, truncated)
+    return write_export(out, captures, demos, lambda tmp: _write_pair(tmp, captures, demos))
+
+
+def _write_pair(tmp: Path, captures: Sequence[str | Path], demos: Sequence[DemoArrays]) -> None:
+    import h5py
+
+    from handbridge.hand import JOINT_NAMES
+
+    first = demos[0]
+    with h5py.File(tmp, "w") as h5:
+        data = h5.create_group("data")
+        write_demo_groups(data, captures, demos, {"robot": first.robot, "side": "both", "hands": 2})
+        _robot_groups(h5, first, first.robot.split("+"))
+        h5.create_group("hand").create_dataset(
+            "joint_names", data=np.array(JOINT_NAMES, dtype=h5py.string_dtype())
+        )
 
 
 __all__ = ["demo_from_pair_capture", "export_pair_hdf5"]

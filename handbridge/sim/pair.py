@@ -37,7 +37,13 @@ from handbridge.sim.base import (
     pose7_from_matrix,
 )
 from handbridge.sim.scenes import load_scene
-from handbridge.sim.simulation import SimConfig, actuator_map, undriven_joints
+from handbridge.sim.simulation import (
+    SimConfig,
+    actuator_map,
+    cached_renderer,
+    compensate_gravity,
+    undriven_joints,
+)
 from handbridge.sim.state import SimState
 
 PAIR_PREFIXES: tuple[str, str] = ("left/", "right/")
@@ -141,9 +147,7 @@ class PairSimulation(Closeable):
             )
             spec.attach(child, prefix=prefix, frame=frame)
         if cfg.gravity_compensation:
-            for body in spec.bodies:
-                if body.name.startswith(PAIR_PREFIXES):
-                    body.gravcomp = 1.0
+            compensate_gravity(spec, PAIR_PREFIXES)
         try:
             self.model = spec.compile()
         except ValueError as exc:
@@ -340,23 +344,7 @@ class PairSimulation(Closeable):
         """An RGB image (height, width, 3) uint8 of both hands from a free camera that
         frames them (shadows and reflections off, no multisampling)."""
         m = self.model
-        renderer = self._renderers.get((width, height))
-        if renderer is None:
-            m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
-            m.vis.global_.offheight = max(m.vis.global_.offheight, height)
-            m.vis.quality.offsamples = 0
-            try:
-                renderer = mujoco.Renderer(m, height, width)
-            except Exception as exc:  # FatalError / RuntimeError without GL
-                raise SimulationError(
-                    f"cannot create an offscreen renderer ({exc}); call "
-                    "handbridge.glbackend.select_gl_backend() before importing mujoco"
-                ) from None
-            flags = renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-            self._renderers[(width, height)] = renderer
+        renderer = cached_renderer(m, self._renderers, width, height)
         points = self.data.geom_xpos[self.geom_hand >= 0]
         lo, hi = points.min(axis=0), points.max(axis=0)
         cam = mujoco.MjvCamera()

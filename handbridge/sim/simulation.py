@@ -71,6 +71,47 @@ _ROBOT_OPTIONS = (
 )
 
 
+def compensate_gravity(spec: mujoco.MjSpec, prefixes: str | tuple[str, ...]) -> None:
+    """Full gravity compensation on every body of `spec` whose name starts with one of
+    `prefixes` (the robots' bodies)."""
+    for body in spec.bodies:
+        if body.name.startswith(prefixes):
+            body.gravcomp = 1.0
+
+
+def cached_renderer(
+    model: mujoco.MjModel,
+    renderers: dict[tuple[int, int], mujoco.Renderer],
+    width: int,
+    height: int,
+) -> mujoco.Renderer:
+    """The offscreen renderer of `model` for (width, height) from `renderers`, made and
+    cached there on first use (offscreen buffer grown to fit, no multisampling, shadows,
+    reflections and skybox off).
+
+    Raises:
+        SimulationError: no GL context could be made.
+    """
+    renderer = renderers.get((width, height))
+    if renderer is None:
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        model.vis.quality.offsamples = 0
+        try:
+            renderer = mujoco.Renderer(model, height, width)
+        except Exception as exc:  # MuJoCo raises FatalError / RuntimeError without GL
+            raise SimulationError(
+                f"cannot create an offscreen renderer ({exc}); call "
+                "handbridge.glbackend.select_gl_backend() before importing mujoco"
+            ) from None
+        flags = renderer.scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+        renderers[(width, height)] = renderer
+    return renderer
+
+
 class _Robot(Protocol):
     """What the simulation needs of a `handbridge.retarget.RobotHand`."""
 
@@ -357,9 +398,7 @@ class HandSimulation(Closeable):
             frame = spec.worldbody.add_frame(pos=pos, quat=quat)
         spec.attach(child, prefix=ROBOT_PREFIX, frame=frame)
         if cfg.gravity_compensation:
-            for body in spec.bodies:
-                if body.name.startswith(ROBOT_PREFIX):
-                    body.gravcomp = 1.0
+            compensate_gravity(spec, ROBOT_PREFIX)
         try:
             self.model = spec.compile()
         except ValueError as exc:
@@ -779,23 +818,7 @@ class HandSimulation(Closeable):
                 f"unknown camera {camera!r}; valid: {choices(self.camera_names) or 'none'} "
                 "(or None for a free camera)"
             )
-        renderer = self._renderers.get((width, height))
-        if renderer is None:
-            m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
-            m.vis.global_.offheight = max(m.vis.global_.offheight, height)
-            m.vis.quality.offsamples = 0
-            try:
-                renderer = mujoco.Renderer(m, height, width)
-            except Exception as exc:  # MuJoCo raises FatalError / RuntimeError without GL
-                raise SimulationError(
-                    f"cannot create an offscreen renderer ({exc}); call "
-                    "handbridge.glbackend.select_gl_backend() before importing mujoco"
-                ) from None
-            flags = renderer.scene.flags
-            flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-            flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-            flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-            self._renderers[(width, height)] = renderer
+        renderer = cached_renderer(m, self._renderers, width, height)
         if camera is None:
             cam = mujoco.MjvCamera()
             mujoco.mjv_defaultFreeCamera(m, cam)
@@ -847,6 +870,8 @@ __all__ = [
     "HandSimulation",
     "SimConfig",
     "actuator_map",
+    "cached_renderer",
+    "compensate_gravity",
     "mount_from_pose",
     "undriven_joints",
 ]
