@@ -20,6 +20,10 @@ from test_io_export_lerobot import make_capture
 from handbridge.batch import BatchConfig, BatchError, plan, run_batch
 
 REPO = Path(__file__).resolve().parents[1]
+# the `ray` command of the Python running the tests (its venv need not be on PATH)
+RAY_CLI = shutil.which(
+    "ray", path=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+)
 pytest.importorskip("pyarrow", reason="optional resource: pyarrow (the [datasets] extra)")
 pytest.importorskip("av", reason="optional resource: PyAV (the [datasets] extra)")
 
@@ -166,12 +170,12 @@ def test_sigkill_of_the_driver_then_rerun_finishes_the_rest(
     assert sorted(p.name for p in out.iterdir()) == sorted(f"take{k}.lerobot" for k in range(6))
 
 
-@pytest.mark.skipif(shutil.which("ray") is None or not _has_ray(), reason="optional resource: ray")
+@pytest.mark.skipif(RAY_CLI is None or not _has_ray(), reason="optional resource: ray")
 def test_address_of_a_ray_head_started_here(tmp_path: Path, captures: list[Path]) -> None:
     port = _free_port()
     env = dict(os.environ, PYTHONPATH=str(REPO), RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER="0")  # loopback
     head = subprocess.Popen(
-        ["ray", "start", "--head", "--block", "--node-ip-address", "127.0.0.1",
+        [str(RAY_CLI), "start", "--head", "--block", "--node-ip-address", "127.0.0.1",
          "--port", str(port), "--num-cpus", "2", "--include-dashboard", "false",
          "--disable-usage-stats"],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
@@ -180,7 +184,7 @@ def test_address_of_a_ray_head_started_here(tmp_path: Path, captures: list[Path]
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline:  # the head is up when `ray status` answers
             status = subprocess.run(
-                ["ray", "status", "--address", f"127.0.0.1:{port}"],
+                [str(RAY_CLI), "status", "--address", f"127.0.0.1:{port}"],
                 capture_output=True, text=True, timeout=60, env=env, check=False,
             )  # fmt: skip
             if status.returncode == 0 and "CPU" in status.stdout:
