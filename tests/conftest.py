@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 
@@ -34,6 +35,23 @@ def require_menagerie() -> Path:
     if not root or not Path(root).is_dir():
         pytest.skip("optional resource missing: MENAGERIE_ROOT (robot models) is not set")
     return Path(root)
+
+
+def require_detector() -> None:
+    """Skip the whole module (with the reason) without the detector's runtime or model files."""
+    from handbridge.vision.detector import missing_models
+
+    if importlib.util.find_spec("ai_edge_litert") is None:
+        pytest.skip(
+            "optional resource missing: ai-edge-litert (the [vision] extra)",
+            allow_module_level=True,
+        )
+    if missing_models():
+        pytest.skip(
+            f"optional resource missing: detector model files {missing_models()} "
+            "(python -m handbridge.vision.detector install)",
+            allow_module_level=True,
+        )
 
 
 @pytest.fixture

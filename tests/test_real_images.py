@@ -6,14 +6,14 @@ Skipped (saying why) without ``../shared/data`` or the detector."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import require_detector
 
 from handbridge.vision import SkinModel, TrackerConfig
-from handbridge.vision.detector import make_detector, missing_models
+from handbridge.vision.detector import make_detector
 from handbridge.vision.hand_labels import (
     is_open_hand,
     label_precision_recall,
@@ -29,16 +29,7 @@ from handbridge.vision.views import View, ViewProcessor
 VIDEO = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "human_hand_video.mp4"
 if not VIDEO.is_file():
     pytest.skip(f"optional resource missing: the real hand video {VIDEO}", allow_module_level=True)
-if importlib.util.find_spec("ai_edge_litert") is None:
-    pytest.skip(
-        "optional resource missing: ai-edge-litert (the [vision] extra)", allow_module_level=True
-    )
-if missing_models():
-    pytest.skip(
-        f"optional resource missing: detector model files {missing_models()} "
-        "(python -m handbridge.vision.detector install)",
-        allow_module_level=True,
-    )
+require_detector()
 
 FRAMES = (299, 300, 301)
 """An open hand (300), the frame before it (its gate) and a held-out (odd) frame."""

@@ -4,29 +4,17 @@ extra or its model files are not installed."""
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
-
-from handbridge.vision.detector import missing_models
-
-if importlib.util.find_spec("ai_edge_litert") is None:
-    pytest.skip(
-        "optional resource missing: ai-edge-litert (the [vision] extra)", allow_module_level=True
-    )
-if missing_models():
-    pytest.skip(
-        f"optional resource missing: detector model files {missing_models()} "
-        "(python -m handbridge.vision.detector install)",
-        allow_module_level=True,
-    )
+from conftest import require_detector
 
 from handbridge.glbackend import select_gl_backend
 from handbridge.hand import TIP_INDICES
 from handbridge.render.source import SyntheticConfig, SyntheticSource
 from handbridge.stereo import default_rig
 from handbridge.vision.detector import make_detector, pair_detections
+
+require_detector()
 
 
 @pytest.fixture(scope="module")
