@@ -82,6 +82,10 @@ class Score:
     ms: list[float] = field(default_factory=list)
     det_ms: list[float] = field(default_factory=list)
     sources: dict[str, int] = field(default_factory=dict)
+    # reason -> errors [m] of the visible tips withheld for it (`--why`); source -> errors
+    # of the reported tips by source
+    withheld: dict[str, list[float]] = field(default_factory=dict)
+    by_source: dict[str, list[float]] = field(default_factory=dict)
 
     def row(self) -> tuple[float, ...]:
         e = np.array(self.err) * 1e3
@@ -134,12 +138,26 @@ class MediaPipeStereo:
         return d.keypoints[TIPS], d.valid[TIPS], d.keypoints[0]
 
 
+def _why(tracker: Any, obs: Any) -> list[str]:
+    """Per tip, the stage that decided it this frame (for the withheld tips: why)."""
+    if not obs.has_hand:
+        return ["no_hand"] * 5
+    if "leaving_view" in obs.flags:
+        return ["leaving_view"] * 5
+    fit = getattr(tracker, "_fit", None)
+    return list(fit.last_verdict) if fit is not None else ["no_fit"] * 5
+
+
 def _tracker_step(
-    tracker: Any, frame: Any, det_ms: list[float]
+    tracker: Any, frame: Any, det_ms: list[float], why: list[str]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str]]:
     fusion = getattr(tracker, "fusion", None)
     runs = fusion.runs if fusion is not None else 0
+    fit = getattr(tracker, "_fit", None)
+    if fit is not None:
+        fit.last_verdict = ("no_fit",) * 5
     obs = tracker.observe(frame)
+    why[:] = _why(tracker, obs)
     if fusion is not None and fusion.runs > runs:  # the detector ran on this frame
         det_ms.append(obs.timings["detector"] * 1e3)
     if not obs.has_hand:
@@ -157,6 +175,26 @@ def _tracker_step(
         reported = obs.tips_seen.copy()
         sources = ["contour" if s else "predicted" for s in obs.tips_seen]
     return obs.tips, reported, obs.tips_seen.copy(), obs.palm_position, sources
+
+
+def _print_why(scores: dict[str, Score]) -> None:
+    """The `--why` table: per tracker, reported tips by source and withheld visible tips
+    by reason, each with the count and the median and p90 error [mm] of the value held
+    (``nan``: the tracker held no value)."""
+
+    def stats(errs: list[float]) -> str:
+        e = np.array(errs) * 1e3
+        f = e[np.isfinite(e)]
+        if not len(f):
+            return f"{len(e):5d}    nan    nan"
+        return f"{len(e):5d} {np.median(f):6.2f} {np.percentile(f, 90):6.2f}"
+
+    for runner, sc in scores.items():
+        if runner == "mediapipe":
+            continue
+        for label, table in (("reported", sc.by_source), ("withheld", sc.withheld)):
+            for key, errs in sorted(table.items()):
+                print(f"    {runner:>8} {label} {key:>13} {stats(errs)}")
 
 
 def main() -> None:
@@ -177,6 +215,14 @@ def main() -> None:
         action="store_true",
         help="track with the default 0.18 m hand and no online size estimate (what the "
         "tracker did before the estimate)",
+    )
+    ap.add_argument(
+        "--why",
+        action="store_true",
+        help="per sequence and tracker, why the visible tips not reported were withheld "
+        "(the stage that decided: no hand, leaving view, the fit's evidence checks, no "
+        "accepted fit) and how far off the value the tracker holds for them is; and the "
+        "reported tips' error by source",
     )
     args = ap.parse_args()
     cv2.setNumThreads(1)
@@ -235,6 +281,7 @@ def main() -> None:
             vis = truth.visible_left[TIPS] & truth.visible_right[TIPS]
             true_tips = truth.keypoints_left[TIPS]
             seen_contour = None
+            why: list[str] = ["none"] * 5
             for runner in runners:
                 sc = scores[runner]
                 t0 = time.perf_counter()
@@ -243,7 +290,7 @@ def main() -> None:
                     seen, sources = reported, ["detector"] * 5
                 else:
                     tips, reported, seen, wrist, sources = _tracker_step(
-                        insts[runner], frame, sc.det_ms
+                        insts[runner], frame, sc.det_ms, why
                     )
                 sc.ms.append((time.perf_counter() - t0) * 1e3)
                 if runner == "contour":
@@ -261,6 +308,18 @@ def main() -> None:
                 for s, rep in zip(sources, reported, strict=True):
                     if rep:
                         sc.sources[s] = sc.sources.get(s, 0) + 1
+                if runner != "mediapipe":
+                    for i in range(5):
+                        if reported[i]:
+                            key = (
+                                sources[i]
+                                if why[i] in ("contour", "fit")
+                                else f"{sources[i]}/{why[i]}"
+                            )
+                            sc.by_source.setdefault(key, []).append(float(err[i]))
+                        elif vis[i]:
+                            e = float(err[i]) if np.isfinite(err[i]) else np.nan
+                            sc.withheld.setdefault(why[i], []).append(e)
         results[name] = scores
         n_vis = scores[runners[0]].visible
         print(f"\n{name}: {len(frames)} frames, {n_vis} tips visible in both views")
@@ -273,6 +332,8 @@ def main() -> None:
             vals = f"{pct:6.1f} {e50:6.2f} {e90:6.2f} {s50:6.2f} {p50:6.2f} {ms:6.1f}"
             vals += f" {dms:6.1f} {runs:6d}"
             print(f"{runner:>10} {vals}  {src}")
+        if args.why:
+            _print_why(scores)
         sys.stdout.flush()
     if {"mediapipe"} <= set(runners):
         ours = "fused" if "fused" in runners else "contour"

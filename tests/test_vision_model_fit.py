@@ -479,6 +479,27 @@ def test_tip_evidence_needs_the_outline_and_an_agreeing_depth() -> None:
     assert not fitter.tip_evidence(kp, cut, points).any()
 
 
+def test_outlined_fingers_are_those_whose_own_contour_fits_in_both_views() -> None:
+    """The fingers of the drawn hand lie on its outline; a finger moved off it (the
+    index straightened) does not, nor any finger in a view that has no contour point
+    near it (the right view's contour cut to the palm's)."""
+    model = HandModel.default()
+    # drawn capsules (rounded radii, a polygon palm) leave ~1 px: a looser bound
+    fitter = SilhouetteFitter(default_rig(), model, ModelFitConfig(part_rms_px=1.3))
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    kp = model.forward(truth)
+    assert fitter.outlined_fingers(kp, views).all()
+    q = truth.angles.copy()
+    q[[5, 6, 7]] = (-0.3, 0.0, 0.0)
+    off = model.forward(HandPose(side="right", wrist_pose=truth.wrist_pose, angles=q))
+    moved = fitter.outlined_fingers(off, views)
+    assert not moved[1] and moved[[0, 2, 3, 4]].sum() >= 2
+    idx, _ = fitter.nearest_primitives(kp, views[1].contour, 1)
+    palm_only = views[1]._replace(contour=np.ascontiguousarray(views[1].contour[idx >= 15]))
+    assert not fitter.outlined_fingers(kp, (views[0], palm_only)).any()
+
+
 def test_nearest_primitives_and_surface_nearest_agree_with_the_distances() -> None:
     model = HandModel.default()
     fitter = SilhouetteFitter(default_rig(), model)
@@ -508,6 +529,7 @@ def test_new_fit_settings_are_validated() -> None:
         {"anchor_gate": 0.0},
         {"cross_tol": -0.001},
         {"blind_synergy": "yes"},
+        {"report_outlined": 1},
         {"cold_rolls": 2},
         {"cold_tip_sigma": 0.0},
     ):

@@ -29,6 +29,7 @@ from handbridge.vision.estimate import HandEstimate
 from handbridge.vision.model_fit import (
     MODEL_FIT_CONFIDENCE,
     MODEL_HIDDEN_CONFIDENCE,
+    MODEL_OUTLINED_CONFIDENCE,
     FitResult,
     Silhouette,
     SilhouetteFitter,
@@ -97,6 +98,8 @@ class FitDriver:
         # this frame's fit and the silhouettes it explains, or None (see `update`)
         # and the triangulated contour (M, 3) [m]
         self.last_fit: tuple[tuple[Silhouette, Silhouette], FitResult, np.ndarray] | None = None
+        # per tip, why this frame's fit reports it or not (`VERDICTS`; diagnostics)
+        self.last_verdict: tuple[str, ...] = ("no_fit",) * 5
         self.blob_turns = _blob_rotations(config.fit.cold_rolls)
         # Turns of the palm estimate for cold starts: none, its half turns about each of
         # its axes (a coarse frame's axes may come with the wrong signs: the long axis
@@ -344,6 +347,7 @@ class FitDriver:
         tips, seen, conf = est.tips, est.seen, est.confidence
         palm_bad = est.palm_confidence < 0.5 or "palm_unreliable" in est.flags
         mode = self.config.model_fit_mode
+        self.last_verdict = _verdicts(seen, "no_fit")
         if seen.all() and not palm_bad and mode != "replace":
             return est
         if vl.mask is None or vr.mask is None or len(vl.contour) < 8 or len(vr.contour) < 8:
@@ -354,6 +358,7 @@ class FitDriver:
         if pred is None and seed is None:
             if self.wait > 0:  # the last cold search failed: wait a few frames
                 self.wait -= 1
+                self.last_verdict = _verdicts(seen, "cold_wait")
                 return est
             starts = self.cold_starts(vl, vr, est.palm_pose, tips, t)
             if starts is None:
@@ -427,6 +432,7 @@ class FitDriver:
             self.prev = fit.pose if near and fit is not None else None
             self.older = None
             self.prev_time = t
+            self.last_verdict = _verdicts(seen, "fit_rejected")
             return est
         self.fails = 0
         self.wait = 0
@@ -437,16 +443,19 @@ class FitDriver:
         self.prev = fit.pose
         self.prev_time = t
         support, beside = self.supported(fit.keypoints, (vl, vr), occ)
+        verdict = np.where(seen, "contour", np.where(support, "fit", "mask")).astype(object)
         if beside.any():  # a tip next to an object: only where the outline shows it
             # (the fit cannot tell a finger behind the object from one curled in front
             # of the palm; the outline and the stereo depth can)
             support &= ~beside | fitter.tip_evidence(fit.keypoints, views, contour3d)
+            verdict[~seen & (verdict == "fit") & ~support] = "occluder"
         crossed = _crossed_fingers(fit.keypoints, fit.pose.wrist_pose, cfg.cross_tol)
         if crossed.any():
             # neighbouring fingers swapped (e.g. ring and little around a held cylinder:
             # the outline fits either way): neither tip is seen, and the next warm start
             # takes their abductions at zero (the prior then pulls them apart)
             support &= ~crossed
+            verdict[~seen & (verdict == "fit") & crossed] = "crossed"
             q = fit.pose.angles.copy()
             q[4 * np.flatnonzero(crossed)] = 0.0
             self.prev = HandPose(side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q)
@@ -455,9 +464,21 @@ class FitDriver:
             # a partial fit (a hand partly hidden): only its fitted fingers, only where
             # the tracker measured nothing; its palm only for an unreliable one
             support &= part.fingers
+            verdict[~seen & (verdict == "fit") & ~part.fingers] = "partial"
             mode = "fill"
             est = est.flagged("model_partial")
-        return self._merged(est, fit, views, support, mode, palm_bad)
+        outlined = np.zeros(5, bool)
+        withheld = ~seen & (verdict == "occluder")
+        if cfg.report_outlined and withheld.any():
+            # the occluder test is fragile (clutter of non-background colours near the
+            # tip counts as an object): a tip on both hand masks it withholds is still
+            # reported, less confident, where its whole finger lies on the outline in
+            # both views (a tip off a mask stays withheld: where the fit puts it the
+            # images show no hand, e.g. behind a held object)
+            outlined = withheld & fitter.outlined_fingers(fit.keypoints, views)
+            verdict[outlined] = "outlined"
+        self.last_verdict = tuple(str(v) for v in verdict)
+        return self._merged(est, fit, views, support, mode, palm_bad, outlined)
 
     def _merged(
         self,
@@ -467,12 +488,17 @@ class FitDriver:
         support: np.ndarray,
         mode: str,
         palm_bad: bool,
+        outlined: np.ndarray | None = None,
     ) -> HandEstimate:
         """``est`` with the accepted ``fit``'s tips where ``support`` (5,) bool and the
         mode allow (the others the images do not show keep the fit's value, flagged
-        not seen), and its palm where the mode or an unreliable palm asks."""
+        not seen), and its palm where the mode or an unreliable palm asks; the tips of
+        ``outlined`` (5,) bool (withheld by the evidence tests, their finger on the
+        outline) are reported with `MODEL_OUTLINED_CONFIDENCE`."""
         seen, tips, conf = est.seen, est.tips, est.confidence
+        outlined = np.zeros(5, bool) if outlined is None else outlined & ~seen
         fill = (np.ones(5, bool) if mode == "replace" else ~seen) & support
+        fill |= outlined
         # a tip the images do not show (hidden by the object) keeps the fit's value,
         # which the silhouette and the occluder still bound, flagged not seen
         hidden = ~seen & ~fill
@@ -489,6 +515,7 @@ class FitDriver:
                 fit_tips = self.model.forward(pose)[list(TIP_INDICES)]
         tips = np.where((fill | hidden)[:, None], fit_tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, np.where(hidden, MODEL_HIDDEN_CONFIDENCE, conf))
+        conf = np.where(outlined, MODEL_OUTLINED_CONFIDENCE, conf)
         seen = seen | fill
         est = replace(est, tips=tips, seen=seen, confidence=conf)
         if fill.any() or palm_bad or mode != "fill":
@@ -502,6 +529,31 @@ class FitDriver:
         if "predicted" not in est.flags:
             return est.flagged("predicted")
         return est
+
+
+VERDICTS: tuple[str, ...] = (
+    "contour",
+    "fit",
+    "outlined",
+    "mask",
+    "occluder",
+    "crossed",
+    "partial",
+    "fit_rejected",
+    "cold_wait",
+    "no_fit",
+)
+"""Why `FitDriver.update` reports a tip or not (``last_verdict``): measured by the
+contour; reported from the fit; reported from the fit though the occluder test withheld
+it (on both hand masks), its finger on the outline in both views (``fit.report_outlined``); withheld
+by the fit's evidence (its tip-sphere centre off a hand mask, beside an object without
+the outline showing it, crossed with a neighbour, not a fitted finger of a partial fit);
+no accepted fit this frame (rejected, waiting after a failed cold search, not run)."""
+
+
+def _verdicts(seen: np.ndarray, other: str) -> tuple[str, ...]:
+    """Per tip: "contour" where ``seen`` (5,) bool, else ``other``."""
+    return tuple("contour" if s else other for s in seen)
 
 
 def _synergy_angles(q: np.ndarray, blind: np.ndarray, shown: np.ndarray) -> np.ndarray:
@@ -574,4 +626,4 @@ def _near_occluder(p: np.ndarray, occ: np.ndarray, rad: np.ndarray, near: np.nda
                 break
 
 
-__all__ = ["FitDriver"]
+__all__ = ["VERDICTS", "FitDriver"]

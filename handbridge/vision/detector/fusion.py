@@ -437,7 +437,17 @@ class DetectorFusion:
             value = fitted
         value = np.array(value, dtype=np.float64)
         r = self.config.refine_radius
-        if det is not None and r > 0 and contour3d is not None and len(contour3d) and fill.any():
+        # only a detected value moves onto the outline: an accepted fit's tip is already
+        # fitted to the silhouettes (moved toward the detected tip, 8 mm median error
+        # instead of 2 mm on the fit's tips in clutter, bench_vs_mediapipe --why)
+        if (
+            det is not None
+            and fitted is None
+            and r > 0
+            and contour3d is not None
+            and len(contour3d)
+            and fill.any()
+        ):
             dip = det.keypoints[TIPS - 1]
             finger = d - dip
             finger /= np.maximum(np.linalg.norm(finger, axis=1, keepdims=True), 1e-9)

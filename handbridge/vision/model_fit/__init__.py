@@ -79,6 +79,7 @@ from handbridge.vision.model_fit.evidence import PartialFit
 from handbridge.vision.model_fit.fitter import (
     MODEL_FIT_CONFIDENCE,
     MODEL_HIDDEN_CONFIDENCE,
+    MODEL_OUTLINED_CONFIDENCE,
     ColdStep,
     FitResult,
     SilhouetteFitter,
@@ -94,6 +95,7 @@ from handbridge.vision.model_fit.silhouette import (
 __all__ = [
     "MODEL_FIT_CONFIDENCE",
     "MODEL_HIDDEN_CONFIDENCE",
+    "MODEL_OUTLINED_CONFIDENCE",
     "SEGMENT_RADIUS_SCALE",
     "THUMB_METACARPAL_SCALE",
     "ColdSearchConfig",

@@ -206,6 +206,13 @@ class TipEvidenceConfig:
     lie across each other by more than this along the palm's width (the other order
     than their knuckles: fingers do not cross), and warm-starts them from zero
     abduction (>= 0)."""
+    report_outlined: bool = True
+    """The tracker reports a fitted tip on both hand masks that the occluder test
+    (``support_near``, ``support_px``) withholds when its whole finger lies on the
+    outline in both views (``part_points``, ``part_rms_px``), with
+    `MODEL_OUTLINED_CONFIDENCE`: in clutter, non-background colours near a tip count as
+    an object, and the test withheld tips the fit places within 2 mm (median;
+    bench_vs_mediapipe --why). A tip off a hand mask stays withheld."""
     blind_synergy: bool = True
     """The tracker predicts a hidden finger (index..little) that no contour point belongs
     to in either view (its pose is not observed at all, e.g. behind a held cylinder)
@@ -222,6 +229,12 @@ class TipEvidenceConfig:
         _require(self.cross_tol >= 0.0, "cross_tol", ">= 0", self.cross_tol)
         _require(
             isinstance(self.blind_synergy, bool), "blind_synergy", "a bool", self.blind_synergy
+        )
+        _require(
+            isinstance(self.report_outlined, bool),
+            "report_outlined",
+            "a bool",
+            self.report_outlined,
         )
 
 

@@ -52,6 +52,11 @@ from handbridge.vision.model_fit.solver import _lm_fit
 MODEL_FIT_CONFIDENCE: float = 0.5
 """tips_confidence of a tip (and palm_confidence of a palm) taken from the model fit."""
 
+MODEL_OUTLINED_CONFIDENCE: float = 0.35
+"""tips_confidence of a fitted tip that the occluder test withholds but whose finger
+lies on the outline in both views (``report_outlined``): reported, seen, less sure than
+a supported fitted tip."""
+
 MODEL_HIDDEN_CONFIDENCE: float = 0.2
 """tips_confidence of a fitted tip that the images do not support (hidden by an object):
 a prediction, reported with ``tips_seen`` False."""
@@ -474,6 +479,20 @@ class SilhouetteFitter:
             views: left and right `Silhouette`.
         """
         return evidence.part_residuals(self._projected(keypoints), views)
+
+    def outlined_fingers(
+        self, keypoints: ArrayLike, views: tuple[Silhouette, Silhouette]
+    ) -> np.ndarray:
+        """(5,) bool: the fingers (FINGERS order) of the hand at ``keypoints`` (21, 3)
+        [m] whose own contour points fit in both views: at least ``part_points`` per
+        view nearest to the finger, their rms within ``part_rms_px`` (the partial
+        fit's finger test, `evidence.partial_fit`)."""
+        rms, count = self.part_residuals(keypoints, views)
+        cfg = self.config
+        return np.asarray(
+            (count[:5].min(axis=1) >= cfg.part_points)
+            & (np.nan_to_num(rms[:5], nan=np.inf).max(axis=1) <= cfg.part_rms_px)
+        )
 
     def nearest_primitives(
         self, keypoints: ArrayLike, points: ArrayLike, view: int
