@@ -77,6 +77,30 @@ def test_estimator_before_any_sample_and_rescale_hysteresis() -> None:
     assert est.grid(fine=False)[0] == pytest.approx(0.19 * 0.8)
 
 
+def test_estimator_probes_other_sizes_while_nothing_is_measured() -> None:
+    """Frames without a measurement (no fit explains the hand at the model's size)
+    rebuild the model at the probe sizes in turn, then the start again, once; a held
+    measurement ends the probing; probe_after=0 never probes."""
+    model = HandModel.default(hand_length=0.18)
+    est = HandSizeEstimator(default_rig(), model, HandSizeConfig(probe_after=3))
+    seen = []
+    for _ in range(30):
+        est.missed()
+        length = est.rescale(est.hand_length)
+        if length is not None:
+            seen.append(length)
+            assert est.hand_length == length
+    assert seen == pytest.approx([0.1584, 0.2016, 0.144, 0.216, 0.18])
+    est._samples.append(0.17)  # a measurement held: no more probes
+    for _ in range(6):
+        est.missed()
+    assert est.rescale(0.17) is None and est.hand_length == 0.17
+    off = HandSizeEstimator(default_rig(), model, HandSizeConfig(probe_after=0))
+    for _ in range(20):
+        off.missed()
+        assert off.rescale(0.18) is None
+
+
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
@@ -87,6 +111,8 @@ def test_estimator_before_any_sample_and_rescale_hysteresis() -> None:
         ({"refits": 0}, "refits >= 1"),
         ({"max_flexion": 0.0}, "max_flexion must be > 0"),
         ({"depth_points": -1}, "depth_points must be >= 0"),
+        ({"probe_after": -1}, "probe_after >= 0"),
+        ({"probe_steps": (0.1, 0.6)}, "probe_steps within"),
     ],
 )
 def test_size_config_validation(kw: dict[str, float], match: str) -> None:

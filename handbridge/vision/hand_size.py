@@ -84,6 +84,16 @@ class HandSizeConfig:
             (index..little) are flexed more than this on average (MCP and PIP) is not
             measured: bent fingers can take up a wrong length, open ones cannot (before,
             every frame counts: a hand that never opens is still measured).
+        probe_after: [frames] while no measurement is held, after this many frames in
+            a row without one (the fits at the model's size all rejected beyond
+            ``offer_rms_px``, or their best size not explaining the silhouettes) the
+            tracker's model is rebuilt at the next of ``probe_steps``: a hand far from
+            the starting size is otherwise never fitted, hence never measured (a 0.15 m
+            hand holding an object, tracked from 0.18 m); 0: off.
+        probe_steps: relative sizes the probes try in turn, about the starting
+            length, then the starting length again; no more probes after that (a
+            hand no size explains, e.g. one unlike the model, is not rebuilt on and
+            on; `reset` starts over).
     """
 
     points: int = 5
@@ -99,8 +109,15 @@ class HandSizeConfig:
     offer_rms_px: float = 5.0
     depth_points: int = 0
     max_flexion: float = 0.4
+    probe_after: int = 14
+    probe_steps: tuple[float, ...] = (-0.12, 0.12, -0.2, 0.2)
 
     def __post_init__(self) -> None:
+        if self.probe_after < 0 or not all(-0.5 < r < 0.5 for r in self.probe_steps):
+            raise ConfigError(
+                f"probe_after >= 0 and probe_steps within (-0.5, 0.5) needed, got "
+                f"{self.probe_after}, {self.probe_steps}"
+            )
         if self.points < 3 or self.points % 2 == 0:
             raise ConfigError(f"points must be odd and >= 3, got {self.points}")
         if not 0.0 < self.refine_span <= self.search_span <= 0.5:
@@ -178,6 +195,9 @@ class HandSizeEstimator:
         self._last = -(2**62)
         self._edge = False  # the last search's best length lay at its edge
         self._model_length = float(model.hand_length)
+        self._start_length = float(model.hand_length)
+        self._misses = 0  # frames in a row without a measurement, none held
+        self._probe = 0  # the next of the probe steps
 
     # ------------------------------------------------------------------ state
     @property
@@ -215,6 +235,14 @@ class HandSizeEstimator:
         self._offered = 0
         self._last = -(2**62)
         self._edge = False
+        self._misses = 0
+        self._probe = 0
+
+    def missed(self) -> None:
+        """A frame gave no measurement (no fit offered, or `offer` kept none): counts
+        toward the next probe (``config.probe_after``) while none is held."""
+        if not self._samples:
+            self._misses += 1
 
     def wants(self) -> bool:
         """Whether the next offered fit will be measured (the schedule, see the config)."""
@@ -339,7 +367,7 @@ class HandSizeEstimator:
             model_length: [m] the length of the model the tracker tracks with now.
         """
         if not self._samples:
-            return None
+            return self._next_probe()
         est = self.hand_length
         off = abs(est / model_length - 1.0)
         limit = self.config.hysteresis if self.known else self.config.jump
@@ -347,6 +375,20 @@ class HandSizeEstimator:
             return None
         self._model_length = est
         return est
+
+    def _next_probe(self) -> float | None:
+        """The next probe length [m] once ``probe_after`` frames in a row gave no
+        measurement (none held) and a probe is left, else None."""
+        cfg = self.config
+        steps = (*cfg.probe_steps, 0.0)
+        if cfg.probe_after == 0 or self._misses < cfg.probe_after or self._probe >= len(steps):
+            return None
+        self._misses = 0
+        rel = steps[self._probe]
+        self._probe += 1
+        lo, hi = SIZE_RANGE
+        self._model_length = float(np.clip(round(self._start_length * (1.0 + rel), 4), lo, hi))
+        return self._model_length
 
 
 CALIBRATION: HandSizeConfig = HandSizeConfig(every=1, memory=900)

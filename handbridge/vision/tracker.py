@@ -196,9 +196,11 @@ class HandTracker:
         """Offer this frame's fit to the size estimate; rescale the model when it moved
         (see ``TrackerConfig.estimate_size``)."""
         offer = self._fit.last_fit if self._fit is not None else None
-        if self.sizer is None or offer is None:
+        if self.sizer is None:
             return
-        sample = self.sizer.offer(*offer)
+        sample = None if offer is None else self.sizer.offer(*offer)
+        if sample is None:
+            self.sizer.missed()  # no measurement: toward a probe of another size
         length = self.sizer.rescale(self.model.hand_length)
         if length is not None:
             self.set_model(self.model.scaled(length))
