@@ -18,7 +18,15 @@ fused tracker the detector's time on the frames it ran (``det ms``, median) and 
 many frames it ran (``runs``). Then, per sequence, the issue's goals for the fused
 tracker against MediaPipe-stereo.
 
+With ``--why``, per sequence and tracker: the reported tips' error by source (and, for a
+fitted tip the evidence tests withheld but the outline rule reports, ``fit/outlined``),
+and the visible tips not reported by the stage that withheld them (`FitDriver.last_verdict`:
+off a hand mask, beside an object without the outline, crossed, not a fitted finger of a
+partial fit, no accepted fit, waiting after a failed cold search; no hand; leaving the
+view), each with the error of the value the tracker holds for them.
+
     python -m benchmarks.bench_vs_mediapipe [--frames 30] [--runners contour,fused,mediapipe]
+        [--why]
 """
 
 from __future__ import annotations
