@@ -499,55 +499,51 @@ class Pipeline:
 
 @dataclass(frozen=True)
 class LoopConfig:
-    """Which stages the default loop is built from (all by name, validated by the stages).
-
-    Attributes:
-        robot: robot name of a shipped retarget config (``allegro``, ``shadow``, ``leap``,
-            ``robotiq_2f85``; see `handbridge.retarget.registry.known_robots`).
-        side: ``"right"`` or ``"left"`` hand (human and robot).
-        method: stereo contour matching of the tracker, ``"dtw"`` or ``"icp"``.
-        retarget: retargeting method (``"fingertip"``, ``"joint_map"``, ``"gripper"``);
-            None: the robot config's default.
-        scene: simulation scene name (see `handbridge.sim.SCENES`).
-        hand_length: the human hand's length, wrist to middle fingertip [m] (with
-            ``estimate_size``: where the online estimate starts).
-        finger_scales: (5,) the hand's per-finger link-length factors (thumb..little,
-            `handbridge.hand.HandProfile.finger_scales`; 1: the anthropometric model).
-        estimate_size: measure the hand's length online and track with it
-            (`handbridge.vision.TrackerConfig.estimate_size`); the IK follows the
-            tracker's model.
-        simulate: build the MuJoCo simulation.
-        safety: teleoperation safety limits; None turns the filter off.
-        detector: the learned keypoint detector fused with the tracker: ``"auto"`` (when
-            installed), ``"mediapipe"`` (required) or ``"none"`` (the default here, so a
-            capture recorded before the detector existed replays as it was recorded).
-        base: the robot base, ``"auto"`` (floating in scenes with an object), ``"fixed"``
-            or ``"floating"`` (`handbridge.sim.SimConfig.base`).
-        wrist: how the human wrist drives a floating base (map, limits, clutch).
-        object_pose: (7,) the object's start pose in the simulation (position [m] +
-            quaternion); None: the scene's.
-        frame_time: simulated time per frame [s]; None: the simulation's default (1/30).
-        grasp: with a floating base and an object, the grasp controller
-            (`handbridge.sim.grasp`) closes and squeezes the robot's fingers on the object
-            while the human grasps (it senses the robot's contacts and joints only).
-    """
+    """Which stages the default loop is built from (all by name, validated by the stages)."""
 
     robot: str = "allegro"
+    """Robot name of a shipped retarget config (``allegro``, ``shadow``, ``leap``,
+    ``robotiq_2f85``; see `handbridge.retarget.registry.known_robots`)."""
     side: Side = "right"
+    """``"right"`` or ``"left"`` hand (human and robot)."""
     method: MatchMethod = "dtw"
+    """Stereo contour matching of the tracker, ``"dtw"`` or ``"icp"``."""
     retarget: RetargetMethod | None = None
+    """Retargeting method (``"fingertip"``, ``"joint_map"``, ``"gripper"``); None: the robot
+    config's default."""
     scene: str = "empty"
+    """Simulation scene name (see `handbridge.sim.SCENES`)."""
     hand_length: float = 0.18
+    """The human hand's length, wrist to middle fingertip [m] (with ``estimate_size``: where the
+    online estimate starts)."""
     simulate: bool = True
+    """Build the MuJoCo simulation."""
     safety: SafetyConfig | None = field(default_factory=SafetyConfig)
+    """Teleoperation safety limits; None turns the filter off."""
     detector: str = "none"
+    """The learned keypoint detector fused with the tracker: ``"auto"`` (when installed),
+    ``"mediapipe"`` (required) or ``"none"`` (the default here, so a capture recorded before the
+    detector existed replays as it was recorded)."""
     base: str = "auto"
+    """The robot base, ``"auto"`` (floating in scenes with an object), ``"fixed"`` or
+    ``"floating"`` (`handbridge.sim.SimConfig.base`)."""
     wrist: WristDrive = field(default_factory=WristDrive)
+    """How the human wrist drives a floating base (map, limits, clutch)."""
     object_pose: tuple[float, ...] | None = None
+    """(7,) the object's start pose in the simulation (position [m] + quaternion); None: the
+    scene's."""
     frame_time: float | None = None
+    """Simulated time per frame [s]; None: the simulation's default (1/30)."""
     finger_scales: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
+    """(5,) the hand's per-finger link-length factors (thumb..little,
+    `handbridge.hand.HandProfile.finger_scales`; 1: the anthropometric model)."""
     estimate_size: bool = False
+    """Measure the hand's length online and track with it
+    (`handbridge.vision.TrackerConfig.estimate_size`); the IK follows the tracker's model."""
     grasp: bool = True
+    """With a floating base and an object, the grasp controller (`handbridge.sim.grasp`) closes
+    and squeezes the robot's fingers on the object while the human grasps (it senses the robot's
+    contacts and joints only)."""
 
     def __post_init__(self) -> None:
         from handbridge.vision.detector.factory import check_detector_name

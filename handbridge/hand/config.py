@@ -30,20 +30,17 @@ DEFAULT_HAND_CONFIG_FILE = data_path("human_hand.yaml")
 
 @dataclass(frozen=True)
 class HandModelConfig:
-    """Settings of a `HandModel` built from the Buchholz et al. (1992) proportions.
-
-    Attributes:
-        side: ``"right"`` or ``"left"``.
-        hand_length: wrist to the extended middle fingertip [m].
-        coupling: K of ``dip = K pip`` (thumb ``ip = K mcp``): one value or five.
-        joint_ranges_deg: joint name -> (lower, upper) [deg], overriding
-            `anthropometry.JOINT_RANGES_DEG`; coupled joints follow K and are not read.
-    """
+    """Settings of a `HandModel` built from the Buchholz et al. (1992) proportions."""
 
     side: Side = "right"
+    """``"right"`` or ``"left"``."""
     hand_length: float = anthropometry.DEFAULT_HAND_LENGTH
+    """Wrist to the extended middle fingertip [m]."""
     coupling: float | tuple[float, ...] = 2.0 / 3.0
+    """K of ``dip = K pip`` (thumb ``ip = K mcp``): one value or five."""
     joint_ranges_deg: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    """Joint name -> (lower, upper) [deg], overriding `anthropometry.JOINT_RANGES_DEG`; coupled
+    joints follow K and are not read."""
 
     def __post_init__(self) -> None:
         if self.side not in SIDES:

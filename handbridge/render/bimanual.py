@@ -73,44 +73,41 @@ HAND_PREFIXES: Final = ("hand_left/", "hand_right/")
 
 @dataclass(frozen=True)
 class BimanualConfig:
-    """What to render with two hands.
-
-    Attributes:
-        sequence: one of `BIMANUAL_SEQUENCES`.
-        frames: number of frames (before drops), >= 1.
-        fps: frame rate [1/s].
-        hand_lengths: wrist to middle fingertip [m] of the (left, right) hand.
-        skin_tone: both hands' skin: a preset (see `SKIN_TONES`), ``"#rrggbb"``, ``"r,g,b"``.
-        background: ``"plain"``, ``"clutter"`` or ``"distractor"``.
-        effects: sensor effects (noise, blur, drift, drops, time offset).
-        seed: seeds the motion (which hand does what, phases, places), the clutter
-            layout and the effects.
-        masks: make per-hand masks (else ``mask_*`` are None).
-        start_time: time of frame 0 [s].
-        left_to_world: (4, 4) pose of the left camera in the world.
-        clutter_items: number of clutter geoms for ``"clutter"``.
-        only_hand: None for both hands, or ``"left"``/``"right"``: render that hand of
-            the same motion alone (frames carry its single-hand `GroundTruth`); it names
-            the slot on the hand axis (0 ``"left"``, 1 ``"right"``).
-        sides: the side of the hand model in each slot; ``("left", "right")`` but for
-            testing what a tracker does with two hands of one side, e.g.
-            ``("right", "right")`` (slot k still moves as hand k).
-    """
+    """What to render with two hands."""
 
     sequence: BimanualSequenceName = "wave_and_pinch"
+    """One of `BIMANUAL_SEQUENCES`."""
     frames: int = 30
+    """Number of frames (before drops), >= 1."""
     fps: float = 15.0
+    """Frame rate [1/s]."""
     hand_lengths: tuple[float, float] = (0.18, 0.18)
+    """Wrist to middle fingertip [m] of the (left, right) hand."""
     skin_tone: str | tuple[float, float, float] = "medium"
+    """Both hands' skin: a preset (see `SKIN_TONES`), ``"#rrggbb"``, ``"r,g,b"``."""
     background: Background = "plain"
+    """``"plain"``, ``"clutter"`` or ``"distractor"``."""
     effects: SensorEffects = field(default_factory=SensorEffects)
+    """Sensor effects (noise, blur, drift, drops, time offset)."""
     seed: int = 0
+    """Seeds the motion (which hand does what, phases, places), the clutter layout and the
+    effects."""
     masks: bool = True
+    """Make per-hand masks (else ``mask_*`` are None)."""
     start_time: float = 0.0
+    """Time of frame 0 [s]."""
     left_to_world: np.ndarray = field(default_factory=lambda: DEFAULT_LEFT_TO_WORLD.copy())
+    """(4, 4) pose of the left camera in the world."""
     clutter_items: int = 24
+    """Number of clutter geoms for ``"clutter"``."""
     only_hand: Side | None = None
+    """None for both hands, or ``"left"``/``"right"``: render that hand of the same motion alone
+    (frames carry its single-hand `GroundTruth`); it names the slot on the hand axis (0
+    ``"left"``, 1 ``"right"``)."""
     sides: tuple[Side, Side] = ("left", "right")
+    """The side of the hand model in each slot; ``("left", "right")`` but for testing what a
+    tracker does with two hands of one side, e.g. ``("right", "right")`` (slot k still moves as
+    hand k)."""
 
     def __post_init__(self) -> None:
         sides = tuple(self.sides)

@@ -32,27 +32,24 @@ MAX_NOISE_SIGMA = 40.0
 
 @dataclass(frozen=True)
 class SensorEffects:
-    """Which sensor effects to simulate (all off by default).
-
-    Attributes:
-        noise_sigma: standard deviation of additive pixel noise [grey levels], 0 = off.
-        motion_blur_samples: renders averaged over the exposure; 0 or 1 = off.
-        exposure: exposure time for motion blur [s].
-        drift: amplitude of the global illumination gain drift (0.2 = +-20 %).
-        white_balance_drift: amplitude of the per-channel gain drift per camera.
-        drift_period: period of the drifts [s].
-        drop_rate: probability that a stereo pair is dropped, in [0, 1).
-        time_offset: right capture time minus left capture time [s].
-    """
+    """Which sensor effects to simulate (all off by default)."""
 
     noise_sigma: float = 0.0
+    """Standard deviation of additive pixel noise [grey levels], 0 = off."""
     motion_blur_samples: int = 0
+    """Renders averaged over the exposure; 0 or 1 = off."""
     exposure: float = 1.0 / 60.0
+    """Exposure time for motion blur [s]."""
     drift: float = 0.0
+    """Amplitude of the global illumination gain drift (0.2 = +-20 %)."""
     white_balance_drift: float = 0.0
+    """Amplitude of the per-channel gain drift per camera."""
     drift_period: float = 8.0
+    """Period of the drifts [s]."""
     drop_rate: float = 0.0
+    """Probability that a stereo pair is dropped, in [0, 1)."""
     time_offset: float = 0.0
+    """Right capture time minus left capture time [s]."""
 
     def __post_init__(self) -> None:
         checks = (

@@ -141,23 +141,20 @@ class SceneObject:
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """How the scene looks (not where the hand goes).
-
-    Attributes:
-        background: ``"plain"`` wall, ``"clutter"`` (non-skin textured boxes and
-            cylinders in front of the wall), or ``"distractor"`` (plain wall and a
-            skin-coloured blob the size of a face, off to one side).
-        clutter_items: number of clutter geoms for ``"clutter"``.
-        light_intensity: diffuse intensity of the key light in [0, 1].
-        ambient: ambient light in [0, 1].
-        left_to_world: (4, 4) pose of the left camera (OpenCV axes) in the world [m].
-    """
+    """How the scene looks (not where the hand goes)."""
 
     background: Background = "plain"
+    """``"plain"`` wall, ``"clutter"`` (non-skin textured boxes and cylinders in front of the
+    wall), or ``"distractor"`` (plain wall and a skin-coloured blob the size of a face, off to
+    one side)."""
     clutter_items: int = 24
+    """Number of clutter geoms for ``"clutter"``."""
     light_intensity: float = 0.6
+    """Diffuse intensity of the key light in [0, 1]."""
     ambient: float = 0.35
+    """Ambient light in [0, 1]."""
     left_to_world: np.ndarray = field(default_factory=lambda: DEFAULT_LEFT_TO_WORLD.copy())
+    """(4, 4) pose of the left camera (OpenCV axes) in the world [m]."""
 
     def __post_init__(self) -> None:
         if self.background not in BACKGROUNDS:

@@ -56,45 +56,41 @@ FOREGROUND_DEPTH: Final = BACKGROUND_MIN_DEPTH - 0.01
 
 @dataclass(frozen=True)
 class SyntheticConfig:
-    """What to render.
-
-    Attributes:
-        sequence: one of `SEQUENCES`.
-        frames: number of frames (before drops), >= 1.
-        fps: frame rate [1/s] (15 as in the thesis).
-        with_object: perform the action with its object (see `OBJECT_FOR`).
-        side: ``"right"`` or ``"left"`` hand.
-        hand_length: wrist to middle fingertip [m].
-        skin_tone: preset name (see `SKIN_TONES`), ``"#rrggbb"`` or ``"r,g,b"``.
-        background: ``"plain"``, ``"clutter"`` or ``"distractor"``.
-        effects: sensor effects (noise, blur, drift, drops, time offset).
-        seed: seeds the random sequence, the clutter layout and the effects.
-        masks: make per-pixel hand masks (else ``mask_*`` are None). Without objects
-            and blur they come from the colour pass's own depth buffer (everything
-            nearer than `FOREGROUND_DEPTH` is hand); otherwise from a segmentation pass
-            of the foreground cut to the hand's rectangle. Visibility never needs them:
-            it is ray cast against the same geometry.
-        start_time: time of frame 0 [s].
-        left_to_world: (4, 4) pose of the left camera in the world.
-        clutter_items: number of clutter geoms for ``"clutter"``.
-        pick: the object and table of ``pick_and_lift`` (`handbridge.render.pick`).
-    """
+    """What to render."""
 
     sequence: str = "waving"
+    """One of `SEQUENCES`."""
     frames: int = 30
+    """Number of frames (before drops), >= 1."""
     fps: float = 15.0
+    """Frame rate [1/s] (15 as in the thesis)."""
     with_object: bool = False
+    """Perform the action with its object (see `OBJECT_FOR`)."""
     side: Side = "right"
+    """``"right"`` or ``"left"`` hand."""
     hand_length: float = 0.18
+    """Wrist to middle fingertip [m]."""
     skin_tone: str | tuple[float, float, float] = "medium"
+    """Preset name (see `SKIN_TONES`), ``"#rrggbb"`` or ``"r,g,b"``."""
     background: Background = "plain"
+    """``"plain"``, ``"clutter"`` or ``"distractor"``."""
     effects: SensorEffects = field(default_factory=SensorEffects)
+    """Sensor effects (noise, blur, drift, drops, time offset)."""
     seed: int = 0
+    """Seeds the random sequence, the clutter layout and the effects."""
     masks: bool = True
+    """Make per-pixel hand masks (else ``mask_*`` are None). Without objects and blur they come
+    from the colour pass's own depth buffer (everything nearer than `FOREGROUND_DEPTH` is hand);
+    otherwise from a segmentation pass of the foreground cut to the hand's rectangle. Visibility
+    never needs them: it is ray cast against the same geometry."""
     start_time: float = 0.0
+    """Time of frame 0 [s]."""
     left_to_world: np.ndarray = field(default_factory=lambda: DEFAULT_LEFT_TO_WORLD.copy())
+    """(4, 4) pose of the left camera in the world."""
     clutter_items: int = 24
+    """Number of clutter geoms for ``"clutter"``."""
     pick: PickScript | None = None
+    """The object and table of ``pick_and_lift`` (`handbridge.render.pick`)."""
 
     def __post_init__(self) -> None:
         if (self.sequence == "pick_and_lift") != (self.pick is not None):

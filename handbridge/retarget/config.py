@@ -48,47 +48,44 @@ RobotKind = Literal["hand", "gripper"]
 
 @dataclass(frozen=True)
 class RetargetConfig:
-    """Everything needed to retarget a human hand onto one robot.
-
-    Attributes:
-        name: Config name (``allegro_right``).
-        robot: Where the model comes from.
-        kind: ``hand`` or ``gripper``.
-        display_name: Human-readable name.
-        palm_body: Robot body whose frame the targets are expressed in.
-        fingertips: Human fingertip -> robot site.
-        scaling: Hand frame -> palm frame map with hand-size scale.
-        joint_map: Joint-space map for the ``joint_map`` retargeter.
-        freeze: Joints held fixed by the retargeters (name, value [rad]).
-        couplings: Joint couplings the IK enforces.
-        collision: Geom pairs the IK keeps apart.
-        ik: Fingertip IK settings.
-        safety: Output guarantees.
-        filter: Optional jitter filter.
-        gripper: Gripper settings (kind ``gripper`` only).
-        pinch: Pinch preservation of the fingertip retargeter.
-        default_method: Retargeter used when none is asked for.
-        path: The YAML file this was read from ('' if built in code).
-    """
+    """Everything needed to retarget a human hand onto one robot."""
 
     name: str
+    """Config name (``allegro_right``)."""
     robot: RobotSource
+    """Where the model comes from."""
     kind: RobotKind = "hand"
+    """``hand`` or ``gripper``."""
     display_name: str = ""
+    """Human-readable name."""
     palm_body: str = ""
+    """Robot body whose frame the targets are expressed in."""
     fingertips: tuple[FingertipSpec, ...] = ()
+    """Human fingertip -> robot site."""
     scaling: HandScaling = field(default_factory=HandScaling)
+    """Hand frame -> palm frame map with hand-size scale."""
     joint_map: tuple[JointMapEntry, ...] = ()
+    """Joint-space map for the ``joint_map`` retargeter."""
     freeze: tuple[tuple[str, float], ...] = ()
+    """Joints held fixed by the retargeters (name, value [rad])."""
     couplings: tuple[CouplingSpec, ...] = ()
+    """Joint couplings the IK enforces."""
     collision: CollisionGuard = field(default_factory=CollisionGuard)
+    """Geom pairs the IK keeps apart."""
     ik: IKSettings = field(default_factory=IKSettings)
+    """Fingertip IK settings."""
     safety: SafetySettings = field(default_factory=SafetySettings)
+    """Output guarantees."""
     filter: FilterSettings = field(default_factory=FilterSettings)
+    """Optional jitter filter."""
     gripper: GripperSettings | None = None
+    """Gripper settings (kind ``gripper`` only)."""
     pinch: PinchSettings = field(default_factory=PinchSettings)
+    """Pinch preservation of the fingertip retargeter."""
     default_method: Method = "fingertip"
+    """Retargeter used when none is asked for."""
     path: str = ""
+    """The YAML file this was read from ('' if built in code)."""
 
     def __post_init__(self) -> None:
         if self.kind not in get_args(RobotKind):

@@ -41,17 +41,14 @@ def check_positive(value: float, what: str, allow_zero: bool = False) -> float:
 
 @dataclass(frozen=True)
 class RobotSource:
-    """Where the robot model comes from: a Menagerie name or a file.
-
-    Attributes:
-        menagerie: Menagerie robot name (``wonik_allegro``...), or None.
-        file: MJCF/URDF path (relative paths are relative to the config file), or None.
-        side: ``"right"`` or ``"left"``.
-    """
+    """Where the robot model comes from: a Menagerie name or a file."""
 
     menagerie: str | None = None
+    """Menagerie robot name (``wonik_allegro``...), or None."""
     file: str | None = None
+    """MJCF/URDF path (relative paths are relative to the config file), or None."""
     side: Side = "right"
+    """``"right"`` or ``"left"``."""
 
     def __post_init__(self) -> None:
         if (self.menagerie is None) == (self.file is None):
@@ -64,19 +61,16 @@ class RobotSource:
 
 @dataclass(frozen=True)
 class FingertipSpec:
-    """One human fingertip and the robot site it drives.
-
-    Attributes:
-        finger: Human finger (``thumb``, ``index``, ``middle``, ``ring``, ``little``).
-        site: Robot site name; added to the model when ``body`` is given.
-        body: Body to attach a new site to, or None when the model already has ``site``.
-        pos: (3,) [m] position of the new site in ``body``'s frame.
-    """
+    """One human fingertip and the robot site it drives."""
 
     finger: Finger
+    """Human finger (``thumb``, ``index``, ``middle``, ``ring``, ``little``)."""
     site: str
+    """Robot site name; added to the model when ``body`` is given."""
     body: str | None = None
+    """Body to attach a new site to, or None when the model already has ``site``."""
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """(3,) [m] position of the new site in ``body``'s frame."""
 
     def __post_init__(self) -> None:
         if self.finger not in FINGERS:
@@ -93,19 +87,16 @@ class FingertipSpec:
 
 @dataclass(frozen=True)
 class JointMapEntry:
-    """``q[robot] = scale * angle[human] + offset`` (clamped to the robot limits).
-
-    Attributes:
-        human: Human joint name (`handbridge.hand.joints.JOINT_NAMES`).
-        robot: Robot joint name.
-        scale: Unitless gain.
-        offset: [rad] offset.
-    """
+    """``q[robot] = scale * angle[human] + offset`` (clamped to the robot limits)."""
 
     human: str
+    """Human joint name (`handbridge.hand.joints.JOINT_NAMES`)."""
     robot: str
+    """Robot joint name."""
     scale: float = 1.0
+    """Unitless gain."""
     offset: float = 0.0
+    """[rad] offset."""
 
     def __post_init__(self) -> None:
         if self.human not in JOINT_NAMES:
@@ -123,34 +114,35 @@ class CouplingSpec:
     """
 
     joint: str
+    """Robot joint whose angle the IK sets from ``follows``."""
     follows: str
+    """Robot joint it follows."""
     ratio: float = 1.0
+    """Angle of ``joint`` per angle of ``follows`` [rad/rad]."""
     offset: float = 0.0
+    """Angle added to ``joint`` [rad]."""
 
 
 @dataclass(frozen=True)
 class CollisionGuard:
-    """Geom pairs the IK keeps apart (mink ``CollisionAvoidanceLimit``).
-
-    Attributes:
-        pairs: Pairs of body groups; every collision geom of a body in the first group is
-            kept away from every collision geom of a body in the second.
-        min_distance: [m] distance the IK keeps between guarded geoms.
-        detection_distance: [m] distance at which a pair becomes active.
-        gain: Approach speed factor in (0, 1].
-        all_pairs: Also guard every other geom pair MuJoCo may let collide (for hands
-            whose phalanges touch the palm or neighbouring knuckles, the LEAP hand).
-        exclude_resting: Exclude from collision the body pairs already in contact at the
-            neutral pose (model artefacts: overlapping URDF meshes, the DEX-EE knuckles),
-            as an SRDF's disabled collisions (`RobotHand.exclude_resting_contacts`).
-    """
+    """Geom pairs the IK keeps apart (mink ``CollisionAvoidanceLimit``)."""
 
     pairs: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
+    """Pairs of body groups; every collision geom of a body in the first group is kept away from
+    every collision geom of a body in the second."""
     min_distance: float = 0.002
+    """[m] distance the IK keeps between guarded geoms."""
     detection_distance: float = 0.01
+    """[m] distance at which a pair becomes active."""
     gain: float = 0.85
+    """Approach speed factor in (0, 1]."""
     all_pairs: bool = False
+    """Also guard every other geom pair MuJoCo may let collide (for hands whose phalanges touch
+    the palm or neighbouring knuckles, the LEAP hand)."""
     exclude_resting: bool = False
+    """Exclude from collision the body pairs already in contact at the neutral pose (model
+    artefacts: overlapping URDF meshes, the DEX-EE knuckles), as an SRDF's disabled collisions
+    (`RobotHand.exclude_resting_contacts`)."""
 
     def __post_init__(self) -> None:
         check_positive(self.min_distance, "collision.min_distance", allow_zero=True)
@@ -166,55 +158,49 @@ class CollisionGuard:
 
 @dataclass(frozen=True)
 class IKSettings:
-    """Differential IK (mink) settings of the fingertip retargeter.
-
-    Attributes:
-        max_iterations: IK iterations per frame (warm-started from the last output).
-        position_cost: Cost of the fingertip position tasks [1/m].
-        posture_cost: Cost of the posture regulariser toward the neutral pose [1/rad];
-            keep it small (1e-3): 1e-2 biases the tips by ~2 mm.
-        damping: Levenberg-Marquardt damping of the QP.
-        velocity_limit: [rad/s] joint speed limit for teleoperation, or None for none.
-        max_step: [rad] largest joint change of one IK iteration (a trust region: the
-            collision limit is linearised and fails on larger steps), always applied.
-        rate: [Hz] frame rate assumed when no timestamps are given.
-        converge_tolerance: [m] stop iterating once every tip is this close.
-        stall_error: [m] a tip error above this with a step below `stall_step` is a stall.
-        stall_step: [rad] the largest joint step of a stalled iteration.
-        restart_iterations: Iterations of the restart from the neutral pose after a stall.
-        success_tolerance: [m] a tip further than this from its target is flagged
-            unreachable (best effort).
-        solver: QP solver name for qpsolvers.
-        tip_loss_delta: [m] tips further than this from their targets are weighted down
-            (the Huber loss of the tip distance: quadratic within, linear beyond, as
-            dex-retargeting's objective), so that one unreachable tip does not pull the
-            others off theirs; None: least squares on every tip.
-        overshoot_shrink: an iteration that makes the summed tip error worse is undone and
-            retried with the trust region ``max_step`` scaled by this (in (0, 1); the
-            retry counts against ``max_iterations``); 0: the frame's iterations end there.
-        finger_search: where the fingers share no joint (a fixed palm, hinges), solve
-            each finger on its own, compiled, with a global search over its joint box
-            (`handbridge.retarget.finger_search`); only fingers that would come closer
-            than ``collision.min_distance`` to a guarded geom take the QP. False: every
-            finger takes the QP iterations, and restarts after stalls.
-    """
+    """Differential IK (mink) settings of the fingertip retargeter."""
 
     max_iterations: int = 2
+    """IK iterations per frame (warm-started from the last output)."""
     position_cost: float = 1.0
+    """Cost of the fingertip position tasks [1/m]."""
     posture_cost: float = 1e-3
+    """Cost of the posture regulariser toward the neutral pose [1/rad]; keep it small (1e-3):
+    1e-2 biases the tips by ~2 mm."""
     damping: float = 1e-6
+    """Levenberg-Marquardt damping of the QP."""
     velocity_limit: float | None = 12.0
+    """[rad/s] joint speed limit for teleoperation, or None for none."""
     max_step: float = 0.12
+    """[rad] largest joint change of one IK iteration (a trust region: the collision limit is
+    linearised and fails on larger steps), always applied."""
     rate: float = 30.0
+    """[Hz] frame rate assumed when no timestamps are given."""
     converge_tolerance: float = 5e-4
+    """[m] stop iterating once every tip is this close."""
     stall_error: float = 0.003
+    """[m] a tip error above this with a step below `stall_step` is a stall."""
     stall_step: float = 1e-3
+    """[rad] the largest joint step of a stalled iteration."""
     restart_iterations: int = 20
+    """Iterations of the restart from the neutral pose after a stall."""
     success_tolerance: float = 0.01
+    """[m] a tip further than this from its target is flagged unreachable (best effort)."""
     solver: str = "daqp"
+    """QP solver name for qpsolvers."""
     tip_loss_delta: float | None = None
+    """[m] tips further than this from their targets are weighted down (the Huber loss of the tip
+    distance: quadratic within, linear beyond, as dex-retargeting's objective), so that one
+    unreachable tip does not pull the others off theirs; None: least squares on every tip."""
     overshoot_shrink: float = 0.0
+    """An iteration that makes the summed tip error worse is undone and retried with the trust
+    region ``max_step`` scaled by this (in (0, 1); the retry counts against ``max_iterations``);
+    0: the frame's iterations end there."""
     finger_search: bool = True
+    """Where the fingers share no joint (a fixed palm, hinges), solve each finger on its own,
+    compiled, with a global search over its joint box (`handbridge.retarget.finger_search`); only
+    fingers that would come closer than ``collision.min_distance`` to a guarded geom take the QP.
+    False: every finger takes the QP iterations, and restarts after stalls."""
 
     def __post_init__(self) -> None:
         if int(self.max_iterations) < 1 or int(self.restart_iterations) < 0:
@@ -242,16 +228,13 @@ class IKSettings:
 
 @dataclass(frozen=True)
 class SafetySettings:
-    """Hard guarantees on every output.
-
-    Attributes:
-        penetration_tolerance: [m] deepest penetration allowed between any two robot
-            geoms that may collide (MuJoCo's own collision detection decides).
-        backoff_steps: Bisection steps toward the last safe command when it is exceeded.
-    """
+    """Hard guarantees on every output."""
 
     penetration_tolerance: float = 0.001
+    """[m] deepest penetration allowed between any two robot geoms that may collide (MuJoCo's own
+    collision detection decides)."""
     backoff_steps: int = 8
+    """Bisection steps toward the last safe command when it is exceeded."""
 
     def __post_init__(self) -> None:
         check_positive(self.penetration_tolerance, "safety.penetration_tolerance", allow_zero=True)
@@ -263,21 +246,18 @@ class SafetySettings:
 
 @dataclass(frozen=True)
 class FilterSettings:
-    """Optional jitter filter on the scaled fingertip targets.
-
-    Attributes:
-        kind: ``none``, ``lowpass`` (exponential, factor ``alpha``) or ``one_euro``.
-        alpha: Low-pass smoothing factor in (0, 1] (1 = no smoothing).
-        min_cutoff: [Hz] One Euro minimum cutoff frequency.
-        beta: [s/m] One Euro speed coefficient.
-        d_cutoff: [Hz] One Euro cutoff for the derivative.
-    """
+    """Optional jitter filter on the scaled fingertip targets."""
 
     kind: FilterKind = "none"
+    """``none``, ``lowpass`` (exponential, factor ``alpha``) or ``one_euro``."""
     alpha: float = 0.5
+    """Low-pass smoothing factor in (0, 1] (1 = no smoothing)."""
     min_cutoff: float = 1.0
+    """[Hz] One Euro minimum cutoff frequency."""
     beta: float = 20.0
+    """[s/m] One Euro speed coefficient."""
     d_cutoff: float = 1.0
+    """[Hz] One Euro cutoff for the derivative."""
 
     def __post_init__(self) -> None:
         if self.kind not in get_args(FilterKind):
@@ -293,22 +273,19 @@ class FilterSettings:
 
 @dataclass(frozen=True)
 class PinchSettings:
-    """Pinch preservation of the fingertip retargeter (`handbridge.retarget.pinch`).
-
-    Attributes:
-        enabled: Keep pinches: when the human thumb and another fingertip come within
-            ``enter``, the robot's thumb and that finger are brought together too.
-        enter: [m] human thumb-finger tip distance below which a pair pinches.
-        exit: [m] distance above which a pinching pair lets go (hysteresis, > ``enter``).
-        human_contact: [m] human tip keypoint distance when the pads touch (finger
-            thickness); the robot closes to its own pad contact at this distance, and
-            opens by ``scale`` times the human excess above it.
-    """
+    """Pinch preservation of the fingertip retargeter (`handbridge.retarget.pinch`)."""
 
     enabled: bool = True
+    """Keep pinches: when the human thumb and another fingertip come within ``enter``, the
+    robot's thumb and that finger are brought together too."""
     enter: float = 0.02
+    """[m] human thumb-finger tip distance below which a pair pinches."""
     exit: float = 0.03
+    """[m] distance above which a pinching pair lets go (hysteresis, > ``enter``)."""
     human_contact: float = 0.012
+    """[m] human tip keypoint distance when the pads touch (finger thickness); the robot closes
+    to its own pad contact at this distance, and opens by ``scale`` times the human excess above
+    it."""
 
     def __post_init__(self) -> None:
         check_positive(self.enter, "pinch.enter")
@@ -323,21 +300,18 @@ class PinchSettings:
 
 @dataclass(frozen=True)
 class GripperSettings:
-    """Pinch aperture -> parallel-gripper opening.
-
-    Attributes:
-        closed_aperture: [m] human thumb-index tip distance that closes the gripper.
-        open_aperture: [m] human distance that opens it fully.
-        left_pad: Body of one finger pad (to measure the opening).
-        right_pad: Body of the other pad.
-        table_points: Samples of the control range used to tabulate opening vs pose.
-    """
+    """Pinch aperture -> parallel-gripper opening."""
 
     closed_aperture: float = 0.02
+    """[m] human thumb-index tip distance that closes the gripper."""
     open_aperture: float = 0.10
+    """[m] human distance that opens it fully."""
     left_pad: str = "left_pad"
+    """Body of one finger pad (to measure the opening)."""
     right_pad: str = "right_pad"
+    """Body of the other pad."""
     table_points: int = 17
+    """Samples of the control range used to tabulate opening vs pose."""
 
     def __post_init__(self) -> None:
         check_positive(self.closed_aperture, "gripper.closed_aperture", allow_zero=True)

@@ -138,54 +138,50 @@ class _Command(Protocol):
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Settings of a `HandSimulation`.
-
-    Attributes:
-        timestep: physics timestep [s]; at most `MAX_TIMESTEP` (>= 500 Hz).
-        frame_time: simulated time per `step` call [s]; rounded to whole substeps.
-        mount: (4, 4) hand_to_world pose of the robot's model frame; None: the scene's
-            ``hand_mount`` site.
-        object_pose: (7,) initial object position [m] + quaternion (w, x, y, z) in the
-            world; None: where the scene spawns it.
-        gravity_compensation: cancel gravity on the robot's bodies (as a real hand's
-            controller does), so the position servos track without a gravity sag.
-        quality: compute the grasp quality (epsilon, force closure) every frame (0.1-2 ms
-            for up to ~20 contacts); when False, epsilon and volume are NaN.
-        volume: also compute the volume quality every frame; it needs the full 6-D hull
-            of the grasp wrench space (10-500 ms for 4-20 contacts, too slow for a live
-            loop); when False (the default) the volume is NaN under force closure (0
-            without) and `HandSimulation.grasp_quality` gives it on request.
-        mu: friction coefficient for the grasp quality; None: each contact's own
-            (MuJoCo's sliding friction of the geom pair).
-        torsion: soft-finger torsional friction for the quality [m]; 0 = GraspIt's hard
-            point contacts.
-        fallback_kp: stiffness [N m/rad or N/m] of the position actuator (critically
-            damped) added to each joint that no actuator, tendon actuator or joint
-            equality drives (models imported from URDF have none); None: add none.
-        contact_margin: contacts up to this distance apart [m] count for the quality.
-        merge_distance: contacts of one robot body within this distance [m] of a
-            cluster's first contact are merged into one (MuJoCo reports several per geom
-            pair for one patch) before the quality; 0 merges only exact repeats.
-        base: ``"fixed"`` (bolted to the mount), ``"floating"`` (the root on a soft weld
-            to a target pose, `HandSimulation.set_base_target`; see
-            `handbridge.sim.base`) or ``"auto"``: floating in scenes with an object.
-        floating: the weld's softness when floating.
-    """
+    """Settings of a `HandSimulation`."""
 
     timestep: float = MAX_TIMESTEP
+    """Physics timestep [s]; at most `MAX_TIMESTEP` (>= 500 Hz)."""
     frame_time: float = 1.0 / 30.0
+    """Simulated time per `step` call [s]; rounded to whole substeps."""
     mount: tuple[tuple[float, ...], ...] | None = None
+    """(4, 4) hand_to_world pose of the robot's model frame; None: the scene's ``hand_mount``
+    site."""
     object_pose: tuple[float, ...] | None = None
+    """(7,) initial object position [m] + quaternion (w, x, y, z) in the world; None: where the
+    scene spawns it."""
     gravity_compensation: bool = True
+    """Cancel gravity on the robot's bodies (as a real hand's controller does), so the position
+    servos track without a gravity sag."""
     quality: bool = True
+    """Compute the grasp quality (epsilon, force closure) every frame (0.1-2 ms for up to ~20
+    contacts); when False, epsilon and volume are NaN."""
     volume: bool = False
+    """Also compute the volume quality every frame; it needs the full 6-D hull of the grasp
+    wrench space (10-500 ms for 4-20 contacts, too slow for a live loop); when False (the
+    default) the volume is NaN under force closure (0 without) and `HandSimulation.grasp_quality`
+    gives it on request."""
     mu: float | None = None
+    """Friction coefficient for the grasp quality; None: each contact's own (MuJoCo's sliding
+    friction of the geom pair)."""
     torsion: float = 0.0
+    """Soft-finger torsional friction for the quality [m]; 0 = GraspIt's hard point contacts."""
     fallback_kp: float | None = 2.0
+    """Stiffness [N m/rad or N/m] of the position actuator (critically damped) added to each
+    joint that no actuator, tendon actuator or joint equality drives (models imported from URDF
+    have none); None: add none."""
     contact_margin: float = 1e-3
+    """Contacts up to this distance apart [m] count for the quality."""
     merge_distance: float = 5e-3
+    """Contacts of one robot body within this distance [m] of a cluster's first contact are
+    merged into one (MuJoCo reports several per geom pair for one patch) before the quality; 0
+    merges only exact repeats."""
     base: BaseMode = "auto"
+    """``"fixed"`` (bolted to the mount), ``"floating"`` (the root on a soft weld to a target
+    pose, `HandSimulation.set_base_target`; see `handbridge.sim.base`) or ``"auto"``: floating in
+    scenes with an object."""
     floating: FloatingBaseConfig = field(default_factory=FloatingBaseConfig)
+    """The weld's softness when floating."""
 
     def __post_init__(self) -> None:
         check_base_mode(self.base)

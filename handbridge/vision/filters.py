@@ -21,22 +21,19 @@ from handbridge.jit import njit
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """Noise levels of the 3D constant-velocity filters.
-
-    Attributes:
-        accel_std: white acceleration noise [m/s^2] (how fast the motion may change).
-        meas_std: measurement noise [m].
-        gate: measurements further than this many standard deviations from the
-            prediction are rejected (outliers).
-        max_gap: a point not measured for longer than this [s] is reset on its next
-            measurement, and meanwhile held still (its velocity is dropped: a constant
-            velocity extrapolated over a long gap runs far away from the hand).
-    """
+    """Noise levels of the 3D constant-velocity filters."""
 
     accel_std: float = 8.0
+    """White acceleration noise [m/s^2] (how fast the motion may change)."""
     meas_std: float = 0.003
+    """Measurement noise [m]."""
     gate: float = 6.0
+    """Measurements further than this many standard deviations from the prediction are rejected
+    (outliers)."""
     max_gap: float = 0.5
+    """A point not measured for longer than this [s] is reset on its next measurement, and
+    meanwhile held still (its velocity is dropped: a constant velocity extrapolated over a long
+    gap runs far away from the hand)."""
 
     def __post_init__(self) -> None:
         for name in ("accel_std", "meas_std", "gate", "max_gap"):

@@ -26,31 +26,28 @@ from handbridge.jit import njit
 
 @dataclass(frozen=True)
 class FingertipConfig:
-    """Settings of the fingertip detector (lengths relative to the tip radius in px).
-
-    Attributes:
-        scales: k distances as multiples of the expected tip radius r [px].
-        min_sharpness: smallest k-curvature (cosine) of a candidate; 0.5 = 60 deg.
-        min_separation: least arc distance between two candidates, multiples of r.
-        fit_half_arc: half arc length of the circle fit, multiples of r.
-        axis_scale: arc distance (multiples of r) of the two points whose midpoint marks
-            the finger axis behind the tip.
-        max_tips: at most this many candidates (five fingers).
-        combine: how scales combine in the k-curvature ("min" as in the thesis, or "max").
-        touching_sharpness: when fewer than `max_tips` are found, a second pass accepts
-            points whose sharpest convex scale reaches this (None: no second pass).
-        touching_separation: least arc distance of second-pass tips, multiples of r.
-    """
+    """Settings of the fingertip detector (lengths relative to the tip radius in px)."""
 
     scales: tuple[float, ...] = (3.0, 4.0, 5.0)
+    """K distances as multiples of the expected tip radius r [px]."""
     min_sharpness: float = 0.3
+    """Smallest k-curvature (cosine) of a candidate; 0.5 = 60 deg."""
     min_separation: float = 3.0
+    """Least arc distance between two candidates, multiples of r."""
     fit_half_arc: float = 1.25
+    """Half arc length of the circle fit, multiples of r."""
     axis_scale: float = 4.0
+    """Arc distance (multiples of r) of the two points whose midpoint marks the finger axis
+    behind the tip."""
     max_tips: int = 5
+    """At most this many candidates (five fingers)."""
     combine: Literal["min", "max"] = "min"
+    """How scales combine in the k-curvature ("min" as in the thesis, or "max")."""
     touching_sharpness: float | None = 0.7
+    """When fewer than `max_tips` are found, a second pass accepts points whose sharpest convex
+    scale reaches this (None: no second pass)."""
     touching_separation: float = 1.8
+    """Least arc distance of second-pass tips, multiples of r."""
 
     def __post_init__(self) -> None:
         if not self.scales or min(self.scales) <= 0:

@@ -49,28 +49,25 @@ _PALM = np.array([0, 1, 2, 5, 9, 13, 17])
 
 @dataclass(frozen=True)
 class LabelConfig:
-    """How keypoints label a real image.
-
-    Attributes:
-        bone_width: [finger widths] the skin band along each finger bone (under 1: the
-            keypoints' error keeps it on the finger).
-        nonskin_margin: [finger widths] pixels farther than this from the keypoints'
-            hull are non-skin (unless on the forearm).
-        forearm_width: [palm widths] the forearm band beyond the wrist left unlabelled
-            (its half-width; the forearm is skin the keypoints do not cover).
-        truth_margin: [finger widths] the hand's extent for `on_hand`.
-        straight: a finger is straight when its tip-to-base distance is at least this
-            fraction of its bones' total length (`is_open_hand`).
-        spread: [finger widths] the centre lines of neighbouring fingers' two outer
-            bones at least this far apart (`is_open_hand`: the silhouette shows each).
-    """
+    """How keypoints label a real image."""
 
     bone_width: float = 0.5
+    """[finger widths] the skin band along each finger bone (under 1: the keypoints' error keeps
+    it on the finger)."""
     nonskin_margin: float = 3.0
+    """[finger widths] pixels farther than this from the keypoints' hull are non-skin (unless on
+    the forearm)."""
     forearm_width: float = 1.0
+    """[palm widths] the forearm band beyond the wrist left unlabelled (its half-width; the
+    forearm is skin the keypoints do not cover)."""
     truth_margin: float = 1.0
+    """[finger widths] the hand's extent for `on_hand`."""
     straight: float = 0.9
+    """A finger is straight when its tip-to-base distance is at least this fraction of its bones'
+    total length (`is_open_hand`)."""
     spread: float = 1.2
+    """[finger widths] the centre lines of neighbouring fingers' two outer bones at least this
+    far apart (`is_open_hand`: the silhouette shows each)."""
 
     def __post_init__(self) -> None:
         for name in ("bone_width", "nonskin_margin", "forearm_width", "truth_margin", "spread"):

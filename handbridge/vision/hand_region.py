@@ -38,36 +38,30 @@ MIN_FINGER_WIDTH: Final = 2.0
 
 @dataclass(frozen=True)
 class HandRegionConfig:
-    """How keypoints become a hand region.
-
-    Attributes:
-        margin: the keypoints' convex hull is dilated by this many finger widths (the
-            keypoints lie on the fingers' centre lines: half a width reaches the skin's
-            edge, the rest absorbs the keypoints' error and the motion since they were
-            measured). Tighter keeps less background (real video: 95.7 % of the gated
-            mask on the hand at 1.5, 91.3 % at 2.5) but, where it cuts, clips a moving
-            hand's silhouette (a waving render cut on every frame, the detector fused:
-            1.67 mm median tip error at 1.5, 1.12 at 2.5, 1.00 uncut; see ``spill``).
-        wrist_offset: the wrist cut line lies this many palm lengths (wrist to middle
-            MCP) beyond the wrist keypoint, toward the forearm (the heel of the palm
-            reaches past it).
-        palm_width: a finger width is at least this fraction of the palm length (the
-            knuckle spacing measures it, but shrinks when the hand is seen edge on).
-        max_age: [frames] the detector's keypoints gate the following frames up to this
-            age (`RegionGate`); older ones give way to the tracked hand's projection.
-        spill: the region gates a view only when more than this fraction of the skin
-            component it holds (most of) lies outside it: a forearm or a skin-coloured
-            surface joined to the hand (`spills`). A hand within its region is left
-            whole: the region's edge, from keypoints a frame or more old, would clip a
-            moving hand (renders, the detector fused: 1.16 mm median tip error gated
-            always against 0.98 ungated over six sequences).
-    """
+    """How keypoints become a hand region."""
 
     margin: float = 2.5
+    """The keypoints' convex hull is dilated by this many finger widths (the keypoints lie on the
+    fingers' centre lines: half a width reaches the skin's edge, the rest absorbs the keypoints'
+    error and the motion since they were measured). Tighter keeps less background (real video:
+    95.7 % of the gated mask on the hand at 1.5, 91.3 % at 2.5) but, where it cuts, clips a
+    moving hand's silhouette (a waving render cut on every frame, the detector fused: 1.67 mm
+    median tip error at 1.5, 1.12 at 2.5, 1.00 uncut; see ``spill``)."""
     wrist_offset: float = 0.2
+    """The wrist cut line lies this many palm lengths (wrist to middle MCP) beyond the wrist
+    keypoint, toward the forearm (the heel of the palm reaches past it)."""
     palm_width: float = 0.15
+    """A finger width is at least this fraction of the palm length (the knuckle spacing measures
+    it, but shrinks when the hand is seen edge on)."""
     max_age: int = 2
+    """[frames] the detector's keypoints gate the following frames up to this age (`RegionGate`);
+    older ones give way to the tracked hand's projection."""
     spill: float = 0.1
+    """The region gates a view only when more than this fraction of the skin component it holds
+    (most of) lies outside it: a forearm or a skin-coloured surface joined to the hand
+    (`spills`). A hand within its region is left whole: the region's edge, from keypoints a frame
+    or more old, would clip a moving hand (renders, the detector fused: 1.16 mm median tip error
+    gated always against 0.98 ungated over six sequences)."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.margin <= 10.0:

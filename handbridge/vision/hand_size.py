@@ -53,52 +53,47 @@ _CACHE = 48
 
 @dataclass(frozen=True)
 class HandSizeConfig:
-    """Settings of the online hand-size estimate.
-
-    Attributes:
-        points: lengths per search (odd, >= 3), evenly spaced in relative size.
-        search_span: relative half-width of the first search, and of one after a
-            search whose best length lay at its edge (0.2: +-20 % of the estimate);
-            each is followed by a search of ``refine_span`` around its best length.
-        refine_span: relative half-width of the other searches.
-        min_frames: frames measured before the estimate counts as known (until then
-            every offered fit is measured, with the wider span).
-        every: once known, every ``every``-th offered fit is measured.
-        memory: per-frame measurements kept (their median is the estimate).
-        hysteresis: the tracker's hand model is rebuilt when the estimate differs from
-            its length by more than this fraction (0.005: 0.5 %).
-        jump: before ``min_frames``, a difference above this fraction rebuilds the
-            model at once (a model far off fits the hand badly or not at all).
-        max_rms_px: [px] a frame whose best size still leaves this rms silhouette
-            residual is not measured (the hand's pose is not explained).
-        refits: warm fits per length (the pose adapts to the new size).
-        offer_rms_px: [px] before the size is known, fits of the tracker up to this rms
-            are measured (afterwards only accepted ones).
-        depth_points: with at least this many triangulated contour points (> 0), a
-            frame's size is chosen by the stereo depth (the contour nearest the model's
-            surface) instead of the silhouette rms; 0 (default): the rms always. The
-            rms reads hands seen from the side (a power grasp) 0.5-1 % small; the depth
-            (3-point parabola on a 1 % grid) read bench_hand_size's hands 0.3-0.5 %
-            large and tracked worse there, so it is off.
-        max_flexion: [rad] once the size is known, a frame whose fitted fingers
-            (index..little) are flexed more than this on average (MCP and PIP) is not
-            measured: bent fingers can take up a wrong length, open ones cannot (before,
-            every frame counts: a hand that never opens is still measured).
-    """
+    """Settings of the online hand-size estimate."""
 
     points: int = 5
+    """Lengths per search (odd, >= 3), evenly spaced in relative size."""
     search_span: float = 0.2
+    """Relative half-width of the first search, and of one after a search whose best length lay
+    at its edge (0.2: +-20 % of the estimate); each is followed by a search of ``refine_span``
+    around its best length."""
     refine_span: float = 0.04
+    """Relative half-width of the other searches."""
     min_frames: int = 5
+    """Frames measured before the estimate counts as known (until then every offered fit is
+    measured, with the wider span)."""
     every: int = 25
+    """Once known, every ``every``-th offered fit is measured."""
     memory: int = 60
+    """Per-frame measurements kept (their median is the estimate)."""
     hysteresis: float = 0.005
+    """The tracker's hand model is rebuilt when the estimate differs from its length by more than
+    this fraction (0.005: 0.5 %)."""
     jump: float = 0.04
+    """Before ``min_frames``, a difference above this fraction rebuilds the model at once (a
+    model far off fits the hand badly or not at all)."""
     max_rms_px: float = 0.5
+    """[px] a frame whose best size still leaves this rms silhouette residual is not measured
+    (the hand's pose is not explained)."""
     refits: int = 2
+    """Warm fits per length (the pose adapts to the new size)."""
     offer_rms_px: float = 5.0
+    """[px] before the size is known, fits of the tracker up to this rms are measured (afterwards
+    only accepted ones)."""
     depth_points: int = 0
+    """With at least this many triangulated contour points (> 0), a frame's size is chosen by the
+    stereo depth (the contour nearest the model's surface) instead of the silhouette rms; 0
+    (default): the rms always. The rms reads hands seen from the side (a power grasp) 0.5-1 %
+    small; the depth (3-point parabola on a 1 % grid) read bench_hand_size's hands 0.3-0.5 %
+    large and tracked worse there, so it is off."""
     max_flexion: float = 0.4
+    """[rad] once the size is known, a frame whose fitted fingers (index..little) are flexed more
+    than this on average (MCP and PIP) is not measured: bent fingers can take up a wrong length,
+    open ones cannot (before, every frame counts: a hand that never opens is still measured)."""
 
     def __post_init__(self) -> None:
         if self.points < 3 or self.points % 2 == 0:

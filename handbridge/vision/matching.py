@@ -38,28 +38,24 @@ from handbridge.vision.contours import resample_count_closed
 
 @dataclass(frozen=True)
 class MatchConfig:
-    """Settings of the stereo contour matcher.
-
-    Attributes:
-        method: "dtw" (epipolar dynamic time warping) or "icp" (affine ICP baseline).
-        band: DTW band half-width as a fraction of the longer contour (>= min_band).
-        min_band: least DTW band half-width [samples].
-        cost_cap: epipolar distances are clipped at this [px] in the DTW cost.
-        start_candidates: left points tried as DTW starting point.
-        icp_iterations: most ICP iterations.
-        icp_keep: fraction of the closest pairs used in each ICP step.
-        max_residual: matches whose refined epipolar distance exceeds this [px] are
-            marked invalid.
-    """
+    """Settings of the stereo contour matcher."""
 
     method: Method = "dtw"
+    """Matching method: "dtw" (epipolar dynamic time warping) or "icp" (affine ICP baseline)."""
     band: float = 0.06
+    """DTW band half-width as a fraction of the longer contour (>= min_band)."""
     min_band: int = 10
+    """Least DTW band half-width [samples]."""
     cost_cap: float = 20.0
+    """Epipolar distances are clipped at this [px] in the DTW cost."""
     start_candidates: int = 48
+    """Left points tried as DTW starting point."""
     icp_iterations: int = 30
+    """Most ICP iterations."""
     icp_keep: float = 0.9
+    """Fraction of the closest pairs used in each ICP step."""
     max_residual: float = 1.0
+    """Matches whose refined epipolar distance exceeds this [px] are marked invalid."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:

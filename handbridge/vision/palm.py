@@ -32,27 +32,24 @@ from handbridge.jit import njit
 
 @dataclass(frozen=True)
 class PalmConfig:
-    """Hand geometry used by the palm estimator.
-
-    Attributes:
-        rim_centroid: (3,) centroid of the palm rim in the hand frame, in units of the
-            hand length (x, y, z). Measured once on renders of an open hand facing the
-            cameras (the ``waving`` sequence, 10 frames): the mean offset between the
-            rim centroid and the true wrist, expressed in the true hand frame.
-        contour_centroid: (3,) centroid of the whole hand contour in the hand frame, in
-            hand lengths (used by the coarse frame when the palm cannot be measured).
-        wrist_edge: z of the rim's wrist end (3rd percentile of the rim along z) in the
-            hand frame, in hand lengths (measured like rim_centroid: the palm solid reaches
-            below the wrist keypoint); None places the wrist from the centroid only.
-        min_rim_points: fewest rim points for an orientation measurement.
-        min_tip_spread: least index-little tip distance [m] to measure y from the tips.
-    """
+    """Hand geometry used by the palm estimator."""
 
     rim_centroid: tuple[float, float, float] = (0.025, -0.034, 0.184)
+    """(3,) centroid of the palm rim in the hand frame, in units of the hand length (x, y, z).
+    Measured once on renders of an open hand facing the cameras (the ``waving`` sequence, 10
+    frames): the mean offset between the rim centroid and the true wrist, expressed in the true
+    hand frame."""
     contour_centroid: tuple[float, float, float] = (0.0, 0.0, 0.5)
+    """(3,) centroid of the whole hand contour in the hand frame, in hand lengths (used by the
+    coarse frame when the palm cannot be measured)."""
     wrist_edge: float | None = -0.088
+    """Z of the rim's wrist end (3rd percentile of the rim along z) in the hand frame, in hand
+    lengths (measured like rim_centroid: the palm solid reaches below the wrist keypoint); None
+    places the wrist from the centroid only."""
     min_rim_points: int = 20
+    """Fewest rim points for an orientation measurement."""
     min_tip_spread: float = 0.025
+    """Least index-little tip distance [m] to measure y from the tips."""
 
     def __post_init__(self) -> None:
         if len(self.rim_centroid) != 3 or not np.all(np.isfinite(self.rim_centroid)):

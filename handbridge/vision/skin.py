@@ -40,25 +40,21 @@ _FORMAT_VERSION = 1
 
 @dataclass(frozen=True)
 class SkinConfig:
-    """Settings of the skin classifier.
-
-    Attributes:
-        t_max: P(skin) at or above which a pixel is certainly skin (hysteresis high).
-        t_min: P(skin) at or above which a pixel is skin when connected to a certain one.
-        adapt_rate: weight of the newest frame in the running histogram of recent frames
-            (exponential forgetting, 0 disables adaptation). High, so that a drift is
-            followed within a few adaptation steps (the tracker adapts only on confidently
-            tracked frames, every few frames).
-        adapt_weight: weight of the recent-frames histogram against the offline one in the
-            blended model (0 = offline only, 1 = recent only).
-        min_adapt_pixels: a frame with fewer segmented skin pixels does not adapt.
-    """
+    """Settings of the skin classifier."""
 
     t_max: float = 0.6
+    """P(skin) at or above which a pixel is certainly skin (hysteresis high)."""
     t_min: float = 0.15
+    """P(skin) at or above which a pixel is skin when connected to a certain one."""
     adapt_rate: float = 0.5
+    """Weight of the newest frame in the running histogram of recent frames (exponential
+    forgetting, 0 disables adaptation). High, so that a drift is followed within a few adaptation
+    steps (the tracker adapts only on confidently tracked frames, every few frames)."""
     adapt_weight: float = 0.8
+    """Weight of the recent-frames histogram against the offline one in the blended model (0 =
+    offline only, 1 = recent only)."""
     min_adapt_pixels: int = 200
+    """A frame with fewer segmented skin pixels does not adapt."""
 
     def __post_init__(self) -> None:
         if not 0.0 < self.t_min <= self.t_max < 1.0:

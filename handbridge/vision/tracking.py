@@ -22,20 +22,17 @@ from handbridge.vision.matching import epipolar_lines
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """Settings of the blob tracker.
-
-    Attributes:
-        max_epipolar: largest centroid-to-epipolar-line distance of a new stereo pair [px].
-        max_area_ratio: largest area ratio of the two blobs of a new stereo pair.
-        gate: largest distance of a blob from its predicted centroid, as a multiple of the
-            blob's semi-major axis.
-        max_missed: frames a track survives without a blob in one of the views.
-    """
+    """Settings of the blob tracker."""
 
     max_epipolar: float = 25.0
+    """Largest centroid-to-epipolar-line distance of a new stereo pair [px]."""
     max_area_ratio: float = 2.5
+    """Largest area ratio of the two blobs of a new stereo pair."""
     gate: float = 0.8
+    """Largest distance of a blob from its predicted centroid, as a multiple of the blob's
+    semi-major axis."""
     max_missed: int = 2
+    """Frames a track survives without a blob in one of the views."""
 
     def __post_init__(self) -> None:
         if self.max_epipolar <= 0 or self.max_area_ratio < 1 or self.gate <= 0:

@@ -60,60 +60,54 @@ HELD_CONFIDENCE: Final = 0.3
 
 @dataclass(frozen=True)
 class FusionConfig:
-    """When the detector runs and how much its keypoints count.
-
-    Attributes:
-        every: run the detector on every n-th frame even when the tracker is confident
-            (it also runs on cold starts and when tips are unreported); >= 1.
-        cold_every: while the fit has no warm start (a cold start, a fit that keeps
-            failing) the detector runs on every n-th frame (1: every frame; its last
-            detection's tips are held between, ``hold``); >= 1.
-        min_seen: fewer tips reported (contour, fit, or a detected tip held) than this
-            in the last frame: run.
-        hold: [frames] a tip filled from a detection stays filled (moved with the palm,
-            or the fit's value where that agrees, ``fill_gate``) this many frames after
-            the detection, so that the detector need not run on every frame; 0: off.
-        miss_wait: [frames] after ``misses`` runs in a row found no hand in both views
-            (a hand the detector does not recognise, e.g. behind a held object), it
-            runs only every ``miss_wait`` frames, cold starts included, until it finds
-            one; >= 1.
-        misses: see ``miss_wait``; >= 1.
-        rescue: on a frame the schedule skipped whose fit is then rejected, run the
-            detector after the fit to fill the tips (`DetectorFusion.rescue`).
-        weak_rms_px: [px] the last frame's fit explained the silhouettes worse than this
-            (the fit accepts up to `ModelFitConfig.max_rms_px`, 0.5): run, so that its
-            anchors reach the fit before it fails; 0: off.
-        anchor_gate: [m] a detected tip farther than this from the fit's prediction is
-            not used as an anchor (the detector's occasional wrong finger).
-        anchor_sigma: the detected tips anchor the fit with the weight of a measured
-            tip of ``anchor_sigma`` times the detection's own 3D sigma
-            (`StereoDetection.sigma`, at least the fit's ``tip_sigma``); 0: the fit's
-            ``tip_sigma`` for every anchor.
-        fill_gate: [m] a detected tip farther than this from an accepted fit's tip is
-            not reported (the fit's silhouette contradicts it); the fit's predicted
-            value is kept, flagged predicted.
-        crop: search around the tracked hand's projection when there is no recent
-            detection in a view (the palm detector is skipped).
-        refine_radius: [m] a filled tip moves to the most distal triangulated contour
-            point along its finger within this distance of the detected tip (the
-            silhouette's outline is more precise than the detector); 0: off.
-        stereo: how the views' detections are paired.
-    """
+    """When the detector runs and how much its keypoints count."""
 
     every: int = 4
+    """Run the detector on every n-th frame even when the tracker is confident (it also runs on
+    cold starts and when tips are unreported); >= 1."""
     cold_every: int = 1
+    """While the fit has no warm start (a cold start, a fit that keeps failing) the detector runs
+    on every n-th frame (1: every frame; its last detection's tips are held between, ``hold``);
+    >= 1."""
     min_seen: int = 5
+    """Fewer tips reported (contour, fit, or a detected tip held) than this in the last frame:
+    run."""
     hold: int = 4
+    """[frames] a tip filled from a detection stays filled (moved with the palm, or the fit's
+    value where that agrees, ``fill_gate``) this many frames after the detection, so that the
+    detector need not run on every frame; 0: off."""
     miss_wait: int = 10
+    """[frames] after ``misses`` runs in a row found no hand in both views (a hand the detector
+    does not recognise, e.g. behind a held object), it runs only every ``miss_wait`` frames, cold
+    starts included, until it finds one; >= 1."""
     misses: int = 2
+    """See ``miss_wait``; >= 1."""
     rescue: bool = True
+    """On a frame the schedule skipped whose fit is then rejected, run the detector after the fit
+    to fill the tips (`DetectorFusion.rescue`)."""
     weak_rms_px: float = 0.35
+    """[px] the last frame's fit explained the silhouettes worse than this (the fit accepts up to
+    `ModelFitConfig.max_rms_px`, 0.5): run, so that its anchors reach the fit before it fails; 0:
+    off."""
     anchor_gate: float = 0.03
+    """[m] a detected tip farther than this from the fit's prediction is not used as an anchor
+    (the detector's occasional wrong finger)."""
     anchor_sigma: float = 0.5
+    """The detected tips anchor the fit with the weight of a measured tip of ``anchor_sigma``
+    times the detection's own 3D sigma (`StereoDetection.sigma`, at least the fit's
+    ``tip_sigma``); 0: the fit's ``tip_sigma`` for every anchor."""
     fill_gate: float = 0.03
+    """[m] a detected tip farther than this from an accepted fit's tip is not reported (the fit's
+    silhouette contradicts it); the fit's predicted value is kept, flagged predicted."""
     crop: bool = True
+    """Search around the tracked hand's projection when there is no recent detection in a view
+    (the palm detector is skipped)."""
     refine_radius: float = 0.012
+    """[m] a filled tip moves to the most distal triangulated contour point along its finger
+    within this distance of the detected tip (the silhouette's outline is more precise than the
+    detector); 0: off."""
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
+    """How the views' detections are paired."""
 
     def __post_init__(self) -> None:
         if self.every < 1 or self.cold_every < 1:

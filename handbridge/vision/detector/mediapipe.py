@@ -43,34 +43,30 @@ _TRACK_SUBSET = np.array([0, 1, 2, 3, 5, 6, 9, 10, 13, 14, 17, 18])
 
 @dataclass(frozen=True)
 class MediaPipeConfig:
-    """Settings of the MediaPipe backend.
-
-    Attributes:
-        min_palm_score: palms below this score are ignored.
-        min_presence: a landmark crop whose hand-presence score is below this holds no hand.
-        max_hands: at most this many palms are refined into hands per image.
-        palm_scale: crop side as a multiple of the palm box's longer side.
-        palm_shift: crop centre shift along the hand's axis, in palm-box heights
-            (negative: toward the fingers).
-        track_scale: crop side as a multiple of a hint's rotated keypoint box.
-        track_shift: as `palm_shift`, for crops around a hint.
-        track_model: the landmark model of crops around a tracked hand (``detect``
-            with ``search=False``): "lite" (about half the time of "full"; on the
-            benchmark renders its 2D tips were as close, 5.9 vs 5.7 px median, but on
-            the capsule hand the fused tips' p90 rose from 24 to 36 mm) or "full";
-            the whole-image search and crops that may fall back to it use "full".
-        num_threads: LiteRT interpreter threads.
-    """
+    """Settings of the MediaPipe backend."""
 
     min_palm_score: float = 0.5
+    """Palms below this score are ignored."""
     min_presence: float = 0.5
+    """A landmark crop whose hand-presence score is below this holds no hand."""
     max_hands: int = 2
+    """At most this many palms are refined into hands per image."""
     palm_scale: float = 2.6
+    """Crop side as a multiple of the palm box's longer side."""
     palm_shift: float = -0.5
+    """Crop centre shift along the hand's axis, in palm-box heights (negative: toward the
+    fingers)."""
     track_scale: float = 2.0
+    """Crop side as a multiple of a hint's rotated keypoint box."""
     track_shift: float = -0.1
+    """As `palm_shift`, for crops around a hint."""
     track_model: Literal["full", "lite"] = "lite"
+    """The landmark model of crops around a tracked hand (``detect`` with ``search=False``):
+    "lite" (about half the time of "full"; on the benchmark renders its 2D tips were as close,
+    5.9 vs 5.7 px median, but on the capsule hand the fused tips' p90 rose from 24 to 36 mm) or
+    "full"; the whole-image search and crops that may fall back to it use "full"."""
     num_threads: int = 1
+    """LiteRT interpreter threads."""
 
     def __post_init__(self) -> None:
         for name in ("min_palm_score", "min_presence"):

@@ -29,17 +29,14 @@ N_PALM_KEYPOINTS: Final = 7
 
 @dataclass(frozen=True)
 class PalmDecodeConfig:
-    """Thresholds of palm decoding.
-
-    Attributes:
-        min_score: a box below this score (after the sigmoid) is dropped.
-        nms_iou: boxes overlapping more than this (intersection over union) merge.
-        logit_clip: logits are clipped to +-this before the sigmoid.
-    """
+    """Thresholds of palm decoding."""
 
     min_score: float = 0.5
+    """A box below this score (after the sigmoid) is dropped."""
     nms_iou: float = 0.3
+    """Boxes overlapping more than this (intersection over union) merge."""
     logit_clip: float = 100.0
+    """Logits are clipped to +-this before the sigmoid."""
 
 
 class PalmBoxes(NamedTuple):

@@ -32,24 +32,21 @@ WRIST, MIDDLE_MCP = 0, 9
 
 @dataclass(frozen=True)
 class StereoDetectionConfig:
-    """How detections of the two views are paired and triangulated.
-
-    Attributes:
-        max_epipolar: [px] largest median epipolar distance of a pair's keypoints.
-        side_sure: a view's side score above this makes its side count: two views sure
-            of different sides are not one hand.
-        pixel_sigma: [px] the detector's 2D keypoint noise (one view), for the 3D sigma.
-        min_confidence: keypoints below this confidence in either view are not valid.
-        palm_range: [m] plausible wrist-to-middle-MCP distance of a triangulated hand.
-        depth_range: [m] plausible wrist depth.
-    """
+    """How detections of the two views are paired and triangulated."""
 
     max_epipolar: float = 12.0
+    """[px] largest median epipolar distance of a pair's keypoints."""
     side_sure: float = 0.8
+    """A view's side score above this makes its side count: two views sure of different sides are
+    not one hand."""
     pixel_sigma: float = 4.0
+    """[px] the detector's 2D keypoint noise (one view), for the 3D sigma."""
     min_confidence: float = 0.3
+    """Keypoints below this confidence in either view are not valid."""
     palm_range: tuple[float, float] = (0.05, 0.14)
+    """[m] plausible wrist-to-middle-MCP distance of a triangulated hand."""
     depth_range: tuple[float, float] = (0.15, 3.0)
+    """[m] plausible wrist depth."""
 
     def __post_init__(self) -> None:
         if not self.max_epipolar > 0:
