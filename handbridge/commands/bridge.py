@@ -10,16 +10,23 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands import loop_args
+from handbridge.commands.options import (
+    add_command,
+    json_option,
+    report_options,
+    robot_option,
+    side_option,
+)
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``serve`` and ``sim`` to the handbridge parser."""
-    raw = argparse.RawDescriptionHelpFormatter
-
-    s = sub.add_parser(
+    s = add_command(
+        sub,
         "serve",
+        _serve,
         help="track and publish poses and robot commands over ZeroMQ",
         description=(
             "Runs tracking and retargeting on a source and publishes poses and commands "
@@ -27,7 +34,6 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "told otherwise; any other address needs CURVE keys (--make-keys) or it refuses."
         ),
         epilog="example: handbridge serve --synthetic waving --bind tcp://127.0.0.1:5556",
-        formatter_class=raw,
     )
     loop_args.source_options(s)
     s.add_argument("--bind", default=None, help="endpoint (default tcp://127.0.0.1:5556)")
@@ -36,13 +42,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     s.add_argument("--make-keys", type=Path, default=None, help="create a key set and exit")
     s.add_argument("--wait", type=float, default=0.5, help="seconds to let subscribers join")
     s.add_argument("--realtime", action="store_true", help="pace frames at the source's rate")
-    s.add_argument("--json", action="store_true", help="print the summary as JSON")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    report_options(s)
     loop_args.loop_options(s, simulate=False)
-    s.set_defaults(func=_serve)
 
-    m = sub.add_parser(
+    m = add_command(
+        sub,
         "sim",
+        _sim,
         help="simulate a robot hand driven by commands from `handbridge serve`",
         description=(
             "Subscribes to a `handbridge serve` and drives the MuJoCo simulation with every "
@@ -50,11 +56,10 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "drop statistics."
         ),
         epilog="example: handbridge sim --connect tcp://127.0.0.1:5556 --robot allegro",
-        formatter_class=raw,
     )
     m.add_argument("--connect", required=True, help="publisher endpoint, tcp://HOST:PORT")
-    m.add_argument("--robot", default="allegro", help="robot (must match the server's)")
-    m.add_argument("--side", choices=("right", "left"), default="right")
+    robot_option(m, "robot (must match the server's)")
+    side_option(m)
     m.add_argument(
         "--hands",
         type=int,
@@ -68,8 +73,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     m.add_argument("--frames", type=int, default=None, help="stop after this many commands")
     m.add_argument("--idle", type=float, default=5.0, help="stop after this long without data")
     m.add_argument("--video", type=Path, default=None, help="render the robot to a video")
-    m.add_argument("--json", action="store_true", help="print the summary as JSON")
-    m.set_defaults(func=_sim)
+    json_option(m)
 
 
 def _serve(args: argparse.Namespace) -> int:

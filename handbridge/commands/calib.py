@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands.groups import command_group
+from handbridge.commands.options import add_command, json_option
 from handbridge.errors import CalibrationError
 
 CALIBRATE_EXAMPLE = """example:
@@ -33,8 +34,10 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge calib show handbridge/data/calib/default.yaml",
     )
 
-    cal = inner.add_parser(
+    cal = add_command(
+        inner,
         "calibrate",
+        _calibrate,
         help="calibrate a stereo rig from chessboard image pairs",
         description=(
             "Find the chessboard in every image (sub-pixel corners), calibrate each camera, "
@@ -42,7 +45,6 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "and write the rig as OpenCV FileStorage YAML (K1 D1 K2 D2 R T, image size)."
         ),
         epilog=CALIBRATE_EXAMPLE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     src = cal.add_mutually_exclusive_group(required=True)
     src.add_argument(
@@ -57,22 +59,21 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         "--square", type=float, default=0.025, help="square size [m] (default: %(default)s)"
     )
     cal.add_argument("--out", required=True, metavar="FILE", help="rig file to write (.yaml)")
-    cal.add_argument("--json", action="store_true", help="print a JSON summary instead")
-    cal.set_defaults(func=_calibrate)
+    json_option(cal, "print a JSON summary instead")
 
-    show = inner.add_parser(
+    show = add_command(
+        inner,
         "show",
+        _show,
         help="print a rig file (intrinsics, R, T, baseline, field of view)",
         description="Load a rig file (OpenCV FileStorage, or a ROS camera_info pair) and print it.",
         epilog=SHOW_EXAMPLE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     show.add_argument("file", metavar="FILE", help="rig file (or the left ROS camera_info)")
     show.add_argument(
         "--ros-right", metavar="FILE", help="right ROS camera_info: read FILE as a ROS pair"
     )
-    show.add_argument("--json", action="store_true", help="print JSON")
-    show.set_defaults(func=_show)
+    json_option(show, "print JSON")
 
 
 def _calibrate(args: argparse.Namespace) -> int:

@@ -7,16 +7,23 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands import loop_args
+from handbridge.commands.options import (
+    add_command,
+    json_option,
+    out_option,
+    quiet_option,
+    report_options,
+)
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``record``, ``replay`` and ``export`` to the handbridge parser."""
-    raw = argparse.RawDescriptionHelpFormatter
-
-    r = sub.add_parser(
+    r = add_command(
+        sub,
         "record",
+        _record,
         help="capture a run to MCAP (images, observations, poses, commands, sim state)",
         description=(
             "Runs the loop on a source and records everything to an MCAP capture with "
@@ -28,18 +35,18 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "examples: handbridge record --synthetic pinch_grasp --frames 60 --out pinch.mcap\n"
             "  handbridge record --hands 2 --synthetic handover --frames 60 --out pair.mcap"
         ),
-        formatter_class=raw,
     )
     loop_args.source_options(r)
-    r.add_argument("--out", type=Path, required=True, help="capture file (.mcap)")
+    out_option(r, "capture file (.mcap)")
     image_option(r)
     r.add_argument("--overwrite", action="store_true", help="replace an existing capture")
-    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    quiet_option(r)
     loop_args.loop_options(r)
-    r.set_defaults(func=_record)
 
-    rp = sub.add_parser(
+    rp = add_command(
+        sub,
         "replay",
+        _replay,
         help="replay a capture: re-run the loop on its images and compare the commands",
         description=(
             "Rebuilds the recorded loop (robot, method, safety, rig) and runs it on the "
@@ -48,17 +55,16 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "the simulation and compare the simulated states."
         ),
         epilog="example: handbridge replay pinch.mcap --video replay.mp4",
-        formatter_class=raw,
     )
     rp.add_argument("capture", type=Path, help="capture file (.mcap)")
     rp.add_argument("--video", type=Path, default=None, help="also write a video")
     rp.add_argument("--commands-only", action="store_true", help="skip re-tracking")
-    rp.add_argument("--json", action="store_true", help="print the result as JSON")
-    rp.add_argument("--quiet", action="store_true", help="no progress bar")
-    rp.set_defaults(func=_replay)
+    report_options(rp, "print the result as JSON")
 
-    e = sub.add_parser(
+    e = add_command(
+        sub,
         "export",
+        _export,
         help="captures -> a LeRobot v3 dataset or robomimic-style HDF5 (actions = joint targets)",
         description=(
             "robomimic (the default): one HDF5 group per capture (data/demo_N) with actions "
@@ -75,7 +81,6 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "  handbridge export take*.mcap --format lerobot --out demos_lerobot\n"
             "  handbridge export take3.mcap --format lerobot --append --out demos_lerobot"
         ),
-        formatter_class=raw,
     )
     e.add_argument("captures", type=Path, nargs="+", help="capture files (.mcap)")
     e.add_argument(
@@ -87,8 +92,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     e.add_argument("--task", default=None, help="lerobot: task description of the episodes")
     e.add_argument("--fps", type=int, default=None, help="lerobot: frames/s (default: captures')")
     e.add_argument("--no-videos", action="store_true", help="lerobot: no camera videos")
-    e.add_argument("--json", action="store_true", help="print the summary as JSON")
-    e.set_defaults(func=_export)
+    json_option(e)
 
 
 def image_option(p: argparse.ArgumentParser) -> None:

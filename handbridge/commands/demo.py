@@ -10,16 +10,17 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands import loop_args
+from handbridge.commands.options import add_command, report_options, seed_option
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``demo`` to the handbridge parser."""
-    raw = argparse.RawDescriptionHelpFormatter
-
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "demo",
+        _demo,
         help="the synthetic closed loop: render, track, IK, retarget, simulate; demo.mp4",
         description=(
             "Renders a synthetic stereo sequence, tracks the hand, solves the human IK, "
@@ -33,7 +34,6 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "  handbridge demo --sequence pick_and_lift --object mug --robot shadow --json\n"
             "  handbridge demo --hands 2 --sequence handover --robot shadow --robot-left allegro"
         ),
-        formatter_class=raw,
     )
     p.add_argument(
         "--sequence", default="waving", help="synthetic sequence (waving, pinch_grasp, ...)"
@@ -51,14 +51,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         help="the object of --sequence pick_and_lift (on the table of the robot's scene)",
     )
     p.add_argument("--with-object", action="store_true", help="the sequence's object variant")
-    p.add_argument("--seed", type=int, default=0, help="seed of the synthetic sequence")
+    seed_option(p, "seed of the synthetic sequence")
     p.add_argument("--out", type=Path, default=Path("demo.mp4"), help="video to write")
     p.add_argument("--panel", default="480x360", help="size of each of the 4 video panels")
     p.add_argument("--no-video", action="store_true", help="do not write the video")
-    p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    report_options(p, "print the results as JSON")
     loop_args.loop_options(p, simulate=False)
-    p.set_defaults(func=_demo)
 
 
 def _panel(text: str) -> tuple[int, int]:

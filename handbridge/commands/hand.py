@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from handbridge.commands.groups import command_group
+from handbridge.commands.options import add_command, json_option, out_option, side_option
 
 _IK_EXAMPLE = """\
 example:
@@ -58,15 +59,16 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge hand ik --keypoints kp.npy --out angles.npz --json",
     )
 
-    ik = hsub.add_parser(
+    ik = add_command(
+        hsub,
         "ik",
+        _ik,
         help="joint angles for a keypoint file",
         description="Closed-form IK (thesis eq. 4.11) for every frame of a keypoint file.",
         epilog=_IK_EXAMPLE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ik.add_argument("--keypoints", required=True, type=Path, help="(T, 21, 3) .npy file [m]")
-    ik.add_argument("--out", required=True, type=Path, help="output .npz file")
+    out_option(ik, "output .npz file")
     _model_options(ik)
     size = ik.add_mutually_exclusive_group()
     size.add_argument("--hand-length", type=float, help="use this hand length [m], no fit")
@@ -81,15 +83,15 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         action="store_true",
         help="abduction from the fingertip alone (the thesis), not the finger's plane",
     )
-    ik.add_argument("--json", action="store_true", help="print the summary as JSON")
-    ik.set_defaults(func=_ik)
+    json_option(ik)
 
-    model = hsub.add_parser(
+    model = add_command(
+        hsub,
         "model",
+        _model,
         help="print the hand model's geometry and ranges",
         description="Print the hand model: link lengths, finger bases, joint ranges.",
         epilog=_MODEL_EXAMPLE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _model_options(model)
     msize = model.add_mutually_exclusive_group()
@@ -97,26 +99,25 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     msize.add_argument(
         "--hand-profile", type=Path, metavar="YAML", help="a profile from `hand calibrate`"
     )
-    model.add_argument("--json", action="store_true", help="print as JSON")
-    model.set_defaults(func=_model)
+    json_option(model, "print as JSON")
 
-    cal = hsub.add_parser(
+    cal = add_command(
+        hsub,
         "calibrate",
+        _calibrate,
         help="measure the user's hand profile (size) from a short open-hand clip",
         description="Measure a hand profile (hand length) from a stereo clip of the open "
         "hand, for --hand-profile.",
         epilog=_CALIBRATE_EXAMPLE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     cal.add_argument("--left", type=Path, required=True, help="left image folder or video")
     cal.add_argument("--right", type=Path, required=True, help="right image folder or video")
     cal.add_argument("--calib", type=Path, required=True, help="stereo rig file (OpenCV YAML)")
-    cal.add_argument("--out", type=Path, required=True, help="profile to write (.yaml)")
-    cal.add_argument("--side", choices=("right", "left"), default="right")
+    out_option(cal, "profile to write (.yaml)")
+    side_option(cal)
     cal.add_argument("--fps", type=float, default=30.0, help="frame rate of image folders")
     cal.add_argument("--skin", type=Path, help="skin model .npz (default: the shipped one)")
-    cal.add_argument("--json", action="store_true", help="print the result as JSON")
-    cal.set_defaults(func=_calibrate)
+    json_option(cal, "print the result as JSON")
 
 
 class HandSize(NamedTuple):
@@ -185,7 +186,7 @@ def hand_size(args: argparse.Namespace, side: str) -> HandSize:
 
 
 def _model_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--side", choices=("right", "left"), default=None, help="default: right")
+    side_option(p, None, help="default: right")
     p.add_argument("--coupling", type=float, default=None, help="K in dip = K pip (default 2/3)")
     p.add_argument(
         "--config",

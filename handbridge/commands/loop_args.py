@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands.hand import add_hand_size_options, hand_size
+from handbridge.commands.options import robot_option, side_option
 from handbridge.commands.vision import detector_argument
 from handbridge.errors import ConfigError, SourceError
 
@@ -26,8 +27,8 @@ VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
 
 def loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
     """Options of every command that runs the loop (robot, methods, safety, base)."""
-    p.add_argument("--robot", default="allegro", help="robot (see `handbridge robots`)")
-    p.add_argument("--side", choices=("right", "left"), default="right", help="hand side")
+    robot_option(p, "robot (see `handbridge robots`)")
+    side_option(p, help="hand side")
     p.add_argument(
         "--hands",
         type=int,

@@ -18,6 +18,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from handbridge.commands.options import add_command, json_option, seed_option
 from handbridge.errors import ConfigError, RenderError
 
 EXAMPLE = """examples:
@@ -37,8 +38,10 @@ backgrounds: plain clutter distractor; skin tones: light fair medium tan brown d
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``render`` to the handbridge parser."""
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "render",
+        _render,
         help="render a synthetic stereo sequence with exact ground truth",
         description=(
             "Render a scripted hand sequence with the rig's two cameras (MuJoCo, offscreen) "
@@ -46,7 +49,6 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "angles, wrist poses, masks) and meta.json."
         ),
         epilog=EXAMPLE,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--sequence", required=True, metavar="NAME", help="the action to render")
     p.add_argument("--frames", required=True, type=int, metavar="N", help="number of frames")
@@ -99,13 +101,12 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         "--time-offset", type=float, default=0.0, metavar="S", help="right minus left time [s]"
     )
     p.add_argument("--no-masks", action="store_true", help="skip hand masks (faster)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
+    seed_option(p, "random seed (default: %(default)s)")
     p.add_argument("--video", action="store_true", help="write left.mp4/right.mp4, not PNGs")
     p.add_argument("--overwrite", action="store_true", help="replace an existing DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    json_option(p, "print a JSON summary")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.set_defaults(func=_render)
 
 
 def _staging_dir(out: Path, overwrite: bool) -> Path:

@@ -6,14 +6,17 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from handbridge.commands.options import add_command, json_option, out_option, side_option
 from handbridge.errors import ConfigError
 from handbridge.methods import RETARGET_METHODS
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``retarget`` and ``robots`` to the handbridge parser."""
-    p = sub.add_parser(
+    p = add_command(
+        sub,
         "retarget",
+        _retarget,
         help="retarget human hand keypoints onto a robot hand (joint limits, no collisions)",
         description=(
             "Per-frame robot joint targets from human hand keypoints (21 x 3, metres, in the "
@@ -23,13 +26,10 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         ),
         epilog=(
             "example: handbridge retarget --robot allegro --keypoints "
-            "../shared/data/human_hand_keypoints_right.npy --out q.npz --json"
+            "../shared/data/human_hand_keypoints_right.npy --out q.npz --json\n"
+            "         handbridge retarget --hands 2 --robot shadow --robot-left allegro "
+            "--keypoints two_hands.npy --out pair.npz"
         ),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.epilog += (
-        "\n         handbridge retarget --hands 2 --robot shadow --robot-left allegro "
-        "--keypoints two_hands.npy --out pair.npz"
     )
     p.add_argument(
         "--robot",
@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         help="robot: a short or Menagerie name (see `handbridge robots`), an MJCF/URDF "
         "path (a config is derived from the model) or a config YAML",
     )
-    p.add_argument("--side", choices=("right", "left"), default="right")
+    side_option(p)
     p.add_argument(
         "--hands",
         type=int,
@@ -72,10 +72,9 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         help="hand poses .npz with 'joint_angles' (as `handbridge track` writes) or 'angles' "
         "(as `hand ik` writes), (N, 20) [rad]; NaN rows are frames without a hand",
     )
-    p.add_argument("--out", type=Path, required=True, help="output .npz")
+    out_option(p, "output .npz")
     p.add_argument("--render", type=Path, default=None, help="also render the robot to .mp4")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.set_defaults(func=_retarget)
+    json_option(p)
 
     r = sub.add_parser(
         "robots",
@@ -90,7 +89,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
             "examples: handbridge robots --json; handbridge robots init leap_hand --out leap.yaml"
         ),
     )
-    r.add_argument("--json", action="store_true", help="print as JSON")
+    json_option(r, "print as JSON")
     r.add_argument("--no-load", action="store_true", help="list names only, do not load models")
     r.set_defaults(func=_robots)
     rsub = r.add_subparsers(dest="robots_command")
@@ -108,8 +107,8 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         ),
     )
     init.add_argument("hand", help="Menagerie name or alias, or an MJCF/URDF path")
-    init.add_argument("--side", choices=("right", "left"), default="right")
-    init.add_argument("--out", type=Path, required=True, help="config YAML to write")
+    side_option(init)
+    out_option(init, "config YAML to write")
     init.set_defaults(func=_robots_init)
 
 

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from handbridge.commands.hand import add_hand_size_options, hand_size
+from handbridge.commands.options import add_command, json_option, out_option, seed_option
 from handbridge.commands.track_hands import check_hands_args, hands_argument, track_two_hands
 from handbridge.errors import ConfigError, choices
 
@@ -43,15 +44,16 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge skin train --out handbridge/data/skin_default.npz",
     )
     skin_sub = skin.add_subparsers(dest="skin_command", metavar="SKIN_COMMAND")
-    train = skin_sub.add_parser(
+    train = add_command(
+        skin_sub,
         "train",
+        _skin_train,
         help="count skin / non-skin colour histograms from labelled images",
         epilog=(
             "examples:\n  handbridge skin train --out handbridge/data/skin_default.npz \\\n"
             "      --video ../shared/data/human_hand_video.mp4 --video-weight 0.1\n"
             "  handbridge skin train --images imgs/ --masks masks/ --out my_skin.npz"
         ),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     train.add_argument("--out", type=Path, default=Path("handbridge/data/skin_default.npz"))
     train.add_argument("--images", type=Path, help="folder of BGR images (instead of renders)")
@@ -78,9 +80,8 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         help="share of the histograms' mass from the video's frames (0..1)",
     )
     train.add_argument("--frames", type=int, default=4, help="rendered frames per condition")
-    train.add_argument("--seed", type=int, default=7)
-    train.add_argument("--json", action="store_true", help="print the summary as JSON")
-    train.set_defaults(func=_skin_train)
+    seed_option(train, default=7)
+    json_option(train)
     skin.set_defaults(func=lambda a: (skin.print_help(), 2)[1])
 
     track = sub.add_parser(
@@ -100,8 +101,8 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     add_hand_size_options(track)
     track.add_argument("--skin", type=Path, help="skin model .npz (default: the shipped one)")
     track.add_argument("--fps", type=float, default=15.0, help="frame rate of image folders")
-    track.add_argument("--out", type=Path, required=True, help="output poses.npz")
-    track.add_argument("--json", action="store_true", help="print a JSON summary")
+    out_option(track, "output poses.npz")
+    json_option(track, "print a JSON summary")
     _model_fit_arguments(track)
     detector_argument(track)
     track.set_defaults(func=_track)
@@ -118,7 +119,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     ev.add_argument("--method", choices=("dtw", "icp", "both"), default="both")
     ev.add_argument("--rig", type=Path, help="rig file (default: the shipped default rig)")
-    ev.add_argument("--seed", type=int, default=0)
+    seed_option(ev)
     ev.add_argument(
         "--frames",
         type=int,
@@ -129,7 +130,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
     _model_fit_arguments(ev)
     detector_argument(ev)
-    ev.add_argument("--json", action="store_true", help="print the results as JSON")
+    json_option(ev, "print the results as JSON")
     ev.add_argument(
         "--report",
         type=Path,

@@ -1,0 +1,79 @@
+"""What several commands' parsers share: the way a command is added, and common options.
+
+`add_command` adds a subcommand whose description and examples keep their line breaks;
+the ``*_option`` functions add an option that several commands take, with the same
+flags, type and default everywhere (the help text may say what it means for the command).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from handbridge.hand.joints import SIDES
+
+RAW = argparse.RawDescriptionHelpFormatter
+"""Help formatter of every command: description and epilog printed as written."""
+
+
+def add_command(
+    sub: argparse._SubParsersAction[Any],
+    name: str,
+    func: Callable[[argparse.Namespace], int] | None = None,
+    **kw: Any,
+) -> argparse.ArgumentParser:
+    """Add the subcommand ``name`` (``kw``: its help, description, epilog) that runs ``func``.
+
+    The description and epilog keep their line breaks (`RAW`).
+    """
+    parser = sub.add_parser(name, formatter_class=RAW, **kw)
+    if func is not None:
+        parser.set_defaults(func=func)
+    return parser
+
+
+def side_option(p: argparse.ArgumentParser, default: str | None = "right", **kw: Any) -> None:
+    """``--side right|left`` (``kw``: its help)."""
+    p.add_argument("--side", choices=SIDES, default=default, **kw)
+
+
+def robot_option(p: argparse.ArgumentParser, help: str) -> None:
+    """``--robot NAME``, by default the Allegro hand."""
+    p.add_argument("--robot", default="allegro", help=help)
+
+
+def rig_option(p: argparse.ArgumentParser, help: str, **kw: Any) -> None:
+    """``--rig FILE``: the stereo rig file (default: the shipped rig)."""
+    p.add_argument("--rig", type=Path, help=help, **kw)
+
+
+def seed_option(p: argparse.ArgumentParser, help: str | None = None, default: int = 0) -> None:
+    """``--seed N``: the seed of what the command renders or samples."""
+    p.add_argument("--seed", type=int, default=default, help=help)
+
+
+def out_option(p: argparse.ArgumentParser, help: str, **kw: Any) -> None:
+    """``--out PATH``, required unless ``kw`` gives a default."""
+    if "default" not in kw:
+        kw["required"] = True
+    p.add_argument("--out", type=Path, help=help, **kw)
+
+
+def json_option(p: argparse.ArgumentParser, help: str = "print the summary as JSON") -> None:
+    """``--json``: print the command's result as JSON instead of text."""
+    p.add_argument("--json", action="store_true", help=help)
+
+
+def quiet_option(p: argparse.ArgumentParser) -> None:
+    """``--quiet``: no progress bar."""
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def report_options(
+    p: argparse.ArgumentParser, json_help: str = "print the summary as JSON"
+) -> None:
+    """``--json`` and ``--quiet``: how a command that runs for a while reports."""
+    json_option(p, json_help)
+    quiet_option(p)
