@@ -11,6 +11,7 @@ from typing import Any
 
 from handbridge.commands import loop_args
 from handbridge.commands.options import (
+    CommandHelp,
     add_command,
     json_option,
     report_options,
@@ -20,21 +21,32 @@ from handbridge.commands.options import (
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
+SERVE_HELP = CommandHelp(
+    help="track and publish poses and robot commands over ZeroMQ",
+    description=(
+        "Runs tracking and retargeting on a source and publishes poses and commands "
+        "(versioned JSON messages) on a ZeroMQ PUB socket. Binds to loopback unless "
+        "told otherwise; any other address needs CURVE keys (--make-keys) or it refuses."
+    ),
+    epilog="example: handbridge serve --synthetic waving --bind tcp://127.0.0.1:5556",
+)
+"""What `handbridge serve --help` says."""
+
+SIM_HELP = CommandHelp(
+    help="simulate a robot hand driven by commands from `handbridge serve`",
+    description=(
+        "Subscribes to a `handbridge serve` and drives the MuJoCo simulation with every "
+        "valid command; malformed messages are dropped and counted. Prints latency and "
+        "drop statistics."
+    ),
+    epilog="example: handbridge sim --connect tcp://127.0.0.1:5556 --robot allegro",
+)
+"""What `handbridge sim --help` says."""
+
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``serve`` and ``sim`` to the handbridge parser."""
-    s = add_command(
-        sub,
-        "serve",
-        _serve,
-        help="track and publish poses and robot commands over ZeroMQ",
-        description=(
-            "Runs tracking and retargeting on a source and publishes poses and commands "
-            "(versioned JSON messages) on a ZeroMQ PUB socket. Binds to loopback unless "
-            "told otherwise; any other address needs CURVE keys (--make-keys) or it refuses."
-        ),
-        epilog="example: handbridge serve --synthetic waving --bind tcp://127.0.0.1:5556",
-    )
+    s = add_command(sub, "serve", _serve, SERVE_HELP)
     loop_args.source_options(s)
     s.add_argument("--bind", default=None, help="endpoint (default tcp://127.0.0.1:5556)")
     s.add_argument("--port", type=int, default=None, help="port on 127.0.0.1 (shortcut)")
@@ -45,18 +57,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     report_options(s)
     loop_args.loop_options(s, simulate=False)
 
-    m = add_command(
-        sub,
-        "sim",
-        _sim,
-        help="simulate a robot hand driven by commands from `handbridge serve`",
-        description=(
-            "Subscribes to a `handbridge serve` and drives the MuJoCo simulation with every "
-            "valid command; malformed messages are dropped and counted. Prints latency and "
-            "drop statistics."
-        ),
-        epilog="example: handbridge sim --connect tcp://127.0.0.1:5556 --robot allegro",
-    )
+    m = add_command(sub, "sim", _sim, SIM_HELP)
     m.add_argument("--connect", required=True, help="publisher endpoint, tcp://HOST:PORT")
     robot_option(m, "robot (must match the server's)")
     side_option(m)

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands.groups import command_group
-from handbridge.commands.options import add_command, json_option
+from handbridge.commands.options import CommandHelp, add_command, json_option
 from handbridge.errors import CalibrationError
 
 CALIBRATE_EXAMPLE = """example:
@@ -22,6 +22,25 @@ SHOW_EXAMPLE = """example:
   handbridge calib show left.yaml --ros-right right.yaml   (a ROS camera_info pair)"""
 
 
+CALIBRATE_HELP = CommandHelp(
+    help="calibrate a stereo rig from chessboard image pairs",
+    description=(
+        "Find the chessboard in every image (sub-pixel corners), calibrate each camera, "
+        "then R and T with the intrinsics fixed; print the RMS reprojection errors [px] "
+        "and write the rig as OpenCV FileStorage YAML (K1 D1 K2 D2 R T, image size)."
+    ),
+    epilog=CALIBRATE_EXAMPLE,
+)
+"""What `handbridge calib calibrate --help` says."""
+
+SHOW_HELP = CommandHelp(
+    help="print a rig file (intrinsics, R, T, baseline, field of view)",
+    description="Load a rig file (OpenCV FileStorage, or a ROS camera_info pair) and print it.",
+    epilog=SHOW_EXAMPLE,
+)
+"""What `handbridge calib show --help` says."""
+
+
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``calib calibrate`` and ``calib show`` to the handbridge parser."""
     _, inner = command_group(
@@ -34,18 +53,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge calib show handbridge/data/calib/default.yaml",
     )
 
-    cal = add_command(
-        inner,
-        "calibrate",
-        _calibrate,
-        help="calibrate a stereo rig from chessboard image pairs",
-        description=(
-            "Find the chessboard in every image (sub-pixel corners), calibrate each camera, "
-            "then R and T with the intrinsics fixed; print the RMS reprojection errors [px] "
-            "and write the rig as OpenCV FileStorage YAML (K1 D1 K2 D2 R T, image size)."
-        ),
-        epilog=CALIBRATE_EXAMPLE,
-    )
+    cal = add_command(inner, "calibrate", _calibrate, CALIBRATE_HELP)
     src = cal.add_mutually_exclusive_group(required=True)
     src.add_argument(
         "--pairs", metavar="DIR", help="folder with left<S>/right<S> images (left01.jpg ...)"
@@ -61,14 +69,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     cal.add_argument("--out", required=True, metavar="FILE", help="rig file to write (.yaml)")
     json_option(cal, "print a JSON summary instead")
 
-    show = add_command(
-        inner,
-        "show",
-        _show,
-        help="print a rig file (intrinsics, R, T, baseline, field of view)",
-        description="Load a rig file (OpenCV FileStorage, or a ROS camera_info pair) and print it.",
-        epilog=SHOW_EXAMPLE,
-    )
+    show = add_command(inner, "show", _show, SHOW_HELP)
     show.add_argument("file", metavar="FILE", help="rig file (or the left ROS camera_info)")
     show.add_argument(
         "--ros-right", metavar="FILE", help="right ROS camera_info: read FILE as a ROS pair"

@@ -8,6 +8,7 @@ from typing import Any
 
 from handbridge.commands import loop_args
 from handbridge.commands.options import (
+    CommandHelp,
     add_command,
     json_option,
     out_option,
@@ -17,25 +18,57 @@ from handbridge.commands.options import (
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
 
+RECORD_HELP = CommandHelp(
+    help="capture a run to MCAP (images, observations, poses, commands, sim state)",
+    description=(
+        "Runs the loop on a source and records everything to an MCAP capture with "
+        "JSON-schema channels, flushed in chunks so a killed capture keeps what was "
+        "flushed. Lossless images (zstd, the default, or png) let `handbridge replay` "
+        "reproduce the commands bit for bit."
+    ),
+    epilog=(
+        "examples: handbridge record --synthetic pinch_grasp --frames 60 --out pinch.mcap\n"
+        "  handbridge record --hands 2 --synthetic handover --frames 60 --out pair.mcap"
+    ),
+)
+"""What `handbridge record --help` says."""
+
+REPLAY_HELP = CommandHelp(
+    help="replay a capture: re-run the loop on its images and compare the commands",
+    description=(
+        "Rebuilds the recorded loop (robot, method, safety, rig) and runs it on the "
+        "capture's images; every robot command must equal the recorded one bit for bit "
+        "(lossless zstd/png captures). Captures without images replay their commands into "
+        "the simulation and compare the simulated states."
+    ),
+    epilog="example: handbridge replay pinch.mcap --video replay.mp4",
+)
+"""What `handbridge replay --help` says."""
+
+EXPORT_HELP = CommandHelp(
+    help="captures -> a LeRobot v3 dataset or robomimic-style HDF5 (actions = joint targets)",
+    description=(
+        "robomimic (the default): one HDF5 group per capture (data/demo_N) with actions "
+        "(robot joint targets [rad]), obs (human wrist pose, joint angles, fingertips), "
+        "timestamps, and the robot's joint names, limits and MJCF model.\n"
+        "lerobot: a LeRobot dataset v3.0 folder, one episode per capture: parquet data "
+        "(observation.state = human hand pose and fingertips, action = robot joint "
+        "targets), both cameras as MP4 videos, meta/info.json, stats, tasks, episodes; "
+        "--append adds episodes to an existing dataset of the same robot."
+    ),
+    epilog=(
+        "examples:\n"
+        "  handbridge export take1.mcap take2.mcap --out demos.hdf5\n"
+        "  handbridge export take*.mcap --format lerobot --out demos_lerobot\n"
+        "  handbridge export take3.mcap --format lerobot --append --out demos_lerobot"
+    ),
+)
+"""What `handbridge export --help` says."""
+
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``record``, ``replay`` and ``export`` to the handbridge parser."""
-    r = add_command(
-        sub,
-        "record",
-        _record,
-        help="capture a run to MCAP (images, observations, poses, commands, sim state)",
-        description=(
-            "Runs the loop on a source and records everything to an MCAP capture with "
-            "JSON-schema channels, flushed in chunks so a killed capture keeps what was "
-            "flushed. Lossless images (zstd, the default, or png) let `handbridge replay` "
-            "reproduce the commands bit for bit."
-        ),
-        epilog=(
-            "examples: handbridge record --synthetic pinch_grasp --frames 60 --out pinch.mcap\n"
-            "  handbridge record --hands 2 --synthetic handover --frames 60 --out pair.mcap"
-        ),
-    )
+    r = add_command(sub, "record", _record, RECORD_HELP)
     loop_args.source_options(r)
     out_option(r, "capture file (.mcap)")
     image_option(r)
@@ -43,45 +76,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     quiet_option(r)
     loop_args.loop_options(r)
 
-    rp = add_command(
-        sub,
-        "replay",
-        _replay,
-        help="replay a capture: re-run the loop on its images and compare the commands",
-        description=(
-            "Rebuilds the recorded loop (robot, method, safety, rig) and runs it on the "
-            "capture's images; every robot command must equal the recorded one bit for bit "
-            "(lossless zstd/png captures). Captures without images replay their commands into "
-            "the simulation and compare the simulated states."
-        ),
-        epilog="example: handbridge replay pinch.mcap --video replay.mp4",
-    )
+    rp = add_command(sub, "replay", _replay, REPLAY_HELP)
     rp.add_argument("capture", type=Path, help="capture file (.mcap)")
     rp.add_argument("--video", type=Path, default=None, help="also write a video")
     rp.add_argument("--commands-only", action="store_true", help="skip re-tracking")
     report_options(rp, "print the result as JSON")
 
-    e = add_command(
-        sub,
-        "export",
-        _export,
-        help="captures -> a LeRobot v3 dataset or robomimic-style HDF5 (actions = joint targets)",
-        description=(
-            "robomimic (the default): one HDF5 group per capture (data/demo_N) with actions "
-            "(robot joint targets [rad]), obs (human wrist pose, joint angles, fingertips), "
-            "timestamps, and the robot's joint names, limits and MJCF model.\n"
-            "lerobot: a LeRobot dataset v3.0 folder, one episode per capture: parquet data "
-            "(observation.state = human hand pose and fingertips, action = robot joint "
-            "targets), both cameras as MP4 videos, meta/info.json, stats, tasks, episodes; "
-            "--append adds episodes to an existing dataset of the same robot."
-        ),
-        epilog=(
-            "examples:\n"
-            "  handbridge export take1.mcap take2.mcap --out demos.hdf5\n"
-            "  handbridge export take*.mcap --format lerobot --out demos_lerobot\n"
-            "  handbridge export take3.mcap --format lerobot --append --out demos_lerobot"
-        ),
-    )
+    e = add_command(sub, "export", _export, EXPORT_HELP)
     e.add_argument("captures", type=Path, nargs="+", help="capture files (.mcap)")
     e.add_argument(
         "--out", type=Path, required=True, help="dataset file (.hdf5) or folder (lerobot)"

@@ -10,31 +10,31 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands import loop_args
-from handbridge.commands.options import add_command, report_options, seed_option
+from handbridge.commands.options import CommandHelp, add_command, report_options, seed_option
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
+
+DEMO_HELP = CommandHelp(
+    help="the synthetic closed loop: render, track, IK, retarget, simulate; demo.mp4",
+    description=(
+        "Renders a synthetic stereo sequence, tracks the hand, solves the human IK, "
+        "retargets onto a robot hand and simulates it. Writes a video with both camera "
+        "images (contour, fingertip and epipolar overlays), the recovered skeleton and "
+        "the simulated robot, and prints accuracy against ground truth and speed per "
+        "stage. No arguments needed."
+    ),
+    epilog=(
+        "examples:\n  handbridge demo --sequence pinch_grasp --robot allegro --method icp\n"
+        "  handbridge demo --sequence pick_and_lift --object mug --robot shadow --json\n"
+        "  handbridge demo --hands 2 --sequence handover --robot shadow --robot-left allegro"
+    ),
+)
+"""What `handbridge demo --help` says."""
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``demo`` to the handbridge parser."""
-    p = add_command(
-        sub,
-        "demo",
-        _demo,
-        help="the synthetic closed loop: render, track, IK, retarget, simulate; demo.mp4",
-        description=(
-            "Renders a synthetic stereo sequence, tracks the hand, solves the human IK, "
-            "retargets onto a robot hand and simulates it. Writes a video with both camera "
-            "images (contour, fingertip and epipolar overlays), the recovered skeleton and "
-            "the simulated robot, and prints accuracy against ground truth and speed per "
-            "stage. No arguments needed."
-        ),
-        epilog=(
-            "examples:\n  handbridge demo --sequence pinch_grasp --robot allegro --method icp\n"
-            "  handbridge demo --sequence pick_and_lift --object mug --robot shadow --json\n"
-            "  handbridge demo --hands 2 --sequence handover --robot shadow --robot-left allegro"
-        ),
-    )
+    p = add_command(sub, "demo", _demo, DEMO_HELP)
     p.add_argument(
         "--sequence", default="waving", help="synthetic sequence (waving, pinch_grasp, ...)"
     )

@@ -9,7 +9,13 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from handbridge.commands.groups import command_group
-from handbridge.commands.options import add_command, json_option, out_option, side_option
+from handbridge.commands.options import (
+    CommandHelp,
+    add_command,
+    json_option,
+    out_option,
+    side_option,
+)
 
 _IK_EXAMPLE = """\
 example:
@@ -47,6 +53,29 @@ serve). Without a profile or --hand-length those commands measure the size onlin
 """
 
 
+IK_HELP = CommandHelp(
+    help="joint angles for a keypoint file",
+    description="Closed-form IK (thesis eq. 4.11) for every frame of a keypoint file.",
+    epilog=_IK_EXAMPLE,
+)
+"""What `handbridge hand ik --help` says."""
+
+MODEL_HELP = CommandHelp(
+    help="print the hand model's geometry and ranges",
+    description="Print the hand model: link lengths, finger bases, joint ranges.",
+    epilog=_MODEL_EXAMPLE,
+)
+"""What `handbridge hand model --help` says."""
+
+CALIBRATE_HELP = CommandHelp(
+    help="measure the user's hand profile (size) from a short open-hand clip",
+    description="Measure a hand profile (hand length) from a stereo clip of the open "
+    "hand, for --hand-profile.",
+    epilog=_CALIBRATE_EXAMPLE,
+)
+"""What `handbridge hand calibrate --help` says."""
+
+
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``hand ik`` and ``hand model`` to the handbridge parser."""
     _, hsub = command_group(
@@ -59,14 +88,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge hand ik --keypoints kp.npy --out angles.npz --json",
     )
 
-    ik = add_command(
-        hsub,
-        "ik",
-        _ik,
-        help="joint angles for a keypoint file",
-        description="Closed-form IK (thesis eq. 4.11) for every frame of a keypoint file.",
-        epilog=_IK_EXAMPLE,
-    )
+    ik = add_command(hsub, "ik", _ik, IK_HELP)
     ik.add_argument("--keypoints", required=True, type=Path, help="(T, 21, 3) .npy file [m]")
     out_option(ik, "output .npz file")
     _model_options(ik)
@@ -85,14 +107,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     json_option(ik)
 
-    model = add_command(
-        hsub,
-        "model",
-        _model,
-        help="print the hand model's geometry and ranges",
-        description="Print the hand model: link lengths, finger bases, joint ranges.",
-        epilog=_MODEL_EXAMPLE,
-    )
+    model = add_command(hsub, "model", _model, MODEL_HELP)
     _model_options(model)
     msize = model.add_mutually_exclusive_group()
     msize.add_argument("--hand-length", type=float, help="hand length [m] (default 0.18)")
@@ -101,15 +116,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     json_option(model, "print as JSON")
 
-    cal = add_command(
-        hsub,
-        "calibrate",
-        _calibrate,
-        help="measure the user's hand profile (size) from a short open-hand clip",
-        description="Measure a hand profile (hand length) from a stereo clip of the open "
-        "hand, for --hand-profile.",
-        epilog=_CALIBRATE_EXAMPLE,
-    )
+    cal = add_command(hsub, "calibrate", _calibrate, CALIBRATE_HELP)
     cal.add_argument("--left", type=Path, required=True, help="left image folder or video")
     cal.add_argument("--right", type=Path, required=True, help="right image folder or video")
     cal.add_argument("--calib", type=Path, required=True, help="stereo rig file (OpenCV YAML)")

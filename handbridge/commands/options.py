@@ -1,6 +1,7 @@
 """What several commands' parsers share: the way a command is added, and common options.
 
-`add_command` adds a subcommand whose description and examples keep their line breaks;
+`add_command` adds a subcommand that says its `CommandHelp` (description and examples
+printed with their line breaks);
 the ``*_option`` functions add an option that several commands take, with the same
 flags, type and default everywhere (the help text may say what it means for the command).
 """
@@ -10,7 +11,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from handbridge.hand.joints import SIDES
 
@@ -18,19 +19,32 @@ RAW = argparse.RawDescriptionHelpFormatter
 """Help formatter of every command: description and epilog printed as written."""
 
 
+class CommandHelp(NamedTuple):
+    """What a command's ``--help`` says, apart from its options."""
+
+    help: str
+    """One line in the list of commands."""
+    description: str | None = None
+    """What the command does (printed with its line breaks); None: nothing."""
+    epilog: str | None = None
+    """Examples (printed with their line breaks); None: nothing."""
+
+
 def add_command(
     sub: argparse._SubParsersAction[Any],
     name: str,
-    func: Callable[[argparse.Namespace], int] | None = None,
-    **kw: Any,
+    func: Callable[[argparse.Namespace], int],
+    text: CommandHelp,
 ) -> argparse.ArgumentParser:
-    """Add the subcommand ``name`` (``kw``: its help, description, epilog) that runs ``func``.
-
-    The description and epilog keep their line breaks (`RAW`).
-    """
-    parser = sub.add_parser(name, formatter_class=RAW, **kw)
-    if func is not None:
-        parser.set_defaults(func=func)
+    """Add the subcommand ``name`` that runs ``func`` and says ``text`` in its help."""
+    parser = sub.add_parser(
+        name,
+        help=text.help,
+        description=text.description,
+        epilog=text.epilog,
+        formatter_class=RAW,
+    )
+    parser.set_defaults(func=func)
     return parser
 
 

@@ -18,7 +18,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from handbridge.commands.options import add_command, json_option, seed_option
+from handbridge.commands.options import CommandHelp, add_command, json_option, seed_option
 from handbridge.errors import ConfigError, RenderError
 
 EXAMPLE = """examples:
@@ -36,20 +36,21 @@ backgrounds: plain clutter distractor; skin tones: light fair medium tan brown d
 '#rrggbb' or 'r,g,b' in [0, 1]"""
 
 
+RENDER_HELP = CommandHelp(
+    help="render a synthetic stereo sequence with exact ground truth",
+    description=(
+        "Render a scripted hand sequence with the rig's two cameras (MuJoCo, offscreen) "
+        "and write the images, groundtruth.npz (keypoints, uv, visibility, joint "
+        "angles, wrist poses, masks) and meta.json."
+    ),
+    epilog=EXAMPLE,
+)
+"""What `handbridge render --help` says."""
+
+
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``render`` to the handbridge parser."""
-    p = add_command(
-        sub,
-        "render",
-        _render,
-        help="render a synthetic stereo sequence with exact ground truth",
-        description=(
-            "Render a scripted hand sequence with the rig's two cameras (MuJoCo, offscreen) "
-            "and write the images, groundtruth.npz (keypoints, uv, visibility, joint "
-            "angles, wrist poses, masks) and meta.json."
-        ),
-        epilog=EXAMPLE,
-    )
+    p = add_command(sub, "render", _render, RENDER_HELP)
     p.add_argument("--sequence", required=True, metavar="NAME", help="the action to render")
     p.add_argument("--frames", required=True, type=int, metavar="N", help="number of frames")
     p.add_argument("--fps", type=float, default=15.0, help="frame rate (default: %(default)s)")

@@ -6,31 +6,37 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from handbridge.commands.options import add_command, json_option, out_option, side_option
+from handbridge.commands.options import (
+    CommandHelp,
+    add_command,
+    json_option,
+    out_option,
+    side_option,
+)
 from handbridge.errors import ConfigError
 from handbridge.methods import RETARGET_METHODS
+
+RETARGET_HELP = CommandHelp(
+    help="retarget human hand keypoints onto a robot hand (joint limits, no collisions)",
+    description=(
+        "Per-frame robot joint targets from human hand keypoints (21 x 3, metres, in the "
+        "hand frame) or hand poses, inside the joint limits and without penetration "
+        "deeper than 1 mm. Writes joint positions by name, fingertip errors, minimum "
+        "guarded distances and timings to an .npz file and prints a summary."
+    ),
+    epilog=(
+        "example: handbridge retarget --robot allegro --keypoints "
+        "../shared/data/human_hand_keypoints_right.npy --out q.npz --json\n"
+        "         handbridge retarget --hands 2 --robot shadow --robot-left allegro "
+        "--keypoints two_hands.npy --out pair.npz"
+    ),
+)
+"""What `handbridge retarget --help` says."""
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``retarget`` and ``robots`` to the handbridge parser."""
-    p = add_command(
-        sub,
-        "retarget",
-        _retarget,
-        help="retarget human hand keypoints onto a robot hand (joint limits, no collisions)",
-        description=(
-            "Per-frame robot joint targets from human hand keypoints (21 x 3, metres, in the "
-            "hand frame) or hand poses, inside the joint limits and without penetration "
-            "deeper than 1 mm. Writes joint positions by name, fingertip errors, minimum "
-            "guarded distances and timings to an .npz file and prints a summary."
-        ),
-        epilog=(
-            "example: handbridge retarget --robot allegro --keypoints "
-            "../shared/data/human_hand_keypoints_right.npy --out q.npz --json\n"
-            "         handbridge retarget --hands 2 --robot shadow --robot-left allegro "
-            "--keypoints two_hands.npy --out pair.npz"
-        ),
-    )
+    p = add_command(sub, "retarget", _retarget, RETARGET_HELP)
     p.add_argument(
         "--robot",
         required=True,

@@ -14,7 +14,13 @@ from typing import Any
 import numpy as np
 
 from handbridge.commands.hand import add_hand_size_options, hand_size
-from handbridge.commands.options import add_command, json_option, out_option, seed_option
+from handbridge.commands.options import (
+    CommandHelp,
+    add_command,
+    json_option,
+    out_option,
+    seed_option,
+)
 from handbridge.commands.track_hands import check_hands_args, hands_argument, track_two_hands
 from handbridge.errors import ConfigError, choices
 
@@ -36,6 +42,17 @@ EVAL_SEQUENCES: tuple[tuple[str, bool], ...] = (
 """The thesis's six actions with and without object (waving without only)."""
 
 
+TRAIN_HELP = CommandHelp(
+    help="count skin / non-skin colour histograms from labelled images",
+    epilog=(
+        "examples:\n  handbridge skin train --out handbridge/data/skin_default.npz \\\n"
+        "      --video ../shared/data/human_hand_video.mp4 --video-weight 0.1\n"
+        "  handbridge skin train --images imgs/ --masks masks/ --out my_skin.npz"
+    ),
+)
+"""What `handbridge skin train --help` says."""
+
+
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``skin``, ``track`` and ``eval`` to the handbridge parser."""
     skin = sub.add_parser(
@@ -44,17 +61,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         epilog="example: handbridge skin train --out handbridge/data/skin_default.npz",
     )
     skin_sub = skin.add_subparsers(dest="skin_command", metavar="SKIN_COMMAND")
-    train = add_command(
-        skin_sub,
-        "train",
-        _skin_train,
-        help="count skin / non-skin colour histograms from labelled images",
-        epilog=(
-            "examples:\n  handbridge skin train --out handbridge/data/skin_default.npz \\\n"
-            "      --video ../shared/data/human_hand_video.mp4 --video-weight 0.1\n"
-            "  handbridge skin train --images imgs/ --masks masks/ --out my_skin.npz"
-        ),
-    )
+    train = add_command(skin_sub, "train", _skin_train, TRAIN_HELP)
     train.add_argument("--out", type=Path, default=Path("handbridge/data/skin_default.npz"))
     train.add_argument("--images", type=Path, help="folder of BGR images (instead of renders)")
     train.add_argument(

@@ -39,10 +39,7 @@ FINGERS: Final[tuple[Finger, ...]] = ("thumb", "index", "middle", "ring", "littl
 
 _KEYPOINT_SUFFIXES: Final = {
     "thumb": ("cmc", "mcp", "ip", "tip"),
-    "index": ("mcp", "pip", "dip", "tip"),
-    "middle": ("mcp", "pip", "dip", "tip"),
-    "ring": ("mcp", "pip", "dip", "tip"),
-    "little": ("mcp", "pip", "dip", "tip"),
+    **dict.fromkeys(FINGERS[1:], ("mcp", "pip", "dip", "tip")),
 }
 
 KEYPOINT_NAMES: Final[tuple[str, ...]] = (
@@ -73,10 +70,7 @@ PALM_INDICES: Final[tuple[int, ...]] = (0, *BASE_INDICES)
 
 _JOINT_SUFFIXES: Final = {
     "thumb": ("cmc_abd", "cmc_flex", "mcp", "ip"),
-    "index": ("mcp_abd", "mcp_flex", "pip", "dip"),
-    "middle": ("mcp_abd", "mcp_flex", "pip", "dip"),
-    "ring": ("mcp_abd", "mcp_flex", "pip", "dip"),
-    "little": ("mcp_abd", "mcp_flex", "pip", "dip"),
+    **dict.fromkeys(FINGERS[1:], ("mcp_abd", "mcp_flex", "pip", "dip")),
 }
 
 JOINT_NAMES: Final[tuple[str, ...]] = tuple(

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import RenderError
-from handbridge.transforms import check_transform, quat_from_matrix
+from handbridge.transforms import check_transform, quat_from_matrix, transform_from
 
 if TYPE_CHECKING:
     from handbridge.stereo import CameraIntrinsics, StereoRig
@@ -159,10 +159,10 @@ def rig_cameras(
 
 def opencv_pose_of_mujoco_camera(cam_xpos: ArrayLike, cam_xmat: ArrayLike) -> np.ndarray:
     """(4, 4) OpenCV camera_to_world from MuJoCo's ``data.cam_xpos`` / ``data.cam_xmat``."""
-    T = np.eye(4)
-    T[:3, :3] = np.asarray(cam_xmat, dtype=np.float64).reshape(3, 3) @ OPENCV_TO_MUJOCO_CAMERA
-    T[:3, 3] = np.asarray(cam_xpos, dtype=np.float64).reshape(3)
-    return T
+    return transform_from(
+        np.asarray(cam_xmat, dtype=np.float64).reshape(3, 3) @ OPENCV_TO_MUJOCO_CAMERA,
+        np.asarray(cam_xpos, dtype=np.float64).reshape(3),
+    )
 
 
 MAX_RENDER_GROWTH = 2.0

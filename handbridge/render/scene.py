@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, RenderError, choices
 from handbridge.render.camera import MujocoCamera, rig_cameras
-from handbridge.transforms import quat_from_matrix
+from handbridge.transforms import quat_from_matrix, transform_from
 
 if TYPE_CHECKING:
     import mujoco
@@ -195,10 +195,7 @@ def _facing_camera(position: ArrayLike, spin: float = 0.0) -> np.ndarray:
     c, s = np.cos(spin), np.sin(spin)
     # z toward the camera (-optical axis); x, y spun in the image plane.
     R = np.array([[c, -s, 0.0], [-s, -c, 0.0], [0.0, 0.0, -1.0]])
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = position
-    return T
+    return transform_from(R, position)
 
 
 def _visible_extent(rig: StereoRig, depth: float) -> tuple[float, float, float, float]:

@@ -506,21 +506,22 @@ class RobotHand:
 
     def site_id(self, name: str) -> int:
         """Id of a site (raises listing the sites that exist)."""
-        sid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name)
-        if sid < 0:
-            raise RobotModelError(
-                f"site {name!r} does not exist in {self.source}; sites: {choices(self.site_names)}"
-            )
-        return int(sid)
+        return self._object_id(mujoco.mjtObj.mjOBJ_SITE, name, "site", "sites", self.site_names)
 
     def body_id(self, name: str) -> int:
         """Id of a body (raises listing the bodies that exist)."""
-        bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
-        if bid < 0:
+        return self._object_id(mujoco.mjtObj.mjOBJ_BODY, name, "body", "bodies", self.body_names)
+
+    def _object_id(
+        self, kind: mujoco.mjtObj, name: str, what: str, listing: str, known: Sequence[str]
+    ) -> int:
+        """Id of the model object ``name`` of type ``kind`` (raises listing ``known``)."""
+        oid = mujoco.mj_name2id(self.model, kind, name)
+        if oid < 0:
             raise RobotModelError(
-                f"body {name!r} does not exist in {self.source}; bodies: {choices(self.body_names)}"
+                f"{what} {name!r} does not exist in {self.source}; {listing}: {choices(known)}"
             )
-        return int(bid)
+        return int(oid)
 
     # ----------------------------------------------------------------- kinematics
     def qpos_from_q(self, q: ArrayLike, qpos: np.ndarray | None = None) -> np.ndarray:

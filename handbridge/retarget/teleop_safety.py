@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError
+from handbridge.transforms import transform_from
 
 if TYPE_CHECKING:
     from handbridge.retarget.workspace import WristMapper
@@ -320,10 +321,7 @@ class WristSafety:
     @property
     def pose(self) -> np.ndarray:
         """(4, 4) the last output."""
-        out = np.eye(4)
-        out[:3, :3] = self._rot
-        out[:3, 3] = self._pos
-        return out
+        return transform_from(self._rot, self._pos)
 
     def step(self, target: ArrayLike | None, t: float, mode: WristMode = "tracking") -> SafeWrist:
         """Move toward ``target`` (4, 4) (None: hold where it is) within the limits.

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError
+from handbridge.transforms import transform_from
 
 LEVEL_CAMERA: tuple[tuple[float, float, float], ...] = (
     (1.0, 0.0, 0.0),
@@ -135,18 +136,12 @@ class WorkspaceMap:
         """(4, 4) a frame in the left camera -> the same frame in the world (its origin
         mapped by `points`, its axes turned by the rotation; lengths scale with it)."""
         m = np.asarray(a_to_left, dtype=float)
-        out = np.eye(4)
-        out[:3, :3] = self.matrix @ m[:3, :3]
-        out[:3, 3] = self.points(m[:3, 3])
-        return out
+        return transform_from(self.matrix @ m[:3, :3], self.points(m[:3, 3]))
 
     def pose_to_left(self, a_to_world: ArrayLike) -> np.ndarray:
         """Inverse of `pose`."""
         m = np.asarray(a_to_world, dtype=float)
-        out = np.eye(4)
-        out[:3, :3] = self.matrix.T @ m[:3, :3]
-        out[:3, 3] = self.points_to_left(m[:3, 3])
-        return out
+        return transform_from(self.matrix.T @ m[:3, :3], self.points_to_left(m[:3, 3]))
 
     def _scale(self) -> float:
         if self.scale is None:
@@ -188,9 +183,7 @@ def root_in_hand(scaling: Any, robot: Any, palm_body: str) -> np.ndarray:
     robot.qpos_from_q(robot.neutral(), data.qpos)
     mujoco.mj_kinematics(model, data)
     palm = robot.body_id(palm_body) if palm_body else 1
-    palm_to_root = np.eye(4)
-    palm_to_root[:3, :3] = data.xmat[palm].reshape(3, 3)
-    palm_to_root[:3, 3] = data.xpos[palm]
+    palm_to_root = transform_from(data.xmat[palm].reshape(3, 3), data.xpos[palm])
     # root -> hand = (hand -> palm)^-1 (palm -> root)^-1
     return np.asarray(np.linalg.inv(hand_to_palm) @ np.linalg.inv(palm_to_root))
 

@@ -26,7 +26,7 @@ from handbridge.stereo.triangulation import (
     triangulate_linear,
     triangulate_midpoint,
 )
-from handbridge.transforms import rotation_angle_deg
+from handbridge.transforms import rotation_angle_deg, transform_from
 
 if TYPE_CHECKING:
     from handbridge.stereo.rectify import Rectification
@@ -200,18 +200,12 @@ class StereoRig:
     @property
     def left_to_right(self) -> np.ndarray:
         """(4, 4) transform mapping left-camera coordinates to right-camera ones."""
-        M = np.eye(4)
-        M[:3, :3] = self.R
-        M[:3, 3] = self.T
-        return M
+        return transform_from(self.R, self.T)
 
     @property
     def right_to_left(self) -> np.ndarray:
         """(4, 4) transform mapping right-camera coordinates to left-camera ones."""
-        M = np.eye(4)
-        M[:3, :3] = self.R.T
-        M[:3, 3] = -self.R.T @ self.T
-        return M
+        return transform_from(self.R.T, -self.R.T @ self.T)
 
     @property
     def right_center(self) -> np.ndarray:
