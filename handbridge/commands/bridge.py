@@ -86,10 +86,7 @@ def _serve(args: argparse.Namespace) -> int:
         print(f"server keys: {server}  (serve --keys {server})")
         print(f"client keys: {client}  (sim --keys {client}; copy to the subscriber)")
         return 0
-    from handbridge.glbackend import select_gl_backend
-
-    select_gl_backend()
-    loop_args.local_models()
+    loop_args.prepare_loop()
     from handbridge.io.sinks import PublisherSink
     from handbridge.io.sources import paced
     from handbridge.pipeline import build_loop
@@ -140,10 +137,7 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from handbridge.glbackend import select_gl_backend
-
-    select_gl_backend()
-    loop_args.local_models()
+    loop_args.prepare_loop()
     import numpy as np
 
     from handbridge.io.bridge import Subscriber

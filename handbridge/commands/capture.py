@@ -115,10 +115,7 @@ def capture_config(args: argparse.Namespace) -> Any:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from handbridge.glbackend import select_gl_backend
-
-    select_gl_backend()
-    loop_args.local_models()
+    loop_args.prepare_loop()
     if loop_args.two_hands(args):
         from handbridge.commands.bimanual import record_pair
 
@@ -163,10 +160,7 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from handbridge.glbackend import select_gl_backend
-
-    select_gl_backend()
-    loop_args.local_models()
+    loop_args.prepare_loop()
     from handbridge.io.capture import CaptureReader
     from handbridge.io.capture_pair import is_pair_capture
 

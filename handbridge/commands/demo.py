@@ -68,10 +68,7 @@ def _panel(text: str) -> tuple[int, int]:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from handbridge.glbackend import select_gl_backend
-
-    select_gl_backend()
-    loop_args.local_models()
+    loop_args.prepare_loop()
     if loop_args.two_hands(args):
         from handbridge.commands.bimanual import demo_pair
 

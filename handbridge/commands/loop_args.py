@@ -180,6 +180,15 @@ def local_models() -> None:
     use_checkout_models()
 
 
+def prepare_loop() -> None:
+    """What a command that runs the loop does first: pick the GL backend (before anything
+    imports mujoco), then find the checkout's robot models (`local_models`)."""
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    local_models()
+
+
 def rig_from(args: argparse.Namespace) -> Any:
     """The stereo rig of ``--rig`` (default: the built-in rig)."""
     from handbridge.stereo import StereoRig, default_rig

@@ -1,9 +1,9 @@
 """What several commands' parsers share: the way a command is added, and common options.
 
 `add_command` adds a subcommand that says its `CommandHelp` (description and examples
-printed with their line breaks);
-the ``*_option`` functions add an option that several commands take, with the same
-flags, type and default everywhere (the help text may say what it means for the command).
+printed with their line breaks); the ``*_option`` functions add an option that several
+commands take, with the same flags, type and default everywhere (the help text may say
+what it means for the command).
 """
 
 from __future__ import annotations
@@ -48,9 +48,11 @@ def add_command(
     return parser
 
 
-def side_option(p: argparse.ArgumentParser, default: str | None = "right", **kw: Any) -> None:
-    """``--side right|left`` (``kw``: its help)."""
-    p.add_argument("--side", choices=SIDES, default=default, **kw)
+def side_option(
+    p: argparse.ArgumentParser, default: str | None = "right", help: str | None = None
+) -> None:
+    """``--side right|left``: which hand."""
+    p.add_argument("--side", choices=SIDES, default=default, help=help)
 
 
 def robot_option(p: argparse.ArgumentParser, help: str) -> None:
@@ -58,21 +60,14 @@ def robot_option(p: argparse.ArgumentParser, help: str) -> None:
     p.add_argument("--robot", default="allegro", help=help)
 
 
-def rig_option(p: argparse.ArgumentParser, help: str, **kw: Any) -> None:
-    """``--rig FILE``: the stereo rig file (default: the shipped rig)."""
-    p.add_argument("--rig", type=Path, help=help, **kw)
-
-
 def seed_option(p: argparse.ArgumentParser, help: str | None = None, default: int = 0) -> None:
     """``--seed N``: the seed of what the command renders or samples."""
     p.add_argument("--seed", type=int, default=default, help=help)
 
 
-def out_option(p: argparse.ArgumentParser, help: str, **kw: Any) -> None:
-    """``--out PATH``, required unless ``kw`` gives a default."""
-    if "default" not in kw:
-        kw["required"] = True
-    p.add_argument("--out", type=Path, help=help, **kw)
+def out_option(p: argparse.ArgumentParser, help: str) -> None:
+    """``--out PATH`` (required): what the command writes."""
+    p.add_argument("--out", type=Path, required=True, help=help)
 
 
 def json_option(p: argparse.ArgumentParser, help: str = "print the summary as JSON") -> None:
