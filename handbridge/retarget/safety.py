@@ -5,8 +5,9 @@ collision detection (``mj_kinematics`` + ``mj_collision``: every geom pair the m
 collide, by contype/conaffinity, parent/child filtering and excludes) for the deepest
 penetration. Deeper than the tolerance (1 mm by default), the command is moved back along
 the segment toward the last safe command, by bisection, to the furthest point that is
-within tolerance; the last safe command is itself within tolerance, so the result always
-is. Units: rad, m.
+within tolerance (the joints of the penetrating bodies first). A "last safe command" that
+is not safe itself is first replaced by the safe pose nearest it toward the neutral pose,
+so the result always is within tolerance and a grasping hand never snaps open. Units: rad, m.
 """
 
 from __future__ import annotations
@@ -125,7 +126,15 @@ class SafetyGuard:
 
     def enforce(self, q: ArrayLike, q_safe: ArrayLike) -> SafetyResult:
         """Clip ``q`` (n,) [rad] into the limits and back it off toward ``q_safe`` (n,)
-        (a command known to be safe) until it penetrates no deeper than the tolerance."""
+        (the last safe command) until it penetrates no deeper than the tolerance.
+
+        Only the joints that carry the penetrating bodies move back first; the other
+        fingers keep their new targets. Should ``q_safe`` itself be deeper than the
+        tolerance (a command from elsewhere: another safety stage, a recording, a frozen
+        joint), the back-off goes toward the safe pose nearest ``q_safe`` on its way to
+        the neutral pose (`safe_anchor`), never to the neutral pose itself: a hand in
+        the middle of a grasp does not snap open.
+        """
         qa = np.asarray(q, dtype=float)
         qc = np.clip(qa, self.lower, self.upper)
         clipped = bool(np.any(np.abs(qc - qa) > CLIP_REPORT))
@@ -133,28 +142,42 @@ class SafetyGuard:
         depth = self.penetration(qc)
         if depth <= tol:
             return SafetyResult(qc, clipped, False, depth, 1.0)
-        qs = np.clip(np.asarray(q_safe, dtype=float), self.lower, self.upper)
-        # First move back only the joints that carry the penetrating bodies: the other
-        # fingers keep their new targets. If that is not enough, move back every joint.
         mask = self._joints_in_contact(tol)
+        qs = self.safe_anchor(q_safe)
+        out, lo = self._back_off(qc, qs, mask)
+        return SafetyResult(out, clipped, True, self.penetration(out), lo)
+
+    def safe_anchor(self, q_safe: ArrayLike) -> np.ndarray:
+        """(n,) [rad] ``q_safe`` clipped into the limits when it is within the tolerance;
+        otherwise the furthest point from the neutral pose toward it that is (the joints
+        in its contacts moved first, then every joint), so always a safe pose."""
+        qs = np.clip(np.asarray(q_safe, dtype=float), self.lower, self.upper)
+        tol = self.settings.penetration_tolerance
+        if self.penetration(qs) <= tol:
+            return qs
+        out, _ = self._back_off(qs, self.neutral, self._joints_in_contact(tol))
+        return out
+
+    def _back_off(
+        self, q: np.ndarray, q_safe: np.ndarray, mask: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """The furthest point from the safe ``q_safe`` (n,) toward ``q`` (n,) within the
+        tolerance, moving only the joints of ``mask`` (n,) when that is enough, else every
+        joint; with the fraction of the way kept. ``q_safe`` must be safe: moving every
+        joint back to it always is."""
+        tol = self.settings.penetration_tolerance
         for m in (mask, np.ones_like(mask)):
-            if not m.any():
-                continue
-            if self.penetration(np.where(m, qs, qc)) > tol:
+            if not m.any() or self.penetration(np.where(m, q_safe, q)) > tol:
                 continue  # even fully backed off, these joints cannot fix it
             lo, hi = 0.0, 1.0
             for _ in range(self.settings.backoff_steps):
                 mid = 0.5 * (lo + hi)
-                if self.penetration(np.where(m, qs + mid * (qc - qs), qc)) <= tol:
+                if self.penetration(np.where(m, q_safe + mid * (q - q_safe), q)) <= tol:
                     lo = mid
                 else:
                     hi = mid
-            out = np.where(m, qs + lo * (qc - qs), qc)
-            depth = self.penetration(out)
-            if depth <= tol:
-                return SafetyResult(out, clipped, True, depth, lo)
-        out = self.neutral.copy()  # the "safe" command was not safe (new model or data)
-        return SafetyResult(out, clipped, True, self.penetration(out), 0.0)
+            return np.where(m, q_safe + lo * (q - q_safe), q), lo
+        return q_safe.copy(), 0.0
 
     def _joints_in_contact(self, tol: float) -> np.ndarray:
         """(n,) bool: joints on the kinematic chains of bodies in the current contacts
