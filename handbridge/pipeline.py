@@ -398,6 +398,8 @@ class Pipeline:
         wrist = None
         if self.wrist is not None and command is not None:
             wrist = self.wrist.step(None if pose is None else pose.wrist_pose, frame.timestamp)
+            if self.grasp is not None:  # the palm closes on a held object
+                wrist = wrist._replace(pose=self.grasp.base_target(wrist.pose))
             command = dataclasses.replace(command, base_pose=pose7(wrist.pose))
         t4 = clock()
         latency = t4 - arrival

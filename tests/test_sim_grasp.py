@@ -124,3 +124,31 @@ def test_the_loop_builds_the_controller_in_object_scenes_unless_turned_off():
         assert loop.grasp is None
     finally:
         loop.close()
+
+
+def test_the_palm_moves_only_toward_a_held_object_along_its_volar_normal(rig):
+    config, robot, sim = rig
+    grasp = GraspController(sim, config, tuple(robot.joint_names))
+    lo, hi = np.asarray(robot.limits).T
+    q = np.clip(np.zeros(len(lo)), lo, hi)
+    root = np.eye(4)
+    root[:3, 3] = (0.3, 0.3, 0.9)
+    for k in range(16):  # the fingers engage, but touch nothing up here
+        sim.step(grasp.adjust(_command(robot, q, k), _angles(k / 15), k / 30))
+    assert grasp.engaged and grasp.palm_offset == 0.0
+    np.testing.assert_array_equal(grasp.base_target(root), root)
+    grasp.palm_offset = 0.01
+    moved = grasp.base_target(root)
+    palm = sim.model.body("robot/" + config.palm_body).id
+    volar = sim.data.xmat[palm].reshape(3, 3) @ np.array([1.0, 0.0, 0.0])  # Allegro: +x
+    np.testing.assert_allclose(moved[:3, 3] - root[:3, 3], 0.01 * volar, atol=1e-12)
+    np.testing.assert_array_equal(moved[:3, :3], root[:3, :3])
+    # Nothing held: the offset returns to zero at palm_rate.
+    grasp.adjust(_command(robot, q, 16), _angles(1.0), 15 / 30 + 0.1)  # 0.1 s later
+    assert grasp.palm_offset == pytest.approx(0.01 - GraspConfig().palm_rate * 0.1)
+    grasp.reset()
+    assert grasp.palm_offset == 0.0
+    with pytest.raises(SimulationError, match="grasp palm_reach must be >= 0"):
+        GraspConfig(palm_reach=-0.01)
+    with pytest.raises(SimulationError, match="grasp palm_rate must be > 0"):
+        GraspConfig(palm_rate=0.0)

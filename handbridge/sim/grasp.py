@@ -70,14 +70,26 @@ class GraspConfig:
     """[rad] the largest change of any one joint target."""
     margin: float = 1e-3
     """[m] contacts up to this distance apart count as touching."""
+    palm_reach: float = 0.015
+    """[m] how far the palm may move toward the object, along its volar normal, while two
+    or more engaged fingers touch the object and the palm does not (a robot palm is not
+    where the scaled human one is: without the palm opposing the fingers, a wrap grasp
+    holds only by the thumb); 0 turns it off."""
+    palm_rate: float = 0.05
+    """[m/s] how fast that palm offset grows, and returns to zero once no engaged finger
+    touches the object."""
 
     def __post_init__(self) -> None:
         for name in ("engage", "release", "window", "force", "close_rate", "max_offset"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise SimulationError(f"grasp {name} must be a finite number > 0; got {value!r}")
-        if not (math.isfinite(self.margin) and self.margin >= 0):
-            raise SimulationError(f"grasp margin must be >= 0 [m]; got {self.margin!r}")
+        for name in ("margin", "palm_reach"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise SimulationError(f"grasp {name} must be >= 0 [m]; got {value!r}")
+        if not (math.isfinite(self.palm_rate) and self.palm_rate > 0):
+            raise SimulationError(f"grasp palm_rate must be > 0 [m/s]; got {self.palm_rate!r}")
 
 
 @dataclass
@@ -189,6 +201,16 @@ class GraspController:
         self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._t: float | None = None
         self._jac = np.zeros((3, m.nv))
+        palm = ROBOT_PREFIX + config.palm_body if config.palm_body else None
+        robot_bodies = [b for b in range(m.nbody) if m.body(b).name.startswith(ROBOT_PREFIX)]
+        self._palm = m.body(palm).id if palm else min(robot_bodies)
+        # The human palm's volar normal (hand +x, right; -x, left) in the robot palm frame.
+        sign = -1.0 if getattr(config.robot, "side", "right") == "left" else 1.0
+        self._volar = np.asarray(config.scaling.matrix, dtype=float) @ np.array([sign, 0, 0])
+        fingers = frozenset().union(*(f.bodies for f in self.fingers))
+        self._palm_bodies = frozenset(robot_bodies) - fingers
+        self.palm_offset = 0.0
+        """[m] how far the palm is moved toward the object now (see `GraspConfig`)."""
 
     def reset(self) -> None:
         """Forget the history; every finger released, no offsets."""
@@ -197,6 +219,7 @@ class GraspController:
         for f in self.fingers:
             f.engaged, f.peak = False, -math.inf
             f.offset[:] = 0.0
+        self.palm_offset = 0.0
 
     @property
     def engaged(self) -> tuple[str, ...]:
@@ -208,8 +231,8 @@ class GraspController:
                          for f in self.fingers])  # fmt: skip
 
     def _contacts(self) -> dict[int, list[tuple[np.ndarray, np.ndarray, int]]]:
-        """Per finger (index in `fingers`): the (point, inward normal, robot body) of its
-        contacts with the object."""
+        """Per finger (index in `fingers`; -1 for the palm and the other links of no
+        finger): the (point, inward normal, robot body) of its contacts with the object."""
         sim = self.simulation
         c = sim.contacts()
         out: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {}
@@ -217,6 +240,9 @@ class GraspController:
             return out
         bodies = sim.model.geom_bodyid[c["robot_geoms"]]
         for k in np.flatnonzero(c["distances"] <= self.settings.margin):
+            if int(bodies[k]) in self._palm_bodies:
+                out.setdefault(-1, []).append((c["positions"][k], c["normals"][k], int(bodies[k])))
+                continue
             for i, f in enumerate(self.fingers):
                 if int(bodies[k]) in f.bodies:
                     out.setdefault(i, []).append(
@@ -296,6 +322,11 @@ class GraspController:
                     if flex[i] < f.peak - cfg.release:
                         f.engaged = False
         touching = self._contacts()
+        holding = sum(1 for i, f in enumerate(self.fingers) if f.engaged and i in touching)
+        if holding >= 2 and -1 not in touching:
+            self.palm_offset = min(cfg.palm_reach, self.palm_offset + cfg.palm_rate * dt)
+        elif holding == 0:  # released, or nothing left to hold
+            self.palm_offset = max(0.0, self.palm_offset - cfg.palm_rate * dt)
         q = q_cmd.copy()
         d = self.simulation.data
         for i, f in enumerate(self.fingers):
@@ -317,6 +348,17 @@ class GraspController:
             q = self._no_deeper(q, q_cmd)
         flags = tuple(dict.fromkeys((*command.flags, "grasp")))
         return dataclasses.replace(command, q=q, flags=flags)
+
+    def base_target(self, root_to_world: np.ndarray) -> np.ndarray:
+        """(4, 4) the floating base's target ``root_to_world`` (4, 4) moved by
+        `palm_offset` [m] along the palm's volar normal (now, in the world): the palm
+        closes on the object the fingers hold, as a hand pulls it into the palm."""
+        if self.palm_offset <= 0.0:
+            return root_to_world
+        rot = self.simulation.data.xmat[self._palm].reshape(3, 3)
+        out = np.array(root_to_world, dtype=float)
+        out[:3, 3] += self.palm_offset * (rot @ self._volar)
+        return out
 
 
 __all__ = ["GraspConfig", "GraspController"]
