@@ -4,10 +4,11 @@ Records (once, cached) N short synthetic captures, then runs ``batch OP`` over t
 fresh local Ray instance with 1 worker and with 2, ``--repeat`` times, alternating the
 order (1, 2, then 2, 1, ...) so that a change in the machine's load falls on both. Per
 run: the load average, wall time (from the first item handed out to the last result),
-start-up (Ray, and the workers' warm-up within it), items/s, frames/s, per-item time
+start-up (Ray, and the workers' warm-up within it), shut-down (after the last result),
+items/s, frames/s, per-item time
 (median, p95) and each worker's peak RSS after its first and its last task (flat memory:
 equal). Then per repetition the throughput ratio (wall time; and end to end, start-up
-included), where one worker's time goes (in our items vs between them: Ray's hand-over
+and shut-down included), where one worker's time goes (in our items vs between them: Ray's hand-over
 and the driver), and whether the outputs are identical byte for byte.
 
     python benchmarks/bench_batch.py                  # 20 captures of 4 frames, replay
@@ -56,6 +57,19 @@ def tree(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in files}
 
 
+def sequential_reference(op: str, captures: list[Path], out: Path) -> dict[str, bytes]:
+    """The outputs of the items run one after the other in this process, each on a loop
+    built anew from its capture (no worker, no loop cache): what every batch must equal."""
+    from handbridge.batch import run_item
+
+    out.mkdir(parents=True, exist_ok=True)
+    for capture in captures:
+        result = run_item(op, str(capture), str(out))
+        if result.status != "done":
+            raise SystemExit(f"sequential reference: {capture} failed: {result.error}")
+    return tree(out)
+
+
 def loadavg() -> float:
     return os.getloadavg()[0]
 
@@ -95,7 +109,8 @@ def main() -> int:
     print(f"\nbatch {args.op}, {len(captures)} items (load: 1-minute load average before "
           "and after the run, shared machine)")  # fmt: skip
     print(f"{'rep':>3} {'workers':>7} {'load':>10} {'wall s':>7} {'start s':>7} {'warm s':>6} "
-          f"{'items/s':>7} {'frames/s':>8} {'item med s':>10} {'item p95 s':>10} {'failed':>6}  "
+          f"{'stop s':>6} {'items/s':>7} {'frames/s':>8} {'item med s':>10} {'item p95 s':>10} "
+          f"{'failed':>6}  "
           "peak RSS MiB per worker (after tasks 1, ..., last)")  # fmt: skip
     runs: list[dict[int, tuple]] = []
     for rep in range(args.repeat):
@@ -117,7 +132,7 @@ def main() -> int:
                 for step, v in zip(steps, rss.values(), strict=True)
             )
             print(f"{rep:>3} {workers:>7} {load[0]:>4.1f}->{load[1]:<4.1f} {report.wall:>7.1f} "
-                  f"{report.startup:>7.1f} {report.warm_up:>6.1f} "
+                  f"{report.startup:>7.1f} {report.warm_up:>6.1f} {report.teardown:>6.1f} "
                   f"{len(report.results) / report.wall:>7.3f} {report.fps:>8.2f} "
                   f"{statistics.median(times):>10.2f} {p95:>10.2f} {report.count('failed'):>6}  "
                   f"{memory}", flush=True)  # fmt: skip
@@ -125,12 +140,11 @@ def main() -> int:
           f"{'in items s':>10} {'between s':>9} {'Ray start s':>11} {'warm-up s':>9}  "
           "identical")  # fmt: skip
     ratios, same_all = [], True
-    reference = tree(runs[0][1][1])
+    reference = sequential_reference(args.op, captures, out_root / "sequential")
     for rep, pair in enumerate(runs):
         (one, out1, _), (two, out2, _) = pair[1], pair[2]
         ratio = two.fps / one.fps if one.fps else float("nan")
-        frames = one.frames
-        e2e = (frames / (two.wall + two.startup)) / (frames / (one.wall + one.startup))
+        e2e = (one.wall + one.startup + one.teardown) / (two.wall + two.startup + two.teardown)
         busy = sum(r.seconds for r in one.results)
         same = tree(out1) == reference and tree(out2) == reference
         same_all &= same
@@ -138,10 +152,11 @@ def main() -> int:
         print(f"{rep:>3} {ratio:>11.2f}x {e2e:>9.2f}x {one.wall:>16.1f} "
               f"{busy:>10.1f} {one.wall - busy:>9.1f} {one.startup - one.warm_up:>11.1f} "
               f"{one.warm_up:>9.1f}  {same}")  # fmt: skip
-    print(f"\nthroughput ratio 2 workers / 1 worker (wall, start-up apart): median "
+    print(f"\nthroughput ratio 2 workers / 1 worker (wall, start-up and shut-down apart): median "
           f"{statistics.median(ratios):.2f}x over {len(ratios)} repetitions, min "
           f"{min(ratios):.2f}x, max {max(ratios):.2f}x (goal >= 1.6x)")  # fmt: skip
-    print(f"outputs identical byte for byte in every run: {same_all} ({len(reference)} files)")
+    print(f"outputs identical byte for byte to a sequential run (each item in this process, "
+          f"its loop built anew) in every run: {same_all} ({len(reference)} files)")  # fmt: skip
     return 0 if same_all else 1
 
 

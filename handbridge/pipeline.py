@@ -25,6 +25,7 @@ raises `StageMissingError` naming it, never a stand-in.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import math
@@ -647,16 +648,34 @@ class Loop:
     def __init__(self, config: LoopConfig, rig: StereoRig | None = None):
         # Stage imports are local: importing the pipeline stays cheap (no mujoco, cv2).
         from handbridge.hand import HandModel
-        from handbridge.hand.stage import HandIK
         from handbridge.retarget.registry import config_for
-        from handbridge.retarget.retargeter import build_retargeter
         from handbridge.stereo import default_rig
-        from handbridge.vision.detector import make_detector
-        from handbridge.vision.tracker import HandTracker, TrackerConfig
 
         self.config = config
         self.rig = default_rig() if rig is None else rig
         self.hand_model: HandModel = config.profile().model()
+        self.retarget_config = config_for(config.robot, config.side)
+        self.robot = self.retarget_config.build_robot()
+        self._build_stages()
+
+    def fresh(self) -> Loop:
+        """A new loop of the same config whose stages start from nothing, as a new
+        `build_loop` would give, sharing this one's immutable parts (rig, hand model,
+        robot config, compiled robot) instead of loading and compiling them again (about
+        30 ms of CPU for an Allegro loop: what a batch worker would otherwise pay per
+        item)."""
+        loop = copy.copy(self)
+        loop._build_stages()
+        return loop
+
+    def _build_stages(self) -> None:
+        """The stateful stages (tracker, IK, retargeter, simulation) from the parts."""
+        from handbridge.hand.stage import HandIK
+        from handbridge.retarget.retargeter import build_retargeter
+        from handbridge.vision.detector import make_detector
+        from handbridge.vision.tracker import HandTracker, TrackerConfig
+
+        config = self.config
         self.tracker = HandTracker(
             self.rig,
             TrackerConfig(
@@ -669,8 +688,6 @@ class Loop:
             detector=make_detector(config.detector),
         )
         self.ik = HandIK(self.hand_model)
-        self.retarget_config = config_for(config.robot, config.side)
-        self.robot = self.retarget_config.build_robot()
         self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
         self.simulation: HandSimulation | None = None
         self.wrist: Any = None

@@ -31,7 +31,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from handbridge.batch.tasks import OPS, ItemResult, TaskOptions, output_path, run_item, warm_up
+from handbridge.batch.tasks import (
+    OPS,
+    ItemResult,
+    LoopCache,
+    TaskOptions,
+    limit_threads,
+    output_path,
+    run_item,
+    warm_up,
+)
 from handbridge.errors import ConfigError, HandbridgeError
 
 Engine = Literal["ray", "in-process"]
@@ -90,6 +99,9 @@ class BatchReport:
     """Seconds spent starting or joining Ray and warming the workers up [s]."""
     warm_up: float = 0.0
     """Of ``startup``, the longest warm-up of a worker (`warm_up`) [s]."""
+    teardown: float = 0.0
+    """Seconds after the last result spent stopping the workers and the local Ray
+    instance (not in ``wall``) [s]."""
 
     def count(self, status: str) -> int:
         """Items with this status ("done", "skipped", "failed")."""
@@ -124,7 +136,8 @@ class BatchReport:
         if self.startup > 0:
             lines.append(
                 f"  start-up {self.startup:.1f} s (Ray, and the workers' warm-up: "
-                f"{self.warm_up:.1f} s of it), not in the wall time"
+                f"{self.warm_up:.1f} s of it) and shut-down {self.teardown:.1f} s, not in the "
+                "wall time"
             )
         for r in self.results:
             if r.status == "failed":
@@ -191,12 +204,24 @@ def _ray(loopback: bool) -> Any:
     return ray
 
 
+WORKER_THREADS = 1
+"""Threads each worker's compute pools get: its CPU share (each actor holds one CPU)."""
+THREAD_ENV: tuple[str, ...] = (
+    "NUMBA_NUM_THREADS",
+    "OMP_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "MKL_NUM_THREADS",
+)
+"""The pools sized by the environment a worker starts with (OpenCV's by `limit_threads`)."""
+
+
 def _worker_env() -> dict[str, str]:
     import handbridge
 
     root = str(Path(handbridge.__file__).resolve().parent.parent)
     path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)
-    env = {"PYTHONPATH": path, "NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    one = str(WORKER_THREADS)
+    env = {"PYTHONPATH": path, **{name: one for name in THREAD_ENV}}
     env.update({k: os.environ[k] for k in FORWARDED_ENV if k in os.environ})
     return env
 
@@ -275,19 +300,22 @@ def run_batch(
             results.append(result)
             if progress:
                 progress(result)
+        end = time.perf_counter()
     finally:
         for w in workers:
             ray.kill(w)
         if started_here:
             ray.shutdown()
-    return BatchReport(op, engine, tuple(results), time.perf_counter() - start, startup, warm)
+    teardown = time.perf_counter() - end
+    return BatchReport(op, engine, tuple(results), end - start, startup, warm, teardown)
 
 
 def _in_process(
     op: str, items: Sequence[str], out_dir: str, options: TaskOptions
 ) -> Iterator[ItemResult]:
+    loops = LoopCache()
     for item in items:
-        yield run_item(op, item, out_dir, options)
+        yield run_item(op, item, out_dir, options, loops)
 
 
 @contextlib.contextmanager
@@ -337,10 +365,14 @@ def _init_ray(ray: Any, config: BatchConfig) -> None:
 class _Worker:
     """One batch worker, a Ray actor for the whole batch: it warms up once (`warm_up`:
     modules, models, compiled kernels), then runs item after item, so no task pays for
-    a process, an import or a kernel load, and no item waits for a worker lease."""
+    a process, an import, a kernel load or (`LoopCache`) a robot model load, and no item
+    waits for a worker lease. Its OpenCV pool gets `WORKER_THREADS` threads, its CPU
+    share."""
 
     def __init__(self, op: str, warm_item: str, options: TaskOptions) -> None:
-        self._warm = warm_up(op, warm_item, options)
+        limit_threads(WORKER_THREADS)
+        self._loops = LoopCache()
+        self._warm = warm_up(op, warm_item, options, self._loops)
 
     def ready(self) -> tuple[int, float]:
         """(process id, seconds the warm-up took [s])."""
@@ -348,7 +380,7 @@ class _Worker:
 
     def run(self, op: str, item: str, out_dir: str, options: TaskOptions) -> ItemResult:
         """`run_item` in this worker."""
-        return run_item(op, item, out_dir, options)
+        return run_item(op, item, out_dir, options, self._loops)
 
 
 QUEUE_DEPTH = 2

@@ -25,6 +25,7 @@ import resource
 import shutil
 import time
 import zipfile
+from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -36,6 +37,7 @@ from handbridge.errors import ConfigError, HandbridgeError, RecordingError
 
 if TYPE_CHECKING:
     from handbridge.hand.joints import Side
+    from handbridge.pipeline import Loop
 
 Op = Literal["track", "retarget", "export", "replay"]
 OPS: tuple[str, ...] = ("track", "retarget", "export", "replay")
@@ -126,7 +128,45 @@ def _publish(tmp: Path, final: Path) -> None:
 # --------------------------------------------------------------------------- ops
 
 
-def _loop_from_capture(reader: Any) -> Any:
+LOOP_CACHE_SIZE = 4
+"""Loops (distinct capture set-ups: robot, method, rig) a worker keeps built."""
+
+
+class LoopCache:
+    """The loops one worker has built, by the capture metadata they were built from.
+
+    A capture's loop is rebuilt for every item from its own metadata; in a batch most
+    items share one set-up, so a worker loads and compiles the immutable parts (robot
+    config, robot model, hand model, rig) once and gives each item `Loop.fresh`: the
+    same parts, new stages, outputs byte for byte those of a new `build_loop`. It holds
+    at most `LOOP_CACHE_SIZE` set-ups (the least recently used goes), so memory stays
+    bounded over any number of items.
+    """
+
+    def __init__(self, size: int = LOOP_CACHE_SIZE) -> None:
+        if size < 1:
+            raise ConfigError(f"loop cache size must be >= 1, got {size!r}")
+        self._size = size
+        self._loops: OrderedDict[tuple[str, str], Loop] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._loops)
+
+    def loop_for(self, reader: Any) -> Loop:
+        """A loop with fresh stages for the capture ``reader`` reads (`_loop_from_capture`)."""
+        key = (reader.metadata.get("loop", ""), reader.metadata.get("rig", ""))
+        kept = self._loops.get(key)
+        if kept is not None:
+            self._loops.move_to_end(key)
+            return kept.fresh()
+        loop = _loop_from_capture(reader)
+        self._loops[key] = loop  # its stages are replaced by each `fresh`, never reused
+        if len(self._loops) > self._size:
+            self._loops.popitem(last=False)
+        return loop
+
+
+def _loop_from_capture(reader: Any) -> Loop:
     import dataclasses
 
     from handbridge.pipeline import LoopConfig, build_loop
@@ -144,14 +184,18 @@ def _loop_from_capture(reader: Any) -> Any:
     return build_loop(config, rig)
 
 
-def _track(item: Path, tmp: Path) -> int:
+def _loop(reader: Any, loops: LoopCache | None) -> Loop:
+    return _loop_from_capture(reader) if loops is None else loops.loop_for(reader)
+
+
+def _track(item: Path, tmp: Path, loops: LoopCache | None) -> int:
     from handbridge.hand.stage import solve_pose
     from handbridge.io.capture import CaptureReader
     from handbridge.io.pose_arrays import observations_to_arrays
     from handbridge.io.sources import RecordingSource
 
     reader = CaptureReader(item)
-    loop = _loop_from_capture(reader)
+    loop = _loop(reader, loops)
     observations, poses = [], []
     prev = None
     try:
@@ -217,13 +261,13 @@ def _export(item: Path, tmp: Path) -> int:
     return summary.frames
 
 
-def _replay(item: Path, tmp: Path) -> tuple[int, str]:
+def _replay(item: Path, tmp: Path, loops: LoopCache | None) -> tuple[int, str]:
     from handbridge.io.capture import TOPIC_COMMAND, CaptureReader
     from handbridge.io.sources import RecordingSource
 
     reader = CaptureReader(item)
     recorded = iter(reader.decoded(TOPIC_COMMAND))
-    loop = _loop_from_capture(reader)
+    loop = _loop(reader, loops)
     compared = matched = 0
     first_bad: int | None = None
     try:
@@ -257,10 +301,13 @@ WARM_FRAMES = 2
 """Frames of an item a worker runs its stages on before its first task (`warm_up`)."""
 
 
-def warm_up(op: str, item: str, options: TaskOptions | None = None) -> float:
+def warm_up(
+    op: str, item: str, options: TaskOptions | None = None, loops: LoopCache | None = None
+) -> float:
     """Load and compile what ``op`` needs in this process, once, before its first task:
     the stages on the first `WARM_FRAMES` frames of ``item`` (track, replay: the capture's
-    own loop, whose numba kernels load from the disk cache and whose models load), the
+    own loop, whose numba kernels load from the disk cache and whose models load, kept in
+    ``loops`` for the tasks), the
     retargeter of ``options`` (retarget) or the dataset writer's libraries (export).
     Nothing is written; an item that cannot be read is left for its task to report.
     Returns the seconds it took [s]."""
@@ -271,7 +318,7 @@ def warm_up(op: str, item: str, options: TaskOptions | None = None) -> float:
             from handbridge.io.capture import CaptureReader
             from handbridge.io.sources import RecordingSource
 
-            loop = _loop_from_capture(CaptureReader(Path(item)))
+            loop = _loop(CaptureReader(Path(item)), loops)
             try:
                 for _ in loop.pipeline(RecordingSource(item)).run(max_frames=WARM_FRAMES):
                     pass
@@ -292,9 +339,16 @@ def warm_up(op: str, item: str, options: TaskOptions | None = None) -> float:
     return time.perf_counter() - start
 
 
-def run_item(op: str, item: str, out_dir: str, options: TaskOptions | None = None) -> ItemResult:
+def run_item(
+    op: str,
+    item: str,
+    out_dir: str,
+    options: TaskOptions | None = None,
+    loops: LoopCache | None = None,
+) -> ItemResult:
     """Run ``op`` on ``item``, writing its output under ``out_dir``; never raises for the
-    item's own errors (they come back in `ItemResult.error`)."""
+    item's own errors (they come back in `ItemResult.error`). ``loops``: the loops this
+    process has built for earlier items (track, replay), reused with fresh stages."""
     options = options or TaskOptions()
     final = output_path(op, item, out_dir)
     start = time.perf_counter()
@@ -308,13 +362,13 @@ def run_item(op: str, item: str, out_dir: str, options: TaskOptions | None = Non
         if op != "retarget" and not path.is_file():
             raise RecordingError(f"item {item!r} is not a capture file (.mcap)")
         if op == "track":
-            frames = _track(path, tmp)
+            frames = _track(path, tmp, loops)
         elif op == "retarget":
             frames = _retarget(path, tmp, options)
         elif op == "export":
             frames = _export(path, tmp)
         else:
-            frames, problem = _replay(path, tmp)
+            frames, problem = _replay(path, tmp, loops)
         _publish(tmp, final)
     except (HandbridgeError, OSError, ValueError, KeyError) as exc:
         problem = (
@@ -337,13 +391,26 @@ def run_item(op: str, item: str, out_dir: str, options: TaskOptions | None = Non
     )
 
 
+def limit_threads(count: int) -> None:
+    """Let OpenCV's own thread pool in this process use ``count`` threads: a batch
+    worker holds one CPU of the batch, and OpenCV would otherwise start one thread per
+    core in every worker (numba's and BLAS's pools are sized by the environment the
+    worker starts with: ``NUMBA_NUM_THREADS``, ``OMP_NUM_THREADS``)."""
+    import cv2
+
+    cv2.setNumThreads(count)
+
+
 __all__ = [
+    "LOOP_CACHE_SIZE",
     "OPS",
     "SUFFIXES",
     "WARM_FRAMES",
     "ItemResult",
+    "LoopCache",
     "Op",
     "TaskOptions",
+    "limit_threads",
     "output_path",
     "run_item",
     "warm_up",
