@@ -5,14 +5,20 @@ fresh local Ray instance with 1 worker and with 2, ``--repeat`` times, alternati
 order (1, 2, then 2, 1, ...) so that a change in the machine's load falls on both. Per
 run: the load average, wall time (from the first item handed out to the last result),
 start-up (Ray, and the workers' warm-up within it), shut-down (after the last result),
-items/s, frames/s, per-item time
-(median, p95) and each worker's peak RSS after its first and its last task (flat memory:
-equal). Then per repetition the throughput ratio (wall time; and end to end, start-up
-and shut-down included), where one worker's time goes (in our items vs between them: Ray's hand-over
-and the driver), and whether the outputs are identical byte for byte.
+items/s, frames/s, per-item time (median, p95; CPU time per item, median) and each
+worker's peak RSS after its first and its last task (flat memory: equal). Then per
+repetition the throughput ratio (wall time; and end to end, start-up and shut-down
+included), where one worker's time goes (in our items vs between them: Ray's hand-over
+and the driver), and whether the outputs are identical byte for byte to a sequential run.
 
-    python benchmarks/bench_batch.py                  # 20 captures of 4 frames, replay
+    python benchmarks/bench_batch.py                  # 20 captures of 30 frames, replay
+    python benchmarks/bench_batch.py --frames 4       # tiny items: the per-item overhead
     python benchmarks/bench_batch.py --op track --items 10 --frames 6 --repeat 2
+
+Items are 30 frames by default (2 s of video at 15 fps; real captures are hundreds of
+frames): with 4-frame items (~0.1 s each) the fixed cost of an item (opening its capture,
+building its stages, Ray's hand-over) is a large share of the work, which is worth seeing
+with ``--frames 4`` but is not what a batch of real captures spends its time on.
 
 On the shared 2-core development machine the ratio depends on what else runs there
 (with L other busy processes and equal shares, one worker gets 2 / (L + 1) of the cores
@@ -78,7 +84,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--op", default="replay", choices=("track", "export", "replay"))
     parser.add_argument("--items", type=int, default=20)
-    parser.add_argument("--frames", type=int, default=4)
+    parser.add_argument("--frames", type=int, default=30, help="frames per capture")
     parser.add_argument("--repeat", type=int, default=3, help="repetitions of (1, 2) workers")
     parser.add_argument(
         "--worker-nice",
@@ -110,7 +116,7 @@ def main() -> int:
           "and after the run, shared machine)")  # fmt: skip
     print(f"{'rep':>3} {'workers':>7} {'load':>10} {'wall s':>7} {'start s':>7} {'warm s':>6} "
           f"{'stop s':>6} {'items/s':>7} {'frames/s':>8} {'item med s':>10} {'item p95 s':>10} "
-          f"{'failed':>6}  "
+          f"{'CPU med s':>9} {'failed':>6}  "
           "peak RSS MiB per worker (after tasks 1, ..., last)")  # fmt: skip
     runs: list[dict[int, tuple]] = []
     for rep in range(args.repeat):
@@ -123,6 +129,7 @@ def main() -> int:
             runs[rep][workers] = (report, out, load)
             times = sorted(r.seconds for r in report.results)
             p95 = times[min(len(times) - 1, round(0.95 * (len(times) - 1)))]
+            cpu = statistics.median(r.cpu_seconds for r in report.results)
             rss: dict[int, list[float]] = {}
             for r in report.results:
                 rss.setdefault(r.worker, []).append(r.peak_rss_mb)
@@ -134,7 +141,8 @@ def main() -> int:
             print(f"{rep:>3} {workers:>7} {load[0]:>4.1f}->{load[1]:<4.1f} {report.wall:>7.1f} "
                   f"{report.startup:>7.1f} {report.warm_up:>6.1f} {report.teardown:>6.1f} "
                   f"{len(report.results) / report.wall:>7.3f} {report.fps:>8.2f} "
-                  f"{statistics.median(times):>10.2f} {p95:>10.2f} {report.count('failed'):>6}  "
+                  f"{statistics.median(times):>10.2f} {p95:>10.2f} {cpu:>9.3f} "
+                  f"{report.count('failed'):>6}  "
                   f"{memory}", flush=True)  # fmt: skip
     print(f"\n{'rep':>3} {'ratio (wall)':>12} {'end to end':>10} {'1 worker: wall s':>16} "
           f"{'in items s':>10} {'between s':>9} {'Ray start s':>11} {'warm-up s':>9}  "

@@ -5,15 +5,20 @@ crash or a SIGKILL does only what is missing), then starts ``workers`` long-live
 actors (one CPU and ``memory_mb`` each) that warm up once, before the clock starts
 (`handbridge.batch.tasks.warm_up`: imports, models, the numba kernels from the disk
 cache; 5 s of the first item's 5.4 s on this machine), streams the items to them, two at
-a time each (`run_item`, no retries), and collects the results as they finish. A
+a time each (`run_item`, no retries; a worker keeps the loop parts a capture's set-up
+needs, `LoopCache`, and builds only fresh stages per item), and collects the results as
+they finish. The wall time ends at the last result; stopping the workers and the local
+instance after it (1.7-1.9 s here) is reported apart, as the start-up is. A
 failing item comes back with its error; the others go on. Without Ray installed the same
 tasks run one after the other in this process, and the result says so.
 
 A local instance is always a new one (never another user's cluster found running) and
 talks over 127.0.0.1 only. Its workers import handbridge from the same place as the
 driver and get its robot-model and GL settings (``MENAGERIE_ROOT``, ``MUJOCO_GL``) and
-one numba thread each; on a cluster, handbridge must be installed on its nodes. Ray runs
-its workers at nice 15: on a machine busy with other work they get what that leaves.
+one thread per compute pool each (numba, OpenMP, BLAS, OpenCV: a worker's share is one
+CPU, and more threads would only take the other workers' cores); on a cluster,
+handbridge must be installed on its nodes. Ray runs its workers at nice 15: on a machine
+busy with other work they get what that leaves.
 """
 
 from __future__ import annotations

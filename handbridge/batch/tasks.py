@@ -70,6 +70,8 @@ class ItemResult:
     frames: int = 0
     seconds: float = 0.0
     """Wall time of the task in its worker [s]."""
+    cpu_seconds: float = 0.0
+    """CPU time of the task in its worker (all its threads) [s]."""
     error: str = ""
     """The failure, as the user would read it (no traceback)."""
     worker: int = 0
@@ -352,6 +354,7 @@ def run_item(
     options = options or TaskOptions()
     final = output_path(op, item, out_dir)
     start = time.perf_counter()
+    cpu_start = time.process_time()
     path = Path(item)
     tmp = _temporary(final)
     problem = ""
@@ -385,6 +388,7 @@ def run_item(
         status="failed" if problem else "done",
         frames=frames,
         seconds=time.perf_counter() - start,
+        cpu_seconds=time.process_time() - cpu_start,
         error=problem,
         worker=os.getpid(),
         peak_rss_mb=_peak_rss_mb(),
