@@ -23,6 +23,118 @@ def rotation_error_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
 
 
+def percentile(a: Any, p: float, scale: float = 1.0) -> float | None:
+    """The ``p`` th percentile of ``a`` times ``scale``; None for no values."""
+    a = np.asarray(a, dtype=float)
+    return float(np.percentile(a, p) * scale) if a.size else None
+
+
+class HandScore:
+    """The chapter-6 scores of one hand, accumulated frame by frame.
+
+    `add` scores one observation of the hand against its `GroundTruth`; `metrics` gives
+    the tip, palm and joint figures of `evaluate_sequence` (without ``sequence``,
+    ``method``, ``frames`` and the times). One instance per hand: the two-hand
+    evaluation (`handbridge.evaluation_pair`) keeps one for each.
+
+    Args:
+        model: the hand's `HandModel` (the IK that scores the joint angles).
+        samples: when given, receives one (5, 3) array per frame: each measured tip's
+            error [m] (left camera frame), NaN where the tip was not measured.
+    """
+
+    def __init__(self, model: Any, samples: list[np.ndarray] | None = None) -> None:
+        self.model = model
+        self.samples = samples
+        self.reported_tips = 0
+        self.sources: dict[str, int] = {}
+        self.det_err: list[np.ndarray] = []
+        self.tip_err: list[np.ndarray] = []
+        self.pred_err: list[np.ndarray] = []  # tips reported as predictions (not seen)
+        self.lost_tips = 0
+        self.visible_tips = 0
+        self.palm_err: list[float] = []
+        self.pos_err: list[float] = []
+        self.joint_err: list[np.ndarray] = []
+        self.lost_frames = 0
+        self.palm_unreliable = 0
+        self._prev: Any = None
+
+    def add(self, obs: Any, truth: Any) -> None:
+        """Score one frame: ``obs`` a `HandObservation`, ``truth`` its `GroundTruth`."""
+        from handbridge.vision.observation import MEASURED_SOURCES
+
+        tips = list(TIP_INDICES)
+        vis = truth.visible_left[tips] & truth.visible_right[tips]
+        self.visible_tips += int(vis.sum())
+        if self.samples is not None:
+            measured = obs.has_hand & obs.tips_seen
+            self.samples.append(np.where(measured[:, None], obs.tips - truth.tips_left, np.nan))
+        if not obs.has_hand:
+            self.lost_frames += 1
+            self.lost_tips += int(vis.sum())
+            return
+        gt_tips = truth.tips_left
+        seen = obs.tips_seen
+        self.lost_tips += int((vis & ~seen).sum())
+        reported = np.array([x in MEASURED_SOURCES for x in obs.tips_source])
+        self.reported_tips += int((vis & reported).sum())
+        for x in obs.tips_source:
+            self.sources[x] = self.sources.get(x, 0) + 1
+        by_det = np.array([x == "detector" for x in obs.tips_source])
+        if by_det.any():
+            self.det_err.append(obs.tips[by_det] - gt_tips[by_det])
+        if seen.any():
+            self.tip_err.append(obs.tips[seen] - gt_tips[seen])
+        pred = ~seen & ~by_det & np.isfinite(obs.tips).all(axis=1)
+        if pred.any():
+            self.pred_err.append(obs.tips[pred] - gt_tips[pred])
+        gt_pose = truth.wrist_pose_left
+        if "palm_unreliable" in obs.flags or obs.palm_confidence < 0.5:
+            self.palm_unreliable += 1
+        elif np.isfinite(obs.palm_pose).all():
+            self.palm_err.append(rotation_error_deg(obs.palm_pose[:3, :3], gt_pose[:3, :3]))
+            self.pos_err.append(float(np.linalg.norm(obs.palm_pose[:3, 3] - gt_pose[:3, 3])))
+        pose = solve_pose(self.model, obs, self._prev)
+        self._prev = pose or self._prev
+        if pose is not None and seen.all():
+            self.joint_err.append(np.abs(pose.angles - truth.pose.angles))
+
+    def metrics(self) -> dict[str, Any]:
+        """The figures so far: tip errors [mm], counts, palm [deg, mm], joints [deg]."""
+        q = percentile
+        e = np.concatenate(self.tip_err) if self.tip_err else np.zeros((0, 3))
+        d = np.linalg.norm(e, axis=1)
+        dp = np.linalg.norm(np.concatenate(self.pred_err), axis=1) if self.pred_err else np.zeros(0)
+        je = np.concatenate(self.joint_err) if self.joint_err else np.zeros(0)
+        dd = np.linalg.norm(np.concatenate(self.det_err), axis=1) if self.det_err else np.zeros(0)
+        visible = self.visible_tips
+        return {
+            "tip_median_mm": q(d, 50, 1e3),
+            "tip_p90_mm": q(d, 90, 1e3),
+            "tip_x_mm": q(np.abs(e[:, 0]), 50, 1e3),
+            "tip_y_mm": q(np.abs(e[:, 1]), 50, 1e3),
+            "tip_z_mm": q(np.abs(e[:, 2]), 50, 1e3),
+            "tips_measured": len(d),
+            "pred_median_mm": q(dp, 50, 1e3),
+            "pred_p90_mm": q(dp, 90, 1e3),
+            "tips_predicted": len(dp),
+            "tips_lost": int(self.lost_tips),
+            "tips_visible": int(visible),
+            "tips_reported": int(self.reported_tips),
+            "reported_pct": 100.0 * self.reported_tips / visible if visible else None,
+            "det_median_mm": q(dd, 50, 1e3),
+            "tips_detector": len(dd),
+            "tip_sources": dict(self.sources),
+            "palm_deg_median": q(self.palm_err, 50),
+            "palm_pos_mm_median": q(self.pos_err, 50, 1e3),
+            "palm_unreliable_frames": int(self.palm_unreliable),
+            "joint_deg_median": q(np.degrees(je), 50),
+            "all_five_frames": len(self.joint_err),
+            "frames_lost": int(self.lost_frames),
+        }
+
+
 def evaluate_sequence(
     sequence: str,
     with_object: bool,
@@ -47,7 +159,6 @@ def evaluate_sequence(
     """
     from handbridge.render.source import SyntheticConfig, SyntheticSource
     from handbridge.vision import HandTracker, TrackerConfig
-    from handbridge.vision.observation import MEASURED_SOURCES
 
     kw: dict[str, Any] = {}
     if effects is not None:
@@ -71,101 +182,22 @@ def evaluate_sequence(
         ),
         detector=detector,
     )
-    model = tracker.model
-    reported_tips = 0
-    sources: dict[str, int] = {}
-    det_err: list[np.ndarray] = []
-    tip_err: list[np.ndarray] = []
-    pred_err: list[np.ndarray] = []  # tips reported as predictions (not seen)
-    lost_tips = 0
-    visible_tips = 0
-    palm_err: list[float] = []
-    pos_err: list[float] = []
-    joint_err: list[np.ndarray] = []
-    lost_frames = 0
-    palm_unreliable = 0
+    score = HandScore(tracker.model, samples)
     times: list[float] = []
     stages: dict[str, list[float]] = {}
-    prev = None
-    tips = list(TIP_INDICES)
     with SyntheticSource(cfg, rig=rig) as src:
         for fr in src:
-            truth: Any = fr.truth
             obs = tracker.observe(fr.without_truth())
             times.append(obs.timings.get("total", np.nan))
             for k, v in obs.timings.items():
                 stages.setdefault(k, []).append(v)
-            vis = truth.visible_left[tips] & truth.visible_right[tips]
-            visible_tips += int(vis.sum())
-            if samples is not None:
-                measured = obs.has_hand & obs.tips_seen
-                samples.append(np.where(measured[:, None], obs.tips - truth.tips_left, np.nan))
-            if not obs.has_hand:
-                lost_frames += 1
-                lost_tips += int(vis.sum())
-                continue
-            gt_tips = truth.tips_left
-            seen = obs.tips_seen
-            lost_tips += int((vis & ~seen).sum())
-            reported = np.array([x in MEASURED_SOURCES for x in obs.tips_source])
-            reported_tips += int((vis & reported).sum())
-            for x in obs.tips_source:
-                sources[x] = sources.get(x, 0) + 1
-            by_det = np.array([x == "detector" for x in obs.tips_source])
-            if by_det.any():
-                det_err.append(obs.tips[by_det] - gt_tips[by_det])
-            if seen.any():
-                tip_err.append(obs.tips[seen] - gt_tips[seen])
-            pred = ~seen & ~by_det & np.isfinite(obs.tips).all(axis=1)
-            if pred.any():
-                pred_err.append(obs.tips[pred] - gt_tips[pred])
-            gt_pose = truth.wrist_pose_left
-            if "palm_unreliable" in obs.flags or obs.palm_confidence < 0.5:
-                palm_unreliable += 1
-            elif np.isfinite(obs.palm_pose).all():
-                palm_err.append(rotation_error_deg(obs.palm_pose[:3, :3], gt_pose[:3, :3]))
-                pos_err.append(float(np.linalg.norm(obs.palm_pose[:3, 3] - gt_pose[:3, 3])))
-            pose = solve_pose(model, obs, prev)
-            prev = pose or prev
-            if pose is not None and seen.all():
-                joint_err.append(np.abs(pose.angles - truth.pose.angles))
-    e = np.concatenate(tip_err) if tip_err else np.zeros((0, 3))
-    d = np.linalg.norm(e, axis=1)
-    dp = np.linalg.norm(np.concatenate(pred_err), axis=1) if pred_err else np.zeros(0)
-    je = np.concatenate(joint_err) if joint_err else np.zeros(0)
-    dd = np.linalg.norm(np.concatenate(det_err), axis=1) if det_err else np.zeros(0)
-
-    def q(a: np.ndarray | list[float], p: float, scale: float = 1.0) -> float | None:
-        a = np.asarray(a, dtype=float)
-        return float(np.percentile(a, p) * scale) if a.size else None
-
+            score.add(obs, fr.truth)
     return {
         "sequence": sequence + ("+object" if with_object else ""),
         "method": method,
         "frames": len(times),
-        "tip_median_mm": q(d, 50, 1e3),
-        "tip_p90_mm": q(d, 90, 1e3),
-        "tip_x_mm": q(np.abs(e[:, 0]), 50, 1e3),
-        "tip_y_mm": q(np.abs(e[:, 1]), 50, 1e3),
-        "tip_z_mm": q(np.abs(e[:, 2]), 50, 1e3),
-        "tips_measured": len(d),
-        "pred_median_mm": q(dp, 50, 1e3),
-        "pred_p90_mm": q(dp, 90, 1e3),
-        "tips_predicted": len(dp),
-        "tips_lost": int(lost_tips),
-        "tips_visible": int(visible_tips),
-        "tips_reported": int(reported_tips),
-        "reported_pct": 100.0 * reported_tips / visible_tips if visible_tips else None,
-        "det_median_mm": q(dd, 50, 1e3),
-        "tips_detector": len(dd),
-        "tip_sources": sources,
-        "palm_deg_median": q(palm_err, 50),
-        "palm_pos_mm_median": q(pos_err, 50, 1e3),
-        "palm_unreliable_frames": int(palm_unreliable),
-        "joint_deg_median": q(np.degrees(je), 50),
-        "all_five_frames": len(joint_err),
-        "frames_lost": int(lost_frames),
-        "time_ms_median": q(times, 50, 1e3),
+        **score.metrics(),
+        "time_ms_median": percentile(times, 50, 1e3),
         "stages_ms_median": {k: float(np.median(v) * 1e3) for k, v in stages.items()},
     }
 
@@ -225,7 +257,8 @@ def evaluate_skin(rig: Any, seed: int, frames: int, skin: Any = None) -> list[di
     return rows
 
 
-def _fmt(v: Any, nd: int = 1) -> str:
+def format_cell(v: Any, nd: int = 1) -> str:
+    """A table cell: ``-`` for None, floats with ``nd`` decimals."""
     if v is None:
         return "-"
     if isinstance(v, float):
@@ -262,8 +295,16 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     head = " ".join(f"{h:>{w}}" for _, h, w in cols)
     lines = [head, "-" * len(head)]
     for r in rows:
-        lines.append(" ".join(f"{_fmt(r.get(k)):>{w}}" for k, _, w in cols))
+        lines.append(" ".join(f"{format_cell(r.get(k)):>{w}}" for k, _, w in cols))
     return "\n".join(lines)
 
 
-__all__ = ["evaluate_sequence", "evaluate_skin", "format_table", "rotation_error_deg"]
+__all__ = [
+    "HandScore",
+    "evaluate_sequence",
+    "evaluate_skin",
+    "format_cell",
+    "format_table",
+    "percentile",
+    "rotation_error_deg",
+]

@@ -234,6 +234,28 @@ class BimanualLoop:
             self.simulation.close()
 
 
+class PairClutch:
+    """Both wrists' clutch as one (the viewer's clutch key): engaging it holds both robot
+    hands while the human hands move; on release both workspaces re-centre.
+
+    Args:
+        wrists: the loop's (left, right) `WristFollower` s.
+    """
+
+    def __init__(self, wrists: Sequence[Any]) -> None:
+        self.wrists = tuple(wrists)
+
+    @property
+    def clutched(self) -> bool:
+        """Whether the clutch is engaged (the left wrist's, the same as the right's)."""
+        return bool(self.wrists[0].clutched)
+
+    def clutch(self, engaged: bool) -> None:
+        """Engage or release both wrists' clutch."""
+        for wrist in self.wrists:
+            wrist.clutch(engaged)
+
+
 class BimanualPipeline:
     """Runs a `BimanualLoop` frame by frame on a source (see the module docstring)."""
 
@@ -246,6 +268,9 @@ class BimanualPipeline:
         self.times = StageTimes()
         self.frames = 0
         self.hand_frames = [0, 0]
+        self.stop_reason: str | None = None
+        """Why `run` ended before the source did (a sink's ``stop_reason``: a viewer
+        window closed), or None."""
 
     def step(self, frame: StereoFrame, arrival: float, wait: float = 0.0) -> BimanualResult:
         """Every stage on one frame that arrived at ``arrival`` (perf_counter) [s]."""
@@ -318,6 +343,10 @@ class BimanualPipeline:
                     break
                 arrival = time.perf_counter()
                 yield self.step(frame, arrival, arrival - t_wait)
+                reasons = (getattr(sink, "stop_reason", None) for sink in self.sinks)
+                self.stop_reason = next((r for r in reasons if r), None)
+                if self.stop_reason is not None:
+                    break
         finally:
             for sink in self.sinks:
                 sink.close()
@@ -337,4 +366,5 @@ __all__ = [
     "BimanualLoopConfig",
     "BimanualPipeline",
     "BimanualResult",
+    "PairClutch",
 ]

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 from conftest import require_menagerie
 
@@ -52,3 +54,93 @@ def test_two_hands_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(argv) == 1
     assert "robots with both sides" in capsys.readouterr().err
     assert not Path(out).exists()
+
+
+class _FakeViewer:
+    """Stands in for `mujoco.viewer`'s passive handle: open for ``frames`` syncs."""
+
+    def __init__(self, model: object, data: object, frames: int) -> None:
+        self.model, self.data, self.frames = model, data, frames
+        self.times: list[float] = []
+        self.closed = False
+
+    def is_running(self) -> bool:
+        return len(self.times) < self.frames and not self.closed
+
+    def sync(self) -> None:
+        self.times.append(float(self.data.time))  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_teleop_two_hands_viewer_shows_both_robots(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    require_menagerie()
+    import mujoco
+
+    import handbridge.io.viewer as viewer_module
+    from handbridge.io.capture import CaptureReader
+
+    opened: list[_FakeViewer] = []
+    keys: list[object] = []
+
+    def launch(model: mujoco.MjModel, data: mujoco.MjData, on_key: object = None) -> _FakeViewer:
+        keys.append(on_key)
+        opened.append(_FakeViewer(model, data, frames=5))
+        return opened[-1]
+
+    monkeypatch.setattr(viewer_module, "_launch_passive", launch)
+    cap = tmp_path / "t.mcap"
+    argv = ["teleop", "--hands", "2", "--fake-camera", "--viewer", "on", "--record", str(cap)]
+    code = main([*argv, "--frames", "12", "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    (view,) = opened
+    model = view.model
+    bodies = [model.body(b).name for b in range(model.nbody)]  # type: ignore[attr-defined]
+    # one scene with both robot hands, each with its fingers
+    for prefix in ("left/", "right/"):
+        assert sum(name.startswith(prefix) for name in bodies) >= 10, bodies
+    # one sync per frame, each after the pair simulation stepped; the clutch key is wired
+    assert len(view.times) == 5 and np.all(np.diff(view.times) > 0) and callable(keys[0])
+    assert view.closed and "source ended: the viewer window was closed" in text
+    # the frame that saw the closed window was still recorded
+    counts = CaptureReader(cap).summary.counts
+    assert counts["/robot/left/command"] == counts["/robot/right/command"] == 6
+
+
+def test_teleop_two_hands_fake_camera_to_a_video(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    require_menagerie()
+    from handbridge.io.video import count_video_frames
+
+    video = tmp_path / "t.mp4"
+    argv = ["teleop", "--hands", "2", "--fake-camera", "--viewer", "off", "--video", str(video)]
+    assert main([*argv, "--quiet"]) == 0
+    text = capsys.readouterr().out
+    seen = re.search(r"hands seen: left (\d+), right (\d+)", text)
+    assert seen is not None and min(int(seen[1]), int(seen[2])) >= 20, text
+    frames = int(re.search(r"(\d+) frames", text)[1])  # type: ignore[index]
+    # the stand-in cameras deliver the 45 rendered pairs, then "disconnect"
+    assert frames == 45 and count_video_frames(video) == frames
+    assert "source ended: the left camera 0 stopped delivering frames" in text
+
+
+def test_teleop_two_hands_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    video = str(tmp_path / "t.mp4")
+    base = ["teleop", "--viewer", "off", "--video", video]
+    assert main([*base, "--hands", "3", "--fake-camera"]) == 1
+    assert "--hands 3 is not supported; valid: 1, 2" in capsys.readouterr().err
+    assert main([*base, "--hands", "2", "--fake-camera", "--synthetic", "crossing"]) == 1
+    assert "give one input" in capsys.readouterr().err
+    assert main([*base, "--hands", "2", "--fake-camera", "--frames", "0"]) == 1
+    assert "--frames must be >= 1, got 0" in capsys.readouterr().err
+    # two hands of one side: a right robot named for the left hand
+    argv = [*base, "--hands", "2", "--fake-camera", "--robot-left", "allegro_right"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "two hands of the same side" in err or "cannot build the left hand" in err, err
+    assert not Path(video).exists()

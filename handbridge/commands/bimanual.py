@@ -57,12 +57,15 @@ def _source(args: argparse.Namespace, loop: Any) -> Any:
     (``--camera L,R``) or recorded inputs (files, folders, a capture)."""
     from handbridge.render.bimanual import BimanualSource
 
-    if getattr(args, "fake_camera", False):
-        raise ConfigError("--fake-camera is one hand; with --hands 2 give --synthetic SEQUENCE")
     inputs = getattr(args, "inputs", None)
     camera = getattr(args, "camera", None)
-    if sum(map(bool, (inputs, camera, getattr(args, "synthetic", None)))) > 1:
-        raise ConfigError("give one input: files/folders/a capture, --synthetic or --camera")
+    fake = bool(getattr(args, "fake_camera", False))
+    if sum(map(bool, (inputs, camera, getattr(args, "synthetic", None), fake))) > 1:
+        raise ConfigError(
+            "give one input: files/folders/a capture, --synthetic, --camera or --fake-camera"
+        )
+    if fake:
+        return _fake_cameras(args, loop)
     if camera:
         from handbridge.io.sources import CameraSource
 
@@ -87,6 +90,31 @@ def _source(args: argparse.Namespace, loop: Any) -> Any:
         frames=int(frames),
         seed=int(getattr(args, "seed", 0) or 0),
         rig=loop.rig,
+    )
+
+
+def _fake_cameras(args: argparse.Namespace, loop: Any) -> Any:
+    """``--fake-camera`` with two hands: a rendered two-hand sequence (``--sequence`` or
+    the default) played through two stand-in cameras, paired like live ones."""
+    from handbridge.io.sources import CameraSource, PlaybackCameras
+    from handbridge.render.bimanual import BimanualSource
+
+    demo = getattr(args, "sequence", None)
+    played = BimanualSource(
+        sequence=DEFAULT_SEQUENCE if demo in (None, ONE_HAND_DEFAULT) else demo,
+        frames=int(getattr(args, "frames", None) or 45),
+        seed=int(getattr(args, "seed", 0) or 0),
+        rig=loop.rig,
+        masks=False,
+    )
+    size = (loop.rig.left.width, loop.rig.left.height)
+    cameras = PlaybackCameras(played, played.config.fps, size)
+    return CameraSource(
+        0,
+        1,
+        sync_threshold=getattr(args, "sync_ms", 10.0) / 1e3,
+        timestamps="device",
+        capture_factory=cameras.capture,
     )
 
 
@@ -124,10 +152,11 @@ def _print_table(result: dict[str, Any]) -> None:
         print(f"  {stage:10s} {s['median']:12.2f} {s['p95']:10.2f}")
 
 
-def _run(pipe: Any, loop: Any) -> list[float]:
-    """Run the pipeline; the deepest penetration of each frame's commands (MuJoCo)."""
+def _run(pipe: Any, loop: Any, max_frames: int | None = None) -> list[float]:
+    """Run the pipeline (to the source's end or ``max_frames``); the deepest penetration
+    of each frame's commands (MuJoCo)."""
     worst = []
-    for r in pipe.run():
+    for r in pipe.run(max_frames):
         q = [c.q for c in r.command.commands]
         roots = np.stack([c.base_pose for c in r.command.commands])
         worst.append(loop.pair.guard.penetration(q, roots).deepest)
@@ -166,37 +195,57 @@ def demo_pair(args: argparse.Namespace) -> int:
 
 
 def teleop_pair(args: argparse.Namespace) -> int:
-    """``teleop --hands 2``: the two-hand loop on a live (or recorded) source, to a video
-    (the interactive viewer shows one robot; with two hands the video is the view) and
-    optionally a capture (``--record``)."""
+    """``teleop --hands 2``: the two-hand loop on a live (or recorded, or ``--fake-camera``)
+    source, shown in the MuJoCo viewer (both robot hands: they share one scene; the clutch
+    key holds both) or streamed to a video, and optionally captured (``--record``)."""
     from handbridge.glbackend import select_gl_backend
-    from handbridge.io.video_pair import PairVideoSink
+    from handbridge.io.viewer import ViewerSink, has_display
     from handbridge.outputs import check_output
+    from handbridge.pipeline_bimanual import PairClutch
 
     select_gl_backend()
-    if getattr(args, "viewer", "off") == "on":
-        raise ConfigError("--viewer on shows one robot; with --hands 2 use --viewer off (a video)")
-    video = check_output(args.video or "teleop.mp4", "--video", suffixes=(".mp4",))
+    frames = getattr(args, "frames", None)
+    if frames is not None and frames < 1:
+        raise ConfigError(f"--frames must be >= 1, got {frames}")
+    viewer = args.viewer == "on" or (args.viewer == "auto" and has_display())
+    video = None
+    if not viewer:
+        video = check_output(args.video or "teleop.mp4", "--video", suffixes=(".mp4",))
+    if args.record is not None:
+        check_output(args.record, "--record", suffixes=(".mcap",), overwrite=False)
     loop = _loop(args)
+    sinks: list[Any] = []
     try:
         source = _source(args, loop)
-        sinks: list[Any] = [PairVideoSink(video, loop.rig, loop.simulation, 30.0)]
-        if args.record is not None:
-            from handbridge.io.capture_pair import PairCaptureSink, open_pair_capture
+        try:
+            if video is None:
+                clutch = None if loop.wrists is None else PairClutch(loop.wrists)
+                sinks.append(ViewerSink(loop.simulation, clutch=clutch))
+            else:
+                from handbridge.io.video_pair import PairVideoSink
 
-            sinks.append(PairCaptureSink(open_pair_capture(args.record, loop)))
+                sinks.append(PairVideoSink(video, loop.rig, loop.simulation, 30.0))
+            if args.record is not None:
+                from handbridge.io.capture_pair import PairCaptureSink, open_pair_capture
+
+                sinks.append(PairCaptureSink(open_pair_capture(args.record, loop)))
+        except BaseException:
+            for sink in sinks:
+                sink.close()
+            getattr(source, "close", lambda: None)()
+            raise
         pipe = loop.pipeline(source, sinks)
-        frames = getattr(args, "frames", None)
-        worst = []
-        for r in pipe.run(frames):
-            q = [c.q for c in r.command.commands]
-            roots = np.stack([c.base_pose for c in r.command.commands])
-            worst.append(loop.pair.guard.penetration(q, roots).deepest)
-        result = _table(pipe, worst, loop)
+        result = _table(pipe, _run(pipe, loop, frames), loop)
     finally:
         loop.close()
     _print_table(result)
-    print(f"wrote {video}" + (f"; captured {args.record}" if args.record is not None else ""))
+    if video is not None:
+        print(f"wrote {video}")
+    if args.record is not None:
+        print(f"captured {args.record}")
+    end = pipe.stop_reason or getattr(source, "end_reason", None)
+    if end:
+        print(f"source ended: {end}")
     return 0
 
 
@@ -323,8 +372,85 @@ def export_pair(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pair_sequences(text: str) -> list[str]:
+    """``eval --sequences`` with two hands: 'all' or a comma list of bimanual sequences."""
+    from handbridge.errors import choices
+    from handbridge.render.bimanual_sequences import BIMANUAL_SEQUENCES
+
+    if text == "all":
+        return list(BIMANUAL_SEQUENCES)
+    out = [p.strip() for p in text.split(",") if p.strip()]
+    for name in out:
+        if name not in BIMANUAL_SEQUENCES:
+            raise ConfigError(
+                f"unknown bimanual sequence {name!r} for --hands 2; valid: 'all', "
+                f"{choices(BIMANUAL_SEQUENCES)}"
+            )
+    if not out:
+        raise ConfigError("--sequences is empty; valid: 'all' or a comma list")
+    return out
+
+
+def eval_pair(args: argparse.Namespace) -> int:
+    """``eval --hands 2``: render the bimanual sequences, track both hands, score each
+    hand against its ground truth (`handbridge.evaluation_pair`)."""
+    import sys
+
+    from handbridge.evaluation_pair import evaluate_pair, format_pair_table
+    from handbridge.render.bimanual_sequences import BIMANUAL_PERIOD
+    from handbridge.render.source import load_rig
+    from handbridge.vision.detector import make_detector
+
+    if args.frames is not None and args.frames < 1:
+        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    if args.report is not None:
+        raise ConfigError(
+            "--report plots one hand; with --hands 2 leave it out (the table and --json "
+            "hold both hands)"
+        )
+    sequences = _pair_sequences(args.sequences)
+    methods = ("dtw", "icp") if args.method == "both" else (args.method,)
+    detector = make_detector(args.detector)
+    rig = load_rig(args.rig)
+    rows: list[dict[str, Any]] = []
+    for sequence in sequences:
+        for method in methods:
+            n = args.frames or round(BIMANUAL_PERIOD[sequence] * 15.0)
+            rows.extend(
+                evaluate_pair(
+                    sequence,
+                    method,
+                    rig,
+                    args.seed,
+                    n,
+                    args.background,
+                    model_fit=args.model_fit,
+                    detector=detector,
+                )
+            )
+            if not args.json:
+                print("\n".join(format_pair_table(rows[-2:]).splitlines()[2:]), file=sys.stderr)
+    if args.json:
+        from handbridge.outputs import json_text
+
+        print(json_text({"hands": 2, "sequences": rows}, indent=2))
+        return 0
+    print(format_pair_table(rows))
+    print(
+        "\nunits: per hand (hand 0 the user's left): tip errors [mm] of the tips reported "
+        "seen (median, p90; nmeas of them, vis tips visible in both cameras), palm "
+        "orientation [deg] and wrist position [mm] (medians, reliable palms), joint angles "
+        "[deg] (median, frames with all five tips seen); swaps: frames whose palm lay "
+        "nearer the other hand's wrist; hid: tips the other hand hides, flag: of those "
+        "not reported seen, wrong: reported on the other hand; time [ms] per stereo pair "
+        "for both hands (median). The skin table is one-hand only (--hands 1)."
+    )
+    return 0
+
+
 __all__ = [
     "demo_pair",
+    "eval_pair",
     "export_pair",
     "record_pair",
     "replay_pair_capture",

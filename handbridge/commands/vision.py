@@ -127,6 +127,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     )
     ev.add_argument("--background", choices=("plain", "clutter", "distractor"), default="plain")
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
+    hands_argument(ev)
     _model_fit_arguments(ev)
     detector_argument(ev)
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -411,6 +412,10 @@ def _eval(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
+    if check_hands_args(args) == 2:
+        from handbridge.commands.bimanual import eval_pair
+
+        return eval_pair(args)
     from handbridge.evaluation import evaluate_sequence, evaluate_skin, format_table
     from handbridge.render.source import load_rig
 
