@@ -37,6 +37,14 @@ def test_record_replay_export_two_hands(tmp_path: Path, capsys: pytest.CaptureFi
     assert main(["replay", str(cap), "--json"]) == 0
     replay = json.loads(capsys.readouterr().out)
     assert replay["exact"] and replay["compared"] == 5
+    assert main(["replay", str(cap), "--commands-only", "--json"]) == 0
+    replay = json.loads(capsys.readouterr().out)
+    assert replay["exact"] and replay["compared"] == 5 and "simulated states" in replay["what"]
+    video = str(tmp_path / "v.mp4")
+    assert main(["replay", str(cap), "--commands-only", "--video", video]) == 1
+    assert "with --commands-only (or a capture without images) leave it out" in (
+        capsys.readouterr().err
+    )
     out = tmp_path / "pair.hdf5"
     assert main(["export", str(cap), "--out", str(out)]) == 0
     with h5py.File(out) as f:
@@ -144,3 +152,29 @@ def test_teleop_two_hands_bad_input(tmp_path: Path, capsys: pytest.CaptureFixtur
     err = capsys.readouterr().err
     assert "two hands of the same side" in err or "cannot build the left hand" in err, err
     assert not Path(video).exists()
+
+
+def test_replay_two_hands_commands_only_finds_a_different_simulation(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    require_menagerie()
+    from handbridge.io.capture_pair import resimulate_pair
+    from handbridge.sim.pair import PairSimulation
+
+    cap = tmp_path / "pair.mcap"
+    argv = ["record", "--hands", "2", "--synthetic", "handover", "--frames", "3"]
+    assert main([*argv, "--out", str(cap)]) == 0
+    capsys.readouterr()
+    assert resimulate_pair(cap).exact
+    reset = PairSimulation.reset
+
+    def nudged(self: PairSimulation, starts: object = None) -> object:
+        state = reset(self, starts)  # type: ignore[arg-type]
+        self.data.qpos[-1] += 1e-6  # a simulation that is not the recorded one
+        return state
+
+    monkeypatch.setattr(PairSimulation, "reset", nudged)
+    again = resimulate_pair(cap)
+    assert not again.exact and again.first_mismatch == 0 and again.max_abs_difference > 0
+    assert main(["replay", str(cap), "--commands-only"]) == 1
+    assert "0/3 frames reproduced bit-exactly; max |diff|" in capsys.readouterr().out

@@ -313,21 +313,30 @@ def record_pair(args: argparse.Namespace) -> int:
 
 
 def replay_pair_capture(args: argparse.Namespace) -> int:
-    """``replay`` of a two-hand capture: re-track the images, compare every command."""
+    """``replay`` of a two-hand capture: re-track the images and compare every command;
+    with ``--commands-only`` (or a capture without images) step the pair simulation with
+    the recorded commands and compare every state."""
     from handbridge.glbackend import select_gl_backend
     from handbridge.io.capture_pair import replay_pair
     from handbridge.outputs import json_text
 
     select_gl_backend()
-    if getattr(args, "commands_only", False):
-        raise ConfigError(
-            "--commands-only is not supported for two-hand captures: they replay from the "
-            "recorded images"
-        )
-    sinks: tuple[Any, ...] = ()
+    from handbridge.io.capture import CaptureReader
+
     video = getattr(args, "video", None)
-    if video is not None:
-        from handbridge.io.capture import CaptureReader
+    resimulate = bool(getattr(args, "commands_only", False))
+    resimulate = resimulate or CaptureReader(args.capture).summary.image_pairs == 0
+    if resimulate:
+        from handbridge.io.capture_pair import resimulate_pair
+
+        if video is not None:
+            raise ConfigError(
+                "--video shows the re-tracked images; with --commands-only (or a capture "
+                "without images) leave it out"
+            )
+        out = resimulate_pair(args.capture)
+        what = "both hands' simulated states from the recorded commands"
+    elif video is not None:
         from handbridge.io.capture_pair import pair_loop_from_capture
         from handbridge.io.video_pair import PairVideoSink
         from handbridge.outputs import check_output
@@ -337,14 +346,20 @@ def replay_pair_capture(args: argparse.Namespace) -> int:
         out = replay_pair(
             args.capture, loop=loop, sinks=(PairVideoSink(video, loop.rig, loop.simulation),)
         )
+        what = "both hands' commands re-computed from the images"
     else:
-        out = replay_pair(args.capture, sinks=sinks)
+        out = replay_pair(args.capture)
+        what = "both hands' commands re-computed from the images"
     result = {"capture": str(args.capture), "hands": 2, **out._asdict(), "exact": out.exact}
+    result["what"] = what
     if args.json:
         print(json_text(result, indent=2))
     else:
-        print(f"replay {args.capture}: both hands' commands re-computed from the images")
-        print(f"  {out.matched}/{out.compared} frames reproduced bit-exactly")
+        print(f"replay {args.capture}: {what}")
+        print(
+            f"  {out.matched}/{out.compared} frames reproduced bit-exactly"
+            + ("" if out.exact else f"; max |diff| {out.max_abs_difference:.3g}")
+        )
     return 0 if out.exact else 1
 
 

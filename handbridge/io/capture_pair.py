@@ -135,7 +135,8 @@ class PairReplay(NamedTuple):
         compared: frames compared (both hands each).
         matched: frames whose two commands were reproduced bit for bit.
         first_mismatch: frame index of the first difference, or None.
-        max_abs_difference: largest joint target difference [rad] (0 when exact).
+        max_abs_difference: largest joint target difference [rad] (`resimulate_pair`:
+            largest qpos entry difference) of a mismatch (0 when exact).
     """
 
     compared: int
@@ -192,6 +193,63 @@ def replay_pair(
     return PairReplay(compared, matched, first, worst)
 
 
+def pair_states(reader: Any) -> tuple[dict[int, Any], dict[int, Any]]:
+    """The recorded (left, right) `SimState` s, each by frame index."""
+    from handbridge.sim.state import SimState
+
+    return (
+        {
+            m.sequence: SimState.from_record(m.record)
+            for m in reader.messages([topic("state", "left")])
+        },
+        {
+            m.sequence: SimState.from_record(m.record)
+            for m in reader.messages([topic("state", "right")])
+        },
+    )
+
+
+def resimulate_pair(path: str | Path) -> PairReplay:
+    """Step the pair simulation with a capture's recorded commands (no re-tracking) and
+    compare each frame's simulated joint positions of both hands with the recorded
+    states, bit for bit (the two-hand ``replay --commands-only``).
+
+    Raises:
+        RecordingError: not a two-hand capture, or one without simulator states.
+    """
+    from handbridge.io.capture import CaptureReader
+
+    reader = CaptureReader(path)
+    states = pair_states(reader)
+    if not (states[0] and states[1]):
+        raise RecordingError(
+            f"capture {str(path)!r} has no simulator states of both hands (recorded without "
+            "the simulation); replay it from its images (leave out --commands-only)"
+        )
+    loop = pair_loop_from_capture(reader, simulate=True)
+    compared = matched = 0
+    first: int | None = None
+    worst = 0.0
+    try:
+        for commands in pair_commands(reader):
+            got = loop.simulation.step(commands).states
+            index = commands[1].index
+            if index not in states[0] or index not in states[1]:
+                continue
+            want = (states[0][index], states[1][index])
+            compared += 1
+            if all(w.qpos.tobytes() == g.qpos.tobytes() for w, g in zip(want, got, strict=True)):
+                matched += 1
+                continue
+            first = index if first is None else first
+            for w, g in zip(want, got, strict=True):
+                if w.qpos.shape == g.qpos.shape:
+                    worst = max(worst, float(np.max(np.abs(w.qpos - g.qpos))))
+    finally:
+        loop.close()
+    return PairReplay(compared, matched, first, worst)
+
+
 __all__ = [
     "TOPIC_PAIR",
     "PairCaptureSink",
@@ -200,6 +258,8 @@ __all__ = [
     "open_pair_capture",
     "pair_commands",
     "pair_loop_from_capture",
+    "pair_states",
     "replay_pair",
+    "resimulate_pair",
     "topic",
 ]
