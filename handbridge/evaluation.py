@@ -292,6 +292,12 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         ("frames", "n", 4),
         ("time_ms_median", "ms", 6),
     ]
+    return format_columns(rows, cols)
+
+
+def format_columns(rows: list[dict[str, Any]], cols: list[tuple[str, str, int]]) -> str:
+    """``rows`` as fixed-width text: ``cols`` are (row key, heading, width); a heading
+    line, a rule, one line per row."""
     head = " ".join(f"{h:>{w}}" for _, h, w in cols)
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -304,6 +310,7 @@ __all__ = [
     "evaluate_sequence",
     "evaluate_skin",
     "format_cell",
+    "format_columns",
     "format_table",
     "percentile",
     "rotation_error_deg",

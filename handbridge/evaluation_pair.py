@@ -22,7 +22,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from handbridge.evaluation import HandScore, format_cell, percentile
+from handbridge.evaluation import HandScore, format_columns, percentile
 from handbridge.hand.joints import HAND_SIDES, TIP_INDICES
 
 SWAP_DISTANCE: Final = 0.05
@@ -189,11 +189,7 @@ def format_pair_table(rows: list[dict[str, Any]]) -> str:
         ("frames", "n", 4),
         ("time_ms_median", "ms", 6),
     ]
-    head = " ".join(f"{h:>{w}}" for _, h, w in cols)
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        lines.append(" ".join(f"{format_cell(r.get(k)):>{w}}" for k, _, w in cols))
-    return "\n".join(lines)
+    return format_columns(rows, cols)
 
 
 __all__ = [

@@ -577,9 +577,7 @@ class LoopConfig:
 
     def to_record(self) -> dict[str, Any]:
         """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
-        out = dataclasses.asdict(self)
-        out["wrist"] = self.wrist.to_record()
-        return out
+        return loop_record(self)
 
     @classmethod
     def from_record(cls, record: Any) -> LoopConfig:
@@ -588,45 +586,66 @@ class LoopConfig:
         Raises:
             ConfigError: not a loop record, unknown keys, wrong types.
         """
-        if not isinstance(record, dict):
-            raise ConfigError(f"loop config must be a JSON object, got {type(record).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(record) - known)
-        if unknown:
-            raise ConfigError(f"loop config has unknown keys {unknown}; valid: {sorted(known)}")
-        data = dict(record)
-        for key in ("robot", "side", "method", "scene", "detector"):
-            if key in data and not isinstance(data[key], str):
-                raise ConfigError(f"loop config {key} must be a string, got {data[key]!r}")
-        if data.get("retarget") is not None and not isinstance(data["retarget"], str):
-            raise ConfigError(f"loop config retarget must be a string, got {data['retarget']!r}")
-        safety = data.get("safety")
-        if safety is not None:
-            if not isinstance(safety, dict) or not set(safety) <= {
-                f.name for f in dataclasses.fields(SafetyConfig)
-            }:
-                raise ConfigError(f"loop config safety is malformed: {safety!r:.80}")
-            if not all(isinstance(v, int | float) for v in safety.values()):
-                raise ConfigError("loop config safety values must be numbers")
-            data["safety"] = SafetyConfig(**safety)
-        if "hand_length" in data:
-            data["hand_length"] = float(data["hand_length"])
-        if "wrist" in data:
-            data["wrist"] = WristDrive.from_record(data["wrist"])
+        data = loop_fields_from_record(cls, record, "loop config")
         if data.get("object_pose") is not None:
             data["object_pose"] = tuple(float(v) for v in data["object_pose"])
-        if "simulate" in data:
-            data["simulate"] = bool(data["simulate"])
-        if "estimate_size" in data:
-            data["estimate_size"] = bool(data["estimate_size"])
-        if "grasp" in data:
-            data["grasp"] = bool(data["grasp"])
         if "finger_scales" in data:
             scales = data["finger_scales"]
             if not isinstance(scales, list | tuple):
                 raise ConfigError(f"loop config finger_scales must be a list, got {scales!r}")
             data["finger_scales"] = tuple(scales)
         return cls(**data)
+
+
+def loop_record(config: Any) -> dict[str, Any]:
+    """A loop config dataclass (`LoopConfig`, `BimanualLoopConfig`) as a JSON-able dict:
+    its fields, the wrist drive by `WristDrive.to_record`."""
+    out = dataclasses.asdict(config)
+    out["wrist"] = config.wrist.to_record()
+    return out
+
+
+def loop_fields_from_record(cls: type, record: Any, what: str) -> dict[str, Any]:
+    """The fields of a loop config dataclass ``cls`` (`LoopConfig`, the two-hand
+    `handbridge.pipeline_bimanual.BimanualLoopConfig`) read from its ``to_record`` dict:
+    unknown keys refused, names must be strings, the safety settings numbers, the wrist
+    drive read by `WristDrive.from_record`, the hand length and flags coerced; the fields
+    only one config has are left to its ``from_record``.
+
+    Raises:
+        ConfigError: not a JSON object, unknown keys, wrong types (``what`` names the
+            record, e.g. "loop config").
+    """
+    if not isinstance(record, dict):
+        raise ConfigError(f"{what} must be a JSON object, got {type(record).__name__}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(record) - known)
+    if unknown:
+        raise ConfigError(f"{what} has unknown keys {unknown}; valid: {sorted(known)}")
+    data = dict(record)
+    for key in ("robot", "side", "method", "scene", "detector"):
+        if key in data and not isinstance(data[key], str):
+            raise ConfigError(f"{what} {key} must be a string, got {data[key]!r}")
+    for key in ("retarget", "robot_left"):  # names that may be None
+        if data.get(key) is not None and not isinstance(data[key], str):
+            raise ConfigError(f"{what} {key} must be a string, got {data[key]!r}")
+    safety = data.get("safety")
+    if safety is not None:
+        if not isinstance(safety, dict) or not set(safety) <= {
+            f.name for f in dataclasses.fields(SafetyConfig)
+        }:
+            raise ConfigError(f"{what} safety is malformed: {safety!r:.80}")
+        if not all(isinstance(v, int | float) for v in safety.values()):
+            raise ConfigError(f"{what} safety values must be numbers")
+        data["safety"] = SafetyConfig(**safety)
+    if "hand_length" in data:
+        data["hand_length"] = float(data["hand_length"])
+    if "wrist" in data:
+        data["wrist"] = WristDrive.from_record(data["wrist"])
+    for key in ("simulate", "estimate_size", "grasp"):
+        if key in data:
+            data[key] = bool(data[key])
+    return data
 
 
 class Loop:

@@ -31,7 +31,7 @@ import numpy as np
 from handbridge.errors import ConfigError
 from handbridge.hand.stage import HandIK
 from handbridge.methods import MATCH_METHODS, MatchMethod, RetargetMethod
-from handbridge.pipeline import StageSummary, StageTimes
+from handbridge.pipeline import StageSummary, StageTimes, loop_fields_from_record, loop_record
 from handbridge.retarget.teleop_safety import (
     SafetyConfig,
     SafetyMode,
@@ -78,9 +78,7 @@ class BimanualLoopConfig:
 
     def to_record(self) -> dict[str, Any]:
         """JSON-able dict (stored in captures)."""
-        out = dataclasses.asdict(self)
-        out["wrist"] = self.wrist.to_record()
-        return out
+        return loop_record(self)
 
     @classmethod
     def from_record(cls, record: Any) -> BimanualLoopConfig:
@@ -89,28 +87,9 @@ class BimanualLoopConfig:
         Raises:
             ConfigError: not such a record, unknown keys, wrong types.
         """
-        if not isinstance(record, dict):
-            raise ConfigError(f"two-hand loop config must be a JSON object, got {record!r:.60}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(record) - known)
-        if unknown:
-            raise ConfigError(
-                f"two-hand loop config has unknown keys {unknown}; valid: {sorted(known)}"
-            )
-        data = dict(record)
-        for key in ("robot", "method", "scene"):
-            if key in data and not isinstance(data[key], str):
-                raise ConfigError(f"two-hand loop config {key} must be a string, got {data[key]!r}")
-        if "safety" in data:
-            safety = data["safety"]
-            fields = {f.name for f in dataclasses.fields(SafetyConfig)}
-            if not isinstance(safety, dict) or not set(safety) <= fields:
-                raise ConfigError(f"two-hand loop config safety is malformed: {safety!r:.80}")
-            data["safety"] = SafetyConfig(**safety)
-        if "wrist" in data:
-            data["wrist"] = WristDrive.from_record(data["wrist"])
-        if "hand_length" in data:
-            data["hand_length"] = float(data["hand_length"])
+        data = loop_fields_from_record(cls, record, "two-hand loop config")
+        if "safety" in data and data["safety"] is None:
+            raise ConfigError("two-hand loop config safety must be an object, got None")
         return cls(**data)
 
 

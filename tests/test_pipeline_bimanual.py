@@ -3,6 +3,7 @@ that never appears only holds its own robot."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -48,3 +49,29 @@ def test_a_hand_that_never_appears_holds_only_its_robot(loop: BimanualLoop) -> N
     left_q = [r.command.commands[0].q for r in results]
     assert all(np.array_equal(q, left_q[0]) for q in left_q)  # the left robot stays put
     assert sum(r.safety[1] == "tracking" for r in results) >= 3
+
+
+def test_loop_config_record_is_read_by_the_one_hand_reader() -> None:
+    from handbridge.errors import ConfigError
+    from handbridge.pipeline import LoopConfig
+    from handbridge.pipeline_bimanual import BimanualLoopConfig
+
+    config = BimanualLoopConfig(robot="leap", robot_left="allegro", hand_length=0.2)
+    assert BimanualLoopConfig.from_record(config.to_record()) == config
+    record = config.to_record()
+    # the same checks, word for word, as the one-hand loop's record
+    for bad, message in (
+        ({"safety": {**record["safety"], "hold_time": "long"}}, "safety values must be numbers"),
+        ({"safety": {"hold": 1.0}}, "safety is malformed"),
+        ({"robot_left": 3}, "robot_left must be a string, got 3"),
+        ({"method": None}, "method must be a string, got None"),
+        ({"hands": 2}, "has unknown keys ['hands']"),
+        ({"safety": None}, "safety must be an object, got None"),
+    ):
+        with pytest.raises(ConfigError, match="^two-hand loop config " + re.escape(message)):
+            BimanualLoopConfig.from_record({**record, **bad})
+    with pytest.raises(ConfigError, match=r"^loop config safety values must be numbers"):
+        one = LoopConfig().to_record()
+        LoopConfig.from_record({**one, "safety": {**one["safety"], "hold_time": "long"}})
+    with pytest.raises(ConfigError, match="two-hand loop config must be a JSON object, got list"):
+        BimanualLoopConfig.from_record([])

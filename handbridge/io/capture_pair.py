@@ -150,6 +150,31 @@ class PairReplay(NamedTuple):
         return self.compared > 0 and self.matched == self.compared
 
 
+class _Tally:
+    """Frames compared and matched by a replay, its first and largest difference."""
+
+    def __init__(self) -> None:
+        self.compared = self.matched = 0
+        self.first: int | None = None
+        self.worst = 0.0
+
+    def add(self, index: int, same: bool, values: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """One frame: ``same`` whether both hands reproduced; ``values`` (recorded,
+        replayed) arrays of each hand for the largest difference of a mismatch."""
+        self.compared += 1
+        if same:
+            self.matched += 1
+            return
+        self.first = index if self.first is None else self.first
+        for want, got in values:
+            if want.shape == got.shape:
+                self.worst = max(self.worst, float(np.max(np.abs(want - got))))
+
+    def result(self) -> PairReplay:
+        """The counts as a `PairReplay`."""
+        return PairReplay(self.compared, self.matched, self.first, self.worst)
+
+
 def replay_pair(
     path: str | Path, sinks: tuple[Any, ...] = (), simulate: bool = False, loop: Any = None
 ) -> PairReplay:
@@ -171,26 +196,18 @@ def replay_pair(
     reader = CaptureReader(path)
     recorded = dict((c[1].index, c) for c in pair_commands(reader))
     loop = pair_loop_from_capture(reader, simulate) if loop is None else loop
-    compared = matched = 0
-    first: int | None = None
-    worst = 0.0
+    tally = _Tally()
     try:
         for result in loop.pipeline(RecordingSource(path), sinks).run():
             want = recorded.get(result.index)
             if want is None:
                 continue
-            compared += 1
             got = result.command.commands
-            if all(w.replays(g) for w, g in zip(want, got, strict=True)):
-                matched += 1
-                continue
-            first = result.index if first is None else first
-            for w, g in zip(want, got, strict=True):
-                if w.q.shape == g.q.shape:
-                    worst = max(worst, float(np.max(np.abs(w.q - g.q))))
+            same = all(w.replays(g) for w, g in zip(want, got, strict=True))
+            tally.add(result.index, same, [(w.q, g.q) for w, g in zip(want, got, strict=True)])
     finally:
         loop.close()
-    return PairReplay(compared, matched, first, worst)
+    return tally.result()
 
 
 def pair_states(reader: Any) -> tuple[dict[int, Any], dict[int, Any]]:
@@ -227,27 +244,18 @@ def resimulate_pair(path: str | Path) -> PairReplay:
             "the simulation); replay it from its images (leave out --commands-only)"
         )
     loop = pair_loop_from_capture(reader, simulate=True)
-    compared = matched = 0
-    first: int | None = None
-    worst = 0.0
+    tally = _Tally()
     try:
         for commands in pair_commands(reader):
             got = loop.simulation.step(commands).states
             index = commands[1].index
             if index not in states[0] or index not in states[1]:
                 continue
-            want = (states[0][index], states[1][index])
-            compared += 1
-            if all(w.qpos.tobytes() == g.qpos.tobytes() for w, g in zip(want, got, strict=True)):
-                matched += 1
-                continue
-            first = index if first is None else first
-            for w, g in zip(want, got, strict=True):
-                if w.qpos.shape == g.qpos.shape:
-                    worst = max(worst, float(np.max(np.abs(w.qpos - g.qpos))))
+            qpos = [(states[h][index].qpos, got[h].qpos) for h in range(2)]
+            tally.add(index, all(w.tobytes() == g.tobytes() for w, g in qpos), qpos)
     finally:
         loop.close()
-    return PairReplay(compared, matched, first, worst)
+    return tally.result()
 
 
 __all__ = [

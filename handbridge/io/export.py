@@ -104,6 +104,28 @@ def _nan(shape: tuple[int, ...]) -> np.ndarray:
     return np.full(shape, np.nan)
 
 
+def human_arrays(
+    wrist: np.ndarray,
+    angles: np.ndarray,
+    tips: np.ndarray,
+    seen: np.ndarray,
+    valid: np.ndarray,
+    held: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """The human hand's arrays of a demonstration's ``obs`` group, by their names in the
+    file: wrist pose (4, 4), joint angles [rad], fingertips [m] and their seen flags,
+    whether the hand was there, whether the command was held; each (T, ...) for one
+    hand, (T, 2, ...) for two (`handbridge.io.export_pair`)."""
+    return {
+        "human_wrist_pose": wrist,
+        "human_joint_angles": angles,
+        "fingertips": tips,
+        "fingertips_seen": seen,
+        "hand_valid": valid,
+        "command_held": held,
+    }
+
+
 def demo_from_capture(path: str | Path) -> DemoArrays:
     """Read one capture into the arrays of a demonstration.
 
@@ -144,14 +166,7 @@ def demo_from_capture(path: str | Path) -> DemoArrays:
         k = row.get(message.sequence)
         if k is not None and obs.has_hand:
             tips[k], seen[k] = obs.tips, obs.tips_seen
-    obs_arrays = {
-        "human_wrist_pose": wrist,
-        "human_joint_angles": angles,
-        "fingertips": tips,
-        "fingertips_seen": seen,
-        "hand_valid": valid,
-        "command_held": held,
-    }
+    obs_arrays = human_arrays(wrist, angles, tips, seen, valid, held)
     qpos = _nan((n, len(names)))
     base_pose = _nan((n, 7))
     any_state = any_base = False
@@ -348,6 +363,7 @@ __all__ = [
     "check_export_target",
     "demo_from_capture",
     "export_hdf5",
+    "human_arrays",
     "write_demo_groups",
     "write_export",
 ]

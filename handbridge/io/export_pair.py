@@ -39,6 +39,7 @@ from handbridge.io.export import (
     ExportSummary,
     base_actions,
     check_export_target,
+    human_arrays,
     write_demo_groups,
     write_export,
 )
@@ -109,14 +110,8 @@ def demo_from_pair_capture(path: str | Path) -> DemoArrays:
                 ]
                 any_state = True
         offset += len(hand_joints)
-    obs_arrays = {
-        "human_wrist_pose": wrist,
-        "human_joint_angles": angles,
-        "fingertips": tips,
-        "fingertips_seen": seen,
-        "hand_valid": valid,
-        "command_held": np.array([[c.held for c in p] for p in pairs]),
-    }
+    held = np.array([[c.held for c in p] for p in pairs])
+    obs_arrays = human_arrays(wrist, angles, tips, seen, valid, held)
     if any_state:
         obs_arrays["robot_qpos"] = qpos
     return DemoArrays(

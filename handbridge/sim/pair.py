@@ -40,9 +40,9 @@ from handbridge.sim.scenes import load_scene
 from handbridge.sim.simulation import (
     SimConfig,
     actuator_map,
+    add_fallback_actuators,
     cached_renderer,
     compensate_gravity,
-    undriven_joints,
 )
 from handbridge.sim.state import SimState
 
@@ -138,10 +138,7 @@ class PairSimulation(Closeable):
             for opt in _ROBOT_OPTIONS:  # the right robot's solver settings for both
                 setattr(child.option, opt, getattr(spec.option, opt))
             if cfg.fallback_kp is not None:
-                for joint in undriven_joints(robot.model, robot.joint_names):
-                    act = child.add_actuator(name=f"handbridge_{joint}", target=joint)
-                    act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-                    act.set_to_position(kp=cfg.fallback_kp, dampratio=1.0, inheritrange=True)
+                add_fallback_actuators(child, robot, cfg.fallback_kp)
             frame = add_floating_base(
                 spec, self._start[h, :3], self._start[h, 3:], prefix, cfg.floating, TARGETS[h]
             )

@@ -229,6 +229,15 @@ class SimConfig:
         return max(1, round(self.frame_time / self.timestep))
 
 
+def add_fallback_actuators(spec: mujoco.MjSpec, robot: Any, kp: float) -> None:
+    """Position actuators of gain ``kp`` [N m/rad] on ``robot`` 's undriven joints
+    (`undriven_joints`), added to ``spec`` (the robot's copy, before it is attached)."""
+    for joint in undriven_joints(robot.model, robot.joint_names):
+        act = spec.add_actuator(name=f"handbridge_{joint}", target=joint)
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_position(kp=kp, dampratio=1.0, inheritrange=True)
+
+
 def undriven_joints(model: mujoco.MjModel, joint_names: Sequence[str]) -> tuple[str, ...]:
     """The joints among ``joint_names`` that no actuator moves, directly or through a
     tendon, and that no joint equality slaves to another joint."""
@@ -388,10 +397,7 @@ class HandSimulation(Closeable):
                 "root is fixed in its model: remove the free joint or use base='fixed'"
             )
         if cfg.fallback_kp is not None:
-            for joint in undriven_joints(robot.model, robot.joint_names):
-                act = child.add_actuator(name=f"handbridge_{joint}", target=joint)
-                act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-                act.set_to_position(kp=cfg.fallback_kp, dampratio=1.0, inheritrange=True)
+            add_fallback_actuators(child, robot, cfg.fallback_kp)
         if self.floating:
             frame = add_floating_base(spec, pos, quat, ROBOT_PREFIX, cfg.floating)
         else:
@@ -870,6 +876,7 @@ __all__ = [
     "HandSimulation",
     "SimConfig",
     "actuator_map",
+    "add_fallback_actuators",
     "cached_renderer",
     "compensate_gravity",
     "mount_from_pose",
