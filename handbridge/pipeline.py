@@ -25,6 +25,7 @@ raises `StageMissingError` naming it, never a stand-in.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import math
@@ -398,6 +399,8 @@ class Pipeline:
         wrist = None
         if self.wrist is not None and command is not None:
             wrist = self.wrist.step(None if pose is None else pose.wrist_pose, frame.timestamp)
+            if self.grasp is not None:  # the palm closes on a held object
+                wrist = wrist._replace(pose=self.grasp.base_target(wrist.pose))
             command = dataclasses.replace(command, base_pose=pose7(wrist.pose))
         t4 = clock()
         latency = t4 - arrival
@@ -573,9 +576,7 @@ class LoopConfig:
 
     def to_record(self) -> dict[str, Any]:
         """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
-        out = dataclasses.asdict(self)
-        out["wrist"] = self.wrist.to_record()
-        return out
+        return loop_record(self)
 
     @classmethod
     def from_record(cls, record: Any) -> LoopConfig:
@@ -584,45 +585,66 @@ class LoopConfig:
         Raises:
             ConfigError: not a loop record, unknown keys, wrong types.
         """
-        if not isinstance(record, dict):
-            raise ConfigError(f"loop config must be a JSON object, got {type(record).__name__}")
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(record) - known)
-        if unknown:
-            raise ConfigError(f"loop config has unknown keys {unknown}; valid: {sorted(known)}")
-        data = dict(record)
-        for key in ("robot", "side", "method", "scene", "detector"):
-            if key in data and not isinstance(data[key], str):
-                raise ConfigError(f"loop config {key} must be a string, got {data[key]!r}")
-        if data.get("retarget") is not None and not isinstance(data["retarget"], str):
-            raise ConfigError(f"loop config retarget must be a string, got {data['retarget']!r}")
-        safety = data.get("safety")
-        if safety is not None:
-            if not isinstance(safety, dict) or not set(safety) <= {
-                f.name for f in dataclasses.fields(SafetyConfig)
-            }:
-                raise ConfigError(f"loop config safety is malformed: {safety!r:.80}")
-            if not all(isinstance(v, int | float) for v in safety.values()):
-                raise ConfigError("loop config safety values must be numbers")
-            data["safety"] = SafetyConfig(**safety)
-        if "hand_length" in data:
-            data["hand_length"] = float(data["hand_length"])
-        if "wrist" in data:
-            data["wrist"] = WristDrive.from_record(data["wrist"])
+        data = loop_fields_from_record(cls, record, "loop config")
         if data.get("object_pose") is not None:
             data["object_pose"] = tuple(float(v) for v in data["object_pose"])
-        if "simulate" in data:
-            data["simulate"] = bool(data["simulate"])
-        if "estimate_size" in data:
-            data["estimate_size"] = bool(data["estimate_size"])
-        if "grasp" in data:
-            data["grasp"] = bool(data["grasp"])
         if "finger_scales" in data:
             scales = data["finger_scales"]
             if not isinstance(scales, list | tuple):
                 raise ConfigError(f"loop config finger_scales must be a list, got {scales!r}")
             data["finger_scales"] = tuple(scales)
         return cls(**data)
+
+
+def loop_record(config: Any) -> dict[str, Any]:
+    """A loop config dataclass (`LoopConfig`, `BimanualLoopConfig`) as a JSON-able dict:
+    its fields, the wrist drive by `WristDrive.to_record`."""
+    out = dataclasses.asdict(config)
+    out["wrist"] = config.wrist.to_record()
+    return out
+
+
+def loop_fields_from_record(cls: type, record: Any, what: str) -> dict[str, Any]:
+    """The fields of a loop config dataclass ``cls`` (`LoopConfig`, the two-hand
+    `handbridge.pipeline_bimanual.BimanualLoopConfig`) read from its ``to_record`` dict:
+    unknown keys refused, names must be strings, the safety settings numbers, the wrist
+    drive read by `WristDrive.from_record`, the hand length and flags coerced; the fields
+    only one config has are left to its ``from_record``.
+
+    Raises:
+        ConfigError: not a JSON object, unknown keys, wrong types (``what`` names the
+            record, e.g. "loop config").
+    """
+    if not isinstance(record, dict):
+        raise ConfigError(f"{what} must be a JSON object, got {type(record).__name__}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(record) - known)
+    if unknown:
+        raise ConfigError(f"{what} has unknown keys {unknown}; valid: {sorted(known)}")
+    data = dict(record)
+    for key in ("robot", "side", "method", "scene", "detector"):
+        if key in data and not isinstance(data[key], str):
+            raise ConfigError(f"{what} {key} must be a string, got {data[key]!r}")
+    for key in ("retarget", "robot_left"):  # names that may be None
+        if data.get(key) is not None and not isinstance(data[key], str):
+            raise ConfigError(f"{what} {key} must be a string, got {data[key]!r}")
+    safety = data.get("safety")
+    if safety is not None:
+        if not isinstance(safety, dict) or not set(safety) <= {
+            f.name for f in dataclasses.fields(SafetyConfig)
+        }:
+            raise ConfigError(f"{what} safety is malformed: {safety!r:.80}")
+        if not all(isinstance(v, int | float) for v in safety.values()):
+            raise ConfigError(f"{what} safety values must be numbers")
+        data["safety"] = SafetyConfig(**safety)
+    if "hand_length" in data:
+        data["hand_length"] = float(data["hand_length"])
+    if "wrist" in data:
+        data["wrist"] = WristDrive.from_record(data["wrist"])
+    for key in ("simulate", "estimate_size", "grasp"):
+        if key in data:
+            data[key] = bool(data[key])
+    return data
 
 
 class Loop:
@@ -643,16 +665,34 @@ class Loop:
     def __init__(self, config: LoopConfig, rig: StereoRig | None = None):
         # Stage imports are local: importing the pipeline stays cheap (no mujoco, cv2).
         from handbridge.hand import HandModel
-        from handbridge.hand.stage import HandIK
         from handbridge.retarget.registry import config_for
-        from handbridge.retarget.retargeter import build_retargeter
         from handbridge.stereo import default_rig
-        from handbridge.vision.detector import make_detector
-        from handbridge.vision.tracker import HandTracker, TrackerConfig
 
         self.config = config
         self.rig = default_rig() if rig is None else rig
         self.hand_model: HandModel = config.profile().model()
+        self.retarget_config = config_for(config.robot, config.side)
+        self.robot = self.retarget_config.build_robot()
+        self._build_stages()
+
+    def fresh(self) -> Loop:
+        """A new loop of the same config whose stages start from nothing, as a new
+        `build_loop` would give, sharing this one's immutable parts (rig, hand model,
+        robot config, compiled robot) instead of loading and compiling them again (about
+        30 ms of CPU for an Allegro loop: what a batch worker would otherwise pay per
+        item)."""
+        loop = copy.copy(self)
+        loop._build_stages()
+        return loop
+
+    def _build_stages(self) -> None:
+        """The stateful stages (tracker, IK, retargeter, simulation) from the parts."""
+        from handbridge.hand.stage import HandIK
+        from handbridge.retarget.retargeter import build_retargeter
+        from handbridge.vision.detector import make_detector
+        from handbridge.vision.tracker import HandTracker, TrackerConfig
+
+        config = self.config
         self.tracker = HandTracker(
             self.rig,
             TrackerConfig(
@@ -665,8 +705,6 @@ class Loop:
             detector=make_detector(config.detector),
         )
         self.ik = HandIK(self.hand_model)
-        self.retarget_config = config_for(config.robot, config.side)
-        self.robot = self.retarget_config.build_robot()
         self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
         self.simulation: HandSimulation | None = None
         self.wrist: Any = None
