@@ -42,7 +42,8 @@ class Score:
     hidden: int = 0
     hidden_flagged: int = 0
     hidden_wrong: int = 0
-    times: list[float] = field(default_factory=list)  # [s] perception per frame
+    times: list[float] = field(default_factory=list)  # [s] perception per frame (wall)
+    cpu: list[float] = field(default_factory=list)  # [s] perception per frame (CPU time)
 
     def median_mm(self) -> float:
         return float(np.median(self.errors) * 1e3) if self.errors else float("nan")
@@ -103,11 +104,15 @@ def run_case(
     with BimanualSource(RenderConfig(**base)) as src:  # type: ignore[arg-type]
         for fr in src:
             truth = fr.truth
-            obs = tracker.observe(fr.without_truth())
+            bare = fr.without_truth()
+            c0 = time.process_time()
+            obs = tracker.observe(bare)
+            cpu = time.process_time() - c0
             t = obs.timings["total"]
             for h in (0, 1):
                 _score(obs.hands[h], truth.hands[h], truth.hands[1 - h], both[h])
                 both[h].times.append(t)
+                both[h].cpu.append(cpu)
     for h, side in enumerate(("left", "right")):
         single = HandTracker(
             _rig(),
@@ -117,7 +122,10 @@ def run_case(
         )
         with BimanualSource(RenderConfig(**base, only_hand=side)) as src:  # type: ignore[arg-type]
             for fr in src:
-                o = single.observe(fr.without_truth())
+                bare = fr.without_truth()
+                c0 = time.process_time()
+                o = single.observe(bare)
+                alone[h].cpu.append(time.process_time() - c0)
                 _score(o, fr.truth, None, alone[h])
                 alone[h].times.append(o.timings["total"])
 
@@ -184,16 +192,17 @@ def main(argv: list[str] | None = None) -> int:
                 f"{m2 / m1:>7.2f}{found:>7}{both[h].swaps:>6}{both[h].hidden:>7}"
                 f"{both[h].hidden_flagged:>6}{both[h].hidden_wrong:>6}"
             )
-    t2 = np.array(total_both[0].times)
-    t1 = np.concatenate([total_alone[0].times, total_alone[1].times])
     print()
-    print(f"{'perception [ms]':<28}{'median':>8}{'p95':>8}")
-    for name, ts in (("two hands (one frame)", t2), ("one hand (one frame)", t1)):
-        print(f"{name:<28}{np.median(ts) * 1e3:>8.1f}{np.percentile(ts, 95) * 1e3:>8.1f}")
-    print(
-        f"{'ratio two / one':<28}{np.median(t2) / np.median(t1):>8.2f}"
-        f"{np.percentile(t2, 95) / np.percentile(t1, 95):>8.2f}"
-    )
+    print(f"{'perception [ms]':<34}{'median':>8}{'p95':>8}")
+    for clock, attr in (("wall", "times"), ("CPU", "cpu")):
+        t2 = np.array(getattr(total_both[0], attr))
+        t1 = np.concatenate([getattr(total_alone[0], attr), getattr(total_alone[1], attr)])
+        for name, ts in ((f"two hands (one frame, {clock})", t2), (f"one hand ({clock})", t1)):
+            print(f"{name:<34}{np.median(ts) * 1e3:>8.1f}{np.percentile(ts, 95) * 1e3:>8.1f}")
+        print(
+            f"{'ratio two / one (' + clock + ')':<34}{np.median(t2) / np.median(t1):>8.2f}"
+            f"{np.percentile(t2, 95) / np.percentile(t1, 95):>8.2f}"
+        )
     print(
         f"\n{len(rows)} cases (one period each unless --frames), {time.perf_counter() - t0:.0f} s; "
         f"load {os.getloadavg()[0]:.1f}"

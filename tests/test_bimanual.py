@@ -23,9 +23,14 @@ RIG = default_rig()
 SKIN = ((130, 160, 220), (100, 140, 200))
 
 
-def _frame(k: int, hands: list[tuple[float, float, float] | None]) -> StereoFrame:
-    """Frame ``k`` at 15 fps with a skin ellipse (9 x 5 cm) at each hand's centre [m],
-    the farther drawn first."""
+def _frame(
+    k: int,
+    hands: list[tuple[float, float, float] | None],
+    size: tuple[float, float] = (0.09, 0.05),
+    angle: int = 70,
+) -> StereoFrame:
+    """Frame ``k`` at 15 fps with a skin ellipse (``size`` [m], major axis at ``angle``
+    [deg]) at each hand's centre [m], the farther drawn first."""
     w, h = RIG.left.width, RIG.left.height
     images = []
     for view in (0, 1):
@@ -34,8 +39,8 @@ def _frame(k: int, hands: list[tuple[float, float, float] | None]) -> StereoFram
         for p, colour in sorted(shown, key=lambda x: -x[0][2]):
             uv = RIG.project(np.array([p]))[view][0]
             f = RIG.left.fx / p[2]
-            axes = (int(0.045 * f), int(0.025 * f))
-            cv2.ellipse(img, (int(uv[0]), int(uv[1])), axes, 70, 0, 360, colour, -1)
+            axes = (int(0.5 * size[0] * f), int(0.5 * size[1] * f))
+            cv2.ellipse(img, (int(uv[0]), int(uv[1])), axes, angle, 0, 360, colour, -1)
         images.append(img)
     t = k / 15.0
     return StereoFrame(left=images[0], right=images[1], t_left=t, t_right=t, index=k)
@@ -82,9 +87,67 @@ def test_a_lost_hand_is_held_then_dropped_and_never_given_to_the_other() -> None
         obs = tracker.observe(_frame(k, [None, b]))
     assert tracker.slots[0].track_id == -1 and obs.hands[0].track_id == -1
     assert tracker.slots[1].track_id == ids[1]
-    obs = tracker.observe(_frame(12, [a, b]))  # back: a new track, in its own slot
-    assert "new_track" in obs.hands[0].flags
-    assert tracker.slots[0].track_id not in ids and tracker.slots[1].track_id == ids[1]
+    obs = tracker.observe(_frame(12, [a, b]))  # back: a new track, in its own slot,
+    assert "new_track" in obs.hands[0].flags  # with the identity it had before
+    assert _ids(tracker) == ids and obs.hands[0].track_id == ids[0]
+
+
+def test_a_lone_hand_takes_its_side_of_the_cameras_middle() -> None:
+    """The default rig's cameras are 12 cm apart: a hand at x = 4 cm (left camera
+    frame) is on the image's left of the middle (x = 6 cm): the user's right hand."""
+    tracker = BimanualTracker(RIG)
+    obs = tracker.observe(_frame(0, [None, (0.04, 0.0, 0.5)]))
+    assert not obs.hands[0].has_hand and _ids(tracker)[0] == -1
+    assert _ids(tracker)[1] >= 0
+    tracker = BimanualTracker(RIG)
+    tracker.observe(_frame(0, [(0.08, 0.0, 0.5), None]))
+    assert _ids(tracker)[0] >= 0 and _ids(tracker)[1] == -1
+
+
+def test_two_hands_side_by_side_in_one_blob_start_no_track() -> None:
+    """Two hand-sized ellipses (18 x 10 cm) end to end at one depth form one blob twice
+    a hand's length in both views: no track starts on it (neither hand is put on the
+    other's identity); both start once they part."""
+    tracker = BimanualTracker(RIG)
+    for k in range(3):
+        obs = tracker.observe(_frame(k, [(0.10, 0.0, 0.5), (-0.07, 0.0, 0.5)], (0.18, 0.1), 0))
+        assert not any(h.has_hand for h in obs.hands), k
+        assert _ids(tracker) == (-1, -1)
+    obs = tracker.observe(_frame(3, [(0.25, 0.0, 0.5), (-0.10, 0.0, 0.5)], (0.18, 0.1), 0))
+    assert min(_ids(tracker)) >= 0
+    assert tracker.slots[0].centre[0] > tracker.slots[1].centre[0]
+
+
+def test_no_new_track_next_to_a_held_hand() -> None:
+    """A blob pair within ``start_clearance`` of a held hand (a fragment of it) starts
+    no track in the free slot; the held hand takes it back within its gate."""
+    tracker = BimanualTracker(RIG)
+    tracker.observe(_frame(0, [(0.16, 0.0, 0.5), None]))
+    ids = _ids(tracker)
+    assert ids[0] >= 0 and ids[1] == -1
+    tracker.observe(_frame(1, [None, None]))  # lost: held
+    obs = tracker.observe(_frame(2, [(0.16, 0.0, 0.35), None]))  # 15 cm nearer
+    assert _ids(tracker)[1] == -1 and "new_track" not in obs.hands[1].flags
+
+
+def test_two_fits_on_one_hand_report_one() -> None:
+    """Both slots' palms on one hand (closer than ``min_separation``): the slot whose
+    prediction is further from it is not found that frame."""
+    tracker = BimanualTracker(RIG)
+    tracker.observe(_frame(0, [(0.15, 0.0, 0.5), (-0.12, 0.0, 0.5)]))
+    assert min(_ids(tracker)) >= 0
+    palm = np.eye(4)
+    palm[:3, 3] = (0.15, 0.0, 0.5)
+    hand = HandObservation.no_hand(1, 0.1, "left")
+    from dataclasses import replace
+
+    on_left = replace(hand, has_hand=True, palm_pose=palm)
+    measured = [(on_left, None), (replace(on_left, side="right"), None)]
+    assert tracker._duplicates(measured, 0.1) == [1]  # type: ignore[arg-type]
+    apart = palm.copy()
+    apart[0, 3] = -0.12
+    measured[1] = (replace(on_left, side="right", palm_pose=apart), None)
+    assert tracker._duplicates(measured, 0.1) == []  # type: ignore[arg-type]
 
 
 def test_a_second_hand_that_never_appears_is_reported() -> None:

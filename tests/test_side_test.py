@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any, cast
 
 from handbridge.vision.side_test import SideTest
@@ -50,3 +51,79 @@ def test_own_side_kept_unless_clearly_worse() -> None:
         own.fit_rms, left_spare.fit_rms = 0.15, 0.45  # the mirror fits 3x worse
         test.add(1, cast(HandTracker, own))
     assert test.verdict(1) == "own"
+
+
+class _Score:
+    def __init__(self, score: float) -> None:
+        self.side_score = score
+
+
+class _Detection:
+    def __init__(self, side: str, score: float) -> None:
+        self.side = side
+        self.left = _Score(score)
+        self.right = _Score(0.5)
+
+
+class _Fusion:
+    """A tracker's detector stage as the side test reads it: its runs and last pair."""
+
+    def __init__(self) -> None:
+        self.runs = 0
+        self.last: Any = None
+
+    def ran(self, side: str | None, score: float = 0.95) -> None:
+        self.runs += 1
+        det = None if side is None else _Detection(side, score)
+        self.last = SimpleNamespace(detection=det)
+
+
+class _Tracker(_Fit):
+    """A slot's tracker with a detector fused (its side as configured)."""
+
+    def __init__(self, side: str) -> None:
+        super().__init__()
+        self.config = SimpleNamespace(side=side)
+        self.fusion = _Fusion()
+        self.measured = 0
+
+    def measure(self, *args: Any, **kwargs: Any) -> None:
+        self.measured += 1
+
+
+def _measure(test: SideTest, s: int, own: _Tracker) -> None:
+    blobs: Any = (None, None)
+    test.measure(s, cast(HandTracker, own), None, None, blobs, 0, 0.0, (), (None, None))  # type: ignore[arg-type]
+
+
+def test_the_detectors_handedness_decides_without_a_spare_fit() -> None:
+    """Where the detector runs and is sure, its side names the hand (a left hand in the
+    right slot goes to the other side) and the other side's model is not fitted."""
+    left_spare, right_spare = _Tracker("left"), _Tracker("right")
+    test = SideTest(_trackers(left_spare, right_spare), frames=3)
+    own = _Tracker("right")
+    test.start(1)
+    for _ in range(3):
+        own.fit_rms = 0.1  # the fit alone would keep the right side
+        own.fusion.ran("left")
+        _measure(test, 1, own)
+    assert test.verdict(1) == "other"
+    assert left_spare.measured == 0  # no spare fit ran
+    test.start(1)
+    for _ in range(3):
+        own.fusion.ran("right")
+        _measure(test, 1, own)
+    assert test.verdict(1) == "own"
+
+
+def test_an_unsure_or_absent_detection_falls_back_to_the_fits() -> None:
+    left_spare, right_spare = _Tracker("left"), _Tracker("right")
+    test = SideTest(_trackers(left_spare, right_spare), frames=2)
+    own = _Tracker("left")
+    test.start(0)
+    own.fusion.ran("right", score=0.6)  # not sure: no vote
+    own.fit_rms, right_spare.fit_rms = None, 0.1
+    _measure(test, 0, own)
+    _measure(test, 0, own)  # the detector did not run this frame: no vote either
+    assert right_spare.measured == 2
+    assert test.verdict(0) == "other"  # by the fits: the left model was rejected

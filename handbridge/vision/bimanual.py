@@ -44,6 +44,7 @@ from handbridge.vision.hand_assignment import (
     HandSlot,
     assign_hands,
     new_hands,
+    one_hand_extent,
     sides_by_layout,
     stereo_candidates,
 )
@@ -80,8 +81,11 @@ class BimanualConfig:
             front hand's mask in an image is not seen.
         side_window: [s] a track this young whose side came from its place alone
             moves to the other slot when a second hand appears on its side.
-        side_frames: frames of a new track measured with both sides' models before
-            its side is decided by the better fit (`side_test`); 0: by place alone.
+        side_frames: frames of a new track measured with both sides' models (or the
+            detector's handedness) before its side is decided (`side_test`); 0: by
+            place alone.
+        min_separation: [m] two hands' palms nearer each other than this are two fits
+            of one hand: the one that jumped from its prediction is not found.
     """
 
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -90,6 +94,7 @@ class BimanualConfig:
     occlusion_radius: float = 1.0
     side_window: float = 1.0
     side_frames: int = 4
+    min_separation: float = 0.06
 
     def __post_init__(self) -> None:
         if self.merge_growth < 1.0:
@@ -98,6 +103,8 @@ class BimanualConfig:
             raise ConfigError(f"occlusion_radius must be >= 0, got {self.occlusion_radius}")
         if self.side_frames < 0:
             raise ConfigError(f"side_frames must be >= 0, got {self.side_frames}")
+        if self.min_separation < 0.0:
+            raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
         if self.side_window < 0.0:
             raise ConfigError(f"side_window must be >= 0, got {self.side_window}")
 
@@ -209,8 +216,12 @@ class BimanualTracker:
         self.slots = (HandSlot("left"), HandSlot("right"))
         self._views = left.views
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
+        self._focal = float(rig.left.fx)
+        # x [m] of the point between the cameras (a lone new hand's side by layout)
+        self._middle = 0.5 * float(rig.right_center[0])
         self._frames = 0
         self._next_id = 0
+        self._last_ids = [-1, -1]  # each slot's last track id (a re-found hand keeps it)
         self.frames_seen = [0, 0]  # frames each hand was measured in
 
     @property
@@ -264,21 +275,20 @@ class BimanualTracker:
         new = [False, False]
         free_slots = [s for s in (0, 1) if not self.slots[s].tracked]
         if free_slots:
-            chosen, new = self._new_hands(cands, chosen, free_slots, t)
+            chosen, new = self._new_hands(views, cands, chosen, free_slots, t)
         timings["tracking"] = time.perf_counter() - t0
 
         # 4. each hand measured on its blobs, the other hand's pixels excluded
         obs: list[HandObservation | None] = [None, None]
-        spare_obs: list[HandObservation | None] = [None, None]
         near = self._near(views, cands, chosen)
+        measured: list[tuple[HandObservation, Candidate] | None] = [None, None]
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
             if chosen[s] < 0:
                 continue
             c = cands[chosen[s]]
             if new[s]:
-                self._next_id += 1
-                slot.start(self._next_id - 1, c.centre, t)
+                slot.start(self._track_id(s), c.centre, t)
                 tr.forget()
                 self.sides.start(s)
                 self.conflict = False
@@ -304,27 +314,29 @@ class BimanualTracker:
                 adapt=not near,
                 track_id=slot.track_id,
             )
-            if self.sides.running[s]:  # the other side's model on the same blobs
-                spare_obs[s] = self.sides.spare(s).measure(
-                    left, right, bl, br, idx, t, flags, {}, exclude=exclude, adapt=False
-                )
-                self.sides.add(s, tr)
-            alone = c.left not in views[0].split and c.right not in views[1].split
-            # the wrist of an accepted model fit (a filtered or predicted palm drifts)
-            wrist = np.asarray(o.palm_pose[:3, 3]) if "model_fitted" in o.flags else None
-            off = False
-            if o.has_hand and slot.anchor is not None and not new[s]:
-                centre = o.palm_pose[:3, 3] + slot.anchor
-                off = bool(
-                    np.linalg.norm(centre - c.centre) > 2.0 * acfg.gate
-                    or np.linalg.norm(centre - slot.predict(t)) > slot.jump_limit(t, acfg)
-                )
-            if off:
+            self.sides.measure(s, tr, left, right, (bl, br), idx, t, flags, exclude)
+            if self._off(s, o, c, new[s], t):
                 # the hand's palm left its blobs or jumped from its prediction (a fit to a
                 # sliver of a hidden hand, or to the other hand's blob): not this hand
                 # this frame; its fit starts over
                 tr.forget()
                 continue
+            measured[s] = (o, c)
+        for s in self._duplicates(measured, t):
+            # both hands' palms on one hand: the one that jumped from its prediction
+            # is not found this frame
+            self.trackers[s].forget()
+            measured[s] = None
+        for s in (0, 1):
+            m = measured[s]
+            if m is None:
+                continue
+            o, c = m
+            slot = self.slots[s]
+            bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
+            alone = c.left not in views[0].split and c.right not in views[1].split
+            # the wrist of an accepted model fit (a filtered or predicted palm drifts)
+            wrist = np.asarray(o.palm_pose[:3, 3]) if "model_fitted" in o.flags else None
             if alone and wrist is not None:
                 slot.anchor = c.centre - wrist
             obs[s] = o
@@ -342,6 +354,12 @@ class BimanualTracker:
                 br if c.right not in views[1].split else slot.shapes[1],
             )
             self.frames_seen[s] += 1
+            if (near or merged) and o.has_hand and "model_fitted" not in o.flags:
+                # beside the other hand, a palm the model fit did not confirm (the
+                # contour's estimate, or a prediction) may lie on the other hand: its
+                # blobs keep its identity, but it is not reported this frame
+                held = HandObservation.no_hand(idx, t, HAND_SIDES[s], ("no_hand", "held"))
+                obs[s] = replace(held, track_id=o.track_id, timings=dict(o.timings))
         # a hand not found: held while its hold lasts, then dropped
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
@@ -367,6 +385,15 @@ class BimanualTracker:
                 replace(o, flags=(*o.flags, "side_conflict")) if o is not None else None
                 for o in obs
             ]
+        # a new track whose side test runs on: its identity is not known yet, so it is
+        # not reported (the second hand not yet found, rather than on the wrong side)
+        for s in (0, 1):
+            seen = obs[s]
+            if seen is not None and seen.has_hand and self.sides.running[s]:
+                pending = HandObservation.no_hand(
+                    idx, t, HAND_SIDES[s], ("no_hand", "side_pending"), dict(seen.timings)
+                )
+                obs[s] = replace(pending, track_id=seen.track_id)
 
         # 5. the tips of the hand behind, where the front hand covers them
         t0 = time.perf_counter()
@@ -400,10 +427,16 @@ class BimanualTracker:
         return BimanualObservation(idx, t, (hands[0], hands[1]), HAND_SIDES, (), timings)
 
     def _new_hands(
-        self, cands: list[Candidate], chosen: list[int], free_slots: list[int], t: float
+        self,
+        views: list[_ViewHands],
+        cands: list[Candidate],
+        chosen: list[int],
+        free_slots: list[int],
+        t: float,
     ) -> tuple[list[int], list[bool]]:
         """The free slots' new hands among the candidates left (`new_hands`), each
-        beyond every tracked hand's gate (a held hand seen again is not a new one);
+        beyond every tracked hand's gate and ``start_clearance`` (a held hand seen again
+        is not a new one), with blobs of one hand's extent (`one_hand_extent`);
         two appearing together, or one beside a hand tracked for at most
         ``side_window`` s, take their slots by their places (`sides_by_layout`)."""
         acfg = self.config.assignment
@@ -411,13 +444,49 @@ class BimanualTracker:
         taken = [k for k in chosen if k >= 0]
         used_l = {cands[k].left for k in taken}
         used_r = {cands[k].right for k in taken}
+        length = max(float(m.hand_length) for m in self.models)
         allowed = [
             k
             for k, c in enumerate(cands)
             if c.left not in used_l
             and c.right not in used_r
-            and all(np.linalg.norm(c.centre - s.predict(t)) > s.gate(t, acfg) for s in tracked)
+            and all(
+                np.linalg.norm(c.centre - s.predict(t)) > max(s.gate(t, acfg), acfg.start_clearance)
+                for s in tracked
+            )
+            and one_hand_extent(
+                views[0].blobs[c.left], views[1].blobs[c.right], c.centre[2], self._focal, length
+            )
+            <= acfg.start_extent
         ]
+        if len(free_slots) == 1 and len(allowed) > 1:
+            # the new hand's blob pair is one of the best pairing of all free blobs into
+            # two hands (a pair across the two hands, nearer than either, leaves the
+            # other two blobs unpaired: it is never a hand)
+            unused = [
+                k
+                for k, c in enumerate(cands)
+                if c.left not in used_l
+                and c.right not in used_r
+                and one_hand_extent(
+                    views[0].blobs[c.left],
+                    views[1].blobs[c.right],
+                    c.centre[2],
+                    self._focal,
+                    length,
+                )
+                <= acfg.start_extent
+            ]
+            matching = new_hands(
+                [cands[k] for k in unused],
+                (),
+                2,
+                2.0 * self.config.tracker.min_hand_area,
+                acfg.start_ratio,
+            )
+            if len(matching) == 2:
+                best = {unused[i] for i in matching}
+                allowed = [k for k in allowed if k in best]
         sub = new_hands(
             [cands[k] for k in allowed],
             (),
@@ -430,7 +499,7 @@ class BimanualTracker:
         if not picks:
             return chosen, new
         if len(free_slots) == 2:
-            order = sides_by_layout([cands[k].centre for k in picks], acfg.layout)
+            order = sides_by_layout([cands[k].centre for k in picks], acfg.layout, self._middle)
             for k, s in zip(picks, order, strict=True):
                 chosen[s], new[s] = k, True
             return chosen, new
@@ -445,6 +514,47 @@ class BimanualTracker:
                 free, held = held, free
         chosen[free], new[free] = picks[0], True
         return chosen, new
+
+    def _track_id(self, s: int) -> int:
+        """The id of slot ``s``'s new track: the id its hand had before (a hand lost
+        and found again keeps its identity), else a fresh one."""
+        if self._last_ids[s] < 0:
+            self._last_ids[s] = self._next_id
+            self._next_id += 1
+        return self._last_ids[s]
+
+    def _off(self, s: int, o: HandObservation, c: Candidate, new: bool, t: float) -> bool:
+        """Whether slot ``s``'s measured palm is not on its blobs: further than the
+        hand's length from the candidate's centre, or (with its anchor) off the
+        candidate or jumped from the slot's prediction."""
+        if not o.has_hand:
+            return False
+        slot, acfg = self.slots[s], self.config.assignment
+        palm = np.asarray(o.palm_pose[:3, 3])
+        if np.linalg.norm(palm - c.centre) > float(self.trackers[s].model.hand_length):
+            return True
+        if slot.anchor is None or new:
+            return False
+        centre = palm + slot.anchor
+        return bool(
+            np.linalg.norm(centre - c.centre) > 2.0 * acfg.gate
+            or np.linalg.norm(centre - slot.predict(t)) > slot.jump_limit(t, acfg)
+        )
+
+    def _duplicates(
+        self, measured: list[tuple[HandObservation, Candidate] | None], t: float
+    ) -> list[int]:
+        """The slot to drop when both hands' palms lie within ``min_separation`` of
+        each other (two fits of one hand): the one further from its own prediction
+        (its blob centre for a new track); else none."""
+        a, b = measured
+        if a is None or b is None or not (a[0].has_hand and b[0].has_hand):
+            return []
+        palms = [np.asarray(m[0].palm_pose[:3, 3]) for m in (a, b)]
+        if np.linalg.norm(palms[0] - palms[1]) >= self.config.min_separation:
+            return []
+        jump = [float(np.linalg.norm(palms[s] - self.slots[s].predict(t))) for s in (0, 1)]
+        return [0 if jump[0] > jump[1] else 1]
 
     def _decide_sides(self) -> int | Literal["swap"] | None:
         """Act on the side tests (`side_test`): a hand of the other side moves to the
@@ -488,6 +598,7 @@ class BimanualTracker:
         for tr in self.trackers:
             tr.forget()
         self.frames_seen.reverse()
+        self._last_ids.reverse()
 
     def _split_merged(self, k: int, view: _ViewHands, t: float) -> bool:
         """Split view ``k``'s blob holding both tracked hands' predicted centres (see

@@ -53,6 +53,14 @@ class AssignmentConfig:
         start_ratio: a new hand's two blobs differ in area by at most this ratio (a
             blob holding both hands in one view, paired with one hand's in the other,
             starts no track).
+        start_extent: a new hand's blobs' semi-major axis [px] is at most this times
+            the hand's length projected at the candidate's depth (one hand's blob
+            measures 0.4 to 0.6 of it; two hands side by side in one blob, 0.9 and
+            more: no track starts on them, the second hand is not yet found).
+        start_clearance: [m] a new hand's centre lies at least this far from every
+            tracked hand's predicted centre (a blob pair next to a held hand is that
+            hand's fragment, or a pairing of one view's blob of it with the other
+            hand's: it starts no track while the held hand may still be re-found).
     """
 
     gate: float = 0.09
@@ -64,6 +72,8 @@ class AssignmentConfig:
     jump: float = 0.05
     layout: Layout = "facing"
     start_ratio: float = 1.35
+    start_extent: float = 0.75
+    start_clearance: float = 0.16
 
     def __post_init__(self) -> None:
         if self.jump <= 0:
@@ -85,6 +95,11 @@ class AssignmentConfig:
             raise ConfigError(
                 f"start_ratio must be in [1, max_area_ratio = {self.max_area_ratio}], got "
                 f"{self.start_ratio}"
+            )
+        if self.start_extent <= 0 or self.start_clearance < 0:
+            raise ConfigError(
+                f"start_extent > 0 and start_clearance >= 0 needed, got {self.start_extent}, "
+                f"{self.start_clearance}"
             )
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout {self.layout!r} unknown; valid: {choices(LAYOUTS)}")
@@ -310,20 +325,31 @@ def new_hands(
     return best
 
 
-def sides_by_layout(centres: list[np.ndarray], layout: Layout) -> list[int]:
+def sides_by_layout(centres: list[np.ndarray], layout: Layout, middle: float = 0.0) -> list[int]:
     """The hand slot (0 left, 1 right) of each new hand by its place in the image.
 
     Two new hands: the one further along +x (the left camera's right) is the user's
     left hand when the cameras face the user, the right one from behind. One: by the
-    sign of its x.
+    side of ``middle`` [m] (the x of the point between the cameras, where the user's
+    body faces them) it lies on.
     """
     sign = 1.0 if layout == "facing" else -1.0
     if len(centres) >= 2:
         xs = [sign * float(c[0]) for c in centres[:2]]
         return [0, 1] if xs[0] >= xs[1] else [1, 0]
     if len(centres) == 1:
-        return [0 if sign * float(centres[0][0]) >= 0.0 else 1]
+        return [0 if sign * (float(centres[0][0]) - middle) >= 0.0 else 1]
     return []
+
+
+def one_hand_extent(
+    left: Blob, right: Blob, depth: float, focal: float, hand_length: float
+) -> float:
+    """The larger of the two blobs' semi-major axes [px] over the hand's length
+    ``hand_length`` [m] projected at ``depth`` [m] with focal length ``focal`` [px]:
+    0.4 to 0.6 for one hand's blob, about 1 or more for two hands side by side."""
+    scale = focal * hand_length / max(float(depth), 1e-3)
+    return max(float(left.a), float(right.a)) / scale
 
 
 __all__ = [
@@ -334,6 +360,7 @@ __all__ = [
     "Layout",
     "assign_hands",
     "new_hands",
+    "one_hand_extent",
     "sides_by_layout",
     "stereo_candidates",
 ]

@@ -33,6 +33,7 @@ ObservationFlag = Literal[
     "hands_merged",  # two hands: they share a skin blob in an image, which was split
     "hand_occluded",  # two hands: some tips lie behind the other hand (not seen)
     "side_conflict",  # two hands: the evidence calls both hands the same side
+    "side_pending",  # two hands: a new track whose side is still tested (not reported)
 ]
 #: Every `ObservationFlag`, in that order.
 FLAGS: tuple[ObservationFlag, ...] = get_args(ObservationFlag)

@@ -1,12 +1,18 @@
-"""Which side a new hand is: the side whose hand model fits it better (`SideTest`).
+"""Which side a new hand is: the detector's handedness where a keypoint detector runs,
+else the side whose hand model fits it better (`SideTest`).
 
-For the first ``frames`` frames of a new track, a spare tracker with the other side's
-model measures the same blobs as the track's own tracker; each frame costs each tracker
-its model fit's rms [px] when the fit is accepted, else ``miss_cost``. A mirror hand fits
-a hand's silhouette and stereo tips badly (a right model on a left hand: rejected, or
-two to three times the rms), so the summed costs name the side: ``"other"`` when the
-other side's cost is below ``ratio`` times the own, ``"own"`` when the own is below
-``ratio`` times the other's, else ``"own"`` (undecided keeps the side it has).
+Where the track's tracker fuses a keypoint detector and it ran on a frame and is sure of
+the hand's side (a view's side score above ``side_sure``), that frame is a vote for the
+side it names and no spare fit runs (the detector tells handedness from the hand's
+appearance, and costs far less than a second model fit). On the other frames of the
+first ``frames`` of a new track, a spare tracker with the other side's model measures
+the same blobs as the track's own tracker; each frame costs each tracker its model
+fit's rms [px] when the fit is accepted, else ``miss_cost``. A mirror hand fits a hand's
+silhouette and stereo tips badly (a right model on a left hand: rejected, or two to
+three times the rms), so the summed costs name the side: ``"other"`` when the other
+side's cost is below ``ratio`` times the own, else ``"own"`` (undecided keeps the side
+it has). With detector votes among the frames, the votes decide: ``"other"`` when more
+name the other side than the own.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from typing import Literal
 
 import numpy as np
 
+from handbridge.vision.blobs import Blob
 from handbridge.vision.tracker import HandTracker
 
 Verdict = Literal["own", "other"]
@@ -36,6 +43,8 @@ class SideTest:
         frames: frames measured before the verdict.
         ratio: the cost ratio that decides (< 1).
         miss_cost: [px] a frame's cost of a rejected or missing fit.
+        side_sure: a detection's side counts as a vote when a view's side score
+            exceeds this.
     """
 
     def __init__(
@@ -44,18 +53,23 @@ class SideTest:
         frames: int = 4,
         ratio: float = 0.6,
         miss_cost: float = 1.0,
+        side_sure: float = 0.8,
     ) -> None:
         self.spares = spares
         self.frames = frames
         self.ratio = ratio
         self.miss_cost = miss_cost
+        self.side_sure = side_sure
         self.cost = np.zeros((2, 2))  # [slot, own / other]
+        self.votes = np.zeros((2, 2), int)  # [slot, own / other]: detector votes
         self.count = [0, 0]
         self.running = [False, False]
+        self._runs = [0, 0]  # each slot's tracker's detector runs, last seen
 
     def start(self, s: int) -> None:
         """Slot ``s`` began a new track: its test starts over."""
         self.cost[s] = 0.0
+        self.votes[s] = 0
         self.count[s] = 0
         self.running[s] = self.frames > 0
         self.spares[1 - s].forget()
@@ -68,6 +82,50 @@ class SideTest:
         """The tracker of the other side's model for slot ``s``'s hand."""
         return self.spares[1 - s]
 
+    def measure(
+        self,
+        s: int,
+        own: HandTracker,
+        left: np.ndarray,
+        right: np.ndarray,
+        blobs: tuple[Blob, Blob],
+        index: int,
+        t: float,
+        flags: tuple[str, ...],
+        exclude: tuple[np.ndarray | None, np.ndarray | None],
+    ) -> None:
+        """One frame of slot ``s``'s test, after its tracker ``own`` measured the hand
+        on ``blobs`` (left, right): the detector's vote when it ran this frame and is
+        sure, else the spare tracker measures the same blobs (``exclude``: the other
+        hand's pixels per view) and both fits' costs add up. Nothing when the slot's
+        test is not running."""
+        if not self.running[s]:
+            return
+        side = self.detected_side(s, own)
+        if side is not None:
+            self.votes[s, 0 if side == own.config.side else 1] += 1
+            self.count[s] += 1
+            return
+        self.spare(s).measure(
+            left, right, blobs[0], blobs[1], index, t, flags, {}, exclude=exclude, adapt=False
+        )
+        self.add(s, own)
+
+    def detected_side(self, s: int, own: HandTracker) -> str | None:
+        """The side the detector of slot ``s``'s tracker ``own`` named, when it ran
+        since the last call and a view's side score exceeds ``side_sure``; else None."""
+        fusion = own.fusion
+        if fusion is None:
+            return None
+        ran = fusion.runs != self._runs[s]
+        self._runs[s] = fusion.runs
+        det = None if fusion.last is None else fusion.last.detection
+        if not ran or det is None:
+            return None
+        if max(det.left.side_score, det.right.side_score) <= self.side_sure:
+            return None
+        return str(det.side)
+
     def add(self, s: int, own: HandTracker) -> None:
         """One frame measured by slot ``s``'s tracker ``own`` and its spare."""
         self.cost[s, 0] += fit_cost(own, self.miss_cost)
@@ -79,6 +137,8 @@ class SideTest:
         running test)."""
         if not self.running[s] or self.count[s] < self.frames:
             return None
+        if self.votes[s].any():
+            return "other" if self.votes[s, 1] > self.votes[s, 0] else "own"
         own, other = self.cost[s]
         return "other" if other < self.ratio * own else "own"
 
