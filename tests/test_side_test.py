@@ -26,7 +26,7 @@ def _trackers(*fits: _Fit) -> Any:
 
 def test_the_better_fitting_side_wins_after_its_frames() -> None:
     left_spare, right_spare, own = _Fit(), _Fit(), _Fit()
-    test = SideTest(_trackers(left_spare, right_spare), frames=3)
+    test = SideTest(_trackers(left_spare, right_spare), frames=3, early=3)
     test.start(0)  # slot 0 (left): its spare is the right-model tracker
     assert right_spare.forgot == 1 and test.spare(0) is cast(HandTracker, right_spare)
     for _ in range(3):
@@ -36,6 +36,22 @@ def test_the_better_fitting_side_wins_after_its_frames() -> None:
     assert test.verdict(0) == "other"
     test.stop(0)
     assert test.verdict(0) is None
+
+
+def test_a_clear_case_is_decided_early() -> None:
+    left_spare, right_spare, own = _Fit(), _Fit(), _Fit()
+    test = SideTest(_trackers(left_spare, right_spare), frames=4, early=2)
+    test.start(1)
+    own.fit_rms, left_spare.fit_rms = 0.15, None  # the mirror model rejected
+    test.add(1, cast(HandTracker, own))
+    assert test.verdict(1) is None
+    test.add(1, cast(HandTracker, own))
+    assert test.verdict(1) == "own"  # after 2 of 4 frames
+    test.start(1)
+    for rms_own, rms_other in ((0.2, 0.15), (0.2, 0.16)):  # about the same: waits
+        own.fit_rms, left_spare.fit_rms = rms_own, rms_other
+        test.add(1, cast(HandTracker, own))
+    assert test.verdict(1) is None
 
 
 def test_own_side_kept_unless_clearly_worse() -> None:

@@ -353,13 +353,14 @@ class BimanualTracker:
                 bl if c.left not in views[0].split else slot.shapes[0],
                 br if c.right not in views[1].split else slot.shapes[1],
             )
-            self.frames_seen[s] += 1
-            if (near or merged) and o.has_hand and "model_fitted" not in o.flags:
-                # beside the other hand, a palm the model fit did not confirm (the
-                # contour's estimate, or a prediction) may lie on the other hand: its
-                # blobs keep its identity, but it is not reported this frame
+            # a palm the model fit did not confirm (the contour's estimate, or a
+            # prediction) may lie on the other hand (beside it, behind it, or not
+            # found yet): its blobs keep its identity, but it is not reported
+            if o.has_hand and "model_fitted" not in o.flags:
                 held = HandObservation.no_hand(idx, t, HAND_SIDES[s], ("no_hand", "held"))
                 obs[s] = replace(held, track_id=o.track_id, timings=dict(o.timings))
+            else:
+                self.frames_seen[s] += 1
         # a hand not found: held while its hold lasts, then dropped
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]

@@ -11,8 +11,10 @@ fit's rms [px] when the fit is accepted, else ``miss_cost``. A mirror hand fits 
 silhouette and stereo tips badly (a right model on a left hand: rejected, or two to
 three times the rms), so the summed costs name the side: ``"other"`` when the other
 side's cost is below ``ratio`` times the own, else ``"own"`` (undecided keeps the side
-it has). With detector votes among the frames, the votes decide: ``"other"`` when more
-name the other side than the own.
+it has). A clear case ends the test early, after ``early`` frames: one side's cost
+below half ``ratio`` times the other's (a mirror model rejected on every frame while
+the own fits). With detector votes among the frames, the votes decide: ``"other"``
+when more name the other side than the own.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ class SideTest:
         miss_cost: [px] a frame's cost of a rejected or missing fit.
         side_sure: a detection's side counts as a vote when a view's side score
             exceeds this.
+        early: frames after which a clear case (costs apart by half ``ratio``) is
+            decided (``frames`` or more: never early).
     """
 
     def __init__(
@@ -54,12 +58,14 @@ class SideTest:
         ratio: float = 0.6,
         miss_cost: float = 1.0,
         side_sure: float = 0.8,
+        early: int = 2,
     ) -> None:
         self.spares = spares
         self.frames = frames
         self.ratio = ratio
         self.miss_cost = miss_cost
         self.side_sure = side_sure
+        self.early = early
         self.cost = np.zeros((2, 2))  # [slot, own / other]
         self.votes = np.zeros((2, 2), int)  # [slot, own / other]: detector votes
         self.count = [0, 0]
@@ -135,11 +141,16 @@ class SideTest:
     def verdict(self, s: int) -> Verdict | None:
         """Slot ``s``'s side once its frames are measured (None before, or without a
         running test)."""
-        if not self.running[s] or self.count[s] < self.frames:
+        if not self.running[s] or self.count[s] < min(self.early, self.frames):
             return None
         if self.votes[s].any():
+            if self.count[s] < self.frames:
+                return None
             return "other" if self.votes[s, 1] > self.votes[s, 0] else "own"
         own, other = self.cost[s]
+        if self.count[s] < self.frames:  # early: only a clear case
+            clear = 0.5 * self.ratio
+            return "other" if other < clear * own else "own" if own < clear * other else None
         return "other" if other < self.ratio * own else "own"
 
 
