@@ -200,3 +200,33 @@ def test_two_right_hands_are_flagged_not_swapped() -> None:
             ids = _ids(tracker)
     assert tracker.conflict and any("side_conflict" in f for f in flags[-3:])
     assert min(ids) >= 0 and ids[0] != ids[1]
+
+
+def test_a_palm_the_fit_did_not_confirm_is_not_reported() -> None:
+    """A hand measured without an accepted model fit (its palm the contour's estimate or
+    a prediction) is reported not found, held with its identity; its blobs still move
+    its slot."""
+    from dataclasses import replace
+
+    tracker = BimanualTracker(RIG)
+    measure = tracker.trackers[0].measure
+
+    def unconfirmed(*args: object, **kwargs: object) -> HandObservation:
+        o = measure(*args, **kwargs)  # type: ignore[arg-type]
+        palm = np.eye(4)
+        palm[:3, 3] = tracker.slots[0].centre
+        flags = tuple(f for f in o.flags if f != "model_fitted")
+        return replace(o, has_hand=True, palm_pose=palm, flags=(*flags, "predicted"))
+
+    tracker.trackers[0].measure = unconfirmed  # type: ignore[method-assign]
+    checked = 0
+    for k in range(6):
+        a = (0.15 - 0.01 * k, 0.0, 0.5)
+        obs = tracker.observe(_frame(k, [a, (-0.12, 0.0, 0.5)]))
+        if tracker.slots[0].tracked and not tracker.sides.running[0]:
+            assert not obs.hands[0].has_hand and "held" in obs.hands[0].flags, k
+            assert obs.hands[0].track_id == tracker.slots[0].track_id >= 0
+            checked += 1
+    assert checked >= 2
+    assert abs(tracker.slots[0].centre[0] - 0.10) < 0.02  # followed by its blobs
+    assert tracker.summary()["frames_with_hand"]["left"] == 0
