@@ -135,7 +135,8 @@ class PairReplay(NamedTuple):
         compared: frames compared (both hands each).
         matched: frames whose two commands were reproduced bit for bit.
         first_mismatch: frame index of the first difference, or None.
-        max_abs_difference: largest joint target difference [rad] (0 when exact).
+        max_abs_difference: largest joint target difference [rad] (`resimulate_pair`:
+            largest qpos entry difference) of a mismatch (0 when exact).
     """
 
     compared: int
@@ -147,6 +148,31 @@ class PairReplay(NamedTuple):
     def exact(self) -> bool:
         """Every compared frame reproduced, and at least one compared."""
         return self.compared > 0 and self.matched == self.compared
+
+
+class _Tally:
+    """Frames compared and matched by a replay, its first and largest difference."""
+
+    def __init__(self) -> None:
+        self.compared = self.matched = 0
+        self.first: int | None = None
+        self.worst = 0.0
+
+    def add(self, index: int, same: bool, values: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """One frame: ``same`` whether both hands reproduced; ``values`` (recorded,
+        replayed) arrays of each hand for the largest difference of a mismatch."""
+        self.compared += 1
+        if same:
+            self.matched += 1
+            return
+        self.first = index if self.first is None else self.first
+        for want, got in values:
+            if want.shape == got.shape:
+                self.worst = max(self.worst, float(np.max(np.abs(want - got))))
+
+    def result(self) -> PairReplay:
+        """The counts as a `PairReplay`."""
+        return PairReplay(self.compared, self.matched, self.first, self.worst)
 
 
 def replay_pair(
@@ -170,26 +196,66 @@ def replay_pair(
     reader = CaptureReader(path)
     recorded = dict((c[1].index, c) for c in pair_commands(reader))
     loop = pair_loop_from_capture(reader, simulate) if loop is None else loop
-    compared = matched = 0
-    first: int | None = None
-    worst = 0.0
+    tally = _Tally()
     try:
         for result in loop.pipeline(RecordingSource(path), sinks).run():
             want = recorded.get(result.index)
             if want is None:
                 continue
-            compared += 1
             got = result.command.commands
-            if all(w.replays(g) for w, g in zip(want, got, strict=True)):
-                matched += 1
-                continue
-            first = result.index if first is None else first
-            for w, g in zip(want, got, strict=True):
-                if w.q.shape == g.q.shape:
-                    worst = max(worst, float(np.max(np.abs(w.q - g.q))))
+            same = all(w.replays(g) for w, g in zip(want, got, strict=True))
+            tally.add(result.index, same, [(w.q, g.q) for w, g in zip(want, got, strict=True)])
     finally:
         loop.close()
-    return PairReplay(compared, matched, first, worst)
+    return tally.result()
+
+
+def pair_states(reader: Any) -> tuple[dict[int, Any], dict[int, Any]]:
+    """The recorded (left, right) `SimState` s, each by frame index."""
+    from handbridge.sim.state import SimState
+
+    return (
+        {
+            m.sequence: SimState.from_record(m.record)
+            for m in reader.messages([topic("state", "left")])
+        },
+        {
+            m.sequence: SimState.from_record(m.record)
+            for m in reader.messages([topic("state", "right")])
+        },
+    )
+
+
+def resimulate_pair(path: str | Path) -> PairReplay:
+    """Step the pair simulation with a capture's recorded commands (no re-tracking) and
+    compare each frame's simulated joint positions of both hands with the recorded
+    states, bit for bit (the two-hand ``replay --commands-only``).
+
+    Raises:
+        RecordingError: not a two-hand capture, or one without simulator states.
+    """
+    from handbridge.io.capture import CaptureReader
+
+    reader = CaptureReader(path)
+    states = pair_states(reader)
+    if not (states[0] and states[1]):
+        raise RecordingError(
+            f"capture {str(path)!r} has no simulator states of both hands (recorded without "
+            "the simulation); replay it from its images (leave out --commands-only)"
+        )
+    loop = pair_loop_from_capture(reader, simulate=True)
+    tally = _Tally()
+    try:
+        for commands in pair_commands(reader):
+            got = loop.simulation.step(commands).states
+            index = commands[1].index
+            if index not in states[0] or index not in states[1]:
+                continue
+            qpos = [(states[h][index].qpos, got[h].qpos) for h in range(2)]
+            tally.add(index, all(w.tobytes() == g.tobytes() for w, g in qpos), qpos)
+    finally:
+        loop.close()
+    return tally.result()
 
 
 __all__ = [
@@ -200,6 +266,8 @@ __all__ = [
     "open_pair_capture",
     "pair_commands",
     "pair_loop_from_capture",
+    "pair_states",
     "replay_pair",
+    "resimulate_pair",
     "topic",
 ]
