@@ -10,12 +10,21 @@ Per frame, in the order `BimanualTracker.observe` runs them:
 3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
    not found is held (identity kept) for ``assignment.hold`` s; a new hand takes a free
-   slot only, its side first from its place in the image (``assignment.layout``), then,
-   after ``side_frames`` frames fitted with both sides' models, from the model that
-   fits it better (`side_test`; both hands best fitted by one side: ``side_conflict``);
+   slot only: never on a blob pair of two hands' extent (``start_extent``: two hands
+   side by side in one blob start no track), nor within ``start_clearance`` of a
+   tracked hand, nor on a pair outside the best pairing of the free blobs into two
+   hands (a pair across the hands); a hand found again in its slot keeps its id. Its
+   side first from its place in the image (``assignment.layout``), then from the
+   detector's handedness where it runs, else the side whose model fits it better over
+   ``side_frames`` frames (`side_test`; both hands best fitted by one side:
+   ``side_conflict``); until then it is not reported (``side_pending``);
 4. each hand measured by its own `HandTracker` (its model of its side, its filters and
    model fit) on its blobs, the other hand's pixels excluded from its region (in the
-   model fit they count as occluder);
+   model fit they count as occluder); a palm further than the hand's length from its
+   blobs, or jumped from its prediction, is not this hand this frame; of two palms
+   within ``min_separation`` (two fits of one hand) the one further from its own
+   prediction is dropped; a palm the model fit did not confirm is not reported (held:
+   its blobs keep its identity), as it may lie on the other hand;
 5. the tips of the hand behind that lie on the front hand's mask in an image flagged not
    seen (``hand_occluded``): never measured on the wrong hand.
 
