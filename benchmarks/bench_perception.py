@@ -16,7 +16,12 @@ detector's full cost); for each the share of frames it ran on and its own time t
 Then peak RSS. Compiled kernels and the detector are warmed up on the first frames
 before timing.
 
-    python benchmarks/bench_perception.py [--frames 30] [--sequences waving,pinch_grasp]
+A sequence named ``<sequence>-near`` is rendered with a 0.22 m hand and the cameras
+`NEAR` nearer (about 0.35 m from the hand instead of 0.5: the hand fills about twice
+the image area). ``--breakdown`` adds where the time of the p95 frames goes, per stage
+(process CPU time and wall, `stage_clock`).
+
+    python benchmarks/bench_perception.py [--frames 30] [--sequences waving,waving-near]
 """
 
 from __future__ import annotations
@@ -28,10 +33,38 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
 import resource
+import sys
 import time
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from handbridge.render.source import SyntheticConfig
+
+
+NEAR = 0.15
+"""[m] how much nearer the hand the cameras are for a ``<sequence>-near`` sequence."""
+
+
+def synthetic_config(name: str, frames: int, background: str) -> SyntheticConfig:
+    """The renderer's settings of a benchmark sequence (see the module docstring)."""
+    from handbridge.render.scene import DEFAULT_LEFT_TO_WORLD
+    from handbridge.render.source import SyntheticConfig
+
+    if not name.endswith("-near"):
+        return SyntheticConfig(sequence=name, frames=frames, background=background)
+    left_to_world = DEFAULT_LEFT_TO_WORLD.copy()
+    left_to_world[:3, 3] += NEAR * left_to_world[:3, 2]  # along the optical axis
+    return SyntheticConfig(
+        sequence=name.removesuffix("-near"),
+        frames=frames,
+        background=background,
+        hand_length=0.22,
+        left_to_world=left_to_world,
+    )
 
 
 def main() -> None:
@@ -39,7 +72,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--frames", type=int, default=30)
-    ap.add_argument("--sequences", default="waving,pinch_grasp,power_grasp")
+    ap.add_argument("--sequences", default="waving,pinch_grasp,power_grasp,waving-near")
     ap.add_argument("--background", default="clutter")
     ap.add_argument(
         "--detector",
@@ -47,30 +80,43 @@ def main() -> None:
         choices=("auto", "mediapipe", "none"),
         help="the fused rows' detector (auto: when installed; none: no fused rows)",
     )
+    ap.add_argument(
+        "--breakdown",
+        action="store_true",
+        help="also run the scheduled fused tracker (the model fit alone without a "
+        "detector) once more with every stage clocked (`stage_clock`): where the CPU "
+        "time of its p95 frames goes",
+    )
     args = ap.parse_args()
     cv2.setNumThreads(1)
     from handbridge.glbackend import select_gl_backend
 
     select_gl_backend()
-    from handbridge.render.source import SyntheticConfig, SyntheticSource
+    from handbridge.render.source import SyntheticSource
     from handbridge.stereo import default_rig
     from handbridge.vision import HandTracker, TrackerConfig
     from handbridge.vision.detector import make_detector
     from handbridge.vision.detector.fusion import FusionConfig
 
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from stage_clock import StageClock, frame_kind, tail_table
+
     rig = default_rig()
     frames = {}
     for seq in args.sequences.split(","):
-        with SyntheticSource(
-            SyntheticConfig(sequence=seq, frames=args.frames, background=args.background)
-        ) as src:
+        with SyntheticSource(synthetic_config(seq, args.frames, args.background)) as src:
             frames[seq] = [f.without_truth() for f in src]
 
     detector = make_detector(args.detector)
     every_frame = FusionConfig(every=1, min_seen=5, cold_every=1, hold=0)
 
     def run(
-        method: str, model_fit: bool, timed: bool = True, fusion: FusionConfig | None = None
+        method: str,
+        model_fit: bool,
+        timed: bool = True,
+        fusion: FusionConfig | None = None,
+        clock: StageClock | None = None,
+        clocked: list[dict[str, list[float]]] | None = None,
     ) -> dict[str, list[float]]:
         stages: dict[str, list[float]] = {}
         wall: list[float] = []
@@ -86,6 +132,8 @@ def main() -> None:
                 obs = tracker.observe(fr)
                 wall.append(time.perf_counter() - t0)
                 cpu.append(time.thread_time() - c0)
+                if clock is not None and clocked is not None:
+                    clocked.append(clock.take())
                 for k, v in obs.timings.items():
                     stages.setdefault(k, []).append(v)
                 if tracker.fusion is not None:
@@ -141,6 +189,19 @@ def main() -> None:
         dm, dp = np.median(d) * 1e3, np.percentile(d, 95) * 1e3
         im, ip = np.median(i) * 1e3, np.percentile(i, 95) * 1e3
         print(f"{k:>16} {dm:10.2f} {dp:8.2f} {im:10.2f} {ip:8.2f} {dm / max(im, 1e-9):8.2f}")
+    print(
+        f"{'per sequence':>16} {'wall med':>10} {'wall p95':>8} {'cpu med':>10} {'cpu p95':>8}"
+        "  (DTW, no model fit: the contour tracker alone)"
+    )
+    start = 0
+    for seq, frs in frames.items():
+        w = np.asarray(results["dtw"]["observe (wall)"][start : start + len(frs)]) * 1e3
+        c = np.asarray(results["dtw"]["observe (cpu)"][start : start + len(frs)]) * 1e3
+        start += len(frs)
+        print(
+            f"{seq:>16} {np.median(w):10.2f} {np.percentile(w, 95):8.2f} "
+            f"{np.median(c):10.2f} {np.percentile(c, 95):8.2f}"
+        )
     for k, label in (("model_fit", "fit: model_fit"), ("observe (wall)", "fit: wall"),
                      ("observe (cpu)", "fit: cpu")):  # fmt: skip
         v = np.asarray(fitted.get(k, [np.nan])) * 1e3
@@ -164,6 +225,16 @@ def main() -> None:
                 f"{np.percentile(c, 95):8.2f} {ran:6.1f} {np.median(d):8.2f} "
                 f"{np.percentile(d, 95):8.2f}"
             )
+    if args.breakdown:
+        clock = StageClock()
+        clocked: list[dict[str, list[float]]] = []
+        with clock.installed():
+            run("dtw", True, fusion=FusionConfig() if detector else None, clock=clock,
+                clocked=clocked)  # fmt: skip
+        what = "detector fused, scheduled" if detector else "model fit, no detector"
+        print(f"stage breakdown (DTW, {what}; process CPU time and wall):")
+        names = [f"{seq}#{k}" for seq, frs in frames.items() for k in range(len(frs))]
+        print(tail_table(clocked, [frame_kind(f) for f in clocked], names))
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS: {rss:.0f} MiB")
 
