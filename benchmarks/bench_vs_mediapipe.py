@@ -198,11 +198,11 @@ def main() -> None:
         )
     from handbridge.vision.detector.mediapipe import MediaPipeConfig
 
-    # the fused tracker's detector as `track --detector mediapipe` makes it (tracking crops
-    # by the lite landmark model); the peer runs MediaPipe's default, the full model
+    # the fused tracker's detector as `track --detector mediapipe` makes it (the lite
+    # landmark model); the peer runs MediaPipe's default, the full model
     detector = make_detector("mediapipe") if "fused" in runners else None
     peer = (
-        make_detector("mediapipe", MediaPipeConfig(track_model="full"))
+        make_detector("mediapipe", MediaPipeConfig(track_model="full", search_model="full"))
         if "mediapipe" in runners
         else None
     )

@@ -115,6 +115,34 @@ def test_a_tracked_crop_that_misses_is_not_searched_whole() -> None:
     assert det.searches[2:] == [True, True]  # lost: the whole image
 
 
+def test_transfer_searches_a_lost_hand_in_the_left_view_and_carries_it_right() -> None:
+    model, _, kp = _pose(seed=5)
+    rig = default_rig()
+    det = ProjectingDetector([kp])
+    fusion = DetectorFusion(rig, det, model, FusionConfig(transfer=True))
+    fusion.wants(1, cold=True)
+    centre = kp.mean(axis=0)  # as the tracker's triangulated blob centroids would give
+    res = fusion.detect(*_images(), "right", centre=centre)
+    assert res.detection is not None
+    assert det.hints[0] is None and det.hints[1] is not None  # one whole-image search
+    # the left find cast out to the centre's depth lands on the hand in the right image
+    # (within the disparity of the hand's depth spread about its centre)
+    err = np.linalg.norm(det.hints[1].keypoints - rig.project(kp)[1], axis=1)
+    depth_spread = float(np.ptp(kp[:, 2]))  # [m]
+    assert np.median(err) < rig.left.fx * rig.baseline * depth_spread / centre[2] ** 2
+    behind = centre - np.array([0.0, 0.0, 1.0])
+    assert fusion.transfer([res.detection.left], behind) is None
+    # without a centre, or by default, both views are searched
+    fusion.reset()
+    fusion.wants(2, cold=True)
+    fusion.detect(*_images(), "right")
+    assert det.hints[2:] == [None, None]
+    default = DetectorFusion(rig, det, model)
+    default.wants(1, cold=True)
+    default.detect(*_images(), "right", centre=centre)
+    assert det.hints[4:] == [None, None]
+
+
 def test_detect_crops_around_the_tracked_hand_then_its_last_detection() -> None:
     model, _, kp = _pose()
     det = ProjectingDetector([kp])
@@ -248,6 +276,13 @@ def _views(kp: np.ndarray) -> tuple[Detection, Detection]:
 def test_two_hands_keep_the_tracked_one() -> None:
     model, _, a = _pose(seed=1, offset=(-0.1, 0.0, 0.5))
     _, _, b = _pose(seed=2, offset=(0.12, 0.04, 0.55))
+    # a lost hand's left find carried into the right view: the one at the tracked centre
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([a, b]), model)
+    hint = fusion.transfer(_views(a)[:1] + _views(b)[:1], b.mean(axis=0))
+    assert hint is not None
+    uv_a, uv_b = (default_rig().project(h)[1].mean(axis=0) for h in (a, b))
+    c = hint.keypoints.mean(axis=0)
+    assert np.linalg.norm(c - uv_b) < np.linalg.norm(c - uv_a)
     fusion = DetectorFusion(default_rig(), ProjectingDetector([a, b]), model)
     res = fusion.detect(*_images(), "right", tracked=b + 0.01)
     assert res.detection is not None and res.candidates >= 2

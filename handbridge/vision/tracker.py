@@ -388,7 +388,7 @@ class HandTracker:
         detected = None
         if self.fusion is not None:
             t0 = time.perf_counter()
-            detected = self._detect(left, right, t)
+            detected = self._detect(left, right, t, c3)
             if detected is not None:
                 est = est.flagged("detected")
                 if self.gate is not None:
@@ -415,7 +415,7 @@ class HandTracker:
             and not est.seen.all()
         ):  # the fit was rejected on a frame the detector skipped: run it now to fill
             t0 = time.perf_counter()
-            rescued = self.fusion.rescue(left, right, side, self._tracked(t))
+            rescued = self.fusion.rescue(left, right, side, self._tracked(t), c3)
             if rescued is not None:
                 detected = DetectedHand(rescued, None, 0.0)
                 est = est.flagged("detected")
@@ -486,9 +486,12 @@ class HandTracker:
                 gate.note_tracked(k, uv[k])
         return gate.region(0, n), gate.region(1, n)
 
-    def _detect(self, left: np.ndarray, right: np.ndarray, t: float) -> DetectedHand | None:
+    def _detect(
+        self, left: np.ndarray, right: np.ndarray, t: float, centre: np.ndarray
+    ) -> DetectedHand | None:
         """This frame's detection, when the detector's schedule asks for one; the crop
-        follows the fit's prediction (or its last fit, held over a gap)."""
+        follows the fit's prediction (or its last fit, held over a gap), else the hand
+        blobs' triangulated ``centre`` (3,) [m] carries one view's find to the other."""
         if self.fusion is None:
             return None
         pred = None if self._fit is None else self._fit.prediction(t)
@@ -497,7 +500,7 @@ class HandTracker:
         last = None if self._fit is None else self._fit.last_fit
         rms = float(last[1].rms_px) if last is not None and np.isfinite(last[1].rms_px) else 0.0
         return self.fusion.step(
-            left, right, self.config.side, self._frames, pred is None, tracked, rms
+            left, right, self.config.side, self._frames, pred is None, tracked, rms, centre
         )
 
     def _tracked(self, t: float) -> np.ndarray | None:

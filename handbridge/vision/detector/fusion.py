@@ -94,6 +94,14 @@ class FusionConfig:
             value is kept, flagged predicted.
         crop: search around the tracked hand's projection when there is no recent
             detection in a view (the palm detector is skipped).
+        transfer: a hand with no crop in either view (lost) is searched in the whole
+            left image only; the right view's crop is the left find moved into it at
+            the hand blobs' depth (`DetectorFusion.transfer`), searched whole only when
+            that crop holds no hand: one palm detection per search instead of two
+            (bench_perception, load ~12: a search frame's detector CPU 40 instead of
+            52 ms; with `MediaPipeConfig.search_model` "lite" 26). Off by default: on
+            bench_vs_mediapipe's capsule hand the fused tips' p90 rose from 37 to 47 mm
+            (54 with the lite search model), on random-R17 the median from 1.50 to 1.63.
         refine_radius: [m] a filled tip moves to the most distal triangulated contour
             point along its finger within this distance of the detected tip (the
             silhouette's outline is more precise than the detector); 0: off.
@@ -112,6 +120,7 @@ class FusionConfig:
     anchor_sigma: float = 0.5
     fill_gate: float = 0.03
     crop: bool = True
+    transfer: bool = False
     refine_radius: float = 0.012
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
 
@@ -274,12 +283,15 @@ class DetectorFusion:
         side: Side,
         tracked: np.ndarray | None = None,
         warm: bool = False,
+        centre: np.ndarray | None = None,
     ) -> StereoPairing:
         """The hand in both views this frame, triangulated.
 
         Each view's crop: around the tracked hand's projection when ``warm``, else
         around the view's last detection (up to ``every`` frames old), else around the
-        tracked hand's projection; without any, the whole image.
+        tracked hand's projection; without any, with ``config.transfer``, the right
+        view's crop is the left view's find moved into it at ``centre``'s depth
+        (`transfer`: one whole-image search, not two); else the whole image.
 
         Args:
             left, right: the frame's (H, W, 3) uint8 BGR images.
@@ -288,6 +300,8 @@ class DetectorFusion:
                 for the crop and to choose among several hands; None when lost.
             warm: ``tracked`` is the warm fit's prediction (a detection crop drifts off
                 a hand the fit holds; the fit's does not).
+            centre: (3,) [m] the tracked hand's centre (its blobs' centroids
+                triangulated, left camera frame), or None.
         """
         self.runs += 1
         self._run_frame = self._frame
@@ -306,10 +320,11 @@ class DetectorFusion:
         # a tracked hand's crop that holds no hand is not searched for in the whole image
         # (the palm detector costs more than the landmarks) unless detections keep failing
         search = near is None or self._misses >= self.config.misses
-        views = [
-            self.detector.detect(img, hint, search)
-            for img, hint in zip((left, right), hints, strict=True)
-        ]
+        views: list[list[Detection]] = []
+        for img, hint in zip((left, right), hints, strict=True):
+            if hint is None and self.config.transfer and views and views[0] and centre is not None:
+                hint = self.transfer(views[0], centre)
+            views.append(self.detector.detect(img, hint, search))
         if near is None and self.last is not None and self.last.detection is not None and recent:
             near = self.last.detection.wrist
         res = pair_detections(
@@ -324,6 +339,30 @@ class DetectorFusion:
         self._last_frame = self._frame
         self.last = res
         return res
+
+    def transfer(self, found: list[Detection], centre: np.ndarray) -> Detection | None:
+        """The right view's crop for a hand the left view found: the left detection
+        nearest ``centre``'s projection, its keypoints cast out to ``centre``'s depth
+        and projected into the right image (a hand is shallow against its distance);
+        None when ``centre`` is not in front of both cameras.
+
+        Args:
+            found: the left view's detections (non-empty).
+            centre: (3,) [m] the tracked hand's centre, left camera frame.
+        """
+        c = np.asarray(centre, dtype=np.float64).reshape(3)
+        if not (np.isfinite(c).all() and c[2] > 0.05):
+            return None
+        uv_c = self.rig.project(c[None])[0][0]
+        if not np.isfinite(uv_c).all():
+            return None
+        best = min(found, key=lambda d: float(np.linalg.norm(d.keypoints.mean(axis=0) - uv_c)))
+        rays = self.rig.left.rays(best.keypoints)  # (21, 3) unit, left camera frame
+        points = rays * (c[2] / np.maximum(rays[:, 2:3], 1e-9))  # (21, 3) [m]
+        uv = self.rig.project(points)[1]
+        if not np.isfinite(uv).all():
+            return None
+        return detection_from_keypoints(uv, best.side, best.score, best.confidence.tolist())
 
     def start_pose(self, det: StereoDetection, side: Side) -> HandPose | None:
         """The hand model's pose for a detection (its IK), a seed for the fit; None
@@ -344,6 +383,7 @@ class DetectorFusion:
         cold: bool,
         tracked: np.ndarray | None,
         fit_rms: float = 0.0,
+        centre: np.ndarray | None = None,
     ) -> DetectedHand | None:
         """This frame's detection for the fit, when the schedule asks for one.
 
@@ -354,10 +394,11 @@ class DetectorFusion:
             cold: the fit has no warm start (a cold start or after a loss).
             tracked: (21, 3) [m] the fit's predicted keypoints, or None.
             fit_rms: [px] the last frame's fit rms (0: none).
+            centre: (3,) [m] the tracked hand's centre, or None (see `detect`).
         """
         if not self.wants(frame, cold, fit_rms):
             return None
-        det = self.detect(left, right, side, tracked, warm=not cold).detection
+        det = self.detect(left, right, side, tracked, warm=not cold, centre=centre).detection
         if det is None:
             return None
         seed = self.start_pose(det, side) if cold else None
@@ -369,6 +410,7 @@ class DetectorFusion:
         right: np.ndarray,
         side: Side,
         tracked: np.ndarray | None,
+        centre: np.ndarray | None = None,
     ) -> StereoDetection | None:
         """A detection for a frame whose fit was just rejected, when the schedule had
         skipped it (``rescue``; not while backing off after misses): its tips fill the
@@ -378,12 +420,13 @@ class DetectorFusion:
             left, right: the frame's images.
             side: the tracked hand's side.
             tracked: (21, 3) [m] the tracked hand's last fitted keypoints, or None.
+            centre: (3,) [m] the tracked hand's centre, or None (see `detect`).
         """
         if not self.config.rescue or self._misses >= self.config.misses:
             return None
         if self._run_frame == self._frame:  # it ran on this frame already
             return None
-        return self.detect(left, right, side, tracked).detection
+        return self.detect(left, right, side, tracked, centre=centre).detection
 
     def resolve(
         self,

@@ -57,8 +57,12 @@ class MediaPipeConfig:
         track_model: the landmark model of crops around a tracked hand (``detect``
             with ``search=False``): "lite" (about half the time of "full"; on the
             benchmark renders its 2D tips were as close, 5.9 vs 5.7 px median, but on
-            the capsule hand the fused tips' p90 rose from 24 to 36 mm) or "full";
-            the whole-image search and crops that may fall back to it use "full".
+            the capsule hand the fused tips' p90 rose from 24 to 36 mm) or "full".
+        search_model: the landmark model of the whole-image search's palm crops and of
+            crops that may fall back to it (``search=True``): "full" (MediaPipe's
+            default) or "lite" (a search frame's detector CPU 26 instead of 40 ms with
+            `FusionConfig.transfer`; on the capsule hand the fused tips' median rose
+            from 7.3 to 10.4 mm, p90 from 47 to 54).
         num_threads: LiteRT interpreter threads.
     """
 
@@ -70,6 +74,7 @@ class MediaPipeConfig:
     track_scale: float = 2.0
     track_shift: float = -0.1
     track_model: Literal["full", "lite"] = "lite"
+    search_model: Literal["full", "lite"] = "full"
     num_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -81,10 +86,10 @@ class MediaPipeConfig:
             raise ConfigError(f"MediaPipeConfig.max_hands must be >= 1, got {self.max_hands}")
         if self.palm_scale <= 0 or self.track_scale <= 0:
             raise ConfigError("MediaPipeConfig.palm_scale and track_scale must be > 0")
-        if self.track_model not in ("full", "lite"):
-            raise ConfigError(
-                f"MediaPipeConfig.track_model {self.track_model!r} unknown; valid: 'full', 'lite'"
-            )
+        for name in ("track_model", "search_model"):
+            v = getattr(self, name)
+            if v not in ("full", "lite"):
+                raise ConfigError(f"MediaPipeConfig.{name} {v!r} unknown; valid: 'full', 'lite'")
         if self.num_threads < 1:
             raise ConfigError(f"MediaPipeConfig.num_threads must be >= 1, got {self.num_threads}")
 
@@ -177,33 +182,34 @@ class MediaPipeDetector:
         self._landmark.allocate_tensors()
         self._palm_in = self._palm.get_input_details()[0]["index"]
         self._palm_out = [d["index"] for d in self._palm.get_output_details()]
-        track = self._landmark
-        if self.config.track_model == "lite":
-            track = Interpreter(
+        nets = {"full": self._landmark}
+        if "lite" in (self.config.track_model, self.config.search_model):
+            nets["lite"] = Interpreter(
                 model_path=str(model_path(LANDMARK_LITE_MODEL)),
                 num_threads=self.config.num_threads,
             )
-            track.allocate_tensors()
-        # per landmark net (whole-image search, tracking crop): interpreter, input, outputs
+            nets["lite"].allocate_tensors()
+        # per landmark net (search crops, tracking crops): interpreter, input, outputs
         self._nets = tuple(
             (
                 net,
                 net.get_input_details()[0]["index"],
                 [d["index"] for d in net.get_output_details()],
             )
-            for net in (self._landmark, track)
+            for net in (nets[self.config.search_model], nets[self.config.track_model])
         )
         self._decode = PalmDecodeConfig(min_score=self.config.min_palm_score)
 
     # ------------------------------------------------------------------ stages
-    def palms(self, rgb: np.ndarray) -> list[Roi]:
-        """Landmark crops of the palms found in a whole RGB image, best first."""
-        h, w = rgb.shape[:2]
+    def palms(self, bgr: np.ndarray) -> list[Roi]:
+        """Landmark crops of the palms found in a whole BGR image, best first."""
+        h, w = bgr.shape[:2]
         scale = INPUT_SIZE / max(h, w)
         rw, rh = round(w * scale), round(h * scale)
         pad = np.array([(INPUT_SIZE - rw) // 2, (INPUT_SIZE - rh) // 2])
         canvas = np.zeros((INPUT_SIZE, INPUT_SIZE, 3), np.float32)
-        small = cv2.resize(rgb, (rw, rh), interpolation=cv2.INTER_AREA)
+        # resized, then turned RGB: the same pixels as the other way round, fewer of them
+        small = cv2.resize(bgr, (rw, rh), interpolation=cv2.INTER_AREA)[..., ::-1]
         canvas[pad[1] : pad[1] + rh, pad[0] : pad[0] + rw] = small.astype(np.float32) / 255.0
         self._palm.set_tensor(self._palm_in, canvas[None])
         self._palm.invoke()
@@ -223,9 +229,10 @@ class MediaPipeDetector:
                 break
         return rois
 
-    def landmarks(self, rgb: np.ndarray, roi: Roi, tracking: bool = False) -> Detection | None:
-        """The hand in one crop of an RGB image, or None when none is present
-        (``tracking``: a crop around a hint, run by ``config.track_model``)."""
+    def landmarks(self, bgr: np.ndarray, roi: Roi, tracking: bool = False) -> Detection | None:
+        """The hand in one crop of a BGR image, or None when none is present
+        (``tracking``: a crop around a tracked hand, run by ``config.track_model``;
+        else by ``config.search_model``)."""
         n = LANDMARK_SIZE
         a = image_from_crop(roi, n)
         # cv2 maps destination pixel centres (i) to source pixel centres: shift both by
@@ -233,7 +240,7 @@ class MediaPipeDetector:
         m = a.copy()
         m[:, 2] += a[:, :2] @ np.array([0.5, 0.5]) - 0.5
         crop = cv2.warpAffine(
-            rgb,
+            bgr,
             m,
             (n, n),
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
@@ -241,7 +248,8 @@ class MediaPipeDetector:
             borderValue=(0, 0, 0),
         )
         net, net_in, net_out = self._nets[int(tracking)]
-        net.set_tensor(net_in, (crop.astype(np.float32) / 255.0)[None])
+        # the crop turned RGB (cropped first: the same pixels, fewer of them)
+        net.set_tensor(net_in, (crop[..., ::-1].astype(np.float32) / 255.0)[None])
         net.invoke()
         outs = [np.asarray(net.get_tensor(i)).reshape(-1) for i in net_out]
         lm = next(o for o in outs if o.size == 3 * N_KEYPOINTS)  # image landmarks come first
@@ -272,19 +280,19 @@ class MediaPipeDetector:
         """Hands in a (H, W, 3) uint8 BGR image; around ``hint`` first when given, the
         whole image (the palm detector) when there is none or, with ``search``, when
         the crop holds no hand."""
-        rgb = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_BGR2RGB)
+        bgr = np.ascontiguousarray(image)
         if hint is not None:
             roi = roi_from_keypoints(
                 hint.keypoints, self.config.track_scale, self.config.track_shift
             )
-            # a tracked hand (no whole-image search wanted) is cropped for the lite model;
-            # a hint of a lost hand (its detection is used raw) for the full one
-            det = self.landmarks(rgb, roi, tracking=not search)
+            # a tracked hand (no whole-image search wanted) is cropped for the tracking
+            # model; a hint of a lost hand (its detection is used raw) for the search one
+            det = self.landmarks(bgr, roi, tracking=not search)
             if det is not None or not search:
                 return [] if det is None else [det]
         out = []
-        for roi in self.palms(rgb):
-            det = self.landmarks(rgb, roi)
+        for roi in self.palms(bgr):
+            det = self.landmarks(bgr, roi)
             if det is not None:
                 out.append(det)
         return out
