@@ -1,27 +1,30 @@
 """Perception speed: one stereo pair (two 640x480 images) to a `HandObservation`.
 
 Renders a few sequences once (the renderer is not timed), then times
-`HandTracker.observe` on every frame, single-threaded (OpenCV and BLAS limited to one
-thread), with the tracker's own per-stage timings, without the silhouette model fit (the
-contour tracker alone). The ICP tracker runs on the same frames in the same process as
-the baseline. Prints median and p95 per stage, the ratio to the baseline, the thread's
-CPU time per pair (``observe (cpu)``: less sensitive than wall time to other processes
-on a loaded machine), rows with the model fit on (DTW), and, with the keypoint detector
-installed (``--detector auto``), the tracker with the detector fused two ways: as
-scheduled (`FusionConfig`: every 4th frame, while the fit is cold, when a tip went
-unreported; on a crop around the tracked hand by the lite landmark model, without the
-palm detector)
-and on every frame (``FusionConfig(every=1, min_seen=5, cold_every=1, hold=0)``, the
-detector's full cost); for each the share of frames it ran on and its own time there.
-Then peak RSS. Compiled kernels and the detector are warmed up on the first frames
-before timing.
+`HandTracker.observe` on every frame (OpenCV and BLAS limited to one thread), with the
+tracker's own per-stage timings, without the silhouette model fit (the contour tracker
+alone). The ICP tracker runs on the same frames in the same process as the baseline.
+Prints median and p95 per stage, the ratio to the baseline, the process's CPU time per
+pair (``observe (cpu)``, all threads: less sensitive than wall time to other processes
+on a loaded machine), the contour tracker's figures per sequence, rows with the model
+fit on (DTW), and, with the keypoint detector installed (``--detector auto``), the
+tracker with the detector fused: as scheduled (`FusionConfig`: every 4th frame, while
+the fit is cold, when a tip went unreported; on a crop around the tracked hand by the
+lite landmark model, without the palm detector; the two views on two threads,
+`MediaPipeConfig.parallel_views`), the same on one thread (``one thread``), searching
+fast (``fast search``: `FusionConfig.transfer` with the lite search model, one palm
+detection per search), and on every frame (``FusionConfig(every=1, min_seen=5,
+cold_every=1, hold=0)``, the detector's full cost); for each the share of frames it ran
+on and its own time there. Then peak RSS. Compiled kernels and the detector are warmed
+up on the first frames before timing.
 
-A sequence named ``<sequence>-near`` is rendered with a 0.22 m hand and the cameras
-`NEAR` nearer (about 0.35 m from the hand instead of 0.5: the hand fills about twice
-the image area). ``--breakdown`` adds where the time of the p95 frames goes, per stage
-(process CPU time and wall, `stage_clock`).
+A sequence named ``<sequence>-large`` is a 0.22 m hand (0.18 by default) seen by
+cameras of `LARGE_FOVY_DEG` vertical field of view (60 by default): the hand about 1.9
+times as wide in the image (median hand mask 11 % of the image instead of 3 %).
+``--breakdown`` adds where the time of the p95 frames goes, per stage (process CPU time
+and wall, `stage_clock`).
 
-    python benchmarks/bench_perception.py [--frames 30] [--sequences waving,waving-near]
+    python benchmarks/bench_perception.py [--frames 30] [--sequences waving,waving-large]
 """
 
 from __future__ import annotations
@@ -43,28 +46,29 @@ import numpy as np
 
 if TYPE_CHECKING:
     from handbridge.render.source import SyntheticConfig
+    from handbridge.stereo import StereoRig
 
 
-NEAR = 0.15
-"""[m] how much nearer the hand the cameras are for a ``<sequence>-near`` sequence."""
+LARGE_FOVY_DEG = 40.0
+"""[deg] the vertical field of view of a ``<sequence>-large`` sequence's cameras (the
+default rig's is 60)."""
 
 
-def synthetic_config(name: str, frames: int, background: str) -> SyntheticConfig:
-    """The renderer's settings of a benchmark sequence (see the module docstring)."""
-    from handbridge.render.scene import DEFAULT_LEFT_TO_WORLD
+def sequence_setup(name: str, frames: int, background: str) -> tuple[SyntheticConfig, StereoRig]:
+    """The renderer's settings and the rig of a benchmark sequence (see the module
+    docstring)."""
     from handbridge.render.source import SyntheticConfig
+    from handbridge.stereo import CameraIntrinsics, StereoRig, default_rig
+    from handbridge.stereo.defaults import DEFAULT_BASELINE
 
-    if not name.endswith("-near"):
-        return SyntheticConfig(sequence=name, frames=frames, background=background)
-    left_to_world = DEFAULT_LEFT_TO_WORLD.copy()
-    left_to_world[:3, 3] += NEAR * left_to_world[:3, 2]  # along the optical axis
-    return SyntheticConfig(
-        sequence=name.removesuffix("-near"),
-        frames=frames,
-        background=background,
-        hand_length=0.22,
-        left_to_world=left_to_world,
+    if not name.endswith("-large"):
+        return SyntheticConfig(sequence=name, frames=frames, background=background), default_rig()
+    rig = default_rig()
+    cam = CameraIntrinsics.from_fovy(LARGE_FOVY_DEG, rig.left.width, rig.left.height)
+    config = SyntheticConfig(
+        sequence=name.removesuffix("-large"), frames=frames, background=background, hand_length=0.22
     )
+    return config, StereoRig.parallel(cam, DEFAULT_BASELINE)
 
 
 def main() -> None:
@@ -72,7 +76,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--frames", type=int, default=30)
-    ap.add_argument("--sequences", default="waving,pinch_grasp,power_grasp,waving-near")
+    ap.add_argument("--sequences", default="waving,pinch_grasp,power_grasp,waving-large")
     ap.add_argument("--background", default="clutter")
     ap.add_argument(
         "--detector",
@@ -93,21 +97,32 @@ def main() -> None:
 
     select_gl_backend()
     from handbridge.render.source import SyntheticSource
-    from handbridge.stereo import default_rig
     from handbridge.vision import HandTracker, TrackerConfig
     from handbridge.vision.detector import make_detector
     from handbridge.vision.detector.fusion import FusionConfig
+    from handbridge.vision.detector.mediapipe import MediaPipeConfig
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from stage_clock import StageClock, frame_kind, tail_table
 
-    rig = default_rig()
     frames = {}
+    rigs = {}
     for seq in args.sequences.split(","):
-        with SyntheticSource(synthetic_config(seq, args.frames, args.background)) as src:
+        config, rigs[seq] = sequence_setup(seq, args.frames, args.background)
+        with SyntheticSource(config, rig=rigs[seq]) as src:
             frames[seq] = [f.without_truth() for f in src]
 
     detector = make_detector(args.detector)
+    # the same detector on one thread, and searching fast (see the module docstring)
+    variants = (
+        {}
+        if detector is None
+        else {
+            "serial": make_detector(args.detector, MediaPipeConfig(parallel_views=False)),
+            "fast": make_detector(args.detector, MediaPipeConfig(search_model="lite")),
+        }
+    )
+    fast_search = FusionConfig(transfer=True)
     every_frame = FusionConfig(every=1, min_seen=5, cold_every=1, hold=0)
 
     def run(
@@ -117,21 +132,23 @@ def main() -> None:
         fusion: FusionConfig | None = None,
         clock: StageClock | None = None,
         clocked: list[dict[str, list[float]]] | None = None,
+        variant: str | None = None,
     ) -> dict[str, list[float]]:
+        det = detector if variant is None else variants[variant]
         stages: dict[str, list[float]] = {}
         wall: list[float] = []
         cpu: list[float] = []
         ran: list[float] = []
-        for _seq, frs in frames.items():
+        for seq, frs in frames.items():
             cfg = TrackerConfig(method=method, model_fit=model_fit)  # type: ignore[arg-type]
-            fused = fusion is not None and detector is not None
-            tracker = HandTracker(rig, cfg, detector=detector if fused else None, fusion=fusion)
+            fused = fusion is not None and det is not None
+            tracker = HandTracker(rigs[seq], cfg, detector=det if fused else None, fusion=fusion)
             for fr in frs if timed else frs[:3]:
                 runs = tracker.fusion.runs if tracker.fusion is not None else 0
-                t0, c0 = time.perf_counter(), time.thread_time()
+                t0, c0 = time.perf_counter(), time.process_time()
                 obs = tracker.observe(fr)
                 wall.append(time.perf_counter() - t0)
-                cpu.append(time.thread_time() - c0)
+                cpu.append(time.process_time() - c0)
                 if clock is not None and clocked is not None:
                     clocked.append(clock.take())
                 for k, v in obs.timings.items():
@@ -150,6 +167,8 @@ def main() -> None:
         run(method, True, timed=False)
     if detector is not None:
         run("dtw", True, timed=False, fusion=FusionConfig())
+        run("dtw", True, timed=False, fusion=FusionConfig(), variant="serial")
+        run("dtw", True, timed=False, fusion=fast_search, variant="fast")
     results = {method: run(method, False) for method in ("icp", "dtw")}
     fitted = run("dtw", True)
     fused = (
@@ -157,6 +176,8 @@ def main() -> None:
         if detector is None
         else {
             "sched": run("dtw", True, fusion=FusionConfig()),
+            "serial": run("dtw", True, fusion=FusionConfig(), variant="serial"),
+            "fast": run("dtw", True, fusion=fast_search, variant="fast"),
             "every": run("dtw", True, fusion=every_frame),
         }
     )
@@ -213,7 +234,12 @@ def main() -> None:
             f"{'/fit':>6} {'cpu med':>8} {'cpu p95':>8} {'ran %':>6} {'det med':>8} "
             f"{'det p95':>8}"
         )
-        for mode, label in (("sched", "scheduled"), ("every", "every frame")):
+        for mode, label in (
+            ("sched", "scheduled"),
+            ("serial", "one thread"),
+            ("fast", "fast search"),
+            ("every", "every frame"),
+        ):
             st = fused[mode]
             w = np.asarray(st["observe (wall)"]) * 1e3
             d = np.asarray(st.get("detector (ran)", [np.nan])) * 1e3

@@ -3,7 +3,9 @@
 `StageClock` wraps the tracker's stage methods (on their classes, for the duration of a
 ``with`` block) and charges each call's time to its stage, exclusive of the wrapped
 stages it calls (a cold search inside the model fit counts as the cold search only), so
-that a frame's stages add up to its ``observe`` time. Used by ``bench_perception.py
+that a frame's stages add up to its ``observe`` time. CPU time is each thread's own
+(`time.thread_time`: the detector's second view may run on another thread), so the
+stages' CPU adds up to the process's. Used by ``bench_perception.py
 --breakdown`` to say where the slowest frames' time goes. A benchmark helper, not
 library code.
 """
@@ -11,6 +13,7 @@ library code.
 from __future__ import annotations
 
 import functools
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -33,6 +36,7 @@ STAGES: tuple[tuple[str, str, str], ...] = (
     ("handbridge.vision.detector.mediapipe:MediaPipeDetector", "palms", "det: palm model"),
     ("handbridge.vision.detector.mediapipe:MediaPipeDetector", "landmarks", "det: landmarks"),
     ("handbridge.vision.detector.base:CheckedDetector", "detect", "det: image prep"),
+    ("handbridge.vision.detector.base:CheckedDetector", "detect_views", "det: image prep"),
     ("handbridge.vision.detector.fusion", "pair_detections", "det: pairing"),
     ("handbridge.vision.detector.fusion:DetectorFusion", "transfer", "det: transfer"),
     ("handbridge.vision.detector.fusion:DetectorFusion", "start_pose", "det: seed IK"),
@@ -61,7 +65,8 @@ def _owner(path: str) -> Any:
 
 
 class StageClock:
-    """Exclusive CPU (`time.process_time`) and wall time per stage of the current frame.
+    """Exclusive CPU (the calling thread's, `time.thread_time`) and wall time per stage
+    of the current frame.
 
     ``frame`` maps a stage label to ``[cpu s, wall s]``; `take` returns it and starts
     the next frame.
@@ -69,24 +74,27 @@ class StageClock:
 
     def __init__(self) -> None:
         self.frame: dict[str, list[float]] = {}
-        self._stack: list[list[float]] = []
+        self._local = threading.local()  # each thread's stack of open calls
+        self._lock = threading.Lock()
 
     def _timed(self, fn: Callable[..., Any], label: str) -> Callable[..., Any]:
         @functools.wraps(fn)
         def wrapped(*args: Any, **kwargs: Any) -> Any:
-            c0, w0 = time.process_time(), time.perf_counter()
-            self._stack.append([0.0, 0.0])
+            stack = self._local.__dict__.setdefault("stack", [])
+            c0, w0 = time.thread_time(), time.perf_counter()
+            stack.append([0.0, 0.0])
             try:
                 return fn(*args, **kwargs)
             finally:
-                child = self._stack.pop()
-                dc, dw = time.process_time() - c0, time.perf_counter() - w0
-                acc = self.frame.setdefault(label, [0.0, 0.0])
-                acc[0] += dc - child[0]
-                acc[1] += dw - child[1]
-                if self._stack:
-                    self._stack[-1][0] += dc
-                    self._stack[-1][1] += dw
+                child = stack.pop()
+                dc, dw = time.thread_time() - c0, time.perf_counter() - w0
+                with self._lock:
+                    acc = self.frame.setdefault(label, [0.0, 0.0])
+                    acc[0] += dc - child[0]
+                    acc[1] += dw - child[1]
+                if stack:
+                    stack[-1][0] += dc
+                    stack[-1][1] += dw
 
         return wrapped
 
@@ -113,7 +121,8 @@ class StageClock:
 
     def take(self) -> dict[str, list[float]]:
         """This frame's stages; the clock starts the next frame."""
-        out, self.frame = self.frame, {}
+        with self._lock:
+            out, self.frame = self.frame, {}
         return out
 
 

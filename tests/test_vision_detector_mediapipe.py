@@ -77,3 +77,31 @@ def test_track_model_is_checked() -> None:
 
     with pytest.raises(ConfigError, match="track_model 'tiny' unknown; valid: 'full', 'lite'"):
         MediaPipeConfig(track_model="tiny")  # type: ignore[arg-type]
+
+
+def test_the_views_on_two_threads_give_the_same_detections_as_on_one() -> None:
+    import threading
+
+    from handbridge.vision.detector.mediapipe import MediaPipeConfig
+
+    select_gl_backend()
+    with SyntheticSource(SyntheticConfig(sequence="pinch_grasp", frames=2, seed=11)) as src:
+        frames = list(src)
+    parallel = make_detector("mediapipe")
+    serial = make_detector("mediapipe", MediaPipeConfig(parallel_views=False))
+    assert parallel is not None and serial is not None
+    for fr in frames:
+        a = parallel.detect_views((fr.left, fr.right), (None, None))
+        b = serial.detect_views((fr.left, fr.right), (None, None))
+        assert [len(v) for v in a] == [len(v) for v in b] == [1, 1]
+        for da, db in zip(a, b, strict=True):
+            np.testing.assert_array_equal(da[0].keypoints, db[0].keypoints)
+            assert da[0].side == db[0].side and da[0].score == db[0].score
+        hints = (a[0][0], a[1][0])  # tracking crops, each view from its own hint
+        c = parallel.detect_views((fr.left, fr.right), hints, search=False)
+        d = serial.detect(fr.right, hints[1], search=False)
+        np.testing.assert_array_equal(c[1][0].keypoints, d[0].keypoints)
+    names = {t.name for t in threading.enumerate()}
+    assert any(n.startswith("detector-view") for n in names)  # the right view's thread ran
+    parallel.close()
+    assert not any(t.name.startswith("detector-view") for t in threading.enumerate())

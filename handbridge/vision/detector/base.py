@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Final, Protocol, runtime_checkable
 
@@ -153,6 +154,21 @@ class KeypointDetector(Protocol):
         ...
 
 
+def _checked_image(image: np.ndarray) -> np.ndarray:
+    """``image`` as an (H, W, 3) uint8 array.
+
+    Raises:
+        VisionError: naming its shape and dtype otherwise.
+    """
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        raise VisionError(
+            f"detector input must be an (H, W, 3) uint8 BGR image, got shape "
+            f"{img.shape} dtype {img.dtype}"
+        )
+    return img
+
+
 class CheckedDetector:
     """Wraps any `KeypointDetector` so that all it returns passes through `sanitize`.
 
@@ -163,6 +179,8 @@ class CheckedDetector:
         self.backend = backend
         self.name = backend.name
         self.rejected = 0
+        # the thread of the second view (`detect_views`), started on first use
+        self._pool: ThreadPoolExecutor | None = None
         # a backend written before ``search`` existed takes (image, hint) only: it always
         # searches the whole image on a miss
         try:
@@ -178,20 +196,44 @@ class CheckedDetector:
     ) -> list[Detection]:
         """The backend's detections in ``image``, sanitised, best (highest score) first
         (``search``: see `KeypointDetector`)."""
-        img = np.asarray(image)
-        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-            raise VisionError(
-                f"detector input must be an (H, W, 3) uint8 BGR image, got shape "
-                f"{img.shape} dtype {img.dtype}"
-            )
+        img = _checked_image(image)
+        return self._sanitized(self._found(img, hint, search), img.shape)
+
+    def detect_views(
+        self,
+        images: Sequence[np.ndarray],
+        hints: Sequence[Detection | None],
+        search: bool = True,
+    ) -> list[list[Detection]]:
+        """`detect` on each view's image with its hint; the views at once, one per
+        thread, when the backend says it can (``parallel_views``: its own models per
+        calling thread), else one after the other."""
+        imgs = [_checked_image(im) for im in images]
+        if len(imgs) < 2 or not getattr(self.backend, "parallel_views", False):
+            found = [self._found(im, h, search) for im, h in zip(imgs, hints, strict=True)]
+        else:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(
+                    max_workers=len(imgs) - 1, thread_name_prefix="detector-view"
+                )
+            rest = [
+                self._pool.submit(self._found, im, h, search)
+                for im, h in zip(imgs[1:], hints[1:], strict=True)
+            ]
+            found = [self._found(imgs[0], hints[0], search), *(f.result() for f in rest)]
+        return [self._sanitized(f, im.shape) for f, im in zip(found, imgs, strict=True)]
+
+    def _found(self, img: np.ndarray, hint: Detection | None, search: bool) -> list[Detection]:
+        """The backend's raw detections."""
+        if self._takes_search:
+            return list(self.backend.detect(img, hint, search=search))
+        return list(self.backend.detect(img, hint))
+
+    def _sanitized(self, found: list[Detection], shape: tuple[int, ...]) -> list[Detection]:
+        """``found`` through `sanitize` (rejects counted), best first."""
         out: list[Detection] = []
-        found = (
-            self.backend.detect(img, hint, search=search)
-            if self._takes_search
-            else self.backend.detect(img, hint)
-        )
         for det in found:
-            ok = sanitize(det, img.shape)
+            ok = sanitize(det, shape)
             if ok is None:
                 self.rejected += 1
             else:
@@ -200,7 +242,10 @@ class CheckedDetector:
         return out
 
     def close(self) -> None:
-        """Close the backend."""
+        """Close the backend (and the views' thread)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
         self.backend.close()
 
     def __enter__(self) -> CheckedDetector:

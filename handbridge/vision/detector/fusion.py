@@ -320,11 +320,13 @@ class DetectorFusion:
         # a tracked hand's crop that holds no hand is not searched for in the whole image
         # (the palm detector costs more than the landmarks) unless detections keep failing
         search = near is None or self._misses >= self.config.misses
-        views: list[list[Detection]] = []
-        for img, hint in zip((left, right), hints, strict=True):
-            if hint is None and self.config.transfer and views and views[0] and centre is not None:
-                hint = self.transfer(views[0], centre)
-            views.append(self.detector.detect(img, hint, search))
+        if self.config.transfer and hints[1] is None and centre is not None:
+            # the right view's crop waits for the left view's find
+            views = [self.detector.detect(left, hints[0], search)]
+            hint = self.transfer(views[0], centre) if views[0] else None
+            views.append(self.detector.detect(right, hint, search))
+        else:
+            views = self.detector.detect_views((left, right), hints, search)
         if near is None and self.last is not None and self.last.detection is not None and recent:
             near = self.last.detection.wrist
         res = pair_detections(

@@ -15,6 +15,7 @@ centres).
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
@@ -63,7 +64,11 @@ class MediaPipeConfig:
             default) or "lite" (a search frame's detector CPU 26 instead of 40 ms with
             `FusionConfig.transfer`; on the capsule hand the fused tips' median rose
             from 7.3 to 10.4 mm, p90 from 47 to 54).
-        num_threads: LiteRT interpreter threads.
+        num_threads: LiteRT interpreter threads (per call).
+        parallel_views: the two views of a frame are detected at once, one per thread
+            (`CheckedDetector.detect_views`; each thread loads its own interpreters):
+            the same detections, the detector's wall time about halved where a second
+            core is free.
     """
 
     min_palm_score: float = 0.5
@@ -76,6 +81,7 @@ class MediaPipeConfig:
     track_model: Literal["full", "lite"] = "lite"
     search_model: Literal["full", "lite"] = "full"
     num_threads: int = 1
+    parallel_views: bool = True
 
     def __post_init__(self) -> None:
         for name in ("min_palm_score", "min_presence"):
@@ -154,6 +160,23 @@ def _sigmoid_if_logit(x: float) -> float:
     return x if 0.0 <= x <= 1.0 else float(1.0 / (1.0 + np.exp(-x)))
 
 
+class _Net(NamedTuple):
+    """One loaded model: its interpreter, input tensor index, output tensor indices."""
+
+    interpreter: Any
+    input: int
+    outputs: list[int]
+
+
+class _Nets(NamedTuple):
+    """One thread's interpreters: the palm detector, the search and tracking crops'
+    landmark models (the same one when both are the same model)."""
+
+    palm: _Net
+    search: _Net
+    track: _Net
+
+
 class MediaPipeDetector:
     """MediaPipe Hands' two models, run on CPU by LiteRT.
 
@@ -172,33 +195,46 @@ class MediaPipeDetector:
             raise DetectorUnavailable(
                 f"the MediaPipe detector needs 'ai-edge-litert'; {INSTALL_HINT}"
             ) from None
-        self._palm = Interpreter(
-            model_path=str(model_path(PALM_MODEL)), num_threads=self.config.num_threads
+        self._interpreter = Interpreter
+        models = {"full": LANDMARK_MODEL, "lite": LANDMARK_LITE_MODEL}
+        # the model files, checked once (the interpreters load them per thread)
+        self._paths = (
+            str(model_path(PALM_MODEL)),
+            str(model_path(models[self.config.search_model])),
+            str(model_path(models[self.config.track_model])),
         )
-        self._landmark = Interpreter(
-            model_path=str(model_path(LANDMARK_MODEL)), num_threads=self.config.num_threads
-        )
-        self._palm.allocate_tensors()
-        self._landmark.allocate_tensors()
-        self._palm_in = self._palm.get_input_details()[0]["index"]
-        self._palm_out = [d["index"] for d in self._palm.get_output_details()]
-        nets = {"full": self._landmark}
-        if "lite" in (self.config.track_model, self.config.search_model):
-            nets["lite"] = Interpreter(
-                model_path=str(model_path(LANDMARK_LITE_MODEL)),
-                num_threads=self.config.num_threads,
-            )
-            nets["lite"].allocate_tensors()
-        # per landmark net (search crops, tracking crops): interpreter, input, outputs
-        self._nets = tuple(
-            (
-                net,
-                net.get_input_details()[0]["index"],
-                [d["index"] for d in net.get_output_details()],
-            )
-            for net in (nets[self.config.search_model], nets[self.config.track_model])
-        )
+        # each calling thread's interpreters (`_Nets`): an interpreter is not shared
+        # between threads, so the two views can be detected at once (`detect_pair`)
+        self._local = threading.local()
+        self._local.nets = self._load()
         self._decode = PalmDecodeConfig(min_score=self.config.min_palm_score)
+
+    def _load(self) -> _Nets:
+        """The interpreters of the three roles, loaded for the calling thread."""
+        loaded: dict[str, _Net] = {}
+        for path in self._paths:
+            if path not in loaded:
+                net = self._interpreter(model_path=path, num_threads=self.config.num_threads)
+                net.allocate_tensors()
+                loaded[path] = _Net(
+                    net,
+                    net.get_input_details()[0]["index"],
+                    [d["index"] for d in net.get_output_details()],
+                )
+        return _Nets(*(loaded[p] for p in self._paths))
+
+    def _nets(self) -> _Nets:
+        """The calling thread's interpreters (loaded on its first call)."""
+        nets = getattr(self._local, "nets", None)
+        if nets is None:
+            nets = self._local.nets = self._load()
+        return nets
+
+    @property
+    def parallel_views(self) -> bool:
+        """Whether `CheckedDetector.detect_views` may call this from two threads at once
+        (``config.parallel_views``; the interpreters are per thread)."""
+        return self.config.parallel_views
 
     # ------------------------------------------------------------------ stages
     def palms(self, bgr: np.ndarray) -> list[Roi]:
@@ -211,9 +247,10 @@ class MediaPipeDetector:
         # resized, then turned RGB: the same pixels as the other way round, fewer of them
         small = cv2.resize(bgr, (rw, rh), interpolation=cv2.INTER_AREA)[..., ::-1]
         canvas[pad[1] : pad[1] + rh, pad[0] : pad[0] + rw] = small.astype(np.float32) / 255.0
-        self._palm.set_tensor(self._palm_in, canvas[None])
-        self._palm.invoke()
-        outs = [self._palm.get_tensor(i)[0] for i in self._palm_out]
+        palm = self._nets().palm
+        palm.interpreter.set_tensor(palm.input, canvas[None])
+        palm.interpreter.invoke()
+        outs = [palm.interpreter.get_tensor(i)[0] for i in palm.outputs]
         raw_boxes, raw_scores = (
             (outs[0], outs[1]) if outs[0].shape[-1] == 18 else (outs[1], outs[0])
         )
@@ -247,7 +284,8 @@ class MediaPipeDetector:
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=(0, 0, 0),
         )
-        net, net_in, net_out = self._nets[int(tracking)]
+        nets = self._nets()
+        net, net_in, net_out = nets.track if tracking else nets.search
         # the crop turned RGB (cropped first: the same pixels, fewer of them)
         net.set_tensor(net_in, (crop[..., ::-1].astype(np.float32) / 255.0)[None])
         net.invoke()
@@ -298,9 +336,8 @@ class MediaPipeDetector:
         return out
 
     def close(self) -> None:
-        """Drop the interpreters."""
-        self._palm = self._landmark = None
-        self._nets = ()
+        """Drop the interpreters (every thread's)."""
+        self._local = threading.local()
 
     def info(self) -> dict[str, Any]:
         """What runs (for logs)."""
