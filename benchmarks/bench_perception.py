@@ -18,9 +18,9 @@ cold_every=1, hold=0)``, the detector's full cost); for each the share of frames
 on and its own time there. Then peak RSS. Compiled kernels and the detector are warmed
 up on the first frames before timing.
 
-A sequence named ``<sequence>-large`` is a 0.22 m hand (0.18 by default) seen by
-cameras of `LARGE_FOVY_DEG` vertical field of view (60 by default): the hand about 1.9
-times as wide in the image (median hand mask 11 % of the image instead of 3 %).
+A sequence named ``<sequence>-large`` is seen by cameras of `LARGE_FOVY_DEG` vertical
+field of view (60 by default): the hand about 1.8 times as wide in the image (its mask
+9 % of the image instead of 3 % on waving).
 ``--breakdown`` adds where the time of the p95 frames goes, per stage (process CPU time
 and wall, `stage_clock`).
 
@@ -49,7 +49,7 @@ if TYPE_CHECKING:
     from handbridge.stereo import StereoRig
 
 
-LARGE_FOVY_DEG = 40.0
+LARGE_FOVY_DEG = 36.0
 """[deg] the vertical field of view of a ``<sequence>-large`` sequence's cameras (the
 default rig's is 60)."""
 
@@ -66,7 +66,7 @@ def sequence_setup(name: str, frames: int, background: str) -> tuple[SyntheticCo
     rig = default_rig()
     cam = CameraIntrinsics.from_fovy(LARGE_FOVY_DEG, rig.left.width, rig.left.height)
     config = SyntheticConfig(
-        sequence=name.removesuffix("-large"), frames=frames, background=background, hand_length=0.22
+        sequence=name.removesuffix("-large"), frames=frames, background=background
     )
     return config, StereoRig.parallel(cam, DEFAULT_BASELINE)
 
