@@ -10,25 +10,43 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands import loop_args
+from handbridge.commands.options import (
+    CommandHelp,
+    add_command,
+    json_option,
+    report_options,
+    robot_option,
+    side_option,
+)
 from handbridge.errors import ConfigError, RecordingError
 from handbridge.outputs import check_output, json_text
+
+SERVE_HELP = CommandHelp(
+    help="track and publish poses and robot commands over ZeroMQ",
+    description=(
+        "Runs tracking and retargeting on a source and publishes poses and commands "
+        "(versioned JSON messages) on a ZeroMQ PUB socket. Binds to loopback unless "
+        "told otherwise; any other address needs CURVE keys (--make-keys) or it refuses."
+    ),
+    epilog="example: handbridge serve --synthetic waving --bind tcp://127.0.0.1:5556",
+)
+"""What `handbridge serve --help` says."""
+
+SIM_HELP = CommandHelp(
+    help="simulate a robot hand driven by commands from `handbridge serve`",
+    description=(
+        "Subscribes to a `handbridge serve` and drives the MuJoCo simulation with every "
+        "valid command; malformed messages are dropped and counted. Prints latency and "
+        "drop statistics."
+    ),
+    epilog="example: handbridge sim --connect tcp://127.0.0.1:5556 --robot allegro",
+)
+"""What `handbridge sim --help` says."""
 
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``serve`` and ``sim`` to the handbridge parser."""
-    raw = argparse.RawDescriptionHelpFormatter
-
-    s = sub.add_parser(
-        "serve",
-        help="track and publish poses and robot commands over ZeroMQ",
-        description=(
-            "Runs tracking and retargeting on a source and publishes poses and commands "
-            "(versioned JSON messages) on a ZeroMQ PUB socket. Binds to loopback unless "
-            "told otherwise; any other address needs CURVE keys (--make-keys) or it refuses."
-        ),
-        epilog="example: handbridge serve --synthetic waving --bind tcp://127.0.0.1:5556",
-        formatter_class=raw,
-    )
+    s = add_command(sub, "serve", _serve, SERVE_HELP)
     loop_args.source_options(s)
     s.add_argument("--bind", default=None, help="endpoint (default tcp://127.0.0.1:5556)")
     s.add_argument("--port", type=int, default=None, help="port on 127.0.0.1 (shortcut)")
@@ -36,25 +54,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     s.add_argument("--make-keys", type=Path, default=None, help="create a key set and exit")
     s.add_argument("--wait", type=float, default=0.5, help="seconds to let subscribers join")
     s.add_argument("--realtime", action="store_true", help="pace frames at the source's rate")
-    s.add_argument("--json", action="store_true", help="print the summary as JSON")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    report_options(s)
     loop_args.loop_options(s, simulate=False)
-    s.set_defaults(func=_serve)
 
-    m = sub.add_parser(
-        "sim",
-        help="simulate a robot hand driven by commands from `handbridge serve`",
-        description=(
-            "Subscribes to a `handbridge serve` and drives the MuJoCo simulation with every "
-            "valid command; malformed messages are dropped and counted. Prints latency and "
-            "drop statistics."
-        ),
-        epilog="example: handbridge sim --connect tcp://127.0.0.1:5556 --robot allegro",
-        formatter_class=raw,
-    )
+    m = add_command(sub, "sim", _sim, SIM_HELP)
     m.add_argument("--connect", required=True, help="publisher endpoint, tcp://HOST:PORT")
-    m.add_argument("--robot", default="allegro", help="robot (must match the server's)")
-    m.add_argument("--side", choices=("right", "left"), default="right")
+    robot_option(m, "robot (must match the server's)")
+    side_option(m)
     m.add_argument(
         "--hands",
         type=int,
@@ -68,8 +74,7 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     m.add_argument("--frames", type=int, default=None, help="stop after this many commands")
     m.add_argument("--idle", type=float, default=5.0, help="stop after this long without data")
     m.add_argument("--video", type=Path, default=None, help="render the robot to a video")
-    m.add_argument("--json", action="store_true", help="print the summary as JSON")
-    m.set_defaults(func=_sim)
+    json_option(m)
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -81,10 +86,7 @@ def _serve(args: argparse.Namespace) -> int:
         print(f"server keys: {server}  (serve --keys {server})")
         print(f"client keys: {client}  (sim --keys {client}; copy to the subscriber)")
         return 0
-    from handbridge.glbackend import select_gl_backend
-
-    select_gl_backend()
-    loop_args.local_models()
+    loop_args.prepare_loop()
     from handbridge.io.sinks import PublisherSink
     from handbridge.io.sources import paced
     from handbridge.pipeline import build_loop
@@ -135,10 +137,7 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from handbridge.glbackend import select_gl_backend
-
-    select_gl_backend()
-    loop_args.local_models()
+    loop_args.prepare_loop()
     import numpy as np
 
     from handbridge.io.bridge import Subscriber
