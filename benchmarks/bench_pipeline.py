@@ -7,6 +7,9 @@ moment its robot command exists (tracker + human IK + retargeter + safety), at 6
 over a rendered sequence; the goal is <= 15 ms p95. The simulation and sinks run after
 the command and are timed separately. The baseline, run in the same process on the same
 frames, is the tracker alone: the ratio says what the rest of the chain costs on top.
+Then the process CPU time per frame of the tracker alone and of the whole loop (the
+chain, the simulation and the sinks: an upper bound of the chain's), which the other
+processes of a loaded machine do not inflate as they do the wall time.
 
 Memory: the full loop (with simulation) runs over ``--memory-frames`` frames (the
 rendered frames played forward and back, so the motion stays continuous); the resident
@@ -81,15 +84,25 @@ def main() -> None:
     # Baseline: the tracker alone, same frames, same process.
     loop = build_loop(LoopConfig(method=args.method, simulate=False), source.rig)
     tracker_only = []
+    tracker_cpu = []
     for f in frames:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         loop.tracker.observe(f)
         tracker_only.append(time.perf_counter() - t0)
+        tracker_cpu.append(time.process_time() - c0)
 
     # The chain frame -> command (fresh stages: the tracker starts a new track).
     loop = build_loop(LoopConfig(method=args.method), source.rig)
     pipe = loop.pipeline(ping_pong(frames, args.latency_frames, fps))
-    latencies = np.array([r.latency for r in pipe.run()])
+    lat: list[float] = []
+    loop_cpu: list[float] = []  # process CPU time per frame of the whole loop (with sim)
+    c_prev = time.process_time()
+    for r in pipe.run():
+        c = time.process_time()
+        loop_cpu.append(c - c_prev)
+        c_prev = c
+        lat.append(r.latency)
+    latencies = np.array(lat)
     report = pipe.report()
     loop.close()
 
@@ -113,6 +126,12 @@ def main() -> None:
     print(f"{label:<28} {steady_med:>10.2f} {steady_p95:>10.2f} {steady_p95 / base_p95:>7.2f}")
     goal = "meets" if lat_p95 <= 15.0 else "MISSES"
     print(f"goal p95 <= 15 ms: {goal} ({lat_p95:.2f} ms)")
+    # CPU time does not count the time other processes hold the cores (a loaded machine)
+    cpu_med, cpu_p95 = stats_ms(np.asarray(tracker_cpu))
+    print(f"process CPU time per frame   {'median ms':>10} {'p95 ms':>10}")
+    print(f"{'tracker alone':<28} {cpu_med:>10.2f} {cpu_p95:>10.2f}")
+    loop_med, loop_p95 = stats_ms(np.asarray(loop_cpu))
+    print(f"{'whole loop (chain + sim)':<28} {loop_med:>10.2f} {loop_p95:>10.2f}")
 
     if args.memory_frames <= 0:
         print(f"peak RSS: {peak_rss_mb():.0f} MiB")

@@ -75,8 +75,10 @@ class MediaPipeConfig:
     """LiteRT interpreter threads (per call)."""
     parallel_views: bool = True
     """The two views of a frame are detected at once, one per thread
-    (`CheckedDetector.detect_views`; each thread loads its own interpreters): the same
-    detections, the detector's wall time about halved where a second core is free."""
+    (`CheckedDetector.detect_views`; each thread loads its own interpreters, LiteRT releases
+    the GIL while it runs): the same detections and CPU time; on this 2-core machine at a
+    load of ~18 the interpreters alone ran 13-19 % faster in wall time, the detector stage as
+    a whole not measurably (wall ratio 1.07)."""
 
     def __post_init__(self) -> None:
         for name in ("min_palm_score", "min_presence"):
