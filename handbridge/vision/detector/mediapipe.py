@@ -15,6 +15,7 @@ centres).
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
@@ -64,9 +65,20 @@ class MediaPipeConfig:
     """The landmark model of crops around a tracked hand (``detect`` with ``search=False``):
     "lite" (about half the time of "full"; on the benchmark renders its 2D tips were as close,
     5.9 vs 5.7 px median, but on the capsule hand the fused tips' p90 rose from 24 to 36 mm) or
-    "full"; the whole-image search and crops that may fall back to it use "full"."""
+    "full"."""
+    search_model: Literal["full", "lite"] = "full"
+    """The landmark model of the whole-image search's palm crops and of crops that may fall
+    back to it (``search=True``): "full" (MediaPipe's default) or "lite" (a search frame's
+    detector CPU 26 instead of 40 ms with `FusionConfig.transfer`; on the capsule hand the
+    fused tips' median rose from 7.3 to 10.4 mm, p90 from 47 to 54)."""
     num_threads: int = 1
-    """LiteRT interpreter threads."""
+    """LiteRT interpreter threads (per call)."""
+    parallel_views: bool = True
+    """The two views of a frame are detected at once, one per thread
+    (`CheckedDetector.detect_views`; each thread loads its own interpreters, LiteRT releases
+    the GIL while it runs): the same detections and CPU time; on this 2-core machine at a
+    load of ~18 the interpreters alone ran 13-19 % faster in wall time, the detector stage as
+    a whole not measurably (wall ratio 1.07)."""
 
     def __post_init__(self) -> None:
         for name in ("min_palm_score", "min_presence"):
@@ -77,10 +89,10 @@ class MediaPipeConfig:
             raise ConfigError(f"MediaPipeConfig.max_hands must be >= 1, got {self.max_hands}")
         if self.palm_scale <= 0 or self.track_scale <= 0:
             raise ConfigError("MediaPipeConfig.palm_scale and track_scale must be > 0")
-        if self.track_model not in ("full", "lite"):
-            raise ConfigError(
-                f"MediaPipeConfig.track_model {self.track_model!r} unknown; valid: 'full', 'lite'"
-            )
+        for name in ("track_model", "search_model"):
+            v = getattr(self, name)
+            if v not in ("full", "lite"):
+                raise ConfigError(f"MediaPipeConfig.{name} {v!r} unknown; valid: 'full', 'lite'")
         if self.num_threads < 1:
             raise ConfigError(f"MediaPipeConfig.num_threads must be >= 1, got {self.num_threads}")
 
@@ -145,6 +157,23 @@ def _sigmoid_if_logit(x: float) -> float:
     return x if 0.0 <= x <= 1.0 else float(1.0 / (1.0 + np.exp(-x)))
 
 
+class _Net(NamedTuple):
+    """One loaded model: its interpreter, input tensor index, output tensor indices."""
+
+    interpreter: Any
+    input: int
+    outputs: list[int]
+
+
+class _Nets(NamedTuple):
+    """One thread's interpreters: the palm detector, the search and tracking crops'
+    landmark models (the same one when both are the same model)."""
+
+    palm: _Net
+    search: _Net
+    track: _Net
+
+
 class MediaPipeDetector:
     """MediaPipe Hands' two models, run on CPU by LiteRT.
 
@@ -163,47 +192,62 @@ class MediaPipeDetector:
             raise DetectorUnavailable(
                 f"the MediaPipe detector needs 'ai-edge-litert'; {INSTALL_HINT}"
             ) from None
-        self._palm = Interpreter(
-            model_path=str(model_path(PALM_MODEL)), num_threads=self.config.num_threads
+        self._interpreter = Interpreter
+        models = {"full": LANDMARK_MODEL, "lite": LANDMARK_LITE_MODEL}
+        # the model files, checked once (the interpreters load them per thread)
+        self._paths = (
+            str(model_path(PALM_MODEL)),
+            str(model_path(models[self.config.search_model])),
+            str(model_path(models[self.config.track_model])),
         )
-        self._landmark = Interpreter(
-            model_path=str(model_path(LANDMARK_MODEL)), num_threads=self.config.num_threads
-        )
-        self._palm.allocate_tensors()
-        self._landmark.allocate_tensors()
-        self._palm_in = self._palm.get_input_details()[0]["index"]
-        self._palm_out = [d["index"] for d in self._palm.get_output_details()]
-        track = self._landmark
-        if self.config.track_model == "lite":
-            track = Interpreter(
-                model_path=str(model_path(LANDMARK_LITE_MODEL)),
-                num_threads=self.config.num_threads,
-            )
-            track.allocate_tensors()
-        # per landmark net (whole-image search, tracking crop): interpreter, input, outputs
-        self._nets = tuple(
-            (
-                net,
-                net.get_input_details()[0]["index"],
-                [d["index"] for d in net.get_output_details()],
-            )
-            for net in (self._landmark, track)
-        )
+        # each calling thread's interpreters (`_Nets`): an interpreter is not shared
+        # between threads, so the two views can be detected at once (`detect_pair`)
+        self._local = threading.local()
+        self._local.nets = self._load()
         self._decode = PalmDecodeConfig(min_score=self.config.min_palm_score)
 
+    def _load(self) -> _Nets:
+        """The interpreters of the three roles, loaded for the calling thread."""
+        loaded: dict[str, _Net] = {}
+        for path in self._paths:
+            if path not in loaded:
+                net = self._interpreter(model_path=path, num_threads=self.config.num_threads)
+                net.allocate_tensors()
+                loaded[path] = _Net(
+                    net,
+                    net.get_input_details()[0]["index"],
+                    [d["index"] for d in net.get_output_details()],
+                )
+        return _Nets(*(loaded[p] for p in self._paths))
+
+    def _nets(self) -> _Nets:
+        """The calling thread's interpreters (loaded on its first call)."""
+        nets = getattr(self._local, "nets", None)
+        if nets is None:
+            nets = self._local.nets = self._load()
+        return nets
+
+    @property
+    def parallel_views(self) -> bool:
+        """Whether `CheckedDetector.detect_views` may call this from two threads at once
+        (``config.parallel_views``; the interpreters are per thread)."""
+        return self.config.parallel_views
+
     # ------------------------------------------------------------------ stages
-    def palms(self, rgb: np.ndarray) -> list[Roi]:
-        """Landmark crops of the palms found in a whole RGB image, best first."""
-        h, w = rgb.shape[:2]
+    def palms(self, bgr: np.ndarray) -> list[Roi]:
+        """Landmark crops of the palms found in a whole BGR image, best first."""
+        h, w = bgr.shape[:2]
         scale = INPUT_SIZE / max(h, w)
         rw, rh = round(w * scale), round(h * scale)
         pad = np.array([(INPUT_SIZE - rw) // 2, (INPUT_SIZE - rh) // 2])
         canvas = np.zeros((INPUT_SIZE, INPUT_SIZE, 3), np.float32)
-        small = cv2.resize(rgb, (rw, rh), interpolation=cv2.INTER_AREA)
+        # resized, then turned RGB: the same pixels as the other way round, fewer of them
+        small = cv2.resize(bgr, (rw, rh), interpolation=cv2.INTER_AREA)[..., ::-1]
         canvas[pad[1] : pad[1] + rh, pad[0] : pad[0] + rw] = small.astype(np.float32) / 255.0
-        self._palm.set_tensor(self._palm_in, canvas[None])
-        self._palm.invoke()
-        outs = [self._palm.get_tensor(i)[0] for i in self._palm_out]
+        palm = self._nets().palm
+        palm.interpreter.set_tensor(palm.input, canvas[None])
+        palm.interpreter.invoke()
+        outs = [palm.interpreter.get_tensor(i)[0] for i in palm.outputs]
         raw_boxes, raw_scores = (
             (outs[0], outs[1]) if outs[0].shape[-1] == 18 else (outs[1], outs[0])
         )
@@ -219,9 +263,10 @@ class MediaPipeDetector:
                 break
         return rois
 
-    def landmarks(self, rgb: np.ndarray, roi: Roi, tracking: bool = False) -> Detection | None:
-        """The hand in one crop of an RGB image, or None when none is present
-        (``tracking``: a crop around a hint, run by ``config.track_model``)."""
+    def landmarks(self, bgr: np.ndarray, roi: Roi, tracking: bool = False) -> Detection | None:
+        """The hand in one crop of a BGR image, or None when none is present
+        (``tracking``: a crop around a tracked hand, run by ``config.track_model``;
+        else by ``config.search_model``)."""
         n = LANDMARK_SIZE
         a = image_from_crop(roi, n)
         # cv2 maps destination pixel centres (i) to source pixel centres: shift both by
@@ -229,15 +274,17 @@ class MediaPipeDetector:
         m = a.copy()
         m[:, 2] += a[:, :2] @ np.array([0.5, 0.5]) - 0.5
         crop = cv2.warpAffine(
-            rgb,
+            bgr,
             m,
             (n, n),
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=(0, 0, 0),
         )
-        net, net_in, net_out = self._nets[int(tracking)]
-        net.set_tensor(net_in, (crop.astype(np.float32) / 255.0)[None])
+        nets = self._nets()
+        net, net_in, net_out = nets.track if tracking else nets.search
+        # the crop turned RGB (cropped first: the same pixels, fewer of them)
+        net.set_tensor(net_in, (crop[..., ::-1].astype(np.float32) / 255.0)[None])
         net.invoke()
         outs = [np.asarray(net.get_tensor(i)).reshape(-1) for i in net_out]
         lm = next(o for o in outs if o.size == 3 * N_KEYPOINTS)  # image landmarks come first
@@ -268,27 +315,26 @@ class MediaPipeDetector:
         """Hands in a (H, W, 3) uint8 BGR image; around ``hint`` first when given, the
         whole image (the palm detector) when there is none or, with ``search``, when
         the crop holds no hand."""
-        rgb = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_BGR2RGB)
+        bgr = np.ascontiguousarray(image)
         if hint is not None:
             roi = roi_from_keypoints(
                 hint.keypoints, self.config.track_scale, self.config.track_shift
             )
-            # a tracked hand (no whole-image search wanted) is cropped for the lite model;
-            # a hint of a lost hand (its detection is used raw) for the full one
-            det = self.landmarks(rgb, roi, tracking=not search)
+            # a tracked hand (no whole-image search wanted) is cropped for the tracking
+            # model; a hint of a lost hand (its detection is used raw) for the search one
+            det = self.landmarks(bgr, roi, tracking=not search)
             if det is not None or not search:
                 return [] if det is None else [det]
         out = []
-        for roi in self.palms(rgb):
-            det = self.landmarks(rgb, roi)
+        for roi in self.palms(bgr):
+            det = self.landmarks(bgr, roi)
             if det is not None:
                 out.append(det)
         return out
 
     def close(self) -> None:
-        """Drop the interpreters."""
-        self._palm = self._landmark = None
-        self._nets = ()
+        """Drop the interpreters (every thread's)."""
+        self._local = threading.local()
 
     def info(self) -> dict[str, Any]:
         """What runs (for logs)."""
