@@ -18,6 +18,7 @@ degrees, ms in the rows.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Final
 
 import numpy as np
@@ -104,12 +105,17 @@ def evaluate_pair(
     model_fit: str | None = "replace",
     detector: Any = None,
     hand_lengths: tuple[float, float] = (0.18, 0.18),
+    alone: bool = False,
 ) -> list[dict[str, Any]]:
     """Render, track and score one bimanual sequence; one row per hand (left, right).
 
     Each row holds the one-hand metrics of `handbridge.evaluation.evaluate_sequence`
     for that hand, ``hand`` (its side), the two-hand counts of `PairHandScore`, and
-    ``time_ms_median``: the tracker's time for both hands per stereo pair.
+    ``time_ms_median``: the tracker's time for both hands per stereo pair. With
+    ``alone``, also ``alone_tip_median_mm``: the same hand's median tip error when the
+    same motion is rendered with that hand alone (``only_hand``) and tracked by a
+    one-hand `HandTracker` of its side (same settings), and ``tip_ratio`` (two hands /
+    alone).
 
     Raises:
         ConfigError: an unknown bimanual sequence (naming the valid ones), bad frames or
@@ -154,7 +160,7 @@ def evaluate_pair(
                 scores[h].add(
                     obs.hands[h], truth.hands[h], truth.hands[1 - h], hidden_tips(truth, h)
                 )
-    return [
+    rows = [
         {
             "sequence": sequence,
             "hand": side,
@@ -165,6 +171,22 @@ def evaluate_pair(
         }
         for side, score in zip(HAND_SIDES, scores, strict=True)
     ]
+    if alone:
+        from handbridge.vision import HandTracker
+
+        for h, (side, row) in enumerate(zip(HAND_SIDES, rows, strict=True)):
+            single = HandTracker(
+                rig, replace(tracker_cfg, side=side), model=models[h], detector=detector
+            )
+            score = HandScore(models[h])
+            with BimanualSource(replace(cfg, only_hand=side), rig=rig) as source:
+                for frame in source:
+                    score.add(single.observe(frame.without_truth()), frame.truth)
+            median = score.metrics()["tip_median_mm"]
+            row["alone_tip_median_mm"] = median
+            two = row["tip_median_mm"]
+            row["tip_ratio"] = None if median is None or two is None else two / median
+    return rows
 
 
 def format_pair_table(rows: list[dict[str, Any]]) -> str:
@@ -176,6 +198,8 @@ def format_pair_table(rows: list[dict[str, Any]]) -> str:
         ("method", "meth", 4),
         ("tip_median_mm", "tip50", 6),
         ("tip_p90_mm", "tip90", 6),
+        ("alone_tip_median_mm", "alone", 6),
+        ("tip_ratio", "ratio", 5),
         ("tips_measured", "nmeas", 5),
         ("tips_visible", "vis", 5),
         ("palm_deg_median", "palm°", 6),

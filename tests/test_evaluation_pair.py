@@ -65,7 +65,7 @@ def test_hidden_tips_come_from_the_renderers_other_hand_flags() -> None:
 
 def test_eval_two_hands_prints_per_hand_rows(capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["eval", "--hands", "2", "--sequences", "crossing", "--method", "dtw"]
-    assert main([*argv, "--frames", "4", "--detector", "none", "--json"]) == 0
+    assert main([*argv, "--frames", "4", "--detector", "none", "--json", "--alone"]) == 0
     out = json.loads(capsys.readouterr().out)
     rows = out["sequences"]
     assert out["hands"] == 2 and [r["hand"] for r in rows] == ["left", "right"]
@@ -74,6 +74,9 @@ def test_eval_two_hands_prints_per_hand_rows(capsys: pytest.CaptureFixture[str])
         assert r["tip_median_mm"] is not None and r["tip_p90_mm"] >= r["tip_median_mm"]
         assert r["hidden_flagged"] + r["hidden_wrong"] <= r["tips_hidden"]
         assert isinstance(r["swaps"], int) and "joint_deg_median" in r
+        # the same hand rendered alone (--alone), tracked by a one-hand tracker
+        assert r["alone_tip_median_mm"] is not None and r["alone_tip_median_mm"] < 10.0
+        assert r["tip_ratio"] == pytest.approx(r["tip_median_mm"] / r["alone_tip_median_mm"])
     assert main([*argv, "--frames", "2", "--detector", "none"]) == 0
     text = capsys.readouterr().out
     assert "swaps" in text and "crossing  left" in text and "crossing right" in text
@@ -86,6 +89,7 @@ def test_eval_two_hands_prints_per_hand_rows(capsys: pytest.CaptureFixture[str])
         (["--hands", "2", "--sequences", "waving"], "unknown bimanual sequence 'waving'"),
         (["--hands", "2", "--sequences", "crossing", "--frames", "0"], "--frames must be >= 1"),
         (["--hands", "2", "--report", "/tmp/x"], "--report plots one hand"),
+        (["--alone", "--sequences", "waving"], "--alone compares each of two hands"),
     ],
 )
 def test_eval_two_hands_bad_input(

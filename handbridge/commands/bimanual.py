@@ -441,6 +441,7 @@ def eval_pair(args: argparse.Namespace) -> int:
                     args.background,
                     model_fit=args.model_fit,
                     detector=detector,
+                    alone=bool(getattr(args, "alone", False)),
                 )
             )
             if not args.json:
@@ -455,10 +456,12 @@ def eval_pair(args: argparse.Namespace) -> int:
         "\nunits: per hand (hand 0 the user's left): tip errors [mm] of the tips reported "
         "seen (median, p90; nmeas of them, vis tips visible in both cameras), palm "
         "orientation [deg] and wrist position [mm] (medians, reliable palms), joint angles "
-        "[deg] (median, frames with all five tips seen); swaps: frames whose palm lay "
-        "nearer the other hand's wrist; hid: tips the other hand hides, flag: of those "
-        "not reported seen, wrong: reported on the other hand; time [ms] per stereo pair "
-        "for both hands (median). The skin table is one-hand only (--hands 1)."
+        "[deg] (median, frames with all five tips seen); alone (--alone): the hand's tip50 "
+        "with the same motion rendered with it alone, ratio: tip50 / alone; swaps: "
+        "frames whose palm lay nearer the other hand's wrist; hid: tips the other hand "
+        "hides, flag: of those not reported seen, wrong: reported on the other hand; time "
+        "[ms] per stereo pair for both hands (median). The skin table is one-hand only "
+        "(--hands 1)."
     )
     return 0
 

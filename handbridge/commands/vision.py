@@ -128,6 +128,11 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--background", choices=("plain", "clutter", "distractor"), default="plain")
     ev.add_argument("--no-skin", action="store_true", help="skip the skin segmentation table")
     hands_argument(ev)
+    ev.add_argument(
+        "--alone",
+        action="store_true",
+        help="with --hands 2: also track each hand of the same motion rendered alone (ratio)",
+    )
     _model_fit_arguments(ev)
     detector_argument(ev)
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -416,6 +421,8 @@ def _eval(args: argparse.Namespace) -> int:
         from handbridge.commands.bimanual import eval_pair
 
         return eval_pair(args)
+    if args.alone:
+        raise ConfigError("--alone compares each of two hands with it alone; give --hands 2")
     from handbridge.evaluation import evaluate_sequence, evaluate_skin, format_table
     from handbridge.render.source import load_rig
 
