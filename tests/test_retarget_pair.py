@@ -93,6 +93,27 @@ def test_guard_separates_overlapping_hands(allegro_pair: PairRetargeter) -> None
     assert other.penetration(out.q, out.roots).deepest <= g.settings.penetration_tolerance
 
 
+def test_guard_stops_a_hand_passing_through_the_other(allegro_pair: PairRetargeter) -> None:
+    g = allegro_pair.guard
+    q = [r.neutral for r in allegro_pair.retargeters]
+    sides = np.array([[0.15, 0, 0.6, 1, 0, 0, 0], [-0.15, 0, 0.6, 1, 0, 0, 0]])
+    swapped = sides * [[-1, 1, 1, 1, 1, 1, 1]]  # each root on the other's side
+    assert g.penetration(q, sides).deepest == 0.0 and g.penetration(q, swapped).deepest == 0.0
+    # both ends are clear; the way from one to the other goes through the other hand
+    out = g.enforce(q, swapped, q, sides)
+    assert out.backoff.all() and 0.0 < out.alpha < 0.5
+    assert out.roots[0, 0] > out.roots[1, 0]  # still on their own sides
+    tol = g.settings.penetration_tolerance
+    assert PairGuard(g.robots, g.settings).penetration(out.q, out.roots).deepest <= tol
+    # a way around (one hand 25 cm behind the other when they pass) is left as it is
+    behind = np.zeros((2, 7))
+    behind[0, 1] = 0.25
+    around, start = swapped + behind, sides + behind
+    free = g.enforce(q, around, q, start)
+    assert not free.backoff.any() and free.alpha == 1.0
+    np.testing.assert_array_equal(free.roots, around)
+
+
 def test_hands_pressed_together_never_penetrate(
     allegro_pair: PairRetargeter, two_hands: np.ndarray
 ) -> None:

@@ -19,7 +19,7 @@ the world. Units: rad, m.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 import mujoco
 import numpy as np
@@ -52,6 +52,11 @@ class PairPenetration(NamedTuple):
     def deepest(self) -> float:
         """[m] the deepest of all."""
         return float(max(float(np.max(self.within)), self.between))
+
+
+SWEEP_STEP: Final = 0.01
+"""[m] the largest root step between the poses at which `PairGuard.enforce` checks the
+way from the last safe pair command to a new one (thinner than a robot finger)."""
 
 
 class PairSafetyResult(NamedTuple):
@@ -239,6 +244,47 @@ class PairGuard:
             for v, lo, hi in zip(q, self.lower, self.upper, strict=True)
         )
 
+    def _sweep(
+        self,
+        qs: list[np.ndarray],
+        rs: np.ndarray,
+        qc: list[np.ndarray],
+        rc: np.ndarray,
+    ) -> PairSafetyResult | None:
+        """A safe end whose way there is not: where a root moves more than `SWEEP_STEP`
+        since the last safe command (``qs``, ``rs``), the straight way to the new one
+        (``qc``, ``rc``; the way the simulation's bases go) is checked at steps of at
+        most `SWEEP_STEP`; where it penetrates deeper than the tolerance (a hand passing
+        through the other to its far side), both hands stop at the last safe point before
+        it. None when the way is clear."""
+        tol = self.settings.penetration_tolerance
+        travel = float(np.max(np.linalg.norm(rc[:, :3] - rs[:, :3], axis=1)))  # [m]
+        steps = int(np.ceil(travel / SWEEP_STEP))
+        if steps <= 1:
+            return None
+        path = RootPath(rs, rc)
+
+        def pose(a: float) -> tuple[list[np.ndarray], np.ndarray]:
+            return [qs[h] + a * (qc[h] - qs[h]) for h in range(2)], path.at(a)
+
+        clear = 0.0
+        for k in range(1, steps):
+            a = k / steps
+            if self.deepest(*pose(a)) <= tol:
+                clear = a
+                continue
+            lo_a, hi_a = clear, a
+            for _ in range(self.settings.backoff_steps):
+                mid = 0.5 * (lo_a + hi_a)
+                if self.deepest(*pose(mid)) <= tol:
+                    lo_a = mid
+                else:
+                    hi_a = mid
+            qq, rr = pose(lo_a)
+            pen = self.penetration(qq, rr)
+            return PairSafetyResult((qq[0], qq[1]), rr, np.ones(2, dtype=bool), pen, lo_a)
+        return None
+
     def enforce(
         self,
         q: Sequence[ArrayLike],
@@ -259,12 +305,15 @@ class PairGuard:
         qc = [np.clip(np.asarray(v, dtype=float), lo, hi) for v, lo, hi in
               zip(q, self.lower, self.upper, strict=True)]  # fmt: skip
         rc = np.array(roots, dtype=float).reshape(2, 7)
-        pen = self.penetration(qc, rc)
-        if pen.deepest <= tol:
-            return PairSafetyResult((qc[0], qc[1]), rc, np.zeros(2, dtype=bool), pen, 1.0)
         qs = [np.clip(np.asarray(v, dtype=float), lo, hi) for v, lo, hi in
               zip(q_safe, self.lower, self.upper, strict=True)]  # fmt: skip
         rs = np.array(roots_safe, dtype=float).reshape(2, 7)
+        pen = self.penetration(qc, rc)
+        if pen.deepest <= tol:
+            swept = self._sweep(qs, rs, qc, rc)
+            if swept is not None:
+                return swept
+            return PairSafetyResult((qc[0], qc[1]), rc, np.zeros(2, dtype=bool), pen, 1.0)
         hands = self._hands_in_deep_contacts(tol)
         path = RootPath(rs, rc)
         # Back off as little as will do: the fingers of the hands in contact, then their
@@ -301,6 +350,7 @@ class PairGuard:
 
 __all__ = [
     "PAIR_PREFIXES",
+    "SWEEP_STEP",
     "PairGuard",
     "PairPenetration",
     "PairSafetyResult",
