@@ -75,3 +75,21 @@ def test_loop_config_record_is_read_by_the_one_hand_reader() -> None:
         LoopConfig.from_record({**one, "safety": {**one["safety"], "hold_time": "long"}})
     with pytest.raises(ConfigError, match="two-hand loop config must be a JSON object, got list"):
         BimanualLoopConfig.from_record([])
+
+
+def test_the_viewers_clutch_key_holds_both_wrists(loop: BimanualLoop) -> None:
+    from handbridge.io.viewer import CLUTCH_KEY, ViewerSink
+    from handbridge.pipeline_bimanual import PairClutch
+
+    assert loop.wrists is not None
+    clutch = PairClutch(loop.wrists)
+    sink = ViewerSink(loop.simulation, launch=lambda m, d: None, clutch=clutch)
+    try:
+        sink.key(CLUTCH_KEY)
+        assert clutch.clutched and all(w.clutched for w in loop.wrists)
+        sink.key(CLUTCH_KEY + 1)  # another key: nothing changes
+        assert all(w.clutched for w in loop.wrists)
+        sink.key(CLUTCH_KEY)
+        assert not clutch.clutched and not any(w.clutched for w in loop.wrists)
+    finally:
+        clutch.clutch(False)
