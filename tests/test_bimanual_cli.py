@@ -12,6 +12,7 @@ import pytest
 from conftest import require_menagerie
 
 from handbridge.cli import main
+from handbridge.resources import data_path
 
 
 def test_demo_two_hands_writes_a_video(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -146,11 +147,11 @@ def test_teleop_two_hands_bad_input(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert "give one input" in capsys.readouterr().err
     assert main([*base, "--hands", "2", "--fake-camera", "--frames", "0"]) == 1
     assert "--frames must be >= 1, got 0" in capsys.readouterr().err
-    # two hands of one side: a right robot named for the left hand
-    argv = [*base, "--hands", "2", "--fake-camera", "--robot-left", "allegro_right"]
-    assert main(argv) == 1
+    # two hands of one side: the right Allegro's config named for the left hand
+    right = str(data_path("robots", "allegro_right.yaml"))
+    assert main([*base, "--hands", "2", "--fake-camera", "--robot-left", right]) == 1
     err = capsys.readouterr().err
-    assert "two hands of the same side" in err or "cannot build the left hand" in err, err
+    assert "is 'allegro_right', a right robot: two hands of the same side" in err, err
     assert not Path(video).exists()
 
 
