@@ -25,6 +25,7 @@ raises `StageMissingError` naming it, never a stand-in.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import logging
 import math
@@ -398,6 +399,8 @@ class Pipeline:
         wrist = None
         if self.wrist is not None and command is not None:
             wrist = self.wrist.step(None if pose is None else pose.wrist_pose, frame.timestamp)
+            if self.grasp is not None:  # the palm closes on a held object
+                wrist = wrist._replace(pose=self.grasp.base_target(wrist.pose))
             command = dataclasses.replace(command, base_pose=pose7(wrist.pose))
         t4 = clock()
         latency = t4 - arrival
@@ -499,55 +502,51 @@ class Pipeline:
 
 @dataclass(frozen=True)
 class LoopConfig:
-    """Which stages the default loop is built from (all by name, validated by the stages).
-
-    Attributes:
-        robot: robot name of a shipped retarget config (``allegro``, ``shadow``, ``leap``,
-            ``robotiq_2f85``; see `handbridge.retarget.registry.known_robots`).
-        side: ``"right"`` or ``"left"`` hand (human and robot).
-        method: stereo contour matching of the tracker, ``"dtw"`` or ``"icp"``.
-        retarget: retargeting method (``"fingertip"``, ``"joint_map"``, ``"gripper"``);
-            None: the robot config's default.
-        scene: simulation scene name (see `handbridge.sim.SCENES`).
-        hand_length: the human hand's length, wrist to middle fingertip [m] (with
-            ``estimate_size``: where the online estimate starts).
-        finger_scales: (5,) the hand's per-finger link-length factors (thumb..little,
-            `handbridge.hand.HandProfile.finger_scales`; 1: the anthropometric model).
-        estimate_size: measure the hand's length online and track with it
-            (`handbridge.vision.TrackerConfig.estimate_size`); the IK follows the
-            tracker's model.
-        simulate: build the MuJoCo simulation.
-        safety: teleoperation safety limits; None turns the filter off.
-        detector: the learned keypoint detector fused with the tracker: ``"auto"`` (when
-            installed), ``"mediapipe"`` (required) or ``"none"`` (the default here, so a
-            capture recorded before the detector existed replays as it was recorded).
-        base: the robot base, ``"auto"`` (floating in scenes with an object), ``"fixed"``
-            or ``"floating"`` (`handbridge.sim.SimConfig.base`).
-        wrist: how the human wrist drives a floating base (map, limits, clutch).
-        object_pose: (7,) the object's start pose in the simulation (position [m] +
-            quaternion); None: the scene's.
-        frame_time: simulated time per frame [s]; None: the simulation's default (1/30).
-        grasp: with a floating base and an object, the grasp controller
-            (`handbridge.sim.grasp`) closes and squeezes the robot's fingers on the object
-            while the human grasps (it senses the robot's contacts and joints only).
-    """
+    """Which stages the default loop is built from (all by name, validated by the stages)."""
 
     robot: str = "allegro"
+    """Robot name of a shipped retarget config (``allegro``, ``shadow``, ``leap``,
+    ``robotiq_2f85``; see `handbridge.retarget.registry.known_robots`)."""
     side: Side = "right"
+    """``"right"`` or ``"left"`` hand (human and robot)."""
     method: MatchMethod = "dtw"
+    """Stereo contour matching of the tracker, ``"dtw"`` or ``"icp"``."""
     retarget: RetargetMethod | None = None
+    """Retargeting method (``"fingertip"``, ``"joint_map"``, ``"gripper"``); None: the robot
+    config's default."""
     scene: str = "empty"
+    """Simulation scene name (see `handbridge.sim.SCENES`)."""
     hand_length: float = 0.18
+    """The human hand's length, wrist to middle fingertip [m] (with ``estimate_size``: where the
+    online estimate starts)."""
     simulate: bool = True
+    """Build the MuJoCo simulation."""
     safety: SafetyConfig | None = field(default_factory=SafetyConfig)
+    """Teleoperation safety limits; None turns the filter off."""
     detector: str = "none"
+    """The learned keypoint detector fused with the tracker: ``"auto"`` (when installed),
+    ``"mediapipe"`` (required) or ``"none"`` (the default here, so a capture recorded before the
+    detector existed replays as it was recorded)."""
     base: str = "auto"
+    """The robot base, ``"auto"`` (floating in scenes with an object), ``"fixed"`` or
+    ``"floating"`` (`handbridge.sim.SimConfig.base`)."""
     wrist: WristDrive = field(default_factory=WristDrive)
+    """How the human wrist drives a floating base (map, limits, clutch)."""
     object_pose: tuple[float, ...] | None = None
+    """(7,) the object's start pose in the simulation (position [m] + quaternion); None: the
+    scene's."""
     frame_time: float | None = None
+    """Simulated time per frame [s]; None: the simulation's default (1/30)."""
     finger_scales: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
+    """(5,) the hand's per-finger link-length factors (thumb..little,
+    `handbridge.hand.HandProfile.finger_scales`; 1: the anthropometric model)."""
     estimate_size: bool = False
+    """Measure the hand's length online and track with it
+    (`handbridge.vision.TrackerConfig.estimate_size`); the IK follows the tracker's model."""
     grasp: bool = True
+    """With a floating base and an object, the grasp controller (`handbridge.sim.grasp`) closes
+    and squeezes the robot's fingers on the object while the human grasps (it senses the robot's
+    contacts and joints only)."""
 
     def __post_init__(self) -> None:
         from handbridge.vision.detector.factory import check_detector_name
@@ -666,16 +665,34 @@ class Loop:
     def __init__(self, config: LoopConfig, rig: StereoRig | None = None):
         # Stage imports are local: importing the pipeline stays cheap (no mujoco, cv2).
         from handbridge.hand import HandModel
-        from handbridge.hand.stage import HandIK
         from handbridge.retarget.registry import config_for
-        from handbridge.retarget.retargeter import build_retargeter
         from handbridge.stereo import default_rig
-        from handbridge.vision.detector import make_detector
-        from handbridge.vision.tracker import HandTracker, TrackerConfig
 
         self.config = config
         self.rig = default_rig() if rig is None else rig
         self.hand_model: HandModel = config.profile().model()
+        self.retarget_config = config_for(config.robot, config.side)
+        self.robot = self.retarget_config.build_robot()
+        self._build_stages()
+
+    def fresh(self) -> Loop:
+        """A new loop of the same config whose stages start from nothing, as a new
+        `build_loop` would give, sharing this one's immutable parts (rig, hand model,
+        robot config, compiled robot) instead of loading and compiling them again (about
+        30 ms of CPU for an Allegro loop: what a batch worker would otherwise pay per
+        item)."""
+        loop = copy.copy(self)
+        loop._build_stages()
+        return loop
+
+    def _build_stages(self) -> None:
+        """The stateful stages (tracker, IK, retargeter, simulation) from the parts."""
+        from handbridge.hand.stage import HandIK
+        from handbridge.retarget.retargeter import build_retargeter
+        from handbridge.vision.detector import make_detector
+        from handbridge.vision.tracker import HandTracker, TrackerConfig
+
+        config = self.config
         self.tracker = HandTracker(
             self.rig,
             TrackerConfig(
@@ -688,8 +705,6 @@ class Loop:
             detector=make_detector(config.detector),
         )
         self.ik = HandIK(self.hand_model)
-        self.retarget_config = config_for(config.robot, config.side)
-        self.robot = self.retarget_config.build_robot()
         self.retargeter = build_retargeter(self.retarget_config, config.retarget, self.robot)
         self.simulation: HandSimulation | None = None
         self.wrist: Any = None

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands.hand import add_hand_size_options, hand_size
+from handbridge.commands.options import robot_option, side_option
 from handbridge.commands.vision import detector_argument
 from handbridge.errors import ConfigError, SourceError
 
@@ -26,8 +27,8 @@ VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
 
 def loop_options(p: argparse.ArgumentParser, simulate: bool = True) -> None:
     """Options of every command that runs the loop (robot, methods, safety, base)."""
-    p.add_argument("--robot", default="allegro", help="robot (see `handbridge robots`)")
-    p.add_argument("--side", choices=("right", "left"), default="right", help="hand side")
+    robot_option(p, "robot (see `handbridge robots`)")
+    side_option(p, help="hand side")
     p.add_argument(
         "--hands",
         type=int,
@@ -177,6 +178,15 @@ def local_models() -> None:
     from handbridge.pipeline import use_checkout_models
 
     use_checkout_models()
+
+
+def prepare_loop() -> None:
+    """What a command that runs the loop does first: pick the GL backend (before anything
+    imports mujoco), then find the checkout's robot models (`local_models`)."""
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    local_models()
 
 
 def rig_from(args: argparse.Namespace) -> Any:
