@@ -18,7 +18,7 @@ the world. Units: rad, m.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Final, NamedTuple
 
 import mujoco
@@ -273,17 +273,29 @@ class PairGuard:
             if self.deepest(*pose(a)) <= tol:
                 clear = a
                 continue
-            lo_a, hi_a = clear, a
-            for _ in range(self.settings.backoff_steps):
-                mid = 0.5 * (lo_a + hi_a)
-                if self.deepest(*pose(mid)) <= tol:
-                    lo_a = mid
-                else:
-                    hi_a = mid
-            qq, rr = pose(lo_a)
-            pen = self.penetration(qq, rr)
-            return PairSafetyResult((qq[0], qq[1]), rr, np.ones(2, dtype=bool), pen, lo_a)
+            return self._backed_off(pose, clear, a, np.ones(2, dtype=bool))
         return None
+
+    def _backed_off(
+        self,
+        pose: Callable[[float], tuple[list[np.ndarray], np.ndarray]],
+        lo_a: float,
+        hi_a: float,
+        backoff: np.ndarray,
+    ) -> PairSafetyResult:
+        """The pair command ``pose(a)`` furthest along from a safe ``lo_a`` toward an
+        unsafe ``hi_a`` that is within the tolerance (bisection, `backoff_steps`), with
+        its full penetration report; ``backoff`` (2,) the hands it moved."""
+        tol = self.settings.penetration_tolerance
+        for _ in range(self.settings.backoff_steps):
+            mid = 0.5 * (lo_a + hi_a)
+            if self.deepest(*pose(mid)) <= tol:
+                lo_a = mid
+            else:
+                hi_a = mid
+        qq, rr = pose(lo_a)
+        pen = self.penetration(qq, rr)  # the full report of the pose sent
+        return PairSafetyResult((qq[0], qq[1]), rr, backoff, pen, lo_a)
 
     def enforce(
         self,
@@ -332,16 +344,7 @@ class PairGuard:
 
             if self.deepest(*pose(0.0)) > tol:
                 continue  # even fully backed off, these parts cannot fix it
-            lo_a, hi_a = 0.0, 1.0
-            for _ in range(self.settings.backoff_steps):
-                mid = 0.5 * (lo_a + hi_a)
-                if self.deepest(*pose(mid)) <= tol:
-                    lo_a = mid
-                else:
-                    hi_a = mid
-            qq, rr = pose(lo_a)
-            pen = self.penetration(qq, rr)  # the full report of the pose sent
-            return PairSafetyResult((qq[0], qq[1]), rr, joints | bases, pen, lo_a)
+            return self._backed_off(pose, 0.0, 1.0, joints | bases)
         # The "safe" command was not safe (should not happen): the last safe is returned
         # as it is, with what it measures.
         pen = self.penetration(qs, rs)
