@@ -18,8 +18,8 @@ the world. Units: rad, m.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from typing import Final, NamedTuple
 
 import mujoco
 import numpy as np
@@ -52,6 +52,11 @@ class PairPenetration(NamedTuple):
     def deepest(self) -> float:
         """[m] the deepest of all."""
         return float(max(float(np.max(self.within)), self.between))
+
+
+SWEEP_STEP: Final = 0.01
+"""[m] the largest root step between the poses at which `PairGuard.enforce` checks the
+way from the last safe pair command to a new one (thinner than a robot finger)."""
 
 
 class PairSafetyResult(NamedTuple):
@@ -239,6 +244,59 @@ class PairGuard:
             for v, lo, hi in zip(q, self.lower, self.upper, strict=True)
         )
 
+    def _sweep(
+        self,
+        qs: list[np.ndarray],
+        rs: np.ndarray,
+        qc: list[np.ndarray],
+        rc: np.ndarray,
+    ) -> PairSafetyResult | None:
+        """A safe end whose way there is not: where a root moves more than `SWEEP_STEP`
+        since the last safe command (``qs``, ``rs``), the straight way to the new one
+        (``qc``, ``rc``; the way the simulation's bases go) is checked at steps of at
+        most `SWEEP_STEP`; where it penetrates deeper than the tolerance (a hand passing
+        through the other to its far side), both hands stop at the last safe point before
+        it. None when the way is clear."""
+        tol = self.settings.penetration_tolerance
+        travel = float(np.max(np.linalg.norm(rc[:, :3] - rs[:, :3], axis=1)))  # [m]
+        steps = int(np.ceil(travel / SWEEP_STEP))
+        if steps <= 1:
+            return None
+        path = RootPath(rs, rc)
+
+        def pose(a: float) -> tuple[list[np.ndarray], np.ndarray]:
+            return [qs[h] + a * (qc[h] - qs[h]) for h in range(2)], path.at(a)
+
+        clear = 0.0
+        for k in range(1, steps):
+            a = k / steps
+            if self.deepest(*pose(a)) <= tol:
+                clear = a
+                continue
+            return self._backed_off(pose, clear, a, np.ones(2, dtype=bool))
+        return None
+
+    def _backed_off(
+        self,
+        pose: Callable[[float], tuple[list[np.ndarray], np.ndarray]],
+        lo_a: float,
+        hi_a: float,
+        backoff: np.ndarray,
+    ) -> PairSafetyResult:
+        """The pair command ``pose(a)`` furthest along from a safe ``lo_a`` toward an
+        unsafe ``hi_a`` that is within the tolerance (bisection, `backoff_steps`), with
+        its full penetration report; ``backoff`` (2,) the hands it moved."""
+        tol = self.settings.penetration_tolerance
+        for _ in range(self.settings.backoff_steps):
+            mid = 0.5 * (lo_a + hi_a)
+            if self.deepest(*pose(mid)) <= tol:
+                lo_a = mid
+            else:
+                hi_a = mid
+        qq, rr = pose(lo_a)
+        pen = self.penetration(qq, rr)  # the full report of the pose sent
+        return PairSafetyResult((qq[0], qq[1]), rr, backoff, pen, lo_a)
+
     def enforce(
         self,
         q: Sequence[ArrayLike],
@@ -259,12 +317,15 @@ class PairGuard:
         qc = [np.clip(np.asarray(v, dtype=float), lo, hi) for v, lo, hi in
               zip(q, self.lower, self.upper, strict=True)]  # fmt: skip
         rc = np.array(roots, dtype=float).reshape(2, 7)
-        pen = self.penetration(qc, rc)
-        if pen.deepest <= tol:
-            return PairSafetyResult((qc[0], qc[1]), rc, np.zeros(2, dtype=bool), pen, 1.0)
         qs = [np.clip(np.asarray(v, dtype=float), lo, hi) for v, lo, hi in
               zip(q_safe, self.lower, self.upper, strict=True)]  # fmt: skip
         rs = np.array(roots_safe, dtype=float).reshape(2, 7)
+        pen = self.penetration(qc, rc)
+        if pen.deepest <= tol:
+            swept = self._sweep(qs, rs, qc, rc)
+            if swept is not None:
+                return swept
+            return PairSafetyResult((qc[0], qc[1]), rc, np.zeros(2, dtype=bool), pen, 1.0)
         hands = self._hands_in_deep_contacts(tol)
         path = RootPath(rs, rc)
         # Back off as little as will do: the fingers of the hands in contact, then their
@@ -283,16 +344,7 @@ class PairGuard:
 
             if self.deepest(*pose(0.0)) > tol:
                 continue  # even fully backed off, these parts cannot fix it
-            lo_a, hi_a = 0.0, 1.0
-            for _ in range(self.settings.backoff_steps):
-                mid = 0.5 * (lo_a + hi_a)
-                if self.deepest(*pose(mid)) <= tol:
-                    lo_a = mid
-                else:
-                    hi_a = mid
-            qq, rr = pose(lo_a)
-            pen = self.penetration(qq, rr)  # the full report of the pose sent
-            return PairSafetyResult((qq[0], qq[1]), rr, joints | bases, pen, lo_a)
+            return self._backed_off(pose, 0.0, 1.0, joints | bases)
         # The "safe" command was not safe (should not happen): the last safe is returned
         # as it is, with what it measures.
         pen = self.penetration(qs, rs)
@@ -301,6 +353,7 @@ class PairGuard:
 
 __all__ = [
     "PAIR_PREFIXES",
+    "SWEEP_STEP",
     "PairGuard",
     "PairPenetration",
     "PairSafetyResult",
