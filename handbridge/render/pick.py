@@ -7,9 +7,10 @@ camera frame (`PickScript.table_to_left`: origin on the table top under the obje
 scene, mapped by the workspace map, holds the real object at the same place. The grasp
 depends on the object (`GRASP_FOR`):
 
-- ``power`` (every object by default): a side grasp, index side up, the body in front of
-  the palm, each fingertip (and the thumb's, on the other side) curled until it reaches
-  `SQUEEZE` of the radius inside the body (the robot's position servos grip by pressing);
+- ``power`` (every object by default): a side grasp, index side up (the palm turned
+  `POWER_TILT` down for the short cube and mug), the body in front of the palm, each
+  fingertip (and the thumb's, on the other side) curled until it reaches `SQUEEZE` of the
+  radius inside the body (the robot's position servos grip by pressing);
 - ``pinch`` (`PickScript.grasp`): fingers down, palm toward the cameras, thumb and index
   opposed across the object's middle (their line horizontal), the other fingers curled.
   Not the default for the cube and the ball: mapped onto Allegro, Shadow and LEAP the
@@ -93,6 +94,13 @@ REACH_OPEN: Final = 0.75
 """How open the hand reaches for a power grasp: the blend of the open hand (1) and the
 grasp (0). Opened wide, a robot's thicker fingers pass around the object with a
 tracker's few mm of error (at 0.55, 4 of 4 LEAP cylinders were knocked over closed loop)."""
+
+POWER_TILT: Final[dict[str, float]] = {"cube": 0.3, "mug": 0.3}
+"""[rad] how far a power grasp of a short object turns the palm down from vertical (about
+the fingers): the finger row, stacked upright, is taller than a cube and a mug's grip
+height allows above the table; tilted, the fingers wrap the side lower (truth, seeds
+201-203 outside the benchmark's and the tests': Allegro cube and mug 0/6 -> 6/6 lifted,
+LEAP mug 3/3 -> 1/3, the rest unchanged)."""
 
 APPROACH_RISE: Final = 0.10
 """How far above its grasp pose the hand starts a pinch [m] (human metres; 4 cm more
@@ -277,7 +285,10 @@ def make_pick(model: HandModel, post: Postures, script: PickScript, rng: np.rand
         sgn = 1.0 if model.side == "right" else -1.0
         fingers = matrix_from_axis_angle(up, yaw) @ np.array([-0.55 * sgn, 0.82, 0.0])
         fingers /= np.linalg.norm(fingers)
-        r_hand = hand_orientation(model.side, fingers, sgn * np.cross(up, fingers))
+        palm_normal = sgn * np.cross(up, fingers)
+        tilt = POWER_TILT.get(script.object, 0.0)
+        palm_normal = math.cos(tilt) * palm_normal - math.sin(tilt) * up
+        r_hand = hand_orientation(model.side, fingers, palm_normal)
         # the body's height (the mug's frame is at its bottom, the others' at their centre)
         height = 2.0 * (shape.size[1] if script.object == "mug" else shape.rest_height) / s
         kp = model.forward_hand(q_grasp)
