@@ -74,7 +74,9 @@ def test_two_hands_gain_a_hand_axis_and_match_the_truth(
         assert z["track_id"].shape == (8, 2) and z["tips_source"].shape == (8, 2, 5)
         assert z["timestamps"].shape == (8,) and z["time_perception"].shape == (8,)
         has = z["has_hand"]
-        assert has[2:].all()  # both hands found once their tracks started
+        # both hands reported once their tracks started and their sides were tested
+        # (the side test decides a clear case after 2 frames; until then not reported)
+        assert has[3:].all() and not has[:2].any()
         # each hand one track, the two different
         ids = z["track_id"][has.all(axis=1)]
         assert len(set(ids[:, 0])) == 1 and len(set(ids[:, 1])) == 1 and ids[0, 0] != ids[0, 1]
@@ -82,7 +84,9 @@ def test_two_hands_gain_a_hand_axis_and_match_the_truth(
         w_err = np.linalg.norm(z["wrist_pose_left"][:, :, :3, 3] - wrist, axis=2)
         assert np.median(w_err[has]) < 0.01
         seen = z["tips_seen"] & has[..., None]
-        assert seen[:, 1].sum() >= 30  # the right hand's tips (the left's hold the ball)
+        assert (
+            seen[:, 1].sum() >= 25
+        )  # the right hand's tips from frame 3 (the left's hold the ball)
         err = np.linalg.norm(z["tips_left"] - truth, axis=3)
         assert np.median(err[seen]) < 5e-3
 
@@ -90,13 +94,14 @@ def test_two_hands_gain_a_hand_axis_and_match_the_truth(
 def test_a_second_hand_that_never_appears_is_reported(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    _write(tmp_path, 4, only_hand="right")  # the left hand is not in the scene
+    _write(tmp_path, 6, only_hand="right")  # the left hand is not in the scene
     assert main(_track(tmp_path, "--hands", "2")) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["hands_never_found"] == ["left"]
     assert summary["frames_with_hand"]["left"] == 0
     with np.load(tmp_path / "poses.npz", allow_pickle=False) as z:
-        assert not z["has_hand"][:, 0].any() and z["has_hand"][1:, 1].all()
+        # the right hand reported once its side was tested (2 frames after its start)
+        assert not z["has_hand"][:, 0].any() and z["has_hand"][3:, 1].all()
 
 
 def test_bad_hands_options_are_clear_errors(
