@@ -65,12 +65,14 @@ def test_hidden_tips_come_from_the_renderers_other_hand_flags() -> None:
 
 def test_eval_two_hands_prints_per_hand_rows(capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["eval", "--hands", "2", "--sequences", "crossing", "--method", "dtw"]
-    assert main([*argv, "--frames", "4", "--detector", "none", "--json"]) == 0
+    # 8 frames: the crossing render starts with the hands crossed, and a hand is
+    # reported once its side test has put it in its slot
+    assert main([*argv, "--frames", "8", "--detector", "none", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     rows = out["sequences"]
     assert out["hands"] == 2 and [r["hand"] for r in rows] == ["left", "right"]
     for r in rows:
-        assert r["sequence"] == "crossing" and r["frames"] == 4
+        assert r["sequence"] == "crossing" and r["frames"] == 8
         assert r["tip_median_mm"] is not None and r["tip_p90_mm"] >= r["tip_median_mm"]
         assert r["hidden_flagged"] + r["hidden_wrong"] <= r["tips_hidden"]
         assert isinstance(r["swaps"], int) and "joint_deg_median" in r
