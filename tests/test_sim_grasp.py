@@ -152,3 +152,39 @@ def test_the_palm_moves_only_toward_a_held_object_along_its_volar_normal(rig):
         GraspConfig(palm_reach=-0.01)
     with pytest.raises(SimulationError, match="grasp palm_rate must be > 0"):
         GraspConfig(palm_rate=0.0)
+
+
+def test_grasp_offsets_never_drive_the_hand_into_itself(rig):
+    """Every finger engaged and closing in the air for 2 s: without the guard the offsets
+    curl the fingers into each other; with it, every command stays within its tolerance
+    (backed off toward the last command sent) and inside the joint limits, even when the
+    command it adjusts penetrates itself."""
+    config, robot, sim = rig
+    from handbridge.retarget import build_retargeter
+
+    guard = build_retargeter(config).guard
+    tol = guard.settings.penetration_tolerance
+    lo, hi = np.asarray(robot.limits).T
+    q_open = np.clip(np.zeros(len(lo)), lo, hi)
+    q_half = q_open + 0.3 * (hi - q_open)
+    depths = {}
+    for name, g in (("free", None), ("guarded", guard)):
+        grasp = GraspController(sim, config, tuple(robot.joint_names), guard=g)
+        worst = 0.0
+        for k in range(76):
+            c = min(k / 15, 1.0)
+            cmd = _command(robot, q_open + c * (q_half - q_open), k)
+            out = grasp.adjust(cmd, _angles(c), k / 30)
+            sim.step(out)
+            assert np.all(out.q >= lo - 1e-12) and np.all(out.q <= hi + 1e-12)
+            worst = max(worst, guard.penetration(out.q))
+        depths[name] = worst
+        if g is not None:  # a command that penetrates itself (an upstream rate limit's)
+            bad = q_half.copy()
+            bad[12:16] = hi[12:16]  # the thumb curled into the palm, ~22 mm deep
+            assert guard.penetration(bad) > 10 * tol
+            out = grasp.adjust(_command(robot, bad, 76), _angles(1.0), 76 / 30)
+            assert "grasp" in out.flags
+            assert guard.penetration(out.q) <= tol
+    assert depths["free"] > 2 * tol
+    assert depths["guarded"] <= tol

@@ -26,7 +26,9 @@ simulation and changes the finger targets while the human grasps, per finger:
 - a released finger's offset returns to zero at the same rate.
 
 The result stays in charge of the retargeter's guard: clipped into the joint limits and
-backed off from self-collision (`handbridge.retarget.safety`). Units: m, rad, s, N.
+backed off from self-collision toward the last command sent
+(`handbridge.retarget.safety.SafetyGuard.enforce`), so it never penetrates itself deeper
+than the guard's tolerance. Units: m, rad, s, N.
 """
 
 from __future__ import annotations
@@ -43,9 +45,6 @@ import numpy as np
 from handbridge.errors import SimulationError
 from handbridge.hand.joints import FINGERS, finger_joint_indices
 from handbridge.sim.simulation import ROBOT_PREFIX
-
-BISECTIONS = 6
-"""Halvings of a grasp offset that would make the robot penetrate itself."""
 
 
 @dataclass(frozen=True)
@@ -211,6 +210,7 @@ class GraspController:
         self._palm_bodies = frozenset(robot_bodies) - fingers
         self.palm_offset = 0.0
         """[m] how far the palm is moved toward the object now (see `GraspConfig`)."""
+        self._sent: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forget the history; every finger released, no offsets."""
@@ -220,6 +220,7 @@ class GraspController:
             f.engaged, f.peak = False, -math.inf
             f.offset[:] = 0.0
         self.palm_offset = 0.0
+        self._sent = None
 
     @property
     def engaged(self) -> tuple[str, ...]:
@@ -264,30 +265,6 @@ class GraspController:
             mujoco.mj_jac(m, d, self._jac, None, point, body)
             tau += self._jac[:, f.dofs].T @ (share * normal)
         return np.asarray(tau / f.stiffness)
-
-    def _no_deeper(self, q: np.ndarray, q_cmd: np.ndarray) -> np.ndarray:
-        """``q`` with the grasp offsets of the fingers that make the robot penetrate itself
-        moved back toward ``q_cmd`` (bisection) until it is within the guard's tolerance,
-        or no deeper than the command's own (the safety filter's rate limits can leave a
-        command a little inside); the other fingers keep theirs."""
-        guard = self.guard
-        bound = max(guard.settings.penetration_tolerance, guard.penetration(q_cmd))
-        if guard.penetration(q) <= bound:
-            return q
-        cols = [f.cols for f in self.fingers if np.any(q[f.cols] != q_cmd[f.cols])]
-        alone = [c for c in cols if guard.penetration(_with(q_cmd, q, c)) > bound]
-        mask = np.zeros(q.size, dtype=bool)
-        for c in alone or cols:  # no single finger alone: they collide with each other
-            mask[c] = True
-        lo, hi = 0.0, 1.0
-        for _ in range(BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            if guard.penetration(np.where(mask, q_cmd + mid * (q - q_cmd), q)) <= bound:
-                lo = mid
-            else:
-                hi = mid
-        out = np.where(mask, q_cmd + lo * (q - q_cmd), q)
-        return out if guard.penetration(out) <= bound else q_cmd
 
     def adjust(self, command: Any, angles: np.ndarray | None, t: float) -> Any:
         """The command with the grasp's finger targets (``command`` itself while no finger
@@ -342,10 +319,15 @@ class GraspController:
             f.offset = np.clip(f.offset, -cfg.max_offset, cfg.max_offset)
             q[f.cols] = q_cmd[f.cols] + f.offset
         if np.array_equal(q, q_cmd):
+            self._sent = q_cmd
             return command
         q = np.clip(q, self._lo, self._hi)
         if self.guard is not None:
-            q = self._no_deeper(q, q_cmd)
+            # Back off toward the last command sent (the guard's own back-off: the joints
+            # of the penetrating fingers only; an unsafe last command is made safe first).
+            last = self._sent if self._sent is not None and self._sent.shape == q.shape else q_cmd
+            q = self.guard.enforce(q, last).q
+        self._sent = q
         flags = tuple(dict.fromkeys((*command.flags, "grasp")))
         return dataclasses.replace(command, q=q, flags=flags)
 
