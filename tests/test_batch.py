@@ -305,3 +305,12 @@ def test_workers_whose_warm_up_crashes_are_a_clear_error() -> None:
     with pytest.raises(BatchError, match=r"workers did not start .*No module named 'x'"):
         _start_workers(FakeRay(), "replay", "a.mcap", BatchConfig(workers=2), items=3)
     assert FakeRay.killed == 2
+
+
+def test_workers_start_with_few_malloc_arenas(monkeypatch: pytest.MonkeyPatch) -> None:
+    from handbridge.batch.runner import MALLOC_ARENAS, _worker_env
+
+    monkeypatch.delenv("MALLOC_ARENA_MAX", raising=False)
+    assert _worker_env()["MALLOC_ARENA_MAX"] == str(MALLOC_ARENAS)
+    monkeypatch.setenv("MALLOC_ARENA_MAX", "4")  # the user's own setting is kept
+    assert _worker_env()["MALLOC_ARENA_MAX"] == "4"

@@ -218,6 +218,11 @@ THREAD_ENV: tuple[str, ...] = (
     "MKL_NUM_THREADS",
 )
 """The pools sized by the environment a worker starts with (OpenCV's by `limit_threads`)."""
+MALLOC_ARENAS = 2
+"""glibc malloc arenas a worker starts with (``MALLOC_ARENA_MAX``, unless set already). A
+worker runs its items on more than one thread, and with glibc's default (8 per core) each
+thread's arena keeps its own high-water mark: on 30-frame replays one worker's peak RSS
+grew 600 -> 1134 MiB over 20 items with the default and 588 -> 651 MiB with 2."""
 
 
 def _worker_env() -> dict[str, str]:
@@ -227,6 +232,7 @@ def _worker_env() -> dict[str, str]:
     path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)
     one = str(WORKER_THREADS)
     env = {"PYTHONPATH": path, **{name: one for name in THREAD_ENV}}
+    env["MALLOC_ARENA_MAX"] = os.environ.get("MALLOC_ARENA_MAX", str(MALLOC_ARENAS))
     env.update({k: os.environ[k] for k in FORWARDED_ENV if k in os.environ})
     return env
 
