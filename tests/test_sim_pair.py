@@ -9,7 +9,7 @@ from conftest import require_menagerie, shared_path
 from handbridge.errors import SimulationError
 from handbridge.retarget.pair import MIRROR, PairRetargeter, facing_wrists, pair_configs
 from handbridge.sim import SimConfig
-from handbridge.sim.base import matrix_from_pose7
+from handbridge.sim.base import FloatingBaseConfig, matrix_from_pose7
 from handbridge.sim.pair import PairSimulation
 
 
@@ -49,3 +49,30 @@ def test_a_command_for_the_other_robot_is_refused(
         sim.step((cmd.commands[1], None))
     with pytest.raises(SimulationError, match="needs 2 robots"):
         PairSimulation(pr.robots[:1], np.eye(4)[None])
+
+
+def test_hands_pressed_together_in_the_simulation_stay_apart(
+    pair: tuple[PairRetargeter, PairSimulation],
+) -> None:
+    # the two wrists driven into each other, touching, through and out again (40 frames):
+    # the simulated hands (lagging bases and fingers) must not press into each other
+    pr, sim = pair
+    kp = np.load(shared_path("data", "human_hand_keypoints_right.npy"))
+    two = np.stack([kp @ MIRROR, kp], axis=1)
+    n = 40
+    wrists = facing_wrists(np.abs(np.linspace(-0.25, 0.25, n)), palms="each_other")
+    pr.reset(wrists[0])
+    sim.reset(np.stack([matrix_from_pose7(r) for r in pr.roots]))
+    between, backoffs = [], 0
+    for i in range(n):
+        cmd = pr.retarget(list(two[200 + i]), list(wrists[i]), None, i)
+        backoffs += bool(cmd.pair_backoff.any())
+        between.append(sim.step(cmd).between)
+    assert backoffs >= 5  # the guard held them apart
+    assert max(between) <= pr.guard.settings.penetration_tolerance  # was 4.5 mm
+
+
+def test_pair_welds_are_checked(pair: tuple[PairRetargeter, PairSimulation]) -> None:
+    pr, _ = pair
+    with pytest.raises(SimulationError, match=r"weld timeconst 0.003 s is under two"):
+        PairSimulation(pr.robots, np.stack([np.eye(4)] * 2), weld=FloatingBaseConfig(0.003))

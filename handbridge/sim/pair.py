@@ -11,6 +11,13 @@ back on the welds. Joint targets map BY NAME onto each robot's actuators, as in
 the grasp quality is not computed, NaN) and the deepest penetrations now, between the
 hands and inside each.
 
+Contacts between the two hands are stiff (`between_hands_contacts`: explicit contact
+pairs with the solver's stiffest stable ``solref``, the dynamic ones between the two
+robots excluded); contacts with the table and the object are MuJoCo's as in
+`HandSimulation`. With MuJoCo's default contact (0.02 s) two hands that meet at 0.1-0.3 m/s
+(fingers and soft-welded bases lagging their commands) press several mm into each other
+before the contact stops them.
+
 Units: m, rad, s. World frame: z up (see `handbridge.sim.scenes`).
 """
 
@@ -30,6 +37,7 @@ from handbridge.closing import Closeable
 from handbridge.errors import SimulationError, choices
 from handbridge.sim.base import (
     BASE_BODY,
+    FloatingBaseConfig,
     PosePath,
     add_floating_base,
     check_root_pose,
@@ -55,8 +63,64 @@ TARGETS: tuple[str, str] = ("left/handbridge_base_target", "right/handbridge_bas
 _ROBOT_OPTIONS = ("cone", "impratio", "integrator", "solver", "iterations", "ls_iterations",
                   "tolerance", "noslip_iterations", "jacobian")  # fmt: skip
 
+PAIR_WELD = FloatingBaseConfig(timeconst=0.004)
+"""The welds of a pair's bases (`PairSimulation`'s ``weld`` default): ``timeconst`` 4 ms
+(2 physics steps at the 2 ms default; `FloatingBaseConfig`'s 10 ms lets a base moving
+1 m/s trail its target by 1-3 cm, off the way the pair guard checked, into the other
+hand), the rest `FloatingBaseConfig`'s defaults."""
+
+BETWEEN_HANDS_TIMECONST_STEPS: float = 2.0
+"""``solref`` time constant of the contacts between the two hands, in physics timesteps
+(2 is MuJoCo's smallest stable one: the stiffest contact; at the 2 ms default, 4 ms
+against MuJoCo's default 20 ms)."""
+
 _CHUNK = 4
 """Physics steps between moves of the base targets within a frame (as `HandSimulation`)."""
+
+
+def _colliding(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> bool:
+    return bool((a.contype & b.conaffinity) or (b.contype & a.conaffinity))
+
+
+def between_hands_contacts(spec: mujoco.MjSpec, timeconst: float) -> int:
+    """Make the contacts between the two robots (bodies prefixed `PAIR_PREFIXES`) of a
+    pair scene ``spec`` explicit pairs with ``solref`` (``timeconst`` [s], critically
+    damped), excluding the dynamic ones between their bodies; friction, condim, solimp,
+    margin and gap as MuJoCo combines them for the geoms. Unnamed robot geoms get names.
+    Returns the number of pairs added."""
+    geoms: list[list[tuple[mujoco.MjsBody, mujoco.MjsGeom]]] = [[], []]
+    count = 0
+    for body in spec.bodies:
+        for h, prefix in enumerate(PAIR_PREFIXES):
+            if body.name.startswith(prefix):
+                for g in body.geoms:
+                    if not g.name:
+                        g.name = f"{prefix}handbridge_geom{count}"
+                        count += 1
+                    if g.contype or g.conaffinity:
+                        geoms[h].append((body, g))
+    excluded: set[tuple[str, str]] = set()
+    pairs = 0
+    for b1, g1 in geoms[0]:
+        for b2, g2 in geoms[1]:
+            if not _colliding(g1, g2):
+                continue
+            if (b1.name, b2.name) not in excluded:
+                spec.add_exclude(bodyname1=b1.name, bodyname2=b2.name)
+                excluded.add((b1.name, b2.name))
+            slide, spin, roll = np.maximum(np.asarray(g1.friction), np.asarray(g2.friction))
+            spec.add_pair(
+                geomname1=g1.name,
+                geomname2=g2.name,
+                condim=max(int(g1.condim), int(g2.condim)),
+                friction=[slide, slide, spin, roll, roll],
+                solref=[timeconst, 1.0],
+                solimp=0.5 * (np.asarray(g1.solimp) + np.asarray(g2.solimp)),
+                margin=max(float(g1.margin), float(g2.margin)),
+                gap=max(float(g1.gap), float(g2.gap)),
+            )
+            pairs += 1
+    return pairs
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,11 +152,13 @@ class PairSimulation(Closeable):
         starts: (2, 4, 4) root_to_world where each base starts (e.g.
             `PairRetargeter.roots` as matrices).
         scene: a name in `handbridge.sim.SCENES` or an MJCF path.
-        config: timestep, frame time, weld softness, gravity compensation, fallback
-            actuators (its ``base`` and ``mount`` do not apply: both hands float). The
-            solver settings are the right robot's (one scene has one set).
+        config: timestep, frame time, gravity compensation, fallback actuators (its
+            ``base``, ``mount`` and ``floating`` do not apply: both hands float, on
+            ``weld``). The solver settings are the right robot's (one scene has one set).
         robot_names: (left, right) the names commands for each hand carry (their
             retarget configs' names); a command for another robot is refused.
+        weld: the softness of both bases' welds (None: `PAIR_WELD`); its ``timeconst``
+            at least two physics steps.
 
     Raises:
         SimulationError: a robot with a free joint, an unknown scene, a bad start pose,
@@ -106,6 +172,7 @@ class PairSimulation(Closeable):
         scene: str | os.PathLike[str] = "empty",
         config: SimConfig | None = None,
         robot_names: Sequence[str] | None = None,
+        weld: FloatingBaseConfig | None = None,
     ) -> None:
         if len(robots) != 2:
             raise SimulationError(
@@ -113,6 +180,12 @@ class PairSimulation(Closeable):
             )
         self.robots = tuple(robots)
         self.config = cfg = config or SimConfig()
+        self.weld = weld or PAIR_WELD
+        if self.weld.timeconst < 2 * cfg.timestep:
+            raise SimulationError(
+                f"weld timeconst {self.weld.timeconst} s is under two physics steps "
+                f"(2 x {cfg.timestep} s)"
+            )
         self.scene = os.fspath(scene)
         start = np.asarray(starts, dtype=float)
         if start.shape != (2, 4, 4):
@@ -140,11 +213,12 @@ class PairSimulation(Closeable):
             if cfg.fallback_kp is not None:
                 add_fallback_actuators(child, robot, cfg.fallback_kp)
             frame = add_floating_base(
-                spec, self._start[h, :3], self._start[h, 3:], prefix, cfg.floating, TARGETS[h]
+                spec, self._start[h, :3], self._start[h, 3:], prefix, self.weld, TARGETS[h]
             )
             spec.attach(child, prefix=prefix, frame=frame)
         if cfg.gravity_compensation:
             compensate_gravity(spec, PAIR_PREFIXES)
+        between_hands_contacts(spec, BETWEEN_HANDS_TIMECONST_STEPS * cfg.timestep)
         try:
             self.model = spec.compile()
         except ValueError as exc:
@@ -360,4 +434,12 @@ class PairSimulation(Closeable):
         self._renderers.clear()
 
 
-__all__ = ["PAIR_PREFIXES", "TARGETS", "PairSimulation", "PairState"]
+__all__ = [
+    "BETWEEN_HANDS_TIMECONST_STEPS",
+    "PAIR_PREFIXES",
+    "PAIR_WELD",
+    "TARGETS",
+    "PairSimulation",
+    "PairState",
+    "between_hands_contacts",
+]
