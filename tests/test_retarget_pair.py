@@ -3,6 +3,8 @@ lost."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from conftest import require_menagerie, shared_path
@@ -19,6 +21,7 @@ from handbridge.retarget.pair import (
     pair_configs,
 )
 from handbridge.retarget.pair_guard import PairGuard
+from handbridge.retarget.settings import SafetySettings
 
 
 @pytest.fixture(scope="module")
@@ -148,3 +151,24 @@ def test_one_hand_lost_holds_only_that_hand(
     assert all(np.array_equal(c.q, out[5].commands[0].q) for c in left)
     assert all(np.array_equal(c.base_pose, out[5].commands[0].base_pose) for c in left)
     assert not np.array_equal(right[-1].base_pose, out[5].commands[1].base_pose)
+
+
+def test_guard_keeps_a_clearance_between_the_hands(allegro_pair: PairRetargeter) -> None:
+    g = allegro_pair.guard
+    assert g.clearance == g.settings.pair_clearance > g.settings.penetration_tolerance
+    q = [r.neutral for r in allegro_pair.retargeters]
+    apart = np.array([[-0.15, 0, 0.6, 1, 0, 0, 0], [0.15, 0, 0.6, 1, 0, 0, 0]])
+    close = np.array([[0.0, 0, 0.6, 1, 0, 0, 0], [0.01, 0, 0.6, 1, 0, 0, 0]])
+    out = g.enforce(q, close, q, apart)
+    # a guard with no clearance, its margins raised to see the gap, measures it
+    gap = g.clearance - g.settings.penetration_tolerance
+    probe = PairGuard(g.robots, replace(g.settings, pair_clearance=0.0))
+    probe.model.geom_margin[:] = 0.05
+    probe.penetration(out.q, out.roots)
+    d = probe.data
+    hands = probe.geom_hand[d.contact.geom[: d.ncon]]
+    between = d.contact.dist[: d.ncon][hands[:, 0] != hands[:, 1]]
+    assert len(between) > 0 and between.min() >= gap - 1e-9
+    assert between.min() < gap + 0.002  # backed off no further than needed (bisection)
+    with pytest.raises(RetargetConfigError, match=r"pair_clearance must be >= 0, got -0.001"):
+        SafetySettings(pair_clearance=-0.001)

@@ -11,6 +11,13 @@ poses) is moved back toward the last safe pair command by bisection, first only 
 joints of the hands in the deep contacts, then their roots too, then everything; the last
 safe command is within tolerance, so the result always is.
 
+Between the hands the guard also keeps a clearance (``SafetySettings.pair_clearance``):
+a contact between the two hands counts as ``pair_clearance`` deeper than it is, so pair
+commands keep their hands at least ``pair_clearance - penetration_tolerance`` apart (the
+model's geom margins are raised to it so that MuJoCo reports such near contacts). The
+simulated hands lag their commands (soft base welds, finger servos); the gap is what keeps
+them from pressing into each other. Within a hand nothing changes.
+
 Hands are indexed as the tracker's hand axis: 0 the user's LEFT hand, 1 the right.
 Root poses are (7,) position [m] + quaternion (w, x, y, z) of each robot's model frame in
 the world. Units: rad, m.
@@ -150,8 +157,12 @@ class PairGuard:
         except ValueError as exc:
             names = " + ".join(r.name for r in self.robots)
             raise RobotModelError(f"the robot pair {names} does not compile: {exc}") from None
-        self.data = mujoco.MjData(self.model)
         m = self.model
+        self.clearance = float(settings.pair_clearance)
+        """[m] the gap kept between the hands on top of the tolerance."""
+        if self.clearance > 0:  # near contacts (dist < margin) are reported too
+            m.geom_margin[:] = np.maximum(m.geom_margin, self.clearance)
+        self.data = mujoco.MjData(m)
         self._root_adr = [int(m.jnt_qposadr[m.joint(p + "root_free").id]) for p in PAIR_PREFIXES]
         self._qpos_map = [
             self._map_qpos(r, p) for r, p in zip(self.robots, PAIR_PREFIXES, strict=True)
@@ -205,12 +216,28 @@ class PairGuard:
         return self._depths()
 
     def deepest(self, q: Sequence[ArrayLike], roots: ArrayLike) -> float:
-        """[m] the deepest penetration of any kind at ``q``, ``roots`` (the model holds
-        the two hands only: every contact is within or between them)."""
+        """[m] the deepest penetration of any kind at ``q``, ``roots``, a contact between
+        the hands counted `clearance` deeper (the model holds the two hands only: every
+        contact is within or between them); the guard keeps it within the tolerance."""
         self._kinematics([np.asarray(v, dtype=float) for v in q], np.asarray(roots, float))
         mujoco.mj_collision(self.model, self.data)
+        return self._excess()
+
+    def _needed(self) -> np.ndarray:
+        """(ncon,) [m] the gap each contact of the last check must keep: `clearance`
+        between the hands, 0 within one."""
+        d, n = self.data, self.data.ncon
+        if self.clearance == 0:
+            return np.zeros(n)
+        hands = self.geom_hand[d.contact.geom[:n]]
+        return np.where(hands[:, 0] != hands[:, 1], self.clearance, 0.0)
+
+    def _excess(self) -> float:
+        """[m] how far the last check's deepest contact is inside its needed gap (0: none)."""
         n = self.data.ncon
-        return 0.0 if n == 0 else float(max(0.0, -float(self.data.contact.dist[:n].min())))
+        if n == 0:
+            return 0.0
+        return float(max(0.0, float(np.max(self._needed() - self.data.contact.dist[:n]))))
 
     def _depths(self) -> PairPenetration:
         d, n = self.data, self.data.ncon
@@ -231,7 +258,7 @@ class PairGuard:
         """(2,) bool: hands with a geom in a contact of the last check deeper than ``tol``."""
         d, n = self.data, self.data.ncon
         out = np.zeros(2, dtype=bool)
-        deep = d.contact.dist[:n] < -tol
+        deep = d.contact.dist[:n] < self._needed() - tol
         for g in d.contact.geom[:n][deep].reshape(-1):
             if self.geom_hand[g] >= 0:
                 out[self.geom_hand[g]] = True
@@ -321,7 +348,7 @@ class PairGuard:
               zip(q_safe, self.lower, self.upper, strict=True)]  # fmt: skip
         rs = np.array(roots_safe, dtype=float).reshape(2, 7)
         pen = self.penetration(qc, rc)
-        if pen.deepest <= tol:
+        if self._excess() <= tol:
             swept = self._sweep(qs, rs, qc, rc)
             if swept is not None:
                 return swept

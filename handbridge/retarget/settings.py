@@ -235,9 +235,16 @@ class SafetySettings:
     collision detection decides)."""
     backoff_steps: int = 8
     """Bisection steps toward the last safe command when it is exceeded."""
+    pair_clearance: float = 0.005
+    """[m] gap the pair guard (two hands in one world) keeps between the two hands' geoms
+    in every pair command, on top of the tolerance: contacts between the hands must be at
+    least ``pair_clearance - penetration_tolerance`` apart, so the simulated hands, whose
+    bases and fingers lag their commands, do not press into each other (0: the tolerance
+    only). One hand ignores it."""
 
     def __post_init__(self) -> None:
         check_positive(self.penetration_tolerance, "safety.penetration_tolerance", allow_zero=True)
+        check_positive(self.pair_clearance, "safety.pair_clearance", allow_zero=True)
         if int(self.backoff_steps) < 1:
             raise RetargetConfigError(
                 f"safety.backoff_steps must be >= 1, got {self.backoff_steps}"
