@@ -157,8 +157,9 @@ def test_the_palm_moves_only_toward_a_held_object_along_its_volar_normal(rig):
 def test_grasp_offsets_never_drive_the_hand_into_itself(rig):
     """Every finger engaged and closing in the air for 2 s: without the guard the offsets
     curl the fingers into each other; with it, every command stays within its tolerance
-    (backed off toward the last command sent) and inside the joint limits, even when the
-    command it adjusts penetrates itself."""
+    (a finger touching nothing backed off toward the frame's safe command, so never
+    behind it: backed off once, it does not freeze while the human closes on) and inside
+    the joint limits, even when the command it adjusts penetrates itself."""
     config, robot, sim = rig
     from handbridge.retarget import build_retargeter
 
@@ -170,14 +171,24 @@ def test_grasp_offsets_never_drive_the_hand_into_itself(rig):
     depths = {}
     for name, g in (("free", None), ("guarded", guard)):
         grasp = GraspController(sim, config, tuple(robot.joint_names), guard=g)
-        worst = 0.0
+        worst, backed = 0.0, 0
         for k in range(76):
             c = min(k / 15, 1.0)
-            cmd = _command(robot, q_open + c * (q_half - q_open), k)
+            # the human closes over 0.5 s, and 1 s later by 15 % of the range more at once
+            more = (0.15 if k >= 45 else 0.0) * (hi - q_open)
+            cmd = _command(robot, q_open + c * (q_half - q_open) + more, k)
             out = grasp.adjust(cmd, _angles(c), k / 30)
             sim.step(out)
             assert np.all(out.q >= lo - 1e-12) and np.all(out.q <= hi + 1e-12)
             worst = max(worst, guard.penetration(out.q))
+            if g is not None and guard.penetration(cmd.q) <= tol:
+                # between the safe command and its offset target, joint by joint
+                target = cmd.q.copy()
+                for f in grasp.fingers:
+                    target[f.cols] += f.offset
+                    ahead = (out.q - cmd.q)[f.cols] * f.offset
+                    assert np.all(ahead >= -1e-9), (k, f.name, ahead)
+                backed += int(np.any(np.abs(out.q - np.clip(target, lo, hi)) > 1e-6))
         depths[name] = worst
         if g is not None:  # a command that penetrates itself (an upstream rate limit's)
             bad = q_half.copy()
@@ -186,5 +197,7 @@ def test_grasp_offsets_never_drive_the_hand_into_itself(rig):
             out = grasp.adjust(_command(robot, bad, 76), _angles(1.0), 76 / 30)
             assert "grasp" in out.flags
             assert guard.penetration(out.q) <= tol
+        if g is not None:
+            assert backed > 0  # the guard did back fingers off
     assert depths["free"] > 2 * tol
     assert depths["guarded"] <= tol

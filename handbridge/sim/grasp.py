@@ -26,9 +26,10 @@ simulation and changes the finger targets while the human grasps, per finger:
 - a released finger's offset returns to zero at the same rate.
 
 The result stays in charge of the retargeter's guard: clipped into the joint limits and
-backed off from self-collision toward the last command sent
-(`handbridge.retarget.safety.SafetyGuard.enforce`), so it never penetrates itself deeper
-than the guard's tolerance. Units: m, rad, s, N.
+backed off from self-collision (`handbridge.retarget.safety.SafetyGuard.enforce`) toward
+the last command sent for a finger that touches the object and toward the frame's safe
+command for the others, so it never penetrates itself deeper than the guard's tolerance
+and a free finger never lags behind the human's command. Units: m, rad, s, N.
 """
 
 from __future__ import annotations
@@ -323,9 +324,17 @@ class GraspController:
             return command
         q = np.clip(q, self._lo, self._hi)
         if self.guard is not None:
-            # Back off toward the last command sent (the guard's own back-off: the joints
-            # of the penetrating fingers only; an unsafe last command is made safe first).
+            # Back off (the guard's own back-off: the joints of the penetrating fingers
+            # only; an unsafe anchor is made safe first) toward the last command sent
+            # for the fingers that touch the object (a held grip does not loosen), and
+            # toward this frame's command for the others: a free finger backed off once
+            # would otherwise stay there while the human closes on (LEAP and Allegro
+            # cube: the thumb froze short of the human's and never touched).
             last = self._sent if self._sent is not None and self._sent.shape == q.shape else q_cmd
+            last = last.copy()
+            for i, f in enumerate(self.fingers):
+                if i not in touching:
+                    last[f.cols] = q_cmd[f.cols]
             q = self.guard.enforce(q, last).q
         self._sent = q
         flags = tuple(dict.fromkeys((*command.flags, "grasp")))
