@@ -60,9 +60,10 @@ class GraspConfig:
     releases the finger."""
     window: float = 1.5
     """[s] how far back the smallest flexion (and the closing direction) is taken."""
-    force: float = 8.0
+    force: float = 5.0
     """[N] the squeeze of a finger in contact, split over its contacts (a 250 g object
-    held by two opposed fingers at friction 1 needs 1.2 N each)."""
+    held by two opposed fingers at friction 1 needs 1.2 N each; at 8 N the fingers sank
+    up to 1.9 mm into it, past the 1 mm contact margin, in truth runs)."""
     close_rate: float = 1.5
     """[rad/s] how fast an engaged finger without contact keeps closing, and how fast a
     released finger's offset returns to zero."""
