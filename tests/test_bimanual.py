@@ -3,6 +3,8 @@ held over a short loss, a second hand that never appears, bad input."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import pytest
@@ -230,3 +232,78 @@ def test_a_palm_the_fit_did_not_confirm_is_not_reported() -> None:
     assert checked >= 2
     assert abs(tracker.slots[0].centre[0] - 0.10) < 0.02  # followed by its blobs
     assert tracker.summary()["frames_with_hand"]["left"] == 0
+
+
+def _unconfirmed_left_fitted_right(tracker: BimanualTracker) -> None:
+    """Hand 0's palm never confirmed by a model fit (a prediction at its slot's
+    centre); hand 1's every palm taken as an accepted fit."""
+    from dataclasses import replace
+
+    measure0, measure1 = tracker.trackers[0].measure, tracker.trackers[1].measure
+
+    def unconfirmed(*args: object, **kwargs: object) -> HandObservation:
+        o = measure0(*args, **kwargs)  # type: ignore[arg-type]
+        palm = np.eye(4)
+        palm[:3, 3] = tracker.slots[0].centre
+        flags = tuple(f for f in o.flags if f != "model_fitted")
+        return replace(o, has_hand=True, palm_pose=palm, flags=(*flags, "predicted"))
+
+    def fitted(*args: object, **kwargs: object) -> HandObservation:
+        o = measure1(*args, **kwargs)  # type: ignore[arg-type]
+        palm = np.eye(4)
+        palm[:3, 3] = tracker.slots[1].centre
+        return replace(o, has_hand=True, palm_pose=palm, flags=(*o.flags, "model_fitted"))
+
+    tracker.trackers[0].measure = unconfirmed  # type: ignore[method-assign]
+    tracker.trackers[1].measure = fitted  # type: ignore[method-assign]
+
+
+@pytest.mark.parametrize(("right_x", "reported"), [(-0.12, True), (0.02, False)])
+def test_an_unconfirmed_palm_apart_from_a_fitted_hand_is_reported(
+    right_x: float, reported: bool
+) -> None:
+    """A palm without an accepted fit is reported when the other hand's fit was
+    accepted and the palms lie ``unconfirmed_apart`` apart (0.27 m here); 0.13 m apart
+    it may lie on the other hand: held, not reported."""
+    tracker = BimanualTracker(RIG, BimanualConfig(side_frames=0))
+    _unconfirmed_left_fitted_right(tracker)
+    seen = 0
+    for k in range(6):
+        obs = tracker.observe(_frame(k, [(0.15, 0.0, 0.5), (right_x, 0.0, 0.5)]))
+        assert obs.hands[1].has_hand, k
+        if tracker.slots[0].tracked:
+            assert obs.hands[0].has_hand == reported, k
+            assert reported or "held" in obs.hands[0].flags
+            seen += 1
+    assert seen >= 5
+    assert tracker.summary()["frames_with_hand"]["left"] == (seen if reported else 0)
+
+
+@pytest.mark.parametrize("retest", [8, 0])
+def test_hands_never_fitted_have_their_sides_tested_again(retest: int) -> None:
+    """Two hands measured on their blobs without one accepted model fit (each model
+    may be of the other hand's side): after ``side_retest`` such frames both side tests
+    run again on the same tracks; with ``side_retest`` 0 they never do."""
+    from dataclasses import replace
+
+    tracker = BimanualTracker(RIG, BimanualConfig(side_retest=retest))
+    for tr in tracker.trackers:
+        measure = tr.measure
+
+        def unfitted(*args: object, _m: Any = measure, **kwargs: object) -> HandObservation:
+            o = _m(*args, **kwargs)
+            return replace(o, flags=tuple(f for f in o.flags if f != "model_fitted"))
+
+        tr.measure = unfitted  # type: ignore[method-assign]
+    running: list[bool] = []
+    ids = set()
+    for k in range(16):
+        tracker.observe(_frame(k, [(0.15, 0.0, 0.5), (-0.12, 0.0, 0.5)]))
+        running.append(all(tracker.sides.running))
+        ids.add(_ids(tracker))
+    assert len(ids) == 1 and min(next(iter(ids))) >= 0  # the same two tracks throughout
+    restarts = [k for k in range(1, 16) if running[k] and not running[k - 1]]
+    assert running[0]  # the first tests, as the tracks start
+    # the tracks start on frame 0: their 8th frame without a fit is frame 7, the
+    # count starts over, and its next 8th is frame 15
+    assert restarts == ([7, 15] if retest else []), running

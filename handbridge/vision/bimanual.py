@@ -24,7 +24,9 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    blobs, or jumped from its prediction, is not this hand this frame; of two palms
    within ``min_separation`` (two fits of one hand) the one further from its own
    prediction is dropped; a palm the model fit did not confirm is not reported (held:
-   its blobs keep its identity), as it may lie on the other hand;
+   its blobs keep its identity), as it may lie on the other hand, unless the other
+   hand's fit was accepted, neither hand's blobs are shared and the palms lie
+   ``unconfirmed_apart`` apart;
 5. the tips of the hand behind that lie on the front hand's mask in an image flagged not
    seen (``hand_occluded``): never measured on the wrong hand.
 
@@ -95,6 +97,11 @@ class BimanualConfig:
             place alone.
         min_separation: [m] two hands' palms nearer each other than this are two fits
             of one hand: the one that jumped from its prediction is not found.
+        unconfirmed_apart: [m] a palm the model fit did not confirm is still reported
+            when the other hand's fit was accepted, both hands' blobs are their own
+            and the palms lie at least this far apart (inf: never reported).
+        side_retest: a hand measured on its blobs this many frames in a row [frames]
+            without an accepted model fit has both hands' side tests run again; 0: never.
     """
 
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -104,6 +111,8 @@ class BimanualConfig:
     side_window: float = 1.0
     side_frames: int = 4
     min_separation: float = 0.06
+    unconfirmed_apart: float = 0.15
+    side_retest: int = 8
 
     def __post_init__(self) -> None:
         if self.merge_growth < 1.0:
@@ -114,6 +123,10 @@ class BimanualConfig:
             raise ConfigError(f"side_frames must be >= 0, got {self.side_frames}")
         if self.min_separation < 0.0:
             raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
+        if not self.unconfirmed_apart >= 0.0:
+            raise ConfigError(f"unconfirmed_apart must be >= 0, got {self.unconfirmed_apart}")
+        if self.side_retest < 0:
+            raise ConfigError(f"side_retest must be >= 0, got {self.side_retest}")
         if self.side_window < 0.0:
             raise ConfigError(f"side_window must be >= 0, got {self.side_window}")
 
@@ -222,6 +235,8 @@ class BimanualTracker:
         )
         self.sides = SideTest((spares[0], spares[1]), cfg.side_frames)
         self.conflict = False  # the side test called both hands the same side
+        self._retesting = False  # both side tests run again (`_retest_sides`)
+        self._found_conflict = False  # the tests run again called a conflict
         self.slots = (HandSlot("left"), HandSlot("right"))
         self._views = left.views
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
@@ -232,6 +247,7 @@ class BimanualTracker:
         self._next_id = 0
         self._last_ids = [-1, -1]  # each slot's last track id (a re-found hand keeps it)
         self.frames_seen = [0, 0]  # frames each hand was measured in
+        self._unconfirmed = [0, 0]  # each slot's frames in a row without an accepted fit
 
     @property
     def models(self) -> tuple[HandModel, HandModel]:
@@ -298,9 +314,10 @@ class BimanualTracker:
             c = cands[chosen[s]]
             if new[s]:
                 slot.start(self._track_id(s), c.centre, t)
+                self._unconfirmed[s] = 0
                 tr.forget()
                 self.sides.start(s)
-                self.conflict = False
+                self.conflict = self._retesting = False
             flags: tuple[str, ...] = ("new_track",) if new[s] else ()
             if merged:
                 flags = (*flags, "hands_merged")
@@ -336,6 +353,7 @@ class BimanualTracker:
             # is not found this frame
             self.trackers[s].forget()
             measured[s] = None
+        trusted = self._trusted(measured, views)
         for s in (0, 1):
             m = measured[s]
             if m is None:
@@ -365,11 +383,15 @@ class BimanualTracker:
             # a palm the model fit did not confirm (the contour's estimate, or a
             # prediction) may lie on the other hand (beside it, behind it, or not
             # found yet): its blobs keep its identity, but it is not reported
-            if o.has_hand and "model_fitted" not in o.flags:
+            unconfirmed = o.has_hand and "model_fitted" not in o.flags
+            fitted = "model_fitted" in o.flags
+            self._unconfirmed[s] = 0 if fitted else self._unconfirmed[s] + 1
+            if unconfirmed and not trusted[s]:
                 held = HandObservation.no_hand(idx, t, HAND_SIDES[s], ("no_hand", "held"))
                 obs[s] = replace(held, track_id=o.track_id, timings=dict(o.timings))
             else:
                 self.frames_seen[s] += 1
+        self._retest_sides()
         # a hand not found: held while its hold lasts, then dropped
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
@@ -380,6 +402,7 @@ class BimanualTracker:
                 slot.drop()
                 tr.forget()
                 self.sides.stop(s)
+                self._unconfirmed[s] = 0
             flags = ("no_hand", "held") if slot.tracked else ("no_hand",)
             o = HandObservation.no_hand(idx, t, HAND_SIDES[s], flags, {})
             obs[s] = replace(o, track_id=slot.track_id) if slot.tracked else o
@@ -566,6 +589,40 @@ class BimanualTracker:
         jump = [float(np.linalg.norm(palms[s] - self.slots[s].predict(t))) for s in (0, 1)]
         return [0 if jump[0] > jump[1] else 1]
 
+    def _trusted(
+        self, measured: list[tuple[HandObservation, Candidate] | None], views: list[_ViewHands]
+    ) -> list[bool]:
+        """Per slot, whether its palm is reported without an accepted model fit: the
+        other hand's fit accepted this frame, both hands' blobs their own (none split,
+        none the front hand's) and the two palms at least ``unconfirmed_apart`` apart
+        (then the unconfirmed palm cannot lie on the other hand)."""
+        out = [False, False]
+        if not all(m is not None and m[0].has_hand for m in measured) or self.conflict:
+            return out
+        (oa, ca), (ob, cb) = measured  # type: ignore[misc]
+        for vh, ja, jb in ((views[0], ca.left, cb.left), (views[1], ca.right, cb.right)):
+            if {ja, jb} & (set(vh.split) | set(vh.front)):
+                return out
+        gap = float(np.linalg.norm(oa.palm_pose[:3, 3] - ob.palm_pose[:3, 3]))
+        if gap < self.config.unconfirmed_apart:
+            return out
+        fitted = ["model_fitted" in o.flags for o in (oa, ob)]
+        return [fitted[1], fitted[0]]
+
+    def _retest_sides(self) -> None:
+        """A tracked hand measured on its blobs ``side_retest`` frames in a row without
+        an accepted model fit (its model may be of the wrong side: the hands exchanged slots while
+        unconfirmed) has both hands' side tests run again."""
+        n = self.config.side_retest
+        if n <= 0 or max(self._unconfirmed) < n or any(self.sides.running):
+            return
+        for s in (0, 1):
+            if self.slots[s].tracked:
+                self.sides.start(s)
+        # a conflict stays flagged until the tests run again decide (`_decide_sides`)
+        self._retesting, self._found_conflict = True, False
+        self._unconfirmed = [0, 0]
+
     def _decide_sides(self) -> int | Literal["swap"] | None:
         """Act on the side tests (`side_test`): a hand of the other side moves to the
         free slot, two hands of each other's sides swap, a hand of its own side stays;
@@ -583,17 +640,24 @@ class BimanualTracker:
                 self.trackers, self.sides.spares = _exchange(self.trackers, self.sides.spares, o)
                 self.sides.stop(0)
                 self.sides.stop(1)
+                self.conflict = self._retesting = False
                 return o
             if v[o] == "other":  # both are the other side: they swap
                 self._swap_slots()
                 self.trackers, self.sides.spares = self.sides.spares, self.trackers
                 self.sides.stop(0)
                 self.sides.stop(1)
+                self.conflict = self._retesting = False
                 return "swap"
             if v[o] is None and self.sides.running[o]:
                 continue  # wait for the other hand's verdict
             self.conflict = True  # both hands fit one side best: keep them, flagged
+            self._found_conflict = True
             self.sides.stop(s)
+        if self._retesting and not any(self.sides.running):
+            # the tests run again have ended: the conflict stands if they found it again
+            self._retesting = False
+            self.conflict = self._found_conflict
         return None
 
     def _swap_slots(self) -> None:
@@ -609,6 +673,7 @@ class BimanualTracker:
             tr.forget()
         self.frames_seen.reverse()
         self._last_ids.reverse()
+        self._unconfirmed.reverse()
 
     def _split_merged(self, k: int, view: _ViewHands, t: float) -> bool:
         """Split view ``k``'s blob holding both tracked hands' predicted centres (see
