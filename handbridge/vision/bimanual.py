@@ -100,8 +100,9 @@ class BimanualConfig:
         unconfirmed_apart: [m] a palm the model fit did not confirm is still reported
             when the other hand's fit was accepted, both hands' blobs are their own
             and the palms lie at least this far apart (inf: never reported).
-        side_retest: a hand measured on its blobs this many frames in a row [frames]
-            without an accepted model fit has both hands' side tests run again; 0: never.
+        side_retest: both hands measured on their blobs this many frames in a row
+            [frames] without an accepted model fit (or one, with the sides in
+            conflict): both hands' side tests run again; 0: never.
     """
 
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -610,11 +611,15 @@ class BimanualTracker:
         return [fitted[1], fitted[0]]
 
     def _retest_sides(self) -> None:
-        """A tracked hand measured on its blobs ``side_retest`` frames in a row without
-        an accepted model fit (its model may be of the wrong side: the hands exchanged slots while
-        unconfirmed) has both hands' side tests run again."""
+        """Both tracked hands measured on their blobs ``side_retest`` frames in a row
+        without an accepted model fit (or one, with the sides in conflict: the models
+        may be of the wrong sides, the hands exchanged slots while unconfirmed): both
+        hands' side tests run again."""
         n = self.config.side_retest
-        if n <= 0 or max(self._unconfirmed) < n or any(self.sides.running):
+        # both hands unfitted (each slot may hold the other's hand), or one beside a
+        # side conflict: one hand's poor fits alone do not hide the other's meanwhile
+        worst = max(self._unconfirmed) if self.conflict else min(self._unconfirmed)
+        if n <= 0 or worst < n or any(self.sides.running):
             return
         for s in (0, 1):
             if self.slots[s].tracked:
