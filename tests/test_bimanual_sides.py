@@ -1,12 +1,14 @@
 """Each hand's side on renders that start with the hands crossed (the layout guesses
 both wrong): from the model fits of both sides, or from the detector's handedness where
-it is installed. Seeds 3 and 9 (the benchmark uses 11 and up)."""
+it is installed; hands whose slots hold each other's hand after the crossing tested
+again. Seeds 3, 8 and 9 (the benchmark uses 11 and up)."""
 
 from __future__ import annotations
 
 import numpy as np
 from conftest import require_detector
 
+from handbridge.hand import HandModel
 from handbridge.render import BimanualConfig as RenderConfig
 from handbridge.render import BimanualSource
 from handbridge.stereo.defaults import default_rig
@@ -14,12 +16,17 @@ from handbridge.vision.bimanual import BimanualTracker
 from handbridge.vision.detector import make_detector
 
 
-def _track(seed: int, detector: str) -> tuple[BimanualTracker, list[int], list[int]]:
-    """Track 12 frames of the crossing render ``seed``; per hand, the frames it was
-    reported on its own hand and on the other (a swap: nearer the other's wrist)."""
-    tracker = BimanualTracker(default_rig(), detector=make_detector(detector))
+def _track(
+    seed: int, detector: str, frames: int = 12, lengths: tuple[float, float] = (0.18, 0.18)
+) -> tuple[BimanualTracker, list[int], list[int]]:
+    """Track ``frames`` frames of the crossing render ``seed`` (hand ``lengths`` [m]);
+    per hand, the frames it was reported on its own hand and on the other (a swap:
+    nearer the other's wrist)."""
+    models = (HandModel.default("left", lengths[0]), HandModel.default("right", lengths[1]))
+    tracker = BimanualTracker(default_rig(), models=models, detector=make_detector(detector))
     own, swapped = [0, 0], [0, 0]
-    with BimanualSource(RenderConfig(sequence="crossing", frames=12, seed=seed)) as src:
+    cfg = RenderConfig(sequence="crossing", frames=frames, seed=seed, hand_lengths=lengths)
+    with BimanualSource(cfg) as src:
         for fr in src:
             truth = fr.truth
             obs = tracker.observe(fr.without_truth())
@@ -50,3 +57,14 @@ def test_crossed_hands_take_their_sides_by_the_detectors_handedness() -> None:
     assert swapped == [0, 0]
     assert min(own) >= 3
     assert tracker.slots[0].centre[0] < tracker.slots[1].centre[0]
+
+
+def test_hands_in_each_others_slots_are_tested_again_and_swapped() -> None:
+    """Seed 8 (hands 0.18 and 0.20 m): through the crossing the slots take each other's
+    hand, which neither model then fits (nothing reported, the sides in conflict);
+    after 8 such frames both side tests run again and the hands swap slots (without
+    the re-test: 0 frames found of 40)."""
+    tracker, own, swapped = _track(8, "none", frames=40, lengths=(0.18, 0.20))
+    assert not tracker.conflict  # resolved by the tests run again
+    assert swapped == [0, 0]
+    assert min(own) >= 15
