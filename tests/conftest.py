@@ -64,3 +64,21 @@ def rng() -> np.random.Generator:
 def real_keypoints() -> np.ndarray:
     """The 621 real MediaPipe keypoint frames, (621, 21, 3) [m], from ../shared/data."""
     return np.load(shared_path("data", "human_hand_keypoints_right.npy"), allow_pickle=False)
+
+
+class FakeViewer:
+    """Stands in for `mujoco.viewer`'s passive handle: open for ``frames`` syncs."""
+
+    def __init__(self, model: object, data: object, frames: int) -> None:
+        self.model, self.data, self.frames = model, data, frames
+        self.times: list[float] = []
+        self.closed = False
+
+    def is_running(self) -> bool:
+        return len(self.times) < self.frames and not self.closed
+
+    def sync(self) -> None:
+        self.times.append(float(self.data.time))  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        self.closed = True

@@ -9,7 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import require_menagerie
+from conftest import FakeViewer, require_menagerie
 
 from handbridge.cli import main
 from handbridge.resources import data_path
@@ -65,24 +65,6 @@ def test_two_hands_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert not Path(out).exists()
 
 
-class _FakeViewer:
-    """Stands in for `mujoco.viewer`'s passive handle: open for ``frames`` syncs."""
-
-    def __init__(self, model: object, data: object, frames: int) -> None:
-        self.model, self.data, self.frames = model, data, frames
-        self.times: list[float] = []
-        self.closed = False
-
-    def is_running(self) -> bool:
-        return len(self.times) < self.frames and not self.closed
-
-    def sync(self) -> None:
-        self.times.append(float(self.data.time))  # type: ignore[attr-defined]
-
-    def close(self) -> None:
-        self.closed = True
-
-
 def test_teleop_two_hands_viewer_shows_both_robots(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -92,12 +74,12 @@ def test_teleop_two_hands_viewer_shows_both_robots(
     import handbridge.io.viewer as viewer_module
     from handbridge.io.capture import CaptureReader
 
-    opened: list[_FakeViewer] = []
+    opened: list[FakeViewer] = []
     keys: list[object] = []
 
-    def launch(model: mujoco.MjModel, data: mujoco.MjData, on_key: object = None) -> _FakeViewer:
+    def launch(model: mujoco.MjModel, data: mujoco.MjData, on_key: object = None) -> FakeViewer:
         keys.append(on_key)
-        opened.append(_FakeViewer(model, data, frames=5))
+        opened.append(FakeViewer(model, data, frames=5))
         return opened[-1]
 
     monkeypatch.setattr(viewer_module, "_launch_passive", launch)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import require_menagerie
+from conftest import FakeViewer, require_menagerie
 
 from handbridge.cli import main
 from handbridge.io.capture import CaptureReader
@@ -210,24 +210,6 @@ def test_serve_and_sim_in_two_processes(capsys: pytest.CaptureFixture[str]) -> N
     assert json.loads(out.strip().splitlines()[-1])["sent"] >= 15
 
 
-class _FakeViewer:
-    """Stands in for `mujoco.viewer`'s passive handle: open for ``frames`` syncs."""
-
-    def __init__(self, model: object, data: object, frames: int):
-        self.model, self.data, self.frames = model, data, frames
-        self.times: list[float] = []
-        self.closed = False
-
-    def is_running(self) -> bool:
-        return len(self.times) < self.frames and not self.closed
-
-    def sync(self) -> None:
-        self.times.append(float(self.data.time))  # type: ignore[attr-defined]
-
-    def close(self) -> None:
-        self.closed = True
-
-
 def test_teleop_viewer_follows_the_simulation_until_its_window_closes(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -235,12 +217,12 @@ def test_teleop_viewer_follows_the_simulation_until_its_window_closes(
 
     import handbridge.io.viewer as viewer_module
 
-    opened: list[_FakeViewer] = []
+    opened: list[FakeViewer] = []
 
-    def launch(model: object, data: object, on_key: object = None) -> _FakeViewer:
+    def launch(model: object, data: object, on_key: object = None) -> FakeViewer:
         assert isinstance(model, mujoco.MjModel) and isinstance(data, mujoco.MjData)
         assert callable(on_key)  # the clutch key of the floating base
-        opened.append(_FakeViewer(model, data, frames=12))
+        opened.append(FakeViewer(model, data, frames=12))
         return opened[-1]
 
     monkeypatch.setattr(viewer_module, "_launch_passive", launch)
