@@ -163,7 +163,7 @@ def test_guard_keeps_a_clearance_between_the_hands(allegro_pair: PairRetargeter)
     # a guard with no clearance, its margins raised to see the gap, measures it
     gap = g.clearance - g.settings.penetration_tolerance
     probe = PairGuard(g.robots, replace(g.settings, pair_clearance=0.0))
-    probe.model.geom_margin[:] = 0.05
+    probe.model.pair_margin[:] = 0.05  # the pairs between the hands
     probe.penetration(out.q, out.roots)
     d = probe.data
     hands = probe.geom_hand[d.contact.geom[: d.ncon]]
@@ -172,3 +172,53 @@ def test_guard_keeps_a_clearance_between_the_hands(allegro_pair: PairRetargeter)
     assert between.min() < gap + 0.002  # backed off no further than needed (bisection)
     with pytest.raises(RetargetConfigError, match=r"pair_clearance must be >= 0, got -0.001"):
         SafetySettings(pair_clearance=-0.001)
+
+
+def test_broad_phase_bounds_how_far_the_hands_close_in(allegro_pair: PairRetargeter) -> None:
+    """Along a way of random joint changes, root moves and turns, no geom pair between
+    the hands closes in by more than `way_rates` says (their bounding spheres' centres),
+    and where `free_fraction` says the way is clear the hands keep the clearance."""
+    from handbridge.retarget.pair_guard import RootPath
+
+    g = allegro_pair.guard
+    rng = np.random.default_rng(11)
+    broad = g._broad
+    assert broad is not None and len(broad.geom1) > 100
+
+    def centres() -> np.ndarray:
+        x = g.data.geom_xpos
+        return np.linalg.norm(x[broad.geom1] - x[broad.geom2], axis=1)
+
+    probe = PairGuard(g.robots, replace(g.settings, pair_clearance=0.0))
+    probe.model.pair_margin[:] = 0.1  # sees every gap up to 10 cm
+    cleared = 0
+    for trial in range(18):  # joints only, roots only, both
+        qs = [lo + rng.random(len(lo)) * (hi - lo) for lo, hi in zip(g.lower, g.upper, strict=True)]
+        qc = [np.clip(v + rng.normal(scale=0.3, size=len(v)), g.lower[h], g.upper[h])
+              for h, v in enumerate(qs)]  # fmt: skip
+        rs = np.array([[-0.15, 0, 0.6, 1, 0, 0, 0], [0.15, 0, 0.6, 1, 0, 0, 0]], dtype=float)
+        rs[:, :3] += rng.normal(scale=0.02, size=(2, 3))
+        rc = rs.copy()
+        if trial % 3:
+            rc[:, :3] += rng.normal(scale=0.04, size=(2, 3))
+            rc[:, 3:] += rng.normal(scale=0.2, size=(2, 4))
+        if trial % 3 == 1:
+            qc = qs
+        path = RootPath(rs, rc)
+        rates = g.way_rates(qs, qc, path)
+        assert rates is not None
+        g.penetration(qs, rs)
+        start = centres()
+        free = g.free_fraction(rates)
+        for a in np.linspace(0.0, 1.0, 21):
+            q = [qs[h] + a * (qc[h] - qs[h]) for h in range(2)]
+            g.penetration(q, path.at(a))
+            assert np.all(centres() >= start - a * rates - 1e-12)
+            if a < free:  # proven clear: the probe measures the gaps
+                probe.penetration(q, path.at(a))
+                d = probe.data
+                hands = probe.geom_hand[d.contact.geom]
+                between = d.contact.dist[hands[:, 0] != hands[:, 1]]
+                assert len(between) == 0 or between.min() >= g.clearance
+        cleared += free > 0.2
+    assert cleared >= 3  # the bound lets some of these ways go unchecked

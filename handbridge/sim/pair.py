@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike
 
 from handbridge.closing import Closeable
 from handbridge.errors import SimulationError, choices
+from handbridge.retarget.pair_guard import PAIR_PREFIXES, between_hands_pairs
 from handbridge.sim.base import (
     BASE_BODY,
     FloatingBaseConfig,
@@ -53,9 +54,6 @@ from handbridge.sim.simulation import (
     compensate_gravity,
 )
 from handbridge.sim.state import SimState
-
-PAIR_PREFIXES: tuple[str, str] = ("left/", "right/")
-"""Name prefix of each hand's robot in the scene (hand 0 left)."""
 
 TARGETS: tuple[str, str] = ("left/handbridge_base_target", "right/handbridge_base_target")
 """The mocap body each hand's base is welded to."""
@@ -78,49 +76,12 @@ _CHUNK = 4
 """Physics steps between moves of the base targets within a frame (as `HandSimulation`)."""
 
 
-def _colliding(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> bool:
-    return bool((a.contype & b.conaffinity) or (b.contype & a.conaffinity))
-
-
 def between_hands_contacts(spec: mujoco.MjSpec, timeconst: float) -> int:
-    """Make the contacts between the two robots (bodies prefixed `PAIR_PREFIXES`) of a
-    pair scene ``spec`` explicit pairs with ``solref`` (``timeconst`` [s], critically
-    damped), excluding the dynamic ones between their bodies; friction, condim, solimp,
-    margin and gap as MuJoCo combines them for the geoms. Unnamed robot geoms get names.
-    Returns the number of pairs added."""
-    geoms: list[list[tuple[mujoco.MjsBody, mujoco.MjsGeom]]] = [[], []]
-    count = 0
-    for body in spec.bodies:
-        for h, prefix in enumerate(PAIR_PREFIXES):
-            if body.name.startswith(prefix):
-                for g in body.geoms:
-                    if not g.name:
-                        g.name = f"{prefix}handbridge_geom{count}"
-                        count += 1
-                    if g.contype or g.conaffinity:
-                        geoms[h].append((body, g))
-    excluded: set[tuple[str, str]] = set()
-    pairs = 0
-    for b1, g1 in geoms[0]:
-        for b2, g2 in geoms[1]:
-            if not _colliding(g1, g2):
-                continue
-            if (b1.name, b2.name) not in excluded:
-                spec.add_exclude(bodyname1=b1.name, bodyname2=b2.name)
-                excluded.add((b1.name, b2.name))
-            slide, spin, roll = np.maximum(np.asarray(g1.friction), np.asarray(g2.friction))
-            spec.add_pair(
-                geomname1=g1.name,
-                geomname2=g2.name,
-                condim=max(int(g1.condim), int(g2.condim)),
-                friction=[slide, slide, spin, roll, roll],
-                solref=[timeconst, 1.0],
-                solimp=0.5 * (np.asarray(g1.solimp) + np.asarray(g2.solimp)),
-                margin=max(float(g1.margin), float(g2.margin)),
-                gap=max(float(g1.gap), float(g2.gap)),
-            )
-            pairs += 1
-    return pairs
+    """Make the contacts between the two robots of a pair scene ``spec`` explicit pairs
+    with ``solref`` (``timeconst`` [s], critically damped), excluding the dynamic ones
+    between their bodies (`handbridge.retarget.pair_guard.between_hands_pairs`, which
+    the pair guard builds its pairs with too). Returns the number of pairs added."""
+    return between_hands_pairs(spec, solref=(timeconst, 1.0))
 
 
 @dataclass(frozen=True, eq=False)
