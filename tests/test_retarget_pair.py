@@ -22,6 +22,7 @@ from handbridge.retarget.pair import (
 )
 from handbridge.retarget.pair_guard import PairGuard
 from handbridge.retarget.settings import SafetySettings
+from handbridge.retarget.teleop_safety import pose7
 
 
 @pytest.fixture(scope="module")
@@ -222,3 +223,21 @@ def test_broad_phase_bounds_how_far_the_hands_close_in(allegro_pair: PairRetarge
                 assert len(between) == 0 or between.min() >= g.clearance
         cleared += free > 0.2
     assert cleared >= 3  # the bound lets some of these ways go unchecked
+
+
+def test_start_pose_must_keep_the_clearance(allegro_pair: PairRetargeter) -> None:
+    """A start whose hands do not touch but are nearer than the clearance is refused,
+    like one that penetrates: the start is the guard's first safe command."""
+    g = allegro_pair.guard
+    tol = g.settings.penetration_tolerance
+    q = [r.neutral for r in allegro_pair.retargeters]
+    for gap in np.arange(0.30, 0.0, -0.002):  # palms to each other, closing in
+        wrists = facing_wrists([gap], palms="each_other")[0]
+        roots7 = np.stack([pose7(allegro_pair.mappers[h].target(wrists[h])) for h in range(2)])
+        if g.deepest(q, roots7) > tol:
+            break
+    assert g.penetration(q, roots7).deepest <= tol  # not touching: nearer than clearance
+    with pytest.raises(RetargetConfigError, match=r"must keep 4.00 mm apart.*farther apart"):
+        allegro_pair.reset(wrists)
+    allegro_pair.reset(facing_wrists([gap + 0.01], palms="each_other")[0])  # accepted
+    allegro_pair.reset()

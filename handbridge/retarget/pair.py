@@ -240,8 +240,10 @@ class PairRetargeter:
         hand_to_left map (None: the default side-by-side start, `facing_wrists` 0.3 m).
 
         Raises:
-            RetargetConfigError: the two neutral hands at that start penetrate (no safe
-                command to fall back to).
+            RetargetConfigError: the two neutral hands at that start penetrate, within a
+                hand or between them, deeper than the tolerance, or come nearer each other
+                than the pair guard's clearance less the tolerance (the start is the first
+                safe command the guard falls back to: it must pass the guard's own check).
         """
         for r in self.retargeters:
             r.reset()
@@ -250,13 +252,18 @@ class PairRetargeter:
 
         self._roots = np.stack([pose7(m.target(w[h])) for h, m in enumerate(self.mappers)])
         self._q = [r.neutral.copy() for r in self.retargeters]
-        pen = self.guard.penetration(self._q, self._roots)
+        excess = self.guard.deepest(self._q, self._roots)  # what `secure` keeps
         tol = self.guard.settings.penetration_tolerance
-        if pen.deepest > tol:
+        if excess > tol:
+            pen = self.guard.penetration(self._q, self._roots)
+            gap = max(self.guard.clearance - tol, 0.0)
             raise RetargetConfigError(
-                f"the two robot hands at their start pose penetrate {pen.deepest * 1e3:.2f} mm "
-                f"(> {tol * 1e3:.2f} mm; between {pen.between * 1e3:.2f} mm): place the "
-                "hands farther apart"
+                f"the two robot hands at their start pose are {excess * 1e3:.2f} mm inside "
+                f"what the pair guard allows (> {tol * 1e3:.2f} mm: penetration within "
+                f"{pen.within.max() * 1e3:.2f} mm, between {pen.between * 1e3:.2f} mm, and "
+                f"the hands must keep {gap * 1e3:.2f} mm apart, safety.pair_clearance "
+                f"{self.guard.clearance * 1e3:.2f} mm less the tolerance): place the hands "
+                "farther apart"
             )
         self._frame = 0
 
