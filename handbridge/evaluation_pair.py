@@ -12,13 +12,18 @@ that hand's `GroundTruth`, plus what only two hands have:
   **wrong** when reported seen more than `WRONG_DISTANCE` from its true place and nearer
   a tip of the other hand (measured on the wrong hand).
 
-`format_pair_table` prints the rows; ``handbridge eval --hands 2`` uses both. Units: mm,
-degrees, ms in the rows.
+`format_pair_table` prints the rows and `write_pair_report` writes them as pages: one
+one-hand report per hand (`handbridge.vision.report.write_report`: error densities, error
+over time, DTW against ICP) and a page of both; ``handbridge eval --hands 2`` uses them.
+Units: mm, degrees, ms in the rows.
 """
 
 from __future__ import annotations
 
+import html
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
+from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
@@ -36,10 +41,10 @@ hand's tips, counts as measured on the wrong hand."""
 
 class PairHandScore:
     """One hand's scores in a two-hand sequence: the one-hand `HandScore` and the swaps
-    and hidden tips (see the module docstring)."""
+    and hidden tips (see the module docstring); ``samples`` as `HandScore`'s."""
 
-    def __init__(self, model: Any) -> None:
-        self.score = HandScore(model)
+    def __init__(self, model: Any, samples: list[np.ndarray] | None = None) -> None:
+        self.score = HandScore(model, samples)
         self.swaps = 0
         self.hidden = 0
         self.hidden_flagged = 0
@@ -106,6 +111,7 @@ def evaluate_pair(
     detector: Any = None,
     hand_lengths: tuple[float, float] = (0.18, 0.18),
     alone: bool = False,
+    samples: Sequence[list[np.ndarray]] | None = None,
 ) -> list[dict[str, Any]]:
     """Render, track and score one bimanual sequence; one row per hand (left, right).
 
@@ -149,7 +155,8 @@ def evaluate_pair(
         models=(models[0], models[1]),
         detector=detector,
     )
-    scores = (PairHandScore(models[0]), PairHandScore(models[1]))
+    kept = (None, None) if samples is None else (samples[0], samples[1])
+    scores = (PairHandScore(models[0], kept[0]), PairHandScore(models[1], kept[1]))
     times: list[float] = []
     with BimanualSource(cfg, rig=rig) as source:
         for frame in source:
@@ -216,11 +223,102 @@ def format_pair_table(rows: list[dict[str, Any]]) -> str:
     return format_columns(rows, cols)
 
 
+PAIR_COLUMNS: Final[tuple[tuple[str, str, str], ...]] = (
+    ("sequence", "sequence", "{}"),
+    ("hand", "hand", "{}"),
+    ("method", "method", "{}"),
+    ("frames", "frames", "{}"),
+    ("tip_median_mm", "tip median [mm]", "{:.2f}"),
+    ("tip_p90_mm", "tip p90 [mm]", "{:.2f}"),
+    ("alone_tip_median_mm", "alone [mm]", "{:.2f}"),
+    ("tip_ratio", "ratio", "{:.2f}"),
+    ("tips_measured", "tips measured", "{}"),
+    ("swaps", "swaps", "{}"),
+    ("tips_hidden", "tips hidden", "{}"),
+    ("hidden_flagged", "flagged", "{}"),
+    ("hidden_wrong", "wrong hand", "{}"),
+    ("frames_lost", "frames lost", "{}"),
+    ("time_ms_median", "time [ms]", "{:.1f}"),
+)
+"""The columns of the two-hand page of `write_pair_report` (key, title, format)."""
+
+
+def write_pair_report(
+    out_dir: str | Path,
+    rows: Sequence[Mapping[str, Any]],
+    errors: Mapping[str, Mapping[tuple[str, str], np.ndarray]],
+    table_text: str = "",
+) -> Path:
+    """The report of a two-hand evaluation: in ``out_dir``/left and ``out_dir``/right
+    each hand's one-hand report (its rows and its (T, 5, 3) tip errors [m] per
+    (sequence, method) in ``errors[side]``: the plots of
+    `handbridge.vision.report.PLOTS` and an ``index.html``), and ``out_dir``/index.html
+    with the rows of both hands (swaps, hidden tips), links to each hand's page and its
+    plots. Returns the path of the two-hand page.
+
+    Raises:
+        ConfigError: matplotlib missing (names the extra), nothing evaluated.
+    """
+    from handbridge.errors import ConfigError
+    from handbridge.vision.report import PLOTS, require_matplotlib, write_report
+
+    require_matplotlib()
+    if not rows:
+        raise ConfigError("nothing was evaluated; no report to write")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sections = []
+    for side in HAND_SIDES:
+        mine = [r for r in rows if r.get("hand") == side]
+        if not mine:
+            continue
+        text = format_pair_table([dict(r) for r in mine])
+        write_report(out / side, mine, errors.get(side, {}), text)
+        images = "".join(
+            f'<a href="{side}/{name}"><img src="{side}/{name}" alt="{side} hand: {name}"></a>'
+            for name in PLOTS
+        )
+        sections.append(
+            f'<h2>{side} hand</h2><p><a href="{side}/index.html">the {side} hand\'s '
+            f"page</a> (its table and plots, as the one-hand report)</p>{images}"
+        )
+
+    def cell(value: Any, fmt: str) -> str:
+        return "-" if value is None else html.escape(fmt.format(value))
+
+    head = "".join(f"<th>{html.escape(title)}</th>" for _, title, _ in PAIR_COLUMNS)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{cell(r.get(k), f)}</td>" for k, _, f in PAIR_COLUMNS) + "</tr>"
+        for r in rows
+    )
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>handbridge evaluation, two hands</title>
+<style>body{{font-family:sans-serif;margin:2em;max-width:1400px}}
+table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px;
+text-align:right}}img{{width:24%;margin:0.3%}}</style></head><body>
+<h1>handbridge evaluation, two hands</h1>
+<p>Bimanual renders with exact ground truth per hand (hand 0 the user's left). Per hand:
+errors of the tips the tracker reports as measured (left camera frame); swaps: frames whose
+palm lay nearer the other hand's wrist; tips hidden: by the other hand, flagged: of those
+not reported seen, wrong hand: reported on the other hand. Units: mm, ms per stereo pair
+for both hands (medians).</p>
+<table><tr>{head}</tr>{body}</table>
+{"".join(sections)}
+<h2>table as printed</h2><pre>{html.escape(table_text)}</pre>
+</body></html>
+"""
+    index = out / "index.html"
+    index.write_text(page)
+    return index
+
+
 __all__ = [
+    "PAIR_COLUMNS",
     "SWAP_DISTANCE",
     "WRONG_DISTANCE",
     "PairHandScore",
     "evaluate_pair",
     "format_pair_table",
     "hidden_tips",
+    "write_pair_report",
 ]

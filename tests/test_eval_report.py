@@ -74,3 +74,42 @@ def test_eval_report_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     text = _check(out, out / "index.html")
     assert text.count("<td>waving</td>") == 2 and ">dtw<" in text and ">icp<" in text
     assert "report:" in capsys.readouterr().err
+
+
+def test_pair_report_pages_per_hand(tmp_path: Path, rng: np.random.Generator) -> None:
+    from handbridge.evaluation_pair import write_pair_report
+
+    rows, errors = [], {}
+    for side, scale in (("left", 1e-3), ("right", 4e-3)):
+        one_rows, one_errors = _rows_and_errors(rng)
+        for r in one_rows:
+            r.update(hand=side, swaps=0, tips_hidden=7, hidden_flagged=6, hidden_wrong=1)
+        rows.extend(one_rows)
+        errors[side] = {k: e * scale * 1e3 for k, e in one_errors.items()}
+    page = write_pair_report(tmp_path / "r", rows, errors, "both hands\nas printed")
+    assert page == tmp_path / "r" / "index.html"
+    text = page.read_text()
+    for side in ("left", "right"):
+        hand_text = _check(tmp_path / "r" / side, tmp_path / "r" / side / "index.html")
+        assert hand_text.count("<td>waving</td>") == 2  # only this hand's rows
+        assert f'href="{side}/index.html"' in text
+        for name in PLOTS:
+            assert f'src="{side}/{name}"' in text
+    assert text.count("<td>left</td>") == 4 and text.count("<td>right</td>") == 4
+    assert "<th>swaps</th>" in text and "as printed" in text
+    with pytest.raises(ConfigError, match="nothing was evaluated"):
+        write_pair_report(tmp_path / "empty", [], {})
+
+
+def test_eval_report_cli_two_hands(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from handbridge.cli import main
+
+    out = tmp_path / "report"
+    args = ["eval", "--hands", "2", "--sequences", "crossing", "--frames", "2", "--method", "dtw"]
+    assert main([*args, "--detector", "none", "--report", str(out)]) == 0
+    text = out.joinpath("index.html").read_text()
+    assert text.count("<td>crossing</td>") == 2 and "<td>left</td>" in text
+    for side in ("left", "right"):
+        _check(out / side, out / side / "index.html")
+    assert "report:" in capsys.readouterr().err
+    assert main([*args, "--report", str(out / "left" / "index.html")]) == 1  # a file

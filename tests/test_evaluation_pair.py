@@ -90,7 +90,6 @@ def test_eval_two_hands_prints_per_hand_rows(capsys: pytest.CaptureFixture[str])
         (["--hands", "3"], "--hands 3 not supported; valid: 1, 2"),
         (["--hands", "2", "--sequences", "waving"], "unknown bimanual sequence 'waving'"),
         (["--hands", "2", "--sequences", "crossing", "--frames", "0"], "--frames must be >= 1"),
-        (["--hands", "2", "--report", "/tmp/x"], "--report plots one hand"),
         (["--alone", "--sequences", "waving"], "--alone compares each of two hands"),
     ],
 )

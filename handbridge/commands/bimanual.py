@@ -419,18 +419,21 @@ def eval_pair(args: argparse.Namespace) -> int:
     if args.frames is not None and args.frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {args.frames}")
     if args.report is not None:
-        raise ConfigError(
-            "--report plots one hand; with --hands 2 leave it out (the table and --json "
-            "hold both hands)"
-        )
+        from handbridge.outputs import check_output
+        from handbridge.vision.report import require_matplotlib
+
+        require_matplotlib()  # before any work
+        check_output(args.report, "--report", folder=True)
     sequences = _pair_sequences(args.sequences)
     methods = ("dtw", "icp") if args.method == "both" else (args.method,)
     detector = make_detector(args.detector)
     rig = load_rig(args.rig)
     rows: list[dict[str, Any]] = []
+    errors: dict[str, dict[tuple[str, str], np.ndarray]] = {"left": {}, "right": {}}
     for sequence in sequences:
         for method in methods:
             n = args.frames or round(BIMANUAL_PERIOD[sequence] * 15.0)
+            samples: tuple[list[np.ndarray], list[np.ndarray]] = ([], [])
             rows.extend(
                 evaluate_pair(
                     sequence,
@@ -442,10 +445,18 @@ def eval_pair(args: argparse.Namespace) -> int:
                     model_fit=args.model_fit,
                     detector=detector,
                     alone=bool(getattr(args, "alone", False)),
+                    samples=samples,
                 )
             )
+            for side, kept in zip(("left", "right"), samples, strict=True):
+                errors[side][(sequence, method)] = np.stack(kept) if kept else np.zeros((0, 5, 3))
             if not args.json:
                 print("\n".join(format_pair_table(rows[-2:]).splitlines()[2:]), file=sys.stderr)
+    if args.report is not None:
+        from handbridge.evaluation_pair import write_pair_report
+
+        page = write_pair_report(args.report, rows, errors, format_pair_table(rows))
+        print(f"report: {page} (each hand's in left/, right/)", file=sys.stderr)
     if args.json:
         from handbridge.outputs import json_text
 
