@@ -19,14 +19,17 @@ time of the benchmark's thread (`time.thread_time`), which a loaded machine infl
 far less than wall time.
 
 The second table runs the whole two-hand loop (`handbridge.pipeline_bimanual`) on
-bimanual renders (each sequence, seeds 0 and 1): frames each hand was tracked, limit
-violations and penetrations of the commands sent (judged as above), and the stage times:
-tracking, the robot side (IK + retarget + safety + pair guard), the pair simulation, and
-the latency from frame arrival to the pair command (p95), and the process CPU time of a
-whole frame (every stage, all threads; the source's rendering not included).
+bimanual renders (each sequence, seeds 0 and 1 or ``--render-seeds``): frames each hand
+was tracked, limit violations and penetrations of the commands sent (judged as above),
+and the stage times: tracking, the robot side (IK + retarget + safety + pair guard; wall,
+and CPU time of the loop's thread less what the tracker and the simulation took of it),
+the pair simulation (wall and CPU), the latency from frame arrival to the pair command
+(p95), and the process CPU time of a whole frame (every stage, all threads; the source's
+rendering not included); then the same pooled over all renders.
 
     MENAGERIE_ROOT=../shared/menagerie python benchmarks/bench_bimanual_robots.py \
         [--frames N] [--pairs allegro,shadow,leap,shadow+allegro] [--renders FRAMES]
+        [--render-seeds 0,1]
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -124,7 +128,7 @@ def run_case(pair: str, placement: str, kp2: np.ndarray, wrists: np.ndarray) -> 
     }
 
 
-def run_renders(frames: int, pair: str) -> list[dict]:
+def run_renders(frames: int, pair: str, seeds: tuple[int, ...] = (0, 1)) -> list[dict]:
     from handbridge.pipeline_bimanual import BimanualLoop, BimanualLoopConfig
     from handbridge.render.bimanual import BimanualSource
     from handbridge.render.bimanual_sequences import BIMANUAL_SEQUENCES
@@ -133,18 +137,41 @@ def run_renders(frames: int, pair: str) -> list[dict]:
     right, _, left = pair.partition("+")
     loop = BimanualLoop(BimanualLoopConfig(robot=right, robot_left=left or None))
     judge = PairGuard(loop.pair.robots, loop.pair.guard.settings)
+    inside = {"track": 0.0, "sim": 0.0}  # this thread's CPU time [s] in each, this frame
+
+    def counted(fn: Any, key: str) -> Any:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            c0 = time.thread_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                inside[key] += time.thread_time() - c0
+
+        return wrapper
+
+    loop.tracker.observe = counted(loop.tracker.observe, "track")  # type: ignore[method-assign]
+    if loop.simulation is not None:
+        loop.simulation.step = counted(loop.simulation.step, "sim")  # type: ignore[method-assign]
+    # warm-up, not measured: the first frames load compiled kernels and caches
+    loop.reset()
+    warm = BimanualSource(sequence=BIMANUAL_SEQUENCES[0], frames=3, seed=999, rig=loop.rig)
+    for _ in loop.pipeline(warm).run():
+        pass
     rows = []
     for sequence in BIMANUAL_SEQUENCES:
-        for seed in (0, 1):
+        for seed in seeds:
             loop.reset()
             source = BimanualSource(sequence=sequence, frames=frames, seed=seed, rig=loop.rig)
             pipe = loop.pipeline(source)
             worst, limits, tracked = 0.0, 0, [0, 0]
-            robot_side, cpu = [], []
+            robot_side, cpu, robot_cpu, sim_cpu = [], [], [], []
             for frame in source:
-                c0 = time.process_time()
+                c0, u0 = time.process_time(), time.thread_time()
+                inside.update(track=0.0, sim=0.0)
                 r = pipe.step(frame, time.perf_counter())
                 cpu.append(time.process_time() - c0)
+                robot_cpu.append(time.thread_time() - u0 - inside["track"] - inside["sim"])
+                sim_cpu.append(inside["sim"])
                 q = [c.q for c in r.command.commands]
                 roots = np.stack([c.base_pose for c in r.command.commands])
                 worst = max(worst, judge.penetration(q, roots).deepest)
@@ -168,6 +195,14 @@ def run_renders(frames: int, pair: str) -> list[dict]:
                     "sim": (summ["sim"].median * 1e3, summ["sim"].p95 * 1e3),
                     "latency_p95": summ["latency"].p95 * 1e3,
                     "cpu": _stats(cpu),
+                    "robot_cpu": _stats(robot_cpu),
+                    "sim_cpu": _stats(sim_cpu),
+                    "robot_all": robot_side,
+                    "robot_cpu_all": robot_cpu,
+                    "sim_all": [float(x) for x in pipe.times.values("sim")],
+                    "sim_cpu_all": sim_cpu,
+                    "latency_all": [float(x) for x in pipe.times.values("latency")],
+                    "cpu_all": cpu,
                 }
             )
             print(f"  done {sequence} seed {seed}", file=sys.stderr)
@@ -183,6 +218,9 @@ def main() -> int:
         "--renders", type=int, default=0, help="frames per bimanual render (0: skip them)"
     )
     parser.add_argument("--render-pair", default="allegro", help="robot pair on the renders")
+    parser.add_argument(
+        "--render-seeds", default="0,1", help="comma list of render seeds (each sequence)"
+    )
     args = parser.parse_args()
     if MENAGERIE.is_dir():
         os.environ.setdefault("MENAGERIE_ROOT", str(MENAGERIE))
@@ -230,24 +268,42 @@ def main() -> int:
             f"{r['cpu_e2e'][0]:.2f} / {r['cpu_e2e'][1]:.2f} |"
         )
     if args.renders:
-        rows = run_renders(args.renders, args.render_pair)
+        seeds = tuple(int(x) for x in args.render_seeds.split(",") if x.strip())
+        rows = run_renders(args.renders, args.render_pair, seeds)
         print(
             f"\ntwo-hand loop on bimanual renders ({args.render_pair} pair, {args.renders} frames)"
         )
         print(
             "| sequence | seed | frames | tracked L/R | limit viol. | max penetration [mm] | "
-            "track med/p95 [ms] | IK+retarget+safety med/p95 [ms] | sim med/p95 [ms] | "
-            "latency p95 [ms] | CPU per frame med/p95 [ms] |"
+            "track med/p95 [ms] | IK+retarget+safety med/p95 [ms] | robot side CPU med/p95 "
+            "[ms] | sim med/p95 [ms] | sim CPU med/p95 [ms] | latency p95 [ms] | "
+            "CPU per frame med/p95 [ms] |"
         )
-        print("|" + "---|" * 11)
+        print("|" + "---|" * 13)
         for r in rows:
             print(
                 f"| {r['sequence']} | {r['seed']} | {r['frames']} | {r['tracked'][0]}/"
                 f"{r['tracked'][1]} | {r['limits']} | {r['worst_mm']:.3f} | "
                 f"{r['track'][0]:.1f} / {r['track'][1]:.1f} | {r['robot'][0]:.2f} / "
-                f"{r['robot'][1]:.2f} | {r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
+                f"{r['robot'][1]:.2f} | {r['robot_cpu'][0]:.2f} / {r['robot_cpu'][1]:.2f} | "
+                f"{r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
+                f"{r['sim_cpu'][0]:.2f} / {r['sim_cpu'][1]:.2f} | "
                 f"{r['latency_p95']:.1f} | {r['cpu'][0]:.1f} / {r['cpu'][1]:.1f} |"
             )
+
+        def pooled(key: str) -> str:
+            values = [v for r in rows for v in r[key]]
+            med, p95 = _stats(values)
+            return f"{med:.2f} / {p95:.2f}"
+
+        print(
+            f"\nall renders pooled ({sum(r['frames'] for r in rows)} frames), med / p95 [ms]: "
+            f"robot side wall {pooled('robot_all')}, CPU {pooled('robot_cpu_all')}; "
+            f"sim wall {pooled('sim_all')}, CPU {pooled('sim_cpu_all')}; latency (frame "
+            f"arrival to pair command) {pooled('latency_all')}; process CPU per frame "
+            f"{pooled('cpu_all')}; limit violations {sum(r['limits'] for r in rows)}, "
+            f"deepest {max(r['worst_mm'] for r in rows):.3f} mm"
+        )
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
 

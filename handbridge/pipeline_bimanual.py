@@ -274,13 +274,7 @@ class BimanualPipeline:
             if loop.wrists is not None:
                 wrist = None if poses[h] is None else poses[h].wrist_pose
                 roots[h] = pose7(loop.wrists[h].step(wrist, t).pose)
-        command = loop.pair.secure(raw, q, roots, t3)
-        held = [m != "tracking" for m in modes]
-        left, right = (
-            dataclasses.replace(c, held=hd, success=c.success and not hd)
-            for c, hd in zip(command.commands, held, strict=True)
-        )
-        command = dataclasses.replace(command, commands=(left, right))
+        command = loop.pair.secure(raw, q, roots, t3, [m != "tracking" for m in modes])
         t4 = clock()
         state = loop.simulation.step(command) if loop.simulation is not None else None
         t5 = clock()

@@ -317,6 +317,7 @@ class PairRetargeter:
         q: Sequence[ArrayLike],
         roots: ArrayLike,
         start: float | None = None,
+        held: Sequence[bool] | None = None,
     ) -> PairCommand:
         """The pair guard on what is about to be sent: joint targets ``q`` (left, right)
         [rad] and root poses ``roots`` (2, 7) (after the teleoperation safety, in a
@@ -325,6 +326,9 @@ class PairRetargeter:
 
         Args:
             start: `time.perf_counter` [s] when the frame's retargeting began (None: now).
+            held: (left, right) whether the teleoperation safety holds the hand (not
+                tracking): its command's ``held``, and ``success`` only if not held (None:
+                as in ``commands``).
         """
         t0 = time.perf_counter() if start is None else start
         safe = self.guard.enforce(q, roots, self._q, self._roots)
@@ -337,6 +341,10 @@ class PairRetargeter:
             moved = not np.array_equal(qh, np.asarray(q[h], dtype=float))
             if safe.backoff[h] and moved and "backoff" not in flags:
                 flags = (*flags, "backoff")
+            fields: dict[str, Any] = {}
+            if held is not None:
+                fields["held"] = bool(held[h])
+                fields["success"] = commands[h].success and not held[h]
             out.append(
                 dataclasses.replace(
                     commands[h],
@@ -344,6 +352,7 @@ class PairRetargeter:
                     base_pose=safe.roots[h],
                     penetration=float(safe.penetration.within[h]),
                     flags=flags,
+                    **fields,
                 )
             )
         self._q = [safe.q[0].copy(), safe.q[1].copy()]
