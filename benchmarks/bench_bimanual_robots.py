@@ -13,7 +13,8 @@ within each hand and between the hands of the commands sent (measured by MuJoCo'
 collision detection on a model of the pair of its own, not by what the commands say),
 frames deeper than 1 mm, frames the pair guard backed off; the wall time of the pair's
 retargeting per frame against one right hand alone in the same process (ratio); the
-pair simulation's step (both hands on floating bases in the table scene), and retarget +
+pair simulation's step (both hands on floating bases in the table scene) and the deepest
+penetration between and within its simulated hands, and retarget +
 simulate per frame (p95; the perception of two hands is not in it); and the same as CPU
 time of the benchmark's thread (`time.thread_time`), which a loaded machine inflates
 far less than wall time.
@@ -83,7 +84,7 @@ def run_case(pair: str, placement: str, kp2: np.ndarray, wrists: np.ndarray) -> 
     )
     t_pair, t_one, t_sim, t_e2e = [], [], [], []
     c_one, c_e2e = [], []  # CPU time of this thread [s]: what the load does not inflate
-    within, between, limits, backoff, sim_between = [], [], 0, 0, []
+    within, between, limits, backoff, sim_between, sim_within = [], [], 0, 0, [], []
     cpu = time.thread_time
     for i in range(len(kp2)):
         t0, u0 = time.perf_counter(), cpu()
@@ -106,6 +107,7 @@ def run_case(pair: str, placement: str, kp2: np.ndarray, wrists: np.ndarray) -> 
         limits += not judge.within_limits(q)
         backoff += bool(cmd.pair_backoff.any())
         sim_between.append(state.between)
+        sim_within.append(float(np.max(state.within)))
     sim.close()
     w, b = np.asarray(within), np.asarray(between)
     return {
@@ -125,6 +127,7 @@ def run_case(pair: str, placement: str, kp2: np.ndarray, wrists: np.ndarray) -> 
         "cpu_one": _stats(c_one),
         "cpu_e2e": _stats(c_e2e),
         "sim_between_max_mm": float(np.max(sim_between) * 1e3),
+        "sim_within_max_mm": float(np.max(sim_within) * 1e3),
     }
 
 
@@ -163,7 +166,7 @@ def run_renders(frames: int, pair: str, seeds: tuple[int, ...] = (0, 1)) -> list
             loop.reset()
             source = BimanualSource(sequence=sequence, frames=frames, seed=seed, rig=loop.rig)
             pipe = loop.pipeline(source)
-            worst, limits, tracked = 0.0, 0, [0, 0]
+            worst, sim_worst, limits, tracked = 0.0, 0.0, 0, [0, 0]
             robot_side, cpu, robot_cpu, sim_cpu = [], [], [], []
             for frame in source:
                 c0, u0 = time.process_time(), time.thread_time()
@@ -175,6 +178,8 @@ def run_renders(frames: int, pair: str, seeds: tuple[int, ...] = (0, 1)) -> list
                 q = [c.q for c in r.command.commands]
                 roots = np.stack([c.base_pose for c in r.command.commands])
                 worst = max(worst, judge.penetration(q, roots).deepest)
+                if r.state is not None:
+                    sim_worst = max(sim_worst, r.state.between, float(np.max(r.state.within)))
                 limits += not judge.within_limits(q)
                 for h in range(2):
                     tracked[h] += r.safety[h] == "tracking"
@@ -190,6 +195,7 @@ def run_renders(frames: int, pair: str, seeds: tuple[int, ...] = (0, 1)) -> list
                     "tracked": tracked,
                     "limits": limits,
                     "worst_mm": worst * 1e3,
+                    "sim_worst_mm": sim_worst * 1e3,
                     "track": (summ["track"].median * 1e3, summ["track"].p95 * 1e3),
                     "robot": _stats(robot_side),
                     "sim": (summ["sim"].median * 1e3, summ["sim"].p95 * 1e3),
@@ -251,7 +257,7 @@ def main() -> int:
         "| pair (right+left) | placement | limit viol. | within max [mm] (>1 mm frames) | "
         "between max [mm] (>1 mm frames) | pair back-offs | one hand med/p95 [ms] | "
         "pair med/p95 [ms] | ratio med | sim pair med/p95 [ms] | retarget+sim p95 [ms] | "
-        "sim contact between max [mm] | CPU one hand med/p95 [ms] | "
+        "sim contact between / within max [mm] | CPU one hand med/p95 [ms] | "
         "CPU retarget+sim pair med/p95 [ms] |"
     )
     print("|" + "---|" * 14)
@@ -263,7 +269,7 @@ def main() -> int:
             f"{r['pair_backoff_frames']} | {r['one'][0]:.2f} / {r['one'][1]:.2f} | "
             f"{r['pair_t'][0]:.2f} / {r['pair_t'][1]:.2f} | "
             f"{r['pair_t'][0] / r['one'][0]:.2f} | {r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
-            f"{r['e2e'][1]:.2f} | {r['sim_between_max_mm']:.2f} | "
+            f"{r['e2e'][1]:.2f} | {r['sim_between_max_mm']:.2f} / {r['sim_within_max_mm']:.2f} | "
             f"{r['cpu_one'][0]:.2f} / {r['cpu_one'][1]:.2f} | "
             f"{r['cpu_e2e'][0]:.2f} / {r['cpu_e2e'][1]:.2f} |"
         )
@@ -275,15 +281,17 @@ def main() -> int:
         )
         print(
             "| sequence | seed | frames | tracked L/R | limit viol. | max penetration [mm] | "
+            "sim max penetration [mm] | "
             "track med/p95 [ms] | IK+retarget+safety med/p95 [ms] | robot side CPU med/p95 "
             "[ms] | sim med/p95 [ms] | sim CPU med/p95 [ms] | latency p95 [ms] | "
             "CPU per frame med/p95 [ms] |"
         )
-        print("|" + "---|" * 13)
+        print("|" + "---|" * 14)
         for r in rows:
             print(
                 f"| {r['sequence']} | {r['seed']} | {r['frames']} | {r['tracked'][0]}/"
                 f"{r['tracked'][1]} | {r['limits']} | {r['worst_mm']:.3f} | "
+                f"{r['sim_worst_mm']:.2f} | "
                 f"{r['track'][0]:.1f} / {r['track'][1]:.1f} | {r['robot'][0]:.2f} / "
                 f"{r['robot'][1]:.2f} | {r['robot_cpu'][0]:.2f} / {r['robot_cpu'][1]:.2f} | "
                 f"{r['sim'][0]:.2f} / {r['sim'][1]:.2f} | "
@@ -302,7 +310,8 @@ def main() -> int:
             f"sim wall {pooled('sim_all')}, CPU {pooled('sim_cpu_all')}; latency (frame "
             f"arrival to pair command) {pooled('latency_all')}; process CPU per frame "
             f"{pooled('cpu_all')}; limit violations {sum(r['limits'] for r in rows)}, "
-            f"deepest {max(r['worst_mm'] for r in rows):.3f} mm"
+            f"deepest {max(r['worst_mm'] for r in rows):.3f} mm (simulated hands "
+            f"{max(r['sim_worst_mm'] for r in rows):.2f} mm)"
         )
     print(f"load average at the end {os.getloadavg()[0]:.1f}")
     return 0
