@@ -437,11 +437,27 @@ class PairGuard:
         geom pair between the hands can come nearer than `clearance`: each pair's bounding
         spheres are apart by their distance now, and close in at most ``rates`` (npair,)
         [m] per whole way (`way_rates`); inf when nothing moves, 0 when a pair's spheres
-        are already within the clearance."""
+        are already within the clearance. The spheres around each hand's geoms are tried
+        first (a lower bound of every pair's gap, closing in at most the fastest pair's
+        rate): when they give the whole way, the pairs are not looked at."""
         broad = self._broad
         assert broad is not None
-        xpos = self.data.geom_xpos
-        gap = np.linalg.norm(xpos[broad.geom1] - xpos[broad.geom2], axis=1) - broad.spheres
+        fastest = float(rates.max()) if len(rates) else 0.0
+        xpos, rbound = self.data.geom_xpos, self.model.geom_rbound
+        # the hands' spheres first (every pair's spheres are inside them): enough when far
+        centre, radius = [], []
+        for ids in broad.geoms:
+            x = xpos[ids]
+            c = x.mean(axis=0)
+            d = x - c
+            centre.append(c)
+            radius.append(float(np.max(np.sqrt(np.einsum("ij,ij->i", d, d)) + rbound[ids])))
+        apart = float(np.linalg.norm(centre[0] - centre[1])) - radius[0] - radius[1]
+        apart -= self.clearance
+        if apart > 0.0 and (fastest <= 0.0 or apart >= fastest):
+            return math.inf if fastest <= 0.0 else apart / fastest
+        d = xpos[broad.geom1] - xpos[broad.geom2]
+        gap = np.sqrt(np.einsum("ij,ij->i", d, d)) - broad.spheres
         gap -= self.clearance
         if float(gap.min()) <= 0.0:
             return 0.0
@@ -488,8 +504,9 @@ class PairGuard:
         since the last safe command (``qs``, ``rs``), the straight way to the new one
         (``qc``, ``rc``; the way the simulation's bases go) is checked at steps of at
         most `SWEEP_STEP` (k / steps of the way), skipping the steps the broad phase
-        proves clear between the hands (not checked within a hand either) (`free_fraction`; the last check, the new
-        command's, is where the way is first bounded from); where it penetrates deeper
+        proves clear between the hands (`free_fraction`; not checked within a hand
+        either; the last check, the new command's, is where the way is first bounded
+        from); where it penetrates deeper
         than the tolerance (a hand passing through the other to its far side), both hands
         stop at the last safe point before it. None when the way is clear."""
         tol = self.settings.penetration_tolerance
