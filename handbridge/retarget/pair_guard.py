@@ -21,8 +21,9 @@ are not computed. The simulated hands lag their commands (soft base welds, finge
 servos); the gap is what keeps them from pressing into each other.
 
 The way from the last safe command to a new one is checked where the roots travel more
-than `SWEEP_STEP`: in steps of at most `SWEEP_STEP`, except where a broad phase proves a
-stretch of the way clear between the hands: every geom pair between them keeps its
+than `SWEEP_STEP`: in steps of at most `SWEEP_STEP`, except, on ways of at least
+`BROAD_PHASE_STEPS` steps, where a broad phase proves a stretch of the way clear between
+the hands: every geom pair between them keeps its
 bounding spheres at least the clearance apart on it (`PairGuard.free_fraction`: the
 spheres' distance now, against a bound on how far any point of a geom can move along the
 way, from the root's travel and turn and each joint's change times its reach). The
@@ -79,6 +80,12 @@ class PairPenetration(NamedTuple):
 SWEEP_STEP: Final = 0.01
 """[m] the largest root step between the poses at which `PairGuard.enforce` checks the
 way from the last safe pair command to a new one (thinner than a robot finger)."""
+
+BROAD_PHASE_STEPS: Final = 4
+"""Ways of at least this many `SWEEP_STEP` steps try the broad phase before the steps
+(`PairGuard.free_fraction`); shorter ways are only stepped: the broad phase costs about
+as much as three or four checks of a pose (its per-pair bound over every geom pair
+between the hands), more than the one to three checks it could spare there."""
 
 
 class _BroadPhase(NamedTuple):
@@ -503,10 +510,10 @@ class PairGuard:
         """A safe end whose way there is not: where a root moves more than `SWEEP_STEP`
         since the last safe command (``qs``, ``rs``), the straight way to the new one
         (``qc``, ``rc``; the way the simulation's bases go) is checked at steps of at
-        most `SWEEP_STEP` (k / steps of the way), skipping the steps the broad phase
-        proves clear between the hands (`free_fraction`; not checked within a hand
-        either; the last check, the new command's, is where the way is first bounded
-        from); where it penetrates deeper
+        most `SWEEP_STEP` (k / steps of the way), skipping, on ways of at least
+        `BROAD_PHASE_STEPS` steps, the steps the broad phase proves clear between the
+        hands (`free_fraction`; not checked within a hand either; the last check, the
+        new command's, is where the way is first bounded from); where it penetrates deeper
         than the tolerance (a hand passing through the other to its far side), both hands
         stop at the last safe point before it. None when the way is clear."""
         tol = self.settings.penetration_tolerance
@@ -515,7 +522,7 @@ class PairGuard:
         if steps <= 1:
             return None
         path = RootPath(rs, rc)
-        rates = self.way_rates(qs, qc, path)
+        rates = self.way_rates(qs, qc, path) if steps >= BROAD_PHASE_STEPS else None
         if rates is not None and self.free_fraction(rates) >= 1.0:
             return None  # from the end back to the start, the hands stay apart
 
@@ -617,6 +624,7 @@ class PairGuard:
 
 
 __all__ = [
+    "BROAD_PHASE_STEPS",
     "DEFAULT_SOLREF",
     "PAIR_PREFIXES",
     "SWEEP_STEP",
