@@ -241,3 +241,26 @@ def test_start_pose_must_keep_the_clearance(allegro_pair: PairRetargeter) -> Non
         allegro_pair.reset(wrists)
     allegro_pair.reset(facing_wrists([gap + 0.01], palms="each_other")[0])  # accepted
     allegro_pair.reset()
+
+
+def test_broad_phase_spares_the_steps_of_a_clear_way(
+    allegro_pair: PairRetargeter, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Long ways the hands stay apart on are not checked in 1 cm steps (29 and 9 pose
+    checks before), and the result is the command itself."""
+    g = allegro_pair.guard
+    q = [r.neutral for r in allegro_pair.retargeters]
+    checks = []
+    deepest = g.deepest
+    monkeypatch.setattr(g, "deepest", lambda *a: checks.append(1) or deepest(*a))
+    sides = np.array([[0.3, 0, 0.6, 1, 0, 0, 0], [-0.3, 0, 0.6, 1, 0, 0, 0]])
+    up = sides.copy()
+    up[:, 2] += 0.1  # both 10 cm up, 60 cm apart
+    out = g.enforce(q, up, q, sides)
+    assert len(checks) == 0 and not out.backoff.any()
+    np.testing.assert_array_equal(out.roots, up)
+    start = np.array([[0.15, 0.4, 0.6, 1, 0, 0, 0], [-0.15, 0, 0.6, 1, 0, 0, 0]])
+    around = start * [[-1, 1, 1, 1, 1, 1, 1]]  # the left hand passes 40 cm behind
+    checks.clear()
+    out = g.enforce(q, around, q, start)
+    assert len(checks) < 10 and not out.backoff.any()
