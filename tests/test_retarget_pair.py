@@ -22,6 +22,7 @@ from handbridge.retarget.pair import (
 )
 from handbridge.retarget.pair_guard import PairGuard
 from handbridge.retarget.settings import SafetySettings
+from handbridge.retarget.teleop_safety import pose7
 
 
 @pytest.fixture(scope="module")
@@ -163,7 +164,7 @@ def test_guard_keeps_a_clearance_between_the_hands(allegro_pair: PairRetargeter)
     # a guard with no clearance, its margins raised to see the gap, measures it
     gap = g.clearance - g.settings.penetration_tolerance
     probe = PairGuard(g.robots, replace(g.settings, pair_clearance=0.0))
-    probe.model.geom_margin[:] = 0.05
+    probe.model.pair_margin[:] = 0.05  # the pairs between the hands
     probe.penetration(out.q, out.roots)
     d = probe.data
     hands = probe.geom_hand[d.contact.geom[: d.ncon]]
@@ -172,3 +173,94 @@ def test_guard_keeps_a_clearance_between_the_hands(allegro_pair: PairRetargeter)
     assert between.min() < gap + 0.002  # backed off no further than needed (bisection)
     with pytest.raises(RetargetConfigError, match=r"pair_clearance must be >= 0, got -0.001"):
         SafetySettings(pair_clearance=-0.001)
+
+
+def test_broad_phase_bounds_how_far_the_hands_close_in(allegro_pair: PairRetargeter) -> None:
+    """Along a way of random joint changes, root moves and turns, no geom pair between
+    the hands closes in by more than `way_rates` says (their bounding spheres' centres),
+    and where `free_fraction` says the way is clear the hands keep the clearance."""
+    from handbridge.retarget.pair_guard import RootPath
+
+    g = allegro_pair.guard
+    rng = np.random.default_rng(11)
+    broad = g._broad
+    assert broad is not None and len(broad.geom1) > 100
+
+    def centres() -> np.ndarray:
+        x = g.data.geom_xpos
+        return np.linalg.norm(x[broad.geom1] - x[broad.geom2], axis=1)
+
+    probe = PairGuard(g.robots, replace(g.settings, pair_clearance=0.0))
+    probe.model.pair_margin[:] = 0.1  # sees every gap up to 10 cm
+    cleared = 0
+    for trial in range(18):  # joints only, roots only, both
+        qs = [lo + rng.random(len(lo)) * (hi - lo) for lo, hi in zip(g.lower, g.upper, strict=True)]
+        qc = [np.clip(v + rng.normal(scale=0.3, size=len(v)), g.lower[h], g.upper[h])
+              for h, v in enumerate(qs)]  # fmt: skip
+        rs = np.array([[-0.15, 0, 0.6, 1, 0, 0, 0], [0.15, 0, 0.6, 1, 0, 0, 0]], dtype=float)
+        rs[:, :3] += rng.normal(scale=0.02, size=(2, 3))
+        rc = rs.copy()
+        if trial % 3:
+            rc[:, :3] += rng.normal(scale=0.04, size=(2, 3))
+            rc[:, 3:] += rng.normal(scale=0.2, size=(2, 4))
+        if trial % 3 == 1:
+            qc = qs
+        path = RootPath(rs, rc)
+        rates = g.way_rates(qs, qc, path)
+        assert rates is not None
+        g.penetration(qs, rs)
+        start = centres()
+        free = g.free_fraction(rates)
+        for a in np.linspace(0.0, 1.0, 21):
+            q = [qs[h] + a * (qc[h] - qs[h]) for h in range(2)]
+            g.penetration(q, path.at(a))
+            assert np.all(centres() >= start - a * rates - 1e-12)
+            if a < free:  # proven clear: the probe measures the gaps
+                probe.penetration(q, path.at(a))
+                d = probe.data
+                hands = probe.geom_hand[d.contact.geom]
+                between = d.contact.dist[hands[:, 0] != hands[:, 1]]
+                assert len(between) == 0 or between.min() >= g.clearance
+        cleared += free > 0.2
+    assert cleared >= 3  # the bound lets some of these ways go unchecked
+
+
+def test_start_pose_must_keep_the_clearance(allegro_pair: PairRetargeter) -> None:
+    """A start whose hands do not touch but are nearer than the clearance is refused,
+    like one that penetrates: the start is the guard's first safe command."""
+    g = allegro_pair.guard
+    tol = g.settings.penetration_tolerance
+    q = [r.neutral for r in allegro_pair.retargeters]
+    for gap in np.arange(0.30, 0.0, -0.002):  # palms to each other, closing in
+        wrists = facing_wrists([gap], palms="each_other")[0]
+        roots7 = np.stack([pose7(allegro_pair.mappers[h].target(wrists[h])) for h in range(2)])
+        if g.deepest(q, roots7) > tol:
+            break
+    assert g.penetration(q, roots7).deepest <= tol  # not touching: nearer than clearance
+    with pytest.raises(RetargetConfigError, match=r"must keep 4.00 mm apart.*farther apart"):
+        allegro_pair.reset(wrists)
+    allegro_pair.reset(facing_wrists([gap + 0.01], palms="each_other")[0])  # accepted
+    allegro_pair.reset()
+
+
+def test_broad_phase_spares_the_steps_of_a_clear_way(
+    allegro_pair: PairRetargeter, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Long ways the hands stay apart on are not checked in 1 cm steps (29 and 9 pose
+    checks before), and the result is the command itself."""
+    g = allegro_pair.guard
+    q = [r.neutral for r in allegro_pair.retargeters]
+    checks = []
+    deepest = g.deepest
+    monkeypatch.setattr(g, "deepest", lambda *a: checks.append(1) or deepest(*a))
+    sides = np.array([[0.3, 0, 0.6, 1, 0, 0, 0], [-0.3, 0, 0.6, 1, 0, 0, 0]])
+    up = sides.copy()
+    up[:, 2] += 0.1  # both 10 cm up, 60 cm apart
+    out = g.enforce(q, up, q, sides)
+    assert len(checks) == 0 and not out.backoff.any()
+    np.testing.assert_array_equal(out.roots, up)
+    start = np.array([[0.15, 0.4, 0.6, 1, 0, 0, 0], [-0.15, 0, 0.6, 1, 0, 0, 0]])
+    around = start * [[-1, 1, 1, 1, 1, 1, 1]]  # the left hand passes 40 cm behind
+    checks.clear()
+    out = g.enforce(q, around, q, start)
+    assert len(checks) < 10 and not out.backoff.any()

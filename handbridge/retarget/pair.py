@@ -240,8 +240,10 @@ class PairRetargeter:
         hand_to_left map (None: the default side-by-side start, `facing_wrists` 0.3 m).
 
         Raises:
-            RetargetConfigError: the two neutral hands at that start penetrate (no safe
-                command to fall back to).
+            RetargetConfigError: the two neutral hands at that start penetrate, within a
+                hand or between them, deeper than the tolerance, or come nearer each other
+                than the pair guard's clearance less the tolerance (the start is the first
+                safe command the guard falls back to: it must pass the guard's own check).
         """
         for r in self.retargeters:
             r.reset()
@@ -250,13 +252,18 @@ class PairRetargeter:
 
         self._roots = np.stack([pose7(m.target(w[h])) for h, m in enumerate(self.mappers)])
         self._q = [r.neutral.copy() for r in self.retargeters]
-        pen = self.guard.penetration(self._q, self._roots)
+        excess = self.guard.deepest(self._q, self._roots)  # what `secure` keeps
         tol = self.guard.settings.penetration_tolerance
-        if pen.deepest > tol:
+        if excess > tol:
+            pen = self.guard.penetration(self._q, self._roots)
+            gap = max(self.guard.clearance - tol, 0.0)
             raise RetargetConfigError(
-                f"the two robot hands at their start pose penetrate {pen.deepest * 1e3:.2f} mm "
-                f"(> {tol * 1e3:.2f} mm; between {pen.between * 1e3:.2f} mm): place the "
-                "hands farther apart"
+                f"the two robot hands at their start pose are {excess * 1e3:.2f} mm inside "
+                f"what the pair guard allows (> {tol * 1e3:.2f} mm: penetration within "
+                f"{pen.within.max() * 1e3:.2f} mm, between {pen.between * 1e3:.2f} mm, and "
+                f"the hands must keep {gap * 1e3:.2f} mm apart, safety.pair_clearance "
+                f"{self.guard.clearance * 1e3:.2f} mm less the tolerance): place the hands "
+                "farther apart"
             )
         self._frame = 0
 
@@ -310,6 +317,7 @@ class PairRetargeter:
         q: Sequence[ArrayLike],
         roots: ArrayLike,
         start: float | None = None,
+        held: Sequence[bool] | None = None,
     ) -> PairCommand:
         """The pair guard on what is about to be sent: joint targets ``q`` (left, right)
         [rad] and root poses ``roots`` (2, 7) (after the teleoperation safety, in a
@@ -318,6 +326,9 @@ class PairRetargeter:
 
         Args:
             start: `time.perf_counter` [s] when the frame's retargeting began (None: now).
+            held: (left, right) whether the teleoperation safety holds the hand (not
+                tracking): its command's ``held``, and ``success`` only if not held (None:
+                as in ``commands``).
         """
         t0 = time.perf_counter() if start is None else start
         safe = self.guard.enforce(q, roots, self._q, self._roots)
@@ -330,6 +341,10 @@ class PairRetargeter:
             moved = not np.array_equal(qh, np.asarray(q[h], dtype=float))
             if safe.backoff[h] and moved and "backoff" not in flags:
                 flags = (*flags, "backoff")
+            fields: dict[str, Any] = {}
+            if held is not None:
+                fields["held"] = bool(held[h])
+                fields["success"] = commands[h].success and not held[h]
             out.append(
                 dataclasses.replace(
                     commands[h],
@@ -337,6 +352,7 @@ class PairRetargeter:
                     base_pose=safe.roots[h],
                     penetration=float(safe.penetration.within[h]),
                     flags=flags,
+                    **fields,
                 )
             )
         self._q = [safe.q[0].copy(), safe.q[1].copy()]
