@@ -54,19 +54,22 @@ LARGE_FOVY_DEG = 36.0
 default rig's is 60)."""
 
 
-def sequence_setup(name: str, frames: int, background: str) -> tuple[SyntheticConfig, StereoRig]:
+def sequence_setup(
+    name: str, frames: int, background: str, seed: int = 0
+) -> tuple[SyntheticConfig, StereoRig]:
     """The renderer's settings and the rig of a benchmark sequence (see the module
-    docstring)."""
+    docstring); ``seed``: the renderer's (0, the default, is the benchmark's)."""
     from handbridge.render.source import SyntheticConfig
     from handbridge.stereo import CameraIntrinsics, StereoRig, default_rig
     from handbridge.stereo.defaults import DEFAULT_BASELINE
 
     if not name.endswith("-large"):
-        return SyntheticConfig(sequence=name, frames=frames, background=background), default_rig()
+        config = SyntheticConfig(sequence=name, frames=frames, background=background, seed=seed)
+        return config, default_rig()
     rig = default_rig()
     cam = CameraIntrinsics.from_fovy(LARGE_FOVY_DEG, rig.left.width, rig.left.height)
     config = SyntheticConfig(
-        sequence=name.removesuffix("-large"), frames=frames, background=background
+        sequence=name.removesuffix("-large"), frames=frames, background=background, seed=seed
     )
     return config, StereoRig.parallel(cam, DEFAULT_BASELINE)
 
@@ -78,6 +81,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--sequences", default="waving,pinch_grasp,power_grasp,waving-large")
     ap.add_argument("--background", default="clutter")
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="the renders' seed (0: the benchmark's; tune on others)",
+    )
     ap.add_argument(
         "--detector",
         default="auto",
@@ -108,7 +117,7 @@ def main() -> None:
     frames = {}
     rigs = {}
     for seq in args.sequences.split(","):
-        config, rigs[seq] = sequence_setup(seq, args.frames, args.background)
+        config, rigs[seq] = sequence_setup(seq, args.frames, args.background, args.seed)
         with SyntheticSource(config, rig=rigs[seq]) as src:
             frames[seq] = [f.without_truth() for f in src]
 
@@ -124,6 +133,9 @@ def main() -> None:
     )
     fast_search = FusionConfig(transfer=True)
     every_frame = FusionConfig(every=1, min_seen=5, cold_every=1, hold=0)
+    # the schedule before the split search and the longer wait while the contour measures
+    # every tip (the previous default)
+    previous = FusionConfig(split_search=False, every_contour=FusionConfig().every)
 
     def run(
         method: str,
@@ -162,6 +174,34 @@ def main() -> None:
         stages["ran"] = ran
         return stages
 
+    def interleaved(modes: dict[str, FusionConfig]) -> dict[str, dict[str, list[float]]]:
+        """The fused tracker (DTW, model fit) under each config on the same frames, the
+        configs in turn on each frame (the order rotating), so that a changing load on
+        the machine falls on all alike."""
+        keys = ("observe (wall)", "observe (cpu)", "ran", "detector (ran)")
+        out: dict[str, dict[str, list[float]]] = {m: {k: [] for k in keys} for m in modes}
+        names = list(modes)
+        for seq, frs in frames.items():
+            cfg = TrackerConfig(method="dtw", model_fit=True)
+            trackers = {
+                m: HandTracker(rigs[seq], cfg, detector=detector, fusion=f)
+                for m, f in modes.items()
+            }
+            for i, fr in enumerate(frs):
+                k = i % len(names)
+                for m in names[k:] + names[:k]:
+                    tracker, st = trackers[m], out[m]
+                    assert tracker.fusion is not None
+                    runs = tracker.fusion.runs
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    obs = tracker.observe(fr)
+                    st["observe (wall)"].append(time.perf_counter() - t0)
+                    st["observe (cpu)"].append(time.process_time() - c0)
+                    st["ran"].append(float(tracker.fusion.runs > runs))
+                    if tracker.fusion.runs > runs:
+                        st["detector (ran)"].append(obs.timings["detector"])
+        return out
+
     for method in ("icp", "dtw"):  # warm-up: compiled kernels load, first-call costs
         run(method, False, timed=False)
         run(method, True, timed=False)
@@ -175,7 +215,7 @@ def main() -> None:
         {}
         if detector is None
         else {
-            "sched": run("dtw", True, fusion=FusionConfig()),
+            **interleaved({"sched": FusionConfig(), "before": previous}),
             "serial": run("dtw", True, fusion=FusionConfig(), variant="serial"),
             "fast": run("dtw", True, fusion=fast_search, variant="fast"),
             "every": run("dtw", True, fusion=every_frame),
@@ -236,6 +276,7 @@ def main() -> None:
         )
         for mode, label in (
             ("sched", "scheduled"),
+            ("before", "previous"),
             ("serial", "one thread"),
             ("fast", "fast search"),
             ("every", "every frame"),

@@ -149,16 +149,17 @@ def test_gated_view_keeps_the_hand_and_drops_forearm_and_desk() -> None:
 
 
 class _ProjectingDetector:
-    """Detects a fixed 3D hand by projecting it (one camera per call, left first)."""
+    """Detects a fixed 3D hand by projecting it (into the camera whose image it is given)."""
 
     name = "projecting"
 
-    def __init__(self, keypoints: np.ndarray) -> None:
+    def __init__(self, keypoints: np.ndarray, right: np.ndarray) -> None:
         self.uv = default_rig().project(keypoints)
+        self.right = right
         self.calls = 0
 
     def detect(self, image: np.ndarray, hint: Detection | None = None) -> list[Detection]:
-        cam = self.calls % 2
+        cam = int(np.array_equal(image, self.right))
         self.calls += 1
         return [detection_from_keypoints(self.uv[cam], "right")]
 
@@ -181,8 +182,8 @@ def test_tracker_gates_its_views_only_with_a_detector(rng: np.random.Generator) 
         cv2.polylines(img, [uv.reshape(-1, 1, 2)], False, SKIN_TONES_BGR[0], 50)
         images.append(img)
     plain = HandTracker(rig, TrackerConfig())
-    fused = HandTracker(rig, TrackerConfig(), detector=_ProjectingDetector(kp))
-    off = HandTracker(rig, TrackerConfig(gate=None), detector=_ProjectingDetector(kp))
+    fused = HandTracker(rig, TrackerConfig(), detector=_ProjectingDetector(kp, images[1]))
+    off = HandTracker(rig, TrackerConfig(gate=None), detector=_ProjectingDetector(kp, images[1]))
     assert plain.gate is None and off.gate is None and fused.gate is not None
     wrist_v = rig.project(kp[:1])[0][0, 1]
     lowest = {}

@@ -32,7 +32,7 @@ def _pose(seed: int = 0, offset: tuple[float, float, float] = (0.0, 0.0, 0.5)): 
 
 
 class ProjectingDetector:
-    """Detects given 3D hands by projecting them (one camera per call, left first)."""
+    """Detects given 3D hands by projecting them (into the camera `_images` marks)."""
 
     name = "projecting"
 
@@ -47,7 +47,7 @@ class ProjectingDetector:
     def detect(
         self, image: np.ndarray, hint: Detection | None = None, search: bool = True
     ) -> list[Detection]:
-        cam = self.calls % 2
+        cam = int(image[0, 0, 0] == RIGHT_MARK)  # `_images`: the right one is marked
         self.calls += 1
         self.hints.append(hint)
         self.searches.append(search)
@@ -59,8 +59,14 @@ class ProjectingDetector:
         pass
 
 
+RIGHT_MARK = 7
+"""The first pixel of `_images`' right image (the fake detector tells the views apart)."""
+
+
 def _images() -> tuple[np.ndarray, np.ndarray]:
-    return np.zeros((480, 640, 3), np.uint8), np.zeros((480, 640, 3), np.uint8)
+    right = np.zeros((480, 640, 3), np.uint8)
+    right[0, 0, 0] = RIGHT_MARK
+    return np.zeros((480, 640, 3), np.uint8), right
 
 
 def test_schedule_runs_on_cold_starts_few_tips_and_every_kth_frame() -> None:
@@ -72,7 +78,7 @@ def test_schedule_runs_on_cold_starts_few_tips_and_every_kth_frame() -> None:
     assert fusion.wants(8, cold=False)
     fusion.note_seen(2)  # fewer than min_seen (3) tips reported
     assert fusion.wants(9, cold=False)
-    with pytest.raises(ConfigError, match="every and cold_every must be >= 1, got 0"):
+    with pytest.raises(ConfigError, match="every_contour and cold_every must be >= 1, got 0"):
         FusionConfig(every=0)
     with pytest.raises(ConfigError, match="hold must be >= 0 frames, got -1"):
         FusionConfig(hold=-1)
@@ -84,10 +90,33 @@ def test_schedule_runs_on_cold_starts_few_tips_and_every_kth_frame() -> None:
         FusionConfig(weak_rms_px=-1)
 
 
+def test_schedule_waits_longer_while_the_contour_measures_every_tip() -> None:
+    model, _, kp = _pose()
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model, FusionConfig(every=4))
+    fusion.wants(4, cold=False)
+    fusion.detect(*_images(), "right", tracked=kp)  # ran on frame 4
+    fusion.note_seen(5, contour=5)  # every tip measured by the contour
+    assert not fusion.wants(8, cold=False)  # the 4th frame is skipped
+    assert not fusion.wants(15, cold=False)
+    assert fusion.wants(16, cold=False)  # every_contour (12) frames after the last run
+    fusion.note_seen(5, contour=4)  # one tip from the fit: every 4th frame again
+    assert fusion.wants(8, cold=False)
+    fusion.note_seen(4, contour=4)  # a tip unreported: at once
+    assert fusion.wants(9, cold=False)
+    off = DetectorFusion(
+        default_rig(), ProjectingDetector([kp]), model, FusionConfig(every_contour=4)
+    )
+    off.note_seen(5, contour=5)
+    assert off.wants(8, cold=False)
+    with pytest.raises(ConfigError, match="every_contour and cold_every must be >= 1, got 4, 0"):
+        FusionConfig(every_contour=0)
+
+
 def test_schedule_while_cold_and_after_misses() -> None:
     model, _, kp = _pose()
     rig = default_rig()
-    cfg = FusionConfig(every=50, cold_every=2, misses=2, miss_wait=5)
+    # both views searched at once (the split search has its own test)
+    cfg = FusionConfig(every=50, cold_every=2, misses=2, miss_wait=5, split_search=False)
     fusion = DetectorFusion(rig, ProjectingDetector([kp]), model, cfg)
     fusion.note_seen(5)
     assert fusion.wants(1, cold=True)
@@ -132,15 +161,63 @@ def test_transfer_searches_a_lost_hand_in_the_left_view_and_carries_it_right() -
     assert np.median(err) < rig.left.fx * rig.baseline * depth_spread / centre[2] ** 2
     behind = centre - np.array([0.0, 0.0, 1.0])
     assert fusion.transfer([res.detection.left], behind) is None
-    # without a centre, or by default, both views are searched
-    fusion.reset()
+    # without a centre, or without transfer and split search, both views are searched
+    fusion = DetectorFusion(rig, det, model, FusionConfig(transfer=True, split_search=False))
     fusion.wants(2, cold=True)
     fusion.detect(*_images(), "right")
     assert det.hints[2:] == [None, None]
-    default = DetectorFusion(rig, det, model)
+    default = DetectorFusion(rig, det, model, FusionConfig(split_search=False))
     default.wants(1, cold=True)
     default.detect(*_images(), "right", centre=centre)
     assert det.hints[4:] == [None, None]
+
+
+def test_a_lost_hand_is_searched_in_one_view_per_frame() -> None:
+    model, _, kp = _pose(seed=5)
+    rig = default_rig()
+    centre = kp.mean(axis=0)
+    det = ProjectingDetector([kp])
+    fusion = DetectorFusion(rig, det, model)  # split_search is the default
+    assert fusion.wants(1, cold=True)
+    res = fusion.detect(*_images(), "right", centre=centre)
+    # the first frame: the left image searched whole, the right one not at all
+    assert res.detection is None and res.reason == "one_view"
+    assert det.hints == [None] and det.searches == [True]
+    # the next frame runs whatever the schedule (warm, every tip seen, not a k-th frame)
+    fusion.note_seen(5)
+    assert fusion.wants(2, cold=False)
+    res = fusion.detect(*_images(), "right", centre=centre)
+    assert res.detection is not None
+    np.testing.assert_allclose(res.detection.keypoints, kp, atol=1e-6)
+    # both views cropped: the left around its find, the right around it moved across
+    assert len(det.hints) == 3 and det.hints[1] is not None and det.hints[2] is not None
+    err = np.linalg.norm(det.hints[2].keypoints - rig.project(kp)[1], axis=1)
+    assert np.median(err) < rig.left.fx * rig.baseline * float(np.ptp(kp[:, 2])) / centre[2] ** 2
+    # a view whose search finds nothing: the other view searches first on the next run
+    half_blind = ProjectingDetector([kp], (False, True))
+    fusion = DetectorFusion(rig, half_blind, model)
+    for frame in (1, 2):
+        assert fusion.wants(frame, cold=True)
+        assert fusion.detect(*_images(), "right", centre=centre).detection is None
+    assert half_blind.hints == [None, None]  # the left image, then the right one
+    assert fusion.wants(3, cold=True)
+    fusion.detect(*_images(), "right", centre=centre)
+    left_hint = half_blind.hints[2]  # the right find moved into the left view
+    assert left_hint is not None
+    err = np.linalg.norm(left_hint.keypoints - rig.project(kp)[0], axis=1)
+    assert np.median(err) < rig.left.fx * rig.baseline * float(np.ptp(kp[:, 2])) / centre[2] ** 2
+    # a frame without a run between the halves: the search starts afresh
+    fusion = DetectorFusion(rig, ProjectingDetector([kp]), model, FusionConfig(every=50))
+    fusion.note_seen(5)
+    fusion.wants(1, cold=True)
+    fusion.detect(*_images(), "right", centre=centre)
+    assert not fusion.wants(3, cold=False)
+    # off: both views searched whole at once
+    both = ProjectingDetector([kp])
+    fusion = DetectorFusion(rig, both, model, FusionConfig(split_search=False))
+    fusion.wants(1, cold=True)
+    assert fusion.detect(*_images(), "right", centre=centre).detection is not None
+    assert both.hints == [None, None]
 
 
 def test_detect_crops_around_the_tracked_hand_then_its_last_detection() -> None:
@@ -174,7 +251,9 @@ def test_a_hand_in_one_view_gives_no_detection() -> None:
 def test_a_cold_start_is_seeded_with_the_detected_pose() -> None:
     model, pose, kp = _pose(seed=3)
     fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model)
-    hand = fusion.step(*_images(), "right", frame=1, cold=True, tracked=None)
+    # the split search: one view on the first frame, the detection on the next
+    assert fusion.step(*_images(), "right", frame=1, cold=True, tracked=None) is None
+    hand = fusion.step(*_images(), "right", frame=2, cold=True, tracked=None)
     assert hand is not None and hand.seed is not None
     seed = hand.seed
     np.testing.assert_allclose(seed.wrist_pose, pose.wrist_pose, atol=1e-6)
@@ -326,7 +405,7 @@ def test_tracker_with_garbage_detector_tracks_as_without() -> None:
         np.testing.assert_allclose(a.tips, b.tips, equal_nan=True)
         assert "detected" not in b.flags
         assert "detector" not in b.tips_source
-    assert garbage.calls >= 2  # it ran (cold start), and all it gave was dropped
+    assert garbage.calls >= 1  # it ran (cold start: one view), and all it gave was dropped
 
 
 def test_filled_tip_moves_to_the_most_distal_contour_point_near_it() -> None:
@@ -349,16 +428,23 @@ def test_filled_tip_moves_to_the_most_distal_contour_point_near_it() -> None:
 def test_rescue_runs_once_a_frame_and_not_while_backing_off() -> None:
     model, _, kp = _pose()
     rig = default_rig()
-    fusion = DetectorFusion(rig, ProjectingDetector([kp]), model, FusionConfig(every=50))
+    cfg = FusionConfig(every=50, split_search=False)
+    fusion = DetectorFusion(rig, ProjectingDetector([kp]), model, cfg)
     fusion.note_seen(5)
     assert not fusion.wants(3, cold=False)  # skipped by the schedule
     det = fusion.rescue(*_images(), "right", None)
     assert det is not None and fusion.runs == 1
     assert fusion.rescue(*_images(), "right", None) is None  # once per frame
+    # a lost hand's rescue with the split search: one view now, both on the next frame
+    split = DetectorFusion(rig, ProjectingDetector([kp]), model, FusionConfig(every=50))
+    split.note_seen(5)
+    assert not split.wants(3, cold=False)
+    assert split.rescue(*_images(), "right", None) is None and split.runs == 1
+    assert split.wants(4, cold=False)
     off = DetectorFusion(rig, ProjectingDetector([kp]), model, FusionConfig(rescue=False))
     off.wants(3, cold=False)
     assert off.rescue(*_images(), "right", None) is None and off.runs == 0
-    blind = DetectorFusion(rig, ProjectingDetector([kp], (True, False)), model)
+    blind = DetectorFusion(rig, ProjectingDetector([kp], (True, False)), model, cfg)
     for frame in (1, 2):
         blind.wants(frame, cold=True)
         blind.detect(*_images(), "right")

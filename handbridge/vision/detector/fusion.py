@@ -65,6 +65,11 @@ class FusionConfig:
     every: int = 4
     """Run the detector on every n-th frame even when the tracker is confident (it also runs on
     cold starts and when tips are unreported); >= 1."""
+    every_contour: int = 12
+    """[frames] while the contour measured all five tips in the last frame, the periodic run
+    (``every``) comes only this many frames after the last run: a detection anchors and fills
+    only the tips the contour does not measure, so on such frames it adds nothing but a fresher
+    crop; <= ``every``: off."""
     cold_every: int = 1
     """While the fit has no warm start (a cold start, a fit that keeps failing) the detector runs
     on every n-th frame (1: every frame; its last detection's tips are held between, ``hold``);
@@ -110,6 +115,15 @@ class FusionConfig:
     CPU 40 instead of 52 ms; with `MediaPipeConfig.search_model` "lite" 26). Off by default: on
     bench_vs_mediapipe's capsule hand the fused tips' p90 rose from 37 to 47 mm (54 with the
     lite search model), on random-R17 the median from 1.50 to 1.63."""
+    split_search: bool = True
+    """A hand with no crop in either view (lost, a sequence start) is searched in one view per
+    frame, so that no frame pays the palm detector and the full landmark model twice: the whole
+    image of one view on the first frame (no detection yet, the fit does its own cold start),
+    then, on the next frame, which runs the detector whatever the schedule, that view around
+    its find and the other around the find moved into it at the hand blobs' depth
+    (`DetectorFusion.transfer`), searched whole only when that crop holds no hand. A view whose
+    search found nothing leaves the next search to the other view first. Ignored with
+    ``transfer`` (both halves in one frame)."""
     refine_radius: float = 0.012
     """[m] a filled tip moves to the most distal triangulated contour point along its finger
     within this distance of the detected tip (the silhouette's outline is more precise than the
@@ -118,10 +132,10 @@ class FusionConfig:
     """How the views' detections are paired."""
 
     def __post_init__(self) -> None:
-        if self.every < 1 or self.cold_every < 1:
+        if self.every < 1 or self.cold_every < 1 or self.every_contour < 1:
             raise ConfigError(
-                f"FusionConfig.every and cold_every must be >= 1, got {self.every}, "
-                f"{self.cold_every}"
+                f"FusionConfig.every, every_contour and cold_every must be >= 1, got "
+                f"{self.every}, {self.every_contour}, {self.cold_every}"
             )
         if not 0 <= self.min_seen <= 5:
             raise ConfigError(f"FusionConfig.min_seen must be in 0..5, got {self.min_seen}")
@@ -230,11 +244,17 @@ class DetectorFusion:
         self._last_frame = -(2**31)
         self._frame = 0
         self._seen_last = 0
+        self._contour_last = 0
         self._misses = 0
         self._run_frame = -(2**31)
         # the last detection's tips in the palm frame (5, 3) [m], which of them, and
         # its frame number (`FusionConfig.hold`)
         self._held: tuple[np.ndarray, np.ndarray, int] | None = None
+        # `FusionConfig.split_search`: the view whose whole-image search found the hand on
+        # the last run (its find goes into the other view on this one), and the view that
+        # searches first
+        self._split: int | None = None
+        self._first = 0
         self.runs = 0
         self.last: StereoPairing | None = None
 
@@ -243,31 +263,46 @@ class DetectorFusion:
         self._last = [None, None]
         self._last_frame = -(2**31)
         self._seen_last = 0
+        self._contour_last = 0
         self._misses = 0
         self._run_frame = -(2**31)
         self._held = None
+        self._split = None
+        self._first = 0
         self.last = None
 
     def wants(self, frame: int, cold: bool, fit_rms: float = 0.0) -> bool:
         """Whether the detector should run on frame number ``frame``: on every
-        ``every``-th frame, on every ``cold_every``-th while ``cold`` (the fit has no
+        ``every``-th frame (``every_contour`` frames after the last run while the contour
+        measured every tip), on every ``cold_every``-th while ``cold`` (the fit has no
         warm start), when the last frame reported fewer than ``min_seen`` tips or its
         fit's rms ``fit_rms`` [px] exceeded ``weak_rms_px``; after ``misses`` runs in a
-        row without a hand in both views, only every ``miss_wait`` frames."""
+        row without a hand in both views, only every ``miss_wait`` frames; on the frame
+        after a split search's first half (``split_search``), always."""
         self._frame = frame
         cfg = self.config
         since = frame - self._run_frame
+        if self._split is not None:
+            if since == 1:
+                return True
+            self._split = None  # a frame went by without the detector: search afresh
         if self._misses >= cfg.misses:
             return since >= cfg.miss_wait
         if cold:
             return since >= cfg.cold_every
         if 0 < cfg.weak_rms_px < fit_rms:
             return True
-        return self._seen_last < cfg.min_seen or frame % cfg.every == 0
+        if self._seen_last < cfg.min_seen:
+            return True
+        if self._contour_last >= 5 and cfg.every_contour > cfg.every:
+            return since >= cfg.every_contour
+        return frame % cfg.every == 0
 
-    def note_seen(self, seen: int) -> None:
-        """Tell the schedule how many tips this frame reported."""
+    def note_seen(self, seen: int, contour: int = 0) -> None:
+        """Tell the schedule how many tips this frame reported, and how many of them the
+        contour measured."""
         self._seen_last = int(seen)
+        self._contour_last = int(contour)
 
     def detect(
         self,
@@ -284,7 +319,9 @@ class DetectorFusion:
         around the view's last detection (up to ``every`` frames old), else around the
         tracked hand's projection; without any, with ``config.transfer``, the right
         view's crop is the left view's find moved into it at ``centre``'s depth
-        (`transfer`: one whole-image search, not two); else the whole image.
+        (`transfer`: one whole-image search, not two); with ``config.split_search``, one
+        view is searched whole and the other waits for the next run, where its crop is
+        that find moved into it; else the whole image.
 
         Args:
             left, right: the frame's (H, W, 3) uint8 BGR images.
@@ -297,6 +334,8 @@ class DetectorFusion:
                 triangulated, left camera frame), or None.
         """
         self.runs += 1
+        half = self._split if self._frame - self._run_frame == 1 else None
+        self._split = None
         self._run_frame = self._frame
         recent = self._frame - self._last_frame <= self.config.every
         hints: list[Detection | None] = [None, None]
@@ -318,7 +357,22 @@ class DetectorFusion:
             views = [self.detector.detect(left, hints[0], search)]
             hint = self.transfer(views[0], centre) if views[0] else None
             views.append(self.detector.detect(right, hint, search))
+        elif self.config.split_search and search and hints[0] is None and hints[1] is None:
+            # a split search's first half: one view searched whole, the other waits
+            k = self._first
+            views = [[], []]
+            views[k] = self.detector.detect((left, right)[k], None, True)
+            if views[k]:
+                self._split = k
+            else:  # the other view searches first next time
+                self._first = 1 - k
         else:
+            found = None if half is None else hints[half]
+            into = 1 - (half or 0)
+            if found is not None and hints[into] is None and centre is not None:
+                # a split search's second half: the other view's crop is the find moved
+                # into it (unless the fit's projection gave it one)
+                hints[into] = self.transfer([found], centre, into=into)
             views = self.detector.detect_views((left, right), hints, search)
         if near is None and self.last is not None and self.last.detection is not None and recent:
             near = self.last.detection.wrist
@@ -330,31 +384,42 @@ class DetectorFusion:
             self._misses = 0
         else:
             self._last = [v[0] if v else None for v in views]
-            self._misses += 1
+            if self._split is None:  # a split search's first half that found it is no miss
+                self._misses += 1
         self._last_frame = self._frame
         self.last = res
         return res
 
-    def transfer(self, found: list[Detection], centre: np.ndarray) -> Detection | None:
-        """The right view's crop for a hand the left view found: the left detection
-        nearest ``centre``'s projection, its keypoints cast out to ``centre``'s depth
-        and projected into the right image (a hand is shallow against its distance);
-        None when ``centre`` is not in front of both cameras.
+    def transfer(
+        self, found: list[Detection], centre: np.ndarray, into: int = 1
+    ) -> Detection | None:
+        """The crop of view ``into`` (1: right, 0: left) for a hand the other view
+        found: that view's detection nearest ``centre``'s projection, its keypoints cast
+        out to ``centre``'s depth (in that camera's frame) and projected into view
+        ``into`` (a hand is shallow against its distance); None when ``centre`` is not in
+        front of both cameras.
 
         Args:
-            found: the left view's detections (non-empty).
+            found: the other view's detections (non-empty).
             centre: (3,) [m] the tracked hand's centre, left camera frame.
+            into: the view to carry the find into.
         """
         c = np.asarray(centre, dtype=np.float64).reshape(3)
-        if not (np.isfinite(c).all() and c[2] > 0.05):
+        src = 1 - into
+        c_src = c if src == 0 else self.rig.to_right(c[None])[0]
+        if not (np.isfinite(c).all() and c[2] > 0.05 and c_src[2] > 0.05):
             return None
-        uv_c = self.rig.project(c[None])[0][0]
+        uv_c = self.rig.project(c[None])[src][0]
         if not np.isfinite(uv_c).all():
             return None
         best = min(found, key=lambda d: float(np.linalg.norm(d.keypoints.mean(axis=0) - uv_c)))
-        rays = self.rig.left.rays(best.keypoints)  # (21, 3) unit, left camera frame
-        points = rays * (c[2] / np.maximum(rays[:, 2:3], 1e-9))  # (21, 3) [m]
-        uv = self.rig.project(points)[1]
+        cam = self.rig.left if src == 0 else self.rig.right
+        rays = cam.rays(best.keypoints)  # (21, 3) unit, the finding camera's frame
+        points = rays * (c_src[2] / np.maximum(rays[:, 2:3], 1e-9))  # (21, 3) [m]
+        if src == 1:  # into the left camera frame
+            to_left = self.rig.right_to_left
+            points = points @ to_left[:3, :3].T + to_left[:3, 3]
+        uv = self.rig.project(points)[into]
         if not np.isfinite(uv).all():
             return None
         return detection_from_keypoints(uv, best.side, best.score, best.confidence.tolist())
@@ -465,7 +530,7 @@ class DetectorFusion:
             d = local @ palm[:3, :3].T + palm[:3, 3]
             conf_fill = HELD_CONFIDENCE
         else:
-            self.note_seen(int(seen.sum()))
+            self.note_seen(int(seen.sum()), source.count("contour"))
             return Resolved(tips, confidence, source)
         fill = valid & ~seen
         value = d
@@ -500,7 +565,7 @@ class DetectorFusion:
         tips = np.where(fill[:, None], value, tips)
         conf = np.where(fill, conf_fill, confidence)
         src = tuple("detector" if f else s for f, s in zip(fill, source, strict=True))
-        self.note_seen(int((seen | fill).sum()))
+        self.note_seen(int((seen | fill).sum()), source.count("contour"))
         if det is not None:
             keep = valid & (seen | fill) & np.isfinite(tips).all(axis=1)
             if palm is not None and keep.any():
