@@ -71,6 +71,26 @@ def test_a_crop_that_misses_is_not_searched_whole_when_asked() -> None:
     assert det.detect(fr.left, hint=far)  # with the whole-image search, found
 
 
+def test_the_palm_find_as_a_hint_gives_the_whole_searchs_detection(detector) -> None:  # type: ignore[no-untyped-def]
+    from handbridge.vision.detector.mediapipe import Roi, hint_from_roi, roi_from_keypoints
+
+    # a placeholder hand's crop is the roi it was made from, turned any way
+    for turn in (0.0, 0.7, -2.5, 3.0):
+        roi = Roi(np.array([300.0, 200.0]), 180.0, turn)
+        back = roi_from_keypoints(hint_from_roi(roi, 2.0, -0.1).keypoints, 2.0, -0.1)
+        np.testing.assert_allclose(back.center, roi.center, atol=1e-9)
+        assert back.side == pytest.approx(roi.side) and back.rotation == pytest.approx(turn)
+    select_gl_backend()
+    with SyntheticSource(SyntheticConfig(sequence="waving", frames=1, seed=11)) as src:
+        fr = next(iter(src))
+    found = detector.find(fr.left)  # the palm detector alone
+    assert len(found) == 1 and not found[0].confidence.any()  # placeholders, not keypoints
+    whole = detector.detect(fr.left)
+    again = detector.detect(fr.left, hint=found[0], search=True)
+    assert whole and again
+    np.testing.assert_allclose(again[0].keypoints, whole[0].keypoints, atol=0.05)
+
+
 def test_track_model_is_checked() -> None:
     from handbridge.errors import ConfigError
     from handbridge.vision.detector.mediapipe import MediaPipeConfig

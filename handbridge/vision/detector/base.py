@@ -138,7 +138,10 @@ class KeypointDetector(Protocol):
     or the tracked hand's projection): a backend may look only around it (a crop) and
     fall back to a search of the whole image when the hand is not there, unless
     ``search`` is False (a tracked hand: the whole-image search, MediaPipe's palm
-    detector, is the costly part).
+    detector, is the costly part). A backend may also offer ``find(image)``: where the
+    hands are, cheaper than `detect` (MediaPipe: the palm detector alone), as
+    `Detection`s whose keypoints are placeholders (confidence 0) that serve only as the
+    next frame's hints (`CheckedDetector.find`).
     """
 
     name: str
@@ -187,9 +190,11 @@ class CheckedDetector:
             params = inspect.signature(backend.detect).parameters
         except (TypeError, ValueError):
             params = {}  # type: ignore[assignment]
-        self._takes_search = "search" in params or any(
-            p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()
-        )
+        kwargs = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+        self._takes_search = "search" in params or kwargs
+        # a backend that takes ``fallback`` can be told not to search the whole image
+        # when a crop holds no hand, even for a lost hand (``search``: its crop model)
+        self._takes_fallback = "fallback" in params or kwargs
 
     def detect(
         self, image: np.ndarray, hint: Detection | None = None, search: bool = True
@@ -204,27 +209,60 @@ class CheckedDetector:
         images: Sequence[np.ndarray],
         hints: Sequence[Detection | None],
         search: bool = True,
+        fallback: bool | None = None,
     ) -> list[list[Detection]]:
         """`detect` on each view's image with its hint; the views at once, one per
         thread, when the backend says it can (``parallel_views``: its own models per
-        calling thread), else one after the other."""
+        calling thread), else one after the other. ``fallback`` False: a crop that
+        holds no hand is not searched whole (for a backend that takes ``fallback``;
+        None: as ``search`` says)."""
         imgs = [_checked_image(im) for im in images]
         if len(imgs) < 2 or not getattr(self.backend, "parallel_views", False):
-            found = [self._found(im, h, search) for im, h in zip(imgs, hints, strict=True)]
+            found = [
+                self._found(im, h, search, fallback) for im, h in zip(imgs, hints, strict=True)
+            ]
         else:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(
                     max_workers=len(imgs) - 1, thread_name_prefix="detector-view"
                 )
             rest = [
-                self._pool.submit(self._found, im, h, search)
+                self._pool.submit(self._found, im, h, search, fallback)
                 for im, h in zip(imgs[1:], hints[1:], strict=True)
             ]
-            found = [self._found(imgs[0], hints[0], search), *(f.result() for f in rest)]
+            found = [
+                self._found(imgs[0], hints[0], search, fallback),
+                *(f.result() for f in rest),
+            ]
         return [self._sanitized(f, im.shape) for f, im in zip(found, imgs, strict=True)]
 
-    def _found(self, img: np.ndarray, hint: Detection | None, search: bool) -> list[Detection]:
+    def find(self, image: np.ndarray) -> list[Detection]:
+        """Where the hands are in ``image``, sanitised, in the backend's order: its
+        ``find`` when it has one (placeholder keypoints of confidence 0, a hint for a
+        later `detect`), else its whole-image `detect`."""
+        img = _checked_image(image)
+        find = getattr(self.backend, "find", None)
+        if find is None:
+            return self._sanitized(self._found(img, None, True), img.shape)
+        out = []
+        for det in find(img):
+            ok = sanitize(det, img.shape)
+            if ok is None:
+                self.rejected += 1
+            else:
+                out.append(ok)
+        return out
+
+    def _found(
+        self,
+        img: np.ndarray,
+        hint: Detection | None,
+        search: bool,
+        fallback: bool | None = None,
+    ) -> list[Detection]:
         """The backend's raw detections."""
+        if fallback is not None and self._takes_fallback:
+            return list(self.backend.detect(img, hint, search=search, fallback=fallback))  # type: ignore[call-arg]
         if self._takes_search:
             return list(self.backend.detect(img, hint, search=search))
         return list(self.backend.detect(img, hint))

@@ -116,14 +116,16 @@ class FusionConfig:
     bench_vs_mediapipe's capsule hand the fused tips' p90 rose from 37 to 47 mm (54 with the
     lite search model), on random-R17 the median from 1.50 to 1.63."""
     split_search: bool = True
-    """A hand with no crop in either view (lost, a sequence start) is searched in one view per
-    frame, so that no frame pays the palm detector and the full landmark model twice: the whole
-    image of one view on the first frame (no detection yet, the fit does its own cold start),
-    then, on the next frame, which runs the detector whatever the schedule, that view around
-    its find and the other around the find moved into it at the hand blobs' depth
-    (`DetectorFusion.transfer`), searched whole only when that crop holds no hand. A view whose
-    search found nothing leaves the next search to the other view first. Ignored with
-    ``transfer`` (both halves in one frame)."""
+    """A lost hand (a sequence start, a loss, detections that keep failing) is searched within
+    a budget per frame, one palm detection or two landmark crops, never both: with no crop in
+    either view, where the hands are in one view's whole image (`CheckedDetector.find`,
+    MediaPipe: the palm detector alone; no detection yet, the fit does its own cold start);
+    on the next frame, which runs the detector whatever the schedule, that view's landmarks in
+    the palm's crop and the other view's in that crop moved into it at the hand blobs' depth
+    (`DetectorFusion.transfer`). A crop that holds no hand is not searched whole on the same
+    frame: that view is searched (``find``) on the next run. A view where nothing was found
+    leaves the next search to the other view first. Off: each view's crop, else its whole
+    image, at once. Ignored with ``transfer`` (both views in one frame)."""
     refine_radius: float = 0.012
     """[m] a filled tip moves to the most distal triangulated contour point along its finger
     within this distance of the detected tip (the silhouette's outline is more precise than the
@@ -250,11 +252,15 @@ class DetectorFusion:
         # the last detection's tips in the palm frame (5, 3) [m], which of them, and
         # its frame number (`FusionConfig.hold`)
         self._held: tuple[np.ndarray, np.ndarray, int] | None = None
-        # `FusionConfig.split_search`: the view whose whole-image search found the hand on
-        # the last run (its find goes into the other view on this one), and the view that
-        # searches first
-        self._split: int | None = None
+        # `FusionConfig.split_search`: the last run's search goes on in this frame (a find
+        # to crop, or a view to find), whether that run found hands (`find`: no miss),
+        # and the view that searches first
+        self._resume = False
+        self._finding = False
         self._first = 0
+        # per view: its crop held no hand on the last budgeted search (it is searched
+        # whole next, not cropped from the other view's find again)
+        self._missed = [False, False]
         self.runs = 0
         self.last: StereoPairing | None = None
 
@@ -267,8 +273,10 @@ class DetectorFusion:
         self._misses = 0
         self._run_frame = -(2**31)
         self._held = None
-        self._split = None
+        self._resume = False
+        self._finding = False
         self._first = 0
+        self._missed = [False, False]
         self.last = None
 
     def wants(self, frame: int, cold: bool, fit_rms: float = 0.0) -> bool:
@@ -282,10 +290,10 @@ class DetectorFusion:
         self._frame = frame
         cfg = self.config
         since = frame - self._run_frame
-        if self._split is not None:
+        if self._resume:
             if since == 1:
                 return True
-            self._split = None  # a frame went by without the detector: search afresh
+            self._resume = False  # a frame went by without the detector
         if self._misses >= cfg.misses:
             return since >= cfg.miss_wait
         if cold:
@@ -319,9 +327,8 @@ class DetectorFusion:
         around the view's last detection (up to ``every`` frames old), else around the
         tracked hand's projection; without any, with ``config.transfer``, the right
         view's crop is the left view's find moved into it at ``centre``'s depth
-        (`transfer`: one whole-image search, not two); with ``config.split_search``, one
-        view is searched whole and the other waits for the next run, where its crop is
-        that find moved into it; else the whole image.
+        (`transfer`: one whole-image search, not two); with ``config.split_search``, a
+        lost hand within a budget per frame (`_budgeted`); else the whole image.
 
         Args:
             left, right: the frame's (H, W, 3) uint8 BGR images.
@@ -334,8 +341,7 @@ class DetectorFusion:
                 triangulated, left camera frame), or None.
         """
         self.runs += 1
-        half = self._split if self._frame - self._run_frame == 1 else None
-        self._split = None
+        self._resume = self._finding = False
         self._run_frame = self._frame
         recent = self._frame - self._last_frame <= self.config.every
         hints: list[Detection | None] = [None, None]
@@ -357,22 +363,9 @@ class DetectorFusion:
             views = [self.detector.detect(left, hints[0], search)]
             hint = self.transfer(views[0], centre) if views[0] else None
             views.append(self.detector.detect(right, hint, search))
-        elif self.config.split_search and search and hints[0] is None and hints[1] is None:
-            # a split search's first half: one view searched whole, the other waits
-            k = self._first
-            views = [[], []]
-            views[k] = self.detector.detect((left, right)[k], None, True)
-            if views[k]:
-                self._split = k
-            else:  # the other view searches first next time
-                self._first = 1 - k
+        elif self.config.split_search and search:
+            views = self._budgeted((left, right), hints, centre)
         else:
-            found = None if half is None else hints[half]
-            into = 1 - (half or 0)
-            if found is not None and hints[into] is None and centre is not None:
-                # a split search's second half: the other view's crop is the find moved
-                # into it (unless the fit's projection gave it one)
-                hints[into] = self.transfer([found], centre, into=into)
             views = self.detector.detect_views((left, right), hints, search)
         if near is None and self.last is not None and self.last.detection is not None and recent:
             near = self.last.detection.wrist
@@ -382,13 +375,71 @@ class DetectorFusion:
         if res.detection is not None:
             self._last = [res.detection.left, res.detection.right]
             self._misses = 0
+            self._missed = [False, False]
         else:
             self._last = [v[0] if v else None for v in views]
-            if self._split is None:  # a split search's first half that found it is no miss
+            if not self._finding:  # a search's find (landmarks next frame) is no miss
                 self._misses += 1
         self._last_frame = self._frame
         self.last = res
         return res
+
+    def _budgeted(
+        self,
+        images: tuple[np.ndarray, np.ndarray],
+        hints: list[Detection | None],
+        centre: np.ndarray | None,
+    ) -> list[list[Detection]]:
+        """A lost hand's search within one frame's budget (``split_search``): no view's
+        crop falls back to a whole-image search; a view without a crop takes the other
+        view's (its find moved into it, `transfer`) unless its own crop held no hand on
+        the last run; one view left without a crop is searched whole by `find` (the
+        palm detector alone: its landmarks come on the next frame, which then runs)."""
+        # a view whose crop held no hand on the last run is searched (``find``) instead
+        hints = [None if m else h for h, m in zip(hints, self._missed, strict=True)]
+        for v in (0, 1):
+            other = hints[1 - v]
+            if hints[v] is None and other is not None and not self._missed[v]:
+                hints[v] = None if centre is None else self.transfer([other], centre, into=v)
+        views: list[list[Detection]] = [[], []]
+        crops = [v for v in (0, 1) if hints[v] is not None]
+        if crops:
+            found = self.detector.detect_views(
+                [images[v] for v in crops], [hints[v] for v in crops], True, fallback=False
+            )
+            for v, f in zip(crops, found, strict=True):
+                views[v] = f
+                hint = hints[v]
+                # a crop that held no hand is searched next, unless it came from a find
+                # already (placeholder keypoints): then the search has failed
+                self._missed[v] = not f and hint is not None and bool(hint.confidence.any())
+            # beside a view that found it, on the next frame
+            self._resume = len(crops) == 2 and any(self._missed) and not all(self._missed)
+        blind = [v for v in (0, 1) if hints[v] is None]
+        if blind:
+            k = self._first if len(blind) == 2 else blind[0]
+            # where the hands are, the one of the tracked hand's blobs first; its
+            # keypoints are placeholders, the next frame's crop
+            views[k] = self._nearest(self.detector.find(images[k]), centre, k)
+            self._missed = [False, False]
+            if views[k]:
+                self._resume = self._finding = True
+            elif len(blind) == 2:  # the other view searches first next time
+                self._first = 1 - k
+        return views
+
+    def _nearest(
+        self, found: list[Detection], centre: np.ndarray | None, view: int
+    ) -> list[Detection]:
+        """``found`` in view ``view``, the one nearest ``centre``'s projection (3,) [m]
+        first (unchanged without a centre in front of the camera)."""
+        if centre is None or len(found) < 2:
+            return found
+        c = np.asarray(centre, dtype=np.float64).reshape(1, 3)
+        uv = self.rig.project(c)[view][0]
+        if not np.isfinite(uv).all():
+            return found
+        return sorted(found, key=lambda d: float(np.linalg.norm(d.keypoints.mean(axis=0) - uv)))
 
     def transfer(
         self, found: list[Detection], centre: np.ndarray, into: int = 1

@@ -146,6 +146,42 @@ def roi_from_keypoints(keypoints: np.ndarray, scale: float, shift_y: float) -> R
     return _transform(center, hi - lo, r, scale, shift_y)
 
 
+# A hand in its landmark crop, upright (wrist down, fingers up; x right, y down), in
+# arbitrary units: the placeholder keypoints of `hint_from_roi` (index and ring MCPs
+# symmetric about the wrist-to-middle-MCP axis, so that the crop is not turned).
+_PLACEHOLDER = np.array(
+    [
+        [0.0, 1.0],
+        [-0.35, 0.8], [-0.6, 0.55], [-0.75, 0.3], [-0.85, 0.1],
+        [-0.3, 0.0], [-0.35, -0.45], [-0.37, -0.7], [-0.38, -0.9],
+        [0.0, -0.05], [0.0, -0.55], [0.0, -0.82], [0.0, -1.05],
+        [0.3, 0.0], [0.32, -0.45], [0.34, -0.7], [0.35, -0.9],
+        [0.52, 0.12], [0.6, -0.2], [0.64, -0.4], [0.67, -0.58],
+    ]
+)  # fmt: skip
+
+
+def hint_from_roi(roi: Roi, scale: float, shift_y: float, score: float = 1.0) -> Detection:
+    """A placeholder hand (confidence 0) whose crop for the next frame
+    (`roi_from_keypoints` with ``scale`` and ``shift_y``) is ``roi``: a palm's landmark
+    crop carried to a later frame, or into the other view, as a hint."""
+    sub = _PLACEHOLDER[_TRACK_SUBSET]
+    lo, hi = sub.min(axis=0), sub.max(axis=0)
+    k = roi.side / (scale * float(max(hi - lo)))
+    size = (hi - lo) * k
+    # the keypoints' box centre sits where `_transform`'s shift takes it to the roi centre
+    local = k * (_PLACEHOLDER - 0.5 * (lo + hi)) - np.array([0.0, size[1] * shift_y])
+    kp = np.asarray(roi.center) + local @ _rot(roi.rotation).T - 0.5  # -> OpenCV centres
+    return Detection(
+        keypoints=kp,
+        confidence=np.zeros(N_KEYPOINTS),
+        side="right",
+        side_score=0.0,
+        score=score,
+        box=box_of(kp),
+    )
+
+
 def image_from_crop(roi: Roi, n: int) -> np.ndarray:
     """(2, 3) affine map from crop pixels (continuous, [0, n]) to image continuous pixels."""
     a = _rot(roi.rotation) * (roi.side / n)
@@ -310,12 +346,18 @@ class MediaPipeDetector:
 
     # ------------------------------------------------------------------ protocol
     def detect(
-        self, image: np.ndarray, hint: Detection | None = None, search: bool = True
+        self,
+        image: np.ndarray,
+        hint: Detection | None = None,
+        search: bool = True,
+        fallback: bool | None = None,
     ) -> list[Detection]:
         """Hands in a (H, W, 3) uint8 BGR image; around ``hint`` first when given, the
         whole image (the palm detector) when there is none or, with ``search``, when
-        the crop holds no hand."""
+        the crop holds no hand (``fallback``, when given, says that instead: False, a
+        lost hand's crop, run by the search model, that is not searched whole)."""
         bgr = np.ascontiguousarray(image)
+        whole = search if fallback is None else fallback
         if hint is not None:
             roi = roi_from_keypoints(
                 hint.keypoints, self.config.track_scale, self.config.track_shift
@@ -323,7 +365,7 @@ class MediaPipeDetector:
             # a tracked hand (no whole-image search wanted) is cropped for the tracking
             # model; a hint of a lost hand (its detection is used raw) for the search one
             det = self.landmarks(bgr, roi, tracking=not search)
-            if det is not None or not search:
+            if det is not None or not whole:
                 return [] if det is None else [det]
         out = []
         for roi in self.palms(bgr):
@@ -331,6 +373,15 @@ class MediaPipeDetector:
             if det is not None:
                 out.append(det)
         return out
+
+    def find(self, image: np.ndarray) -> list[Detection]:
+        """Where the hands are in a (H, W, 3) uint8 BGR image, by the palm detector
+        alone (about half a whole-image `detect`): each palm's landmark crop as a
+        placeholder hand (`hint_from_roi`), the hint of a later `detect` (with
+        ``search``, whose crop is then the one a whole-image search would take)."""
+        rois = self.palms(np.ascontiguousarray(image))
+        cfg = self.config
+        return [hint_from_roi(r, cfg.track_scale, cfg.track_shift) for r in rois]
 
     def close(self) -> None:
         """Drop the interpreters (every thread's)."""
