@@ -8,15 +8,18 @@ Prints median and p95 per stage, the ratio to the baseline, the process's CPU ti
 pair (``observe (cpu)``, all threads: less sensitive than wall time to other processes
 on a loaded machine), the contour tracker's figures per sequence, rows with the model
 fit on (DTW), and, with the keypoint detector installed (``--detector auto``), the
-tracker with the detector fused: as scheduled (`FusionConfig`: every 4th frame, while
-the fit is cold, when a tip went unreported; on a crop around the tracked hand by the
-lite landmark model, without the palm detector; the two views on two threads,
-`MediaPipeConfig.parallel_views`), the same on one thread (``one thread``), searching
-fast (``fast search``: `FusionConfig.transfer` with the lite search model, one palm
-detection per search), and on every frame (``FusionConfig(every=1, min_seen=5,
-cold_every=1, hold=0)``, the detector's full cost); for each the share of frames it ran
-on and its own time there. Then peak RSS. Compiled kernels and the detector are warmed
-up on the first frames before timing.
+tracker with the detector fused: as scheduled (`FusionConfig`: every 4th frame, every
+12th while the contour measures every tip, while the fit is cold, when a tip went
+unreported; on a crop around the tracked hand by the lite landmark model, without the
+palm detector; a lost hand within a budget per frame, ``split_search``; the two views on
+two threads, `MediaPipeConfig.parallel_views`), the previous default (``previous``:
+``split_search`` off, ``every_contour`` = ``every``; frame by frame in turn with the
+scheduled one, so that the machine's load falls on both alike), the same on one thread
+(``one thread``), searching fast (``fast search``: `FusionConfig.transfer` with the
+lite search model, one palm detection per search), and on every frame
+(``FusionConfig(every=1, min_seen=5, cold_every=1, hold=0)``, the detector's full cost);
+for each the share of frames it ran on and its own time there. Then peak RSS. Compiled
+kernels and the detector are warmed up on the first frames before timing.
 
 A sequence named ``<sequence>-large`` is seen by cameras of `LARGE_FOVY_DEG` vertical
 field of view (60 by default): the hand about 1.8 times as wide in the image (its mask

@@ -43,14 +43,22 @@ class ProjectingDetector:
         self.calls = 0
         self.hints: list[Detection | None] = []
         self.searches: list[bool] = []
+        self.fallbacks: list[bool | None] = []
+        self.cams: list[int] = []
 
     def detect(
-        self, image: np.ndarray, hint: Detection | None = None, search: bool = True
+        self,
+        image: np.ndarray,
+        hint: Detection | None = None,
+        search: bool = True,
+        fallback: bool | None = None,
     ) -> list[Detection]:
         cam = int(image[0, 0, 0] == RIGHT_MARK)  # `_images`: the right one is marked
         self.calls += 1
         self.hints.append(hint)
         self.searches.append(search)
+        self.fallbacks.append(fallback)
+        self.cams.append(cam)
         if not self.views[cam]:
             return []
         return [detection_from_keypoints(self.rig.project(h)[cam], "right") for h in self.hands]
@@ -218,6 +226,32 @@ def test_a_lost_hand_is_searched_in_one_view_per_frame() -> None:
     fusion.wants(1, cold=True)
     assert fusion.detect(*_images(), "right", centre=centre).detection is not None
     assert both.hints == [None, None]
+
+
+def test_a_lost_hands_crop_that_misses_is_searched_on_the_next_frame() -> None:
+    model, _, kp = _pose(seed=5)
+    rig = default_rig()
+    centre = kp.mean(axis=0)
+    det = ProjectingDetector([kp], (True, False))  # the hand seen in the left view only
+    fusion = DetectorFusion(rig, det, model)
+    fusion.wants(1, cold=True)
+    fusion.detect(*_images(), "right", centre=centre)  # the left image searched
+    assert det.cams == [0]
+    fusion.wants(2, cold=True)
+    fusion.detect(*_images(), "right", centre=centre)
+    # both views cropped (the right from the left find), the empty right crop not
+    # searched whole on this frame
+    assert det.cams[1:] == [0, 1] and det.fallbacks[1:] == [False, False]
+    assert all(h is not None for h in det.hints[1:])
+    # the next frame runs whatever the schedule (warm, every tip seen) and searches the
+    # right image, the left one cropped around its detection
+    fusion.note_seen(5)
+    assert fusion.wants(3, cold=False)
+    fusion.detect(*_images(), "right", centre=centre)
+    assert sorted(zip(det.cams[3:], [h is None for h in det.hints[3:]], strict=True)) == [
+        (0, False),
+        (1, True),
+    ]
 
 
 def test_detect_crops_around_the_tracked_hand_then_its_last_detection() -> None:

@@ -1,13 +1,16 @@
 """Fusion of the keypoint detector with the contour tracker and the silhouette model fit.
 
 Once per frame the tracker calls `DetectorFusion.step`: the detector runs when it pays
-(`wants`: on every ``every``-th frame, every ``cold_every``-th while the fit has no warm
-start, when the last frame reported fewer than ``min_seen`` tips; rarely, every
-``miss_wait`` frames, while it keeps finding no hand); each view is searched around its
-last detection (the fit's predicted hand's projection first while the fit is warm), else
-around the tracked hand's projection (a crop: the palm detector is skipped, also when the
-crop holds no hand), else whole; the views' hands are paired and
-triangulated (`pair_detections`). The detection (`DetectedHand`) is used three ways:
+(`wants`: on every ``every``-th frame, every ``every_contour``-th while the contour
+measures every tip, every ``cold_every``-th while the fit has no warm start, when the
+last frame reported fewer than ``min_seen`` tips; rarely, every ``miss_wait`` frames,
+while it keeps finding no hand); each view is searched around its last detection (the
+fit's predicted hand's projection first while the fit is warm), else around the tracked
+hand's projection (a crop: the palm detector is skipped, also when the crop holds no
+hand), else whole, a lost hand within a budget per frame (``split_search``: one palm
+detection or two landmark crops, the search going on over the next frames); the views'
+hands are paired and triangulated (`pair_detections`). The detection (`DetectedHand`)
+is used three ways:
 
 - seed: on a cold start the fit starts from the detection's pose (`start_pose`, the
   hand model's IK of the 21 keypoints) instead of the blind cold search;

@@ -9,8 +9,10 @@ keypoints in an earlier frame, or the tracked hand's projection) the palm detect
 skipped: the crop is taken around the hint (x2.0), and the whole image is searched
 only when no hand is present there and the caller allows it; a crop without that
 fallback (a tracked hand) runs the lite landmark model (`MediaPipeConfig.track_model`,
-about half the full one's time). Pixel coordinates follow OpenCV (integer pixel
-centres).
+about half the full one's time). `MediaPipeDetector.find` runs the palm detector alone:
+each palm's landmark crop as a placeholder hand (`hint_from_roi`), the hint of a later
+frame's `detect` (the fusion's budgeted search). Pixel coordinates follow OpenCV (integer
+pixel centres).
 """
 
 from __future__ import annotations
