@@ -261,6 +261,8 @@ class DetectorFusion:
         self._resume = False
         self._finding = False
         self._first = 0
+        # per view: the last run's find (placeholder keypoints), this run's crop
+        self._found: list[Detection | None] = [None, None]
         # per view: its crop held no hand on the last budgeted search (it is searched
         # whole next, not cropped from the other view's find again)
         self._missed = [False, False]
@@ -279,6 +281,7 @@ class DetectorFusion:
         self._resume = False
         self._finding = False
         self._first = 0
+        self._found = [None, None]
         self._missed = [False, False]
         self.last = None
 
@@ -344,7 +347,10 @@ class DetectorFusion:
                 triangulated, left camera frame), or None.
         """
         self.runs += 1
+        # a find on the last frame: its crop is this frame's, whatever else is tracked
+        found = self._found if self._frame - self._run_frame == 1 else [None, None]
         self._resume = self._finding = False
+        self._found = [None, None]
         self._run_frame = self._frame
         recent = self._frame - self._last_frame <= self.config.every
         hints: list[Detection | None] = [None, None]
@@ -367,6 +373,7 @@ class DetectorFusion:
             hint = self.transfer(views[0], centre) if views[0] else None
             views.append(self.detector.detect(right, hint, search))
         elif self.config.split_search and search:
+            hints = [h if f is None else f for h, f in zip(hints, found, strict=True)]
             views = self._budgeted((left, right), hints, centre)
         else:
             views = self.detector.detect_views((left, right), hints, search)
@@ -427,6 +434,7 @@ class DetectorFusion:
             self._missed = [False, False]
             if views[k]:
                 self._resume = self._finding = True
+                self._found[k] = views[k][0]
             elif len(blind) == 2:  # the other view searches first next time
                 self._first = 1 - k
         return views
