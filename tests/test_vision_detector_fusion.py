@@ -233,7 +233,8 @@ def test_a_lost_hands_crop_that_misses_is_searched_on_the_next_frame() -> None:
     rig = default_rig()
     centre = kp.mean(axis=0)
     det = ProjectingDetector([kp], (True, False))  # the hand seen in the left view only
-    fusion = DetectorFusion(rig, det, model)
+    # (3 runs without a pairing before backing off: the find and the crops are two)
+    fusion = DetectorFusion(rig, det, model, FusionConfig(misses=3))
     fusion.wants(1, cold=True)
     fusion.detect(*_images(), "right", centre=centre)  # the left image searched
     assert det.cams == [0]
@@ -252,6 +253,12 @@ def test_a_lost_hands_crop_that_misses_is_searched_on_the_next_frame() -> None:
         (0, False),
         (1, True),
     ]
+    # by default (2 runs) the find and the crops were the attempt: it backs off
+    fusion = DetectorFusion(rig, ProjectingDetector([kp], (True, False)), model)
+    for frame in (1, 2):
+        assert fusion.wants(frame, cold=True)
+        fusion.detect(*_images(), "right", centre=centre)
+    assert not fusion.wants(3, cold=True) and fusion.wants(12, cold=True)
 
 
 def test_detect_crops_around_the_tracked_hand_then_its_last_detection() -> None:

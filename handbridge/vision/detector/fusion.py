@@ -256,10 +256,8 @@ class DetectorFusion:
         # its frame number (`FusionConfig.hold`)
         self._held: tuple[np.ndarray, np.ndarray, int] | None = None
         # `FusionConfig.split_search`: the last run's search goes on in this frame (a find
-        # to crop, or a view to find), whether that run found hands (`find`: no miss),
-        # and the view that searches first
+        # to crop, or a view to find), and the view that searches first
         self._resume = False
-        self._finding = False
         self._first = 0
         # per view: the last run's find (placeholder keypoints), this run's crop
         self._found: list[Detection | None] = [None, None]
@@ -279,7 +277,6 @@ class DetectorFusion:
         self._run_frame = -(2**31)
         self._held = None
         self._resume = False
-        self._finding = False
         self._first = 0
         self._found = [None, None]
         self._missed = [False, False]
@@ -349,7 +346,7 @@ class DetectorFusion:
         self.runs += 1
         # a find on the last frame: its crop is this frame's, whatever else is tracked
         found = self._found if self._frame - self._run_frame == 1 else [None, None]
-        self._resume = self._finding = False
+        self._resume = False
         self._found = [None, None]
         self._run_frame = self._frame
         recent = self._frame - self._last_frame <= self.config.every
@@ -388,8 +385,7 @@ class DetectorFusion:
             self._missed = [False, False]
         else:
             self._last = [v[0] if v else None for v in views]
-            if not self._finding:  # a search's find (landmarks next frame) is no miss
-                self._misses += 1
+            self._misses += 1
         self._last_frame = self._frame
         self.last = res
         return res
@@ -423,8 +419,13 @@ class DetectorFusion:
                 # a crop that held no hand is searched next, unless it came from a find
                 # already (placeholder keypoints): then the search has failed
                 self._missed[v] = not f and hint is not None and bool(hint.confidence.any())
-            # beside a view that found it, on the next frame
-            self._resume = len(crops) == 2 and any(self._missed) and not all(self._missed)
+            # beside a view that found it, on the next frame (not while backing off)
+            self._resume = (
+                len(crops) == 2
+                and any(self._missed)
+                and not all(self._missed)
+                and self._misses + 1 < self.config.misses
+            )
         blind = [v for v in (0, 1) if hints[v] is None]
         if blind:
             k = self._first if len(blind) == 2 else blind[0]
@@ -432,8 +433,8 @@ class DetectorFusion:
             # keypoints are placeholders, the next frame's crop
             views[k] = self._nearest(self.detector.find(images[k]), centre, k)
             self._missed = [False, False]
-            if views[k]:
-                self._resume = self._finding = True
+            if views[k]:  # its landmarks on the next frame, whatever the schedule
+                self._resume = True
                 self._found[k] = views[k][0]
             elif len(blind) == 2:  # the other view searches first next time
                 self._first = 1 - k
