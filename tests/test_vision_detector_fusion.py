@@ -261,6 +261,21 @@ def test_a_lost_hands_crop_that_misses_is_searched_on_the_next_frame() -> None:
     assert not fusion.wants(3, cold=True) and fusion.wants(12, cold=True)
 
 
+def test_a_finds_crop_comes_before_the_fits_projection() -> None:
+    model, _, kp = _pose(seed=5)
+    rig = default_rig()
+    det = ProjectingDetector([kp], (True, False))
+    # one run without a hand in both views: the tracked hand's crops are searched too
+    fusion = DetectorFusion(rig, det, model, FusionConfig(misses=1))
+    fusion.wants(1, cold=True)
+    fusion.detect(*_images(), "right", centre=kp.mean(axis=0))  # the left image's find
+    assert fusion.wants(2, cold=False)
+    fusion.detect(*_images(), "right", tracked=kp + 0.01, warm=True, centre=kp.mean(axis=0))
+    left = [h for c, h in zip(det.cams[1:], det.hints[1:], strict=True) if c == 0]
+    assert len(left) == 1 and left[0] is not None
+    np.testing.assert_allclose(left[0].keypoints, rig.project(kp)[0], atol=1e-9)  # the find
+
+
 def test_detect_crops_around_the_tracked_hand_then_its_last_detection() -> None:
     model, _, kp = _pose()
     det = ProjectingDetector([kp])
