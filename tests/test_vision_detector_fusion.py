@@ -185,7 +185,9 @@ def test_a_lost_hand_is_searched_in_one_view_per_frame() -> None:
     rig = default_rig()
     centre = kp.mean(axis=0)
     det = ProjectingDetector([kp])
-    fusion = DetectorFusion(rig, det, model)  # split_search is the default
+    # split_search is the default (a new track's first run: `start_whole`, tested below)
+    budgeted = FusionConfig(start_whole=False)
+    fusion = DetectorFusion(rig, det, model, budgeted)
     assert fusion.wants(1, cold=True)
     res = fusion.detect(*_images(), "right", centre=centre)
     # the first frame: the left image searched whole, the right one not at all
@@ -203,7 +205,7 @@ def test_a_lost_hand_is_searched_in_one_view_per_frame() -> None:
     assert np.median(err) < rig.left.fx * rig.baseline * float(np.ptp(kp[:, 2])) / centre[2] ** 2
     # a view whose search finds nothing: the other view searches first on the next run
     half_blind = ProjectingDetector([kp], (False, True))
-    fusion = DetectorFusion(rig, half_blind, model)
+    fusion = DetectorFusion(rig, half_blind, model, budgeted)
     for frame in (1, 2):
         assert fusion.wants(frame, cold=True)
         assert fusion.detect(*_images(), "right", centre=centre).detection is None
@@ -215,7 +217,8 @@ def test_a_lost_hand_is_searched_in_one_view_per_frame() -> None:
     err = np.linalg.norm(left_hint.keypoints - rig.project(kp)[0], axis=1)
     assert np.median(err) < rig.left.fx * rig.baseline * float(np.ptp(kp[:, 2])) / centre[2] ** 2
     # a frame without a run between the halves: the search starts afresh
-    fusion = DetectorFusion(rig, ProjectingDetector([kp]), model, FusionConfig(every=50))
+    cfg = FusionConfig(every=50, start_whole=False)
+    fusion = DetectorFusion(rig, ProjectingDetector([kp]), model, cfg)
     fusion.note_seen(5)
     fusion.wants(1, cold=True)
     fusion.detect(*_images(), "right", centre=centre)
@@ -226,6 +229,17 @@ def test_a_lost_hand_is_searched_in_one_view_per_frame() -> None:
     fusion.wants(1, cold=True)
     assert fusion.detect(*_images(), "right", centre=centre).detection is not None
     assert both.hints == [None, None]
+    # by default a new track's first run searches both views whole, the next ones not
+    det = ProjectingDetector([kp])
+    fusion = DetectorFusion(rig, det, model)
+    for frame in (1, 2):
+        fusion.wants(frame, cold=True)
+        assert fusion.detect(*_images(), "right", centre=centre).detection is not None
+        fusion.reset() if frame == 1 else None
+    assert det.hints == [None, None, None, None]  # after the reset: a new track
+    fusion.wants(10, cold=True)  # lost later on (its last detection too old for a crop)
+    fusion.detect(*_images(), "right", centre=centre)
+    assert det.hints[4:] == [None] and det.searches[4:] == [True]  # the budget: a find
 
 
 def test_a_lost_hands_crop_that_misses_is_searched_on_the_next_frame() -> None:
@@ -234,7 +248,7 @@ def test_a_lost_hands_crop_that_misses_is_searched_on_the_next_frame() -> None:
     centre = kp.mean(axis=0)
     det = ProjectingDetector([kp], (True, False))  # the hand seen in the left view only
     # (3 runs without a pairing before backing off: the find and the crops are two)
-    fusion = DetectorFusion(rig, det, model, FusionConfig(misses=3))
+    fusion = DetectorFusion(rig, det, model, FusionConfig(misses=3, start_whole=False))
     fusion.wants(1, cold=True)
     fusion.detect(*_images(), "right", centre=centre)  # the left image searched
     assert det.cams == [0]
@@ -254,7 +268,8 @@ def test_a_lost_hands_crop_that_misses_is_searched_on_the_next_frame() -> None:
         (1, True),
     ]
     # by default (2 runs) the find and the crops were the attempt: it backs off
-    fusion = DetectorFusion(rig, ProjectingDetector([kp], (True, False)), model)
+    cfg = FusionConfig(start_whole=False)
+    fusion = DetectorFusion(rig, ProjectingDetector([kp], (True, False)), model, cfg)
     for frame in (1, 2):
         assert fusion.wants(frame, cold=True)
         fusion.detect(*_images(), "right", centre=centre)
@@ -266,7 +281,7 @@ def test_a_finds_crop_comes_before_the_fits_projection() -> None:
     rig = default_rig()
     det = ProjectingDetector([kp], (True, False))
     # one run without a hand in both views: the tracked hand's crops are searched too
-    fusion = DetectorFusion(rig, det, model, FusionConfig(misses=1))
+    fusion = DetectorFusion(rig, det, model, FusionConfig(misses=1, start_whole=False))
     fusion.wants(1, cold=True)
     fusion.detect(*_images(), "right", centre=kp.mean(axis=0))  # the left image's find
     assert fusion.wants(2, cold=False)
@@ -307,9 +322,7 @@ def test_a_hand_in_one_view_gives_no_detection() -> None:
 def test_a_cold_start_is_seeded_with_the_detected_pose() -> None:
     model, pose, kp = _pose(seed=3)
     fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model)
-    # the split search: one view on the first frame, the detection on the next
-    assert fusion.step(*_images(), "right", frame=1, cold=True, tracked=None) is None
-    hand = fusion.step(*_images(), "right", frame=2, cold=True, tracked=None)
+    hand = fusion.step(*_images(), "right", frame=1, cold=True, tracked=None)
     assert hand is not None and hand.seed is not None
     seed = hand.seed
     np.testing.assert_allclose(seed.wrist_pose, pose.wrist_pose, atol=1e-6)
@@ -492,7 +505,9 @@ def test_rescue_runs_once_a_frame_and_not_while_backing_off() -> None:
     assert det is not None and fusion.runs == 1
     assert fusion.rescue(*_images(), "right", None) is None  # once per frame
     # a lost hand's rescue with the split search: one view now, both on the next frame
-    split = DetectorFusion(rig, ProjectingDetector([kp]), model, FusionConfig(every=50))
+    split = DetectorFusion(
+        rig, ProjectingDetector([kp]), model, FusionConfig(every=50, start_whole=False)
+    )
     split.note_seen(5)
     assert not split.wants(3, cold=False)
     assert split.rescue(*_images(), "right", None) is None and split.runs == 1

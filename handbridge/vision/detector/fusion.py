@@ -129,6 +129,11 @@ class FusionConfig:
     frame: that view is searched (``find``) on the next run. A view where nothing was found
     leaves the next search to the other view first. Off: each view's crop, else its whole
     image, at once. Ignored with ``transfer`` (both views in one frame)."""
+    start_whole: bool = True
+    """A new track's first run (a sequence start, a hand found again after its track was
+    lost) searches both views whole at once, outside ``split_search``'s budget: its detection
+    seeds that frame's fit and fills that frame's tips, which a budgeted search's first frame
+    (no detection yet) leaves unreported where the contour does not see them."""
     refine_radius: float = 0.012
     """[m] a filled tip moves to the most distal triangulated contour point along its finger
     within this distance of the detected tip (the silhouette's outline is more precise than the
@@ -261,6 +266,7 @@ class DetectorFusion:
         self._first = 0
         # per view: the last run's find (placeholder keypoints), this run's crop
         self._found: list[Detection | None] = [None, None]
+        self._fresh = True  # no run on this track yet (`FusionConfig.start_whole`)
         # per view: its crop held no hand on the last budgeted search (it is searched
         # whole next, not cropped from the other view's find again)
         self._missed = [False, False]
@@ -280,6 +286,7 @@ class DetectorFusion:
         self._first = 0
         self._found = [None, None]
         self._missed = [False, False]
+        self._fresh = True
         self.last = None
 
     def wants(self, frame: int, cold: bool, fit_rms: float = 0.0) -> bool:
@@ -331,7 +338,8 @@ class DetectorFusion:
         tracked hand's projection; without any, with ``config.transfer``, the right
         view's crop is the left view's find moved into it at ``centre``'s depth
         (`transfer`: one whole-image search, not two); with ``config.split_search``, a
-        lost hand within a budget per frame (`_budgeted`); else the whole image.
+        lost hand within a budget per frame (`_budgeted`), but for a new track's first
+        run (``start_whole``); else the whole image.
 
         Args:
             left, right: the frame's (H, W, 3) uint8 BGR images.
@@ -348,6 +356,7 @@ class DetectorFusion:
         found = self._found if self._frame - self._run_frame == 1 else [None, None]
         self._resume = False
         self._found = [None, None]
+        fresh, self._fresh = self._fresh, False
         self._run_frame = self._frame
         recent = self._frame - self._last_frame <= self.config.every
         hints: list[Detection | None] = [None, None]
@@ -369,7 +378,7 @@ class DetectorFusion:
             views = [self.detector.detect(left, hints[0], search)]
             hint = self.transfer(views[0], centre) if views[0] else None
             views.append(self.detector.detect(right, hint, search))
-        elif self.config.split_search and search:
+        elif self.config.split_search and search and not (fresh and self.config.start_whole):
             hints = [h if f is None else f for h, f in zip(hints, found, strict=True)]
             views = self._budgeted((left, right), hints, centre)
         else:
