@@ -1,13 +1,16 @@
 """Fusion of the keypoint detector with the contour tracker and the silhouette model fit.
 
 Once per frame the tracker calls `DetectorFusion.step`: the detector runs when it pays
-(`wants`: on every ``every``-th frame, every ``cold_every``-th while the fit has no warm
-start, when the last frame reported fewer than ``min_seen`` tips; rarely, every
-``miss_wait`` frames, while it keeps finding no hand); each view is searched around its
-last detection (the fit's predicted hand's projection first while the fit is warm), else
-around the tracked hand's projection (a crop: the palm detector is skipped, also when the
-crop holds no hand), else whole; the views' hands are paired and
-triangulated (`pair_detections`). The detection (`DetectedHand`) is used three ways:
+(`wants`: on every ``every``-th frame, every ``every_contour``-th while the contour
+measures every tip, every ``cold_every``-th while the fit has no warm start, when the
+last frame reported fewer than ``min_seen`` tips; rarely, every ``miss_wait`` frames,
+while it keeps finding no hand); each view is searched around its last detection (the
+fit's predicted hand's projection first while the fit is warm), else around the tracked
+hand's projection (a crop: the palm detector is skipped, also when the crop holds no
+hand), else whole, a lost hand within a budget per frame (``split_search``: one palm
+detection or two landmark crops, the search going on over the next frames); the views'
+hands are paired and triangulated (`pair_detections`). The detection (`DetectedHand`)
+is used three ways:
 
 - seed: on a cold start the fit starts from the detection's pose (`start_pose`, the
   hand model's IK of the 21 keypoints) instead of the blind cold search;
@@ -65,6 +68,11 @@ class FusionConfig:
     every: int = 4
     """Run the detector on every n-th frame even when the tracker is confident (it also runs on
     cold starts and when tips are unreported); >= 1."""
+    every_contour: int = 12
+    """[frames] while the contour measured all five tips in the last frame, the periodic run
+    (``every``) comes only this many frames after the last run: a detection anchors and fills
+    only the tips the contour does not measure, so on such frames it adds nothing but a fresher
+    crop; <= ``every``: off."""
     cold_every: int = 1
     """While the fit has no warm start (a cold start, a fit that keeps failing) the detector runs
     on every n-th frame (1: every frame; its last detection's tips are held between, ``hold``);
@@ -110,6 +118,22 @@ class FusionConfig:
     CPU 40 instead of 52 ms; with `MediaPipeConfig.search_model` "lite" 26). Off by default: on
     bench_vs_mediapipe's capsule hand the fused tips' p90 rose from 37 to 47 mm (54 with the
     lite search model), on random-R17 the median from 1.50 to 1.63."""
+    split_search: bool = True
+    """A lost hand (a sequence start, a loss, detections that keep failing) is searched within
+    a budget per frame, one palm detection or two landmark crops, never both: with no crop in
+    either view, where the hands are in one view's whole image (`CheckedDetector.find`,
+    MediaPipe: the palm detector alone; no detection yet, the fit does its own cold start);
+    on the next frame, which runs the detector whatever the schedule, that view's landmarks in
+    the palm's crop and the other view's in that crop moved into it at the hand blobs' depth
+    (`DetectorFusion.transfer`). A crop that holds no hand is not searched whole on the same
+    frame: that view is searched (``find``) on the next run. A view where nothing was found
+    leaves the next search to the other view first. Off: each view's crop, else its whole
+    image, at once. Ignored with ``transfer`` (both views in one frame)."""
+    start_whole: bool = True
+    """A new track's first run (a sequence start, a hand found again after its track was
+    lost) searches both views whole at once, outside ``split_search``'s budget: its detection
+    seeds that frame's fit and fills that frame's tips, which a budgeted search's first frame
+    (no detection yet) leaves unreported where the contour does not see them."""
     refine_radius: float = 0.012
     """[m] a filled tip moves to the most distal triangulated contour point along its finger
     within this distance of the detected tip (the silhouette's outline is more precise than the
@@ -118,10 +142,10 @@ class FusionConfig:
     """How the views' detections are paired."""
 
     def __post_init__(self) -> None:
-        if self.every < 1 or self.cold_every < 1:
+        if self.every < 1 or self.cold_every < 1 or self.every_contour < 1:
             raise ConfigError(
-                f"FusionConfig.every and cold_every must be >= 1, got {self.every}, "
-                f"{self.cold_every}"
+                f"FusionConfig.every, every_contour and cold_every must be >= 1, got "
+                f"{self.every}, {self.every_contour}, {self.cold_every}"
             )
         if not 0 <= self.min_seen <= 5:
             raise ConfigError(f"FusionConfig.min_seen must be in 0..5, got {self.min_seen}")
@@ -230,11 +254,22 @@ class DetectorFusion:
         self._last_frame = -(2**31)
         self._frame = 0
         self._seen_last = 0
+        self._contour_last = 0
         self._misses = 0
         self._run_frame = -(2**31)
         # the last detection's tips in the palm frame (5, 3) [m], which of them, and
         # its frame number (`FusionConfig.hold`)
         self._held: tuple[np.ndarray, np.ndarray, int] | None = None
+        # `FusionConfig.split_search`: the last run's search goes on in this frame (a find
+        # to crop, or a view to find), and the view that searches first
+        self._resume = False
+        self._first = 0
+        # per view: the last run's find (placeholder keypoints), this run's crop
+        self._found: list[Detection | None] = [None, None]
+        self._fresh = True  # no run on this track yet (`FusionConfig.start_whole`)
+        # per view: its crop held no hand on the last budgeted search (it is searched
+        # whole next, not cropped from the other view's find again)
+        self._missed = [False, False]
         self.runs = 0
         self.last: StereoPairing | None = None
 
@@ -243,31 +278,49 @@ class DetectorFusion:
         self._last = [None, None]
         self._last_frame = -(2**31)
         self._seen_last = 0
+        self._contour_last = 0
         self._misses = 0
         self._run_frame = -(2**31)
         self._held = None
+        self._resume = False
+        self._first = 0
+        self._found = [None, None]
+        self._missed = [False, False]
+        self._fresh = True
         self.last = None
 
     def wants(self, frame: int, cold: bool, fit_rms: float = 0.0) -> bool:
         """Whether the detector should run on frame number ``frame``: on every
-        ``every``-th frame, on every ``cold_every``-th while ``cold`` (the fit has no
+        ``every``-th frame (``every_contour`` frames after the last run while the contour
+        measured every tip), on every ``cold_every``-th while ``cold`` (the fit has no
         warm start), when the last frame reported fewer than ``min_seen`` tips or its
         fit's rms ``fit_rms`` [px] exceeded ``weak_rms_px``; after ``misses`` runs in a
-        row without a hand in both views, only every ``miss_wait`` frames."""
+        row without a hand in both views, only every ``miss_wait`` frames; on the frame
+        after a split search's first half (``split_search``), always."""
         self._frame = frame
         cfg = self.config
         since = frame - self._run_frame
+        if self._resume:
+            if since == 1:
+                return True
+            self._resume = False  # a frame went by without the detector
         if self._misses >= cfg.misses:
             return since >= cfg.miss_wait
         if cold:
             return since >= cfg.cold_every
         if 0 < cfg.weak_rms_px < fit_rms:
             return True
-        return self._seen_last < cfg.min_seen or frame % cfg.every == 0
+        if self._seen_last < cfg.min_seen:
+            return True
+        if self._contour_last >= 5 and cfg.every_contour > cfg.every:
+            return since >= cfg.every_contour
+        return frame % cfg.every == 0
 
-    def note_seen(self, seen: int) -> None:
-        """Tell the schedule how many tips this frame reported."""
+    def note_seen(self, seen: int, contour: int = 0) -> None:
+        """Tell the schedule how many tips this frame reported, and how many of them the
+        contour measured."""
         self._seen_last = int(seen)
+        self._contour_last = int(contour)
 
     def detect(
         self,
@@ -284,7 +337,9 @@ class DetectorFusion:
         around the view's last detection (up to ``every`` frames old), else around the
         tracked hand's projection; without any, with ``config.transfer``, the right
         view's crop is the left view's find moved into it at ``centre``'s depth
-        (`transfer`: one whole-image search, not two); else the whole image.
+        (`transfer`: one whole-image search, not two); with ``config.split_search``, a
+        lost hand within a budget per frame (`_budgeted`), but for a new track's first
+        run (``start_whole``); else the whole image.
 
         Args:
             left, right: the frame's (H, W, 3) uint8 BGR images.
@@ -297,6 +352,11 @@ class DetectorFusion:
                 triangulated, left camera frame), or None.
         """
         self.runs += 1
+        # a find on the last frame: its crop is this frame's, whatever else is tracked
+        found = self._found if self._frame - self._run_frame == 1 else [None, None]
+        self._resume = False
+        self._found = [None, None]
+        fresh, self._fresh = self._fresh, False
         self._run_frame = self._frame
         recent = self._frame - self._last_frame <= self.config.every
         hints: list[Detection | None] = [None, None]
@@ -318,6 +378,9 @@ class DetectorFusion:
             views = [self.detector.detect(left, hints[0], search)]
             hint = self.transfer(views[0], centre) if views[0] else None
             views.append(self.detector.detect(right, hint, search))
+        elif self.config.split_search and search and not (fresh and self.config.start_whole):
+            hints = [h if f is None else f for h, f in zip(hints, found, strict=True)]
+            views = self._budgeted((left, right), hints, centre)
         else:
             views = self.detector.detect_views((left, right), hints, search)
         if near is None and self.last is not None and self.last.detection is not None and recent:
@@ -328,6 +391,7 @@ class DetectorFusion:
         if res.detection is not None:
             self._last = [res.detection.left, res.detection.right]
             self._misses = 0
+            self._missed = [False, False]
         else:
             self._last = [v[0] if v else None for v in views]
             self._misses += 1
@@ -335,26 +399,99 @@ class DetectorFusion:
         self.last = res
         return res
 
-    def transfer(self, found: list[Detection], centre: np.ndarray) -> Detection | None:
-        """The right view's crop for a hand the left view found: the left detection
-        nearest ``centre``'s projection, its keypoints cast out to ``centre``'s depth
-        and projected into the right image (a hand is shallow against its distance);
-        None when ``centre`` is not in front of both cameras.
+    def _budgeted(
+        self,
+        images: tuple[np.ndarray, np.ndarray],
+        hints: list[Detection | None],
+        centre: np.ndarray | None,
+    ) -> list[list[Detection]]:
+        """A lost hand's search within one frame's budget (``split_search``): no view's
+        crop falls back to a whole-image search; a view without a crop takes the other
+        view's (its find moved into it, `transfer`) unless its own crop held no hand on
+        the last run; one view left without a crop is searched whole by `find` (the
+        palm detector alone: its landmarks come on the next frame, which then runs)."""
+        # a view whose crop held no hand on the last run is searched (``find``) instead
+        hints = [None if m else h for h, m in zip(hints, self._missed, strict=True)]
+        for v in (0, 1):
+            other = hints[1 - v]
+            if hints[v] is None and other is not None and not self._missed[v]:
+                hints[v] = None if centre is None else self.transfer([other], centre, into=v)
+        views: list[list[Detection]] = [[], []]
+        crops = [v for v in (0, 1) if hints[v] is not None]
+        if crops:
+            found = self.detector.detect_views(
+                [images[v] for v in crops], [hints[v] for v in crops], True, fallback=False
+            )
+            for v, f in zip(crops, found, strict=True):
+                views[v] = f
+                hint = hints[v]
+                # a crop that held no hand is searched next, unless it came from a find
+                # already (placeholder keypoints): then the search has failed
+                self._missed[v] = not f and hint is not None and bool(hint.confidence.any())
+            # beside a view that found it, on the next frame (not while backing off)
+            self._resume = (
+                len(crops) == 2
+                and any(self._missed)
+                and not all(self._missed)
+                and self._misses + 1 < self.config.misses
+            )
+        blind = [v for v in (0, 1) if hints[v] is None]
+        if blind:
+            k = self._first if len(blind) == 2 else blind[0]
+            # where the hands are, the one of the tracked hand's blobs first; its
+            # keypoints are placeholders, the next frame's crop
+            views[k] = self._nearest(self.detector.find(images[k]), centre, k)
+            self._missed = [False, False]
+            if views[k]:  # its landmarks on the next frame, whatever the schedule
+                self._resume = True
+                self._found[k] = views[k][0]
+            elif len(blind) == 2:  # the other view searches first next time
+                self._first = 1 - k
+        return views
+
+    def _nearest(
+        self, found: list[Detection], centre: np.ndarray | None, view: int
+    ) -> list[Detection]:
+        """``found`` in view ``view``, the one nearest ``centre``'s projection (3,) [m]
+        first (unchanged without a centre in front of the camera)."""
+        if centre is None or len(found) < 2:
+            return found
+        c = np.asarray(centre, dtype=np.float64).reshape(1, 3)
+        uv = self.rig.project(c)[view][0]
+        if not np.isfinite(uv).all():
+            return found
+        return sorted(found, key=lambda d: float(np.linalg.norm(d.keypoints.mean(axis=0) - uv)))
+
+    def transfer(
+        self, found: list[Detection], centre: np.ndarray, into: int = 1
+    ) -> Detection | None:
+        """The crop of view ``into`` (1: right, 0: left) for a hand the other view
+        found: that view's detection nearest ``centre``'s projection, its keypoints cast
+        out to ``centre``'s depth (in that camera's frame) and projected into view
+        ``into`` (a hand is shallow against its distance); None when ``centre`` is not in
+        front of both cameras.
 
         Args:
-            found: the left view's detections (non-empty).
+            found: the other view's detections (non-empty).
             centre: (3,) [m] the tracked hand's centre, left camera frame.
+            into: the view to carry the find into.
         """
         c = np.asarray(centre, dtype=np.float64).reshape(3)
-        if not (np.isfinite(c).all() and c[2] > 0.05):
+        src = 1 - into
+        c_src = c if src == 0 else self.rig.to_right(c[None])[0]
+        if not (np.isfinite(c).all() and c[2] > 0.05 and c_src[2] > 0.05):
             return None
-        uv_c = self.rig.project(c[None])[0][0]
+        uv_c = self.rig.project(c[None])[src][0]
         if not np.isfinite(uv_c).all():
             return None
         best = min(found, key=lambda d: float(np.linalg.norm(d.keypoints.mean(axis=0) - uv_c)))
-        rays = self.rig.left.rays(best.keypoints)  # (21, 3) unit, left camera frame
-        points = rays * (c[2] / np.maximum(rays[:, 2:3], 1e-9))  # (21, 3) [m]
-        uv = self.rig.project(points)[1]
+        cam = self.rig.left if src == 0 else self.rig.right
+        rays = cam.rays(best.keypoints)  # (21, 3) unit, the finding camera's frame
+        points = rays * (c_src[2] / np.maximum(rays[:, 2:3], 1e-9))  # (21, 3) [m]
+        if src == 1:  # into the left camera frame
+            to_left = self.rig.right_to_left
+            points = points @ to_left[:3, :3].T + to_left[:3, 3]
+        uv = self.rig.project(points)[into]
         if not np.isfinite(uv).all():
             return None
         return detection_from_keypoints(uv, best.side, best.score, best.confidence.tolist())
@@ -465,7 +602,7 @@ class DetectorFusion:
             d = local @ palm[:3, :3].T + palm[:3, 3]
             conf_fill = HELD_CONFIDENCE
         else:
-            self.note_seen(int(seen.sum()))
+            self.note_seen(int(seen.sum()), source.count("contour"))
             return Resolved(tips, confidence, source)
         fill = valid & ~seen
         value = d
@@ -500,7 +637,7 @@ class DetectorFusion:
         tips = np.where(fill[:, None], value, tips)
         conf = np.where(fill, conf_fill, confidence)
         src = tuple("detector" if f else s for f, s in zip(fill, source, strict=True))
-        self.note_seen(int((seen | fill).sum()))
+        self.note_seen(int((seen | fill).sum()), source.count("contour"))
         if det is not None:
             keep = valid & (seen | fill) & np.isfinite(tips).all(axis=1)
             if palm is not None and keep.any():
