@@ -306,7 +306,7 @@ class BimanualTracker:
 
         # 4. each hand measured on its blobs, the other hand's pixels excluded
         obs: list[HandObservation | None] = [None, None]
-        near = self._near(views, cands, chosen)
+        adapt = self._may_adapt(views, cands, chosen)
         measured: list[tuple[HandObservation, Candidate] | None] = [None, None]
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
@@ -338,7 +338,7 @@ class BimanualTracker:
                 flags,
                 {},
                 exclude=exclude,
-                adapt=not near,
+                adapt=adapt,
                 track_id=slot.track_id,
             )
             self.sides.measure(s, tr, left, right, (bl, br), idx, t, flags, exclude)
@@ -761,19 +761,27 @@ class BimanualTracker:
             return None
         return full_mask(small, self.config.tracker.detect_scale, self._sizes[k])
 
-    def _near(self, views: list[_ViewHands], cands: list[Candidate], chosen: list[int]) -> bool:
-        """Whether the two hands' blobs lie within a region margin of each other in an
-        image (then neither adapts the skin model: its surround holds skin)."""
+    def _may_adapt(
+        self, views: list[_ViewHands], cands: list[Candidate], chosen: list[int]
+    ) -> bool:
+        """Whether the hands may adapt the skin model this frame: both measured on
+        blobs of their own (none split, none the front hand's), each with no other skin
+        blob within a region margin of it in either image. A region holding skin that
+        is not its hand's (the other hand beside it, or a second hand not yet found,
+        inside its blob or next to it) would teach the model that skin is not skin."""
         if chosen[0] < 0 or chosen[1] < 0:
             return False
         m = 2 * self.config.tracker.roi_margin
         ca, cb = cands[chosen[0]], cands[chosen[1]]
         for k, v in enumerate(views):
-            a = v.blobs[ca.left if k == 0 else ca.right]
-            b = v.blobs[cb.left if k == 0 else cb.right]
-            if _box_gap(a.bbox, b.bbox) <= m:
-                return True
-        return False
+            mine = {ca.left, cb.left} if k == 0 else {ca.right, cb.right}
+            if mine & (set(v.split) | set(v.front)):
+                return False
+            for j in mine:
+                for i, other in enumerate(v.blobs):
+                    if i != j and _box_gap(v.blobs[j].bbox, other.bbox) <= m:
+                        return False
+        return True
 
     def _occlusion(
         self, hands: tuple[HandObservation, HandObservation]
