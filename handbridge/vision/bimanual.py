@@ -26,7 +26,9 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    prediction is dropped; a palm the model fit did not confirm is not reported (held:
    its blobs keep its identity), as it may lie on the other hand, unless the other
    hand's fit was accepted, neither hand's blobs are shared and the palms lie
-   ``unconfirmed_apart`` apart;
+   ``unconfirmed_apart`` apart, or its identity was kept since its last accepted fit
+   (measured on blobs of its own, never within ``unconfirmed_apart`` of the other
+   hand: it cannot have changed hands);
 5. the tips of the hand behind that lie on the front hand's mask in an image flagged not
    seen (``hand_occluded``): never measured on the wrong hand.
 
@@ -249,6 +251,8 @@ class BimanualTracker:
         self._last_ids = [-1, -1]  # each slot's last track id (a re-found hand keeps it)
         self.frames_seen = [0, 0]  # frames each hand was measured in
         self._unconfirmed = [0, 0]  # each slot's frames in a row without an accepted fit
+        # each slot's identity kept since its last accepted fit (`_keep_identities`)
+        self._kept = [False, False]
 
     @property
     def models(self) -> tuple[HandModel, HandModel]:
@@ -316,6 +320,7 @@ class BimanualTracker:
             if new[s]:
                 slot.start(self._track_id(s), c.centre, t)
                 self._unconfirmed[s] = 0
+                self._kept[s] = False
                 tr.forget()
                 self.sides.start(s)
                 self.conflict = self._retesting = False
@@ -354,7 +359,10 @@ class BimanualTracker:
             # is not found this frame
             self.trackers[s].forget()
             measured[s] = None
+        apart = [self._apart(s, views, cands, chosen, t) for s in (0, 1)]
         trusted = self._trusted(measured, views)
+        trusted = [a or (self._kept[s] and apart[s]) for s, a in enumerate(trusted)]
+        self._keep_identities(measured, chosen, apart)
         for s in (0, 1):
             m = measured[s]
             if m is None:
@@ -610,6 +618,62 @@ class BimanualTracker:
         fitted = ["model_fitted" in o.flags for o in (oa, ob)]
         return [fitted[1], fitted[0]]
 
+    def _apart(
+        self, s: int, views: list[_ViewHands], cands: list[Candidate], chosen: list[int], t: float
+    ) -> bool:
+        """Whether slot ``s``'s hand is apart from the other hand this frame: measured on
+        blobs of its own (none split, none the front hand's), no blob of the other hand
+        within a region margin of its blob in either image, and its centre at least
+        ``unconfirmed_apart`` from the other hand's (its blobs' centre, else its
+        prediction while it is tracked). A hand not measured is apart while the two
+        hands' predictions lie that far apart."""
+        o = 1 - s
+        other = self.slots[o]
+        limit = self.config.unconfirmed_apart
+        if chosen[s] < 0:
+            if not self.slots[s].tracked or not other.tracked:
+                return True
+            gap = np.linalg.norm(self.slots[s].predict(t) - other.predict(t))
+            return bool(gap >= limit)
+        c = cands[chosen[s]]
+        m = 2 * self.config.tracker.roi_margin
+        for k, v in enumerate(views):
+            j = c.left if k == 0 else c.right
+            if j in v.split or j in v.front:
+                return False
+            if chosen[o] >= 0:
+                jo = cands[chosen[o]].left if k == 0 else cands[chosen[o]].right
+                if _box_gap(v.blobs[j].bbox, v.blobs[jo].bbox) <= m:
+                    return False
+        if chosen[o] >= 0:
+            centre = cands[chosen[o]].centre
+        elif other.tracked:
+            centre = other.predict(t)
+        else:
+            return True
+        return bool(np.linalg.norm(c.centre - centre) >= limit)
+
+    def _keep_identities(
+        self,
+        measured: list[tuple[HandObservation, Candidate] | None],
+        chosen: list[int],
+        apart: list[bool],
+    ) -> None:
+        """Each slot's identity kept since its last accepted model fit: set by an
+        accepted fit, kept while the hand stays apart from the other (`_apart`, also
+        while held), lost when it is not (a hand beside, behind or merged with the
+        other may have changed hands), when its palm is rejected this frame, or while
+        a side test runs or the sides are in conflict."""
+        for s in (0, 1):
+            m = measured[s]
+            fitted = m is not None and m[0].has_hand and "model_fitted" in m[0].flags
+            if self.conflict or self.sides.running[s] or not self.slots[s].tracked:
+                self._kept[s] = False
+            elif fitted:
+                self._kept[s] = True
+            elif not apart[s] or (chosen[s] >= 0 and m is None):
+                self._kept[s] = False
+
     def _retest_sides(self) -> None:
         """Both tracked hands measured on their blobs ``side_retest`` frames in a row
         without an accepted model fit (or one, with the sides in conflict: the models
@@ -679,6 +743,7 @@ class BimanualTracker:
         self.frames_seen.reverse()
         self._last_ids.reverse()
         self._unconfirmed.reverse()
+        self._kept = [False, False]
 
     def _split_merged(self, k: int, view: _ViewHands, t: float) -> bool:
         """Split view ``k``'s blob holding both tracked hands' predicted centres (see
