@@ -290,7 +290,11 @@ class BimanualTracker:
         ]
         timings["skin_blobs"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        merged = any([self._split_merged(k, views[k], t) for k in (0, 1)])
+        # both hands' predicted centres in both images, projected once for the two views
+        preds = np.array([s.predict(t) for s in self.slots])  # (2, 3)
+        both = all(s.tracked for s in self.slots) and np.isfinite(preds).all()
+        uvs = self.rig.project(preds) if both else None
+        merged = any([self._split_merged(k, views[k], t, uvs) for k in (0, 1)])
 
         # 3. candidates and the hands' identities
         acfg = self.config.assignment
@@ -678,11 +682,14 @@ class BimanualTracker:
         """Both tracked hands measured on their blobs ``side_retest`` frames in a row
         without an accepted model fit (or one, with the sides in conflict: the models
         may be of the wrong sides, the hands exchanged slots while unconfirmed): both
-        hands' side tests run again."""
+        hands' side tests run again. A hand whose identity was kept since its last
+        accepted fit (`_keep_identities`) counts as fitted."""
         n = self.config.side_retest
         # both hands unfitted (each slot may hold the other's hand), or one beside a
         # side conflict: one hand's poor fits alone do not hide the other's meanwhile
-        worst = max(self._unconfirmed) if self.conflict else min(self._unconfirmed)
+        # a hand whose identity was kept since an accepted fit has its side confirmed
+        counts = [0 if k else u for k, u in zip(self._kept, self._unconfirmed, strict=True)]
+        worst = max(counts) if self.conflict else min(counts)
         if n <= 0 or worst < n or any(self.sides.running):
             return
         for s in (0, 1):
@@ -745,16 +752,22 @@ class BimanualTracker:
         self._unconfirmed.reverse()
         self._kept = [False, False]
 
-    def _split_merged(self, k: int, view: _ViewHands, t: float) -> bool:
+    def _split_merged(
+        self, k: int, view: _ViewHands, t: float, uvs: tuple[np.ndarray, np.ndarray] | None
+    ) -> bool:
         """Split view ``k``'s blob holding both tracked hands' predicted centres (see
-        `blob_split`); True when one was split."""
+        `blob_split`; ``uvs``: those centres (2, 2) [px] in each image, None while a
+        hand is not tracked); True when one was split."""
         slots = self.slots
-        if view.labels is None or not all(
-            s.tracked and s.shapes[k] is not None and np.isfinite(s.centre).all() for s in slots
+        if (
+            uvs is None
+            or view.labels is None
+            or not all(
+                s.tracked and s.shapes[k] is not None and np.isfinite(s.centre).all() for s in slots
+            )
         ):
             return False
-        preds = np.array([s.predict(t) for s in slots])  # (2, 3)
-        uv = self.rig.project(preds)[k]  # (2, 2)
+        uv = uvs[k]  # (2, 2)
         if not np.isfinite(uv).all():
             return False
         homes = []
