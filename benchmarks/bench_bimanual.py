@@ -10,7 +10,9 @@ For each (sequence, seed, hand lengths, background) it renders the two hands tog
 (`BimanualSource`) and each hand of the same motion alone (``only_hand``), tracks the
 pair with `BimanualTracker` and each single-hand render with a `HandTracker` of that
 side (the same settings), and scores against the renderer's exact truth. Seeds 11+ are
-not used by the tests. Units: millimetres, milliseconds.
+not used by the tests. ``cost``: the case's two-hand mean CPU time per frame over one
+hand's (both hands alone, pooled); the perception table gives the median, p95 and mean
+over all cases. Units: millimetres, milliseconds.
 
 A swap: a hand reported (``has_hand``) whose wrist lies nearer the other hand's true
 wrist than its own and over 5 cm from its own. A hidden tip: not visible in at least one
@@ -179,29 +181,39 @@ def main(argv: list[str] | None = None) -> int:
     head = (
         f"{'sequence':<15}{'seed':>5}{'lengths':>11}{'bg':>8} {'hand':<6}"
         f"{'2h med':>8}{'1h med':>8}{'ratio':>7}{'found':>7}{'swaps':>6}"
-        f"{'hidden':>7}{'flag':>6}{'wrong':>6}"
+        f"{'hidden':>7}{'flag':>6}{'wrong':>6}{'cost':>6}"
     )
     print(head)
     print("-" * len(head))
     for seq, seed, ls, bg, both, alone in [*rows, ("ALL", "", "", "", total_both, total_alone)]:
+        # the case's perception cost: two hands' mean CPU time per frame over one hand's
+        # (both hands' frames alone pooled)
+        one = [*alone[0].cpu, *alone[1].cpu]
+        cost = float(np.mean(both[0].cpu) / np.mean(one)) if one and both[0].cpu else np.nan
         for h, name in enumerate(("left", "right")):
             m2, m1 = both[h].median_mm(), alone[h].median_mm()
             found = f"{both[h].frames_with_hand}/{both[h].frames}"
             print(
                 f"{seq:<15}{seed!s:>5}{ls:>11}{bg:>8} {name:<6}{m2:>8.1f}{m1:>8.1f}"
                 f"{m2 / m1:>7.2f}{found:>7}{both[h].swaps:>6}{both[h].hidden:>7}"
-                f"{both[h].hidden_flagged:>6}{both[h].hidden_wrong:>6}"
+                f"{both[h].hidden_flagged:>6}{both[h].hidden_wrong:>6}{cost:>6.2f}"
             )
     print()
-    print(f"{'perception [ms]':<34}{'median':>8}{'p95':>8}")
+    # mean: the frames' total time (two hands in a frame against the same frame of each
+    # hand alone, both hands' frames pooled)
+    print(f"{'perception [ms]':<34}{'median':>8}{'p95':>8}{'mean':>8}")
     for clock, attr in (("wall", "times"), ("CPU", "cpu")):
         t2 = np.array(getattr(total_both[0], attr))
         t1 = np.concatenate([getattr(total_alone[0], attr), getattr(total_alone[1], attr)])
         for name, ts in ((f"two hands (one frame, {clock})", t2), (f"one hand ({clock})", t1)):
-            print(f"{name:<34}{np.median(ts) * 1e3:>8.1f}{np.percentile(ts, 95) * 1e3:>8.1f}")
+            print(
+                f"{name:<34}{np.median(ts) * 1e3:>8.1f}{np.percentile(ts, 95) * 1e3:>8.1f}"
+                f"{np.mean(ts) * 1e3:>8.1f}"
+            )
         print(
             f"{'ratio two / one (' + clock + ')':<34}{np.median(t2) / np.median(t1):>8.2f}"
             f"{np.percentile(t2, 95) / np.percentile(t1, 95):>8.2f}"
+            f"{np.mean(t2) / np.mean(t1):>8.2f}"
         )
     print(
         f"\n{len(rows)} cases (one period each unless --frames), {time.perf_counter() - t0:.0f} s; "
