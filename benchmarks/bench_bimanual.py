@@ -163,6 +163,13 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     total_both = (Score(), Score())
     total_alone = (Score(), Score())
+    # warm-up, untimed: the first frames of a process pay for loading the compiled
+    # kernels and first calls, which would fall on the two-hand run (it runs first)
+    seq0 = args.sequences.split(",")[0]
+    seed0, ls0, bg0 = args.cases.split(",")[0].split("/")
+    lens0 = tuple(float(x) for x in ls0.split(":"))
+    warm = ((Score(), Score()), (Score(), Score()))
+    run_case(seq0, int(seed0), lens0, bg0, 3, warm[0], warm[1], args.detector)  # type: ignore[arg-type]
     t0 = time.perf_counter()
     for seq in args.sequences.split(","):
         frames = args.frames or round(BIMANUAL_PERIOD[seq] * 15.0)
