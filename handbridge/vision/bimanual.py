@@ -26,7 +26,9 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    prediction is dropped; a palm the model fit did not confirm is not reported (held:
    its blobs keep its identity), as it may lie on the other hand, unless the other
    hand's fit was accepted, neither hand's blobs are shared and the palms lie
-   ``unconfirmed_apart`` apart;
+   ``unconfirmed_apart`` apart, or its identity was kept since its last accepted fit
+   (measured on blobs of its own, never within ``unconfirmed_apart`` of the other
+   hand: it cannot have changed hands);
 5. the tips of the hand behind that lie on the front hand's mask in an image flagged not
    seen (``hand_occluded``): never measured on the wrong hand.
 
@@ -249,6 +251,8 @@ class BimanualTracker:
         self._last_ids = [-1, -1]  # each slot's last track id (a re-found hand keeps it)
         self.frames_seen = [0, 0]  # frames each hand was measured in
         self._unconfirmed = [0, 0]  # each slot's frames in a row without an accepted fit
+        # each slot's identity kept since its last accepted fit (`_keep_identities`)
+        self._kept = [False, False]
 
     @property
     def models(self) -> tuple[HandModel, HandModel]:
@@ -286,7 +290,11 @@ class BimanualTracker:
         ]
         timings["skin_blobs"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        merged = any([self._split_merged(k, views[k], t) for k in (0, 1)])
+        # both hands' predicted centres in both images, projected once for the two views
+        preds = np.array([s.predict(t) for s in self.slots])  # (2, 3)
+        both = all(s.tracked for s in self.slots) and np.isfinite(preds).all()
+        uvs = self.rig.project(preds) if both else None
+        merged = any([self._split_merged(k, views[k], t, uvs) for k in (0, 1)])
 
         # 3. candidates and the hands' identities
         acfg = self.config.assignment
@@ -306,7 +314,7 @@ class BimanualTracker:
 
         # 4. each hand measured on its blobs, the other hand's pixels excluded
         obs: list[HandObservation | None] = [None, None]
-        near = self._near(views, cands, chosen)
+        adapt = self._may_adapt(views, cands, chosen)
         measured: list[tuple[HandObservation, Candidate] | None] = [None, None]
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
@@ -316,6 +324,7 @@ class BimanualTracker:
             if new[s]:
                 slot.start(self._track_id(s), c.centre, t)
                 self._unconfirmed[s] = 0
+                self._kept[s] = False
                 tr.forget()
                 self.sides.start(s)
                 self.conflict = self._retesting = False
@@ -338,7 +347,7 @@ class BimanualTracker:
                 flags,
                 {},
                 exclude=exclude,
-                adapt=not near,
+                adapt=adapt,
                 track_id=slot.track_id,
             )
             self.sides.measure(s, tr, left, right, (bl, br), idx, t, flags, exclude)
@@ -354,7 +363,10 @@ class BimanualTracker:
             # is not found this frame
             self.trackers[s].forget()
             measured[s] = None
+        apart = [self._apart(s, views, cands, chosen, t) for s in (0, 1)]
         trusted = self._trusted(measured, views)
+        trusted = [a or (self._kept[s] and apart[s]) for s, a in enumerate(trusted)]
+        self._keep_identities(measured, chosen, apart)
         for s in (0, 1):
             m = measured[s]
             if m is None:
@@ -610,15 +622,74 @@ class BimanualTracker:
         fitted = ["model_fitted" in o.flags for o in (oa, ob)]
         return [fitted[1], fitted[0]]
 
+    def _apart(
+        self, s: int, views: list[_ViewHands], cands: list[Candidate], chosen: list[int], t: float
+    ) -> bool:
+        """Whether slot ``s``'s hand is apart from the other hand this frame: measured on
+        blobs of its own (none split, none the front hand's), no blob of the other hand
+        within a region margin of its blob in either image, and its centre at least
+        ``unconfirmed_apart`` from the other hand's (its blobs' centre, else its
+        prediction while it is tracked). A hand not measured is apart while the two
+        hands' predictions lie that far apart."""
+        o = 1 - s
+        other = self.slots[o]
+        limit = self.config.unconfirmed_apart
+        if chosen[s] < 0:
+            if not self.slots[s].tracked or not other.tracked:
+                return True
+            gap = np.linalg.norm(self.slots[s].predict(t) - other.predict(t))
+            return bool(gap >= limit)
+        c = cands[chosen[s]]
+        m = 2 * self.config.tracker.roi_margin
+        for k, v in enumerate(views):
+            j = c.left if k == 0 else c.right
+            if j in v.split or j in v.front:
+                return False
+            if chosen[o] >= 0:
+                jo = cands[chosen[o]].left if k == 0 else cands[chosen[o]].right
+                if _box_gap(v.blobs[j].bbox, v.blobs[jo].bbox) <= m:
+                    return False
+        if chosen[o] >= 0:
+            centre = cands[chosen[o]].centre
+        elif other.tracked:
+            centre = other.predict(t)
+        else:
+            return True
+        return bool(np.linalg.norm(c.centre - centre) >= limit)
+
+    def _keep_identities(
+        self,
+        measured: list[tuple[HandObservation, Candidate] | None],
+        chosen: list[int],
+        apart: list[bool],
+    ) -> None:
+        """Each slot's identity kept since its last accepted model fit: set by an
+        accepted fit, kept while the hand stays apart from the other (`_apart`, also
+        while held), lost when it is not (a hand beside, behind or merged with the
+        other may have changed hands), when its palm is rejected this frame, or while
+        a side test runs or the sides are in conflict."""
+        for s in (0, 1):
+            m = measured[s]
+            fitted = m is not None and m[0].has_hand and "model_fitted" in m[0].flags
+            if self.conflict or self.sides.running[s] or not self.slots[s].tracked:
+                self._kept[s] = False
+            elif fitted:
+                self._kept[s] = True
+            elif not apart[s] or (chosen[s] >= 0 and m is None):
+                self._kept[s] = False
+
     def _retest_sides(self) -> None:
         """Both tracked hands measured on their blobs ``side_retest`` frames in a row
         without an accepted model fit (or one, with the sides in conflict: the models
         may be of the wrong sides, the hands exchanged slots while unconfirmed): both
-        hands' side tests run again."""
+        hands' side tests run again. A hand whose identity was kept since its last
+        accepted fit (`_keep_identities`) counts as fitted."""
         n = self.config.side_retest
         # both hands unfitted (each slot may hold the other's hand), or one beside a
         # side conflict: one hand's poor fits alone do not hide the other's meanwhile
-        worst = max(self._unconfirmed) if self.conflict else min(self._unconfirmed)
+        # a hand whose identity was kept since an accepted fit has its side confirmed
+        counts = [0 if k else u for k, u in zip(self._kept, self._unconfirmed, strict=True)]
+        worst = max(counts) if self.conflict else min(counts)
         if n <= 0 or worst < n or any(self.sides.running):
             return
         for s in (0, 1):
@@ -679,17 +750,24 @@ class BimanualTracker:
         self.frames_seen.reverse()
         self._last_ids.reverse()
         self._unconfirmed.reverse()
+        self._kept = [False, False]
 
-    def _split_merged(self, k: int, view: _ViewHands, t: float) -> bool:
+    def _split_merged(
+        self, k: int, view: _ViewHands, t: float, uvs: tuple[np.ndarray, np.ndarray] | None
+    ) -> bool:
         """Split view ``k``'s blob holding both tracked hands' predicted centres (see
-        `blob_split`); True when one was split."""
+        `blob_split`; ``uvs``: those centres (2, 2) [px] in each image, None while a
+        hand is not tracked); True when one was split."""
         slots = self.slots
-        if view.labels is None or not all(
-            s.tracked and s.shapes[k] is not None and np.isfinite(s.centre).all() for s in slots
+        if (
+            uvs is None
+            or view.labels is None
+            or not all(
+                s.tracked and s.shapes[k] is not None and np.isfinite(s.centre).all() for s in slots
+            )
         ):
             return False
-        preds = np.array([s.predict(t) for s in slots])  # (2, 3)
-        uv = self.rig.project(preds)[k]  # (2, 2)
+        uv = uvs[k]  # (2, 2)
         if not np.isfinite(uv).all():
             return False
         homes = []
@@ -761,19 +839,27 @@ class BimanualTracker:
             return None
         return full_mask(small, self.config.tracker.detect_scale, self._sizes[k])
 
-    def _near(self, views: list[_ViewHands], cands: list[Candidate], chosen: list[int]) -> bool:
-        """Whether the two hands' blobs lie within a region margin of each other in an
-        image (then neither adapts the skin model: its surround holds skin)."""
+    def _may_adapt(
+        self, views: list[_ViewHands], cands: list[Candidate], chosen: list[int]
+    ) -> bool:
+        """Whether the hands may adapt the skin model this frame: both measured on
+        blobs of their own (none split, none the front hand's), each with no other skin
+        blob within a region margin of it in either image. A region holding skin that
+        is not its hand's (the other hand beside it, or a second hand not yet found,
+        inside its blob or next to it) would teach the model that skin is not skin."""
         if chosen[0] < 0 or chosen[1] < 0:
             return False
         m = 2 * self.config.tracker.roi_margin
         ca, cb = cands[chosen[0]], cands[chosen[1]]
         for k, v in enumerate(views):
-            a = v.blobs[ca.left if k == 0 else ca.right]
-            b = v.blobs[cb.left if k == 0 else cb.right]
-            if _box_gap(a.bbox, b.bbox) <= m:
-                return True
-        return False
+            mine = {ca.left, cb.left} if k == 0 else {ca.right, cb.right}
+            if mine & (set(v.split) | set(v.front)):
+                return False
+            for j in mine:
+                for i, other in enumerate(v.blobs):
+                    if i != j and _box_gap(v.blobs[j].bbox, other.bbox) <= m:
+                        return False
+        return True
 
     def _occlusion(
         self, hands: tuple[HandObservation, HandObservation]
