@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
 from test_vision_fingertips import spread_angles
-from test_vision_support import SKIN_TONES_BGR, draw_hand, hand_pose_facing, render_pair
+from test_vision_support import (
+    SKIN_TONES_BGR,
+    background,
+    draw_hand,
+    hand_pose_facing,
+    render_pair,
+)
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import TIP_INDICES, HandModel
@@ -550,3 +558,88 @@ def test_merged_blob_has_the_moments_of_the_union() -> None:
     u0, v0, w, h = union.bbox
     assert u0 <= xs.min() and v0 <= ys.min() and u0 + w > xs.max() and v0 + h > ys.max()
     assert union.label == parts[0].label
+
+
+def _sliver_scene(object_colour: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """A plain image with a skin ellipse (the hand), a bar of ``object_colour`` across
+    its right end and the end beyond the bar (a fingertip sliver of about 45 px^2), and
+    the sliver's mask."""
+    img = background(np.random.default_rng(0), 480, 640)
+    cv2.ellipse(img, (320, 240), (45, 28), 0.0, 0.0, 360.0, SKIN_TONES_BGR[0], -1)
+    skin = np.zeros((480, 640), bool)
+    skin[np.all(img == SKIN_TONES_BGR[0], axis=2)] = True
+    cv2.rectangle(img, (355, 200), (362, 280), object_colour, -1)
+    sliver = skin & np.all(img == SKIN_TONES_BGR[0], axis=2)
+    sliver[:, :363] = False
+    return img, sliver
+
+
+@pytest.mark.parametrize("grouped", [True, False])
+def test_a_fingertip_sliver_beyond_an_object_joins_the_fit_silhouette(
+    skin: SkinModel, grouped: bool
+) -> None:
+    """The end of a finger showing beyond a held object is a sliver of some 45 px^2: it
+    joins the hand's silhouette, found by the detect-scale grouping or not (a sliver
+    beside the hand box: an object borders it); beyond a bar of background colour it
+    does not."""
+    img, sliver = _sliver_scene((200, 120, 40))
+    assert 30 <= sliver.sum() <= 70
+    tracker = HandTracker(default_rig(), skin=skin)
+    view_proc = tracker._views[0]
+    blobs = view_proc.blobs(img, tracker._frames)
+    assert blobs
+    if not grouped:
+        view_proc._grouped.clear()  # the grouping at detect_scale missed it
+    view = view_proc.region(img, blobs[0], 0.5)
+    assert view.silhouette is not None and view.mask is not None
+    x0, y0 = view.origin
+    h, w = view.silhouette.shape
+    want = sliver[y0 : y0 + h, x0 : x0 + w]
+    assert want.sum() == sliver.sum()  # within the region
+    assert view.parts
+    assert (view.silhouette & want).sum() >= 0.9 * want.sum()
+    assert not (view.mask & want).any()
+    # the same sliver beyond a bar of the background's colour: no object, no part
+    img, sliver = _sliver_scene((150, 120, 100))
+    tracker = HandTracker(default_rig(), skin=skin)
+    view_proc = tracker._views[0]
+    blobs = view_proc.blobs(img, tracker._frames)
+    view = view_proc.region(img, blobs[0], 0.5)
+    assert not view.parts and view.whole is None
+
+
+def test_a_tip_showing_only_its_end_lies_on_the_mask() -> None:
+    """A fitted tip whose sphere centre is hidden (off the mask) but whose end shows is
+    supported (``support_end``); with the end hidden too it is not."""
+    from handbridge.hand import HandPose
+    from handbridge.vision.views import View as _View
+
+    rig = default_rig()
+    tracker = HandTracker(rig, TrackerConfig())
+    model = tracker.model
+    truth = HandPose(side="right", wrist_pose=hand_pose_facing(model, 0.5), angles=np.zeros(20))
+    kp = model.forward(truth)
+    tips = kp[list(TIP_INDICES)]
+    d = tips - kp[[3, 7, 11, 15, 19]]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = np.asarray(model.finger_radii)[:, None]
+    cfg = tracker.config.fit
+    h, w = rig.left.height, rig.left.width
+    masks = []
+    for k in range(2):
+        m = np.zeros((h, w), bool)
+        # a disc of 1.5 px about the point 0.8 of the radius toward the tip's end
+        for uv in rig.project(tips - d * r + 0.8 * d * r)[k]:
+            cv2.circle(m.view(np.uint8), tuple(int(v) for v in np.rint(uv)), 1, 1, -1)
+        masks.append(m)
+    views = (_View(mask=masks[0]), _View(mask=masks[1]))
+    centres = rig.project(tips - d * r)
+    for k in range(2):  # the centres themselves lie off the masks
+        for uv in np.rint(centres[k]).astype(int):
+            assert not masks[k][uv[1] - 1 : uv[1] + 2, uv[0] - 1 : uv[0] + 2].any()
+    assert cfg.support_end > 0.0
+    ok, _ = tracker._fit.supported(kp, views, (None, None))
+    assert ok.all()
+    t0 = HandTracker(rig, TrackerConfig(fit=replace(cfg, support_end=0.0)))
+    ok, _ = t0._fit.supported(kp, views, (None, None))
+    assert not ok.any()

@@ -9,7 +9,9 @@ the left blob's major axis (`_blob_rotations`), each with the generic postures. 
 tip counts as seen only where the images support it (on both hand masks; beside an
 object, where it forms the hand's outline, `SilhouetteFitter.tip_evidence`); crossed
 neighbouring fingers are not seen; a finger no contour point belongs to is predicted
-like the fingers seen (``fit.blind_synergy``). Units: metres, radians, pixels, seconds.
+like the fingers seen (``fit.blind_synergy``), and where that prediction's tip lies on
+both hand masks (a fingertip beyond the object the fit's finger misses) the next warm
+fit starts from it. Units: metres, radians, pixels, seconds.
 """
 
 from __future__ import annotations
@@ -289,24 +291,33 @@ class FitDriver:
         views: tuple[View, View],
         occluders: tuple[np.ndarray | None, np.ndarray | None],
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(5,) bool each: whether each fitted tip's tip-sphere centre falls on the hand
-        mask (within a pixel) in both images (a tip hidden by an object is not
-        supported), and whether an occluder pixel lies within ``fit.support_near`` tip
+        """(5,) bool each: whether each fitted tip's tip-sphere centre, or the point
+        ``fit.support_end`` of its radius from the centre toward the tip (a fingertip
+        showing only its end beyond an object), falls on the hand mask (within a pixel)
+        in both images (a tip hidden by an object is not supported), and whether an occluder pixel lies within ``fit.support_near`` tip
         radii of it in either image (beside an object: `SilhouetteFitter.tip_evidence`
         decides)."""
         d = fit_kp[list(TIP_INDICES)] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[list(TIP_INDICES)] - d * self._tip_radii[:, None]
+        # a fingertip beyond an object may show only its end (a sliver): the point
+        # ``fit.support_end`` of the way from the sphere's centre to the tip counts too
+        ends = centres + self.config.fit.support_end * d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
         near = np.zeros(5, bool)
-        for k, (uv, v, occ) in enumerate(
-            zip(self.fitter.project(centres), views, occluders, strict=True)
-        ):
+        projected = zip(self.fitter.project(centres), self.fitter.project(ends), strict=True)
+        for k, ((uv, uv_end), v, occ) in enumerate(zip(projected, views, occluders, strict=True)):
             sil = v.silhouette
             if sil is None:
                 return np.zeros(5, bool), near
-            p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
-            _on_mask(p, sil, ok)
+            o = np.asarray(v.origin)
+            p = np.nan_to_num(np.rint(uv - o), nan=-10).astype(np.int64)
+            pe = np.nan_to_num(np.rint(uv_end - o), nan=-10).astype(np.int64)
+            on = np.ones(5, bool)
+            _on_mask(p, sil, on)
+            on_end = np.ones(5, bool)
+            _on_mask(pe, sil, on_end)
+            ok &= on | on_end
             if occ is not None:
                 f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
                 r_m = self.config.fit.support_near * self._tip_radii  # [m]
@@ -478,7 +489,7 @@ class FitDriver:
             outlined = withheld & fitter.outlined_fingers(fit.keypoints, views)
             verdict[outlined] = "outlined"
         self.last_verdict = tuple(str(v) for v in verdict)
-        return self._merged(est, fit, views, support, mode, palm_bad, outlined)
+        return self._merged(est, fit, views, support, mode, palm_bad, outlined, (vl, vr))
 
     def _merged(
         self,
@@ -489,6 +500,7 @@ class FitDriver:
         mode: str,
         palm_bad: bool,
         outlined: np.ndarray | None = None,
+        masks: tuple[View, View] | None = None,
     ) -> HandEstimate:
         """``est`` with the accepted ``fit``'s tips where ``support`` (5,) bool and the
         mode allow (the others the images do not show keep the fit's value, flagged
@@ -507,12 +519,26 @@ class FitDriver:
             # a hidden finger no contour point belongs to (its pose is not observed at
             # all: behind a held object) is predicted like the fingers seen: fingers
             # close together in a grasp; the fit itself warm-starts the next frame
+            # unless the images show skin where the prediction puts the tip
             _, count = self.fitter.part_residuals(fit.keypoints, views)
             blind = hidden & (count[:5].max(axis=1) == 0)
             if blind[1:].any():
                 q = _synergy_angles(fit.pose.angles, blind, support)
                 pose = HandPose(side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q)
                 fit_tips = self.model.forward(pose)[list(TIP_INDICES)]
+                if masks is not None:
+                    # a blind finger whose synergy tip lies on both hand masks (a
+                    # fingertip showing beyond the object the fit's finger misses):
+                    # the next warm start takes the synergy's angles for it
+                    kp = self.model.forward(pose)
+                    on, _ = self.supported(kp, masks, (None, None))
+                    restart = blind & on
+                    if restart[1:].any():
+                        q0 = _synergy_angles(fit.pose.angles, restart, support)
+                        self.prev = HandPose(
+                            side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q0
+                        )
+                        self.older = None
         tips = np.where((fill | hidden)[:, None], fit_tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, np.where(hidden, MODEL_HIDDEN_CONFIDENCE, conf))
         conf = np.where(outlined, MODEL_OUTLINED_CONFIDENCE, conf)

@@ -73,8 +73,11 @@ class TrackerConfig:
     """Parts whose area is at least this fraction of the hand blob's (a hand cut into comparable
     pieces, e.g. behind a box) also merge with it into one blob for tracking and stereo
     association (the union's moments)."""
-    part_area: float = 0.05
-    """Smallest part joined to a hand, as a fraction of ``min_hand_area``."""
+    part_area: float = 0.02
+    """Smallest part joined to a hand, as a fraction of ``min_hand_area`` (a fingertip
+    showing beyond a held cylinder can be a 30-60 px^2 sliver). A part the detect-scale
+    grouping did not find (its box beside the blob's, e.g. a fingertip below the object)
+    still joins where an object (neither skin nor a background colour) borders it."""
     skin: SkinConfig = field(default_factory=SkinConfig)
     """Settings of the skin classifier (`handbridge.vision.skin`)."""
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)

@@ -4,7 +4,8 @@ candidates (`ViewProcessor`, one per camera; its result a frozen `View`).
 In each image: skin probability and hysteresis at ``detect_scale`` to find hand blobs,
 skin parts of the hand cut off by an object grouped with it (``group_parts``); then, at
 full resolution in the hand blob's region, the hand's mask (the largest seeded skin
-component), its sub-pixel contour resampled to ``contour_points`` and the fingertip
+component) and its parts (grouped ones; in a region without any, skin bordered by an
+object: a fingertip sliver beyond it), its sub-pixel contour resampled to ``contour_points`` and the fingertip
 candidates (k-curvature, circle fits). The same processor gives the view's palm rim,
 the pixels that may hide the hand (the model fit's occluder) and adapts its skin model
 from a confidently tracked hand. Units: pixels.
@@ -118,6 +119,7 @@ class ViewProcessor:
         self._palette: np.ndarray | None = None  # background colours
         self._cut = False  # this frame's blobs were cut to the hand's region
         self._palette_frame = -1
+        self._frame = 0  # the last `blobs` call's frame number
         # the last `blobs` call's labels at detect_scale (a blob's ``label``), or None
         self.labels: np.ndarray | None = None
 
@@ -144,6 +146,7 @@ class ViewProcessor:
         prob = self.skin.probability(small)
         labels, stats, seeded = seeded_components(prob, self._lo, self._hi)
         self._cut = False
+        self._frame = frame
         if gate is not None:  # cut what spills out of the hand's region
             inside = gate.mask(prob.shape, (0, 0), float(d))
             areas = np.where(seeded, stats[:, cv2.CC_STAT_AREA], 0)
@@ -298,17 +301,25 @@ class ViewProcessor:
         contour = extract_contour(hand, offset=(x0, y0), step=1.0)
         parts: list[np.ndarray] = []
         whole = None
-        if group is not None:
-            # the hand cut apart by an object: its other seeded parts join the fit's
-            # silhouette, not the tracked contour
-            for j in np.flatnonzero(areas >= cfg.part_area * cfg.min_hand_area).tolist():
-                if j == main:
-                    continue
-                part = lab == j
-                c = extract_contour(part, offset=(x0, y0), step=1.0)
-                if len(c) >= 8:
-                    parts.append(c)
-                    whole = (hand if whole is None else whole) | part
+        others: list[int] = []
+        if cfg.group_parts > 0.0:
+            big = areas >= cfg.part_area * cfg.min_hand_area
+            others = [j for j in np.flatnonzero(big).tolist() if j != main]
+        if others and group is None:
+            # no part found at detect_scale: a sliver of a finger beside an object (a
+            # fingertip showing below a held cylinder) is a part where an object borders it
+            bg = self.palette(image, self._frame)
+            others = [
+                j for j in others if _borders_object(lab, prob, roi, stats[j], j, self._lo, bg)
+            ]
+        # the hand cut apart by an object: its other seeded parts join the fit's
+        # silhouette, not the tracked contour
+        for j in others:
+            part = lab == j
+            c = extract_contour(part, offset=(x0, y0), step=1.0)
+            if len(c) >= 8:
+                parts.append(c)
+                whole = (hand if whole is None else whole) | part
         if len(contour) < 32:
             return View(blob=blob, mask=hand, origin=(x0, y0), parts=parts, whole=whole, gate=gate)
         contour = resample_count(contour, cfg.contour_points)
@@ -424,6 +435,43 @@ def _occluder_half(roi: np.ndarray, mask: np.ndarray, bg: np.ndarray) -> np.ndar
     when there are none."""
     fg = _occluder_cells(roi, mask, bg)
     return fg if cv2.countNonZero(fg) else None
+
+
+_RING = 3
+"""[px] width of the ring around a skin component searched for an object (`_borders_object`)."""
+_RING_OBJECT = 0.25
+"""The fraction of that ring (off skin) that must be an object for the component to
+border one."""
+
+
+def _borders_object(
+    labels: np.ndarray,
+    prob: np.ndarray,
+    roi: np.ndarray,
+    stat: np.ndarray,
+    label: int,
+    low: int,
+    bg: np.ndarray,
+) -> bool:
+    """Whether skin component ``label`` of ``labels`` (h, w) (its stats row ``stat``:
+    x, y, w, h, area) borders an object: at least `_RING_OBJECT` of the pixels within
+    `_RING` [px] around it that are not skin (``prob`` (h, w) uint8 below ``low``) have
+    a colour of ``roi`` (h, w, 3) that the palette ``bg`` (4096,) bool does not mark as
+    background."""
+    h, w = labels.shape
+    x, y, bw, bh = (int(v) for v in stat[:4])
+    xa, ya = max(x - _RING, 0), max(y - _RING, 0)
+    xb, yb = min(x + bw + _RING, w), min(y + bh + _RING, h)
+    comp = (labels[ya:yb, xa:xb] == label).view(np.uint8)
+    k = 2 * _RING + 1
+    ring = (cv2.dilate(comp, np.ones((k, k), np.uint8)) > 0) & (comp == 0)
+    ring &= prob[ya:yb, xa:xb] < low
+    n = int(ring.sum())
+    if n == 0:
+        return False
+    px = roi[ya:yb, xa:xb][ring].astype(np.int64) >> 4
+    code = px[:, 0] << 8 | px[:, 1] << 4 | px[:, 2]
+    return float(np.mean(~bg[code])) >= _RING_OBJECT
 
 
 def _box_gap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> float:

@@ -194,6 +194,10 @@ class TipEvidenceConfig:
     """See ``support_px`` (>= 1)."""
     support_depth: float = 0.003
     """[m] and the triangulated contour near the tip within this of its surface (> 0)."""
+    support_end: float = 0.6
+    """A fitted tip lies on a hand mask when its tip sphere's centre does, or the point
+    this fraction of its radius from the centre toward the tip's end (a fingertip beyond
+    an object showing only its end) (0: the centre alone; in [0, 1])."""
     support_near: float = 8.0
     """"Next to an object": an occluder pixel within this many tip radii (about a
     finger's length) of the tip in either view (farther tips need only lie on the hand
@@ -218,13 +222,16 @@ class TipEvidenceConfig:
     to in either view (its pose is not observed at all, e.g. behind a held cylinder)
     with the mean flexion of the fingers seen in that frame and zero abduction (fingers
     close together in a grasp), not with the fit's unconstrained angles; the fit itself
-    warm-starts the next frame."""
+    warm-starts the next frame, but where the predicted tip lies on both hand masks (a
+    fingertip beyond the object that the fit's finger misses) the prediction's angles
+    do."""
 
     def __post_init__(self) -> None:
         _require(self.support_px > 0.0, "support_px", "> 0", self.support_px)
         _require(self.support_points >= 1, "support_points", ">= 1", self.support_points)
         _require(self.support_depth > 0.0, "support_depth", "> 0", self.support_depth)
         _require(self.support_near >= 0.0, "support_near", ">= 0", self.support_near)
+        _require(0.0 <= self.support_end <= 1.0, "support_end", "in [0, 1]", self.support_end)
         _require(self.anchor_gate > 0.0, "anchor_gate", "> 0", self.anchor_gate)
         _require(self.cross_tol >= 0.0, "cross_tol", ">= 0", self.cross_tol)
         _require(
