@@ -643,3 +643,46 @@ def test_a_tip_showing_only_its_end_lies_on_the_mask() -> None:
     t0 = HandTracker(rig, TrackerConfig(fit=replace(cfg, support_end=0.0)))
     ok, _ = t0._fit.supported(kp, views, (None, None))
     assert not ok.any()
+
+
+def test_a_blind_finger_whose_predicted_tip_shows_warm_starts_from_the_prediction() -> None:
+    """A finger no contour point belongs to takes the synergy of the fingers seen; where
+    that tip lies on both hand masks (a fingertip beyond the object that the fit's
+    finger misses) the next warm fit starts from the synergy's angles, else from the
+    fit's."""
+    from handbridge.hand import HandPose
+    from handbridge.vision.estimate import HandEstimate
+    from handbridge.vision.model_fit import FitResult, Silhouette
+    from handbridge.vision.views import View as _View
+
+    rig = default_rig()
+    tracker = HandTracker(rig, TrackerConfig())
+    drv = tracker._fit
+    assert drv is not None
+    model = tracker.model
+    q = np.zeros(20)
+    for f in (2, 3, 4):  # middle..little curled as round a cylinder; the index straight
+        q[4 * f + 1 : 4 * f + 4] = (0.9, 0.9, 0.6)
+    wrist = hand_pose_facing(model, 0.5)
+    pose = HandPose(side=model.side, wrist_pose=wrist, angles=q)
+    kp = model.forward(pose)
+    fit = FitResult(pose, kp, kp[list(TIP_INDICES)], 0.1, True, 1)
+    pts = kp[[0, 4, 12, 16, 20]]  # the contour: the wrist, the thumb and curled tips
+    sils = tuple(Silhouette(np.zeros((4, 4)), np.zeros(2), uv, 1.0) for uv in rig.project(pts))
+    _, count = drv.fitter.part_residuals(kp, sils)
+    assert count[1].max() == 0  # the index blind
+    est = HandEstimate(np.full((5, 3), np.nan), np.zeros(5, bool), np.zeros(5), wrist, 1.0, ())
+    support = np.array([False, False, True, True, True])
+    h, w = rig.left.height, rig.left.width
+    for shown in (True, False):
+        masks = tuple(_View(mask=np.full((h, w), shown)) for _ in range(2))
+        drv.prev = pose
+        out = drv._merged(est, fit, sils, support, "fill", False, None, masks)  # type: ignore[arg-type]
+        # the blind index reports the synergy's tip (not seen) either way
+        assert not out.seen[1] and not np.allclose(out.tips[1], kp[8])
+        got = drv.prev.angles
+        if shown:
+            np.testing.assert_allclose(got[5:8], (0.9, 0.9, 0.6))
+            assert got[4] == 0.0
+        else:
+            np.testing.assert_array_equal(got, q)
