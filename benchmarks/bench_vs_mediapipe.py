@@ -21,9 +21,10 @@ tracker against MediaPipe-stereo.
 With ``--why``, per sequence and tracker: the reported tips' error by source (and, for a
 fitted tip the evidence tests withheld but the outline rule reports, ``fit/outlined``),
 and the visible tips not reported by the stage that withheld them (`FitDriver.last_verdict`:
-off a hand mask, beside an object without the outline, crossed, not a fitted finger of a
-partial fit, no accepted fit, waiting after a failed cold search; no hand; leaving the
-view), each with the error of the value the tracker holds for them.
+off a hand mask, beside an object without the outline, crossed, fitted into another
+finger's tip, not a fitted finger of a partial fit, no accepted fit, waiting after a failed
+cold search; no hand; leaving the view), each with the error of the value the tracker
+holds for them.
 
     python -m benchmarks.bench_vs_mediapipe [--frames 30] [--runners contour,fused,mediapipe]
         [--why]

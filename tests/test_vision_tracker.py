@@ -686,3 +686,28 @@ def test_a_blind_finger_whose_predicted_tip_shows_warm_starts_from_the_predictio
             assert got[4] == 0.0
         else:
             np.testing.assert_array_equal(got, q)
+
+
+def test_tips_fitted_into_each_other_keep_the_one_the_outline_shows() -> None:
+    """Two fitted tips whose spheres touch or interpenetrate (the thumb fitted through a
+    held cylinder onto the index tip beyond it) are a pair; of a pair, the finger with
+    less than half the other's contour points on its distal capsule is not reported;
+    tips a finger's width apart are no pair."""
+    from handbridge.hand import HandPose
+    from handbridge.vision.fit_driver import _overlap_losers, _overlapping_tips
+
+    model = HandModel.default()
+    kp = model.forward(
+        HandPose(side="right", wrist_pose=hand_pose_facing(model, 0.5), angles=np.zeros(20))
+    )
+    radii = np.asarray(model.finger_radii, dtype=np.float64)
+    assert _overlapping_tips(kp, radii, 1.05) == []  # an open hand
+    moved = kp.copy()
+    shift = kp[8] - kp[4]  # the thumb's distal segment moved onto the index tip
+    moved[3:5] += shift + np.array([0.0, 0.0, 0.004])
+    assert _overlapping_tips(moved, radii, 1.05) == [(0, 1)]
+    assert _overlapping_tips(moved, radii, 0.0) == []
+    lose = _overlap_losers([(0, 1)], np.array([1, 8, 10, 10, 3]))
+    np.testing.assert_array_equal(lose, [True, False, False, False, False])
+    # both form the outline (fingertips touching in a pinch): neither
+    assert not _overlap_losers([(0, 1)], np.array([6, 8, 10, 10, 3])).any()

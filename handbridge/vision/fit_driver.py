@@ -294,9 +294,9 @@ class FitDriver:
         """(5,) bool each: whether each fitted tip's tip-sphere centre, or the point
         ``fit.support_end`` of its radius from the centre toward the tip (a fingertip
         showing only its end beyond an object), falls on the hand mask (within a pixel)
-        in both images (a tip hidden by an object is not supported), and whether an occluder pixel lies within ``fit.support_near`` tip
-        radii of it in either image (beside an object: `SilhouetteFitter.tip_evidence`
-        decides)."""
+        in both images (a tip hidden by an object is not supported), and whether an
+        occluder pixel lies within ``fit.support_near`` tip radii of it in either image
+        (beside an object: `SilhouetteFitter.tip_evidence` decides)."""
         d = fit_kp[list(TIP_INDICES)] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[list(TIP_INDICES)] - d * self._tip_radii[:, None]
@@ -488,6 +488,21 @@ class FitDriver:
             # images show no hand, e.g. behind a held object)
             outlined = withheld & fitter.outlined_fingers(fit.keypoints, views)
             verdict[outlined] = "outlined"
+        pairs = _overlapping_tips(fit.keypoints, self._tip_radii, cfg.overlap_tips)
+        if pairs:
+            # two fitted tips in one place (a thumb fitted through a held cylinder onto
+            # the index tip showing beyond it): the images show one fingertip there,
+            # the finger whose distal capsule less than half as many contour points
+            # lie on as on the other's is not reported from it
+            own = np.zeros(5, np.int64)
+            for k, v in enumerate(views):
+                prim, dist = fitter.nearest_primitives(fit.keypoints, v.contour, k)
+                hit = prim[np.abs(dist) <= cfg.support_px]
+                own += np.bincount(hit[hit < 15], minlength=15)[2::3]
+            lose = _overlap_losers(pairs, own) & ~seen
+            support &= ~lose
+            outlined &= ~lose
+            verdict[lose & np.isin(verdict, ("fit", "outlined"))] = "overlap"
         self.last_verdict = tuple(str(v) for v in verdict)
         return self._merged(est, fit, views, support, mode, palm_bad, outlined, (vl, vr))
 
@@ -564,6 +579,7 @@ VERDICTS: tuple[str, ...] = (
     "mask",
     "occluder",
     "crossed",
+    "overlap",
     "partial",
     "fit_rejected",
     "cold_wait",
@@ -573,7 +589,8 @@ VERDICTS: tuple[str, ...] = (
 contour; reported from the fit; reported from the fit though the occluder test withheld
 it (on both hand masks), its finger on the outline in both views (``fit.report_outlined``); withheld
 by the fit's evidence (its tip-sphere centre off a hand mask, beside an object without
-the outline showing it, crossed with a neighbour, not a fitted finger of a partial fit);
+the outline showing it, crossed with a neighbour, fitted into another finger's tip with
+fewer contour points of its own, not a fitted finger of a partial fit);
 no accepted fit this frame (rejected, waiting after a failed cold search, not run)."""
 
 
@@ -596,6 +613,35 @@ def _synergy_angles(q: np.ndarray, blind: np.ndarray, shown: np.ndarray) -> np.n
             out[4 * f] = 0.0
             out[4 * f + 1 : 4 * f + 4] = flex
     return out
+
+
+def _overlapping_tips(kp: np.ndarray, radii: np.ndarray, frac: float) -> list[tuple[int, int]]:
+    """The pairs (i, j), i < j, of fingers (FINGERS order) of keypoints ``kp`` (21, 3)
+    [m] whose tip spheres (``radii`` (5,) [m], centred a radius back from the tip along
+    the distal segment) lie closer than ``frac`` times the sum of their radii: fitted
+    into each other (touching fingertips, as in a pinch, lie a sum apart); none with
+    ``frac`` 0."""
+    tips = kp[list(TIP_INDICES)]
+    d = tips - kp[[3, 7, 11, 15, 19]]
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    c = tips - d * radii[:, None]
+    out = []
+    for i in range(5):
+        for j in range(i + 1, 5):
+            if np.linalg.norm(c[i] - c[j]) < frac * (radii[i] + radii[j]):
+                out.append((i, j))
+    return out
+
+
+def _overlap_losers(pairs: list[tuple[int, int]], own: np.ndarray) -> np.ndarray:
+    """(5,) bool: of each pair (i, j) of overlapping tips, the finger whose distal
+    capsule has less than half as many contour points ``own`` (5,) on it as the
+    other's (touching tips, as in a pinch, each form their own outline: neither)."""
+    lose = np.zeros(5, bool)
+    for i, j in pairs:
+        lose[i] |= 2 * own[i] < own[j]
+        lose[j] |= 2 * own[j] < own[i]
+    return lose
 
 
 def _crossed_fingers(kp: np.ndarray, wrist: np.ndarray, tol: float) -> np.ndarray:

@@ -210,6 +210,13 @@ class TipEvidenceConfig:
     lie across each other by more than this along the palm's width (the other order
     than their knuckles: fingers do not cross), and warm-starts them from zero
     abduction (>= 0)."""
+    overlap_tips: float = 1.05
+    """The tracker does not report, of two fitted tips whose tip spheres' centres lie
+    closer than this multiple of the sum of their radii (touching or fitted into each
+    other, e.g. the thumb through a held cylinder onto the index tip beyond it), the
+    one whose distal capsule has less than half as many contour points on it as the
+    other's (fingertips touching in a pinch each form their own outline); 0: off
+    (in [0, 2])."""
     report_outlined: bool = True
     """The tracker reports a fitted tip on both hand masks that the occluder test
     (``support_near``, ``support_px``) withholds when its whole finger lies on the
@@ -234,6 +241,7 @@ class TipEvidenceConfig:
         _require(0.0 <= self.support_end <= 1.0, "support_end", "in [0, 1]", self.support_end)
         _require(self.anchor_gate > 0.0, "anchor_gate", "> 0", self.anchor_gate)
         _require(self.cross_tol >= 0.0, "cross_tol", ">= 0", self.cross_tol)
+        _require(0.0 <= self.overlap_tips <= 2.0, "overlap_tips", "in [0, 2]", self.overlap_tips)
         _require(
             isinstance(self.blind_synergy, bool), "blind_synergy", "a bool", self.blind_synergy
         )
