@@ -711,3 +711,17 @@ def test_tips_fitted_into_each_other_keep_the_one_the_outline_shows() -> None:
     np.testing.assert_array_equal(lose, [True, False, False, False, False])
     # both form the outline (fingertips touching in a pinch): neither
     assert not _overlap_losers([(0, 1)], np.array([6, 8, 10, 10, 3])).any()
+    # only a finger fitted through an object loses: its joints off a hand mask
+    from handbridge.vision.views import View as _View
+
+    rig = default_rig()
+    drv = HandTracker(rig, TrackerConfig())._fit
+    assert drv is not None
+    h, w = rig.left.height, rig.left.width
+    full = (_View(mask=np.ones((h, w), bool)), _View(mask=np.ones((h, w), bool)))
+    assert drv.joints_on_masks(moved, full).all()
+    holed = np.ones((h, w), bool)
+    u, v = np.rint(rig.project(moved[[3]])[0][0]).astype(int)
+    holed[v - 3 : v + 4, u - 3 : u + 4] = False  # an object over the thumb's ip joint
+    on = drv.joints_on_masks(moved, (_View(mask=holed), full[1]))
+    np.testing.assert_array_equal(on, [False, True, True, True, True])

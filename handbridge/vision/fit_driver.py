@@ -325,6 +325,21 @@ class FitDriver:
                 _near_occluder(p, occ, rad.astype(np.int64), near)
         return ok, near
 
+    def joints_on_masks(self, fit_kp: np.ndarray, views: tuple[View, View]) -> np.ndarray:
+        """(5,) bool: fingers (FINGERS order) of keypoints ``fit_kp`` (21, 3) [m] whose
+        two distal joints (thumb: mcp and ip; fingers: pip and dip) both fall on the
+        hand silhouette (within a pixel) in both views."""
+        ok = np.ones(5, bool)
+        for joint in (2, 3):
+            pts = fit_kp[[4 * f + joint for f in range(5)]]
+            for uv, v in zip(self.fitter.project(pts), views, strict=True):
+                sil = v.silhouette
+                if sil is None:
+                    return np.zeros(5, bool)
+                p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
+                _on_mask(p, sil, ok)
+        return ok
+
     # ---------------------------------------------------------------------- frame
     def update(
         self,
@@ -499,7 +514,11 @@ class FitDriver:
                 prim, dist = fitter.nearest_primitives(fit.keypoints, v.contour, k)
                 hit = prim[np.abs(dist) <= cfg.support_px]
                 own += np.bincount(hit[hit < 15], minlength=15)[2::3]
-            lose = _overlap_losers(pairs, own) & ~seen
+            # only a finger fitted through an object (a joint off a hand mask; fingers
+            # touching, one in front of the other, lie on the masks)
+            lose = (
+                _overlap_losers(pairs, own) & ~seen & ~self.joints_on_masks(fit.keypoints, (vl, vr))
+            )
             support &= ~lose
             outlined &= ~lose
             verdict[lose & np.isin(verdict, ("fit", "outlined"))] = "overlap"

@@ -215,8 +215,9 @@ class TipEvidenceConfig:
     closer than this multiple of the sum of their radii (touching or fitted into each
     other, e.g. the thumb through a held cylinder onto the index tip beyond it), the
     one whose distal capsule has less than half as many contour points on it as the
-    other's (fingertips touching in a pinch each form their own outline); 0: off
-    (in [0, 2])."""
+    other's (fingertips touching in a pinch each form their own outline) when a joint
+    of its finger lies off a hand mask (fitted through an object; a finger touching
+    another in front of it lies on the masks); 0: off (in [0, 2])."""
     report_outlined: bool = True
     """The tracker reports a fitted tip on both hand masks that the occluder test
     (``support_near``, ``support_px``) withholds when its whole finger lies on the
