@@ -640,6 +640,9 @@ def test_a_tip_showing_only_its_end_lies_on_the_mask() -> None:
     assert cfg.support_end > 0.0
     ok, _ = tracker._fit.supported(kp, views, (None, None))
     assert ok.all()
+    # the centre alone (what the outline rule asks for): not on the masks
+    ok, _ = tracker._fit.supported(kp, views, (None, None), end=False)
+    assert not ok.any()
     t0 = HandTracker(rig, TrackerConfig(fit=replace(cfg, support_end=0.0)))
     ok, _ = t0._fit.supported(kp, views, (None, None))
     assert not ok.any()

@@ -290,19 +290,22 @@ class FitDriver:
         fit_kp: np.ndarray,
         views: tuple[View, View],
         occluders: tuple[np.ndarray | None, np.ndarray | None],
+        end: bool = True,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(5,) bool each: whether each fitted tip's tip-sphere centre, or the point
         ``fit.support_end`` of its radius from the centre toward the tip (a fingertip
         showing only its end beyond an object), falls on the hand mask (within a pixel)
         in both images (a tip hidden by an object is not supported), and whether an
         occluder pixel lies within ``fit.support_near`` tip radii of it in either image
-        (beside an object: `SilhouetteFitter.tip_evidence` decides)."""
+        (beside an object: `SilhouetteFitter.tip_evidence` decides). Without ``end``
+        the centre alone counts."""
         d = fit_kp[list(TIP_INDICES)] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[list(TIP_INDICES)] - d * self._tip_radii[:, None]
         # a fingertip beyond an object may show only its end (a sliver): the point
         # ``fit.support_end`` of the way from the sphere's centre to the tip counts too
-        ends = centres + self.config.fit.support_end * d * self._tip_radii[:, None]
+        frac = self.config.fit.support_end if end else 0.0
+        ends = centres + frac * d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
         near = np.zeros(5, bool)
         projected = zip(self.fitter.project(centres), self.fitter.project(ends), strict=True)
@@ -502,6 +505,10 @@ class FitDriver:
             # both views (a tip off a mask stays withheld: where the fit puts it the
             # images show no hand, e.g. behind a held object)
             outlined = withheld & fitter.outlined_fingers(fit.keypoints, views)
+            if outlined.any() and cfg.support_end > 0.0:
+                # not a tip only whose end lies on a mask (its centre behind the object:
+                # there the outline rule has the depth wrong, a thumb 10-17 mm off)
+                outlined &= self.supported(fit.keypoints, (vl, vr), (None, None), end=False)[0]
             verdict[outlined] = "outlined"
         pairs = _overlapping_tips(fit.keypoints, self._tip_radii, cfg.overlap_tips)
         if pairs:
