@@ -650,9 +650,9 @@ def test_a_tip_showing_only_its_end_lies_on_the_mask() -> None:
 
 def test_a_blind_finger_whose_predicted_tip_shows_warm_starts_from_the_prediction() -> None:
     """A finger no contour point belongs to takes the synergy of the fingers seen; where
-    that tip lies on both hand masks (a fingertip beyond the object that the fit's
-    finger misses) the next warm fit starts from the synergy's angles, else from the
-    fit's."""
+    that tip lies on both hand masks and on a part cut off by an object (a fingertip
+    beyond the object that the fit's finger misses) the next warm fit starts from the
+    synergy's angles, else (off the masks, or on the palm) from the fit's."""
     from handbridge.hand import HandPose
     from handbridge.vision.estimate import HandEstimate
     from handbridge.vision.model_fit import FitResult, Silhouette
@@ -677,14 +677,21 @@ def test_a_blind_finger_whose_predicted_tip_shows_warm_starts_from_the_predictio
     est = HandEstimate(np.full((5, 3), np.nan), np.zeros(5, bool), np.zeros(5), wrist, 1.0, ())
     support = np.array([False, False, True, True, True])
     h, w = rig.left.height, rig.left.width
-    for shown in (True, False):
-        masks = tuple(_View(mask=np.full((h, w), shown)) for _ in range(2))
+    none, full = np.zeros((h, w), bool), np.ones((h, w), bool)
+    cases = {
+        # on a part cut off by an object in the left view, on the hand in the right
+        "part": (_View(mask=none, whole=full), _View(mask=full)),
+        # on the hand in both views, no part (a finger curled in front of the palm)
+        "palm": (_View(mask=full), _View(mask=full)),
+        "off": (_View(mask=none), _View(mask=none)),
+    }
+    for case, masks in cases.items():
         drv.prev = pose
         out = drv._merged(est, fit, sils, support, "fill", False, None, masks)  # type: ignore[arg-type]
         # the blind index reports the synergy's tip (not seen) either way
         assert not out.seen[1] and not np.allclose(out.tips[1], kp[8])
         got = drv.prev.angles
-        if shown:
+        if case == "part":
             np.testing.assert_allclose(got[5:8], (0.9, 0.9, 0.6))
             assert got[4] == 0.0
         else:

@@ -10,8 +10,8 @@ tip counts as seen only where the images support it (on both hand masks; beside 
 object, where it forms the hand's outline, `SilhouetteFitter.tip_evidence`); crossed
 neighbouring fingers are not seen; a finger no contour point belongs to is predicted
 like the fingers seen (``fit.blind_synergy``), and where that prediction's tip lies on
-both hand masks (a fingertip beyond the object the fit's finger misses) the next warm
-fit starts from it. Units: metres, radians, pixels, seconds.
+both hand masks and on a part cut off by the object (a fingertip beyond the object the
+fit's finger misses) the next warm fit starts from it. Units: metres, radians, pixels, seconds.
 """
 
 from __future__ import annotations
@@ -560,20 +560,28 @@ class FitDriver:
             # a hidden finger no contour point belongs to (its pose is not observed at
             # all: behind a held object) is predicted like the fingers seen: fingers
             # close together in a grasp; the fit itself warm-starts the next frame
-            # unless the images show skin where the prediction puts the tip
+            # unless a part cut off by the object shows where the prediction puts the tip
             _, count = self.fitter.part_residuals(fit.keypoints, views)
             blind = hidden & (count[:5].max(axis=1) == 0)
             if blind[1:].any():
                 q = _synergy_angles(fit.pose.angles, blind, support)
                 pose = HandPose(side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q)
                 fit_tips = self.model.forward(pose)[list(TIP_INDICES)]
-                if masks is not None:
-                    # a blind finger whose synergy tip lies on both hand masks (a
-                    # fingertip showing beyond the object the fit's finger misses):
-                    # the next warm start takes the synergy's angles for it
+                if masks is not None and any(v.whole is not None for v in masks):
+                    # a blind finger whose synergy tip lies on both hand masks and on
+                    # a part cut off by an object in one view (a fingertip showing
+                    # beyond the object the fit's finger misses; not a finger curled
+                    # in front of the palm): the next warm start takes the synergy's
+                    # angles for it
                     kp = self.model.forward(pose)
                     on, _ = self.supported(kp, masks, (None, None))
-                    restart = blind & on
+                    on_part = np.zeros(5, bool)
+                    for k, v in enumerate(masks):
+                        if v.whole is not None and v.mask is not None:
+                            pair = list(masks)
+                            pair[k] = View(mask=v.whole & ~v.mask, origin=v.origin)
+                            on_part |= self.supported(kp, (pair[0], pair[1]), (None, None))[0]
+                    restart = blind & on & on_part
                     if restart[1:].any():
                         q0 = _synergy_angles(fit.pose.angles, restart, support)
                         self.prev = HandPose(

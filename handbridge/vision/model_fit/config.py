@@ -230,9 +230,10 @@ class TipEvidenceConfig:
     to in either view (its pose is not observed at all, e.g. behind a held cylinder)
     with the mean flexion of the fingers seen in that frame and zero abduction (fingers
     close together in a grasp), not with the fit's unconstrained angles; the fit itself
-    warm-starts the next frame, but where the predicted tip lies on both hand masks (a
-    fingertip beyond the object that the fit's finger misses) the prediction's angles
-    do."""
+    warm-starts the next frame, but where the predicted tip lies on both hand masks and
+    on a part cut off by the object in one view (a fingertip beyond the object that the
+    fit's finger misses; a finger curled in front of the palm lies on no part) the
+    prediction's angles do."""
 
     def __post_init__(self) -> None:
         _require(self.support_px > 0.0, "support_px", "> 0", self.support_px)
