@@ -640,9 +640,16 @@ def test_a_tip_showing_only_its_end_lies_on_the_mask() -> None:
     assert cfg.support_end > 0.0
     ok, _ = tracker._fit.supported(kp, views, (None, None))
     assert ok.all()
-    # the centre alone (what the outline rule asks for): not on the masks
+    # the centre alone: not on the masks
     ok, _ = tracker._fit.supported(kp, views, (None, None), end=False)
     assert not ok.any()
+    # the outline rule asks for the centre on the hand's own mask, not on a part cut
+    # off by an object
+    full = np.ones((h, w), bool)
+    on_part = (_View(mask=np.zeros((h, w), bool), whole=full), _View(mask=full))
+    assert tracker._fit.supported(kp, on_part, (None, None))[0].all()
+    assert not tracker._fit.on_hand(kp, on_part).any()
+    assert tracker._fit.on_hand(kp, (_View(mask=full), _View(mask=full))).all()
     t0 = HandTracker(rig, TrackerConfig(fit=replace(cfg, support_end=0.0)))
     ok, _ = t0._fit.supported(kp, views, (None, None))
     assert not ok.any()

@@ -328,6 +328,13 @@ class FitDriver:
                 _near_occluder(p, occ, rad.astype(np.int64), near)
         return ok, near
 
+    def on_hand(self, fit_kp: np.ndarray, views: tuple[View, View]) -> np.ndarray:
+        """(5,) bool: fitted tips whose tip-sphere centre falls on the hand's own mask
+        (``View.mask``, without the parts cut off by an object; within a pixel) in both
+        views."""
+        hand = tuple(View(mask=v.mask, origin=v.origin) for v in views)
+        return self.supported(fit_kp, (hand[0], hand[1]), (None, None), end=False)[0]
+
     def joints_on_masks(self, fit_kp: np.ndarray, views: tuple[View, View]) -> np.ndarray:
         """(5,) bool: fingers (FINGERS order) of keypoints ``fit_kp`` (21, 3) [m] whose
         two distal joints (thumb: mcp and ip; fingers: pip and dip) both fall on the
@@ -505,10 +512,12 @@ class FitDriver:
             # both views (a tip off a mask stays withheld: where the fit puts it the
             # images show no hand, e.g. behind a held object)
             outlined = withheld & fitter.outlined_fingers(fit.keypoints, views)
-            if outlined.any() and cfg.support_end > 0.0:
-                # not a tip only whose end lies on a mask (its centre behind the object:
-                # there the outline rule has the depth wrong, a thumb 10-17 mm off)
-                outlined &= self.supported(fit.keypoints, (vl, vr), (None, None), end=False)[0]
+            if outlined.any():
+                # only a tip whose sphere centre lies on the hand's own mask in both
+                # views: not one on a part cut off by an object, nor one only whose end
+                # lies on a mask (a thumb behind a held cylinder, fitted 10-17 mm off
+                # in depth; a fingertip beyond the object forms the outline instead)
+                outlined &= self.on_hand(fit.keypoints, (vl, vr))
             verdict[outlined] = "outlined"
         pairs = _overlapping_tips(fit.keypoints, self._tip_radii, cfg.overlap_tips)
         if pairs:
