@@ -5,10 +5,10 @@ In each image: skin probability and hysteresis at ``detect_scale`` to find hand 
 skin parts of the hand cut off by an object grouped with it (``group_parts``); then, at
 full resolution in the hand blob's region, the hand's mask (the largest seeded skin
 component) and its parts (grouped ones; in a region without any, skin bordered by an
-object: a fingertip sliver beyond it), its sub-pixel contour resampled to ``contour_points`` and the fingertip
-candidates (k-curvature, circle fits). The same processor gives the view's palm rim,
-the pixels that may hide the hand (the model fit's occluder) and adapts its skin model
-from a confidently tracked hand. Units: pixels.
+object: a fingertip sliver beyond it), its sub-pixel contour resampled to
+``contour_points`` and the fingertip candidates (k-curvature, circle fits). The same
+processor gives the view's palm rim, the pixels that may hide the hand (the model fit's
+occluder) and adapts its skin model from a confidently tracked hand. Units: pixels.
 """
 
 from __future__ import annotations
