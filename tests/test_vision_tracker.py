@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
 from test_vision_fingertips import spread_angles
-from test_vision_support import SKIN_TONES_BGR, draw_hand, hand_pose_facing, render_pair
+from test_vision_support import (
+    SKIN_TONES_BGR,
+    background,
+    draw_hand,
+    hand_pose_facing,
+    render_pair,
+)
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import TIP_INDICES, HandModel
@@ -550,3 +558,187 @@ def test_merged_blob_has_the_moments_of_the_union() -> None:
     u0, v0, w, h = union.bbox
     assert u0 <= xs.min() and v0 <= ys.min() and u0 + w > xs.max() and v0 + h > ys.max()
     assert union.label == parts[0].label
+
+
+def _sliver_scene(object_colour: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """A plain image with a skin ellipse (the hand), a bar of ``object_colour`` across
+    its right end and the end beyond the bar (a fingertip sliver of about 45 px^2), and
+    the sliver's mask."""
+    img = background(np.random.default_rng(0), 480, 640)
+    cv2.ellipse(img, (320, 240), (45, 28), 0.0, 0.0, 360.0, SKIN_TONES_BGR[0], -1)
+    skin = np.zeros((480, 640), bool)
+    skin[np.all(img == SKIN_TONES_BGR[0], axis=2)] = True
+    cv2.rectangle(img, (355, 200), (362, 280), object_colour, -1)
+    sliver = skin & np.all(img == SKIN_TONES_BGR[0], axis=2)
+    sliver[:, :363] = False
+    return img, sliver
+
+
+@pytest.mark.parametrize("grouped", [True, False])
+def test_a_fingertip_sliver_beyond_an_object_joins_the_fit_silhouette(
+    skin: SkinModel, grouped: bool
+) -> None:
+    """The end of a finger showing beyond a held object is a sliver of some 45 px^2: it
+    joins the hand's silhouette, found by the detect-scale grouping or not (a sliver
+    beside the hand box: an object borders it); beyond a bar of background colour it
+    does not."""
+    img, sliver = _sliver_scene((200, 120, 40))
+    assert 30 <= sliver.sum() <= 70
+    tracker = HandTracker(default_rig(), skin=skin)
+    view_proc = tracker._views[0]
+    blobs = view_proc.blobs(img, tracker._frames)
+    assert blobs
+    if not grouped:
+        view_proc._grouped.clear()  # the grouping at detect_scale missed it
+    view = view_proc.region(img, blobs[0], 0.5)
+    assert view.silhouette is not None and view.mask is not None
+    x0, y0 = view.origin
+    h, w = view.silhouette.shape
+    want = sliver[y0 : y0 + h, x0 : x0 + w]
+    assert want.sum() == sliver.sum()  # within the region
+    assert view.parts
+    assert (view.silhouette & want).sum() >= 0.9 * want.sum()
+    assert not (view.mask & want).any()
+    # the same sliver beyond a bar of the background's colour: no object, no part
+    img, sliver = _sliver_scene((150, 120, 100))
+    tracker = HandTracker(default_rig(), skin=skin)
+    view_proc = tracker._views[0]
+    blobs = view_proc.blobs(img, tracker._frames)
+    view = view_proc.region(img, blobs[0], 0.5)
+    assert not view.parts and view.whole is None
+
+
+def test_a_tip_showing_only_its_end_lies_on_the_mask() -> None:
+    """A fitted tip whose sphere centre is hidden (off the mask) but whose end shows is
+    supported (``support_end``); with the end hidden too it is not."""
+    from handbridge.hand import HandPose
+    from handbridge.vision.views import View as _View
+
+    rig = default_rig()
+    tracker = HandTracker(rig, TrackerConfig())
+    model = tracker.model
+    truth = HandPose(side="right", wrist_pose=hand_pose_facing(model, 0.5), angles=np.zeros(20))
+    kp = model.forward(truth)
+    tips = kp[list(TIP_INDICES)]
+    d = tips - kp[[3, 7, 11, 15, 19]]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = np.asarray(model.finger_radii)[:, None]
+    cfg = tracker.config.fit
+    h, w = rig.left.height, rig.left.width
+    masks = []
+    for k in range(2):
+        m = np.zeros((h, w), bool)
+        # a disc of 1.5 px about the point 0.8 of the radius toward the tip's end
+        for uv in rig.project(tips - d * r + 0.8 * d * r)[k]:
+            cv2.circle(m.view(np.uint8), tuple(int(v) for v in np.rint(uv)), 1, 1, -1)
+        masks.append(m)
+    views = (_View(mask=masks[0]), _View(mask=masks[1]))
+    centres = rig.project(tips - d * r)
+    for k in range(2):  # the centres themselves lie off the masks
+        for uv in np.rint(centres[k]).astype(int):
+            assert not masks[k][uv[1] - 1 : uv[1] + 2, uv[0] - 1 : uv[0] + 2].any()
+    assert cfg.support_end > 0.0
+    ok, _ = tracker._fit.supported(kp, views, (None, None))
+    assert ok.all()
+    # the centre alone: not on the masks
+    ok, _ = tracker._fit.supported(kp, views, (None, None), end=False)
+    assert not ok.any()
+    # the outline rule asks for the centre on the hand's own mask, not on a part cut
+    # off by an object
+    full = np.ones((h, w), bool)
+    on_part = (_View(mask=np.zeros((h, w), bool), whole=full), _View(mask=full))
+    assert tracker._fit.supported(kp, on_part, (None, None))[0].all()
+    assert not tracker._fit.on_hand(kp, on_part).any()
+    assert tracker._fit.on_hand(kp, (_View(mask=full), _View(mask=full))).all()
+    t0 = HandTracker(rig, TrackerConfig(fit=replace(cfg, support_end=0.0)))
+    ok, _ = t0._fit.supported(kp, views, (None, None))
+    assert not ok.any()
+
+
+def test_a_blind_finger_whose_predicted_tip_shows_warm_starts_from_the_prediction() -> None:
+    """A finger no contour point belongs to takes the synergy of the fingers seen; where
+    that tip lies on both hand masks and on a part cut off by an object (a fingertip
+    beyond the object that the fit's finger misses) the next warm fit starts from the
+    synergy's angles, else (off the masks, or on the palm) from the fit's."""
+    from handbridge.hand import HandPose
+    from handbridge.vision.estimate import HandEstimate
+    from handbridge.vision.model_fit import FitResult, Silhouette
+    from handbridge.vision.views import View as _View
+
+    rig = default_rig()
+    tracker = HandTracker(rig, TrackerConfig())
+    drv = tracker._fit
+    assert drv is not None
+    model = tracker.model
+    q = np.zeros(20)
+    for f in (2, 3, 4):  # middle..little curled as round a cylinder; the index straight
+        q[4 * f + 1 : 4 * f + 4] = (0.9, 0.9, 0.6)
+    wrist = hand_pose_facing(model, 0.5)
+    pose = HandPose(side=model.side, wrist_pose=wrist, angles=q)
+    kp = model.forward(pose)
+    fit = FitResult(pose, kp, kp[list(TIP_INDICES)], 0.1, True, 1)
+    pts = kp[[0, 4, 12, 16, 20]]  # the contour: the wrist, the thumb and curled tips
+    sils = tuple(Silhouette(np.zeros((4, 4)), np.zeros(2), uv, 1.0) for uv in rig.project(pts))
+    _, count = drv.fitter.part_residuals(kp, sils)
+    assert count[1].max() == 0  # the index blind
+    est = HandEstimate(np.full((5, 3), np.nan), np.zeros(5, bool), np.zeros(5), wrist, 1.0, ())
+    support = np.array([False, False, True, True, True])
+    h, w = rig.left.height, rig.left.width
+    none, full = np.zeros((h, w), bool), np.ones((h, w), bool)
+    cases = {
+        # on a part cut off by an object in the left view, on the hand in the right
+        "part": (_View(mask=none, whole=full), _View(mask=full)),
+        # on the hand in both views, no part (a finger curled in front of the palm)
+        "palm": (_View(mask=full), _View(mask=full)),
+        "off": (_View(mask=none), _View(mask=none)),
+    }
+    for case, masks in cases.items():
+        drv.prev = pose
+        out = drv._merged(est, fit, sils, support, "fill", False, None, masks)  # type: ignore[arg-type]
+        # the blind index reports the synergy's tip (not seen) either way
+        assert not out.seen[1] and not np.allclose(out.tips[1], kp[8])
+        got = drv.prev.angles
+        if case == "part":
+            np.testing.assert_allclose(got[5:8], (0.9, 0.9, 0.6))
+            assert got[4] == 0.0
+        else:
+            np.testing.assert_array_equal(got, q)
+
+
+def test_tips_fitted_into_each_other_keep_the_one_the_outline_shows() -> None:
+    """Two fitted tips whose spheres touch or interpenetrate (the thumb fitted through a
+    held cylinder onto the index tip beyond it) are a pair; of a pair, the finger with
+    less than half the other's contour points on its distal capsule is not reported;
+    tips a finger's width apart are no pair."""
+    from handbridge.hand import HandPose
+    from handbridge.vision.fit_driver import _overlap_losers, _overlapping_tips
+
+    model = HandModel.default()
+    kp = model.forward(
+        HandPose(side="right", wrist_pose=hand_pose_facing(model, 0.5), angles=np.zeros(20))
+    )
+    radii = np.asarray(model.finger_radii, dtype=np.float64)
+    assert _overlapping_tips(kp, radii, 1.05) == []  # an open hand
+    moved = kp.copy()
+    shift = kp[8] - kp[4]  # the thumb's distal segment moved onto the index tip
+    moved[3:5] += shift + np.array([0.0, 0.0, 0.004])
+    assert _overlapping_tips(moved, radii, 1.05) == [(0, 1)]
+    assert _overlapping_tips(moved, radii, 0.0) == []
+    lose = _overlap_losers([(0, 1)], np.array([1, 8, 10, 10, 3]))
+    np.testing.assert_array_equal(lose, [True, False, False, False, False])
+    # both form the outline (fingertips touching in a pinch): neither
+    assert not _overlap_losers([(0, 1)], np.array([6, 8, 10, 10, 3])).any()
+    # only a finger fitted through an object loses: its joints off a hand mask
+    from handbridge.vision.views import View as _View
+
+    rig = default_rig()
+    drv = HandTracker(rig, TrackerConfig())._fit
+    assert drv is not None
+    h, w = rig.left.height, rig.left.width
+    full = (_View(mask=np.ones((h, w), bool)), _View(mask=np.ones((h, w), bool)))
+    assert drv.joints_on_masks(moved, full).all()
+    holed = np.ones((h, w), bool)
+    u, v = np.rint(rig.project(moved[[3]])[0][0]).astype(int)
+    holed[v - 3 : v + 4, u - 3 : u + 4] = False  # an object over the thumb's ip joint
+    on = drv.joints_on_masks(moved, (_View(mask=holed), full[1]))
+    np.testing.assert_array_equal(on, [False, True, True, True, True])

@@ -9,7 +9,9 @@ the left blob's major axis (`_blob_rotations`), each with the generic postures. 
 tip counts as seen only where the images support it (on both hand masks; beside an
 object, where it forms the hand's outline, `SilhouetteFitter.tip_evidence`); crossed
 neighbouring fingers are not seen; a finger no contour point belongs to is predicted
-like the fingers seen (``fit.blind_synergy``). Units: metres, radians, pixels, seconds.
+like the fingers seen (``fit.blind_synergy``), and where that prediction's tip lies on
+both hand masks and on a part cut off by the object (a fingertip beyond the object the
+fit's finger misses) the next warm fit starts from it. Units: metres, radians, pixels, seconds.
 """
 
 from __future__ import annotations
@@ -288,31 +290,65 @@ class FitDriver:
         fit_kp: np.ndarray,
         views: tuple[View, View],
         occluders: tuple[np.ndarray | None, np.ndarray | None],
+        end: bool = True,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(5,) bool each: whether each fitted tip's tip-sphere centre falls on the hand
-        mask (within a pixel) in both images (a tip hidden by an object is not
-        supported), and whether an occluder pixel lies within ``fit.support_near`` tip
-        radii of it in either image (beside an object: `SilhouetteFitter.tip_evidence`
-        decides)."""
+        """(5,) bool each: whether each fitted tip's tip-sphere centre, or the point
+        ``fit.support_end`` of its radius from the centre toward the tip (a fingertip
+        showing only its end beyond an object), falls on the hand mask (within a pixel)
+        in both images (a tip hidden by an object is not supported), and whether an
+        occluder pixel lies within ``fit.support_near`` tip radii of it in either image
+        (beside an object: `SilhouetteFitter.tip_evidence` decides). Without ``end``
+        the centre alone counts."""
         d = fit_kp[list(TIP_INDICES)] - fit_kp[[3, 7, 11, 15, 19]]
         d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
         centres = fit_kp[list(TIP_INDICES)] - d * self._tip_radii[:, None]
+        # a fingertip beyond an object may show only its end (a sliver): the point
+        # ``fit.support_end`` of the way from the sphere's centre to the tip counts too
+        frac = self.config.fit.support_end if end else 0.0
+        ends = centres + frac * d * self._tip_radii[:, None]
         ok = np.ones(5, bool)
         near = np.zeros(5, bool)
-        for k, (uv, v, occ) in enumerate(
-            zip(self.fitter.project(centres), views, occluders, strict=True)
-        ):
+        projected = zip(self.fitter.project(centres), self.fitter.project(ends), strict=True)
+        for k, ((uv, uv_end), v, occ) in enumerate(zip(projected, views, occluders, strict=True)):
             sil = v.silhouette
             if sil is None:
                 return np.zeros(5, bool), near
-            p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
-            _on_mask(p, sil, ok)
+            o = np.asarray(v.origin)
+            p = np.nan_to_num(np.rint(uv - o), nan=-10).astype(np.int64)
+            pe = np.nan_to_num(np.rint(uv_end - o), nan=-10).astype(np.int64)
+            on = np.ones(5, bool)
+            _on_mask(p, sil, on)
+            on_end = np.ones(5, bool)
+            _on_mask(pe, sil, on_end)
+            ok &= on | on_end
             if occ is not None:
                 f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
                 r_m = self.config.fit.support_near * self._tip_radii  # [m]
                 rad = np.ceil(f * r_m / np.maximum(centres[:, 2], 0.05))
                 _near_occluder(p, occ, rad.astype(np.int64), near)
         return ok, near
+
+    def on_hand(self, fit_kp: np.ndarray, views: tuple[View, View]) -> np.ndarray:
+        """(5,) bool: fitted tips whose tip-sphere centre falls on the hand's own mask
+        (``View.mask``, without the parts cut off by an object; within a pixel) in both
+        views."""
+        hand = tuple(View(mask=v.mask, origin=v.origin) for v in views)
+        return self.supported(fit_kp, (hand[0], hand[1]), (None, None), end=False)[0]
+
+    def joints_on_masks(self, fit_kp: np.ndarray, views: tuple[View, View]) -> np.ndarray:
+        """(5,) bool: fingers (FINGERS order) of keypoints ``fit_kp`` (21, 3) [m] whose
+        two distal joints (thumb: mcp and ip; fingers: pip and dip) both fall on the
+        hand silhouette (within a pixel) in both views."""
+        ok = np.ones(5, bool)
+        for joint in (2, 3):
+            pts = fit_kp[[4 * f + joint for f in range(5)]]
+            for uv, v in zip(self.fitter.project(pts), views, strict=True):
+                sil = v.silhouette
+                if sil is None:
+                    return np.zeros(5, bool)
+                p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
+                _on_mask(p, sil, ok)
+        return ok
 
     # ---------------------------------------------------------------------- frame
     def update(
@@ -476,9 +512,34 @@ class FitDriver:
             # both views (a tip off a mask stays withheld: where the fit puts it the
             # images show no hand, e.g. behind a held object)
             outlined = withheld & fitter.outlined_fingers(fit.keypoints, views)
+            if outlined.any():
+                # only a tip whose sphere centre lies on the hand's own mask in both
+                # views: not one on a part cut off by an object, nor one only whose end
+                # lies on a mask (a thumb behind a held cylinder, fitted 10-17 mm off
+                # in depth; a fingertip beyond the object forms the outline instead)
+                outlined &= self.on_hand(fit.keypoints, (vl, vr))
             verdict[outlined] = "outlined"
+        pairs = _overlapping_tips(fit.keypoints, self._tip_radii, cfg.overlap_tips)
+        if pairs:
+            # two fitted tips in one place (a thumb fitted through a held cylinder onto
+            # the index tip showing beyond it): the images show one fingertip there,
+            # the finger whose distal capsule less than half as many contour points
+            # lie on as on the other's is not reported from it
+            own = np.zeros(5, np.int64)
+            for k, v in enumerate(views):
+                prim, dist = fitter.nearest_primitives(fit.keypoints, v.contour, k)
+                hit = prim[np.abs(dist) <= cfg.support_px]
+                own += np.bincount(hit[hit < 15], minlength=15)[2::3]
+            # only a finger fitted through an object (a joint off a hand mask; fingers
+            # touching, one in front of the other, lie on the masks)
+            lose = (
+                _overlap_losers(pairs, own) & ~seen & ~self.joints_on_masks(fit.keypoints, (vl, vr))
+            )
+            support &= ~lose
+            outlined &= ~lose
+            verdict[lose & np.isin(verdict, ("fit", "outlined"))] = "overlap"
         self.last_verdict = tuple(str(v) for v in verdict)
-        return self._merged(est, fit, views, support, mode, palm_bad, outlined)
+        return self._merged(est, fit, views, support, mode, palm_bad, outlined, (vl, vr))
 
     def _merged(
         self,
@@ -489,6 +550,7 @@ class FitDriver:
         mode: str,
         palm_bad: bool,
         outlined: np.ndarray | None = None,
+        masks: tuple[View, View] | None = None,
     ) -> HandEstimate:
         """``est`` with the accepted ``fit``'s tips where ``support`` (5,) bool and the
         mode allow (the others the images do not show keep the fit's value, flagged
@@ -507,12 +569,34 @@ class FitDriver:
             # a hidden finger no contour point belongs to (its pose is not observed at
             # all: behind a held object) is predicted like the fingers seen: fingers
             # close together in a grasp; the fit itself warm-starts the next frame
+            # unless a part cut off by the object shows where the prediction puts the tip
             _, count = self.fitter.part_residuals(fit.keypoints, views)
             blind = hidden & (count[:5].max(axis=1) == 0)
             if blind[1:].any():
                 q = _synergy_angles(fit.pose.angles, blind, support)
                 pose = HandPose(side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q)
                 fit_tips = self.model.forward(pose)[list(TIP_INDICES)]
+                if masks is not None and any(v.whole is not None for v in masks):
+                    # a blind finger whose synergy tip lies on both hand masks and on
+                    # a part cut off by an object in one view (a fingertip showing
+                    # beyond the object the fit's finger misses; not a finger curled
+                    # in front of the palm): the next warm start takes the synergy's
+                    # angles for it
+                    kp = self.model.forward(pose)
+                    on, _ = self.supported(kp, masks, (None, None))
+                    on_part = np.zeros(5, bool)
+                    for k, v in enumerate(masks):
+                        if v.whole is not None and v.mask is not None:
+                            pair = list(masks)
+                            pair[k] = View(mask=v.whole & ~v.mask, origin=v.origin)
+                            on_part |= self.supported(kp, (pair[0], pair[1]), (None, None))[0]
+                    restart = blind & on & on_part
+                    if restart[1:].any():
+                        q0 = _synergy_angles(fit.pose.angles, restart, support)
+                        self.prev = HandPose(
+                            side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q0
+                        )
+                        self.older = None
         tips = np.where((fill | hidden)[:, None], fit_tips, tips)
         conf = np.where(fill, MODEL_FIT_CONFIDENCE, np.where(hidden, MODEL_HIDDEN_CONFIDENCE, conf))
         conf = np.where(outlined, MODEL_OUTLINED_CONFIDENCE, conf)
@@ -538,6 +622,7 @@ VERDICTS: tuple[str, ...] = (
     "mask",
     "occluder",
     "crossed",
+    "overlap",
     "partial",
     "fit_rejected",
     "cold_wait",
@@ -547,7 +632,8 @@ VERDICTS: tuple[str, ...] = (
 contour; reported from the fit; reported from the fit though the occluder test withheld
 it (on both hand masks), its finger on the outline in both views (``fit.report_outlined``); withheld
 by the fit's evidence (its tip-sphere centre off a hand mask, beside an object without
-the outline showing it, crossed with a neighbour, not a fitted finger of a partial fit);
+the outline showing it, crossed with a neighbour, fitted into another finger's tip with
+fewer contour points of its own, not a fitted finger of a partial fit);
 no accepted fit this frame (rejected, waiting after a failed cold search, not run)."""
 
 
@@ -570,6 +656,35 @@ def _synergy_angles(q: np.ndarray, blind: np.ndarray, shown: np.ndarray) -> np.n
             out[4 * f] = 0.0
             out[4 * f + 1 : 4 * f + 4] = flex
     return out
+
+
+def _overlapping_tips(kp: np.ndarray, radii: np.ndarray, frac: float) -> list[tuple[int, int]]:
+    """The pairs (i, j), i < j, of fingers (FINGERS order) of keypoints ``kp`` (21, 3)
+    [m] whose tip spheres (``radii`` (5,) [m], centred a radius back from the tip along
+    the distal segment) lie closer than ``frac`` times the sum of their radii: fitted
+    into each other (touching fingertips, as in a pinch, lie a sum apart); none with
+    ``frac`` 0."""
+    tips = kp[list(TIP_INDICES)]
+    d = tips - kp[[3, 7, 11, 15, 19]]
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    c = tips - d * radii[:, None]
+    out = []
+    for i in range(5):
+        for j in range(i + 1, 5):
+            if np.linalg.norm(c[i] - c[j]) < frac * (radii[i] + radii[j]):
+                out.append((i, j))
+    return out
+
+
+def _overlap_losers(pairs: list[tuple[int, int]], own: np.ndarray) -> np.ndarray:
+    """(5,) bool: of each pair (i, j) of overlapping tips, the finger whose distal
+    capsule has less than half as many contour points ``own`` (5,) on it as the
+    other's (touching tips, as in a pinch, each form their own outline: neither)."""
+    lose = np.zeros(5, bool)
+    for i, j in pairs:
+        lose[i] |= 2 * own[i] < own[j]
+        lose[j] |= 2 * own[j] < own[i]
+    return lose
 
 
 def _crossed_fingers(kp: np.ndarray, wrist: np.ndarray, tol: float) -> np.ndarray:

@@ -194,6 +194,10 @@ class TipEvidenceConfig:
     """See ``support_px`` (>= 1)."""
     support_depth: float = 0.003
     """[m] and the triangulated contour near the tip within this of its surface (> 0)."""
+    support_end: float = 0.6
+    """A fitted tip lies on a hand mask when its tip sphere's centre does, or the point
+    this fraction of its radius from the centre toward the tip's end (a fingertip beyond
+    an object showing only its end) (0: the centre alone; in [0, 1])."""
     support_near: float = 8.0
     """"Next to an object": an occluder pixel within this many tip radii (about a
     finger's length) of the tip in either view (farther tips need only lie on the hand
@@ -206,6 +210,14 @@ class TipEvidenceConfig:
     lie across each other by more than this along the palm's width (the other order
     than their knuckles: fingers do not cross), and warm-starts them from zero
     abduction (>= 0)."""
+    overlap_tips: float = 1.05
+    """The tracker does not report, of two fitted tips whose tip spheres' centres lie
+    closer than this multiple of the sum of their radii (touching or fitted into each
+    other, e.g. the thumb through a held cylinder onto the index tip beyond it), the
+    one whose distal capsule has less than half as many contour points on it as the
+    other's (fingertips touching in a pinch each form their own outline) when a joint
+    of its finger lies off a hand mask (fitted through an object; a finger touching
+    another in front of it lies on the masks); 0: off (in [0, 2])."""
     report_outlined: bool = True
     """The tracker reports a fitted tip on both hand masks that the occluder test
     (``support_near``, ``support_px``) withholds when its whole finger lies on the
@@ -218,15 +230,20 @@ class TipEvidenceConfig:
     to in either view (its pose is not observed at all, e.g. behind a held cylinder)
     with the mean flexion of the fingers seen in that frame and zero abduction (fingers
     close together in a grasp), not with the fit's unconstrained angles; the fit itself
-    warm-starts the next frame."""
+    warm-starts the next frame, but where the predicted tip lies on both hand masks and
+    on a part cut off by the object in one view (a fingertip beyond the object that the
+    fit's finger misses; a finger curled in front of the palm lies on no part) the
+    prediction's angles do."""
 
     def __post_init__(self) -> None:
         _require(self.support_px > 0.0, "support_px", "> 0", self.support_px)
         _require(self.support_points >= 1, "support_points", ">= 1", self.support_points)
         _require(self.support_depth > 0.0, "support_depth", "> 0", self.support_depth)
         _require(self.support_near >= 0.0, "support_near", ">= 0", self.support_near)
+        _require(0.0 <= self.support_end <= 1.0, "support_end", "in [0, 1]", self.support_end)
         _require(self.anchor_gate > 0.0, "anchor_gate", "> 0", self.anchor_gate)
         _require(self.cross_tol >= 0.0, "cross_tol", ">= 0", self.cross_tol)
+        _require(0.0 <= self.overlap_tips <= 2.0, "overlap_tips", "in [0, 2]", self.overlap_tips)
         _require(
             isinstance(self.blind_synergy, bool), "blind_synergy", "a bool", self.blind_synergy
         )
