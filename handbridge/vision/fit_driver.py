@@ -31,6 +31,7 @@ from handbridge.vision.model_fit import (
     MODEL_HIDDEN_CONFIDENCE,
     MODEL_OUTLINED_CONFIDENCE,
     FitResult,
+    FitShape,
     Silhouette,
     SilhouetteFitter,
     prepare_silhouette,
@@ -94,6 +95,7 @@ class FitDriver:
         self.rig = rig
         self.config = config
         self._views = views
+        self.shape: FitShape | None = None  # the outline's shape (`set_shape`)
         self.set_model(model)
         # this frame's fit and the silhouettes it explains, or None (see `update`)
         # and the triangulated contour (M, 3) [m]
@@ -118,12 +120,18 @@ class FitDriver:
         """Fit ``model`` from now on (e.g. rescaled to the measured hand); the warm
         starts and the cold-search state are kept."""
         self.model = model
-        self.fitter = SilhouetteFitter(self.rig, model, self.config.fit)
+        self.fitter = SilhouetteFitter(self.rig, model, self.config.fit, self.shape)
         self._tip_radii = np.asarray(model.finger_radii, dtype=np.float64)
         # the generic postures of cold starts and each one's silhouette centre (hand
         # frame: where a cold start meets the blobs)
         self.hyp = self.fitter.hypotheses()
         self.centres = self.fitter.centre_offsets(self.hyp)
+
+    def set_shape(self, shape: FitShape) -> None:
+        """Fit the outline ``shape`` from now on (the hand's measured shape,
+        `handbridge.vision.hand_shape`); the warm starts and the cold search are kept."""
+        self.shape = shape
+        self.set_model(self.model)
 
     def reset(self) -> None:
         """Forget every model-fit state: warm starts, held fit, cold-search progress."""

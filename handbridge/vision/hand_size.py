@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from collections import OrderedDict, deque
 from collections.abc import Iterable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -35,7 +35,14 @@ from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel, HandPose, Side
 from handbridge.hand.profile import HAND_LENGTH_RANGE, HandProfile
 from handbridge.stereo import StereoFrame, StereoRig
-from handbridge.vision.model_fit import FitResult, ModelFitConfig, Silhouette, SilhouetteFitter
+from handbridge.vision.hand_shape import HandShapeConfig
+from handbridge.vision.model_fit import (
+    FitResult,
+    FitShape,
+    ModelFitConfig,
+    Silhouette,
+    SilhouetteFitter,
+)
 
 if TYPE_CHECKING:
     from handbridge.vision.skin import SkinModel
@@ -105,6 +112,9 @@ class HandSizeConfig:
     """Relative sizes the probes try in turn, about the starting length, then the starting length
     again; no more probes after that (a hand no size explains, e.g. one unlike the model, is not
     rebuilt on and on; `reset` starts over)."""
+    shape: HandShapeConfig | None = field(default_factory=HandShapeConfig)
+    """The hand's outline shape (finger radii, palm margin, wrist width) measured alongside
+    on the tracker's fits (`handbridge.vision.hand_shape`); None: the model's own."""
 
     def __post_init__(self) -> None:
         if self.probe_after < 0 or not all(-0.5 < r < 0.5 for r in self.probe_steps):
@@ -192,6 +202,7 @@ class HandSizeEstimator:
         self._start_length = float(model.hand_length)
         self._misses = 0  # frames in a row without a measurement, none held
         self._probe = 0  # the next of the probe steps
+        self._shape: FitShape | None = None  # the outline's shape (`set_shape`)
 
     # ------------------------------------------------------------------ state
     @property
@@ -232,6 +243,11 @@ class HandSizeEstimator:
         self._misses = 0
         self._probe = 0
 
+    def set_shape(self, shape: FitShape) -> None:
+        """Measure with the outline ``shape`` from now on (the fitters are rebuilt)."""
+        self._shape = shape
+        self._fitters.clear()
+
     def missed(self) -> None:
         """A frame gave no measurement (no fit offered, or `offer` kept none): counts
         toward the next probe (``config.probe_after``) while none is held."""
@@ -247,7 +263,7 @@ class HandSizeEstimator:
         key = round(length, 4)
         f = self._fitters.get(key)
         if f is None:
-            f = SilhouetteFitter(self.rig, self._base.scaled(key), self._fit_config)
+            f = SilhouetteFitter(self.rig, self._base.scaled(key), self._fit_config, self._shape)
             self._fitters[key] = f
             if len(self._fitters) > _CACHE:
                 self._fitters.popitem(last=False)

@@ -43,6 +43,7 @@ from handbridge.vision.detector.fusion import DetectedHand, DetectorFusion, Fusi
 from handbridge.vision.estimate import HandFilter, PalmSolver
 from handbridge.vision.fit_driver import FitDriver
 from handbridge.vision.hand_region import HandRegion, RegionGate
+from handbridge.vision.hand_shape import HandShapeEstimator
 from handbridge.vision.hand_size import HandSizeEstimator
 from handbridge.vision.matching import MatchConfig, match_contours
 from handbridge.vision.observation import HandObservation
@@ -154,6 +155,12 @@ class HandTracker:
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._frames = 0
         self.sizer = HandSizeEstimator(rig, model, cfg.size, cfg.fit) if cfg.estimate_size else None
+        # the hand's outline shape, measured alongside its size (None: the model's own)
+        self.shaper = (
+            HandShapeEstimator(rig, cfg.size.shape, cfg.fit)
+            if cfg.estimate_size and cfg.model_fit and cfg.size.shape is not None
+            else None
+        )
 
     @property
     def fit_rms(self) -> float | None:
@@ -198,6 +205,12 @@ class HandTracker:
         offer = self._fit.last_fit if self._fit is not None else None
         if self.sizer is None:
             return
+        if self.shaper is not None and self._fit is not None and offer is not None:
+            self.shaper.offer(offer[0], offer[1], self.model)
+            shape = self.shaper.reshape()
+            if shape is not None:  # the fit and the size search take the new outline
+                self._fit.set_shape(shape)
+                self.sizer.set_shape(shape)
         sample = None if offer is None else self.sizer.offer(*offer)
         if sample is None:
             self.sizer.missed()  # no measurement: toward a probe of another size

@@ -48,7 +48,9 @@ are used. Beside an object a fitted tip counts as seen only where it forms the h
 own outline and the triangulated contour agrees (`SilhouetteFitter.tip_evidence`). The
 capsule geometry follows the hand model (the same keypoints, ``finger_radii``,
 ``palm_half_thickness``); segment radii use the renderer's documented ratios as plain
-numbers (the vision stage never imports the renderer).
+numbers (the vision stage never imports the renderer). A `FitShape` takes the user's
+own outline: finger radii and the palm's margin scaled, the palm's width at the wrist
+(`handbridge.vision.hand_shape` measures it online).
 
 Fitted tips are estimates, not measurements: the tracker reports them with
 `MODEL_FIT_CONFIDENCE` (measured tips have 1.0, Kalman-held ones 0.3; fitted tips that the
@@ -84,7 +86,12 @@ from handbridge.vision.model_fit.fitter import (
     FitResult,
     SilhouetteFitter,
 )
-from handbridge.vision.model_fit.geometry import SEGMENT_RADIUS_SCALE, THUMB_METACARPAL_SCALE
+from handbridge.vision.model_fit.geometry import (
+    SEGMENT_RADIUS_SCALE,
+    THUMB_METACARPAL_SCALE,
+    WRIST_SPLIT,
+    FitShape,
+)
 from handbridge.vision.model_fit.silhouette import (
     Silhouette,
     off_occluder,
@@ -98,9 +105,11 @@ __all__ = [
     "MODEL_OUTLINED_CONFIDENCE",
     "SEGMENT_RADIUS_SCALE",
     "THUMB_METACARPAL_SCALE",
+    "WRIST_SPLIT",
     "ColdSearchConfig",
     "ColdStep",
     "FitResult",
+    "FitShape",
     "ModelFitConfig",
     "PartialFit",
     "PartialFitConfig",

@@ -27,6 +27,7 @@ from handbridge.vision.model_fit.geometry import (
     _EVERYWHERE,
     _FREE,
     _TIPS,
+    FitShape,
     ProjectedCapsules,
     _Geometry,
     _nearest_capsules,
@@ -105,15 +106,22 @@ class SilhouetteFitter:
         rig: the stereo rig of the images.
         model: the hand model (side, size, radii).
         config: fit settings.
+        shape: how the fitted outline departs from the model's (radii, palm margin,
+            wrist width; default: the model as it is).
     """
 
     def __init__(
-        self, rig: StereoRig, model: HandModel, config: ModelFitConfig | None = None
+        self,
+        rig: StereoRig,
+        model: HandModel,
+        config: ModelFitConfig | None = None,
+        shape: FitShape | None = None,
     ) -> None:
         self.rig = rig
         self.model = model
         self.config = cfg = config or ModelFitConfig()
-        self.geometry = _Geometry(model, cfg.axis_samples)
+        self.shape = shape or FitShape()
+        self.geometry = _Geometry(model, cfg.axis_samples, self.shape)
         lim = np.asarray(model.limits, dtype=np.float64)
         self._lo = lim[_FREE, 0]
         self._hi = lim[_FREE, 1]

@@ -52,6 +52,9 @@ class CapsuleModel(NamedTuple):
         u: (A,) axis sample positions in [0, 1].
         seg_r: (28,) [m] capsule radii (15 finger, 12 palm, thenar).
         in_r: (15 A + 13,) [m] radii of the inside samples.
+        wrist: (2,) the palm outline's wrist points, toward the index and toward the
+            little finger, as fractions of the index-little MCP distance
+            (`FitShape.wrist_width`).
     """
 
     links: np.ndarray
@@ -63,6 +66,36 @@ class CapsuleModel(NamedTuple):
     u: np.ndarray
     seg_r: np.ndarray
     in_r: np.ndarray
+    wrist: np.ndarray
+
+
+WRIST_SPLIT = (0.42, 0.38)
+"""The palm outline's wrist points toward the index and toward the little finger, as
+fractions of the index-little MCP distance, at the default `FitShape.wrist_width` (0.8)."""
+
+
+class FitShape(NamedTuple):
+    """How the fitted hand's outline departs from the hand model's (the user's own hand:
+    `handbridge.vision.hand_shape` measures it). 1.0 and 0.8 are the model as it is.
+
+    Attributes:
+        radius_scale: factor on every finger capsule's radius (and the thenar's).
+        palm_scale: factor on the palm's rim and fan capsule radius
+            (``palm_half_thickness``: the palm's margin beyond its outline points and
+            its half thickness).
+        wrist_width: the palm's width at the wrist (its two outline points there) as a
+            fraction of the index-little MCP distance, split toward the index and the
+            little finger as `WRIST_SPLIT`.
+    """
+
+    radius_scale: float = 1.0
+    palm_scale: float = 1.0
+    wrist_width: float = 0.8
+
+    def wrist(self) -> np.ndarray:
+        """(2,) the wrist points' fractions toward the index and the little finger."""
+        split = np.asarray(WRIST_SPLIT, dtype=np.float64)
+        return split * (self.wrist_width / float(split.sum()))
 
 
 class Cameras(NamedTuple):
@@ -143,9 +176,11 @@ def _rodrigues(rv: np.ndarray) -> np.ndarray:
 class _Geometry:
     """Capsule primitives of the hand model, computed from batched keypoints."""
 
-    def __init__(self, model: HandModel, axis_samples: int) -> None:
-        r = np.asarray(model.finger_radii, dtype=np.float64)
-        t = float(model.palm_half_thickness)
+    def __init__(self, model: HandModel, axis_samples: int, shape: FitShape | None = None) -> None:
+        shape = shape or FitShape()
+        r = np.asarray(model.finger_radii, dtype=np.float64) * shape.radius_scale
+        t = float(model.palm_half_thickness) * shape.palm_scale
+        self.wrist = shape.wrist()
         segs: list[tuple[int, int]] = []
         radii: list[float] = []
         for f in range(5):
@@ -186,8 +221,8 @@ class _Geometry:
         outline = np.concatenate(
             [
                 kp[:, [5, 9, 13, 17]],
-                (kp[:, 0] + 0.42 * width * across)[:, None],
-                (kp[:, 0] - 0.38 * width * across)[:, None],
+                (kp[:, 0] + self.wrist[0] * width * across)[:, None],
+                (kp[:, 0] - self.wrist[1] * width * across)[:, None],
             ],
             axis=1,
         )
@@ -224,6 +259,7 @@ def capsule_model(model: HandModel, geometry: _Geometry) -> CapsuleModel:
         g.u.copy(),
         np.concatenate([g.finger_r, g.palm_r, [g.thenar_r]]),
         np.concatenate([np.repeat(g.finger_r, len(g.u)), np.full(13, g.palm_r[0])]),
+        g.wrist.copy(),
     )
 
 
@@ -285,7 +321,7 @@ def _hand_points(x: np.ndarray, model: CapsuleModel, finger: int, out: np.ndarra
         finger: -1 writes every point; 0..4 only the points that move with that finger.
         out: (2 * 28 + 15 * A + 13 + 5, 3) written in place.
     """
-    links, rots, bases, coup, mirror, tip_r, u, _, _ = model
+    links, rots, bases, coup, mirror, tip_r, u, _, _, wrist = model
     kp = np.empty((21, 3))
     kp[0, :] = 0.0
     for f in range(5):
@@ -340,8 +376,8 @@ def _hand_points(x: np.ndarray, model: CapsuleModel, finger: int, out: np.ndarra
         ol[2, d] = kp[13, d]
         ol[3, d] = kp[17, d]
         ac = kp[5, d] - kp[17, d]
-        ol[4, d] = kp[0, d] + 0.42 * ac
-        ol[5, d] = kp[0, d] - 0.38 * ac
+        ol[4, d] = kp[0, d] + wrist[0] * ac
+        ol[5, d] = kp[0, d] - wrist[1] * ac
         ol[6, d] = (ol[0, d] + ol[1, d] + ol[2, d] + ol[3, d] + ol[4, d] + ol[5, d]) / 6.0
     for k in range(6):
         s = 15 + k
@@ -547,9 +583,11 @@ def project_capsules(
 __all__ = [
     "SEGMENT_RADIUS_SCALE",
     "THUMB_METACARPAL_SCALE",
+    "WRIST_SPLIT",
     "Cameras",
     "CapsuleModel",
     "Capsules",
+    "FitShape",
     "ProjectedCapsules",
     "cameras",
     "capsule_model",
