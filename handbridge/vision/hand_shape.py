@@ -62,9 +62,10 @@ class HandShapeConfig:
     """Once known, every ``every``-th offered fit is measured."""
     memory: int = 30
     """Measurements kept per parameter (their median is its estimate)."""
-    hysteresis: float = 0.02
+    hysteresis: float = 0.04
     """The tracker's fit is rebuilt when a parameter's estimate differs from the one it
-    fits with by more than this fraction."""
+    fits with by more than this fraction (our own renders read within 1-3 % of the
+    model's outline; a change that small is left alone)."""
     offer_rms_px: float = 3.0
     """[px] fits of the tracker up to this rms are measured (a hand whose shape the
     model does not take is never fitted within the fit's acceptance)."""

@@ -114,7 +114,11 @@ class HandSizeConfig:
     rebuilt on and on; `reset` starts over)."""
     shape: HandShapeConfig | None = field(default_factory=HandShapeConfig)
     """The hand's outline shape (finger radii, palm margin, wrist width) measured alongside
-    on the tracker's fits (`handbridge.vision.hand_shape`); None: the model's own."""
+    on the tracker's fits once the size is `HandSizeEstimator.settled`
+    (`handbridge.vision.hand_shape`); None: the model's own."""
+    settle_after: int = 10
+    """[frames] without any size measurement after which the size counts as settled (a hand
+    no size explains within ``max_rms_px``: its shape is measured at the model's size)."""
 
     def __post_init__(self) -> None:
         if self.probe_after < 0 or not all(-0.5 < r < 0.5 for r in self.probe_steps):
@@ -141,6 +145,8 @@ class HandSizeConfig:
                 f"max_rms_px > 0, offer_rms_px > 0 and refits >= 1 needed, got "
                 f"{self.max_rms_px}, {self.offer_rms_px}, {self.refits}"
             )
+        if self.settle_after < 1:
+            raise ConfigError(f"settle_after must be >= 1, got {self.settle_after}")
         if self.depth_points < 0:
             raise ConfigError(f"depth_points must be >= 0, got {self.depth_points}")
         if not self.max_flexion > 0.0:
@@ -202,6 +208,7 @@ class HandSizeEstimator:
         self._start_length = float(model.hand_length)
         self._misses = 0  # frames in a row without a measurement, none held
         self._probe = 0  # the next of the probe steps
+        self._unmeasured = 0  # frames without a measurement, none held (not reset by probes)
         self._shape: FitShape | None = None  # the outline's shape (`set_shape`)
 
     # ------------------------------------------------------------------ state
@@ -242,6 +249,7 @@ class HandSizeEstimator:
         self._edge = False
         self._misses = 0
         self._probe = 0
+        self._unmeasured = 0
 
     def set_shape(self, shape: FitShape) -> None:
         """Measure with the outline ``shape`` from now on (the fitters are rebuilt)."""
@@ -253,6 +261,14 @@ class HandSizeEstimator:
         toward the next probe (``config.probe_after``) while none is held."""
         if not self._samples:
             self._misses += 1
+            self._unmeasured += 1
+
+    @property
+    def settled(self) -> bool:
+        """The size is `known`, or ``config.settle_after`` frames gave no measurement and
+        none is held (the hand's outline shape is measured from then on: earlier, a shape
+        search would take up the size's error)."""
+        return self.known or (not self._samples and self._unmeasured >= self.config.settle_after)
 
     def wants(self) -> bool:
         """Whether the next offered fit will be measured (the schedule, see the config)."""

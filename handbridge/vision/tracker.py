@@ -205,7 +205,12 @@ class HandTracker:
         offer = self._fit.last_fit if self._fit is not None else None
         if self.sizer is None:
             return
-        if self.shaper is not None and self._fit is not None and offer is not None:
+        if (
+            self.shaper is not None
+            and self._fit is not None
+            and offer is not None
+            and self.sizer.settled
+        ):
             self.shaper.offer(offer[0], offer[1], self.model)
             shape = self.shaper.reshape()
             if shape is not None:  # the fit and the size search take the new outline
