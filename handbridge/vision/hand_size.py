@@ -19,7 +19,10 @@ The tracker asks `rescale` after each update: a new length only when the estimat
 moved more than ``hysteresis`` (relative) from the model it tracks with, so the hand
 model is rebuilt rarely. `calibrate_profile` runs the same estimate on every frame of
 a short clip and returns a `HandProfile`. The finger proportions are kept from the
-starting model (a profile's ``finger_scales``), not measured. Units: metres, pixels.
+starting model (a profile's ``finger_scales``), not measured; the outline's shape (finger
+radii, the palm's margin, its width at the wrist) is measured alongside by
+`handbridge.vision.hand_shape` once the size is `HandSizeEstimator.settled` (``shape``),
+and the length searches fit with it. Units: metres, pixels.
 """
 
 from __future__ import annotations
