@@ -17,14 +17,14 @@ from handbridge.vision.model_fit import FitShape, Silhouette, SilhouetteFitter, 
 _TIPS = list(TIP_INDICES)
 
 
-def _pose(model: HandModel, rng: np.random.Generator) -> HandPose:
-    """A loosely closed hand, palm toward the cameras, about 0.5 m away, moved and
-    opened at random."""
+def _pose(model: HandModel, rng: np.random.Generator, flex: float = 1.0) -> HandPose:
+    """A hand a little flexed (``flex`` times), palm toward the cameras, about 0.5 m
+    away, moved and opened at random."""
     q = np.zeros(20)
     for f in range(1, 5):
-        q[4 * f + 1] = 0.6
-        q[4 * f + 2] = 0.9
-        q[4 * f + 3] = model.couplings[f] * 0.9
+        q[4 * f + 1] = 0.3 * flex
+        q[4 * f + 2] = 0.45 * flex
+        q[4 * f + 3] = model.couplings[f] * 0.45 * flex
     q[1] = 0.3
     w = np.eye(4)
     w[:3, :3] = np.column_stack([(0.0, 0.0, -1.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0)])
@@ -64,16 +64,19 @@ def _drift(
     return float(np.median(np.linalg.norm(r.tips - model.forward(pose)[_TIPS], axis=1)))
 
 
-def _estimate(true_shape: FitShape, frames: int = 12) -> tuple[HandShapeEstimator, list]:
+def _estimate(
+    true_shape: FitShape, frames: int = 12, flex: float = 1.0
+) -> tuple[HandShapeEstimator, list]:
     """The estimate after ``frames`` fits (warm from the true pose, the model's own
-    outline) of silhouettes drawn with ``true_shape``."""
+    outline) of silhouettes drawn with ``true_shape`` (fingers ``flex`` times as
+    flexed as `_pose`'s)."""
     rig, model = default_rig(), HandModel.default()
     drawer = SilhouetteFitter(rig, model, shape=true_shape)
     est = HandShapeEstimator(rig, HandShapeConfig(every=1))
     rng = np.random.default_rng(0)
     seen = []
     for _ in range(frames):
-        pose = _pose(model, rng)
+        pose = _pose(model, rng, flex)
         views = _draw(drawer, pose)
         fit = SilhouetteFitter(rig, model, shape=est.shape).fit(views, pose, warm=True)
         est.offer(views, fit, model)
@@ -102,6 +105,13 @@ def test_shape_estimate_recovers_a_narrow_palm_and_wrist() -> None:
     assert abs(shape.palm_scale - 0.6) < 0.06
     assert abs(shape.wrist_width - 0.55) < 0.05
     assert est.known
+
+
+def test_a_closed_hand_is_not_measured() -> None:
+    """Fingers over the palm hide their width: a fist's outline is left unmeasured."""
+    est, _ = _estimate(FitShape(radius_scale=0.8), frames=3, flex=5.0)
+    assert all(len(est.samples(p)) == 0 for p in est.config.parameters)
+    assert est.shape == FitShape() and est.reshape() is None
 
 
 def test_the_models_own_outline_is_left_as_it_is() -> None:

@@ -39,6 +39,9 @@ from handbridge.vision.model_fit.geometry import FitShape
 SHAPE_PARAMETERS: Final = ("radius_scale", "palm_scale", "wrist_width")
 """The `FitShape` fields the estimator may measure."""
 
+_FLEX = np.array([4 * f + j for f in range(1, 5) for j in (1, 2)])
+"""Rows of the MCP and PIP flexion of index..little in `JOINT_NAMES` order."""
+
 _CACHE = 48
 """Fitters kept (each is a few ms to build; values are rounded to ``resolution``)."""
 
@@ -74,6 +77,11 @@ class HandShapeConfig:
     not explained)."""
     refits: int = 2
     """Warm fits per value (the pose adapts to the new shape)."""
+    max_flexion: float = 0.4
+    """[rad] a fit whose fingers (index..little) are flexed more than this on average (MCP
+    and PIP) is not measured: in a fist the fingers overlap the palm and a thinner or
+    narrower outline explains it about as well (our own power-grasp renders read
+    thinner fingers there and tracked worse); open fingers show their width."""
     resolution: float = 0.005
     """Values are rounded to this (the fitters are cached by value)."""
     radius_range: tuple[float, float] = (0.6, 1.3)
@@ -116,6 +124,8 @@ class HandShapeConfig:
                 f"min_frames >= 1, every >= 1 and memory >= min_frames needed, got "
                 f"{self.min_frames}, {self.every}, {self.memory}"
             )
+        if not self.max_flexion > 0.0:
+            raise ConfigError(f"max_flexion must be > 0 [rad], got {self.max_flexion}")
         if not (self.hysteresis >= 0.0 and self.resolution > 0.0 and self.refits >= 1):
             raise ConfigError(
                 f"hysteresis >= 0, resolution > 0 and refits >= 1 needed, got "
@@ -277,12 +287,15 @@ class HandShapeEstimator:
         self, views: tuple[Silhouette, Silhouette], fit: FitResult, model: HandModel
     ) -> ShapeSample | None:
         """Offer one frame's fit (the silhouettes and the tracker's fit of them with
-        ``model``): measured when the schedule wants it and the fit is within
-        ``offer_rms_px``; the next parameter in turn is searched and its sample kept when
-        the best value explains the silhouettes (``max_rms_px``). Returns the sample, or
-        None when the frame was not measured or not kept."""
+        ``model``): measured when the schedule wants it, the fit is within
+        ``offer_rms_px`` and its fingers are open (``max_flexion``); the next parameter
+        in turn is searched and its sample kept when the best value explains the
+        silhouettes (``max_rms_px``). Returns the sample, or None when the frame was not
+        measured or not kept."""
         if not (np.isfinite(fit.rms_px) and fit.rms_px <= self.config.offer_rms_px):
             return None
+        if float(np.mean(np.asarray(fit.pose.angles)[_FLEX])) > self.config.max_flexion:
+            return None  # a closed hand: its outline does not show the fingers' width
         self._offered += 1
         if not self.wants():
             return None
