@@ -10,7 +10,7 @@ from handbridge.errors import ConfigError
 from handbridge.hand import TIP_INDICES, HandModel, HandPose
 from handbridge.stereo import default_rig
 from handbridge.vision import TrackerConfig
-from handbridge.vision.hand_shape import HandShapeConfig, HandShapeEstimator
+from handbridge.vision.hand_shape import SHAPE_PARAMETERS, HandShapeConfig, HandShapeEstimator
 from handbridge.vision.hand_size import HandSizeConfig
 from handbridge.vision.model_fit import FitShape, Silhouette, SilhouetteFitter, prepare_silhouette
 
@@ -65,14 +65,17 @@ def _drift(
 
 
 def _estimate(
-    true_shape: FitShape, frames: int = 12, flex: float = 1.0
+    true_shape: FitShape,
+    frames: int = 12,
+    flex: float = 1.0,
+    parameters: tuple[str, ...] = SHAPE_PARAMETERS,
 ) -> tuple[HandShapeEstimator, list]:
     """The estimate after ``frames`` fits (warm from the true pose, the model's own
     outline) of silhouettes drawn with ``true_shape`` (fingers ``flex`` times as
-    flexed as `_pose`'s)."""
+    flexed as `_pose`'s), measuring ``parameters``."""
     rig, model = default_rig(), HandModel.default()
     drawer = SilhouetteFitter(rig, model, shape=true_shape)
-    est = HandShapeEstimator(rig, HandShapeConfig(every=1))
+    est = HandShapeEstimator(rig, HandShapeConfig(parameters=parameters, every=1))
     rng = np.random.default_rng(0)
     seen = []
     for _ in range(frames):
@@ -86,10 +89,10 @@ def _estimate(
 
 def test_shape_estimate_recovers_thinner_fingers_and_the_fit_stops_drifting() -> None:
     true_shape = FitShape(radius_scale=0.8)
-    est, seen = _estimate(true_shape)
+    est, seen = _estimate(true_shape, parameters=HandShapeConfig().parameters)
     shape = est.shape
     assert abs(shape.radius_scale - 0.8) < 0.03
-    assert abs(shape.palm_scale - 1.0) < 0.05
+    assert shape.palm_scale == 1.0  # not measured by default
     assert abs(shape.wrist_width - 0.8) < 0.04
     model = HandModel.default()
     for views, pose in seen[:2]:

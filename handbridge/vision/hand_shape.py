@@ -50,8 +50,11 @@ _CACHE = 48
 class HandShapeConfig:
     """Settings of the online hand-shape estimate."""
 
-    parameters: tuple[str, ...] = SHAPE_PARAMETERS
-    """The `FitShape` fields measured, in turn (a subset of `SHAPE_PARAMETERS`)."""
+    parameters: tuple[str, ...] = ("radius_scale", "wrist_width")
+    """The `FitShape` fields measured, in turn (a subset of `SHAPE_PARAMETERS`). The palm's
+    margin (``palm_scale``) is not measured by default: our own renders' palms (a slab with
+    rounded rims) read it 4-5 % thin in a power grasp, and the fit with it tracked worse
+    there (1.03 -> 1.39 mm, seed 611)."""
     points: int = 5
     """Values per search (odd, >= 3), evenly spaced."""
     span: float = 0.1
@@ -192,8 +195,19 @@ class HandShapeEstimator:
     # ------------------------------------------------------------------ state
     @property
     def shape(self) -> FitShape:
-        """The current estimate (each parameter's median, the start's before any)."""
-        values = {p: float(np.median(np.asarray(s))) for p, s in self._samples.items() if len(s)}
+        """The current estimate: each parameter's median once it has ``min_frames``
+        measurements, the start's value before (one frame's reading does not rebuild the
+        fit)."""
+        return self._medians(self.config.min_frames)
+
+    def _medians(self, least: int) -> FitShape:
+        """The start with each parameter of at least ``least`` (>= 1) measurements at
+        their median."""
+        values = {
+            p: float(np.median(np.asarray(s)))
+            for p, s in self._samples.items()
+            if len(s) >= max(least, 1)
+        }
         return self._start._replace(**values)
 
     @property
@@ -237,11 +251,11 @@ class HandShapeEstimator:
         return f
 
     def grid(self, parameter: str, centre: float | None = None) -> np.ndarray:
-        """(P,) the values a search of ``parameter`` around ``centre`` (default: its
-        estimate) tries: +-``span`` (+-``search_span`` while the parameter is not
+        """(P,) the values a search of ``parameter`` around ``centre`` (default: the
+        median of its readings held) tries: +-``span`` (+-``search_span`` while the parameter is not
         known), rounded to ``resolution``, within its range."""
         cfg = self.config
-        c = float(getattr(self.shape, parameter)) if centre is None else float(centre)
+        c = float(getattr(self._medians(1), parameter)) if centre is None else float(centre)
         lo, hi = cfg.bounds(parameter)
         c = min(max(c, lo), hi)
         span = cfg.span if len(self._samples[parameter]) >= cfg.min_frames else cfg.search_span
@@ -258,10 +272,11 @@ class HandShapeEstimator:
         values: np.ndarray | None = None,
     ) -> ShapeSample:
         """The value of ``parameter`` among ``values`` (default `grid`) that leaves the
-        least rms silhouette residual, the other parameters at their estimates; each
+        least rms silhouette residual, the other parameters at the medians of their
+        readings held; each
         value's fit starts warm from ``pose`` (the tracker's fit of ``model``)."""
         vals = self.grid(parameter) if values is None else np.asarray(values, np.float64)
-        base = self.shape
+        base = self._medians(1)  # the searches go on from every reading held
         rms = np.full(len(vals), np.inf)
         poses: list[HandPose] = []
         for i, v in enumerate(vals):
