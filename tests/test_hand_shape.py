@@ -157,11 +157,20 @@ def test_bad_shape_settings_raise() -> None:
         )
 
 
-def test_tracker_measures_the_shape_with_the_size_and_can_leave_it_off() -> None:
+def test_tracker_measures_the_shape_with_the_size_when_asked() -> None:
     from handbridge.vision import HandTracker
 
     rig = default_rig()
-    on = HandTracker(rig, TrackerConfig(estimate_size=True))
-    off = HandTracker(rig, TrackerConfig(estimate_size=True, size=HandSizeConfig(shape=None)))
+    size = HandSizeConfig(shape=HandShapeConfig())
+    on = HandTracker(rig, TrackerConfig(estimate_size=True, size=size))
+    off = HandTracker(rig, TrackerConfig(estimate_size=True))
     assert on.shaper is not None and off.shaper is None
-    assert HandTracker(rig, TrackerConfig()).shaper is None
+    assert HandTracker(rig, TrackerConfig(size=size)).shaper is None  # no size estimate
+    # the shape reaches the fit, survives a rescale, and the size searches fit with it
+    thin = FitShape(radius_scale=0.8, wrist_width=0.6)
+    assert on._fit is not None and on.sizer is not None
+    on._fit.set_shape(thin)
+    on.sizer.set_shape(thin)
+    on.set_model(on.model.scaled(0.2))
+    assert on._fit.fitter.shape == thin and on._fit.fitter.model.hand_length == 0.2
+    assert on.sizer._fitter(0.19).shape == thin

@@ -20,16 +20,16 @@ moved more than ``hysteresis`` (relative) from the model it tracks with, so the 
 model is rebuilt rarely. `calibrate_profile` runs the same estimate on every frame of
 a short clip and returns a `HandProfile`. The finger proportions are kept from the
 starting model (a profile's ``finger_scales``), not measured; the outline's shape (finger
-radii, the palm's margin, its width at the wrist) is measured alongside by
-`handbridge.vision.hand_shape` once the size is `HandSizeEstimator.settled` (``shape``),
-and the length searches fit with it. Units: metres, pixels.
+radii, the palm's margin, its width at the wrist) can be measured alongside by
+`handbridge.vision.hand_shape` once the size is `HandSizeEstimator.settled` (``shape``,
+off by default), and the length searches then fit with it. Units: metres, pixels.
 """
 
 from __future__ import annotations
 
 from collections import OrderedDict, deque
 from collections.abc import Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -115,10 +115,13 @@ class HandSizeConfig:
     """Relative sizes the probes try in turn, about the starting length, then the starting length
     again; no more probes after that (a hand no size explains, e.g. one unlike the model, is not
     rebuilt on and on; `reset` starts over)."""
-    shape: HandShapeConfig | None = field(default_factory=HandShapeConfig)
-    """The hand's outline shape (finger radii, palm margin, wrist width) measured alongside
-    on the tracker's fits once the size is `HandSizeEstimator.settled`
-    (`handbridge.vision.hand_shape`); None: the model's own."""
+    shape: HandShapeConfig | None = None
+    """With a `HandShapeConfig`, the hand's outline shape (finger radii, wrist width, optionally
+    the palm's margin) is measured alongside on the tracker's fits once the size is
+    `HandSizeEstimator.settled` (`handbridge.vision.hand_shape`); None (default): the model's
+    own. Off by default: on bench_vs_mediapipe it changed no figure (the capsule hand's fits
+    stay above ``max_rms_px`` with any outline this model takes), on bench_hand_size one row
+    tracked worse (pushing, left, 0.15 m: 0.62 -> 0.74 mm), none better."""
     settle_after: int = 10
     """[frames] without any size measurement after which the size counts as settled (a hand
     no size explains within ``max_rms_px``: its shape is measured at the model's size)."""
