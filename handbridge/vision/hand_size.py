@@ -19,7 +19,10 @@ The tracker asks `rescale` after each update: a new length only when the estimat
 moved more than ``hysteresis`` (relative) from the model it tracks with, so the hand
 model is rebuilt rarely. `calibrate_profile` runs the same estimate on every frame of
 a short clip and returns a `HandProfile`. The finger proportions are kept from the
-starting model (a profile's ``finger_scales``), not measured. Units: metres, pixels.
+starting model (a profile's ``finger_scales``), not measured; the outline's shape (finger
+radii, the palm's margin, its width at the wrist) can be measured alongside by
+`handbridge.vision.hand_shape` once the size is `HandSizeEstimator.settled` (``shape``,
+off by default), and the length searches then fit with it. Units: metres, pixels.
 """
 
 from __future__ import annotations
@@ -35,7 +38,14 @@ from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel, HandPose, Side
 from handbridge.hand.profile import HAND_LENGTH_RANGE, HandProfile
 from handbridge.stereo import StereoFrame, StereoRig
-from handbridge.vision.model_fit import FitResult, ModelFitConfig, Silhouette, SilhouetteFitter
+from handbridge.vision.hand_shape import HandShapeConfig
+from handbridge.vision.model_fit import (
+    FitResult,
+    FitShape,
+    ModelFitConfig,
+    Silhouette,
+    SilhouetteFitter,
+)
 
 if TYPE_CHECKING:
     from handbridge.vision.skin import SkinModel
@@ -105,6 +115,16 @@ class HandSizeConfig:
     """Relative sizes the probes try in turn, about the starting length, then the starting length
     again; no more probes after that (a hand no size explains, e.g. one unlike the model, is not
     rebuilt on and on; `reset` starts over)."""
+    shape: HandShapeConfig | None = None
+    """With a `HandShapeConfig`, the hand's outline shape (finger radii, wrist width, optionally
+    the palm's margin) is measured alongside on the tracker's fits once the size is
+    `HandSizeEstimator.settled` (`handbridge.vision.hand_shape`); None (default): the model's
+    own. Off by default: on bench_vs_mediapipe it changed no figure (the capsule hand's fits
+    stay above ``max_rms_px`` with any outline this model takes), on bench_hand_size one row
+    tracked worse (pushing, left, 0.15 m: 0.62 -> 0.74 mm), none better."""
+    settle_after: int = 10
+    """[frames] without any size measurement after which the size counts as settled (a hand
+    no size explains within ``max_rms_px``: its shape is measured at the model's size)."""
 
     def __post_init__(self) -> None:
         if self.probe_after < 0 or not all(-0.5 < r < 0.5 for r in self.probe_steps):
@@ -131,6 +151,8 @@ class HandSizeConfig:
                 f"max_rms_px > 0, offer_rms_px > 0 and refits >= 1 needed, got "
                 f"{self.max_rms_px}, {self.offer_rms_px}, {self.refits}"
             )
+        if self.settle_after < 1:
+            raise ConfigError(f"settle_after must be >= 1, got {self.settle_after}")
         if self.depth_points < 0:
             raise ConfigError(f"depth_points must be >= 0, got {self.depth_points}")
         if not self.max_flexion > 0.0:
@@ -192,6 +214,8 @@ class HandSizeEstimator:
         self._start_length = float(model.hand_length)
         self._misses = 0  # frames in a row without a measurement, none held
         self._probe = 0  # the next of the probe steps
+        self._unmeasured = 0  # frames without a measurement, none held (not reset by probes)
+        self._shape: FitShape | None = None  # the outline's shape (`set_shape`)
 
     # ------------------------------------------------------------------ state
     @property
@@ -231,12 +255,26 @@ class HandSizeEstimator:
         self._edge = False
         self._misses = 0
         self._probe = 0
+        self._unmeasured = 0
+
+    def set_shape(self, shape: FitShape) -> None:
+        """Measure with the outline ``shape`` from now on (the fitters are rebuilt)."""
+        self._shape = shape
+        self._fitters.clear()
 
     def missed(self) -> None:
         """A frame gave no measurement (no fit offered, or `offer` kept none): counts
         toward the next probe (``config.probe_after``) while none is held."""
         if not self._samples:
             self._misses += 1
+            self._unmeasured += 1
+
+    @property
+    def settled(self) -> bool:
+        """The size is `known`, or ``config.settle_after`` frames gave no measurement and
+        none is held (the hand's outline shape is measured from then on: earlier, a shape
+        search would take up the size's error)."""
+        return self.known or (not self._samples and self._unmeasured >= self.config.settle_after)
 
     def wants(self) -> bool:
         """Whether the next offered fit will be measured (the schedule, see the config)."""
@@ -247,7 +285,7 @@ class HandSizeEstimator:
         key = round(length, 4)
         f = self._fitters.get(key)
         if f is None:
-            f = SilhouetteFitter(self.rig, self._base.scaled(key), self._fit_config)
+            f = SilhouetteFitter(self.rig, self._base.scaled(key), self._fit_config, self._shape)
             self._fitters[key] = f
             if len(self._fitters) > _CACHE:
                 self._fitters.popitem(last=False)
