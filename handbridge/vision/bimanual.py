@@ -39,20 +39,20 @@ Hand 0 is the user's left hand, hand 1 the right. The tracker never reads
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel
-from handbridge.hand.joints import HAND_SIDES, Side
+from handbridge.hand.joints import HAND_SIDES
 from handbridge.stereo import StereoFrame, StereoRig
+from handbridge.vision.bimanual_config import BimanualConfig, check_hands
 from handbridge.vision.blob_split import HandEllipse, full_mask, split_blob
 from handbridge.vision.blobs import Blob
 from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.hand_assignment import (
-    AssignmentConfig,
     Candidate,
     HandSlot,
     assign_hands,
@@ -61,122 +61,10 @@ from handbridge.vision.hand_assignment import (
     sides_by_layout,
     stereo_candidates,
 )
-from handbridge.vision.observation import HandObservation
+from handbridge.vision.observation import BimanualObservation, HandObservation
 from handbridge.vision.side_test import SideTest
 from handbridge.vision.skin import SkinModel
 from handbridge.vision.tracker import HandTracker, check_image
-from handbridge.vision.tracker_config import TrackerConfig
-
-
-def check_hands(hands: object) -> int:
-    """``hands`` as an int, 1 or 2.
-
-    Raises:
-        ConfigError: naming the bad value and the valid ones.
-    """
-    if isinstance(hands, bool) or not isinstance(hands, int | np.integer) or hands not in (1, 2):
-        raise ConfigError(f"hands {hands!r} not supported; valid: 1, 2")
-    return int(hands)
-
-
-@dataclass(frozen=True)
-class BimanualConfig:
-    """Settings of the two-hand tracker.
-
-    Attributes:
-        tracker: each hand's tracker settings (its ``side`` is the hand's own: hand 0
-            left, hand 1 right; ``hand_length`` applies to both unless models are given).
-        assignment: the hands' identities (gates, hold, layout).
-        merge_growth: a blob holding both hands' predicted centres is split only when
-            it is at least this multiple of the larger hand's last own blob area (else
-            one hand hides the other: the blob is the front hand's).
-        occlusion_radius: a tip of the hand behind within this many tip radii of the
-            front hand's mask in an image is not seen.
-        side_window: [s] a track this young whose side came from its place alone
-            moves to the other slot when a second hand appears on its side.
-        side_frames: frames of a new track measured with both sides' models (or the
-            detector's handedness) before its side is decided (`side_test`); 0: by
-            place alone.
-        min_separation: [m] two hands' palms nearer each other than this are two fits
-            of one hand: the one that jumped from its prediction is not found.
-        unconfirmed_apart: [m] a palm the model fit did not confirm is still reported
-            when the other hand's fit was accepted, both hands' blobs are their own
-            and the palms lie at least this far apart (inf: never reported).
-        side_retest: both hands measured on their blobs this many frames in a row
-            [frames] without an accepted model fit (or one, with the sides in
-            conflict): both hands' side tests run again; 0: never.
-    """
-
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
-    assignment: AssignmentConfig = field(default_factory=AssignmentConfig)
-    merge_growth: float = 1.15
-    occlusion_radius: float = 1.0
-    side_window: float = 1.0
-    side_frames: int = 4
-    min_separation: float = 0.06
-    unconfirmed_apart: float = 0.15
-    side_retest: int = 8
-
-    def __post_init__(self) -> None:
-        if self.merge_growth < 1.0:
-            raise ConfigError(f"merge_growth must be >= 1, got {self.merge_growth}")
-        if self.occlusion_radius < 0.0:
-            raise ConfigError(f"occlusion_radius must be >= 0, got {self.occlusion_radius}")
-        if self.side_frames < 0:
-            raise ConfigError(f"side_frames must be >= 0, got {self.side_frames}")
-        if self.min_separation < 0.0:
-            raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
-        if not self.unconfirmed_apart >= 0.0:
-            raise ConfigError(f"unconfirmed_apart must be >= 0, got {self.unconfirmed_apart}")
-        if self.side_retest < 0:
-            raise ConfigError(f"side_retest must be >= 0, got {self.side_retest}")
-        if self.side_window < 0.0:
-            raise ConfigError(f"side_window must be >= 0, got {self.side_window}")
-
-
-@dataclass(frozen=True, eq=False)
-class BimanualObservation:
-    """Both hands as measured in one stereo pair.
-
-    Attributes:
-        index: frame index of the source.
-        timestamp: time of the pair [s].
-        hands: (hand 0, hand 1) observations: hand 0 the user's left hand, 1 the right.
-        sides: the side of each hand, ("left", "right").
-        flags: frame flags (``hands_merged`` when two hands shared a blob).
-        timings: stage name -> seconds spent this frame on both hands [s] (``total``).
-    """
-
-    index: int
-    timestamp: float
-    hands: tuple[HandObservation, HandObservation]
-    sides: tuple[Side, Side] = HAND_SIDES
-    flags: tuple[str, ...] = ()
-    timings: dict[str, float] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if len(self.hands) != 2 or tuple(self.sides) != HAND_SIDES:
-            raise VisionError(
-                f"BimanualObservation needs hands for sides {HAND_SIDES}, got "
-                f"{len(self.hands)} hands, sides {tuple(self.sides)}"
-            )
-        for h, s in zip(self.hands, self.sides, strict=True):
-            if h.side != s:
-                raise VisionError(f"BimanualObservation hand of side {h.side!r} in slot {s!r}")
-        object.__setattr__(self, "hands", tuple(self.hands))
-        object.__setattr__(self, "sides", tuple(self.sides))
-        object.__setattr__(self, "flags", tuple(self.flags))
-        object.__setattr__(self, "timings", {str(k): float(v) for k, v in self.timings.items()})
-
-    def hand(self, side: Side) -> HandObservation:
-        """The observation of the ``side`` hand.
-
-        Raises:
-            VisionError: for a side other than "left" or "right".
-        """
-        if side not in HAND_SIDES:
-            raise VisionError(f"side {side!r} invalid; valid: 'left', 'right'")
-        return self.hands[HAND_SIDES.index(side)]
 
 
 class _ViewHands:

@@ -1,4 +1,5 @@
-"""`HandObservation`: what perception measured of one hand in one stereo pair.
+"""`HandObservation` (and `BimanualObservation`, both hands): what perception measured of a
+hand in one stereo pair.
 
 All 3D values are in the left camera frame (OpenCV axes: x right, y down, z forward) in
 metres; all 2D values are pixels in OpenCV's integer-pixel-centre convention.
@@ -13,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import RecordingError, VisionError
-from handbridge.hand.joints import SIDES, Side
+from handbridge.hand.joints import HAND_SIDES, SIDES, Side
 from handbridge.readonly import frozen_array
 from handbridge.serial import array_from_record, array_to_record
 
@@ -275,3 +276,48 @@ class HandObservation:
             )
         except (KeyError, TypeError, IndexError) as exc:
             raise RecordingError(f"bad HandObservation record: {exc!r}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class BimanualObservation:
+    """Both hands as measured in one stereo pair.
+
+    Attributes:
+        index: frame index of the source.
+        timestamp: time of the pair [s].
+        hands: (hand 0, hand 1) observations: hand 0 the user's left hand, 1 the right.
+        sides: the side of each hand, ("left", "right").
+        flags: frame flags (``hands_merged`` when two hands shared a blob).
+        timings: stage name -> seconds spent this frame on both hands [s] (``total``).
+    """
+
+    index: int
+    timestamp: float
+    hands: tuple[HandObservation, HandObservation]
+    sides: tuple[Side, Side] = HAND_SIDES
+    flags: tuple[str, ...] = ()
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if len(self.hands) != 2 or tuple(self.sides) != HAND_SIDES:
+            raise VisionError(
+                f"BimanualObservation needs hands for sides {HAND_SIDES}, got "
+                f"{len(self.hands)} hands, sides {tuple(self.sides)}"
+            )
+        for h, s in zip(self.hands, self.sides, strict=True):
+            if h.side != s:
+                raise VisionError(f"BimanualObservation hand of side {h.side!r} in slot {s!r}")
+        object.__setattr__(self, "hands", tuple(self.hands))
+        object.__setattr__(self, "sides", tuple(self.sides))
+        object.__setattr__(self, "flags", tuple(self.flags))
+        object.__setattr__(self, "timings", {str(k): float(v) for k, v in self.timings.items()})
+
+    def hand(self, side: Side) -> HandObservation:
+        """The observation of the ``side`` hand.
+
+        Raises:
+            VisionError: for a side other than "left" or "right".
+        """
+        if side not in HAND_SIDES:
+            raise VisionError(f"side {side!r} invalid; valid: 'left', 'right'")
+        return self.hands[HAND_SIDES.index(side)]

@@ -1,0 +1,79 @@
+"""`BimanualConfig`: the settings of the two-hand tracker (`handbridge.vision.bimanual`).
+
+Units: metres, seconds, frames, as each field says.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from handbridge.errors import ConfigError
+from handbridge.vision.hand_assignment import AssignmentConfig
+from handbridge.vision.tracker_config import TrackerConfig
+
+
+def check_hands(hands: object) -> int:
+    """``hands`` as an int, 1 or 2.
+
+    Raises:
+        ConfigError: naming the bad value and the valid ones.
+    """
+    if isinstance(hands, bool) or not isinstance(hands, int | np.integer) or hands not in (1, 2):
+        raise ConfigError(f"hands {hands!r} not supported; valid: 1, 2")
+    return int(hands)
+
+
+@dataclass(frozen=True)
+class BimanualConfig:
+    """Settings of the two-hand tracker."""
+
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    """Each hand's tracker settings (its ``side`` is the hand's own: hand 0 left, hand 1
+    right; ``hand_length`` applies to both unless models are given)."""
+    assignment: AssignmentConfig = field(default_factory=AssignmentConfig)
+    """The hands' identities (gates, hold, layout)."""
+    merge_growth: float = 1.15
+    """A blob holding both hands' predicted centres is split only when it is at least this
+    multiple of the larger hand's last own blob area (else one hand hides the other: the
+    blob is the front hand's)."""
+    occlusion_radius: float = 1.0
+    """A tip of the hand behind within this many tip radii of the front hand's mask in an
+    image is not seen."""
+    side_window: float = 1.0
+    """[s] A track this young whose side came from its place alone moves to the other slot
+    when a second hand appears on its side."""
+    side_frames: int = 4
+    """Frames of a new track measured with both sides' models (or the detector's
+    handedness) before its side is decided (`side_test`); 0: by place alone."""
+    min_separation: float = 0.06
+    """[m] Two hands' palms nearer each other than this are two fits of one hand: the one
+    that jumped from its prediction is not found."""
+    unconfirmed_apart: float = 0.15
+    """[m] A palm the model fit did not confirm is still reported when the other hand's fit
+    was accepted, both hands' blobs are their own and the palms lie at least this far
+    apart (inf: never reported)."""
+    side_retest: int = 8
+    """[frames] Both hands measured on their blobs this many frames in a row without an
+    accepted model fit (or one, with the sides in conflict): both hands' side tests run
+    again; 0: never."""
+
+    def __post_init__(self) -> None:
+        if self.merge_growth < 1.0:
+            raise ConfigError(f"merge_growth must be >= 1, got {self.merge_growth}")
+        if self.occlusion_radius < 0.0:
+            raise ConfigError(f"occlusion_radius must be >= 0, got {self.occlusion_radius}")
+        if self.side_frames < 0:
+            raise ConfigError(f"side_frames must be >= 0, got {self.side_frames}")
+        if self.min_separation < 0.0:
+            raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
+        if not self.unconfirmed_apart >= 0.0:
+            raise ConfigError(f"unconfirmed_apart must be >= 0, got {self.unconfirmed_apart}")
+        if self.side_retest < 0:
+            raise ConfigError(f"side_retest must be >= 0, got {self.side_retest}")
+        if self.side_window < 0.0:
+            raise ConfigError(f"side_window must be >= 0, got {self.side_window}")
+
+
+__all__ = ["BimanualConfig", "check_hands"]
