@@ -201,3 +201,51 @@ def test_grasp_offsets_never_drive_the_hand_into_itself(rig):
             assert backed > 0  # the guard did back fingers off
     assert depths["free"] > 2 * tol
     assert depths["guarded"] <= tol
+
+
+def test_a_free_finger_backed_off_once_follows_the_human_closing_on(rig):
+    """The frozen thumb of the LEAP and Allegro cube picks: the thumb engages closing its
+    thj2 (the offset keeps curling thj2 until the guard backs it off, the thumb against
+    the palm), then the human closes thj1 by 0.5 rad, a command that is safe. Backed off
+    toward the last command sent, the thumb stayed where the back-off first left it (thj1
+    0.5 rad behind the human's, every frame after); backed off toward the frame's
+    command, it follows the human (never behind it) and stays within the tolerance."""
+    config, robot, sim = rig
+    from handbridge.retarget import build_retargeter
+
+    guard = build_retargeter(config).guard
+    tol = guard.settings.penetration_tolerance
+    lo, hi = np.asarray(robot.limits).T
+    thumb = np.arange(12, 16)  # Allegro thj0..thj3
+    qa = np.clip(np.zeros(len(lo)), lo, hi)
+    qa[thumb] = (0.71, 0.05, 0.61, -0.11)
+    qb = qa.copy()
+    qb[14] += 0.4  # the closing that engages the thumb: its direction is thj2
+    qc = qb.copy()
+    qc[13] += 0.5  # then the human closes thj1
+    assert max(guard.penetration(q) for q in (qa, qb, qc)) <= tol
+    angles = np.zeros(20)
+    flex = list(finger_joint_indices("thumb"))[1:]
+    far = np.eye(4)
+    far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up there
+    sim.reset(base=far)
+    grasp = GraspController(sim, config, tuple(robot.joint_names), guard=guard)
+    backed, lags = 0, []
+    for k in range(46):
+        if k <= 15:
+            q, c = qa + k / 15 * (qb - qa), k / 15
+        else:
+            q, c = qb + (k - 15) / 30 * (qc - qb), 1.0 + (k - 15) / 30
+        angles[flex] = c / 3.0
+        out = grasp.adjust(_command(robot, q, k), angles, k / 30)
+        sim.step(out)
+        assert guard.penetration(out.q) <= tol
+        thumb_f = next(f for f in grasp.fingers if f.name == "thumb")
+        target = np.clip(q[thumb] + thumb_f.offset, lo[thumb], hi[thumb])
+        backed += int(np.any(np.abs(out.q[thumb] - target) > 1e-6))
+        if k > 15:
+            lags.append(q[13] - out.q[13])  # how far thj1 is behind the human's command
+    assert grasp.engaged == ("thumb",)
+    assert backed > 10  # the guard backed the thumb off, frame after frame
+    assert max(lags) <= 1e-6, max(lags)
+    assert out.q[13] >= qc[13] - 1e-6
