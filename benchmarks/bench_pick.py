@@ -194,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--robots", default="allegro,shadow,leap")
     p.add_argument("--objects", default="cube,cylinder,sphere,mug")
-    p.add_argument("--seeds", type=int, default=1, help=f"seeds {SEED0}, {SEED0 + 1}, ...")
+    p.add_argument("--seeds", type=int, default=1, help="how many seeds, from --seed0 on")
+    p.add_argument("--seed0", type=int, default=SEED0, help=f"the first seed (default {SEED0})")
     p.add_argument("--modes", default="closed,truth")
     p.add_argument("--snapshots", type=Path, default=None, help="folder for robot pictures")
     p.add_argument("--json", type=Path, default=None, help="write every row as JSON here")
@@ -212,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         for robot in args.robots.split(","):
             for obj in args.objects.split(","):
                 for k in range(args.seeds):
-                    seed = SEED0 + k
+                    seed = args.seed0 + k
                     video = None
                     if args.snapshots is not None:
                         args.snapshots.mkdir(parents=True, exist_ok=True)
