@@ -83,7 +83,7 @@ def test_the_robot_fingertip_targets_land_on_the_mapped_human_fingertips():
     for robot_name in ("allegro", "shadow", "leap"):
         config = config_for(robot_name, "right")
         robot = config.build_robot()
-        mapper = wrist_mapper(None, config, robot)
+        mapper = wrist_mapper(None, config, robot, forearm_clearance=False)
         ws = mapper.workspace
         assert ws.scale == pytest.approx(config.scaling.scale)
         hand_to_left = pose(turn_z(0.7), (0.02, 0.05, 0.5))
@@ -100,6 +100,54 @@ def test_the_robot_fingertip_targets_land_on_the_mapped_human_fingertips():
         p_world = p_root @ root[:3, :3].T + root[:3, 3]
         human = p_hand @ hand_to_left[:3, :3].T + hand_to_left[:3, 3]
         np.testing.assert_allclose(p_world, ws.points(human), atol=1e-9)
+
+
+def test_a_robot_whose_forearm_reaches_below_its_fingers_is_turned_fingers_down():
+    """Shadow's forearm reaches 33 mm further down the hand's -y (the table side of a side
+    grasp) than its little finger: the mapper turns the robot about the palm normal
+    (fingers down, forearm up) until its fingers are its lowest part; Allegro and LEAP,
+    whose fingers are, keep the plain map. Both sides turn alike (the left hand mirrors
+    x, the axis of the turn)."""
+    require_menagerie()
+    import mujoco
+
+    from handbridge.retarget.registry import config_for
+    from handbridge.retarget.workspace import _collision_points, forearm_tilt, wrist_mapper
+
+    hand_to_left = pose(turn_z(0.7), (0.02, 0.05, 0.5))
+    for robot_name, side in (("allegro", "right"), ("leap", "right"), ("shadow", "right"),
+                             ("shadow", "left")):  # fmt: skip
+        config = config_for(robot_name, side)
+        robot = config.build_robot()
+        angle, pivot = forearm_tilt(config, robot)
+        plain = wrist_mapper(None, config, robot, forearm_clearance=False)
+        turned = wrist_mapper(None, config, robot)
+        if robot_name != "shadow":
+            assert angle == 0.0
+            np.testing.assert_array_equal(turned.root_in_hand, plain.root_in_hand)
+            continue
+        assert 0.05 < angle < 0.3
+        # the turn is about the hand's x axis through the pivot: the pivot stays put
+        got = turned.target(hand_to_left) @ np.linalg.inv(plain.target(hand_to_left))
+        p_world = plain.workspace.pose(hand_to_left)
+        pivot_world = p_world[:3, :3] @ pivot + p_world[:3, 3]
+        np.testing.assert_allclose(got[:3, :3] @ pivot_world + got[:3, 3], pivot_world, atol=1e-9)
+        axis = p_world[:3, 0]
+        np.testing.assert_allclose(got[:3, :3] @ axis, axis, atol=1e-9)
+        # the forearm no longer reaches below the fingers along the hand's -y
+        d = mujoco.MjData(robot.model)
+        robot.qpos_from_q(robot.neutral(), d.qpos)
+        mujoco.mj_kinematics(robot.model, d)
+        points = _collision_points(robot.model, d)
+        prefix = "rh_" if side == "right" else "lh_"
+        forearm = robot.body_id(prefix + "forearm")
+        finger = [robot.body_id(prefix + b) for b in ("lfdistal", "ffdistal")]
+        for mapper, below in ((plain, True), (turned, False)):
+            r = mapper.root_in_hand
+            low = {
+                b: np.min((points[b] @ r[:3, :3].T + r[:3, 3])[:, 1]) for b in [forearm, *finger]
+            }
+            assert bool(low[forearm] < min(low[b] for b in finger) - 0.02) == below, (side, low)
 
 
 def identity_mapper() -> WristMapper:

@@ -242,19 +242,119 @@ class WristMapper:
         return dp, _rotation_angle(got[:3, :3].T @ want[:3, :3])
 
 
-def wrist_mapper(workspace: WorkspaceMap | None, config: Any, robot: Any) -> WristMapper:
+def _collision_points(model: Any, data: Any) -> dict[int, np.ndarray]:
+    """Per body: (k, 3) [m] its collision geoms' points in the root frame (a mesh's
+    vertices, a primitive's bounding-box corners), at the kinematics of ``data``."""
+    import mujoco
+
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    out: dict[int, list[np.ndarray]] = {}
+    for g in range(model.ngeom):
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue  # visual only
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            mesh = model.geom_dataid[g]
+            start = model.mesh_vertadr[mesh]
+            local = model.mesh_vert[start : start + model.mesh_vertnum[mesh]]
+        else:
+            aabb = model.geom_aabb[g]
+            local = corners * aabb[3:] + aabb[:3]
+        world = local @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+        out.setdefault(int(model.geom_bodyid[g]), []).append(world)
+    return {b: np.vstack(v) for b, v in out.items()}
+
+
+def forearm_tilt(
+    config: Any, robot: Any, most: float = 0.5, step: float = 0.005
+) -> tuple[float, np.ndarray]:
+    """The turn of the robot in the scaled hand frame that keeps its forearm off the table.
+
+    In a side grasp (the hand's +y, index side, up) the hand's lowest part must be a
+    finger: a robot with a forearm (Shadow's reaches 33 mm further down the hand's -y
+    than its little finger) would rest it on the table and hold the fingers above the
+    object. The turn is about the hand's x axis (the palm normal), fingers down and
+    forearm up, by the smallest angle (in steps of ``step`` up to ``most`` [rad]) at
+    which no collision point of the robot's other links (palm, wrist, forearm) lies
+    lower along the hand's -y than the lowest point of its fingers, both at the neutral
+    pose; 0 for a hand whose fingers are its lowest part (Allegro, LEAP). It turns
+    about the centroid of the fingers' first links (the knuckles), where the grasped
+    object is, so the object stays in the hand.
+
+    Args:
+        config: the robot's `RetargetConfig` (``scaling``, ``palm_body``, ``tip_sites``).
+        robot: its `RobotHand`.
+
+    Returns:
+        The angle [rad] and the pivot (3,) [m] in the scaled hand frame.
+    """
+    import mujoco
+
+    model = robot.model
+    data = mujoco.MjData(model)
+    robot.qpos_from_q(robot.neutral(), data.qpos)
+    mujoco.mj_kinematics(model, data)
+    hand = root_in_hand(config.scaling, robot, config.palm_body)
+    chains: list[set[int]] = []
+    for site in config.tip_sites:
+        body, chain = int(model.site_bodyid[model.site(site).id]), set()
+        while body > 0:
+            chain.add(body)
+            body = int(model.body_parentid[body])
+        chains.append(chain)
+    fingers = {b for c in chains for b in c if sum(b in k for k in chains) == 1}
+    points = {
+        b: p @ hand[:3, :3].T + hand[:3, 3] for b, p in _collision_points(model, data).items()
+    }
+    finger = np.vstack([p for b, p in points.items() if b in fingers])
+    other = [p for b, p in points.items() if b not in fingers]
+    knuckles = [
+        b for b in fingers if int(model.body_parentid[b]) not in fingers
+    ]  # first link of each finger
+    pivot = hand[:3, :3] @ np.mean([data.xpos[b] for b in knuckles], axis=0) + hand[:3, 3]
+    angle = 0.0
+    if other:
+        rest = np.vstack(other)
+        for angle in np.arange(0.0, most + 1e-12, step):
+            c, s = math.cos(angle), math.sin(angle)
+            if np.min(c * rest[:, 1] - s * rest[:, 2]) >= np.min(
+                c * finger[:, 1] - s * finger[:, 2]
+            ):
+                break
+    return float(angle), pivot
+
+
+def tilt_about(angle: float, pivot: ArrayLike) -> np.ndarray:
+    """(4, 4) a turn by ``angle`` [rad] about the x axis through ``pivot`` (3,) [m]."""
+    c, s = math.cos(angle), math.sin(angle)
+    out = np.eye(4)
+    out[:3, :3] = ((1.0, 0.0, 0.0), (0.0, c, -s), (0.0, s, c))
+    p = np.asarray(pivot, dtype=float)
+    out[:3, 3] = p - out[:3, :3] @ p
+    return out
+
+
+def wrist_mapper(
+    workspace: WorkspaceMap | None, config: Any, robot: Any, forearm_clearance: bool = True
+) -> WristMapper:
     """The `WristMapper` of a robot: ``workspace`` (None: `WorkspaceMap()`) with its scale
-    resolved to the retarget config's hand scale when None, and the robot's root offset.
+    resolved to the retarget config's hand scale when None, and the robot's root offset,
+    turned by `forearm_tilt` unless ``forearm_clearance`` is False.
 
     Args:
         workspace: the map.
         config: the robot's `RetargetConfig` (``scaling``, ``palm_body``).
         robot: its `RobotHand`.
+        forearm_clearance: turn a robot whose forearm reaches below its fingers.
     """
     ws = workspace if workspace is not None else WorkspaceMap()
     if ws.scale is None:
         ws = ws.with_scale(float(config.scaling.scale))
-    return WristMapper(ws, root_in_hand(config.scaling, robot, config.palm_body))
+    root = root_in_hand(config.scaling, robot, config.palm_body)
+    if forearm_clearance:
+        angle, pivot = forearm_tilt(config, robot)
+        if angle > 0.0:
+            root = tilt_about(angle, pivot) @ root
+    return WristMapper(ws, root)
 
 
 __all__ = [
@@ -262,6 +362,8 @@ __all__ = [
     "WorkspaceMap",
     "WristMapper",
     "check_rigid",
+    "forearm_tilt",
     "root_in_hand",
+    "tilt_about",
     "wrist_mapper",
 ]
