@@ -249,3 +249,40 @@ def test_a_free_finger_backed_off_once_follows_the_human_closing_on(rig):
     assert backed > 10  # the guard backed the thumb off, frame after frame
     assert max(lags) <= 1e-6, max(lags)
     assert out.q[13] >= qc[13] - 1e-6
+
+
+def test_the_hand_pressed_onto_the_table_holds_above_it_until_lifted():
+    """The wrist target goes 15 cm down onto the table and stays there 1 s, then rises
+    30 cm:
+    without the press limit the soft weld presses the hand onto the table with ~80 N
+    all along; with it, the target is held at the root's height once the hand presses
+    harder than `press_force` (a frame's spike, then the hand rests), and follows the
+    lift again."""
+    require_menagerie()
+    from handbridge.retarget.registry import config_for
+    from handbridge.sim import HandSimulation
+
+    config = config_for("allegro", "right")
+    robot = config.build_robot()
+    sim = HandSimulation(robot, "cube")
+    start = np.eye(4)
+    start[:3, 3] = (0.25, 0.25, 0.45)  # beside the cube, 5 cm above the table top
+    forces, heights = {}, {}
+    for name, press in (("free", 1e9), ("limited", GraspConfig().press_force)):
+        grasp = GraspController(sim, config, tuple(robot.joint_names),
+                                settings=GraspConfig(press_force=press))  # fmt: skip
+        sim.reset(base=start)
+        forces[name], heights[name] = [], []
+        for k in range(75):
+            target = start.copy()
+            target[2, 3] += -0.01 * min(k, 15) + 0.01 * max(0, k - 45)
+            sim.set_base_target(grasp.base_target(target))
+            sim.step()
+            forces[name].append(grasp.scene_force())
+            heights[name].append(float(sim.base_pose()[2]))
+    free, limited = np.array(forces["free"]), np.array(forces["limited"])
+    assert np.all(free[15:45] > 60.0)  # pressed with the weld's full pull
+    assert np.sum(limited > GraspConfig().press_force) <= 2  # the spikes that set the floor
+    assert np.all(limited[15:45] < 2.0)
+    assert heights["limited"][-1] > heights["limited"][40] + 0.1  # lifted: follows again
+    assert heights["limited"][-1] == pytest.approx(heights["free"][-1], abs=0.01)

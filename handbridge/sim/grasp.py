@@ -23,7 +23,11 @@ simulation and changes the finger targets while the human grasps, per finger:
   positions plus the offset at which its position servos push `GraspConfig.force` into
   the object along the sensed contact normals (``dq = K^-1 J^T f``, K the servos'
   stiffness);
-- a released finger's offset returns to zero at the same rate.
+- a released finger's offset returns to zero at the same rate;
+- the **wrist presses no harder** than `GraspConfig.press_force` on the table: once the
+  hand (or the object it touches) presses harder, the floating base's target is held at
+  the root's height until the human lifts the hand above it (`GraspController.base_target`,
+  as a wrist force/torque sensor would stop an arm).
 
 The result stays in charge of the retargeter's guard: clipped into the joint limits and
 backed off from self-collision (`handbridge.retarget.safety.SafetyGuard.enforce`) toward
@@ -79,9 +83,17 @@ class GraspConfig:
     palm_rate: float = 0.05
     """[m/s] how fast that palm offset grows, and returns to zero once no engaged finger
     touches the object."""
+    press_force: float = 8.0
+    """[N] how hard the hand may press itself, or the object it touches, onto the table
+    (the normal force of their contacts with the scene, summed; a 250 g object weighs
+    2.5 N): beyond it the floating base's target is held no lower than the root is then,
+    until the human lifts the hand above that (a wrist force limit: the soft weld pressed
+    an Allegro hand onto the table with 81 N for a target 10 cm below it)."""
 
     def __post_init__(self) -> None:
-        for name in ("engage", "release", "window", "force", "close_rate", "max_offset"):
+        for name in (
+            "engage", "release", "window", "force", "close_rate", "max_offset", "press_force"
+        ):  # fmt: skip
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise SimulationError(f"grasp {name} must be a finite number > 0; got {value!r}")
@@ -202,6 +214,7 @@ class GraspController:
         self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._t: float | None = None
         self._jac = np.zeros((3, m.nv))
+        self._force = np.zeros(6)
         palm = ROBOT_PREFIX + config.palm_body if config.palm_body else None
         robot_bodies = [b for b in range(m.nbody) if m.body(b).name.startswith(ROBOT_PREFIX)]
         self._palm = m.body(palm).id if palm else min(robot_bodies)
@@ -212,6 +225,10 @@ class GraspController:
         self._palm_bodies = frozenset(robot_bodies) - fingers
         self.palm_offset = 0.0
         """[m] how far the palm is moved toward the object now (see `GraspConfig`)."""
+        self.press_floor: float | None = None
+        """[m] the world height the base's target is held at or above: the root's height
+        when the hand pressed on the table harder than `GraspConfig.press_force`, kept
+        until the target rises above it; None: free."""
         self._sent: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -222,6 +239,7 @@ class GraspController:
             f.engaged, f.peak = False, -math.inf
             f.offset[:] = 0.0
         self.palm_offset = 0.0
+        self.press_floor = None
         self._sent = None
 
     @property
@@ -344,13 +362,40 @@ class GraspController:
     def base_target(self, root_to_world: np.ndarray) -> np.ndarray:
         """(4, 4) the floating base's target ``root_to_world`` (4, 4) moved by
         `palm_offset` [m] along the palm's volar normal (now, in the world): the palm
-        closes on the object the fingers hold, as a hand pulls it into the palm."""
-        if self.palm_offset <= 0.0:
-            return root_to_world
-        rot = self.simulation.data.xmat[self._palm].reshape(3, 3)
+        closes on the object the fingers hold, as a hand pulls it into the palm; and held
+        no lower than a floor while the hand presses on the table (see `press_floor`)."""
         out = np.array(root_to_world, dtype=float)
-        out[:3, 3] += self.palm_offset * (rot @ self._volar)
+        if self.palm_offset > 0.0:
+            rot = self.simulation.data.xmat[self._palm].reshape(3, 3)
+            out[:3, 3] += self.palm_offset * (rot @ self._volar)
+        if self.press_floor is not None and out[2, 3] >= self.press_floor:
+            self.press_floor = None  # the human lifts the hand above it
+        if self.scene_force() > self.settings.press_force:
+            z = float(self.simulation.base_pose()[2])
+            self.press_floor = z if self.press_floor is None else max(self.press_floor, z)
+        if self.press_floor is not None:
+            out[2, 3] = max(out[2, 3], self.press_floor)
         return out
+
+    def scene_force(self) -> float:
+        """[N] the normal force with which the robot, and the object it touches, press on
+        the rest of the scene (table, floor) now, summed over their contacts (what a
+        wrist force/torque sensor reads beyond the hand's weight, which gravity
+        compensation holds, and the object's, once lifted)."""
+        sim = self.simulation
+        m, d = sim.model, sim.data
+        n = d.ncon
+        if n == 0:
+            return 0.0
+        geom = d.contact.geom[:n]
+        robot, obj = sim.robot_geoms[geom], sim.object_geoms[geom]  # (n, 2)
+        held = np.any((robot[:, 0] & obj[:, 1]) | (obj[:, 0] & robot[:, 1]))
+        mine = robot | obj if held else robot
+        total = 0.0
+        for k in np.flatnonzero(mine.any(axis=1) & ~(robot | obj).all(axis=1)):
+            mujoco.mj_contactForce(m, d, int(k), self._force)
+            total += float(self._force[0])
+        return total
 
 
 __all__ = ["GraspConfig", "GraspController"]
