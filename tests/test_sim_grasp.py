@@ -201,3 +201,88 @@ def test_grasp_offsets_never_drive_the_hand_into_itself(rig):
             assert backed > 0  # the guard did back fingers off
     assert depths["free"] > 2 * tol
     assert depths["guarded"] <= tol
+
+
+def test_a_free_finger_backed_off_once_follows_the_human_closing_on(rig):
+    """The frozen thumb of the LEAP and Allegro cube picks: the thumb engages closing its
+    thj2 (the offset keeps curling thj2 until the guard backs it off, the thumb against
+    the palm), then the human closes thj1 by 0.5 rad, a command that is safe. Backed off
+    toward the last command sent, the thumb stayed where the back-off first left it (thj1
+    0.5 rad behind the human's, every frame after); backed off toward the frame's
+    command, it follows the human (never behind it) and stays within the tolerance."""
+    config, robot, sim = rig
+    from handbridge.retarget import build_retargeter
+
+    guard = build_retargeter(config).guard
+    tol = guard.settings.penetration_tolerance
+    lo, hi = np.asarray(robot.limits).T
+    thumb = np.arange(12, 16)  # Allegro thj0..thj3
+    qa = np.clip(np.zeros(len(lo)), lo, hi)
+    qa[thumb] = (0.71, 0.05, 0.61, -0.11)
+    qb = qa.copy()
+    qb[14] += 0.4  # the closing that engages the thumb: its direction is thj2
+    qc = qb.copy()
+    qc[13] += 0.5  # then the human closes thj1
+    assert max(guard.penetration(q) for q in (qa, qb, qc)) <= tol
+    angles = np.zeros(20)
+    flex = list(finger_joint_indices("thumb"))[1:]
+    far = np.eye(4)
+    far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up there
+    sim.reset(base=far)
+    grasp = GraspController(sim, config, tuple(robot.joint_names), guard=guard)
+    backed, lags = 0, []
+    for k in range(46):
+        if k <= 15:
+            q, c = qa + k / 15 * (qb - qa), k / 15
+        else:
+            q, c = qb + (k - 15) / 30 * (qc - qb), 1.0 + (k - 15) / 30
+        angles[flex] = c / 3.0
+        out = grasp.adjust(_command(robot, q, k), angles, k / 30)
+        sim.step(out)
+        assert guard.penetration(out.q) <= tol
+        thumb_f = next(f for f in grasp.fingers if f.name == "thumb")
+        target = np.clip(q[thumb] + thumb_f.offset, lo[thumb], hi[thumb])
+        backed += int(np.any(np.abs(out.q[thumb] - target) > 1e-6))
+        if k > 15:
+            lags.append(q[13] - out.q[13])  # how far thj1 is behind the human's command
+    assert grasp.engaged == ("thumb",)
+    assert backed > 10  # the guard backed the thumb off, frame after frame
+    assert max(lags) <= 1e-6, max(lags)
+    assert out.q[13] >= qc[13] - 1e-6
+
+
+def test_the_hand_pressed_onto_the_table_holds_above_it_until_lifted():
+    """The wrist target goes 15 cm down onto the table and stays there 1 s, then rises
+    30 cm:
+    without the press limit the soft weld presses the hand onto the table with ~80 N
+    all along; with it, the target is held at the root's height once the hand presses
+    harder than `press_force` (a frame's spike, then the hand rests), and follows the
+    lift again."""
+    require_menagerie()
+    from handbridge.retarget.registry import config_for
+    from handbridge.sim import HandSimulation
+
+    config = config_for("allegro", "right")
+    robot = config.build_robot()
+    sim = HandSimulation(robot, "cube")
+    start = np.eye(4)
+    start[:3, 3] = (0.25, 0.25, 0.45)  # beside the cube, 5 cm above the table top
+    forces, heights = {}, {}
+    for name, press in (("free", 1e9), ("limited", GraspConfig().press_force)):
+        grasp = GraspController(sim, config, tuple(robot.joint_names),
+                                settings=GraspConfig(press_force=press))  # fmt: skip
+        sim.reset(base=start)
+        forces[name], heights[name] = [], []
+        for k in range(75):
+            target = start.copy()
+            target[2, 3] += -0.01 * min(k, 15) + 0.01 * max(0, k - 45)
+            sim.set_base_target(grasp.base_target(target))
+            sim.step()
+            forces[name].append(grasp.scene_force())
+            heights[name].append(float(sim.base_pose()[2]))
+    free, limited = np.array(forces["free"]), np.array(forces["limited"])
+    assert np.all(free[15:45] > 60.0)  # pressed with the weld's full pull
+    assert np.sum(limited > GraspConfig().press_force) <= 2  # the spikes that set the floor
+    assert np.all(limited[15:45] < 2.0)
+    assert heights["limited"][-1] > heights["limited"][40] + 0.1  # lifted: follows again
+    assert heights["limited"][-1] == pytest.approx(heights["free"][-1], abs=0.01)
