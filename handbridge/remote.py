@@ -50,6 +50,7 @@ def follow(
     peer: str,
     frames: int | None = None,
     idle: float = 5.0,
+    first_wait: float = 0.0,
     on_step: Callable[[], None] | None = None,
     on_reject: Callable[[HandbridgeError], None] | None = None,
 ) -> FollowResult:
@@ -60,7 +61,10 @@ def follow(
         simulation: the `HandSimulation` to drive.
         peer: the publisher's endpoint as the user gave it (for the error message).
         frames: stop after this many applied commands (None: no limit).
-        idle: stop after this long without any message [s].
+        idle: stop after this long without any message [s], once one has come.
+        first_wait: wait at least this long [s] for the first message: a publisher
+            that is still starting (fetching robot models, compiling its kernels) says
+            nothing for a while, and the idle clock must not run out on it.
         on_step: called after each applied command (e.g. to render a video frame).
         on_reject: called with the error of each refused command.
 
@@ -72,16 +76,18 @@ def follow(
     interrupted = False
     try:
         last = time.monotonic()
+        limit = max(idle, first_wait)  # until the publisher has said something
         while frames is None or applied < frames:
             message = subscriber.receive(timeout=0.2)
             failures = subscriber.auth_failures
             if failures and subscriber.accepted == 0:
                 raise BridgeError(auth_failure_text(peer, failures))
             if message is None:
-                if time.monotonic() - last > idle:
+                if time.monotonic() - last > limit:
                     break
                 continue
             last = time.monotonic()
+            limit = idle
             if message.kind != "command":
                 continue
             t0 = time.perf_counter()

@@ -273,6 +273,7 @@ CASES: list[tuple[str, str, str]] = [
      "not both"),
     ("sim-idle-nan", "sim --connect tcp://127.0.0.1:5999 --idle nan", "--idle"),
     ("sim-idle-neg", "sim --connect tcp://127.0.0.1:5999 --idle -5", "-5"),
+    ("sim-wait-neg", "sim --connect tcp://127.0.0.1:5999 --wait -1", "--wait"),
     ("sim-transport", "sim --connect udp://1.2.3.4:5", "'udp'"),
     ("sim-exposed", "sim --connect tcp://10.0.0.9:5556", "without auth"),
     ("sim-frames", "sim --connect tcp://127.0.0.1:5999 --frames 0", "0"),

@@ -73,6 +73,13 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
     m.add_argument("--keys", type=Path, default=None, help="CURVE client key folder")
     m.add_argument("--frames", type=int, default=None, help="stop after this many commands")
     m.add_argument("--idle", type=float, default=5.0, help="stop after this long without data")
+    m.add_argument(
+        "--wait",
+        type=float,
+        default=60.0,
+        help="seconds to wait for the publisher's first message (a `serve` still starting "
+        "says nothing while it loads its models); --idle counts from then on",
+    )
     m.add_argument("--video", type=Path, default=None, help="render the robot to a video")
     json_option(m)
 
@@ -136,6 +143,15 @@ def _serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_seconds(value: float, option: str, *, zero: bool) -> None:
+    """Refuse a duration that is not finite, negative (zero too unless ``zero``), or over
+    a day."""
+    above_low = value >= 0 if zero else value > 0
+    if not (math.isfinite(value) and above_low and value <= 86400):
+        low = "[0" if zero else "(0"
+        raise ConfigError(f"{option} must be a number of seconds in {low}, 86400], got {value}")
+
+
 def _sim(args: argparse.Namespace) -> int:
     loop_args.prepare_loop()
     import numpy as np
@@ -146,8 +162,8 @@ def _sim(args: argparse.Namespace) -> int:
     from handbridge.sim import HandSimulation
 
     loop_args.check_frames(args.frames)
-    if not (math.isfinite(args.idle) and 0 < args.idle <= 86400):
-        raise ConfigError(f"--idle must be a number of seconds in (0, 86400], got {args.idle}")
+    _check_seconds(args.idle, "--idle", zero=False)
+    _check_seconds(args.wait, "--wait", zero=True)
     if args.video is not None:
         check_output(args.video, "--video", suffixes=loop_args.VIDEO_SUFFIXES)
     simulation: Any
@@ -195,11 +211,18 @@ def _sim(args: argparse.Namespace) -> int:
             peer=args.connect,
             frames=args.frames,
             idle=args.idle,
+            first_wait=args.wait,
             on_step=on_step,
             on_reject=on_reject,
         )
         if result.interrupted:
             print("stopped", file=sys.stderr)
+        elif subscriber.stats.received == 0:
+            print(
+                f"no message from {args.connect} in {max(args.idle, args.wait):g} s: is "
+                "`handbridge serve` running there? (--wait waits longer)",
+                file=sys.stderr,
+            )
     finally:
         stats = subscriber.stats
         subscriber.close()
