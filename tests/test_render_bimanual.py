@@ -22,6 +22,7 @@ from handbridge.render import (
     make_bimanual_motion,
 )
 from handbridge.render.bimanual_sequences import BIMANUAL_PERIOD
+from handbridge.render.frames import tip_probes
 from handbridge.render.truth import (
     HANDS_NPZ_KEYS,
     GroundTruthWriter,
@@ -189,7 +190,7 @@ def test_ray_visibility_agrees_with_the_rendered_labels_of_both_hands() -> None:
                     shot = src.renderer.truth(cam)
                     for k, h in enumerate(t.hands):
                         kp = h.keypoints_left if cam == 0 else h.keypoints_right
-                        probe = src._probes(k, kp)
+                        probe = tip_probes(kp, src._tables[k].slack)
                         image_vis = visibility(
                             intr.project(probe), probe[:, 2], shot.labels, shot.depth, (0, 0),
                             src._tables[k].incident, src._tables[k].slack,

@@ -8,6 +8,7 @@ import pytest
 
 from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.render import GroundTruth, SyntheticConfig, SyntheticSource
+from handbridge.render.frames import tip_probes
 from handbridge.render.truth import visibility
 from handbridge.stereo import StereoFrame
 
@@ -129,15 +130,15 @@ def test_ray_visibility_agrees_with_image_visibility() -> None:
                 (1, g.keypoints_right, g.visible_right, source.rig.right),
             ):
                 shot = source.renderer.truth(cam)
-                probe = source._probes(kp)
+                probe = tip_probes(kp, source._table.slack)
                 image_vis = visibility(
                     intr.project(probe),
                     probe[:, 2],
                     shot.labels,
                     shot.depth,
                     (0, 0),
-                    source._incident,
-                    source._slack,
+                    source._table.incident,
+                    source._table.slack,
                     (intr.width, intr.height),
                 )
                 agree.append(image_vis == vis)

@@ -27,8 +27,7 @@ Units: metres, radians, seconds, pixels.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final
 
 import numpy as np
 
@@ -45,27 +44,22 @@ from handbridge.render.bimanual_sequences import (
 from handbridge.render.effects import SensorEffects
 from handbridge.render.frames import (
     FrameSource,
+    HandTables,
     check_scene_fields,
-    hand_rect,
-    ray_visibility,
-    tip_probes,
+    hand_summary,
+    scene_summary,
     to_camera,
     with_overrides,
 )
-from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
+from handbridge.render.hand_mjcf import HandGeometry
 from handbridge.render.scene import (
     DEFAULT_LEFT_TO_WORLD,
     Background,
-    Scene,
-    SceneConfig,
 )
 from handbridge.render.sequences import SEQUENCES
-from handbridge.render.source import HAND_LENGTH_RANGE, MAX_FRAMES, load_rig
+from handbridge.render.source import HAND_LENGTH_RANGE, MAX_FRAMES, RigLike, load_rig
 from handbridge.render.truth import GroundTruth
-from handbridge.stereo import StereoFrame, StereoRig
-
-if TYPE_CHECKING:
-    from handbridge.render.renderer import PixelRect
+from handbridge.stereo import StereoFrame
 
 HAND_PREFIXES: Final = ("hand_left/", "hand_right/")
 """Scene name prefix of each hand's bodies and geoms (hand axis order)."""
@@ -164,13 +158,7 @@ class BimanualConfig:
             "frames": int(self.frames),
             "fps": float(self.fps),
             "hand_lengths": list(self.hand_lengths),
-            "skin_tone": list(parse_skin_tone(self.skin_tone)),
-            "background": self.background,
-            "seed": int(self.seed),
-            "masks": self.masks,
-            "start_time": float(self.start_time),
-            "left_to_world": np.asarray(self.left_to_world).tolist(),
-            "clutter_items": int(self.clutter_items),
+            **scene_summary(self),
             "effects": {k: getattr(e, k) for k in e.__dataclass_fields__},
         }
 
@@ -251,23 +239,6 @@ class BimanualTruth:
         return self.stacked("visible_right")
 
 
-class _HandTables:
-    """Per-hand lookup tables for visibility and hand rectangles in a scene's labels."""
-
-    def __init__(self, geometry: HandGeometry, labels: tuple[int, int], n_labels: int) -> None:
-        self.geometry = geometry
-        self.labels = labels
-        names = geometry.geom_names()
-        label_of = {n: labels[0] + i for i, n in enumerate(names)}
-        self.incident = np.zeros((21, n_labels + 1), dtype=bool)
-        for k, geoms in enumerate(geometry.incident_geoms()):
-            self.incident[k, [label_of[g] for g in geoms]] = True
-        self.slack = geometry.keypoint_depth_slack()
-        self.outline = geometry.palm_points()
-        radius = max(geometry.palm_half_thickness, *(s.radius for s in geometry.segments))
-        self.max_radius = float(radius)
-
-
 class BimanualSource(FrameSource):
     """Rendered stereo frames of two hands with ground truth; iterate for `StereoFrame` s.
 
@@ -281,10 +252,7 @@ class BimanualSource(FrameSource):
     """
 
     def __init__(
-        self,
-        config: BimanualConfig | None = None,
-        rig: StereoRig | str | Path | None = None,
-        **overrides: Any,
+        self, config: BimanualConfig | None = None, rig: RigLike = None, **overrides: Any
     ) -> None:
         self.config = config = with_overrides(BimanualConfig, config, overrides)
         self.rig = load_rig(rig)
@@ -305,34 +273,15 @@ class BimanualSource(FrameSource):
             left_to_world=config.left_to_world,
             any_sides=config.sides != HAND_SIDES,
         )
-        objects = () if self.motion.scene_object is None else (self.motion.scene_object,)
         self.rendered = config.hands_rendered
-        self.scene = Scene.build(
-            self.rig,
-            tuple(self.geometries[k] for k in self.rendered),
-            SceneConfig(
-                background=config.background,
-                clutter_items=config.clutter_items,
-                left_to_world=config.left_to_world,
-            ),
-            objects=objects,
-            rng=np.random.default_rng(seeds[1]),
-        )
+        hands = tuple(self.geometries[k] for k in self.rendered)
+        self._init_scene(config, hands, self.motion.scene_object, seeds)
         layout = self.scene.layout
         n_labels = int(layout.geom_labels.max(initial=0))
         self._tables = {
-            k: _HandTables(self.geometries[k], layout.hand_labels[i], n_labels)
+            k: HandTables(self.geometries[k], layout.hand_labels[i], n_labels)
             for i, k in enumerate(self.rendered)
         }
-        self._init_frames(
-            config.effects,
-            np.random.default_rng(seeds[2]),
-            config.frames,
-            config.fps,
-            config.start_time,
-            config.left_to_world,
-        )
-        self._posed: tuple[float, np.ndarray, BimanualSample] | None = None
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -341,34 +290,14 @@ class BimanualSource(FrameSource):
         return self.config.sides
 
     # ------------------------------------------------------------------ posing
-    def _pose_at(self, t: float) -> tuple[np.ndarray, BimanualSample]:
-        """Pose the scene at ``t`` [s] (cached): (2, 21, 3) world keypoints, the sample."""
-        if self._posed is not None and self._posed[0] == t:
-            return self._posed[1], self._posed[2]
+    def _pose_hands(self, t: float) -> tuple[np.ndarray, BimanualSample]:
+        """Pose the rendered hands at ``t`` [s]: (2, 21, 3) world keypoints, the sample."""
         sample = self.motion.sample([t])
         kp = self.motion.keypoints(sample)[0]  # (2, 21, 3)
         for i, k in enumerate(self.rendered):
             pos, quat = self.geometries[k].mocap_poses(kp[k], sample.wrist_poses[0, k])
             self.scene.set_hand(pos, quat, hand=i)
-        if self.scene.layout.object_mocap.size:
-            obj = None if sample.object_poses is None else sample.object_poses[0]
-            self.scene.set_object(0, obj)
-        self.scene.forward()
-        self._posed = (t, kp, sample)
         return kp, sample
-
-    def _hand_rect(
-        self, cam: int, k: int, kp_cam: np.ndarray, wrist_cam: np.ndarray
-    ) -> PixelRect | None:
-        """Pixel rectangle holding hand ``k``'s image in camera ``cam`` (pinhole)."""
-        tab = self._tables[k]
-        intr = self.rig.left if cam == 0 else self.rig.right
-        return hand_rect(intr, tab.outline, tab.max_radius, kp_cam, wrist_cam)
-
-    def _probes(self, k: int, keypoints: np.ndarray) -> np.ndarray:
-        """(21, 3) points tested for hand ``k``'s visibility (`tip_probes`, as
-        `SyntheticSource` does)."""
-        return tip_probes(keypoints, self._tables[k].slack)
 
     def _ray_visibility(
         self, k: int, kp_world: np.ndarray, cam: int
@@ -376,12 +305,7 @@ class BimanualSource(FrameSource):
         """Visibility of hand ``k``'s keypoints by rays from the camera centre, every hand
         and object geom an occluder: ``(visible (21,), hidden_by_other (21,))``, the second
         true where the ray's first surface is the other hand's."""
-        tab = self._tables[k]
-        w2c, intr = self._cameras()[cam][1:]
-        probes = self._probes(k, kp_world)
-        visible, labels, in_img = ray_visibility(
-            self.scene, w2c, intr, kp_world, probes, tab.incident, tab.slack
-        )
+        visible, labels, in_img = self._cast_rays(self._tables[k], kp_world, cam)
         other = np.zeros(21, dtype=bool)
         for j, tj in self._tables.items():
             if j != k:
@@ -454,7 +378,8 @@ class BimanualSource(FrameSource):
                 rects = []
                 for k in self.rendered:
                     kp_cam = to_camera(kp_world[k], w2c)
-                    rects.append(self._hand_rect(cam, k, kp_cam, w2c @ sample.wrist_poses[0, k]))
+                    wrist_cam = w2c @ sample.wrist_poses[0, k]
+                    rects.append(self._hand_rect(cam, self._tables[k], kp_cam, wrist_cam))
                 known = [r for r in rects if r is not None]
                 rect = None
                 if known and len(known) == len(rects):
@@ -501,13 +426,7 @@ class BimanualSource(FrameSource):
     def metadata(self) -> dict[str, Any]:
         """JSON-able description of the render (config, rig, hands, object, versions)."""
         hands = [
-            {
-                "side": m.side,
-                "hand_length": m.hand_length,
-                "finger_radii": m.finger_radii.tolist(),
-                "palm_half_thickness": m.palm_half_thickness,
-                "rendered": k in self.rendered,
-            }
+            {**hand_summary(m), "rendered": k in self.rendered}
             for k, m in enumerate(self.hand_models)
         ]
         return self._metadata(self.config.summary(), "hands", hands, self.motion.scene_object)

@@ -45,6 +45,7 @@ from handbridge.render.sequences import (
     Postures,
     hand_orientation,
     make_motion,
+    sample_in_world,
     smoothstep,
     workspace_centre,
 )
@@ -123,12 +124,7 @@ class BimanualMotion:
 
     def sample(self, times: ArrayLike) -> BimanualSample:
         """The motion at ``times (N,) [s]``."""
-        t = np.atleast_1d(np.asarray(times, dtype=np.float64))
-        hands_cam, angles, obj_cam = self._fn(t)
-        l2w = self.left_to_world
-        wrist = np.einsum("ij,nhjk->nhik", l2w, hands_cam)
-        obj = None if obj_cam is None else np.einsum("ij,njk->nik", l2w, obj_cam)
-        return BimanualSample(t, wrist, angles, obj)
+        return BimanualSample(*sample_in_world(self._fn, times, self.left_to_world))
 
     def keypoints(self, sample: BimanualSample) -> np.ndarray:
         """(N, 2, 21, 3) world keypoints [m] of a sample (each hand's FK)."""

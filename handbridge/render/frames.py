@@ -1,6 +1,7 @@
 """What `SyntheticSource` and `BimanualSource` share: the frame timing, the renderer's
 lifecycle, iteration, and the per-frame pieces that do not depend on the number of hands
-(exposure, hand rectangles, visibility rays, one hand's `GroundTruth`).
+(the scene's set-up, posing, exposure, hand rectangles, visibility rays, one hand's
+`GroundTruth`, the metadata).
 
 Units: metres, radians, seconds, pixels.
 """
@@ -15,16 +16,25 @@ import numpy as np
 
 from handbridge.closing import Closeable
 from handbridge.errors import ConfigError, RenderError, choices
-from handbridge.hand import TIP_INDICES, HandPose
+from handbridge.hand import TIP_INDICES, HandModel, HandPose
 from handbridge.render.effects import EffectsState, SensorEffects, average_images
-from handbridge.render.hand_mjcf import parse_skin_tone
-from handbridge.render.scene import BACKGROUNDS, HAND_GROUP, OBJECT_GROUP, Scene
+from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
+from handbridge.render.scene import (
+    BACKGROUNDS,
+    HAND_GROUP,
+    OBJECT_GROUP,
+    Hands,
+    Scene,
+    SceneConfig,
+)
 from handbridge.render.truth import VISIBILITY_TOLERANCE, GroundTruth
 from handbridge.stereo import StereoFrame, StereoRig
 
 if TYPE_CHECKING:
+    from handbridge.render.bimanual import BimanualConfig
     from handbridge.render.renderer import PixelRect, StereoRenderer
     from handbridge.render.scene import SceneObject
+    from handbridge.render.source import SyntheticConfig
     from handbridge.stereo import CameraIntrinsics
 
 TIP_PROBE_DEPTH: Final = 0.5
@@ -68,6 +78,19 @@ def check_scene_fields(
         raise ConfigError(f"effects must be a SensorEffects; got {type(effects).__name__}")
     if not np.isfinite(start_time):
         raise ConfigError(f"start_time must be finite; got {start_time!r}")
+
+
+def scene_summary(config: SyntheticConfig | BimanualConfig) -> dict[str, Any]:
+    """The JSON-able scene fields of a source's config (its ``summary`` holds them)."""
+    return {
+        "skin_tone": list(parse_skin_tone(config.skin_tone)),
+        "background": config.background,
+        "seed": int(config.seed),
+        "masks": config.masks,
+        "start_time": float(config.start_time),
+        "left_to_world": np.asarray(config.left_to_world).tolist(),
+        "clutter_items": int(config.clutter_items),
+    }
 
 
 def to_camera(points: np.ndarray, world_to_cam: np.ndarray) -> np.ndarray:
@@ -147,34 +170,84 @@ def ray_visibility(
     return np.asarray(visible), labels, in_img
 
 
+class HandTables:
+    """One hand's lookup tables for visibility and hand rectangles in a scene's labels.
+
+    Args:
+        geometry: the hand's geoms.
+        labels: the first and last scene label of its geoms.
+        n_labels: the largest label in the scene.
+    """
+
+    def __init__(self, geometry: HandGeometry, labels: tuple[int, int], n_labels: int) -> None:
+        self.geometry = geometry
+        self.labels = labels
+        names = geometry.geom_names()
+        label_of = {n: labels[0] + i for i, n in enumerate(names)}
+        self.incident = np.zeros((21, n_labels + 1), dtype=bool)
+        """(21, n_labels + 1): the labels each keypoint may be seen on."""
+        for k, geoms in enumerate(geometry.incident_geoms()):
+            self.incident[k, [label_of[g] for g in geoms]] = True
+        self.slack = geometry.keypoint_depth_slack()
+        """(21,) depth [m] a keypoint may lie in front of its seen surface."""
+        self.outline = geometry.palm_points()
+        """Palm outline points in the wrist frame [m]."""
+        radius = max(geometry.palm_half_thickness, *(s.radius for s in geometry.segments))
+        self.max_radius = float(radius)
+        """Radius of the thickest geom [m]."""
+
+
+def hand_summary(model: HandModel) -> dict[str, Any]:
+    """A rendered hand's model for the metadata: side, length, finger radii, palm."""
+    return {
+        "side": model.side,
+        "hand_length": model.hand_length,
+        "finger_radii": model.finger_radii.tolist(),
+        "palm_half_thickness": model.palm_half_thickness,
+    }
+
+
 class FrameSource(Closeable):
     """Rendered stereo frames of a `Scene` seen by a rig: timing, drops, renderer, iteration.
 
-    A subclass calls `_init_frames` once its scene is built and gives `render_frame`
-    and `_pose_at`.
+    A subclass calls `_init_scene` once it has its hands and motion, and gives
+    `render_frame` and `_pose_hands`.
     """
 
     rig: StereoRig
     scene: Scene
 
-    def _init_frames(
+    def _init_scene(
         self,
-        effects: SensorEffects,
-        rng: np.random.Generator,
-        frames: int,
-        fps: float,
-        start_time: float,
-        left_to_world: np.ndarray,
+        config: SyntheticConfig | BimanualConfig,
+        hands: Hands,
+        scene_object: SceneObject | None,
+        seeds: list[np.random.SeedSequence],
     ) -> None:
-        """Set the per-frame times, the drops and the camera poses of ``frames`` frames."""
-        self._effects = EffectsState(effects, rng)
-        i = np.arange(frames)
-        self.times_left = start_time + i / fps
+        """Build the scene of ``hands`` and the object (the layout seeded by ``seeds[1]``),
+        and set the per-frame times, the drops (the effects seeded by ``seeds[2]``) and the
+        camera poses of ``config.frames`` frames."""
+        self.scene = Scene.build(
+            self.rig,
+            hands,
+            SceneConfig(
+                background=config.background,
+                clutter_items=config.clutter_items,
+                left_to_world=config.left_to_world,
+            ),
+            objects=() if scene_object is None else (scene_object,),
+            rng=np.random.default_rng(seeds[1]),
+        )
+        effects = config.effects
+        self._effects = EffectsState(effects, np.random.default_rng(seeds[2]))
+        i = np.arange(config.frames)
+        self.times_left = config.start_time + i / config.fps
         self.times_right = self.times_left + effects.time_offset
-        self.dropped = self._effects.dropped(frames)
-        self.world_to_left = np.linalg.inv(np.asarray(left_to_world, dtype=np.float64))
+        self.dropped = self._effects.dropped(config.frames)
+        self.world_to_left = np.linalg.inv(np.asarray(config.left_to_world, dtype=np.float64))
         self.world_to_right = self.rig.left_to_right @ self.world_to_left
         self._renderer: StereoRenderer | None = None
+        self._posed: tuple[float, np.ndarray, Any] | None = None
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -209,9 +282,40 @@ class FrameSource(Closeable):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ frames
-    def _pose_at(self, t: float) -> tuple[np.ndarray, Any]:
-        """Pose the scene at time ``t`` [s]; returns world keypoints and the sample."""
+    def _pose_hands(self, t: float) -> tuple[np.ndarray, Any]:
+        """Sample the motion at time ``t`` [s] and pose the hands in the scene; returns
+        the world keypoints and the sample."""
         raise NotImplementedError
+
+    def _pose_at(self, t: float) -> tuple[np.ndarray, Any]:
+        """Pose the scene at time ``t`` [s] (cached): the hands, then the object; returns
+        the world keypoints and the motion's sample."""
+        if self._posed is not None and self._posed[0] == t:
+            return self._posed[1], self._posed[2]
+        kp, sample = self._pose_hands(t)
+        if self.scene.layout.object_mocap.size:
+            obj = None if sample.object_poses is None else sample.object_poses[0]
+            self.scene.set_object(0, obj)
+        self.scene.forward()
+        self._posed = (t, kp, sample)
+        return kp, sample
+
+    def _hand_rect(
+        self, cam: int, tables: HandTables, kp_cam: np.ndarray, wrist_cam: np.ndarray
+    ) -> PixelRect | None:
+        """Pixel rectangle holding a hand's image in camera ``cam`` (pinhole)."""
+        intr = self.rig.left if cam == 0 else self.rig.right
+        return hand_rect(intr, tables.outline, tables.max_radius, kp_cam, wrist_cam)
+
+    def _cast_rays(
+        self, tables: HandTables, kp_world: np.ndarray, cam: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`ray_visibility` of a hand's keypoints ``kp_world`` from camera ``cam``."""
+        w2c, intr = self._cameras()[cam][1:]
+        probes = tip_probes(kp_world, tables.slack)
+        return ray_visibility(
+            self.scene, w2c, intr, kp_world, probes, tables.incident, tables.slack
+        )
 
     def _cameras(self) -> tuple[tuple[int, np.ndarray, CameraIntrinsics], ...]:
         """``(cam, world_to_cam, intrinsics)`` of the left (0) and right (1) camera."""
@@ -302,9 +406,12 @@ class FrameSource(Closeable):
 __all__ = [
     "TIP_PROBE_DEPTH",
     "FrameSource",
+    "HandTables",
     "check_scene_fields",
     "hand_rect",
+    "hand_summary",
     "ray_visibility",
+    "scene_summary",
     "tip_probes",
     "to_camera",
     "with_overrides",

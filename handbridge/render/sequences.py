@@ -272,6 +272,21 @@ def power_cylinder(
 
 
 # ---------------------------------------------------------------------- motions
+def sample_in_world(
+    fn: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray | None]],
+    times: ArrayLike,
+    left_to_world: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """A motion function (poses in the left camera frame) sampled at ``times (N,) [s]``,
+    its poses carried into the world: ``(times, wrist poses (N, ..., 4, 4), angles,
+    object poses (N, 4, 4) or None)``, one hand or two alike."""
+    t = np.atleast_1d(np.asarray(times, dtype=np.float64))
+    hands_cam, angles, obj_cam = fn(t)
+    wrist = np.einsum("ij,...jk->...ik", left_to_world, hands_cam)
+    obj = None if obj_cam is None else np.einsum("ij,njk->nik", left_to_world, obj_cam)
+    return t, wrist, angles, obj
+
+
 @dataclass(frozen=True, eq=False)
 class Motion:
     """A scripted motion of one hand (and maybe one object).
@@ -293,12 +308,7 @@ class Motion:
 
     def sample(self, times: ArrayLike) -> MotionSample:
         """The motion at ``times (N,) [s]`` (any times, not only frame times)."""
-        t = np.atleast_1d(np.asarray(times, dtype=np.float64))
-        hand_cam, angles, obj_cam = self._fn(t)
-        l2w = self.left_to_world
-        wrist = np.einsum("ij,njk->nik", l2w, hand_cam)
-        obj = None if obj_cam is None else np.einsum("ij,njk->nik", l2w, obj_cam)
-        return MotionSample(t, wrist, angles, obj)
+        return MotionSample(*sample_in_world(self._fn, times, self.left_to_world))
 
     def keypoints(self, sample: MotionSample) -> np.ndarray:
         """(N, 21, 3) world keypoints [m] of a sample (the model's FK)."""
@@ -606,5 +616,6 @@ __all__ = [
     "make_motion",
     "pinch_ball",
     "power_cylinder",
+    "sample_in_world",
     "smoothstep",
 ]

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final, TypeAlias
 
 import numpy as np
 
@@ -23,27 +23,22 @@ from handbridge.hand import SIDES, HandModel, HandPose, Side
 from handbridge.render.effects import SensorEffects
 from handbridge.render.frames import (
     FrameSource,
+    HandTables,
     check_scene_fields,
-    hand_rect,
-    ray_visibility,
-    tip_probes,
+    hand_summary,
+    scene_summary,
     to_camera,
     with_overrides,
 )
-from handbridge.render.hand_mjcf import HandGeometry, parse_skin_tone
+from handbridge.render.hand_mjcf import HandGeometry
 from handbridge.render.pick import PickScript
 from handbridge.render.scene import (
     BACKGROUND_MIN_DEPTH,
     DEFAULT_LEFT_TO_WORLD,
     Background,
-    Scene,
-    SceneConfig,
 )
 from handbridge.render.sequences import OBJECT_FOR, SEQUENCES, Motion, make_motion
 from handbridge.stereo import StereoFrame, StereoRig, default_rig
-
-if TYPE_CHECKING:
-    from handbridge.render.renderer import PixelRect
 
 HAND_LENGTH_RANGE: Final = (0.12, 0.25)
 MAX_FRAMES: Final = 100_000
@@ -133,13 +128,7 @@ class SyntheticConfig:
             "with_object": self.with_object,
             "side": self.side,
             "hand_length": float(self.hand_length),
-            "skin_tone": list(parse_skin_tone(self.skin_tone)),
-            "background": self.background,
-            "seed": int(self.seed),
-            "masks": self.masks,
-            "start_time": float(self.start_time),
-            "left_to_world": np.asarray(self.left_to_world).tolist(),
-            "clutter_items": int(self.clutter_items),
+            **scene_summary(self),
             "pick": None
             if self.pick is None
             else {
@@ -151,7 +140,11 @@ class SyntheticConfig:
         }
 
 
-def load_rig(rig: StereoRig | str | Path | None) -> StereoRig:
+RigLike: TypeAlias = StereoRig | str | Path | None
+"""A `StereoRig`, a rig file's path, or None for the default rig (see `load_rig`)."""
+
+
+def load_rig(rig: RigLike) -> StereoRig:
     """The rig itself, one read from a file, or the default rig for None.
 
     Raises:
@@ -180,10 +173,7 @@ class SyntheticSource(FrameSource):
     """
 
     def __init__(
-        self,
-        config: SyntheticConfig | None = None,
-        rig: StereoRig | str | Path | None = None,
-        **overrides: Any,
+        self, config: SyntheticConfig | None = None, rig: RigLike = None, **overrides: Any
     ) -> None:
         self.config = config = with_overrides(SyntheticConfig, config, overrides)
         self.rig = load_rig(rig)
@@ -201,73 +191,19 @@ class SyntheticSource(FrameSource):
             duration=duration,
             pick=config.pick,
         )
-        objects = () if self.motion.scene_object is None else (self.motion.scene_object,)
-        self.scene = Scene.build(
-            self.rig,
-            self.geometry,
-            SceneConfig(
-                background=config.background,
-                clutter_items=config.clutter_items,
-                left_to_world=config.left_to_world,
-            ),
-            objects=objects,
-            rng=np.random.default_rng(seeds[1]),
-        )
-        self._init_frames(
-            config.effects,
-            np.random.default_rng(seeds[2]),
-            config.frames,
-            config.fps,
-            config.start_time,
-            config.left_to_world,
-        )
-        self._posed: tuple[float, np.ndarray, Any] | None = None
-        self._incident, self._slack = self._visibility_tables()
-        self._palm_outline = self.geometry.palm_points()
+        self._init_scene(config, self.geometry, self.motion.scene_object, seeds)
         self._n_hand = len(self.geometry.geom_names())
-        r = max(self.geometry.palm_half_thickness, *(s.radius for s in self.geometry.segments))
-        self._max_radius = float(r)
+        self._table = HandTables(self.geometry, (1, self._n_hand), self._n_hand)
 
     # ------------------------------------------------------------------ frames
-    def _visibility_tables(self) -> tuple[np.ndarray, np.ndarray]:
-        names = self.geometry.geom_names()
-        label_of = {n: i + 1 for i, n in enumerate(names)}
-        incident = np.zeros((21, len(names) + 1), dtype=bool)
-        for k, geoms in enumerate(self.geometry.incident_geoms()):
-            incident[k, [label_of[g] for g in geoms]] = True
-        return incident, self.geometry.keypoint_depth_slack()
-
-    def _pose_at(self, t: float) -> tuple[np.ndarray, Any]:
-        """Pose the scene at time ``t`` [s] (cached); returns world keypoints and the sample."""
-        if self._posed is not None and self._posed[0] == t:
-            return self._posed[1], self._posed[2]
+    def _pose_hands(self, t: float) -> tuple[np.ndarray, Any]:
+        """Pose the hand at ``t`` [s]: its world keypoints and the motion's sample."""
         sample = self.motion.sample([t])
         wrist, angles = sample.wrist_poses[0], sample.angles[0]
         kp = np.asarray(self.hand_model.forward_batch(wrist[None], angles[None])[0])
         pos, quat = self.geometry.mocap_poses(kp, wrist)
         self.scene.set_hand(pos, quat)
-        if self.scene.layout.object_mocap.size:
-            obj = None if sample.object_poses is None else sample.object_poses[0]
-            self.scene.set_object(0, obj)
-        self.scene.forward()
-        self._posed = (t, kp, sample)
         return kp, sample
-
-    def _hand_rect(self, cam: int, kp_cam: np.ndarray, wrist_cam: np.ndarray) -> PixelRect | None:
-        """Pixel rectangle holding the hand's image in camera ``cam`` (pinhole)."""
-        intr = self.rig.left if cam == 0 else self.rig.right
-        return hand_rect(intr, self._palm_outline, self._max_radius, kp_cam, wrist_cam)
-
-    def _probes(self, keypoints: np.ndarray) -> np.ndarray:
-        """(21, 3) points tested for visibility (`tip_probes`)."""
-        return tip_probes(keypoints, self._slack)
-
-    def _ray_visibility(self, kp_world: np.ndarray, cam: int) -> np.ndarray:
-        """(21,) visibility by casting rays from the camera centre to each keypoint."""
-        w2c, intr = self._cameras()[cam][1:]
-        return ray_visibility(
-            self.scene, w2c, intr, kp_world, self._probes(kp_world), self._incident, self._slack
-        )[0]
 
     def render_frame(self, index: int) -> StereoFrame:
         """Render frame ``index`` (0-based; dropped frames can still be asked for)."""
@@ -290,7 +226,8 @@ class SyntheticSource(FrameSource):
             kp_at.append(kp_world)
             samples.append(sample)
             kp_cam = to_camera(kp_world, w2c)
-            rect = self._hand_rect(cam, kp_cam, w2c @ sample.wrist_poses[0]) if cfg.masks else None
+            wrist_cam = w2c @ sample.wrist_poses[0]
+            rect = self._hand_rect(cam, self._table, kp_cam, wrist_cam) if cfg.masks else None
             mask = None
             if depth_masks and rect is not None and not renderer.distorted(cam):
                 image, depth, r = renderer.rgb_depth(cam, rect)
@@ -309,7 +246,7 @@ class SyntheticSource(FrameSource):
                         mask[r.y0 : r.y1, r.x0 : r.x1] = hand
             images.append(self._effects.apply(image, t_cam[cam], cam))
             masks.append(mask)
-            vis.append(self._ray_visibility(kp_world, cam))
+            vis.append(self._cast_rays(self._table, kp_world, cam)[0])
         left = samples[0]
         truth = self._ground_truth(
             index,
@@ -325,14 +262,15 @@ class SyntheticSource(FrameSource):
 
     def metadata(self) -> dict[str, Any]:
         """JSON-able description of the render (config, rig, objects, versions)."""
-        model = self.hand_model
-        hand = {
-            "side": model.side,
-            "hand_length": model.hand_length,
-            "finger_radii": model.finger_radii.tolist(),
-            "palm_half_thickness": model.palm_half_thickness,
-        }
+        hand = hand_summary(self.hand_model)
         return self._metadata(self.config.summary(), "hand", hand, self.motion.scene_object)
 
 
-__all__ = ["HAND_LENGTH_RANGE", "MAX_FRAMES", "SyntheticConfig", "SyntheticSource", "load_rig"]
+__all__ = [
+    "HAND_LENGTH_RANGE",
+    "MAX_FRAMES",
+    "RigLike",
+    "SyntheticConfig",
+    "SyntheticSource",
+    "load_rig",
+]
