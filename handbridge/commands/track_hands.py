@@ -87,33 +87,16 @@ def track_two_hands(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from handbridge.commands.hand import hand_size
-    from handbridge.commands.vision import open_stereo_source
+    from handbridge.commands.vision import open_stereo_source, tracker_config, tracking_inputs
     from handbridge.hand.stage import solve_pose
     from handbridge.outputs import atomic_output, check_output, json_text
-    from handbridge.stereo import StereoRig
-    from handbridge.vision import SkinModel, TrackerConfig
     from handbridge.vision.bimanual import BimanualConfig, BimanualTracker
-    from handbridge.vision.detector import make_detector
 
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     sizes = (hand_size(args, "left"), hand_size(args, "right"))
-    if sizes[0].estimate and args.model_fit is None:
-        raise ConfigError(
-            "--no-model-fit cannot measure the hands' size: give --hand-length or "
-            "--hand-profile, or keep the model fit"
-        )
-    detector = make_detector(args.detector)
-    rig = StereoRig.load(args.calib)
-    skin = SkinModel.load(args.skin) if args.skin else None
-    cfg = BimanualConfig(
-        tracker=TrackerConfig(
-            method=args.method,
-            hand_length=sizes[1].hand_length,
-            model_fit=args.model_fit is not None,
-            model_fit_mode=args.model_fit or "replace",
-            estimate_size=sizes[0].estimate,
-        )
-    )
+    # one size from the options for both hands: measured for both or for neither
+    detector, rig, skin = tracking_inputs(args, sizes[1], "hands'")
+    cfg = BimanualConfig(tracker=tracker_config(args, sizes[1]))
     tracker = BimanualTracker(
         rig, cfg, skin=skin, models=(sizes[0].model, sizes[1].model), detector=detector
     )

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from handbridge.commands.hand import add_hand_size_options, hand_size
+from handbridge.commands.hand import HandSize, add_hand_size_options, hand_size
 from handbridge.commands.options import (
     CommandHelp,
     add_command,
@@ -347,37 +347,57 @@ def open_stereo_source(left: Path, right: Path, fps: float) -> Any:
     return VideoSource(left, right)
 
 
+def tracking_inputs(args: argparse.Namespace, size: HandSize, whose: str) -> tuple[Any, Any, Any]:
+    """The detector, rig and skin model that ``track`` reads for one hand or two.
+
+    Raises:
+        ConfigError: ``--no-model-fit`` where the size is to be measured (``whose``: the
+            hand's or the hands').
+    """
+    from handbridge.stereo import StereoRig
+    from handbridge.vision import SkinModel
+    from handbridge.vision.detector import make_detector
+
+    if size.estimate and args.model_fit is None:
+        raise ConfigError(
+            f"--no-model-fit cannot measure the {whose} size: give --hand-length or "
+            "--hand-profile, or keep the model fit"
+        )
+    detector = make_detector(args.detector)
+    rig = StereoRig.load(args.calib)
+    skin = SkinModel.load(args.skin) if args.skin else None
+    return detector, rig, skin
+
+
+def tracker_config(args: argparse.Namespace, size: HandSize, **fields: Any) -> Any:
+    """The `TrackerConfig` of ``track``'s options and the hand ``size`` (and ``fields``)."""
+    from handbridge.vision import TrackerConfig
+
+    return TrackerConfig(
+        method=args.method,
+        hand_length=size.hand_length,
+        model_fit=args.model_fit is not None,
+        model_fit_mode=args.model_fit or "replace",
+        estimate_size=size.estimate,
+        **fields,
+    )
+
+
 def _track(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from handbridge.hand.stage import solve_pose
     from handbridge.io.pose_arrays import observations_to_arrays
     from handbridge.outputs import atomic_output, check_output
-    from handbridge.stereo import StereoRig
-    from handbridge.vision import HandTracker, SkinModel, TrackerConfig
-    from handbridge.vision.detector import make_detector
+    from handbridge.vision import HandTracker
 
     if check_hands_args(args) == 2:
         return track_two_hands(args)
     args.side = args.side or "right"
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     size = hand_size(args, args.side)
-    if size.estimate and args.model_fit is None:
-        raise ConfigError(
-            "--no-model-fit cannot measure the hand's size: give --hand-length or "
-            "--hand-profile, or keep the model fit"
-        )
-    detector = make_detector(args.detector)
-    rig = StereoRig.load(args.calib)
-    skin = SkinModel.load(args.skin) if args.skin else None
-    cfg = TrackerConfig(
-        method=args.method,
-        side=args.side,
-        hand_length=size.hand_length,
-        model_fit=args.model_fit is not None,
-        model_fit_mode=args.model_fit or "replace",
-        estimate_size=size.estimate,
-    )
+    detector, rig, skin = tracking_inputs(args, size, "hand's")
+    cfg = tracker_config(args, size, side=args.side)
     tracker = HandTracker(rig, cfg, skin=skin, model=size.model, detector=detector)
     observations, poses = [], []
     prev = None
