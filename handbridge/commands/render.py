@@ -47,6 +47,17 @@ RENDER_HELP = CommandHelp(
 )
 """What `handbridge render --help` says."""
 
+EFFECT_OPTIONS: tuple[tuple[str, str, type, str, str], ...] = (
+    ("--noise", "noise_sigma", float, "SIGMA", "pixel noise [grey levels]"),
+    ("--blur", "motion_blur_samples", int, "S", "motion-blur sub-frames"),
+    ("--drift", "drift", float, "DRIFT", "illumination drift amplitude"),
+    ("--wb-drift", "white_balance_drift", float, "WB_DRIFT", "white-balance drift amplitude"),
+    ("--drop-rate", "drop_rate", float, "DROP_RATE", "probability a pair is dropped"),
+    ("--time-offset", "time_offset", float, "S", "right minus left time [s]"),
+)
+"""The sensor-effect options: flag, the `SensorEffects` field it sets (default 0), type,
+metavar, help."""
+
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``render`` to the handbridge parser."""
@@ -91,16 +102,8 @@ def register(sub: argparse._SubParsersAction[Any]) -> None:
         default=False,
         help="perform the action with its object (not for waving, random)",
     )
-    p.add_argument(
-        "--noise", type=float, default=0.0, metavar="SIGMA", help="pixel noise [grey levels]"
-    )
-    p.add_argument("--blur", type=int, default=0, metavar="S", help="motion-blur sub-frames")
-    p.add_argument("--drift", type=float, default=0.0, help="illumination drift amplitude")
-    p.add_argument("--wb-drift", type=float, default=0.0, help="white-balance drift amplitude")
-    p.add_argument("--drop-rate", type=float, default=0.0, help="probability a pair is dropped")
-    p.add_argument(
-        "--time-offset", type=float, default=0.0, metavar="S", help="right minus left time [s]"
-    )
+    for flag, field, kind, metavar, text in EFFECT_OPTIONS:
+        p.add_argument(flag, dest=field, type=kind, default=kind(0), metavar=metavar, help=text)
     p.add_argument("--no-masks", action="store_true", help="skip hand masks (faster)")
     seed_option(p, "random seed (default: %(default)s)")
     p.add_argument("--video", action="store_true", help="write left.mp4/right.mp4, not PNGs")
@@ -208,29 +211,25 @@ def _render(args: argparse.Namespace) -> int:
     from handbridge.render.truth import HANDS_NPZ_KEYS, NPZ_KEYS, GroundTruth, GroundTruthWriter
 
     out = check_output(args.out, "--out", folder=True)
-    effects = SensorEffects(
-        noise_sigma=args.noise,
-        motion_blur_samples=args.blur,
-        drift=args.drift,
-        white_balance_drift=args.wb_drift,
-        drop_rate=args.drop_rate,
-        time_offset=args.time_offset,
-    )
+    effects = SensorEffects(**{field: getattr(args, field) for _, field, *_ in EFFECT_OPTIONS})
+    scene: dict[str, Any] = {  # what one hand and two share
+        "sequence": args.sequence,
+        "frames": args.frames,
+        "fps": args.fps,
+        "skin_tone": args.skin_tone,
+        "background": args.background,
+        "effects": effects,
+        "seed": args.seed,
+        "masks": not args.no_masks,
+    }
     config: SyntheticConfig | BimanualConfig
     source: SyntheticSource | BimanualSource
     if hands == 1:
         config = SyntheticConfig(
-            sequence=args.sequence,
-            frames=args.frames,
-            fps=args.fps,
+            **scene,
             with_object=args.object,
             side=args.side or "right",
             hand_length=args.hand_length[0],
-            skin_tone=args.skin_tone,
-            background=args.background,
-            effects=effects,
-            seed=args.seed,
-            masks=not args.no_masks,
         )
         source = SyntheticSource(config, rig=args.rig)
         npz_keys = NPZ_KEYS
@@ -238,17 +237,7 @@ def _render(args: argparse.Namespace) -> int:
         lengths = args.hand_length * 2 if len(args.hand_length) == 1 else args.hand_length
         hand_sides: Any = tuple(args.hand_sides or HAND_SIDES)
         config = BimanualConfig(
-            sequence=args.sequence,
-            frames=args.frames,
-            fps=args.fps,
-            hand_lengths=tuple(lengths),
-            skin_tone=args.skin_tone,
-            background=args.background,
-            effects=effects,
-            seed=args.seed,
-            masks=not args.no_masks,
-            only_hand=args.only_hand,
-            sides=hand_sides,
+            **scene, hand_lengths=tuple(lengths), only_hand=args.only_hand, sides=hand_sides
         )
         source = BimanualSource(config, rig=args.rig)
         npz_keys = NPZ_KEYS if args.only_hand else HANDS_NPZ_KEYS
