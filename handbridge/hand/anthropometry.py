@@ -86,6 +86,20 @@ def _deg(lo: float, hi: float) -> tuple[float, float]:
     return (float(np.deg2rad(lo)), float(np.deg2rad(hi)))
 
 
+FINGER_FLEXION_DEG: Final[dict[str, tuple[float, float]]] = {
+    "mcp_flex": (-25.0, 95.0),
+    "pip": (0.0, 105.0),
+    "dip": (0.0, 85.0),
+}
+"""Flexion ranges [deg] of the four fingers' joints, the same for each finger."""
+FINGER_ABDUCTION_DEG: Final[dict[str, tuple[float, float]]] = {
+    "index": (-20.0, 20.0),
+    "middle": (-15.0, 15.0),
+    "ring": (-20.0, 15.0),
+    "little": (-30.0, 15.0),
+}
+"""MCP abduction range [deg] of each finger (wider on the little finger's ulnar side)."""
+
 JOINT_RANGES_DEG: Final[dict[str, tuple[float, float]]] = {
     # Sign conventions (see handbridge.hand.model): flexion positive toward the palm;
     # finger abduction positive toward the thumb (radial) side; thumb_cmc_abd positive
@@ -107,22 +121,14 @@ JOINT_RANGES_DEG: Final[dict[str, tuple[float, float]]] = {
     "thumb_cmc_flex": (-20.0, 55.0),
     "thumb_mcp": (0.0, 60.0),
     "thumb_ip": (0.0, 80.0),
-    "index_mcp_abd": (-20.0, 20.0),
-    "index_mcp_flex": (-25.0, 95.0),
-    "index_pip": (0.0, 105.0),
-    "index_dip": (0.0, 85.0),
-    "middle_mcp_abd": (-15.0, 15.0),
-    "middle_mcp_flex": (-25.0, 95.0),
-    "middle_pip": (0.0, 105.0),
-    "middle_dip": (0.0, 85.0),
-    "ring_mcp_abd": (-20.0, 15.0),
-    "ring_mcp_flex": (-25.0, 95.0),
-    "ring_pip": (0.0, 105.0),
-    "ring_dip": (0.0, 85.0),
-    "little_mcp_abd": (-30.0, 15.0),
-    "little_mcp_flex": (-25.0, 95.0),
-    "little_pip": (0.0, 105.0),
-    "little_dip": (0.0, 85.0),
+    **{
+        name: limits
+        for finger, abduction in FINGER_ABDUCTION_DEG.items()
+        for name, limits in (
+            (f"{finger}_mcp_abd", abduction),
+            *((f"{finger}_{joint}", flexion) for joint, flexion in FINGER_FLEXION_DEG.items()),
+        )
+    },
 }
 """Joint ranges of motion [deg] of the right hand model, by joint name."""
 
@@ -154,6 +160,8 @@ __all__ = [
     "BUCHHOLZ_1992",
     "DEFAULT_HAND_LENGTH",
     "FINGERTIP_RADIUS",
+    "FINGER_ABDUCTION_DEG",
+    "FINGER_FLEXION_DEG",
     "HAND_LENGTH_RANGE",
     "JOINT_RANGES_DEG",
     "METACARPAL_CONVERGENCE",
