@@ -12,17 +12,20 @@ stop a subscriber.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import re
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ParamSpec
 
 import numpy as np
 
 from handbridge.errors import BridgeError, choices
+
+_P = ParamSpec("_P")
 
 BRIDGE_VERSION = 1
 """Version of the message envelope; a message of another version is dropped and counted."""
@@ -227,6 +230,23 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
+def _never_raising(
+    decode: Callable[_P, BridgeMessage | Dropped | None],
+) -> Callable[_P, BridgeMessage | Dropped | None]:
+    """``decode`` with any exception it raises returned as a `Dropped` body: the last line
+    of defence, a peer must not stop us."""
+
+    @functools.wraps(decode)
+    def safe(*args: _P.args, **kwargs: _P.kwargs) -> BridgeMessage | Dropped | None:
+        try:
+            return decode(*args, **kwargs)
+        except Exception as exc:
+            return Dropped("body", f"{type(exc).__name__}: {str(exc)[:100]}")
+
+    return safe
+
+
+@_never_raising
 def decode_message(
     frames: list[bytes],
     decoders: Mapping[str, Decoder | None],
@@ -245,18 +265,6 @@ def decode_message(
         The message, a `Dropped` (reason and detail), or None for a valid kind this side
         did not ask for.
     """
-    try:
-        return _decode(frames, decoders, limits, received)
-    except Exception as exc:  # the last line of defence: a peer must not stop us
-        return Dropped("body", f"{type(exc).__name__}: {str(exc)[:100]}")
-
-
-def _decode(
-    frames: list[bytes],
-    decoders: Mapping[str, Decoder | None],
-    limits: MessageLimits,
-    received: float,
-) -> BridgeMessage | Dropped | None:
     size = sum(len(f) for f in frames)
     if size > limits.max_bytes:
         return Dropped("oversize", f"{size} bytes > cap {limits.max_bytes}")
