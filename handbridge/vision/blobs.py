@@ -12,8 +12,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from handbridge.jit import njit
+from handbridge.vision.matching import epipolar_lines
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,33 @@ class Blob:
         """Whether the bounding box reaches within ``margin`` px of the image border."""
         u0, v0, w, h = self.bbox
         return u0 <= margin or v0 <= margin or u0 + w >= width - margin or v0 + h >= height - margin
+
+
+@dataclass(frozen=True)
+class StereoPairs:
+    """How well every left blob fits every right one: what stereo association weighs."""
+
+    left_centroids: np.ndarray
+    """(L, 2) [px]."""
+    right_centroids: np.ndarray
+    """(R, 2) [px]."""
+    epipolar: np.ndarray
+    """(L, R) [px] symmetric centroid-to-epipolar-line distance (mean of both views)."""
+    area_ratio: np.ndarray
+    """(L, R) larger over smaller area (>= 1)."""
+
+
+def stereo_pairs(left: list[Blob], right: list[Blob], fundamental: ArrayLike) -> StereoPairs:
+    """`StereoPairs` of two non-empty blob lists seen by a rig of ``fundamental`` matrix."""
+    f = np.asarray(fundamental, dtype=np.float64)
+    cl = np.array([b.centroid for b in left])  # (L, 2)
+    cr = np.array([b.centroid for b in right])  # (R, 2)
+    lr = epipolar_lines(f, cl)  # lines in the right image
+    ll = epipolar_lines(f.T, cr)  # lines in the left image
+    d = 0.5 * (np.abs(lr[:, :2] @ cr.T + lr[:, 2:3]) + np.abs(ll[:, :2] @ cl.T + ll[:, 2:3]).T)
+    al = np.array([b.area for b in left])[:, None]
+    ar = np.array([b.area for b in right])[None, :]
+    return StereoPairs(cl, cr, d, np.maximum(al / ar, ar / al))
 
 
 def ellipse_from_moments(
