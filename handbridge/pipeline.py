@@ -34,7 +34,7 @@ import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, runtime_checkable
 
 import numpy as np
 
@@ -500,9 +500,39 @@ class Pipeline:
 # --------------------------------------------------------------------------- building
 
 
+class LoopRecord:
+    """What a loop config dataclass (`LoopConfig`, the two-hand
+    `handbridge.pipeline_bimanual.BimanualLoopConfig`) shares: its record in captures."""
+
+    RECORD_NAME: ClassVar[str]
+    """What its record is called in error messages ("loop config")."""
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
+        return loop_record(self)
+
+    @classmethod
+    def from_record(cls, record: Any) -> Self:
+        """Inverse of `to_record`; validates types and values (names by the stages later).
+
+        Raises:
+            ConfigError: not such a record, unknown keys, wrong types.
+        """
+        data = loop_fields_from_record(cls, record, cls.RECORD_NAME)
+        return cls(**cls._own_fields(data))
+
+    @classmethod
+    def _own_fields(cls, data: dict[str, Any]) -> dict[str, Any]:
+        """``data`` (the fields `loop_fields_from_record` read) with the fields only this
+        config has read too."""
+        return data
+
+
 @dataclass(frozen=True)
-class LoopConfig:
+class LoopConfig(LoopRecord):
     """Which stages the default loop is built from (all by name, validated by the stages)."""
+
+    RECORD_NAME: ClassVar[str] = "loop config"
 
     robot: str = "allegro"
     """Robot name of a shipped retarget config (``allegro``, ``shadow``, ``leap``,
@@ -574,18 +604,8 @@ class LoopConfig:
             finger_scales=tuple(self.finger_scales),  # type: ignore[arg-type]
         )
 
-    def to_record(self) -> dict[str, Any]:
-        """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
-        return loop_record(self)
-
     @classmethod
-    def from_record(cls, record: Any) -> LoopConfig:
-        """Inverse of `to_record`; validates types and values (names by the stages later).
-
-        Raises:
-            ConfigError: not a loop record, unknown keys, wrong types.
-        """
-        data = loop_fields_from_record(cls, record, "loop config")
+    def _own_fields(cls, data: dict[str, Any]) -> dict[str, Any]:
         if data.get("object_pose") is not None:
             data["object_pose"] = tuple(float(v) for v in data["object_pose"])
         if "finger_scales" in data:
@@ -593,7 +613,7 @@ class LoopConfig:
             if not isinstance(scales, list | tuple):
                 raise ConfigError(f"loop config finger_scales must be a list, got {scales!r}")
             data["finger_scales"] = tuple(scales)
-        return cls(**data)
+        return data
 
 
 def loop_record(config: Any) -> dict[str, Any]:
