@@ -7,7 +7,7 @@ Losing the hand is a state (a `HandObservation` with no hand), never an exceptio
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 
 class HandbridgeError(Exception):
@@ -71,6 +71,32 @@ def choices(valid: Iterable[object]) -> str:
     return ", ".join(repr(v) for v in sorted(valid, key=str))
 
 
+def check_fractions(config: object, names: Iterable[str], what: str = "") -> None:
+    """Refuse a field of ``config`` among ``names`` outside [0, 1].
+
+    Raises:
+        ConfigError: naming the field (after ``what``, e.g. ``"skin "``) and its value.
+    """
+    for name in names:
+        value = getattr(config, name)
+        if not 0.0 <= value <= 1.0:
+            raise ConfigError(f"{what}{name} must be in [0, 1], got {value!r}")
+
+
+def index_of(
+    value: str, valid: Sequence[str], error: type[HandbridgeError], noun: str, where: str
+) -> int:
+    """Where ``value`` stands in ``valid``.
+
+    Raises:
+        error: "``noun`` ``value`` is not in ``where``", with the valid values.
+    """
+    try:
+        return valid.index(value)
+    except ValueError:
+        raise error(f"{noun} {value!r} is not in {where}; valid: {choices(valid)}") from None
+
+
 __all__ = [
     "BridgeError",
     "CalibrationError",
@@ -86,5 +112,7 @@ __all__ = [
     "SimulationError",
     "SourceError",
     "VisionError",
+    "check_fractions",
     "choices",
+    "index_of",
 ]

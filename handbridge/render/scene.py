@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Final, Literal, Union, get_args
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.errors import ConfigError, RenderError, choices
+from handbridge.errors import ConfigError, RenderError, check_fractions, choices
 from handbridge.render.camera import MujocoCamera, rig_cameras
 from handbridge.transforms import quat_from_matrix, transform_from
 
@@ -163,10 +163,7 @@ class SceneConfig:
             )
         if self.clutter_items < 0:
             raise ConfigError(f"clutter_items must be >= 0; got {self.clutter_items}")
-        for name in ("light_intensity", "ambient"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ConfigError(f"{name} must be in [0, 1]; got {v}")
+        check_fractions(self, ("light_intensity", "ambient"))
         l2w = np.array(self.left_to_world, dtype=np.float64)
         if l2w.shape != (4, 4):
             raise ConfigError(f"left_to_world must be (4, 4); got {l2w.shape}")

@@ -8,7 +8,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.errors import RetargetConfigError
+from handbridge.errors import RetargetConfigError, index_of
 from handbridge.serial import array_from_record, array_to_record
 
 CommandFlag = Literal["held", "unreachable", "clipped", "backoff", "restarted", "stalled", "grasp"]
@@ -112,12 +112,8 @@ class RobotCommand:
 
     def position(self, joint: str) -> float:
         """Target of one joint [rad] (raises listing the joints)."""
-        try:
-            return float(self.q[self.joint_names.index(joint)])
-        except ValueError:
-            raise RetargetConfigError(
-                f"joint {joint!r} is not in this command; joints: {self.joint_names}"
-            ) from None
+        index = index_of(joint, self.joint_names, RetargetConfigError, "joint", "this command")
+        return float(self.q[index])
 
     def replays(self, other: RobotCommand) -> bool:
         """Whether ``other`` is this command bit for bit where a replay must match it: the
