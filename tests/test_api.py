@@ -44,6 +44,25 @@ def test_choices_formats_sorted_reprs() -> None:
     assert errors.choices(["b", "a"]) == "'a', 'b'"
 
 
+def test_check_fractions_names_the_field_and_its_value() -> None:
+    from types import SimpleNamespace
+
+    config = SimpleNamespace(rate=0.0, weight=1.0, gain=1.5)
+    errors.check_fractions(config, ("rate", "weight"))  # both ends are in
+    with pytest.raises(errors.ConfigError, match=r"^skin gain must be in \[0, 1\], got 1.5$"):
+        errors.check_fractions(config, ("rate", "gain"), "skin ")
+    with pytest.raises(errors.ConfigError, match="gain"):
+        errors.check_fractions(SimpleNamespace(gain=float("nan")), ("gain",))
+
+
+def test_index_of_finds_a_name_or_lists_the_valid_ones() -> None:
+    names = ("b", "a")
+    assert errors.index_of("a", names, errors.SimulationError, "joint", "the state") == 1
+    with pytest.raises(errors.SimulationError) as info:
+        errors.index_of("z", names, errors.SimulationError, "joint", "the state")
+    assert str(info.value) == "joint 'z' is not in the state; valid: 'a', 'b'"
+
+
 def test_closeable_closes_on_exit() -> None:
     from handbridge.closing import Closeable
 
