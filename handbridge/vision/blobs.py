@@ -52,7 +52,7 @@ class Blob:
 
 
 @dataclass(frozen=True)
-class StereoPairs:
+class PairMeasures:
     """How well every left blob fits every right one: what stereo association weighs."""
 
     left_centroids: np.ndarray
@@ -65,8 +65,8 @@ class StereoPairs:
     """(L, R) larger over smaller area (>= 1)."""
 
 
-def stereo_pairs(left: list[Blob], right: list[Blob], fundamental: ArrayLike) -> StereoPairs:
-    """`StereoPairs` of two non-empty blob lists seen by a rig of ``fundamental`` matrix."""
+def pair_measures(left: list[Blob], right: list[Blob], fundamental: ArrayLike) -> PairMeasures:
+    """`PairMeasures` of two non-empty blob lists seen by a rig of ``fundamental`` matrix."""
     f = np.asarray(fundamental, dtype=np.float64)
     cl = np.array([b.centroid for b in left])  # (L, 2)
     cr = np.array([b.centroid for b in right])  # (R, 2)
@@ -75,7 +75,7 @@ def stereo_pairs(left: list[Blob], right: list[Blob], fundamental: ArrayLike) ->
     d = 0.5 * (np.abs(lr[:, :2] @ cr.T + lr[:, 2:3]) + np.abs(ll[:, :2] @ cl.T + ll[:, 2:3]).T)
     al = np.array([b.area for b in left])[:, None]
     ar = np.array([b.area for b in right])[None, :]
-    return StereoPairs(cl, cr, d, np.maximum(al / ar, ar / al))
+    return PairMeasures(cl, cr, d, np.maximum(al / ar, ar / al))
 
 
 def ellipse_from_moments(

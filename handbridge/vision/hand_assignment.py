@@ -23,8 +23,7 @@ import numpy as np
 from handbridge.errors import ConfigError, choices
 from handbridge.hand.joints import Side
 from handbridge.stereo import StereoRig
-from handbridge.vision.blobs import Blob
-from handbridge.vision.matching import epipolar_lines
+from handbridge.vision.blobs import Blob, pair_measures
 
 Layout = Literal["facing", "behind"]
 LAYOUTS: tuple[Layout, ...] = ("facing", "behind")
@@ -137,15 +136,8 @@ def stereo_candidates(
     """Every left/right blob pair within the epipolar, area-ratio and depth limits."""
     if not left or not right:
         return []
-    f = np.asarray(rig.fundamental, dtype=np.float64)
-    cl = np.array([b.centroid for b in left])  # (L, 2)
-    cr = np.array([b.centroid for b in right])  # (R, 2)
-    lr = epipolar_lines(f, cl)  # lines in the right image
-    ll = epipolar_lines(f.T, cr)  # lines in the left image
-    d = 0.5 * (np.abs(lr[:, :2] @ cr.T + lr[:, 2:3]) + np.abs(ll[:, :2] @ cl.T + ll[:, 2:3]).T)
-    al = np.array([b.area for b in left])[:, None]
-    ar = np.array([b.area for b in right])[None, :]
-    ratio = np.maximum(al / ar, ar / al)
+    pairs = pair_measures(left, right, rig.fundamental)
+    d, ratio = pairs.epipolar, pairs.area_ratio
     ii, jj = np.nonzero((d <= config.max_epipolar) & (ratio <= config.max_area_ratio))
     if len(ii) == 0:
         return []
@@ -153,12 +145,12 @@ def stereo_candidates(
         # a pair across two hands may triangulate behind the cameras: expected here,
         # and rejected by the depth range below
         warnings.simplefilter("ignore", UserWarning)
-        c3 = rig.triangulate(cl[ii], cr[jj], "midpoint")  # (K, 3)
+        c3 = rig.triangulate(pairs.left_centroids[ii], pairs.right_centroids[jj], "midpoint")
     near, far = config.depth_range
     out = []
     for k, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
         if np.isfinite(c3[k]).all() and near <= c3[k, 2] <= far:
-            area = float(al[i, 0] + ar[0, j])
+            area = float(left[i].area + right[j].area)
             out.append(Candidate(i, j, c3[k], float(d[i, j]), area, float(ratio[i, j])))
     return out
 

@@ -16,8 +16,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import linear_sum_assignment
 
 from handbridge.errors import ConfigError
-from handbridge.vision.blobs import Blob
-from handbridge.vision.matching import epipolar_lines
+from handbridge.vision.blobs import Blob, pair_measures
 
 
 @dataclass(frozen=True)
@@ -51,15 +50,8 @@ def stereo_pairs(
     """
     if not left or not right:
         return []
-    f = np.asarray(fundamental, dtype=np.float64)
-    cl = np.array([b.centroid for b in left])
-    cr = np.array([b.centroid for b in right])
-    lr = epipolar_lines(f, cl)  # lines in the right image
-    ll = epipolar_lines(f.T, cr)  # lines in the left image
-    d = 0.5 * (np.abs(lr[:, :2] @ cr.T + lr[:, 2:3]) + np.abs(ll[:, :2] @ cl.T + ll[:, 2:3]).T)
-    al = np.array([b.area for b in left])[:, None]
-    ar = np.array([b.area for b in right])[None, :]
-    ratio = np.maximum(al / ar, ar / al)
+    pairs = pair_measures(left, right, fundamental)
+    d, ratio = pairs.epipolar, pairs.area_ratio
     bad = (d > config.max_epipolar) | (ratio > config.max_area_ratio)
     cost = np.where(bad, 1e9, d + 5.0 * (ratio - 1.0))
     rows, cols = linear_sum_assignment(cost)
