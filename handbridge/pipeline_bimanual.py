@@ -24,14 +24,14 @@ import math
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from handbridge.errors import ConfigError
 from handbridge.hand.stage import HandIK
 from handbridge.methods import MATCH_METHODS, MatchMethod, RetargetMethod
-from handbridge.pipeline import StageSummary, StageTimes, loop_fields_from_record, loop_record
+from handbridge.pipeline import LoopRecord, StageSummary, StageTimes
 from handbridge.retarget.teleop_safety import (
     SafetyConfig,
     SafetyMode,
@@ -46,8 +46,10 @@ BIMANUAL_STAGES: tuple[str, ...] = ("track", "ik", "retarget", "safety", "sim", 
 
 
 @dataclass(frozen=True)
-class BimanualLoopConfig:
+class BimanualLoopConfig(LoopRecord):
     """Which stages the two-hand loop is built from."""
+
+    RECORD_NAME: ClassVar[str] = "two-hand loop config"
 
     robot: str = "allegro"
     """The right hand's robot (and the left's unless `robot_left`)."""
@@ -76,21 +78,11 @@ class BimanualLoopConfig:
         if not (math.isfinite(self.hand_length) and 0.1 <= self.hand_length <= 0.3):
             raise ConfigError(f"hand_length must be in [0.1, 0.3] m, got {self.hand_length!r}")
 
-    def to_record(self) -> dict[str, Any]:
-        """JSON-able dict (stored in captures)."""
-        return loop_record(self)
-
     @classmethod
-    def from_record(cls, record: Any) -> BimanualLoopConfig:
-        """Inverse of `to_record`.
-
-        Raises:
-            ConfigError: not such a record, unknown keys, wrong types.
-        """
-        data = loop_fields_from_record(cls, record, "two-hand loop config")
+    def _own_fields(cls, data: dict[str, Any]) -> dict[str, Any]:
         if "safety" in data and data["safety"] is None:
             raise ConfigError("two-hand loop config safety must be an object, got None")
-        return cls(**data)
+        return data
 
 
 @dataclass(frozen=True, eq=False)

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.errors import ConfigError, VisionError
+from handbridge.errors import ConfigError, VisionError, check_fractions
 from handbridge.jit import njit
 from handbridge.resources import data_path
 
@@ -62,10 +62,7 @@ class SkinConfig:
                 f"skin thresholds need 0 < t_min <= t_max < 1, got t_min={self.t_min}, "
                 f"t_max={self.t_max}"
             )
-        for name in ("adapt_rate", "adapt_weight"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ConfigError(f"skin {name} must be in [0, 1], got {v}")
+        check_fractions(self, ("adapt_rate", "adapt_weight"), "skin ")
         if self.min_adapt_pixels < 1:
             raise ConfigError(f"skin min_adapt_pixels must be >= 1, got {self.min_adapt_pixels}")
 

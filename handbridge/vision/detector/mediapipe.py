@@ -22,7 +22,7 @@ from typing import Any, Literal, NamedTuple
 import cv2
 import numpy as np
 
-from handbridge.errors import ConfigError
+from handbridge.errors import ConfigError, check_fractions
 from handbridge.hand.joints import Side
 from handbridge.vision.detector.base import N_KEYPOINTS, Detection, box_of
 from handbridge.vision.detector.models import (
@@ -81,10 +81,7 @@ class MediaPipeConfig:
     a whole not measurably (wall ratio 1.07)."""
 
     def __post_init__(self) -> None:
-        for name in ("min_palm_score", "min_presence"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ConfigError(f"MediaPipeConfig.{name} must be in [0, 1], got {v!r}")
+        check_fractions(self, ("min_palm_score", "min_presence"), "MediaPipeConfig.")
         if self.max_hands < 1:
             raise ConfigError(f"MediaPipeConfig.max_hands must be >= 1, got {self.max_hands}")
         if self.palm_scale <= 0 or self.track_scale <= 0:
