@@ -31,10 +31,10 @@ import logging
 import math
 import os
 import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -260,6 +260,35 @@ class PipelineReport:
 # --------------------------------------------------------------------------- pipeline
 
 
+_R = TypeVar("_R")
+
+
+def step_frames(
+    source: Iterable[StereoFrame],
+    step: Callable[[StereoFrame, float, float], _R],
+    sinks: Iterable[Any],
+    more: Callable[[], bool],
+) -> Generator[_R, None, str | None]:
+    """``step(frame, arrival, wait)`` for each frame of ``source`` while ``more()`` (no
+    frame is read once it is false), yielding each result: ``arrival`` is when the frame
+    came and ``wait`` how long it was waited for [s] (`time.perf_counter`). Stops when a
+    sink gives a ``stop_reason`` (a closed viewer window), which it returns (None: the
+    source ended or ``more()`` turned false)."""
+    iterator = iter(source)
+    while more():
+        t_wait = time.perf_counter()
+        try:
+            frame = next(iterator)
+        except StopIteration:
+            return None
+        arrival = time.perf_counter()
+        yield step(frame, arrival, arrival - t_wait)
+        reason = next((r for r in (getattr(k, "stop_reason", None) for k in sinks) if r), None)
+        if reason is not None:
+            return reason
+    return None
+
+
 def _revised(command: RobotCommand, q: np.ndarray, held: bool, index: int) -> RobotCommand:
     """A copy of a command with new targets, held flag and index (flags kept in step)."""
     changes: dict[str, Any] = {"q": q, "held": held, "index": index}
@@ -438,22 +467,12 @@ class Pipeline:
         if max_frames is not None and max_frames < 0:
             raise ConfigError(f"max_frames must be >= 0, got {max_frames!r}")
         self._start = time.perf_counter()
-        iterator = iter(self.source)
+
+        def more() -> bool:
+            return max_frames is None or self._frames < max_frames
+
         try:
-            while max_frames is None or self._frames < max_frames:
-                t_wait = time.perf_counter()
-                try:
-                    frame = next(iterator)
-                except StopIteration:
-                    break
-                arrival = time.perf_counter()
-                yield self.step(frame, arrival, arrival - t_wait)
-                self._stop_reason = next(
-                    (r for r in (getattr(k, "stop_reason", None) for k in self.sinks) if r),
-                    None,
-                )
-                if self._stop_reason is not None:
-                    break
+            self._stop_reason = yield from step_frames(self.source, self.step, self.sinks, more)
         finally:
             self._wall = time.perf_counter() - self._start
             self.close()

@@ -31,7 +31,12 @@ import numpy as np
 from handbridge.errors import ConfigError
 from handbridge.hand.stage import HandIK
 from handbridge.methods import MATCH_METHODS, MatchMethod, RetargetMethod
-from handbridge.pipeline import LoopRecord, StageSummary, StageTimes
+from handbridge.pipeline import (
+    LoopRecord,
+    StageSummary,
+    StageTimes,
+    step_frames,
+)
 from handbridge.retarget.teleop_safety import (
     SafetyConfig,
     SafetyMode,
@@ -304,20 +309,12 @@ class BimanualPipeline:
 
     def run(self, max_frames: int | None = None) -> Iterator[BimanualResult]:
         """Run until the source ends (or ``max_frames``); sinks closed at the end."""
-        iterator = iter(self.source)
+
+        def more() -> bool:
+            return max_frames is None or self.frames < max_frames
+
         try:
-            while max_frames is None or self.frames < max_frames:
-                t_wait = time.perf_counter()
-                try:
-                    frame = next(iterator)
-                except StopIteration:
-                    break
-                arrival = time.perf_counter()
-                yield self.step(frame, arrival, arrival - t_wait)
-                reasons = (getattr(sink, "stop_reason", None) for sink in self.sinks)
-                self.stop_reason = next((r for r in reasons if r), None)
-                if self.stop_reason is not None:
-                    break
+            self.stop_reason = yield from step_frames(self.source, self.step, self.sinks, more)
         finally:
             for sink in self.sinks:
                 sink.close()
