@@ -78,15 +78,11 @@ class AssignmentConfig:
         if self.jump <= 0:
             raise ConfigError(f"assignment jump must be > 0, got {self.jump}")
         if self.gate <= 0 or self.gate_speed < 0 or self.hold < 0:
-            raise ConfigError(
-                f"assignment gate > 0, gate_speed >= 0 and hold >= 0 needed, got "
-                f"{self.gate}, {self.gate_speed}, {self.hold}"
-            )
+            rule = "gate > 0, gate_speed >= 0 and hold >= 0"
+            raise _needed(f"assignment {rule}", self.gate, self.gate_speed, self.hold)
         if self.max_epipolar <= 0 or self.max_area_ratio < 1:
-            raise ConfigError(
-                f"assignment max_epipolar > 0 and max_area_ratio >= 1 needed, got "
-                f"{self.max_epipolar}, {self.max_area_ratio}"
-            )
+            rule = "max_epipolar > 0 and max_area_ratio >= 1"
+            raise _needed(f"assignment {rule}", self.max_epipolar, self.max_area_ratio)
         near, far = self.depth_range
         if not 0 < near < far:
             raise ConfigError(f"assignment depth_range must be 0 < near < far, got {near}, {far}")
@@ -96,12 +92,15 @@ class AssignmentConfig:
                 f"{self.start_ratio}"
             )
         if self.start_extent <= 0 or self.start_clearance < 0:
-            raise ConfigError(
-                f"start_extent > 0 and start_clearance >= 0 needed, got {self.start_extent}, "
-                f"{self.start_clearance}"
-            )
+            rule = "start_extent > 0 and start_clearance >= 0"
+            raise _needed(rule, self.start_extent, self.start_clearance)
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout {self.layout!r} unknown; valid: {choices(LAYOUTS)}")
+
+
+def _needed(rule: str, *values: float) -> ConfigError:
+    """The error of settings that break ``rule``, with their values."""
+    return ConfigError(f"{rule} needed, got {', '.join(str(v) for v in values)}")
 
 
 class Candidate(NamedTuple):
