@@ -31,10 +31,10 @@ import logging
 import math
 import os
 import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, Self, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -260,6 +260,35 @@ class PipelineReport:
 # --------------------------------------------------------------------------- pipeline
 
 
+_R = TypeVar("_R")
+
+
+def step_frames(
+    source: Iterable[StereoFrame],
+    step: Callable[[StereoFrame, float, float], _R],
+    sinks: Iterable[Any],
+    more: Callable[[], bool],
+) -> Generator[_R, None, str | None]:
+    """``step(frame, arrival, wait)`` for each frame of ``source`` while ``more()`` (no
+    frame is read once it is false), yielding each result: ``arrival`` is when the frame
+    came and ``wait`` how long it was waited for [s] (`time.perf_counter`). Stops when a
+    sink gives a ``stop_reason`` (a closed viewer window), which it returns (None: the
+    source ended or ``more()`` turned false)."""
+    iterator = iter(source)
+    while more():
+        t_wait = time.perf_counter()
+        try:
+            frame = next(iterator)
+        except StopIteration:
+            return None
+        arrival = time.perf_counter()
+        yield step(frame, arrival, arrival - t_wait)
+        reason = next((r for r in (getattr(k, "stop_reason", None) for k in sinks) if r), None)
+        if reason is not None:
+            return reason
+    return None
+
+
 def _revised(command: RobotCommand, q: np.ndarray, held: bool, index: int) -> RobotCommand:
     """A copy of a command with new targets, held flag and index (flags kept in step)."""
     changes: dict[str, Any] = {"q": q, "held": held, "index": index}
@@ -438,22 +467,12 @@ class Pipeline:
         if max_frames is not None and max_frames < 0:
             raise ConfigError(f"max_frames must be >= 0, got {max_frames!r}")
         self._start = time.perf_counter()
-        iterator = iter(self.source)
+
+        def more() -> bool:
+            return max_frames is None or self._frames < max_frames
+
         try:
-            while max_frames is None or self._frames < max_frames:
-                t_wait = time.perf_counter()
-                try:
-                    frame = next(iterator)
-                except StopIteration:
-                    break
-                arrival = time.perf_counter()
-                yield self.step(frame, arrival, arrival - t_wait)
-                self._stop_reason = next(
-                    (r for r in (getattr(k, "stop_reason", None) for k in self.sinks) if r),
-                    None,
-                )
-                if self._stop_reason is not None:
-                    break
+            self._stop_reason = yield from step_frames(self.source, self.step, self.sinks, more)
         finally:
             self._wall = time.perf_counter() - self._start
             self.close()
@@ -500,9 +519,39 @@ class Pipeline:
 # --------------------------------------------------------------------------- building
 
 
+class LoopRecord:
+    """What a loop config dataclass (`LoopConfig`, the two-hand
+    `handbridge.pipeline_bimanual.BimanualLoopConfig`) shares: its record in captures."""
+
+    RECORD_NAME: ClassVar[str]
+    """What its record is called in error messages ("loop config")."""
+
+    def to_record(self) -> dict[str, Any]:
+        """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
+        return loop_record(self)
+
+    @classmethod
+    def from_record(cls, record: Any) -> Self:
+        """Inverse of `to_record`; validates types and values (names by the stages later).
+
+        Raises:
+            ConfigError: not such a record, unknown keys, wrong types.
+        """
+        data = loop_fields_from_record(cls, record, cls.RECORD_NAME)
+        return cls(**cls._own_fields(data))
+
+    @classmethod
+    def _own_fields(cls, data: dict[str, Any]) -> dict[str, Any]:
+        """``data`` (the fields `loop_fields_from_record` read) with the fields only this
+        config has read too."""
+        return data
+
+
 @dataclass(frozen=True)
-class LoopConfig:
+class LoopConfig(LoopRecord):
     """Which stages the default loop is built from (all by name, validated by the stages)."""
+
+    RECORD_NAME: ClassVar[str] = "loop config"
 
     robot: str = "allegro"
     """Robot name of a shipped retarget config (``allegro``, ``shadow``, ``leap``,
@@ -574,18 +623,8 @@ class LoopConfig:
             finger_scales=tuple(self.finger_scales),  # type: ignore[arg-type]
         )
 
-    def to_record(self) -> dict[str, Any]:
-        """JSON-able dict (stored in captures so a replay rebuilds the same loop)."""
-        return loop_record(self)
-
     @classmethod
-    def from_record(cls, record: Any) -> LoopConfig:
-        """Inverse of `to_record`; validates types and values (names by the stages later).
-
-        Raises:
-            ConfigError: not a loop record, unknown keys, wrong types.
-        """
-        data = loop_fields_from_record(cls, record, "loop config")
+    def _own_fields(cls, data: dict[str, Any]) -> dict[str, Any]:
         if data.get("object_pose") is not None:
             data["object_pose"] = tuple(float(v) for v in data["object_pose"])
         if "finger_scales" in data:
@@ -593,7 +632,7 @@ class LoopConfig:
             if not isinstance(scales, list | tuple):
                 raise ConfigError(f"loop config finger_scales must be a list, got {scales!r}")
             data["finger_scales"] = tuple(scales)
-        return cls(**data)
+        return data
 
 
 def loop_record(config: Any) -> dict[str, Any]:

@@ -23,8 +23,7 @@ import numpy as np
 from handbridge.errors import ConfigError, choices
 from handbridge.hand.joints import Side
 from handbridge.stereo import StereoRig
-from handbridge.vision.blobs import Blob
-from handbridge.vision.matching import epipolar_lines
+from handbridge.vision.blobs import Blob, pair_measures
 
 Layout = Literal["facing", "behind"]
 LAYOUTS: tuple[Layout, ...] = ("facing", "behind")
@@ -79,15 +78,11 @@ class AssignmentConfig:
         if self.jump <= 0:
             raise ConfigError(f"assignment jump must be > 0, got {self.jump}")
         if self.gate <= 0 or self.gate_speed < 0 or self.hold < 0:
-            raise ConfigError(
-                f"assignment gate > 0, gate_speed >= 0 and hold >= 0 needed, got "
-                f"{self.gate}, {self.gate_speed}, {self.hold}"
-            )
+            rule = "gate > 0, gate_speed >= 0 and hold >= 0"
+            raise _needed(f"assignment {rule}", self.gate, self.gate_speed, self.hold)
         if self.max_epipolar <= 0 or self.max_area_ratio < 1:
-            raise ConfigError(
-                f"assignment max_epipolar > 0 and max_area_ratio >= 1 needed, got "
-                f"{self.max_epipolar}, {self.max_area_ratio}"
-            )
+            rule = "max_epipolar > 0 and max_area_ratio >= 1"
+            raise _needed(f"assignment {rule}", self.max_epipolar, self.max_area_ratio)
         near, far = self.depth_range
         if not 0 < near < far:
             raise ConfigError(f"assignment depth_range must be 0 < near < far, got {near}, {far}")
@@ -97,12 +92,15 @@ class AssignmentConfig:
                 f"{self.start_ratio}"
             )
         if self.start_extent <= 0 or self.start_clearance < 0:
-            raise ConfigError(
-                f"start_extent > 0 and start_clearance >= 0 needed, got {self.start_extent}, "
-                f"{self.start_clearance}"
-            )
+            rule = "start_extent > 0 and start_clearance >= 0"
+            raise _needed(rule, self.start_extent, self.start_clearance)
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout {self.layout!r} unknown; valid: {choices(LAYOUTS)}")
+
+
+def _needed(rule: str, *values: float) -> ConfigError:
+    """The error of settings that break ``rule``, with their values."""
+    return ConfigError(f"{rule} needed, got {', '.join(str(v) for v in values)}")
 
 
 class Candidate(NamedTuple):
@@ -137,15 +135,8 @@ def stereo_candidates(
     """Every left/right blob pair within the epipolar, area-ratio and depth limits."""
     if not left or not right:
         return []
-    f = np.asarray(rig.fundamental, dtype=np.float64)
-    cl = np.array([b.centroid for b in left])  # (L, 2)
-    cr = np.array([b.centroid for b in right])  # (R, 2)
-    lr = epipolar_lines(f, cl)  # lines in the right image
-    ll = epipolar_lines(f.T, cr)  # lines in the left image
-    d = 0.5 * (np.abs(lr[:, :2] @ cr.T + lr[:, 2:3]) + np.abs(ll[:, :2] @ cl.T + ll[:, 2:3]).T)
-    al = np.array([b.area for b in left])[:, None]
-    ar = np.array([b.area for b in right])[None, :]
-    ratio = np.maximum(al / ar, ar / al)
+    pairs = pair_measures(left, right, rig.fundamental)
+    d, ratio = pairs.epipolar, pairs.area_ratio
     ii, jj = np.nonzero((d <= config.max_epipolar) & (ratio <= config.max_area_ratio))
     if len(ii) == 0:
         return []
@@ -153,12 +144,12 @@ def stereo_candidates(
         # a pair across two hands may triangulate behind the cameras: expected here,
         # and rejected by the depth range below
         warnings.simplefilter("ignore", UserWarning)
-        c3 = rig.triangulate(cl[ii], cr[jj], "midpoint")  # (K, 3)
+        c3 = rig.triangulate(pairs.left_centroids[ii], pairs.right_centroids[jj], "midpoint")
     near, far = config.depth_range
     out = []
     for k, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
         if np.isfinite(c3[k]).all() and near <= c3[k, 2] <= far:
-            area = float(al[i, 0] + ar[0, j])
+            area = float(left[i].area + right[j].area)
             out.append(Candidate(i, j, c3[k], float(d[i, j]), area, float(ratio[i, j])))
     return out
 
