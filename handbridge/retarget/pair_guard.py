@@ -141,50 +141,74 @@ def _colliding(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> bool:
     return bool((a.contype & b.conaffinity) or (b.contype & a.conaffinity))
 
 
+GeomOfBody = tuple[mujoco.MjsBody, mujoco.MjsGeom]
+"""A geom of a spec and the body it is on."""
+
+
+def named_colliding_geoms(spec: mujoco.MjSpec, prefix: str) -> list[GeomOfBody]:
+    """The geoms (with their bodies) of the bodies of ``spec`` whose names start with
+    ``prefix`` that collide with anything (contype or conaffinity); unnamed ones among
+    them get names (``prefix`` + ``handbridge_geom<k>``)."""
+    out: list[GeomOfBody] = []
+    count = 0
+    for body in spec.bodies:
+        if body.name.startswith(prefix):
+            for g in body.geoms:
+                if not g.name:
+                    g.name = f"{prefix}handbridge_geom{count}"
+                    count += 1
+                if g.contype or g.conaffinity:
+                    out.append((body, g))
+    return out
+
+
+def add_explicit_pairs(
+    spec: mujoco.MjSpec,
+    candidates: Sequence[tuple[GeomOfBody, GeomOfBody]],
+    solref: Sequence[float] = DEFAULT_SOLREF,
+    margin: float = 0.0,
+) -> int:
+    """Make the geom pairs ``candidates`` of ``spec`` explicit contact pairs where
+    MuJoCo's contype / conaffinity lets them collide, excluding the dynamic contacts
+    between their bodies (so each body pair given must come with all its geom pairs):
+    ``solref`` (time constant [s], damping ratio), a margin of at least ``margin`` [m],
+    and friction, condim, solimp, margin and gap as MuJoCo combines them for the geoms.
+    The geoms need names. Returns the number of pairs added."""
+    excluded: set[tuple[str, str]] = set()
+    pairs = 0
+    for (b1, g1), (b2, g2) in candidates:
+        if not _colliding(g1, g2):
+            continue
+        if (b1.name, b2.name) not in excluded:
+            spec.add_exclude(bodyname1=b1.name, bodyname2=b2.name)
+            excluded.add((b1.name, b2.name))
+        slide, spin, roll = np.maximum(np.asarray(g1.friction), np.asarray(g2.friction))
+        spec.add_pair(
+            geomname1=g1.name,
+            geomname2=g2.name,
+            condim=max(int(g1.condim), int(g2.condim)),
+            friction=[slide, slide, spin, roll, roll],
+            solref=list(solref),
+            solimp=0.5 * (np.asarray(g1.solimp) + np.asarray(g2.solimp)),
+            margin=max(float(g1.margin), float(g2.margin), float(margin)),
+            gap=max(float(g1.gap), float(g2.gap)),
+        )
+        pairs += 1
+    return pairs
+
+
 def between_hands_pairs(
     spec: mujoco.MjSpec,
     solref: Sequence[float] = DEFAULT_SOLREF,
     margin: float = 0.0,
 ) -> int:
     """Make the contacts between the two robots (bodies prefixed `PAIR_PREFIXES`) of a
-    pair ``spec`` explicit pairs, excluding the dynamic ones between their bodies: the
-    geom pairs MuJoCo would collide (contype / conaffinity), with ``solref`` (time
-    constant [s], damping ratio), a margin of at least ``margin`` [m], and friction,
-    condim, solimp, margin and gap as MuJoCo combines them for the geoms. Unnamed robot
-    geoms get names. Returns the number of pairs added."""
-    geoms: list[list[tuple[mujoco.MjsBody, mujoco.MjsGeom]]] = [[], []]
-    count = 0
-    for body in spec.bodies:
-        for h, prefix in enumerate(PAIR_PREFIXES):
-            if body.name.startswith(prefix):
-                for g in body.geoms:
-                    if not g.name:
-                        g.name = f"{prefix}handbridge_geom{count}"
-                        count += 1
-                    if g.contype or g.conaffinity:
-                        geoms[h].append((body, g))
-    excluded: set[tuple[str, str]] = set()
-    pairs = 0
-    for b1, g1 in geoms[0]:
-        for b2, g2 in geoms[1]:
-            if not _colliding(g1, g2):
-                continue
-            if (b1.name, b2.name) not in excluded:
-                spec.add_exclude(bodyname1=b1.name, bodyname2=b2.name)
-                excluded.add((b1.name, b2.name))
-            slide, spin, roll = np.maximum(np.asarray(g1.friction), np.asarray(g2.friction))
-            spec.add_pair(
-                geomname1=g1.name,
-                geomname2=g2.name,
-                condim=max(int(g1.condim), int(g2.condim)),
-                friction=[slide, slide, spin, roll, roll],
-                solref=list(solref),
-                solimp=0.5 * (np.asarray(g1.solimp) + np.asarray(g2.solimp)),
-                margin=max(float(g1.margin), float(g2.margin), float(margin)),
-                gap=max(float(g1.gap), float(g2.gap)),
-            )
-            pairs += 1
-    return pairs
+    pair ``spec`` explicit pairs (`add_explicit_pairs`, with ``solref`` and ``margin``),
+    excluding the dynamic ones between their bodies. Unnamed robot geoms get names.
+    Returns the number of pairs added."""
+    left, right = (named_colliding_geoms(spec, p) for p in PAIR_PREFIXES)
+    candidates = [(a, b) for a in left for b in right]
+    return add_explicit_pairs(spec, candidates, solref, margin)
 
 
 class RootPath:
