@@ -46,6 +46,7 @@ from handbridge.sim.base import (
     pose7_from_matrix,
 )
 from handbridge.sim.scenes import load_scene
+from handbridge.sim.self_contact import SELF_CONTACT_TIMECONST_STEPS, stiff_self_contacts
 from handbridge.sim.simulation import (
     SimConfig,
     actuator_map,
@@ -180,6 +181,8 @@ class PairSimulation(Closeable):
         if cfg.gravity_compensation:
             compensate_gravity(spec, PAIR_PREFIXES)
         between_hands_contacts(spec, BETWEEN_HANDS_TIMECONST_STEPS * cfg.timestep)
+        for prefix in PAIR_PREFIXES:
+            stiff_self_contacts(spec, prefix, SELF_CONTACT_TIMECONST_STEPS * cfg.timestep)
         try:
             self.model = spec.compile()
         except ValueError as exc:

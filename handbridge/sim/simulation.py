@@ -45,6 +45,7 @@ from handbridge.sim.base import (
 )
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
+from handbridge.sim.self_contact import SELF_CONTACT_TIMECONST_STEPS, stiff_self_contacts
 from handbridge.sim.state import SimState
 from handbridge.transforms import check_transform, quat_from_matrix, transform_from
 
@@ -401,6 +402,7 @@ class HandSimulation(Closeable):
         spec.attach(child, prefix=ROBOT_PREFIX, frame=frame)
         if cfg.gravity_compensation:
             compensate_gravity(spec, ROBOT_PREFIX)
+        stiff_self_contacts(spec, ROBOT_PREFIX, SELF_CONTACT_TIMECONST_STEPS * cfg.timestep)
         try:
             self.model = spec.compile()
         except ValueError as exc:
