@@ -61,14 +61,15 @@ def test_candidates_are_the_pairs_mujoco_collides_within_the_robot(name):
         )
 
 
-@pytest.mark.parametrize("name", ["wonik_allegro", "leap_hand"])
-def test_self_contacts_are_stiff_pairs_and_other_contacts_unchanged(name, monkeypatch):
+@pytest.mark.parametrize(("name", "converted"), [("wonik_allegro", True), ("leap_hand", False)])
+def test_self_contacts_are_stiff_pairs_and_other_contacts_unchanged(name, converted, monkeypatch):
+    """Allegro's self-contacts (MuJoCo's 20 ms solref) become 4 ms pairs; LEAP's geoms
+    are as stiff already (solref 0.1 ms, raised to 2 steps): they stay dynamic."""
     robot = load(name)
     sim = HandSimulation(robot, "cube")
     m = sim.model
     hand = robot_geoms(m)
     dynamic = dynamic_pairs(m)
-    assert not any(p <= hand for p in dynamic)  # no dynamic contact within the hand left
     pairs = {frozenset(map(int, p)) for p in zip(m.pair_geom1, m.pair_geom2, strict=True)}
     np.testing.assert_allclose(m.pair_solref[:, 0], 2 * sim.config.timestep)
     np.testing.assert_allclose(m.pair_solref[:, 1], 1.0)
@@ -77,7 +78,12 @@ def test_self_contacts_are_stiff_pairs_and_other_contacts_unchanged(name, monkey
     plain = HandSimulation(robot, "cube").model
     assert plain.npair == 0 and robot_geoms(plain) == hand
     before = dynamic_pairs(plain)
-    assert pairs == {p for p in before if p <= hand}  # each self-contact, no other pair
+    within = {p for p in before if p <= hand}
+    assert len(within) > 100
+    if converted:  # each self-contact an explicit pair, no dynamic one left, no other pair
+        assert pairs == within and not any(p <= hand for p in dynamic)
+    else:
+        assert not pairs and {p for p in dynamic if p <= hand} == within
     others = {p for p in before if not p <= hand}
     assert any(p & hand for p in others)  # the hand with the table and the cube
     assert {p for p in dynamic if not p <= hand} == others  # unchanged

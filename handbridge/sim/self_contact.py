@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import Final
 
 import mujoco
+import numpy as np
 
 from handbridge.retarget.pair_guard import GeomOfBody, add_explicit_pairs, named_colliding_geoms
 
@@ -70,12 +71,38 @@ def within_hand_candidates(spec: mujoco.MjSpec, prefix: str) -> list[tuple[GeomO
     return out
 
 
+def _as_stiff(
+    g1: mujoco.MjsGeom, g2: mujoco.MjsGeom, timeconst: float, spec: mujoco.MjSpec
+) -> bool:
+    """Whether MuJoCo's own contact of two geoms is already critically damped with a time
+    constant of at most ``timeconst``: the ``solref`` of the geom of higher priority, or
+    both geoms' averaged, raised to two timesteps unless the model disables ``refsafe``."""
+    r1, r2 = np.asarray(g1.solref, dtype=float), np.asarray(g2.solref, dtype=float)
+    if r1[0] <= 0 or r2[0] <= 0:  # direct stiffness / damping: not compared
+        return False
+    if g1.priority != g2.priority:
+        mixed = r1 if g1.priority > g2.priority else r2
+    else:
+        mixed = 0.5 * (r1 + r2)
+    tau = float(mixed[0])
+    if not spec.option.disableflags & mujoco.mjtDisableBit.mjDSBL_REFSAFE:
+        tau = max(tau, 2.0 * spec.option.timestep)
+    return tau <= timeconst * (1 + 1e-9) and abs(float(mixed[1]) - 1.0) < 1e-9
+
+
 def stiff_self_contacts(spec: mujoco.MjSpec, prefix: str, timeconst: float) -> int:
     """Make the contacts of the robot prefixed ``prefix`` in ``spec`` with itself explicit
     pairs with ``solref`` (``timeconst`` [s], critically damped), excluding the dynamic
-    ones between their bodies; the pairs keep the geoms' own margins. Returns the number
-    of pairs added."""
-    return add_explicit_pairs(spec, within_hand_candidates(spec, prefix), (timeconst, 1.0))
+    ones between their bodies; the pairs keep the geoms' own margins. Body pairs whose
+    geom pairs all are as stiff already (`_as_stiff`: LEAP's) stay MuJoCo's dynamic
+    contacts, which cost less than explicit pairs. Returns the number of pairs added."""
+    candidates = within_hand_candidates(spec, prefix)
+    soft: set[tuple[str, str]] = set()
+    for (b1, g1), (b2, g2) in candidates:
+        if not _as_stiff(g1, g2, timeconst, spec):
+            soft.add((b1.name, b2.name))
+    chosen = [c for c in candidates if (c[0][0].name, c[1][0].name) in soft]
+    return add_explicit_pairs(spec, chosen, (timeconst, 1.0))
 
 
 __all__ = ["SELF_CONTACT_TIMECONST_STEPS", "stiff_self_contacts", "within_hand_candidates"]
