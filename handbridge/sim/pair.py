@@ -13,9 +13,10 @@ hands and inside each.
 
 Contacts between the two hands are stiff (`between_hands_contacts`: explicit contact
 pairs with the solver's stiffest stable ``solref``, the dynamic ones between the two
-robots excluded); contacts with the table and the object are MuJoCo's as in
-`HandSimulation`. With MuJoCo's default contact (0.02 s) two hands that meet at 0.1-0.3 m/s
-(fingers and soft-welded bases lagging their commands) press several mm into each other
+robots excluded), and so are a hand's contacts with itself, as in `HandSimulation`
+(`handbridge.sim.self_contact`); contacts with the table and the object are MuJoCo's.
+With MuJoCo's default contact (0.02 s) two hands that meet at 0.1-0.3 m/s (fingers
+and soft-welded bases lagging their commands) press several mm into each other
 before the contact stops them.
 
 Units: m, rad, s. World frame: z up (see `handbridge.sim.scenes`).
