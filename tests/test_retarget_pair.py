@@ -264,3 +264,38 @@ def test_broad_phase_spares_the_steps_of_a_clear_way(
     checks.clear()
     out = g.enforce(q, around, q, start)
     assert len(checks) < 10 and not out.backoff.any()
+
+
+def test_pair_mappers_are_the_one_hand_builder_with_the_mirrored_forearm_tilt() -> None:
+    """The pair builds each hand's wrist mapper as one hand does (`wrist_mapper`, with the
+    pair's workspace): the Shadow pair's roots get the forearm tilt, the left one the mirror
+    of the right one; Allegro's none; ``forearm_clearance=False`` turns it off."""
+    require_menagerie()
+    from handbridge.retarget.workspace import forearm_tilt, tilt_about, wrist_mapper
+
+    mirror_hand, mirror_root = np.diag([-1.0, 1.0, 1.0, 1.0]), np.diag([1.0, -1.0, 1.0, 1.0])
+    for name in ("shadow", "allegro"):
+        configs = pair_configs(name)
+        pair = PairRetargeter(configs)
+        plain = PairRetargeter(configs, forearm_clearance=False)
+        tilts = [forearm_tilt(c, r) for c, r in zip(configs, pair.robots, strict=True)]
+        for h, (c, r) in enumerate(zip(configs, pair.robots, strict=True)):
+            one = wrist_mapper(pair.workspace, c, r)
+            np.testing.assert_array_equal(pair.mappers[h].root_in_hand, one.root_in_hand)
+            assert pair.mappers[h].workspace is pair.workspace
+            angle, pivot = tilts[h]
+            turned = tilt_about(angle, pivot) @ plain.mappers[h].root_in_hand
+            np.testing.assert_allclose(pair.mappers[h].root_in_hand, turned, atol=1e-12)
+        left, right = (m.root_in_hand for m in pair.mappers)
+        np.testing.assert_allclose(left, mirror_hand @ right @ mirror_root, atol=1e-9)
+        if name == "shadow":
+            assert tilts[0][0] == tilts[1][0] and 0.05 < tilts[0][0] < 0.3
+            np.testing.assert_allclose(tilts[0][1], mirror_hand[:3, :3] @ tilts[1][1], atol=1e-9)
+            for h in range(2):
+                assert not np.allclose(pair.mappers[h].root_in_hand, plain.mappers[h].root_in_hand)
+        else:
+            assert tilts[0][0] == tilts[1][0] == 0.0
+            for h in range(2):
+                np.testing.assert_array_equal(
+                    pair.mappers[h].root_in_hand, plain.mappers[h].root_in_hand
+                )

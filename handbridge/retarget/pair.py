@@ -34,7 +34,7 @@ from handbridge.retarget.command import RobotCommand
 from handbridge.retarget.config import Method, RetargetConfig
 from handbridge.retarget.pair_guard import PairGuard, PairPenetration
 from handbridge.retarget.retargeter import Retargeter, build_retargeter
-from handbridge.retarget.workspace import WorkspaceMap, WristMapper, root_in_hand
+from handbridge.retarget.workspace import WorkspaceMap, WristMapper, wrist_mapper
 
 MIRROR = np.diag([-1.0, 1.0, 1.0])
 """x -> -x: a left hand is the mirror of a right one (hand frame and camera frame)."""
@@ -195,6 +195,9 @@ class PairRetargeter:
         method: retarget method of both (None: each config's default).
         workspace: the map from the left camera to the robot world (None: the default);
             with no scale, the mean of the two configs' hand scales.
+        forearm_clearance: turn a robot whose forearm reaches below its fingers, as for one
+            hand (`wrist_mapper`: Shadow's tilt, mirrored for the left hand; 0 for Allegro
+            and LEAP).
     """
 
     def __init__(
@@ -202,6 +205,7 @@ class PairRetargeter:
         configs: Sequence[RetargetConfig],
         method: Method | None = None,
         workspace: WorkspaceMap | None = None,
+        forearm_clearance: bool = True,
     ) -> None:
         if len(configs) != 2:
             raise RetargetConfigError(
@@ -222,9 +226,9 @@ class PairRetargeter:
         if ws.scale is None:
             ws = ws.with_scale(float(np.mean([c.scaling.scale for c in configs])))
         self.workspace = ws
-        self.mappers = tuple(
-            WristMapper(ws, root_in_hand(c.scaling, r.robot, c.palm_body))
-            for c, r in zip(configs, self.retargeters, strict=True)
+        self.mappers: tuple[WristMapper, WristMapper] = (
+            wrist_mapper(ws, configs[0], self.retargeters[0].robot, forearm_clearance),
+            wrist_mapper(ws, configs[1], self.retargeters[1].robot, forearm_clearance),
         )
         settings = min((c.safety for c in configs), key=lambda s: s.penetration_tolerance)
         self.guard = PairGuard([r.robot for r in self.retargeters], settings)
