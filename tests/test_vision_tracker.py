@@ -742,3 +742,39 @@ def test_tips_fitted_into_each_other_keep_the_one_the_outline_shows() -> None:
     holed[v - 3 : v + 4, u - 3 : u + 4] = False  # an object over the thumb's ip joint
     on = drv.joints_on_masks(moved, (_View(mask=holed), full[1]))
     np.testing.assert_array_equal(on, [False, True, True, True, True])
+
+
+def test_a_cold_start_around_an_object_at_the_wrong_size_is_fitted_on_its_own_frame() -> None:
+    """Frame 0 of a 0.16 m hand round a held cylinder (the tracker not told its size):
+    the cold fit at the default length is rejected, the size search fits the frame at
+    about the true length, and the frame is fitted again from that pose at the new
+    size: its visible tips are reported on frame 0 itself, from frame 0's images."""
+    pytest.importorskip("mujoco")
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+
+    rig = default_rig()
+    cfg = SyntheticConfig(
+        sequence="power_grasp",
+        side="right",
+        hand_length=0.16,
+        with_object=True,
+        start_time=1.9,
+        frames=1,
+        seed=1,
+    )
+    tracker = HandTracker(rig, TrackerConfig(side="right", estimate_size=True))
+    with SyntheticSource(cfg, rig=rig) as src:
+        fr = next(iter(src))
+    obs = tracker.observe(fr.without_truth())
+    tips = list(TIP_INDICES)
+    vis = fr.truth.visible_left[tips] & fr.truth.visible_right[tips]
+    assert vis.sum() >= 3
+    assert obs.has_hand
+    reported = np.array([s in ("contour", "fit", "detector") for s in obs.tips_source])
+    assert (reported & vis).sum() == vis.sum()
+    err = np.linalg.norm(obs.tips - fr.truth.keypoints_left[tips], axis=1)
+    assert np.all(err[reported & vis] < 0.005)
+    assert tracker.model.hand_length < 0.175  # rescaled toward the true length

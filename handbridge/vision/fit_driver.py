@@ -369,6 +369,7 @@ class FitDriver:
         t: float,
         frame: int,
         detected: DetectedHand | None = None,
+        refit: bool = False,
     ) -> HandEstimate:
         """The frame's estimate with tips and palm from the silhouette model fit (see
         ``TrackerConfig.model_fit``).
@@ -384,6 +385,11 @@ class FitDriver:
         (`SilhouetteFitter.partial`, checked against ``contour3d`` (M, 3) [m], the
         triangulated contour): it fills only unmeasured tips of its fitted fingers and
         an unreliable palm, flagged ``"model_partial"``.
+
+        ``refit``: this frame's fit again after its first was rejected (from a pose the
+        hand-size search fitted at a new size, `HandTracker`): a tip the contour did not
+        measure is reported from it only where the outline shows it (as for a tip beside
+        an object, `SilhouetteFitter.tip_evidence`).
         """
         fitter = self.fitter
         cfg = self.config.fit
@@ -487,6 +493,8 @@ class FitDriver:
         self.prev = fit.pose
         self.prev_time = t
         support, beside = self.supported(fit.keypoints, (vl, vr), occ)
+        if refit:  # the first fit of this frame failed: only tips the outline shows
+            beside = beside | ~seen
         verdict = np.where(seen, "contour", np.where(support, "fit", "mask")).astype(object)
         if beside.any():  # a tip next to an object: only where the outline shows it
             # (the fit cannot tell a finger behind the object from one curled in front

@@ -199,12 +199,13 @@ class HandTracker:
         if self.fusion is not None:
             self.fusion.model = model  # its seeds: the detection's IK on this model
 
-    def _update_size(self) -> None:
+    def _update_size(self) -> bool:
         """Offer this frame's fit to the size estimate; rescale the model when it moved
-        (see ``TrackerConfig.estimate_size``)."""
+        (see ``TrackerConfig.estimate_size``). True when the model was rescaled and the
+        next fit starts from this frame's fit at the new size."""
         offer = self._fit.last_fit if self._fit is not None else None
         if self.sizer is None:
-            return
+            return False
         if (
             self.shaper is not None
             and self._fit is not None
@@ -226,6 +227,8 @@ class HandTracker:
                 # the next frame starts from this frame's fit at about the new size (a
                 # pose fitted at the old size sits the palm off by the difference)
                 self._fit.prev, self._fit.older = sample.pose, None
+                return True
+        return False
 
     def reset(self) -> None:
         """Forget the track, the filters, the model-fit state and the skin adaptation
@@ -420,12 +423,31 @@ class HandTracker:
         seen_before = est.seen
         if self._fit is not None and not leaving:
             t0 = time.perf_counter()
+            before = est
             est = self._fit.update(est, vl, vr, (left, right), contour3d, t, self._frames, detected)
             timings["model_fit"] = time.perf_counter() - t0
             if self.sizer is not None:  # the hand's size, measured on this frame's fit
                 t0 = time.perf_counter()
-                self._update_size()
+                rescaled = self._update_size()
                 timings["hand_size"] = time.perf_counter() - t0
+                if rescaled and "fit_rejected" in self._fit.last_verdict:
+                    # this frame's fit was rejected at the old size (e.g. a cold start
+                    # around a held object at the default length) and the size search
+                    # fitted it at another: fit this frame again from that pose at the
+                    # new size (this frame's values from this frame's images)
+                    t0 = time.perf_counter()
+                    est = self._fit.update(
+                        before,
+                        vl,
+                        vr,
+                        (left, right),
+                        contour3d,
+                        t,
+                        self._frames,
+                        detected,
+                        refit=True,
+                    )
+                    timings["model_fit"] += time.perf_counter() - t0
         if (
             self.fusion is not None
             and detected is None
