@@ -175,6 +175,45 @@ def test_hands_and_sides_are_checked() -> None:
         BimanualObservation(0, 0.0, (HandObservation.no_hand(0, 0.0, "left"), no)).hand("up")  # type: ignore[arg-type]
 
 
+def _views_frame(k: int, spots: list[tuple[tuple[float, float, float], ...]]) -> StereoFrame:
+    """Frame ``k``: per view, a skin ellipse of 9 x 5 cm drawn at each spot's point in
+    that view (``spots``: one point per view), sized by the left view's point depth."""
+    w, h = RIG.left.width, RIG.left.height
+    images = []
+    for view in (0, 1):
+        img = np.full((h, w, 3), (60, 90, 40), np.uint8)
+        for i, spot in enumerate(spots):
+            p = spot[view]
+            uv = RIG.project(np.array([p]))[view][0]
+            f = RIG.left.fx / spot[0][2]
+            axes = (int(0.045 * f), int(0.025 * f))
+            cv2.ellipse(img, (int(uv[0]), int(uv[1])), axes, 70, 0, 360, SKIN[i], -1)
+        images.append(img)
+    t = k / 15.0
+    return StereoFrame(left=images[0], right=images[1], t_left=t, t_right=t, index=k)
+
+
+def test_no_track_starts_on_a_pair_too_small_for_its_depth() -> None:
+    """A phantom: blobs of a hand's size at 0.5 m whose disparity puts them at 0.25 m
+    (one view's blob of one hand paired with the other view's of the other hand) are
+    4.5 cm long there, half the smallest hand: no track starts on them; the same blobs
+    where their disparity agrees with their size start one."""
+    tracker = BimanualTracker(RIG)
+    near = (0.03, 0.0, 0.25)
+    far = (0.06, 0.0, 0.5)  # both project near the image's middle
+    for k in range(3):
+        obs = tracker.observe(_views_frame(k, [(far, near)]))
+        assert _ids(tracker) == (-1, -1), k
+        assert not any(hand.has_hand for hand in obs.hands)
+    tracker.observe(_views_frame(3, [(far, far)]))
+    assert max(_ids(tracker)) >= 0
+
+
+def test_start_size_must_not_be_negative() -> None:
+    with pytest.raises(ConfigError, match="start_size must be >= 0"):
+        AssignmentConfig(start_size=-0.01)
+
+
 def test_missing_image_predicts_both_hands() -> None:
     tracker = BimanualTracker(RIG)
     tracker.observe(_frame(0, [(0.1, 0.0, 0.5), (-0.1, 0.0, 0.5)]))

@@ -11,7 +11,9 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
    not found is held (identity kept) for ``assignment.hold`` s; a new hand takes a free
    slot only: never on a blob pair of two hands' extent (``start_extent``: two hands
-   side by side in one blob start no track), nor within ``start_clearance`` of a
+   side by side in one blob start no track), nor on blobs too small for a hand at the
+   depth they triangulate to (``start_size``: a phantom pairing one hand's blob in one
+   view with the other hand's in the other), nor within ``start_clearance`` of a
    tracked hand, nor on a pair outside the best pairing of the free blobs into two
    hands (a pair across the hands); a hand found again in its slot keeps its id. Its
    side first from its place in the image (``assignment.layout``), then from the
@@ -56,6 +58,7 @@ from handbridge.vision.hand_assignment import (
     Candidate,
     HandSlot,
     assign_hands,
+    blob_size,
     new_hands,
     one_hand_extent,
     sides_by_layout,
@@ -370,7 +373,8 @@ class BimanualTracker:
     ) -> tuple[list[int], list[bool]]:
         """The free slots' new hands among the candidates left (`new_hands`), each
         beyond every tracked hand's gate and ``start_clearance`` (a held hand seen again
-        is not a new one), with blobs of one hand's extent (`one_hand_extent`);
+        is not a new one), with blobs of one hand's extent (`one_hand_extent`) and
+        size (`blob_size`);
         two appearing together, or one beside a hand tracked for at most
         ``side_window`` s, take their slots by their places (`sides_by_layout`)."""
         acfg = self.config.assignment
@@ -379,38 +383,31 @@ class BimanualTracker:
         used_l = {cands[k].left for k in taken}
         used_r = {cands[k].right for k in taken}
         length = max(float(m.hand_length) for m in self.models)
+
+        def one_hand(c: Candidate) -> bool:
+            # free blobs of one hand's extent, not too small for a hand at their depth
+            bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
+            return (
+                c.left not in used_l
+                and c.right not in used_r
+                and one_hand_extent(bl, br, c.centre[2], self._focal, length) <= acfg.start_extent
+                and blob_size(bl, br, c.centre[2], self._focal) >= acfg.start_size
+            )
+
         allowed = [
             k
             for k, c in enumerate(cands)
-            if c.left not in used_l
-            and c.right not in used_r
+            if one_hand(c)
             and all(
                 np.linalg.norm(c.centre - s.predict(t)) > max(s.gate(t, acfg), acfg.start_clearance)
                 for s in tracked
             )
-            and one_hand_extent(
-                views[0].blobs[c.left], views[1].blobs[c.right], c.centre[2], self._focal, length
-            )
-            <= acfg.start_extent
         ]
         if len(free_slots) == 1 and len(allowed) > 1:
             # the new hand's blob pair is one of the best pairing of all free blobs into
             # two hands (a pair across the two hands, nearer than either, leaves the
             # other two blobs unpaired: it is never a hand)
-            unused = [
-                k
-                for k, c in enumerate(cands)
-                if c.left not in used_l
-                and c.right not in used_r
-                and one_hand_extent(
-                    views[0].blobs[c.left],
-                    views[1].blobs[c.right],
-                    c.centre[2],
-                    self._focal,
-                    length,
-                )
-                <= acfg.start_extent
-            ]
+            unused = [k for k, c in enumerate(cands) if one_hand(c)]
             matching = new_hands(
                 [cands[k] for k in unused],
                 (),

@@ -57,6 +57,11 @@ class AssignmentConfig:
             the hand's length projected at the candidate's depth (one hand's blob
             measures 0.4 to 0.6 of it; two hands side by side in one blob, 0.9 and
             more: no track starts on them, the second hand is not yet found).
+        start_size: [m] a new hand's blobs' semi-major axes, both views, back-projected
+            at the candidate's depth, measure at least this (the smallest hand's
+            silhouette, a fist seen along the forearm, is about 7 cm across): a pair of
+            one hand's blob in one view with the other hand's in the other triangulates
+            far nearer than the hands, where its blobs are too small for any hand.
         start_clearance: [m] a new hand's centre lies at least this far from every
             tracked hand's predicted centre (a blob pair next to a held hand is that
             hand's fragment, or a pairing of one view's blob of it with the other
@@ -73,6 +78,7 @@ class AssignmentConfig:
     layout: Layout = "facing"
     start_ratio: float = 1.35
     start_extent: float = 0.75
+    start_size: float = 0.03
     start_clearance: float = 0.16
 
     def __post_init__(self) -> None:
@@ -96,6 +102,8 @@ class AssignmentConfig:
                 f"start_ratio must be in [1, max_area_ratio = {self.max_area_ratio}], got "
                 f"{self.start_ratio}"
             )
+        if self.start_size < 0:
+            raise ConfigError(f"start_size must be >= 0 [m], got {self.start_size}")
         if self.start_extent <= 0 or self.start_clearance < 0:
             raise ConfigError(
                 f"start_extent > 0 and start_clearance >= 0 needed, got {self.start_extent}, "
@@ -352,6 +360,13 @@ def one_hand_extent(
     return max(float(left.a), float(right.a)) / scale
 
 
+def blob_size(left: Blob, right: Blob, depth: float, focal: float) -> float:
+    """The smaller of the two blobs' semi-major axes [px] back-projected at ``depth``
+    [m] with focal length ``focal`` [px]: the size [m] the pair implies at the depth it
+    triangulates to (half a hand's silhouette, 4 to 11 cm, for one hand's pair)."""
+    return min(float(left.a), float(right.a)) * max(float(depth), 0.0) / focal
+
+
 __all__ = [
     "LAYOUTS",
     "AssignmentConfig",
@@ -359,6 +374,7 @@ __all__ = [
     "HandSlot",
     "Layout",
     "assign_hands",
+    "blob_size",
     "new_hands",
     "one_hand_extent",
     "sides_by_layout",
