@@ -259,14 +259,9 @@ def write_pair_report(
     Raises:
         ConfigError: matplotlib missing (names the extra), nothing evaluated.
     """
-    from handbridge.errors import ConfigError
-    from handbridge.vision.report import PLOTS, require_matplotlib, write_report
+    from handbridge.vision.report import PLOTS, report_dir, write_report
 
-    require_matplotlib()
-    if not rows:
-        raise ConfigError("nothing was evaluated; no report to write")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = report_dir(out_dir, rows)
     sections = []
     for side in HAND_SIDES:
         mine = [r for r in rows if r.get("hand") == side]

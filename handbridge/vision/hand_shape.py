@@ -25,8 +25,9 @@ parameters are ratios.
 from __future__ import annotations
 
 from collections import OrderedDict, deque
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Final, NamedTuple
+from typing import Final, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -36,14 +37,36 @@ from handbridge.stereo import StereoRig
 from handbridge.vision.model_fit import FitResult, ModelFitConfig, Silhouette, SilhouetteFitter
 from handbridge.vision.model_fit.geometry import FitShape
 
+K = TypeVar("K")
+"""A cache key."""
+
 SHAPE_PARAMETERS: Final = ("radius_scale", "palm_scale", "wrist_width")
 """The `FitShape` fields the estimator may measure."""
 
-_FLEX = np.array([4 * f + j for f in range(1, 5) for j in (1, 2)])
+FLEXION_ROWS = np.array([4 * f + j for f in range(1, 5) for j in (1, 2)])
 """Rows of the MCP and PIP flexion of index..little in `JOINT_NAMES` order."""
 
-_CACHE = 48
-"""Fitters kept (each is a few ms to build; values are rounded to ``resolution``)."""
+FITTERS_KEPT: Final = 48
+"""Fitters a measuring cache keeps (each is a few ms to build)."""
+
+
+def cached_fitter(
+    cache: OrderedDict[K, SilhouetteFitter],
+    key: K,
+    build: Callable[[], SilhouetteFitter],
+    valid: Callable[[SilhouetteFitter], bool] = lambda f: True,
+) -> SilhouetteFitter:
+    """The fitter ``cache`` holds under ``key``, built by ``build`` when absent (or not
+    ``valid``); the cache keeps its `FITTERS_KEPT` most recently used."""
+    f = cache.get(key)
+    if f is None or not valid(f):
+        f = build()
+        cache[key] = f
+        if len(cache) > FITTERS_KEPT:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return f
 
 
 @dataclass(frozen=True)
@@ -239,16 +262,12 @@ class HandShapeEstimator:
 
     # ------------------------------------------------------------------ measuring
     def _fitter(self, model: HandModel, shape: FitShape) -> SilhouetteFitter:
-        key = (id(model), *shape)
-        f = self._fitters.get(key)
-        if f is None or f.model is not model:
-            f = SilhouetteFitter(self.rig, model, self._fit_config, shape)
-            self._fitters[key] = f
-            if len(self._fitters) > _CACHE:
-                self._fitters.popitem(last=False)
-        else:
-            self._fitters.move_to_end(key)
-        return f
+        return cached_fitter(
+            self._fitters,
+            (id(model), *shape),
+            lambda: SilhouetteFitter(self.rig, model, self._fit_config, shape),
+            lambda f: f.model is model,
+        )
 
     def grid(self, parameter: str, centre: float | None = None) -> np.ndarray:
         """(P,) the values a search of ``parameter`` around ``centre`` (default: the
@@ -309,7 +328,7 @@ class HandShapeEstimator:
         measured or not kept."""
         if not (np.isfinite(fit.rms_px) and fit.rms_px <= self.config.offer_rms_px):
             return None
-        if float(np.mean(np.asarray(fit.pose.angles)[_FLEX])) > self.config.max_flexion:
+        if float(np.mean(np.asarray(fit.pose.angles)[FLEXION_ROWS])) > self.config.max_flexion:
             return None  # a closed hand: its outline does not show the fingers' width
         self._offered += 1
         if not self.wants():
@@ -337,8 +356,11 @@ class HandShapeEstimator:
 
 
 __all__ = [
+    "FITTERS_KEPT",
+    "FLEXION_ROWS",
     "SHAPE_PARAMETERS",
     "HandShapeConfig",
     "HandShapeEstimator",
     "ShapeSample",
+    "cached_fitter",
 ]

@@ -38,7 +38,7 @@ from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel, HandPose, Side
 from handbridge.hand.profile import HAND_LENGTH_RANGE, HandProfile
 from handbridge.stereo import StereoFrame, StereoRig
-from handbridge.vision.hand_shape import HandShapeConfig
+from handbridge.vision.hand_shape import FLEXION_ROWS, HandShapeConfig, cached_fitter
 from handbridge.vision.model_fit import (
     FitResult,
     FitShape,
@@ -53,12 +53,6 @@ if TYPE_CHECKING:
 
 SIZE_RANGE = HAND_LENGTH_RANGE
 """Hand lengths [m] the estimator may search (those a `HandProfile` accepts)."""
-
-_FLEX = np.array([4 * f + j for f in range(1, 5) for j in (1, 2)])
-"""Rows of the MCP and PIP flexion of index..little in `JOINT_NAMES` order."""
-
-_CACHE = 48
-"""Scaled fitters kept (each is a few ms to build; lengths are rounded to 0.1 mm)."""
 
 
 @dataclass(frozen=True)
@@ -282,16 +276,13 @@ class HandSizeEstimator:
 
     # ------------------------------------------------------------------ measuring
     def _fitter(self, length: float) -> SilhouetteFitter:
-        key = round(length, 4)
-        f = self._fitters.get(key)
-        if f is None:
-            f = SilhouetteFitter(self.rig, self._base.scaled(key), self._fit_config, self._shape)
-            self._fitters[key] = f
-            if len(self._fitters) > _CACHE:
-                self._fitters.popitem(last=False)
-        else:
-            self._fitters.move_to_end(key)
-        return f
+        key = round(length, 4)  # lengths rounded to 0.1 mm
+        rig, fit_config, shape = self.rig, self._fit_config, self._shape
+        return cached_fitter(
+            self._fitters,
+            key,
+            lambda: SilhouetteFitter(rig, self._base.scaled(key), fit_config, shape),
+        )
 
     def grid(self, centre: float | None = None, fine: bool = True) -> np.ndarray:
         """(P,) [m] the lengths a search around ``centre`` [m] (default: the estimate)
@@ -306,7 +297,7 @@ class HandSizeEstimator:
 
     def _flexion(self, pose: HandPose) -> float:
         """[rad] mean MCP and PIP flexion of index..little."""
-        return float(np.mean(np.asarray(pose.angles)[_FLEX]))
+        return float(np.mean(np.asarray(pose.angles)[FLEXION_ROWS]))
 
     def measure(
         self,

@@ -208,6 +208,20 @@ def _cell(value: Any, fmt: str) -> str:
     return html.escape(fmt.format(value))
 
 
+def report_dir(out_dir: str | Path, rows: Sequence[object]) -> Path:
+    """``out_dir``, made, once matplotlib is there and there are ``rows`` to report.
+
+    Raises:
+        ConfigError: matplotlib missing (names the extra), nothing evaluated.
+    """
+    require_matplotlib()
+    if not rows:
+        raise ConfigError("nothing was evaluated; no report to write")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def write_report(
     out_dir: str | Path,
     rows: Sequence[Mapping[str, Any]],
@@ -219,11 +233,7 @@ def write_report(
     Raises:
         ConfigError: matplotlib missing (names the extra), nothing evaluated.
     """
-    require_matplotlib()
-    if not rows:
-        raise ConfigError("nothing was evaluated; no report to write")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = report_dir(out_dir, rows)
     plot_finger_densities(errors, out / PLOTS[0])
     plot_axis_densities(errors, out / PLOTS[1])
     plot_error_over_time(errors, out / PLOTS[2])
@@ -271,6 +281,7 @@ __all__ = [
     "plot_dtw_vs_icp",
     "plot_error_over_time",
     "plot_finger_densities",
+    "report_dir",
     "require_matplotlib",
     "write_report",
 ]
