@@ -20,7 +20,6 @@ Units: mm, degrees, ms in the rows.
 
 from __future__ import annotations
 
-import html
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -259,7 +258,7 @@ def write_pair_report(
     Raises:
         ConfigError: matplotlib missing (names the extra), nothing evaluated.
     """
-    from handbridge.vision.report import PLOTS, report_dir, write_report
+    from handbridge.vision.report import PLOTS, html_table, report_dir, write_page, write_report
 
     out = report_dir(out_dir, rows)
     sections = []
@@ -278,33 +277,21 @@ def write_pair_report(
             f"page</a> (its table and plots, as the one-hand report)</p>{images}"
         )
 
-    def cell(value: Any, fmt: str) -> str:
-        return "-" if value is None else html.escape(fmt.format(value))
-
-    head = "".join(f"<th>{html.escape(title)}</th>" for _, title, _ in PAIR_COLUMNS)
-    body = "".join(
-        "<tr>" + "".join(f"<td>{cell(r.get(k), f)}</td>" for k, _, f in PAIR_COLUMNS) + "</tr>"
-        for r in rows
+    return write_page(
+        out,
+        "handbridge evaluation, two hands",
+        "handbridge evaluation, two hands",
+        "img{width:24%;margin:0.3%}",
+        "Bimanual renders with exact ground truth per hand (hand 0 the user's left). Per hand:\n"
+        "errors of the tips the tracker reports as measured (left camera frame); "
+        "swaps: frames whose\n"
+        "palm lay nearer the other hand's wrist; tips hidden: by the other hand, "
+        "flagged: of those\n"
+        "not reported seen, wrong hand: reported on the other hand. Units: mm, ms per stereo pair\n"
+        "for both hands (medians).",
+        html_table(PAIR_COLUMNS, rows) + "\n" + "".join(sections),
+        table_text,
     )
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>handbridge evaluation, two hands</title>
-<style>body{{font-family:sans-serif;margin:2em;max-width:1400px}}
-table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px;
-text-align:right}}img{{width:24%;margin:0.3%}}</style></head><body>
-<h1>handbridge evaluation, two hands</h1>
-<p>Bimanual renders with exact ground truth per hand (hand 0 the user's left). Per hand:
-errors of the tips the tracker reports as measured (left camera frame); swaps: frames whose
-palm lay nearer the other hand's wrist; tips hidden: by the other hand, flagged: of those
-not reported seen, wrong hand: reported on the other hand. Units: mm, ms per stereo pair
-for both hands (medians).</p>
-<table><tr>{head}</tr>{body}</table>
-{"".join(sections)}
-<h2>table as printed</h2><pre>{html.escape(table_text)}</pre>
-</body></html>
-"""
-    index = out / "index.html"
-    index.write_text(page)
-    return index
 
 
 __all__ = [

@@ -411,19 +411,13 @@ def eval_pair(args: argparse.Namespace) -> int:
     hand against its ground truth (`handbridge.evaluation_pair`)."""
     import sys
 
+    from handbridge.commands.vision import check_eval_args
     from handbridge.evaluation_pair import evaluate_pair, format_pair_table
     from handbridge.render.bimanual_sequences import BIMANUAL_PERIOD
     from handbridge.render.source import load_rig
     from handbridge.vision.detector import make_detector
 
-    if args.frames is not None and args.frames < 1:
-        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
-    if args.report is not None:
-        from handbridge.outputs import check_output
-        from handbridge.vision.report import require_matplotlib
-
-        require_matplotlib()  # before any work
-        check_output(args.report, "--report", folder=True)
+    check_eval_args(args)
     sequences = _pair_sequences(args.sequences)
     methods = ("dtw", "icp") if args.method == "both" else (args.method,)
     detector = make_detector(args.detector)

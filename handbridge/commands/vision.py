@@ -441,6 +441,23 @@ def _parse_sequences(text: str) -> list[tuple[str, bool]]:
     return out
 
 
+def check_eval_args(args: argparse.Namespace) -> None:
+    """``eval``'s ``--frames`` and ``--report`` checked before any work (one or two hands).
+
+    Raises:
+        ConfigError: --frames < 1, matplotlib missing for --report (names the extra), a
+            --report path that is not a usable folder.
+    """
+    if args.frames is not None and args.frames < 1:
+        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    if args.report is not None:
+        from handbridge.outputs import check_output
+        from handbridge.vision.report import require_matplotlib
+
+        require_matplotlib()
+        check_output(args.report, "--report", folder=True)
+
+
 def _eval(args: argparse.Namespace) -> int:
     from handbridge.glbackend import select_gl_backend
 
@@ -454,15 +471,7 @@ def _eval(args: argparse.Namespace) -> int:
     from handbridge.evaluation import evaluate_sequence, evaluate_skin, format_table
     from handbridge.render.source import load_rig
 
-    if args.frames is not None and args.frames < 1:
-        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
-    if args.report is not None:
-        from handbridge.vision.report import require_matplotlib
-
-        require_matplotlib()  # before any work
-        from handbridge.outputs import check_output
-
-        check_output(args.report, "--report", folder=True)
+    check_eval_args(args)
     from handbridge.render.sequences import PERIOD
     from handbridge.vision.detector import make_detector
 

@@ -208,6 +208,37 @@ def _cell(value: Any, fmt: str) -> str:
     return html.escape(fmt.format(value))
 
 
+def html_table(columns: Sequence[tuple[str, str, str]], rows: Sequence[Mapping[str, Any]]) -> str:
+    """``rows`` as an HTML table under ``columns`` (key, title, format; a missing value: -)."""
+    head = "".join(f"<th>{html.escape(title)}</th>" for _, title, _ in columns)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{_cell(r.get(k), f)}</td>" for k, _, f in columns) + "</tr>"
+        for r in rows
+    )
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def write_page(
+    out: Path, title: str, heading: str, img_style: str, intro: str, content: str, table_text: str
+) -> Path:
+    """``out``/index.html: a report page (``intro`` and ``content`` are HTML; ``table_text``
+    the table as printed, escaped here); its path."""
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<style>body{{font-family:sans-serif;margin:2em;max-width:1400px}}
+table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px;
+text-align:right}}{img_style}</style></head><body>
+<h1>{heading}</h1>
+<p>{intro}</p>
+{content}
+<h2>table as printed</h2><pre>{html.escape(table_text)}</pre>
+</body></html>
+"""
+    index = out / "index.html"
+    index.write_text(page)
+    return index
+
+
 def report_dir(out_dir: str | Path, rows: Sequence[object]) -> Path:
     """``out_dir``, made, once matplotlib is there and there are ``rows`` to report.
 
@@ -238,11 +269,6 @@ def write_report(
     plot_axis_densities(errors, out / PLOTS[1])
     plot_error_over_time(errors, out / PLOTS[2])
     plot_dtw_vs_icp(rows, out / PLOTS[3])
-    head = "".join(f"<th>{html.escape(title)}</th>" for _, title, _ in _COLUMNS)
-    body = "".join(
-        "<tr>" + "".join(f"<td>{_cell(r.get(k), f)}</td>" for k, _, f in _COLUMNS) + "</tr>"
-        for r in rows
-    )
     captions = (
         "Fingertip error density per finger (3D distance to ground truth, measured tips).",
         "Fingertip error density per axis of the left camera (signed).",
@@ -256,32 +282,28 @@ def write_report(
         f"<figcaption>{html.escape(caption)}</figcaption></figure>"
         for name, caption in zip(PLOTS, captions, strict=True)
     )
-    page = f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>handbridge evaluation</title>
-<style>body{{font-family:sans-serif;margin:2em;max-width:1400px}}
-table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px;
-text-align:right}}img{{max-width:100%}}figure{{margin:1.5em 0}}</style></head><body>
-<h1>handbridge evaluation (thesis chapter 6)</h1>
-<p>Synthetic renders with exact ground truth; errors of the tips the tracker reports as
-measured, in the left camera frame. Units: mm, degrees, ms per stereo pair (medians).</p>
-<table><tr>{head}</tr>{body}</table>
-{figures}
-<h2>table as printed</h2><pre>{html.escape(table_text)}</pre>
-</body></html>
-"""
-    index = out / "index.html"
-    index.write_text(page)
-    return index
+    return write_page(
+        out,
+        "handbridge evaluation",
+        "handbridge evaluation (thesis chapter 6)",
+        "img{max-width:100%}figure{margin:1.5em 0}",
+        "Synthetic renders with exact ground truth; errors of the tips the tracker reports as\n"
+        "measured, in the left camera frame. Units: mm, degrees, ms per stereo pair (medians).",
+        f"{html_table(_COLUMNS, rows)}\n{figures}",
+        table_text,
+    )
 
 
 __all__ = [
     "PLOTS",
     "Errors",
+    "html_table",
     "plot_axis_densities",
     "plot_dtw_vs_icp",
     "plot_error_over_time",
     "plot_finger_densities",
     "report_dir",
     "require_matplotlib",
+    "write_page",
     "write_report",
 ]
