@@ -38,6 +38,35 @@ def test_seeded_components_is_hysteresis(rng: np.random.Generator) -> None:
         assert len(stats) > 2 and any(want) and not all(want)
 
 
+def test_component_statistics_equal_opencv(rng: np.random.Generator) -> None:
+    """`seeded_components` labels with `cv2.connectedComponents` and counts each label's
+    box and area in its own pass (`_label_stats`): the labels and statistics of
+    `cv2.connectedComponentsWithStats`, 16- and 32-bit labels alike; the background's
+    statistics are zeros when it has no pixel (OpenCV's are undefined there)."""
+    from handbridge.vision.blobs import _label_stats
+
+    sizes = [(120, 160), (37, 5), (1, 9), (300, 500)]  # the last needs 32-bit labels
+    for k, (h, w) in enumerate(sizes * 3):
+        noise = rng.random((h, w)).astype(np.float32)
+        prob = cv2.GaussianBlur(noise, (0, 0), 1.0 + k % 3)
+        prob = cv2.normalize(prob, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+        low, high = 100 + 10 * (k % 4), 180
+        labels, stats, seeded = seeded_components(prob, low, high)
+        lowm = (prob >= low).astype(np.uint8)
+        ltype = cv2.CV_16U if ((h + 1) // 2) * ((w + 1) // 2) < 65535 else cv2.CV_32S
+        n, want_labels, want, _ = cv2.connectedComponentsWithStats(
+            lowm, connectivity=8, ltype=ltype
+        )
+        assert labels.dtype == want_labels.dtype and stats.dtype == want.dtype
+        np.testing.assert_array_equal(labels, want_labels)
+        np.testing.assert_array_equal(stats, want)
+        assert len(seeded) == n
+    full = np.full((20, 30), 255, np.uint8)  # no background pixel
+    stats, seeded = _label_stats(full, np.ones((20, 30), np.uint16), 2, 200)
+    assert stats[0].tolist() == [0] * 5 and stats[1].tolist() == [0, 0, 30, 20, 600]
+    assert seeded.tolist() == [False, True]
+
+
 def test_half_resolution_blobs_are_in_full_resolution_pixels() -> None:
     m = np.zeros((480, 640), np.uint8)
     cv2.ellipse(m, (400, 200), (80, 40), 0, 0, 360, 1, -1)

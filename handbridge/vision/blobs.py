@@ -104,24 +104,56 @@ def seeded_components(
     # 8-connected components, so they cannot overflow below that size
     small = ((h + 1) // 2) * ((w + 1) // 2) < 65535
     ltype = cv2.CV_16U if small else cv2.CV_32S
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(lowm, connectivity=8, ltype=ltype)
-    if n <= 1:
-        return labels, stats, np.zeros(n, bool)
-    return labels, stats, _seeded_labels(prob, labels, n, high)
+    # the labels alone, then their statistics and seeds in one compiled pass: OpenCV's
+    # statistics pass cost about twice its labelling (bench_perception's waving-large
+    # hand region, 67k px: 0.35 ms of 0.36 per view); the same labels and statistics
+    n, labels = cv2.connectedComponents(lowm, connectivity=8, ltype=ltype)
+    stats, seeded = _label_stats(prob, labels, n, high)
+    return labels, stats, seeded
 
 
 @njit
-def _seeded_labels(prob: np.ndarray, labels: np.ndarray, n: int, high: int) -> np.ndarray:
-    """(n,) bool: the labels found under pixels with ``prob >= high`` (label 0, the
-    background, never)."""
+def _label_stats(
+    prob: np.ndarray, labels: np.ndarray, n: int, high: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per label of ``labels`` (h, w) (``n`` labels, 0 the background): (n, 5) int32
+    statistics as ``cv2.connectedComponentsWithStats`` gives them (left, top, width,
+    height, area [px]; zeros for a label without pixels, which only the background can
+    be) and (n,) bool, whether a pixel of ``prob`` (h, w) under it is ``>= high``
+    (label 0 never)."""
+    h, w = labels.shape
+    lo_x = np.full(n, w, np.int64)
+    lo_y = np.full(n, h, np.int64)
+    hi_x = np.full(n, -1, np.int64)
+    hi_y = np.full(n, -1, np.int64)
+    area = np.zeros(n, np.int64)
     seeded = np.zeros(n, np.bool_)
-    h, w = prob.shape
     for i in range(h):
         for j in range(w):
+            lab = labels[i, j]
+            area[lab] += 1
+            if j < lo_x[lab]:
+                lo_x[lab] = j
+            if j > hi_x[lab]:
+                hi_x[lab] = j
+            if i < lo_y[lab]:
+                lo_y[lab] = i
+            hi_y[lab] = i
             if prob[i, j] >= high:
-                seeded[labels[i, j]] = True
-    seeded[0] = False
-    return seeded
+                seeded[lab] = True
+    stats = np.empty((n, 5), np.int32)
+    for k in range(n):
+        if area[k] == 0:
+            stats[k] = 0
+            continue
+        stats[k, 0] = lo_x[k]
+        stats[k, 1] = lo_y[k]
+        stats[k, 2] = hi_x[k] - lo_x[k] + 1
+        stats[k, 3] = hi_y[k] - lo_y[k] + 1
+        stats[k, 4] = area[k]
+    if n > 0:
+        seeded[0] = False
+    return stats, seeded
 
 
 @njit
