@@ -106,7 +106,8 @@ def seeded_components(
     ltype = cv2.CV_16U if small else cv2.CV_32S
     # the labels alone, then their statistics and seeds in one compiled pass: OpenCV's
     # statistics pass cost about twice its labelling (bench_perception's waving-large
-    # hand region, 67k px: 0.35 ms of 0.36 per view); the same labels and statistics
+    # hand region, 67k px: 0.35 of 0.45 ms per view; now 0.07 of 0.17); the same labels
+    # and statistics
     n, labels = cv2.connectedComponents(lowm, connectivity=8, ltype=ltype)
     stats, seeded = _label_stats(prob, labels, n, high)
     return labels, stats, seeded
@@ -129,18 +130,20 @@ def _label_stats(
     area = np.zeros(n, np.int64)
     seeded = np.zeros(n, np.bool_)
     for i in range(h):
-        for j in range(w):
+        j = 0
+        while j < w:  # the row's runs of one label
             lab = labels[i, j]
-            area[lab] += 1
-            if j < lo_x[lab]:
-                lo_x[lab] = j
-            if j > hi_x[lab]:
-                hi_x[lab] = j
-            if i < lo_y[lab]:
-                lo_y[lab] = i
+            start = j
+            seed = False
+            while j < w and labels[i, j] == lab:
+                seed |= prob[i, j] >= high
+                j += 1
+            area[lab] += j - start
+            lo_x[lab] = min(lo_x[lab], start)
+            hi_x[lab] = max(hi_x[lab], j - 1)
+            lo_y[lab] = min(lo_y[lab], i)
             hi_y[lab] = i
-            if prob[i, j] >= high:
-                seeded[lab] = True
+            seeded[lab] |= seed
     stats = np.empty((n, 5), np.int32)
     for k in range(n):
         if area[k] == 0:
