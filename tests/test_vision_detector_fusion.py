@@ -521,3 +521,67 @@ def test_rescue_runs_once_a_frame_and_not_while_backing_off() -> None:
         blind.detect(*_images(), "right")
     blind.wants(3, cold=False)
     assert blind.rescue(*_images(), "right", None) is None and blind.runs == 2
+
+
+class FindingDetector(ProjectingDetector):
+    """`ProjectingDetector` with a palm-detector-like ``find``: placeholder hands
+    (confidence 0) where it would detect."""
+
+    def __init__(self, hands: list[np.ndarray], views: tuple[bool, bool] = (True, True)) -> None:
+        super().__init__(hands, views)
+        self.finds: list[int] = []  # the view of each `find`, in call order
+        self.log: list[tuple[str, int]] = []  # ("detect" | "find", view), in call order
+
+    def detect(
+        self,
+        image: np.ndarray,
+        hint: Detection | None = None,
+        search: bool = True,
+        fallback: bool | None = None,
+    ) -> list[Detection]:
+        out = super().detect(image, hint, search, fallback)
+        self.log.append(("detect", self.cams[-1]))
+        return out
+
+    def find(self, image: np.ndarray) -> list[Detection]:
+        cam = int(image[0, 0, 0] == RIGHT_MARK)
+        self.finds.append(cam)
+        self.log.append(("find", cam))
+        if not self.views[cam]:
+            return []
+        return [
+            detection_from_keypoints(self.rig.project(h)[cam], "right", 1.0, [0.0] * 21)
+            for h in self.hands
+        ]
+
+
+def test_a_lost_hands_search_runs_no_landmarks_that_cannot_pair() -> None:
+    model, _, kp = _pose(seed=5)
+    rig = default_rig()
+    centre = kp.mean(axis=0)
+    # the hand recognised in the left view only (a grasp the landmark model does not know
+    # in the right one); 3 runs before backing off
+    det = FindingDetector([kp], (True, False))
+    fusion = DetectorFusion(rig, det, model, FusionConfig(misses=3))
+    assert fusion.wants(1, cold=True)
+    fusion.detect(*_images(), "right", centre=centre)  # a new track: both views whole
+    assert sorted(det.log) == [("detect", 0), ("detect", 1)]
+    # both views cropped (the right from the left detection moved across): the right one,
+    # which held no hand, first; held none again: the left crop is not run (no pair)
+    assert fusion.wants(2, cold=True)
+    assert fusion.detect(*_images(), "right", centre=centre).detection is None
+    assert det.log[2:] == [("detect", 1)] and det.hints[2] is not None
+    # the right view is searched (the palm detector); the left crop waits for the next run
+    assert fusion.wants(3, cold=True)
+    fusion.detect(*_images(), "right", centre=centre)
+    assert det.log[3:] == [("find", 1)]
+    # a hand in both views is still found by the budgeted search: a find, then both crops
+    det = FindingDetector([kp])
+    fusion = DetectorFusion(rig, det, model, FusionConfig(start_whole=False))
+    assert fusion.wants(1, cold=True)
+    assert fusion.detect(*_images(), "right", centre=centre).detection is None
+    assert fusion.wants(2, cold=True)
+    res = fusion.detect(*_images(), "right", centre=centre)
+    assert res.detection is not None
+    np.testing.assert_allclose(res.detection.keypoints, kp, atol=1e-6)
+    assert det.log[0] == ("find", 0) and sorted(det.log[1:]) == [("detect", 0), ("detect", 1)]

@@ -236,6 +236,12 @@ class CheckedDetector:
             ]
         return [self._sanitized(f, im.shape) for f, im in zip(found, imgs, strict=True)]
 
+    @property
+    def finds_placeholders(self) -> bool:
+        """Whether `find` gives placeholder hands (the backend has its own ``find``),
+        which pair with nothing, rather than whole-image detections."""
+        return getattr(self.backend, "find", None) is not None
+
     def find(self, image: np.ndarray) -> list[Detection]:
         """Where the hands are in ``image``, sanitised, in the backend's order: its
         ``find`` when it has one (placeholder keypoints of confidence 0, a hint for a

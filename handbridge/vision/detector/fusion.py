@@ -30,6 +30,7 @@ Every tip leaves with a source from `TIP_SOURCES` (`handbridge.vision.observatio
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Final, NamedTuple
 
@@ -126,9 +127,13 @@ class FusionConfig:
     on the next frame, which runs the detector whatever the schedule, that view's landmarks in
     the palm's crop and the other view's in that crop moved into it at the hand blobs' depth
     (`DetectorFusion.transfer`). A crop that holds no hand is not searched whole on the same
-    frame: that view is searched (``find``) on the next run. A view where nothing was found
-    leaves the next search to the other view first. Off: each view's crop, else its whole
-    image, at once. Ignored with ``transfer`` (both views in one frame)."""
+    frame: that view is searched (``find``) on the next run; the other view's crop waits for
+    that run (landmarks beside a find cannot pair). Of two crops, the view whose landmarks
+    held no hand the last time goes first, and the other is not run when it holds none
+    again (a grasp the landmark model does not recognise in one view: one crop per try
+    instead of two). A view where nothing was found leaves the next search to the other
+    view first. Off: each view's crop, else its whole image, at once. Ignored with
+    ``transfer`` (both views in one frame)."""
     start_whole: bool = True
     """A new track's first run (a sequence start, a hand found again after its track was
     lost) searches both views whole at once, outside ``split_search``'s budget: its detection
@@ -270,6 +275,8 @@ class DetectorFusion:
         # per view: its crop held no hand on the last budgeted search (it is searched
         # whole next, not cropped from the other view's find again)
         self._missed = [False, False]
+        # per view: its landmarks held no hand the last time they ran (`_cropped`)
+        self._empty = [False, False]
         self.runs = 0
         self.last: StereoPairing | None = None
 
@@ -286,6 +293,7 @@ class DetectorFusion:
         self._first = 0
         self._found = [None, None]
         self._missed = [False, False]
+        self._empty = [False, False]
         self._fresh = True
         self.last = None
 
@@ -382,7 +390,7 @@ class DetectorFusion:
             hints = [h if f is None else f for h, f in zip(hints, found, strict=True)]
             views = self._budgeted((left, right), hints, centre)
         else:
-            views = self.detector.detect_views((left, right), hints, search)
+            views = self._landmarks((left, right), [0, 1], hints, None, search)
         if near is None and self.last is not None and self.last.detection is not None and recent:
             near = self.last.detection.wrist
         res = pair_detections(
@@ -418,10 +426,17 @@ class DetectorFusion:
                 hints[v] = None if centre is None else self.transfer([other], centre, into=v)
         views: list[list[Detection]] = [[], []]
         crops = [v for v in (0, 1) if hints[v] is not None]
+        if len(crops) == 1 and self.detector.finds_placeholders:
+            # beside a view searched by `find`, whose placeholders never pair, a crop's
+            # landmarks are of no use this frame: the crop waits for the next frame's
+            # run with the find's crop (one palm detection or two crops, never both)
+            v = crops[0]
+            hint = hints[v]
+            assert hint is not None
+            views[v] = [hint]  # kept as that view's last detection, not paired
+            crops = []
         if crops:
-            found = self.detector.detect_views(
-                [images[v] for v in crops], [hints[v] for v in crops], True, fallback=False
-            )
+            found = self._cropped(images, hints, crops)
             for v, f in zip(crops, found, strict=True):
                 views[v] = f
                 hint = hints[v]
@@ -448,6 +463,46 @@ class DetectorFusion:
             elif len(blind) == 2:  # the other view searches first next time
                 self._first = 1 - k
         return views
+
+    def _cropped(
+        self,
+        images: tuple[np.ndarray, np.ndarray],
+        hints: list[Detection | None],
+        crops: list[int],
+    ) -> list[list[Detection]]:
+        """The landmarks of the ``crops`` views (a lost hand's, not searched whole); of
+        two, when only one of them held no hand the last time its landmarks ran
+        (``_empty``), that one goes first, and the other is not run when it holds none
+        again (a hand in one view does not pair: its crop is kept as that view's last
+        detection)."""
+        empty = [self._empty[v] for v in crops]
+        if len(crops) == 2 and empty[0] != empty[1]:
+            first, second = (crops[0], crops[1]) if empty[0] else (crops[1], crops[0])
+            f = self._landmarks(images, [first], hints, False)[0]
+            if f:
+                out = {first: f, second: self._landmarks(images, [second], hints, False)[0]}
+            else:
+                hint = hints[second]
+                out = {first: f, second: [] if hint is None else [hint]}
+            return [out[v] for v in crops]
+        return self._landmarks(images, crops, hints, False)
+
+    def _landmarks(
+        self,
+        images: Sequence[np.ndarray],
+        views: list[int],
+        hints: Sequence[Detection | None],
+        fallback: bool | None,
+        search: bool = True,
+    ) -> list[list[Detection]]:
+        """`CheckedDetector.detect_views` on the ``views`` of ``images`` with their
+        ``hints``, noting for each view whether it held no hand (``_empty``)."""
+        found = self.detector.detect_views(
+            [images[v] for v in views], [hints[v] for v in views], search, fallback=fallback
+        )
+        for v, f in zip(views, found, strict=True):
+            self._empty[v] = not f
+        return found
 
     def _nearest(
         self, found: list[Detection], centre: np.ndarray | None, view: int
