@@ -413,6 +413,10 @@ class FitDriver:
             starts = self.cold_starts(vl, vr, est.palm_pose, tips, t)
             if starts is None:
                 return est
+        # a sliver seen in one view only (a skin speck beside an object, or a fingertip
+        # the other view hides) leaves the silhouettes
+        z0 = float(est.palm_pose[2, 3]) if np.isfinite(est.palm_pose).all() else np.nan
+        vl, vr = _paired_slivers(self.rig, (vl, vr), z0)
         # a cold search fits the hand blob alone (its parts beyond an object count as
         # occluder): on the eval's grasps, starts from the generic postures reach an
         # accepted fit sooner so; warm fits explain the parts too
@@ -651,6 +655,70 @@ by the fit's evidence (its tip-sphere centre off a hand mask, beside an object w
 the outline showing it, crossed with a neighbour, fitted into another finger's tip with
 fewer contour points of its own, not a fitted finger of a partial fit);
 no accepted fit this frame (rejected, waiting after a failed cold search, not run)."""
+
+
+_SLIVER_DEPTHS = np.linspace(-0.12, 0.06, 19)
+"""[m] depths about the palm's at which a sliver's match in the other view is sought
+(a fingertip lies up to a hand length nearer the cameras than the palm, or a little
+farther)."""
+_SLIVER_PAIRED = 0.5
+"""The fraction of a sliver's pixels that must fall on the other view's silhouette at
+one of those depths."""
+
+
+def _paired_slivers(rig: StereoRig, views: tuple[View, View], depth: float) -> tuple[View, View]:
+    """``views`` without the slivers (``View.slivers``) that the other view does not
+    show: at least `_SLIVER_PAIRED` of a sliver's pixels, moved as a point at its
+    centroid moves between the views at a depth of ``depth`` [m] (the palm's; NaN:
+    none is kept) plus one of `_SLIVER_DEPTHS`, must fall on the other view's
+    silhouette."""
+    out = list(views)
+    for a in (0, 1):
+        va, vb = views[a], views[1 - a]
+        if va.slivers is None or va.whole is None:
+            continue
+        n, lab = cv2.connectedComponents(va.slivers.view(np.uint8), connectivity=8)
+        drop = np.zeros_like(va.slivers)
+        for j in range(1, n):
+            ys, xs = np.nonzero(lab == j)
+            keep = False
+            sil_b = vb.silhouette
+            if np.isfinite(depth) and sil_b is not None:
+                ua = np.column_stack([xs, ys]) + np.asarray(va.origin, dtype=np.float64)
+                cam = rig.left if a == 0 else rig.right
+                ray = np.linalg.solve(cam.K, np.array([*ua.mean(axis=0), 1.0]))
+                pts = ray[None] * ((depth + _SLIVER_DEPTHS) / ray[2])[:, None]
+                if a == 1:  # right camera frame -> left camera frame
+                    pts = (pts - rig.T) @ rig.R
+                uv_b = rig.project(pts)[1 - a]
+                hb, wb = sil_b.shape
+                for off in uv_b - ua.mean(axis=0):
+                    q = np.rint(ua + off - np.asarray(vb.origin)).astype(np.int64)
+                    ok = (q[:, 0] >= 0) & (q[:, 0] < wb) & (q[:, 1] >= 0) & (q[:, 1] < hb)
+                    hits = int(sil_b[q[ok, 1], q[ok, 0]].sum())
+                    if hits >= _SLIVER_PAIRED * len(xs):
+                        keep = True
+                        break
+            if not keep:
+                drop |= lab == j
+        if drop.any():
+            whole = va.whole & ~drop
+            grown = cv2.dilate(drop.view(np.uint8), np.ones((3, 3), np.uint8)) > 0
+            o = np.asarray(va.origin)
+            parts = []
+            for c in va.parts:
+                p0 = np.rint(c[0] - o).astype(np.int64)
+                inside = 0 <= p0[1] < grown.shape[0] and 0 <= p0[0] < grown.shape[1]
+                if not (inside and grown[p0[1], p0[0]]):
+                    parts.append(c)
+            rest = va.slivers & ~drop
+            out[a] = replace(
+                va,
+                parts=parts,
+                whole=whole if parts else None,
+                slivers=rest if rest.any() else None,
+            )
+    return out[0], out[1]
 
 
 def _verdicts(seen: np.ndarray, other: str) -> tuple[str, ...]:

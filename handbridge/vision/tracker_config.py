@@ -78,6 +78,12 @@ class TrackerConfig:
     showing beyond a held cylinder can be a 30-60 px^2 sliver). A part the detect-scale
     grouping did not find (its box beside the blob's, e.g. a fingertip below the object)
     still joins where an object (neither skin nor a background colour) borders it."""
+    sliver_area: float = 0.008
+    """Smallest skin component below ``part_area`` joined to a hand, as a fraction of
+    ``min_hand_area`` (12 px^2 at the default), only where an object borders it: a
+    fingertip showing 2-4 px beyond an object's edge in one view (15-30 px^2; it left
+    that view's fit silhouette without the tip and the tip withheld as off the mask, or
+    fitted 5-10 mm off). Up to ``part_area``; 0: no slivers."""
     skin: SkinConfig = field(default_factory=SkinConfig)
     """Settings of the skin classifier (`handbridge.vision.skin`)."""
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
@@ -143,6 +149,10 @@ class TrackerConfig:
             raise ConfigError(
                 f"group_parts >= 0, part_area in (0, 1] and merge_parts >= 0 needed, got "
                 f"{self.group_parts}, {self.part_area}, {self.merge_parts}"
+            )
+        if not 0.0 <= self.sliver_area <= self.part_area:
+            raise ConfigError(
+                f"sliver_area must be in [0, part_area = {self.part_area}], got {self.sliver_area}"
             )
         if self.min_hand_area <= 0 or self.roi_margin < 0 or self.border_margin < 0:
             raise ConfigError("min_hand_area > 0, roi_margin >= 0, border_margin >= 0 needed")

@@ -5,7 +5,8 @@ In each image: skin probability and hysteresis at ``detect_scale`` to find hand 
 skin parts of the hand cut off by an object grouped with it (``group_parts``); then, at
 full resolution in the hand blob's region, the hand's mask (the largest seeded skin
 component) and its parts (grouped ones; in a region without any, skin bordered by an
-object: a fingertip sliver beyond it), its sub-pixel contour resampled to
+object: a fingertip sliver beyond it; smaller slivers down to ``sliver_area`` wherever an
+object borders them), its sub-pixel contour resampled to
 ``contour_points`` and the fingertip candidates (k-curvature, circle fits). The same
 processor gives the view's palm rim, the pixels that may hide the hand (the model fit's
 occluder) and adapts its skin model from a confidently tracked hand. Units: pixels.
@@ -56,6 +57,8 @@ class View:
             ``mask``).
         gate: the hand region that cut the skin (`handbridge.vision.hand_region`), or
             None (ungated, or the hand lay within its region).
+        slivers: (h, w) bool the pixels of ``whole`` joined as slivers smaller than a
+            part (``TrackerConfig.sliver_area``), or None.
     """
 
     blob: Blob | None = None
@@ -68,6 +71,7 @@ class View:
     parts: list[np.ndarray] = field(default_factory=list)
     whole: np.ndarray | None = None
     gate: HandRegion | None = None
+    slivers: np.ndarray | None = None
 
     @property
     def silhouette(self) -> np.ndarray | None:
@@ -302,26 +306,49 @@ class ViewProcessor:
         parts: list[np.ndarray] = []
         whole = None
         others: list[int] = []
+        slivers: list[int] = []
         if cfg.group_parts > 0.0:
             big = areas >= cfg.part_area * cfg.min_hand_area
             others = [j for j in np.flatnonzero(big).tolist() if j != main]
-        if others and group is None:
-            # no part found at detect_scale: a sliver of a finger beside an object (a
-            # fingertip showing below a held cylinder) is a part where an object borders it
+            # smaller than a part: a fingertip showing a few pixels beyond an object's
+            # edge in one view (15-30 px^2) joins only where an object borders it
+            if cfg.sliver_area > 0.0:
+                small = ~big & (areas >= cfg.sliver_area * cfg.min_hand_area)
+                slivers = [j for j in np.flatnonzero(small).tolist() if j != main]
+        if (others and group is None) or slivers:
             bg = self.palette(image, self._frame)
-            others = [
-                j for j in others if _borders_object(lab, prob, roi, stats[j], j, self._lo, bg)
-            ]
+
+            def bordered(js: list[int]) -> list[int]:
+                return [j for j in js if _borders_object(lab, prob, roi, stats[j], j, self._lo, bg)]
+
+            if group is None:
+                # no part found at detect_scale: a sliver of a finger beside an object (a
+                # fingertip showing below a held cylinder) is a part where an object
+                # borders it
+                others = bordered(others)
+            slivers = bordered(slivers)
+            others += slivers
         # the hand cut apart by an object: its other seeded parts join the fit's
         # silhouette, not the tracked contour
+        sl_mask = None
         for j in others:
             part = lab == j
             c = extract_contour(part, offset=(x0, y0), step=1.0)
             if len(c) >= 8:
                 parts.append(c)
                 whole = (hand if whole is None else whole) | part
+                if j in slivers:
+                    sl_mask = part if sl_mask is None else sl_mask | part
         if len(contour) < 32:
-            return View(blob=blob, mask=hand, origin=(x0, y0), parts=parts, whole=whole, gate=gate)
+            return View(
+                blob=blob,
+                mask=hand,
+                origin=(x0, y0),
+                parts=parts,
+                whole=whole,
+                gate=gate,
+                slivers=sl_mask,
+            )
         contour = resample_count(contour, cfg.contour_points)
         perim = float(np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T).sum())
         step = perim / len(contour)
@@ -337,6 +364,7 @@ class ViewProcessor:
             parts=parts,
             whole=whole,
             gate=gate,
+            slivers=sl_mask,
         )
 
     def palm_rim(self, view: View, depth: float) -> np.ndarray:
