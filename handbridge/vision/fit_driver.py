@@ -11,7 +11,10 @@ object, where it forms the hand's outline, `SilhouetteFitter.tip_evidence`); cro
 neighbouring fingers are not seen; a finger no contour point belongs to is predicted
 like the fingers seen (``fit.blind_synergy``), and where that prediction's tip lies on
 both hand masks and on a part cut off by the object (a fingertip beyond the object the
-fit's finger misses) the next warm fit starts from it. Units: metres, radians, pixels, seconds.
+fit's finger misses) the next warm fit starts from it. A fingertip sliver under a part's
+size (``TrackerConfig.sliver_area``) stays in a view's silhouette only where the other
+view shows skin at the depths of the predicted fingers' ends (`_paired_slivers`).
+Units: metres, radians, pixels, seconds.
 """
 
 from __future__ import annotations
@@ -415,8 +418,17 @@ class FitDriver:
                 return est
         # a sliver seen in one view only (a skin speck beside an object, or a fingertip
         # the other view hides) leaves the silhouettes
-        z0 = float(est.palm_pose[2, 3]) if np.isfinite(est.palm_pose).all() else np.nan
-        vl, vr = _paired_slivers(self.rig, (vl, vr), z0)
+        # (at the depths of the predicted fingers' ends, else about the palm estimate's)
+        if pred is not None:
+            ends = list(TIP_INDICES) + [i - 1 for i in TIP_INDICES]
+            z = self.model.forward(pred[0])[ends, 2]
+            depths = (float(z.min()) - _SLIVER_MARGIN, float(z.max()) + _SLIVER_MARGIN)
+        elif np.isfinite(est.palm_pose).all():
+            z0 = float(est.palm_pose[2, 3])
+            depths = (z0 - _SLIVER_NEARER, z0 + _SLIVER_MARGIN)
+        else:
+            depths = (np.nan, np.nan)
+        vl, vr = _paired_slivers(self.rig, (vl, vr), depths)
         # a cold search fits the hand blob alone (its parts beyond an object count as
         # occluder): on the eval's grasps, starts from the generic postures reach an
         # accepted fit sooner so; warm fits explain the parts too
@@ -657,21 +669,28 @@ fewer contour points of its own, not a fitted finger of a partial fit);
 no accepted fit this frame (rejected, waiting after a failed cold search, not run)."""
 
 
-_SLIVER_DEPTHS = np.linspace(-0.12, 0.06, 19)
-"""[m] depths about the palm's at which a sliver's match in the other view is sought
-(a fingertip lies up to a hand length nearer the cameras than the palm, or a little
-farther)."""
+_SLIVER_MARGIN = 0.03
+"""[m] how far beyond the depths of the predicted fingers' ends (tips and distal
+joints; or farther than the palm estimate) a sliver's match in the other view is
+sought."""
+_SLIVER_NEARER = 0.12
+"""[m] without a prediction: how much nearer the cameras than the palm estimate (a
+fingertip lies up to a hand length nearer)."""
+_SLIVER_STEP = 0.005
+"""[m] the depth step of that search."""
 _SLIVER_PAIRED = 0.5
 """The fraction of a sliver's pixels that must fall on the other view's silhouette at
 one of those depths."""
 
 
-def _paired_slivers(rig: StereoRig, views: tuple[View, View], depth: float) -> tuple[View, View]:
+def _paired_slivers(
+    rig: StereoRig, views: tuple[View, View], depths: tuple[float, float]
+) -> tuple[View, View]:
     """``views`` without the slivers (``View.slivers``) that the other view does not
     show: at least `_SLIVER_PAIRED` of a sliver's pixels, moved as a point at its
-    centroid moves between the views at a depth of ``depth`` [m] (the palm's; NaN:
-    none is kept) plus one of `_SLIVER_DEPTHS`, must fall on the other view's
-    silhouette."""
+    centroid moves between the views at some depth [m] (camera z) within ``depths``
+    (near, far; NaN: none is kept), in steps of `_SLIVER_STEP`, must fall on the other
+    view's silhouette."""
     out = list(views)
     for a in (0, 1):
         va, vb = views[a], views[1 - a]
@@ -683,11 +702,13 @@ def _paired_slivers(rig: StereoRig, views: tuple[View, View], depth: float) -> t
             ys, xs = np.nonzero(lab == j)
             keep = False
             sil_b = vb.silhouette
-            if np.isfinite(depth) and sil_b is not None:
+            if np.isfinite(depths).all() and sil_b is not None:
                 ua = np.column_stack([xs, ys]) + np.asarray(va.origin, dtype=np.float64)
                 cam = rig.left if a == 0 else rig.right
                 ray = np.linalg.solve(cam.K, np.array([*ua.mean(axis=0), 1.0]))
-                pts = ray[None] * ((depth + _SLIVER_DEPTHS) / ray[2])[:, None]
+                n_z = max(int(np.ceil((depths[1] - depths[0]) / _SLIVER_STEP)), 1) + 1
+                z = np.linspace(max(depths[0], 0.05), max(depths[1], 0.05), n_z)
+                pts = ray[None] * (z / ray[2])[:, None]
                 if a == 1:  # right camera frame -> left camera frame
                     pts = (pts - rig.T) @ rig.R
                 uv_b = rig.project(pts)[1 - a]
