@@ -521,7 +521,16 @@ class FitDriver:
         if crossed.any():
             # neighbouring fingers swapped (e.g. ring and little around a held cylinder:
             # the outline fits either way): neither tip is seen, and the next warm start
-            # takes their abductions at zero (the prior then pulls them apart)
+            # takes their abductions at zero (the prior then pulls them apart); but of
+            # two crossed fingers one whose tip forms the outline in both views while
+            # the other's forms under half of it (a finger in front of its neighbour,
+            # in random poses) is kept
+            if cfg.cross_outline:
+                counts = fitter.tip_outline_counts(fit.keypoints, views).min(axis=0)
+                shown = fitter.tip_evidence(fit.keypoints, views, contour3d)
+                crossed &= ~_crossed_winners(
+                    fit.keypoints, fit.pose.wrist_pose, cfg.cross_tol, counts, shown
+                )
             support &= ~crossed
             verdict[~seen & (verdict == "fit") & crossed] = "crossed"
             q = fit.pose.angles.copy()
@@ -792,19 +801,47 @@ def _overlap_losers(pairs: list[tuple[int, int]], own: np.ndarray) -> np.ndarray
     return lose
 
 
-def _crossed_fingers(kp: np.ndarray, wrist: np.ndarray, tol: float) -> np.ndarray:
-    """(5,) bool: the fingers (index..little; the thumb never) of keypoints ``kp``
-    (21, 3) [m] whose tip lies across a neighbour's by more than ``tol`` [m] along the
-    palm's width (hand frame y of ``wrist`` (4, 4)): in the other order than their
-    knuckles."""
+def _crossed_winners(
+    kp: np.ndarray, wrist: np.ndarray, tol: float, counts: np.ndarray, shown: np.ndarray
+) -> np.ndarray:
+    """(5,) bool: the crossed fingers (`_crossed_pairs`) whose tip the images show
+    (``shown`` (5,) bool, `SilhouetteFitter.tip_evidence`) with more than twice the
+    outline points ``counts`` (5,) (the fewer of the two views') of every neighbour it
+    crosses."""
+    win = np.zeros(5, bool)
+    lose = np.zeros(5, bool)
+    for i, j in _crossed_pairs(kp, wrist, tol):
+        for a, b in ((i, j), (j, i)):
+            if shown[a] and counts[a] > 2 * counts[b]:
+                win[a] = True
+            else:
+                lose[a] = True
+    return win & ~lose
+
+
+def _crossed_pairs(kp: np.ndarray, wrist: np.ndarray, tol: float) -> list[tuple[int, int]]:
+    """The pairs (f, f + 1) of neighbouring fingers (FINGERS order, index..little) of
+    keypoints ``kp`` (21, 3) [m] whose tips lie across each other by more than ``tol``
+    [m] along the palm's width (hand frame y of ``wrist`` (4, 4)): in the other order
+    than their knuckles."""
     kh = (kp - wrist[:3, 3]) @ wrist[:3, :3]
     mcp = kh[[5, 9, 13, 17], 1]
     tip = kh[[8, 12, 16, 20], 1]
-    out = np.zeros(5, bool)
+    out = []
     for f in range(3):
         s = np.sign(mcp[f] - mcp[f + 1])
         if s * (tip[f] - tip[f + 1]) < -tol:
-            out[f + 1] = out[f + 2] = True
+            out.append((f + 1, f + 2))
+    return out
+
+
+def _crossed_fingers(kp: np.ndarray, wrist: np.ndarray, tol: float) -> np.ndarray:
+    """(5,) bool: the fingers (index..little; the thumb never) of keypoints ``kp``
+    (21, 3) [m] in a pair of `_crossed_pairs` (tips across each other by more than
+    ``tol`` [m] along the palm's width of ``wrist`` (4, 4))."""
+    out = np.zeros(5, bool)
+    for i, j in _crossed_pairs(kp, wrist, tol):
+        out[i] = out[j] = True
     return out
 
 

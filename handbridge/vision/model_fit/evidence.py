@@ -97,6 +97,24 @@ def _depth_medians(
     return out
 
 
+def tip_outline_counts(
+    projected: tuple[ProjectedCapsules, ProjectedCapsules],
+    views: tuple[Silhouette, Silhouette],
+    support_px: float,
+) -> np.ndarray:
+    """(2, 5) per view (left, right) and finger (FINGERS order): how many points of the
+    hand's own outline (`Silhouette.outline`; the sub-sampled contour where none was
+    kept) lie within ``support_px`` [px] of the finger's distal capsule and nearest to
+    it (as `tip_evidence` counts them)."""
+    distal = 3 * np.arange(5) + 2
+    out = np.zeros((2, 5), np.int64)
+    for k, (sil, caps) in enumerate(zip(views, projected, strict=True)):
+        c = sil.contour if sil.outline is None else sil.outline
+        if len(c):
+            out[k] = _outline_counts(_points(c, 2), *caps, distal, support_px)
+    return out
+
+
 def tip_evidence(
     capsules: Capsules,
     projected: tuple[ProjectedCapsules, ProjectedCapsules],
@@ -203,4 +221,4 @@ def partial_fit(
     return PartialFit(ok, fingers & ok, palm, depth)
 
 
-__all__ = ["PartialFit", "part_residuals", "partial_fit", "tip_evidence"]
+__all__ = ["PartialFit", "part_residuals", "partial_fit", "tip_evidence", "tip_outline_counts"]

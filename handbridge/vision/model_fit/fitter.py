@@ -502,6 +502,16 @@ class SilhouetteFitter:
             & (np.nan_to_num(rms[:5], nan=np.inf).max(axis=1) <= cfg.part_rms_px)
         )
 
+    def tip_outline_counts(
+        self, keypoints: ArrayLike, views: tuple[Silhouette, Silhouette]
+    ) -> np.ndarray:
+        """(2, 5) per view and finger: the hand's outline points on the distal capsule
+        of the hand at ``keypoints`` (21, 3) [m] (`evidence.tip_outline_counts`, within
+        ``support_px``)."""
+        return evidence.tip_outline_counts(
+            self._projected(keypoints), views, self.config.support_px
+        )
+
     def nearest_primitives(
         self, keypoints: ArrayLike, points: ArrayLike, view: int
     ) -> tuple[np.ndarray, np.ndarray]:
