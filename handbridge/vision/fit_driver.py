@@ -11,7 +11,10 @@ object, where it forms the hand's outline, `SilhouetteFitter.tip_evidence`); cro
 neighbouring fingers are not seen; a finger no contour point belongs to is predicted
 like the fingers seen (``fit.blind_synergy``), and where that prediction's tip lies on
 both hand masks and on a part cut off by the object (a fingertip beyond the object the
-fit's finger misses) the next warm fit starts from it. Units: metres, radians, pixels, seconds.
+fit's finger misses) the next warm fit starts from it. A fingertip sliver under a part's
+size (``TrackerConfig.sliver_area``) stays in a view's silhouette only where the other
+view shows skin at the depths of the predicted fingers' ends (`_paired_slivers`).
+Units: metres, radians, pixels, seconds.
 """
 
 from __future__ import annotations
@@ -413,6 +416,19 @@ class FitDriver:
             starts = self.cold_starts(vl, vr, est.palm_pose, tips, t)
             if starts is None:
                 return est
+        # a sliver seen in one view only (a skin speck beside an object, or a fingertip
+        # the other view hides) leaves the silhouettes
+        # (at the depths of the predicted fingers' ends, else about the palm estimate's)
+        if pred is not None:
+            ends = list(TIP_INDICES) + [i - 1 for i in TIP_INDICES]
+            z = self.model.forward(pred[0])[ends, 2]
+            depths = (float(z.min()) - _SLIVER_MARGIN, float(z.max()) + _SLIVER_MARGIN)
+        elif np.isfinite(est.palm_pose).all():
+            z0 = float(est.palm_pose[2, 3])
+            depths = (z0 - _SLIVER_NEARER, z0 + _SLIVER_MARGIN)
+        else:
+            depths = (np.nan, np.nan)
+        vl, vr = _paired_slivers(self.rig, (vl, vr), depths)
         # a cold search fits the hand blob alone (its parts beyond an object count as
         # occluder): on the eval's grasps, starts from the generic postures reach an
         # accepted fit sooner so; warm fits explain the parts too
@@ -505,7 +521,16 @@ class FitDriver:
         if crossed.any():
             # neighbouring fingers swapped (e.g. ring and little around a held cylinder:
             # the outline fits either way): neither tip is seen, and the next warm start
-            # takes their abductions at zero (the prior then pulls them apart)
+            # takes their abductions at zero (the prior then pulls them apart); but of
+            # two crossed fingers one whose tip forms the outline in both views while
+            # the other's forms under half of it (a finger in front of its neighbour,
+            # in random poses) is kept
+            if cfg.cross_outline:
+                counts = fitter.tip_outline_counts(fit.keypoints, views).min(axis=0)
+                shown = fitter.tip_evidence(fit.keypoints, views, contour3d)
+                crossed &= ~_crossed_winners(
+                    fit.keypoints, fit.pose.wrist_pose, cfg.cross_tol, counts, shown
+                )
             support &= ~crossed
             verdict[~seen & (verdict == "fit") & crossed] = "crossed"
             q = fit.pose.angles.copy()
@@ -653,6 +678,79 @@ fewer contour points of its own, not a fitted finger of a partial fit);
 no accepted fit this frame (rejected, waiting after a failed cold search, not run)."""
 
 
+_SLIVER_MARGIN = 0.03
+"""[m] how far beyond the depths of the predicted fingers' ends (tips and distal
+joints; or farther than the palm estimate) a sliver's match in the other view is
+sought."""
+_SLIVER_NEARER = 0.12
+"""[m] without a prediction: how much nearer the cameras than the palm estimate (a
+fingertip lies up to a hand length nearer)."""
+_SLIVER_STEP = 0.005
+"""[m] the depth step of that search."""
+_SLIVER_PAIRED = 0.5
+"""The fraction of a sliver's pixels that must fall on the other view's silhouette at
+one of those depths."""
+
+
+def _paired_slivers(
+    rig: StereoRig, views: tuple[View, View], depths: tuple[float, float]
+) -> tuple[View, View]:
+    """``views`` without the slivers (``View.slivers``) that the other view does not
+    show: at least `_SLIVER_PAIRED` of a sliver's pixels, moved as a point at its
+    centroid moves between the views at some depth [m] (camera z) within ``depths``
+    (near, far; NaN: none is kept), in steps of `_SLIVER_STEP`, must fall on the other
+    view's silhouette."""
+    out = list(views)
+    for a in (0, 1):
+        va, vb = views[a], views[1 - a]
+        if va.slivers is None or va.whole is None:
+            continue
+        n, lab = cv2.connectedComponents(va.slivers.view(np.uint8), connectivity=8)
+        drop = np.zeros_like(va.slivers)
+        for j in range(1, n):
+            ys, xs = np.nonzero(lab == j)
+            keep = False
+            sil_b = vb.silhouette
+            if np.isfinite(depths).all() and sil_b is not None:
+                ua = np.column_stack([xs, ys]) + np.asarray(va.origin, dtype=np.float64)
+                cam = rig.left if a == 0 else rig.right
+                ray = np.linalg.solve(cam.K, np.array([*ua.mean(axis=0), 1.0]))
+                n_z = max(int(np.ceil((depths[1] - depths[0]) / _SLIVER_STEP)), 1) + 1
+                z = np.linspace(max(depths[0], 0.05), max(depths[1], 0.05), n_z)
+                pts = ray[None] * (z / ray[2])[:, None]
+                if a == 1:  # right camera frame -> left camera frame
+                    pts = (pts - rig.T) @ rig.R
+                uv_b = rig.project(pts)[1 - a]
+                hb, wb = sil_b.shape
+                for off in uv_b - ua.mean(axis=0):
+                    q = np.rint(ua + off - np.asarray(vb.origin)).astype(np.int64)
+                    ok = (q[:, 0] >= 0) & (q[:, 0] < wb) & (q[:, 1] >= 0) & (q[:, 1] < hb)
+                    hits = int(sil_b[q[ok, 1], q[ok, 0]].sum())
+                    if hits >= _SLIVER_PAIRED * len(xs):
+                        keep = True
+                        break
+            if not keep:
+                drop |= lab == j
+        if drop.any():
+            whole = va.whole & ~drop
+            grown = cv2.dilate(drop.view(np.uint8), np.ones((3, 3), np.uint8)) > 0
+            o = np.asarray(va.origin)
+            parts = []
+            for c in va.parts:
+                p0 = np.rint(c[0] - o).astype(np.int64)
+                inside = 0 <= p0[1] < grown.shape[0] and 0 <= p0[0] < grown.shape[1]
+                if not (inside and grown[p0[1], p0[0]]):
+                    parts.append(c)
+            rest = va.slivers & ~drop
+            out[a] = replace(
+                va,
+                parts=parts,
+                whole=whole if parts else None,
+                slivers=rest if rest.any() else None,
+            )
+    return out[0], out[1]
+
+
 def _verdicts(seen: np.ndarray, other: str) -> tuple[str, ...]:
     """Per tip: "contour" where ``seen`` (5,) bool, else ``other``."""
     return tuple("contour" if s else other for s in seen)
@@ -703,19 +801,47 @@ def _overlap_losers(pairs: list[tuple[int, int]], own: np.ndarray) -> np.ndarray
     return lose
 
 
-def _crossed_fingers(kp: np.ndarray, wrist: np.ndarray, tol: float) -> np.ndarray:
-    """(5,) bool: the fingers (index..little; the thumb never) of keypoints ``kp``
-    (21, 3) [m] whose tip lies across a neighbour's by more than ``tol`` [m] along the
-    palm's width (hand frame y of ``wrist`` (4, 4)): in the other order than their
-    knuckles."""
+def _crossed_winners(
+    kp: np.ndarray, wrist: np.ndarray, tol: float, counts: np.ndarray, shown: np.ndarray
+) -> np.ndarray:
+    """(5,) bool: the crossed fingers (`_crossed_pairs`) whose tip the images show
+    (``shown`` (5,) bool, `SilhouetteFitter.tip_evidence`) with more than twice the
+    outline points ``counts`` (5,) (the fewer of the two views') of every neighbour it
+    crosses."""
+    win = np.zeros(5, bool)
+    lose = np.zeros(5, bool)
+    for i, j in _crossed_pairs(kp, wrist, tol):
+        for a, b in ((i, j), (j, i)):
+            if shown[a] and counts[a] > 2 * counts[b]:
+                win[a] = True
+            else:
+                lose[a] = True
+    return win & ~lose
+
+
+def _crossed_pairs(kp: np.ndarray, wrist: np.ndarray, tol: float) -> list[tuple[int, int]]:
+    """The pairs (f, f + 1) of neighbouring fingers (FINGERS order, index..little) of
+    keypoints ``kp`` (21, 3) [m] whose tips lie across each other by more than ``tol``
+    [m] along the palm's width (hand frame y of ``wrist`` (4, 4)): in the other order
+    than their knuckles."""
     kh = (kp - wrist[:3, 3]) @ wrist[:3, :3]
     mcp = kh[[5, 9, 13, 17], 1]
     tip = kh[[8, 12, 16, 20], 1]
-    out = np.zeros(5, bool)
+    out = []
     for f in range(3):
         s = np.sign(mcp[f] - mcp[f + 1])
         if s * (tip[f] - tip[f + 1]) < -tol:
-            out[f + 1] = out[f + 2] = True
+            out.append((f + 1, f + 2))
+    return out
+
+
+def _crossed_fingers(kp: np.ndarray, wrist: np.ndarray, tol: float) -> np.ndarray:
+    """(5,) bool: the fingers (index..little; the thumb never) of keypoints ``kp``
+    (21, 3) [m] in a pair of `_crossed_pairs` (tips across each other by more than
+    ``tol`` [m] along the palm's width of ``wrist`` (4, 4))."""
+    out = np.zeros(5, bool)
+    for i, j in _crossed_pairs(kp, wrist, tol):
+        out[i] = out[j] = True
     return out
 
 
