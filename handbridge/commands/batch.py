@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from handbridge.commands.output import print_result
+
 
 def register(sub: argparse._SubParsersAction[Any]) -> None:
     """Add ``batch`` to the handbridge parser."""
@@ -65,26 +67,25 @@ def _batch(args: argparse.Namespace) -> int:
         config,
         progress_printer(len(args.items), quiet=args.quiet or args.json),
     )
-    if args.json:
-        record = {
-            "op": report.op,
-            "engine": report.engine,
-            "items": len(report.results),
-            "done": report.count("done"),
-            "skipped": report.count("skipped"),
-            "failed": report.count("failed"),
-            "frames": report.frames,
-            "wall_s": report.wall,
-            "startup_s": report.startup,
-            "warm_up_s": report.warm_up,
-            "frames_per_s": report.fps,
-            "results": [r.to_record() for r in report.results],
-        }
-        from handbridge.outputs import json_text
+    record = {
+        "op": report.op,
+        "engine": report.engine,
+        "items": len(report.results),
+        "done": report.count("done"),
+        "skipped": report.count("skipped"),
+        "failed": report.count("failed"),
+        "frames": report.frames,
+        "wall_s": report.wall,
+        "startup_s": report.startup,
+        "warm_up_s": report.warm_up,
+        "frames_per_s": report.fps,
+        "results": [r.to_record() for r in report.results],
+    }
 
-        print(json_text(record, indent=2))
-    else:
+    def text() -> None:
         if report.engine.startswith("in-process (Ray"):
             print("note: Ray is not installed; ran the items in this process, one after another")
         print(report.table())
+
+    print_result(args, record, text)
     return 1 if report.count("failed") else 0

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from handbridge.commands.output import print_result
 from handbridge.errors import ConfigError
 
 DEFAULT_SEQUENCE = "wave_and_pinch"
@@ -166,7 +167,7 @@ def _run(pipe: Any, loop: Any, max_frames: int | None = None) -> list[float]:
 def demo_pair(args: argparse.Namespace) -> int:
     """``demo --hands 2``: render -> track -> IK -> robot pair -> simulate -> video."""
     from handbridge.glbackend import select_gl_backend
-    from handbridge.outputs import check_output, json_text
+    from handbridge.outputs import check_output
 
     select_gl_backend()
     out = None if args.no_video else check_output(args.out, "--out", suffixes=(".mp4",))
@@ -185,12 +186,13 @@ def demo_pair(args: argparse.Namespace) -> int:
         loop.close()
     result["video"] = None if out is None else str(out)
     result["tracker"] = "BimanualTracker (handbridge.vision.bimanual)"
-    if args.json:
-        print(json_text(result, indent=2))
-    else:
+
+    def text() -> None:
         _print_table(result)
         if out is not None:
             print(f"  video: {out} (left camera with both hands' tips | both robots)")
+
+    print_result(args, result, text)
     return 0
 
 
@@ -198,6 +200,7 @@ def teleop_pair(args: argparse.Namespace) -> int:
     """``teleop --hands 2``: the two-hand loop on a live (or recorded, or ``--fake-camera``)
     source, shown in the MuJoCo viewer (both robot hands: they share one scene; the clutch
     key holds both) or streamed to a video, and optionally captured (``--record``)."""
+    from handbridge.commands.loop_args import check_frames
     from handbridge.glbackend import select_gl_backend
     from handbridge.io.viewer import ViewerSink, has_display
     from handbridge.outputs import check_output
@@ -205,8 +208,7 @@ def teleop_pair(args: argparse.Namespace) -> int:
 
     select_gl_backend()
     frames = getattr(args, "frames", None)
-    if frames is not None and frames < 1:
-        raise ConfigError(f"--frames must be >= 1, got {frames}")
+    check_frames(frames)
     viewer = args.viewer == "on" or (args.viewer == "auto" and has_display())
     video = None
     if not viewer:
@@ -253,7 +255,6 @@ def serve_pair(args: argparse.Namespace, publisher: Any) -> int:
     """``serve --hands 2``: the two-hand loop, both hands' commands published."""
     import time
 
-    from handbridge.outputs import json_text
     from handbridge.remote_pair import PairPublisherSink
 
     try:
@@ -280,11 +281,12 @@ def serve_pair(args: argparse.Namespace, publisher: Any) -> int:
         sink.close()
         loop.close()
     result["sent"] = sent
-    if args.json:
-        print(json_text(result))
-    else:
+
+    def text() -> None:
         _print_table(result)
         print(f"published {sent} messages (both hands' commands each frame)")
+
+    print_result(args, result, text, indent=None)
     return 0
 
 
@@ -318,7 +320,6 @@ def replay_pair_capture(args: argparse.Namespace) -> int:
     the recorded commands and compare every state."""
     from handbridge.glbackend import select_gl_backend
     from handbridge.io.capture_pair import replay_pair
-    from handbridge.outputs import json_text
 
     select_gl_backend()
     from handbridge.io.capture import CaptureReader
@@ -352,21 +353,17 @@ def replay_pair_capture(args: argparse.Namespace) -> int:
         what = "both hands' commands re-computed from the images"
     result = {"capture": str(args.capture), "hands": 2, **out._asdict(), "exact": out.exact}
     result["what"] = what
-    if args.json:
-        print(json_text(result, indent=2))
-    else:
-        print(f"replay {args.capture}: {what}")
-        print(
-            f"  {out.matched}/{out.compared} frames reproduced bit-exactly"
-            + ("" if out.exact else f"; max |diff| {out.max_abs_difference:.3g}")
-        )
+    text = (
+        f"replay {args.capture}: {what}\n"
+        f"  {out.matched}/{out.compared} frames reproduced bit-exactly"
+        + ("" if out.exact else f"; max |diff| {out.max_abs_difference:.3g}")
+    )
+    print_result(args, result, text)
     return 0 if out.exact else 1
 
 
 def export_pair(args: argparse.Namespace) -> int:
     """``export`` of two-hand captures (robomimic HDF5, or LeRobot)."""
-    from handbridge.outputs import json_text
-
     if args.format == "lerobot":
         from handbridge.io.lerobot import LeRobotConfig, export_lerobot
 
@@ -379,11 +376,9 @@ def export_pair(args: argparse.Namespace) -> int:
 
         summary = export_pair_hdf5(args.captures, args.out, overwrite=args.overwrite)
     record = {"hands": 2, "out": str(summary.path), "robot": summary.robot}
-    if args.json:
-        print(json_text(record, indent=2))
-    else:
-        n = len(args.captures)
-        print(f"exported {n} two-hand capture(s) of {summary.robot} -> {summary.path}")
+    n = len(args.captures)
+    text = f"exported {n} two-hand capture(s) of {summary.robot} -> {summary.path}"
+    print_result(args, record, text)
     return 0
 
 
@@ -451,11 +446,14 @@ def eval_pair(args: argparse.Namespace) -> int:
 
         page = write_pair_report(args.report, rows, errors, format_pair_table(rows))
         print(f"report: {page} (each hand's in left/, right/)", file=sys.stderr)
-    if args.json:
-        from handbridge.outputs import json_text
+    print_result(args, {"hands": 2, "sequences": rows}, lambda: _print_pair_eval(rows))
+    return 0
 
-        print(json_text({"hands": 2, "sequences": rows}, indent=2))
-        return 0
+
+def _print_pair_eval(rows: list[dict[str, Any]]) -> None:
+    """The text form of ``eval --hands 2``: the table and its units."""
+    from handbridge.evaluation_pair import format_pair_table
+
     print(format_pair_table(rows))
     print(
         "\nunits: per hand (hand 0 the user's left): tip errors [mm] of the tips reported "
@@ -468,7 +466,6 @@ def eval_pair(args: argparse.Namespace) -> int:
         "[ms] per stereo pair for both hands (median). The skin table is one-hand only "
         "(--hands 1)."
     )
-    return 0
 
 
 __all__ = [

@@ -18,8 +18,9 @@ from handbridge.commands.options import (
     robot_option,
     side_option,
 )
+from handbridge.commands.output import print_result
 from handbridge.errors import ConfigError, RecordingError
-from handbridge.outputs import check_output, json_text
+from handbridge.outputs import check_output
 
 SERVE_HELP = CommandHelp(
     help="track and publish poses and robot commands over ZeroMQ",
@@ -130,14 +131,15 @@ def _serve(args: argparse.Namespace) -> int:
         source.close()
     failures = publisher.auth_failures
     publisher.close()
-    if args.json:
-        out = loop_args.report_json(report)
-        out["sent"] = publisher.sent
-        out["auth_failures"] = failures
-        print(json_text(out))
-    else:
+    out = loop_args.report_json(report)
+    out["sent"] = publisher.sent
+    out["auth_failures"] = failures
+
+    def text() -> None:
         loop_args.print_speed(report)
         print(f"published {publisher.sent} messages")
+
+    print_result(args, out, text, indent=None)
     if failures:
         print(auth_failure_text("this publisher's subscribers", failures), file=sys.stderr)
     return 0
@@ -241,9 +243,8 @@ def _sim(args: argparse.Namespace) -> int:
         "latency_p95_ms": stats.latency_p95 * 1e3,
         "sim_step_median_ms": result.step_median * 1e3,
     }
-    if args.json:
-        print(json_text(out))
-    else:
+
+    def text() -> None:
         print(
             f"applied {result.applied} commands ({stats.accepted} valid messages of "
             f"{stats.received})"
@@ -258,4 +259,6 @@ def _sim(args: argparse.Namespace) -> int:
             f"latency publish->receive: median {loop_args.ms(stats.latency_p50)} ms, "
             f"p95 {loop_args.ms(stats.latency_p95)} ms"
         )
+
+    print_result(args, out, text, indent=None)
     return 0

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from handbridge.commands.groups import command_group
 from handbridge.commands.options import CommandHelp, add_command, json_option
+from handbridge.commands.output import print_result
 from handbridge.errors import CalibrationError
+
+if TYPE_CHECKING:
+    from handbridge.stereo.calibration import StereoCalibration
 
 CALIBRATE_EXAMPLE = """example:
   handbridge calib calibrate --pairs ../shared/data/stereo_chessboard --board 9x6 \\
@@ -84,7 +88,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         raise CalibrationError("--left-glob needs --right-glob")
     if args.pairs is not None and args.right_glob is not None:
         raise CalibrationError("--right-glob goes with --left-glob, not with --pairs")
-    from handbridge.outputs import atomic_output, check_output, json_text
+    from handbridge.outputs import atomic_output, check_output
     from handbridge.stereo.rigfile import FILESTORAGE_SUFFIXES
 
     out = check_output(args.out, "--out", suffixes=FILESTORAGE_SUFFIXES)
@@ -93,14 +97,15 @@ def _calibrate(args: argparse.Namespace) -> int:
     result = calibrate_stereo(pairs, board)
     with atomic_output(out) as tmp:
         result.rig.save(tmp)
-    if args.json:
-        summary = result.summary()
-        summary["out"] = str(out)
-        summary["rig"] = result.rig.summary()
-        print(json_text(summary, indent=2))
-        return 0
-    rig = result.rig
-    print(f"pairs: {len(pairs)} given, {len(result.used)} used, {len(result.rejected)} rejected")
+    summary = result.summary()
+    summary["out"] = str(out)
+    summary["rig"] = result.rig.summary()
+    print_result(args, summary, lambda: _print_calibration(result, len(pairs), out))
+    return 0
+
+
+def _print_calibration(result: StereoCalibration, pairs: int, out: Path) -> None:
+    print(f"pairs: {pairs} given, {len(result.used)} used, {len(result.rejected)} rejected")
     for name, reason in result.rejected:
         print(f"  rejected {name}: {reason}")
     print(f"{'':14s}{'RMS [px]':>10s}{'views':>8s}")
@@ -112,9 +117,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         f"worst pair: {result.used[worst]} "
         f"({result.per_view_rms[worst, 0]:.3f} / {result.per_view_rms[worst, 1]:.3f} px)"
     )
-    _print_rig(rig.summary())
+    _print_rig(result.rig.summary())
     print(f"wrote {out}")
-    return 0
 
 
 def _show(args: argparse.Namespace) -> int:
@@ -123,14 +127,13 @@ def _show(args: argparse.Namespace) -> int:
     path = Path(args.file)
     rig = StereoRig.from_ros(path, args.ros_right) if args.ros_right else StereoRig.load(path)
     summary = rig.summary()
-    if args.json:
-        from handbridge.outputs import json_text
+    summary["file"] = str(path)
 
-        summary["file"] = str(path)
-        print(json_text(summary, indent=2))
-        return 0
-    print(f"rig {path}")
-    _print_rig(summary)
+    def text() -> None:
+        print(f"rig {path}")
+        _print_rig(summary)
+
+    print_result(args, summary, text)
     return 0
 
 

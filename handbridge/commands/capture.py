@@ -15,8 +15,9 @@ from handbridge.commands.options import (
     quiet_option,
     report_options,
 )
+from handbridge.commands.output import print_result
 from handbridge.errors import ConfigError, RecordingError
-from handbridge.outputs import check_output, json_text
+from handbridge.outputs import check_output
 
 RECORD_HELP = CommandHelp(
     help="capture a run to MCAP (images, observations, poses, commands, sim state)",
@@ -180,9 +181,8 @@ def _replay(args: argparse.Namespace) -> int:
             frames, total, "replay", args.quiet or args.json
         ),
     )
-    if args.json:
-        print(json_text(result.as_dict(), indent=2))
-    else:
+
+    def text() -> None:
         print(f"replay {args.capture}: {result.what}")
         print(
             f"  {result.matched}/{result.compared} reproduced bit-exactly"
@@ -192,6 +192,8 @@ def _replay(args: argparse.Namespace) -> int:
             print("  note: JPEG captures are lossy; record with --images zstd to replay exactly")
         if result.truncated:
             print(f"  note: {result.truncated}")
+
+    print_result(args, result.as_dict(), text)
     return 0 if result.exact else 1
 
 
@@ -220,25 +222,23 @@ def _export(args: argparse.Namespace) -> int:
             )
     check_output(args.out, "--out", suffixes=(".hdf5", ".h5"), overwrite=args.overwrite)
     summary = export_hdf5(args.captures, args.out, overwrite=args.overwrite)
-    if args.json:
-        print(
-            json_text(
-                {
-                    "path": str(summary.path),
-                    "demos": summary.demos,
-                    "samples": summary.samples,
-                    "robot": summary.robot,
-                    "truncated": list(summary.truncated),
-                }
-            )
-        )
-    else:
+    record = {
+        "path": str(summary.path),
+        "demos": summary.demos,
+        "samples": summary.samples,
+        "robot": summary.robot,
+        "truncated": list(summary.truncated),
+    }
+
+    def text() -> None:
         print(
             f"wrote {summary.path}: {summary.demos} demos, {summary.samples} samples, "
             f"robot {summary.robot}"
         )
         for path in summary.truncated:
             print(f"  note: {path} was cut short; exported up to its last complete chunk")
+
+    print_result(args, record, text, indent=None)
     return 0
 
 
@@ -262,16 +262,17 @@ def _export_lerobot(args: argparse.Namespace) -> int:
         "features": list(summary.features),
         "truncated": list(summary.truncated),
     }
-    if args.json:
-        print(json_text(result))
-        return 0
-    verb = "appended to" if summary.appended else "wrote"
-    print(
-        f"{verb} {summary.path} (LeRobot v3.0): {summary.episodes} episodes, "
-        f"{summary.frames} frames; now {summary.total_episodes} episodes, "
-        f"{summary.total_frames} frames at {summary.fps} fps, robot {summary.robot}"
-    )
-    print(f"  features: {', '.join(summary.features)}")
-    for path in summary.truncated:
-        print(f"  note: {path} was cut short; exported up to its last complete chunk")
+
+    def text() -> None:
+        verb = "appended to" if summary.appended else "wrote"
+        print(
+            f"{verb} {summary.path} (LeRobot v3.0): {summary.episodes} episodes, "
+            f"{summary.frames} frames; now {summary.total_episodes} episodes, "
+            f"{summary.total_frames} frames at {summary.fps} fps, robot {summary.robot}"
+        )
+        print(f"  features: {', '.join(summary.features)}")
+        for path in summary.truncated:
+            print(f"  note: {path} was cut short; exported up to its last complete chunk")
+
+    print_result(args, result, text, indent=None)
     return 0

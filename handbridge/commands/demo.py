@@ -11,8 +11,9 @@ from typing import Any
 
 from handbridge.commands import loop_args
 from handbridge.commands.options import CommandHelp, add_command, report_options, seed_option
+from handbridge.commands.output import print_result
 from handbridge.errors import ConfigError, RecordingError
-from handbridge.outputs import check_output, json_text
+from handbridge.outputs import check_output
 
 DEMO_HELP = CommandHelp(
     help="the synthetic closed loop: render, track, IK, retarget, simulate; demo.mp4",
@@ -137,53 +138,54 @@ def _demo(args: argparse.Namespace) -> int:
             f"{args.out} reads back with {written} frames, {video.frames} were written"
         )
     accuracy = scorer.summary()
-    if args.json:
-        out = loop_args.report_json(report)
-        out.update(
-            video=str(args.out) if video else None,
-            video_frames=written,
-            total_time_s=total,
-            detection_rate=scorer.detected / max(scorer.frames, 1),
-            accuracy={k: {"median": v.median, "p95": v.p95} for k, v in accuracy.items()},
-        )
-        if picks is not None:
-            out.update(picks.summary().as_dict(), object=args.object, seed=args.seed)
-        print(json_text(out, indent=2))
-        return 0
-    units = {
-        "tip_error_seen": ("fingertips seen (3D)", "mm", 1e3),
-        "tip_error_all": ("fingertips all (3D)", "mm", 1e3),
-        "palm_position": ("palm position", "mm", 1e3),
-        "palm_rotation": ("palm orientation", "deg", 180 / math.pi),
-        "joint_angles": ("joint angles (mean |err|)", "deg", 180 / math.pi),
-        "keypoints": ("skeleton keypoints", "mm", 1e3),
-        "robot_tips": ("robot fingertips vs target", "mm", 1e3),
-    }
-    print(
-        f"handbridge demo: {args.sequence}, {report.frames} frames, robot {args.robot}, "
-        f"method {args.method}"
+    out = loop_args.report_json(report)
+    out.update(
+        video=str(args.out) if video else None,
+        video_frames=written,
+        total_time_s=total,
+        detection_rate=scorer.detected / max(scorer.frames, 1),
+        accuracy={k: {"median": v.median, "p95": v.p95} for k, v in accuracy.items()},
     )
-    print(f"hand detected in {scorer.detected}/{scorer.frames} frames")
-    print(f"{'accuracy vs ground truth':<28} {'median':>8} {'p95':>8}  unit")
-    for key, (label, unit, k) in units.items():
-        if key in accuracy:
-            a = accuracy[key]
-            print(f"{label:<28} {a.median * k:>8.2f} {a.p95 * k:>8.2f}  {unit}")
     if picks is not None:
-        p = picks.summary()
+        out.update(picks.summary().as_dict(), object=args.object, seed=args.seed)
+
+    def text() -> None:
+        units = {
+            "tip_error_seen": ("fingertips seen (3D)", "mm", 1e3),
+            "tip_error_all": ("fingertips all (3D)", "mm", 1e3),
+            "palm_position": ("palm position", "mm", 1e3),
+            "palm_rotation": ("palm orientation", "deg", 180 / math.pi),
+            "joint_angles": ("joint angles (mean |err|)", "deg", 180 / math.pi),
+            "keypoints": ("skeleton keypoints", "mm", 1e3),
+            "robot_tips": ("robot fingertips vs target", "mm", 1e3),
+        }
         print(
-            f"pick {args.object}: lifted {'yes' if p.lifted else 'no'}, "
-            f"{p.object_lift_m * 100:.1f} cm for >= 1 s, epsilon median "
-            f"{p.grasp_epsilon_median:.3f}; wrist following {p.wrist_error_mm:.1f} mm / "
-            f"{p.wrist_error_deg:.2f} deg (median, out of contact); vs the true wrist "
-            f"{p.wrist_truth_error_mm:.1f} mm / {p.wrist_truth_error_deg:.2f} deg"
+            f"handbridge demo: {args.sequence}, {report.frames} frames, robot {args.robot}, "
+            f"method {args.method}"
         )
-    print()
-    loop_args.print_speed(report)
-    if video is not None:
-        print(
-            f"wrote {args.out} ({written} frames, "
-            f"{video.composer.size[0]}x{video.composer.size[1]} px)"
-        )
-    print(f"total {total:.1f} s")
+        print(f"hand detected in {scorer.detected}/{scorer.frames} frames")
+        print(f"{'accuracy vs ground truth':<28} {'median':>8} {'p95':>8}  unit")
+        for key, (label, unit, k) in units.items():
+            if key in accuracy:
+                a = accuracy[key]
+                print(f"{label:<28} {a.median * k:>8.2f} {a.p95 * k:>8.2f}  {unit}")
+        if picks is not None:
+            p = picks.summary()
+            print(
+                f"pick {args.object}: lifted {'yes' if p.lifted else 'no'}, "
+                f"{p.object_lift_m * 100:.1f} cm for >= 1 s, epsilon median "
+                f"{p.grasp_epsilon_median:.3f}; wrist following {p.wrist_error_mm:.1f} mm / "
+                f"{p.wrist_error_deg:.2f} deg (median, out of contact); vs the true wrist "
+                f"{p.wrist_truth_error_mm:.1f} mm / {p.wrist_truth_error_deg:.2f} deg"
+            )
+        print()
+        loop_args.print_speed(report)
+        if video is not None:
+            print(
+                f"wrote {args.out} ({written} frames, "
+                f"{video.composer.size[0]}x{video.composer.size[1]} px)"
+            )
+        print(f"total {total:.1f} s")
+
+    print_result(args, out, text)
     return 0

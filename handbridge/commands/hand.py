@@ -16,6 +16,7 @@ from handbridge.commands.options import (
     out_option,
     side_option,
 )
+from handbridge.commands.output import print_result
 
 _IK_EXAMPLE = """\
 example:
@@ -237,7 +238,7 @@ def _ik(args: argparse.Namespace) -> int:
     from handbridge.arrays import load_array
     from handbridge.hand import FINGERS, JOINT_NAMES
     from handbridge.hand.keypoint_checks import check_hand_keypoints
-    from handbridge.outputs import atomic_output, check_output, json_text
+    from handbridge.outputs import atomic_output, check_output
 
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     kp = load_array(args.keypoints, "keypoints", tail=(21, 3), npz_keys=("keypoints",))
@@ -306,28 +307,30 @@ def _ik(args: argparse.Namespace) -> int:
         "handedness": check.handedness,
         "side_mismatch": check.side_mismatch,
     }
-    if args.json:
-        print(json_text(summary, indent=2))
-        return 0
-    print(
-        f"{summary['valid_frames']}/{t} frames, {model.side} hand, hand length "
-        f"{model.hand_length * 1e3:.1f} mm (fit: {fit or 'none'}), solved in {solve_s * 1e3:.1f} ms"
-    )
-    print(f"{'finger':<8} {'median mm':>10} {'p95 mm':>8} {'max mm':>8} {'clamped':>8}")
-    for f in FINGERS:
-        r = summary["residual_mm"][f]
+
+    def text() -> None:
         print(
-            f"{f:<8} {r['median']:>10.2f} {r['p95']:>8.2f} {r['max']:>8.2f} "
-            f"{summary['clamped_frames'][f]:>8d}"
+            f"{summary['valid_frames']}/{t} frames, {model.side} hand, hand length "
+            f"{model.hand_length * 1e3:.1f} mm (fit: {fit or 'none'}), "
+            f"solved in {solve_s * 1e3:.1f} ms"
         )
-    held = {k: v for k, v in summary["range_violations"].items() if v}
-    print(
-        "joints held at a limit (frames): "
-        + (", ".join(f"{k} {v}" for k, v in held.items()) or "none")
-    )
-    print(f"angles outside limits: {summary['angles_outside_limits']}; wrote {out}")
-    if check.side_mismatch:
-        print(f"warning: the keypoints look like a {check.handedness} hand, not {model.side}")
+        print(f"{'finger':<8} {'median mm':>10} {'p95 mm':>8} {'max mm':>8} {'clamped':>8}")
+        for f in FINGERS:
+            r = summary["residual_mm"][f]
+            print(
+                f"{f:<8} {r['median']:>10.2f} {r['p95']:>8.2f} {r['max']:>8.2f} "
+                f"{summary['clamped_frames'][f]:>8d}"
+            )
+        held = {k: v for k, v in summary["range_violations"].items() if v}
+        print(
+            "joints held at a limit (frames): "
+            + (", ".join(f"{k} {v}" for k, v in held.items()) or "none")
+        )
+        print(f"angles outside limits: {summary['angles_outside_limits']}; wrote {out}")
+        if check.side_mismatch:
+            print(f"warning: the keypoints look like a {check.handedness} hand, not {model.side}")
+
+    print_result(args, summary, text)
     return 0
 
 
@@ -347,20 +350,19 @@ def _model(args: argparse.Namespace) -> int:
             n: np.rad2deg(model.limits[i]).round(3).tolist() for i, n in enumerate(JOINT_NAMES)
         },
     }
-    if args.json:
-        from handbridge.outputs import json_text
 
-        print(json_text(info, indent=2))
-        return 0
-    print(f"{model.side} hand, hand length {model.hand_length * 1e3:.1f} mm")
-    print(f"{'finger':<8} {'links mm':>22} {'base (x, y, z) mm':>24}")
-    for i, f in enumerate(FINGERS):
-        links = " ".join(f"{v * 1e3:6.1f}" for v in model.link_lengths[i])
-        base = " ".join(f"{v * 1e3:6.1f}" for v in model.base_positions[i])
-        print(f"{f:<8} {links:>22} {base:>24}")
-    for i, n in enumerate(JOINT_NAMES):
-        lo, hi = np.rad2deg(model.limits[i])
-        print(f"  {n:<16} [{lo:7.1f}, {hi:7.1f}] deg")
+    def text() -> None:
+        print(f"{model.side} hand, hand length {model.hand_length * 1e3:.1f} mm")
+        print(f"{'finger':<8} {'links mm':>22} {'base (x, y, z) mm':>24}")
+        for i, f in enumerate(FINGERS):
+            links = " ".join(f"{v * 1e3:6.1f}" for v in model.link_lengths[i])
+            base = " ".join(f"{v * 1e3:6.1f}" for v in model.base_positions[i])
+            print(f"{f:<8} {links:>22} {base:>24}")
+        for i, n in enumerate(JOINT_NAMES):
+            lo, hi = np.rad2deg(model.limits[i])
+            print(f"  {n:<16} [{lo:7.1f}, {hi:7.1f}] deg")
+
+    print_result(args, info, text)
     return 0
 
 
@@ -404,14 +406,10 @@ def _calibrate(args: argparse.Namespace) -> int:
         "frames_with_hand": cal.frames_with_hand,
         "seconds": round(seconds, 3),
     }
-    if args.json:
-        from handbridge.outputs import json_text
-
-        print(json_text(summary, indent=2))
-        return 0
-    print(
+    text = (
         f"{p.side} hand, hand length {p.hand_length * 1e3:.1f} mm (spread "
         f"{p.spread * 1e3:.2f} mm over {p.frames} of {cal.frames} frames, hand found in "
         f"{cal.frames_with_hand}); wrote {args.out}"
     )
+    print_result(args, summary, text)
     return 0

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from handbridge.commands.options import CommandHelp, add_command, json_option, seed_option
+from handbridge.commands.output import print_result
 from handbridge.errors import ConfigError, RenderError
 
 EXAMPLE = """examples:
@@ -323,11 +324,9 @@ def _render(args: argparse.Namespace) -> int:
     }
     if args.hands != 1:
         summary["hands"] = 1 if args.only_hand else 2
-    if args.json:
-        print(json_text(summary))
-    else:
-        print(
-            f"wrote {summary['frames']} stereo frames of {config.sequence!r} to {out} "
-            f"({summary['images']}, groundtruth.npz, meta.json)"
-        )
+    text = (
+        f"wrote {summary['frames']} stereo frames of {config.sequence!r} to {out} "
+        f"({summary['images']}, groundtruth.npz, meta.json)"
+    )
+    print_result(args, summary, text, indent=None)
     return 0

@@ -13,6 +13,7 @@ from handbridge.commands.options import (
     out_option,
     side_option,
 )
+from handbridge.commands.output import print_result
 from handbridge.errors import ConfigError
 from handbridge.methods import RETARGET_METHODS
 
@@ -168,7 +169,7 @@ def _retarget(args: argparse.Namespace) -> int:
     for opt, value in (("--robot-left", args.robot_left), ("--wrists", args.wrists)):
         if value is not None:
             raise ConfigError(f"{opt} needs --hands 2 (one hand: --robot and --side)")
-    from handbridge.outputs import atomic_output, check_output, json_text
+    from handbridge.outputs import atomic_output, check_output
 
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     video = None
@@ -214,15 +215,16 @@ def _retarget(args: argparse.Namespace) -> int:
                 render_commands(retargeter.robot, arrays["q"], tmp_video, config.palm_body)
             summary["render"] = str(video)
     summary["out"] = str(out)
-    if args.json:
-        print(json_text(summary, indent=2))
-    else:
+
+    def text() -> None:
         _print_summary(summary)
         if check.side_mismatch:
             print(
                 f"  warning: the keypoints look like a {check.handedness} hand, the robot "
                 f"is {config.robot.side}"
             )
+
+    print_result(args, summary, text)
     return 0
 
 
@@ -283,23 +285,22 @@ def _robots(args: argparse.Namespace) -> int:
             except HandbridgeError as exc:
                 entry["error"] = str(exc)
         out.append(entry)
-    if args.json:
-        from handbridge.outputs import json_text
 
-        print(json_text(out, indent=2))
-        return 0
-    for e in out:
-        alias = f" ({', '.join(e['aliases'])})" if e["aliases"] else ""
-        head = f"{e['robot'] + alias:36s} {e['side']:5s}"
-        if "error" in e:
-            print(f"{head}  unavailable: {e['error']}")
-            continue
-        print(f"{head}  config: {e['config']}" + (f", {e['kind']}" if "kind" in e else ""))
-        if "fingertips" in e:
-            tips = ", ".join(f"{k}->{v}" for k, v in e["fingertips"].items())
-            print(f"{'':43s} fingertips: {tips}; {len(e['joints'])} joints")
-        for note in e.get("notes", []):
-            print(f"{'':43s} note: {note}")
+    def text() -> None:
+        for e in out:
+            alias = f" ({', '.join(e['aliases'])})" if e["aliases"] else ""
+            head = f"{e['robot'] + alias:36s} {e['side']:5s}"
+            if "error" in e:
+                print(f"{head}  unavailable: {e['error']}")
+                continue
+            print(f"{head}  config: {e['config']}" + (f", {e['kind']}" if "kind" in e else ""))
+            if "fingertips" in e:
+                tips = ", ".join(f"{k}->{v}" for k, v in e["fingertips"].items())
+                print(f"{'':43s} fingertips: {tips}; {len(e['joints'])} joints")
+            for note in e.get("notes", []):
+                print(f"{'':43s} note: {note}")
+
+    print_result(args, out, text)
     return 0
 
 

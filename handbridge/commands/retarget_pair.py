@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from handbridge.commands.output import print_result
 from handbridge.errors import ConfigError
 
 SIDES = ("left", "right")
@@ -40,7 +41,7 @@ def _wrists(args: argparse.Namespace, n: int) -> np.ndarray:
 
 def retarget_pair(args: argparse.Namespace) -> int:
     """Run ``retarget --hands 2`` (the options of ``handbridge retarget``)."""
-    from handbridge.outputs import atomic_output, check_output, json_text
+    from handbridge.outputs import atomic_output, check_output
 
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     if args.poses is not None:
@@ -108,24 +109,25 @@ def retarget_pair(args: argparse.Namespace) -> int:
     with atomic_output(out) as tmp:
         np.savez(tmp, allow_pickle=False, **arrays)
     summary["out"] = str(out)
-    if args.json:
-        print(json_text(summary, indent=2))
-        return 0
-    p = summary["pair"]
-    print(f"{' + '.join(summary['robots'])}: {p['frames']} frames, 2 hands -> {out}")
-    for side in SIDES:
-        s = summary[side]
+
+    def text() -> None:
+        p = summary["pair"]
+        print(f"{' + '.join(summary['robots'])}: {p['frames']} frames, 2 hands -> {out}")
+        for side in SIDES:
+            s = summary[side]
+            print(
+                f"  {side:5s} {s['robot']}: tip error median {s['tip_error_mm']['median']:.2f} mm, "
+                f"limit violations {s['limit_violations']}, within-hand > tol frames "
+                f"{s['penetration_frames']}"
+            )
         print(
-            f"  {side:5s} {s['robot']}: tip error median {s['tip_error_mm']['median']:.2f} mm, "
-            f"limit violations {s['limit_violations']}, within-hand > tol frames "
-            f"{s['penetration_frames']}"
+            f"  pair: limit violations {p['limit_violations']}, penetration > tol frames "
+            f"{p['penetration_frames']} (max {p['max_penetration_mm']:.3f} mm, between "
+            f"{p['between_max_mm']:.3f} mm), backed off {p['backoff_frames']} frames, time "
+            f"median {p['time_ms']['median']:.2f} ms, p95 {p['time_ms']['p95']:.2f} ms"
         )
-    print(
-        f"  pair: limit violations {p['limit_violations']}, penetration > tol frames "
-        f"{p['penetration_frames']} (max {p['max_penetration_mm']:.3f} mm, between "
-        f"{p['between_max_mm']:.3f} mm), backed off {p['backoff_frames']} frames, time "
-        f"median {p['time_ms']['median']:.2f} ms, p95 {p['time_ms']['p95']:.2f} ms"
-    )
+
+    print_result(args, summary, text)
     return 0
 
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from handbridge.commands.output import key_values, print_result
 from handbridge.errors import ConfigError
 
 PER_FRAME = ("frame_index", "timestamps", "time_perception")
@@ -89,7 +90,7 @@ def track_two_hands(args: argparse.Namespace) -> int:
     from handbridge.commands.hand import hand_size
     from handbridge.commands.vision import open_stereo_source, tracker_config, tracking_inputs
     from handbridge.hand.stage import solve_pose
-    from handbridge.outputs import atomic_output, check_output, json_text
+    from handbridge.outputs import atomic_output, check_output
     from handbridge.vision.bimanual import BimanualConfig, BimanualTracker
 
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
@@ -146,13 +147,12 @@ def track_two_hands(args: argparse.Namespace) -> int:
         "method": args.method,
         "out": str(out),
     }
-    if args.json:
-        print(json_text(summary, indent=2))
-    else:
-        for k, v in summary.items():
-            print(f"{k:>22}: {v}")
-        for s in state["hands_never_seen"]:
-            print(f"note: the {s} hand was never found (its arrays hold no hand)")
+    lines = [key_values(summary, 22)]
+    lines += [
+        f"note: the {s} hand was never found (its arrays hold no hand)"
+        for s in state["hands_never_seen"]
+    ]
+    print_result(args, summary, "\n".join(lines))
     return 0
 
 

@@ -21,6 +21,7 @@ from handbridge.commands.options import (
     out_option,
     seed_option,
 )
+from handbridge.commands.output import key_values, print_result
 from handbridge.commands.track_hands import check_hands_args, hands_argument, track_two_hands
 from handbridge.errors import ConfigError, choices
 
@@ -254,11 +255,11 @@ def render_training_samples(frames: int, seed: int) -> list[tuple[np.ndarray, np
 
 
 def _skin_train(args: argparse.Namespace) -> int:
+    from handbridge.commands.loop_args import check_frames
     from handbridge.outputs import atomic_output, check_output
     from handbridge.vision.skin import SkinModel, precision_recall
 
-    if args.frames < 1:
-        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    check_frames(args.frames)
     out = check_output(args.out, "--out", suffixes=(".npz",), add_suffix=".npz")
     if (args.images is None) != (args.masks is None):
         raise ConfigError("--images and --masks go together")
@@ -304,19 +305,8 @@ def _skin_train(args: argparse.Namespace) -> int:
         "train_recall": float(pr[:, 1].mean()),
         **summary,
     }
-    _print_summary(summary, args.json, 16)
+    print_result(args, summary, key_values(summary, 16))
     return 0
-
-
-def _print_summary(summary: dict[str, Any], as_json: bool, width: int) -> None:
-    """A command's summary as JSON, or one right-aligned ``key: value`` line per entry."""
-    from handbridge.outputs import json_text
-
-    if as_json:
-        print(json_text(summary, indent=2))
-    else:
-        for k, v in summary.items():
-            print(f"{k:>{width}}: {v}")
 
 
 def _real_frames(args: argparse.Namespace) -> tuple[Any, np.ndarray, np.ndarray]:
@@ -422,7 +412,7 @@ def _track(args: argparse.Namespace) -> int:
         "method": args.method,
         "out": str(out),
     }
-    _print_summary(summary, args.json, 22)
+    print_result(args, summary, key_values(summary, 22))
     return 0
 
 
@@ -448,8 +438,9 @@ def check_eval_args(args: argparse.Namespace) -> None:
         ConfigError: --frames < 1, matplotlib missing for --report (names the extra), a
             --report path that is not a usable folder.
     """
-    if args.frames is not None and args.frames < 1:
-        raise ConfigError(f"--frames must be >= 1, got {args.frames}")
+    from handbridge.commands.loop_args import check_frames
+
+    check_frames(args.frames)
     if args.report is not None:
         from handbridge.outputs import check_output
         from handbridge.vision.report import require_matplotlib
@@ -510,11 +501,14 @@ def _eval(args: argparse.Namespace) -> int:
 
         page = write_report(args.report, rows, errors, format_table(rows))
         print(f"report: {page}", file=sys.stderr)
-    if args.json:
-        from handbridge.outputs import json_text
+    print_result(args, {"sequences": rows, "skin": skin_rows}, lambda: _print_eval(rows, skin_rows))
+    return 0
 
-        print(json_text({"sequences": rows, "skin": skin_rows}, indent=2))
-        return 0
+
+def _print_eval(rows: list[dict[str, Any]], skin_rows: list[dict[str, Any]]) -> None:
+    """The text form of ``eval``: the table, its units, the skin table."""
+    from handbridge.evaluation import format_table
+
     print(format_table(rows))
     print(
         "\nunits: tip errors [mm] (x, y, z: median |error| per axis, left camera frame; "
@@ -540,4 +534,3 @@ def _eval(args: argparse.Namespace) -> int:
                 f"{r['condition']:>22} {r['precision']:9.3f} {r['recall']:7.3f} "
                 f"{r['precision_min']:6.3f} {r['recall_min']:6.3f} {r['frames']:4d}"
             )
-    return 0
