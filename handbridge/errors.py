@@ -83,6 +83,17 @@ def check_fractions(config: object, names: Iterable[str], what: str = "") -> Non
             raise ConfigError(f"{what}{name} must be in [0, 1], got {value!r}")
 
 
+def check_at_least(value: float, low: float, name: str, unit: str = "") -> None:
+    """Refuse ``value`` below ``low``.
+
+    Raises:
+        ConfigError: "``name`` must be >= ``low`` ``unit``, got ``value``".
+    """
+    if value < low:
+        bound = f"{low} {unit}" if unit else f"{low}"
+        raise ConfigError(f"{name} must be >= {bound}, got {value!r}")
+
+
 def index_of(
     value: str, valid: Sequence[str], error: type[HandbridgeError], noun: str, where: str
 ) -> int:
@@ -112,6 +123,7 @@ __all__ = [
     "SimulationError",
     "SourceError",
     "VisionError",
+    "check_at_least",
     "check_fractions",
     "choices",
     "index_of",

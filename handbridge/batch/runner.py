@@ -46,7 +46,7 @@ from handbridge.batch.tasks import (
     run_item,
     warm_up,
 )
-from handbridge.errors import ConfigError, HandbridgeError
+from handbridge.errors import ConfigError, HandbridgeError, check_at_least
 
 Engine = Literal["ray", "in-process"]
 CONNECT_TIMEOUT = 3.0
@@ -82,12 +82,10 @@ class BatchConfig:
     """Settings of the tasks themselves."""
 
     def __post_init__(self) -> None:
-        if self.workers < 1:
-            raise ConfigError(f"workers must be >= 1, got {self.workers!r}")
+        check_at_least(self.workers, 1, "workers")
         if self.engine not in (None, "ray", "in-process"):
             raise ConfigError(f"engine {self.engine!r} unknown; valid: 'ray', 'in-process'")
-        if self.memory_mb < 64:
-            raise ConfigError(f"memory_mb must be >= 64 MiB, got {self.memory_mb!r}")
+        check_at_least(self.memory_mb, 64, "memory_mb", "MiB")
 
 
 @dataclass(frozen=True)

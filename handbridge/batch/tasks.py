@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from handbridge.errors import ConfigError, HandbridgeError, RecordingError
+from handbridge.errors import ConfigError, HandbridgeError, RecordingError, check_at_least
 
 if TYPE_CHECKING:
     from handbridge.hand.joints import Side
@@ -146,8 +146,7 @@ class LoopCache:
     """
 
     def __init__(self, size: int = LOOP_CACHE_SIZE) -> None:
-        if size < 1:
-            raise ConfigError(f"loop cache size must be >= 1, got {size!r}")
+        check_at_least(size, 1, "loop cache size")
         self._size = size
         self._loops: OrderedDict[tuple[str, str], Loop] = OrderedDict()
 

@@ -56,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from handbridge.errors import ConfigError, RecordingError
+from handbridge.errors import ConfigError, RecordingError, check_at_least
 from handbridge.io.capture import TOPIC_LEFT_IMAGE, TOPIC_RIGHT_IMAGE, CaptureReader
 from handbridge.io.export import DemoArrays, demo_from_capture
 from handbridge.io.feature_stats import (
@@ -155,8 +155,7 @@ class LeRobotConfig:
             raise ConfigError(f"fps must be in 1..1000 [1/s], got {self.fps!r}")
         if self.task is not None and not self.task.strip():
             raise ConfigError("task must be a non-empty description")
-        if self.chunks_size < 1:
-            raise ConfigError(f"chunks_size must be >= 1, got {self.chunks_size!r}")
+        check_at_least(self.chunks_size, 1, "chunks_size")
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 
 from handbridge.closing import Closeable
-from handbridge.errors import ConfigError, SourceError, choices
+from handbridge.errors import ConfigError, SourceError, check_at_least, choices
 from handbridge.stereo.frame import StereoFrame
 
 log = logging.getLogger(__name__)
@@ -436,8 +436,7 @@ class CameraSource(_SourceBase):
 
         if not (math.isfinite(sync_threshold) and sync_threshold > 0):
             raise ConfigError(f"sync_threshold must be a positive time [s], got {sync_threshold!r}")
-        if max_drops < 0:
-            raise ConfigError(f"max_drops must be >= 0, got {max_drops!r}")
+        check_at_least(max_drops, 0, "max_drops")
         modes = ("auto", "host", "device")
         if timestamps not in modes:
             raise ConfigError(f"timestamps {timestamps!r} unknown; valid: {choices(modes)}")

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from handbridge.errors import ConfigError, RecordingError
+from handbridge.errors import ConfigError, RecordingError, check_at_least
 
 log = logging.getLogger(__name__)
 
@@ -331,8 +331,7 @@ class VideoSink:
     ):
         import cv2
 
-        if queue_size < 1:
-            raise ConfigError(f"queue_size must be >= 1, got {queue_size!r}")
+        check_at_least(queue_size, 1, "queue_size")
         self.path = Path(path)
         if not self.path.parent.is_dir():
             raise RecordingError(f"folder {str(self.path.parent)!r} for the video does not exist")

@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 
 from handbridge.closing import Closeable
-from handbridge.errors import ConfigError, RecordingError
+from handbridge.errors import ConfigError, RecordingError, check_at_least
 
 VideoCodec = Literal["h264", "libsvtav1", "mpeg4"]
 VIDEO_CODECS: tuple[str, ...] = ("h264", "libsvtav1", "mpeg4")
@@ -56,10 +56,8 @@ class VideoConfig:
             raise ConfigError(f"video codec {self.codec!r} unknown; valid: {VIDEO_CODECS}")
         if not 0 <= self.crf <= 51:
             raise ConfigError(f"crf must be in 0..51, got {self.crf!r}")
-        if self.gop < 1:
-            raise ConfigError(f"gop must be >= 1 frame, got {self.gop!r}")
-        if self.threads < 1:
-            raise ConfigError(f"threads must be >= 1, got {self.threads!r}")
+        check_at_least(self.gop, 1, "gop", "frame")
+        check_at_least(self.threads, 1, "threads")
 
 
 class Mp4Writer(Closeable):

@@ -21,7 +21,7 @@ from typing import Any, BinaryIO, Literal
 import numpy as np
 
 from handbridge.closing import Closeable
-from handbridge.errors import ConfigError, RecordingError, choices
+from handbridge.errors import ConfigError, RecordingError, check_at_least, choices
 from handbridge.io.capture.images import IMAGE_FORMATS, ImageFormat, encode_image
 from handbridge.io.capture.schema import (
     CAPTURE_FORMAT,
@@ -103,8 +103,7 @@ class CaptureConfig:
             )
         if not 1 <= self.jpeg_quality <= 100:
             raise ConfigError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality!r}")
-        if self.chunk_size < 1024:
-            raise ConfigError(f"chunk_size must be >= 1024 bytes, got {self.chunk_size!r}")
+        check_at_least(self.chunk_size, 1024, "chunk_size", "bytes")
         if not (math.isfinite(self.flush_interval) and self.flush_interval > 0):
             raise ConfigError(f"flush_interval must be > 0 [s], got {self.flush_interval!r}")
 
