@@ -7,6 +7,7 @@ Losing the hand is a state (a `HandObservation` with no hand), never an exceptio
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 
 
@@ -94,6 +95,18 @@ def check_at_least(value: float, low: float, name: str, unit: str = "") -> None:
         raise ConfigError(f"{name} must be >= {bound}, got {value!r}")
 
 
+def check_positive(config: object, names: Iterable[str], what: str = "") -> None:
+    """Refuse a field of ``config`` among ``names`` that is not finite and > 0.
+
+    Raises:
+        ConfigError: naming the field (after ``what``, e.g. ``"safety "``) and its value.
+    """
+    for name in names:
+        value = getattr(config, name)
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{what}{name} must be > 0, got {value!r}")
+
+
 def index_of(
     value: str, valid: Sequence[str], error: type[HandbridgeError], noun: str, where: str
 ) -> int:
@@ -125,6 +138,7 @@ __all__ = [
     "VisionError",
     "check_at_least",
     "check_fractions",
+    "check_positive",
     "choices",
     "index_of",
 ]

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from types import SimpleNamespace
 
 import pytest
 
 from handbridge.batch import BatchConfig
-from handbridge.errors import ConfigError, check_at_least
+from handbridge.errors import ConfigError, check_at_least, check_positive
 from handbridge.io.capture import CaptureConfig
 from handbridge.io.video_encoder import VideoConfig
+from handbridge.retarget.teleop_safety import SafetyConfig, WristSafetyConfig
 
 
 def test_check_at_least_names_the_value_and_the_bound() -> None:
@@ -31,5 +33,31 @@ def test_check_at_least_names_the_value_and_the_bound() -> None:
     ],
 )
 def test_configs_refuse_values_below_their_bound(make: Callable[[], object], message: str) -> None:
+    with pytest.raises(ConfigError, match=f"^{message}$"):
+        make()
+
+
+def test_check_positive_refuses_zero_negative_and_non_finite() -> None:
+    check_positive(SimpleNamespace(a=1e-9, b=3.0), ("a", "b"))
+    for bad in (0.0, -1.0, float("inf"), float("nan")):
+        with pytest.raises(ConfigError, match=rf"^limit b must be > 0, got {bad!r}$"):
+            check_positive(SimpleNamespace(a=1.0, b=bad), ("a", "b"), "limit ")
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: SafetyConfig(ease_time=0.0), "safety ease_time must be > 0, got 0.0"),
+        (lambda: SafetyConfig(max_dt=float("inf")), "safety max_dt must be > 0, got inf"),
+        (lambda: WristSafetyConfig(max_speed=-1.0), "wrist safety max_speed must be > 0, got -1.0"),
+        (
+            lambda: WristSafetyConfig(max_angular_acceleration=float("nan")),
+            "wrist safety max_angular_acceleration must be > 0, got nan",
+        ),
+    ],
+)
+def test_safety_configs_refuse_limits_that_are_not_positive(
+    make: Callable[[], object], message: str
+) -> None:
     with pytest.raises(ConfigError, match=f"^{message}$"):
         make()

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.errors import ConfigError
+from handbridge.errors import ConfigError, check_positive
 from handbridge.transforms import transform_from
 
 if TYPE_CHECKING:
@@ -55,10 +55,7 @@ class SafetyConfig:
     permit a jump when it resumes)."""
 
     def __post_init__(self) -> None:
-        for name in ("max_velocity", "ease_time", "max_dt"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"safety {name} must be > 0, got {value!r}")
+        check_positive(self, ("max_velocity", "ease_time", "max_dt"), "safety ")
         if not (math.isfinite(self.hold_time) and self.hold_time >= 0):
             raise ConfigError(f"safety hold_time must be >= 0 [s], got {self.hold_time!r}")
 
@@ -191,16 +188,14 @@ class WristSafetyConfig:
     """Largest time step [s] credited to the limits (a stalled loop permits no jump)."""
 
     def __post_init__(self) -> None:
-        for name in (
+        positive = (
             "max_speed",
             "max_angular_speed",
             "max_acceleration",
             "max_angular_acceleration",
             "max_dt",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ConfigError(f"wrist safety {name} must be > 0, got {value!r}")
+        )
+        check_positive(self, positive, "wrist safety ")
         lo = np.asarray(self.box_min, dtype=float)
         hi = np.asarray(self.box_max, dtype=float)
         if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo) & np.isfinite(hi)):
