@@ -41,10 +41,10 @@ from handbridge.render.sequences import OBJECT_FOR, SEQUENCES, Motion, make_moti
 from handbridge.stereo import StereoFrame, StereoRig, default_rig
 
 HAND_LENGTH_RANGE: Final = (0.12, 0.25)
+"""Accepted hand lengths [m] (the issue asks 0.15-0.21 to work; a margin either side)."""
 MAX_FRAMES: Final = 100_000
 """Most frames one synthetic sequence may have (1.9 h at 15 fps; per-frame times and
 ground truth are held in memory, a few kB a frame)."""
-"""Accepted hand lengths [m] (the issue asks 0.15-0.21 to work; a margin either side)."""
 FOREGROUND_DEPTH: Final = BACKGROUND_MIN_DEPTH - 0.01
 """Depth [m] below which a pixel of a scene without objects shows the hand."""
 
