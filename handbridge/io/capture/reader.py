@@ -59,8 +59,11 @@ class CaptureSummary:
     """What a capture holds (counted by reading it through)."""
 
     path: Path
+    """The ``.mcap`` file."""
     version: int
+    """Its capture format version (one of `SUPPORTED_VERSIONS`)."""
     metadata: dict[str, str]
+    """Its ``handbridge`` metadata record (format, version, robot, side, rig, ...)."""
     counts: dict[str, int]
     """Valid messages per topic."""
     image_pairs: int
