@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import base64
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -95,4 +96,18 @@ def record_decoder(
     return decoder
 
 
-__all__ = ["array_from_record", "array_to_record", "record_decoder"]
+@contextmanager
+def reading_record(
+    what: str, errors: tuple[type[Exception], ...] = (KeyError, TypeError, IndexError)
+) -> Iterator[None]:
+    """Around the reading of one ``what`` record (a value type's ``from_record``): a key
+    it lacks or a value of the wrong kind (one of ``errors``) raises `RecordingError`
+    ``bad <what> record: <the fault>``, so a malformed recording never ends in a traceback.
+    """
+    try:
+        yield
+    except errors as exc:
+        raise RecordingError(f"bad {what} record: {exc!r}") from None
+
+
+__all__ = ["array_from_record", "array_to_record", "reading_record", "record_decoder"]

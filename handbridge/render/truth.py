@@ -28,7 +28,7 @@ import numpy as np
 
 from handbridge.errors import RecordingError
 from handbridge.hand import TIP_INDICES, HandPose
-from handbridge.serial import array_from_record, array_to_record
+from handbridge.serial import array_from_record, array_to_record, reading_record
 
 VISIBILITY_TOLERANCE: Final = 0.004
 """Extra depth slack [m] for visibility (pixel footprint, depth-buffer quantisation)."""
@@ -113,7 +113,7 @@ class GroundTruth:
     @classmethod
     def from_record(cls, record: dict[str, Any]) -> GroundTruth:
         """The inverse of `to_record`."""
-        try:
+        with reading_record("GroundTruth", (KeyError, TypeError)):
             kwargs: dict[str, Any] = {name: array_from_record(record[name]) for name in cls._ARRAYS}
             for name in ("mask_left", "mask_right", "object_pose"):
                 value = record[name]
@@ -126,8 +126,6 @@ class GroundTruth:
                 sequence=str(record["sequence"]),
                 **kwargs,
             )
-        except (KeyError, TypeError) as exc:
-            raise RecordingError(f"not a GroundTruth record: missing or bad {exc}") from None
 
 
 def visibility(

@@ -9,7 +9,7 @@ import numpy as np
 
 from handbridge.errors import RecordingError, SimulationError
 from handbridge.readonly import frozen_array
-from handbridge.serial import array_from_record, array_to_record
+from handbridge.serial import array_from_record, array_to_record, reading_record
 
 _ARRAYS = (
     "qpos",
@@ -157,7 +157,7 @@ class SimState:
             for name in (*_ARRAYS, *_OPTIONAL)
             if name in record
         }
-        try:
+        with reading_record("SimState", (SimulationError, TypeError, ValueError)):
             return cls(
                 time=float(record["time"]),
                 grasp_epsilon=float(record["grasp_epsilon"]),
@@ -169,8 +169,6 @@ class SimState:
                 force_closure=bool(record["force_closure"]),
                 **arrays,
             )
-        except (SimulationError, TypeError, ValueError) as exc:
-            raise RecordingError(f"bad SimState record: {exc}") from None
 
 
 __all__ = ["SimState"]

@@ -13,10 +13,10 @@ from typing import Any, Literal, get_args
 import numpy as np
 from numpy.typing import ArrayLike
 
-from handbridge.errors import RecordingError, VisionError
+from handbridge.errors import VisionError
 from handbridge.hand.joints import HAND_SIDES, SIDES, Side
 from handbridge.readonly import frozen_array
-from handbridge.serial import array_from_record, array_to_record
+from handbridge.serial import array_from_record, array_to_record, reading_record
 
 #: A flag an observation may carry (why it is degraded or empty).
 ObservationFlag = Literal[
@@ -104,12 +104,10 @@ class ViewData:
     @classmethod
     def from_record(cls, d: dict[str, Any]) -> ViewData:
         """Inverse of `to_record`."""
-        try:
+        with reading_record("ViewData"):
             return cls(
                 *(array_from_record(d[k]) for k in ("contour", "tips", "tips_seen", "ellipse"))
             )
-        except (KeyError, TypeError) as exc:
-            raise RecordingError(f"bad ViewData record: missing {exc}") from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,7 +254,7 @@ class HandObservation:
         Raises:
             RecordingError: when a key is missing or malformed.
         """
-        try:
+        with reading_record("HandObservation"):
             return cls(
                 index=d["index"],
                 timestamp=d["timestamp"],
@@ -274,8 +272,6 @@ class HandObservation:
                 timings=d["timings"],
                 tips_source=tuple(d.get("tips_source", ())),
             )
-        except (KeyError, TypeError, IndexError) as exc:
-            raise RecordingError(f"bad HandObservation record: {exc!r}") from None
 
 
 @dataclass(frozen=True, eq=False)
