@@ -316,7 +316,7 @@ def test_compiled_residuals_match_the_reference_at_half_resolution() -> None:
 def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
     model = HandModel.default()
     fitter = SilhouetteFitter(
-        default_rig(), model, ModelFitConfig(cold_per_frame=2, search_rms_px=1.0)
+        default_rig(), model, ModelFitConfig(cold_per_frame=2, search_rms_px=1.0, cold_screen=0)
     )
     truth = _pose(model)
     views = _draw(fitter, truth)

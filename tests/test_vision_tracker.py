@@ -778,3 +778,40 @@ def test_a_cold_start_around_an_object_at_the_wrong_size_is_fitted_on_its_own_fr
     err = np.linalg.norm(obs.tips - fr.truth.keypoints_left[tips], axis=1)
     assert np.all(err[reported & vis] < 0.005)
     assert tracker.model.hand_length < 0.175  # rescaled toward the true length
+
+
+def test_the_first_frame_of_a_large_hands_power_grasp_reports_its_visible_tips() -> None:
+    """Frame 0 of a 0.21 m right hand closing round a held cylinder, the size not given
+    (no detector): the cold search at the default 0.18 m screens its starts by a few
+    iterations each, the size search measures from each refined start and the frame is
+    fitted again at the length found: its three visible tips are reported on frame 0,
+    within 5 mm (before, the cold fit stayed at 0.8 px and nothing was reported)."""
+    pytest.importorskip("mujoco")
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+
+    rig = default_rig()
+    cfg = SyntheticConfig(
+        sequence="power_grasp",
+        side="right",
+        hand_length=0.21,
+        with_object=True,
+        start_time=2.2,
+        frames=1,
+        seed=7,
+    )
+    tracker = HandTracker(rig, TrackerConfig(side="right", estimate_size=True))
+    with SyntheticSource(cfg, rig=rig) as src:
+        fr = next(iter(src))
+    obs = tracker.observe(fr.without_truth())
+    tips = list(TIP_INDICES)
+    vis = fr.truth.visible_left[tips] & fr.truth.visible_right[tips]
+    assert vis.sum() >= 3
+    assert obs.has_hand
+    reported = np.array([s in ("contour", "fit", "detector") for s in obs.tips_source])
+    assert (reported & vis).sum() == vis.sum()
+    err = np.linalg.norm(obs.tips - fr.truth.keypoints_left[tips], axis=1)
+    assert np.all(err[reported] < 0.005)
+    assert 0.2 < tracker.model.hand_length < 0.22  # rescaled toward the true length

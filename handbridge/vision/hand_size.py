@@ -8,7 +8,9 @@ the estimator refits the same two silhouettes with the hand model scaled to a fe
 lengths (a 1-D search: ``points`` lengths spanning +-``refine_span`` of the current
 estimate; the first search, and one after a search whose best length lay at its edge,
 spans +-``search_span`` and is followed by a fine one around its best length; each
-fit warm-started from the tracker's pose, no restarts), takes the length of least rms
+fit warm-started from the tracker's pose, no restarts; for a rejected cold fit also from
+the cold search's other refined starts, the pose at a wrong size of least rms being often
+a distorted one), takes the length of least rms
 silhouette residual (optionally, ``depth_points``, the length that puts the
 triangulated contour nearest the fitted model's surface); a parabola through the best
 grid point and its neighbours, in log length, refines it. It keeps the median of the
@@ -352,9 +354,15 @@ class HandSizeEstimator:
         views: tuple[Silhouette, Silhouette],
         fit: FitResult,
         points: np.ndarray | None = None,
+        others: tuple[HandPose, ...] = (),
     ) -> SizeSample | None:
         """Offer one frame's fit (the silhouettes, the tracker's fit of them and the
         triangulated contour (M, 3) [m], see `measure`).
+
+        ``others``: for a rejected fit, other poses of the same frame (a cold search's
+        other refined starts): at a wrong size the fit of least rms may be a distorted
+        pose and another the true one, so the wide search runs from each and keeps the
+        one whose best length explains the frame best.
 
         Before the size is `known` a fit up to ``config.offer_rms_px`` counts (a model
         of the wrong size fits badly), afterwards only an accepted one. Measured when
@@ -372,11 +380,18 @@ class HandSizeEstimator:
         self._last = self._offered
         wide = not self._samples or self._edge
         sample = self.measure(views, pose, self.grid(fine=not wide), points)
+        for other in others if wide and not fit.accepted else ():
+            alt = self.measure(views, other, self.grid(fine=False), points)
+            if float(np.min(alt.rms_px)) < float(np.min(sample.rms_px)):
+                sample = alt
         if wide:  # the wide search, then the fine one around its best length
             fine = self.grid(sample.hand_length, fine=True)
             sample = self.measure(views, sample.pose, fine, points)
         self._edge = not sample.interior
-        if not float(np.min(sample.rms_px)) <= self.config.max_rms_px:
+        # a rejected fit's pose may be a wrong one: its sizes must explain the frame as
+        # well as a cold fit is asked to (`ModelFitConfig.cold_rms_px`)
+        bound = self.config.max_rms_px if fit.accepted else self._fit_config.cold_rms_px
+        if not float(np.min(sample.rms_px)) <= min(bound, self.config.max_rms_px):
             return None
         if self.known and self._flexion(sample.pose) > self.config.max_flexion:
             return None  # once known, only open hands refine it

@@ -217,7 +217,8 @@ class HandTracker:
             if shape is not None:  # the fit and the size search take the new outline
                 self._fit.set_shape(shape)
                 self.sizer.set_shape(shape)
-        sample = None if offer is None else self.sizer.offer(*offer)
+        others = self._fit.cold_others if self._fit is not None else ()
+        sample = None if offer is None else self.sizer.offer(*offer, others=others)
         if sample is None:
             self.sizer.missed()  # no measurement: toward a probe of another size
         length = self.sizer.rescale(self.model.hand_length)

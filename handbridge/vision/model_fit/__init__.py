@@ -37,8 +37,10 @@ last fit, IK of its tips, palm estimate and turns of it, ``cold_rolls`` turns ab
 blob's long axis both ways and the other axis-aligned orientations of the blob frame,
 each posture's silhouette centre, `SilhouetteFitter.centre_offsets`, at the
 triangulated blob centroids) ranked by their starting cost on every
-``screen_stride``-th contour point, the best ``cold_per_frame`` not yet tried refined,
-so that no frame spends more than ~15 ms.
+``screen_stride``-th contour point; the ``cold_screen`` best not yet tried run
+``screen_nfev`` iterations each (the starting cost ranks the few starts that converge
+poorly, a few iterations well), the ``cold_per_frame`` best after them are refined.
+A fit with no accepted fit before it is accepted only within ``cold_rms_px``.
 The signed distance is sampled on a half-resolution grid (``sdf_scale``), the contour
 term at full resolution. Fits above ``max_rms_px`` are rejected (nothing output) unless
 they pass as partial fits of a hand partly hidden by an object (`SilhouetteFitter.partial`:

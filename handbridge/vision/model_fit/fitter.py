@@ -88,11 +88,14 @@ class ColdStep(NamedTuple):
 
     Attributes:
         fit: the best fit of the starts refined, or None.
-        refined: (n,) indices of the starts refined in this step.
+        refined: (n,) indices of the starts screened (or refined) in this step.
+        others: the poses of the other starts refined, best first (at a wrong hand
+            size the least rms may be a distorted pose; a size search tries these too).
     """
 
     fit: FitResult | None
     refined: np.ndarray
+    others: tuple[HandPose, ...] = ()
 
 
 _Best = tuple[float, np.ndarray, np.ndarray]
@@ -403,11 +406,13 @@ class SilhouetteFitter:
         """One step of a cold search spread over frames.
 
         Every start not in ``exclude`` is scored by its starting silhouette cost (one
-        compiled batch); the ``refine`` best (default ``cold_per_frame``) are refined
-        (``first_nfev`` iterations, the prior centred on each start), the best of them
-        polished (longer refinement, the finger search). The caller keeps the refined
-        indices and excludes them on the next frame, so successive frames go down the
-        ranking instead of repeating one costly search.
+        compiled batch); the ``cold_screen`` best run ``screen_nfev`` iterations each,
+        and the ``refine`` (default ``cold_per_frame``) of lowest rms after them are
+        refined on (``first_nfev`` iterations, the prior centred on each start; with
+        ``cold_screen`` 0 the ``refine`` of lowest starting cost are), the best of them
+        polished (longer refinement, the finger search). The caller keeps the indices
+        screened (or refined) and excludes them on the next frame, so successive frames
+        go down the ranking instead of repeating one costly search.
 
         Args:
             views: left and right `Silhouette`.
@@ -419,7 +424,7 @@ class SilhouetteFitter:
 
         Returns:
             `ColdStep`: the best fit (None when every start is excluded) and the indices
-            refined.
+            screened (or refined).
         """
         cfg = self.config
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
@@ -435,14 +440,39 @@ class SilhouetteFitter:
             return ColdStep(None, np.zeros(0, np.intp))
         keep = cfg.cold_per_frame if refine is None else max(int(refine), 1)
         cost0 = self._start_costs(p[cand], q[cand], views, tp, ts)
-        order = cand[np.argsort(cost0)[:keep]]
-        starts = [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order]
-        best, nfev = self._run(starts, None, views, tp, ts, cfg.first_nfev, cfg.cold_tip_sigma)
-        nfev += len(cand)
-        if best is None:
+        nfev = len(cand)
+        if cfg.cold_screen > keep:
+            # a few iterations from each of the cold_screen cheapest starts rank them
+            # (the starting cost alone ranks the few that converge poorly); the best
+            # go on from there
+            order = cand[np.argsort(cost0)[: cfg.cold_screen]]
+            screened, n = self._run_each(
+                [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order],
+                views,
+                tp,
+                ts,
+                cfg.screen_nfev,
+                cfg.cold_tip_sigma,
+            )
+            nfev += n
+            ranked = sorted((b for b in screened if b is not None), key=lambda b: b[0])
+            starts = []
+            for b in ranked[:keep]:
+                w, qa = self._pose(b[1][None], b[2])
+                starts.append((w[0, :3, :3], w[0, :3, 3], qa[0]))
+        else:
+            order = cand[np.argsort(cost0)[:keep]]
+            starts = [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order]
+        if not starts:
             return ColdStep(None, order)
-        best, n = self._polish(best, views, tp, ts)
-        return ColdStep(self._result(best, nfev + n), order)
+        refined, n = self._run_each(starts, views, tp, ts, cfg.first_nfev, cfg.cold_tip_sigma)
+        nfev += n
+        found = sorted((b for b in refined if b is not None), key=lambda b: b[0])
+        if not found:
+            return ColdStep(None, order)
+        best, n = self._polish(found[0], views, tp, ts)
+        others = tuple(self._result(b, 0).pose for b in found[1:])
+        return ColdStep(self._result(best, nfev + n), order, others)
 
     def _polish(
         self,
@@ -687,6 +717,25 @@ class SilhouetteFitter:
         kv = fit_views(self._screening(views))
         loss = self.config.loss_scale_px
         return np.asarray(_silhouette_costs(xs, loss, terms, self._hand, self._cameras, kv))
+
+    def _run_each(
+        self,
+        starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+        views: tuple[Silhouette, Silhouette],
+        tp: np.ndarray,
+        ts: np.ndarray,
+        iters: int,
+        tip_sigma: float | np.ndarray | None = None,
+    ) -> tuple[list[_Best | None], int]:
+        """`_run` from each start alone (the prior centred on each start's angles):
+        per start its fit (None where not finite), and the residual evaluations."""
+        out: list[_Best | None] = []
+        nfev = 0
+        for start in starts:
+            best, n = self._run([start], None, views, tp, ts, iters, tip_sigma)
+            out.append(best)
+            nfev += n
+        return out, nfev
 
     def _run(
         self,
