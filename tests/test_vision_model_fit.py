@@ -349,6 +349,41 @@ def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
         fitter.fit_starts(views, poses, angles[:3])
 
 
+def test_cold_search_screens_its_cheapest_starts_by_a_few_iterations() -> None:
+    """With ``cold_screen`` the step runs ``screen_nfev`` iterations from its cheapest
+    starts and refines the best after them: every screened start counts as tried, the
+    start near the truth is found with one refined start per frame, and the other
+    refined starts' poses come back for the size search."""
+    model = HandModel.default()
+    cfg = ModelFitConfig(cold_per_frame=2, search_rms_px=1.0, cold_screen=6, screen_nfev=3)
+    fitter = SilhouetteFitter(default_rig(), model, cfg)
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    rng = np.random.default_rng(11)
+    poses, angles = [], []
+    for _ in range(9):
+        w = truth.wrist_pose.copy()
+        rv = rng.normal(size=3)
+        w[:3, :3] = w[:3, :3] @ cv2.Rodrigues(rv / np.linalg.norm(rv) * 1.5)[0]
+        w[:3, 3] += rng.normal(size=3) * 0.03
+        poses.append(w)
+        angles.append(np.zeros(20))
+    near = truth.wrist_pose.copy()
+    near[:3, 3] += (0.004, -0.003, 0.005)
+    poses.append(near)
+    angles.append(truth.angles * 0.8)
+    step = fitter.fit_starts(views, poses, angles)
+    assert len(step.refined) == 6 and 9 in step.refined  # screened: all six tried
+    assert step.fit is not None and step.fit.accepted
+    err = np.linalg.norm(step.fit.tips - model.forward(truth)[list(TIP_INDICES)], axis=1)
+    assert np.median(err) < 0.006
+    assert 1 <= len(step.others) <= 2  # the other refined start (and the cheapest one)
+    rest = fitter.fit_starts(views, poses, angles, exclude=np.isin(np.arange(10), step.refined))
+    assert len(rest.refined) == 4 and not np.isin(rest.refined, step.refined).any()
+    with pytest.raises(ConfigError, match="cold_screen"):
+        ModelFitConfig(cold_screen=-1)
+
+
 def _reference_half_sdf(m8: np.ndarray) -> np.ndarray:
     """The half-resolution signed distance [px] as resize + two signed distances."""
 

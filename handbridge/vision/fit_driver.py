@@ -3,10 +3,6 @@ from a constant-velocity prediction of the last fits, a cold search spread over 
 from a fixed layout of starts when there is none, and the fit's tips and palm merged
 into the frame's `HandEstimate`.
 
-A fit with no accepted fit before it (the cold search, a warm fit from its near miss,
-a refit at a new size) is accepted only within ``fit.cold_rms_px``: a search from
-hundreds of starts also finds wrong poses within ``fit.max_rms_px``.
-
 Cold starts: the last accepted fit (held ``fit.hold`` s), the IK of the measured tips at
 the palm estimate, the palm estimate and turns of it, and orientations of a frame along
 the left blob's major axis (`_blob_rotations`), each with the generic postures. A fitted
@@ -142,8 +138,6 @@ class FitDriver:
     def reset(self) -> None:
         """Forget every model-fit state: warm starts, held fit, cold-search progress."""
         self.prev: HandPose | None = None  # the last fit (warm start, prior centre)
-        # ``prev`` is a rejected fit (a near miss): the next fit needs ``fit.cold_rms_px``
-        self.unconfirmed = False
         self.prev_time = -np.inf
         self.older: HandPose | None = None  # the fit before (velocity)
         self.older_time = -np.inf
@@ -161,7 +155,6 @@ class FitDriver:
         """A new hand track (or none): the next fit does not start from the last one
         (the held fit and the cold search stay)."""
         self.prev = None
-        self.unconfirmed = False
 
     # -------------------------------------------------------------------- starts
     def prediction(self, t: float) -> tuple[HandPose, HandPose] | None:
@@ -287,7 +280,6 @@ class FitDriver:
             self.cold_round = 0
         recent = frame - tried < self.config.fit.cold_retry
         step = self.fitter.fit_starts(views, poses, angles, tips, measured, exclude=recent)
-        step = step._replace(fit=self._confirmed(step.fit, True))
         self.cold_others = step.others
         tried[step.refined] = frame
         recent[step.refined] = True
@@ -302,14 +294,6 @@ class FitDriver:
                 self.cold_round = 0
                 self.wait = self.config.fit.cold_wait
         return step.fit
-
-    def _confirmed(self, fit: FitResult | None, cold: bool) -> FitResult | None:
-        """``fit``, no longer accepted where it is ``cold`` (no accepted fit before it:
-        the spread cold search, a warm fit from a near miss, a refit) and above
-        ``fit.cold_rms_px``."""
-        if fit is None or not (cold and fit.accepted and fit.rms_px > self.config.fit.cold_rms_px):
-            return fit
-        return fit._replace(accepted=False)
 
     # ------------------------------------------------------------------ evidence
     def supported(
@@ -451,9 +435,6 @@ class FitDriver:
         )
         measured = seen & (conf >= 1.0)
         fit: FitResult | None
-        # no accepted fit before this one (a cold search, a near miss's warm start, a
-        # refit): accepted only within fit.cold_rms_px
-        cold = refit or starts is not None or (pred is not None and self.unconfirmed)
         if pred is not None:
             expect = self.model.forward(pred[0])[list(TIP_INDICES)]
             if measured.any():  # anchors only where they agree with the prediction
@@ -482,20 +463,19 @@ class FitDriver:
             )
             if not fit.accepted and self.wait == 0:
                 starts = self.cold_starts(vl, vr, est.palm_pose, tips, t)
-                found = (
+                cold = (
                     None if starts is None else self.cold_step(views, starts, tips, measured, frame)
                 )
-                if found is not None and found.rms_px < fit.rms_px:
-                    fit, cold = found, True
+                if cold is not None and cold.rms_px < fit.rms_px:
+                    fit = cold
         elif starts is not None:
             fit = self.cold_step(views, starts, tips, measured, frame)
         else:  # pragma: no cover - a cold frame always has starts here
             return est
-        fit = self._confirmed(fit, cold)
         if fit is not None:
             self.last_fit = (views, fit, contour3d)
         part = None
-        if fit is not None and not fit.accepted and not cold and fit.rms_px <= cfg.partial_rms_px:
+        if fit is not None and not fit.accepted and fit.rms_px <= cfg.partial_rms_px:
             part = fitter.partial(fit, views, contour3d)
         partial = part is not None and part.accepted
         if fit is None or not (fit.accepted or partial):
@@ -504,15 +484,11 @@ class FitDriver:
             self.fails += 1
             near = fit is not None and bool(fit.rms_px <= cfg.seed_rms_px) and self.fails < 2
             self.prev = fit.pose if near and fit is not None else None
-            # a near miss of a fit that had no accepted fit before it stays unconfirmed
-            # (a warm track's near miss does not)
-            self.unconfirmed = self.prev is not None and cold
             self.older = None
             self.prev_time = t
             self.last_verdict = _verdicts(seen, "fit_rejected")
             return est
         self.fails = 0
-        self.unconfirmed = False
         self.wait = 0
         self.cold_tried = None
         self.cold_round = 0

@@ -118,6 +118,11 @@ class HandSizeConfig:
     own. Off by default: on bench_vs_mediapipe it changed no figure (the capsule hand's fits
     stay above ``max_rms_px`` with any outline this model takes), on bench_hand_size one row
     tracked worse (pushing, left, 0.15 m: 0.62 -> 0.74 mm), none better."""
+    others: int = 4
+    """A rejected fit's wide search also runs from up to this many other poses of its frame
+    (the cold search's next refined starts: at a wrong size the pose of least rms is often a
+    distorted one, and a search from it finds no length that explains the frame); 0: from
+    the fit alone."""
     settle_after: int = 10
     """[frames] without any size measurement after which the size counts as settled (a hand
     no size explains within ``max_rms_px``: its shape is measured at the model's size)."""
@@ -147,6 +152,8 @@ class HandSizeConfig:
                 f"max_rms_px > 0, offer_rms_px > 0 and refits >= 1 needed, got "
                 f"{self.max_rms_px}, {self.offer_rms_px}, {self.refits}"
             )
+        if self.others < 0:
+            raise ConfigError(f"others must be >= 0, got {self.others}")
         if self.settle_after < 1:
             raise ConfigError(f"settle_after must be >= 1, got {self.settle_after}")
         if self.depth_points < 0:
@@ -380,7 +387,7 @@ class HandSizeEstimator:
         self._last = self._offered
         wide = not self._samples or self._edge
         sample = self.measure(views, pose, self.grid(fine=not wide), points)
-        for other in others if wide and not fit.accepted else ():
+        for other in others[: self.config.others] if wide and not fit.accepted else ():
             alt = self.measure(views, other, self.grid(fine=False), points)
             if float(np.min(alt.rms_px)) < float(np.min(sample.rms_px)):
                 sample = alt
@@ -388,10 +395,7 @@ class HandSizeEstimator:
             fine = self.grid(sample.hand_length, fine=True)
             sample = self.measure(views, sample.pose, fine, points)
         self._edge = not sample.interior
-        # a rejected fit's pose may be a wrong one: its sizes must explain the frame as
-        # well as a cold fit is asked to (`ModelFitConfig.cold_rms_px`)
-        bound = self.config.max_rms_px if fit.accepted else self._fit_config.cold_rms_px
-        if not float(np.min(sample.rms_px)) <= min(bound, self.config.max_rms_px):
+        if not float(np.min(sample.rms_px)) <= self.config.max_rms_px:
             return None
         if self.known and self._flexion(sample.pose) > self.config.max_flexion:
             return None  # once known, only open hands refine it

@@ -148,17 +148,10 @@ class ColdSearchConfig:
     picks them (>= 0)."""
     screen_nfev: int = 3
     """Iterations per start of the cold search's screen (``cold_screen``) (>= 1)."""
-    cold_rms_px: float = 0.3
-    """[px] a fit the tracker starts without an accepted fit before it (its spread cold
-    search, a warm fit from a rejected near miss, a refit at a new size) is accepted
-    only within this rms, tighter than ``max_rms_px``: a search from hundreds of starts
-    also finds wrong poses that explain the outline within 0.5 px (a hand round an
-    object, 40-100 mm off), while the true pose at the true size fits within 0.3 (> 0)."""
 
     def __post_init__(self) -> None:
         _require(self.cold_screen >= 0, "cold_screen", ">= 0", self.cold_screen)
         _require(self.screen_nfev >= 1, "screen_nfev", ">= 1", self.screen_nfev)
-        _require(self.cold_rms_px > 0.0, "cold_rms_px", "> 0", self.cold_rms_px)
         _require(self.cold_rolls >= 4, "cold_rolls", ">= 4", self.cold_rolls)
         _require(self.cold_retry >= 1, "cold_retry", ">= 1", self.cold_retry)
         _require(self.cold_recentre > 0.0, "cold_recentre", "> 0", self.cold_recentre)

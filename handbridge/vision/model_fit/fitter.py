@@ -407,10 +407,11 @@ class SilhouetteFitter:
 
         Every start not in ``exclude`` is scored by its starting silhouette cost (one
         compiled batch); the ``cold_screen`` best run ``screen_nfev`` iterations each,
-        and the ``refine`` (default ``cold_per_frame``) of lowest rms after them are
-        refined on (``first_nfev`` iterations, the prior centred on each start; with
-        ``cold_screen`` 0 the ``refine`` of lowest starting cost are), the best of them
-        polished (longer refinement, the finger search). The caller keeps the indices
+        and the ``refine`` (default ``cold_per_frame``) of lowest rms after them, and
+        the start of least starting cost, are refined on (``first_nfev`` iterations, the
+        prior centred on each start; with ``cold_screen`` 0 the ``refine`` of lowest
+        starting cost are), the best of them polished (longer refinement, the finger
+        search), the others' poses returned (``ColdStep.others``). The caller keeps the indices
         screened (or refined) and excludes them on the next frame, so successive frames
         go down the ranking instead of repeating one costly search.
 
@@ -456,8 +457,12 @@ class SilhouetteFitter:
             )
             nfev += n
             ranked = sorted((b for b in screened if b is not None), key=lambda b: b[0])
+            first = screened[0]  # the start of least starting cost goes on too: at a
+            # wrong hand size a few iterations favour distorted poses, which it may not be
+            if first is not None and all(first is not b for b in ranked[:keep]):
+                ranked.insert(keep, first)
             starts = []
-            for b in ranked[:keep]:
+            for b in ranked[: keep + 1]:
                 w, qa = self._pose(b[1][None], b[2])
                 starts.append((w[0, :3, :3], w[0, :3, 3], qa[0]))
         else:
