@@ -150,6 +150,8 @@ class FitDriver:
         self.last: HandPose | None = None
         self.last_time = -np.inf
         self.cold_tried: np.ndarray | None = None  # (K,) frame of each start's try
+        # this frame's cold search: the poses of its other refined starts (`ColdStep`)
+        self.cold_others: tuple[HandPose, ...] = ()
         self.cold_round = 0
 
     def forget_warm_start(self) -> None:
@@ -281,6 +283,7 @@ class FitDriver:
             self.cold_round = 0
         recent = frame - tried < self.config.fit.cold_retry
         step = self.fitter.fit_starts(views, poses, angles, tips, measured, exclude=recent)
+        self.cold_others = step.others
         tried[step.refined] = frame
         recent[step.refined] = True
         self.cold_tried = tried
@@ -397,6 +400,7 @@ class FitDriver:
         fitter = self.fitter
         cfg = self.config.fit
         self.last_fit = None
+        self.cold_others = ()
         tips, seen, conf = est.tips, est.seen, est.confidence
         palm_bad = est.palm_confidence < 0.5 or "palm_unreliable" in est.flags
         mode = self.config.model_fit_mode

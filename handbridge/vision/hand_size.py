@@ -8,7 +8,9 @@ the estimator refits the same two silhouettes with the hand model scaled to a fe
 lengths (a 1-D search: ``points`` lengths spanning +-``refine_span`` of the current
 estimate; the first search, and one after a search whose best length lay at its edge,
 spans +-``search_span`` and is followed by a fine one around its best length; each
-fit warm-started from the tracker's pose, no restarts), takes the length of least rms
+fit warm-started from the tracker's pose, no restarts; for a rejected cold fit also from
+the cold search's other refined starts, the pose at a wrong size of least rms being often
+a distorted one), takes the length of least rms
 silhouette residual (optionally, ``depth_points``, the length that puts the
 triangulated contour nearest the fitted model's surface); a parabola through the best
 grid point and its neighbours, in log length, refines it. It keeps the median of the
@@ -116,6 +118,11 @@ class HandSizeConfig:
     own. Off by default: on bench_vs_mediapipe it changed no figure (the capsule hand's fits
     stay above ``max_rms_px`` with any outline this model takes), on bench_hand_size one row
     tracked worse (pushing, left, 0.15 m: 0.62 -> 0.74 mm), none better."""
+    others: int = 4
+    """A rejected fit's wide search also runs from up to this many other poses of its frame
+    (the cold search's next refined starts: at a wrong size the pose of least rms is often a
+    distorted one, and a search from it finds no length that explains the frame); 0: from
+    the fit alone."""
     settle_after: int = 10
     """[frames] without any size measurement after which the size counts as settled (a hand
     no size explains within ``max_rms_px``: its shape is measured at the model's size)."""
@@ -145,6 +152,8 @@ class HandSizeConfig:
                 f"max_rms_px > 0, offer_rms_px > 0 and refits >= 1 needed, got "
                 f"{self.max_rms_px}, {self.offer_rms_px}, {self.refits}"
             )
+        if self.others < 0:
+            raise ConfigError(f"others must be >= 0, got {self.others}")
         if self.settle_after < 1:
             raise ConfigError(f"settle_after must be >= 1, got {self.settle_after}")
         if self.depth_points < 0:
@@ -352,9 +361,15 @@ class HandSizeEstimator:
         views: tuple[Silhouette, Silhouette],
         fit: FitResult,
         points: np.ndarray | None = None,
+        others: tuple[HandPose, ...] = (),
     ) -> SizeSample | None:
         """Offer one frame's fit (the silhouettes, the tracker's fit of them and the
         triangulated contour (M, 3) [m], see `measure`).
+
+        ``others``: for a rejected fit, other poses of the same frame (a cold search's
+        other refined starts): at a wrong size the fit of least rms may be a distorted
+        pose and another the true one, so the wide search runs from each and keeps the
+        one whose best length explains the frame best.
 
         Before the size is `known` a fit up to ``config.offer_rms_px`` counts (a model
         of the wrong size fits badly), afterwards only an accepted one. Measured when
@@ -372,6 +387,10 @@ class HandSizeEstimator:
         self._last = self._offered
         wide = not self._samples or self._edge
         sample = self.measure(views, pose, self.grid(fine=not wide), points)
+        for other in others[: self.config.others] if wide and not fit.accepted else ():
+            alt = self.measure(views, other, self.grid(fine=False), points)
+            if float(np.min(alt.rms_px)) < float(np.min(sample.rms_px)):
+                sample = alt
         if wide:  # the wide search, then the fine one around its best length
             fine = self.grid(sample.hand_length, fine=True)
             sample = self.measure(views, sample.pose, fine, points)
