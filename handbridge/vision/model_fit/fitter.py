@@ -102,6 +102,30 @@ _Best = tuple[float, np.ndarray, np.ndarray]
 """A fit: (rms_px, parameters (21,), base rotation (3, 3))."""
 
 
+class FitData(NamedTuple):
+    """What one fit is fitted to: the two silhouettes and the measured tips anchoring it."""
+
+    views: tuple[Silhouette, Silhouette]
+    """Left and right `Silhouette`."""
+    tips: np.ndarray
+    """(5, 3) [m] measured tips in the left camera frame (zeros where none)."""
+    tips_seen: np.ndarray
+    """(5,) bool which of ``tips`` are measured (and finite): only these anchor."""
+
+    @classmethod
+    def of(
+        cls,
+        views: tuple[Silhouette, Silhouette],
+        tips: ArrayLike | None = None,
+        tips_seen: ArrayLike | None = None,
+    ) -> FitData:
+        """The fit's data from a caller's optional tips (see `SilhouetteFitter.fit`)."""
+        tp = np.zeros((5, 3)) if tips is None else np.asarray(tips, dtype=np.float64)
+        ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool).copy()
+        ts &= np.isfinite(tp).all(axis=1)
+        return cls(views, tp, ts)
+
+
 class SilhouetteFitter:
     """Fit the capsule hand model to two silhouettes (see the package docstring).
 
@@ -341,9 +365,7 @@ class SilhouetteFitter:
         cfg = self.config
         if init.side != self.model.side:
             raise VisionError(f"init pose is a {init.side!r} hand, the model {self.model.side!r}")
-        tp = np.zeros((5, 3)) if tips is None else np.asarray(tips, dtype=np.float64)
-        ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool).copy()
-        ts &= np.isfinite(tp).all(axis=1)
+        data = FitData.of(views, tips, tips_seen)
         sig = None if tip_sigma is None else np.asarray(tip_sigma, np.float64).reshape(5)
         w0 = np.asarray(init.wrist_pose, dtype=np.float64)
         q_init = np.asarray((prior or init).angles, dtype=np.float64)
@@ -353,14 +375,12 @@ class SilhouetteFitter:
             best, nfev = self._run(
                 [(w0[:3, :3], w0[:3, 3], np.asarray(init.angles))],
                 q_init,
-                views,
-                tp,
-                ts,
+                data,
                 cfg.max_nfev,
                 sig,
             )
             if best is not None and best[0] > cfg.search_rms_px:
-                found, n = self._finger_search(best, views, tp, ts, sig)
+                found, n = self._finger_search(best, data, sig)
                 nfev += n
                 if found is not None and found[0] < best[0]:
                     best = found
@@ -379,13 +399,13 @@ class SilhouetteFitter:
             all_q = np.tile(hyp, (len(poses), 1))
             # a warm fit that failed refines fewer starts (bounded frame time)
             keep = cfg.cold_keep if best is None else min(cfg.cold_keep, cfg.cold_per_frame)
-            cost0 = self._start_costs(all_p, all_q, views, tp, ts)
+            cost0 = self._start_costs(all_p, all_q, data)
             order = np.argsort(cost0)[:keep]
             starts = [(all_p[i, :3, :3], all_p[i, :3, 3], all_q[i]) for i in order]
-            cold, n = self._run(starts, q_init, views, tp, ts, cfg.first_nfev, cold_sig)
+            cold, n = self._run(starts, q_init, data, cfg.first_nfev, cold_sig)
             nfev += n + len(all_p)
             if cold is not None:
-                cold, n = self._polish(cold, views, tp, ts, sig)
+                cold, n = self._polish(cold, data, sig)
                 nfev += n
             if cold is not None and (best is None or cold[0] < best[0]):
                 best = cold
@@ -432,15 +452,13 @@ class SilhouetteFitter:
         q = np.asarray(angles, dtype=np.float64).reshape(-1, 20)
         if len(p) != len(q):
             raise VisionError(f"fit_starts: {len(p)} poses but {len(q)} angle rows")
-        tp = np.zeros((5, 3)) if tips is None else np.asarray(tips, dtype=np.float64)
-        ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool).copy()
-        ts &= np.isfinite(tp).all(axis=1)
+        data = FitData.of(views, tips, tips_seen)
         ex = np.zeros(len(p), bool) if exclude is None else np.asarray(exclude, bool)
         cand = np.flatnonzero(~ex & np.isfinite(p).all(axis=(1, 2)))
         if len(cand) == 0:
             return ColdStep(None, np.zeros(0, np.intp))
         keep = cfg.cold_per_frame if refine is None else max(int(refine), 1)
-        cost0 = self._start_costs(p[cand], q[cand], views, tp, ts)
+        cost0 = self._start_costs(p[cand], q[cand], data)
         nfev = len(cand)
         if cfg.cold_screen > keep:
             # a few iterations from each of the cold_screen cheapest starts rank them
@@ -449,9 +467,7 @@ class SilhouetteFitter:
             order = cand[np.argsort(cost0)[: cfg.cold_screen]]
             screened, n = self._run_each(
                 [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order],
-                views,
-                tp,
-                ts,
+                data,
                 cfg.screen_nfev,
                 cfg.cold_tip_sigma,
             )
@@ -470,21 +486,19 @@ class SilhouetteFitter:
             starts = [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order]
         if not starts:
             return ColdStep(None, order)
-        refined, n = self._run_each(starts, views, tp, ts, cfg.first_nfev, cfg.cold_tip_sigma)
+        refined, n = self._run_each(starts, data, cfg.first_nfev, cfg.cold_tip_sigma)
         nfev += n
         found = sorted((b for b in refined if b is not None), key=lambda b: b[0])
         if not found:
             return ColdStep(None, order)
-        best, n = self._polish(found[0], views, tp, ts)
+        best, n = self._polish(found[0], data)
         others = tuple(self._result(b, 0).pose for b in found[1:])
         return ColdStep(self._result(best, nfev + n), order, others)
 
     def _polish(
         self,
         best: _Best,
-        views: tuple[Silhouette, Silhouette],
-        tp: np.ndarray,
-        ts: np.ndarray,
+        data: FitData,
         sig: np.ndarray | None = None,
     ) -> tuple[_Best, int]:
         """A cold fit refined longer (when within ``seed_rms_px``), then the finger
@@ -496,12 +510,12 @@ class SilhouetteFitter:
             return best, 0
         wc, qc = self._pose(xc[None], rc)
         more, nfev = self._run(
-            [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], views, tp, ts, 2 * cfg.first_nfev, sig
+            [(wc[0, :3, :3], wc[0, :3, 3], qc[0])], qc[0], data, 2 * cfg.first_nfev, sig
         )
         if more is not None and more[0] < best[0]:
             best = more
         if cfg.search_rms_px < best[0] <= cfg.polish_rms_px:
-            found, n = self._finger_search(best, views, tp, ts, sig)
+            found, n = self._finger_search(best, data, sig)
             nfev += n
             if found is not None and found[0] < best[0]:
                 best = found
@@ -658,9 +672,7 @@ class SilhouetteFitter:
     def _finger_search(
         self,
         best: _Best,
-        views: tuple[Silhouette, Silhouette],
-        tp: np.ndarray,
-        ts: np.ndarray,
+        data: FitData,
         sig: np.ndarray | None = None,
     ) -> tuple[_Best | None, int]:
         """Grid values finger by finger around a fit, the winners combined and refined
@@ -673,8 +685,8 @@ class SilhouetteFitter:
             v[:, cols] = grid
             xs.append(v)
         xb = np.ascontiguousarray(np.concatenate(xs))
-        terms = self._terms(r0, x.copy(), tp, ts, sig)
-        kv = fit_views(self._screening(views))
+        terms = self._terms(r0, x.copy(), data.tips, data.tips_seen, sig)
+        kv = fit_views(self._screening(data.views))
         loss = self.config.loss_scale_px
         cost = _silhouette_costs(xb, loss, terms, self._hand, self._cameras, kv)
         x_new = x.copy()
@@ -692,9 +704,7 @@ class SilhouetteFitter:
         w = np.eye(4)
         w[:3, :3] = r0 @ _rodrigues(x_new[None, :3])[0]
         w[:3, 3] = x_new[3:6]
-        found, n = self._run(
-            [(w[:3, :3], w[:3, 3], q)], q, views, tp, ts, self.config.max_nfev, sig
-        )
+        found, n = self._run([(w[:3, :3], w[:3, 3], q)], q, data, self.config.max_nfev, sig)
         return found, n + len(xb)
 
     def _start_vector(self, t0: np.ndarray, q0: np.ndarray) -> np.ndarray:
@@ -716,9 +726,7 @@ class SilhouetteFitter:
         self,
         poses: np.ndarray,
         angles: np.ndarray,
-        views: tuple[Silhouette, Silhouette],
-        tp: np.ndarray,
-        ts: np.ndarray,
+        data: FitData,
     ) -> np.ndarray:
         """(K,) starting silhouette cost of each start (wrist pose (K, 4, 4), angles
         (K, 20)) on the screening views, one compiled batch (rotations as rotation
@@ -728,17 +736,15 @@ class SilhouetteFitter:
         xs[:, :3] = _rotvecs(poses[:, :3, :3])
         xs[:, 3:6] = poses[:, :3, 3]
         xs[:, 6:] = np.clip(angles[:, _FREE], self._lo + eps, self._hi - eps)
-        terms = self._terms(np.eye(3), xs[0].copy(), tp, ts)
-        kv = fit_views(self._screening(views))
+        terms = self._terms(np.eye(3), xs[0].copy(), data.tips, data.tips_seen)
+        kv = fit_views(self._screening(data.views))
         loss = self.config.loss_scale_px
         return np.asarray(_silhouette_costs(xs, loss, terms, self._hand, self._cameras, kv))
 
     def _run_each(
         self,
         starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-        views: tuple[Silhouette, Silhouette],
-        tp: np.ndarray,
-        ts: np.ndarray,
+        data: FitData,
         iters: int,
         tip_sigma: float | np.ndarray | None = None,
     ) -> tuple[list[_Best | None], int]:
@@ -747,7 +753,7 @@ class SilhouetteFitter:
         out: list[_Best | None] = []
         nfev = 0
         for start in starts:
-            best, n = self._run([start], None, views, tp, ts, iters, tip_sigma)
+            best, n = self._run([start], None, data, iters, tip_sigma)
             out.append(best)
             nfev += n
         return out, nfev
@@ -756,9 +762,7 @@ class SilhouetteFitter:
         self,
         starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
         q_init: np.ndarray | None,
-        views: tuple[Silhouette, Silhouette],
-        tp: np.ndarray,
-        ts: np.ndarray,
+        data: FitData,
         iters: int,
         tip_sigma: float | np.ndarray | None = None,
     ) -> tuple[_Best | None, int]:
@@ -768,13 +772,13 @@ class SilhouetteFitter:
         lo, hi = self._bounds
         best: _Best | None = None
         nfev = 0
-        kv = fit_views(views)
+        kv = fit_views(data.views)
         for r0, t0, q0 in starts:
             x0 = self._start_vector(t0, q0)
             prior = x0.copy()
             if q_init is not None:
                 prior[6:] = np.clip(q_init[_FREE], self._lo, self._hi)
-            terms = self._terms(r0, prior, tp, ts, tip_sigma)
+            terms = self._terms(r0, prior, data.tips, data.tips_seen, tip_sigma)
             loss = self.config.loss_scale_px
             x, rms, n = _lm_fit(x0, lo, hi, iters, loss, terms, self._hand, self._cameras, kv)
             nfev += int(n)
