@@ -118,6 +118,20 @@ def _frames(name: str, n: int, rig: Any) -> list[tuple[Any, Any]]:
         return [(f.without_truth(), f.truth) for f in src]
 
 
+def _oracle_model(name: str, side: str, length: float | None) -> Any:
+    """The hand model of the drawn hand's own proportions (``--oracle-bones``): for the
+    capsule hand its median bones and palm layout over the recording, else None (our
+    renders are drawn with the default model at their length)."""
+    if name != CAPSULE or length is None:
+        return None
+    from capsule_hand import hand_keypoints
+
+    from handbridge.hand import HandModel
+
+    default = HandModel.default(side=side, hand_length=length)  # type: ignore[arg-type]
+    return default.fit(hand_keypoints(length), "segments")
+
+
 def _side(name: str) -> str:
     return "right" if name == CAPSULE else str(SEQUENCES[name]["side"])
 
@@ -220,6 +234,14 @@ def main() -> None:
         "would give; not the acceptance setting, where the size is never given)",
     )
     ap.add_argument(
+        "--oracle-bones",
+        action="store_true",
+        help="track with the drawn hand's own bone lengths and palm layout (its median "
+        "bones over the recording, `HandModel.fit(..., 'segments')`) and its true length, "
+        "no size estimate: what a perfect proportions estimate would give; handbridge's "
+        "renders are drawn with the model itself, so there it equals --oracle-length",
+    )
+    ap.add_argument(
         "--no-estimate",
         action="store_true",
         help="track with the default 0.18 m hand and no online size estimate (what the "
@@ -262,16 +284,17 @@ def main() -> None:
         else None
     )
 
-    def make(runner: str, side: str, length: float | None = None) -> Any:
+    def make(runner: str, side: str, length: float | None = None, name: str = "") -> Any:
         if runner == "mediapipe":
             return MediaPipeStereo(rig, side, peer)
         # as `track` runs without --hand-length: the size measured online
         cfg = TrackerConfig(side=side, estimate_size=not args.no_estimate)  # type: ignore[arg-type]
-        if args.oracle_length and length is not None:
+        if (args.oracle_length or args.oracle_bones) and length is not None:
             cfg = TrackerConfig(side=side, hand_length=length)  # type: ignore[arg-type]
+        model = _oracle_model(name, side, length) if args.oracle_bones else None
         if runner == "fused":
-            return HandTracker(rig, cfg, detector=detector)  # type: ignore[call-arg]
-        return HandTracker(rig, cfg)
+            return HandTracker(rig, cfg, model=model, detector=detector)  # type: ignore[call-arg]
+        return HandTracker(rig, cfg, model=model)
 
     # Warm-up: compiled kernels load, first-call costs (not scored).
     warm = _frames(names[0], 5, rig)
@@ -284,7 +307,7 @@ def main() -> None:
         frames = _frames(name, args.frames, rig)
         side = _side(name)
         length = 0.19 if name == CAPSULE else float(SEQUENCES[name]["hand_length"])
-        insts = {r: make(r, side, length) for r in runners}
+        insts = {r: make(r, side, length, name) for r in runners}
         scores = {r: Score() for r in runners}
         for frame, truth in frames:
             vis = truth.visible_left[TIPS] & truth.visible_right[TIPS]
