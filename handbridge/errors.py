@@ -85,12 +85,12 @@ def check_fractions(config: object, names: Iterable[str], what: str = "") -> Non
 
 
 def check_at_least(value: float, low: float, name: str, unit: str = "") -> None:
-    """Refuse ``value`` below ``low``.
+    """Refuse ``value`` below ``low`` (or not a number).
 
     Raises:
         ConfigError: "``name`` must be >= ``low`` ``unit``, got ``value``".
     """
-    if value < low:
+    if not value >= low:
         bound = f"{low} {unit}" if unit else f"{low}"
         raise ConfigError(f"{name} must be >= {bound}, got {value!r}")
 

@@ -12,6 +12,8 @@ from handbridge.errors import ConfigError, check_at_least, check_positive
 from handbridge.io.capture import CaptureConfig
 from handbridge.io.video_encoder import VideoConfig
 from handbridge.retarget.teleop_safety import SafetyConfig, WristSafetyConfig
+from handbridge.vision.detector.fusion import FusionConfig
+from handbridge.vision.hand_shape import HandShapeConfig
 
 
 def test_check_at_least_names_the_value_and_the_bound() -> None:
@@ -60,4 +62,26 @@ def test_safety_configs_refuse_limits_that_are_not_positive(
     make: Callable[[], object], message: str
 ) -> None:
     with pytest.raises(ConfigError, match=f"^{message}$"):
+        make()
+
+
+def test_check_at_least_refuses_nan() -> None:
+    # NaN compares false with every bound: a plain `value < low` test would let it pass
+    with pytest.raises(ConfigError, match=r"rms must be >= 0\.0 px, got nan"):
+        check_at_least(float("nan"), 0.0, "rms", "px")
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: FusionConfig(miss_wait=0), "FusionConfig.miss_wait must be >= 1 frames"),
+        (lambda: FusionConfig(fill_gate=0.0), "FusionConfig.fill_gate must be > 0"),
+        (lambda: FusionConfig(weak_rms_px=float("nan")), "weak_rms_px must be >= 0 px"),
+        (lambda: HandShapeConfig(resolution=0.0), "shape resolution must be > 0"),
+        (lambda: HandShapeConfig(hysteresis=float("nan")), "shape hysteresis must be >= 0.0"),
+        (lambda: HandShapeConfig(refits=0), "shape refits must be >= 1"),
+    ],
+)
+def test_perception_configs_refuse_bad_limits(make: Callable[[], object], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
         make()

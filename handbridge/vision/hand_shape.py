@@ -31,7 +31,7 @@ from typing import Final, NamedTuple, TypeVar
 
 import numpy as np
 
-from handbridge.errors import ConfigError, choices
+from handbridge.errors import ConfigError, check_at_least, check_positive, choices
 from handbridge.hand import HandModel, HandPose
 from handbridge.stereo import StereoRig
 from handbridge.vision.model_fit import FitResult, ModelFitConfig, Silhouette, SilhouetteFitter
@@ -150,18 +150,9 @@ class HandShapeConfig:
                 f"min_frames >= 1, every >= 1 and memory >= min_frames needed, got "
                 f"{self.min_frames}, {self.every}, {self.memory}"
             )
-        if not self.max_flexion > 0.0:
-            raise ConfigError(f"max_flexion must be > 0 [rad], got {self.max_flexion}")
-        if not (self.hysteresis >= 0.0 and self.resolution > 0.0 and self.refits >= 1):
-            raise ConfigError(
-                f"hysteresis >= 0, resolution > 0 and refits >= 1 needed, got "
-                f"{self.hysteresis}, {self.resolution}, {self.refits}"
-            )
-        if not (self.max_rms_px > 0.0 and self.offer_rms_px > 0.0):
-            raise ConfigError(
-                f"max_rms_px and offer_rms_px must be > 0, got {self.max_rms_px}, "
-                f"{self.offer_rms_px}"
-            )
+        check_positive(self, ("max_flexion", "resolution", "max_rms_px", "offer_rms_px"), "shape ")
+        check_at_least(self.hysteresis, 0.0, "shape hysteresis")
+        check_at_least(self.refits, 1, "shape refits")
 
 
 class ShapeSample(NamedTuple):

@@ -36,7 +36,7 @@ from typing import Final, NamedTuple
 
 import numpy as np
 
-from handbridge.errors import ConfigError, HandbridgeError
+from handbridge.errors import ConfigError, HandbridgeError, check_at_least, check_positive
 from handbridge.hand import TIP_INDICES, HandModel, HandPose
 from handbridge.stereo import StereoRig
 from handbridge.vision.detector.base import (
@@ -156,20 +156,11 @@ class FusionConfig:
             raise ConfigError(f"FusionConfig.min_seen must be in 0..5, got {self.min_seen}")
         if self.hold < 0:
             raise ConfigError(f"FusionConfig.hold must be >= 0 frames, got {self.hold}")
-        if self.miss_wait < 1 or self.misses < 1:
-            raise ConfigError(
-                f"FusionConfig.miss_wait and misses must be >= 1, got {self.miss_wait}, "
-                f"{self.misses}"
-            )
-        if not (self.anchor_gate > 0 and self.fill_gate > 0):
-            raise ConfigError(
-                f"FusionConfig.anchor_gate and fill_gate must be > 0 m, got "
-                f"{self.anchor_gate}, {self.fill_gate}"
-            )
-        if not self.weak_rms_px >= 0:
-            raise ConfigError(f"FusionConfig.weak_rms_px must be >= 0 px, got {self.weak_rms_px}")
-        if not self.anchor_sigma >= 0:
-            raise ConfigError(f"FusionConfig.anchor_sigma must be >= 0, got {self.anchor_sigma}")
+        check_at_least(self.miss_wait, 1, "FusionConfig.miss_wait", "frames")
+        check_at_least(self.misses, 1, "FusionConfig.misses")
+        check_positive(self, ("anchor_gate", "fill_gate"), "FusionConfig.")
+        check_at_least(self.weak_rms_px, 0, "FusionConfig.weak_rms_px", "px")
+        check_at_least(self.anchor_sigma, 0, "FusionConfig.anchor_sigma", "m")
 
 
 class DetectedHand(NamedTuple):
