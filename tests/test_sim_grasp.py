@@ -76,6 +76,46 @@ def test_a_closing_finger_engages_keeps_closing_without_contact_and_lets_go(rig)
     assert out is cmd
 
 
+def test_two_fingers_flexing_alone_do_not_keep_closing(rig):
+    """Closed loop, the tracker's noise on the reach engaged one or two fingers, which
+    kept closing and knocked the object over: two engaged fingers are no grasp, their
+    commands pass as they are; a third finger joining makes it one."""
+    config, robot, sim = rig
+    grasp = GraspController(sim, config, tuple(robot.joint_names))
+    lo, hi = np.asarray(robot.limits).T
+    q_open = np.clip(np.zeros(len(lo)), lo, hi)
+    q = q_open + 0.3 * (hi - q_open)
+    t, i = 0.0, 0
+
+    def angles(flex: float, fingers: tuple[str, ...]) -> np.ndarray:
+        a = np.zeros(20)
+        for finger in fingers:
+            a[list(finger_joint_indices(finger))[1:]] = flex / 3.0
+        return a
+
+    for k in range(16):  # index and ring flex by 1 rad (the tracker's ring + little)
+        cmd = _command(robot, q_open + k / 15 * (q - q_open), i)
+        out = grasp.adjust(cmd, angles(k / 15, ("index", "ring")), t)
+        sim.step(out)
+        t, i = t + 1 / 30, i + 1
+    assert set(grasp.engaged) == {"index", "ring"}
+    for _ in range(10):  # held there: nothing touched, nothing closes further
+        cmd = _command(robot, q, i)
+        out = grasp.adjust(cmd, angles(1.0, ("index", "ring")), t)
+        sim.step(out)
+        t, i = t + 1 / 30, i + 1
+        assert out is cmd
+    for k in range(16):  # the middle finger closes too: a grasp, the free fingers close on
+        cmd = _command(robot, q, i)
+        out = grasp.adjust(cmd, angles(1.0, ("index", "ring")) + angles(k / 15, ("middle",)), t)
+        sim.step(out)
+        t, i = t + 1 / 30, i + 1
+    assert set(grasp.engaged) == {"index", "middle", "ring"}
+    assert not np.array_equal(out.q, cmd.q)
+    with pytest.raises(SimulationError, match="grasp_fingers must be an int >= 1"):
+        GraspConfig(grasp_fingers=0)
+
+
 def test_steady_human_angles_do_not_engage(rig):
     config, robot, sim = rig
     grasp = GraspController(sim, config, tuple(robot.joint_names))
@@ -229,7 +269,10 @@ def test_a_free_finger_backed_off_once_follows_the_human_closing_on(rig):
     far = np.eye(4)
     far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up there
     sim.reset(base=far)
-    grasp = GraspController(sim, config, tuple(robot.joint_names), guard=guard)
+    # a lone engaged thumb closes only with grasp_fingers=1 (the default waits for three)
+    grasp = GraspController(
+        sim, config, tuple(robot.joint_names), guard=guard, settings=GraspConfig(grasp_fingers=1)
+    )
     backed, lags = 0, []
     for k in range(46):
         if k <= 15:

@@ -18,7 +18,8 @@ simulation and changes the finger targets while the human grasps, per finger:
   pose or shape is used);
 - an engaged finger **without contact** keeps closing the way the human closed it (the
   direction its target moved over the window) at `GraspConfig.close_rate`, a guarded move
-  that stops at contact;
+  that stops at contact, once `GraspConfig.grasp_fingers` fingers are engaged (one or
+  two fingers flexing alone are no grasp);
 - an engaged finger **in contact** squeezes: its targets become its measured joint
   positions plus the offset at which its position servos push `GraspConfig.force` into
   the object along the sensed contact normals (``dq = K^-1 J^T f``, K the servos'
@@ -68,6 +69,10 @@ class GraspConfig:
     """[N] the squeeze of a finger in contact, split over its contacts (a 250 g object
     held by two opposed fingers at friction 1 needs 1.2 N each; at 8 N the fingers sank
     up to 1.9 mm into it, past the 1 mm contact margin, in truth runs)."""
+    grasp_fingers: int = 3
+    """How many fingers must be engaged before an engaged finger without contact keeps
+    closing (closed loop, the tracker's noise on the reach engaged the ring, or ring and
+    little finger, which closed on and knocked over the cylinder)."""
     close_rate: float = 1.5
     """[rad/s] how fast an engaged finger without contact keeps closing, and how fast a
     released finger's offset returns to zero."""
@@ -101,6 +106,10 @@ class GraspConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise SimulationError(f"grasp {name} must be >= 0 [m]; got {value!r}")
+        if not (isinstance(self.grasp_fingers, int) and self.grasp_fingers >= 1):
+            raise SimulationError(
+                f"grasp grasp_fingers must be an int >= 1; got {self.grasp_fingers!r}"
+            )
         if not (math.isfinite(self.palm_rate) and self.palm_rate > 0):
             raise SimulationError(f"grasp palm_rate must be > 0 [m/s]; got {self.palm_rate!r}")
 
@@ -272,6 +281,13 @@ class GraspController:
                     break
         return out
 
+    def _grasping(self) -> bool:
+        """Whether the engaged fingers make a grasp: at least `GraspConfig.grasp_fingers`
+        of them (all, on a hand with fewer). A lone finger that flexes, or one or two that
+        the tracker's noise engages during the reach, do not keep closing on their own."""
+        engaged = sum(f.engaged for f in self.fingers)
+        return engaged >= min(self.settings.grasp_fingers, len(self.fingers))
+
     def _squeeze(
         self, f: _Finger, contacts: list[tuple[np.ndarray, np.ndarray, int]]
     ) -> np.ndarray:
@@ -326,11 +342,12 @@ class GraspController:
             self.palm_offset = max(0.0, self.palm_offset - cfg.palm_rate * dt)
         q = q_cmd.copy()
         d = self.simulation.data
+        grasping = self._grasping()
         for i, f in enumerate(self.fingers):
             if f.engaged and i in touching:
                 measured = d.qpos[f.qadr]
                 f.offset = measured + self._squeeze(f, touching[i]) - q_cmd[f.cols]
-            elif f.engaged:
+            elif f.engaged and grasping:
                 f.offset = f.offset + cfg.close_rate * dt * f.direction
             else:
                 norm = float(np.linalg.norm(f.offset))
