@@ -5,8 +5,14 @@ Per frame, in the order `BimanualTracker.observe` runs them:
 1. per view, the skin blobs once (the two hands share each camera's skin model and blob
    search: `views.ViewProcessor`);
 2. where both tracked hands' predicted centres fall in one blob (hands touching or
-   overlapping in that image), the blob is shared out between them (`blob_split`): the
-   overlap goes to the hand nearer in depth;
+   overlapping in that image), the blob is shared out between them (`blob_split`): at
+   the gap or neck between them where it has one (`gap_split`), else by their
+   predictions, the overlap to the hand nearer in depth; a blob pair of two hands'
+   extent in both views (two hands holding one object: one blob grouped from both
+   hands' parts) is cut at its gap or neck in both views whether the hands are
+   tracked or not, so that each hand gets blobs of its own and a track can start on
+   them (a share beside a tracked hand's share may start one within
+   ``start_clearance``);
 3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
    not found is held (identity kept) for ``assignment.hold`` s; a new hand takes a free
@@ -51,8 +57,14 @@ from handbridge.hand import HandModel
 from handbridge.hand.joints import HAND_SIDES
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.bimanual_config import BimanualConfig, check_hands
-from handbridge.vision.blob_split import HandEllipse, full_mask, split_blob
-from handbridge.vision.blobs import Blob
+from handbridge.vision.blob_split import (
+    HandEllipse,
+    Split,
+    ViewHands,
+    full_mask,
+    gap_split,
+    split_blob,
+)
 from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.hand_assignment import (
     Candidate,
@@ -68,19 +80,6 @@ from handbridge.vision.observation import BimanualObservation, HandObservation
 from handbridge.vision.side_test import SideTest
 from handbridge.vision.skin import SkinModel
 from handbridge.vision.tracker import HandTracker, check_image
-
-
-class _ViewHands:
-    """One view's blobs this frame and which belongs to which hand."""
-
-    def __init__(self, blobs: list[Blob], labels: np.ndarray | None) -> None:
-        self.blobs = blobs
-        self.labels = labels
-        # blob index -> the split owner map (int8, label scale) and the hand it went to
-        self.split: dict[int, tuple[np.ndarray, int]] = {}
-        # blob index -> the hand in front, for a blob holding both hands' predicted
-        # centres but not split (one hides the other: the blob is the front hand's)
-        self.front: dict[int, int] = {}
 
 
 class BimanualTracker:
@@ -176,7 +175,7 @@ class BimanualTracker:
         # 1-2. blobs per view, merged hands split
         t0 = time.perf_counter()
         views = [
-            _ViewHands(self._views[k].blobs(img, self._frames), self._views[k].labels)
+            ViewHands(self._views[k].blobs(img, self._frames), self._views[k].labels)
             for k, img in enumerate((left, right))
         ]
         timings["skin_blobs"] = time.perf_counter() - t0
@@ -190,6 +189,9 @@ class BimanualTracker:
         # 3. candidates and the hands' identities
         acfg = self.config.assignment
         cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
+        if self._split_wide(views, cands):
+            merged = True
+            cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
         # a blob that one hand hides the other in is the front hand's
         barred: tuple[set[int], set[int]] = (set(), set())
         for k, c in enumerate(cands):
@@ -265,7 +267,7 @@ class BimanualTracker:
             o, c = m
             slot = self.slots[s]
             bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
-            alone = c.left not in views[0].split and c.right not in views[1].split
+            alone = views[0].own(c.left) and views[1].own(c.right)
             # the wrist of an accepted model fit (a filtered or predicted palm drifts)
             wrist = np.asarray(o.palm_pose[:3, 3]) if "model_fitted" in o.flags else None
             if alone and wrist is not None:
@@ -281,8 +283,8 @@ class BimanualTracker:
                 slot.depth = float(o.palm_pose[2, 3])
             # a blob holding this hand alone predicts its ellipse when the hands merge
             slot.shapes = (
-                bl if c.left not in views[0].split else slot.shapes[0],
-                br if c.right not in views[1].split else slot.shapes[1],
+                bl if views[0].own(c.left) else slot.shapes[0],
+                br if views[1].own(c.right) else slot.shapes[1],
             )
             # a palm the model fit did not confirm (the contour's estimate, or a
             # prediction) may lie on the other hand (beside it, behind it, or not
@@ -365,7 +367,7 @@ class BimanualTracker:
 
     def _new_hands(
         self,
-        views: list[_ViewHands],
+        views: list[ViewHands],
         cands: list[Candidate],
         chosen: list[int],
         free_slots: list[int],
@@ -394,13 +396,28 @@ class BimanualTracker:
                 and blob_size(bl, br, c.centre[2], self._focal) >= acfg.start_size
             )
 
+        def beside(c: Candidate) -> bool:
+            # cut from the blobs of a tracked hand's pair at a gap or neck, in both
+            # views: the other hand beside it, not a fragment of it
+            return any(
+                views[0].sibling(c.left) == cands[k].left
+                and views[1].sibling(c.right) == cands[k].right
+                and c.left in views[0].cut
+                and c.right in views[1].cut
+                for k in taken
+            )
+
         allowed = [
             k
             for k, c in enumerate(cands)
             if one_hand(c)
-            and all(
-                np.linalg.norm(c.centre - s.predict(t)) > max(s.gate(t, acfg), acfg.start_clearance)
-                for s in tracked
+            and (
+                beside(c)
+                or all(
+                    np.linalg.norm(c.centre - s.predict(t))
+                    > max(s.gate(t, acfg), acfg.start_clearance)
+                    for s in tracked
+                )
             )
         ]
         if len(free_slots) == 1 and len(allowed) > 1:
@@ -488,7 +505,7 @@ class BimanualTracker:
         return [0 if jump[0] > jump[1] else 1]
 
     def _trusted(
-        self, measured: list[tuple[HandObservation, Candidate] | None], views: list[_ViewHands]
+        self, measured: list[tuple[HandObservation, Candidate] | None], views: list[ViewHands]
     ) -> list[bool]:
         """Per slot, whether its palm is reported without an accepted model fit: the
         other hand's fit accepted this frame, both hands' blobs their own (none split,
@@ -508,7 +525,7 @@ class BimanualTracker:
         return [fitted[1], fitted[0]]
 
     def _apart(
-        self, s: int, views: list[_ViewHands], cands: list[Candidate], chosen: list[int], t: float
+        self, s: int, views: list[ViewHands], cands: list[Candidate], chosen: list[int], t: float
     ) -> bool:
         """Whether slot ``s``'s hand is apart from the other hand this frame: measured on
         blobs of its own (none split, none the front hand's), no blob of the other hand
@@ -638,7 +655,7 @@ class BimanualTracker:
         self._kept = [False, False]
 
     def _split_merged(
-        self, k: int, view: _ViewHands, t: float, uvs: tuple[np.ndarray, np.ndarray] | None
+        self, k: int, view: ViewHands, t: float, uvs: tuple[np.ndarray, np.ndarray] | None
     ) -> bool:
         """Split view ``k``'s blob holding both tracked hands' predicted centres (see
         `blob_split`; ``uvs``: those centres (2, 2) [px] in each image, None while a
@@ -678,7 +695,19 @@ class BimanualTracker:
             HandEllipse.of_blob(b, uv[i], depth[i])  # type: ignore[arg-type]
             for i, b in enumerate(shapes)
         )
-        split = split_blob(view.labels, blob, float(self.config.tracker.detect_scale), ells)  # type: ignore[arg-type]
+        scale = float(self.config.tracker.detect_scale)
+        gap = gap_split(view.labels, blob, scale, view.others(j))
+        if gap is not None:
+            # two hands side by side with a gap or neck between them: cut there when
+            # each predicted centre lies nearer a share of its own
+            near = [
+                int(np.argmin([np.hypot(*(np.asarray(g.centroid) - p)) for g in gap.blobs]))  # type: ignore[union-attr]
+                for p in uv
+            ]
+            if near[0] != near[1]:
+                view.replace(j, gap.blobs[0], gap.blobs[1], gap.owner, True)  # type: ignore[arg-type]
+                return True
+        split = split_blob(view.labels, blob, scale, ells, view.others(j))  # type: ignore[arg-type]
         a, b = split.blobs
         if blob.area < self.config.merge_growth * largest:
             # one hand hides the other: the blob is the front hand's, less the pixels
@@ -692,17 +721,49 @@ class BimanualTracker:
             return False
         if a is None or b is None:
             return False
-        view.blobs = [*view.blobs[:j], a, b, *view.blobs[j + 1 :]]
-        # the split blobs' indices (the ones after shift by one)
-        shifted = {(i + 1 if i > j else i): v for i, v in view.split.items()}
-        shifted[j] = (split.owner, 0)
-        shifted[j + 1] = (split.owner, 1)
-        view.split = shifted
-        view.front = {(i + 1 if i > j else i): v for i, v in view.front.items()}
+        view.replace(j, a, b, split.owner, False)
         return True
 
+    def _split_wide(self, views: list[ViewHands], cands: list[Candidate]) -> bool:
+        """The blobs of a stereo pair of two hands' extent in both views (semi-major
+        axes above ``start_extent`` times the hand's length projected at the pair's
+        depth, see `one_hand_extent`; areas within ``start_ratio``), neither split yet,
+        cut at the gap or neck between the hands (`gap_split`) when both views' blobs
+        have one: two hands holding one object, or touching at their ends, get blobs of
+        their own. True when a pair was cut."""
+        if any(v.labels is None for v in views):
+            return False
+        acfg = self.config.assignment
+        length = max(float(m.hand_length) for m in self.models)
+        scale = float(self.config.tracker.detect_scale)
+        cuts: list[tuple[int, int, Split, Split]] = []
+        used: tuple[set[int], set[int]] = (set(), set())
+        for c in sorted(cands, key=lambda c: c.cost):
+            if c.ratio > acfg.start_ratio or c.left in used[0] or c.right in used[1]:
+                continue
+            wide = acfg.start_extent * self._focal * length  # [px m]
+            blobs = (views[0].blobs[c.left], views[1].blobs[c.right])
+            depth = max(float(c.centre[2]), 1e-3)
+            if min(b.a for b in blobs) * depth <= wide or any(
+                j in v.split or j in v.front for v, j in zip(views, (c.left, c.right), strict=True)
+            ):
+                continue
+            gl = gap_split(views[0].labels, blobs[0], scale, views[0].others(c.left))  # type: ignore[arg-type]
+            gr = gap_split(views[1].labels, blobs[1], scale, views[1].others(c.right))  # type: ignore[arg-type]
+            if gl is None or gr is None or None in (*gl.blobs, *gr.blobs):
+                continue
+            used[0].add(c.left)
+            used[1].add(c.right)
+            cuts.append((c.left, c.right, gl, gr))
+        # a cut shifts the blobs after it: the last blobs first
+        for k in (0, 1):
+            for jl, jr, gl, gr in sorted(cuts, key=lambda x: -x[k]):  # type: ignore[operator]
+                j, g = (jl, gl) if k == 0 else (jr, gr)
+                views[k].replace(j, g.blobs[0], g.blobs[1], g.owner, True)  # type: ignore[arg-type]
+        return bool(cuts)
+
     def _exclusion(
-        self, k: int, view: _ViewHands, mine: int, other: int | None
+        self, k: int, view: ViewHands, mine: int, other: int | None
     ) -> np.ndarray | None:
         """(H, W) bool: the other hand's pixels of one view (its blob, or its share of a
         split blob), or None when there is none."""
@@ -724,9 +785,7 @@ class BimanualTracker:
             return None
         return full_mask(small, self.config.tracker.detect_scale, self._sizes[k])
 
-    def _may_adapt(
-        self, views: list[_ViewHands], cands: list[Candidate], chosen: list[int]
-    ) -> bool:
+    def _may_adapt(self, views: list[ViewHands], cands: list[Candidate], chosen: list[int]) -> bool:
         """Whether the hands may adapt the skin model this frame: both measured on
         blobs of their own (none split, none the front hand's), each with no other skin
         blob within a region margin of it in either image. A region holding skin that

@@ -1,5 +1,6 @@
 """Two hands in one skin blob (touching or overlapping in an image): the blob's pixels
-shared out between them (`split_blob`).
+shared out between them, by their predictions (`split_blob`) or, for a blob of two
+hands side by side, at the gap or neck between them (`gap_split`).
 
 Each hand comes with its predicted ellipse in the image (its last own blob's shape at
 its predicted centre) and its predicted depth. A pixel inside one predicted ellipse is
@@ -7,12 +8,18 @@ that hand's; inside both (where the hands overlap) it is the nearer hand's, the 
 front; inside neither, it goes to the hand whose ellipse is nearer in its own
 (Mahalanobis) measure. Each share becomes a `Blob` with the moments of its pixels.
 
+`gap_split` needs no prediction: a blob grouped from parts across an object (two hands
+holding one bar: each hand's parts, and the bar between the hands) or two hands touching
+at their ends is cut across its major axis where the fewest of its pixels lie, when that
+is a gap or a neck, with at least ``min_share`` of the pixels on each side.
+
 Works on the blob labels at the detection scale (``scale`` full-resolution pixels per
 label pixel); centres, axes and boxes are full-resolution pixels [px], depths metres.
 """
 
 from __future__ import annotations
 
+from collections.abc import Set as AbstractSet
 from typing import NamedTuple
 
 import numpy as np
@@ -69,27 +76,38 @@ class Split(NamedTuple):
 
 
 def split_blob(
-    labels: np.ndarray, blob: Blob, scale: float, hands: tuple[HandEllipse, HandEllipse]
+    labels: np.ndarray,
+    blob: Blob,
+    scale: float,
+    hands: tuple[HandEllipse, HandEllipse],
+    others: AbstractSet[int] = frozenset(),
 ) -> Split:
-    """Share ``blob`` (its pixels: ``labels == blob.label``) out between two hands.
+    """Share ``blob`` (its pixels: `blob_pixels`) out between two hands.
 
     Args:
         labels: (h, w) the label image the blob came from (detection scale).
         blob: the blob holding both hands.
         scale: full-resolution pixels per label pixel.
         hands: the two hands' predicted ellipses (full resolution).
+        others: the labels of the view's other blobs (never this blob's parts).
     """
-    d = float(scale)
+    vv, uu = blob_pixels(labels, blob, scale, others)
+    return _shares(labels.shape, vv, uu, float(scale), blob.label, hands)
+
+
+def _shares(
+    shape: tuple[int, ...],
+    vv: np.ndarray,
+    uu: np.ndarray,
+    d: float,
+    label: int,
+    hands: tuple[HandEllipse, HandEllipse],
+) -> Split:
+    """`split_blob` of the label pixels (vv, uu) (rows, columns, label scale)."""
+    h, w = shape[:2]
     off = 0.5 * (d - 1.0)
-    h, w = labels.shape
-    x0 = int(blob.bbox[0] // d)
-    y0 = int(blob.bbox[1] // d)
-    x1 = min(int(np.ceil((blob.bbox[0] + blob.bbox[2]) / d)) + 1, w)
-    y1 = min(int(np.ceil((blob.bbox[1] + blob.bbox[3]) / d)) + 1, h)
-    sub = labels[y0:y1, x0:x1] == blob.label  # (hh, ww)
-    vv, uu = np.nonzero(sub)
-    u = (uu + x0) * d + off  # full-resolution pixel centres
-    v = (vv + y0) * d + off
+    u = uu * d + off  # full-resolution pixel centres
+    v = vv * d + off
     d0 = hands[0].distance(u, v)
     d1 = hands[1].distance(u, v)
     both = (d0 <= 1.0) & (d1 <= 1.0)
@@ -99,12 +117,86 @@ def split_blob(
     own = np.where((d1 <= 1.0) & (d0 > 1.0), 1, own)
     own = np.where(both, front, own)
     owner = np.full((h, w), -1, np.int8)
-    owner[vv + y0, uu + x0] = own
+    owner[vv, uu] = own
     shares: list[Blob | None] = []
     for k in (0, 1):
         sel = own == k
-        shares.append(_blob_of(u[sel], v[sel], d, blob.label) if sel.sum() >= 3 else None)
+        shares.append(_blob_of(u[sel], v[sel], d, label) if sel.sum() >= 3 else None)
     return Split((shares[0], shares[1]), owner, float(both.sum()) * d * d)
+
+
+def blob_pixels(
+    labels: np.ndarray, blob: Blob, scale: float, others: AbstractSet[int] = frozenset()
+) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, columns) at the label scale of ``blob``'s pixels: its label's and, for a
+    blob grouped from parts (its area more than its label's pixels), the largest other
+    labels in its box until their areas make up its own (``others``: labels of other
+    blobs, never its parts)."""
+    d = float(scale)
+    h, w = labels.shape
+    x0 = max(int(blob.bbox[0] // d), 0)
+    y0 = max(int(blob.bbox[1] // d), 0)
+    x1 = min(int(np.ceil((blob.bbox[0] + blob.bbox[2]) / d)) + 1, w)
+    y1 = min(int(np.ceil((blob.bbox[1] + blob.bbox[3]) / d)) + 1, h)
+    sub = labels[y0:y1, x0:x1]
+    ids, counts = np.unique(sub, return_counts=True)
+    keep = {int(blob.label)}
+    total = float(counts[ids == blob.label].sum()) * d * d
+    for i in np.argsort(-counts):
+        if total >= 0.98 * blob.area:
+            break
+        lab = int(ids[i])
+        if lab == 0 or lab in keep or lab in others:
+            continue
+        keep.add(lab)
+        total += float(counts[i]) * d * d
+    mask = np.isin(sub, list(keep)) if len(keep) > 1 else sub == blob.label
+    vv, uu = np.nonzero(mask)
+    return vv + y0, uu + x0
+
+
+def gap_split(
+    labels: np.ndarray,
+    blob: Blob,
+    scale: float,
+    others: AbstractSet[int] = frozenset(),
+    valley: float = 0.3,
+    min_share: float = 0.25,
+) -> Split | None:
+    """``blob`` (its pixels: `blob_pixels`) cut in two across its major axis at its
+    fewest pixels, or None where that is no gap or neck.
+
+    The pixels' counts along the major axis (one label pixel a bin) are least at the
+    cut among the places leaving at least ``min_share`` of the pixels on each side; it
+    is a gap or a neck when that count is at most ``valley`` times the smaller of the
+    two sides' largest counts (over three bins). ``Split.overlap`` is 0; the shares are in
+    the order along the major axis (+u first for a level blob).
+    """
+    d = float(scale)
+    vv, uu = blob_pixels(labels, blob, d, others)
+    n = len(vv)
+    if n < 8:
+        return None
+    c, s = np.cos(blob.angle), np.sin(blob.angle)
+    along = c * uu + s * vv  # [label px]
+    bins = np.floor(along - along.min()).astype(np.intp)
+    count = np.bincount(bins).astype(np.float64)
+    prof = np.convolve(count, np.ones(3) / 3.0, mode="same")  # the sides' widths
+    cum = np.cumsum(count) / n
+    ok = np.flatnonzero((cum >= min_share) & (cum <= 1.0 - min_share))
+    if len(ok) == 0:
+        return None
+    cut = int(ok[np.argmin(count[ok])])
+    peak = min(float(prof[: cut + 1].max()), float(prof[cut + 1 :].max(initial=0.0)))
+    if peak <= 0.0 or count[cut] > valley * peak:
+        return None
+    own = (bins > cut).astype(np.int8)
+    owner = np.full(labels.shape, -1, np.int8)
+    owner[vv, uu] = own
+    off = 0.5 * (d - 1.0)
+    u, v = uu * d + off, vv * d + off
+    shares = [_blob_of(u[own == k], v[own == k], d, blob.label) for k in (0, 1)]
+    return Split((shares[0], shares[1]), owner, 0.0)
 
 
 def _blob_of(u: np.ndarray, v: np.ndarray, scale: float, label: int) -> Blob:
@@ -125,6 +217,52 @@ def _blob_of(u: np.ndarray, v: np.ndarray, scale: float, label: int) -> Blob:
     return Blob(area, (eu, ev), a, b, ang, (bu0, bv0, bu1 - bu0, bv1 - bv0), label)
 
 
+class ViewHands:
+    """One view's blobs this frame and which belongs to which hand."""
+
+    def __init__(self, blobs: list[Blob], labels: np.ndarray | None) -> None:
+        self.blobs = blobs
+        self.labels = labels
+        # blob index -> the split owner map (int8, label scale) and the hand it went to
+        self.split: dict[int, tuple[np.ndarray, int]] = {}
+        # blob index -> the hand in front, for a blob holding both hands' predicted
+        # centres but not split (one hides the other: the blob is the front hand's)
+        self.front: dict[int, int] = {}
+        # blob indices of shares cut at a gap or neck (`gap_split`): each holds one
+        # hand's own pixels, as a blob of its own does
+        self.cut: set[int] = set()
+
+    def own(self, j: int) -> bool:
+        """Whether blob ``j`` holds one hand's own pixels: not split, or cut at a gap."""
+        return j not in self.split or j in self.cut
+
+    def sibling(self, j: int) -> int:
+        """The other share of split blob ``j`` (-1: none)."""
+        if j not in self.split:
+            return -1
+        owner, who = self.split[j]
+        for i, (o, w) in self.split.items():
+            if o is owner and w != who:
+                return i
+        return -1
+
+    def others(self, j: int) -> set[int]:
+        """The labels of the blobs other than blob ``j``."""
+        return {b.label for i, b in enumerate(self.blobs) if i != j}
+
+    def replace(self, j: int, a: Blob, b: Blob, owner: np.ndarray, cut: bool) -> None:
+        """Blob ``j`` replaced by its two shares ``a`` (owner 0) and ``b`` (owner 1)."""
+        self.blobs = [*self.blobs[:j], a, b, *self.blobs[j + 1 :]]
+
+        def shift(i: int) -> int:
+            return i + 1 if i > j else i
+
+        self.split = {shift(i): v for i, v in self.split.items()}
+        self.split[j], self.split[j + 1] = (owner, 0), (owner, 1)
+        self.front = {shift(i): v for i, v in self.front.items()}
+        self.cut = {shift(i) for i in self.cut} | ({j, j + 1} if cut else set())
+
+
 def full_mask(small: np.ndarray, scale: int, size: tuple[int, int]) -> np.ndarray:
     """(H, W) bool: ``small`` (h, w) bool at the detection scale (``scale``
     full-resolution pixels per pixel) at full resolution ``size`` (W, H)."""
@@ -135,4 +273,12 @@ def full_mask(small: np.ndarray, scale: int, size: tuple[int, int]) -> np.ndarra
     return big
 
 
-__all__ = ["HandEllipse", "Split", "full_mask", "split_blob"]
+__all__ = [
+    "HandEllipse",
+    "Split",
+    "ViewHands",
+    "blob_pixels",
+    "full_mask",
+    "gap_split",
+    "split_blob",
+]
