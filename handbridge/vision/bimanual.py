@@ -11,8 +11,7 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    extent in both views (two hands holding one object: one blob grouped from both
    hands' parts) is cut at its gap or neck in both views whether the hands are
    tracked or not, so that each hand gets blobs of its own and a track can start on
-   them (a share beside a tracked hand's share may start one within
-   ``start_clearance``);
+   them;
 3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
    not found is held (identity kept) for ``assignment.hold`` s; a new hand takes a free
@@ -396,28 +395,13 @@ class BimanualTracker:
                 and blob_size(bl, br, c.centre[2], self._focal) >= acfg.start_size
             )
 
-        def beside(c: Candidate) -> bool:
-            # cut from the blobs of a tracked hand's pair at a gap or neck, in both
-            # views: the other hand beside it, not a fragment of it
-            return any(
-                views[0].sibling(c.left) == cands[k].left
-                and views[1].sibling(c.right) == cands[k].right
-                and c.left in views[0].cut
-                and c.right in views[1].cut
-                for k in taken
-            )
-
         allowed = [
             k
             for k, c in enumerate(cands)
             if one_hand(c)
-            and (
-                beside(c)
-                or all(
-                    np.linalg.norm(c.centre - s.predict(t))
-                    > max(s.gate(t, acfg), acfg.start_clearance)
-                    for s in tracked
-                )
+            and all(
+                np.linalg.norm(c.centre - s.predict(t)) > max(s.gate(t, acfg), acfg.start_clearance)
+                for s in tracked
             )
         ]
         if len(free_slots) == 1 and len(allowed) > 1:

@@ -236,16 +236,6 @@ class ViewHands:
         """Whether blob ``j`` holds one hand's own pixels: not split, or cut at a gap."""
         return j not in self.split or j in self.cut
 
-    def sibling(self, j: int) -> int:
-        """The other share of split blob ``j`` (-1: none)."""
-        if j not in self.split:
-            return -1
-        owner, who = self.split[j]
-        for i, (o, w) in self.split.items():
-            if o is owner and w != who:
-                return i
-        return -1
-
     def others(self, j: int) -> set[int]:
         """The labels of the blobs other than blob ``j``."""
         return {b.label for i, b in enumerate(self.blobs) if i != j}
