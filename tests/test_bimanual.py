@@ -322,7 +322,8 @@ def test_an_unconfirmed_palm_apart_from_a_fitted_hand_is_reported(
 def test_hands_never_fitted_have_their_sides_tested_again(retest: int) -> None:
     """Two hands measured on their blobs without one accepted model fit (each model
     may be of the other hand's side): after ``side_retest`` such frames both side tests
-    run again on the same tracks; with ``side_retest`` 0 they never do."""
+    run again on the same tracks, the next time after twice as many; with
+    ``side_retest`` 0 they never do."""
     from dataclasses import replace
 
     tracker = BimanualTracker(RIG, BimanualConfig(side_retest=retest))
@@ -336,13 +337,13 @@ def test_hands_never_fitted_have_their_sides_tested_again(retest: int) -> None:
         tr.measure = unfitted  # type: ignore[method-assign]
     running: list[bool] = []
     ids = set()
-    for k in range(16):
+    for k in range(24):
         tracker.observe(_frame(k, [(0.15, 0.0, 0.5), (-0.12, 0.0, 0.5)]))
         running.append(all(tracker.sides.running))
         ids.add(_ids(tracker))
     assert len(ids) == 1 and min(next(iter(ids))) >= 0  # the same two tracks throughout
-    restarts = [k for k in range(1, 16) if running[k] and not running[k - 1]]
+    restarts = [k for k in range(1, 24) if running[k] and not running[k - 1]]
     assert running[0]  # the first tests, as the tracks start
     # the tracks start on frame 0: their 8th frame without a fit is frame 7, the
-    # count starts over, and its next 8th is frame 15
-    assert restarts == ([7, 15] if retest else []), running
+    # count starts over, and its 16th is frame 23 (every 8th, 15 and 23, before)
+    assert restarts == ([7, 23] if retest else []), running

@@ -129,6 +129,7 @@ class BimanualTracker:
         self.conflict = False  # the side test called both hands the same side
         self._retesting = False  # both side tests run again (`_retest_sides`)
         self._found_conflict = False  # the tests run again called a conflict
+        self._retests = 0  # side tests run again since a hand's last accepted fit
         self.slots = (HandSlot("left"), HandSlot("right"))
         self._views = left.views
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
@@ -291,6 +292,7 @@ class BimanualTracker:
             unconfirmed = o.has_hand and "model_fitted" not in o.flags
             fitted = "model_fitted" in o.flags
             self._unconfirmed[s] = 0 if fitted else self._unconfirmed[s] + 1
+            self._retests = 0 if fitted else self._retests
             if unconfirmed and not trusted[s]:
                 held = HandObservation.no_hand(idx, t, HAND_SIDES[s], ("no_hand", "held"))
                 obs[s] = replace(held, track_id=o.track_id, timings=dict(o.timings))
@@ -568,16 +570,19 @@ class BimanualTracker:
         """Both tracked hands measured on their blobs ``side_retest`` frames in a row
         without an accepted model fit (or one, with the sides in conflict: the models
         may be of the wrong sides, the hands exchanged slots while unconfirmed): both
-        hands' side tests run again. A hand whose identity was kept since its last
-        accepted fit (`_keep_identities`) counts as fitted."""
+        hands' side tests run again, each time after twice as many frames (at most 16
+        times ``side_retest``) until a hand's model fit is accepted. A hand whose
+        identity was kept since its last accepted fit (`_keep_identities`) counts as
+        fitted."""
         n = self.config.side_retest
         # both hands unfitted (each slot may hold the other's hand), or one beside a
         # side conflict: one hand's poor fits alone do not hide the other's meanwhile
         # a hand whose identity was kept since an accepted fit has its side confirmed
         counts = [0 if k else u for k, u in zip(self._kept, self._unconfirmed, strict=True)]
         worst = max(counts) if self.conflict else min(counts)
-        if n <= 0 or worst < n or any(self.sides.running):
+        if n <= 0 or worst < n << min(self._retests, 4) or any(self.sides.running):
             return
+        self._retests += 1
         for s in (0, 1):
             if self.slots[s].tracked:
                 self.sides.start(s)
