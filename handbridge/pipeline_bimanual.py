@@ -24,7 +24,7 @@ import math
 import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -45,6 +45,13 @@ from handbridge.retarget.teleop_safety import (
     pose7,
 )
 from handbridge.stereo.frame import StereoFrame
+
+if TYPE_CHECKING:
+    from handbridge.hand.pose import HandPose
+    from handbridge.retarget.command import RobotCommand
+    from handbridge.retarget.pair import PairCommand
+    from handbridge.sim.pair import PairState
+    from handbridge.vision.observation import BimanualObservation
 
 BIMANUAL_STAGES: tuple[str, ...] = ("track", "ik", "retarget", "safety", "sim", "sinks")
 """Timed stages (``safety`` holds the teleop safety, the wrists and the pair guard)."""
@@ -107,11 +114,11 @@ class BimanualResult:
     """
 
     frame: StereoFrame
-    observation: Any
-    poses: tuple[Any, Any]
-    raw: tuple[Any, Any]
-    command: Any
-    state: Any
+    observation: BimanualObservation
+    poses: tuple[HandPose | None, HandPose | None]
+    raw: tuple[RobotCommand, RobotCommand]
+    command: PairCommand
+    state: PairState | None
     safety: tuple[SafetyMode, SafetyMode]
     timings: dict[str, float]
     latency: float
