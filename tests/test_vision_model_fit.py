@@ -313,16 +313,12 @@ def test_compiled_residuals_match_the_reference_at_half_resolution() -> None:
     assert np.any(res[: 2 * len(fitter._hand.in_r)] > 0.0)  # some inside rows active
 
 
-def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
-    model = HandModel.default()
-    fitter = SilhouetteFitter(
-        default_rig(), model, ModelFitConfig(cold_per_frame=2, search_rms_px=1.0, cold_screen=0)
-    )
-    truth = _pose(model)
-    views = _draw(fitter, truth)
-    rng = np.random.default_rng(7)
+def _far_starts_and_a_near_one(truth: HandPose, seed: int) -> tuple[list, list]:
+    """Ten cold starts: nine far off (turned 1.5 rad about a random axis, shifted ~3 cm,
+    open hand), the tenth (index 9) the truth's neighbour (4-5 mm off, angles x 0.8)."""
+    rng = np.random.default_rng(seed)
     poses, angles = [], []
-    for _ in range(9):  # starts far off (turned, shifted), and the truth's neighbour
+    for _ in range(9):
         w = truth.wrist_pose.copy()
         rv = rng.normal(size=3)
         w[:3, :3] = w[:3, :3] @ cv2.Rodrigues(rv / np.linalg.norm(rv) * 1.5)[0]
@@ -333,6 +329,17 @@ def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
     near[:3, 3] += (0.004, -0.003, 0.005)
     poses.append(near)
     angles.append(truth.angles * 0.8)
+    return poses, angles
+
+
+def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
+    model = HandModel.default()
+    fitter = SilhouetteFitter(
+        default_rig(), model, ModelFitConfig(cold_per_frame=2, search_rms_px=1.0, cold_screen=0)
+    )
+    truth = _pose(model)
+    views = _draw(fitter, truth)
+    poses, angles = _far_starts_and_a_near_one(truth, seed=7)
     tried = np.zeros(len(poses), bool)
     first = fitter.fit_starts(views, poses, angles)
     assert len(first.refined) == 2 and first.fit is not None
@@ -359,19 +366,7 @@ def test_cold_search_screens_its_cheapest_starts_by_a_few_iterations() -> None:
     fitter = SilhouetteFitter(default_rig(), model, cfg)
     truth = _pose(model)
     views = _draw(fitter, truth)
-    rng = np.random.default_rng(11)
-    poses, angles = [], []
-    for _ in range(9):
-        w = truth.wrist_pose.copy()
-        rv = rng.normal(size=3)
-        w[:3, :3] = w[:3, :3] @ cv2.Rodrigues(rv / np.linalg.norm(rv) * 1.5)[0]
-        w[:3, 3] += rng.normal(size=3) * 0.03
-        poses.append(w)
-        angles.append(np.zeros(20))
-    near = truth.wrist_pose.copy()
-    near[:3, 3] += (0.004, -0.003, 0.005)
-    poses.append(near)
-    angles.append(truth.angles * 0.8)
+    poses, angles = _far_starts_and_a_near_one(truth, seed=11)
     step = fitter.fit_starts(views, poses, angles)
     assert len(step.refined) == 6 and 9 in step.refined  # screened: all six tried
     assert step.fit is not None and step.fit.accepted

@@ -744,11 +744,12 @@ def test_tips_fitted_into_each_other_keep_the_one_the_outline_shows() -> None:
     np.testing.assert_array_equal(on, [False, True, True, True, True])
 
 
-def test_a_cold_start_around_an_object_at_the_wrong_size_is_fitted_on_its_own_frame() -> None:
-    """Frame 0 of a 0.16 m hand round a held cylinder (the tracker not told its size):
-    the cold fit at the default length is rejected, the size search fits the frame at
-    about the true length, and the frame is fitted again from that pose at the new
-    size: its visible tips are reported on frame 0 itself, from frame 0's images."""
+def _first_power_grasp_frame(
+    hand_length: float, start_time: float, seed: int
+) -> tuple[HandTracker, np.ndarray, np.ndarray, np.ndarray]:
+    """Frame 0 of a right hand of ``hand_length`` [m] closing round a held cylinder,
+    tracked without being told the size: the tracker, which tips are visible in both
+    views and which are reported (5,), and every tip's error (5,) [m]."""
     pytest.importorskip("mujoco")
     from handbridge.glbackend import select_gl_backend
 
@@ -759,11 +760,11 @@ def test_a_cold_start_around_an_object_at_the_wrong_size_is_fitted_on_its_own_fr
     cfg = SyntheticConfig(
         sequence="power_grasp",
         side="right",
-        hand_length=0.16,
+        hand_length=hand_length,
         with_object=True,
-        start_time=1.9,
+        start_time=start_time,
         frames=1,
-        seed=1,
+        seed=seed,
     )
     tracker = HandTracker(rig, TrackerConfig(side="right", estimate_size=True))
     with SyntheticSource(cfg, rig=rig) as src:
@@ -774,8 +775,17 @@ def test_a_cold_start_around_an_object_at_the_wrong_size_is_fitted_on_its_own_fr
     assert vis.sum() >= 3
     assert obs.has_hand
     reported = np.array([s in ("contour", "fit", "detector") for s in obs.tips_source])
-    assert (reported & vis).sum() == vis.sum()
     err = np.linalg.norm(obs.tips - fr.truth.keypoints_left[tips], axis=1)
+    return tracker, vis, reported, err
+
+
+def test_a_cold_start_around_an_object_at_the_wrong_size_is_fitted_on_its_own_frame() -> None:
+    """Frame 0 of a 0.16 m hand round a held cylinder (the tracker not told its size):
+    the cold fit at the default length is rejected, the size search fits the frame at
+    about the true length, and the frame is fitted again from that pose at the new
+    size: its visible tips are reported on frame 0 itself, from frame 0's images."""
+    tracker, vis, reported, err = _first_power_grasp_frame(0.16, start_time=1.9, seed=1)
+    assert (reported & vis).sum() == vis.sum()
     assert np.all(err[reported & vis] < 0.005)
     assert tracker.model.hand_length < 0.175  # rescaled toward the true length
 
@@ -786,32 +796,7 @@ def test_the_first_frame_of_a_large_hands_power_grasp_reports_its_visible_tips()
     iterations each, the size search measures from each refined start and the frame is
     fitted again at the length found: its three visible tips are reported on frame 0,
     within 5 mm (before, the cold fit stayed at 0.8 px and nothing was reported)."""
-    pytest.importorskip("mujoco")
-    from handbridge.glbackend import select_gl_backend
-
-    select_gl_backend()
-    from handbridge.render.source import SyntheticConfig, SyntheticSource
-
-    rig = default_rig()
-    cfg = SyntheticConfig(
-        sequence="power_grasp",
-        side="right",
-        hand_length=0.21,
-        with_object=True,
-        start_time=2.2,
-        frames=1,
-        seed=7,
-    )
-    tracker = HandTracker(rig, TrackerConfig(side="right", estimate_size=True))
-    with SyntheticSource(cfg, rig=rig) as src:
-        fr = next(iter(src))
-    obs = tracker.observe(fr.without_truth())
-    tips = list(TIP_INDICES)
-    vis = fr.truth.visible_left[tips] & fr.truth.visible_right[tips]
-    assert vis.sum() >= 3
-    assert obs.has_hand
-    reported = np.array([s in ("contour", "fit", "detector") for s in obs.tips_source])
+    tracker, vis, reported, err = _first_power_grasp_frame(0.21, start_time=2.2, seed=7)
     assert (reported & vis).sum() == vis.sum()
-    err = np.linalg.norm(obs.tips - fr.truth.keypoints_left[tips], axis=1)
     assert np.all(err[reported] < 0.005)
     assert 0.2 < tracker.model.hand_length < 0.22  # rescaled toward the true length
