@@ -15,6 +15,9 @@ timings on a shared machine are noisy, compare within one run only). Then
 frames at 30 fps, waving) per size and side: the recovered length and its error (goal
 within 3 %).
 
+Each row's seed is fixed by the row (its sequence, side and size; see `row_seed`), so a
+run over a subset of sequences renders the same frames for a row as the full run does.
+
     PYTHONPATH=. python benchmarks/bench_hand_size.py [--frames 30] [--sequences ...]
 """
 
@@ -34,6 +37,38 @@ import numpy as np
 
 SIZES = (0.15, 0.18, 0.22)
 SIDES = ("right", "left")
+TRACKED = ("rotating", "pushing", "pinch_grasp", "power_grasp", "moving_object")
+"""The sequences tracked by default, in the order their rows' seeds are laid out."""
+ROWS_PER_BLOCK = len(SIDES) * len(SIZES)
+"""Seeds one sequence's rows take (one per side and size); calibration takes one block."""
+
+
+def _block(sequence: str | None) -> int:
+    """Which block of seeds a sequence's rows take; None is the calibration clips."""
+    from handbridge.errors import ConfigError
+    from handbridge.render.sequences import SEQUENCES
+
+    if sequence is None:
+        return len(TRACKED)
+    if sequence in TRACKED:
+        return TRACKED.index(sequence)
+    if sequence not in SEQUENCES:
+        raise ConfigError(f"unknown sequence {sequence!r}; valid: {', '.join(SEQUENCES)}")
+    others = [s for s in SEQUENCES if s not in TRACKED]
+    return len(TRACKED) + 1 + others.index(sequence)
+
+
+def row_seed(base: int, sequence: str | None, side: str, length: float) -> int:
+    """The seed of one row, whatever else the run lists: `base` + 1 + its place among all
+    rows (the default sequences in `TRACKED` order, then the calibration clips, sequence
+    None, then any other sequence), each block sides then sizes. The default run keeps
+    the seeds it always had (base + 1 .. base + 36)."""
+    from handbridge.errors import ConfigError
+
+    if side not in SIDES or length not in SIZES:
+        raise ConfigError(f"row side {side!r}, length {length!r}; valid: {SIDES} x {SIZES}")
+    within = SIDES.index(side) * len(SIZES) + SIZES.index(length)
+    return base + 1 + _block(sequence) * ROWS_PER_BLOCK + within
 
 
 def _render(cfg: Any, rig: Any) -> list[Any]:
@@ -67,7 +102,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--frames", type=int, default=30, help="frames per tracked sequence")
-    ap.add_argument("--sequences", default="rotating,pushing,pinch_grasp,power_grasp,moving_object")
+    ap.add_argument("--sequences", default=",".join(TRACKED))
     ap.add_argument("--seed", type=int, default=500)
     ap.add_argument("--no-calibrate", action="store_true")
     args = ap.parse_args()
@@ -98,11 +133,10 @@ def main() -> None:
     ratios = []
     t_true: list[np.ndarray] = []
     t_est: list[np.ndarray] = []
-    seed = args.seed
     for seq in args.sequences.split(","):
         for side in SIDES:
             for length in SIZES:
-                seed += 1
+                seed = row_seed(args.seed, seq, side, length)
                 cfg = SyntheticConfig(
                     sequence=seq, frames=args.frames, side=side, hand_length=length,  # type: ignore[arg-type]
                     background="clutter", effects=noise, seed=seed,
@@ -144,7 +178,7 @@ def main() -> None:
     worst = 0.0
     for side in SIDES:
         for length in SIZES:
-            seed += 1
+            seed = row_seed(args.seed, None, side, length)
             cfg = SyntheticConfig(
                 sequence="waving", frames=60, fps=30.0, side=side, hand_length=length,  # type: ignore[arg-type]
                 background="clutter", effects=noise, seed=seed,
