@@ -358,9 +358,10 @@ def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
 
 def test_cold_search_screens_its_cheapest_starts_by_a_few_iterations() -> None:
     """With ``cold_screen`` the step runs ``screen_nfev`` iterations from its cheapest
-    starts and refines the best after them: every screened start counts as tried, the
-    start near the truth is found with one refined start per frame, and the other
-    refined starts' poses come back for the size search."""
+    starts and refines the best after them: only the refined starts count as tried (a
+    start merely screened is screened again next frame), the start near the truth is
+    found with one refined start per frame, and the other refined starts' poses come
+    back for the size search."""
     model = HandModel.default()
     cfg = ModelFitConfig(cold_per_frame=2, search_rms_px=1.0, cold_screen=6, screen_nfev=3)
     fitter = SilhouetteFitter(default_rig(), model, cfg)
@@ -368,13 +369,16 @@ def test_cold_search_screens_its_cheapest_starts_by_a_few_iterations() -> None:
     views = _draw(fitter, truth)
     poses, angles = _far_starts_and_a_near_one(truth, seed=11)
     step = fitter.fit_starts(views, poses, angles)
-    assert len(step.refined) == 6 and 9 in step.refined  # screened: all six tried
+    assert len(step.screened) == 6 and 9 in step.screened
+    assert 9 in step.refined and len(step.refined) <= 3  # the best two and the cheapest
     assert step.fit is not None and step.fit.accepted
     err = np.linalg.norm(step.fit.tips - model.forward(truth)[list(TIP_INDICES)], axis=1)
     assert np.median(err) < 0.006
     assert 1 <= len(step.others) <= 2  # the other refined start (and the cheapest one)
-    rest = fitter.fit_starts(views, poses, angles, exclude=np.isin(np.arange(10), step.refined))
-    assert len(rest.refined) == 4 and not np.isin(rest.refined, step.refined).any()
+    tried = np.isin(np.arange(10), step.refined)
+    rest = fitter.fit_starts(views, poses, angles, exclude=tried)
+    assert len(rest.screened) == 6 and not tried[rest.screened].any()
+    assert not tried[rest.refined].any()
     with pytest.raises(ConfigError, match="cold_screen"):
         ModelFitConfig(cold_screen=-1)
 

@@ -800,3 +800,40 @@ def test_the_first_frame_of_a_large_hands_power_grasp_reports_its_visible_tips()
     assert (reported & vis).sum() == vis.sum()
     assert np.all(err[reported] < 0.005)
     assert 0.2 < tracker.model.hand_length < 0.22  # rescaled toward the true length
+
+
+def test_an_unknown_large_hand_pushing_in_clutter_is_found_within_three_frames() -> None:
+    """A 0.22 m left hand pushing a box on clutter with pixel noise, the size not given:
+    frame 0's cold fit at the default 0.18 m is rejected and its size search finds no
+    length; the next frame's cold step must still reach the starts the first one only
+    screened (counted as tried they were out of the search for ``cold_retry`` frames,
+    and no tip was reported in 30 frames): tips are reported within three frames, a few
+    mm off, at about the true length."""
+    pytest.importorskip("mujoco")
+    from handbridge.glbackend import select_gl_backend
+
+    select_gl_backend()
+    from handbridge.render.effects import SensorEffects
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+
+    rig = default_rig()
+    cfg = SyntheticConfig(
+        sequence="pushing",
+        frames=3,
+        side="left",
+        hand_length=0.22,
+        background="clutter",
+        effects=SensorEffects(noise_sigma=2.0),
+        seed=512,
+    )
+    tracker = HandTracker(rig, TrackerConfig(side="left", estimate_size=True))
+    errs = []
+    with SyntheticSource(cfg, rig=rig) as src:
+        for fr in src:
+            obs = tracker.observe(fr.without_truth())
+            if obs.has_hand and obs.tips_seen.any():
+                seen = obs.tips_seen
+                errs.append(np.linalg.norm(obs.tips[seen] - fr.truth.tips_left[seen], axis=1))
+    assert errs, "no tip reported in three frames"
+    assert np.median(np.concatenate(errs)) < 0.003
+    assert 0.21 < tracker.model.hand_length < 0.23

@@ -88,14 +88,18 @@ class ColdStep(NamedTuple):
 
     Attributes:
         fit: the best fit of the starts refined, or None.
-        refined: (n,) indices of the starts screened (or refined) in this step.
+        refined: (n,) indices of the starts refined in this step (past the screen):
+            the ones a caller counts as tried.
         others: the poses of the other starts refined, best first (at a wrong hand
             size the least rms may be a distorted pose; a size search tries these too).
+        screened: (m,) indices of the starts screened in this step (``cold_screen``;
+            without a screen the starts refined).
     """
 
     fit: FitResult | None
     refined: np.ndarray
     others: tuple[HandPose, ...] = ()
+    screened: np.ndarray = np.zeros(0, np.intp)
 
 
 _Best = tuple[float, np.ndarray, np.ndarray]
@@ -431,9 +435,11 @@ class SilhouetteFitter:
         the start of least starting cost, are refined on (``first_nfev`` iterations, the
         prior centred on each start; with ``cold_screen`` 0 the ``refine`` of lowest
         starting cost are), the best of them polished (longer refinement, the finger
-        search), the others' poses returned (``ColdStep.others``). The caller keeps the indices
-        screened (or refined) and excludes them on the next frame, so successive frames
-        go down the ranking instead of repeating one costly search.
+        search), the others' poses returned (``ColdStep.others``). The caller keeps the
+        indices refined and excludes them on the next frame, so successive frames go
+        down the ranking instead of repeating one costly search; a start only screened
+        stays in (a few iterations at a wrong hand size rank the true pose low: counted
+        as tried it was out of the search while the size search waited for it).
 
         Args:
             views: left and right `Silhouette`.
@@ -444,8 +450,8 @@ class SilhouetteFitter:
             refine: starts refined in this call.
 
         Returns:
-            `ColdStep`: the best fit (None when every start is excluded) and the indices
-            screened (or refined).
+            `ColdStep`: the best fit (None when every start is excluded), the indices
+            refined and screened.
         """
         cfg = self.config
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
@@ -472,28 +478,33 @@ class SilhouetteFitter:
                 cfg.cold_tip_sigma,
             )
             nfev += n
-            ranked = sorted((b for b in screened if b is not None), key=lambda b: b[0])
-            first = screened[0]  # the start of least starting cost goes on too: at a
-            # wrong hand size a few iterations favour distorted poses, which it may not be
-            if first is not None and all(first is not b for b in ranked[:keep]):
-                ranked.insert(keep, first)
+            live = [k for k in range(len(order)) if screened[k] is not None]
+            ranked = sorted(live, key=lambda k: screened[k][0])  # type: ignore[index]
+            # the start of least starting cost goes on too: at a wrong hand size a few
+            # iterations favour distorted poses, which it may not be
+            if live and live[0] == 0 and 0 not in ranked[:keep]:
+                ranked.insert(keep, 0)
+            ranked = ranked[: keep + 1]
+            refined_idx = order[np.asarray(ranked, np.intp)]
             starts = []
-            for b in ranked[: keep + 1]:
+            for b in (screened[k] for k in ranked):
+                assert b is not None
                 w, qa = self._pose(b[1][None], b[2])
                 starts.append((w[0, :3, :3], w[0, :3, 3], qa[0]))
         else:
             order = cand[np.argsort(cost0)[:keep]]
+            refined_idx = order
             starts = [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order]
         if not starts:
-            return ColdStep(None, order)
+            return ColdStep(None, refined_idx, (), order)
         refined, n = self._run_each(starts, data, cfg.first_nfev, cfg.cold_tip_sigma)
         nfev += n
         found = sorted((b for b in refined if b is not None), key=lambda b: b[0])
         if not found:
-            return ColdStep(None, order)
+            return ColdStep(None, refined_idx, (), order)
         best, n = self._polish(found[0], data)
         others = tuple(self._result(b, 0).pose for b in found[1:])
-        return ColdStep(self._result(best, nfev + n), order, others)
+        return ColdStep(self._result(best, nfev + n), refined_idx, others, order)
 
     def _polish(
         self,
