@@ -39,6 +39,7 @@ from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.association import TipAssociation
 from handbridge.vision.blobs import Blob
 from handbridge.vision.detector.base import KeypointDetector
+from handbridge.vision.detector.fill_check import rejected_keypoints
 from handbridge.vision.detector.fusion import DetectedHand, DetectorFusion, FusionConfig
 from handbridge.vision.estimate import HandFilter, PalmSolver
 from handbridge.vision.fit_driver import FitDriver
@@ -479,6 +480,7 @@ class HandTracker:
                 fitted,
                 contour3d,
                 est.palm_pose,
+                rejected_keypoints(None if leaving else self._fit),
             )
             est = replace(est, tips=res.tips, confidence=res.confidence)
             sources = res.source

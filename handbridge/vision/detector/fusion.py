@@ -21,7 +21,8 @@ is used three ways:
 - fill: a tip that neither the contour nor the fit's silhouette supports takes the
   detected value, moved onto its own finger's triangulated outline when one lies within
   ``refine_radius``, or the accepted fit's value when that agrees (``fill_gate``), with
-  source ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`); on the frames
+  source ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`; without an
+  accepted fit only from a detection near the rejected fit, `fill_check`); on the frames
   between runs (up to ``hold``) with an accepted fit, the fit's tips that the last
   detection's tips (moved with the palm) confirm, with `HELD_CONFIDENCE`.
 
@@ -45,6 +46,7 @@ from handbridge.vision.detector.base import (
     KeypointDetector,
     detection_from_keypoints,
 )
+from handbridge.vision.detector.fill_check import agrees_with_fit, consistent_tips
 from handbridge.vision.detector.stereo import (
     StereoDetection,
     StereoDetectionConfig,
@@ -143,6 +145,22 @@ class FusionConfig:
     """[m] a filled tip moves to the most distal triangulated contour point along its finger
     within this distance of the detected tip (the silhouette's outline is more precise than the
     detector); 0: off."""
+    fill_fit_gate: float = 0.04
+    """[m] on a frame whose fit was rejected, a detection whose keypoints lie farther than this
+    from the rejected fit's (median over its valid keypoints, `fill_check.agrees_with_fit`)
+    fills nothing: the fit, though rejected, lies near the hand (in tuning, capsule hands and
+    pinch/random/object renders other than the benchmark's, at most 31 mm where the fills
+    were right), so such a detection is a wrong one (a held-out power grasp's first found
+    frame: all five fills 88-124 mm off, the detection 44 mm from the fit); 0: off."""
+    fill_epipolar_px: float = 0.0
+    """[px] on a frame without an accepted fit, a detected tip whose left and right keypoints
+    lie farther than this off each other's epipolar lines (symmetric distance,
+    `fill_check.tip_epipolar`) fills nothing: the views put it on different points. In tuning
+    every fill above 5 px was 13-174 mm off (none within 10 mm), but such tips are visible
+    ones, and withholding them lowers the share of visible tips reported: at 5 px
+    bench_vs_mediapipe's capsule hand went 100 -> 92 % (p90 37.4 -> 18.7 mm, under
+    MediaPipe-stereo's 31.7), its pinch 100 -> 98.6 % (p90 8.65 -> 7.73), at 12 px the
+    capsule 94 %. Off by default (0) while the share goal (>= 98 %) outranks the p90 one."""
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
     """How the views' detections are paired."""
 
@@ -161,6 +179,8 @@ class FusionConfig:
         check_positive(self, ("anchor_gate", "fill_gate"), "FusionConfig.")
         check_at_least(self.weak_rms_px, 0, "FusionConfig.weak_rms_px", "px")
         check_at_least(self.anchor_sigma, 0, "FusionConfig.anchor_sigma", "m")
+        check_at_least(self.fill_fit_gate, 0, "FusionConfig.fill_fit_gate", "m")
+        check_at_least(self.fill_epipolar_px, 0, "FusionConfig.fill_epipolar_px", "px")
 
 
 class DetectedHand(NamedTuple):
@@ -616,6 +636,7 @@ class DetectorFusion:
         fitted: np.ndarray | None,
         contour3d: np.ndarray | None = None,
         palm_pose: np.ndarray | None = None,
+        rejected: np.ndarray | None = None,
     ) -> Resolved:
         """Fill the tips neither the contour nor the fit measured from the detection,
         or, on a frame without one but with an accepted fit, from the last detection
@@ -628,6 +649,8 @@ class DetectorFusion:
                 detection), or None without one.
             contour3d: (M, 3) [m] the triangulated contour, for `refine_radius`.
             palm_pose: (4, 4) this frame's palm pose (hand_to_left [m]), for the hold.
+            rejected: (21, 3) [m] this frame's rejected fit's keypoints, or None: a
+                detection far from them fills nothing (``fill_fit_gate``).
         """
         palm = (
             None
@@ -656,6 +679,10 @@ class DetectorFusion:
             close = np.linalg.norm(fitted - d, axis=1) <= self.config.fill_gate
             fill &= close
             value = fitted
+        elif det is not None:  # nothing else checks a detected value (`fill_check`)
+            fill &= consistent_tips(self.rig, det, self.config.fill_epipolar_px)
+            if not agrees_with_fit(det, rejected, self.config.fill_fit_gate):
+                fill[:] = False
         value = np.array(value, dtype=np.float64)
         r = self.config.refine_radius
         # only a detected value moves onto the outline: an accepted fit's tip is already
