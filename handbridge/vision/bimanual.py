@@ -76,6 +76,7 @@ from handbridge.vision.hand_assignment import (
     stereo_candidates,
 )
 from handbridge.vision.observation import BimanualObservation, HandObservation
+from handbridge.vision.side_budget import SpareBudget
 from handbridge.vision.side_test import SideTest
 from handbridge.vision.skin import SkinModel
 from handbridge.vision.tracker import HandTracker, check_image
@@ -126,6 +127,7 @@ class BimanualTracker:
             for i, s in enumerate(HAND_SIDES)
         )
         self.sides = SideTest((spares[0], spares[1]), cfg.side_frames)
+        self.spare_budget = SpareBudget()  # spare fits a settled side test skips
         self.conflict = False  # the side test called both hands the same side
         self._retesting = False  # both side tests run again (`_retest_sides`)
         self._found_conflict = False  # the tests run again called a conflict
@@ -243,7 +245,8 @@ class BimanualTracker:
                 adapt=adapt,
                 track_id=slot.track_id,
             )
-            self.sides.measure(s, tr, left, right, (bl, br), idx, t, flags, exclude)
+            if not self.spare_budget.skip(self.sides, s, tr):  # a settled test fits no spare
+                self.sides.measure(s, tr, left, right, (bl, br), idx, t, flags, exclude)
             if self._off(s, o, c, new[s], t):
                 # the hand's palm left its blobs or jumped from its prediction (a fit to a
                 # sliver of a hidden hand, or to the other hand's blob): not this hand
