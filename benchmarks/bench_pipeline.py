@@ -15,6 +15,11 @@ Memory: the full loop (with simulation) runs over ``--memory-frames`` frames (th
 rendered frames played forward and back, so the motion stays continuous); the resident
 set size is sampled every few hundred frames and must stay flat; the peak RSS is
 printed. Timings on a machine shared with other work are pessimistic.
+
+``--hands 2``: the two-hand loop (`handbridge.pipeline_bimanual`: both hands tracked,
+IK, the pair of robots retargeted, each hand's safety, the pair guard) on a bimanual
+render (``--sequence``, default ``wave_and_pinch``; ``--seed``), against the two-hand
+tracker alone; the goal is <= 25 ms p95 (issue 18). No memory run.
 """
 
 from __future__ import annotations
@@ -73,7 +78,13 @@ def main() -> None:
     parser.add_argument("--latency-frames", type=int, default=300, help="frames timed")
     parser.add_argument("--memory-frames", type=int, default=3000)
     parser.add_argument("--method", choices=("dtw", "icp"), default="dtw")
+    parser.add_argument("--hands", type=int, choices=(1, 2), default=1)
+    parser.add_argument("--seed", type=int, default=14, help="bimanual render seed (--hands 2)")
+    parser.add_argument("--robot", default="allegro", help="robot pair (--hands 2)")
     args = parser.parse_args()
+    if args.hands == 2:
+        bimanual(args)
+        return
 
     source = SyntheticSource(sequence=args.sequence, frames=args.frames, masks=False)
     frames = [f.without_truth() for f in source]
@@ -157,6 +168,71 @@ def main() -> None:
         f"peak RSS: {peak_rss_mb():.0f} MiB (includes the {len(frames)} rendered frames held "
         f"for the run, {len(frames) * 2 * w * h * 3 / 2**20:.0f} MiB)"
     )
+
+
+def bimanual(args: argparse.Namespace) -> None:
+    """The two-hand loop's latency and CPU time per frame against its tracker alone."""
+    from handbridge.pipeline_bimanual import BimanualLoop, BimanualLoopConfig
+    from handbridge.render.bimanual import BimanualSource
+
+    sequence = "wave_and_pinch" if args.sequence == "waving" else args.sequence
+    source = BimanualSource(sequence=sequence, frames=args.frames, seed=args.seed)
+    frames = [f.without_truth() for f in source]
+    fps, rig = source.config.fps, source.rig
+    source.close()
+    w, h = frames[0].left.shape[1], frames[0].left.shape[0]
+    method = args.method
+    # Baseline: the two-hand tracker alone, same frames, same process.
+    loop = BimanualLoop(BimanualLoopConfig(robot=args.robot, method=method, simulate=False), rig)
+    tracker_wall, tracker_cpu = [], []
+    for f in frames:
+        t0, c0 = time.perf_counter(), time.process_time()
+        loop.tracker.observe(f)
+        tracker_wall.append(time.perf_counter() - t0)
+        tracker_cpu.append(time.process_time() - c0)
+    loop.close()
+    # The chain frame -> pair command (fresh stages), with the pair simulation after it.
+    loop = BimanualLoop(BimanualLoopConfig(robot=args.robot, method=method), rig)
+    pipe = loop.pipeline(ping_pong(frames, args.latency_frames, fps))
+    lat: list[float] = []
+    loop_cpu: list[float] = []
+    c_prev = time.process_time()
+    for r in pipe.run():
+        c = time.process_time()
+        loop_cpu.append(c - c_prev)
+        c_prev = c
+        lat.append(r.latency)
+    summary = pipe.summary()
+    tracked = pipe.hand_frames
+    loop.close()
+    latencies = np.array(lat)
+    print(
+        f"two-hand end-to-end latency, frame arrival -> pair command ({args.robot} pair), "
+        f"{w}x{h}, {args.latency_frames} frames ({len(frames)} rendered {sequence} seed "
+        f"{args.seed}, played forward and back), method {method}; hands tracked L/R "
+        f"{tracked[0]}/{tracked[1]}"
+    )
+    print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    print(f"{'':<28} {'median ms':>10} {'p95 ms':>10} {'ratio':>7}")
+    base_med, base_p95 = stats_ms(np.asarray(tracker_wall))
+    print(f"{'tracker alone (baseline)':<28} {base_med:>10.2f} {base_p95:>10.2f} {1.0:>7.2f}")
+    for stage, st in summary.items():
+        if stage in ("wait", "sinks", "latency"):
+            continue
+        print(f"{'  ' + stage:<28} {st.median * 1e3:>10.2f} {st.p95 * 1e3:>10.2f}")
+    lat_med, lat_p95 = stats_ms(latencies)
+    print(f"{'latency (chain)':<28} {lat_med:>10.2f} {lat_p95:>10.2f} {lat_p95 / base_p95:>7.2f}")
+    warm = int(fps)  # the first second: the tracks start and their side tests run
+    steady_med, steady_p95 = stats_ms(latencies[warm:])
+    label = f"  after the first {warm} frames"
+    print(f"{label:<28} {steady_med:>10.2f} {steady_p95:>10.2f} {steady_p95 / base_p95:>7.2f}")
+    goal = "meets" if lat_p95 <= 25.0 else "MISSES"
+    print(f"goal p95 <= 25 ms: {goal} ({lat_p95:.2f} ms)")
+    cpu_med, cpu_p95 = stats_ms(np.asarray(tracker_cpu))
+    print(f"process CPU time per frame   {'median ms':>10} {'p95 ms':>10}")
+    print(f"{'tracker alone':<28} {cpu_med:>10.2f} {cpu_p95:>10.2f}")
+    loop_med, loop_p95 = stats_ms(np.asarray(loop_cpu))
+    print(f"{'whole loop (chain + sim)':<28} {loop_med:>10.2f} {loop_p95:>10.2f}")
 
 
 if __name__ == "__main__":
