@@ -41,6 +41,7 @@ from handbridge.vision.model_fit import (
     SilhouetteFitter,
     prepare_silhouette,
 )
+from handbridge.vision.sliver_tips import sliver_tips, with_sliver_tips
 from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.views import View, ViewProcessor
 
@@ -100,6 +101,7 @@ class FitDriver:
         self.rig = rig
         self.config = config
         self._views = views
+        self._sliver = config.sliver_tips
         self.shape: FitShape | None = None  # the outline's shape (`set_shape`)
         self.set_model(model)
         # this frame's fit and the silhouettes it explains, or None (see `update`)
@@ -583,8 +585,13 @@ class FitDriver:
             support &= ~lose
             outlined &= ~lose
             verdict[lose & np.isin(verdict, ("fit", "outlined"))] = "overlap"
+        # a withheld tip shown in one view by a sliver only: measured at its far end
+        ask = ~seen & ~support & ~outlined & np.isin(verdict, ("occluder", "mask"))
+        cut, shown = sliver_tips(self.rig, (vl, vr), views, fit.keypoints, ask, self._sliver)
+        verdict[shown] = "sliver"
         self.last_verdict = tuple(str(v) for v in verdict)
-        return self._merged(est, fit, views, support, mode, palm_bad, outlined, (vl, vr))
+        est = self._merged(est, fit, views, support, mode, palm_bad, outlined, (vl, vr))
+        return with_sliver_tips(est, cut, shown, MODEL_FIT_CONFIDENCE)
 
     def _merged(
         self,
@@ -664,6 +671,7 @@ VERDICTS: tuple[str, ...] = (
     "contour",
     "fit",
     "outlined",
+    "sliver",
     "mask",
     "occluder",
     "crossed",
@@ -675,11 +683,12 @@ VERDICTS: tuple[str, ...] = (
 )
 """Why `FitDriver.update` reports a tip or not (``last_verdict``): measured by the
 contour; reported from the fit; reported from the fit though the occluder test withheld
-it (on both hand masks), its finger on the outline in both views (``fit.report_outlined``); withheld
-by the fit's evidence (its tip-sphere centre off a hand mask, beside an object without
-the outline showing it, crossed with a neighbour, fitted into another finger's tip with
-fewer contour points of its own, not a fitted finger of a partial fit);
-no accepted fit this frame (rejected, waiting after a failed cold search, not run)."""
+it (on both hand masks), its finger on the outline in both views (``fit.report_outlined``);
+measured at the far end of a sliver beyond an object (`sliver_tips`); withheld by the
+fit's evidence (its tip-sphere centre off a hand mask, beside an object without the
+outline showing it, crossed with a neighbour, fitted into another finger's tip with
+fewer contour points of its own, not a fitted finger of a partial fit); no accepted fit
+this frame (rejected, waiting after a failed cold search, not run)."""
 
 
 _SLIVER_MARGIN = 0.03

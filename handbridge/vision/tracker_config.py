@@ -16,6 +16,7 @@ from handbridge.vision.hand_size import HandSizeConfig
 from handbridge.vision.model_fit import ModelFitConfig
 from handbridge.vision.palm import PalmConfig
 from handbridge.vision.skin import SkinConfig
+from handbridge.vision.sliver_tips import SliverTipConfig
 from handbridge.vision.tracking import TrackingConfig
 
 
@@ -84,6 +85,9 @@ class TrackerConfig:
     fingertip showing 2-4 px beyond an object's edge in one view (15-30 px^2; it left
     that view's fit silhouette without the tip and the tip withheld as off the mask, or
     fitted 5-10 mm off). Up to ``part_area``; 0: no slivers."""
+    sliver_tips: SliverTipConfig = field(default_factory=SliverTipConfig)
+    """A fingertip the fit withholds that shows in one view only as a sliver beyond an
+    object: measured at the sliver's far end (`handbridge.vision.sliver_tips`)."""
     skin: SkinConfig = field(default_factory=SkinConfig)
     """Settings of the skin classifier (`handbridge.vision.skin`)."""
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
