@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import replace
+from functools import partial
 from typing import TYPE_CHECKING
 
 import cv2
@@ -101,7 +102,7 @@ class FitDriver:
         self.rig = rig
         self.config = config
         self._views = views
-        self._sliver = config.sliver_tips
+        self._sliver = partial(sliver_tips, rig, config.sliver_tips)
         self.shape: FitShape | None = None  # the outline's shape (`set_shape`)
         self.set_model(model)
         # this frame's fit and the silhouettes it explains, or None (see `update`)
@@ -585,9 +586,8 @@ class FitDriver:
             support &= ~lose
             outlined &= ~lose
             verdict[lose & np.isin(verdict, ("fit", "outlined"))] = "overlap"
-        # a withheld tip shown in one view by a sliver only: measured at its far end
-        ask = ~seen & ~support & ~outlined & np.isin(verdict, ("occluder", "mask"))
-        cut, shown = sliver_tips(self.rig, (vl, vr), views, fit.keypoints, ask, self._sliver)
+        ask = ~seen & ~support & ~outlined & np.isin(verdict, ("occluder", "mask"))  # slivers
+        cut, shown = self._sliver((vl, vr), views, fit.keypoints, self._tip_radii, ask)
         verdict[shown] = "sliver"
         self.last_verdict = tuple(str(v) for v in verdict)
         est = self._merged(est, fit, views, support, mode, palm_bad, outlined, (vl, vr))

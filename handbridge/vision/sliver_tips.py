@@ -6,11 +6,14 @@ pixel of disparity is about 7 mm at 0.6 m).
 
 `sliver_tips` measures such a tip directly: the end of the part along the fitted finger's
 direction in that view, the end of the hand's own outline (`Silhouette.outline`, the
-object's edge left out) near the fitted tip in the other, triangulated. The measurement
-is kept only at its expected depth: its distance from the fitted finger's distal joint
-within ``bone_tol`` of the model's distal bone (the measured point then lies where the
-finger can reach; a wrong pairing puts it centimetres nearer or farther).
-Units: pixels in the images, metres in space.
+object's edge left out) near the fitted tip in the other, triangulated. Both ends show the
+tip sphere's rim where the bone's direction, square to the line of sight, leaves it; the
+tip is one tip radius from the sphere's centre along the bone (for a finger turned 30
+degrees toward the cameras about 4 mm from that rim point, in tuning the measured tips'
+mean error 4.8 -> 2.5 mm). The measurement is kept only at its expected depth: the rim
+point's distance from the fitted distal joint within ``bone_tol`` of the model's distal
+bone (the measured point then lies where the finger can reach; a wrong pairing puts it
+a centimetre or more nearer or farther). Units: pixels in the images, metres in space.
 """
 
 from __future__ import annotations
@@ -69,6 +72,17 @@ def _end(points: np.ndarray, direction: np.ndarray, end_px: float) -> np.ndarray
     return np.asarray(points[s >= s.max() - end_px].mean(axis=0))
 
 
+def _rim_to_end(point: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(3,) the step, in tip radii, from the rim of a tip sphere seen at ``point`` (3,)
+    [m] (where the bone's direction ``axis`` (3,) (unit), square to the line of sight,
+    leaves the sphere: what both views' outline ends show) to the sphere's end along
+    ``axis`` (the tip); zero for a bone along the line of sight."""
+    sight = point / max(float(np.linalg.norm(point)), 1e-9)
+    rim = axis - float(axis @ sight) * sight
+    n = float(np.linalg.norm(rim))
+    return axis - rim / n if n > 1e-6 else np.zeros(3)
+
+
 def _sliver_near(view: View, uv: np.ndarray, near_px: float) -> np.ndarray | None:
     """The contour (N, 2) [px] of the sliver of ``view`` (a part, `View.parts`, on
     `View.slivers`) nearest the image point ``uv`` (2,), if it comes within ``near_px``
@@ -90,11 +104,12 @@ def _sliver_near(view: View, uv: np.ndarray, near_px: float) -> np.ndarray | Non
 
 def sliver_tips(
     rig: StereoRig,
+    config: SliverTipConfig,
     views: tuple[View, View],
     silhouettes: tuple[Silhouette, Silhouette],
     keypoints: np.ndarray,
+    radii: np.ndarray,
     wanted: np.ndarray,
-    config: SliverTipConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fingertips measured at the far end of a part shown beside an object in one view.
 
@@ -104,16 +119,18 @@ def sliver_tips(
     view (where no part is that near) the end along that view's direction of the hand's
     own outline points (``silhouettes``' ``outline``) within ``window_px`` of the fitted
     tip; the two ends, within ``epipolar_px`` of each other's epipolar line,
-    triangulated. Kept where the measured point's distance from the fitted distal joint
+    triangulated (the tip sphere's rim) and moved to the sphere's end along the fitted
+    bone (``radii``). Kept where the rim point's distance from the fitted distal joint
     is within ``bone_tol`` of the fitted distal bone's length.
 
     Args:
         rig: the stereo rig (left camera frame).
+        config: the settings.
         views: left and right `View` (their parts, full-image px).
         silhouettes: left and right `Silhouette` of the fit (their ``outline``).
         keypoints: (21, 3) [m] the fitted hand's keypoints.
-        wanted: (5,) bool the fingers (FINGERS order) to measure.
-        config: the settings.
+        radii: (5,) [m] the fingers' tip radii (FINGERS order).
+        wanted: (5,) bool the fingers to measure.
 
     Returns:
         (5, 3) [m] the measured tips (NaN where none) and (5,) bool where one was kept.
@@ -151,9 +168,9 @@ def sliver_tips(
             p = rig.triangulate(ends[0][None], ends[1][None], "midpoint")[0]
             if not np.isfinite(p).all():
                 continue
-            bone = float(np.linalg.norm(tips[f] - dips[f]))
+            bone = max(float(np.linalg.norm(tips[f] - dips[f])), 1e-9)
             if abs(float(np.linalg.norm(p - dips[f])) - bone) <= config.bone_tol:
-                out[f] = p
+                out[f] = p + float(radii[f]) * _rim_to_end(p, (tips[f] - dips[f]) / bone)
                 ok[f] = True
     return out, ok
 
