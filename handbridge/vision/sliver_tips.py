@@ -52,9 +52,10 @@ class SliverTipConfig:
     """[px] the two ends must lie this close to each other's epipolar line (the far end
     of the finger seen in the other view, not a neighbour's tip or a knuckle of the
     outline near the fitted tip; mismatched ends were 3.4-5.6 px apart) (> 0)."""
-    bone_tol: float = 0.004
-    """[m] the measured tip's distance from the fitted distal joint must be within this of
-    the model's distal bone length (its expected depth) (> 0)."""
+    bone_tol: float = 0.005
+    """[m] the measured rim point's distance from the fitted distal joint must be within
+    this of the model's distal bone length (its expected depth) (tuning: 4-6 mm kept as
+    many tips, 8 mm two more 10 mm off; > 0)."""
 
     def __post_init__(self) -> None:
         for name in ("near_px", "window_px", "epipolar_px", "bone_tol"):
