@@ -10,7 +10,8 @@ from 0.18 m), and told the default 0.18 m with no estimate (today's ``track`` wi
 ``--hand-length``). Prints the median tip error of the seen tips of each [mm], the
 ratio estimate / true length (goal <= 1.3), the estimate it ended with, and the
 observe time with and without the estimate (median, p95, mean over all tracked frames;
-timings on a shared machine are noisy, compare within one run only). Then
+wall and process CPU; timings on a shared machine are noisy, compare within one run
+only). Then
 `calibrate_profile` (``handbridge hand calibrate``) on a 2-second open-hand clip (60
 frames at 30 fps, waving) per size and side: the recovered length and its error (goal
 within 3 %).
@@ -78,23 +79,28 @@ def _render(cfg: Any, rig: Any) -> list[Any]:
         return list(src)
 
 
-def _track(frames: list[Any], rig: Any, cfg: Any) -> tuple[np.ndarray, float, np.ndarray]:
-    """Seen-tip errors (N,) [m], the final model length [m], observe times (T,) [s]."""
+def _track(
+    frames: list[Any], rig: Any, cfg: Any
+) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """Seen-tip errors (N,) [m], the final model length [m], observe times (T,) [s], wall
+    and process CPU."""
     from handbridge.vision import HandTracker
 
     tracker = HandTracker(rig, cfg)
     errs: list[np.ndarray] = []
     times: list[float] = []
+    cpu: list[float] = []
     for fr in frames:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         obs = tracker.observe(fr.without_truth())
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         if not obs.has_hand or not obs.tips_seen.any():
             continue
         seen = obs.tips_seen
         errs.append(np.linalg.norm(obs.tips[seen] - fr.truth.tips_left[seen], axis=1))
     e = np.concatenate(errs) if errs else np.full(1, np.nan)
-    return e, tracker.model.hand_length, np.asarray(times)
+    return e, tracker.model.hand_length, np.asarray(times), np.asarray(cpu)
 
 
 def main() -> None:
@@ -133,6 +139,8 @@ def main() -> None:
     ratios = []
     t_true: list[np.ndarray] = []
     t_est: list[np.ndarray] = []
+    c_true: list[np.ndarray] = []
+    c_est: list[np.ndarray] = []
     for seq in args.sequences.split(","):
         for side in SIDES:
             for length in SIZES:
@@ -142,23 +150,31 @@ def main() -> None:
                     background="clutter", effects=noise, seed=seed,
                 )  # fmt: skip
                 frames = _render(cfg, rig)
-                true_e, _, tt = _track(frames, rig, TrackerConfig(side=side, hand_length=length))  # type: ignore[arg-type]
-                est_e, est_l, te = _track(
+                true_cfg = TrackerConfig(side=side, hand_length=length)  # type: ignore[arg-type]
+                true_e, _, tt, ct = _track(frames, rig, true_cfg)
+                est_e, est_l, te, ce = _track(
                     frames,
                     rig,
                     TrackerConfig(side=side, estimate_size=True),  # type: ignore[arg-type]
                 )
-                def_e, _, _ = _track(frames, rig, TrackerConfig(side=side))  # type: ignore[arg-type]
+                def_e, _, _, _ = _track(frames, rig, TrackerConfig(side=side))  # type: ignore[arg-type]
                 t, e, d = (float(np.nanmedian(x)) * 1e3 for x in (true_e, est_e, def_e))
                 ratios.append(e / t)
                 t_true.append(tt)
                 t_est.append(te)
+                c_true.append(ct)
+                c_est.append(ce)
                 print(
                     f"{seq:<12} {side:<5} {length:5.2f} {t:6.2f} {e:6.2f} {e / t:6.2f} "
                     f"{d:6.2f} {est_l:8.4f}"
                 )
     r = np.asarray(ratios)
-    for label, ts in (("true length", t_true), ("estimated", t_est)):
+    for label, ts in (
+        ("true length", t_true),
+        ("estimated", t_est),
+        ("true, CPU", c_true),
+        ("estim., CPU", c_est),
+    ):
         v = np.concatenate(ts) * 1e3
         print(
             f"observe ms, {label:<11}: median {np.median(v):6.2f}  p95 "

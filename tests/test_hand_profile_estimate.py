@@ -40,7 +40,8 @@ def test_tracker_converges_to_the_hands_length_with_bounded_state(depth_points: 
         assert "hand_size" in obs.timings
     sizer = tracker.sizer
     assert sizer is not None and sizer.known
-    assert sizer.samples == 3  # memory bounds the state
+    # memory bounds the state (past the provisional first measurements)
+    assert sizer.samples == size.provisional + 3
     # started 12 % off; the estimate and the model it tracks with end within 1 %
     assert abs(sizer.hand_length / 0.205 - 1.0) < 0.01
     assert abs(tracker.model.hand_length / 0.205 - 1.0) < 0.01

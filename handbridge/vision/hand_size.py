@@ -76,9 +76,10 @@ class HandSizeConfig:
     """Once known, every ``every``-th offered fit is measured."""
     memory: int = 60
     """Per-frame measurements kept (their median is the estimate)."""
-    hysteresis: float = 0.005
+    hysteresis: float = 0.002
     """The tracker's hand model is rebuilt when the estimate differs from its length by more than
-    this fraction (0.005: 0.5 %)."""
+    this fraction (0.002: 0.2 %; a model 0.25 % off already doubled the median tip error of
+    some power grasps, so 0.5 % held a poor estimate)."""
     jump: float = 0.04
     """Before ``min_frames``, a difference above this fraction rebuilds the model at once (a
     model far off fits the hand badly or not at all)."""
@@ -90,12 +91,16 @@ class HandSizeConfig:
     offer_rms_px: float = 5.0
     """[px] before the size is known, fits of the tracker up to this rms are measured (afterwards
     only accepted ones)."""
-    depth_points: int = 0
-    """With at least this many triangulated contour points (> 0), a frame's size is chosen by the
-    stereo depth (the contour nearest the model's surface) instead of the silhouette rms; 0
-    (default): the rms always. The rms reads hands seen from the side (a power grasp) 0.5-1 %
-    small; the depth (3-point parabola on a 1 % grid) read bench_hand_size's hands 0.3-0.5 %
-    large and tracked worse there, so it is off."""
+    depth_points: int = 20
+    """With at least this many triangulated contour points (> 0), a frame's size is also read by
+    the stereo depth (the contour nearest the model's surface) and blended with the silhouette
+    rms's (``depth_weight``); 0: the rms alone. The rms reads hands seen from the side or
+    curled round a grasp 0.3-0.6 % small (power grasp, moving object), the depth alone read the
+    open hands of rotating, pushing and pinch 0.3-0.7 % large once tracked."""
+    depth_weight: float = 0.5
+    """With the depth in use (``depth_points``), a frame's length is the geometric mean of the
+    depth's best length and the rms's, weighted by this (0.5: the two alike; 1: the depth's
+    alone)."""
     max_flexion: float = 0.4
     """[rad] once the size is known, a frame whose fitted fingers (index..little) are flexed more
     than this on average (MCP and PIP) is not measured: bent fingers can take up a wrong length,
@@ -123,6 +128,11 @@ class HandSizeConfig:
     (the cold search's next refined starts: at a wrong size the pose of least rms is often a
     distorted one, and a search from it finds no length that explains the frame); 0: from
     the fit alone."""
+    provisional: int = 5
+    """The first this many kept measurements steer the model (``jump``) but are dropped from the
+    estimate once ``min_frames`` later ones are held: they are taken on the first frames of the
+    track, from poses fitted at a wrong size and not yet settled, and a poor one (a distorted
+    cold pose) would otherwise be held by the ``hysteresis``; 0: every measurement counts."""
     settle_after: int = 10
     """[frames] without any size measurement after which the size counts as settled (a hand
     no size explains within ``max_rms_px``: its shape is measured at the model's size)."""
@@ -154,8 +164,12 @@ class HandSizeConfig:
             )
         if self.others < 0:
             raise ConfigError(f"others must be >= 0, got {self.others}")
+        if self.provisional < 0:
+            raise ConfigError(f"provisional must be >= 0, got {self.provisional}")
         if self.settle_after < 1:
             raise ConfigError(f"settle_after must be >= 1, got {self.settle_after}")
+        if not 0.0 <= self.depth_weight <= 1.0:
+            raise ConfigError(f"depth_weight must be within [0, 1], got {self.depth_weight}")
         if self.depth_points < 0:
             raise ConfigError(f"depth_points must be >= 0, got {self.depth_points}")
         if not self.max_flexion > 0.0:
@@ -210,6 +224,7 @@ class HandSizeEstimator:
         )
         self._fitters: OrderedDict[float, SilhouetteFitter] = OrderedDict()
         self._samples: deque[float] = deque(maxlen=self.config.memory)
+        self._early: list[float] = []  # the provisional measurements (``config.provisional``)
         self._offered = 0
         self._last = -(2**62)
         self._edge = False  # the last search's best length lay at its edge
@@ -224,14 +239,21 @@ class HandSizeEstimator:
     @property
     def hand_length(self) -> float:
         """[m] the current estimate (the starting model's length before any sample)."""
-        if not self._samples:
-            return self._model_length
-        return float(np.median(np.asarray(self._samples)))
+        counted = self._counted()
+        return float(np.median(counted)) if len(counted) else self._model_length
+
+    def _counted(self) -> np.ndarray:
+        """(S,) [m] the measurements the estimate is the median of: the later ones once
+        ``config.min_frames`` are held, until then the provisional ones with them."""
+        later = np.asarray(self._samples, dtype=np.float64)
+        if len(later) >= self.config.min_frames:
+            return later
+        return np.concatenate([np.asarray(self._early, dtype=np.float64), later])
 
     @property
     def samples(self) -> int:
-        """Per-frame measurements held (at most ``config.memory``)."""
-        return len(self._samples)
+        """Per-frame measurements held (at most ``config.memory`` past the provisional ones)."""
+        return len(self._samples) + len(self._early)
 
     @property
     def known(self) -> bool:
@@ -241,18 +263,19 @@ class HandSizeEstimator:
     @property
     def spread(self) -> float:
         """[m] median absolute deviation of the held measurements (0 without any)."""
-        if not self._samples:
+        s = self._counted()
+        if not len(s):
             return 0.0
-        s = np.asarray(self._samples)
         return float(np.median(np.abs(s - np.median(s))))
 
     def lengths(self) -> np.ndarray:
-        """(S,) [m] the held per-frame measurements, oldest first."""
-        return np.asarray(self._samples, dtype=np.float64)
+        """(S,) [m] the per-frame measurements the estimate counts, oldest first."""
+        return self._counted()
 
     def reset(self) -> None:
         """Forget every measurement (the fitters stay cached)."""
         self._samples.clear()
+        self._early.clear()
         self._offered = 0
         self._last = -(2**62)
         self._edge = False
@@ -268,7 +291,7 @@ class HandSizeEstimator:
     def missed(self) -> None:
         """A frame gave no measurement (no fit offered, or `offer` kept none): counts
         toward the next probe (``config.probe_after``) while none is held."""
-        if not self._samples:
+        if not (self._samples or self._early):
             self._misses += 1
             self._unmeasured += 1
 
@@ -277,7 +300,9 @@ class HandSizeEstimator:
         """The size is `known`, or ``config.settle_after`` frames gave no measurement and
         none is held (the hand's outline shape is measured from then on: earlier, a shape
         search would take up the size's error)."""
-        return self.known or (not self._samples and self._unmeasured >= self.config.settle_after)
+        return self.known or (
+            not (self._samples or self._early) and self._unmeasured >= self.config.settle_after
+        )
 
     def wants(self) -> bool:
         """Whether the next offered fit will be measured (the schedule, see the config)."""
@@ -343,16 +368,13 @@ class HandSizeEstimator:
             if use_depth:
                 depth[i] = float(np.median(np.abs(fitter.surface_distance(r.keypoints, pts))))
             poses.append(p)
-        score = np.where(np.isfinite(depth), depth, np.inf) if use_depth else rms
-        i = int(np.argmin(score))
+        i, best = _least(lengths, rms)
+        if use_depth:
+            j, by_depth = _least(lengths, np.where(np.isfinite(depth), depth, np.inf))
+            w = self.config.depth_weight
+            best = float(np.exp((1.0 - w) * np.log(best) + w * np.log(by_depth)))
+            i = j if w >= 0.5 else i
         interior = 0 < i < len(lengths) - 1
-        best = float(lengths[i])
-        if interior and np.isfinite(score[i - 1 : i + 2]).all():
-            x = np.log(lengths[i - 1 : i + 2])
-            c = np.square(score[i - 1 : i + 2])
-            a, b, _ = np.polyfit(x - x[1], c, 2)
-            if a > 0.0:
-                best = float(np.exp(x[1] + np.clip(-b / (2.0 * a), x[0] - x[1], x[2] - x[1])))
         grid = np.asarray(lengths, dtype=np.float64)
         return SizeSample(best, rms, depth, grid, interior, poses[i])
 
@@ -385,7 +407,7 @@ class HandSizeEstimator:
         if not self.wants():
             return None
         self._last = self._offered
-        wide = not self._samples or self._edge
+        wide = not (self._samples or self._early) or self._edge
         sample = self.measure(views, pose, self.grid(fine=not wide), points)
         for other in others[: self.config.others] if wide and not fit.accepted else ():
             alt = self.measure(views, other, self.grid(fine=False), points)
@@ -399,7 +421,10 @@ class HandSizeEstimator:
             return None
         if self.known and self._flexion(sample.pose) > self.config.max_flexion:
             return None  # once known, only open hands refine it
-        self._samples.append(sample.hand_length)
+        if len(self._early) < self.config.provisional:
+            self._early.append(sample.hand_length)
+        else:
+            self._samples.append(sample.hand_length)
         return sample
 
     def rescale(self, model_length: float) -> float | None:
@@ -408,7 +433,7 @@ class HandSizeEstimator:
         Args:
             model_length: [m] the length of the model the tracker tracks with now.
         """
-        if not self._samples:
+        if not (self._samples or self._early):
             return self._next_probe()
         est = self.hand_length
         off = abs(est / model_length - 1.0)
@@ -433,8 +458,26 @@ class HandSizeEstimator:
         return self._model_length
 
 
-CALIBRATION: HandSizeConfig = HandSizeConfig(every=1, memory=900)
-"""`calibrate_profile`'s settings: every usable frame measured, up to 900 kept."""
+def _least(lengths: np.ndarray, score: np.ndarray) -> tuple[int, float]:
+    """The grid index of least ``score`` (P,) over ``lengths`` (P,) [m], and the length [m]
+    of least score: a parabola in log length through it and its neighbours (of the
+    squared score), when it lies inside the grid."""
+    i = int(np.argmin(score))
+    best = float(lengths[i])
+    if 0 < i < len(lengths) - 1 and np.isfinite(score[i - 1 : i + 2]).all():
+        x = np.log(lengths[i - 1 : i + 2])
+        c = np.square(score[i - 1 : i + 2])
+        a, b, _ = np.polyfit(x - x[1], c, 2)
+        if a > 0.0:
+            best = float(np.exp(x[1] + np.clip(-b / (2.0 * a), x[0] - x[1], x[2] - x[1])))
+    return i, best
+
+
+CALIBRATION: HandSizeConfig = HandSizeConfig(
+    every=1, memory=900, depth_points=0, provisional=0, hysteresis=0.005
+)
+"""`calibrate_profile`'s settings: every usable frame measured, up to 900 kept, by the
+silhouette rms alone (an open hand held before the cameras: the rms read it within 0.1 %)."""
 
 
 class Calibration(NamedTuple):
