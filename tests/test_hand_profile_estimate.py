@@ -102,6 +102,49 @@ def test_estimator_probes_other_sizes_while_nothing_is_measured() -> None:
         assert off.rescale(0.18) is None
 
 
+def test_a_side_seen_hand_in_a_power_grasp_is_sized_within_a_quarter_percent() -> None:
+    """A 0.21 m right hand seen from the side, closing into a power grasp on clutter with
+    pixel noise, the size not given: the silhouette rms alone reads it about 0.5 % small and
+    a model that far off doubles the tip error (and the 0.5 % hysteresis held it); the
+    depth read alongside, past the provisional first measurements, ends within 0.25 %."""
+    from handbridge.render.effects import SensorEffects
+
+    cfg = SyntheticConfig(
+        sequence="power_grasp",
+        frames=12,
+        side="right",
+        hand_length=0.21,
+        background="clutter",
+        effects=SensorEffects(noise_sigma=2.0),
+        seed=706,
+    )
+    rig = default_rig()
+    with SyntheticSource(cfg, rig=rig) as src:
+        frames = list(src)
+    tracker = HandTracker(rig, TrackerConfig(side="right", estimate_size=True))
+    for fr in frames:
+        tracker.observe(fr.without_truth())
+    assert abs(tracker.model.hand_length / 0.21 - 1.0) < 0.0025
+
+
+def test_provisional_measurements_leave_the_estimate_once_later_ones_are_held() -> None:
+    """A poor first measurement (a distorted cold pose) steers the model at first, but the
+    estimate is the later measurements' once ``min_frames`` of them are held, and the
+    model is rebuilt at it although it lies within 0.5 % of the first."""
+    model = HandModel.default(hand_length=0.18)
+    cfg = HandSizeConfig(provisional=1, min_frames=3)
+    est = HandSizeEstimator(default_rig(), model, cfg)
+    est._early.append(0.2175)
+    assert est.hand_length == 0.2175 and est.rescale(0.18) == 0.2175
+    est._samples.extend([0.2184, 0.2186])
+    assert est.hand_length == pytest.approx(0.2184) and not est.known  # all three count
+    est._samples.append(0.2185)
+    assert est.known and est.hand_length == pytest.approx(0.2185)
+    assert est.rescale(0.2175) == pytest.approx(0.2185)
+    np.testing.assert_allclose(est.lengths(), [0.2184, 0.2186, 0.2185])
+    assert est.samples == 4
+
+
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
@@ -112,6 +155,8 @@ def test_estimator_probes_other_sizes_while_nothing_is_measured() -> None:
         ({"refits": 0}, "refits >= 1"),
         ({"max_flexion": 0.0}, "max_flexion must be > 0"),
         ({"depth_points": -1}, "depth_points must be >= 0"),
+        ({"depth_weight": 1.5}, "depth_weight must be within"),
+        ({"provisional": -1}, "provisional must be >= 0"),
         ({"probe_after": -1}, "probe_after >= 0"),
         ({"probe_steps": (0.1, 0.6)}, "probe_steps within"),
     ],
