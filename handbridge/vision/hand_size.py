@@ -11,20 +11,25 @@ spans +-``search_span`` and is followed by a fine one around its best length; ea
 fit warm-started from the tracker's pose, no restarts; for a rejected cold fit also from
 the cold search's other refined starts, the pose at a wrong size of least rms being often
 a distorted one), takes the length of least rms
-silhouette residual (optionally, ``depth_points``, the length that puts the
-triangulated contour nearest the fitted model's surface); a parabola through the best
-grid point and its neighbours, in log length, refines it. It keeps the median of the
-last ``memory`` such per-frame measurements: a few frames give the size, later frames
-(every ``every``-th) refine it slowly, and the state stays bounded.
+silhouette residual and (with ``depth_points`` triangulated contour points) the length
+that puts the triangulated contour nearest the fitted model's surface, each refined by a
+parabola through the best grid point and its neighbours in log length, and blends the
+two (``depth_weight``: the rms reads a hand seen from the side or curled round a grasp
+small, the depth an open one large). Its estimate is the median of the last ``memory``
+such per-frame measurements: the first ``provisional`` ones (taken on the track's first
+frames, from poses fitted at a wrong size) steer the model but leave the estimate once
+``min_frames`` later ones are held, later frames (every ``every``-th) refine it slowly,
+and the state stays bounded.
 
 The tracker asks `rescale` after each update: a new length only when the estimate has
 moved more than ``hysteresis`` (relative) from the model it tracks with, so the hand
-model is rebuilt rarely. `calibrate_profile` runs the same estimate on every frame of
-a short clip and returns a `HandProfile`. The finger proportions are kept from the
-starting model (a profile's ``finger_scales``), not measured; the outline's shape (finger
-radii, the palm's margin, its width at the wrist) can be measured alongside by
-`handbridge.vision.hand_shape` once the size is `HandSizeEstimator.settled` (``shape``,
-off by default), and the length searches then fit with it. Units: metres, pixels.
+model is rebuilt rarely. `calibrate_profile` runs the estimate (by the rms alone,
+`CALIBRATION`) on every frame of a short clip and returns a `HandProfile`. The finger
+proportions are kept from the starting model (a profile's ``finger_scales``), not
+measured; the outline's shape (finger radii, the palm's margin, its width at the wrist)
+can be measured alongside by `handbridge.vision.hand_shape` once the size is
+`HandSizeEstimator.settled` (``shape``, off by default), and the length searches then
+fit with it. Units: metres, pixels.
 """
 
 from __future__ import annotations
@@ -180,7 +185,7 @@ class SizeSample(NamedTuple):
     """One frame's size measurement.
 
     Attributes:
-        hand_length: [m] the length of least silhouette residual.
+        hand_length: [m] the frame's measured length (see `HandSizeEstimator.measure`).
         rms_px: (P,) [px] rms silhouette residual at each searched length.
         depth: (P,) [m] median distance of the triangulated contour to the fitted
             model's surface at each length (NaN: not used, too few points).
@@ -345,8 +350,9 @@ class HandSizeEstimator:
         Each length's model is fitted to ``views`` warm from ``pose`` (the tracker's fit,
         wrist pose hand_to_left), ``config.refits`` times. With at least
         ``config.depth_points`` finite triangulated contour points ``points`` (M, 3)
-        [m] (left camera frame), the best length puts them nearest the fitted model's
-        surface (median distance); otherwise it leaves the least rms silhouette residual.
+        [m] (left camera frame), the length that puts them nearest the fitted model's
+        surface (median distance) is blended with the one of least rms silhouette residual
+        (``config.depth_weight``); otherwise the latter alone.
         """
         rms = np.full(len(lengths), np.inf)
         depth = np.full(len(lengths), np.nan)
