@@ -13,6 +13,7 @@ from handbridge.vision.hand_assignment import (
     Candidate,
     HandSlot,
     assign_hands,
+    crossed,
     new_hands,
     sides_by_layout,
     stereo_candidates,
@@ -145,3 +146,37 @@ def test_a_pair_behind_the_cameras_is_dropped_quietly(recwarn: pytest.WarningsRe
     # the left image's left blob with the right image's right one: behind the cameras
     cands = stereo_candidates([_blob(ul[0])], [_blob(ur[1])], rig, CFG)
     assert cands == [] and not [w for w in recwarn if "behind" in str(w.message)]
+
+
+def test_a_hand_s_gate_grows_from_when_its_blobs_were_last_seen() -> None:
+    """A hand last measured at t = 0 whose blobs were assigned to it at t = 0.4 s (its
+    palm rejected on them): its gate at 0.47 s is that of 1/15 s unseen, not 0.47 s."""
+    slot = HandSlot("left")
+    slot.start(0, np.array([0.1, 0.0, 0.5]), 0.0)
+    slot.seen = 0.4
+    assert slot.gate(0.4 + 1 / 15, CFG) == pytest.approx(CFG.gate + CFG.gate_speed / 15)
+    slot.drop()
+    slot.start(0, np.array([0.1, 0.0, 0.5]), 1.0)
+    assert slot.seen == 1.0
+
+
+def test_new_hands_are_apart_and_in_the_same_order_in_both_views() -> None:
+    """Two parts of one hand 9 cm apart are not two new hands; nor is a pair whose blobs
+    lie in opposite orders along u in the two views (one view's blob of one hand with the
+    other view's of the other hand), though it pairs best."""
+    near = [_cand(0, 0, (0.0, 0.06, 0.55)), _cand(1, 1, (0.0, -0.03, 0.55))]
+    assert len(new_hands(near, (), 2, 0.0, apart=CFG.start_apart)) == 1
+    assert len(new_hands(near, (), 2, 0.0)) == 2
+    # view 0: hand A at u 424, hand B at u 302; view 1: A at 346, B at 210
+    a = Candidate(0, 0, np.array([0.15, 0.0, 0.6]), 6.0, 7000.0, 1.3, (424.0, 346.0))
+    b = Candidate(1, 1, np.array([-0.03, 0.0, 0.55]), 1.0, 5000.0, 1.0, (302.0, 210.0))
+    cross = Candidate(0, 2, np.array([0.05, 0.0, 0.22]), 0.5, 5400.0, 1.1, (424.0, 201.0))
+    fingers = Candidate(2, 1, np.array([-0.02, 0.06, 0.54]), 0.5, 4200.0, 1.0, (302.0, 210.0))
+    assert crossed(cross, fingers) and not crossed(a, b)
+    picked = new_hands([a, b, cross, fingers], (), 2, 0.0, apart=CFG.start_apart)
+    assert len(picked) == 2 and 2 not in picked  # the least summed cost: [2, 3]
+
+
+def test_start_apart_must_not_be_negative() -> None:
+    with pytest.raises(ConfigError, match="start_apart"):
+        AssignmentConfig(start_apart=-0.1)

@@ -46,7 +46,7 @@ Hand 0 is the user's left hand, hand 1 the right. The tracker never reads
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -203,6 +203,8 @@ class BimanualTracker:
         free_slots = [s for s in (0, 1) if not self.slots[s].tracked]
         if free_slots:
             chosen, new = self._new_hands(views, cands, chosen, free_slots, t)
+        for s in (0, 1):  # the hands whose blobs were found: their gates start over
+            self.slots[s].seen = t if chosen[s] >= 0 else self.slots[s].seen
         timings["tracking"] = time.perf_counter() - t0
 
         # 4. each hand measured on its blobs, the other hand's pixels excluded
@@ -417,6 +419,7 @@ class BimanualTracker:
                 2,
                 2.0 * self.config.tracker.min_hand_area,
                 acfg.start_ratio,
+                acfg.start_apart,
             )
             if len(matching) == 2:
                 best = {unused[i] for i in matching}
@@ -427,6 +430,7 @@ class BimanualTracker:
             len(free_slots),
             2.0 * self.config.tracker.min_hand_area,
             acfg.start_ratio,
+            acfg.start_apart,
         )
         picks = [allowed[i] for i in sub]
         new = [False, False]
@@ -631,7 +635,7 @@ class BimanualTracker:
         """Move each hand's track to the other slot (a young track's side corrected);
         both trackers start over (their models are of the wrong side for it)."""
         a, b = self.slots
-        names = ("track_id", "centre", "velocity", "time", "started", "shapes", "depth", "anchor")
+        names = [f.name for f in fields(HandSlot) if f.name != "side"]
         for name in names:
             va, vb = getattr(a, name), getattr(b, name)
             setattr(a, name, vb)

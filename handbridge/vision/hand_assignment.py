@@ -65,6 +65,10 @@ class AssignmentConfig:
             tracked hand's predicted centre (a blob pair next to a held hand is that
             hand's fragment, or a pairing of one view's blob of it with the other
             hand's: it starts no track while the held hand may still be re-found).
+        start_apart: [m] two new hands' blob centres lie at least this far apart: two
+            candidates nearer each other are parts of one hand (its palm above and its
+            fingers below a held bar lie 8 to 10 cm apart) and start no two tracks (two
+            hands' centres, touching or crossing in depth: 15 cm and more).
     """
 
     gate: float = 0.09
@@ -79,6 +83,7 @@ class AssignmentConfig:
     start_extent: float = 0.75
     start_size: float = 0.03
     start_clearance: float = 0.16
+    start_apart: float = 0.12
 
     def __post_init__(self) -> None:
         if self.jump <= 0:
@@ -99,9 +104,9 @@ class AssignmentConfig:
             )
         if self.start_size < 0:
             raise ConfigError(f"start_size must be >= 0 [m], got {self.start_size}")
-        if self.start_extent <= 0 or self.start_clearance < 0:
-            rule = "start_extent > 0 and start_clearance >= 0"
-            raise _needed(rule, self.start_extent, self.start_clearance)
+        if self.start_extent <= 0 or self.start_clearance < 0 or self.start_apart < 0:
+            rule = "start_extent > 0, start_clearance >= 0 and start_apart >= 0"
+            raise _needed(rule, self.start_extent, self.start_clearance, self.start_apart)
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout {self.layout!r} unknown; valid: {choices(LAYOUTS)}")
 
@@ -121,6 +126,7 @@ class Candidate(NamedTuple):
         epipolar: [px] symmetric centroid-to-epipolar-line distance.
         area: [px^2] the two blobs' summed area.
         ratio: the larger blob's area over the smaller's (>= 1).
+        columns: (u of the left blob's centroid, u of the right's) [px] (NaN: unknown).
     """
 
     left: int
@@ -129,6 +135,7 @@ class Candidate(NamedTuple):
     epipolar: float
     area: float
     ratio: float = 1.0
+    columns: tuple[float, float] = (np.nan, np.nan)
 
     @property
     def cost(self) -> float:
@@ -158,7 +165,8 @@ def stereo_candidates(
     for k, (i, j) in enumerate(zip(ii.tolist(), jj.tolist(), strict=True)):
         if np.isfinite(c3[k]).all() and near <= c3[k, 2] <= far:
             area = float(left[i].area + right[j].area)
-            out.append(Candidate(i, j, c3[k], float(d[i, j]), area, float(ratio[i, j])))
+            cols = (float(pairs.left_centroids[i, 0]), float(pairs.right_centroids[j, 0]))
+            out.append(Candidate(i, j, c3[k], float(d[i, j]), area, float(ratio[i, j]), cols))
     return out
 
 
@@ -178,6 +186,8 @@ class HandSlot:
         depth: [m] the hand's last depth (its palm's, else its centre's).
         anchor: (3,) [m] the blob centre minus the fitted wrist, last measured with
             the hand's blobs its own (its centre then follows the fitted wrist), or None.
+        seen: [s] when its blobs were last assigned to it (`assign_hands`), its palm
+            measured on them or not: its gate grows from then (`gate`).
     """
 
     side: Side
@@ -189,6 +199,7 @@ class HandSlot:
     shapes: tuple[Blob | None, Blob | None] = (None, None)
     depth: float = np.nan
     anchor: np.ndarray | None = None
+    seen: float = -np.inf
 
     @property
     def tracked(self) -> bool:
@@ -200,8 +211,13 @@ class HandSlot:
         return self.centre + self.velocity * min(max(t - self.time, 0.0), 0.2)
 
     def gate(self, t: float, config: AssignmentConfig) -> float:
-        """[m] this hand's gate at ``t`` [s]."""
-        return config.gate + config.gate_speed * min(max(t - self.time, 0.0), config.hold)
+        """[m] this hand's gate at ``t`` [s]: it grows with the time since the hand's
+        blobs were last seen (assigned to it), not since its palm was last measured: a
+        hand whose blobs were found at its prediction while its fits were rejected has
+        not gone anywhere, and a grown gate would take the other hand's blob the first
+        frame its own merges with it."""
+        since = t - max(self.time, self.seen)
+        return config.gate + config.gate_speed * min(max(since, 0.0), config.hold)
 
     def jump_limit(self, t: float, config: AssignmentConfig) -> float:
         """[m] how far this hand's palm may lie from its prediction at ``t`` [s]."""
@@ -212,7 +228,7 @@ class HandSlot:
         self.track_id = track_id
         self.centre = np.asarray(centre, np.float64).copy()
         self.velocity = np.zeros(3)
-        self.time = self.started = t
+        self.time = self.started = self.seen = t
         self.shapes = (None, None)
         self.depth = float(centre[2])
         self.anchor = None
@@ -232,7 +248,7 @@ class HandSlot:
     def drop(self) -> None:
         """End the track."""
         self.track_id = -1
-        self.time = -np.inf
+        self.time = self.seen = -np.inf
         self.shapes = (None, None)
         self.anchor = None
 
@@ -295,12 +311,15 @@ def new_hands(
     count: int,
     min_area: float,
     max_ratio: float = np.inf,
+    apart: float = 0.0,
 ) -> list[int]:
     """Up to ``count`` candidates for new hands: sharing no blob with ``taken``
     (indices, -1 ignored) nor with each other, of summed area at least ``min_area``
-    [px^2] and area ratio at most ``max_ratio``; the most of them, then the least
-    summed `Candidate.cost` (the two blobs of one hand pair best; a pair across two
-    hands is unlike in area and height)."""
+    [px^2] and area ratio at most ``max_ratio``, their centres at least ``apart`` [m]
+    from each other (two parts of one hand are not two hands), in the same order
+    along u in both views (`crossed`); the most of them, then the least summed
+    `Candidate.cost` (the two blobs of one hand pair best; a pair across two hands is
+    unlike in area and height)."""
     used_l = {candidates[k].left for k in taken if k >= 0}
     used_r = {candidates[k].right for k in taken if k >= 0}
     pool = [
@@ -318,10 +337,26 @@ def new_hands(
             cs = [candidates[k] for k in combo]
             if len({c.left for c in cs}) < n or len({c.right for c in cs}) < n:
                 continue
+            if any(
+                np.linalg.norm(a.centre - b.centre) < apart or crossed(a, b)
+                for a, b in itertools.combinations(cs, 2)
+            ):
+                continue
             key = (-n, sum(c.cost for c in cs))
             if not best or key < best_key:
                 best, best_key = list(combo), key
     return best
+
+
+def crossed(a: Candidate, b: Candidate) -> bool:
+    """Whether two candidates' blobs lie in opposite orders along u in the two views
+    (`Candidate.columns`): one of them pairs one hand's blob in one view with the
+    other hand's in the other (it triangulates far nearer than either hand, its
+    disparity grown by the hands' distance apart); two hands' own pairs flip only
+    where their centroids lie nearer along u than their disparities differ (nearly
+    overlapping in the image, far apart in depth)."""
+    du = (a.columns[0] - b.columns[0], a.columns[1] - b.columns[1])
+    return bool(du[0] * du[1] < 0.0)
 
 
 def sides_by_layout(centres: list[np.ndarray], layout: Layout, middle: float = 0.0) -> list[int]:
@@ -366,6 +401,7 @@ __all__ = [
     "Layout",
     "assign_hands",
     "blob_size",
+    "crossed",
     "new_hands",
     "one_hand_extent",
     "sides_by_layout",
