@@ -62,6 +62,7 @@ from handbridge.vision.blob_split import (
     ViewHands,
     full_mask,
     gap_split,
+    keep_parts,
     split_blob,
 )
 from handbridge.vision.detector.base import KeypointDetector
@@ -699,6 +700,7 @@ class BimanualTracker:
             ]
             if near[0] != near[1]:
                 view.replace(j, gap.blobs[0], gap.blobs[1], gap.owner, True)  # type: ignore[arg-type]
+                keep_parts(self._views[k], gap.blobs)  # type: ignore[arg-type]
                 return True
         split = split_blob(view.labels, blob, scale, ells, view.others(j))  # type: ignore[arg-type]
         a, b = split.blobs
@@ -753,6 +755,7 @@ class BimanualTracker:
             for jl, jr, gl, gr in sorted(cuts, key=lambda x: -x[k]):  # type: ignore[operator]
                 j, g = (jl, gl) if k == 0 else (jr, gr)
                 views[k].replace(j, g.blobs[0], g.blobs[1], g.owner, True)  # type: ignore[arg-type]
+                keep_parts(self._views[k], g.blobs)  # type: ignore[arg-type]
         return bool(cuts)
 
     def _exclusion(

@@ -19,13 +19,17 @@ label pixel); centres, axes and boxes are full-resolution pixels [px], depths me
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from collections.abc import Set as AbstractSet
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.vision.blobs import Blob, ellipse_from_moments
+
+if TYPE_CHECKING:
+    from handbridge.vision.views import ViewProcessor
 
 
 class HandEllipse(NamedTuple):
@@ -253,6 +257,17 @@ class ViewHands:
         self.cut = {shift(i) for i in self.cut} | ({j, j + 1} if cut else set())
 
 
+def keep_parts(processor: ViewProcessor, shares: Iterable[Blob]) -> None:
+    """Each share cut at a gap (`gap_split`) measured as a blob grouped with its parts
+    is: the skin parts in its region are the hand's (its fingers below the bar it holds,
+    cut off its palm), not only those an object borders. A share's box is no blob's box
+    of this frame, so the region found no group for it and dropped the fingers below the
+    bar (tuning handover 11: the left hand's fit rejected from frame 47 as the right hand
+    took the bar)."""
+    for b in shares:
+        processor._grouped[b.bbox] = b.bbox
+
+
 def full_mask(small: np.ndarray, scale: int, size: tuple[int, int]) -> np.ndarray:
     """(H, W) bool: ``small`` (h, w) bool at the detection scale (``scale``
     full-resolution pixels per pixel) at full resolution ``size`` (W, H)."""
@@ -270,5 +285,6 @@ __all__ = [
     "blob_pixels",
     "full_mask",
     "gap_split",
+    "keep_parts",
     "split_blob",
 ]

@@ -1,0 +1,39 @@
+"""Two hands holding one bar (`BimanualTracker`, `blob_split.keep_parts`): the blob
+grouped from both hands' parts and the bar is cut at the gap between the hands, and each
+hand's share keeps its fingers below the bar as its own parts (handover seed 11, which no
+benchmark or other test uses)."""
+
+from __future__ import annotations
+
+import numpy as np
+from test_bimanual import RIG
+
+from handbridge.hand import HandModel
+from handbridge.render import BimanualConfig as RenderConfig
+from handbridge.render import BimanualSource
+from handbridge.vision.bimanual import BimanualTracker
+
+
+def test_a_hand_on_a_shared_bar_is_fitted_with_its_fingers_below_it() -> None:
+    """Handover seed 11 (0.18 m hands, plain), frames 0-11: both hands hold the bar
+    (wrists 0.21-0.25 m apart). The left hand's accepted fits are reported on at least
+    10 of frames 1-11, each within 2 cm of its own wrist. Before, its share's region
+    dropped the fingers below the bar (only skin an object borders was a part) and the
+    hand was first reported on frame 10."""
+    lengths = (0.18, 0.18)
+    models = (HandModel.default("left", lengths[0]), HandModel.default("right", lengths[1]))
+    tracker = BimanualTracker(RIG, models=models)
+    cfg = RenderConfig(
+        sequence="handover", frames=12, seed=11, hand_lengths=lengths, background="plain"
+    )
+    found = 0
+    with BimanualSource(cfg) as src:
+        for k, fr in enumerate(src):
+            o = tracker.observe(fr.without_truth()).hands[0]
+            if k == 0 or not o.has_hand:
+                continue
+            wrist = fr.truth.hands[0].wrist_pose_left[:3, 3]
+            assert "model_fitted" in o.flags, k
+            assert np.linalg.norm(np.asarray(o.palm_pose)[:3, 3] - wrist) < 0.02, k
+            found += 1
+    assert found >= 10, found
