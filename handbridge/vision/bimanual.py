@@ -46,7 +46,7 @@ Hand 0 is the user's left hand, hand 1 the right. The tracker never reads
 from __future__ import annotations
 
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -62,6 +62,7 @@ from handbridge.vision.blob_split import (
     ViewHands,
     full_mask,
     gap_split,
+    keep_parts,
     split_blob,
 )
 from handbridge.vision.detector.base import KeypointDetector
@@ -205,6 +206,8 @@ class BimanualTracker:
         free_slots = [s for s in (0, 1) if not self.slots[s].tracked]
         if free_slots:
             chosen, new = self._new_hands(views, cands, chosen, free_slots, t)
+        for s in (0, 1):  # the hands whose blobs were found: their gates start over
+            self.slots[s].seen = t if chosen[s] >= 0 else self.slots[s].seen
         timings["tracking"] = time.perf_counter() - t0
 
         # 4. each hand measured on its blobs, the other hand's pixels excluded
@@ -420,6 +423,7 @@ class BimanualTracker:
                 2,
                 2.0 * self.config.tracker.min_hand_area,
                 acfg.start_ratio,
+                acfg.start_apart,
             )
             if len(matching) == 2:
                 best = {unused[i] for i in matching}
@@ -430,6 +434,7 @@ class BimanualTracker:
             len(free_slots),
             2.0 * self.config.tracker.min_hand_area,
             acfg.start_ratio,
+            acfg.start_apart,
         )
         picks = [allowed[i] for i in sub]
         new = [False, False]
@@ -634,7 +639,7 @@ class BimanualTracker:
         """Move each hand's track to the other slot (a young track's side corrected);
         both trackers start over (their models are of the wrong side for it)."""
         a, b = self.slots
-        names = ("track_id", "centre", "velocity", "time", "started", "shapes", "depth", "anchor")
+        names = [f.name for f in fields(HandSlot) if f.name != "side"]
         for name in names:
             va, vb = getattr(a, name), getattr(b, name)
             setattr(a, name, vb)
@@ -698,6 +703,7 @@ class BimanualTracker:
             ]
             if near[0] != near[1]:
                 view.replace(j, gap.blobs[0], gap.blobs[1], gap.owner, True)  # type: ignore[arg-type]
+                keep_parts(self._views[k], gap.blobs)  # type: ignore[arg-type]
                 return True
         split = split_blob(view.labels, blob, scale, ells, view.others(j))  # type: ignore[arg-type]
         a, b = split.blobs
@@ -752,6 +758,7 @@ class BimanualTracker:
             for jl, jr, gl, gr in sorted(cuts, key=lambda x: -x[k]):  # type: ignore[operator]
                 j, g = (jl, gl) if k == 0 else (jr, gr)
                 views[k].replace(j, g.blobs[0], g.blobs[1], g.owner, True)  # type: ignore[arg-type]
+                keep_parts(self._views[k], g.blobs)  # type: ignore[arg-type]
         return bool(cuts)
 
     def _exclusion(
