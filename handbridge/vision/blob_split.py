@@ -265,7 +265,7 @@ def keep_parts(processor: ViewProcessor, shares: Iterable[Blob]) -> None:
     bar (tuning handover 11: the left hand's fit rejected from frame 47 as the right hand
     took the bar)."""
     for b in shares:
-        processor._grouped[b.bbox] = b.bbox
+        processor.keep_parts(b.bbox)
 
 
 def full_mask(small: np.ndarray, scale: int, size: tuple[int, int]) -> np.ndarray:

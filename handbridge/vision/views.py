@@ -236,6 +236,11 @@ class ViewProcessor:
                     out[id(big)] = (m, *group[1:])
         return out
 
+    def keep_parts(self, bbox: tuple[int, int, int, int]) -> None:
+        """Measure the blob of box ``bbox`` as one grouped with its parts (this frame):
+        its region keeps the skin parts within it (`blob_split.keep_parts`)."""
+        self._grouped[bbox] = bbox
+
     def palette(self, image: np.ndarray, frame: int) -> np.ndarray:
         """(4096,) bool: the background colours of this view (those of the image border,
         16 levels per channel, widened by one level; code r*256 + g*16 + b of the
