@@ -151,14 +151,17 @@ def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -
 
 
 def latency(robot: str, frames: int = 120) -> dict[str, float]:
-    """Median cost [s] per frame of the wrist stage (it adds to the frame -> command
-    latency) and of a simulation frame with and without the floating base (it comes after
-    the command), timed in one process, interleaved."""
+    """Median cost [s] of process CPU time (the machine is shared) per frame of the wrist
+    stage (it adds to the frame -> command latency) and of a simulation frame with and
+    without the floating base (it comes after the command), the hand in the air; and of a
+    floating-base frame near the object (``near``: its physics steps split, see
+    `handbridge.sim.refine`); timed in one process, interleaved."""
     from handbridge.retarget.registry import config_for
     from handbridge.retarget.teleop_safety import WristFollower
     from handbridge.retarget.workspace import wrist_mapper
     from handbridge.sim import HandSimulation, SimConfig
     from handbridge.sim.base import matrix_from_pose7
+    from handbridge.sim.refine import RefineConfig
 
     config = config_for(robot, "right")
     hand = config.build_robot()
@@ -166,25 +169,28 @@ def latency(robot: str, frames: int = 120) -> dict[str, float]:
         base: HandSimulation(hand, "cylinder", SimConfig(base=base))
         for base in ("fixed", "floating")
     }
+    # Always "near" (any gap): the cost of a frame whose steps are split.
+    near = SimConfig(base="floating", refine=RefineConfig(distance=10.0))
+    sims["near"] = HandSimulation(hand, "cylinder", near)
     follower = WristFollower(
         wrist_mapper(None, config, hand), matrix_from_pose7(sims["floating"].base_pose())
     )
     names = sims["fixed"].joint_names
     q = sims["fixed"].limits.mean(axis=1)
-    times: dict[str, list[float]] = {"wrist": [], "fixed": [], "floating": []}
+    times: dict[str, list[float]] = {"wrist": [], "fixed": [], "floating": [], "near": []}
     wrist = np.eye(4)
     for k in range(frames):
         t = k / 30.0
         wrist[:3, 3] = (0.06 + 0.03 * math.sin(t), 0.0, 0.55 + 0.02 * math.cos(t))
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         out = follower.step(wrist, t)
-        times["wrist"].append(time.perf_counter() - t0)
+        times["wrist"].append(time.process_time() - t0)
         for base, sim in sims.items():
-            t0 = time.perf_counter()
-            if base == "floating":
+            t0 = time.process_time()
+            if sim.floating:
                 sim.set_base_target(out.pose)
             sim.step(dict(zip(names, q, strict=True)))
-            times[base].append(time.perf_counter() - t0)
+            times[base].append(time.process_time() - t0)
     return {k: float(np.median(v)) for k, v in times.items()} | {
         k + "_p95": float(np.percentile(v, 95)) for k, v in times.items()
     }
@@ -252,13 +258,14 @@ def main(argv: list[str] | None = None) -> int:
             f"{np.median(deg):.2f} deg"
         )
     print()
-    print(f"{'latency per frame':<34}{'median ms':>10}{'p95 ms':>9}{'ratio':>7}")
+    print(f"{'latency per frame (CPU)':<34}{'median ms':>10}{'p95 ms':>9}{'ratio':>7}")
     for robot in args.robots.split(","):
         lat = latency(robot)
         for key, label in (
             ("wrist", "wrist stage (map + limits)"),
             ("fixed", "sim frame, fixed base"),
             ("floating", "sim frame, floating base"),
+            ("near", "sim frame, near the object"),
         ):
             ratio = lat[key] / lat["fixed"]
             print(

@@ -44,6 +44,7 @@ from handbridge.sim.base import (
     scene_has_free_body,
 )
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
+from handbridge.sim.refine import RefineConfig, StepRefiner
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.self_contact import SELF_CONTACT_TIMECONST_STEPS, stiff_self_contacts
 from handbridge.sim.state import SimState
@@ -183,9 +184,15 @@ class SimConfig:
     scenes with an object."""
     floating: FloatingBaseConfig = field(default_factory=FloatingBaseConfig)
     """The weld's softness when floating."""
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    """How much shorter the physics steps are near the object (`handbridge.sim.refine`)."""
 
     def __post_init__(self) -> None:
         check_base_mode(self.base)
+        if not isinstance(self.refine, RefineConfig):
+            raise SimulationError(
+                f"refine must be a RefineConfig; got {type(self.refine).__name__}"
+            )
         if not isinstance(self.floating, FloatingBaseConfig):
             raise SimulationError(
                 f"floating must be a FloatingBaseConfig; got {type(self.floating).__name__}"
@@ -425,6 +432,7 @@ class HandSimulation(Closeable):
                 f"one: {choices(with_object)} (or an MJCF file with a free body)"
             )
         self._setup_base()
+        self._refiner = StepRefiner(self.model, self._robot_geom, self._object_geom, cfg.refine)
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -632,7 +640,9 @@ class HandSimulation(Closeable):
             base = getattr(command, "base_pose", None)
             if base is not None and np.size(base) and self.floating:
                 self.set_base_target(matrix_from_pose7(base))
-        n = self.config.substeps
+        split = self._refiner.factor(self.data)
+        n = self.config.substeps * split
+        self.model.opt.timestep = self.config.timestep / split
         if self.floating and not np.array_equal(self._base_goal, self.base_target()):
             path = PosePath(self.base_target(), self._base_goal)
             pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
@@ -640,7 +650,7 @@ class HandSimulation(Closeable):
             # never sees a frame's jump, and the loop stays a few calls per frame.
             done = 0
             while done < n:
-                chunk = min(BASE_SUBSTEPS, n - done)
+                chunk = min(BASE_SUBSTEPS * split, n - done)
                 done += chunk
                 path.at(done / n, pos, quat)
                 mujoco.mj_step(self.model, self.data, nstep=chunk)
