@@ -5,9 +5,7 @@
      Rendering is set up for software GL: no shadows, no multisampling.
      The table top and the objects have stiff contacts (solref 4 ms, two physics steps):
      stiffer than the floating hand's weld (10 ms), so a hand pressed onto them gives way
-     before they are penetrated. The table top has priority 1, so its contact is the one used
-     against the robot's geoms too (without it MuJoCo mixed in the robot's own, Allegro's 20 ms,
-     and the hand pressed on the table with 10 N sank 4.2 mm; with it 0.5 mm). -->
+     before they are penetrated. -->
 <mujoco model="handbridge_table">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" cone="elliptic" impratio="10" integrator="implicitfast"/>
@@ -34,7 +32,7 @@
 
     <body name="table" pos="0 0 0.38">
       <geom name="table_top" type="box" size="0.30 0.30 0.02" material="wood" friction="0.8"
-            solref="0.004 1" priority="1"/>
+            solref="0.004 1"/>
       <geom name="table_leg" type="box" pos="0 0 -0.19" size="0.04 0.04 0.17" material="wood"/>
     </body>
 
