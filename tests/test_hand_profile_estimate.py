@@ -127,6 +127,32 @@ def test_a_side_seen_hand_in_a_power_grasp_is_sized_within_a_quarter_percent() -
     assert abs(tracker.model.hand_length / 0.21 - 1.0) < 0.0025
 
 
+def test_an_open_hand_facing_the_cameras_is_sized_by_the_rms_not_the_depth() -> None:
+    """A 0.20 m left hand waving open before the cameras on clutter with pixel noise, the
+    size not given: the stereo depth reads an open hand about 0.4 % large (a model that far
+    off raised the median tip error of waving by half), so such frames take the silhouette
+    rms alone (the depth only for hands seen from the side) and the model ends within
+    0.2 %."""
+    from handbridge.render.effects import SensorEffects
+
+    cfg = SyntheticConfig(
+        sequence="waving",
+        frames=12,
+        side="left",
+        hand_length=0.20,
+        background="clutter",
+        effects=SensorEffects(noise_sigma=2.0),
+        seed=721,
+    )
+    rig = default_rig()
+    with SyntheticSource(cfg, rig=rig) as src:
+        frames = list(src)
+    tracker = HandTracker(rig, TrackerConfig(side="left", estimate_size=True))
+    for fr in frames:
+        tracker.observe(fr.without_truth())
+    assert abs(tracker.model.hand_length / 0.20 - 1.0) < 0.002
+
+
 def test_provisional_measurements_leave_the_estimate_once_later_ones_are_held() -> None:
     """A poor first measurement (a distorted cold pose) steers the model at first, but the
     estimate is the later measurements' once ``min_frames`` of them are held, and the
@@ -157,6 +183,7 @@ def test_provisional_measurements_leave_the_estimate_once_later_ones_are_held() 
         ({"depth_points": -1}, "depth_points must be >= 0"),
         ({"depth_weight": 1.5}, "depth_weight must be within"),
         ({"provisional": -1}, "provisional must be >= 0"),
+        ({"depth_facing": 0.0}, "depth_facing must be within"),
         ({"probe_after": -1}, "probe_after >= 0"),
         ({"probe_steps": (0.1, 0.6)}, "probe_steps within"),
     ],

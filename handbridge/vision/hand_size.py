@@ -15,11 +15,12 @@ silhouette residual and (with ``depth_points`` triangulated contour points) the 
 that puts the triangulated contour nearest the fitted model's surface, each refined by a
 parabola through the best grid point and its neighbours in log length, and blends the
 two (``depth_weight``: the rms reads a hand seen from the side or curled round a grasp
-small, the depth an open one large). Its estimate is the median of the last ``memory``
-such per-frame measurements: the first ``provisional`` ones (taken on the track's first
-frames, from poses fitted at a wrong size) steer the model but leave the estimate once
-``min_frames`` later ones are held, later frames (every ``every``-th) refine it slowly,
-and the state stays bounded.
+small, the depth an open one large; so only for a hand seen from the side,
+``depth_facing``, one facing the camera by the rms alone).
+Its estimate is the median of the last ``memory`` such per-frame measurements: the first
+``provisional`` ones (taken on the track's first frames, from poses fitted at a wrong
+size) steer the model but leave the estimate once ``min_frames`` later ones are held,
+later frames (every ``every``-th) refine it slowly, and the state stays bounded.
 
 The tracker asks `rescale` after each update: a new length only when the estimate has
 moved more than ``hysteresis`` (relative) from the model it tracks with, so the hand
@@ -106,6 +107,13 @@ class HandSizeConfig:
     """With the depth in use (``depth_points``), a frame's length is the geometric mean of the
     depth's best length and the rms's, weighted by this (0.5: the two alike; 1: the depth's
     alone)."""
+    depth_facing: float = 0.8
+    """The depth is blended in only for a frame whose fitted palm faces the left camera less than
+    this (|cosine| of its normal to the ray to the wrist: 1 facing it, 0 seen edge-on): a hand
+    facing the camera, open (waving) or curled (random poses), the rms reads within 0.1 % and 0.3 %
+    small, the depth 0.7 % and 0.6 % large; one seen from the side (a power grasp) the rms reads
+    0.5-0.9 % small, the depth 0.4 % large (0.8 tuned on waving, random and grasps of seeds
+    7xx-8xx); 1: at any angle."""
     max_flexion: float = 0.4
     """[rad] once the size is known, a frame whose fitted fingers (index..little) are flexed more
     than this on average (MCP and PIP) is not measured: bent fingers can take up a wrong length,
@@ -175,6 +183,8 @@ class HandSizeConfig:
             raise ConfigError(f"settle_after must be >= 1, got {self.settle_after}")
         if not 0.0 <= self.depth_weight <= 1.0:
             raise ConfigError(f"depth_weight must be within [0, 1], got {self.depth_weight}")
+        if not 0.0 < self.depth_facing <= 1.0:
+            raise ConfigError(f"depth_facing must be within (0, 1], got {self.depth_facing}")
         if self.depth_points < 0:
             raise ConfigError(f"depth_points must be >= 0, got {self.depth_points}")
         if not self.max_flexion > 0.0:
@@ -375,7 +385,7 @@ class HandSizeEstimator:
                 depth[i] = float(np.median(np.abs(fitter.surface_distance(r.keypoints, pts))))
             poses.append(p)
         i, best = _least(lengths, rms)
-        if use_depth:
+        if use_depth and _facing(poses[i]) < self.config.depth_facing:
             j, by_depth = _least(lengths, np.where(np.isfinite(depth), depth, np.inf))
             w = self.config.depth_weight
             best = float(np.exp((1.0 - w) * np.log(best) + w * np.log(by_depth)))
@@ -462,6 +472,14 @@ class HandSizeEstimator:
         lo, hi = SIZE_RANGE
         self._model_length = float(np.clip(round(self._start_length * (1.0 + rel), 4), lo, hi))
         return self._model_length
+
+
+def _facing(pose: HandPose) -> float:
+    """|cosine| between ``pose``'s palm normal (hand_to_left) and the left camera's ray to its
+    wrist: 1 facing the camera (or its back), 0 seen edge-on."""
+    hand_to_left = np.asarray(pose.wrist_pose)
+    ray = hand_to_left[:3, 3] / max(float(np.linalg.norm(hand_to_left[:3, 3])), 1e-9)
+    return abs(float(hand_to_left[:3, 0] @ ray))
 
 
 def _least(lengths: np.ndarray, score: np.ndarray) -> tuple[int, float]:
