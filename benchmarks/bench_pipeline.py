@@ -71,6 +71,41 @@ def stats_ms(values: np.ndarray) -> tuple[float, float]:
     return float(np.median(v)), float(np.percentile(v, 95))
 
 
+def print_latency(
+    stages: list[tuple[str, float, float]],
+    tracker_wall: list[float],
+    latencies: np.ndarray,
+    tracker_cpu: list[float],
+    loop_cpu: list[float],
+    warm: int,
+    goal_ms: float,
+) -> None:
+    """Print the latency table: the tracker alone (the baseline), each stage's median and
+    p95 (``stages``: name, median [s], p95 [s]), the chain's latency over all frames and
+    after the first ``warm``, against the goal p95 ``goal_ms`` [ms], and process CPU time."""
+    print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    print(f"{'':<28} {'median ms':>10} {'p95 ms':>10} {'ratio':>7}")
+    base_med, base_p95 = stats_ms(np.asarray(tracker_wall))
+    print(f"{'tracker alone (baseline)':<28} {base_med:>10.2f} {base_p95:>10.2f} {1.0:>7.2f}")
+    for stage, median, p95 in stages:
+        if stage in ("wait", "sinks"):
+            continue
+        print(f"{'  ' + stage:<28} {median * 1e3:>10.2f} {p95 * 1e3:>10.2f}")
+    lat_med, lat_p95 = stats_ms(latencies)
+    print(f"{'latency (chain)':<28} {lat_med:>10.2f} {lat_p95:>10.2f} {lat_p95 / base_p95:>7.2f}")
+    steady_med, steady_p95 = stats_ms(latencies[warm:])
+    label = f"  after the first {warm} frames"
+    print(f"{label:<28} {steady_med:>10.2f} {steady_p95:>10.2f} {steady_p95 / base_p95:>7.2f}")
+    goal = "meets" if lat_p95 <= goal_ms else "MISSES"
+    print(f"goal p95 <= {goal_ms:g} ms: {goal} ({lat_p95:.2f} ms)")
+    # CPU time does not count the time other processes hold the cores (a loaded machine)
+    cpu_med, cpu_p95 = stats_ms(np.asarray(tracker_cpu))
+    print(f"process CPU time per frame   {'median ms':>10} {'p95 ms':>10}")
+    print(f"{'tracker alone':<28} {cpu_med:>10.2f} {cpu_p95:>10.2f}")
+    loop_med, loop_p95 = stats_ms(np.asarray(loop_cpu))
+    print(f"{'whole loop (chain + sim)':<28} {loop_med:>10.2f} {loop_p95:>10.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sequence", default="waving")
@@ -117,32 +152,13 @@ def main() -> None:
     report = pipe.report()
     loop.close()
 
-    lat_med, lat_p95 = stats_ms(latencies)
-    base_med, base_p95 = stats_ms(np.asarray(tracker_only))
     print(
         f"end-to-end latency, frame arrival -> robot command, {w}x{h}, {args.latency_frames} "
         f"frames ({len(frames)} rendered, played forward and back), method {args.method}"
     )
-    print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    print(f"{'':<28} {'median ms':>10} {'p95 ms':>10} {'ratio':>7}")
-    print(f"{'tracker alone (baseline)':<28} {base_med:>10.2f} {base_p95:>10.2f} {1.0:>7.2f}")
-    for s in report.stages:
-        if s.stage in ("wait", "sinks"):
-            continue
-        print(f"{'  ' + s.stage:<28} {s.median * 1e3:>10.2f} {s.p95 * 1e3:>10.2f}")
-    print(f"{'latency (chain)':<28} {lat_med:>10.2f} {lat_p95:>10.2f} {lat_p95 / base_p95:>7.2f}")
-    warm = int(fps)  # the first second: the track starts, the robot IK leaves neutral
-    steady_med, steady_p95 = stats_ms(latencies[warm:])
-    label = f"  after the first {warm} frames"
-    print(f"{label:<28} {steady_med:>10.2f} {steady_p95:>10.2f} {steady_p95 / base_p95:>7.2f}")
-    goal = "meets" if lat_p95 <= 15.0 else "MISSES"
-    print(f"goal p95 <= 15 ms: {goal} ({lat_p95:.2f} ms)")
-    # CPU time does not count the time other processes hold the cores (a loaded machine)
-    cpu_med, cpu_p95 = stats_ms(np.asarray(tracker_cpu))
-    print(f"process CPU time per frame   {'median ms':>10} {'p95 ms':>10}")
-    print(f"{'tracker alone':<28} {cpu_med:>10.2f} {cpu_p95:>10.2f}")
-    loop_med, loop_p95 = stats_ms(np.asarray(loop_cpu))
-    print(f"{'whole loop (chain + sim)':<28} {loop_med:>10.2f} {loop_p95:>10.2f}")
+    stages = [(x.stage, x.median, x.p95) for x in report.stages]
+    # the first second: the track starts, the robot IK leaves neutral
+    print_latency(stages, tracker_only, latencies, tracker_cpu, loop_cpu, int(fps), 15.0)
 
     if args.memory_frames <= 0:
         print(f"peak RSS: {peak_rss_mb():.0f} MiB")
@@ -212,27 +228,9 @@ def bimanual(args: argparse.Namespace) -> None:
         f"{args.seed}, played forward and back), method {method}; hands tracked L/R "
         f"{tracked[0]}/{tracked[1]}"
     )
-    print(f"load average (1 min) {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    print(f"{'':<28} {'median ms':>10} {'p95 ms':>10} {'ratio':>7}")
-    base_med, base_p95 = stats_ms(np.asarray(tracker_wall))
-    print(f"{'tracker alone (baseline)':<28} {base_med:>10.2f} {base_p95:>10.2f} {1.0:>7.2f}")
-    for stage, st in summary.items():
-        if stage in ("wait", "sinks", "latency"):
-            continue
-        print(f"{'  ' + stage:<28} {st.median * 1e3:>10.2f} {st.p95 * 1e3:>10.2f}")
-    lat_med, lat_p95 = stats_ms(latencies)
-    print(f"{'latency (chain)':<28} {lat_med:>10.2f} {lat_p95:>10.2f} {lat_p95 / base_p95:>7.2f}")
-    warm = int(fps)  # the first second: the tracks start and their side tests run
-    steady_med, steady_p95 = stats_ms(latencies[warm:])
-    label = f"  after the first {warm} frames"
-    print(f"{label:<28} {steady_med:>10.2f} {steady_p95:>10.2f} {steady_p95 / base_p95:>7.2f}")
-    goal = "meets" if lat_p95 <= 25.0 else "MISSES"
-    print(f"goal p95 <= 25 ms: {goal} ({lat_p95:.2f} ms)")
-    cpu_med, cpu_p95 = stats_ms(np.asarray(tracker_cpu))
-    print(f"process CPU time per frame   {'median ms':>10} {'p95 ms':>10}")
-    print(f"{'tracker alone':<28} {cpu_med:>10.2f} {cpu_p95:>10.2f}")
-    loop_med, loop_p95 = stats_ms(np.asarray(loop_cpu))
-    print(f"{'whole loop (chain + sim)':<28} {loop_med:>10.2f} {loop_p95:>10.2f}")
+    stages = [(k, st.median, st.p95) for k, st in summary.items() if k != "latency"]
+    # the first second: the tracks start and their side tests run
+    print_latency(stages, tracker_wall, latencies, tracker_cpu, loop_cpu, int(fps), 25.0)
 
 
 if __name__ == "__main__":

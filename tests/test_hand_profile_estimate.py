@@ -7,6 +7,7 @@ import pytest
 
 from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel
+from handbridge.hand.joints import Side
 from handbridge.hand.profile import HandProfile
 from handbridge.render.source import SyntheticConfig, SyntheticSource
 from handbridge.stereo import StereoFrame, default_rig
@@ -102,29 +103,36 @@ def test_estimator_probes_other_sizes_while_nothing_is_measured() -> None:
         assert off.rescale(0.18) is None
 
 
+def _unknown_size_track(sequence: str, side: Side, length: float, seed: int) -> float:
+    """[m] the model length a tracker not told the size ends at after 12 frames of
+    ``sequence`` (clutter, pixel noise 2)."""
+    from handbridge.render.effects import SensorEffects
+
+    cfg = SyntheticConfig(
+        sequence=sequence,
+        frames=12,
+        side=side,
+        hand_length=length,
+        background="clutter",
+        effects=SensorEffects(noise_sigma=2.0),
+        seed=seed,
+    )
+    rig = default_rig()
+    with SyntheticSource(cfg, rig=rig) as src:
+        frames = list(src)
+    tracker = HandTracker(rig, TrackerConfig(side=side, estimate_size=True))
+    for fr in frames:
+        tracker.observe(fr.without_truth())
+    return float(tracker.model.hand_length)
+
+
 def test_a_side_seen_hand_in_a_power_grasp_is_sized_within_a_quarter_percent() -> None:
     """A 0.21 m right hand seen from the side, closing into a power grasp on clutter with
     pixel noise, the size not given: the silhouette rms alone reads it about 0.5 % small and
     a model that far off doubles the tip error (and the 0.5 % hysteresis held it); the
     depth read alongside, past the provisional first measurements, ends within 0.25 %."""
-    from handbridge.render.effects import SensorEffects
-
-    cfg = SyntheticConfig(
-        sequence="power_grasp",
-        frames=12,
-        side="right",
-        hand_length=0.21,
-        background="clutter",
-        effects=SensorEffects(noise_sigma=2.0),
-        seed=706,
-    )
-    rig = default_rig()
-    with SyntheticSource(cfg, rig=rig) as src:
-        frames = list(src)
-    tracker = HandTracker(rig, TrackerConfig(side="right", estimate_size=True))
-    for fr in frames:
-        tracker.observe(fr.without_truth())
-    assert abs(tracker.model.hand_length / 0.21 - 1.0) < 0.0025
+    length = _unknown_size_track("power_grasp", "right", 0.21, seed=706)
+    assert abs(length / 0.21 - 1.0) < 0.0025
 
 
 def test_an_open_hand_facing_the_cameras_is_sized_by_the_rms_not_the_depth() -> None:
@@ -133,24 +141,8 @@ def test_an_open_hand_facing_the_cameras_is_sized_by_the_rms_not_the_depth() -> 
     off raised the median tip error of waving by half), so such frames take the silhouette
     rms alone (the depth only for hands seen from the side) and the model ends within
     0.2 %."""
-    from handbridge.render.effects import SensorEffects
-
-    cfg = SyntheticConfig(
-        sequence="waving",
-        frames=12,
-        side="left",
-        hand_length=0.20,
-        background="clutter",
-        effects=SensorEffects(noise_sigma=2.0),
-        seed=721,
-    )
-    rig = default_rig()
-    with SyntheticSource(cfg, rig=rig) as src:
-        frames = list(src)
-    tracker = HandTracker(rig, TrackerConfig(side="left", estimate_size=True))
-    for fr in frames:
-        tracker.observe(fr.without_truth())
-    assert abs(tracker.model.hand_length / 0.20 - 1.0) < 0.002
+    length = _unknown_size_track("waving", "left", 0.20, seed=721)
+    assert abs(length / 0.20 - 1.0) < 0.002
 
 
 def test_provisional_measurements_leave_the_estimate_once_later_ones_are_held() -> None:
