@@ -31,6 +31,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -69,6 +70,20 @@ def ping_pong(frames: list[StereoFrame], n: int, fps: float) -> Iterator[StereoF
 def stats_ms(values: np.ndarray) -> tuple[float, float]:
     v = np.asarray(values) * 1e3
     return float(np.median(v)), float(np.percentile(v, 95))
+
+
+def run_timed(pipe: Any) -> tuple[np.ndarray, list[float]]:
+    """Run ``pipe`` (a one- or two-hand pipeline) to its end: (each frame's latency [s],
+    process CPU time [s] per frame of the whole loop, simulation included)."""
+    lat: list[float] = []
+    loop_cpu: list[float] = []
+    c_prev = time.process_time()
+    for r in pipe.run():
+        c = time.process_time()
+        loop_cpu.append(c - c_prev)
+        c_prev = c
+        lat.append(r.latency)
+    return np.array(lat), loop_cpu
 
 
 def print_latency(
@@ -140,15 +155,7 @@ def main() -> None:
     # The chain frame -> command (fresh stages: the tracker starts a new track).
     loop = build_loop(LoopConfig(method=args.method), source.rig)
     pipe = loop.pipeline(ping_pong(frames, args.latency_frames, fps))
-    lat: list[float] = []
-    loop_cpu: list[float] = []  # process CPU time per frame of the whole loop (with sim)
-    c_prev = time.process_time()
-    for r in pipe.run():
-        c = time.process_time()
-        loop_cpu.append(c - c_prev)
-        c_prev = c
-        lat.append(r.latency)
-    latencies = np.array(lat)
+    latencies, loop_cpu = run_timed(pipe)
     report = pipe.report()
     loop.close()
 
@@ -210,18 +217,10 @@ def bimanual(args: argparse.Namespace) -> None:
     # The chain frame -> pair command (fresh stages), with the pair simulation after it.
     loop = BimanualLoop(BimanualLoopConfig(robot=args.robot, method=method), rig)
     pipe = loop.pipeline(ping_pong(frames, args.latency_frames, fps))
-    lat: list[float] = []
-    loop_cpu: list[float] = []
-    c_prev = time.process_time()
-    for r in pipe.run():
-        c = time.process_time()
-        loop_cpu.append(c - c_prev)
-        c_prev = c
-        lat.append(r.latency)
+    latencies, loop_cpu = run_timed(pipe)
     summary = pipe.summary()
     tracked = pipe.hand_frames
     loop.close()
-    latencies = np.array(lat)
     print(
         f"two-hand end-to-end latency, frame arrival -> pair command ({args.robot} pair), "
         f"{w}x{h}, {args.latency_frames} frames ({len(frames)} rendered {sequence} seed "
