@@ -49,7 +49,7 @@ STAGES: tuple[tuple[str, str, str], ...] = (
     ("handbridge.vision.fit_driver:FitDriver", "cold_starts", "fit: cold starts"),
     ("handbridge.vision.fit_driver:FitDriver", "cold_step", "fit: cold search"),
     ("handbridge.vision.model_fit:SilhouetteFitter", "partial", "fit: partial"),
-    ("handbridge.vision.fit_driver:FitDriver", "supported", "fit: evidence"),
+    ("handbridge.vision.tip_verdict:TipJudge", "supported", "fit: evidence"),
     ("handbridge.vision.fit_driver:FitDriver", "update", "fit: other"),
     ("handbridge.vision.views:ViewProcessor", "adapt", "skin adapt"),
     ("handbridge.vision.tracker:HandTracker", "observe", "other"),

@@ -1,5 +1,5 @@
 """Of two crossed fingers the one in front, forming the outline, is still reported
-(``TipEvidenceConfig.cross_outline``, `fit_driver._crossed_winners`)."""
+(``TipEvidenceConfig.cross_outline``, `crossed.crossed_winners`)."""
 
 from __future__ import annotations
 
@@ -24,36 +24,36 @@ def _crossed_ring_and_little() -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_the_crossed_finger_forming_the_outline_is_kept() -> None:
-    from handbridge.vision.fit_driver import _crossed_fingers, _crossed_pairs, _crossed_winners
+    from handbridge.vision.crossed import crossed_fingers, crossed_pairs, crossed_winners
 
     kp, w = _crossed_ring_and_little()
-    assert _crossed_pairs(kp, w, 0.005) == [(3, 4)]
-    assert _crossed_fingers(kp, w, 0.005).tolist() == [False, False, False, True, True]
+    assert crossed_pairs(kp, w, 0.005) == [(3, 4)]
+    assert crossed_fingers(kp, w, 0.005).tolist() == [False, False, False, True, True]
     shown = np.ones(5, bool)
     # ring on the outline in both views (18 points in the fewer), little hardly (2)
     counts = np.array([0, 0, 0, 18, 2])
-    assert _crossed_winners(kp, w, 0.005, counts, shown).tolist() == [0, 0, 0, 1, 0]
+    assert crossed_winners(kp, w, 0.005, counts, shown).tolist() == [0, 0, 0, 1, 0]
     # the other way round: the little finger
     counts = np.array([0, 0, 0, 2, 18])
-    assert _crossed_winners(kp, w, 0.005, counts, shown).tolist() == [0, 0, 0, 0, 1]
+    assert crossed_winners(kp, w, 0.005, counts, shown).tolist() == [0, 0, 0, 0, 1]
     # neither forms over twice the other's outline: both stay withheld
     counts = np.array([0, 0, 0, 10, 6])
-    assert not _crossed_winners(kp, w, 0.005, counts, shown).any()
+    assert not crossed_winners(kp, w, 0.005, counts, shown).any()
     # the images do not show the ring's tip (no outline in a view, or the depth
     # contradicts it): withheld however many points the other view gives
     counts = np.array([0, 0, 0, 18, 2])
     shown[3] = False
-    assert not _crossed_winners(kp, w, 0.005, counts, shown).any()
+    assert not crossed_winners(kp, w, 0.005, counts, shown).any()
 
 
 def test_uncrossed_fingers_have_no_winners() -> None:
-    from handbridge.vision.fit_driver import _crossed_winners
+    from handbridge.vision.crossed import crossed_winners
 
     model = HandModel.default(side="right")
     w = hand_pose_facing(model, 0.5)
     kp = model.forward(HandPose(side="right", wrist_pose=w, angles=np.zeros(20)))
     counts = np.array([5, 18, 2, 18, 2])
-    assert not _crossed_winners(kp, w, 0.005, counts, np.ones(5, bool)).any()
+    assert not crossed_winners(kp, w, 0.005, counts, np.ones(5, bool)).any()
 
 
 def test_cross_outline_must_be_a_bool() -> None:

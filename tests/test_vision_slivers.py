@@ -127,10 +127,10 @@ def test_a_sliver_stays_only_where_the_other_view_shows_it(paired: bool) -> None
     stays in the fit's silhouette; one that view does not show leaves it (a speck
     of skin colour beside an object, or a tip hidden in the other view: in one view
     only it fitted hidden thumbs onto the slivers, 7-25 mm off)."""
-    from handbridge.vision.fit_driver import _paired_slivers
+    from handbridge.vision.slivers import paired_slivers
 
     rig, views = _pair_views(paired)
-    left, right = _paired_slivers(rig, (views[0], views[1]), (0.38, 0.53))
+    left, right = paired_slivers(rig, (views[0], views[1]), (0.38, 0.53))
     assert views[0].slivers is not None
     if paired:
         assert left.slivers is not None and left.whole is not None and left.parts
@@ -139,5 +139,5 @@ def test_a_sliver_stays_only_where_the_other_view_shows_it(paired: bool) -> None
         assert left.slivers is None and left.whole is None and not left.parts
     assert left.mask is views[0].mask
     # no depth known: no sliver is kept
-    left, _ = _paired_slivers(rig, (views[0], views[1]), (np.nan, np.nan))
+    left, _ = paired_slivers(rig, (views[0], views[1]), (np.nan, np.nan))
     assert left.slivers is None

@@ -302,7 +302,7 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     kp = model.forward(truth)
     h, w = rig.left.height, rig.left.width
     views = (_View(mask=np.ones((h, w), bool)), _View(mask=np.ones((h, w), bool)))
-    ok, near = tracker._fit.supported(kp, views, (None, None))
+    ok, near = tracker._fit.judge.supported(kp, views, (None, None))
     assert ok.all() and not near.any()
     # an occluder pixel by the index tip (left image): tips within support_near tip
     # radii of it are "next to an object"
@@ -310,7 +310,7 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     occ = np.zeros((h, w), bool)
     x, y = np.rint(uv[1]).astype(int)
     occ[y, x] = True
-    ok, near = tracker._fit.supported(kp, views, (occ, None))
+    ok, near = tracker._fit.judge.supported(kp, views, (occ, None))
     reach = (
         tracker.config.fit.support_near
         * rig.left.fx
@@ -323,7 +323,7 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     # off the mask in one image: not supported
     off = views[1].mask.copy()
     off[:, : int(uv[:, 0].max()) + 40] = False
-    ok, _ = tracker._fit.supported(kp, (views[0], _View(mask=off)), (None, None))
+    ok, _ = tracker._fit.judge.supported(kp, (views[0], _View(mask=off)), (None, None))
     assert not ok.any()
 
 
@@ -346,13 +346,13 @@ def test_blind_fingers_take_the_flexion_of_the_fingers_seen() -> None:
 
 def test_crossed_fingers_are_neighbours_whose_tips_swapped_sides() -> None:
     from handbridge.hand import HandPose
-    from handbridge.vision.fit_driver import _crossed_fingers
+    from handbridge.vision.crossed import crossed_fingers
 
     model = HandModel.default(side="right")
     w = hand_pose_facing(model, 0.5)
     q = np.zeros(20)
     kp = model.forward(HandPose(side="right", wrist_pose=w, angles=q))
-    assert not _crossed_fingers(kp, w, 0.005).any()
+    assert not crossed_fingers(kp, w, 0.005).any()
     # ring abducted toward the little finger and the little finger toward the ring, as
     # far as they go: the tips cross (the knuckles keep their order)
     lim = model.limits
@@ -360,11 +360,11 @@ def test_crossed_fingers_are_neighbours_whose_tips_swapped_sides() -> None:
     kp = model.forward(HandPose(side="right", wrist_pose=w, angles=q))
     kh = (kp - w[:3, 3]) @ w[:3, :3]
     assert (kh[16, 1] - kh[20, 1]) * (kh[13, 1] - kh[17, 1]) < 0
-    assert _crossed_fingers(kp, w, 0.005).tolist() == [False, False, False, True, True]
+    assert crossed_fingers(kp, w, 0.005).tolist() == [False, False, False, True, True]
     # the same for a left hand (mirrored frame)
     left = HandModel.default(side="left")
     kp = left.forward(HandPose(side="left", wrist_pose=w, angles=q))
-    assert _crossed_fingers(kp, w, 0.005).tolist() == [False, False, False, True, True]
+    assert crossed_fingers(kp, w, 0.005).tolist() == [False, False, False, True, True]
 
 
 def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
@@ -390,7 +390,7 @@ def test_reset_forgets_everything_a_fresh_tracker_does_not_know(
 
 
 def test_compiled_support_and_occluder_kernels_match_numpy_references() -> None:
-    from handbridge.vision.fit_driver import _near_occluder, _on_mask
+    from handbridge.vision.tip_verdict import _near_occluder, _on_mask
     from handbridge.vision.views import _occluder_cells
 
     rng = np.random.default_rng(3)
@@ -638,20 +638,20 @@ def test_a_tip_showing_only_its_end_lies_on_the_mask() -> None:
         for uv in np.rint(centres[k]).astype(int):
             assert not masks[k][uv[1] - 1 : uv[1] + 2, uv[0] - 1 : uv[0] + 2].any()
     assert cfg.support_end > 0.0
-    ok, _ = tracker._fit.supported(kp, views, (None, None))
+    ok, _ = tracker._fit.judge.supported(kp, views, (None, None))
     assert ok.all()
     # the centre alone: not on the masks
-    ok, _ = tracker._fit.supported(kp, views, (None, None), end=False)
+    ok, _ = tracker._fit.judge.supported(kp, views, (None, None), end=False)
     assert not ok.any()
     # the outline rule asks for the centre on the hand's own mask, not on a part cut
     # off by an object
     full = np.ones((h, w), bool)
     on_part = (_View(mask=np.zeros((h, w), bool), whole=full), _View(mask=full))
-    assert tracker._fit.supported(kp, on_part, (None, None))[0].all()
-    assert not tracker._fit.on_hand(kp, on_part).any()
-    assert tracker._fit.on_hand(kp, (_View(mask=full), _View(mask=full))).all()
+    assert tracker._fit.judge.supported(kp, on_part, (None, None))[0].all()
+    assert not tracker._fit.judge.on_hand(kp, on_part).any()
+    assert tracker._fit.judge.on_hand(kp, (_View(mask=full), _View(mask=full))).all()
     t0 = HandTracker(rig, TrackerConfig(fit=replace(cfg, support_end=0.0)))
-    ok, _ = t0._fit.supported(kp, views, (None, None))
+    ok, _ = t0._fit.judge.supported(kp, views, (None, None))
     assert not ok.any()
 
 
@@ -711,7 +711,7 @@ def test_tips_fitted_into_each_other_keep_the_one_the_outline_shows() -> None:
     less than half the other's contour points on its distal capsule is not reported;
     tips a finger's width apart are no pair."""
     from handbridge.hand import HandPose
-    from handbridge.vision.fit_driver import _overlap_losers, _overlapping_tips
+    from handbridge.vision.tip_verdict import _overlap_losers, _overlapping_tips
 
     model = HandModel.default()
     kp = model.forward(
@@ -736,11 +736,11 @@ def test_tips_fitted_into_each_other_keep_the_one_the_outline_shows() -> None:
     assert drv is not None
     h, w = rig.left.height, rig.left.width
     full = (_View(mask=np.ones((h, w), bool)), _View(mask=np.ones((h, w), bool)))
-    assert drv.joints_on_masks(moved, full).all()
+    assert drv.judge.joints_on_masks(moved, full).all()
     holed = np.ones((h, w), bool)
     u, v = np.rint(rig.project(moved[[3]])[0][0]).astype(int)
     holed[v - 3 : v + 4, u - 3 : u + 4] = False  # an object over the thumb's ip joint
-    on = drv.joints_on_masks(moved, (_View(mask=holed), full[1]))
+    on = drv.judge.joints_on_masks(moved, (_View(mask=holed), full[1]))
     np.testing.assert_array_equal(on, [False, True, True, True, True])
 
 

@@ -5,7 +5,8 @@ The stages `HandTracker` composes, in a frame's order: `views` (per camera: skin
 region, contour, fingertip candidates), `tracking` (blob tracks and stereo pairs),
 `matching` (contour correspondences), `association` (tips linked, triangulated, named),
 `estimate` (palm pose, 3D filtering: the frame's `HandEstimate`), `fit_driver` (the
-silhouette model fit of `model_fit` over frames); `tracker_config` holds the settings.
+silhouette model fit of `model_fit` over frames; `tip_verdict` says which of its tips are
+reported); `tracker_config` holds the settings.
 
 Units: pixels for image quantities, metres for 3D ones (left camera frame, OpenCV axes),
 seconds for time. The tracker never imports the renderer (it must not see ground truth).
