@@ -448,7 +448,7 @@ class FitDriver:
         self.prev = fit.pose
         self.prev_time = t
         judged = self.judge.judge(
-            fit, part if partial else None, seen, views, (vl, vr), occ, contour3d, refit
+            fit, part if partial else None, seen, views, (vl, vr), occ, contour3d, refit, images
         )
         if judged.crossed.any():
             # neighbouring fingers swapped: the next warm start takes their abductions

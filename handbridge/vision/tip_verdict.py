@@ -3,18 +3,20 @@ give an accepted silhouette fit's tips, and the verdict per tip (`VERDICTS`).
 
 A fitted tip counts as seen only where the images support it (on both hand masks;
 beside an object, where it forms the hand's outline, `SilhouetteFitter.tip_evidence`);
-crossed neighbouring fingers are not seen (`handbridge.vision.crossed`); a tip the
-occluder test withholds whose finger lies on the outline in both views is reported,
-less confident; of two tips fitted into each other the one with fewer contour points
-of its own is not; a withheld tip that one view shows only as a sliver beyond an object
-is measured at the sliver's far end (`handbridge.vision.sliver_tips`). Units: metres,
-pixels.
+crossed neighbouring fingers are not seen (`handbridge.vision.crossed`). A tip the
+occluder test withholds is still reported, less confident, where its finger lies on the
+outline in both views, where it forms the outline in one view
+(`handbridge.vision.one_view`), or where the images show its outline's edges in both
+views (`handbridge.vision.tip_edges`). Of two tips fitted into each other the one with
+fewer contour points of its own is not reported; a withheld tip that one view shows
+only as a sliver beyond an object is measured at the sliver's far end
+(`handbridge.vision.sliver_tips`). Units: metres, pixels.
 """
 
 from __future__ import annotations
 
 from functools import partial
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -23,9 +25,13 @@ from handbridge.jit import njit
 from handbridge.stereo import StereoRig
 from handbridge.vision.crossed import crossed_fingers, crossed_winners
 from handbridge.vision.model_fit import FitResult, PartialFit, Silhouette, SilhouetteFitter
+from handbridge.vision.one_view import one_view_tips
 from handbridge.vision.sliver_tips import sliver_tips
-from handbridge.vision.tracker_config import TrackerConfig
+from handbridge.vision.tip_edges import outline_edges
 from handbridge.vision.views import View
+
+if TYPE_CHECKING:
+    from handbridge.vision.tracker_config import TrackerConfig
 
 
 class TipJudgement(NamedTuple):
@@ -36,7 +42,7 @@ class TipJudgement(NamedTuple):
     measured none)."""
     outlined: np.ndarray
     """(5,) bool: tips the occluder test withheld, reported less confident (their
-    finger on the outline in both views)."""
+    finger on the outline in both views, or the tip on the outline in one)."""
     verdict: tuple[str, ...]
     """Per tip, one of `VERDICTS`."""
     cut: np.ndarray
@@ -146,13 +152,14 @@ class TipJudge:
         occ: tuple[np.ndarray | None, np.ndarray | None],
         contour3d: np.ndarray,
         refit: bool,
+        images: tuple[np.ndarray, np.ndarray],
     ) -> TipJudgement:
         """The verdict on the accepted ``fit``'s tips (`FitDriver.update`): ``part`` the
         accepted partial fit it passed as (or None), ``seen`` (5,) bool the tips the
         contour measured, ``views`` the silhouettes it explains, ``masks`` the frame's
         views (vl, vr), ``occ`` their occluders, ``contour3d`` (M, 3) [m] the
         triangulated contour; ``refit``: the first fit of this frame failed (only tips
-        the outline shows)."""
+        the outline shows); ``images`` the frame's left and right images."""
         fitter = self.fitter
         cfg = self.config.fit
         vl, vr = masks
@@ -202,6 +209,35 @@ class TipJudge:
                 # in depth; a fingertip beyond the object forms the outline instead)
                 outlined &= self.on_hand(fit.keypoints, (vl, vr))
             verdict[outlined] = "outlined"
+        one = self.config.one_view
+        withheld &= ~outlined
+        if one.enabled and withheld.any():
+            # a tip the occluder test withholds that forms the outline in one view (its
+            # finger across that view's line of sight; the other view shows it inside
+            # the silhouette): enough outline points on its distal capsule, and contour
+            # points on its finger, in that view; its sphere centre on the hand's own
+            # mask in both views (as for an outlined finger)
+            tip = fitter.tip_outline_counts(fit.keypoints, views)  # (2, 5)
+            _, finger = fitter.part_residuals(fit.keypoints, views)  # (6, 2)
+            one_view = withheld & one_view_tips(tip, finger[:5].T, one)
+            if one_view.any():
+                one_view &= self.on_hand(fit.keypoints, (vl, vr))
+            outlined |= one_view
+            verdict[one_view] = "one_view"
+            withheld &= ~one_view
+        edges = self.config.tip_edges
+        if edges.enabled and withheld.any():
+            # a tip the occluder test withholds inside the silhouette (in front of the
+            # palm or a neighbour): where the images show its outline's edges in both
+            # views (`tip_edges`), on the hand's own mask in both views
+            support_e = outline_edges(
+                self.rig, fit.keypoints, self._tip_radii, images, withheld, edges
+            )
+            shown_e = withheld & (np.nan_to_num(support_e, nan=0.0) >= edges.fraction)
+            if shown_e.any():
+                shown_e &= self.on_hand(fit.keypoints, (vl, vr))
+            outlined |= shown_e
+            verdict[shown_e] = "edges"
         pairs = _overlapping_tips(fit.keypoints, self._tip_radii, cfg.overlap_tips)
         if pairs:
             # two fitted tips in one place (a thumb fitted through a held cylinder onto
@@ -220,7 +256,7 @@ class TipJudge:
             )
             support &= ~lose
             outlined &= ~lose
-            verdict[lose & np.isin(verdict, ("fit", "outlined"))] = "overlap"
+            verdict[lose & np.isin(verdict, ("fit", "outlined", "one_view", "edges"))] = "overlap"
         ask = ~seen & ~support & ~outlined & np.isin(verdict, ("occluder", "mask"))  # slivers
         cut, shown = self._sliver((vl, vr), views, fit.keypoints, self._tip_radii, ask)
         verdict[shown] = "sliver"
@@ -231,6 +267,8 @@ VERDICTS: tuple[str, ...] = (
     "contour",
     "fit",
     "outlined",
+    "one_view",
+    "edges",
     "sliver",
     "mask",
     "occluder",
@@ -244,6 +282,8 @@ VERDICTS: tuple[str, ...] = (
 """Why `FitDriver.update` reports a tip or not (``last_verdict``): measured by the
 contour; reported from the fit; reported from the fit though the occluder test withheld
 it (on both hand masks), its finger on the outline in both views (``fit.report_outlined``);
+reported so too, its tip on the outline in one view (`one_view.OneViewConfig`), or its
+outline's edges shown in both views (`tip_edges.TipEdgeConfig`);
 measured at the far end of a sliver beyond an object (`sliver_tips`); withheld by the
 fit's evidence (its tip-sphere centre off a hand mask, beside an object without the
 outline showing it, crossed with a neighbour, fitted into another finger's tip with

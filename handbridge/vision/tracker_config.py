@@ -14,9 +14,11 @@ from handbridge.vision.fingertips import FingertipConfig
 from handbridge.vision.hand_region import HandRegionConfig
 from handbridge.vision.hand_size import HandSizeConfig
 from handbridge.vision.model_fit import ModelFitConfig
+from handbridge.vision.one_view import OneViewConfig
 from handbridge.vision.palm import PalmConfig
 from handbridge.vision.skin import SkinConfig
 from handbridge.vision.sliver_tips import SliverTipConfig
+from handbridge.vision.tip_edges import TipEdgeConfig
 from handbridge.vision.tracking import TrackingConfig
 
 
@@ -88,6 +90,12 @@ class TrackerConfig:
     sliver_tips: SliverTipConfig = field(default_factory=SliverTipConfig)
     """A fingertip the fit withholds that shows in one view only as a sliver beyond an
     object: measured at the sliver's far end (`handbridge.vision.sliver_tips`)."""
+    one_view: OneViewConfig = field(default_factory=OneViewConfig)
+    """A fitted tip the occluder test withholds that forms the outline in one view:
+    reported (`handbridge.vision.one_view`)."""
+    tip_edges: TipEdgeConfig = field(default_factory=TipEdgeConfig)
+    """A fitted tip the occluder test withholds whose outline's edges the images show in
+    both views: reported (`handbridge.vision.tip_edges`)."""
     skin: SkinConfig = field(default_factory=SkinConfig)
     """Settings of the skin classifier (`handbridge.vision.skin`)."""
     fingertips: FingertipConfig = field(default_factory=FingertipConfig)
