@@ -131,3 +131,41 @@ def test_a_tip_forming_one_views_outline_is_shown() -> None:
         OneViewConfig(tip_points=0)
     with pytest.raises(ConfigError, match="finger_points"):
         OneViewConfig(finger_points=1.5)  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_withheld_tips_inside_the_silhouette_are_reported_on_the_images_evidence() -> None:
+    """A random-pose render the rules were not tuned on (seed 6303; tuning used
+    6201-6228): the ring tip forming the left view's outline (frame 7) and the middle
+    tip in front of the palm whose edges both views show (frame 14), each withheld by
+    the occluder test (clutter beside the tip), are reported from the fit within 2 mm."""
+    from handbridge.hand import TIP_INDICES
+    from handbridge.render.source import SyntheticConfig, SyntheticSource
+    from handbridge.vision import HandTracker, TrackerConfig
+
+    rig = default_rig()
+    cfg = SyntheticConfig(
+        frames=30,
+        sequence="random",
+        side="right",
+        hand_length=0.21,
+        background="clutter",
+        seed=6303,
+        with_object=False,
+    )
+    tracker = HandTracker(rig, TrackerConfig(side="right", estimate_size=True))
+    found = {}
+    with SyntheticSource(cfg, rig=rig) as src:
+        for i, frame in enumerate(src):
+            obs = tracker.observe(frame.without_truth())
+            if i in (7, 14):
+                err = np.linalg.norm(
+                    obs.tips - frame.truth.keypoints_left[list(TIP_INDICES)], axis=1
+                )
+                found[i] = (tuple(tracker._fit.last_verdict), obs.tips_source, err)
+            if i == 14:
+                break
+    verdict, source, err = found[7]
+    assert verdict[3] == "one_view" and source[3] == "fit" and err[3] < 0.002
+    verdict, source, err = found[14]
+    assert verdict[2] == "edges" and source[2] == "fit" and err[2] < 0.002
