@@ -27,9 +27,24 @@ from handbridge.hand import TIP_INDICES
 from handbridge.stereo import StereoRig
 
 _DISTAL = [3, 7, 11, 15, 19]  # each finger's last joint before the tip (21-keypoint order)
-_CAP_SAMPLES = 9  # samples over the end cap's half circle
-_SIDE_SAMPLES = (0.3, 0.475, 0.65, 0.825, 1.0)  # along the sides, joint (0) to sphere (1)
 _STEP_PX = 0.5  # the profile's step across the outline
+
+
+def _template() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The outline samples in a tip's own image frame (along the bone, across it): for
+    each, the fraction of the way from the distal joint to the sphere's centre, its
+    offset from that point in sphere radii, and its outward normal. Nine over the end
+    cap's half circle, five pairs along the sides (30-100 % of the way)."""
+    angles = np.linspace(-np.pi / 2, np.pi / 2, 9)
+    cap = np.column_stack([np.cos(angles), np.sin(angles)])
+    along = np.linspace(0.3, 1.0, 5)
+    sides = np.array([[0.0, s] for _ in along for s in (1.0, -1.0)])
+    where = np.concatenate([np.ones(len(cap)), np.repeat(along, 2)])
+    normals = np.concatenate([cap, sides])
+    return where, normals.copy(), normals
+
+
+_WHERE, _OFFSET, _NORMAL = _template()
 
 
 @dataclass(frozen=True)
@@ -101,13 +116,13 @@ def outline_edges(
     d = tips - kp[_DISTAL]
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
     centres = tips - d * np.asarray(radii, dtype=np.float64)[:, None]
-    uv_c = rig.project(centres)
-    uv_j = rig.project(kp[_DISTAL])
+    projected = rig.project(np.concatenate([centres, kp[_DISTAL]]))
     support = np.full((5, 2), np.nan)
     for v, (img, cam) in enumerate(zip(images, (rig.left, rig.right), strict=True)):
+        uv = projected[v]
         for i in ids:
             r_px = float(cam.fx) * float(radii[i]) / max(float(centres[i, 2]), 0.05)
-            support[i, v] = _view_support(img, uv_c[v][i], uv_j[v][i], r_px, config)
+            support[i, v] = _view_support(img, uv[i], uv[5 + i], r_px, config)
     out[ids] = support[ids].min(axis=1)
     return out
 
@@ -123,17 +138,9 @@ def _view_support(
     if not (np.isfinite(axis).all() and length > 1e-6 and r_px > 0.0):
         return float("nan")
     ax = axis / length
-    nrm = np.array([-ax[1], ax[0]])
-    angles = np.linspace(-np.pi / 2, np.pi / 2, _CAP_SAMPLES)
-    normals = [np.cos(a) * ax + np.sin(a) * nrm for a in angles]
-    points = [centre + r_px * n for n in normals]
-    for t in _SIDE_SAMPLES:
-        c = joint + t * axis
-        for s in (1.0, -1.0):
-            points.append(c + s * r_px * nrm)
-            normals.append(s * nrm)
-    pts = np.array(points)
-    nrms = np.array(normals)
+    frame = np.array([ax, [-ax[1], ax[0]]])  # rows: along the bone, across it
+    pts = joint + _WHERE[:, None] * axis + r_px * (_OFFSET @ frame)
+    nrms = _NORMAL @ frame
     offs = np.arange(-cfg.search_px, cfg.search_px + 0.5 * _STEP_PX, _STEP_PX)
     prof = pts[:, None] + offs[None, :, None] * nrms[:, None]  # (S, P, 2)
     h, w = image.shape[:2]
@@ -144,28 +151,15 @@ def _view_support(
     crop = image[lo[1] : hi[1], lo[0] : hi[0]]
     grey = crop.mean(axis=2, dtype=np.float32) if crop.ndim == 3 else crop.astype(np.float32)
     grey = cv2.GaussianBlur(grey, (3, 3), 0.8)
-    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
-    local = prof - lo
-    across = np.abs(
-        _bilinear(gx, local) * nrms[:, None, 0] + _bilinear(gy, local) * nrms[:, None, 1]
+    grad = cv2.merge(
+        [cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)]
     )
+    local = (prof - lo).astype(np.float32)
+    g = cv2.remap(grad, local[..., 0], local[..., 1], cv2.INTER_LINEAR)  # (S, P, 2)
+    across = np.abs(g[..., 0] * nrms[:, None, 0] + g[..., 1] * nrms[:, None, 1])
     best = offs[np.argmax(across, axis=1)]
     on = (np.abs(best) <= cfg.tol_px) & (across.max(axis=1) > cfg.min_gradient)
     return float(on.mean())
-
-
-def _bilinear(a: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """``a`` (h, w) sampled at ``pts`` (..., 2) [px, (x, y)] (inside it)."""
-    h, w = a.shape
-    x = np.clip(pts[..., 0], 0.0, w - 1.001)
-    y = np.clip(pts[..., 1], 0.0, h - 1.001)
-    x0 = np.floor(x).astype(np.intp)
-    y0 = np.floor(y).astype(np.intp)
-    fx, fy = x - x0, y - y0
-    top = a[y0, x0] * (1 - fx) + a[y0, x0 + 1] * fx
-    bottom = a[y0 + 1, x0] * (1 - fx) + a[y0 + 1, x0 + 1] * fx
-    return np.asarray(top * (1 - fy) + bottom * fy)
 
 
 __all__ = ["TipEdgeConfig", "outline_edges"]
