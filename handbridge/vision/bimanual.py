@@ -55,16 +55,16 @@ from handbridge.errors import ConfigError, VisionError
 from handbridge.hand import HandModel
 from handbridge.hand.joints import HAND_SIDES
 from handbridge.stereo import StereoFrame, StereoRig
-from handbridge.vision.bimanual_config import BimanualConfig, check_hands
-from handbridge.vision.blob_split import (
-    HandEllipse,
-    Split,
-    ViewHands,
-    full_mask,
-    gap_split,
-    keep_parts,
-    split_blob,
+from handbridge.vision.bimanual_blobs import (
+    box_gap,
+    exclusion,
+    may_adapt,
+    split_merged,
+    split_wide,
 )
+from handbridge.vision.bimanual_config import BimanualConfig, check_hands
+from handbridge.vision.bimanual_occlusion import hide_occluded_tips
+from handbridge.vision.blob_split import ViewHands
 from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.hand_assignment import (
     Candidate,
@@ -187,12 +187,18 @@ class BimanualTracker:
         preds = np.array([s.predict(t) for s in self.slots])  # (2, 3)
         both = all(s.tracked for s in self.slots) and np.isfinite(preds).all()
         uvs = self.rig.project(preds) if both else None
-        merged = any([self._split_merged(k, views[k], t, uvs) for k in (0, 1)])
+        merged = any(
+            [
+                split_merged(k, views[k], uvs, self.slots, self._views[k], self.config)
+                for k in (0, 1)
+            ]
+        )
 
         # 3. candidates and the hands' identities
         acfg = self.config.assignment
         cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
-        if self._split_wide(views, cands):
+        length = max(float(m.hand_length) for m in self.models)
+        if split_wide(views, cands, length, self._focal, self._views, self.config):
             merged = True
             cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
         # a blob that one hand hides the other in is the front hand's
@@ -212,7 +218,7 @@ class BimanualTracker:
 
         # 4. each hand measured on its blobs, the other hand's pixels excluded
         obs: list[HandObservation | None] = [None, None]
-        adapt = self._may_adapt(views, cands, chosen)
+        adapt = may_adapt(views, cands, chosen, self.config.tracker)
         measured: list[tuple[HandObservation, Candidate] | None] = [None, None]
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
@@ -230,9 +236,13 @@ class BimanualTracker:
             if merged:
                 flags = (*flags, "hands_merged")
             other = cands[chosen[1 - s]] if chosen[1 - s] >= 0 else None
+            mine, theirs = (
+                (c.left, c.right),
+                (None, None) if other is None else (other.left, other.right),
+            )
             exclude = (
-                self._exclusion(0, views[0], c.left, None if other is None else other.left),
-                self._exclusion(1, views[1], c.right, None if other is None else other.right),
+                exclusion(views[0], mine[0], theirs[0], self.config.tracker, self._sizes[0]),
+                exclusion(views[1], mine[1], theirs[1], self.config.tracker, self._sizes[1]),
             )
             bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
             o = tr.measure(
@@ -343,7 +353,12 @@ class BimanualTracker:
 
         # 5. the tips of the hand behind, where the front hand covers them
         t0 = time.perf_counter()
-        hands = self._occlusion((obs[0], obs[1]))  # type: ignore[arg-type]
+        hands = hide_occluded_tips(
+            (obs[0], obs[1]),  # type: ignore[arg-type]
+            self.trackers,
+            self.rig,
+            self.config.occlusion_radius,
+        )
         timings["occlusion"] = time.perf_counter() - t0
         for h in hands:
             for name, v in h.timings.items():
@@ -543,7 +558,7 @@ class BimanualTracker:
                 return False
             if chosen[o] >= 0:
                 jo = cands[chosen[o]].left if k == 0 else cands[chosen[o]].right
-                if _box_gap(v.blobs[j].bbox, v.blobs[jo].bbox) <= m:
+                if box_gap(v.blobs[j].bbox, v.blobs[jo].bbox) <= m:
                     return False
         if chosen[o] >= 0:
             centre = cands[chosen[o]].centre
@@ -651,194 +666,6 @@ class BimanualTracker:
         self._unconfirmed.reverse()
         self._kept = [False, False]
 
-    def _split_merged(
-        self, k: int, view: ViewHands, t: float, uvs: tuple[np.ndarray, np.ndarray] | None
-    ) -> bool:
-        """Split view ``k``'s blob holding both tracked hands' predicted centres (see
-        `blob_split`; ``uvs``: those centres (2, 2) [px] in each image, None while a
-        hand is not tracked); True when one was split."""
-        slots = self.slots
-        if (
-            uvs is None
-            or view.labels is None
-            or not all(
-                s.tracked and s.shapes[k] is not None and np.isfinite(s.centre).all() for s in slots
-            )
-        ):
-            return False
-        uv = uvs[k]  # (2, 2)
-        if not np.isfinite(uv).all():
-            return False
-        homes = []
-        for p in uv:
-            inside = [
-                j
-                for j, b in enumerate(view.blobs)
-                if HandEllipse.of_blob(b, b.centroid, 0.0).distance(
-                    np.array([p[0]]), np.array([p[1]])
-                )[0]
-                <= 1.2
-            ]
-            homes.append(inside)
-        common = [j for j in homes[0] if j in homes[1]]
-        if not common:
-            return False
-        j = common[0]
-        blob = view.blobs[j]
-        shapes = [s.shapes[k] for s in slots]
-        largest = max(float(b.area) for b in shapes if b is not None)
-        depth = [s.depth if np.isfinite(s.depth) else float(s.centre[2]) for s in slots]
-        ells = tuple(
-            HandEllipse.of_blob(b, uv[i], depth[i])  # type: ignore[arg-type]
-            for i, b in enumerate(shapes)
-        )
-        scale = float(self.config.tracker.detect_scale)
-        gap = gap_split(view.labels, blob, scale, view.others(j))
-        if gap is not None:
-            # two hands side by side with a gap or neck between them: cut there when
-            # each predicted centre lies nearer a share of its own
-            near = [
-                int(np.argmin([np.hypot(*(np.asarray(g.centroid) - p)) for g in gap.blobs]))  # type: ignore[union-attr]
-                for p in uv
-            ]
-            if near[0] != near[1]:
-                view.replace(j, gap.blobs[0], gap.blobs[1], gap.owner, True)  # type: ignore[arg-type]
-                keep_parts(self._views[k], gap.blobs)  # type: ignore[arg-type]
-                return True
-        split = split_blob(view.labels, blob, scale, ells, view.others(j))  # type: ignore[arg-type]
-        a, b = split.blobs
-        if blob.area < self.config.merge_growth * largest:
-            # one hand hides the other: the blob is the front hand's, less the pixels
-            # only the hidden hand's ellipse holds (its visible edge)
-            front = 0 if depth[0] <= depth[1] else 1
-            share = split.blobs[front]
-            view.front[j] = front
-            if share is not None:
-                view.blobs = [*view.blobs[:j], share, *view.blobs[j + 1 :]]
-                view.split[j] = (split.owner, front)
-            return False
-        if a is None or b is None:
-            return False
-        view.replace(j, a, b, split.owner, False)
-        return True
-
-    def _split_wide(self, views: list[ViewHands], cands: list[Candidate]) -> bool:
-        """The blobs of a stereo pair of two hands' extent in both views (semi-major
-        axes above ``start_extent`` times the hand's length projected at the pair's
-        depth, see `one_hand_extent`; areas within ``start_ratio``), neither split yet,
-        cut at the gap or neck between the hands (`gap_split`) when both views' blobs
-        have one: two hands holding one object, or touching at their ends, get blobs of
-        their own. True when a pair was cut."""
-        if any(v.labels is None for v in views):
-            return False
-        acfg = self.config.assignment
-        length = max(float(m.hand_length) for m in self.models)
-        scale = float(self.config.tracker.detect_scale)
-        cuts: list[tuple[int, int, Split, Split]] = []
-        used: tuple[set[int], set[int]] = (set(), set())
-        for c in sorted(cands, key=lambda c: c.cost):
-            if c.ratio > acfg.start_ratio or c.left in used[0] or c.right in used[1]:
-                continue
-            wide = acfg.start_extent * self._focal * length  # [px m]
-            blobs = (views[0].blobs[c.left], views[1].blobs[c.right])
-            depth = max(float(c.centre[2]), 1e-3)
-            if min(b.a for b in blobs) * depth <= wide or any(
-                j in v.split or j in v.front for v, j in zip(views, (c.left, c.right), strict=True)
-            ):
-                continue
-            gl = gap_split(views[0].labels, blobs[0], scale, views[0].others(c.left))  # type: ignore[arg-type]
-            gr = gap_split(views[1].labels, blobs[1], scale, views[1].others(c.right))  # type: ignore[arg-type]
-            if gl is None or gr is None or None in (*gl.blobs, *gr.blobs):
-                continue
-            used[0].add(c.left)
-            used[1].add(c.right)
-            cuts.append((c.left, c.right, gl, gr))
-        # a cut shifts the blobs after it: the last blobs first
-        for k in (0, 1):
-            for jl, jr, gl, gr in sorted(cuts, key=lambda x: -x[k]):  # type: ignore[operator]
-                j, g = (jl, gl) if k == 0 else (jr, gr)
-                views[k].replace(j, g.blobs[0], g.blobs[1], g.owner, True)  # type: ignore[arg-type]
-                keep_parts(self._views[k], g.blobs)  # type: ignore[arg-type]
-        return bool(cuts)
-
-    def _exclusion(
-        self, k: int, view: ViewHands, mine: int, other: int | None
-    ) -> np.ndarray | None:
-        """(H, W) bool: the other hand's pixels of one view (its blob, or its share of a
-        split blob), or None when there is none."""
-        if view.labels is None:
-            return None
-        small: np.ndarray | None = None
-        if mine in view.split:  # the other share of this hand's split blob
-            owner, who = view.split[mine]
-            small = owner == 1 - who
-        if other is not None and other in view.split and mine not in view.split:
-            owner, who = view.split[other]
-            small = owner == who
-        elif other is not None and other not in view.split:
-            gap = _box_gap(view.blobs[mine].bbox, view.blobs[other].bbox)
-            if gap <= 2 * self.config.tracker.roi_margin:  # within this hand's region
-                theirs = view.labels == view.blobs[other].label
-                small = theirs if small is None else small | theirs
-        if small is None or not small.any():
-            return None
-        return full_mask(small, self.config.tracker.detect_scale, self._sizes[k])
-
-    def _may_adapt(self, views: list[ViewHands], cands: list[Candidate], chosen: list[int]) -> bool:
-        """Whether the hands may adapt the skin model this frame: both measured on
-        blobs of their own (none split, none the front hand's), each with no other skin
-        blob within a region margin of it in either image. A region holding skin that
-        is not its hand's (the other hand beside it, or a second hand not yet found,
-        inside its blob or next to it) would teach the model that skin is not skin."""
-        if chosen[0] < 0 or chosen[1] < 0:
-            return False
-        m = 2 * self.config.tracker.roi_margin
-        ca, cb = cands[chosen[0]], cands[chosen[1]]
-        for k, v in enumerate(views):
-            mine = {ca.left, cb.left} if k == 0 else {ca.right, cb.right}
-            if mine & (set(v.split) | set(v.front)):
-                return False
-            for j in mine:
-                for i, other in enumerate(v.blobs):
-                    if i != j and _box_gap(v.blobs[j].bbox, other.bbox) <= m:
-                        return False
-        return True
-
-    def _occlusion(
-        self, hands: tuple[HandObservation, HandObservation]
-    ) -> tuple[HandObservation, HandObservation]:
-        """The hand behind with its tips on the front hand's mask flagged not seen."""
-        if not (hands[0].has_hand and hands[1].has_hand):
-            return hands
-        z = [float(h.palm_pose[2, 3]) for h in hands]
-        front = 0 if z[0] <= z[1] else 1
-        back = 1 - front
-        fv = self.trackers[front].last_views
-        hb = hands[back]
-        if fv is None or not hb.tips_seen.any():
-            return hands
-        radius = float(np.max(self.trackers[back].model.finger_radii))
-        uvs = self.rig.project(np.asarray(hb.tips))
-        covered = np.zeros(5, bool)
-        for k, (view, uv) in enumerate(zip(fv, uvs, strict=True)):
-            if view.mask is None:
-                continue
-            f = float(self.rig.left.fx if k == 0 else self.rig.right.fx)
-            r = f * radius * self.config.occlusion_radius / np.maximum(hb.tips[:, 2], 0.05)
-            covered |= _on_mask(view.mask, view.origin, uv, r)
-        hide = covered & hb.tips_seen
-        if not hide.any():
-            return hands
-        source = tuple("predicted" if h else s for h, s in zip(hide, hb.tips_source, strict=True))
-        out = replace(
-            hb,
-            tips_seen=hb.tips_seen & ~hide,
-            tips_confidence=np.where(hide, np.minimum(hb.tips_confidence, 0.3), hb.tips_confidence),
-            tips_source=source,
-            flags=tuple(dict.fromkeys((*hb.flags, "hand_occluded"))),
-        )
-        return (out, hands[1]) if back == 0 else (hands[0], out)
-
     def summary(self) -> dict[str, Any]:
         """Frames each hand was measured in, and which hands never appeared."""
         return {
@@ -857,33 +684,6 @@ def _exchange(
     m, p = list(mains), list(spares)
     m[k], p[k] = p[k], m[k]
     return (m[0], m[1]), (p[0], p[1])
-
-
-def _box_gap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> int:
-    """Gap [px] between boxes (u0, v0, w, h): the larger of the gaps along u and v, 0
-    when they overlap."""
-    gu = max(b[0] - (a[0] + a[2]), a[0] - (b[0] + b[2]), 0)
-    gv = max(b[1] - (a[1] + a[3]), a[1] - (b[1] + b[3]), 0)
-    return max(gu, gv)
-
-
-def _on_mask(
-    mask: np.ndarray, origin: tuple[int, int], uv: np.ndarray, radius: np.ndarray
-) -> np.ndarray:
-    """(N,) bool: whether a pixel of ``mask`` (region at ``origin``) lies within
-    ``radius`` (N,) [px] of each point ``uv`` (N, 2) [px] (a square window)."""
-    h, w = mask.shape
-    out = np.zeros(len(uv), bool)
-    for i, (p, r) in enumerate(zip(uv, radius, strict=True)):
-        if not np.isfinite(p).all() or not np.isfinite(r):
-            continue
-        u, v = int(np.rint(p[0])) - origin[0], int(np.rint(p[1])) - origin[1]
-        ri = max(int(np.ceil(r)), 0)
-        u0, u1 = max(u - ri, 0), min(u + ri + 1, w)
-        v0, v1 = max(v - ri, 0), min(v + ri + 1, h)
-        if u0 < u1 and v0 < v1:
-            out[i] = bool(mask[v0:v1, u0:u1].any())
-    return out
 
 
 __all__ = [
