@@ -45,9 +45,11 @@ Hand 0 is the user's left hand, hand 1 the right. The tracker never reads
 
 from __future__ import annotations
 
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import fields, replace
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -65,6 +67,7 @@ from handbridge.vision.bimanual_blobs import (
 from handbridge.vision.bimanual_config import BimanualConfig, check_hands
 from handbridge.vision.bimanual_occlusion import hide_occluded_tips
 from handbridge.vision.blob_split import ViewHands
+from handbridge.vision.blobs import Blob
 from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.hand_assignment import (
     Candidate,
@@ -93,6 +96,9 @@ class BimanualTracker:
         models: the left and the right hand's models (default: of ``tracker``'s
             ``hand_length``), each of its side.
         detector: a learned keypoint detector to fuse (one per hand's tracker), or None.
+        threads: measure the second hand in a thread of its own while the first is
+            measured (frames where neither adapts the skin model, without a detector):
+            the same outputs, less wall time on two or more cores.
 
     Raises:
         ConfigError: a model of the wrong side.
@@ -105,6 +111,7 @@ class BimanualTracker:
         skin: SkinModel | None = None,
         models: tuple[HandModel | None, HandModel | None] = (None, None),
         detector: KeypointDetector | None = None,
+        threads: bool = True,
     ) -> None:
         self.rig = rig
         self.config = cfg = config or BimanualConfig()
@@ -146,6 +153,12 @@ class BimanualTracker:
         self._unconfirmed = [0, 0]  # each slot's frames in a row without an accepted fit
         # each slot's identity kept since its last accepted fit (`_keep_identities`)
         self._kept = [False, False]
+        # the second hand's thread (`_measure_hand`); the trackers' views are shared, so
+        # setting their tip radius and using it is locked
+        self._pool = ThreadPoolExecutor(1, "bimanual-hand") if threads else None
+        lock = threading.Lock()
+        for tr in (*self.trackers, *spares):
+            tr.view_lock = lock
 
     @property
     def models(self) -> tuple[HandModel, HandModel]:
@@ -220,6 +233,7 @@ class BimanualTracker:
         obs: list[HandObservation | None] = [None, None]
         adapt = may_adapt(views, cands, chosen, self.config.tracker)
         measured: list[tuple[HandObservation, Candidate] | None] = [None, None]
+        jobs: list[_HandJob] = []
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
             if chosen[s] < 0:
@@ -244,29 +258,28 @@ class BimanualTracker:
                 exclusion(views[0], mine[0], theirs[0], self.config.tracker, self._sizes[0]),
                 exclusion(views[1], mine[1], theirs[1], self.config.tracker, self._sizes[1]),
             )
-            bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
-            o = tr.measure(
-                left,
-                right,
-                bl,
-                br,
-                idx,
-                t,
-                flags,
-                {},
-                exclude=exclude,
-                adapt=adapt,
-                track_id=slot.track_id,
-            )
-            if not self.spare_budget.skip(self.sides, s, tr):  # a settled test fits no spare
-                self.sides.measure(s, tr, left, right, (bl, br), idx, t, flags, exclude)
-            if self._off(s, o, c, new[s], t):
-                # the hand's palm left its blobs or jumped from its prediction (a fit to a
-                # sliver of a hidden hand, or to the other hand's blob): not this hand
-                # this frame; its fit starts over
-                tr.forget()
-                continue
-            measured[s] = (o, c)
+            blobs = (views[0].blobs[c.left], views[1].blobs[c.right])
+            jobs.append(_HandJob(s, c, blobs, flags, exclude, new[s]))
+        frame_in = _FrameIn(left, right, idx, t, adapt)
+        # the two hands at once where neither adapts the shared skin model (the one
+        # state of the views they would both write; the tip radius is locked): not
+        # allowed to, or a frame neither view adapts on (`HandTracker.measure`, step 9);
+        # and no detector (one instance for both) runs: the model fits release the GIL
+        every = self.config.tracker.adapt_every
+        turn = any((self._frames - k) % every == 0 for k in (0, 1))
+        together = self._pool is not None and len(jobs) == 2 and not (adapt and turn)
+        if together and all(tr.fusion is None for tr in self.trackers):
+            later = self._pool.submit(self._measure_hand, frame_in, jobs[1])  # type: ignore[union-attr]
+            try:
+                first = self._measure_hand(frame_in, jobs[0])
+            finally:
+                second = later.result()
+            results = [first, second]
+        else:
+            results = [self._measure_hand(frame_in, job) for job in jobs]
+        for job, o in zip(jobs, results, strict=True):
+            if o is not None:
+                measured[job.slot] = (o, job.cand)
         for s in self._duplicates(measured, t):
             # both hands' palms on one hand: the one that jumped from its prediction
             # is not found this frame
@@ -386,6 +399,36 @@ class BimanualTracker:
             hands.append(replace(o, track_id=slot.track_id) if slot.tracked else o)
         timings["total"] = time.perf_counter() - t_start
         return BimanualObservation(idx, t, (hands[0], hands[1]), HAND_SIDES, (), timings)
+
+    def _measure_hand(self, frame: _FrameIn, job: _HandJob) -> HandObservation | None:
+        """Slot ``job.slot``'s hand measured by its tracker on its blobs (and by its
+        side test's spare); None when the palm is not on its blobs (`_off`). Touches
+        only that slot's tracker, spare, test and budget: the two slots may run at once."""
+        s, c, (bl, br) = job.slot, job.cand, job.blobs
+        tr, slot = self.trackers[s], self.slots[s]
+        left, right, idx, t = frame.left, frame.right, frame.idx, frame.t
+        o = tr.measure(
+            left,
+            right,
+            bl,
+            br,
+            idx,
+            t,
+            job.flags,
+            {},
+            exclude=job.exclude,
+            adapt=frame.adapt,
+            track_id=slot.track_id,
+        )
+        if not self.spare_budget.skip(self.sides, s, tr):  # a settled test fits no spare
+            self.sides.measure(s, tr, left, right, (bl, br), idx, t, job.flags, job.exclude)
+        if self._off(s, o, c, job.new, t):
+            # the hand's palm left its blobs or jumped from its prediction (a fit to a
+            # sliver of a hidden hand, or to the other hand's blob): not this hand
+            # this frame; its fit starts over
+            tr.forget()
+            return None
+        return o
 
     def _new_hands(
         self,
@@ -675,6 +718,29 @@ class BimanualTracker:
                 s for s, n in zip(HAND_SIDES, self.frames_seen, strict=True) if n == 0
             ],
         }
+
+
+class _FrameIn(NamedTuple):
+    """This frame's checked images, index, time [s] and whether the hands may adapt the
+    skin model (`may_adapt`)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    idx: int
+    t: float
+    adapt: bool
+
+
+class _HandJob(NamedTuple):
+    """One hand's measurement this frame: its slot, candidate, blobs (left, right),
+    flags, the other hand's pixels per view (or None), and whether its track is new."""
+
+    slot: int
+    cand: Candidate
+    blobs: tuple[Blob, Blob]
+    flags: tuple[str, ...]
+    exclude: tuple[np.ndarray | None, np.ndarray | None]
+    new: bool
 
 
 def _exchange(

@@ -29,6 +29,7 @@ The tracker never reads ``frame.truth``. Bad images raise `VisionError`; losing 
 from __future__ import annotations
 
 import time
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import replace
 
 import numpy as np
@@ -136,6 +137,9 @@ class HandTracker:
         else:
             self.skin = (views[0].skin, views[1].skin)
         self._views = views
+        # held while this tracker sets the views' tip radius and uses it (views shared
+        # with a tracker measuring in another thread: `BimanualTracker`)
+        self.view_lock: AbstractContextManager[object] = nullcontext()
         # the last measured frame's views (region, mask, contour, tips), or None
         self.last_views: tuple[View, View] | None = None
         self.blobs = StereoBlobTracker(cfg.tracking)
@@ -191,8 +195,9 @@ class HandTracker:
             )
         self.model = model
         tip_radius = float(np.asarray(model.finger_radii, dtype=np.float64).max())
-        for view in self._views:
-            view.set_tip_radius(tip_radius)
+        with self.view_lock:
+            for view in self._views:
+                view.set_tip_radius(tip_radius)
         self._association = TipAssociation(self.rig, model, self.config)
         self._palm = PalmSolver(model, self.config)
         if self._fit is not None:
@@ -355,10 +360,12 @@ class HandTracker:
         # 3. the hand's region, contour and fingertip candidates in each image
         t0 = time.perf_counter()
         tip_radius = float(np.asarray(self.model.finger_radii, dtype=np.float64).max())
-        for view in self._views:  # shared views hold the last hand's radius
-            view.set_tip_radius(tip_radius)
-        vl = self._views[0].region(left, blob_l, depth, exclude[0], gates[0])
-        vr = self._views[1].region(right, blob_r, depth, exclude[1], gates[1])
+        with self.view_lock:  # shared views hold the last hand's radius
+            for view in self._views:
+                view.set_tip_radius(tip_radius)
+            vl = self._views[0].region(left, blob_l, depth, exclude[0], gates[0])
+            vr = self._views[1].region(right, blob_r, depth, exclude[1], gates[1])
+            on_rim = self._views[0].palm_rim(vl, depth)  # palm rim samples of the contour
         self.last_views = (vl, vr)
         timings["contours_tips"] = time.perf_counter() - t0
         if vl.leaving or vr.leaving:
@@ -381,11 +388,7 @@ class HandTracker:
         ids = self._association.identify(stereo, vl, t, self.tip_filter)
         good = match.valid
         # palm rim: matched left samples on the palm, with valid 3D
-        rim_mask = (
-            self._views[0].palm_rim(vl, depth)[match.left_index[good]]
-            if good.sum()
-            else np.zeros(0, bool)
-        )
+        rim_mask = on_rim[match.left_index[good]] if good.sum() else np.zeros(0, bool)
         rim = contour3d[rim_mask] if len(contour3d) else np.zeros((0, 3))
         known = ids.seen | self.tip_filter.initialised
         tips_for_palm = np.where(ids.seen[:, None], ids.tips, self.tip_filter.x)
