@@ -27,8 +27,10 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    ``side_conflict``); until then it is not reported (``side_pending``);
 4. each hand measured by its own `HandTracker` (its model of its side, its filters and
    model fit) on its blobs, the other hand's pixels excluded from its region (in the
-   model fit they count as occluder); a palm further than the hand's length from its
-   blobs, or jumped from its prediction, is not this hand this frame; of two palms
+   model fit they count as occluder), the two hands at once (the right one in a
+   thread of its own) on frames where no view adapts the shared skin model; a palm
+   further than the hand's length from its blobs, or jumped from its prediction, is
+   not this hand this frame; of two palms
    within ``min_separation`` (two fits of one hand) the one further from its own
    prediction is dropped; a palm the model fit did not confirm is not reported (held:
    its blobs keep its identity), as it may lie on the other hand, unless the other
