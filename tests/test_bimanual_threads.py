@@ -29,9 +29,9 @@ def _outputs(obs: Any) -> list[tuple[Any, ...]]:
 
 def test_the_second_hand_runs_in_its_own_thread_with_the_same_outputs() -> None:
     """Over a crossing (the hands near each other: no skin adaptation on those frames)
-    the right hand's tracker measures in the tracker's thread on some frames, never
-    both hands in one thread at once, and every frame's outputs equal those of the
-    tracker measuring the hands one after the other."""
+    the right hand's tracker measures in the tracker's own thread on some frames (in
+    the caller's on the others), and every frame's outputs equal those of the tracker
+    measuring the hands one after the other."""
     together, alone = BimanualTracker(RIG, threads=True), BimanualTracker(RIG, threads=False)
     where: list[str] = []
     measure = together.trackers[1].measure
