@@ -4,7 +4,8 @@ little (`TipAssociation.identify`) from the contour order of five tips, or from 
 filtered 3D tips' prediction, or (when asked) from a coarse hand frame.
 
 A tip's 3D point is its triangulated tip-circle centre plus the tip radius along the
-finger (the direction from a point on the finger axis behind it). Units: metres for 3D
+finger (the direction from a point on the finger axis behind it); the radius is the
+one its two circle fits measure (`tip_radius`). Units: metres for 3D
 points (left camera frame), pixels in the images.
 """
 
@@ -21,6 +22,7 @@ from handbridge.vision.filters import PointFilter
 from handbridge.vision.fingertips import order_five
 from handbridge.vision.matching import ContourMatch, epipolar_lines, tip_link_cost
 from handbridge.vision.palm import CoarseFrame, coarse_frame, identify_by_frame
+from handbridge.vision.tip_radius import TipRadiusConfig, tip_radius
 from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.views import View
 
@@ -66,11 +68,19 @@ class TipAssociation:
         rig: the stereo rig.
         model: the tracked hand's model (tip radii, finger bases, length).
         config: the tracker's settings.
+        radius: how the fingertip radius is measured.
     """
 
-    def __init__(self, rig: StereoRig, model: HandModel, config: TrackerConfig) -> None:
+    def __init__(
+        self,
+        rig: StereoRig,
+        model: HandModel,
+        config: TrackerConfig,
+        radius: TipRadiusConfig | None = None,
+    ) -> None:
         self.rig = rig
         self.config = config
+        self.radius = radius or TipRadiusConfig()
         self._F = np.asarray(rig.fundamental, dtype=np.float64)
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._tip_radii = np.asarray(model.finger_radii, dtype=np.float64)
@@ -136,7 +146,15 @@ class TipAssociation:
         centres, axes, contour3d = both[:m], both[m : 2 * m], both[2 * m :]
         d3 = centres - axes
         d3 /= np.maximum(np.linalg.norm(d3, axis=1, keepdims=True), 1e-9)
-        out[il] = centres + d3 * float(np.mean(self._tip_radii[1:]))
+        r = tip_radius(
+            self.rig,
+            centres,
+            tl.radius[il],
+            tr.radius[ir],
+            float(np.mean(self._tip_radii[1:])),
+            self.radius,
+        )
+        out[il] = centres + d3 * r[:, None]
         out[il, :] = np.where(np.isfinite(out[il]), out[il], np.nan)
         valid[il] = np.isfinite(out[il]).all(axis=1)
         # tips at the image border are cut: do not trust them
