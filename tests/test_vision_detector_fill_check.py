@@ -129,7 +129,44 @@ def test_a_detection_far_from_the_rejected_fit_fills_nothing() -> None:
     assert rejected_keypoints(_Driver(None)) is None and rejected_keypoints(None) is None
 
 
-@pytest.mark.parametrize("name", ["fill_epipolar_px", "fill_fit_gate"])
+@pytest.mark.parametrize("name", ["fill_epipolar_px", "fill_fit_gate", "fill_place_px"])
 def test_fill_checks_must_not_be_negative(name: str) -> None:
     with pytest.raises(ConfigError, match=name):
         FusionConfig(**{name: -1.0})
+
+
+def test_a_tip_the_views_disagree_on_fills_on_the_agreeing_view_at_the_fit_depth() -> None:
+    from handbridge.vision.detector.fill_value import on_fit_depth
+
+    model, kp = _hand()
+    rig = default_rig()
+    # the right view put the index tip 12 px along its epipolar line and 20 px across it:
+    # triangulated, the two points land far off in depth
+    det = _detection(kp, {TIPS[1]: (12.0, 20.0)})
+    assert np.linalg.norm(det.keypoints[8] - kp[8]) > 0.02
+    # the rejected fit: near the hand, its index tip 6 mm deeper than the drawn one
+    rejected = kp.copy()
+    rejected[8, 2] += 0.006
+    seen = np.array([True, False, False, False, False])
+    tips = np.where(seen[:, None], kp[TIPS], np.nan)
+    src = ("contour", "predicted", "predicted", "predicted", "none")
+    fusion = DetectorFusion(rig, _NoDetector(), model)
+    res = fusion.resolve(det, tips, seen, np.zeros(5), src, None, None, None, rejected)
+    # still reported, from the left view (the one that agrees with the fit), on its ray
+    # at the fit's depth: off only by that depth
+    assert res.source == ("contour", "detector", "detector", "detector", "detector")
+    assert abs(res.tips[1][2] - rejected[8, 2]) < 1e-9
+    np.testing.assert_allclose(
+        rig.project(res.tips[1][None])[0][0], det.left.keypoints[8], atol=1e-6
+    )
+    assert np.linalg.norm(res.tips[1] - kp[8]) < 0.0075
+    # the consistent tips are the triangulated ones, untouched
+    np.testing.assert_allclose(res.tips[2:], det.keypoints[[12, 16, 20]], atol=1e-9)
+    # off, or without a rejected fit: the triangulated value
+    moved, placed = on_fit_depth(rig, det, rejected, 0.0)
+    assert not placed.any() and np.allclose(moved, det.keypoints[TIPS])
+    moved, placed = on_fit_depth(rig, det, None, 5.0)
+    assert not placed.any()
+    off = DetectorFusion(rig, _NoDetector(), model, FusionConfig(fill_place_px=0.0))
+    res = off.resolve(det, tips, seen, np.zeros(5), src, None, None, None, rejected)
+    np.testing.assert_allclose(res.tips[1], det.keypoints[8])

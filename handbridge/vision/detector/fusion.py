@@ -47,6 +47,7 @@ from handbridge.vision.detector.base import (
     detection_from_keypoints,
 )
 from handbridge.vision.detector.fill_check import agrees_with_fit, consistent_tips
+from handbridge.vision.detector.fill_value import on_fit_depth
 from handbridge.vision.detector.stereo import (
     StereoDetection,
     StereoDetectionConfig,
@@ -161,6 +162,16 @@ class FusionConfig:
     bench_vs_mediapipe's capsule hand went 100 -> 92 % (p90 37.4 -> 18.7 mm, under
     MediaPipe-stereo's 31.7), its pinch 100 -> 98.6 % (p90 8.65 -> 7.73), at 12 px the
     capsule 94 %. Off by default (0) while the share goal (>= 98 %) outranks the p90 one."""
+    fill_place_px: float = 5.0
+    """[px] on a frame whose fit was rejected, a detected tip whose left and right keypoints
+    lie farther than this off each other's epipolar lines (`fill_check.tip_epipolar`) fills
+    with the point on one view's ray at the rejected fit tip's depth, that view whose 2D tip
+    lies nearer the fit's projection (`fill_value.on_fit_depth`), instead of the
+    triangulation of the two different points. In tuning (11 capsule-hand cases at other
+    frames than bench_vs_mediapipe's) the p90 of all reported tips fell on 5 (by 0.5-1.4 mm),
+    rose on 2 (0.6, 0.7) and held on 4; such tips are mostly the detector's thumb, wrong in
+    2D in both views (median 25 mm before, 28 after): the depth is not all that is wrong.
+    0: off."""
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
     """How the views' detections are paired."""
 
@@ -181,6 +192,7 @@ class FusionConfig:
         check_at_least(self.anchor_sigma, 0, "FusionConfig.anchor_sigma", "m")
         check_at_least(self.fill_fit_gate, 0, "FusionConfig.fill_fit_gate", "m")
         check_at_least(self.fill_epipolar_px, 0, "FusionConfig.fill_epipolar_px", "px")
+        check_at_least(self.fill_place_px, 0, "FusionConfig.fill_place_px", "px")
 
 
 class DetectedHand(NamedTuple):
@@ -683,6 +695,9 @@ class DetectorFusion:
             fill &= consistent_tips(self.rig, det, self.config.fill_epipolar_px)
             if not agrees_with_fit(det, rejected, self.config.fill_fit_gate):
                 fill[:] = False
+            # a tip the two views put on different points: on one view's ray instead
+            d, _ = on_fit_depth(self.rig, det, rejected, self.config.fill_place_px)
+            value = d
         value = np.array(value, dtype=np.float64)
         r = self.config.refine_radius
         # only a detected value moves onto the outline: an accepted fit's tip is already
