@@ -482,7 +482,7 @@ class HandTracker:
                 est.palm_pose,
                 rejected_keypoints(None if leaving else self._fit),
             )
-            est = replace(est, tips=res.tips, confidence=res.confidence)
+            est = replace(est, tips=res.tips, confidence=res.confidence, seen=res.seen)
             sources = res.source
         timings["total"] = time.perf_counter() - t_start
 

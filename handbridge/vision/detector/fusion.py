@@ -54,6 +54,7 @@ from handbridge.vision.detector.stereo import (
     StereoPairing,
     pair_detections,
 )
+from handbridge.vision.detector.tip_names import renamed
 from handbridge.vision.observation import Side
 
 TIPS: Final = np.array(TIP_INDICES)
@@ -172,6 +173,11 @@ class FusionConfig:
     rose on 2 (0.6, 0.7) and held on 4; such tips are mostly the detector's thumb, wrong in
     2D in both views (median 25 mm before, 28 after): the depth is not all that is wrong.
     0: off."""
+    rename_gap: float = 0.015
+    """[m] on a frame without an accepted fit, a contour tip farther than this from its
+    finger's detected tip and less than half as far from another finger's is that finger's
+    (`tip_names.renamed`: moved to it where it has no contour tip, its own finger left to the
+    fill); in tuning 8-20 mm took the same 10 misnamed tips and nothing else; 0: off."""
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
     """How the views' detections are paired."""
 
@@ -193,6 +199,7 @@ class FusionConfig:
         check_at_least(self.fill_fit_gate, 0, "FusionConfig.fill_fit_gate", "m")
         check_at_least(self.fill_epipolar_px, 0, "FusionConfig.fill_epipolar_px", "px")
         check_at_least(self.fill_place_px, 0, "FusionConfig.fill_place_px", "px")
+        check_at_least(self.rename_gap, 0, "FusionConfig.rename_gap", "m")
 
 
 class DetectedHand(NamedTuple):
@@ -242,17 +249,20 @@ class DetectedHand(NamedTuple):
 
 
 class Resolved(NamedTuple):
-    """Tips after fusion (``tips_seen`` is unchanged: it stays the silhouette's word).
+    """Tips after fusion.
 
     Attributes:
         tips: (5, 3) [m] values, left camera frame.
         confidence: (5,) in [0, 1].
         source: per tip, one of `TIP_SOURCES`.
+        seen: (5,) bool measured by the silhouette (the tracker's, unless a contour tip
+            was misnamed: `FusionConfig.rename_gap`).
     """
 
     tips: np.ndarray
     confidence: np.ndarray
     source: tuple[str, ...]
+    seen: np.ndarray
 
 
 class DetectorFusion:
@@ -673,6 +683,11 @@ class DetectorFusion:
             d = np.asarray(det.keypoints[TIPS], dtype=np.float64)
             valid = det.valid[TIPS]
             conf_fill = DETECTOR_CONFIDENCE
+            if fitted is None:  # no fit's silhouettes to arbitrate the contour's names
+                names = renamed(self.rig, det, tips, seen, source, self.config.rename_gap)
+                gained = names.moved != np.arange(5)
+                confidence = np.where(gained, 1.0, np.where(seen & ~names.seen, 0.2, confidence))
+                tips, seen, source = names.tips, names.seen, names.source
         elif (
             self._held is not None
             and palm is not None
@@ -684,7 +699,7 @@ class DetectorFusion:
             conf_fill = HELD_CONFIDENCE
         else:
             self.note_seen(int(seen.sum()), source.count("contour"))
-            return Resolved(tips, confidence, source)
+            return Resolved(tips, confidence, source, seen)
         fill = valid & ~seen
         value = d
         if fitted is not None:
@@ -733,7 +748,7 @@ class DetectorFusion:
                 self._held = (local, keep, self._frame)
             else:
                 self._held = None
-        return Resolved(tips, conf, src)
+        return Resolved(tips, conf, src, seen)
 
 
 def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
