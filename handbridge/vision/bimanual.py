@@ -135,6 +135,8 @@ class BimanualTracker:
         self._retests = 0  # side tests run again since a hand's last accepted fit
         self.slots = (HandSlot("left"), HandSlot("right"))
         self._views = left.views
+        for vp in self._views:  # two hands' parts grouped per hand (`part_groups`)
+            vp.per_hand = cfg.group_per_hand
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._focal = float(rig.left.fx)
         # x [m] of the point between the cameras (a lone new hand's side by layout)

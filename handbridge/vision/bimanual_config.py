@@ -58,6 +58,10 @@ class BimanualConfig:
     """[frames] Both hands measured on their blobs this many frames in a row without an
     accepted model fit (or one, with the sides in conflict): both hands' side tests run
     again; 0: never."""
+    group_per_hand: bool = True
+    """Each skin part cut off a hand by an object joins the nearest hand blob that
+    reaches it (`part_groups`), not the largest: two hands holding one bar keep their
+    own fingers below it (False: the one-hand tracker's greedy grouping)."""
 
     def __post_init__(self) -> None:
         if self.merge_growth < 1.0:

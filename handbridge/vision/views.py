@@ -14,6 +14,7 @@ occluder) and adapts its skin model from a confidently tracked hand. Units: pixe
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -31,6 +32,7 @@ from handbridge.vision.fingertips import TipCandidates, detect_fingertips
 from handbridge.vision.hand_region import HandRegion, spills
 from handbridge.vision.matching import resample_count
 from handbridge.vision.observation import ViewData
+from handbridge.vision.part_groups import group_by_hand
 from handbridge.vision.skin import AdaptiveSkin
 from handbridge.vision.tracker_config import TrackerConfig
 
@@ -126,6 +128,8 @@ class ViewProcessor:
         self._frame = 0  # the last `blobs` call's frame number
         # the last `blobs` call's labels at detect_scale (a blob's ``label``), or None
         self.labels: np.ndarray | None = None
+        # parts grouped per hand (two hands in view: `part_groups`), else greedily
+        self.per_hand = False
 
     def set_tip_radius(self, tip_radius: float) -> None:
         """Use ``tip_radius`` [m] from now on (the tracker's hand model was rescaled)."""
@@ -191,49 +195,50 @@ class ViewProcessor:
         A smaller blob is a part of a larger one (of at least ``min_hand_area``) when
         their boxes are within ``group_parts`` times the larger box's longer side and
         the pixels between their centroids that are on neither blob are mostly an
-        object: neither skin nor a background colour. Returns, by ``id`` of a hand
-        blob with parts of at least ``merge_parts`` of its area, the merged blob
-        followed by the parts it absorbed.
+        object: neither skin nor a background colour. Each part joins the largest
+        such blob, or with ``per_hand`` (two hands in view) the nearest one
+        (`part_groups.group_by_hand`). Returns, by ``id`` of a hand blob with parts of
+        at least ``merge_parts`` of its area, the merged blob followed by the parts it
+        absorbed.
         """
         cfg = self.config
         d = float(cfg.detect_scale)
         bg = self.palette(image, frame)
-        taken = [False] * len(parts)
+        hh, ww = labels.shape
+
+        def joins(i: int, j: int) -> bool:
+            # part j within reach of blob i, the pixels between them mostly an object
+            big, b = parts[i], parts[j]
+            if _box_gap(big.bbox, b.bbox) > cfg.group_parts * max(big.bbox[2], big.bbox[3]):
+                return False
+            c0 = (np.asarray(big.centroid) - 0.5 * (d - 1.0)) / d
+            c1 = (np.asarray(b.centroid) - 0.5 * (d - 1.0)) / d
+            uv = np.rint(c0 + _GAP_STEPS * (c1 - c0)).astype(np.intp)
+            uv[:, 0] = np.clip(uv[:, 0], 0, ww - 1)
+            uv[:, 1] = np.clip(uv[:, 1], 0, hh - 1)
+            lab = labels[uv[:, 1], uv[:, 0]]
+            gap = (lab != big.label) & (lab != b.label)
+            if gap.sum() < 2:
+                return False
+            px = small[uv[gap, 1], uv[gap, 0]].astype(np.int64) >> 4
+            code = px[:, 0] << 8 | px[:, 1] << 4 | px[:, 2]
+            obj = (prob[uv[gap, 1], uv[gap, 0]] < self._lo) & ~bg[code]
+            return bool(obj.mean() >= 0.6)
+
+        if self.per_hand:
+            groups = group_by_hand(parts, cfg.min_hand_area, joins)
+        else:
+            groups = _greedy_groups(parts, cfg.min_hand_area, joins)
         out: dict[int, tuple[Blob, ...]] = {}
-        for i, big in enumerate(parts):  # largest first
-            if taken[i] or big.area < cfg.min_hand_area:
-                continue
-            taken[i] = True
-            group = [big]
-            reach = cfg.group_parts * max(big.bbox[2], big.bbox[3])
-            for j in range(i + 1, len(parts)):
-                b = parts[j]
-                if taken[j] or _box_gap(big.bbox, b.bbox) > reach:
-                    continue
-                s = _GAP_STEPS
-                c0 = (np.asarray(big.centroid) - 0.5 * (d - 1.0)) / d
-                c1 = (np.asarray(b.centroid) - 0.5 * (d - 1.0)) / d
-                uv = np.rint(c0 + s * (c1 - c0)).astype(np.intp)
-                hh, ww = labels.shape
-                uv[:, 0] = np.clip(uv[:, 0], 0, ww - 1)
-                uv[:, 1] = np.clip(uv[:, 1], 0, hh - 1)
-                lab = labels[uv[:, 1], uv[:, 0]]
-                gap = (lab != big.label) & (lab != b.label)
-                if gap.sum() < 2:
-                    continue
-                px = small[uv[gap, 1], uv[gap, 0]].astype(np.int64) >> 4
-                code = px[:, 0] << 8 | px[:, 1] << 4 | px[:, 2]
-                obj = (prob[uv[gap, 1], uv[gap, 0]] < self._lo) & ~bg[code]
-                if obj.mean() >= 0.6:
-                    taken[j] = True
-                    group.append(b)
-            if len(group) > 1:
-                box = _union_box([b.bbox for b in group])
-                self._grouped[big.bbox] = box
-                if sum(b.area for b in group[1:]) >= cfg.merge_parts * big.area:
-                    m = _merge_blobs(group)
-                    self._grouped[m.bbox] = box
-                    out[id(big)] = (m, *group[1:])
+        for idx in groups:
+            group = [parts[i] for i in idx]
+            big = group[0]
+            box = _union_box([b.bbox for b in group])
+            self._grouped[big.bbox] = box
+            if sum(b.area for b in group[1:]) >= cfg.merge_parts * big.area:
+                m = _merge_blobs(group)
+                self._grouped[m.bbox] = box
+                out[id(big)] = (m, *group[1:])
         return out
 
     def keep_parts(self, bbox: tuple[int, int, int, int]) -> None:
@@ -505,6 +510,28 @@ def _borders_object(
     px = roi[ya:yb, xa:xb][ring].astype(np.int64) >> 4
     code = px[:, 0] << 8 | px[:, 1] << 4 | px[:, 2]
     return float(np.mean(~bg[code])) >= _RING_OBJECT
+
+
+def _greedy_groups(
+    parts: list[Blob], min_root: float, joins: Callable[[int, int], bool]
+) -> list[list[int]]:
+    """Groups of ``parts`` (largest first), each a root followed by the parts it took:
+    each blob of at least ``min_root`` [px^2] not taken yet takes every smaller part
+    not taken yet that ``joins(root, part)``."""
+    taken = [False] * len(parts)
+    groups = []
+    for i, big in enumerate(parts):
+        if taken[i] or big.area < min_root:
+            continue
+        taken[i] = True
+        group = [i]
+        for j in range(i + 1, len(parts)):
+            if not taken[j] and joins(i, j):
+                taken[j] = True
+                group.append(j)
+        if len(group) > 1:
+            groups.append(group)
+    return groups
 
 
 def _box_gap(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> float:
