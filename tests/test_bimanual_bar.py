@@ -1,7 +1,8 @@
-"""Two hands holding one bar (`BimanualTracker`, `blob_split.keep_parts`): the blob
-grouped from both hands' parts and the bar is cut at the gap between the hands, and each
-hand's share keeps its fingers below the bar as its own parts (handover seed 11, which no
-benchmark or other test uses)."""
+"""Two hands holding one bar (`BimanualTracker`, `blob_split.keep_parts`,
+`part_groups`): the blob grouped from both hands' parts and the bar is cut at the gap
+between the hands, each hand's share keeps its fingers below the bar as its own parts
+(handover seed 11), and each hand's fingers below the bar are grouped with its own palm
+(handover seed 22); no benchmark or other test uses these seeds."""
 
 from __future__ import annotations
 
@@ -37,3 +38,33 @@ def test_a_hand_on_a_shared_bar_is_fitted_with_its_fingers_below_it() -> None:
             assert np.linalg.norm(np.asarray(o.palm_pose)[:3, 3] - wrist) < 0.02, k
             found += 1
     assert found >= 10, found
+
+
+def test_both_hands_holding_one_bar_are_tracked() -> None:
+    """Handover seed 22 (0.19 / 0.17 m hands, plain), frames 0-39: both hands hold the
+    bar from frame 3, their wrists under 0.17 m apart on frames 21-39. Each hand is
+    reported on at least 17 of those close frames, its palm within 3 cm of its own
+    wrist (never the other hand's). Before, the larger palm's group took the other
+    hand's fingers below the bar, differently in the two views, and the hands were
+    reported on 6 and 7 of them."""
+    lengths = (0.19, 0.17)
+    models = (HandModel.default("left", lengths[0]), HandModel.default("right", lengths[1]))
+    tracker = BimanualTracker(RIG, models=models)
+    cfg = RenderConfig(
+        sequence="handover", frames=40, seed=22, hand_lengths=lengths, background="plain"
+    )
+    close, found = 0, [0, 0]
+    with BimanualSource(cfg) as src:
+        for fr in src:
+            obs = tracker.observe(fr.without_truth())
+            wrists = [h.wrist_pose_left[:3, 3] for h in fr.truth.hands]
+            if np.linalg.norm(wrists[0] - wrists[1]) >= 0.17:
+                continue
+            close += 1
+            for s, o in enumerate(obs.hands):
+                if o.has_hand:
+                    palm = np.asarray(o.palm_pose)[:3, 3]
+                    assert np.linalg.norm(palm - wrists[s]) < 0.03, (fr.index, s)
+                    found[s] += 1
+    assert close == 19
+    assert min(found) >= 17, found
