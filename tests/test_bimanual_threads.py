@@ -52,15 +52,18 @@ def test_the_shared_views_tip_radius_is_set_and_used_under_the_lock() -> None:
     """Each tracker of the pair sets the shared views' tip radius and finds the hand's
     region and palm rim (which use it) only while it holds its ``view_lock``."""
     tracker = BimanualTracker(RIG, threads=True)
-    held = [False]
+    lock = threading.Lock()  # one lock for all, as the pair's own
+    held = threading.local()  # whether the calling thread holds it
     calls: list[tuple[str, bool]] = []
 
     class Recording:
         def __enter__(self) -> None:
-            held[0] = True
+            lock.acquire()
+            held.now = True
 
         def __exit__(self, *exc: object) -> None:
-            held[0] = False
+            held.now = False
+            lock.release()
 
     views = tracker.trackers[0].views
     for name in ("set_tip_radius", "region", "palm_rim"):
@@ -68,7 +71,7 @@ def test_the_shared_views_tip_radius_is_set_and_used_under_the_lock() -> None:
             method = getattr(v, name)
 
             def wrapped(*a: Any, _m: Any = method, _n: str = name, **kw: Any) -> Any:
-                calls.append((_n, held[0]))
+                calls.append((_n, getattr(held, "now", False)))
                 return _m(*a, **kw)
 
             setattr(v, name, wrapped)
