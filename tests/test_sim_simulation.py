@@ -270,7 +270,7 @@ def test_joints_without_actuators_get_position_servos(tmp_path):
     # Models imported from URDF have no actuators: each free joint gets a servo; a joint
     # slaved by an equality does not (it follows its master).
     from handbridge.retarget import RobotHand
-    from handbridge.sim.simulation import undriven_joints
+    from handbridge.sim.actuators import undriven_joints
 
     path = tmp_path / "finger.xml"
     path.write_text(FINGER_NO_ACTUATORS)

@@ -6,7 +6,9 @@ with the robot-object contacts and GraspIt's epsilon and volume qualities
 (`grasp_quality`).
 """
 
+from handbridge.sim.actuators import undriven_joints
 from handbridge.sim.base import BASE_MODES, FloatingBaseConfig
+from handbridge.sim.config import MAX_TIMESTEP, SimConfig, mount_from_pose
 from handbridge.sim.grasp import GraspConfig, GraspController
 from handbridge.sim.pick import PickScorer, PickSummary
 from handbridge.sim.quality import (
@@ -21,14 +23,7 @@ from handbridge.sim.quality import (
     wrench_space_quality,
 )
 from handbridge.sim.scenes import SCENES, SceneInfo, load_scene, scenes_dir
-from handbridge.sim.simulation import (
-    MAX_TIMESTEP,
-    ROBOT_PREFIX,
-    HandSimulation,
-    SimConfig,
-    mount_from_pose,
-    undriven_joints,
-)
+from handbridge.sim.simulation import ROBOT_PREFIX, HandSimulation
 from handbridge.sim.state import SimState
 
 __all__ = [

@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike
 from handbridge.closing import Closeable
 from handbridge.errors import SimulationError, choices
 from handbridge.retarget.pair_guard import PAIR_PREFIXES, between_hands_pairs
+from handbridge.sim.actuators import actuator_map, add_fallback_actuators, compensate_gravity
 from handbridge.sim.base import (
     BASE_BODY,
     FloatingBaseConfig,
@@ -46,15 +47,10 @@ from handbridge.sim.base import (
     free_joints,
     pose7_from_matrix,
 )
+from handbridge.sim.config import SimConfig
+from handbridge.sim.rendering import cached_renderer
 from handbridge.sim.scenes import load_scene
 from handbridge.sim.self_contact import SELF_CONTACT_TIMECONST_STEPS, stiff_self_contacts
-from handbridge.sim.simulation import (
-    SimConfig,
-    actuator_map,
-    add_fallback_actuators,
-    cached_renderer,
-    compensate_gravity,
-)
 from handbridge.sim.state import SimState
 
 TARGETS: tuple[str, str] = ("left/handbridge_base_target", "right/handbridge_base_target")

@@ -21,8 +21,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Protocol
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np
@@ -30,31 +29,28 @@ from numpy.typing import ArrayLike
 
 from handbridge.closing import Closeable
 from handbridge.errors import HandbridgeError, SimulationError, choices
+from handbridge.sim.actuators import actuator_map, add_fallback_actuators, compensate_gravity
 from handbridge.sim.base import (
     TARGET_BODY,
-    BaseMode,
-    FloatingBaseConfig,
     PosePath,
     add_floating_base,
-    check_base_mode,
     check_root_pose,
     free_joints,
     matrix_from_pose7,
     pose7_from_matrix,
     scene_has_free_body,
 )
+from handbridge.sim.config import SimConfig
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
-from handbridge.sim.refine import RefineConfig, StepRefiner
+from handbridge.sim.refine import StepRefiner
+from handbridge.sim.rendering import cached_renderer
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.self_contact import SELF_CONTACT_TIMECONST_STEPS, stiff_self_contacts
 from handbridge.sim.state import SimState
-from handbridge.transforms import check_transform, quat_from_matrix, transform_from
+from handbridge.transforms import quat_from_matrix
 
 ROBOT_PREFIX = "robot/"
 """Prefix of every robot name inside the simulation model."""
-
-MAX_TIMESTEP = 0.002
-"""Largest physics timestep [s] allowed: physics runs at >= 500 Hz."""
 
 BASE_SUBSTEPS = 4
 """Physics steps between moves of a floating base's target within a frame."""
@@ -71,47 +67,6 @@ _ROBOT_OPTIONS = (
     "noslip_iterations",
     "jacobian",
 )
-
-
-def compensate_gravity(spec: mujoco.MjSpec, prefixes: str | tuple[str, ...]) -> None:
-    """Full gravity compensation on every body of `spec` whose name starts with one of
-    `prefixes` (the robots' bodies)."""
-    for body in spec.bodies:
-        if body.name.startswith(prefixes):
-            body.gravcomp = 1.0
-
-
-def cached_renderer(
-    model: mujoco.MjModel,
-    renderers: dict[tuple[int, int], mujoco.Renderer],
-    width: int,
-    height: int,
-) -> mujoco.Renderer:
-    """The offscreen renderer of `model` for (width, height) from `renderers`, made and
-    cached there on first use (offscreen buffer grown to fit, no multisampling, shadows,
-    reflections and skybox off).
-
-    Raises:
-        SimulationError: no GL context could be made.
-    """
-    renderer = renderers.get((width, height))
-    if renderer is None:
-        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
-        model.vis.quality.offsamples = 0
-        try:
-            renderer = mujoco.Renderer(model, height, width)
-        except Exception as exc:  # MuJoCo raises FatalError / RuntimeError without GL
-            raise SimulationError(
-                f"cannot create an offscreen renderer ({exc}); call "
-                "handbridge.glbackend.select_gl_backend() before importing mujoco"
-            ) from None
-        flags = renderer.scene.flags
-        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-        renderers[(width, height)] = renderer
-    return renderer
 
 
 class _Robot(Protocol):
@@ -136,207 +91,6 @@ class _Command(Protocol):
     joint_names: Sequence[str]
     q: np.ndarray
     index: int
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Settings of a `HandSimulation`."""
-
-    timestep: float = MAX_TIMESTEP
-    """Physics timestep [s]; at most `MAX_TIMESTEP` (>= 500 Hz)."""
-    frame_time: float = 1.0 / 30.0
-    """Simulated time per `step` call [s]; rounded to whole substeps."""
-    mount: tuple[tuple[float, ...], ...] | None = None
-    """(4, 4) hand_to_world pose of the robot's model frame; None: the scene's ``hand_mount``
-    site."""
-    object_pose: tuple[float, ...] | None = None
-    """(7,) initial object position [m] + quaternion (w, x, y, z) in the world; None: where the
-    scene spawns it."""
-    gravity_compensation: bool = True
-    """Cancel gravity on the robot's bodies (as a real hand's controller does), so the position
-    servos track without a gravity sag."""
-    quality: bool = True
-    """Compute the grasp quality (epsilon, force closure) every frame (0.1-2 ms for up to ~20
-    contacts); when False, epsilon and volume are NaN."""
-    volume: bool = False
-    """Also compute the volume quality every frame; it needs the full 6-D hull of the grasp
-    wrench space (10-500 ms for 4-20 contacts, too slow for a live loop); when False (the
-    default) the volume is NaN under force closure (0 without) and `HandSimulation.grasp_quality`
-    gives it on request."""
-    mu: float | None = None
-    """Friction coefficient for the grasp quality; None: each contact's own (MuJoCo's sliding
-    friction of the geom pair)."""
-    torsion: float = 0.0
-    """Soft-finger torsional friction for the quality [m]; 0 = GraspIt's hard point contacts."""
-    fallback_kp: float | None = 2.0
-    """Stiffness [N m/rad or N/m] of the position actuator (critically damped) added to each
-    joint that no actuator, tendon actuator or joint equality drives (models imported from URDF
-    have none); None: add none."""
-    contact_margin: float = 1e-3
-    """Contacts up to this distance apart [m] count for the quality."""
-    merge_distance: float = 5e-3
-    """Contacts of one robot body within this distance [m] of a cluster's first contact are
-    merged into one (MuJoCo reports several per geom pair for one patch) before the quality; 0
-    merges only exact repeats."""
-    base: BaseMode = "auto"
-    """``"fixed"`` (bolted to the mount), ``"floating"`` (the root on a soft weld to a target
-    pose, `HandSimulation.set_base_target`; see `handbridge.sim.base`) or ``"auto"``: floating in
-    scenes with an object."""
-    floating: FloatingBaseConfig = field(default_factory=FloatingBaseConfig)
-    """The weld's softness when floating."""
-    refine: RefineConfig = field(default_factory=RefineConfig)
-    """How much shorter the physics steps are near the object (`handbridge.sim.refine`)."""
-
-    def __post_init__(self) -> None:
-        check_base_mode(self.base)
-        if not isinstance(self.refine, RefineConfig):
-            raise SimulationError(
-                f"refine must be a RefineConfig; got {type(self.refine).__name__}"
-            )
-        if not isinstance(self.floating, FloatingBaseConfig):
-            raise SimulationError(
-                f"floating must be a FloatingBaseConfig; got {type(self.floating).__name__}"
-            )
-        if not (math.isfinite(self.timestep) and 0 < self.timestep <= MAX_TIMESTEP):
-            raise SimulationError(
-                f"timestep must be in (0, {MAX_TIMESTEP}] s (physics >= 500 Hz); got "
-                f"{self.timestep}"
-            )
-        if not (math.isfinite(self.frame_time) and self.frame_time >= self.timestep):
-            raise SimulationError(
-                f"frame_time must be >= timestep ({self.timestep} s); got {self.frame_time}"
-            )
-        if self.mount is not None:
-            m = check_transform(self.mount, "mount", SimulationError)
-            object.__setattr__(self, "mount", tuple(map(tuple, m.tolist())))
-        if self.object_pose is not None:
-            p = np.asarray(self.object_pose, dtype=float)
-            if p.shape != (7,) or not np.all(np.isfinite(p)) or np.linalg.norm(p[3:]) < 1e-9:
-                raise SimulationError(
-                    f"object_pose must be (7,): position + non-zero quaternion; got {p.shape}"
-                )
-            object.__setattr__(self, "object_pose", tuple(p.tolist()))
-        if self.fallback_kp is not None and not (
-            math.isfinite(self.fallback_kp) and self.fallback_kp > 0
-        ):
-            raise SimulationError(f"fallback_kp must be > 0 or None; got {self.fallback_kp}")
-        if self.mu is not None and not (math.isfinite(self.mu) and self.mu >= 0):
-            raise SimulationError(f"mu must be >= 0 or None; got {self.mu}")
-        for name in ("torsion", "contact_margin", "merge_distance"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise SimulationError(f"{name} must be a finite number >= 0; got {value}")
-
-    @property
-    def substeps(self) -> int:
-        """Physics steps per frame."""
-        return max(1, round(self.frame_time / self.timestep))
-
-
-def add_fallback_actuators(spec: mujoco.MjSpec, robot: Any, kp: float) -> None:
-    """Position actuators of gain ``kp`` [N m/rad] on ``robot`` 's undriven joints
-    (`undriven_joints`), added to ``spec`` (the robot's copy, before it is attached)."""
-    for joint in undriven_joints(robot.model, robot.joint_names):
-        act = spec.add_actuator(name=f"handbridge_{joint}", target=joint)
-        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_position(kp=kp, dampratio=1.0, inheritrange=True)
-
-
-def undriven_joints(model: mujoco.MjModel, joint_names: Sequence[str]) -> tuple[str, ...]:
-    """The joints among ``joint_names`` that no actuator moves, directly or through a
-    tendon, and that no joint equality slaves to another joint."""
-    driven: set[int] = set()
-    for a in range(model.nu):
-        trn, target = int(model.actuator_trntype[a]), int(model.actuator_trnid[a, 0])
-        if trn == mujoco.mjtTrn.mjTRN_JOINT:
-            driven.add(target)
-        elif trn == mujoco.mjtTrn.mjTRN_TENDON:
-            adr, num = model.tendon_adr[target], model.tendon_num[target]
-            driven.update(
-                int(model.wrap_objid[w])
-                for w in range(adr, adr + num)
-                if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_JOINT
-            )
-    for e in range(model.neq):
-        if model.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT:
-            driven.add(int(model.eq_obj1id[e]))
-    return tuple(n for n in joint_names if model.joint(n).id not in driven)
-
-
-class ActuatorMap(NamedTuple):
-    """How one robot's joint targets drive its actuators in a compiled scene.
-
-    Attributes:
-        joint_names: the robot's joints (without the prefix), the order of everything.
-        joint_ids: (n,) their joint ids in the scene model.
-        qpos_adr: (n,) their qpos addresses.
-        dof_adr: (n,) their dof addresses.
-        limits: (n, 2) [rad] their ranges (±inf where unlimited).
-        actuator_ids: (a,) the robot's actuators (names with the prefix).
-        ctrl_from_q: (a, n) ``ctrl = ctrl_from_q @ q``: each actuator's length at the
-            joint targets (joint gear, or the fixed tendon's coefficients).
-        ctrl_lo: (a,) lower control limits (-inf where unlimited).
-        ctrl_hi: (a,) upper control limits (inf where unlimited).
-    """
-
-    joint_names: tuple[str, ...]
-    joint_ids: np.ndarray
-    qpos_adr: np.ndarray
-    dof_adr: np.ndarray
-    limits: np.ndarray
-    actuator_ids: np.ndarray
-    ctrl_from_q: np.ndarray
-    ctrl_lo: np.ndarray
-    ctrl_hi: np.ndarray
-
-
-def actuator_map(m: mujoco.MjModel, prefix: str, joint_names: tuple[str, ...]) -> ActuatorMap:
-    """The `ActuatorMap` of the robot whose names carry ``prefix`` in scene model ``m``.
-
-    Raises:
-        SimulationError: an actuator whose transmission is not a robot joint or a fixed
-            tendon of robot joints.
-    """
-    ids = np.array([m.joint(prefix + n).id for n in joint_names], dtype=int)
-    lim = m.jnt_range[ids].copy()
-    lim[~m.jnt_limited[ids].astype(bool)] = (-np.inf, np.inf)
-    col = {int(j): i for i, j in enumerate(ids)}
-    act = [a for a in range(m.nu) if m.actuator(a).name.startswith(prefix)]
-    a_mat = np.zeros((len(act), len(ids)))
-    for row, a in enumerate(act):
-        gear = float(m.actuator_gear[a, 0])
-        trn, target = int(m.actuator_trntype[a]), int(m.actuator_trnid[a, 0])
-        if trn == mujoco.mjtTrn.mjTRN_JOINT and target in col:
-            a_mat[row, col[target]] = gear
-        elif trn == mujoco.mjtTrn.mjTRN_TENDON:
-            adr, num = m.tendon_adr[target], m.tendon_num[target]
-            for w in range(adr, adr + num):
-                if m.wrap_type[w] != mujoco.mjtWrap.mjWRAP_JOINT or m.wrap_objid[w] not in col:
-                    raise SimulationError(
-                        f"actuator {m.actuator(a).name!r} drives a tendon that is not a "
-                        "fixed tendon of the robot's joints; only joint and fixed-tendon "
-                        "position actuators are supported"
-                    )
-                a_mat[row, col[int(m.wrap_objid[w])]] += gear * float(m.wrap_prm[w])
-        else:
-            raise SimulationError(
-                f"actuator {m.actuator(a).name!r} has a transmission this simulation "
-                "does not map (only joints and fixed tendons)"
-            )
-    limited = m.actuator_ctrllimited[act].astype(bool)
-    lo = np.where(limited, m.actuator_ctrlrange[act, 0], -np.inf)
-    hi = np.where(limited, m.actuator_ctrlrange[act, 1], np.inf)
-    return ActuatorMap(
-        tuple(joint_names),
-        ids,
-        m.jnt_qposadr[ids].copy(),
-        m.jnt_dofadr[ids].copy(),
-        lim,
-        np.array(act, dtype=int),
-        a_mat,
-        lo,
-        hi,
-    )
 
 
 class HandSimulation(Closeable):
@@ -872,21 +626,4 @@ class HandSimulation(Closeable):
         self._renderers.clear()
 
 
-def mount_from_pose(position: ArrayLike, rotation: ArrayLike) -> tuple[tuple[float, ...], ...]:
-    """A `SimConfig.mount` from a position [m] (3,) and a rotation matrix (3, 3)."""
-    return tuple(map(tuple, transform_from(rotation, position).tolist()))
-
-
-__all__ = [
-    "MAX_TIMESTEP",
-    "ROBOT_PREFIX",
-    "ActuatorMap",
-    "HandSimulation",
-    "SimConfig",
-    "actuator_map",
-    "add_fallback_actuators",
-    "cached_renderer",
-    "compensate_gravity",
-    "mount_from_pose",
-    "undriven_joints",
-]
+__all__ = ["ROBOT_PREFIX", "HandSimulation"]
