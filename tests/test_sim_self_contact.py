@@ -66,6 +66,8 @@ def test_self_contacts_are_stiff_pairs_and_other_contacts_unchanged(name, conver
     """Allegro's self-contacts (MuJoCo's 20 ms solref) become 4 ms pairs; LEAP's geoms
     are as stiff already (solref 0.1 ms, raised to 2 steps): they stay dynamic."""
     robot = load(name)
+    # The table's pairs (Allegro's) have their own tests (test_sim_table_contact.py).
+    monkeypatch.setattr(simulation, "stiff_table_contacts", lambda *a: 0)
     sim = HandSimulation(robot, "cube")
     m = sim.model
     hand = robot_geoms(m)

@@ -6,8 +6,9 @@ the real keypoints went 17 mm deep although the commands kept them within 1 mm. 
 the contacts of the hand with itself are made stiffer here: its geom pairs that MuJoCo
 would collide become explicit contact pairs (`handbridge.retarget.pair_guard.add_explicit_pairs`,
 the builder of the pairs between two hands) with a short time constant, and the dynamic
-contacts between their bodies are excluded. Contacts with the table and the object stay
-MuJoCo's as before.
+contacts between their bodies are excluded. Contacts with the object stay MuJoCo's as
+before; those with the table are made stiff the same way where they are soft
+(`handbridge.sim.table_contact`).
 
 The geom pairs MuJoCo collides within a hand follow its own filter: not within one weld
 (bodies without joints move with their parent: one rigid body), not between a weld and
@@ -71,9 +72,7 @@ def within_hand_candidates(spec: mujoco.MjSpec, prefix: str) -> list[tuple[GeomO
     return out
 
 
-def _as_stiff(
-    g1: mujoco.MjsGeom, g2: mujoco.MjsGeom, timeconst: float, spec: mujoco.MjSpec
-) -> bool:
+def as_stiff(g1: mujoco.MjsGeom, g2: mujoco.MjsGeom, timeconst: float, spec: mujoco.MjSpec) -> bool:
     """Whether MuJoCo's own contact of two geoms is already critically damped with a time
     constant of at most ``timeconst``: the ``solref`` of the geom of higher priority, or
     both geoms' averaged, raised to two timesteps unless the model disables ``refsafe``."""
@@ -94,15 +93,20 @@ def stiff_self_contacts(spec: mujoco.MjSpec, prefix: str, timeconst: float) -> i
     """Make the contacts of the robot prefixed ``prefix`` in ``spec`` with itself explicit
     pairs with ``solref`` (``timeconst`` [s], critically damped), excluding the dynamic
     ones between their bodies; the pairs keep the geoms' own margins. Body pairs whose
-    geom pairs all are as stiff already (`_as_stiff`: LEAP's) stay MuJoCo's dynamic
+    geom pairs all are as stiff already (`as_stiff`: LEAP's) stay MuJoCo's dynamic
     contacts, which cost less than explicit pairs. Returns the number of pairs added."""
     candidates = within_hand_candidates(spec, prefix)
     soft: set[tuple[str, str]] = set()
     for (b1, g1), (b2, g2) in candidates:
-        if not _as_stiff(g1, g2, timeconst, spec):
+        if not as_stiff(g1, g2, timeconst, spec):
             soft.add((b1.name, b2.name))
     chosen = [c for c in candidates if (c[0][0].name, c[1][0].name) in soft]
     return add_explicit_pairs(spec, chosen, (timeconst, 1.0))
 
 
-__all__ = ["SELF_CONTACT_TIMECONST_STEPS", "stiff_self_contacts", "within_hand_candidates"]
+__all__ = [
+    "SELF_CONTACT_TIMECONST_STEPS",
+    "as_stiff",
+    "stiff_self_contacts",
+    "within_hand_candidates",
+]

@@ -47,6 +47,7 @@ from handbridge.sim.rendering import cached_renderer
 from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.self_contact import SELF_CONTACT_TIMECONST_STEPS, stiff_self_contacts
 from handbridge.sim.state import SimState
+from handbridge.sim.table_contact import stiff_table_contacts
 from handbridge.transforms import quat_from_matrix
 
 ROBOT_PREFIX = "robot/"
@@ -164,6 +165,7 @@ class HandSimulation(Closeable):
         if cfg.gravity_compensation:
             compensate_gravity(spec, ROBOT_PREFIX)
         stiff_self_contacts(spec, ROBOT_PREFIX, SELF_CONTACT_TIMECONST_STEPS * cfg.timestep)
+        stiff_table_contacts(spec, ROBOT_PREFIX, SELF_CONTACT_TIMECONST_STEPS * cfg.timestep)
         try:
             self.model = spec.compile()
         except ValueError as exc:

@@ -3,7 +3,7 @@
      hand_mount: where a robot hand's root is attached (its own model frame);
      object_spawn: where an object's body frame is placed (resting on the table top).
      Rendering is set up for software GL: no shadows, no multisampling.
-     The table top and the objects have stiff contacts (solref 4 ms, two physics steps):
+     The table (top and leg) and the objects have stiff contacts (solref 4 ms, two physics steps):
      stiffer than the floating hand's weld (10 ms), so a hand pressed onto them gives way
      before they are penetrated. -->
 <mujoco model="handbridge_table">
@@ -33,7 +33,8 @@
     <body name="table" pos="0 0 0.38">
       <geom name="table_top" type="box" size="0.30 0.30 0.02" material="wood" friction="0.8"
             solref="0.004 1"/>
-      <geom name="table_leg" type="box" pos="0 0 -0.19" size="0.04 0.04 0.17" material="wood"/>
+      <geom name="table_leg" type="box" pos="0 0 -0.19" size="0.04 0.04 0.17" material="wood"
+            solref="0.004 1"/>
     </body>
 
     <site name="object_spawn" pos="0 0 0.40" size="0.005" group="5"/>
