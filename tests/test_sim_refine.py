@@ -56,3 +56,18 @@ def test_bad_refine_settings_raise():
         RefineConfig(distance=-0.01)
     with pytest.raises(SimulationError, match="refine must be a RefineConfig; got int"):
         SimConfig(refine=2)  # type: ignore[arg-type]
+
+
+def test_a_forearm_whose_bounding_sphere_reaches_the_object_does_not_split_the_steps():
+    # Shadow at its mount 20 cm above the table, the cylinder standing 5 cm behind its
+    # forearm: the forearm mesh's bounding sphere (14 cm) overlaps the cylinder's by 8 mm,
+    # the two are 24 mm apart, and their bounding boxes clear.
+    require_menagerie()
+    from handbridge.retarget import RobotHand
+
+    pose = (-0.05, 0.0, 0.46, 1.0, 0.0, 0.0, 0.0)
+    sim = HandSimulation(
+        RobotHand.load("shadow_hand", "right"), "cylinder", SimConfig(object_pose=pose)
+    )
+    sim.step()
+    assert sim.model.opt.timestep == pytest.approx(0.002)

@@ -156,16 +156,23 @@ def matrix_from_pose7(pose: ArrayLike) -> np.ndarray:
     return out
 
 
+_EYE3 = np.eye(3)
+_ORTHO_TOL = 1e-6 + 1e-5 * _EYE3
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW_TOL = 1e-8 + 1e-5 * _LAST_ROW
+
+
 def check_root_pose(pose: ArrayLike) -> np.ndarray:
     """A (4, 4) rigid ``root_to_world`` pose as a float array, or a `SimulationError`."""
     m = np.asarray(pose, dtype=float)
     if m.shape != (4, 4) or not np.all(np.isfinite(m)):
         raise SimulationError(f"base pose must be a finite (4, 4) matrix; got shape {m.shape}")
     r = m[:3, :3]
+    # np.allclose's tolerances (atol, rtol 1e-5), without its cost (it runs every frame).
     if (
-        not np.allclose(r @ r.T, np.eye(3), atol=1e-6)
-        or np.linalg.det(r) < 0
-        or not np.allclose(m[3], (0, 0, 0, 1))
+        np.any(np.abs(r @ r.T - _EYE3) > _ORTHO_TOL)
+        or float(np.dot(np.cross(r[0], r[1]), r[2])) < 0
+        or np.any(np.abs(m[3] - _LAST_ROW) > _LAST_ROW_TOL)
     ):
         raise SimulationError("base pose is not a rigid transform (rotation block, last row)")
     return m

@@ -7,8 +7,11 @@ light links' overlap in steps too coarse for it. At 1 ms steps, the same contact
 constant, the same runs stay within 0.3 mm.
 
 `StepRefiner` splits, for one frame at a time, each configured physics step into
-`RefineConfig.near` steps while any robot geom's bounding sphere is within
-`RefineConfig.distance` of an object geom's (positions at the frame's start). Far from the
+`RefineConfig.near` steps while a robot geom may be within `RefineConfig.distance` of an
+object geom (positions at the frame's start): both their bounding spheres and their
+world-aligned bounding boxes are. Spheres alone counted Shadow's forearm (a 14 cm sphere)
+near a cylinder it was 1-4 cm above, and split most in-air frames (latency +0.6 ms a
+frame); the boxes are computed only for the pairs whose spheres are near. Far from the
 object (reaching, the hand in the air) the physics runs at the configured step, so a frame
 there costs what it did. The contacts keep their time constant: made two of the shorter
 steps (2 ms) as well, the first touch pushed LEAP's sphere away in 3 of 3 tuning runs, and
@@ -71,16 +74,33 @@ class StepRefiner:
         self._robot = np.flatnonzero(robot_geoms & collides)
         self._object = np.flatnonzero(object_geoms & collides)
         self._reach = model.geom_rbound[self._robot][:, None] + model.geom_rbound[self._object]
+        # Each geom's bounding box in its own frame: centre and half sizes [m].
+        self._box_centre = model.geom_aabb[:, :3].copy()
+        self._box_half = model.geom_aabb[:, 3:].copy()
         self.config = config
 
+    def _boxes(self, data: mujoco.MjData, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World-aligned boxes around geoms ``ids``: (k, 3) centres and half sizes [m]."""
+        rot = data.geom_xmat[ids].reshape(-1, 3, 3)
+        centre = data.geom_xpos[ids] + (rot * self._box_centre[ids][:, None, :]).sum(axis=2)
+        half = (np.abs(rot) * self._box_half[ids][:, None, :]).sum(axis=2)
+        return centre, half
+
     def near(self, data: mujoco.MjData) -> bool:
-        """Whether a robot geom's bounding sphere is within `RefineConfig.distance` of an
-        object geom's now."""
+        """Whether a robot geom may be within `RefineConfig.distance` of an object geom now:
+        both their bounding spheres and their world-aligned bounding boxes are (the boxes
+        are tested only for the pairs whose spheres are near)."""
         if self._object.size == 0 or self._robot.size == 0:
             return False
         robot, obj = data.geom_xpos[self._robot], data.geom_xpos[self._object]
-        gap = np.linalg.norm(robot[:, None, :] - obj[None, :, :], axis=2) - self._reach
-        return bool(np.min(gap) < self.config.distance)
+        spheres = np.linalg.norm(robot[:, None, :] - obj[None, :, :], axis=2) - self._reach
+        i, j = np.nonzero(spheres < self.config.distance)
+        if i.size == 0:
+            return False
+        rc, rh = self._boxes(data, self._robot[i])
+        oc, oh = self._boxes(data, self._object[j])
+        apart = np.maximum(np.abs(rc - oc) - (rh + oh), 0.0)
+        return bool(np.min(np.einsum("ki,ki->k", apart, apart)) < self.config.distance**2)
 
     def factor(self, data: mujoco.MjData) -> int:
         """The split for the frame that starts now (1: the configured step)."""
