@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import SimulationError
 from handbridge.sim.base import BaseMode, FloatingBaseConfig, check_base_mode
+from handbridge.sim.impact import ImpactConfig
 from handbridge.sim.refine import RefineConfig
 from handbridge.transforms import check_transform, transform_from
 
@@ -68,9 +69,16 @@ class SimConfig:
     """The weld's softness when floating."""
     refine: RefineConfig = field(default_factory=RefineConfig)
     """How much shorter the physics steps are near the object (`handbridge.sim.refine`)."""
+    impact: ImpactConfig = field(default_factory=ImpactConfig)
+    """How much shorter the physics steps are while the object falls onto the table
+    (`handbridge.sim.impact`)."""
 
     def __post_init__(self) -> None:
         check_base_mode(self.base)
+        if not isinstance(self.impact, ImpactConfig):
+            raise SimulationError(
+                f"impact must be an ImpactConfig; got {type(self.impact).__name__}"
+            )
         if not isinstance(self.refine, RefineConfig):
             raise SimulationError(
                 f"refine must be a RefineConfig; got {type(self.refine).__name__}"

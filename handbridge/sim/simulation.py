@@ -41,6 +41,7 @@ from handbridge.sim.base import (
     scene_has_free_body,
 )
 from handbridge.sim.config import SimConfig
+from handbridge.sim.impact import ImpactRefiner
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
 from handbridge.sim.refine import StepRefiner
 from handbridge.sim.rendering import cached_renderer
@@ -189,6 +190,10 @@ class HandSimulation(Closeable):
             )
         self._setup_base()
         self._refiner = StepRefiner(self.model, self._robot_geom, self._object_geom, cfg.refine)
+        m = self.model
+        fixed = (m.body_weldid[m.geom_bodyid] == 0) & ~self._robot_geom & ~self._object_geom
+        dof = int(m.jnt_dofadr[m.body_jntadr[self._object_body]]) if self._object_body >= 0 else -1
+        self._impact = ImpactRefiner(m, self._robot_geom, self._object_geom, fixed, dof, cfg.impact)
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -396,9 +401,28 @@ class HandSimulation(Closeable):
             base = getattr(command, "base_pose", None)
             if base is not None and np.size(base) and self.floating:
                 self.set_base_target(matrix_from_pose7(base))
-        split = self._refiner.factor(self.data)
-        n = self.config.substeps * split
-        self.model.opt.timestep = self.config.timestep / split
+        cfg = self.config
+        impact = self._impact.factor(self.data, cfg.timestep, cfg.frame_time)
+        split = max(self._refiner.factor(self.data), impact)
+        self.model.opt.timestep = cfg.timestep / split
+        if impact > 1:
+            self._impact.stiffen(self.model, self.model.opt.timestep)
+        try:
+            self._run(cfg.substeps * split, split)
+        finally:
+            if impact > 1:
+                self._impact.restore(self.model)
+        if not np.all(np.isfinite(self.data.qpos)):
+            raise SimulationError(
+                f"simulation diverged at t = {self.data.time:.3f} s (NaN in qpos); "
+                "try a smaller timestep"
+            )
+        index = getattr(command, "index", None)
+        self._index = int(index) if index is not None else self._index + 1
+        return self.state()
+
+    def _run(self, n: int, split: int) -> None:
+        """``n`` physics steps, a floating base's target moved along the way."""
         if self.floating and not np.array_equal(self._base_goal, self.base_target()):
             path = PosePath(self.base_target(), self._base_goal)
             pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
@@ -412,14 +436,6 @@ class HandSimulation(Closeable):
                 mujoco.mj_step(self.model, self.data, nstep=chunk)
         else:
             mujoco.mj_step(self.model, self.data, nstep=n)
-        if not np.all(np.isfinite(self.data.qpos)):
-            raise SimulationError(
-                f"simulation diverged at t = {self.data.time:.3f} s (NaN in qpos); "
-                "try a smaller timestep"
-            )
-        index = getattr(command, "index", None)
-        self._index = int(index) if index is not None else self._index + 1
-        return self.state()
 
     # ----------------------------------------------------------------- state
     def contacts(self) -> dict[str, Any]:
