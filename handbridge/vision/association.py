@@ -17,8 +17,9 @@ from scipy.optimize import linear_sum_assignment
 
 from handbridge.hand import HandModel
 from handbridge.stereo import StereoRig
+from handbridge.stereo.sphere_image import arc_fit_offsets
 from handbridge.vision.filters import PointFilter
-from handbridge.vision.fingertips import order_five
+from handbridge.vision.fingertips import TipCandidates, order_five
 from handbridge.vision.matching import ContourMatch, epipolar_lines, tip_link_cost
 from handbridge.vision.palm import CoarseFrame, coarse_frame, identify_by_frame
 from handbridge.vision.tracker_config import TrackerConfig
@@ -134,6 +135,16 @@ class TipAssociation:
         )
         m = len(il)
         centres, axes, contour3d = both[:m], both[m : 2 * m], both[2 * m :]
+        # under perspective a cap-arc circle is not centred on the tip sphere's image:
+        # the offsets, which differ between the views (+0.2 px of disparity, ~1 mm
+        # nearer), are taken off the circle centres and the axis points behind them
+        off_l, off_r = self._arc_offsets(centres, tl, tr, il, ir)
+        again = self.rig.triangulate(
+            np.vstack([tl.centre[il] - off_l, axis_l - off_l]),
+            np.vstack([tr.centre[ir] - off_r, axis_r - off_r]),
+            "midpoint",
+        )
+        centres, axes = again[:m], again[m:]
         d3 = centres - axes
         d3 /= np.maximum(np.linalg.norm(d3, axis=1, keepdims=True), 1e-9)
         out[il] = centres + d3 * float(np.mean(self._tip_radii[1:]))
@@ -153,6 +164,28 @@ class TipAssociation:
         # the depth must agree with the hand's
         valid &= np.abs(np.nan_to_num(out[:, 2], nan=-1.0) - depth) < 0.25
         return StereoTips(out, valid, link_r, contour3d)
+
+    def _arc_offsets(
+        self,
+        centres: np.ndarray,
+        tl: TipCandidates,
+        tr: TipCandidates,
+        il: np.ndarray,
+        ir: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Both views' cap-arc circle offsets (`stereo.sphere_image.arc_fit_offsets`) of
+        the linked tips, for spheres at ``centres`` of the radius their two circles
+        measure there."""
+        z_left = centres[:, 2]
+        z_right = self.rig.to_right(np.nan_to_num(centres))[:, 2]
+        radius = 0.5 * (
+            tl.radius[il] * z_left / float(self.rig.left.fx)
+            + tr.radius[ir] * z_right / float(self.rig.right.fx)
+        )
+        return arc_fit_offsets(
+            self.rig, centres, radius, tl.direction[il], tr.direction[ir],
+            self.config.fingertips.fit_half_arc,
+        )  # fmt: skip
 
     def identify(
         self, stereo: StereoTips, vl: View, t: float, tip_filter: PointFilter
