@@ -15,10 +15,22 @@ visible tips (median, p90, per finger median, thumb first) and the fit's median 
 [px]; ``ik`` is the start itself (the model's floor), its last column how many of those
 tips' fingers the IK left at a joint limit (the drawn pose outside the model's range).
 
+``--palm-search`` measures instead whether the silhouettes tell the drawn hand's finger
+proportions: our model with its finger bases (the palm) scaled by ``p`` and its fingers by
+the factor that keeps the hand length (the drawn one), for each ``p`` of ``--palm-grid``
+(the drawn hand's own ``p``, its middle MCP distance over ours, is printed; 1 is our
+model). Per case and reading it prints the median over frames of each frame's least-rms
+``p`` and the median rms per ``p``. Readings: ``drawn``, one iteration (least squares) from
+the IK of the drawn pose, the cost at the truth; ``tracked``, two warm fits in turn from
+the tracker's fit of the frame, as an online estimate such as
+`handbridge.vision.hand_shape`'s would read it (``plain``, ``cauchy`` with
+``--loss-scale``; ``plain+tips``: also anchored at the drawn tips, ``tip_sigma`` 2 mm).
+
 Cases are capsule frames other than bench_vs_mediapipe's (its capsule-real-R19-clutter is
 frames 0-145, stride 5, seed 7): start, stride, drawn hand length [m], scene seed.
 
     python -m benchmarks.bench_capsule_fit [--cases s300,s160,s450] [--frames 12]
+    python -m benchmarks.bench_capsule_fit --palm-search [--palm-grid 0.95,1.0,...]
 """
 
 from __future__ import annotations
@@ -68,11 +80,96 @@ def _without_palm(fitter: Any, keypoints: np.ndarray, views: Any) -> Any:
     return tuple(out)
 
 
+def _palm_models(length: float, grid: list[float]) -> list[Any]:
+    """Our right-hand model of ``length`` [m] with its finger bases scaled by each ``p`` of
+    ``grid`` and its finger links by the factor that keeps the hand length."""
+    from handbridge.hand import HandModel, anthropometry
+
+    bases, links = anthropometry.base_positions(length), anthropometry.segment_lengths(length)
+    mcp, finger = float(np.linalg.norm(bases[2])), float(links[2].sum())
+    return [
+        HandModel.build(link_lengths=links * ((length - p * mcp) / finger),
+                        base_positions=bases * p, hand_length=length)
+        for p in grid
+    ]  # fmt: skip
+
+
+def _palm_search(
+    case: str, frames: list[Any], tracker: Any, grid: list[float], loss: float
+) -> None:
+    """Print the ``--palm-search`` readings of ``case`` (see the module docstring)."""
+    import capsule_hand
+
+    from handbridge.hand import HandModel, anthropometry
+    from handbridge.hand.joints import TIP_INDICES
+    from handbridge.vision.model_fit import SilhouetteFitter
+
+    length = CASES[case][2]
+    drawn_model = HandModel.default(hand_length=length).fit(
+        capsule_hand.hand_keypoints(length), "segments"
+    )
+    drawn_p = np.linalg.norm(drawn_model.right_base_positions[2]) / np.linalg.norm(
+        anthropometry.base_positions(length)[2]
+    )
+    base = dataclasses.replace(tracker.config.fit, restart_rms_px=np.inf, search_rms_px=np.inf)
+    readings = {
+        "drawn": dataclasses.replace(base, max_nfev=1),
+        "tracked plain": base,
+        "tracked cauchy": dataclasses.replace(base, loss_scale_px=loss),
+        "tracked plain+tips": dataclasses.replace(base, tip_sigma=0.002),
+    }
+    models = _palm_models(length, grid)
+    fitters = {
+        name: [SilhouetteFitter(tracker.rig, m, cfg) for m in models]
+        for name, cfg in readings.items()
+    }
+    tips = list(TIP_INDICES)
+    rms: dict[str, list[list[float]]] = {name: [] for name in readings}
+    for frame, truth in frames:
+        tracker.observe(frame)
+        last = tracker._fit.last_fit if tracker._fit is not None else None
+        if last is None:
+            continue
+        views, fit = last[0], last[1]
+        for name, row in fitters.items():
+            out = []
+            for fitter in row:
+                if name == "drawn":
+                    start = fitter.model.inverse_keypoints(truth.keypoints_left)
+                    r = fitter.fit(views, start, warm=True, prior=start)
+                else:
+                    anchor = {}
+                    if name.endswith("+tips"):
+                        anchor = {"tips": truth.keypoints_left[tips], "tips_seen": np.ones(5, bool)}
+                    pose = fit.pose
+                    for _ in range(2):
+                        r = fitter.fit(views, pose, warm=True, **anchor)
+                        pose = r.pose
+                out.append(float(r.rms_px) if np.isfinite(r.rms_px) else np.inf)
+            rms[name].append(out)
+    print(f"\n{case} palm search (drawn p {drawn_p:.3f}, length {length} m)")
+    print("  reading             frames  median best p   median rms per p: " + " ".join(
+        f"{p:5.2f}" for p in grid))  # fmt: skip
+    for name, rows in rms.items():
+        a = np.array(rows)
+        if not len(a):
+            continue
+        best = np.array(grid)[np.argmin(a, axis=1)]
+        print(f"  {name:19s} {len(a):6d} {np.median(best):15.3f}   {'':17s} "
+              + " ".join(f"{v:5.2f}" for v in np.median(a, axis=0)))  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--loss-scale", type=float, default=0.5)
+    ap.add_argument(
+        "--palm-search",
+        action="store_true",
+        help="measure the least-rms palm/finger split instead (see the docstring)",
+    )
+    ap.add_argument("--palm-grid", default="0.95,1.0,1.05,1.1,1.15,1.2,1.25")
     args = ap.parse_args()
     cases = args.cases.split(",")
     bad = [c for c in cases if c not in CASES]
@@ -101,6 +198,10 @@ def main() -> None:
     for case in cases:
         length = CASES[case][2]
         tracker = HandTracker(rig, TrackerConfig(side="right"), detector=det)
+        if args.palm_search:
+            grid = [float(p) for p in args.palm_grid.split(",")]
+            _palm_search(case, _frames(case, args.frames, rig), tracker, grid, args.loss_scale)
+            continue
         models = {
             "ours": tracker.model,
             "ours@L": HandModel.default(hand_length=length),
