@@ -20,6 +20,7 @@ Each row's seed is fixed by the row (its sequence, side and size; see `row_seed`
 run over a subset of sequences renders the same frames for a row as the full run does.
 
     PYTHONPATH=. python benchmarks/bench_hand_size.py [--frames 30] [--sequences ...]
+        [--sides left] [--sizes 0.22]
 """
 
 from __future__ import annotations
@@ -72,6 +73,25 @@ def row_seed(base: int, sequence: str | None, side: str, length: float) -> int:
     return base + 1 + _block(sequence) * ROWS_PER_BLOCK + within
 
 
+def row_filter(sides: str, sizes: str) -> tuple[tuple[str, ...], tuple[float, ...]]:
+    """The sides and hand lengths [m] of ``--sides`` and ``--sizes`` (comma-separated), in the
+    benchmark's order; a row keeps its seed (`row_seed`) whichever are listed."""
+    from handbridge.errors import ConfigError
+
+    want_sides = {s.strip() for s in sides.split(",") if s.strip()}
+    try:
+        want_sizes = {float(s) for s in sizes.split(",") if s.strip()}
+    except ValueError as exc:
+        raise ConfigError(f"--sizes {sizes!r}: comma-separated lengths from {SIZES}") from exc
+    bad = sorted(want_sides - set(SIDES)) + sorted(str(x) for x in want_sizes - set(SIZES))
+    if bad or not want_sides or not want_sizes:
+        raise ConfigError(
+            f"rows --sides {sides!r} --sizes {sizes!r} ({', '.join(bad) or 'none listed'}); "
+            f"valid: sides {SIDES}, sizes {SIZES}"
+        )
+    return tuple(s for s in SIDES if s in want_sides), tuple(x for x in SIZES if x in want_sizes)
+
+
 def _render(cfg: Any, rig: Any) -> list[Any]:
     from handbridge.render.source import SyntheticSource
 
@@ -109,9 +129,14 @@ def main() -> None:
     )
     ap.add_argument("--frames", type=int, default=30, help="frames per tracked sequence")
     ap.add_argument("--sequences", default=",".join(TRACKED))
+    ap.add_argument("--sides", default=",".join(SIDES), help="tracked rows' sides")
+    ap.add_argument(
+        "--sizes", default=",".join(str(x) for x in SIZES), help="tracked rows' lengths [m]"
+    )
     ap.add_argument("--seed", type=int, default=500)
     ap.add_argument("--no-calibrate", action="store_true")
     args = ap.parse_args()
+    sides, sizes = row_filter(args.sides, args.sizes)
     cv2.setNumThreads(1)
     from handbridge.glbackend import select_gl_backend
 
@@ -142,8 +167,8 @@ def main() -> None:
     c_true: list[np.ndarray] = []
     c_est: list[np.ndarray] = []
     for seq in args.sequences.split(","):
-        for side in SIDES:
-            for length in SIZES:
+        for side in sides:
+            for length in sizes:
                 seed = row_seed(args.seed, seq, side, length)
                 cfg = SyntheticConfig(
                     sequence=seq, frames=args.frames, side=side, hand_length=length,  # type: ignore[arg-type]

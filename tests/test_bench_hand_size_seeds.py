@@ -63,3 +63,15 @@ def test_row_seed_rejects_bad_rows() -> None:
         b.row_seed(500, "pusing", "left", 0.22)
     with pytest.raises(ConfigError, match=r"length 0\.2"):
         b.row_seed(500, "pushing", "left", 0.2)
+
+
+def test_row_filter_keeps_the_benchmark_order_and_rejects_unknown_rows() -> None:
+    b = _bench()
+    assert b.row_filter("left,right", "0.22,0.15") == (("right", "left"), (0.15, 0.22))
+    assert b.row_filter("left", "0.22") == (("left",), (0.22,))
+    with pytest.raises(ConfigError, match=r"0\.2\b.*valid: sides"):
+        b.row_filter("left", "0.2")
+    with pytest.raises(ConfigError, match="'middle'"):
+        b.row_filter("middle", "0.22")
+    with pytest.raises(ConfigError, match="comma-separated lengths"):
+        b.row_filter("left", "big")
