@@ -163,28 +163,6 @@ def test_provisional_measurements_leave_the_estimate_once_later_ones_are_held() 
     assert est.samples == 4
 
 
-def test_the_model_built_from_provisional_measurements_is_rebuilt_once_the_size_is_known() -> None:
-    """The first frame's measurement builds the model (0.2194 m); the later ones settle at
-    0.2198 m, within the 0.2 % hysteresis of it: once the size is known the model is rebuilt
-    at the estimate all the same (the hysteresis would hold the provisional error for the
-    whole track), and afterwards the hysteresis holds again."""
-    model = HandModel.default(hand_length=0.18)
-    cfg = HandSizeConfig(provisional=1, min_frames=3)
-    est = HandSizeEstimator(default_rig(), model, cfg)
-    est._early.append(0.2194)
-    assert est.rescale(0.18) == pytest.approx(0.2194)
-    est._samples.extend([0.2198, 0.2197])
-    assert est.rescale(0.2194) is None  # not known yet: only a jump rebuilds
-    est._samples.append(0.2199)
-    assert est.known and est.rescale(0.2194) == pytest.approx(0.2198)
-    est._samples.extend([0.2201, 0.2201])  # the estimate moves 0.14 %: held
-    assert est.rescale(0.2198) is None
-    est.reset()
-    est._early.append(0.2194)
-    est._samples.extend([0.2198, 0.2197, 0.2199])
-    assert est.rescale(0.2194) == pytest.approx(0.2198)  # after a reset, once more
-
-
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
@@ -200,7 +178,6 @@ def test_the_model_built_from_provisional_measurements_is_rebuilt_once_the_size_
         ({"depth_facing": 0.0}, "depth_facing must be within"),
         ({"probe_after": -1}, "probe_after >= 0"),
         ({"probe_steps": (0.1, 0.6)}, "probe_steps within"),
-        ({"settle_rebuild": 0.003}, "settle_rebuild <= hysteresis"),
     ],
 )
 def test_size_config_validation(kw: dict[str, float], match: str) -> None:

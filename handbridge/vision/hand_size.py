@@ -24,8 +24,7 @@ later frames (every ``every``-th) refine it slowly, and the state stays bounded.
 
 The tracker asks `rescale` after each update: a new length only when the estimate has
 moved more than ``hysteresis`` (relative) from the model it tracks with, so the hand
-model is rebuilt rarely (once more, finer, when the estimate first becomes known:
-``settle_rebuild``). `calibrate_profile` runs the estimate (by the rms alone,
+model is rebuilt rarely. `calibrate_profile` runs the estimate (by the rms alone,
 `CALIBRATION`) on every frame of a short clip and returns a `HandProfile`. The finger
 proportions are kept from the starting model (a profile's ``finger_scales``), not
 measured; the outline's shape (finger radii, the palm's margin, its width at the wrist)
@@ -147,13 +146,6 @@ class HandSizeConfig:
     estimate once ``min_frames`` later ones are held: they are taken on the first frames of the
     track, from poses fitted at a wrong size and not yet settled, and a poor one (a distorted
     cold pose) would otherwise be held by the ``hysteresis``; 0: every measurement counts."""
-    settle_rebuild: float = 0.0005
-    """When the size first becomes `HandSizeEstimator.known` (the provisional measurements leave
-    the estimate), the model is rebuilt if it differs from the estimate by more than this
-    fraction, then the ``hysteresis`` holds: the model so far was built from the provisional
-    ones, and the hysteresis would otherwise hold their error (moving object, 0.22 m: a model
-    0.27 % small from the first frame's measurement, the estimate 0.09 %, held the whole track
-    at 1.4x the tip error told the length); at most ``hysteresis``."""
     settle_after: int = 10
     """[frames] without any size measurement after which the size counts as settled (a hand
     no size explains within ``max_rms_px``: its shape is measured at the model's size)."""
@@ -178,11 +170,6 @@ class HandSizeConfig:
             )
         if not 0.0 <= self.hysteresis < self.jump:
             raise ConfigError(f"0 <= hysteresis < jump needed, got {self.hysteresis}, {self.jump}")
-        if not 0.0 <= self.settle_rebuild <= self.hysteresis:
-            raise ConfigError(
-                f"0 <= settle_rebuild <= hysteresis needed, got {self.settle_rebuild}, "
-                f"{self.hysteresis}"
-            )
         if not (self.max_rms_px > 0.0 and self.offer_rms_px > 0.0 and self.refits >= 1):
             raise ConfigError(
                 f"max_rms_px > 0, offer_rms_px > 0 and refits >= 1 needed, got "
@@ -262,7 +249,6 @@ class HandSizeEstimator:
         self._probe = 0  # the next of the probe steps
         self._unmeasured = 0  # frames without a measurement, none held (not reset by probes)
         self._shape: FitShape | None = None  # the outline's shape (`set_shape`)
-        self._model_known = False  # the model was checked against a known estimate
 
     # ------------------------------------------------------------------ state
     @property
@@ -311,7 +297,6 @@ class HandSizeEstimator:
         self._misses = 0
         self._probe = 0
         self._unmeasured = 0
-        self._model_known = False
 
     def set_shape(self, shape: FitShape) -> None:
         """Measure with the outline ``shape`` from now on (the fitters are rebuilt)."""
@@ -468,12 +453,7 @@ class HandSizeEstimator:
             return self._next_probe()
         est = self.hand_length
         off = abs(est / model_length - 1.0)
-        if not self.known:
-            limit = self.config.jump
-        elif not self._model_known:  # the first known estimate: the provisional model leaves
-            limit, self._model_known = self.config.settle_rebuild, True
-        else:
-            limit = self.config.hysteresis
+        limit = self.config.hysteresis if self.known else self.config.jump
         if off <= limit:
             return None
         self._model_length = est
