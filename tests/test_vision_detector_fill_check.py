@@ -32,9 +32,10 @@ class _NoDetector:
         pass
 
 
-def _hand() -> tuple[HandModel, np.ndarray]:
+def _hand(seed: int = 3) -> tuple[HandModel, np.ndarray]:
+    """A random right-hand pose 0.5 m in front of the rig, palm to the cameras."""
     model = HandModel.default(side="right", hand_length=0.18)
-    pose = model.random_pose(np.random.default_rng(3))
+    pose = model.random_pose(np.random.default_rng(seed))
     w = np.eye(4)
     w[:3, :3] = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]]).T
     w[:3, 3] = (0.0, 0.0, 0.5)

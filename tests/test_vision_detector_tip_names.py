@@ -6,42 +6,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_vision_detector_fill_check import _detection, _hand, _NoDetector
 
 from handbridge.errors import ConfigError
-from handbridge.hand import TIP_INDICES, HandModel
+from handbridge.hand import TIP_INDICES
 from handbridge.stereo import default_rig
-from handbridge.vision.detector import detection_from_keypoints, pair_detections
 from handbridge.vision.detector.fusion import DetectorFusion, FusionConfig
 from handbridge.vision.detector.tip_names import renamed
 
 TIPS = list(TIP_INDICES)
 
 
-class _NoDetector:
-    name = "none"
-
-    def detect(self, image, hint=None, search=True, fallback=None):  # type: ignore[no-untyped-def]
-        return []
-
-    def close(self) -> None:
-        pass
-
-
 def _scene():  # type: ignore[no-untyped-def]
-    model = HandModel.default(side="right", hand_length=0.18)
-    pose = model.random_pose(np.random.default_rng(5))
-    w = np.eye(4)
-    w[:3, :3] = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]]).T
-    w[:3, 3] = (0.0, 0.0, 0.5)
-    kp = model.forward(pose.with_wrist_pose(w))
-    uv_l, uv_r = default_rig().project(kp)
-    det = pair_detections(
-        default_rig(),
-        [detection_from_keypoints(uv_l, "right")],
-        [detection_from_keypoints(uv_r, "right")],
-    ).detection
-    assert det is not None
-    return model, kp, det
+    model, kp = _hand(seed=5)
+    return model, kp, _detection(kp, {})
 
 
 def test_a_contour_tip_named_as_the_wrong_finger_moves_to_the_detected_one() -> None:
