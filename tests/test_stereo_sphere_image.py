@@ -14,6 +14,7 @@ from handbridge.vision.association import TipAssociation
 from handbridge.vision.contours import resample_count_closed, signed_area
 from handbridge.vision.fingertips import detect_fingertips
 from handbridge.vision.matching import MatchConfig, match_contours
+from handbridge.vision.tip_radius import TipRadiusConfig
 from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.views import View
 
@@ -100,15 +101,17 @@ def _capsule_contour(rig: StereoRig, view: int, ends: tuple[np.ndarray, np.ndarr
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_linked_contour_tips_are_not_pulled_toward_the_cameras(seed: int) -> None:
-    # A linked tip is its sphere centre plus the model's tip radius along the finger:
-    # two models of other radii give the centre back (tip_1 - (tip_1 - tip_2) R_1 / dR).
+    # A linked tip is its sphere centre plus the model's tip radius along the finger
+    # (the measured radius off: this checks the centre): two models of other radii give
+    # the centre back (tip_1 - (tip_1 - tip_2) R_1 / dR).
     rig = default_rig()
     rng = np.random.default_rng(seed)
     config = TrackerConfig()
     links = []
     for length in (0.16, 0.21):
         model = HandModel.default(side="right", hand_length=length)
-        links.append((TipAssociation(rig, model, config), float(np.mean(model.finger_radii[1:]))))
+        assoc = TipAssociation(rig, model, config, TipRadiusConfig(measure=False))
+        links.append((assoc, float(np.mean(model.finger_radii[1:]))))
     errors = []
     c, a, r = _fingertips(rng, 16)
     for i in range(len(c)):
