@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import CalibrationError
+from handbridge.jit import njit
 from handbridge.stereo.camera import CameraIntrinsics
 from handbridge.stereo.rig import StereoRig
 
@@ -30,18 +31,97 @@ OUTLINE_POINTS = 180
 """Points on the modelled outline of each sphere (the arc keeps those within the window)."""
 
 
-def _weighted_kasa(points: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """(K, 2) centres of weighted algebraic circle fits of (K, L, 2) point sets."""
-    w = weights / np.maximum(weights.sum(axis=1, keepdims=True), 1e-12)
-    mean = np.einsum("kl,kld->kd", w, points)
-    x = points[..., 0] - mean[:, None, 0]
-    y = points[..., 1] - mean[:, None, 1]
-    a = np.stack([x, y, np.ones_like(x)], axis=-1)
-    b = x * x + y * y
-    ata = np.einsum("kl,kli,klj->kij", w, a, a)
-    atb = np.einsum("kl,kli,kl->ki", w, a, b)
-    sol = np.linalg.solve(ata + 1e-12 * np.eye(3), atb[..., None])[..., 0]
-    return mean + 0.5 * sol[:, :2]
+@njit
+def _tangent_rings(
+    centres: np.ndarray, radius: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(K, n, 3) points on each sphere's tangent circle (where the rays from the camera
+    centre touch it) and (K,) whether the sphere can be imaged (in front of the camera,
+    not holding its centre); a sphere that cannot gets its centre's place, unused."""
+    k = centres.shape[0]
+    ring = np.empty((k, n, 3))
+    ok = np.zeros(k, dtype=np.bool_)
+    for i in range(k):
+        cx, cy, cz = centres[i, 0], centres[i, 1], centres[i, 2]
+        r = radius[i]
+        dist = np.sqrt(cx * cx + cy * cy + cz * cz)
+        if not (cz > 0.0 and dist > r and np.isfinite(dist)):
+            ring[i, :, 0] = 0.0
+            ring[i, :, 1] = 0.0
+            ring[i, :, 2] = 1.0
+            continue
+        ok[i] = True
+        ax, ay, az = cx / dist, cy / dist, cz / dist
+        back = r * r / dist
+        ox, oy, oz = cx - ax * back, cy - ay * back, cz - az * back
+        rho = r * np.sqrt(max(1.0 - (r / dist) ** 2, 0.0))
+        hx, hy, hz = (0.0, 1.0, 0.0) if abs(ay) < 0.9 else (1.0, 0.0, 0.0)
+        e1x, e1y, e1z = ay * hz - az * hy, az * hx - ax * hz, ax * hy - ay * hx
+        norm = np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+        e1x, e1y, e1z = e1x / norm, e1y / norm, e1z / norm
+        e2x, e2y, e2z = ay * e1z - az * e1y, az * e1x - ax * e1z, ax * e1y - ay * e1x
+        for j in range(n):
+            t = 2.0 * np.pi * j / n
+            c, s = np.cos(t), np.sin(t)
+            ring[i, j, 0] = ox + rho * (c * e1x + s * e2x)
+            ring[i, j, 1] = oy + rho * (c * e1y + s * e2y)
+            ring[i, j, 2] = oz + rho * (c * e1z + s * e2z)
+    return ring, ok
+
+
+@njit
+def _arc_circle_offsets(
+    uv: np.ndarray, uv0: np.ndarray, direction: np.ndarray, cos_half: float, ok: np.ndarray
+) -> np.ndarray:
+    """(K, 2) [px] the centre of an algebraic (Kasa) circle fit to each outline's points
+    within the arc about ``direction`` (angle to it, seen from the projected centre
+    ``uv0``, at most acos(``cos_half``)), minus ``uv0``; NaN where not ``ok`` or fewer than
+    3 points lie in the arc."""
+    k, n = uv.shape[0], uv.shape[1]
+    out = np.full((k, 2), np.nan)
+    inside = np.zeros(n, dtype=np.bool_)
+    for i in range(k):
+        if not ok[i]:
+            continue
+        dx, dy = direction[i, 0], direction[i, 1]
+        dn = max(np.sqrt(dx * dx + dy * dy), 1e-12)
+        dx, dy = dx / dn, dy / dn
+        m = 0
+        mx = 0.0
+        my = 0.0
+        for j in range(n):
+            rx, ry = uv[i, j, 0] - uv0[i, 0], uv[i, j, 1] - uv0[i, 1]
+            rn = max(np.sqrt(rx * rx + ry * ry), 1e-12)
+            inside[j] = (rx * dx + ry * dy) / rn >= cos_half  # False for NaN points
+            if inside[j]:
+                m += 1
+                mx += uv[i, j, 0]
+                my += uv[i, j, 1]
+        if m < 3:
+            continue
+        mx /= m
+        my /= m
+        a = np.zeros((3, 3))
+        b = np.zeros(3)
+        for j in range(n):
+            if inside[j]:
+                x, y = uv[i, j, 0] - mx, uv[i, j, 1] - my
+                q = x * x + y * y
+                a[0, 0] += x * x
+                a[0, 1] += x * y
+                a[0, 2] += x
+                a[1, 1] += y * y
+                a[1, 2] += y
+                b[0] += x * q
+                b[1] += y * q
+                b[2] += q
+        a[1, 0], a[2, 0], a[2, 1], a[2, 2] = a[0, 1], a[0, 2], a[1, 2], float(m)
+        for p in range(3):
+            a[p, p] += 1e-12 * m  # the normalised fit's ridge, in these unnormalised sums
+        sol = np.linalg.solve(a, b)
+        out[i, 0] = mx + 0.5 * sol[0] - uv0[i, 0]
+        out[i, 1] = my + 0.5 * sol[1] - uv0[i, 1]
+    return out
 
 
 def arc_fit_offset(
@@ -64,9 +144,9 @@ def arc_fit_offset(
 
     Returns NaN rows for spheres that hold the camera centre or lie behind it.
     """
-    c = np.asarray(centres_cam, dtype=np.float64).reshape(-1, 3)
-    r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(c),))
-    d2 = np.asarray(direction, dtype=np.float64).reshape(-1, 2)
+    c = np.ascontiguousarray(np.asarray(centres_cam, dtype=np.float64).reshape(-1, 3))
+    r = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(c),)))
+    d2 = np.ascontiguousarray(np.asarray(direction, dtype=np.float64).reshape(-1, 2))
     if len(d2) != len(c):
         raise CalibrationError(f"{len(c)} sphere centres but {len(d2)} arc directions")
     if not 0.0 < half_arc <= np.pi:
@@ -74,32 +154,12 @@ def arc_fit_offset(
     k = len(c)
     if k == 0:
         return np.zeros((0, 2))
-    dist = np.linalg.norm(c, axis=1)
-    ok = (c[:, 2] > 0) & (dist > r) & np.isfinite(dist)
-    dist = np.where(ok, dist, 1.0)
-    rr = np.where(ok, r, 0.0)
-    axis = c / dist[:, None]
-    # The tangent circle: where the rays from the camera centre touch the sphere.
-    ring_centre = c - axis * (rr * rr / dist)[:, None]
-    ring_radius = rr * np.sqrt(np.maximum(1.0 - (rr / dist) ** 2, 0.0))
-    helper = np.where(np.abs(axis[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
-    e1 = np.cross(axis, helper)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(axis, e1)
-    t = np.linspace(0.0, 2.0 * np.pi, OUTLINE_POINTS, endpoint=False)
-    ring = ring_centre[:, None, :] + ring_radius[:, None, None] * (
-        np.cos(t)[None, :, None] * e1[:, None, :] + np.sin(t)[None, :, None] * e2[:, None, :]
-    )
-    uv = camera.project(ring.reshape(-1, 3)).reshape(k, OUTLINE_POINTS, 2)
-    uv0 = camera.project(np.where(ok[:, None], c, [[0.0, 0.0, 1.0]]))
-    rel = uv - uv0[:, None, :]
-    unit = d2 / np.maximum(np.linalg.norm(d2, axis=1, keepdims=True), 1e-12)
-    cos = np.einsum("kld,kd->kl", rel, unit) / np.maximum(np.linalg.norm(rel, axis=2), 1e-12)
-    weights = (cos >= np.cos(half_arc)).astype(np.float64)
-    fitted = _weighted_kasa(np.nan_to_num(uv), weights)
-    out = fitted - uv0
-    out[~ok | (weights.sum(axis=1) < 3)] = np.nan
-    return out
+    ring, ok = _tangent_rings(c, r, OUTLINE_POINTS)
+    centres = np.where(ok[:, None], c, [[0.0, 0.0, 1.0]])
+    uv = camera.project(np.vstack([ring.reshape(-1, 3), centres]))  # one lens-model pass
+    uv0 = np.ascontiguousarray(uv[k * OUTLINE_POINTS :])
+    rings_uv = np.ascontiguousarray(uv[: k * OUTLINE_POINTS].reshape(k, OUTLINE_POINTS, 2))
+    return _arc_circle_offsets(rings_uv, uv0, d2, float(np.cos(half_arc)), ok)
 
 
 def arc_fit_offsets(
