@@ -14,8 +14,11 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    them;
 3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
-   not found is held (identity kept) for ``assignment.hold`` s; a new hand takes a free
-   slot only: never on a blob pair of two hands' extent (``start_extent``: two hands
+   whose tracker found no hand on its blobs ``barren_frames`` frames in a row is not
+   found on a pair too small for a hand at its depth (``start_size``: one hand's blob
+   paired with the other's, a phantom near the cameras that holds both hands' blobs);
+   a hand not found is held (identity kept) for ``assignment.hold`` s; a new hand takes
+   a free slot only: never on a blob pair of two hands' extent (``start_extent``: two hands
    side by side in one blob start no track), nor on blobs too small for a hand at the
    depth they triangulate to (``start_size``: a phantom pairing one hand's blob in one
    view with the other hand's in the other), nor within ``start_clearance`` of a
@@ -157,6 +160,8 @@ class BimanualTracker:
         self._unconfirmed = [0, 0]  # each slot's frames in a row without an accepted fit
         # each slot's identity kept since its last accepted fit (`_keep_identities`)
         self._kept = [False, False]
+        # each slot's frames in a row measured on its blobs without a hand (`_barren_pair`)
+        self._barren = [0, 0]
         # the second hand's thread (`_measure_hand`); the trackers' views are shared, so
         # setting their tip radius and using it is locked
         self._pool = ThreadPoolExecutor(1, "bimanual-hand") if threads else None
@@ -174,6 +179,7 @@ class BimanualTracker:
         for tr, slot in zip(self.trackers, self.slots, strict=True):
             tr.reset()
             slot.drop()
+        self._barren = [0, 0]
 
     def observe(self, frame: StereoFrame) -> BimanualObservation:
         """Measure both hands in one stereo pair (see the module docstring)."""
@@ -225,6 +231,9 @@ class BimanualTracker:
                 if j in vh.front:
                     barred[1 - vh.front[j]].add(k)
         chosen = list(assign_hands(self.slots, cands, t, acfg, barred))
+        for s in (0, 1):
+            if chosen[s] >= 0 and self._barren_pair(s, views, cands[chosen[s]]):
+                chosen[s] = -1
         new = [False, False]
         free_slots = [s for s in (0, 1) if not self.slots[s].tracked]
         if free_slots:
@@ -284,6 +293,8 @@ class BimanualTracker:
         for job, o in zip(jobs, results, strict=True):
             if o is not None:
                 measured[job.slot] = (o, job.cand)
+            found = o is not None and o.has_hand
+            self._barren[job.slot] = 0 if found or job.new else self._barren[job.slot] + 1
         for s in self._duplicates(measured, t):
             # both hands' palms on one hand: the one that jumped from its prediction
             # is not found this frame
@@ -519,6 +530,19 @@ class BimanualTracker:
         chosen[free], new[free] = picks[0], True
         return chosen, new
 
+    def _barren_pair(self, s: int, views: list[ViewHands], c: Candidate) -> bool:
+        """Whether slot ``s``, measured ``barren_frames`` frames in a row on its blobs
+        without its tracker finding a hand there, is assigned a blob pair too small for a
+        hand at the depth it triangulates to (``start_size``: no track would start on
+        it): then it is not this hand's (a pairing across the two hands, or of two
+        fragments)."""
+        n = self.config.barren_frames
+        if n <= 0 or self._barren[s] < n:
+            return False
+        bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
+        size = blob_size(bl, br, c.centre[2], self._focal)
+        return bool(size < self.config.assignment.start_size)
+
     def _track_id(self, s: int) -> int:
         """The id of slot ``s``'s new track: the id its hand had before (a hand lost
         and found again keeps its identity), else a fresh one."""
@@ -711,6 +735,7 @@ class BimanualTracker:
         self.frames_seen.reverse()
         self._last_ids.reverse()
         self._unconfirmed.reverse()
+        self._barren.reverse()
         self._kept = [False, False]
 
     def summary(self) -> dict[str, Any]:

@@ -58,6 +58,12 @@ class BimanualConfig:
     """[frames] Both hands measured on their blobs this many frames in a row without an
     accepted model fit (or one, with the sides in conflict): both hands' side tests run
     again; 0: never."""
+    barren_frames: int = 4
+    """[frames] A hand measured this many frames in a row on its blobs without its
+    tracker finding a hand there is not found on a blob pair too small for a hand at its
+    depth (``assignment.start_size``: a pairing of one hand's blob with the other's, or
+    of two fragments): held, then dropped, so that the hands' own blobs may start their
+    tracks; 0: never."""
     group_per_hand: bool = True
     """Each skin part cut off a hand by an object joins the nearest hand blob that
     reaches it (`part_groups`), not the largest: two hands holding one bar keep their
@@ -76,6 +82,8 @@ class BimanualConfig:
             raise ConfigError(f"unconfirmed_apart must be >= 0, got {self.unconfirmed_apart}")
         if self.side_retest < 0:
             raise ConfigError(f"side_retest must be >= 0, got {self.side_retest}")
+        if self.barren_frames < 0:
+            raise ConfigError(f"barren_frames must be >= 0, got {self.barren_frames}")
         if self.side_window < 0.0:
             raise ConfigError(f"side_window must be >= 0, got {self.side_window}")
 
