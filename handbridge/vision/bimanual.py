@@ -14,8 +14,8 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    them;
 3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
-   whose tracker found no hand on its blobs ``barren_frames`` frames in a row is not
-   found on a pair too small for a hand at its depth (``start_size``: one hand's blob
+   whose tracker found no hand on its blobs ``barren_frames`` frames in a row is
+   dropped on a pair too small for a hand at its depth (``start_size``: one hand's blob
    paired with the other's, a phantom near the cameras that holds both hands' blobs);
    a hand not found is held (identity kept) for ``assignment.hold`` s; a new hand takes
    a free slot only: never on a blob pair of two hands' extent (``start_extent``: two hands
@@ -233,7 +233,13 @@ class BimanualTracker:
         chosen = list(assign_hands(self.slots, cands, t, acfg, barred))
         for s in (0, 1):
             if chosen[s] >= 0 and self._barren_pair(s, views, cands[chosen[s]]):
+                # its track on no hand's blobs is dropped: they are free for both hands
                 chosen[s] = -1
+                self.slots[s].drop()
+                self.trackers[s].forget()
+                self.sides.stop(s)
+                self._unconfirmed[s] = 0
+                self._barren[s] = 0
         new = [False, False]
         free_slots = [s for s in (0, 1) if not self.slots[s].tracked]
         if free_slots:
@@ -535,7 +541,7 @@ class BimanualTracker:
         without its tracker finding a hand there, is assigned a blob pair too small for a
         hand at the depth it triangulates to (``start_size``: no track would start on
         it): then it is not this hand's (a pairing across the two hands, or of two
-        fragments)."""
+        fragments), and its track is dropped (the slot keeps its id)."""
         n = self.config.barren_frames
         if n <= 0 or self._barren[s] < n:
             return False

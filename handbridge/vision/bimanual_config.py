@@ -60,10 +60,10 @@ class BimanualConfig:
     again; 0: never."""
     barren_frames: int = 4
     """[frames] A hand measured this many frames in a row on its blobs without its
-    tracker finding a hand there is not found on a blob pair too small for a hand at its
+    tracker finding a hand there is not kept on a blob pair too small for a hand at its
     depth (``assignment.start_size``: a pairing of one hand's blob with the other's, or
-    of two fragments): held, then dropped, so that the hands' own blobs may start their
-    tracks; 0: never."""
+    of two fragments): its track is dropped at once, so that the hands' own blobs may
+    start their tracks; 0: never."""
     group_per_hand: bool = True
     """Each skin part cut off a hand by an object joins the nearest hand blob that
     reaches it (`part_groups`), not the largest: two hands holding one bar keep their
