@@ -765,6 +765,7 @@ class Loop:
                     self.retarget_config,
                     tuple(self.retargeter.joint_names),
                     guard=getattr(self.retargeter, "guard", None),
+                    retargeter=self.retargeter,
                 )
 
     def wrist_follower(self, start: Any) -> Any:

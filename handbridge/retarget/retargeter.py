@@ -71,7 +71,16 @@ class Retargeter(abc.ABC):
         self.reset()
 
     def reset(self) -> None:
-        """Forget the warm start, filter state and last command (start from neutral)."""
+        """Forget the warm start, filter state and last command (start from neutral); no
+        palm shift."""
+        self.palm_shift = np.zeros(3)
+        """(3,) [m] how far the robot palm is moved, in its own frame, from where the
+        scaling puts it (a floating base's reach offset, `handbridge.sim.grasp`): the
+        fingertip targets are taken relative to the moved palm, so that they stay where
+        the human's are."""
+        self.reach_errors = np.zeros((len(self.config.tip_sites), 3))
+        """(k, 3) [m] the last command's fingertip targets minus its fingertips, in the
+        palm frame (config finger order): where each tip falls short."""
         self._last_safe = self.neutral.copy()
         self._last_valid: RobotCommand | None = None
         self._filter.reset()
@@ -142,13 +151,16 @@ class Retargeter(abc.ABC):
             raise HandModelError(f"keypoints must have shape (21, 3) [m], got {kp.shape}")
         if kp is None or not np.all(np.isfinite(kp)):
             return self._held(idx, start)
-        targets = self._filter(self.targets(kp), tt)
+        targets = self._filter(self.targets(kp), tt) - self.palm_shift
         q_raw, flags = self._solve(targets, kp)
         safe = self.guard.enforce(q_raw, self._last_safe)
         q = safe.q
         self._last_safe = q.copy()
         self._after_safety(q)
         tip_err = self._tip_errors(q, targets)
+        if targets.shape == self.reach_errors.shape:
+            tips = self.guard.site_positions(q, self._site_ids, self._palm_id)
+            self.reach_errors = targets - tips
         all_flags = list(flags)
         if safe.clipped:
             all_flags.append("clipped")

@@ -25,6 +25,17 @@ simulation and changes the finger targets while the human grasps, per finger:
   the object along the sensed contact normals (``dq = K^-1 J^T f``, K the servos'
   stiffness);
 - a released finger's offset returns to zero at the same rate;
+- the **thumb first**: while the engaged thumb is *blocked* (its target out of its reach:
+  the tip `GraspConfig.blocked` short of it with a joint at a limit) and nothing touches
+  the object yet, the other engaged fingers hold their last command (at most
+  `GraspConfig.wait_max`), so that they do not push the object out of a hand whose
+  thumb does not yet oppose them;
+- the **palm reaches** for what the fingers cannot: while the grasp closes untouched, the
+  floating base's target moves (`GraspController.reach_shift`, up to
+  `GraspConfig.reach_max`) toward where the blocked fingers' targets lie, and the
+  retargeter takes its fingertip targets relative to the moved palm
+  (`Retargeter.palm_shift`), so they stay where the human's are; it holds while the hand
+  touches the object and returns to zero once released;
 - the **wrist presses no harder** than `GraspConfig.press_force` on the table: once the
   hand (or the object it touches) presses harder, the floating base's target is held at
   the root's height until the human lifts the hand above it (`GraspController.base_target`,
@@ -95,6 +106,30 @@ class GraspConfig:
     until the human lifts the hand above that (a wrist force limit: the soft weld pressed
     an Allegro hand onto the table with 81 N for a target 10 cm below it)."""
 
+    reach_gain: float = 8.0
+    """[1/s] how fast the floating palm moves toward where the fingertip targets lie out
+    of the fingers' reach, while a grasp closes and before it touches the object: the mean
+    reach error (`Retargeter.reach_errors`) of the engaged fingers that are `blocked`
+    integrates into
+    `GraspController.reach_shift`, and the fingertip targets move back by as much
+    (`Retargeter.palm_shift`), so they stay where the human's are (Shadow's thumb, at its
+    limits, fell 1-2 cm short of the human's around a ball); 0 turns it off."""
+    reach_max: float = 0.03
+    """[m] the largest reach shift of the palm."""
+    reach_rate: float = 0.05
+    """[m/s] how fast the reach shift returns to zero once the grasp is released."""
+    blocked: float = 0.005
+    """[m] an engaged finger whose tip is farther than this from its target while one of
+    its joints is at a limit (within 1 mrad) is *blocked*: the target is out of its reach,
+    not just ahead of a closing finger."""
+    thumb_wait: bool = True
+    """While the engaged thumb is blocked and nothing touches the object yet, the other
+    engaged fingers hold their last command (at most `wait_max`): the thumb, and the palm
+    with the reach shift, get into place before the fingers push the object (Shadow's
+    ring and little finger rolled the ball out of the palm before its thumb arrived)."""
+    wait_max: float = 0.4
+    """[s] the longest the fingers wait for the thumb in one grasp."""
+
     def __post_init__(self) -> None:
         for name in (
             "engage", "release", "window", "force", "close_rate", "max_offset", "press_force"
@@ -102,16 +137,20 @@ class GraspConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise SimulationError(f"grasp {name} must be a finite number > 0; got {value!r}")
-        for name in ("margin", "palm_reach"):
+        units = {"margin": "m", "palm_reach": "m", "reach_gain": "1/s", "reach_max": "m",
+                 "blocked": "m", "wait_max": "s"}  # fmt: skip
+        for name, unit in units.items():
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise SimulationError(f"grasp {name} must be >= 0 [m]; got {value!r}")
+                raise SimulationError(f"grasp {name} must be >= 0 [{unit}]; got {value!r}")
         if not (isinstance(self.grasp_fingers, int) and self.grasp_fingers >= 1):
             raise SimulationError(
                 f"grasp grasp_fingers must be an int >= 1; got {self.grasp_fingers!r}"
             )
-        if not (math.isfinite(self.palm_rate) and self.palm_rate > 0):
-            raise SimulationError(f"grasp palm_rate must be > 0 [m/s]; got {self.palm_rate!r}")
+        for name in ("palm_rate", "reach_rate"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise SimulationError(f"grasp {name} must be > 0 [m/s]; got {value!r}")
 
 
 @dataclass
@@ -156,6 +195,9 @@ class GraspController:
         guard: the retargeter's `SafetyGuard` (``enforce(q, q_safe)``), or None to clip
             into the simulation's joint limits only.
         settings: a `GraspConfig`.
+        retargeter: the `Retargeter` whose commands these are (its ``reach_errors`` and
+            ``palm_shift``), or None: no reach shift, and the fingers never wait for the
+            thumb.
 
     Raises:
         SimulationError: the simulation has no object, or a tip site is not in it.
@@ -168,8 +210,10 @@ class GraspController:
         joint_names: tuple[str, ...],
         guard: Any = None,
         settings: GraspConfig | None = None,
+        retargeter: Any = None,
     ) -> None:
         self.simulation = simulation
+        self.retargeter = retargeter
         self.settings = settings or GraspConfig()
         self.guard = guard
         self.joint_names = tuple(joint_names)
@@ -234,6 +278,12 @@ class GraspController:
         self._palm_bodies = frozenset(robot_bodies) - fingers
         self.palm_offset = 0.0
         """[m] how far the palm is moved toward the object now (see `GraspConfig`)."""
+        self.reach_shift = np.zeros(3)
+        """(3,) [m] how far the palm is moved, in its own frame, toward the fingertip
+        targets its fingers cannot reach (see `GraspConfig.reach_gain`)."""
+        self._waited = 0.0  # [s] how long the fingers have waited for the thumb
+        order = list(config.fingers)
+        self._reach_rows = np.array([order.index(f.name) for f in self.fingers], dtype=int)
         self.press_floor: float | None = None
         """[m] the world height the base's target is held at or above: the root's height
         when the hand pressed on the table harder than `GraspConfig.press_force`, kept
@@ -248,6 +298,10 @@ class GraspController:
             f.engaged, f.peak = False, -math.inf
             f.offset[:] = 0.0
         self.palm_offset = 0.0
+        self.reach_shift = np.zeros(3)
+        self._waited = 0.0
+        if self.retargeter is not None:
+            self.retargeter.palm_shift = np.zeros(3)
         self.press_floor = None
         self._sent = None
 
@@ -340,11 +394,17 @@ class GraspController:
             self.palm_offset = min(cfg.palm_reach, self.palm_offset + cfg.palm_rate * dt)
         elif holding == 0:  # released, or nothing left to hold
             self.palm_offset = max(0.0, self.palm_offset - cfg.palm_rate * dt)
+        grasping = self._grasping()
+        blocked = self._blocked(q_cmd)
+        self._reach(grasping, holding, dt, blocked)
         q = q_cmd.copy()
         d = self.simulation.data
-        grasping = self._grasping()
+        wait = self._thumb_waits(grasping, touching, blocked, dt)
+        sent = self._sent
         for i, f in enumerate(self.fingers):
-            if f.engaged and i in touching:
+            if wait and sent is not None and f.engaged and f.name != "thumb":
+                f.offset = sent[f.cols] - q_cmd[f.cols]  # (nothing touches while waiting)
+            elif f.engaged and i in touching:
                 measured = d.qpos[f.qadr]
                 f.offset = measured + self._squeeze(f, touching[i]) - q_cmd[f.cols]
             elif f.engaged and grasping:
@@ -376,6 +436,57 @@ class GraspController:
         flags = tuple(dict.fromkeys((*command.flags, "grasp")))
         return dataclasses.replace(command, q=q, flags=flags)
 
+    def _blocked(self, q_cmd: np.ndarray) -> list[bool]:
+        """Per finger: whether it is `GraspConfig.blocked` at the command ``q_cmd``."""
+        if self.retargeter is None:
+            return [False] * len(self.fingers)
+        errors = np.linalg.norm(np.asarray(self.retargeter.reach_errors), axis=1)
+        out = []
+        for row, f in zip(self._reach_rows, self.fingers, strict=True):
+            q = q_cmd[f.cols]
+            limit = np.any((q <= self._lo[f.cols] + 1e-3) | (q >= self._hi[f.cols] - 1e-3))
+            out.append(bool(f.engaged and limit and errors[row] > self.settings.blocked))
+        return out
+
+    def _reach(self, grasping: bool, holding: int, dt: float, blocked: list[bool]) -> None:
+        """Update `reach_shift` (and the retargeter's ``palm_shift``) for this frame: it
+        grows while the grasp closes untouched, holds while it touches, and returns to
+        zero once released (see `GraspConfig.reach_gain`)."""
+        cfg, rt = self.settings, self.retargeter
+        if rt is None or cfg.reach_gain <= 0:
+            return
+        shift = self.reach_shift
+        if grasping and holding == 0:
+            rows = [row for row, b in zip(self._reach_rows, blocked, strict=True) if b]
+            if rows:
+                error = np.asarray(rt.reach_errors)[rows].mean(axis=0)
+                shift = shift + cfg.reach_gain * dt * error
+        elif not grasping:
+            norm = float(np.linalg.norm(shift))
+            if norm > 0:
+                shift = shift * max(0.0, norm - cfg.reach_rate * dt) / norm
+        norm = float(np.linalg.norm(shift))
+        if norm > cfg.reach_max:
+            shift = shift * cfg.reach_max / norm
+        self.reach_shift = shift
+        rt.palm_shift = shift.copy()
+
+    def _thumb_waits(self, grasping: bool, touching: dict, blocked: list[bool], dt: float) -> bool:
+        """Whether the other fingers wait for the thumb this frame (see
+        `GraspConfig.thumb_wait`); counts the time waited."""
+        cfg = self.settings
+        wait = False
+        if cfg.thumb_wait and self._sent is not None and grasping:
+            thumb = [b for f, b in zip(self.fingers, blocked, strict=True) if f.name == "thumb"]
+            wait = bool(thumb and thumb[0]) and not touching and self._waited < cfg.wait_max
+        if touching and grasping:
+            self._waited = cfg.wait_max  # touched: no more waiting in this grasp
+        if wait:
+            self._waited += dt
+        elif not grasping:
+            self._waited = 0.0
+        return wait
+
     def base_target(self, root_to_world: np.ndarray) -> np.ndarray:
         """(4, 4) the floating base's target ``root_to_world`` (4, 4) moved by
         `palm_offset` [m] along the palm's volar normal (now, in the world): the palm
@@ -385,6 +496,9 @@ class GraspController:
         if self.palm_offset > 0.0:
             rot = self.simulation.data.xmat[self._palm].reshape(3, 3)
             out[:3, 3] += self.palm_offset * (rot @ self._volar)
+        if np.any(self.reach_shift):
+            rot = self.simulation.data.xmat[self._palm].reshape(3, 3)
+            out[:3, 3] += rot @ self.reach_shift
         if self.press_floor is not None and out[2, 3] >= self.press_floor:
             self.press_floor = None  # the human lifts the hand above it
         if self.scene_force() > self.settings.press_force:

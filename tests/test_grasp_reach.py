@@ -1,0 +1,134 @@
+"""The thumb first and the palm's reach: a retargeter's fingertip targets follow a shifted
+palm, and while a grasp closes untouched with its thumb blocked, the other fingers wait
+and the floating palm moves toward the thumb's target (Shadow's ball)."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from conftest import require_menagerie
+
+from handbridge.errors import SimulationError
+from handbridge.hand.joints import finger_joint_indices
+from handbridge.retarget.command import RobotCommand
+from handbridge.sim.grasp import GraspConfig, GraspController
+
+
+def test_the_targets_follow_a_shifted_palm():
+    """With ``palm_shift`` s the retargeter solves for the targets taken relative to the
+    moved palm: the tips (palm frame) move by -s; ``reach_errors`` are the targets minus
+    the tips; a reset forgets the shift."""
+    require_menagerie()
+    from handbridge.hand.model import HandModel
+    from handbridge.retarget import build_retargeter
+    from handbridge.retarget.registry import config_for
+
+    rt = build_retargeter(config_for("allegro", "right"))
+    angles = np.zeros(20)
+    for finger in ("thumb", "index", "middle", "ring"):
+        angles[list(finger_joint_indices(finger))[1:]] = 0.25  # a relaxed, reachable hand
+    kp = HandModel.default(side="right").forward_hand(angles)
+    for _ in range(10):
+        cmd = rt.retarget(kp)
+    ok = cmd.tip_errors < 1e-3  # the fingers that reach their targets (the thumb: not)
+    assert ok.sum() >= 2
+    np.testing.assert_allclose(np.linalg.norm(rt.reach_errors, axis=1), cmd.tip_errors)
+    tips = rt.targets(kp) - rt.reach_errors
+    shift = np.array([0.004, -0.003, 0.002])
+    rt.palm_shift = shift.copy()
+    for _ in range(10):
+        cmd = rt.retarget(kp)
+    moved = rt.targets(kp) - shift - rt.reach_errors
+    np.testing.assert_allclose(moved[ok], (tips - shift)[ok], atol=1e-3)
+    rt.reset()
+    np.testing.assert_array_equal(rt.palm_shift, np.zeros(3))
+
+
+@pytest.fixture(scope="module")
+def rig():
+    require_menagerie()
+    from handbridge.retarget.registry import config_for
+    from handbridge.sim import HandSimulation
+
+    config = config_for("allegro", "right")
+    robot = config.build_robot()
+    sim = HandSimulation(robot, "cylinder")
+    return config, robot, sim
+
+
+def _angles(flex: float) -> np.ndarray:
+    a = np.zeros(20)
+    for finger in ("thumb", "index", "middle", "ring", "little"):
+        a[list(finger_joint_indices(finger))[1:]] = flex / 3.0
+    return a
+
+
+def test_the_fingers_wait_for_a_blocked_thumb_while_the_palm_reaches(rig):
+    """Every finger closes in the air, the thumb's command at a joint limit with its tip
+    1 cm short of its target along the palm's +x: once the grasp engages, the other
+    fingers hold their last command for `wait_max` while the thumb follows the human;
+    the palm's reach shift grows along +x (the retargeter is told), moves the base
+    target by as much, holds at `reach_max`, and returns to zero when the human opens."""
+    config, robot, sim = rig
+    far = np.eye(4)
+    far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up here
+    sim.reset(base=far)
+    errors = np.zeros((4, 3))
+    errors[0] = (0.01, 0.0, 0.0)  # the thumb (config order: thumb, index, middle, ring)
+    rt = SimpleNamespace(reach_errors=errors, palm_shift=np.zeros(3))
+    settings = GraspConfig(reach_max=0.006)
+    grasp = GraspController(sim, config, tuple(robot.joint_names), settings=settings,
+                            retargeter=rt)  # fmt: skip
+    names = tuple(robot.joint_names)
+    lo, hi = np.asarray(robot.limits).T
+    q_open = np.clip(np.zeros(len(lo)), lo, hi)
+    q_closed = q_open + 0.4 * (hi - q_open)
+    thumb = np.arange(12, 16)  # Allegro thj0..thj3
+    fingers = np.arange(0, 12)
+    t, dt, sent, waited, held = 0.0, 1 / 30, None, 0, None
+    shifts = []
+    for k in range(40):
+        c = min(k / 20, 1.0)
+        q = q_open + c * (q_closed - q_open)
+        q[12] = hi[12]  # the thumb's first joint at its limit: blocked
+        cmd = RobotCommand("allegro_right", names, q, np.zeros(4), 0.01, True, index=k)
+        out = grasp.adjust(cmd, _angles(c), t)
+        sim.step(out)
+        if sent is not None and grasp._grasping() and 0 < grasp._waited < settings.wait_max:
+            np.testing.assert_allclose(out.q[fingers], sent[fingers], atol=1e-12)  # they wait
+            assert np.max(np.abs(out.q[thumb] - sent[thumb])) > 1e-4  # the thumb moves on
+            waited += 1
+            held = sent[fingers].copy()
+        sent = out.q.copy()
+        shifts.append(grasp.reach_shift.copy())
+        t += dt
+    assert set(grasp.engaged) == set(config.fingers)
+    assert waited >= 10  # 0.4 s at 30 fps, less the frames the grasp engages in
+    assert held is not None and np.max(np.abs(out.q[fingers] - held)) > 0.01  # on again
+    shifts = np.array(shifts)
+    assert shifts[-1] == pytest.approx(np.array([0.006, 0.0, 0.0]))  # along +x, bounded
+    assert np.all(np.diff(shifts[:, 0]) >= -1e-12)
+    np.testing.assert_array_equal(rt.palm_shift, grasp.reach_shift)
+    root = np.eye(4)
+    root[:3, 3] = (0.3, 0.3, 0.9)
+    palm = sim.model.body("robot/" + config.palm_body).id
+    rot = sim.data.xmat[palm].reshape(3, 3)
+    np.testing.assert_allclose(grasp.base_target(root)[:3, 3], root[:3, 3] + rot @ shifts[-1])
+    for _ in range(30):  # the human opens: released, the shift returns at reach_rate
+        cmd = RobotCommand("allegro_right", names, q_open, np.zeros(4), 0.01, True)
+        grasp.adjust(cmd, _angles(0.0), t)
+        t += dt
+    assert grasp.engaged == ()
+    np.testing.assert_array_equal(grasp.reach_shift, np.zeros(3))
+    np.testing.assert_array_equal(rt.palm_shift, np.zeros(3))
+
+
+def test_bad_reach_settings():
+    with pytest.raises(SimulationError, match=r"grasp reach_gain must be >= 0 \[1/s\]; got -1"):
+        GraspConfig(reach_gain=-1.0)
+    with pytest.raises(SimulationError, match=r"grasp wait_max must be >= 0 \[s\]"):
+        GraspConfig(wait_max=float("nan"))
+    with pytest.raises(SimulationError, match=r"grasp reach_rate must be > 0 \[m/s\]"):
+        GraspConfig(reach_rate=0.0)
