@@ -282,6 +282,7 @@ class GraspController:
         """(3,) [m] how far the palm is moved, in its own frame, toward the fingertip
         targets its fingers cannot reach (see `GraspConfig.reach_gain`)."""
         self._waited = 0.0  # [s] how long the fingers have waited for the thumb
+        self._touched = False  # whether this grasp has touched the object
         order = list(config.fingers)
         self._reach_rows = np.array([order.index(f.name) for f in self.fingers], dtype=int)
         self.press_floor: float | None = None
@@ -300,6 +301,7 @@ class GraspController:
         self.palm_offset = 0.0
         self.reach_shift = np.zeros(3)
         self._waited = 0.0
+        self._touched = False
         if self.retargeter is not None:
             self.retargeter.palm_shift = np.zeros(3)
         self.press_floor = None
@@ -396,7 +398,11 @@ class GraspController:
             self.palm_offset = max(0.0, self.palm_offset - cfg.palm_rate * dt)
         grasping = self._grasping()
         blocked = self._blocked(q_cmd)
-        self._reach(grasping, holding, dt, blocked)
+        if not grasping:
+            self._touched = False
+        elif touching:
+            self._touched = True  # this grasp touches: the reach shift holds from now on
+        self._reach(grasping, dt, blocked)
         q = q_cmd.copy()
         d = self.simulation.data
         wait = self._thumb_waits(grasping, touching, blocked, dt)
@@ -448,15 +454,16 @@ class GraspController:
             out.append(bool(f.engaged and limit and errors[row] > self.settings.blocked))
         return out
 
-    def _reach(self, grasping: bool, holding: int, dt: float, blocked: list[bool]) -> None:
+    def _reach(self, grasping: bool, dt: float, blocked: list[bool]) -> None:
         """Update `reach_shift` (and the retargeter's ``palm_shift``) for this frame: it
-        grows while the grasp closes untouched, holds while it touches, and returns to
-        zero once released (see `GraspConfig.reach_gain`)."""
+        grows while the grasp closes untouched, holds once anything of the hand has
+        touched the object in this grasp (contacts flicker while it is held), and returns
+        to zero once released (see `GraspConfig.reach_gain`)."""
         cfg, rt = self.settings, self.retargeter
         if rt is None or cfg.reach_gain <= 0:
             return
         shift = self.reach_shift
-        if grasping and holding == 0:
+        if grasping and not self._touched:
             rows = [row for row, b in zip(self._reach_rows, blocked, strict=True) if b]
             if rows:
                 error = np.asarray(rt.reach_errors)[rows].mean(axis=0)
