@@ -125,6 +125,56 @@ def test_the_fingers_wait_for_a_blocked_thumb_while_the_palm_reaches(rig):
     np.testing.assert_array_equal(rt.palm_shift, np.zeros(3))
 
 
+def _close_in_the_air(rig, errors, blocked_joint, settings, frames=40):
+    """Every finger closes in the air over ``frames`` at 30 fps with joint
+    ``blocked_joint`` of the command at its upper limit and the retargeter's reach errors
+    fixed at ``errors``: the reach shift after each frame and the frames waited."""
+    config, robot, sim = rig
+    far = np.eye(4)
+    far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up here
+    sim.reset(base=far)
+    rt = SimpleNamespace(reach_errors=errors, palm_shift=np.zeros(3))
+    grasp = GraspController(sim, config, tuple(robot.joint_names), settings=settings,
+                            retargeter=rt)  # fmt: skip
+    names = tuple(robot.joint_names)
+    lo, hi = np.asarray(robot.limits).T
+    q_open = np.clip(np.zeros(len(lo)), lo, hi)
+    q_closed = q_open + 0.4 * (hi - q_open)
+    shifts, waited = [], []
+    for k in range(frames):
+        c = min(k / 20, 1.0)
+        q = q_open + c * (q_closed - q_open)
+        q[blocked_joint] = hi[blocked_joint]
+        cmd = RobotCommand("allegro_right", names, q, np.zeros(4), 0.01, True, index=k)
+        sim.step(grasp.adjust(cmd, _angles(c), k / 30))
+        shifts.append(grasp.reach_shift.copy())
+        waited.append(grasp._waited)
+    assert set(grasp.engaged) == set(config.fingers)
+    return np.array(shifts), np.array(waited)
+
+
+def test_only_the_wait_for_the_thumb_moves_the_palm(rig):
+    """The palm reaches only while the fingers wait for a blocked thumb: a blocked index
+    finger (its target 1 cm out of reach, the thumb's reached) moves nothing, and after
+    `wait_max` the shift holds though the thumb stays blocked and nothing is touched (in
+    the closed loop the tracked targets jitter out of reach through the whole approach:
+    a shift that integrated them drifted Shadow's palm 1.5-2 cm off the wrist)."""
+    settings = GraspConfig(reach_max=0.05)
+    errors = np.zeros((4, 3))
+    errors[1] = (0.01, 0.0, 0.0)  # the index finger (config order: thumb, index, ...)
+    shifts, waited = _close_in_the_air(rig, errors, 0, settings)  # index joint 0 at limit
+    np.testing.assert_array_equal(shifts, np.zeros_like(shifts))
+    assert np.all(waited == 0.0)  # the thumb is not blocked: nobody waits
+    errors = np.zeros((4, 3))
+    errors[0] = (0.01, 0.0, 0.0)
+    shifts, waited = _close_in_the_air(rig, errors, 12, settings)  # thumb joint 0 at limit
+    done = np.flatnonzero(waited >= settings.wait_max - 1e-9)
+    assert done.size > 5  # the wait is over well before the end
+    grown = shifts[done[0]]
+    assert 0.005 < grown[0] < settings.reach_max  # it grew along +x while waiting ...
+    np.testing.assert_allclose(shifts[done], np.tile(grown, (done.size, 1)))  # ... then held
+
+
 def test_bad_reach_settings():
     with pytest.raises(SimulationError, match=r"grasp reach_gain must be >= 0 \[1/s\]; got -1"):
         GraspConfig(reach_gain=-1.0)

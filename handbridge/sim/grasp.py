@@ -30,12 +30,14 @@ simulation and changes the finger targets while the human grasps, per finger:
   the object yet, the other engaged fingers hold their last command (at most
   `GraspConfig.wait_max`), so that they do not push the object out of a hand whose
   thumb does not yet oppose them;
-- the **palm reaches** for what the fingers cannot: while the grasp closes untouched, the
+- the **palm reaches** for what the thumb cannot: while the fingers wait for it, the
   floating base's target moves (`GraspController.reach_shift`, up to
-  `GraspConfig.reach_max`) toward where the blocked fingers' targets lie, and the
-  retargeter takes its fingertip targets relative to the moved palm
-  (`Retargeter.palm_shift`), so they stay where the human's are; it holds while the hand
-  touches the object and returns to zero once released;
+  `GraspConfig.reach_max`) toward where the thumb's target lies, and the retargeter
+  takes its fingertip targets relative to the moved palm (`Retargeter.palm_shift`), so
+  they stay where the human's are; it holds until the grasp is released, then returns to
+  zero (only the wait moves it: in the closed loop the tracked fingers' targets jitter
+  out of reach all through the approach, and a shift that integrated them drifted the
+  palm 1.5-2 cm off the wrist and pushed objects away);
 - the **wrist presses no harder** than `GraspConfig.press_force` on the table: once the
   hand (or the object it touches) presses harder, the floating base's target is held at
   the root's height until the human lifts the hand above it (`GraspController.base_target`,
@@ -107,10 +109,9 @@ class GraspConfig:
     an Allegro hand onto the table with 81 N for a target 10 cm below it)."""
 
     reach_gain: float = 8.0
-    """[1/s] how fast the floating palm moves toward where the fingertip targets lie out
-    of the fingers' reach, while a grasp closes and before it touches the object: the mean
-    reach error (`Retargeter.reach_errors`) of the engaged fingers that are `blocked`
-    integrates into
+    """[1/s] how fast the floating palm moves toward where the thumb's target lies out of
+    its reach, while the fingers wait for the thumb (`thumb_wait`, at most `wait_max`):
+    the thumb's reach error (`Retargeter.reach_errors`) integrates into
     `GraspController.reach_shift`, and the fingertip targets move back by as much
     (`Retargeter.palm_shift`), so they stay where the human's are (Shadow's thumb, at its
     limits, fell 1-2 cm short of the human's around a ball); 0 turns it off."""
@@ -282,7 +283,6 @@ class GraspController:
         """(3,) [m] how far the palm is moved, in its own frame, toward the fingertip
         targets its fingers cannot reach (see `GraspConfig.reach_gain`)."""
         self._waited = 0.0  # [s] how long the fingers have waited for the thumb
-        self._touched = False  # whether this grasp has touched the object
         order = list(config.fingers)
         self._reach_rows = np.array([order.index(f.name) for f in self.fingers], dtype=int)
         self.press_floor: float | None = None
@@ -301,7 +301,6 @@ class GraspController:
         self.palm_offset = 0.0
         self.reach_shift = np.zeros(3)
         self._waited = 0.0
-        self._touched = False
         if self.retargeter is not None:
             self.retargeter.palm_shift = np.zeros(3)
         self.press_floor = None
@@ -398,14 +397,10 @@ class GraspController:
             self.palm_offset = max(0.0, self.palm_offset - cfg.palm_rate * dt)
         grasping = self._grasping()
         blocked = self._blocked(q_cmd)
-        if not grasping:
-            self._touched = False
-        elif touching:
-            self._touched = True  # this grasp touches: the reach shift holds from now on
-        self._reach(grasping, dt, blocked)
+        wait = self._thumb_waits(grasping, touching, blocked, dt)
+        self._reach(grasping, wait, dt)
         q = q_cmd.copy()
         d = self.simulation.data
-        wait = self._thumb_waits(grasping, touching, blocked, dt)
         sent = self._sent
         for i, f in enumerate(self.fingers):
             if wait and sent is not None and f.engaged and f.name != "thumb":
@@ -454,20 +449,19 @@ class GraspController:
             out.append(bool(f.engaged and limit and errors[row] > self.settings.blocked))
         return out
 
-    def _reach(self, grasping: bool, dt: float, blocked: list[bool]) -> None:
+    def _reach(self, grasping: bool, wait: bool, dt: float) -> None:
         """Update `reach_shift` (and the retargeter's ``palm_shift``) for this frame: it
-        grows while the grasp closes untouched, holds once anything of the hand has
-        touched the object in this grasp (contacts flicker while it is held), and returns
-        to zero once released (see `GraspConfig.reach_gain`)."""
+        grows toward the thumb's target while the fingers ``wait`` for the thumb, holds
+        while the grasp lasts (contacts flicker while it is held) and returns to zero once
+        released (see `GraspConfig.reach_gain`)."""
         cfg, rt = self.settings, self.retargeter
         if rt is None or cfg.reach_gain <= 0:
             return
         shift = self.reach_shift
-        if grasping and not self._touched:
-            rows = [row for row, b in zip(self._reach_rows, blocked, strict=True) if b]
-            if rows:
-                error = np.asarray(rt.reach_errors)[rows].mean(axis=0)
-                shift = shift + cfg.reach_gain * dt * error
+        if wait:
+            thumb = [row for row, f in zip(self._reach_rows, self.fingers, strict=True)
+                     if f.name == "thumb"]  # fmt: skip
+            shift = shift + cfg.reach_gain * dt * np.asarray(rt.reach_errors)[thumb[0]]
         elif not grasping:
             norm = float(np.linalg.norm(shift))
             if norm > 0:
