@@ -70,7 +70,8 @@ def test_the_fingers_wait_for_a_blocked_thumb_while_the_palm_reaches(rig):
     1 cm short of its target along the palm's +x: once the grasp engages, the other
     fingers hold their last command for `wait_max` while the thumb follows the human;
     the palm's reach shift grows along +x (the retargeter is told), moves the base
-    target by as much, holds at `reach_max`, and returns to zero when the human opens."""
+    target by as much and stops at `reach_max`; the wait over and nothing touched, it
+    returns to zero."""
     config, robot, sim = rig
     far = np.eye(4)
     far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up here
@@ -88,7 +89,10 @@ def test_the_fingers_wait_for_a_blocked_thumb_while_the_palm_reaches(rig):
     thumb = np.arange(12, 16)  # Allegro thj0..thj3
     fingers = np.arange(0, 12)
     t, dt, sent, waited, held = 0.0, 1 / 30, None, 0, None
-    shifts = []
+    shifts, moved = [], 0
+    root = np.eye(4)
+    root[:3, 3] = (0.3, 0.3, 0.9)
+    palm = sim.model.body("robot/" + config.palm_body).id
     for k in range(40):
         c = min(k / 20, 1.0)
         q = q_open + c * (q_closed - q_open)
@@ -103,19 +107,22 @@ def test_the_fingers_wait_for_a_blocked_thumb_while_the_palm_reaches(rig):
             held = sent[fingers].copy()
         sent = out.q.copy()
         shifts.append(grasp.reach_shift.copy())
+        np.testing.assert_array_equal(rt.palm_shift, grasp.reach_shift)
+        if np.any(grasp.reach_shift):
+            rot = sim.data.xmat[palm].reshape(3, 3)
+            target = grasp.base_target(root)[:3, 3]
+            np.testing.assert_allclose(target, root[:3, 3] + rot @ grasp.reach_shift)
+            moved += 1
         t += dt
     assert set(grasp.engaged) == set(config.fingers)
     assert waited >= 10  # 0.4 s at 30 fps, less the frames the grasp engages in
     assert held is not None and np.max(np.abs(out.q[fingers] - held)) > 0.01  # on again
     shifts = np.array(shifts)
-    assert shifts[-1] == pytest.approx(np.array([0.006, 0.0, 0.0]))  # along +x, bounded
-    assert np.all(np.diff(shifts[:, 0]) >= -1e-12)
-    np.testing.assert_array_equal(rt.palm_shift, grasp.reach_shift)
-    root = np.eye(4)
-    root[:3, 3] = (0.3, 0.3, 0.9)
-    palm = sim.model.body("robot/" + config.palm_body).id
-    rot = sim.data.xmat[palm].reshape(3, 3)
-    np.testing.assert_allclose(grasp.base_target(root)[:3, 3], root[:3, 3] + rot @ shifts[-1])
+    peak = int(np.argmax(shifts[:, 0]))
+    assert shifts[peak] == pytest.approx(np.array([0.006, 0.0, 0.0]))  # along +x, bounded
+    assert np.all(np.diff(shifts[: peak + 1, 0]) >= -1e-12)
+    assert moved >= 5
+    np.testing.assert_array_equal(shifts[-1], np.zeros(3))  # untouched: it returned
     for _ in range(30):  # the human opens: released, the shift returns at reach_rate
         cmd = RobotCommand("allegro_right", names, q_open, np.zeros(4), 0.01, True)
         grasp.adjust(cmd, _angles(0.0), t)
@@ -158,7 +165,8 @@ def test_only_the_wait_for_the_thumb_moves_the_palm(rig):
     finger (its target 1 cm out of reach, the thumb's reached) moves nothing, and after
     `wait_max` the shift holds though the thumb stays blocked and nothing is touched (in
     the closed loop the tracked targets jitter out of reach through the whole approach:
-    a shift that integrated them drifted Shadow's palm 1.5-2 cm off the wrist)."""
+    a shift that integrated them drifted Shadow's palm 1.5-3 cm off the wrist); with
+    nothing touched after the wait, it returns to zero at `reach_rate`."""
     settings = GraspConfig(reach_max=0.05)
     errors = np.zeros((4, 3))
     errors[1] = (0.01, 0.0, 0.0)  # the index finger (config order: thumb, index, ...)
@@ -168,11 +176,14 @@ def test_only_the_wait_for_the_thumb_moves_the_palm(rig):
     errors = np.zeros((4, 3))
     errors[0] = (0.01, 0.0, 0.0)
     shifts, waited = _close_in_the_air(rig, errors, 12, settings)  # thumb joint 0 at limit
-    done = np.flatnonzero(waited >= settings.wait_max - 1e-9)
+    done = np.flatnonzero(waited >= settings.wait_max)
     assert done.size > 5  # the wait is over well before the end
     grown = shifts[done[0]]
     assert 0.005 < grown[0] < settings.reach_max  # it grew along +x while waiting ...
-    np.testing.assert_allclose(shifts[done], np.tile(grown, (done.size, 1)))  # ... then held
+    norms = np.linalg.norm(shifts[done[0] :], axis=1)  # ... then returns, untouched
+    step = settings.reach_rate / 30
+    np.testing.assert_allclose(np.diff(norms), np.maximum(-step, -norms[:-1]), atol=1e-12)
+    assert norms[-1] == 0.0
 
 
 def test_bad_reach_settings():

@@ -34,10 +34,11 @@ simulation and changes the finger targets while the human grasps, per finger:
   floating base's target moves (`GraspController.reach_shift`, up to
   `GraspConfig.reach_max`) toward where the thumb's target lies, and the retargeter
   takes its fingertip targets relative to the moved palm (`Retargeter.palm_shift`), so
-  they stay where the human's are; it holds until the grasp is released, then returns to
-  zero (only the wait moves it: in the closed loop the tracked fingers' targets jitter
-  out of reach all through the approach, and a shift that integrated them drifted the
-  palm 1.5-2 cm off the wrist and pushed objects away);
+  they stay where the human's are; it holds while a grasp that has touched the object
+  lasts (contacts flicker while it is held) and returns to zero once released, or once
+  the wait is over with nothing touched (only the wait moves it: in the closed loop the
+  tracked targets jitter out of reach all through the approach, and a shift that
+  integrated them drifted the palm 1.5-3 cm off the wrist);
 - the **wrist presses no harder** than `GraspConfig.press_force` on the table: once the
   hand (or the object it touches) presses harder, the floating base's target is held at
   the root's height until the human lifts the hand above it (`GraspController.base_target`,
@@ -118,7 +119,8 @@ class GraspConfig:
     reach_max: float = 0.03
     """[m] the largest reach shift of the palm."""
     reach_rate: float = 0.05
-    """[m/s] how fast the reach shift returns to zero once the grasp is released."""
+    """[m/s] how fast the reach shift returns to zero once the grasp is released, or the
+    wait for the thumb is over with nothing touched."""
     blocked: float = 0.005
     """[m] an engaged finger whose tip is farther than this from its target while one of
     its joints is at a limit (within 1 mrad) is *blocked*: the target is out of its reach,
@@ -283,6 +285,7 @@ class GraspController:
         """(3,) [m] how far the palm is moved, in its own frame, toward the fingertip
         targets its fingers cannot reach (see `GraspConfig.reach_gain`)."""
         self._waited = 0.0  # [s] how long the fingers have waited for the thumb
+        self._touched = False  # whether this grasp has touched the object
         order = list(config.fingers)
         self._reach_rows = np.array([order.index(f.name) for f in self.fingers], dtype=int)
         self.press_floor: float | None = None
@@ -301,6 +304,7 @@ class GraspController:
         self.palm_offset = 0.0
         self.reach_shift = np.zeros(3)
         self._waited = 0.0
+        self._touched = False
         if self.retargeter is not None:
             self.retargeter.palm_shift = np.zeros(3)
         self.press_floor = None
@@ -398,6 +402,7 @@ class GraspController:
         grasping = self._grasping()
         blocked = self._blocked(q_cmd)
         wait = self._thumb_waits(grasping, touching, blocked, dt)
+        self._touched = grasping and (self._touched or bool(touching))
         self._reach(grasping, wait, dt)
         q = q_cmd.copy()
         d = self.simulation.data
@@ -452,8 +457,9 @@ class GraspController:
     def _reach(self, grasping: bool, wait: bool, dt: float) -> None:
         """Update `reach_shift` (and the retargeter's ``palm_shift``) for this frame: it
         grows toward the thumb's target while the fingers ``wait`` for the thumb, holds
-        while the grasp lasts (contacts flicker while it is held) and returns to zero once
-        released (see `GraspConfig.reach_gain`)."""
+        while a grasp that has touched the object lasts (contacts flicker while it is
+        held) and returns to zero at `GraspConfig.reach_rate` once released or once the
+        wait is over with nothing touched (see `GraspConfig.reach_gain`)."""
         cfg, rt = self.settings, self.retargeter
         if rt is None or cfg.reach_gain <= 0:
             return
@@ -462,7 +468,7 @@ class GraspController:
             thumb = [row for row, f in zip(self._reach_rows, self.fingers, strict=True)
                      if f.name == "thumb"]  # fmt: skip
             shift = shift + cfg.reach_gain * dt * np.asarray(rt.reach_errors)[thumb[0]]
-        elif not grasping:
+        elif not self._touched:  # released, or the wait over with nothing touched
             norm = float(np.linalg.norm(shift))
             if norm > 0:
                 shift = shift * max(0.0, norm - cfg.reach_rate * dt) / norm
