@@ -9,6 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from conftest import require_menagerie
+from test_sim_grasp import _angles
 
 from handbridge.errors import SimulationError
 from handbridge.hand.joints import finger_joint_indices
@@ -58,11 +59,17 @@ def rig():
     return config, robot, sim
 
 
-def _angles(flex: float) -> np.ndarray:
-    a = np.zeros(20)
-    for finger in ("thumb", "index", "middle", "ring", "little"):
-        a[list(finger_joint_indices(finger))[1:]] = flex / 3.0
-    return a
+def _in_the_air(rig, errors, settings):  # type: ignore[no-untyped-def]
+    """The rig's hand reset far above the table and a grasp controller whose retargeter
+    reports the reach errors ``errors`` (and takes the palm shift it is given)."""
+    config, robot, sim = rig
+    far = np.eye(4)
+    far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up here
+    sim.reset(base=far)
+    rt = SimpleNamespace(reach_errors=errors, palm_shift=np.zeros(3))
+    grasp = GraspController(sim, config, tuple(robot.joint_names), settings=settings,
+                            retargeter=rt)  # fmt: skip
+    return grasp, rt
 
 
 def test_the_fingers_wait_for_a_blocked_thumb_while_the_palm_reaches(rig):
@@ -73,15 +80,10 @@ def test_the_fingers_wait_for_a_blocked_thumb_while_the_palm_reaches(rig):
     target by as much and stops at `reach_max`; the wait over and nothing touched, it
     returns to zero."""
     config, robot, sim = rig
-    far = np.eye(4)
-    far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up here
-    sim.reset(base=far)
     errors = np.zeros((4, 3))
     errors[0] = (0.01, 0.0, 0.0)  # the thumb (config order: thumb, index, middle, ring)
-    rt = SimpleNamespace(reach_errors=errors, palm_shift=np.zeros(3))
     settings = GraspConfig(reach_max=0.006)
-    grasp = GraspController(sim, config, tuple(robot.joint_names), settings=settings,
-                            retargeter=rt)  # fmt: skip
+    grasp, rt = _in_the_air(rig, errors, settings)
     names = tuple(robot.joint_names)
     lo, hi = np.asarray(robot.limits).T
     q_open = np.clip(np.zeros(len(lo)), lo, hi)
@@ -137,12 +139,7 @@ def _close_in_the_air(rig, errors, blocked_joint, settings, frames=40):
     ``blocked_joint`` of the command at its upper limit and the retargeter's reach errors
     fixed at ``errors``: the reach shift after each frame and the frames waited."""
     config, robot, sim = rig
-    far = np.eye(4)
-    far[:3, 3] = (0.3, 0.3, 0.9)  # nothing to touch up here
-    sim.reset(base=far)
-    rt = SimpleNamespace(reach_errors=errors, palm_shift=np.zeros(3))
-    grasp = GraspController(sim, config, tuple(robot.joint_names), settings=settings,
-                            retargeter=rt)  # fmt: skip
+    grasp, _ = _in_the_air(rig, errors, settings)
     names = tuple(robot.joint_names)
     lo, hi = np.asarray(robot.limits).T
     q_open = np.clip(np.zeros(len(lo)), lo, hi)
