@@ -103,7 +103,9 @@ class BimanualTracker:
         detector: a learned keypoint detector to fuse (one per hand's tracker), or None.
         threads: measure the second hand in a thread of its own while the first is
             measured (frames where neither adapts the skin model, without a detector):
-            the same outputs, less wall time on two or more cores.
+            the same outputs. Off by default: on a 2-core machine the whole loop
+            (`benchmarks/bench_pipeline.py --hands 2`) took ~14 ms more CPU a frame with
+            it (median latency 23 -> 33 ms), the tracker alone no less wall time.
 
     Raises:
         ConfigError: a model of the wrong side.
@@ -116,7 +118,7 @@ class BimanualTracker:
         skin: SkinModel | None = None,
         models: tuple[HandModel | None, HandModel | None] = (None, None),
         detector: KeypointDetector | None = None,
-        threads: bool = True,
+        threads: bool = False,
     ) -> None:
         self.rig = rig
         self.config = cfg = config or BimanualConfig()
