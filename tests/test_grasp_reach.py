@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from conftest import require_menagerie
 from test_sim_grasp import _angles
+from test_sim_grasp import rig as allegro_in_a_cylinder
 
 from handbridge.errors import SimulationError
 from handbridge.hand.joints import finger_joint_indices
@@ -47,16 +48,7 @@ def test_the_targets_follow_a_shifted_palm():
     np.testing.assert_array_equal(rt.palm_shift, np.zeros(3))
 
 
-@pytest.fixture(scope="module")
-def rig():
-    require_menagerie()
-    from handbridge.retarget.registry import config_for
-    from handbridge.sim import HandSimulation
-
-    config = config_for("allegro", "right")
-    robot = config.build_robot()
-    sim = HandSimulation(robot, "cylinder")
-    return config, robot, sim
+rig = allegro_in_a_cylinder  # the fixture of test_sim_grasp: config, robot, simulation
 
 
 def _in_the_air(rig, errors, settings):  # type: ignore[no-untyped-def]
