@@ -135,6 +135,21 @@ def test_a_side_seen_hand_in_a_power_grasp_is_sized_within_a_quarter_percent() -
     assert abs(length / 0.21 - 1.0) < 0.0025
 
 
+def test_a_hand_curled_round_a_held_object_is_sized_without_the_rms_bias() -> None:
+    """Hands of 0.20-0.22 m curled round a moving held object (fresh renders, clutter, pixel
+    noise 2), the size not given: the silhouette rms reads such a hand 0.4-0.9 % small and the
+    half-and-half blend with the depth about 0.2 % small (the models ended at -0.21, -0.29 and
+    -0.18 %: a model 0.3 % small sits the tips ~1 mm too near along the rays); with the depth
+    weighted ``flexed_depth_weight`` for flexed frames the mean bias is within 0.1 %."""
+    cases = (("left", 0.22, 731), ("left", 0.20, 732), ("right", 0.20, 733))
+    errs = [
+        _unknown_size_track("moving_object", side, length, seed) / length - 1.0
+        for side, length, seed in cases  # type: ignore[misc]
+    ]
+    assert abs(float(np.mean(errs))) < 0.001
+    assert max(abs(e) for e in errs) < 0.004
+
+
 def test_an_open_hand_facing_the_cameras_is_sized_by_the_rms_not_the_depth() -> None:
     """A 0.20 m left hand waving open before the cameras on clutter with pixel noise, the
     size not given: the stereo depth reads an open hand about 0.4 % large (a model that far
@@ -174,6 +189,7 @@ def test_provisional_measurements_leave_the_estimate_once_later_ones_are_held() 
         ({"max_flexion": 0.0}, "max_flexion must be > 0"),
         ({"depth_points": -1}, "depth_points must be >= 0"),
         ({"depth_weight": 1.5}, "depth_weight must be within"),
+        ({"flexed_depth_weight": -0.1}, "flexed_depth_weight must be within"),
         ({"provisional": -1}, "provisional must be >= 0"),
         ({"depth_facing": 0.0}, "depth_facing must be within"),
         ({"probe_after": -1}, "probe_after >= 0"),

@@ -16,7 +16,8 @@ that puts the triangulated contour nearest the fitted model's surface, each refi
 parabola through the best grid point and its neighbours in log length, and blends the
 two (``depth_weight``: the rms reads a hand seen from the side or curled round a grasp
 small, the depth an open one large; so only for a hand seen from the side,
-``depth_facing``, one facing the camera by the rms alone).
+``depth_facing``, one facing the camera by the rms alone; a curled one, whose depth reads
+nearly right, weighted toward the depth, ``flexed_depth_weight``).
 Its estimate is the median of the last ``memory`` such per-frame measurements: the first
 ``provisional`` ones (taken on the track's first frames, from poses fitted at a wrong
 size) steer the model but leave the estimate once ``min_frames`` later ones are held,
@@ -114,6 +115,13 @@ class HandSizeConfig:
     small, the depth 0.7 % and 0.6 % large; one seen from the side (a power grasp) the rms reads
     0.5-0.9 % small, the depth 0.4 % large (0.8 tuned on waving, random and grasps of seeds
     7xx-8xx); 1: at any angle."""
+    flexed_depth_weight: float = 0.8
+    """With the depth in use, the depth's weight (as ``depth_weight``) for a frame whose fitted
+    fingers are flexed more than ``max_flexion`` (a hand curled round a held object; such frames
+    are measured only until the size is known): the rms reads these 0.4-0.9 % small, the depth
+    within about 0.3 %, and a model 0.3 % small sits the fingertips ~1 mm too near along the
+    cameras' rays (0.8 tuned on 11 moving-object renders, seeds 701-716: model bias -0.22 ->
+    -0.03 %, tip error ratio to the true length mean 1.08 -> 1.05, max 1.27 -> 1.18)."""
     max_flexion: float = 0.4
     """[rad] once the size is known, a frame whose fitted fingers (index..little) are flexed more
     than this on average (MCP and PIP) is not measured: bent fingers can take up a wrong length,
@@ -181,8 +189,11 @@ class HandSizeConfig:
             raise ConfigError(f"provisional must be >= 0, got {self.provisional}")
         if self.settle_after < 1:
             raise ConfigError(f"settle_after must be >= 1, got {self.settle_after}")
-        if not 0.0 <= self.depth_weight <= 1.0:
-            raise ConfigError(f"depth_weight must be within [0, 1], got {self.depth_weight}")
+        if not (0.0 <= self.depth_weight <= 1.0 and 0.0 <= self.flexed_depth_weight <= 1.0):
+            raise ConfigError(
+                f"depth_weight and flexed_depth_weight must be within [0, 1], got "
+                f"{self.depth_weight}, {self.flexed_depth_weight}"
+            )
         if not 0.0 < self.depth_facing <= 1.0:
             raise ConfigError(f"depth_facing must be within (0, 1], got {self.depth_facing}")
         if self.depth_points < 0:
@@ -387,7 +398,8 @@ class HandSizeEstimator:
         i, best = _least(lengths, rms)
         if use_depth and _facing(poses[i]) < self.config.depth_facing:
             j, by_depth = _least(lengths, np.where(np.isfinite(depth), depth, np.inf))
-            w = self.config.depth_weight
+            flexed = self._flexion(poses[i]) > self.config.max_flexion
+            w = self.config.flexed_depth_weight if flexed else self.config.depth_weight
             best = float(np.exp((1.0 - w) * np.log(best) + w * np.log(by_depth)))
             i = j if w >= 0.5 else i
         interior = 0 < i < len(lengths) - 1
