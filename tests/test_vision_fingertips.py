@@ -157,7 +157,11 @@ def _ref_detect(p: np.ndarray, r_px: float) -> tuple[np.ndarray, ...]:
     ka = max(int(np.rint(cfg.axis_scale * r)), h + 1)
     d = p[sel] - 0.5 * (p[(sel - ka) % n] + p[(sel + ka) % n])
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return sel, sharp[sel], centre, radius, centre + radius[:, None] * d, d
+    # the distal axis: circle centre minus the midpoint axis_arc fitted radii either side
+    kc = np.clip(np.rint(cfg.axis_arc * radius).astype(int), 2, max(n // 4, 2))
+    axis = centre - 0.5 * (p[(sel - kc) % n] + p[(sel + kc) % n])
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    return sel, sharp[sel], centre, radius, centre + radius[:, None] * d, d, axis
 
 
 @pytest.mark.parametrize("r_px", [5.0, 8.0, 11.0])

@@ -4,8 +4,8 @@ little (`TipAssociation.identify`) from the contour order of five tips, or from 
 filtered 3D tips' prediction, or (when asked) from a coarse hand frame.
 
 A tip's 3D point is its triangulated tip-circle centre plus the tip radius along the
-finger (the direction from a point on the finger axis behind it); the radius is the
-one its two circle fits measure (`tip_radius`). Units: metres for 3D
+finger (the crossing of the planes its two image axis lines span, `tip_axis`); the
+radius is the one its two circle fits measure (`tip_radius`). Units: metres for 3D
 points (left camera frame), pixels in the images.
 """
 
@@ -23,6 +23,7 @@ from handbridge.vision.filters import PointFilter
 from handbridge.vision.fingertips import TipCandidates, order_five
 from handbridge.vision.matching import ContourMatch, epipolar_lines, tip_link_cost
 from handbridge.vision.palm import CoarseFrame, coarse_frame, identify_by_frame
+from handbridge.vision.tip_axis import TipAxisConfig, tip_directions
 from handbridge.vision.tip_radius import TipRadiusConfig, tip_radius
 from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.views import View
@@ -70,6 +71,7 @@ class TipAssociation:
         model: the tracked hand's model (tip radii, finger bases, length).
         config: the tracker's settings.
         radius: how the fingertip radius is measured.
+        axis: how the finger direction the radius is added along is found.
     """
 
     def __init__(
@@ -78,10 +80,12 @@ class TipAssociation:
         model: HandModel,
         config: TrackerConfig,
         radius: TipRadiusConfig | None = None,
+        axis: TipAxisConfig | None = None,
     ) -> None:
         self.rig = rig
         self.config = config
         self.radius = radius or TipRadiusConfig()
+        self.axis = axis or TipAxisConfig()
         self._F = np.asarray(rig.fundamental, dtype=np.float64)
         self._sizes = ((rig.left.width, rig.left.height), (rig.right.width, rig.right.height))
         self._tip_radii = np.asarray(model.finger_radii, dtype=np.float64)
@@ -136,8 +140,8 @@ class TipAssociation:
         ir = link_r[ok]
         # tip-sphere centres and, behind them, points on the finger axes (for the
         # direction along which the tip radius is added), in one triangulation
-        axis_l = tl.centre[il] - tl.direction[il] * 3.0 * tl.radius[il, None]
-        axis_r = tr.centre[ir] - tr.direction[ir] * 3.0 * tr.radius[ir, None]
+        axis_l = tl.centre[il] - tl.axis[il] * 3.0 * tl.radius[il, None]
+        axis_r = tr.centre[ir] - tr.axis[ir] * 3.0 * tr.radius[ir, None]
         both = self.rig.triangulate(
             np.vstack([tl.centre[il], axis_l, pl]),
             np.vstack([tr.centre[ir], axis_r, pr]),
@@ -157,6 +161,11 @@ class TipAssociation:
         centres, axes = again[:m], again[m:]
         d3 = centres - axes
         d3 /= np.maximum(np.linalg.norm(d3, axis=1, keepdims=True), 1e-9)
+        # the finger's direction: the crossing of the planes its two image lines span
+        d3 = tip_directions(
+            self.rig, tl.centre[il] - off_l, tl.axis[il], tr.centre[ir] - off_r,
+            tr.axis[ir], d3, self.axis,
+        )  # fmt: skip
         r = tip_radius(
             self.rig,
             centres,

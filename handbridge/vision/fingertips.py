@@ -39,6 +39,9 @@ class FingertipConfig:
     axis_scale: float = 4.0
     """Arc distance (multiples of r) of the two points whose midpoint marks the finger axis
     behind the tip."""
+    axis_arc: float = 4.0
+    """Arc distance (multiples of the tip's own fitted radius) either side of the tip of
+    the two contour points whose midpoint, with the circle centre, gives ``axis``."""
     max_tips: int = 5
     """At most this many candidates (five fingers)."""
     combine: Literal["min", "max"] = "min"
@@ -56,8 +59,11 @@ class FingertipConfig:
             raise ConfigError(
                 f"fingertip min_sharpness must be in [-1, 1], got {self.min_sharpness}"
             )
-        if self.min_separation <= 0 or self.fit_half_arc <= 0 or self.axis_scale <= 0:
-            raise ConfigError("fingertip min_separation, fit_half_arc, axis_scale must be > 0")
+        if min(self.min_separation, self.fit_half_arc, self.axis_scale, self.axis_arc) <= 0:
+            raise ConfigError(
+                "fingertip min_separation, fit_half_arc, axis_scale, axis_arc must be > 0, got "
+                f"{self.min_separation}, {self.fit_half_arc}, {self.axis_scale}, {self.axis_arc}"
+            )
         if not 1 <= self.max_tips <= 10:
             raise ConfigError(f"fingertip max_tips must be in 1..10, got {self.max_tips}")
 
@@ -72,6 +78,10 @@ class TipCandidates(NamedTuple):
         radius: (K,) [px] fitted radii.
         apex: (K, 2) [px] the tip's extreme point: centre + radius * axis direction.
         direction: (K, 2) unit finger axis directions (base toward tip) in the image.
+        axis: (K, 2) unit directions of the distal finger's axis (base toward tip): from
+            the midpoint of the contour points ``axis_arc`` fitted radii of arc either side
+            of the tip to the circle centre (both on the axis, which the curvature maximum
+            behind ``direction`` need not be).
     """
 
     samples: np.ndarray
@@ -80,12 +90,13 @@ class TipCandidates(NamedTuple):
     radius: np.ndarray
     apex: np.ndarray
     direction: np.ndarray
+    axis: np.ndarray
 
     @classmethod
     def empty(cls) -> TipCandidates:
         """No candidates."""
         z = np.zeros((0, 2))
-        return cls(np.zeros(0, int), np.zeros(0), z, np.zeros(0), z, z)
+        return cls(np.zeros(0, int), np.zeros(0), z, np.zeros(0), z, z, z)
 
     def take(self, sel: ArrayLike) -> TipCandidates:
         """The candidates at positions ``sel``."""
@@ -291,14 +302,23 @@ def fit_circles(
 
 @njit
 def _tip_geometry(
-    p: np.ndarray, sel: np.ndarray, r: float, step: float, half_arc: float, h: int, ka: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    p: np.ndarray,
+    sel: np.ndarray,
+    r: float,
+    step: float,
+    half_arc: float,
+    h: int,
+    ka: int,
+    axis_arc: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Circle fits, apexes and axis directions of the tips at contour samples ``sel``.
 
     A first fit on the arc within +-max(r, 2) samples of each tip, then one on
     +-``half_arc`` times its own fitted radius (at most ``h`` samples); the finger axis
-    runs from the midpoint of the samples ``ka`` before and after the tip to the tip.
-    Returns centres (K, 2), radii (K,), apexes (K, 2), directions (K, 2).
+    runs from the midpoint of the samples ``ka`` before and after the tip to the tip, and
+    (``axis``) from the midpoint of the samples ``axis_arc`` fitted radii of arc before
+    and after it to the circle centre.
+    Returns centres (K, 2), radii (K,), apexes (K, 2), directions (K, 2), axes (K, 2).
     """
     n = len(p)
     k_count = len(sel)
@@ -320,6 +340,7 @@ def _tip_geometry(
     centre, radius = _fit_circles_kernel(pts, wt)
     apex = np.empty((k_count, 2))
     direction = np.empty((k_count, 2))
+    axis = np.empty((k_count, 2))
     for q in range(k_count):
         i = sel[q]
         lo = (i - ka) % n
@@ -331,7 +352,22 @@ def _tip_geometry(
         direction[q, 1] = dy / nrm
         apex[q, 0] = centre[q, 0] + radius[q] * direction[q, 0]
         apex[q, 1] = centre[q, 1] + radius[q] * direction[q, 1]
-    return centre, radius, apex, direction
+        # a circle fit gone flat (a huge radius) reaches no further than a quarter round
+        kc = ka
+        if np.isfinite(radius[q]):
+            kc = max(min(int(np.rint(min(axis_arc * radius[q] / step, 1e6))), n // 4), 2)
+        lo = (i - kc) % n
+        hi = (i + kc) % n
+        dx = centre[q, 0] - 0.5 * (p[lo, 0] + p[hi, 0])
+        dy = centre[q, 1] - 0.5 * (p[lo, 1] + p[hi, 1])
+        nrm = np.sqrt(dx * dx + dy * dy)
+        if nrm > 1e-9 and np.isfinite(nrm):
+            axis[q, 0] = dx / nrm
+            axis[q, 1] = dy / nrm
+        else:
+            axis[q, 0] = direction[q, 0]
+            axis[q, 1] = direction[q, 1]
+    return centre, radius, apex, direction, axis
 
 
 def detect_fingertips(
@@ -390,8 +426,10 @@ def detect_fingertips(
     sel = np.sort(keep[:count])
     h = max(int(np.rint(cfg.fit_half_arc * r * 1.6)), 3)
     ka = max(int(np.rint(cfg.axis_scale * r)), h + 1)
-    centre, radius, apex, d = _tip_geometry(p, sel, r, step, cfg.fit_half_arc, h, ka)
-    return TipCandidates(sel, sharp[sel], centre, radius, apex, d)
+    centre, radius, apex, d, axis = _tip_geometry(
+        p, sel, r, step, cfg.fit_half_arc, h, ka, cfg.axis_arc
+    )
+    return TipCandidates(sel, sharp[sel], centre, radius, apex, d, axis)
 
 
 def arc_gaps(index: ArrayLike, n: int) -> np.ndarray:
