@@ -7,7 +7,6 @@ import cv2
 import numpy as np
 import pytest
 
-from handbridge.errors import ConfigError
 from handbridge.hand import HandModel
 from handbridge.stereo import StereoRig, default_rig
 from handbridge.stereo.axis_planes import axis_directions
@@ -15,7 +14,6 @@ from handbridge.vision.association import TipAssociation
 from handbridge.vision.contours import resample_count_closed, signed_area
 from handbridge.vision.fingertips import detect_fingertips
 from handbridge.vision.matching import MatchConfig, match_contours
-from handbridge.vision.tip_axis import TipAxisConfig
 from handbridge.vision.tip_radius import TipRadiusConfig
 from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.views import View
@@ -98,17 +96,17 @@ def _capsule_contour(
     return resample_count_closed(hull, int(perimeter))
 
 
-def _oblique_link_errors(seed: int, axis: TipAxisConfig | None) -> np.ndarray:
-    """Direction errors [deg] of the tips `TipAssociation.link` builds on capsules along
-    `_oblique_fingers` (seed ``seed``, 24 fingers, those whose front end links): with the
-    model's radius (measuring off), two models of other radii give the direction back
-    (tip_1 - tip_2 = (R_1 - R_2) d)."""
+@pytest.mark.parametrize("seed", [3, 5])
+def test_linked_tips_lie_along_oblique_fingers(seed: int) -> None:
+    # A linked tip is its sphere centre plus the radius along the finger: with the
+    # model's radius (measuring off), two models of other radii give the direction
+    # back (tip_1 - tip_2 = (R_1 - R_2) d).
     rig = default_rig()
     rng = np.random.default_rng(seed)
     config = TrackerConfig()
     links = [
         TipAssociation(rig, HandModel.default(side="right", hand_length=length), config,
-                       TipRadiusConfig(measure=False), axis)
+                       TipRadiusConfig(measure=False))
         for length in (0.15, 0.22)
     ]  # fmt: skip
     c, a = _oblique_fingers(rng, 24)
@@ -127,31 +125,12 @@ def _oblique_link_errors(seed: int, axis: TipAxisConfig | None) -> np.ndarray:
         near = np.flatnonzero(ok & (np.linalg.norm(out[0].tips - c[i], axis=1) < 0.02))
         if len(near) != 1:  # the capsule's front end not linked
             continue
-        k = int(near[0])
-        errors.append(_angle_deg((out[1].tips - out[0].tips)[k : k + 1], a[i : i + 1])[0])
-    assert len(errors) >= 8, f"{len(errors)} of {len(c)} fingers linked"
-    return np.array(errors)
-
-
-@pytest.mark.parametrize("seed", [3, 5])
-def test_linked_tips_lie_along_oblique_fingers(seed: int) -> None:
+        near = int(near[0])
+        errors.append(_angle_deg((out[1].tips - out[0].tips)[near : near + 1], a[i : i + 1])[0])
+    err = np.array(errors)
+    assert len(err) >= 8, f"{len(err)} of {len(c)} fingers linked"
     # Each view's point 3 radii back along its own image direction, triangulated
-    # (af8fc9c, where link had no choice), seeds 3 and 5: median direction error 8.2 and
-    # 7.9 deg, max 12.5 and 11.5. The planes of the two views' distal axes crossed:
-    # median 0.6 and 0.7, max 1.4 and 1.9.
-    crossed = _oblique_link_errors(seed, TipAxisConfig(triangulated_weight=0.0))
-    assert np.median(crossed) < 2.0, crossed
-    assert crossed.max() < 4.0, crossed
-    # the default, the mean of the crossing and the triangulated axis point's direction
-    # (the latter now along the distal axes too): about half the triangulation's error
-    triangulated = _oblique_link_errors(seed, TipAxisConfig(planes=False))
-    default = _oblique_link_errors(seed, None)
-    assert np.median(triangulated) > 5.0, triangulated
-    assert np.median(default) < 0.7 * np.median(triangulated), (default, triangulated)
-
-
-def test_bad_axis_settings_are_refused() -> None:
-    with pytest.raises(ConfigError, match="triangulated_weight"):
-        TipAxisConfig(triangulated_weight=1.5)
-    with pytest.raises(ConfigError, match="min_plane_angle"):
-        TipAxisConfig(min_plane_angle=-0.1)
+    # (af8fc9c), seeds 3 and 5: median direction error 8.2 and 7.9 deg, max 12.5 and 11.5;
+    # the planes of the two views' distal axes crossed: median 0.6 and 0.7, max 1.4 and 1.9.
+    assert np.median(err) < 2.0, err
+    assert err.max() < 4.0, err

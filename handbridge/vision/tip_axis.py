@@ -39,18 +39,7 @@ class TipAxisConfig:
     it (a finger near an epipolar plane) the triangulated axis point's direction stays
     (tuning: 3 of ~1200 contour tips met at under 5 degrees, most at 8-20)."""
 
-    triangulated_weight: float = 0.5
-    """Weight (0..1) of the triangulated axis point's direction, averaged with the
-    planes' crossing: the two err differently (the triangulation is exact for a finger
-    parallel to the image planes, the crossing for any finger) and their mean did better
-    than either in tuning (see the module docstring); 0: the crossing alone."""
-
     def __post_init__(self) -> None:
-        if not 0.0 <= self.triangulated_weight <= 1.0:
-            raise ConfigError(
-                "TipAxisConfig.triangulated_weight must be in [0, 1], got "
-                f"{self.triangulated_weight}"
-            )
         if not 0.0 <= self.min_plane_angle < 0.5 * np.pi:
             raise ConfigError(
                 "TipAxisConfig.min_plane_angle must be in [0, pi/2) rad, got "
@@ -74,15 +63,10 @@ def tip_directions(
     cfg = config or TipAxisConfig()
     if not cfg.planes:
         return triangulated
-    crossed = axis_directions(
+    return axis_directions(
         rig, centre_left, direction_left, centre_right, direction_right, triangulated,
         cfg.min_plane_angle,
     ).direction  # fmt: skip
-    w = cfg.triangulated_weight
-    mean = w * triangulated + (1.0 - w) * crossed
-    norm = np.linalg.norm(mean, axis=1, keepdims=True)
-    # opposite directions (a triangulation gone backwards) have no mean: the crossing
-    return np.where(norm > 1e-6, mean / np.maximum(norm, 1e-12), crossed)
 
 
 __all__ = ["TipAxisConfig", "tip_directions"]
