@@ -7,13 +7,15 @@ import cv2
 import numpy as np
 import pytest
 
+from handbridge.errors import ConfigError
 from handbridge.hand import HandModel
 from handbridge.stereo import StereoRig, default_rig
 from handbridge.stereo.axis_planes import axis_directions
 from handbridge.vision.association import TipAssociation
 from handbridge.vision.contours import resample_count_closed, signed_area
-from handbridge.vision.fingertips import detect_fingertips
+from handbridge.vision.fingertips import FingertipConfig, detect_fingertips
 from handbridge.vision.matching import MatchConfig, match_contours
+from handbridge.vision.tip_axis import TipAxisConfig
 from handbridge.vision.tip_radius import TipRadiusConfig
 from handbridge.vision.tracker_config import TrackerConfig
 from handbridge.vision.views import View
@@ -134,3 +136,10 @@ def test_linked_tips_lie_along_oblique_fingers(seed: int) -> None:
     # the planes of the two views' distal axes crossed: median 0.6 and 0.7, max 1.4 and 1.9.
     assert np.median(err) < 2.0, err
     assert err.max() < 4.0, err
+
+
+def test_bad_axis_settings_are_refused() -> None:
+    with pytest.raises(ConfigError, match="min_plane_angle"):
+        TipAxisConfig(min_plane_angle=-0.1)
+    with pytest.raises(ConfigError, match="axis_arc"):
+        FingertipConfig(axis_arc=0.0)

@@ -13,7 +13,16 @@ stays.
 
 Both views' 2D axes must be good: the planes meet at only 10-20 degrees at arm's length
 (the baseline over the depth), so each degree of 2D error turns the 3D direction by
-several, toward or away from the cameras.
+several, toward or away from the cameras. The old 2D direction (from the curvature
+maximum, which can sit anywhere on the round cap) was 4.5 degrees off on capsule hands
+and 2.1 on our renders (median, tuning); `TipCandidates.axis` is 1.5 and 0.9.
+
+Tuning (capsule hands s300/s160/s450 of `bench_capsule_fit`, our renders seeds 7301-7310;
+the fused tracker as `bench_vs_mediapipe` runs it): the contour-seen median 1.86 / 1.91 /
+2.21 -> 1.39 / 1.17 / 1.12 mm on the capsule hands; on our renders within +-0.1 mm
+except pinch (1.15 -> 0.92, 1.18 -> 1.05) and one waving (1.32 -> 1.45). With the
+contour tracker alone (no fit) every case tried got better (e.g. waving 1.29 -> 0.99,
+capsule s450 2.60 -> 1.11).
 """
 
 from __future__ import annotations
