@@ -75,7 +75,9 @@ def test_a_fit_rejected_frame_withholds_a_detected_tip_the_views_disagree_on() -
     seen = np.array([True, False, False, False, False])
     tips = np.where(seen[:, None], kp[TIPS], np.nan)
     src = ("contour", "predicted", "predicted", "predicted", "none")
-    fusion = DetectorFusion(rig, _NoDetector(), model, FusionConfig(fill_epipolar_px=5.0))
+    fusion = DetectorFusion(
+        rig, _NoDetector(), model, FusionConfig(fill_epipolar_px=5.0, tip_offset=None)
+    )
     res = fusion.resolve(det, tips, seen, np.array([1.0, 0.2, 0.2, 0.2, 0.0]), src, None)
     # the index tip, triangulated from two different points, is withheld; the ring tip,
     # 2 px off its line, is within the detector's noise and filled
@@ -151,7 +153,8 @@ def test_a_tip_the_views_disagree_on_fills_on_the_agreeing_view_at_the_fit_depth
     seen = np.array([True, False, False, False, False])
     tips = np.where(seen[:, None], kp[TIPS], np.nan)
     src = ("contour", "predicted", "predicted", "predicted", "none")
-    fusion = DetectorFusion(rig, _NoDetector(), model)
+    # the detector's values as they are (`tip_offset` moves them along the fingers)
+    fusion = DetectorFusion(rig, _NoDetector(), model, FusionConfig(tip_offset=None))
     res = fusion.resolve(det, tips, seen, np.zeros(5), src, None, None, None, rejected)
     # still reported, from the left view (the one that agrees with the fit), on its ray
     # at the fit's depth: off only by that depth
@@ -168,6 +171,8 @@ def test_a_tip_the_views_disagree_on_fills_on_the_agreeing_view_at_the_fit_depth
     assert not placed.any() and np.allclose(moved, det.keypoints[TIPS])
     moved, placed = on_fit_depth(rig, det, None, 5.0)
     assert not placed.any()
-    off = DetectorFusion(rig, _NoDetector(), model, FusionConfig(fill_place_px=0.0))
+    off = DetectorFusion(
+        rig, _NoDetector(), model, FusionConfig(fill_place_px=0.0, tip_offset=None)
+    )
     res = off.resolve(det, tips, seen, np.zeros(5), src, None, None, None, rejected)
     np.testing.assert_allclose(res.tips[1], det.keypoints[8])

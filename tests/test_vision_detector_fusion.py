@@ -346,7 +346,9 @@ def test_anchors_only_unmeasured_tips_near_the_prediction() -> None:
 
 def test_resolve_fills_unseen_tips_and_names_the_source() -> None:
     model, _, kp = _pose()
-    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model)
+    # an exact detector: its tips are the distal points, no offset to learn (`tip_offset`)
+    exact = FusionConfig(tip_offset=None)
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model, exact)
     det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
     tips = np.full((5, 3), np.nan)
     tips[:2] = kp[[4, 8]]
@@ -479,7 +481,9 @@ def test_tracker_with_garbage_detector_tracks_as_without() -> None:
 
 def test_filled_tip_moves_to_the_most_distal_contour_point_near_it() -> None:
     model, _, kp = _pose()
-    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model)
+    # an exact detector: its tips are the distal points, no offset to learn (`tip_offset`)
+    exact = FusionConfig(tip_offset=None)
+    fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model, exact)
     det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
     assert det is not None
     u = kp[12] - kp[11]

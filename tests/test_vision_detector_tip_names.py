@@ -40,7 +40,8 @@ def test_a_contour_tip_named_as_the_wrong_finger_moves_to_the_detected_one() -> 
     np.testing.assert_allclose(out.tips[3], kp[16] + 0.001)
     np.testing.assert_allclose(out.tips[0], tips[0])
     # the fusion reports it: the ring tip measured, the index filled from the detection
-    fusion = DetectorFusion(rig, _NoDetector(), model)
+    # (the detected value as it is: an exact detector has no offset, `tip_offset`)
+    fusion = DetectorFusion(rig, _NoDetector(), model, FusionConfig(tip_offset=None))
     res = fusion.resolve(det, tips, seen, np.where(seen, 1.0, 0.2), src, None)
     assert res.seen.tolist() == [True, False, True, True, True]
     assert res.source == ("contour", "detector", "contour", "contour", "contour")
@@ -50,7 +51,7 @@ def test_a_contour_tip_named_as_the_wrong_finger_moves_to_the_detected_one() -> 
     # with an accepted fit the fit arbitrates (names unchanged); off: unchanged
     res = fusion.resolve(det, tips, seen, np.where(seen, 1.0, 0.2), src, kp[TIPS])
     assert res.seen.tolist() == seen.tolist()
-    off = DetectorFusion(rig, _NoDetector(), model, FusionConfig(rename_gap=0.0))
+    off = DetectorFusion(rig, _NoDetector(), model, FusionConfig(rename_gap=0.0, tip_offset=None))
     res = off.resolve(det, tips, seen, np.where(seen, 1.0, 0.2), src, None)
     assert res.seen.tolist() == seen.tolist()
     np.testing.assert_allclose(res.tips[1], tips[1])

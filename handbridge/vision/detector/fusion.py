@@ -19,12 +19,14 @@ is used three ways:
   ``anchor_gate`` of the prediction (`DetectedHand.anchors`); where the contour
   measures a tip, the contour and the fit decide;
 - fill: a tip that neither the contour nor the fit's silhouette supports takes the
-  detected value, moved onto its own finger's triangulated outline when one lies within
-  ``refine_radius``, or the accepted fit's value when that agrees (``fill_gate``), with
-  source ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`; without an
-  accepted fit only from a detection near the rejected fit, `fill_check`); on the frames
-  between runs (up to ``hold``) with an accepted fit, the fit's tips that the last
-  detection's tips (moved with the palm) confirm, with `HELD_CONFIDENCE`.
+  detected value (without an accepted fit moved along its finger by the user's offset,
+  `tip_offset`: the detector's tip lies short of the most distal point), moved onto its
+  own finger's triangulated outline when one lies within ``refine_radius``, or the
+  accepted fit's value when that agrees (``fill_gate``), with source ``"detector"`` and
+  confidence `DETECTOR_CONFIDENCE` (`resolve`; without an accepted fit only from a
+  detection near the rejected fit, `fill_check`); on the frames between runs (up to
+  ``hold``) with an accepted fit, the fit's tips that the last detection's tips (moved
+  with the palm) confirm, with `HELD_CONFIDENCE`.
 
 Every tip leaves with a source from `TIP_SOURCES` (`handbridge.vision.observation`).
 """
@@ -55,6 +57,7 @@ from handbridge.vision.detector.stereo import (
     pair_detections,
 )
 from handbridge.vision.detector.tip_names import renamed
+from handbridge.vision.detector.tip_offset import TipOffset, TipOffsetConfig
 from handbridge.vision.observation import Side
 
 TIPS: Final = np.array(TIP_INDICES)
@@ -178,6 +181,10 @@ class FusionConfig:
     finger's detected tip and less than half as far from another finger's is that finger's
     (`tip_names.renamed`: moved to it where it has no contour tip, its own finger left to the
     fill); in tuning 8-20 mm took the same 10 misnamed tips and nothing else; 0: off."""
+    tip_offset: TipOffsetConfig | None = field(default_factory=TipOffsetConfig)
+    """On a frame without an accepted fit, a filled tip is the detected tip moved along its
+    finger by the offset learned from the contour's tips (`tip_offset.TipOffset`: the detector's
+    tip lies 5-10 mm short of the most distal point); None: off."""
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
     """How the views' detections are paired."""
 
@@ -312,6 +319,8 @@ class DetectorFusion:
         self._empty = [False, False]
         self.runs = 0
         self.last: StereoPairing | None = None
+        # the user's detector-to-distal-tip offsets, kept over resets (the same hand)
+        self.offset = None if self.config.tip_offset is None else TipOffset(self.config.tip_offset)
 
     def reset(self) -> None:
         """Forget the crops and the schedule."""
@@ -688,6 +697,9 @@ class DetectorFusion:
                 gained = names.moved != np.arange(5)
                 confidence = np.where(gained, 1.0, np.where(seen & ~names.seen, 0.2, confidence))
                 tips, seen, source = names.tips, names.seen, names.source
+            if self.offset is not None:
+                contour = seen & np.array([s == "contour" for s in source])
+                self.offset.learn(det, tips, contour)
         elif (
             self._held is not None
             and palm is not None
@@ -710,8 +722,10 @@ class DetectorFusion:
             fill &= consistent_tips(self.rig, det, self.config.fill_epipolar_px)
             if not agrees_with_fit(det, rejected, self.config.fill_fit_gate):
                 fill[:] = False
+            # the detector's tips moved to the most distal point (`tip_offset`)
+            moved = det if self.offset is None else self.offset.shifted(self.rig, det)
             # a tip the two views put on different points: on one view's ray instead
-            d, _ = on_fit_depth(self.rig, det, rejected, self.config.fill_place_px)
+            d, _ = on_fit_depth(self.rig, moved, rejected, self.config.fill_place_px)
             value = d
         value = np.array(value, dtype=np.float64)
         r = self.config.refine_radius
