@@ -484,6 +484,7 @@ class HandTracker:
                 contour3d,
                 est.palm_pose,
                 rejected_keypoints(None if leaving else self._fit),
+                (vl.contour, vr.contour),
             )
             est = replace(est, tips=res.tips, confidence=res.confidence, seen=res.seen)
             sources = res.source

@@ -56,6 +56,7 @@ from handbridge.vision.detector.stereo import (
     StereoPairing,
     pair_detections,
 )
+from handbridge.vision.detector.tip_cap import TipCapConfig, cap_tips
 from handbridge.vision.detector.tip_names import renamed
 from handbridge.vision.detector.tip_offset import TipOffset, TipOffsetConfig
 from handbridge.vision.observation import Side
@@ -185,6 +186,11 @@ class FusionConfig:
     """On a frame without an accepted fit, a filled tip is the detected tip moved along its
     finger by the offset learned from the contour's tips (`tip_offset.TipOffset`: the detector's
     tip lies 5-10 mm short of the most distal point); None: off."""
+    tip_cap: TipCapConfig | None = field(default_factory=TipCapConfig)
+    """On a frame without an accepted fit, a filled tip whose cap forms the outline in both
+    views near the detected tip is measured there (`tip_cap.cap_tips`: circle fits, their
+    centres triangulated, one radius out along the finger) instead of triangulating the
+    detector's 2D tips; None: off."""
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
     """How the views' detections are paired."""
 
@@ -668,6 +674,7 @@ class DetectorFusion:
         contour3d: np.ndarray | None = None,
         palm_pose: np.ndarray | None = None,
         rejected: np.ndarray | None = None,
+        contours: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Resolved:
         """Fill the tips neither the contour nor the fit measured from the detection,
         or, on a frame without one but with an accepted fit, from the last detection
@@ -682,6 +689,8 @@ class DetectorFusion:
             palm_pose: (4, 4) this frame's palm pose (hand_to_left [m]), for the hold.
             rejected: (21, 3) [m] this frame's rejected fit's keypoints, or None: a
                 detection far from them fills nothing (``fill_fit_gate``).
+            contours: the left and right views' (N, 2) [px] hand contours, for
+                ``tip_cap``; None: not measured there.
         """
         palm = (
             None
@@ -713,6 +722,7 @@ class DetectorFusion:
             self.note_seen(int(seen.sum()), source.count("contour"))
             return Resolved(tips, confidence, source, seen)
         fill = valid & ~seen
+        on_cap = np.zeros(5, bool)
         value = d
         if fitted is not None:
             close = np.linalg.norm(fitted - d, axis=1) <= self.config.fill_gate
@@ -727,7 +737,11 @@ class DetectorFusion:
             # a tip the two views put on different points: on one view's ray instead
             d, _ = on_fit_depth(self.rig, moved, rejected, self.config.fill_place_px)
             value = d
+            if self.config.tip_cap is not None and contours is not None and fill.any():
+                capped, on_cap = cap_tips(self.rig, moved, contours, self.config.tip_cap, fill)
+                value = np.where(on_cap[:, None], capped, value)
         value = np.array(value, dtype=np.float64)
+        on_outline = fill & ~on_cap  # the tips measured on their caps are not moved again
         r = self.config.refine_radius
         # only a detected value moves onto the outline: an accepted fit's tip is already
         # fitted to the silhouettes (moved toward the detected tip, 8 mm median error
@@ -738,12 +752,12 @@ class DetectorFusion:
             and r > 0
             and contour3d is not None
             and len(contour3d)
-            and fill.any()
+            and on_outline.any()
         ):
             dip = det.keypoints[TIPS - 1]
             finger = d - dip
             finger /= np.maximum(np.linalg.norm(finger, axis=1, keepdims=True), 1e-9)
-            for i in np.flatnonzero(fill):
+            for i in np.flatnonzero(on_outline):
                 near = contour3d[np.linalg.norm(contour3d - d[i], axis=1) <= r]
                 if len(near):
                     # only points nearer this finger's distal segment than any other's
