@@ -92,6 +92,13 @@ def _circle(contour: np.ndarray, i: int, half: int) -> tuple[np.ndarray, float]:
     return centres[0], float(radii[0])
 
 
+def _spacing(contour: np.ndarray) -> float:
+    """[px] the median distance between a contour's consecutive samples (0: none)."""
+    if len(contour) < 2:
+        return 0.0
+    return float(np.median(np.linalg.norm(np.diff(contour, axis=0), axis=1)))
+
+
 def fit_cap(
     contour: np.ndarray,
     tip: np.ndarray,
@@ -99,6 +106,7 @@ def fit_cap(
     depth: float,
     focal: float,
     config: TipCapConfig,
+    step: float | None = None,
 ) -> CapFit | None:
     """The cap of a detected tip on one view's outline, or None where there is none.
 
@@ -109,6 +117,7 @@ def fit_cap(
         depth: [m] the tip's depth in this camera.
         focal: [px] this camera's focal length.
         config: gates.
+        step: [px] the contour's sample spacing (None: measured here).
     """
     c = np.asarray(contour, dtype=np.float64).reshape(-1, 2)
     n = float(np.linalg.norm(axis))
@@ -119,7 +128,8 @@ def fit_cap(
     if not len(near):
         return None
     i = int(near[np.argmax(c[near] @ ax)])
-    step = float(np.median(np.linalg.norm(np.diff(c, axis=0), axis=1)))
+    if step is None:
+        step = _spacing(c)
     if not step > 0:
         return None
     expect = config.radius_guess * focal / depth  # [px]
@@ -164,34 +174,43 @@ def cap_tips(
     if not want.any():
         return out, done
     cams = (rig.left, rig.right)
+    lines = [np.asarray(c, dtype=np.float64).reshape(-1, 2) for c in contours]
+    steps = [_spacing(c) for c in lines]
     views = (np.asarray(det.left.keypoints), np.asarray(det.right.keypoints))
     depth = (kp[_TIPS, 2], rig.to_right(kp[_TIPS])[:, 2])
+    caps: list[tuple[int, CapFit, CapFit]] = []
     for f in np.flatnonzero(want):
         t = _TIPS[f]
-        fits = [
+        left, right = (
             fit_cap(
-                contours[v],
+                lines[v],
                 views[v][t],
                 views[v][t] - views[v][t - 1],
                 float(depth[v][f]),
                 float(cams[v].fx),
                 config,
+                steps[v],
             )
             for v in (0, 1)
-        ]
-        left, right = fits
-        if left is None or right is None:
-            continue
-        cl, cr = left.centre[None], right.centre[None]
-        if rig.epipolar_distance(cl, cr, symmetric=True)[0] > config.max_epipolar_px:
-            continue
-        centre = rig.triangulate(cl, cr)[0]
-        z = (float(centre[2]), float(rig.to_right(centre[None])[0, 2]))
+        )
+        if left is not None and right is not None:
+            caps.append((int(f), left, right))
+    if not caps:
+        return out, done
+    # all the frame's caps at once: the centres' epipolar distances and triangulation
+    cl = np.array([c[1].centre for c in caps])
+    cr = np.array([c[2].centre for c in caps])
+    epi = rig.epipolar_distance(cl, cr, symmetric=True)
+    centres = rig.triangulate(cl, cr)
+    z = np.column_stack([centres[:, 2], rig.to_right(centres)[:, 2]])
+    for (k, left, right), e, centre, (zl, zr) in zip(caps, epi, centres, z, strict=True):
+        t = _TIPS[k]
         finger = kp[t] - kp[t - 1]
         norm = float(np.linalg.norm(finger))
-        if not (z[0] > 0 and z[1] > 0 and np.isfinite(centre).all() and norm > 1e-9):
+        ok = np.isfinite(centre).all() and zl > 0 and zr > 0 and norm > 1e-9
+        if e > config.max_epipolar_px or not ok:
             continue
-        radius = 0.5 * (left.radius * z[0] / cams[0].fx + right.radius * z[1] / cams[1].fx)
-        out[f] = centre + radius * finger / norm
-        done[f] = True
+        radius = 0.5 * (left.radius * zl / cams[0].fx + right.radius * zr / cams[1].fx)
+        out[k] = centre + radius * finger / norm
+        done[k] = True
     return out, done
