@@ -19,12 +19,14 @@ is used three ways:
   ``anchor_gate`` of the prediction (`DetectedHand.anchors`); where the contour
   measures a tip, the contour and the fit decide;
 - fill: a tip that neither the contour nor the fit's silhouette supports takes the
-  detected value, moved onto its own finger's triangulated outline when one lies within
-  ``refine_radius``, or the accepted fit's value when that agrees (``fill_gate``), with
-  source ``"detector"`` and confidence `DETECTOR_CONFIDENCE` (`resolve`; without an
-  accepted fit only from a detection near the rejected fit, `fill_check`); on the frames
-  between runs (up to ``hold``) with an accepted fit, the fit's tips that the last
-  detection's tips (moved with the palm) confirm, with `HELD_CONFIDENCE`.
+  detected value (without an accepted fit moved along its finger by the user's offset,
+  `tip_offset`: the detector's tip lies short of the most distal point), moved onto its
+  own finger's triangulated outline when one lies within ``refine_radius``, or the
+  accepted fit's value when that agrees (``fill_gate``), with source ``"detector"`` and
+  confidence `DETECTOR_CONFIDENCE` (`resolve`; without an accepted fit only from a
+  detection near the rejected fit, `fill_check`); on the frames between runs (up to
+  ``hold``) with an accepted fit, the fit's tips that the last detection's tips (moved
+  with the palm) confirm, with `HELD_CONFIDENCE`.
 
 Every tip leaves with a source from `TIP_SOURCES` (`handbridge.vision.observation`).
 """
@@ -54,7 +56,9 @@ from handbridge.vision.detector.stereo import (
     StereoPairing,
     pair_detections,
 )
+from handbridge.vision.detector.tip_cap import TipCapConfig, cap_tips
 from handbridge.vision.detector.tip_names import renamed
+from handbridge.vision.detector.tip_offset import TipOffset, TipOffsetConfig
 from handbridge.vision.observation import Side
 
 TIPS: Final = np.array(TIP_INDICES)
@@ -178,6 +182,15 @@ class FusionConfig:
     finger's detected tip and less than half as far from another finger's is that finger's
     (`tip_names.renamed`: moved to it where it has no contour tip, its own finger left to the
     fill); in tuning 8-20 mm took the same 10 misnamed tips and nothing else; 0: off."""
+    tip_offset: TipOffsetConfig | None = field(default_factory=TipOffsetConfig)
+    """On a frame without an accepted fit, a filled tip is the detected tip moved along its
+    finger by the offset learned from the contour's tips (`tip_offset.TipOffset`: the detector's
+    tip lies 5-10 mm short of the most distal point); None: off."""
+    tip_cap: TipCapConfig | None = field(default_factory=TipCapConfig)
+    """On a frame without an accepted fit, a filled tip whose cap forms the outline in both
+    views near the detected tip is measured there (`tip_cap.cap_tips`: circle fits, their
+    centres triangulated, one radius out along the finger) instead of triangulating the
+    detector's 2D tips; None: off."""
     stereo: StereoDetectionConfig = field(default_factory=StereoDetectionConfig)
     """How the views' detections are paired."""
 
@@ -312,6 +325,8 @@ class DetectorFusion:
         self._empty = [False, False]
         self.runs = 0
         self.last: StereoPairing | None = None
+        # the user's detector-to-distal-tip offsets, kept over resets (the same hand)
+        self.offset = None if self.config.tip_offset is None else TipOffset(self.config.tip_offset)
 
     def reset(self) -> None:
         """Forget the crops and the schedule."""
@@ -659,6 +674,7 @@ class DetectorFusion:
         contour3d: np.ndarray | None = None,
         palm_pose: np.ndarray | None = None,
         rejected: np.ndarray | None = None,
+        contours: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> Resolved:
         """Fill the tips neither the contour nor the fit measured from the detection,
         or, on a frame without one but with an accepted fit, from the last detection
@@ -673,6 +689,8 @@ class DetectorFusion:
             palm_pose: (4, 4) this frame's palm pose (hand_to_left [m]), for the hold.
             rejected: (21, 3) [m] this frame's rejected fit's keypoints, or None: a
                 detection far from them fills nothing (``fill_fit_gate``).
+            contours: the left and right views' (N, 2) [px] hand contours, for
+                ``tip_cap``; None: not measured there.
         """
         palm = (
             None
@@ -688,6 +706,9 @@ class DetectorFusion:
                 gained = names.moved != np.arange(5)
                 confidence = np.where(gained, 1.0, np.where(seen & ~names.seen, 0.2, confidence))
                 tips, seen, source = names.tips, names.seen, names.source
+            if self.offset is not None:
+                contour = seen & np.array([s == "contour" for s in source])
+                self.offset.learn(det, tips, contour)
         elif (
             self._held is not None
             and palm is not None
@@ -701,6 +722,7 @@ class DetectorFusion:
             self.note_seen(int(seen.sum()), source.count("contour"))
             return Resolved(tips, confidence, source, seen)
         fill = valid & ~seen
+        on_cap = np.zeros(5, bool)
         value = d
         if fitted is not None:
             close = np.linalg.norm(fitted - d, axis=1) <= self.config.fill_gate
@@ -710,10 +732,16 @@ class DetectorFusion:
             fill &= consistent_tips(self.rig, det, self.config.fill_epipolar_px)
             if not agrees_with_fit(det, rejected, self.config.fill_fit_gate):
                 fill[:] = False
+            # the detector's tips moved to the most distal point (`tip_offset`)
+            moved = det if self.offset is None else self.offset.shifted(self.rig, det)
             # a tip the two views put on different points: on one view's ray instead
-            d, _ = on_fit_depth(self.rig, det, rejected, self.config.fill_place_px)
+            d, _ = on_fit_depth(self.rig, moved, rejected, self.config.fill_place_px)
             value = d
+            if self.config.tip_cap is not None and contours is not None and fill.any():
+                capped, on_cap = cap_tips(self.rig, moved, contours, self.config.tip_cap, fill)
+                value = np.where(on_cap[:, None], capped, value)
         value = np.array(value, dtype=np.float64)
+        on_outline = fill & ~on_cap  # the tips measured on their caps are not moved again
         r = self.config.refine_radius
         # only a detected value moves onto the outline: an accepted fit's tip is already
         # fitted to the silhouettes (moved toward the detected tip, 8 mm median error
@@ -724,12 +752,12 @@ class DetectorFusion:
             and r > 0
             and contour3d is not None
             and len(contour3d)
-            and fill.any()
+            and on_outline.any()
         ):
             dip = det.keypoints[TIPS - 1]
             finger = d - dip
             finger /= np.maximum(np.linalg.norm(finger, axis=1, keepdims=True), 1e-9)
-            for i in np.flatnonzero(fill):
+            for i in np.flatnonzero(on_outline):
                 near = contour3d[np.linalg.norm(contour3d - d[i], axis=1) <= r]
                 if len(near):
                     # only points nearer this finger's distal segment than any other's
