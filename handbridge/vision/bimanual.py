@@ -31,9 +31,11 @@ Per frame, in the order `BimanualTracker.observe` runs them:
 4. each hand measured by its own `HandTracker` (its model of its side, its filters and
    model fit) on its blobs, the other hand's pixels excluded from its region (in the
    model fit they count as occluder), the two hands at once (the right one in a
-   thread of its own) on frames where no view adapts the shared skin model; a palm
-   further than the hand's length from its blobs, or jumped from its prediction, is
-   not this hand this frame; of two palms
+   thread of its own) on frames where no view adapts the shared skin model; a lost
+   hand's cold search step waits after a far miss while its blobs stay put
+   (`cold_pause`: merged with or cut by the other hand, they do not show it as one
+   hand); a palm further than the hand's length from its blobs, or jumped from its
+   prediction, is not this hand this frame; of two palms
    within ``min_separation`` (two fits of one hand) the one further from its own
    prediction is dropped; a palm the model fit did not confirm is not reported (held:
    its blobs keep its identity), as it may lie on the other hand, unless the other
@@ -73,6 +75,7 @@ from handbridge.vision.bimanual_config import BimanualConfig, check_hands
 from handbridge.vision.bimanual_occlusion import hide_occluded_tips
 from handbridge.vision.blob_split import ViewHands
 from handbridge.vision.blobs import Blob
+from handbridge.vision.cold_pause import ColdPause
 from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.hand_assignment import (
     Candidate,
@@ -143,6 +146,8 @@ class BimanualTracker:
         )
         self.sides = SideTest((spares[0], spares[1]), cfg.side_frames)
         self.spare_budget = SpareBudget()  # spare fits a settled side test skips
+        # a lost hand's cold search waiting for its blobs to change (`cold_pause`)
+        self.cold_pause = None if cfg.cold_pause is None else ColdPause(cfg.cold_pause)
         self.conflict = False  # the side test called both hands the same side
         self._retesting = False  # both side tests run again (`_retest_sides`)
         self._found_conflict = False  # the tests run again called a conflict
@@ -182,6 +187,7 @@ class BimanualTracker:
             tr.reset()
             slot.drop()
         self._barren = [0, 0]
+        self._clear_pauses()
 
     def observe(self, frame: StereoFrame) -> BimanualObservation:
         """Measure both hands in one stereo pair (see the module docstring)."""
@@ -267,6 +273,8 @@ class BimanualTracker:
                 tr.forget()
                 self.sides.start(s)
                 self.conflict = self._retesting = False
+                if self.cold_pause is not None:
+                    self.cold_pause.clear(s)
             flags: tuple[str, ...] = ("new_track",) if new[s] else ()
             if merged:
                 flags = (*flags, "hands_merged")
@@ -280,7 +288,10 @@ class BimanualTracker:
                 exclusion(views[1], mine[1], theirs[1], self.config.tracker, self._sizes[1]),
             )
             blobs = (views[0].blobs[c.left], views[1].blobs[c.right])
-            jobs.append(_HandJob(s, c, blobs, flags, exclude, new[s]))
+            # its cold search step, when due, waits while its blobs stay as at a far miss
+            due, pause = tr.cold_due(t), self.cold_pause
+            cold = pause is None or new[s] or not pause.waits(s, due, c.centre)
+            jobs.append(_HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold))
         frame_in = _FrameIn(left, right, idx, t, adapt)
         # the two hands at once where neither adapts the shared skin model (the one
         # state of the views they would both write; the tip radius is locked): not
@@ -299,6 +310,8 @@ class BimanualTracker:
         else:
             results = [self._measure_hand(frame_in, job) for job in jobs]
         for job, o in zip(jobs, results, strict=True):
+            if self.cold_pause is not None and job.cold_run:
+                self.cold_pause.ran(job.slot, self.trackers[job.slot].tried_rms, job.cand.centre)
             if o is not None:
                 measured[job.slot] = (o, job.cand)
             found = o is not None and o.has_hand
@@ -442,6 +455,7 @@ class BimanualTracker:
             exclude=job.exclude,
             adapt=frame.adapt,
             track_id=slot.track_id,
+            cold=job.cold,
         )
         if not self.spare_budget.skip(self.sides, s, tr):  # a settled test fits no spare
             self.sides.measure(s, tr, left, right, (bl, br), idx, t, job.flags, job.exclude)
@@ -745,6 +759,13 @@ class BimanualTracker:
         self._unconfirmed.reverse()
         self._barren.reverse()
         self._kept = [False, False]
+        self._clear_pauses()  # both trackers start over
+
+    def _clear_pauses(self) -> None:
+        """Neither hand's cold search waits (`cold_pause`)."""
+        if self.cold_pause is not None:
+            self.cold_pause.clear(0)
+            self.cold_pause.clear(1)
 
     def summary(self) -> dict[str, Any]:
         """Frames each hand was measured in, and which hands never appeared."""
@@ -770,7 +791,9 @@ class _FrameIn(NamedTuple):
 
 class _HandJob(NamedTuple):
     """One hand's measurement this frame: its slot, candidate, blobs (left, right),
-    flags, the other hand's pixels per view (or None), and whether its track is new."""
+    flags, the other hand's pixels per view (or None), whether its track is new, whether
+    its model fit runs a cold search step this frame, and whether it may
+    (`ColdPause`)."""
 
     slot: int
     cand: Candidate
@@ -778,6 +801,8 @@ class _HandJob(NamedTuple):
     flags: tuple[str, ...]
     exclude: tuple[np.ndarray | None, np.ndarray | None]
     new: bool
+    cold_run: bool
+    cold: bool
 
 
 def _exchange(

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from handbridge.errors import ConfigError
+from handbridge.vision.cold_pause import ColdPauseConfig
 from handbridge.vision.hand_assignment import AssignmentConfig
 from handbridge.vision.tracker_config import TrackerConfig
 
@@ -64,6 +65,9 @@ class BimanualConfig:
     depth (``assignment.start_size``: a pairing of one hand's blob with the other's, or
     of two fragments): its track is dropped at once, so that the hands' own blobs may
     start their tracks; 0: never."""
+    cold_pause: ColdPauseConfig | None = field(default_factory=ColdPauseConfig)
+    """A lost hand's cold search waits after a far miss while its blobs stay put
+    (`cold_pause`); None: never."""
     group_per_hand: bool = True
     """Each skin part cut off a hand by an object joins the nearest hand blob that
     reaches it (`part_groups`), not the largest: two hands holding one bar keep their

@@ -176,6 +176,12 @@ class HandTracker:
         return float(last[1].rms_px)
 
     @property
+    def tried_rms(self) -> float | None:
+        """[px] rms of this frame's model fit, accepted or not (None: none ran)."""
+        last = self._fit.last_fit if self._fit is not None else None
+        return None if last is None else float(last[1].rms_px)
+
+    @property
     def views(self) -> tuple[ViewProcessor, ViewProcessor]:
         """The two cameras' per-view processors (shareable with another tracker)."""
         return self._views
@@ -311,6 +317,11 @@ class HandTracker:
         filters predict on; the track is kept."""
         self._filter.predict(t)
 
+    def cold_due(self, t: float) -> bool:
+        """Whether this tracker's model fit at ``t`` [s] would run a cold search step
+        (no recent fit to predict from, no pause after a failed search)."""
+        return self._fit is not None and self._fit.wait == 0 and self._fit.prediction(t) is None
+
     def forget(self) -> None:
         """This hand's track ended (for a caller of `measure`): the filters and the
         fit's warm start go."""
@@ -332,6 +343,7 @@ class HandTracker:
         gates: tuple[HandRegion | None, HandRegion | None] = (None, None),
         adapt: bool = True,
         track_id: int | None = None,
+        cold: bool = True,
     ) -> HandObservation:
         """Stages 3-9 of a frame for the hand of blobs ``blob_l``/``blob_r`` (chosen by
         `observe`'s blob tracking, or by a caller tracking several hands).
@@ -347,6 +359,8 @@ class HandTracker:
                 (`TrackerConfig.gate`), or None.
             adapt: allow this frame's skin adaptation from this hand.
             track_id: the observation's track id (default: the blob tracker's).
+            cold: allow a cold search step of the model fit this frame (False: it
+                waits this frame and goes on from where it was on the next).
         """
         cfg = self.config
         side = cfg.side
@@ -426,6 +440,9 @@ class HandTracker:
 
         # 8. the silhouette model fit refines the estimate; each tip's source
         seen_before = est.seen
+        held = False  # a cold search step waits this frame (`FitDriver.update`'s pause)
+        if not cold and self._fit is not None and self._fit.wait == 0:
+            self._fit.wait, held = 1, True
         if self._fit is not None and not leaving:
             t0 = time.perf_counter()
             before = est
@@ -453,6 +470,8 @@ class HandTracker:
                         refit=True,
                     )
                     timings["model_fit"] += time.perf_counter() - t0
+        if held and self._fit is not None and self._fit.wait == 1:
+            self._fit.wait = 0  # no cold step was due: the pause is not kept
         if (
             self.fusion is not None
             and detected is None

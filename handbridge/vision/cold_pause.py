@@ -1,0 +1,102 @@
+"""A lost hand's cold search waits while its blobs stay as they were when it missed by far
+(`ColdPause`).
+
+A hand whose model fit has no recent fit to start from runs a cold search step each frame
+(`fit_driver.FitDriver.cold_step`: dozens of starts screened, a few refined; 40-80 ms on
+a 2-core machine, against a warm fit's 5-10 ms). With two hands in view a hand is often
+lost on blobs that do not show it as one hand: merged with the other hand's, or cut by
+it, where every start misses the silhouettes by pixels. On the tuning renders (seeds
+27-34, 273 cold steps) no step whose best fit missed by 3 px or more was followed by an
+accepted cold fit on the same blobs within 8 frames; each accepted one came after the
+hand's blobs moved (the hands parting, the blob pair changing). So after a step that
+misses by ``miss_px`` (5 px: at 3 px a tuning crossing, its hand missing by 2.6-3.4 px
+on its first frames, was found 11 frames later) the hand's search waits until its blob
+pair's centre has moved ``moved`` from where that step ran, or for ``frames`` frames at
+most; a nearer miss or an accepted fit never waits. The search resumes where it was (a
+frame it waits runs no step and counts none of its rounds). The side test's spare
+(`side_test`) is not held: a hand on the wrong side's model may miss by far too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from handbridge.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ColdPauseConfig:
+    """When a lost hand's cold search waits (`ColdPause`)."""
+
+    miss_px: float = 5.0
+    """[px] a cold step whose best fit's rms is at least this (far past the 0.5 px that
+    accepts and the 2 px that seeds the next fit) waits for the blobs to change
+    (inf: never)."""
+    moved: float = 0.02
+    """[m] the hand's blob pair's triangulated centre moved this far from where the far
+    miss ran: the search resumes."""
+    frames: int = 15
+    """[frames] the search resumes after waiting this many frames at most."""
+
+    def __post_init__(self) -> None:
+        if not self.miss_px > 0.0:
+            raise ConfigError(f"cold pause miss_px must be > 0 [px], got {self.miss_px}")
+        if not self.moved >= 0.0:
+            raise ConfigError(f"cold pause moved must be >= 0 [m], got {self.moved}")
+        if self.frames < 0:
+            raise ConfigError(f"cold pause frames must be >= 0, got {self.frames}")
+
+
+class ColdPause:
+    """Per hand slot (0 left, 1 right), whether its cold search waits this frame.
+
+    Args:
+        config: settings.
+    """
+
+    def __init__(self, config: ColdPauseConfig | None = None) -> None:
+        self.config = config or ColdPauseConfig()
+        # each slot's far miss: the blob centre [m] it ran at, and the frames waited since
+        self._at: list[np.ndarray | None] = [None, None]
+        self._waited = [0, 0]
+        self.skipped = [0, 0]  # cold steps not run, per slot (all tracks)
+
+    def waits(self, s: int, due: bool, centre: np.ndarray) -> bool:
+        """Whether slot ``s``'s cold step, ``due`` this frame on blobs centred at
+        ``centre`` (3,) [m], waits (counted); False when not due or not paused, or
+        when the pause ends this frame (its blobs moved, or it waited long enough)."""
+        at = self._at[s]
+        if not due or at is None:
+            return False
+        cfg = self.config
+        moved = float(np.linalg.norm(np.asarray(centre, dtype=np.float64) - at))
+        if not moved < cfg.moved or self._waited[s] >= cfg.frames:
+            self.clear(s)
+            return False
+        self._waited[s] += 1
+        self.skipped[s] += 1
+        return True
+
+    def ran(self, s: int, rms: float | None, centre: np.ndarray) -> None:
+        """Slot ``s`` ran a cold step on blobs centred at ``centre`` (3,) [m] whose best
+        fit's rms was ``rms`` [px] (None: no fit came of it): a far miss pauses its
+        search; anything else ends a pause."""
+        if rms is not None and rms >= self.config.miss_px:
+            self._at[s] = np.array(centre, dtype=np.float64)
+            self._waited[s] = 0
+        else:
+            self.clear(s)
+
+    def clear(self, s: int) -> None:
+        """Slot ``s``'s search does not wait (a new track, its track ended, a fit)."""
+        self._at[s] = None
+        self._waited[s] = 0
+
+    def paused(self, s: int) -> bool:
+        """Whether slot ``s``'s search is paused after a far miss."""
+        return self._at[s] is not None
+
+
+__all__ = ["ColdPause", "ColdPauseConfig"]
