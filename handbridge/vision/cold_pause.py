@@ -9,11 +9,10 @@ it, where every start misses the silhouettes by pixels. On the tuning renders (s
 27-34, 273 cold steps) no step whose best fit missed by 3 px or more was followed by an
 accepted cold fit on the same blobs within 8 frames; each accepted one came after the
 hand's blobs moved (the hands parting, the blob pair changing). So after a step that
-misses by ``miss_px`` (5 px: at 3 px a tuning crossing, its hand missing by 2.6-3.4 px
-on its first frames, was found 11 frames later) the hand's search waits until its blob
-pair's centre has moved ``moved`` from where that step ran, or for ``frames`` frames at
-most; a nearer miss or an accepted fit never waits. The search resumes where it was (a
-frame it waits runs no step and counts none of its rounds). The side test's spare
+misses by ``miss_px`` the hand's search waits until its blob pair's centre has moved
+``moved`` from where that step ran, or for ``frames`` frames at most; a nearer miss or an
+accepted fit never waits. The search resumes where it was (a frame it waits runs no step
+and counts none of its rounds). The side test's spare
 (`side_test`) is not held: a hand on the wrong side's model may miss by far too.
 """
 
@@ -30,7 +29,7 @@ from handbridge.errors import ConfigError
 class ColdPauseConfig:
     """When a lost hand's cold search waits (`ColdPause`)."""
 
-    miss_px: float = 5.0
+    miss_px: float = 3.0
     """[px] a cold step whose best fit's rms is at least this (far past the 0.5 px that
     accepts and the 2 px that seeds the next fit) waits for the blobs to change
     (inf: never)."""
