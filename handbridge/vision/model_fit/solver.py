@@ -64,9 +64,10 @@ def _lm_fit(
     """Levenberg-Marquardt with box bounds (projected steps) and, for ``loss_scale`` > 0,
     a Cauchy loss on the silhouette residuals (iteratively reweighted).
 
-    At most ``iters`` Jacobians; stops early when a step no longer lowers the cost by
-    1e-4 of it. Returns the parameters (21,), the rms [px] of the plain silhouette
-    residuals there and the number of residual evaluations.
+    At most ``iters`` Jacobians (the last iteration's trial steps evaluate the residuals
+    alone); stops early when a step no longer lowers the cost by 1e-4 of it. Returns the
+    parameters (21,), the rms [px] of the plain silhouette residuals there and the number
+    of residual evaluations.
     """
     n_sil = _n_silhouette(hand, views)
     m = n_sil + 21 + 15
@@ -81,7 +82,9 @@ def _lm_fit(
     lam = 1e-3
     gain = 0.0
     wts = np.ones(m)
-    for _ in range(iters):
+    for it in range(iters):
+        # the last iteration's trial steps need no Jacobian (none follows)
+        more = it < iters - 1
         if loss_scale > 0.0:
             for i in range(n_sil):
                 wts[i] = 1.0 / (1.0 + (res[i] / loss_scale) ** 2)
@@ -96,7 +99,7 @@ def _lm_fit(
                 aa[p, p] += lam * (a[p, p] + 1e-9)
             step = _solve_spd(aa, -g)
             xn = np.minimum(np.maximum(x + step, lo), hi)
-            _residuals_jacobian(xn, terms, hand, cameras, views, True, res_n, jac_n)
+            _residuals_jacobian(xn, terms, hand, cameras, views, more, res_n, jac_n)
             nfev += 1
             cn = _robust_cost(res_n, n_sil, loss_scale)
             if cn < cost:
@@ -104,7 +107,8 @@ def _lm_fit(
                 gain = cost - cn
                 x = xn
                 res[:] = res_n
-                jac[:, :] = jac_n
+                if more:
+                    jac[:, :] = jac_n
                 cost = cn
                 lam = max(lam * 0.3, 1e-7)
                 break
