@@ -335,7 +335,9 @@ def _far_starts_and_a_near_one(truth: HandPose, seed: int) -> tuple[list, list]:
 def test_spread_cold_search_goes_down_the_ranking_and_finds_the_pose() -> None:
     model = HandModel.default()
     fitter = SilhouetteFitter(
-        default_rig(), model, ModelFitConfig(cold_per_frame=2, search_rms_px=1.0, cold_screen=0)
+        default_rig(),
+        model,
+        ModelFitConfig(cold_per_frame=2, search_rms_px=1.0, cold_screen=0, cold_stop_rms_px=0.0),
     )
     truth = _pose(model)
     views = _draw(fitter, truth)
@@ -363,7 +365,9 @@ def test_cold_search_screens_its_cheapest_starts_by_a_few_iterations() -> None:
     found with one refined start per frame, and the other refined starts' poses come
     back for the size search."""
     model = HandModel.default()
-    cfg = ModelFitConfig(cold_per_frame=2, search_rms_px=1.0, cold_screen=6, screen_nfev=3)
+    cfg = ModelFitConfig(
+        cold_per_frame=2, search_rms_px=1.0, cold_screen=6, screen_nfev=3, cold_stop_rms_px=0.0
+    )
     fitter = SilhouetteFitter(default_rig(), model, cfg)
     truth = _pose(model)
     views = _draw(fitter, truth)
@@ -381,6 +385,31 @@ def test_cold_search_screens_its_cheapest_starts_by_a_few_iterations() -> None:
     assert not tried[rest.refined].any()
     with pytest.raises(ConfigError, match="cold_screen"):
         ModelFitConfig(cold_screen=-1)
+
+
+def test_cold_search_stops_at_the_first_refined_start_that_fits() -> None:
+    """A step of the spread cold search refines its ranked starts in turn and stops at
+    the first whose refined rms is within ``cold_stop_rms_px`` (polished and accepted):
+    the start near the truth, ranked first (0.40 px refined on this drawing), is the
+    only one refined, and the step returns the fit that refining all five ranked starts
+    finds, at about half the residual evaluations."""
+    model = HandModel.default()
+    truth = _pose(model)
+    poses, angles = _far_starts_and_a_near_one(truth, seed=11)
+    steps = []
+    for stop_px in (0.5, 0.0):
+        cfg = ModelFitConfig(search_rms_px=1.0, cold_stop_rms_px=stop_px)
+        fitter = SilhouetteFitter(default_rig(), model, cfg)
+        steps.append(fitter.fit_starts(_draw(fitter, truth), poses, angles))
+    stop, full = steps
+    assert list(stop.refined) == [9] and len(full.refined) == 5 and 9 in full.refined
+    assert stop.fit is not None and stop.fit.accepted and stop.others == ()
+    assert full.fit is not None and stop.fit.rms_px == pytest.approx(full.fit.rms_px)
+    assert stop.fit.nfev < 0.7 * full.fit.nfev
+    tips = model.forward(truth)[list(TIP_INDICES)]
+    assert np.median(np.linalg.norm(stop.fit.tips - tips, axis=1)) < 0.006
+    with pytest.raises(ConfigError, match="cold_stop_rms_px"):
+        ModelFitConfig(cold_stop_rms_px=-0.1)
 
 
 def _reference_half_sdf(m8: np.ndarray) -> np.ndarray:

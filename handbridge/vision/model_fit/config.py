@@ -148,10 +148,16 @@ class ColdSearchConfig:
     picks them (>= 0)."""
     screen_nfev: int = 3
     """Iterations per start of the cold search's screen (``cold_screen``) (>= 1)."""
+    cold_stop_rms_px: float = 0.2
+    """[px] a step of the spread cold search refines its ranked starts in turn and
+    stops at the first whose rms after refinement is within this and whose polished
+    fit is accepted (``max_rms_px``); 0: every ranked start is refined and the best
+    polished (>= 0)."""
 
     def __post_init__(self) -> None:
         _require(self.cold_screen >= 0, "cold_screen", ">= 0", self.cold_screen)
         _require(self.screen_nfev >= 1, "screen_nfev", ">= 1", self.screen_nfev)
+        _require(self.cold_stop_rms_px >= 0.0, "cold_stop_rms_px", ">= 0", self.cold_stop_rms_px)
         _require(self.cold_rolls >= 4, "cold_rolls", ">= 4", self.cold_rolls)
         _require(self.cold_retry >= 1, "cold_retry", ">= 1", self.cold_retry)
         _require(self.cold_recentre > 0.0, "cold_recentre", "> 0", self.cold_recentre)

@@ -432,10 +432,13 @@ class SilhouetteFitter:
         Every start not in ``exclude`` is scored by its starting silhouette cost (one
         compiled batch); the ``cold_screen`` best run ``screen_nfev`` iterations each,
         and the ``refine`` (default ``cold_per_frame``) of lowest rms after them, and
-        the start of least starting cost, are refined on (``first_nfev`` iterations, the
-        prior centred on each start; with ``cold_screen`` 0 the ``refine`` of lowest
-        starting cost are), the best of them polished (longer refinement, the finger
-        search), the others' poses returned (``ColdStep.others``). The caller keeps the
+        the start of least starting cost, are refined on in turn (``first_nfev``
+        iterations, the prior centred on each start; with ``cold_screen`` 0 the ``refine``
+        of lowest starting cost are), the best of them polished (longer refinement, the
+        finger search), the others' poses returned (``ColdStep.others``). The first start
+        whose refined rms is within ``cold_stop_rms_px`` is polished at once and, when
+        accepted, ends the step (the starts after it are not refined, nor counted as
+        tried). The caller keeps the
         indices refined and excludes them on the next frame, so successive frames go
         down the ranking instead of repeating one costly search; a start only screened
         stays in (a few iterations at a wrong hand size rank the true pose low: counted
@@ -486,25 +489,43 @@ class SilhouetteFitter:
                 ranked.insert(keep, 0)
             ranked = ranked[: keep + 1]
             refined_idx = order[np.asarray(ranked, np.intp)]
-            starts = []
-            for b in (screened[k] for k in ranked):
-                assert b is not None
-                w, qa = self._pose(b[1][None], b[2])
-                starts.append((w[0, :3, :3], w[0, :3, 3], qa[0]))
+            starts = [self._start_of(screened[k]) for k in ranked]  # type: ignore[arg-type]
         else:
             order = cand[np.argsort(cost0)[:keep]]
             refined_idx = order
             starts = [(p[i, :3, :3], p[i, :3, 3], q[i]) for i in order]
         if not starts:
             return ColdStep(None, refined_idx, (), order)
-        refined, n = self._run_each(starts, data, cfg.first_nfev, cfg.cold_tip_sigma)
-        nfev += n
+        refined: list[_Best | None] = []
+        polished: tuple[_Best, _Best] | None = None  # a refined fit and its polish
+        for start in starts:
+            b, n = self._run([start], None, data, cfg.first_nfev, cfg.cold_tip_sigma)
+            nfev += n
+            refined.append(b)
+            if b is not None and b[0] <= cfg.cold_stop_rms_px:
+                # good enough: polished, it is accepted; the rest of the ranking waits
+                # for a frame that needs it
+                done, n = self._polish(b, data)
+                nfev += n
+                polished = (b, done)
+                if done[0] <= cfg.max_rms_px:
+                    refined_idx = refined_idx[: len(refined)]
+                    break
         found = sorted((b for b in refined if b is not None), key=lambda b: b[0])
         if not found:
             return ColdStep(None, refined_idx, (), order)
-        best, n = self._polish(found[0], data)
+        if polished is not None and polished[0] is found[0]:
+            best = polished[1]
+        else:
+            best, n = self._polish(found[0], data)
+            nfev += n
         others = tuple(self._result(b, 0).pose for b in found[1:])
-        return ColdStep(self._result(best, nfev + n), refined_idx, others, order)
+        return ColdStep(self._result(best, nfev), refined_idx, others, order)
+
+    def _start_of(self, fit: _Best) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A start (rotation (3, 3), position (3,) [m], angles (20,) [rad]) at a fit."""
+        w, qa = self._pose(fit[1][None], fit[2])
+        return w[0, :3, :3], w[0, :3, 3], qa[0]
 
     def _polish(
         self,
