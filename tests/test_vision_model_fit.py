@@ -412,6 +412,28 @@ def test_cold_search_stops_at_the_first_refined_start_that_fits() -> None:
         ModelFitConfig(cold_stop_rms_px=-0.1)
 
 
+def test_cold_search_refines_nothing_when_no_start_comes_near() -> None:
+    """A step whose best screened start is still above ``cold_hopeless_px`` after the
+    screen (nine starts turned 1.5 rad and moved 3 cm from the drawn hand: > 3.5 px)
+    refines none of them and returns no fit, while its ranked starts count as tried as
+    before (the next frame goes on down the ranking); refining them anyway ends at a
+    fit rejected even as a seed of the next frame (> ``seed_rms_px``)."""
+    model = HandModel.default()
+    truth = _pose(model)
+    poses, angles = _far_starts_and_a_near_one(truth, seed=11)
+    steps = []
+    for hopeless_px in (3.5, 0.0):
+        cfg = ModelFitConfig(cold_screen=6, cold_hopeless_px=hopeless_px)
+        fitter = SilhouetteFitter(default_rig(), model, cfg)
+        steps.append(fitter.fit_starts(_draw(fitter, truth), poses[:9], angles[:9]))
+    none, full = steps
+    assert none.fit is None and none.others == ()
+    assert len(none.refined) == 5 and list(none.refined) == list(full.refined)
+    assert full.fit is not None and full.fit.rms_px > cfg.seed_rms_px
+    with pytest.raises(ConfigError, match="cold_hopeless_px"):
+        ModelFitConfig(cold_hopeless_px=-1.0)
+
+
 def _reference_half_sdf(m8: np.ndarray) -> np.ndarray:
     """The half-resolution signed distance [px] as resize + two signed distances."""
 

@@ -153,9 +153,14 @@ class ColdSearchConfig:
     stops at the first whose rms after refinement is within this and whose polished
     fit is accepted (``max_rms_px``); 0: every ranked start is refined and the best
     polished (>= 0)."""
+    cold_hopeless_px: float = 3.5
+    """[px] a step of the spread cold search whose best screened start's rms exceeds
+    this refines none and returns no fit (the starts come near no hand: one hidden,
+    merged with the other or gone); its ranked starts count as tried (0: off; >= 0)."""
 
     def __post_init__(self) -> None:
         _require(self.cold_screen >= 0, "cold_screen", ">= 0", self.cold_screen)
+        _require(self.cold_hopeless_px >= 0.0, "cold_hopeless_px", ">= 0", self.cold_hopeless_px)
         _require(self.screen_nfev >= 1, "screen_nfev", ">= 1", self.screen_nfev)
         _require(self.cold_stop_rms_px >= 0.0, "cold_stop_rms_px", ">= 0", self.cold_stop_rms_px)
         _require(self.cold_rolls >= 4, "cold_rolls", ">= 4", self.cold_rolls)

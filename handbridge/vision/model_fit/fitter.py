@@ -489,6 +489,10 @@ class SilhouetteFitter:
                 ranked.insert(keep, 0)
             ranked = ranked[: keep + 1]
             refined_idx = order[np.asarray(ranked, np.intp)]
+            if ranked and screened[ranked[0]][0] > cfg.cold_hopeless_px > 0.0:  # type: ignore[index]
+                # no start comes near the silhouettes: none is refined, the ranked ones
+                # count as tried (the next frame goes on down the ranking)
+                return ColdStep(None, refined_idx, (), order)
             starts = [self._start_of(screened[k]) for k in ranked]  # type: ignore[arg-type]
         else:
             order = cand[np.argsort(cost0)[:keep]]
