@@ -39,8 +39,10 @@ each posture's silhouette centre, `SilhouetteFitter.centre_offsets`, at the
 triangulated blob centroids) ranked by their starting cost on every
 ``screen_stride``-th contour point; the ``cold_screen`` best not yet tried run
 ``screen_nfev`` iterations each (the starting cost ranks the few starts that converge
-poorly, a few iterations well), the ``cold_per_frame`` best after them are refined
-(only these count as tried).
+poorly, a few iterations well), the ``cold_per_frame`` best after them are refined in
+turn (only these count as tried), and the step stops at the first refined within
+``cold_stop_rms_px`` (polished and accepted); when even the best screened start stays
+above ``cold_hopeless_px`` (no hand the starts come near) none is refined.
 The signed distance is sampled on a half-resolution grid (``sdf_scale``), the contour
 term at full resolution. Fits above ``max_rms_px`` are rejected (nothing output) unless
 they pass as partial fits of a hand partly hidden by an object (`SilhouetteFitter.partial`:
