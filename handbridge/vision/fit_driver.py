@@ -151,6 +151,9 @@ class FitDriver:
         self.last: HandPose | None = None
         self.last_time = -np.inf
         self.cold_tried: np.ndarray | None = None  # (K,) frame of each start's try
+        # this frame's cold search step, where it refined no start: its best screened
+        # start's rms [px] (`ColdStep.screen_px`)
+        self.cold_miss_px: float | None = None
         # this frame's cold search: the poses of its other refined starts (`ColdStep`)
         self.cold_others: tuple[HandPose, ...] = ()
         self.cold_round = 0
@@ -285,6 +288,7 @@ class FitDriver:
         recent = frame - tried < self.config.fit.cold_retry
         step = self.fitter.fit_starts(views, poses, angles, tips, measured, exclude=recent)
         self.cold_others = step.others
+        self.cold_miss_px = step.screen_px
         tried[step.refined] = frame
         recent[step.refined] = True
         self.cold_tried = tried
@@ -336,6 +340,7 @@ class FitDriver:
         cfg = self.config.fit
         self.last_fit = None
         self.cold_others = ()
+        self.cold_miss_px = None
         tips, seen, conf = est.tips, est.seen, est.confidence
         palm_bad = est.palm_confidence < 0.5 or "palm_unreliable" in est.flags
         mode = self.config.model_fit_mode

@@ -177,9 +177,12 @@ class HandTracker:
 
     @property
     def tried_rms(self) -> float | None:
-        """[px] rms of this frame's model fit, accepted or not (None: none ran)."""
-        last = self._fit.last_fit if self._fit is not None else None
-        return None if last is None else float(last[1].rms_px)
+        """[px] rms of this frame's model fit, accepted or not, or of the best start a
+        cold search step screened where it refined none (None: none ran)."""
+        if self._fit is None:
+            return None
+        last = self._fit.last_fit
+        return self._fit.cold_miss_px if last is None else float(last[1].rms_px)
 
     @property
     def views(self) -> tuple[ViewProcessor, ViewProcessor]:

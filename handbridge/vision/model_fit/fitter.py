@@ -94,12 +94,15 @@ class ColdStep(NamedTuple):
             size the least rms may be a distorted pose; a size search tries these too).
         screened: (m,) indices of the starts screened in this step (``cold_screen``;
             without a screen the starts refined).
+        screen_px: [px] the best screened start's rms where the step refined none of
+            them (``cold_hopeless_px``), else None.
     """
 
     fit: FitResult | None
     refined: np.ndarray
     others: tuple[HandPose, ...] = ()
     screened: np.ndarray = np.zeros(0, np.intp)
+    screen_px: float | None = None
 
 
 _Best = tuple[float, np.ndarray, np.ndarray]
@@ -489,10 +492,11 @@ class SilhouetteFitter:
                 ranked.insert(keep, 0)
             ranked = ranked[: keep + 1]
             refined_idx = order[np.asarray(ranked, np.intp)]
-            if ranked and screened[ranked[0]][0] > cfg.cold_hopeless_px > 0.0:  # type: ignore[index]
+            best_px = float(screened[ranked[0]][0]) if ranked else 0.0  # type: ignore[index]
+            if ranked and best_px > cfg.cold_hopeless_px > 0.0:
                 # no start comes near the silhouettes: none is refined, the ranked ones
                 # count as tried (the next frame goes on down the ranking)
-                return ColdStep(None, refined_idx, (), order)
+                return ColdStep(None, refined_idx, (), order, best_px)
             starts = [self._start_of(screened[k]) for k in ranked]  # type: ignore[arg-type]
         else:
             order = cand[np.argsort(cost0)[:keep]]
