@@ -50,6 +50,7 @@ from handbridge.vision.detector.base import (
 )
 from handbridge.vision.detector.fill_check import agrees_with_fit, consistent_tips
 from handbridge.vision.detector.fill_value import on_fit_depth
+from handbridge.vision.detector.outline_tip import outline_tips
 from handbridge.vision.detector.stereo import (
     StereoDetection,
     StereoDetectionConfig,
@@ -754,17 +755,8 @@ class DetectorFusion:
             and len(contour3d)
             and on_outline.any()
         ):
-            dip = det.keypoints[TIPS - 1]
-            finger = d - dip
-            finger /= np.maximum(np.linalg.norm(finger, axis=1, keepdims=True), 1e-9)
-            for i in np.flatnonzero(on_outline):
-                near = contour3d[np.linalg.norm(contour3d - d[i], axis=1) <= r]
-                if len(near):
-                    # only points nearer this finger's distal segment than any other's
-                    # (a neighbouring finger's outline lies within the radius too)
-                    own = np.argmin(_segment_distances(near, dip, d), axis=1) == i
-                    if own.any():
-                        value[i] = near[own][np.argmax(near[own] @ finger[i])]
+            moved_out = outline_tips(d, det.keypoints[TIPS - 1], contour3d, r, on_outline)
+            value = np.where(on_outline[:, None], moved_out, value)
         tips = np.where(fill[:, None], value, tips)
         conf = np.where(fill, conf_fill, confidence)
         src = tuple("detector" if f else s for f, s in zip(fill, source, strict=True))
@@ -777,14 +769,3 @@ class DetectorFusion:
             else:
                 self._held = None
         return Resolved(tips, conf, src, seen)
-
-
-def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N, K) distances [m] of (N, 3) points to the K segments a[k] -> b[k] (NaN: inf)."""
-    ab = b - a  # (K, 3)
-    ap = points[:, None, :] - a[None]  # (N, K, 3)
-    s = np.clip(
-        np.einsum("nkj,kj->nk", ap, ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-12), 0, 1
-    )
-    d = np.linalg.norm(ap - s[..., None] * ab[None], axis=2)
-    return np.asarray(np.nan_to_num(d, nan=np.inf))
