@@ -347,7 +347,7 @@ def test_anchors_only_unmeasured_tips_near_the_prediction() -> None:
 def test_resolve_fills_unseen_tips_and_names_the_source() -> None:
     model, _, kp = _pose()
     # an exact detector: its tips are the distal points, no offset to learn (`tip_offset`)
-    exact = FusionConfig(tip_offset=None)
+    exact = FusionConfig(tip_offset=None, outline_depth=False)
     fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model, exact)
     det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
     tips = np.full((5, 3), np.nan)
@@ -482,7 +482,7 @@ def test_tracker_with_garbage_detector_tracks_as_without() -> None:
 def test_filled_tip_moves_to_the_most_distal_contour_point_near_it() -> None:
     model, _, kp = _pose()
     # an exact detector: its tips are the distal points, no offset to learn (`tip_offset`)
-    exact = FusionConfig(tip_offset=None)
+    exact = FusionConfig(tip_offset=None, outline_depth=False)
     fusion = DetectorFusion(default_rig(), ProjectingDetector([kp]), model, exact)
     det = pair_detections(default_rig(), *[[d] for d in _views(kp)]).detection
     assert det is not None
@@ -496,6 +496,13 @@ def test_filled_tip_moves_to_the_most_distal_contour_point_near_it() -> None:
     np.testing.assert_allclose(res.tips[2], kp[12] - 0.002 * u, atol=1e-9)
     np.testing.assert_allclose(res.tips[1], kp[8], atol=1e-9)
     np.testing.assert_allclose(res.tips[3], kp[16], atol=1e-9)  # no contour near: detected
+    # by default only the outline point's depth, on the detected tip's ray (`outline_tip`)
+    fusion = DetectorFusion(
+        default_rig(), ProjectingDetector([kp]), model, FusionConfig(tip_offset=None)
+    )
+    res = fusion.resolve(det, np.full((5, 3), np.nan), seen, np.zeros(5), src, None, contour)
+    np.testing.assert_allclose(res.tips[2], kp[12] * (contour[0, 2] / kp[12, 2]), atol=1e-9)
+    np.testing.assert_allclose(res.tips[1], kp[8], atol=1e-9)
 
 
 def test_rescue_runs_once_a_frame_and_not_while_backing_off() -> None:

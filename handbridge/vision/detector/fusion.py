@@ -152,6 +152,11 @@ class FusionConfig:
     """[m] a filled tip moves to the most distal triangulated contour point along its finger
     within this distance of the detected tip (the silhouette's outline is more precise than the
     detector); 0: off."""
+    outline_depth: bool = True
+    """A filled tip with its own finger's outline within ``refine_radius`` takes only that
+    outline's depth, on its view's ray (a cap in one view: that cap, `outline_tip`), not the
+    outline point (often the finger's side); in tuning (7 capsule hands) the filled tips'
+    median 2.98 -> 2.85 mm, all reported tips' 2.01 -> 1.97; False: the outline point."""
     fill_fit_gate: float = 0.04
     """[m] on a frame whose fit was rejected, a detection whose keypoints lie farther than this
     from the rejected fit's (median over its valid keypoints, `fill_check.agrees_with_fit`)
@@ -755,7 +760,17 @@ class DetectorFusion:
             and len(contour3d)
             and on_outline.any()
         ):
-            moved_out = outline_tips(d, det.keypoints[TIPS - 1], contour3d, r, on_outline)
+            moved_out = outline_tips(
+                self.rig,
+                moved,
+                d,
+                contour3d,
+                r,
+                on_outline,
+                contours,
+                self.config.tip_cap,
+                self.config.outline_depth,
+            )
             value = np.where(on_outline[:, None], moved_out, value)
         tips = np.where(fill[:, None], value, tips)
         conf = np.where(fill, conf_fill, confidence)
