@@ -20,8 +20,9 @@ is used three ways:
   measures a tip, the contour and the fit decide;
 - fill: a tip that neither the contour nor the fit's silhouette supports takes the
   detected value (without an accepted fit moved along its finger by the user's offset,
-  `tip_offset`: the detector's tip lies short of the most distal point), moved onto its
-  own finger's triangulated outline when one lies within ``refine_radius``, or the
+  `tip_offset`: the detector's tip lies short of the most distal point), measured on its
+  cap (`tip_cap`) or given its own finger's triangulated outline's depth when that lies
+  within ``refine_radius`` (`outline_tip`), or the
   accepted fit's value when that agrees (``fill_gate``), with source ``"detector"`` and
   confidence `DETECTOR_CONFIDENCE` (`resolve`; without an accepted fit only from a
   detection near the rejected fit, `fill_check`); on the frames between runs (up to
@@ -149,9 +150,9 @@ class FusionConfig:
     seeds that frame's fit and fills that frame's tips, which a budgeted search's first frame
     (no detection yet) leaves unreported where the contour does not see them."""
     refine_radius: float = 0.012
-    """[m] a filled tip moves to the most distal triangulated contour point along its finger
-    within this distance of the detected tip (the silhouette's outline is more precise than the
-    detector); 0: off."""
+    """[m] a filled tip takes the depth of (``outline_depth``), or moves to, the most distal
+    triangulated contour point of its own finger within this distance of the detected tip (the
+    silhouette's outline is more precise than the detector); 0: off."""
     outline_depth: bool = True
     """A filled tip with its own finger's outline within ``refine_radius`` takes only that
     outline's depth, on its view's ray (a cap in one view: that cap, `outline_tip`), not the
