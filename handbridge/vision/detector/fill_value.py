@@ -25,7 +25,7 @@ from handbridge.vision.detector.stereo import StereoDetection
 _TIPS = np.array(TIP_INDICES)
 
 
-def _on_ray(rig: StereoRig, view: int, uv: np.ndarray, depth: float) -> np.ndarray:
+def point_on_ray(rig: StereoRig, view: int, uv: np.ndarray, depth: float) -> np.ndarray:
     """(3,) [m] the point of view ``view``'s ray through ``uv`` (2,) [px] at ``depth``
     [m] in that camera's frame, in the left camera frame."""
     cam = rig.left if view == 0 else rig.right
@@ -81,6 +81,6 @@ def on_fit_depth(
         if not np.isfinite(gaps).any():
             continue
         v = int(np.nanargmin(gaps))
-        tips[i] = _on_ray(rig, v, views[v][i], float(depth[v][i]))
+        tips[i] = point_on_ray(rig, v, views[v][i], float(depth[v][i]))
         placed[i] = True
     return tips, placed

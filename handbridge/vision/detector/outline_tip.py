@@ -26,9 +26,9 @@ import numpy as np
 
 from handbridge.hand import TIP_INDICES
 from handbridge.stereo import StereoRig
-from handbridge.vision.detector.fill_value import _on_ray
+from handbridge.vision.detector.fill_value import point_on_ray
 from handbridge.vision.detector.stereo import StereoDetection
-from handbridge.vision.detector.tip_cap import TipCapConfig, fit_cap
+from handbridge.vision.detector.tip_cap import TipCapConfig, contour_spacing, fit_cap
 
 _TIPS = np.array(TIP_INDICES)
 
@@ -106,24 +106,31 @@ def outline_tips(
     out = np.array(tips)
     views = (np.asarray(det.left.keypoints), np.asarray(det.right.keypoints))
     cams = (rig.left, rig.right)
+    lines = steps = None
+    if cap is not None and contours is not None and found.any():
+        lines = [np.asarray(c, dtype=np.float64).reshape(-1, 2) for c in contours]
+        steps = [contour_spacing(c) for c in lines]
     for i in np.flatnonzero(found & (tips[:, 2] > 1e-6)):
         t = _TIPS[i]
         finger = kp[t] - kp[t - 1]
         norm = float(np.linalg.norm(finger))
         depth = (float(points[i, 2]), float(rig.to_right(points[i][None])[0, 2]))
         capped = []
-        if cap is not None and contours is not None and norm > 1e-9 and min(depth) > 0:
+        if cap is not None and lines is not None and steps is not None:
             for v in (0, 1):
+                if not (norm > 1e-9 and depth[v] > 0):
+                    continue
                 c = fit_cap(
-                    np.asarray(contours[v], dtype=np.float64).reshape(-1, 2),
+                    lines[v],
                     views[v][t],
                     views[v][t] - views[v][t - 1],
                     depth[v],
                     float(cams[v].fx),
                     cap,
+                    steps[v],
                 )
                 if c is not None:
-                    centre = _on_ray(rig, v, c.centre, depth[v])
+                    centre = point_on_ray(rig, v, c.centre, depth[v])
                     capped.append(centre + c.radius * depth[v] / cams[v].fx * finger / norm)
         if capped:
             out[i] = np.mean(capped, axis=0)

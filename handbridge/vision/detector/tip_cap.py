@@ -92,7 +92,7 @@ def _circle(contour: np.ndarray, i: int, half: int) -> tuple[np.ndarray, float]:
     return centres[0], float(radii[0])
 
 
-def _spacing(contour: np.ndarray) -> float:
+def contour_spacing(contour: np.ndarray) -> float:
     """[px] the median distance between a contour's consecutive samples (0: none)."""
     if len(contour) < 2:
         return 0.0
@@ -129,7 +129,7 @@ def fit_cap(
         return None
     i = int(near[np.argmax(c[near] @ ax)])
     if step is None:
-        step = _spacing(c)
+        step = contour_spacing(c)
     if not step > 0:
         return None
     expect = config.radius_guess * focal / depth  # [px]
@@ -175,7 +175,7 @@ def cap_tips(
         return out, done
     cams = (rig.left, rig.right)
     lines = [np.asarray(c, dtype=np.float64).reshape(-1, 2) for c in contours]
-    steps = [_spacing(c) for c in lines]
+    steps = [contour_spacing(c) for c in lines]
     views = (np.asarray(det.left.keypoints), np.asarray(det.right.keypoints))
     depth = (kp[_TIPS, 2], rig.to_right(kp[_TIPS])[:, 2])
     caps: list[tuple[int, CapFit, CapFit]] = []
