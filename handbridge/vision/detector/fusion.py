@@ -20,8 +20,9 @@ is used three ways:
   measures a tip, the contour and the fit decide;
 - fill: a tip that neither the contour nor the fit's silhouette supports takes the
   detected value (without an accepted fit moved along its finger by the user's offset,
-  `tip_offset`: the detector's tip lies short of the most distal point), moved onto its
-  own finger's triangulated outline when one lies within ``refine_radius``, or the
+  `tip_offset`: the detector's tip lies short of the most distal point), measured on its
+  cap (`tip_cap`) or given its own finger's triangulated outline's depth when that lies
+  within ``refine_radius`` (`outline_tip`), or the
   accepted fit's value when that agrees (``fill_gate``), with source ``"detector"`` and
   confidence `DETECTOR_CONFIDENCE` (`resolve`; without an accepted fit only from a
   detection near the rejected fit, `fill_check`); on the frames between runs (up to
@@ -50,6 +51,7 @@ from handbridge.vision.detector.base import (
 )
 from handbridge.vision.detector.fill_check import agrees_with_fit, consistent_tips
 from handbridge.vision.detector.fill_value import on_fit_depth
+from handbridge.vision.detector.outline_tip import outline_tips
 from handbridge.vision.detector.stereo import (
     StereoDetection,
     StereoDetectionConfig,
@@ -148,9 +150,14 @@ class FusionConfig:
     seeds that frame's fit and fills that frame's tips, which a budgeted search's first frame
     (no detection yet) leaves unreported where the contour does not see them."""
     refine_radius: float = 0.012
-    """[m] a filled tip moves to the most distal triangulated contour point along its finger
-    within this distance of the detected tip (the silhouette's outline is more precise than the
-    detector); 0: off."""
+    """[m] a filled tip takes the depth of (``outline_depth``), or moves to, the most distal
+    triangulated contour point of its own finger within this distance of the detected tip (the
+    silhouette's outline is more precise than the detector); 0: off."""
+    outline_depth: bool = True
+    """A filled tip with its own finger's outline within ``refine_radius`` takes only that
+    outline's depth, on its view's ray (a cap in one view: that cap, `outline_tip`), not the
+    outline point (often the finger's side); in tuning (7 capsule hands) the filled tips'
+    median 2.98 -> 2.85 mm, all reported tips' 2.01 -> 1.97; False: the outline point."""
     fill_fit_gate: float = 0.04
     """[m] on a frame whose fit was rejected, a detection whose keypoints lie farther than this
     from the rejected fit's (median over its valid keypoints, `fill_check.agrees_with_fit`)
@@ -754,17 +761,18 @@ class DetectorFusion:
             and len(contour3d)
             and on_outline.any()
         ):
-            dip = det.keypoints[TIPS - 1]
-            finger = d - dip
-            finger /= np.maximum(np.linalg.norm(finger, axis=1, keepdims=True), 1e-9)
-            for i in np.flatnonzero(on_outline):
-                near = contour3d[np.linalg.norm(contour3d - d[i], axis=1) <= r]
-                if len(near):
-                    # only points nearer this finger's distal segment than any other's
-                    # (a neighbouring finger's outline lies within the radius too)
-                    own = np.argmin(_segment_distances(near, dip, d), axis=1) == i
-                    if own.any():
-                        value[i] = near[own][np.argmax(near[own] @ finger[i])]
+            moved_out = outline_tips(
+                self.rig,
+                moved,
+                d,
+                contour3d,
+                r,
+                on_outline,
+                contours,
+                self.config.tip_cap,
+                self.config.outline_depth,
+            )
+            value = np.where(on_outline[:, None], moved_out, value)
         tips = np.where(fill[:, None], value, tips)
         conf = np.where(fill, conf_fill, confidence)
         src = tuple("detector" if f else s for f, s in zip(fill, source, strict=True))
@@ -777,14 +785,3 @@ class DetectorFusion:
             else:
                 self._held = None
         return Resolved(tips, conf, src, seen)
-
-
-def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N, K) distances [m] of (N, 3) points to the K segments a[k] -> b[k] (NaN: inf)."""
-    ab = b - a  # (K, 3)
-    ap = points[:, None, :] - a[None]  # (N, K, 3)
-    s = np.clip(
-        np.einsum("nkj,kj->nk", ap, ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-12), 0, 1
-    )
-    d = np.linalg.norm(ap - s[..., None] * ab[None], axis=2)
-    return np.asarray(np.nan_to_num(d, nan=np.inf))
