@@ -154,6 +154,10 @@ class FitDriver:
         # this frame's cold search step, where it refined no start: its best screened
         # start's rms [px] (`ColdStep.screen_px`)
         self.cold_miss_px: float | None = None
+        # whether a cold step may refine none of its starts when even the best screens
+        # badly (`SilhouetteFitter.fit_starts`' give_up): the tracker clears it while the
+        # hand's size is still being measured
+        self.give_up = True
         # this frame's cold search: the poses of its other refined starts (`ColdStep`)
         self.cold_others: tuple[HandPose, ...] = ()
         self.cold_round = 0
@@ -286,7 +290,9 @@ class FitDriver:
             tried = np.full(len(poses), -(2**62), np.int64)
             self.cold_round = 0
         recent = frame - tried < self.config.fit.cold_retry
-        step = self.fitter.fit_starts(views, poses, angles, tips, measured, exclude=recent)
+        step = self.fitter.fit_starts(
+            views, poses, angles, tips, measured, exclude=recent, give_up=self.give_up
+        )
         self.cold_others = step.others
         self.cold_miss_px = step.screen_px
         tried[step.refined] = frame

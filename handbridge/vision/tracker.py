@@ -448,6 +448,10 @@ class HandTracker:
             self._fit.wait, held = 1, True
         if self._fit is not None and not leaving:
             t0 = time.perf_counter()
+            # while the size is unknown a cold step must refine even a poorly screened
+            # start: at the wrong size the true pose screens badly, and the size search
+            # starts from that refined fit
+            self._fit.give_up = self.sizer is None or self.sizer.known
             before = est
             est = self._fit.update(est, vl, vr, (left, right), contour3d, t, self._frames, detected)
             timings["model_fit"] = time.perf_counter() - t0

@@ -429,6 +429,7 @@ class SilhouetteFitter:
         tips_seen: ArrayLike | None = None,
         exclude: ArrayLike | None = None,
         refine: int | None = None,
+        give_up: bool = True,
     ) -> ColdStep:
         """One step of a cold search spread over frames.
 
@@ -454,6 +455,10 @@ class SilhouetteFitter:
             tips, tips_seen: measured tips as anchors (see `fit`).
             exclude: (K,) bool starts not to refine (already tried).
             refine: starts refined in this call.
+            give_up: whether a step whose best screened start stays above
+                ``cold_hopeless_px`` refines none (False: the hand's size is not known
+                yet, and at a wrong size even the true pose screens badly: its refined
+                fit is what the size search starts from).
 
         Returns:
             `ColdStep`: the best fit (None when every start is excluded), the indices
@@ -493,7 +498,7 @@ class SilhouetteFitter:
             ranked = ranked[: keep + 1]
             refined_idx = order[np.asarray(ranked, np.intp)]
             best_px = float(screened[ranked[0]][0]) if ranked else 0.0  # type: ignore[index]
-            if ranked and best_px > cfg.cold_hopeless_px > 0.0:
+            if give_up and ranked and best_px > cfg.cold_hopeless_px > 0.0:
                 # no start comes near the silhouettes: none is refined, the ranked ones
                 # count as tried (the next frame goes on down the ranking)
                 return ColdStep(None, refined_idx, (), order, best_px)
