@@ -19,7 +19,9 @@ printed. Timings on a machine shared with other work are pessimistic.
 ``--hands 2``: the two-hand loop (`handbridge.pipeline_bimanual`: both hands tracked,
 IK, the pair of robots retargeted, each hand's safety, the pair guard) on a bimanual
 render (``--sequence``, default ``wave_and_pinch``; ``--seed``), against the two-hand
-tracker alone; the goal is <= 25 ms p95 (issue 18). No memory run.
+tracker alone; the goal is <= 25 ms p95 (issue 18). Then what makes its slow frames
+slow: the stage clock (the loop's stages and the tracker's own) of the frames at or above
+the p95 latency against all frames. No memory run.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MENAGERIE_ROOT", str(ROOT.parent / "shared" / "menagerie"))
 
+from handbridge.errors import ConfigError  # noqa: E402
 from handbridge.glbackend import select_gl_backend  # noqa: E402
 
 select_gl_backend()
@@ -72,9 +75,14 @@ def stats_ms(values: np.ndarray) -> tuple[float, float]:
     return float(np.median(v)), float(np.percentile(v, 95))
 
 
-def run_timed(pipe: Any) -> tuple[np.ndarray, list[float]]:
+def run_timed(
+    pipe: Any, clocks: list[dict[str, float]] | None = None
+) -> tuple[np.ndarray, list[float]]:
     """Run ``pipe`` (a one- or two-hand pipeline) to its end: (each frame's latency [s],
-    process CPU time [s] per frame of the whole loop, simulation included)."""
+    process CPU time [s] per frame of the whole loop, simulation included). With
+    ``clocks``, each frame's stage clock is appended to it: the loop's stages and the
+    tracker's own (its ``timings``, prefixed ``track.``; a two-hand tracker's are both
+    hands' sums) [s]."""
     lat: list[float] = []
     loop_cpu: list[float] = []
     c_prev = time.process_time()
@@ -83,7 +91,48 @@ def run_timed(pipe: Any) -> tuple[np.ndarray, list[float]]:
         loop_cpu.append(c - c_prev)
         c_prev = c
         lat.append(r.latency)
+        if clocks is not None:
+            clock = {k: v for k, v in r.timings.items() if k not in ("wait", "sinks")}
+            for k, v in r.observation.timings.items():
+                if k != "total":
+                    clock[f"track.{k}"] = v
+            clocks.append(clock)
     return np.array(lat), loop_cpu
+
+
+def slow_frame_clock(
+    latencies: np.ndarray, clocks: list[dict[str, float]], q: float = 95.0
+) -> list[tuple[str, float, float]]:
+    """What makes the slow frames slow: per stage (name, mean over the frames whose
+    latency is at or above its ``q``-th percentile, mean over all frames) [s], the
+    stages ordered by how much more the slow frames spend in them. A stage a frame
+    lacks counts 0 there."""
+    lat = np.asarray(latencies, dtype=float)
+    if lat.ndim != 1 or len(lat) != len(clocks) or len(lat) == 0:
+        raise ConfigError(
+            f"latencies ({lat.shape}) and clocks ({len(clocks)} frames) must be one value "
+            "and one clock per frame, at least one frame"
+        )
+    slow = lat >= np.percentile(lat, q)
+    names = sorted({k for c in clocks for k in c})
+    table = np.array([[c.get(k, 0.0) for k in names] for c in clocks]).reshape(len(lat), -1)
+    rows = [
+        (k, float(table[slow, j].mean()), float(table[:, j].mean())) for j, k in enumerate(names)
+    ]
+    return sorted(rows, key=lambda r: r[2] - r[1])
+
+
+def print_slow_frames(latencies: np.ndarray, clocks: list[dict[str, float]], warm: int) -> None:
+    """The stage clock of the frames at or above the p95 latency (after the first
+    ``warm`` frames: the compile and track start) against all of them, in ms."""
+    rows = slow_frame_clock(latencies[warm:], clocks[warm:])
+    n = int(np.sum(latencies[warm:] >= np.percentile(latencies[warm:], 95)))
+    print(f"the p95 frames ({n} after the first {warm}): mean ms per stage, against all frames")
+    print(f"{'':<28} {'p95 frames':>10} {'all':>10} {'extra':>7}")
+    for name, slow, mean in rows:
+        if max(slow, mean) >= 5e-5:
+            extra = (slow - mean) * 1e3
+            print(f"{'  ' + name:<28} {slow * 1e3:>10.2f} {mean * 1e3:>10.2f} {extra:>7.2f}")
 
 
 def print_latency(
@@ -217,7 +266,8 @@ def bimanual(args: argparse.Namespace) -> None:
     # The chain frame -> pair command (fresh stages), with the pair simulation after it.
     loop = BimanualLoop(BimanualLoopConfig(robot=args.robot, method=method), rig)
     pipe = loop.pipeline(ping_pong(frames, args.latency_frames, fps))
-    latencies, loop_cpu = run_timed(pipe)
+    clocks: list[dict[str, float]] = []
+    latencies, loop_cpu = run_timed(pipe, clocks)
     summary = pipe.summary()
     tracked = pipe.hand_frames
     loop.close()
@@ -230,6 +280,7 @@ def bimanual(args: argparse.Namespace) -> None:
     stages = [(k, st.median, st.p95) for k, st in summary.items() if k != "latency"]
     # the first second: the tracks start and their side tests run
     print_latency(stages, tracker_wall, latencies, tracker_cpu, loop_cpu, int(fps), 25.0)
+    print_slow_frames(latencies, clocks, int(fps))
 
 
 if __name__ == "__main__":
