@@ -40,7 +40,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -248,6 +248,15 @@ def main() -> None:
         "tracker did before the estimate)",
     )
     ap.add_argument(
+        "--gate-wrist-offset",
+        type=float,
+        default=None,
+        help="the fused tracker's hand-region wrist cut this many palm lengths beyond the "
+        "detector's wrist keypoint (`HandRegionConfig.wrist_offset`; default: the tracker's): "
+        "on the capsule hand the detector's wrist lies up the palm and the cut takes the "
+        "heel of the palm, and the palm rim's wrist end with it, off the silhouette",
+    )
+    ap.add_argument(
         "--why",
         action="store_true",
         help="per sequence and tracker, why the visible tips not reported were withheld "
@@ -263,6 +272,7 @@ def main() -> None:
     from handbridge.stereo import default_rig
     from handbridge.vision import HandTracker, TrackerConfig
     from handbridge.vision.detector import make_detector
+    from handbridge.vision.hand_region import HandRegionConfig
 
     rig = default_rig()
     runners = args.runners.split(",")
@@ -291,6 +301,8 @@ def main() -> None:
         cfg = TrackerConfig(side=side, estimate_size=not args.no_estimate)  # type: ignore[arg-type]
         if (args.oracle_length or args.oracle_bones) and length is not None:
             cfg = TrackerConfig(side=side, hand_length=length)  # type: ignore[arg-type]
+        if args.gate_wrist_offset is not None:
+            cfg = replace(cfg, gate=HandRegionConfig(wrist_offset=args.gate_wrist_offset))
         model = _oracle_model(name, side, length) if args.oracle_bones else None
         if runner == "fused":
             return HandTracker(rig, cfg, model=model, detector=detector)  # type: ignore[call-arg]
