@@ -524,7 +524,7 @@ def test_cold_search_retries_a_start_after_cold_retry_frames() -> None:
     angles = np.zeros((4, 20))
     excluded = []
 
-    def fake_fit_starts(views, p, q, tips, seen, exclude=None, refine=None):  # type: ignore[no-untyped-def]
+    def fake_fit_starts(views, p, q, tips, seen, exclude=None, refine=None, give_up=True):  # type: ignore[no-untyped-def]
         ex = np.asarray(exclude, bool)
         excluded.append(ex.copy())
         return ColdStep(None, np.flatnonzero(~ex)[:1])  # "refines" the first eligible
