@@ -8,24 +8,17 @@ seen), which read as state leaking from one tracker into the next.
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 from types import ModuleType
 
 import pytest
+from conftest import load_benchmark
 
 from handbridge.errors import ConfigError
 from handbridge.render.sequences import SEQUENCES
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_hand_size.py"
-
 
 def _bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_hand_size", BENCH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("bench_hand_size")
 
 
 def test_default_run_keeps_its_seeds() -> None:

@@ -3,24 +3,17 @@ latency spend more in than the others (the two-hand loop's p95 is issue 18's goa
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
 from types import ModuleType, SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import load_benchmark
 
 from handbridge.errors import ConfigError
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_pipeline.py"
-
 
 def _bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_pipeline", BENCH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("bench_pipeline")
 
 
 def test_the_stage_of_the_slow_frames_comes_first() -> None:

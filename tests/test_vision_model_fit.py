@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -12,6 +14,7 @@ from handbridge.stereo import default_rig
 from handbridge.vision import TrackerConfig
 from handbridge.vision.model_fit import (
     MODEL_FIT_CONFIDENCE,
+    ColdStep,
     FitResult,
     ModelFitConfig,
     SilhouetteFitter,
@@ -387,6 +390,19 @@ def test_cold_search_screens_its_cheapest_starts_by_a_few_iterations() -> None:
         ModelFitConfig(cold_screen=-1)
 
 
+def _cold_steps(
+    model: HandModel, truth: HandPose, configs: list[ModelFitConfig], n: int
+) -> list[ColdStep]:
+    """One cold step per config over the first ``n`` of `_far_starts_and_a_near_one`'s
+    starts (seed 11), on the silhouettes of the hand drawn at ``truth``."""
+    poses, angles = _far_starts_and_a_near_one(truth, seed=11)
+    steps = []
+    for cfg in configs:
+        fitter = SilhouetteFitter(default_rig(), model, cfg)
+        steps.append(fitter.fit_starts(_draw(fitter, truth), poses[:n], angles[:n]))
+    return steps
+
+
 def test_cold_search_stops_at_the_first_refined_start_that_fits() -> None:
     """A step of the spread cold search refines its ranked starts in turn and stops at
     the first whose refined rms is within ``cold_stop_rms_px`` (polished and accepted):
@@ -395,13 +411,12 @@ def test_cold_search_stops_at_the_first_refined_start_that_fits() -> None:
     finds, at about half the residual evaluations."""
     model = HandModel.default()
     truth = _pose(model)
-    poses, angles = _far_starts_and_a_near_one(truth, seed=11)
-    steps = []
-    for stop_px in (0.5, 0.0):
-        cfg = ModelFitConfig(search_rms_px=1.0, cold_stop_rms_px=stop_px)
-        fitter = SilhouetteFitter(default_rig(), model, cfg)
-        steps.append(fitter.fit_starts(_draw(fitter, truth), poses, angles))
-    stop, full = steps
+    stop, full = _cold_steps(
+        model,
+        truth,
+        [ModelFitConfig(search_rms_px=1.0, cold_stop_rms_px=px) for px in (0.5, 0.0)],
+        10,
+    )
     assert list(stop.refined) == [9] and len(full.refined) == 5 and 9 in full.refined
     assert stop.fit is not None and stop.fit.accepted and stop.others == ()
     assert full.fit is not None and stop.fit.rms_px == pytest.approx(full.fit.rms_px)
@@ -420,13 +435,13 @@ def test_cold_search_refines_nothing_when_no_start_comes_near() -> None:
     fit rejected even as a seed of the next frame (> ``seed_rms_px``)."""
     model = HandModel.default()
     truth = _pose(model)
-    poses, angles = _far_starts_and_a_near_one(truth, seed=11)
-    steps = []
-    for hopeless_px in (3.5, 0.0):
-        cfg = ModelFitConfig(cold_screen=6, cold_hopeless_px=hopeless_px)
-        fitter = SilhouetteFitter(default_rig(), model, cfg)
-        steps.append(fitter.fit_starts(_draw(fitter, truth), poses[:9], angles[:9]))
-    none, full = steps
+    cfg = ModelFitConfig(cold_screen=6)
+    none, full = _cold_steps(
+        model,
+        truth,
+        [replace(cfg, cold_hopeless_px=px) for px in (3.5, 0.0)],
+        9,
+    )
     assert none.fit is None and none.others == ()
     assert len(none.refined) == 5 and list(none.refined) == list(full.refined)
     assert full.fit is not None and full.fit.rms_px > cfg.seed_rms_px
