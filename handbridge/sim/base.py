@@ -156,23 +156,35 @@ def matrix_from_pose7(pose: ArrayLike) -> np.ndarray:
     return out
 
 
-_EYE3 = np.eye(3)
-_ORTHO_TOL = 1e-6 + 1e-5 * _EYE3
-_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
-_LAST_ROW_TOL = 1e-8 + 1e-5 * _LAST_ROW
+ORTHO_TOLERANCE = 1e-6
+"""|R R^T - I| allowed per entry of a root pose's rotation block (np.allclose's atol;
+its rtol 1e-5 adds to the diagonal)."""
+
+LAST_ROW_TOLERANCE = 1e-8
+"""Allowed deviation of a root pose's last row from (0, 0, 0, 1) (np.allclose's
+defaults, as ``ORTHO_TOLERANCE``)."""
 
 
 def check_root_pose(pose: ArrayLike) -> np.ndarray:
     """A (4, 4) rigid ``root_to_world`` pose as a float array, or a `SimulationError`."""
     m = np.asarray(pose, dtype=float)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+    if m.shape != (4, 4) or not np.isfinite(m).all():
         raise SimulationError(f"base pose must be a finite (4, 4) matrix; got shape {m.shape}")
-    r = m[:3, :3]
-    # np.allclose's tolerances (atol, rtol 1e-5), without its cost (it runs every frame).
+    # It runs every frame: on Python floats, since numpy's per-call cost on 3-vectors
+    # (np.cross, np.allclose) was most of what a floating base added to a frame.
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = m.tolist()
+    diag = 1e-5 + ORTHO_TOLERANCE
+    det = (b * f - c * e) * g + (c * d - a * f) * h + (a * e - b * d) * i
     if (
-        np.any(np.abs(r @ r.T - _EYE3) > _ORTHO_TOL)
-        or float(np.dot(np.cross(r[0], r[1]), r[2])) < 0
-        or np.any(np.abs(m[3] - _LAST_ROW) > _LAST_ROW_TOL)
+        abs(a * a + b * b + c * c - 1.0) > diag
+        or abs(d * d + e * e + f * f - 1.0) > diag
+        or abs(g * g + h * h + i * i - 1.0) > diag
+        or abs(a * d + b * e + c * f) > ORTHO_TOLERANCE
+        or abs(a * g + b * h + c * i) > ORTHO_TOLERANCE
+        or abs(d * g + e * h + f * i) > ORTHO_TOLERANCE
+        or det < 0
+        or max(abs(last[0]), abs(last[1]), abs(last[2])) > LAST_ROW_TOLERANCE
+        or abs(last[3] - 1.0) > 1e-5 + LAST_ROW_TOLERANCE
     ):
         raise SimulationError("base pose is not a rigid transform (rotation block, last row)")
     return m
