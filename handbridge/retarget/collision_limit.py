@@ -120,19 +120,25 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
         )
 
     def active_rows(
-        self, data: mujoco.MjData, pairs: np.ndarray | None = None
+        self, data: mujoco.MjData, pairs: np.ndarray | None = None, out: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """The pairs within the detection distance at ``data``'s pose (after
         ``mj_kinematics`` and ``mj_comPos``; only those ``pairs`` (P,) bool marks, when
         given): (r, nv) rows ``G`` such that ``G @ dq`` is the rate at which each pair
         closes [m per unit dq], and (r,) their distances [m] (negative: penetrating).
-        mink's constraint is ``G v <= gain * (d - d_min) / dt``."""
+        mink's constraint is ``G v <= gain * (d - d_min) / dt``. With ``out`` (P, nv) the
+        rows are its first r rows and the distances a view of a buffer the next call
+        reuses (no allocation: an IK step's own buffers)."""
         model = self.model
         g1, g2 = self._filter.g1, self._filter.g2
         fromto, dist = self._fromtos, self._dists
         n = self._distances(data, pairs)
         act = self._active[:n]
-        rows = np.zeros((n, model.nv))
+        if out is None:
+            rows = np.zeros((n, model.nv))
+        else:
+            rows = out[:n]
+            rows.fill(0.0)
         joints = self._joints
         if joints.hinge_only:
             pair_rows(
@@ -158,7 +164,7 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
                     self._jac2,
                 )
                 rows[r] = -row if dist[r] >= 0 else row
-        return rows, dist[:n].copy()
+        return rows, dist[:n] if out is not None else dist[:n].copy()
 
 
 __all__ = ["BoxFilteredCollisionLimit"]

@@ -385,13 +385,14 @@ class FingertipRetargeter(Retargeter):
         d = conf.data
         nv = conf.model.nv
         radius = ik.max_step if radius is None else radius
-        err = (d.site_xpos[self._ik_sites] - self._targets_world).reshape(-1)
+        tips = d.site_xpos[self._ik_sites]
+        err = (tips - self._targets_world).reshape(-1)
         buf, joints = self._qp, self._joints
         if joints.hinge_only:
             jac = buf.jac
             jac.fill(0.0)
             site_jacobian(
-                d.site_xpos[self._ik_sites],
+                tips,
                 self._site_body,
                 joints,
                 d.xaxis,
@@ -425,11 +426,10 @@ class FingertipRetargeter(Retargeter):
             bu[:nv][held] = 0.0
         m = 0
         if self._collision_limit is not None:
-            g_rows, dist = self._collision_limit.active_rows(d, pairs)
+            _, dist = self._collision_limit.active_rows(d, pairs, a_all)
             m = len(dist)
             if m:
                 lim = self._collision_limit
-                a_all[:m] = g_rows
                 bu[nv : nv + m] = lim.gain * np.maximum(
                     dist - lim.minimum_distance_from_collisions, 0
                 )
