@@ -347,8 +347,9 @@ class FingertipRetargeter(Retargeter):
                 if radius < 0.01 * ik.max_step:  # the last accepted step says if it stalled
                     return err, step
                 continue
-            step = float(np.max(np.abs(dq)))
-            progress = float(np.max(err - new_err))
+            # Maxima of a few floats: exact in any order, and without numpy's per-call cost.
+            step = max(map(abs, dq.tolist()))
+            progress = max([a - b for a, b in zip(err.tolist(), new_err.tolist(), strict=True)])
             err = new_err
             if progress < PROGRESS_TOLERANCE:  # best effort reached (unreachable target)
                 return err, 0.0
