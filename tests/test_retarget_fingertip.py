@@ -320,6 +320,28 @@ def test_penetration_matches_mj_forward(allegro: FingertipRetargeter) -> None:
         assert allegro.guard.penetration(q) == pytest.approx(ref, abs=1e-12)
 
 
+def test_active_rows_into_a_reused_buffer_equal_fresh_ones(rng: np.random.Generator) -> None:
+    """An IK step hands its QP buffer to the collision limit: the rows written there (over
+    whatever the last step left) are the rows and distances a fresh call returns."""
+    r = build_retargeter(_config("leap", "right"))
+    assert isinstance(r, FingertipRetargeter)
+    lim = r._collision_limit
+    assert lim is not None
+    conf = r.configuration
+    buffer = np.full((len(lim.geom_id_pairs), conf.model.nv), np.nan)
+    active = 0
+    for _ in range(30):
+        conf.update(r.ik_robot.qpos_from_q(r.ik_robot.random_q(rng)))
+        rows, dist = lim.active_rows(conf.data)
+        dist = dist.copy()
+        into, dist_into = lim.active_rows(conf.data, out=buffer)
+        assert len(dist) == 0 or np.shares_memory(into, buffer)
+        np.testing.assert_array_equal(into, rows)
+        np.testing.assert_array_equal(dist_into, dist)
+        active += len(dist)
+    assert active > 0
+
+
 def test_box_filtered_collision_limit_equals_mink(rng: np.random.Generator) -> None:
     """The tighter broad phase drops only pairs that produce no constraint."""
     r = build_retargeter(_config("leap", "right"))
