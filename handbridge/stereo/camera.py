@@ -68,6 +68,30 @@ def _distort_rows(p: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return out
 
 
+@njit
+def _pinhole_pixels(X: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N, 2) [px] the pixels of points ``X`` (N, 3) [m] through a camera matrix ``K``
+    (3, 3) without distortion; NaN rows for Z <= 0 (`CameraIntrinsics.project`'s numpy
+    operations, in its order)."""
+    out = np.empty((len(X), 2))
+    for i in range(len(X)):
+        z = X[i, 2] if X[i, 2] > 0 else np.nan
+        out[i, 0] = K[0, 0] * (X[i, 0] / z) + K[0, 2]
+        out[i, 1] = K[1, 1] * (X[i, 1] / z) + K[1, 2]
+    return out
+
+
+@njit
+def _pinhole_normalized(uv: np.ndarray, k_inv: np.ndarray) -> np.ndarray:
+    """(N, 2) normalised coordinates of pixels ``uv`` (N, 2) [px] through the inverse
+    camera matrix ``k_inv`` (3, 3) (no distortion)."""
+    out = np.empty((len(uv), 2))
+    for i in range(len(uv)):
+        out[i, 0] = k_inv[0, 0] * uv[i, 0] + k_inv[0, 2]
+        out[i, 1] = k_inv[1, 1] * uv[i, 1] + k_inv[1, 2]
+    return out
+
+
 IMAGE_SIZE_RANGE: tuple[int, int] = (8, 32768)
 """Plausible image width and height [px]."""
 FOCAL_RANGE: tuple[float, float] = (0.02, 100.0)
@@ -207,9 +231,16 @@ class CameraIntrinsics:
 
     @property
     def K_inv(self) -> np.ndarray:
-        """(3, 3) inverse camera matrix [1/px]."""
-        fx, fy, cx, cy = self.fx, self.fy, self.cx, self.cy
-        return np.array([[1.0 / fx, 0.0, -cx / fx], [0.0, 1.0 / fy, -cy / fy], [0.0, 0.0, 1.0]])
+        """(3, 3) inverse camera matrix [1/px] (read-only, computed on first use)."""
+        k_inv: np.ndarray | None = self.__dict__.get("_k_inv")
+        if k_inv is None:
+            fx, fy, cx, cy = self.fx, self.fy, self.cx, self.cy
+            k_inv = np.array(
+                [[1.0 / fx, 0.0, -cx / fx], [0.0, 1.0 / fy, -cy / fy], [0.0, 0.0, 1.0]]
+            )
+            k_inv = frozen_array(k_inv, None, "K_inv")
+            object.__setattr__(self, "_k_inv", k_inv)
+        return k_inv
 
     @property
     def fov_deg(self) -> tuple[float, float]:
@@ -270,6 +301,8 @@ class CameraIntrinsics:
         """
         p = as_points(uv, 2, "uv")
         Ki = self.K_inv
+        if not undistort or not self.has_distortion:
+            return _pinhole_normalized(np.ascontiguousarray(p), Ki)
         xd = np.stack(
             [Ki[0, 0] * p[:, 0] + Ki[0, 2], Ki[1, 1] * p[:, 1] + Ki[1, 2]],
             axis=1,
@@ -327,6 +360,8 @@ class CameraIntrinsics:
             camera).
         """
         X = as_points(X_cam, 3, "X_cam")
+        if not self.has_distortion:
+            return _pinhole_pixels(np.ascontiguousarray(X), self.K)
         z = X[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = X[:, :2] / np.where(z > 0, z, np.nan)[:, None]
