@@ -171,3 +171,30 @@ def test_adaptation_rejects_masks_of_another_size() -> None:
     ok = np.ones((20, 30), bool)
     with pytest.raises(VisionError, match="differ from the image"):
         skin.update(img, np.ones((21, 30), bool), ok)
+
+
+def test_adaptive_probability_equals_the_back_projection_for_every_colour() -> None:
+    """`AdaptiveSkin.probability` (a compiled look-up per chroma value) gives
+    ``calcBackProject``'s bits on every 24-bit colour, for tables of any bin counts with
+    values off the 0..255 range and on the half steps (rounded half to even), also in a
+    non-contiguous region, and follows a replaced table."""
+    from handbridge.vision.skin import _to_space, back_project
+
+    rng = np.random.default_rng(183)
+    code = np.arange(1 << 24, dtype=np.uint32)
+    every = np.stack([code >> 16, (code >> 8) & 255, code & 255], -1).astype(np.uint8)
+    every = every.reshape(4096, 4096, 3)
+    skin = AdaptiveSkin(SkinModel.default())
+    tables = [
+        skin.lut,
+        (rng.integers(-4, 520, (64, 64)) * 0.5).astype(np.float32),
+        rng.uniform(-3.0, 300.0, (48, 40)).astype(np.float32),
+        rng.uniform(0.0, 255.0, (7, 256)).astype(np.float32),
+    ]
+    for lut in tables:
+        skin.lut = lut
+        want = back_project(_to_space(every, "ycrcb"), lut)
+        np.testing.assert_array_equal(skin.probability(every), want)
+    roi = every[1000:1170, 33:250]
+    want = back_project(_to_space(roi, "ycrcb"), tables[-1])
+    np.testing.assert_array_equal(skin.probability(roi), want)

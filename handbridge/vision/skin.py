@@ -309,6 +309,29 @@ def _masked_hists_kernel(
     return hs, hn
 
 
+def byte_table(lut: np.ndarray) -> np.ndarray:
+    """(256, 256) uint8: a (b_cr, b_cb) float32 0..255 look-up table as `back_project`
+    writes it (rounded half to even, saturated), per (Cr, Cb) value rather than bin (each
+    of b uniform bins holds 256 / b values)."""
+    b0, b1 = lut.shape
+    table = np.clip(np.rint(lut), 0, 255).astype(np.uint8)
+    values = np.arange(256)
+    return np.ascontiguousarray(table[(values * b0) >> 8][:, (values * b1) >> 8])
+
+
+@njit
+def _lookup_kernel(space_img: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """(H, W) uint8: each pixel of a YCrCb uint8 image (H, W, 3) looked up by its
+    (Cr, Cb) in ``table`` (256, 256) uint8 (`byte_table`): `back_project`'s bits at about
+    half its cost."""
+    h, w = space_img.shape[0], space_img.shape[1]
+    out = np.empty((h, w), np.uint8)
+    for i in range(h):
+        for j in range(w):
+            out[i, j] = table[space_img[i, j, 1], space_img[i, j, 2]]
+    return out
+
+
 def hysteresis(prob: np.ndarray, t_max: float, t_min: float) -> np.ndarray:
     """Pixels with P >= t_max, plus those with P >= t_min connected (8-neighbour) to one.
 
@@ -346,6 +369,8 @@ class AdaptiveSkin:
         self._non_recent: np.ndarray | None = None
         self._offline: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self.lut = model.lut
+        # (the table, it per chroma value as bytes: `byte_table`) for `probability`
+        self._table: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> None:
         """Forget the recent frames (back to the offline model)."""
@@ -359,8 +384,12 @@ class AdaptiveSkin:
         return self._skin_recent is not None
 
     def probability(self, image: np.ndarray) -> np.ndarray:
-        """(H, W) uint8 P(skin) with the current (adapted) table."""
-        return back_project(_to_space(image, self.model.colour_space), self.lut)
+        """(H, W) uint8 P(skin) with the current (adapted) table (`back_project`'s values,
+        compiled)."""
+        lut = self.lut
+        if self._table is None or self._table[0] is not lut:
+            self._table = (lut, byte_table(lut))
+        return _lookup_kernel(_to_space(image, self.model.colour_space), self._table[1])
 
     def segment(self, image: np.ndarray) -> np.ndarray:
         """(H, W) bool skin mask with hysteresis and the current table."""
