@@ -64,3 +64,42 @@ def test_pinhole_projection_and_normalisation_give_the_numpy_formulas_bits() -> 
     assert np.array_equal(cam.pixels_to_normalized(uv), want)
     assert np.array_equal(cam.pixels_to_normalized(uv[:0]), np.zeros((0, 2)))
     assert not Ki.flags.writeable and cam.K_inv is Ki  # computed once, not mutable
+
+
+def test_the_fused_arc_offsets_give_the_numpy_glues_bits() -> None:
+    """`arc_fit_offset` of a pinhole camera (one compiled call) against its rings,
+    projection and fits glued in numpy as for a distorting lens; the rings' angles are
+    numpy's."""
+    from handbridge.stereo.sphere_image import (
+        OUTLINE_POINTS,
+        _arc_circle_offsets,
+        _tangent_rings,
+        arc_fit_offset,
+        ring_angles,
+    )
+
+    angles = ring_angles()  # computed once, numpy's cosines and sines
+    t = 2.0 * np.pi * np.arange(OUTLINE_POINTS) / OUTLINE_POINTS
+    assert np.array_equal(angles, np.column_stack([np.cos(t), np.sin(t)]))
+    rng = np.random.default_rng(184)
+    cam = _turned_rig().left
+    K = cam.K
+    for trial in range(200):
+        k = trial % 7
+        c = np.column_stack([rng.normal(0.0, 0.1, (k, 2)), rng.uniform(-0.05, 0.8, k)])
+        r = rng.uniform(0.004, 0.02, k)
+        if k:
+            c[0] = [0.0, 0.0, 0.005]  # one holding the camera centre
+        d = rng.normal(size=(k, 2))
+        half = float(rng.uniform(0.3, 3.0))
+        got = arc_fit_offset(cam, c, r, d, half)
+        ring, ok = _tangent_rings(c, r, angles)
+        X = np.vstack([ring.reshape(-1, 3), np.where(ok[:, None], c, [[0.0, 0.0, 1.0]])])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = X[:, :2] / np.where(X[:, 2] > 0, X[:, 2], np.nan)[:, None]
+        uv = np.stack([K[0, 0] * xy[:, 0] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], axis=1)
+        rings = np.ascontiguousarray(uv[: k * OUTLINE_POINTS].reshape(k, OUTLINE_POINTS, 2))
+        want = _arc_circle_offsets(
+            rings, np.ascontiguousarray(uv[k * OUTLINE_POINTS :]), d, float(np.cos(half)), ok
+        )
+        assert np.array_equal(got, want, equal_nan=True), trial

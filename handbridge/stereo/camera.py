@@ -69,7 +69,7 @@ def _distort_rows(p: np.ndarray, dist: np.ndarray) -> np.ndarray:
 
 
 @njit
-def _pinhole_pixels(X: np.ndarray, K: np.ndarray) -> np.ndarray:
+def pinhole_pixels(X: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(N, 2) [px] the pixels of points ``X`` (N, 3) [m] through a camera matrix ``K``
     (3, 3) without distortion; NaN rows for Z <= 0 (`CameraIntrinsics.project`'s numpy
     operations, in its order)."""
@@ -361,7 +361,7 @@ class CameraIntrinsics:
         """
         X = as_points(X_cam, 3, "X_cam")
         if not self.has_distortion:
-            return _pinhole_pixels(np.ascontiguousarray(X), self.K)
+            return pinhole_pixels(np.ascontiguousarray(X), self.K)
         z = X[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = X[:, :2] / np.where(z > 0, z, np.nan)[:, None]
@@ -477,4 +477,11 @@ class CameraIntrinsics:
         )
 
 
-__all__ = ["DIST_LENGTHS", "FOCAL_RANGE", "IMAGE_SIZE_RANGE", "CameraIntrinsics", "as_points"]
+__all__ = [
+    "DIST_LENGTHS",
+    "FOCAL_RANGE",
+    "IMAGE_SIZE_RANGE",
+    "CameraIntrinsics",
+    "as_points",
+    "pinhole_pixels",
+]

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import CalibrationError
 from handbridge.jit import njit
-from handbridge.stereo.camera import CameraIntrinsics
+from handbridge.stereo.camera import CameraIntrinsics, pinhole_pixels
 from handbridge.stereo.rig import StereoRig
 
 OUTLINE_POINTS = 180
@@ -32,13 +32,37 @@ OUTLINE_POINTS = 180
 
 
 @njit
+def _ring_angles(n: int) -> np.ndarray:
+    """(n, 2) the cosines and sines of the angles 2 pi j / n, j = 0..n-1."""
+    out = np.empty((n, 2))
+    for j in range(n):
+        t = 2.0 * np.pi * j / n
+        out[j, 0] = np.cos(t)
+        out[j, 1] = np.sin(t)
+    return out
+
+
+_RING_ANGLES: list[np.ndarray] = []
+"""`_ring_angles` (`OUTLINE_POINTS`), once computed (`ring_angles`)."""
+
+
+def ring_angles() -> np.ndarray:
+    """(`OUTLINE_POINTS`, 2) the outline's angles' cosines and sines (computed once)."""
+    if not _RING_ANGLES:
+        _RING_ANGLES.append(_ring_angles(OUTLINE_POINTS))
+    return _RING_ANGLES[0]
+
+
+@njit
 def _tangent_rings(
-    centres: np.ndarray, radius: np.ndarray, n: int
+    centres: np.ndarray, radius: np.ndarray, angles: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(K, n, 3) points on each sphere's tangent circle (where the rays from the camera
-    centre touch it) and (K,) whether the sphere can be imaged (in front of the camera,
+    centre touch it), at the angles of ``angles`` (n, 2) (their cosines and sines:
+    `ring_angles`), and (K,) whether the sphere can be imaged (in front of the camera,
     not holding its centre); a sphere that cannot gets its centre's place, unused."""
     k = centres.shape[0]
+    n = angles.shape[0]
     ring = np.empty((k, n, 3))
     ok = np.zeros(k, dtype=np.bool_)
     for i in range(k):
@@ -61,8 +85,7 @@ def _tangent_rings(
         e1x, e1y, e1z = e1x / norm, e1y / norm, e1z / norm
         e2x, e2y, e2z = ay * e1z - az * e1y, az * e1x - ax * e1z, ax * e1y - ay * e1x
         for j in range(n):
-            t = 2.0 * np.pi * j / n
-            c, s = np.cos(t), np.sin(t)
+            c, s = angles[j, 0], angles[j, 1]
             ring[i, j, 0] = ox + rho * (c * e1x + s * e2x)
             ring[i, j, 1] = oy + rho * (c * e1y + s * e2y)
             ring[i, j, 2] = oz + rho * (c * e1z + s * e2z)
@@ -124,6 +147,29 @@ def _arc_circle_offsets(
     return out
 
 
+@njit
+def _pinhole_arc_offsets(
+    centres: np.ndarray,
+    radius: np.ndarray,
+    direction: np.ndarray,
+    K: np.ndarray,
+    cos_half: float,
+    angles: np.ndarray,
+) -> np.ndarray:
+    """`arc_fit_offset` of a camera without distortion (camera matrix ``K`` (3, 3)) in
+    one compiled call: the same rings, projection and fits as its numpy glue."""
+    k = centres.shape[0]
+    ring, ok = _tangent_rings(centres, radius, angles)
+    points = np.empty((k * OUTLINE_POINTS + k, 3))
+    points[: k * OUTLINE_POINTS] = ring.reshape(k * OUTLINE_POINTS, 3)
+    for i in range(k):  # a centre that cannot be imaged: a placeholder, unused
+        for a in range(3):
+            points[k * OUTLINE_POINTS + i, a] = centres[i, a] if ok[i] else (1.0 if a == 2 else 0.0)
+    uv = pinhole_pixels(points, K)
+    rings_uv = uv[: k * OUTLINE_POINTS].reshape(k, OUTLINE_POINTS, 2)
+    return _arc_circle_offsets(rings_uv, uv[k * OUTLINE_POINTS :].copy(), direction, cos_half, ok)
+
+
 def arc_fit_offset(
     camera: CameraIntrinsics,
     centres_cam: ArrayLike,
@@ -154,7 +200,9 @@ def arc_fit_offset(
     k = len(c)
     if k == 0:
         return np.zeros((0, 2))
-    ring, ok = _tangent_rings(c, r, OUTLINE_POINTS)
+    if not camera.has_distortion:
+        return _pinhole_arc_offsets(c, r, d2, camera.K, float(np.cos(half_arc)), ring_angles())
+    ring, ok = _tangent_rings(c, r, ring_angles())
     centres = np.where(ok[:, None], c, [[0.0, 0.0, 1.0]])
     uv = camera.project(np.vstack([ring.reshape(-1, 3), centres]))  # one lens-model pass
     uv0 = np.ascontiguousarray(uv[k * OUTLINE_POINTS :])
