@@ -103,3 +103,18 @@ def test_the_fused_arc_offsets_give_the_numpy_glues_bits() -> None:
             rings, np.ascontiguousarray(uv[k * OUTLINE_POINTS :]), d, float(np.cos(half)), ok
         )
         assert np.array_equal(got, want, equal_nan=True), trial
+
+
+def test_pinhole_midpoint_triangulation_gives_the_normalise_then_triangulate_bits() -> None:
+    from handbridge.stereo.triangulation import triangulate_midpoint
+
+    rng = np.random.default_rng(185)
+    for rig in (default_rig(), _turned_rig()):
+        for n in (0, 1, 7, 300):
+            X = np.column_stack([rng.normal(0.0, 0.15, (n, 2)), rng.uniform(0.2, 1.5, n)])
+            pl, pr = rig.project(X)
+            pl, pr = pl + rng.normal(0.0, 2.0, (n, 2)), pr + rng.normal(0.0, 2.0, (n, 2))
+            xl, xr = rig.left.pixels_to_normalized(pl), rig.right.pixels_to_normalized(pr)
+            want = triangulate_midpoint(xl, xr, rig.R, rig.T)
+            got = rig.triangulate(pl, pr, "midpoint")
+            assert np.array_equal(got, want, equal_nan=True), n

@@ -25,6 +25,7 @@ from handbridge.stereo.triangulation import (
     check_method,
     triangulate_linear,
     triangulate_midpoint,
+    triangulate_midpoint_pinhole,
 )
 from handbridge.transforms import rotation_angle_deg, transform_from
 
@@ -284,6 +285,10 @@ class StereoRig:
             xl = self.left.pixels_to_normalized(il, undistort=False)
             xr = self.right.pixels_to_normalized(ir, undistort=False)
             X = triangulate_midpoint(xl, xr, self.R, self.T)
+        elif m == "midpoint" and not (self.left.has_distortion or self.right.has_distortion):
+            X = triangulate_midpoint_pinhole(
+                pl, pr, self.left.K_inv, self.right.K_inv, self.R, self.T
+            )  # one compiled call, the same bits
         else:
             xl = self.left.pixels_to_normalized(pl)
             xr = self.right.pixels_to_normalized(pr)

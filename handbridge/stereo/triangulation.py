@@ -104,6 +104,49 @@ def triangulate_midpoint(xl: ArrayLike, xr: ArrayLike, R: ArrayLike, T: ArrayLik
     return _midpoint_kernel(np.ascontiguousarray(a), np.ascontiguousarray(b), Rm, Tv)
 
 
+def triangulate_midpoint_pinhole(
+    uv_left: np.ndarray,
+    uv_right: np.ndarray,
+    k_inv_left: np.ndarray,
+    k_inv_right: np.ndarray,
+    R: np.ndarray,
+    T: np.ndarray,
+) -> np.ndarray:
+    """`triangulate_midpoint` of pixels (N, 2) [px] of two cameras without distortion
+    (their inverse camera matrices (3, 3)), normalised and triangulated in one compiled
+    call: the same bits as normalising them first (`CameraIntrinsics.pixels_to_normalized`).
+    Rig ``X_R = R X_L + T`` (R (3, 3), T (3,) [m]); (N, 3) [m], NaN for parallel rays."""
+    return _pinhole_midpoint_kernel(
+        np.ascontiguousarray(uv_left, dtype=np.float64),
+        np.ascontiguousarray(uv_right, dtype=np.float64),
+        k_inv_left,
+        k_inv_right,
+        np.ascontiguousarray(R, dtype=np.float64),
+        np.ascontiguousarray(np.reshape(np.asarray(T, dtype=np.float64), 3)),
+    )
+
+
+@njit
+def _pinhole_midpoint_kernel(
+    uv_l: np.ndarray,
+    uv_r: np.ndarray,
+    ki_l: np.ndarray,
+    ki_r: np.ndarray,
+    R: np.ndarray,
+    T: np.ndarray,
+) -> np.ndarray:
+    """`_midpoint_kernel` of pixels normalised through ``ki_l`` / ``ki_r`` (3, 3)."""
+    n = len(uv_l)
+    a = np.empty((n, 2))
+    b = np.empty((n, 2))
+    for i in range(n):
+        a[i, 0] = ki_l[0, 0] * uv_l[i, 0] + ki_l[0, 2]
+        a[i, 1] = ki_l[1, 1] * uv_l[i, 1] + ki_l[1, 2]
+        b[i, 0] = ki_r[0, 0] * uv_r[i, 0] + ki_r[0, 2]
+        b[i, 1] = ki_r[1, 1] * uv_r[i, 1] + ki_r[1, 2]
+    return _midpoint_kernel(a, b, R, T)
+
+
 @njit
 def _midpoint_kernel(a: np.ndarray, b: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Midpoints (N, 3) [m] of the common perpendiculars of the rays through normalised
@@ -146,4 +189,5 @@ __all__ = [
     "check_method",
     "triangulate_linear",
     "triangulate_midpoint",
+    "triangulate_midpoint_pinhole",
 ]
