@@ -189,3 +189,24 @@ def test_compiled_detector_equals_the_numpy_reference(
 def _ref_k_curvature(p: np.ndarray, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     cos, cross = _ref_per_scale(p, ks)
     return cos.min(axis=0), (cross > 0).all(axis=0)
+
+
+def test_largest_contour_reads_a_bool_mask_in_place_as_its_bytes() -> None:
+    """A C-contiguous bool mask is traced through its own bytes (no copy): the same
+    chain as its uint8 copy and as a strided view's, the mask left unchanged."""
+    from handbridge.vision.contours import largest_contour
+
+    rng = np.random.default_rng(186)
+    for _ in range(20):
+        mask = np.zeros((90, 120), bool)
+        for _ in range(3):
+            cx, cy, r = rng.integers(15, 105), rng.integers(15, 75), rng.integers(4, 20)
+            yy, xx = np.ogrid[:90, :120]
+            mask |= (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
+        before = mask.copy()
+        got = largest_contour(mask)
+        np.testing.assert_array_equal(mask, before)
+        np.testing.assert_array_equal(got, largest_contour(mask.astype(np.uint8)))
+        wide = np.zeros((90, 240), bool)
+        wide[:, ::2] = mask
+        np.testing.assert_array_equal(got, largest_contour(wide[:, ::2]))

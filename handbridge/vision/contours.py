@@ -32,7 +32,11 @@ def largest_contour(mask: np.ndarray) -> np.ndarray:
 
     Oriented with positive signed area; empty (0, 2) when the mask is empty.
     """
-    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    mask = np.asarray(mask)
+    if mask.dtype == np.bool_ and mask.flags.c_contiguous:
+        m = mask.view(np.uint8)  # the same 0/1 bytes, no copy (findContours only reads)
+    else:
+        m = np.ascontiguousarray(mask, dtype=np.uint8)
     cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not cs:
         return np.zeros((0, 2))
