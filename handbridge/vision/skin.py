@@ -2,7 +2,8 @@
 
 Thesis 4.3 / 5.2. Two colour histograms are counted offline from labelled images, one of
 skin pixels and one of the rest; Bayes' rule turns them into P(skin | colour), stored as a
-look-up table that OpenCV's back-projection applies to an image. Hysteresis keeps pixels
+look-up table that a compiled per-pixel look-up applies to an image's YCrCb (the values of
+OpenCV's back-projection, at about half its cost). Hysteresis keeps pixels
 with P >= ``t_max`` (certainly skin) and those with P >= ``t_min`` connected to one.
 Online adaptation blends the offline histograms with histograms of the last frames'
 segmented hand (skin) and its surroundings (not skin), so a slow illumination drift is
@@ -313,10 +314,23 @@ def byte_table(lut: np.ndarray) -> np.ndarray:
     """(256, 256) uint8: a (b_cr, b_cb) float32 0..255 look-up table as `back_project`
     writes it (rounded half to even, saturated), per (Cr, Cb) value rather than bin (each
     of b uniform bins holds 256 / b values)."""
+    return _byte_table_kernel(np.ascontiguousarray(lut, dtype=np.float32))
+
+
+@njit
+def _byte_table_kernel(lut: np.ndarray) -> np.ndarray:
+    """`byte_table` compiled (a numpy expansion of the bins costs ~3x more)."""
     b0, b1 = lut.shape
-    table = np.clip(np.rint(lut), 0, 255).astype(np.uint8)
-    values = np.arange(256)
-    return np.ascontiguousarray(table[(values * b0) >> 8][:, (values * b1) >> 8])
+    small = np.empty((b0, b1), np.uint8)
+    for a in range(b0):
+        for c in range(b1):
+            small[a, c] = min(max(np.rint(lut[a, c]), 0.0), 255.0)
+    out = np.empty((256, 256), np.uint8)
+    for a in range(256):
+        row = (a * b0) >> 8
+        for c in range(256):
+            out[a, c] = small[row, (c * b1) >> 8]
+    return out
 
 
 @njit
