@@ -2,7 +2,8 @@
 
 Thesis 4.3 / 5.2. Two colour histograms are counted offline from labelled images, one of
 skin pixels and one of the rest; Bayes' rule turns them into P(skin | colour), stored as a
-look-up table that OpenCV's back-projection applies to an image. Hysteresis keeps pixels
+look-up table that a compiled per-pixel look-up applies to an image's YCrCb (the values of
+OpenCV's back-projection, at about half its cost). Hysteresis keeps pixels
 with P >= ``t_max`` (certainly skin) and those with P >= ``t_min`` connected to one.
 Online adaptation blends the offline histograms with histograms of the last frames'
 segmented hand (skin) and its surroundings (not skin), so a slow illumination drift is
@@ -309,6 +310,42 @@ def _masked_hists_kernel(
     return hs, hn
 
 
+def byte_table(lut: np.ndarray) -> np.ndarray:
+    """(256, 256) uint8: a (b_cr, b_cb) float32 0..255 look-up table as `back_project`
+    writes it (rounded half to even, saturated), per (Cr, Cb) value rather than bin (each
+    of b uniform bins holds 256 / b values)."""
+    return _byte_table_kernel(np.ascontiguousarray(lut, dtype=np.float32))
+
+
+@njit
+def _byte_table_kernel(lut: np.ndarray) -> np.ndarray:
+    """`byte_table` compiled (a numpy expansion of the bins costs ~3x more)."""
+    b0, b1 = lut.shape
+    small = np.empty((b0, b1), np.uint8)
+    for a in range(b0):
+        for c in range(b1):
+            small[a, c] = min(max(np.rint(lut[a, c]), 0.0), 255.0)
+    out = np.empty((256, 256), np.uint8)
+    for a in range(256):
+        row = (a * b0) >> 8
+        for c in range(256):
+            out[a, c] = small[row, (c * b1) >> 8]
+    return out
+
+
+@njit
+def _lookup_kernel(space_img: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """(H, W) uint8: each pixel of a YCrCb uint8 image (H, W, 3) looked up by its
+    (Cr, Cb) in ``table`` (256, 256) uint8 (`byte_table`): `back_project`'s bits at about
+    half its cost."""
+    h, w = space_img.shape[0], space_img.shape[1]
+    out = np.empty((h, w), np.uint8)
+    for i in range(h):
+        for j in range(w):
+            out[i, j] = table[space_img[i, j, 1], space_img[i, j, 2]]
+    return out
+
+
 def hysteresis(prob: np.ndarray, t_max: float, t_min: float) -> np.ndarray:
     """Pixels with P >= t_max, plus those with P >= t_min connected (8-neighbour) to one.
 
@@ -346,6 +383,8 @@ class AdaptiveSkin:
         self._non_recent: np.ndarray | None = None
         self._offline: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self.lut = model.lut
+        # (the table, it per chroma value as bytes: `byte_table`) for `probability`
+        self._table: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self) -> None:
         """Forget the recent frames (back to the offline model)."""
@@ -359,8 +398,12 @@ class AdaptiveSkin:
         return self._skin_recent is not None
 
     def probability(self, image: np.ndarray) -> np.ndarray:
-        """(H, W) uint8 P(skin) with the current (adapted) table."""
-        return back_project(_to_space(image, self.model.colour_space), self.lut)
+        """(H, W) uint8 P(skin) with the current (adapted) table (`back_project`'s values,
+        compiled)."""
+        lut = self.lut
+        if self._table is None or self._table[0] is not lut:
+            self._table = (lut, byte_table(lut))
+        return _lookup_kernel(_to_space(image, self.model.colour_space), self._table[1])
 
     def segment(self, image: np.ndarray) -> np.ndarray:
         """(H, W) bool skin mask with hysteresis and the current table."""
