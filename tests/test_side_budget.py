@@ -80,3 +80,16 @@ def test_settled_only_where_no_remaining_cost_changes_the_verdict_or_its_frame()
                     got = outcome(own[: k + 1] + list(own_tail), other[:k] + list(tail))
                     assert got == want and got[0] == "own", (own, other, k, tail, own_tail)
     assert checked > 20
+
+
+def test_a_test_the_early_rule_ends_now_as_own_skips_the_spare_fit() -> None:
+    """The own model fitted at 0.12 px on both of the first two frames, the spare
+    rejected on the first (cost 1): on the second frame the early rule says "own" whatever
+    the spare's fit costs (0.24 < 0.3 x 1), so it is settled, although the final rule's
+    "own" (the spare at least 0.6 x the own's largest, 0.6 x 2.24) would not be."""
+    test = SideTest((None, None), frames=4, ratio=0.6, miss_cost=1.0, early=2)  # type: ignore[arg-type]
+    assert settled(test, 1, 0.24, 1.0, 1)
+    # the spare's fit could still make it "other" or undecided: not settled
+    assert not settled(test, 1, 0.24, 0.7, 1)
+    # the first frame: the early rule does not apply yet, the final one may yet be "other"
+    assert not settled(test, 0, 0.12, 0.0, 1)

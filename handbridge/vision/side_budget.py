@@ -52,17 +52,23 @@ def settled(test: SideTest, count: int, own_now: float, other_known: float, unkn
     """Whether a side test whose ``count`` frames so far, with this one, cost its own model
     ``own_now`` and the spare ``other_known`` plus ``unknown`` fits of any cost in
     [0, ``miss_cost``] (this frame's among them), ends ``"own"`` at the same frame whatever
-    those and the remaining frames' costs: the final rule's "own" for every outcome, the
+    those and the remaining frames' costs: the early rule's "own" on this frame for every
+    outcome (the test ends here), or else the final rule's "own" for every outcome, the
     early rule's "other" never, and its "own" either now for every outcome or never."""
     m, n, ratio = float(test.miss_cost), int(test.frames), float(test.ratio)
     k = count + 1  # frames counted after this one
     if k > n:
         return False
+    clear = 0.5 * ratio
+    first = max(k, min(test.early, n))  # the counts the early rule applies at
+    if first == k < n and own_now < clear * other_known:
+        # the early rule's "own" on this frame whatever this spare fit costs (the
+        # spare's least cost already exceeds the own's over half ``ratio``): the test
+        # ends now, so the final rule never applies
+        return True
     own_max = own_now + m * (n - k)  # the own model's cost at the end, at most
     if other_known < ratio * own_max:  # "other" (or undecided) remains possible
         return False
-    clear = 0.5 * ratio
-    first = max(k, min(test.early, n))  # the counts the early rule applies at
     if first > n - 1:
         return True
     # the early "own": at every count from this one on, never (the spare's cost at its
