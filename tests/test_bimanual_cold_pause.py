@@ -116,3 +116,25 @@ def _cold_steps_once(tracker: BimanualTracker, hands: list[Any], k: int) -> list
     tracker._recorded.clear()  # type: ignore[attr-defined]
     tracker.observe(_frame(k, hands))
     return [list(tracker._recorded)]  # type: ignore[attr-defined]
+
+
+def test_a_side_test_spare_waits_after_its_own_far_miss() -> None:
+    """A still skin ellipse, far from 1 px on: the new track's spare (the other side's
+    model) runs a cold step on the first frame and misses by far; with its pause it
+    waits on the next frame its step is due (frame 2), without it searches again. The
+    test ends the same ("own": neither model fits), on the same frame."""
+    still = [None, (-0.15, 0.01, 0.52)]
+    near = ColdPauseConfig(miss_px=1.0)
+    runs = {}
+    for on in (True, False):
+        tracker = BimanualTracker(RIG, BimanualConfig(cold_pause=near, spare_pause=on))
+        steps = _cold_steps(tracker, still, 6)
+        runs[on] = [f.count("spare") for f in steps]
+        assert tracker.slots[1].tracked and not any(tracker.sides.running)
+        assert tracker.conflict is False
+    assert runs[True] == [1, 0, 0, 0, 0, 0], runs
+    assert runs[False][0] == 1 and sum(runs[False]) >= 2, runs
+    paused = BimanualTracker(RIG, BimanualConfig(cold_pause=near))
+    _cold_steps(paused, still, 6)
+    assert paused.sides.pause is not None and paused.sides.pause.skipped == [0, 1]
+    assert BimanualTracker(RIG, BimanualConfig(spare_pause=False)).sides.pause is None

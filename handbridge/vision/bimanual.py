@@ -34,9 +34,10 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    thread of its own) on frames where no view adapts the shared skin model; a lost
    hand's cold search step waits after a far miss while its blobs stay put
    (`cold_pause`: merged with or cut by the other hand, they do not show it as one
-   hand); a palm further than the hand's length from its blobs, or jumped from its
-   prediction, is not this hand this frame; of two palms
-   within ``min_separation`` (two fits of one hand) the one further from its own
+   hand), and so does a side test's spare after its own far miss; a palm further
+   than the hand's length from its blobs, or jumped from its prediction, is not this
+   hand this frame; of two palms within ``min_separation`` (two fits of one hand) the
+   one further from its own
    prediction is dropped; a palm the model fit did not confirm is not reported (held:
    its blobs keep its identity), as it may lie on the other hand, unless the other
    hand's fit was accepted, neither hand's blobs are shared and the palms lie
@@ -144,7 +145,11 @@ class BimanualTracker:
             HandTracker(rig, replace(cfg.tracker, side=s), model=models[i], views=left.views)
             for i, s in enumerate(HAND_SIDES)
         )
-        self.sides = SideTest((spares[0], spares[1]), cfg.side_frames)
+        # the spares' cold search waits after a far miss too (`SideTest`'s pause)
+        spare_pause = (
+            None if cfg.cold_pause is None or not cfg.spare_pause else ColdPause(cfg.cold_pause)
+        )
+        self.sides = SideTest((spares[0], spares[1]), cfg.side_frames, pause=spare_pause)
         self.spare_budget = SpareBudget()  # spare fits a settled side test skips
         # a lost hand's cold search waiting for its blobs to change (`cold_pause`)
         self.cold_pause = None if cfg.cold_pause is None else ColdPause(cfg.cold_pause)
@@ -458,7 +463,9 @@ class BimanualTracker:
             cold=job.cold,
         )
         if not self.spare_budget.skip(self.sides, s, tr):  # a settled test fits no spare
-            self.sides.measure(s, tr, left, right, (bl, br), idx, t, job.flags, job.exclude)
+            self.sides.measure(
+                s, tr, left, right, (bl, br), idx, t, job.flags, job.exclude, c.centre
+            )
         if self._off(s, o, c, job.new, t):
             # the hand's palm left its blobs or jumped from its prediction (a fit to a
             # sliver of a hidden hand, or to the other hand's blob): not this hand
@@ -762,10 +769,11 @@ class BimanualTracker:
         self._clear_pauses()  # both trackers start over
 
     def _clear_pauses(self) -> None:
-        """Neither hand's cold search waits (`cold_pause`)."""
-        if self.cold_pause is not None:
-            self.cold_pause.clear(0)
-            self.cold_pause.clear(1)
+        """Neither hand's cold search waits (`cold_pause`), nor either spare's."""
+        for pause in (self.cold_pause, self.sides.pause):
+            if pause is not None:
+                pause.clear(0)
+                pause.clear(1)
 
     def summary(self) -> dict[str, Any]:
         """Frames each hand was measured in, and which hands never appeared."""

@@ -68,6 +68,10 @@ class BimanualConfig:
     cold_pause: ColdPauseConfig | None = field(default_factory=ColdPauseConfig)
     """A lost hand's cold search waits after a far miss while its blobs stay put
     (`cold_pause`); None: never."""
+    spare_pause: bool = True
+    """A side test's spare (the other side's model, `side_test`) waits likewise after its
+    own cold step's far miss while the blobs stay put (a frame it waits costs the test's
+    ``miss_cost``, as a rejected fit); False (or ``cold_pause`` None): it searches on."""
     group_per_hand: bool = True
     """Each skin part cut off a hand by an object joins the nearest hand blob that
     reaches it (`part_groups`), not the largest: two hands holding one bar keep their

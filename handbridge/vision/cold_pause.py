@@ -12,8 +12,11 @@ hand's blobs moved (the hands parting, the blob pair changing). So after a step 
 misses by ``miss_px`` the hand's search waits until its blob pair's centre has moved
 ``moved`` from where that step ran, or for ``frames`` frames at most; a nearer miss or an
 accepted fit never waits. The search resumes where it was (a frame it waits runs no step
-and counts none of its rounds). The side test's spare
-(`side_test`) is not held: a hand on the wrong side's model may miss by far too.
+and counts none of its rounds). A side test's spare (`side_test`, the other side's
+model) has a pause of its own, on its own misses: the own model's far miss does not
+hold it (a hand of the other side misses the own model by far), the spare's does (on
+the tuning renders, seeds 31-33, no spare cold step after its own far miss on blobs
+that stayed put was accepted).
 """
 
 from __future__ import annotations

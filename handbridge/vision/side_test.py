@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 
 from handbridge.vision.blobs import Blob
+from handbridge.vision.cold_pause import ColdPause
 from handbridge.vision.tracker import HandTracker
 
 Verdict = Literal["own", "other"]
@@ -49,6 +50,9 @@ class SideTest:
             exceeds this.
         early: frames after which a clear case (costs apart by half ``ratio``) is
             decided (``frames`` or more: never early).
+        pause: the spares' cold search waits after a far miss while the hand's blobs
+            stay put (`cold_pause`, as a lost hand's own search: a frame it waits costs
+            ``miss_cost``, as a rejected fit), or None: never.
     """
 
     def __init__(
@@ -59,6 +63,7 @@ class SideTest:
         miss_cost: float = 1.0,
         side_sure: float = 0.8,
         early: int = 2,
+        pause: ColdPause | None = None,
     ) -> None:
         self.spares = spares
         self.frames = frames
@@ -66,6 +71,7 @@ class SideTest:
         self.miss_cost = miss_cost
         self.side_sure = side_sure
         self.early = early
+        self.pause = pause
         self.cost = np.zeros((2, 2))  # [slot, own / other]
         self.votes = np.zeros((2, 2), int)  # [slot, own / other]: detector votes
         self.count = [0, 0]
@@ -79,6 +85,8 @@ class SideTest:
         self.count[s] = 0
         self.running[s] = self.frames > 0
         self.spares[1 - s].forget()
+        if self.pause is not None:
+            self.pause.clear(s)
 
     def stop(self, s: int) -> None:
         """Slot ``s``'s test ends (its track ended, or its side was decided)."""
@@ -99,12 +107,14 @@ class SideTest:
         t: float,
         flags: tuple[str, ...],
         exclude: tuple[np.ndarray | None, np.ndarray | None],
+        centre: np.ndarray | None = None,
     ) -> None:
         """One frame of slot ``s``'s test, after its tracker ``own`` measured the hand
         on ``blobs`` (left, right): the detector's vote when it ran this frame and is
         sure, else the spare tracker measures the same blobs (``exclude``: the other
-        hand's pixels per view) and both fits' costs add up. Nothing when the slot's
-        test is not running."""
+        hand's pixels per view; ``centre``: (3,) [m] their triangulated centre, for the
+        spare's cold pause) and both fits' costs add up. Nothing when the slot's test
+        is not running."""
         if not self.running[s]:
             return
         side = self.detected_side(s, own)
@@ -112,9 +122,26 @@ class SideTest:
             self.votes[s, 0 if side == own.config.side else 1] += 1
             self.count[s] += 1
             return
-        self.spare(s).measure(
-            left, right, blobs[0], blobs[1], index, t, flags, {}, exclude=exclude, adapt=False
+        spare, pause = self.spare(s), self.pause
+        due = pause is not None and centre is not None and spare.cold_due(t)
+        cold = not (
+            due and pause is not None and centre is not None and pause.waits(s, due, centre)
         )
+        spare.measure(
+            left,
+            right,
+            blobs[0],
+            blobs[1],
+            index,
+            t,
+            flags,
+            {},
+            exclude=exclude,
+            adapt=False,
+            cold=cold,
+        )
+        if due and cold and pause is not None and centre is not None:
+            pause.ran(s, spare.tried_rms, centre)
         self.add(s, own)
 
     def detected_side(self, s: int, own: HandTracker) -> str | None:
