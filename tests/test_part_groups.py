@@ -81,3 +81,21 @@ def test_a_part_joins_the_nearest_root_that_takes_it() -> None:
     assert group_by_hand(parts, 1000.0, lambda i, j: i == 0 and j in (2, 3)) == [[0, 2, 3]]
     # too small to be a root: parts only
     assert group_by_hand(parts, 1e6, joins) == []
+
+
+def test_a_piece_beside_a_root_that_does_not_take_it_goes_to_no_other_root() -> None:
+    """A fingertip split off the right-hand blob by a sliver of background (4 px between
+    the boxes, no object: that root does not take it) is not the far hand's, though an
+    object lies between it and that hand (before, the far hand took it, and its
+    silhouette spanned both hands); 40 px away it still goes to the next nearest."""
+    far = _blob(0, 0, 120, 140)  # the other hand's blob, the larger
+    near = _blob(240, 30, 84, 104)
+    piece = _blob(220, 30, 16, 16)  # 4 px left of ``near``
+    assert part_gap(near, piece)[0] == 4.0
+
+    def joins(i: int, j: int) -> bool:  # an object lies only between it and the far root
+        return (i, j) == (0, 2)
+
+    assert group_by_hand([far, near, piece], 1000.0, joins) == []
+    apart = _blob(180, 30, 16, 16)  # 44 px left of ``near``: not its piece
+    assert group_by_hand([far, near, apart], 1000.0, joins) == [[0, 2]]

@@ -14,6 +14,12 @@ the groups are the greedy ones.
 Nearness is the gap between the part's box and the root's box (a finger below a palm
 lies within the palm's columns: its gap is the bar's width; below the other palm it is
 the distance across), ties (both boxes overlapped along one axis) by centroid distance.
+A part whose box lies within ``TOUCH_PX`` of a root that does not take it (nothing but
+a sliver of shadow or background between them, no object: a piece of that hand, a
+fingertip split off its blob) goes to no other root: with two hands in view, the
+other hand across an object would take it, and its silhouette would hold a piece of
+this one (on the tuning renders the far hand's warm fit then missed by 18-25 px on
+every other frame, a cold step refitting it between).
 Units: pixels.
 """
 
@@ -24,6 +30,10 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from handbridge.vision.blobs import Blob
+
+TOUCH_PX = 8.0
+"""[px] a part whose box lies this near a root's box that does not take it is no other
+root's (a piece of that hand: `group_by_hand`)."""
 
 
 def group_by_hand(
@@ -40,14 +50,21 @@ def group_by_hand(
     Returns:
         Index lists, one per root with at least one part: ``[root, part, ...]``. A part
         goes to the nearest root (`part_gap`) among the earlier, larger ones that are
-        roots and take it; a part no root takes is a root itself when it is large
+        roots and take it, unless a nearer one within ``TOUCH_PX`` does not take it
+        (a piece of that hand); a part no root takes is a root itself when it is large
         enough.
     """
     roots: list[int] = []
     members: dict[int, list[int]] = {}
     for j, b in enumerate(parts):
         near = sorted((part_gap(parts[i], b), i) for i in roots)
-        owner = next((i for _, i in near if joins(i, j)), None)
+        owner = None
+        for gap, i in near:
+            if joins(i, j):
+                owner = i
+                break
+            if gap[0] <= TOUCH_PX:  # beside a root that does not take it: its piece
+                break
         if owner is not None:
             members[owner].append(j)
         elif b.area >= min_root:
