@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from handbridge.vision.bimanual_config import BimanualConfig
@@ -159,17 +160,28 @@ def split_wide(
     return bool(cuts)
 
 
+EXCLUDE_GROW = 1
+"""[detection-scale px] the other hand's pixels grow this far into the cells that are not
+this hand's (`exclusion`): its edge at full resolution spills past its cells at the
+detection scale, and the skin left there would join this hand's silhouette as slivers
+cut off by an object (the excluded pixels look like one); 0: not grown."""
+
+
 def exclusion(
     view: ViewHands, mine: int, other: int | None, config: TrackerConfig, size: tuple[int, int]
 ) -> np.ndarray | None:
     """(H, W) bool: the other hand's pixels of one view (its blob, or its share of a
-    split blob), or None when there is none (``size``: the image's (W, H) [px])."""
+    split blob, grown by ``EXCLUDE_GROW`` into cells not this hand's), or None when
+    there is none (``size``: the image's (W, H) [px])."""
     if view.labels is None:
         return None
     small: np.ndarray | None = None
     if mine in view.split:  # the other share of this hand's split blob
         owner, who = view.split[mine]
         small = owner == 1 - who
+        own = owner == who
+    else:
+        own = view.labels == view.blobs[mine].label
     if other is not None and other in view.split and mine not in view.split:
         owner, who = view.split[other]
         small = owner == who
@@ -180,6 +192,10 @@ def exclusion(
             small = theirs if small is None else small | theirs
     if small is None or not small.any():
         return None
+    if EXCLUDE_GROW > 0:
+        k = 2 * EXCLUDE_GROW + 1
+        grown = cv2.dilate(small.view(np.uint8), np.ones((k, k), np.uint8)).view(bool)
+        small = small | (grown & ~own)
     return full_mask(small, config.detect_scale, size)
 
 
