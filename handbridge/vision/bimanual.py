@@ -31,7 +31,7 @@ Per frame, in the order `BimanualTracker.observe` runs them:
 4. each hand measured by its own `HandTracker` (its model of its side, its filters and
    model fit) on its blobs, the other hand's pixels excluded from its region (in the
    model fit they count as occluder), the two hands at once (the right one in a
-   thread of its own) on frames where no view adapts the shared skin model; a lost
+   thread of its own: ``threads``), the shared skin model adapted after both; a lost
    hand's cold search step waits after a far miss while its blobs stay put
    (`cold_pause`: merged with or cut by the other hand, they do not show it as one
    hand); a palm further than the hand's length from its blobs, or jumped from its
@@ -52,7 +52,6 @@ Hand 0 is the user's left hand, hand 1 the right. The tracker never reads
 
 from __future__ import annotations
 
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import fields, replace
@@ -105,10 +104,9 @@ class BimanualTracker:
             ``hand_length``), each of its side.
         detector: a learned keypoint detector to fuse (one per hand's tracker), or None.
         threads: measure the second hand in a thread of its own while the first is
-            measured (frames where neither adapts the skin model, without a detector):
-            the same outputs. Off by default: on a 2-core machine the whole loop
-            (`benchmarks/bench_pipeline.py --hands 2`) took ~14 ms more CPU a frame with
-            it (median latency 23 -> 33 ms), the tracker alone no less wall time.
+            measured (frames without a detector): the same outputs, in less wall time
+            where a second core is free (the kernels, OpenCV and most numpy work release
+            the GIL). The two-hand loop turns it on (`BimanualLoopConfig.threads`).
 
     Raises:
         ConfigError: a model of the wrong side.
@@ -169,17 +167,20 @@ class BimanualTracker:
         self._kept = [False, False]
         # each slot's frames in a row measured on its blobs without a hand (`_barren_pair`)
         self._barren = [0, 0]
-        # the second hand's thread (`_measure_hand`); the trackers' views are shared, so
-        # setting their tip radius and using it is locked
+        # the second hand's thread (`_measure_hand`)
         self._pool = ThreadPoolExecutor(1, "bimanual-hand") if threads else None
-        lock = threading.Lock()
-        for tr in (*self.trackers, *spares):
-            tr.view_lock = lock
 
     @property
     def models(self) -> tuple[HandModel, HandModel]:
         """The left and the right hand's models."""
         return (self.trackers[0].model, self.trackers[1].model)
+
+    def close(self) -> None:
+        """Stop the second hand's thread (``threads``): the hands are measured one after
+        the other from now on (the same outputs). Idempotent."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
 
     def reset(self) -> None:
         """Forget both hands' tracks, filters, fits and the skin adaptation."""
@@ -292,23 +293,25 @@ class BimanualTracker:
             due, pause = tr.cold_due(t), self.cold_pause
             cold = pause is None or new[s] or not pause.waits(s, due, c.centre)
             jobs.append(_HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold))
-        frame_in = _FrameIn(left, right, idx, t, adapt)
-        # the two hands at once where neither adapts the shared skin model (the one
-        # state of the views they would both write; the tip radius is locked): not
-        # allowed to, or a frame neither view adapts on (`HandTracker.measure`, step 9);
-        # and no detector (one instance for both) runs: the model fits release the GIL
-        every = self.config.tracker.adapt_every
-        turn = any((self._frames - k) % every == 0 for k in (0, 1))
-        together = self._pool is not None and len(jobs) == 2 and not (adapt and turn)
+        frame_in = _FrameIn(left, right, idx, t)
+        # the two hands at once where no detector (one instance for both) runs: both
+        # measure on the skin model as the frame found it (the one state of the views
+        # they would both write: it adapts after both, in slot order)
+        together = self._pool is not None and len(jobs) == 2
         if together and all(tr.fusion is None for tr in self.trackers):
             later = self._pool.submit(self._measure_hand, frame_in, jobs[1])  # type: ignore[union-attr]
             try:
                 first = self._measure_hand(frame_in, jobs[0])
             finally:
                 second = later.result()
-            results = [first, second]
+            raws = [first, second]
         else:
-            results = [self._measure_hand(frame_in, job) for job in jobs]
+            raws = [self._measure_hand(frame_in, job) for job in jobs]
+        results = []
+        for job, (raw, off) in zip(jobs, raws, strict=True):
+            if adapt:  # the skin model from each hand's measurement, as it measured it
+                self.trackers[job.slot].adapt_skin(raw)
+            results.append(None if off else raw)
         for job, o in zip(jobs, results, strict=True):
             if self.cold_pause is not None and job.cold_run:
                 self.cold_pause.ran(job.slot, self.trackers[job.slot].tried_rms, job.cand.centre)
@@ -436,10 +439,11 @@ class BimanualTracker:
         timings["total"] = time.perf_counter() - t_start
         return BimanualObservation(idx, t, (hands[0], hands[1]), HAND_SIDES, (), timings)
 
-    def _measure_hand(self, frame: _FrameIn, job: _HandJob) -> HandObservation | None:
+    def _measure_hand(self, frame: _FrameIn, job: _HandJob) -> tuple[HandObservation, bool]:
         """Slot ``job.slot``'s hand measured by its tracker on its blobs (and by its
-        side test's spare); None when the palm is not on its blobs (`_off`). Touches
-        only that slot's tracker, spare, test and budget: the two slots may run at once."""
+        side test's spare), the skin model not adapted yet; and whether the palm is not
+        on its blobs (`_off`: the observation is not this hand's). Touches only that
+        slot's tracker, spare, test and budget: the two slots may run at once."""
         s, c, (bl, br) = job.slot, job.cand, job.blobs
         tr, slot = self.trackers[s], self.slots[s]
         left, right, idx, t = frame.left, frame.right, frame.idx, frame.t
@@ -453,7 +457,7 @@ class BimanualTracker:
             job.flags,
             {},
             exclude=job.exclude,
-            adapt=frame.adapt,
+            adapt=False,
             track_id=slot.track_id,
             cold=job.cold,
         )
@@ -464,8 +468,8 @@ class BimanualTracker:
             # sliver of a hidden hand, or to the other hand's blob): not this hand
             # this frame; its fit starts over
             tr.forget()
-            return None
-        return o
+            return o, True
+        return o, False
 
     def _new_hands(
         self,
@@ -779,14 +783,12 @@ class BimanualTracker:
 
 
 class _FrameIn(NamedTuple):
-    """This frame's checked images, index, time [s] and whether the hands may adapt the
-    skin model (`may_adapt`)."""
+    """This frame's checked images, index and time [s]."""
 
     left: np.ndarray
     right: np.ndarray
     idx: int
     t: float
-    adapt: bool
 
 
 class _HandJob(NamedTuple):

@@ -29,7 +29,6 @@ The tracker never reads ``frame.truth``. Bad images raise `VisionError`; losing 
 from __future__ import annotations
 
 import time
-from contextlib import AbstractContextManager, nullcontext
 from dataclasses import replace
 
 import numpy as np
@@ -137,9 +136,6 @@ class HandTracker:
         else:
             self.skin = (views[0].skin, views[1].skin)
         self._views = views
-        # held while this tracker sets the views' tip radius and uses it (views shared
-        # with a tracker measuring in another thread: `BimanualTracker`)
-        self.view_lock: AbstractContextManager[object] = nullcontext()
         # the last measured frame's views (region, mask, contour, tips), or None
         self.last_views: tuple[View, View] | None = None
         self.blobs = StereoBlobTracker(cfg.tracking)
@@ -204,9 +200,8 @@ class HandTracker:
             )
         self.model = model
         tip_radius = float(np.asarray(model.finger_radii, dtype=np.float64).max())
-        with self.view_lock:
-            for view in self._views:
-                view.set_tip_radius(tip_radius)
+        for view in self._views:
+            view.set_tip_radius(tip_radius)
         self._association = TipAssociation(self.rig, model, self.config)
         self._palm = PalmSolver(model, self.config)
         if self._fit is not None:
@@ -360,7 +355,8 @@ class HandTracker:
                 (another hand's), or None.
             gates: per view, the hand region that gated this frame's blobs
                 (`TrackerConfig.gate`), or None.
-            adapt: allow this frame's skin adaptation from this hand.
+            adapt: allow this frame's skin adaptation from this hand (False: the
+                caller may adapt it after, `adapt_skin`).
             track_id: the observation's track id (default: the blob tracker's).
             cold: allow a cold search step of the model fit this frame (False: it
                 waits this frame and goes on from where it was on the next).
@@ -377,12 +373,10 @@ class HandTracker:
         # 3. the hand's region, contour and fingertip candidates in each image
         t0 = time.perf_counter()
         tip_radius = float(np.asarray(self.model.finger_radii, dtype=np.float64).max())
-        with self.view_lock:  # shared views hold the last hand's radius
-            for view in self._views:
-                view.set_tip_radius(tip_radius)
-            vl = self._views[0].region(left, blob_l, depth, exclude[0], gates[0])
-            vr = self._views[1].region(right, blob_r, depth, exclude[1], gates[1])
-            on_rim = self._views[0].palm_rim(vl, depth)  # palm rim samples of the contour
+        # (this hand's radius: the views may be shared with a tracker of another size)
+        vl = self._views[0].region(left, blob_l, depth, exclude[0], gates[0], tip_radius)
+        vr = self._views[1].region(right, blob_r, depth, exclude[1], gates[1], tip_radius)
+        on_rim = self._views[0].palm_rim(vl, depth, tip_radius)  # palm rim samples
         self.last_views = (vl, vr)
         timings["contours_tips"] = time.perf_counter() - t0
         if vl.leaving or vr.leaving:
@@ -516,18 +510,7 @@ class HandTracker:
             sources = res.source
         timings["total"] = time.perf_counter() - t_start
 
-        # 9. skin adaptation, from a confidently tracked hand only (a wrong region
-        # learnt as skin would spread); the left view adapts on every adapt_every-th
-        # frame, the right one a frame later (with adapt_every >= 2 no frame pays both)
-        confident = est.palm_confidence >= 0.5 and not leaving and int(est.seen.sum()) >= 3
-        turn = [k for k in (0, 1) if (self._frames - k) % cfg.adapt_every == 0]
-        if cfg.adapt and adapt and confident and turn:
-            t0 = time.perf_counter()
-            for k in turn:
-                self._views[k].adapt(vl if k == 0 else vr)
-            timings["adapt"] = time.perf_counter() - t0
-            timings["total"] = time.perf_counter() - t_start
-        return HandObservation(
+        obs = HandObservation(
             index=idx,
             timestamp=t,
             has_hand=bool(np.isfinite(est.palm_pose).all()),
@@ -546,6 +529,28 @@ class HandTracker:
             timings=timings,
             tips_source=sources,
         )
+        if adapt:  # 9. the skin model adapted from this hand
+            self.adapt_skin(obs)
+        return obs
+
+    def adapt_skin(self, obs: HandObservation) -> None:
+        """Step 9 of `measure` for its observation ``obs`` of this frame (`measure` with
+        ``adapt=False`` leaves it to the caller: two hands' trackers sharing the views
+        both measure first): the skin model adapts from a confidently tracked hand only
+        (a wrong region learnt as skin would spread); the left view on every
+        ``adapt_every``-th frame, the right one a frame later (with ``adapt_every`` >= 2
+        no frame pays both)."""
+        cfg, views = self.config, self.last_views
+        leaving = "leaving_view" in obs.flags
+        confident = obs.palm_confidence >= 0.5 and not leaving and int(obs.tips_seen.sum()) >= 3
+        turn = [k for k in (0, 1) if (self._frames - k) % cfg.adapt_every == 0]
+        if cfg.adapt and confident and turn and views is not None:
+            t0 = time.perf_counter()
+            for k in turn:
+                self._views[k].adapt(views[k])
+            spent = time.perf_counter() - t0
+            obs.timings["adapt"] = spent
+            obs.timings["total"] = obs.timings.get("total", 0.0) + spent
 
     def _regions(self, t: float) -> tuple[HandRegion | None, HandRegion | None]:
         """This frame's hand region of each view (``TrackerConfig.gate``), or Nones: the

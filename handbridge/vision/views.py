@@ -277,13 +277,15 @@ class ViewProcessor:
         depth: float,
         exclude: np.ndarray | None = None,
         gate: HandRegion | None = None,
+        tip_radius: float | None = None,
     ) -> View:
         """The hand in ``blob``'s region at full resolution: mask, parts, contour and
         fingertip candidates (``depth`` [m]: the hand's, for the tip radius in px);
         ``exclude`` (H, W) bool: pixels that are not this hand's (another hand's); with
         a ``gate``, skin outside that hand region does not count when the hand's skin
         spills out of it (`hand_region.spills`) or the skin of this frame's blobs did
-        (the view's ``gate`` says whether it cut)."""
+        (the view's ``gate`` says whether it cut); ``tip_radius`` [m]: the hand's largest
+        fingertip radius (None: the processor's; hands of two sizes share a processor)."""
         cfg = self.config
         h, w = image.shape[:2]
         group = self._grouped.get(blob.bbox)
@@ -362,7 +364,8 @@ class ViewProcessor:
         contour = resample_count(contour, cfg.contour_points)
         perim = float(np.hypot(*np.diff(np.vstack([contour, contour[:1]]), axis=0).T).sum())
         step = perim / len(contour)
-        r_px = self._focal * self._tip_radius / max(depth, 0.05)
+        radius = self._tip_radius if tip_radius is None else tip_radius
+        r_px = self._focal * radius / max(depth, 0.05)
         return View(
             blob=blob,
             mask=hand,
@@ -377,12 +380,14 @@ class ViewProcessor:
             slivers=sl_mask,
         )
 
-    def palm_rim(self, view: View, depth: float) -> np.ndarray:
-        """(N,) bool: contour samples on the palm (fingers cut away by an opening)."""
+    def palm_rim(self, view: View, depth: float, tip_radius: float | None = None) -> np.ndarray:
+        """(N,) bool: contour samples on the palm (fingers cut away by an opening;
+        ``tip_radius`` as in `region`)."""
         if view.mask is None or len(view.contour) == 0:
             return np.zeros(len(view.contour), bool)
         # fingers are at most ~2 tip radii wide: an opening twice that wide removes them
-        rad = max(int(np.rint(1.4 * self._focal * self._tip_radius / max(depth, 0.05))), 2)
+        radius = self._tip_radius if tip_radius is None else tip_radius
+        rad = max(int(np.rint(1.4 * self._focal * radius / max(depth, 0.05))), 2)
         small = view.mask[::2, ::2].astype(np.uint8)
         rs = max(rad // 2, 1)
         palm = cv2.morphologyEx(small, cv2.MORPH_OPEN, self._kernel(rs))
