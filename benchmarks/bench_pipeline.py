@@ -21,12 +21,14 @@ IK, the pair of robots retargeted, each hand's safety, the pair guard) on a bima
 render (``--sequence``, default ``wave_and_pinch``; ``--seed``), against the two-hand
 tracker alone; the goal is <= 25 ms p95 (issue 18). Then what makes its slow frames
 slow: the stage clock (the loop's stages and the tracker's own) of the frames at or above
-the p95 latency against all frames. No memory run.
+the p95 latency against all frames. No memory run. ``--threads off``: the two hands
+measured one after the other (the loop measures the second in a thread of its own).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import resource
 import sys
@@ -180,6 +182,12 @@ def main() -> None:
     parser.add_argument("--hands", type=int, choices=(1, 2), default=1)
     parser.add_argument("--seed", type=int, default=14, help="bimanual render seed (--hands 2)")
     parser.add_argument("--robot", default="allegro", help="robot pair (--hands 2)")
+    parser.add_argument(
+        "--threads",
+        choices=("on", "off"),
+        default="on",
+        help="--hands 2: the second hand measured in a thread of its own (the loop's default)",
+    )
     args = parser.parse_args()
     if args.hands == 2:
         bimanual(args)
@@ -255,7 +263,9 @@ def bimanual(args: argparse.Namespace) -> None:
     w, h = frames[0].left.shape[1], frames[0].left.shape[0]
     method = args.method
     # Baseline: the two-hand tracker alone, same frames, same process.
-    loop = BimanualLoop(BimanualLoopConfig(robot=args.robot, method=method, simulate=False), rig)
+    threads = args.threads == "on"
+    config = BimanualLoopConfig(robot=args.robot, method=method, threads=threads)
+    loop = BimanualLoop(dataclasses.replace(config, simulate=False), rig)
     tracker_wall, tracker_cpu = [], []
     for f in frames:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -264,7 +274,7 @@ def bimanual(args: argparse.Namespace) -> None:
         tracker_cpu.append(time.process_time() - c0)
     loop.close()
     # The chain frame -> pair command (fresh stages), with the pair simulation after it.
-    loop = BimanualLoop(BimanualLoopConfig(robot=args.robot, method=method), rig)
+    loop = BimanualLoop(config, rig)
     pipe = loop.pipeline(ping_pong(frames, args.latency_frames, fps))
     clocks: list[dict[str, float]] = []
     latencies, loop_cpu = run_timed(pipe, clocks)
@@ -274,7 +284,8 @@ def bimanual(args: argparse.Namespace) -> None:
     print(
         f"two-hand end-to-end latency, frame arrival -> pair command ({args.robot} pair), "
         f"{w}x{h}, {args.latency_frames} frames ({len(frames)} rendered {sequence} seed "
-        f"{args.seed}, played forward and back), method {method}; hands tracked L/R "
+        f"{args.seed}, played forward and back), method {method}, threads {args.threads}; "
+        f"hands tracked L/R "
         f"{tracked[0]}/{tracked[1]}"
     )
     stages = [(k, st.median, st.p95) for k, st in summary.items() if k != "latency"]

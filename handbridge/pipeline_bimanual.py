@@ -83,6 +83,10 @@ class BimanualLoopConfig(LoopRecord):
     """How each wrist drives its robot's floating base (map, limits)."""
     frame_time: float | None = None
     """Simulated time per frame [s]; None: 1/30 s."""
+    threads: bool = True
+    """Measure the second hand in a thread of its own while the first is measured
+    (`BimanualTracker` ``threads``): the same outputs, in less wall time where a second
+    core is free."""
 
     def __post_init__(self) -> None:
         if self.method not in MATCH_METHODS:
@@ -94,6 +98,10 @@ class BimanualLoopConfig(LoopRecord):
     def _own_fields(cls, data: dict[str, Any]) -> dict[str, Any]:
         if "safety" in data and data["safety"] is None:
             raise ConfigError("two-hand loop config safety must be an object, got None")
+        if "threads" in data and not isinstance(data["threads"], bool):
+            raise ConfigError(
+                f"two-hand loop config threads must be true or false, got {data['threads']!r}"
+            )
         return data
 
 
@@ -150,7 +158,9 @@ class BimanualLoop:
         self.config = config
         self.rig = default_rig() if rig is None else rig
         tracker_cfg = TrackerConfig(method=config.method, hand_length=config.hand_length)
-        self.tracker = BimanualTracker(self.rig, BimanualConfig(tracker=tracker_cfg))
+        self.tracker = BimanualTracker(
+            self.rig, BimanualConfig(tracker=tracker_cfg), threads=config.threads
+        )
         self.ik = HandIK(HandModel.default(side="right", hand_length=config.hand_length))
         configs = pair_configs(config.robot, config.robot_left)
         self.pair = PairRetargeter(configs, config.retarget, config.wrist.workspace)
@@ -212,7 +222,8 @@ class BimanualLoop:
         }
 
     def close(self) -> None:
-        """Release the simulation's renderers."""
+        """Release the simulation's renderers and the tracker's thread."""
+        self.tracker.close()
         if self.simulation is not None:
             self.simulation.close()
 

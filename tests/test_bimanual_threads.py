@@ -2,7 +2,7 @@
 thread of its own on every frame both hands are measured, skin adaptation frames
 included (the shared skin model adapts after both hands measured, in slot order), with
 the same outputs as one after the other; the two hands' regions found at the same time
-(each with its own tip radius, no lock)."""
+(each with its own tip radius, no lock); the two-hand loop measures them so by default."""
 
 from __future__ import annotations
 
@@ -10,9 +10,12 @@ import threading
 from typing import Any
 
 import numpy as np
+import pytest
 from test_bimanual import RIG, _frame
 
+from handbridge.errors import ConfigError
 from handbridge.hand import HandModel
+from handbridge.pipeline_bimanual import BimanualLoopConfig
 from handbridge.render import BimanualConfig as RenderConfig
 from handbridge.render import BimanualSource
 from handbridge.vision.bimanual import BimanualTracker
@@ -181,6 +184,17 @@ def test_a_tracker_adapting_later_leaves_the_skin_as_measure_would() -> None:
 
 def _outputs_one(h: Any) -> tuple[Any, ...]:
     return (h.has_hand, h.flags, np.asarray(h.palm_pose).tobytes(), h.tips.tobytes())
+
+
+def test_the_two_hand_loop_measures_the_hands_at_once_by_default() -> None:
+    """`BimanualLoopConfig.threads` is on by default, read back from its record, and
+    refused when not a bool."""
+    assert BimanualLoopConfig().threads is True
+    off = BimanualLoopConfig(threads=False)
+    assert BimanualLoopConfig.from_record(off.to_record()) == off
+    assert BimanualLoopConfig.from_record({}).threads is True
+    with pytest.raises(ConfigError, match="threads"):
+        BimanualLoopConfig.from_record({"threads": "yes"})
 
 
 def test_a_closed_tracker_measures_the_hands_one_after_the_other() -> None:
