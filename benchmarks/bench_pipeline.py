@@ -21,8 +21,8 @@ IK, the pair of robots retargeted, each hand's safety, the pair guard) on a bima
 render (``--sequence``, default ``wave_and_pinch``; ``--seed``), against the two-hand
 tracker alone; the goal is <= 25 ms p95 (issue 18). Then what makes its slow frames
 slow: the stage clock (the loop's stages and the tracker's own) of the frames at or above
-the p95 latency against all frames. No memory run. ``--threads off``: the two hands
-measured one after the other (the loop measures the second in a thread of its own).
+the p95 latency against all frames. No memory run. ``--threads on``: the second hand
+measured in a thread of its own (`BimanualLoopConfig.threads`; the same outputs).
 """
 
 from __future__ import annotations
@@ -185,8 +185,8 @@ def main() -> None:
     parser.add_argument(
         "--threads",
         choices=("on", "off"),
-        default="on",
-        help="--hands 2: the second hand measured in a thread of its own (the loop's default)",
+        default="off",
+        help="--hands 2: the second hand measured in a thread of its own (BimanualLoopConfig)",
     )
     args = parser.parse_args()
     if args.hands == 2:

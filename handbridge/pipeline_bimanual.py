@@ -83,10 +83,12 @@ class BimanualLoopConfig(LoopRecord):
     """How each wrist drives its robot's floating base (map, limits)."""
     frame_time: float | None = None
     """Simulated time per frame [s]; None: 1/30 s."""
-    threads: bool = True
+    threads: bool = False
     """Measure the second hand in a thread of its own while the first is measured
-    (`BimanualTracker` ``threads``): the same outputs, in less wall time where a second
-    core is free."""
+    (`BimanualTracker` ``threads``): the same outputs and process CPU time; the wall
+    time gains only where a second core is free (on the loaded 2-core machine, 6-16
+    processes wanting the cores, `benchmarks/bench_pipeline.py --hands 2` found no
+    consistent gain either way)."""
 
     def __post_init__(self) -> None:
         if self.method not in MATCH_METHODS:

@@ -2,7 +2,7 @@
 thread of its own on every frame both hands are measured, skin adaptation frames
 included (the shared skin model adapts after both hands measured, in slot order), with
 the same outputs as one after the other; the two hands' regions found at the same time
-(each with its own tip radius, no lock); the two-hand loop measures them so by default."""
+(each with its own tip radius, no lock); the two-hand loop's config switches it."""
 
 from __future__ import annotations
 
@@ -186,13 +186,13 @@ def _outputs_one(h: Any) -> tuple[Any, ...]:
     return (h.has_hand, h.flags, np.asarray(h.palm_pose).tobytes(), h.tips.tobytes())
 
 
-def test_the_two_hand_loop_measures_the_hands_at_once_by_default() -> None:
-    """`BimanualLoopConfig.threads` is on by default, read back from its record, and
+def test_the_two_hand_loop_config_says_whether_the_hands_are_measured_at_once() -> None:
+    """`BimanualLoopConfig.threads` (off by default) is read back from its record, and
     refused when not a bool."""
-    assert BimanualLoopConfig().threads is True
-    off = BimanualLoopConfig(threads=False)
-    assert BimanualLoopConfig.from_record(off.to_record()) == off
-    assert BimanualLoopConfig.from_record({}).threads is True
+    assert BimanualLoopConfig().threads is False
+    on = BimanualLoopConfig(threads=True)
+    assert BimanualLoopConfig.from_record(on.to_record()) == on
+    assert BimanualLoopConfig.from_record({}).threads is False
     with pytest.raises(ConfigError, match="threads"):
         BimanualLoopConfig.from_record({"threads": "yes"})
 

@@ -106,7 +106,7 @@ class BimanualTracker:
         threads: measure the second hand in a thread of its own while the first is
             measured (frames without a detector): the same outputs, in less wall time
             where a second core is free (the kernels, OpenCV and most numpy work release
-            the GIL). The two-hand loop turns it on (`BimanualLoopConfig.threads`).
+            the GIL). In the two-hand loop: `BimanualLoopConfig.threads`.
 
     Raises:
         ConfigError: a model of the wrong side.
