@@ -132,13 +132,6 @@ class GraspConfig:
     ring and little finger rolled the ball out of the palm before its thumb arrived)."""
     wait_max: float = 0.4
     """[s] the longest the fingers wait for the thumb in one grasp."""
-    hold_turn: bool = True
-    """While the grasp lasts (`grasp_fingers` engaged), the floating base's target keeps
-    the orientation it had when the grasp began, turned about the palm: the palm still
-    follows the human's, its turn does not. The tracked wrist tilts by up to 6 deg in the
-    frames the fingers curl round an object (the hand model's palm pose fits a hand whose
-    outline changes), and Shadow's fingers, swung with it, knocked the ball or the
-    cylinder out of the closing hand; a human does not turn the hand while grasping."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -300,7 +293,6 @@ class GraspController:
         when the hand pressed on the table harder than `GraspConfig.press_force`, kept
         until the target rises above it; None: free."""
         self._sent: np.ndarray | None = None
-        self._turn: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forget the history; every finger released, no offsets."""
@@ -317,7 +309,6 @@ class GraspController:
             self.retargeter.palm_shift = np.zeros(3)
         self.press_floor = None
         self._sent = None
-        self._turn = None
 
     @property
     def engaged(self) -> tuple[str, ...]:
@@ -509,8 +500,6 @@ class GraspController:
         closes on the object the fingers hold, as a hand pulls it into the palm; and held
         no lower than a floor while the hand presses on the table (see `press_floor`)."""
         out = np.array(root_to_world, dtype=float)
-        if self.settings.hold_turn:
-            out = self._held_turn(out)
         if self.palm_offset > 0.0:
             rot = self.simulation.data.xmat[self._palm].reshape(3, 3)
             out[:3, 3] += self.palm_offset * (rot @ self._volar)
@@ -524,25 +513,6 @@ class GraspController:
             self.press_floor = z if self.press_floor is None else max(self.press_floor, z)
         if self.press_floor is not None:
             out[2, 3] = max(out[2, 3], self.press_floor)
-        return out
-
-    def _held_turn(self, target: np.ndarray) -> np.ndarray:
-        """``target`` (4, 4) turned, about the palm, to the orientation it had when the
-        grasp began, while the grasp lasts (`GraspConfig.hold_turn`)."""
-        if not self._grasping():
-            self._turn = None
-            return target
-        d = self.simulation.data
-        root = self.simulation.base_pose()
-        if self._turn is None:
-            self._turn = target[:3, :3].copy()
-        rot_root = np.empty(9)
-        mujoco.mju_quat2Mat(rot_root, root[3:])
-        palm_in_root = rot_root.reshape(3, 3).T @ (d.xpos[self._palm] - root[:3])
-        palm = target[:3, :3] @ palm_in_root + target[:3, 3]
-        out = target.copy()
-        out[:3, :3] = self._turn
-        out[:3, 3] = palm - self._turn @ palm_in_root
         return out
 
     def scene_force(self) -> float:
