@@ -49,6 +49,7 @@ from handbridge.vision.model_fit.residuals import (
 )
 from handbridge.vision.model_fit.silhouette import Silhouette, sample_sdf
 from handbridge.vision.model_fit.solver import _lm_fit
+from handbridge.vision.model_fit.variant_costs import _finger_variant_costs
 
 MODEL_FIT_CONFIDENCE: float = 0.5
 """tips_confidence of a tip (and palm_confidence of a palm) taken from the model fit."""
@@ -725,15 +726,21 @@ class SilhouetteFitter:
         _, x, r0 = best
         variants = self._variants()
         xs = [x[None]]
-        for cols, grid in variants:
+        fingers = [np.full(1, -1)]  # which finger each vector varies (-1: none)
+        for f, (cols, grid) in enumerate(variants):
             v = np.repeat(x[None], len(grid), axis=0)
             v[:, cols] = grid
             xs.append(v)
+            fingers.append(np.full(len(grid), f))
         xb = np.ascontiguousarray(np.concatenate(xs))
         terms = self._terms(r0, x.copy(), data.tips, data.tips_seen, sig)
         kv = fit_views(self._screening(data.views))
         loss = self.config.loss_scale_px
-        cost = _silhouette_costs(xb, loss, terms, self._hand, self._cameras, kv)
+        # the variants share all but one finger: that finger's residuals are evaluated,
+        # the rest reused (the same costs as `_silhouette_costs`)
+        cost = _finger_variant_costs(
+            x, xb, np.concatenate(fingers), loss, terms, self._hand, self._cameras, kv
+        )
         x_new = x.copy()
         k = 1
         changed = False
