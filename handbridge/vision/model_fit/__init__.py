@@ -27,34 +27,35 @@ The solver is a small Levenberg-Marquardt with box bounds on the angles, compile
 numba (`handbridge.jit.njit`): one kernel returns the residuals and their Jacobian
 (analytic in the image terms, forward differences of the cheap model geometry), so a
 warm-started fit of ``max_nfev`` iterations costs well under a millisecond. A warm fit
-still above ``search_rms_px`` tries a grid of angles finger by finger (fixes e.g. a thumb
-caught on the wrong side); above ``restart_rms_px`` a cold retry follows: the generic
-postures (`SilhouetteFitter.hypotheses`: four flexions, three of them also with the
-thumb opposed) at the start and at its half turn about the hand's long axis, ranked by
-their starting cost, ``cold_per_frame`` refined. Without a previous fit, `fit_starts`
-runs one step of a cold search spread over frames: the caller's starts (the tracker's:
-last fit, IK of its tips, palm estimate and turns of it, ``cold_rolls`` turns about the
-blob's long axis both ways and the other axis-aligned orientations of the blob frame,
-each posture's silhouette centre, `SilhouetteFitter.centre_offsets`, at the
-triangulated blob centroids) ranked by their starting cost on every
-``screen_stride``-th contour point; the ``cold_screen`` best not yet tried run
-``screen_nfev`` iterations each (the starting cost ranks the few starts that converge
-poorly, a few iterations well), the ``cold_per_frame`` best after them are refined in
-turn (only these count as tried), and the step stops at the first refined within
-``cold_stop_rms_px`` (polished and accepted); when even the best screened start stays
-above ``cold_hopeless_px`` (no hand the starts come near) none is refined.
-The signed distance is sampled on a half-resolution grid (``sdf_scale``), the contour
-term at full resolution. Fits above ``max_rms_px`` are rejected (nothing output) unless
-they pass as partial fits of a hand partly hidden by an object (`SilhouetteFitter.partial`:
-rms within ``partial_rms_px``, the palm's contour points fitted, the triangulated contour
-on the model's surface): then only the palm and the fingers whose own contour points fit
-are used. Beside an object a fitted tip counts as seen only where it forms the hand's
-own outline and the triangulated contour agrees (`SilhouetteFitter.tip_evidence`). The
-capsule geometry follows the hand model (the same keypoints, ``finger_radii``,
-``palm_half_thickness``); segment radii use the renderer's documented ratios as plain
-numbers (the vision stage never imports the renderer). A `FitShape` takes the user's
-own outline: finger radii and the palm's margin scaled, the palm's width at the wrist
-(`handbridge.vision.hand_shape` measures it online).
+still above ``search_rms_px`` tries a grid of angles finger by finger (fixes e.g. a
+thumb caught on the wrong side); above ``restart_rms_px`` a cold retry follows: the
+generic postures (`SilhouetteFitter.hypotheses`: four flexions, three of them also with
+the thumb opposed) at the start and at its half turn about the hand's long axis, ranked
+by their starting cost, up to ``cold_per_frame`` refined in turn (stopping at the first
+within ``restart_stop_rms_px``), the best polished where it beats the warm fit. Without
+a previous fit, `fit_starts` runs one step of a cold search spread over frames: the
+caller's starts (the tracker's: last fit, IK of its tips, palm estimate and turns of it,
+``cold_rolls`` turns about the blob's long axis both ways and the other axis-aligned
+orientations of the blob frame, each posture's silhouette centre,
+`SilhouetteFitter.centre_offsets`, at the triangulated blob centroids) ranked by their
+starting cost on every ``screen_stride``-th contour point; the ``cold_screen`` best not
+yet tried run ``screen_nfev`` iterations each (the starting cost ranks the few starts
+that converge poorly, a few iterations well), the ``cold_per_frame`` best after them are
+refined in turn (only these count as tried), and the step stops at the first refined
+within ``cold_stop_rms_px`` (polished and accepted); when even the best screened start
+stays above ``cold_hopeless_px`` (no hand the starts come near) none is refined. The
+signed distance is sampled on a half-resolution grid (``sdf_scale``), the contour term
+at full resolution. Fits above ``max_rms_px`` are rejected (nothing output) unless they
+pass as partial fits of a hand partly hidden by an object (`SilhouetteFitter.partial`:
+rms within ``partial_rms_px``, the palm's contour points fitted, the triangulated
+contour on the model's surface): then only the palm and the fingers whose own contour
+points fit are used. Beside an object a fitted tip counts as seen only where it forms
+the hand's own outline and the triangulated contour agrees
+(`SilhouetteFitter.tip_evidence`). The capsule geometry follows the hand model (the same
+keypoints, ``finger_radii``, ``palm_half_thickness``); segment radii use the renderer's
+documented ratios as plain numbers (the vision stage never imports the renderer). A
+`FitShape` takes the user's own outline: finger radii and the palm's margin scaled, the
+palm's width at the wrist (`handbridge.vision.hand_shape` measures it online).
 
 Fitted tips are estimates, not measurements: the tracker reports them with
 `MODEL_FIT_CONFIDENCE` (measured tips have 1.0, Kalman-held ones 0.3; fitted tips that the

@@ -96,12 +96,19 @@ class SolverConfig:
     evaluation; the better variants are combined and refined."""
     polish_rms_px: float = 1.0
     """[px] a cold fit runs the finger search only up to this rms."""
+    restart_stop_rms_px: float = 0.5
+    """[px] the cold retry of a warm fit (``restart_rms_px``) refines its ranked starts
+    in turn and stops at the first within this; the best refined start is polished only
+    when it is better than the warm fit (else the warm fit stands); 0: every start is
+    refined (>= 0)."""
 
     def __post_init__(self) -> None:
         _require(self.max_nfev >= 1, "max_nfev", ">= 1", self.max_nfev)
         _require(self.first_nfev >= 1, "first_nfev", ">= 1", self.first_nfev)
         _require(self.max_rms_px > 0.0, "max_rms_px", "> 0", self.max_rms_px)
         _require(self.seed_rms_px > 0.0, "seed_rms_px", "> 0", self.seed_rms_px)
+        stop = self.restart_stop_rms_px
+        _require(stop >= 0.0, "restart_stop_rms_px", ">= 0", stop)
 
 
 @dataclass(frozen=True)

@@ -410,8 +410,15 @@ class SilhouetteFitter:
             cost0 = self._start_costs(all_p, all_q, data)
             order = np.argsort(cost0)[:keep]
             starts = [(all_p[i, :3, :3], all_p[i, :3, 3], all_q[i]) for i in order]
-            cold, n = self._run(starts, q_init, data, cfg.first_nfev, cold_sig)
-            nfev += n + len(all_p)
+            nfev += len(all_p)
+            if best is None:
+                cold, n = self._run(starts, q_init, data, cfg.first_nfev, cold_sig)
+                nfev += n
+            else:
+                cold, n = self._retry(starts, q_init, data, cold_sig)
+                nfev += n
+                if cold is not None and cold[0] >= best[0]:
+                    cold = None  # no better than the warm fit: not polished
             if cold is not None:
                 cold, n = self._polish(cold, data, sig)
                 nfev += n
@@ -535,6 +542,28 @@ class SilhouetteFitter:
             nfev += n
         others = tuple(self._result(b, 0).pose for b in found[1:])
         return ColdStep(self._result(best, nfev), refined_idx, others, order)
+
+    def _retry(
+        self,
+        starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+        q_init: np.ndarray,
+        data: FitData,
+        tip_sigma: float | np.ndarray,
+    ) -> tuple[_Best | None, int]:
+        """The cold retry of a warm fit: `_run` from each start in turn (``first_nfev``
+        iterations), stopping at the first within ``restart_stop_rms_px``; the best and
+        the evaluations spent."""
+        cfg = self.config
+        best: _Best | None = None
+        nfev = 0
+        for start in starts:
+            b, n = self._run([start], q_init, data, cfg.first_nfev, tip_sigma)
+            nfev += n
+            if b is not None and (best is None or b[0] < best[0]):
+                best = b
+            if best is not None and best[0] <= cfg.restart_stop_rms_px:
+                break
+        return best, nfev
 
     def _start_of(self, fit: _Best) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A start (rotation (3, 3), position (3,) [m], angles (20,) [rad]) at a fit."""

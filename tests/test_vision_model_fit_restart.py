@@ -1,0 +1,81 @@
+"""The cold retry of a warm fit that misses (``restart_rms_px``): its starts refined in
+turn up to the first that fits, its best polished only where it beats the warm fit."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from handbridge.hand import HandModel, HandPose
+from handbridge.stereo import default_rig
+from handbridge.vision.model_fit import ModelFitConfig, SilhouetteFitter
+from tests.test_vision_model_fit import _draw, _pose
+
+
+def _counted(fitter: SilhouetteFitter) -> list[tuple[int, int]]:
+    """Record each solver run of ``fitter``: (starts, iterations)."""
+    runs: list[tuple[int, int]] = []
+    run = fitter._run
+
+    def counted(starts: list, q_init: Any, data: Any, iters: int, sig: Any = None) -> Any:
+        runs.append((len(starts), iters))
+        return run(starts, q_init, data, iters, sig)
+
+    fitter._run = counted  # type: ignore[method-assign]
+    return runs
+
+
+def _cold_starts_refined(fitter: SilhouetteFitter, runs: list[tuple[int, int]]) -> int:
+    return sum(n for n, iters in runs if iters == fitter.config.first_nfev)
+
+
+def test_cold_retry_stops_at_the_first_start_that_fits() -> None:
+    model = HandModel.default()
+    truth = _pose(model)
+    # the fingers open at the right wrist pose: the warm fit and its finger search miss,
+    # the second-ranked generic posture fits
+    start = HandPose(side="right", wrist_pose=truth.wrist_pose, angles=np.zeros(20))
+    fitter = SilhouetteFitter(default_rig(), model)
+    views = _draw(fitter, truth)
+    runs = _counted(fitter)
+    fit = fitter.fit(views, start, warm=True)
+    assert fit.accepted
+    assert fit.rms_px <= fitter.config.max_rms_px
+    assert _cold_starts_refined(fitter, runs) == 2 < fitter.config.cold_per_frame
+    # refining every start finds the same fit, at a higher cost
+    every = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_stop_rms_px=0.0))
+    runs_all = _counted(every)
+    fit_all = every.fit(views, start, warm=True)
+    assert _cold_starts_refined(every, runs_all) == every.config.cold_per_frame
+    assert abs(fit_all.rms_px - fit.rms_px) < 1e-3
+    assert fit.nfev < fit_all.nfev
+
+
+def test_cold_retry_no_better_than_the_warm_fit_is_not_polished() -> None:
+    model = HandModel.default()
+    base = _pose(model)
+    q = base.angles.copy()
+    q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
+    truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
+    # every warm fit retried: from the truth the warm fit is the best there is, and none
+    # of the generic postures comes as near in its iterations
+    fitter = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_rms_px=0.0))
+    views = _draw(fitter, truth)
+    runs = _counted(fitter)
+    fit = fitter.fit(views, truth, warm=True)
+    assert _cold_starts_refined(fitter, runs) == fitter.config.cold_per_frame
+    assert all(iters != 2 * fitter.config.first_nfev for _, iters in runs)  # no polish
+    alone = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_rms_px=100.0))
+    warm = alone.fit(views, truth, warm=True)
+    assert fit.rms_px == warm.rms_px
+    assert np.array_equal(fit.pose.angles, warm.pose.angles)
+
+
+def test_restart_stop_level_is_validated() -> None:
+    import pytest
+
+    from handbridge.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="restart_stop_rms_px"):
+        ModelFitConfig(restart_stop_rms_px=-0.1)
