@@ -79,3 +79,27 @@ def test_restart_stop_level_is_validated() -> None:
 
     with pytest.raises(ConfigError, match="restart_stop_rms_px"):
         ModelFitConfig(restart_stop_rms_px=-0.1)
+
+
+def test_a_missed_prediction_is_retried_from_the_last_fit_before_any_cold_retry() -> None:
+    model = HandModel.default()
+    truth = _pose(model)
+    fitter = SilhouetteFitter(default_rig(), model)
+    views = _draw(fitter, truth)
+    # the last fit is the truth; the constant-velocity prediction overshot (the hand
+    # stopped): 3 cm further on, the fingers opened
+    w = truth.wrist_pose.copy()
+    w[:3, 3] += (0.03, -0.02, 0.0)
+    predicted = HandPose(side="right", wrist_pose=w, angles=0.3 * truth.angles)
+    runs = _counted(fitter)
+    fit = fitter.fit(views, predicted, warm=True, prior=truth)
+    assert fit.accepted
+    assert _cold_starts_refined(fitter, runs) == 0
+    tips = model.forward(truth)[[4, 8, 12, 16, 20]]
+    assert np.median(np.linalg.norm(fit.tips - tips, axis=1)) < 0.004
+    # without the retry from the last fit the prediction's miss goes to the cold retry
+    cold = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_from_prior=False))
+    runs_cold = _counted(cold)
+    slow = cold.fit(views, predicted, warm=True, prior=truth)
+    assert _cold_starts_refined(cold, runs_cold) > 0
+    assert fit.nfev < slow.nfev

@@ -28,7 +28,8 @@ numba (`handbridge.jit.njit`): one kernel returns the residuals and their Jacobi
 (analytic in the image terms, forward differences of the cheap model geometry), so a
 warm-started fit of ``max_nfev`` iterations costs well under a millisecond. A warm fit
 still above ``search_rms_px`` tries a grid of angles finger by finger (fixes e.g. a
-thumb caught on the wrong side); above ``restart_rms_px`` a cold retry follows: the
+thumb caught on the wrong side); above ``restart_rms_px`` a retry from the last fit (the
+prior's centre: the prediction's velocity may be what missed), then a cold retry: the
 generic postures (`SilhouetteFitter.hypotheses`: four flexions, three of them also with
 the thumb opposed) at the start and at its half turn about the hand's long axis, ranked
 by their starting cost, up to ``cold_per_frame`` refined in turn (stopping at the first

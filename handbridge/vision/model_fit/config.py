@@ -96,6 +96,11 @@ class SolverConfig:
     evaluation; the better variants are combined and refined."""
     polish_rms_px: float = 1.0
     """[px] a cold fit runs the finger search only up to this rms."""
+    restart_from_prior: bool = True
+    """A warm fit worse than ``restart_rms_px`` is first retried from its prior's centre
+    (the last fit, `fit`'s ``prior``: the prediction's velocity may be the miss, as where
+    the hand stops or turns), the better kept; the cold retry follows only where that
+    misses too."""
     restart_stop_rms_px: float = 0.5
     """[px] the cold retry of a warm fit (``restart_rms_px``) refines its ranked starts
     in turn and stops at the first within this; the best refined start is polished only

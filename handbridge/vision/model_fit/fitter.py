@@ -3,9 +3,10 @@
 A fit optimises the wrist pose (6 DOF) and the 15 free joint angles from one or more
 starts (`solver`, on the residuals of `residuals`), keeps the best and judges it
 (`evidence`). Warm fits start from the previous frames' fits; above ``search_rms_px`` a
-finger-by-finger grid search follows, above ``restart_rms_px`` a cold retry from the
-generic postures (`hypotheses`); `fit_starts` runs one frame of a cold search spread
-over frames. See the package docstring for the whole method.
+finger-by-finger grid search follows, above ``restart_rms_px`` a retry from the last fit
+(``prior``), then a cold retry from the generic postures (`hypotheses`); `fit_starts`
+runs one frame of a cold search spread over frames. See the package docstring for the
+whole method.
 """
 
 from __future__ import annotations
@@ -357,7 +358,8 @@ class SilhouetteFitter:
                 unless ``prior`` is given.
             warm: True when ``init`` is a prediction from the previous frames' fits (one
                 start, ``max_nfev`` iterations; the finger search above
-                ``search_rms_px``, the generic postures above ``restart_rms_px``).
+                ``search_rms_px``; above ``restart_rms_px`` a start at ``prior``
+                (``restart_from_prior``), then the generic postures).
                 Cold: the generic `hypotheses` postures, each also with the palm turned
                 half about its long axis, ``first_nfev`` iterations each; the best fit is
                 refined and kept.
@@ -392,6 +394,16 @@ class SilhouetteFitter:
                 nfev += n
                 if found is not None and found[0] < best[0]:
                     best = found
+            missed = best is None or best[0] > cfg.restart_rms_px
+            if missed and cfg.restart_from_prior and prior is not None and prior is not init:
+                # a prediction the hand did not follow (it stopped or turned): the last
+                # fit itself as the start, before any cold retry
+                wp = np.asarray(prior.wrist_pose, dtype=np.float64)
+                start = (wp[:3, :3], wp[:3, 3], np.asarray(prior.angles))
+                held, n = self._run([start], q_init, data, cfg.max_nfev, sig)
+                nfev += n
+                if held is not None and (best is None or held[0] < best[0]):
+                    best = held
         # a cold restart's anchors are tighter (`cold_tip_sigma`), per-tip ones alike
         cold_sig = cfg.cold_tip_sigma if sig is None else sig * (cfg.cold_tip_sigma / cfg.tip_sigma)
         if best is None or best[0] > cfg.restart_rms_px:
