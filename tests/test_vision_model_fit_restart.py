@@ -103,3 +103,9 @@ def test_a_missed_prediction_is_retried_from_the_last_fit_before_any_cold_retry(
     slow = cold.fit(views, predicted, warm=True, prior=truth)
     assert _cold_starts_refined(cold, runs_cold) > 0
     assert fit.nfev < slow.nfev
+    # where the fit from the last one is not accepted either, the cold retry follows
+    strict = SilhouetteFitter(default_rig(), model, ModelFitConfig(max_rms_px=0.05))
+    runs_strict = _counted(strict)
+    missed = strict.fit(views, predicted, warm=True, prior=truth)
+    assert not missed.accepted and missed.rms_px <= strict.config.restart_rms_px
+    assert _cold_starts_refined(strict, runs_strict) > 0

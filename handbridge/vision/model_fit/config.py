@@ -100,7 +100,7 @@ class SolverConfig:
     """A warm fit worse than ``restart_rms_px`` is first retried from its prior's centre
     (the last fit, `fit`'s ``prior``: the prediction's velocity may be the miss, as where
     the hand stops or turns), the better kept; the cold retry follows only where that
-    misses too."""
+    fit is not accepted (``max_rms_px``)."""
     restart_stop_rms_px: float = 0.5
     """[px] the cold retry of a warm fit (``restart_rms_px``) refines its ranked starts
     in turn and stops at the first within this; the best refined start is polished only

@@ -394,19 +394,22 @@ class SilhouetteFitter:
                 nfev += n
                 if found is not None and found[0] < best[0]:
                     best = found
-            missed = best is None or best[0] > cfg.restart_rms_px
-            if missed and cfg.restart_from_prior and prior is not None and prior is not init:
+            retry = best is None or best[0] > cfg.restart_rms_px
+            if retry and cfg.restart_from_prior and prior is not None and prior is not init:
                 # a prediction the hand did not follow (it stopped or turned): the last
-                # fit itself as the start, before any cold retry
+                # fit itself as the start; the cold retry only where it is not accepted
                 wp = np.asarray(prior.wrist_pose, dtype=np.float64)
                 start = (wp[:3, :3], wp[:3, 3], np.asarray(prior.angles))
                 held, n = self._run([start], q_init, data, cfg.max_nfev, sig)
                 nfev += n
                 if held is not None and (best is None or held[0] < best[0]):
                     best = held
+                    retry = held[0] > cfg.max_rms_px
+        else:
+            retry = True
         # a cold restart's anchors are tighter (`cold_tip_sigma`), per-tip ones alike
         cold_sig = cfg.cold_tip_sigma if sig is None else sig * (cfg.cold_tip_sigma / cfg.tip_sigma)
-        if best is None or best[0] > cfg.restart_rms_px:
+        if best is None or retry:
             if cold_starts is None:
                 flip = np.diag([-1.0, -1.0, 1.0])  # half turn about the hand's long axis
                 wf = w0.copy()
