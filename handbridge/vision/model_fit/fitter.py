@@ -3,9 +3,10 @@
 A fit optimises the wrist pose (6 DOF) and the 15 free joint angles from one or more
 starts (`solver`, on the residuals of `residuals`), keeps the best and judges it
 (`evidence`). Warm fits start from the previous frames' fits; above ``search_rms_px`` a
-finger-by-finger grid search follows, above ``restart_rms_px`` a cold retry from the
-generic postures (`hypotheses`); `fit_starts` runs one frame of a cold search spread
-over frames. See the package docstring for the whole method.
+finger-by-finger grid search follows, above ``restart_rms_px`` a retry from the last fit
+(``prior``), then a cold retry from the generic postures (`hypotheses`); `fit_starts`
+runs one frame of a cold search spread over frames. See the package docstring for the
+whole method.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ from handbridge.vision.model_fit.residuals import (
 )
 from handbridge.vision.model_fit.silhouette import Silhouette, sample_sdf
 from handbridge.vision.model_fit.solver import _lm_fit
+from handbridge.vision.model_fit.variant_costs import _finger_variant_costs
 
 MODEL_FIT_CONFIDENCE: float = 0.5
 """tips_confidence of a tip (and palm_confidence of a palm) taken from the model fit."""
@@ -356,7 +358,8 @@ class SilhouetteFitter:
                 unless ``prior`` is given.
             warm: True when ``init`` is a prediction from the previous frames' fits (one
                 start, ``max_nfev`` iterations; the finger search above
-                ``search_rms_px``, the generic postures above ``restart_rms_px``).
+                ``search_rms_px``; above ``restart_rms_px`` a start at ``prior``
+                (``restart_from_prior``), then the generic postures).
                 Cold: the generic `hypotheses` postures, each also with the palm turned
                 half about its long axis, ``first_nfev`` iterations each; the best fit is
                 refined and kept.
@@ -391,9 +394,22 @@ class SilhouetteFitter:
                 nfev += n
                 if found is not None and found[0] < best[0]:
                     best = found
+            retry = best is None or best[0] > cfg.restart_rms_px
+            if retry and cfg.restart_from_prior and prior is not None and prior is not init:
+                # a prediction the hand did not follow (it stopped or turned): the last
+                # fit itself as the start; the cold retry only where it is not accepted
+                wp = np.asarray(prior.wrist_pose, dtype=np.float64)
+                start = (wp[:3, :3], wp[:3, 3], np.asarray(prior.angles))
+                held, n = self._run([start], q_init, data, cfg.max_nfev, sig)
+                nfev += n
+                if held is not None and (best is None or held[0] < best[0]):
+                    best = held
+                    retry = held[0] > cfg.max_rms_px
+        else:
+            retry = True
         # a cold restart's anchors are tighter (`cold_tip_sigma`), per-tip ones alike
         cold_sig = cfg.cold_tip_sigma if sig is None else sig * (cfg.cold_tip_sigma / cfg.tip_sigma)
-        if best is None or best[0] > cfg.restart_rms_px:
+        if best is None or retry:
             if cold_starts is None:
                 flip = np.diag([-1.0, -1.0, 1.0])  # half turn about the hand's long axis
                 wf = w0.copy()
@@ -409,8 +425,15 @@ class SilhouetteFitter:
             cost0 = self._start_costs(all_p, all_q, data)
             order = np.argsort(cost0)[:keep]
             starts = [(all_p[i, :3, :3], all_p[i, :3, 3], all_q[i]) for i in order]
-            cold, n = self._run(starts, q_init, data, cfg.first_nfev, cold_sig)
-            nfev += n + len(all_p)
+            nfev += len(all_p)
+            if best is None:
+                cold, n = self._run(starts, q_init, data, cfg.first_nfev, cold_sig)
+                nfev += n
+            else:
+                cold, n = self._retry(starts, q_init, data, cold_sig)
+                nfev += n
+                if cold is not None and cold[0] >= best[0]:
+                    cold = None  # no better than the warm fit: not polished
             if cold is not None:
                 cold, n = self._polish(cold, data, sig)
                 nfev += n
@@ -534,6 +557,28 @@ class SilhouetteFitter:
             nfev += n
         others = tuple(self._result(b, 0).pose for b in found[1:])
         return ColdStep(self._result(best, nfev), refined_idx, others, order)
+
+    def _retry(
+        self,
+        starts: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+        q_init: np.ndarray,
+        data: FitData,
+        tip_sigma: float | np.ndarray,
+    ) -> tuple[_Best | None, int]:
+        """The cold retry of a warm fit: `_run` from each start in turn (``first_nfev``
+        iterations), stopping at the first within ``restart_stop_rms_px``; the best and
+        the evaluations spent."""
+        cfg = self.config
+        best: _Best | None = None
+        nfev = 0
+        for start in starts:
+            b, n = self._run([start], q_init, data, cfg.first_nfev, tip_sigma)
+            nfev += n
+            if b is not None and (best is None or b[0] < best[0]):
+                best = b
+            if best is not None and best[0] <= cfg.restart_stop_rms_px:
+                break
+        return best, nfev
 
     def _start_of(self, fit: _Best) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A start (rotation (3, 3), position (3,) [m], angles (20,) [rad]) at a fit."""
@@ -725,15 +770,21 @@ class SilhouetteFitter:
         _, x, r0 = best
         variants = self._variants()
         xs = [x[None]]
-        for cols, grid in variants:
+        fingers = [np.full(1, -1)]  # which finger each vector varies (-1: none)
+        for f, (cols, grid) in enumerate(variants):
             v = np.repeat(x[None], len(grid), axis=0)
             v[:, cols] = grid
             xs.append(v)
+            fingers.append(np.full(len(grid), f))
         xb = np.ascontiguousarray(np.concatenate(xs))
         terms = self._terms(r0, x.copy(), data.tips, data.tips_seen, sig)
         kv = fit_views(self._screening(data.views))
         loss = self.config.loss_scale_px
-        cost = _silhouette_costs(xb, loss, terms, self._hand, self._cameras, kv)
+        # the variants share all but one finger: that finger's residuals are evaluated,
+        # the rest reused (the same costs as `_silhouette_costs`)
+        cost = _finger_variant_costs(
+            x, xb, np.concatenate(fingers), loss, terms, self._hand, self._cameras, kv
+        )
         x_new = x.copy()
         k = 1
         changed = False
