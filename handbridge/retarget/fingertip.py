@@ -225,6 +225,12 @@ class FingertipRetargeter(Retargeter):
         self._build_limits(m, config)
         self._dt = 1.0 / (ik.rate * ik.max_iterations)
         self._cooldown = 0
+        # Whether a stalled finger may restart now (a pair of hands that shares its restarts,
+        # `PairRetargeter.solve`, clears it for one hand while the other restarts); the counts
+        # of restarts run and of restarts due but not allowed, since construction.
+        self.may_restart = True
+        self.restarts = 0
+        self.deferred = 0
         self._failed = np.full((len(self._ik_sites), 3), np.nan)
         self._tip_chains = tip_chains(m, self._ik_sites)
         self._seeds = restart_seeds(m, self._q0_ik)
@@ -464,7 +470,9 @@ class FingertipRetargeter(Retargeter):
 
     def _qp_frame(self, world: np.ndarray, fingers: np.ndarray | None = None) -> tuple[str, ...]:
         """The QP iterations of one frame from the current configuration, then, when some
-        of the ``fingers`` (F,) bool (default all) stalled, their restart (`_restart`)."""
+        of the ``fingers`` (F,) bool (default all) stalled, their restart (`_restart`), or,
+        while ``may_restart`` is False, none (the restart stays due: no cooldown, no
+        `RESTART_MOVE` memory)."""
         ik = self.config.ik
         conf = self.configuration
         q_start = conf.data.qpos.copy()
@@ -489,6 +497,10 @@ class FingertipRetargeter(Retargeter):
             and ik.restart_iterations > 0
             and self._cooldown == 0
         ):
+            if not self.may_restart:  # the constrained-QP result stands; due next frame
+                self.deferred += 1
+                return ()
+            self.restarts += 1
             return self._restart(stalled, err)
         return ()
 

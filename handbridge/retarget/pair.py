@@ -32,6 +32,7 @@ from handbridge.errors import ConfigError, HandModelError, RetargetConfigError, 
 from handbridge.hand.joints import HAND_COUNTS, HAND_SIDES
 from handbridge.retarget.command import RobotCommand
 from handbridge.retarget.config import Method, RetargetConfig
+from handbridge.retarget.fingertip import FingertipRetargeter
 from handbridge.retarget.pair_guard import PairGuard, PairPenetration
 from handbridge.retarget.retargeter import Retargeter, build_retargeter
 from handbridge.retarget.workspace import WorkspaceMap, WristMapper, wrist_mapper
@@ -251,6 +252,7 @@ class PairRetargeter:
         """
         for r in self.retargeters:
             r.reset()
+        self._first = 0  # the hand retargeted first: the one with a restart due
         w = facing_wrists([0.3])[0] if wrists is None else np.asarray(wrists, dtype=float)
         from handbridge.retarget.teleop_safety import pose7
 
@@ -309,11 +311,31 @@ class PairRetargeter:
         self, keypoints: Sequence[ArrayLike | None], t: float | None, index: int
     ) -> tuple[RobotCommand, RobotCommand]:
         """Each hand retargeted alone (its limits and self-penetration guarded): the
-        (left, right) commands, before the pair guard (a hand without keypoints: held)."""
-        return (
-            self.retargeters[0].retarget(keypoints[0], t, index),
-            self.retargeters[1].retarget(keypoints[1], t, index),
-        )
+        (left, right) commands, before the pair guard (a hand without keypoints: held).
+
+        The hands share their stall restarts (the slow frames, `FingertipRetargeter`):
+        at most one hand restarts per frame; the other's stalled fingers keep their
+        constrained-QP result and that hand goes first on the next frame, where it
+        restarts if it still stalls."""
+        out: list[RobotCommand | None] = [None, None]
+        restarted = False
+        for h in (self._first, 1 - self._first):
+            r = self.retargeters[h]
+            if not isinstance(r, FingertipRetargeter):
+                out[h] = r.retarget(keypoints[h], t, index)
+                continue
+            runs, deferred = r.restarts, r.deferred
+            r.may_restart = not restarted
+            try:
+                out[h] = r.retarget(keypoints[h], t, index)
+            finally:
+                r.may_restart = True
+            restarted |= r.restarts > runs
+            if r.deferred > deferred:
+                self._first = h
+        left, right = out
+        assert left is not None and right is not None
+        return left, right
 
     def secure(
         self,

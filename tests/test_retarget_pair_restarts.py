@@ -1,0 +1,106 @@
+"""The robot pair shares its stall restarts: at most one hand restarts per frame."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import require_menagerie
+
+from handbridge.hand.joints import BASE_INDICES, FINGERS
+from handbridge.retarget.fingertip import FingertipRetargeter
+from handbridge.retarget.pair import MIRROR, PairRetargeter, pair_configs
+
+
+def _open_hand() -> np.ndarray:
+    """(21, 3) [m] a plausible open right hand in its hand frame."""
+    kp = np.zeros((21, 3))
+    bases = {1: (0.01, 0.03, 0.03), 5: (0, 0.026, 0.095), 9: (0, 0, 0.097)}
+    bases |= {13: (0.01, -0.02, 0.09), 17: (0.017, -0.036, 0.075)}
+    for i, b in bases.items():
+        for j in range(4):
+            kp[i + j] = np.array(b) + np.array([0.005 * j, 0, 0.022 * j])
+    return kp
+
+
+def _stalled(r: FingertipRetargeter, hand: np.ndarray) -> np.ndarray:
+    """Curl ``r`` at its upper limits and return keypoints whose tips are the neutral
+    pose's: every finger stalls at its limits (stall_step is huge in these configs), and
+    only a restart (from neutral) reaches the targets."""
+    cfg = r.config
+    tips = r.guard.site_positions(r.neutral, r._site_ids, r._palm_id)
+    kp = hand.copy()
+    bases = kp[[BASE_INDICES[FINGERS.index(f)] for f in cfg.fingers]]
+    targets = cfg.scaling.fingertips_to_hand(tips, bases, cfg.fingers)
+    for f, tip in zip(cfg.fingers, targets, strict=True):
+        kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
+    curled = r.guard.enforce(r.robot.limits[:, 1], r.neutral).q
+    r._last_safe = curled
+    r._after_safety(curled)
+    return kp
+
+
+@pytest.fixture()
+def stalled_pair() -> tuple[PairRetargeter, list[np.ndarray]]:
+    """An Allegro pair on the QP path (no finger search, no speed limit), both hands
+    curled and stalled toward targets at their neutral tips."""
+    require_menagerie()
+    configs = [
+        c.replace(
+            ik=dataclasses.replace(c.ik, finger_search=False, stall_step=10.0, velocity_limit=None)
+        )
+        for c in pair_configs("allegro")
+    ]
+    pair = PairRetargeter(configs)
+    hands = [_open_hand() @ MIRROR, _open_hand()]
+    kps = []
+    for r, hand in zip(pair.retargeters, hands, strict=True):
+        assert isinstance(r, FingertipRetargeter) and r._search is None
+        kps.append(_stalled(r, hand))
+    return pair, kps
+
+
+def test_two_stalled_hands_restart_on_consecutive_frames(
+    stalled_pair: tuple[PairRetargeter, list[np.ndarray]],
+) -> None:
+    """Both hands stall on the same frame: the left restarts (and reaches its targets),
+    the right keeps its constrained-QP result and, stalled still, restarts on the next
+    frame."""
+    pair, kps = stalled_pair
+    first = pair.solve(kps, None, 0)
+    assert "restarted" in first[0].flags and first[0].tip_errors.max() < 1e-3
+    assert "restarted" not in first[1].flags and first[1].tip_errors.max() > 0.01
+    _stalled(pair.retargeters[1], _open_hand())  # the right hand stalls still
+    second = pair.solve(kps, None, 1)
+    assert "restarted" in second[1].flags and second[1].tip_errors.max() < 1e-3
+    assert "restarted" not in second[0].flags
+    for cmds in (first, second):
+        for r, c in zip(pair.retargeters, cmds, strict=True):
+            lo, hi = r.robot.limits.T
+            assert np.all(c.q >= lo) and np.all(c.q <= hi)
+
+
+def test_the_hand_that_waited_goes_first(
+    stalled_pair: tuple[PairRetargeter, list[np.ndarray]],
+) -> None:
+    """After the right hand waited a frame it has the restart on the next one, even when
+    the left stalls again then (its cooldown over): the left waits instead, and restarts
+    on the frame after."""
+    pair, kps = stalled_pair
+    left, right = pair.retargeters
+    assert isinstance(left, FingertipRetargeter) and isinstance(right, FingertipRetargeter)
+
+    def restarted() -> list[bool]:
+        return ["restarted" in c.flags for c in pair.solve(kps, None, 0)]
+
+    assert restarted() == [True, False]
+    assert (left.restarts, left.deferred, right.restarts, right.deferred) == (1, 0, 0, 1)
+    for r, hand in ((left, _open_hand() @ MIRROR), (right, _open_hand())):
+        _stalled(r, hand)
+    left._cooldown = 0  # as if 30 frames had passed
+    assert restarted() == [False, True]
+    assert (left.restarts, left.deferred, right.restarts, right.deferred) == (1, 1, 1, 1)
+    _stalled(left, _open_hand() @ MIRROR)
+    assert restarted() == [True, False]
+    assert (left.restarts, right.restarts) == (2, 1)
