@@ -270,6 +270,10 @@ def bimanual(args: argparse.Namespace) -> None:
     latencies, loop_cpu = run_timed(pipe, clocks)
     summary = pipe.summary()
     tracked = pipe.hand_frames
+    # QP restarts of stalled fingers (the retarget's slow frames), and those put off a
+    # frame because the other hand restarted on it (`PairRetargeter.solve`).
+    restarts = [getattr(r, "restarts", 0) for r in loop.pair.retargeters]
+    deferred = [getattr(r, "deferred", 0) for r in loop.pair.retargeters]
     loop.close()
     print(
         f"two-hand end-to-end latency, frame arrival -> pair command ({args.robot} pair), "
@@ -281,6 +285,10 @@ def bimanual(args: argparse.Namespace) -> None:
     # the first second: the tracks start and their side tests run
     print_latency(stages, tracker_wall, latencies, tracker_cpu, loop_cpu, int(fps), 25.0)
     print_slow_frames(latencies, clocks, int(fps))
+    print(
+        f"retarget stall restarts L/R {restarts[0]}/{restarts[1]} in {len(latencies)} frames "
+        f"(at most one hand a frame; put off a frame L/R {deferred[0]}/{deferred[1]})"
+    )
 
 
 if __name__ == "__main__":
