@@ -104,12 +104,10 @@ class _TruthFeed:
         return self.source.hand_model
 
 
-def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -> dict:
-    """One pick run; its scores and timings."""
-    from handbridge.pipeline import Pipeline
+def pick_loop(robot: str, obj: str, seed: int) -> tuple[Any, Any]:
+    """The synthetic source and the built loop of one pick run, the robot placed."""
     from handbridge.render.source import SyntheticSource
     from handbridge.scenarios import object_start, pick_setup, place_robot
-    from handbridge.sim.pick import PickScorer
 
     pick = pick_setup("pick_and_lift", obj, robot, "right")
     if pick is None:  # pick_and_lift always has one; this narrows the type
@@ -127,6 +125,15 @@ def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -
     config = dataclasses.replace(config, wrist=dataclasses.replace(config.wrist, workspace=ws))
     loop = build_loop(config, source.rig)
     place_robot(loop, source)
+    return source, loop
+
+
+def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -> dict:
+    """One pick run; its scores and timings."""
+    from handbridge.pipeline import Pipeline
+    from handbridge.sim.pick import PickScorer
+
+    source, loop = pick_loop(robot, obj, seed)
     scorer = PickScorer(loop.simulation, loop.wrist.mapper)
     sinks: list[Any] = [scorer]
     if video is not None:

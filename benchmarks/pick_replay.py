@@ -143,28 +143,8 @@ class _ReplayFeed:
 
 
 def _pick(robot: str, obj: str, seed: int) -> tuple[Any, Any]:
-    """The synthetic source and the built loop of one pick (as `bench_pick.run` makes)."""
-    from handbridge.pipeline import LoopConfig, build_loop
-    from handbridge.render.source import SyntheticSource
-    from handbridge.scenarios import object_start, pick_setup, place_robot
-
-    pick = pick_setup("pick_and_lift", obj, robot, "right")
-    if pick is None:  # pick_and_lift always has one; this narrows the type
-        raise RuntimeError("pick_and_lift has no pick setup")
-    source = SyntheticSource(
-        sequence="pick_and_lift", frames=135, pick=pick.script, seed=seed, masks=False
-    )
-    ws = pick.workspace
-    config = LoopConfig(
-        robot=robot,
-        scene=obj,
-        object_pose=object_start(source, ws),
-        frame_time=1.0 / source.config.fps,
-    )
-    config = dataclasses.replace(config, wrist=dataclasses.replace(config.wrist, workspace=ws))
-    loop = build_loop(config, source.rig)
-    place_robot(loop, source)
-    return source, loop
+    """The synthetic source and the built loop of one pick (`bench_pick.pick_loop`)."""
+    return bench_pick.pick_loop(robot, obj, seed)
 
 
 def _pipeline(loop: Any, feed: Any, sinks: list[Any]) -> Any:

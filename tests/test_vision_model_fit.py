@@ -159,7 +159,9 @@ def test_tracker_fills_unmeasured_tips_from_the_fit() -> None:
     assert np.median(np.concatenate(errs)) < 0.005
 
 
-def test_finger_search_recovers_a_thumb_started_far_off() -> None:
+def _thumb_far_off() -> tuple[HandModel, SilhouetteFitter, HandPose, tuple, HandPose]:
+    """A drawn hand whose warm start has the thumb across the palm: the model, the fitter,
+    the true pose, its views and the start."""
     model = HandModel.default()
     fitter = SilhouetteFitter(default_rig(), model)
     base = _pose(model)
@@ -170,6 +172,11 @@ def test_finger_search_recovers_a_thumb_started_far_off() -> None:
     q0 = q.copy()
     q0[:4] = (1.2, 1.0, 1.0, model.couplings[0] * 1.0)  # the thumb across the palm
     start = HandPose(side="right", wrist_pose=truth.wrist_pose, angles=q0)
+    return model, fitter, truth, views, start
+
+
+def test_finger_search_recovers_a_thumb_started_far_off() -> None:
+    model, fitter, truth, views, start = _thumb_far_off()
     thumb_true = model.forward(truth)[4]
     off = np.linalg.norm(model.forward(start)[4] - thumb_true)
     fit = fitter.fit(views, start, warm=True)

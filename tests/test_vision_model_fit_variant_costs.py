@@ -6,14 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handbridge.hand import TIP_INDICES, HandModel, HandPose
+from handbridge.hand import TIP_INDICES, HandModel
 from handbridge.stereo import default_rig
 from handbridge.vision.model_fit import ModelFitConfig, SilhouetteFitter
 from handbridge.vision.model_fit import fitter as fitter_module
 from handbridge.vision.model_fit.geometry import _FREE
 from handbridge.vision.model_fit.residuals import _silhouette_costs, fit_views
 from handbridge.vision.model_fit.variant_costs import _finger_variant_costs
-from tests.test_vision_model_fit import _draw, _pose
+from tests.test_vision_model_fit import _draw, _pose, _thumb_far_off
 
 
 def _variant_batch(fitter: SilhouetteFitter, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,16 +76,7 @@ def test_variant_costs_with_a_hand_partly_out_of_view_and_no_contour_near() -> N
 def test_finger_search_takes_the_same_fit_as_with_full_evaluations(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    model = HandModel.default()
-    fitter = SilhouetteFitter(default_rig(), model)
-    base = _pose(model)
-    q = base.angles.copy()
-    q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
-    truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
-    views = _draw(fitter, truth)
-    q0 = q.copy()
-    q0[:4] = (1.2, 1.0, 1.0, model.couplings[0] * 1.0)  # the thumb across the palm
-    start = HandPose(side="right", wrist_pose=truth.wrist_pose, angles=q0)
+    _, fitter, _, views, start = _thumb_far_off()
     fast = fitter.fit(views, start, warm=True)
     calls: list[int] = []
 
