@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike
 
 from handbridge.errors import SimulationError
 from handbridge.sim.base import BaseMode, FloatingBaseConfig, check_base_mode
+from handbridge.sim.force_limit import check_finger_force
 from handbridge.sim.impact import ImpactConfig
 from handbridge.sim.refine import RefineConfig
 from handbridge.transforms import check_transform, transform_from
@@ -55,6 +56,10 @@ class SimConfig:
     """Stiffness [N m/rad or N/m] of the position actuator (critically damped) added to each
     joint that no actuator, tendon actuator or joint equality drives (models imported from URDF
     have none); None: add none."""
+    finger_force: float | None = 8.0
+    """[N] about the hardest a robot actuator pushes any one contact with the object: while
+    the robot touches it, each actuator's force range that way is this times its lever at
+    the contact (`handbridge.sim.force_limit`); None: the models' own ranges only."""
     contact_margin: float = 1e-3
     """Contacts up to this distance apart [m] count for the quality."""
     merge_distance: float = 5e-3
@@ -110,6 +115,7 @@ class SimConfig:
             math.isfinite(self.fallback_kp) and self.fallback_kp > 0
         ):
             raise SimulationError(f"fallback_kp must be > 0 or None; got {self.fallback_kp}")
+        check_finger_force(self.finger_force)
         if self.mu is not None and not (math.isfinite(self.mu) and self.mu >= 0):
             raise SimulationError(f"mu must be >= 0 or None; got {self.mu}")
         for name in ("torsion", "contact_margin", "merge_distance"):

@@ -41,6 +41,7 @@ from handbridge.sim.base import (
     scene_has_free_body,
 )
 from handbridge.sim.config import SimConfig
+from handbridge.sim.force_limit import ContactForceLimit
 from handbridge.sim.impact import ImpactRefiner
 from handbridge.sim.quality import NO_CLOSURE, GraspQuality, grasp_quality, merge_contacts
 from handbridge.sim.refine import StepRefiner
@@ -194,6 +195,12 @@ class HandSimulation(Closeable):
         fixed = (m.body_weldid[m.geom_bodyid] == 0) & ~self._robot_geom & ~self._object_geom
         dof = int(m.jnt_dofadr[m.body_jntadr[self._object_body]]) if self._object_body >= 0 else -1
         self._impact = ImpactRefiner(m, self._robot_geom, self._object_geom, fixed, dof, cfg.impact)
+        self._force_limit = None
+        if cfg.finger_force is not None and self._object_body >= 0:
+            self._force_limit = ContactForceLimit(
+                m, self._act_ids, self._act_map, self._vadr, self._robot_geom,
+                self._object_geom, cfg.finger_force,
+            )  # fmt: skip
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -296,6 +303,8 @@ class HandSimulation(Closeable):
             self._mount = pose7_from_matrix(check_root_pose(base))
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
+        if self._force_limit is not None:
+            self._force_limit.restore()
         q0 = np.clip(m.qpos0[self._qadr], self.limits[:, 0], self.limits[:, 1])
         d.qpos[self._qadr] = q0
         if self.config.object_pose is not None and self._object_qadr >= 0:
@@ -422,20 +431,27 @@ class HandSimulation(Closeable):
         return self.state()
 
     def _run(self, n: int, split: int) -> None:
-        """``n`` physics steps, a floating base's target moved along the way."""
+        """``n`` physics steps, a floating base's target moved along the way and the
+        fingers' force ranges set for their contacts (`ContactForceLimit`)."""
+        path = None
         if self.floating and not np.array_equal(self._base_goal, self.base_target()):
             path = PosePath(self.base_target(), self._base_goal)
             pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
-            # The target moves in steps of BASE_SUBSTEPS physics steps (8 ms): the weld
-            # never sees a frame's jump, and the loop stays a few calls per frame.
-            done = 0
-            while done < n:
-                chunk = min(BASE_SUBSTEPS * split, n - done)
-                done += chunk
-                path.at(done / n, pos, quat)
-                mujoco.mj_step(self.model, self.data, nstep=chunk)
-        else:
+        limit = self._force_limit
+        if path is None and limit is None:
             mujoco.mj_step(self.model, self.data, nstep=n)
+            return
+        # In steps of BASE_SUBSTEPS physics steps (8 ms): the weld never sees a frame's
+        # jump, and the loop stays a few calls per frame.
+        done = 0
+        while done < n:
+            chunk = min(BASE_SUBSTEPS * split, n - done)
+            done += chunk
+            if path is not None:
+                path.at(done / n, pos, quat)
+            if limit is not None:
+                limit.update(self.data)
+            mujoco.mj_step(self.model, self.data, nstep=chunk)
 
     # ----------------------------------------------------------------- state
     def contacts(self) -> dict[str, Any]:
