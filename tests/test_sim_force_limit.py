@@ -65,7 +65,9 @@ def _press(tmp_path, finger_force):
     u = (ahead - touch) / np.linalg.norm(ahead - touch)
     pose = (*(touch + 0.04 * u), 1.0, 0.0, 0.0, 0.0)
     sim = HandSimulation(
-        robot, scene, SimConfig(base="fixed", object_pose=pose, finger_force=finger_force)
+        robot,
+        scene,
+        SimConfig(base="fixed", object_pose=pose, finger_force=finger_force, touch_speed=None),
     )
     forces = []
     for k in range(60):

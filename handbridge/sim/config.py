@@ -16,6 +16,7 @@ from handbridge.sim.base import BaseMode, FloatingBaseConfig, check_base_mode
 from handbridge.sim.force_limit import check_finger_force
 from handbridge.sim.impact import ImpactConfig
 from handbridge.sim.refine import RefineConfig
+from handbridge.sim.touch_speed import check_touch_speed
 from handbridge.transforms import check_transform, transform_from
 
 MAX_TIMESTEP = 0.002
@@ -60,6 +61,10 @@ class SimConfig:
     """[N] about the hardest a robot actuator pushes any one contact with the object: while
     the robot touches it, each actuator's force range that way is this times its lever at
     the contact (`handbridge.sim.force_limit`); None: the models' own ranges only."""
+    touch_speed: float | None = 0.15
+    """[m/s] the fastest a robot point keeps moving into the object once they touch: the
+    rest of its approach speed is taken by a plastic impact at the contact
+    (`handbridge.sim.touch_speed`); None: MuJoCo's soft contacts alone."""
     contact_margin: float = 1e-3
     """Contacts up to this distance apart [m] count for the quality."""
     merge_distance: float = 5e-3
@@ -116,6 +121,7 @@ class SimConfig:
         ):
             raise SimulationError(f"fallback_kp must be > 0 or None; got {self.fallback_kp}")
         check_finger_force(self.finger_force)
+        check_touch_speed(self.touch_speed)
         if self.mu is not None and not (math.isfinite(self.mu) and self.mu >= 0):
             raise SimulationError(f"mu must be >= 0 or None; got {self.mu}")
         for name in ("torsion", "contact_margin", "merge_distance"):

@@ -50,6 +50,7 @@ from handbridge.sim.scenes import HAND_MOUNT_SITE, load_scene
 from handbridge.sim.self_contact import SELF_CONTACT_TIMECONST_STEPS, stiff_self_contacts
 from handbridge.sim.state import SimState
 from handbridge.sim.table_contact import stiff_table_contacts
+from handbridge.sim.touch_speed import TouchSpeedLimit
 from handbridge.transforms import quat_from_matrix
 
 ROBOT_PREFIX = "robot/"
@@ -201,6 +202,11 @@ class HandSimulation(Closeable):
                 m, self._act_ids, self._act_map, self._vadr, self._robot_geom,
                 self._object_geom, cfg.finger_force,
             )  # fmt: skip
+        self._touch_speed = None
+        if cfg.touch_speed is not None and self._object_body >= 0:
+            self._touch_speed = TouchSpeedLimit(
+                m, self._robot_geom, self._object_geom, cfg.touch_speed
+            )
         self.reset()
 
     # ----------------------------------------------------------------- set-up
@@ -431,14 +437,15 @@ class HandSimulation(Closeable):
         return self.state()
 
     def _run(self, n: int, split: int) -> None:
-        """``n`` physics steps, a floating base's target moved along the way and the
-        fingers' force ranges set for their contacts (`ContactForceLimit`)."""
+        """``n`` physics steps, a floating base's target moved along the way, the
+        fingers' force ranges set for their contacts (`ContactForceLimit`) and their fast
+        touches arrested (`TouchSpeedLimit`)."""
         path = None
         if self.floating and not np.array_equal(self._base_goal, self.base_target()):
             path = PosePath(self.base_target(), self._base_goal)
             pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
-        limit = self._force_limit
-        if path is None and limit is None:
+        limit, touch = self._force_limit, self._touch_speed
+        if path is None and limit is None and touch is None:
             mujoco.mj_step(self.model, self.data, nstep=n)
             return
         # In steps of BASE_SUBSTEPS physics steps (8 ms): the weld never sees a frame's
@@ -451,7 +458,10 @@ class HandSimulation(Closeable):
                 path.at(done / n, pos, quat)
             if limit is not None:
                 limit.update(self.data)
-            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            if touch is not None:
+                touch.step(self.data, chunk)
+            else:
+                mujoco.mj_step(self.model, self.data, nstep=chunk)
 
     # ----------------------------------------------------------------- state
     def contacts(self) -> dict[str, Any]:
