@@ -61,7 +61,7 @@ class SimConfig:
     """[N] about the hardest a robot actuator pushes any one contact with the object: while
     the robot touches it, each actuator's force range that way is this times its lever at
     the contact (`handbridge.sim.force_limit`); None: the models' own ranges only."""
-    touch_speed: float | None = 0.15
+    touch_speed: float | None = 0.3
     """[m/s] the fastest a robot point keeps moving into the object once they touch: the
     rest of its approach speed is taken by a plastic impact at the contact
     (`handbridge.sim.touch_speed`); None: MuJoCo's soft contacts alone."""
