@@ -10,6 +10,7 @@ import pytest
 from handbridge.errors import SimulationError
 from handbridge.sim import SimConfig
 from handbridge.sim.touch_speed import TouchSpeedLimit
+from tests.test_sim_force_limit import _SCENE as _BALL
 
 # A 20 g "fingertip" on a slide along x meets a free 100 g ball, no gravity; the ball's
 # contacts are MuJoCo's soft 4 ms ones, as the pick scenes' objects.
@@ -134,17 +135,3 @@ def test_a_leap_finger_snapping_onto_the_object_sinks_less_with_a_touch_speed(tm
         deepest[speed] = worst
     assert deepest[None] > 0.6e-3
     assert deepest[0.15] < 0.75 * deepest[None]
-
-
-_BALL = """<mujoco model="ball">
-  <option timestep="0.002" gravity="0 0 0"/>
-  <worldbody>
-    <site name="hand_mount" pos="0 0 0.6"/>
-    <body name="object" pos="1 1 1">
-      <freejoint/>
-      <geom name="ball" type="sphere" size="0.04" mass="1000" friction="1 0.005 0.0001"
-            solref="0.004 1" condim="4" priority="1"/>
-    </body>
-  </worldbody>
-</mujoco>
-"""
