@@ -122,25 +122,16 @@ class SideTest:
             self.votes[s, 0 if side == own.config.side else 1] += 1
             self.count[s] += 1
             return
-        spare, pause = self.spare(s), self.pause
-        due = pause is not None and centre is not None and spare.cold_due(t)
-        cold = not (
-            due and pause is not None and centre is not None and pause.waits(s, due, centre)
-        )
+        spare = self.spare(s)
+        # The spare's cold step, when due, may wait after its own far miss (`cold_pause`).
+        pause = self.pause if centre is not None else None
+        due = pause is not None and spare.cold_due(t)
+        waits = pause is not None and centre is not None and pause.waits(s, due, centre)
         spare.measure(
-            left,
-            right,
-            blobs[0],
-            blobs[1],
-            index,
-            t,
-            flags,
-            {},
-            exclude=exclude,
-            adapt=False,
-            cold=cold,
-        )
-        if due and cold and pause is not None and centre is not None:
+            left, right, blobs[0], blobs[1], index, t, flags, {},
+            exclude=exclude, adapt=False, cold=not waits,
+        )  # fmt: skip
+        if due and not waits and pause is not None and centre is not None:
             pause.ran(s, spare.tried_rms, centre)
         self.add(s, own)
 
