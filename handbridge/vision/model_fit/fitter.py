@@ -179,6 +179,12 @@ class SilhouetteFitter:
             np.concatenate([np.full(6, np.inf), self._hi]),
         )
         self._hyp = self.hypotheses()
+        # the finger search's grid (fixed by the limits): per finger its columns and
+        # values, and which finger each row of the batch varies (-1: the base fit)
+        self._grid = self._variants()
+        self._grid_fingers = np.concatenate(
+            [np.full(1, -1)] + [np.full(len(g), f) for f, (_, g) in enumerate(self._grid)]
+        )
 
     def project(self, points: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Left and right pixels (N, 2) [px] of left-frame points (N, 3) [m], as
@@ -768,23 +774,19 @@ class SilhouetteFitter:
         """Grid values finger by finger around a fit, the winners combined and refined
         (anchors weighted by ``sig`` (5,) [m], default ``config.tip_sigma``)."""
         _, x, r0 = best
-        variants = self._variants()
-        xs = [x[None]]
-        fingers = [np.full(1, -1)]  # which finger each vector varies (-1: none)
-        for f, (cols, grid) in enumerate(variants):
-            v = np.repeat(x[None], len(grid), axis=0)
-            v[:, cols] = grid
-            xs.append(v)
-            fingers.append(np.full(len(grid), f))
-        xb = np.ascontiguousarray(np.concatenate(xs))
+        variants = self._grid
+        fingers = self._grid_fingers  # which finger each vector varies (-1: none)
+        xb = np.repeat(x[None], len(fingers), axis=0)
+        k = 1
+        for cols, grid in variants:
+            xb[k : k + len(grid), cols] = grid
+            k += len(grid)
         terms = self._terms(r0, x.copy(), data.tips, data.tips_seen, sig)
         kv = fit_views(self._screening(data.views))
         loss = self.config.loss_scale_px
         # the variants share all but one finger: that finger's residuals are evaluated,
         # the rest reused (the same costs as `_silhouette_costs`)
-        cost = _finger_variant_costs(
-            x, xb, np.concatenate(fingers), loss, terms, self._hand, self._cameras, kv
-        )
+        cost = _finger_variant_costs(x, xb, fingers, loss, terms, self._hand, self._cameras, kv)
         x_new = x.copy()
         k = 1
         changed = False
@@ -876,7 +878,7 @@ class SilhouetteFitter:
                 prior[6:] = np.clip(q_init[_FREE], self._lo, self._hi)
             terms = self._terms(r0, prior, data.tips, data.tips_seen, tip_sigma)
             loss = self.config.loss_scale_px
-            x, rms, n = _lm_fit(x0, lo, hi, iters, loss, terms, self._hand, self._cameras, kv)
+            x, rms, n, _ = _lm_fit(x0, lo, hi, iters, loss, terms, self._hand, self._cameras, kv)
             nfev += int(n)
             if np.isfinite(rms) and (best is None or rms < best[0]):
                 best = (float(rms), np.asarray(x), np.asarray(r0, dtype=np.float64))

@@ -60,14 +60,16 @@ def _lm_fit(
     hand: CapsuleModel,
     cameras: Cameras,
     views: FitViews,
-) -> tuple[np.ndarray, float, int]:
+) -> tuple[np.ndarray, float, int, int]:
     """Levenberg-Marquardt with box bounds (projected steps) and, for ``loss_scale`` > 0,
     a Cauchy loss on the silhouette residuals (iteratively reweighted).
 
-    At most ``iters`` Jacobians (the last iteration's trial steps evaluate the residuals
-    alone); stops early when a step no longer lowers the cost by 1e-4 of it. Returns the
-    parameters (21,), the rms [px] of the plain silhouette residuals there and the number
-    of residual evaluations.
+    At most ``iters`` iterations; stops early when a step no longer lowers the cost by
+    1e-4 of it. The Jacobian is evaluated with an iteration's first trial step (which
+    mostly holds) and, for a later trial, only once it holds (after a rejection most
+    fail); the last iteration's trials evaluate the residuals alone (no step follows).
+    Returns the parameters (21,), the rms [px] of the plain silhouette residuals there,
+    the number of residual evaluations (the start and every trial step) and of Jacobians.
     """
     n_sil = _n_silhouette(hand, views)
     m = n_sil + 21 + 15
@@ -79,6 +81,7 @@ def _lm_fit(
     _residuals_jacobian(x, terms, hand, cameras, views, True, res, jac)
     cost = _robust_cost(res, n_sil, loss_scale)
     nfev = 1
+    njac = 1
     lam = 1e-3
     gain = 0.0
     wts = np.ones(m)
@@ -88,25 +91,35 @@ def _lm_fit(
         if loss_scale > 0.0:
             for i in range(n_sil):
                 wts[i] = 1.0 / (1.0 + (res[i] / loss_scale) ** 2)
-        sw = np.sqrt(wts)
-        jw = jac * sw[:, None]
-        a = jw.T @ jw
-        g = jw.T @ (res * sw)
+            sw = np.sqrt(wts)
+            jw = jac * sw[:, None]
+            a = jw.T @ jw
+            g = jw.T @ (res * sw)
+        else:  # plain least squares: unit weights (the same sums)
+            a = jac.T @ jac
+            g = jac.T @ res
         improved = False
-        for _attempt in range(4):
+        for attempt in range(4):
             aa = a.copy()
             for p in range(21):
                 aa[p, p] += lam * (a[p, p] + 1e-9)
             step = _solve_spd(aa, -g)
             xn = np.minimum(np.maximum(x + step, lo), hi)
-            _residuals_jacobian(xn, terms, hand, cameras, views, more, res_n, jac_n)
+            # a first trial step mostly holds (its Jacobian is then needed); after a
+            # rejection most fail: their residuals alone, the Jacobian once one holds
+            first = attempt == 0
+            _residuals_jacobian(xn, terms, hand, cameras, views, more and first, res_n, jac_n)
             nfev += 1
+            njac += int(more and first)
             cn = _robust_cost(res_n, n_sil, loss_scale)
             if cn < cost:
                 improved = True
                 gain = cost - cn
                 x = xn
                 res[:] = res_n
+                if more and not first:
+                    _residuals_jacobian(x, terms, hand, cameras, views, True, res_n, jac_n)
+                    njac += 1
                 if more:
                     jac[:, :] = jac_n
                 cost = cn
@@ -118,4 +131,4 @@ def _lm_fit(
     rms = 0.0
     for i in range(n_sil):
         rms += res[i] * res[i]
-    return x, np.sqrt(rms / max(n_sil, 1)), nfev
+    return x, np.sqrt(rms / max(n_sil, 1)), nfev, njac
