@@ -37,10 +37,9 @@ from handbridge.vision.model_fit.geometry import (
     _rotvecs,
     cameras,
     capsule_model,
-    capsules_at,
-    project_capsules,
     project_points,
 )
+from handbridge.vision.model_fit.hand_memo import HandMemo
 from handbridge.vision.model_fit.residuals import (
     FitTerms,
     _n_silhouette,
@@ -179,6 +178,7 @@ class SilhouetteFitter:
             np.concatenate([np.full(6, np.inf), self._hi]),
         )
         self._hyp = self.hypotheses()
+        self._memo = HandMemo(self.geometry, self._cameras)  # the last judged hand's capsules
         # the finger search's grid (fixed by the limits): per finger its columns and
         # values, and which finger each row of the batch varies (-1: the base fit)
         self._grid = self._variants()
@@ -631,7 +631,7 @@ class SilhouetteFitter:
             keypoints: (21, 3) [m] the hand's keypoints (left camera frame).
             views: left and right `Silhouette`.
         """
-        return evidence.part_residuals(self._projected(keypoints), views)
+        return self._memo.part_residuals(keypoints, views)
 
     def outlined_fingers(
         self, keypoints: ArrayLike, views: tuple[Silhouette, Silhouette]
@@ -669,7 +669,7 @@ class SilhouetteFitter:
 
     def _projected(self, keypoints: ArrayLike) -> tuple[ProjectedCapsules, ProjectedCapsules]:
         """The capsules of the hand at ``keypoints`` (21, 3) [m] in the two views."""
-        return project_capsules(capsules_at(self.geometry, keypoints), self._cameras)
+        return self._memo.capsules(keypoints)[1]
 
     def tip_evidence(
         self,
@@ -693,8 +693,7 @@ class SilhouetteFitter:
             views: left and right `Silhouette`.
             points: (M, 3) [m] triangulated contour points (NaN rows ignored).
         """
-        caps = capsules_at(self.geometry, keypoints)
-        projected = project_capsules(caps, self._cameras)
+        caps, projected = self._memo.capsules(keypoints)
         return evidence.tip_evidence(caps, projected, views, points, self.config)
 
     def surface_distance(self, keypoints: ArrayLike, points: ArrayLike) -> np.ndarray:
@@ -710,7 +709,7 @@ class SilhouetteFitter:
         capsule of the hand at ``keypoints`` (21, 3) [m] (numbered as in
         `nearest_primitives`) and the distance (N,) [m] to its surface (negative
         inside)."""
-        a, b, radii = capsules_at(self.geometry, keypoints)
+        a, b, radii = self._memo.capsules(keypoints)[0]
         return _nearest_capsules(_points(points, 3), a, b, radii, radii, *_EVERYWHERE[3])
 
     def partial(
