@@ -369,9 +369,10 @@ class FitDriver:
         # a sliver seen in one view only (a skin speck beside an object, or a fingertip
         # the other view hides) leaves the silhouettes
         # (at the depths of the predicted fingers' ends, else about the palm estimate's)
-        if pred is not None:
+        kp_pred = None if pred is None else self.model.forward(pred[0])  # predicted keypoints
+        if kp_pred is not None:
             ends = list(TIP_INDICES) + [i - 1 for i in TIP_INDICES]
-            z = self.model.forward(pred[0])[ends, 2]
+            z = kp_pred[ends, 2]
             depths = (float(z.min()) - SLIVER_MARGIN, float(z.max()) + SLIVER_MARGIN)
         elif np.isfinite(est.palm_pose).all():
             z0 = float(est.palm_pose[2, 3])
@@ -397,8 +398,8 @@ class FitDriver:
         )
         measured = seen & (conf >= 1.0)
         fit: FitResult | None
-        if pred is not None:
-            expect = self.model.forward(pred[0])[list(TIP_INDICES)]
+        if pred is not None and kp_pred is not None:
+            expect = kp_pred[list(TIP_INDICES)]
             if measured.any():  # anchors only where they agree with the prediction
                 measured &= np.linalg.norm(tips - expect, axis=1) <= cfg.anchor_gate
             anchor, anchored, sigma = tips, measured, None
