@@ -37,10 +37,9 @@ from handbridge.vision.model_fit.geometry import (
     _rotvecs,
     cameras,
     capsule_model,
-    capsules_at,
-    project_capsules,
     project_points,
 )
+from handbridge.vision.model_fit.hand_memo import HandMemo
 from handbridge.vision.model_fit.residuals import (
     FitTerms,
     _n_silhouette,
@@ -179,6 +178,13 @@ class SilhouetteFitter:
             np.concatenate([np.full(6, np.inf), self._hi]),
         )
         self._hyp = self.hypotheses()
+        self._memo = HandMemo(self.geometry, self._cameras)  # the last judged hand's capsules
+        # the finger search's grid (fixed by the limits): per finger its columns and
+        # values, and which finger each row of the batch varies (-1: the base fit)
+        self._grid = self._variants()
+        self._grid_fingers = np.concatenate(
+            [np.full(1, -1)] + [np.full(len(g), f) for f, (_, g) in enumerate(self._grid)]
+        )
 
     def project(self, points: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Left and right pixels (N, 2) [px] of left-frame points (N, 3) [m], as
@@ -625,7 +631,7 @@ class SilhouetteFitter:
             keypoints: (21, 3) [m] the hand's keypoints (left camera frame).
             views: left and right `Silhouette`.
         """
-        return evidence.part_residuals(self._projected(keypoints), views)
+        return self._memo.part_residuals(keypoints, views)
 
     def outlined_fingers(
         self, keypoints: ArrayLike, views: tuple[Silhouette, Silhouette]
@@ -663,7 +669,7 @@ class SilhouetteFitter:
 
     def _projected(self, keypoints: ArrayLike) -> tuple[ProjectedCapsules, ProjectedCapsules]:
         """The capsules of the hand at ``keypoints`` (21, 3) [m] in the two views."""
-        return project_capsules(capsules_at(self.geometry, keypoints), self._cameras)
+        return self._memo.capsules(keypoints)[1]
 
     def tip_evidence(
         self,
@@ -687,8 +693,7 @@ class SilhouetteFitter:
             views: left and right `Silhouette`.
             points: (M, 3) [m] triangulated contour points (NaN rows ignored).
         """
-        caps = capsules_at(self.geometry, keypoints)
-        projected = project_capsules(caps, self._cameras)
+        caps, projected = self._memo.capsules(keypoints)
         return evidence.tip_evidence(caps, projected, views, points, self.config)
 
     def surface_distance(self, keypoints: ArrayLike, points: ArrayLike) -> np.ndarray:
@@ -704,7 +709,7 @@ class SilhouetteFitter:
         capsule of the hand at ``keypoints`` (21, 3) [m] (numbered as in
         `nearest_primitives`) and the distance (N,) [m] to its surface (negative
         inside)."""
-        a, b, radii = capsules_at(self.geometry, keypoints)
+        a, b, radii = self._memo.capsules(keypoints)[0]
         return _nearest_capsules(_points(points, 3), a, b, radii, radii, *_EVERYWHERE[3])
 
     def partial(
@@ -768,23 +773,19 @@ class SilhouetteFitter:
         """Grid values finger by finger around a fit, the winners combined and refined
         (anchors weighted by ``sig`` (5,) [m], default ``config.tip_sigma``)."""
         _, x, r0 = best
-        variants = self._variants()
-        xs = [x[None]]
-        fingers = [np.full(1, -1)]  # which finger each vector varies (-1: none)
-        for f, (cols, grid) in enumerate(variants):
-            v = np.repeat(x[None], len(grid), axis=0)
-            v[:, cols] = grid
-            xs.append(v)
-            fingers.append(np.full(len(grid), f))
-        xb = np.ascontiguousarray(np.concatenate(xs))
+        variants = self._grid
+        fingers = self._grid_fingers  # which finger each vector varies (-1: none)
+        xb = np.repeat(x[None], len(fingers), axis=0)
+        k = 1
+        for cols, grid in variants:
+            xb[k : k + len(grid), cols] = grid
+            k += len(grid)
         terms = self._terms(r0, x.copy(), data.tips, data.tips_seen, sig)
         kv = fit_views(self._screening(data.views))
         loss = self.config.loss_scale_px
         # the variants share all but one finger: that finger's residuals are evaluated,
         # the rest reused (the same costs as `_silhouette_costs`)
-        cost = _finger_variant_costs(
-            x, xb, np.concatenate(fingers), loss, terms, self._hand, self._cameras, kv
-        )
+        cost = _finger_variant_costs(x, xb, fingers, loss, terms, self._hand, self._cameras, kv)
         x_new = x.copy()
         k = 1
         changed = False
@@ -876,7 +877,7 @@ class SilhouetteFitter:
                 prior[6:] = np.clip(q_init[_FREE], self._lo, self._hi)
             terms = self._terms(r0, prior, data.tips, data.tips_seen, tip_sigma)
             loss = self.config.loss_scale_px
-            x, rms, n = _lm_fit(x0, lo, hi, iters, loss, terms, self._hand, self._cameras, kv)
+            x, rms, n, _ = _lm_fit(x0, lo, hi, iters, loss, terms, self._hand, self._cameras, kv)
             nfev += int(n)
             if np.isfinite(rms) and (best is None or rms < best[0]):
                 best = (float(rms), np.asarray(x), np.asarray(r0, dtype=np.float64))
