@@ -234,6 +234,8 @@ class FingertipRetargeter(Retargeter):
         self._failed = np.full((len(self._ik_sites), 3), np.nan)
         self._tip_chains = tip_chains(m, self._ik_sites)
         self._seeds = restart_seeds(m, self._q0_ik)
+        # Per finger, the seed of its last successful restart (-1: none yet).
+        self._seed_won = np.full(len(self._ik_sites), -1, dtype=np.int64)
         # Fingers share no joint (a fixed palm): restarts may be kept finger by finger.
         self._independent = bool(np.all(self._tip_chains.sum(axis=0) <= 1))
         self._targets_world = np.zeros((len(self._ik_sites), 3))
@@ -297,6 +299,7 @@ class FingertipRetargeter(Retargeter):
             self.configuration.update(self._q0_ik)
             self._cooldown = 0
             self._failed.fill(np.nan)
+            self._seed_won.fill(-1)
             self._warm_distances = None
 
     def _tip_error_ik(self) -> np.ndarray:
@@ -586,17 +589,32 @@ class FingertipRetargeter(Retargeter):
         close[fingers[fingers >= 0]] = True
         return close
 
+    def _seed_order(self, stalled: np.ndarray) -> list[int]:
+        """The order `_restart` tries `_seeds` in: first the seeds that last restored the
+        ``stalled`` (F,) bool fingers (`_seed_won`, in finger order), then the rest as
+        listed (a finger's target moves little between its stalls: the seed that got it out
+        last time mostly does again)."""
+        won = [int(k) for k in self._seed_won[stalled] if k >= 0]
+        first = list(dict.fromkeys(won))
+        return first + [k for k in range(len(self._seeds)) if k not in first]
+
     def _restart(self, stalled: np.ndarray, err: np.ndarray) -> tuple[str, ...]:
-        """Re-solve the stalled fingers from each of `_seeds` (their joints only; the other
-        fingers keep their solution) and keep, finger by finger when no joint is shared
-        between fingers (else for all at once, by the summed error), the result with the
-        lowest tip error: the warm start unless a restart lowers it. Fingers that no
-        restart improved remember their target (`RESTART_MOVE`)."""
+        """Re-solve the stalled fingers from the seeds `_seeds` (their joints only; the
+        other fingers keep their solution), in `_seed_order`, and keep, finger by finger
+        when no joint is shared between fingers (else for all at once, by the summed
+        error), the result with the lowest tip error: the warm start unless a restart
+        lowers it. The seeds stop at the first after which every stalled finger is within
+        ``ik.stall_error`` (no longer stalled; the frames after refine it). Fingers that
+        no restart improved remember their target (`RESTART_MOVE`); those it did, the seed
+        that did (`_seed_won`)."""
         warm_q = self.configuration.q
         best_q, best_err = warm_q.copy(), err.copy()
+        best_seed = np.full(len(err), -1, dtype=np.int64)
         mask = self._tip_chains[stalled].any(axis=0)
-        for seed in self._seeds:
-            self._set_q(np.where(mask, seed, warm_q))
+        for k in self._seed_order(stalled):
+            if bool(np.all(best_err[stalled] <= self.config.ik.stall_error)):
+                break
+            self._set_q(np.where(mask, self._seeds[k], warm_q))
             try:
                 err2, _ = self._iterate(self.config.ik.restart_iterations, teleop=False)
             except mink.NoSolutionFound:
@@ -608,13 +626,16 @@ class FingertipRetargeter(Retargeter):
                     chain = self._tip_chains[i]
                     best_q[chain] = q2[chain]
                     best_err[i] = err2[i]
+                    best_seed[i] = k
             elif float(err2.sum()) < float(best_err.sum()) - PROGRESS_TOLERANCE:
-                best_q, best_err = q2.copy(), err2
+                best_q, best_err = q2.copy(), err2.copy()
+                best_seed[stalled] = k
         self._cooldown = RESTART_COOLDOWN
         self._set_q(best_q)
         improved = best_err < err - PROGRESS_TOLERANCE
         self._failed[stalled & ~improved] = self._targets_world[stalled & ~improved]
         self._failed[improved] = np.nan
+        self._seed_won[improved] = best_seed[improved]
         return ("restarted",) if improved.any() else ("stalled",)
 
     def _after_safety(self, q: np.ndarray) -> None:
