@@ -7,8 +7,10 @@ the config are equality constraints, and the QP (daqp) respects `ConfigurationLi
 `CollisionAvoidanceLimit` between fingertips and phalanges, and a `VelocityLimit` for
 teleoperation. At most ``ik.max_iterations`` iterations run per frame (fewer once every tip
 is within ``ik.converge_tolerance``). When the IK stalls (a tip far off while the joints
-barely move, typically pinned at a limit), the stalled fingers restart from the neutral
-pose (then from mid-range) and the best result is kept. Joints in ``freeze`` (the Shadow
+barely move, typically pinned at a limit), the stalled fingers restart from a few seeds
+(the neutral pose, mid-range, a quarter of the range from each end; first the seed that
+last got the finger out) until one gets every stalled finger within ``ik.stall_error``,
+and the best result is kept. Joints in ``freeze`` (the Shadow
 wrist) are welded out of the IK model.
 
 Where the fingers share no joint (``ik.finger_search``, every shipped hand), the same
