@@ -143,3 +143,31 @@ def test_an_unsure_or_absent_detection_falls_back_to_the_fits() -> None:
     _measure(test, 0, own)  # the detector did not run this frame: no vote either
     assert right_spare.measured == 2
     assert test.verdict(0) == "other"  # by the fits: the left model was rejected
+
+
+def test_an_own_fit_no_mirror_can_beat_runs_no_spare_fit() -> None:
+    """An own fit accepted below ``floor_px / ratio`` (0.1 / 0.6 px) leaves the spare
+    unfitted and counts it rejected: such a hand is its own side after ``early``
+    frames; a fit above it (or rejected) still runs the spare, and ``floor_px`` 0
+    always does."""
+    left_spare, right_spare = _Tracker("left"), _Tracker("right")
+    test = SideTest(_trackers(left_spare, right_spare), frames=4, early=2, floor_px=0.1)
+    own = _Tracker("right")
+    own.fusion = None  # type: ignore[assignment]
+    test.start(1)
+    own.fit_rms = 0.12  # 0.12 * 0.6 < 0.1: no mirror fit reaches 0.072 px
+    _measure(test, 1, own)
+    assert left_spare.measured == 0 and test.verdict(1) is None
+    _measure(test, 1, own)
+    assert left_spare.measured == 0 and test.sure[1] == 2
+    assert test.verdict(1) == "own"  # after 2 of 4 frames, as with the mirror rejected
+    test.start(1)
+    for rms in (0.2, None):  # above the floor's reach, or rejected: the spare fits
+        own.fit_rms, left_spare.fit_rms = rms, 0.15
+        _measure(test, 1, own)
+    assert left_spare.measured == 2 and test.sure[1] == 0
+    test = SideTest(_trackers(left_spare, right_spare), frames=4, early=2)
+    test.start(1)
+    own.fit_rms = 0.12
+    _measure(test, 1, own)
+    assert left_spare.measured == 3  # floor_px 0: the spare always fits

@@ -48,6 +48,12 @@ class BimanualConfig:
     side_frames: int = 4
     """Frames of a new track measured with both sides' models (or the detector's
     handedness) before its side is decided (`side_test`); 0: by place alone."""
+    side_floor_px: float = 0.09
+    """[px] The least rms a model fit reaches on a hand's silhouettes: a side test's
+    frame whose own fit is accepted below this over the test's ratio (0.6: 0.15 px) runs
+    no spare fit (no mirror fit could beat it) and counts as one the spare was rejected
+    on (`side_test`); 0: the spare always fits. On the tuning renders (seeds 61-62, 400
+    frames) no accepted fit of 1104 went below 0.094 px."""
     min_separation: float = 0.06
     """[m] Two hands' palms nearer each other than this are two fits of one hand: the one
     that jumped from its prediction is not found."""
@@ -84,6 +90,8 @@ class BimanualConfig:
             raise ConfigError(f"occlusion_radius must be >= 0, got {self.occlusion_radius}")
         if self.side_frames < 0:
             raise ConfigError(f"side_frames must be >= 0, got {self.side_frames}")
+        if not self.side_floor_px >= 0.0:
+            raise ConfigError(f"side_floor_px must be >= 0, got {self.side_floor_px}")
         if self.min_separation < 0.0:
             raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
         if not self.unconfirmed_apart >= 0.0:

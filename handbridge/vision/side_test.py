@@ -15,6 +15,13 @@ it has). A clear case ends the test early, after ``early`` frames: one side's co
 below half ``ratio`` times the other's (a mirror model rejected on every frame while
 the own fits). With detector votes among the frames, the votes decide: ``"other"``
 when more name the other side than the own.
+
+No fit goes below ``floor_px`` on these images (the pixel grid, the contour samples):
+a frame whose own fit is accepted at an rms that the spare could beat (by ``ratio``)
+only below that floor cannot vote for the other side, whatever the spare fits. There
+the spare fit is not run and the frame counts as one the spare was rejected on (a
+fit not run, as `fit_cost` counts a missing one): a hand its own model fits that well
+is decided after ``early`` frames without a spare fit.
 """
 
 from __future__ import annotations
@@ -53,6 +60,9 @@ class SideTest:
         pause: the spares' cold search waits after a far miss while the hand's blobs
             stay put (`cold_pause`, as a lost hand's own search: a frame it waits costs
             ``miss_cost``, as a rejected fit), or None: never.
+        floor_px: [px] the least rms a fit reaches: a frame whose own fit is accepted
+            at an rms below ``floor_px / ratio`` runs no spare fit and counts the
+            spare at ``miss_cost`` (0: the spare always fits).
     """
 
     def __init__(
@@ -64,6 +74,7 @@ class SideTest:
         side_sure: float = 0.8,
         early: int = 2,
         pause: ColdPause | None = None,
+        floor_px: float = 0.0,
     ) -> None:
         self.spares = spares
         self.frames = frames
@@ -72,6 +83,8 @@ class SideTest:
         self.side_sure = side_sure
         self.early = early
         self.pause = pause
+        self.floor_px = floor_px
+        self.sure = [0, 0]  # frames of each slot's test decided by its own fit alone
         self.cost = np.zeros((2, 2))  # [slot, own / other]
         self.votes = np.zeros((2, 2), int)  # [slot, own / other]: detector votes
         self.count = [0, 0]
@@ -83,6 +96,7 @@ class SideTest:
         self.cost[s] = 0.0
         self.votes[s] = 0
         self.count[s] = 0
+        self.sure[s] = 0
         self.running[s] = self.frames > 0
         self.spares[1 - s].forget()
         if self.pause is not None:
@@ -122,6 +136,12 @@ class SideTest:
             self.votes[s, 0 if side == own.config.side else 1] += 1
             self.count[s] += 1
             return
+        if self.beyond_spare(own):  # no spare fit could vote for the other side
+            self.cost[s, 0] += fit_cost(own, self.miss_cost)
+            self.cost[s, 1] += self.miss_cost
+            self.count[s] += 1
+            self.sure[s] += 1
+            return
         spare = self.spare(s)
         # The spare's cold step, when due, may wait after its own far miss (`cold_pause`).
         pause = self.pause if centre is not None else None
@@ -134,6 +154,12 @@ class SideTest:
         if due and not waits and pause is not None and centre is not None:
             pause.ran(s, spare.tried_rms, centre)
         self.add(s, own)
+
+    def beyond_spare(self, own: HandTracker) -> bool:
+        """Whether ``own``'s fit this frame is accepted at an rms that a spare fit
+        would have to beat by ``ratio`` below ``floor_px`` (which no fit reaches)."""
+        rms = own.fit_rms
+        return rms is not None and float(rms) * self.ratio < self.floor_px
 
     def detected_side(self, s: int, own: HandTracker) -> str | None:
         """The side the detector of slot ``s``'s tracker ``own`` named, when it ran
