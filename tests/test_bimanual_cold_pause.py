@@ -138,3 +138,45 @@ def test_a_side_test_spare_waits_after_its_own_far_miss() -> None:
     _cold_steps(paused, still, 6)
     assert paused.sides.pause is not None and paused.sides.pause.skipped == [0, 1]
     assert BimanualTracker(RIG, BimanualConfig(spare_pause=False)).sides.pause is None
+
+
+def test_a_fit_off_its_blobs_pauses_and_leaves_the_hand_unmeasured() -> None:
+    """Slot 1's cold fits all land off its still ellipse (`_off` forced: a fit on a blob
+    pair across two hands): after the first, its search waits and the hand is not
+    measured while the blob stays put (its frames barren, as off); without the pause it
+    searches on. A moved blob ends the pause."""
+    still = [None, (-0.15, 0.01, 0.52)]
+    far_only = BimanualConfig(cold_pause=ColdPauseConfig(miss_px=float("inf")))
+    runs = {}
+    for on in (True, False):
+        tracker = BimanualTracker(RIG, far_only if on else BimanualConfig(cold_pause=None))
+        tracker._off = lambda *a: True  # type: ignore[method-assign]
+        measured: list[int] = []
+        measure = tracker.trackers[1].measure
+
+        def counted(*a: Any, _m: Any = measure, _log: list[int] = measured, **kw: Any) -> Any:
+            _log.append(1)
+            return _m(*a, **kw)
+
+        tracker.trackers[1].measure = counted  # type: ignore[method-assign]
+        steps = _cold_steps(tracker, still, 8)
+        runs[on] = (sum(f.count("slot1") for f in steps), len(measured))
+        if on:
+            pause = tracker.cold_pause
+            assert pause is not None and pause.off(1) and pause.skipped[1] >= 6
+            assert tracker._barren[1] >= 6
+            skipped = pause.skipped[1]
+            tracker.observe(_frame(8, [None, (-0.12, 0.01, 0.52)]))  # moved 3 cm
+            assert len(measured) == runs[on][1] + 1 and pause.skipped[1] == skipped
+    assert runs[True][0] <= 2 and runs[True][1] <= 2, runs
+    assert runs[False][0] >= 6 and runs[False][1] == 8, runs
+
+
+def test_a_far_miss_pause_is_not_an_off_pause() -> None:
+    pause = ColdPause(ColdPauseConfig(miss_px=3.0))
+    pause.ran(0, 4.0, HERE)
+    assert pause.paused(0) and not pause.off(0)
+    pause.ran(0, 0.2, HERE, off=True)  # an accepted fit off its blobs
+    assert pause.off(0) and pause.waits(0, True, HERE)
+    pause.clear(0)
+    assert not pause.off(0) and not pause.paused(0)
