@@ -77,9 +77,16 @@ def _pose(model: HandModel) -> HandPose:
     return HandPose(side="right", wrist_pose=w, angles=q)
 
 
-def _draw(fitter: SilhouetteFitter, pose: HandPose, samples: int = 64) -> tuple:
+def _draw(
+    fitter: SilhouetteFitter,
+    pose: HandPose,
+    samples: int = 64,
+    hidden: tuple[int, ...] = (),
+    occluding: tuple[int, ...] = (),
+) -> tuple:
     """Silhouettes of the capsule model drawn with OpenCV in both images (``samples``
-    contour points kept)."""
+    contour points kept); the capsules ``hidden`` (indices of the geometry's primitives)
+    are left out of the hand, and those of ``occluding`` drawn as an occluder instead."""
     rig = fitter.rig
     kp = fitter.model.forward(pose)[None]
     segs, radii, _, _ = fitter.geometry.primitives(kp)
@@ -90,17 +97,23 @@ def _draw(fitter: SilhouetteFitter, pose: HandPose, samples: int = 64) -> tuple:
         z = (ends if k == 0 else rig.to_right(ends))[:, 2].reshape(-1, 2)
         f = rig.left.fx if k == 0 else rig.right.fx
         m = np.zeros((rig.left.height, rig.left.width), np.uint8)
-        for (a, b), r, zz in zip(uv, radii, z, strict=True):
+        occ = np.zeros_like(m)
+        for i, ((a, b), r, zz) in enumerate(zip(uv, radii, z, strict=True)):
+            if i in hidden and i not in occluding:
+                continue
             rp = round(float(f * r / zz.mean()))
             pa, pb = tuple(int(v) for v in np.rint(a)), tuple(int(v) for v in np.rint(b))
-            cv2.line(m, pa, pb, 1, 2 * rp + 1)
-            cv2.circle(m, pa, rp, 1, -1)
-            cv2.circle(m, pb, rp, 1, -1)
+            img = occ if i in occluding else m
+            cv2.line(img, pa, pb, 1, 2 * rp + 1)
+            cv2.circle(img, pa, rp, 1, -1)
+            cv2.circle(img, pb, rp, 1, -1)
         palm = np.rint(rig.project(kp[0, [5, 9, 13, 17, 0]])[k]).astype(np.int32)
         cv2.fillPoly(m, [palm], 1)
+        m[occ > 0] = 0
         cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         c = max(cs, key=len)[:, 0].astype(float)
-        out.append(prepare_silhouette(m > 0, (0, 0), c, samples))
+        o = occ > 0 if occluding else None
+        out.append(prepare_silhouette(m > 0, (0, 0), c, samples, occluder=o))
     return tuple(out)
 
 
@@ -697,3 +710,22 @@ def test_a_looser_tip_anchor_pulls_the_fit_less() -> None:
         pulled.append(float(np.linalg.norm(fit.tips[1] - tips[1])))
     free, tight, loose = pulled
     assert tight > loose + 0.005 and tight > free + 0.005, pulled
+
+
+def test_finger_search_leaves_a_hidden_thumb_where_it_was() -> None:
+    """A grasp's thumb behind the object (no contour point is its): the finger search
+    must not swing it beside the fingers, where it takes a few contour points of one
+    view, since no outline says where it is (the old search did: 57 mm off)."""
+    model = HandModel.default()
+    fitter = SilhouetteFitter(default_rig(), model)
+    base = _pose(model)
+    q = base.angles.copy()
+    q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
+    truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
+    views = _draw(fitter, truth, hidden=(0, 1, 2), occluding=(0, 1, 2))  # the object
+    fit = fitter.fit(views, truth, warm=True)
+    _, count = fitter.part_residuals(model.forward(truth), views)
+    assert count[0].sum() == 0  # no contour point is the thumb's
+    assert fit.accepted
+    assert abs(fit.pose.angles[0] - q[0]) < 0.2
+    assert np.linalg.norm(fit.tips[0] - model.forward(truth)[4]) < 0.01

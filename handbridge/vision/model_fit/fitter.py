@@ -788,9 +788,14 @@ class SilhouetteFitter:
         x_new = x.copy()
         k = 1
         changed = False
-        for cols, grid in variants:
+        # a finger that no contour point of one view belongs to (hidden by the object or
+        # the palm) moves only to a value that puts it on the outline of both: else the
+        # inside terms pick it, and they favour hiding it (a grasp's thumb swung onto
+        # the palm, its little finger straightened behind the object)
+        shown = self._outlined(x, r0, data.views)
+        for f, (cols, grid) in enumerate(variants):
             j = int(np.argmin(cost[k : k + len(grid)]))
-            if cost[k + j] < cost[0]:
+            if cost[k + j] < cost[0] and (shown[f] or self._outlined(xb[k + j], r0, data.views)[f]):
                 x_new[cols] = grid[j]
                 changed = True
             k += len(grid)
@@ -802,6 +807,15 @@ class SilhouetteFitter:
         w[:3, 3] = x_new[3:6]
         found, n = self._run([(w[:3, :3], w[:3, 3], q)], q, data, self.config.max_nfev, sig)
         return found, n + len(xb)
+
+    def _outlined(
+        self, x: np.ndarray, r0: np.ndarray, views: tuple[Silhouette, Silhouette]
+    ) -> np.ndarray:
+        """(5,) bool: the fingers of the parameters ``x`` that contour points of both
+        views lie nearest."""
+        w, q = self._pose(x[None], r0)
+        kp = self.model.forward(HandPose(side=self.model.side, wrist_pose=w[0], angles=q[0]))
+        return np.asarray((self.part_residuals(kp, views)[1][:5] > 0).all(axis=1))
 
     def _start_vector(self, t0: np.ndarray, q0: np.ndarray) -> np.ndarray:
         eps = 1e-6
