@@ -788,14 +788,14 @@ class SilhouetteFitter:
         x_new = x.copy()
         k = 1
         changed = False
-        # a finger that no contour point of one view belongs to (hidden by the object or
-        # the palm) moves only to a value that puts it on the outline of both: else the
-        # inside terms pick it, and they favour hiding it (a grasp's thumb swung onto
-        # the palm, its little finger straightened behind the object)
-        shown = self._outlined(x, r0, data.views)
+        # a thumb that no contour point of one view belongs to (hidden by the object)
+        # moves only to a value that puts it on the outline of both: else the inside
+        # terms pick it, and they favour hiding it on the palm, off a grasped object
+        shown = self._outlined(x, r0, data.views)[0]
         for f, (cols, grid) in enumerate(variants):
             j = int(np.argmin(cost[k : k + len(grid)]))
-            if cost[k + j] < cost[0] and (shown[f] or self._outlined(xb[k + j], r0, data.views)[f]):
+            keep = f == 0 and not shown and not self._outlined(xb[k + j], r0, data.views)[0]
+            if cost[k + j] < cost[0] and not keep:
                 x_new[cols] = grid[j]
                 changed = True
             k += len(grid)
