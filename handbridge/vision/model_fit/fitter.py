@@ -791,11 +791,12 @@ class SilhouetteFitter:
         # a thumb that no contour point of one view belongs to (hidden by the object)
         # moves only to a value that puts it on the outline of both: else the inside
         # terms pick it, and they favour hiding it on the palm, off a grasped object
-        shown = self._outlined(x, r0, data.views)[0]
         for f, (cols, grid) in enumerate(variants):
             j = int(np.argmin(cost[k : k + len(grid)]))
-            keep = f == 0 and not shown and not self._outlined(xb[k + j], r0, data.views)[0]
-            if cost[k + j] < cost[0] and not keep:
+            win = bool(cost[k + j] < cost[0])
+            if win and f == 0 and not self._outlined(x, r0, data.views)[0]:
+                win = bool(self._outlined(xb[k + j], r0, data.views)[0])
+            if win:
                 x_new[cols] = grid[j]
                 changed = True
             k += len(grid)
