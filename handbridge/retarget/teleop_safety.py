@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
+import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -223,25 +224,13 @@ class SafeWrist(NamedTuple):
 
 
 def quat_from_rotation(r: np.ndarray) -> np.ndarray:
-    """(4,) unit quaternion (w, x, y, z), w >= 0, of a (3, 3) rotation (Shepperd's
-    method: well conditioned at every angle, a half turn included)."""
-    t = float(np.trace(r))
-    k = int(np.argmax([t, r[0, 0], r[1, 1], r[2, 2]]))
-    if k == 0:
-        w = math.sqrt(1.0 + t) / 2.0
-        v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / (4.0 * w)
-    else:
-        i = k - 1
-        j, m = (i + 1) % 3, (i + 2) % 3
-        v = np.empty(3)
-        v[i] = math.sqrt(max(1.0 + r[i, i] - r[j, j] - r[m, m], 0.0)) / 2.0
-        w = (r[m, j] - r[j, m]) / (4.0 * v[i])
-        v[j] = (r[j, i] + r[i, j]) / (4.0 * v[i])
-        v[m] = (r[m, i] + r[i, m]) / (4.0 * v[i])
-    if w < 0:
-        w, v = -w, -v
-    q = np.array([w, *v])
-    return np.asarray(q / np.linalg.norm(q))
+    """(4,) unit quaternion (w, x, y, z), w >= 0, of a (3, 3) rotation (MuJoCo's
+    ``mju_mat2Quat``: well conditioned at every angle, a half turn included)."""
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(r, dtype=np.float64).reshape(9))
+    if q[0] < 0:
+        q = -q
+    return np.asarray(q / math.sqrt(float(q @ q)))
 
 
 def pose7(pose: ArrayLike) -> np.ndarray:
@@ -252,20 +241,26 @@ def pose7(pose: ArrayLike) -> np.ndarray:
 
 def _rotvec(r: np.ndarray) -> np.ndarray:
     """(3,) rotation vector [rad] of a (3, 3) rotation (angles up to pi)."""
-    q = quat_from_rotation(r)
-    s = float(np.linalg.norm(q[1:]))
-    if s < 1e-12:
-        return np.zeros(3)
-    return np.asarray(q[1:] * (2.0 * math.atan2(s, q[0]) / s))
+    v = np.empty(3)
+    mujoco.mju_quat2Vel(v, quat_from_rotation(r), 1.0)
+    return v
 
 
 def _exp(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
+    """(3, 3) rotation of a rotation vector ``w`` (3,) [rad]."""
+    theta = math.sqrt(float(w @ w))
     if theta < 1e-12:
         return np.eye(3)
-    k = w / theta
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.asarray(np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * (kx @ kx))
+    q = np.empty(4)
+    mujoco.mju_axisAngle2Quat(q, w / theta, theta)
+    return _matrix(q)
+
+
+def _matrix(q: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation of a unit quaternion ``q`` (4,) (w, x, y, z)."""
+    m = np.empty(9)
+    mujoco.mju_quat2Mat(m, q)
+    return m.reshape(3, 3)
 
 
 def _limited(
@@ -351,8 +346,7 @@ class WristSafety:
             self._omega, turn, dt, cfg.max_angular_speed, cfg.max_angular_acceleration
         )
         self._rot = _exp(self._omega * dt) @ self._rot
-        u, _, vt = np.linalg.svd(self._rot)  # keep it a rotation despite round-off
-        self._rot = u @ vt
+        self._rot = _matrix(quat_from_rotation(self._rot))  # a rotation despite round-off
         return SafeWrist(self.pose, mode, lim_v or lim_w, boxed)
 
 
