@@ -182,3 +182,34 @@ def test_bad_reach_settings():
         GraspConfig(wait_max=float("nan"))
     with pytest.raises(SimulationError, match=r"grasp reach_rate must be > 0 \[m/s\]"):
         GraspConfig(reach_rate=0.0)
+
+
+def test_a_thumb_far_from_its_target_is_waited_for_without_a_joint_at_a_limit(rig):
+    """A thumb `GraspConfig.far` (4 cm) or more short of its target with no joint at a
+    limit (only an index joint is): the fingers wait for it, and the palm does not reach
+    (that is for a thumb at a limit); 3 cm short (a closing finger's lag), nobody waits."""
+    settings = GraspConfig(reach_max=0.05)
+    assert settings.far == 0.04
+    for short, waits in ((0.05, True), (0.03, False)):
+        errors = np.zeros((4, 3))
+        errors[0] = (short, 0.0, 0.0)  # the thumb (config order: thumb, index, ...)
+        shifts, waited = _close_in_the_air(rig, errors, 0, settings)  # index joint 0
+        assert (waited.max() >= settings.wait_max) == waits
+        np.testing.assert_array_equal(shifts, np.zeros_like(shifts))
+
+
+def test_the_palm_touching_the_object_does_not_end_the_wait_for_the_thumb(rig):
+    """A touch of the palm alone (LEAP's palm meets the cube first) leaves the wait for a
+    blocked thumb on; a finger's touch ends it for the rest of the grasp."""
+    _, robot, _ = rig
+    grasp, _ = _in_the_air(rig, np.zeros((4, 3)), GraspConfig())
+    grasp._sent = np.zeros(len(robot.joint_names))
+    blocked = [f.name == "thumb" for f in grasp.fingers]
+    palm = {-1: [(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0)]}
+    assert grasp._thumb_waits(True, palm, blocked, 1 / 30)
+    assert 0 < grasp._waited < grasp.settings.wait_max
+    index = {1: palm[-1]}
+    assert not grasp._thumb_waits(True, index, blocked, 1 / 30)
+    assert not grasp._thumb_waits(True, palm, blocked, 1 / 30)  # over for this grasp
+    with pytest.raises(SimulationError, match=r"grasp far must be >= 0 \[m\]"):
+        GraspConfig(far=-0.01)

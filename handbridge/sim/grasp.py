@@ -26,11 +26,13 @@ simulation and changes the finger targets while the human grasps, per finger:
   stiffness);
 - a released finger's offset returns to zero at the same rate;
 - the **thumb first**: while the engaged thumb is *blocked* (its target out of its reach:
-  the tip `GraspConfig.blocked` short of it with a joint at a limit) and nothing touches
-  the object yet, the other engaged fingers hold their last command (at most
+  the tip `GraspConfig.blocked` short of it with a joint at a limit, or `GraspConfig.far`
+  short of it) and no finger touches the object yet (`GraspConfig.palm_waits`), the
+  other engaged fingers hold their last command (at most
   `GraspConfig.wait_max`), so that they do not push the object out of a hand whose
   thumb does not yet oppose them;
-- the **palm reaches** for what the thumb cannot: while the fingers wait for it, the
+- the **palm reaches** for what the thumb cannot: while the fingers wait for it (a thumb
+  at a joint limit), the
   floating base's target moves (`GraspController.reach_shift`, up to
   `GraspConfig.reach_max`) toward where the thumb's target lies, and the retargeter
   takes its fingertip targets relative to the moved palm (`Retargeter.palm_shift`), so
@@ -132,6 +134,17 @@ class GraspConfig:
     ring and little finger rolled the ball out of the palm before its thumb arrived)."""
     wait_max: float = 0.4
     """[s] the longest the fingers wait for the thumb in one grasp."""
+    far: float = 0.04
+    """[m] an engaged finger whose tip is farther than this from its target is blocked
+    even with no joint at a limit (0 turns it off): the fingers wait for such a thumb,
+    but the palm does not reach for it (only for a thumb at a limit). LEAP's thumb,
+    stopped by the IK 45-50 mm short of its target round a cube in truth runs, never
+    touched it, and the fingers did not wait for it; a palm reaching 3 cm for a tracked
+    thumb as far off pushed a cube out of LEAP's hand (closed loop)."""
+    palm_waits: bool = True
+    """The palm touching the object does not end the wait for the thumb, only a finger's
+    touch does: a palm that meets the object first (LEAP's wrap of the cube) ended the
+    wait before the thumb and the reach shift could act."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -141,7 +154,7 @@ class GraspConfig:
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise SimulationError(f"grasp {name} must be a finite number > 0; got {value!r}")
         units = {"margin": "m", "palm_reach": "m", "reach_gain": "1/s", "reach_max": "m",
-                 "blocked": "m", "wait_max": "s"}  # fmt: skip
+                 "blocked": "m", "wait_max": "s", "far": "m"}  # fmt: skip
         for name, unit in units.items():
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
@@ -285,6 +298,7 @@ class GraspController:
         """(3,) [m] how far the palm is moved, in its own frame, toward the fingertip
         targets its fingers cannot reach (see `GraspConfig.reach_gain`)."""
         self._waited = 0.0  # [s] how long the fingers have waited for the thumb
+        self._thumb_limit = False  # whether the thumb is blocked at a joint limit now
         self._touched = False  # whether this grasp has touched the object
         order = list(config.fingers)
         self._reach_rows = np.array([order.index(f.name) for f in self.fingers], dtype=int)
@@ -304,6 +318,7 @@ class GraspController:
         self.palm_offset = 0.0
         self.reach_shift = np.zeros(3)
         self._waited = 0.0
+        self._thumb_limit = False
         self._touched = False
         if self.retargeter is not None:
             self.retargeter.palm_shift = np.zeros(3)
@@ -451,7 +466,12 @@ class GraspController:
         for row, f in zip(self._reach_rows, self.fingers, strict=True):
             q = q_cmd[f.cols]
             limit = np.any((q <= self._lo[f.cols] + 1e-3) | (q >= self._hi[f.cols] - 1e-3))
-            out.append(bool(f.engaged and limit and errors[row] > self.settings.blocked))
+            far = self.settings.far > 0 and errors[row] > self.settings.far
+            out.append(bool(f.engaged and (limit or far) and errors[row] > self.settings.blocked))
+            if f.name == "thumb":
+                self._thumb_limit = bool(
+                    f.engaged and limit and errors[row] > self.settings.blocked
+                )
         return out
 
     def _reach(self, grasping: bool, wait: bool, dt: float) -> None:
@@ -464,7 +484,7 @@ class GraspController:
         if rt is None or cfg.reach_gain <= 0:
             return
         shift = self.reach_shift
-        if wait:
+        if wait and self._thumb_limit:  # (a thumb only `far` from its target: no reach)
             thumb = [row for row, f in zip(self._reach_rows, self.fingers, strict=True)
                      if f.name == "thumb"]  # fmt: skip
             shift = shift + cfg.reach_gain * dt * np.asarray(rt.reach_errors)[thumb[0]]
@@ -482,6 +502,8 @@ class GraspController:
         """Whether the other fingers wait for the thumb this frame (see
         `GraspConfig.thumb_wait`); counts the time waited."""
         cfg = self.settings
+        if cfg.palm_waits:
+            touching = {k: v for k, v in touching.items() if k >= 0}
         wait = False
         if cfg.thumb_wait and self._sent is not None and grasping:
             thumb = [b for f, b in zip(self.fingers, blocked, strict=True) if f.name == "thumb"]
