@@ -10,8 +10,9 @@ is within ``ik.converge_tolerance``). When the IK stalls (a tip far off while th
 barely move, typically pinned at a limit), the stalled fingers restart from a few seeds
 (the neutral pose, mid-range, a quarter of the range from each end; first the seed that
 last got the finger out) until one gets every stalled finger within ``ik.stall_error``,
-and the best result is kept. Joints in ``freeze`` (the Shadow
-wrist) are welded out of the IK model.
+and the best result is kept; a finger whose restart found nothing better waits
+`RESTART_HOLD` frames before its next (and until its target has moved). Joints in
+``freeze`` (the Shadow wrist) are welded out of the IK model.
 
 Where the fingers share no joint (``ik.finger_search``, every shipped hand), the same
 problem without the collision rows separates into one small problem per finger, and
@@ -61,6 +62,11 @@ CLOSER = 1e-6
 RESTART_COOLDOWN = 30
 """Frames to wait after a restart before the next one (unreachable targets stall often; a
 restart costs ~10x a frame, so at most one a second at 30 Hz keeps it out of the p95)."""
+
+RESTART_HOLD = 90
+"""Frames a finger whose restart found nothing better waits before its next restart, even
+where its target has moved on (on the recorded two-hand replays, restarts that find nothing
+follow one that found nothing 30-80 frames before; each costs ~10 ms)."""
 
 RESTART_MOVE = 0.01
 """[m] a finger whose restart found nothing better is not restarted again until its target
@@ -234,6 +240,8 @@ class FingertipRetargeter(Retargeter):
         self.restarts = 0
         self.deferred = 0
         self._failed = np.full((len(self._ik_sites), 3), np.nan)
+        # Per finger, frames left before a finger whose restart found nothing may restart.
+        self._hold = np.zeros(len(self._ik_sites), dtype=np.int64)
         self._tip_chains = tip_chains(m, self._ik_sites)
         self._seeds = restart_seeds(m, self._q0_ik)
         # Per finger, the seed of its last successful restart (-1: none yet).
@@ -301,6 +309,7 @@ class FingertipRetargeter(Retargeter):
             self.configuration.update(self._q0_ik)
             self._cooldown = 0
             self._failed.fill(np.nan)
+            self._hold.fill(0)
             self._seed_won.fill(-1)
             self._warm_distances = None
 
@@ -469,6 +478,7 @@ class FingertipRetargeter(Retargeter):
         self.tip_task.set_targets(world)
         conf = self.configuration
         self._cooldown = max(0, self._cooldown - 1)
+        np.maximum(self._hold - 1, 0, out=self._hold)
         flags = self._solve_fingers(world) if self._search is not None else self._qp_frame(world)
         q = self.neutral.copy()
         q[self._ik_idx] = conf.data.qpos[self._ik_qadr]
@@ -496,7 +506,7 @@ class FingertipRetargeter(Retargeter):
             stalled &= ~(self._tip_chains & at_box).any(axis=1)
         # A finger whose restart failed for a target near this one is not retried.
         moved = np.linalg.norm(world - self._failed, axis=1)
-        stalled &= ~(moved <= RESTART_MOVE)
+        stalled &= ~(moved <= RESTART_MOVE) & (self._hold == 0)
         if (
             stalled.any()
             and step < ik.stall_step
@@ -607,8 +617,8 @@ class FingertipRetargeter(Retargeter):
         error), the result with the lowest tip error: the warm start unless a restart
         lowers it. The seeds stop at the first after which every stalled finger is within
         ``ik.stall_error`` (no longer stalled; the frames after refine it). Fingers that
-        no restart improved remember their target (`RESTART_MOVE`); those it did, the seed
-        that did (`_seed_won`)."""
+        no restart improved remember their target (`RESTART_MOVE`) and wait
+        (`RESTART_HOLD`); those it did, the seed that did (`_seed_won`)."""
         warm_q = self.configuration.q
         best_q, best_err = warm_q.copy(), err.copy()
         best_seed = np.full(len(err), -1, dtype=np.int64)
@@ -637,6 +647,7 @@ class FingertipRetargeter(Retargeter):
         improved = best_err < err - PROGRESS_TOLERANCE
         self._failed[stalled & ~improved] = self._targets_world[stalled & ~improved]
         self._failed[improved] = np.nan
+        self._hold[stalled & ~improved] = RESTART_HOLD
         self._seed_won[improved] = best_seed[improved]
         return ("restarted",) if improved.any() else ("stalled",)
 
