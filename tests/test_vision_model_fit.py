@@ -729,3 +729,31 @@ def test_finger_search_leaves_a_hidden_thumb_where_it_was() -> None:
     assert fit.accepted
     assert abs(fit.pose.angles[0] - q[0]) < 0.2
     assert np.linalg.norm(fit.tips[0] - model.forward(truth)[4]) < 0.01
+
+
+def test_finger_search_leaves_a_hidden_little_finger_for_a_gain_within_its_margin() -> None:
+    """A little finger behind the object (no contour point is its) leaves the cost
+    nearly flat: a variant a hair cheaper than the fit must not swing it (the old search,
+    any gain winning, curled it on to 41 mm off; ``search_margin`` 0 does the same)."""
+    model = HandModel.default()
+    q = _pose(model).angles.copy()
+    q[17:20] = (0.9, 1.08, model.couplings[4] * 1.08)
+    truth = HandPose(side="right", wrist_pose=_pose(model).wrist_pose, angles=q)
+    tip = model.forward(truth)[20]
+    off = []
+    for margin in (0.02, 0.0):
+        fitter = SilhouetteFitter(default_rig(), model, ModelFitConfig(search_margin=margin))
+        views = _draw(fitter, truth, hidden=(12, 13, 14), occluding=(12, 13, 14))
+        _, count = fitter.part_residuals(model.forward(truth), views)
+        assert count[4].sum() == 0  # no contour point is the little finger's
+        fit = fitter.fit(views, truth, warm=True)
+        assert fit.accepted
+        off.append(float(np.linalg.norm(fit.tips[4] - tip)))
+    kept, swung = off
+    assert kept < 0.01 and swung > 0.02, off
+
+
+def test_search_margin_outside_its_range_is_refused() -> None:
+    for bad in (-0.01, 1.0):
+        with pytest.raises(ConfigError, match="search_margin"):
+            ModelFitConfig(search_margin=bad)

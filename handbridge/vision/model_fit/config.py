@@ -94,6 +94,11 @@ class SolverConfig:
     """[px] a warm fit worse than this tries, finger by finger, a grid of flexion (and
     for the thumb abduction) values with the rest of the hand kept, one batched
     evaluation; the better variants are combined and refined."""
+    search_margin: float = 0.02
+    """A variant in that search of a finger no contour point of either view belongs to
+    (hidden behind a held object) wins only where its cost is below the fit's by more
+    than this fraction of the fit's cost: such a finger leaves the cost nearly flat (a
+    hidden little finger flipped straight for a gain of 0.04 out of 6.31) (in [0, 1))."""
     polish_rms_px: float = 1.0
     """[px] a cold fit runs the finger search only up to this rms."""
     restart_from_prior: bool = True
@@ -112,6 +117,8 @@ class SolverConfig:
         _require(self.first_nfev >= 1, "first_nfev", ">= 1", self.first_nfev)
         _require(self.max_rms_px > 0.0, "max_rms_px", "> 0", self.max_rms_px)
         _require(self.seed_rms_px > 0.0, "seed_rms_px", "> 0", self.seed_rms_px)
+        margin = self.search_margin
+        _require(0.0 <= margin < 1.0, "search_margin", "in [0, 1)", margin)
         stop = self.restart_stop_rms_px
         _require(stop >= 0.0, "restart_stop_rms_px", ">= 0", stop)
 

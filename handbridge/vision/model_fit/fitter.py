@@ -791,12 +791,20 @@ class SilhouetteFitter:
         changed = False
         # a thumb that no contour point of one view belongs to (hidden by the object)
         # moves only to a value that puts it on the outline of both: else the inside
-        # terms pick it, and they favour hiding it on the palm, off a grasped object
+        # terms pick it, and they favour hiding it on the palm, off a grasped object;
+        # a finger no contour point of either view belongs to moves only for a gain
+        # over ``search_margin`` of the cost (else it is noise)
+        count: np.ndarray | None = None
         for f, (cols, grid) in enumerate(variants):
             j = int(np.argmin(cost[k : k + len(grid)]))
             win = bool(cost[k + j] < cost[0])
-            if win and f == 0 and not self._outlined(x, r0, data.views)[0]:
-                win = bool(self._outlined(xb[k + j], r0, data.views)[0])
+            small = bool(cost[k + j] >= cost[0] * (1.0 - self.config.search_margin))
+            if win and (f == 0 or small):
+                count = self._outline_counts(x, r0, data.views) if count is None else count
+                if small and not count[f].any():
+                    win = False
+                elif f == 0 and not count[0].all():
+                    win = bool(self._outline_counts(xb[k + j], r0, data.views)[0].all())
             if win:
                 x_new[cols] = grid[j]
                 changed = True
@@ -810,14 +818,14 @@ class SilhouetteFitter:
         found, n = self._run([(w[:3, :3], w[:3, 3], q)], q, data, self.config.max_nfev, sig)
         return found, n + len(xb)
 
-    def _outlined(
+    def _outline_counts(
         self, x: np.ndarray, r0: np.ndarray, views: tuple[Silhouette, Silhouette]
     ) -> np.ndarray:
-        """(5,) bool: the fingers of the parameters ``x`` that contour points of both
-        views lie nearest."""
+        """(5, 2) bool: per finger of the parameters ``x`` and view, whether contour
+        points lie nearest it."""
         w, q = self._pose(x[None], r0)
         kp = self.model.forward(HandPose(side=self.model.side, wrist_pose=w[0], angles=q[0]))
-        return np.asarray((self.part_residuals(kp, views)[1][:5] > 0).all(axis=1))
+        return np.asarray(self.part_residuals(kp, views)[1][:5] > 0)
 
     def _start_vector(self, t0: np.ndarray, q0: np.ndarray) -> np.ndarray:
         eps = 1e-6
