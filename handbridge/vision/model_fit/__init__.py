@@ -84,12 +84,11 @@ from handbridge.vision.model_fit.config import (
     TipEvidenceConfig,
 )
 from handbridge.vision.model_fit.evidence import PartialFit
+from handbridge.vision.model_fit.fit_types import ColdStep, FitResult
 from handbridge.vision.model_fit.fitter import (
     MODEL_FIT_CONFIDENCE,
     MODEL_HIDDEN_CONFIDENCE,
     MODEL_OUTLINED_CONFIDENCE,
-    ColdStep,
-    FitResult,
     SilhouetteFitter,
 )
 from handbridge.vision.model_fit.geometry import (

@@ -11,8 +11,6 @@ whole method.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -22,6 +20,14 @@ from handbridge.stereo import StereoRig
 from handbridge.vision.model_fit import evidence
 from handbridge.vision.model_fit.config import ModelFitConfig
 from handbridge.vision.model_fit.evidence import PartialFit
+from handbridge.vision.model_fit.finger_variants import (
+    Grid,
+    finger_grid,
+    grid_fingers,
+    take_winners,
+    variant_batch,
+)
+from handbridge.vision.model_fit.fit_types import ColdStep, FitData, FitResult, _Best
 from handbridge.vision.model_fit.geometry import (
     _COUPLED,
     _DRIVER,
@@ -62,76 +68,6 @@ a supported fitted tip."""
 MODEL_HIDDEN_CONFIDENCE: float = 0.2
 """tips_confidence of a fitted tip that the images do not support (hidden by an object):
 a prediction, reported with ``tips_seen`` False."""
-
-
-class FitResult(NamedTuple):
-    """A fitted hand.
-
-    Attributes:
-        pose: the fitted `HandPose` (wrist_pose = hand_to_left camera).
-        keypoints: (21, 3) [m] fitted keypoints in the left camera frame.
-        tips: (5, 3) [m] fitted fingertips (FINGERS order), left camera frame.
-        rms_px: rms of the silhouette residuals [px].
-        accepted: rms_px within the configured bound and the fit is finite.
-        nfev: function evaluations spent (all hypotheses).
-    """
-
-    pose: HandPose
-    keypoints: np.ndarray
-    tips: np.ndarray
-    rms_px: float
-    accepted: bool
-    nfev: int
-
-
-class ColdStep(NamedTuple):
-    """One step of a spread cold search (`SilhouetteFitter.fit_starts`).
-
-    Attributes:
-        fit: the best fit of the starts refined, or None.
-        refined: (n,) indices of the starts refined in this step (past the screen):
-            the ones a caller counts as tried.
-        others: the poses of the other starts refined, best first (at a wrong hand
-            size the least rms may be a distorted pose; a size search tries these too).
-        screened: (m,) indices of the starts screened in this step (``cold_screen``;
-            without a screen the starts refined).
-        screen_px: [px] the best screened start's rms where the step refined none of
-            them (``cold_hopeless_px``), else None.
-    """
-
-    fit: FitResult | None
-    refined: np.ndarray
-    others: tuple[HandPose, ...] = ()
-    screened: np.ndarray = np.zeros(0, np.intp)
-    screen_px: float | None = None
-
-
-_Best = tuple[float, np.ndarray, np.ndarray]
-"""A fit: (rms_px, parameters (21,), base rotation (3, 3))."""
-
-
-class FitData(NamedTuple):
-    """What one fit is fitted to: the two silhouettes and the measured tips anchoring it."""
-
-    views: tuple[Silhouette, Silhouette]
-    """Left and right `Silhouette`."""
-    tips: np.ndarray
-    """(5, 3) [m] measured tips in the left camera frame (zeros where none)."""
-    tips_seen: np.ndarray
-    """(5,) bool which of ``tips`` are measured (and finite): only these anchor."""
-
-    @classmethod
-    def of(
-        cls,
-        views: tuple[Silhouette, Silhouette],
-        tips: ArrayLike | None = None,
-        tips_seen: ArrayLike | None = None,
-    ) -> FitData:
-        """The fit's data from a caller's optional tips (see `SilhouetteFitter.fit`)."""
-        tp = np.zeros((5, 3)) if tips is None else np.asarray(tips, dtype=np.float64)
-        ts = np.zeros(5, bool) if tips_seen is None else np.asarray(tips_seen, bool).copy()
-        ts &= np.isfinite(tp).all(axis=1)
-        return cls(views, tp, ts)
 
 
 class SilhouetteFitter:
@@ -182,9 +118,7 @@ class SilhouetteFitter:
         # the finger search's grid (fixed by the limits): per finger its columns and
         # values, and which finger each row of the batch varies (-1: the base fit)
         self._grid = self._variants()
-        self._grid_fingers = np.concatenate(
-            [np.full(1, -1)] + [np.full(len(g), f) for f, (_, g) in enumerate(self._grid)]
-        )
+        self._grid_fingers = grid_fingers(self._grid)
 
     def project(self, points: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Left and right pixels (N, 2) [px] of left-frame points (N, 3) [m], as
@@ -765,19 +699,9 @@ class SilhouetteFitter:
         ok = bool(np.isfinite(kp).all() and cost <= self.config.max_rms_px)
         return FitResult(pose, kp, kp[_TIPS].copy(), cost, ok, nfev)
 
-    def _variants(self) -> list[tuple[np.ndarray, np.ndarray]]:
+    def _variants(self) -> Grid:
         """Per finger: the free-angle columns and a grid of values for them."""
-        out = []
-        for f in range(5):
-            cols = np.array([1, 2]) if f else np.array([0, 1, 2])
-            lo, hi = self._lo[3 * f + cols], self._hi[3 * f + cols]
-            axes = [
-                np.linspace(a + 0.1 * (b - a), b - 0.1 * (b - a), 3 if f else 5)
-                for a, b in zip(lo, hi, strict=True)
-            ]
-            grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(cols))
-            out.append((6 + 3 * f + cols, grid))
-        return out
+        return finger_grid(self._lo, self._hi)
 
     def _finger_search(
         self,
@@ -788,43 +712,23 @@ class SilhouetteFitter:
         """Grid values finger by finger around a fit, the winners combined and refined
         (anchors weighted by ``sig`` (5,) [m], default ``config.tip_sigma``)."""
         _, x, r0 = best
-        variants = self._grid
         fingers = self._grid_fingers  # which finger each vector varies (-1: none)
-        xb = np.repeat(x[None], len(fingers), axis=0)
-        k = 1
-        for cols, grid in variants:
-            xb[k : k + len(grid), cols] = grid
-            k += len(grid)
+        xb = variant_batch(x, self._grid, fingers)
         terms = self._terms(r0, x.copy(), data.tips, data.tips_seen, sig)
         kv = fit_views(self._screening(data.views))
         loss = self.config.loss_scale_px
         # the variants share all but one finger: that finger's residuals are evaluated,
         # the rest reused (the same costs as `_silhouette_costs`)
         cost = _finger_variant_costs(x, xb, fingers, loss, terms, self._hand, self._cameras, kv)
-        x_new = x.copy()
-        k = 1
-        changed = False
-        # a thumb that no contour point of one view belongs to (hidden by the object)
-        # moves only to a value that puts it on the outline of both: else the inside
-        # terms pick it, and they favour hiding it on the palm, off a grasped object;
-        # a finger no contour point of either view belongs to moves only for a gain
-        # over ``search_margin`` of the cost (else it is noise)
-        count: np.ndarray | None = None
-        for f, (cols, grid) in enumerate(variants):
-            j = int(np.argmin(cost[k : k + len(grid)]))
-            win = bool(cost[k + j] < cost[0])
-            small = bool(cost[k + j] >= cost[0] * (1.0 - self.config.search_margin))
-            if win and (f == 0 or small):
-                count = self._outline_counts(x, r0, data.views) if count is None else count
-                if small and not count[f].any():
-                    win = False
-                elif f == 0 and not count[0].all():
-                    win = bool(self._outline_counts(xb[k + j], r0, data.views)[0].all())
-            if win:
-                x_new[cols] = grid[j]
-                changed = True
-            k += len(grid)
-        if not changed:
+        x_new = take_winners(
+            x,
+            xb,
+            cost,
+            self._grid,
+            self.config.search_margin,
+            lambda v: self._outline_counts(v, r0, data.views),
+        )
+        if x_new is None:
             return None, len(xb)
         q = self.angles_from_free(x_new[None, 6:])[0]
         w = np.eye(4)
