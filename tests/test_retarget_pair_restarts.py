@@ -7,21 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 from conftest import require_menagerie
+from test_retarget_restart_seeds import _open_hand
 
 from handbridge.hand.joints import BASE_INDICES, FINGERS
 from handbridge.retarget.fingertip import FingertipRetargeter
 from handbridge.retarget.pair import MIRROR, PairRetargeter, pair_configs
-
-
-def _open_hand() -> np.ndarray:
-    """(21, 3) [m] a plausible open right hand in its hand frame."""
-    kp = np.zeros((21, 3))
-    bases = {1: (0.01, 0.03, 0.03), 5: (0, 0.026, 0.095), 9: (0, 0, 0.097)}
-    bases |= {13: (0.01, -0.02, 0.09), 17: (0.017, -0.036, 0.075)}
-    for i, b in bases.items():
-        for j in range(4):
-            kp[i + j] = np.array(b) + np.array([0.005 * j, 0, 0.022 * j])
-    return kp
 
 
 def _stalled(r: FingertipRetargeter, hand: np.ndarray) -> np.ndarray:

@@ -3,34 +3,16 @@ even where its target has moved on (a target out of reach moves and stalls again
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
-from conftest import require_menagerie
-from test_retarget_restart_seeds import _open_hand
+from test_retarget_restart_seeds import qp_allegro
 
 from handbridge.hand.joints import BASE_INDICES, FINGERS
-from handbridge.retarget import config_for
 from handbridge.retarget.fingertip import RESTART_HOLD, RESTART_MOVE, FingertipRetargeter
 
 
 def _far_index() -> tuple[FingertipRetargeter, np.ndarray, int]:
-    """An Allegro right hand on the QP path (no finger search, no speed limit, every slow
-    step a stall), keypoints with the tips at the neutral pose's but the index tip far out
-    of reach, and that tip's keypoint row."""
-    require_menagerie()
-    cfg = config_for("allegro", "right")
-    cfg = cfg.replace(
-        ik=dataclasses.replace(cfg.ik, finger_search=False, stall_step=10.0, velocity_limit=None)
-    )
-    r = FingertipRetargeter(cfg)
-    tips = r.guard.site_positions(r.neutral, r._site_ids, r._palm_id)
-    kp = _open_hand()
-    bases = kp[[BASE_INDICES[FINGERS.index(f)] for f in cfg.fingers]]
-    for f, tip in zip(
-        cfg.fingers, cfg.scaling.fingertips_to_hand(tips, bases, cfg.fingers), strict=True
-    ):
-        kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
+    """`qp_allegro` with the index tip far out of reach, and that tip's keypoint row."""
+    r, kp = qp_allegro()
     row = BASE_INDICES[FINGERS.index("index")] + 3
     kp[row] += (0.0, 0.0, 0.12)
     return r, kp, row

@@ -25,11 +25,9 @@ def _open_hand() -> np.ndarray:
     return kp
 
 
-@pytest.fixture()
-def stalled() -> tuple[FingertipRetargeter, np.ndarray, list[np.ndarray]]:
+def qp_allegro() -> tuple[FingertipRetargeter, np.ndarray]:
     """An Allegro right hand on the QP path (no finger search, no speed limit, stall_step
-    huge), its keypoints with the tips at the neutral pose's, and a list that records
-    where each restart seed's iterations start (the IK model's qpos)."""
+    huge: every slow step a stall) and keypoints with the tips at its neutral pose's."""
     require_menagerie()
     cfg = config_for("allegro", "right")
     cfg = cfg.replace(
@@ -43,6 +41,14 @@ def stalled() -> tuple[FingertipRetargeter, np.ndarray, list[np.ndarray]]:
         cfg.fingers, cfg.scaling.fingertips_to_hand(tips, bases, cfg.fingers), strict=True
     ):
         kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
+    return r, kp
+
+
+@pytest.fixture()
+def stalled() -> tuple[FingertipRetargeter, np.ndarray, list[np.ndarray]]:
+    """`qp_allegro`, and a list that records where each restart seed's iterations start
+    (the IK model's qpos)."""
+    r, kp = qp_allegro()
     starts: list[np.ndarray] = []
     iterate = r._iterate
 
