@@ -172,17 +172,22 @@ def test_tracker_fills_unmeasured_tips_from_the_fit() -> None:
     assert np.median(np.concatenate(errs)) < 0.005
 
 
+def _thumb_bent(model: HandModel) -> HandPose:
+    """`_pose` with the thumb bent toward the palm, as in a grasp."""
+    base = _pose(model)
+    q = base.angles.copy()
+    q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
+    return HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
+
+
 def _thumb_far_off() -> tuple[HandModel, SilhouetteFitter, HandPose, tuple, HandPose]:
     """A drawn hand whose warm start has the thumb across the palm: the model, the fitter,
     the true pose, its views and the start."""
     model = HandModel.default()
     fitter = SilhouetteFitter(default_rig(), model)
-    base = _pose(model)
-    q = base.angles.copy()
-    q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
-    truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
+    truth = _thumb_bent(model)
     views = _draw(fitter, truth)
-    q0 = q.copy()
+    q0 = truth.angles.copy()
     q0[:4] = (1.2, 1.0, 1.0, model.couplings[0] * 1.0)  # the thumb across the palm
     start = HandPose(side="right", wrist_pose=truth.wrist_pose, angles=q0)
     return model, fitter, truth, views, start
@@ -718,10 +723,8 @@ def test_finger_search_leaves_a_hidden_thumb_where_it_was() -> None:
     view, since no outline says where it is (the old search did: 57 mm off)."""
     model = HandModel.default()
     fitter = SilhouetteFitter(default_rig(), model)
-    base = _pose(model)
-    q = base.angles.copy()
-    q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
-    truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
+    truth = _thumb_bent(model)
+    q = truth.angles
     views = _draw(fitter, truth, hidden=(0, 1, 2), occluding=(0, 1, 2))  # the object
     fit = fitter.fit(views, truth, warm=True)
     _, count = fitter.part_residuals(model.forward(truth), views)
