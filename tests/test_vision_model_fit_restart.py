@@ -27,19 +27,7 @@ def _counted(fitter: SilhouetteFitter) -> list[tuple[int, int]]:
 
 
 def _cold_starts_refined(fitter: SilhouetteFitter, runs: list[tuple[int, int]]) -> int:
-    """Cold-retry starts refined: on from their screen, or from their start unscreened."""
-    cfg = fitter.config
-    refined = (cfg.first_nfev, cfg.first_nfev - cfg.screen_nfev)
-    return sum(n for n, iters in runs if iters in refined)
-
-
-def _cold_starts_screened(fitter: SilhouetteFitter, runs: list[tuple[int, int]]) -> int:
-    return sum(n for n, iters in runs if iters == fitter.config.screen_nfev)
-
-
-def _cold_retry_runs(fitter: SilhouetteFitter, runs: list[tuple[int, int]]) -> int:
-    """Solver runs of a cold retry: screens and refinements."""
-    return _cold_starts_screened(fitter, runs) + _cold_starts_refined(fitter, runs)
+    return sum(n for n, iters in runs if iters == fitter.config.first_nfev)
 
 
 def test_cold_retry_stops_at_the_first_start_that_fits() -> None:
@@ -47,9 +35,8 @@ def test_cold_retry_stops_at_the_first_start_that_fits() -> None:
     truth = _pose(model)
     # the fingers open at the right wrist pose: the warm fit and its finger search miss,
     # the second-ranked generic posture fits
-    # (unscreened: each start refined from its beginning)
     start = HandPose(side="right", wrist_pose=truth.wrist_pose, angles=np.zeros(20))
-    fitter = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_screen_ratio=0.0))
+    fitter = SilhouetteFitter(default_rig(), model)
     views = _draw(fitter, truth)
     runs = _counted(fitter)
     fit = fitter.fit(views, start, warm=True)
@@ -57,8 +44,7 @@ def test_cold_retry_stops_at_the_first_start_that_fits() -> None:
     assert fit.rms_px <= fitter.config.max_rms_px
     assert _cold_starts_refined(fitter, runs) == 2 < fitter.config.cold_per_frame
     # refining every start finds the same fit, at a higher cost
-    cfg = ModelFitConfig(restart_stop_rms_px=0.0, restart_screen_ratio=0.0)
-    every = SilhouetteFitter(default_rig(), model, cfg)
+    every = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_stop_rms_px=0.0))
     runs_all = _counted(every)
     fit_all = every.fit(views, start, warm=True)
     assert _cold_starts_refined(every, runs_all) == every.config.cold_per_frame
@@ -73,9 +59,8 @@ def test_cold_retry_no_better_than_the_warm_fit_is_not_polished() -> None:
     q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
     truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
     # every warm fit retried: from the truth the warm fit is the best there is, and none
-    # of the generic postures comes as near in its iterations (unscreened: each refined)
-    cfg = ModelFitConfig(restart_rms_px=0.0, restart_screen_ratio=0.0)
-    fitter = SilhouetteFitter(default_rig(), model, cfg)
+    # of the generic postures comes as near in its iterations
+    fitter = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_rms_px=0.0))
     views = _draw(fitter, truth)
     runs = _counted(fitter)
     fit = fitter.fit(views, truth, warm=True)
@@ -87,51 +72,6 @@ def test_cold_retry_no_better_than_the_warm_fit_is_not_polished() -> None:
     assert np.array_equal(fit.pose.angles, warm.pose.angles)
 
 
-def test_cold_retry_refines_no_start_that_screens_worse_than_the_warm_fit() -> None:
-    model = HandModel.default()
-    base = _pose(model)
-    q = base.angles.copy()
-    q[:4] = (0.9, 0.5, 0.5, model.couplings[0] * 0.5)
-    truth = HandPose(side="right", wrist_pose=base.wrist_pose, angles=q)
-    # every warm fit retried; from the truth no generic posture is near the warm fit's
-    # rms after the screen's few iterations: each start costs the screen alone
-    fitter = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_rms_px=0.0))
-    views = _draw(fitter, truth)
-    runs = _counted(fitter)
-    fit = fitter.fit(views, truth, warm=True)
-    assert _cold_starts_screened(fitter, runs) == fitter.config.cold_per_frame
-    assert _cold_starts_refined(fitter, runs) == 0
-    # the same fit as refining every start, for fewer evaluations
-    cfg = ModelFitConfig(restart_rms_px=0.0, restart_screen_ratio=0.0)
-    every = SilhouetteFitter(default_rig(), model, cfg)
-    runs_all = _counted(every)
-    fit_all = every.fit(views, truth, warm=True)
-    assert _cold_starts_refined(every, runs_all) == every.config.cold_per_frame
-    assert fit.rms_px == fit_all.rms_px
-    assert np.array_equal(fit.pose.angles, fit_all.pose.angles)
-    assert fit.nfev < fit_all.nfev
-
-
-def test_cold_retry_refines_on_from_a_start_that_screens_better() -> None:
-    model = HandModel.default()
-    truth = _pose(model)
-    # the fingers open at the right wrist pose: the warm fit misses, a generic posture
-    # screens better and, refined on from its screen, fits as well as unscreened
-    start = HandPose(side="right", wrist_pose=truth.wrist_pose, angles=np.zeros(20))
-    fitter = SilhouetteFitter(default_rig(), model)
-    views = _draw(fitter, truth)
-    runs = _counted(fitter)
-    fit = fitter.fit(views, start, warm=True)
-    assert fit.accepted
-    assert _cold_starts_screened(fitter, runs) >= _cold_starts_refined(fitter, runs) >= 1
-    plain = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_screen_ratio=0.0))
-    unscreened = plain.fit(views, start, warm=True)
-    assert unscreened.accepted
-    assert abs(fit.rms_px - unscreened.rms_px) < 0.02
-    tips = model.forward(truth)[[4, 8, 12, 16, 20]]
-    assert np.median(np.linalg.norm(fit.tips - tips, axis=1)) < 0.004
-
-
 def test_restart_stop_level_is_validated() -> None:
     import pytest
 
@@ -139,8 +79,6 @@ def test_restart_stop_level_is_validated() -> None:
 
     with pytest.raises(ConfigError, match="restart_stop_rms_px"):
         ModelFitConfig(restart_stop_rms_px=-0.1)
-    with pytest.raises(ConfigError, match="restart_screen_ratio"):
-        ModelFitConfig(restart_screen_ratio=-1.0)
 
 
 def test_a_missed_prediction_is_retried_from_the_last_fit_before_any_cold_retry() -> None:
@@ -156,18 +94,18 @@ def test_a_missed_prediction_is_retried_from_the_last_fit_before_any_cold_retry(
     runs = _counted(fitter)
     fit = fitter.fit(views, predicted, warm=True, prior=truth)
     assert fit.accepted
-    assert _cold_retry_runs(fitter, runs) == 0
+    assert _cold_starts_refined(fitter, runs) == 0
     tips = model.forward(truth)[[4, 8, 12, 16, 20]]
     assert np.median(np.linalg.norm(fit.tips - tips, axis=1)) < 0.004
     # without the retry from the last fit the prediction's miss goes to the cold retry
     cold = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_from_prior=False))
     runs_cold = _counted(cold)
     slow = cold.fit(views, predicted, warm=True, prior=truth)
-    assert _cold_retry_runs(cold, runs_cold) > 0
+    assert _cold_starts_refined(cold, runs_cold) > 0
     assert fit.nfev < slow.nfev
     # where the fit from the last one is not accepted either, the cold retry follows
     strict = SilhouetteFitter(default_rig(), model, ModelFitConfig(max_rms_px=0.05))
     runs_strict = _counted(strict)
     missed = strict.fit(views, predicted, warm=True, prior=truth)
     assert not missed.accepted and missed.rms_px <= strict.config.restart_rms_px
-    assert _cold_retry_runs(strict, runs_strict) > 0
+    assert _cold_starts_refined(strict, runs_strict) > 0

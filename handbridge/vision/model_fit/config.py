@@ -111,13 +111,6 @@ class SolverConfig:
     in turn and stops at the first within this; the best refined start is polished only
     when it is better than the warm fit (else the warm fit stands); 0: every start is
     refined (>= 0)."""
-    restart_screen_ratio: float = 1.25
-    """The cold retry of a warm fit runs ``screen_nfev`` iterations from each start in
-    turn and goes on (to ``first_nfev`` in all) only where the rms is then below this
-    times the warm fit's rms (a start still well above the warm fit after a few
-    iterations rarely beats it: where no start is near, the retry costs ``screen_nfev``
-    iterations per start, not ``first_nfev``); 0: no screen, every start runs
-    ``first_nfev`` (>= 0)."""
 
     def __post_init__(self) -> None:
         _require(self.max_nfev >= 1, "max_nfev", ">= 1", self.max_nfev)
@@ -128,8 +121,6 @@ class SolverConfig:
         _require(0.0 <= margin < 1.0, "search_margin", "in [0, 1)", margin)
         stop = self.restart_stop_rms_px
         _require(stop >= 0.0, "restart_stop_rms_px", ">= 0", stop)
-        ratio = self.restart_screen_ratio
-        _require(ratio >= 0.0, "restart_screen_ratio", ">= 0", ratio)
 
 
 @dataclass(frozen=True)

@@ -370,7 +370,7 @@ class SilhouetteFitter:
                 cold, n = self._run(starts, q_init, data, cfg.first_nfev, cold_sig)
                 nfev += n
             else:
-                cold, n = self._retry(starts, q_init, data, cold_sig, best[0])
+                cold, n = self._retry(starts, q_init, data, cold_sig)
                 nfev += n
                 if cold is not None and cold[0] >= best[0]:
                     cold = None  # no better than the warm fit: not polished
@@ -504,30 +504,15 @@ class SilhouetteFitter:
         q_init: np.ndarray,
         data: FitData,
         tip_sigma: float | np.ndarray,
-        warm_px: float,
     ) -> tuple[_Best | None, int]:
-        """The cold retry of a warm fit (of rms ``warm_px``): from each start in turn a
-        screen of ``screen_nfev`` iterations, and only where its rms is below
-        ``restart_screen_ratio`` times ``warm_px`` `_run` on to ``first_nfev`` iterations
-        in all (ratio 0: every start runs ``first_nfev`` from its beginning), stopping
-        at the first within ``restart_stop_rms_px``; the best and the evaluations
-        spent."""
+        """The cold retry of a warm fit: `_run` from each start in turn (``first_nfev``
+        iterations), stopping at the first within ``restart_stop_rms_px``; the best and
+        the evaluations spent."""
         cfg = self.config
-        ratio = cfg.restart_screen_ratio
-        screen = ratio > 0.0 and cfg.screen_nfev < cfg.first_nfev
         best: _Best | None = None
         nfev = 0
         for start in starts:
-            if screen:
-                b, n = self._run([start], q_init, data, cfg.screen_nfev, tip_sigma)
-                nfev += n
-                if b is None or b[0] >= ratio * warm_px:
-                    continue  # no better than the warm fit after a few iterations
-                b, n = self._run(
-                    [self._start_of(b)], q_init, data, cfg.first_nfev - cfg.screen_nfev, tip_sigma
-                )
-            else:
-                b, n = self._run([start], q_init, data, cfg.first_nfev, tip_sigma)
+            b, n = self._run([start], q_init, data, cfg.first_nfev, tip_sigma)
             nfev += n
             if b is not None and (best is None or b[0] < best[0]):
                 best = b
