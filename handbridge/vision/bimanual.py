@@ -36,11 +36,10 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    (`cold_pause`: merged with or cut by the other hand, they do not show it as one
    hand), and so does a side test's spare after its own far miss; a palm further
    than the hand's length from its blobs, or jumped from its prediction, is not this
-   hand this frame (after such a cold fit its search waits likewise, and the hand is
-   not measured while its blobs stay put); of two palms within ``min_separation``
-   (two fits of one hand) the one further from its own prediction is dropped; a palm
-   the model fit did not confirm is not reported (held: its blobs keep its
-   identity), as it may lie on the other hand, unless the other
+   hand this frame; of two palms within ``min_separation`` (two fits of one hand) the
+   one further from its own
+   prediction is dropped; a palm the model fit did not confirm is not reported (held:
+   its blobs keep its identity), as it may lie on the other hand, unless the other
    hand's fit was accepted, neither hand's blobs are shared and the palms lie
    ``unconfirmed_apart`` apart, or its identity was kept since its last accepted fit
    (measured on blobs of its own, never within ``unconfirmed_apart`` of the other
@@ -270,7 +269,6 @@ class BimanualTracker:
         adapt = may_adapt(views, cands, chosen, self.config.tracker)
         measured: list[tuple[HandObservation, Candidate] | None] = [None, None]
         jobs: list[_HandJob] = []
-        unmeasured: list[int] = []  # slots whose blobs were not this hand's at a cold fit
         for s in (0, 1):
             slot, tr = self.slots[s], self.trackers[s]
             if chosen[s] < 0:
@@ -301,11 +299,6 @@ class BimanualTracker:
             # its cold search step, when due, waits while its blobs stay as at a far miss
             due, pause = tr.cold_due(t), self.cold_pause
             cold = pause is None or new[s] or not pause.waits(s, due, c.centre)
-            if not cold and pause is not None and pause.off(s):
-                # its last cold fit lay off these blobs, which stayed put: not this hand
-                # this frame (as that fit), and no fit runs
-                unmeasured.append(s)
-                continue
             jobs.append(_HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold))
         frame_in = _FrameIn(left, right, idx, t)
         # the two hands at once where no detector (one instance for both) runs: both
@@ -328,14 +321,11 @@ class BimanualTracker:
             results.append(None if off else raw)
         for job, o in zip(jobs, results, strict=True):
             if self.cold_pause is not None and job.cold_run:
-                rms = self.trackers[job.slot].tried_rms
-                self.cold_pause.ran(job.slot, rms, job.cand.centre, off=o is None)
+                self.cold_pause.ran(job.slot, self.trackers[job.slot].tried_rms, job.cand.centre)
             if o is not None:
                 measured[job.slot] = (o, job.cand)
             found = o is not None and o.has_hand
             self._barren[job.slot] = 0 if found or job.new else self._barren[job.slot] + 1
-        for s in unmeasured:  # as its last cold fit: off its blobs, no hand found there
-            self._barren[s] += 1
         for s in self._duplicates(measured, t):
             # both hands' palms on one hand: the one that jumped from its prediction
             # is not found this frame

@@ -17,13 +17,6 @@ model) has a pause of its own, on its own misses: the own model's far miss does 
 hold it (a hand of the other side misses the own model by far), the spare's does (on
 the tuning renders, seeds 31-33, no spare cold step after its own far miss on blobs
 that stayed put was accepted).
-
-A cold fit whose palm is not on the hand's blobs (`BimanualTracker._off`: beyond the
-hand's length from them, as on a blob pair across the two hands, the fit on one hand's
-blob in one view and the other's in the other) pauses the search likewise, and while
-it waits the hand is not measured at all (its frames count as ones the fit landed
-off): on the tuning renders (seeds 61-62, 33, 35) each of the 22 cold steps on the
-same blobs after such a fit landed off them again.
 """
 
 from __future__ import annotations
@@ -70,7 +63,6 @@ class ColdPause:
         # each slot's far miss: the blob centre [m] it ran at, and the frames waited since
         self._at: list[np.ndarray | None] = [None, None]
         self._waited = [0, 0]
-        self._off = [False, False]  # each slot's pause is after a fit off its blobs
         self.skipped = [0, 0]  # cold steps not run, per slot (all tracks)
 
     def waits(self, s: int, due: bool, centre: np.ndarray) -> bool:
@@ -89,28 +81,20 @@ class ColdPause:
         self.skipped[s] += 1
         return True
 
-    def ran(self, s: int, rms: float | None, centre: np.ndarray, off: bool = False) -> None:
+    def ran(self, s: int, rms: float | None, centre: np.ndarray) -> None:
         """Slot ``s`` ran a cold step on blobs centred at ``centre`` (3,) [m] whose best
-        fit's rms was ``rms`` [px] (None: no fit came of it), ``off`` its blobs (not
-        this hand): a far miss or a fit off its blobs pauses its search; anything else
-        ends a pause."""
-        if off or (rms is not None and rms >= self.config.miss_px):
+        fit's rms was ``rms`` [px] (None: no fit came of it): a far miss pauses its
+        search; anything else ends a pause."""
+        if rms is not None and rms >= self.config.miss_px:
             self._at[s] = np.array(centre, dtype=np.float64)
             self._waited[s] = 0
-            self._off[s] = off
         else:
             self.clear(s)
-
-    def off(self, s: int) -> bool:
-        """Whether slot ``s``'s search is paused after a fit off its blobs (while it
-        waits, the hand is not measured)."""
-        return self._at[s] is not None and self._off[s]
 
     def clear(self, s: int) -> None:
         """Slot ``s``'s search does not wait (a new track, its track ended, a fit)."""
         self._at[s] = None
         self._waited[s] = 0
-        self._off[s] = False
 
     def paused(self, s: int) -> bool:
         """Whether slot ``s``'s search is paused after a far miss."""
