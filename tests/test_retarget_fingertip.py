@@ -85,16 +85,11 @@ def test_round_trip_random_pose(robot: str, side: str, rng: np.random.Generator)
     template = _template_keypoints()
     if side == "left":
         template[:, 0] *= -1
-    fingers = cfg.fingers
-    bases = template[[BASE_INDICES[FINGERS.index(f)] for f in fingers]]
     worst = []
     for _ in range(3):
         q_true = _random_reachable_pose(retargeter, rng)
         tips = retargeter.guard.site_positions(q_true, retargeter._site_ids, retargeter._palm_id)
-        kp = template.copy()
-        hand_tips = cfg.scaling.fingertips_to_hand(tips, bases, fingers)
-        for f, tip in zip(fingers, hand_tips, strict=True):
-            kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
+        kp = with_robot_tips(retargeter, template, q_true)
         np.testing.assert_allclose(retargeter.targets(kp), tips, atol=1e-12)
         retargeter.reset()
         cmd = retargeter.retarget(kp)
@@ -279,19 +274,26 @@ def test_search_does_not_flip_for_a_still_unreachable_target(
     assert all("unreachable" in c.flags for c in cmds)
 
 
-def test_restart_from_neutral_when_stalled(allegro: FingertipRetargeter) -> None:
-    """QP path: warm start curled at the limits, targets at the neutral pose's tips:
-    counted as a stall (stall_step made huge; no speed limit, else fingers moving at full
-    speed are not stalled), the restart from neutral reaches the targets at once."""
-    cfg = allegro.config
-    r = _qp_only(allegro, stall_step=10.0, velocity_limit=None)
-    tips = r.guard.site_positions(r.neutral, r._site_ids, r._palm_id)
-    kp = _template_keypoints()
+def with_robot_tips(r: FingertipRetargeter, hand: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """A copy of keypoints ``hand`` (21, 3) [m] whose fingertips are where the robot's are at
+    joint angles ``q`` (scaled back to the human hand): targets ``r`` reaches exactly."""
+    cfg = r.config
+    tips = r.guard.site_positions(q, r._site_ids, r._palm_id)
+    kp = hand.copy()
     bases = kp[[BASE_INDICES[FINGERS.index(f)] for f in cfg.fingers]]
     for f, tip in zip(
         cfg.fingers, cfg.scaling.fingertips_to_hand(tips, bases, cfg.fingers), strict=True
     ):
         kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
+    return kp
+
+
+def test_restart_from_neutral_when_stalled(allegro: FingertipRetargeter) -> None:
+    """QP path: warm start curled at the limits, targets at the neutral pose's tips:
+    counted as a stall (stall_step made huge; no speed limit, else fingers moving at full
+    speed are not stalled), the restart from neutral reaches the targets at once."""
+    r = _qp_only(allegro, stall_step=10.0, velocity_limit=None)
+    kp = with_robot_tips(r, _template_keypoints(), r.neutral)
     curled = r.guard.enforce(r.robot.limits[:, 1], r.neutral).q
     r._last_safe = curled
     r._after_safety(curled)

@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 from conftest import require_menagerie
+from test_retarget_fingertip import with_robot_tips
 from test_retarget_restart_seeds import _open_hand
 
-from handbridge.hand.joints import BASE_INDICES, FINGERS
 from handbridge.retarget.fingertip import FingertipRetargeter
 from handbridge.retarget.pair import MIRROR, PairRetargeter, pair_configs
 
@@ -18,13 +18,7 @@ def _stalled(r: FingertipRetargeter, hand: np.ndarray) -> np.ndarray:
     """Curl ``r`` at its upper limits and return keypoints whose tips are the neutral
     pose's: every finger stalls at its limits (stall_step is huge in these configs), and
     only a restart (from neutral) reaches the targets."""
-    cfg = r.config
-    tips = r.guard.site_positions(r.neutral, r._site_ids, r._palm_id)
-    kp = hand.copy()
-    bases = kp[[BASE_INDICES[FINGERS.index(f)] for f in cfg.fingers]]
-    targets = cfg.scaling.fingertips_to_hand(tips, bases, cfg.fingers)
-    for f, tip in zip(cfg.fingers, targets, strict=True):
-        kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
+    kp = with_robot_tips(r, hand, r.neutral)
     curled = r.guard.enforce(r.robot.limits[:, 1], r.neutral).q
     r._last_safe = curled
     r._after_safety(curled)

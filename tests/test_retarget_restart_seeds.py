@@ -8,8 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 from conftest import require_menagerie
+from test_retarget_fingertip import with_robot_tips
 
-from handbridge.hand.joints import BASE_INDICES, FINGERS
 from handbridge.retarget import config_for
 from handbridge.retarget.fingertip import FingertipRetargeter
 
@@ -34,14 +34,7 @@ def qp_allegro() -> tuple[FingertipRetargeter, np.ndarray]:
         ik=dataclasses.replace(cfg.ik, finger_search=False, stall_step=10.0, velocity_limit=None)
     )
     r = FingertipRetargeter(cfg)
-    tips = r.guard.site_positions(r.neutral, r._site_ids, r._palm_id)
-    kp = _open_hand()
-    bases = kp[[BASE_INDICES[FINGERS.index(f)] for f in cfg.fingers]]
-    for f, tip in zip(
-        cfg.fingers, cfg.scaling.fingertips_to_hand(tips, bases, cfg.fingers), strict=True
-    ):
-        kp[BASE_INDICES[FINGERS.index(f)] + 3] = tip
-    return r, kp
+    return r, with_robot_tips(r, _open_hand(), r.neutral)
 
 
 @pytest.fixture()
