@@ -157,50 +157,82 @@ def run(robot: str, obj: str, seed: int, mode: str, video: Path | None = None) -
     return out
 
 
-def latency(robot: str, frames: int = 120) -> dict[str, float]:
+def latency(robot: str, frames: int = 100, repeats: int = 5) -> dict[str, float]:
     """Median cost [s] of process CPU time (the machine is shared) per frame of the wrist
-    stage (it adds to the frame -> command latency) and of a simulation frame with and
-    without the floating base (it comes after the command), the hand in the air; and of a
+    stage (it adds to the frame -> command latency) and of a simulation frame with a fixed
+    and with a floating base (it comes after the command), the hand in the air; and of a
     floating-base frame near the object (``near``: its physics steps split, see
-    `handbridge.sim.refine`); timed in one process, interleaved."""
+    `handbridge.sim.refine`).
+
+    The fixed hand is mounted where the floating one starts and is held (the target of the
+    wrist's mean pose), so the two frames differ only by the base: the same scene, pose,
+    joint targets and contacts. The stages are timed in one process, interleaved frame by
+    frame (the simulations in a rotating order), over ``repeats`` runs of ``frames``
+    frames (each from a reset, its first `_WARMUP` frames not counted); each figure is the
+    median over the runs of a run's median (``_p95``: the 95th percentile of all frames).
+    """
     from handbridge.retarget.registry import config_for
     from handbridge.retarget.teleop_safety import WristFollower
     from handbridge.retarget.workspace import wrist_mapper
     from handbridge.sim import HandSimulation, SimConfig
-    from handbridge.sim.base import matrix_from_pose7
     from handbridge.sim.refine import RefineConfig
 
     config = config_for(robot, "right")
     hand = config.build_robot()
+
+    def wrist_at(t: float) -> np.ndarray:
+        """The human wrist (left camera frame) at time ``t`` [s]: small circles in the air."""
+        w = np.eye(4)
+        w[:3, 3] = (0.06 + 0.03 * math.sin(t), _WRIST_HEIGHT, 0.55 + 0.02 * math.cos(t))
+        return w
+
+    start = wrist_mapper(None, config, hand).target(wrist_at(math.pi / 2))
+    mount = tuple(map(tuple, start.tolist()))
     sims = {
-        base: HandSimulation(hand, "cylinder", SimConfig(base=base))
+        base: HandSimulation(hand, "cylinder", SimConfig(base=base, mount=mount))
         for base in ("fixed", "floating")
     }
     # Always "near" (any gap): the cost of a frame whose steps are split.
-    near = SimConfig(base="floating", refine=RefineConfig(distance=10.0))
+    near = SimConfig(base="floating", mount=mount, refine=RefineConfig(distance=10.0))
     sims["near"] = HandSimulation(hand, "cylinder", near)
-    follower = WristFollower(
-        wrist_mapper(None, config, hand), matrix_from_pose7(sims["floating"].base_pose())
-    )
     names = sims["fixed"].joint_names
-    q = sims["fixed"].limits.mean(axis=1)
-    times: dict[str, list[float]] = {"wrist": [], "fixed": [], "floating": [], "near": []}
-    wrist = np.eye(4)
-    for k in range(frames):
-        t = k / 30.0
-        wrist[:3, 3] = (0.06 + 0.03 * math.sin(t), 0.0, 0.55 + 0.02 * math.cos(t))
-        t0 = time.process_time()
-        out = follower.step(wrist, t)
-        times["wrist"].append(time.process_time() - t0)
-        for base, sim in sims.items():
+    command = dict(zip(names, sims["fixed"].limits.mean(axis=1), strict=True))
+    order = list(sims)
+    runs: dict[str, list[list[float]]] = {k: [] for k in ("wrist", *order)}
+    for _ in range(repeats):
+        for sim in sims.values():
+            sim.reset()
+        follower = WristFollower(wrist_mapper(None, config, hand), start)
+        times: dict[str, list[float]] = {k: [] for k in runs}
+        for k in range(_WARMUP + frames):
+            t = math.pi / 2 + k / 30.0
+            wrist = wrist_at(t)
             t0 = time.process_time()
-            if sim.floating:
-                sim.set_base_target(out.pose)
-            sim.step(dict(zip(names, q, strict=True)))
-            times[base].append(time.process_time() - t0)
-    return {k: float(np.median(v)) for k, v in times.items()} | {
-        k + "_p95": float(np.percentile(v, 95)) for k, v in times.items()
-    }
+            out = follower.step(wrist, t)
+            times["wrist"].append(time.process_time() - t0)
+            for j in range(len(order)):
+                base = order[(k + j) % len(order)]
+                sim = sims[base]
+                t0 = time.process_time()
+                if sim.floating:
+                    sim.set_base_target(out.pose)
+                sim.step(command)
+                times[base].append(time.process_time() - t0)
+        for key, v in times.items():
+            runs[key].append(v[_WARMUP:])
+    out: dict[str, float] = {}
+    for key, v in runs.items():
+        out[key] = float(np.median([np.median(r) for r in v]))
+        out[key + "_p95"] = float(np.percentile(np.concatenate(v), 95))
+    return out
+
+
+_WARMUP = 5
+"""Frames of each `latency` run not timed (first calls fill caches)."""
+
+_WRIST_HEIGHT = -0.05
+"""[m] the human wrist's y in the left camera frame in `latency` (y points down): 5 cm above
+the workspace centre, so every robot's hand is clear of the table and the object."""
 
 
 def main(argv: list[str] | None = None) -> int:
