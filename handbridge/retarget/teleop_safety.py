@@ -33,7 +33,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.errors import ConfigError, check_positive
-from handbridge.transforms import transform_from
 
 if TYPE_CHECKING:
     from handbridge.retarget.workspace import WristMapper
@@ -263,26 +262,57 @@ def _matrix(q: np.ndarray) -> np.ndarray:
     return m.reshape(3, 3)
 
 
-def _limited(
-    velocity: np.ndarray, gap: np.ndarray, dt: float, v_max: float, a_max: float
-) -> tuple[np.ndarray, bool]:
+Vec3 = tuple[float, float, float]
+"""A 3-vector as Python floats: `WristSafety.step`'s translation and rate arithmetic runs on
+these (numpy's per-call cost on 3-vectors was most of the wrist stage's time); each
+operation is the IEEE one numpy does element by element, and the lengths sum the squares
+in the order of numpy's ``dot`` for three elements, so the results are the same bits."""
+
+
+def _length(v: Vec3) -> float:
+    """Euclidean length of a 3-vector."""
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def _limited(velocity: Vec3, gap: Vec3, dt: float, v_max: float, a_max: float) -> tuple[Vec3, bool]:
     """The next velocity toward a goal ``gap`` away, at most ``v_max`` and changing by at
     most ``a_max`` dt, slow enough to stop at the goal at ``a_max``; and whether a limit
     acted."""
-    d = float(np.linalg.norm(gap))
-    want = gap / dt if dt > 0 else np.zeros(3)
+    d = _length(gap)
+    want = (gap[0] / dt, gap[1] / dt, gap[2] / dt) if dt > 0 else (0.0, 0.0, 0.0)
     cap = min(v_max, math.sqrt(2.0 * a_max * d))
-    speed = float(np.linalg.norm(want))
+    speed = _length(want)
     limited = speed > cap + 1e-12
     if limited:
-        want = want * (cap / speed)
-    change = want - velocity
+        f = cap / speed
+        want = (want[0] * f, want[1] * f, want[2] * f)
+    change = (want[0] - velocity[0], want[1] - velocity[1], want[2] - velocity[2])
     step = a_max * dt
-    norm = float(np.linalg.norm(change))
+    norm = _length(change)
     if norm > step + 1e-12:
-        change = change * (step / norm)
+        f = step / norm
+        change = (change[0] * f, change[1] * f, change[2] * f)
         limited = True
-    return velocity + change, limited
+    return (velocity[0] + change[0], velocity[1] + change[1], velocity[2] + change[2]), limited
+
+
+def _clip(v: Vec3, lo: Vec3, hi: Vec3) -> Vec3:
+    """``v`` clamped into the box [lo, hi] (``np.clip``'s max, then min)."""
+    return (
+        min(max(v[0], lo[0]), hi[0]),
+        min(max(v[1], lo[1]), hi[1]),
+        min(max(v[2], lo[2]), hi[2]),
+    )
+
+
+def _pose(rot: np.ndarray, pos: Vec3) -> np.ndarray:
+    """(4, 4) pose of a (3, 3) rotation and a (3,) position (what
+    `handbridge.transforms.transform_from` makes of one, without its broadcasting)."""
+    out = np.zeros((4, 4))
+    out[:3, :3] = rot
+    out[:3, 3] = pos
+    out[3, 3] = 1.0
+    return out
 
 
 class WristSafety:
@@ -302,16 +332,17 @@ class WristSafety:
         from handbridge.retarget.workspace import check_rigid
 
         m = check_rigid(pose, "wrist start pose")
-        self._pos = m[:3, 3].copy()
+        x, y, z = m[:3, 3].tolist()
+        self._pos: Vec3 = (x, y, z)
         self._rot = m[:3, :3].copy()
-        self._vel = np.zeros(3)
-        self._omega = np.zeros(3)
+        self._vel: Vec3 = (0.0, 0.0, 0.0)
+        self._omega: Vec3 = (0.0, 0.0, 0.0)
         self._t: float | None = None
 
     @property
     def pose(self) -> np.ndarray:
         """(4, 4) the last output."""
-        return transform_from(self._rot, self._pos)
+        return _pose(self._rot, self._pos)
 
     def step(self, target: ArrayLike | None, t: float, mode: WristMode = "tracking") -> SafeWrist:
         """Move toward ``target`` (4, 4) (None: hold where it is) within the limits.
@@ -324,6 +355,7 @@ class WristSafety:
                 mode; with None, ``holding`` unless ``clutched``).
         """
         cfg = self.config
+        lo, hi = cfg.box_min, cfg.box_max
         dt = 0.0 if self._t is None else min(max(t - self._t, 0.0), cfg.max_dt)
         self._t = t
         boxed = False
@@ -332,20 +364,25 @@ class WristSafety:
             mode = "clutched" if mode == "clutched" else "holding"
         else:
             m = np.asarray(target, dtype=float)
-            goal_p = np.clip(m[:3, 3], cfg.box_min, cfg.box_max)
-            boxed = bool(np.any(goal_p != m[:3, 3]))
+            x, y, z = m[:3, 3].tolist()
+            goal_p = _clip((x, y, z), lo, hi)
+            boxed = goal_p != (x, y, z)
             goal_r = m[:3, :3]
         if dt <= 0.0:  # the first frame (or a repeated time): nothing may move yet
             return SafeWrist(self.pose, mode, target is not None, boxed)
-        self._vel, lim_v = _limited(
-            self._vel, goal_p - self._pos, dt, cfg.max_speed, cfg.max_acceleration
+        pos = self._pos
+        gap = (goal_p[0] - pos[0], goal_p[1] - pos[1], goal_p[2] - pos[2])
+        vel, lim_v = _limited(self._vel, gap, dt, cfg.max_speed, cfg.max_acceleration)
+        self._vel = vel
+        self._pos = _clip(
+            (pos[0] + vel[0] * dt, pos[1] + vel[1] * dt, pos[2] + vel[2] * dt), lo, hi
         )
-        self._pos = np.clip(self._pos + self._vel * dt, cfg.box_min, cfg.box_max)
-        turn = _rotvec(goal_r @ self._rot.T)  # world-frame rotation still to make
-        self._omega, lim_w = _limited(
-            self._omega, turn, dt, cfg.max_angular_speed, cfg.max_angular_acceleration
+        x, y, z = _rotvec(goal_r @ self._rot.T).tolist()  # world-frame rotation still to make
+        w, lim_w = _limited(
+            self._omega, (x, y, z), dt, cfg.max_angular_speed, cfg.max_angular_acceleration
         )
-        self._rot = _exp(self._omega * dt) @ self._rot
+        self._omega = w
+        self._rot = _exp(np.array((w[0] * dt, w[1] * dt, w[2] * dt))) @ self._rot
         self._rot = _matrix(quat_from_rotation(self._rot))  # a rotation despite round-off
         return SafeWrist(self.pose, mode, lim_v or lim_w, boxed)
 
@@ -460,7 +497,7 @@ class WristFollower:
         self._engaged = engaged
         if engaged:
             return self.safety.step(None, t, "clutched")
-        if hand_to_left is None or not np.all(np.isfinite(hand_to_left)):
+        if hand_to_left is None or not np.isfinite(hand_to_left).all():
             return self.safety.step(None, t)
         if self._recentre:
             self.mapper.recentre(hand_to_left, self.safety.pose)

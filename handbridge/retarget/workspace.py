@@ -205,6 +205,13 @@ class WristMapper:
             raise ConfigError("WristMapper needs a workspace map with its scale resolved")
         self.workspace = workspace
         self.root_in_hand = check_rigid(root_in_hand, "root_in_hand")
+        # The map's tuples as arrays, made once: `target` runs every frame, and making
+        # them there cost more than its arithmetic (the same as `WorkspaceMap.pose`'s).
+        self._rotation = workspace.matrix
+        self._rotation_t = self._rotation.T
+        self._centre = np.array(workspace.centre_left)
+        self._origin = np.array(workspace.offset)
+        self._scale = float(workspace.scale)
         self.reset()
 
     def reset(self) -> None:
@@ -219,7 +226,12 @@ class WristMapper:
 
     def target(self, hand_to_left: ArrayLike) -> np.ndarray:
         """(4, 4) ``root_to_world`` the robot root should take for this wrist pose."""
-        root = self.workspace.pose(hand_to_left) @ self.root_in_hand
+        m = np.asarray(hand_to_left, dtype=float)
+        hand = np.zeros((4, 4))  # the hand frame in the world: `WorkspaceMap.pose`
+        hand[:3, :3] = self._rotation @ m[:3, :3]
+        hand[:3, 3] = self._origin + self._scale * (m[:3, 3] - self._centre) @ self._rotation_t
+        hand[3, 3] = 1.0
+        root = hand @ self.root_in_hand
         root[:3, :3] = self._turn @ root[:3, :3]
         root[:3, 3] += self._offset
         return root

@@ -196,9 +196,11 @@ class PosePath:
 
     def __init__(self, start: np.ndarray, end: np.ndarray) -> None:
         self.start = np.asarray(start, dtype=float)
-        self.delta = np.asarray(end, dtype=float)[:3] - self.start[:3]
-        qa, qb = self.start[3:], np.asarray(end, dtype=float)[3:]
-        if float(np.dot(qa, qb)) < 0:
+        stop = np.asarray(end, dtype=float)
+        self._pos, qa = self.start[:3], self.start[3:]
+        self.delta = stop[:3] - self._pos
+        qb = stop[3:]
+        if float(qa.dot(qb)) < 0:
             qb = -qb
         inv, rel = np.empty(4), np.empty(4)
         mujoco.mju_negQuat(inv, qa)
@@ -209,7 +211,7 @@ class PosePath:
     def at(self, fraction: float, pos: np.ndarray, quat: np.ndarray) -> None:
         """Write the pose a ``fraction`` in [0, 1] of the way into ``pos`` (3,), ``quat``
         (4,) (e.g. a mocap body's rows)."""
-        pos[:] = self.start[:3] + fraction * self.delta
+        np.add(self._pos, fraction * self.delta, out=pos)
         quat[:] = self.start[3:]
         mujoco.mju_quatIntegrate(quat, self.velocity, fraction)
 

@@ -441,9 +441,11 @@ class HandSimulation(Closeable):
         fingers' force ranges set for their contacts (`ContactForceLimit`) and their fast
         touches arrested (`TouchSpeedLimit`)."""
         path = None
-        if self.floating and not np.array_equal(self._base_goal, self.base_target()):
-            path = PosePath(self.base_target(), self._base_goal)
+        if self.floating:
             pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
+            goal = self._base_goal
+            if not ((goal[:3] == pos).all() and (goal[3:] == quat).all()):
+                path = PosePath(np.concatenate((pos, quat)), goal)
         limit, touch = self._force_limit, self._touch_speed
         if path is None and limit is None and touch is None:
             mujoco.mj_step(self.model, self.data, nstep=n)
