@@ -215,6 +215,16 @@ class PosePath:
         quat[:] = self.start[3:]
         mujoco.mju_quatIntegrate(quat, self.velocity, fraction)
 
+    def waypoints(self, fractions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(k, 3) positions and (k, 4) quaternions a ``fractions`` (k,) of the way (the
+        poses of `at`, made at once)."""
+        positions = self._pos + fractions[:, None] * self.delta
+        quats = np.empty((len(fractions), 4))
+        quats[:] = self.start[3:]
+        for quat, fraction in zip(quats, fractions.tolist(), strict=True):
+            mujoco.mju_quatIntegrate(quat, self.velocity, fraction)
+        return positions, quats
+
 
 def interpolate(start: np.ndarray, end: np.ndarray, fraction: float) -> np.ndarray:
     """(7,) pose a ``fraction`` in [0, 1] of the way from ``start`` to ``end`` (7,)."""

@@ -451,13 +451,20 @@ class HandSimulation(Closeable):
             mujoco.mj_step(self.model, self.data, nstep=n)
             return
         # In steps of BASE_SUBSTEPS physics steps (8 ms): the weld never sees a frame's
-        # jump, and the loop stays a few calls per frame.
+        # jump, and the loop stays a few calls per frame. The target's poses at the ends
+        # of the chunks are made in one go (`PosePath.waypoints`).
+        size = BASE_SUBSTEPS * split
+        if path is not None:
+            ends = [*range(size, n, size), n]
+            positions, quats = path.waypoints(np.array(ends) / n)
         done = 0
         while done < n:
-            chunk = min(BASE_SUBSTEPS * split, n - done)
-            done += chunk
             if path is not None:
-                path.at(done / n, pos, quat)
+                k = done // size
+                pos[:] = positions[k]
+                quat[:] = quats[k]
+            chunk = min(size, n - done)
+            done += chunk
             if limit is not None:
                 limit.update(self.data)
             if touch is not None:
