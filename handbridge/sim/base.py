@@ -196,9 +196,11 @@ class PosePath:
 
     def __init__(self, start: np.ndarray, end: np.ndarray) -> None:
         self.start = np.asarray(start, dtype=float)
-        self.delta = np.asarray(end, dtype=float)[:3] - self.start[:3]
-        qa, qb = self.start[3:], np.asarray(end, dtype=float)[3:]
-        if float(np.dot(qa, qb)) < 0:
+        stop = np.asarray(end, dtype=float)
+        self._pos, qa = self.start[:3], self.start[3:]
+        self.delta = stop[:3] - self._pos
+        qb = stop[3:]
+        if float(qa.dot(qb)) < 0:
             qb = -qb
         inv, rel = np.empty(4), np.empty(4)
         mujoco.mju_negQuat(inv, qa)
@@ -209,9 +211,19 @@ class PosePath:
     def at(self, fraction: float, pos: np.ndarray, quat: np.ndarray) -> None:
         """Write the pose a ``fraction`` in [0, 1] of the way into ``pos`` (3,), ``quat``
         (4,) (e.g. a mocap body's rows)."""
-        pos[:] = self.start[:3] + fraction * self.delta
+        np.add(self._pos, fraction * self.delta, out=pos)
         quat[:] = self.start[3:]
         mujoco.mju_quatIntegrate(quat, self.velocity, fraction)
+
+    def waypoints(self, fractions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(k, 3) positions and (k, 4) quaternions a ``fractions`` (k,) of the way (the
+        poses of `at`, made at once)."""
+        positions = self._pos + fractions[:, None] * self.delta
+        quats = np.empty((len(fractions), 4))
+        quats[:] = self.start[3:]
+        for quat, fraction in zip(quats, fractions.tolist(), strict=True):
+            mujoco.mju_quatIntegrate(quat, self.velocity, fraction)
+        return positions, quats
 
 
 def interpolate(start: np.ndarray, end: np.ndarray, fraction: float) -> np.ndarray:

@@ -441,21 +441,30 @@ class HandSimulation(Closeable):
         fingers' force ranges set for their contacts (`ContactForceLimit`) and their fast
         touches arrested (`TouchSpeedLimit`)."""
         path = None
-        if self.floating and not np.array_equal(self._base_goal, self.base_target()):
-            path = PosePath(self.base_target(), self._base_goal)
+        if self.floating:
             pos, quat = self.data.mocap_pos[self._mocap], self.data.mocap_quat[self._mocap]
+            goal = self._base_goal
+            if not ((goal[:3] == pos).all() and (goal[3:] == quat).all()):
+                path = PosePath(np.concatenate((pos, quat)), goal)
         limit, touch = self._force_limit, self._touch_speed
         if path is None and limit is None and touch is None:
             mujoco.mj_step(self.model, self.data, nstep=n)
             return
         # In steps of BASE_SUBSTEPS physics steps (8 ms): the weld never sees a frame's
-        # jump, and the loop stays a few calls per frame.
+        # jump, and the loop stays a few calls per frame. The target's poses at the ends
+        # of the chunks are made in one go (`PosePath.waypoints`).
+        size = BASE_SUBSTEPS * split
+        if path is not None:
+            ends = [*range(size, n, size), n]
+            positions, quats = path.waypoints(np.array(ends) / n)
         done = 0
         while done < n:
-            chunk = min(BASE_SUBSTEPS * split, n - done)
-            done += chunk
             if path is not None:
-                path.at(done / n, pos, quat)
+                k = done // size
+                pos[:] = positions[k]
+                quat[:] = quats[k]
+            chunk = min(size, n - done)
+            done += chunk
             if limit is not None:
                 limit.update(self.data)
             if touch is not None:
