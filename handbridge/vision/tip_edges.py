@@ -144,12 +144,13 @@ def _view_support(
     offs = np.arange(-cfg.search_px, cfg.search_px + 0.5 * _STEP_PX, _STEP_PX)
     prof = pts[:, None] + offs[None, :, None] * nrms[:, None]  # (S, P, 2)
     h, w = image.shape[:2]
-    lo = np.floor(prof.reshape(-1, 2).min(axis=0)).astype(int) - 3
-    hi = np.ceil(prof.reshape(-1, 2).max(axis=0)).astype(int) + 4
+    coords = prof.reshape(-1, 2).T.copy()  # (2, S * P): contiguous rows reduce fast
+    lo = np.floor(coords.min(axis=1)).astype(int) - 3
+    hi = np.ceil(coords.max(axis=1)).astype(int) + 4
     if lo[0] < 0 or lo[1] < 0 or hi[0] > w or hi[1] > h:
         return float("nan")
     crop = image[lo[1] : hi[1], lo[0] : hi[0]]
-    grey = crop.mean(axis=2, dtype=np.float32) if crop.ndim == 3 else crop.astype(np.float32)
+    grey = crop.astype(np.float32) if crop.ndim == 2 else _channel_mean(crop)
     grey = cv2.GaussianBlur(grey, (3, 3), 0.8)
     grad = cv2.merge(
         [cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)]
@@ -160,6 +161,18 @@ def _view_support(
     best = offs[np.argmax(across, axis=1)]
     on = (np.abs(best) <= cfg.tol_px) & (across.max(axis=1) > cfg.min_gradient)
     return float(on.mean())
+
+
+def _channel_mean(crop: np.ndarray) -> np.ndarray:
+    """(h, w) float32 mean of the channels of ``crop`` (h, w, c): the same values as
+    ``crop.mean(axis=2, dtype=np.float32)`` (a sum of 8-bit channels is exact in
+    float32), several times faster on a small crop than numpy's reduction over its
+    short last axis."""
+    grey = crop[..., 0].astype(np.float32)
+    for c in range(1, crop.shape[2]):
+        grey += crop[..., c]
+    grey /= np.float32(crop.shape[2])
+    return grey
 
 
 __all__ = ["TipEdgeConfig", "outline_edges"]

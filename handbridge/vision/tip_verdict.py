@@ -15,6 +15,7 @@ only as a sliver beyond an object is measured at the sliver's far end
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -106,8 +107,8 @@ class TipJudge:
             if sil is None:
                 return np.zeros(5, bool), near
             o = np.asarray(v.origin)
-            p = np.nan_to_num(np.rint(uv - o), nan=-10).astype(np.int64)
-            pe = np.nan_to_num(np.rint(uv_end - o), nan=-10).astype(np.int64)
+            p = _pixels(uv, o)
+            pe = _pixels(uv_end, o)
             on = np.ones(5, bool)
             _on_mask(p, sil, on)
             on_end = np.ones(5, bool)
@@ -138,8 +139,7 @@ class TipJudge:
                 sil = v.silhouette
                 if sil is None:
                     return np.zeros(5, bool)
-                p = np.nan_to_num(np.rint(uv - np.asarray(v.origin)), nan=-10).astype(np.int64)
-                _on_mask(p, sil, ok)
+                _on_mask(_pixels(uv, np.asarray(v.origin)), sil, ok)
         return ok
 
     def judge(
@@ -163,6 +163,12 @@ class TipJudge:
         fitter = self.fitter
         cfg = self.config.fit
         vl, vr = masks
+        # the questions asked more than once of this fit (the same answers each time)
+        asked = _Asked(
+            lambda: fitter.tip_evidence(fit.keypoints, views, contour3d),
+            lambda: fitter.tip_outline_counts(fit.keypoints, views),
+            lambda: self.on_hand(fit.keypoints, (vl, vr)),
+        )
         support, beside = self.supported(fit.keypoints, (vl, vr), occ)
         if refit:  # the first fit of this frame failed: only tips the outline shows
             beside = beside | ~seen
@@ -170,7 +176,7 @@ class TipJudge:
         if beside.any():  # a tip next to an object: only where the outline shows it
             # (the fit cannot tell a finger behind the object from one curled in front
             # of the palm; the outline and the stereo depth can)
-            support &= ~beside | fitter.tip_evidence(fit.keypoints, views, contour3d)
+            support &= ~beside | asked.shown()
             verdict[~seen & (verdict == "fit") & ~support] = "occluder"
         crossed = crossed_fingers(fit.keypoints, fit.pose.wrist_pose, cfg.cross_tol)
         if crossed.any():
@@ -181,8 +187,8 @@ class TipJudge:
             # the other's forms under half of it (a finger in front of its neighbour,
             # in random poses) is kept
             if cfg.cross_outline:
-                counts = fitter.tip_outline_counts(fit.keypoints, views).min(axis=0)
-                shown = fitter.tip_evidence(fit.keypoints, views, contour3d)
+                counts = asked.tip_counts().min(axis=0)
+                shown = asked.shown()
                 crossed &= ~crossed_winners(
                     fit.keypoints, fit.pose.wrist_pose, cfg.cross_tol, counts, shown
                 )
@@ -207,7 +213,7 @@ class TipJudge:
                 # views: not one on a part cut off by an object, nor one only whose end
                 # lies on a mask (a thumb behind a held cylinder, fitted 10-17 mm off
                 # in depth; a fingertip beyond the object forms the outline instead)
-                outlined &= self.on_hand(fit.keypoints, (vl, vr))
+                outlined &= asked.on_hand()
             verdict[outlined] = "outlined"
         one = self.config.one_view
         withheld &= ~outlined
@@ -217,11 +223,11 @@ class TipJudge:
             # the silhouette): enough outline points on its distal capsule, and contour
             # points on its finger, in that view; its sphere centre on the hand's own
             # mask in both views (as for an outlined finger)
-            tip = fitter.tip_outline_counts(fit.keypoints, views)  # (2, 5)
+            tip = asked.tip_counts()  # (2, 5)
             _, finger = fitter.part_residuals(fit.keypoints, views)  # (6, 2)
             one_view = withheld & one_view_tips(tip, finger[:5].T, one)
             if one_view.any():
-                one_view &= self.on_hand(fit.keypoints, (vl, vr))
+                one_view &= asked.on_hand()
             outlined |= one_view
             verdict[one_view] = "one_view"
             withheld &= ~one_view
@@ -235,7 +241,7 @@ class TipJudge:
             )
             shown_e = withheld & (np.nan_to_num(support_e, nan=0.0) >= edges.fraction)
             if shown_e.any():
-                shown_e &= self.on_hand(fit.keypoints, (vl, vr))
+                shown_e &= asked.on_hand()
             outlined |= shown_e
             verdict[shown_e] = "edges"
         pairs = _overlapping_tips(fit.keypoints, self._tip_radii, cfg.overlap_tips)
@@ -289,6 +295,48 @@ fit's evidence (its tip-sphere centre off a hand mask, beside an object without 
 outline showing it, crossed with a neighbour, fitted into another finger's tip with
 fewer contour points of its own, not a fitted finger of a partial fit); no accepted fit
 this frame (rejected, waiting after a failed cold search, not run)."""
+
+
+class _Asked:
+    """The answers `TipJudge.judge` may need more than once for one fit, each computed
+    on its first question: the tips the images show (`SilhouetteFitter.tip_evidence`),
+    the (2, 5) outline points on each distal capsule
+    (`SilhouetteFitter.tip_outline_counts`), the tips on the hand's own masks
+    (`TipJudge.on_hand`). The answers are copies (callers edit them in place)."""
+
+    def __init__(
+        self,
+        shown: Callable[[], np.ndarray],
+        tip_counts: Callable[[], np.ndarray],
+        on_hand: Callable[[], np.ndarray],
+    ) -> None:
+        self._ask = {"shown": shown, "tip_counts": tip_counts, "on_hand": on_hand}
+        self._got: dict[str, np.ndarray] = {}
+
+    def _get(self, name: str) -> np.ndarray:
+        if name not in self._got:
+            self._got[name] = np.asarray(self._ask[name]())
+        return self._got[name].copy()
+
+    def shown(self) -> np.ndarray:
+        return self._get("shown")
+
+    def tip_counts(self) -> np.ndarray:
+        return self._get("tip_counts")
+
+    def on_hand(self) -> np.ndarray:
+        return self._get("on_hand")
+
+
+def _pixels(uv: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(N, 2) int64 region pixels of image points ``uv`` (N, 2) [px] (a view's
+    ``origin`` subtracted, rounded); a non-finite point at (-10, -10), off every mask
+    (the values of ``np.nan_to_num(np.rint(uv - origin), nan=-10)``, without its cost
+    where every point is finite)."""
+    r = np.rint(uv - origin)
+    if not np.isfinite(r).all():
+        r = np.nan_to_num(r, nan=-10)
+    return r.astype(np.int64)
 
 
 def initial_verdicts(seen: np.ndarray, other: str) -> tuple[str, ...]:
