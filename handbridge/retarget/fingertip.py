@@ -267,6 +267,28 @@ class FingertipRetargeter(Retargeter):
             if self._collision_limit is None
             else self._body_finger[self._collision_limit.pair_bodies]
         )
+        self._load_kernels()
+
+    def _load_kernels(self) -> None:
+        """Call the compiled kernels of a frame once, at the neutral pose with its own
+        fingertips as targets (no state kept): numba loads each kernel from its disk cache
+        on its first call in a process (20-30 ms of CPU each), which would otherwise fall on
+        the first frames that need it (a hand's first frame, its first constrained QP)."""
+        ik = self.config.ik
+        data = self.configuration.data
+        qpos = data.qpos.copy()
+        tips = data.site_xpos[self._ik_sites].copy()
+        if self._search is not None:
+            self._search.solve(qpos, tips, np.inf, ik.posture_cost)
+        if ik.solver == "daqp":
+            targets = self._targets_world
+            self._targets_world = tips
+            try:
+                self._displacement(self._dof_lower, self._dof_upper)
+            except mink.NoSolutionFound:
+                pass
+            finally:
+                self._targets_world = targets
 
     def _build_tasks(self, m: mujoco.MjModel, ik: IKSettings) -> None:
         """The tip positions and the posture (the QP's cost), the couplings (its equality

@@ -92,6 +92,9 @@ class SafetyGuard:
                 f"(> {settings.penetration_tolerance * 1e3:.2f} mm); no safe fallback exists"
             )
         self.neutral = neutral
+        # The broad phase's kernel loads (numba's disk cache, ~20 ms) here, not on the first
+        # frame: the kinematics are the neutral's already.
+        self.min_distance(neutral)
 
     def _joint_chains(self) -> np.ndarray:
         """(nbody, n) bool: which joints move each body (its ancestors' joints)."""
