@@ -20,9 +20,8 @@ from handbridge.retarget import finger_search, qp_kernels, safety
 build_retargeter(config_for("allegro", "right"))
 kernels = {
     "finger search": finger_search._solve_fingers,
-    "tip jacobian": qp_kernels.site_jacobian,
-    "qp terms": qp_kernels.qp_terms,
-    "step bounds": qp_kernels.step_bounds,
+    "qp problem": qp_kernels.qp_problem,
+    "row bounds": qp_kernels.row_bounds,
     "collision rows": qp_kernels.pair_rows,
     "broad phase": safety._near_pairs,
 }

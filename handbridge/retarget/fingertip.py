@@ -39,7 +39,15 @@ from handbridge.retarget.collision_limit import BoxFilteredCollisionLimit
 from handbridge.retarget.config import RetargetConfig
 from handbridge.retarget.finger_search import FingerSearch
 from handbridge.retarget.ik_tasks import FingertipPositionTask, JointCouplingTask
-from handbridge.retarget.qp_kernels import JointLayout, qp_terms, site_jacobian, step_bounds
+from handbridge.retarget.qp_kernels import (
+    JointLayout,
+    QPState,
+    QPWeights,
+    qp_problem,
+    qp_terms,
+    row_bounds,
+    step_bounds,
+)
 from handbridge.retarget.retargeter import Retargeter
 from handbridge.retarget.robot import RobotHand
 from handbridge.retarget.settings import CollisionGuard, IKSettings
@@ -76,8 +84,14 @@ has moved this far from where it was then (an unreachable target stalls every fr
 class QPBuffers(NamedTuple):
     """The daqp problem's arrays, reused across IK steps (no per-step allocation)."""
 
+    tips: np.ndarray
+    """(k, 3) [m] the tip points."""
+    err: np.ndarray
+    """(3k,) [m] the tip points' errors to their targets."""
     jac: np.ndarray
     """(3k, nv) [m/rad] the k tip points' Jacobian."""
+    held: np.ndarray
+    """(nv,) bool no dof held still (the QP's scope when it has none)."""
     hess: np.ndarray
     """(nv, nv) the QP's Hessian."""
     grad: np.ndarray
@@ -95,7 +109,10 @@ class QPBuffers(NamedTuple):
     def allocate(cls, nv: int, tips: int, rows: int) -> QPBuffers:
         """Zeroed buffers for ``nv`` dofs, ``tips`` tip points and ``rows`` rows."""
         return cls(
+            tips=np.zeros((tips, 3)),
+            err=np.zeros(3 * tips),
             jac=np.zeros((3 * tips, nv)),
+            held=np.zeros(nv, dtype=np.bool_),
             hess=np.zeros((nv, nv)),
             grad=np.zeros(nv),
             a_all=np.zeros((rows, nv)),
@@ -325,6 +342,13 @@ class FingertipRetargeter(Retargeter):
             rows += len(self._collision_limit.geom_id_pairs)
         self._qp = QPBuffers.allocate(m.nv, len(self._ik_sites), rows)
         self._loss_delta = 0.0 if ik.tip_loss_delta is None else float(ik.tip_loss_delta)
+        self._qp_weights = QPWeights(
+            delta=self._loss_delta,
+            cost2=ik.position_cost**2,
+            reg=ik.posture_cost**2 + ik.damping,
+            posture2=ik.posture_cost**2,
+            gain=float(self._conf_limit.gain),
+        )
 
     def _reset_solver(self) -> None:
         if hasattr(self, "configuration"):
@@ -428,56 +452,51 @@ class FingertipRetargeter(Retargeter):
         d = conf.data
         nv = conf.model.nv
         radius = ik.max_step if radius is None else radius
-        tips = d.site_xpos[self._ik_sites]
-        err = (tips - self._targets_world).reshape(-1)
-        buf, joints = self._qp, self._joints
-        if joints.hinge_only:
-            jac = buf.jac
-            jac.fill(0.0)
-            site_jacobian(
-                tips,
+        buf = self._qp
+        bu, bl, sense, a_all = buf.bu, buf.bl, buf.sense, buf.a_all
+        held, pairs = (buf.held, None) if self._qp_scope is None else self._qp_scope
+        if self._joints.hinge_only:  # the whole QP but its rows in one compiled call
+            qp_problem(
+                QPState(d.site_xpos, d.xaxis, d.xanchor, d.qpos),
+                self._ik_sites,
                 self._site_body,
-                joints,
-                d.xaxis,
-                d.xanchor,
-                jac,
+                self._targets_world,
+                self._joints,
+                self._q0_ik,
+                self._dof_lower,
+                self._dof_upper,
+                lo,
+                hi,
+                held,
+                self._qp_weights,
+                radius,
+                buf.tips,
+                buf.err,
+                buf.jac,
+                buf.hess,
+                buf.grad,
+                bl,
+                bu,
             )
         else:
+            err = (d.site_xpos[self._ik_sites] - self._targets_world).reshape(-1)
             jac = self.tip_task.compute_jacobian(conf)  # (3k, nv)
-        q = d.qpos  # hinge/slide joints only: qpos and dof indices coincide
-        hess, grad = buf.hess, buf.grad
-        qp_terms(
-            jac,
-            err,
-            self._loss_delta,
-            ik.position_cost**2,
-            ik.posture_cost**2 + ik.damping,
-            ik.posture_cost**2,
-            q,
-            self._q0_ik,
-            hess,
-            grad,
-        )
-        bu, bl, sense, a_all = buf.bu, buf.bl, buf.sense, buf.a_all
-        gain = self._conf_limit.gain
-        # q itself is always feasible (a box may lag q): lower <= 0 <= upper.
-        step_bounds(q, self._dof_lower, self._dof_upper, lo, hi, gain, radius, bl, bu)
-        pairs = None
-        if self._qp_scope is not None:  # the other fingers hold still
-            held, pairs = self._qp_scope
-            bl[:nv][held] = 0.0
+            w = self._qp_weights
+            q = d.qpos
+            qp_terms(
+                jac, err, w.delta, w.cost2, w.reg, w.posture2, q, self._q0_ik, buf.hess, buf.grad
+            )
+            # q itself is always feasible (a box may lag q): lower <= 0 <= upper.
+            step_bounds(q, self._dof_lower, self._dof_upper, lo, hi, w.gain, radius, bl, bu)
+            bl[:nv][held] = 0.0  # the other fingers hold still
             bu[:nv][held] = 0.0
+        hess, grad = buf.hess, buf.grad
         m = 0
         if self._collision_limit is not None:
             _, dist = self._collision_limit.active_rows(d, pairs, a_all)
             m = len(dist)
-            if m:
-                lim = self._collision_limit
-                bu[nv : nv + m] = lim.gain * np.maximum(
-                    dist - lim.minimum_distance_from_collisions, 0
-                )
-                bl[nv : nv + m] = -1e30
-                sense[nv : nv + m] = 0
+            lim = self._collision_limit  # (called with no rows too: `_load_kernels` loads it)
+            row_bounds(dist, lim.gain, lim.minimum_distance_from_collisions, nv, bl, bu, sense)
         for task in self.constraints:  # equality rows
             k = len(task.cost)
             a_all[m : m + k] = task.compute_jacobian(conf)

@@ -205,4 +205,106 @@ def step_bounds(
         bu[a] = max(up, 0.0)
 
 
-__all__ = ["JointLayout", "pair_rows", "qp_terms", "site_jacobian", "step_bounds"]
+class QPWeights(NamedTuple):
+    """The fixed scalars of the fingertip IK's QP (one retargeter's settings)."""
+
+    delta: float
+    """[m] Huber width of the tip loss (``<= 0``: least squares), see `qp_terms`."""
+    cost2: float
+    """[1/m^2] the tip position cost squared."""
+    reg: float
+    """[1/rad^2] the posture cost squared plus the damping (the Hessian's diagonal)."""
+    posture2: float
+    """[1/rad^2] the posture cost squared."""
+    gain: float
+    """The joint limits' approach gain (`mink.ConfigurationLimit`), see `step_bounds`."""
+
+
+class QPState(NamedTuple):
+    """What one IK step's QP is linearised at, from the IK model's ``MjData``."""
+
+    site_xpos: np.ndarray
+    """(nsite, 3) [m] site positions (after ``mj_kinematics``)."""
+    xaxis: np.ndarray
+    """(njnt, 3) joint axes in the world frame."""
+    xanchor: np.ndarray
+    """(njnt, 3) [m] joint anchors in the world frame."""
+    q: np.ndarray
+    """(nv,) [rad] joint values (hinge and slide joints: qpos and dofs coincide)."""
+
+
+@njit
+def qp_problem(
+    state: QPState,
+    sites: np.ndarray,
+    site_body: np.ndarray,
+    targets: np.ndarray,
+    joints: JointLayout,
+    q0: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    held: np.ndarray,
+    weights: QPWeights,
+    radius: float,
+    tips: np.ndarray,
+    err: np.ndarray,
+    jac: np.ndarray,
+    hess: np.ndarray,
+    grad: np.ndarray,
+    bl: np.ndarray,
+    bu: np.ndarray,
+) -> None:
+    """One IK step's QP terms and box bounds in one call (hinge and slide joints): the tip
+    points ``tips`` (k, 3) [m] of the sites ``sites`` (k,) (on bodies ``site_body``), their
+    errors ``err`` (3k,) [m] to ``targets`` (k, 3) [m], the Jacobian ``jac`` (3k, nv)
+    (`site_jacobian`), ``hess`` and ``grad`` (`qp_terms`, posture towards ``q0``), and
+    ``bl``, ``bu`` (the first nv entries: `step_bounds`, then zero for the ``held`` (nv,)
+    bool dofs)."""
+    xpos = state.site_xpos
+    for i in range(sites.shape[0]):
+        for c in range(3):
+            tips[i, c] = xpos[sites[i], c]
+            err[3 * i + c] = tips[i, c] - targets[i, c]
+    jac.fill(0.0)
+    site_jacobian(tips, site_body, joints, state.xaxis, state.xanchor, jac)
+    w = weights
+    qp_terms(jac, err, w.delta, w.cost2, w.reg, w.posture2, state.q, q0, hess, grad)
+    step_bounds(state.q, lower, upper, lo, hi, w.gain, radius, bl, bu)
+    for a in range(held.shape[0]):
+        if held[a]:
+            bl[a] = 0.0
+            bu[a] = 0.0
+
+
+@njit
+def row_bounds(
+    dist: np.ndarray,
+    gain: float,
+    minimum: float,
+    nv: int,
+    bl: np.ndarray,
+    bu: np.ndarray,
+    sense: np.ndarray,
+) -> None:
+    """Bounds of the collision rows after the first ``nv`` (box) entries: row r closes by
+    at most ``gain * max(dist[r] - minimum, 0)`` [m] (``dist`` (r,) [m]), no lower bound
+    (-1e30), an inequality (daqp's sense 0)."""
+    for r in range(dist.shape[0]):
+        bu[nv + r] = gain * max(dist[r] - minimum, 0.0)
+        bl[nv + r] = -1e30
+        sense[nv + r] = 0
+
+
+__all__ = [
+    "JointLayout",
+    "QPState",
+    "QPWeights",
+    "pair_rows",
+    "qp_problem",
+    "qp_terms",
+    "row_bounds",
+    "site_jacobian",
+    "step_bounds",
+]
