@@ -134,18 +134,14 @@ class BoxFilteredCollisionLimit(mink.CollisionAvoidanceLimit):
         fromto, dist = self._fromtos, self._dists
         n = self._distances(data, pairs)
         act = self._active[:n]
-        if out is None:
-            rows = np.zeros((n, model.nv))
-        else:
-            rows = out[:n]
-            rows.fill(0.0)
+        rows = np.zeros((n, model.nv)) if out is None else out[:n]
         joints = self._joints
-        if joints.hinge_only:
+        if joints.hinge_only:  # (zeroes the rows it writes)
             pair_rows(
-                fromto[:n],
-                dist[:n],
-                self._bodies[act, 0],
-                self._bodies[act, 1],
+                fromto,
+                dist,
+                act,
+                self._bodies,
                 joints,
                 data.xaxis,
                 data.xanchor,

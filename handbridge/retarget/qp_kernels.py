@@ -71,21 +71,24 @@ def point_velocity(
 def pair_rows(
     fromto: np.ndarray,
     dist: np.ndarray,
-    body1: np.ndarray,
-    body2: np.ndarray,
+    active: np.ndarray,
+    bodies: np.ndarray,
     joints: JointLayout,
     xaxis: np.ndarray,
     xanchor: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """mink's collision rows for hinge and slide joints, all pairs at once: for pair ``r``
-    with nearest points ``fromto[r]`` (6,) [m] (on ``body1[r]``, then on ``body2[r]``),
+    """mink's collision rows for hinge and slide joints, all pairs at once: for row ``r``,
+    the guarded pair ``active[r]`` with nearest points ``fromto[r]`` (6,) [m] (on
+    ``bodies[active[r], 0]``, then on ``bodies[active[r], 1]``; ``bodies`` (P, 2)),
     ``out[r]`` (nv,) = -sign(dist) * n . (J2 - J1), n the unit vector from the first point
     to the second ((1, 0, 0) when they coincide, as ``mju_normalize3``), J the point
     Jacobians from the joint axes ``xaxis`` and anchors ``xanchor`` (njnt, 3) of the
-    joints that move each body (``joints.chain``). ``out`` must be zeroed."""
+    joints that move each body (``joints.chain``). Writes rows 0 .. len(active) - 1 of
+    ``out`` (zeroed here)."""
     chain, jnt_type, jnt_dof = joints.chain, joints.jnt_type, joints.jnt_dof
-    for r in range(fromto.shape[0]):
+    for r in range(active.shape[0]):
+        out[r].fill(0.0)
         n0 = fromto[r, 3] - fromto[r, 0]
         n1 = fromto[r, 4] - fromto[r, 1]
         n2 = fromto[r, 5] - fromto[r, 2]
@@ -97,7 +100,7 @@ def pair_rows(
         sign = -1.0 if dist[r] >= 0 else 1.0
         for j in range(chain.shape[1]):
             for side in range(2):
-                body = body2[r] if side == 1 else body1[r]
+                body = bodies[active[r], side]
                 if not chain[body, j]:
                     continue
                 k = 3 * side
