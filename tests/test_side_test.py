@@ -5,6 +5,8 @@ from __future__ import annotations
 from types import SimpleNamespace
 from typing import Any, cast
 
+import pytest
+
 from handbridge.vision.side_test import SideTest
 from handbridge.vision.tracker import HandTracker
 
@@ -171,3 +173,40 @@ def test_an_own_fit_no_mirror_can_beat_runs_no_spare_fit() -> None:
     own.fit_rms = 0.12
     _measure(test, 1, own)
     assert left_spare.measured == 3  # floor_px 0: the spare always fits
+
+
+def test_an_own_fit_closer_than_any_mirror_fit_runs_no_spare_fit() -> None:
+    """An own fit accepted below ``mirror_px`` (0.25 px) is no mirror model's fit: the
+    spare is not fitted and counts as rejected, so the hand is its own side after
+    ``early`` frames; at or above it (or rejected) the spare fits as before, and with
+    ``mirror_px`` 0 (as the floor alone) a 0.2 px fit still runs the spare."""
+    left_spare, right_spare = _Tracker("left"), _Tracker("right")
+    test = SideTest(
+        _trackers(left_spare, right_spare), frames=4, early=2, floor_px=0.09, mirror_px=0.25
+    )
+    own = _Tracker("left")
+    own.fusion = None  # type: ignore[assignment]
+    test.start(0)  # slot 0 (left): its spare is the right-model tracker
+    for rms in (0.2, 0.24):  # above the floor's reach (0.15 px), below mirror_px
+        own.fit_rms = rms
+        _measure(test, 0, own)
+    assert right_spare.measured == 0 and test.sure[0] == 2
+    assert test.verdict(0) == "own"  # after 2 of 4 frames
+    test.start(0)
+    for rms in (0.25, None):  # not below mirror_px, or rejected: the spare fits
+        own.fit_rms, right_spare.fit_rms = rms, 0.15
+        _measure(test, 0, own)
+    assert right_spare.measured == 2 and test.sure[0] == 0
+    test = SideTest(_trackers(left_spare, right_spare), frames=4, early=2, floor_px=0.09)
+    test.start(0)
+    own.fit_rms = 0.2
+    _measure(test, 0, own)
+    assert right_spare.measured == 3  # mirror_px 0: only the floor skips
+
+
+def test_side_mirror_px_must_not_be_negative() -> None:
+    from handbridge.errors import ConfigError
+    from handbridge.vision.bimanual_config import BimanualConfig
+
+    with pytest.raises(ConfigError, match=r"side_mirror_px must be >= 0 \[px\], got -0.1"):
+        BimanualConfig(side_mirror_px=-0.1)

@@ -148,7 +148,11 @@ class BimanualTracker:
             None if cfg.cold_pause is None or not cfg.spare_pause else ColdPause(cfg.cold_pause)
         )
         self.sides = SideTest(
-            (spares[0], spares[1]), cfg.side_frames, pause=spare_pause, floor_px=cfg.side_floor_px
+            (spares[0], spares[1]),
+            cfg.side_frames,
+            pause=spare_pause,
+            floor_px=cfg.side_floor_px,
+            mirror_px=cfg.side_mirror_px,
         )
         self.spare_budget = SpareBudget()  # spare fits a settled side test skips
         # a lost hand's cold search waiting for its blobs to change (`cold_pause`)

@@ -54,6 +54,12 @@ class BimanualConfig:
     no spare fit (no mirror fit could beat it) and counts as one the spare was rejected
     on (`side_test`); 0: the spare always fits. On the tuning renders (seeds 61-62, 400
     frames) no accepted fit of 1104 went below 0.094 px."""
+    side_mirror_px: float = 0.25
+    """[px] A side test's frame whose own fit is accepted below this runs no spare fit
+    either and counts as one the spare was rejected on (`side_test`): a mirror model
+    fits a hand worse (on the tuning renders, seeds 61-65, the other side's model was
+    accepted on a hand at 0.36 px at best, while the own side's fits ran 0.10-0.47 px),
+    so an own fit this close names its side; 0: never."""
     min_separation: float = 0.06
     """[m] Two hands' palms nearer each other than this are two fits of one hand: the one
     that jumped from its prediction is not found."""
@@ -92,6 +98,8 @@ class BimanualConfig:
             raise ConfigError(f"side_frames must be >= 0, got {self.side_frames}")
         if not self.side_floor_px >= 0.0:
             raise ConfigError(f"side_floor_px must be >= 0, got {self.side_floor_px}")
+        if not self.side_mirror_px >= 0.0:
+            raise ConfigError(f"side_mirror_px must be >= 0 [px], got {self.side_mirror_px}")
         if self.min_separation < 0.0:
             raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
         if not self.unconfirmed_apart >= 0.0:

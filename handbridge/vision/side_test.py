@@ -22,6 +22,11 @@ only below that floor cannot vote for the other side, whatever the spare fits. T
 the spare fit is not run and the frame counts as one the spare was rejected on (a
 fit not run, as `fit_cost` counts a missing one): a hand its own model fits that well
 is decided after ``early`` frames without a spare fit.
+
+Nor does a mirror model fit a hand as closely as its own side's does: a frame whose own
+fit is accepted below ``mirror_px`` (under the least rms a fit of the other side's model
+reached on a hand) is no mirror fit, so the spare (then the hand's true side) would not
+beat it either; that frame too runs no spare fit and counts the spare as rejected.
 """
 
 from __future__ import annotations
@@ -63,6 +68,9 @@ class SideTest:
         floor_px: [px] the least rms a fit reaches: a frame whose own fit is accepted
             at an rms below ``floor_px / ratio`` runs no spare fit and counts the
             spare at ``miss_cost`` (0: the spare always fits).
+        mirror_px: [px] an own fit accepted below this is no mirror model's fit: that
+            frame runs no spare fit either and counts the spare at ``miss_cost`` (0:
+            never).
     """
 
     def __init__(
@@ -75,6 +83,7 @@ class SideTest:
         early: int = 2,
         pause: ColdPause | None = None,
         floor_px: float = 0.0,
+        mirror_px: float = 0.0,
     ) -> None:
         self.spares = spares
         self.frames = frames
@@ -84,6 +93,7 @@ class SideTest:
         self.early = early
         self.pause = pause
         self.floor_px = floor_px
+        self.mirror_px = mirror_px
         self.sure = [0, 0]  # frames of each slot's test decided by its own fit alone
         self.cost = np.zeros((2, 2))  # [slot, own / other]
         self.votes = np.zeros((2, 2), int)  # [slot, own / other]: detector votes
@@ -157,9 +167,13 @@ class SideTest:
 
     def beyond_spare(self, own: HandTracker) -> bool:
         """Whether ``own``'s fit this frame is accepted at an rms that a spare fit
-        would have to beat by ``ratio`` below ``floor_px`` (which no fit reaches)."""
+        would have to beat by ``ratio`` below ``floor_px`` (which no fit reaches), or
+        below ``mirror_px`` (which no mirror model's fit reaches: the own model is the
+        hand's side)."""
         rms = own.fit_rms
-        return rms is not None and float(rms) * self.ratio < self.floor_px
+        if rms is None:
+            return False
+        return float(rms) * self.ratio < self.floor_px or float(rms) < self.mirror_px
 
     def detected_side(self, s: int, own: HandTracker) -> str | None:
         """The side the detector of slot ``s``'s tracker ``own`` named, when it ran
