@@ -283,7 +283,10 @@ class BimanualTracker:
                 self._unconfirmed[s] = 0
                 self._kept[s] = False
                 tr.forget()
-                self.sides.start(s)
+                if self._side_known(s, new):
+                    self.sides.stop(s)  # the other hand's side holds: this one is the other
+                else:
+                    self.sides.start(s)
                 self.conflict = self._retesting = False
                 if self.cold_pause is not None:
                     self.cold_pause.clear(s)
@@ -568,6 +571,21 @@ class BimanualTracker:
                 free, held = held, free
         chosen[free], new[free] = picks[0], True
         return chosen, new
+
+    def _side_known(self, s: int, new: list[bool]) -> bool:
+        """Whether slot ``s``'s new track needs no side test (``side_by_elimination``):
+        the other slot's hand is tracked on, its side settled (no test running, no
+        conflict) and its identity kept since its last accepted fit (`_keep_identities`:
+        apart from any other hand since), so the new hand is the other one."""
+        o = 1 - s
+        return bool(
+            self.config.side_by_elimination
+            and self.slots[o].tracked
+            and not new[o]
+            and self._kept[o]
+            and not self.conflict
+            and not self.sides.running[o]
+        )
 
     def _barren_pair(self, s: int, views: list[ViewHands], c: Candidate) -> bool:
         """Whether slot ``s``, measured ``barren_frames`` frames in a row on its blobs

@@ -60,6 +60,11 @@ class BimanualConfig:
     fits a hand worse (on the tuning renders, seeds 61-65, the other side's model was
     accepted on a hand at 0.36 px at best, while the own side's fits ran 0.10-0.47 px),
     so an own fit this close names its side; 0: never."""
+    side_by_elimination: bool = True
+    """A new track beside a hand whose side is settled and whose identity was kept since
+    its last accepted fit (apart from any other hand since) takes its slot's side
+    without a side test (no spare fits, reported from its first fitted frame): two
+    hands, one known; False: every new track is tested."""
     min_separation: float = 0.06
     """[m] Two hands' palms nearer each other than this are two fits of one hand: the one
     that jumped from its prediction is not found."""
