@@ -306,7 +306,9 @@ class BimanualTracker:
             # its cold search step, when due, waits while its blobs stay as at a far miss
             due, pause = tr.cold_due(t), self.cold_pause
             cold = pause is None or new[s] or not pause.waits(s, due, c.centre)
-            jobs.append(_HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold))
+            alone = views[0].own(c.left) and views[1].own(c.right)
+            job = _HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold, alone)
+            jobs.append(job)
         frame_in = _FrameIn(left, right, idx, t)
         # the two hands at once where no detector (one instance for both) runs: both
         # measure on the skin model as the frame found it (the one state of the views
@@ -479,7 +481,7 @@ class BimanualTracker:
             self.sides.measure(
                 s, tr, left, right, (bl, br), idx, t, job.flags, job.exclude, c.centre
             )
-        if self._off(s, o, c, job.new, t):
+        if self._off(s, o, c, job.new, t, job.alone):
             # the hand's palm left its blobs or jumped from its prediction (a fit to a
             # sliver of a hidden hand, or to the other hand's blob): not this hand
             # this frame; its fit starts over
@@ -608,10 +610,13 @@ class BimanualTracker:
             self._next_id += 1
         return self._last_ids[s]
 
-    def _off(self, s: int, o: HandObservation, c: Candidate, new: bool, t: float) -> bool:
+    def _off(
+        self, s: int, o: HandObservation, c: Candidate, new: bool, t: float, alone: bool
+    ) -> bool:
         """Whether slot ``s``'s measured palm is not on its blobs: further than the
         hand's length from the candidate's centre, or (with its anchor) off the
-        candidate or jumped from the slot's prediction."""
+        candidate or jumped from the slot's prediction, unless the anchor is the
+        one at fault (`_stale_anchor`)."""
         if not o.has_hand:
             return False
         slot, acfg = self.slots[s], self.config.assignment
@@ -621,9 +626,25 @@ class BimanualTracker:
         if slot.anchor is None or new:
             return False
         centre = palm + slot.anchor
-        return bool(
+        off = bool(
             np.linalg.norm(centre - c.centre) > 2.0 * acfg.gate
             or np.linalg.norm(centre - slot.predict(t)) > slot.jump_limit(t, acfg)
+        )
+        return off and not (alone and self._stale_anchor(s, o, c, t))
+
+    def _stale_anchor(self, s: int, o: HandObservation, c: Candidate, t: float) -> bool:
+        """Whether slot ``s``'s anchor, not its fit, is wrong: the fit was accepted,
+        its wrist lies within ``anchor_reach`` hand lengths of its blobs' centre (the
+        offset a hand's blobs have from its wrist) and that centre within the track's
+        jump limit of its prediction (the blobs are this hand's). Its anchor is then
+        relearnt from this fit (its blobs hold this hand alone)."""
+        reach = self.config.anchor_reach * float(self.trackers[s].model.hand_length)
+        slot, acfg = self.slots[s], self.config.assignment
+        wrist = np.asarray(o.palm_pose[:3, 3])
+        return bool(
+            "model_fitted" in o.flags
+            and np.linalg.norm(c.centre - wrist) <= reach
+            and np.linalg.norm(c.centre - slot.predict(t)) <= slot.jump_limit(t, acfg)
         )
 
     def _duplicates(
@@ -826,8 +847,8 @@ class _FrameIn(NamedTuple):
 class _HandJob(NamedTuple):
     """One hand's measurement this frame: its slot, candidate, blobs (left, right),
     flags, the other hand's pixels per view (or None), whether its track is new, whether
-    its model fit runs a cold search step this frame, and whether it may
-    (`ColdPause`)."""
+    its model fit runs a cold search step this frame, whether it may (`ColdPause`), and
+    whether its blobs hold this hand alone (in both views)."""
 
     slot: int
     cand: Candidate
@@ -837,6 +858,7 @@ class _HandJob(NamedTuple):
     new: bool
     cold_run: bool
     cold: bool
+    alone: bool
 
 
 def _exchange(

@@ -76,6 +76,12 @@ class BimanualConfig:
     """[frames] Both hands measured on their blobs this many frames in a row without an
     accepted model fit (or one, with the sides in conflict): both hands' side tests run
     again; 0: never."""
+    anchor_reach: float = 0.6
+    """[hand lengths] A hand's anchor (its blobs' centre from its fitted wrist) is
+    relearnt, not kept, when an accepted model fit on blobs of this hand alone puts its
+    wrist within this many hand lengths of their centre and that centre lies within the
+    track's jump limit of its prediction (an anchor learnt from a candidate triangulated
+    too near or too far rejects every right fit otherwise); 0: never relearnt."""
     barren_frames: int = 4
     """[frames] A hand measured this many frames in a row on its blobs without its
     tracker finding a hand there is not kept on a blob pair too small for a hand at its
@@ -105,6 +111,8 @@ class BimanualConfig:
             raise ConfigError(f"side_floor_px must be >= 0, got {self.side_floor_px}")
         if not self.side_mirror_px >= 0.0:
             raise ConfigError(f"side_mirror_px must be >= 0 [px], got {self.side_mirror_px}")
+        if not self.anchor_reach >= 0.0:
+            raise ConfigError(f"anchor_reach must be >= 0 [hand lengths], got {self.anchor_reach}")
         if self.min_separation < 0.0:
             raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
         if not self.unconfirmed_apart >= 0.0:
