@@ -47,6 +47,23 @@ def test_a_dropped_object_stays_within_the_contact_margin_of_the_table(allegro, 
     assert z < pose[2] - 0.03  # it did fall
 
 
+# Upright drops from rest that reach the table within one frame of their last unsplit one,
+# once gravity's pull over the frame is counted: 1.03, 1.20 and 2.39 mm deep when the frame's
+# reach was taken from the speed at its start alone.
+AT_REST = [("cube", 0.474), ("cube", 0.51), ("sphere", 0.522)]
+
+
+@pytest.mark.parametrize(("obj", "z"), AT_REST, ids=[f"{o}-{z}" for o, z in AT_REST])
+def test_an_object_let_go_at_rest_stays_within_the_contact_margin(allegro, obj, z):
+    sim = HandSimulation(allegro, obj, SimConfig(object_pose=(0.1, 0.1, z, 1, 0, 0, 0)))
+    deepest = 0.0
+    for _ in range(20):
+        sim.step()
+        deepest = max(deepest, sim.penetrations()["object_scene"])
+    assert deepest < sim.config.contact_margin
+    assert sim.state().object_pose[2] < z - 0.03  # it did fall
+
+
 def test_a_resting_object_runs_at_the_configured_step(allegro):
     sim = HandSimulation(allegro, "cube", SimConfig(object_pose=(0.1, 0.1, 0.425, 1, 0, 0, 0)))
     for _ in range(5):

@@ -10,7 +10,11 @@ is softer, relative to them: a ball falling 10 cm sank 2.1 mm instead of 0.35 mm
 eighth steps); so while the object may reach the table within the frame at speed,
 `ImpactRefiner` splits the steps until one step's travel is at most
 `ImpactConfig.step_travel` and the object's contacts take a time constant of two of the
-shorter steps (the smallest MuJoCo keeps stable), restored after the frame. Frames without
+shorter steps (the smallest MuJoCo keeps stable), restored after the frame. Whether the
+object may reach the table within the frame, and how fast, counts gravity's pull over the
+frame (a cube the hand let go of 63 mm up, falling at 0.71 m/s, covers 68 mm in a 66 ms
+frame, not 47, and met the table at 1.26 m/s, 1.2 mm deep, in held-out pick Shadow cube
+702). Frames without
 a fast approach (the object resting, far above the table, or touched by the hand: held,
 pushed or tipped, where a stiffer object contact would change the grasp) run as before.
 
@@ -97,6 +101,7 @@ class ImpactRefiner:
         )
         self._lever = float(np.max(lever)) if self._object.size and np.all(body == body[0]) else 0.0
         self._solref = model.geom_solref[self._object].copy()
+        self._gravity = max(0.0, -float(model.opt.gravity[2]))
         self.config = config
 
     @property
@@ -139,11 +144,18 @@ class ImpactRefiner:
         if not self.active:
             return 1
         speed = self.approach_speed(data)
-        if speed * timestep <= self.config.step_travel or self.gap(data) > speed * frame_time:
+        g = self._gravity
+        gap = self.gap(data)
+        # Falling freely, it covers at most this much within the frame.
+        if gap > speed * frame_time + 0.5 * g * frame_time**2:
+            return 1
+        # The speed at which it meets the table, falling the gap freely (at least its own).
+        hit = math.sqrt(speed * speed + 2.0 * g * gap)
+        if hit * timestep <= self.config.step_travel:
             return 1
         if self.touched(data):
             return 1
-        return min(self.config.max_split, math.ceil(speed * timestep / self.config.step_travel))
+        return min(self.config.max_split, math.ceil(hit * timestep / self.config.step_travel))
 
     def stiffen(self, model: mujoco.MjModel, timestep: float) -> None:
         """Give the object's contacts a time constant of two physics steps of ``timestep``
