@@ -102,6 +102,26 @@ class ImpactRefiner:
         self._lever = float(np.max(lever)) if self._object.size and np.all(body == body[0]) else 0.0
         self._solref = model.geom_solref[self._object].copy()
         self._gravity = max(0.0, -float(model.opt.gravity[2]))
+        # How far the object's world-aligned boxes reach from its body origin [m]: the body
+        # height less this bounds their bottom from below (-1: several bodies, no bound).
+        box_reach = (
+            np.linalg.norm(model.geom_pos[self._object], axis=1)
+            + np.linalg.norm(self._centre[self._object], axis=1)
+            + np.linalg.norm(self._half[self._object], axis=1)
+        )
+        single = self._object.size > 0 and bool(np.all(body == body[0]))
+        self._body = int(body[0]) if single else -1
+        self._box_reach = float(np.max(box_reach)) if single else -1.0
+        # The table's boxes never move (its geoms are welded to the world, none on a mocap
+        # body): made once, from the model's own kinematics.
+        self._table_boxes: tuple[np.ndarray, np.ndarray] | None = None
+        self._table_top = math.inf
+        if self._table.size and np.all(model.body_mocapid[model.geom_bodyid[self._table]] < 0):
+            scratch = mujoco.MjData(model)
+            mujoco.mj_kinematics(model, scratch)
+            self._table_boxes = _boxes(scratch, self._table, self._centre, self._half)
+            tc, th = self._table_boxes
+            self._table_top = float(np.max(tc[:, 2] + th[:, 2]))
         self.config = config
 
     @property
@@ -134,7 +154,10 @@ class ImpactRefiner:
         """[m] a lower bound on the object's distance to the table now (its geoms' and the
         table's world-aligned boxes)."""
         oc, oh = _boxes(data, self._object, self._centre, self._half)
-        tc, th = _boxes(data, self._table, self._centre, self._half)
+        if self._table_boxes is None:
+            tc, th = _boxes(data, self._table, self._centre, self._half)
+        else:
+            tc, th = self._table_boxes
         apart = np.abs(oc[:, None, :] - tc[None, :, :]) - (oh[:, None, :] + th[None, :, :])
         return float(np.sqrt(np.min(np.sum(np.maximum(apart, 0.0) ** 2, axis=2))))
 
@@ -145,9 +168,16 @@ class ImpactRefiner:
             return 1
         speed = self.approach_speed(data)
         g = self._gravity
-        gap = self.gap(data)
         # Falling freely, it covers at most this much within the frame.
-        if gap > speed * frame_time + 0.5 * g * frame_time**2:
+        reach = speed * frame_time + 0.5 * g * frame_time**2
+        if self._body >= 0:
+            # Its boxes' bottom that far above the table's top: farther apart than the gap
+            # test below would find (a cheap early answer for a held or falling object).
+            bottom = float(data.xpos[self._body, 2]) - self._box_reach
+            if bottom - self._table_top > reach:
+                return 1
+        gap = self.gap(data)
+        if gap > reach:
             return 1
         # The speed at which it meets the table, falling the gap freely (at least its own).
         hit = math.sqrt(speed * speed + 2.0 * g * gap)
