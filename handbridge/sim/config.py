@@ -51,8 +51,10 @@ class SimConfig:
     mu: float | None = None
     """Friction coefficient for the grasp quality; None: each contact's own (MuJoCo's sliding
     friction of the geom pair)."""
-    torsion: float = 0.0
-    """Soft-finger torsional friction for the quality [m]; 0 = GraspIt's hard point contacts."""
+    torsion: float | None = None
+    """Soft-finger torsional friction for the quality [m]; None: each contact's own (what MuJoCo
+    simulates: the pair's torsional friction where its condim >= 4, else 0); 0 = GraspIt's hard
+    point contacts."""
     fallback_kp: float | None = 2.0
     """Stiffness [N m/rad or N/m] of the position actuator (critically damped) added to each
     joint that no actuator, tendon actuator or joint equality drives (models imported from URDF
@@ -126,8 +128,11 @@ class SimConfig:
             raise SimulationError(f"mu must be >= 0 or None; got {self.mu}")
         for name in ("torsion", "contact_margin", "merge_distance"):
             value = getattr(self, name)
+            if name == "torsion" and value is None:
+                continue
             if not (math.isfinite(value) and value >= 0):
-                raise SimulationError(f"{name} must be a finite number >= 0; got {value}")
+                extra = " or None (each contact's own)" if name == "torsion" else ""
+                raise SimulationError(f"{name} must be a finite number >= 0{extra}; got {value}")
 
     @property
     def substeps(self) -> int:

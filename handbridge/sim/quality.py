@@ -2,8 +2,10 @@
 
 Each contact between the hand and the object pushes with a force inside its Coulomb friction
 cone. The cone is linearised by `edges` unit-normal-force vectors on its rim (8 by default,
-as in GraspIt's point contact with friction); a soft-finger contact adds two torsional
-edges. Each edge force ``f`` at the contact point ``p`` becomes the object wrench
+as in GraspIt's point contact with friction); a soft-finger contact (MuJoCo's ``condim``
+4: torsional friction, a torque about the normal up to the torsion coefficient times the
+normal force) adds two torsional edges, each contact with its own coefficient. Each edge
+force ``f`` at the contact point ``p`` becomes the object wrench
 ``w = (f, (p - c) x f / L)`` about the object's centre ``c``, the torque divided by a
 characteristic length ``L`` (GraspIt uses the object's maximum radius) so that forces and
 torques are commensurate and the quality does not depend on the unit of length.
@@ -131,7 +133,7 @@ def contact_wrenches(
     center: ArrayLike,
     length: float,
     edges: int = DEFAULT_EDGES,
-    torsion: float = 0.0,
+    torsion: ArrayLike = 0.0,
 ) -> np.ndarray:
     """The primitive wrenches of linearised friction cones, GraspIt-style.
 
@@ -144,11 +146,12 @@ def contact_wrenches(
         length: characteristic length [m] dividing the torques (GraspIt: object's max radius).
         edges: friction-cone edges per contact (>= 3).
         torsion: soft-finger torsional friction [m] (torque about the normal per unit
-            normal force); 0 for GraspIt's hard point contact.
+            normal force), a scalar or (k,); 0 for GraspIt's hard point contact.
 
     Returns:
-        (k * (edges + 2 if torsion > 0 else edges), 6) wrenches (force, torque / length),
-        each with a unit normal force, contact by contact.
+        (k * (edges + 2 if any torsion > 0 else edges), 6) wrenches (force, torque /
+        length), each with a unit normal force, contact by contact (a hard contact's two
+        spin rows, when others have torsion, are its normal force alone).
     """
     p, n, m = _check_contacts(points, normals, mu)
     c = np.asarray(center, dtype=float).reshape(3)
@@ -156,10 +159,19 @@ def contact_wrenches(
         raise SimulationError(f"characteristic length must be a positive number [m]; got {length}")
     if int(edges) != edges or edges < 3:
         raise SimulationError(f"friction-cone edges must be an integer >= 3; got {edges}")
-    if not (np.isfinite(torsion) and torsion >= 0):
-        raise SimulationError(f"torsion must be >= 0 [m]; got {torsion}")
+    tor = _check_torsion(torsion, len(p))
     theta = 2.0 * np.pi * np.arange(int(edges)) / int(edges)
-    return _edge_wrenches(p, n, m, c, float(length), np.cos(theta), np.sin(theta), float(torsion))
+    return _edge_wrenches(p, n, m, c, float(length), np.cos(theta), np.sin(theta), tor)
+
+
+def _check_torsion(torsion: ArrayLike, k: int) -> np.ndarray:
+    """The torsion coefficients [m] as a (k,) array; finite and >= 0, else an error."""
+    t = np.asarray(torsion, dtype=float)
+    if t.ndim > 1 or (t.ndim == 1 and len(t) != k):
+        raise SimulationError(f"torsion must be a scalar or ({k},), one per contact; got {t.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(t >= 0)):
+        raise SimulationError(f"torsion must be finite and >= 0 [m]; got {torsion!r}")
+    return np.ascontiguousarray(np.broadcast_to(t, (k,)))
 
 
 @njit
@@ -171,14 +183,14 @@ def _edge_wrenches(
     length: float,
     cos: np.ndarray,
     sin: np.ndarray,
-    torsion: float,
+    torsion: np.ndarray,
 ) -> np.ndarray:
     """The rows of `contact_wrenches`: per contact, its ``len(cos)`` rim forces
-    n + mu (cos t1 + sin t2) with their torques about c over length, then (torsion > 0)
-    the two spin wrenches (n, ((p - c) x n +- torsion n) / length). Tangents as
+    n + mu (cos t1 + sin t2) with their torques about c over length, then (any torsion
+    > 0) the two spin wrenches (n, ((p - c) x n +- torsion[i] n) / length). Tangents as
     `tangent_bases`. (k * (e [+ 2]), 6)."""
     k, e = len(p), len(cos)
-    per = e + 2 if torsion > 0 else e
+    per = e + 2 if np.any(torsion > 0) else e
     out = np.empty((k * per, 6))
     t1, t2, r, f = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     for i in range(k):
@@ -209,7 +221,7 @@ def _edge_wrenches(
             else:
                 for d in range(3):
                     f[d] = n[i, d]
-                spin = torsion if q == e else -torsion
+                spin = torsion[i] if q == e else -torsion[i]
             out[row, 0], out[row, 1], out[row, 2] = f[0], f[1], f[2]
             out[row, 3] = (r[1] * f[2] - r[2] * f[1] + spin * f[0]) / length
             out[row, 4] = (r[2] * f[0] - r[0] * f[2] + spin * f[1]) / length
@@ -225,22 +237,30 @@ class MergedContacts(NamedTuple):
         normals: (c, 3) unit mean normal of each cluster.
         mu: (c,) mean friction coefficient of each cluster [-].
         counts: (c,) contacts merged into each cluster.
+        torsion: (c,) mean torsional friction of each cluster [m].
     """
 
     points: np.ndarray
     normals: np.ndarray
     mu: np.ndarray
     counts: np.ndarray
+    torsion: np.ndarray
 
 
 @njit
 def _merge_clusters(
-    points: np.ndarray, normals: np.ndarray, mu: np.ndarray, groups: np.ndarray, radius: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    points: np.ndarray,
+    normals: np.ndarray,
+    mu: np.ndarray,
+    torsion: np.ndarray,
+    groups: np.ndarray,
+    radius: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Leader clustering: each contact not yet taken in turn leads a cluster of the
     untaken contacts of its group within ``radius`` [m] of it (no chaining: a line of
     contacts along a phalanx stays several clusters). Returns per cluster the mean point
-    (c, 3), the summed normal (c, 3), the mean friction (c,) and the count (c,)."""
+    (c, 3), the summed normal (c, 3), the mean friction (c,), the count (c,) and the mean
+    torsion (c,)."""
     k = len(points)
     labels = np.full(k, -1, np.int64)
     n = 0
@@ -258,23 +278,30 @@ def _merge_clusters(
                     labels[j] = n
         n += 1
     pos, nsum = np.zeros((n, 3)), np.zeros((n, 3))
-    mean_mu, counts = np.zeros(n), np.zeros(n, np.int64)
+    mean_mu, counts, mean_tor = np.zeros(n), np.zeros(n, np.int64), np.zeros(n)
     for i in range(k):
         c = labels[i]
         counts[c] += 1
         mean_mu[c] += mu[i]
+        mean_tor[c] += torsion[i]
         for a in range(3):
             pos[c, a] += points[i, a]
             nsum[c, a] += normals[i, a]
     for c in range(n):
         mean_mu[c] /= counts[c]
+        mean_tor[c] /= counts[c]
         for a in range(3):
             pos[c, a] /= counts[c]
-    return pos, nsum, mean_mu, counts
+    return pos, nsum, mean_mu, counts, mean_tor
 
 
 def merge_contacts(
-    points: ArrayLike, normals: ArrayLike, mu: ArrayLike, groups: ArrayLike, radius: float
+    points: ArrayLike,
+    normals: ArrayLike,
+    mu: ArrayLike,
+    groups: ArrayLike,
+    radius: float,
+    torsion: ArrayLike = 0.0,
 ) -> MergedContacts:
     """Merge the contacts MuJoCo reports several times for one patch into one each.
 
@@ -282,7 +309,8 @@ def merge_contacts(
     more for meshes), and several geoms of one finger link can touch at one place; their
     friction cones are physically one contact's. Clusters: contacts of the same group
     (robot body) within ``radius`` of the cluster's first contact; each becomes one contact
-    at the mean point with the normalised mean normal and the mean friction. A cluster
+    at the mean point with the normalised mean normal and the mean friction and torsion
+    (the patch's torsional capacity is its coefficient times its total normal force). A cluster
     whose normals cancel out (pinched between opposite faces) is dropped.
 
     Args:
@@ -291,6 +319,7 @@ def merge_contacts(
         mu: friction coefficients [-], scalar or (k,).
         groups: (k,) integer group of each contact (e.g. its robot body id).
         radius: merge radius [m]; 0 merges only exact repeats.
+        torsion: torsional friction [m], scalar or (k,).
 
     Returns:
         The merged contacts.
@@ -301,12 +330,15 @@ def merge_contacts(
         raise SimulationError(f"groups must be ({len(p)},), one per contact; got {len(g)}")
     if not (math.isfinite(radius) and radius >= 0):
         raise SimulationError(f"merge radius must be a finite number >= 0 [m]; got {radius}")
+    tor = _check_torsion(torsion, len(p))
     if len(p) == 0:
-        return MergedContacts(p, n, m, np.zeros(0, dtype=np.int64))
-    pos, nsum, mean_mu, counts = _merge_clusters(p, n, m, g, float(radius))
+        return MergedContacts(p, n, m, np.zeros(0, dtype=np.int64), tor)
+    pos, nsum, mean_mu, counts, mean_tor = _merge_clusters(p, n, m, tor, g, float(radius))
     norms = np.linalg.norm(nsum, axis=1)
     ok = norms > 1e-9 * counts
-    return MergedContacts(pos[ok], nsum[ok] / norms[ok, None], mean_mu[ok], counts[ok])
+    return MergedContacts(
+        pos[ok], nsum[ok] / norms[ok, None], mean_mu[ok], counts[ok], mean_tor[ok]
+    )
 
 
 # ----------------------------------------------------------------- expanding polytope
@@ -793,7 +825,7 @@ def grasp_quality(
     center: ArrayLike,
     length: float | None = None,
     edges: int = DEFAULT_EDGES,
-    torsion: float = 0.0,
+    torsion: ArrayLike = 0.0,
     volume: bool = True,
 ) -> GraspQuality:
     """GraspIt's epsilon (Ferrari-Canny L1) and volume qualities of a set of contacts.
@@ -807,7 +839,8 @@ def grasp_quality(
             of a contact from `center` (pass the object's maximum radius, as GraspIt does,
             to compare grasps of one object).
         edges: friction-cone edges per contact.
-        torsion: soft-finger torsional friction [m]; 0 (hard point contacts) by default.
+        torsion: soft-finger torsional friction [m], scalar or (k,); 0 (hard point
+            contacts) by default.
         volume: also the volume (full hull, slow); False: epsilon alone (fast), the
             volume NaN under force closure. See `wrench_space_quality`.
 

@@ -475,7 +475,8 @@ class HandSimulation(Closeable):
     # ----------------------------------------------------------------- state
     def contacts(self) -> dict[str, Any]:
         """The robot-object contacts now: positions, inward normals, forces on the object
-        [N], distances [m], robot geom ids, friction, all in the world frame."""
+        [N], distances [m], robot geom ids, friction, torsional friction [m] (0 where the
+        contact's condim < 4: no torsion simulated), all in the world frame."""
         m, d = self.model, self.data
         n = d.ncon
         empty = {
@@ -485,6 +486,7 @@ class HandSimulation(Closeable):
             "distances": np.zeros(0),
             "robot_geoms": np.zeros(0, dtype=int),
             "friction": np.zeros(0),
+            "torsion": np.zeros(0),
         }
         if n == 0 or self._object_body < 0:
             return empty
@@ -509,6 +511,7 @@ class HandSimulation(Closeable):
             "distances": d.contact.dist[sel].copy(),
             "robot_geoms": np.where(obj2[sel], g1[sel], g2[sel]),
             "friction": d.contact.friction[sel, 0].copy(),
+            "torsion": np.where(d.contact.dim[sel] >= 4, d.contact.friction[sel, 2], 0.0),
         }
 
     def penetrations(self) -> dict[str, float]:
@@ -545,7 +548,8 @@ class HandSimulation(Closeable):
         pos, nrm = c["positions"][keep], c["normals"][keep]
         mu = np.full(len(pos), cfg.mu) if cfg.mu is not None else c["friction"][keep]
         bodies = self.model.geom_bodyid[c["robot_geoms"][keep]]
-        merged = merge_contacts(pos, nrm, mu, bodies, cfg.merge_distance)
+        spin = cfg.torsion if cfg.torsion is not None else c["torsion"][keep]
+        merged = merge_contacts(pos, nrm, mu, bodies, cfg.merge_distance, spin)
         center = self.data.xipos[self._object_body]
         return grasp_quality(
             merged.points,
@@ -553,7 +557,7 @@ class HandSimulation(Closeable):
             merged.mu,
             center,
             self.object_radius,
-            torsion=cfg.torsion,
+            torsion=merged.torsion,
             volume=volume,
         )
 
