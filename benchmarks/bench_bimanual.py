@@ -15,7 +15,9 @@ hand's (both hands alone, pooled); the perception table gives the median, p95 an
 over all cases. Units: millimetres, milliseconds.
 
 A swap: a hand reported (``has_hand``) whose wrist lies nearer the other hand's true
-wrist than its own and over 5 cm from its own. A hidden tip: not visible in at least one
+wrist than its own and over 5 cm from its own. Off: a hand reported whose wrist lies over
+5 cm from its own true wrist and that is not a swap (a fit on something that is not that
+hand: the object, part of the other hand, the background). A hidden tip: not visible in at least one
 camera (the other hand or the object in front); "wrong" when reported seen more than
 2 cm from its own true tip and nearer another hand's tip than its own.
 """
@@ -41,6 +43,7 @@ class Score:
     frames: int = 0
     frames_with_hand: int = 0
     swaps: int = 0
+    off: int = 0  # frames reported > 5 cm from its own wrist that are not swaps
     hidden: int = 0
     hidden_flagged: int = 0
     hidden_wrong: int = 0
@@ -67,6 +70,8 @@ def _score(obs: Any, own: Any, other: Any | None, s: Score) -> None:
         d_other = float(np.linalg.norm(w - other.wrist_pose_left[:3, 3]))
         if d_other < d_own and d_own > 0.05:
             s.swaps += 1
+        elif d_own > 0.05:
+            s.off += 1
         hidden = ~(own.visible_left[TIPS] & own.visible_right[TIPS])
         s.hidden += int(hidden.sum())
         s.hidden_flagged += int((hidden & ~seen).sum())
@@ -202,7 +207,8 @@ def main(argv: list[str] | None = None) -> int:
             found = f"{both[h].frames_with_hand}/{both[h].frames}"
             print(
                 f"{seq:<15}{seed!s:>5}{ls:>11}{bg:>8} {name:<6}{m2:>8.1f}{m1:>8.1f}"
-                f"{m2 / m1:>7.2f}{found:>7}{both[h].swaps:>6}{both[h].hidden:>7}"
+                f"{m2 / m1:>7.2f}{found:>7}{both[h].swaps:>6}"
+                f"{both[h].off:>5}{both[h].hidden:>7}"
                 f"{both[h].hidden_flagged:>6}{both[h].hidden_wrong:>6}{cost:>6.2f}"
             )
     print()
