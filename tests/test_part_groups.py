@@ -99,3 +99,22 @@ def test_a_piece_beside_a_root_that_does_not_take_it_goes_to_no_other_root() -> 
     assert group_by_hand([far, near, piece], 1000.0, joins) == []
     apart = _blob(180, 30, 16, 16)  # 44 px left of ``near``: not its piece
     assert group_by_hand([far, near, apart], 1000.0, joins) == [[0, 2]]
+
+
+def test_a_hand_cut_by_the_bar_keeps_its_fingers_when_its_palm_is_the_smaller_piece() -> None:
+    """One hand holds the bar's end (its fingers below the bar the larger piece, its palm
+    above it), the other hand reaches the bar's far end: the fingers go with their own
+    palm, 16 px above them across the bar, not to the other hand 100 px away across the
+    bar (handover 72: before, the other hand took the fingers and the palm alone, a
+    hand's fifth of skin, was fitted 86 mm off its hand in every frame it was found)."""
+    other = _blob(420, 156, 124, 152)  # the other hand, whole
+    fingers = _blob(224, 232, 96, 64)
+    palm = _blob(244, 180, 68, 36)
+    assert part_gap(palm, fingers) < part_gap(other, fingers)
+
+    def joins(i: int, j: int) -> bool:  # the bar lies between the fingers and either
+        return (i, j) in ((0, 1), (1, 2))
+
+    assert group_by_hand([other, fingers, palm], 1500.0, joins) == [[1, 2]]
+    # a piece too small to be a hand's root still joins the nearest root that takes it
+    assert group_by_hand([other, fingers, palm], 7000.0, joins) == [[0, 1]]

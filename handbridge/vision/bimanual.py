@@ -73,7 +73,7 @@ from handbridge.vision.bimanual_blobs import (
 )
 from handbridge.vision.bimanual_config import BimanualConfig, check_hands
 from handbridge.vision.bimanual_occlusion import hide_occluded_tips
-from handbridge.vision.blob_split import ViewHands
+from handbridge.vision.blob_split import ViewHands, split_one_view
 from handbridge.vision.blobs import Blob
 from handbridge.vision.cold_pause import ColdPause
 from handbridge.vision.detector.base import KeypointDetector
@@ -241,7 +241,11 @@ class BimanualTracker:
         acfg = self.config.assignment
         cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
         length = max(float(m.hand_length) for m in self.models)
-        if split_wide(views, cands, length, self._focal, self._views, self.config):
+        if split_wide(views, cands, length, self._focal, self._views, self.config) or (
+            split_one_view(
+                views, self.rig, acfg, self.config.tracker.detect_scale, length, self._views
+            )
+        ):
             merged = True
             cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
         # a blob that one hand hides the other in is the front hand's

@@ -27,8 +27,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handbridge.vision.blobs import Blob, ellipse_from_moments
+from handbridge.vision.hand_assignment import (
+    AssignmentConfig,
+    one_hand_extent,
+    stereo_candidates,
+)
 
 if TYPE_CHECKING:
+    from handbridge.stereo import StereoRig
     from handbridge.vision.views import ViewProcessor
 
 
@@ -268,6 +274,111 @@ def keep_parts(processor: ViewProcessor, shares: Iterable[Blob]) -> None:
         processor.keep_parts(b.bbox)
 
 
+def split_one_view(
+    views: list[ViewHands],
+    rig: StereoRig,
+    config: AssignmentConfig,
+    scale: float,
+    length: float,
+    parts: tuple[ViewProcessor, ViewProcessor],
+) -> bool:
+    """A blob of two hands' extent in one view only, its two hands two blobs of their
+    own in the other, cut at its gap or neck (`gap_split`) when each share pairs with
+    one of those blobs as one hand: two hands holding one object, or one hand's fingers
+    before the other hand's, that touch in one camera's image and not in the other's
+    (`split_wide` cuts only a pair wide in both views; one wide blob pairs with neither
+    hand's blob of the other view as one hand, and no track starts).
+
+    The blob's area is within ``start_ratio`` of the two blobs' sum; each share pairs
+    (`stereo_candidates`) with a blob of its own, in the same order along the image
+    rows, within ``start_ratio`` in area and of one hand's extent (``start_extent``,
+    `one_hand_extent`) at the depth the pair triangulates to, and the blob is of two
+    hands' extent at the shares' mean depth (``length``: [m] the longer hand's;
+    ``scale``: full-resolution pixels per label pixel; ``parts``: the views' blob
+    searches). At most one blob a view; True when one was cut."""
+    focal = float(rig.left.fx)
+    cut = False
+    for k in (0, 1):
+        mine, theirs = views[k], views[1 - k]
+        if mine.labels is None:
+            continue
+        free = [i for i, b in enumerate(theirs.blobs) if i not in theirs.split]
+        free = [i for i in free if i not in theirs.front]
+        if len(free) < 2:
+            continue
+        for j, blob in enumerate(mine.blobs):
+            if j in mine.split or j in mine.front or not _holds_two(blob, theirs, free, config):
+                continue
+            gap = gap_split(mine.labels, blob, scale, mine.others(j))
+            if gap is None or gap.blobs[0] is None or gap.blobs[1] is None:
+                continue
+            shares = [gap.blobs[0], gap.blobs[1]]
+            pairs = _share_pairs(shares, theirs.blobs, free, k, rig, config, focal, length)
+            if pairs is None:
+                continue
+            depth = 0.5 * (pairs[0] + pairs[1])
+            if float(blob.a) * depth <= config.start_extent * focal * length:
+                continue
+            mine.replace(j, shares[0], shares[1], gap.owner, True)
+            keep_parts(parts[k], shares)
+            cut = True
+            break
+    return cut
+
+
+def _holds_two(blob: Blob, theirs: ViewHands, free: list[int], config: AssignmentConfig) -> bool:
+    """Whether ``blob``'s area lies within ``start_ratio`` of the summed areas of two of
+    the other view's blobs ``free`` (indices into ``theirs.blobs``)."""
+    areas = [float(theirs.blobs[i].area) for i in free]
+    r = config.start_ratio
+    a = float(blob.area)
+    return any(
+        areas[x] + areas[y] <= r * a and a <= r * (areas[x] + areas[y])
+        for x in range(len(areas))
+        for y in range(x + 1, len(areas))
+    )
+
+
+def _share_pairs(
+    shares: list[Blob],
+    others: list[Blob],
+    free: list[int],
+    k: int,
+    rig: StereoRig,
+    config: AssignmentConfig,
+    focal: float,
+    length: float,
+) -> tuple[float, float] | None:
+    """The depths [m] of the two shares (of view ``k``) each paired, as one hand, with
+    a blob of its own among the other view's ``free`` blobs, the pairs in the same
+    order along the rows; None when they are not."""
+    theirs = [others[i] for i in free]
+    cands = (
+        stereo_candidates(shares, theirs, rig, config)
+        if k == 0
+        else stereo_candidates(theirs, shares, rig, config)
+    )
+    best: list[tuple[float, int, float] | None] = [None, None]
+    for c in cands:
+        s, o = (c.left, c.right) if k == 0 else (c.right, c.left)
+        depth = float(c.centre[2])
+        if c.ratio > config.start_ratio:
+            continue
+        if one_hand_extent(shares[s], theirs[o], depth, focal, length) > config.start_extent:
+            continue
+        b = best[s]
+        if b is None or c.cost < b[0]:
+            best[s] = (c.cost, o, depth)
+    b0, b1 = best
+    if b0 is None or b1 is None or b0[1] == b1[1]:
+        return None
+    du_mine = shares[1].centroid[0] - shares[0].centroid[0]
+    du_theirs = theirs[b1[1]].centroid[0] - theirs[b0[1]].centroid[0]
+    if du_mine * du_theirs <= 0.0:
+        return None
+    return (b0[2], b1[2])
+
+
 def full_mask(small: np.ndarray, scale: int, size: tuple[int, int]) -> np.ndarray:
     """(H, W) bool: ``small`` (h, w) bool at the detection scale (``scale``
     full-resolution pixels per pixel) at full resolution ``size`` (W, H)."""
@@ -287,4 +398,5 @@ __all__ = [
     "gap_split",
     "keep_parts",
     "split_blob",
+    "split_one_view",
 ]

@@ -65,12 +65,29 @@ def group_by_hand(
                 break
             if gap[0] <= TOUCH_PX:  # beside a root that does not take it: its piece
                 break
+        if owner is not None and b.area >= min_root and _has_own_piece(parts, j, owner, joins):
+            owner = None  # a hand cut by the object, its other piece beside it: a root
         if owner is not None:
             members[owner].append(j)
         elif b.area >= min_root:
             roots.append(j)
             members[j] = []
     return [[i, *members[i]] for i in roots if members[i]]
+
+
+def _has_own_piece(
+    parts: Sequence[Blob], j: int, owner: int, joins: Callable[[int, int], bool]
+) -> bool:
+    """Whether a smaller part after ``j`` lies nearer ``j`` than root ``owner`` does
+    (`part_gap`) and nearer ``j`` than ``owner``, and may join ``j``: ``j`` is then
+    one piece of a hand the object cuts (its fingers below a bar, its palm above it),
+    not a piece of ``owner``'s hand across the object."""
+    reach = part_gap(parts[owner], parts[j])
+    for k in range(j + 1, len(parts)):
+        to_j = part_gap(parts[j], parts[k])
+        if to_j < reach and to_j < part_gap(parts[owner], parts[k]) and joins(j, k):
+            return True
+    return False
 
 
 def part_gap(root: Blob, part: Blob) -> tuple[float, float]:
