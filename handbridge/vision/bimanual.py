@@ -672,7 +672,9 @@ class BimanualTracker:
         """Per slot, whether its palm is reported without an accepted model fit: the
         other hand's fit accepted this frame, both hands' blobs their own (none split,
         none the front hand's) and the two palms at least ``unconfirmed_apart`` apart
-        (then the unconfirmed palm cannot lie on the other hand)."""
+        (then the unconfirmed palm cannot lie on the other hand), and its own palm measured
+        this frame (not ``palm_unreliable``: a palm held from before with nothing to
+        measure it on was reported 86-102 mm off its hand, handover 41)."""
         out = [False, False]
         if not all(m is not None and m[0].has_hand for m in measured) or self.conflict:
             return out
@@ -684,7 +686,8 @@ class BimanualTracker:
         if gap < self.config.unconfirmed_apart:
             return out
         fitted = ["model_fitted" in o.flags for o in (oa, ob)]
-        return [fitted[1], fitted[0]]
+        held = ["palm_unreliable" in o.flags for o in (oa, ob)]
+        return [fitted[1] and not held[0], fitted[0] and not held[1]]
 
     def _apart(
         self, s: int, views: list[ViewHands], cands: list[Candidate], chosen: list[int], t: float
