@@ -256,7 +256,7 @@ def test_a_palm_the_fit_did_not_confirm_is_not_reported() -> None:
         o = measure(*args, **kwargs)  # type: ignore[arg-type]
         palm = np.eye(4)
         palm[:3, 3] = tracker.slots[0].centre
-        flags = tuple(f for f in o.flags if f != "model_fitted")
+        flags = tuple(f for f in o.flags if f not in ("model_fitted", "palm_unreliable"))
         return replace(o, has_hand=True, palm_pose=palm, flags=(*flags, "predicted"))
 
     tracker.trackers[0].measure = unconfirmed  # type: ignore[method-assign]
@@ -274,8 +274,9 @@ def test_a_palm_the_fit_did_not_confirm_is_not_reported() -> None:
 
 
 def _unconfirmed_left_fitted_right(tracker: BimanualTracker) -> None:
-    """Hand 0's palm never confirmed by a model fit (a prediction at its slot's
-    centre); hand 1's every palm taken as an accepted fit."""
+    """Hand 0's palm never confirmed by a model fit (a palm measured at its slot's
+    centre, not one held from before: no ``palm_unreliable``); hand 1's every palm
+    taken as an accepted fit."""
     from dataclasses import replace
 
     measure0, measure1 = tracker.trackers[0].measure, tracker.trackers[1].measure
@@ -284,7 +285,7 @@ def _unconfirmed_left_fitted_right(tracker: BimanualTracker) -> None:
         o = measure0(*args, **kwargs)  # type: ignore[arg-type]
         palm = np.eye(4)
         palm[:3, 3] = tracker.slots[0].centre
-        flags = tuple(f for f in o.flags if f != "model_fitted")
+        flags = tuple(f for f in o.flags if f not in ("model_fitted", "palm_unreliable"))
         return replace(o, has_hand=True, palm_pose=palm, flags=(*flags, "predicted"))
 
     def fitted(*args: object, **kwargs: object) -> HandObservation:
