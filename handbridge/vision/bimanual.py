@@ -10,8 +10,8 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    predictions, the overlap to the hand nearer in depth; a blob pair of two hands'
    extent in both views (two hands holding one object: one blob grouped from both
    hands' parts) is cut at its gap or neck in both views whether the hands are
-   tracked or not, so that each hand gets blobs of its own and a track can start on
-   them;
+   tracked or not (of two hands' extent in one view only: cut there, `split_one_view`),
+   so that each hand gets blobs of its own and a track can start on them;
 3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
    whose tracker found no hand on its blobs ``barren_frames`` frames in a row is
@@ -40,10 +40,10 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    one further from its own
    prediction is dropped; a palm the model fit did not confirm is not reported (held:
    its blobs keep its identity), as it may lie on the other hand, unless the other
-   hand's fit was accepted, neither hand's blobs are shared and the palms lie
-   ``unconfirmed_apart`` apart, or its identity was kept since its last accepted fit
-   (measured on blobs of its own, never within ``unconfirmed_apart`` of the other
-   hand: it cannot have changed hands);
+   hand's fit was accepted, neither hand's blobs are shared, the palms lie
+   ``unconfirmed_apart`` apart and its palm was measured this frame, or its identity
+   was kept since its last accepted fit (measured on blobs of its own, never within
+   ``unconfirmed_apart`` of the other hand: it cannot have changed hands);
 5. the tips of the hand behind that lie on the front hand's mask in an image flagged not
    seen (``hand_occluded``): never measured on the wrong hand.
 

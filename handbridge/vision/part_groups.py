@@ -9,7 +9,10 @@ palm reaches the other hand's fingers below the bar too, and takes them: which p
 the largest differs between the two views, so the two views' groups differ in area and
 no track starts on them. Here every part (smaller than the hand it joins) goes to the
 nearest of the groups' roots that reaches it (`group_by_hand`); with one root in reach
-the groups are the greedy ones.
+the groups are the greedy ones. A part large enough to be a root that has a smaller
+part of its own nearer it than that root, across the object, is a root itself (a hand
+holding the bar's end, its fingers below the bar the larger piece and its palm above
+it: the other hand across the bar would take the fingers and leave the palm alone).
 
 Nearness is the gap between the part's box and the root's box (a finger below a palm
 lies within the palm's columns: its gap is the bar's width; below the other palm it is
