@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
                         setattr(tot, k, getattr(tot, k) + v)
     head = (
         f"{'sequence':<15}{'seed':>5}{'lengths':>11}{'bg':>8} {'hand':<6}"
-        f"{'2h med':>8}{'1h med':>8}{'ratio':>7}{'found':>7}{'swaps':>6}"
+        f"{'2h med':>8}{'1h med':>8}{'ratio':>7}{'found':>7}{'swaps':>6}{'off':>5}"
         f"{'hidden':>7}{'flag':>6}{'wrong':>6}{'cost':>6}"
     )
     print(head)
