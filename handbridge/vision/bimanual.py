@@ -10,8 +10,8 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    predictions, the overlap to the hand nearer in depth; a blob pair of two hands'
    extent in both views (two hands holding one object: one blob grouped from both
    hands' parts) is cut at its gap or neck in both views whether the hands are
-   tracked or not, so that each hand gets blobs of its own and a track can start on
-   them;
+   tracked or not (of two hands' extent in one view only: cut there, `split_one_view`),
+   so that each hand gets blobs of its own and a track can start on them;
 3. every left/right blob pair that may be a hand triangulated (`hand_assignment`), and
    the pairs assigned to the two hands' predicted centres (no blob twice, gated); a hand
    whose tracker found no hand on its blobs ``barren_frames`` frames in a row is
@@ -40,10 +40,10 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    one further from its own
    prediction is dropped; a palm the model fit did not confirm is not reported (held:
    its blobs keep its identity), as it may lie on the other hand, unless the other
-   hand's fit was accepted, neither hand's blobs are shared and the palms lie
-   ``unconfirmed_apart`` apart, or its identity was kept since its last accepted fit
-   (measured on blobs of its own, never within ``unconfirmed_apart`` of the other
-   hand: it cannot have changed hands);
+   hand's fit was accepted, neither hand's blobs are shared, the palms lie
+   ``unconfirmed_apart`` apart and its palm was measured this frame, or its identity
+   was kept since its last accepted fit (measured on blobs of its own, never within
+   ``unconfirmed_apart`` of the other hand: it cannot have changed hands);
 5. the tips of the hand behind that lie on the front hand's mask in an image flagged not
    seen (``hand_occluded``): never measured on the wrong hand.
 
@@ -73,7 +73,7 @@ from handbridge.vision.bimanual_blobs import (
 )
 from handbridge.vision.bimanual_config import BimanualConfig, check_hands
 from handbridge.vision.bimanual_occlusion import hide_occluded_tips
-from handbridge.vision.blob_split import ViewHands
+from handbridge.vision.blob_split import ViewHands, split_one_view
 from handbridge.vision.blobs import Blob
 from handbridge.vision.cold_pause import ColdPause
 from handbridge.vision.detector.base import KeypointDetector
@@ -241,7 +241,11 @@ class BimanualTracker:
         acfg = self.config.assignment
         cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
         length = max(float(m.hand_length) for m in self.models)
-        if split_wide(views, cands, length, self._focal, self._views, self.config):
+        if split_wide(views, cands, length, self._focal, self._views, self.config) or (
+            split_one_view(
+                views, self.rig, acfg, self.config.tracker.detect_scale, length, self._views
+            )
+        ):
             merged = True
             cands = stereo_candidates(views[0].blobs, views[1].blobs, self.rig, acfg)
         # a blob that one hand hides the other in is the front hand's
@@ -668,7 +672,9 @@ class BimanualTracker:
         """Per slot, whether its palm is reported without an accepted model fit: the
         other hand's fit accepted this frame, both hands' blobs their own (none split,
         none the front hand's) and the two palms at least ``unconfirmed_apart`` apart
-        (then the unconfirmed palm cannot lie on the other hand)."""
+        (then the unconfirmed palm cannot lie on the other hand), and its own palm measured
+        this frame (not ``palm_unreliable``: a palm held from before with nothing to
+        measure it on was reported 86-102 mm off its hand, handover 41)."""
         out = [False, False]
         if not all(m is not None and m[0].has_hand for m in measured) or self.conflict:
             return out
@@ -680,7 +686,8 @@ class BimanualTracker:
         if gap < self.config.unconfirmed_apart:
             return out
         fitted = ["model_fitted" in o.flags for o in (oa, ob)]
-        return [fitted[1], fitted[0]]
+        held = ["palm_unreliable" in o.flags for o in (oa, ob)]
+        return [fitted[1] and not held[0], fitted[0] and not held[1]]
 
     def _apart(
         self, s: int, views: list[ViewHands], cands: list[Candidate], chosen: list[int], t: float

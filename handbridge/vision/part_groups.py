@@ -9,7 +9,10 @@ palm reaches the other hand's fingers below the bar too, and takes them: which p
 the largest differs between the two views, so the two views' groups differ in area and
 no track starts on them. Here every part (smaller than the hand it joins) goes to the
 nearest of the groups' roots that reaches it (`group_by_hand`); with one root in reach
-the groups are the greedy ones.
+the groups are the greedy ones. A part large enough to be a root that has a smaller
+part of its own nearer it than that root, across the object, is a root itself (a hand
+holding the bar's end, its fingers below the bar the larger piece and its palm above
+it: the other hand across the bar would take the fingers and leave the palm alone).
 
 Nearness is the gap between the part's box and the root's box (a finger below a palm
 lies within the palm's columns: its gap is the bar's width; below the other palm it is
@@ -65,12 +68,29 @@ def group_by_hand(
                 break
             if gap[0] <= TOUCH_PX:  # beside a root that does not take it: its piece
                 break
+        if owner is not None and b.area >= min_root and _has_own_piece(parts, j, owner, joins):
+            owner = None  # a hand cut by the object, its other piece beside it: a root
         if owner is not None:
             members[owner].append(j)
         elif b.area >= min_root:
             roots.append(j)
             members[j] = []
     return [[i, *members[i]] for i in roots if members[i]]
+
+
+def _has_own_piece(
+    parts: Sequence[Blob], j: int, owner: int, joins: Callable[[int, int], bool]
+) -> bool:
+    """Whether a smaller part after ``j`` lies nearer ``j`` than root ``owner`` does
+    (`part_gap`) and nearer ``j`` than ``owner``, and may join ``j``: ``j`` is then
+    one piece of a hand the object cuts (its fingers below a bar, its palm above it),
+    not a piece of ``owner``'s hand across the object."""
+    reach = part_gap(parts[owner], parts[j])
+    for k in range(j + 1, len(parts)):
+        to_j = part_gap(parts[j], parts[k])
+        if to_j < reach and to_j < part_gap(parts[owner], parts[k]) and joins(j, k):
+            return True
+    return False
 
 
 def part_gap(root: Blob, part: Blob) -> tuple[float, float]:
