@@ -32,14 +32,14 @@ Per frame, in the order `BimanualTracker.observe` runs them:
    model fit) on its blobs, the other hand's pixels excluded from its region (in the
    model fit they count as occluder), the two hands at once (the right one in a
    thread of its own: ``threads``), the shared skin model adapted after both; a lost
-   hand's cold search step waits after a far miss while its blobs stay put
-   (`cold_pause`: merged with or cut by the other hand, they do not show it as one
-   hand), and so does a side test's spare after its own far miss; a palm further
-   than the hand's length from its blobs, or jumped from its prediction, is not this
-   hand this frame; of two palms within ``min_separation`` (two fits of one hand) the
-   one further from its own
-   prediction is dropped; a palm the model fit did not confirm is not reported (held:
-   its blobs keep its identity), as it may lie on the other hand, unless the other
+   hand's cold search step waits after a far miss (or a second 2-3 px miss on the same
+   pixels) while its blobs stay put (`cold_pause`: merged with or cut by the other
+   hand, they do not show it as one hand), and so does a side test's spare
+   after its own far miss; a palm further than the hand's length from its blobs, or
+   jumped from its prediction, is not this hand this frame; of two palms within
+   ``min_separation`` (two fits of one hand) the one further from its own prediction
+   is dropped; a palm the model fit did not confirm is not reported (held: its blobs
+   keep its identity), as it may lie on the other hand, unless the other
    hand's fit was accepted, neither hand's blobs are shared and the palms lie
    ``unconfirmed_apart`` apart, or its identity was kept since its last accepted fit
    (measured on blobs of its own, never within ``unconfirmed_apart`` of the other
@@ -330,7 +330,8 @@ class BimanualTracker:
             results.append(None if off else raw)
         for job, o in zip(jobs, results, strict=True):
             if self.cold_pause is not None and job.cold_run:
-                self.cold_pause.ran(job.slot, self.trackers[job.slot].tried_rms, job.cand.centre)
+                rms, c = self.trackers[job.slot].tried_rms, job.cand
+                self.cold_pause.ran(job.slot, rms, c.centre, c.area)
             if o is not None:
                 measured[job.slot] = (o, job.cand)
             found = o is not None and o.has_hand

@@ -1,5 +1,5 @@
 """A lost hand's cold search waits while its blobs stay as they were when it missed by far
-(`ColdPause`).
+(`ColdPause`), or missed twice on the same pixels.
 
 A hand whose model fit has no recent fit to start from runs a cold search step each frame
 (`fit_driver.FitDriver.cold_step`: dozens of starts screened, a few refined; 40-80 ms on
@@ -17,6 +17,15 @@ model) has a pause of its own, on its own misses: the own model's far miss does 
 hold it (a hand of the other side misses the own model by far), the spare's does (on
 the tuning renders, seeds 31-33, no spare cold step after its own far miss on blobs
 that stayed put was accepted).
+
+A second miss from ``near_px`` (2 px: it seeds no next fit) to ``miss_px`` on the same
+pixels as the slot's previous one (the blob pair's centre within ``still``, its summed
+area within ``still_area``: a hand that keeps still in the images, merged with or cut
+by the other's) counts as a far miss. On the tuning renders (seeds 11-13, 41-43, 51-53,
+61-66, 71-73, handover and crossing, 40 frames) this took 583 cold steps to 572 (handover
+71: 34 -> 27) with no hand found on fewer frames. Pausing after any miss on unchanged
+blobs lost found frames (handover 64, right hand 11 -> 2 of 40; handover 43, left 32 ->
+26): a skipped step changes which starts the search tries later.
 """
 
 from __future__ import annotations
@@ -41,6 +50,16 @@ class ColdPauseConfig:
     miss ran: the search resumes."""
     frames: int = 15
     """[frames] the search resumes after waiting this many frames at most."""
+    near_px: float = 2.0
+    """[px] a cold step whose best fit's rms is at least this (it seeds no next fit:
+    ``seed_rms_px``), on the same blobs as the slot's previous such step, counts as a
+    far miss (inf: never)."""
+    still: float = 0.003
+    """[m] the same blobs: their triangulated centre within this of the previous
+    step's."""
+    still_area: float = 0.03
+    """The same blobs: their summed area [px^2] within this fraction of the previous
+    step's."""
 
     def __post_init__(self) -> None:
         if not self.miss_px > 0.0:
@@ -49,6 +68,12 @@ class ColdPauseConfig:
             raise ConfigError(f"cold pause moved must be >= 0 [m], got {self.moved}")
         if self.frames < 0:
             raise ConfigError(f"cold pause frames must be >= 0, got {self.frames}")
+        if not self.near_px > 0.0:
+            raise ConfigError(f"cold pause near_px must be > 0 [px], got {self.near_px}")
+        if not self.still >= 0.0:
+            raise ConfigError(f"cold pause still must be >= 0 [m], got {self.still}")
+        if not self.still_area >= 0.0:
+            raise ConfigError(f"cold pause still_area must be >= 0, got {self.still_area}")
 
 
 class ColdPause:
@@ -62,6 +87,9 @@ class ColdPause:
         self.config = config or ColdPauseConfig()
         # each slot's far miss: the blob centre [m] it ran at, and the frames waited since
         self._at: list[np.ndarray | None] = [None, None]
+        # each slot's last miss from near_px: its blobs' centre [m] and summed area
+        # [px^2] (kept over a new track on them: the same pixels, the same evidence)
+        self._last: list[tuple[np.ndarray, float] | None] = [None, None]
         self._waited = [0, 0]
         self.skipped = [0, 0]  # cold steps not run, per slot (all tracks)
 
@@ -81,15 +109,32 @@ class ColdPause:
         self.skipped[s] += 1
         return True
 
-    def ran(self, s: int, rms: float | None, centre: np.ndarray) -> None:
-        """Slot ``s`` ran a cold step on blobs centred at ``centre`` (3,) [m] whose best
-        fit's rms was ``rms`` [px] (None: no fit came of it): a far miss pauses its
-        search; anything else ends a pause."""
-        if rms is not None and rms >= self.config.miss_px:
-            self._at[s] = np.array(centre, dtype=np.float64)
+    def ran(
+        self,
+        s: int,
+        rms: float | None,
+        centre: np.ndarray,
+        area: float | None = None,
+    ) -> None:
+        """Slot ``s`` ran a cold step on blobs centred at ``centre`` (3,) [m] of summed
+        ``area`` [px^2] whose best fit's rms was ``rms`` [px] (None: no fit came of
+        it): a far miss pauses its search, and so does a miss from ``near_px`` on the
+        same blobs as the slot's previous one (``area`` given); anything else ends a
+        pause."""
+        cfg = self.config
+        here = np.array(centre, dtype=np.float64)
+        last, self._last[s] = self._last[s], None
+        same = False
+        if last is not None and area is not None:
+            moved = float(np.linalg.norm(here - last[0]))
+            same = moved <= cfg.still and abs(float(area) - last[1]) <= cfg.still_area * last[1]
+        if rms is not None and (rms >= cfg.miss_px or (rms >= cfg.near_px and same)):
+            self._at[s] = here
             self._waited[s] = 0
         else:
             self.clear(s)
+            if rms is not None and rms >= cfg.near_px and area is not None:
+                self._last[s] = (here, float(area))
 
     def clear(self, s: int) -> None:
         """Slot ``s``'s search does not wait (a new track, its track ended, a fit)."""
