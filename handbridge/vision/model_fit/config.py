@@ -106,6 +106,11 @@ class SolverConfig:
     (the last fit, `fit`'s ``prior``: the prediction's velocity may be the miss, as where
     the hand stops or turns), the better kept; the cold retry follows only where that
     fit is not accepted (``max_rms_px``)."""
+    warm_start_pick: bool = True
+    """A warm fit starts from whichever of the prediction and its prior's centre (the
+    last fit) has the lower starting silhouette cost (one compiled batch of two); the
+    retry from the prior (``restart_from_prior``) then starts from the other one. A
+    prediction that overshot a stop or a turn costs a whole retry ladder otherwise."""
     restart_stop_rms_px: float = 0.5
     """[px] the cold retry of a warm fit (``restart_rms_px``) refines its ranked starts
     in turn and stops at the first within this; the best refined start is polished only

@@ -322,25 +322,31 @@ class SilhouetteFitter:
         best: _Best | None = None
         nfev = 0
         if warm:
-            best, nfev = self._run(
-                [(w0[:3, :3], w0[:3, 3], np.asarray(init.angles))],
-                q_init,
-                data,
-                cfg.max_nfev,
-                sig,
-            )
+            first = (w0[:3, :3], w0[:3, 3], np.asarray(init.angles))
+            other: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+            if prior is not None and prior is not init:
+                wp = np.asarray(prior.wrist_pose, dtype=np.float64)
+                other = (wp[:3, :3], wp[:3, 3], np.asarray(prior.angles))
+                if cfg.warm_start_pick:
+                    cost0 = self._start_costs(
+                        np.stack([w0, wp]), np.stack([first[2], other[2]]), data
+                    )
+                    nfev += 2
+                    if cost0[1] < cost0[0]:
+                        first, other = other, first
+            best, n = self._run([first], q_init, data, cfg.max_nfev, sig)
+            nfev += n
             if best is not None and best[0] > cfg.search_rms_px:
                 found, n = self._finger_search(best, data, sig)
                 nfev += n
                 if found is not None and found[0] < best[0]:
                     best = found
             retry = best is None or best[0] > cfg.restart_rms_px
-            if retry and cfg.restart_from_prior and prior is not None and prior is not init:
+            if retry and cfg.restart_from_prior and other is not None:
                 # a prediction the hand did not follow (it stopped or turned): the last
-                # fit itself as the start; the cold retry only where it is not accepted
-                wp = np.asarray(prior.wrist_pose, dtype=np.float64)
-                start = (wp[:3, :3], wp[:3, 3], np.asarray(prior.angles))
-                held, n = self._run([start], q_init, data, cfg.max_nfev, sig)
+                # fit itself as the start (or the prediction, where the fit started
+                # there); the cold retry only where it is not accepted
+                held, n = self._run([other], q_init, data, cfg.max_nfev, sig)
                 nfev += n
                 if held is not None and (best is None or held[0] < best[0]):
                     best = held
