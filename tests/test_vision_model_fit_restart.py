@@ -97,14 +97,17 @@ def test_a_missed_prediction_is_retried_from_the_last_fit_before_any_cold_retry(
     assert _cold_starts_refined(fitter, runs) == 0
     tips = model.forward(truth)[[4, 8, 12, 16, 20]]
     assert np.median(np.linalg.norm(fit.tips - tips, axis=1)) < 0.004
-    # without the retry from the last fit the prediction's miss goes to the cold retry
-    cold = SilhouetteFitter(default_rig(), model, ModelFitConfig(restart_from_prior=False))
+    # without the retry from the last fit (nor the warm start picked between the two:
+    # `warm_start_pick`) the prediction's miss goes to the cold retry
+    unpicked = ModelFitConfig(restart_from_prior=False, warm_start_pick=False)
+    cold = SilhouetteFitter(default_rig(), model, unpicked)
     runs_cold = _counted(cold)
     slow = cold.fit(views, predicted, warm=True, prior=truth)
     assert _cold_starts_refined(cold, runs_cold) > 0
     assert fit.nfev < slow.nfev
     # where the fit from the last one is not accepted either, the cold retry follows
-    strict = SilhouetteFitter(default_rig(), model, ModelFitConfig(max_rms_px=0.05))
+    strict_cfg = ModelFitConfig(max_rms_px=0.05, warm_start_pick=False)
+    strict = SilhouetteFitter(default_rig(), model, strict_cfg)
     runs_strict = _counted(strict)
     missed = strict.fit(views, predicted, warm=True, prior=truth)
     assert not missed.accepted and missed.rms_px <= strict.config.restart_rms_px
