@@ -327,21 +327,23 @@ def test_supported_tips_lie_on_the_masks_and_know_whether_an_object_is_near() ->
     assert not ok.any()
 
 
-def test_blind_fingers_take_the_flexion_of_the_fingers_seen() -> None:
-    from handbridge.vision.fit_driver import _synergy_angles
+def test_blind_fingers_take_the_flexion_of_their_nearest_fingers_seen() -> None:
+    from handbridge.vision.fit_driver import _SYNERGY_SCALES, _synergy_angles
 
     rng = np.random.default_rng(5)
-    q = rng.uniform(-0.3, 1.2, 20)
+    q = rng.uniform(0.1, 1.2, 20)
+    model = HandModel.default()
     blind = np.array([True, False, False, True, True])  # thumb, ring, little not observed
     shown = np.array([False, True, True, False, False])  # index and middle seen
-    out = _synergy_angles(q, blind, shown)
-    flex = (q[5:8] + q[9:12]) / 2.0
-    for f in (3, 4):
+    out = _synergy_angles(q, blind, shown, model)
+    for f in (3, 4):  # the middle is the nearest finger seen of both
         assert out[4 * f] == 0.0
-        np.testing.assert_allclose(out[4 * f + 1 : 4 * f + 4], flex)
+        frac = out[4 * f + 1 : 4 * f + 4] / q[9:12]
+        np.testing.assert_allclose(frac, frac[0])
+        assert np.isclose(_SYNERGY_SCALES, frac[0]).any()
     np.testing.assert_array_equal(out[:12], q[:12])  # the thumb and the fingers seen stay
     # nothing seen: nothing to copy
-    np.testing.assert_array_equal(_synergy_angles(q, blind, np.zeros(5, bool)), q)
+    np.testing.assert_array_equal(_synergy_angles(q, blind, np.zeros(5, bool), model), q)
 
 
 def test_crossed_fingers_are_neighbours_whose_tips_swapped_sides() -> None:
@@ -662,6 +664,7 @@ def test_a_blind_finger_whose_predicted_tip_shows_warm_starts_from_the_predictio
     synergy's angles, else (off the masks, or on the palm) from the fit's."""
     from handbridge.hand import HandPose
     from handbridge.vision.estimate import HandEstimate
+    from handbridge.vision.fit_driver import _synergy_angles
     from handbridge.vision.model_fit import FitResult, Silhouette
     from handbridge.vision.views import View as _View
 
@@ -699,8 +702,9 @@ def test_a_blind_finger_whose_predicted_tip_shows_warm_starts_from_the_predictio
         assert not out.seen[1] and not np.allclose(out.tips[1], kp[8])
         got = drv.prev.angles
         if case == "part":
-            np.testing.assert_allclose(got[5:8], (0.9, 0.9, 0.6))
-            assert got[4] == 0.0
+            want = _synergy_angles(q, np.array([False, True] + [False] * 3), support, model)
+            np.testing.assert_allclose(got[4:8], want[4:8])
+            assert got[4] == 0.0 and np.allclose(got[5:8] / got[5], (1.0, 1.0, 2 / 3))
         else:
             np.testing.assert_array_equal(got, q)
 

@@ -7,8 +7,9 @@ Cold starts: the last accepted fit (held ``fit.hold`` s), the IK of the measured
 the palm estimate, the palm estimate and turns of it, and orientations of a frame along
 the left blob's major axis (`_blob_rotations`), each with the generic postures. Which of
 an accepted fit's tips are reported is `handbridge.vision.tip_verdict`'s (`TipJudge`);
-a finger no contour point belongs to is predicted like the fingers seen
-(``fit.blind_synergy``), and where that prediction's tip lies on both hand masks and on
+a finger no contour point belongs to is predicted from its nearest fingers seen
+(``fit.blind_synergy``: their proportions, its tip at their tips' depth; held until the
+images show it), and where that prediction's tip lies on both hand masks and on
 a part cut off by the object (a fingertip beyond the object the fit's finger misses)
 the next warm fit starts from it. Slivers the other view does not show leave the
 silhouettes first (`handbridge.vision.slivers`).
@@ -161,11 +162,15 @@ class FitDriver:
         # this frame's cold search: the poses of its other refined starts (`ColdStep`)
         self.cold_others: tuple[HandPose, ...] = ()
         self.cold_round = 0
+        # (5,) the fingers the last output predicted by the synergy (blind): they stay so
+        # until the images show them again (hysteresis on evidence)
+        self.blind_held = np.zeros(5, bool)
 
     def forget_warm_start(self) -> None:
         """A new hand track (or none): the next fit does not start from the last one
         (the held fit and the cold search stay)."""
         self.prev = None
+        self.blind_held = np.zeros(5, bool)
 
     # -------------------------------------------------------------------- starts
     def prediction(self, t: float) -> tuple[HandPose, HandPose] | None:
@@ -502,15 +507,23 @@ class FitDriver:
         # which the silhouette and the occluder still bound, flagged not seen
         hidden = ~seen & ~fill
         fit_tips = fit.tips
+        held = self.blind_held & hidden
+        self.blind_held = held
         if self.config.fit.blind_synergy and hidden[1:].any() and support[1:].any():
             # a hidden finger no contour point belongs to (its pose is not observed at
             # all: behind a held object) is predicted like the fingers seen: fingers
             # close together in a grasp; the fit itself warm-starts the next frame
-            # unless a part cut off by the object shows where the prediction puts the tip
+            # unless a part cut off by the object shows where the prediction puts the tip.
+            # One so predicted stays so while hidden: a stray contour point nearest the
+            # fit's unconstrained finger is no evidence of its pose (else the output
+            # flips between the synergy and the fit's angle from frame to frame)
             _, count = self.fitter.part_residuals(fit.keypoints, views)
-            blind = hidden & (count[:5].max(axis=1) == 0)
+            blind = hidden & ((count[:5].max(axis=1) == 0) | held)
+            self.blind_held = blind
+            # the fingers the fit's pose is observed by: shown, or contour points on them
+            observed = (support | (count[:5].max(axis=1) > 0)) & ~blind
             if blind[1:].any():
-                q = _synergy_angles(fit.pose.angles, blind, support)
+                q = _synergy_angles(fit.pose.angles, blind, observed, self.model)
                 pose = HandPose(side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q)
                 fit_tips = self.model.forward(pose)[list(TIP_INDICES)]
                 if masks is not None and any(v.whole is not None for v in masks):
@@ -529,7 +542,7 @@ class FitDriver:
                             on_part |= self.judge.supported(kp, (pair[0], pair[1]), (None, None))[0]
                     restart = blind & on & on_part
                     if restart[1:].any():
-                        q0 = _synergy_angles(fit.pose.angles, restart, support)
+                        q0 = _synergy_angles(fit.pose.angles, restart, observed, self.model)
                         self.prev = HandPose(
                             side=fit.pose.side, wrist_pose=fit.pose.wrist_pose, angles=q0
                         )
@@ -552,19 +565,44 @@ class FitDriver:
         return est
 
 
-def _synergy_angles(q: np.ndarray, blind: np.ndarray, shown: np.ndarray) -> np.ndarray:
+_SYNERGY_SCALES = np.linspace(0.5, 1.0, 11)
+"""Fractions of its neighbours' flexion a blind finger's synergy tries (see
+`_synergy_angles`)."""
+
+
+def _synergy_angles(
+    q: np.ndarray, blind: np.ndarray, shown: np.ndarray, model: HandModel
+) -> np.ndarray:
     """(20,) joint angles [rad] ``q`` with every ``blind`` (5,) bool finger (index..little;
-    the thumb never) given the mean flexion (mcp, pip, dip) of the ``shown`` (5,) bool
-    fingers (index..little) and zero abduction; unchanged without a shown finger."""
+    the thumb never) predicted from its nearest ``shown`` (5,) bool neighbours
+    (index..little, the fingers the images observe; both where two are as near): zero
+    abduction and their mean flexion (mcp, pip, dip) times the fraction in
+    `_SYNERGY_SCALES` whose fingertip lies nearest their tips' mean depth in front of the
+    palm (the fingers of a grasp wrap one object, their tips on its surface: a shorter
+    finger, such as the little beside the ring, curls less to reach it). Unchanged
+    without a shown finger."""
     out = np.array(q, dtype=np.float64)
-    src = [f for f in range(1, 5) if shown[f]]
-    if not src:
+    src = np.array([f for f in range(1, 5) if shown[f]])
+    todo = [f for f in range(1, 5) if blind[f] and not shown[f]]
+    if not len(src) or not todo:
         return out
-    flex = np.mean([out[4 * f + 1 : 4 * f + 4] for f in src], axis=0)
-    for f in range(1, 5):
-        if blind[f]:
-            out[4 * f] = 0.0
-            out[4 * f + 1 : 4 * f + 4] = flex
+    sgn = 1.0 if model.side == "right" else -1.0  # the palm side along the hand's x
+    depth = sgn * model.forward_hand(out)[list(TIP_INDICES), 0]
+    trial = np.repeat(out[None], len(_SYNERGY_SCALES), axis=0)
+    want = {}
+    for f in todo:
+        gap = np.abs(src - f)
+        near = src[gap == gap.min()]
+        flex = np.mean([out[4 * g + 1 : 4 * g + 4] for g in near], axis=0)
+        want[f] = float(np.mean(depth[near]))
+        trial[:, 4 * f] = 0.0
+        trial[:, 4 * f + 1 : 4 * f + 4] = _SYNERGY_SCALES[:, None] * flex[None]
+    lim = np.asarray(model.limits, dtype=np.float64)
+    trial = np.clip(trial, lim[:, 0], lim[:, 1])
+    tips = sgn * model.forward_hand(trial)[:, list(TIP_INDICES), 0]
+    for f in todo:
+        k = int(np.argmin(np.abs(tips[:, f] - want[f])[::-1]))  # ties: the larger fraction
+        out[4 * f : 4 * f + 4] = trial[len(trial) - 1 - k, 4 * f : 4 * f + 4]
     return out
 
 
