@@ -1,5 +1,5 @@
 """The tracker's prediction of a finger hidden behind a held object (``fit.blind_synergy``):
-how far it curls beside the fingers seen, and how long it stays predicted."""
+how far it curls beside the fingers seen."""
 
 from __future__ import annotations
 
@@ -65,31 +65,3 @@ def test_a_blind_little_finger_curls_to_the_depth_of_its_neighbour() -> None:
     assert 0.5 * ring.sum() <= q[17:20].sum() < 0.95 * ring.sum()
     np.testing.assert_allclose(q[17:20] / q[17:20].sum(), ring / ring.sum(), atol=1e-9)
     np.testing.assert_array_equal(q[:16], fit.pose.angles[:16])  # the others stay
-
-
-def test_a_blind_finger_stays_predicted_until_the_images_show_it() -> None:
-    """Once predicted by the synergy, a hidden finger keeps that prediction while the
-    images do not show it, even where a stray contour point lies nearest the fit's finger
-    (else the output flips between the synergy and the fit's unconstrained angle); a
-    finger the images support again reports the fit's tip, and a stray point then does
-    not bring the synergy back."""
-    rig = default_rig()
-    tracker = HandTracker(rig, TrackerConfig())
-    drv, model = tracker._fit, tracker.model
-    assert drv is not None
-    _, kp, fit = _grasp(model)
-    unseen = np.array([True, True, True, True, False])  # support: all but the little
-    shown = np.ones(5, bool)
-    first = _merge(drv, fit, kp, rig, unseen, stray=False)
-    assert not np.allclose(first.tips[4], kp[20])  # blind: the synergy's tip
-    held = _merge(drv, fit, kp, rig, unseen, stray=True)
-    np.testing.assert_allclose(held.tips[4], first.tips[4])
-    assert not held.seen[4]
-    seen = _merge(drv, fit, kp, rig, shown, stray=True)
-    assert seen.seen[4]
-    np.testing.assert_allclose(seen.tips[4], kp[20])
-    again = _merge(drv, fit, kp, rig, unseen, stray=True)
-    np.testing.assert_allclose(again.tips[4], kp[20])  # the fit's own tip, hidden
-    assert not again.seen[4]
-    drv.forget_warm_start()  # a new track forgets the held prediction
-    assert not drv.blind_held.any()

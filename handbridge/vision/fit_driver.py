@@ -8,11 +8,10 @@ the palm estimate, the palm estimate and turns of it, and orientations of a fram
 the left blob's major axis (`_blob_rotations`), each with the generic postures. Which of
 an accepted fit's tips are reported is `handbridge.vision.tip_verdict`'s (`TipJudge`);
 a finger no contour point belongs to is predicted from its nearest fingers seen
-(``fit.blind_synergy``: their proportions, its tip at their tips' depth; held until the
-images show it), and where that prediction's tip lies on both hand masks and on
-a part cut off by the object (a fingertip beyond the object the fit's finger misses)
-the next warm fit starts from it. Slivers the other view does not show leave the
-silhouettes first (`handbridge.vision.slivers`).
+(``fit.blind_synergy``: their proportions, its tip at their tips' depth), and where
+that prediction's tip lies on both hand masks and on a part cut off by the object (a
+fingertip beyond the object the fit's finger misses) the next warm fit starts from it.
+Slivers the other view does not show leave the silhouettes first (`handbridge.vision.slivers`).
 Units: metres, radians, pixels, seconds.
 """
 
@@ -162,15 +161,11 @@ class FitDriver:
         # this frame's cold search: the poses of its other refined starts (`ColdStep`)
         self.cold_others: tuple[HandPose, ...] = ()
         self.cold_round = 0
-        # (5,) the fingers the last output predicted by the synergy (blind): they stay so
-        # until the images show them again (hysteresis on evidence)
-        self.blind_held = np.zeros(5, bool)
 
     def forget_warm_start(self) -> None:
         """A new hand track (or none): the next fit does not start from the last one
         (the held fit and the cold search stay)."""
         self.prev = None
-        self.blind_held = np.zeros(5, bool)
 
     # -------------------------------------------------------------------- starts
     def prediction(self, t: float) -> tuple[HandPose, HandPose] | None:
@@ -507,19 +502,13 @@ class FitDriver:
         # which the silhouette and the occluder still bound, flagged not seen
         hidden = ~seen & ~fill
         fit_tips = fit.tips
-        held = self.blind_held & hidden
-        self.blind_held = held
         if self.config.fit.blind_synergy and hidden[1:].any() and support[1:].any():
             # a hidden finger no contour point belongs to (its pose is not observed at
             # all: behind a held object) is predicted like the fingers seen: fingers
             # close together in a grasp; the fit itself warm-starts the next frame
-            # unless a part cut off by the object shows where the prediction puts the tip.
-            # One so predicted stays so while hidden: a stray contour point nearest the
-            # fit's unconstrained finger is no evidence of its pose (else the output
-            # flips between the synergy and the fit's angle from frame to frame)
+            # unless a part cut off by the object shows where the prediction puts the tip
             _, count = self.fitter.part_residuals(fit.keypoints, views)
-            blind = hidden & ((count[:5].max(axis=1) == 0) | held)
-            self.blind_held = blind
+            blind = hidden & (count[:5].max(axis=1) == 0)
             # the fingers the fit's pose is observed by: shown, or contour points on them
             observed = (support | (count[:5].max(axis=1) > 0)) & ~blind
             if blind[1:].any():

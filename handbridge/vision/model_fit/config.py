@@ -277,8 +277,7 @@ class TipEvidenceConfig:
     from its nearest fingers seen in that frame: zero abduction (fingers close together
     in a grasp) and their joint proportions, curled until its tip lies at their tips'
     depth in front of the palm (tips on one held object), not with the fit's
-    unconstrained angles; so predicted, it stays so until the images show it (a stray
-    contour point nearest the fit's finger is no evidence of its pose); the fit itself
+    unconstrained angles; the fit itself
     warm-starts the next frame, but where the predicted tip lies on both hand masks and
     on a part cut off by the object in one view (a fingertip beyond the object that the
     fit's finger misses; a finger curled in front of the palm lies on no part) the
