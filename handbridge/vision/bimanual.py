@@ -143,6 +143,8 @@ class BimanualTracker:
             HandTracker(rig, replace(cfg.tracker, side=s), model=models[i], views=left.views)
             for i, s in enumerate(HAND_SIDES)
         )
+        for tr in (left, right, *spares):  # a hand's parts may be the other's pixels
+            tr.fit_alone_too()
         # the spares' cold search waits after a far miss too (`SideTest`'s pause)
         spare_pause = (
             None if cfg.cold_pause is None or not cfg.spare_pause else ColdPause(cfg.cold_pause)

@@ -48,6 +48,12 @@ if TYPE_CHECKING:
     from handbridge.vision.detector.fusion import DetectedHand
 
 
+# [px] a warm fit on the hand blob alone (`FitDriver.alone_retry`) stands in for the
+# rejected fit on the hand with its parts only this close (under the 0.5 px that accepts
+# a fit): on the tuning renders (handover seed 51) looser ones held a palm 5 cm off
+ALONE_RMS_PX = 0.3
+
+
 def _cube_rotations() -> np.ndarray:
     """(24, 3, 3) the rotations that map the coordinate axes onto themselves."""
     out = []
@@ -158,6 +164,13 @@ class FitDriver:
         # badly (`SilhouetteFitter.fit_starts`' give_up): the tracker clears it while the
         # hand's size is still being measured
         self.give_up = True
+        # whether a warm fit the hand with its parts rejects, after a fit on the hand
+        # blob alone (a cold one), is fitted again on the blob alone, its parts as
+        # occluder: the two-hand tracker sets it (a hand's parts may be the other's)
+        self.alone_retry = False
+        # whether the hand's last accepted fit was on its blob alone (a cold step's, or
+        # a warm fit's retry on the blob alone)
+        self.fitted_alone = False
         # this frame's cold search: the poses of its other refined starts (`ColdStep`)
         self.cold_others: tuple[HandPose, ...] = ()
         self.cold_round = 0
@@ -398,6 +411,7 @@ class FitDriver:
         )
         measured = seen & (conf >= 1.0)
         fit: FitResult | None
+        cold_alone = not whole  # the fit is on the blob alone (a cold one)
         if pred is not None and kp_pred is not None:
             expect = kp_pred[list(TIP_INDICES)]
             if measured.any():  # anchors only where they agree with the prediction
@@ -416,6 +430,36 @@ class FitDriver:
                 prior=pred[1],
                 tip_sigma=sigma,
             )
+            bl, br = vl.mask, vr.mask  # the hand blobs alone
+            retry_alone = (
+                not fit.accepted
+                and self.alone_retry
+                and self.fitted_alone
+                and bool(vl.parts or vr.parts)
+            )
+            if retry_alone and bl is not None and br is not None:
+                # the blob alone, as the cold search that found the hand fitted it
+                occ_alone = (
+                    self._views[0].occluder(images[0], vl, frame, False),
+                    self._views[1].occluder(images[1], vr, frame, False),
+                )
+                ol, orr = occ_alone
+                alone = (
+                    prepare_silhouette(bl, vl.origin, vl.outline(False), n, ol, scale=sc),
+                    prepare_silhouette(br, vr.origin, vr.outline(False), n, orr, scale=sc),
+                )
+                retry = fitter.fit(
+                    alone,
+                    pred[0],
+                    warm=True,
+                    tips=anchor,
+                    tips_seen=anchored,
+                    prior=pred[1],
+                    tip_sigma=sigma,
+                )
+                if retry.accepted and retry.rms_px <= ALONE_RMS_PX:
+                    fit, views, occ = retry, alone, occ_alone
+                    cold_alone = True
         elif seed is not None and detected is not None:
             # a cold start seeded by the detection: one warm fit from its pose; the
             # spread cold search only when that fails
@@ -453,6 +497,7 @@ class FitDriver:
             return est
         self.fails = 0
         self.wait = 0
+        self.fitted_alone = cold_alone
         self.cold_tried = None
         self.cold_round = 0
         self.last, self.last_time = fit.pose, t

@@ -325,6 +325,12 @@ class HandTracker:
         fit's warm start go."""
         self._forget_track()
 
+    def fit_alone_too(self) -> None:
+        """A warm fit rejected on the hand with its parts is fitted again on the hand
+        blob alone (`FitDriver.alone_retry`; for the two-hand tracker)."""
+        if self._fit is not None:
+            self._fit.alone_retry = True
+
     def measure(
         self,
         left: np.ndarray,
