@@ -21,11 +21,16 @@ def test_a_hand_on_a_shared_bar_is_fitted_with_its_fingers_below_it() -> None:
     10 of frames 1-11, each within 2 cm of its own wrist. Before, its share's region
     dropped the fingers below the bar (only skin an object borders was a part) and the
     hand was first reported on frame 10."""
-    lengths = (0.18, 0.18)
+    assert left_hand_fitted(seed=11, lengths=(0.18, 0.18), frames=12) >= 10
+
+
+def left_hand_fitted(seed: int, lengths: tuple[float, float], frames: int) -> int:
+    """On frames 1.. of a plain handover render, the frames on which the left hand is
+    reported, each asserted an accepted model fit within 2 cm of its own wrist."""
     models = (HandModel.default("left", lengths[0]), HandModel.default("right", lengths[1]))
     tracker = BimanualTracker(RIG, models=models)
     cfg = RenderConfig(
-        sequence="handover", frames=12, seed=11, hand_lengths=lengths, background="plain"
+        sequence="handover", frames=frames, seed=seed, hand_lengths=lengths, background="plain"
     )
     found = 0
     with BimanualSource(cfg) as src:
@@ -37,7 +42,7 @@ def test_a_hand_on_a_shared_bar_is_fitted_with_its_fingers_below_it() -> None:
             assert "model_fitted" in o.flags, k
             assert np.linalg.norm(np.asarray(o.palm_pose)[:3, 3] - wrist) < 0.02, k
             found += 1
-    assert found >= 10, found
+    return found
 
 
 def test_both_hands_holding_one_bar_are_tracked() -> None:

@@ -17,6 +17,7 @@ Units: metres, radians, pixels, seconds.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import replace
 from typing import TYPE_CHECKING
@@ -421,15 +422,17 @@ class FitDriver:
                 # weighted by the detection's own uncertainty
                 anchor, anchored = detected.anchors(tips, measured, expect)
                 sigma = detected.tip_sigma(measured, anchored, cfg.tip_sigma)
-            fit = fitter.fit(
-                views,
-                pred[0],
+            # the warm fit from the prediction, on the given silhouettes
+            warm_fit = functools.partial(
+                fitter.fit,
+                init=pred[0],
                 warm=True,
                 tips=anchor,
                 tips_seen=anchored,
                 prior=pred[1],
                 tip_sigma=sigma,
             )
+            fit = warm_fit(views)
             bl, br = vl.mask, vr.mask  # the hand blobs alone
             retry_alone = (
                 not fit.accepted
@@ -448,15 +451,7 @@ class FitDriver:
                     prepare_silhouette(bl, vl.origin, vl.outline(False), n, ol, scale=sc),
                     prepare_silhouette(br, vr.origin, vr.outline(False), n, orr, scale=sc),
                 )
-                retry = fitter.fit(
-                    alone,
-                    pred[0],
-                    warm=True,
-                    tips=anchor,
-                    tips_seen=anchored,
-                    prior=pred[1],
-                    tip_sigma=sigma,
-                )
+                retry = warm_fit(alone)
                 if retry.accepted and retry.rms_px <= ALONE_RMS_PX:
                     fit, views, occ = retry, alone, occ_alone
                     cold_alone = True
