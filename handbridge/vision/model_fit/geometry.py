@@ -322,9 +322,10 @@ def _hand_points(x: np.ndarray, model: CapsuleModel, finger: int, out: np.ndarra
         out: (2 * 28 + 15 * A + 13 + 5, 3) written in place.
     """
     links, rots, bases, coup, mirror, tip_r, u, _, _, wrist = model
-    kp = np.empty((21, 3))
-    kp[0, :] = 0.0
+    kp = np.zeros((21, 3))  # only the finger's keypoints when ``finger`` >= 0
     for f in range(5):
+        if finger >= 0 and f != finger:
+            continue
         abd = x[6 + 3 * f]
         phi = 0.0
         pz = 0.0
@@ -472,6 +473,16 @@ def _finger_rows(n_u: int, f: int) -> np.ndarray:
             out[k] = 2 * _N_SEG + s * n_u + i
             k += 1
     out[k] = 2 * _N_SEG + 15 * n_u + 13 + f
+    return out
+
+
+@njit
+def _point_fingers(n_u: int) -> np.ndarray:
+    """(N,) the finger (0..4) whose three angles move each model point (layout above),
+    -1 for the points that only the wrist moves (the palm's and the thenar's)."""
+    out = np.full(2 * _N_SEG + 15 * n_u + 13 + 5, -1, np.int64)
+    for f in range(5):
+        out[_finger_rows(n_u, f)] = f
     return out
 
 

@@ -21,6 +21,7 @@ from handbridge.vision.model_fit.geometry import (
     CapsuleModel,
     _finger_rows,
     _hand_points,
+    _point_fingers,
     _project_points,
     _rotation,
 )
@@ -107,6 +108,9 @@ def _residuals_jacobian(
     capsule ends and radii) chained with forward differences (``steps``, (21,)) of the
     model geometry (the projected model points and depths; cheap and smooth: a wrist
     parameter moves the hand-frame points rigidly, an angle moves one finger's points).
+    Block sparse: a point carries the derivatives of the six wrist parameters and of its
+    finger's three angles (`_point_fingers`), and a row fills only those columns (the
+    others stay zero; the same values as the dense chain, bit for bit).
     """
     r0, prior, inv_sigma, tips, tips_w, weights, steps = terms
     cams, dists, rot_r, tr_r = cameras
@@ -132,14 +136,19 @@ def _residuals_jacobian(
     jpr = np.empty((2, n_pts if want_jac else 0, 2, 3))
     for v in range(2):
         _project_points(pts, cams[v], dists[v], cam_rot[v], cam_tr[v], uv[v], zz[v], jpr[v])
-    # d(model point)/d(parameter) in 3D: the wrist position exactly, the rotation and each
-    # angle by forward differences (an angle moves only its finger's points)
-    dp = np.zeros((21 if want_jac else 0, n_pts, 3))
-    duv = np.zeros((21 if want_jac else 0, 2, n_pts, 2))
-    dz = np.zeros((21 if want_jac else 0, 2, n_pts))
+    # d(model point)/d(parameter) in 3D, block sparse: per point the 6 wrist parameters
+    # (``k`` 0..5: the position exactly, the rotation by forward differences) and the 3
+    # angles of the finger that moves it (``k`` 6..8: parameter ``3 f + k``, by forward
+    # differences; none for the palm's points, `_point_fingers`)
+    own = _point_fingers(n_u)
+    n_k = 9 if want_jac else 0
+    dp = np.zeros((n_pts, n_k, 3))
+    duv = np.zeros((2, n_pts, n_k, 2))
+    dz = np.zeros((2, n_pts, n_k))
     if want_jac:
-        for d in range(3):
-            dp[3 + d, :, d] = 1.0
+        for i in range(n_pts):
+            for d in range(3):
+                dp[i, 3 + d, d] = 1.0
         xp = x.copy()
         for j in range(3):
             xp[:] = x
@@ -147,7 +156,7 @@ def _residuals_jacobian(
             rj = _rotation(xp, r0)
             for i in range(n_pts):
                 for d in range(3):
-                    dp[j, i, d] = (
+                    dp[i, j, d] = (
                         (rj[d, 0] - rw[d, 0]) * hp[i, 0]
                         + (rj[d, 1] - rw[d, 1]) * hp[i, 1]
                         + (rj[d, 2] - rw[d, 2]) * hp[i, 2]
@@ -157,28 +166,29 @@ def _residuals_jacobian(
             xp[:] = x
             xp[j] += steps[j]
             f = (j - 6) // 3
+            k = j - 3 * f
             _hand_points(xp, hand, f, hq)
             for i in _finger_rows(n_u, f):
                 for d in range(3):
-                    dp[j, i, d] = (
+                    dp[i, k, d] = (
                         rw[d, 0] * (hq[i, 0] - hp[i, 0])
                         + rw[d, 1] * (hq[i, 1] - hp[i, 1])
                         + rw[d, 2] * (hq[i, 2] - hp[i, 2])
                     ) / steps[j]
         # chain through each point's projection Jacobian
         for v in range(2):
+            rz = cam_rot[v, 2]
             for i in range(n_pts):
                 if not np.isfinite(uv[v, i, 0]):
                     continue
                 jp = jpr[v, i]
-                rz = cam_rot[v, 2]
-                for j in range(21):
-                    a0, a1, a2 = dp[j, i, 0], dp[j, i, 1], dp[j, i, 2]
+                for k in range(9 if own[i] >= 0 else 6):
+                    a0, a1, a2 = dp[i, k, 0], dp[i, k, 1], dp[i, k, 2]
                     if a0 == 0.0 and a1 == 0.0 and a2 == 0.0:
                         continue
-                    duv[j, v, i, 0] = jp[0, 0] * a0 + jp[0, 1] * a1 + jp[0, 2] * a2
-                    duv[j, v, i, 1] = jp[1, 0] * a0 + jp[1, 1] * a1 + jp[1, 2] * a2
-                    dz[j, v, i] = rz[0] * a0 + rz[1] * a1 + rz[2] * a2
+                    duv[v, i, k, 0] = jp[0, 0] * a0 + jp[0, 1] * a1 + jp[0, 2] * a2
+                    duv[v, i, k, 1] = jp[1, 0] * a0 + jp[1, 1] * a1 + jp[1, 2] * a2
+                    dz[v, i, k] = rz[0] * a0 + rz[1] * a1 + rz[2] * a2
     if want_jac:
         jac[:, :] = 0.0
     row = 0
@@ -197,10 +207,13 @@ def _residuals_jacobian(
             if r > 0.0:
                 res[row] = w_in * r
                 if want_jac and np.isfinite(uv[v, p, 0]):
-                    for j in range(21):
-                        drp = -rp / z0 * dz[j, v, p]
-                        du, dv = duv[j, v, p, 0], duv[j, v, p, 1]
-                        jac[row, j] = w_in * (margin * drp - gx * du - gy * dv)
+                    f = own[p]
+                    for k in range(9 if f >= 0 else 6):
+                        drp = -rp / z0 * dz[v, p, k]
+                        du, dv = duv[v, p, k, 0], duv[v, p, k, 1]
+                        jac[row, k if k < 6 else 3 * f + k] = w_in * (
+                            margin * drp - gx * du - gy * dv
+                        )
             else:
                 res[row] = 0.0
             row += 1
@@ -256,14 +269,15 @@ def _residuals_jacobian(
                 pa, pb = 2 * bs, 2 * bs + 1
                 za, zb = max(zz[v, pa], 0.05), max(zz[v, pb], 0.05)
                 ra, rb = sra[bs], srb[bs]
-                for j in range(21):
-                    dax, day = duv[j, v, pa, 0], duv[j, v, pa, 1]
-                    dbx, dby = duv[j, v, pb, 0], duv[j, v, pb, 1]
-                    dra = -ra / za * dz[j, v, pa]
-                    drb = -rb / zb * dz[j, v, pb]
+                f = own[pa]  # a capsule's two ends move with the same finger
+                for k in range(9 if f >= 0 else 6):
+                    dax, day = duv[v, pa, k, 0], duv[v, pa, k, 1]
+                    dbx, dby = duv[v, pb, k, 0], duv[v, pb, k, 1]
+                    dra = -ra / za * dz[v, pa, k]
+                    drb = -rb / zb * dz[v, pb, k]
                     g = (1.0 - bt) * (bnx * dax + bny * day) + bt * (bnx * dbx + bny * dby)
                     g -= (1.0 - bt) * dra + bt * drb
-                    jac[row, j] = w_c * g
+                    jac[row, k if k < 6 else 3 * f + k] = w_c * g
             row += 1
     for j in range(21):
         res[row] = (x[j] - prior[j]) * inv_sigma[j]
@@ -274,8 +288,8 @@ def _residuals_jacobian(
         for d in range(3):
             res[row] = (pts[n_pts - 5 + f, d] - tips[f, d]) * tips_w[f]
             if want_jac and tips_w[f] > 0.0:
-                for j in range(21):
-                    jac[row, j] = dp[j, n_pts - 5 + f, d] * tips_w[f]
+                for k in range(9):
+                    jac[row, k if k < 6 else 3 * f + k] = dp[n_pts - 5 + f, k, d] * tips_w[f]
             row += 1
 
 
