@@ -6,7 +6,9 @@ Latency is measured from the moment a frame arrives (the source hands it over) t
 moment its robot command exists (tracker + human IK + retargeter + safety), at 640x480,
 over a rendered sequence; the goal is <= 15 ms p95. The simulation and sinks run after
 the command and are timed separately. The baseline, run in the same process on the same
-frames, is the tracker alone: the ratio says what the rest of the chain costs on top.
+frames (played forward and back, as the chain gets them: the way back costs the two-hand
+tracker more), is the tracker alone: the ratio says what the rest of the chain costs on
+top.
 Then the process CPU time per frame of the tracker alone and of the whole loop (the
 chain, the simulation and the sinks: an upper bound of the chain's), which the other
 processes of a loaded machine do not inflate as they do the wall time.
@@ -199,11 +201,11 @@ def main() -> None:
     source.close()
     w, h = frames[0].left.shape[1], frames[0].left.shape[0]
 
-    # Baseline: the tracker alone, same frames, same process.
+    # Baseline: the tracker alone, same process, on the frames the chain gets.
     loop = build_loop(LoopConfig(method=args.method, simulate=False), source.rig)
     tracker_only = []
     tracker_cpu = []
-    for f in frames:
+    for f in ping_pong(frames, args.latency_frames, fps):
         t0, c0 = time.perf_counter(), time.process_time()
         loop.tracker.observe(f)
         tracker_only.append(time.perf_counter() - t0)
@@ -262,12 +264,13 @@ def bimanual(args: argparse.Namespace) -> None:
     source.close()
     w, h = frames[0].left.shape[1], frames[0].left.shape[0]
     method = args.method
-    # Baseline: the two-hand tracker alone, same frames, same process.
+    # Baseline: the two-hand tracker alone, same process, on the frames the chain gets
+    # (played forward and back: the way back costs the tracker more than the way there)
     threads = args.threads == "on"
     config = BimanualLoopConfig(robot=args.robot, method=method, threads=threads)
     loop = BimanualLoop(dataclasses.replace(config, simulate=False), rig)
     tracker_wall, tracker_cpu = [], []
-    for f in frames:
+    for f in ping_pong(frames, args.latency_frames, fps):
         t0, c0 = time.perf_counter(), time.process_time()
         loop.tracker.observe(f)
         tracker_wall.append(time.perf_counter() - t0)
