@@ -39,9 +39,9 @@ os.environ.setdefault("MENAGERIE_ROOT", str(ROOT.parent / "shared" / "menagerie"
 
 from scipy.spatial import ConvexHull  # noqa: E402
 
+from handbridge.sim.epsilon import epsilon_search  # noqa: E402
 from handbridge.sim.quality import (  # noqa: E402
     contact_wrenches,
-    epsilon_search,
     grasp_quality,
     merge_contacts,
     wrench_space_quality,

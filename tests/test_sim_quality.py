@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 
 from handbridge.errors import SimulationError
+from handbridge.sim.epsilon import EPA_TOLERANCE, epsilon_search
 from handbridge.sim.quality import (
-    EPA_TOLERANCE,
     NO_CLOSURE,
     contact_wrenches,
-    epsilon_search,
     grasp_quality,
     merge_contacts,
     tangent_bases,

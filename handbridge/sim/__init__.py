@@ -9,15 +9,14 @@ with the robot-object contacts and GraspIt's epsilon and volume qualities
 from handbridge.sim.actuators import undriven_joints
 from handbridge.sim.base import BASE_MODES, FloatingBaseConfig
 from handbridge.sim.config import MAX_TIMESTEP, SimConfig, mount_from_pose
+from handbridge.sim.epsilon import EpsilonSearch, epsilon_search
 from handbridge.sim.grasp import GraspConfig, GraspController
 from handbridge.sim.pick import PickScorer, PickSummary
 from handbridge.sim.quality import (
     NO_CLOSURE,
-    EpsilonSearch,
     GraspQuality,
     MergedContacts,
     contact_wrenches,
-    epsilon_search,
     grasp_quality,
     merge_contacts,
     wrench_space_quality,
