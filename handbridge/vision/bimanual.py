@@ -47,6 +47,11 @@ Per frame, in the order `BimanualTracker.observe` runs them:
 5. the tips of the hand behind that lie on the front hand's mask in an image flagged not
    seen (``hand_occluded``): never measured on the wrong hand.
 
+Steps 3 and 4's rules live in mixins of `BimanualTracker`: new tracks and dropped
+pairs in `bimanual_starts`, side decisions in `bimanual_sides`, whether a measurement is
+its hand's in `bimanual_identity`; the frame itself and the two hands' measurement (the
+``threads`` path: `BimanualTracker.observe`, `_measure_hand`) stay here.
+
 Hand 0 is the user's left hand, hand 1 the right. The tracker never reads
 ``frame.truth``. Units: metres (left camera frame), pixels, seconds.
 """
@@ -55,8 +60,8 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import fields, replace
-from typing import Any, Literal, NamedTuple
+from dataclasses import replace
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -65,14 +70,15 @@ from handbridge.hand import HandModel
 from handbridge.hand.joints import HAND_SIDES
 from handbridge.stereo import StereoFrame, StereoRig
 from handbridge.vision.bimanual_blobs import (
-    box_gap,
     exclusion,
     may_adapt,
     split_merged,
     split_wide,
 )
 from handbridge.vision.bimanual_config import BimanualConfig, check_hands
+from handbridge.vision.bimanual_identity import IdentityMixin
 from handbridge.vision.bimanual_occlusion import hide_occluded_tips
+from handbridge.vision.bimanual_starts import StartsMixin
 from handbridge.vision.blob_split import ViewHands, split_one_view
 from handbridge.vision.blobs import Blob
 from handbridge.vision.cold_pause import ColdPause
@@ -81,10 +87,6 @@ from handbridge.vision.hand_assignment import (
     Candidate,
     HandSlot,
     assign_hands,
-    blob_size,
-    new_hands,
-    one_hand_extent,
-    sides_by_layout,
     stereo_candidates,
 )
 from handbridge.vision.observation import BimanualObservation, HandObservation
@@ -94,7 +96,7 @@ from handbridge.vision.skin import SkinModel
 from handbridge.vision.tracker import HandTracker, check_image
 
 
-class BimanualTracker:
+class BimanualTracker(IdentityMixin, StartsMixin):
     """Stereo tracker of two hands. ``observe(frame) -> BimanualObservation``.
 
     Args:
@@ -496,344 +498,6 @@ class BimanualTracker:
             return o, True
         return o, False
 
-    def _new_hands(
-        self,
-        views: list[ViewHands],
-        cands: list[Candidate],
-        chosen: list[int],
-        free_slots: list[int],
-        t: float,
-    ) -> tuple[list[int], list[bool]]:
-        """The free slots' new hands among the candidates left (`new_hands`), each
-        beyond every tracked hand's gate and ``start_clearance`` (a held hand seen again
-        is not a new one), with blobs of one hand's extent (`one_hand_extent`) and
-        size (`blob_size`);
-        two appearing together, or one beside a hand tracked for at most
-        ``side_window`` s, take their slots by their places (`sides_by_layout`)."""
-        acfg = self.config.assignment
-        tracked = [self.slots[s] for s in (0, 1) if self.slots[s].tracked]
-        taken = [k for k in chosen if k >= 0]
-        used_l = {cands[k].left for k in taken}
-        used_r = {cands[k].right for k in taken}
-        length = max(float(m.hand_length) for m in self.models)
-
-        def one_hand(c: Candidate) -> bool:
-            # free blobs of one hand's extent, not too small for a hand at their depth
-            bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
-            return (
-                c.left not in used_l
-                and c.right not in used_r
-                and one_hand_extent(bl, br, c.centre[2], self._focal, length) <= acfg.start_extent
-                and blob_size(bl, br, c.centre[2], self._focal) >= acfg.start_size
-            )
-
-        allowed = [
-            k
-            for k, c in enumerate(cands)
-            if one_hand(c)
-            and all(
-                np.linalg.norm(c.centre - s.predict(t)) > max(s.gate(t, acfg), acfg.start_clearance)
-                for s in tracked
-            )
-        ]
-        if len(free_slots) == 1 and len(allowed) > 1:
-            # the new hand's blob pair is one of the best pairing of all free blobs into
-            # two hands (a pair across the two hands, nearer than either, leaves the
-            # other two blobs unpaired: it is never a hand)
-            unused = [k for k, c in enumerate(cands) if one_hand(c)]
-            matching = new_hands(
-                [cands[k] for k in unused],
-                (),
-                2,
-                2.0 * self.config.tracker.min_hand_area,
-                acfg.start_ratio,
-                acfg.start_apart,
-            )
-            if len(matching) == 2:
-                best = {unused[i] for i in matching}
-                allowed = [k for k in allowed if k in best]
-        sub = new_hands(
-            [cands[k] for k in allowed],
-            (),
-            len(free_slots),
-            2.0 * self.config.tracker.min_hand_area,
-            acfg.start_ratio,
-            acfg.start_apart,
-        )
-        picks = [allowed[i] for i in sub]
-        new = [False, False]
-        if not picks:
-            return chosen, new
-        if len(free_slots) == 2:
-            order = sides_by_layout([cands[k].centre for k in picks], acfg.layout, self._middle)
-            for k, s in zip(picks, order, strict=True):
-                chosen[s], new[s] = k, True
-            return chosen, new
-        free, held = free_slots[0], 1 - free_slots[0]
-        other = self.slots[held]
-        if t - other.started <= self.config.side_window and chosen[held] >= 0:
-            # a young track's side came from its place alone: the pair decides
-            pair = [cands[chosen[held]].centre, cands[picks[0]].centre]
-            if sides_by_layout(pair, acfg.layout)[0] != held:
-                self._swap_slots()
-                chosen = [chosen[1], chosen[0]]
-                free, held = held, free
-        chosen[free], new[free] = picks[0], True
-        return chosen, new
-
-    def _side_known(self, s: int, new: list[bool]) -> bool:
-        """Whether slot ``s``'s new track needs no side test (``side_by_elimination``):
-        the other slot's hand is tracked on, its side settled (no test running, no
-        conflict) and its identity kept since its last accepted fit (`_keep_identities`:
-        apart from any other hand since), so the new hand is the other one."""
-        o = 1 - s
-        return bool(
-            self.config.side_by_elimination
-            and self.slots[o].tracked
-            and not new[o]
-            and self._kept[o]
-            and not self.conflict
-            and not self.sides.running[o]
-        )
-
-    def _barren_pair(self, s: int, views: list[ViewHands], c: Candidate) -> bool:
-        """Whether slot ``s``, measured ``barren_frames`` frames in a row on its blobs
-        without its tracker finding a hand there, is assigned a blob pair too small for a
-        hand at the depth it triangulates to (``start_size``: no track would start on
-        it): then it is not this hand's (a pairing across the two hands, or of two
-        fragments), and its track is dropped (the slot keeps its id)."""
-        n = self.config.barren_frames
-        if n <= 0 or self._barren[s] < n:
-            return False
-        bl, br = views[0].blobs[c.left], views[1].blobs[c.right]
-        size = blob_size(bl, br, c.centre[2], self._focal)
-        return bool(size < self.config.assignment.start_size)
-
-    def _track_id(self, s: int) -> int:
-        """The id of slot ``s``'s new track: the id its hand had before (a hand lost
-        and found again keeps its identity), else a fresh one."""
-        if self._last_ids[s] < 0:
-            self._last_ids[s] = self._next_id
-            self._next_id += 1
-        return self._last_ids[s]
-
-    def _off(
-        self, s: int, o: HandObservation, c: Candidate, new: bool, t: float, alone: bool
-    ) -> bool:
-        """Whether slot ``s``'s measured palm is not on its blobs: further than the
-        hand's length from the candidate's centre, or (with its anchor) off the
-        candidate or jumped from the slot's prediction, unless the anchor is the
-        one at fault (`_stale_anchor`)."""
-        if not o.has_hand:
-            return False
-        slot, acfg = self.slots[s], self.config.assignment
-        palm = np.asarray(o.palm_pose[:3, 3])
-        if np.linalg.norm(palm - c.centre) > float(self.trackers[s].model.hand_length):
-            return True
-        if slot.anchor is None or new:
-            return False
-        centre = palm + slot.anchor
-        off = bool(
-            np.linalg.norm(centre - c.centre) > 2.0 * acfg.gate
-            or np.linalg.norm(centre - slot.predict(t)) > slot.jump_limit(t, acfg)
-        )
-        return off and not (alone and self._stale_anchor(s, o, c, t))
-
-    def _stale_anchor(self, s: int, o: HandObservation, c: Candidate, t: float) -> bool:
-        """Whether slot ``s``'s anchor, not its fit, is wrong: the fit was accepted,
-        its wrist lies within ``anchor_reach`` hand lengths of its blobs' centre (the
-        offset a hand's blobs have from its wrist) and that centre within the track's
-        jump limit of its prediction (the blobs are this hand's). Its anchor is then
-        relearnt from this fit (its blobs hold this hand alone)."""
-        reach = self.config.anchor_reach * float(self.trackers[s].model.hand_length)
-        slot, acfg = self.slots[s], self.config.assignment
-        wrist = np.asarray(o.palm_pose[:3, 3])
-        return bool(
-            "model_fitted" in o.flags
-            and np.linalg.norm(c.centre - wrist) <= reach
-            and np.linalg.norm(c.centre - slot.predict(t)) <= slot.jump_limit(t, acfg)
-        )
-
-    def _duplicates(
-        self, measured: list[tuple[HandObservation, Candidate] | None], t: float
-    ) -> list[int]:
-        """The slot to drop when both hands' palms lie within ``min_separation`` of
-        each other (two fits of one hand): the one further from its own prediction
-        (its blob centre for a new track); else none."""
-        a, b = measured
-        if a is None or b is None or not (a[0].has_hand and b[0].has_hand):
-            return []
-        palms = [np.asarray(m[0].palm_pose[:3, 3]) for m in (a, b)]
-        if np.linalg.norm(palms[0] - palms[1]) >= self.config.min_separation:
-            return []
-        jump = [float(np.linalg.norm(palms[s] - self.slots[s].predict(t))) for s in (0, 1)]
-        return [0 if jump[0] > jump[1] else 1]
-
-    def _trusted(
-        self, measured: list[tuple[HandObservation, Candidate] | None], views: list[ViewHands]
-    ) -> list[bool]:
-        """Per slot, whether its palm is reported without an accepted model fit: the
-        other hand's fit accepted this frame, both hands' blobs their own (none split,
-        none the front hand's) and the two palms at least ``unconfirmed_apart`` apart
-        (then the unconfirmed palm cannot lie on the other hand), and its own palm measured
-        this frame (not ``palm_unreliable``: a palm held from before with nothing to
-        measure it on was reported 86-102 mm off its hand, handover 41)."""
-        out = [False, False]
-        if not all(m is not None and m[0].has_hand for m in measured) or self.conflict:
-            return out
-        (oa, ca), (ob, cb) = measured  # type: ignore[misc]
-        for vh, ja, jb in ((views[0], ca.left, cb.left), (views[1], ca.right, cb.right)):
-            if {ja, jb} & (set(vh.split) | set(vh.front)):
-                return out
-        gap = float(np.linalg.norm(oa.palm_pose[:3, 3] - ob.palm_pose[:3, 3]))
-        if gap < self.config.unconfirmed_apart:
-            return out
-        fitted = ["model_fitted" in o.flags for o in (oa, ob)]
-        held = ["palm_unreliable" in o.flags for o in (oa, ob)]
-        return [fitted[1] and not held[0], fitted[0] and not held[1]]
-
-    def _apart(
-        self, s: int, views: list[ViewHands], cands: list[Candidate], chosen: list[int], t: float
-    ) -> bool:
-        """Whether slot ``s``'s hand is apart from the other hand this frame: measured on
-        blobs of its own (none split, none the front hand's), no blob of the other hand
-        within a region margin of its blob in either image, and its centre at least
-        ``unconfirmed_apart`` from the other hand's (its blobs' centre, else its
-        prediction while it is tracked). A hand not measured is apart while the two
-        hands' predictions lie that far apart."""
-        o = 1 - s
-        other = self.slots[o]
-        limit = self.config.unconfirmed_apart
-        if chosen[s] < 0:
-            if not self.slots[s].tracked or not other.tracked:
-                return True
-            gap = np.linalg.norm(self.slots[s].predict(t) - other.predict(t))
-            return bool(gap >= limit)
-        c = cands[chosen[s]]
-        m = 2 * self.config.tracker.roi_margin
-        for k, v in enumerate(views):
-            j = c.left if k == 0 else c.right
-            if j in v.split or j in v.front:
-                return False
-            if chosen[o] >= 0:
-                jo = cands[chosen[o]].left if k == 0 else cands[chosen[o]].right
-                if box_gap(v.blobs[j].bbox, v.blobs[jo].bbox) <= m:
-                    return False
-        if chosen[o] >= 0:
-            centre = cands[chosen[o]].centre
-        elif other.tracked:
-            centre = other.predict(t)
-        else:
-            return True
-        return bool(np.linalg.norm(c.centre - centre) >= limit)
-
-    def _keep_identities(
-        self,
-        measured: list[tuple[HandObservation, Candidate] | None],
-        chosen: list[int],
-        apart: list[bool],
-    ) -> None:
-        """Each slot's identity kept since its last accepted model fit: set by an
-        accepted fit, kept while the hand stays apart from the other (`_apart`, also
-        while held), lost when it is not (a hand beside, behind or merged with the
-        other may have changed hands), when its palm is rejected this frame, or while
-        a side test runs or the sides are in conflict."""
-        for s in (0, 1):
-            m = measured[s]
-            fitted = m is not None and m[0].has_hand and "model_fitted" in m[0].flags
-            if self.conflict or self.sides.running[s] or not self.slots[s].tracked:
-                self._kept[s] = False
-            elif fitted:
-                self._kept[s] = True
-            elif not apart[s] or (chosen[s] >= 0 and m is None):
-                self._kept[s] = False
-
-    def _retest_sides(self) -> None:
-        """Both tracked hands measured on their blobs ``side_retest`` frames in a row
-        without an accepted model fit (or one, with the sides in conflict: the models
-        may be of the wrong sides, the hands exchanged slots while unconfirmed): both
-        hands' side tests run again, each time after twice as many frames (at most 16
-        times ``side_retest``) until a hand's model fit is accepted. A hand whose
-        identity was kept since its last accepted fit (`_keep_identities`) counts as
-        fitted."""
-        n = self.config.side_retest
-        # both hands unfitted (each slot may hold the other's hand), or one beside a
-        # side conflict: one hand's poor fits alone do not hide the other's meanwhile
-        # a hand whose identity was kept since an accepted fit has its side confirmed
-        counts = [0 if k else u for k, u in zip(self._kept, self._unconfirmed, strict=True)]
-        worst = max(counts) if self.conflict else min(counts)
-        if n <= 0 or worst < n << min(self._retests, 4) or any(self.sides.running):
-            return
-        self._retests += 1
-        for s in (0, 1):
-            if self.slots[s].tracked:
-                self.sides.start(s)
-        # a conflict stays flagged until the tests run again decide (`_decide_sides`)
-        self._retesting, self._found_conflict = True, False
-        self._unconfirmed = [0, 0]
-
-    def _decide_sides(self) -> int | Literal["swap"] | None:
-        """Act on the side tests (`side_test`): a hand of the other side moves to the
-        free slot, two hands of each other's sides swap, a hand of its own side stays;
-        one hand of each verdict on one side both is a conflict (``side_conflict``).
-        Returns the slot a hand moved to, "swap" when both swapped, else None."""
-        v = [self.sides.verdict(s) for s in (0, 1)]
-        for s in (0, 1):
-            o = 1 - s
-            if v[s] != "other":
-                if v[s] == "own":
-                    self.sides.stop(s)
-                continue
-            if not self.slots[o].tracked:  # the hand moves to its own slot
-                self._swap_slots()
-                self.trackers, self.sides.spares = _exchange(self.trackers, self.sides.spares, o)
-                self.sides.stop(0)
-                self.sides.stop(1)
-                self.conflict = self._retesting = False
-                return o
-            if v[o] == "other":  # both are the other side: they swap
-                self._swap_slots()
-                self.trackers, self.sides.spares = self.sides.spares, self.trackers
-                self.sides.stop(0)
-                self.sides.stop(1)
-                self.conflict = self._retesting = False
-                return "swap"
-            if v[o] is None and self.sides.running[o]:
-                continue  # wait for the other hand's verdict
-            self.conflict = True  # both hands fit one side best: keep them, flagged
-            self._found_conflict = True
-            self.sides.stop(s)
-        if self._retesting and not any(self.sides.running):
-            # the tests run again have ended: the conflict stands if they found it again
-            self._retesting = False
-            self.conflict = self._found_conflict
-        return None
-
-    def _swap_slots(self) -> None:
-        """Move each hand's track to the other slot (a young track's side corrected);
-        both trackers start over (their models are of the wrong side for it)."""
-        a, b = self.slots
-        names = [f.name for f in fields(HandSlot) if f.name != "side"]
-        for name in names:
-            va, vb = getattr(a, name), getattr(b, name)
-            setattr(a, name, vb)
-            setattr(b, name, va)
-        for tr in self.trackers:
-            tr.forget()
-        self.frames_seen.reverse()
-        self._last_ids.reverse()
-        self._unconfirmed.reverse()
-        self._barren.reverse()
-        self._kept = [False, False]
-        self._clear_pauses()  # both trackers start over
-
-    def _clear_pauses(self) -> None:
-        """Neither hand's cold search waits (`cold_pause`), nor either spare's."""
-        for pause in (self.cold_pause, self.sides.pause):
-            if pause is not None:
-                pause.clear(0)
-                pause.clear(1)
-
     def summary(self) -> dict[str, Any]:
         """Frames each hand was measured in, and which hands never appeared."""
         return {
@@ -869,15 +533,6 @@ class _HandJob(NamedTuple):
     cold_run: bool
     cold: bool
     alone: bool
-
-
-def _exchange(
-    mains: tuple[HandTracker, HandTracker], spares: tuple[HandTracker, HandTracker], k: int
-) -> tuple[tuple[HandTracker, HandTracker], tuple[HandTracker, HandTracker]]:
-    """``mains`` and ``spares`` with their trackers of slot ``k`` exchanged."""
-    m, p = list(mains), list(spares)
-    m[k], p[k] = p[k], m[k]
-    return (m[0], m[1]), (p[0], p[1])
 
 
 __all__ = [
