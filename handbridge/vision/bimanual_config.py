@@ -65,6 +65,12 @@ class BimanualConfig:
     its last accepted fit (apart from any other hand since) takes its slot's side
     without a side test (no spare fits, reported from its first fitted frame): two
     hands, one known; False: every new track is tested."""
+    test_unkept: bool = True
+    """A side test that finds its hand of the other side, beside a tracked hand whose
+    identity was not kept since an accepted fit (`_keep_identities`: it may hold the
+    first hand's side, e.g. both slots holding each other's hand after a crossing),
+    starts that hand's test and waits for its verdict (both the other side: they swap;
+    else the conflict); False: a conflict at once, until the retest (``side_retest``)."""
     min_separation: float = 0.06
     """[m] Two hands' palms nearer each other than this are two fits of one hand: the one
     that jumped from its prediction is not found."""

@@ -78,7 +78,9 @@ class SidesMixin:
     def _decide_sides(self) -> int | Literal["swap"] | None:
         """Act on the side tests (`side_test`): a hand of the other side moves to the
         free slot, two hands of each other's sides swap, a hand of its own side stays;
-        one hand of each verdict on one side both is a conflict (``side_conflict``).
+        one hand of each verdict on one side both is a conflict (``side_conflict``);
+        a hand of the other side beside one whose identity was not kept starts that
+        one's test first (``test_unkept``).
         Returns the slot a hand moved to, "swap" when both swapped, else None."""
         v = [self.sides.verdict(s) for s in (0, 1)]
         for s in (0, 1):
@@ -103,6 +105,11 @@ class SidesMixin:
                 return "swap"
             if v[o] is None and self.sides.running[o]:
                 continue  # wait for the other hand's verdict
+            if v[o] is None and self.config.test_unkept and not self._kept[o]:
+                # the other hand's side is not vouched for (no accepted fit apart from
+                # this hand since): it may hold this hand's side, its test decides
+                self.sides.start(o)
+                continue
             self.conflict = True  # both hands fit one side best: keep them, flagged
             self._found_conflict = True
             self.sides.stop(s)
