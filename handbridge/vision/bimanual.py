@@ -180,8 +180,6 @@ class BimanualTracker(IdentityMixin, StartsMixin):
         self._unconfirmed = [0, 0]  # each slot's frames in a row without an accepted fit
         # each slot's identity kept since its last accepted fit (`_keep_identities`)
         self._kept = [False, False]
-        # each slot's track fitted by a model of either side (own or spare) since it began
-        self._any_fit = [False, False]
         # each slot's frames in a row measured on its blobs without a hand (`_barren_pair`)
         self._barren = [0, 0]
         # the second hand's thread (`_measure_hand`)
@@ -291,7 +289,6 @@ class BimanualTracker(IdentityMixin, StartsMixin):
             if new[s]:
                 slot.start(self._track_id(s), c.centre, t)
                 self._unconfirmed[s] = 0
-                self._any_fit[s] = False
                 self._kept[s] = False
                 tr.forget()
                 if self._side_known(s, new):
@@ -345,7 +342,6 @@ class BimanualTracker(IdentityMixin, StartsMixin):
                 self.cold_pause.ran(job.slot, rms, c.centre, c.area)
             if o is not None:
                 measured[job.slot] = (o, job.cand)
-            self._any_fit[job.slot] |= self.sides.spare_fitted[job.slot]
             found = o is not None and o.has_hand
             self._barren[job.slot] = 0 if found or job.new else self._barren[job.slot] + 1
         for s in self._duplicates(measured, t):
@@ -389,7 +385,6 @@ class BimanualTracker(IdentityMixin, StartsMixin):
             unconfirmed = o.has_hand and "model_fitted" not in o.flags
             fitted = "model_fitted" in o.flags
             self._unconfirmed[s] = 0 if fitted else self._unconfirmed[s] + 1
-            self._any_fit[s] |= fitted
             self._retests = 0 if fitted else self._retests
             if unconfirmed and not trusted[s]:
                 held = HandObservation.no_hand(idx, t, HAND_SIDES[s], ("no_hand", "held"))

@@ -71,12 +71,6 @@ class BimanualConfig:
     first hand's side, e.g. both slots holding each other's hand after a crossing),
     starts that hand's test and waits for its verdict (both the other side: they swap;
     else the conflict); False: a conflict at once, until the retest (``side_retest``)."""
-    retest_unfitted: bool = False
-    """A side test run again (``side_retest``) also tests a hand that no model of
-    either side has fitted since its track began (its test and the retests before all
-    found no side: only spare fits, ~35 ms a frame, on a blob no hand model explains,
-    e.g. handover 74's 3-6k px pieces of hands); False: only hands fitted on their track
-    by either side's model are tested again."""
     min_separation: float = 0.06
     """[m] Two hands' palms nearer each other than this are two fits of one hand: the one
     that jumped from its prediction is not found."""

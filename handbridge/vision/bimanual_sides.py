@@ -32,7 +32,6 @@ class SidesMixin:
     _found_conflict: bool
     _retests: int
     _unconfirmed: list[int]
-    _any_fit: list[bool]
     _kept: list[bool]
     _barren: list[int]
     _last_ids: list[int]
@@ -59,8 +58,7 @@ class SidesMixin:
         hands' side tests run again, each time after twice as many frames (at most 16
         times ``side_retest``) until a hand's model fit is accepted. A hand whose
         identity was kept since its last accepted fit (`_keep_identities`) counts as
-        fitted; a hand no model of either side fitted on its track is not tested
-        (``retest_unfitted``)."""
+        fitted."""
         n = self.config.side_retest
         # both hands unfitted (each slot may hold the other's hand), or one beside a
         # side conflict: one hand's poor fits alone do not hide the other's meanwhile
@@ -70,18 +68,12 @@ class SidesMixin:
         if n <= 0 or worst < n << min(self._retests, 4) or any(self.sides.running):
             return
         self._retests += 1
+        for s in (0, 1):
+            if self.slots[s].tracked:
+                self.sides.start(s)
+        # a conflict stays flagged until the tests run again decide (`_decide_sides`)
+        self._retesting, self._found_conflict = True, False
         self._unconfirmed = [0, 0]
-        # a hand no model of either side fitted on its track shows no side to test
-        tested = [
-            s
-            for s in (0, 1)
-            if self.slots[s].tracked and (self._any_fit[s] or self.config.retest_unfitted)
-        ]
-        for s in tested:
-            self.sides.start(s)
-        if tested:
-            # a conflict stays flagged until the tests run again decide (`_decide_sides`)
-            self._retesting, self._found_conflict = True, False
 
     def _decide_sides(self) -> int | Literal["swap"] | None:
         """Act on the side tests (`side_test`): a hand of the other side moves to the
@@ -142,7 +134,6 @@ class SidesMixin:
         self._last_ids.reverse()
         self._unconfirmed.reverse()
         self._barren.reverse()
-        self._any_fit.reverse()
         self._kept = [False, False]
         self._clear_pauses()  # both trackers start over
 

@@ -99,8 +99,6 @@ class SideTest:
         self.votes = np.zeros((2, 2), int)  # [slot, own / other]: detector votes
         self.count = [0, 0]
         self.running = [False, False]
-        # per slot: whether its spare's fit was accepted on the test's frame just measured
-        self.spare_fitted = [False, False]
         self._runs = [0, 0]  # each slot's tracker's detector runs, last seen
 
     def start(self, s: int) -> None:
@@ -141,7 +139,6 @@ class SideTest:
         hand's pixels per view; ``centre``: (3,) [m] their triangulated centre, for the
         spare's cold pause) and both fits' costs add up. Nothing when the slot's test
         is not running."""
-        self.spare_fitted[s] = False
         if not self.running[s]:
             return
         side = self.detected_side(s, own)
@@ -198,7 +195,6 @@ class SideTest:
         self.cost[s, 0] += fit_cost(own, self.miss_cost)
         self.cost[s, 1] += fit_cost(self.spare(s), self.miss_cost)
         self.count[s] += 1
-        self.spare_fitted[s] = self.spare(s).fit_rms is not None
 
     def verdict(self, s: int) -> Verdict | None:
         """Slot ``s``'s side once its frames are measured (None before, or without a
