@@ -23,6 +23,7 @@ from collections.abc import Iterable
 from collections.abc import Set as AbstractSet
 from typing import TYPE_CHECKING, NamedTuple
 
+import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -383,8 +384,17 @@ def full_mask(small: np.ndarray, scale: int, size: tuple[int, int]) -> np.ndarra
     """(H, W) bool: ``small`` (h, w) bool at the detection scale (``scale``
     full-resolution pixels per pixel) at full resolution ``size`` (W, H)."""
     w, h = size
+    if small.size == 0:
+        return np.zeros((h, w), bool)
+    # nearest-neighbour upscaling by a whole factor: each pixel repeated scale x scale
+    # times (the same pixels as np.repeat along both axes, in less time)
+    src = np.ascontiguousarray(small, dtype=bool).view(np.uint8)
+    dsize = (src.shape[1] * scale, src.shape[0] * scale)
+    rep = cv2.resize(src, dsize, interpolation=cv2.INTER_NEAREST).view(bool)
+    if rep.shape == (h, w):  # the detection scale divides the image: nothing to crop
+        return rep
     big = np.zeros((h, w), bool)
-    rep = np.repeat(np.repeat(small, scale, axis=0), scale, axis=1)[:h, :w]
+    rep = rep[:h, :w]
     big[: rep.shape[0], : rep.shape[1]] = rep
     return big
 

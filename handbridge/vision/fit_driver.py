@@ -182,6 +182,11 @@ class FitDriver:
         self.prev = None
 
     # -------------------------------------------------------------------- starts
+    def predicts(self, t: float) -> bool:
+        """Whether `prediction` at ``t`` [s] gives a warm start (not None), without
+        making it: a last fit within ``max_gap``."""
+        return self.prev is not None and not t - self.prev_time > self.config.filters.max_gap
+
     def prediction(self, t: float) -> tuple[HandPose, HandPose] | None:
         """Warm start (constant-velocity prediction) and prior centre (the last fit)."""
         prev = self.prev

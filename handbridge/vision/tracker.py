@@ -318,7 +318,7 @@ class HandTracker:
     def cold_due(self, t: float) -> bool:
         """Whether this tracker's model fit at ``t`` [s] would run a cold search step
         (no recent fit to predict from, no pause after a failed search)."""
-        return self._fit is not None and self._fit.wait == 0 and self._fit.prediction(t) is None
+        return self._fit is not None and self._fit.wait == 0 and not self._fit.predicts(t)
 
     def forget(self) -> None:
         """This hand's track ended (for a caller of `measure`): the filters and the
