@@ -54,12 +54,14 @@ class BimanualConfig:
     no spare fit (no mirror fit could beat it) and counts as one the spare was rejected
     on (`side_test`); 0: the spare always fits. On the tuning renders (seeds 61-62, 400
     frames) no accepted fit of 1104 went below 0.094 px."""
-    side_mirror_px: float = 0.25
+    side_mirror_px: float = 0.33
     """[px] A side test's frame whose own fit is accepted below this runs no spare fit
     either and counts as one the spare was rejected on (`side_test`): a mirror model
     fits a hand worse (on the tuning renders, seeds 61-65, the other side's model was
     accepted on a hand at 0.36 px at best, while the own side's fits ran 0.10-0.47 px),
-    so an own fit this close names its side; 0: never."""
+    so an own fit this close names its side; 0: never. 0.25 -> 0.33 on 105 tuning
+    cases (seeds 11-13, 41-43, 51-53, 61-66, 71-76, all sequences): spare cold steps
+    170 -> 153, every found frame, swap and tip the same."""
     side_by_elimination: bool = True
     """A new track beside a hand whose side is settled and whose identity was kept since
     its last accepted fit (apart from any other hand since) takes its slot's side
