@@ -161,6 +161,8 @@ class BimanualTracker(IdentityMixin, StartsMixin):
         self.spare_budget = SpareBudget()  # spare fits a settled side test skips
         # a lost hand's cold search waiting for its blobs to change (`cold_pause`)
         self.cold_pause = None if cfg.cold_pause is None else ColdPause(cfg.cold_pause)
+        # each slot's cold steps missed in a row on shares of a merged blob (`_share_wait`)
+        self._share_misses = [0, 0]
         self.conflict = False  # the side test called both hands the same side
         self._retesting = False  # both side tests run again (`_retest_sides`)
         self._found_conflict = False  # the tests run again called a conflict
@@ -315,6 +317,10 @@ class BimanualTracker(IdentityMixin, StartsMixin):
             due, pause = tr.cold_due(t), self.cold_pause
             cold = pause is None or new[s] or not pause.waits(s, due, c.centre)
             alone = views[0].own(c.left) and views[1].own(c.right)
+            if alone or new[s]:
+                self._share_misses[s] = 0
+            elif due and cold and self._share_wait(s):
+                cold = False  # missed on a share of a blob merged with a fitted hand
             job = _HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold, alone)
             jobs.append(job)
         frame_in = _FrameIn(left, right, idx, t)
@@ -340,6 +346,7 @@ class BimanualTracker(IdentityMixin, StartsMixin):
             if self.cold_pause is not None and job.cold_run:
                 rms, c = self.trackers[job.slot].tried_rms, job.cand
                 self.cold_pause.ran(job.slot, rms, c.centre, c.area)
+            self._count_share_miss(job)
             if o is not None:
                 measured[job.slot] = (o, job.cand)
             found = o is not None and o.has_hand
@@ -446,6 +453,24 @@ class BimanualTracker(IdentityMixin, StartsMixin):
         return BimanualObservation(idx, t, hands, HAND_SIDES, frame_flags, timings)
 
     # ------------------------------------------------------------------ helpers
+    def _share_wait(self, s: int) -> bool:
+        """Whether slot ``s``'s cold search step waits on its share of a merged blob:
+        its last ``BimanualConfig.share_misses`` steps on such shares missed beside the
+        other hand's accepted fit, and that fit was accepted on its last frame."""
+        k = self.config.share_misses
+        return 0 < k <= self._share_misses[s] and self.trackers[1 - s].fit_rms is not None
+
+    def _count_share_miss(self, job: _HandJob) -> None:
+        """Slot ``job.slot`` was measured: a cold step's miss on a share of a merged
+        blob beside the other hand's accepted fit counts (`_share_wait`); an accepted
+        fit, or a cold step on its own blobs or beside no fit, starts over."""
+        s = job.slot
+        if self.trackers[s].fit_rms is not None:
+            self._share_misses[s] = 0
+        elif job.cold_run:
+            beside = self.trackers[1 - s].fit_rms is not None
+            self._share_misses[s] = 0 if job.alone or not beside else self._share_misses[s] + 1
+
     def _none(
         self,
         idx: int,

@@ -103,6 +103,12 @@ class BimanualConfig:
     """A side test's spare (the other side's model, `side_test`) waits likewise after its
     own cold step's far miss while the blobs stay put (a frame it waits costs the test's
     ``miss_cost``, as a rejected fit); False (or ``cold_pause`` None): it searches on."""
+    share_misses: int = 2
+    """[steps] A lost hand whose last this many cold search steps missed on its share of
+    a blob merged with the other hand (its blobs not its own in both views), beside
+    that hand's accepted fit, waits while it stays on such a share beside that fit
+    (its blobs its own again, a new track or an accepted fit: it searches again);
+    0: never."""
     group_per_hand: bool = True
     """Each skin part cut off a hand by an object joins the nearest hand blob that
     reaches it (`part_groups`), not the largest: two hands holding one bar keep their
@@ -121,6 +127,8 @@ class BimanualConfig:
             raise ConfigError(f"side_mirror_px must be >= 0 [px], got {self.side_mirror_px}")
         if not self.anchor_reach >= 0.0:
             raise ConfigError(f"anchor_reach must be >= 0 [hand lengths], got {self.anchor_reach}")
+        if self.share_misses < 0:
+            raise ConfigError(f"share_misses must be >= 0 [steps], got {self.share_misses}")
         if self.min_separation < 0.0:
             raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
         if not self.unconfirmed_apart >= 0.0:

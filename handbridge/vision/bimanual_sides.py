@@ -26,6 +26,7 @@ class SidesMixin:
     trackers: tuple[HandTracker, HandTracker]
     sides: SideTest
     cold_pause: ColdPause | None
+    _share_misses: list[int]
     conflict: bool
     frames_seen: list[int]
     _retesting: bool
@@ -138,7 +139,9 @@ class SidesMixin:
         self._clear_pauses()  # both trackers start over
 
     def _clear_pauses(self) -> None:
-        """Neither hand's cold search waits (`cold_pause`), nor either spare's."""
+        """Neither hand's cold search waits (`cold_pause`, a share's misses), nor
+        either spare's."""
+        self._share_misses = [0, 0]
         for pause in (self.cold_pause, self.sides.pause):
             if pause is not None:
                 pause.clear(0)
