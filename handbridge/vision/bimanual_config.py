@@ -54,17 +54,25 @@ class BimanualConfig:
     no spare fit (no mirror fit could beat it) and counts as one the spare was rejected
     on (`side_test`); 0: the spare always fits. On the tuning renders (seeds 61-62, 400
     frames) no accepted fit of 1104 went below 0.094 px."""
-    side_mirror_px: float = 0.25
+    side_mirror_px: float = 0.33
     """[px] A side test's frame whose own fit is accepted below this runs no spare fit
     either and counts as one the spare was rejected on (`side_test`): a mirror model
     fits a hand worse (on the tuning renders, seeds 61-65, the other side's model was
     accepted on a hand at 0.36 px at best, while the own side's fits ran 0.10-0.47 px),
-    so an own fit this close names its side; 0: never."""
+    so an own fit this close names its side; 0: never. 0.25 -> 0.33 on 105 tuning
+    cases (seeds 11-13, 41-43, 51-53, 61-66, 71-76, all sequences): spare cold steps
+    170 -> 153, every found frame, swap and tip the same."""
     side_by_elimination: bool = True
     """A new track beside a hand whose side is settled and whose identity was kept since
     its last accepted fit (apart from any other hand since) takes its slot's side
     without a side test (no spare fits, reported from its first fitted frame): two
     hands, one known; False: every new track is tested."""
+    test_unkept: bool = True
+    """A side test that finds its hand of the other side, beside a tracked hand whose
+    identity was not kept since an accepted fit (`_keep_identities`: it may hold the
+    first hand's side, e.g. both slots holding each other's hand after a crossing),
+    starts that hand's test and waits for its verdict (both the other side: they swap;
+    else the conflict); False: a conflict at once, until the retest (``side_retest``)."""
     min_separation: float = 0.06
     """[m] Two hands' palms nearer each other than this are two fits of one hand: the one
     that jumped from its prediction is not found."""
@@ -95,6 +103,12 @@ class BimanualConfig:
     """A side test's spare (the other side's model, `side_test`) waits likewise after its
     own cold step's far miss while the blobs stay put (a frame it waits costs the test's
     ``miss_cost``, as a rejected fit); False (or ``cold_pause`` None): it searches on."""
+    share_misses: int = 2
+    """[steps] A lost hand whose last this many cold search steps missed on its share of
+    a blob merged with the other hand (its blobs not its own in both views), beside
+    that hand's accepted fit, waits while it stays on such a share beside that fit
+    (its blobs its own again, a new track or an accepted fit: it searches again);
+    0: never."""
     group_per_hand: bool = True
     """Each skin part cut off a hand by an object joins the nearest hand blob that
     reaches it (`part_groups`), not the largest: two hands holding one bar keep their
@@ -113,6 +127,8 @@ class BimanualConfig:
             raise ConfigError(f"side_mirror_px must be >= 0 [px], got {self.side_mirror_px}")
         if not self.anchor_reach >= 0.0:
             raise ConfigError(f"anchor_reach must be >= 0 [hand lengths], got {self.anchor_reach}")
+        if self.share_misses < 0:
+            raise ConfigError(f"share_misses must be >= 0 [steps], got {self.share_misses}")
         if self.min_separation < 0.0:
             raise ConfigError(f"min_separation must be >= 0, got {self.min_separation}")
         if not self.unconfirmed_apart >= 0.0:
