@@ -2,7 +2,9 @@
 the other, fitted hand waits while it stays there (``BimanualConfig.share_misses``):
 crossing seed 74 (0.19 / 0.17 m hands, clutter), where the left hand loses its fit as
 the hands merge (frame 10) and its cold steps on its share miss by 0.9-4.8 px through
-frame 15; no benchmark or other test uses this seed."""
+frame 15 (with the usual bound on a share's warm fit, ``share_rms_px`` 0: the looser one
+keeps the hand through frame 11, `test_bimanual_share_fit`); no benchmark uses this
+seed."""
 
 from __future__ import annotations
 
@@ -24,7 +26,9 @@ def _run(share_misses: int, frames: int = 17) -> tuple[list[int], list[str]]:
     """Per frame of crossing seed 74, how many cold search steps slot 0 ran, and which
     hands were reported ("LR", "L-", ...)."""
     models = (HandModel.default("left", LENGTHS[0]), HandModel.default("right", LENGTHS[1]))
-    tracker = BimanualTracker(RIG, BimanualConfig(share_misses=share_misses), models=models)
+    tracker = BimanualTracker(
+        RIG, BimanualConfig(share_misses=share_misses, share_rms_px=0.0), models=models
+    )
     fit = tracker.trackers[0]._fit
     assert fit is not None
     steps: list[int] = []

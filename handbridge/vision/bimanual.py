@@ -321,6 +321,8 @@ class BimanualTracker(IdentityMixin, StartsMixin):
                 self._share_misses[s] = 0
             elif due and cold and self._share_wait(s):
                 cold = False  # missed on a share of a blob merged with a fitted hand
+            on_share = not alone and not new[s] and other is not None
+            tr.fit_share(self.config.share_rms_px if on_share else 0.0)
             job = _HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold, alone)
             jobs.append(job)
         frame_in = _FrameIn(left, right, idx, t)

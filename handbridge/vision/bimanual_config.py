@@ -109,6 +109,13 @@ class BimanualConfig:
     that hand's accepted fit, waits while it stays on such a share beside that fit
     (its blobs its own again, a new track or an accepted fit: it searches again);
     0: never."""
+    share_rms_px: float = 1.3
+    """[px] A tracked hand's warm fit on its share of a blob merged with the other hand
+    (its blobs not its own in a view, the other hand's blobs found) is accepted up to
+    this rms, above the 0.5 px that accepts a fit: the split's cut through the merged
+    blob is not the hand's outline (crossing 74: the front hand's share in the right
+    image held 775-960 px of the other hand, its warm fits 0.61-1.27 px on frames 8-11,
+    then its cold steps on the share missed); 0: the usual bound."""
     group_per_hand: bool = True
     """Each skin part cut off a hand by an object joins the nearest hand blob that
     reaches it (`part_groups`), not the largest: two hands holding one bar keep their
@@ -127,6 +134,8 @@ class BimanualConfig:
             raise ConfigError(f"side_mirror_px must be >= 0 [px], got {self.side_mirror_px}")
         if not self.anchor_reach >= 0.0:
             raise ConfigError(f"anchor_reach must be >= 0 [hand lengths], got {self.anchor_reach}")
+        if not self.share_rms_px >= 0.0:
+            raise ConfigError(f"share_rms_px must be >= 0 [px], got {self.share_rms_px}")
         if self.share_misses < 0:
             raise ConfigError(f"share_misses must be >= 0 [steps], got {self.share_misses}")
         if self.min_separation < 0.0:

@@ -114,6 +114,10 @@ class FitDriver:
         self.last_fit: tuple[tuple[Silhouette, Silhouette], FitResult, np.ndarray] | None = None
         # per tip, why this frame's fit reports it or not (`tip_verdict.VERDICTS`; diagnostics)
         self.last_verdict: tuple[str, ...] = ("no_fit",) * 5
+        # [px] the warm fit is accepted up to this rms where the hand is on its share of
+        # a blob merged with the other hand (the two-hand tracker sets it each frame;
+        # 0: ``fit.max_rms_px`` alone)
+        self.share_rms_px = 0.0
         self.blob_turns = _blob_rotations(config.fit.cold_rolls)
         # Turns of the palm estimate for cold starts: none, its half turns about each of
         # its axes (a coarse frame's axes may come with the wrong signs: the long axis
@@ -460,6 +464,14 @@ class FitDriver:
                 if retry.accepted and retry.rms_px <= ALONE_RMS_PX:
                     fit, views, occ = retry, alone, occ_alone
                     cold_alone = True
+            if (
+                not fit.accepted
+                and fit.rms_px <= self.share_rms_px
+                and bool(np.isfinite(fit.keypoints).all())
+            ):
+                # a share's cut through a blob merged with the other hand is not the
+                # hand's outline: its warm fit holds to a looser bound
+                fit = fit._replace(accepted=True)
         elif seed is not None and detected is not None:
             # a cold start seeded by the detection: one warm fit from its pose; the
             # spread cold search only when that fails

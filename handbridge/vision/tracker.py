@@ -331,6 +331,11 @@ class HandTracker:
         if self._fit is not None:
             self._fit.alone_retry = True
 
+    def fit_share(self, rms_px: float) -> None:
+        """This frame's warm fit is accepted up to ``rms_px`` [px] (`FitDriver.share_rms_px`)."""
+        if self._fit is not None:
+            self._fit.share_rms_px = rms_px
+
     def measure(
         self,
         left: np.ndarray,
