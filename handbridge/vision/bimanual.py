@@ -58,6 +58,7 @@ Hand 0 is the user's left hand, hand 1 the right. The tracker never reads
 
 from __future__ import annotations
 
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
@@ -81,7 +82,7 @@ from handbridge.vision.bimanual_occlusion import hide_occluded_tips
 from handbridge.vision.bimanual_starts import StartsMixin
 from handbridge.vision.blob_split import ViewHands, split_one_view
 from handbridge.vision.blobs import Blob
-from handbridge.vision.cold_pause import ColdPause
+from handbridge.vision.cold_pause import ColdPause, ColdPauseConfig
 from handbridge.vision.detector.base import KeypointDetector
 from handbridge.vision.hand_assignment import (
     Candidate,
@@ -94,6 +95,10 @@ from handbridge.vision.side_budget import SpareBudget
 from handbridge.vision.side_test import SideTest
 from handbridge.vision.skin import SkinModel
 from handbridge.vision.tracker import HandTracker, check_image
+
+# ``BimanualConfig.cold_pause`` None: no pause after a far miss (a share's misses may
+# still pause the search)
+NEVER_FAR = ColdPauseConfig(miss_px=math.inf, near_px=math.inf)
 
 
 class BimanualTracker(IdentityMixin, StartsMixin):
@@ -159,10 +164,9 @@ class BimanualTracker(IdentityMixin, StartsMixin):
             mirror_px=cfg.side_mirror_px,
         )
         self.spare_budget = SpareBudget()  # spare fits a settled side test skips
-        # a lost hand's cold search waiting for its blobs to change (`cold_pause`)
-        self.cold_pause = None if cfg.cold_pause is None else ColdPause(cfg.cold_pause)
-        # each slot's cold steps missed in a row on shares of a merged blob (`_share_wait`)
-        self._share_misses = [0, 0]
+        # a lost hand's cold search waiting for its blobs to change (`cold_pause`), or
+        # after its misses on shares of a merged blob (`share_misses`)
+        self.cold_pause = ColdPause(cfg.cold_pause or NEVER_FAR, cfg.share_misses)
         self.conflict = False  # the side test called both hands the same side
         self._retesting = False  # both side tests run again (`_retest_sides`)
         self._found_conflict = False  # the tests run again called a conflict
@@ -298,8 +302,7 @@ class BimanualTracker(IdentityMixin, StartsMixin):
                 else:
                     self.sides.start(s)
                 self.conflict = self._retesting = False
-                if self.cold_pause is not None:
-                    self.cold_pause.clear(s)
+                self.cold_pause.clear(s)
             flags: tuple[str, ...] = ("new_track",) if new[s] else ()
             if merged:
                 flags = (*flags, "hands_merged")
@@ -313,14 +316,12 @@ class BimanualTracker(IdentityMixin, StartsMixin):
                 exclusion(views[1], mine[1], theirs[1], self.config.tracker, self._sizes[1]),
             )
             blobs = (views[0].blobs[c.left], views[1].blobs[c.right])
-            # its cold search step, when due, waits while its blobs stay as at a far miss
-            due, pause = tr.cold_due(t), self.cold_pause
-            cold = pause is None or new[s] or not pause.waits(s, due, c.centre)
+            # its cold search step, when due, waits while its blobs stay as at a far miss,
+            # or after misses on a share of a blob merged with a fitted hand
+            due = tr.cold_due(t)
             alone = views[0].own(c.left) and views[1].own(c.right)
-            if alone or new[s]:
-                self._share_misses[s] = 0
-            elif due and cold and self._share_wait(s):
-                cold = False  # missed on a share of a blob merged with a fitted hand
+            beside = self.trackers[1 - s].fit_rms is not None
+            cold = new[s] or not self.cold_pause.waits(s, due, c.centre, not alone, beside)
             on_share = not alone and not new[s] and other is not None
             tr.fit_share(self.config.share_rms_px if on_share else 0.0)
             job = _HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold, alone)
@@ -345,10 +346,11 @@ class BimanualTracker(IdentityMixin, StartsMixin):
                 self.trackers[job.slot].adapt_skin(raw)
             results.append(None if off else raw)
         for job, o in zip(jobs, results, strict=True):
-            if self.cold_pause is not None and job.cold_run:
-                rms, c = self.trackers[job.slot].tried_rms, job.cand
-                self.cold_pause.ran(job.slot, rms, c.centre, c.area)
-            self._count_share_miss(job)
+            s, tr = job.slot, self.trackers[job.slot]
+            if job.cold_run:
+                self.cold_pause.ran(s, tr.tried_rms, job.cand.centre, job.cand.area)
+            beside = self.trackers[1 - s].fit_rms is not None
+            self.cold_pause.measured(s, tr.fit_rms is not None, job.cold_run, not job.alone, beside)
             if o is not None:
                 measured[job.slot] = (o, job.cand)
             found = o is not None and o.has_hand
@@ -455,24 +457,6 @@ class BimanualTracker(IdentityMixin, StartsMixin):
         return BimanualObservation(idx, t, hands, HAND_SIDES, frame_flags, timings)
 
     # ------------------------------------------------------------------ helpers
-    def _share_wait(self, s: int) -> bool:
-        """Whether slot ``s``'s cold search step waits on its share of a merged blob:
-        its last ``BimanualConfig.share_misses`` steps on such shares missed beside the
-        other hand's accepted fit, and that fit was accepted on its last frame."""
-        k = self.config.share_misses
-        return 0 < k <= self._share_misses[s] and self.trackers[1 - s].fit_rms is not None
-
-    def _count_share_miss(self, job: _HandJob) -> None:
-        """Slot ``job.slot`` was measured: a cold step's miss on a share of a merged
-        blob beside the other hand's accepted fit counts (`_share_wait`); an accepted
-        fit, or a cold step on its own blobs or beside no fit, starts over."""
-        s = job.slot
-        if self.trackers[s].fit_rms is not None:
-            self._share_misses[s] = 0
-        elif job.cold_run:
-            beside = self.trackers[1 - s].fit_rms is not None
-            self._share_misses[s] = 0 if job.alone or not beside else self._share_misses[s] + 1
-
     def _none(
         self,
         idx: int,

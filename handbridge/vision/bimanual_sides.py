@@ -25,8 +25,7 @@ class SidesMixin:
     slots: tuple[HandSlot, HandSlot]
     trackers: tuple[HandTracker, HandTracker]
     sides: SideTest
-    cold_pause: ColdPause | None
-    _share_misses: list[int]
+    cold_pause: ColdPause
     conflict: bool
     frames_seen: list[int]
     _retesting: bool
@@ -141,7 +140,6 @@ class SidesMixin:
     def _clear_pauses(self) -> None:
         """Neither hand's cold search waits (`cold_pause`, a share's misses), nor
         either spare's."""
-        self._share_misses = [0, 0]
         for pause in (self.cold_pause, self.sides.pause):
             if pause is not None:
                 pause.clear(0)

@@ -26,6 +26,12 @@ by the other's) counts as a far miss. On the tuning renders (seeds 11-13, 41-43,
 71: 34 -> 27) with no hand found on fewer frames. Pausing after any miss on unchanged
 blobs lost found frames (handover 64, right hand 11 -> 2 of 40; handover 43, left 32 ->
 26): a skipped step changes which starts the search tries later.
+
+One more reason to wait (``share_misses``, `BimanualConfig.share_misses`): a lost hand
+whose last cold steps missed on its share of a blob merged with the other hand (its
+blobs not its own in both views), beside that hand's accepted fit, waits while it
+stays on such a share beside that fit; blobs of its own again, a new track or an
+accepted fit start the count over.
 """
 
 from __future__ import annotations
@@ -81,29 +87,56 @@ class ColdPause:
 
     Args:
         config: settings.
+        share_misses: [steps] a slot whose last this many cold steps missed on a share
+            of a merged blob beside the other hand's accepted fit waits while it stays
+            so (0: never).
     """
 
-    def __init__(self, config: ColdPauseConfig | None = None) -> None:
+    def __init__(self, config: ColdPauseConfig | None = None, share_misses: int = 0) -> None:
+        if share_misses < 0:
+            raise ConfigError(f"share_misses must be >= 0 [steps], got {share_misses}")
         self.config = config or ColdPauseConfig()
+        self.share_misses = share_misses
         # each slot's far miss: the blob centre [m] it ran at, and the frames waited since
         self._at: list[np.ndarray | None] = [None, None]
         # each slot's last miss from near_px: its blobs' centre [m] and summed area
         # [px^2] (kept over a new track on them: the same pixels, the same evidence)
         self._last: list[tuple[np.ndarray, float] | None] = [None, None]
         self._waited = [0, 0]
-        self.skipped = [0, 0]  # cold steps not run, per slot (all tracks)
+        self.skipped = [0, 0]  # cold steps not run after a far miss, per slot (all tracks)
+        # each slot's cold steps missed in a row on shares beside the other's fit
+        self._shares = [0, 0]
+        self.share_skipped = [0, 0]  # cold steps not run on such shares, per slot
 
-    def waits(self, s: int, due: bool, centre: np.ndarray) -> bool:
+    def waits(
+        self, s: int, due: bool, centre: np.ndarray, share: bool = False, beside: bool = False
+    ) -> bool:
         """Whether slot ``s``'s cold step, ``due`` this frame on blobs centred at
-        ``centre`` (3,) [m], waits (counted); False when not due or not paused, or
-        when the pause ends this frame (its blobs moved, or it waited long enough)."""
+        ``centre`` (3,) [m], waits (counted): after a far miss while its blobs stay put
+        (not when the pause ends this frame: its blobs moved, or it waited long
+        enough), or on ``share`` (its blobs a share of a blob merged with the other
+        hand) ``beside`` the other hand's fit accepted on its last frame, once its last
+        ``share_misses`` steps missed there (`measured`). Blobs of its own (``share``
+        False) start the share's count over."""
+        if not share:
+            self._shares[s] = 0
+        if self._far_waits(s, due, centre):
+            return True
+        k = self.share_misses
+        if due and share and beside and 0 < k <= self._shares[s]:
+            self.share_skipped[s] += 1
+            return True
+        return False
+
+    def _far_waits(self, s: int, due: bool, centre: np.ndarray) -> bool:
+        """Whether slot ``s``'s due cold step waits after a far miss (`waits`)."""
         at = self._at[s]
         if not due or at is None:
             return False
         cfg = self.config
         moved = float(np.linalg.norm(np.asarray(centre, dtype=np.float64) - at))
         if not moved < cfg.moved or self._waited[s] >= cfg.frames:
-            self.clear(s)
+            self._end(s)
             return False
         self._waited[s] += 1
         self.skipped[s] += 1
@@ -132,12 +165,28 @@ class ColdPause:
             self._at[s] = here
             self._waited[s] = 0
         else:
-            self.clear(s)
+            self._end(s)
             if rms is not None and rms >= cfg.near_px and area is not None:
                 self._last[s] = (here, float(area))
 
+    def measured(self, s: int, fitted: bool, stepped: bool, share: bool, beside: bool) -> None:
+        """Slot ``s`` was measured this frame: its fit accepted (``fitted``), or a cold
+        step run (``stepped``) on ``share`` (`waits`) ``beside`` the other hand's
+        accepted fit: a miss there counts toward ``share_misses``; an accepted fit, or
+        a cold step on its own blobs or beside no fit, starts the count over."""
+        if fitted:
+            self._shares[s] = 0
+        elif stepped:
+            self._shares[s] = self._shares[s] + 1 if share and beside else 0
+
     def clear(self, s: int) -> None:
-        """Slot ``s``'s search does not wait (a new track, its track ended, a fit)."""
+        """Slot ``s``'s search does not wait (a new track, its track ended, a fit):
+        neither a far miss's pause nor a share's count holds."""
+        self._end(s)
+        self._shares[s] = 0
+
+    def _end(self, s: int) -> None:
+        """Slot ``s``'s pause after a far miss ends."""
         self._at[s] = None
         self._waited[s] = 0
 
