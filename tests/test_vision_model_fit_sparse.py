@@ -1,6 +1,7 @@
 """The fit's Jacobian is block sparse: a finger's angles move only that finger's model
-points (`_point_fingers`), so the residual kernel chains each point through the wrist's
-six parameters and its own finger's three, and the rest stays zero."""
+points (`_point_fingers`, built once per model: `CapsuleModel.fingers`), so the
+residual kernel chains each point through the wrist's six parameters and its own
+finger's three, and the rest stays zero."""
 
 from __future__ import annotations
 
@@ -53,6 +54,10 @@ def test_point_fingers_are_the_points_each_finger_moves() -> None:
     assert not moved_by[own == -1].any()
     assert moved_by[len(own) - 5 :].diagonal().all()
     assert (own == -1).sum() == 2 * 13 + 13  # 13 palm capsules' ends, 13 palm samples
+    # the model carries both tables, built once (the kernels index by them)
+    assert np.array_equal(hand.fingers, own)
+    for f in range(5):
+        assert np.array_equal(hand.finger_rows[f], _finger_rows(n_u, f))
 
 
 def test_jacobian_rows_have_no_other_fingers_columns() -> None:

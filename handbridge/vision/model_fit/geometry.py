@@ -55,6 +55,9 @@ class CapsuleModel(NamedTuple):
         wrist: (2,) the palm outline's wrist points, toward the index and toward the
             little finger, as fractions of the index-little MCP distance
             (`FitShape.wrist_width`).
+        fingers: (N,) per model point the finger (0..4) whose angles move it, -1 for
+            the palm's (`_point_fingers`; built once, the kernels index by it).
+        finger_rows: (5, 3 A + 7) per finger the model points it moves (`_finger_rows`).
     """
 
     links: np.ndarray
@@ -67,6 +70,8 @@ class CapsuleModel(NamedTuple):
     seg_r: np.ndarray
     in_r: np.ndarray
     wrist: np.ndarray
+    fingers: np.ndarray
+    finger_rows: np.ndarray
 
 
 WRIST_SPLIT = (0.42, 0.38)
@@ -249,6 +254,7 @@ def capsule_model(model: HandModel, geometry: _Geometry) -> CapsuleModel:
     """The kernels' `CapsuleModel` of ``model`` with ``geometry``'s radii and axis
     samples."""
     g = geometry
+    n_u = len(g.u)
     return CapsuleModel(
         np.ascontiguousarray(model.link_lengths, dtype=np.float64),
         np.ascontiguousarray(model._rotations, dtype=np.float64),
@@ -260,6 +266,8 @@ def capsule_model(model: HandModel, geometry: _Geometry) -> CapsuleModel:
         np.concatenate([g.finger_r, g.palm_r, [g.thenar_r]]),
         np.concatenate([np.repeat(g.finger_r, len(g.u)), np.full(13, g.palm_r[0])]),
         g.wrist.copy(),
+        _point_fingers(n_u),
+        np.stack([_finger_rows(n_u, f) for f in range(5)]),
     )
 
 
@@ -321,7 +329,7 @@ def _hand_points(x: np.ndarray, model: CapsuleModel, finger: int, out: np.ndarra
         finger: -1 writes every point; 0..4 only the points that move with that finger.
         out: (2 * 28 + 15 * A + 13 + 5, 3) written in place.
     """
-    links, rots, bases, coup, mirror, tip_r, u, _, _, wrist = model
+    links, rots, bases, coup, mirror, tip_r, u, _, _, wrist, _, _ = model
     kp = np.zeros((21, 3))  # only the finger's keypoints when ``finger`` >= 0
     for f in range(5):
         if finger >= 0 and f != finger:

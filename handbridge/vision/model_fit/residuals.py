@@ -19,9 +19,7 @@ from handbridge.vision.model_fit.geometry import (
     _N_SEG,
     Cameras,
     CapsuleModel,
-    _finger_rows,
     _hand_points,
-    _point_fingers,
     _project_points,
     _rotation,
 )
@@ -115,9 +113,8 @@ def _residuals_jacobian(
     r0, prior, inv_sigma, tips, tips_w, weights, steps = terms
     cams, dists, rot_r, tr_r = cameras
     sdf_l, sdf_r, origins, cont_l, cont_r = views
-    in_r, seg_r, u = hand.in_r, hand.seg_r, hand.u
+    in_r, seg_r = hand.in_r, hand.seg_r
     n_in = len(in_r)
-    n_u = len(u)
     n_pts = 2 * _N_SEG + n_in + 5
     hp = np.empty((n_pts, 3))
     _hand_points(x, hand, -1, hp)
@@ -139,8 +136,8 @@ def _residuals_jacobian(
     # d(model point)/d(parameter) in 3D, block sparse: per point the 6 wrist parameters
     # (``k`` 0..5: the position exactly, the rotation by forward differences) and the 3
     # angles of the finger that moves it (``k`` 6..8: parameter ``3 f + k``, by forward
-    # differences; none for the palm's points, `_point_fingers`)
-    own = _point_fingers(n_u)
+    # differences; none for the palm's points, `CapsuleModel.fingers`)
+    own = hand.fingers
     n_k = 9 if want_jac else 0
     dp = np.zeros((n_pts, n_k, 3))
     duv = np.zeros((2, n_pts, n_k, 2))
@@ -168,7 +165,7 @@ def _residuals_jacobian(
             f = (j - 6) // 3
             k = j - 3 * f
             _hand_points(xp, hand, f, hq)
-            for i in _finger_rows(n_u, f):
+            for i in hand.finger_rows[f]:
                 for d in range(3):
                     dp[i, k, d] = (
                         rw[d, 0] * (hq[i, 0] - hp[i, 0])

@@ -21,7 +21,6 @@ from handbridge.vision.model_fit.geometry import (
     _N_SEG,
     Cameras,
     CapsuleModel,
-    _finger_rows,
     _hand_points,
     _project_points,
     _rotation,
@@ -202,7 +201,7 @@ def _finger_variant_costs(
         if f < 0:
             out[b] = _robust_cost(res0, n_sil, loss_scale)
             continue
-        rows = _finger_rows(n_u, f)
+        rows = hand.finger_rows[f]
         _hand_points(xs[b], hand, f, hq)
         _to_left(hq, rows, rw, x, pq)
         sub = np.empty((len(rows), 3))
