@@ -323,8 +323,8 @@ class BimanualTracker(IdentityMixin, StartsMixin):
             beside = self.trackers[1 - s].fit_rms is not None
             cold = new[s] or not self.cold_pause.waits(s, due, c.centre, not alone, beside)
             on_share = not alone and not new[s] and other is not None
-            tr.fit_share(self.config.share_rms_px if on_share else 0.0)
-            job = _HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold, alone)
+            share_px = self.config.share_rms_px if on_share else 0.0
+            job = _HandJob(s, c, blobs, flags, exclude, new[s], due and cold, cold, alone, share_px)
             jobs.append(job)
         frame_in = _FrameIn(left, right, idx, t)
         # the two hands at once where no detector (one instance for both) runs: both
@@ -496,6 +496,7 @@ class BimanualTracker(IdentityMixin, StartsMixin):
             adapt=False,
             track_id=slot.track_id,
             cold=job.cold,
+            share_rms_px=job.share_rms_px,
         )
         if not self.spare_budget.skip(self.sides, s, tr):  # a settled test fits no spare
             self.sides.measure(
@@ -532,8 +533,9 @@ class _FrameIn(NamedTuple):
 class _HandJob(NamedTuple):
     """One hand's measurement this frame: its slot, candidate, blobs (left, right),
     flags, the other hand's pixels per view (or None), whether its track is new, whether
-    its model fit runs a cold search step this frame, whether it may (`ColdPause`), and
-    whether its blobs hold this hand alone (in both views)."""
+    its model fit runs a cold search step this frame, whether it may (`ColdPause`),
+    whether its blobs hold this hand alone (in both views), and up to what rms [px] its
+    warm fit is accepted (`BimanualConfig.share_rms_px` on a share, else 0)."""
 
     slot: int
     cand: Candidate
@@ -544,6 +546,7 @@ class _HandJob(NamedTuple):
     cold_run: bool
     cold: bool
     alone: bool
+    share_rms_px: float
 
 
 __all__ = [

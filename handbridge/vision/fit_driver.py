@@ -114,10 +114,6 @@ class FitDriver:
         self.last_fit: tuple[tuple[Silhouette, Silhouette], FitResult, np.ndarray] | None = None
         # per tip, why this frame's fit reports it or not (`tip_verdict.VERDICTS`; diagnostics)
         self.last_verdict: tuple[str, ...] = ("no_fit",) * 5
-        # [px] the warm fit is accepted up to this rms where the hand is on its share of
-        # a blob merged with the other hand (the two-hand tracker sets it each frame;
-        # 0: ``fit.max_rms_px`` alone)
-        self.share_rms_px = 0.0
         self.blob_turns = _blob_rotations(config.fit.cold_rolls)
         # Turns of the palm estimate for cold starts: none, its half turns about each of
         # its axes (a coarse frame's axes may come with the wrong signs: the long axis
@@ -344,6 +340,7 @@ class FitDriver:
         frame: int,
         detected: DetectedHand | None = None,
         refit: bool = False,
+        share_rms_px: float = 0.0,
     ) -> HandEstimate:
         """The frame's estimate with tips and palm from the silhouette model fit (see
         ``TrackerConfig.model_fit``).
@@ -364,6 +361,9 @@ class FitDriver:
         hand-size search fitted at a new size, `HandTracker`): a tip the contour did not
         measure is reported from it only where the outline shows it (as for a tip beside
         an object, `SilhouetteFitter.tip_evidence`).
+
+        ``share_rms_px`` [px]: the warm fit is accepted up to this rms (the hand on its
+        share of a blob merged with the other hand; 0: ``fit.max_rms_px`` alone).
         """
         fitter = self.fitter
         cfg = self.config.fit
@@ -466,7 +466,7 @@ class FitDriver:
                     cold_alone = True
             if (
                 not fit.accepted
-                and fit.rms_px <= self.share_rms_px
+                and fit.rms_px <= share_rms_px
                 and bool(np.isfinite(fit.keypoints).all())
             ):
                 # a share's cut through a blob merged with the other hand is not the

@@ -331,11 +331,6 @@ class HandTracker:
         if self._fit is not None:
             self._fit.alone_retry = True
 
-    def fit_share(self, rms_px: float) -> None:
-        """This frame's warm fit is accepted up to ``rms_px`` [px] (`FitDriver.share_rms_px`)."""
-        if self._fit is not None:
-            self._fit.share_rms_px = rms_px
-
     def measure(
         self,
         left: np.ndarray,
@@ -353,6 +348,7 @@ class HandTracker:
         adapt: bool = True,
         track_id: int | None = None,
         cold: bool = True,
+        share_rms_px: float = 0.0,
     ) -> HandObservation:
         """Stages 3-9 of a frame for the hand of blobs ``blob_l``/``blob_r`` (chosen by
         `observe`'s blob tracking, or by a caller tracking several hands).
@@ -371,6 +367,7 @@ class HandTracker:
             track_id: the observation's track id (default: the blob tracker's).
             cold: allow a cold search step of the model fit this frame (False: it
                 waits this frame and goes on from where it was on the next).
+            share_rms_px: [px] the warm fit is accepted up to this rms (`FitDriver.update`).
         """
         cfg = self.config
         side = cfg.side
@@ -458,7 +455,10 @@ class HandTracker:
             # starts from that refined fit
             self._fit.give_up = self.sizer is None or self.sizer.known
             before = est
-            est = self._fit.update(est, vl, vr, (left, right), contour3d, t, self._frames, detected)
+            images = (left, right)
+            est = self._fit.update(
+                est, vl, vr, images, contour3d, t, self._frames, detected, False, share_rms_px
+            )
             timings["model_fit"] = time.perf_counter() - t0
             if self.sizer is not None:  # the hand's size, measured on this frame's fit
                 t0 = time.perf_counter()
@@ -480,6 +480,7 @@ class HandTracker:
                         self._frames,
                         detected,
                         refit=True,
+                        share_rms_px=share_rms_px,
                     )
                     timings["model_fit"] += time.perf_counter() - t0
         if held and self._fit is not None and self._fit.wait == 1:
