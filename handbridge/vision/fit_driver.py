@@ -126,6 +126,11 @@ class FitDriver:
                 rv[ax] = sgn * config.fit.cold_turn
                 turns.append(cv2.Rodrigues(rv)[0])
         self.cold_turns = turns
+        # whether a warm fit the hand with its parts rejects, after a fit on the hand
+        # blob alone (a cold one), is fitted again on the blob alone, its parts as
+        # occluder: the two-hand tracker sets it (a hand's parts may be the other's); a
+        # setting of the tracker, kept over `reset`
+        self.alone_retry = False
         self.reset()
 
     def set_model(self, model: HandModel) -> None:
@@ -165,10 +170,6 @@ class FitDriver:
         # badly (`SilhouetteFitter.fit_starts`' give_up): the tracker clears it while the
         # hand's size is still being measured
         self.give_up = True
-        # whether a warm fit the hand with its parts rejects, after a fit on the hand
-        # blob alone (a cold one), is fitted again on the blob alone, its parts as
-        # occluder: the two-hand tracker sets it (a hand's parts may be the other's)
-        self.alone_retry = False
         # whether the hand's last accepted fit was on its blob alone (a cold step's, or
         # a warm fit's retry on the blob alone)
         self.fitted_alone = False
