@@ -24,6 +24,7 @@ from handbridge.vision.blob_split import (
     HandEllipse,
     Split,
     ViewHands,
+    blob_pixels,
     full_mask,
     gap_split,
     keep_parts,
@@ -83,7 +84,9 @@ def split_merged(
         for i, b in enumerate(shapes)
     )
     scale = float(config.tracker.detect_scale)
-    gap = gap_split(view.labels, blob, scale, view.others(j))
+    others = view.others(j)
+    pixels = blob_pixels(view.labels, blob, scale, others)  # found once for both splits
+    gap = gap_split(view.labels, blob, scale, others, pixels=pixels)
     if gap is not None:
         # two hands side by side with a gap or neck between them: cut there when
         # each predicted centre lies nearer a share of its own
@@ -95,7 +98,7 @@ def split_merged(
             view.replace(j, gap.blobs[0], gap.blobs[1], gap.owner, True)  # type: ignore[arg-type]
             keep_parts(parts, gap.blobs)  # type: ignore[arg-type]
             return True
-    split = split_blob(view.labels, blob, scale, ells, view.others(j))  # type: ignore[arg-type]
+    split = split_blob(view.labels, blob, scale, ells, others, pixels)  # type: ignore[arg-type]
     a, b = split.blobs
     if blob.area < config.merge_growth * largest:
         # one hand hides the other: the blob is the front hand's, less the pixels

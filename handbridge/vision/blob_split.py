@@ -23,7 +23,6 @@ from collections.abc import Iterable
 from collections.abc import Set as AbstractSet
 from typing import TYPE_CHECKING, NamedTuple
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -92,6 +91,7 @@ def split_blob(
     scale: float,
     hands: tuple[HandEllipse, HandEllipse],
     others: AbstractSet[int] = frozenset(),
+    pixels: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Split:
     """Share ``blob`` (its pixels: `blob_pixels`) out between two hands.
 
@@ -101,8 +101,9 @@ def split_blob(
         scale: full-resolution pixels per label pixel.
         hands: the two hands' predicted ellipses (full resolution).
         others: the labels of the view's other blobs (never this blob's parts).
+        pixels: the blob's `blob_pixels` where already found (the same ``others``).
     """
-    vv, uu = blob_pixels(labels, blob, scale, others)
+    vv, uu = blob_pixels(labels, blob, scale, others) if pixels is None else pixels
     return _shares(labels.shape, vv, uu, float(scale), blob.label, hands)
 
 
@@ -150,7 +151,10 @@ def blob_pixels(
     x1 = min(int(np.ceil((blob.bbox[0] + blob.bbox[2]) / d)) + 1, w)
     y1 = min(int(np.ceil((blob.bbox[1] + blob.bbox[3]) / d)) + 1, h)
     sub = labels[y0:y1, x0:x1]
-    ids, counts = np.unique(sub, return_counts=True)
+    # the box's labels (ascending) and their pixel counts, as np.unique gives them
+    every = np.bincount(sub.ravel())
+    ids = np.flatnonzero(every)
+    counts = every[ids]
     keep = {int(blob.label)}
     total = float(counts[ids == blob.label].sum()) * d * d
     for i in np.argsort(-counts):
@@ -161,7 +165,12 @@ def blob_pixels(
             continue
         keep.add(lab)
         total += float(counts[i]) * d * d
-    mask = np.isin(sub, list(keep)) if len(keep) > 1 else sub == blob.label
+    if len(keep) > 1:
+        member = np.zeros(max(len(every), max(keep) + 1), bool)
+        member[list(keep)] = True
+        mask = member[sub]
+    else:
+        mask = sub == blob.label
     vv, uu = np.nonzero(mask)
     return vv + y0, uu + x0
 
@@ -173,6 +182,7 @@ def gap_split(
     others: AbstractSet[int] = frozenset(),
     valley: float = 0.3,
     min_share: float = 0.25,
+    pixels: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Split | None:
     """``blob`` (its pixels: `blob_pixels`) cut in two across its major axis at its
     fewest pixels, or None where that is no gap or neck.
@@ -181,10 +191,11 @@ def gap_split(
     cut among the places leaving at least ``min_share`` of the pixels on each side; it
     is a gap or a neck when that count is at most ``valley`` times the smaller of the
     two sides' largest counts (over three bins). ``Split.overlap`` is 0; the shares are in
-    the order along the major axis (+u first for a level blob).
+    the order along the major axis (+u first for a level blob). ``pixels``: the blob's
+    `blob_pixels` where already found (the same ``others``).
     """
     d = float(scale)
-    vv, uu = blob_pixels(labels, blob, d, others)
+    vv, uu = blob_pixels(labels, blob, d, others) if pixels is None else pixels
     n = len(vv)
     if n < 8:
         return None
@@ -386,17 +397,31 @@ def full_mask(small: np.ndarray, scale: int, size: tuple[int, int]) -> np.ndarra
     w, h = size
     if small.size == 0:
         return np.zeros((h, w), bool)
-    # nearest-neighbour upscaling by a whole factor: each pixel repeated scale x scale
-    # times (the same pixels as np.repeat along both axes, in less time)
-    src = np.ascontiguousarray(small, dtype=bool).view(np.uint8)
-    dsize = (src.shape[1] * scale, src.shape[0] * scale)
-    rep = cv2.resize(src, dsize, interpolation=cv2.INTER_NEAREST).view(bool)
+    rep = _repeated(np.ascontiguousarray(small, dtype=bool), int(scale))
     if rep.shape == (h, w):  # the detection scale divides the image: nothing to crop
         return rep
     big = np.zeros((h, w), bool)
     rep = rep[:h, :w]
     big[: rep.shape[0], : rep.shape[1]] = rep
     return big
+
+
+# a byte repeated 1, 2 or 4 times in one unsigned word: (word type, multiplier)
+_WORDS = {1: (np.uint8, 0x01), 2: (np.uint16, 0x0101), 4: (np.uint32, 0x01010101)}
+
+
+def _repeated(small: np.ndarray, scale: int) -> np.ndarray:
+    """(h * scale, w * scale) bool: each pixel of ``small`` (h, w) bool repeated scale x
+    scale times (nearest-neighbour upscaling by a whole factor). For a scale of 1, 2 or
+    4 each byte becomes one word of ``scale`` equal bytes (the row's pixels repeated
+    along it at once), the rows then repeated: several times faster than an image
+    resize of the mask, the same pixels."""
+    if scale not in _WORDS:
+        return np.repeat(np.repeat(small, scale, axis=0), scale, axis=1)
+    word, ones = _WORDS[scale]
+    row = small.view(np.uint8).astype(word) * word(ones)
+    out = np.repeat(row, scale, axis=0).view(np.uint8)
+    return out.reshape(small.shape[0] * scale, small.shape[1] * scale).view(bool)
 
 
 __all__ = [

@@ -295,8 +295,8 @@ class ViewProcessor:
         x1, y1 = min(u0 + bw + m, w), min(v0 + bh + m, h)
         roi = image[y0:y1, x0:x1]
         prob = self.skin.probability(roi)
-        if exclude is not None:
-            prob = np.where(exclude[y0:y1, x0:x1], 0, prob).astype(prob.dtype)
+        if exclude is not None:  # (the lookup's own array: zeroed in place)
+            prob[exclude[y0:y1, x0:x1]] = 0
         # the hand: the largest seeded (hysteresis) component in the region
         lab, stats, seeded = seeded_components(prob, self._lo, self._hi)
         seeded[0] = False
