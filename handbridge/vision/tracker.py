@@ -455,10 +455,10 @@ class HandTracker:
             # starts from that refined fit
             self._fit.give_up = self.sizer is None or self.sizer.known
             before = est
-            images = (left, right)
             est = self._fit.update(
-                est, vl, vr, images, contour3d, t, self._frames, detected, False, share_rms_px
-            )
+                est, vl, vr, (left, right), contour3d, t, self._frames, detected,
+                share_rms_px=share_rms_px,
+            )  # fmt: skip
             timings["model_fit"] = time.perf_counter() - t0
             if self.sizer is not None:  # the hand's size, measured on this frame's fit
                 t0 = time.perf_counter()
